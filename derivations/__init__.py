@@ -1,0 +1,1 @@
+"""One module per exam problem: the reasoning, computed from the models."""

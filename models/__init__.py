@@ -1,0 +1,1 @@
+"""Vehicle, sensor and navigation models (CasADi expressions, written once)."""
