@@ -1,0 +1,201 @@
+"""Linear time-invariant systems: a thin named state-space type and the classical tests.
+
+References: Kailath, *Linear Systems* (1980) for the PBH tests; Van Loan, "Computing integrals
+involving the matrix exponential", IEEE TAC 23(3), 1978 for the noise discretisation; Fossen 2021,
+Ch. 16 for integral action by state augmentation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+
+def _2d(M, rows=None):
+    M = np.atleast_2d(np.asarray(M, dtype=float))
+    if rows is not None and M.shape[0] != rows and M.shape[1] == rows and M.shape[0] == 1:
+        M = M.T
+    return M
+
+
+@dataclass
+class StateSpace:
+    """ẋ = A x + B u, y = C x + D u with state, input and output names (python-control's ``ss``)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray | None = None
+    D: np.ndarray | None = None
+    state_names: list = field(default_factory=list)
+    input_names: list = field(default_factory=list)
+    output_names: list = field(default_factory=list)
+    dt: float | None = None  # None: continuous time
+
+    def __post_init__(self):
+        self.A = _2d(self.A)
+        n = self.A.shape[0]
+        if self.A.shape != (n, n):
+            raise ValueError(f"A must be square, got shape {self.A.shape}")
+        self.B = _2d(self.B, rows=n)
+        if self.B.shape[0] != n:
+            raise ValueError(f"B must have {n} rows, got shape {self.B.shape}")
+        m = self.B.shape[1]
+        self.C = np.eye(n) if self.C is None else _2d(self.C)
+        if self.C.shape[1] != n:
+            raise ValueError(f"C must have {n} columns, got shape {self.C.shape}")
+        p = self.C.shape[0]
+        self.D = np.zeros((p, m)) if self.D is None else _2d(self.D).reshape(p, m)
+        self.state_names = list(self.state_names) or [f"x{i}" for i in range(n)]
+        self.input_names = list(self.input_names) or [f"u{i}" for i in range(m)]
+        self.output_names = list(self.output_names) or [f"y{i}" for i in range(p)]
+
+    nx = property(lambda s: s.A.shape[0])
+    nu = property(lambda s: s.B.shape[1])
+    ny = property(lambda s: s.C.shape[0])
+
+    def poles(self):
+        """Eigenvalues of A."""
+        return np.linalg.eigvals(self.A)
+
+    def ctrb(self):
+        """Controllability matrix [B, AB, ..., A^{n-1}B]."""
+        return ctrb(self.A, self.B)
+
+    def obsv(self):
+        """Observability matrix [C; CA; ...; CA^{n-1}]."""
+        return obsv(self.A, self.C)
+
+    def is_controllable(self):
+        """rank ctrb(A, B) = n."""
+        return np.linalg.matrix_rank(self.ctrb()) == self.nx
+
+    def is_observable(self):
+        """rank obsv(A, C) = n."""
+        return np.linalg.matrix_rank(self.obsv()) == self.nx
+
+    def is_stabilisable(self):
+        """PBH test: rank [λI − A, B] = n for every eigenvalue with Re λ >= 0."""
+        return is_stabilisable(self.A, self.B)
+
+    def is_detectable(self):
+        """PBH test: rank [λI − A; C] = n for every eigenvalue with Re λ >= 0."""
+        return is_detectable(self.A, self.C)
+
+    def output(self, name):
+        """Row of C (and D) of a named output."""
+        i = self.output_names.index(name)
+        return self.C[i], self.D[i]
+
+    def to_control(self):
+        """Convert to a ``control.StateSpace`` (requires the optional python-control package)."""
+        try:
+            import control
+        except ImportError as e:  # pragma: no cover - optional dependency
+            raise ImportError("python-control is not installed: pip install control") from e
+        kw = {} if self.dt is None else {"dt": self.dt}
+        return control.ss(self.A, self.B, self.C, self.D, states=self.state_names,
+                          inputs=self.input_names, outputs=self.output_names, **kw)
+
+    def as_dict(self):
+        """Plain lists for JSON."""
+        return {"A": self.A.tolist(), "B": self.B.tolist(), "C": self.C.tolist(),
+                "D": self.D.tolist(), "states": self.state_names, "inputs": self.input_names,
+                "outputs": self.output_names}
+
+
+def ctrb(A, B):
+    """Controllability matrix 𝒞 = [B, AB, …, A^{n−1}B]."""
+    A, B = _2d(A), _2d(B, rows=_2d(A).shape[0])
+    n = A.shape[0]
+    blocks, M = [], B
+    for _ in range(n):
+        blocks.append(M)
+        M = A @ M
+    return np.hstack(blocks)
+
+
+def obsv(A, C):
+    """Observability matrix 𝒪 = [C; CA; …; CA^{n−1}]."""
+    return ctrb(_2d(A).T, _2d(C).T).T
+
+
+def _pbh(A, B, tol=1e-9):
+    n = A.shape[0]
+    for lam in np.linalg.eigvals(A):
+        if lam.real >= -tol:
+            M = np.hstack([lam * np.eye(n) - A, B])
+            if np.linalg.matrix_rank(M, tol=1e-8 * max(1.0, np.abs(M).max())) < n:
+                return False
+    return True
+
+
+def is_stabilisable(A, B):
+    """(A, B) stabilisable by the PBH test: rank [λI − A, B] = n for all Re λ >= 0 (Kailath 1980)."""
+    A = _2d(A)
+    return _pbh(A, _2d(B, rows=A.shape[0]))
+
+
+def is_detectable(A, C):
+    """(A, C) detectable by the PBH test: rank [λI − A; C] = n for all Re λ >= 0 (dual of PBH)."""
+    A = _2d(A)
+    return _pbh(A.T, _2d(C).T)
+
+
+def augment_integral(sys: StateSpace, output, name=None):
+    """Augment with integral states ż = y_sel = C_sel x (Fossen 2021, §16 LQR with integral action).
+
+    x_a = [z; x], A_a = [[0, C_sel], [0, A]], B_a = [0; B], C_a = [0, C] (the original outputs).
+
+    Parameters
+    ----------
+    sys : StateSpace
+    output : str, int or list of them
+        The outputs (names or indices) to integrate.
+    name : str or list, optional
+        Names of the integral states (default ``z`` or ``z_<output>``).
+    """
+    outs = output if isinstance(output, (list, tuple)) else [output]
+    idx = [sys.output_names.index(o) if isinstance(o, str) else int(o) for o in outs]
+    Cs = sys.C[idx]
+    if np.any(sys.D[idx] != 0):
+        raise ValueError("augment_integral: the integrated output must have no feedthrough (D = 0)")
+    q, n, m = len(idx), sys.nx, sys.nu
+    Aa = np.block([[np.zeros((q, q)), Cs], [np.zeros((n, q)), sys.A]])
+    Ba = np.vstack([np.zeros((q, m)), sys.B])
+    Ca = np.hstack([np.zeros((sys.ny, q)), sys.C])
+    if name is None:
+        names = ["z"] if q == 1 else [f"z_{sys.output_names[i]}" for i in idx]
+    else:
+        names = [name] if isinstance(name, str) else list(name)
+    return StateSpace(Aa, Ba, Ca, sys.D.copy(), state_names=names + sys.state_names,
+                      input_names=sys.input_names, output_names=sys.output_names)
+
+
+def c2d(sys: StateSpace, h, Qc=None, G=None):
+    """Zero-order-hold discretisation, with Van Loan's method for process noise.
+
+    Φ = e^{A h}, Γ = ∫₀ʰ e^{A s} ds B (exact, via the block exponential of [[A, B], [0, 0]] h).
+    With continuous noise intensity ``Qc`` entering through ``G`` (default I), the discrete
+    covariance is Q_d = ∫₀ʰ e^{A s} G Qc Gᵀ e^{Aᵀ s} ds (Van Loan 1978): form
+    M = [[−A, G Qc Gᵀ], [0, Aᵀ]] h, e^M = [[·, F12], [0, F22]], Φ = F22ᵀ, Q_d = Φ F12.
+
+    Returns the discrete StateSpace (``dt = h``), and Q_d as well when ``Qc`` is given.
+    """
+    n, m = sys.nx, sys.nu
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = sys.A, sys.B
+    E = sla.expm(M * h)
+    Phi, Gam = E[:n, :n], E[:n, n:]
+    dsys = StateSpace(Phi, Gam, sys.C.copy(), sys.D.copy(), sys.state_names, sys.input_names,
+                      sys.output_names, dt=h)
+    if Qc is None:
+        return dsys
+    G = np.eye(n) if G is None else _2d(G, rows=n)
+    Qc = _2d(Qc)
+    V = np.zeros((2 * n, 2 * n))
+    V[:n, :n], V[:n, n:], V[n:, n:] = -sys.A, G @ Qc @ G.T, sys.A.T
+    F = sla.expm(V * h)
+    Phi2 = F[n:, n:].T
+    Qd = Phi2 @ F[:n, n:]
+    return dsys, 0.5 * (Qd + Qd.T)
