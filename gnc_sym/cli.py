@@ -1,0 +1,213 @@
+"""Command line: ``gnc-sym solve | simulate | codegen | bench``.
+
+The contract (``DESIGN.md``): user errors exit with status 2 and one line on stderr naming the
+parameter and the rule, never a traceback; ``--json`` prints one JSON object on stdout.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+
+from .errors import GncError, ParameterError
+
+PROBLEMS = ("1", "2", "3", "4")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line with exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"gnc-sym: error: {message}\n")
+
+
+def problem_module(n):
+    """The derivation module of problem ``n`` (``gnc_sym.derivations.problem<n>``)."""
+    return importlib.import_module(f"gnc_sym.derivations.problem{n}")
+
+
+def _registries(attr):
+    """Merge ``attr`` dicts (SCENARIOS or CODEGEN) of every derivations module that has one."""
+    import pkgutil
+
+    import gnc_sym.derivations as d
+
+    out = {}
+    for info in pkgutil.iter_modules(d.__path__):
+        mod = importlib.import_module(f"gnc_sym.derivations.{info.name}")
+        out.update(getattr(mod, attr, {}) or {})
+    return out
+
+
+def parse_sets(items):
+    """Parse ``NAME=VALUE`` items into a dict of floats; a malformed item is a ParameterError."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ParameterError(item, "must be given as NAME=VALUE")
+        name, value = item.split("=", 1)
+        name = name.strip()
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise ParameterError(name, "must be a number", value) from None
+    return out
+
+
+def split_params(sets, problems):
+    """Give each problem the ``--set`` values it knows; a name no selected problem knows is an error."""
+    per = {n: {} for n in problems}
+    for name, val in sets.items():
+        owners = [n for n in problems if name in problem_module(n).PARAMS]
+        if not owners:
+            known = sorted({k for n in problems for k in problem_module(n).PARAMS})
+            raise ParameterError(name, f"unknown parameter (known: {', '.join(known)})")
+        for n in owners:
+            per[n][name] = val
+    return per
+
+
+def solve_all(problems, sets):
+    """Solve the selected problems; returns one merged result dict (``params`` merged too)."""
+    from .io import to_jsonable
+
+    per = split_params(sets, problems)
+    merged, params, results = {}, {}, {}
+    for n in problems:
+        res = problem_module(n).solve(per[n])
+        results[n] = res
+        params.update(res.get("params", {}))
+        merged.update({k: v for k, v in res.items() if k != "params"})
+    merged["params"] = params
+    return to_jsonable(merged), results
+
+
+def cmd_solve(args):
+    problems = PROBLEMS if args.problem == "all" else (args.problem,)
+    sets = parse_sets(args.set)
+    if args.report:
+        from .io import prepare_out_dir
+
+        prepare_out_dir(args.report, force=args.force)  # refuse before any work
+    merged, results = solve_all(problems, sets)
+    if args.report:
+        from .report import write_report
+
+        path = write_report(args.report, results, force=args.force)
+        print(f"report written to {path}", file=sys.stderr)
+    if args.json:
+        json.dump(merged, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    elif not args.report:
+        for n in problems:
+            print(problem_module(n).text(results[n]))
+    return 0
+
+
+def _scenario(name, registry):
+    if name not in registry:
+        raise ParameterError("scenario", f"must be one of {', '.join(sorted(registry))}", name)
+    return registry[name]
+
+
+def cmd_simulate(args):
+    sc = _scenario(args.scenario, _registries("SCENARIOS"))
+    if args.steps is not None and args.steps <= 0:
+        raise ParameterError("steps", "must be > 0", args.steps)
+    summary = sc.simulate(steps=args.steps, out=args.out, plots=args.plots, force=args.force,
+                          params=parse_sets(args.set))
+    from .io import to_jsonable
+
+    if args.json:
+        json.dump(to_jsonable(summary), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        for k, v in to_jsonable(summary).items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def cmd_codegen(args):
+    fn = _scenario(args.target, _registries("CODEGEN"))
+    files = fn(args.out, force=args.force)
+    for f in files:
+        print(f)
+    return 0
+
+
+def cmd_bench(args):
+    from .io import to_jsonable
+
+    scen = _registries("SCENARIOS")
+    names = [args.scenario] if args.scenario else sorted(
+        n for n, s in scen.items() if hasattr(s, "bench"))
+    if args.steps is not None and args.steps <= 0:
+        raise ParameterError("steps", "must be > 0", args.steps)
+    out = {}
+    for n in names:
+        sc = _scenario(n, scen)
+        if not hasattr(sc, "bench"):
+            raise ParameterError("scenario", f"'{n}' has no benchmark")
+        t0 = time.perf_counter()
+        out[n] = sc.bench(steps=args.steps)
+        if not args.json:
+            print(f"{n}: {json.dumps(to_jsonable(out[n]))}  ({time.perf_counter() - t0:.1f} s)")
+    if args.json:
+        json.dump(to_jsonable(out), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    return 0
+
+
+def build_parser():
+    p = _Parser(prog="gnc-sym", description="Symbolic and optimisation-based GNC design for ships "
+                                             "and small UAVs: solve the exam from the models.")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("solve", help="solve the exam's problems from the models")
+    s.add_argument("--problem", default="all", choices=PROBLEMS + ("all",))
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", default=[])
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--report", metavar="DIR")
+    s.add_argument("--force", action="store_true", help="write into a non-empty report folder")
+    s.set_defaults(func=cmd_solve)
+
+    s = sub.add_parser("simulate", help="run a closed-loop scenario")
+    s.add_argument("scenario")
+    s.add_argument("--steps", type=int)
+    s.add_argument("--out", metavar="CSV", help="write the trajectory as CSV")
+    s.add_argument("--plots", metavar="DIR", help="folder for the PNG figures")
+    s.add_argument("--set", action="append", metavar="NAME=VALUE", default=[])
+    s.add_argument("--force", action="store_true", help="overwrite existing output files")
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_simulate)
+
+    s = sub.add_parser("codegen", help="export a control law as standalone C")
+    s.add_argument("target")
+    s.add_argument("--out", required=True, metavar="DIR")
+    s.add_argument("--force", action="store_true", help="write into a non-empty folder")
+    s.set_defaults(func=cmd_codegen)
+
+    s = sub.add_parser("bench", help="benchmark generated C, the CasADi VM and a numpy loop")
+    s.add_argument("--scenario")
+    s.add_argument("--steps", type=int)
+    s.add_argument("--json", action="store_true")
+    s.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv=None):
+    """Entry point of the ``gnc-sym`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except GncError as e:
+        print(f"gnc-sym: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # pragma: no cover
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

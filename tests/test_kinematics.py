@@ -1,0 +1,82 @@
+"""Kinematics against rotations built here from first principles (Fossen 2021, Ch. 2)."""
+import casadi as ca
+import numpy as np
+import pytest
+
+from gnc_sym.errors import GncError
+from gnc_sym.kinematics import J, Rzyx, Smtrx, Tzyx, ssa
+
+rng = np.random.default_rng(1)
+
+
+def Rx(a):
+    return np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+
+
+def Ry(a):
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+def Rz(a):
+    return np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+
+
+@pytest.mark.parametrize("k", range(20))
+def test_Rzyx_is_rotation_and_product(k):
+    phi, theta, psi = rng.uniform(-np.pi, np.pi, 3) * np.array([1, 0.49, 1])
+    R = Rzyx(phi, theta, psi)
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-13)
+    assert np.linalg.det(R) == pytest.approx(1.0, abs=1e-13)
+    np.testing.assert_allclose(R, Rz(psi) @ Ry(theta) @ Rx(phi), atol=1e-13)
+
+
+def test_Rzyx_symbolic_equals_numeric():
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("R", [x], [Rzyx(x[0], x[1], x[2])])
+    a = rng.uniform(-1, 1, 3)
+    np.testing.assert_allclose(np.array(f(a)), Rzyx(*a), atol=1e-14)
+
+
+def test_Tzyx_textbook_and_euler_rate_identity():
+    phi, theta = 0.3, -0.7
+    c, s, t = np.cos, np.sin, np.tan
+    T_book = np.array([[1, s(phi) * t(theta), c(phi) * t(theta)],
+                       [0, c(phi), -s(phi)],
+                       [0, s(phi) / c(theta), c(phi) / c(theta)]])
+    np.testing.assert_allclose(Tzyx(phi, theta), T_book, atol=1e-14)
+    # Ṙ = R S(ω) with Θ̇ = T ω, checked by a central difference along Θ(t)
+    Th = np.array([0.3, -0.7, 1.1])
+    w = np.array([0.2, -0.1, 0.4])
+    Thdot = Tzyx(Th[0], Th[1]) @ w
+    h = 1e-6
+    Rdot = (Rzyx(*(Th + h * Thdot)) - Rzyx(*(Th - h * Thdot))) / (2 * h)
+    np.testing.assert_allclose(Rdot, Rzyx(*Th) @ Smtrx(w), atol=1e-8)
+
+
+@pytest.mark.parametrize("theta", [np.pi / 2, -np.pi / 2])
+def test_Tzyx_singularity_raises(theta):
+    with pytest.raises(GncError, match="singularity"):
+        Tzyx(0.1, theta)
+
+
+def test_J_block_diagonal():
+    eta = np.array([1, 2, 3, 0.1, 0.2, 0.3])
+    M = J(eta)
+    np.testing.assert_allclose(M[:3, :3], Rz(0.3) @ Ry(0.2) @ Rx(0.1), atol=1e-13)
+    np.testing.assert_allclose(M[:3, 3:], 0)
+    np.testing.assert_allclose(M[3:, 3:], Tzyx(0.1, 0.2))
+
+
+def test_Smtrx_cross_product():
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    np.testing.assert_allclose(Smtrx(a) @ b, np.cross(a, b), atol=1e-14)
+    np.testing.assert_allclose(Smtrx(a), -Smtrx(a).T)
+
+
+@pytest.mark.parametrize("a,expected", [(0.0, 0.0), (np.pi + 0.1, -np.pi + 0.1),
+                                        (-np.pi - 0.1, np.pi - 0.1), (7.0, 7.0 - 2 * np.pi),
+                                        (-3.0, -3.0)])
+def test_ssa_numeric_and_symbolic(a, expected):
+    assert ssa(a) == pytest.approx(expected, abs=1e-12)
+    x = ca.SX.sym("x")
+    assert float(ca.Function("s", [x], [ssa(x)])(a)) == pytest.approx(expected, abs=1e-12)

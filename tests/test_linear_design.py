@@ -1,0 +1,107 @@
+"""Linear systems and design against scipy and hand closed forms."""
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from gnc_sym.design import bandwidth, lqr, lqr_lmi, omega_n_from_bandwidth, place
+from gnc_sym.errors import DesignError
+from gnc_sym.linear import StateSpace, augment_integral, c2d, is_detectable, is_stabilisable
+from gnc_sym.lyapunov import lyapunov_certificate, verify
+
+rng = np.random.default_rng(7)
+A3 = np.array([[0, 10, 0], [0, 0, 1], [0, 0, -1 / 22]])
+B3 = np.array([[0], [0], [0.1 / 22]])
+
+
+def test_pbh():
+    assert is_stabilisable(A3, B3)
+    assert not is_stabilisable(np.diag([1.0, -1.0]), np.array([[0.0], [1.0]]))
+    assert is_stabilisable(np.diag([-1.0, 2.0]), np.array([[0.0], [1.0]]))
+    assert not is_detectable(np.diag([0.0, -1.0]), np.array([[0.0, 1.0]]))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_lqr_equals_scipy_and_lmi(seed):
+    r = np.random.default_rng(seed)
+    A = r.normal(size=(4, 4))
+    B = r.normal(size=(4, 2))
+    Q = np.diag(r.uniform(0.5, 2, 4))
+    R = np.diag(r.uniform(0.5, 2, 2))
+    K, S, E = lqr(A, B, Q, R)
+    S_ref = sla.solve_continuous_are(A, B, Q, R)
+    np.testing.assert_allclose(S, S_ref, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(K, np.linalg.solve(R, B.T @ S_ref), rtol=1e-9, atol=1e-9)
+    assert np.all(E.real < 0)
+    K2, S2, _ = lqr_lmi(A, B, Q, R)
+    np.testing.assert_allclose(S2, S_ref, rtol=1e-6, atol=1e-6 * np.abs(S_ref).max())
+
+
+def test_lqr_double_integrator_closed_form():
+    # ẍ = u, Q = diag(1, 0), R = 1: K = [1, √2] (hand-worked ARE)
+    K, S, E = lqr([[0, 1], [0, 0]], [[0], [1]], np.diag([1.0, 0.0]), 1.0)
+    np.testing.assert_allclose(K, [[1, np.sqrt(2)]], atol=1e-12)
+    np.testing.assert_allclose(sorted(E, key=np.imag), [(-1 - 1j) / np.sqrt(2), (-1 + 1j) / np.sqrt(2)], atol=1e-12)
+
+
+def test_lqr_refusals():
+    with pytest.raises(DesignError, match="not stabilisable"):
+        lqr(np.diag([1.0, -1.0]), [[0.0], [1.0]], np.eye(2), 1)
+    Aa = augment_integral(StateSpace(A3, B3, [[1, 0, 0]], output_names=["y_e"]), "y_e")
+    with pytest.raises(DesignError, match="not detectable"):
+        lqr(Aa.A, Aa.B, np.diag([0, 1, 0, 0]), 1)
+    with pytest.raises(DesignError, match="positive semidefinite"):
+        lqr(A3, B3, np.diag([1, -1, 0]), 1)
+    with pytest.raises(DesignError, match="positive definite"):
+        lqr(A3, B3, np.eye(3), 0.0)
+
+
+def test_augment_integral_shape_and_blocks():
+    sys = StateSpace(A3, B3, [[1, 0, 0]], state_names=["y_e", "psi", "r"], output_names=["y_e"])
+    a = augment_integral(sys, "y_e")
+    assert a.state_names == ["z", "y_e", "psi", "r"]
+    assert a.B.shape == (4, 1)
+    np.testing.assert_array_equal(a.A[0], [0, 1, 0, 0])
+    np.testing.assert_array_equal(a.A[1:, 1:], A3)
+    K, S, E = lqr(a.A, a.B, np.diag([1e-4, 1, 0, 0]), 1)
+    assert np.all(E.real < 0)
+
+
+def test_c2d_zoh_and_van_loan_against_closed_form():
+    # scalar ẋ = a x + u, noise intensity q: Φ = e^{ah}, Γ = (e^{ah}−1)/a, Qd = q (e^{2ah}−1)/(2a)
+    a, h, q = -0.7, 0.3, 2.0
+    d, Qd = c2d(StateSpace([[a]], [[1.0]]), h, Qc=[[q]])
+    assert d.A[0, 0] == pytest.approx(np.exp(a * h))
+    assert d.B[0, 0] == pytest.approx((np.exp(a * h) - 1) / a)
+    assert Qd[0, 0] == pytest.approx(q * (np.exp(2 * a * h) - 1) / (2 * a))
+
+
+def test_place_siso_repeated_and_mimo():
+    K = place(A3, B3, [-0.5, -0.5, -0.5])
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A3 - B3 @ K).real), [-0.5] * 3, atol=1e-4)
+    A, B = rng.normal(size=(3, 3)), rng.normal(size=(3, 2))
+    K = place(A, B, [-1, -2, -3])
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A - B @ K).real), [-3, -2, -1], atol=1e-8)
+
+
+@pytest.mark.parametrize("zeta", [0.3, 0.7, 1.0, 1.5])
+def test_bandwidth_of_second_order(zeta):
+    wb = 0.3
+    wn = omega_n_from_bandwidth(zeta, wb)
+    assert bandwidth([wn**2], [1, 2 * zeta * wn, wn**2]) == pytest.approx(wb, rel=1e-9)
+    if zeta == 1.0:
+        assert wn == pytest.approx(0.3 / np.sqrt(np.sqrt(2) - 1), rel=1e-14)
+
+
+def test_lyapunov_certificate_rate_and_family():
+    k1, k2 = 2.0, 3.0
+    A = np.array([[-k1, 1], [-1, -k2]])
+    c = lyapunov_certificate(A)
+    # eigenvalues (-5 ± j sqrt(3))/2 ... real part -2.5: the best quadratic rate is the spectral abscissa
+    assert c.rate == pytest.approx(2.5, rel=1e-3)
+    margin, pd = verify(c.P, [A], c.rate)
+    assert pd and margin <= 1e-7
+    # a family sharing P = I with rate min(k): certify rate 1.9 for both
+    c2 = lyapunov_certificate([A, np.array([[-k1, 0.5], [-0.5, -k2]])], rate=1.9)
+    assert c2.verified
+    with pytest.raises(DesignError):
+        lyapunov_certificate(np.array([[0.1, 0], [0, -1]]))
