@@ -1,0 +1,622 @@
+"""Fixed-step simulation: an RK4 step as a CasADi Function, whole runs as mapaccum/fold, Monte Carlo as map.
+
+A model gives the continuous-time right-hand side ``xdot = f(x, u, p)``; integration is the
+caller's choice (Fossen's MSS convention, ``x = rk4(@model, h, x, ...)``). Here the classical
+fourth-order Runge-Kutta step is itself a :class:`casadi.Function`, so that
+
+- a whole run is ``step.mapaccum(N)`` (one call, never unrolled, no per-step Python loop),
+  executed as generated C (:mod:`gnc_sym.codegen`, cached) or by the CasADi virtual machine;
+- a Monte Carlo study is ``step.fold(N).map(M, "openmp")`` compiled with ``-fopenmp`` (the pip
+  wheel's VM runs ``map(..., "openmp")`` serially, so the generated C is what runs in parallel).
+
+Calling convention of a step Function: the first input is the state ``x`` and the first output
+``x_next``. Other inputs are, in order, a per-step exogenous input ``u`` (held over the step) and
+a constant parameter vector ``p``; see :func:`simulate` for how arrays are matched to them. Further
+outputs (e.g. the control ``u`` of :func:`closed_loop_step`) are stored for every step.
+
+References
+----------
+J. C. Butcher, *Numerical Methods for Ordinary Differential Equations*, 3rd ed., Wiley, 2016,
+sec. 23 (the classical RK4 tableau). T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and
+Motion Control*, 2nd ed., Wiley, 2021, and the MSS toolbox function ``rk4.m``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from gnc_sym import codegen
+from gnc_sym.errors import OutputExistsError, ParameterError, SimulationError
+
+__all__ = ["rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
+           "MonteCarloResult"]
+
+
+# --------------------------------------------------------------------------------------------
+# Steps
+# --------------------------------------------------------------------------------------------
+
+def _check_h(h) -> float:
+    try:
+        h = float(h)
+    except (TypeError, ValueError):
+        raise ParameterError("h", "must be a number", h) from None
+    if not (math.isfinite(h) and h > 0):
+        raise ParameterError("h", "must be a finite number > 0", h)
+    return h
+
+
+def _sym_type(*funcs):
+    """SX when every Function is an SX graph (cheapest VM, inlined), MX otherwise."""
+    return ca.SX if all(f.is_a("SXFunction") for f in funcs) else ca.MX
+
+
+def _rk4(f_of_x, x, h):
+    """Classical RK4 increment for xdot = f_of_x(x), inputs held."""
+    k1 = f_of_x(x)
+    k2 = f_of_x(x + h / 2 * k1)
+    k3 = f_of_x(x + h / 2 * k2)
+    k4 = f_of_x(x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def rk4_step(f: ca.Function, h: float, name: str = "rk4_step") -> ca.Function:
+    """Classical fourth-order Runge-Kutta step of ``xdot = f(x, u, p)`` with inputs held.
+
+    .. math::
+        k_1 = f(x_k, u, p),\\quad k_2 = f(x_k + \\tfrac{h}{2} k_1, u, p),\\quad
+        k_3 = f(x_k + \\tfrac{h}{2} k_2, u, p),\\quad k_4 = f(x_k + h k_3, u, p),
+
+        x_{k+1} = x_k + \\tfrac{h}{6}(k_1 + 2 k_2 + 2 k_3 + k_4)
+
+    (Butcher 2016, sec. 23; Fossen's MSS ``rk4.m``). The local error is O(h^5), the global
+    error O(h^4).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Right-hand side; first input the state ``x``, first output ``xdot`` (same shape). Every
+        other input (typically ``u`` then ``p``) is held constant over the step; further outputs
+        are ignored.
+    h : float
+        Step length (s), > 0.
+    name : str
+        Name of the returned Function.
+
+    Returns
+    -------
+    casadi.Function
+        ``name(x, <the other inputs of f>) -> x_next``, input names taken from ``f``.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> x = ca.SX.sym("x"); u = ca.SX.sym("u")
+    >>> f = ca.Function("f", [x, u], [-x + u], ["x", "u"], ["xdot"])
+    >>> step = rk4_step(f, 0.1)
+    >>> round(float(step(1.0, 0.0)), 8)   # exp(-0.1) = 0.904837418...
+    0.90483750
+    """
+    h = _check_h(h)
+    if f.n_in() < 1 or f.n_out() < 1:
+        raise ValueError(f"{f.name()} needs a state input and an xdot output")
+    if f.size_out(0) != f.size_in(0):
+        raise ValueError(f"{f.name()}: xdot has shape {f.size_out(0)} but x has {f.size_in(0)}")
+    S = _sym_type(f)
+    args = [S.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    x, rest = args[0], args[1:]
+    x_next = _rk4(lambda xx: f.call([xx, *rest])[0], x, h)
+    return ca.Function(name, args, [x_next], [f.name_in(i) for i in range(f.n_in())], ["x_next"])
+
+
+def _takes_p(g: ca.Function, n_without_p: int, role: str) -> bool:
+    if g.n_in() == n_without_p:
+        return False
+    if g.n_in() == n_without_p + 1:
+        return True
+    raise ValueError(f"{role} {g.name()} must have {n_without_p} or {n_without_p + 1} inputs, "
+                     f"has {g.n_in()}")
+
+
+def closed_loop_step(f: ca.Function, controller: ca.Function, h: float,
+                     update: ca.Function | None = None,
+                     name: str = "closed_loop_step") -> ca.Function:
+    """One RK4 step of a closed loop: discrete update, control law at the start, RK4 with u held.
+
+    .. math::
+        x_k^+ = \\mathrm{update}(x_k, p), \\qquad u_k = \\kappa(x_k^+, p), \\qquad
+        x_{k+1} = \\mathrm{RK4}_h\\big(f(\\cdot, u_k, p),\\, x_k^+\\big)
+
+    with the RK4 step of :func:`rk4_step` (Butcher 2016, sec. 23). The update handles logic
+    states kept in ``x`` (e.g. the active waypoint index switched inside the circle of acceptance,
+    checked at the start of each step before the guidance); their ``xdot`` in ``f`` is zero.
+    This is the zero-order-hold sampled controller of Fossen (2021), sec. 12 simulation loops.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Plant ``(x, u) -> xdot`` or ``(x, u, p) -> xdot``.
+    controller : casadi.Function
+        Control law ``(x) -> u`` or ``(x, p) -> u`` (guidance included).
+    h : float
+        Step length (s), > 0.
+    update : casadi.Function, optional
+        Discrete update ``(x) -> x_plus`` or ``(x, p) -> x_plus``; identity when omitted.
+    name : str
+        Name of the returned Function.
+
+    Returns
+    -------
+    casadi.Function
+        ``name(x, p) -> (x_next, u)``; ``u`` is the control applied over the step. ``p`` has the
+        shape the Functions that take it share (0-by-1 when none does).
+    """
+    h = _check_h(h)
+    funcs = [f, controller] + ([update] if update is not None else [])
+    uses_p = [_takes_p(f, 2, "plant"), _takes_p(controller, 1, "controller")]
+    if update is not None:
+        uses_p.append(_takes_p(update, 1, "update"))
+    p_sp = None
+    for g, uses, idx in zip(funcs, uses_p, (2, 1, 1)):
+        if uses:
+            sp = g.sparsity_in(idx)
+            if p_sp is not None and sp.size() != p_sp.size():
+                raise ValueError(f"parameter shapes differ: {p_sp.size()} vs {sp.size()} "
+                                 f"({g.name()})")
+            p_sp = sp if p_sp is None else p_sp
+    if controller.size_out(0) != f.size_in(1):
+        raise ValueError(f"controller output {controller.size_out(0)} does not match plant input "
+                         f"u {f.size_in(1)}")
+    S = _sym_type(*funcs)
+    x = S.sym(f.name_in(0), f.sparsity_in(0))
+    p = S.sym("p", p_sp if p_sp is not None else ca.Sparsity.dense(0, 1))
+
+    def call(g, uses, *a):
+        return g.call([*a, p] if uses else list(a))[0]
+
+    x_plus = call(update, uses_p[2], x) if update is not None else x
+    u = call(controller, uses_p[1], x_plus)
+    x_next = _rk4(lambda xx: call(f, uses_p[0], xx, u), x_plus, h)
+    return ca.Function(name, [x, p], [x_next, u], [f.name_in(0), "p"], ["x_next", f.name_in(1)])
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class SimResult:
+    """Trajectory of a simulation.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (N+1,)
+        Times ``k * dt`` (step indices when ``dt`` is None).
+    x : numpy.ndarray, shape (N+1, nx)
+        States; row 0 is ``x0``, row k the state after k steps.
+    names : list of str
+        State names, one per column of ``x``.
+    dt : float or None
+        Step length.
+    outputs : dict of str to numpy.ndarray
+        Further step outputs, one row per step (N rows; row k is the value during step k).
+    backend : str
+        ``"c"`` (generated C) or ``"vm"`` (CasADi virtual machine) - what actually ran.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    names: list
+    dt: float | None
+    outputs: dict = dataclasses.field(default_factory=dict)
+    backend: str = "vm"
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """State trajectory by name (shape (N+1,)), or a further output by name."""
+        if name in self.names:
+            return self.x[:, self.names.index(name)]
+        if name in self.outputs:
+            return self.outputs[name]
+        raise KeyError(name)
+
+    def as_dict(self) -> dict:
+        """``{"t": t, <state name>: column, ..., <output name>: array, ...}``."""
+        d = {"t": self.t}
+        d.update({n: self.x[:, i] for i, n in enumerate(self.names)})
+        d.update(self.outputs)
+        return d
+
+    def final(self) -> dict:
+        """Final state as ``{name: float}``."""
+        return {n: float(v) for n, v in zip(self.names, self.x[-1])}
+
+    def to_csv(self, path, overwrite: bool = False) -> Path:
+        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``).
+
+        Refuses an existing file unless ``overwrite`` (raises :class:`OutputExistsError`).
+        """
+        path = Path(path)
+        if path.exists() and not overwrite:
+            raise OutputExistsError(f"file '{path}' exists; pass overwrite=True to replace it")
+        data = np.column_stack([self.t, self.x])
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        np.savetxt(tmp, data, delimiter=",", fmt="%.17g", header=",".join(["t", *self.names]),
+                   comments="")
+        os.replace(tmp, path)
+        return path
+
+
+@dataclasses.dataclass
+class MonteCarloResult:
+    """Final states (and optionally stored trajectories) of M runs.
+
+    Attributes
+    ----------
+    final : numpy.ndarray, shape (M, nx)
+        State after N steps, one row per run.
+    names : list of str
+        State names.
+    trajectories : dict of str to numpy.ndarray, shape (M, N+1)
+        The stored states (``store``), initial value first.
+    backend : str
+        ``"c"`` or ``"vm"``; ``parallel`` is ``"openmp"`` or ``"serial"``.
+    """
+
+    final: np.ndarray
+    names: list
+    trajectories: dict = dataclasses.field(default_factory=dict)
+    backend: str = "vm"
+    parallel: str = "serial"
+
+    def final_dict(self) -> dict:
+        """Final states by name, each an array of shape (M,)."""
+        return {n: self.final[:, i] for i, n in enumerate(self.names)}
+
+
+# --------------------------------------------------------------------------------------------
+# Runs
+# --------------------------------------------------------------------------------------------
+
+def _check_n(N) -> int:
+    if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
+        raise ParameterError("N", "must be an integer >= 1", N)
+    return int(N)
+
+
+def _check_backend(backend) -> str:
+    if backend not in ("c", "vm"):
+        raise ParameterError("backend", "must be 'c' or 'vm'", backend)
+    return backend
+
+
+def _state_names(step: ca.Function, state_names) -> list:
+    nx = step.nnz_in(0)
+    if state_names is None:
+        base = step.name_in(0)
+        return [base] if nx == 1 else [f"{base}[{i}]" for i in range(nx)]
+    names = list(state_names)
+    if len(names) != nx:
+        raise ParameterError("state_names", f"must have {nx} names", names)
+    return names
+
+
+def _column(value, size: int, label: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size != size:
+        raise ParameterError(label, f"must have {size} elements", arr.shape)
+    return arr
+
+
+def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
+    """Indices (u_index, p_index) of the per-step input and the constant parameters, or None."""
+    n = step.n_in()
+    if step.size_out(0) != step.size_in(0):
+        raise ValueError(f"{step.name()}: x_next {step.size_out(0)} differs from x "
+                         f"{step.size_in(0)}")
+    if n == 1:
+        roles = (None, None)
+    elif n == 2:
+        if have_inputs and have_params:
+            raise ParameterError("inputs", f"{step.name()} has one input besides x; give inputs "
+                                 "or params, not both")
+        roles = (1, None) if have_inputs else (None, 1)
+    elif n == 3:
+        roles = (1, 2)
+    else:
+        raise ValueError(f"{step.name()} has {n} inputs; a step takes (x[, u][, p])")
+    u_idx, p_idx = roles
+    if have_inputs and u_idx is None:
+        raise ParameterError("inputs", f"{step.name()} takes no per-step input")
+    if have_params and p_idx is None:
+        raise ParameterError("params", f"{step.name()} takes no parameters")
+    for idx, given, label in ((u_idx, have_inputs, "inputs"), (p_idx, have_params, "params")):
+        if idx is not None and not given and step.nnz_in(idx) > 0:
+            raise ParameterError(label, f"required by {step.name()} "
+                                 f"(input {step.name_in(idx)!r}, {step.nnz_in(idx)} values)")
+    return roles
+
+
+def _per_step(inputs, step, idx, N) -> np.ndarray:
+    """(N, nu) array -> nu-by-N matrix, column k used during step k."""
+    nu = step.nnz_in(idx)
+    arr = np.asarray(inputs, dtype=float)
+    if arr.ndim == 1 and nu == 1:
+        arr = arr[:, None]
+    if arr.shape != (N, nu):
+        raise ParameterError("inputs", f"must have shape ({N}, {nu})", arr.shape)
+    if not step.sparsity_in(idx).is_dense() or step.size2_in(idx) != 1:
+        raise ValueError(f"per-step input {step.name_in(idx)!r} must be a dense column")
+    return arr.T
+
+
+def _sim_function(step: ca.Function, N: int, u_idx, p_idx, extra_states=None) -> ca.Function:
+    """Named Function around step.mapaccum(N): (x0[, U][, p]) -> (X, further outputs)."""
+    acc = step.mapaccum(N)
+    x0 = ca.MX.sym("x0", step.sparsity_in(0))
+    args, call = [x0], [x0] + [None] * (step.n_in() - 1)
+    if u_idx is not None:
+        U = ca.MX.sym(step.name_in(u_idx), step.size1_in(u_idx), N)
+        args.append(U)
+        call[u_idx] = U
+    if p_idx is not None:
+        # a column where N columns are expected: CasADi repeats it over the steps
+        P = ca.MX.sym(step.name_in(p_idx), step.sparsity_in(p_idx))
+        args.append(P)
+        call[p_idx] = P
+    for i, a in enumerate(call):
+        if a is None:  # zero-size input
+            call[i] = ca.MX(step.size1_in(i), step.size2_in(i) * (N if i != 0 else 1))
+    outs = acc.call(call)
+    names_out = ["x"] + [step.name_out(i) for i in range(1, step.n_out())]
+    names_in = ["x0"] + [step.name_in(i) for i in (u_idx, p_idx) if i is not None]
+    # mapaccum drops its name when N exceeds its base: name the wrapper for codegen and caching
+    return ca.Function(f"sim_{step.name()}_{N}", args, outs, names_in, names_out)
+
+
+def _build_sim(step, N, u_idx, p_idx, backend):
+    sim = _sim_function(step, N, u_idx, p_idx)
+    return (sim, *_build(sim, backend))
+
+
+def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, dt) -> None:
+    bad_rows = ~np.all(np.isfinite(x), axis=1)
+    k_x = int(np.argmax(bad_rows)) if bad_rows.any() else None
+    k_o, out_name = None, None
+    for n, v in outputs.items():
+        flat = np.asarray(v).reshape(len(v), -1)
+        rows = ~np.all(np.isfinite(flat), axis=1)
+        if rows.any() and (k_o is None or int(np.argmax(rows)) < k_o):
+            k_o, out_name = int(np.argmax(rows)), n
+    if k_x is None and k_o is None:
+        return
+    unit = "s" if dt is not None else "(steps)"
+    if k_o is not None and (k_x is None or k_o < k_x):  # output of step k_o is non-finite
+        raise SimulationError(
+            f"simulation produced NaN/Inf in output '{out_name}' during step {k_o} "
+            f"(t = {t[k_o]:.6g} {unit})")
+    states = [names[i] for i in np.flatnonzero(~np.isfinite(x[k_x]))]
+    what = "NaN" if np.isnan(x[k_x]).any() else "Inf"
+    raise SimulationError(
+        f"simulation produced {what} at step {k_x} (t = {t[k_x]:.6g} {unit}) in state(s) "
+        f"{', '.join(states)}")
+
+
+def _build(f: ca.Function, backend: str, openmp: bool = False) -> tuple[ca.Function, str]:
+    if backend == "vm":
+        return f, "vm"
+    g = codegen.compile_function(f, openmp=openmp)
+    return g, ("vm" if g is f else "c")
+
+
+# Building mapaccum/fold of 10^6 steps takes CasADi 3.8 about 1.5-4 s (O(N) construction), and
+# generating its C a few ms more: keep the last few runs of this process. The step itself is held
+# in the entry, so its hash (the address of the CasADi object) cannot be reused while cached.
+_RUN_CACHE: dict = {}
+_RUN_CACHE_SIZE = 8
+
+
+def _cached(key, build):
+    hit = _RUN_CACHE.pop(key, None)
+    if hit is None:
+        hit = build()
+    _RUN_CACHE[key] = hit
+    while len(_RUN_CACHE) > _RUN_CACHE_SIZE:
+        _RUN_CACHE.pop(next(iter(_RUN_CACHE)))
+    return hit
+
+
+def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: str = "c",
+             state_names=None, dt: float | None = None) -> SimResult:
+    """Run ``N`` steps of ``step`` in one call of ``step.mapaccum(N)``.
+
+    .. math::
+        x_{k+1} = \\mathrm{step}(x_k, u_k, p), \\qquad k = 0, \\dots, N-1
+
+    evaluated as CasADi's ``mapaccum`` (a tower of loops, never unrolled, no Python loop), wrapped
+    in a named Function and run as generated C (:func:`gnc_sym.codegen.compile_function`, cached)
+    or by the CasADi VM. With ``step`` from :func:`rk4_step` this is the classical RK4 integration
+    (Butcher 2016, sec. 23).
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x) -> x_next``, ``(x, u) -> x_next``, ``(x, p) -> x_next`` or ``(x, u, p) -> x_next``;
+        further outputs are stored per step. With two inputs the second one receives ``inputs``
+        if given, else ``params``.
+    x0 : array_like, shape (nx,)
+        Initial state.
+    N : int
+        Number of steps, >= 1.
+    params : array_like, optional
+        Constant parameter vector ``p`` (its nonzeros), the same for every step.
+    inputs : array_like, shape (N, nu), optional
+        Per-step exogenous input, row k held during step k; ``None`` for an autonomous (e.g.
+        closed-loop) step.
+    backend : {"c", "vm"}
+        Generated C (falls back to the VM, with a warning, when there is no compiler) or VM.
+    state_names : sequence of str, optional
+        Names of the states; default ``x[0]``, ``x[1]``, ... from the step's input name.
+    dt : float, optional
+        Step length, for ``SimResult.t``; step indices when omitted.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    SimulationError
+        A state or output became NaN/Inf; names the first step, its time and the state(s).
+    ParameterError
+        Bad ``N``, ``backend``, ``dt``, array shapes, or a missing input.
+    """
+    N = _check_n(N)
+    backend = _check_backend(backend)
+    if dt is not None:
+        dt = _check_h(dt)
+    names = _state_names(step, state_names)
+    u_idx, p_idx = _roles(step, inputs is not None, params is not None)
+    if not step.sparsity_in(0).is_dense():
+        raise ValueError(f"state input {step.name_in(0)!r} must be dense")
+    nx = step.nnz_in(0)
+    x0 = _column(x0, nx, "x0")
+    key = ("sim", hash(step), N, u_idx, p_idx, backend)
+    _, sim, fn, used = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, backend)))
+    args = [x0]
+    if u_idx is not None:
+        args.append(_per_step(inputs, step, u_idx, N) if inputs is not None
+                    else np.zeros((step.size1_in(u_idx), N)))
+    if p_idx is not None:
+        args.append(_column(params, step.nnz_in(p_idx), "params") if params is not None
+                    else np.zeros(0))
+    res = fn.call([ca.DM(a) for a in args])
+    X = np.asarray(res[0]).reshape(nx, N, order="F").T
+    x = np.vstack([x0[None, :], X])
+    outputs = {}
+    for i in range(1, step.n_out()):
+        r, c = step.size_out(i)
+        arr = np.asarray(ca.densify(res[i]))  # (r, c*N)
+        arr = arr.reshape(r, N, c, order="F").transpose(1, 0, 2)  # (N, r, c)
+        if c == 1:
+            arr = arr[:, :, 0]
+            if r == 1:
+                arr = arr[:, 0]
+        outputs[sim.name_out(i)] = arr
+    t = np.arange(N + 1) * (dt if dt is not None else 1.0)
+    _first_nonfinite(x, t, names, outputs, dt)
+    return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)
+
+
+def _build_mc(step, N, M, rows, par, backend):
+    """Named Function (x0s nx-by-M, ps np-by-M) -> (xf nx-by-M[, traj]) of run.map(M, par)."""
+    nx, n_p = step.nnz_in(0), step.nnz_in(1)
+    x_sym = ca.MX.sym("x0", step.sparsity_in(0))
+    p_sym = ca.MX.sym("p", step.sparsity_in(1))
+    plain = step
+    if step.n_out() > 1:  # fold/mapaccum over the state only
+        xs, ps = step.mx_in(0), step.mx_in(1)
+        plain = ca.Function(f"{step.name()}_x", [xs, ps], [step.call([xs, ps])[0]],
+                            [step.name_in(0), step.name_in(1)], ["x_next"])
+    if rows:
+        X = plain.mapaccum(N).call([x_sym, p_sym])[0]
+        outs = [X[:, -1], ca.vec(ca.horzcat(x_sym, X)[rows, :].T)]
+    else:
+        outs = [plain.fold(N).call([x_sym, p_sym])[0]]
+    run = ca.Function(f"run_{step.name()}_{N}", [x_sym, p_sym], outs)
+    # CasADi's pip wheel prints "not compiled with WITH_OPENMP ... serial evaluation" here: that
+    # concerns its VM only; the generated C below carries "#pragma omp parallel for".
+    mc = run.map(M, par)
+    X0s = ca.MX.sym("x0s", nx, M)
+    Ps = ca.MX.sym("ps", n_p, M)
+    mc_named = ca.Function(f"mc_{par}_{step.name()}_{N}_{M}", [X0s, Ps], mc.call([X0s, Ps]),
+                           ["x0", "p"], ["xf"] + (["traj"] if rows else []))
+    return _build(mc_named, backend, openmp=(par == "openmp"))
+
+
+def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
+                backend: str = "c", store=None, state_names=None,
+                check_finite: bool = True) -> MonteCarloResult:
+    """Run ``M`` independent simulations of ``N`` steps, one per row of ``params``.
+
+    .. math::
+        x^{(j)}_N = \\mathrm{step}^{\\circ N}\\big(x^{(j)}_0; p^{(j)}\\big), \\qquad
+        j = 1, \\dots, M
+
+    built as ``run = step.fold(N)`` (``mapaccum`` when ``store`` asks for trajectories) and
+    ``run.map(M, "openmp")`` compiled with ``-fopenmp`` (``"serial"`` when ``openmp`` is false),
+    in one call (CasADi user guide, "map, mapaccum and fold").
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x, p) -> x_next`` (e.g. from :func:`closed_loop_step`).
+    x0 : array_like, shape (nx,) or (M, nx)
+        Initial state shared by every run, or one per run.
+    N : int
+        Steps per run.
+    params : array_like, shape (M, np)
+        One parameter vector per run.
+    openmp : bool
+        ``map(M, "openmp")`` and ``-fopenmp`` (default) or ``map(M, "serial")``.
+    backend : {"c", "vm"}
+        Generated C (default) or the CasADi VM (the pip wheel's VM runs openmp maps serially).
+    store : sequence of str, optional
+        State names whose whole trajectories are kept (memory M*(N+1) doubles each).
+    state_names : sequence of str, optional
+        Names of the states.
+    check_finite : bool
+        Raise :class:`SimulationError` when a final state is NaN/Inf (naming the run).
+
+    Returns
+    -------
+    MonteCarloResult
+    """
+    N = _check_n(N)
+    backend = _check_backend(backend)
+    names = _state_names(step, state_names)
+    if step.n_in() != 2:
+        raise ValueError(f"{step.name()} must take (x, p) for monte_carlo, has {step.n_in()} "
+                         "inputs")
+    _roles(step, False, True)
+    nx, n_p = step.nnz_in(0), step.nnz_in(1)
+    P = np.asarray(params, dtype=float)
+    if P.ndim == 1 and n_p == 1:
+        P = P[:, None]
+    if P.ndim != 2 or P.shape[1] != n_p or P.shape[0] < 1:
+        raise ParameterError("params", f"must have shape (M, {n_p})", P.shape)
+    M = P.shape[0]
+    X0 = np.asarray(x0, dtype=float)
+    if X0.ndim == 1:
+        X0 = np.tile(_column(X0, nx, "x0"), (M, 1))
+    if X0.shape != (M, nx):
+        raise ParameterError("x0", f"must have shape ({nx},) or ({M}, {nx})", X0.shape)
+    store = list(store or [])
+    for s in store:
+        if s not in names:
+            raise ParameterError("store", f"unknown state (states: {', '.join(names)})", s)
+    rows = [names.index(s) for s in store]
+
+    par = "openmp" if openmp else "serial"
+    key = ("mc", hash(step), N, M, tuple(rows), par, backend)
+    _, fn, used = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par, backend)))
+    res = fn.call([ca.DM(X0.T), ca.DM(P.T)])
+    final = np.asarray(res[0]).T.copy()
+    traj = {}
+    if rows:
+        T = np.asarray(res[1]).reshape(N + 1, len(rows), M, order="F")  # (N+1, k, M)
+        traj = {s: T[:, i, :].T.copy() for i, s in enumerate(store)}
+    if check_finite:
+        bad = ~np.all(np.isfinite(final), axis=1)
+        if bad.any():
+            j = int(np.argmax(bad))
+            states = [names[i] for i in np.flatnonzero(~np.isfinite(final[j]))]
+            raise SimulationError(f"Monte Carlo run {j} (of {M}) ended with NaN/Inf in state(s) "
+                                  f"{', '.join(states)}; rerun it with simulate() to find the step")
+    return MonteCarloResult(final=final, names=names, trajectories=traj, backend=used,
+                            parallel=par)
