@@ -1,0 +1,188 @@
+"""Tests of gnc_sym.codegen: compiled C equals the VM, caching, VM fallback, standalone export."""
+
+import math
+import shutil
+import subprocess
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from gnc_sym import codegen
+from gnc_sym.errors import OutputExistsError
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+needs_make = pytest.mark.skipif(shutil.which("make") is None, reason="no make")
+
+
+@pytest.fixture(scope="session")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("gnc_sym_cache")
+
+
+@pytest.fixture(autouse=True)
+def _use_cache(cache, monkeypatch):
+    monkeypatch.setenv("GNC_SYM_CACHE", str(cache))
+
+
+def demo_function(name="demo"):
+    x = ca.SX.sym("x")
+    y = ca.SX.sym("y")
+    v = ca.SX.sym("v", 3)
+    out = ca.sin(x) * y + ca.atan2(x, y)
+    vec = ca.vertcat(ca.exp(-v[0] ** 2) * y, ca.fmin(v[1], x), ca.if_else(v[2] > 0, v[2], x * y))
+    return ca.Function(name, [x, y, v], [out, vec], ["x", "y", "v"], ["r", "s"])
+
+
+@pytest.fixture(scope="module")
+def compiled(cache):
+    mp = pytest.MonkeyPatch()
+    mp.setenv("GNC_SYM_CACHE", str(cache))
+    try:
+        f = demo_function("demo_hyp")
+        yield f, codegen.compile_function(f)
+    finally:
+        mp.undo()
+
+
+finite = st.floats(-50, 50, allow_nan=False, allow_infinity=False)
+
+
+@needs_cc
+@settings(max_examples=30, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(x=finite, y=finite, v=st.lists(finite, min_size=3, max_size=3))
+def test_generated_c_equals_vm(compiled, x, y, v):
+    f, g = compiled
+    for a, b in zip(f(x, y, v), g(x, y, v)):
+        a, b = np.asarray(a), np.asarray(b)
+        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-300)
+
+
+@needs_cc
+def test_compiled_is_external_and_matches_hand_value(compiled):
+    f, g = compiled
+    assert g.is_a("External")
+    r, s = g(0.3, -1.2, [0.5, 2.0, -1.0])
+    expected = math.sin(0.3) * -1.2 + math.atan2(0.3, -1.2)
+    assert float(r) == pytest.approx(expected, rel=1e-14)
+    np.testing.assert_allclose(np.asarray(s).ravel(),
+                               [math.exp(-0.25) * -1.2, 0.3, 0.3 * -1.2], rtol=1e-14)
+
+
+@needs_cc
+def test_second_compile_is_cache_hit(tmp_path, monkeypatch):
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "fresh"))
+    f = demo_function("demo_cache")
+    before = codegen.stats().compiles
+    g1 = codegen.compile_function(f)
+    assert codegen.last_compile_was_cache_hit() is False
+    assert codegen.stats().compiles == before + 1
+    g2 = codegen.compile_function(f)
+    assert codegen.last_compile_was_cache_hit() is True
+    assert codegen.stats().compiles == before + 1
+    libs = list((tmp_path / "fresh").glob("*.so"))
+    assert len(libs) == 1 and not list((tmp_path / "fresh").glob("*.tmp"))
+    assert float(g1(1, 2, [0, 0, 0])[0]) == float(g2(1, 2, [0, 0, 0])[0])
+    # different flags are a different library
+    codegen.compile_function(f, flags=["-O1"])
+    assert codegen.last_compile_was_cache_hit() is False
+    assert len(list((tmp_path / "fresh").glob("*.so"))) == 2
+
+
+def test_cache_dir_follows_xdg(tmp_path, monkeypatch):
+    monkeypatch.delenv("GNC_SYM_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert codegen.cache_dir() == tmp_path / "gnc_sym"
+    assert (tmp_path / "gnc_sym").is_dir()
+
+
+def test_missing_compiler_falls_back_to_vm_and_warns_once(monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/bin/no-such-cc")
+    monkeypatch.setattr(codegen, "_fallback_warned", False)
+    f = demo_function("demo_fallback")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        g1 = codegen.compile_function(f)
+        g2 = codegen.compile_function(f)
+    fallback = [w for w in caught if issubclass(w.category, codegen.CodegenFallbackWarning)]
+    assert len(fallback) == 1
+    assert "no-such-cc" in str(fallback[0].message)
+    assert g1 is f and g2 is f
+    assert float(g1(0.3, -1.2, [0, 0, 0])[0]) == pytest.approx(
+        math.sin(0.3) * -1.2 + math.atan2(0.3, -1.2), rel=1e-15)
+
+
+def test_find_compiler_respects_cc(monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    assert codegen.find_compiler() is None
+    if shutil.which("gcc"):
+        monkeypatch.setenv("CC", "gcc -O0")
+        cmd = codegen.find_compiler()
+        assert cmd[0] == shutil.which("gcc") and cmd[1:] == ["-O0"]
+
+
+@needs_cc
+@needs_make
+def test_standalone_export_builds_with_werror_and_prints_python_values(tmp_path):
+    x = ca.SX.sym("x")
+    y = ca.SX.sym("y")
+    f = ca.Function("sinxy", [x, y], [ca.sin(x) * y + ca.atan2(x, y), ca.vertcat(x * y, x - y)],
+                    ["x", "y"], ["r", "s"])
+    out = tmp_path / "export"
+    src = codegen.example_main_source(f, "demo", ["x", "y"])
+    codegen.export_standalone(f, out, "demo", src)
+    assert sorted(p.name for p in out.iterdir()) == ["Makefile", "demo.c", "demo.h", "example.c"]
+    makefile = (out / "Makefile").read_text()
+    assert "-std=c99 -Wall -Wextra -Werror" in makefile and "-Wno" not in makefile
+    build = subprocess.run(["make", "-C", str(out)], capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    assert "warning" not in build.stderr
+    for args in ([0.3, -1.2], [2.5, 0.7], [-1e-3, 4.0]):
+        run = subprocess.run([str(out / "example"), *map(repr, args)], capture_output=True,
+                             text=True, check=True)
+        printed = [float(s) for s in run.stdout.split()]
+        expected = np.concatenate([np.asarray(v).ravel(order="F") for v in f(*args)])
+        np.testing.assert_allclose(printed, expected, rtol=1e-12, atol=1e-15)
+    bad = subprocess.run([str(out / "example"), "1"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "usage" in bad.stderr
+
+
+@needs_cc
+def test_exported_source_compiles_with_plain_command_line(tmp_path):
+    """The contract's command, without the Makefile: cc -std=c99 -Wall -Wextra -Werror."""
+    f = demo_function("demo_plain")
+    src = codegen.example_main_source(f, "plain", ["x", "y", "v0", "v1", "v2"])
+    out = codegen.export_standalone(f, tmp_path / "p", "plain", src)
+    cc = codegen.find_compiler()
+    build = subprocess.run([*cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-o", "ex",
+                            "example.c", "plain.c", "-lm"], cwd=out, capture_output=True,
+                           text=True)
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(out / "ex"), "0.3", "-1.2", "0.5", "2", "-1"], capture_output=True,
+                         text=True, check=True)
+    expected = np.concatenate([np.asarray(v).ravel() for v in f(0.3, -1.2, [0.5, 2, -1])])
+    np.testing.assert_allclose([float(s) for s in run.stdout.split()], expected, rtol=1e-12)
+
+
+def test_export_refuses_non_empty_folder_without_force(tmp_path):
+    f = demo_function("demo_refuse")
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    with pytest.raises(OutputExistsError) as err:
+        codegen.export_standalone(f, out, "demo", "int main(void) { return 0; }\n")
+    msg = str(err.value)
+    assert str(out) in msg and "--force" in msg and "\n" not in msg
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+    codegen.export_standalone(f, out, "demo", "int main(void) { return 0; }\n", force=True)
+    assert (out / "notes.txt").read_text() == "keep me"
+    assert (out / "demo.c").exists()
+
+
+def test_example_main_source_checks_argument_count():
+    f = demo_function("demo_args")
+    with pytest.raises(ValueError):
+        codegen.example_main_source(f, "demo", ["x", "y", "v0"])  # v only partly covered
