@@ -1,0 +1,220 @@
+"""Tests of gnc_sym.simulate: RK4 order, mapaccum runs, NaN reporting, Monte Carlo."""
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg
+
+from gnc_sym import codegen, simulate as sm
+from gnc_sym.errors import OutputExistsError, ParameterError, SimulationError
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+A = np.array([[0.0, 1.0, 0.0], [-2.0, -0.3, 1.0], [0.0, 0.0, -0.5]])
+
+
+@pytest.fixture(scope="session")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("gnc_sym_cache_sim")
+
+
+@pytest.fixture(autouse=True)
+def _use_cache(cache, monkeypatch):
+    monkeypatch.setenv("GNC_SYM_CACHE", str(cache))
+
+
+def linear_rhs():
+    x = ca.SX.sym("x", 3)
+    return ca.Function("lin", [x], [ca.DM(A) @ x], ["x"], ["xdot"])
+
+
+def pendulum():
+    """Damped pendulum with torque: theta'' = -g/l sin(theta) - c theta' + u; p = [g/l, c]."""
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u")
+    p = ca.SX.sym("p", 2)
+    xdot = ca.vertcat(x[1], -p[0] * ca.sin(x[0]) - p[1] * x[1] + u)
+    return ca.Function("pend", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+
+
+def numpy_rk4(fun, x, h):
+    k1 = fun(x)
+    k2 = fun(x + h / 2 * k1)
+    k3 = fun(x + h / 2 * k2)
+    k4 = fun(x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@pytest.mark.parametrize("backend", ["vm", pytest.param("c", marks=needs_cc)])
+def test_rk4_linear_system_is_fourth_order(backend):
+    x0 = np.array([1.0, -0.5, 2.0])
+    T = 4.0
+    exact = scipy.linalg.expm(A * T) @ x0
+    errors = []
+    for h in (0.2, 0.1, 0.05):
+        N = round(T / h)
+        res = sm.simulate(sm.rk4_step(linear_rhs(), h), x0, N, backend=backend, dt=h)
+        assert res.backend == backend
+        assert res.t[-1] == pytest.approx(T)
+        errors.append(np.max(np.abs(res.x[-1] - exact)))
+    ratios = [errors[0] / errors[1], errors[1] / errors[2]]
+    assert all(12 < r < 20 for r in ratios), ratios
+
+
+def test_rk4_one_step_matches_taylor_series_of_expm():
+    """For xdot = A x, one RK4 step is the 4th-order Taylor polynomial of exp(A h)."""
+    h = 0.3
+    step = sm.rk4_step(linear_rhs(), h)
+    Ah = A * h
+    taylor = sum(np.linalg.matrix_power(Ah, k) / math.factorial(k) for k in range(5))
+    x0 = np.array([0.2, 1.0, -1.0])
+    np.testing.assert_allclose(np.asarray(step(x0)).ravel(), taylor @ x0, rtol=1e-14)
+
+
+def test_rk4_step_keeps_input_names_and_rejects_bad_h():
+    step = sm.rk4_step(pendulum(), 0.01)
+    assert [step.name_in(i) for i in range(3)] == ["x", "u", "p"]
+    assert step.name_out(0) == "x_next"
+    for bad in (0.0, -0.1, float("nan"), "abc"):
+        with pytest.raises(ParameterError):
+            sm.rk4_step(pendulum(), bad)
+
+
+@pytest.mark.parametrize("backend", ["vm", pytest.param("c", marks=needs_cc)])
+def test_mapaccum_run_equals_python_reference_loop(backend):
+    h, N = 0.05, 120
+    p = np.array([9.81, 0.4])
+    rng = np.random.default_rng(1)
+    U = rng.normal(size=(N, 1))
+    x0 = np.array([2.5, 0.0])
+    res = sm.simulate(sm.rk4_step(pendulum(), h), x0, N, params=p, inputs=U, backend=backend,
+                      state_names=["theta", "q"], dt=h)
+    ref = [x0]
+    for k in range(N):  # reference loop: numpy RK4 with hand-written dynamics
+        u = U[k, 0]
+        ref.append(numpy_rk4(lambda x: np.array([x[1], -p[0] * np.sin(x[0]) - p[1] * x[1] + u]),
+                             ref[-1], h))
+    np.testing.assert_allclose(res.x, np.array(ref), rtol=1e-11, atol=1e-12)
+    assert res.names == ["theta", "q"]
+    assert res.x.shape == (N + 1, 2) and res.t.shape == (N + 1,)
+    assert res.final() == {"theta": pytest.approx(ref[-1][0]), "q": pytest.approx(ref[-1][1])}
+    d = res.as_dict()
+    assert set(d) == {"t", "theta", "q"}
+    np.testing.assert_array_equal(d["q"], res.x[:, 1])
+
+
+@needs_cc
+def test_closed_loop_with_update_c_equals_vm_and_reference():
+    """A logic state switched by `update` before the control law, u stored per step."""
+    x = ca.SX.sym("x", 3)  # position, velocity, mode (0 -> go to +1, 1 -> go to -1)
+    u = ca.SX.sym("u")
+    p = ca.SX.sym("p", 2)  # gains kp, kd
+    plant = ca.Function("dbl", [x, u], [ca.vertcat(x[1], u, 0)], ["x", "u"], ["xdot"])
+    target = ca.if_else(x[2] < 0.5, 1.0, -1.0)
+    ctrl = ca.Function("pd", [x, p], [-p[0] * (x[0] - target) - p[1] * x[1]], ["x", "p"], ["u"])
+    switch = ca.Function("switch", [x], [ca.vertcat(x[0], x[1], ca.if_else(
+        ca.logic_and(x[2] < 0.5, ca.fabs(x[0] - 1) < 0.05), 1, x[2]))], ["x"], ["x_plus"])
+    step = sm.closed_loop_step(plant, ctrl, 0.02, update=switch)
+    assert step.name_out(1) == "u"
+    N, gains, x0 = 800, np.array([4.0, 3.0]), np.array([0.0, 0.0, 0.0])
+    rc = sm.simulate(step, x0, N, params=gains, backend="c", dt=0.02,
+                     state_names=["s", "v", "mode"])
+    rv = sm.simulate(step, x0, N, params=gains, backend="vm", dt=0.02,
+                     state_names=["s", "v", "mode"])
+    np.testing.assert_allclose(rc.x, rv.x, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(rc.outputs["u"], rv.outputs["u"], rtol=1e-12, atol=1e-14)
+    # python reference
+    xs, us = [x0], []
+    for _ in range(N):
+        s, v, mode = xs[-1]
+        if mode < 0.5 and abs(s - 1) < 0.05:
+            mode = 1.0
+        tgt = 1.0 if mode < 0.5 else -1.0
+        uk = -gains[0] * (s - tgt) - gains[1] * v
+        us.append(uk)
+        xs.append(numpy_rk4(lambda z: np.array([z[1], uk, 0.0]), np.array([s, v, mode]), 0.02))
+    np.testing.assert_allclose(rc.x, np.array(xs), rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(rc.outputs["u"], us, rtol=1e-10, atol=1e-10)
+    assert rc["mode"][-1] == 1.0 and rc.final()["s"] == pytest.approx(-1.0, abs=1e-3)
+
+
+@pytest.mark.parametrize("backend", ["vm", pytest.param("c", marks=needs_cc)])
+def test_nan_reports_step_time_and_state(backend):
+    """xdot = x^2 from x(0) = 1 blows up at t = 1 (x = 1/(1 - t))."""
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("blow", [x], [ca.vertcat(-x[0], x[1] ** 2)], ["x"], ["xdot"])
+    with pytest.raises(SimulationError) as err:
+        sm.simulate(sm.rk4_step(f, 0.1), [1.0, 1.0], 50, dt=0.1, backend=backend,
+                    state_names=["calm", "wild"])
+    msg = str(err.value)
+    assert "wild" in msg and "calm" not in msg
+    k = int(msg.split("at step ")[1].split()[0])
+    t = float(msg.split("t = ")[1].split()[0])
+    assert 10 < k < 50 and t == pytest.approx(k * 0.1)
+    # the step before it is still finite: k is the first non-finite row
+    ok = sm.simulate(sm.rk4_step(f, 0.1), [1.0, 1.0], k - 1, dt=0.1, backend=backend)
+    assert np.all(np.isfinite(ok.x))
+
+
+def test_simulate_argument_checks():
+    step = sm.rk4_step(pendulum(), 0.1)
+    with pytest.raises(ParameterError, match="params"):
+        sm.simulate(step, [0, 0], 5, inputs=np.zeros((5, 1)), backend="vm")
+    with pytest.raises(ParameterError, match="inputs"):
+        sm.simulate(step, [0, 0], 5, params=[1, 0], inputs=np.zeros((4, 1)), backend="vm")
+    with pytest.raises(ParameterError, match="x0"):
+        sm.simulate(step, [0, 0, 0], 5, params=[1, 0], inputs=np.zeros((5, 1)), backend="vm")
+    with pytest.raises(ParameterError, match="N"):
+        sm.simulate(step, [0, 0], 0, params=[1, 0], inputs=np.zeros((0, 1)), backend="vm")
+    with pytest.raises(ParameterError, match="backend"):
+        sm.simulate(step, [0, 0], 5, params=[1, 0], inputs=np.zeros((5, 1)), backend="gpu")
+
+
+def test_to_csv_round_trip_and_refuses_overwrite(tmp_path):
+    res = sm.simulate(sm.rk4_step(linear_rhs(), 0.1), [1, 0, 0], 10, backend="vm", dt=0.1,
+                      state_names=["a", "b", "c"])
+    path = res.to_csv(tmp_path / "run.csv")
+    assert path.read_text().splitlines()[0] == "t,a,b,c"
+    back = np.loadtxt(path, delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(back, np.column_stack([res.t, res.x]))
+    with pytest.raises(OutputExistsError):
+        res.to_csv(path)
+    res.to_csv(path, overwrite=True)
+
+
+def _mc_step():
+    x = ca.SX.sym("x", 2)
+    p = ca.SX.sym("p", 2)
+    f = ca.Function("vdp", [x, p], [ca.vertcat(x[1], p[0] * (1 - x[0] ** 2) * x[1] - p[1] * x[0])],
+                    ["x", "p"], ["xdot"])
+    return sm.rk4_step(f, 0.02, name="vdp_step")
+
+
+@needs_cc
+def test_monte_carlo_openmp_equals_serial_and_single_runs():
+    step = _mc_step()
+    rng = np.random.default_rng(7)
+    M, N = 16, 300
+    P = np.column_stack([rng.uniform(0.2, 2.0, M), rng.uniform(0.5, 2.0, M)])
+    x0s = rng.normal(size=(M, 2))
+    omp = sm.monte_carlo(step, x0s, N, P, openmp=True, state_names=["y", "v"], store=["y"])
+    ser = sm.monte_carlo(step, x0s, N, P, openmp=False, state_names=["y", "v"])
+    assert omp.parallel == "openmp" and ser.parallel == "serial" and omp.backend == "c"
+    np.testing.assert_allclose(omp.final, ser.final, rtol=1e-13, atol=1e-14)
+    assert omp.final.shape == (M, 2) and omp.trajectories["y"].shape == (M, N + 1)
+    for j in (0, 5, M - 1):
+        single = sm.simulate(step, x0s[j], N, params=P[j], backend="vm", state_names=["y", "v"])
+        np.testing.assert_allclose(omp.final[j], single.x[-1], rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(omp.trajectories["y"][j], single["y"], rtol=1e-11, atol=1e-12)
+    np.testing.assert_array_equal(omp.final_dict()["v"], omp.final[:, 1])
+
+
+def test_monte_carlo_vm_shared_x0():
+    step = _mc_step()
+    P = np.array([[1.0, 1.0], [0.5, 2.0], [1.5, 0.7]])
+    res = sm.monte_carlo(step, [1.0, 0.0], 50, P, openmp=False, backend="vm")
+    for j in range(3):
+        single = sm.simulate(step, [1.0, 0.0], 50, params=P[j], backend="vm")
+        np.testing.assert_allclose(res.final[j], single.x[-1], rtol=1e-12)
