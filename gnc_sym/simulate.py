@@ -101,7 +101,7 @@ def rk4_step(f: ca.Function, h: float, name: str = "rk4_step") -> ca.Function:
     >>> f = ca.Function("f", [x, u], [-x + u], ["x", "u"], ["xdot"])
     >>> step = rk4_step(f, 0.1)
     >>> round(float(step(1.0, 0.0)), 8)   # exp(-0.1) = 0.904837418...
-    0.90483750
+    0.9048375
     """
     h = _check_h(h)
     if f.n_in() < 1 or f.n_out() < 1:
@@ -513,6 +513,42 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
     return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)
 
 
+def _fold_shared(step: ca.Function, N: int, base: int = 64) -> ca.Function:
+    """(x, p) -> x_N with p shared by all steps, in memory O(base * log N).
+
+    ``step.fold(N)`` treats ``p`` as a per-step input (CasADi repeats the column N times) and its
+    tower keeps O(N) work memory; inside ``map(M)`` that is M slabs of O(N) doubles. Here the
+    parameters ride along in the augmented state z = [x; p] and the single-input step z -> z is
+    folded in nested blocks of at most ``base`` steps: N = q*base + r runs fold(base) q times
+    (recursively) and then fold(r).
+    """
+    nx = step.nnz_in(0)
+    z = _sym_type(step).sym("z", nx + step.nnz_in(1))  # SX: the unit step is one flat graph
+    x = ca.reshape(z[:nx], step.size_in(0))
+    p = ca.reshape(z[nx:], step.size_in(1))
+    x_next = step.call([x, p])[0]
+    unit = ca.Function(f"{step.name()}_z1", [z], [ca.vertcat(ca.vec(x_next), z[nx:])])
+
+    def power(g: ca.Function, count: int, n: int) -> ca.Function:
+        """g applied n times, g itself being `count` steps."""
+        if n <= base:
+            inner = g.fold(n)
+            zz = ca.MX.sym("z", z.sparsity())
+            return ca.Function(f"{step.name()}_z{count * n}", [zz], [inner.call([zz])[0]])
+        q, r = divmod(n, base)
+        block = power(g, count, base)
+        zz = ca.MX.sym("z", z.sparsity())
+        out = power(block, count * base, q).call([zz])[0]
+        if r:
+            out = power(g, count, r).call([out])[0]
+        return ca.Function(f"{step.name()}_z{count * n}", [zz], [out])
+
+    zN = power(unit, 1, N)
+    xs, ps = ca.MX.sym("x", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
+    out = zN.call([ca.vertcat(ca.vec(xs), ca.vec(ps))])[0]
+    return ca.Function(f"fold_{step.name()}_{N}", [xs, ps], [ca.reshape(out[:nx], step.size_in(0))])
+
+
 def _build_mc(step, N, M, rows, par, backend):
     """Named Function (x0s nx-by-M, ps np-by-M) -> (xf nx-by-M[, traj]) of run.map(M, par)."""
     nx, n_p = step.nnz_in(0), step.nnz_in(1)
@@ -527,7 +563,7 @@ def _build_mc(step, N, M, rows, par, backend):
         X = plain.mapaccum(N).call([x_sym, p_sym])[0]
         outs = [X[:, -1], ca.vec(ca.horzcat(x_sym, X)[rows, :].T)]
     else:
-        outs = [plain.fold(N).call([x_sym, p_sym])[0]]
+        outs = [_fold_shared(plain, N).call([x_sym, p_sym])[0]]
     run = ca.Function(f"run_{step.name()}_{N}", [x_sym, p_sym], outs)
     # CasADi's pip wheel prints "not compiled with WITH_OPENMP ... serial evaluation" here: that
     # concerns its VM only; the generated C below carries "#pragma omp parallel for".
