@@ -218,3 +218,15 @@ def test_monte_carlo_vm_shared_x0():
     for j in range(3):
         single = sm.simulate(step, [1.0, 0.0], 50, params=P[j], backend="vm")
         np.testing.assert_allclose(res.final[j], single.x[-1], rtol=1e-12)
+
+
+def test_monte_carlo_nested_fold_over_several_block_levels():
+    """N = 64*64 + 5 exercises two nesting levels of the shared-parameter fold plus a remainder."""
+    step = _mc_step()
+    N = 64 * 64 + 5
+    P = np.array([[0.8, 1.1], [1.3, 0.6]])
+    res = sm.monte_carlo(step, [0.5, 0.1], N, P, openmp=False, backend="vm")
+    flat = step.fold(N)  # CasADi's own fold, parameters repeated per step
+    for j in range(2):
+        ref = np.asarray(flat([0.5, 0.1], np.tile(P[j][:, None], (1, N)))).ravel()
+        np.testing.assert_allclose(res.final[j], ref, rtol=1e-13, atol=1e-14)
