@@ -34,7 +34,8 @@ from pathlib import Path
 
 import casadi as ca
 
-from gnc_sym.errors import GncError, OutputExistsError
+from gnc_sym.errors import GncError
+from gnc_sym.io import prepare_out_dir
 
 __all__ = [
     "CodegenFallbackWarning",
@@ -337,11 +338,7 @@ def export_standalone(funcs, out_dir, name: str, example_c: str, force: bool = F
     """
     funcs = _as_list(funcs)
     _check_c_name(name)
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise OutputExistsError(f"output '{out}' exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise OutputExistsError(f"output folder '{out}' is not empty; use --force to overwrite")
+    out = prepare_out_dir(out_dir, force=force)
     with tempfile.TemporaryDirectory(prefix="gnc_sym_export_") as tmp:
         c_path, h_path = _generate(funcs, name, tmp)
         source = _STANDALONE_PREAMBLE + c_path.read_text()
@@ -355,7 +352,6 @@ def export_standalone(funcs, out_dir, name: str, example_c: str, force: bool = F
         "clean:\n\trm -f example\n\n"
         ".PHONY: clean\n"
     )
-    out.mkdir(parents=True, exist_ok=True)
     for fname, text in ((f"{name}.c", source), (f"{name}.h", header),
                         ("Makefile", makefile), ("example.c", example_c)):
         (out / fname).write_text(text)

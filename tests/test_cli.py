@@ -1,0 +1,67 @@
+"""The command-line contract: exit 2 with one line naming the parameter and the rule; no traceback;
+no file overwritten without --force. Runs the installed console script in a clean folder."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+_beside = Path(sys.executable).with_name("gnc-sym")
+EXE = str(_beside) if _beside.exists() else shutil.which("gnc-sym")
+
+
+def run(args, cwd):
+    assert EXE, "the gnc-sym console script is not installed"
+    return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["solve", "--problem", "1", "--set", "T=-1"], "'T': must be > 0"),
+    (["solve", "--problem", "1", "--set", "K=0"], "'K': must be != 0"),
+    (["solve", "--problem", "1", "--set", "U=0"], "'U': must be > 0"),
+    (["solve", "--problem", "1", "--set", "zeta=0"], "'zeta': must be > 0"),
+    (["solve", "--problem", "1", "--set", "omega_b=-0.3"], "'omega_b': must be > 0"),
+    (["solve", "--problem", "1", "--set", "T=abc"], "'T': must be a number"),
+    (["solve", "--problem", "1", "--set", "bogus=1"], "'bogus': unknown parameter"),
+    (["solve", "--problem", "1", "--set", "T"], "NAME=VALUE"),
+    (["solve", "--problem", "1", "--set", "zeta=0.1"], "zeta"),
+    (["solve", "--problem", "2", "--set", "k1=0"], "'k1': must be > 0"),
+    (["solve", "--problem", "2", "--set", "Va=-3"], "'Va': must be > 0"),
+    (["simulate", "no-such-scenario"], "'scenario'"),
+    (["codegen", "no-such-target", "--out", "x"], "'scenario'"),
+])
+def test_user_errors_are_one_line_exit_2(args, needle, tmp_path):
+    p = run(args, tmp_path)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1, p.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in p.stderr
+
+
+def test_solve_json_problem1_is_one_object(tmp_path):
+    p = run(["solve", "--problem", "1", "--json"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert {"1a", "1c", "1f", "params"} <= set(out)
+    assert out["params"]["T"] == 22.0
+
+
+def test_report_refuses_non_empty_folder(tmp_path):
+    d = tmp_path / "rep"
+    d.mkdir()
+    (d / "mine.txt").write_text("keep me")
+    p = run(["solve", "--problem", "4", "--report", str(d)], tmp_path)
+    assert p.returncode == 2 and "--force" in p.stderr
+    assert (d / "mine.txt").read_text() == "keep me"
+
+
+def test_codegen_refuses_non_empty_folder(tmp_path):
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "keep.c").write_text("int x;")
+    p = run(["codegen", "ship-autopilot", "--out", str(d)], tmp_path)
+    assert p.returncode == 2 and "--force" in p.stderr
+    assert (d / "keep.c").read_text() == "int x;"
