@@ -1,0 +1,543 @@
+"""Problem 4 — the five YES/NO concept checks, each answered by an experiment on the models.
+
+- 4a natural roll and pitch periods T = 2π √((I + A)/(ρ g ∇ GM)) of the Otter USV, light and
+  loaded ([F21] Ch. 4; MSS ``otter.m``), and what the sea state does (ERRATA 24): nothing in the
+  formula, but an indirect effect through the frequency-dependent added mass A44(ω);
+- 4b rudder lift at zero ship speed in a propeller slipstream (actuator-disc momentum theory);
+- 4c the Nomoto heading loop with a constant input (wind-moment) disturbance, PD vs PID, simulated
+  (RK4 ``mapaccum``) and compared with the closed form e_ss = d/K_p (ERRATA 23 for eq. 47), plus
+  the other reading (an additive output step, rejected by PD);
+- 4d an added-mass matrix moved to another origin, M_A' = Hᵀ(r) M_A H(r);
+- 4e the Munk moment of a finless torpedo hull: the engine's linearisation (exact Jacobians) has an
+  eigenvalue with positive real part.
+
+The models are in :mod:`gnc_sym.models.ship_hydro` (hydrostatics, added mass, rudder, Munk model)
+and :mod:`gnc_sym.models.ship` (Nomoto). Units are SI (angles in rad unless a name ends in _deg).
+
+References
+----------
+[F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Wiley 2021.
+See :mod:`gnc_sym.models.ship_hydro` for the other references.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.io import resolve_params
+from gnc_sym.model import Model
+from gnc_sym.models import ship, ship_hydro as hydro
+from gnc_sym.simulate import rk4_step, simulate
+
+__all__ = ["PARAMS", "solve", "text", "report", "periods_4a", "rudder_4b", "nomoto_heading_loop",
+           "nomoto_gains", "disturbance_4c", "added_mass_4d", "munk_4e"]
+
+#: ``--set`` parameters of Problem 4: name -> (default, domain, unit, doc).
+PARAMS = {
+    "payload_4a": (45.0, "nonnegative", "kg", "Otter USV payload of the loaded condition (<= 45)"),
+    "thrust_4b": (2.5e5, "positive", "N", "bollard thrust of the propeller ahead of the rudder"),
+    "D_prop_4b": (2.6, "positive", "m", "propeller diameter"),
+    "A_R_4b": (5.0, "positive", "m^2", "rudder area (all of it in the slipstream)"),
+    "delta_deg_4b": (20.0, "positive", "deg", "rudder angle (pre-stall, <= 30)"),
+    "d_4c": (math.radians(2.0), "nonzero", "rad", "constant rudder-equivalent wind disturbance"),
+    "omega_n_4c": (0.1, "positive", "rad/s", "natural frequency of the PD/PID heading loop"),
+    "U_4e": (1.5, "positive", "m/s", "forward speed of the torpedo hull"),
+}
+
+#: Fixed data of the experiments (not user parameters), with their sources.
+RUDDER_ASPECT_RATIO = 1.6   # effective aspect ratio Λ of a typical spade rudder ([MT22])
+A44_MODEL = {"A0_frac": 0.5, "omega_r": 8.0, "zeta_r": 0.7}  # illustrative 2nd-order A44(ω) kernel
+SEA_STATES = {"short chop (T_p = 1 s)": 2 * math.pi / 1.0, "swell (T_p = 4 s)": 2 * math.pi / 4.0}
+H_4C, T_END_4C = 0.5, 3000.0  # RK4 step (s) and length (s) of the 4c simulations
+BACKEND = "c"                  # generated C (falls back to the CasADi VM without a compiler)
+
+
+# ------------------------------------------------------------------------------------------- 4a
+def periods_4a(payload):
+    """4a: natural roll/pitch periods of the Otter USV, light (m_p = 0) and with ``payload`` kg.
+
+    T = 2π √((I + A)/(ρ g ∇ GM)) ([F21] Ch. 4, §4.3) via
+    :func:`gnc_sym.models.ship_hydro.otter_load_condition`; each period is re-derived from the
+    eigenvalues ±iω of the engine's linearisation of :func:`~gnc_sym.models.ship_hydro.roll_pitch_model`.
+    The sea state (ERRATA 24) enters only through A44(ω): with the kernel of
+    :func:`~gnc_sym.models.ship_hydro.radiation_added_mass` the period 2π √((I + A44(ω_p))/C44)
+    taken at the peak frequency ω_p of two sea states differs, while the resonance
+    ω² (I + A44(ω)) = C44 (:func:`~gnc_sym.models.ship_hydro.natural_period_fixed_point`) has no
+    sea-state input at all.
+
+    Returns
+    -------
+    dict
+        ``light``, ``loaded`` (hydrostatics and periods, s), ``eigen_periods`` (s, from the
+        linearisation), ``sea_state`` (the A44(ω) experiment) and ``period_change`` (s).
+    """
+    light, loaded = hydro.otter_load_condition(0.0), hydro.otter_load_condition(payload)
+    rp = hydro.roll_pitch_model()
+    eig = {}
+    for name, c in (("light", light), ("loaded", loaded)):
+        ss = rp.linearise(p={"I44": c["I_x"] + c["A44"], "I55": c["I_y"] + c["A55"],
+                             "C44": c["C44"], "C55": c["C55"]})
+        w = np.sort(np.abs(np.linalg.eigvals(ss.A[:2, :2]).imag))[-1], \
+            np.sort(np.abs(np.linalg.eigvals(ss.A[2:, 2:]).imag))[-1]
+        eig[name] = {"T_roll": 2 * math.pi / w[0], "T_pitch": 2 * math.pi / w[1]}
+    sea = {}
+    for name, c in (("light", light), ("loaded", loaded)):
+        A_inf, A_0 = c["A44"], A44_MODEL["A0_frac"] * c["I_x"]
+
+        def A_of(w, A_inf=A_inf, A_0=A_0):
+            return hydro.radiation_added_mass(w, A_inf, A_0, A44_MODEL["omega_r"],
+                                              A44_MODEL["zeta_r"])[0]
+        T_fp, w_fp = hydro.natural_period_fixed_point(c["I_x"], c["C44"], A_of)
+        at_peak = {s: {"omega_p": wp, "A44": A_of(wp),
+                       "T_roll": hydro.natural_period(c["I_x"], A_of(wp), c["C44"])}
+                   for s, wp in SEA_STATES.items()}
+        sea[name] = {"A44_inf": A_inf, "A44_0": A_0, "T_roll_constant_A": c["T_roll"],
+                     "T_roll_resonance": T_fp, "omega_resonance": w_fp, "at_sea_state_peak": at_peak}
+    return {"light": light, "loaded": loaded, "eigen_periods": eig, "sea_state": sea,
+            "A44_kernel": dict(A44_MODEL),
+            "period_change": {"T_roll": loaded["T_roll"] - light["T_roll"],
+                              "T_pitch": loaded["T_pitch"] - light["T_pitch"]}}
+
+
+# ------------------------------------------------------------------------------------------- 4b
+def rudder_4b(thrust, D, area, delta):
+    """4b: rudder lift at zero ship speed behind a propeller giving ``thrust`` N.
+
+    V_s = √(V_a² + 8T/(ρπD²)) at V_a = 0 (actuator disc, far wake) and L = ½ ρ A_R C_Lα δ V_s²
+    (:func:`~gnc_sym.models.ship_hydro.slipstream_speed`, :func:`~gnc_sym.models.ship_hydro.rudder_lift`).
+    The rudder is taken wholly in the fully developed slipstream: an upper bound on the lift.
+
+    Returns
+    -------
+    dict
+        ``V_a`` (0), ``V_slip`` (m/s), ``C_L_alpha`` (1/rad), ``C_L``, ``lift`` (N), ``lift_no_propeller``
+        (N, zero) and the inputs.
+    """
+    Vs = hydro.slipstream_speed(0.0, thrust, D)
+    CLa = hydro.lift_slope(RUDDER_ASPECT_RATIO)
+    return {"V_a": 0.0, "thrust": thrust, "D": D, "area": area, "aspect_ratio": RUDDER_ASPECT_RATIO,
+            "delta": delta, "V_slip": Vs, "C_L_alpha": CLa, "C_L": CLa * delta,
+            "lift": hydro.rudder_lift(Vs, delta, area, RUDDER_ASPECT_RATIO),
+            "lift_no_propeller": hydro.rudder_lift(0.0, delta, area, RUDDER_ASPECT_RATIO)}
+
+
+# ------------------------------------------------------------------------------------------- 4c
+def nomoto_heading_loop():
+    """4c: closed heading loop of the Nomoto ship with input and output disturbances.
+
+    Plant ψ̇ = r, ṙ = (K(δ + d) − r)/T (the yaw rate from :func:`gnc_sym.models.ship.nomoto`
+    with ``disturbance=True``, [F21] Ch. 7), i.e. ψ = K/(s(Ts + 1)) (δ + d): d a constant
+    wind-moment (input) disturbance, ERRATA 23. The measured heading is y = ψ + d_out (the other
+    reading of eq. 47: an additive output step). PID law ([F21] Ch. 15)
+
+    δ = −K_p (y − ψ_d) − K_d r − K_i z,   ż = y − ψ_d;
+
+    K_i = 0 is the PD law. An autonomous Model (no inputs); δ is declared as an output.
+
+    Returns
+    -------
+    Model
+        states ``psi`` (rad), ``r`` (rad/s), ``z`` (rad s); parameters ``T, K, d`` (from the
+        Nomoto model), ``Kp`` (1), ``Kd`` (s), ``Ki`` (1/s), ``d_out`` (rad), ``psi_d`` (rad).
+    """
+    nom = ship.nomoto(disturbance=True)
+    m = Model("nomoto_heading_pid", description="psi = K/(s(Ts+1)) (delta + d), y = psi + d_out")
+    psi, r = m.state("psi", unit="rad"), m.state("r", unit="rad/s")
+    z = m.state("z", unit="rad s", doc="integral of the heading error")
+    nom_p = []
+    for v in nom.params:
+        nom_p.append(m.param(v.name, v.default, unit=v.unit, domain=v.domain, doc=v.doc))
+    Kp = m.param("Kp", 1.0, unit="1", domain="nonnegative")
+    Kd = m.param("Kd", 0.0, unit="s", domain="nonnegative")
+    Ki = m.param("Ki", 0.0, unit="1/s", domain="nonnegative")
+    d_out = m.param("d_out", 0.0, unit="rad", doc="additive output (measurement) step")
+    psi_d = m.param("psi_d", 0.0, unit="rad")
+    e = psi + d_out - psi_d
+    delta = -Kp * e - Kd * r - Ki * z
+    m.set_dynamics(psi=r, r=nom.f(r, delta, ca.vertcat(*nom_p)), z=e)
+    m.output("delta", delta, unit="rad")
+    m.output("e", e, unit="rad")
+    return m
+
+
+def nomoto_gains(T, K, omega_n, zeta=1.0):
+    """PD/PID heading gains by pole placement on T ψ̈ + (1 + K K_d) ψ̇ + K K_p ψ = 0 ([F21] Ch. 15).
+
+    K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, K_i = ω_n K_p/10 (Fossen's rule for the integral gain).
+    Raises :class:`DesignError` when K_d would be negative (ω_n < 1/(2ζT)).
+    """
+    Kp = T * omega_n**2 / K
+    Kd = (2 * zeta * omega_n * T - 1) / K
+    if Kd < 0 or Kp <= 0:
+        raise DesignError(f"parameter 'omega_n_4c': the PD design needs omega_n >= 1/(2 zeta T) = "
+                          f"{1 / (2 * zeta * T):.4g} rad/s with K > 0 (got {omega_n})")
+    return {"Kp": Kp, "Kd": Kd, "Ki": omega_n * Kp / 10}
+
+
+def disturbance_4c(d, omega_n, backend=BACKEND):
+    """4c: simulate PD and PID heading control against a constant input disturbance ``d`` (rad).
+
+    The loop of :func:`nomoto_heading_loop` is integrated by an RK4 step (a CasADi Function,
+    :func:`gnc_sym.simulate.rk4_step`) run as one ``mapaccum`` (:func:`gnc_sym.simulate.simulate`),
+    h = 0.5 s for 3000 s, from ψ = r = z = 0 with ψ_d = 0. Closed forms: with PD the equilibrium
+    r = 0, K(δ + d) = 0 gives e_ss = d/K_p; with PID ż = 0 forces e_ss = 0. The other reading of
+    eq. (47), y = ψ + d_out, is rejected by the PD loop (y → ψ_d, ψ → ψ_d − d_out).
+
+    Returns
+    -------
+    dict
+        gains, ``e_ss_closed_form`` (d/K_p), the simulated final errors ``e_final_PD``,
+        ``e_final_PID`` (rad), the Newton equilibrium of the PD loop, the output-disturbance run,
+        the closed-loop poles and the trajectories every 10 s (``t``, ``psi_PD``, ``psi_PID``,
+        ``y_PD_output_dist``).
+    """
+    m = nomoto_heading_loop()
+    T, K = m.var("T").default, m.var("K").default
+    g = nomoto_gains(T, K, omega_n)
+    N = int(round(T_END_4C / H_4C))
+    step = rk4_step(m.f, H_4C, name="rk4_nomoto_heading_pid")
+    runs = {
+        "PD": {"d": d, "Kp": g["Kp"], "Kd": g["Kd"], "Ki": 0.0},
+        "PID": {"d": d, "Kp": g["Kp"], "Kd": g["Kd"], "Ki": g["Ki"]},
+        "PD_output_dist": {"d": 0.0, "d_out": d, "Kp": g["Kp"], "Kd": g["Kd"], "Ki": 0.0},
+    }
+    sims = {}
+    for name, over in runs.items():
+        pv = m.param_values(over)
+        sims[name] = (simulate(step, np.zeros(3), N, params=pv, backend=backend,
+                               state_names=m.state_names, dt=H_4C), pv)
+    e_ss = d / g["Kp"]
+    x_eq = m.steady_state([], p=runs["PD"], x_guess=[e_ss, 0.0, 0.0], free=["psi", "r"])
+    # PD: the z state is not fed back (K_i = 0), so only the (psi, r) block is the loop
+    poles = {"PD": np.linalg.eigvals(m.linearise(p=runs["PD"]).A[:2, :2]),
+             "PID": m.linearise(p=runs["PID"]).poles()}
+    pd_o = sims["PD_output_dist"][0]
+    return {
+        "T": T, "K": K, "d": d, "omega_n": omega_n, **g,
+        "e_ss_closed_form": e_ss,
+        "e_final_PD": float(sims["PD"][0]["psi"][-1]),
+        "e_final_PID": float(sims["PID"][0]["psi"][-1]),
+        "delta_final_PD": float(-g["Kp"] * sims["PD"][0]["psi"][-1]),
+        "psi_equilibrium_PD": float(x_eq[0]),
+        "output_reading": {"d_out": d, "y_final_PD": float(pd_o["psi"][-1] + d),
+                           "psi_final_PD": float(pd_o["psi"][-1])},
+        "poles_PD": np.sort_complex(poles["PD"]), "poles_PID": np.sort_complex(poles["PID"]),
+        "h": H_4C, "t_end": T_END_4C, "steps": N, "backend": sims["PD"][0].backend,
+        # every 20th sample (10 s) is kept for the figure, to keep the JSON small
+        "trajectories": {"t": sims["PD"][0].t[::20], "psi_PD": sims["PD"][0]["psi"][::20],
+                         "psi_PID": sims["PID"][0]["psi"][::20],
+                         "y_PD_output_dist": (pd_o["psi"] + d)[::20]},
+    }
+
+
+# ------------------------------------------------------------------------------------------- 4d
+def added_mass_4d(a=0.8, b=0.095):
+    """4d: the spheroid's added-mass matrix at its centre, moved to an origin at the nose.
+
+    M_A = diag(−X_u̇, −Y_v̇, −Z_ẇ, 0, −M_q̇, −N_ṙ) at the centre
+    (:func:`~gnc_sym.models.ship_hydro.spheroid_added_mass`); at the nose O, r_OP = (−a, 0, 0)
+    from O to the centre P, M_A' = Hᵀ(r) M_A H(r) (:func:`~gnc_sym.models.ship_hydro.transform_mass_matrix`).
+    The matrix changes (new couplings, larger moments), the kinetic energy of one motion does not.
+
+    Returns
+    -------
+    dict
+        ``M_A``, ``r``, ``M_A_moved``, ``changed`` (list of [i, j, before, after], 0-based),
+        ``max_abs_change`` and ``kinetic_energy`` (J) of ν = (1, 0.2, 0.1, 0.05, 0.1, 0.3) at the
+        centre and the same motion described at the nose.
+    """
+    s = hydro.spheroid_added_mass(a, b)
+    MA = np.diag([-s["Xudot"], -s["Yvdot"], -s["Yvdot"], 0.0, -s["Nrdot"], -s["Nrdot"]])
+    r = np.array([-a, 0.0, 0.0])
+    MA2 = hydro.transform_mass_matrix(MA, r)
+    diff = MA2 - MA
+    changed = [[int(i), int(j), float(MA[i, j]), float(MA2[i, j])]
+               for i, j in zip(*np.nonzero(np.abs(diff) > 1e-12 * np.abs(MA).max()))]
+    nu_O = np.array([1.0, 0.2, 0.1, 0.05, 0.1, 0.3])   # motion described at the nose
+    nu_P = hydro.Hmtrx(r) @ nu_O                        # the same motion at the centre
+    return {"a": a, "b": b, "M_A": MA, "r": r, "M_A_moved": MA2, "changed": changed,
+            "max_abs_change": float(np.abs(diff).max()),
+            "kinetic_energy": {"at_centre": hydro.kinetic_energy(MA, nu_P),
+                               "at_nose": hydro.kinetic_energy(MA2, nu_O)}}
+
+
+# ------------------------------------------------------------------------------------------- 4e
+def munk_4e(U, a=0.8, b=0.095):
+    """4e: linearise the surge-sway-yaw torpedo hull at u = U, v = r = 0, with and without Munk.
+
+    :func:`~gnc_sym.models.ship_hydro.munk_surge_sway_yaw` linearised by
+    :meth:`gnc_sym.model.Model.linearise` (exact Jacobians) at the trim τ_X = −X_u U, τ_N = 0.
+    The sway-yaw block is A = [[Y_v/(m − Y_v̇), −(m − X_u̇)U/(m − Y_v̇)],
+    [−(X_u̇ − Y_v̇)U/(I_z − N_ṙ), N_r/(I_z − N_ṙ)]]; the Munk entry A_rv makes det A < 0, so one
+    eigenvalue is real and positive ([F21] Ch. 6; the directional instability of finless bodies).
+
+    Returns
+    -------
+    dict
+        ``U``, the spheroid data, ``munk_coefficient`` ((X_u̇ − Y_v̇) U, kg m/s), ``A`` (3x3, states
+        u, v, r), ``eigenvalues``, ``max_real_part``, ``A_no_munk``, ``eigenvalues_no_munk``,
+        ``max_real_part_no_munk``.
+    """
+    out = {"U": U, "spheroid": hydro.spheroid_added_mass(a, b)}
+    for key, munk in (("", True), ("_no_munk", False)):
+        m = hydro.munk_surge_sway_yaw(munk=munk, a=a, b=b)
+        Xu = m.var("Xu").default
+        ss = m.linearise([U, 0.0, 0.0], [-Xu * U, 0.0])
+        ev = np.sort_complex(np.linalg.eigvals(ss.A))
+        out["A" + key], out["eigenvalues" + key] = ss.A, ev
+        out["max_real_part" + key] = float(ev.real.max())
+        out["params" + key] = m.defaults()
+    p = out["params"]
+    out["munk_coefficient"] = (p["Xudot"] - p["Yvdot"]) * U
+    out["states"] = ["u", "v", "r"]
+    return out
+
+
+# ------------------------------------------------------------------------------------ solve etc.
+def solve(params=None):
+    """Answer 4a–4e with the experiments above (see :data:`PARAMS` for ``--set`` names).
+
+    Returns
+    -------
+    dict
+        ``"4a"`` … ``"4e"``, each ``{"answer": "YES"|"NO", "evidence": {...}}``, and ``"params"``.
+
+    Raises
+    ------
+    ParameterError
+        Unknown name, non-number, value outside its domain, payload above 45 kg, rudder angle
+        above 30 deg (stall).
+    DesignError
+        ``omega_n_4c`` too small for a PD design with K_d >= 0.
+    """
+    p = resolve_params(PARAMS, params)
+    if p["payload_4a"] > hydro.OTTER["mp_max"]:
+        raise ParameterError("payload_4a", f"must be <= {hydro.OTTER['mp_max']} kg (Otter maximum)",
+                             p["payload_4a"])
+    if p["delta_deg_4b"] > 30.0:
+        raise ParameterError("delta_deg_4b", "must be <= 30 deg (linear lift, before stall)",
+                             p["delta_deg_4b"])
+    a = periods_4a(p["payload_4a"])
+    a_ans = "YES" if (abs(a["period_change"]["T_roll"]) > 1e-9
+                      or abs(a["period_change"]["T_pitch"]) > 1e-9) else "NO"
+    b = rudder_4b(p["thrust_4b"], p["D_prop_4b"], p["A_R_4b"], math.radians(p["delta_deg_4b"]))
+    c = disturbance_4c(p["d_4c"], p["omega_n_4c"])
+    c_ans = "NO" if abs(c["e_final_PD"]) > 1e-6 * abs(c["d"]) else "YES"
+    d = added_mass_4d()
+    e = munk_4e(p["U_4e"])
+    return {
+        "4a": {"answer": a_ans, "evidence": a},
+        "4b": {"answer": "YES" if b["lift"] > 0 else "NO", "evidence": b},
+        "4c": {"answer": c_ans, "evidence": c},
+        "4d": {"answer": "NO" if d["max_abs_change"] > 0 else "YES", "evidence": d},
+        "4e": {"answer": "YES" if e["max_real_part"] > 0 else "NO", "evidence": e},
+        "params": dict(p),
+    }
+
+
+def _g(v, digits=4):
+    if isinstance(v, (complex, np.complexfloating)):
+        if abs(v.imag) < 1e-12 * max(1.0, abs(v.real)):
+            return f"{v.real:.{digits}g}"
+        return f"{v.real:.{digits}g}{'+' if v.imag >= 0 else '-'}{abs(v.imag):.{digits}g}j"
+    return f"{float(v) + 0.0:.{digits}g}"  # + 0.0 turns -0.0 into 0.0
+
+
+def _gl(vs, digits=4):
+    return "[" + ", ".join(_g(v, digits) for v in np.ravel(vs)) + "]"
+
+
+def text(result):
+    """Readable answers for the terminal, one block per sub-question."""
+    a, b, c, d, e = (result[k]["evidence"] for k in ("4a", "4b", "4c", "4d", "4e"))
+    L, Ld = a["light"], a["loaded"]
+    sl, sd = a["sea_state"]["light"], a["sea_state"]["loaded"]
+    lines = ["Problem 4 — concept checks", ""]
+    lines += [f"4a  {result['4a']['answer']}: Otter USV, T = 2 pi sqrt((I + A)/(rho g nabla GM))",
+              f"      light  (m = {L['mass']:.0f} kg): GM_T = {_g(L['GM_T'])} m, GM_L = "
+              f"{_g(L['GM_L'])} m, T_roll = {_g(L['T_roll'])} s, T_pitch = {_g(L['T_pitch'])} s",
+              f"      loaded (m = {Ld['mass']:.0f} kg): GM_T = {_g(Ld['GM_T'])} m, GM_L = "
+              f"{_g(Ld['GM_L'])} m, T_roll = {_g(Ld['T_roll'])} s, T_pitch = {_g(Ld['T_pitch'])} s",
+              "      sea state is not in the formula (ERRATA 24); with A44(omega) the roll period "
+              "taken at the wave peak frequency is"]
+    for s in SEA_STATES:
+        lines.append(f"        {s}: {_g(sl['at_sea_state_peak'][s]['T_roll'])} s (light), "
+                     f"{_g(sd['at_sea_state_peak'][s]['T_roll'])} s (loaded)")
+    lines.append(f"        resonance omega^2 (I + A44(omega)) = C44: {_g(sl['T_roll_resonance'])} s "
+                 f"(light), {_g(sd['T_roll_resonance'])} s (loaded)")
+    lines += [f"4b  {result['4b']['answer']}: at V_a = 0 the slipstream gives V_s = sqrt(8T/(rho pi "
+              f"D^2)) = {_g(b['V_slip'])} m/s; lift = {_g(b['lift'] / 1e3)} kN at delta = "
+              f"{_g(math.degrees(b['delta']))} deg (0 N without the propeller)"]
+    lines += [f"4c  {result['4c']['answer']}: psi = K/(s(Ts+1)) (delta + d) (ERRATA 23), d = "
+              f"{_g(c['d'])} rad, Kp = {_g(c['Kp'])}, Kd = {_g(c['Kd'])}, Ki = {_g(c['Ki'])}",
+              f"      PD : e(t_end) = {_g(c['e_final_PD'], 8)} rad, closed form d/Kp = "
+              f"{_g(c['e_ss_closed_form'], 8)} rad",
+              f"      PID: e(t_end) = {_g(c['e_final_PID'], 3)} rad",
+              f"      other reading (output step d_out): PD gives y - psi_d = "
+              f"{_g(c['output_reading']['y_final_PD'], 3)} rad (rejected; the answer would flip)"]
+    lines += [f"4d  {result['4d']['answer']}: spheroid M_A moved from the centre to the nose "
+              f"(r = {_gl(d['r'])} m): {len(d['changed'])} entries change, max |change| = "
+              f"{_g(d['max_abs_change'])}; kinetic energy {_g(d['kinetic_energy']['at_centre'], 8)}"
+              f" J = {_g(d['kinetic_energy']['at_nose'], 8)} J"]
+    lines += [f"4e  {result['4e']['answer']}: finless torpedo hull at U = {_g(e['U'])} m/s, Munk "
+              f"(X_udot - Y_vdot) U = {_g(e['munk_coefficient'])} kg m/s",
+              f"      eigenvalues with Munk {_gl(e['eigenvalues'])}, without "
+              f"{_gl(e['eigenvalues_no_munk'])}"]
+    return "\n".join(lines)
+
+
+def _bm(M, digits=4):
+    M = np.atleast_2d(np.asarray(M, float))
+    return ("\\begin{bmatrix} " + " \\\\ ".join(" & ".join(_g(x, digits) for x in row)
+                                                 for row in M) + " \\end{bmatrix}")
+
+
+def _figures(result, fig_dir):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    c = result["4c"]["evidence"]
+    tr = c["trajectories"]
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.plot(tr["t"], np.degrees(tr["psi_PD"]), label="PD, input disturbance d")
+    ax.plot(tr["t"], np.degrees(tr["psi_PID"]), label="PID, input disturbance d")
+    ax.plot(tr["t"], np.degrees(tr["y_PD_output_dist"]), "--", label="PD, output step (y)")
+    ax.axhline(math.degrees(c["e_ss_closed_form"]), color="k", lw=0.8, ls=":",
+               label="d/K_p (closed form)")
+    ax.set_xlim(0, min(600.0, float(tr["t"][-1])))
+    ax.set_xlabel(f"t (s)  [simulated to {c['t_end']:g} s]")
+    ax.set_ylabel("heading error (deg)")
+    ax.set_title("4c: Nomoto heading loop, constant disturbance")
+    ax.legend(fontsize=8)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(fig_dir / "p4_nomoto_disturbance.png", dpi=120)
+    plt.close(fig)
+
+    mps = np.linspace(0.0, hydro.OTTER["mp_max"], 46)
+    conds = [hydro.otter_load_condition(mp) for mp in mps]
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    ax.plot(mps, [k["T_roll"] for k in conds], label="roll")
+    ax.plot(mps, [k["T_pitch"] for k in conds], label="pitch")
+    ax.set_xlabel("payload m_p (kg)")
+    ax.set_ylabel("natural period (s)")
+    ax.set_title("4a: Otter USV natural periods vs load condition")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(fig_dir / "p4_periods.png", dpi=120)
+    plt.close(fig)
+    return ["p4_periods.png", "p4_nomoto_disturbance.png"]
+
+
+def report(result, fig_dir):
+    """Markdown section for Problem 4 (LaTeX in $...$), figures written into ``fig_dir``."""
+    _figures(result, fig_dir)
+    a, b, c, d, e = (result[k]["evidence"] for k in ("4a", "4b", "4c", "4d", "4e"))
+    L, Ld = a["light"], a["loaded"]
+    R = []
+    R += ["Each answer is backed by an experiment on the toolkit's models "
+          "(`gnc_sym.models.ship_hydro`, `gnc_sym.models.ship`). The printed answers are all "
+          "confirmed; ERRATA 23 and 24 concern the wording.", ""]
+    # 4a
+    R += [f"### 4a — roll and pitch periods depend on load (and sea state?): **{result['4a']['answer']}**",
+          "",
+          "$$T = 2\\pi\\sqrt{\\frac{I + A}{\\rho g \\nabla \\overline{GM}}}$$ "
+          "(Fossen 2021, Ch. 4), for the Otter USV with the hydrostatics of MSS `otter.m` "
+          "(keel fixed at the light draught, inertia about the combined CG, "
+          "$A_{44} = 0.2 I_x$, $A_{55} = 0.8 I_y$):", "",
+          "| condition | mass (kg) | ∇ (m³) | draught (m) | GM_T (m) | GM_L (m) | T_roll (s) | T_pitch (s) |",
+          "|---|---|---|---|---|---|---|---|"]
+    for name, k in (("light", L), (f"loaded ({Ld['mp']:g} kg payload)", Ld)):
+        R.append(f"| {name} | {k['mass']:.0f} | {_g(k['nabla'])} | {_g(k['draft'])} | "
+                 f"{_g(k['GM_T'])} | {_g(k['GM_L'])} | {_g(k['T_roll'])} | {_g(k['T_pitch'])} |")
+    ep = a["eigen_periods"]
+    R += ["", f"The engine's linearisation of the free roll/pitch model gives the same periods from "
+          f"its eigenvalues $\\pm i\\omega$: {_g(ep['light']['T_roll'])} / "
+          f"{_g(ep['light']['T_pitch'])} s (light), {_g(ep['loaded']['T_roll'])} / "
+          f"{_g(ep['loaded']['T_pitch'])} s (loaded).", "",
+          "![natural periods vs payload](figures/p4_periods.png)", "",
+          "**Sea state (ERRATA 24).** The sea state does not appear in the formula. It enters only "
+          "indirectly: the added inertia is frequency dependent, "
+          "$A_{44}(\\omega) = A_\\infty + b(\\omega_r^2-\\omega^2)/D(\\omega)$ "
+          "(a passive second-order fluid-memory kernel, illustrative coefficients "
+          f"$A_0 = {A44_MODEL['A0_frac']} I_x$, $\\omega_r = {A44_MODEL['omega_r']}$ rad/s, "
+          f"$\\zeta_r = {A44_MODEL['zeta_r']}$), and nonlinear damping depends on the amplitude. "
+          "Taking $A_{44}$ at the peak frequency of two sea states:", "",
+          "| | light T_roll (s) | loaded T_roll (s) |", "|---|---|---|",
+          f"| constant $A_{{44}} = A_\\infty$ | {_g(L['T_roll'])} | {_g(Ld['T_roll'])} |"]
+    for s in SEA_STATES:
+        R.append(f"| $A_{{44}}(\\omega_p)$, {s} | "
+                 f"{_g(a['sea_state']['light']['at_sea_state_peak'][s]['T_roll'])} | "
+                 f"{_g(a['sea_state']['loaded']['at_sea_state_peak'][s]['T_roll'])} |")
+    R += [f"| resonance $\\omega^2(I + A_{{44}}(\\omega)) = C_{{44}}$ | "
+          f"{_g(a['sea_state']['light']['T_roll_resonance'])} | "
+          f"{_g(a['sea_state']['loaded']['T_roll_resonance'])} |", "",
+          "So YES: load changes the periods directly; the sea-state dependence is indirect "
+          "(the weakest of the five items, as ERRATA 24 notes).", ""]
+    # 4b
+    R += [f"### 4b — rudders at zero speed in DP: **{result['4b']['answer']}**", "",
+          "Actuator-disc momentum theory gives the slipstream speed behind a propeller of thrust "
+          "$T$ and diameter $D$:",
+          "$$V_s = \\sqrt{V_a^2 + \\frac{8T}{\\rho\\pi D^2}},\\qquad "
+          "L = \\tfrac12 \\rho A_R C_{L\\alpha}\\,\\delta\\, V_s^2 .$$",
+          f"At $V_a = 0$, $T = {_g(b['thrust'] / 1e3)}$ kN, $D = {_g(b['D'])}$ m: "
+          f"$V_s = {_g(b['V_slip'])}$ m/s; with $A_R = {_g(b['area'])}$ m², "
+          f"$\\Lambda = {_g(b['aspect_ratio'])}$ ($C_{{L\\alpha}} = {_g(b['C_L_alpha'])}$/rad, "
+          f"Whicker–Fehlner) and $\\delta = {_g(math.degrees(b['delta']))}°$ the lift is "
+          f"**{_g(b['lift'] / 1e3)} kN** (0 N without the propeller). Lift is zero only at zero "
+          "*water* speed at the rudder; the propeller supplies that speed.", ""]
+    # 4c
+    R += [f"### 4c — the Nomoto integrator removes a constant disturbance: **{result['4c']['answer']}**",
+          "",
+          "**ERRATA 23.** The printed eq. (47), $h(s) = \\frac{K}{s(Ts+1)} + d(s)$, adds a signal "
+          "to a transfer function. The intended model is a wind-*moment* (input) disturbance:",
+          "$$\\psi(s) = \\frac{K}{s(Ts+1)}\\big(\\delta(s) + d(s)\\big).$$",
+          f"Nomoto $T = {_g(c['T'])}$ s, $K = {_g(c['K'])}$ 1/s, $d = {_g(c['d'])}$ rad; gains by "
+          f"pole placement ($\\omega_n = {_g(c['omega_n'])}$ rad/s, $\\zeta = 1$): "
+          f"$K_p = {_g(c['Kp'])}$, $K_d = {_g(c['Kd'])}$ s, $K_i = \\omega_n K_p/10 = {_g(c['Ki'])}$ 1/s. "
+          f"Simulated with RK4 ($h = {c['h']}$ s, {c['steps']} steps, one `mapaccum`, "
+          f"backend `{c['backend']}`):", "",
+          "| law | simulated $e(t_{end})$ (rad) | closed form (rad) |", "|---|---|---|",
+          f"| PD | {_g(c['e_final_PD'], 8)} | $d/K_p$ = {_g(c['e_ss_closed_form'], 8)} |",
+          f"| PID | {_g(c['e_final_PID'], 3)} | 0 |", "",
+          "The open-loop integrator sits *after* the disturbance, so it cannot cancel it: at "
+          "equilibrium $K(\\delta + d) = 0$ needs $\\delta = -d$, which PD can only produce with "
+          "$e = d/K_p$. **NO**, integral action is needed.", "",
+          f"*Other reading* (an additive output step $y = \\psi + d$): PD drives "
+          f"$y - \\psi_d$ to {_g(c['output_reading']['y_final_PD'], 3)} rad — the type-1 loop "
+          "rejects it and the answer would flip to YES; that reading is not the intended one.", "",
+          "![4c responses](figures/p4_nomoto_disturbance.png)", ""]
+    # 4d
+    R += [f"### 4d — added mass independent of the origin: **{result['4d']['answer']}**", "",
+          "Moving the origin by $r$ (from the new origin to the old one): "
+          "$M_A' = H^\\top(r) M_A H(r)$, $H(r) = \\begin{bmatrix} I_3 & S^\\top(r) \\\\ 0 & I_3 "
+          "\\end{bmatrix}$ (Fossen 2021, Ch. 3; MSS `Hmtrx`). For the prolate spheroid "
+          f"($a = {d['a']}$ m, $b = {d['b']}$ m, Lamb's k-factors) at its centre and at the nose, "
+          f"$r = {_bm(d['r'][:, None].T)}^\\top$ m:",
+          f"$$M_A = {_bm(d['M_A'])},$$", f"$$M_A' = {_bm(d['M_A_moved'])}.$$",
+          f"{len(d['changed'])} entries change (max |change| {_g(d['max_abs_change'])}); the "
+          f"kinetic energy of one motion is the same in both descriptions "
+          f"({_g(d['kinetic_energy']['at_centre'], 8)} J = {_g(d['kinetic_energy']['at_nose'], 8)} J)."
+          " The *matrix* depends on the origin; the physics does not.", ""]
+    # 4e
+    R += [f"### 4e — Coriolis forces can destabilise: **{result['4e']['answer']}**", "",
+          "Surge-sway-yaw model of a finless torpedo hull (prolate spheroid, Lamb's k-factors, "
+          "linear damping), with rigid-body and added-mass Coriolis terms; in yaw the rigid-body "
+          "parts cancel and the **Munk moment** remains:",
+          "$$(I_z - N_{\\dot r})\\dot r = -(X_{\\dot u} - Y_{\\dot v})\\,u v + N_r r + \\tau_N .$$",
+          f"Linearised by the engine (exact Jacobians) at $u = U = {_g(e['U'])}$ m/s, "
+          f"$(X_{{\\dot u}} - Y_{{\\dot v}})U = {_g(e['munk_coefficient'])}$ kg m/s:",
+          f"$$A = {_bm(e['A'])},\\quad \\lambda = {_gl(e['eigenvalues'])}.$$",
+          f"Without the Munk moment: $\\lambda = {_gl(e['eigenvalues_no_munk'])}$. The positive "
+          f"eigenvalue {_g(e['max_real_part'])} 1/s is caused by the Coriolis (Munk) term: "
+          "**YES**.", ""]
+    return "\n".join(R)
