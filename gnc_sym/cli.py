@@ -205,6 +205,11 @@ def main(argv=None):
     except GncError as e:
         print(f"gnc-sym: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `gnc-sym solve | head`: the reader left, not an error of ours
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:  # pragma: no cover
         return 130
 

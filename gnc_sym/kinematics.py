@@ -90,6 +90,21 @@ def Smtrx(a):
     return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
 
 
+def Hmtrx(r):
+    """System transformation matrix H(r) = [[I₃, Sᵀ(r)], [0, I₃]] (Fossen 2021, Ch. 3; MSS ``Hmtrx.m``).
+
+    ν_P = H(r) ν_O is the generalised velocity at the point P with r = r_OP (from O to P), and
+    H(r)⁻¹ = H(−r). Accepts numbers (numpy 6x6) or CasADi symbols.
+    """
+    S = Smtrx(r)
+    if isinstance(S, (ca.SX, ca.MX)):
+        I3 = ca.DM.eye(3)
+        return ca.vertcat(ca.horzcat(I3, S.T), ca.horzcat(ca.DM.zeros(3, 3), I3))
+    H = np.eye(6)
+    H[:3, 3:] = S.T
+    return H
+
+
 def J(eta):
     """6-DOF kinematic transformation η̇ = J_Θ(η) ν, J = diag(R_b^n(Θ), T_Θ(Θ)) (Fossen 2021, eq. 2.40).
 

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from gnc_sym.errors import ParameterError
-from gnc_sym.kinematics import Smtrx
+from gnc_sym.kinematics import Hmtrx  # noqa: F401  (re-exported: H(r) lives in the engine)
 from gnc_sym.model import Model
 
 __all__ = ["RHO", "G", "OTTER", "natural_period", "otter_load_condition", "roll_pitch_model",
@@ -220,21 +220,6 @@ def natural_period_fixed_point(inertia, restoring, added_of_omega):
 
 
 # ----------------------------------------------------------------------------- 4d added mass
-def Hmtrx(r):
-    """System transformation matrix H(r) = [[I₃, Sᵀ(r)], [0, I₃]] ([F21] Ch. 3; MSS ``Hmtrx.m``).
-
-    ν_P = H(r) ν_O is the generalised velocity at the point P with r = r_OP (from O to P), and
-    H(r)⁻¹ = H(−r). Accepts numbers (numpy 6x6) or CasADi symbols.
-    """
-    S = Smtrx(r)
-    if isinstance(S, (ca.SX, ca.MX)):
-        I3 = ca.DM.eye(3)
-        return ca.vertcat(ca.horzcat(I3, S.T), ca.horzcat(ca.DM.zeros(3, 3), I3))
-    H = np.eye(6)
-    H[:3, 3:] = S.T
-    return H
-
-
 def transform_mass_matrix(M_P, r):
     """A 6x6 (added-)mass matrix given at the point P, expressed at another origin O.
 

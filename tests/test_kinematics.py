@@ -80,3 +80,14 @@ def test_ssa_numeric_and_symbolic(a, expected):
     assert ssa(a) == pytest.approx(expected, abs=1e-12)
     x = ca.SX.sym("x")
     assert float(ca.Function("s", [x], [ssa(x)])(a)) == pytest.approx(expected, abs=1e-12)
+
+
+def test_Hmtrx_moves_velocity_to_another_point():
+    from gnc_sym.kinematics import Hmtrx
+
+    r = np.array([1.0, -2.0, 0.5])
+    nu = rng.normal(size=6)
+    # velocity of the point P = O + r: v_P = v_O + ω × r, ω unchanged (rigid body)
+    v_P = nu[:3] + np.cross(nu[3:], r)
+    np.testing.assert_allclose(Hmtrx(r) @ nu, np.r_[v_P, nu[3:]], atol=1e-13)
+    np.testing.assert_allclose(np.linalg.inv(Hmtrx(r)), Hmtrx(-r), atol=1e-13)
