@@ -1,0 +1,1026 @@
+"""Exam Problem 2: UAV altitude control by integrator backstepping, solved from the model.
+
+Everything is computed from the 12-state Beard & McLain model of :mod:`gnc_sym.models.uav`
+(Aerosonde figures, ERRATA 12-14) through the engine; nothing of the model is typed again here.
+
+- 2a ḣ = uθ − w and θ̇ = q: the model's ḣ and θ̇ reduced by :func:`gnc_sym.symbolic.small_angle`,
+  with the dropped first-order products (vφ, rφ) listed as assumptions (ERRATA 15);
+- 2b the virtual control chosen from the model (the candidate among u, θ, w whose derivative
+  contains δ_e, given u̇ = 0), z1 = h − h_d (ERRATA 16), α1, z2, f(·) and b(·) taken from the
+  model's ẇ, the law by :func:`gnc_sym.backstepping.integrator_backstepping_step`, and
+  V̇ = −k1 z1² − k2 z2² verified along the reduced closed loop (CasADi ``jtimes`` + SymPy); the trim;
+- 2c α̇1 = ∂α1/∂x · ẋ along the reduced dynamics by :func:`gnc_sym.backstepping.time_derivative`;
+- 2d the equilibrium, ż = (−K + S) z, an LMI certificate (cvxpy + Clarabel) and what the proof
+  does not cover: the pitch internal dynamics of the full model, with its eigenvalues (ERRATA 17);
+- 2e the signals the law reads, found from the free symbols of the law written with the model's
+  f and b, mapped to sensors;
+- 2f Monte-Carlo runs of the full nonlinear closed loop in generated C (``map(M, "openmp")``) with
+  the controller's model parameters perturbed ±20 % against the true plant.
+
+The closed loop used for 2d, 2f and the ``uav-altitude`` scenario: the backstepping law on δ_e
+(continuous-time: evaluated at every RK4 stage), a PI throttle loop holding V_a ([BM12] §6.4,
+airspeed hold with throttle), ailerons and rudder holding the wings level (roll PD, yaw damper),
+and a rate-limited altitude reference (the law assumes a constant h_d; a 50 m step fed directly
+would ask for a climb rate of k1·50 m/s).
+
+References
+----------
+[BM12] R. W. Beard & T. W. McLain, *Small Unmanned Aircraft*, Princeton 2012, §5.1, §5.3, §6.4, App. E.
+[F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Wiley 2021,
+Ch. 16 (integrator backstepping).
+H. K. Khalil, *Nonlinear Systems*, 3rd ed., 2002, Thm. 4.10 (exponential stability), §13.2 (zero
+dynamics), §14.3 (backstepping).
+"""
+from __future__ import annotations
+
+import functools
+import math
+import os
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import sympy as sp
+
+from gnc_sym import codegen
+from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
+                                  time_derivative, vdot_check)
+from gnc_sym.errors import DesignError, OutputExistsError
+from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.lyapunov import lyapunov_certificate
+from gnc_sym.models import uav
+from gnc_sym.simulate import monte_carlo, rk4_step, simulate
+from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
+
+__all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "text", "report", "reduced_kinematics",
+           "virtual_control_choice", "backstepping_design", "alpha1_dot", "error_dynamics",
+           "signals_and_sensors", "closed_loop", "run_altitude_step", "monte_carlo_robustness",
+           "internal_dynamics", "export_law", "SCENARIOS", "CODEGEN"]
+
+#: The ``--set`` parameters: name -> (default, domain, unit, doc).
+#: Va = 35 m/s: about 2.3 times the model's stall speed (≈ 15.3 m/s, :func:`uav.stall_speed`), so
+#: the trim (alpha ≈ 0.2°, delta_e ≈ −2.8°, throttle ≈ 0.46) is deep in attached flow with the
+#: throttle mid-range, leaving margin both ways for the climb and for ±20 % model errors.
+PARAMS = {
+    "Va": (35.0, "positive", "m/s", "airspeed of the trim and of the throttle loop"),
+    "h_d": (150.0, "positive", "m", "desired altitude (the loop starts level at 100 m)"),
+    "k1": (0.5, "positive", "1/s", "backstepping gain of z1 = h - h_d"),
+    "k2": (2.0, "positive", "1/s", "backstepping gain of z2 = -w - alpha1"),
+}
+
+#: The printed solution's forms, shown beside the exact ones (ERRATA 16).
+PRINTED = {"z1": "h", "equilibrium_h": "0"}
+
+#: Fixed settings of the closed loop (not exam parameters): start altitude, reference filter,
+#: throttle PI, lateral hold, elevator limit, step length and horizon.
+LOOP = {
+    "h0": 100.0,        # m, start altitude (level trim)
+    "k_ref": 0.5,       # 1/s, reference filter: h_ref' = sat(k_ref (h_d - h_ref), ±hdot_max)
+    "hdot_max": 2.5,    # m/s, largest climb rate asked of the loop
+    "kV_p": 0.05,       # 1/(m/s), throttle PI on the airspeed error
+    "kV_i": 0.02,       # 1/m
+    "k_phi": 0.5,       # rad/rad, roll hold: delta_a = -k_phi phi - k_p p
+    "k_p": 0.05,        # rad/(rad/s)
+    "k_r": 0.2,         # rad/(rad/s), yaw damper: delta_r = -k_r r
+    "delta_e_max": 0.5,  # rad, elevator limit
+    "dt": 0.02,         # s, RK4 step
+    "T": 60.0,          # s, horizon of uav-altitude
+}
+
+#: Monte-Carlo settings of 2f: runs, horizon, relative spread of the controller's parameters.
+MC = {"runs": 1000, "T": 30.0, "spread": 0.20, "seed": 2,
+      "perturbed": ("m", "C_L0", "C_Lalpha", "C_Ldelta_e", "C_Dp"), "tolerance": 1.0}
+
+EXTRA_STATES = ["xi_V", "h_ref"]
+LOOP_P = ["k1", "k2", "h_d", "V_ref", "delta_t0", "kV_p", "kV_i", "hdot_max", "k_ref",
+          "k_phi", "k_p", "k_r", "delta_e_max"]
+
+# contract symbols
+h, h_d, u, w, theta, q, k1, k2, z1, z2, alpha1, a1dot, f, b = sp.symbols(
+    "h h_d u w theta q k1 k2 z1 z2 alpha1 alpha1_dot f b")
+
+
+@functools.lru_cache(maxsize=None)
+def _model():
+    return uav.uav_model()
+
+
+def _resolve(params):
+    return resolve_params(PARAMS, params)
+
+
+# --------------------------------------------------------------------------------------------------
+# 2a
+# --------------------------------------------------------------------------------------------------
+
+def reduced_kinematics():
+    """ḣ ≈ uθ − w and θ̇ ≈ q from the model's full kinematics ([BM12] §5.1; exam eqs. 10-11).
+
+    ḣ = u sinθ − v sinφ cosθ − w cosφ cosθ and θ̇ = q cosφ − r sinφ are expanded to first order
+    in the small angles φ, θ (:func:`small_angle`): ḣ ≈ uθ − vφ − w, θ̇ ≈ q − rφ; the products
+    vφ and rφ are then neglected (ERRATA 15: the minimal conditions are vφ ≈ 0 and rφ ≈ 0, which
+    v = 0 and r = 0 imply).
+
+    Returns
+    -------
+    dict
+        ``h_dot``, ``theta_dot`` (SymPy), ``first_order`` (before neglecting vφ, rφ) and
+        ``assumptions`` (list of str).
+    """
+    m = _model()
+    hd, ah, ih = small_angle(m.dot("h"), ["phi", "theta"], negligible=["v"], return_info=True)
+    td, at, it = small_angle(m.dot("theta"), ["phi", "theta"], negligible=["r"],
+                             return_info=True)
+    assumptions = []
+    for a in ah + at:
+        if a not in assumptions:
+            assumptions.append(a)
+    assumptions.append("no wind: V_a, alpha, beta from u, v, w (the kinematics hold for the "
+                       "ground-relative velocity)")
+    return {"h_dot": hd, "theta_dot": td, "assumptions": assumptions,
+            "first_order": {"h_dot": ih["first_order"], "theta_dot": it["first_order"]}}
+
+
+# --------------------------------------------------------------------------------------------------
+# 2b
+# --------------------------------------------------------------------------------------------------
+
+def virtual_control_choice():
+    """Which of u, θ, w is the virtual control: the one whose model derivative contains δ_e.
+
+    ḣ = uθ − w contains u, θ and w. From the model: u̇ contains δ_e (through C_Xδe(α)), but u̇ = 0
+    by assumption (the throttle holds V_a), so u is not a control; θ̇ = q cosφ − r sinφ does not
+    contain δ_e (δ_e reaches θ only through q̇: relative degree 2); ẇ contains δ_e through
+    C_Zδe(α). So −w (ḣ's coefficient of w is −1) is the virtual control: −w = α1 + z2.
+
+    Returns
+    -------
+    dict
+        ``virtual_control`` ("w"), ``contains_delta_e`` {name: bool}, ``reason`` (str).
+    """
+    m = _model()
+    de = m.sym("delta_e")
+    contains = {n: bool(ca.depends_on(m.dot(n), de)) for n in ("u", "theta", "w")}
+    held = {"u": "u_dot = 0 (throttle holds V_a)"}
+    choice = [n for n in ("u", "theta", "w") if contains[n] and n not in held]
+    if len(choice) != 1:
+        raise DesignError(f"virtual control not unique among u, theta, w: {choice}")
+    reason = (f"{choice[0]}_dot contains delta_e ({'; '.join(f'{n}_dot: {contains[n]}' for n in contains)}); "
+              "u is excluded since u_dot = 0 is assumed (V_a held by the throttle), theta_dot = q "
+              "does not contain delta_e; so -w = alpha1 + z2 is the virtual control")
+    return {"virtual_control": choice[0], "contains_delta_e": contains, "reason": reason}
+
+
+def _wdot_split():
+    """f(·) and b(·) from the model's ẇ = f + b δ_e (exam eqs. 16-17): f = ẇ|δe=0, b = ∂ẇ/∂δe.
+
+    ẇ is affine in δ_e (checked: ∂²ẇ/∂δe² = 0), so these are exact.
+    """
+    m = _model()
+    de = m.sym("delta_e")
+    wd = m.dot("w")
+    b_ = ca.jacobian(wd, de)
+    if ca.depends_on(b_, de):
+        raise DesignError("the model's w_dot is not affine in delta_e")
+    return ca.substitute(wd, de, ca.SX(0)), b_
+
+
+def _display(expr):
+    """SymPy view of a model expression with V_a = sqrt(u²+v²+w²) written as V_a (readability)."""
+    e = to_sympy(expr)
+    uu, vv, ww, Va = sp.symbols("u v w V_a")
+    e = e.subs(sp.sqrt(uu ** 2 + vv ** 2 + ww ** 2), Va).subs(uu ** 2 + vv ** 2 + ww ** 2, Va ** 2)
+    return e
+
+
+@functools.lru_cache(maxsize=None)
+def _reduced_casadi():
+    """CasADi states and reduced dynamics of 2b/2c: x = [h, θ, u, w, q] with f, b, h_d, gains symbolic.
+
+    ḣ and θ̇ are the 2a results (SymPy, converted back to CasADi by evaluating them on the CasADi
+    symbols); u̇ = 0 (assumption of 2b); ẇ = f + b δ_e; q̇ an arbitrary symbol (no step uses it).
+    """
+    S = {n: ca.SX.sym(n) for n in ("h", "theta", "u", "w", "q", "h_d", "k1", "k2", "f", "b",
+                                    "delta_e", "q_dot")}
+    red = reduced_kinematics()
+
+    def to_ca(e):
+        fn = sp.lambdify(sorted(e.free_symbols, key=lambda s: s.name), e, modules=[{}, "math"])
+        return fn(*[S[s.name] for s in sorted(e.free_symbols, key=lambda s: s.name)])
+
+    x = ca.vertcat(S["h"], S["theta"], S["u"], S["w"], S["q"])
+    fx = ca.vertcat(to_ca(red["h_dot"]), to_ca(red["theta_dot"]), 0,
+                    S["f"] + S["b"] * S["delta_e"], S["q_dot"])
+    return S, x, fx
+
+
+def alpha1_dot(k1_val=None):
+    """α̇1 along the reduced dynamics, in states only (exam 2c, eq. 22; ERRATA 17).
+
+    α1 = −k1 (h − h_d) − uθ and α̇1 = (∂α1/∂x) ẋ = ``casadi.jtimes(alpha1, x, f_red)`` with
+    ḣ = uθ − w, θ̇ = q, u̇ = 0: α̇1 = −k1 (uθ − w) − u q. ([F21] Ch. 16.)
+
+    Returns
+    -------
+    dict
+        ``casadi`` (SX in the reduced states and k1), ``sympy`` (expanded), ``x`` (the states).
+    """
+    S, x, fx = _reduced_casadi()
+    a1 = -S["k1"] * (S["h"] - S["h_d"]) - S["u"] * S["theta"]
+    d_ca, d_sp = time_derivative(a1, x, fx)
+    d_sp = sp.expand(d_sp)
+    c = d_sp.coeff(k1)                     # group the k1 terms: -k1 (u theta - w) - u q
+    d_sp = -k1 * sp.expand(-c) + sp.expand(d_sp - k1 * c)
+    return {"casadi": d_ca, "sympy": d_sp, "x": x, "alpha1": a1}
+
+
+def backstepping_design():
+    """Integrator backstepping on δ_e for ḣ = uθ − w, ẇ = f + b δ_e (exam 2b; [F21] Ch. 16).
+
+    Step 1: z1 = h − h_d (ERRATA 16), ż1 = uθ + v with the virtual control v = −w = α1 + z2;
+    α1 = −k1 z1 − uθ makes ż1 = −k1 z1 + z2. Step 2: ż2 = −ẇ − α̇1 = −f − b δ_e − α̇1; with the
+    coupling term z1, δ_e = (z1 + k2 z2 − α̇1 − f)/b gives ż2 = −z1 − k2 z2 and
+    V = ½(z1² + z2²), V̇ = −k1 z1² − k2 z2².
+
+    V̇ is verified twice: in the error coordinates (:func:`vdot_check`), and along the reduced
+    closed loop in the states, V̇(x) = ``jtimes(V(x), x, f_cl(x))`` with α̇1 from
+    :func:`alpha1_dot`, which must equal −k1 z1(x)² − k2 z2(x)² identically.
+
+    Returns
+    -------
+    dict
+        Contract fields ``z1, alpha1, delta_e, V_dot`` (SymPy in the contract symbols), and
+        ``z2``, ``V``, ``z1_dot``, ``z2_dot``, ``V_dot_verified`` (bool), ``V_dot_verified_states``.
+    """
+    v = sp.Symbol("v")
+    red = reduced_kinematics()
+    z1_x = h - h_d
+    z1_dot_v = red["h_dot"].subs(w, -v)                       # uθ + v
+    a1 = integrator_backstepping_step(z1_dot_v, v, z1_x, k1)  # −k1 (h − h_d) − uθ
+    a1_z = sp.expand(a1.subs(h, z1 + h_d))                    # −k1 z1 − uθ
+    de = sp.Symbol("delta_e")
+    z2_dot = -(f + b * de) - a1dot                        # −ẇ − α̇1
+    law = integrator_backstepping_step(z2_dot, de, z2, k2, coupling=z1)
+    law = sp.together(law)
+    # error dynamics: ż1 with w = −(α1 + z2), ż2 with the law
+    z1_dot = sp.expand(z1_dot_v.subs(v, a1_z + z2))
+    z2_dot_cl = sp.simplify(z2_dot.subs(de, law))
+    V = (z1 ** 2 + z2 ** 2) / 2
+    target = -k1 * z1 ** 2 - k2 * z2 ** 2
+    ok_z = vdot_check(V, [z1, z2], [z1_dot, z2_dot_cl], target)
+
+    # the same along the reduced closed loop, in the states (CasADi jtimes, then SymPy)
+    S, x, fx = _reduced_casadi()
+    ad = alpha1_dot()
+    a1_x = ad["alpha1"]
+    z1x = S["h"] - S["h_d"]
+    z2x = -S["w"] - a1_x
+    law_x = (z1x + S["k2"] * z2x - ad["casadi"] - S["f"]) / S["b"]
+    f_cl = ca.substitute(fx, S["delta_e"], law_x)
+    Vx = 0.5 * (z1x ** 2 + z2x ** 2)
+    Vdot_x = lie_derivative(Vx, x, f_cl)
+    ok_x = check_identity(Vdot_x, -S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)
+    return {"z1": z1_x, "alpha1": a1_z, "z2": -w - alpha1, "delta_e": law, "V": V,
+            "V_dot": target, "z1_dot": z1_dot, "z2_dot": z2_dot_cl, "V_dot_verified": bool(ok_z),
+            "V_dot_verified_states": bool(ok_x)}
+
+
+# --------------------------------------------------------------------------------------------------
+# 2d
+# --------------------------------------------------------------------------------------------------
+
+def error_dynamics(k1_val, k2_val, design=None):
+    """ż = (−K + S) z with K = diag(k1, k2), S = [[0, 1], [−1, 0]] (exam eqs. 23-24).
+
+    A_z = ∂(ż1, ż2)/∂(z1, z2) of the closed-loop error dynamics of :func:`backstepping_design`
+    (SymPy Jacobian), evaluated at the given gains; the certificate P ≻ 0, AᵀP + PA ⪯ −2λP comes
+    from :func:`gnc_sym.lyapunov.lyapunov_certificate` (cvxpy + Clarabel, verified with numpy).
+
+    Returns
+    -------
+    dict
+        ``A_z_symbolic`` (SymPy Matrix), ``A_z`` (2x2 ndarray), ``eigenvalues``, ``P``,
+        ``decay_rate``, ``certificate_verified``.
+    """
+    d = design or backstepping_design()
+    F = sp.Matrix([d["z1_dot"], d["z2_dot"]])
+    Az_s = F.jacobian([z1, z2])
+    if any(sp.simplify(e) != 0 for e in (F - Az_s * sp.Matrix([z1, z2]))):
+        raise DesignError("the error dynamics are not linear in z")
+    Az = np.array(Az_s.subs({k1: k1_val, k2: k2_val}), dtype=float)
+    # certify (almost) the best rate, -max Re eig(A_z): one LMI solve instead of a bisection
+    rate = 0.999 * float(-np.linalg.eigvals(Az).real.max())
+    cert = lyapunov_certificate(Az, rate=rate)
+    return {"A_z_symbolic": Az_s, "A_z": Az, "eigenvalues": np.linalg.eigvals(Az),
+            "P": cert.P, "decay_rate": cert.rate, "certificate_verified": cert.verified}
+
+
+# --------------------------------------------------------------------------------------------------
+# The closed loop on the full model
+# --------------------------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def closed_loop():
+    """The full 12-state closed loop as CasADi Functions (one build per process).
+
+    State x_cl = [12 model states, xi_V, h_ref]; parameters P = [p_true, p_ctrl, LOOP_P] where
+    p_true are the plant's model parameters, p_ctrl those of the controller's internal model
+    (equal for the nominal loop, perturbed in 2f). Control laws:
+
+    - δ_e = sat((z1 + k2 z2 − α̇1 − f_c)/b_c, ±δ_e,max), z1 = h − h_ref, z2 = −w − α1,
+      α1 = −k1 z1 − uθ, α̇1 from :func:`alpha1_dot`; f_c, b_c = the model's f, b with p_ctrl;
+    - δ_t = sat(δ_t0 + kV_p (V_ref − V_a) + kV_i xi_V, 0, 1), xi_V' = V_ref − V_a ([BM12] §6.4);
+    - δ_a = −k_φ φ − k_p p, δ_r = −k_r r (wings level, yaw damper);
+    - h_ref' = sat(k_ref (h_d − h_ref), ±hdot_max).
+
+    Returns
+    -------
+    dict
+        ``rhs`` (x, p) -> xdot, ``control`` (x, p) -> u, ``law`` (x12, h_d, p_ctrl, k1, k2) ->
+        delta_e (unsaturated), ``names``, ``n_p`` (model parameter count).
+    """
+    m = _model()
+    n_p = m.p.shape[0]
+    X = {n: m.sym(n) for n in m.state_names}
+    pc = ca.SX.sym("p_ctrl", n_p)
+    L = {n: ca.SX.sym(n) for n in LOOP_P}
+    xi, href = ca.SX.sym("xi_V"), ca.SX.sym("h_ref")
+    xcl = ca.vertcat(m.x, xi, href)
+    P = ca.vertcat(m.p, pc, *[L[n] for n in LOOP_P])
+
+    f_m, b_m = _wdot_split()
+    ad = alpha1_dot()
+    S, xr, _ = _reduced_casadi()
+    # α̇1 of 2c in the model's symbols
+    a1d = ca.substitute(ad["casadi"], ca.vertcat(xr, S["k1"], S["h_d"]),
+                        ca.vertcat(X["h"], X["theta"], X["u"], X["w"], X["q"], L["k1"], href))
+
+    def law(hd_sym, p_sym, k1s, k2s):
+        zz1 = X["h"] - hd_sym
+        a1 = -k1s * zz1 - X["u"] * X["theta"]
+        zz2 = -X["w"] - a1
+        a1d_ = ca.substitute(a1d, ca.vertcat(L["k1"], href), ca.vertcat(k1s, hd_sym))
+        fc = ca.substitute(f_m, m.p, p_sym)
+        bc = ca.substitute(b_m, m.p, p_sym)
+        return (zz1 + k2s * zz2 - a1d_ - fc) / bc
+
+    de_raw = law(href, pc, L["k1"], L["k2"])
+    de = ca.fmin(ca.fmax(de_raw, -L["delta_e_max"]), L["delta_e_max"])
+    Va, _al, _be = uav.air_data(X["u"], X["v"], X["w"])
+    dthr = ca.fmin(ca.fmax(L["delta_t0"] + L["kV_p"] * (L["V_ref"] - Va) + L["kV_i"] * xi, 0), 1)
+    da = -L["k_phi"] * X["phi"] - L["k_p"] * X["p"]
+    dr = -L["k_r"] * X["r"]
+    ucl = ca.vertcat(de, da, dr, dthr)
+    xdot = ca.substitute(m.f_expl_expr, m.u, ucl)
+    refdot = ca.fmin(ca.fmax(L["k_ref"] * (L["h_d"] - href), -L["hdot_max"]), L["hdot_max"])
+    rhs = ca.Function("uav_cl_rhs", [xcl, P], [ca.vertcat(xdot, L["V_ref"] - Va, refdot)],
+                      ["x", "p"], ["xdot"])
+    control = ca.Function("uav_cl_u", [xcl, P], [ucl, de_raw], ["x", "p"], ["u", "delta_e_raw"])
+    hd_in, k1_in, k2_in = ca.SX.sym("h_d"), ca.SX.sym("k1"), ca.SX.sym("k2")
+    law_fn = ca.Function("uav_backstepping", [m.x, hd_in, pc, k1_in, k2_in],
+                         [law(hd_in, pc, k1_in, k2_in)], ["x", "h_d", "p_ctrl", "k1", "k2"],
+                         ["delta_e"])
+    return {"rhs": rhs, "control": control, "law": law_fn, "n_p": n_p,
+            "names": m.state_names + EXTRA_STATES, "law_expr": law, "X": X}
+
+
+def _loop_vector(p, tr):
+    vals = {"k1": p["k1"], "k2": p["k2"], "h_d": p["h_d"], "V_ref": p["Va"],
+            "delta_t0": tr.delta_t, "kV_p": LOOP["kV_p"], "kV_i": LOOP["kV_i"],
+            "hdot_max": LOOP["hdot_max"], "k_ref": LOOP["k_ref"], "k_phi": LOOP["k_phi"],
+            "k_p": LOOP["k_p"], "k_r": LOOP["k_r"], "delta_e_max": LOOP["delta_e_max"]}
+    return np.array([vals[n] for n in LOOP_P], float)
+
+
+def _setup(p):
+    tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    pv = _model().param_values()
+    x0 = np.concatenate([tr.x, [0.0, LOOP["h0"]]])
+    return tr, pv, x0
+
+
+@functools.lru_cache(maxsize=None)
+def _step(dt):
+    return rk4_step(closed_loop()["rhs"], dt, name=f"uav_cl_rk4_{int(round(dt * 1e6))}us")
+
+
+def run_altitude_step(params=None, steps=None, backend="c"):
+    """Simulate the altitude step LOOP['h0'] -> h_d on the full model (RK4, generated C).
+
+    Returns
+    -------
+    dict
+        ``result`` (:class:`gnc_sym.simulate.SimResult`), ``u`` (controls per stored step),
+        ``trim``, ``params``, ``summary`` (final altitude error, airspeed error, settling time,
+        largest |δ_e|, elevator saturated or not).
+    """
+    p = _resolve(params)
+    tr, pv, x0 = _setup(p)
+    dt = LOOP["dt"]
+    N = int(steps) if steps else int(round(LOOP["T"] / dt))
+    P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+    cl = closed_loop()
+    res = simulate(_step(dt), x0, N, params=P, backend=backend, state_names=cl["names"], dt=dt)
+    ctrl = cl["control"].map(N + 1)
+    U, de_raw = ctrl(res.x.T, P)
+    U = np.array(U).T
+    de_raw = np.array(de_raw).ravel()
+    Va = np.sqrt(res["u"] ** 2 + res["v"] ** 2 + res["w"] ** 2)
+    err = res["h"] - p["h_d"]
+    outside = np.flatnonzero(np.abs(err) > MC["tolerance"])
+    t_settle = float(res.t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < len(res.t) else (
+        0.0 if not outside.size else math.inf)
+    summary = {"h_final": float(res["h"][-1]), "h_error_final": float(err[-1]),
+               "Va_error_final": float(Va[-1] - p["Va"]),
+               "Va_error_max_last_10s": float(np.abs(Va[-int(10 / dt):] - p["Va"]).max()),
+               "settling_time_1m": t_settle, "delta_e_max_abs": float(np.abs(de_raw).max()),
+               "elevator_saturated": bool(np.abs(de_raw).max() > LOOP["delta_e_max"]),
+               "steps": N, "dt": dt, "backend": res.backend}
+    return {"result": res, "u": U, "Va": Va, "trim": tr, "params": p, "summary": summary}
+
+
+def internal_dynamics(params=None):
+    """Eigenvalues of the full closed loop linearised at the trim, sorted into the z-modes,
+    the pitch internal dynamics and the rest (ERRATA 17; Khalil §13.2 zero dynamics).
+
+    The exact Jacobian of the closed-loop right-hand side (AD, no saturation active at trim) is
+    evaluated at the trim. The two eigenvalues equal to eig(A_z) are the backstepping error
+    system; the lightly damped complex pair is the short-period-like pitch mode that V does not
+    contain. Also returned: the spectral radius of the same loop with the controller sampled and
+    held (ZOH) at Ts = 2, 5, 10 ms: a sampled implementation of this law needs a fast rate.
+
+    Returns
+    -------
+    dict
+        ``eigenvalues`` (all), ``pitch_mode`` (complex pair), ``pitch_damping``,
+        ``pitch_frequency`` (rad/s), ``sampled_spectral_radius`` {Ts: rho}.
+    """
+    p = _resolve(params)
+    tr, pv, x0 = _setup(p)
+    cl = closed_loop()
+    P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+    x0 = x0.copy()
+    x0[2] = x0[13] = p["h_d"]          # the equilibrium: h = h_ref = h_d (no reference motion)
+    xs = ca.SX.sym("x", len(x0))
+    J = ca.Function("J", [xs], [ca.jacobian(cl["rhs"](xs, P), xs)])
+    A = np.array(J(x0))
+    ev = np.linalg.eigvals(A)
+    cplx = ev[ev.imag > 1e-9]
+    pitch = cplx[np.argmax(np.abs(cplx.imag))]
+    # sampled-data loop: plant with u held, u = kappa(x_k)
+    m = _model()
+    us = ca.SX.sym("u", 4)
+    fa = ca.vertcat(ca.substitute(m.f_expl_expr, ca.vertcat(m.u, m.p), ca.vertcat(us, pv)),
+                    ca.SX.zeros(2))
+    fa = ca.substitute(fa, m.x, xs[:12])
+    Au = np.array(ca.Function("Au", [xs, us], [ca.jacobian(fa, xs), ca.jacobian(fa, us)])(
+        x0, tr.u)[0])
+    Bu = np.array(ca.Function("Bu", [xs, us], [ca.jacobian(fa, us)])(x0, tr.u))
+    K = np.array(ca.Function("K", [xs], [ca.jacobian(cl["control"](xs, P)[0], xs)])(x0))
+    # the two reference/integrator states keep their continuous dynamics in A (rows 12, 13)
+    Ar = A.copy()
+    Ar[:12, :] = Au[:12, :]
+    rho = {}
+    from scipy.linalg import expm
+    n, nu = A.shape[0], Bu.shape[1]
+    for Ts in (0.002, 0.005, 0.01):
+        M = np.zeros((n + nu, n + nu))
+        M[:n, :n], M[:n, n:] = Ar, Bu
+        E = expm(M * Ts)
+        Phi, Gam = E[:n, :n], E[:n, n:]
+        # p_n, p_e, psi are pure integrators that nothing feeds back (eigenvalue 1): left out
+        keep = [i for i in range(n) if cl["names"][i] not in ("p_n", "p_e", "psi")]
+        Acl = (Phi + Gam @ K)[np.ix_(keep, keep)]
+        rho[Ts] = float(np.abs(np.linalg.eigvals(Acl)).max())
+    return {"eigenvalues": ev, "pitch_mode": pitch,
+            "pitch_damping": float(-pitch.real / abs(pitch)),
+            "pitch_frequency": float(abs(pitch)), "sampled_spectral_radius": rho}
+
+
+# --------------------------------------------------------------------------------------------------
+# 2e
+# --------------------------------------------------------------------------------------------------
+
+_SENSORS = {
+    "h": "altimeter (barometric) or GNSS/INS altitude",
+    "h_d": "reference from the guidance / autopilot (not measured)",
+    "u": "INS/GNSS body velocity; with no wind V_a cos(alpha) cos(beta) from air data",
+    "v": "INS/GNSS body velocity; with no wind V_a sin(beta) from air data (pitot + vanes)",
+    "w": "INS/GNSS body velocity; with no wind V_a sin(alpha) cos(beta) from air data",
+    "phi": "attitude from the INS/AHRS (IMU + GNSS/magnetometer aiding)",
+    "theta": "attitude from the INS/AHRS (IMU + GNSS/magnetometer aiding)",
+    "p": "IMU rate gyro",
+    "q": "IMU rate gyro",
+    "r": "IMU rate gyro",
+}
+
+
+def signals_and_sensors():
+    """The signals δ_e reads, found from the free symbols of the law with the model's f and b.
+
+    The law δ_e = (z1 + k2 z2 − α̇1 − f)/b written out in the model's symbols (f, b from ẇ,
+    α̇1 from 2c) is a CasADi expression; ``casadi.symvar`` lists its symbols, and those that are
+    states or the reference (not parameters or gains) are the signals. V_a and α enter through
+    u, v, w; with wind they must come from air data (pitot tube, α/β vanes).
+
+    Returns
+    -------
+    dict
+        ``signals`` (list of names), ``sensors`` {signal: sensor}, ``air_data`` (str).
+    """
+    cl = closed_loop()
+    m = _model()
+    hd_s = ca.SX.sym("h_d")
+    expr = cl["law_expr"](hd_s, m.p, ca.SX.sym("k1"), ca.SX.sym("k2"))
+    names = {s.name() for s in ca.symvar(expr)}
+    signals = [n for n in m.state_names + ["h_d"] if n in names]
+    sensors = {s: _SENSORS.get(s, "?") for s in signals}
+    sensors["V_a, alpha (in f, b through u, v, w)"] = ("air-data system: pitot-static airspeed, "
+                                                       "alpha/beta vanes (required with wind)")
+    return {"signals": signals, "sensors": sensors,
+            "not_read": [n for n in m.state_names if n not in signals]}
+
+
+# --------------------------------------------------------------------------------------------------
+# 2f
+# --------------------------------------------------------------------------------------------------
+
+def _mc_params(p, tr, pv, M, seed):
+    m = _model()
+    rng = np.random.default_rng(seed)
+    idx = [m.param_names.index(n) for n in MC["perturbed"]]
+    pc = np.tile(pv, (M, 1))
+    factors = 1 + rng.uniform(-MC["spread"], MC["spread"], size=(M, len(idx)))
+    pc[:, idx] *= factors
+    loop = _loop_vector(p, tr)
+    return np.hstack([np.tile(pv, (M, 1)), pc, np.tile(loop, (M, 1))]), factors
+
+
+def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend="c", seed=None):
+    """2f: the nominal law against a true plant, with the controller's parameters perturbed.
+
+    Each run j flies the altitude step of :func:`run_altitude_step` on the full nonlinear model
+    with the true (nominal Aerosonde) parameters, while the controller's internal model (its f
+    and b) uses parameters MC['perturbed'] multiplied by independent uniform factors in
+    1 ± MC['spread']. ``step.fold(N).map(M, "openmp")`` in generated C (:func:`monte_carlo`).
+
+    Returns
+    -------
+    dict
+        ``runs``, ``T``, ``perturbed``, ``spread``, altitude-error statistics at T
+        (``h_error_mean``, ``h_error_std``, ``h_error_abs_max``, ``h_error_abs_p95``,
+        ``fraction_within_1m``), ``Va_error_abs_max``, ``diverged``, ``wall_time_s``,
+        ``parallel``, ``backend``, ``worst_factors`` ({name: factor} of the worst run) and
+        ``robust`` (all runs within the nominal tolerance).
+    """
+    p = _resolve(params)
+    tr, pv, x0 = _setup(p)
+    M = int(runs or MC["runs"])
+    T = float(T or MC["T"])
+    dt = LOOP["dt"]
+    N = int(round(T / dt))
+    P, factors = _mc_params(p, tr, pv, M, MC["seed"] if seed is None else seed)
+    t0 = time.perf_counter()
+    res = monte_carlo(_step(dt), x0, N, P, openmp=openmp, backend=backend,
+                      state_names=closed_loop()["names"], check_finite=False)
+    wall = time.perf_counter() - t0
+    fin = res.final_dict()
+    err = fin["h"] - p["h_d"]
+    Va = np.sqrt(fin["u"] ** 2 + fin["v"] ** 2 + fin["w"] ** 2)
+    ok = np.isfinite(err) & np.isfinite(Va)
+    e = err[ok]
+    worst = int(np.nanargmax(np.where(ok, np.abs(err), np.inf)))
+    within = np.abs(err) <= MC["tolerance"]
+    out = {"runs": M, "T": T, "dt": dt, "perturbed": list(MC["perturbed"]), "spread": MC["spread"],
+           "h_error_mean": float(e.mean()) if e.size else math.nan,
+           "h_error_std": float(e.std()) if e.size else math.nan,
+           "h_error_abs_max": float(np.abs(e).max()) if e.size else math.nan,
+           "h_error_abs_p95": float(np.percentile(np.abs(e), 95)) if e.size else math.nan,
+           "fraction_within_1m": float(within.mean()),
+           "Va_error_abs_max": float(np.abs(Va[ok] - p["Va"]).max()) if e.size else math.nan,
+           "diverged": int((~ok).sum()),
+           "worst_factors": {n: float(factors[worst, i]) for i, n in enumerate(MC["perturbed"])},
+           "wall_time_s": wall, "parallel": res.parallel, "backend": res.backend}
+    out["robust"] = bool(out["diverged"] == 0 and out["fraction_within_1m"] == 1.0)
+    out["_errors"] = err
+    out["_factors"] = factors
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# solve, text, report
+# --------------------------------------------------------------------------------------------------
+
+def solve(params=None):
+    """Answer 2a-2f from the model for the given Va, h_d, k1, k2 (contract keys of DESIGN.md).
+
+    Raises
+    ------
+    ParameterError
+        Unknown parameter, not a number, k1 <= 0, k2 <= 0, Va <= 0, h_d <= 0.
+    DesignError
+        No wings-level trim at Va (e.g. far below stall, or throttle > 1).
+    """
+    p = _resolve(params)
+    tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    red = reduced_kinematics()
+    vc = virtual_control_choice()
+    d = backstepping_design()
+    ad = alpha1_dot()
+    hand = -k1 * (u * theta - w) - u * q
+    ez = error_dynamics(p["k1"], p["k2"], d)
+    internal = internal_dynamics(p)
+    sig = signals_and_sensors()
+    mc = monte_carlo_robustness(p)
+    f_m, b_m = _wdot_split()
+    ev = ez["eigenvalues"]
+    stab = (f"(z1, z2) = (0, 0) is globally exponentially stable for k1, k2 > 0: V = (z1^2 + z2^2)/2 "
+            f"gives V_dot = -k1 z1^2 - k2 z2^2 <= -2 min(k1, k2) V (z^T S z = 0), so "
+            f"|z(t)| <= exp(-{min(p['k1'], p['k2']):.3g} t)|z(0)|; the LMI certificate P proves the "
+            f"rate {ez['decay_rate']:.4g} 1/s (eig(A_z) = {', '.join(f'{x:.4g}' for x in ev)}). "
+            "This holds for the reduced error system (z1, z2) only (ERRATA 17).")
+    pm = internal["pitch_mode"]
+    not_covered = [
+        "theta and q are internal dynamics: delta_e also drives q_dot through C_mdelta_e, and V "
+        "does not contain them (ERRATA 17)",
+        f"linearised at the trim, the full closed loop has the lightly damped pitch mode "
+        f"{pm.real:.3f} ± {abs(pm.imag):.3f}j rad/s (damping ratio {internal['pitch_damping']:.3f}): "
+        "stable, but it is not part of the proof",
+        "sampled and held (ZOH), the same law destabilises that mode unless fast: spectral radius "
+        + ", ".join(f"{r:.4f} at Ts = {Ts * 1e3:g} ms" for Ts, r in
+                    internal["sampled_spectral_radius"].items()),
+        "the reduced model: small phi, theta; v phi ≈ 0, r phi ≈ 0; u_dot = 0 (V_a held); no wind; "
+        "exact knowledge of f and b (see 2f)",
+        "h_d constant: a moving reference adds -h_d_dot to z1_dot (the loop uses a rate-limited "
+        "reference and accepts the lag h_d_dot/k1 during the climb)",
+    ]
+    result = {
+        "2a": {"assumptions": red["assumptions"], "h_dot": red["h_dot"],
+               "theta_dot": red["theta_dot"], "first_order": red["first_order"]},
+        "2b": {"virtual_control": vc["virtual_control"], "virtual_control_reason": vc["reason"],
+               "contains_delta_e": vc["contains_delta_e"],
+               "z1": d["z1"], "z1_printed": PRINTED["z1"], "alpha1": d["alpha1"], "z2": d["z2"],
+               "delta_e": d["delta_e"], "V": d["V"], "V_dot": d["V_dot"],
+               "V_dot_verified": d["V_dot_verified"] and d["V_dot_verified_states"],
+               "f": _display(f_m), "b": _display(b_m),
+               "trim": {"alpha": tr.alpha, "theta": tr.theta, "delta_e": tr.delta_e,
+                        "delta_t": tr.delta_t, "Va": tr.Va, "residual": tr.residual}},
+        "2c": {"alpha1_dot": ad["sympy"], "equals_hand_result": bool(check_identity(ad["sympy"], hand)),
+               "hand_result": hand},
+        "2d": {"equilibrium": [0.0, 0.0], "equilibrium_states": {"h": h_d, "w": u * theta},
+               "A_z_symbolic": ez["A_z_symbolic"], "A_z": ez["A_z"], "eigenvalues": ev,
+               "stability": stab, "P": ez["P"], "decay_rate": ez["decay_rate"],
+               "certificate_verified": ez["certificate_verified"], "not_covered": not_covered,
+               "pitch_mode": pm, "pitch_damping": internal["pitch_damping"],
+               "sampled_spectral_radius": {f"{Ts:g}": r for Ts, r in
+                                           internal["sampled_spectral_radius"].items()}},
+        "2e": {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]},
+        "2f": {k: v for k, v in mc.items() if not k.startswith("_")},
+        "params": dict(p),
+    }
+    result["2f"]["reason"] = (
+        f"with the controller's {', '.join(MC['perturbed'])} off by up to ±{MC['spread']:.0%}, "
+        f"{(1 - mc['fraction_within_1m']) * 100:.1f} % of {mc['runs']} runs end more than "
+        f"{MC['tolerance']:g} m from h_d (largest |h - h_d| = {mc['h_error_abs_max']:.3g} m, "
+        f"{mc['diverged']} diverged): the law cancels f and divides by b, so a model error "
+        "becomes a persistent disturbance in z_dot, and without integral action the altitude "
+        "keeps a steady offset. Backstepping needs an accurate model (the exam's answer: No).")
+    _MC_CACHE.clear()
+    _MC_CACHE[_key(p)] = mc  # the raw per-run errors, for report()'s figure (not in the JSON)
+    return result
+
+
+_MC_CACHE = {}
+
+
+def _key(p):
+    return tuple(sorted((k, float(v)) for k, v in p.items()))
+
+
+def text(result):
+    """Readable answers of 2a-2f for the terminal."""
+    r = result
+    L = ["Problem 2: UAV altitude backstepping (Aerosonde, Beard & McLain 12-state model)"]
+    L.append(f"  parameters: {r['params']}")
+    L.append(f"2a  h_dot ≈ {sympy_str(r['2a']['h_dot'])},  theta_dot ≈ {sympy_str(r['2a']['theta_dot'])}")
+    for a in r["2a"]["assumptions"]:
+        L.append(f"      - {a}")
+    b2 = r["2b"]
+    L.append(f"2b  virtual control: -{b2['virtual_control']} = alpha1 + z2 ({b2['virtual_control_reason']})")
+    L.append(f"    z1 = {sympy_str(b2['z1'])}   (printed: z1 = {b2['z1_printed']}; ERRATA 16)")
+    L.append(f"    alpha1 = {sympy_str(b2['alpha1'])},  z2 = {sympy_str(b2['z2'])}")
+    L.append(f"    delta_e = {sympy_str(b2['delta_e'])}")
+    L.append(f"    V_dot = {sympy_str(b2['V_dot'])}  (verified: {b2['V_dot_verified']})")
+    t = b2["trim"]
+    L.append(f"    trim at Va = {t['Va']:g} m/s: alpha = theta = {t['alpha']:.5f} rad, "
+             f"delta_e = {t['delta_e']:.5f} rad, delta_t = {t['delta_t']:.5f} (residual {t['residual']:.1e})")
+    L.append(f"2c  alpha1_dot = {sympy_str(r['2c']['alpha1_dot'])}  (= hand result: {r['2c']['equals_hand_result']})")
+    d = r["2d"]
+    L.append(f"2d  equilibrium z = (0, 0), i.e. h = h_d, w = u*theta;  A_z = {np.round(d['A_z'], 6).tolist()}")
+    L.append(f"    {d['stability']}")
+    L.append(f"    P = {np.round(d['P'], 6).tolist()}, decay rate {d['decay_rate']:.6g} 1/s")
+    L.append("    not covered by the proof:")
+    for s in d["not_covered"]:
+        L.append(f"      - {s}")
+    L.append(f"2e  signals: {', '.join(r['2e']['signals'])}")
+    for s, sen in r["2e"]["sensors"].items():
+        L.append(f"      {s}: {sen}")
+    f2 = r["2f"]
+    L.append(f"2f  robust: {f2['robust']}. {f2['reason']}")
+    L.append(f"    {f2['runs']} runs, T = {f2['T']:g} s: h error mean {f2['h_error_mean']:.3g} m, "
+             f"std {f2['h_error_std']:.3g} m, p95 |e| {f2['h_error_abs_p95']:.3g} m, "
+             f"max |e| {f2['h_error_abs_max']:.3g} m, within 1 m {f2['fraction_within_1m']:.1%} "
+             f"({f2['backend']}, {f2['parallel']}, {f2['wall_time_s']:.2f} s)")
+    return "\n".join(L)
+
+
+def _plot_step(sim, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res, U, p = sim["result"], sim["u"], sim["params"]
+    fig, ax = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    ax[0].plot(res.t, res["h"], label="h")
+    ax[0].plot(res.t, res["h_ref"], "--", label="h_ref (rate-limited)")
+    ax[0].axhline(p["h_d"], color="k", lw=0.5)
+    ax[0].set_ylabel("altitude (m)")
+    ax[0].legend()
+    ax[1].plot(res.t, sim["Va"])
+    ax[1].set_ylabel("V_a (m/s)")
+    ax[2].plot(res.t, np.degrees(res["theta"]), label="theta")
+    ax[2].plot(res.t, np.degrees(np.arctan2(res["w"], res["u"])), label="alpha")
+    ax[2].set_ylabel("deg")
+    ax[2].legend()
+    ax[3].plot(res.t, np.degrees(U[:, 0]), label="delta_e (deg)")
+    ax[3].plot(res.t, 100 * U[:, 3], label="delta_t (%)")
+    ax[3].set_xlabel("t (s)")
+    ax[3].legend()
+    fig.suptitle(f"Backstepping altitude step, Va = {p['Va']:g} m/s, k1 = {p['k1']:g}, k2 = {p['k2']:g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _plot_mc(mc, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    e = mc["_errors"]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax[0].hist(e[np.isfinite(e)], bins=40)
+    ax[0].axvline(-MC["tolerance"], color="k", lw=0.6)
+    ax[0].axvline(MC["tolerance"], color="k", lw=0.6)
+    ax[0].set_xlabel(f"h(T) - h_d (m), T = {mc['T']:g} s")
+    ax[0].set_ylabel("runs")
+    fac = mc["_factors"]
+    i = list(MC["perturbed"]).index("C_Ldelta_e") if "C_Ldelta_e" in MC["perturbed"] else 0
+    j = list(MC["perturbed"]).index("m") if "m" in MC["perturbed"] else 0
+    sc = ax[1].scatter(fac[:, j], fac[:, i], c=np.clip(np.abs(e), 0, 10), s=6)
+    ax[1].set_xlabel(f"controller {MC['perturbed'][j]} / true")
+    ax[1].set_ylabel(f"controller {MC['perturbed'][i]} / true")
+    fig.colorbar(sc, ax=ax[1], label="|h - h_d| (m)")
+    fig.suptitle(f"2f Monte Carlo: {mc['runs']} runs, controller model ±{MC['spread']:.0%}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(result, fig_dir):
+    """Markdown section for Problem 2 (LaTeX, figures written into ``fig_dir``)."""
+    fig_dir = Path(fig_dir)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    r = result
+    p = r["params"]
+    sim = run_altitude_step(p)
+    _plot_step(sim, fig_dir / "p2_altitude_step.png")
+    mc = _MC_CACHE.get(_key(p)) or monte_carlo_robustness(p)
+    _plot_mc(mc, fig_dir / "p2_montecarlo.png")
+    lx = sp.latex
+    b2, d = r["2b"], r["2d"]
+    t = b2["trim"]
+    s = sim["summary"]
+    out = [
+        f"Backstepping altitude control. Model: Beard & McLain 12-state fixed-wing model with the Aerosonde figures "
+        f"({uav.AEROSONDE_SOURCE}), corrected per ERRATA 12–14. Parameters: "
+        + ", ".join(f"${k} = {v:g}$" for k, v in p.items()) + ".",
+        "",
+        "### 2a",
+        f"$$\\dot h \\approx {lx(r['2a']['h_dot'])}, \\qquad \\dot\\theta \\approx {lx(r['2a']['theta_dot'])}$$",
+        f"To first order $\\dot h = {lx(r['2a']['first_order']['h_dot'])}$ and "
+        f"$\\dot\\theta = {lx(r['2a']['first_order']['theta_dot'])}$ (ERRATA 15): assumptions",
+        "",
+        *[f"- {a}" for a in r["2a"]["assumptions"]],
+        "",
+        "### 2b",
+        f"Virtual control: $-{b2['virtual_control']} = \\alpha_1 + z_2$. {b2['virtual_control_reason']}.",
+        "",
+        f"$$z_1 = {lx(b2['z1'])}\\quad(\\text{{printed: }} z_1 = h\\text{{, which regulates }} h \\to 0;"
+        f"\\ \\text{{ERRATA 16}})$$",
+        f"$$\\alpha_1 = {lx(b2['alpha1'])}, \\qquad z_2 = {lx(b2['z2'])}$$",
+        f"$$\\delta_e = {lx(b2['delta_e'])}, \\qquad \\dot V = {lx(b2['V_dot'])}\\ "
+        f"(\\text{{verified: {b2['V_dot_verified']}}})$$",
+        f"with $f$ and $b$ from the model's $\\dot w = f + b\\,\\delta_e$:",
+        f"$$b = {lx(b2['b'])}$$",
+        f"$$f = {lx(b2['f'])}$$",
+        f"Trim at $V_a = {t['Va']:g}$ m/s: $\\alpha = \\theta = {t['alpha']:.5f}$ rad, "
+        f"$\\delta_e = {t['delta_e']:.5f}$ rad, $\\delta_t = {t['delta_t']:.5f}$ "
+        f"(residual {t['residual']:.1e}).",
+        "",
+        "### 2c",
+        f"$$\\dot\\alpha_1 = {lx(r['2c']['alpha1_dot'])}$$ (computed as $\\partial\\alpha_1/\\partial x\\,\\dot x$ "
+        f"with `casadi.jtimes`; equal to the exam's eq. (22): {r['2c']['equals_hand_result']}).",
+        "",
+        "### 2d",
+        f"Equilibrium $z = 0$, i.e. $h = h_d$, $w = u\\theta$. "
+        f"$$\\dot z = (-K + S)z = {lx(sp.Matrix(d['A_z_symbolic']))} z,\\qquad A_z = "
+        f"{lx(sp.Matrix(np.round(d['A_z'], 6)))}$$",
+        d["stability"],
+        "",
+        f"LMI certificate (cvxpy + Clarabel): $P = {lx(sp.Matrix(np.round(d['P'], 5)))}$, "
+        f"decay rate {d['decay_rate']:.5g} 1/s.",
+        "",
+        "Not covered by the proof:",
+        "",
+        *[f"- {x}" for x in d["not_covered"]],
+        "",
+        "### 2e",
+        "Signals read by the law (free symbols of $\\delta_e$ written with the model's $f$, $b$): "
+        + ", ".join(f"`{x}`" for x in r["2e"]["signals"]) + ".",
+        "",
+        *[f"- `{k}`: {v}" for k, v in r["2e"]["sensors"].items()],
+        "",
+        "### Closed loop on the full model",
+        f"Altitude step {LOOP['h0']:g} m → {p['h_d']:g} m (reference rate-limited to "
+        f"{LOOP['hdot_max']:g} m/s), throttle PI on $V_a$, wings held level; RK4, "
+        f"$h = {LOOP['dt']:g}$ s, generated C. Final $h - h_d$ = {s['h_error_final']:.2e} m, "
+        f"$V_a$ error {s['Va_error_final']:.2e} m/s, settled within 1 m after "
+        f"{s['settling_time_1m']:.1f} s, largest $|\\delta_e|$ = {s['delta_e_max_abs']:.3f} rad.",
+        "",
+        "![altitude step](figures/p2_altitude_step.png)",
+        "",
+        "### 2f",
+        f"robust = **{r['2f']['robust']}**. {r['2f']['reason']}",
+        "",
+        f"| runs | T (s) | mean e (m) | std e (m) | p95 abs e (m) | max abs e (m) | within 1 m | diverged |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {r['2f']['runs']} | {r['2f']['T']:g} | {r['2f']['h_error_mean']:.3g} | "
+        f"{r['2f']['h_error_std']:.3g} | {r['2f']['h_error_abs_p95']:.3g} | "
+        f"{r['2f']['h_error_abs_max']:.3g} | {r['2f']['fraction_within_1m']:.1%} | {r['2f']['diverged']} |",
+        "",
+    ]
+    out += ["![Monte Carlo](figures/p2_montecarlo.png)", ""]
+    return "\n".join(out)
+
+
+# --------------------------------------------------------------------------------------------------
+# Scenarios and code generation
+# --------------------------------------------------------------------------------------------------
+
+def _numpy_rhs():
+    """Plain-numpy closed-loop right-hand side, translated from the CasADi graph (SymPy lambdify)."""
+    rhs = closed_loop()["rhs"]
+    xs, ps = ca.SX.sym("x", rhs.size1_in(0)), ca.SX.sym("p", rhs.size1_in(1))
+    e = rhs(xs, ps)
+    xsy = sp.symbols(f"x0:{xs.shape[0]}")
+    psy = sp.symbols(f"p0:{ps.shape[0]}")
+    syms = {f"x_{i}": xsy[i] for i in range(xs.shape[0])}
+    syms.update({f"p_{i}": psy[i] for i in range(ps.shape[0])})
+    ex = to_sympy(ca.Function("g", [xs, ps], [e]))
+    ex = ex[0] if isinstance(ex, list) else ex
+    fn = sp.lambdify([xsy, psy], list(ex), modules="numpy", cse=True)
+    return lambda x, p: np.array(fn(x, p), float)
+
+
+class _AltitudeScenario:
+    """``uav-altitude``: altitude step on the full model, generated C."""
+
+    def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
+        if out is not None:
+            refuse_existing_file(out, force)
+        sim = run_altitude_step(params, steps=steps)
+        if out is not None:
+            sim["result"].to_csv(out, overwrite=True)
+        summary = dict(sim["summary"])
+        if plots is not None:
+            d = Path(plots)
+            d.mkdir(parents=True, exist_ok=True)
+            fig = d / "uav_altitude.png"
+            refuse_existing_file(fig, force)
+            _plot_step(sim, fig)
+            summary["figure"] = str(fig)
+        summary["params"] = sim["params"]
+        summary["settled"] = bool(abs(summary["h_error_final"]) <= 1.0
+                                  and abs(summary["Va_error_final"]) <= 1.0)
+        return summary
+
+    def bench(self, steps=None):
+        p = _resolve(None)
+        tr, pv, x0 = _setup(p)
+        dt = LOOP["dt"]
+        N = int(steps) if steps else int(round(LOOP["T"] / dt))
+        P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+        cl = closed_loop()
+        step = _step(dt)
+        simulate(step, x0, N, params=P, backend="c", state_names=cl["names"], dt=dt)  # compile
+        t0 = time.perf_counter()
+        rc = simulate(step, x0, N, params=P, backend="c", state_names=cl["names"], dt=dt)
+        t_c = (time.perf_counter() - t0) / N
+        Nv = min(N, 500)
+        t0 = time.perf_counter()
+        rv = simulate(step, x0, Nv, params=P, backend="vm", state_names=cl["names"], dt=dt)
+        t_vm = (time.perf_counter() - t0) / Nv
+        fnp = _numpy_rhs()
+        Nn = min(N, 200)
+        x = x0.copy()
+        t0 = time.perf_counter()
+        for _ in range(Nn):
+            k1_ = fnp(x, P)
+            k2_ = fnp(x + dt / 2 * k1_, P)
+            k3_ = fnp(x + dt / 2 * k2_, P)
+            k4_ = fnp(x + dt * k3_, P)
+            x = x + dt / 6 * (k1_ + 2 * k2_ + 2 * k3_ + k4_)
+        t_np = (time.perf_counter() - t0) / Nn
+        agree_vm = float(np.abs(rv.x[-1] - rc.x[Nv]).max())
+        agree_np = float(np.abs(x - rc.x[Nn]).max())
+        if agree_vm > 1e-8 or agree_np > 1e-6:
+            raise DesignError(f"uav-altitude: backends disagree (vm {agree_vm:.2e}, numpy {agree_np:.2e})")
+        return {"steps": N, "dt": dt, "final_state": rc.final(),
+                "ns_per_step": {"generated_c": t_c * 1e9, "casadi_vm": t_vm * 1e9,
+                                "numpy_loop": t_np * 1e9},
+                "max_difference": {"casadi_vm": agree_vm, "numpy_loop": agree_np}}
+
+
+class _MonteCarloScenario:
+    """``uav-montecarlo``: the 2f Monte Carlo, serial against OpenMP (generated C)."""
+
+    def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
+        T = steps * LOOP["dt"] if steps else None
+        mc = monte_carlo_robustness(params, T=T)
+        if plots is not None:
+            d = Path(plots)
+            d.mkdir(parents=True, exist_ok=True)
+            fig = d / "uav_montecarlo.png"
+            refuse_existing_file(fig, force)
+            _plot_mc(mc, fig)
+        if out is not None:
+            refuse_existing_file(out, force)
+            np.savetxt(out, np.column_stack([mc["_factors"], mc["_errors"]]), delimiter=",",
+                       header=",".join([*MC["perturbed"], "h_error"]), comments="", fmt="%.17g")
+        return {k: v for k, v in mc.items() if not k.startswith("_")}
+
+    def bench(self, steps=None):
+        dt = LOOP["dt"]
+        T = steps * dt if steps else MC["T"]
+        N = int(round(T / dt))
+        runs = {}
+        for par in (True, False):
+            monte_carlo_robustness(None, T=T, openmp=par, runs=8)  # compile
+            runs[par] = monte_carlo_robustness(None, T=T, openmp=par)
+        ser, omp = runs[False]["wall_time_s"], runs[True]["wall_time_s"]
+        if not np.allclose(runs[False]["_errors"], runs[True]["_errors"], atol=1e-9, equal_nan=True):
+            raise DesignError("uav-montecarlo: serial and OpenMP runs disagree")
+        M = runs[True]["runs"]
+        vm = monte_carlo_robustness(None, T=T, openmp=False, runs=2, backend="vm")
+        base = _AltitudeScenario().bench(steps=N)
+        return {"steps": N, "dt": dt, "final_state": base["final_state"],
+                "ns_per_step": {"generated_c": omp / (M * N) * 1e9,
+                                "casadi_vm": vm["wall_time_s"] / (2 * N) * 1e9,
+                                "numpy_loop": base["ns_per_step"]["numpy_loop"]},
+                "runs": M, "wall_time_s": {"serial": ser, "openmp": omp},
+                "speedup": ser / omp if omp > 0 else math.nan,
+                "threads": os.cpu_count(), "backend": runs[True]["backend"],
+                "h_error_abs_max": runs[True]["h_error_abs_max"]}
+
+
+SCENARIOS = {"uav-altitude": _AltitudeScenario(), "uav-montecarlo": _MonteCarloScenario()}
+
+
+def export_law(out_dir, force=False, params=None):
+    """Standalone C of the backstepping law δ_e(x, h_d) with the default gains and the nominal
+    Aerosonde parameters (``gnc-sym codegen uav-altitude``).
+
+    ``make -C DIR`` builds ``DIR/example`` with ``cc -std=c99 -Wall -Wextra -Werror``;
+    ``DIR/example p_n p_e h u v w phi theta psi p q r h_d`` prints δ_e (rad, unsaturated).
+
+    Returns
+    -------
+    list of str
+        The files written.
+    """
+    p = _resolve(params)
+    cl = closed_loop()
+    m = _model()
+    xs, hd = ca.SX.sym("x", 12), ca.SX.sym("h_d")
+    pv = m.param_values()
+    de = cl["law"](xs, hd, pv, p["k1"], p["k2"])
+    fn = ca.Function("uav_backstepping", [xs, hd], [de], ["x", "h_d"], ["delta_e"])
+    example = codegen.example_main_source(fn, "uav_backstepping", m.state_names + ["h_d"])
+    out = codegen.export_standalone([fn], out_dir, "uav_backstepping", example, force=force)
+    return [str(out / n) for n in ("uav_backstepping.c", "uav_backstepping.h", "Makefile",
+                                   "example.c")]
+
+
+CODEGEN = {"uav-altitude": export_law}
