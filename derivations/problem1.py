@@ -39,7 +39,7 @@ from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
 
 __all__ = ["PARAMS", "PRINTED", "solve", "text", "report", "resolve", "turning", "reduced_equations",
            "lqr_design", "lqr_integral_design", "los_cross_track", "bandwidth_factor", "pd_design",
-           "loop_blocks", "waypoint_mission"]
+           "loop_blocks", "draw_block_diagram", "waypoint_mission"]
 
 #: The ``--set`` parameters: name -> (default, domain, unit, doc). A default of None is chosen
 #: by :func:`solve` from the other parameters (and reported in ``result["params"]``).
@@ -487,12 +487,14 @@ def loop_blocks(Kp_los=None, waypoints=False):
     return {"blocks": blocks, "signals": signals, "closed_loop": cl, "parameters": sorted(params)}
 
 
-def _draw_blocks(lb, path, extra=None):
-    """Draw the block diagram of :func:`loop_blocks` (boxes in loop order, arrows by signal)."""
-    import matplotlib
+def draw_block_diagram(lb, path, title=None):
+    """Draw the block diagram of :func:`loop_blocks` into the PNG ``path`` (exam 1g).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    One box per CasADi Function of the composition, in loop order; an arrow for every signal
+    (a block output whose name is an input of another block): forward signals straight,
+    feedback signals routed below. Nothing about the loop is typed here.
+    """
+    from matplotlib.figure import Figure
     from matplotlib.patches import FancyBboxPatch
 
     blocks = lb["blocks"]
@@ -500,7 +502,8 @@ def _draw_blocks(lb, path, extra=None):
     n = len(blocks)
     w, h, gap = 2.6, 1.2, 1.3
     xs = {b["name"]: i * (w + gap) for i, b in enumerate(blocks)}
-    fig, ax = plt.subplots(figsize=(2.9 * n + 1, 4.2))
+    fig = Figure(figsize=(2.9 * n + 1, 4.2))  # no pyplot: the caller's backend is left alone
+    ax = fig.subplots()
     for b in blocks:
         x0 = xs[b["name"]]
         ax.add_patch(FancyBboxPatch((x0, 0), w, h, boxstyle="round,pad=0.05",
@@ -526,14 +529,13 @@ def _draw_blocks(lb, path, extra=None):
             ax.plot([x_from, x_from, x_to], [0, yb, yb], "k-", lw=1)
             ax.annotate("", xy=(x_to, 0), xytext=(x_to, yb), arrowprops={"arrowstyle": "->"})
             ax.text((x_from + x_to) / 2, yb + 0.03, label, ha="center", va="bottom", fontsize=9)
-    if extra:
-        ax.set_title(extra, fontsize=10)
+    if title:
+        ax.set_title(title, fontsize=10)
     ax.set_xlim(-0.5, n * (w + gap) - gap + 0.5)
     ax.set_ylim(-0.4 * (below + 1), h + 0.6)
     ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -759,16 +761,14 @@ def text(result):
 
 def _lqr_figure(result, path):
     """y_e(t) of the linear 1c and 1d loops: from y_e(0) = 5 y_e,max, and under a rudder offset."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
     from scipy.linalg import expm
 
     y0 = 5 * result["params"]["y_e_max"]
     dist = math.radians(5.0)
     t = np.linspace(0, 600, 301)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    fig = Figure(figsize=(10, 3.4))
+    axes = fig.subplots(1, 2)
     for ax, (yy, dd, title) in zip(axes, ((y0, 0.0, f"$y_e(0)$ = {y0:g} m"),
                                           (0.0, dist, "constant rudder offset d = 5°"))):
         for lab, blk in (("LQR (1c)", result["1c"]), ("LQR + integral (1d)", result["1d"])):
@@ -791,7 +791,6 @@ def _lqr_figure(result, path):
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def report(result, fig_dir):
@@ -920,7 +919,7 @@ def report(result, fig_dir):
               f"{pr['from_rounded_omega_n']['Kd']:.3f}). The printed ζ = 0.1 is refused: "
               f"*{f.get('printed_zeta_refused')}*", ""]
 
-    _draw_blocks(loop_blocks(), fig_dir / "p1_block_diagram.png",
+    draw_block_diagram(loop_blocks(), fig_dir / "p1_block_diagram.png",
                  "LOS guidance + PD autopilot + ship, drawn from the composed CasADi Functions")
     L += ["### 1g Block diagram", "",
           "The loop is composed from CasADi Functions — each box below is one of them, and the "
@@ -963,16 +962,15 @@ def report(result, fig_dir):
 
 def _mission_figure(m, path):
     """Track, cross-track error and rudder of the 1h mission."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
 
     wp = np.asarray(m["waypoints"])
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.4))
+    fig = Figure(figsize=(11, 4.4))
+    ax1, ax2 = fig.subplots(1, 2)
     ax1.plot(wp[:, 1], wp[:, 0], "k--", lw=0.8, label="path")
     for j, (n_, e_) in enumerate(wp):
-        ax1.add_patch(plt.Circle((e_, n_), m["acceptance_radius"], fill=False, color="0.6",
+        ax1.add_patch(Circle((e_, n_), m["acceptance_radius"], fill=False, color="0.6",
                                  lw=0.8))
         ax1.annotate(f"wp {j}", (e_, n_), textcoords="offset points", xytext=(4, 4), fontsize=8)
     ax1.plot(m["E"], m["N"], label="ship")
@@ -990,4 +988,3 @@ def _mission_figure(m, path):
     ax2.set_title("cross-track error and rudder")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
