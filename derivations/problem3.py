@@ -1,0 +1,893 @@
+"""Exam Problem 3: estimation and navigation, solved from the models.
+
+Every matrix comes from the CasADi models of :mod:`gnc_sym.models.navigation` through the engine:
+
+- 3a sensors for z₁ (position) and z₂ (specific force) (ERRATA 22: the printed order is swapped);
+- 3b eq. (32) *derived*: z₂ = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ = d/dt(R(Θ)vᵇ) along Θ̇ = T(Θ)ω by ``jtimes``, and
+  checked against v̇ᵇ + S(ω)vᵇ − Rᵀgⁿ at random points (ERRATA 18 for the printed (34));
+- 3c A(t), B, C(t), D(t), E as Jacobians of the vehicle model (ERRATA 19, 20);
+- 3d the bias-augmented model and its observability from the LTV Gramian over a manoeuvre (ERRATA 21);
+- 3e the INS observer (45)-(46): gains K₁, K₂, error poles, and an LMI certificate P that holds for
+  every R(t) (the NED error dynamics do not contain R: checked structurally);
+- 3f both estimators on one simulated trajectory (time-varying attitude, 1 Hz GNSS with an outage,
+  100 Hz IMU with a constant accelerometer bias), all runs folded in generated C.
+
+References
+----------
+[F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Wiley 2021,
+Ch. 2 (kinematics), Ch. 13-14 (Kalman filter, INS, observers).
+[BS01] Bar-Shalom, Li, Kirubarajan, *Estimation with Applications to Tracking and Navigation*, Wiley
+2001, §5.4 (NEES, chi-square consistency test with Monte Carlo runs).
+[P01] T. Prestero, REMUS 100 simulation model, MIT/WHOI MSc thesis 2001 (M, D figures).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+from scipy.stats import chi2
+
+from gnc_sym import codegen
+from gnc_sym import estimation as est
+from gnc_sym.errors import ParameterError
+from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.kinematics import Rzyx, Smtrx
+from gnc_sym.lyapunov import lyapunov_certificate
+from gnc_sym.models import navigation as nav
+from gnc_sym import simulate as sim
+from gnc_sym.simulate import rk4_step, simulate as run_steps
+
+__all__ = ["PARAMS", "SCENARIOS", "solve", "text", "report", "models", "identity_32",
+           "ins_design", "run_estimators", "covariance_long_run", "InsKfScenario"]
+
+#: ``--set`` parameters: name -> (default, domain, unit, doc).
+PARAMS = {
+    "phi": (0.1, "real", "rad", "roll angle at which A(t), C(t), D(t) are evaluated"),
+    "theta": (-0.05, "real", "rad", "pitch angle (not ±pi/2)"),
+    "psi": (0.8, "real", "rad", "yaw angle"),
+    "p": (0.02, "real", "rad/s", "roll rate"),
+    "q": (-0.01, "real", "rad/s", "pitch rate"),
+    "r": (0.05, "real", "rad/s", "yaw rate"),
+    "var_gnss": (1.0, "positive", "m^2", "GNSS position-noise variance (w1), 1 Hz"),
+    "var_acc": (4e-4, "positive", "(m/s^2)^2", "accelerometer-noise variance (w2), 100 Hz"),
+    "q_v": (4e-7, "positive", "(m/s^2)^2 s", "intensity of the process noise v1 on the kinetics"),
+    "q_b": (1e-9, "positive", "(m/s^3)^2 s", "intensity of the bias random walk v2 (filter)"),
+    "omega_ins": (0.3, "positive", "rad/s", "natural frequency of the INS error dynamics (3e)"),
+    "zeta_ins": (0.8, "positive", "", "relative damping of the INS error dynamics (3e)"),
+}
+
+H_IMU = 0.01          # s, 100 Hz IMU and filter rate
+T_GNSS = 1.0          # s, 1 Hz GNSS
+DURATION = 300.0      # s, 3f run
+OUTAGE = (150.0, 210.0)  # s, GNSS outage in 3f
+RUNS = 10             # Monte Carlo runs for the NEES test
+BIAS_TRUE = np.array([0.05, -0.03, 0.04])  # m/s², constant accelerometer bias (truth)
+U0 = 1.5              # m/s, cruise speed
+G_N = np.array([0.0, 0.0, nav.G])
+INPUTS = nav.TAU + nav.GRAVITY
+
+
+# --------------------------------------------------------------------------------------------------
+# parameters and models
+# --------------------------------------------------------------------------------------------------
+
+def _parse_matrix(name, value):
+    if isinstance(value, str):
+        try:
+            value = json.loads(value)
+        except ValueError:
+            raise ParameterError(name, "must be a 3x3 matrix, e.g. [[1,0,0],[0,1,0],[0,0,1]]",
+                                 value) from None
+    return value
+
+
+def _resolve(params=None):
+    params = dict(params or {})
+    M = _parse_matrix("M", params.pop("M")) if "M" in params else None
+    D = _parse_matrix("D", params.pop("D")) if "D" in params else None
+    P = resolve_params(PARAMS, params)
+    if abs(math.cos(P["theta"])) < 1e-6:
+        raise ParameterError("theta", "must not be ±pi/2 (the Euler-angle singularity of T(Θ))",
+                             P["theta"])
+    if M is None and D is None:
+        M, D = nav.remus100_MD(U0)
+    else:
+        d_M, d_D = nav.remus100_MD(U0)
+        M, D = nav.check_M_D(d_M if M is None else M, d_D if D is None else D)
+    return P, M, D
+
+
+def models(M=None, D=None):
+    """The vehicle model without and with bias and the INS model, with their LTV matrices.
+
+    Returns
+    -------
+    dict with ``vehicle``, ``vehicle_bias``, ``ins`` (:class:`Model`) and ``ltv``, ``ltv_bias``
+    (:class:`gnc_sym.estimation.LTVMatrices`).
+    """
+    veh, vb = nav.vehicle(M, D), nav.vehicle(M, D, bias=True)
+    noise = nav.GNSS_NOISE + nav.ACC_NOISE
+    return {"vehicle": veh, "vehicle_bias": vb, "ins": nav.ins(),
+            "ltv": est.ltv_matrices(veh, INPUTS, nav.PROCESS_NOISE, noise),
+            "ltv_bias": est.ltv_matrices(vb, INPUTS, nav.PROCESS_NOISE + nav.BIAS_NOISE, noise)}
+
+
+def _pvec(P):
+    return np.array([P[k] for k in nav.ATTITUDE + nav.RATES])
+
+
+# --------------------------------------------------------------------------------------------------
+# 3b
+# --------------------------------------------------------------------------------------------------
+
+def identity_32(n_points=200, seed=3):
+    """Max |z₂(engine) − z₂(32)| over random Θ, ω, vᵇ, v̇ᵇ (m/s²).
+
+    z₂(engine) = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ the ``jtimes`` derivative of R(Θ)vᵇ along Θ̇ = T(Θ)ω
+    (:func:`gnc_sym.models.navigation.specific_force`); z₂(32) = v̇ᵇ + S(ω)vᵇ − Rᵀgⁿ, the exam's
+    claim, evaluated with numpy. Angles in (−π, π) with |θ| < 1.4 rad, rates in (−1, 1) rad/s.
+    """
+    Th, om, v, vd, g = (ca.SX.sym(n, 3) for n in ("Theta", "omega", "v", "vdot", "g"))
+    f = ca.Function("z2", [Th, om, v, vd, g], [nav.specific_force(Th, om, v, vd, g)])
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(n_points):
+        Theta = rng.uniform(-np.pi, np.pi, 3)
+        Theta[1] = rng.uniform(-1.4, 1.4)
+        omega, vb, vbd = rng.uniform(-1, 1, 3), rng.uniform(-3, 3, 3), rng.uniform(-1, 1, 3)
+        R = Rzyx(*Theta)
+        claim = vbd + Smtrx(omega) @ vb - R.T @ G_N
+        got = np.array(f(Theta, omega, vb, vbd, G_N)).ravel()
+        worst = max(worst, float(np.abs(got - claim).max()))
+    return worst
+
+
+# --------------------------------------------------------------------------------------------------
+# 3e
+# --------------------------------------------------------------------------------------------------
+
+def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None):
+    """INS observer (45)-(46) gains, error dynamics, and an LMI certificate of GES.
+
+    K₁ = 2ζω₀ I₃, K₂ = ω₀² I₃ place each axis of x̃̇ = A_e x̃, A_e = [[−K₁, I], [−K₂, 0]] at the
+    roots of s² + 2ζω₀ s + ω₀². A_e is the Jacobian of the observer error dynamics of the INS model
+    (:func:`gnc_sym.estimation.error_dynamics`); it does not depend on Θ, so one P ≻ 0 with
+    A_eᵀP + P A_e ⪯ −2λP (:func:`gnc_sym.lyapunov.lyapunov_certificate`) certifies GES with rate λ
+    for every R(t). R(t) enters only the noise channel −R w₂, and ‖R w₂‖ = ‖w₂‖.
+
+    Returns
+    -------
+    dict: K1, K2, L, A_e, depends_on_R, error_poles, P, decay_rate, sampled_spectral_radius
+    (of the 1 Hz impulse-corrected implementation over one fix interval).
+    """
+    ins_model = ins_model or nav.ins()
+    K1, K2 = 2 * zeta * omega0 * np.eye(3), omega0 ** 2 * np.eye(3)
+    L = np.vstack([K1, K2])
+    noise = nav.ACC_NOISE + nav.GNSS_NOISE
+    Ae_sx, dep = est.error_dynamics(ins_model, L, noise=noise)
+    Ae = np.array(ca.DM(ca.Function("Ae", [ins_model.p], [Ae_sx])(np.zeros(3))))
+    poles = np.linalg.eigvals(Ae)
+    cert = lyapunov_certificate(Ae, rate=0.9 * float(-poles.real.max()))  # 90 % of the abscissa
+    # sampled implementation: x̂⁺ = x̂ + T L (z₁ − p̂) at a fix, then dead reckoning for T
+    Cp = np.hstack([np.eye(3), np.zeros((3, 3))])
+    Phi = np.block([[np.eye(3), T_fix * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
+    Md = Phi @ (np.eye(6) - T_fix * L @ Cp)
+    return {"K1": K1, "K2": K2, "L": L, "A_e": Ae, "depends_on_R": dep,
+            "error_poles": poles, "P": cert.P, "decay_rate": cert.rate,
+            "certificate_margin": cert.margin,
+            "sampled_spectral_radius": float(np.abs(np.linalg.eigvals(Md)).max())}
+
+
+def _ua_identity(ins_model, n_points=50, seed=5):
+    """Max |uₐ(engine) − (R z₂ + gⁿ − R w₂)| (eq. 44) at random points (m/s²)."""
+    f = ins_model.f
+    rng = np.random.default_rng(seed)
+    worst = 0.0
+    for _ in range(n_points):
+        Th = rng.uniform(-1.4, 1.4, 3)
+        z2, w2, w1 = rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)
+        got = np.array(f(np.zeros(6), np.concatenate([z2, w2, w1]), Th)).ravel()[3:]
+        R = Rzyx(*Th)
+        worst = max(worst, float(np.abs(got - (R @ z2 + G_N - R @ w2)).max()))
+    return worst
+
+
+# --------------------------------------------------------------------------------------------------
+# 3d observability over a trajectory
+# --------------------------------------------------------------------------------------------------
+
+def _ltv_of_t(ltv, man, key):
+    t = ca.SX.sym("t")
+    Th, om, _tau = man(t)
+    mats = dict(zip("ABECDFG", ltv.fn(ca.vertcat(Th, om))))
+    return ca.Function(f"{key}_of_t", [t], [mats[key]])
+
+
+def gramian_observability(ltv, man, t1=60.0, steps=1200):
+    """LTV observability Gramian of (A(t), C(t)) along the manoeuvre on [0, t1] (3d).
+
+    Observable when W ≻ 0; decided on the Jacobi-scaled Gramian S W S, S = diag(W_ii)^(-1/2), whose
+    smallest eigenvalue is unit-free (> 1e-9 required).
+    """
+    W = est.observability_gramian(_ltv_of_t(ltv, man, "A"), _ltv_of_t(ltv, man, "C"), 0.0, t1,
+                                  steps)
+    s = 1 / np.sqrt(np.diag(W))
+    lam = np.linalg.eigvalsh(W * np.outer(s, s))
+    return {"W": W, "scaled_min_eig": float(lam.min()), "rank": int(np.linalg.matrix_rank(W)),
+            "observable": bool(lam.min() > 1e-9), "interval": [0.0, t1]}
+
+
+# --------------------------------------------------------------------------------------------------
+# 3f: both estimators on one trajectory
+# --------------------------------------------------------------------------------------------------
+
+def _truth_step(vb_model, man, h):
+    """RK4 step of the truth [t; pⁿ; vᵇ; b] with per-step input v₁; outputs z₂ (clean + b), vⁿ, Θ, ω, τ."""
+    n = vb_model.x.shape[0]
+    s = ca.SX.sym("s", 1 + n)
+    v1 = ca.SX.sym("v1", 3)
+    t, x = s[0], s[1:]
+    Th, om, tau = man(t)
+    zero = ca.DM.zeros(3, 1)
+    u = ca.vertcat(tau, ca.DM(G_N), v1, zero, zero, zero)
+    xdot = vb_model.f(x, u, ca.vertcat(Th, om))
+    f = ca.Function("truth_rhs", [s, v1], [ca.vertcat(1, xdot)], ["x", "u"], ["xdot"])
+    step = rk4_step(f, h, "truth_rk4")
+    z = vb_model.h(x, u, ca.vertcat(Th, om))
+    R = Rzyx(Th[0], Th[1], Th[2])
+    v_n = ca.mtimes(R, x[3:6])
+    return ca.Function("truth_step", [s, v1], [step(s, v1), z[3:6], v_n, Th, om, tau],
+                       ["x", "u"], ["x_next", "z2", "v_n", "Theta", "omega", "tau"])
+
+
+def _kf_run_step(kf, nx):
+    """(s = [x; vec P], per-step [z, u, p, mask, x_true]) -> s_next, x_post, σ_post, NEES."""
+    s = ca.SX.sym("s", nx + nx * nx)
+    w = ca.SX.sym("w", 6 + 6 + 6 + 6 + nx)
+    x, P = s[:nx], ca.reshape(s[nx:], nx, nx)
+    z, u, p, mask, xt = w[0:6], w[6:12], w[12:18], w[18:24], w[24:24 + nx]
+    xn, Pn, xu, Pu = kf.step(x, P, z, u, p, mask)
+    return ca.Function("kf_run_step", [s, w],
+                       [ca.vertcat(xn, ca.vec(Pn)), xu, ca.sqrt(ca.diag(Pu)),
+                        est.nees(xt - xu, Pu)],
+                       ["x", "u"], ["x_next", "x_post", "sigma", "nees"])
+
+
+def _filters(P, mods):
+    ltv = mods["ltv_bias"]
+    Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
+    # z₂ contains v₁ (F = ∂z₂/∂v₁ = I, ERRATA 20): its white-noise variance q_v/h is added to R,
+    # the cross-covariance with the process noise is neglected as in the exam.
+    F = ltv.at(np.zeros(6))["F"]
+    r_acc = P["var_acc"] + P["q_v"] / H_IMU * np.diag(F @ F.T)[3:6]
+    r = np.concatenate([[P["var_gnss"]] * 3, r_acc])
+    kf = est.ltv_kalman_filter(ltv, H_IMU, Qc, r)
+    ins = ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"])
+    obs = est.sampled_observer_step(mods["ins"], ins["L"], H_IMU, T_GNSS,
+                                    noise=nav.ACC_NOISE + nav.GNSS_NOISE)
+    return kf, obs, ins
+
+
+def _P0():
+    return np.diag([1.0] * 3 + [0.3 ** 2] * 3 + [0.1 ** 2] * 3)
+
+
+def _combined_step(mods, kf, obs, man):
+    """Truth RK4 + measurements + LTV KF + INS observer as one step Function.
+
+    State s = [t, x_true (9), x̂_KF (9), vec P (81), x̂_INS (6)]; per-step input w = [v₁, w₁, w₂,
+    gnss] (noise samples and the 0/1 GNSS flag). Outputs, per step (values at the start of the step
+    for the truth, posterior for the KF): nees, x_true, v_n, Theta, kf_x, kf_sigma, ins_x.
+    """
+    truth = _truth_step(mods["vehicle_bias"], man, H_IMU)
+    n = 9
+    s = ca.SX.sym("s", 1 + n + n + n * n + 6)
+    w = ca.SX.sym("w", 10)
+    tx, xh, Pm, xi = s[0:1 + n], s[1 + n:1 + 2 * n], ca.reshape(s[1 + 2 * n:1 + 2 * n + n * n], n, n), \
+        s[1 + 2 * n + n * n:]
+    v1, w1, w2, fix = w[0:3], w[3:6], w[6:9], w[9]
+    tx_next, z2c, v_n, Th, om, tau = truth(tx, v1)
+    xt = tx[1:]
+    z1 = xt[0:3] + w1
+    z2 = z2c + w2
+    u = ca.vertcat(tau, ca.DM(G_N))
+    mask = ca.vertcat(fix, fix, fix, 1, 1, 1)
+    xn, Pn, xu, Pu = kf.step(xh, Pm, ca.vertcat(z1, z2), u, ca.vertcat(Th, om), mask)
+    xi_next = obs(xi, z2, z1, Th, fix)
+    return ca.Function("p3_step", [s, w],
+                       [ca.vertcat(tx_next, xn, ca.vec(Pn), xi_next), est.nees(xt - xu, Pu), xt, v_n,
+                        Th, xu, ca.sqrt(ca.diag(Pu)), xi],
+                       ["x", "u"], ["x_next", "nees", "x_true", "v_n", "Theta", "kf_x", "kf_sigma",
+                                    "ins_x"])
+
+
+_RUN_FN = {}
+
+
+def _run_function(P, M, D, N, mods, kf, obs, backend):
+    """The compiled mapaccum of :func:`_combined_step` (kept per process for these settings)."""
+    key = (tuple(sorted(P.items())), M.tobytes(), D.tobytes(), N, backend)
+    if key not in _RUN_FN:
+        step = _combined_step(mods, kf, obs, nav.manoeuvre(D, U0))
+        fn = sim._sim_function(step, N, 1, None)
+        _RUN_FN.clear()
+        _RUN_FN[key] = (fn if backend == "vm" else codegen.compile_function(fn), step)
+    return _RUN_FN[key]
+
+
+def _estimator_cost(kf, obs, steps=3000, backend="c"):
+    """ns per step of the KF step and of the INS observer step alone (folded, generated C)."""
+    rng = np.random.default_rng(7)
+    out = {}
+    pk = np.tile([0.1, 0.05, 0.8, 0.02, -0.01, 0.05], (steps, 1))
+    z = np.hstack([rng.normal(size=(steps, 3)), rng.normal(scale=0.02, size=(steps, 3))])
+    mask = np.ones((steps, 6))
+    u = np.tile(np.concatenate([[7.3, 0, 0], G_N]), (steps, 1))
+    x = ca.SX.sym("x", 9 + 81)
+    wk = ca.SX.sym("w", 24)
+    xn, Pn, _xu, _Pu = kf.step(x[:9], ca.reshape(x[9:], 9, 9), wk[0:6], wk[6:12], wk[12:18],
+                               wk[18:24])
+    kf_only = ca.Function("kf_only", [x, wk], [ca.vertcat(xn, ca.vec(Pn))], ["x", "u"], ["x_next"])
+    xi, wi = ca.SX.sym("x", 6), ca.SX.sym("w", 10)
+    ins_only = ca.Function("ins_only", [xi, wi], [obs(xi, wi[0:3], wi[3:6], wi[6:9], wi[9])],
+                           ["x", "u"], ["x_next"])
+    cases = {"kf": (kf_only, np.concatenate([np.zeros(9), _P0().ravel(order="F")]),
+                    np.hstack([z, u, pk, mask])),
+             "ins": (ins_only, np.zeros(6), np.hstack([z[:, 3:6], z[:, 0:3], pk[:, 0:3],
+                                                        mask[:, :1]]))}
+    for name, (f, x0, W) in cases.items():
+        fn = sim._sim_function(f, steps, 1, None)
+        fn = fn if backend == "vm" else codegen.compile_function(fn)
+        args = [ca.DM(x0), ca.DM(W.T)]
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            fn.call(args)
+            best = min(best, time.perf_counter() - t0)
+        out[name] = 1e9 * best / steps
+    out["instructions"] = {"kf": int(kf_only.n_instructions()), "ins": int(ins_only.n_instructions())}
+    return out
+
+
+def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0, backend="c",
+                   mods=None):
+    """Simulate the truth and run the LTV KF (3d) and the INS observer (3e) on it.
+
+    Truth: the bias model (27)-(28) along :func:`gnc_sym.models.navigation.manoeuvre`, RK4 at
+    100 Hz with piecewise-constant process noise v₁ (variance q_v/h), a constant accelerometer
+    bias ``BIAS_TRUE``; z₂ at 100 Hz (noise var_acc), z₁ at 1 Hz (noise var_gnss) except during
+    ``outage``. Initial estimation errors are drawn from the filter's P₀ (the bias estimate starts
+    at 0). Run 0 is "the" trajectory of the figures; all ``runs`` give the Monte-Carlo NEES
+    ([BS01] §5.4). Every run is one ``mapaccum`` call of :func:`_combined_step` (generated C with
+    ``backend="c"``); only the noise samples come from numpy.
+
+    Returns
+    -------
+    dict of arrays (run 0) and metrics.
+    """
+    mods = mods or models(M, D)
+    kf, obs, ins = _filters(P, mods)
+    N = int(round(duration / H_IMU))
+    t = np.arange(N) * H_IMU
+    fn, _step = _run_function(P, M, D, N, mods, kf, obs, backend)
+    gnss = (np.arange(N) % int(round(T_GNSS / H_IMU)) == 0) & ~((t >= outage[0]) & (t < outage[1]))
+    rng = np.random.default_rng(seed)
+    L0 = np.linalg.cholesky(_P0())
+    x_true0 = np.concatenate([np.zeros(3), [U0, 0, 0], BIAS_TRUE])
+    R0 = Rzyx(0.0, 0.0, 0.3)   # manoeuvre attitude at t = 0
+    nees_runs, out = [], None
+    for run in range(runs):
+        noise = np.hstack([rng.normal(scale=math.sqrt(P["q_v"] / H_IMU), size=(N, 3)),
+                           rng.normal(scale=math.sqrt(P["var_gnss"]), size=(N, 3)),
+                           rng.normal(scale=math.sqrt(P["var_acc"]), size=(N, 3)),
+                           gnss[:, None].astype(float)])
+        xhat0 = x_true0 + L0 @ rng.normal(size=9)
+        xhat0[6:] = 0.0
+        ins0 = np.concatenate([xhat0[0:3], R0 @ xhat0[3:6]])     # the same initial errors
+        s0 = np.concatenate([[0.0], x_true0, xhat0, _P0().ravel(order="F"), ins0])
+        res = fn.call([ca.DM(s0), ca.DM(noise.T)])
+        names = [fn.name_out(i) for i in range(fn.n_out())]
+        get = lambda k: np.asarray(res[names.index(k)]).T  # noqa: E731
+        nees_runs.append(get("nees").ravel())
+        if run == 0:
+            out = {"t": t, "truth": get("x_true"), "v_n": get("v_n"), "Theta": get("Theta"),
+                   "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"),
+                   "ins_x": get("ins_x"), "backend": "vm" if fn.is_a("SXFunction") or
+                   fn.is_a("MXFunction") else "c"}
+    if not all(np.all(np.isfinite(n)) for n in nees_runs):
+        from gnc_sym.errors import SimulationError
+        raise SimulationError("ins-kf: the run produced NaN/Inf")
+    nees_mc = np.mean(nees_runs, axis=0)
+    out["nees_mc"] = nees_mc
+    out["ns_per_step"] = _estimator_cost(kf, obs, backend=backend)
+    out.update(_metrics(out, nees_mc, runs, outage))
+    out["ins_design"] = ins
+    return out
+
+
+def _rmse(e):
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+
+
+def _metrics(o, nees_mc, runs, outage):
+    t, X = o["t"], o["truth"]
+    R = np.moveaxis(Rzyx(o["Theta"][:, 0], o["Theta"][:, 1], o["Theta"][:, 2]), -1, 0)  # (N,3,3)
+    kf_vn = np.einsum("kij,kj->ki", R, o["kf_x"][:, 3:6])
+    e = {"kf_p": o["kf_x"][:, 0:3] - X[:, 0:3], "ins_p": o["ins_x"][:, 0:3] - X[:, 0:3],
+         "kf_v": kf_vn - o["v_n"], "ins_v": o["ins_x"][:, 3:6] - o["v_n"]}
+    o["errors"] = e
+    after = t >= 30.0   # after the initial transient
+    during = (t >= outage[0]) & (t < outage[1])
+    n = 9
+    lo, hi = chi2.ppf(0.025, runs * n) / runs, chi2.ppf(0.975, runs * n) / runs
+    b_err = o["kf_x"][:, 6:9] - BIAS_TRUE
+    last = t >= t[-1] - 50.0
+    rm = {k: {"all": _rmse(v[after]), "outage": _rmse(v[during])} for k, v in e.items()}
+    return {
+        "rmse_position": {"kf": rm["kf_p"], "ins": rm["ins_p"]},
+        "rmse_velocity": {"kf": rm["kf_v"], "ins": rm["ins_v"]},
+        "max_position_error_outage": {"kf": float(np.linalg.norm(e["kf_p"][during], axis=1).max()),
+                                      "ins": float(np.linalg.norm(e["ins_p"][during],
+                                                                  axis=1).max())},
+        "nees": {"average": float(nees_mc[after].mean()), "bounds_95": [float(lo), float(hi)],
+                 "fraction_inside": float(np.mean((nees_mc[after] >= lo) &
+                                                  (nees_mc[after] <= hi))),
+                 "runs": runs, "dof": n},
+        "bias_error": {"final": (o["kf_x"][-1, 6:9] - BIAS_TRUE).tolist(),
+                       "max_last_50s": float(np.abs(b_err[last]).max()),
+                       "true_bias": BIAS_TRUE.tolist()},
+    }
+
+
+def _comparison(f):
+    kf, ins = f["rmse_position"]["kf"], f["rmse_position"]["ins"]
+    ns = f["ns_per_step"]
+    out = f["max_position_error_outage"]
+    return {
+        "conceptual": ["3c/3d: stochastic, model-based LTV Kalman filter (needs M, D and the "
+                       "actuator input τ; gives a covariance)",
+                       "3e: deterministic, vehicle-independent INS observer with the accelerometer "
+                       "in the motion model; stability proved by Lyapunov (LMI)"],
+        "kf_advantages": [
+            f"dead reckoning with the vehicle model during the GNSS outage: max position error "
+            f"{out['kf']:.3g} m vs {out['ins']:.3g} m for the INS observer",
+            f"accuracy measure from P: average NEES {f['nees']['average']:.3g} within the 95 % "
+            f"bounds {f['nees']['bounds_95'][0]:.3g}-{f['nees']['bounds_95'][1]:.3g}",
+            f"estimates the accelerometer bias (final error "
+            f"{np.abs(f['bias_error']['final']).max():.2g} m/s^2)",
+            "well known, tested, used in industry; works for nonlinear systems in practice (EKF)"],
+        "kf_disadvantages": [
+            "needs the actuator input τ and the vehicle model M, D (a model error biases it)",
+            f"more computation: {ns['kf']:.0f} ns per step vs {ns['ins']:.0f} ns for the observer "
+            f"(9 states with a covariance; grows with the state dimension)",
+            "optimal only for a linear model with white, uncorrelated noise (ERRATA 20: here z2 "
+            "and v1 are correlated)"],
+        "observer_advantages": [
+            "vehicle independent (no M, D or τ needed)",
+            f"computationally cheap: {ns['ins']:.0f} ns per step",
+            "global exponential stability proved (LMI certificate, the same P for every R(t))"],
+        "observer_disadvantages": [
+            f"no bias estimate in (45)-(46): position RMSE {ins['all']:.3g} m vs {kf['all']:.3g} m "
+            "for the KF; drift ~ b t^2/2 during outages",
+            "no measure of the uncertainty of the estimates",
+            "less used in industry; depends more on the initial values"],
+    }
+
+
+def covariance_long_run(steps=10 ** 6, P=None, M=None, D=None, backend="c"):
+    """Run the LTV KF covariance recursion for ``steps`` steps in one fold (generated C).
+
+    The attitude follows :func:`gnc_sym.models.navigation.manoeuvre` (time kept in the folded
+    state), GNSS every 100 steps, z₂ every step. The fold tracks min over all steps of the LDLᵀ
+    pivots of P (P ≻ 0 iff all > 0, :func:`gnc_sym.estimation.ldl_pivots`) and the largest
+    variance.
+
+    Returns
+    -------
+    dict: steps, min_pivot, max_variance, P_final, asymmetry (max |P − Pᵀ|), ns_per_step, backend.
+    """
+    Pp, M, D = _resolve(P) if not isinstance(P, tuple) else P
+    mods = models(M, D)
+    kf, _obs, _ins = _filters(Pp, mods)
+    man = nav.manoeuvre(D, U0)
+    n = 9
+    s = ca.SX.sym("s", 2 + n * n + 2)
+    k, Pm = s[0], ca.reshape(s[1:1 + n * n], n, n)
+    mn, mx = s[1 + n * n], s[2 + n * n]
+    Th, om, _ = man(k * H_IMU)
+    fix = ca.fmod(k, round(T_GNSS / H_IMU)) == 0
+    mask = ca.vertcat(fix, fix, fix, 1, 1, 1)
+    Pn = kf.cov_step(Pm, ca.vertcat(Th, om), mask)
+    _L, d = est.ldl_pivots(Pn)
+    piv = d[0]
+    for dj in d[1:]:
+        piv = ca.fmin(piv, dj)
+    step = ca.Function("kf_cov_fold_step", [s],
+                       [ca.vertcat(k + 1, ca.vec(Pn), ca.fmin(mn, piv),
+                                   ca.fmax(mx, ca.mmax(ca.diag(Pn))))])
+    fold = step.fold(steps)
+    x = ca.MX.sym("s0", s.shape[0])
+    run = ca.Function(f"kf_cov_run_{steps}", [x], [fold(x)])
+    used = "vm"
+    if backend == "c":
+        g = codegen.compile_function(run)
+        used = "vm" if g is run else "c"
+        run = g
+    s0 = np.concatenate([[0.0], _P0().ravel(order="F"), [np.inf, 0.0]])
+    t0 = time.perf_counter()
+    sf = np.array(run(s0)).ravel()
+    dt = time.perf_counter() - t0
+    Pf = sf[1:1 + n * n].reshape(n, n, order="F")
+    return {"steps": steps, "min_pivot": float(sf[1 + n * n]), "max_variance": float(sf[2 + n * n]),
+            "P_final": Pf, "asymmetry": float(np.abs(Pf - Pf.T).max()),
+            "min_eig_final": float(np.linalg.eigvalsh(Pf).min()),
+            "ns_per_step": 1e9 * dt / steps, "backend": used}
+
+
+# --------------------------------------------------------------------------------------------------
+# solve
+# --------------------------------------------------------------------------------------------------
+
+class _Result(dict):
+    """The answers (a dict, what the CLI serialises) with the 3f run's arrays as ``.run``."""
+
+    run = None
+
+
+def _ltv_answer(ltv, p):
+    m = ltv.at(p)
+    return {"x": ltv.state_names, "u": ltv.input_names, "v": ltv.process_noise,
+            "A_t": m["A"], "B": m["B"], "C_t": m["C"], "D_t": m["D"], "E": m["E"],
+            "z2_process_noise_coupling": m["F"]}
+
+
+def solve(params=None):
+    """Answer 3a-3f at the attitude and rates given (``PARAMS``; ``M``, ``D`` as 3x3 matrices)."""
+    P, M, D = _resolve(params)
+    mods = models(M, D)
+    p = _pvec(P)
+    res = _Result(params={**P, "M": M, "D": D})
+    res["3a"] = {
+        "z1_position": {"underwater_vehicles": ["acoustic positioning (LBL, SBL, USBL)",
+                                                "DVL-aided dead reckoning", "GNSS at the surface"],
+                        "surface_ships": ["GNSS (GPS, Galileo, GLONASS, BeiDou; DGNSS/RTK)",
+                                          "radio navigation systems (e.g. Loran-C/eLoran)"]},
+        "z2_specific_force": {"underwater_vehicles": ["IMU (accelerometers)"],
+                              "surface_ships": ["IMU (accelerometers)"]},
+        "sensors": {"underwater_vehicles": ["acoustic system", "IMU"],
+                    "surface_ships": ["GNSS", "radio navigation systems", "IMU"]},
+        "errata": [22],
+    }
+    res["3b"] = {"max_identity_error": identity_32(),
+                 "z2": "vdot_b + S(t)*v_b - R(t)^T*g_n + w2",
+                 "derivation": "v^n = R(Theta) v^b; vdot^n = jtimes(R v^b, [Theta; v^b], "
+                               "[T(Theta) omega; vdot^b]) = R (vdot^b + omega x v^b); "
+                               "z2 = R^T (vdot^n - g^n) + w2",
+                 "errata": [18]}
+    c = _ltv_answer(mods["ltv"], p)
+    c.update({"M": M, "D": D, "errata": [19, 20],
+              "noise_model": "process noise v1 only on the kinetics (E = [0; I]); z2 contains "
+                             "vdot_b and hence v1: w2 and v1 are correlated (ERRATA 20)"})
+    res["3c"] = c
+    d = _ltv_answer(mods["ltv_bias"], p)
+    man = nav.manoeuvre(D, U0)
+    gram = gramian_observability(mods["ltv_bias"], man)
+    from gnc_sym.linear import obsv
+    m_b = mods["ltv_bias"].at(p)
+    d.update({"M": M, "D": D, "observable": gram["observable"],
+              "gramian_scaled_min_eig": gram["scaled_min_eig"], "gramian_interval": gram["interval"],
+              "frozen_rank": int(np.linalg.matrix_rank(obsv(m_b["A"], m_b["C"]))),
+              "errata": [21]})
+    res["3d"] = d
+    f = run_estimators(P, M, D, mods=mods)
+    ins = f["ins_design"]
+    res["3e"] = {"K1": ins["K1"], "K2": ins["K2"], "error_poles": ins["error_poles"],
+                 "P": ins["P"], "decay_rate": ins["decay_rate"], "A_e": ins["A_e"],
+                 "error_dynamics_depend_on_R": ins["depends_on_R"],
+                 "ua_identity_error": _ua_identity(mods["ins"]),
+                 "sampled_spectral_radius": ins["sampled_spectral_radius"],
+                 "estimator": ["phat_dot = vhat + K1 (z1 - phat)",
+                               "vhat_dot = R(t) z2 + g_n + K2 (z1 - phat)"]}
+    keep = ["rmse_position", "rmse_velocity", "max_position_error_outage", "nees", "bias_error",
+            "ns_per_step", "backend"]
+    res["3f"] = {k: f[k] for k in keep}
+    res["3f"].update({"duration": DURATION, "outage": list(OUTAGE), "imu_rate_hz": 1 / H_IMU,
+                      "gnss_rate_hz": 1 / T_GNSS})
+    res["3f"]["comparison"] = _comparison(res["3f"])
+    res.run = f
+    return res
+
+
+# --------------------------------------------------------------------------------------------------
+# text and report
+# --------------------------------------------------------------------------------------------------
+
+def _m(M, digits=4):
+    return "\n".join("    [" + ", ".join(f"{v:{digits + 6}.{digits}g}" for v in row) + "]"
+                     for row in np.atleast_2d(M))
+
+
+def text(result):
+    """Readable answers for the terminal."""
+    r = result
+    L = ["Problem 3 - estimation and navigation", ""]
+    a = r["3a"]["sensors"]
+    L += [f"3a  underwater vehicles: {', '.join(a['underwater_vehicles'])}; surface ships: "
+          f"{', '.join(a['surface_ships'])} (z1 position, z2 specific force; ERRATA 22)"]
+    L += [f"3b  z2 = {r['3b']['z2']}; derived with jtimes, max error at random points "
+          f"{r['3b']['max_identity_error']:.3g} m/s^2 (ERRATA 18)"]
+    for key in ("3c", "3d"):
+        c = r[key]
+        L += [f"{key}  x = {c['x']}, u = {c['u']}", "  A(t) =", _m(c["A_t"]), "  B =", _m(c["B"]),
+              "  C(t) =", _m(c["C_t"]), "  D(t) =", _m(c["D_t"]), "  E =", _m(c["E"])]
+    L += [f"    observable over the manoeuvre (LTV Gramian): {r['3d']['observable']} "
+          f"(scaled min eig {r['3d']['gramian_scaled_min_eig']:.3g})"]
+    e = r["3e"]
+    L += [f"3e  K1 = {np.diag(e['K1']).tolist()} I, K2 = {np.diag(e['K2']).tolist()} I, "
+          f"error poles {np.round(e['error_poles'], 4).tolist()}",
+          f"    A_e depends on R: {e['error_dynamics_depend_on_R']}; LMI decay rate "
+          f"{e['decay_rate']:.4g} 1/s; P =", _m(e["P"], 3)]
+    f = r["3f"]
+    L += [f"3f  RMSE position KF {f['rmse_position']['kf']['all']:.3g} m, INS "
+          f"{f['rmse_position']['ins']['all']:.3g} m; outage max error KF "
+          f"{f['max_position_error_outage']['kf']:.3g} m, INS "
+          f"{f['max_position_error_outage']['ins']:.3g} m",
+          f"    NEES avg {f['nees']['average']:.3g} in [{f['nees']['bounds_95'][0]:.3g}, "
+          f"{f['nees']['bounds_95'][1]:.3g}], bias error {np.abs(f['bias_error']['final']).max():.2g}"
+          f" m/s^2, ns/step KF {f['ns_per_step']['kf']:.0f}, INS {f['ns_per_step']['ins']:.0f}"]
+    for k, v in f["comparison"].items():
+        L += [f"    {k}:"] + [f"      - {s}" for s in v]
+    return "\n".join(L)
+
+
+def _bm(M, digits=4):
+    rows = [" & ".join(f"{v:.{digits}g}" for v in row) for row in np.atleast_2d(M)]
+    return "\\begin{bmatrix} " + " \\\\ ".join(rows) + " \\end{bmatrix}"
+
+
+def _figures(run, fig_dir, outage=OUTAGE):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig_dir = Path(fig_dir)
+    t, e, s = run["t"], run["errors"], run["kf_sigma"]
+    files = []
+    fig, axs = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+    for i, ax in enumerate(axs[:, 0]):
+        ax.plot(t, e["ins_p"][:, i], lw=0.8, label="INS observer")
+        ax.plot(t, e["kf_p"][:, i], lw=0.8, label="LTV KF")
+        ax.fill_between(t, -3 * s[:, i], 3 * s[:, i], color="0.8", label="KF ±3σ")
+        ax.axvspan(*outage, color="orange", alpha=0.15, label="GNSS outage")
+        ax.set_ylabel(f"{nav.POSITION[i]} error (m)")
+        ax.set_ylim(-10, 10)
+    for i, ax in enumerate(axs[:, 1]):
+        ax.plot(t, e["kf_v"][:, i], lw=0.8, label="LTV KF (NED)")
+        ax.plot(t, e["ins_v"][:, i], lw=0.8, label="INS observer")
+        ax.axvspan(*outage, color="orange", alpha=0.15)
+        ax.set_ylabel(f"{nav.VELOCITY_N[i]} error (m/s)")
+        ax.set_ylim(-1, 1)
+    axs[0, 0].legend(fontsize=7)
+    for ax in axs[-1]:
+        ax.set_xlabel("t (s)")
+    fig.tight_layout()
+    fig.savefig(fig_dir / "p3_errors.png", dpi=100)
+    plt.close(fig)
+    files.append("p3_errors.png")
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    for i in range(3):
+        axs[0].plot(t, run["kf_x"][:, 6 + i], label=f"$\\hat b_{'xyz'[i]}$")
+        axs[0].fill_between(t, run["kf_x"][:, 6 + i] - 3 * s[:, 6 + i],
+                            run["kf_x"][:, 6 + i] + 3 * s[:, 6 + i], alpha=0.2)
+        axs[0].axhline(BIAS_TRUE[i], ls="--", color="k", lw=0.7)
+    axs[0].axvspan(*outage, color="orange", alpha=0.15)
+    axs[0].set_ylabel("bias (m/s²)")
+    axs[0].legend(fontsize=7)
+    axs[1].plot(t, run["nees_mc"], lw=0.6)
+    nb = run["nees"]["bounds_95"]
+    for b in nb:
+        axs[1].axhline(b, color="r", ls="--", lw=0.8)
+    axs[1].axvspan(*outage, color="orange", alpha=0.15)
+    axs[1].set_ylabel(f"NEES ({run['nees']['runs']} runs)")
+    axs[1].set_xlabel("t (s)")
+    axs[1].set_ylim(0, 3 * nb[1])
+    fig.tight_layout()
+    fig.savefig(fig_dir / "p3_bias_nees.png", dpi=100)
+    plt.close(fig)
+    files.append("p3_bias_nees.png")
+    return files
+
+
+def report(result, fig_dir):
+    """Markdown section for Problem 3 (LaTeX in $…$); figures written into ``fig_dir``."""
+    r = result
+    run = getattr(r, "run", None)
+    files = _figures(run, fig_dir) if run is not None else []
+    a = r["3a"]
+    c, d, e, f = r["3c"], r["3d"], r["3e"], r["3f"]
+    L = ["### 3a Sensors", "",
+         f"- $z_1$ (position): underwater vehicles: {', '.join(a['z1_position']['underwater_vehicles'])}; "
+         f"surface ships: {', '.join(a['z1_position']['surface_ships'])}.",
+         "- $z_2$ (specific force): an IMU's accelerometers on both.",
+         "- ERRATA 22: the printed text calls them acceleration and position in swapped order.", "",
+         "### 3b Specific force in BODY", "",
+         "With $v^n = R(\\Theta)v^b$ and $\\dot\\Theta = T(\\Theta)\\omega$, the engine differentiates "
+         "$R(\\Theta)v^b$ in forward mode (`jtimes`) and forms $z_2 = R^\\top(\\dot v^n - g^n) + w_2$. "
+         "Simplified, this is eq. (32):",
+         "$$z_2 = \\dot v^b + S(t)v^b - R(t)^\\top g^n + w_2 .$$",
+         f"The two agree at 200 random attitudes, rates and velocities to "
+         f"{r['3b']['max_identity_error']:.2g} m/s². ERRATA 18: the first line of (34) should read "
+         "$R_n^b(R_b^n(\\dot v^b + \\omega\\times v^b) - g^n)$.", "",
+         "### 3c LTV model (Jacobians of the vehicle model)", "",
+         f"$x = [{', '.join(c['x'])}]^\\top$, $u = [{', '.join(c['u']).replace('_', '_')}]^\\top$ "
+         "(gravity is part of u), REMUS 100 [P01]:",
+         f"$$M = {_bm(c['M'])},\\quad D = {_bm(c['D'])}$$",
+         f"$$A(t) = {_bm(c['A_t'], 3)}$$", f"$$B = {_bm(c['B'], 3)},\\quad E = {_bm(c['E'], 3)}$$",
+         f"$$C(t) = {_bm(c['C_t'], 3)},\\quad D(t) = {_bm(c['D_t'], 3)}$$",
+         "These have the exam's forms $A = [[0, R],[0, -M^{-1}D]]$, $C = [[I, 0],[0, S - M^{-1}D]]$, "
+         "$D = [[0, 0],[M^{-1}, -R^\\top]]$ and $E = [0; I_3]$ (ERRATA 19). ERRATA 20: "
+         "$\\partial z_2/\\partial v_1 = I$, so $w_2$ and $v_1$ are correlated; the filter adds "
+         "$q_v/h$ to the accelerometer variance and neglects the cross-covariance.", "",
+         "### 3d Bias-augmented model", "",
+         f"$$A_a(t) = {_bm(d['A_t'], 3)},\\quad C_a(t) = {_bm(d['C_t'], 3)}$$",
+         f"Observable along the manoeuvre: **{d['observable']}** (LTV Gramian on "
+         f"{d['gramian_interval']} s, Jacobi-scaled smallest eigenvalue "
+         f"{d['gramian_scaled_min_eig']:.3g}; frozen-time rank {d['frozen_rank']} of 9). "
+         "ERRATA 21: 'under 3c)'; $B_a$ and $E_a$ are constant.", "",
+         "### 3e INS observer", "",
+         "Solving (31) for $\\dot v^n$ gives (44), $u_a^n = R z_2 + g^n - R w_2$ (engine vs formula: "
+         f"{e['ua_identity_error']:.2g} m/s²). The observer (45)-(46) has the error dynamics",
+         "$$\\dot{\\tilde p} = \\tilde v - K_1\\tilde p - K_1 w_1,\\quad "
+         "\\dot{\\tilde v} = -K_2\\tilde p - K_2 w_1 - R(t) w_2 .$$",
+         f"$K_1 = {np.diag(e['K1'])[0]:.4g} I_3$, $K_2 = {np.diag(e['K2'])[0]:.4g} I_3$, poles "
+         f"{', '.join(f'{z.real:.4g}{z.imag:+.4g}j' for z in np.asarray(e['error_poles'])[:2])} "
+         "(each ×3).",
+         f"The Jacobian $A_e$ of the error dynamics depends on $\\Theta$: "
+         f"**{e['error_dynamics_depend_on_R']}** (checked structurally on the CasADi graph). "
+         "Written in NED, $R(t)$ enters only the noise channel, where $\\|R w_2\\| = \\|w_2\\|$; so "
+         f"one $P \\succ 0$ with $A_e^\\top P + P A_e \\preceq -2\\lambda P$, $\\lambda = "
+         f"{e['decay_rate']:.4g}$ 1/s, certifies GES for every $R(t)$:",
+         f"$$P = {_bm(e['P'], 3)}$$",
+         "(Had the velocity error been written in BODY, $\\tilde v^b = R^\\top\\tilde v^n$, the "
+         "error dynamics would contain $R(t)$ and $S(\\omega)$ and a common P over all attitudes "
+         "would be needed; the orthogonal change of coordinates keeps $V$ unchanged for these "
+         "isotropic gains.) The 1 Hz impulse-corrected implementation has spectral radius "
+         f"{e['sampled_spectral_radius']:.3g} per fix interval.", "",
+         "### 3f Both estimators on one trajectory", "",
+         f"{f['duration']:.0f} s, IMU {f['imu_rate_hz']:.0f} Hz, GNSS {f['gnss_rate_hz']:.0f} Hz "
+         f"with an outage {f['outage']} s, bias {f['bias_error']['true_bias']} m/s².", "",
+         "| | LTV KF (3d) | INS observer (3e) |", "|---|---|---|",
+         f"| position RMSE (m) | {f['rmse_position']['kf']['all']:.3g} | "
+         f"{f['rmse_position']['ins']['all']:.3g} |",
+         f"| position RMSE in outage (m) | {f['rmse_position']['kf']['outage']:.3g} | "
+         f"{f['rmse_position']['ins']['outage']:.3g} |",
+         f"| velocity RMSE (m/s) | {f['rmse_velocity']['kf']['all']:.3g} | "
+         f"{f['rmse_velocity']['ins']['all']:.3g} |",
+         f"| cost (ns/step) | {f['ns_per_step']['kf']:.0f} | {f['ns_per_step']['ins']:.0f} |", "",
+         f"KF NEES ({f['nees']['runs']} Monte-Carlo runs): average {f['nees']['average']:.3g}, "
+         f"95 % bounds [{f['nees']['bounds_95'][0]:.3g}, {f['nees']['bounds_95'][1]:.3g}], "
+         f"{100 * f['nees']['fraction_inside']:.0f} % of the instants inside. Bias-estimate error "
+         f"at the end {np.abs(f['bias_error']['final']).max():.2g} m/s².", ""]
+    L += [f"![errors](figures/{fn})" for fn in files]
+    L.append("")
+    for k, v in f["comparison"].items():
+        L += [f"**{k.replace('_', ' ')}**", ""] + [f"- {s}" for s in v] + [""]
+    return "\n".join(L)
+
+
+# --------------------------------------------------------------------------------------------------
+# scenario
+# --------------------------------------------------------------------------------------------------
+
+class InsKfScenario:
+    """``ins-kf``: the 3f run (truth, LTV KF, INS observer) with figures; bench of the KF step."""
+
+    def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
+        """Run 3f (``steps`` IMU steps, default 300 s), write CSV ``out`` and figures ``plots``."""
+        P, M, D = _resolve(params)
+        duration = DURATION if steps is None else steps * H_IMU
+        if out is not None:
+            refuse_existing_file(out, force)
+        if plots is not None:
+            prepare_out_dir(plots, force)
+        outage = OUTAGE if duration > OUTAGE[1] else (duration / 2, 0.7 * duration)
+        run = run_estimators(P, M, D, duration=duration, outage=outage)
+        if out is not None:
+            with open(out, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(["t"] + [f"true_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS][:9]
+                           + [f"kf_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS]
+                           + [f"ins_{n}" for n in nav.POSITION + nav.VELOCITY_N] + ["gnss"])
+                X = np.hstack([run["t"][:, None], run["truth"], run["kf_x"], run["ins_x"],
+                               run["gnss"][:, None]])
+                w.writerows(X.tolist())
+        figs = _figures(run, plots, outage) if plots is not None else []
+        keep = ["rmse_position", "rmse_velocity", "max_position_error_outage", "nees",
+                "bias_error", "ns_per_step", "backend"]
+        return {**{k: run[k] for k in keep}, "steps": len(run["t"]), "figures": figs}
+
+    def bench(self, steps=None):
+        """KF step as generated C, CasADi VM and a numpy loop; contract dict."""
+        return _bench(steps)
+
+
+def _numpy_kf(s0, W, h, r, Qc, M, D, order=6):
+    """Plain numpy per-step LTV KF (independent of the CasADi graph: the exam's block forms)."""
+    n = 9
+    x, Pm = s0[:n].copy(), s0[n:].reshape(n, n, order="F").copy()
+    Mi = np.linalg.inv(M)
+    E = np.zeros((n, 6))
+    E[3:6, 0:3] = np.eye(3)
+    E[6:9, 3:6] = np.eye(3)
+    B = np.zeros((n, 6))
+    B[3:6, 0:3] = Mi
+    for w in W:
+        z, u, p, mask = w[0:6], w[6:12], w[12:18], w[18:24]
+        R, S = Rzyx(*p[0:3]), Smtrx(p[3:6])
+        A = np.zeros((n, n))
+        A[0:3, 3:6], A[3:6, 3:6] = R, -Mi @ D
+        C = np.zeros((6, n))
+        C[0:3, 0:3], C[3:6, 3:6], C[3:6, 6:9] = np.eye(3), S - Mi @ D, np.eye(3)
+        Dm = np.zeros((6, 6))
+        Dm[3:6, 0:3], Dm[3:6, 3:6] = Mi, -R.T
+        for i in range(6):
+            hi = C[i]
+            Ph = Pm @ hi
+            K = mask[i] * Ph / (hi @ Ph + r[i])
+            x = x + K * (z[i] - hi @ x - Dm[i] @ u)
+            IKH = np.eye(n) - np.outer(K, hi)
+            Pm = IKH @ Pm @ IKH.T + r[i] * np.outer(K, K)
+            Pm = 0.5 * (Pm + Pm.T)
+        Phi, Gam, Qd = (np.array(m) for m in est.discretise(A, B, E, Qc, h, order))
+        x = Phi @ x + Gam @ u
+        Pm = Phi @ Pm @ Phi.T + Qd
+        Pm = 0.5 * (Pm + Pm.T)
+    return x, Pm
+
+
+def _bench(steps=None):
+    steps = 30000 if steps is None else int(steps)
+    if steps < 1:
+        raise ParameterError("steps", "must be >= 1", steps)
+    P, M, D = _resolve(None)
+    mods = models(M, D)
+    kf, _o, _i = _filters(P, mods)
+    man = nav.manoeuvre(D, U0)
+    t = np.arange(steps) * H_IMU
+    Th, om, tau = (np.array(a).T for a in man.map(steps)(t[None, :]))
+    rng = np.random.default_rng(1)
+    z = np.hstack([rng.normal(size=(steps, 3)), rng.normal(scale=0.02, size=(steps, 3))])
+    gnss = (np.arange(steps) % 100 == 0).astype(float)
+    W = np.hstack([z, tau, np.tile(G_N, (steps, 1)), Th, om, np.repeat(gnss[:, None], 3, 1),
+                   np.ones((steps, 3)), np.zeros((steps, 9))])
+    step = _kf_run_step(kf, 9)
+    s0 = np.concatenate([np.zeros(3), [U0, 0, 0], np.zeros(3), _P0().ravel(order="F")])
+    ns, fin = {}, {}
+    for backend in ("c", "vm"):
+        t0 = time.perf_counter()
+        res = run_steps(step, s0, steps, inputs=W, backend=backend)
+        ns["generated_c" if backend == "c" else "casadi_vm"] = 1e9 * (time.perf_counter() - t0) / steps
+        fin[backend] = res.x[-1]
+    n_np = min(steps, 2000)
+    Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
+    t0 = time.perf_counter()
+    x_np, P_np = _numpy_kf(s0, W[:n_np], H_IMU, kf.r, Qc, M, D)
+    ns["numpy_loop"] = 1e9 * (time.perf_counter() - t0) / n_np
+    ref = run_steps(step, s0, n_np, inputs=W[:n_np], backend="vm").x[-1]
+    if not (np.allclose(fin["c"], fin["vm"], rtol=1e-8, atol=1e-9)
+            and np.allclose(ref[:9], x_np, rtol=1e-7, atol=1e-8)
+            and np.allclose(ref[9:], P_np.ravel(order="F"), rtol=1e-7, atol=1e-12)):
+        from gnc_sym.errors import GncError
+        raise GncError("bench ins-kf: generated C, CasADi VM and the numpy loop disagree")
+    names = nav.POSITION + nav.VELOCITY_B + nav.BIAS
+    return {"steps": steps, "dt": H_IMU,
+            "final_state": {n: float(v) for n, v in zip(names, fin["c"][:9])},
+            "ns_per_step": ns, "numpy_steps": n_np}
+
+
+SCENARIOS = {"ins-kf": InsKfScenario()}
