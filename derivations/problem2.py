@@ -888,8 +888,7 @@ def _numpy_rhs():
     psy = sp.symbols(f"p0:{ps.shape[0]}")
     syms = {f"x_{i}": xsy[i] for i in range(xs.shape[0])}
     syms.update({f"p_{i}": psy[i] for i in range(ps.shape[0])})
-    ex = to_sympy(ca.Function("g", [xs, ps], [e]))
-    ex = ex[0] if isinstance(ex, list) else ex
+    ex = to_sympy(e, symbols=syms)
     fn = sp.lambdify([xsy, psy], list(ex), modules="numpy", cse=True)
     return lambda x, p: np.array(fn(x, p), float)
 
@@ -949,8 +948,7 @@ class _AltitudeScenario:
             raise DesignError(f"uav-altitude: backends disagree (vm {agree_vm:.2e}, numpy {agree_np:.2e})")
         return {"steps": N, "dt": dt, "final_state": rc.final(),
                 "ns_per_step": {"generated_c": t_c * 1e9, "casadi_vm": t_vm * 1e9,
-                                "numpy_loop": t_np * 1e9},
-                "max_difference": {"casadi_vm": agree_vm, "numpy_loop": agree_np}}
+                                "numpy_loop": t_np * 1e9}}
 
 
 class _MonteCarloScenario:

@@ -1,0 +1,169 @@
+"""Problem 2 (UAV altitude backstepping) against independent hand derivations and numbers."""
+import subprocess
+import shutil
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from gnc_sym.derivations import problem2 as P2
+from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.io import to_jsonable
+
+h, h_d, u, w, theta, q, k1, k2, z1, z2, alpha1, alpha1_dot, f, b = sp.symbols(
+    "h h_d u w theta q k1 k2 z1 z2 alpha1 alpha1_dot f b")
+
+
+@pytest.fixture(scope="module")
+def res():
+    return P2.solve()
+
+
+def test_contract_keys_and_json(res):
+    assert set(res) == {"2a", "2b", "2c", "2d", "2e", "2f", "params"}
+    j = to_jsonable(res)
+    for key in ("assumptions", "h_dot", "theta_dot"):
+        assert key in j["2a"]
+    for key in ("virtual_control", "z1", "alpha1", "delta_e", "V_dot", "trim"):
+        assert key in j["2b"]
+    assert set(j["2b"]["trim"]) >= {"alpha", "theta", "delta_e", "delta_t"}
+    for key in ("equilibrium", "A_z", "stability", "P", "decay_rate"):
+        assert key in j["2d"]
+    assert {"signals", "sensors"} <= set(j["2e"])
+    assert j["2f"]["robust"] is False
+    assert j["params"] == {"Va": 35.0, "h_d": 150.0, "k1": 0.5, "k2": 2.0}
+    # expressions parse back with sympify, in the contract symbols
+    assert sp.sympify(j["2a"]["h_dot"]) == u * theta - w
+
+
+def test_2a_reduction(res):
+    assert sp.simplify(res["2a"]["h_dot"] - (u * theta - w)) == 0
+    assert sp.simplify(res["2a"]["theta_dot"] - q) == 0
+    text = " ".join(res["2a"]["assumptions"])
+    assert "phi*v" in text and "phi*r" in text  # ERRATA 15: the dropped first-order products
+    v, phi, r = sp.symbols("v phi r")
+    assert sp.expand(res["2a"]["first_order"]["h_dot"] - (u * theta - v * phi - w)) == 0
+    assert sp.expand(res["2a"]["first_order"]["theta_dot"] - (q - r * phi)) == 0
+
+
+def test_2b_law(res):
+    b2 = res["2b"]
+    assert b2["virtual_control"] == "w"
+    assert b2["contains_delta_e"] == {"u": True, "theta": False, "w": True}
+    assert sp.sympify(str(b2["z1"])) == h - h_d                      # ERRATA 16
+    assert sp.expand(sp.sympify(str(b2["alpha1"])) - (-k1 * z1 - u * theta)) == 0
+    law = sp.sympify(str(b2["delta_e"]))
+    assert sp.simplify(law - (z1 + k2 * z2 - alpha1_dot - f) / b) == 0
+    # the exam's eq. (19) is the same law
+    assert sp.simplify(law - (-1 / b) * (-k2 * z2 - z1 + alpha1_dot + f)) == 0
+    assert sp.sympify(str(b2["V_dot"])) == -k1 * z1 ** 2 - k2 * z2 ** 2
+    assert b2["V_dot_verified"] is True
+    assert b2["trim"]["residual"] < 1e-10
+
+
+def test_vdot_identity_by_hand():
+    """Independent: substitute the law into the reduced model and differentiate V by hand."""
+    de = sp.Symbol("delta_e")
+    Z1 = h - h_d
+    A1 = -k1 * Z1 - u * theta
+    Z2 = -w - A1
+    hdot, thetadot, udot = u * theta - w, q, 0
+    A1dot = sp.diff(A1, h) * hdot + sp.diff(A1, theta) * thetadot + sp.diff(A1, u) * udot
+    law = (Z1 + k2 * Z2 - A1dot - f) / b
+    wdot = f + b * law
+    Vdot = Z1 * hdot + Z2 * (-wdot - A1dot)
+    assert sp.simplify(Vdot - (-k1 * Z1 ** 2 - k2 * Z2 ** 2)) == 0
+    # and the derivation's law is this one
+    d = P2.backstepping_design()
+    got = d["delta_e"].subs({alpha1_dot: A1dot}).subs({z2: Z2}).subs({z1: Z1})
+    assert sp.simplify(got - law) == 0
+    assert d["V_dot_verified_states"] is True
+    assert de not in got.free_symbols
+
+
+def test_2c_alpha1_dot(res):
+    got = sp.sympify(str(res["2c"]["alpha1_dot"]))
+    assert sp.expand(got - (-k1 * (u * theta - w) - u * q)) == 0
+    assert res["2c"]["equals_hand_result"] is True
+
+
+@pytest.mark.parametrize("g1,g2", [(0.5, 2.0), (1.0, 1.0), (3.0, 0.2), (0.1, 5.0)])
+def test_2d_Az_eigenvalues_and_certificate(g1, g2):
+    ez = P2.error_dynamics(g1, g2)
+    np.testing.assert_allclose(ez["A_z"], [[-g1, 1.0], [-1.0, -g2]], atol=0)
+    disc = complex((g1 - g2) ** 2 - 4) ** 0.5
+    closed = np.array([(-(g1 + g2) + disc) / 2, (-(g1 + g2) - disc) / 2])
+    got = ez["eigenvalues"]
+    np.testing.assert_allclose(sorted(got, key=lambda z: (z.real, z.imag)),
+                               sorted(closed, key=lambda z: (z.real, z.imag)), atol=1e-12)
+    Pm, lam, A = ez["P"], ez["decay_rate"], ez["A_z"]
+    assert np.linalg.eigvalsh(Pm).min() > 0
+    assert np.linalg.eigvalsh(A.T @ Pm + Pm @ A + 2 * lam * Pm).max() <= 1e-6 * np.abs(Pm).max()
+    assert lam == pytest.approx(-closed.real.max(), rel=2e-3)
+
+
+def test_2d_equilibrium_and_internal_dynamics(res):
+    d = res["2d"]
+    assert d["equilibrium"] == [0.0, 0.0]
+    assert "ERRATA 17" in " ".join(d["not_covered"])
+    assert d["pitch_mode"].real < 0 and d["pitch_damping"] < 0.1  # lightly damped, not in V
+    assert d["certificate_verified"]
+
+
+def test_2e_signals(res):
+    assert set(res["2e"]["signals"]) == {"h", "h_d", "u", "v", "w", "phi", "theta", "p", "q"}
+    assert set(res["2e"]["signals"]) <= set(res["2e"]["sensors"])
+
+
+def test_2f_monte_carlo(res):
+    mc = res["2f"]
+    assert mc["runs"] >= 1000 and mc["backend"] == "c" and mc["parallel"] == "openmp"
+    assert mc["robust"] is False
+    assert mc["fraction_within_1m"] < 1.0 and mc["h_error_abs_max"] > 1.0
+    assert mc["diverged"] == 0
+
+
+@pytest.mark.parametrize("params", [None, {"Va": 25.0, "k1": 0.3, "k2": 1.5, "h_d": 130.0}])
+def test_closed_loop_settles(params):
+    s = P2.run_altitude_step(params)["summary"]
+    assert s["backend"] == "c"
+    assert abs(s["h_error_final"]) < 1.0
+    assert s["Va_error_max_last_10s"] < 1.0
+    assert not s["elevator_saturated"]
+
+
+@pytest.mark.parametrize("bad,exc", [({"k1": 0}, ParameterError), ({"k1": -1}, ParameterError),
+                                     ({"k2": 0}, ParameterError), ({"Va": 0}, ParameterError),
+                                     ({"Va": -10}, ParameterError), ({"Va": 4.0}, DesignError),
+                                     ({"zeta": 1}, ParameterError)])
+def test_bad_input(bad, exc):
+    with pytest.raises(exc) as e:
+        P2.solve(bad)
+    assert "\n" not in str(e.value)
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                    reason="needs make and cc")
+def test_codegen_standalone(tmp_path):
+    from gnc_sym.models.uav import trim
+
+    out = tmp_path / "law"
+    files = P2.export_law(out)
+    assert len(files) == 4
+    subprocess.run(["make", "-C", str(out)], check=True, capture_output=True)
+    T = trim(35.0)
+    x = T.x.copy()
+    x[2] = 120.0
+    args = [repr(float(v)) for v in x] + ["150.0"]
+    got = float(subprocess.run([str(out / "example"), *args], check=True, capture_output=True,
+                               text=True).stdout.split()[0])
+    cl = P2.closed_loop()
+    ref = float(cl["law"](x, 150.0, P2._model().param_values(), 0.5, 2.0))
+    assert got == pytest.approx(ref, rel=1e-12)
+    # at the trim with h = h_d the law returns the trim elevator, up to the small-angle error
+    # of the reduced model (z2 = u theta - w = u (theta - tan theta) != 0 at the exact trim)
+    x[2] = 150.0
+    assert float(cl["law"](x, 150.0, P2._model().param_values(), 0.5, 2.0)) == pytest.approx(
+        T.delta_e, abs=1e-6)
+    with pytest.raises(Exception, match="not empty"):
+        P2.export_law(out)
