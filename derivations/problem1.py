@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from gnc_sym.design import bandwidth, lqr
+from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
 from gnc_sym.io import resolve_params
@@ -383,6 +383,8 @@ def pd_design(T, K, zeta, omega_b):
     Kp_e = sp.simplify(Kp_f.subs(ex).subs(wn, wn_e))
     Kd_e = sp.simplify(Kd_f.subs(ex).subs(wn, wn_e))
     wn_v, Kp_v, Kd_v = float(wn_e), float(Kp_e), float(Kd_e)
+    if not math.isclose(wn_v, omega_n_from_bandwidth(zeta, omega_b), rel_tol=1e-12):
+        raise DesignError("1f: SymPy's bandwidth solution disagrees with design.omega_n_from_bandwidth")
     if K * Kd_v < 0 or K * Kp_v <= 0:
         raise DesignError(
             f"parameter 'zeta': zeta = {zeta:g} needs the negative PD gain Kd = {Kd_v:.4g} "
@@ -492,7 +494,8 @@ def draw_block_diagram(lb, path, title=None):
 
     One box per CasADi Function of the composition, in loop order; an arrow for every signal
     (a block output whose name is an input of another block): forward signals straight,
-    feedback signals routed below. Nothing about the loop is typed here.
+    feedback signals routed below. Nothing about the loop is typed here. The layout follows the
+    guidance-autopilot-vessel loop of [F21] Ch. 12 (exam Figure 2).
     """
     from matplotlib.figure import Figure
     from matplotlib.patches import FancyBboxPatch
