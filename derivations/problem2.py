@@ -46,8 +46,8 @@ import sympy as sp
 from gnc_sym import codegen
 from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
                                   time_derivative, vdot_check)
-from gnc_sym.errors import DesignError, OutputExistsError
-from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.errors import DesignError
+from gnc_sym.io import refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
 from gnc_sym.simulate import monte_carlo, rk4_step, simulate
@@ -55,7 +55,7 @@ from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
 
 __all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "text", "report", "reduced_kinematics",
            "virtual_control_choice", "backstepping_design", "alpha1_dot", "error_dynamics",
-           "signals_and_sensors", "closed_loop", "run_altitude_step", "monte_carlo_robustness",
+           "signals_and_sensors", "f_and_b", "display_expr", "closed_loop", "run_altitude_step", "monte_carlo_robustness",
            "internal_dynamics", "export_law", "SCENARIOS", "CODEGEN"]
 
 #: The ``--set`` parameters: name -> (default, domain, unit, doc).
@@ -172,10 +172,15 @@ def virtual_control_choice():
     return {"virtual_control": choice[0], "contains_delta_e": contains, "reason": reason}
 
 
-def _wdot_split():
+def f_and_b():
     """f(·) and b(·) from the model's ẇ = f + b δ_e (exam eqs. 16-17): f = ẇ|δe=0, b = ∂ẇ/∂δe.
 
-    ẇ is affine in δ_e (checked: ∂²ẇ/∂δe² = 0), so these are exact.
+    ẇ is affine in δ_e (checked: ∂ẇ/∂δe does not depend on δe), so these are exact.
+
+    Returns
+    -------
+    f, b : casadi.SX
+        In the model's states and parameters (V_a, α through u, v, w).
     """
     m = _model()
     de = m.sym("delta_e")
@@ -186,7 +191,7 @@ def _wdot_split():
     return ca.substitute(wd, de, ca.SX(0)), b_
 
 
-def _display(expr):
+def display_expr(expr):
     """SymPy view of a model expression with V_a = sqrt(u²+v²+w²) written as V_a (readability)."""
     e = to_sympy(expr)
     uu, vv, ww, Va = sp.symbols("u v w V_a")
@@ -349,7 +354,7 @@ def closed_loop():
     xcl = ca.vertcat(m.x, xi, href)
     P = ca.vertcat(m.p, pc, *[L[n] for n in LOOP_P])
 
-    f_m, b_m = _wdot_split()
+    f_m, b_m = f_and_b()
     ad = alpha1_dot()
     S, xr, _ = _reduced_casadi()
     # α̇1 of 2c in the model's symbols
@@ -571,8 +576,9 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
         ``runs``, ``T``, ``perturbed``, ``spread``, altitude-error statistics at T
         (``h_error_mean``, ``h_error_std``, ``h_error_abs_max``, ``h_error_abs_p95``,
         ``fraction_within_1m``), ``Va_error_abs_max``, ``diverged``, ``wall_time_s``,
-        ``parallel``, ``backend``, ``worst_factors`` ({name: factor} of the worst run) and
-        ``robust`` (all runs within the nominal tolerance).
+        ``parallel``, ``backend``, ``worst_factors`` ({name: factor} of the worst run),
+        ``robust`` (all runs within the nominal tolerance), and per run ``errors`` (h(T) − h_d)
+        and ``factors`` (M × len(perturbed)) as arrays.
     """
     p = _resolve(params)
     tr, pv, x0 = _setup(p)
@@ -603,8 +609,8 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
            "worst_factors": {n: float(factors[worst, i]) for i, n in enumerate(MC["perturbed"])},
            "wall_time_s": wall, "parallel": res.parallel, "backend": res.backend}
     out["robust"] = bool(out["diverged"] == 0 and out["fraction_within_1m"] == 1.0)
-    out["_errors"] = err
-    out["_factors"] = factors
+    out["errors"] = err
+    out["factors"] = factors
     return out
 
 
@@ -633,7 +639,7 @@ def solve(params=None):
     internal = internal_dynamics(p)
     sig = signals_and_sensors()
     mc = monte_carlo_robustness(p)
-    f_m, b_m = _wdot_split()
+    f_m, b_m = f_and_b()
     ev = ez["eigenvalues"]
     stab = (f"(z1, z2) = (0, 0) is globally exponentially stable for k1, k2 > 0: V = (z1^2 + z2^2)/2 "
             f"gives V_dot = -k1 z1^2 - k2 z2^2 <= -2 min(k1, k2) V (z^T S z = 0), so "
@@ -663,7 +669,7 @@ def solve(params=None):
                "z1": d["z1"], "z1_printed": PRINTED["z1"], "alpha1": d["alpha1"], "z2": d["z2"],
                "delta_e": d["delta_e"], "V": d["V"], "V_dot": d["V_dot"],
                "V_dot_verified": d["V_dot_verified"] and d["V_dot_verified_states"],
-               "f": _display(f_m), "b": _display(b_m),
+               "f": display_expr(f_m), "b": display_expr(b_m),
                "trim": {"alpha": tr.alpha, "theta": tr.theta, "delta_e": tr.delta_e,
                         "delta_t": tr.delta_t, "Va": tr.Va, "residual": tr.residual}},
         "2c": {"alpha1_dot": ad["sympy"], "equals_hand_result": bool(check_identity(ad["sympy"], hand)),
@@ -676,7 +682,7 @@ def solve(params=None):
                "sampled_spectral_radius": {f"{Ts:g}": r for Ts, r in
                                            internal["sampled_spectral_radius"].items()}},
         "2e": {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]},
-        "2f": {k: v for k, v in mc.items() if not k.startswith("_")},
+        "2f": {k: v for k, v in mc.items() if k not in ("errors", "factors")},
         "params": dict(p),
     }
     result["2f"]["reason"] = (
@@ -768,14 +774,14 @@ def _plot_mc(mc, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    e = mc["_errors"]
+    e = mc["errors"]
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
     ax[0].hist(e[np.isfinite(e)], bins=40)
     ax[0].axvline(-MC["tolerance"], color="k", lw=0.6)
     ax[0].axvline(MC["tolerance"], color="k", lw=0.6)
     ax[0].set_xlabel(f"h(T) - h_d (m), T = {mc['T']:g} s")
     ax[0].set_ylabel("runs")
-    fac = mc["_factors"]
+    fac = mc["factors"]
     i = list(MC["perturbed"]).index("C_Ldelta_e") if "C_Ldelta_e" in MC["perturbed"] else 0
     j = list(MC["perturbed"]).index("m") if "m" in MC["perturbed"] else 0
     sc = ax[1].scatter(fac[:, j], fac[:, i], c=np.clip(np.abs(e), 0, 10), s=6)
@@ -965,9 +971,9 @@ class _MonteCarloScenario:
             _plot_mc(mc, fig)
         if out is not None:
             refuse_existing_file(out, force)
-            np.savetxt(out, np.column_stack([mc["_factors"], mc["_errors"]]), delimiter=",",
+            np.savetxt(out, np.column_stack([mc["factors"], mc["errors"]]), delimiter=",",
                        header=",".join([*MC["perturbed"], "h_error"]), comments="", fmt="%.17g")
-        return {k: v for k, v in mc.items() if not k.startswith("_")}
+        return {k: v for k, v in mc.items() if k not in ("errors", "factors")}
 
     def bench(self, steps=None):
         dt = LOOP["dt"]
@@ -978,7 +984,7 @@ class _MonteCarloScenario:
             monte_carlo_robustness(None, T=T, openmp=par, runs=8)  # compile
             runs[par] = monte_carlo_robustness(None, T=T, openmp=par)
         ser, omp = runs[False]["wall_time_s"], runs[True]["wall_time_s"]
-        if not np.allclose(runs[False]["_errors"], runs[True]["_errors"], atol=1e-9, equal_nan=True):
+        if not np.allclose(runs[False]["errors"], runs[True]["errors"], atol=1e-9, equal_nan=True):
             raise DesignError("uav-montecarlo: serial and OpenMP runs disagree")
         M = runs[True]["runs"]
         vm = monte_carlo_robustness(None, T=T, openmp=False, runs=2, backend="vm")
