@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.errors import DesignError
 from gnc_sym.kinematics import Rzyx, Smtrx, Tzyx
 from gnc_sym.model import Model, check_value
 
