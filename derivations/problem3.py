@@ -496,7 +496,7 @@ def covariance_long_run(steps=10 ** 6, P=None, M=None, D=None, backend="c"):
     kf, _obs, _ins = _filters(Pp, mods)
     man = nav.manoeuvre(D, U0)
     n = 9
-    s = ca.SX.sym("s", 2 + n * n + 2)
+    s = ca.SX.sym("s", 1 + n * n + 2)
     k, Pm = s[0], ca.reshape(s[1:1 + n * n], n, n)
     mn, mx = s[1 + n * n], s[2 + n * n]
     Th, om, _ = man(k * H_IMU)
@@ -510,9 +510,16 @@ def covariance_long_run(steps=10 ** 6, P=None, M=None, D=None, backend="c"):
     step = ca.Function("kf_cov_fold_step", [s],
                        [ca.vertcat(k + 1, ca.vec(Pn), ca.fmin(mn, piv),
                                    ca.fmax(mx, ca.mmax(ca.diag(Pn))))])
-    fold = step.fold(steps)
+    # nested folds: a flat fold of 10^6 steps keeps every intermediate state in its work vector
+    inner_n = 1
+    while inner_n * inner_n < steps:
+        inner_n *= 10
+    outer_n, rest = divmod(steps, inner_n)
     x = ca.MX.sym("s0", s.shape[0])
-    run = ca.Function(f"kf_cov_run_{steps}", [x], [fold(x)])
+    inner = ca.Function(f"kf_cov_block_{inner_n}", [x], [step.fold(inner_n)(x)])
+    y = inner.fold(outer_n)(x) if outer_n else x
+    y = step.fold(rest)(y) if rest else y
+    run = ca.Function(f"kf_cov_run_{steps}", [x], [y])
     used = "vm"
     if backend == "c":
         g = codegen.compile_function(run)

@@ -1,0 +1,127 @@
+"""Problem 3 end to end: solve() keys, 3f checks, the 10^6-step covariance run, bad input."""
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gnc_sym.derivations import problem3 as p3
+from gnc_sym.errors import ParameterError
+from gnc_sym.io import to_jsonable
+
+from test_navigation import R_np, S_np, exam_forms
+
+
+@pytest.fixture(scope="module")
+def result():
+    return p3.solve()
+
+
+def test_contract_keys(result):
+    for k in ("3a", "3b", "3c", "3d", "3e", "3f", "params"):
+        assert k in result
+    for k in ("x", "u", "M", "D", "A_t", "B", "C_t", "D_t", "E"):
+        assert k in result["3c"] and k in result["3d"]
+    assert "observable" in result["3d"]
+    for k in ("K1", "K2", "error_poles", "P"):
+        assert k in result["3e"]
+    for k in ("phi", "theta", "psi", "p", "q", "r"):
+        assert k in result["params"]
+    json.dumps(to_jsonable(result))   # serialisable as the CLI needs
+
+
+def test_3b_identity_holds(result):
+    assert result["3b"]["max_identity_error"] < 1e-12
+
+
+def test_3c_3d_equal_exam_forms_at_the_given_attitude(result):
+    P = result["params"]
+    R, S = R_np(P["phi"], P["theta"], P["psi"]), S_np([P["p"], P["q"], P["r"]])
+    for key, bias in (("3c", False), ("3d", True)):
+        A, B, C, Dm, E = exam_forms(R, S, np.asarray(P["M"]), np.asarray(P["D"]), bias)
+        got = result[key]
+        for name, ref in (("A_t", A), ("B", B), ("C_t", C), ("D_t", Dm), ("E", E)):
+            np.testing.assert_allclose(got[name], ref, atol=1e-12, err_msg=f"{key} {name}")
+    assert result["3d"]["observable"] is True
+
+
+def test_3c_at_random_attitudes_and_rates():
+    rng = np.random.default_rng(8)
+    mods = p3.models()
+    M, D = p3.nav.remus100_MD(p3.U0)
+    for _ in range(10):
+        th = rng.uniform(-1.4, 1.4, 3)
+        w = rng.uniform(-0.5, 0.5, 3)
+        got = p3._ltv_answer(mods["ltv"], np.concatenate([th, w]))
+        A, B, C, Dm, E = exam_forms(R_np(*th), S_np(w), M, D, False)
+        np.testing.assert_allclose(got["A_t"], A, atol=1e-12)
+        np.testing.assert_allclose(got["C_t"], C, atol=1e-12)
+        np.testing.assert_allclose(got["D_t"], Dm, atol=1e-12)
+
+
+def test_3e_ins_observer_is_ges_for_every_R(result):
+    e = result["3e"]
+    K1, K2 = np.asarray(e["K1"]), np.asarray(e["K2"])
+    Ae = np.block([[-K1, np.eye(3)], [-K2, np.zeros((3, 3))]])   # the (45)-(46) error dynamics
+    np.testing.assert_allclose(e["A_e"], Ae, atol=1e-12)
+    assert e["error_dynamics_depend_on_R"] is False
+    assert np.all(np.real(e["error_poles"]) < 0)
+    P, lam = np.asarray(e["P"]), e["decay_rate"]
+    assert lam > 0 and np.linalg.eigvalsh(P).min() > 0
+    assert np.linalg.eigvalsh(Ae.T @ P + P @ Ae + 2 * lam * P).max() <= 1e-9
+    assert e["ua_identity_error"] < 1e-12
+    assert e["sampled_spectral_radius"] < 1
+
+
+def test_3f_bias_converges_and_nees_is_consistent(result):
+    f = result["3f"]
+    assert np.abs(f["bias_error"]["final"]).max() < 1e-2
+    assert f["bias_error"]["max_last_50s"] < 1e-2
+    lo, hi = f["nees"]["bounds_95"]
+    assert lo < f["nees"]["average"] < hi
+    # the model-based KF dead-reckons through the outage much better than the plain INS
+    assert f["max_position_error_outage"]["kf"] < f["max_position_error_outage"]["ins"]
+    assert f["ns_per_step"]["kf"] > f["ns_per_step"]["ins"]
+
+
+def test_covariance_stays_spd_over_a_million_steps():
+    r = p3.covariance_long_run(10 ** 6)
+    assert r["steps"] == 10 ** 6
+    assert r["min_pivot"] > 0          # every LDL pivot of every P_k is positive: P_k > 0
+    assert r["asymmetry"] == 0.0
+    assert np.isfinite(r["max_variance"]) and r["max_variance"] < 10
+    assert r["min_eig_final"] > 0
+
+
+def test_report_and_text(result, tmp_path):
+    md = p3.report(result, tmp_path)
+    assert "3f" in md and (tmp_path / "p3_errors.png").exists()
+    assert (tmp_path / "p3_bias_nees.png").exists()
+    assert "Problem 3" in p3.text(result)
+
+
+@pytest.mark.parametrize("params, name", [
+    ({"M": np.diag([1.0, 1.0, 0.0])}, "M"),
+    ({"M": np.eye(2)}, "M"),
+    ({"D": np.ones((3, 4))}, "D"),
+    ({"var_gnss": -1.0}, "var_gnss"),
+    ({"var_acc": -4e-4}, "var_acc"),
+    ({"theta": np.pi / 2}, "theta"),
+    ({"speed": 1.0}, "speed"),
+])
+def test_bad_input_is_a_parameter_error(params, name):
+    with pytest.raises(ParameterError) as e:
+        p3.solve(params)
+    assert e.value.name == name
+
+
+def test_cli_negative_variance_exits_2():
+    proc = subprocess.run([sys.executable, "-m", "gnc_sym.cli", "solve", "--problem", "3",
+                           "--set", "var_gnss=-1"], capture_output=True, text=True)
+    if "No module named gnc_sym.cli.__main__" in proc.stderr:
+        proc = subprocess.run([sys.executable, "-c", "import sys; from gnc_sym.cli import main; "
+                               "sys.exit(main(sys.argv[1:]))", "solve", "--problem", "3",
+                               "--set", "var_gnss=-1"], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "var_gnss" in proc.stderr
