@@ -462,7 +462,8 @@ def _comparison(f):
             f"{np.abs(f['bias_error']['final']).max():.2g} m/s^2)",
             "well known, tested, used in industry; works for nonlinear systems in practice (EKF)"],
         "kf_disadvantages": [
-            "needs the actuator input τ and the vehicle model M, D (a model error biases it)",
+            "needs the actuator input τ and the vehicle model M, D (a model error biases it; in "
+            "this run truth and filter share M and D, which favours the KF)",
             f"more computation: {ns['kf']:.0f} ns per step vs {ns['ins']:.0f} ns for the observer "
             f"(9 states with a covariance; grows with the state dimension)",
             "optimal only for a linear model with white, uncorrelated noise (ERRATA 20: here z2 "
@@ -674,8 +675,8 @@ def _figures(run, fig_dir, outage=OUTAGE):
         ax.set_ylabel(f"{nav.POSITION[i]} error (m)")
         ax.set_ylim(-10, 10)
     for i, ax in enumerate(axs[:, 1]):
-        ax.plot(t, e["kf_v"][:, i], lw=0.8, label="LTV KF (NED)")
         ax.plot(t, e["ins_v"][:, i], lw=0.8, label="INS observer")
+        ax.plot(t, e["kf_v"][:, i], lw=0.8, label="LTV KF (NED)")
         ax.axvspan(*outage, color="orange", alpha=0.15)
         ax.set_ylabel(f"{nav.VELOCITY_N[i]} error (m/s)")
         ax.set_ylim(-1, 1)
@@ -865,17 +866,23 @@ def _bench(steps=None):
     mods = models(M, D)
     kf, _o, _i = _filters(P, mods)
     man = nav.manoeuvre(D, U0)
-    t = np.arange(steps) * H_IMU
-    Th, om, tau = (np.array(a).T for a in man.map(steps)(t[None, :]))
     rng = np.random.default_rng(1)
-    z = np.hstack([rng.normal(size=(steps, 3)), rng.normal(scale=0.02, size=(steps, 3))])
+    x_true0 = np.concatenate([[0.0], np.zeros(3), [U0, 0, 0], BIAS_TRUE])
+    V1 = rng.normal(scale=math.sqrt(P["q_v"] / H_IMU), size=(steps, 3))
+    tr = run_steps(_truth_step(mods["vehicle_bias"], man, H_IMU), x_true0, steps, inputs=V1)
+    X = tr.x[:-1, 1:]
+    z = np.hstack([X[:, 0:3] + rng.normal(scale=math.sqrt(P["var_gnss"]), size=(steps, 3)),
+                   tr.outputs["z2"] + rng.normal(scale=math.sqrt(P["var_acc"]), size=(steps, 3))])
+    Th, om, tau = tr.outputs["Theta"], tr.outputs["omega"], tr.outputs["tau"]
     gnss = (np.arange(steps) % 100 == 0).astype(float)
     W = np.hstack([z, tau, np.tile(G_N, (steps, 1)), Th, om, np.repeat(gnss[:, None], 3, 1),
-                   np.ones((steps, 3)), np.zeros((steps, 9))])
+                   np.ones((steps, 3)), X])
     step = _kf_run_step(kf, 9)
     s0 = np.concatenate([np.zeros(3), [U0, 0, 0], np.zeros(3), _P0().ravel(order="F")])
     ns, fin = {}, {}
     for backend in ("c", "vm"):
+        if backend == "c":   # build and compile outside the timing (cached by simulate/codegen)
+            run_steps(step, s0, steps, inputs=W, backend=backend)
         t0 = time.perf_counter()
         res = run_steps(step, s0, steps, inputs=W, backend=backend)
         ns["generated_c" if backend == "c" else "casadi_vm"] = 1e9 * (time.perf_counter() - t0) / steps
