@@ -23,9 +23,11 @@ Motion Control*, 2nd ed., Wiley, 2021, and the MSS toolbox function ``rk4.m``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import sys
 from pathlib import Path
 
 import casadi as ca
@@ -549,6 +551,23 @@ def _fold_shared(step: ca.Function, N: int, base: int = 64) -> ca.Function:
     return ca.Function(f"fold_{step.name()}_{N}", [xs, ps], [ca.reshape(out[:nx], step.size_in(0))])
 
 
+@contextlib.contextmanager
+def _quiet_stderr(active=True):
+    """Silence the C-level stderr (file descriptor 2) inside the block, e.g. CasADi's notice."""
+    if not active:
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
 def _build_mc(step, N, M, rows, par, backend):
     """Named Function (x0s nx-by-M, ps np-by-M) -> (xf nx-by-M[, traj]) of run.map(M, par)."""
     nx, n_p = step.nnz_in(0), step.nnz_in(1)
@@ -566,8 +585,9 @@ def _build_mc(step, N, M, rows, par, backend):
         outs = [_fold_shared(plain, N).call([x_sym, p_sym])[0]]
     run = ca.Function(f"run_{step.name()}_{N}", [x_sym, p_sym], outs)
     # CasADi's pip wheel prints "not compiled with WITH_OPENMP ... serial evaluation" here: that
-    # concerns its VM only; the generated C below carries "#pragma omp parallel for".
-    mc = run.map(M, par)
+    # concerns its VM only; the generated C below carries "#pragma omp parallel for". Silenced.
+    with _quiet_stderr(par == "openmp"):
+        mc = run.map(M, par)
     X0s = ca.MX.sym("x0s", nx, M)
     Ps = ca.MX.sym("ps", n_p, M)
     mc_named = ca.Function(f"mc_{par}_{step.name()}_{N}_{M}", [X0s, Ps], mc.call([X0s, Ps]),
