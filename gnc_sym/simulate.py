@@ -34,7 +34,8 @@ import casadi as ca
 import numpy as np
 
 from gnc_sym import codegen
-from gnc_sym.errors import OutputExistsError, ParameterError, SimulationError
+from gnc_sym.errors import ParameterError, SimulationError
+from gnc_sym.io import refuse_existing_file
 
 __all__ = ["rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
            "MonteCarloResult"]
@@ -244,8 +245,7 @@ class SimResult:
         Refuses an existing file unless ``overwrite`` (raises :class:`OutputExistsError`).
         """
         path = Path(path)
-        if path.exists() and not overwrite:
-            raise OutputExistsError(f"file '{path}' exists; pass overwrite=True to replace it")
+        refuse_existing_file(path, force=overwrite)
         data = np.column_stack([self.t, self.x])
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
         np.savetxt(tmp, data, delimiter=",", fmt="%.17g", header=",".join(["t", *self.names]),
