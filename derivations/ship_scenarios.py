@@ -1,0 +1,616 @@
+"""Ship waypoint mission: the ``ship-waypoints`` scenario, its benchmark, and the autopilot C export.
+
+The closed loop (DESIGN.md, contract "ship-waypoints"; exam Problem 1, 1e–1h):
+
+- plant: :func:`gnc_sym.models.ship.path_following`, Ṅ = U cos ψ, Ė = U sin ψ, ψ̇ = r,
+  ṙ = (K δ − r)/T ([F21] Ch. 7 Nomoto, Ch. 12);
+- waypoint manager: circle of acceptance R, checked at the start of each step before the
+  guidance (:class:`gnc_sym.guidance.WaypointManager`; the active index is the 5th state);
+- guidance: lookahead LOS ψ_d = χ_p + atan(−y_e/Δ) ([F21] §12.4.2);
+- autopilot: PD δ = sat(−K_p ssa(ψ − ψ_d) − K_d r) with the 1f pole-placement gains
+  K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, ω_n from the −3.01 dB bandwidth ω_b ([F21] §15.3);
+- RK4, h = 0.1 s, δ held over the step; whole run in one ``mapaccum`` (generated C).
+
+``SCENARIOS["ship-waypoints"]`` (``simulate``, ``bench``) and ``CODEGEN["ship-autopilot"]`` follow
+docs/PROTOCOL.md. :func:`run_mission` simulates a mission for any ship (exam 1h) with Δ and R chosen
+from the ship's turning ability (ERRATA 11).
+
+[F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Wiley 2021.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+
+from gnc_sym import codegen, simulate as sim
+from gnc_sym.design import omega_n_from_bandwidth
+from gnc_sym.errors import DesignError, GncError, OutputExistsError
+from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
+from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.kinematics import ssa
+from gnc_sym.models import ship
+
+__all__ = ["SCENARIOS", "CODEGEN", "PARAMS", "WAYPOINTS", "STATE_NAMES", "pd_gains",
+           "autopilot_law", "closed_loop_step", "simulate", "bench", "run_mission",
+           "export_autopilot", "numpy_loop", "handwritten_c_loop"]
+
+#: The ship-waypoints waypoints (N, E) in m, visited cyclically (DESIGN.md contract).
+WAYPOINTS = ((0.0, 0.0), (2000.0, 0.0), (2000.0, 2000.0), (0.0, 2000.0))
+#: States of the simulated loop: the ship's four and the active waypoint index.
+STATE_NAMES = ["N", "E", "psi", "r", "waypoint"]
+#: Scenario parameters {name: (default, domain, unit, doc)} (``--set`` of ``gnc-sym simulate``).
+PARAMS = {
+    "T": (22.0, "positive", "s", "Nomoto time constant"),
+    "K": (0.1, "nonzero", "1/s", "Nomoto gain"),
+    "U": (5.0, "positive", "m/s", "forward speed"),
+    "Delta": (100.0, "positive", "m", "LOS lookahead distance"),
+    "R": (100.0, "positive", "m", "circle-of-acceptance radius"),
+    "zeta": (1.0, "positive", "", "heading-loop relative damping"),
+    "omega_b": (0.3, "positive", "rad/s", "heading-loop bandwidth (-3.01 dB)"),
+    "delta_max_deg": (35.0, "positive", "deg", "rudder limit"),
+    "h": (0.1, "positive", "s", "RK4 step"),
+}
+DEFAULT_STEPS = 20000       # 2000 s: more than one lap of the 8 km square at 5 m/s
+BENCH_STEPS = 1_000_000     # one call of the generated C
+NUMPY_STEPS = 20000         # the per-step Python loop runs on this prefix
+#: Order of the step Function's parameter vector p.
+STEP_PARAMS = ["T", "K", "U", "Kp", "Kd", "Delta", "delta_max"]
+_MODEL_PARAMS = ["T", "K", "U"]  # ship.path_following() parameter order
+
+
+# ------------------------------------------------------------------------------------ design
+def pd_gains(T, K, zeta, omega_b):
+    """PD heading-autopilot gains for the Nomoto ship by pole placement (exam 1f; [F21] §15.3).
+
+    With δ = −K_p (ψ − ψ_d) − K_d r the closed loop of T ṙ + r = K δ is
+    ψ/ψ_d = (K K_p/T) / (s² + (1 + K K_d)/T s + K K_p/T); matching s² + 2ζω_n s + ω_n² gives
+
+    K_p = T ω_n² / K,   K_d = (2 ζ ω_n T − 1) / K,
+
+    with ω_n from the bandwidth, ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2))
+    (:func:`gnc_sym.design.omega_n_from_bandwidth`).
+
+    Returns
+    -------
+    omega_n (rad/s), Kp (rad/rad), Kd (s)
+
+    Raises
+    ------
+    DesignError
+        When the design needs derivative feedback of the wrong sign (2ζω_n T < 1, e.g. ζ = 0.1
+        for the exam's ship, ERRATA 8).
+    """
+    omega_n = float(omega_n_from_bandwidth(zeta, omega_b))
+    if 2 * zeta * omega_n * T - 1 < 0:
+        raise DesignError(f"parameter 'zeta': PD pole placement needs K*Kd = 2*zeta*omega_n*T - 1 "
+                          f">= 0, got {2 * zeta * omega_n * T - 1:.6g} (zeta = {zeta:g}, "
+                          f"omega_n = {omega_n:.6g} rad/s, T = {T:g} s)")
+    return omega_n, T * omega_n**2 / K, (2 * zeta * omega_n * T - 1) / K
+
+
+def autopilot_law(x, wp_k, wp_k1, Kp, Kd, Delta, delta_max):
+    """Lookahead LOS + PD heading autopilot with rudder saturation.
+
+    (s, y_e, χ_p) = path_errors(N, E, wp_k, wp_k1), ψ_d = ssa(χ_p + atan(−y_e/Δ)),
+    δ = sat(−K_p ssa(ψ − ψ_d) − K_d r, δ_max)   ([F21] §12.4.2 and §15.3; exam 1g).
+
+    Parameters
+    ----------
+    x : sequence (N, E, psi, r) (m, m, rad, rad/s), numbers or CasADi symbols.
+    wp_k, wp_k1 : (N, E) of the previous and the active waypoint (m).
+    Kp, Kd, Delta, delta_max : gains, lookahead (m) and rudder limit (rad).
+
+    Returns
+    -------
+    delta (rad), psi_d (rad), y_e (m)
+    """
+    N, E, psi, r = x[0], x[1], x[2], x[3]
+    _s, y_e, chi_p = path_errors(N, E, wp_k, wp_k1)
+    psi_d = los_lookahead(y_e, chi_p, Delta)
+    delta = ship.rudder_saturation(-Kp * ssa(psi - psi_d) - Kd * r, delta_max)
+    return delta, psi_d, y_e
+
+
+def closed_loop_step(wpm, h):
+    """One RK4 step of the mission loop as a CasADi Function ``(x, p) -> (x_next, delta)``.
+
+    x = [N, E, ψ, r, k] (k the active waypoint index, k̇ = 0 between switches),
+    p = [T, K, U, K_p, K_d, Δ, δ_max]. Built with :func:`gnc_sym.simulate.closed_loop_step`:
+    waypoint switch at the start of the step, then guidance and autopilot, then RK4 with δ held.
+    """
+    model = ship.path_following()
+    assert model.param_names == _MODEL_PARAMS
+    x = ca.SX.sym("x", 5)
+    u = ca.SX.sym("delta")
+    p = ca.SX.sym("p", len(STEP_PARAMS))
+    P = {n: p[i] for i, n in enumerate(STEP_PARAMS)}
+    pm = ca.vertcat(*[P[n] for n in _MODEL_PARAMS])
+    xdot = ca.vertcat(model.f(x[:4], u, pm), 0)
+    plant = ca.Function("ship_plant", [x, u, p], [xdot], ["x", "delta", "p"], ["xdot"])
+    a, b = wpm.segment(x[4])
+    delta, _psi_d, _y = autopilot_law(x, a, b, P["Kp"], P["Kd"], P["Delta"], P["delta_max"])
+    controller = ca.Function("ship_autopilot", [x, p], [delta], ["x", "p"], ["delta"])
+    update = ca.Function("ship_waypoint_switch", [x, p],
+                         [ca.vertcat(x[:4], wpm.update(x[4], x[0], x[1]))], ["x", "p"], ["x_plus"])
+    return sim.closed_loop_step(plant, controller, h, update=update, name="ship_waypoints_step")
+
+
+def _resolve(params):
+    """Scenario parameters (defaults + overrides, checked) and the derived design."""
+    P = resolve_params(PARAMS, params)
+    wn, Kp, Kd = pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
+    P.update(omega_n=wn, Kp=Kp, Kd=Kd, delta_max=math.radians(P["delta_max_deg"]))
+    return P
+
+
+def _pvec(P):
+    return np.array([P[n] for n in STEP_PARAMS], dtype=float)
+
+
+def _x0(wpm):
+    """Start at waypoint 0 with ψ = r = 0, heading for waypoint 1."""
+    N0, E0 = wpm.waypoints[0]
+    return np.array([N0, E0, 0.0, 0.0, 1.0])
+
+
+def _cross_track(wpm, X):
+    """y_e of every stored state relative to its active segment (vectorised path_errors)."""
+    k = np.rint(X[:, 4]).astype(int)
+    n = wpm.n
+    if wpm.cyclic:
+        act, prev = k % n, (k - 1) % n
+    else:
+        act = np.clip(k, 1, n - 1)
+        prev = act - 1
+    a, b = wpm.waypoints[prev], wpm.waypoints[act]
+    chi = np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0])
+    return -(X[:, 0] - a[:, 0]) * np.sin(chi) + (X[:, 1] - a[:, 1]) * np.cos(chi)
+
+
+def _final_state(x):
+    """Contract final_state: N, E, psi (wrapped with ssa), r, waypoint (int)."""
+    return {"N": float(x[0]), "E": float(x[1]), "psi": float(ssa(x[2])), "r": float(x[3]),
+            "waypoint": int(round(x[4]))}
+
+
+def _run(wpm, P, steps, backend="c"):
+    step = closed_loop_step(wpm, P["h"])
+    return sim.simulate(step, _x0(wpm), steps, params=_pvec(P), backend=backend,
+                        state_names=STATE_NAMES, dt=P["h"])
+
+
+def _check_steps(steps, default):
+    from gnc_sym.errors import ParameterError
+
+    if steps is None:
+        return default
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+        raise ParameterError("steps", "must be an integer >= 1", steps)
+    return int(steps)
+
+
+# ------------------------------------------------------------------------------------ simulate
+def simulate(steps=None, out=None, plots=None, force=False, params=None):
+    """Run the ``ship-waypoints`` mission in generated C and summarise it (DESIGN.md contract).
+
+    Parameters
+    ----------
+    steps : int, optional
+        RK4 steps of h = 0.1 s (default 20000, i.e. 2000 s, more than one lap).
+    out : path, optional
+        CSV of the whole trajectory (t and the five states); refused if it exists unless ``force``.
+    plots : path, optional
+        Folder for ``track.png``, ``cross_track.png`` and ``rudder.png``; refused if not empty
+        unless ``force``.
+    force : bool
+        Allow overwriting.
+    params : dict, optional
+        Overrides of :data:`PARAMS` (e.g. ``{"U": 8}``).
+
+    Returns
+    -------
+    dict
+        ``steps``, ``dt``, ``final_state``, ``waypoints_reached`` (switches), ``max_cross_track``
+        (m), ``max_abs_rudder`` (rad), the design (``Kp``, ``Kd``, ``omega_n``), ``backend`` and
+        the files written.
+    """
+    steps = _check_steps(steps, DEFAULT_STEPS)
+    P = _resolve(params)
+    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    if out is not None:
+        refuse_existing_file(out, force)
+    if plots is not None:
+        plot_dir = prepare_out_dir(plots, force)
+    res = _run(wpm, P, steps)
+    X = res.x
+    y_e = _cross_track(wpm, X)
+    summary = {
+        "steps": steps, "dt": P["h"], "final_state": _final_state(X[-1]),
+        "waypoints_reached": int(np.count_nonzero(np.diff(X[:, 4]))),
+        "max_cross_track": float(np.max(np.abs(y_e))),
+        "max_abs_rudder": float(np.max(np.abs(res.outputs["delta"]))),
+        "Kp": P["Kp"], "Kd": P["Kd"], "omega_n": P["omega_n"], "backend": res.backend,
+        "files": [],
+    }
+    if out is not None:
+        summary["files"].append(str(res.to_csv(out, overwrite=force)))
+    if plots is not None:
+        summary["files"] += _plots(res, y_e, wpm, plot_dir)
+    return summary
+
+
+def _plots(res, y_e, wpm, folder):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    files = []
+    wp = np.vstack([wpm.waypoints, wpm.waypoints[:1]]) if wpm.cyclic else wpm.waypoints
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    ax.plot(wp[:, 1], wp[:, 0], "k--", lw=1, label="path")
+    for n_, e_ in wpm.waypoints:
+        ax.add_patch(plt.Circle((e_, n_), wpm.R, fill=False, color="0.6"))
+    ax.plot(res["E"], res["N"], lw=1.5, label="ship")
+    ax.set(xlabel="E (m)", ylabel="N (m)", aspect="equal", title="Track")
+    ax.legend(loc="best")
+    files.append(folder / "track.png")
+    fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    for name, data, label, t in (
+            ("cross_track", y_e, "y_e (m)", res.t),
+            ("rudder", np.degrees(res.outputs["delta"]), "δ (deg)", res.t[:-1])):
+        fig, ax = plt.subplots(figsize=(7, 3))
+        ax.plot(t, data, lw=1)
+        ax.set(xlabel="t (s)", ylabel=label, title=name.replace("_", "-"))
+        ax.grid(True, alpha=0.3)
+        files.append(folder / f"{name}.png")
+        fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+        plt.close(fig)
+    return [str(f) for f in files]
+
+
+# ------------------------------------------------------------------------------------ reference loops
+def numpy_loop(steps, params=None):
+    """The same mission as a plain per-step numpy loop (the benchmark's reference).
+
+    Same equations in the same order as :func:`closed_loop_step`: switch, guidance (the numeric
+    branch of :mod:`gnc_sym.guidance`), PD with saturation, RK4 of the path-following model with
+    δ held. Returns the states (steps+1, 5) and the rudder (steps,).
+    """
+    P = _resolve(params)
+    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    T, K, U, h = P["T"], P["K"], P["U"], P["h"]
+    Kp, Kd, Delta, dmax = P["Kp"], P["Kd"], P["Delta"], P["delta_max"]
+
+    def f(x, delta):
+        return np.array([U * np.cos(x[2]), U * np.sin(x[2]), x[3], (K * delta - x[3]) / T])
+
+    X = np.empty((steps + 1, 5))
+    D = np.empty(steps)
+    X[0] = _x0(wpm)
+    x, k = X[0, :4].copy(), X[0, 4]
+    for i in range(steps):
+        k = wpm.update(k, x[0], x[1])
+        a, b = wpm.segment(k)
+        delta = autopilot_law(x, a, b, Kp, Kd, Delta, dmax)[0]
+        k1 = f(x, delta)
+        k2 = f(x + h / 2 * k1, delta)
+        k3 = f(x + h / 2 * k2, delta)
+        k4 = f(x + h * k3, delta)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        X[i + 1, :4], X[i + 1, 4], D[i] = x, k, delta
+    return X, D
+
+
+_HAND_C = r"""
+/* ship-waypoints mission, written by hand: the reference for the generated C. */
+#include <math.h>
+#define PI 3.14159265358979323846
+static double ssa(double a) { return a - 2.0 * PI * floor((a + PI) / (2.0 * PI)); }
+
+void ship_loop(long n, const double *x0, const double *p, const double *wp, int nwp, double R,
+               double *X, double *D)
+{
+    const double T = p[0], K = p[1], U = p[2], Kp = p[3], Kd = p[4], Delta = p[5], dmax = p[6];
+    const double h = p[7];
+    double N = x0[0], E = x0[1], psi = x0[2], r = x0[3];
+    int k = (int)x0[4];
+    long i;
+    for (i = 0; i < 5; ++i) X[i] = x0[i];
+    for (i = 0; i < n; ++i) {
+        double dN = wp[2 * k] - N, dE = wp[2 * k + 1] - E;
+        if (dN * dN + dE * dE <= R * R) k = (k + 1) % nwp;
+        int kp = (k + nwp - 1) % nwp;
+        double N0 = wp[2 * kp], E0 = wp[2 * kp + 1], N1 = wp[2 * k], E1 = wp[2 * k + 1];
+        double chi = atan2(E1 - E0, N1 - N0);
+        double ye = -(N - N0) * sin(chi) + (E - E0) * cos(chi);
+        double psi_d = ssa(chi + atan(-ye / Delta));
+        double d = -Kp * ssa(psi - psi_d) - Kd * r;
+        d = d > dmax ? dmax : (d < -dmax ? -dmax : d);
+        /* RK4, delta held */
+        double k1N = U * cos(psi), k1E = U * sin(psi), k1p = r, k1r = (K * d - r) / T;
+        double p2 = psi + h / 2 * k1p, r2 = r + h / 2 * k1r;
+        double k2N = U * cos(p2), k2E = U * sin(p2), k2p = r2, k2r = (K * d - r2) / T;
+        double p3 = psi + h / 2 * k2p, r3 = r + h / 2 * k2r;
+        double k3N = U * cos(p3), k3E = U * sin(p3), k3p = r3, k3r = (K * d - r3) / T;
+        double p4 = psi + h * k3p, r4 = r + h * k3r;
+        double k4N = U * cos(p4), k4E = U * sin(p4), k4p = r4, k4r = (K * d - r4) / T;
+        N += h / 6 * (k1N + 2 * k2N + 2 * k3N + k4N);
+        E += h / 6 * (k1E + 2 * k2E + 2 * k3E + k4E);
+        psi += h / 6 * (k1p + 2 * k2p + 2 * k3p + k4p);
+        r += h / 6 * (k1r + 2 * k2r + 2 * k3r + k4r);
+        double *x = X + 5 * (i + 1);
+        x[0] = N; x[1] = E; x[2] = psi; x[3] = r; x[4] = (double)k;
+        D[i] = d;
+    }
+}
+"""
+
+
+def _hand_c_library():
+    """Compile :data:`_HAND_C` with ``-O2`` into a temporary shared library (None: no compiler)."""
+    cc = codegen.find_compiler()
+    if cc is None:
+        return None
+    tmp = tempfile.mkdtemp(prefix="gnc_sym_handc_")
+    src, lib = os.path.join(tmp, "ship_loop.c"), os.path.join(tmp, "ship_loop.so")
+    Path(src).write_text(_HAND_C)
+    proc = subprocess.run([*cc, "-O2", "-fPIC", "-shared", src, "-o", lib, "-lm"],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise codegen.CompileError(f"hand-written C loop failed to compile:\n{proc.stderr[-2000:]}")
+    so = ctypes.CDLL(lib)
+    dp = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+    so.ship_loop.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.c_int, ctypes.c_double, dp, dp]
+    so.ship_loop.restype = None
+    return so.ship_loop
+
+
+def handwritten_c_loop(steps, params=None, fn=None):
+    """The mission as a plain hand-written C loop (compiled now with -O2); (X, D) or None."""
+    fn = fn or _hand_c_library()
+    if fn is None:
+        return None
+    P = _resolve(params)
+    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    X = np.empty((steps + 1, 5))
+    D = np.empty(steps)
+    p = np.append(_pvec(P), P["h"])
+    fn(steps, _x0(wpm), p, np.ascontiguousarray(wpm.waypoints), wpm.n, wpm.R, X, D)
+    return X, D
+
+
+# ------------------------------------------------------------------------------------ bench
+def _agree(A, B, label, rtol=1e-8, atol=1e-6):
+    if A.shape != B.shape or not np.allclose(A, B, rtol=rtol, atol=atol):
+        diff = np.max(np.abs(A - B)) if A.shape == B.shape else f"shapes {A.shape} {B.shape}"
+        raise GncError(f"bench ship-waypoints: {label} disagree (max difference {diff})")
+
+
+def bench(steps=None):
+    """Time the mission as generated C, CasADi VM and numpy loop (DESIGN.md ``gnc-sym bench``).
+
+    All three run the same closed loop; the numpy loop on the first min(steps, 20000) steps.
+    Their trajectories are checked to agree (rtol 1e-8, atol 1e-6 on every stored state; the
+    numpy loop on the common prefix), else :class:`GncError`. A plain hand-written C loop of the
+    same scenario, compiled now with -O2, is timed too and checked against the others.
+
+    Returns
+    -------
+    dict
+        ``steps``, ``dt``, ``final_state``, ``ns_per_step`` (``generated_c``, ``casadi_vm``,
+        ``numpy_loop``) as in the contract, plus extra keys ``handwritten_c_ns_per_step``,
+        ``ratio_generated_vs_handwritten_c``, ``speedup_vs_numpy``, ``numpy_steps`` and
+        ``backend`` (``"c"``, or ``"vm"`` when no compiler exists).
+    """
+    steps = _check_steps(steps, BENCH_STEPS)
+    P = _resolve(None)
+    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    step = closed_loop_step(wpm, P["h"])
+    x0 = ca.DM(_x0(wpm))
+    # The benchmark's loop has the numbers baked in, as the hand-written loop has them in
+    # registers: step(x) -> (x_next, delta), SX, constants folded.
+    xs = ca.SX.sym("x", 5)
+    x_next, delta = step(xs, ca.DM(_pvec(P)))
+    step_c = ca.Function("ship_waypoints_bench", [xs], [x_next, delta], ["x"], ["x_next", "delta"])
+    # One mapaccum over all steps. It is compiled as is, not wrapped in a named MX Function as
+    # gnc_sym.simulate does: the wrapper copies the whole stored trajectory once more (~15 %
+    # at 10^6 steps). Its own name (<step>_acc10_acc10...) is a valid, deterministic C name.
+    run = step_c.mapaccum(steps)
+    gen = codegen.compile_function(run)
+    backend = "vm" if gen is run else "c"
+
+    def timed(fn, reps):
+        best, out = math.inf, None
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            out = fn()
+            best = min(best, time.perf_counter() - t0)
+        return best, out
+
+    t_c, res_c = timed(lambda: gen.call([x0]), 3)
+    t_vm, res_vm = timed(lambda: run.call([x0]), 1)
+    X_c = np.vstack([_x0(wpm), np.asarray(res_c[0]).T])
+    X_vm = np.vstack([_x0(wpm), np.asarray(res_vm[0]).T])
+    n_np = min(steps, NUMPY_STEPS)
+    t_np, (X_np, _D) = timed(lambda: numpy_loop(n_np), 1)
+    _agree(X_c, X_vm, "generated C and CasADi VM")
+    _agree(X_np, X_c[: n_np + 1], "numpy loop and generated C")
+
+    ns = {"generated_c": 1e9 * t_c / steps, "casadi_vm": 1e9 * t_vm / steps,
+          "numpy_loop": 1e9 * t_np / n_np}
+    out = {"steps": steps, "dt": P["h"], "final_state": _final_state(X_c[-1]), "ns_per_step": ns,
+           "numpy_steps": n_np, "backend": backend}
+    hand = _hand_c_library()
+    if hand is not None:
+        t_h, (X_h, _Dh) = timed(lambda: handwritten_c_loop(steps, fn=hand), 3)
+        _agree(X_h, X_c, "hand-written C and generated C")
+        out["handwritten_c_ns_per_step"] = 1e9 * t_h / steps
+        out["ratio_generated_vs_handwritten_c"] = t_c / t_h
+    else:
+        out["handwritten_c_ns_per_step"] = None
+        out["ratio_generated_vs_handwritten_c"] = None
+    out["speedup_vs_numpy"] = ns["numpy_loop"] / ns["generated_c"]
+    return out
+
+
+# ------------------------------------------------------------------------------------ 1h mission
+def mission_design(T, K, U, delta_max):
+    """Lookahead Δ and acceptance radius R from the ship's turning ability (exam 1h, ERRATA 11).
+
+    The tightest steady turn at full rudder has radius R_turn = U / (|K| δ_max) ([F21] Ch. 7:
+    r_ss = K δ); the ship also runs about U·T before its yaw rate builds up (Nomoto time
+    constant). Both lengths scale the geometry:
+
+    Δ = 2 (R_turn + U T),   R = R_turn + U T,
+
+    so that a slow-turning ship (large T, small K) gets a long lookahead (a calm heading loop) and a
+    wide circle. :func:`run_mission` caps R at half the shortest leg and enables the along-track
+    test (s ≥ L_k − R) as the fallback.
+
+    Returns
+    -------
+    dict with ``turning_radius``, ``lookahead``, ``acceptance_radius`` (m).
+    """
+    R_turn = ship.turning_radius(U, K, delta_max)
+    R = R_turn + U * T
+    return {"turning_radius": R_turn, "lookahead": 2.0 * R, "acceptance_radius": R}
+
+
+def run_mission(params):
+    """Simulate a waypoint mission for any ship (exam 1h) in generated C and summarise it.
+
+    The loop is the ``ship-waypoints`` one (LOS + PD autopilot of 1f, RK4 h = 0.1 s) through the
+    waypoints once (not cyclic), with Δ and R from :func:`mission_design` unless given, circle of
+    acceptance with the along-track fallback, until the last waypoint is reached (or 3× the
+    path's sailing time).
+
+    Parameters
+    ----------
+    params : dict
+        ``T`` (s), ``K`` (1/s), ``U`` (m/s); optional ``zeta`` (1), ``omega_b`` (0.3 rad/s),
+        ``delta_max_deg`` (35), ``Delta``, ``R`` (m), ``waypoints`` (list of (N, E), default
+        :data:`WAYPOINTS`), ``switching`` (``"both"``, or ``"circle"``/``"along_track"``),
+        ``h`` (0.1 s). Unknown keys are ignored (1h gets problem 1's parameters).
+
+    Returns
+    -------
+    dict
+        ``acceptance_radius``, ``lookahead``, ``turning_radius`` (m), ``waypoints_reached``,
+        ``waypoints_total``, ``max_cross_track`` (m, largest |y_e| of the run, corners included:
+        after a switch |y_e| starts at up to R; ``max_cross_track_all`` is the same number, kept
+        for callers of the first version), ``max_overshoot`` (m, see :func:`_overshoot`),
+        ``switching``,
+        ``finished``, ``time`` (s) and the arrays ``t, N, E, psi, r, waypoint, delta, y_e``.
+
+    Raises
+    ------
+    ParameterError
+        A parameter is out of its domain, or R is not shorter than every leg.
+    """
+    params = dict(params or {})
+    wps = np.asarray(params.pop("waypoints", WAYPOINTS), dtype=float)
+    switching = params.pop("switching", "both")
+    known = {k: v for k, v in params.items() if k in PARAMS}
+    base = _resolve({k: v for k, v in known.items() if k not in ("Delta", "R")})
+    design = mission_design(base["T"], base["K"], base["U"], base["delta_max"])
+    if "Delta" in known:
+        design["lookahead"] = resolve_params({"Delta": PARAMS["Delta"]},
+                                             {"Delta": known["Delta"]})["Delta"]
+    if "R" in known:
+        design["acceptance_radius"] = known["R"]
+    legs = np.hypot(*np.diff(wps, axis=0).T) if wps.ndim == 2 and len(wps) > 1 else None
+    if "R" not in known and legs is not None and legs.size and legs.min() > 0:
+        # the rule of thumb must not make R reach the next waypoint: at most half the shortest
+        # leg (the along-track test still switches if the ship cannot make the circle)
+        design["acceptance_radius"] = min(design["acceptance_radius"], 0.5 * float(legs.min()))
+    wpm = WaypointManager(wps, design["acceptance_radius"], cyclic=False,
+                          switching=switching, name="acceptance_radius")
+    P = dict(base, Delta=design["lookahead"], R=wpm.R)
+    length = float(np.sum(wpm.legs))
+    steps = int(math.ceil(3.0 * length / P["U"] / P["h"])) + 1
+    res = _run(wpm, P, steps)
+    X, D = res.x, res.outputs["delta"]
+    done = np.nonzero(X[:, 4] >= wpm.n)[0]
+    end = int(done[0]) if done.size else len(X) - 1
+    X, D, t = X[: end + 1], D[:end], res.t[: end + 1]
+    y_e = _cross_track(wpm, X)
+    return {
+        "acceptance_radius": wpm.R, "lookahead": P["Delta"],
+        "turning_radius": design["turning_radius"], "switching": switching,
+        "waypoints_reached": int(np.count_nonzero(np.diff(X[:, 4]))),
+        "waypoints_total": wpm.n - 1, "finished": bool(done.size),
+        "max_cross_track": float(np.max(np.abs(y_e))),
+        "max_cross_track_all": float(np.max(np.abs(y_e))),
+        "max_overshoot": _overshoot(X[:, 4], y_e),
+        "time": float(t[-1]), "Kp": P["Kp"], "Kd": P["Kd"], "backend": res.backend,
+        "t": t, "N": X[:, 0], "E": X[:, 1], "psi": X[:, 2], "r": X[:, 3], "waypoint": X[:, 4],
+        "delta": D, "y_e": y_e, "waypoints": wpm.waypoints,
+    }
+
+
+def _overshoot(k, y_e):
+    """Largest |y_e| on the far side of a leg: after the ship first crosses that leg's line.
+
+    Right after a switch y_e jumps to the offset from the new leg (up to R): that corner offset
+    is in ``max_cross_track``; this is the path-keeping overshoot (0 when no leg is crossed).
+    """
+    worst = 0.0
+    starts = np.r_[0, np.nonzero(np.diff(k))[0] + 1]
+    ends = np.r_[starts[1:], len(k)]
+    for a, b in zip(starts, ends):
+        y = y_e[a:b]
+        if y.size < 2:
+            continue
+        cross = np.nonzero((np.sign(y[1:]) != np.sign(y[:-1])) | (y[1:] == 0))[0]
+        if cross.size and cross[0] + 1 < y.size:
+            worst = max(worst, float(np.max(np.abs(y[cross[0] + 1:]))))
+    return worst
+
+
+# ------------------------------------------------------------------------------------ C export
+def export_autopilot(out_dir, force=False):
+    """Write the standalone C of the ship-waypoints LOS + PD autopilot (``gnc-sym codegen``).
+
+    ``ship_autopilot(x[4], wp_k[2], wp_k1[2]) -> delta`` with the scenario's K_p, K_d (1f, exact),
+    Δ = 100 m and δ_max = 35° baked in (:func:`autopilot_law`); files ``ship_autopilot.c/.h``,
+    ``Makefile`` and ``example.c``. ``make -C DIR`` builds ``DIR/example``;
+    ``DIR/example N E psi r N_k E_k N_k1 E_k1`` prints δ (rad).
+
+    Raises
+    ------
+    OutputExistsError
+        ``out_dir`` is not empty and ``force`` is false.
+
+    Returns
+    -------
+    list of str: the files written.
+    """
+    out = Path(out_dir)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
+        raise OutputExistsError(f"output folder '{out}' is not empty; use --force to write into it")
+    P = _resolve(None)
+    x, a, b = ca.SX.sym("x", 4), ca.SX.sym("wp_k", 2), ca.SX.sym("wp_k1", 2)
+    delta = autopilot_law(x, a, b, P["Kp"], P["Kd"], P["Delta"], P["delta_max"])[0]
+    f = ca.Function("ship_autopilot", [x, a, b], [delta], ["x", "wp_k", "wp_k1"], ["delta"])
+    name = "ship_autopilot"
+    example = codegen.example_main_source(f, name, ["N", "E", "psi", "r", "N_k", "E_k", "N_k1",
+                                                    "E_k1"])
+    codegen.export_standalone(f, out, name, example, force=force)
+    return [str(out / n) for n in (f"{name}.c", f"{name}.h", "Makefile", "example.c")]
+
+
+SCENARIOS = {"ship-waypoints": SimpleNamespace(simulate=simulate, bench=bench, params=PARAMS,
+                                               doc=__doc__.splitlines()[0])}
+CODEGEN = {"ship-autopilot": export_autopilot}
