@@ -115,7 +115,7 @@ def path_following(disturbance=False, saturation=False):
         ``T, K`` [, ``d``] [, ``delta_max``], ``U`` (m/s, > 0).
     """
     m = Model("ship_path_following", description="N,E,psi,r at speed U with Nomoto yaw")
-    N = m.state("N", unit="m", doc="north position")  # noqa: F841  (kept for readability)
+    m.state("N", unit="m", doc="north position")
     m.state("E", unit="m", doc="east position")
     psi = m.state("psi", unit="rad", doc="heading")
     r = m.state("r", unit="rad/s", doc="yaw rate")

@@ -1,7 +1,6 @@
 """Ship models against hand-derived values (Fossen 2021 Ch. 7 Nomoto, Ch. 12 LOS, Ch. 2 kinematics)."""
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 

@@ -7,7 +7,6 @@ import math
 import shutil
 import subprocess
 
-import casadi as ca
 import numpy as np
 import pytest
 
