@@ -105,3 +105,11 @@ def test_lyapunov_certificate_rate_and_family():
     assert c2.verified
     with pytest.raises(DesignError):
         lyapunov_certificate(np.array([[0.1, 0], [0, -1]]))
+
+
+def test_to_control_when_installed():
+    control = pytest.importorskip("control")
+    s = StateSpace(A3, B3, [[1, 0, 0]], state_names=["y_e", "psi", "r"])
+    cs = s.to_control()
+    assert isinstance(cs, control.StateSpace)
+    np.testing.assert_allclose(np.sort_complex(np.asarray(cs.poles())), np.sort_complex(s.poles()))

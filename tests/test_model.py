@@ -64,3 +64,14 @@ def test_steady_state_first_order():
     T, K = m.param("T", 22.0, domain="positive"), m.param("K", 0.1, domain="nonzero")
     m.set_dynamics(r=(K * d - r) / T)
     assert m.steady_state([0.2])[0] == pytest.approx(0.02, rel=1e-12)
+
+
+def test_sympy_view_is_derived_from_the_casadi_expression():
+    import sympy as sp
+
+    view = pendulum().to_sympy()
+    th, om, tau, g, L, c = sp.symbols("theta omega tau g L c")
+    hand = -g / L * sp.sin(th) - c * om * sp.Abs(om) + tau * sp.cos(th)
+    assert sp.simplify(view["omega"] - hand) == 0
+    assert view["theta"] == om
+    assert sp.simplify(view["x_tip"] - L * sp.sin(th)) == 0
