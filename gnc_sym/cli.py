@@ -85,6 +85,7 @@ def solve_all(problems, sets):
 
 
 def cmd_solve(args):
+    """``gnc-sym solve``: answer the selected problems (text, ``--json`` or ``--report DIR``)."""
     problems = PROBLEMS if args.problem == "all" else (args.problem,)
     sets = parse_sets(args.set)
     if args.report:
@@ -113,6 +114,7 @@ def _scenario(name, registry):
 
 
 def cmd_simulate(args):
+    """``gnc-sym simulate SCENARIO``: run a closed loop; CSV with ``--out``, PNGs with ``--plots``."""
     sc = _scenario(args.scenario, _registries("SCENARIOS"))
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
@@ -130,6 +132,7 @@ def cmd_simulate(args):
 
 
 def cmd_codegen(args):
+    """``gnc-sym codegen TARGET --out DIR``: standalone C of a control law (refuses a non-empty DIR)."""
     fn = _scenario(args.target, _registries("CODEGEN"))
     files = fn(args.out, force=args.force)
     for f in files:
@@ -138,6 +141,7 @@ def cmd_codegen(args):
 
 
 def cmd_bench(args):
+    """``gnc-sym bench``: each scenario as generated C, CasADi VM and numpy loop, in one run."""
     from .io import to_jsonable
 
     scen = _registries("SCENARIOS")
@@ -161,6 +165,7 @@ def cmd_bench(args):
 
 
 def build_parser():
+    """The argparse parser of the ``gnc-sym`` command (subcommands per the DESIGN.md contract)."""
     p = _Parser(prog="gnc-sym", description="Symbolic and optimisation-based GNC design for ships "
                                              "and small UAVs: solve the exam from the models.")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -210,6 +215,12 @@ def main(argv=None):
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except OSError as e:
+        # an output path that cannot be written (missing folder, a file where a folder is
+        # wanted, no permission) is a user error: one line naming the path
+        where = f" '{e.filename}'" if getattr(e, "filename", None) else ""
+        print(f"gnc-sym: error: cannot use{where}: {e.strerror or e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:  # pragma: no cover
         return 130
 

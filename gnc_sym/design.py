@@ -141,6 +141,9 @@ def freqresp(num, den, w):
 def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=1e6):
     """The lowest frequency where |H(jω)| = drop·|H(0)|, i.e. the −3.0103 dB point for
     drop = 1/√2 (not −3.000 dB; see ERRATA 10). Found by bracketing and Brent's method.
+    Definition of the closed-loop bandwidth: Fossen 2021, §15.3; Franklin, Powell & Emami-Naeini,
+    *Feedback Control of Dynamic Systems*, §6.1. ``num``, ``den``: polynomial coefficients in s
+    (highest power first); returns ω in the units of s (rad/s).
     """
     h0 = abs(freqresp(num, den, [0.0])[0])
     g = lambda w: abs(freqresp(num, den, [w])[0]) - drop * h0  # noqa: E731

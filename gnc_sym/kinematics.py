@@ -59,6 +59,7 @@ def Tzyx(phi, theta):
     """Euler-angle rate matrix T_Θ(Θ) with Θ̇ = T_Θ ω_b/n^b (Fossen 2021, eq. 2.29).
 
     T = [[1, sφ tθ, cφ tθ], [0, cφ, −sφ], [0, sφ/cθ, cφ/cθ]]; singular at θ = ±90°.
+    ``phi``, ``theta`` in rad; T maps body rates (rad/s) to Euler-angle rates (rad/s).
 
     Raises
     ------
@@ -79,7 +80,8 @@ def Tzyx(phi, theta):
 
 
 def Smtrx(a):
-    """Skew-symmetric matrix S(a) with S(a) b = a × b (Fossen 2021, eq. 2.10)."""
+    """Skew-symmetric matrix S(a) with S(a) b = a × b (Fossen 2021, eq. 2.10); ``a`` a 3-vector
+    (any unit; S(a) has the unit of a)."""
     if _is_sym(a):
         a = ca.vec(a) if not isinstance(a, (list, tuple)) else ca.vertcat(*a)
         return ca.vertcat(ca.horzcat(0, -a[2], a[1]), ca.horzcat(a[2], 0, -a[0]),
@@ -108,7 +110,8 @@ def Hmtrx(r):
 def J(eta):
     """6-DOF kinematic transformation η̇ = J_Θ(η) ν, J = diag(R_b^n(Θ), T_Θ(Θ)) (Fossen 2021, eq. 2.40).
 
-    ``eta`` = [N, E, D, φ, θ, ψ]; returns a 6x6 matrix.
+    ``eta`` = [N, E, D, φ, θ, ψ] (m, rad); returns a 6x6 matrix mapping ν = [u, v, w, p, q, r]
+    (m/s, rad/s) to η̇ (m/s, rad/s).
     """
     phi, theta, psi = eta[3], eta[4], eta[5]
     R, T = Rzyx(phi, theta, psi), Tzyx(phi, theta)

@@ -105,7 +105,7 @@ class StateSpace:
 
 
 def ctrb(A, B):
-    """Controllability matrix 𝒞 = [B, AB, …, A^{n−1}B]."""
+    """Controllability matrix 𝒞 = [B, AB, …, A^{n−1}B]; (A, B) controllable iff rank 𝒞 = n (Kalman 1960)."""
     A, B = _2d(A), _2d(B, rows=_2d(A).shape[0])
     n = A.shape[0]
     blocks, M = [], B
@@ -116,7 +116,7 @@ def ctrb(A, B):
 
 
 def obsv(A, C):
-    """Observability matrix 𝒪 = [C; CA; …; CA^{n−1}]."""
+    """Observability matrix 𝒪 = [C; CA; …; CA^{n−1}]; (A, C) observable iff rank 𝒪 = n (Kalman 1960)."""
     return ctrb(_2d(A).T, _2d(C).T).T
 
 

@@ -25,6 +25,7 @@ class Certificate:
     verified: bool
 
     def as_dict(self):
+        """``P`` (nested lists), ``decay_rate`` λ (1/s) and ``verified`` for JSON."""
         return {"P": self.P.tolist(), "decay_rate": self.rate, "verified": self.verified}
 
 
@@ -49,7 +50,8 @@ def _solve(As, rate, solver):
 
 def verify(P, As, rate):
     """Largest eigenvalue of AᵢᵀP + PAᵢ + 2λP over the family, scaled by λ_min(P) (must be <= 0),
-    and whether P ≻ 0. Pure numpy: the independent check of a solver's answer."""
+    and whether P ≻ 0. Pure numpy: the independent check of a solver's answer
+    (the inequality of Boyd et al. 1994, §5.1)."""
     As = [np.atleast_2d(np.asarray(A, float)) for A in As]
     lam_min = np.linalg.eigvalsh(P).min()
     worst = max(np.linalg.eigvalsh(A.T @ P + P @ A + 2 * rate * P).max() for A in As)
@@ -62,6 +64,8 @@ def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7):
     With ``rate`` given, that λ is certified or :class:`DesignError` is raised. With
     ``rate=None`` the largest certifiable λ is found by bisection (bounded by the slowest
     eigenvalue of the family), then backed off slightly so the result verifies robustly.
+
+    Source: Boyd et al. 1994, §5.1 (decay-rate LMI); Khalil 2002, Thm. 4.10 (GES from V).
 
     Returns
     -------

@@ -65,3 +65,14 @@ def test_codegen_refuses_non_empty_folder(tmp_path):
     p = run(["codegen", "ship-autopilot", "--out", str(d)], tmp_path)
     assert p.returncode == 2 and "--force" in p.stderr
     assert (d / "keep.c").read_text() == "int x;"
+
+
+def test_unusable_output_paths_are_one_line_errors(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    for args in (["simulate", "ship-waypoints", "--steps", "5", "--out", str(tmp_path / "no" / "dir" / "x.csv")],
+                 ["codegen", "ship-autopilot", "--out", str(f)]):
+        p = run(args, tmp_path)
+        assert p.returncode == 2, p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    assert f.read_text() == "x"

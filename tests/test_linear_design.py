@@ -66,6 +66,18 @@ def test_augment_integral_shape_and_blocks():
     assert np.all(E.real < 0)
 
 
+def test_c2d_van_loan_with_G_against_quadrature():
+    # Q_d = ∫₀ʰ e^{As} G Qc Gᵀ e^{Aᵀs} ds by Gauss-Legendre quadrature (independent of Van Loan)
+    A = np.array([[0.0, 1.0], [-2.0, -0.3]])
+    G = np.array([[0.0], [1.5]])
+    Qc, h = np.array([[0.7]]), 0.4
+    _, Qd = c2d(StateSpace(A, np.zeros((2, 1))), h, Qc=Qc, G=G)
+    s, w = np.polynomial.legendre.leggauss(30)
+    s, w = 0.5 * h * (s + 1), 0.5 * h * w
+    ref = sum(wi * sla.expm(A * si) @ G @ Qc @ G.T @ sla.expm(A.T * si) for si, wi in zip(s, w))
+    np.testing.assert_allclose(Qd, ref, rtol=1e-10, atol=1e-14)
+
+
 def test_c2d_zoh_and_van_loan_against_closed_form():
     # scalar ẋ = a x + u, noise intensity q: Φ = e^{ah}, Γ = (e^{ah}−1)/a, Qd = q (e^{2ah}−1)/(2a)
     a, h, q = -0.7, 0.3, 2.0
@@ -76,11 +88,16 @@ def test_c2d_zoh_and_van_loan_against_closed_form():
 
 
 def test_place_siso_repeated_and_mimo():
+    # compare characteristic polynomials: repeated poles are ill-conditioned as eigenvalues
     K = place(A3, B3, [-0.5, -0.5, -0.5])
-    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A3 - B3 @ K).real), [-0.5] * 3, atol=1e-4)
+    np.testing.assert_allclose(np.poly(A3 - B3 @ K), np.poly([-0.5] * 3), atol=1e-10)
+    K = place(A3, B3, [-0.2 + 0.3j, -0.2 - 0.3j, -1.0])
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A3 - B3 @ K)),
+                               np.sort_complex([-1.0, -0.2 - 0.3j, -0.2 + 0.3j]), atol=1e-8)
     A, B = rng.normal(size=(3, 3)), rng.normal(size=(3, 2))
-    K = place(A, B, [-1, -2, -3])
-    np.testing.assert_allclose(np.sort(np.linalg.eigvals(A - B @ K).real), [-3, -2, -1], atol=1e-8)
+    K = place(A, B, [-1, -2 + 1j, -2 - 1j])
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(A - B @ K)),
+                               np.sort_complex([-1, -2 - 1j, -2 + 1j]), atol=1e-8)
 
 
 @pytest.mark.parametrize("zeta", [0.3, 0.7, 1.0, 1.5])
@@ -101,8 +118,15 @@ def test_lyapunov_certificate_rate_and_family():
     margin, pd = verify(c.P, [A], c.rate)
     assert pd and margin <= 1e-7
     # a family sharing P = I with rate min(k): certify rate 1.9 for both
-    c2 = lyapunov_certificate([A, np.array([[-k1, 0.5], [-0.5, -k2]])], rate=1.9)
-    assert c2.verified
+    A2 = np.array([[-k1, 0.5], [-0.5, -k2]])
+    c2 = lyapunov_certificate([A, A2], rate=1.9)
+    # independent check: P > 0 and AᵢᵀP + PAᵢ + 2λP ⪯ 0 for both matrices
+    assert np.linalg.eigvalsh(c2.P).min() > 0
+    for Ai in (A, A2):
+        assert np.linalg.eigvalsh(Ai.T @ c2.P + c2.P @ Ai + 2 * 1.9 * c2.P).max() <= 1e-7
+    # and the rate the family cannot have (above the spectral abscissa of A) is refused
+    with pytest.raises(DesignError):
+        lyapunov_certificate([A, A2], rate=2.6)
     with pytest.raises(DesignError):
         lyapunov_certificate(np.array([[0.1, 0], [0, -1]]))
 
