@@ -9,7 +9,8 @@ The closed loop (DESIGN.md, contract "ship-waypoints"; exam Problem 1, 1e–1h):
 - guidance: lookahead LOS ψ_d = χ_p + atan(−y_e/Δ) ([F21] §12.4.2);
 - autopilot: PD δ = sat(−K_p ssa(ψ − ψ_d) − K_d r) with the 1f pole-placement gains
   K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, ω_n from the −3.01 dB bandwidth ω_b ([F21] §15.3);
-- RK4, h = 0.1 s, δ held over the step; whole run in one ``mapaccum`` (generated C).
+- RK4, h = 0.1 s, δ held over the step; whole run in one call of the blocked run of
+  :func:`gnc_sym.simulate.simulate` (generated C).
 
 ``SCENARIOS["ship-waypoints"]`` (``simulate``, ``bench``) and ``CODEGEN["ship-autopilot"]`` follow
 docs/PROTOCOL.md. :func:`run_mission` simulates a mission for any ship (exam 1h) with Δ and R chosen
@@ -116,8 +117,22 @@ def autopilot_law(x, wp_k, wp_k1, Kp, Kd, Delta, delta_max):
     N, E, psi, r = x[0], x[1], x[2], x[3]
     _s, y_e, chi_p = path_errors(N, E, wp_k, wp_k1)
     psi_d = los_lookahead(y_e, chi_p, Delta)
-    delta = ship.rudder_saturation(-Kp * ssa(psi - psi_d) - Kd * r, delta_max)
+    delta = _saturate(-Kp * ssa(psi - psi_d) - Kd * r, delta_max)
     return delta, psi_d, y_e
+
+
+def _saturate(delta, delta_max):
+    """Rudder saturation sat(δ) = max(−δ_max, min(δ, δ_max)) (:func:`gnc_sym.models.ship.rudder_saturation`).
+
+    For SX symbols written as ``if_else`` (nested selections), which CasADi generates as C
+    ternaries (``c ? a : 0``) inline in the step, where ``fmin``/``fmax`` are two calls into the
+    generated library's wrappers and on into libm every step. The values are the same for every
+    finite δ (and a NaN δ stays NaN instead of being clipped to a limit).
+    """
+    if isinstance(delta, ca.SX) or isinstance(delta_max, ca.SX):
+        return ca.if_else(delta > delta_max, delta_max,
+                          ca.if_else(delta < -delta_max, -delta_max, delta))
+    return ship.rudder_saturation(delta, delta_max)
 
 
 def closed_loop_step(wpm, h):
@@ -401,10 +416,13 @@ def _agree(A, B, label, rtol=1e-8, atol=1e-6):
 def bench(steps=None):
     """Time the mission as generated C, CasADi VM and numpy loop (DESIGN.md ``gnc-sym bench``).
 
-    All three run the same closed loop; the numpy loop on the first min(steps, 20000) steps.
-    Their trajectories are checked to agree (rtol 1e-8, atol 1e-6 on every stored state; the
-    numpy loop on the common prefix), else :class:`GncError`. A plain hand-written C loop of the
-    same scenario, compiled now with -O2, is timed too and checked against the others.
+    All run the same closed loop; the numpy loop on the first min(steps, 20000) steps. Their
+    trajectories and rudder angles are checked to agree (rtol 1e-8, atol 1e-6 on every stored
+    state and on δ; the numpy loop on the common prefix), else :class:`GncError`. A plain
+    hand-written C loop of the same scenario (:data:`_HAND_C`, compiled now with -O2), is timed
+    too and checked against the others. The generated C and the hand-written loop each write the
+    whole trajectory into freshly allocated numpy arrays in one call; they are timed alternately
+    (7 rounds, the best of each), so that a busy machine slows both alike.
 
     Returns
     -------
@@ -418,44 +436,50 @@ def bench(steps=None):
     P = _resolve(None)
     wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
     step = closed_loop_step(wpm, P["h"])
-    x0 = ca.DM(_x0(wpm))
+    x0 = _x0(wpm)
     # The benchmark's loop has the numbers baked in, as the hand-written loop has them in
     # registers: step(x) -> (x_next, delta), SX, constants folded.
     xs = ca.SX.sym("x", 5)
     x_next, delta = step(xs, ca.DM(_pvec(P)))
     step_c = ca.Function("ship_waypoints_bench", [xs], [x_next, delta], ["x"], ["x_next", "delta"])
-    # One mapaccum over all steps. It is compiled as is, not wrapped in a named MX Function as
-    # gnc_sym.simulate does: the wrapper copies the whole stored trajectory once more (~15 %
-    # at 10^6 steps). Its own name (<step>_acc10_acc10...) is a valid, deterministic C name.
-    run = step_c.mapaccum(steps)
+    # The run as gnc_sym.simulate builds it: leaves of a few unrolled steps under two levels of
+    # calls, one output Y (row k = [x_{k+1}, delta_k]) written into a numpy array.
+    run = sim._sim_function(step_c, steps, None, None)
     gen = codegen.compile_function(run)
     backend = "vm" if gen is run else "c"
+    hand = _hand_c_library()
 
-    def timed(fn, reps):
-        best, out = math.inf, None
-        for _ in range(reps):
-            t0 = time.perf_counter()
-            out = fn()
-            best = min(best, time.perf_counter() - t0)
-        return best, out
+    def timed(fn):
+        t0 = time.perf_counter()
+        out = fn()
+        return time.perf_counter() - t0, out
 
-    t_c, res_c = timed(lambda: gen.call([x0]), 3)
-    t_vm, res_vm = timed(lambda: run.call([x0]), 1)
-    X_c = np.vstack([_x0(wpm), np.asarray(res_c[0]).T])
-    X_vm = np.vstack([_x0(wpm), np.asarray(res_vm[0]).T])
+    t_c = t_h = math.inf
+    res_h = None
+    for _ in range(7 if hand is not None else 3):
+        t, Y_c = timed(lambda: sim._evaluate(gen, [x0]))
+        t_c = min(t_c, t)
+        if hand is not None:
+            t, res_h = timed(lambda: handwritten_c_loop(steps, fn=hand))
+            t_h = min(t_h, t)
+    t_vm, Y_vm = timed(lambda: sim._evaluate(run, [x0]))
+    X_c, D_c = np.vstack([x0, Y_c[:, :5]]), Y_c[:, 5]
+    X_vm, D_vm = np.vstack([x0, Y_vm[:, :5]]), Y_vm[:, 5]
     n_np = min(steps, NUMPY_STEPS)
-    t_np, (X_np, _D) = timed(lambda: numpy_loop(n_np), 1)
+    t_np, (X_np, D_np) = timed(lambda: numpy_loop(n_np))
     _agree(X_c, X_vm, "generated C and CasADi VM")
+    _agree(D_c, D_vm, "generated C and CasADi VM (rudder)")
     _agree(X_np, X_c[: n_np + 1], "numpy loop and generated C")
+    _agree(D_np, D_c[:n_np], "numpy loop and generated C (rudder)")
 
     ns = {"generated_c": 1e9 * t_c / steps, "casadi_vm": 1e9 * t_vm / steps,
           "numpy_loop": 1e9 * t_np / n_np}
     out = {"steps": steps, "dt": P["h"], "final_state": _final_state(X_c[-1]), "ns_per_step": ns,
            "numpy_steps": n_np, "backend": backend}
-    hand = _hand_c_library()
     if hand is not None:
-        t_h, (X_h, _Dh) = timed(lambda: handwritten_c_loop(steps, fn=hand), 3)
+        X_h, D_h = res_h
         _agree(X_h, X_c, "hand-written C and generated C")
+        _agree(D_h, D_c, "hand-written C and generated C (rudder)")
         out["handwritten_c_ns_per_step"] = 1e9 * t_h / steps
         out["ratio_generated_vs_handwritten_c"] = t_c / t_h
     else:

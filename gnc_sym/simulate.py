@@ -4,8 +4,10 @@ A model gives the continuous-time right-hand side ``xdot = f(x, u, p)``; integra
 caller's choice (Fossen's MSS convention, ``x = rk4(@model, h, x, ...)``). Here the classical
 fourth-order Runge-Kutta step is itself a :class:`casadi.Function`, so that
 
-- a whole run is ``step.mapaccum(N)`` (one call, never unrolled, no per-step Python loop),
-  executed as generated C (:mod:`gnc_sym.codegen`, cached) or by the CasADi virtual machine;
+- a whole run is one call of a tower of blocks (leaves of a few unrolled steps, levels of at
+  most a few hundred calls; like ``step.mapaccum(N)`` but each stored value copied only once
+  per level, see :func:`_sim_function`), never unrolled, no per-step Python loop, executed as
+  generated C (:mod:`gnc_sym.codegen`, cached) or by the CasADi virtual machine;
 - a Monte Carlo study is ``step.fold(N).map(M, "openmp")`` compiled with ``-fopenmp`` (the pip
   wheel's VM runs ``map(..., "openmp")`` serially, so the generated C is what runs in parallel).
 
@@ -357,33 +359,136 @@ def _per_step(inputs, step, idx, N) -> np.ndarray:
     return arr.T
 
 
-def _sim_function(step: ca.Function, N: int, u_idx, p_idx, extra_states=None) -> ca.Function:
-    """Named Function around step.mapaccum(N): (x0[, U][, p]) -> (X, further outputs)."""
-    acc = step.mapaccum(N)
-    x0 = ca.MX.sym("x0", step.sparsity_in(0))
-    args, call = [x0], [x0] + [None] * (step.n_in() - 1)
-    if u_idx is not None:
-        U = ca.MX.sym(step.name_in(u_idx), step.size1_in(u_idx), N)
-        args.append(U)
-        call[u_idx] = U
-    if p_idx is not None:
-        # a column where N columns are expected: CasADi repeats it over the steps
-        P = ca.MX.sym(step.name_in(p_idx), step.sparsity_in(p_idx))
-        args.append(P)
-        call[p_idx] = P
-    for i, a in enumerate(call):
-        if a is None:  # zero-size input
-            call[i] = ca.MX(step.size1_in(i), step.size2_in(i) * (N if i != 0 else 1))
-    outs = acc.call(call)
-    names_out = ["x"] + [step.name_out(i) for i in range(1, step.n_out())]
+#: Unrolled steps per leaf block are chosen so that a leaf has about this many SX instructions.
+_LEAF_INSTRUCTIONS = 2000
+#: Largest number of calls of an inner block in one level of the run's tower.
+_LEVEL_CALLS = 400
+
+
+def _leaf_size(step: ca.Function, N: int) -> int:
+    """Steps unrolled into one leaf block: ~_LEAF_INSTRUCTIONS SX instructions, 10 for MX."""
+    if step.is_a("SXFunction"):
+        return max(1, min(N, 64, _LEAF_INSTRUCTIONS // max(1, step.n_instructions())))
+    return min(N, 10)
+
+
+def _sim_function(step: ca.Function, N: int, u_idx, p_idx, leaf=None,
+                  calls=None) -> ca.Function:
+    """Named Function of a whole run: (x0[, U][, p]) -> (Y, x_N), never unrolled past a block.
+
+    ``Y`` is ny-by-N with column k = [x_{k+1}; vec(y_k) for every further output] (dense), so
+    that every stored value is written once per level (CasADi's ``mapaccum`` of 10^6 steps
+    copies it through six nested levels and keeps the non-accumulated outputs of a level alive
+    until its end, the size of the whole trajectory). The run is a tower of blocks:
+
+    - a leaf block unrolls ``leaf`` steps (for an SX step in SX, so the C writes each stored
+      value straight into its place and the compiler sees several steps at once);
+    - a level calls an inner block at most ``calls`` times in sequence, its final state as a
+      separate output (the accumulator), then at most one smaller block for the remainder.
+
+    With the defaults, 10^6 steps of a ~170-instruction step are leaves of 11 steps under two
+    levels of ~300 calls (two copies of each stored value; work memory a few blocks).
+    ``p`` is passed to every block as is (not repeated N times); ``U`` is sliced per block.
+    """
+    B = leaf or _leaf_size(step, N)
+    C = calls or _LEVEL_CALLS
+    n_blocks = -(-N // B)
+    depth = max(1, math.ceil(math.log(n_blocks) / math.log(C) - 1e-9)) if n_blocks > 1 else 1
+    c = max(2, math.ceil(n_blocks ** (1.0 / depth) - 1e-9))
+    units = [B]
+    while units[-1] < N:
+        units.append(units[-1] * c)
+    nu = step.size1_in(u_idx) if u_idx is not None else 0
+    base = f"{step.name()}_{N}"
+    top = f"sim_{step.name()}_{N}"
     names_in = ["x0"] + [step.name_in(i) for i in (u_idx, p_idx) if i is not None]
-    # mapaccum drops its name when N exceeds its base: name the wrapper for codegen and caching
-    return ca.Function(f"sim_{step.name()}_{N}", args, outs, names_in, names_out)
+    memo: dict = {}
+
+    def signature(S, n):
+        x = S.sym("x", step.sparsity_in(0))
+        U = S.sym(step.name_in(u_idx), nu, n) if u_idx is not None else None
+        p = S.sym(step.name_in(p_idx), step.sparsity_in(p_idx)) if p_idx is not None else None
+        return x, U, p
+
+    def make(name, x, U, p, Y, x_end):
+        return ca.Function(name, [a for a in (x, U, p) if a is not None], [Y, x_end],
+                           names_in, ["y", "x_end"])
+
+    def leaf_block(n, name):
+        S = _sym_type(step)
+        x, U, p = signature(S, n)
+        cols, xx = [], x
+        for k in range(n):
+            call = [xx]
+            for i in range(1, step.n_in()):
+                if i == u_idx:
+                    call.append(U[:, k])
+                elif i == p_idx:
+                    call.append(p)
+                else:  # zero-size input
+                    call.append(S(step.size1_in(i), step.size2_in(i)))
+            outs = step.call(call)
+            xx = outs[0]
+            cols.append(ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs]))
+        return make(name, x, U, p, ca.horzcat(*cols), xx)
+
+    def block(n, name=None):
+        if name is None and n in memo:
+            return memo[n]
+        name = name or f"{base}_b{n}"
+        if n <= B:
+            f = leaf_block(n, name)
+        else:
+            u = max(s for s in units if s < n)
+            q, r = divmod(n, u)
+            parts = [(block(u), u)] * q + ([(block(r), r)] if r else [])
+            x, U, p = signature(ca.MX, n)
+            cols, xx, off = [], x, 0
+            for g, m in parts:
+                args = [xx] + ([U[:, off:off + m]] if U is not None else []) + \
+                       ([p] if p is not None else [])
+                Y, xx = g.call(args)
+                cols.append(Y)
+                off += m
+            f = make(name, x, U, p, ca.horzcat(*cols), xx)
+        if name != top:
+            memo[n] = f
+        return f
+
+    return block(N, top)
 
 
 def _build_sim(step, N, u_idx, p_idx, backend):
     sim = _sim_function(step, N, u_idx, p_idx)
     return (sim, *_build(sim, backend))
+
+
+def _evaluate(fn: ca.Function, args: list) -> np.ndarray:
+    """Call a run Function on numpy inputs, its outputs written straight into numpy arrays.
+
+    ``Function.call`` with DM arguments allocates and zero-fills every output and the work
+    vector and copies the results into Python DM objects: for a stored trajectory of 10^6 steps
+    that costs as much as a third of the run. A :meth:`casadi.Function.buffer` evaluates into
+    memory given here (one contiguous (N, ny) array for ``Y``). Returns ``Y`` as (N, ny).
+    """
+    ny, N = fn.size_out(0)
+    Y = np.empty((N, ny))  # C order (N, ny) == column-major ny-by-N
+    x_end = np.empty(fn.nnz_out(1))
+    buf, run = fn.buffer()
+    for i, a in enumerate(args):
+        a = np.ascontiguousarray(np.ravel(np.asarray(a, dtype=float), order="F"))
+        if a.size != fn.nnz_in(i):
+            raise ValueError(f"input {fn.name_in(i)!r} of {fn.name()} needs {fn.nnz_in(i)} values, "
+                             f"got {a.size}")
+        args[i] = a  # keep it alive while the buffer points at it
+        if a.size:
+            buf.set_arg(i, memoryview(a))
+    buf.set_res(0, memoryview(Y.reshape(-1)))
+    buf.set_res(1, memoryview(x_end))
+    run()
+    if buf.ret() != 0:
+        raise SimulationError(f"{fn.name()} failed (return code {buf.ret()})")
+    return Y
 
 
 def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, dt) -> None:
@@ -416,8 +521,8 @@ def _build(f: ca.Function, backend: str, openmp: bool = False) -> tuple[ca.Funct
     return g, ("vm" if g is f else "c")
 
 
-# Building mapaccum/fold of 10^6 steps takes CasADi 3.8 about 1.5-4 s (O(N) construction), and
-# generating its C a few ms more: keep the last few runs of this process. The step itself is held
+# Building a run of 10^6 steps takes about 1 s (the leaves are unrolled in SX), and generating its C
+# a few ms more: keep the last few runs of this process. The step itself is held
 # in the entry, so its hash (the address of the CasADi object) cannot be reused while cached.
 _RUN_CACHE: dict = {}
 _RUN_CACHE_SIZE = 8
@@ -435,13 +540,14 @@ def _cached(key, build):
 
 def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: str = "c",
              state_names=None, dt: float | None = None) -> SimResult:
-    """Run ``N`` steps of ``step`` in one call of ``step.mapaccum(N)``.
+    """Run ``N`` steps of ``step`` in one call of a compiled run Function.
 
     .. math::
         x_{k+1} = \\mathrm{step}(x_k, u_k, p), \\qquad k = 0, \\dots, N-1
 
-    evaluated as CasADi's ``mapaccum`` (a tower of loops, never unrolled, no Python loop), wrapped
-    in a named Function and run as generated C (:func:`gnc_sym.codegen.compile_function`, cached)
+    evaluated as a tower of blocks (the semantics of ``step.mapaccum(N)``: leaves of a few
+    unrolled steps, levels of at most a few hundred calls; never unrolled as a whole, no Python
+    loop; see :func:`_sim_function`), a named Function run as generated C (:func:`gnc_sym.codegen.compile_function`, cached)
     or by the CasADi VM. With ``step`` from :func:`rk4_step` this is the classical RK4 integration
     (Butcher 2016, sec. 23).
 
@@ -489,7 +595,7 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
     nx = step.nnz_in(0)
     x0 = _column(x0, nx, "x0")
     key = ("sim", hash(step), N, u_idx, p_idx, backend)
-    _, sim, fn, used = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, backend)))
+    _, _sim, fn, used = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, backend)))
     args = [x0]
     if u_idx is not None:
         args.append(_per_step(inputs, step, u_idx, N) if inputs is not None
@@ -497,19 +603,18 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
     if p_idx is not None:
         args.append(_column(params, step.nnz_in(p_idx), "params") if params is not None
                     else np.zeros(0))
-    res = fn.call([ca.DM(a) for a in args])
-    X = np.asarray(res[0]).reshape(nx, N, order="F").T
-    x = np.vstack([x0[None, :], X])
-    outputs = {}
+    Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
+    x = np.vstack([x0[None, :], Y[:, :nx]])
+    outputs, off = {}, nx
     for i in range(1, step.n_out()):
         r, c = step.size_out(i)
-        arr = np.asarray(ca.densify(res[i]))  # (r, c*N)
-        arr = arr.reshape(r, N, c, order="F").transpose(1, 0, 2)  # (N, r, c)
+        arr = Y[:, off:off + r * c].reshape(N, c, r).transpose(0, 2, 1).copy()  # (N, r, c)
+        off += r * c
         if c == 1:
             arr = arr[:, :, 0]
             if r == 1:
                 arr = arr[:, 0]
-        outputs[sim.name_out(i)] = arr
+        outputs[step.name_out(i)] = arr
     t = np.arange(N + 1) * (dt if dt is not None else 1.0)
     _first_nonfinite(x, t, names, outputs, dt)
     return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)

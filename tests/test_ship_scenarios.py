@@ -149,3 +149,19 @@ def test_exported_autopilot_prints_the_python_law(tmp_path):
     with pytest.raises(OutputExistsError):
         sc.export_autopilot(out)
     sc.export_autopilot(out, force=True)
+
+
+def test_symbolic_saturation_equals_the_model_clip():
+    """The step's if_else saturation (inline C ternaries) gives ship.rudder_saturation's values."""
+    import casadi as ca
+
+    d = ca.SX.sym("d")
+    f = ca.Function("sat", [d], [sc._saturate(d, math.radians(35))])
+    for v in (-2.0, -math.radians(35), -0.3, -0.0, 0.0, 1e-9, 0.3, math.radians(35), 7.0):
+        assert float(f(v)) == ship.rudder_saturation(v, math.radians(35))
+
+
+def test_bench_agrees_on_a_run_shorter_than_one_block():
+    out = sc.bench(steps=7)
+    assert out["steps"] == 7 and out["numpy_steps"] == 7
+    assert out["final_state"]["N"] == pytest.approx(3.5, abs=1e-9)

@@ -230,3 +230,66 @@ def test_monte_carlo_nested_fold_over_several_block_levels():
     for j in range(2):
         ref = np.asarray(flat([0.5, 0.1], np.tile(P[j][:, None], (1, N)))).ravel()
         np.testing.assert_allclose(res.final[j], ref, rtol=1e-13, atol=1e-14)
+
+
+def _mapaccum_reference(step, x0, N, U, p):
+    """CasADi's own mapaccum of the step (p repeated per step): (X nx-by-N, further outputs)."""
+    res = step.mapaccum(N).call([ca.DM(x0), ca.DM(U.T), ca.DM(np.tile(p[:, None], (1, N)))])
+    return [np.asarray(ca.densify(r)) for r in res]
+
+
+@pytest.mark.parametrize("N", [1, 2, 3, 4, 5, 13, 37, 100, 211])
+def test_blocked_run_equals_mapaccum_for_awkward_sizes(N):
+    """Leaves of 3 steps, at most 4 calls per level: several levels plus remainders at every one.
+
+    The run's single output Y holds [x_{k+1}; u_k] per column; it must equal CasADi's mapaccum
+    of the same step column for column, with U sliced per block and p shared by all blocks.
+    """
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u"), ca.SX.sym("p", 2)
+    x_next = sm.rk4_step(pendulum(), 0.05)(x, u, p)
+    step = ca.Function("pend_u", [x, u, p], [x_next, 2 * u + x[0]], ["x", "u", "p"],
+                       ["x_next", "y"])
+    rng = np.random.default_rng(N)
+    U, pv, x0 = rng.normal(size=(N, 1)), np.array([9.81, 0.4]), np.array([0.3, -0.2])
+    run = sm._sim_function(step, N, 1, 2, leaf=3, calls=4)
+    assert run.name() == f"sim_pend_u_{N}" and run.name_in() == ["x0", "u", "p"]
+    Y = sm._evaluate(run, [x0, U, pv])
+    X_ref, Y_ref = _mapaccum_reference(step, x0, N, U, pv)
+    np.testing.assert_allclose(Y[:, :2], X_ref.T, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(Y[:, 2], Y_ref.ravel(), rtol=1e-14, atol=1e-15)
+    # the same through simulate with the default block sizes
+    res = sm.simulate(step, x0, N, params=pv, inputs=U, backend="vm")
+    np.testing.assert_allclose(res.x[1:], X_ref.T, rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(res.outputs["y"], Y_ref.ravel(), rtol=1e-14, atol=1e-15)
+
+
+@pytest.mark.parametrize("backend", ["vm", pytest.param("c", marks=needs_cc)])
+def test_matrix_and_sparse_step_outputs_keep_their_layout(backend):
+    """Per-step outputs of shape (2, 3) and a sparse diagonal come back as (N, r, c) arrays."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u")
+    M = ca.horzcat(x, 2 * x, ca.vertcat(u, -u))  # 2-by-3
+    D = ca.diag(ca.vertcat(x[0], u))  # sparse 2-by-2
+    step = ca.Function("mat", [x, u], [0.9 * x + u, M, D], ["x", "u"], ["x_next", "M", "D"])
+    N = 57
+    U = np.linspace(-1, 1, N)
+    res = sm.simulate(step, [1.0, 2.0], N, inputs=U, backend=backend)
+    assert res.outputs["M"].shape == (N, 2, 3) and res.outputs["D"].shape == (N, 2, 2)
+    xs = res.x
+    for k in (0, 1, 30, N - 1):
+        np.testing.assert_allclose(res.outputs["M"][k], np.column_stack(
+            [xs[k], 2 * xs[k], [U[k], -U[k]]]), rtol=1e-15)
+        np.testing.assert_allclose(res.outputs["D"][k], np.diag([xs[k][0], U[k]]), rtol=1e-15)
+        np.testing.assert_allclose(xs[k + 1], 0.9 * xs[k] + U[k], rtol=1e-15)
+
+
+def test_long_run_work_memory_is_a_few_blocks_not_the_trajectory():
+    """10^5 steps: the run's work vector holds a few blocks, not N (the stored values are written
+    into the output, level by level, as soon as a block is done); the tower has two levels."""
+    step = sm.rk4_step(linear_rhs(), 0.01)
+    N = 100_000
+    run = sm._sim_function(step, N, None, None)
+    assert run.size_out(0) == (3, N)
+    assert run.sz_w() < 3 * N / 10
+    res = sm.simulate(step, [1.0, 0.0, 0.0], N, backend="vm", dt=0.01)
+    expm = scipy.linalg.expm(A * N * 0.01) @ np.array([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(res.x[-1], expm, rtol=1e-9, atol=1e-12)
