@@ -187,8 +187,7 @@ def _cross_track(wpm, X):
         act = np.clip(k, 1, n - 1)
         prev = act - 1
     a, b = wpm.waypoints[prev], wpm.waypoints[act]
-    chi = np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0])
-    return -(X[:, 0] - a[:, 0]) * np.sin(chi) + (X[:, 1] - a[:, 1]) * np.cos(chi)
+    return path_errors(X[:, 0], X[:, 1], a.T, b.T)[1]
 
 
 def _final_state(x):

@@ -61,9 +61,9 @@ def path_errors(N, E, wp_k, wp_k1):
 
     Parameters
     ----------
-    N, E : float or casadi symbol
-        Position (m).
-    wp_k, wp_k1 : sequence of two floats or casadi symbols
+    N, E : float, numpy array or casadi symbol
+        Position (m); arrays broadcast (a whole trajectory at once).
+    wp_k, wp_k1 : sequence of two floats (or arrays) or casadi symbols
         Previous waypoint (N_k, E_k) and active waypoint (N_{k+1}, E_{k+1}) (m).
 
     Returns
@@ -76,13 +76,16 @@ def path_errors(N, E, wp_k, wp_k1):
         chi_p = ca.atan2(Ek1 - Ek, Nk1 - Nk)
         c, s_ = ca.cos(chi_p), ca.sin(chi_p)
     else:
-        N, E, Nk, Ek, Nk1, Ek1 = map(_f, (N, E, Nk, Ek, Nk1, Ek1))
-        if Nk1 == Nk and Ek1 == Ek:
+        N, E, Nk, Ek, Nk1, Ek1 = (np.asarray(v, dtype=float) for v in (N, E, Nk, Ek, Nk1, Ek1))
+        if np.any((Nk1 == Nk) & (Ek1 == Ek)):
             raise GncError("path_errors: the two waypoints coincide, the path angle is undefined")
-        chi_p = math.atan2(Ek1 - Ek, Nk1 - Nk)
-        c, s_ = math.cos(chi_p), math.sin(chi_p)
+        chi_p = np.arctan2(Ek1 - Ek, Nk1 - Nk)
+        c, s_ = np.cos(chi_p), np.sin(chi_p)
     dN, dE = N - Nk, E - Ek
-    return dN * c + dE * s_, -dN * s_ + dE * c, chi_p
+    s, y_e = dN * c + dE * s_, -dN * s_ + dE * c
+    if isinstance(s, np.ndarray) and s.ndim == 0:  # plain numbers in, plain floats out
+        return float(s), float(y_e), float(chi_p)
+    return s, y_e, chi_p
 
 
 def los_proportional(y_e, Kp):

@@ -127,3 +127,16 @@ def test_manager_noncyclic_finishes():
     s, y, chi, _ = m.errors(4, -50.0, 2010.0)  # 10 m east of a southbound leg: port side
     assert abs(chi) == pytest.approx(math.pi)
     assert y == pytest.approx(-10.0) and s == pytest.approx(2050.0)
+
+
+def test_path_errors_broadcast_over_a_trajectory():
+    import numpy as np
+
+    from gnc_sym.guidance import path_errors
+
+    N, E = np.array([0.0, 50.0, 100.0]), np.array([10.0, -20.0, 0.0])
+    # leg heading East from (0, 0) to (0, 100): chi_p = pi/2, s = E, y_e = -N
+    s, y_e, chi = path_errors(N, E, (0.0, 0.0), (0.0, 100.0))
+    np.testing.assert_allclose(s, E, atol=1e-12)
+    np.testing.assert_allclose(y_e, -N, atol=1e-12)
+    assert float(chi) == pytest.approx(np.pi / 2)
