@@ -2,17 +2,49 @@
 
 Issue 6 asks for the full report in under 60 s on a fresh compiled-code cache and under 10 s with
 the cache warm (2 cores). Timings belong in a benchmark, not in unit tests: this scenario runs the
-command twice in fresh processes, first with an empty cache folder, then with that folder warm.
+command twice in fresh processes, first with an empty cache folder, then with that folder warm,
+and reports wall and CPU time of each (CPU time well above wall time is the OpenMP parts; wall time
+well above CPU time means the machine was busy: the load average at the start is reported too).
+A third fresh process, warm, times the stages (imports, each problem's ``solve``, the report) the
+same way the command runs them, so that the next optimisation starts from a profile.
 """
 from __future__ import annotations
 
+import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
 import time
 
 from gnc_sym.errors import ParameterError
+
+_CLI = "import sys; from gnc_sym.cli import main; sys.exit(main(sys.argv[1:]))"
+
+_STAGES = """
+import json, sys, time
+t0 = time.perf_counter(); out = {}
+def lap(name):
+    global t0
+    now = time.perf_counter(); out[name] = now - t0; t0 = now
+from gnc_sym import cli
+from gnc_sym.report import write_report
+mods = {n: cli.problem_module(n) for n in cli.PROBLEMS}
+lap("imports")
+res = {}
+for n, m in mods.items():
+    res[n] = m.solve({})
+    lap("solve_" + n)
+write_report(sys.argv[1], res)
+lap("report")
+print(json.dumps(out))
+"""
+
+
+def _children_cpu():
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
 
 
 class SolveAll:
@@ -23,19 +55,25 @@ class SolveAll:
 
     def bench(self, steps=None):
         """Run ``gnc-sym solve --problem all --report DIR`` on a cold, then a warm cache (seconds)."""
-        times = {}
+        times, cpu = {}, {}
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ, GNC_SYM_CACHE=os.path.join(tmp, "cache"), MPLBACKEND="Agg")
             for label in ("cold_cache", "warm_cache"):
                 out = os.path.join(tmp, label)
-                t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-c", "import sys; from gnc_sym.cli import main; "
-                                "sys.exit(main(sys.argv[1:]))", "solve", "--problem", "all",
+                c0, t0 = _children_cpu(), time.perf_counter()
+                subprocess.run([sys.executable, "-c", _CLI, "solve", "--problem", "all",
                                 "--report", out], check=True, env=env, cwd=tmp,
                                stdout=subprocess.DEVNULL)
                 times[label] = time.perf_counter() - t0
+                cpu[label] = _children_cpu() - c0
+            proc = subprocess.run([sys.executable, "-c", _STAGES, os.path.join(tmp, "stages")],
+                                  check=True, env=env, cwd=tmp, capture_output=True, text=True)
+            stages = json.loads(proc.stdout.strip().splitlines()[-1])
         return {"steps": 1, "dt": None, "final_state": {},
-                "wall_s": times, "targets_s": {"cold_cache": 60.0, "warm_cache": 10.0},
+                "wall_s": times, "cpu_s": cpu, "warm_stages_s": stages,
+                "cores": os.cpu_count(), "load_average_1min_at_start": load,
+                "targets_s": {"cold_cache": 60.0, "warm_cache": 10.0},
                 "within_targets": times["cold_cache"] < 60.0 and times["warm_cache"] < 10.0}
 
 

@@ -21,6 +21,7 @@ Bryson & Ho, *Applied Optimal Control*, 1975, §5.4 (Bryson's rule for LQR weigh
 """
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -31,7 +32,7 @@ import sympy as sp
 from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
-from gnc_sym.io import resolve_params
+from gnc_sym.io import Result, resolve_params
 from gnc_sym.linear import augment_integral
 from gnc_sym.model import check_value
 from gnc_sym.models import ship
@@ -313,12 +314,20 @@ def bandwidth_factor(zeta):
     sympy.Expr
         √x (exact when ``zeta`` is exact).
     """
-    xs = sp.Symbol("x", positive=True)
     z = sp.Symbol("zeta", positive=True)
-    roots = sp.solve(sp.Eq((1 - xs)**2 + 4 * z**2 * xs, 2), xs)
+    return sp.sqrt(sp.simplify(_bandwidth_root().subs(z, sp.sympify(zeta))))
+
+
+@functools.lru_cache(maxsize=None)
+def _bandwidth_root():
+    """The positive root x(ζ) of x² − (2 − 4ζ²) x − 1 = 0 (ζ a positive SymPy symbol), solved once."""
+    xs = sp.Symbol("x")
+    z = sp.Symbol("zeta", positive=True)
+    # the quadratic's closed-form roots (sympy.roots: the same result as sympy.solve, 40x faster)
+    roots = list(sp.roots(sp.Poly((1 - xs)**2 + 4 * z**2 * xs - 2, xs)))
     # one positive root for every zeta > 0 (the product of the roots is −1)
     (root,) = [r for r in roots if not r.could_extract_minus_sign()] or roots[:1]
-    return sp.sqrt(sp.simplify(root.subs(z, sp.sympify(zeta))))
+    return root
 
 
 def _heading_loop():
@@ -361,6 +370,44 @@ def pd_design(T, K, zeta, omega_b):
         ``omega_n``, ``Kp``, ``Kd``, ``bandwidth`` (floats); ``exact`` (SymPy numbers);
         ``formulas`` (SymPy, in T, K, zeta, omega_n, omega_b); ``char_poly``, ``transfer``.
     """
+    sym = _pd_symbolic()
+    s, wn, z = sp.symbols("s omega_n zeta")
+    Ts, Ks, Kps, Kds, wb = sp.symbols("T K Kp Kd omega_b")
+    Kp_f, Kd_f, wn_f, H = sym["Kp"], sym["Kd"], sym["omega_n"], sym["transfer"]
+    # refuse an unrealisable design from the floating-point values, before the exact algebra
+    wn_v = omega_n_from_bandwidth(zeta, omega_b)
+    num = {Ts: T, Ks: K, z: zeta, wn: wn_v}
+    _refuse_negative_gain(T, K, zeta, wn_v, float(Kp_f.subs(num)), float(Kd_f.subs(num)))
+    ex = {Ts: _exact(T), Ks: _exact(K), z: _exact(zeta), wb: _exact(omega_b)}
+    wn_e = sp.simplify(wn_f.subs(ex))
+    Kp_e = sp.simplify(Kp_f.subs(ex).subs(wn, wn_e))
+    Kd_e = sp.simplify(Kd_f.subs(ex).subs(wn, wn_e))
+    wn_v, Kp_v, Kd_v = float(wn_e), float(Kp_e), float(Kd_e)
+    if not math.isclose(wn_v, omega_n_from_bandwidth(zeta, omega_b), rel_tol=1e-12):
+        raise DesignError("1f: SymPy's bandwidth solution disagrees with design.omega_n_from_bandwidth")
+    _refuse_negative_gain(T, K, zeta, wn_v, Kp_v, Kd_v)
+    bw = _loop_bandwidth(H, {Ts: T, Ks: K, Kps: Kp_v, Kds: Kd_v})
+    return {"omega_n": wn_v, "Kp": Kp_v, "Kd": Kd_v, "bandwidth": bw,
+            "exact": {"omega_n": wn_e, "Kp": Kp_e, "Kd": Kd_e},
+            "formulas": {"omega_n": wn_f, "Kp": Kp_f, "Kd": Kd_f},
+            "char_poly": sym["char_poly"], "transfer": H}
+
+
+def _refuse_negative_gain(T, K, zeta, wn, Kp, Kd):
+    if K * Kd < 0 or K * Kp <= 0:
+        raise DesignError(
+            f"parameter 'zeta': zeta = {zeta:g} needs the negative PD gain Kd = {Kd:.4g} "
+            f"(2*zeta*omega_n*T = {2 * zeta * wn * T:.4g} < 1: the ship alone is more damped "
+            "than the specification); choose a larger zeta or omega_b")
+
+
+@functools.lru_cache(maxsize=None)
+def _pd_symbolic():
+    """The parameter-free part of :func:`pd_design`, derived once per process.
+
+    From the CasADi heading loop: the characteristic polynomial, ψ/ψ_d(s), K_p and K_d solved
+    from the coefficient match (in T, K, ζ, ω_n) and ω_n(ζ, ω_b) from the bandwidth condition.
+    """
     x, psi_d, g, p, xdot, _ = _heading_loop()
     A = to_sympy(ca.jacobian(xdot, x))
     B = to_sympy(ca.jacobian(xdot, psi_d))
@@ -378,23 +425,8 @@ def pd_design(T, K, zeta, omega_b):
         raise DesignError(f"1f: the coefficient equations have {len(sol)} solutions")
     Kp_f, Kd_f = sp.simplify(sol[0][Kps]), sp.simplify(sol[0][Kds])
     wn_f = wb / bandwidth_factor(z)
-    ex = {Ts: _exact(T), Ks: _exact(K), z: _exact(zeta), wb: _exact(omega_b)}
-    wn_e = sp.simplify(wn_f.subs(ex))
-    Kp_e = sp.simplify(Kp_f.subs(ex).subs(wn, wn_e))
-    Kd_e = sp.simplify(Kd_f.subs(ex).subs(wn, wn_e))
-    wn_v, Kp_v, Kd_v = float(wn_e), float(Kp_e), float(Kd_e)
-    if not math.isclose(wn_v, omega_n_from_bandwidth(zeta, omega_b), rel_tol=1e-12):
-        raise DesignError("1f: SymPy's bandwidth solution disagrees with design.omega_n_from_bandwidth")
-    if K * Kd_v < 0 or K * Kp_v <= 0:
-        raise DesignError(
-            f"parameter 'zeta': zeta = {zeta:g} needs the negative PD gain Kd = {Kd_v:.4g} "
-            f"(2*zeta*omega_n*T = {2 * zeta * wn_v * T:.4g} < 1: the ship alone is more damped "
-            "than the specification); choose a larger zeta or omega_b")
-    bw = _loop_bandwidth(H, {Ts: T, Ks: K, Kps: Kp_v, Kds: Kd_v})
-    return {"omega_n": wn_v, "Kp": Kp_v, "Kd": Kd_v, "bandwidth": bw,
-            "exact": {"omega_n": wn_e, "Kp": Kp_e, "Kd": Kd_e},
-            "formulas": {"omega_n": wn_f, "Kp": Kp_f, "Kd": Kd_f},
-            "char_poly": char.as_expr(), "transfer": H}
+    return {"Kp": Kp_f, "Kd": Kd_f, "omega_n": wn_f, "char_poly": char.as_expr(),
+            "transfer": H}
 
 
 def _loop_bandwidth(H, values):
@@ -537,7 +569,8 @@ def draw_block_diagram(lb, path, title=None):
     ax.set_xlim(-0.5, n * (w + gap) - gap + 0.5)
     ax.set_ylim(-0.4 * (below + 1), h + 0.6)
     ax.axis("off")
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.01, right=0.99, bottom=0.03, top=0.92)
     fig.savefig(path, dpi=120)
 
 
@@ -610,7 +643,7 @@ def solve(params=None):
     T, K, U = p["T"], p["K"], p["U"]
     delta = math.radians(p["delta_deg"])
     delta_max = math.radians(p["delta_max_deg"])
-    out = {}
+    out = Result()
 
     a = turning(T, K, U, delta)
     Rx = sp.simplify(a["turning_radius_formula"].subs(
@@ -671,12 +704,28 @@ def solve(params=None):
                                                                          rel_tol=1e-9)):
         raise DesignError(f"1h: the mission's PD gains ({m['Kp']}, {m['Kd']}) differ from 1f's")
     out["1h"] = {k: m[k] for k in ("acceptance_radius", "lookahead", "waypoints_reached",
-                                   "max_cross_track", "waypoints_total", "finished",
-                                   "turning_radius", "max_cross_track_all", "time", "backend")}
+                                   "max_cross_track", "max_overshoot", "waypoints_total",
+                                   "finished", "turning_radius", "max_cross_track_all", "time",
+                                   "backend")}
     out["1h"]["waypoints"] = m["waypoints"]
+    out["1h"]["max_cross_track_means"] = (
+        "largest |y_e| of the whole run, corners included: right after a switch the ship is up "
+        "to R off the new leg")
+    out["1h"]["max_overshoot_means"] = (
+        "path keeping: largest |y_e| on a leg after the ship has first crossed that leg's line "
+        "(0: no leg is crossed, each is approached from one side)")
+    out["1h"]["cross_track_before_switch"] = _before_switch(m["waypoint"], m["y_e"])
     p["Delta"], p["R_accept"] = m["lookahead"], m["acceptance_radius"]
     out["params"] = dict(p)
+    out.data["mission"] = m   # the trajectory behind the 1h figure (not serialised)
     return out
+
+
+def _before_switch(k, y_e):
+    """|y_e| on the active leg at the last step before each waypoint switch (m)."""
+    k = np.asarray(k)
+    last = np.nonzero(np.diff(k))[0]   # the last index of each leg before its switch
+    return [float(abs(y_e[i])) for i in last]
 
 
 def _fmt(v, digits=6):
@@ -757,8 +806,10 @@ def text(result):
     L += ["1h  lookahead = %s m, acceptance radius = %s m (full-rudder turning radius %s m)"
           % (_fmt(h["lookahead"], 5), _fmt(h["acceptance_radius"], 5),
              _fmt(h["turning_radius"], 5)),
-          "      mission in generated C: %s of %s waypoints reached, max cross-track error %s m"
-          % (h["waypoints_reached"], h["waypoints_total"], _fmt(h["max_cross_track"], 4))]
+          "      mission in generated C: %s of %s waypoints reached; largest |y_e| of the run "
+          "(corners included) %s m, largest overshoot after crossing a leg %s m"
+          % (h["waypoints_reached"], h["waypoints_total"], _fmt(h["max_cross_track"], 4),
+             _fmt(h["max_overshoot"], 4))]
     return "\n".join(L)
 
 
@@ -792,7 +843,8 @@ def _lqr_figure(result, path):
         ax.set_ylabel("$y_e$ (m)")
         ax.set_title(title, fontsize=10)
         ax.legend(fontsize=8)
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.08, right=0.985, bottom=0.17, top=0.9, wspace=0.17)
     fig.savefig(path, dpi=110)
 
 
@@ -952,13 +1004,23 @@ def report(result, fig_dir):
           f"**Δ = {h['lookahead']:.1f} m, R = {h['acceptance_radius']:.1f} m** "
           f"(legs of {_fmt(min(np.hypot(*np.diff(np.asarray(h['waypoints']), axis=0).T)), 5)} m "
           "or more).", ""]
-    m = waypoint_mission(p)
+    m = getattr(r, "data", {}).get("mission")
+    if m is None:   # answers without their arrays (e.g. read back from JSON): simulate again
+        m = waypoint_mission(p)
     _mission_figure(m, fig_dir / "p1_mission.png")
     L += [f"Simulated in generated C ({m['backend']}), RK4 with h = 0.1 s, rudder saturated at "
           f"±{_fmt(p['delta_max_deg'])}°: **{h['waypoints_reached']} of {h['waypoints_total']} "
-          f"waypoints reached** in {h['time']:.0f} s; largest cross-track error "
-          f"**{h['max_cross_track']:.1f} m** once the first leg is acquired (the switches inside "
-          "the circle of acceptance put the ship up to R off the next leg).", "",
+          f"waypoints reached** in {h['time']:.0f} s. Largest cross-track error over the whole "
+          f"run, corners included: **{h['max_cross_track']:.1f} m** — right after each switch "
+          f"inside the circle of acceptance the ship is up to R = {h['acceptance_radius']:.0f} m "
+          "off the new leg, so this number measures the corners, not the path keeping. "
+          + (f"Path keeping: once the ship has crossed a leg's line it overshoots it by at most "
+             f"**{h['max_overshoot']:.1f} m**"
+             if h["max_overshoot"] > 0 else
+             "Path keeping: the ship never crosses a leg's line (**no overshoot**, 0 m); it "
+             "closes on each new leg from one side")
+          + "; its distance from the active leg just before each switch is "
+          + ", ".join(f"{v:.1f}" for v in h["cross_track_before_switch"]) + " m.", "",
           "![Waypoint mission](figures/p1_mission.png)", ""]
     return "\n".join(L)
 
@@ -989,5 +1051,6 @@ def _mission_figure(m, path):
     ax3.plot(m["t"][:-1], np.degrees(m["delta"]).ravel()[: len(m["t"]) - 1], color="C1", lw=0.8)
     ax3.set_ylabel("δ (deg)", color="C1")
     ax2.set_title("cross-track error and rudder")
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.06, right=0.925, bottom=0.13, top=0.915, wspace=0.16)
     fig.savefig(path, dpi=110)

@@ -47,7 +47,7 @@ from gnc_sym import codegen
 from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
-from gnc_sym.io import refuse_existing_file, resolve_params
+from gnc_sym.io import Result, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
 from gnc_sym.simulate import monte_carlo, rk4_step, simulate
@@ -100,6 +100,14 @@ LOOP_P = ["k1", "k2", "h_d", "V_ref", "delta_t0", "kV_p", "kV_i", "hdot_max", "k
 h, h_d, u, w, theta, q, k1, k2, z1, z2, alpha1, a1dot, f, b = sp.symbols(
     "h h_d u w theta q k1 k2 z1 z2 alpha1 alpha1_dot f b")
 
+#: LaTeX of the contract symbols whose names SymPy would render oddly (alpha1_dot -> \alpha_{1 dot})
+LATEX_NAMES = {a1dot: r"\dot\alpha_1", alpha1: r"\alpha_1"}
+
+
+def _latex(expr):
+    """``sympy.latex`` with :data:`LATEX_NAMES`."""
+    return sp.latex(expr, symbol_names=LATEX_NAMES)
+
 
 @functools.lru_cache(maxsize=None)
 def _model():
@@ -128,6 +136,14 @@ def reduced_kinematics():
         ``h_dot``, ``theta_dot`` (SymPy), ``first_order`` (before neglecting vφ, rφ) and
         ``assumptions`` (list of str).
     """
+    r = _reduced_kinematics()
+    return {"h_dot": r["h_dot"], "theta_dot": r["theta_dot"],
+            "assumptions": list(r["assumptions"]), "first_order": dict(r["first_order"])}
+
+
+@functools.lru_cache(maxsize=None)
+def _reduced_kinematics():
+    """:func:`reduced_kinematics`, derived once per process (SymPy results are immutable)."""
     m = _model()
     hd, ah, ih = small_angle(m.dot("h"), ["phi", "theta"], negligible=["v"], return_info=True)
     td, at, it = small_angle(m.dot("theta"), ["phi", "theta"], negligible=["r"],
@@ -639,6 +655,7 @@ def solve(params=None):
     internal = internal_dynamics(p)
     sig = signals_and_sensors()
     mc = monte_carlo_robustness(p)
+    step = run_altitude_step(p)   # the nominal loop: the report's figure and 2f's reference
     f_m, b_m = f_and_b()
     ev = ez["eigenvalues"]
     stab = (f"(z1, z2) = (0, 0) is globally exponentially stable for k1, k2 > 0: V = (z1^2 + z2^2)/2 "
@@ -661,7 +678,7 @@ def solve(params=None):
         "h_d constant: a moving reference adds -h_d_dot to z1_dot (the loop uses a rate-limited "
         "reference and accepts the lag h_d_dot/k1 during the climb)",
     ]
-    result = {
+    result = Result({
         "2a": {"assumptions": red["assumptions"], "h_dot": red["h_dot"],
                "theta_dot": red["theta_dot"], "first_order": red["first_order"]},
         "2b": {"virtual_control": vc["virtual_control"], "virtual_control_reason": vc["reason"],
@@ -684,7 +701,12 @@ def solve(params=None):
         "2e": {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]},
         "2f": {k: v for k, v in mc.items() if k not in ("errors", "factors")},
         "params": dict(p),
-    }
+    })
+    ns = step["summary"]
+    result["2f"]["nominal_step"] = {k: ns[k] for k in (
+        "h_error_final", "Va_error_final", "settling_time_1m", "delta_e_max_abs",
+        "elevator_saturated")}
+    result["2f"]["nominal_step"]["T"] = float(step["result"].t[-1])
     result["2f"]["reason"] = (
         f"with the controller's {', '.join(MC['perturbed'])} off by up to ±{MC['spread']:.0%}, "
         f"{(1 - mc['fraction_within_1m']) * 100:.1f} % of {mc['runs']} runs end more than "
@@ -692,16 +714,9 @@ def solve(params=None):
         f"{mc['diverged']} diverged): the law cancels f and divides by b, so a model error "
         "becomes a persistent disturbance in z_dot, and without integral action the altitude "
         "keeps a steady offset. Backstepping needs an accurate model (the exam's answer: No).")
-    _MC_CACHE.clear()
-    _MC_CACHE[_key(p)] = mc  # the raw per-run errors, for report()'s figure (not in the JSON)
+    # the arrays behind the report's figures (not serialised): the nominal step and the runs
+    result.data.update(step=step, mc=mc)
     return result
-
-
-_MC_CACHE = {}
-
-
-def _key(p):
-    return tuple(sorted((k, float(v)) for k, v in p.items()))
 
 
 def text(result):
@@ -742,12 +757,12 @@ def text(result):
 
 
 def _plot_step(sim, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """The altitude step (matplotlib's object API: no pyplot, no GUI backend)."""
+    from matplotlib.figure import Figure
 
     res, U, p = sim["result"], sim["u"], sim["params"]
-    fig, ax = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    fig = Figure(figsize=(7, 8))
+    ax = fig.subplots(4, 1, sharex=True)
     ax[0].plot(res.t, res["h"], label="h")
     ax[0].plot(res.t, res["h_ref"], "--", label="h_ref (rate-limited)")
     ax[0].axhline(p["h_d"], color="k", lw=0.5)
@@ -764,18 +779,18 @@ def _plot_step(sim, path):
     ax[3].set_xlabel("t (s)")
     ax[3].legend()
     fig.suptitle(f"Backstepping altitude step, Va = {p['Va']:g} m/s, k1 = {p['k1']:g}, k2 = {p['k2']:g}")
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.11, right=0.975, bottom=0.075, top=0.94, hspace=0.14)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def _plot_mc(mc, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Histogram and scatter of the 2f runs (object API, no pyplot)."""
+    from matplotlib.figure import Figure
 
     e = mc["errors"]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    fig = Figure(figsize=(9, 3.5))
+    ax = fig.subplots(1, 2)
     ax[0].hist(e[np.isfinite(e)], bins=40)
     ax[0].axvline(-MC["tolerance"], color="k", lw=0.6)
     ax[0].axvline(MC["tolerance"], color="k", lw=0.6)
@@ -787,11 +802,11 @@ def _plot_mc(mc, path):
     sc = ax[1].scatter(fac[:, j], fac[:, i], c=np.clip(np.abs(e), 0, 10), s=6)
     ax[1].set_xlabel(f"controller {MC['perturbed'][j]} / true")
     ax[1].set_ylabel(f"controller {MC['perturbed'][i]} / true")
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.075, right=0.96, bottom=0.17, top=0.86, wspace=0.22)
     fig.colorbar(sc, ax=ax[1], label="|h - h_d| (m)")
     fig.suptitle(f"2f Monte Carlo: {mc['runs']} runs, controller model ±{MC['spread']:.0%}")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def report(result, fig_dir):
@@ -800,11 +815,13 @@ def report(result, fig_dir):
     fig_dir.mkdir(parents=True, exist_ok=True)
     r = result
     p = r["params"]
-    sim = run_altitude_step(p)
+    data = getattr(r, "data", {})
+    # answers without their arrays (e.g. read back from JSON): simulate again
+    sim = data.get("step") or run_altitude_step(p)
     _plot_step(sim, fig_dir / "p2_altitude_step.png")
-    mc = _MC_CACHE.get(_key(p)) or monte_carlo_robustness(p)
+    mc = data.get("mc") or monte_carlo_robustness(p)
     _plot_mc(mc, fig_dir / "p2_montecarlo.png")
-    lx = sp.latex
+    lx = _latex
     b2, d = r["2b"], r["2d"]
     t = b2["trim"]
     s = sim["summary"]

@@ -22,9 +22,12 @@ Ch. 2 (kinematics), Ch. 13-14 (Kalman filter, INS, observers).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -35,11 +38,10 @@ from scipy.stats import chi2
 from gnc_sym import codegen
 from gnc_sym import estimation as est
 from gnc_sym.errors import ParameterError
-from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
-from gnc_sym import simulate as sim
 from gnc_sym.simulate import rk4_step, simulate as run_steps
 
 __all__ = ["PARAMS", "SCENARIOS", "solve", "text", "report", "models", "identity_32",
@@ -306,17 +308,88 @@ def _combined_step(mods, kf, obs, man):
                                     "ins_x"])
 
 
+#: IMU steps per block of :func:`run_estimators`: CasADi builds ``mapaccum`` in time that grows
+#: faster than N (about 1.4 s for 30 000 steps of this step, 0.1 s for 1 000), so a run is the
+#: block Function called N/B times with the state handed on (a few Python calls, not a per-step
+#: loop), and every call advances all Monte-Carlo runs at once (``map(runs, "openmp")``).
+BLOCK = 1000
+
 _RUN_FN = {}
 
 
-def _run_function(P, M, D, N, mods, kf, obs, backend):
-    """The compiled mapaccum of :func:`_combined_step` (kept per process for these settings)."""
-    key = (tuple(sorted(P.items())), M.tobytes(), D.tobytes(), N, backend)
+def _block_size(N, base=BLOCK):
+    """The largest divisor of N not above ``base`` when it is at least base/4 (one compiled
+    Function for the whole run), else ``base`` (and a second Function for the remainder)."""
+    if N <= base:
+        return N
+    for B in range(base, base // 4 - 1, -1):
+        if N % B == 0:
+            return B
+    return base
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence C-level stderr (file descriptor 2) inside the block."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def _accumulate(f, N):
+    """Named Function (x0, U) -> (X, further outputs) of ``f.mapaccum(N)``, U with N columns."""
+    acc = f.mapaccum(N)
+    x0 = ca.MX.sym("x0", f.sparsity_in(0))
+    U = ca.MX.sym("u", f.size1_in(1), N)
+    return ca.Function(f"acc_{f.name()}_{N}", [x0, U], acc.call([x0, U]))
+
+
+def _block_function(step, B, runs):
+    """(s0 ns-by-runs, w 10-by-(B*runs)) -> (s_B ns-by-runs, y ny-by-(B*runs)) for ``runs`` runs.
+
+    One run's block is ``step.mapaccum(B)`` returning only its last state and, per step, the
+    outputs of :func:`_combined_step` stacked in one column (nees, x_true, v_n, Theta, kf_x,
+    kf_sigma, ins_x); the runs are a ``map(runs, "openmp")`` of it (serial in the CasADi VM).
+    """
+    acc = step.mapaccum(B)
+    s0 = ca.MX.sym("s0", step.sparsity_in(0))
+    W = ca.MX.sym("w", step.size1_in(1), B)
+    outs = acc.call([s0, W])
+    one = ca.Function(f"p3_block_{B}", [s0, W], [outs[0][:, -1], ca.vertcat(*outs[1:])],
+                      ["s0", "w"], ["s", "y"])
+    with _quiet_stderr():   # CasADi's "VM map runs serially" notice; the generated C is OpenMP
+        mapped = one.map(runs, "openmp")
+    S0 = ca.MX.sym("s0", step.size1_in(0), runs)
+    Ws = ca.MX.sym("w", step.size1_in(1), B * runs)
+    return ca.Function(f"p3_runs_{B}x{runs}", [S0, Ws], mapped.call([S0, Ws]), ["s0", "w"],
+                       ["s", "y"])
+
+
+def _run_function(P, M, D, N, mods, kf, obs, backend, runs=1):
+    """Block Functions of :func:`_combined_step` for N steps of ``runs`` runs (kept per process).
+
+    Returns ``(blocks, step)`` with ``blocks`` a list of (B, count, Function): ``count`` calls of
+    a B-step block, compiled with OpenMP unless ``backend == "vm"``.
+    """
+    key = (tuple(sorted(P.items())), M.tobytes(), D.tobytes(), N, backend, runs)
     if key not in _RUN_FN:
         step = _combined_step(mods, kf, obs, nav.manoeuvre(D, U0))
-        fn = sim._sim_function(step, N, 1, None)
+        B = _block_size(N)
+        plan = [(B, N // B)] + ([(N % B, 1)] if N % B else [])
+        blocks = []
+        for b, count in plan:
+            fn = _block_function(step, b, runs)
+            if backend != "vm":
+                fn = codegen.compile_function(fn, openmp=True)
+            blocks.append((b, count, fn))
         _RUN_FN.clear()
-        _RUN_FN[key] = (fn if backend == "vm" else codegen.compile_function(fn), step)
+        _RUN_FN[key] = (blocks, step)
     return _RUN_FN[key]
 
 
@@ -341,7 +414,7 @@ def _estimator_cost(kf, obs, steps=3000, backend="c"):
              "ins": (ins_only, np.zeros(6), np.hstack([z[:, 3:6], z[:, 0:3], pk[:, 0:3],
                                                         mask[:, :1]]))}
     for name, (f, x0, W) in cases.items():
-        fn = sim._sim_function(f, steps, 1, None)
+        fn = _accumulate(f, steps)
         fn = fn if backend == "vm" else codegen.compile_function(fn)
         args = [ca.DM(x0), ca.DM(W.T)]
         best = math.inf
@@ -363,8 +436,10 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
     bias ``BIAS_TRUE``; z₂ at 100 Hz (noise var_acc), z₁ at 1 Hz (noise var_gnss) except during
     ``outage``. Initial estimation errors are drawn from the filter's P₀ (the bias estimate starts
     at 0). Run 0 is "the" trajectory of the figures; all ``runs`` give the Monte-Carlo NEES
-    ([BS01] §5.4). Every run is one ``mapaccum`` call of :func:`_combined_step` (generated C with
-    ``backend="c"``); only the noise samples come from numpy.
+    ([BS01] §5.4). The runs are advanced together, :data:`BLOCK` steps per call of one
+    ``mapaccum`` of :func:`_combined_step` mapped over the runs (generated C with OpenMP for
+    ``backend="c"``, :func:`_block_function`); only the noise samples come from numpy, drawn in
+    the same order as one run after the other.
 
     Returns
     -------
@@ -374,32 +449,60 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
     kf, obs, ins = _filters(P, mods)
     N = int(round(duration / H_IMU))
     t = np.arange(N) * H_IMU
-    fn, _step = _run_function(P, M, D, N, mods, kf, obs, backend)
+    blocks, step = _run_function(P, M, D, N, mods, kf, obs, backend, runs)
     gnss = (np.arange(N) % int(round(T_GNSS / H_IMU)) == 0) & ~((t >= outage[0]) & (t < outage[1]))
     rng = np.random.default_rng(seed)
     L0 = np.linalg.cholesky(_P0())
     x_true0 = np.concatenate([np.zeros(3), [U0, 0, 0], BIAS_TRUE])
     R0 = Rzyx(0.0, 0.0, 0.3)   # manoeuvre attitude at t = 0
-    nees_runs, out = [], None
-    for run in range(runs):
-        noise = np.hstack([rng.normal(scale=math.sqrt(P["q_v"] / H_IMU), size=(N, 3)),
-                           rng.normal(scale=math.sqrt(P["var_gnss"]), size=(N, 3)),
-                           rng.normal(scale=math.sqrt(P["var_acc"]), size=(N, 3)),
-                           gnss[:, None].astype(float)])
+    ns = step.size1_in(0)
+    noise = np.empty((runs, N, 10))   # run r, step k: [v1, w1, w2, gnss]
+    S = np.empty((runs, ns))          # the state of every run, row r
+    for r in range(runs):   # the same draws, in the same order, as one run after the other
+        noise[r] = np.hstack([rng.normal(scale=math.sqrt(P["q_v"] / H_IMU), size=(N, 3)),
+                              rng.normal(scale=math.sqrt(P["var_gnss"]), size=(N, 3)),
+                              rng.normal(scale=math.sqrt(P["var_acc"]), size=(N, 3)),
+                              gnss[:, None].astype(float)])
         xhat0 = x_true0 + L0 @ rng.normal(size=9)
         xhat0[6:] = 0.0
         ins0 = np.concatenate([xhat0[0:3], R0 @ xhat0[3:6]])     # the same initial errors
-        s0 = np.concatenate([[0.0], x_true0, xhat0, _P0().ravel(order="F"), ins0])
-        res = fn.call([ca.DM(s0), ca.DM(noise.T)])
-        names = [fn.name_out(i) for i in range(fn.n_out())]
-        get = lambda k: np.asarray(res[names.index(k)]).T  # noqa: E731
-        nees_runs.append(get("nees").ravel())
-        if run == 0:
-            out = {"t": t, "truth": get("x_true"), "v_n": get("v_n"), "Theta": get("Theta"),
-                   "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"),
-                   "ins_x": get("ins_x"), "backend": "vm" if fn.is_a("SXFunction") or
-                   fn.is_a("MXFunction") else "c"}
-    if not all(np.all(np.isfinite(n)) for n in nees_runs):
+        S[r] = np.concatenate([[0.0], x_true0, xhat0, _P0().ravel(order="F"), ins0])
+    rows, ny = {}, 0   # the outputs of _combined_step, stacked per step
+    for j in range(1, step.n_out()):
+        rows[step.name_out(j)] = slice(ny, ny + step.size1_out(j))
+        ny += step.size1_out(j)
+    Y0 = np.empty((N, ny))            # run 0, every output: "the" trajectory of the figures
+    nees_runs = np.empty((runs, N))   # every run: the NEES
+    k = 0
+    for B, count, fn in blocks:
+        # FunctionBuffer: the block reads and writes these numpy arrays in place (column-major
+        # nonzeros: run r's state is row r of S, its step k's input row k of noise[r]); no
+        # conversion to and from DM, which costs more than the block itself
+        buf, evaluate = fn.buffer()
+        s_in, w_in = np.empty(runs * ns), np.empty(runs * B * 10)
+        s_out, y_out = np.empty(runs * ns), np.empty(runs * B * ny)
+        for i, a in enumerate((s_in, w_in)):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((s_out, y_out)):
+            buf.set_res(i, memoryview(a))
+        for _ in range(count):
+            s_in[:] = S.ravel()
+            w_in[:] = noise[:, k:k + B, :].ravel()
+            evaluate()
+            if buf.ret() != 0:
+                from gnc_sym.errors import SimulationError
+                raise SimulationError(f"ins-kf: evaluation of {fn.name()} failed")
+            S = s_out.reshape(runs, ns).copy()
+            y = y_out.reshape(runs, B, ny)
+            Y0[k:k + B] = y[0]
+            nees_runs[:, k:k + B] = y[:, :, rows["nees"].start]
+            k += B
+    get = lambda name: np.ascontiguousarray(Y0[:, rows[name]])  # noqa: E731
+    out = {"t": t, "truth": get("x_true"), "v_n": get("v_n"), "Theta": get("Theta"),
+           "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"), "ins_x": get("ins_x"),
+           "backend": "vm" if any(fn.is_a("SXFunction") or fn.is_a("MXFunction")
+                                  for _b, _c, fn in blocks) else "c"}
+    if not np.all(np.isfinite(nees_runs)):
         from gnc_sym.errors import SimulationError
         raise SimulationError("ins-kf: the run produced NaN/Inf")
     nees_mc = np.mean(nees_runs, axis=0)
@@ -541,12 +644,6 @@ def covariance_long_run(steps=10 ** 6, P=None, M=None, D=None, backend="c"):
 # solve
 # --------------------------------------------------------------------------------------------------
 
-class _Result(dict):
-    """The answers (a dict, what the CLI serialises) with the 3f run's arrays as ``.run``."""
-
-    run = None
-
-
 def _ltv_answer(ltv, p):
     m = ltv.at(p)
     return {"x": ltv.state_names, "u": ltv.input_names, "v": ltv.process_noise,
@@ -559,7 +656,7 @@ def solve(params=None):
     P, M, D = _resolve(params)
     mods = models(M, D)
     p = _pvec(P)
-    res = _Result(params={**P, "M": M, "D": D})
+    res = Result(params={**P, "M": M, "D": D})
     res["3a"] = {
         "z1_position": {"underwater_vehicles": ["acoustic positioning (LBL, SBL, USBL)",
                                                 "DVL-aided dead reckoning", "GNSS at the surface"],
@@ -607,7 +704,7 @@ def solve(params=None):
     res["3f"].update({"duration": DURATION, "outage": list(OUTAGE), "imu_rate_hz": 1 / H_IMU,
                       "gnss_rate_hz": 1 / T_GNSS})
     res["3f"]["comparison"] = _comparison(res["3f"])
-    res.run = f
+    res.data["run"] = f   # the 3f arrays behind the figures (not serialised)
     return res
 
 
@@ -659,14 +756,15 @@ def _bm(M, digits=4):
 
 
 def _figures(run, fig_dir, outage=OUTAGE):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """The 3f figures from the arrays of :func:`run_estimators` (matplotlib's object API: no
+    pyplot, so no GUI backend is touched or imported)."""
+    from matplotlib.figure import Figure
 
     fig_dir = Path(fig_dir)
     t, e, s = run["t"], run["errors"], run["kf_sigma"]
     files = []
-    fig, axs = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+    fig = Figure(figsize=(10, 7))
+    axs = fig.subplots(3, 2, sharex=True)
     for i, ax in enumerate(axs[:, 0]):
         ax.plot(t, e["ins_p"][:, i], lw=0.8, label="INS observer")
         ax.plot(t, e["kf_p"][:, i], lw=0.8, label="LTV KF")
@@ -683,11 +781,12 @@ def _figures(run, fig_dir, outage=OUTAGE):
     axs[0, 0].legend(fontsize=7)
     for ax in axs[-1]:
         ax.set_xlabel("t (s)")
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.08, right=0.985, bottom=0.085, top=0.97, wspace=0.2, hspace=0.16)
     fig.savefig(fig_dir / "p3_errors.png", dpi=100)
-    plt.close(fig)
     files.append("p3_errors.png")
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig = Figure(figsize=(8, 5))
+    axs = fig.subplots(2, 1, sharex=True)
     for i in range(3):
         axs[0].plot(t, run["kf_x"][:, 6 + i], label=f"$\\hat b_{'xyz'[i]}$")
         axs[0].fill_between(t, run["kf_x"][:, 6 + i] - 3 * s[:, 6 + i],
@@ -704,9 +803,9 @@ def _figures(run, fig_dir, outage=OUTAGE):
     axs[1].set_ylabel(f"NEES ({run['nees']['runs']} runs)")
     axs[1].set_xlabel("t (s)")
     axs[1].set_ylim(0, 3 * nb[1])
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.12, top=0.97, hspace=0.1)
     fig.savefig(fig_dir / "p3_bias_nees.png", dpi=100)
-    plt.close(fig)
     files.append("p3_bias_nees.png")
     return files
 
@@ -714,8 +813,11 @@ def _figures(run, fig_dir, outage=OUTAGE):
 def report(result, fig_dir):
     """Markdown section for Problem 3 (LaTeX in $…$); figures written into ``fig_dir``."""
     r = result
-    run = getattr(r, "run", None)
-    files = _figures(run, fig_dir) if run is not None else []
+    run = getattr(r, "data", {}).get("run")
+    if run is None:   # answers without their arrays (e.g. read back from JSON): run 3f again
+        P, M, D = _resolve(r["params"])
+        run = run_estimators(P, M, D)
+    files = _figures(run, fig_dir)
     a = r["3a"]
     c, d, e, f = r["3c"], r["3d"], r["3e"], r["3f"]
     L = ["### 3a Sensors", "",

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from gnc_sym.errors import DesignError, ParameterError
-from gnc_sym.io import resolve_params
+from gnc_sym.io import Result, resolve_params
 from gnc_sym.model import Model
 from gnc_sym.models import ship, ship_hydro as hydro
 from gnc_sym.simulate import rk4_step, simulate
@@ -329,14 +329,14 @@ def solve(params=None):
     c_ans = "NO" if abs(c["e_final_PD"]) > 1e-6 * abs(c["d"]) else "YES"
     d = added_mass_4d()
     e = munk_4e(p["U_4e"])
-    return {
+    return Result({
         "4a": {"answer": a_ans, "evidence": a},
         "4b": {"answer": "YES" if b["lift"] > 0 else "NO", "evidence": b},
         "4c": {"answer": c_ans, "evidence": c},
         "4d": {"answer": "NO" if d["max_abs_change"] > 0 else "YES", "evidence": d},
         "4e": {"answer": "YES" if e["max_real_part"] > 0 else "NO", "evidence": e},
         "params": dict(p),
-    }
+    }, data={"payload_sweep": _payload_sweep()})   # behind the 4a figure (not serialised)
 
 
 def _g(v, digits=4):
@@ -396,17 +396,23 @@ def _bm(M, digits=4):
                                                  for row in M) + " \\end{bmatrix}")
 
 
-def _figures(result, fig_dir):
-    import matplotlib
+def _payload_sweep():
+    mps = np.linspace(0.0, hydro.OTTER["mp_max"], 46)
+    conds = [hydro.otter_load_condition(mp) for mp in mps]
+    return {"payload": mps, "T_roll": np.array([k["T_roll"] for k in conds]),
+            "T_pitch": np.array([k["T_pitch"] for k in conds])}
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def _figures(result, fig_dir):
+    """The 4a and 4c figures (matplotlib's object API: no pyplot, no GUI backend)."""
+    from matplotlib.figure import Figure
 
     fig_dir = Path(fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     c = result["4c"]["evidence"]
     tr = c["trajectories"]
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig = Figure(figsize=(7, 3.6))
+    ax = fig.subplots()
     ax.plot(tr["t"], np.degrees(tr["psi_PD"]), label="PD, input disturbance d")
     ax.plot(tr["t"], np.degrees(tr["psi_PID"]), label="PID, input disturbance d")
     ax.plot(tr["t"], np.degrees(tr["y_PD_output_dist"]), "--", label="PD, output step (y)")
@@ -418,23 +424,23 @@ def _figures(result, fig_dir):
     ax.set_title("4c: Nomoto heading loop, constant disturbance")
     ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.11, right=0.96, bottom=0.165, top=0.9)
     fig.savefig(fig_dir / "p4_nomoto_disturbance.png", dpi=120)
-    plt.close(fig)
 
-    mps = np.linspace(0.0, hydro.OTTER["mp_max"], 46)
-    conds = [hydro.otter_load_condition(mp) for mp in mps]
-    fig, ax = plt.subplots(figsize=(7, 3.4))
-    ax.plot(mps, [k["T_roll"] for k in conds], label="roll")
-    ax.plot(mps, [k["T_pitch"] for k in conds], label="pitch")
+    sw = getattr(result, "data", {}).get("payload_sweep") or _payload_sweep()
+    fig = Figure(figsize=(7, 3.4))
+    ax = fig.subplots()
+    ax.plot(sw["payload"], sw["T_roll"], label="roll")
+    ax.plot(sw["payload"], sw["T_pitch"], label="pitch")
     ax.set_xlabel("payload m_p (kg)")
     ax.set_ylabel("natural period (s)")
     ax.set_title("4a: Otter USV natural periods vs load condition")
     ax.legend()
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
+    # fixed margins: tight_layout would draw the figure twice
+    fig.subplots_adjust(left=0.11, right=0.975, bottom=0.175, top=0.89)
     fig.savefig(fig_dir / "p4_periods.png", dpi=120)
-    plt.close(fig)
     return ["p4_periods.png", "p4_nomoto_disturbance.png"]
 
 

@@ -4,6 +4,8 @@
   SymPy expressions -> strings that ``sympy.sympify`` parses, as the CLI contract requires.
 - :func:`resolve_params`: defaults + ``--set`` overrides, each checked against its domain.
 - :func:`prepare_out_dir`: never write into a non-empty folder unless forced.
+- :class:`Result`: what a problem's ``solve`` returns — the answers (a dict) plus ``data``, the
+  arrays behind the report's figures, which are never serialised.
 """
 from __future__ import annotations
 
@@ -15,6 +17,23 @@ import numpy as np
 
 from .errors import OutputExistsError, ParameterError
 from .model import check_value
+
+
+class Result(dict):
+    """The answers of a problem's ``solve``: a dict (what the CLI serialises) with ``.data``.
+
+    ``data`` holds what ``solve`` computed that the report needs but the JSON must not carry
+    (trajectories, per-run errors of a Monte Carlo, ...), so that ``report(result)`` draws its
+    figures from it instead of simulating again. It is an attribute, not a key: ``to_jsonable``,
+    ``json`` and ``dict(result)`` see only the answers.
+    """
+
+    def __init__(self, *args, data=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.data = dict(data or {})
+
+    def __reduce__(self):  # pickle/copy keep the data
+        return (self.__class__, (dict(self),), {"data": self.data})
 
 
 def to_jsonable(obj):

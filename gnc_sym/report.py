@@ -1,12 +1,17 @@
 """The exam report: one Markdown file with LaTeX and PNG figures answering every sub-question.
 
 Each derivation module contributes a section through its ``report(result, fig_dir)`` function
-(see ``docs/PROTOCOL.md``); this module only assembles them.
+(see ``docs/PROTOCOL.md``); this module only assembles them. The sections draw their figures from
+``result.data`` (:class:`gnc_sym.io.Result`), so nothing is simulated twice; rendering the PNGs is
+most of what is left, and the sections are rendered in two forked processes where the platform
+forks (Linux) and there are two cores (``GNC_SYM_REPORT_JOBS=1`` forces one process).
 """
 from __future__ import annotations
 
 import importlib
 import json
+import os
+import sys
 from pathlib import Path
 
 from .io import prepare_out_dir, to_jsonable
@@ -18,12 +23,68 @@ TITLES = {
     "4": "Problem 4 — Concept checks",
 }
 
+_JOBS = None   # (results, fig_dir) inherited by the forked workers of _sections
+
+
+def _section(n, results, figs):
+    mod = importlib.import_module(f"gnc_sym.derivations.problem{n}")
+    return mod.report(results[n], figs)
+
+
+def _section_job(n):
+    """Worker: one section from the inherited _JOBS; (True, markdown) or (False, None)."""
+    try:
+        return True, _section(n, *_JOBS)
+    except Exception:  # noqa: BLE001 - the parent renders it again and raises the real error
+        return False, None
+
+
+def _workers(n_sections):
+    env = os.environ.get("GNC_SYM_REPORT_JOBS")
+    jobs = int(env) if env and env.strip().isdigit() else min(2, os.cpu_count() or 1)
+    if not sys.platform.startswith("linux"):
+        return 1   # fork is the only start method that inherits the results without pickling
+    return max(1, min(jobs, n_sections))
+
+
+def _sections(results, figs):
+    """Markdown of every problem's section (figures written into ``figs``), in input order.
+
+    With two workers the sections are rendered by a fork ``multiprocessing`` pool that inherits
+    ``results`` (no pickling of the arrays); the heaviest sections go first. A section that fails
+    in a worker is rendered again here, so its error is raised in this process as usual.
+    """
+    global _JOBS
+    names = list(results)
+    workers = _workers(len(names))
+    if workers < 2:
+        return {n: _section(n, results, figs) for n in names}
+    import multiprocessing
+    import warnings
+
+    import matplotlib.backends.backend_agg  # noqa: F401  (imported once, inherited by the workers)
+    import matplotlib.figure  # noqa: F401
+
+    order = sorted(names, key=lambda n: {"1": 0, "3": 1, "2": 2}.get(n, 3))
+    sys.stdout.flush()
+    sys.stderr.flush()   # a worker flushes its inherited copy of any buffered output on exit
+    _JOBS = (results, figs)
+    try:
+        with warnings.catch_warnings():   # Python >= 3.12 warns of fork with threads (OpenMP's)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            with multiprocessing.get_context("fork").Pool(workers) as pool:
+                done = dict(zip(order, pool.map(_section_job, order, chunksize=1)))
+    finally:
+        _JOBS = None
+    return {n: done[n][1] if done[n][0] else _section(n, results, figs) for n in names}
+
 
 def write_report(out_dir, results, force=False):
     """Write ``report.md``, ``figures/*.png`` and ``solution.json`` into ``out_dir``.
 
-    ``results`` maps a problem number ("1".."4") to the dict its ``solve`` returned. Refuses a
-    non-empty folder unless ``force``. Returns the path of ``report.md``.
+    ``results`` maps a problem number ("1".."4") to the dict its ``solve`` returned (a
+    :class:`gnc_sym.io.Result`, whose ``data`` the figures are drawn from). Refuses a non-empty
+    folder unless ``force``. Returns the path of ``report.md``.
     """
     import matplotlib
 
@@ -37,11 +98,10 @@ def write_report(out_dir, results, force=False):
              "shown with the ERRATA item that explains the difference.", ""]
     parts.append("Contents: " + ", ".join(f"[{TITLES[n]}](#problem-{n})" for n in results))
     parts.append("")
+    sections = _sections(results, figs)
     merged = {}
     for n, res in results.items():
-        mod = importlib.import_module(f"gnc_sym.derivations.problem{n}")
-        parts += [f'<a id="problem-{n}"></a>', "", f"## {TITLES[n]}", "",
-                  mod.report(res, figs), ""]
+        parts += [f'<a id="problem-{n}"></a>', "", f"## {TITLES[n]}", "", sections[n], ""]
         merged.update(res)
     path = out / "report.md"
     path.write_text("\n".join(parts), encoding="utf-8")

@@ -306,3 +306,42 @@ def test_text_and_report(exam, tmp_path):
               for n in n if n}
     assert set(range(1, 12)) <= cited
     assert "48.6" in md and "47.80" in md  # printed beside exact
+
+
+# ------------------------------------------------------------------------------------------ Result
+def test_1h_reports_whole_run_and_path_keeping_separately(exam):
+    h = exam["1h"]
+    m = exam.data["mission"]
+    y, k = np.asarray(m["y_e"]), np.asarray(m["waypoint"])
+    # whole run, corners included: the jump to the new leg after a switch is in it
+    assert h["max_cross_track"] == pytest.approx(np.abs(y).max(), rel=1e-12)
+    assert h["max_cross_track"] > 0.5 * h["acceptance_radius"]
+    # path keeping after a leg is crossed, recomputed here leg by leg
+    worst = 0.0
+    for leg in np.unique(k):
+        yl = y[k == leg]
+        sides = np.sign(yl)
+        crossed = np.nonzero(sides[1:] != sides[:-1])[0]
+        if crossed.size:
+            worst = max(worst, np.abs(yl[crossed[0] + 1:]).max())
+    assert h["max_overshoot"] == pytest.approx(worst, abs=1e-9)
+    assert h["max_overshoot"] <= h["max_cross_track"]
+    assert len(h["cross_track_before_switch"]) == h["waypoints_reached"]
+
+
+def test_report_draws_1h_from_result_data(exam, tmp_path, monkeypatch):
+    def no_second_run(*_a, **_k):
+        raise AssertionError("report() simulated the mission again")
+
+    monkeypatch.setattr(p1, "waypoint_mission", no_second_run)
+    md = p1.report(exam, tmp_path)
+    assert (tmp_path / "p1_mission.png").stat().st_size > 1000
+    assert "corners included" in md and "once the first leg is acquired" not in md
+    assert "data" not in to_jsonable(exam) and "mission" not in json.dumps(to_jsonable(exam))
+
+
+def test_printed_zeta_is_refused_without_changing_the_design():
+    with pytest.raises(DesignError, match="zeta"):
+        p1.pd_design(22.0, 0.1, 0.1, 0.3)
+    f = p1.pd_design(22.0, 0.1, 1.0, 0.3)
+    assert f["Kp"] == pytest.approx(19.8 * (1 + S2), rel=1e-12)

@@ -167,3 +167,26 @@ def test_codegen_standalone(tmp_path):
         T.delta_e, abs=1e-6)
     with pytest.raises(Exception, match="not empty"):
         P2.export_law(out)
+
+
+def test_report_draws_from_result_data(res, tmp_path, monkeypatch):
+    """report() uses the runs solve() made (Result.data), and renders alpha1_dot as a dot."""
+    def no_second_run(*_a, **_k):
+        raise AssertionError("report() simulated again")
+
+    for name in ("run_altitude_step", "monte_carlo_robustness"):
+        monkeypatch.setattr(P2, name, no_second_run)
+    assert not hasattr(P2, "_MC_CACHE")
+    assert len(res.data["mc"]["errors"]) == res["2f"]["runs"] >= 1000
+    md = P2.report(res, tmp_path)
+    for png in ("p2_altitude_step.png", "p2_montecarlo.png"):
+        assert (tmp_path / png).stat().st_size > 1000
+    assert r"\dot\alpha_1" in md and "1 dot" not in md
+    j = to_jsonable(res)
+    assert "errors" not in j["2f"] and "factors" not in j["2f"]
+
+
+def test_2f_nominal_loop_settles_where_the_perturbed_ones_do_not(res):
+    nom = res["2f"]["nominal_step"]
+    assert abs(nom["h_error_final"]) < 1.0 and abs(nom["Va_error_final"]) < 1.0
+    assert res["2f"]["fraction_within_1m"] < 1.0

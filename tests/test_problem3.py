@@ -125,3 +125,50 @@ def test_cli_negative_variance_exits_2():
                                "--set", "var_gnss=-1"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert len(proc.stderr.strip().splitlines()) == 1 and "var_gnss" in proc.stderr
+
+
+def test_report_draws_from_result_data(result, tmp_path, monkeypatch):
+    def no_second_run(*_a, **_k):
+        raise AssertionError("report() ran the estimators again")
+
+    monkeypatch.setattr(p3, "run_estimators", no_second_run)
+    p3.report(result, tmp_path)
+    assert (tmp_path / "p3_errors.png").stat().st_size > 1000
+    assert "run" in result.data and "run" not in to_jsonable(result)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")   # 10 s: no samples after the 30 s transient
+def test_blocked_runs_equal_one_mapaccum_of_the_step():
+    """run_estimators advances the runs in blocks (and a remainder block): run 0 must equal one
+    plain mapaccum of the same step over the same noise, and the second run must not leak into
+    the first (CasADi VM, no compilation)."""
+    P, M, D = p3._resolve(None)
+    mods = p3.models(M, D)
+    N = 1009                                   # prime: blocks of 1000 and a remainder of 9
+    assert p3._block_size(N) == 1000
+    outage = (2.0, 5.0)
+    got = p3.run_estimators(P, M, D, duration=N * p3.H_IMU, outage=outage, runs=2, backend="vm",
+                            mods=mods)
+    one = p3.run_estimators(P, M, D, duration=N * p3.H_IMU, outage=outage, runs=1, backend="vm",
+                            mods=mods)
+    np.testing.assert_array_equal(got["kf_x"], one["kf_x"])
+    # the reference: the same draws as run_estimators (noise, then the initial error), one call
+    from gnc_sym.simulate import simulate
+
+    kf, obs, _ins = p3._filters(P, mods)
+    step = p3._combined_step(mods, kf, obs, p3.nav.manoeuvre(D, p3.U0))
+    rng = np.random.default_rng(0)
+    t = np.arange(N) * p3.H_IMU
+    gnss = (np.arange(N) % 100 == 0) & ~((t >= outage[0]) & (t < outage[1]))
+    W = np.hstack([rng.normal(scale=np.sqrt(P["q_v"] / p3.H_IMU), size=(N, 3)),
+                   rng.normal(scale=np.sqrt(P["var_gnss"]), size=(N, 3)),
+                   rng.normal(scale=np.sqrt(P["var_acc"]), size=(N, 3)), gnss[:, None]])
+    x0 = np.concatenate([np.zeros(3), [p3.U0, 0, 0], p3.BIAS_TRUE])
+    xh = x0 + np.linalg.cholesky(p3._P0()) @ rng.normal(size=9)
+    xh[6:] = 0.0
+    R0 = p3.Rzyx(0.0, 0.0, 0.3)
+    s0 = np.concatenate([[0.0], x0, xh, p3._P0().ravel(order="F"), xh[0:3], R0 @ xh[3:6]])
+    ref = simulate(step, s0, N, inputs=W, backend="vm")
+    np.testing.assert_allclose(one["kf_x"], ref.outputs["kf_x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(one["ins_x"], ref.outputs["ins_x"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(one["nees_mc"], ref.outputs["nees"], rtol=1e-12, atol=0)

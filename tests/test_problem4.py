@@ -206,3 +206,21 @@ def test_notebook_runs():
     nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
                             resources={"metadata": {"path": str(path.parent)}}).execute()
     # the last code cell asserts the five answers; an error there fails execute()
+
+
+def test_report_uses_result_data_and_the_parallel_report_matches(res, tmp_path, monkeypatch):
+    import sys
+
+    from gnc_sym import report as rp
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the parallel report forks (Linux only)")
+    assert set(res.data["payload_sweep"]) == {"payload", "T_roll", "T_pitch"}
+    assert "payload_sweep" not in json.dumps(to_jsonable(res))
+    serial = rp._sections({"4": res}, tmp_path / "a")
+    monkeypatch.setattr(rp, "_workers", lambda n: 2)   # a fork pool even for one section
+    parallel = rp._sections({"4": res}, tmp_path / "b")
+    assert parallel == serial
+    assert (tmp_path / "b" / "p4_periods.png").stat().st_size > 1000
+    with pytest.raises(KeyError):   # a section failing in a worker fails here, with its error
+        rp._sections({"4": {"params": {}}}, tmp_path / "b")
