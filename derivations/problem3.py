@@ -394,7 +394,7 @@ def _run_function(P, M, D, N, mods, kf, obs, backend, runs=1):
 
 
 def _estimator_cost(kf, obs, steps=3000, backend="c"):
-    """ns per step of the KF step and of the INS observer step alone (folded, generated C)."""
+    """ns per step of the KF step and of the INS observer step alone (one mapaccum, generated C)."""
     rng = np.random.default_rng(7)
     out = {}
     pk = np.tile([0.1, 0.05, 0.8, 0.02, -0.01, 0.05], (steps, 1))
@@ -416,11 +416,18 @@ def _estimator_cost(kf, obs, steps=3000, backend="c"):
     for name, (f, x0, W) in cases.items():
         fn = _accumulate(f, steps)
         fn = fn if backend == "vm" else codegen.compile_function(fn)
-        args = [ca.DM(x0), ca.DM(W.T)]
+        # evaluated in place (Function.buffer): the time is the steps', not DM conversions'
+        buf, evaluate = fn.buffer()
+        arrays = [np.ascontiguousarray(x0, float), np.ascontiguousarray(W, float).ravel()]
+        for i, a in enumerate(arrays):
+            buf.set_arg(i, memoryview(a))
+        res = [np.empty(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(res):
+            buf.set_res(i, memoryview(a))
         best = math.inf
         for _ in range(3):
             t0 = time.perf_counter()
-            fn.call(args)
+            evaluate()
             best = min(best, time.perf_counter() - t0)
         out[name] = 1e9 * best / steps
     out["instructions"] = {"kf": int(kf_only.n_instructions()), "ins": int(ins_only.n_instructions())}
@@ -761,7 +768,11 @@ def _figures(run, fig_dir, outage=OUTAGE):
     from matplotlib.figure import Figure
 
     fig_dir = Path(fig_dir)
-    t, e, s = run["t"], run["errors"], run["kf_sigma"]
+    # at most ~6000 points per curve (every 5th IMU sample of 3f: 0.05 s, several per pixel)
+    k = max(1, len(run["t"]) // 6000)
+    t, s = run["t"][::k], run["kf_sigma"][::k]
+    e = {name: v[::k] for name, v in run["errors"].items()}
+    kf_x, nees_mc = run["kf_x"][::k], run["nees_mc"][::k]
     files = []
     fig = Figure(figsize=(10, 7))
     axs = fig.subplots(3, 2, sharex=True)
@@ -788,14 +799,14 @@ def _figures(run, fig_dir, outage=OUTAGE):
     fig = Figure(figsize=(8, 5))
     axs = fig.subplots(2, 1, sharex=True)
     for i in range(3):
-        axs[0].plot(t, run["kf_x"][:, 6 + i], label=f"$\\hat b_{'xyz'[i]}$")
-        axs[0].fill_between(t, run["kf_x"][:, 6 + i] - 3 * s[:, 6 + i],
-                            run["kf_x"][:, 6 + i] + 3 * s[:, 6 + i], alpha=0.2)
+        axs[0].plot(t, kf_x[:, 6 + i], label=f"$\\hat b_{'xyz'[i]}$")
+        axs[0].fill_between(t, kf_x[:, 6 + i] - 3 * s[:, 6 + i],
+                            kf_x[:, 6 + i] + 3 * s[:, 6 + i], alpha=0.2)
         axs[0].axhline(BIAS_TRUE[i], ls="--", color="k", lw=0.7)
     axs[0].axvspan(*outage, color="orange", alpha=0.15)
     axs[0].set_ylabel("bias (m/s²)")
     axs[0].legend(fontsize=7)
-    axs[1].plot(t, run["nees_mc"], lw=0.6)
+    axs[1].plot(t, nees_mc, lw=0.6)
     nb = run["nees"]["bounds_95"]
     for b in nb:
         axs[1].axhline(b, color="r", ls="--", lw=0.8)
