@@ -51,12 +51,17 @@ def _sections(results, figs):
     """Markdown of every problem's section (figures written into ``figs``), in input order.
 
     With two workers the sections are rendered by a fork ``multiprocessing`` pool that inherits
-    ``results`` (no pickling of the arrays); the heaviest sections go first. A section that fails
-    in a worker is rendered again here, so its error is raised in this process as usual.
+    ``results`` (no pickling of the arrays); the heaviest sections go first. Only results that
+    carry their ``data`` are rendered in workers (nothing is simulated there). A section that
+    fails in a worker is rendered again here, so its error is raised in this process as usual.
     """
     global _JOBS
     names = list(results)
     workers = _workers(len(names))
+    if any(not getattr(r, "data", None) for r in results.values()):
+        # a section without its arrays simulates again, possibly with OpenMP, which a forked
+        # child of a process that already ran OpenMP must not do (GNU libgomp): render here
+        workers = 1
     if workers < 2:
         return {n: _section(n, results, figs) for n in names}
     import multiprocessing

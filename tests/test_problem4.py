@@ -13,7 +13,7 @@ import pytest
 
 from gnc_sym.derivations import problem4
 from gnc_sym.errors import DesignError, ParameterError
-from gnc_sym.io import to_jsonable
+from gnc_sym.io import Result, to_jsonable
 from gnc_sym.models import ship_hydro as hydro
 
 RHO, G = 1025.0, 9.81
@@ -222,5 +222,6 @@ def test_report_uses_result_data_and_the_parallel_report_matches(res, tmp_path, 
     parallel = rp._sections({"4": res}, tmp_path / "b")
     assert parallel == serial
     assert (tmp_path / "b" / "p4_periods.png").stat().st_size > 1000
+    broken = Result({"params": {}}, data={"x": 1})   # data: so it goes to a worker
     with pytest.raises(KeyError):   # a section failing in a worker fails here, with its error
-        rp._sections({"4": {"params": {}}}, tmp_path / "b")
+        rp._sections({"4": broken}, tmp_path / "b")
