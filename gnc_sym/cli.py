@@ -13,7 +13,18 @@ import time
 
 from .errors import GncError, ParameterError
 
-PROBLEMS = ("1", "2", "3", "4")
+def _discover_problems():
+    """Problem numbers of the derivation modules ``gnc_sym.derivations.problem<N>`` (not imported)."""
+    import pkgutil
+
+    import gnc_sym.derivations as d
+
+    nums = [m.name[len("problem"):] for m in pkgutil.iter_modules(d.__path__)
+            if m.name.startswith("problem") and m.name[len("problem"):].isdigit()]
+    return tuple(sorted(nums, key=int))
+
+
+PROBLEMS = _discover_problems()
 
 
 class _Parser(argparse.ArgumentParser):

@@ -16,12 +16,10 @@ from pathlib import Path
 
 from .io import prepare_out_dir, to_jsonable
 
-TITLES = {
-    "1": "Problem 1 — Ship path-following control system",
-    "2": "Problem 2 — UAV altitude control system",
-    "3": "Problem 3 — Estimation and navigation",
-    "4": "Problem 4 — Concept checks",
-}
+def title(n):
+    """Section title of problem ``n``: the derivation module's ``TITLE`` (the engine names no vehicle)."""
+    mod = importlib.import_module(f"gnc_sym.derivations.problem{n}")
+    return getattr(mod, "TITLE", None) or f"Problem {n}"
 
 _JOBS = None   # (results, fig_dir) inherited by the forked workers of _sections
 
@@ -101,12 +99,12 @@ def write_report(out_dir, results, force=False):
              "Every number below is computed by gnc_sym from the models (CasADi expressions "
              "written once); where the printed solution differs from the exact result both are "
              "shown with the ERRATA item that explains the difference.", ""]
-    parts.append("Contents: " + ", ".join(f"[{TITLES[n]}](#problem-{n})" for n in results))
+    parts.append("Contents: " + ", ".join(f"[{title(n)}](#problem-{n})" for n in results))
     parts.append("")
     sections = _sections(results, figs)
     merged = {}
     for n, res in results.items():
-        parts += [f'<a id="problem-{n}"></a>', "", f"## {TITLES[n]}", "", sections[n], ""]
+        parts += [f'<a id="problem-{n}"></a>', "", f"## {title(n)}", "", sections[n], ""]
         merged.update(res)
     path = out / "report.md"
     path.write_text("\n".join(parts), encoding="utf-8")
