@@ -50,7 +50,7 @@ from gnc_sym.errors import DesignError
 from gnc_sym.io import Result, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
-from gnc_sym.simulate import monte_carlo, rk4_step, simulate
+from gnc_sym.simulate import monte_carlo, rk4, rk4_step, simulate
 from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
 
 __all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "text", "report", "reduced_kinematics",
@@ -215,23 +215,39 @@ def display_expr(expr):
     return e
 
 
+def _to_casadi(e, values):
+    """A SymPy expression evaluated on CasADi expressions: ``values`` maps each free symbol's name
+    to the CasADi expression that replaces it (SymPy ``lambdify`` onto CasADi arithmetic).
+
+    Raises
+    ------
+    DesignError
+        A free symbol of ``e`` has no value.
+    """
+    free = sorted(e.free_symbols, key=lambda s: s.name)
+    missing = [s.name for s in free if s.name not in values]
+    if missing:
+        raise DesignError(f"no CasADi value for {missing} in {e}")
+    fn = sp.lambdify(free, e, modules=[{}, "math"])
+    return ca.SX(fn(*[values[s.name] for s in free]))
+
+
+#: The reduced states of 2b/2c, in the order of :func:`_reduced_casadi`'s x.
+REDUCED_STATES = ("h", "theta", "u", "w", "q")
+
+
 @functools.lru_cache(maxsize=None)
 def _reduced_casadi():
     """CasADi states and reduced dynamics of 2b/2c: x = [h, θ, u, w, q] with f, b, h_d, gains symbolic.
 
-    ḣ and θ̇ are the 2a results (SymPy, converted back to CasADi by evaluating them on the CasADi
-    symbols); u̇ = 0 (assumption of 2b); ẇ = f + b δ_e; q̇ an arbitrary symbol (no step uses it).
+    ḣ and θ̇ are the 2a results (SymPy, converted back to CasADi by :func:`_to_casadi`);
+    u̇ = 0 (assumption of 2b); ẇ = f + b δ_e; q̇ an arbitrary symbol (no step uses it).
     """
-    S = {n: ca.SX.sym(n) for n in ("h", "theta", "u", "w", "q", "h_d", "k1", "k2", "f", "b",
-                                    "delta_e", "q_dot")}
+    S = {n: ca.SX.sym(n) for n in (*REDUCED_STATES, "h_d", "k1", "k2", "f", "b", "delta_e",
+                                   "q_dot")}
     red = reduced_kinematics()
-
-    def to_ca(e):
-        fn = sp.lambdify(sorted(e.free_symbols, key=lambda s: s.name), e, modules=[{}, "math"])
-        return fn(*[S[s.name] for s in sorted(e.free_symbols, key=lambda s: s.name)])
-
-    x = ca.vertcat(S["h"], S["theta"], S["u"], S["w"], S["q"])
-    fx = ca.vertcat(to_ca(red["h_dot"]), to_ca(red["theta_dot"]), 0,
+    x = ca.vertcat(*[S[n] for n in REDUCED_STATES])
+    fx = ca.vertcat(_to_casadi(red["h_dot"], S), _to_casadi(red["theta_dot"], S), 0,
                     S["f"] + S["b"] * S["delta_e"], S["q_dot"])
     return S, x, fx
 
@@ -268,12 +284,25 @@ def backstepping_design():
     closed loop in the states, V̇(x) = ``jtimes(V(x), x, f_cl(x))`` with α̇1 from
     :func:`alpha1_dot`, which must equal −k1 z1(x)² − k2 z2(x)² identically.
 
+    The law is derived once, in SymPy (what 2b reports); its CasADi form ``delta_e_casadi`` is that
+    expression evaluated on the reduced CasADi states (:func:`_to_casadi`, with z1 = h − h_d,
+    z2 = −w − α1(x), α̇1 from :func:`alpha1_dot` and f, b, k2 symbolic). The V̇ check above runs
+    on it, and :func:`closed_loop` substitutes the model's f, b and states into it: the law
+    reported, checked, simulated, Monte-Carlo'd and exported is one expression.
+
     Returns
     -------
     dict
         Contract fields ``z1, alpha1, delta_e, V_dot`` (SymPy in the contract symbols), and
-        ``z2``, ``V``, ``z1_dot``, ``z2_dot``, ``V_dot_verified`` (bool), ``V_dot_verified_states``.
+        ``z2``, ``V``, ``z1_dot``, ``z2_dot``, ``V_dot_verified`` (bool), ``V_dot_verified_states``,
+        ``delta_e_casadi`` (SX in the symbols of :func:`_reduced_casadi`).
     """
+    return dict(_backstepping_design())
+
+
+@functools.lru_cache(maxsize=None)
+def _backstepping_design():
+    """:func:`backstepping_design`, derived once per process (SymPy and SX results are immutable)."""
     v = sp.Symbol("v")
     red = reduced_kinematics()
     z1_x = h - h_d
@@ -297,14 +326,17 @@ def backstepping_design():
     a1_x = ad["alpha1"]
     z1x = S["h"] - S["h_d"]
     z2x = -S["w"] - a1_x
-    law_x = (z1x + S["k2"] * z2x - ad["casadi"] - S["f"]) / S["b"]
+    law_x = _to_casadi(law, {"z1": z1x, "z2": z2x, "alpha1_dot": ad["casadi"], "f": S["f"],
+                             "b": S["b"], "k2": S["k2"]})
+    if ca.depends_on(law_x, ca.vertcat(S["delta_e"], S["q_dot"])):
+        raise DesignError("the backstepping law depends on delta_e or q_dot")
     f_cl = ca.substitute(fx, S["delta_e"], law_x)
     Vx = 0.5 * (z1x ** 2 + z2x ** 2)
     Vdot_x = lie_derivative(Vx, x, f_cl)
     ok_x = check_identity(Vdot_x, -S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)
     return {"z1": z1_x, "alpha1": a1_z, "z2": -w - alpha1, "delta_e": law, "V": V,
             "V_dot": target, "z1_dot": z1_dot, "z2_dot": z2_dot_cl, "V_dot_verified": bool(ok_z),
-            "V_dot_verified_states": bool(ok_x)}
+            "V_dot_verified_states": bool(ok_x), "delta_e_casadi": law_x}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -350,7 +382,8 @@ def closed_loop():
     (equal for the nominal loop, perturbed in 2f). Control laws:
 
     - δ_e = sat((z1 + k2 z2 − α̇1 − f_c)/b_c, ±δ_e,max), z1 = h − h_ref, z2 = −w − α1,
-      α1 = −k1 z1 − uθ, α̇1 from :func:`alpha1_dot`; f_c, b_c = the model's f, b with p_ctrl;
+      α1 = −k1 z1 − uθ: the law of :func:`backstepping_design` (its ``delta_e_casadi``) with the
+      model's states, h_ref for h_d, and f_c, b_c = the model's f, b with p_ctrl;
     - δ_t = sat(δ_t0 + kV_p (V_ref − V_a) + kV_i xi_V, 0, 1), xi_V' = V_ref − V_a ([BM12] §6.4);
     - δ_a = −k_φ φ − k_p p, δ_r = −k_r r (wings level, yaw damper);
     - h_ref' = sat(k_ref (h_d − h_ref), ±hdot_max).
@@ -371,20 +404,17 @@ def closed_loop():
     P = ca.vertcat(m.p, pc, *[L[n] for n in LOOP_P])
 
     f_m, b_m = f_and_b()
-    ad = alpha1_dot()
     S, xr, _ = _reduced_casadi()
-    # α̇1 of 2c in the model's symbols
-    a1d = ca.substitute(ad["casadi"], ca.vertcat(xr, S["k1"], S["h_d"]),
-                        ca.vertcat(X["h"], X["theta"], X["u"], X["w"], X["q"], L["k1"], href))
+    law_red = _backstepping_design()["delta_e_casadi"]   # the one law of 2b
+    # its symbols, in the order they are replaced by the model's below
+    law_syms = ca.vertcat(xr, S["h_d"], S["k1"], S["k2"], S["f"], S["b"])
 
     def law(hd_sym, p_sym, k1s, k2s):
-        zz1 = X["h"] - hd_sym
-        a1 = -k1s * zz1 - X["u"] * X["theta"]
-        zz2 = -X["w"] - a1
-        a1d_ = ca.substitute(a1d, ca.vertcat(L["k1"], href), ca.vertcat(k1s, hd_sym))
+        """2b's law on the model: reduced states -> model states, f, b -> the model's (p_sym)."""
         fc = ca.substitute(f_m, m.p, p_sym)
         bc = ca.substitute(b_m, m.p, p_sym)
-        return (zz1 + k2s * zz2 - a1d_ - fc) / bc
+        return ca.substitute(law_red, law_syms,
+                             ca.vertcat(*[X[n] for n in REDUCED_STATES], hd_sym, k1s, k2s, fc, bc))
 
     de_raw = law(href, pc, L["k1"], L["k2"])
     de = ca.fmin(ca.fmax(de_raw, -L["delta_e_max"]), L["delta_e_max"])
@@ -414,11 +444,23 @@ def _loop_vector(p, tr):
     return np.array([vals[n] for n in LOOP_P], float)
 
 
-def _setup(p):
+def _prepare(params, steps=None, T=None):
+    """The nominal closed-loop run's setup, shared by every run of the loop.
+
+    Returns
+    -------
+    p (resolved parameters), tr (trim at Va, level at LOOP['h0']), pv (model parameter values),
+    x0 (closed-loop start state: the trim, xi_V = 0, h_ref = h0), dt, N (``steps``, else
+    T / dt with T = LOOP['T']), P (the nominal parameter vector [p_true, p_ctrl, loop]).
+    """
+    p = _resolve(params)
     tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
     pv = _model().param_values()
     x0 = np.concatenate([tr.x, [0.0, LOOP["h0"]]])
-    return tr, pv, x0
+    dt = LOOP["dt"]
+    N = int(steps) if steps else int(round((LOOP["T"] if T is None else T) / dt))
+    P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+    return p, tr, pv, x0, dt, N, P
 
 
 @functools.lru_cache(maxsize=None)
@@ -436,11 +478,7 @@ def run_altitude_step(params=None, steps=None, backend="c"):
         ``trim``, ``params``, ``summary`` (final altitude error, airspeed error, settling time,
         largest |δ_e|, elevator saturated or not).
     """
-    p = _resolve(params)
-    tr, pv, x0 = _setup(p)
-    dt = LOOP["dt"]
-    N = int(steps) if steps else int(round(LOOP["T"] / dt))
-    P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+    p, tr, _pv, x0, dt, N, P = _prepare(params, steps)
     cl = closed_loop()
     res = simulate(_step(dt), x0, N, params=P, backend=backend, state_names=cl["names"], dt=dt)
     ctrl = cl["control"].map(N + 1)
@@ -477,10 +515,8 @@ def internal_dynamics(params=None):
         ``eigenvalues`` (all), ``pitch_mode`` (complex pair), ``pitch_damping``,
         ``pitch_frequency`` (rad/s), ``sampled_spectral_radius`` {Ts: rho}.
     """
-    p = _resolve(params)
-    tr, pv, x0 = _setup(p)
+    p, tr, pv, x0, _dt, _N, P = _prepare(params)
     cl = closed_loop()
-    P = np.concatenate([pv, pv, _loop_vector(p, tr)])
     x0 = x0.copy()
     x0[2] = x0[13] = p["h_d"]          # the equilibrium: h = h_ref = h_d (no reference motion)
     xs = ca.SX.sym("x", len(x0))
@@ -596,12 +632,9 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
         ``robust`` (all runs within the nominal tolerance), and per run ``errors`` (h(T) − h_d)
         and ``factors`` (M × len(perturbed)) as arrays.
     """
-    p = _resolve(params)
-    tr, pv, x0 = _setup(p)
-    M = int(runs or MC["runs"])
     T = float(T or MC["T"])
-    dt = LOOP["dt"]
-    N = int(round(T / dt))
+    p, tr, pv, x0, dt, N, _P = _prepare(params, T=T)
+    M = int(runs or MC["runs"])
     P, factors = _mc_params(p, tr, pv, M, MC["seed"] if seed is None else seed)
     t0 = time.perf_counter()
     res = monte_carlo(_step(dt), x0, N, P, openmp=openmp, backend=backend,
@@ -939,11 +972,7 @@ class _AltitudeScenario:
         return summary
 
     def bench(self, steps=None):
-        p = _resolve(None)
-        tr, pv, x0 = _setup(p)
-        dt = LOOP["dt"]
-        N = int(steps) if steps else int(round(LOOP["T"] / dt))
-        P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+        _p, _tr, _pv, x0, dt, N, P = _prepare(None, steps)
         cl = closed_loop()
         step = _step(dt)
         simulate(step, x0, N, params=P, backend="c", state_names=cl["names"], dt=dt)  # compile
@@ -958,12 +987,8 @@ class _AltitudeScenario:
         Nn = min(N, 200)
         x = x0.copy()
         t0 = time.perf_counter()
-        for _ in range(Nn):
-            k1_ = fnp(x, P)
-            k2_ = fnp(x + dt / 2 * k1_, P)
-            k3_ = fnp(x + dt / 2 * k2_, P)
-            k4_ = fnp(x + dt * k3_, P)
-            x = x + dt / 6 * (k1_ + 2 * k2_ + 2 * k3_ + k4_)
+        for _ in range(Nn):   # the plain per-step numpy loop of the contract
+            x = rk4(lambda xx: fnp(xx, P), x, dt)
         t_np = (time.perf_counter() - t0) / Nn
         agree_vm = float(np.abs(rv.x[-1] - rc.x[Nv]).max())
         agree_np = float(np.abs(x - rc.x[Nn]).max())

@@ -39,7 +39,7 @@ from gnc_sym import codegen
 from gnc_sym.errors import ParameterError, SimulationError
 from gnc_sym.io import refuse_existing_file
 
-__all__ = ["rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
+__all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
            "MonteCarloResult"]
 
 
@@ -62,8 +62,37 @@ def _sym_type(*funcs):
     return ca.SX if all(f.is_a("SXFunction") for f in funcs) else ca.MX
 
 
-def _rk4(f_of_x, x, h):
-    """Classical RK4 increment for xdot = f_of_x(x), inputs held."""
+def rk4(f_of_x, x, h):
+    """One classical fourth-order Runge-Kutta step of ẋ = f_of_x(x), inputs held.
+
+    .. math::
+        k_1 = f(x),\\quad k_2 = f(x + \\tfrac{h}{2} k_1),\\quad k_3 = f(x + \\tfrac{h}{2} k_2),
+        \\quad k_4 = f(x + h k_3),\\qquad x^+ = x + \\tfrac{h}{6}(k_1 + 2 k_2 + 2 k_3 + k_4)
+
+    Generic arithmetic only (Fossen's MSS ``rk4.m``; Butcher 2016, sec. 23): ``x`` and the values
+    of ``f_of_x`` may be CasADi expressions (as in :func:`rk4_step`) or numpy arrays (a plain
+    numpy reference loop), anything with ``+`` and scalar ``*``.
+
+    Parameters
+    ----------
+    f_of_x : callable
+        x -> ẋ, of the shape of ``x``; every other input held over the step (close over it).
+    x : casadi.SX, casadi.MX or numpy.ndarray
+        State at the start of the step.
+    h : float
+        Step length (s).
+
+    Returns
+    -------
+    The state after one step, of the type of ``x``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = rk4(lambda x: -x, np.array([1.0]), 0.1)   # exp(-0.1) = 0.904837418...
+    >>> round(float(x[0]), 8)
+    0.9048375
+    """
     k1 = f_of_x(x)
     k2 = f_of_x(x + h / 2 * k1)
     k3 = f_of_x(x + h / 2 * k2)
@@ -116,7 +145,7 @@ def rk4_step(f: ca.Function, h: float, name: str = "rk4_step") -> ca.Function:
     S = _sym_type(f)
     args = [S.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     x, rest = args[0], args[1:]
-    x_next = _rk4(lambda xx: f.call([xx, *rest])[0], x, h)
+    x_next = rk4(lambda xx: f.call([xx, *rest])[0], x, h)
     return ca.Function(name, args, [x_next], [f.name_in(i) for i in range(f.n_in())], ["x_next"])
 
 
@@ -187,7 +216,7 @@ def closed_loop_step(f: ca.Function, controller: ca.Function, h: float,
 
     x_plus = call(update, uses_p[2], x) if update is not None else x
     u = call(controller, uses_p[1], x_plus)
-    x_next = _rk4(lambda xx: call(f, uses_p[0], xx, u), x_plus, h)
+    x_next = rk4(lambda xx: call(f, uses_p[0], xx, u), x_plus, h)
     return ca.Function(name, [x, p], [x_next, u], [f.name_in(0), "p"], ["x_next", f.name_in(1)])
 
 

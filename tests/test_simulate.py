@@ -73,6 +73,19 @@ def test_rk4_one_step_matches_taylor_series_of_expm():
     np.testing.assert_allclose(np.asarray(step(x0)).ravel(), taylor @ x0, rtol=1e-14)
 
 
+def test_public_rk4_on_numpy_is_the_taylor_polynomial_and_rk4_step():
+    """gnc_sym.simulate.rk4 is generic arithmetic: on numpy arrays one step of xdot = A x is the
+    4th-order Taylor polynomial of exp(A h), and equals the CasADi rk4_step."""
+    h = 0.3
+    x0 = np.array([0.2, 1.0, -1.0])
+    got = sm.rk4(lambda x: A @ x, x0, h)
+    assert isinstance(got, np.ndarray) and got.shape == (3,)
+    taylor = sum(np.linalg.matrix_power(A * h, k) / math.factorial(k) for k in range(5))
+    np.testing.assert_allclose(got, taylor @ x0, rtol=1e-14)
+    np.testing.assert_allclose(got, np.asarray(sm.rk4_step(linear_rhs(), h)(x0)).ravel(),
+                               rtol=1e-14)
+
+
 def test_rk4_step_keeps_input_names_and_rejects_bad_h():
     step = sm.rk4_step(pendulum(), 0.01)
     assert [step.name_in(i) for i in range(3)] == ["x", "u", "p"]
