@@ -153,7 +153,7 @@ def identity_32(n_points=200, seed=3):
 # 3e
 # --------------------------------------------------------------------------------------------------
 
-def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None):
+def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU):
     """INS observer (45)-(46) gains, error dynamics, and an LMI certificate of GES.
 
     K₁ = 2ζω₀ I₃, K₂ = ω₀² I₃ place each axis of x̃̇ = A_e x̃, A_e = [[−K₁, I], [−K₂, 0]] at the
@@ -162,10 +162,16 @@ def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None):
     A_eᵀP + P A_e ⪯ −2λP (:func:`gnc_sym.lyapunov.lyapunov_certificate`) certifies GES with rate λ
     for every R(t). R(t) enters only the noise channel −R w₂, and ‖R w₂‖ = ‖w₂‖.
 
+    The sampled implementation is :func:`gnc_sym.estimation.sampled_observer_step` at the IMU
+    step ``h`` (a correction x̂⁺ = x̂ + T_fix L (z₁ − p̂) at a fix, then RK4 dead reckoning); its
+    error transition over one fix interval is the product of that step's Jacobians (the step is
+    affine in x̂): M_d = J₀^(n−1) J₁, n = T_fix/h, J₁ (J₀) with (without) the fix.
+
     Returns
     -------
     dict: K1, K2, L, A_e, depends_on_R, error_poles, P, decay_rate, sampled_spectral_radius
-    (of the 1 Hz impulse-corrected implementation over one fix interval).
+    (of M_d, the 1 Hz impulse-corrected implementation over one fix interval), observer_step
+    (the IMU-rate step Function ``(xhat, u, y, p, mask) -> xhat_next``).
     """
     ins_model = ins_model or nav.ins()
     K1, K2 = 2 * zeta * omega0 * np.eye(3), omega0 ** 2 * np.eye(3)
@@ -175,14 +181,20 @@ def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None):
     Ae = np.array(ca.DM(ca.Function("Ae", [ins_model.p], [Ae_sx])(np.zeros(3))))
     poles = np.linalg.eigvals(Ae)
     cert = lyapunov_certificate(Ae, rate=0.9 * float(-poles.real.max()))  # 90 % of the abscissa
-    # sampled implementation: x̂⁺ = x̂ + T L (z₁ − p̂) at a fix, then dead reckoning for T
-    Cp = np.hstack([np.eye(3), np.zeros((3, 3))])
-    Phi = np.block([[np.eye(3), T_fix * np.eye(3)], [np.zeros((3, 3)), np.eye(3)]])
-    Md = Phi @ (np.eye(6) - T_fix * L @ Cp)
+    # the sampled implementation: the engine's IMU-rate step, its Jacobians in x̂ with and
+    # without the fix (inputs, measurements and attitude at 0: they do not enter the Jacobian)
+    obs = est.sampled_observer_step(ins_model, L, h, T_fix, noise=noise)
+    n_fix = int(round(T_fix / h))
+    xs = ca.SX.sym("xhat", 6)
+    z3 = np.zeros(3)
+    J = ca.Function("J_obs", [xs], [ca.jacobian(obs(xs, z3, z3, z3, m), xs) for m in (0, 1)])
+    J0, J1 = (np.array(j) for j in J(np.zeros(6)))
+    Md = np.linalg.matrix_power(J0, n_fix - 1) @ J1
     return {"K1": K1, "K2": K2, "L": L, "A_e": Ae, "depends_on_R": dep,
             "error_poles": poles, "P": cert.P, "decay_rate": cert.rate,
             "certificate_margin": cert.margin,
-            "sampled_spectral_radius": float(np.abs(np.linalg.eigvals(Md)).max())}
+            "sampled_spectral_radius": float(np.abs(np.linalg.eigvals(Md)).max()),
+            "observer_step": obs}
 
 
 def _ua_identity(ins_model, n_points=50, seed=5):
@@ -270,8 +282,7 @@ def _filters(P, mods):
     r = np.concatenate([[P["var_gnss"]] * 3, r_acc])
     kf = est.ltv_kalman_filter(ltv, H_IMU, Qc, r)
     ins = ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"])
-    obs = est.sampled_observer_step(mods["ins"], ins["L"], H_IMU, T_GNSS,
-                                    noise=nav.ACC_NOISE + nav.GNSS_NOISE)
+    obs = ins.pop("observer_step")   # the INS observer 3f runs is the one 3e analyses
     return kf, obs, ins
 
 

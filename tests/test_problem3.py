@@ -35,6 +35,24 @@ def test_3b_identity_holds(result):
     assert result["3b"]["max_identity_error"] < 1e-12
 
 
+def test_3b_specific_force_is_eq_32_written_in_numpy():
+    """Independent of identity_32: the model's z2 (nav.specific_force) at random states against
+    eq. (32), z2 = vdot_b + omega x v_b - R^T g_n, with R from elementary rotations here."""
+    import casadi as ca
+
+    Th, om, v, vd, g = (ca.SX.sym(n, 3) for n in ("Theta", "omega", "v", "vdot", "g"))
+    z2 = ca.Function("z2", [Th, om, v, vd, g], [p3.nav.specific_force(Th, om, v, vd, g)])
+    rng = np.random.default_rng(11)
+    g_n = np.array([0.0, 0.0, 9.81])
+    for _ in range(100):
+        phi, psi = rng.uniform(-np.pi, np.pi, 2)
+        theta = rng.uniform(-1.4, 1.4)
+        omega, vb, vbd = rng.uniform(-1, 1, 3), rng.uniform(-3, 3, 3), rng.uniform(-1, 1, 3)
+        claim = vbd + np.cross(omega, vb) - R_np(phi, theta, psi).T @ g_n
+        got = np.array(z2([phi, theta, psi], omega, vb, vbd, g_n)).ravel()
+        np.testing.assert_allclose(got, claim, rtol=0, atol=1e-12)
+
+
 def test_3c_3d_equal_exam_forms_at_the_given_attitude(result):
     P = result["params"]
     R, S = R_np(P["phi"], P["theta"], P["psi"]), S_np([P["p"], P["q"], P["r"]])
@@ -82,7 +100,8 @@ def test_3f_bias_converges_and_nees_is_consistent(result):
     assert lo < f["nees"]["average"] < hi
     # the model-based KF dead-reckons through the outage much better than the plain INS
     assert f["max_position_error_outage"]["kf"] < f["max_position_error_outage"]["ins"]
-    assert f["ns_per_step"]["kf"] > f["ns_per_step"]["ins"]
+    # the cost is reported (a number per estimator); timings are not compared in tests
+    assert set(f["ns_per_step"]) >= {"kf", "ins"}
 
 
 def test_covariance_stays_spd_over_a_million_steps():
@@ -92,6 +111,11 @@ def test_covariance_stays_spd_over_a_million_steps():
     assert r["asymmetry"] == 0.0
     assert np.isfinite(r["max_variance"]) and r["max_variance"] < 10
     assert r["min_eig_final"] > 0
+    # the final P itself, checked here: symmetric and positive definite
+    Pf = np.asarray(r["P_final"])
+    assert Pf.shape == (9, 9) and np.all(np.isfinite(Pf))
+    assert np.abs(Pf - Pf.T).max() == 0.0
+    assert np.linalg.eigvalsh(Pf).min() > 0
 
 
 def test_report_and_text(result, tmp_path):
