@@ -29,11 +29,12 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from gnc_sym.control import pd_heading
 from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
 from gnc_sym.io import Result, resolve_params
-from gnc_sym.linear import augment_integral
+from gnc_sym.linear import StateSpace, augment_integral, is_detectable
 from gnc_sym.model import check_value
 from gnc_sym.models import ship
 from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
@@ -208,8 +209,7 @@ def lqr_design(T, K, U, y_e_max, delta_max):
     Kg, P, E = lqr(sys.A, sys.B, Q, [[R]])
     b = sys.B[:, 0]
     res = P @ sys.A + sys.A.T @ P - np.outer(P @ b, b @ P) / R + Q
-    obs = np.linalg.matrix_rank(np.vstack([c @ np.linalg.matrix_power(sys.A, k)
-                                           for k in range(sys.nx)])) == sys.nx
+    obs = StateSpace(sys.A, sys.B, c).is_observable()
     return {"states": sys.state_names, "A": sys.A, "b": b, "c": c, "q": q, "Q": Q, "R": R,
             "K": Kg[0], "P": P, "poles": E, "observable": bool(obs),
             "riccati_residual": float(np.abs(res).max()), "symbolic": sym}
@@ -227,7 +227,8 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max):
     -------
     dict
         ``states``, ``A``, ``b``, ``c``, ``Q``, ``R``, ``K``, ``P``, ``poles``, and
-        ``c_a_only`` (``refused``: the DesignError message, ``pbh_rank_at_0``).
+        ``c_a_only`` (``refused``: the DesignError message, ``detectable``: the PBH test of
+        :func:`gnc_sym.linear.is_detectable`, ``pbh_rank_at_0``).
     """
     sys, _, _ = _cross_track_linear(T, K, U)
     aug = augment_integral(sys, "y_e", name="z")
@@ -242,10 +243,15 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max):
         refused = None
     except DesignError as err:
         refused = str(err)
-    rank0 = int(np.linalg.matrix_rank(np.vstack([-aug.A, np.sqrt(q) * ca_[None, :]])))
+    Cq = np.sqrt(q) * ca_[None, :]   # Q_a = Cqᵀ Cq
+    # the verdict is the engine's PBH test (lqr refuses by the same test); the number behind it
+    # is the rank of the PBH matrix [sI − A_a; Cq] at the integrator's s = 0
+    detectable = is_detectable(aug.A, Cq)
+    rank0 = int(np.linalg.matrix_rank(np.vstack([-aug.A, Cq])))
     return {"states": aug.state_names, "A": aug.A, "b": aug.B[:, 0], "c": ca_, "Q": Q, "R": R,
             "K": Kg[0], "P": P, "poles": E,
-            "c_a_only": {"Q": Qbad, "refused": refused, "pbh_rank_at_0": rank0}}
+            "c_a_only": {"Q": Qbad, "refused": refused, "detectable": detectable,
+                         "pbh_rank_at_0": rank0}}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -333,14 +339,15 @@ def _bandwidth_root():
 def _heading_loop():
     """PD autopilot around ψ̇ = r, T ṙ + r = K δ, as CasADi (exam 1f).
 
-    Returns (x, psi_d, gains, params, xdot, delta) with δ = −Kp (ψ − ψ_d) − Kd r; the yaw
-    dynamics are the Nomoto model's Function.
+    Returns (x, psi_d, gains, params, xdot, delta) with δ = −Kp ssa(ψ − ψ_d) − Kd r, the law of
+    :func:`gnc_sym.control.pd_heading` (unsaturated; ssa has zero derivative, so the Jacobians
+    are those of δ = −Kp (ψ − ψ_d) − Kd r); the yaw dynamics are the Nomoto model's Function.
     """
     nom = ship.nomoto()
     psi, r, psi_d = ca.SX.sym("psi"), ca.SX.sym("r"), ca.SX.sym("psi_d")
     Kp, Kd = ca.SX.sym("Kp"), ca.SX.sym("Kd")
     p = ca.vertcat(*[ca.SX.sym(n) for n in nom.param_names])  # T, K
-    delta = -Kp * (psi - psi_d) - Kd * r
+    delta = pd_heading(psi, psi_d, r, Kp, Kd)
     xdot = ca.vertcat(r, nom.f(r, delta, p))
     return ca.vertcat(psi, r), psi_d, ca.vertcat(Kp, Kd), p, xdot, delta
 
@@ -355,14 +362,16 @@ def pd_design(T, K, zeta, omega_b):
 
     Matching the denominator with s² + 2ζω_n s + ω_n² (``sympy.solve`` of the coefficient
     equations) gives K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, with ω_n = ω_b/√x from
-    :func:`bandwidth_factor`. The designed loop's bandwidth is then found numerically where
-    |H(jω)| = 1/√2 (:func:`gnc_sym.design.bandwidth`).
+    :func:`bandwidth_factor`. The numeric design is :func:`gnc_sym.models.ship.nomoto_pd_gains`
+    (the one the simulations use); the exact values derived here must agree with it. The
+    designed loop's bandwidth is then found numerically where |H(jω)| = 1/√2
+    (:func:`gnc_sym.design.bandwidth`).
 
     Raises
     ------
     DesignError
         When the design needs a negative gain: K·K_d < 0 ⇔ 2ζω_n T < 1 (e.g. ζ = 0.1 for the
-        exam's ship, ERRATA 8), naming zeta.
+        exam's ship, ERRATA 8), naming zeta (from :func:`~gnc_sym.models.ship.nomoto_pd_gains`).
 
     Returns
     -------
@@ -374,31 +383,27 @@ def pd_design(T, K, zeta, omega_b):
     s, wn, z = sp.symbols("s omega_n zeta")
     Ts, Ks, Kps, Kds, wb = sp.symbols("T K Kp Kd omega_b")
     Kp_f, Kd_f, wn_f, H = sym["Kp"], sym["Kd"], sym["omega_n"], sym["transfer"]
-    # refuse an unrealisable design from the floating-point values, before the exact algebra
-    wn_v = omega_n_from_bandwidth(zeta, omega_b)
-    num = {Ts: T, Ks: K, z: zeta, wn: wn_v}
-    _refuse_negative_gain(T, K, zeta, wn_v, float(Kp_f.subs(num)), float(Kd_f.subs(num)))
+    # the numeric design refuses an unrealisable one (naming zeta) before the exact algebra
+    wn_n = float(omega_n_from_bandwidth(zeta, omega_b))
+    Kp_n, Kd_n = ship.nomoto_pd_gains(T, K, zeta, wn_n)
     ex = {Ts: _exact(T), Ks: _exact(K), z: _exact(zeta), wb: _exact(omega_b)}
     wn_e = sp.simplify(wn_f.subs(ex))
     Kp_e = sp.simplify(Kp_f.subs(ex).subs(wn, wn_e))
     Kd_e = sp.simplify(Kd_f.subs(ex).subs(wn, wn_e))
     wn_v, Kp_v, Kd_v = float(wn_e), float(Kp_e), float(Kd_e)
-    if not math.isclose(wn_v, omega_n_from_bandwidth(zeta, omega_b), rel_tol=1e-12):
+    if not math.isclose(wn_v, wn_n, rel_tol=1e-12):
         raise DesignError("1f: SymPy's bandwidth solution disagrees with design.omega_n_from_bandwidth")
-    _refuse_negative_gain(T, K, zeta, wn_v, Kp_v, Kd_v)
+    # K_d = (2ζω_nT − 1)/K cancels near 2ζω_nT = 1: compare on the scale of its two terms
+    scale = (2 * zeta * wn_n * T + 1) / abs(K)
+    if not (math.isclose(Kp_v, Kp_n, rel_tol=1e-12)
+            and math.isclose(Kd_v, Kd_n, rel_tol=1e-12, abs_tol=1e-12 * scale)):
+        raise DesignError(f"1f: the symbolic design (Kp = {Kp_v!r}, Kd = {Kd_v!r}) disagrees with "
+                          f"ship.nomoto_pd_gains ({Kp_n!r}, {Kd_n!r})")
     bw = _loop_bandwidth(H, {Ts: T, Ks: K, Kps: Kp_v, Kds: Kd_v})
     return {"omega_n": wn_v, "Kp": Kp_v, "Kd": Kd_v, "bandwidth": bw,
             "exact": {"omega_n": wn_e, "Kp": Kp_e, "Kd": Kd_e},
             "formulas": {"omega_n": wn_f, "Kp": Kp_f, "Kd": Kd_f},
             "char_poly": sym["char_poly"], "transfer": H}
-
-
-def _refuse_negative_gain(T, K, zeta, wn, Kp, Kd):
-    if K * Kd < 0 or K * Kp <= 0:
-        raise DesignError(
-            f"parameter 'zeta': zeta = {zeta:g} needs the negative PD gain Kd = {Kd:.4g} "
-            f"(2*zeta*omega_n*T = {2 * zeta * wn * T:.4g} < 1: the ship alone is more damped "
-            "than the specification); choose a larger zeta or omega_b")
 
 
 @functools.lru_cache(maxsize=None)
@@ -461,7 +466,8 @@ def loop_blocks(Kp_los=None, waypoints=False):
     """The guidance + autopilot + ship loop as CasADi Functions, and its signals ([F21] Ch. 12).
 
     Blocks (each a ``casadi.Function`` with named scalar inputs and outputs):
-    LOS guidance ψ_d = atan(−K_p y_e) (1e), PD autopilot δ = −K_p(ψ − ψ_d) − K_d r (1f),
+    LOS guidance ψ_d = atan(−K_p y_e) (1e), PD autopilot δ = −K_p ssa(ψ − ψ_d) − K_d r (1f,
+    :func:`gnc_sym.control.pd_heading`),
     Nomoto ship T ṙ + r = K δ with ψ̇ = r, and cross-track kinematics ẏ_e = U sin(ψ − χ_p).
     A dynamic block's output ``<s>_dot`` is integrated into the signal ``s``. The loop is
     composed by calling the blocks on each other's outputs; the signal list (who feeds whom) is
@@ -481,7 +487,7 @@ def loop_blocks(Kp_los=None, waypoints=False):
                                     ("Kp_los", "Kp", "Kd", "T", "K", "U", "chi_p"))
     G = ca.Function("los_guidance", [y_e, Kp_l], [los_proportional(y_e, Kp_l)],
                     ["y_e", "Kp_los"], ["psi_d"])
-    C = ca.Function("pd_autopilot", [psi_d, psi, r, Kp, Kd], [-Kp * (psi - psi_d) - Kd * r],
+    C = ca.Function("pd_autopilot", [psi_d, psi, r, Kp, Kd], [pd_heading(psi, psi_d, r, Kp, Kd)],
                     ["psi_d", "psi", "r", "Kp", "Kd"], ["delta"])
     S = ca.Function("nomoto_ship", [delta, r, T, K],
                     [r, nom.f(r, delta, ca.vertcat(T, K))],
@@ -675,7 +681,8 @@ def solve(params=None):
                  "exponentially_stable_if": e["exponentially_stable_if"],
                  "V_dot": e["V_dot"], "f_limit": e["f_limit"],
                  "nonlinear": "GAS and locally ES, not GES (|y_e_dot| < U)",
-                 "linearised_rate": float(-U * p["Kp_los"])}
+                 "linearised_rate": float(e["a"].subs({sp.Symbol("U"): U,
+                                                       sp.Symbol("Kp"): p["Kp_los"]}))}
 
     f = pd_design(T, K, p["zeta"], p["omega_b"])
     out["1f"] = {"omega_n": f["omega_n"], "Kp": f["Kp"], "Kd": f["Kd"], "bandwidth": f["bandwidth"],

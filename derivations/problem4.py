@@ -27,6 +27,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from gnc_sym.control import pd_heading
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import Result, resolve_params
 from gnc_sym.model import Model
@@ -134,9 +135,10 @@ def nomoto_heading_loop():
     wind-moment (input) disturbance, ERRATA 23. The measured heading is y = ψ + d_out (the other
     reading of eq. 47: an additive output step). PID law ([F21] Ch. 15)
 
-    δ = −K_p (y − ψ_d) − K_d r − K_i z,   ż = y − ψ_d;
+    δ = −K_p ssa(y − ψ_d) − K_d r − K_i z,   ż = y − ψ_d;
 
-    K_i = 0 is the PD law. An autonomous Model (no inputs); δ is declared as an output.
+    the PD part is :func:`gnc_sym.control.pd_heading` (unsaturated), and K_i = 0 is the PD law.
+    An autonomous Model (no inputs); δ is declared as an output.
 
     Returns
     -------
@@ -156,8 +158,9 @@ def nomoto_heading_loop():
     Ki = m.param("Ki", 0.0, unit="1/s", domain="nonnegative")
     d_out = m.param("d_out", 0.0, unit="rad", doc="additive output (measurement) step")
     psi_d = m.param("psi_d", 0.0, unit="rad")
-    e = psi + d_out - psi_d
-    delta = -Kp * e - Kd * r - Ki * z
+    y = psi + d_out
+    e = y - psi_d
+    delta = pd_heading(y, psi_d, r, Kp, Kd) - Ki * z
     m.set_dynamics(psi=r, r=nom.f(r, delta, ca.vertcat(*nom_p)), z=e)
     m.output("delta", delta, unit="rad")
     m.output("e", e, unit="rad")
@@ -167,14 +170,16 @@ def nomoto_heading_loop():
 def nomoto_gains(T, K, omega_n, zeta=1.0):
     """PD/PID heading gains by pole placement on T ψ̈ + (1 + K K_d) ψ̇ + K K_p ψ = 0 ([F21] Ch. 15).
 
-    K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, K_i = ω_n K_p/10 (Fossen's rule for the integral gain).
-    Raises :class:`DesignError` when K_d would be negative (ω_n < 1/(2ζT)).
+    K_p, K_d from :func:`gnc_sym.models.ship.nomoto_pd_gains` (K_p = T ω_n²/K,
+    K_d = (2ζω_n T − 1)/K) at this problem's ω_n; K_i = ω_n K_p/10 (Fossen's rule for the
+    integral gain). Raises :class:`DesignError` naming ``omega_n_4c`` when K_d would be negative
+    (ω_n < 1/(2ζT)).
     """
-    Kp = T * omega_n**2 / K
-    Kd = (2 * zeta * omega_n * T - 1) / K
-    if Kd < 0 or Kp <= 0:
+    try:
+        Kp, Kd = ship.nomoto_pd_gains(T, K, zeta, omega_n)
+    except DesignError:
         raise DesignError(f"parameter 'omega_n_4c': the PD design needs omega_n >= 1/(2 zeta T) = "
-                          f"{1 / (2 * zeta * T):.4g} rad/s with K > 0 (got {omega_n})")
+                          f"{1 / (2 * zeta * T):.4g} rad/s (got {omega_n})") from None
     return {"Kp": Kp, "Kd": Kd, "Ki": omega_n * Kp / 10}
 
 

@@ -7,8 +7,9 @@ The closed loop (DESIGN.md, contract "ship-waypoints"; exam Problem 1, 1e–1h):
 - waypoint manager: circle of acceptance R, checked at the start of each step before the
   guidance (:class:`gnc_sym.guidance.WaypointManager`; the active index is the 5th state);
 - guidance: lookahead LOS ψ_d = χ_p + atan(−y_e/Δ) ([F21] §12.4.2);
-- autopilot: PD δ = sat(−K_p ssa(ψ − ψ_d) − K_d r) with the 1f pole-placement gains
-  K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, ω_n from the −3.01 dB bandwidth ω_b ([F21] §15.3);
+- autopilot: PD δ = sat(−K_p ssa(ψ − ψ_d) − K_d r) (:func:`gnc_sym.control.pd_heading`) with the
+  1f pole-placement gains (:func:`gnc_sym.models.ship.nomoto_pd_gains`), ω_n from the −3.01 dB
+  bandwidth ω_b ([F21] §15.3);
 - RK4, h = 0.1 s, δ held over the step; whole run in one call of the blocked run of
   :func:`gnc_sym.simulate.simulate` (generated C).
 
@@ -33,8 +34,9 @@ import casadi as ca
 import numpy as np
 
 from gnc_sym import codegen, simulate as sim
+from gnc_sym.control import pd_heading
 from gnc_sym.design import omega_n_from_bandwidth
-from gnc_sym.errors import DesignError, GncError, OutputExistsError
+from gnc_sym.errors import GncError, OutputExistsError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
 from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.kinematics import ssa
@@ -70,15 +72,11 @@ _MODEL_PARAMS = ["T", "K", "U"]  # ship.path_following() parameter order
 
 # ------------------------------------------------------------------------------------ design
 def pd_gains(T, K, zeta, omega_b):
-    """PD heading-autopilot gains for the Nomoto ship by pole placement (exam 1f; [F21] §15.3).
+    """PD heading-autopilot gains for the Nomoto ship from the bandwidth (exam 1f; [F21] §15.3).
 
-    With δ = −K_p (ψ − ψ_d) − K_d r the closed loop of T ṙ + r = K δ is
-    ψ/ψ_d = (K K_p/T) / (s² + (1 + K K_d)/T s + K K_p/T); matching s² + 2ζω_n s + ω_n² gives
-
-    K_p = T ω_n² / K,   K_d = (2 ζ ω_n T − 1) / K,
-
-    with ω_n from the bandwidth, ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2))
-    (:func:`gnc_sym.design.omega_n_from_bandwidth`).
+    ω_n from ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2))
+    (:func:`gnc_sym.design.omega_n_from_bandwidth`), then the pole-placement gains
+    K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K of :func:`gnc_sym.models.ship.nomoto_pd_gains`.
 
     Returns
     -------
@@ -88,21 +86,19 @@ def pd_gains(T, K, zeta, omega_b):
     ------
     DesignError
         When the design needs derivative feedback of the wrong sign (2ζω_n T < 1, e.g. ζ = 0.1
-        for the exam's ship, ERRATA 8).
+        for the exam's ship, ERRATA 8), naming zeta.
     """
     omega_n = float(omega_n_from_bandwidth(zeta, omega_b))
-    if 2 * zeta * omega_n * T - 1 < 0:
-        raise DesignError(f"parameter 'zeta': PD pole placement needs K*Kd = 2*zeta*omega_n*T - 1 "
-                          f">= 0, got {2 * zeta * omega_n * T - 1:.6g} (zeta = {zeta:g}, "
-                          f"omega_n = {omega_n:.6g} rad/s, T = {T:g} s)")
-    return omega_n, T * omega_n**2 / K, (2 * zeta * omega_n * T - 1) / K
+    Kp, Kd = ship.nomoto_pd_gains(T, K, zeta, omega_n)
+    return omega_n, Kp, Kd
 
 
 def autopilot_law(x, wp_k, wp_k1, Kp, Kd, Delta, delta_max):
     """Lookahead LOS + PD heading autopilot with rudder saturation.
 
     (s, y_e, χ_p) = path_errors(N, E, wp_k, wp_k1), ψ_d = ssa(χ_p + atan(−y_e/Δ)),
-    δ = sat(−K_p ssa(ψ − ψ_d) − K_d r, δ_max)   ([F21] §12.4.2 and §15.3; exam 1g).
+    δ = sat(−K_p ssa(ψ − ψ_d) − K_d r, δ_max) (:func:`gnc_sym.control.pd_heading`)
+    ([F21] §12.4.2 and §15.3; exam 1g).
 
     Parameters
     ----------
@@ -117,22 +113,8 @@ def autopilot_law(x, wp_k, wp_k1, Kp, Kd, Delta, delta_max):
     N, E, psi, r = x[0], x[1], x[2], x[3]
     _s, y_e, chi_p = path_errors(N, E, wp_k, wp_k1)
     psi_d = los_lookahead(y_e, chi_p, Delta)
-    delta = _saturate(-Kp * ssa(psi - psi_d) - Kd * r, delta_max)
+    delta = pd_heading(psi, psi_d, r, Kp, Kd, delta_max)
     return delta, psi_d, y_e
-
-
-def _saturate(delta, delta_max):
-    """Rudder saturation sat(δ) = max(−δ_max, min(δ, δ_max)) (:func:`gnc_sym.models.ship.rudder_saturation`).
-
-    For SX symbols written as ``if_else`` (nested selections), which CasADi generates as C
-    ternaries (``c ? a : 0``) inline in the step, where ``fmin``/``fmax`` are two calls into the
-    generated library's wrappers and on into libm every step. The values are the same for every
-    finite δ (and a NaN δ stays NaN instead of being clipped to a limit).
-    """
-    if isinstance(delta, ca.SX) or isinstance(delta_max, ca.SX):
-        return ca.if_else(delta > delta_max, delta_max,
-                          ca.if_else(delta < -delta_max, -delta_max, delta))
-    return ship.rudder_saturation(delta, delta_max)
 
 
 def closed_loop_step(wpm, h):
@@ -165,6 +147,11 @@ def _resolve(params):
     wn, Kp, Kd = pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
     P.update(omega_n=wn, Kp=Kp, Kd=Kd, delta_max=math.radians(P["delta_max_deg"]))
     return P
+
+
+def _waypoint_manager(P):
+    """The scenario's path: :data:`WAYPOINTS` visited cyclically, circle of acceptance ``P["R"]``."""
+    return WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
 
 
 def _pvec(P):
@@ -239,7 +226,7 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
     """
     steps = _check_steps(steps, DEFAULT_STEPS)
     P = _resolve(params)
-    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    wpm = _waypoint_manager(P)
     if out is not None:
         refuse_existing_file(out, force)
     if plots is not None:
@@ -303,7 +290,7 @@ def numpy_loop(steps, params=None):
     δ held. Returns the states (steps+1, 5) and the rudder (steps,).
     """
     P = _resolve(params)
-    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    wpm = _waypoint_manager(P)
     T, K, U, h = P["T"], P["K"], P["U"], P["h"]
     Kp, Kd, Delta, dmax = P["Kp"], P["Kd"], P["Delta"], P["delta_max"]
 
@@ -397,7 +384,7 @@ def handwritten_c_loop(steps, params=None, fn=None):
     if fn is None:
         return None
     P = _resolve(params)
-    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    wpm = _waypoint_manager(P)
     X = np.empty((steps + 1, 5))
     D = np.empty(steps)
     p = np.append(_pvec(P), P["h"])
@@ -433,7 +420,7 @@ def bench(steps=None):
     """
     steps = _check_steps(steps, BENCH_STEPS)
     P = _resolve(None)
-    wpm = WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
+    wpm = _waypoint_manager(P)
     step = closed_loop_step(wpm, P["h"])
     x0 = _x0(wpm)
     # The benchmark's loop has the numbers baked in, as the hand-written loop has them in

@@ -6,7 +6,9 @@
 - :func:`cross_track`: cross-track error dynamics ẏ_e = U sin(ψ − χ_p), states y_e, ψ, r
   ([F21] Ch. 12, LOS guidance);
 - :func:`kinematics_6dof`: η̇ = J_Θ(η) ν ([F21] Ch. 2, eq. 2.40), from which the reduced equations
-  ψ̇ = r and ẏ_e = U ψ of 1b follow by small-angle reduction (:func:`gnc_sym.symbolic.small_angle`).
+  ψ̇ = r and ẏ_e = U ψ of 1b follow by small-angle reduction (:func:`gnc_sym.symbolic.small_angle`);
+- :func:`nomoto_pd_gains`: the pole-placement gains of the PD heading law
+  (:func:`gnc_sym.control.pd_heading`) for the Nomoto ship ([F21] §15.3; exam 1f, 1h, 4c).
 
 The yaw dynamics are written in one place (:func:`nomoto`) and the other models call its CasADi
 Function, so nothing is typed twice. Units are SI: s, 1/s, m/s, rad, rad/s.
@@ -20,28 +22,26 @@ from __future__ import annotations
 import math
 
 import casadi as ca
-import numpy as np
 
+from gnc_sym.control import saturate
+from gnc_sym.errors import DesignError
 from gnc_sym.kinematics import J
 from gnc_sym.model import Model
 
 __all__ = ["nomoto", "path_following", "cross_track", "kinematics_6dof", "rudder_saturation",
-           "turning_radius", "DELTA_MAX"]
+           "turning_radius", "nomoto_pd_gains", "DELTA_MAX"]
 
 #: Default rudder limit, 35 deg in rad (a typical mechanical limit; the ship-waypoints scenario's).
 DELTA_MAX = math.radians(35.0)
 
 
 def rudder_saturation(delta, delta_max=DELTA_MAX):
-    """Rudder saturation sat(δ) = max(−δ_max, min(δ, δ_max)) (rad).
+    """Rudder saturation sat(δ) = max(−δ_max, min(δ, δ_max)) (rad), :func:`gnc_sym.control.saturate`.
 
-    Works for numbers (returns a float/ndarray) and for CasADi symbols (``fmin``/``fmax``, which
-    generate plain C). [F21] Ch. 15, actuator saturation of the rudder.
+    Works for numbers (returns a float/ndarray) and for CasADi values (``if_else``, generated as
+    inline C ternaries). [F21] Ch. 15, actuator saturation of the rudder.
     """
-    if isinstance(delta, (ca.SX, ca.MX, ca.DM)) or isinstance(delta_max, (ca.SX, ca.MX)):
-        return ca.fmax(-delta_max, ca.fmin(delta, delta_max))
-    out = np.clip(np.asarray(delta, dtype=float), -float(delta_max), float(delta_max))
-    return float(out) if out.ndim == 0 else out
+    return saturate(delta, delta_max)
 
 
 def turning_radius(U, K, delta):
@@ -50,6 +50,52 @@ def turning_radius(U, K, delta):
     In steady state ṙ = 0, so r_ss = K δ and the ship turns on a circle of radius U / |K δ|.
     """
     return abs(float(U) / (float(K) * float(delta)))
+
+
+def nomoto_pd_gains(T, K, zeta, omega_n):
+    """PD heading gains for the Nomoto ship by pole placement ([F21] §15.3; exam 1f, 1h, 4c).
+
+    With δ = −K_p (ψ − ψ_d) − K_d r (:func:`gnc_sym.control.pd_heading`) on T ṙ + r = K δ,
+    ψ̇ = r, the closed loop is T ψ̈ + (1 + K K_d) ψ̇ + K K_p ψ = K K_p ψ_d; matching
+    s² + 2ζω_n s + ω_n² gives
+
+    K_p = T ω_n² / K,   K_d = (2 ζ ω_n T − 1) / K.
+
+    These are the formulas that :func:`gnc_sym.derivations.problem1.pd_design` derives
+    symbolically from the model (and checks against this function).
+
+    Parameters
+    ----------
+    T, K : float
+        Nomoto time constant (s, > 0) and gain (1/s, != 0).
+    zeta, omega_n : float
+        Relative damping and natural frequency (rad/s) of the closed heading loop.
+
+    Returns
+    -------
+    Kp (rad/rad), Kd (s)
+
+    Raises
+    ------
+    DesignError
+        Naming ``zeta`` when the design needs feedback of the wrong sign: K K_d < 0, i.e.
+        2ζω_n T < 1 (the ship alone is more damped than the specification; e.g. ζ = 0.1 for the
+        exam's ship, ERRATA 8), or K K_p <= 0.
+
+    Examples
+    --------
+    >>> Kp, Kd = nomoto_pd_gains(22.0, 0.1, 1.0, 0.1)
+    >>> round(Kp, 9), round(Kd, 9)
+    (2.2, 34.0)
+    """
+    Kp = T * omega_n**2 / K
+    Kd = (2 * zeta * omega_n * T - 1) / K
+    if K * Kd < 0 or K * Kp <= 0:
+        raise DesignError(
+            f"parameter 'zeta': zeta = {zeta:g} needs the negative PD gain Kd = {Kd:.4g} "
+            f"(2*zeta*omega_n*T = {2 * zeta * omega_n * T:.4g} < 1: the ship alone is more damped "
+            "than the specification); choose a larger zeta or omega_b")
+    return Kp, Kd
 
 
 def _nomoto_params(m, disturbance, saturation):

@@ -31,6 +31,12 @@ def other():
     return p1.solve(OTHER)
 
 
+def hand_mission_geometry(U, K, T, delta_max_deg, L_min=2000.0):
+    """1h's (R, Δ) by hand (ERRATA 11): R_turn + U T, capped at half the shortest leg, and twice it."""
+    base = U / (abs(K) * math.radians(delta_max_deg)) + U * T
+    return min(base, L_min / 2), 2 * base
+
+
 def hand_wn(zeta, omega_b):
     """ω_n from ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2)) (hand derivation, [F21] §15.3)."""
     return omega_b / math.sqrt(1 - 2 * zeta**2 + math.sqrt(4 * zeta**4 - 4 * zeta**2 + 2))
@@ -241,8 +247,22 @@ def test_1h_mission_reaches_every_waypoint(exam):
     assert h["lookahead"] > 0 and 0 < h["acceptance_radius"] < 2000
     # after a switch inside the circle the ship is at most about R off the new leg
     assert 0 < h["max_cross_track"] <= 1.05 * h["acceptance_radius"]
-    assert exam["params"]["Delta"] == h["lookahead"]
-    assert exam["params"]["R_accept"] == h["acceptance_radius"]
+    # ERRATA 11 geometry by hand: R = min(U/(|K| δ_max) + U T, L_min/2), Δ = 2 (U/(|K| δ_max) + U T)
+    R, Delta = hand_mission_geometry(10.0, 0.1, 22.0, 35.0)
+    assert (R, Delta) == pytest.approx((383.702, 767.404), abs=1e-3)
+    assert h["acceptance_radius"] == pytest.approx(R, rel=1e-12)
+    assert h["lookahead"] == pytest.approx(Delta, rel=1e-12)
+    assert exam["params"]["Delta"] == pytest.approx(Delta, rel=1e-12)
+    assert exam["params"]["R_accept"] == pytest.approx(R, rel=1e-12)
+
+
+def test_1h_geometry_of_another_ship(other):
+    R, Delta = hand_mission_geometry(OTHER["U"], OTHER["K"], OTHER["T"], OTHER["delta_max_deg"])
+    assert R < 1000.0  # not capped: the circle is U/(|K| δ_max) + U T
+    assert other["1h"]["acceptance_radius"] == pytest.approx(R, rel=1e-12)
+    assert other["1h"]["lookahead"] == pytest.approx(Delta, rel=1e-12)
+    assert other["params"]["R_accept"] == pytest.approx(R, rel=1e-12)
+    assert other["params"]["Delta"] == pytest.approx(Delta, rel=1e-12)
 
 
 def test_1h_slow_turning_ship_still_switches():
@@ -252,6 +272,11 @@ def test_1h_slow_turning_ship_still_switches():
     R_turn = 10.0 / (0.03 * math.radians(35))
     assert res["1h"]["turning_radius"] == pytest.approx(R_turn, rel=1e-12)
     assert res["1h"]["acceptance_radius"] > R_turn
+    # here R_turn + U T > L_min/2: the circle is capped at 1000 m, the lookahead is not
+    R, Delta = hand_mission_geometry(10.0, 0.03, 60.0, 35.0)
+    assert R == 1000.0
+    assert res["1h"]["acceptance_radius"] == pytest.approx(R, rel=1e-12)
+    assert res["1h"]["lookahead"] == pytest.approx(Delta, rel=1e-12)
 
 
 def test_1h_given_geometry_is_used():

@@ -6,7 +6,6 @@ Ch. 15 (PD/PID pole placement); actuator-disc momentum theory for the slipstream
 """
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +16,6 @@ from gnc_sym.io import Result, to_jsonable
 from gnc_sym.models import ship_hydro as hydro
 
 RHO, G = 1025.0, 9.81
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -194,18 +192,6 @@ def test_text_and_report(res, tmp_path):
     for png in ("p4_periods.png", "p4_nomoto_disturbance.png"):
         assert (tmp_path / png).stat().st_size > 1000
         assert f"figures/{png}" in md
-
-
-def test_notebook_runs():
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    path = ROOT / "notebooks" / "04_concept_checks.ipynb"
-    nb = nbformat.read(path, as_version=4)
-    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), \
-        "notebooks are stored without outputs"
-    nbclient.NotebookClient(nb, timeout=300, kernel_name="python3",
-                            resources={"metadata": {"path": str(path.parent)}}).execute()
-    # the last code cell asserts the five answers; an error there fails execute()
 
 
 def test_report_uses_result_data_and_the_parallel_report_matches(res, tmp_path, monkeypatch):

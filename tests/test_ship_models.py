@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from gnc_sym.errors import ParameterError
+from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.models import ship
 
 
@@ -35,6 +35,17 @@ def test_nomoto_disturbance_and_saturation():
     assert got == pytest.approx(0.1 * (math.radians(35) + 0.01) / 22)
     assert ship.rudder_saturation(-2.0) == pytest.approx(-math.radians(35))
     assert ship.rudder_saturation(0.1) == pytest.approx(0.1)
+
+
+def test_nomoto_pd_gains_by_hand():
+    # T ψ̈ + (1 + K Kd) ψ̇ + K Kp ψ = 0 against s² + 2ζω_n s + ω_n²: Kp = T ω_n²/K, Kd = (2ζω_nT − 1)/K
+    Kp, Kd = ship.nomoto_pd_gains(22.0, 0.1, 1.0, 0.1)
+    assert (Kp, Kd) == pytest.approx((2.2, 34.0), rel=1e-12)
+    assert np.roots([22.0, 1 + 0.1 * Kd, 0.1 * Kp]) == pytest.approx([-0.1, -0.1], abs=1e-6)
+    # a negative K flips both gains; K Kd and K Kp keep their signs
+    assert ship.nomoto_pd_gains(22.0, -0.1, 1.0, 0.1) == pytest.approx((-2.2, -34.0), rel=1e-12)
+    with pytest.raises(DesignError, match="zeta"):
+        ship.nomoto_pd_gains(22.0, 0.1, 0.1, 0.1)  # 2ζω_nT = 0.44 < 1: K_d < 0
 
 
 def test_path_following_composes_nomoto():

@@ -13,7 +13,6 @@ import pytest
 from gnc_sym import simulate as sim
 from gnc_sym.derivations import ship_scenarios as sc
 from gnc_sym.errors import DesignError, OutputExistsError, ParameterError
-from gnc_sym.guidance import WaypointManager
 from gnc_sym.models import ship
 
 HAVE_CC = shutil.which("cc") is not None or shutil.which("gcc") is not None
@@ -47,7 +46,7 @@ def test_autopilot_law_by_hand():
 
 def test_generated_c_vm_and_numpy_loop_agree():
     P = sc._resolve(None)
-    wpm = WaypointManager(sc.WAYPOINTS, P["R"], cyclic=True, name="R")
+    wpm = sc._waypoint_manager(P)
     n = 3000
     c = sc._run(wpm, P, n, backend="c")
     vm = sc._run(wpm, P, n, backend="vm")
@@ -155,8 +154,10 @@ def test_symbolic_saturation_equals_the_model_clip():
     """The step's if_else saturation (inline C ternaries) gives ship.rudder_saturation's values."""
     import casadi as ca
 
+    from gnc_sym.control import saturate
+
     d = ca.SX.sym("d")
-    f = ca.Function("sat", [d], [sc._saturate(d, math.radians(35))])
+    f = ca.Function("sat", [d], [saturate(d, math.radians(35))])
     for v in (-2.0, -math.radians(35), -0.3, -0.0, 0.0, 1e-9, 0.3, math.radians(35), 7.0):
         assert float(f(v)) == ship.rudder_saturation(v, math.radians(35))
 
