@@ -45,6 +45,8 @@ __all__ = ["PARAMS", "PRINTED", "solve", "text", "report", "resolve", "turning",
 
 #: The ``--set`` parameters: name -> (default, domain, unit, doc). A default of None is chosen
 #: by :func:`solve` from the other parameters (and reported in ``result["params"]``).
+TITLE = "Problem 1 — Ship path-following control system"
+
 PARAMS = {
     "T": (22.0, "positive", "s", "Nomoto time constant"),
     "K": (0.1, "nonzero", "1/s", "Nomoto gain"),

@@ -38,6 +38,8 @@ __all__ = ["PARAMS", "solve", "text", "report", "periods_4a", "rudder_4b", "nomo
            "nomoto_gains", "disturbance_4c", "added_mass_4d", "munk_4e"]
 
 #: ``--set`` parameters of Problem 4: name -> (default, domain, unit, doc).
+TITLE = "Problem 4 — Concept checks"
+
 PARAMS = {
     "payload_4a": (45.0, "nonnegative", "kg", "Otter USV payload of the loaded condition (<= 45)"),
     "thrust_4b": (2.5e5, "positive", "N", "bollard thrust of the propeller ahead of the rudder"),
