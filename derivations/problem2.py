@@ -62,6 +62,8 @@ __all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "text", "report", "reduce
 #: Va = 35 m/s: about 2.3 times the model's stall speed (≈ 15.3 m/s, :func:`uav.stall_speed`), so
 #: the trim (alpha ≈ 0.2°, delta_e ≈ −2.8°, throttle ≈ 0.46) is deep in attached flow with the
 #: throttle mid-range, leaving margin both ways for the climb and for ±20 % model errors.
+TITLE = "Problem 2 — UAV altitude control system"
+
 PARAMS = {
     "Va": (35.0, "positive", "m/s", "airspeed of the trim and of the throttle loop"),
     "h_d": (150.0, "positive", "m", "desired altitude (the loop starts level at 100 m)"),

@@ -48,6 +48,8 @@ __all__ = ["PARAMS", "SCENARIOS", "solve", "text", "report", "models", "identity
            "ins_design", "run_estimators", "covariance_long_run", "InsKfScenario"]
 
 #: ``--set`` parameters: name -> (default, domain, unit, doc).
+TITLE = "Problem 3 — Estimation and navigation"
+
 PARAMS = {
     "phi": (0.1, "real", "rad", "roll angle at which A(t), C(t), D(t) are evaluated"),
     "theta": (-0.05, "real", "rad", "pitch angle (not ±pi/2)"),
