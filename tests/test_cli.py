@@ -29,6 +29,8 @@ def run(args, cwd):
     (["solve", "--problem", "1", "--set", "zeta=0.1"], "zeta"),
     (["solve", "--problem", "2", "--set", "k1=0"], "'k1': must be > 0"),
     (["solve", "--problem", "2", "--set", "Va=-3"], "'Va': must be > 0"),
+    (["solve", "--problem", "3", "--set", "var_gnss=-1"], "'var_gnss': must be > 0"),
+    (["solve", "--problem", "3", "--set", "theta=1.5707963267948966"], "theta"),
     (["simulate", "no-such-scenario"], "'scenario'"),
     (["codegen", "no-such-target", "--out", "x"], "'scenario'"),
 ])

@@ -1,7 +1,5 @@
 """Problem 3 end to end: solve() keys, 3f checks, the 10^6-step covariance run, bad input."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -139,16 +137,6 @@ def test_bad_input_is_a_parameter_error(params, name):
         p3.solve(params)
     assert e.value.name == name
 
-
-def test_cli_negative_variance_exits_2():
-    proc = subprocess.run([sys.executable, "-m", "gnc_sym.cli", "solve", "--problem", "3",
-                           "--set", "var_gnss=-1"], capture_output=True, text=True)
-    if "No module named gnc_sym.cli.__main__" in proc.stderr:
-        proc = subprocess.run([sys.executable, "-c", "import sys; from gnc_sym.cli import main; "
-                               "sys.exit(main(sys.argv[1:]))", "solve", "--problem", "3",
-                               "--set", "var_gnss=-1"], capture_output=True, text=True)
-    assert proc.returncode == 2
-    assert len(proc.stderr.strip().splitlines()) == 1 and "var_gnss" in proc.stderr
 
 
 def test_report_draws_from_result_data(result, tmp_path, monkeypatch):
