@@ -18,7 +18,7 @@ import sys
 import tempfile
 import time
 
-from gnc_sym.errors import ParameterError
+from gnc_sym.errors import GncError, ParameterError
 
 _CLI = "import sys; from gnc_sym.cli import main; sys.exit(main(sys.argv[1:]))"
 
@@ -62,9 +62,11 @@ class SolveAll:
             for label in ("cold_cache", "warm_cache"):
                 out = os.path.join(tmp, label)
                 c0, t0 = _children_cpu(), time.perf_counter()
-                subprocess.run([sys.executable, "-c", _CLI, "solve", "--problem", "all",
-                                "--report", out], check=True, env=env, cwd=tmp,
-                               stdout=subprocess.DEVNULL)
+                run = subprocess.run([sys.executable, "-c", _CLI, "solve", "--problem", "all",
+                                      "--report", out], env=env, cwd=tmp,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                if run.returncode != 0:
+                    raise GncError(f"solve-all: the report run failed: {run.stderr.strip()[-500:]}")
                 times[label] = time.perf_counter() - t0
                 cpu[label] = _children_cpu() - c0
             proc = subprocess.run([sys.executable, "-c", _STAGES, os.path.join(tmp, "stages")],
