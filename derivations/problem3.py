@@ -33,7 +33,6 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
-from scipy.stats import chi2
 
 from gnc_sym import codegen
 from gnc_sym import estimation as est
@@ -547,6 +546,8 @@ def _metrics(o, nees_mc, runs, outage):
     after = t >= 30.0   # after the initial transient
     during = (t >= outage[0]) & (t < outage[1])
     n = 9
+    from scipy.stats import chi2  # here, not at import: scipy.stats alone takes ~0.4 s to load
+
     lo, hi = chi2.ppf(0.025, runs * n) / runs, chi2.ppf(0.975, runs * n) / runs
     b_err = o["kf_x"][:, 6:9] - BIAS_TRUE
     last = t >= t[-1] - 50.0
