@@ -634,7 +634,13 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
         ``robust`` (all runs within the nominal tolerance), and per run ``errors`` (h(T) − h_d)
         and ``factors`` (M × len(perturbed)) as arrays.
     """
-    T = float(T or MC["T"])
+    if T is None:
+        # long enough for any step: the rate-limited climb |h_d - h0|/hdot_max plus 10 s to
+        # settle (the exam's 50 m step: 20 + 10 = MC['T'] = 30 s), so the statistics measure
+        # the model error, not a transient still under way
+        climb = abs(_resolve(params)["h_d"] - LOOP["h0"]) / LOOP["hdot_max"]
+        T = max(MC["T"], climb + 10.0)
+    T = float(T)
     p, tr, pv, x0, dt, N, _P = _prepare(params, T=T)
     M = int(runs or MC["runs"])
     P, factors = _mc_params(p, tr, pv, M, MC["seed"] if seed is None else seed)
