@@ -22,12 +22,9 @@ Ch. 2 (kinematics), Ch. 13-14 (Kalman filter, INS, observers).
 """
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import math
-import os
-import sys
 import time
 from pathlib import Path
 
@@ -41,7 +38,7 @@ from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_pa
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
-from gnc_sym.simulate import rk4_step, simulate as run_steps
+from gnc_sym.simulate import quiet_stderr, rk4_step, simulate as run_steps
 
 __all__ = ["PARAMS", "SCENARIOS", "solve", "text", "report", "models", "identity_32",
            "ins_design", "run_estimators", "covariance_long_run", "InsKfScenario"]
@@ -340,20 +337,6 @@ def _block_size(N, base=BLOCK):
     return base
 
 
-@contextlib.contextmanager
-def _quiet_stderr():
-    """Silence C-level stderr (file descriptor 2) inside the block."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
-
-
 def _accumulate(f, N):
     """Named Function (x0, U) -> (X, further outputs) of ``f.mapaccum(N)``, U with N columns."""
     acc = f.mapaccum(N)
@@ -375,7 +358,7 @@ def _block_function(step, B, runs):
     outs = acc.call([s0, W])
     one = ca.Function(f"p3_block_{B}", [s0, W], [outs[0][:, -1], ca.vertcat(*outs[1:])],
                       ["s0", "w"], ["s", "y"])
-    with _quiet_stderr():   # CasADi's "VM map runs serially" notice; the generated C is OpenMP
+    with quiet_stderr():   # CasADi's "VM map runs serially" notice; the generated C is OpenMP
         mapped = one.map(runs, "openmp")
     S0 = ca.MX.sym("s0", step.size1_in(0), runs)
     Ws = ca.MX.sym("w", step.size1_in(1), B * runs)

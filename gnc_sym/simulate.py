@@ -686,7 +686,7 @@ def _fold_shared(step: ca.Function, N: int, base: int = 64) -> ca.Function:
 
 
 @contextlib.contextmanager
-def _quiet_stderr(active=True):
+def quiet_stderr(active=True):
     """Silence the C-level stderr (file descriptor 2) inside the block, e.g. CasADi's notice."""
     if not active:
         yield
@@ -720,7 +720,7 @@ def _build_mc(step, N, M, rows, par, backend):
     run = ca.Function(f"run_{step.name()}_{N}", [x_sym, p_sym], outs)
     # CasADi's pip wheel prints "not compiled with WITH_OPENMP ... serial evaluation" here: that
     # concerns its VM only; the generated C below carries "#pragma omp parallel for". Silenced.
-    with _quiet_stderr(par == "openmp"):
+    with quiet_stderr(par == "openmp"):
         mc = run.map(M, par)
     X0s = ca.MX.sym("x0s", nx, M)
     Ps = ca.MX.sym("ps", n_p, M)
