@@ -78,3 +78,28 @@ def test_unusable_output_paths_are_one_line_errors(tmp_path):
         assert p.returncode == 2, p.stderr
         assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
     assert f.read_text() == "x"
+
+
+def test_full_report_covers_every_sub_question(tmp_path):
+    import re
+
+    d = tmp_path / "rep"
+    p = run(["solve", "--problem", "all", "--report", str(d)], tmp_path)
+    assert p.returncode == 0, p.stderr
+    md = (d / "report.md").read_text()
+    subs = [f"{n}{c}" for n, cs in (("1", "abcdefgh"), ("2", "abcdef"), ("3", "abcdef"),
+                                    ("4", "abcde")) for c in cs]
+    for s in subs:
+        assert re.search(rf"^###\s+{s}\b", md, re.M), f"report has no section {s}"
+    links = re.findall(r"\]\((figures/[^)]+\.png)\)", md)
+    assert len(links) >= 5
+    for link in links:
+        assert (d / link).stat().st_size > 1000, link
+    assert "ERRATA" in md
+    sol = json.loads((d / "solution.json").read_text())
+    assert set(subs) - {"1g"} <= set(sol)
+    # a second run into the same folder is refused without --force, and allowed with it
+    again = run(["solve", "--problem", "4", "--report", str(d)], tmp_path)
+    assert again.returncode == 2 and "--force" in again.stderr
+    forced = run(["solve", "--problem", "4", "--report", str(d), "--force"], tmp_path)
+    assert forced.returncode == 0, forced.stderr
