@@ -76,6 +76,12 @@ INPUTS = nav.TAU + nav.GRAVITY
 # parameters and models
 # --------------------------------------------------------------------------------------------------
 
+MATRIX_PARAMS = {
+    "M": "3x3 mass matrix incl. added mass (kg), symmetric positive definite; default REMUS 100",
+    "D": "3x3 linear damping matrix (kg/s); default REMUS 100",
+}
+
+
 def _parse_matrix(name, value):
     if isinstance(value, str):
         try:

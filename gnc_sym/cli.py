@@ -53,13 +53,18 @@ def _registries(attr):
 
 
 def parse_sets(items):
-    """Parse ``NAME=VALUE`` items into a dict of floats; a malformed item is a ParameterError."""
+    """Parse ``NAME=VALUE`` items: numbers become floats, a value starting with ``[`` (a matrix
+    such as ``M=[[1,0,0],[0,1,0],[0,0,1]]``) is passed on as text for its problem to parse and
+    check. A malformed item is a ParameterError."""
     out = {}
     for item in items or []:
         if "=" not in item:
             raise ParameterError(item, "must be given as NAME=VALUE")
         name, value = item.split("=", 1)
         name = name.strip()
+        if value.strip().startswith("["):
+            out[name] = value.strip()
+            continue
         try:
             out[name] = float(value)
         except ValueError:
@@ -67,13 +72,22 @@ def parse_sets(items):
     return out
 
 
+def _known(mod):
+    """Parameter names a problem accepts: ``PARAMS`` (numbers) and ``MATRIX_PARAMS`` (matrices)."""
+    return {**mod.PARAMS, **getattr(mod, "MATRIX_PARAMS", {})}
+
+
 def split_params(sets, problems):
     """Give each problem the ``--set`` values it knows; a name no selected problem knows is an error."""
     per = {n: {} for n in problems}
     for name, val in sets.items():
-        owners = [n for n in problems if name in problem_module(n).PARAMS]
+        owners = [n for n in problems if name in _known(problem_module(n))]
+        if isinstance(val, str):
+            bad = [n for n in owners if name not in getattr(problem_module(n), "MATRIX_PARAMS", {})]
+            if bad:
+                raise ParameterError(name, "must be a number", val)
         if not owners:
-            known = sorted({k for n in problems for k in problem_module(n).PARAMS})
+            known = sorted({k for n in problems for k in _known(problem_module(n))})
             raise ParameterError(name, f"unknown parameter (known: {', '.join(known)})")
         for n in owners:
             per[n][name] = val

@@ -31,6 +31,10 @@ def run(args, cwd):
     (["solve", "--problem", "2", "--set", "Va=-3"], "'Va': must be > 0"),
     (["solve", "--problem", "3", "--set", "var_gnss=-1"], "'var_gnss': must be > 0"),
     (["solve", "--problem", "3", "--set", "theta=1.5707963267948966"], "theta"),
+    (["solve", "--problem", "3", "--set", "M=[[0,0,0],[0,1,0],[0,0,1]]"], "'M': must be nonsingular"),
+    (["solve", "--problem", "3", "--set", "M=[[1,0],[0,1]]"], "'M': must be a 3x3 matrix"),
+    (["solve", "--problem", "3", "--set", "D=[[1,0],[0,1]]"], "'D': must be a 3x3 matrix"),
+    (["solve", "--problem", "1", "--set", "T=[[1]]"], "'T': must be a number"),
     (["simulate", "no-such-scenario"], "'scenario'"),
     (["codegen", "no-such-target", "--out", "x"], "'scenario'"),
 ])
