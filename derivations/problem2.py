@@ -87,10 +87,11 @@ LOOP = {
     "k_r": 0.2,         # rad/(rad/s), yaw damper: delta_r = -k_r r
     "delta_e_max": 0.5,  # rad, elevator limit
     "dt": 0.02,         # s, RK4 step
-    "T": 60.0,          # s, horizon of uav-altitude
+    "T": 60.0,          # s, shortest horizon of uav-altitude (longer for big steps: _horizon)
+    "T_settle": 10.0,   # s, settling allowed after the rate-limited climb (_horizon)
 }
 
-#: Monte-Carlo settings of 2f: runs, horizon, relative spread of the controller's parameters.
+#: Monte-Carlo settings of 2f: runs, shortest horizon, relative spread of the controller's parameters.
 MC = {"runs": 1000, "T": 30.0, "spread": 0.20, "seed": 2,
       "perturbed": ("m", "C_L0", "C_Lalpha", "C_Ldelta_e", "C_Dp"), "tolerance": 1.0}
 
@@ -446,6 +447,19 @@ def _loop_vector(p, tr):
     return np.array([vals[n] for n in LOOP_P], float)
 
 
+def _climb_time(p):
+    """Duration (s) of the rate-limited part of the reference, LOOP['h0'] -> h_d at
+    LOOP['hdot_max']: |h_d - h0| / hdot_max (the exam's 50 m step: 20 s)."""
+    return abs(p["h_d"] - LOOP["h0"]) / LOOP["hdot_max"]
+
+
+def _horizon(p, T_min):
+    """Horizon covering any step: max(T_min, climb + LOOP['T_settle']) with the climb of
+    :func:`_climb_time`, so a run ends settled rather than mid-climb (the exam's defaults keep
+    T_min: LOOP['T'] = 60 s nominal, MC['T'] = 30 s Monte Carlo)."""
+    return max(float(T_min), _climb_time(p) + LOOP["T_settle"])
+
+
 def _prepare(params, steps=None, T=None):
     """The nominal closed-loop run's setup, shared by every run of the loop.
 
@@ -453,14 +467,17 @@ def _prepare(params, steps=None, T=None):
     -------
     p (resolved parameters), tr (trim at Va, level at LOOP['h0']), pv (model parameter values),
     x0 (closed-loop start state: the trim, xi_V = 0, h_ref = h0), dt, N (``steps``, else
-    T / dt with T = LOOP['T']), P (the nominal parameter vector [p_true, p_ctrl, loop]).
+    T / dt, else T = :func:`_horizon` (p, LOOP['T'])), P (the nominal parameter vector
+    [p_true, p_ctrl, loop]).
     """
     p = _resolve(params)
     tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
     pv = _model().param_values()
     x0 = np.concatenate([tr.x, [0.0, LOOP["h0"]]])
     dt = LOOP["dt"]
-    N = int(steps) if steps else int(round((LOOP["T"] if T is None else T) / dt))
+    if T is None:
+        T = _horizon(p, LOOP["T"])
+    N = int(steps) if steps else int(round(T / dt))
     P = np.concatenate([pv, pv, _loop_vector(p, tr)])
     return p, tr, pv, x0, dt, N, P
 
@@ -471,7 +488,9 @@ def _step(dt):
 
 
 def run_altitude_step(params=None, steps=None, backend="c"):
-    """Simulate the altitude step LOOP['h0'] -> h_d on the full model (RK4, generated C).
+    """Simulate the altitude step LOOP['h0'] -> h_d on the full model (RK4, generated C), for
+    ``steps`` steps, else over :func:`_horizon` (60 s for the exam's 50 m step; a 200 m step
+    climbs 80 s at hdot_max and gets 90 s).
 
     Returns
     -------
@@ -557,6 +576,29 @@ def internal_dynamics(params=None):
             "pitch_frequency": float(abs(pitch)), "sampled_spectral_radius": rho}
 
 
+def _sampling_bound(rho):
+    """The largest checked sample time Ts such that every checked Ts' <= Ts gives a stable
+    sampled loop (spectral radius < 1), from ``internal_dynamics()['sampled_spectral_radius']``;
+    None when even the fastest checked rate is unstable."""
+    bound = None
+    for Ts in sorted(rho):
+        if rho[Ts] >= 1.0:
+            break
+        bound = Ts
+    return bound
+
+
+def _sampling_sentence(rho):
+    """One sentence on the sample rate an implementation of the law needs (2d, example.c)."""
+    bound = _sampling_bound(rho)
+    head = ("the simulations here evaluate the law continuously (at every RK4 stage); a sampled "
+            "implementation ")
+    if bound is None:
+        return head + (f"is unstable at every rate checked (down to Ts = {min(rho) * 1e3:g} ms): "
+                       "run it faster than that or redesign it in discrete time")
+    return head + f"must run at Ts <= {bound * 1e3:g} ms (the exported C states this in example.c)"
+
+
 # --------------------------------------------------------------------------------------------------
 # 2e
 # --------------------------------------------------------------------------------------------------
@@ -635,11 +677,9 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
         and ``factors`` (M × len(perturbed)) as arrays.
     """
     if T is None:
-        # long enough for any step: the rate-limited climb |h_d - h0|/hdot_max plus 10 s to
-        # settle (the exam's 50 m step: 20 + 10 = MC['T'] = 30 s), so the statistics measure
-        # the model error, not a transient still under way
-        climb = abs(_resolve(params)["h_d"] - LOOP["h0"]) / LOOP["hdot_max"]
-        T = max(MC["T"], climb + 10.0)
+        # long enough for any step (the exam's 50 m step: 20 + 10 = MC['T'] = 30 s), so the
+        # statistics measure the model error, not a transient still under way
+        T = _horizon(_resolve(params), MC["T"])
     T = float(T)
     p, tr, pv, x0, dt, N, _P = _prepare(params, T=T)
     M = int(runs or MC["runs"])
@@ -713,7 +753,8 @@ def solve(params=None):
         "stable, but it is not part of the proof",
         "sampled and held (ZOH), the same law destabilises that mode unless fast: spectral radius "
         + ", ".join(f"{r:.4f} at Ts = {Ts * 1e3:g} ms" for Ts, r in
-                    internal["sampled_spectral_radius"].items()),
+                    internal["sampled_spectral_radius"].items())
+        + "; " + _sampling_sentence(internal["sampled_spectral_radius"]),
         "the reduced model: small phi, theta; v phi ≈ 0, r phi ≈ 0; u_dot = 0 (V_a held); no wind; "
         "exact knowledge of f and b (see 2f)",
         "h_d constant: a moving reference adds -h_d_dot to z1_dot (the loop uses a rate-limited "
@@ -1052,12 +1093,67 @@ class _MonteCarloScenario:
 SCENARIOS = {"uav-altitude": _AltitudeScenario(), "uav-montecarlo": _MonteCarloScenario()}
 
 
+def _example_header(p, internal):
+    """The comment block heading the exported example.c: gains, and the sample rate the law
+    needs, from the 2d sampled-control analysis (:func:`internal_dynamics`) at the same p."""
+    rho = internal["sampled_spectral_radius"]
+    bound = _sampling_bound(rho)
+    pm = internal["pitch_mode"]
+    rows = [f"     Ts = {Ts * 1e3:>3g} ms: spectral radius {r:.4f}  "
+            f"{'stable' if r < 1.0 else 'UNSTABLE'}" for Ts, r in sorted(rho.items())]
+    if bound is None:
+        need = (f"   Every sample time checked is unstable: do not run this law sampled at\n"
+                f"   Ts >= {min(rho) * 1e3:g} ms; evaluate it faster or redesign it in discrete time.")
+    else:
+        slower = [Ts for Ts in rho if Ts > bound]
+        need = (f"   REQUIRED: call delta_e at Ts <= {bound * 1e3:g} ms with fresh measurements each call"
+                + (f"\n   (checked slower rates, from {min(slower) * 1e3:g} ms, are unstable)."
+                   if slower else "."))
+    return "\n".join([
+        "/* uav_backstepping: backstepping elevator law delta_e(x, h_d) of gnc_sym Problem 2,",
+        f"   exported with k1 = {p['k1']:g} 1/s, k2 = {p['k2']:g} 1/s and the nominal Aerosonde",
+        "   parameters (gnc-sym codegen uav-altitude; gnc_sym.derivations.problem2.export_law).",
+        "",
+        "   SAMPLE RATE. The law is designed and verified in continuous time, and gnc_sym",
+        "   simulates it continuously (evaluated at every RK4 stage). Sampled with a zero-order",
+        "   hold it destabilises the lightly damped pitch mode, which the backstepping proof does",
+        f"   not cover ({pm.real:.3f} +/- {abs(pm.imag):.3f}j rad/s, damping ratio "
+        f"{internal['pitch_damping']:.3f}).",
+        "   Sampled closed loop linearised at the trim (Va = "
+        f"{p['Va']:g} m/s, h = h_d = {p['h_d']:g} m):",
+        *rows,
+        need,
+        "",
+        "   Also: delta_e is returned unsaturated (the simulated loop limits it to +/-"
+        f"{LOOP['delta_e_max']:g} rad),",
+        "   and the law assumes a constant h_d (the simulated loop rate-limits its reference to",
+        f"   {LOOP['hdot_max']:g} m/s). */",
+        "",
+    ])
+
+
 def export_law(out_dir, force=False, params=None):
-    """Standalone C of the backstepping law δ_e(x, h_d) with the default gains and the nominal
-    Aerosonde parameters (``gnc-sym codegen uav-altitude``).
+    """Standalone C of the backstepping law δ_e(x, h_d) with the nominal Aerosonde parameters
+    (``gnc-sym codegen uav-altitude``).
 
     ``make -C DIR`` builds ``DIR/example`` with ``cc -std=c99 -Wall -Wextra -Werror``;
     ``DIR/example p_n p_e h u v w phi theta psi p q r h_d`` prints δ_e (rad, unsaturated).
+    ``example.c`` opens with a comment stating the sample rate the law needs, from the 2d
+    sampled-control analysis (:func:`internal_dynamics`) at the same parameters: the law is
+    continuous-time, and sampled too slowly (ZOH) it destabilises the pitch mode.
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        Destination folder (refused if not empty unless ``force``).
+    force : bool
+        Replace the four files in a non-empty ``out_dir``.
+    params : dict, optional
+        :data:`PARAMS` overrides. ``k1`` (default 0.5 1/s) and ``k2`` (default 2.0 1/s) are
+        compiled into the law; ``Va`` (default 35 m/s) and ``h_d`` (default 150 m) only set the
+        trim at which the sample-rate analysis of the header is made (h_d is an input of the
+        exported function). ``gnc-sym codegen`` calls ``export_law(out_dir, force=...)``, i.e.
+        with these defaults.
 
     Returns
     -------
@@ -1065,13 +1161,14 @@ def export_law(out_dir, force=False, params=None):
         The files written.
     """
     p = _resolve(params)
+    header = _example_header(p, internal_dynamics(p))
     cl = closed_loop()
     m = _model()
     xs, hd = ca.SX.sym("x", 12), ca.SX.sym("h_d")
     pv = m.param_values()
     de = cl["law"](xs, hd, pv, p["k1"], p["k2"])
     fn = ca.Function("uav_backstepping", [xs, hd], [de], ["x", "h_d"], ["delta_e"])
-    example = codegen.example_main_source(fn, "uav_backstepping", m.state_names + ["h_d"])
+    example = header + codegen.example_main_source(fn, "uav_backstepping", m.state_names + ["h_d"])
     out = codegen.export_standalone([fn], out_dir, "uav_backstepping", example, force=force)
     return [str(out / n) for n in ("uav_backstepping.c", "uav_backstepping.h", "Makefile",
                                    "example.c")]

@@ -132,6 +132,27 @@ def test_closed_loop_settles(params):
     assert not s["elevator_saturated"]
 
 
+@pytest.mark.parametrize("hd", [300.0, 60.0])
+def test_large_climb_and_descent_settle(hd):
+    """A 200 m climb (80 s at 2.5 m/s) and a 40 m descent end within the requirement: |h - h_d|
+    <= 1 m and |V_a - V_ref| <= 1 m/s (issue 4), the run being long enough to get there."""
+    sim = P2.run_altitude_step({"h_d": hd})
+    s = sim["summary"]
+    assert abs(s["h_error_final"]) <= 1.0
+    assert abs(s["Va_error_final"]) <= 1.0 and s["Va_error_max_last_10s"] <= 1.0
+    assert s["settling_time_1m"] < sim["result"].t[-1]
+    assert not s["elevator_saturated"]
+
+
+def test_horizons_cover_the_climb_and_keep_the_exam_defaults():
+    # the exam's 50 m step keeps its horizons: 60 s nominal, 30 s Monte Carlo
+    assert P2.run_altitude_step()["summary"]["steps"] * P2.LOOP["dt"] == pytest.approx(60.0)
+    assert P2.monte_carlo_robustness(runs=2)["T"] == 30.0
+    # 200 m at 2.5 m/s is an 80 s climb; both runs outlast it
+    assert P2.run_altitude_step({"h_d": 300.0})["result"].t[-1] > 80.0
+    assert P2.monte_carlo_robustness({"h_d": 300.0}, runs=2)["T"] > 80.0
+
+
 @pytest.mark.parametrize("bad,exc", [({"k1": 0}, ParameterError), ({"k1": -1}, ParameterError),
                                      ({"k2": 0}, ParameterError), ({"Va": 0}, ParameterError),
                                      ({"Va": -10}, ParameterError), ({"Va": 4.0}, DesignError),
@@ -167,6 +188,23 @@ def test_codegen_standalone(tmp_path):
         T.delta_e, abs=1e-6)
     with pytest.raises(Exception, match="not empty"):
         P2.export_law(out)
+
+
+def test_codegen_example_states_the_sample_rate(res, tmp_path):
+    """example.c opens with the sampling requirement of the 2d ZOH analysis (issue: the law is
+    continuous-time; sampled at 5 ms or 10 ms it destabilises the pitch mode)."""
+    P2.export_law(tmp_path / "law")
+    src = (tmp_path / "law" / "example.c").read_text()
+    head = src[:src.index("#include")]
+    rho = res["2d"]["sampled_spectral_radius"]
+    for ts, r in rho.items():          # keys: Ts in seconds
+        assert f"Ts = {float(ts) * 1e3:>3g} ms: spectral radius {r:.4f}" in head
+    # the requirement: the slowest checked rate whose sampled loop is stable (radius < 1)
+    stable = [float(ts) for ts, r in rho.items() if r < 1.0]
+    assert stable == [0.002]
+    assert "REQUIRED: call delta_e at Ts <= 2 ms" in head
+    assert "k1 = 0.5 1/s, k2 = 2 1/s" in head
+    assert "Ts <= 2 ms" in " ".join(res["2d"]["not_covered"])
 
 
 def test_report_draws_from_result_data(res, tmp_path, monkeypatch):
