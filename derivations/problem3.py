@@ -522,7 +522,8 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
 
 
 def _rmse(e):
-    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+    """Root-mean-square of the error norms; None for an empty window (a run too short for it)."""
+    return float(np.sqrt(np.mean(np.sum(e ** 2, axis=1)))) if len(e) else None
 
 
 def _metrics(o, nees_mc, runs, outage):
@@ -532,7 +533,7 @@ def _metrics(o, nees_mc, runs, outage):
     e = {"kf_p": o["kf_x"][:, 0:3] - X[:, 0:3], "ins_p": o["ins_x"][:, 0:3] - X[:, 0:3],
          "kf_v": kf_vn - o["v_n"], "ins_v": o["ins_x"][:, 3:6] - o["v_n"]}
     o["errors"] = e
-    after = t >= 30.0   # after the initial transient
+    after = t >= min(30.0, 0.5 * t[-1])   # after the initial transient (half of a short run)
     during = (t >= outage[0]) & (t < outage[1])
     n = 9
     from scipy.stats import chi2  # here, not at import: scipy.stats alone takes ~0.4 s to load
@@ -544,9 +545,9 @@ def _metrics(o, nees_mc, runs, outage):
     return {
         "rmse_position": {"kf": rm["kf_p"], "ins": rm["ins_p"]},
         "rmse_velocity": {"kf": rm["kf_v"], "ins": rm["ins_v"]},
-        "max_position_error_outage": {"kf": float(np.linalg.norm(e["kf_p"][during], axis=1).max()),
-                                      "ins": float(np.linalg.norm(e["ins_p"][during],
-                                                                  axis=1).max())},
+        "max_position_error_outage": {
+            k: (float(np.linalg.norm(e[f"{k}_p"][during], axis=1).max()) if during.any() else None)
+            for k in ("kf", "ins")},
         "nees": {"average": float(nees_mc[after].mean()), "bounds_95": [float(lo), float(hi)],
                  "fraction_inside": float(np.mean((nees_mc[after] >= lo) &
                                                   (nees_mc[after] <= hi))),
