@@ -107,3 +107,43 @@ def test_full_report_covers_every_sub_question(tmp_path):
     assert again.returncode == 2 and "--force" in again.stderr
     forced = run(["solve", "--problem", "4", "--report", str(d), "--force"], tmp_path)
     assert forced.returncode == 0, forced.stderr
+
+
+@pytest.mark.parametrize("scenario,steps,figs", [("uav-altitude", 300, 1), ("ins-kf", 2000, 2),
+                                                 ("ship-waypoints", 2000, 1)])
+def test_simulate_scenarios_write_csv_and_figures_and_refuse_overwrite(scenario, steps, figs,
+                                                                        tmp_path):
+    import csv
+
+    args = ["simulate", scenario, "--steps", str(steps), "--out", "run.csv", "--plots", "figs",
+            "--json"]
+    p = run(args, tmp_path)
+    assert p.returncode == 0, p.stderr
+    json.loads(p.stdout)
+    rows = list(csv.reader(open(tmp_path / "run.csv")))
+    # header, then one row a stored sample: x0 and N steps (ins-kf stores N IMU samples from t0)
+    assert rows[0][0] == "t" and len(rows) - 1 in (steps, steps + 1)
+    assert all(v == v for v in map(float, rows[-1]))               # finite numbers, no NaN
+    assert len(list((tmp_path / "figs").glob("*.png"))) >= figs
+    again = run(args, tmp_path)
+    assert again.returncode == 2 and "--force" in again.stderr
+
+
+@pytest.mark.parametrize("scenario,steps", [("ship-waypoints", 2000), ("uav-altitude", 200),
+                                            ("ins-kf", 1000)])
+def test_bench_contract_keys(scenario, steps, tmp_path):
+    p = run(["bench", "--scenario", scenario, "--steps", str(steps), "--json"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    b = json.loads(p.stdout)[scenario]
+    assert b["steps"] == steps and b["dt"] > 0 and b["final_state"]
+    assert set(b["ns_per_step"]) == {"generated_c", "casadi_vm", "numpy_loop"}
+    assert all(v > 0 for v in b["ns_per_step"].values())
+
+
+def test_codegen_uav_altitude_builds_with_werror(tmp_path):
+    p = run(["codegen", "uav-altitude", "--out", str(tmp_path / "d")], tmp_path)
+    assert p.returncode == 0, p.stderr
+    build = subprocess.run(["make", "-C", str(tmp_path / "d")], capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    assert "-Werror" in (tmp_path / "d" / "Makefile").read_text()
+    assert (tmp_path / "d" / "example").exists()
