@@ -129,7 +129,11 @@ def omega_n_from_bandwidth(zeta, omega_b):
     """
     if zeta <= 0 or omega_b <= 0:
         raise DesignError("omega_n_from_bandwidth: zeta and omega_b must be > 0")
-    return omega_b / np.sqrt(1 - 2 * zeta**2 + np.sqrt(4 * zeta**4 - 4 * zeta**2 + 2))
+    # 4ζ⁴ − 4ζ² + 2 = a² + 1 with a = 1 − 2ζ²; for a < 0 use a + √(a²+1) = 1/(√(a²+1) − a),
+    # which avoids the cancellation of the printed form for large ζ
+    a = 1 - 2 * zeta**2
+    g = a + np.hypot(a, 1.0) if a >= 0 else 1.0 / (np.hypot(a, 1.0) - a)
+    return omega_b / np.sqrt(g)
 
 
 def freqresp(num, den, w):
@@ -138,7 +142,7 @@ def freqresp(num, den, w):
     return np.polyval(num, s) / np.polyval(den, s)
 
 
-def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=1e6):
+def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=None):
     """The lowest frequency where |H(jω)| = drop·|H(0)|, i.e. the −3.0103 dB point for
     drop = 1/√2 (not −3.000 dB; see ERRATA 10). Found by bracketing and Brent's method.
     Definition of the closed-loop bandwidth: Fossen 2021, §15.3; Franklin, Powell & Emami-Naeini,
@@ -147,7 +151,11 @@ def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=1e6):
     """
     h0 = abs(freqresp(num, den, [0.0])[0])
     g = lambda w: abs(freqresp(num, den, [w])[0]) - drop * h0  # noqa: E731
-    w = np.logspace(-8, np.log10(w_max), 4000)
+    if w_max is None:  # well past every pole and zero of H
+        roots = np.abs(np.r_[np.roots(num), np.roots(den)]) if len(den) > 1 else np.zeros(0)
+        w_max = 1e4 * max(roots.max(initial=0.0), 1.0)
+    w_min = 1e-8 * min(np.abs(np.roots(den)).min(initial=1.0), 1.0) if len(den) > 1 else 1e-8
+    w = np.logspace(np.log10(max(w_min, 1e-300)), np.log10(w_max), 4000)
     vals = np.abs(freqresp(num, den, w)) - drop * h0
     idx = np.nonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0]
     if len(idx) == 0:

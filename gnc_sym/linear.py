@@ -120,12 +120,25 @@ def obsv(A, C):
     return ctrb(_2d(A).T, _2d(C).T).T
 
 
+def _equilibrated_rank(M, rtol=1e-10):
+    """Rank of M after scaling its rows, then its columns, to unit norm (zero ones left alone).
+
+    Diagonal scaling does not change the rank, and it makes the test independent of the units of
+    states and inputs (e.g. b = K/T = 1e-7 for a huge T is still a nonzero column).
+    """
+    M = np.array(M, dtype=complex)
+    for axis in (1, 0):
+        nrm = np.linalg.norm(M, axis=axis, keepdims=True)
+        M = M / np.where(nrm > 0, nrm, 1.0)
+    s = np.linalg.svd(M, compute_uv=False)
+    return int(np.sum(s > rtol * max(s.max(initial=0.0), 1e-300)))
+
+
 def _pbh(A, B, tol=1e-9):
     n = A.shape[0]
     for lam in np.linalg.eigvals(A):
-        if lam.real >= -tol:
-            M = np.hstack([lam * np.eye(n) - A, B])
-            if np.linalg.matrix_rank(M, tol=1e-8 * max(1.0, np.abs(M).max())) < n:
+        if lam.real >= -tol * max(1.0, abs(lam)):
+            if _equilibrated_rank(np.hstack([lam * np.eye(n) - A, B])) < n:
                 return False
     return True
 

@@ -137,3 +137,22 @@ def test_to_control_when_installed():
     cs = s.to_control()
     assert isinstance(cs, control.StateSpace)
     np.testing.assert_allclose(np.sort_complex(np.asarray(cs.poles())), np.sort_complex(s.poles()))
+
+
+@pytest.mark.parametrize("T,K,U", [(1e6, 0.1, 10.0), (22.0, 1e-9, 10.0), (22.0, 0.1, 1e6)])
+def test_pbh_does_not_depend_on_units(T, K, U):
+    # the Nomoto cross-track model is controllable for every finite T, U and K != 0
+    A = np.array([[0, U, 0], [0, 0, 1], [0, 0, -1 / T]])
+    B = np.array([[0], [0], [K / T]])
+    assert is_stabilisable(A, B)
+    K_, S, E = lqr(A, B, np.diag([1.0, 0, 0]), 1.0)
+    assert np.all(E.real < 0)
+
+
+@pytest.mark.parametrize("zeta", [50.0, 1e3])
+def test_bandwidth_formula_stays_accurate_for_large_zeta(zeta):
+    wn = omega_n_from_bandwidth(zeta, 0.3)
+    # |H(jω_b)| = 1/√2 evaluated directly for the second-order loop
+    s = 0.3j
+    H = wn**2 / (s**2 + 2 * zeta * wn * s + wn**2)
+    assert abs(H) == pytest.approx(1 / np.sqrt(2), rel=1e-9)
