@@ -136,9 +136,15 @@ def turning(T, K, U, delta):
     rhs = m.to_sympy()["r"]
     r = sp.Symbol("r")
     (r_formula,) = sp.solve(sp.Eq(rhs, 0), r)
-    return {"turning_rate": r_ss, "turning_radius": U / abs(r_ss),
+    R = U / abs(r_ss) if r_ss != 0 else math.inf
+    if not (math.isfinite(r_ss) and math.isfinite(R) and R > 0):
+        # a zero rudder angle, or a time constant so extreme that r_ss = Kδ is lost in rounding
+        name, val = ("delta_deg", math.degrees(delta)) if abs(delta) < 1e-12 else ("T", T)
+        raise ParameterError(name, f"gives no finite steady turn (r_ss = {r_ss:g} rad/s with "
+                             f"T = {T:g} s, K = {K:g} 1/s, U = {U:g} m/s)", val)
+    return {"turning_rate": r_ss, "turning_radius": R,
             "turning_rate_formula": r_formula,
-            "turning_radius_formula": sp.Symbol("U") / r_formula}
+            "turning_radius_formula": sp.Symbol("U") / sp.Abs(r_formula)}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -651,6 +657,9 @@ def solve(params=None):
     T, K, U = p["T"], p["K"], p["U"]
     delta = math.radians(p["delta_deg"])
     delta_max = math.radians(p["delta_max_deg"])
+    if abs(p["delta_deg"]) > p["delta_max_deg"]:
+        raise ParameterError("delta_deg", f"must be within the rudder limit ±delta_max_deg = "
+                             f"±{p['delta_max_deg']:g} deg", p["delta_deg"])
     out = Result()
 
     a = turning(T, K, U, delta)
@@ -785,7 +794,7 @@ def text(result):
     r = result
     a, b, c, d, e, f, g, h = (r[k] for k in ("1a", "1b", "1c", "1d", "1e", "1f", "1g", "1h"))
     L = ["Problem 1 — ship path following", ""]
-    L += ["1a  steady turning: r = K*delta = %s rad/s, R = U/(K*delta) = %s m (exact %s)"
+    L += ["1a  steady turning: r = K*delta = %s rad/s, R = U/|K*delta| = %s m (exact %s)"
           % (_fmt(a["turning_rate"]), _fmt(a["turning_radius"]), a["turning_radius_exact"])]
     L += ["1b  psi_dot = %s,  y_e_dot = %s, assuming:" % (b["psi_dot"], b["y_e_dot"])]
     L += ["      - " + s for s in b["assumptions"]]
@@ -815,9 +824,10 @@ def text(result):
     L += ["1h  lookahead = %s m, acceptance radius = %s m (full-rudder turning radius %s m)"
           % (_fmt(h["lookahead"], 5), _fmt(h["acceptance_radius"], 5),
              _fmt(h["turning_radius"], 5)),
-          "      mission in generated C: %s of %s waypoints reached; largest |y_e| of the run "
+          "      mission in %s: %s of %s waypoints reached; largest |y_e| of the run "
           "(corners included) %s m, largest overshoot after crossing a leg %s m"
-          % (h["waypoints_reached"], h["waypoints_total"], _fmt(h["max_cross_track"], 4),
+          % ("generated C" if h["backend"] == "c" else "the CasADi VM (no C compiler)",
+             h["waypoints_reached"], h["waypoints_total"], _fmt(h["max_cross_track"], 4),
              _fmt(h["max_overshoot"], 4))]
     return "\n".join(L)
 
@@ -1017,7 +1027,8 @@ def report(result, fig_dir):
     if m is None:   # answers without their arrays (e.g. read back from JSON): simulate again
         m = waypoint_mission(p)
     _mission_figure(m, fig_dir / "p1_mission.png")
-    L += [f"Simulated in generated C ({m['backend']}), RK4 with h = 0.1 s, rudder saturated at "
+    where = "generated C" if m["backend"] == "c" else "the CasADi VM (no C compiler found)"
+    L += [f"Simulated in {where}, RK4 with h = 0.1 s, rudder saturated at "
           f"±{_fmt(p['delta_max_deg'])}°: **{h['waypoints_reached']} of {h['waypoints_total']} "
           f"waypoints reached** in {h['time']:.0f} s. Largest cross-track error over the whole "
           f"run, corners included: **{h['max_cross_track']:.1f} m** — right after each switch "

@@ -36,7 +36,7 @@ import numpy as np
 from gnc_sym import codegen, simulate as sim
 from gnc_sym.control import pd_heading
 from gnc_sym.design import omega_n_from_bandwidth
-from gnc_sym.errors import GncError, OutputExistsError
+from gnc_sym.errors import GncError, OutputExistsError, ParameterError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
 from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.kinematics import ssa
@@ -498,6 +498,9 @@ def mission_design(T, K, U, delta_max):
     return {"turning_radius": R_turn, "lookahead": 2.0 * R, "acceptance_radius": R}
 
 
+MAX_MISSION_STEPS = 2_000_000   # 3x the sailing time is simulated and stored: ~0.1 GB at this size
+
+
 def run_mission(params):
     """Simulate a waypoint mission for any ship (exam 1h) in generated C and summarise it.
 
@@ -550,6 +553,10 @@ def run_mission(params):
     P = dict(base, Delta=design["lookahead"], R=wpm.R)
     length = float(np.sum(wpm.legs))
     steps = int(math.ceil(3.0 * length / P["U"] / P["h"])) + 1
+    if steps > MAX_MISSION_STEPS:  # the stored trajectory would not fit in memory
+        raise ParameterError("U", f"too slow for this mission: {length:.0f} m of legs at "
+                             f"{P['U']:g} m/s need {steps:.3g} RK4 steps of {P['h']:g} s "
+                             f"(at most {MAX_MISSION_STEPS:.0e})", P["U"])
     res = _run(wpm, P, steps)
     X, D = res.x, res.outputs["delta"]
     done = np.nonzero(X[:, 4] >= wpm.n)[0]

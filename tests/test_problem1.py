@@ -83,7 +83,8 @@ def test_1a_general_closed_form(other):
     assert other["1a"]["turning_radius"] == pytest.approx(OTHER["U"] / abs(OTHER["K"] * d),
                                                           rel=1e-10)
     U, K, delta = sp.symbols("U K delta")
-    assert sp.simplify(other["1a"]["turning_radius_formula"] - U / (K * delta)) == 0
+    # a radius is a length: R = U/|K δ| (K or δ may be negative)
+    assert sp.simplify(other["1a"]["turning_radius_formula"] - U / sp.Abs(K * delta)) == 0
 
 
 # ------------------------------------------------------------------------------------------ 1b
