@@ -47,7 +47,7 @@ from gnc_sym import codegen
 from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
-from gnc_sym.io import Result, refuse_existing_file, resolve_params
+from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
 from gnc_sym.simulate import monte_carlo, rk4, rk4_step, simulate
@@ -1009,10 +1009,7 @@ class _AltitudeScenario:
             sim["result"].to_csv(out, overwrite=True)
         summary = dict(sim["summary"])
         if plots is not None:
-            d = Path(plots)
-            d.mkdir(parents=True, exist_ok=True)
-            fig = d / "uav_altitude.png"
-            refuse_existing_file(fig, force)
+            fig = prepare_out_dir(plots, force) / "uav_altitude.png"   # same rule as every scenario
             _plot_step(sim, fig)
             summary["figure"] = str(fig)
         summary["params"] = sim["params"]
@@ -1055,10 +1052,7 @@ class _MonteCarloScenario:
         T = steps * LOOP["dt"] if steps else None
         mc = monte_carlo_robustness(params, T=T)
         if plots is not None:
-            d = Path(plots)
-            d.mkdir(parents=True, exist_ok=True)
-            fig = d / "uav_montecarlo.png"
-            refuse_existing_file(fig, force)
+            fig = prepare_out_dir(plots, force) / "uav_montecarlo.png"   # same rule as every scenario
             _plot_mc(mc, fig)
         if out is not None:
             refuse_existing_file(out, force)

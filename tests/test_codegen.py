@@ -17,14 +17,7 @@ needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C comp
 needs_make = pytest.mark.skipif(shutil.which("make") is None, reason="no make")
 
 
-@pytest.fixture(scope="session")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("gnc_sym_cache")
-
-
-@pytest.fixture(autouse=True)
-def _use_cache(cache, monkeypatch):
-    monkeypatch.setenv("GNC_SYM_CACHE", str(cache))
+pytestmark = pytest.mark.usefixtures("private_cache")
 
 
 def demo_function(name="demo"):

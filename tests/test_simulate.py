@@ -15,14 +15,7 @@ needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C comp
 A = np.array([[0.0, 1.0, 0.0], [-2.0, -0.3, 1.0], [0.0, 0.0, -0.5]])
 
 
-@pytest.fixture(scope="session")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("gnc_sym_cache_sim")
-
-
-@pytest.fixture(autouse=True)
-def _use_cache(cache, monkeypatch):
-    monkeypatch.setenv("GNC_SYM_CACHE", str(cache))
+pytestmark = pytest.mark.usefixtures("private_cache")
 
 
 def linear_rhs():
