@@ -1075,9 +1075,11 @@ class _MonteCarloScenario:
         vm = monte_carlo_robustness(None, T=T, openmp=False, runs=2, backend="vm")
         base = _AltitudeScenario().bench(steps=N)
         return {"steps": N, "dt": dt, "final_state": base["final_state"],
-                "ns_per_step": {"generated_c": omp / (M * N) * 1e9,
+                # like for like: one thread each (serial C, VM, numpy); OpenMP throughput beside
+                "ns_per_step": {"generated_c": ser / (M * N) * 1e9,
                                 "casadi_vm": vm["wall_time_s"] / (2 * N) * 1e9,
                                 "numpy_loop": base["ns_per_step"]["numpy_loop"]},
+                "openmp_ns_per_run_step": omp / (M * N) * 1e9,
                 "runs": M, "wall_time_s": {"serial": ser, "openmp": omp},
                 "speedup": ser / omp if omp > 0 else math.nan,
                 "threads": os.cpu_count(), "backend": runs[True]["backend"],

@@ -92,7 +92,12 @@ def _parse_matrix(name, value):
     return value
 
 
-def _resolve(params=None):
+def resolve(params=None):
+    """Parameters with defaults and checks, and the vehicle's (M, D): returns (P, M, D).
+
+    ``M``/``D`` may be given as 3x3 matrices (or their JSON text); they are checked by
+    :func:`gnc_sym.models.navigation.check_M_D` (shape, symmetric positive definite M).
+    """
     params = dict(params or {})
     M = _parse_matrix("M", params.pop("M")) if "M" in params else None
     D = _parse_matrix("D", params.pop("D")) if "D" in params else None
@@ -606,7 +611,7 @@ def covariance_long_run(steps=10 ** 6, P=None, M=None, D=None, backend="c"):
     -------
     dict: steps, min_pivot, max_variance, P_final, asymmetry (max |P − Pᵀ|), ns_per_step, backend.
     """
-    Pp, M, D = _resolve(P) if not isinstance(P, tuple) else P
+    Pp, M, D = resolve(P) if not isinstance(P, tuple) else P
     mods = models(M, D)
     kf, _obs, _ins = _filters(Pp, mods)
     man = nav.manoeuvre(D, U0)
@@ -664,7 +669,7 @@ def _ltv_answer(ltv, p):
 
 def solve(params=None):
     """Answer 3a-3f at the attitude and rates given (``PARAMS``; ``M``, ``D`` as 3x3 matrices)."""
-    P, M, D = _resolve(params)
+    P, M, D = resolve(params)
     mods = models(M, D)
     p = _pvec(P)
     res = Result(params={**P, "M": M, "D": D})
@@ -766,7 +771,7 @@ def _bm(M, digits=4):
     return "\\begin{bmatrix} " + " \\\\ ".join(rows) + " \\end{bmatrix}"
 
 
-def _figures(run, fig_dir, outage=OUTAGE):
+def figures(run, fig_dir, outage=OUTAGE):
     """The 3f figures from the arrays of :func:`run_estimators` (matplotlib's object API: no
     pyplot, so no GUI backend is touched or imported)."""
     from matplotlib.figure import Figure
@@ -830,9 +835,9 @@ def report(result, fig_dir):
     r = result
     run = getattr(r, "data", {}).get("run")
     if run is None:   # answers without their arrays (e.g. read back from JSON): run 3f again
-        P, M, D = _resolve(r["params"])
+        P, M, D = resolve(r["params"])
         run = run_estimators(P, M, D)
-    files = _figures(run, fig_dir)
+    files = figures(run, fig_dir)
     a = r["3a"]
     c, d, e, f = r["3c"], r["3d"], r["3e"], r["3f"]
     L = ["### 3a Sensors", "",
@@ -914,7 +919,7 @@ class InsKfScenario:
 
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
         """Run 3f (``steps`` IMU steps, default 300 s), write CSV ``out`` and figures ``plots``."""
-        P, M, D = _resolve(params)
+        P, M, D = resolve(params)
         duration = DURATION if steps is None else steps * H_IMU
         if out is not None:
             refuse_existing_file(out, force)
@@ -931,7 +936,7 @@ class InsKfScenario:
                 X = np.hstack([run["t"][:, None], run["truth"], run["kf_x"], run["ins_x"],
                                run["gnss"][:, None]])
                 w.writerows(X.tolist())
-        figs = _figures(run, plots, outage) if plots is not None else []
+        figs = figures(run, plots, outage) if plots is not None else []
         keep = ["rmse_position", "rmse_velocity", "max_position_error_outage", "nees",
                 "bias_error", "ns_per_step", "backend"]
         return {**{k: run[k] for k in keep}, "steps": len(run["t"]), "figures": figs}
@@ -979,7 +984,7 @@ def _bench(steps=None):
     steps = 30000 if steps is None else int(steps)
     if steps < 1:
         raise ParameterError("steps", "must be >= 1", steps)
-    P, M, D = _resolve(None)
+    P, M, D = resolve(None)
     mods = models(M, D)
     kf, _o, _i = _filters(P, mods)
     man = nav.manoeuvre(D, U0)

@@ -154,7 +154,7 @@ def test_blocked_runs_equal_one_mapaccum_of_the_step():
     """run_estimators advances the runs in blocks (and a remainder block): run 0 must equal one
     plain mapaccum of the same step over the same noise, and the second run must not leak into
     the first (CasADi VM, no compilation)."""
-    P, M, D = p3._resolve(None)
+    P, M, D = p3.resolve(None)
     mods = p3.models(M, D)
     N = 1009                                   # prime: blocks of 1000 and a remainder of 9
     assert p3._block_size(N) == 1000
