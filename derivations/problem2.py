@@ -47,6 +47,7 @@ from gnc_sym import codegen
 from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
+from gnc_sym.control import saturate
 from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
@@ -420,14 +421,14 @@ def closed_loop():
                              ca.vertcat(*[X[n] for n in REDUCED_STATES], hd_sym, k1s, k2s, fc, bc))
 
     de_raw = law(href, pc, L["k1"], L["k2"])
-    de = ca.fmin(ca.fmax(de_raw, -L["delta_e_max"]), L["delta_e_max"])
+    de = saturate(de_raw, L["delta_e_max"])
     Va, _al, _be = uav.air_data(X["u"], X["v"], X["w"])
     dthr = ca.fmin(ca.fmax(L["delta_t0"] + L["kV_p"] * (L["V_ref"] - Va) + L["kV_i"] * xi, 0), 1)
     da = -L["k_phi"] * X["phi"] - L["k_p"] * X["p"]
     dr = -L["k_r"] * X["r"]
     ucl = ca.vertcat(de, da, dr, dthr)
     xdot = ca.substitute(m.f_expl_expr, m.u, ucl)
-    refdot = ca.fmin(ca.fmax(L["k_ref"] * (L["h_d"] - href), -L["hdot_max"]), L["hdot_max"])
+    refdot = saturate(L["k_ref"] * (L["h_d"] - href), L["hdot_max"])
     rhs = ca.Function("uav_cl_rhs", [xcl, P], [ca.vertcat(xdot, L["V_ref"] - Va, refdot)],
                       ["x", "p"], ["xdot"])
     control = ca.Function("uav_cl_u", [xcl, P], [ucl, de_raw], ["x", "p"], ["u", "delta_e_raw"])
