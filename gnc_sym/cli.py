@@ -1,7 +1,11 @@
-"""Command line: ``gnc-sym solve | simulate | codegen | bench``.
+"""Command line: ``gnc-sym solve | simulate | codegen | bench`` and the commands plugged in.
 
 The contract (``DESIGN.md``): user errors exit with status 2 and one line on stderr naming the
 parameter and the rule, never a traceback; ``--json`` prints one JSON object on stdout.
+
+Further subcommands come from the derivations modules: a module may define
+``COMMANDS = {name: Command(help, add_arguments, run)}`` (see :class:`Command` and
+docs/PROTOCOL.md); the CLI adds them to its parser without knowing them.
 """
 from __future__ import annotations
 
@@ -12,6 +16,32 @@ import sys
 import time
 
 from .errors import GncError, ParameterError
+
+class Command:
+    """A subcommand plugged in by a derivations module through its ``COMMANDS`` dict.
+
+    Parameters
+    ----------
+    help : str
+        One line for ``gnc-sym --help``.
+    add_arguments : callable
+        ``add_arguments(parser)`` adds the subcommand's arguments to its argparse parser.
+    run : callable
+        ``run(args) -> int`` does the work; raises :class:`gnc_sym.errors.GncError` for user errors
+        (exit 2, one line).
+    """
+
+    def __init__(self, help, add_arguments, run):
+        self.help, self.add_arguments, self.run = help, add_arguments, run
+
+
+def print_json(obj):
+    """Print ``obj`` as one JSON object on stdout (via :func:`gnc_sym.io.to_jsonable`)."""
+    from .io import to_jsonable
+
+    json.dump(to_jsonable(obj), sys.stdout, indent=1)
+    sys.stdout.write("\n")
+
 
 def _discover_problems():
     """Problem numbers of the derivation modules ``gnc_sym.derivations.problem<N>`` (not imported)."""
@@ -224,6 +254,11 @@ def build_parser():
     s.add_argument("--steps", type=int)
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
+
+    for name, command in sorted(_registries("COMMANDS").items()):
+        s = sub.add_parser(name, help=command.help)
+        command.add_arguments(s)
+        s.set_defaults(func=command.run)
     return p
 
 
