@@ -3,7 +3,8 @@
 The contract (``DESIGN.md``): user errors exit with status 2 and one line on stderr naming the
 parameter and the rule, never a traceback; ``--json`` prints one JSON object on stdout.
 
-Further subcommands come from the derivations modules: a module may define
+Further subcommands come from the derivations modules named ``cli_*.py`` (thin modules that import
+their heavy parts inside ``run``, so that every CLI start stays fast): such a module defines
 ``COMMANDS = {name: Command(help, add_arguments, run)}`` (see :class:`Command` and
 docs/PROTOCOL.md); the CLI adds them to its parser without knowing them.
 """
@@ -69,14 +70,17 @@ def problem_module(n):
     return importlib.import_module(f"gnc_sym.derivations.problem{n}")
 
 
-def _registries(attr):
-    """Merge ``attr`` dicts (SCENARIOS or CODEGEN) of every derivations module that has one."""
+def _registries(attr, prefix=""):
+    """Merge ``attr`` dicts (SCENARIOS, CODEGEN, COMMANDS) of the derivations modules that have one
+    (only the modules whose name starts with ``prefix``)."""
     import pkgutil
 
     import gnc_sym.derivations as d
 
     out = {}
     for info in pkgutil.iter_modules(d.__path__):
+        if not info.name.startswith(prefix):
+            continue
         mod = importlib.import_module(f"gnc_sym.derivations.{info.name}")
         out.update(getattr(mod, attr, {}) or {})
     return out
@@ -255,7 +259,7 @@ def build_parser():
     s.add_argument("--json", action="store_true")
     s.set_defaults(func=cmd_bench)
 
-    for name, command in sorted(_registries("COMMANDS").items()):
+    for name, command in sorted(_registries("COMMANDS", prefix="cli_").items()):
         s = sub.add_parser(name, help=command.help)
         command.add_arguments(s)
         s.set_defaults(func=command.run)
