@@ -10,7 +10,32 @@ import scipy.linalg as sla
 from scipy.optimize import brentq
 
 from .errors import DesignError
-from .linear import _2d, is_detectable, is_stabilisable
+from .linear import _2d, is_stabilisable
+
+
+def is_weight_detectable(A, Q, rtol=1e-10):
+    """(A, Q) detectable: rank [λI − A; Q] = n for every eigenvalue λ of A with Re λ >= 0.
+
+    For Q ⪰ 0, ker Q = ker Q^{1/2}, so the PBH test is made on Q itself (Kailath 1980, §2.4;
+    Anderson & Moore 1990, §3.4: the ARE has a stabilising solution iff (A, B) is stabilisable and
+    (A, Q^{1/2}) detectable). Taking square roots of Q's eigenvalues would turn a zero eigenvalue
+    computed as 1e-17 into 3e-9, a weight that passes any rank tolerance. The blocks are scaled as a
+    whole (‖λI − A‖ and ‖Q‖), never row by row: a row of round-off in Q must not become a weight.
+    """
+    A = _2d(A)
+    n = A.shape[0]
+    Q = _2d(Q, rows=n)
+    qn = np.linalg.norm(Q, 2)
+    if qn == 0:
+        return bool(np.all(np.linalg.eigvals(A).real < 0))
+    for lam in np.linalg.eigvals(A):
+        if lam.real >= -1e-9 * max(1.0, abs(lam)):
+            top = lam * np.eye(n) - A
+            tn = max(np.linalg.norm(top, 2), abs(lam), 1e-300)
+            s = np.linalg.svd(np.vstack([top / tn, Q / qn]), compute_uv=False)
+            if np.sum(s > rtol * s.max()) < n:
+                return False
+    return True
 
 
 def _sym_psd(M, name, strict):
@@ -40,9 +65,7 @@ def _check_lqr(A, B, Q, R):
         raise DesignError(f"R must be {B.shape[1]}x{B.shape[1]}, got {R.shape}")
     if not is_stabilisable(A, B):
         raise DesignError("(A, B) is not stabilisable: an unstable mode cannot be reached by the input")
-    w, V = np.linalg.eigh(Q)
-    Qh = (V * np.sqrt(np.clip(w, 0, None))) @ V.T
-    if not is_detectable(A, Qh):
+    if not is_weight_detectable(A, Q):
         raise DesignError("(A, Q) is not detectable: a mode on or right of the imaginary axis "
                           "is not weighted by Q (weight it, e.g. the integral state)")
     return A, B, Q, R
@@ -60,10 +83,16 @@ def lqr(A, B, Q, R):
         If Q is not PSD, R not PD, (A, B) not stabilisable or (A, Q) not detectable.
     """
     A, B, Q, R = _check_lqr(A, B, Q, R)
-    S = sla.solve_continuous_are(A, B, Q, R)
+    try:
+        S = sla.solve_continuous_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise DesignError(f"lqr: the Riccati equation has no stabilising solution ({e})") from None
     S = 0.5 * (S + S.T)
     K = np.linalg.solve(R, B.T @ S)
     E = np.linalg.eigvals(A - B @ K)
+    if not (np.all(np.isfinite(E)) and E.real.max() < 0):
+        raise DesignError(f"lqr: the closed loop is not asymptotically stable (max Re λ = "
+                          f"{E.real.max():.3g}); (A, Q) is not detectable in practice")
     return K, S, E
 
 

@@ -158,8 +158,9 @@ def crab_angle_current(chi_d, U_r, V_N, V_E):
 
     Returns
     -------
-    beta_c : crab angle (rad). Numeric input with |V_⊥| >= U_r (the current is too strong to hold
-    the course) raises :class:`GncError`.
+    beta_c : crab angle (rad). Numeric input with |V_⊥| >= U_r (the cross current is too strong to
+    hold the course) or with U_r cos β_c + V_∥ <= 0 (the current along −χ_d is stronger than the
+    vessel's speed along the course: ground velocity backwards) raises :class:`GncError`.
     """
     if _is_sym(chi_d, U_r, V_N, V_E):
         return ca.asin((-V_N * ca.sin(chi_d) + V_E * ca.cos(chi_d)) / U_r)
@@ -168,7 +169,15 @@ def crab_angle_current(chi_d, U_r, V_N, V_E):
     if abs(v_perp) >= U_r:
         raise GncError(f"crab_angle_current: cross current {abs(v_perp):.6g} m/s is not below "
                        f"the speed through the water U_r = {U_r:.6g} m/s; the course cannot be held")
-    return math.asin(v_perp / U_r)
+    beta = math.asin(v_perp / U_r)
+    # along χ_d the ground speed is U_r cos β + V_∥; it must be positive, or the vessel is set
+    # backwards along the course although it points the right way
+    v_par = _f(V_N) * math.cos(_f(chi_d)) + _f(V_E) * math.sin(_f(chi_d))
+    if U_r * math.cos(beta) + v_par <= 0:
+        raise GncError(f"crab_angle_current: the current against the course ({-v_par:.6g} m/s) is "
+                       f"not below U_r cos(beta) = {U_r * math.cos(beta):.6g} m/s; the ground velocity "
+                       "points backwards and the course cannot be made good")
+    return beta
 
 
 def course_to_heading(chi_d, beta_c):
