@@ -423,16 +423,12 @@ def bench(steps=None):
     wpm = _waypoint_manager(P)
     step = closed_loop_step(wpm, P["h"])
     x0 = _x0(wpm)
-    # The benchmark's loop has the numbers baked in, as the hand-written loop has them in
-    # registers: step(x) -> (x_next, delta), SX, constants folded.
-    xs = ca.SX.sym("x", 5)
-    x_next, delta = step(xs, ca.DM(_pvec(P)))
-    step_c = ca.Function("ship_waypoints_bench", [xs], [x_next, delta], ["x"], ["x_next", "delta"])
-    # The run as gnc_sym.simulate builds it: leaves of a few unrolled steps under two levels of
-    # calls, one output Y (row k = [x_{k+1}, delta_k]) written into a numpy array.
-    run = sim._sim_function(step_c, steps, None, None)
-    gen = codegen.compile_function(run)
-    backend = "vm" if gen is run else "c"
+    pv = _pvec(P)
+    # The run as gnc_sym.simulate runs it: the step compiled once with the generic C driver
+    # (N, x0 and p at run time, as the hand-written loop takes them), one output Y (row k =
+    # [x_{k+1}, delta_k]) written into a numpy array.
+    run = sim.compile_run(step)
+    backend = "vm" if run is None else "c"
     hand = _hand_c_library()
 
     def timed(fn):
@@ -440,15 +436,22 @@ def bench(steps=None):
         out = fn()
         return time.perf_counter() - t0, out
 
+    def generated():
+        if run is None:
+            r = sim.simulate(step, x0, steps, params=pv, backend="vm")
+            return np.column_stack([r.x[1:], r["delta"]])
+        return run.run(steps, x0, [(pv, 0)])
+
     t_c = t_h = math.inf
     res_h = None
     for _ in range(7 if hand is not None else 3):
-        t, Y_c = timed(lambda: sim._evaluate(gen, [x0]))
+        t, Y_c = timed(generated)
         t_c = min(t_c, t)
         if hand is not None:
             t, res_h = timed(lambda: handwritten_c_loop(steps, fn=hand))
             t_h = min(t_h, t)
-    t_vm, Y_vm = timed(lambda: sim._evaluate(run, [x0]))
+    t_vm, r_vm = timed(lambda: sim.simulate(step, x0, steps, params=pv, backend="vm"))
+    Y_vm = np.column_stack([r_vm.x[1:], r_vm["delta"]])
     X_c, D_c = np.vstack([x0, Y_c[:, :5]]), Y_c[:, 5]
     X_vm, D_vm = np.vstack([x0, Y_vm[:, :5]]), Y_vm[:, 5]
     n_np = min(steps, NUMPY_STEPS)

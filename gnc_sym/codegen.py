@@ -45,6 +45,7 @@ __all__ = [
     "find_compiler",
     "compile_functions",
     "compile_function",
+    "build_library",
     "last_compile_was_cache_hit",
     "stats",
     "export_standalone",
@@ -176,8 +177,9 @@ def _as_list(funcs) -> list[ca.Function]:
     return out
 
 
-def _generate(funcs: list[ca.Function], name: str, directory: str) -> tuple[Path, Path]:
-    cg = ca.CodeGenerator(name, dict(CODEGEN_OPTIONS))
+def _generate(funcs: list[ca.Function], name: str, directory: str,
+              options: dict | None = None) -> tuple[Path, Path]:
+    cg = ca.CodeGenerator(name, {**CODEGEN_OPTIONS, **(options or {})})
     for f in funcs:
         cg.add(f)
     cg.generate(directory.rstrip("/") + "/")
@@ -245,12 +247,40 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
     """
     funcs = _as_list(funcs)
     name = name or f"gnc_{funcs[0].name()}"
-    compiler = find_compiler()
-    if compiler is None:
+    lib = build_library(funcs, name=name, flags=flags, openmp=openmp)
+    if lib is None:
         cc_env = os.environ.get("CC")
         reason = (f"C compiler CC={cc_env!r} not found" if cc_env and cc_env.strip()
                   else "no C compiler found (tried $CC, cc, gcc)")
         return _fallback(funcs, reason)
+    return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
+
+
+def build_library(funcs, name: str | None = None, flags=None, openmp: bool = False,
+                  extra_source: str = "", options: dict | None = None) -> Path | None:
+    """Generate C for CasADi Functions (plus ``extra_source``), compile it, cache the library.
+
+    The C file is ``casadi.CodeGenerator(name, {"with_header": True})`` of ``funcs`` followed by
+    ``extra_source`` (e.g. a driver loop calling the generated functions, see
+    :func:`gnc_sym.simulate.compile_run`; ``options`` are further CodeGenerator options), compiled as ``$CC <flags> -fPIC -shared [-fopenmp]
+    name.c -o lib.so -lm`` into :func:`cache_dir` under the key ``sha256(C source, compiler
+    command, flags, casadi.__version__)``: the same source never compiles twice.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The shared library, or ``None`` when no C compiler is available (the caller falls back).
+
+    Raises
+    ------
+    CompileError
+        The compiler exists but failed on the generated code.
+    """
+    funcs = _as_list(funcs)
+    name = name or f"gnc_{funcs[0].name()}"
+    compiler = find_compiler()
+    if compiler is None:
+        return None
 
     flag_list = list(DEFAULT_FLAGS if flags is None else flags) + ["-fPIC", "-shared"]
     if openmp:
@@ -258,7 +288,10 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
         _load_libgomp()
 
     with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
-        c_path, _ = _generate(funcs, name, tmp)
+        c_path, _ = _generate(funcs, name, tmp, options)
+        if extra_source:
+            with open(c_path, "a") as fh:
+                fh.write("\n" + extra_source)
         source = c_path.read_bytes()
         key = hashlib.sha256()
         for part in (source, " ".join(compiler).encode(), " ".join(flag_list).encode(),
@@ -287,7 +320,7 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
             _STATS.compiles += 1
             _STATS.last_cache_hit = False
         _STATS.last_library = lib
-    return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
+    return lib
 
 
 def compile_function(f: ca.Function, name: str | None = None, flags=None,

@@ -26,6 +26,7 @@ Motion Control*, 2nd ed., Wiley, 2021, and the MSS toolbox function ``rk4.m``.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import math
 import os
@@ -567,6 +568,201 @@ def _cached(key, build):
     return hit
 
 
+
+# --------------------------------------------------------------------------------------------
+# Compile once per structure: a generic C driver loop around the generated step
+# --------------------------------------------------------------------------------------------
+
+def _dense_step(step: ca.Function) -> ca.Function:
+    """``step`` with dense column inputs and outputs (what the C driver indexes into)."""
+    if all(step.sparsity_in(i).is_dense() for i in range(step.n_in())) and \
+            all(step.sparsity_out(i).is_dense() for i in range(step.n_out())):
+        return step
+    S = _sym_type(step)
+    args = [S.sym(step.name_in(i), step.size_in(i)) for i in range(step.n_in())]
+    outs = step.call(args)
+    return ca.Function(step.name() + "_dense", args, [ca.densify(o) for o in outs],
+                       step.name_in(), step.name_out())
+
+
+def _driver_source(step: ca.Function, prefix: str) -> str:
+    """C99 text of ``<prefix>_run`` and ``<prefix>_mc`` calling the generated ``step``.
+
+    ``<prefix>_run(N, x0, a1, s1, a2, s2, Y)``: for k = 0..N-1, the step is called with x_k and
+    input i >= 1 read at ``a_i + k*s_i`` (stride 0: a constant such as the parameters, stride n:
+    one column per step); its outputs are written into row k of ``Y`` (row = [x_{k+1}, y_k...]),
+    and x_{k+1} is read back from that row for the next step. Returns 0, or 1 + k when step k
+    failed. No allocation: the work vectors are arrays of the sizes CasADi reports.
+
+    ``<prefix>_mc(M, N, X0, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR)``: M independent runs
+    (``#pragma omp parallel for`` when compiled with -fopenmp), run j reading input i at
+    ``a_i + j*r_i + k*s_i``, final states into ``XF`` (M rows), and the states listed in ``rows``
+    at every step into ``TR`` (M by (N+1) by nrows).
+    """
+    f = step.name()
+    nx, nin, nout = step.nnz_in(0), step.n_in(), step.n_out()
+    ny = sum(step.nnz_out(i) for i in range(nout))
+    sz = [max(1, int(v)) for v in (step.sz_arg(), step.sz_res(), step.sz_iw(), step.sz_w())]
+    offs, o = [], 0
+    for i in range(nout):
+        offs.append(o)
+        o += step.nnz_out(i)
+    extra_in = ", ".join(f"const double* a{i}, long long s{i}" for i in range(1, 3))
+    mc_in = ", ".join(f"const double* a{i}, long long s{i}, long long r{i}" for i in range(1, 3))
+    set_args = "".join(f"    arg[{i}] = a{i} ? a{i} + k * s{i} : 0;\n" for i in range(1, nin))
+    set_args_mc = "".join(f"      arg[{i}] = a{i} ? a{i} + j * r{i} + k * s{i} : 0;\n"
+                          for i in range(1, nin))
+    set_res = "".join(f"    res[{i}] = row + {offs[i]};\n" for i in range(nout))
+    set_res_mc = "      res[0] = xn;\n" + "".join(f"      res[{i}] = 0;\n" for i in range(1, nout))
+    return f"""
+/* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
+#define {prefix}_NX {nx}
+#define {prefix}_NY {ny}
+int {prefix}_run(long long N, const double* x0, {extra_in}, double* Y) {{
+  const casadi_real* arg[{sz[0]}];
+  casadi_real* res[{sz[1]}];
+  casadi_int iw[{sz[2]}];
+  casadi_real w[{sz[3]}];
+  const double* x = x0;
+  long long k;
+  int i;
+  for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
+  for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
+  (void)a2; (void)s2; (void)a1; (void)s1;
+  for (k = 0; k < N; ++k) {{
+    double* row = Y + k * {ny};
+    arg[0] = x;
+{set_args}{set_res}    if ({f}(arg, res, iw, w, 0)) return (int)(1 + (k < 2147483646 ? k : 2147483646));
+    x = row;
+  }}
+  return 0;
+}}
+
+int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
+                long long nrows, const long long* rows, double* TR) {{
+  long long j;
+  int fail = 0;
+  (void)a2; (void)s2; (void)r2; (void)a1; (void)s1; (void)r1;
+#pragma omp parallel for schedule(static)
+  for (j = 0; j < M; ++j) {{
+    const casadi_real* arg[{sz[0]}];
+    casadi_real* res[{sz[1]}];
+    casadi_int iw[{sz[2]}];
+    casadi_real w[{sz[3]}];
+    double xa[{nx}], xb[{nx}];
+    double* x = xa;
+    double* xn = xb;
+    double* tr = TR ? TR + j * (N + 1) * nrows : 0;
+    long long k, q;
+    int i;
+    for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
+    for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
+    for (i = 0; i < {nx}; ++i) x[i] = X0[j * {nx} + i];
+    if (tr) for (q = 0; q < nrows; ++q) tr[q] = x[rows[q]];
+    for (k = 0; k < N; ++k) {{
+      double* t;
+      arg[0] = x;
+{set_args_mc}{set_res_mc}      if ({f}(arg, res, iw, w, 0)) {{ fail = 1; break; }}
+      t = x; x = xn; xn = t;
+      if (tr) for (q = 0; q < nrows; ++q) tr[(k + 1) * nrows + q] = x[rows[q]];
+    }}
+    for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
+  }}
+  return fail;
+}}
+"""
+
+
+class CompiledRun:
+    """A step compiled once with a C driver loop: N, x0, inputs and parameters are run-time values.
+
+    Built by :func:`compile_run`; :meth:`run` and :meth:`mc` call the driver through ctypes on
+    numpy buffers (no copy of the trajectory, no CasADi call per step). One library per step
+    structure, cached on disk by :func:`gnc_sym.codegen.build_library`: another N, x0 or
+    parameter vector never generates or compiles again.
+    """
+
+    def __init__(self, step: ca.Function, lib: Path, prefix: str, openmp: bool):
+        self.step, self.library, self.openmp = step, Path(lib), openmp
+        self._lib = ctypes.CDLL(str(lib))
+        ll, P = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
+        self._run = getattr(self._lib, f"{prefix}_run")
+        self._run.restype = ctypes.c_int
+        self._run.argtypes = [ll, P, P, ll, P, ll, P]
+        self._mc = getattr(self._lib, f"{prefix}_mc")
+        self._mc.restype = ctypes.c_int
+        self._mc.argtypes = [ll, ll, P, P, ll, ll, P, ll, ll, P, ll,
+                             ctypes.POINTER(ll), P]
+        self.nx = step.nnz_in(0)
+        self.ny = sum(step.nnz_out(i) for i in range(step.n_out()))
+
+    @staticmethod
+    def _ptr(a):
+        return None if a is None else a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def _inputs(self, arrays):
+        """[(array or None, step stride, run stride)] for inputs 1 and 2 (missing ones zero)."""
+        out = []
+        for i in (1, 2):
+            a, s, r = arrays[i - 1] if i - 1 < len(arrays) else (None, 0, 0)
+            if a is not None:
+                a = np.ascontiguousarray(a, dtype=float)
+                if a.size == 0:
+                    a = None
+            out.append((a, s, r))
+        return out
+
+    def run(self, N: int, x0, inputs=()) -> np.ndarray:
+        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)]."""
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        Y = np.empty((N, self.ny))
+        (a1, s1, _), (a2, s2, _) = self._inputs([(a, s, 0) for a, s in inputs])
+        rc = self._run(N, self._ptr(x0), self._ptr(a1), s1, self._ptr(a2), s2, self._ptr(Y))
+        if rc:
+            raise SimulationError(f"{self.step.name()} failed in step {rc - 1}")
+        return Y
+
+    def mc(self, M: int, N: int, X0, inputs=(), rows=()) -> tuple:
+        """(XF (M, nx), TR (M, N+1, len(rows)) or None); ``inputs`` = [(array, step, run strides)]."""
+        X0 = np.ascontiguousarray(X0, dtype=float)
+        XF = np.empty((M, self.nx))
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        TR = np.empty((M, N + 1, len(rows))) if len(rows) else None
+        (a1, s1, r1), (a2, s2, r2) = self._inputs(list(inputs))
+        rc = self._mc(M, N, self._ptr(X0), self._ptr(a1), s1, r1, self._ptr(a2), s2, r2,
+                      self._ptr(XF), len(rows),
+                      rows.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)) if len(rows)
+                      else None, self._ptr(TR))
+        if rc:
+            raise SimulationError(f"{self.step.name()} failed in a Monte Carlo run")
+        return XF, TR
+
+
+def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
+    """Compile ``step`` once with the generic C driver of :class:`CompiledRun` (cached).
+
+    .. math:: x_{k+1} = \\mathrm{step}(x_k, u_k, p), \\qquad k = 0, \\dots, N-1
+
+    with N, x_0, the per-step inputs u_k and the parameters p given at run time. Returns ``None``
+    when no C compiler is available (callers fall back to the CasADi VM).
+    """
+    dense = _dense_step(step)
+    key = ("run", hash(step), openmp)
+    hit = _RUN_CACHE.get(key)
+    if hit is not None:
+        codegen.stats().last_cache_hit = True
+        return hit[1]
+    prefix = f"gnc_{dense.name()}"
+    lib = codegen.build_library([dense], name=prefix, openmp=openmp,
+                                extra_source=_driver_source(dense, prefix))
+    if lib is None:
+        codegen.compile_functions([dense])  # no compiler: the one fallback warning
+        return None
+    run = CompiledRun(dense, lib, prefix, openmp)
+    _cached(key, lambda: (step, run))
+    return run
+
+
 def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: str = "c",
              state_names=None, dt: float | None = None) -> SimResult:
     """Run ``N`` steps of ``step`` in one call of a compiled run Function.
@@ -623,8 +819,6 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
         raise ValueError(f"state input {step.name_in(0)!r} must be dense")
     nx = step.nnz_in(0)
     x0 = _column(x0, nx, "x0")
-    key = ("sim", hash(step), N, u_idx, p_idx, backend)
-    _, _sim, fn, used = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, backend)))
     args = [x0]
     if u_idx is not None:
         args.append(_per_step(inputs, step, u_idx, N) if inputs is not None
@@ -632,7 +826,20 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
     if p_idx is not None:
         args.append(_column(params, step.nnz_in(p_idx), "params") if params is not None
                     else np.zeros(0))
-    Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
+    run = compile_run(step) if backend == "c" else None
+    if run is not None:  # compiled once per step: N, x0, inputs and parameters at run time
+        per = {}
+        if u_idx is not None:
+            per[u_idx] = (np.ascontiguousarray(args[1].T), step.nnz_in(u_idx))
+        if p_idx is not None:
+            per[p_idx] = (args[-1], 0)
+        Y = run.run(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
+        used = "c"
+    else:
+        key = ("sim", hash(step), N, u_idx, p_idx)
+        _, _sim, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, "vm")))
+        Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
+        used = "vm"
     x = np.vstack([x0[None, :], Y[:, :nx]])
     outputs, off = {}, nx
     for i in range(1, step.n_out()):
@@ -731,21 +938,23 @@ def _build_mc(step, N, M, rows, par, backend):
 
 def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
                 backend: str = "c", store=None, state_names=None,
-                check_finite: bool = True) -> MonteCarloResult:
+                check_finite: bool = True, inputs=None) -> MonteCarloResult:
     """Run ``M`` independent simulations of ``N`` steps, one per row of ``params``.
 
     .. math::
-        x^{(j)}_N = \\mathrm{step}^{\\circ N}\\big(x^{(j)}_0; p^{(j)}\\big), \\qquad
-        j = 1, \\dots, M
+        x^{(j)}_{k+1} = \\mathrm{step}\\big(x^{(j)}_k[, u_k^{(j)}], p^{(j)}\\big), \qquad
+        j = 1, \\dots, M, \\quad k = 0, \\dots, N-1
 
-    built as ``run = step.fold(N)`` (``mapaccum`` when ``store`` asks for trajectories) and
-    ``run.map(M, "openmp")`` compiled with ``-fopenmp`` (``"serial"`` when ``openmp`` is false),
-    in one call (CasADi user guide, "map, mapaccum and fold").
+    As generated C (``backend="c"``) the step is compiled once with the driver of
+    :func:`compile_run` (M, N, the initial states, inputs and parameters are run-time values; the
+    M runs are an ``#pragma omp parallel for`` when ``openmp``); on the CasADi VM it is
+    ``step.fold(N).map(M)`` (CasADi user guide, "map, mapaccum and fold").
 
     Parameters
     ----------
     step : casadi.Function
-        ``(x, p) -> x_next`` (e.g. from :func:`closed_loop_step`).
+        ``(x, p) -> x_next`` (e.g. from :func:`closed_loop_step`), or ``(x, u, p) -> x_next`` with
+        per-step ``inputs``.
     x0 : array_like, shape (nx,) or (M, nx)
         Initial state shared by every run, or one per run.
     N : int
@@ -753,15 +962,17 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     params : array_like, shape (M, np)
         One parameter vector per run.
     openmp : bool
-        ``map(M, "openmp")`` and ``-fopenmp`` (default) or ``map(M, "serial")``.
+        Runs in parallel (OpenMP, default) or one after the other.
     backend : {"c", "vm"}
-        Generated C (default) or the CasADi VM (the pip wheel's VM runs openmp maps serially).
+        Generated C (default) or the CasADi VM.
     store : sequence of str, optional
         State names whose whole trajectories are kept (memory M*(N+1) doubles each).
     state_names : sequence of str, optional
         Names of the states.
     check_finite : bool
         Raise :class:`SimulationError` when a final state is NaN/Inf (naming the run).
+    inputs : array_like, shape (N, nu) or (M, N, nu), optional
+        Per-step inputs of a ``(x, u, p)`` step: shared by every run, or one sequence per run.
 
     Returns
     -------
@@ -770,11 +981,16 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     N = _check_n(N)
     backend = _check_backend(backend)
     names = _state_names(step, state_names)
-    if step.n_in() != 2:
-        raise ValueError(f"{step.name()} must take (x, p) for monte_carlo, has {step.n_in()} "
-                         "inputs")
-    _roles(step, False, True)
-    nx, n_p = step.nnz_in(0), step.nnz_in(1)
+    if step.n_in() not in (2, 3):
+        raise ValueError(f"{step.name()} must take (x, p) or (x, u, p) for monte_carlo, has "
+                         f"{step.n_in()} inputs")
+    p_idx = step.n_in() - 1
+    u_idx = 1 if step.n_in() == 3 else None
+    if u_idx is not None and inputs is None and step.nnz_in(1) > 0:
+        raise ParameterError("inputs", f"required by {step.name()} (input {step.name_in(1)!r})")
+    if u_idx is None and inputs is not None:
+        raise ParameterError("inputs", f"{step.name()} takes no per-step input")
+    nx, n_p = step.nnz_in(0), step.nnz_in(p_idx)
     P = np.asarray(params, dtype=float)
     if P.ndim == 1 and n_p == 1:
         P = P[:, None]
@@ -786,6 +1002,15 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         X0 = np.tile(_column(X0, nx, "x0"), (M, 1))
     if X0.shape != (M, nx):
         raise ParameterError("x0", f"must have shape ({nx},) or ({M}, {nx})", X0.shape)
+    U = None
+    if u_idx is not None:
+        nu = step.nnz_in(1)
+        U = np.zeros((N, nu)) if inputs is None else np.asarray(inputs, dtype=float)
+        if U.ndim == 1 and nu == 1:
+            U = U[:, None]
+        if U.shape not in ((N, nu), (M, N, nu)):
+            raise ParameterError("inputs", f"must have shape ({N}, {nu}) or ({M}, {N}, {nu})",
+                                 U.shape)
     store = list(store or [])
     for s in store:
         if s not in names:
@@ -793,14 +1018,29 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     rows = [names.index(s) for s in store]
 
     par = "openmp" if openmp else "serial"
-    key = ("mc", hash(step), N, M, tuple(rows), par, backend)
-    _, fn, used = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par, backend)))
-    res = fn.call([ca.DM(X0.T), ca.DM(P.T)])
-    final = np.asarray(res[0]).T.copy()
-    traj = {}
-    if rows:
-        T = np.asarray(res[1]).reshape(N + 1, len(rows), M, order="F")  # (N+1, k, M)
-        traj = {s: T[:, i, :].T.copy() for i, s in enumerate(store)}
+    run = compile_run(step, openmp=openmp) if backend == "c" else None
+    if run is not None:
+        per = [(None, 0, 0), (None, 0, 0)]
+        if u_idx is not None:
+            nu = step.nnz_in(1)
+            per[0] = (U, nu, N * nu if U.ndim == 3 else 0)
+        per[p_idx - 1] = (P, 0, n_p)
+        final, TR = run.mc(M, N, X0, per, rows)
+        traj = {s: TR[:, :, i].copy() for i, s in enumerate(store)} if rows else {}
+        used = "c"
+    else:
+        if u_idx is not None:
+            raise ParameterError("backend", "per-step inputs in monte_carlo need the generated C "
+                                 "backend (a C compiler)")
+        key = ("mc", hash(step), N, M, tuple(rows), par)
+        _, fn, _u = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par, "vm")))
+        res = fn.call([ca.DM(X0.T), ca.DM(P.T)])
+        final = np.asarray(res[0]).T.copy()
+        traj = {}
+        if rows:
+            T = np.asarray(res[1]).reshape(N + 1, len(rows), M, order="F")  # (N+1, k, M)
+            traj = {s: T[:, i, :].T.copy() for i, s in enumerate(store)}
+        used = "vm"
     if check_finite:
         bad = ~np.all(np.isfinite(final), axis=1)
         if bad.any():
