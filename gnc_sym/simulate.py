@@ -942,7 +942,7 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     """Run ``M`` independent simulations of ``N`` steps, one per row of ``params``.
 
     .. math::
-        x^{(j)}_{k+1} = \\mathrm{step}\\big(x^{(j)}_k[, u_k^{(j)}], p^{(j)}\\big), \qquad
+        x^{(j)}_{k+1} = \\mathrm{step}\\big(x^{(j)}_k[, u_k^{(j)}], p^{(j)}\\big), \\qquad
         j = 1, \\dots, M, \\quad k = 0, \\dots, N-1
 
     As generated C (``backend="c"``) the step is compiled once with the driver of
