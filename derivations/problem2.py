@@ -423,7 +423,7 @@ def closed_loop():
     de_raw = law(href, pc, L["k1"], L["k2"])
     de = saturate(de_raw, L["delta_e_max"])
     Va, _al, _be = uav.air_data(X["u"], X["v"], X["w"])
-    dthr = ca.fmin(ca.fmax(L["delta_t0"] + L["kV_p"] * (L["V_ref"] - Va) + L["kV_i"] * xi, 0), 1)
+    dthr = saturate(L["delta_t0"] + L["kV_p"] * (L["V_ref"] - Va) + L["kV_i"] * xi, 0.0, 1.0)
     da = -L["k_phi"] * X["phi"] - L["k_p"] * X["p"]
     dr = -L["k_r"] * X["r"]
     ucl = ca.vertcat(de, da, dr, dthr)

@@ -5,7 +5,11 @@ expressions), so one law is derived symbolically, linearised by exact Jacobians,
 Python loop and compiled into generated C. The gains are designed elsewhere, for the vehicle at
 hand (e.g. :func:`gnc_sym.models.ship.nomoto_pd_gains` for a Nomoto ship).
 
-- :func:`saturate`: sat(u) = max(−u_max, min(u, u_max));
+- :func:`saturate`: sat(u) = max(lo, min(u, hi)), symmetric sat(u) = max(−u_max, min(u, u_max));
+- :func:`state_feedback`: an LQR (or placed) law u = −K (x − x_ref) as a controller
+  :class:`~gnc_sym.model.Model` with the integral states of an ``augment_integral`` design as its
+  own states and the gains as run-time parameters, ready for
+  :func:`gnc_sym.model.interconnect`;
 - :func:`pd_heading`: δ = sat(−K_p ssa(ψ − ψ_d) − K_d r), the PD heading autopilot
   ([F21] §15.3; exam 1f, 1h; its K_i = 0 special case of the PID law of §15.3 in 4c).
 
@@ -25,13 +29,14 @@ import numpy as np
 
 from .kinematics import ssa
 
-__all__ = ["saturate", "pd_heading"]
+__all__ = ["saturate", "pd_heading", "state_feedback"]
 
 _CA = (ca.SX, ca.MX, ca.DM)
 
 
-def saturate(u, u_max):
-    """Symmetric saturation sat(u) = max(−u_max, min(u, u_max)).
+def saturate(u, lo, hi=None):
+    """Saturation sat(u) = max(lo, min(u, hi)); symmetric sat(u) = max(−u_max, min(u, u_max))
+    when called as ``saturate(u, u_max)``.
 
     For CasADi values written as nested ``if_else`` selections, which CasADi generates as inline C
     ternaries (``c ? a : 0``), where ``fmin``/``fmax`` are calls into the generated library's
@@ -41,7 +46,10 @@ def saturate(u, u_max):
     Parameters
     ----------
     u : float, numpy array or casadi SX/MX/DM
-    u_max : float or casadi symbol, > 0
+    lo : float or casadi symbol
+        The lower limit, or with ``hi`` omitted the symmetric limit u_max > 0.
+    hi : float or casadi symbol, optional
+        The upper limit (>= lo), e.g. a throttle's [0, 1].
 
     Returns
     -------
@@ -51,10 +59,16 @@ def saturate(u, u_max):
     --------
     >>> saturate(2.0, 0.5), saturate(-0.2, 0.5)
     (0.5, -0.2)
+    >>> saturate(1.5, 0.0, 1.0), saturate(-0.3, 0.0, 1.0)
+    (1.0, 0.0)
     """
-    if isinstance(u, _CA) or isinstance(u_max, _CA):
-        return ca.if_else(u > u_max, u_max, ca.if_else(u < -u_max, -u_max, u))
-    out = np.clip(np.asarray(u, dtype=float), -float(u_max), float(u_max))
+    if hi is None:
+        lo, hi = -lo, lo
+    if isinstance(u, _CA) or isinstance(lo, _CA) or isinstance(hi, _CA):
+        return ca.if_else(u > hi, hi, ca.if_else(u < lo, lo, u))
+    if float(lo) > float(hi):
+        raise ValueError(f"saturate: lower limit {lo} is above the upper limit {hi}")
+    out = np.clip(np.asarray(u, dtype=float), float(lo), float(hi))
     return float(out) if out.ndim == 0 else out
 
 
@@ -84,3 +98,70 @@ def pd_heading(psi, psi_d, r, Kp, Kd, delta_max=None):
     """
     delta = -Kp * ssa(psi - psi_d) - Kd * r
     return delta if delta_max is None else saturate(delta, delta_max)
+
+
+def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, gain_prefix="K"):
+    """A state-feedback law u = −K (x_a − x_ref) as a controller Model, integral states included.
+
+    For a design on ``sys`` (a :class:`gnc_sym.linear.StateSpace`, typically from
+    :func:`gnc_sym.linear.augment_integral`, with x_a = [z; x]): the states of ``sys`` named in
+    ``integral`` become the controller's own states with ż = A_z (x_a − x_ref) (the rows of A
+    of the augmentation, ż = C_sel x, Fossen 2021, §16.2.2 LQR with integral action); every other
+    state of ``sys`` is an input of the controller under its name (measured), and the outputs are
+    ``sys.input_names``. The gains are parameters ``<gain_prefix>_<input>_<state>`` with K's values
+    as defaults, so a compiled loop runs any gain without recompiling. Composed with the plant by
+    :func:`gnc_sym.model.interconnect`, the integral state needs no hand wiring.
+
+    Parameters
+    ----------
+    sys : StateSpace
+        The design model; its state and input names are the signal names.
+    K : array_like, shape (nu, nx)
+        Gain of u = −K x_a (python-control's convention, :func:`gnc_sym.design.lqr`).
+    integral : sequence of str
+        Names of the integral states of ``sys`` (e.g. ``["z"]``).
+    name : str
+        Name of the controller model.
+    setpoints : dict, optional
+        ``{state: parameter name}``: regulate the state to that parameter (default 0), e.g.
+        ``{"psi": "psi_ref"}``; the parameters are created with default 0.
+
+    Returns
+    -------
+    gnc_sym.model.Model
+    """
+    from .errors import ModelError
+    from .model import Model
+
+    K = np.atleast_2d(np.asarray(K, dtype=float))
+    nx, nu = len(sys.state_names), len(sys.input_names)
+    if K.shape != (nu, nx):
+        raise ModelError(f"state_feedback '{name}': K must be {nu}x{nx} (inputs {sys.input_names} "
+                         f"by states {sys.state_names}), got {K.shape}")
+    for z in integral:
+        if z not in sys.state_names:
+            raise ModelError(f"state_feedback '{name}': '{z}' is not a state of the design "
+                             f"(states: {', '.join(sys.state_names)})")
+    setpoints = dict(setpoints or {})
+    c = Model(name)
+    sym = {}
+    for n in sys.state_names:
+        sym[n] = c.state(n, doc="integral state") if n in integral else c.input(n)
+    err = []
+    for n in sys.state_names:
+        e = sym[n]
+        if n in setpoints:
+            e = e - c.param(setpoints[n], 0.0, doc=f"setpoint of {n}")
+        err.append(e)
+    e = ca.vertcat(*err)
+    gains = ca.vertcat(*[ca.horzcat(*[c.param(f"{gain_prefix}_{u}_{x}", float(K[i, j]),
+                                              doc=f"gain from {x} to {u}")
+                                      for j, x in enumerate(sys.state_names)])
+                         for i, u in enumerate(sys.input_names)])
+    for z in integral:
+        i = sys.state_names.index(z)
+        c.set_dynamics({z: ca.mtimes(ca.DM(sys.A[i:i + 1, :]), e)})
+    u = -ca.mtimes(gains, e)
+    for i, n in enumerate(sys.input_names):
+        c.output(n, u[i])
+    return c

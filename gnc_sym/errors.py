@@ -32,3 +32,12 @@ class SimulationError(GncError, RuntimeError):
 
 class OutputExistsError(GncError, FileExistsError):
     """Refusal to write into a non-empty folder without ``force``."""
+
+
+class ModelError(GncError, ValueError):
+    """A model built wrongly: non-scalar dynamics, an undeclared symbol, an unknown domain,
+    values of the wrong length or with unknown names, an algebraic loop in a composition.
+
+    The message names the variable and the fix, e.g. ``model 'boat': symbol 'd' is not declared;
+    declare it with m.param('d', default)``.
+    """

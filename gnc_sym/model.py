@@ -1,9 +1,19 @@
-"""Models written once as CasADi expressions.
+"""Models written once as CasADi expressions, with named signals and parameters.
 
 A :class:`Model` holds states ``x``, inputs ``u`` and parameters ``p`` as CasADi SX symbols, the
 explicit dynamics ``f_expl_expr`` (ẋ = f(x, u, p)) and optional outputs ``y = h(x, u, p)``; the field
 names follow acados (``name, x, u, p, f_expl_expr``). Everything else (Jacobians, Lie derivatives,
 SymPy views, generated C, simulations) is derived from those expressions.
+
+Every value goes in by name: a dict ``{name: value}`` or a full-length sequence in declared order;
+nothing is broadcast, and an unknown name, a missing value or a wrong length is refused by name
+(:class:`gnc_sym.errors.ModelError` / :class:`~gnc_sym.errors.ParameterError`).
+
+Models compose by signal name (:func:`interconnect`, in the spirit of python-control's
+``interconnect``): an output named ``delta`` feeds every input named ``delta``; the result is a
+:class:`Model` again. A model may have a discrete update (``set_update``: x⁺ = g(x, u, p) applied
+at the start of every step, e.g. a waypoint index) and is turned into a named discrete-time step by
+:meth:`Model.step` (RK4, :mod:`gnc_sym.simulate`).
 
 Example
 -------
@@ -13,18 +23,20 @@ Example
 >>> T = m.param("T", 22.0, unit="s", domain="positive")
 >>> K = m.param("K", 0.1, unit="1/s", domain="nonzero")
 >>> m.set_dynamics(r=(K * delta - r) / T)
->>> float(m.xdot([0.0], [0.1]))  # (K δ - r)/T = 0.01/22
+Model('nomoto', x=['r'], u=['delta'], p=['T', 'K'])
+>>> float(m.xdot({"r": 0.0}, {"delta": 0.1})[0])  # (K δ - r)/T = 0.01/22
 0.00045454545454545455
 """
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ModelError, ParameterError
 
 _DOMAINS = {
     "real": ("must be a real number", lambda v: True),
@@ -32,6 +44,9 @@ _DOMAINS = {
     "nonnegative": ("must be >= 0", lambda v: v >= 0),
     "nonzero": ("must be != 0", lambda v: v != 0),
 }
+
+#: The parameter domains a model accepts.
+DOMAINS = tuple(_DOMAINS)
 
 
 @dataclass
@@ -56,15 +71,101 @@ def check_value(name, value, domain="real"):
     ``domain`` is one of ``real``, ``positive`` (> 0), ``nonnegative`` (>= 0), ``nonzero`` (!= 0).
     Raises :class:`ParameterError` naming the parameter and the rule.
     """
+    if isinstance(value, bool):
+        raise ParameterError(name, "must be a number", value)
     try:
         v = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ParameterError(name, "must be a number", value) from None
     if not math.isfinite(v):
         raise ParameterError(name, "must be a finite number", value)
+    if domain not in _DOMAINS:
+        raise ModelError(f"parameter '{name}': domain {domain!r} is not one of "
+                         f"{', '.join(DOMAINS)}")
     rule, ok = _DOMAINS[domain]
     if not ok(v):
         raise ParameterError(name, rule, value)
+    return v
+
+
+def _suggest(name, known):
+    close = difflib.get_close_matches(str(name), list(known), n=1)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
+def named_vector(variables, values, what, owner, missing="error", check=None):
+    """A numeric vector in the order of ``variables`` from values given by name.
+
+    Parameters
+    ----------
+    variables : list of Var
+        The declared variables (their order is the vector's).
+    values : dict, sequence or None
+        ``{name: value}`` or a full-length sequence in declared order. ``None`` means "all
+        missing". A scalar is never broadcast.
+    what : str
+        ``"state"``, ``"input"`` or ``"parameter"``, for the messages.
+    owner : str
+        Model name, for the messages.
+    missing : {"error", "zero", "default"}
+        What a value not given becomes: refused by name, 0, or the variable's default (refused
+        when it has none).
+    check : callable, optional
+        ``check(var, value) -> float`` (e.g. the parameter domain test).
+
+    Raises
+    ------
+    ModelError
+        Unknown names, a missing value or a sequence of the wrong length, each named.
+    """
+    names = [v.name for v in variables]
+    n = len(names)
+    if values is None:
+        values = {}
+    if isinstance(values, dict):
+        unknown = [k for k in values if k not in names]
+        if unknown:
+            k = unknown[0]
+            raise ModelError(f"model '{owner}': '{k}' is not a {what} (its {what}s: "
+                             f"{', '.join(names) or 'none'}){_suggest(k, names)}")
+        out = []
+        for v in variables:
+            if v.name in values:
+                val = values[v.name]
+            elif missing == "zero":
+                val = 0.0
+            elif missing == "default" and v.default is not None:
+                val = v.default
+            else:
+                raise ModelError(f"model '{owner}': no value for {what} '{v.name}'"
+                                 + ("" if missing != "default" else " (it has no default)"))
+            out.append(check(v, val) if check else _finite(owner, what, v.name, val))
+        return np.array(out, dtype=float)
+    arr = values
+    if isinstance(arr, (ca.DM,)):
+        arr = np.array(arr)
+    try:
+        arr = np.asarray(arr, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"model '{owner}': {what} values must be numbers, by name (a dict) or a "
+                         f"sequence of {n} in the order {names}") from None
+    if arr.ndim == 0 or arr.size != n or (arr.ndim > 1 and max(arr.shape) != arr.size):
+        got = "a scalar" if arr.ndim == 0 else f"{arr.size} values"
+        raise ModelError(f"model '{owner}': {n} {what} values needed in the order "
+                         f"[{', '.join(names)}] (or a dict by name), got {got}; nothing is broadcast")
+    arr = arr.ravel()
+    return np.array([check(v, a) if check else _finite(owner, what, v.name, a)
+                     for v, a in zip(variables, arr)], dtype=float)
+
+
+def _finite(owner, what, name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ModelError(f"model '{owner}': {what} '{name}' must be a number (got {value!r})") \
+            from None
+    if not math.isfinite(v):
+        raise ModelError(f"model '{owner}': {what} '{name}' must be finite (got {value!r})")
     return v
 
 
@@ -73,8 +174,13 @@ class Model:
     """A continuous-time model ẋ = f(x, u, p), y = h(x, u, p) as CasADi SX expressions.
 
     Build it with :meth:`state`, :meth:`input`, :meth:`param`, :meth:`set_dynamics` and
-    :meth:`output`. Parameters stay symbolic until :meth:`substitute` or a numeric call fills them
-    with values (defaults unless overridden), so one model serves closed forms and numbers.
+    :meth:`output` (and optionally :meth:`set_update` for a discrete update at each step).
+    Parameters stay symbolic until :meth:`substitute` or a numeric call fills them with values
+    (defaults unless overridden), so one model serves closed forms and numbers.
+
+    ``signals`` holds internal algebraic signals (name -> (symbol, expression)) of a composed
+    model (:func:`interconnect`): the connected inputs, defined by the outputs that feed them.
+    Every derived form (``f_expl_expr``, Jacobians, SymPy view) has them substituted.
     """
 
     name: str
@@ -84,13 +190,20 @@ class Model:
     _f: dict = field(default_factory=dict)
     outputs: dict = field(default_factory=dict)
     description: str = ""
+    signals: dict = field(default_factory=dict)
+    updates: dict = field(default_factory=dict)
+    output_units: dict = field(default_factory=dict)
 
     # ------------------------------------------------------------------ building
     def _new(self, kind, name, default, unit, domain, doc):
+        if not (isinstance(name, str) and name.isidentifier()):
+            raise ModelError(f"model '{self.name}': variable name {name!r} must be an identifier "
+                             "(letters, digits, _)")
         if any(v.name == name for v in self.states + self.inputs + self.params):
-            raise ValueError(f"model '{self.name}': variable '{name}' defined twice")
+            raise ModelError(f"model '{self.name}': variable '{name}' defined twice")
         if domain not in _DOMAINS:
-            raise ValueError(f"domain must be one of {sorted(_DOMAINS)}")
+            raise ModelError(f"model '{self.name}': domain {domain!r} of '{name}' is not one of "
+                             f"{', '.join(DOMAINS)}{_suggest(domain, DOMAINS)}")
         var = Var(name, ca.SX.sym(name), default, unit, domain, doc)
         kind.append(var)
         return var.sym
@@ -105,9 +218,36 @@ class Model:
 
     def param(self, name, default, unit="", domain="real", doc=""):
         """Declare a parameter with a default value and domain; returns its SX symbol."""
+        if domain not in _DOMAINS:
+            raise ModelError(f"model '{self.name}': domain {domain!r} of '{name}' is not one of "
+                             f"{', '.join(DOMAINS)}{_suggest(domain, DOMAINS)}")
         if default is not None:
             check_value(name, default, domain)
         return self._new(self.params, name, default, unit, domain, doc)
+
+    def _declared(self):
+        return ([v.sym for v in self.states + self.inputs + self.params]
+                + [s for s, _e in self.signals.values()])
+
+    def _check_expr(self, expr, what):
+        """SX of one scalar whose symbols are all declared (names the offender and the fix)."""
+        try:
+            e = ca.SX(expr)
+        except (NotImplementedError, TypeError, RuntimeError):
+            raise ModelError(f"model '{self.name}': {what} must be a CasADi SX expression or a "
+                             f"number (got {type(expr).__name__})") from None
+        if e.numel() != 1:
+            raise ModelError(f"model '{self.name}': {what} must be a scalar expression, got shape "
+                             f"{e.shape}; give one expression per state/output")
+        decl = self._declared()
+        f = ca.Function("check", [ca.vertcat(*decl) if decl else ca.SX(0, 1)], [e],
+                        {"allow_free": True})
+        if f.has_free():
+            free = [str(s) for s in f.free_sx()]
+            hint = (f"declare it with m.param('{free[0]}', default)" if free else "")
+            raise ModelError(f"model '{self.name}': {what} uses symbol '{free[0]}' that is not "
+                             f"declared in this model; {hint} (or m.state / m.input)")
+        return e
 
     def set_dynamics(self, mapping=None, **exprs):
         """Set ẋ for states by name: ``set_dynamics(r=(K*delta - r)/T)``."""
@@ -115,13 +255,33 @@ class Model:
         names = self.state_names
         for k, e in exprs.items():
             if k not in names:
-                raise ValueError(f"model '{self.name}': '{k}' is not a state")
-            self._f[k] = ca.SX(e)
+                raise ModelError(f"model '{self.name}': '{k}' is not a state (states: "
+                                 f"{', '.join(names) or 'none'}){_suggest(k, names)}")
+            self._f[k] = self._check_expr(e, f"the dynamics of '{k}'")
+        return self
+
+    def set_update(self, mapping=None, **exprs):
+        """Discrete update x⁺ = g(x, u, p) of states by name, applied at the start of every step.
+
+        For logic states of a hybrid loop (e.g. the active waypoint index, switched inside the
+        circle of acceptance before the guidance runs; Fossen 2021, §12.4.1). Their continuous
+        dynamics should be zero.
+        """
+        exprs = {**(mapping or {}), **exprs}
+        for k, e in exprs.items():
+            if k not in self.state_names:
+                raise ModelError(f"model '{self.name}': '{k}' is not a state (states: "
+                                 f"{', '.join(self.state_names)}){_suggest(k, self.state_names)}")
+            self.updates[k] = self._check_expr(e, f"the update of '{k}'")
         return self
 
     def output(self, name, expr, unit=""):
         """Declare an output y_name = h(x, u, p)."""
-        self.outputs[name] = ca.SX(expr)
+        if not (isinstance(name, str) and name.isidentifier()):
+            raise ModelError(f"model '{self.name}': output name {name!r} must be an identifier")
+        self.outputs[name] = self._check_expr(expr, f"output '{name}'")
+        if unit:
+            self.output_units[name] = unit
         return self
 
     # ------------------------------------------------------------------ fields
@@ -140,18 +300,35 @@ class Model:
         """Parameter vector (SX column)."""
         return ca.vertcat(*[v.sym for v in self.params]) if self.params else ca.SX(0, 1)
 
+    def resolve(self, expr, keep=()):
+        """``expr`` with every internal signal replaced by its definition (in x, u, p only).
+
+        Signals named in ``keep`` stay symbols (e.g. the held control of a sampled loop).
+        """
+        sig = {k: v for k, v in self.signals.items() if k not in keep}
+        if not sig:
+            return expr
+        syms = ca.vertcat(*[s for s, _e in sig.values()])
+        defs = ca.vertcat(*[e for _s, e in sig.values()])
+        for _ in range(len(sig)):
+            if not ca.depends_on(expr, syms):
+                break
+            expr = ca.substitute(expr, syms, defs)
+        return expr
+
     @property
     def f_expl_expr(self):
-        """ẋ = f(x, u, p) as one SX column, in state order."""
+        """ẋ = f(x, u, p) as one SX column, in state order (internal signals substituted)."""
         missing = [n for n in self.state_names if n not in self._f]
         if missing:
-            raise ValueError(f"model '{self.name}': no dynamics for states {missing}")
-        return ca.vertcat(*[self._f[n] for n in self.state_names])
+            raise ModelError(f"model '{self.name}': no dynamics for states {missing}; "
+                             "give them with m.set_dynamics(name=expr)")
+        return self.resolve(ca.vertcat(*[self._f[n] for n in self.state_names]))
 
     @property
     def y(self):
         """Outputs as one SX column (empty when none are declared)."""
-        return ca.vertcat(*self.outputs.values()) if self.outputs else ca.SX(0, 1)
+        return self.resolve(ca.vertcat(*self.outputs.values())) if self.outputs else ca.SX(0, 1)
 
     state_names = property(lambda self: [v.name for v in self.states])
     input_names = property(lambda self: [v.name for v in self.inputs])
@@ -159,22 +336,37 @@ class Model:
     output_names = property(lambda self: list(self.outputs))
 
     def sym(self, name):
-        """The SX symbol of a state, input or parameter by name."""
+        """The SX symbol of a state, input, parameter or internal signal by name."""
         for v in self.states + self.inputs + self.params:
             if v.name == name:
                 return v.sym
-        raise KeyError(f"model '{self.name}' has no variable '{name}'")
+        if name in self.signals:
+            return self.signals[name][0]
+        raise ModelError(f"model '{self.name}' has no variable '{name}'"
+                         f"{_suggest(name, self.state_names + self.input_names + self.param_names)}")
 
     def var(self, name):
         """The :class:`Var` of a state, input or parameter by name."""
         for v in self.states + self.inputs + self.params:
             if v.name == name:
                 return v
-        raise KeyError(f"model '{self.name}' has no variable '{name}'")
+        raise ModelError(f"model '{self.name}' has no variable '{name}'"
+                         f"{_suggest(name, self.state_names + self.input_names + self.param_names)}")
 
     def dot(self, name):
-        """ẋ_name as an SX expression."""
-        return self._f[name]
+        """ẋ_name as an SX expression (internal signals substituted)."""
+        if name not in self.state_names:
+            raise ModelError(f"model '{self.name}': '{name}' is not a state"
+                             f"{_suggest(name, self.state_names)}")
+        return self.resolve(self._f[name])
+
+    def signal(self, name):
+        """An output, internal signal, state or input by name, as an SX expression in x, u, p."""
+        if name in self.outputs:
+            return self.resolve(self.outputs[name])
+        if name in self.signals:
+            return self.resolve(self.signals[name][1])
+        return self.sym(name)
 
     # ------------------------------------------------------------------ functions
     @property
@@ -189,18 +381,32 @@ class Model:
         return ca.Function(self.name + "_h", [self.x, self.u, self.p], [self.y],
                            ["x", "u", "p"], ["y"])
 
+    def state_vector(self, values, missing="error"):
+        """States by name (dict) or full-length sequence -> vector in state order."""
+        return named_vector(self.states, values, "state", self.name, missing=missing)
+
+    def input_vector(self, values, missing="error"):
+        """Inputs by name (dict) or full-length sequence -> vector in input order."""
+        return named_vector(self.inputs, values, "input", self.name, missing=missing)
+
     def param_values(self, overrides=None, strict=True):
         """Numeric parameter vector: defaults with ``overrides`` (dict name -> value) applied.
 
-        Unknown names raise :class:`ParameterError` when ``strict``; each value is checked against
-        its parameter's domain.
+        ``overrides`` may also be a full-length sequence in declared order. Unknown names raise
+        :class:`ParameterError` when ``strict`` (ignored otherwise); each value is checked
+        against its parameter's domain.
         """
+        if overrides is not None and not isinstance(overrides, dict):
+            return named_vector(self.params, overrides, "parameter", self.name,
+                                check=lambda v, a: v.check(a))
         overrides = dict(overrides or {})
-        if strict:
-            for k in overrides:
-                if k not in self.param_names:
+        for k in list(overrides):
+            if k not in self.param_names:
+                if strict:
                     raise ParameterError(k, f"unknown parameter of model '{self.name}' "
-                                            f"(known: {', '.join(self.param_names)})")
+                                            f"(known: {', '.join(self.param_names)})"
+                                            f"{_suggest(k, self.param_names)}")
+                overrides.pop(k)
         vals = []
         for v in self.params:
             val = overrides.get(v.name, v.default)
@@ -213,10 +419,22 @@ class Model:
         """Parameter defaults as a dict name -> value."""
         return {v.name: v.default for v in self.params}
 
-    def xdot(self, x, u=(), p=None):
-        """Evaluate ẋ = f(x, u, p) numerically; ``p`` a dict of overrides or a full vector."""
-        pv = self.param_values(p) if (p is None or isinstance(p, dict)) else np.asarray(p, float)
-        return np.array(self.f(x, u, pv)).ravel()
+    def _params(self, params, p):
+        if p is not None:
+            if params is not None:
+                raise ModelError(f"model '{self.name}': give params=, not both params= and p=")
+            params = p
+        return self.param_values(params)
+
+    def xdot(self, x, u=None, params=None, p=None):
+        """Evaluate ẋ = f(x, u, p) numerically.
+
+        ``x`` and ``u`` by name (dict) or as full-length sequences; ``params`` a dict of
+        overrides of the defaults or a full vector (``p=`` is the old spelling).
+        """
+        xv = self.state_vector(x)
+        uv = self.input_vector(u, missing="zero" if u is None else "error")
+        return np.array(self.f(xv, uv, self._params(params, p))).ravel()
 
     def substitute(self, values=None, **kw):
         """A new model with the given parameters replaced by numbers (removed from ``p``).
@@ -226,13 +444,18 @@ class Model:
         values = {**(values or {}), **kw}
         for k in values:
             if k not in self.param_names:
-                raise ParameterError(k, f"unknown parameter of model '{self.name}'")
+                raise ParameterError(k, f"unknown parameter of model '{self.name}'"
+                                        f"{_suggest(k, self.param_names)}")
         keep = [v for v in self.params if v.name not in values]
         old = ca.vertcat(*[self.sym(k) for k in values]) if values else ca.SX(0, 1)
         new = ca.DM([self.var(k).check(val) for k, val in values.items()]) if values else ca.DM(0, 1)
         m = Model(self.name, list(self.states), list(self.inputs), keep, description=self.description)
-        m._f = {k: ca.substitute(e, old, new) for k, e in self._f.items()}
-        m.outputs = {k: ca.substitute(e, old, new) for k, e in self.outputs.items()}
+        sub = (lambda e: ca.substitute(e, old, new))
+        m._f = {k: sub(e) for k, e in self._f.items()}
+        m.outputs = {k: sub(e) for k, e in self.outputs.items()}
+        m.signals = {k: (s, sub(e)) for k, (s, e) in self.signals.items()}
+        m.updates = {k: sub(e) for k, e in self.updates.items()}
+        m.output_units = dict(self.output_units)
         return m
 
     # ------------------------------------------------------------------ derived forms
@@ -242,18 +465,20 @@ class Model:
         return (ca.jacobian(f, self.x), ca.jacobian(f, self.u),
                 ca.jacobian(y, self.x), ca.jacobian(y, self.u))
 
-    def linearise(self, x0=None, u0=None, p=None):
+    def linearise(self, x0=None, u0=None, params=None, p=None):
         """Linearise about (x0, u0): exact Jacobians A = ∂f/∂x, B = ∂f/∂u, C = ∂h/∂x, D = ∂h/∂u.
 
-        With no outputs declared, C = I and D = 0 (the full state is the output). Returns a
+        ``x0``, ``u0`` by name (dict; names not given are 0) or as full-length sequences (never
+        broadcast); ``params`` overrides the defaults by name (``p=`` is the old spelling). With
+        no outputs declared, C = I and D = 0 (the full state is the output). Returns a
         :class:`gnc_sym.linear.StateSpace` with state, input and output names.
         """
         from .linear import StateSpace
 
         nx, nu = len(self.states), len(self.inputs)
-        x0 = np.zeros(nx) if x0 is None else np.asarray(x0, float).ravel()
-        u0 = np.zeros(nu) if u0 is None else np.asarray(u0, float).ravel()
-        pv = self.param_values(p) if (p is None or isinstance(p, dict)) else np.asarray(p, float)
+        x0 = self.state_vector(x0, missing="zero")
+        u0 = self.input_vector(u0, missing="zero")
+        pv = self._params(params, p)
         A, B, C, D = self.jacobians()
         jac = ca.Function("linearisation", [self.x, self.u, self.p], [A, B, C, D])
         A, B, C, D = (np.array(M, dtype=float).reshape(M.shape) for M in
@@ -277,31 +502,229 @@ class Model:
 
         out = {}
         for k, e in list(self._f.items()) + list(self.outputs.items()):
-            out[k] = to_sympy(e, symbols=symbols)
+            out[k] = to_sympy(self.resolve(e), symbols=symbols)
         return out
 
-    def steady_state(self, u0, p=None, x_guess=None, free=None):
+    def steady_state(self, u0, params=None, x_guess=None, free=None, p=None):
         """Solve f(x, u0, p) = 0 for x with a Newton root finder (CasADi ``rootfinder``).
 
-        ``free`` lists the state names to solve for (default: all); the others are held at
-        ``x_guess``. Raises :class:`ValueError` when the root finder does not converge.
+        ``u0`` and ``x_guess`` by name or full length; ``free`` lists the state names to solve
+        for (default: all); the others are held at ``x_guess``. Raises :class:`ModelError`
+        when the root finder does not converge.
         """
         nx = len(self.states)
-        xg = np.zeros(nx) if x_guess is None else np.asarray(x_guess, float)
-        idx = [self.state_names.index(n) for n in (free or self.state_names)]
+        uv = self.input_vector(u0)
+        xg = self.state_vector(x_guess, missing="zero")
+        free = list(free or self.state_names)
+        for n in free:
+            if n not in self.state_names:
+                raise ModelError(f"model '{self.name}': free state '{n}' is not a state"
+                                 f"{_suggest(n, self.state_names)}")
+        idx = [self.state_names.index(n) for n in free]
         z = ca.SX.sym("z", len(idx))
         xs = ca.vertcat(*[z[idx.index(i)] if i in idx else xg[i] for i in range(nx)])
-        pv = self.param_values(p) if (p is None or isinstance(p, dict)) else np.asarray(p, float)
+        pv = self._params(params, p)
         res = ca.substitute(self.f_expl_expr, self.x, xs)
-        res = ca.substitute(res, ca.vertcat(self.u, self.p), ca.vertcat(ca.DM(u0), ca.DM(pv)))
+        res = ca.substitute(res, ca.vertcat(self.u, self.p), ca.vertcat(ca.DM(uv), ca.DM(pv)))
         res = res[idx] if len(idx) < nx else res
         g = ca.Function("g", [z], [res])
         rf = ca.rootfinder("rf", "newton", g, {"error_on_fail": True})
-        sol = np.array(rf(xg[idx])).ravel()
+        try:
+            sol = np.array(rf(xg[idx])).ravel()
+        except RuntimeError:
+            raise ModelError(f"model '{self.name}': no steady state found for {free} at these "
+                             "inputs and parameters (Newton did not converge)") from None
         out = xg.copy()
         out[idx] = sol
         return out
 
+    # ------------------------------------------------------------------ discrete time
+    def step(self, h, hold=(), name=None):
+        """The model as a named discrete-time RK4 step (see :func:`gnc_sym.simulate.model_step`)."""
+        from .simulate import model_step
+
+        return model_step(self, h, hold=hold, name=name)
+
     def __repr__(self):
         return (f"Model({self.name!r}, x={self.state_names}, u={self.input_names}, "
                 f"p={self.param_names})")
+
+
+def _topo_order(deps, owner):
+    """Order signal names so each comes after those it depends on; refuse an algebraic loop."""
+    order, state = [], {}
+
+    def visit(n, path):
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            cyc = path[path.index(n):] + [n]
+            raise ModelError(f"interconnect '{owner}': algebraic loop through the signals "
+                             f"{' -> '.join(cyc)}; break it with a state (e.g. a filter or a "
+                             "sampled value) in one of the parts")
+        state[n] = 1
+        for d in deps.get(n, ()):
+            visit(d, path + [n])
+        state[n] = 2
+        order.append(n)
+
+    for n in deps:
+        visit(n, [])
+    return order
+
+
+def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
+    """Compose models by signal name into one :class:`Model` (python-control ``interconnect``).
+
+    Every input of a part named ``s`` is fed by the signal ``s``: an output ``s`` of another part
+    or, when no part has an output of that name, a state ``s`` of another part (full-state
+    measurement). Inputs fed by nothing stay inputs of the loop (one input for one name).
+    Parameters merge by name (the same name is one parameter; their units and defaults must
+    agree). States and outputs keep their names and must be unique across the parts. Discrete
+    updates (:meth:`Model.set_update`) are kept.
+
+    The connected inputs become internal signals of the result (``Model.signals``): every derived
+    form has them substituted (so the loop linearises, prints in SymPy and compiles like any
+    model), and :meth:`Model.step` can hold chosen ones over a step (a sampled controller).
+
+    Parameters
+    ----------
+    parts : sequence of Model
+        Plant, sensors, guidance, controllers (a controller may have states of its own).
+    name : str
+        Name of the loop.
+    inputs : sequence of str, optional
+        External inputs to keep, in this order (default: every unconnected input). Naming a
+        connected signal here is refused.
+    outputs : sequence of str, optional
+        Outputs of the loop (default: every output of every part), each a part's output, state or
+        signal name.
+
+    Returns
+    -------
+    Model
+
+    Raises
+    ------
+    ModelError
+        Duplicate state or output names, parameters that disagree, an algebraic loop, an unknown
+        name in ``inputs``/``outputs``.
+    """
+    parts = list(parts)
+    if not parts or not all(isinstance(m, Model) for m in parts):
+        raise ModelError(f"interconnect '{name}': parts must be a non-empty list of Model")
+    loop = Model(name, description=description)
+    old, new = [], []          # symbol substitution (part symbol -> loop symbol)
+
+    def rename(sym, target):
+        old.append(sym)
+        new.append(target)
+
+    # states
+    for m in parts:
+        for v in m.states:
+            if v.name in loop.state_names:
+                raise ModelError(f"interconnect '{name}': state '{v.name}' is in two parts; "
+                                 "rename one of them")
+            loop.states.append(v)
+    # parameters by name
+    seen = {}
+    for m in parts:
+        for v in m.params:
+            if v.name in seen:
+                w = seen[v.name]
+                if (w.unit, w.default) != (v.unit, v.default):
+                    raise ModelError(
+                        f"interconnect '{name}': parameter '{v.name}' is {w.default} {w.unit} in "
+                        f"one part and {v.default} {v.unit} in '{m.name}'; one name is one "
+                        "parameter, so give both the same unit and default")
+                rename(v.sym, w.sym)
+            else:
+                seen[v.name] = v
+                loop.params.append(v)
+    # signals available: outputs, then states
+    producers = {}
+    for m in parts:
+        for k, e in m.outputs.items():
+            if k in producers:
+                raise ModelError(f"interconnect '{name}': output '{k}' is produced by two parts "
+                                 f"('{producers[k][0].name}' and '{m.name}')")
+            producers[k] = (m, e)
+    for m in parts:
+        for v in m.states:
+            producers.setdefault(v.name, (m, v.sym))
+    # inputs: connected (signals) or external
+    ext = {}
+    for m in parts:
+        for v in m.inputs:
+            src = producers.get(v.name)
+            if src is not None and src[0] is not m:
+                if v.name in loop.signals:
+                    rename(v.sym, loop.signals[v.name][0])
+                else:
+                    loop.signals[v.name] = (v.sym, src[1])
+            elif src is not None and src[0] is m:
+                raise ModelError(f"interconnect '{name}': part '{m.name}' feeds its own input "
+                                 f"'{v.name}'; close such a loop inside the part")
+            elif v.name in ext:
+                rename(v.sym, ext[v.name].sym)
+            else:
+                ext[v.name] = v
+    if inputs is not None:
+        for k in inputs:
+            if k in loop.signals:
+                raise ModelError(f"interconnect '{name}': '{k}' is connected inside the loop and "
+                                 "cannot also be an external input")
+            if k not in ext:
+                raise ModelError(f"interconnect '{name}': '{k}' is not an input of any part"
+                                 f"{_suggest(k, list(ext))}")
+        loop.inputs = [ext[k] for k in inputs]
+        for k, v in ext.items():
+            if k not in inputs:
+                raise ModelError(f"interconnect '{name}': input '{k}' of a part is fed by nothing "
+                                 "and not listed in inputs=")
+    else:
+        loop.inputs = list(ext.values())
+
+    O = ca.vertcat(*old) if old else ca.SX(0, 1)
+    Nw = ca.vertcat(*new) if new else ca.SX(0, 1)
+
+    def sub(e):
+        return ca.substitute(e, O, Nw) if old else e
+
+    loop.signals = {k: (s, sub(e)) for k, (s, e) in loop.signals.items()}
+    for m in parts:
+        for k, e in m._f.items():
+            loop._f[k] = sub(e)
+        for k, e in m.updates.items():
+            loop.updates[k] = sub(e)
+        for k, (s, e) in m.signals.items():
+            loop.signals[k] = (s, sub(e))
+    # algebraic loops among the signals
+    syms = {k: s for k, (s, _e) in loop.signals.items()}
+    deps = {k: [j for j, sj in syms.items() if ca.depends_on(e, sj)]
+            for k, (_s, e) in loop.signals.items()}
+    order = _topo_order(deps, name)
+    loop.signals = {k: loop.signals[k] for k in order}
+    # outputs
+    all_out = {}
+    for m in parts:
+        for k, e in m.outputs.items():
+            all_out[k] = sub(e)
+            if k in m.output_units:
+                loop.output_units[k] = m.output_units[k]
+    if outputs is None:
+        loop.outputs = all_out
+    else:
+        loop.outputs = {}
+        for k in outputs:
+            if k in all_out:
+                loop.outputs[k] = all_out[k]
+            elif k in loop.signals:
+                loop.outputs[k] = loop.signals[k][0]
+            elif k in loop.state_names:
+                loop.outputs[k] = loop.sym(k)
+            else:
+                raise ModelError(f"interconnect '{name}': no output, signal or state named '{k}'"
+                                 f"{_suggest(k, list(all_out) + list(loop.signals))}")
+    return loop

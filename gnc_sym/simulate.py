@@ -41,7 +41,7 @@ from gnc_sym.errors import ParameterError, SimulationError
 from gnc_sym.io import refuse_existing_file
 
 __all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
-           "MonteCarloResult"]
+           "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -243,6 +243,8 @@ class SimResult:
         Further step outputs, one row per step (N rows; row k is the value during step k).
     backend : str
         ``"c"`` (generated C) or ``"vm"`` (CasADi virtual machine) - what actually ran.
+    params : dict
+        The parameters the run used, by name (a named :class:`Step` run).
     """
 
     t: np.ndarray
@@ -251,14 +253,21 @@ class SimResult:
     dt: float | None
     outputs: dict = dataclasses.field(default_factory=dict)
     backend: str = "vm"
+    params: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def h(self):
+        """Step length (s); the same as ``dt``."""
+        return self.dt
 
     def __getitem__(self, name: str) -> np.ndarray:
-        """State trajectory by name (shape (N+1,)), or a further output by name."""
+        """State trajectory by name (shape (N+1,)), or an output or input by name (shape (N,))."""
         if name in self.names:
             return self.x[:, self.names.index(name)]
         if name in self.outputs:
             return self.outputs[name]
-        raise KeyError(name)
+        raise KeyError(f"no state or output named {name!r} (states: {', '.join(self.names)}; "
+                       f"outputs: {', '.join(self.outputs) or 'none'})")
 
     def as_dict(self) -> dict:
         """``{"t": t, <state name>: column, ..., <output name>: array, ...}``."""
@@ -763,8 +772,171 @@ def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
     return run
 
 
-def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: str = "c",
-             state_names=None, dt: float | None = None) -> SimResult:
+
+# --------------------------------------------------------------------------------------------
+# Named steps: a model (or a composed loop) as a discrete-time step that keeps its names
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Step:
+    """A discrete-time step of a model with named ports: ``function(x, u, p) -> (x_next, y)``.
+
+    Built by :func:`model_step` (``Model.step(h)``). It carries the names, units and domains of
+    its states, inputs, parameters and outputs, so that :func:`simulate` takes every value by
+    name and returns results by name. ``function`` is a plain CasADi Function (generate, map or
+    fold it like any other).
+
+    Attributes
+    ----------
+    function : casadi.Function
+        ``(x, u, p) -> (x_next, y)``; ``y`` stacks the outputs at the start of the step.
+    model : gnc_sym.model.Model
+        The model it was built from (names, units, domains, defaults).
+    h : float
+        Step length (s).
+    output_names : list of str
+        Names of the rows of ``y``.
+    hold : tuple of str
+        Internal signals held over the step (sampled, zero-order hold).
+    """
+
+    function: ca.Function
+    model: object
+    h: float
+    output_names: list
+    hold: tuple = ()
+
+    state_names = property(lambda self: self.model.state_names)
+    input_names = property(lambda self: self.model.input_names)
+    param_names = property(lambda self: self.model.param_names)
+
+    def param_vector(self, params=None) -> np.ndarray:
+        """Parameters by name (defaults for the others, domains checked) as the vector ``p``."""
+        return self.model.param_values(params)
+
+    def __call__(self, x, u=None, params=None) -> dict:
+        """One step numerically: ``{"x_next": {name: value}, <output>: value, ...}``."""
+        xv = self.model.state_vector(x)
+        uv = self.model.input_vector(u, missing="zero" if u is None else "error")
+        xn, y = self.function(xv, uv, self.param_vector(params))
+        xn, y = np.array(xn).ravel(), np.array(y).ravel()
+        out = {"x_next": dict(zip(self.state_names, xn.tolist()))}
+        out.update(zip(self.output_names, y.tolist()))
+        return out
+
+
+def model_step(model, h, hold=(), name=None) -> Step:
+    """One RK4 step of a model with its discrete update first and chosen signals held.
+
+    .. math::
+        x_k^+ = g(x_k, u_k, p), \\qquad s_k = s(x_k^+, u_k, p)\\ (\\text{held signals}),
+        \\qquad y_k = h(x_k^+, u_k, s_k, p),
+
+        x_{k+1} = \\mathrm{RK4}_h\\big(f(\\cdot, u_k, s_k, p),\\, x_k^+\\big)
+
+    (Butcher 2016, sec. 23). ``g`` is the model's update (identity where none is given); a held
+    signal (e.g. the rudder command ``delta`` of a composed loop) is evaluated once at the start
+    of the step and held over it, as a zero-order-hold sampled controller (Fossen 2021, §12
+    simulation loops); every other signal is evaluated inside each RK4 stage.
+
+    Parameters
+    ----------
+    model : gnc_sym.model.Model
+    h : float
+        Step length (s), > 0.
+    hold : sequence of str
+        Names of internal signals (``model.signals``) to hold over the step.
+    name : str, optional
+        Name of the Function (default ``<model>_step``).
+
+    Returns
+    -------
+    Step
+    """
+    from .errors import ModelError
+
+    h = _check_h(h)
+    hold = tuple(hold)
+    for s in hold:
+        if s not in model.signals:
+            raise ModelError(f"model '{model.name}': cannot hold '{s}': it is not an internal "
+                             f"signal (signals: {', '.join(model.signals) or 'none'})")
+    x, u, p = model.x, model.u, model.p
+    S = ca.vertcat(*[model.signals[s][0] for s in hold]) if hold else ca.SX(0, 1)
+    f_keep = model.resolve(ca.vertcat(*[model._f[n] for n in model.state_names]), keep=hold) \
+        if model.states else ca.SX(0, 1)
+    missing = [n for n in model.state_names if n not in model._f]
+    if missing:
+        raise ModelError(f"model '{model.name}': no dynamics for states {missing}")
+    y_keep = model.resolve(ca.vertcat(*model.outputs.values()), keep=hold) if model.outputs \
+        else ca.SX(0, 1)
+    s_def = ca.vertcat(*[model.resolve(model.signals[s][1]) for s in hold]) if hold \
+        else ca.SX(0, 1)
+    if model.updates:
+        x_plus = ca.vertcat(*[model.resolve(model.updates[n]) if n in model.updates
+                              else model.sym(n) for n in model.state_names])
+    else:
+        x_plus = x
+    F = ca.Function("f_held", [x, u, p, S], [f_keep])
+    s_k = ca.substitute(s_def, x, x_plus)
+    y_k = ca.substitute(ca.substitute(y_keep, S, s_k) if hold else y_keep, x, x_plus)
+    x_next = rk4(lambda xx: F(xx, u, p, s_k), x_plus, h)
+    fn = ca.Function(name or f"{model.name}_step", [x, u, p], [x_next, y_k],
+                     ["x", "u", "p"], ["x_next", "y"])
+    return Step(function=fn, model=model, h=h, output_names=list(model.outputs), hold=hold)
+
+
+def _named_inputs(step: Step, inputs, N) -> np.ndarray:
+    """Per-step inputs by name ({name: array (N,) or scalar}) or an (N, nu) array -> (N, nu)."""
+    names = step.input_names
+    nu = len(names)
+    if inputs is None:
+        if nu:
+            raise ParameterError("inputs", f"required: the step has inputs {names} (give a dict "
+                                 "name -> array of N values)")
+        return np.zeros((N, 0))
+    if isinstance(inputs, dict):
+        unknown = [k for k in inputs if k not in names]
+        if unknown:
+            raise ParameterError("inputs", f"'{unknown[0]}' is not an input (inputs: "
+                                 f"{', '.join(names) or 'none'})")
+        cols = []
+        for n in names:
+            if n not in inputs:
+                raise ParameterError("inputs", f"no values for input '{n}'")
+            a = np.asarray(inputs[n], dtype=float)
+            if a.shape != (N,):
+                raise ParameterError("inputs", f"input '{n}' needs {N} values (one per step), "
+                                     f"got shape {a.shape}")
+            cols.append(a)
+        return np.column_stack(cols) if cols else np.zeros((N, 0))
+    a = np.asarray(inputs, dtype=float)
+    if a.shape != (N, nu):
+        raise ParameterError("inputs", f"must have shape ({N}, {nu}) (columns {names}) or be a "
+                             "dict by name", a.shape)
+    return a
+
+
+def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
+    m = step.model
+    xv = m.state_vector(x0)
+    pv = step.param_vector(params)
+    U = _named_inputs(step, inputs, N)
+    res = simulate(step.function, xv, N, params=pv, inputs=U if U.shape[1] else None,
+                   backend=backend, state_names=m.state_names, h=step.h)
+    Y = res.outputs.pop("y", None)
+    if Y is not None and step.output_names:
+        Y = np.asarray(Y).reshape(N, -1)
+        for i, n in enumerate(step.output_names):
+            res.outputs[n] = Y[:, i].copy()
+    for i, n in enumerate(step.input_names):
+        res.outputs.setdefault(n, U[:, i].copy())
+    res.params = dict(zip(step.param_names, pv.tolist()))
+    return res
+
+
+def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
+             state_names=None, h: float | None = None, dt: float | None = None) -> SimResult:
     """Run ``N`` steps of ``step`` in one call of a compiled run Function.
 
     .. math::
@@ -778,12 +950,15 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
 
     Parameters
     ----------
-    step : casadi.Function
-        ``(x) -> x_next``, ``(x, u) -> x_next``, ``(x, p) -> x_next`` or ``(x, u, p) -> x_next``;
-        further outputs are stored per step. With two inputs the second one receives ``inputs``
-        if given, else ``params``.
-    x0 : array_like, shape (nx,)
-        Initial state.
+    step : Step or casadi.Function
+        A named :class:`Step` (``Model.step(h)``): then ``x0`` and ``inputs`` go by name, ``params``
+        is a dict of overrides of the model's defaults (domains checked), and the result carries
+        every state, input and output by name. Or a bare Function ``(x) -> x_next``,
+        ``(x, u) -> x_next``, ``(x, p) -> x_next`` or ``(x, u, p) -> x_next``; further outputs are
+        stored per step. With two inputs the second one receives ``inputs`` if given, else
+        ``params``.
+    x0 : dict or array_like, shape (nx,)
+        Initial state (by name for a Step; a full-length vector otherwise; never broadcast).
     N : int
         Number of steps, >= 1.
     params : array_like, optional
@@ -795,8 +970,9 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
         Generated C (falls back to the VM, with a warning, when there is no compiler) or VM.
     state_names : sequence of str, optional
         Names of the states; default ``x[0]``, ``x[1]``, ... from the step's input name.
-    dt : float, optional
-        Step length, for ``SimResult.t``; step indices when omitted.
+    h : float, optional
+        Step length (s), for ``SimResult.t``; step indices when omitted (``dt`` is the old
+        spelling). A Step knows its own h.
 
     Returns
     -------
@@ -811,6 +987,11 @@ def simulate(step: ca.Function, x0, N: int, params=None, inputs=None, backend: s
     """
     N = _check_n(N)
     backend = _check_backend(backend)
+    if isinstance(step, Step):
+        return _simulate_named(step, x0, N, params, inputs, backend)
+    if h is not None and dt is not None:
+        raise ParameterError("h", "give h= (the step length), not both h= and dt=")
+    dt = h if h is not None else dt
     if dt is not None:
         dt = _check_h(dt)
     names = _state_names(step, state_names)
