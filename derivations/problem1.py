@@ -60,9 +60,12 @@ PARAMS = {
                                                "limit of the mission (1h)"),
     "z_max": (500.0, "positive", "m s", "Bryson: largest acceptable integral of y_e (1d)"),
     "Delta": (None, "positive", "m", "lookahead distance of 1h (default: from the turning ability)"),
-    "R_accept": (None, "positive", "m", "acceptance radius of 1h (default: from the turning "
-                                        "ability)"),
+    "R": (None, "positive", "m", "circle-of-acceptance radius of 1h (default: from the turning "
+                                 "ability)"),
 }
+
+#: Old spellings still accepted by ``--set`` (one name for one thing: ``R`` as in ship-waypoints).
+ALIASES = {"R_accept": "R"}
 
 #: The printed solution's values, shown beside the exact ones (ERRATA 7–10). Not used in any
 #: computation except to evaluate the printed design's bandwidth.
@@ -80,14 +83,15 @@ _EXAM = {k: v[0] for k, v in PARAMS.items() if v[0] is not None}
 def resolve(params=None):
     """Defaults of :data:`PARAMS` with ``params`` applied, each value checked against its domain.
 
-    Parameters whose default is None (``Delta``, ``R_accept``) stay None unless given.
+    Parameters whose default is None (``Delta``, ``R``) stay None unless given; ``R_accept`` is
+    accepted as the old spelling of ``R``.
 
     Raises
     ------
     ParameterError
         For an unknown name, a non-number, or a value outside the domain (e.g. ``T <= 0``).
     """
-    params = dict(params or {})
+    params = {ALIASES.get(k, k): v for k, v in (params or {}).items()}
     for k in params:
         if k not in PARAMS:
             raise ParameterError(k, f"unknown parameter (known: {', '.join(PARAMS)})")
@@ -598,7 +602,7 @@ def waypoint_mission(p):
     Runs :func:`gnc_sym.derivations.ship_scenarios.run_mission` for this problem's ship (T, K, U),
     heading loop (ζ, ω_b; the gains of 1f) and rudder limit, with the lookahead Δ and acceptance
     radius R chosen there from the ship's turning ability (R_turn = U/(|K| δ_max), U T) unless
-    ``Delta`` / ``R_accept`` are given. Circle of acceptance
+    ``Delta`` / ``R`` are given. Circle of acceptance
     (N_k − N)² + (E_k − E)² ≤ R², with the along-track test as fallback.
 
     Parameters
@@ -615,22 +619,22 @@ def waypoint_mission(p):
     Raises
     ------
     ParameterError
-        Naming ``R_accept`` when the acceptance radius is not shorter than every leg.
+        Naming ``R`` when the acceptance radius is not shorter than every leg.
     """
     from gnc_sym.derivations.ship_scenarios import run_mission
 
     q = {k: p[k] for k in ("T", "K", "U", "zeta", "omega_b", "delta_max_deg")}
     if p.get("Delta") is not None:
         q["Delta"] = p["Delta"]
-    if p.get("R_accept") is not None:
-        q["R"] = p["R_accept"]
+    if p.get("R") is not None:
+        q["R"] = p["R"]
     try:
         return run_mission(q)
     except ParameterError as err:
         if err.name in ("R", "acceptance_radius"):
-            how = "" if p.get("R_accept") is not None else (
-                " (R chosen from the turning ability; give a smaller R_accept)")
-            raise ParameterError("R_accept", err.rule + how, err.value) from None
+            how = "" if p.get("R") is not None else (
+                " (R chosen from the turning ability; give a smaller R)")
+            raise ParameterError("R", err.rule + how, err.value) from None
         raise
 
 
@@ -733,7 +737,7 @@ def solve(params=None):
         "path keeping: largest |y_e| on a leg after the ship has first crossed that leg's line "
         "(0: no leg is crossed, each is approached from one side)")
     out["1h"]["cross_track_before_switch"] = _before_switch(m["waypoint"], m["y_e"])
-    p["Delta"], p["R_accept"] = m["lookahead"], m["acceptance_radius"]
+    p["Delta"], p["R"] = m["lookahead"], m["acceptance_radius"]
     out["params"] = dict(p)
     out.data["mission"] = m   # the trajectory behind the 1h figure (not serialised)
     return out

@@ -107,8 +107,9 @@ def parse_sets(items):
 
 
 def _known(mod):
-    """Parameter names a problem accepts: ``PARAMS`` (numbers) and ``MATRIX_PARAMS`` (matrices)."""
-    return {**mod.PARAMS, **getattr(mod, "MATRIX_PARAMS", {})}
+    """Parameter names a problem accepts: ``PARAMS`` (numbers), ``MATRIX_PARAMS`` (matrices) and
+    the old spellings in ``ALIASES``."""
+    return {**mod.PARAMS, **getattr(mod, "MATRIX_PARAMS", {}), **getattr(mod, "ALIASES", {})}
 
 
 def split_params(sets, problems):

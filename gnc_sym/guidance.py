@@ -227,7 +227,7 @@ class WaypointManager:
     """
 
     def __init__(self, waypoints, acceptance_radius, cyclic=False, switching="circle",
-                 name="acceptance_radius"):
+                 name="R"):
         wp = np.asarray(waypoints, dtype=float)
         if wp.ndim != 2 or wp.shape[1] != 2 or wp.shape[0] < 2:
             raise ParameterError("waypoints", "must be a list of at least two (N, E) pairs",

@@ -66,7 +66,7 @@ def test_contract_keys_and_json(exam):
     for f in ("omega_n", "Kp", "Kd"):
         sp.sympify(j["1f"]["exact"][f])
         sp.sympify(j["1f"]["formulas"][f])
-    for name in ("T", "K", "U", "delta_deg", "zeta", "omega_b", "Kp_los", "Delta", "R_accept"):
+    for name in ("T", "K", "U", "delta_deg", "zeta", "omega_b", "Kp_los", "Delta", "R"):
         assert isinstance(j["params"][name], float)
 
 
@@ -254,7 +254,7 @@ def test_1h_mission_reaches_every_waypoint(exam):
     assert h["acceptance_radius"] == pytest.approx(R, rel=1e-12)
     assert h["lookahead"] == pytest.approx(Delta, rel=1e-12)
     assert exam["params"]["Delta"] == pytest.approx(Delta, rel=1e-12)
-    assert exam["params"]["R_accept"] == pytest.approx(R, rel=1e-12)
+    assert exam["params"]["R"] == pytest.approx(R, rel=1e-12)
 
 
 def test_1h_geometry_of_another_ship(other):
@@ -262,7 +262,7 @@ def test_1h_geometry_of_another_ship(other):
     assert R < 1000.0  # not capped: the circle is U/(|K| δ_max) + U T
     assert other["1h"]["acceptance_radius"] == pytest.approx(R, rel=1e-12)
     assert other["1h"]["lookahead"] == pytest.approx(Delta, rel=1e-12)
-    assert other["params"]["R_accept"] == pytest.approx(R, rel=1e-12)
+    assert other["params"]["R"] == pytest.approx(R, rel=1e-12)
     assert other["params"]["Delta"] == pytest.approx(Delta, rel=1e-12)
 
 
@@ -281,7 +281,7 @@ def test_1h_slow_turning_ship_still_switches():
 
 
 def test_1h_given_geometry_is_used():
-    res = p1.solve({"Delta": 800.0, "R_accept": 400.0})
+    res = p1.solve({"Delta": 800.0, "R": 400.0})
     assert res["1h"]["lookahead"] == 800.0 and res["1h"]["acceptance_radius"] == 400.0
 
 
@@ -290,7 +290,7 @@ def test_1h_given_geometry_is_used():
     ({"X": 1.0}, "X"), ({"T": "abc"}, "T"), ({"T": 0.0}, "T"), ({"T": -1.0}, "T"),
     ({"K": 0.0}, "K"), ({"U": 0.0}, "U"), ({"U": -3.0}, "U"), ({"zeta": 0.0}, "zeta"),
     ({"omega_b": -0.3}, "omega_b"), ({"Delta": 0.0}, "Delta"), ({"Delta": -5.0}, "Delta"),
-    ({"R_accept": 2500.0}, "R_accept"), ({"delta_deg": float("nan")}, "delta_deg"),
+    ({"R": 2500.0}, "R"), ({"delta_deg": float("nan")}, "delta_deg"),
 ])
 def test_bad_input_is_a_parameter_error(params, name):
     with pytest.raises(ParameterError) as err:
@@ -303,9 +303,9 @@ def test_cli_reports_bad_input_as_one_line(capsys):
     assert main(["solve", "--problem", "1", "--set", "T=-1"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "'T'" in err and "> 0" in err
-    assert main(["solve", "--problem", "1", "--set", "R_accept=5000"]) == 2
+    assert main(["solve", "--problem", "1", "--set", "R=5000"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "'R_accept'" in err and "leg" in err
+    assert "'R'" in err and "leg" in err
 
 
 def test_cli_json_with_set(capsys):
@@ -371,3 +371,13 @@ def test_printed_zeta_is_refused_without_changing_the_design():
         p1.pd_design(22.0, 0.1, 0.1, 0.3)
     f = p1.pd_design(22.0, 0.1, 1.0, 0.3)
     assert f["Kp"] == pytest.approx(19.8 * (1 + S2), rel=1e-12)
+
+
+def test_old_spelling_R_accept_still_sets_R():
+    """One name for one thing: the acceptance radius is R (as in ship-waypoints); the old --set
+    spelling R_accept sets the same parameter."""
+    new = p1.solve({"Delta": 800.0, "R": 400.0})
+    old = p1.solve({"Delta": 800.0, "R_accept": 400.0})
+    assert old["params"]["R"] == new["params"]["R"] == 400.0
+    assert old["1h"]["acceptance_radius"] == new["1h"]["acceptance_radius"] == 400.0
+    assert old["1h"]["max_cross_track"] == new["1h"]["max_cross_track"]
