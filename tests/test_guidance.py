@@ -77,7 +77,7 @@ SQUARE = [(0, 0), (2000, 0), (2000, 2000), (0, 2000)]
 
 
 def test_manager_refuses_long_radius():
-    with pytest.raises(ParameterError, match="acceptance_radius"):
+    with pytest.raises(ParameterError, match="parameter .R.: must be shorter than every leg"):
         g.WaypointManager([(0, 0), (100, 0), (100, 50)], 60.0)
     with pytest.raises(ParameterError, match="'R'"):
         g.WaypointManager(SQUARE, 2000.0, cyclic=True, name="R")
