@@ -83,9 +83,9 @@ def test_manager_refuses_long_radius():
         g.WaypointManager(SQUARE, 2000.0, cyclic=True, name="R")
     # closing leg counts only when cyclic
     g.WaypointManager([(0, 0), (1000, 0), (1000, 10)], 5.0)
-    with pytest.raises(ParameterError, match="acceptance_radius"):
+    with pytest.raises(ParameterError, match="parameter .R.: must be shorter than every leg"):
         g.WaypointManager([(0, 0), (1000, 0), (0, 1e-3)], 5.0, cyclic=True)
-    with pytest.raises(ParameterError, match="acceptance_radius"):
+    with pytest.raises(ParameterError, match="parameter .R.: must be shorter than every leg"):
         g.WaypointManager(SQUARE, -1.0)
 
 
