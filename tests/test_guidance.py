@@ -85,7 +85,7 @@ def test_manager_refuses_long_radius():
     g.WaypointManager([(0, 0), (1000, 0), (1000, 10)], 5.0)
     with pytest.raises(ParameterError, match="parameter .R.: must be shorter than every leg"):
         g.WaypointManager([(0, 0), (1000, 0), (0, 1e-3)], 5.0, cyclic=True)
-    with pytest.raises(ParameterError, match="parameter .R.: must be shorter than every leg"):
+    with pytest.raises(ParameterError, match="parameter .R.: must be > 0"):
         g.WaypointManager(SQUARE, -1.0)
 
 
