@@ -316,6 +316,7 @@ class MonteCarloResult:
     trajectories: dict = dataclasses.field(default_factory=dict)
     backend: str = "vm"
     parallel: str = "serial"
+    params: dict = dataclasses.field(default_factory=dict)
 
     def final_dict(self) -> dict:
         """Final states by name, each an array of shape (M,)."""
@@ -1140,8 +1141,9 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         Initial state shared by every run, or one per run.
     N : int
         Steps per run.
-    params : array_like, shape (M, np)
-        One parameter vector per run.
+    params : array_like, shape (M, np), or dict
+        One parameter vector per run; for a named :class:`Step` a dict ``{name: value or array of
+        M values}`` (the others at their defaults, every value checked against its domain).
     openmp : bool
         Runs in parallel (OpenMP, default) or one after the other.
     backend : {"c", "vm"}
@@ -1161,6 +1163,9 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     """
     N = _check_n(N)
     backend = _check_backend(backend)
+    if isinstance(step, Step):
+        return _monte_carlo_named(step, x0, N, params, openmp, backend, store, check_finite,
+                                  inputs)
     names = _state_names(step, state_names)
     if step.n_in() not in (2, 3):
         raise ValueError(f"{step.name()} must take (x, p) or (x, u, p) for monte_carlo, has "
@@ -1231,3 +1236,80 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
                                   f"{', '.join(states)}; rerun it with simulate() to find the step")
     return MonteCarloResult(final=final, names=names, trajectories=traj, backend=used,
                             parallel=par)
+
+
+def _runs_by_name(variables, values, what, owner, check):
+    """{name: scalar or (M,) array} -> (M, n) matrix, the others at their defaults; M >= 1."""
+    from .errors import ModelError
+
+    values = dict(values or {})
+    names = [v.name for v in variables]
+    for k in values:
+        if k not in names:
+            raise ModelError(f"model '{owner}': '{k}' is not a {what} (its {what}s: "
+                             f"{', '.join(names) or 'none'})")
+    sizes = {k: np.size(v) for k, v in values.items() if np.ndim(v) > 0}
+    M = set(sizes.values())
+    if len(M) > 1:
+        raise ModelError(f"model '{owner}': per-run {what} arrays differ in length {sizes}")
+    M = M.pop() if M else 1
+    cols = []
+    for v in variables:
+        if v.name in values:
+            col = np.broadcast_to(np.asarray(values[v.name], dtype=float).ravel(), (M,)) \
+                if np.ndim(values[v.name]) == 0 else np.asarray(values[v.name], dtype=float)
+        elif check is not None and v.default is not None:
+            col = np.full(M, v.default)
+        else:
+            raise ModelError(f"model '{owner}': no value for {what} '{v.name}'")
+        if check is not None:
+            bad = [c for c in np.unique(col) if not _ok(check, v, c)]
+            if bad:
+                check(v, bad[0])
+        cols.append(np.asarray(col, dtype=float))
+    return np.column_stack(cols) if cols else np.zeros((M, 0)), M
+
+
+def _ok(check, v, c):
+    try:
+        check(v, c)
+        return True
+    except Exception:
+        return False
+
+
+def _monte_carlo_named(step, x0, N, params, openmp, backend, store, check_finite, inputs):
+    m = step.model
+    P, M = _runs_by_name(m.params, params, "parameter", m.name, lambda v, a: v.check(a))
+    if isinstance(x0, dict):
+        X0, Mx = _runs_by_name(m.states, x0, "state", m.name, None)
+    else:
+        X0, Mx = m.state_vector(x0)[None, :], 1
+    if Mx not in (1, M):
+        if M == 1:
+            P, M = np.tile(P, (Mx, 1)), Mx
+        else:
+            from .errors import ModelError
+            raise ModelError(f"model '{m.name}': {Mx} initial states for {M} parameter sets")
+    if X0.shape[0] == 1:
+        X0 = np.tile(X0, (M, 1))
+    U = None
+    if m.inputs:
+        if inputs is None:
+            raise ParameterError("inputs", f"required: the step has inputs {m.input_names}")
+        U = _named_inputs(step, inputs, N) if isinstance(inputs, dict) else np.asarray(inputs)
+    fn = step.function
+    if not m.inputs:  # (x, u, p) with an empty u: run it as (x, p)
+        xs, ps = fn.mx_in(0), fn.mx_in(2)
+        fn = ca.Function(fn.name() + "_xp", [xs, ps], [fn.call([xs, ca.MX(0, 1), ps])[0]],
+                         ["x", "p"], ["x_next"])
+        step_key = ("xp", id(step))
+        hit = _RUN_CACHE.get(step_key)
+        if hit is None:
+            _cached(step_key, lambda: (step, fn))
+        else:
+            fn = hit[1]
+    res = monte_carlo(fn, X0, N, P, openmp=openmp, backend=backend, store=store,
+                      state_names=m.state_names, check_finite=check_finite, inputs=U)
+    res.params = {n: P[:, i].copy() for i, n in enumerate(m.param_names)}
+    return res
