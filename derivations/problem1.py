@@ -34,7 +34,7 @@ from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
 from gnc_sym.io import Result, resolve_params
-from gnc_sym.linear import StateSpace, augment_integral, is_detectable
+from gnc_sym.linear import StateSpace, augment_integral, c2d, is_detectable
 from gnc_sym.model import check_value
 from gnc_sym.models import ship
 from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
@@ -839,7 +839,6 @@ def text(result):
 def _lqr_figure(result, path):
     """y_e(t) of the linear 1c and 1d loops: from y_e(0) = 5 y_e,max, and under a rudder offset."""
     from matplotlib.figure import Figure
-    from scipy.linalg import expm
 
     y0 = 5 * result["params"]["y_e_max"]
     dist = math.radians(5.0)
@@ -851,15 +850,14 @@ def _lqr_figure(result, path):
         for lab, blk in (("LQR (1c)", result["1c"]), ("LQR + integral (1d)", result["1d"])):
             A, b, K = (np.asarray(blk[k], float) for k in ("A", "b", "K"))
             n, iy = A.shape[0], blk["states"].index("y_e")
-            # ẋ = (A − b K) x + b d with d constant: augment with ḋ = 0, x(t) = e^{M t} x(0)
-            M = np.zeros((n + 1, n + 1))
-            M[:n, :n], M[:n, n] = A - np.outer(b, K), b
-            x0 = np.zeros(n + 1)
-            x0[iy], x0[n] = yy, dd
-            step = expm(M * (t[1] - t[0]))
+            # ẋ = (A − b K) x + b d with d constant: exact under a zero-order hold of d,
+            # x_{k+1} = Φ x_k + Γ d (linear.c2d)
+            zoh = c2d(StateSpace(A - np.outer(b, K), b[:, None]), t[1] - t[0])
+            x0 = np.zeros(n)
+            x0[iy] = yy
             xs = [x0]
             for _ in t[1:]:
-                xs.append(step @ xs[-1])
+                xs.append(zoh.A @ xs[-1] + zoh.B[:, 0] * dd)
             ax.plot(t, [x[iy] for x in xs], label=lab)
         ax.axhline(0, color="0.6", lw=0.8)
         ax.set_xlabel("t (s)")

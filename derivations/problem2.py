@@ -48,11 +48,12 @@ from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, 
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
 from gnc_sym.control import saturate
+from gnc_sym.linear import StateSpace, c2d
 from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
 from gnc_sym.simulate import monte_carlo, rk4, rk4_step, simulate
-from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
+from gnc_sym.symbolic import small_angle, sympy_str, to_casadi, to_sympy
 
 __all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "text", "report", "reduced_kinematics",
            "virtual_control_choice", "backstepping_design", "alpha1_dot", "error_dynamics",
@@ -219,23 +220,6 @@ def display_expr(expr):
     return e
 
 
-def _to_casadi(e, values):
-    """A SymPy expression evaluated on CasADi expressions: ``values`` maps each free symbol's name
-    to the CasADi expression that replaces it (SymPy ``lambdify`` onto CasADi arithmetic).
-
-    Raises
-    ------
-    DesignError
-        A free symbol of ``e`` has no value.
-    """
-    free = sorted(e.free_symbols, key=lambda s: s.name)
-    missing = [s.name for s in free if s.name not in values]
-    if missing:
-        raise DesignError(f"no CasADi value for {missing} in {e}")
-    fn = sp.lambdify(free, e, modules=[{}, "math"])
-    return ca.SX(fn(*[values[s.name] for s in free]))
-
-
 #: The reduced states of 2b/2c, in the order of :func:`_reduced_casadi`'s x.
 REDUCED_STATES = ("h", "theta", "u", "w", "q")
 
@@ -244,14 +228,14 @@ REDUCED_STATES = ("h", "theta", "u", "w", "q")
 def _reduced_casadi():
     """CasADi states and reduced dynamics of 2b/2c: x = [h, θ, u, w, q] with f, b, h_d, gains symbolic.
 
-    ḣ and θ̇ are the 2a results (SymPy, converted back to CasADi by :func:`_to_casadi`);
+    ḣ and θ̇ are the 2a results (SymPy, converted back to CasADi by :func:`gnc_sym.symbolic.to_casadi`);
     u̇ = 0 (assumption of 2b); ẇ = f + b δ_e; q̇ an arbitrary symbol (no step uses it).
     """
     S = {n: ca.SX.sym(n) for n in (*REDUCED_STATES, "h_d", "k1", "k2", "f", "b", "delta_e",
                                    "q_dot")}
     red = reduced_kinematics()
     x = ca.vertcat(*[S[n] for n in REDUCED_STATES])
-    fx = ca.vertcat(_to_casadi(red["h_dot"], S), _to_casadi(red["theta_dot"], S), 0,
+    fx = ca.vertcat(to_casadi(red["h_dot"], S), to_casadi(red["theta_dot"], S), 0,
                     S["f"] + S["b"] * S["delta_e"], S["q_dot"])
     return S, x, fx
 
@@ -289,7 +273,7 @@ def backstepping_design():
     :func:`alpha1_dot`, which must equal −k1 z1(x)² − k2 z2(x)² identically.
 
     The law is derived once, in SymPy (what 2b reports); its CasADi form ``delta_e_casadi`` is that
-    expression evaluated on the reduced CasADi states (:func:`_to_casadi`, with z1 = h − h_d,
+    expression evaluated on the reduced CasADi states (:func:`gnc_sym.symbolic.to_casadi`, with z1 = h − h_d,
     z2 = −w − α1(x), α̇1 from :func:`alpha1_dot` and f, b, k2 symbolic). The V̇ check above runs
     on it, and :func:`closed_loop` substitutes the model's f, b and states into it: the law
     reported, checked, simulated, Monte-Carlo'd and exported is one expression.
@@ -330,7 +314,7 @@ def _backstepping_design():
     a1_x = ad["alpha1"]
     z1x = S["h"] - S["h_d"]
     z2x = -S["w"] - a1_x
-    law_x = _to_casadi(law, {"z1": z1x, "z2": z2x, "alpha1_dot": ad["casadi"], "f": S["f"],
+    law_x = to_casadi(law, {"z1": z1x, "z2": z2x, "alpha1_dot": ad["casadi"], "f": S["f"],
                              "b": S["b"], "k2": S["k2"]})
     if ca.depends_on(law_x, ca.vertcat(S["delta_e"], S["q_dot"])):
         raise DesignError("the backstepping law depends on delta_e or q_dot")
@@ -561,13 +545,10 @@ def internal_dynamics(params=None):
     Ar = A.copy()
     Ar[:12, :] = Au[:12, :]
     rho = {}
-    from scipy.linalg import expm
-    n, nu = A.shape[0], Bu.shape[1]
+    n = A.shape[0]
     for Ts in (0.002, 0.005, 0.01):
-        M = np.zeros((n + nu, n + nu))
-        M[:n, :n], M[:n, n:] = Ar, Bu
-        E = expm(M * Ts)
-        Phi, Gam = E[:n, :n], E[:n, n:]
+        zoh = c2d(StateSpace(Ar, Bu), Ts)  # zero-order hold: Φ = e^{A Ts}, Γ = ∫ e^{A s} ds B
+        Phi, Gam = zoh.A, zoh.B
         # p_n, p_e, psi are pure integrators that nothing feeds back (eigenvalue 1): left out
         keep = [i for i in range(n) if cl["names"][i] not in ("p_n", "p_e", "psi")]
         Acl = (Phi + Gam @ K)[np.ix_(keep, keep)]

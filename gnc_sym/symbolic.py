@@ -25,7 +25,7 @@ import math
 import casadi as ca
 import sympy
 
-__all__ = ["to_sympy", "small_angle", "latex", "sympy_str"]
+__all__ = ["to_sympy", "to_casadi", "small_angle", "latex", "sympy_str"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -324,6 +324,55 @@ def to_sympy(expr_or_function, symbols=None, *, assumptions=None, rational=False
 # --------------------------------------------------------------------------------------------------
 # Printing
 # --------------------------------------------------------------------------------------------------
+
+def to_casadi(expr, values):
+    """A SymPy expression evaluated on CasADi expressions (the inverse of :func:`to_sympy`).
+
+    ``values`` maps the name of each free symbol of ``expr`` to the CasADi expression (or number)
+    that replaces it; the expression is evaluated by ``sympy.lambdify`` onto CasADi arithmetic
+    (``math`` functions map to CasADi's overloads), so a law derived in SymPy (e.g. a backstepping
+    control) is simulated, differentiated and code-generated as CasADi without being typed twice.
+
+    Parameters
+    ----------
+    expr : sympy.Expr
+    values : dict of str to casadi.SX or float
+
+    Returns
+    -------
+    casadi.SX
+
+    Raises
+    ------
+    gnc_sym.errors.ModelError
+        A free symbol of ``expr`` has no value (named).
+
+    Examples
+    --------
+    >>> import casadi as ca, sympy as sp
+    >>> x = ca.SX.sym("x")
+    >>> e = to_casadi(sp.sin(sp.Symbol("a")) ** 2 + 1, {"a": x})
+    >>> float(ca.Function("f", [x], [e])(0.5))  # sin(0.5)^2 + 1
+    1.2298488470659301
+    """
+    from .errors import ModelError
+
+    free = sorted(expr.free_symbols, key=lambda s: s.name)
+    missing = [s.name for s in free if s.name not in values]
+    if missing:
+        raise ModelError(f"to_casadi: no CasADi value for symbol(s) {', '.join(missing)} in {expr}")
+    fn = sympy.lambdify(free, expr, modules=[_CASADI_FUNCS, "math"])
+    return ca.SX(fn(*[values[s.name] for s in free]))
+
+
+#: SymPy function names -> CasADi functions for :func:`to_casadi` (``math``'s would turn a CasADi
+#: symbol into NaN).
+_CASADI_FUNCS = {n: getattr(ca, n) for n in (
+    "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh",
+    "atanh", "exp", "log", "sqrt", "floor", "ceil", "sign", "fmin", "fmax", "erf")}
+_CASADI_FUNCS.update({"Abs": ca.fabs, "fabs": ca.fabs, "abs": ca.fabs, "Min": ca.fmin,
+                      "Max": ca.fmax, "amin": ca.fmin, "amax": ca.fmax})
+
 
 def latex(expr, **kwargs):
     """LaTeX of a SymPy (or CasADi, translated first) expression: a thin wrapper of ``sympy.latex``.
