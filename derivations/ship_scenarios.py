@@ -40,10 +40,11 @@ from gnc_sym.errors import GncError, OutputExistsError, ParameterError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
 from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.kinematics import ssa
+from gnc_sym.model import interconnect
 from gnc_sym.models import ship
 
 __all__ = ["SCENARIOS", "CODEGEN", "PARAMS", "WAYPOINTS", "STATE_NAMES", "pd_gains",
-           "autopilot_law", "closed_loop_step", "simulate", "bench", "run_mission",
+           "autopilot_law", "mission_loop", "closed_loop_step", "simulate", "bench", "run_mission",
            "export_autopilot", "numpy_loop", "handwritten_c_loop"]
 
 #: The ship-waypoints waypoints (N, E) in m, visited cyclically (DESIGN.md contract).
@@ -65,9 +66,8 @@ PARAMS = {
 DEFAULT_STEPS = 20000       # 2000 s: more than one lap of the 8 km square at 5 m/s
 BENCH_STEPS = 1_000_000     # one call of the generated C
 NUMPY_STEPS = 20000         # the per-step Python loop runs on this prefix
-#: Order of the step Function's parameter vector p.
-STEP_PARAMS = ["T", "K", "U", "Kp", "Kd", "Delta", "delta_max"]
-_MODEL_PARAMS = ["T", "K", "U"]  # ship.path_following() parameter order
+#: Order of the hand-written C loop's parameter array (the reference of the benchmark).
+_HAND_PARAMS = ["T", "K", "U", "Kp", "Kd", "Delta", "delta_max", "h"]
 
 
 # ------------------------------------------------------------------------------------ design
@@ -117,28 +117,30 @@ def autopilot_law(x, wp_k, wp_k1, Kp, Kd, Delta, delta_max):
     return delta, psi_d, y_e
 
 
-def closed_loop_step(wpm, h):
-    """One RK4 step of the mission loop as a CasADi Function ``(x, p) -> (x_next, delta)``.
+def mission_loop(wpm, outputs=None):
+    """The waypoint mission as one Model, composed by signal name ([F21] Ch. 12, 15).
 
-    x = [N, E, ψ, r, k] (k the active waypoint index, k̇ = 0 between switches),
-    p = [T, K, U, K_p, K_d, Δ, δ_max]. Built with :func:`gnc_sym.simulate.closed_loop_step`:
-    waypoint switch at the start of the step, then guidance and autopilot, then RK4 with δ held.
+    ship (:func:`gnc_sym.models.ship.path_following`: N, E, ψ, r; input δ) ∘ guidance
+    (:meth:`gnc_sym.guidance.WaypointManager.los_model`: the active waypoint as a state switched
+    at the start of each step, lookahead LOS ψ_d) ∘ autopilot
+    (:func:`gnc_sym.models.ship.pd_autopilot`: δ = sat(−K_p ssa(ψ − ψ_d) − K_d r)), connected
+    where names meet (:func:`gnc_sym.model.interconnect`). Parameters ``T, K, U, Delta, R, Kp,
+    Kd, delta_max`` by name.
     """
-    model = ship.path_following()
-    assert model.param_names == _MODEL_PARAMS
-    x = ca.SX.sym("x", 5)
-    u = ca.SX.sym("delta")
-    p = ca.SX.sym("p", len(STEP_PARAMS))
-    P = {n: p[i] for i, n in enumerate(STEP_PARAMS)}
-    pm = ca.vertcat(*[P[n] for n in _MODEL_PARAMS])
-    xdot = ca.vertcat(model.f(x[:4], u, pm), 0)
-    plant = ca.Function("ship_plant", [x, u, p], [xdot], ["x", "delta", "p"], ["xdot"])
-    a, b = wpm.segment(x[4])
-    delta, _psi_d, _y = autopilot_law(x, a, b, P["Kp"], P["Kd"], P["Delta"], P["delta_max"])
-    controller = ca.Function("ship_autopilot", [x, p], [delta], ["x", "p"], ["delta"])
-    update = ca.Function("ship_waypoint_switch", [x, p],
-                         [ca.vertcat(x[:4], wpm.update(x[4], x[0], x[1]))], ["x", "p"], ["x_plus"])
-    return sim.closed_loop_step(plant, controller, h, update=update, name="ship_waypoints_step")
+    return interconnect([ship.path_following(), wpm.los_model(), ship.pd_autopilot()],
+                        name="ship_waypoints", outputs=outputs)
+
+
+def closed_loop_step(wpm, h, outputs=("delta",)):
+    """One RK4 step of the mission loop: a named :class:`gnc_sym.simulate.Step`.
+
+    x = [N, E, ψ, r, waypoint] (the active index k, k̇ = 0 between switches); the waypoint switch
+    at the start of the step, then guidance and autopilot, then RK4 with δ held over the step
+    (:meth:`gnc_sym.model.Model.step` with ``hold=["delta"]``). ``outputs`` chooses the stored
+    signals (any of ``delta, psi_d, y_e, chi_p``).
+    """
+    return mission_loop(wpm, outputs=list(outputs)).step(h, hold=["delta"],
+                                                          name="ship_waypoints_step")
 
 
 def _resolve(params):
@@ -154,8 +156,9 @@ def _waypoint_manager(P):
     return WaypointManager(WAYPOINTS, P["R"], cyclic=True, name="R")
 
 
-def _pvec(P):
-    return np.array([P[n] for n in STEP_PARAMS], dtype=float)
+def _loop_params(P):
+    """The loop's parameters by name, from the resolved scenario parameters and design."""
+    return {n: P[n] for n in ("T", "K", "U", "Delta", "R", "Kp", "Kd", "delta_max")}
 
 
 def _x0(wpm):
@@ -185,8 +188,8 @@ def _final_state(x):
 
 def _run(wpm, P, steps, backend="c"):
     step = closed_loop_step(wpm, P["h"])
-    return sim.simulate(step, _x0(wpm), steps, params=_pvec(P), backend=backend,
-                        state_names=STATE_NAMES, dt=P["h"])
+    return sim.simulate(step, dict(zip(STATE_NAMES, _x0(wpm))), steps, params=_loop_params(P),
+                        backend=backend)
 
 
 def _check_steps(steps, default):
@@ -387,7 +390,7 @@ def handwritten_c_loop(steps, params=None, fn=None):
     wpm = _waypoint_manager(P)
     X = np.empty((steps + 1, 5))
     D = np.empty(steps)
-    p = np.append(_pvec(P), P["h"])
+    p = np.array([P[n] for n in _HAND_PARAMS], dtype=float)
     fn(steps, _x0(wpm), p, np.ascontiguousarray(wpm.waypoints), wpm.n, wpm.R, X, D)
     return X, D
 
@@ -423,11 +426,11 @@ def bench(steps=None):
     wpm = _waypoint_manager(P)
     step = closed_loop_step(wpm, P["h"])
     x0 = _x0(wpm)
-    pv = _pvec(P)
+    pv = step.param_vector(_loop_params(P))
     # The run as gnc_sym.simulate runs it: the step compiled once with the generic C driver
     # (N, x0 and p at run time, as the hand-written loop takes them), one output Y (row k =
     # [x_{k+1}, delta_k]) written into a numpy array.
-    run = sim.compile_run(step)
+    run = sim.compile_run(step.function)
     backend = "vm" if run is None else "c"
     hand = _hand_c_library()
 
@@ -438,9 +441,10 @@ def bench(steps=None):
 
     def generated():
         if run is None:
-            r = sim.simulate(step, x0, steps, params=pv, backend="vm")
+            r = sim.simulate(step, dict(zip(STATE_NAMES, x0)), steps, params=_loop_params(P),
+                             backend="vm")
             return np.column_stack([r.x[1:], r["delta"]])
-        return run.run(steps, x0, [(pv, 0)])
+        return run.run(steps, x0, [(None, 0), (pv, 0)])
 
     t_c = t_h = math.inf
     res_h = None
@@ -450,7 +454,8 @@ def bench(steps=None):
         if hand is not None:
             t, res_h = timed(lambda: handwritten_c_loop(steps, fn=hand))
             t_h = min(t_h, t)
-    t_vm, r_vm = timed(lambda: sim.simulate(step, x0, steps, params=pv, backend="vm"))
+    t_vm, r_vm = timed(lambda: sim.simulate(step, dict(zip(STATE_NAMES, x0)), steps,
+                                            params=_loop_params(P), backend="vm"))
     Y_vm = np.column_stack([r_vm.x[1:], r_vm["delta"]])
     X_c, D_c = np.vstack([x0, Y_c[:, :5]]), Y_c[:, 5]
     X_vm, D_vm = np.vstack([x0, Y_vm[:, :5]]), Y_vm[:, 5]
@@ -552,7 +557,7 @@ def run_mission(params):
         # leg (the along-track test still switches if the ship cannot make the circle)
         design["acceptance_radius"] = min(design["acceptance_radius"], 0.5 * float(legs.min()))
     wpm = WaypointManager(wps, design["acceptance_radius"], cyclic=False,
-                          switching=switching, name="acceptance_radius")
+                          switching=switching, name="R")
     P = dict(base, Delta=design["lookahead"], R=wpm.R)
     length = float(np.sum(wpm.legs))
     steps = int(math.ceil(3.0 * length / P["U"] / P["h"])) + 1

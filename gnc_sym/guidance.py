@@ -293,16 +293,20 @@ class WaypointManager:
         return s, y_e, chi_p, L
 
     # ------------------------------------------------------------------ switching
-    def reached(self, k, N, E):
-        """Switching test for state k at (N, E): 1 when the active waypoint counts as reached."""
+    def reached(self, k, N, E, R=None):
+        """Switching test for state k at (N, E): 1 when the active waypoint counts as reached.
+
+        ``R`` (m) replaces the manager's radius, e.g. a CasADi parameter of a compiled loop.
+        """
         a, b = self.segment(k)
-        sym = _is_sym(k, N, E)
+        R = self.R if R is None else R
+        sym = _is_sym(k, N, E, R)
         tests = []
         if self.switching in ("circle", "both"):
-            tests.append((b[0] - N) ** 2 + (b[1] - E) ** 2 <= self.R ** 2)
+            tests.append((b[0] - N) ** 2 + (b[1] - E) ** 2 <= R ** 2)
         if self.switching in ("along_track", "both"):
             s, _y, _c, L = self.errors(k, N, E)
-            tests.append(s >= L - self.R)
+            tests.append(s >= L - R)
         if sym:
             hit = tests[0] if len(tests) == 1 else ca.logic_or(tests[0], tests[1])
             if not self.cyclic:
@@ -313,18 +317,50 @@ class WaypointManager:
             hit = hit and int(round(_f(k))) <= self.n - 1
         return 1.0 if hit else 0.0
 
-    def update(self, k, N, E):
+    def update(self, k, N, E, R=None):
         """Next guidance state: k advanced by one when :meth:`reached` (cyclic: modulo n).
 
         k⁺ = k + hit (non-cyclic, up to n = finished); k⁺ = (k + hit) mod n (cyclic), written
         as k + hit − n·(k + hit == n) so that it stays branch-free for CasADi.
         """
-        hit = self.reached(k, N, E)
-        if _is_sym(k, N, E):
+        hit = self.reached(k, N, E, R)
+        if _is_sym(k, N, E, R):
             kk = k + hit
             return kk - self.n * (kk == self.n) if self.cyclic else kk
         kk = int(round(_f(k))) + int(hit)
         return float(kk % self.n if self.cyclic else kk)
+
+    def los_model(self, Delta=100.0, name="los_guidance", state="waypoint"):
+        """Waypoint switching and lookahead LOS as a guidance Model ([F21] §12.4.1-12.4.2).
+
+        State ``waypoint`` (the active index k, k̇ = 0) with the discrete update
+        k⁺ = :meth:`update` (k, N, E) at the start of each step (circle of acceptance R); outputs
+        the cross-track error y_e and path angle χ_p of the active segment
+        (:func:`path_errors`) and ψ_d = χ_p + atan(−y_e/Δ) (:func:`los_lookahead`). The
+        waypoints are part of the structure; Δ and R are parameters (R defaults to this
+        manager's radius, which was checked shorter than every leg).
+
+        Returns
+        -------
+        gnc_sym.model.Model
+            state ``waypoint``; inputs ``N``, ``E`` (m); parameters ``Delta`` (m, > 0), ``R``
+            (m, > 0); outputs ``psi_d`` (rad), ``y_e`` (m), ``chi_p`` (rad).
+        """
+        from .model import Model
+
+        m = Model(name, description="circle-of-acceptance switching and lookahead LOS")
+        k = m.state(state, doc="index of the active waypoint")
+        N, E = m.input("N", unit="m"), m.input("E", unit="m")
+        D = m.param("Delta", Delta, unit="m", domain="positive", doc="LOS lookahead distance")
+        R = m.param("R", self.R, unit="m", domain="positive", doc="circle-of-acceptance radius")
+        m.set_dynamics({state: 0})
+        m.set_update({state: self.update(k, N, E, R)})
+        a, b = self.segment(k)
+        _s, y_e, chi_p = path_errors(N, E, a, b)
+        m.output("psi_d", los_lookahead(y_e, chi_p, D), unit="rad")
+        m.output("y_e", y_e, unit="m")
+        m.output("chi_p", chi_p, unit="rad")
+        return m
 
     def update_function(self, name="waypoint_update"):
         """The switch as a CasADi Function ``(k, N, E) -> k_next`` (SX, code-generable)."""

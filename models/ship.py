@@ -8,7 +8,10 @@
 - :func:`kinematics_6dof`: η̇ = J_Θ(η) ν ([F21] Ch. 2, eq. 2.40), from which the reduced equations
   ψ̇ = r and ẏ_e = U ψ of 1b follow by small-angle reduction (:func:`gnc_sym.symbolic.small_angle`);
 - :func:`nomoto_pd_gains`: the pole-placement gains of the PD heading law
-  (:func:`gnc_sym.control.pd_heading`) for the Nomoto ship ([F21] §15.3; exam 1f, 1h, 4c).
+  (:func:`gnc_sym.control.pd_heading`) for the Nomoto ship ([F21] §15.3; exam 1f, 1h, 4c);
+- :func:`pd_autopilot`: that law as a controller Model (inputs ``psi, r, psi_d``, output
+  ``delta``), and :func:`heading_loop`: the one PD + Nomoto loop, composed by signal name
+  (:func:`gnc_sym.model.interconnect`), that problems 1 and 4 and the waypoint scenarios build on.
 
 The yaw dynamics are written in one place (:func:`nomoto`) and the other models call its CasADi
 Function, so nothing is typed twice. Units are SI: s, 1/s, m/s, rad, rad/s.
@@ -29,7 +32,7 @@ from gnc_sym.kinematics import J
 from gnc_sym.model import Model
 
 __all__ = ["nomoto", "path_following", "cross_track", "kinematics_6dof", "rudder_saturation",
-           "turning_radius", "nomoto_pd_gains", "DELTA_MAX"]
+           "turning_radius", "nomoto_pd_gains", "pd_autopilot", "heading_loop", "DELTA_MAX"]
 
 #: Default rudder limit, 35 deg in rad (a typical mechanical limit; the ship-waypoints scenario's).
 DELTA_MAX = math.radians(35.0)
@@ -226,3 +229,57 @@ def kinematics_6dof():
     eta_dot = ca.mtimes(J(ca.vertcat(*eta)), ca.vertcat(*nu))
     m.set_dynamics({n: eta_dot[i] for i, n in enumerate(m.state_names)})
     return m
+
+
+def pd_autopilot(Kp=1.0, Kd=0.0, saturation=True, name="pd_autopilot"):
+    """PD heading autopilot δ = sat(−K_p ssa(ψ − ψ_d) − K_d r) as a controller Model ([F21] §15.3).
+
+    :func:`gnc_sym.control.pd_heading` with the gains (and the rudder limit ``delta_max`` when
+    ``saturation``) as parameters, so one compiled loop runs any gains. Composed with a ship
+    model by signal name (:func:`gnc_sym.model.interconnect`): its inputs ``psi``, ``r`` are fed
+    by the ship's states and ``psi_d`` by a guidance law (or, unconnected, by an input).
+
+    Returns
+    -------
+    Model
+        inputs ``psi`` (rad), ``r`` (rad/s), ``psi_d`` (rad); parameters ``Kp`` (rad/rad),
+        ``Kd`` (s) [, ``delta_max`` (rad, > 0)]; output ``delta`` (rad).
+    """
+    from gnc_sym.control import pd_heading
+
+    m = Model(name, description="delta = sat(-Kp ssa(psi - psi_d) - Kd r)")
+    psi = m.input("psi", unit="rad", doc="measured heading")
+    r = m.input("r", unit="rad/s", doc="measured yaw rate")
+    psi_d = m.input("psi_d", unit="rad", doc="desired heading")
+    kp = m.param("Kp", Kp, unit="rad/rad", doc="proportional heading gain")
+    kd = m.param("Kd", Kd, unit="s", doc="derivative heading gain")
+    dmax = m.param("delta_max", DELTA_MAX, unit="rad", domain="positive",
+                   doc="rudder limit") if saturation else None
+    m.output("delta", pd_heading(psi, psi_d, r, kp, kd, dmax), unit="rad")
+    return m
+
+
+def heading_loop(saturation=False, disturbance=False):
+    """The PD heading loop of the Nomoto ship, composed by signal name ([F21] §15.3; exam 1f, 4c).
+
+    A yaw model ψ̇ = r, T ṙ + r = K (δ + d) (the yaw rate from :func:`nomoto`) and
+    :func:`pd_autopilot`, connected where ``delta`` meets ``delta`` and ``psi``, ``r`` meet the
+    ship's states; ψ_d stays an input. The closed loop is
+    T ψ̈ + (1 + K K_d) ψ̇ + K K_p ψ = K K_p ψ_d (unsaturated, small heading errors).
+
+    Returns
+    -------
+    Model
+        states ``psi, r``; input ``psi_d``; parameters ``T, K`` [, ``d``], ``Kp, Kd``
+        [, ``delta_max``]; output ``delta``.
+    """
+    from gnc_sym.model import interconnect
+
+    yaw = Model("nomoto_yaw", description="psi_dot = r, T r_dot + r = K (delta + d)")
+    psi = yaw.state("psi", unit="rad", doc="heading")
+    r = yaw.state("r", unit="rad/s", doc="yaw rate")
+    delta = yaw.input("delta", unit="rad", doc="rudder angle")
+    _nomoto_params(yaw, disturbance, False)
+    yaw.set_dynamics(psi=r, r=_yaw_rate_dot(yaw, r, delta, disturbance, False))
+    del psi
+    return interconnect([yaw, pd_autopilot(saturation=saturation)], name="nomoto_pd_loop")

@@ -121,7 +121,7 @@ def test_run_mission_any_ship():
     bad = sc.run_mission({"T": 22.0, "K": 0.1, "U": 10.0, "Delta": 100.0, "R": 100.0,
                           "switching": "circle"})
     assert not bad["finished"] and bad["waypoints_reached"] < 3
-    with pytest.raises(ParameterError, match="acceptance_radius"):
+    with pytest.raises(ParameterError, match="parameter .R.: must be shorter than every leg"):
         sc.run_mission({"T": 22.0, "K": 0.1, "U": 10.0, "R": 5000.0})
 
 
