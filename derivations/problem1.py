@@ -29,13 +29,12 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from gnc_sym.control import pd_heading
 from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
 from gnc_sym.io import Result, resolve_params
 from gnc_sym.linear import StateSpace, augment_integral, c2d, is_detectable
-from gnc_sym.model import check_value
+from gnc_sym.model import Model, check_value, interconnect
 from gnc_sym.models import ship
 from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
 
@@ -349,19 +348,15 @@ def _bandwidth_root():
 
 
 def _heading_loop():
-    """PD autopilot around ψ̇ = r, T ṙ + r = K δ, as CasADi (exam 1f).
+    """The PD heading loop around ψ̇ = r, T ṙ + r = K δ (exam 1f), as SX for the derivation.
 
-    Returns (x, psi_d, gains, params, xdot, delta) with δ = −Kp ssa(ψ − ψ_d) − Kd r, the law of
-    :func:`gnc_sym.control.pd_heading` (unsaturated; ssa has zero derivative, so the Jacobians
-    are those of δ = −Kp (ψ − ψ_d) − Kd r); the yaw dynamics are the Nomoto model's Function.
+    :func:`gnc_sym.models.ship.heading_loop` (the one PD + Nomoto loop, composed by signal name;
+    unsaturated, so the Jacobians are those of δ = −Kp (ψ − ψ_d) − Kd r). Returns
+    (x, psi_d, gains, params, xdot, delta) as SX expressions of that Model.
     """
-    nom = ship.nomoto()
-    psi, r, psi_d = ca.SX.sym("psi"), ca.SX.sym("r"), ca.SX.sym("psi_d")
-    Kp, Kd = ca.SX.sym("Kp"), ca.SX.sym("Kd")
-    p = ca.vertcat(*[ca.SX.sym(n) for n in nom.param_names])  # T, K
-    delta = pd_heading(psi, psi_d, r, Kp, Kd)
-    xdot = ca.vertcat(r, nom.f(r, delta, p))
-    return ca.vertcat(psi, r), psi_d, ca.vertcat(Kp, Kd), p, xdot, delta
+    m = ship.heading_loop()
+    return (m.x, m.sym("psi_d"), ca.vertcat(m.sym("Kp"), m.sym("Kd")),
+            ca.vertcat(m.sym("T"), m.sym("K")), m.f_expl_expr, m.signal("delta"))
 
 
 def pd_design(T, K, zeta, omega_b):
@@ -475,74 +470,60 @@ def _printed_design(res, T, K):
 # --------------------------------------------------------------------------------------------------
 
 def loop_blocks(Kp_los=None, waypoints=False):
-    """The guidance + autopilot + ship loop as CasADi Functions, and its signals ([F21] Ch. 12).
+    """The guidance + autopilot + ship loop of 1g as Models composed by signal name ([F21] Ch. 12).
 
-    Blocks (each a ``casadi.Function`` with named scalar inputs and outputs):
-    LOS guidance ψ_d = atan(−K_p y_e) (1e), PD autopilot δ = −K_p ssa(ψ − ψ_d) − K_d r (1f,
-    :func:`gnc_sym.control.pd_heading`),
-    Nomoto ship T ṙ + r = K δ with ψ̇ = r, and cross-track kinematics ẏ_e = U sin(ψ − χ_p).
-    A dynamic block's output ``<s>_dot`` is integrated into the signal ``s``. The loop is
-    composed by calling the blocks on each other's outputs; the signal list (who feeds whom) is
-    found from the names, and :func:`report` draws the diagram from it.
+    Blocks (each a :class:`gnc_sym.model.Model` with named inputs, outputs and parameters):
+    LOS guidance ψ_d = atan(−K_p y_e) (1e, :func:`gnc_sym.guidance.los_proportional`), the PD
+    autopilot δ = −K_p ssa(ψ − ψ_d) − K_d r (1f, :func:`gnc_sym.models.ship.pd_autopilot`), the
+    Nomoto ship T ṙ + r = K δ with ψ̇ = r (:func:`gnc_sym.models.ship.nomoto_yaw`), and the
+    cross-track kinematics ẏ_e = U sin(ψ − χ_p) (the y_e row of
+    :func:`gnc_sym.models.ship.cross_track`). A dynamic block's states are signals too. The loop
+    is :func:`gnc_sym.model.interconnect` of the blocks; the signal list (who feeds whom) is found
+    from the names, and :func:`report` draws the diagram from it.
 
     Returns
     -------
     dict
-        ``blocks`` (list of dicts ``name, label, function, inputs, outputs, dynamic``),
-        ``signals`` (list of ``(from_block, to_block, signal)``), ``closed_loop`` (Function
-        x = [y_e, psi, r] -> xdot), ``parameters`` (names of the constant inputs).
+        ``blocks`` (list of dicts ``name, label, model, inputs, outputs, params, dynamic``),
+        ``signals`` (list of ``(from_block, to_block, signal)``), ``loop`` (the composed Model,
+        states ``y_e, psi, r``), ``parameters`` (its parameter names).
     """
-    nom = ship.nomoto()
     ct = ship.cross_track()
-    y_e, psi, r, psi_d, delta = (ca.SX.sym(n) for n in ("y_e", "psi", "r", "psi_d", "delta"))
-    Kp_l, Kp, Kd, T, K, U, chi_p = (ca.SX.sym(n) for n in
-                                    ("Kp_los", "Kp", "Kd", "T", "K", "U", "chi_p"))
-    G = ca.Function("los_guidance", [y_e, Kp_l], [los_proportional(y_e, Kp_l)],
-                    ["y_e", "Kp_los"], ["psi_d"])
-    C = ca.Function("pd_autopilot", [psi_d, psi, r, Kp, Kd], [pd_heading(psi, psi_d, r, Kp, Kd)],
-                    ["psi_d", "psi", "r", "Kp", "Kd"], ["delta"])
-    S = ca.Function("nomoto_ship", [delta, r, T, K],
-                    [r, nom.f(r, delta, ca.vertcat(T, K))],
-                    ["delta", "r", "T", "K"], ["psi_dot", "r_dot"])
-    ct_f = ca.substitute(ct.dot("y_e"), ca.vertcat(ct.sym("psi"), ct.sym("U"), ct.sym("chi_p")),
-                         ca.vertcat(psi, U, chi_p))
-    X = ca.Function("cross_track", [psi, U, chi_p], [ct_f], ["psi", "U", "chi_p"], ["y_e_dot"])
-    blocks = [
-        {"name": "los_guidance", "label": "LOS guidance\n$\\psi_d=\\tan^{-1}(-K_p y_e)$",
-         "function": G, "dynamic": False},
-        {"name": "pd_autopilot", "label": "PD autopilot\n$\\delta=-K_p\\tilde\\psi-K_d r$",
-         "function": C, "dynamic": False},
-        {"name": "nomoto_ship", "label": "Ship (Nomoto)\n$T\\dot r+r=K\\delta,\\ \\dot\\psi=r$",
-         "function": S, "dynamic": True},
-        {"name": "cross_track", "label": "Cross-track\n$\\dot y_e=U\\sin(\\psi-\\chi_p)$",
-         "function": X, "dynamic": True},
-    ]
-    params = {"Kp_los", "Kp", "Kd", "T", "K", "U", "chi_p"}
-    for b in blocks:
-        f = b["function"]
-        own = [n[:-4] for n in f.name_out() if n.endswith("_dot")]
-        b["inputs"] = [n for n in f.name_in() if n not in params and n not in own]
-        b["params"] = [n for n in f.name_in() if n in params]
-        b["outputs"] = [n[:-4] if n.endswith("_dot") else n for n in f.name_out()]
-    signals = []
-    for src in blocks:
-        for sig in src["outputs"]:
-            for dst in blocks:
-                if dst is not src and sig in dst["inputs"]:
-                    signals.append((src["name"], dst["name"], sig))
-    # the composition itself: x = [y_e, psi, r]
-    pd_ = ca.vertcat(Kp_l, Kp, Kd, T, K, U, chi_p)
-    d = C(G(y_e, Kp_l), psi, r, Kp, Kd)
-    psi_dot, r_dot = S(d, r, T, K)
-    xdot = ca.vertcat(X(psi, U, chi_p), psi_dot, r_dot)
-    cl = ca.Function("closed_loop", [ca.vertcat(y_e, psi, r), pd_], [xdot], ["x", "p"], ["xdot"])
-    return {"blocks": blocks, "signals": signals, "closed_loop": cl, "parameters": sorted(params)}
+    X = Model("cross_track", description="y_e_dot = U sin(psi - chi_p)")
+    y_e = X.state("y_e", unit="m")
+    psi = X.input("psi", unit="rad")
+    U = X.param("U", ct.var("U").default, unit="m/s", domain="positive")
+    chi_p = X.param("chi_p", 0.0, unit="rad")
+    X.set_dynamics(y_e=ca.substitute(ct.dot("y_e"), ca.vertcat(*[ct.sym(n) for n in
+                                                                  ("y_e", "psi", "U", "chi_p")]),
+                                     ca.vertcat(y_e, psi, U, chi_p)))
+    G = Model("los_guidance", description="psi_d = atan(-Kp_los y_e)")
+    G.output("psi_d", los_proportional(G.input("y_e", unit="m"),
+                                       G.param("Kp_los", PARAMS["Kp_los"][0], unit="1/m",
+                                               domain="positive")), unit="rad")
+    C = ship.pd_autopilot(saturation=False)
+    S = ship.nomoto_yaw()
+    S.name = "nomoto_ship"
+    labels = {
+        "los_guidance": "LOS guidance\n$\\psi_d=\\tan^{-1}(-K_p y_e)$",
+        "pd_autopilot": "PD autopilot\n$\\delta=-K_p\\tilde\\psi-K_d r$",
+        "nomoto_ship": "Ship (Nomoto)\n$T\\dot r+r=K\\delta,\\ \\dot\\psi=r$",
+        "cross_track": "Cross-track\n$\\dot y_e=U\\sin(\\psi-\\chi_p)$",
+    }
+    parts = [G, C, S, X]
+    blocks = [{"name": m.name, "label": labels[m.name], "model": m, "dynamic": bool(m.states),
+               "inputs": m.input_names, "params": m.param_names,
+               "outputs": m.output_names + m.state_names} for m in parts]
+    signals = [(src["name"], dst["name"], sig) for src in blocks for sig in src["outputs"]
+               for dst in blocks if dst is not src and sig in dst["inputs"]]
+    loop = interconnect([X, S, G, C], name="p1_loop")
+    return {"blocks": blocks, "signals": signals, "loop": loop, "parameters": loop.param_names}
 
 
 def draw_block_diagram(lb, path, title=None):
     """Draw the block diagram of :func:`loop_blocks` into the PNG ``path`` (exam 1g).
 
-    One box per CasADi Function of the composition, in loop order; an arrow for every signal
+    One box per Model of the composition, in loop order; an arrow for every signal
     (a block output whose name is an input of another block): forward signals straight,
     feedback signals routed below. Nothing about the loop is typed here. The layout follows the
     guidance-autopilot-vessel loop of [F21] Ch. 12 (exam Figure 2).

@@ -32,7 +32,8 @@ from gnc_sym.kinematics import J
 from gnc_sym.model import Model
 
 __all__ = ["nomoto", "path_following", "cross_track", "kinematics_6dof", "rudder_saturation",
-           "turning_radius", "nomoto_pd_gains", "pd_autopilot", "heading_loop", "DELTA_MAX"]
+           "turning_radius", "nomoto_pd_gains", "pd_autopilot", "heading_loop", "nomoto_yaw",
+           "DELTA_MAX"]
 
 #: Default rudder limit, 35 deg in rad (a typical mechanical limit; the ship-waypoints scenario's).
 DELTA_MAX = math.radians(35.0)
@@ -275,11 +276,25 @@ def heading_loop(saturation=False, disturbance=False):
     """
     from gnc_sym.model import interconnect
 
+    return interconnect([nomoto_yaw(disturbance), pd_autopilot(saturation=saturation)],
+                        name="nomoto_pd_loop")
+
+
+def nomoto_yaw(disturbance=False, saturation=False):
+    """Heading and yaw rate of the Nomoto ship: ψ̇ = r, T ṙ + r = K (δ + d) ([F21] §7.2).
+
+    The yaw rate is :func:`nomoto`'s Function (composition, not a second copy).
+
+    Returns
+    -------
+    Model
+        states ``psi`` (rad), ``r`` (rad/s); input ``delta`` (rad); parameters ``T, K``
+        [, ``d``] [, ``delta_max``].
+    """
     yaw = Model("nomoto_yaw", description="psi_dot = r, T r_dot + r = K (delta + d)")
-    psi = yaw.state("psi", unit="rad", doc="heading")
+    yaw.state("psi", unit="rad", doc="heading")
     r = yaw.state("r", unit="rad/s", doc="yaw rate")
     delta = yaw.input("delta", unit="rad", doc="rudder angle")
-    _nomoto_params(yaw, disturbance, False)
-    yaw.set_dynamics(psi=r, r=_yaw_rate_dot(yaw, r, delta, disturbance, False))
-    del psi
-    return interconnect([yaw, pd_autopilot(saturation=saturation)], name="nomoto_pd_loop")
+    _nomoto_params(yaw, disturbance, saturation)
+    yaw.set_dynamics(psi=r, r=_yaw_rate_dot(yaw, r, delta, disturbance, saturation))
+    return yaw

@@ -229,14 +229,17 @@ def test_1g_blocks_and_composition(exam):
                  ("nomoto_ship", "cross_track", "psi"), ("cross_track", "los_guidance", "y_e")]:
         assert edge in sig, edge
     lb = p1.loop_blocks()
-    cl = lb["closed_loop"]
+    loop = lb["loop"]
+    assert loop.state_names == ["y_e", "psi", "r"] and loop.input_names == []
     rng = np.random.default_rng(1)
     for _ in range(5):
         y, psi, r = rng.normal(size=3) * [50, 0.3, 0.02]
-        kl, kp, kd, T, K, U, chi = 0.01, 47.8, 195.1, 22.0, 0.1, 10.0, 0.0
+        kl, kp, kd, T, K, U, chi = 0.01, 47.8, 195.1, 22.0, 0.1, 10.0, 0.2
         delta = -kp * (psi - math.atan(-kl * y)) - kd * r
         want = [U * math.sin(psi - chi), r, (K * delta - r) / T]
-        got = cl([y, psi, r], [kl, kp, kd, T, K, U, chi]).full().ravel()
+        got = loop.xdot({"y_e": y, "psi": psi, "r": r},
+                        params={"Kp_los": kl, "Kp": kp, "Kd": kd, "T": T, "K": K, "U": U,
+                                "chi_p": chi})
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
 
 
