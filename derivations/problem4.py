@@ -30,7 +30,7 @@ import numpy as np
 from gnc_sym.control import pd_heading
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import Result, resolve_params
-from gnc_sym.model import Model
+from gnc_sym.model import Model, interconnect
 from gnc_sym.models import ship, ship_hydro as hydro
 from gnc_sym.simulate import rk4_step, simulate
 
@@ -140,7 +140,9 @@ def nomoto_heading_loop():
     δ = −K_p ssa(y − ψ_d) − K_d r − K_i z,   ż = y − ψ_d;
 
     the PD part is :func:`gnc_sym.control.pd_heading` (unsaturated), and K_i = 0 is the PD law.
-    An autonomous Model (no inputs); δ is declared as an output.
+    An autonomous Model (no inputs), composed by signal name (:func:`gnc_sym.model.interconnect`)
+    of the Nomoto yaw model (:func:`gnc_sym.models.ship.nomoto_yaw`), a heading sensor
+    (y = ψ + d_out) and the PID law (a controller with its integral state z); δ and e are outputs.
 
     Returns
     -------
@@ -148,25 +150,24 @@ def nomoto_heading_loop():
         states ``psi`` (rad), ``r`` (rad/s), ``z`` (rad s); parameters ``T, K, d`` (from the
         Nomoto model), ``Kp`` (1), ``Kd`` (s), ``Ki`` (1/s), ``d_out`` (rad), ``psi_d`` (rad).
     """
-    nom = ship.nomoto(disturbance=True)
-    m = Model("nomoto_heading_pid", description="psi = K/(s(Ts+1)) (delta + d), y = psi + d_out")
-    psi, r = m.state("psi", unit="rad"), m.state("r", unit="rad/s")
-    z = m.state("z", unit="rad s", doc="integral of the heading error")
-    nom_p = []
-    for v in nom.params:
-        nom_p.append(m.param(v.name, v.default, unit=v.unit, domain=v.domain, doc=v.doc))
-    Kp = m.param("Kp", 1.0, unit="1", domain="nonnegative")
-    Kd = m.param("Kd", 0.0, unit="s", domain="nonnegative")
-    Ki = m.param("Ki", 0.0, unit="1/s", domain="nonnegative")
-    d_out = m.param("d_out", 0.0, unit="rad", doc="additive output (measurement) step")
-    psi_d = m.param("psi_d", 0.0, unit="rad")
-    y = psi + d_out
+    yaw = ship.nomoto_yaw(disturbance=True)
+    sensor = Model("heading_sensor", description="y = psi + d_out")
+    sensor.output("y", sensor.input("psi", unit="rad")
+                  + sensor.param("d_out", 0.0, unit="rad", doc="additive output (measurement) step"),
+                  unit="rad")
+    pid = Model("pid_autopilot", description="delta = -Kp ssa(y - psi_d) - Kd r - Ki z, z_dot = e")
+    y, r = pid.input("y", unit="rad", doc="measured heading"), pid.input("r", unit="rad/s")
+    z = pid.state("z", unit="rad s", doc="integral of the heading error")
+    Kp = pid.param("Kp", 1.0, unit="1", domain="nonnegative")
+    Kd = pid.param("Kd", 0.0, unit="s", domain="nonnegative")
+    Ki = pid.param("Ki", 0.0, unit="1/s", domain="nonnegative")
+    psi_d = pid.param("psi_d", 0.0, unit="rad")
     e = y - psi_d
-    delta = pd_heading(y, psi_d, r, Kp, Kd) - Ki * z
-    m.set_dynamics(psi=r, r=nom.f(r, delta, ca.vertcat(*nom_p)), z=e)
-    m.output("delta", delta, unit="rad")
-    m.output("e", e, unit="rad")
-    return m
+    pid.set_dynamics(z=e)
+    pid.output("delta", pd_heading(y, psi_d, r, Kp, Kd) - Ki * z, unit="rad")
+    pid.output("e", e, unit="rad")
+    return interconnect([yaw, sensor, pid], name="nomoto_heading_pid", outputs=["delta", "e"],
+                        description="psi = K/(s(Ts+1)) (delta + d), y = psi + d_out")
 
 
 def nomoto_gains(T, K, omega_n, zeta=1.0):
