@@ -38,7 +38,7 @@ from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_pa
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
-from gnc_sym.simulate import quiet_stderr, rk4_step, simulate as run_steps
+from gnc_sym.simulate import compile_run, monte_carlo, rk4_step, simulate
 
 __all__ = ["PARAMS", "SCENARIOS", "solve", "text", "report", "models", "identity_32",
            "ins_design", "run_estimators", "covariance_long_run", "InsKfScenario"]
@@ -328,75 +328,16 @@ def _combined_step(mods, kf, obs, man):
                                     "ins_x"])
 
 
-#: IMU steps per block of :func:`run_estimators`: CasADi builds ``mapaccum`` in time that grows
-#: faster than N (about 1.4 s for 30 000 steps of this step, 0.1 s for 1 000), so a run is the
-#: block Function called N/B times with the state handed on (a few Python calls, not a per-step
-#: loop), and every call advances all Monte-Carlo runs at once (``map(runs, "openmp")``).
-BLOCK = 1000
-
-_RUN_FN = {}
+_STEP_FN = {}
 
 
-def _block_size(N, base=BLOCK):
-    """The largest divisor of N not above ``base`` when it is at least base/4 (one compiled
-    Function for the whole run), else ``base`` (and a second Function for the remainder)."""
-    if N <= base:
-        return N
-    for B in range(base, base // 4 - 1, -1):
-        if N % B == 0:
-            return B
-    return base
-
-
-def _accumulate(f, N):
-    """Named Function (x0, U) -> (X, further outputs) of ``f.mapaccum(N)``, U with N columns."""
-    acc = f.mapaccum(N)
-    x0 = ca.MX.sym("x0", f.sparsity_in(0))
-    U = ca.MX.sym("u", f.size1_in(1), N)
-    return ca.Function(f"acc_{f.name()}_{N}", [x0, U], acc.call([x0, U]))
-
-
-def _block_function(step, B, runs):
-    """(s0 ns-by-runs, w 10-by-(B*runs)) -> (s_B ns-by-runs, y ny-by-(B*runs)) for ``runs`` runs.
-
-    One run's block is ``step.mapaccum(B)`` returning only its last state and, per step, the
-    outputs of :func:`_combined_step` stacked in one column (nees, x_true, v_n, Theta, kf_x,
-    kf_sigma, ins_x); the runs are a ``map(runs, "openmp")`` of it (serial in the CasADi VM).
-    """
-    acc = step.mapaccum(B)
-    s0 = ca.MX.sym("s0", step.sparsity_in(0))
-    W = ca.MX.sym("w", step.size1_in(1), B)
-    outs = acc.call([s0, W])
-    one = ca.Function(f"p3_block_{B}", [s0, W], [outs[0][:, -1], ca.vertcat(*outs[1:])],
-                      ["s0", "w"], ["s", "y"])
-    with quiet_stderr():   # CasADi's "VM map runs serially" notice; the generated C is OpenMP
-        mapped = one.map(runs, "openmp")
-    S0 = ca.MX.sym("s0", step.size1_in(0), runs)
-    Ws = ca.MX.sym("w", step.size1_in(1), B * runs)
-    return ca.Function(f"p3_runs_{B}x{runs}", [S0, Ws], mapped.call([S0, Ws]), ["s0", "w"],
-                       ["s", "y"])
-
-
-def _run_function(P, M, D, N, mods, kf, obs, backend, runs=1):
-    """Block Functions of :func:`_combined_step` for N steps of ``runs`` runs (kept per process).
-
-    Returns ``(blocks, step)`` with ``blocks`` a list of (B, count, Function): ``count`` calls of
-    a B-step block, compiled with OpenMP unless ``backend == "vm"``.
-    """
-    key = (tuple(sorted(P.items())), M.tobytes(), D.tobytes(), N, backend, runs)
-    if key not in _RUN_FN:
-        step = _combined_step(mods, kf, obs, nav.manoeuvre(D, U0))
-        B = _block_size(N)
-        plan = [(B, N // B)] + ([(N % B, 1)] if N % B else [])
-        blocks = []
-        for b, count in plan:
-            fn = _block_function(step, b, runs)
-            if backend != "vm":
-                fn = codegen.compile_function(fn, openmp=True)
-            blocks.append((b, count, fn))
-        _RUN_FN.clear()
-        _RUN_FN[key] = (blocks, step)
-    return _RUN_FN[key]
+def _step_function(P, M, D, mods, kf, obs):
+    """The combined step of :func:`_combined_step` for these parameters (kept per process)."""
+    key = (tuple(sorted(P.items())), M.tobytes(), D.tobytes())
+    if key not in _STEP_FN:
+        _STEP_FN.clear()
+        _STEP_FN[key] = _combined_step(mods, kf, obs, nav.manoeuvre(D, U0))
+    return _STEP_FN[key]
 
 
 def _estimator_cost(kf, obs, steps=3000, backend="c"):
@@ -420,20 +361,16 @@ def _estimator_cost(kf, obs, steps=3000, backend="c"):
              "ins": (ins_only, np.zeros(6), np.hstack([z[:, 3:6], z[:, 0:3], pk[:, 0:3],
                                                         mask[:, :1]]))}
     for name, (f, x0, W) in cases.items():
-        fn = _accumulate(f, steps)
-        fn = fn if backend == "vm" else codegen.compile_function(fn)
-        # evaluated in place (Function.buffer): the time is the steps', not DM conversions'
-        buf, evaluate = fn.buffer()
-        arrays = [np.ascontiguousarray(x0, float), np.ascontiguousarray(W, float).ravel()]
-        for i, a in enumerate(arrays):
-            buf.set_arg(i, memoryview(a))
-        res = [np.empty(fn.nnz_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(res):
-            buf.set_res(i, memoryview(a))
+        # the step compiled once with the engine's C driver: the time is the steps' alone
+        run = None if backend == "vm" else compile_run(f)
+        W = np.ascontiguousarray(W, float)
         best = math.inf
         for _ in range(3):
             t0 = time.perf_counter()
-            evaluate()
+            if run is None:
+                simulate(f, x0, steps, inputs=W, backend="vm")
+            else:
+                run.run(steps, x0, [(W, W.shape[1])])
             best = min(best, time.perf_counter() - t0)
         out[name] = 1e9 * best / steps
     out["instructions"] = {"kf": int(kf_only.n_instructions()), "ins": int(ins_only.n_instructions())}
@@ -449,10 +386,11 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
     bias ``BIAS_TRUE``; z₂ at 100 Hz (noise var_acc), z₁ at 1 Hz (noise var_gnss) except during
     ``outage``. Initial estimation errors are drawn from the filter's P₀ (the bias estimate starts
     at 0). Run 0 is "the" trajectory of the figures; all ``runs`` give the Monte-Carlo NEES
-    ([BS01] §5.4). The runs are advanced together, :data:`BLOCK` steps per call of one
-    ``mapaccum`` of :func:`_combined_step` mapped over the runs (generated C with OpenMP for
-    ``backend="c"``, :func:`_block_function`); only the noise samples come from numpy, drawn in
-    the same order as one run after the other.
+    ([BS01] §5.4). Run 0 is one :func:`gnc_sym.simulate.simulate` call (every output by name);
+    the NEES of all runs is one :func:`gnc_sym.simulate.monte_carlo` call with per-step inputs
+    (the noise samples, one sequence per run) and the NEES stored (generated C with OpenMP for
+    ``backend="c"``). Only the noise samples come from numpy, drawn in the same order as one run
+    after the other.
 
     Returns
     -------
@@ -462,7 +400,7 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
     kf, obs, ins = _filters(P, mods)
     N = int(round(duration / H_IMU))
     t = np.arange(N) * H_IMU
-    blocks, step = _run_function(P, M, D, N, mods, kf, obs, backend, runs)
+    step = _step_function(P, M, D, mods, kf, obs)
     gnss = (np.arange(N) % int(round(T_GNSS / H_IMU)) == 0) & ~((t >= outage[0]) & (t < outage[1]))
     rng = np.random.default_rng(seed)
     L0 = np.linalg.cholesky(_P0())
@@ -480,41 +418,21 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
         xhat0[6:] = 0.0
         ins0 = np.concatenate([xhat0[0:3], R0 @ xhat0[3:6]])     # the same initial errors
         S[r] = np.concatenate([[0.0], x_true0, xhat0, _P0().ravel(order="F"), ins0])
-    rows, ny = {}, 0   # the outputs of _combined_step, stacked per step
-    for j in range(1, step.n_out()):
-        rows[step.name_out(j)] = slice(ny, ny + step.size1_out(j))
-        ny += step.size1_out(j)
-    Y0 = np.empty((N, ny))            # run 0, every output: "the" trajectory of the figures
-    nees_runs = np.empty((runs, N))   # every run: the NEES
-    k = 0
-    for B, count, fn in blocks:
-        # FunctionBuffer: the block reads and writes these numpy arrays in place (column-major
-        # nonzeros: run r's state is row r of S, its step k's input row k of noise[r]); no
-        # conversion to and from DM, which costs more than the block itself
-        buf, evaluate = fn.buffer()
-        s_in, w_in = np.empty(runs * ns), np.empty(runs * B * 10)
-        s_out, y_out = np.empty(runs * ns), np.empty(runs * B * ny)
-        for i, a in enumerate((s_in, w_in)):
-            buf.set_arg(i, memoryview(a))
-        for i, a in enumerate((s_out, y_out)):
-            buf.set_res(i, memoryview(a))
-        for _ in range(count):
-            s_in[:] = S.ravel()
-            w_in[:] = noise[:, k:k + B, :].ravel()
-            evaluate()
-            if buf.ret() != 0:
-                from gnc_sym.errors import SimulationError
-                raise SimulationError(f"ins-kf: evaluation of {fn.name()} failed")
-            S = s_out.reshape(runs, ns).copy()
-            y = y_out.reshape(runs, B, ny)
-            Y0[k:k + B] = y[0]
-            nees_runs[:, k:k + B] = y[:, :, rows["nees"].start]
-            k += B
-    get = lambda name: np.ascontiguousarray(Y0[:, rows[name]])  # noqa: E731
+    # run 0 is "the" trajectory of the figures (every output, by name); the NEES of every run
+    # comes from the engine's Monte Carlo with per-step inputs (one OpenMP C call)
+    res0 = simulate(step, S[0], N, inputs=noise[0], backend=backend)
+    if backend == "vm":
+        nees_runs = np.vstack([res0.outputs["nees"]] + [
+            simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
+            for r in range(1, runs)])
+    else:
+        mc = monte_carlo(step, S, N, None, inputs=noise, store_outputs=["nees"],
+                         check_finite=False)
+        nees_runs = mc.outputs["nees"]
+    get = lambda name: np.ascontiguousarray(res0.outputs[name])  # noqa: E731
     out = {"t": t, "truth": get("x_true"), "v_n": get("v_n"), "Theta": get("Theta"),
            "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"), "ins_x": get("ins_x"),
-           "backend": "vm" if any(fn.is_a("SXFunction") or fn.is_a("MXFunction")
-                                  for _b, _c, fn in blocks) else "c"}
+           "backend": res0.backend}
     if not np.all(np.isfinite(nees_runs)):
         from gnc_sym.errors import SimulationError
         raise SimulationError("ins-kf: the run produced NaN/Inf")
@@ -991,7 +909,7 @@ def _bench(steps=None):
     rng = np.random.default_rng(1)
     x_true0 = np.concatenate([[0.0], np.zeros(3), [U0, 0, 0], BIAS_TRUE])
     V1 = rng.normal(scale=math.sqrt(P["q_v"] / H_IMU), size=(steps, 3))
-    tr = run_steps(_truth_step(mods["vehicle_bias"], man, H_IMU), x_true0, steps, inputs=V1)
+    tr = simulate(_truth_step(mods["vehicle_bias"], man, H_IMU), x_true0, steps, inputs=V1)
     X = tr.x[:-1, 1:]
     z = np.hstack([X[:, 0:3] + rng.normal(scale=math.sqrt(P["var_gnss"]), size=(steps, 3)),
                    tr.outputs["z2"] + rng.normal(scale=math.sqrt(P["var_acc"]), size=(steps, 3))])
@@ -1004,9 +922,9 @@ def _bench(steps=None):
     ns, fin = {}, {}
     for backend in ("c", "vm"):
         if backend == "c":   # build and compile outside the timing (cached by simulate/codegen)
-            run_steps(step, s0, steps, inputs=W, backend=backend)
+            simulate(step, s0, steps, inputs=W, backend=backend)
         t0 = time.perf_counter()
-        res = run_steps(step, s0, steps, inputs=W, backend=backend)
+        res = simulate(step, s0, steps, inputs=W, backend=backend)
         ns["generated_c" if backend == "c" else "casadi_vm"] = 1e9 * (time.perf_counter() - t0) / steps
         fin[backend] = res.x[-1]
     n_np = min(steps, 2000)
@@ -1014,7 +932,7 @@ def _bench(steps=None):
     t0 = time.perf_counter()
     x_np, P_np = _numpy_kf(s0, W[:n_np], H_IMU, kf.r, Qc, M, D)
     ns["numpy_loop"] = 1e9 * (time.perf_counter() - t0) / n_np
-    ref = run_steps(step, s0, n_np, inputs=W[:n_np], backend="vm").x[-1]
+    ref = simulate(step, s0, n_np, inputs=W[:n_np], backend="vm").x[-1]
     if not (np.allclose(fin["c"], fin["vm"], rtol=1e-8, atol=1e-9)
             and np.allclose(ref[:9], x_np, rtol=1e-7, atol=1e-8)
             and np.allclose(ref[9:], P_np.ravel(order="F"), rtol=1e-7, atol=1e-12)):

@@ -309,6 +309,10 @@ class MonteCarloResult:
         The stored states (``store``), initial value first.
     backend : str
         ``"c"`` or ``"vm"``; ``parallel`` is ``"openmp"`` or ``"serial"``.
+    params : dict
+        Per-run parameters by name (a named :class:`Step` run).
+    outputs : dict of str to numpy.ndarray
+        The step outputs kept per step (``store_outputs``), shape (M, N[, size]).
     """
 
     final: np.ndarray
@@ -317,6 +321,7 @@ class MonteCarloResult:
     backend: str = "vm"
     parallel: str = "serial"
     params: dict = dataclasses.field(default_factory=dict)
+    outputs: dict = dataclasses.field(default_factory=dict)
 
     def final_dict(self) -> dict:
         """Final states by name, each an array of shape (M,)."""
@@ -617,6 +622,7 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
     for i in range(nout):
         offs.append(o)
         o += step.nnz_out(i)
+    nyb = max(1, ny - nx)
     extra_in = ", ".join(f"const double* a{i}, long long s{i}" for i in range(1, 3))
     mc_in = ", ".join(f"const double* a{i}, long long s{i}, long long r{i}" for i in range(1, 3))
     set_args = "".join(f"    arg[{i}] = a{i} ? a{i} + k * s{i} : 0;\n" for i in range(1, nin))
@@ -624,6 +630,8 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
                           for i in range(1, nin))
     set_res = "".join(f"    res[{i}] = row + {offs[i]};\n" for i in range(nout))
     set_res_mc = "      res[0] = xn;\n" + "".join(f"      res[{i}] = 0;\n" for i in range(1, nout))
+    # stored outputs: every further output into yb (its rows as in Y, less the state)
+    set_res_out = "".join(f"        res[{i}] = yb + {offs[i] - nx};\n" for i in range(1, nout))
     return f"""
 /* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
 #define {prefix}_NX {nx}
@@ -649,7 +657,8 @@ int {prefix}_run(long long N, const double* x0, {extra_in}, double* Y) {{
 }}
 
 int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
-                long long nrows, const long long* rows, double* TR) {{
+                long long nrows, const long long* rows, double* TR,
+                long long norows, const long long* orows, double* TO) {{
   long long j;
   int fail = 0;
   (void)a2; (void)s2; (void)r2; (void)a1; (void)s1; (void)r1;
@@ -659,10 +668,11 @@ int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
     casadi_real* res[{sz[1]}];
     casadi_int iw[{sz[2]}];
     casadi_real w[{sz[3]}];
-    double xa[{nx}], xb[{nx}];
+    double xa[{nx}], xb[{nx}], yb[{nyb}];
     double* x = xa;
     double* xn = xb;
     double* tr = TR ? TR + j * (N + 1) * nrows : 0;
+    double* to = TO ? TO + j * N * norows : 0;
     long long k, q;
     int i;
     for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
@@ -672,9 +682,12 @@ int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
     for (k = 0; k < N; ++k) {{
       double* t;
       arg[0] = x;
-{set_args_mc}{set_res_mc}      if ({f}(arg, res, iw, w, 0)) {{ fail = 1; break; }}
+{set_args_mc}{set_res_mc}      if (to) {{
+{set_res_out}      }}
+      if ({f}(arg, res, iw, w, 0)) {{ fail = 1; break; }}
       t = x; x = xn; xn = t;
       if (tr) for (q = 0; q < nrows; ++q) tr[(k + 1) * nrows + q] = x[rows[q]];
+      if (to) for (q = 0; q < norows; ++q) to[k * norows + q] = yb[orows[q]];
     }}
     for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
   }}
@@ -702,7 +715,7 @@ class CompiledRun:
         self._mc = getattr(self._lib, f"{prefix}_mc")
         self._mc.restype = ctypes.c_int
         self._mc.argtypes = [ll, ll, P, P, ll, ll, P, ll, ll, P, ll,
-                             ctypes.POINTER(ll), P]
+                             ctypes.POINTER(ll), P, ll, ctypes.POINTER(ll), P]
         self.nx = step.nnz_in(0)
         self.ny = sum(step.nnz_out(i) for i in range(step.n_out()))
 
@@ -732,20 +745,27 @@ class CompiledRun:
             raise SimulationError(f"{self.step.name()} failed in step {rc - 1}")
         return Y
 
-    def mc(self, M: int, N: int, X0, inputs=(), rows=()) -> tuple:
-        """(XF (M, nx), TR (M, N+1, len(rows)) or None); ``inputs`` = [(array, step, run strides)]."""
+    def mc(self, M: int, N: int, X0, inputs=(), rows=(), out_rows=()) -> tuple:
+        """(XF (M, nx), TR (M, N+1, len(rows)) or None, TO (M, N, len(out_rows)) or None).
+
+        ``inputs`` = [(array, step stride, run stride)]; ``rows`` the state indices stored at
+        every step; ``out_rows`` the indices (into the stacked further outputs) stored per step.
+        """
         X0 = np.ascontiguousarray(X0, dtype=float)
         XF = np.empty((M, self.nx))
         rows = np.ascontiguousarray(rows, dtype=np.int64)
+        orows = np.ascontiguousarray(out_rows, dtype=np.int64)
         TR = np.empty((M, N + 1, len(rows))) if len(rows) else None
+        TO = np.empty((M, N, len(orows))) if len(orows) else None
         (a1, s1, r1), (a2, s2, r2) = self._inputs(list(inputs))
+        LP = ctypes.POINTER(ctypes.c_longlong)
         rc = self._mc(M, N, self._ptr(X0), self._ptr(a1), s1, r1, self._ptr(a2), s2, r2,
-                      self._ptr(XF), len(rows),
-                      rows.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)) if len(rows)
-                      else None, self._ptr(TR))
+                      self._ptr(XF), len(rows), rows.ctypes.data_as(LP) if len(rows) else None,
+                      self._ptr(TR), len(orows), orows.ctypes.data_as(LP) if len(orows) else None,
+                      self._ptr(TO))
         if rc:
             raise SimulationError(f"{self.step.name()} failed in a Monte Carlo run")
-        return XF, TR
+        return XF, TR, TO
 
 
 def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
@@ -1120,7 +1140,7 @@ def _build_mc(step, N, M, rows, par, backend):
 
 def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
                 backend: str = "c", store=None, state_names=None,
-                check_finite: bool = True, inputs=None) -> MonteCarloResult:
+                check_finite: bool = True, inputs=None, store_outputs=None) -> MonteCarloResult:
     """Run ``M`` independent simulations of ``N`` steps, one per row of ``params``.
 
     .. math::
@@ -1155,7 +1175,11 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     check_finite : bool
         Raise :class:`SimulationError` when a final state is NaN/Inf (naming the run).
     inputs : array_like, shape (N, nu) or (M, N, nu), optional
-        Per-step inputs of a ``(x, u, p)`` step: shared by every run, or one sequence per run.
+        Per-step inputs of a ``(x, u, p)`` (or ``(x, u)``, then ``params=None``) step: shared by
+        every run, or one sequence per run.
+    store_outputs : sequence of str, optional
+        Further outputs of the step (by their Function output names) kept at every step, as
+        ``MonteCarloResult.outputs[name]`` of shape (M, N) or (M, N, size) (generated C only).
 
     Returns
     -------
@@ -1168,21 +1192,32 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
                                   inputs)
     names = _state_names(step, state_names)
     if step.n_in() not in (2, 3):
-        raise ValueError(f"{step.name()} must take (x, p) or (x, u, p) for monte_carlo, has "
-                         f"{step.n_in()} inputs")
-    p_idx = step.n_in() - 1
-    u_idx = 1 if step.n_in() == 3 else None
+        raise ValueError(f"{step.name()} must take (x, p), (x, u) or (x, u, p) for monte_carlo, "
+                         f"has {step.n_in()} inputs")
+    if step.n_in() == 2 and params is None and inputs is not None:
+        u_idx, p_idx = 1, None
+    else:
+        p_idx = step.n_in() - 1
+        u_idx = 1 if step.n_in() == 3 else None
     if u_idx is not None and inputs is None and step.nnz_in(1) > 0:
         raise ParameterError("inputs", f"required by {step.name()} (input {step.name_in(1)!r})")
     if u_idx is None and inputs is not None:
         raise ParameterError("inputs", f"{step.name()} takes no per-step input")
-    nx, n_p = step.nnz_in(0), step.nnz_in(p_idx)
-    P = np.asarray(params, dtype=float)
-    if P.ndim == 1 and n_p == 1:
-        P = P[:, None]
-    if P.ndim != 2 or P.shape[1] != n_p or P.shape[0] < 1:
-        raise ParameterError("params", f"must have shape (M, {n_p})", P.shape)
-    M = P.shape[0]
+    nx = step.nnz_in(0)
+    if p_idx is None:
+        n_p = 0
+        X0a = np.asarray(x0, dtype=float)
+        Ua = np.asarray(inputs, dtype=float)
+        M = X0a.shape[0] if X0a.ndim == 2 else (Ua.shape[0] if Ua.ndim == 3 else 1)
+        P = np.zeros((M, 0))
+    else:
+        n_p = step.nnz_in(p_idx)
+        P = np.asarray(params, dtype=float)
+        if P.ndim == 1 and n_p == 1:
+            P = P[:, None]
+        if P.ndim != 2 or P.shape[1] != n_p or P.shape[0] < 1:
+            raise ParameterError("params", f"must have shape (M, {n_p})", P.shape)
+        M = P.shape[0]
     X0 = np.asarray(x0, dtype=float)
     if X0.ndim == 1:
         X0 = np.tile(_column(X0, nx, "x0"), (M, 1))
@@ -1202,22 +1237,40 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         if s not in names:
             raise ParameterError("store", f"unknown state (states: {', '.join(names)})", s)
     rows = [names.index(s) for s in store]
+    store_outputs = list(store_outputs or [])
+    out_names = [step.name_out(i) for i in range(1, step.n_out())]
+    out_rows, out_slices, off = [], {}, 0
+    offsets = {}
+    for i in range(1, step.n_out()):
+        offsets[step.name_out(i)] = (off, step.nnz_out(i))
+        off += step.nnz_out(i)
+    for o in store_outputs:
+        if o not in offsets:
+            raise ParameterError("store_outputs", f"unknown output (outputs: "
+                                 f"{', '.join(out_names) or 'none'})", o)
+        a, n = offsets[o]
+        out_slices[o] = slice(len(out_rows), len(out_rows) + n)
+        out_rows += list(range(a, a + n))
 
     par = "openmp" if openmp else "serial"
     run = compile_run(step, openmp=openmp) if backend == "c" else None
+    outputs = {}
     if run is not None:
         per = [(None, 0, 0), (None, 0, 0)]
         if u_idx is not None:
             nu = step.nnz_in(1)
             per[0] = (U, nu, N * nu if U.ndim == 3 else 0)
-        per[p_idx - 1] = (P, 0, n_p)
-        final, TR = run.mc(M, N, X0, per, rows)
+        if p_idx is not None:
+            per[p_idx - 1] = (P, 0, n_p)
+        final, TR, TO = run.mc(M, N, X0, per, rows, out_rows)
         traj = {s: TR[:, :, i].copy() for i, s in enumerate(store)} if rows else {}
+        for o, sl in out_slices.items():
+            outputs[o] = TO[:, :, sl].copy() if sl.stop - sl.start > 1 else TO[:, :, sl.start].copy()
         used = "c"
     else:
-        if u_idx is not None:
-            raise ParameterError("backend", "per-step inputs in monte_carlo need the generated C "
-                                 "backend (a C compiler)")
+        if u_idx is not None or store_outputs or p_idx is None:
+            raise ParameterError("backend", "per-step inputs and stored outputs in monte_carlo "
+                                 "need the generated C backend (a C compiler)")
         key = ("mc", hash(step), N, M, tuple(rows), par)
         _, fn, _u = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par, "vm")))
         res = fn.call([ca.DM(X0.T), ca.DM(P.T)])
@@ -1235,7 +1288,7 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
             raise SimulationError(f"Monte Carlo run {j} (of {M}) ended with NaN/Inf in state(s) "
                                   f"{', '.join(states)}; rerun it with simulate() to find the step")
     return MonteCarloResult(final=final, names=names, trajectories=traj, backend=used,
-                            parallel=par)
+                            parallel=par, outputs=outputs)
 
 
 def _runs_by_name(variables, values, what, owner, check):

@@ -150,19 +150,17 @@ def test_report_draws_from_result_data(result, tmp_path, monkeypatch):
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")   # 10 s: no samples after the 30 s transient
-def test_blocked_runs_equal_one_mapaccum_of_the_step():
-    """run_estimators advances the runs in blocks (and a remainder block): run 0 must equal one
-    plain mapaccum of the same step over the same noise, and the second run must not leak into
-    the first (CasADi VM, no compilation)."""
+def test_runs_equal_one_plain_run_of_the_step():
+    """run_estimators runs run 0 through simulate and the NEES of every run through the engine's
+    Monte Carlo (generated C, per-step inputs): run 0 must equal one plain VM run of the same step
+    over the same noise, drawn independently here, and a second run must not leak into the
+    first."""
     P, M, D = p3.resolve(None)
     mods = p3.models(M, D)
-    N = 1009                                   # prime: blocks of 1000 and a remainder of 9
-    assert p3._block_size(N) == 1000
+    N = 1009
     outage = (2.0, 5.0)
-    got = p3.run_estimators(P, M, D, duration=N * p3.H_IMU, outage=outage, runs=2, backend="vm",
-                            mods=mods)
-    one = p3.run_estimators(P, M, D, duration=N * p3.H_IMU, outage=outage, runs=1, backend="vm",
-                            mods=mods)
+    got = p3.run_estimators(P, M, D, duration=N * p3.H_IMU, outage=outage, runs=2, mods=mods)
+    one = p3.run_estimators(P, M, D, duration=N * p3.H_IMU, outage=outage, runs=1, mods=mods)
     np.testing.assert_array_equal(got["kf_x"], one["kf_x"])
     # the reference: the same draws as run_estimators (noise, then the initial error), one call
     from gnc_sym.simulate import simulate
@@ -183,4 +181,4 @@ def test_blocked_runs_equal_one_mapaccum_of_the_step():
     ref = simulate(step, s0, N, inputs=W, backend="vm")
     np.testing.assert_allclose(one["kf_x"], ref.outputs["kf_x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(one["ins_x"], ref.outputs["ins_x"], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(one["nees_mc"], ref.outputs["nees"], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(one["nees_mc"], ref.outputs["nees"], rtol=1e-10, atol=0)
