@@ -51,6 +51,7 @@ from gnc_sym.control import saturate
 from gnc_sym.linear import StateSpace, c2d
 from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
+from gnc_sym.model import Model, interconnect
 from gnc_sym.models import uav
 from gnc_sym.simulate import monte_carlo, rk4, rk4_step, simulate
 from gnc_sym.symbolic import small_angle, sympy_str, to_casadi, to_sympy
@@ -363,15 +364,18 @@ def error_dynamics(k1_val, k2_val, design=None):
 
 @functools.lru_cache(maxsize=None)
 def closed_loop():
-    """The full 12-state closed loop as CasADi Functions (one build per process).
+    """The full 12-state closed loop as a Model composed by signal name, and its Functions.
 
-    State x_cl = [12 model states, xi_V, h_ref]; parameters P = [p_true, p_ctrl, LOOP_P] where
-    p_true are the plant's model parameters, p_ctrl those of the controller's internal model
-    (equal for the nominal loop, perturbed in 2f). Control laws:
+    The Aerosonde model (:func:`gnc_sym.models.uav.uav_model`, parameters ``p_true`` by their
+    names) and the autopilot, a controller Model with states ``xi_V``, ``h_ref``, inputs the
+    measured states (by name), parameters its internal model (every model parameter as
+    ``<name>_c``: equal to the plant's for the nominal loop, perturbed in 2f) and
+    :data:`LOOP_P`, outputs ``delta_e, delta_a, delta_r, delta_t`` (and ``delta_e_raw``), are
+    connected by :func:`gnc_sym.model.interconnect`. Control laws:
 
     - δ_e = sat((z1 + k2 z2 − α̇1 − f_c)/b_c, ±δ_e,max), z1 = h − h_ref, z2 = −w − α1,
       α1 = −k1 z1 − uθ: the law of :func:`backstepping_design` (its ``delta_e_casadi``) with the
-      model's states, h_ref for h_d, and f_c, b_c = the model's f, b with p_ctrl;
+      model's states, h_ref for h_d, and f_c, b_c = the model's f, b with the ``_c`` parameters;
     - δ_t = sat(δ_t0 + kV_p (V_ref − V_a) + kV_i xi_V, 0, 1), xi_V' = V_ref − V_a ([BM12] §6.4);
     - δ_a = −k_φ φ − k_p p, δ_r = −k_r r (wings level, yaw damper);
     - h_ref' = sat(k_ref (h_d − h_ref), ±hdot_max).
@@ -379,17 +383,28 @@ def closed_loop():
     Returns
     -------
     dict
+        ``model`` (the loop Model: states ``names``, parameters [p_true, p_ctrl, LOOP_P] by name),
         ``rhs`` (x, p) -> xdot, ``control`` (x, p) -> u, ``law`` (x12, h_d, p_ctrl, k1, k2) ->
         delta_e (unsaturated), ``names``, ``n_p`` (model parameter count).
     """
+    return _closed_loop()
+
+
+@functools.lru_cache(maxsize=None)
+def _closed_loop():
     m = _model()
     n_p = m.p.shape[0]
-    X = {n: m.sym(n) for n in m.state_names}
-    pc = ca.SX.sym("p_ctrl", n_p)
-    L = {n: ca.SX.sym(n) for n in LOOP_P}
-    xi, href = ca.SX.sym("xi_V"), ca.SX.sym("h_ref")
-    xcl = ca.vertcat(m.x, xi, href)
-    P = ca.vertcat(m.p, pc, *[L[n] for n in LOOP_P])
+    ctrl = Model("uav_altitude_autopilot",
+                 description="backstepping on elevator, throttle PI, wings level, reference filter")
+    X = {n: ctrl.input(n, unit=m.var(n).unit, doc="measured state") for n in m.state_names}
+    pcv = [ctrl.param(f"{v.name}_c", v.default, unit=v.unit, domain=v.domain,
+                      doc=f"the controller's internal model: {v.name}") for v in m.params]
+    pc = ca.vertcat(*pcv)
+    dflt = {"k1": PARAMS["k1"][0], "k2": PARAMS["k2"][0], "h_d": PARAMS["h_d"][0],
+            "V_ref": PARAMS["Va"][0], "delta_t0": 0.5, **LOOP}
+    L = {n: ctrl.param(n, float(dflt[n])) for n in LOOP_P}
+    xi, href = ctrl.state("xi_V", unit="m"), ctrl.state("h_ref", unit="m")
+    xm = ca.vertcat(*[X[n] for n in m.state_names])
 
     f_m, b_m = f_and_b()
     S, xr, _ = _reduced_casadi()
@@ -397,39 +412,44 @@ def closed_loop():
     # its symbols, in the order they are replaced by the model's below
     law_syms = ca.vertcat(xr, S["h_d"], S["k1"], S["k2"], S["f"], S["b"])
 
-    def law(hd_sym, p_sym, k1s, k2s):
+    def law(x12, hd_sym, p_sym, k1s, k2s):
         """2b's law on the model: reduced states -> model states, f, b -> the model's (p_sym)."""
-        fc = ca.substitute(f_m, m.p, p_sym)
-        bc = ca.substitute(b_m, m.p, p_sym)
-        return ca.substitute(law_red, law_syms,
-                             ca.vertcat(*[X[n] for n in REDUCED_STATES], hd_sym, k1s, k2s, fc, bc))
+        fc = ca.substitute(ca.substitute(f_m, m.p, p_sym), m.x, x12)
+        bc = ca.substitute(ca.substitute(b_m, m.p, p_sym), m.x, x12)
+        red = ca.vertcat(*[x12[m.state_names.index(n)] for n in REDUCED_STATES])
+        return ca.substitute(law_red, law_syms, ca.vertcat(red, hd_sym, k1s, k2s, fc, bc))
 
-    de_raw = law(href, pc, L["k1"], L["k2"])
-    de = saturate(de_raw, L["delta_e_max"])
+    de_raw = law(xm, href, pc, L["k1"], L["k2"])
     Va, _al, _be = uav.air_data(X["u"], X["v"], X["w"])
-    dthr = saturate(L["delta_t0"] + L["kV_p"] * (L["V_ref"] - Va) + L["kV_i"] * xi, 0.0, 1.0)
-    da = -L["k_phi"] * X["phi"] - L["k_p"] * X["p"]
-    dr = -L["k_r"] * X["r"]
-    ucl = ca.vertcat(de, da, dr, dthr)
-    xdot = ca.substitute(m.f_expl_expr, m.u, ucl)
-    refdot = saturate(L["k_ref"] * (L["h_d"] - href), L["hdot_max"])
-    rhs = ca.Function("uav_cl_rhs", [xcl, P], [ca.vertcat(xdot, L["V_ref"] - Va, refdot)],
-                      ["x", "p"], ["xdot"])
-    control = ca.Function("uav_cl_u", [xcl, P], [ucl, de_raw], ["x", "p"], ["u", "delta_e_raw"])
-    hd_in, k1_in, k2_in = ca.SX.sym("h_d"), ca.SX.sym("k1"), ca.SX.sym("k2")
-    law_fn = ca.Function("uav_backstepping", [m.x, hd_in, pc, k1_in, k2_in],
-                         [law(hd_in, pc, k1_in, k2_in)], ["x", "h_d", "p_ctrl", "k1", "k2"],
+    ctrl.set_dynamics(xi_V=L["V_ref"] - Va,
+                      h_ref=saturate(L["k_ref"] * (L["h_d"] - href), L["hdot_max"]))
+    ctrl.output("delta_e", saturate(de_raw, L["delta_e_max"]), unit="rad")
+    ctrl.output("delta_a", -L["k_phi"] * X["phi"] - L["k_p"] * X["p"], unit="rad")
+    ctrl.output("delta_r", -L["k_r"] * X["r"], unit="rad")
+    ctrl.output("delta_t", saturate(L["delta_t0"] + L["kV_p"] * (L["V_ref"] - Va)
+                                    + L["kV_i"] * xi, 0.0, 1.0))
+    ctrl.output("delta_e_raw", de_raw, unit="rad")
+    loop = interconnect([m, ctrl], name="uav_altitude")
+    xcl, P = loop.x, loop.p
+    ucl = ca.vertcat(*[loop.signal(n) for n in m.input_names])
+    rhs = ca.Function("uav_cl_rhs", [xcl, P], [loop.f_expl_expr], ["x", "p"], ["xdot"])
+    control = ca.Function("uav_cl_u", [xcl, P], [ucl, loop.signal("delta_e_raw")], ["x", "p"],
+                          ["u", "delta_e_raw"])
+    xs = ca.SX.sym("x", m.x.shape[0])
+    hd_in, k1_in, k2_in, pc_in = (ca.SX.sym("h_d"), ca.SX.sym("k1"), ca.SX.sym("k2"),
+                                  ca.SX.sym("p_ctrl", n_p))
+    law_fn = ca.Function("uav_backstepping", [xs, hd_in, pc_in, k1_in, k2_in],
+                         [law(xs, hd_in, pc_in, k1_in, k2_in)], ["x", "h_d", "p_ctrl", "k1", "k2"],
                          ["delta_e"])
-    return {"rhs": rhs, "control": control, "law": law_fn, "n_p": n_p,
-            "names": m.state_names + EXTRA_STATES, "law_expr": law, "X": X}
+    assert loop.state_names == m.state_names + EXTRA_STATES
+    return {"model": loop, "rhs": rhs, "control": control, "law": law_fn, "n_p": n_p,
+            "names": loop.state_names, "law_expr": law, "X": {n: loop.sym(n) for n in m.state_names}}
 
 
-def _loop_vector(p, tr):
-    vals = {"k1": p["k1"], "k2": p["k2"], "h_d": p["h_d"], "V_ref": p["Va"],
-            "delta_t0": tr.delta_t, "kV_p": LOOP["kV_p"], "kV_i": LOOP["kV_i"],
-            "hdot_max": LOOP["hdot_max"], "k_ref": LOOP["k_ref"], "k_phi": LOOP["k_phi"],
-            "k_p": LOOP["k_p"], "k_r": LOOP["k_r"], "delta_e_max": LOOP["delta_e_max"]}
-    return np.array([vals[n] for n in LOOP_P], float)
+def _loop_values(p, tr):
+    """The loop's settings by name (:data:`LOOP_P`) for the resolved parameters and trim."""
+    return {"k1": p["k1"], "k2": p["k2"], "h_d": p["h_d"], "V_ref": p["Va"],
+            "delta_t0": tr.delta_t, **{n: LOOP[n] for n in LOOP_P if n in LOOP}}
 
 
 def _climb_time(p):
@@ -463,13 +483,19 @@ def _prepare(params, steps=None, T=None):
     if T is None:
         T = _horizon(p, LOOP["T"])
     N = int(steps) if steps else int(round(T / dt))
-    P = np.concatenate([pv, pv, _loop_vector(p, tr)])
+    P = closed_loop()["model"].param_values(_loop_values(p, tr))
     return p, tr, pv, x0, dt, N, P
 
 
 @functools.lru_cache(maxsize=None)
 def _step(dt):
     return rk4_step(closed_loop()["rhs"], dt, name=f"uav_cl_rk4_{int(round(dt * 1e6))}us")
+
+
+@functools.lru_cache(maxsize=None)
+def _named_step(dt):
+    """The loop Model's RK4 step (named: parameters by name), the law evaluated in every stage."""
+    return closed_loop()["model"].step(dt, name=f"uav_cl_step_{int(round(dt * 1e6))}us")
 
 
 def run_altitude_step(params=None, steps=None, backend="c"):
@@ -615,7 +641,7 @@ def signals_and_sensors():
     cl = closed_loop()
     m = _model()
     hd_s = ca.SX.sym("h_d")
-    expr = cl["law_expr"](hd_s, m.p, ca.SX.sym("k1"), ca.SX.sym("k2"))
+    expr = cl["law_expr"](m.x, hd_s, m.p, ca.SX.sym("k1"), ca.SX.sym("k2"))
     names = {s.name() for s in ca.symvar(expr)}
     signals = [n for n in m.state_names + ["h_d"] if n in names]
     sensors = {s: _SENSORS.get(s, "?") for s in signals}
@@ -630,14 +656,14 @@ def signals_and_sensors():
 # --------------------------------------------------------------------------------------------------
 
 def _mc_params(p, tr, pv, M, seed):
+    """Per-run parameters by name: the controller's ``<name>_c`` of MC['perturbed'] times
+    independent uniform factors in 1 ± MC['spread'] (the true plant at its defaults)."""
     m = _model()
     rng = np.random.default_rng(seed)
-    idx = [m.param_names.index(n) for n in MC["perturbed"]]
-    pc = np.tile(pv, (M, 1))
-    factors = 1 + rng.uniform(-MC["spread"], MC["spread"], size=(M, len(idx)))
-    pc[:, idx] *= factors
-    loop = _loop_vector(p, tr)
-    return np.hstack([np.tile(pv, (M, 1)), pc, np.tile(loop, (M, 1))]), factors
+    factors = 1 + rng.uniform(-MC["spread"], MC["spread"], size=(M, len(MC["perturbed"])))
+    named = {f"{n}_c": pv[m.param_names.index(n)] * factors[:, i]
+             for i, n in enumerate(MC["perturbed"])}
+    return {**_loop_values(p, tr), **named}, factors
 
 
 def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend="c", seed=None):
@@ -667,8 +693,8 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
     M = int(runs or MC["runs"])
     P, factors = _mc_params(p, tr, pv, M, MC["seed"] if seed is None else seed)
     t0 = time.perf_counter()
-    res = monte_carlo(_step(dt), x0, N, P, openmp=openmp, backend=backend,
-                      state_names=closed_loop()["names"], check_finite=False)
+    res = monte_carlo(_named_step(dt), x0, N, P, openmp=openmp, backend=backend,
+                      check_finite=False)
     wall = time.perf_counter() - t0
     fin = res.final_dict()
     err = fin["h"] - p["h_d"]
