@@ -82,6 +82,31 @@ class StateSpace:
         """PBH test: rank [λI − A; C] = n for every eigenvalue with Re λ >= 0."""
         return is_detectable(self.A, self.C)
 
+    def subsystem(self, states, inputs=None, outputs=None):
+        """The subsystem of the named states (and inputs, outputs), in the order given.
+
+        A_s = A[S, S], B_s = B[S, I], C_s = C[O, S], D_s = D[O, I] with S, I, O the positions of
+        the names: e.g. the sway-yaw-heading part of a vessel model whose position states are
+        left out (they must not feed the kept ones for the subsystem to be exact; this is not
+        checked). Unknown names are refused by name.
+        """
+        def idx(names, known, what):
+            out = []
+            for n in names:
+                if n not in known:
+                    raise ValueError(f"subsystem: '{n}' is not a {what} (its {what}s: "
+                                     f"{', '.join(known)})")
+                out.append(known.index(n))
+            return out
+
+        S = idx(states, self.state_names, "state")
+        I = idx(self.input_names if inputs is None else inputs, self.input_names, "input")
+        O = idx(self.output_names if outputs is None else outputs, self.output_names, "output")
+        return StateSpace(self.A[np.ix_(S, S)], self.B[np.ix_(S, I)], self.C[np.ix_(O, S)],
+                          self.D[np.ix_(O, I)], [self.state_names[i] for i in S],
+                          [self.input_names[i] for i in I], [self.output_names[i] for i in O],
+                          dt=self.dt)
+
     def output(self, name):
         """Row of C (and D) of a named output."""
         i = self.output_names.index(name)

@@ -206,3 +206,18 @@ def test_monte_carlo_with_per_step_inputs_matches_simulate(private_cache):
     for j, K in enumerate([0.1, 0.2]):
         one = simulate(step, [0, 0, 0, 0], 150, params={"K": K}, inputs={"delta": Uin[j, :, 0]})
         np.testing.assert_allclose(mc.final[j], one.x[-1], rtol=1e-12, atol=1e-12)
+
+
+def test_subsystem_selects_and_orders_by_name():
+    from gnc_sym.linear import StateSpace
+    A = np.arange(9.0).reshape(3, 3)
+    B = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
+    sys = StateSpace(A, B, np.eye(3), np.zeros((3, 2)), ["a", "b", "c"], ["u1", "u2"],
+                     ["ya", "yb", "yc"])
+    sub = sys.subsystem(["c", "a"], inputs=["u2"], outputs=["yc"])
+    np.testing.assert_array_equal(sub.A, [[8.0, 6.0], [2.0, 0.0]])
+    np.testing.assert_array_equal(sub.B, [[6.0], [2.0]])
+    np.testing.assert_array_equal(sub.C, [[1.0, 0.0]])
+    assert sub.state_names == ["c", "a"] and sub.input_names == ["u2"]
+    with pytest.raises(ValueError, match="'d' is not a state"):
+        sys.subsystem(["d"])
