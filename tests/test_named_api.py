@@ -221,3 +221,17 @@ def test_subsystem_selects_and_orders_by_name():
     assert sub.state_names == ["c", "a"] and sub.input_names == ["u2"]
     with pytest.raises(ValueError, match="'d' is not a state"):
         sys.subsystem(["d"])
+
+
+def test_readme_own_vehicle_example_runs_and_settles(private_cache, capsys):
+    """The README's "Adding a vehicle of your own" code, as printed there: the integral LQR
+    takes the heading to its setpoint (0.5 rad) with T changed at run time."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text[text.index("## Adding a vehicle of your own"):]
+    code = block[block.index("```python") + len("```python"):]
+    code = code[:code.index("```")]
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    assert ns["res"]["psi"][-1] == pytest.approx(0.5, abs=1e-3)
+    assert ns["res"].params["T"] == 30.0
