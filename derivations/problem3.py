@@ -128,8 +128,9 @@ def models(M=None, D=None):
             "ltv_bias": est.ltv_matrices(vb, INPUTS, nav.PROCESS_NOISE + nav.BIAS_NOISE, noise)}
 
 
-def _pvec(P):
-    return np.array([P[k] for k in nav.ATTITUDE + nav.RATES])
+def _attitude(P):
+    """The LTV matrices' parameters (Θ, ω) by name from the resolved parameters."""
+    return {k: P[k] for k in nav.ATTITUDE + nav.RATES}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -286,7 +287,7 @@ def _filters(P, mods):
     Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
     # z₂ contains v₁ (F = ∂z₂/∂v₁ = I, ERRATA 20): its white-noise variance q_v/h is added to R,
     # the cross-covariance with the process noise is neglected as in the exam.
-    F = ltv.at(np.zeros(6))["F"]
+    F = ltv.at(dict.fromkeys(ltv.param_names, 0.0))["F"]
     r_acc = P["var_acc"] + P["q_v"] / H_IMU * np.diag(F @ F.T)[3:6]
     r = np.concatenate([[P["var_gnss"]] * 3, r_acc])
     kf = est.ltv_kalman_filter(ltv, H_IMU, Qc, r)
@@ -589,7 +590,7 @@ def solve(params=None):
     """Answer 3a-3f at the attitude and rates given (``PARAMS``; ``M``, ``D`` as 3x3 matrices)."""
     P, M, D = resolve(params)
     mods = models(M, D)
-    p = _pvec(P)
+    p = _attitude(P)
     res = Result(params={**P, "M": M, "D": D})
     res["3a"] = {
         "z1_position": {"underwater_vehicles": ["acoustic positioning (LBL, SBL, USBL)",

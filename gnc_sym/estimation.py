@@ -74,8 +74,25 @@ class LTVMatrices:
     nz = property(lambda s: len(s.output_names))
 
     def at(self, p):
-        """Numeric matrices at parameter vector ``p`` as a dict ``A, B, E, C, D, F, G``."""
-        vals = self.fn(np.asarray(p, float).ravel())
+        """Numeric matrices at the parameters ``p`` as a dict ``A, B, E, C, D, F, G``.
+
+        ``p`` by name (a dict with every parameter, e.g. ``{"phi": 0.1, ..., "r": 0.02}``) or a
+        full-length sequence in the order of ``param_names``; nothing is broadcast.
+        """
+        from .errors import ModelError
+
+        if isinstance(p, dict):
+            unknown = [k for k in p if k not in self.param_names]
+            missing = [k for k in self.param_names if k not in p]
+            if unknown or missing:
+                raise ModelError(f"LTV matrices: parameters by name {self.param_names}; "
+                                 + (f"unknown {unknown}" if unknown else f"missing {missing}"))
+            p = [p[k] for k in self.param_names]
+        p = np.asarray(p, float).ravel()
+        if p.size != len(self.param_names):
+            raise ModelError(f"LTV matrices: {len(self.param_names)} parameter values needed in the "
+                             f"order {self.param_names} (or a dict by name), got {p.size}")
+        vals = self.fn(p)
         return {k: np.array(v, dtype=float) for k, v in zip("ABECDFG", vals)}
 
 
