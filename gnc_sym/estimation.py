@@ -12,7 +12,9 @@ Everything is vehicle independent and built from a :class:`gnc_sym.model.Model`:
 - :class:`KalmanFilter` (:func:`ltv_kalman_filter`, :func:`discrete_kalman_filter`): predict and
   update as CasADi Functions; the update processes the measurements one scalar at a time in Joseph
   form, P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + K r Kᵀ, with a 0/1 mask for missing measurements, and the
-  covariance is symmetrised after every operation.
+  covariance is symmetrised after every operation; ``update="ud"`` uses Bierman's factorised UDUᵀ
+  update instead (:func:`ud_factor`), PSD by construction on ill-conditioned measurements
+  (docs/estimation.md says when to choose which).
 - :func:`luenberger` (the INS observer (45)-(46) for the INS model), :func:`error_dynamics` and
   :func:`sampled_observer_step` (IMU-rate prediction, correction when a fix arrives).
 - :func:`observability_gramian`: W(t₀, t₁) = ∫ Φᵀ(t, t₀) Cᵀ(t) C(t) Φ(t, t₀) dt for an LTV system.
@@ -26,6 +28,10 @@ References
 - [BS01] Y. Bar-Shalom, X. R. Li, T. Kirubarajan, *Estimation with Applications to Tracking and
   Navigation*, Wiley 2001: §5.2 (Joseph form), §5.4 (NEES and its chi-square test), §7.4
   (sequential processing of uncorrelated measurements).
+- [Bi77] G. J. Bierman, *Factorization Methods for Discrete Sequential Estimation*, Academic
+  Press 1977, §III.2 (UDUᵀ factorisation), §V.3 (the UD measurement update).
+- [GA15] M. S. Grewal, A. P. Andrews, *Kalman Filtering: Theory and Practice*, 4th ed., Wiley
+  2015, §7.2 (the ill-conditioned example), §7.5 (Bierman's UD update).
 - [VL78] C. F. Van Loan, "Computing integrals involving the matrix exponential", IEEE TAC 23(3), 1978.
 - [Ch70] C.-T. Chen, *Linear System Theory and Design*, 1970/1984: the observability Gramian of an
   LTV system (Thm. 5-9).
@@ -41,7 +47,7 @@ import numpy as np
 from .errors import DesignError, ParameterError
 from .simulate import rk4_step
 
-__all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "nees", "KalmanFilter",
+__all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees", "KalmanFilter",
            "ltv_kalman_filter", "discrete_kalman_filter", "luenberger", "error_dynamics",
            "sampled_observer_step", "observability_gramian"]
 
@@ -251,6 +257,104 @@ def _update(x, P, z, u, H, Dz, r, mask):
     return x, P
 
 
+def ud_factor(P):
+    """UDUᵀ factorisation of a symmetric PSD matrix, written out symbolically (no pivoting).
+
+    .. math:: P = U \\operatorname{diag}(d) U^\\top,\\quad
+              d_j = P_{jj} - \\sum_{k>j} U_{jk}^2 d_k,\\quad
+              U_{ij} = \\Big(P_{ij} - \\sum_{k>j} U_{ik} U_{jk} d_k\\Big) / d_j\\ (i < j)
+
+    with U unit upper triangular, worked from the last column to the first (Bierman 1977,
+    *Factorization Methods for Discrete Sequential Estimation*, §III.2; Grewal & Andrews,
+    *Kalman Filtering*, 4th ed. 2015, §7.5). A pivot that rounding makes negative is set to 0 and
+    a zero pivot gets a zero column of U (P is then singular and that column is arbitrary), so
+    the factors always describe a PSD matrix.
+
+    Parameters
+    ----------
+    P : casadi.SX (n, n)
+        Symmetric; only the upper triangle is read.
+
+    Returns
+    -------
+    U : casadi.SX (n, n), unit upper triangular
+    d : list of casadi.SX, the n pivots (>= 0)
+    """
+    n = P.shape[0]
+    U = [[ca.SX(1.0) if i == j else ca.SX(0.0) for j in range(n)] for i in range(n)]
+    d = [None] * n
+    for j in range(n - 1, -1, -1):
+        dj = P[j, j] - sum((U[j][k] ** 2 * d[k] for k in range(j + 1, n)), 0)
+        dj = ca.fmax(dj, 0)
+        d[j] = dj
+        for i in range(j):
+            num = P[i, j] - sum((U[i][k] * U[j][k] * d[k] for k in range(j + 1, n)), 0)
+            U[i][j] = ca.if_else(dj > 0, num / ca.if_else(dj > 0, dj, 1), 0)
+    return ca.vertcat(*[ca.horzcat(*row) for row in U]), d
+
+
+def _bierman(x, U, d, hi, innov, r, mask):
+    """One scalar measurement in Bierman's UD form (Bierman 1977, §V.3; Grewal & Andrews §7.5).
+
+    f = Uᵀh, v_j = d_j f_j, α₀ = r; for j = 1..n: α_j = α_{j−1} + f_j v_j,
+    d_j⁺ = d_j α_{j−1}/α_j, U_ij⁺ = U_ij − (f_j/α_{j−1}) b_i, b_i ← b_i + U_ij v_j (i < j),
+    b_j = v_j; then K = b/α_n, x⁺ = x + K (z − hᵀx). Where mask = 0 the factors and x are kept.
+    """
+    n = len(d)
+    f = [sum((U[k, j] * hi[k] for k in range(j + 1)), 0) for j in range(n)]
+    v = [d[j] * f[j] for j in range(n)]
+    a = r
+    b = [None] * n
+    Un = [[U[i, j] for j in range(n)] for i in range(n)]
+    dn = list(d)
+    for j in range(n):
+        a_old = a
+        a = a_old + f[j] * v[j]
+        dn[j] = d[j] * a_old / a
+        b[j] = v[j]
+        lam = -f[j] / a_old
+        for i in range(j):
+            Uij = Un[i][j]
+            Un[i][j] = Uij + b[i] * lam
+            b[i] = b[i] + Uij * v[j]
+    K = ca.vertcat(*b) / a
+    x = x + mask * K * innov
+    Un = ca.vertcat(*[ca.horzcat(*row) for row in Un])
+    U = mask * Un + (1 - mask) * U
+    d = [mask * dn[j] + (1 - mask) * d[j] for j in range(n)]
+    return x, U, d
+
+
+def _ud_compose(U, d):
+    """P = U diag(d) Uᵀ, its upper triangle computed once and mirrored (exactly symmetric)."""
+    n = len(d)
+    P = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i, n):
+            P[i][j] = sum((U[i, k] * U[j, k] * d[k] for k in range(j, n)), 0)
+            P[j][i] = P[i][j]
+    return ca.vertcat(*[ca.horzcat(*row) for row in P])
+
+
+def _update_ud(x, P, z, u, H, Dz, r, mask):
+    """Sequential scalar updates on the UDUᵀ factors of P (factorised once, recomposed once)."""
+    U, d = ud_factor(P)
+    for i in range(H.shape[0]):
+        hi = H[i, :].T
+        innov = z[i] - ca.mtimes(H[i, :], x) - (ca.mtimes(Dz[i, :], u) if Dz.shape[1] else 0)
+        x, U, d = _bierman(x, U, d, hi, innov, r[i], mask[i])
+    return x, _ud_compose(U, d)
+
+
+UPDATES = {"joseph": _update, "ud": _update_ud}
+
+
+def _check_update(update):
+    if update not in UPDATES:
+        raise ParameterError("update", f"must be one of {sorted(UPDATES)}", update)
+    return UPDATES[update]
+
+
 def _check_variances(r, name):
     r = np.asarray(r, dtype=float).ravel()
     if np.any(~np.isfinite(r)) or np.any(r <= 0):
@@ -278,8 +382,9 @@ class KalmanFilter:
     """A Kalman filter as CasADi Functions (all SX, generatable to C).
 
     - ``predict(x, P, u, p) -> (x_prior, P_prior)``: x⁻ = Φ x + Γ u, P⁻ = Φ P Φᵀ + Q_d;
-    - ``update(x, P, z, u, p, mask) -> (x_post, P_post)``: sequential scalar Joseph-form updates,
-      innovation z_i − H_i x − D_i u, measurement i used where mask_i = 1;
+    - ``update(x, P, z, u, p, mask) -> (x_post, P_post)``: sequential scalar updates (Joseph
+      form, or Bierman's UD form when ``update_form == "ud"``), innovation z_i − H_i x − D_i u,
+      measurement i used where mask_i = 1;
     - ``step(x, P, z, u, p, mask) -> (x_next, P_next, x_post, P_post)``: update then predict;
     - ``cov_step(P, p, mask) -> P_next``: the same covariance recursion alone.
 
@@ -298,14 +403,16 @@ class KalmanFilter:
     nu: int
     nz: int
     npar: int
+    update_form: str = "joseph"
 
 
-def _build_kf(name, Phi, Gam, Qd, H, Dz, r, p, names):
+def _build_kf(name, Phi, Gam, Qd, H, Dz, r, p, names, update="joseph"):
+    upd_fn = UPDATES[update]
     n, m, nz = Phi.shape[0], Gam.shape[1], H.shape[0]
     x, P = ca.SX.sym("x", n), ca.SX.sym("P", n, n)
     u, z, mask = ca.SX.sym("u", m), ca.SX.sym("z", nz), ca.SX.sym("mask", nz)
     xp, Pp = _predict(x, P, u, Phi, Gam, Qd)
-    xu, Pu = _update(x, P, z, u, H, Dz, r, mask)
+    xu, Pu = upd_fn(x, P, z, u, H, Dz, r, mask)
     xn, Pn = _predict(xu, Pu, u, Phi, Gam, Qd)
     pred = ca.Function(f"{name}_predict", [x, P, u, p], [xp, Pp], ["x", "P", "u", "p"],
                        ["x_prior", "P_prior"])
@@ -315,10 +422,10 @@ def _build_kf(name, Phi, Gam, Qd, H, Dz, r, p, names):
                        ["x", "P", "z", "u", "p", "mask"], ["x_next", "P_next", "x_post", "P_post"])
     cov = ca.Function(f"{name}_cov_step", [P, p, mask], [Pn], ["P", "p", "mask"], ["P_next"])
     return KalmanFilter(pred, upd, step, cov, None, np.asarray(r, float), list(names), n, m, nz,
-                        p.shape[0])
+                        p.shape[0], update)
 
 
-def ltv_kalman_filter(ltv: LTVMatrices, h, Qc, r, order=6, name="ltv_kf"):
+def ltv_kalman_filter(ltv: LTVMatrices, h, Qc, r, order=6, name="ltv_kf", update="joseph"):
     """Discrete-time LTV Kalman filter for ẋ = A(p)x + B(p)u + E(p)v, z = C(p)x + D(p)u + w.
 
     Per step the continuous matrices are evaluated at the current parameters p_k (e.g. the
@@ -338,11 +445,14 @@ def ltv_kalman_filter(ltv: LTVMatrices, h, Qc, r, order=6, name="ltv_kf"):
         Measurement-noise variances (diagonal R), > 0.
     order : int
         Series order of :func:`discretise`.
+    update : {"joseph", "ud"}
+        Form of the measurement update; see :func:`discrete_kalman_filter`.
 
     Returns
     -------
     KalmanFilter
     """
+    _check_update(update)
     Qc = _check_cov(Qc, ltv.nv, "Qc")
     r = _check_variances(r, "R")
     if r.size != ltv.nz:
@@ -350,12 +460,12 @@ def ltv_kalman_filter(ltv: LTVMatrices, h, Qc, r, order=6, name="ltv_kf"):
     p = ca.SX.sym("p", len(ltv.param_names))
     A, B, E, C, D, _F, _G = ltv.fn(p)
     Phi, Gam, Qd = discretise(A, B, E, ca.DM(Qc), h, order)
-    kf = _build_kf(name, Phi, Gam, Qd, C, D, r, p, ltv.state_names)
+    kf = _build_kf(name, Phi, Gam, Qd, C, D, r, p, ltv.state_names, update)
     kf.h = float(h)
     return kf
 
 
-def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf"):
+def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf", update="joseph"):
     """Discrete-time Kalman filter x_{k+1} = Φ x_k + Γ u_k + w_k, z_k = H x_k + D u_k + v_k.
 
     Constant matrices, e.g. from :func:`gnc_sym.linear.c2d` (Van Loan). Same Functions as
@@ -368,11 +478,28 @@ def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf"):
         Measurement variances (diagonal R), > 0.
     D : array_like, optional
         Feedthrough (default 0).
+    update : {"joseph", "ud"}
+        Form of the measurement update; both process the measurements one scalar at a time and
+        take and return the full covariance P.
+
+        - ``"joseph"`` (default): P⁺ = (I − K hᵀ) P (I − K hᵀ)ᵀ + K r Kᵀ ([BS01] §5.2). Exact
+          enough whenever the measurements are not much more precise than the prior along the
+          directions they observe; cheapest to read and to generate.
+        - ``"ud"``: Bierman's UDUᵀ update (:func:`ud_factor`; Bierman 1977 §V.3; Grewal &
+          Andrews 2015 §7.5): P is factorised once, each scalar measurement updates U and
+          D (d_j⁺ = d_j α_{j−1}/α_j, a ratio of positive numbers), and P = U D Uᵀ is recomposed,
+          so the result is symmetric positive semidefinite by construction. Choose it when a
+          measurement is many orders of magnitude more precise than the prior along what it
+          observes (R ≪ H P Hᵀ, e.g. Grewal & Andrews' example P₀ = I, H = [[1, 1, 1],
+          [1, 1, 1 + δ]], R = δ² I for δ ≲ 1e-6), where the Joseph form loses positive
+          definiteness to round-off. It costs O(n³) more operations per update (the
+          factorisation). ``mask`` must then be 0 or 1.
 
     Returns
     -------
     KalmanFilter
     """
+    _check_update(update)
     Phi = np.atleast_2d(np.asarray(Phi, float))
     n = Phi.shape[0]
     Gamma = np.asarray(Gamma, float).reshape(n, -1)
@@ -385,7 +512,7 @@ def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf"):
         raise ParameterError("R", f"must have {H.shape[0]} variances", r.size)
     D = np.zeros((H.shape[0], Gamma.shape[1])) if D is None else np.asarray(D, float)
     return _build_kf(name, ca.DM(Phi), ca.DM(Gamma), ca.DM(Qd), ca.DM(H), ca.DM(D), r,
-                     ca.SX(0, 1), names or [f"x{i}" for i in range(n)])
+                     ca.SX(0, 1), names or [f"x{i}" for i in range(n)], update)
 
 
 # --------------------------------------------------------------------------------------------
