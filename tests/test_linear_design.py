@@ -156,3 +156,29 @@ def test_bandwidth_formula_stays_accurate_for_large_zeta(zeta):
     s = 0.3j
     H = wn**2 / (s**2 + 2 * zeta * wn * s + wn**2)
     assert abs(H) == pytest.approx(1 / np.sqrt(2), rel=1e-9)
+
+
+def test_lyapunov_certificate_refuses_a_solver_P_that_does_not_verify(monkeypatch):
+    """The numpy re-verification is the only guard against a wrong solver answer: feed it one.
+
+    A = [[-1, 10], [0, -1]] is Hurwitz, but P = I does not certify it: AᵀI + IA = [[-2, 10],
+    [10, -2]] has the eigenvalue 8 > 0 (by hand). A solver returning I must be refused.
+    """
+    import gnc_sym.lyapunov as lyap
+
+    A = np.array([[-1.0, 10.0], [0.0, -1.0]])
+    assert np.linalg.eigvalsh(A.T + A).max() == pytest.approx(8.0)
+    monkeypatch.setattr(lyap, "_solve", lambda As, rate, solver: np.eye(As[0].shape[0]))
+    with pytest.raises(DesignError, match="does not verify"):
+        lyap.lyapunov_certificate(A, rate=0.1)
+    with pytest.raises(DesignError, match="does not verify"):
+        lyap.lyapunov_certificate(A)            # the bisection path as well
+    # a P that is not positive definite is refused too, even where the LMI slack looks fine
+    monkeypatch.setattr(lyap, "_solve", lambda As, rate, solver: np.diag([1.0, -1.0]))
+    with pytest.raises(DesignError, match="does not verify"):
+        lyap.lyapunov_certificate(np.diag([-1.0, -2.0]), rate=0.1)
+    # and the true certificate of the same A (solver restored) verifies by hand
+    monkeypatch.undo()
+    c = lyap.lyapunov_certificate(A, rate=0.1)
+    assert np.linalg.eigvalsh(c.P).min() > 0
+    assert np.linalg.eigvalsh(A.T @ c.P + c.P @ A + 0.2 * c.P).max() <= 1e-7 * np.abs(c.P).max()
