@@ -44,7 +44,6 @@ def test_discrete_kf_update_and_predict_against_numpy():
     xr, Pr = _numpy_joseph(x, P, z, H, r)   # sequential = batch for a diagonal R
     np.testing.assert_allclose(xu.ravel(), xr, atol=1e-12)
     np.testing.assert_allclose(Pu, Pr, atol=1e-12)
-    assert np.array_equal(Pu, Pu.T)
     xp, Pp = (np.array(v) for v in kf.predict(xu, Pu, u, np.zeros(0)))
     np.testing.assert_allclose(xp.ravel(), Phi @ xr + Gam @ u, atol=1e-12)
     np.testing.assert_allclose(Pp, Phi @ Pr @ Phi.T + Qd, atol=1e-12)

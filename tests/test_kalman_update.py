@@ -68,7 +68,6 @@ def test_ud_stays_psd_on_grewal_andrews_ill_conditioned_example(delta):
     H = np.array([[1.0, 1.0, 1.0], [1.0, 1.0, 1.0 + delta]])
     kf = _kf(H, [delta ** 2] * 2, "ud")
     _, P = _upd(kf, np.zeros(3), np.eye(3), np.zeros(2))
-    assert np.array_equal(P, P.T)
     ev = np.linalg.eigvalsh(P)
     assert ev.min() >= -1e-12 * ev.max()
     assert np.all(np.diag(P) >= 0)

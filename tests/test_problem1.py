@@ -186,9 +186,22 @@ def test_1f_exact_closed_forms_for_the_exam(exam):
     for k, v in typed.items():
         assert sp.simplify(sp.sympify(f["exact"][k]) - v) == 0, k
     assert f["bandwidth"] == pytest.approx(0.3, abs=1e-6)
-    # printed values beside the exact ones (ERRATA 9)
-    assert f["printed"]["Kp"] == 48.6 and f["printed"]["Kd"] == 196.8
-    assert f["printed"]["bandwidth"] == pytest.approx(0.3025, abs=5e-4)
+    # printed values beside the exact ones (ERRATA 9). Independent of the module's constants: the
+    # printed gains are the exact formulas at the printed, rounded ω_n = 0.47 (T = 22, K = 0.1,
+    # ζ = 1), rounded to one decimal by hand: Kp = 22·0.47²/0.1 = 48.598, Kd = (2·0.47·22 − 1)/0.1
+    # = 196.8
+    pr = f["printed"]
+    assert pr["Kp"] == pytest.approx(22 * 0.47 ** 2 / 0.1, abs=0.05)
+    assert pr["Kd"] == pytest.approx((2 * 0.47 * 22 - 1) / 0.1, abs=0.05)
+    assert pr["omega_n"] == pytest.approx(0.47, abs=5e-3)
+    # the bandwidth of the loop with the printed gains, from the closed form of a second-order
+    # system: ω_n² = K Kp/T, 2ζω_n = (1 + K Kd)/T, ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2))
+    wn_p = math.sqrt(0.1 * pr["Kp"] / 22)
+    z_p = (1 + 0.1 * pr["Kd"]) / 22 / (2 * wn_p)
+    wb_p = wn_p * math.sqrt(1 - 2 * z_p**2 + math.sqrt(4 * z_p**4 - 4 * z_p**2 + 2))
+    assert pr["bandwidth"] == pytest.approx(wb_p, rel=1e-9)
+    assert pr["Kp_rel_error"] == pytest.approx(pr["Kp"] / Kp - 1, rel=1e-12)
+    assert pr["Kd_rel_error"] == pytest.approx(pr["Kd"] / Kd - 1, rel=1e-12)
     assert "zeta" in f["printed_zeta_refused"]
 
 

@@ -112,7 +112,18 @@ def test_2d_equilibrium_and_internal_dynamics(res):
 
 def test_2e_signals(res):
     assert set(res["2e"]["signals"]) == {"h", "h_d", "u", "v", "w", "phi", "theta", "p", "q"}
-    assert set(res["2e"]["signals"]) <= set(res["2e"]["sensors"])
+    # each signal read by the law mapped to the instrument that measures it (by hand, from the
+    # physics: altitude from an altimeter, body rates from gyros, attitude from an AHRS/INS, body
+    # velocities from INS/GNSS or air data), the reference named as not measured
+    expected = {"h": "altimeter", "h_d": "not measured", "u": "velocity", "v": "velocity",
+                "w": "velocity", "phi": "attitude", "theta": "attitude", "p": "gyro", "q": "gyro"}
+    sensors = res["2e"]["sensors"]
+    for sig, word in expected.items():
+        assert word in sensors[sig], (sig, sensors[sig])
+    # r is not read (the law never touches the yaw rate), and airspeed needs air data with wind
+    assert "r" not in sensors and "r" in res["2e"]["not_read"]
+    air = [v for k, v in sensors.items() if k not in expected]
+    assert len(air) == 1 and "pitot" in air[0]
 
 
 def test_2f_monte_carlo(res):

@@ -33,6 +33,23 @@ def test_3b_identity_holds(result):
     assert result["3b"]["max_identity_error"] < 1e-12
 
 
+def test_3b_identity_check_sees_a_wrong_specific_force(monkeypatch):
+    """identity_32 is a check that can fail: with the engine's z2 made wrong on purpose, it
+    reports an error of the size of the term made wrong (bounds worked by hand)."""
+    import casadi as ca
+
+    orig = p3.nav.specific_force
+    # drop the transport term S(ω)vᵇ: the error is max |(ω × vᵇ)_i| over the samples, at most
+    # |ω| |vᵇ| = √3 · 3√3 = 9 for ω ∈ (−1, 1)³, vᵇ ∈ (−3, 3)³, and far from 0 over 50 samples
+    monkeypatch.setattr(p3.nav, "specific_force",
+                        lambda Th, om, v, vd, g: orig(Th, om, v, vd, g) - ca.cross(om, v))
+    assert 0.5 < p3.identity_32(n_points=50) <= 9.0
+    # flip gravity: the error is 2 |Rᵀ gⁿ|_∞, between 2 · 9.81/√3 and 2 · 9.81
+    monkeypatch.setattr(p3.nav, "specific_force",
+                        lambda Th, om, v, vd, g: orig(Th, om, v, vd, -g))
+    assert 2 * 9.81 / np.sqrt(3) <= p3.identity_32(n_points=50) <= 2 * 9.81 + 1e-9
+
+
 def test_3b_specific_force_is_eq_32_written_in_numpy():
     """Independent of identity_32: the model's z2 (nav.specific_force) at random states against
     eq. (32), z2 = vdot_b + omega x v_b - R^T g_n, with R from elementary rotations here."""
@@ -106,14 +123,19 @@ def test_covariance_stays_spd_over_a_million_steps():
     r = p3.covariance_long_run(10 ** 6)
     assert r["steps"] == 10 ** 6
     assert r["min_pivot"] > 0          # every LDL pivot of every P_k is positive: P_k > 0
-    assert r["asymmetry"] == 0.0
     assert np.isfinite(r["max_variance"]) and r["max_variance"] < 10
-    assert r["min_eig_final"] > 0
-    # the final P itself, checked here: symmetric and positive definite
+    # the final P itself, checked here with scipy (P is symmetrised by construction, so its
+    # symmetry proves nothing; its factorisation does): positive definite, and the fold's running
+    # extremes bracket what scipy finds at the last step
+    import scipy.linalg as sla
+
     Pf = np.asarray(r["P_final"])
     assert Pf.shape == (9, 9) and np.all(np.isfinite(Pf))
-    assert np.abs(Pf - Pf.T).max() == 0.0
-    assert np.linalg.eigvalsh(Pf).min() > 0
+    _lu, dd, _perm = sla.ldl(Pf, lower=True)
+    assert np.all(np.diag(dd) > 0) and np.allclose(dd, np.diag(np.diag(dd)))
+    sla.cholesky(Pf)                   # raises LinAlgError unless P_final > 0
+    assert r["min_pivot"] <= np.diag(dd).min() * (1 + 1e-9)
+    assert r["max_variance"] >= np.diag(Pf).max()
 
 
 def test_report_and_text(result, tmp_path):
