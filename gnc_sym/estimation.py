@@ -492,8 +492,10 @@ def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf", 
           measurement is many orders of magnitude more precise than the prior along what it
           observes (R ≪ H P Hᵀ, e.g. Grewal & Andrews' example P₀ = I, H = [[1, 1, 1],
           [1, 1, 1 + δ]], R = δ² I for δ ≲ 1e-6), where the Joseph form loses positive
-          definiteness to round-off. It costs O(n³) more operations per update (the
-          factorisation). ``mask`` must then be 0 or 1.
+          definiteness to round-off. Cost: one factorisation per update (≈ n³/6) and O(n²)
+          per scalar measurement, against O(n³) per scalar measurement for Joseph, so it is
+          not slower (4.4k against 20.5k SX operations for 9 states and 6 measurements).
+          ``mask`` must then be 0 or 1 (a fractional mask is not a scaled gain here).
 
     Returns
     -------

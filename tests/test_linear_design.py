@@ -173,10 +173,15 @@ def test_lyapunov_certificate_refuses_a_solver_P_that_does_not_verify(monkeypatc
         lyap.lyapunov_certificate(A, rate=0.1)
     with pytest.raises(DesignError, match="does not verify"):
         lyap.lyapunov_certificate(A)            # the bisection path as well
-    # a P that is not positive definite is refused too, even where the LMI slack looks fine
-    monkeypatch.setattr(lyap, "_solve", lambda As, rate, solver: np.diag([1.0, -1.0]))
+    # a P that is not positive definite is refused too, even where the LMI itself holds: for the
+    # UNSTABLE A = diag(−1, 1), P = diag(−1, 2) is normalised by λ_min = −1 to P' = diag(1, −2),
+    # and AᵀP' + P'A + 0.2 P' = diag(−1.8, −4.4) ⪯ 0 (by hand) — only "P ≻ 0" rejects it
+    Au = np.diag([-1.0, 1.0])
+    Pn = np.diag([1.0, -2.0])
+    assert np.linalg.eigvalsh(Au.T @ Pn + Pn @ Au + 0.2 * Pn).max() < 0
+    monkeypatch.setattr(lyap, "_solve", lambda As, rate, solver: np.diag([-1.0, 2.0]))
     with pytest.raises(DesignError, match="does not verify"):
-        lyap.lyapunov_certificate(np.diag([-1.0, -2.0]), rate=0.1)
+        lyap.lyapunov_certificate(Au, rate=0.1)
     # and the true certificate of the same A (solver restored) verifies by hand
     monkeypatch.undo()
     c = lyap.lyapunov_certificate(A, rate=0.1)

@@ -23,6 +23,7 @@ Usage (from the top of a checkout, in the project's virtual environment)::
     python tests/mutation/run.py --list       # the mutants and their test files
     python tests/mutation/run.py --only rk4-weights lqr-sign
     python tests/mutation/run.py --json report.json
+    python tests/mutation/run.py --only joseph-short-form --tests test_estimation.py  # other tests
 
 Not collected by pytest (the file is not named test_*.py) and not part of CI: a whole run takes
 several minutes. docs/testing.md records the last measured kill rate.
@@ -273,6 +274,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--only", nargs="+", metavar="ID", help="run only these mutants")
+    ap.add_argument("--tests", nargs="+", metavar="FILE",
+                    help="run these test files (in tests/) instead of each mutant's own list")
     ap.add_argument("--timeout", type=float, default=900.0, help="per mutant (s)")
     ap.add_argument("--json", metavar="FILE", help="write the results as JSON")
     ap.add_argument("--force", action="store_true", help="overwrite the --json file")
@@ -286,6 +289,8 @@ def main(argv=None):
         if unknown:
             ap.error(f"unknown mutant(s): {', '.join(unknown)}")
         muts = [m for m in MUTANTS if m.id in args.only]
+    if args.tests:
+        muts = [Mutant(m.id, m.file, m.edits, list(args.tests), m.what) for m in muts]
     if args.list:
         for m in muts:
             print(f"{m.id:30s} {m.file:26s} {' '.join(m.tests):40s} {m.what}")
