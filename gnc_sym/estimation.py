@@ -47,9 +47,9 @@ import numpy as np
 from .errors import DesignError, ParameterError
 from .simulate import rk4_step
 
-__all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees", "KalmanFilter",
-           "ltv_kalman_filter", "discrete_kalman_filter", "luenberger", "error_dynamics",
-           "sampled_observer_step", "observability_gramian"]
+__all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees",
+           "KalmanFilter", "ltv_kalman_filter", "discrete_kalman_filter", "luenberger",
+           "error_dynamics", "sampled_observer_step", "observability_gramian"]
 
 
 # --------------------------------------------------------------------------------------------
