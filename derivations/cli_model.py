@@ -1,0 +1,347 @@
+"""``gnc-sym model list|show``, ``gnc-sym linearise`` and ``gnc-sym check``: derive and check from the
+command line.
+
+- ``model list [--json]``: every registered model (:mod:`gnc_sym.models.registry`) with its states,
+  inputs, outputs, parameters (units, defaults, domains) and trim.
+- ``model show NAME [--latex] [--json] [--set P=V]...``: the equations, from the SymPy view of the
+  CasADi model (:meth:`gnc_sym.model.Model.to_sympy`).
+- ``linearise NAME [--trim] [--at N=V]... [--set P=V]... [--states a,b] [--inputs c,d] [--symbolic]
+  [--json | --latex]``: exact Jacobians at a named operating point or the model's trim
+  (:mod:`gnc_sym.checking`, :mod:`gnc_sym.trim`). JSON: ``{"linearise": {"model", "states",
+  "inputs", "outputs", "x0", "u0", "params", "A", "B", "C", "D", "poles"}}``.
+- ``check NAME [--A M] [--B M] [--C M] [--D M] ...``: a hand-worked linearisation compared entry by
+  entry (:func:`gnc_sym.checking.check_linearisation`). JSON: ``{"check": {"equal", "entries",
+  "counterexample"}}``. Exit 0 whether equal or not; 2 for input that does not parse or fit.
+
+Thin on purpose: the registry, SymPy and CasADi are imported inside ``run``.
+"""
+from __future__ import annotations
+
+import sys
+
+from gnc_sym.cli import Command, parse_sets, print_json
+from gnc_sym.errors import ParameterError
+
+_RTOL, _ATOL = 1e-6, 1e-9
+
+
+# ------------------------------------------------------------------------------------------------
+# shared argument handling
+# ------------------------------------------------------------------------------------------------
+
+def _names(text, what):
+    if text is None:
+        return None
+    items = [s.strip() for s in text.split(",")]
+    if not all(items):
+        raise ParameterError(what, "must be a comma-separated list of names", text)
+    return items
+
+
+def _floats(text, what):
+    if text is None:
+        return None
+    try:
+        return [float(s) for s in text.strip().strip("[]").split(",")]
+    except ValueError:
+        raise ParameterError(what, "must be a comma-separated list of numbers", text) from None
+
+
+def _split_sets(entry, model, items):
+    """--set items -> (model parameter overrides, trim parameters), each name checked."""
+    sets = parse_sets(items)
+    tnames = list(entry.trim.params) if entry.trim else []
+    p, tp = {}, {}
+    for k, v in sets.items():
+        if isinstance(v, str):
+            raise ParameterError(k, "must be a number", v)
+        if k in model.param_names:
+            p[k] = v
+        elif k in tnames:
+            tp[k] = v
+        else:
+            known = model.param_names + tnames
+            raise ParameterError(k, f"unknown parameter of model '{entry.name}' "
+                                    f"(known: {', '.join(known) or 'none'})")
+    model.param_values(p)  # domains checked now, before any work
+    return p, tp
+
+
+def _point_args(parser):
+    parser.add_argument("name", metavar="NAME", help="registered model (gnc-sym model list)")
+    parser.add_argument("--trim", action="store_true",
+                        help="linearise at the model's trim (see gnc-sym model list)")
+    parser.add_argument("--at", action="append", metavar="NAME=VALUE", default=[],
+                        help="operating point by name (SI, rad); unnamed states/inputs are zero; "
+                             "with --trim: the values the trim holds fixed")
+    parser.add_argument("--x0", metavar="V1,V2,...", help="full state vector (model order)")
+    parser.add_argument("--u0", metavar="V1,V2,...", help="full input vector (model order)")
+    parser.add_argument("--set", action="append", metavar="PARAM=VALUE", default=[],
+                        help="parameter value (and trim parameters such as Va)")
+    parser.add_argument("--states", metavar="a,b,...", help="subsystem states, in this order")
+    parser.add_argument("--inputs", metavar="c,d,...", help="subsystem inputs, in this order")
+
+
+def _prepare(args):
+    """Validate everything the command line names (no computation yet)."""
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+
+    entry = registry.entry(args.name)
+    model = registry.build(args.name)
+    p, tp = _split_sets(entry, model, args.set)
+    if tp and not args.trim:
+        raise ParameterError(next(iter(tp)), "is a trim parameter; give it with --trim")
+    states, inputs = _names(args.states, "states"), _names(args.inputs, "inputs")
+    checking.select(model, states, inputs)
+    at = parse_sets(args.at)
+    for k, v in at.items():
+        if isinstance(v, str):
+            raise ParameterError(k, "must be a number", v)
+    x0, u0 = _floats(args.x0, "x0"), _floats(args.u0, "u0")
+    checking.operating_point(model, at, x0, u0)  # names and lengths checked now
+    if args.trim:
+        if x0 is not None or u0 is not None:
+            raise ParameterError("x0" if x0 is not None else "u0",
+                                 "cannot be combined with --trim (use --at for the fixed values)")
+        if entry.trim is None:
+            raise ParameterError("trim", f"model '{args.name}' defines no trim; give the "
+                                         "operating point with --at NAME=VALUE")
+        if entry.trim.at is not None:
+            bad = [k for k in at if k not in entry.trim.at]
+            if bad:
+                raise ParameterError(bad[0], f"with --trim, model '{args.name}' may only hold "
+                                             f"{', '.join(entry.trim.at) or 'nothing'} fixed")
+    return entry, model, p, tp, states, inputs, at, x0, u0
+
+
+def _operating_point(args, entry, model, p, tp, at, x0, u0):
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+
+    if args.trim:
+        return registry.solve_trim(entry.name, p=p, tparams=tp, at=at)
+    return checking.operating_point(model, at, x0, u0)
+
+
+# ------------------------------------------------------------------------------------------------
+# model list | show
+# ------------------------------------------------------------------------------------------------
+
+def _model_args(parser):
+    sub = parser.add_subparsers(dest="action", required=True, metavar="{list,show}")
+    s = sub.add_parser("list", help="every registered model")
+    s.add_argument("--json", action="store_true")
+    s = sub.add_parser("show", help="a model's equations (SymPy view of the CasADi model)")
+    s.add_argument("name", metavar="NAME")
+    s.add_argument("--latex", action="store_true", help="print LaTeX to paste")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--set", action="append", metavar="PARAM=VALUE", default=[],
+                   help="substitute a parameter by a number")
+
+
+def _fmt_vars(vs):
+    return ", ".join(f"{v['name']}" + (f" [{v['unit']}]" if v.get("unit") else "") for v in vs)
+
+
+def _list(args):
+    from gnc_sym.models import registry
+
+    out = [registry.describe(n) for n in registry.names()]
+    if args.json:
+        print_json({"models": out})
+        return 0
+    for d in out:
+        print(f"{d['name']}  ({d['kind']}; {d['description']})")
+        print(f"  states:  {_fmt_vars(d['states'])}")
+        print(f"  inputs:  {_fmt_vars(d['inputs']) or '-'}")
+        if d["outputs"]:
+            print(f"  outputs: {', '.join(d['outputs'])}")
+        ps = ", ".join(f"{q['name']}={q['default']:g}" + (f" {q['unit']}" if q['unit'] else "")
+                       + ("" if q["domain"] == "real" else f" ({q['domain']})")
+                       for q in d["params"])
+        print(f"  params:  {ps or '-'}")
+        if d["trim"]:
+            tp = ", ".join(f"{q['name']}={q['default']:g} {q['unit']}" for q in d["trim"]["params"])
+            print(f"  trim:    {d['trim']['description']}" + (f"; --set {tp}" if tp else ""))
+        print(f"  source:  {d['source']}")
+    return 0
+
+
+def _dot_latex(name):
+    import sympy
+
+    return r"\dot{" + sympy.latex(sympy.Symbol(name)) + "}"
+
+
+def _show(args):
+    import sympy
+
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+    from gnc_sym.symbolic import sympy_str
+
+    entry = registry.entry(args.name)
+    model = registry.build(args.name)
+    p, _tp = _split_sets(entry, model, args.set)
+    if _tp:
+        raise ParameterError(next(iter(_tp)), "is a trim parameter (used by linearise --trim)")
+    shown = model.substitute(p) if p else model
+    syms = checking.param_symbols(model)
+    view = shown.to_sympy(symbols=syms)
+    eqs = {n: view[n] for n in model.state_names}
+    outs = {n: view[n] for n in model.output_names}
+    lx = {n: f"{_dot_latex(n)} = {sympy.latex(e)}" for n, e in eqs.items()}
+    lx.update({n: f"{sympy.latex(sympy.Symbol(n))} = {sympy.latex(e)}" for n, e in outs.items()})
+    if args.json:
+        d = registry.describe(args.name)
+        d.update({"set": p, "equations": {n: sympy_str(e) for n, e in eqs.items()},
+                  "output_equations": {n: sympy_str(e) for n, e in outs.items()}, "latex": lx})
+        print_json({"model": d})
+        return 0
+    if args.latex:
+        print(r"\begin{aligned}")
+        lines = [f"{_dot_latex(n)} &= {sympy.latex(e)}" for n, e in eqs.items()]
+        lines += [f"{sympy.latex(sympy.Symbol(n))} &= {sympy.latex(e)}" for n, e in outs.items()]
+        print(" \\\\\n".join(lines))
+        print(r"\end{aligned}")
+        return 0
+    print(f"{args.name}: {entry.description}")
+    for n, e in eqs.items():
+        print(f"  d{n}/dt = {sympy_str(e)}")
+    for n, e in outs.items():
+        print(f"  {n} = {sympy_str(e)}")
+    return 0
+
+
+def _run_model(args):
+    return _list(args) if args.action == "list" else _show(args)
+
+
+# ------------------------------------------------------------------------------------------------
+# linearise
+# ------------------------------------------------------------------------------------------------
+
+def _linearise_args(parser):
+    _point_args(parser)
+    parser.add_argument("--symbolic", action="store_true",
+                        help="keep the parameters not given with --set as symbols")
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("--json", action="store_true")
+    g.add_argument("--latex", action="store_true", help="print the matrices as LaTeX")
+
+
+def _sym_list(M):
+    from gnc_sym.symbolic import sympy_str
+
+    return [[sympy_str(M[i, j]) for j in range(M.cols)] for i in range(M.rows)]
+
+
+def _run_linearise(args):
+    import numpy as np
+    import sympy
+
+    from gnc_sym import checking
+
+    entry, model, p, tp, states, inputs, at, x0, u0 = _prepare(args)
+    xs, us = _operating_point(args, entry, model, p, tp, at, x0, u0)
+    numeric = {**{k: v for k, v in entry.fixed.items() if k not in p}, **p}
+    lin = checking.linearisation(model, xs, us, p=p, states=states, inputs=inputs,
+                                 symbolic=args.symbolic, numeric_params=numeric)
+    poles = np.asarray(lin["poles"], dtype=complex)
+    if args.json:
+        mats = {k: (_sym_list(lin[k]) if args.symbolic else lin[k]) for k in "ABCD"}
+        print_json({"linearise": {"model": args.name, "states": lin["states"],
+                                  "inputs": lin["inputs"], "outputs": lin["outputs"],
+                                  "x0": lin["x0"], "u0": lin["u0"], "params": lin["params"],
+                                  **mats, "poles": poles}})
+        return 0
+    mats = {k: (lin[k] if args.symbolic else sympy.Matrix(lin[k]) if lin[k].size else None)
+            for k in "ABCD"}
+    if args.latex:
+        for k in "ABCD":
+            M = mats[k]
+            print(f"{k} = " + (sympy.latex(M, mat_delim="[") if M is not None and M.rows and M.cols
+                               else r"\varnothing"))
+        return 0
+    where = ", ".join(f"{k}={v:g}" for k, v in {**lin["x0"], **lin["u0"]}.items())
+    print(f"{args.name} linearised at {where or '(no states)'}" + (" (trim)" if args.trim else ""))
+    print(f"states: {', '.join(lin['states'])}; inputs: {', '.join(lin['inputs']) or '-'}; "
+          f"outputs: {', '.join(lin['outputs'])}")
+    with np.printoptions(precision=6, suppress=False, linewidth=120):
+        for k in "ABCD":
+            M = lin[k]
+            if args.symbolic:
+                print(f"{k} = {sympy.sstr(M.tolist())}")
+            else:
+                print(f"{k} =\n{M}")
+        print(f"poles = {np.round(poles, 8)}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------------
+# check
+# ------------------------------------------------------------------------------------------------
+
+def _check_args(parser):
+    _point_args(parser)
+    for k in "ABCD":
+        parser.add_argument(f"--{k}", metavar="M", dest=f"mat_{k}",
+                            help=f"hand-worked {k}: [[..],[..]] rows, [a,b,c] a column, numbers or "
+                                 "expressions in the model's symbols")
+    parser.add_argument("--rtol", type=float, default=_RTOL,
+                        help=f"relative tolerance of numeric entries (default {_RTOL:g})")
+    parser.add_argument("--atol", type=float, default=_ATOL,
+                        help=f"absolute tolerance of numeric entries (default {_ATOL:g})")
+    parser.add_argument("--json", action="store_true")
+
+
+def _shown(v):
+    return f"{v:.10g}" if isinstance(v, float) else str(v)
+
+
+def _run_check(args):
+    from gnc_sym import checking
+
+    for k in ("rtol", "atol"):
+        v = getattr(args, k)
+        if not (v >= 0 and v < float("inf")):
+            raise ParameterError(k, "must be >= 0", v)
+    entry, model, p, tp, states, inputs, at, x0, u0 = _prepare(args)
+    given = {k: getattr(args, f"mat_{k}") for k in "ABCD" if getattr(args, f"mat_{k}") is not None}
+    checking.parse_given(model, given, states, inputs)  # refuse before the trim is computed
+    xs, us = _operating_point(args, entry, model, p, tp, at, x0, u0)
+    res = checking.check_linearisation(model, given, xs, us, p=p, states=states, inputs=inputs,
+                                       symbolic_fixed=entry.fixed, rtol=args.rtol, atol=args.atol)
+    if args.json:
+        print_json(res)
+        return 0
+    c = res["check"]
+    bad = [e for e in c["entries"] if not e["equal"]]
+    n = len(c["entries"])
+    if c["equal"]:
+        print(f"equal: all {n} entries of {', '.join(sorted(given))} agree with the model "
+              f"(numbers to rtol {args.rtol:g}, atol {args.atol:g}; symbols by SymPy equivalence)")
+        return 0
+    print(f"NOT equal: {len(bad)} of {n} entries differ")
+    for e in bad:
+        print(f"  {e['matrix']}[{e['row']},{e['col']}]: given {_shown(e['given'])}, "
+              f"model {_shown(e['model'])}")
+    ce = c["counterexample"]
+    if ce:
+        pt = ", ".join(f"{k}={v:g}" for k, v in ce["point"].items())
+        print(f"  counterexample at {pt}:")
+        for e in ce["entries"]:
+            print(f"    {e['matrix']}[{e['row']},{e['col']}]: given {_shown(e['given'])}, "
+                  f"model {_shown(e['model'])}")
+    return 0
+
+
+COMMANDS = {
+    "model": Command("list the registered models or show one's equations", _model_args,
+                     _run_model),
+    "linearise": Command("exact linearisation at an operating point or trim (numbers or symbols)",
+                         _linearise_args, _run_linearise),
+    "check": Command("check hand-worked A, B, C, D against the model's linearisation",
+                     _check_args, _run_check),
+}
