@@ -113,8 +113,8 @@ def select(model, states=None, inputs=None):
         for n in want:
             if n not in names:
                 article = "an" if kind == "inputs" else "a"
-                raise ParameterError(kind, f"'{n}' is not {article} {kind[:-1]} of model '{model.name}' "
-                                           f"(known: {', '.join(names) or 'none'})")
+                raise ParameterError(kind, f"'{n}' is not {article} {kind[:-1]} of model "
+                                           f"'{model.name}' (known: {', '.join(names) or 'none'})")
         if len(set(want)) != len(want):
             raise ParameterError(kind, "names a variable twice", ",".join(want))
         out.append([names.index(n) for n in want])

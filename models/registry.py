@@ -123,8 +123,8 @@ def _design_gains():
 def heading_pd_loop():
     """Nomoto ship under the PD heading autopilot ([F21] §15.3; exam 1f), a closed loop.
 
-    ψ̇ = r,  ṙ = (K sat(δ) − r)/T,  δ = −K_p ssa(ψ − ψ_d) − K_d r  (:func:`gnc_sym.control.pd_heading`),
-    saturated at ±δ_max. Defaults: T = 22 s, K = 0.1 1/s and the exact 1f gains; ψ_d = 0.
+    ψ̇ = r,  ṙ = (K sat(δ) − r)/T,  δ = −K_p ssa(ψ − ψ_d) − K_d r
+    (:func:`gnc_sym.control.pd_heading`), saturated at ±δ_max. Defaults: T = 22 s, K = 0.1 1/s and the exact 1f gains; ψ_d = 0.
     """
     from gnc_sym.control import pd_heading
     from gnc_sym.models.ship import nomoto
@@ -277,9 +277,10 @@ _ENTRIES = [
     Entry("munk-surge-sway-yaw", _hydro("munk_surge_sway_yaw"),
           "3-DOF surge-sway-yaw spheroid hull with the Munk moment (exam P4)",
           f"{_F21} Ch. 3, 6; models/ship_hydro.py munk_surge_sway_yaw()"),
-    # the Mariner-class cargo ship (issue 11): listed as soon as models/mariner.py provides mariner()
+    # the Mariner-class cargo ship (issue 11): listed once models/mariner.py provides mariner()
     Entry("mariner", None, "Mariner-class cargo ship, 3-DOF nonlinear manoeuvring model",
-          "Chislett & Strom-Tejsen (1965); models/mariner.py", lazy="gnc_sym.models.mariner:mariner"),
+          "Chislett & Strom-Tejsen (1965); models/mariner.py",
+          lazy="gnc_sym.models.mariner:mariner"),
 ]
 _REGISTRY = {e.name: e for e in _ENTRIES}
 _BUILT = {}
