@@ -30,7 +30,8 @@ from gnc_sym.model import Model
 from gnc_sym.models.ship import DELTA_MAX
 
 __all__ = ["Entry", "TrimSpec", "register", "names", "entry", "build", "describe",
-           "solve_trim", "augment_integral_model", "heading_pd_loop", "los_loop"]
+           "solve_trim", "linearise", "check", "augment_integral_model", "heading_pd_loop",
+           "los_loop"]
 
 
 @dataclass
@@ -378,3 +379,43 @@ def solve_trim(name, p=None, tparams=None, at=None):
     tr = generic_trim(m, t.free, residuals=t.residuals, fixed=fixed, guess=guess, p=pv,
                       guesses=[{}])
     return tr.x, tr.u
+
+
+def _point(name, at, p, trim, tparams):
+    from gnc_sym.checking import operating_point
+
+    if trim:
+        return solve_trim(name, p=p, tparams=tparams, at=at)
+    if tparams:
+        raise ParameterError(next(iter(tparams)), "is a trim parameter; use it with trim=True")
+    return operating_point(build(name), at)
+
+
+def linearise(name, at=None, p=None, states=None, inputs=None, symbolic=False, trim=False,
+              tparams=None):
+    """``gnc-sym linearise`` from Python: :func:`gnc_sym.checking.linearisation` of model ``name``
+    at ``at`` (dict name -> value, unnamed entries zero) or at its trim (``trim=True``, trim
+    parameters in ``tparams``, e.g. ``{"Va": 30}``); symbolic parameters other than ``p`` and the
+    entry's ``fixed`` ones stay SymPy symbols."""
+    from gnc_sym.checking import linearisation
+
+    e, m = entry(name), build(name)
+    p = dict(p or {})
+    x0, u0 = _point(name, at, p, trim, tparams)
+    numeric = {**{k: v for k, v in e.fixed.items() if k not in p}, **p}
+    return linearisation(m, x0, u0, p=p, states=states, inputs=inputs, symbolic=symbolic,
+                         numeric_params=numeric)
+
+
+def check(name, given, at=None, p=None, states=None, inputs=None, trim=False, tparams=None,
+          rtol=1e-6, atol=1e-9):
+    """``gnc-sym check`` from Python: hand-worked matrices ``given`` (dict "A"/"B"/"C"/"D" -> text)
+    against model ``name``'s linearisation (:func:`gnc_sym.checking.check_linearisation`);
+    returns ``{"check": {"equal", "entries", "counterexample"}}``."""
+    from gnc_sym.checking import check_linearisation, parse_given
+
+    e, m = entry(name), build(name)
+    parse_given(m, given, states, inputs)
+    x0, u0 = _point(name, at, p, trim, tparams)
+    return check_linearisation(m, given, x0, u0, p=p, states=states, inputs=inputs,
+                               symbolic_fixed=e.fixed, rtol=rtol, atol=atol)

@@ -414,3 +414,39 @@ def test_console_script_refuses_in_one_line(tmp_path):
     p = subprocess.run([EXE, "check", "cross-track", "--A", "[[0,U,0],[0,0,1],[0,0,-T]]",
                         "--json"], capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert p.returncode == 0 and json.loads(p.stdout)["check"]["equal"] is False
+
+
+def test_python_api_and_registration():
+    """registry.check / registry.linearise are the CLI from Python; a new model is one register
+    call; a lazy entry whose module does not exist is not listed and is refused by name."""
+    res = registry.check("cross-track", {"A": "[[0,U,0],[0,0,1],[0,0,-1/T]]"})
+    assert res["check"]["equal"] is True
+    lin = registry.linearise("heading-pd", trim=True, p={"psi_d": 0.3})
+    assert lin["x0"]["psi"] == pytest.approx(0.3, abs=1e-12)
+    with pytest.raises(ParameterError, match="'Va'"):
+        registry.linearise("aerosonde", tparams={"Va": 30})
+
+    def tank():
+        m = Model("tank")
+        h = m.state("h", unit="m")
+        q = m.input("q_in", unit="m^3/s")
+        a = m.param("a", 2.0, unit="m^2", domain="positive")
+        k = m.param("k", 0.5, unit="m^2.5/s", domain="positive")
+        m.set_dynamics(h=(q - k * h ** 0.5) / a)
+        return m
+
+    try:
+        registry.register("tank-test", tank, "a draining tank", trim=registry.TrimSpec(
+            "steady level h for the given inflow: h from h_dot = 0", free=["h"], residuals=["h"]))
+        # trim at q_in = 0.25: sqrt(h) = q/k -> h = 0.25; A = -k/(2 a sqrt(h)) = -1/4
+        lin = registry.linearise("tank-test", trim=True, at={"q_in": 0.25, "h": 1.0})
+        assert lin["x0"]["h"] == pytest.approx(0.25, rel=1e-10)
+        assert lin["A"][0, 0] == pytest.approx(-0.5 / (2 * 2.0 * 0.5), rel=1e-9)
+        registry.register("not-yet", None, "a model still being written",
+                          lazy="gnc_sym.models.nope:f")
+        assert "not-yet" not in registry.names() and "tank-test" in registry.names()
+        with pytest.raises(ParameterError, match="not installed yet"):
+            registry.entry("not-yet")
+    finally:
+        registry._REGISTRY.pop("tank-test", None)
+        registry._REGISTRY.pop("not-yet", None)
