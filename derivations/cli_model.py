@@ -24,6 +24,91 @@ from gnc_sym.errors import ParameterError
 
 _RTOL, _ATOL = 1e-6, 1e-9
 
+# loop parameters of problem 2's closed loop: unit, domain, doc
+_UAV_LOOP_P = {
+    "k1": ("1/s", "positive", "backstepping gain of z1 = h - h_ref"),
+    "k2": ("1/s", "positive", "backstepping gain of z2 = -w - alpha1"),
+    "h_d": ("m", "positive", "desired altitude"),
+    "V_ref": ("m/s", "positive", "airspeed reference of the throttle PI"),
+    "delta_t0": ("", "real", "throttle feed-forward (the trim throttle at V_ref)"),
+    "kV_p": ("1/(m/s)", "real", "throttle PI proportional gain"),
+    "kV_i": ("1/m", "real", "throttle PI integral gain"),
+    "hdot_max": ("m/s", "positive", "reference-filter climb-rate limit"),
+    "k_ref": ("1/s", "positive", "reference-filter gain"),
+    "k_phi": ("rad/rad", "real", "roll hold gain"),
+    "k_p": ("rad/(rad/s)", "real", "roll-rate damping gain"),
+    "k_r": ("rad/(rad/s)", "real", "yaw damper gain"),
+    "delta_e_max": ("rad", "positive", "elevator limit"),
+}
+
+
+def uav_altitude_loop():
+    """The ``uav-altitude`` scenario's nominal closed loop as a :class:`gnc_sym.model.Model`.
+
+    States: the 12 UAV states, the throttle PI integral ``xi_V`` (m) and the filtered reference
+    ``h_ref`` (m); no inputs; parameters: the Aerosonde figures (plant and controller's internal
+    model are the same: the nominal loop) and the loop settings of problem 2
+    (:func:`gnc_sym.derivations.problem2.closed_loop`: backstepping elevator law of 2b, throttle
+    PI, wings-level hold, rate-limited reference). Outputs: the commands and the airspeed.
+    """
+    import casadi as ca
+
+    from gnc_sym.derivations import problem2 as p2
+    from gnc_sym.model import Model
+    from gnc_sym.models import uav
+
+    cl = p2.closed_loop()
+    plant = uav.uav_model()
+    Va0 = p2.PARAMS["Va"][0]
+    tr = uav.trim(Va0, model=plant, h=p2.LOOP["h0"])
+    defaults = {"k1": p2.PARAMS["k1"][0], "k2": p2.PARAMS["k2"][0], "h_d": p2.PARAMS["h_d"][0],
+                "V_ref": Va0, "delta_t0": tr.delta_t}
+    defaults.update({k: p2.LOOP[k] for k in p2.LOOP_P if k in p2.LOOP})
+    m = Model("uav_altitude_loop", description="Aerosonde + backstepping altitude loop (exam 2b)")
+    X = [m.state(v.name, unit=v.unit, doc=v.doc) for v in plant.states]
+    X += [m.state("xi_V", unit="m", doc="throttle PI integral of V_ref - V_a"),
+          m.state("h_ref", unit="m", doc="rate-limited altitude reference")]
+    P = [m.param(v.name, v.default, unit=v.unit, domain=v.domain, doc=v.doc)
+         for v in plant.params]
+    L = [m.param(n, defaults[n], unit=_UAV_LOOP_P[n][0], domain=_UAV_LOOP_P[n][1],
+                 doc=_UAV_LOOP_P[n][2]) for n in p2.LOOP_P]
+    x, pp = ca.vertcat(*X), ca.vertcat(*P)
+    PP = ca.vertcat(pp, pp, *L)
+    xdot = cl["rhs"](x, PP)
+    m.set_dynamics({n: xdot[i] for i, n in enumerate(m.state_names)})
+    u, _raw = cl["control"](x, PP)
+    for i, n in enumerate(plant.input_names):
+        m.output(n, u[i], unit=plant.var(n).unit)
+    return m
+
+
+def _uav_loop_guess(p):
+    """Starting guess of the loop's trim: the plant's level trim at V_ref, at h = h_ref = h_d."""
+    from gnc_sym.models import uav
+
+    plant = uav.uav_model()
+    tr = uav.trim(p["V_ref"], model=plant, p={k: p[k] for k in plant.param_names})
+    return {"u": tr.x[3], "w": tr.x[5], "theta": tr.alpha, "h": p["h_d"], "h_ref": p["h_d"],
+            "xi_V": 0.0}
+
+
+def _registry():
+    """The model registry, with the closed loops that derivations build (registered once)."""
+    from gnc_sym.models import registry
+
+    if "uav-altitude-loop" not in registry.names():
+        registry.register(
+            "uav-altitude-loop", uav_altitude_loop,
+            "closed loop: Aerosonde + backstepping altitude law, throttle PI, wings-level hold",
+            "exam P2 2b-2f; derivations/problem2.py closed_loop(); scenario uav-altitude",
+            registry.TrimSpec("level flight at h = h_ref = h_d, V_a = V_ref: u, w, theta, h, "
+                              "xi_V, h_ref from u' = w' = q' = h' = xi_V' = h_ref' = 0",
+                              free=["u", "w", "theta", "h", "xi_V", "h_ref"],
+                              residuals=["u", "w", "q", "h", "xi_V", "h_ref"],
+                              guess=_uav_loop_guess, at=["p_n", "p_e", "psi"]),
+            kind="closed loop")
+    return registry
+
 
 # ------------------------------------------------------------------------------------------------
 # shared argument handling
@@ -85,8 +170,7 @@ def _point_args(parser):
 def _prepare(args):
     """Validate everything the command line names (no computation yet)."""
     from gnc_sym import checking
-    from gnc_sym.models import registry
-
+    registry = _registry()
     entry = registry.entry(args.name)
     model = registry.build(args.name)
     p, tp = _split_sets(entry, model, args.set)
@@ -117,8 +201,8 @@ def _prepare(args):
 
 def _operating_point(args, entry, model, p, tp, at, x0, u0):
     from gnc_sym import checking
-    from gnc_sym.models import registry
 
+    registry = _registry()
     if args.trim:
         return registry.solve_trim(entry.name, p=p, tparams=tp, at=at)
     return checking.operating_point(model, at, x0, u0)
@@ -145,8 +229,7 @@ def _fmt_vars(vs):
 
 
 def _list(args):
-    from gnc_sym.models import registry
-
+    registry = _registry()
     out = [registry.describe(n) for n in registry.names()]
     if args.json:
         print_json({"models": out})
@@ -178,9 +261,9 @@ def _show(args):
     import sympy
 
     from gnc_sym import checking
-    from gnc_sym.models import registry
     from gnc_sym.symbolic import sympy_str
 
+    registry = _registry()
     entry = registry.entry(args.name)
     model = registry.build(args.name)
     p, _tp = _split_sets(entry, model, args.set)

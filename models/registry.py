@@ -29,7 +29,7 @@ from gnc_sym.errors import ParameterError
 from gnc_sym.model import Model
 from gnc_sym.models.ship import DELTA_MAX
 
-__all__ = ["Entry", "TrimSpec", "register", "names", "entry", "build", "describe",
+__all__ = ["Entry", "TrimSpec", "register", "unregister", "names", "entry", "build", "describe",
            "solve_trim", "linearise", "check", "augment_integral_model", "heading_pd_loop",
            "los_loop"]
 
@@ -294,6 +294,12 @@ def register(name, factory, description, source="", trim=None, fixed=None, kind=
     _REGISTRY[name] = e
     _BUILT.pop(name, None)
     return e
+
+
+def unregister(name):
+    """Remove ``name`` from the registry (no error when it is not registered)."""
+    _REGISTRY.pop(name, None)
+    _BUILT.pop(name, None)
 
 
 def names():

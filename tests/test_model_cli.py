@@ -448,5 +448,28 @@ def test_python_api_and_registration():
         with pytest.raises(ParameterError, match="not installed yet"):
             registry.entry("not-yet")
     finally:
-        registry._REGISTRY.pop("tank-test", None)
-        registry._REGISTRY.pop("not-yet", None)
+        registry.unregister("tank-test")
+        registry.unregister("not-yet")
+
+
+def test_uav_altitude_loop_trim_and_poles(capsys):
+    """The uav-altitude closed loop (registered by the CLI) trimmed by the generic trim: level flight
+    at h_d with V_a = V_ref, the plant's own level trim at V_ref (independent: uav.trim solves the
+    open-loop problem), and every mode except the three unobserved integrators (p_n, p_e, psi)
+    stable."""
+    out = cli_json(capsys, "linearise", "uav-altitude-loop", "--trim", "--set", "h_d=220",
+                   "--set", "V_ref=30")["linearise"]
+    x = out["x0"]
+    # h settles within a millimetre of h_d: the law is built on the small-angle h' = u theta - w,
+    # the plant has h' = u sin(theta) - w cos(theta), so z1 keeps an offset of order u theta^3/6
+    assert x["h"] == pytest.approx(220.0, abs=1e-2) and x["h_ref"] == pytest.approx(220.0)
+    assert math.hypot(x["u"], x["w"]) == pytest.approx(30.0, rel=1e-10)
+    xo, uo = registry.solve_trim("aerosonde", tparams={"Va": 30.0})
+    assert x["theta"] == pytest.approx(xo[7], abs=1e-8)
+    # the throttle feed-forward stays the 35 m/s trim's: the PI integral xi_V takes up the rest
+    assert abs(x["xi_V"]) > 1e-3
+    # the independent numpy model is at rest there too (with the open-loop trim's commands)
+    assert np.abs(longitudinal([x[n] for n in LON_X], [uo[0], uo[3]])).max() < 1e-6
+    poles = np.array([complex(*p) for p in out["poles"]])
+    assert np.sum(np.abs(poles) < 1e-9) == 3
+    assert np.all(poles[np.abs(poles) >= 1e-9].real < 0)
