@@ -178,6 +178,18 @@ def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=Fals
     num = {k: np.array(ca.DM(v), dtype=float).reshape(J[k].shape)
            for k, v in zip("ABCD", fn(x0, u0, pv))}
     num = {k: _subsystem(num[k], k, ix, iu, rows) for k in num}
+    rn = {"A": [model.state_names[i] for i in ix], "C": ynames}
+    rn["B"], rn["D"] = rn["A"], ynames
+    cn = {"A": rn["A"], "C": rn["A"], "B": [model.input_names[i] for i in iu]}
+    cn["D"] = cn["B"]
+    for k in "ABCD":
+        bad = np.argwhere(~np.isfinite(num[k]))
+        if bad.size:
+            i, j = bad[0]
+            raise ParameterError("operating point", f"model '{model.name}' has no finite "
+                                 f"linearisation there: {k}[{rn[k][i]}, {cn[k][j]}] = "
+                                 f"{num[k][i, j]} (choose --at values where the model is "
+                                 "defined, or --trim)")
     out = {"states": [model.state_names[i] for i in ix],
            "inputs": [model.input_names[i] for i in iu], "outputs": ynames,
            "x0": dict(zip(model.state_names, x0.tolist())),

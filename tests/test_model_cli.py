@@ -392,6 +392,7 @@ def test_linearise_json_keys_exactly(capsys):
     (["linearise", "aerosonde", "--trim", "--set", "Va=6"], "no wings-level trim at Va = 6"),
     (["linearise", "aerosonde", "--trim", "--set", "Va=-6"], "'Va': must be > 0"),
     (["linearise", "kinematics-6dof", "--trim"], "defines no trim"),
+    (["linearise", "aerosonde"], "no finite linearisation"),   # V_a = 0 at the zero state
     (["check", "cross-track", "--A", "[[0,U,0],[0,0,1]]"], "'A': must be 3x3"),
     (["check", "cross-track", "--A", "[[0,U,0],[0,0,1],[0,0,-1/T]"], "'A': cannot be parsed"),
     (["check", "cross-track", "--A", "[[0,U,0],[0,0,1],[0,0,-1/Q]]"], "unknown symbol 'Q'"),
