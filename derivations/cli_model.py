@@ -165,6 +165,9 @@ def _point_args(parser):
                         help="parameter value (and trim parameters such as Va)")
     parser.add_argument("--states", metavar="a,b,...", help="subsystem states, in this order")
     parser.add_argument("--inputs", metavar="c,d,...", help="subsystem inputs, in this order")
+    parser.add_argument("--outputs", metavar="y,...",
+                        help="rows of C and D, in this order (a model without declared outputs "
+                             "has y = x: name states)")
 
 
 def _prepare(args):
@@ -177,7 +180,8 @@ def _prepare(args):
     if tp and not args.trim:
         raise ParameterError(next(iter(tp)), "is a trim parameter; give it with --trim")
     states, inputs = _names(args.states, "states"), _names(args.inputs, "inputs")
-    checking.select(model, states, inputs)
+    outputs = _names(args.outputs, "outputs")
+    checking.subsystem(model, states, inputs, outputs)  # names checked now
     at = parse_sets(args.at)
     for k, v in at.items():
         if isinstance(v, str):
@@ -196,7 +200,7 @@ def _prepare(args):
             if bad:
                 raise ParameterError(bad[0], f"with --trim, model '{args.name}' may only hold "
                                              f"{', '.join(entry.trim.at) or 'nothing'} fixed")
-    return entry, model, p, tp, states, inputs, at, x0, u0
+    return entry, model, p, tp, states, inputs, outputs, at, x0, u0
 
 
 def _operating_point(args, entry, model, p, tp, at, x0, u0):
@@ -326,11 +330,11 @@ def _run_linearise(args):
 
     from gnc_sym import checking
 
-    entry, model, p, tp, states, inputs, at, x0, u0 = _prepare(args)
+    entry, model, p, tp, states, inputs, outputs, at, x0, u0 = _prepare(args)
     xs, us = _operating_point(args, entry, model, p, tp, at, x0, u0)
     numeric = {**{k: v for k, v in entry.fixed.items() if k not in p}, **p}
     lin = checking.linearisation(model, xs, us, p=p, states=states, inputs=inputs,
-                                 symbolic=args.symbolic, numeric_params=numeric)
+                                 symbolic=args.symbolic, numeric_params=numeric, outputs=outputs)
     poles = np.asarray(lin["poles"], dtype=complex)
     if args.json:
         mats = {k: (_sym_list(lin[k]) if args.symbolic else lin[k]) for k in "ABCD"}
@@ -390,12 +394,13 @@ def _run_check(args):
         v = getattr(args, k)
         if not (v >= 0 and v < float("inf")):
             raise ParameterError(k, "must be >= 0", v)
-    entry, model, p, tp, states, inputs, at, x0, u0 = _prepare(args)
+    entry, model, p, tp, states, inputs, outputs, at, x0, u0 = _prepare(args)
     given = {k: getattr(args, f"mat_{k}") for k in "ABCD" if getattr(args, f"mat_{k}") is not None}
-    checking.parse_given(model, given, states, inputs)  # refuse before the trim is computed
+    checking.parse_given(model, given, states, inputs, outputs)  # refuse before the trim
     xs, us = _operating_point(args, entry, model, p, tp, at, x0, u0)
     res = checking.check_linearisation(model, given, xs, us, p=p, states=states, inputs=inputs,
-                                       symbolic_fixed=entry.fixed, rtol=args.rtol, atol=args.atol)
+                                       symbolic_fixed=entry.fixed, rtol=args.rtol, atol=args.atol,
+                                       outputs=outputs)
     if args.json:
         print_json(res)
         return 0

@@ -35,8 +35,8 @@ import sympy
 from .errors import ParameterError
 from .symbolic import sympy_str, to_sympy
 
-__all__ = ["FUNCTIONS", "param_symbols", "operating_point", "select", "linearisation",
-           "parse_expression", "parse_matrix", "fit_shape", "parse_given", "compare",
+__all__ = ["FUNCTIONS", "param_symbols", "operating_point", "select", "subsystem",
+           "linearisation", "parse_expression", "parse_matrix", "fit_shape", "parse_given", "compare",
            "check_linearisation"]
 
 #: Functions a hand-worked matrix may call (name -> SymPy function).
@@ -121,6 +121,17 @@ def select(model, states=None, inputs=None):
     return out
 
 
+def subsystem(model, states=None, inputs=None, outputs=None):
+    """Validated names of a subsystem: (states, inputs, outputs), in the wanted order.
+
+    Defaults: every state and input; every declared output (for a model without declared outputs,
+    y = x: the chosen states). Unknown or repeated names raise :class:`ParameterError`.
+    """
+    ix, iu = select(model, states, inputs)
+    _rows, ynames = _out_rows(model, ix, outputs)
+    return ([model.state_names[i] for i in ix], [model.input_names[i] for i in iu], ynames)
+
+
 def _jacobians(model):
     A, B, C, D = model.jacobians()
     if not model.outputs:
@@ -135,15 +146,27 @@ def _subsystem(M, name, ix, iu, out_rows):
     return M[np.ix_(np.asarray(rows, dtype=int), np.asarray(cols, dtype=int))]
 
 
-def _out_rows(model, ix):
-    """Output rows of the subsystem: every declared output, or the chosen states when none."""
-    if model.outputs:
-        return list(range(len(model.outputs))), list(model.output_names)
-    return list(ix), [model.state_names[i] for i in ix]
+def _out_rows(model, ix, outputs=None):
+    """Output rows of the subsystem: the named ``outputs`` (default every declared output; for a
+    model without declared outputs, y = x and the default is the chosen states)."""
+    names = list(model.output_names) if model.outputs else list(model.state_names)
+    if outputs is None:
+        if model.outputs:
+            return list(range(len(names))), names
+        return list(ix), [model.state_names[i] for i in ix]
+    outputs = list(outputs)
+    for n in outputs:
+        if n not in names:
+            what = "output" if model.outputs else "output (a state: the model declares none)"
+            raise ParameterError("outputs", f"'{n}' is not an {what} of model '{model.name}' "
+                                            f"(known: {', '.join(names)})")
+    if len(set(outputs)) != len(outputs):
+        raise ParameterError("outputs", "names an output twice", ",".join(outputs))
+    return [names.index(n) for n in outputs], outputs
 
 
 def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=False,
-                  numeric_params=None, simplify=True):
+                  numeric_params=None, simplify=True, outputs=None):
     """A, B, C, D of ``model`` at (x0, u0), exact (AD): ẋ ≈ A δx + B δu, y ≈ C δx + D δu.
 
     Parameters
@@ -156,6 +179,9 @@ def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=Fals
     states, inputs : list of str, optional
         Subsystem: rows/columns of A, B, C, D in this order (default: all). Without declared
         outputs, C = I and D = 0 over the chosen states.
+    outputs : list of str, optional
+        Rows of C and D, in this order (default: all outputs; for a model without declared outputs
+        any states, default the chosen ones).
     symbolic : bool
         Return SymPy matrices in which the parameters stay symbols, except those named in
         ``numeric_params`` (dict name -> value), substituted as numbers.
@@ -172,7 +198,7 @@ def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=Fals
     ix, iu = select(model, states, inputs)
     x0, u0 = np.asarray(x0, float), np.asarray(u0, float)
     pv = model.param_values(p)
-    rows, ynames = _out_rows(model, ix)
+    rows, ynames = _out_rows(model, ix, outputs)
     J = _jacobians(model)
     fn = ca.Function("lin", [model.x, model.u, model.p], [J[k] for k in "ABCD"])
     num = {k: np.array(ca.DM(v), dtype=float).reshape(J[k].shape)
@@ -479,16 +505,16 @@ def _counter_dict(bad, pt):
     return {"point": point, "entries": ents}
 
 
-def _shapes(model, states=None, inputs=None):
+def _shapes(model, states=None, inputs=None, outputs=None):
     ix, iu = select(model, states, inputs)
-    orows, ynames = _out_rows(model, ix)
+    orows, ynames = _out_rows(model, ix, outputs)
     sx = [model.state_names[i] for i in ix]
     su = [model.input_names[i] for i in iu]
     return {"A": ((len(ix), len(ix)), sx, sx), "B": ((len(ix), len(iu)), sx, su),
             "C": ((len(orows), len(ix)), ynames, sx), "D": ((len(orows), len(iu)), ynames, su)}
 
 
-def parse_given(model, given, states=None, inputs=None):
+def parse_given(model, given, states=None, inputs=None, outputs=None):
     """Parse and shape-check hand-worked matrices before any computation.
 
     ``given``: dict name -> text (names among A, B, C, D). Returns dict name -> sympy.Matrix in the
@@ -503,7 +529,7 @@ def parse_given(model, given, states=None, inputs=None):
     if not given:
         raise ParameterError("matrices", "give at least one of --A, --B, --C, --D")
     syms = param_symbols(model)
-    shapes = _shapes(model, states, inputs)
+    shapes = _shapes(model, states, inputs, outputs)
     out = {}
     for k in sorted(given):
         G = given[k]
@@ -515,7 +541,7 @@ def parse_given(model, given, states=None, inputs=None):
 
 
 def check_linearisation(model, given, x0, u0, p=None, states=None, inputs=None, symbolic_fixed=None,
-                        rtol=1e-6, atol=1e-9):
+                        rtol=1e-6, atol=1e-9, outputs=None):
     """Check hand-worked A, B, C (and D) against the model's linearisation at (x0, u0).
 
     Parameters
@@ -531,8 +557,9 @@ def check_linearisation(model, given, x0, u0, p=None, states=None, inputs=None, 
         Parameters given numbers: they are numbers in the model's symbolic form and in the given
         entries alike; the others stay symbols for the symbolic entries (numeric entries are
         compared at the parameter values).
-    states, inputs : list of str, optional
-        Subsystem, as in :func:`linearisation`.
+    states, inputs, outputs : list of str, optional
+        Subsystem, as in :func:`linearisation` (e.g. ``outputs=["y_e"]`` to check the exam's
+        c with y_e = cᵀ x).
     symbolic_fixed : dict, optional
         Parameters held at a number in the symbolic view unless in ``p`` (e.g. ``chi_p = 0``).
     rtol, atol : float
@@ -548,11 +575,11 @@ def check_linearisation(model, given, x0, u0, p=None, states=None, inputs=None, 
     ParameterError
         As :func:`parse_given`, decided before the linearisation is computed.
     """
-    parsed = parse_given(model, given, states, inputs)
+    parsed = parse_given(model, given, states, inputs, outputs)
     p = dict(p or {})
     fixed = {k: v for k, v in (symbolic_fixed or {}).items() if k not in p}
     pnum = {**fixed, **p}
-    lin = linearisation(model, x0, u0, p=pnum, states=states, inputs=inputs)
+    lin = linearisation(model, x0, u0, p=pnum, states=states, inputs=inputs, outputs=outputs)
     syms = param_symbols(model)
     xs, us = model.state_names, model.input_names
     point = {syms[n]: sympy.Rational(repr(float(v))) for n, v in zip(xs + us, list(x0) + list(u0))}
@@ -560,7 +587,7 @@ def check_linearisation(model, given, x0, u0, p=None, states=None, inputs=None, 
                   for k, v in pnum.items()})
     parsed = {k: (G.subs(point) if point else G) for k, G in parsed.items()}
     ix, iu = select(model, states, inputs)
-    orows, _ = _out_rows(model, ix)
+    orows, _ = _out_rows(model, ix, outputs)
     J, cache = {}, {}
 
     def model_sym(name, i, j):

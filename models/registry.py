@@ -398,7 +398,7 @@ def _point(name, at, p, trim, tparams):
 
 
 def linearise(name, at=None, p=None, states=None, inputs=None, symbolic=False, trim=False,
-              tparams=None):
+              tparams=None, outputs=None):
     """``gnc-sym linearise`` from Python: :func:`gnc_sym.checking.linearisation` of model ``name``
     at ``at`` (dict name -> value, unnamed entries zero) or at its trim (``trim=True``, trim
     parameters in ``tparams``, e.g. ``{"Va": 30}``); symbolic parameters other than ``p`` and the
@@ -410,18 +410,18 @@ def linearise(name, at=None, p=None, states=None, inputs=None, symbolic=False, t
     x0, u0 = _point(name, at, p, trim, tparams)
     numeric = {**{k: v for k, v in e.fixed.items() if k not in p}, **p}
     return linearisation(m, x0, u0, p=p, states=states, inputs=inputs, symbolic=symbolic,
-                         numeric_params=numeric)
+                         numeric_params=numeric, outputs=outputs)
 
 
 def check(name, given, at=None, p=None, states=None, inputs=None, trim=False, tparams=None,
-          rtol=1e-6, atol=1e-9):
+          rtol=1e-6, atol=1e-9, outputs=None):
     """``gnc-sym check`` from Python: hand-worked matrices ``given`` (dict "A"/"B"/"C"/"D" -> text)
     against model ``name``'s linearisation (:func:`gnc_sym.checking.check_linearisation`);
     returns ``{"check": {"equal", "entries", "counterexample"}}``."""
     from gnc_sym.checking import check_linearisation, parse_given
 
     e, m = entry(name), build(name)
-    parse_given(m, given, states, inputs)
+    parse_given(m, given, states, inputs, outputs)
     x0, u0 = _point(name, at, p, trim, tparams)
     return check_linearisation(m, given, x0, u0, p=p, states=states, inputs=inputs,
-                               symbolic_fixed=e.fixed, rtol=rtol, atol=atol)
+                               symbolic_fixed=e.fixed, rtol=rtol, atol=atol, outputs=outputs)

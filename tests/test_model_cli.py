@@ -474,3 +474,25 @@ def test_uav_altitude_loop_trim_and_poles(capsys):
     poles = np.array([complex(*p) for p in out["poles"]])
     assert np.sum(np.abs(poles) < 1e-9) == 3
     assert np.all(poles[np.abs(poles) >= 1e-9].real < 0)
+
+
+def test_check_the_exam_c_with_an_output_row(capsys):
+    """y_e = c^T x with c = [1, 0, 0]^T (exam 1c); the model declares no outputs, so y = x and
+    --outputs picks the row."""
+    c = cli_json(capsys, "check", "cross-track", "--outputs", "y_e", "--C", "[1, 0, 0]")["check"]
+    assert c["equal"] is True and len(c["entries"]) == 3
+    c = cli_json(capsys, "check", "cross-track-integral", "--outputs", "y_e",
+                 "--C", "[0, 1, 0, 0]")["check"]   # c_a of 1d (correct, ERRATA 5)
+    assert c["equal"] is True
+    c = cli_json(capsys, "check", "cross-track-integral", "--outputs", "y_e",
+                 "--C", "[1, 0, 0, 0]")["check"]
+    assert c["equal"] is False
+    out = cli_json(capsys, "linearise", "aerosonde", "--trim", "--outputs", "alpha,V_a",
+                   "--states", "u,w", "--inputs", "delta_t")["linearise"]
+    assert out["outputs"] == ["alpha", "V_a"]
+    u, w = out["x0"]["u"], out["x0"]["w"]
+    Va2 = u * u + w * w   # alpha = atan2(w, u), V_a = |(u, w)|: gradients by hand
+    np.testing.assert_allclose(out["C"], [[-w / Va2, u / Va2], [u / Va2 ** 0.5, w / Va2 ** 0.5]],
+                               rtol=1e-12)
+    rc, _out, err = cli(capsys, "linearise", "cross-track", "--outputs", "bogus")
+    assert rc == 2 and "'bogus'" in err
