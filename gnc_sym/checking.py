@@ -36,8 +36,8 @@ from .errors import ParameterError
 from .symbolic import sympy_str, to_sympy
 
 __all__ = ["FUNCTIONS", "param_symbols", "operating_point", "select", "subsystem",
-           "linearisation", "parse_expression", "parse_matrix", "fit_shape", "parse_given", "compare",
-           "check_linearisation"]
+           "linearisation", "parse_expression", "parse_matrix", "fit_shape", "parse_given",
+           "compare", "check_linearisation"]
 
 #: Functions a hand-worked matrix may call (name -> SymPy function).
 FUNCTIONS = {"sin": sympy.sin, "cos": sympy.cos, "tan": sympy.tan, "asin": sympy.asin,
