@@ -333,7 +333,7 @@ def _run_linearise(args):
     entry, model, p, tp, states, inputs, outputs, at, x0, u0 = _prepare(args)
     xs, us = _operating_point(args, entry, model, p, tp, at, x0, u0)
     numeric = {**{k: v for k, v in entry.fixed.items() if k not in p}, **p}
-    lin = checking.linearisation(model, xs, us, p=p, states=states, inputs=inputs,
+    lin = checking.linearisation(model, xs, us, p=numeric, states=states, inputs=inputs,
                                  symbolic=args.symbolic, numeric_params=numeric, outputs=outputs)
     poles = np.asarray(lin["poles"], dtype=complex)
     if args.json:

@@ -409,7 +409,7 @@ def linearise(name, at=None, p=None, states=None, inputs=None, symbolic=False, t
     p = dict(p or {})
     x0, u0 = _point(name, at, p, trim, tparams)
     numeric = {**{k: v for k, v in e.fixed.items() if k not in p}, **p}
-    return linearisation(m, x0, u0, p=p, states=states, inputs=inputs, symbolic=symbolic,
+    return linearisation(m, x0, u0, p=numeric, states=states, inputs=inputs, symbolic=symbolic,
                          numeric_params=numeric, outputs=outputs)
 
 

@@ -496,3 +496,40 @@ def test_check_the_exam_c_with_an_output_row(capsys):
                                rtol=1e-12)
     rc, _out, err = cli(capsys, "linearise", "cross-track", "--outputs", "bogus")
     assert rc == 2 and "'bogus'" in err
+
+
+# Fossen (2021) eq. 2.18, R = Rz(psi) Ry(theta) Rx(phi), typed here from the book
+_R = [["cos(psi)*cos(theta)", "-sin(psi)*cos(phi) + cos(psi)*sin(theta)*sin(phi)",
+       "sin(psi)*sin(phi) + cos(psi)*cos(phi)*sin(theta)"],
+      ["sin(psi)*cos(theta)", "cos(psi)*cos(phi) + sin(phi)*sin(theta)*sin(psi)",
+       "-cos(psi)*sin(phi) + sin(theta)*sin(psi)*cos(phi)"],
+      ["-sin(theta)", "cos(theta)*sin(phi)", "cos(theta)*cos(phi)"]]
+
+
+def _vehicle_A(R):
+    # REMUS 100 (Prestero 2001): m = 299 N / g, X_udot = -0.93, Y_vdot = Z_wdot = -35.5 kg,
+    # linear damping at u0 = 1.5 m/s: 1.62 u0, 28.6 u0, 28.6 u0 kg/s
+    m = 299.0 / 9.81
+    d = [-(1.62 * 1.5) / (m + 0.93), -(28.6 * 1.5) / (m + 35.5), -(28.6 * 1.5) / (m + 35.5)]
+    rows = [["0", "0", "0", *R[i]] for i in range(3)]
+    rows += [["0"] * 3 + [repr(d[i]) if j == i else "0" for j in range(3)] for i in range(3)]
+    return "[" + ",".join("[" + ",".join(r) + "]" for r in rows) + "]"
+
+
+def test_check_problem3_A_t_with_the_attitude_as_symbols(capsys):
+    """Exam 3c: A(t) = [[0, R(Theta)], [0, -M^-1 D]] with Theta measured (model parameters, so
+    symbols); the rotation entries by SymPy equivalence, the damping entries as numbers."""
+    c = cli_json(capsys, "check", "vehicle", "--A", _vehicle_A(_R))["check"]
+    assert c["equal"] is True, [e for e in c["entries"] if not e["equal"]]
+    wrong = [row[:] for row in _R]
+    wrong[1][1] = "cos(psi)*cos(phi) + sin(phi)*sin(phi)*sin(psi)"   # the ERRATA 1 slip
+    c = cli_json(capsys, "check", "vehicle", "--A", _vehicle_A(wrong))["check"]
+    bad = [(e["matrix"], e["row"], e["col"]) for e in c["entries"] if not e["equal"]]
+    assert bad == [("A", 1, 4)]
+    pt = c["counterexample"]["point"]
+    phi, th, ps = pt["phi"], pt["theta"], pt["psi"]
+    given = math.cos(ps) * math.cos(phi) + math.sin(phi) ** 2 * math.sin(ps)
+    right = math.cos(ps) * math.cos(phi) + math.sin(phi) * math.sin(th) * math.sin(ps)
+    assert abs(given - right) > 1e-6
+    e = c["counterexample"]["entries"][0]
+    assert e["given"] == pytest.approx(given) and e["model"] == pytest.approx(right)
