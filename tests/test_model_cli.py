@@ -533,3 +533,22 @@ def test_check_problem3_A_t_with_the_attitude_as_symbols(capsys):
     assert abs(given - right) > 1e-6
     e = c["counterexample"]["entries"][0]
     assert e["given"] == pytest.approx(given) and e["model"] == pytest.approx(right)
+
+
+def test_los_loop_closed_form_and_poles_along_any_path(capsys):
+    """Cross-track + lookahead LOS + PD: with psi_d = chi_p + atan(-y_e/Delta),
+    A = [[0, U, 0], [0, 0, 1], [-K Kp/(T Delta), -K Kp/T, -(1 + K Kd)/T]] (by hand), and at the
+    straight-line trim along chi_p = 2.5 the poles are the roots of
+    s^3 + (1 + K Kd)/T s^2 + K Kp/T s + K Kp U/(T Delta) (numpy.roots)."""
+    out = cli_json(capsys, "linearise", "ship-los-loop", "--symbolic")["linearise"]
+    Kp, Kd, Dl = sympy.symbols("Kp Kd Delta")
+    _same(out["A"], sympy.Matrix([[0, U_, 0], [0, 0, 1],
+                                  [-K_ * Kp / (T_ * Dl), -K_ * Kp / T_, -(1 + K_ * Kd) / T_]]))
+    out = cli_json(capsys, "linearise", "ship-los-loop", "--trim", "--set", "chi_p=2.5",
+                   "--set", "U=7")["linearise"]
+    assert out["x0"]["psi"] == pytest.approx(2.5, abs=1e-12) and out["x0"]["y_e"] == 0.0
+    P = out["params"]
+    T, K, U, kp, kd, D = (P[n] for n in ("T", "K", "U", "Kp", "Kd", "Delta"))
+    roots = np.roots([1, (1 + K * kd) / T, K * kp / T, K * kp * U / (T * D)])
+    got = np.array([complex(*p) for p in out["poles"]])
+    np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(roots), rtol=1e-9)
