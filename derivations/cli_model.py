@@ -17,8 +17,6 @@ Thin on purpose: the registry, SymPy and CasADi are imported inside ``run``.
 """
 from __future__ import annotations
 
-import sys
-
 from gnc_sym.cli import Command, parse_sets, print_json
 from gnc_sym.errors import ParameterError
 
