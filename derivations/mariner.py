@@ -1,0 +1,557 @@
+"""A real ship: the Mariner-class vessel, its Nomoto model derived and identified, IMO manoeuvres,
+and Problem 1's autopilot run on the nonlinear hull.
+
+- :func:`nomoto`: linearise :func:`gnc_sym.models.mariner.mariner` at straight motion
+  (:meth:`gnc_sym.model.Model.linearise`, exact Jacobians), take the sway-yaw subsystem
+  ẋ = A x + b δ, x = [v, r], and read the second-order Nomoto model off it ([F21] §7.2):
+
+      r/δ (s) = c (sI − A)⁻¹ b = K (1 + T3 s) / ((1 + T1 s)(1 + T2 s)),   T = T1 + T2 − T3,
+
+  with the transfer function worked in SymPy from the model's SymPy view (symbolic in the
+  hydrodynamic derivatives, L and U0), then evaluated;
+- :func:`turning_circle`, :func:`zigzag`: the standard manoeuvres in generated C (RK4), crossing
+  instants located inside the step (a root of the RK4 step of variable length, never a rounded
+  heading), with the IMO MSC.137(76) criteria ([IMO02]);
+- :func:`identify`: first-order Nomoto T ṙ + r = K (δ + δ0) with a rudder offset, fitted to a
+  simulated zig-zag by least squares on the heading (a CasADi NLP solved by IPOPT), with the
+  Gauss–Newton covariance;
+- :func:`mission`: Problem 1's LOS + PD waypoint autopilot (:mod:`gnc_sym.derivations.ship_scenarios`)
+  designed on the Nomoto model and run on the nonlinear ship in generated C, beside the linear
+  prediction (:func:`gnc_sym.derivations.ship_scenarios.run_mission`).
+
+Both manoeuvres execute the rudder at t = 0 from u = v = r = ψ = δ = 0 at U0 (no approach run:
+the hull's asymmetry terms Y0, N0 would turn the ship during it).
+
+References
+----------
+[F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Wiley
+2021 (§7.2 Nomoto models; the Mariner example; Ch. 12 guidance; Ch. 15 autopilots).
+[IMO02] IMO Resolution MSC.137(76), *Standards for Ship Manoeuvrability*, 2002, and MSC/Circ.1053
+(explanatory notes: advance, tactical diameter, initial turning, zig-zag overshoots).
+"""
+from __future__ import annotations
+
+import functools
+import math
+
+import casadi as ca
+import numpy as np
+import sympy
+
+from gnc_sym import simulate as sim
+from gnc_sym.errors import GncError, ParameterError
+from gnc_sym.guidance import WaypointManager, path_errors
+from gnc_sym.io import Result, resolve_params
+from gnc_sym.models import mariner as mariner_model
+from gnc_sym.models import ship
+from gnc_sym.symbolic import to_sympy
+
+__all__ = ["VESSELS", "PUBLISHED", "nomoto", "nomoto_symbolic", "turning_circle", "zigzag",
+           "identify", "mission", "imo_zigzag_limits", "MISSION_WAYPOINTS_L", "STATE_NAMES"]
+
+VESSELS = {"mariner": mariner_model.mariner}
+STATE_NAMES = list(mariner_model.STATE_NAMES)
+
+#: Fossen's published second-order Nomoto data of the Mariner at U0 = 7.7175 m/s ([F21] §7.2).
+PUBLISHED = {"K": 0.185, "T1": 118.0, "T2": 7.8, "T3": 18.5, "T": 118.0 + 7.8 - 18.5,
+             "source": "T. I. Fossen, Handbook of Marine Craft Hydrodynamics and Motion Control, "
+                       "2nd ed., Wiley 2021, Nomoto models of the Mariner class vessel"}
+
+#: Manoeuvre parameters {name: (default, domain, unit, doc)}; model parameters may be set too.
+MANOEUVRE_PARAMS = {
+    "rudder_deg": (35.0, "positive", "deg", "rudder angle of the manoeuvre, in (0, delta_max]"),
+    "heading_deg": (10.0, "positive", "deg", "zig-zag heading change that reverses the rudder"),
+    "h": (0.1, "positive", "s", "RK4 step"),
+}
+IDENTIFY_PARAMS = {
+    **MANOEUVRE_PARAMS,
+    "rudder_deg": (10.0, "positive", "deg", "rudder angle of the zig-zag trial"),
+    "noise_deg": (0.0, "nonnegative", "deg", "standard deviation of the heading measurement noise"),
+    "seed": (0.0, "nonnegative", "", "seed of the noise generator (integer)"),
+    "sample": (1.0, "positive", "s", "sampling interval of the trial data"),
+    "reversals": (4.0, "positive", "", "rudder reversals in the trial (integer >= 2)"),
+}
+MISSION_PARAMS = {
+    "zeta": (1.0, "positive", "", "heading-loop relative damping"),
+    "omega_b": (0.05, "positive", "rad/s", "heading-loop bandwidth (-3.01 dB)"),
+    "delta_max_deg": (35.0, "positive", "deg", "autopilot rudder command limit"),
+    "h": (0.1, "positive", "s", "RK4 step"),
+    "Delta": (None, "positive", "m", "LOS lookahead (default: Problem 1's rule from T, K)"),
+    "R": (None, "positive", "m", "circle of acceptance (default: Problem 1's rule, at most half "
+                                 "the shortest leg)"),
+    "V_c": (0.0, "nonnegative", "m/s", "current speed"),
+    "beta_c_deg": (0.0, "real", "deg", "current direction (towards, from North)"),
+}
+#: Mission waypoints in ship lengths (N, E): legs of 15-20 L, a starboard and two port turns.
+MISSION_WAYPOINTS_L = ((0.0, 0.0), (20.0, 0.0), (20.0, 15.0), (35.0, 15.0), (35.0, 0.0))
+
+_CHUNK = 2000           # RK4 steps per call of the compiled run (one library for every run)
+_T_MAX = 20000.0        # longest manoeuvre leg simulated (s)
+_NO_CURRENT = ("V_c", "beta_c")
+
+
+# ------------------------------------------------------------------------------------ parameters
+def vessel(name):
+    """The model of a named vessel (``--vessel``); only ``mariner`` is known."""
+    if name not in VESSELS:
+        raise ParameterError("vessel", f"must be one of: {', '.join(sorted(VESSELS))}", name)
+    return VESSELS[name]()
+
+
+@functools.lru_cache(maxsize=None)
+def _model():
+    return mariner_model.mariner()
+
+
+def split_params(params, spec, allow_model=True, exclude=()):
+    """Split ``params`` into the command's own (``spec``, checked) and the model's parameters.
+
+    A name known to neither, or a model parameter in ``exclude``, raises :class:`ParameterError`
+    naming it; model values are checked against their domains (e.g. ``U0 > 0``).
+
+    Returns
+    -------
+    own (dict, defaults filled in; ``None`` defaults stay None), model overrides (dict)
+    """
+    params = dict(params or {})
+    model = _model()
+    own, mp = {}, {}
+    for k, v in params.items():
+        if k in spec:
+            own[k] = v
+        elif allow_model and k in model.param_names and k not in exclude:
+            mp[k] = model.var(k).check(v)
+        else:
+            known = list(spec) + ([n for n in model.param_names if n not in exclude]
+                                  if allow_model else [])
+            rule = (f"not available here ({', '.join(exclude)}: the manoeuvres are run in calm "
+                    "water)" if k in exclude else f"unknown parameter (known: {', '.join(known)})")
+            raise ParameterError(k, rule)
+    spec_set = {k: s for k, s in spec.items() if s[0] is not None or k in own}
+    out = resolve_params(spec_set, own)
+    out.update({k: None for k in spec if k not in out})
+    return out, mp
+
+
+def _pvec(overrides):
+    return _model().param_values(overrides)
+
+
+def _check_rudder(rudder_deg, mp):
+    dmax = math.degrees(mp.get("delta_max", _model().var("delta_max").default))
+    if not 0 < rudder_deg <= dmax * (1 + 1e-12):
+        raise ParameterError("rudder_deg", f"must be in (0, {dmax:g}] deg (the rudder limit)",
+                             rudder_deg)
+
+
+# ------------------------------------------------------------------------------------ Nomoto
+@functools.lru_cache(maxsize=None)
+def nomoto_symbolic():
+    """The sway-yaw linearisation and r/δ in SymPy, symbolic in the derivatives, L and U0.
+
+    A = ∂(v̇, ṙ)/∂(v, r), b = ∂(v̇, ṙ)/∂δ at u = v = r = δ = 0 (straight motion at U0), taken by
+    CasADi from the model (exact) and translated to SymPy (:func:`gnc_sym.symbolic.to_sympy`);
+    then G(s) = [0 1] (sI − A)⁻¹ b = (b_r s + a_rv b_v − a_vv b_r) / (s² − tr A s + det A) and
+
+        K = (a_rv b_v − a_vv b_r)/det A,   T3 = b_r/(a_rv b_v − a_vv b_r),
+        T1 T2 = 1/det A,   T1 + T2 = −tr A/det A.
+
+    Returns
+    -------
+    dict with SymPy ``A``, ``b``, ``G`` (in ``s``), ``K``, ``T3``, ``T1T2``, ``T1_plus_T2``,
+    ``T1``, ``T2`` (the larger and the smaller root), and ``symbols`` (name -> Symbol).
+    """
+    m = _model()
+    iv, ir, idl = (m.state_names.index(n) for n in ("v", "r", "delta"))
+    J = ca.jacobian(m.f_expl_expr, m.x)
+    J0 = ca.substitute(J, ca.vertcat(m.x, m.u), ca.DM.zeros(m.x.shape[0] + m.u.shape[0]))
+    syms = {n: sympy.Symbol(n, positive=True) for n in ("L", "U0", "m", "Iz", "T_delta")}
+    syms.update({n: sympy.Symbol(n, real=True) for n in m.param_names if n not in syms})
+    A = sympy.Matrix(2, 2, lambda i, j: sympy.factor(
+        to_sympy(J0[(iv, ir)[i], (iv, ir)[j]], symbols=syms)))
+    b = sympy.Matrix(2, 1, lambda i, j: sympy.factor(to_sympy(J0[(iv, ir)[i], idl],
+                                                              symbols=syms)))
+    s = sympy.Symbol("s")
+    M = s * sympy.eye(2) - A
+    # c (sI - A)^-1 b with c = [0 1]: the adjugate over the determinant
+    G = sympy.factor(sympy.cancel((M.adjugate()[1, :] * b)[0])) / sympy.factor(M.det())
+    det, tr = A.det(), A.trace()
+    num0 = A[1, 0] * b[0] - A[0, 0] * b[1]
+    K = sympy.factor(sympy.cancel(num0 / det))
+    T3 = sympy.factor(sympy.cancel(b[1] / num0))
+    T1T2 = sympy.factor(sympy.cancel(1 / det))
+    S = sympy.factor(sympy.cancel(-tr / det))
+    disc = sympy.sqrt(S**2 - 4 * T1T2)
+    return {"A": A, "b": b, "G": G, "s": s, "K": K, "T3": T3, "T1T2": T1T2, "T1_plus_T2": S,
+            "T1": (S + disc) / 2, "T2": (S - disc) / 2, "symbols": syms}
+
+
+def nomoto(params=None):
+    """Second-order Nomoto model of the Mariner derived from its linearisation ([F21] §7.2).
+
+    The numbers come from :meth:`Model.linearise` (A, b in SI units, states [v, r], input δ the
+    rudder state) and, independently, from the SymPy expressions of :func:`nomoto_symbolic`
+    evaluated at the same parameters; both are returned (``check`` holds their largest relative
+    difference). K (1/s), T1, T2, T3, T = T1 + T2 − T3 (s).
+
+    Parameters
+    ----------
+    params : dict, optional
+        Model parameters by name (e.g. ``{"U0": 5.0}``).
+
+    Returns
+    -------
+    Result with ``K, T1, T2, T3, T, A, b, published, rel_diff`` (derived/published − 1; only
+    meaningful at the default U0), ``poles``, ``transfer_function`` (SymPy in s, numbers),
+    ``symbolic`` (K and T3 as expressions), ``params`` (the model parameters set), ``check``.
+    """
+    _own, mp = split_params(params, {})
+    m = _model()
+    sys = m.linearise(x0=np.zeros(len(m.states)), u0=np.zeros(1), p=mp)
+    iv, ir, idl = (m.state_names.index(n) for n in ("v", "r", "delta"))
+    A = sys.A[np.ix_([iv, ir], [iv, ir])]
+    b = sys.A[[iv, ir], idl]
+    (a11, a12), (a21, a22) = A
+    det, tr = a11 * a22 - a12 * a21, a11 + a22
+    num0 = a21 * b[0] - a11 * b[1]
+    poles = np.roots([1.0, -tr, det])
+    if np.any(np.abs(poles.imag) > 0) or np.any(poles.real >= 0):
+        raise GncError(f"nomoto: the sway-yaw poles {poles} are not real and stable; no "
+                       "second-order Nomoto form with real time constants")
+    T1, T2 = sorted((-1.0 / poles.real).tolist(), reverse=True)
+    K, T3 = num0 / det, b[1] / num0
+    out = {"K": float(K), "T1": T1, "T2": T2, "T3": float(T3), "T": T1 + T2 - float(T3)}
+
+    symb = nomoto_symbolic()
+    vals = {symb["symbols"][n]: v for n, v in zip(m.param_names, m.param_values(mp))}
+    num = {k: float(symb[k].subs(vals)) for k in ("K", "T3", "T1", "T2")}
+    check = max(abs(num[k] / out[k] - 1) for k in num)
+    G_num = symb["G"].subs(vals)
+    res = Result(out)
+    res.update({
+        "A": A, "b": b, "states": ["v", "r"], "input": "delta", "poles": poles.real,
+        "published": {k: PUBLISHED[k] for k in ("K", "T1", "T2", "T3", "T")},
+        "published_source": PUBLISHED["source"],
+        "rel_diff": {k: out[k] / PUBLISHED[k] - 1 for k in ("K", "T1", "T2", "T3", "T")},
+        "transfer_function": sympy.simplify(sympy.N(G_num, 8)),
+        "symbolic": {"K": symb["K"], "T3": symb["T3"], "A": symb["A"], "b": symb["b"]},
+        "check": check, "params": mp,
+    })
+    return res
+
+
+# ------------------------------------------------------------------------------------ simulation
+@functools.lru_cache(maxsize=None)
+def _step():
+    """RK4 step of the Mariner with δ_c and h at run time: (x, [p; δ_c; h]) -> x_next (SX)."""
+    m = _model()
+    n_p = len(m.params)
+    x = ca.SX.sym("x", len(m.states))
+    q = ca.SX.sym("p", n_p + 2)
+    pm, dc, h = q[:n_p], q[n_p], q[n_p + 1]
+    x_next = sim.rk4(lambda xx: m.f(xx, dc, pm), x, h)
+    return ca.Function("mariner_rk4", [x, q], [x_next], ["x", "p"], ["x_next"])
+
+
+def _q(pv, dc, h):
+    return np.r_[pv, dc, h]
+
+
+def _partial(x, pv, dc, tau):
+    """The state after an RK4 step of length tau from x (the run's own integrator, by the VM)."""
+    if tau == 0:
+        return np.asarray(x, float)
+    return np.array(_step()(x, _q(pv, dc, tau))).ravel()
+
+
+class _Traj:
+    """Stored samples (t, X) with the rudder command of each segment."""
+
+    def __init__(self):
+        self.t, self.X, self.dc = [], [], []
+
+    def add(self, t, X, dc):
+        self.t.append(np.asarray(t, float))
+        self.X.append(np.asarray(X, float))
+        self.dc.append(np.full(len(t), dc))
+
+    def arrays(self):
+        return np.concatenate(self.t), np.vstack(self.X), np.concatenate(self.dc)
+
+
+def _run_until(x0, t0, pv, dc, h, g, t_max, backend="c"):
+    """Run from (t0, x0) with δ_c held until g(x) first crosses zero upwards (g(x0) < 0).
+
+    The run goes in compiled chunks (:func:`gnc_sym.simulate.simulate`); the crossing between
+    samples k and k+1 is the root τ ∈ (0, h] of g(RK4_τ(x_k)) (Brent), so the event time and state
+    are those of the integrator, not of the sampling grid.
+
+    Returns
+    -------
+    t (samples up to and including the event), X, t_event, x_event, or None when no crossing
+    occurs before t0 + t_max.
+    """
+    from scipy.optimize import brentq
+
+    q = _q(pv, dc, h)
+    ts, Xs = [], []
+    x, t = np.asarray(x0, float), float(t0)
+    while t - t0 < t_max:
+        res = sim.simulate(_step(), x, _CHUNK, params=q, backend=backend,
+                           state_names=STATE_NAMES, dt=h)
+        X = res.x
+        gv = np.array([g(row) for row in X])
+        idx = np.nonzero((gv[:-1] < 0) & (gv[1:] >= 0))[0]
+        if idx.size:
+            k = int(idx[0])
+            tau = brentq(lambda s: g(_partial(X[k], pv, dc, s)), 0.0, h, xtol=1e-12, rtol=1e-14)
+            xe = _partial(X[k], pv, dc, tau)
+            te = t + k * h + tau
+            ts.append(t + res.t[:k + 1])
+            Xs.append(X[:k + 1])
+            ts.append(np.array([te]))
+            Xs.append(xe[None, :])
+            return np.concatenate(ts), np.vstack(Xs), te, xe
+        ts.append(t + res.t[:-1])
+        Xs.append(X[:-1])
+        x, t = X[-1], t + _CHUNK * h
+    return None
+
+
+def _refine_extremum(t, X, pv, dc, h, i_state, sign):
+    """Extremum of state ``i_state`` of a stored leg: where its derivative (the yaw rate for ψ)
+    changes sign; located inside the step by Brent on the RK4 step of variable length.
+
+    ``sign`` = +1 for a maximum (rate from > 0 to <= 0), −1 for a minimum. Returns (t*, x*).
+    """
+    from scipy.optimize import brentq
+
+    ir = STATE_NAMES.index("r")
+    rate = sign * X[:, ir]
+    idx = np.nonzero((rate[:-1] > 0) & (rate[1:] <= 0))[0]
+    if not idx.size:
+        return None
+    k = int(idx[0])
+    dt = t[k + 1] - t[k]
+    tau = brentq(lambda s: -sign * _partial(X[k], pv, dc, s)[ir], 0.0, dt, xtol=1e-12,
+                 rtol=1e-14)
+    return t[k] + tau, _partial(X[k], pv, dc, tau)
+
+
+# ------------------------------------------------------------------------------------ IMO
+def imo_zigzag_limits(L, U):
+    """IMO MSC.137(76) 10°/10° zig-zag overshoot limits (deg) for L/U (s) ([IMO02] 5.3.3.1).
+
+    first:  10° if L/U < 10 s, 20° if L/U >= 30 s, else 5 + ½ (L/U);
+    second: 25° if L/U < 10 s, 40° if L/U >= 30 s, else 17.5 + 0.75 (L/U).
+    """
+    lu = L / U
+    if lu < 10:
+        return 10.0, 25.0
+    if lu >= 30:
+        return 20.0, 40.0
+    return 5.0 + 0.5 * lu, 17.5 + 0.75 * lu
+
+
+def _criterion(value, limit, applies=True, unit="m", what=""):
+    return {"value": float(value), "limit": float(limit), "unit": unit,
+            "pass": bool(value <= limit), "margin": float(limit - value), "applies": bool(applies),
+            "rule": what}
+
+
+def _ground_speed(X, U0, V_c=0.0):
+    iu, iv = STATE_NAMES.index("u"), STATE_NAMES.index("v")
+    return np.hypot(U0 + X[:, iu], X[:, iv])
+
+
+# ------------------------------------------------------------------------------------ turning circle
+def turning_circle(params=None, backend="c"):
+    """Turning circle to starboard in generated C; advance, transfer, tactical diameter, radius.
+
+    Rudder command ``rudder_deg`` executed at t = 0 from u = v = r = ψ = δ = 0 at U0 (position
+    (0, 0), the execute point, course North). With the heading change ψ(t):
+
+    - advance: N at ψ = 90°, transfer: E at ψ = 90°, tactical diameter: E at ψ = 180°;
+    - steady turning radius: R = U/r at the end of the run (two full turns, ψ = 720°), with U the
+      speed over ground, and a least-squares circle fitted to the last turn beside it.
+
+    The instants ψ = 90°, 180° are located inside the RK4 step (:func:`_run_until`). IMO
+    MSC.137(76): advance <= 4.5 L, tactical diameter <= 5 L (the standard's rudder is 35°).
+
+    Parameters
+    ----------
+    params : dict, optional
+        ``rudder_deg`` (35, in (0, δ_max]), ``h`` (0.1 s), and model parameters (``U0``, ...;
+        not the current).
+
+    Returns
+    -------
+    Result with ``advance, transfer, tactical_diameter, steady_radius`` (m), ``imo``,
+    ``times`` (s), ``steady_radius_fit``, ``steady_yaw_rate``, ``steady_speed``, ``params``;
+    ``data`` holds the track.
+    """
+    own, mp = split_params(params, {k: MANOEUVRE_PARAMS[k] for k in ("rudder_deg", "h")},
+                           exclude=_NO_CURRENT)
+    _check_rudder(own["rudder_deg"], mp)
+    pv = _pvec(mp)
+    P = dict(zip(_model().param_names, pv))
+    h, dc = own["h"], math.radians(own["rudder_deg"])
+    ipsi = STATE_NAMES.index("psi")
+    x0 = np.zeros(len(STATE_NAMES))
+    events, traj = {}, _Traj()
+    t0, x = 0.0, x0
+    for deg in (90.0, 180.0, 720.0):
+        target = math.radians(deg)
+        got = _run_until(x, t0, pv, dc, h, lambda xx, a=target: xx[ipsi] - a, _T_MAX)
+        if got is None:
+            raise ParameterError("rudder_deg", f"the turn never reaches a {deg:g} deg heading "
+                                 f"change within {_T_MAX:g} s (rudder {own['rudder_deg']:g} deg)",
+                                 own["rudder_deg"])
+        t, X, t0, x = got
+        traj.add(t[:-1] if deg != 720.0 else t, X[:-1] if deg != 720.0 else X, dc)
+        events[deg] = (t0, x.copy())
+    iN, iE, ir = (STATE_NAMES.index(n) for n in ("N", "E", "r"))
+    tt, XX, _ = traj.arrays()
+    U_end = float(_ground_speed(x[None, :], P["U0"])[0])
+    R_steady = U_end / abs(x[ir])
+    last = tt >= events[180.0][0] + (events[720.0][0] - events[180.0][0]) * 0.5
+    Rfit = _circle_fit(XX[last, iN], XX[last, iE])[2]
+    L = P["L"]
+    adv, tra = events[90.0][1][iN], events[90.0][1][iE]
+    tac = events[180.0][1][iE]
+    applies = abs(own["rudder_deg"] - 35.0) < 1e-9
+    imo = {
+        "advance": _criterion(adv, 4.5 * L, applies, "m", "advance <= 4.5 L (35 deg rudder)"),
+        "tactical_diameter": _criterion(tac, 5.0 * L, applies, "m",
+                                        "tactical diameter <= 5 L (35 deg rudder)"),
+        "L": L, "U": P["U0"],
+    }
+    res = Result({
+        "advance": float(adv), "transfer": float(tra), "tactical_diameter": float(tac),
+        "steady_radius": float(R_steady), "imo": imo,
+        "steady_radius_fit": float(Rfit), "steady_yaw_rate": float(x[ir]),
+        "steady_speed": U_end,
+        "times": {"heading_90": events[90.0][0], "heading_180": events[180.0][0],
+                  "end": events[720.0][0]},
+        "rudder_deg": own["rudder_deg"], "h": h, "backend": backend,
+        "params": {**own, **mp},
+    }, data={"t": tt, "X": XX, "L": L, "events": events})
+    return res
+
+
+def _circle_fit(x, y):
+    """Least-squares circle (x0, y0, R) through points: Kåsa's linear fit
+    x² + y² = 2 a x + 2 b y + c, R = sqrt(c + a² + b²)."""
+    A = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
+    a, b, c = np.linalg.lstsq(A, x**2 + y**2, rcond=None)[0]
+    return a, b, math.sqrt(c + a * a + b * b)
+
+
+# ------------------------------------------------------------------------------------ zig-zag
+def _zigzag_run(pv, rudder, heading, h, reversals, backend="c", name="heading_deg"):
+    """Zig-zag from rest: starboard first, rudder reversed at ±heading (instants inside the step).
+
+    Returns the trajectory, the reversal events [(t, x)], the extrema [(t, x)] after each
+    reversal (the overshoot peaks), with the rudder command of each leg.
+    """
+    ipsi = STATE_NAMES.index("psi")
+    x, t0 = np.zeros(len(STATE_NAMES)), 0.0
+    traj, revs, peaks = _Traj(), [], []
+    sign = 1.0
+    ir = STATE_NAMES.index("r")
+    for i in range(reversals + 1):
+        dc = sign * rudder
+        if i < reversals:  # to the next reversal, at psi = sign * heading
+            g = (lambda xx, s=sign: s * xx[ipsi] - heading)
+        else:  # after the last reversal: on to the overshoot extremum (r = 0)
+            g = (lambda xx, s=sign: s * xx[ir])
+        got = _run_until(x, t0, pv, dc, h, g, _T_MAX, backend)
+        if got is None:
+            raise ParameterError(name, f"the zig-zag heading {math.degrees(heading):g} deg is never "
+                                 f"reached within {_T_MAX:g} s with {math.degrees(rudder):g} deg of "
+                                 "rudder", math.degrees(heading))
+        t, X, te, xe = got
+        if 0 < i < reversals:  # the overshoot extremum of the previous reversal is on this leg
+            pk = _refine_extremum(t, X, pv, dc, h, ipsi, -sign)
+            if pk is None:
+                raise GncError("zigzag: no heading extremum between two reversals")
+            peaks.append(pk)
+        elif i == reversals:
+            peaks.append((te, xe.copy()))
+        last = i == reversals
+        traj.add(t if last else t[:-1], X if last else X[:-1], dc)
+        if not last:
+            revs.append((te, xe.copy()))
+        x, t0 = xe, te
+        sign = -sign
+    return traj, revs, peaks
+
+
+def _check_heading(heading_deg):
+    if heading_deg <= 0:
+        raise ParameterError("heading_deg", "must be > 0", heading_deg)
+
+
+def zigzag(params=None, backend="c"):
+    """Z-manoeuvre (zig-zag) rudder/heading, starboard first, in generated C ([IMO02]).
+
+    Rudder +δ at t = 0 from rest at U0; reversed to −δ when ψ = +ψ_s, to +δ when ψ = −ψ_s, ...
+    The reversal instants and the heading extrema (r = 0) are located inside the RK4 step. The
+    first overshoot is ψ_max − ψ_s after the first reversal, the second −ψ_s − ψ_min after the
+    second. IMO MSC.137(76): for 10°/10°, first overshoot and second overshoot limits by L/U
+    (:func:`imo_zigzag_limits`) and the initial turning ability (distance run when the heading
+    has changed by 10° with 10° rudder, i.e. at the first reversal, <= 2.5 L); for 20°/20°,
+    first overshoot <= 25°.
+
+    Parameters
+    ----------
+    params : dict, optional
+        ``rudder_deg`` (10), ``heading_deg`` (10), ``h`` (0.1 s), model parameters.
+
+    Returns
+    -------
+    Result with ``first_overshoot_deg``, ``second_overshoot_deg``, ``imo``, the times
+    (``reversal_times``, ``first_overshoot_time``, ``second_overshoot_time``, s),
+    ``initial_turning_distance`` (m), ``params``; ``data`` holds the trajectory.
+    """
+    spec = {k: (10.0,) + MANOEUVRE_PARAMS[k][1:] if k == "rudder_deg" else MANOEUVRE_PARAMS[k]
+            for k in ("rudder_deg", "heading_deg", "h")}
+    own, mp = split_params(params, spec, exclude=_NO_CURRENT)
+    _check_rudder(own["rudder_deg"], mp)
+    _check_heading(own["heading_deg"])
+    pv = _pvec(mp)
+    P = dict(zip(_model().param_names, pv))
+    rudder, heading, h = math.radians(own["rudder_deg"]), math.radians(own["heading_deg"]), own["h"]
+    traj, revs, peaks = _zigzag_run(pv, rudder, heading, h, 2, backend)
+    ipsi = STATE_NAMES.index("psi")
+    ov1 = math.degrees(peaks[0][1][ipsi] - heading)
+    ov2 = math.degrees(-heading - peaks[1][1][ipsi])
+    t, X, dc = traj.arrays()
+    L, U0 = P["L"], P["U0"]
+    # distance run to the first reversal (trapezoid on the samples, the last interval partial)
+    first = t <= revs[0][0]
+    sp = _ground_speed(X, U0)
+    dist1 = float(np.sum(np.diff(t[first]) * (sp[first][1:] + sp[first][:-1]) / 2))
+    lim1, lim2 = imo_zigzag_limits(L, U0)
+    pair = (round(own["rudder_deg"], 9), round(own["heading_deg"], 9))
+    imo = {"L": L, "U": U0, "L_over_U": L / U0}
+    if pair == (10.0, 10.0):
+        imo["first_overshoot"] = _criterion(ov1, lim1, True, "deg",
+                                            "10/10 first overshoot (limit by L/U)")
+        imo["second_overshoot"] = _criterion(ov2, lim2, True, "deg",
+                                             "10/10 second overshoot (limit by L/U)")
+        imo["initial_turning"] = _criterion(dist1, 2.5 * L, True, "m",
+                                            "distance run by 10 deg heading change <= 2.5 L")
+    elif pair == (20.0, 20.0):
+        imo["first_overshoot"] = _criterion(ov1, 25.0, True, "deg", "20/20 first overshoot <= 25")
+    else:
+        imo["note"] = "IMO MSC.137(76) sets limits for the 10/10 and 20/20 zig-zags only"
+    return Result({
+        "first_overshoot_deg": ov1, "second_overshoot_deg": ov2, "imo": imo,
+        "reversal_times": [r[0] for r in revs],
+        "first_overshoot_time": peaks[0][0], "second_overshoot_time": peaks[1][0],
+        "initial_turning_distance": dist1,
+        "rudder_deg": own["rudder_deg"], "heading_deg": own["heading_deg"], "h": h,
+        "backend": backend, "params": {**own, **mp},
+    }, data={"t": t, "X": X, "delta_c": dc, "reversals": revs, "peaks": peaks,
+             "heading": heading})
