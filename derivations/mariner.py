@@ -69,7 +69,9 @@ IDENTIFY_PARAMS = {
     "noise_deg": (0.0, "nonnegative", "deg", "standard deviation of the heading measurement noise"),
     "seed": (0.0, "nonnegative", "", "seed of the noise generator (integer)"),
     "sample": (1.0, "positive", "s", "sampling interval of the trial data"),
-    "reversals": (4.0, "positive", "", "rudder reversals in the trial (integer >= 2)"),
+    "reversals": (4.0, "positive", "", "rudder reversals in each trial (integer >= 2); the "
+                                        "record ends at the heading extremum after the last"),
+    "sides": (2.0, "positive", "", "2: a starboard-first and a port-first trial, 1: starboard only"),
 }
 MISSION_PARAMS = {
     "zeta": (1.0, "positive", "", "heading-loop relative damping"),
@@ -448,8 +450,9 @@ def _circle_fit(x, y):
 
 
 # ------------------------------------------------------------------------------------ zig-zag
-def _zigzag_run(pv, rudder, heading, h, reversals, backend="c", name="heading_deg"):
-    """Zig-zag from rest: starboard first, rudder reversed at ±heading (instants inside the step).
+def _zigzag_run(pv, rudder, heading, h, reversals, backend="c", name="heading_deg", first=1.0):
+    """Zig-zag from rest: starboard first (``first`` = −1: port first), rudder reversed at
+    ±heading (instants inside the step).
 
     Returns the trajectory, the reversal events [(t, x)], the extrema [(t, x)] after each
     reversal (the overshoot peaks), with the rudder command of each leg.
@@ -457,7 +460,7 @@ def _zigzag_run(pv, rudder, heading, h, reversals, backend="c", name="heading_de
     ipsi = STATE_NAMES.index("psi")
     x, t0 = np.zeros(len(STATE_NAMES)), 0.0
     traj, revs, peaks = _Traj(), [], []
-    sign = 1.0
+    sign = float(first)
     ir = STATE_NAMES.index("r")
     for i in range(reversals + 1):
         dc = sign * rudder
@@ -555,3 +558,365 @@ def zigzag(params=None, backend="c"):
         "backend": backend, "params": {**own, **mp},
     }, data={"t": t, "X": X, "delta_c": dc, "reversals": revs, "peaks": peaks,
              "heading": heading})
+
+
+# ------------------------------------------------------------------------------------ identification
+def _check_int(name, value, lo):
+    if value != int(value) or value < lo:
+        raise ParameterError(name, f"must be an integer >= {lo}", value)
+    return int(value)
+
+
+@functools.lru_cache(maxsize=None)
+def _nomoto_fit_step(dt):
+    """RK4 step of the first-order Nomoto model with offset, δ linear over the step.
+
+    ψ̇ = r, ṙ = (K (δ + δ0) − r)/T from :func:`gnc_sym.models.ship.nomoto` (``disturbance=True``:
+    the offset is its ``d``); k1 at δ_k, k2 and k3 at (δ_k + δ_{k+1})/2, k4 at δ_{k+1}.
+    (z = [ψ, r], [δ_k, δ_{k+1}], θ = [K, T, δ0]) -> z_next.
+    """
+    nom = ship.nomoto(disturbance=True)
+    assert nom.param_names == ["T", "K", "d"]
+    z, dd, th = ca.SX.sym("z", 2), ca.SX.sym("dd", 2), ca.SX.sym("theta", 3)
+    pn = ca.vertcat(th[1], th[0], th[2])
+
+    def f(zz, de):
+        return ca.vertcat(zz[1], nom.f(zz[1], de, pn))
+
+    dm = (dd[0] + dd[1]) / 2
+    k1 = f(z, dd[0])
+    k2 = f(z + dt / 2 * k1, dm)
+    k3 = f(z + dt / 2 * k2, dm)
+    k4 = f(z + dt * k3, dd[1])
+    z_next = z + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("nomoto_fit_step", [z, dd, th], [z_next], ["z", "dd", "theta"], ["z_next"])
+
+
+def fit_nomoto(records, theta0=(0.1, 50.0, 0.0)):
+    """Least-squares fit of T ṙ + r = K (δ + δ0), ψ̇ = r to heading records (CasADi NLP, IPOPT).
+
+    min over θ = (K, T, δ0) of ½ Σ_j Σ_k (ψ_jk − ψ̂_jk(θ))², with ψ̂_j the RK4 solution of record
+    j from ψ̂_j0 = ψ_j0, r̂_j0 = 0 driven by its measured rudder δ_j (linear between samples), a
+    ``mapaccum`` of :func:`_nomoto_fit_step` (exact derivatives for IPOPT). The covariance is
+    Gauss–Newton, Cov = σ² (JᵀJ)⁻¹ with J = ∂(ψ − ψ̂)/∂θ and σ² = RSS/(n − 3) (Ljung, *System
+    Identification*, 2nd ed., 1999, §9.3).
+
+    Parameters
+    ----------
+    records : list of (t, psi, delta)
+        Uniform sample times (s, the same interval in every record), heading (rad) and rudder
+        angle (rad), each of shape (n_j,), starting from straight motion (r = 0).
+    theta0 : initial guess (K, T, δ0).
+
+    Returns
+    -------
+    dict with ``K`` (1/s), ``T`` (s), ``offset`` (rad), ``residual_rms``, ``residual_max`` (rad),
+    ``cov`` (3x3, order K, T, offset), ``std`` (3,), ``corr`` (3x3), ``JtJ``, ``success``, ``n``
+    and ``prediction`` (the fitted heading of each record).
+    """
+    recs = [tuple(np.asarray(a, float) for a in rec) for rec in records]
+    dt = float(recs[0][0][1] - recs[0][0][0])
+    for t, psi, delta in recs:
+        if (t.size < 5 or psi.shape != t.shape or delta.shape != t.shape
+                or not np.allclose(np.diff(t), dt, rtol=1e-9, atol=1e-12)):
+            raise GncError("fit_nomoto: every record needs at least 5 samples of (t, psi, delta) "
+                           "at the same uniform interval")
+    step = _nomoto_fit_step(dt)
+    scale = np.array([0.1, 100.0, 0.01])  # K, T, offset in units of their expected size
+    thp = ca.MX.sym("theta", 3)
+    res = []
+    for t, psi, delta in recs:
+        n = t.size
+        Z = step.mapaccum(n - 1)(ca.DM([psi[0], 0.0]), ca.DM(np.vstack([delta[:-1], delta[1:]])),
+                                 ca.repmat(thp, 1, n - 1))
+        res.append(ca.DM(psi[1:]) - Z[0, :].T)
+    e = ca.vertcat(*res)
+    w = ca.MX.sym("w", 3)
+    e_w = ca.substitute(e, thp, w * ca.DM(scale)) * (180.0 / math.pi)  # in deg
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.tol": 1e-12, "ipopt.max_iter": 500}
+    solver = ca.nlpsol("nomoto_fit", "ipopt", {"x": w, "f": 0.5 * ca.sumsqr(e_w)}, opts)
+    lbw, ubw = np.array([1e-4, 1.0, -0.3]) / scale, np.array([10.0, 5000.0, 0.3]) / scale
+    sol = solver(x0=np.asarray(theta0, float) / scale, lbx=lbw, ubx=ubw)
+    theta = np.array(sol["x"]).ravel() * scale
+    # Gauss-Newton covariance in the physical parameters (residual in rad)
+    ef = ca.Function("res", [thp], [e, ca.jacobian(e, thp)])
+    r, Jr = (np.array(v) for v in ef(theta))
+    r = r.ravel()
+    n_res = r.size
+    rss = float(r @ r)
+    cov = rss / max(n_res - 3, 1) * np.linalg.inv(Jr.T @ Jr)
+    std = np.sqrt(np.diag(cov))
+    preds, off = [], 0
+    for t, psi, _d in recs:
+        m = t.size - 1
+        preds.append(np.r_[psi[0], psi[1:] - r[off:off + m]])
+        off += m
+    return {"K": float(theta[0]), "T": float(theta[1]), "offset": float(theta[2]),
+            "residual_rms": math.sqrt(rss / n_res), "residual_max": float(np.max(np.abs(r))),
+            "cov": cov, "std": std, "corr": cov / np.outer(std, std), "JtJ": Jr.T @ Jr,
+            "success": bool(solver.stats()["success"]), "n": n_res, "prediction": preds,
+            "residual": lambda th: np.array(ef(th)[0]).ravel()}
+
+
+def identify(params=None, backend="c"):
+    """Identify the first-order Nomoto model with rudder offset from a simulated zig-zag trial.
+
+    The trials are :func:`zigzag`'s manoeuvre, starboard first and (``sides`` = 2, default) port
+    first, each run on for ``reversals`` rudder reversals (default 4, i.e. five rudder executes)
+    up to the heading extremum after the last one (generated C), sampled every ``sample`` seconds
+    (heading and rudder angle, linear interpolation of the stored run), with Gaussian heading
+    noise of ``noise_deg`` (seed ``seed``) if asked; one (K, T, δ0) is fitted to both records by
+    :func:`fit_nomoto`. The comparison with the derived model (:func:`nomoto`, T = T1 + T2 − T3)
+    is made for K, T and for K/T, the high-frequency gain a zig-zag excites (it sets the PD
+    gain K_p = T ω_n²/K); the correlation of the K and T estimates and their relative standard
+    deviations show how poorly K and T are identifiable separately from one zig-zag.
+
+    Returns
+    -------
+    Result with ``K`` (1/s), ``T`` (s), ``offset_deg``, ``residual_deg`` (RMS heading residual),
+    ``residual_max_deg``, ``std`` (of K, T, offset_deg), ``K_over_T`` and its std,
+    ``derived``, ``rel_diff``, ``identifiability`` (correlation, relative std devs, condition
+    number of the scaled JᵀJ, a sentence with the numbers), ``params``.
+    """
+    own, mp = split_params(params, IDENTIFY_PARAMS, exclude=_NO_CURRENT)
+    _check_rudder(own["rudder_deg"], mp)
+    _check_heading(own["heading_deg"])
+    seed = _check_int("seed", own["seed"], 0)
+    reversals = _check_int("reversals", own["reversals"], 2)
+    sides = _check_int("sides", own["sides"], 1)
+    if sides > 2:
+        raise ParameterError("sides", "must be 1 (starboard first) or 2 (both trials)", sides)
+    pv = _pvec(mp)
+    rudder, heading = math.radians(own["rudder_deg"]), math.radians(own["heading_deg"])
+    ipsi, idl = STATE_NAMES.index("psi"), STATE_NAMES.index("delta")
+    rng = np.random.default_rng(seed)
+    records, trials = [], []
+    for first in ((1.0, -1.0) if sides == 2 else (1.0,)):
+        traj, _revs, _peaks = _zigzag_run(pv, rudder, heading, own["h"], reversals, backend,
+                                          first=first)
+        t, X, _dc = traj.arrays()
+        ts = np.arange(0.0, t[-1] + 1e-9, own["sample"])
+        if ts.size < 10:
+            raise ParameterError("sample", f"too long for a trial of {t[-1]:.0f} s",
+                                 own["sample"])
+        psi = np.interp(ts, t, X[:, ipsi])
+        delta = np.interp(ts, t, X[:, idl])
+        psi_m = psi + math.radians(own["noise_deg"]) * rng.standard_normal(ts.size)
+        psi_m[0] = psi[0]  # the execute point: heading known
+        records.append((ts, psi_m, delta))
+        trials.append({"first": "starboard" if first > 0 else "port", "t": ts, "psi": psi,
+                       "psi_meas": psi_m, "delta": delta})
+    fit = fit_nomoto(records)
+    for tr, pred in zip(trials, fit["prediction"]):
+        tr["psi_fit"] = pred
+    der = nomoto(mp)
+    K, T = fit["K"], fit["T"]
+    g = np.array([1.0 / T, -K / T**2, 0.0])  # d(K/T)/dθ
+    kt_std = float(math.sqrt(g @ fit["cov"] @ g))
+    std = fit["std"]
+    scale = np.array([K, T, 1.0])  # relative conditioning of K, T (offset in rad)
+    JtJs = fit["JtJ"] * np.outer(scale, scale)
+    ev = np.linalg.eigvalsh(JtJs[:2, :2])
+    rho = float(fit["corr"][0, 1])
+    idf = {
+        "corr_K_T": rho, "rel_std_K": float(std[0] / K), "rel_std_T": float(std[1] / T),
+        "rel_std_K_over_T": kt_std / (K / T),
+        "condition_number_K_T": float(ev.max() / ev.min()),
+        "K_rel_error": K / der["K"] - 1, "T_rel_error": T / der["T"] - 1,
+    }
+    # along the valley: K and T scaled together to the derived T, K/T and the offset kept
+    th_v = np.array([K * der["T"] / T, der["T"], fit["offset"]])
+    rv = fit["residual"](th_v)
+    idf["residual_deg_at_derived_T"] = math.degrees(math.sqrt(float(rv @ rv) / rv.size))
+    idf["statement"] = (
+        f"K and T are poorly identifiable separately from one {own['rudder_deg']:g}/"
+        f"{own['heading_deg']:g} zig-zag: their estimates are correlated with rho = {rho:.4f} "
+        f"(relative std devs {100 * idf['rel_std_K']:.2g} % and {100 * idf['rel_std_T']:.2g} % "
+        f"against {100 * idf['rel_std_K_over_T']:.2g} % for K/T; condition number of the "
+        f"relative K-T information {idf['condition_number_K_T']:.3g}), and they miss the derived "
+        f"K, T by {100 * idf['K_rel_error']:+.1f} % and {100 * idf['T_rel_error']:+.1f} % while "
+        f"K/T is within {100 * abs((K / T) / (der['K'] / der['T']) - 1):.1f} %; moving T to the "
+        f"derived {der['T']:.1f} s with K/T kept raises the heading residual from "
+        f"{math.degrees(fit['residual_rms']):.2f} deg to {idf['residual_deg_at_derived_T']:.2f} "
+        "deg.")
+    res = Result({
+        "K": K, "T": T, "offset_deg": math.degrees(fit["offset"]),
+        "residual_deg": math.degrees(fit["residual_rms"]),
+        "residual_max_deg": math.degrees(fit["residual_max"]),
+        "std": {"K": float(std[0]), "T": float(std[1]), "offset_deg": math.degrees(std[2])},
+        "K_over_T": K / T, "K_over_T_std": kt_std,
+        "derived": {"K": der["K"], "T": der["T"], "K_over_T": der["K"] / der["T"]},
+        "rel_diff": {"K": K / der["K"] - 1, "T": T / der["T"] - 1,
+                     "K_over_T": (K / T) / (der["K"] / der["T"]) - 1},
+        "identifiability": idf, "samples": int(fit["n"]),
+        "trials": [{"first": tr["first"], "duration": float(tr["t"][-1])} for tr in trials],
+        "success": fit["success"], "backend": backend,
+        "params": {**own, **mp},
+    }, data={"trials": trials})
+    return res
+
+
+# ------------------------------------------------------------------------------------ mission
+MISSION_STATES = STATE_NAMES + ["waypoint"]
+
+
+@functools.lru_cache(maxsize=8)
+def _mission_step(waypoints, R, h):
+    """One RK4 step of the mission loop on the nonlinear Mariner: (x, p) -> (x_next, delta_c).
+
+    x = [u, v, r, N, E, ψ, δ, k] (k the active waypoint, switched at the start of the step in
+    the circle of acceptance or by the along-track test), δ_c from Problem 1's LOS + PD law
+    (:func:`gnc_sym.derivations.ship_scenarios.autopilot_law`), p = [model parameters; K_p, K_d,
+    Δ, δ_max of the autopilot].
+    """
+    from gnc_sym.derivations.ship_scenarios import autopilot_law
+
+    wpm = WaypointManager(np.asarray(waypoints), R, cyclic=False, switching="both", name="R")
+    m = _model()
+    n_p, nx = len(m.params), len(STATE_NAMES)
+    x = ca.SX.sym("x", nx + 1)
+    u = ca.SX.sym("delta_c")
+    p = ca.SX.sym("p", n_p + 4)
+    Kp, Kd, Delta, dmax = (p[n_p + i] for i in range(4))
+    iN, iE, ipsi, ir = (STATE_NAMES.index(n) for n in ("N", "E", "psi", "r"))
+    plant = ca.Function("mariner_plant", [x, u, p],
+                        [ca.vertcat(m.f(x[:nx], u, p[:n_p]), 0)], ["x", "delta_c", "p"],
+                        ["xdot"])
+    a, b = wpm.segment(x[nx])
+    dc = autopilot_law((x[iN], x[iE], x[ipsi], x[ir]), a, b, Kp, Kd, Delta, dmax)[0]
+    controller = ca.Function("mariner_autopilot", [x, p], [dc], ["x", "p"], ["delta_c"])
+    update = ca.Function("mariner_waypoint_switch", [x, p],
+                         [ca.vertcat(x[:nx], wpm.update(x[nx], x[iN], x[iE]))], ["x", "p"],
+                         ["x_plus"])
+    return sim.closed_loop_step(plant, controller, h, update=update, name="mariner_waypoints_step")
+
+
+def _leg_errors(wps, N, E, k):
+    """Cross-track error of each sample to its active leg, and the largest |y_e| on the legs
+    after the ship has first crossed each leg's line (the corner approach excluded)."""
+    n = len(wps)
+    act = np.clip(np.rint(k).astype(int), 1, n - 1)
+    a, b = wps[act - 1], wps[act]
+    y_e = path_errors(N, E, a.T, b.T)[1]
+    worst = 0.0
+    starts = np.r_[0, np.nonzero(np.diff(act))[0] + 1]
+    ends = np.r_[starts[1:], len(act)]
+    for s0, s1 in zip(starts, ends):
+        y = y_e[s0:s1]
+        cross = np.nonzero(np.sign(y[1:]) != np.sign(y[:-1]))[0]
+        if cross.size and cross[0] + 1 < y.size:
+            worst = max(worst, float(np.max(np.abs(y[cross[0] + 1:]))))
+    return y_e, worst
+
+
+def _design(T, K, U, P, legs):
+    from gnc_sym.derivations.ship_scenarios import mission_design, pd_gains
+
+    wn, Kp, Kd = pd_gains(T, K, P["zeta"], P["omega_b"])
+    d = mission_design(T, K, U, math.radians(P["delta_max_deg"]))
+    Delta = P["Delta"] if P["Delta"] is not None else d["lookahead"]
+    R = P["R"] if P["R"] is not None else min(d["acceptance_radius"], 0.5 * float(legs.min()))
+    return {"T": T, "K": K, "omega_n": wn, "Kp": Kp, "Kd": Kd, "Delta": Delta, "R": R}
+
+
+def _summary(t, N, E, k, dc, wps, h):
+    n = len(wps)
+    done = np.nonzero(k >= n)[0]
+    end = int(done[0]) if done.size else len(k) - 1
+    y_e, on_legs = _leg_errors(wps, N[:end + 1], E[:end + 1], k[:end + 1])
+    d = np.asarray(dc[:end])
+    return {"waypoints_reached": int(np.count_nonzero(np.diff(k[:end + 1]))),
+            "waypoints_total": n - 1, "finished": bool(done.size),
+            "max_cross_track": float(np.max(np.abs(y_e))), "max_overshoot": on_legs,
+            "rms_cross_track": float(np.sqrt(np.mean(y_e**2))),
+            "max_abs_rudder_deg": math.degrees(float(np.max(np.abs(d)))) if d.size else 0.0,
+            "mean_abs_rudder_deg": math.degrees(float(np.mean(np.abs(d)))) if d.size else 0.0,
+            "time": float(t[end])}, end, y_e
+
+
+def mission(params=None, steps=None, identified=False, backend="c"):
+    """Problem 1's LOS + PD waypoint autopilot on the nonlinear Mariner, beside its linear prediction.
+
+    Design (Problem 1's code, :mod:`gnc_sym.derivations.ship_scenarios`): the Nomoto model of
+    :func:`nomoto` (first order, T = T1 + T2 − T3, K), PD gains K_p = T ω_n²/K,
+    K_d = (2ζω_n T − 1)/K with ω_n from the bandwidth ω_b (``pd_gains``), lookahead Δ and circle
+    of acceptance R from the turning ability (``mission_design``; R at most half the shortest
+    leg), δ_c = sat(−K_p ssa(ψ − ψ_d) − K_d r) with ψ_d = χ_p + atan(−y_e/Δ) (``autopilot_law``).
+    The loop runs on the nonlinear model (rudder servo, limits and the hull's asymmetry
+    included), optionally in a current, in generated C (RK4, h); the linear prediction is
+    ``run_mission`` on the Nomoto ship at U0 with the same design. With ``identified`` the
+    design is also made from the Nomoto model of :func:`identify` (10/10 zig-zags) and run.
+
+    Parameters
+    ----------
+    params : dict, optional
+        :data:`MISSION_PARAMS` (``zeta``, ``omega_b``, ``delta_max_deg``, ``h``, ``Delta``, ``R``,
+        ``V_c``, ``beta_c_deg``) and model parameters (``U0``, ...).
+    steps : int, optional
+        RK4 steps (default: three times the sailing time of the path).
+
+    Returns
+    -------
+    Result with ``waypoints`` (m), ``design``, ``nonlinear`` and ``linear`` summaries
+    (``waypoints_reached``, ``waypoints_total``, ``finished``, ``max_cross_track`` (m, largest
+    |y_e| to the active leg over the run, corners included: right after a switch |y_e| starts at
+    up to R, as in Problem 1's ``run_mission``), ``max_overshoot`` (m, largest |y_e| on a leg
+    after the ship first crossed its line), ``rms_cross_track``, ``max_abs_rudder_deg``,
+    ``mean_abs_rudder_deg`` (command), ``time`` (s)) and, with
+    ``identified``, ``identified`` (design and nonlinear summary); ``data`` holds the runs.
+    """
+    from gnc_sym.derivations.ship_scenarios import run_mission
+
+    own, mp = split_params(params, MISSION_PARAMS, exclude=_NO_CURRENT)
+    mp = dict(mp, V_c=own["V_c"], beta_c=math.radians(own["beta_c_deg"]))
+    pv = _pvec(mp)
+    P = dict(zip(_model().param_names, pv))
+    L, U0, h = P["L"], P["U0"], own["h"]
+    wps = np.asarray(MISSION_WAYPOINTS_L, float) * L
+    legs = np.hypot(*np.diff(wps, axis=0).T)
+    if steps is None:
+        steps = int(math.ceil(3.0 * legs.sum() / U0 / h)) + 1
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+        raise ParameterError("steps", "must be an integer >= 1", steps)
+    steps = int(steps)
+    nom = nomoto({k: v for k, v in mp.items() if k not in ("V_c", "beta_c")})
+    designs = {"derived": _design(nom["T"], nom["K"], U0, own, legs)}
+    ident = None
+    if identified:
+        ident = identify({k: v for k, v in mp.items() if k not in ("V_c", "beta_c")})
+        designs["identified"] = _design(ident["T"], ident["K"], U0, own, legs)
+    for d in designs.values():  # refuse before any run
+        WaypointManager(wps, d["R"], cyclic=False, switching="both", name="R")
+    out = Result({"waypoints": wps, "L": L, "U0": U0, "current": {"V_c": own["V_c"],
+                  "beta_c_deg": own["beta_c_deg"]}, "steps": steps, "h": h,
+                  "design": designs["derived"]})
+    data = {}
+    x0 = np.zeros(len(MISSION_STATES))
+    x0[-1] = 1.0
+    for name, d in designs.items():
+        step = _mission_step(tuple(map(tuple, wps)), float(d["R"]), h)
+        q = np.r_[pv, d["Kp"], d["Kd"], d["Delta"], math.radians(own["delta_max_deg"])]
+        res = sim.simulate(step, x0, steps, params=q, backend=backend,
+                           state_names=MISSION_STATES, dt=h)
+        summ, end, y_e = _summary(res.t, res["N"], res["E"], res["waypoint"],
+                                  res.outputs["delta_c"], wps, h)
+        summ["backend"] = res.backend
+        data[name] = {"res": res, "end": end, "y_e": y_e}
+        if name == "derived":
+            out["nonlinear"] = summ
+        else:
+            out["identified"] = {"design": d, "nonlinear": summ,
+                                 "K": ident["K"], "T": ident["T"]}
+    d = designs["derived"]
+    lin = run_mission({"T": d["T"], "K": d["K"], "U": U0, "zeta": own["zeta"],
+                       "omega_b": own["omega_b"], "delta_max_deg": own["delta_max_deg"],
+                       "Delta": d["Delta"], "R": d["R"], "waypoints": wps.tolist(),
+                       "switching": "both", "h": h})
+    lsum, lend, ly = _summary(lin["t"], lin["N"], lin["E"], lin["waypoint"], lin["delta"], wps, h)
+    out["linear"] = lsum
+    data["linear"] = {"t": lin["t"], "N": lin["N"], "E": lin["E"], "delta": lin["delta"],
+                      "y_e": ly, "end": lend}
+    out["params"] = {**own, **mp}
+    out.data = data
+    return out
