@@ -47,7 +47,8 @@ from gnc_sym.models import ship
 from gnc_sym.symbolic import to_sympy
 
 __all__ = ["VESSELS", "PUBLISHED", "nomoto", "nomoto_symbolic", "turning_circle", "zigzag",
-           "identify", "mission", "imo_zigzag_limits", "MISSION_WAYPOINTS_L", "STATE_NAMES"]
+           "identify", "mission", "imo_zigzag_limits", "check_params", "fit_nomoto",
+           "simulate_waypoints", "SCENARIOS", "MISSION_WAYPOINTS_L", "STATE_NAMES"]
 
 VESSELS = {"mariner": mariner_model.mariner}
 STATE_NAMES = list(mariner_model.STATE_NAMES)
@@ -146,6 +147,39 @@ def _check_rudder(rudder_deg, mp):
                              rudder_deg)
 
 
+def check_params(kind, params=None):
+    """Every refusal of a command, decided before any computation: (own, model overrides).
+
+    ``kind`` is ``"nomoto"``, ``"turning-circle"``, ``"zigzag"``, ``"identify"`` or
+    ``"mission"``. Unknown names, values outside their domains (``U0 <= 0``, ...), ``rudder_deg``
+    outside (0, δ_max], ``heading_deg <= 0``, a non-integer ``seed`` or ``reversals`` raise
+    :class:`ParameterError` naming the parameter.
+    """
+    if kind == "nomoto":
+        return split_params(params, {})
+    if kind == "turning-circle":
+        own, mp = split_params(params, {k: MANOEUVRE_PARAMS[k] for k in ("rudder_deg", "h")},
+                               exclude=_NO_CURRENT)
+    elif kind == "zigzag":
+        spec = dict(MANOEUVRE_PARAMS, rudder_deg=(10.0,) + MANOEUVRE_PARAMS["rudder_deg"][1:])
+        own, mp = split_params(params, spec, exclude=_NO_CURRENT)
+    elif kind == "identify":
+        own, mp = split_params(params, IDENTIFY_PARAMS, exclude=_NO_CURRENT)
+        _check_int("seed", own["seed"], 0)
+        _check_int("reversals", own["reversals"], 2)
+        if _check_int("sides", own["sides"], 1) > 2:
+            raise ParameterError("sides", "must be 1 (starboard first) or 2 (both trials)",
+                                 own["sides"])
+    elif kind == "mission":
+        return split_params(params, MISSION_PARAMS, exclude=_NO_CURRENT)
+    else:
+        raise ValueError(f"unknown kind {kind!r}")
+    _check_rudder(own["rudder_deg"], mp)
+    if "heading_deg" in own:
+        _check_heading(own["heading_deg"])
+    return own, mp
+
+
 # ------------------------------------------------------------------------------------ Nomoto
 @functools.lru_cache(maxsize=None)
 def nomoto_symbolic():
@@ -207,7 +241,7 @@ def nomoto(params=None):
     meaningful at the default U0), ``poles``, ``transfer_function`` (SymPy in s, numbers),
     ``symbolic`` (K and T3 as expressions), ``params`` (the model parameters set), ``check``.
     """
-    _own, mp = split_params(params, {})
+    _own, mp = check_params("nomoto", params)
     m = _model()
     sys = m.linearise(x0=np.zeros(len(m.states)), u0=np.zeros(1), p=mp)
     iv, ir, idl = (m.state_names.index(n) for n in ("v", "r", "delta"))
@@ -392,9 +426,7 @@ def turning_circle(params=None, backend="c"):
     ``times`` (s), ``steady_radius_fit``, ``steady_yaw_rate``, ``steady_speed``, ``params``;
     ``data`` holds the track.
     """
-    own, mp = split_params(params, {k: MANOEUVRE_PARAMS[k] for k in ("rudder_deg", "h")},
-                           exclude=_NO_CURRENT)
-    _check_rudder(own["rudder_deg"], mp)
+    own, mp = check_params("turning-circle", params)
     pv = _pvec(mp)
     P = dict(zip(_model().param_names, pv))
     h, dc = own["h"], math.radians(own["rudder_deg"])
@@ -517,11 +549,7 @@ def zigzag(params=None, backend="c"):
     (``reversal_times``, ``first_overshoot_time``, ``second_overshoot_time``, s),
     ``initial_turning_distance`` (m), ``params``; ``data`` holds the trajectory.
     """
-    spec = {k: (10.0,) + MANOEUVRE_PARAMS[k][1:] if k == "rudder_deg" else MANOEUVRE_PARAMS[k]
-            for k in ("rudder_deg", "heading_deg", "h")}
-    own, mp = split_params(params, spec, exclude=_NO_CURRENT)
-    _check_rudder(own["rudder_deg"], mp)
-    _check_heading(own["heading_deg"])
+    own, mp = check_params("zigzag", params)
     pv = _pvec(mp)
     P = dict(zip(_model().param_names, pv))
     rudder, heading, h = math.radians(own["rudder_deg"]), math.radians(own["heading_deg"]), own["h"]
@@ -679,14 +707,8 @@ def identify(params=None, backend="c"):
     ``derived``, ``rel_diff``, ``identifiability`` (correlation, relative std devs, condition
     number of the scaled JᵀJ, a sentence with the numbers), ``params``.
     """
-    own, mp = split_params(params, IDENTIFY_PARAMS, exclude=_NO_CURRENT)
-    _check_rudder(own["rudder_deg"], mp)
-    _check_heading(own["heading_deg"])
-    seed = _check_int("seed", own["seed"], 0)
-    reversals = _check_int("reversals", own["reversals"], 2)
-    sides = _check_int("sides", own["sides"], 1)
-    if sides > 2:
-        raise ParameterError("sides", "must be 1 (starboard first) or 2 (both trials)", sides)
+    own, mp = check_params("identify", params)
+    seed, reversals, sides = (int(own[k]) for k in ("seed", "reversals", "sides"))
     pv = _pvec(mp)
     rudder, heading = math.radians(own["rudder_deg"]), math.radians(own["heading_deg"])
     ipsi, idl = STATE_NAMES.index("psi"), STATE_NAMES.index("delta")
@@ -868,7 +890,7 @@ def mission(params=None, steps=None, identified=False, backend="c"):
     """
     from gnc_sym.derivations.ship_scenarios import run_mission
 
-    own, mp = split_params(params, MISSION_PARAMS, exclude=_NO_CURRENT)
+    own, mp = check_params("mission", params)
     mp = dict(mp, V_c=own["V_c"], beta_c=math.radians(own["beta_c_deg"]))
     pv = _pvec(mp)
     P = dict(zip(_model().param_names, pv))
@@ -920,3 +942,52 @@ def mission(params=None, steps=None, identified=False, backend="c"):
     out["params"] = {**own, **mp}
     out.data = data
     return out
+
+
+# ------------------------------------------------------------------------------------ scenario
+def simulate_waypoints(steps=None, out=None, plots=None, force=False, params=None):
+    """The ``mariner-waypoints`` scenario (``gnc-sym simulate``): :func:`mission` in generated C.
+
+    Parameters as docs/PROTOCOL.md: ``steps`` (RK4 steps, default three times the sailing time),
+    ``out`` (CSV of t and the eight states of the nonlinear run, written whole, refused if it
+    exists unless ``force``), ``plots`` (folder for ``mission_track.png`` and
+    ``mission_cross_track_rudder.png``, refused if not empty unless ``force``), ``params``
+    (:data:`MISSION_PARAMS` and model parameters).
+
+    Returns
+    -------
+    dict: ``steps``, ``dt``, ``final_state``, the design, the ``nonlinear`` and ``linear``
+    summaries, ``files``.
+    """
+    from gnc_sym.io import prepare_out_dir, refuse_existing_file
+
+    check_params("mission", params)  # refusals before any work
+    if steps is not None and (isinstance(steps, bool) or int(steps) != steps or steps < 1):
+        raise ParameterError("steps", "must be an integer >= 1", steps)
+    if out is not None:
+        refuse_existing_file(out, force)
+    folder = prepare_out_dir(plots, force) if plots is not None else None
+    res = mission(params, steps=steps)
+    run = res.data["derived"]["res"]
+    final = run.final()
+    final["waypoint"] = int(round(final["waypoint"]))
+    summary = {"steps": res["steps"], "dt": res["h"], "final_state": final,
+               "design": res["design"], "nonlinear": res["nonlinear"], "linear": res["linear"],
+               "backend": res["nonlinear"]["backend"], "files": []}
+    if out is not None:
+        summary["files"].append(str(run.to_csv(out, overwrite=force)))
+    if folder is not None:
+        from gnc_sym.derivations.mariner_report import plot_mission
+
+        summary["files"] += plot_mission(res, folder)
+    return summary
+
+
+def _scenario():
+    from types import SimpleNamespace
+
+    return SimpleNamespace(simulate=simulate_waypoints, params=MISSION_PARAMS,
+                           doc="Problem 1's LOS + PD autopilot on the nonlinear Mariner")
+
+
+SCENARIOS = {"mariner-waypoints": _scenario()}
