@@ -336,7 +336,7 @@ def _run_until(x0, t0, pv, dc, h, g, t_max, backend="c"):
         res = sim.simulate(_step(), x, _CHUNK, params=q, backend=backend,
                            state_names=STATE_NAMES, dt=h)
         X = res.x
-        gv = np.array([g(row) for row in X])
+        gv = np.asarray(g(X))  # g works on rows of X (x[..., i])
         idx = np.nonzero((gv[:-1] < 0) & (gv[1:] >= 0))[0]
         if idx.size:
             k = int(idx[0])
@@ -436,7 +436,7 @@ def turning_circle(params=None, backend="c"):
     t0, x = 0.0, x0
     for deg in (90.0, 180.0, 720.0):
         target = math.radians(deg)
-        got = _run_until(x, t0, pv, dc, h, lambda xx, a=target: xx[ipsi] - a, _T_MAX)
+        got = _run_until(x, t0, pv, dc, h, lambda xx, a=target: xx[..., ipsi] - a, _T_MAX)
         if got is None:
             raise ParameterError("rudder_deg", f"the turn never reaches a {deg:g} deg heading "
                                  f"change within {_T_MAX:g} s (rudder {own['rudder_deg']:g} deg)",
@@ -497,9 +497,9 @@ def _zigzag_run(pv, rudder, heading, h, reversals, backend="c", name="heading_de
     for i in range(reversals + 1):
         dc = sign * rudder
         if i < reversals:  # to the next reversal, at psi = sign * heading
-            g = (lambda xx, s=sign: s * xx[ipsi] - heading)
+            g = (lambda xx, s=sign: s * xx[..., ipsi] - heading)
         else:  # after the last reversal: on to the overshoot extremum (r = 0)
-            g = (lambda xx, s=sign: s * xx[ir])
+            g = (lambda xx, s=sign: s * xx[..., ir])
         got = _run_until(x, t0, pv, dc, h, g, _T_MAX, backend)
         if got is None:
             raise ParameterError(name, f"the zig-zag heading {math.degrees(heading):g} deg is never "
