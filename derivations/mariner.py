@@ -185,12 +185,14 @@ def check_params(kind, params=None):
 def nomoto_symbolic():
     """The sway-yaw linearisation and r/δ in SymPy, symbolic in the derivatives, L and U0.
 
-    A = ∂(v̇, ṙ)/∂(v, r), b = ∂(v̇, ṙ)/∂δ at u = v = r = δ = 0 (straight motion at U0), taken by
-    CasADi from the model (exact) and translated to SymPy (:func:`gnc_sym.symbolic.to_sympy`);
-    then G(s) = [0 1] (sI − A)⁻¹ b = (b_r s + a_rv b_v − a_vv b_r) / (s² − tr A s + det A) and
+    The model's SymPy view (:meth:`gnc_sym.model.Model.to_sympy`, translated from the CasADi
+    graph) is differentiated by SymPy at straight motion u = v = r = δ = 0:
+    A = ∂(v̇, ṙ)/∂(v, r), b = ∂(v̇, ṙ)/∂δ — a differentiation independent of CasADi's, which
+    :func:`nomoto` compares with :meth:`Model.linearise`. Then
+    G(s) = [0 1] (sI − A)⁻¹ b = (b_r s + a_rv b_v − a_vv b_r) / (s² − tr A s + det A) and
 
         K = (a_rv b_v − a_vv b_r)/det A,   T3 = b_r/(a_rv b_v − a_vv b_r),
-        T1 T2 = 1/det A,   T1 + T2 = −tr A/det A.
+        T1 T2 = 1/det A,   T1 + T2 = −tr A/det A   ([F21] §7.2).
 
     Returns
     -------
@@ -198,15 +200,15 @@ def nomoto_symbolic():
     ``T1``, ``T2`` (the larger and the smaller root), and ``symbols`` (name -> Symbol).
     """
     m = _model()
-    iv, ir, idl = (m.state_names.index(n) for n in ("v", "r", "delta"))
-    J = ca.jacobian(m.f_expl_expr, m.x)
-    J0 = ca.substitute(J, ca.vertcat(m.x, m.u), ca.DM.zeros(m.x.shape[0] + m.u.shape[0]))
     syms = {n: sympy.Symbol(n, positive=True) for n in ("L", "U0", "m", "Iz", "T_delta")}
-    syms.update({n: sympy.Symbol(n, real=True) for n in m.param_names if n not in syms})
+    syms.update({n: sympy.Symbol(n, real=True) for n in m.param_names + m.state_names
+                 + m.input_names if n not in syms})
+    view = m.to_sympy(symbols=syms)
+    at0 = {syms[n]: 0 for n in m.state_names + m.input_names}
     A = sympy.Matrix(2, 2, lambda i, j: sympy.factor(
-        to_sympy(J0[(iv, ir)[i], (iv, ir)[j]], symbols=syms)))
-    b = sympy.Matrix(2, 1, lambda i, j: sympy.factor(to_sympy(J0[(iv, ir)[i], idl],
-                                                              symbols=syms)))
+        sympy.diff(view[("v", "r")[i]], syms[("v", "r")[j]]).subs(at0)))
+    b = sympy.Matrix(2, 1, lambda i, j: sympy.factor(
+        sympy.diff(view[("v", "r")[i]], syms["delta"]).subs(at0)))
     s = sympy.Symbol("s")
     M = s * sympy.eye(2) - A
     # c (sI - A)^-1 b with c = [0 1]: the adjugate over the determinant
@@ -218,17 +220,25 @@ def nomoto_symbolic():
     T1T2 = sympy.factor(sympy.cancel(1 / det))
     S = sympy.factor(sympy.cancel(-tr / det))
     disc = sympy.sqrt(S**2 - 4 * T1T2)
+    num_G, den_G = sympy.fraction(sympy.together(G))
+    coeffs = sympy.Poly(num_G, s).all_coeffs() + [sympy.Integer(0)] + \
+        sympy.Poly(den_G, s).all_coeffs()
+    args = [syms[n] for n in m.param_names]
+    numeric = sympy.lambdify(args, [K, T3, (S + disc) / 2, (S - disc) / 2], "math")
+    tf = sympy.lambdify(args, coeffs, "math")
+    n_num = len(sympy.Poly(num_G, s).all_coeffs())
     return {"A": A, "b": b, "G": G, "s": s, "K": K, "T3": T3, "T1T2": T1T2, "T1_plus_T2": S,
-            "T1": (S + disc) / 2, "T2": (S - disc) / 2, "symbols": syms}
+            "T1": (S + disc) / 2, "T2": (S - disc) / 2, "symbols": syms,
+            "numeric": numeric, "tf_coefficients": tf, "n_num": n_num}
 
 
 def nomoto(params=None):
     """Second-order Nomoto model of the Mariner derived from its linearisation ([F21] §7.2).
 
-    The numbers come from :meth:`Model.linearise` (A, b in SI units, states [v, r], input δ the
-    rudder state) and, independently, from the SymPy expressions of :func:`nomoto_symbolic`
-    evaluated at the same parameters; both are returned (``check`` holds their largest relative
-    difference). K (1/s), T1, T2, T3, T = T1 + T2 − T3 (s).
+    The numbers come from :meth:`Model.linearise` (exact CasADi Jacobians; A, b in SI units,
+    states [v, r], input δ the rudder state) and, independently, from the SymPy differentiation
+    of the model's SymPy view (:func:`nomoto_symbolic`) evaluated at the same parameters
+    (``check`` holds the largest relative difference of K, T1, T2, T3 between the two). K (1/s), T1, T2, T3, T = T1 + T2 − T3 (s).
 
     Parameters
     ----------
@@ -259,17 +269,23 @@ def nomoto(params=None):
     out = {"K": float(K), "T1": T1, "T2": T2, "T3": float(T3), "T": T1 + T2 - float(T3)}
 
     symb = nomoto_symbolic()
-    vals = {symb["symbols"][n]: v for n, v in zip(m.param_names, m.param_values(mp))}
-    num = {k: float(symb[k].subs(vals)) for k in ("K", "T3", "T1", "T2")}
+    pvals = [float(v) for v in m.param_values(mp)]
+    num = dict(zip(("K", "T3", "T1", "T2"), symb["numeric"](*pvals)))
     check = max(abs(num[k] / out[k] - 1) for k in num)
-    G_num = symb["G"].subs(vals)
+    c = symb["tf_coefficients"](*pvals)
+    nn = symb["n_num"]
+    s_ = symb["s"]
+    num_p, den_p = c[:nn], c[nn + 1:]
+    num_p, den_p = ([a / den_p[-1] for a in v] for v in (num_p, den_p))  # den(0) = 1
+    G_num = (sum(sympy.Float(a, 8) * s_**(nn - 1 - i) for i, a in enumerate(num_p))
+             / sum(sympy.Float(a, 8) * s_**(len(den_p) - 1 - i) for i, a in enumerate(den_p)))
     res = Result(out)
     res.update({
         "A": A, "b": b, "states": ["v", "r"], "input": "delta", "poles": poles.real,
         "published": {k: PUBLISHED[k] for k in ("K", "T1", "T2", "T3", "T")},
         "published_source": PUBLISHED["source"],
         "rel_diff": {k: out[k] / PUBLISHED[k] - 1 for k in ("K", "T1", "T2", "T3", "T")},
-        "transfer_function": sympy.simplify(sympy.N(G_num, 8)),
+        "transfer_function": G_num,
         "symbolic": {"K": symb["K"], "T3": symb["T3"], "A": symb["A"], "b": symb["b"]},
         "check": check, "params": mp,
     })
