@@ -44,7 +44,6 @@ from gnc_sym.guidance import WaypointManager, path_errors
 from gnc_sym.io import Result, resolve_params
 from gnc_sym.models import mariner as mariner_model
 from gnc_sym.models import ship
-from gnc_sym.symbolic import to_sympy
 
 __all__ = ["VESSELS", "PUBLISHED", "nomoto", "nomoto_symbolic", "turning_circle", "zigzag",
            "identify", "mission", "imo_zigzag_limits", "check_params", "fit_nomoto",
@@ -84,6 +83,8 @@ MISSION_PARAMS = {
                                  "the shortest leg)"),
     "V_c": (0.0, "nonnegative", "m/s", "current speed"),
     "beta_c_deg": (0.0, "real", "deg", "current direction (towards, from North)"),
+    "identified": (0.0, "nonnegative", "", "1: also fly the design made on the Nomoto model "
+                                           "identified from zig-zag trials"),
 }
 #: Mission waypoints in ship lengths (N, E): legs of 15-20 L, a starboard and two port turns.
 MISSION_WAYPOINTS_L = ((0.0, 0.0), (20.0, 0.0), (20.0, 15.0), (35.0, 15.0), (35.0, 0.0))
@@ -907,6 +908,7 @@ def mission(params=None, steps=None, identified=False, backend="c"):
     from gnc_sym.derivations.ship_scenarios import run_mission
 
     own, mp = check_params("mission", params)
+    identified = bool(identified or own["identified"])
     mp = dict(mp, V_c=own["V_c"], beta_c=math.radians(own["beta_c_deg"]))
     pv = _pvec(mp)
     P = dict(zip(_model().param_names, pv))
@@ -989,6 +991,7 @@ def simulate_waypoints(steps=None, out=None, plots=None, force=False, params=Non
     final["waypoint"] = int(round(final["waypoint"]))
     summary = {"steps": res["steps"], "dt": res["h"], "final_state": final,
                "design": res["design"], "nonlinear": res["nonlinear"], "linear": res["linear"],
+               **({"identified": res["identified"]} if "identified" in res else {}),
                "backend": res["nonlinear"]["backend"], "files": []}
     if out is not None:
         summary["files"].append(str(run.to_csv(out, overwrite=force)))
