@@ -55,7 +55,7 @@ from gnc_sym.errors import GncError, OutputExistsError, ParameterError
 from gnc_sym.model import check_value
 from gnc_sym.simulate import rk4
 
-__all__ = ["Signal", "Parameter", "Rule", "FmuSystem", "export_fmu", "KINDS", "FMU_CFLAGS"]
+__all__ = ["Signal", "Parameter", "Rule", "FmuSystem", "export_fmu", "check_output_path", "fmu_sources", "model_description", "KINDS", "FMU_CFLAGS"]
 
 #: FMU kinds: ``cs`` (Co-Simulation), ``me`` (Model Exchange).
 KINDS = ("cs", "me")
@@ -475,7 +475,9 @@ def model_description(sys_, kind, guid, stop_time=None):
 
 
 # ------------------------------------------------------------------------------------ export
-def _check_out(path, force):
+def check_output_path(path, force=False):
+    """Refuse an FMU path before any work: not ``*.fmu``, a missing folder, a folder, or an existing
+    file without ``force`` (:class:`ParameterError` / :class:`OutputExistsError`). Returns a Path."""
     path = Path(path)
     if path.suffix != ".fmu":
         raise ParameterError("out", "must be a file name ending in .fmu", str(path))
@@ -517,7 +519,7 @@ def export_fmu(system, path, kind="cs", force=False, params=None, stop_time=None
     """
     if kind not in KINDS:
         raise ParameterError("kind", "must be 'cs' or 'me'", kind)
-    path = _check_out(path, force)
+    path = check_output_path(path, force)
     system = system.with_params(params) if params else system
     system.check_rules()
     # GUID: a name-based UUID of the sources and the description without GUID and date, so the

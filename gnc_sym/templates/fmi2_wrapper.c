@@ -343,9 +343,10 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (nvr == 0) return fmi2OK;
     if (!vr || !value) return FAIL(s, "fmi2GetReal: vr or value is NULL");
     for (i = 0; i < nvr; ++i) {
-        if (vr[i] >= (fmi2ValueReference)GNC_NVR) return FAIL(s, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
-        if (vr[i] >= (fmi2ValueReference)GNC_VR_DER) need_der = 1;
-        else if (vr[i] >= (fmi2ValueReference)GNC_VR_Y) need_y = 1;
+        long r = (long)vr[i];
+        if (r >= GNC_NVR) return FAIL(s, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
+        if (r >= GNC_VR_DER) need_der = 1;
+        else if (r >= GNC_VR_Y) need_y = 1;
     }
     if ((need_y || need_der) && s->state == ST_INSTANTIATED)
         return FAIL(s, "fmi2GetReal: outputs and derivatives are computed from initialization mode on");
@@ -356,9 +357,9 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (need_y && (st = eval_out(s)) != fmi2OK) return st;
     if (need_der && (st = eval_rhs(s, s->der)) != fmi2OK) return st;
     for (i = 0; i < nvr; ++i) {
-        fmi2ValueReference r = vr[i];
-        if (r < (fmi2ValueReference)GNC_NV) value[i] = s->v[r];
-        else if (r < (fmi2ValueReference)GNC_VR_DER) value[i] = s->y[r - GNC_VR_Y];
+        long r = (long)vr[i];
+        if (r < GNC_NV) value[i] = s->v[r];
+        else if (r < GNC_VR_DER) value[i] = s->y[r - GNC_VR_Y];
         else value[i] = s->der[r - GNC_VR_DER];
     }
     return fmi2OK;
@@ -375,24 +376,24 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     CHECK_NOT_ERROR(s, "fmi2SetReal");
     /* decide for every element before changing any */
     for (i = 0; i < nvr; ++i) {
-        fmi2ValueReference r = vr[i];
+        long r = (long)vr[i];
         int before_init = s->state == ST_INSTANTIATED || s->state == ST_INIT;
-        if (r >= (fmi2ValueReference)GNC_NV)
+        if (r >= GNC_NV)
             return FAIL(s, "fmi2SetReal: value reference %u is not settable%s%s", (unsigned)r,
-                        r < (fmi2ValueReference)GNC_NVR ? " (variable '" : "",
-                        r < (fmi2ValueReference)GNC_NVR ? GNC_NAMES[r] : "");
+                        r < GNC_NVR ? " (variable '" : "",
+                        r < GNC_NVR ? GNC_NAMES[r] : "");
         if (!isfinite(value[i]))
             return FAIL(s, "variable '%s': must be a finite number (got %g)", GNC_NAMES[r], value[i]);
-        if (r < (fmi2ValueReference)GNC_VR_U && !before_init)
+        if (r < GNC_VR_U && !before_init)
             return FAIL(s, "variable '%s': a state is set only before the end of initialization", GNC_NAMES[r]);
-        if (r >= (fmi2ValueReference)GNC_VR_P && r < (fmi2ValueReference)GNC_VR_H) {
+        if (r >= GNC_VR_P && r < GNC_VR_H) {
             int k = (int)(r - GNC_VR_P);
             if (!domain_ok(GNC_DOMAIN[k], value[i]))
                 return FAIL(s, "parameter '%s': %s (got %g)", GNC_NAMES[r], domain_rule(GNC_DOMAIN[k]), value[i]);
             if (GNC_FIXED[k] && !before_init)
                 return FAIL(s, "parameter '%s': fixed, set only before the end of initialization", GNC_NAMES[r]);
         }
-        if (r == (fmi2ValueReference)GNC_VR_H) {
+        if (r == GNC_VR_H) {
             if (!(value[i] > 0))
                 return FAIL(s, "parameter '%s': must be > 0 (got %g)", GNC_NAMES[r], value[i]);
             if (!before_init)
@@ -401,7 +402,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     }
     for (i = 0; i < nvr; ++i) {
         s->v[vr[i]] = value[i];
-        if (vr[i] >= (fmi2ValueReference)GNC_VR_P) s->rules_dirty = 1;
+        if ((long)vr[i] >= GNC_VR_P) s->rules_dirty = 1;
     }
     return fmi2OK;
 }
@@ -464,26 +465,26 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     if (s->state == ST_INSTANTIATED) return FAIL(s, "fmi2GetDirectionalDerivative: not initialized");
     if ((st = ready(s, "fmi2GetDirectionalDerivative")) != fmi2OK) return st;
     for (i = 0; i < nKnown; ++i) {
-        fmi2ValueReference r = vKnown_ref[i];
-        if (!(r < (fmi2ValueReference)GNC_NX || (r >= (fmi2ValueReference)GNC_VR_U && r < (fmi2ValueReference)GNC_VR_P)))
+        long r = (long)vKnown_ref[i];
+        if (!(r < GNC_NX || (r >= GNC_VR_U && r < GNC_VR_P)))
             return FAIL(s, "fmi2GetDirectionalDerivative: known %u is not a state or an input", (unsigned)r);
         if (!isfinite(dvKnown[i])) return FAIL(s, "fmi2GetDirectionalDerivative: dvKnown[%u] is not finite", (unsigned)i);
     }
     for (i = 0; i < nUnknown; ++i) {
-        fmi2ValueReference r = vUnknown_ref[i];
-        if (!(r >= (fmi2ValueReference)GNC_VR_Y && r < (fmi2ValueReference)GNC_NVR))
+        long r = (long)vUnknown_ref[i];
+        if (!(r >= GNC_VR_Y && r < GNC_NVR))
             return FAIL(s, "fmi2GetDirectionalDerivative: unknown %u is not an output or a derivative", (unsigned)r);
     }
     arg[0] = XC(s); arg[1] = XD(s); arg[2] = UU(s); arg[3] = PP(s);
     res[0] = J;
     if (GNC_JAC(arg, res)) return FAIL(s, "evaluation of the Jacobian failed");
     for (i = 0; i < nUnknown; ++i) {
-        fmi2ValueReference r = vUnknown_ref[i];
-        size_t row = r >= (fmi2ValueReference)GNC_VR_DER ? (size_t)(r - GNC_VR_DER) : (size_t)(GNC_NX + r - GNC_VR_Y);
+        long r = (long)vUnknown_ref[i];
+        size_t row = r >= GNC_VR_DER ? (size_t)(r - GNC_VR_DER) : (size_t)(GNC_NX + r - GNC_VR_Y);
         double acc = 0.0;
         for (j = 0; j < nKnown; ++j) {
-            fmi2ValueReference k = vKnown_ref[j];
-            size_t col = k < (fmi2ValueReference)GNC_NX ? (size_t)k : (size_t)(GNC_NX + k - GNC_VR_U);
+            long k = (long)vKnown_ref[j];
+            size_t col = k < GNC_NX ? (size_t)k : (size_t)(GNC_NX + k - GNC_VR_U);
             acc += J[row + (size_t)(GNC_NX + GNC_NY) * col] * dvKnown[j];
         }
         dvUnknown[i] = acc;

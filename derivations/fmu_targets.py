@@ -1,0 +1,216 @@
+"""FMU targets of ``gnc-sym fmu``: the ship mission loop, the ship autopilot, the UAV altitude loop.
+
+Each target builds a :class:`gnc_sym.fmu.FmuSystem` from the same expressions the toolkit
+simulates, with the parameters by the names of the scenario's ``--set`` options:
+
+- ``ship-waypoints``: the closed loop of :mod:`gnc_sym.derivations.ship_scenarios` (DESIGN.md
+  contract) — continuous states N, E, ψ, r of :func:`gnc_sym.models.ship.path_following`; sampled
+  states ``waypoint`` (circle of acceptance R, checked at each sample before the guidance) and
+  ``delta`` (the LOS + PD rudder of :func:`ship_scenarios.autopilot_law`, held over the step);
+  parameters T, K, U, Delta, R, zeta, omega_b, delta_max_deg and the step h. The PD gains are
+  computed inside the FMU from T, K, ζ, ω_b (:func:`pd_gains_expr`), so a changed T retunes the
+  autopilot exactly as ``gnc-sym simulate --set T=...`` does.
+- ``ship-autopilot``: the LOS + PD law alone, inputs N, E, psi, r and the active leg
+  N_k, E_k, N_k1, E_k1, output delta (no states: a feed-through FMU).
+- ``uav-altitude``: the backstepping closed loop of :func:`gnc_sym.derivations.problem2.closed_loop`
+  (14 states, outputs the four controls), the controller's internal model equal to the plant's;
+  parameters the loop's gains and the aircraft's coefficients by their model names; ``Va`` is
+  fixed at export (``--set Va=..``: it sets the trim start state, V_ref and delta_t0).
+
+:data:`TARGETS` is the registry (name -> builder(params) -> FmuSystem): a new vehicle (e.g. the
+Mariner) is one entry.
+
+[F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., 2021.
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+from gnc_sym.errors import ParameterError
+from gnc_sym.fmu import FmuSystem, Parameter, Rule, Signal
+from gnc_sym.guidance import WaypointManager
+from gnc_sym.io import resolve_params
+
+__all__ = ["TARGETS", "pd_gains_expr", "ship_waypoints", "ship_autopilot", "uav_altitude",
+           "build"]
+
+#: Model identifiers of the targets (C prefixes).
+IDENTIFIERS = {"ship-waypoints": "ship_waypoints", "ship-autopilot": "ship_autopilot",
+               "uav-altitude": "uav_altitude"}
+
+
+def pd_gains_expr(T, K, zeta, omega_b):
+    """PD heading gains as CasADi expressions of the design parameters (exam 1f; [F21] §15.3).
+
+    ω_n = ω_b / √g with g = a + √(a² + 1), a = 1 − 2ζ² (for a < 0 the same value as
+    1/(√(a² + 1) − a), without cancellation) — the bandwidth relation of
+    :func:`gnc_sym.design.omega_n_from_bandwidth`; then K_p = T ω_n²/K, K_d = (2ζω_nT − 1)/K
+    (:func:`gnc_sym.models.ship.nomoto_pd_gains`). Returns (omega_n, Kp, Kd).
+    """
+    a = 1 - 2 * zeta ** 2
+    g = ca.if_else(a >= 0, a + ca.hypot(a, 1.0), 1.0 / (ca.hypot(a, 1.0) - a))
+    wn = omega_b / ca.sqrt(g)
+    return wn, T * wn ** 2 / K, (2 * zeta * wn * T - 1) / K
+
+
+def _design_params(spec, names, P):
+    """(symbols, Parameter list) for the scenario parameters ``names`` with values ``P``."""
+    syms = {n: ca.SX.sym(n) for n in names}
+    plist = [(syms[n], Parameter(n, P[n], spec[n][2], spec[n][1], spec[n][3])) for n in names]
+    return syms, plist
+
+
+def _zeta_rule(S):
+    wn = pd_gains_expr(S["T"], S["K"], S["zeta"], S["omega_b"])[0]
+    return Rule("zeta", 2 * S["zeta"] * wn * S["T"] - 1,
+                "the PD design needs 2 zeta omega_n T > 1 (else K_d has the wrong sign)")
+
+
+def ship_waypoints(params=None):
+    """The ``ship-waypoints`` closed loop as an FmuSystem (see the module text).
+
+    ``params``: start values by the scenario's names (checked: names, domains, R shorter than
+    every leg, the PD design realisable).
+    """
+    from gnc_sym.derivations import ship_scenarios as sc
+    from gnc_sym.models import ship
+
+    P = resolve_params(sc.PARAMS, params)
+    wpm = WaypointManager(sc.WAYPOINTS, P["R"], cyclic=True, name="R")  # checks R on the path
+    model = ship.path_following()
+    N, E, psi, r = (model.sym(n) for n in ("N", "E", "psi", "r"))
+    names = [n for n in sc.PARAMS if n != "h"]
+    S, plist = _design_params(sc.PARAMS, [n for n in names if n not in ("T", "K", "U")], P)
+    for n in ("T", "K", "U"):  # the plant's own parameter symbols, by name
+        v = model.var(n)
+        S[n] = v.sym
+        plist.append((v.sym, Parameter(n, P[n], sc.PARAMS[n][2], sc.PARAMS[n][1], sc.PARAMS[n][3])))
+    plist.sort(key=lambda sp: names.index(sp[1].name))
+    wp, delta = ca.SX.sym("waypoint"), ca.SX.sym("delta")
+    # the waypoint manager with a run-time radius: the same branch-free switch, R a symbol
+    wpm.R = S["R"]
+    wp_plus = wpm.update(wp, N, E)
+    a, b = wpm.segment(wp_plus)
+    _wn, Kp, Kd = pd_gains_expr(S["T"], S["K"], S["zeta"], S["omega_b"])
+    dmax = S["delta_max_deg"] * (math.pi / 180.0)
+    delta_c = sc.autopilot_law([N, E, psi, r], a, b, Kp, Kd, S["Delta"], dmax)[0]
+    xdot = ca.substitute(model.f_expl_expr, model.u, delta)
+    legs = float(min(wpm.legs))
+    N0, E0 = sc.WAYPOINTS[0]
+    xc = [(model.sym(v.name), Signal(v.name, v.unit, v.doc, s))
+          for v, s in zip(model.states, (N0, E0, 0.0, 0.0))]
+    xd = [(wp, Signal("waypoint", "", "index of the active waypoint (0-3), cyclic", 1.0)),
+          (delta, Signal("delta", "rad", "rudder angle held over the step (LOS + PD)", 0.0))]
+    rules = [Rule("R", legs - S["R"], f"must be shorter than every leg (the shortest is {legs:g} m)"),
+             _zeta_rule(S)]
+    return FmuSystem("ship_waypoints", xc, xd, [], plist, xdot, sample=ca.vertcat(wp_plus, delta_c),
+                     h=P["h"], step_name="h", rules=rules,
+                     description="ship-waypoints: Nomoto ship, LOS guidance, PD autopilot, "
+                                 "circle-of-acceptance waypoint switching (gnc_sym)")
+
+
+def ship_autopilot(params=None):
+    """The LOS + PD autopilot as a feed-through FmuSystem: (N, E, psi, r, N_k, E_k, N_k1, E_k1) -> delta.
+
+    δ = sat(−K_p ssa(ψ − ψ_d) − K_d r), ψ_d = χ_p + atan(−y_e/Δ) for the leg from (N_k, E_k) to
+    (N_k1, E_k1) (:func:`ship_scenarios.autopilot_law`), gains from T, K, zeta, omega_b.
+    """
+    from gnc_sym.derivations import ship_scenarios as sc
+
+    names = ["T", "K", "zeta", "omega_b", "Delta", "delta_max_deg"]
+    spec = {n: sc.PARAMS[n] for n in names + ["h"]}
+    P = resolve_params(spec, params)
+    S, plist = _design_params(spec, names, P)
+    units = {"N": "m", "E": "m", "psi": "rad", "r": "rad/s", "N_k": "m", "E_k": "m",
+             "N_k1": "m", "E_k1": "m"}
+    docs = {"N": "measured north position", "E": "measured east position",
+            "psi": "measured heading", "r": "measured yaw rate",
+            "N_k": "north of the previous waypoint", "E_k": "east of the previous waypoint",
+            "N_k1": "north of the active waypoint", "E_k1": "east of the active waypoint"}
+    U = {n: ca.SX.sym(n) for n in units}
+    _wn, Kp, Kd = pd_gains_expr(S["T"], S["K"], S["zeta"], S["omega_b"])
+    dmax = S["delta_max_deg"] * (math.pi / 180.0)
+    delta = sc.autopilot_law([U["N"], U["E"], U["psi"], U["r"]],
+                             ca.vertcat(U["N_k"], U["E_k"]), ca.vertcat(U["N_k1"], U["E_k1"]),
+                             Kp, Kd, S["Delta"], dmax)[0]
+    u = [(U[n], Signal(n, units[n], docs[n], 0.0)) for n in units]
+    u[6] = (U["N_k1"], Signal("N_k1", "m", docs["N_k1"], 2000.0))   # a valid leg at the start
+    return FmuSystem("ship_autopilot", [], [], u, plist, ca.SX(0, 1),
+                     y=[(delta, Signal("delta", "rad", "rudder angle (LOS + PD, saturated)"))],
+                     h=P["h"], step_name="h", rules=[_zeta_rule(S)],
+                     description="ship-autopilot: LOS guidance and PD heading autopilot (gnc_sym)")
+
+
+def uav_altitude(params=None):
+    """The UAV backstepping altitude loop (problem 2) as an FmuSystem (see the module text).
+
+    Parameters by name: the scenario's ``k1``, ``k2``, ``h_d`` and the loop settings of
+    :data:`problem2.LOOP_P`, the aircraft's coefficients by their model names (plant and the
+    controller's internal model are one parameter each: the nominal loop), the step ``dt``;
+    ``Va`` (export only) fixes the trim.
+    """
+    from gnc_sym.derivations import problem2 as p2
+    from gnc_sym.models import uav
+
+    params = dict(params or {})
+    model = uav.uav_model()
+    loop_names = list(p2.LOOP_P)
+    known = set(p2.PARAMS) | set(loop_names) | set(model.param_names) | {"dt"}
+    for k in params:
+        if k not in known:
+            raise ParameterError(k, "unknown parameter of uav-altitude (known: Va, dt, "
+                                    f"{', '.join(loop_names)} and the aircraft's coefficients)")
+    top = resolve_params(p2.PARAMS, {k: v for k, v in params.items() if k in p2.PARAMS})
+    dt = resolve_params({"dt": (p2.LOOP["dt"], "positive", "s", "")},
+                        {k: v for k, v in params.items() if k == "dt"})["dt"]
+    tr = uav.trim(top["Va"], model=model, h=p2.LOOP["h0"])
+    loop_defaults = {n: p2.LOOP[n] for n in loop_names if n in p2.LOOP}
+    loop_defaults.update(k1=top["k1"], k2=top["k2"], h_d=top["h_d"], V_ref=top["Va"],
+                         delta_t0=float(tr.delta_t))
+    positive = {"k1", "k2", "h_d", "V_ref", "hdot_max", "k_ref", "delta_e_max"}
+    loop_spec = {n: (loop_defaults[n], "positive" if n in positive else "real", "", "")
+                 for n in loop_names}
+    loop_vals = resolve_params(loop_spec, {**{k: v for k, v in params.items() if k in loop_spec
+                                              and k not in p2.PARAMS},
+                                           **{k: top[k] for k in ("k1", "k2", "h_d")}})
+    model_vals = dict(zip(model.param_names, model.param_values(
+        {k: v for k, v in params.items() if k in model.param_names})))
+    cl = p2.closed_loop()
+    n_p = cl["n_p"]
+    x = ca.SX.sym("x", len(cl["names"]))
+    pm = [ca.SX.sym(n) for n in model.param_names]
+    pl = [ca.SX.sym(n) for n in loop_names]
+    P = ca.vertcat(*pm, *pm, *pl)  # p_true = p_ctrl: one parameter per coefficient
+    assert P.numel() == 2 * n_p + len(loop_names)
+    xdot = cl["rhs"](x, P)
+    u_ctrl = cl["control"](x, P)[0]
+    units = {v.name: (v.unit, v.doc) for v in model.states}
+    units.update(xi_V=("m", "integral of the airspeed error"), h_ref=("m", "filtered reference"))
+    x0 = list(tr.x) + [0.0, p2.LOOP["h0"]]
+    xc = [(x[i], Signal(n, units[n][0], units[n][1], float(x0[i]))) for i, n in enumerate(cl["names"])]
+    plist = [(s, Parameter(v.name, model_vals[v.name], v.unit, v.domain, v.doc))
+             for s, v in zip(pm, model.params)]
+    unit_of = {"k1": "1/s", "k2": "1/s", "h_d": "m", "V_ref": "m/s", "delta_e_max": "rad"}
+    plist += [(s, Parameter(n, loop_vals[n], unit_of.get(n, ""), loop_spec[n][1],
+                            f"loop setting {n} (problem 2)")) for s, n in zip(pl, loop_names)]
+    y = [(u_ctrl[i], Signal(v.name, v.unit, v.doc)) for i, v in enumerate(model.inputs)]
+    return FmuSystem("uav_altitude", xc, [], [], plist, xdot, y=y, h=dt, step_name="dt",
+                     description=f"uav-altitude: backstepping altitude loop of problem 2 at "
+                                 f"Va = {top['Va']:g} m/s (gnc_sym)")
+
+
+#: name -> builder(params) -> FmuSystem. Add a vehicle with one line.
+TARGETS = {
+    "ship-waypoints": ship_waypoints,
+    "ship-autopilot": ship_autopilot,
+    "uav-altitude": uav_altitude,
+}
+
+
+def build(target, params=None):
+    """The FmuSystem of ``target`` with start values ``params``; unknown target: ParameterError."""
+    if target not in TARGETS:
+        raise ParameterError("target", f"must be one of {', '.join(sorted(TARGETS))}", target)
+    return TARGETS[target](params)
