@@ -34,7 +34,7 @@ from gnc_sym.guidance import WaypointManager
 from gnc_sym.io import resolve_params
 
 __all__ = ["TARGETS", "pd_gains_expr", "ship_waypoints", "ship_autopilot", "uav_altitude",
-           "build"]
+           "build", "export_autopilot_struct", "CODEGEN"]
 
 #: Model identifiers of the targets (C prefixes).
 IDENTIFIERS = {"ship-waypoints": "ship_waypoints", "ship-autopilot": "ship_autopilot",
@@ -207,6 +207,46 @@ TARGETS = {
     "ship-autopilot": ship_autopilot,
     "uav-altitude": uav_altitude,
 }
+
+
+def export_autopilot_struct(out_dir, force=False):
+    """``gnc-sym codegen ship-autopilot-struct``: the LOS + PD law as C with a struct API.
+
+    ``ship_autopilot_step(const ship_autopilot_in*, ship_autopilot_out*, const
+    ship_autopilot_params*)`` with the inputs of :func:`ship_autopilot`, parameters T, K, zeta,
+    omega_b, Delta, delta_max_deg at run time (defaults in ``ship_autopilot_params_default()``),
+    gains computed inside (:func:`pd_gains_expr`); :func:`gnc_sym.cexport.export_struct_api`.
+    ``make -C DIR check`` builds with ``-std=c99 -Wall -Wextra -Werror -pedantic`` and runs
+    ``test_ship_autopilot``, which compares the C with values computed here by the numeric
+    design (:func:`ship_scenarios.pd_gains`, :func:`ship_scenarios.autopilot_law`).
+    """
+    from gnc_sym.cexport import export_struct_api
+    from gnc_sym.derivations import ship_scenarios as sc
+
+    system = ship_autopilot()
+    f = ca.Function("ship_autopilot_law", [system.sym_u, system.sym_p], [system.y_expr])
+    inputs = [(s.name, s.unit, s.doc) for _, s in system.u]
+    outputs = [(s.name, s.unit, s.doc) for _, s in system.y]
+    params = [(q.name, q.default, q.unit, q.doc) for _, q in system.p]
+    defaults = [q.default for _, q in system.p]
+    cases = []
+    for x, prm in (((100.0, 50.0, 0.0, 0.001, 0, 0, 2000, 0), {}),
+                   ((1990.0, 20.0, 1.5, 0.02, 2000, 0, 2000, 2000), {}),
+                   ((0.0, 1000.0, 3.1, 0.0, 0, 2000, 0, 0), {"T": 30.0, "omega_b": 0.2}),
+                   ((-500.0, 300.0, -3.0, -0.01, 2000, 2000, 0, 2000), {"delta_max_deg": 20.0}),
+                   ((700.0, -40.0, 0.2, 0.01, 0, 0, 2000, 0), {"K": -0.07, "zeta": 0.8,
+                                                               "Delta": 150.0})):
+        v = dict(zip([q.name for _, q in system.p], defaults), **prm)
+        _wn, Kp, Kd = sc.pd_gains(v["T"], v["K"], v["zeta"], v["omega_b"])
+        d = sc.autopilot_law(x[:4], x[4:6], x[6:8], Kp, Kd, v["Delta"],
+                             math.radians(v["delta_max_deg"]))[0]
+        cases.append((x, [v[q.name] for _, q in system.p], [float(d)]))
+    return export_struct_api(out_dir, "ship_autopilot", f, inputs, outputs, params, cases,
+                             force=force)
+
+
+#: Standalone C exports (``gnc-sym codegen``), docs/PROTOCOL.md.
+CODEGEN = {"ship-autopilot-struct": export_autopilot_struct}
 
 
 def build(target, params=None):

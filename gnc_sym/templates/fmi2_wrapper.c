@@ -127,13 +127,8 @@ static fmi2Status check_rules(Inst *c)
 
 static fmi2Status ready(Inst *c, const char *fn)
 {
-    if (c->rules_dirty) {
-        fmi2Status s = check_rules(c);
-        if (s != fmi2OK) {
-            gnc_log(c, fmi2Error, "logStatusError", "%s refused: a parameter is out of its domain", fn);
-            return s;
-        }
-    }
+    (void)fn;
+    if (c->rules_dirty) return check_rules(c); /* logs the parameter and its rule */
     return fmi2OK;
 }
 
