@@ -464,3 +464,27 @@ def test_struct_api_builds_pedantic_and_matches_python(tmp_path, private_cache):
     assert "0 failures" in proc.stdout and "cases" in proc.stdout
     with pytest.raises(OutputExistsError):
         ft.export_autopilot_struct(out)
+
+
+# ------------------------------------------------------------------------------------ bench
+def test_bench_fmu_ship_gives_the_contract_and_the_ratio(private_cache):
+    from gnc_sym.derivations import fmu_bench
+
+    b = fmu_bench.bench(steps=500)
+    assert set(b["ns_per_step"]) == {"generated_c", "casadi_vm", "numpy_loop"}
+    assert b["steps"] == 500 and b["dt"] == 0.1
+    assert b["ratio_fmu_vs_generated_c"] == pytest.approx(b["fmu_ns_per_step"]
+                                                          / b["ns_per_step"]["generated_c"])
+    ref, _ = _gnc_loop(500)
+    assert b["final_state"]["N"] == pytest.approx(ref["N"][-1], abs=1e-9)
+    assert b["max_final_difference"] <= 1e-9
+
+
+def test_simulate_fmu_ship_writes_the_fmu_trajectory(tmp_path, capsys, private_cache):
+    csv = tmp_path / "f.csv"
+    assert cli.main(["simulate", "fmu-ship", "--steps", "300", "--set", "U=7", "--out",
+                     str(csv)]) == 0
+    data = np.genfromtxt(csv, delimiter=",", names=True)
+    ref, _ = _gnc_loop(300, params={"U": 7.0})
+    np.testing.assert_allclose(data["N"], ref["N"], rtol=0, atol=1e-9)
+    assert cli.main(["simulate", "fmu-ship", "--steps", "300", "--out", str(csv)]) == 2
