@@ -302,6 +302,7 @@ def _config_header(sys_, kind, guid):
         "#ifndef GNC_MODEL_CONFIG_H", "#define GNC_MODEL_CONFIG_H",
         f'#include "{n}_call.h"', "",
         f"#define GNC_GUID {_c_str(guid)}",
+        f"#define GNC_MODEL_NAME {_c_str(n)}",
         f"#define GNC_KIND {0 if kind == 'cs' else 1}",
         f"#define GNC_NX {nx}", f"#define GNC_ND {nd}", f"#define GNC_NU {nu}",
         f"#define GNC_NP {npar}", f"#define GNC_NY {ny}", f"#define GNC_NR {len(sys_.rules)}",

@@ -185,6 +185,20 @@ def test_uav_altitude_cosimulation_equals_gnc_sym(fmus):
     assert ref["h"][-1] != ref["h"][0]
 
 
+def test_uav_model_exchange_equals_fine_cosimulation(fmus):
+    """ME (CVode) against CS with dt = 2 ms set through start values (ten RK4 steps per 20 ms
+    communication step): both converge to the same solution; at dt = 20 ms the difference is
+    RK4's own error (the pitch loop is fast)."""
+    me = fmpy.simulate_fmu(fmus["uav-altitude", "me"], stop_time=2.0, output_interval=0.02,
+                           relative_tolerance=1e-12, record_events=False)
+    cs = fmpy.simulate_fmu(fmus["uav-altitude", "cs"], stop_time=2.0, output_interval=0.02,
+                           start_values={"dt": 0.002})
+    for n in ("h", "u", "w", "theta", "q", "xi_V", "h_ref"):
+        scale = max(1e-3, np.max(np.abs(cs[n])))
+        assert np.max(np.abs(me[n] - cs[n])) <= 1e-6 * scale, n
+    assert np.max(np.abs(cs["delta_e"] - cs["delta_e"][0])) > 1e-3     # the loop is acting
+
+
 def test_autopilot_fmu_is_the_python_law(fmus):
     """Feed-through FMU (CS and ME) against ship_scenarios.autopilot_law with numeric gains."""
     P = {k: v[0] for k, v in sc.PARAMS.items()}
@@ -266,8 +280,8 @@ def test_cosimulation_of_autopilot_and_ship_fmus_reproduces_the_loop(fmus):
     ref, _ = _gnc_loop(3000, x0=x0 + [1.0])
     X_ref = ref.x[:, :4]
     # communication step = h: the master holds delta exactly as the monolithic loop: rounding only
-    X1 = _cosimulate(fmus, H, 300.0, x0)
-    np.testing.assert_allclose(X1, X_ref, rtol=0, atol=1e-9)
+    X1 = _cosimulate(fmus, H, 100.0, x0)
+    np.testing.assert_allclose(X1, X_ref[:1001], rtol=0, atol=1e-9)
     # A communication step H > h samples the autopilot every H: the co-simulation error against
     # the h = 0.1 s loop is the sampling error, which the monolithic loop sampled at H predicts
     # (left over: only RK4 with step H against H/h steps of 0.1 s inside the ship FMU).

@@ -301,6 +301,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c)
     if (st != fmi2OK) return st;
     s->n_samples = 0;
     s->t_next = s->t0;
+    gnc_log(s, fmi2OK, "logAll", "%s initialized at t = %g: %d states, %d sampled states, %d inputs, "
+            "%d parameters, %d outputs, h = %g", GNC_MODEL_NAME, s->t0, GNC_NX, GNC_ND, GNC_NU, GNC_NP,
+            GNC_NY, s->v[GNC_VR_H]);
     if (s->kind == fmi2CoSimulation) {
         if (GNC_ND > 0) {
             st = do_sample(s); /* the sample at t0; later ones end every RK4 step */
