@@ -200,8 +200,8 @@ class FmuSystem:
         """The CasADi Functions the FMU's C is generated from, named ``<name>_<role>``.
 
         ``rhs(xc, xd, u, p) -> xcdot``, ``sample(...) -> xd_next``, ``out(...) -> y``,
-        ``step(xc, xd, u, p, h) -> (xc_next, xd_next)`` (RK4 with x_d and u held, then the sample
-        at the end of the step), ``check(p) -> c`` (rules, c > 0 required), and
+        ``rk4(xc, xd, u, p, h) -> (xc_next, xd_next)`` (RK4 with x_d and u held, then the sample
+        at the end of the step; named ``rk4`` so that a struct API's ``<name>_step`` never collides), ``check(p) -> c`` (rules, c > 0 required), and
         ``jac(xc, xd, u, p) -> J`` = ∂(ẋ_c, y)/∂(x_c, u), dense.
         """
         n = self.name
@@ -218,7 +218,7 @@ class FmuSystem:
             xc_next = ca.SX(0, 1)
         xd_next = (ca.substitute(self.sample_expr, self.sym_xc, xc_next) if self.xd
                    else ca.SX(0, 1))
-        F["step"] = ca.Function(f"{n}_step", args + [hs], [xc_next, xd_next], an + ["h"],
+        F["step"] = ca.Function(f"{n}_rk4", args + [hs], [xc_next, xd_next], an + ["h"],
                                 ["xc_next", "xd_next"])
         checks = ca.vertcat(*[r.expr for r in self.rules]) if self.rules else ca.SX(0, 1)
         F["check"] = ca.Function(f"{n}_check", [self.sym_p], [checks], ["p"], ["c"])
@@ -308,7 +308,7 @@ def _config_header(sys_, kind, guid):
         f"#define GNC_NP {npar}", f"#define GNC_NY {ny}", f"#define GNC_NR {len(sys_.rules)}",
         "#define GNC_HAS_JAC 1",
         f"#define GNC_RHS {n}_rhs_call", f"#define GNC_SAMPLE {n}_sample_call",
-        f"#define GNC_OUT {n}_out_call", f"#define GNC_STEP {n}_step_call",
+        f"#define GNC_OUT {n}_out_call", f"#define GNC_STEP {n}_rk4_call",
         f"#define GNC_CHECK {n}_check_call", f"#define GNC_JAC {n}_jac_call", "",
         f"static const char* const GNC_NAMES[{len(names)}] = {{{', '.join(map(_c_str, names))}}};",
         f"static const double GNC_START[{len(start)}] = {{{', '.join(repr(float(v)) for v in start)}}};",

@@ -365,8 +365,7 @@ def test_nan_inside_a_step_is_an_error_not_a_crash(fmus):
     f = c.f
     f.setupExperiment(startTime=0.0)
     f.enterInitializationMode()
-    f.setReal([c.vr["psi"]], [1e308])           # cos(1e308) is fine, U*... finite; make r blow
-    f.setReal([c.vr["r"]], [1e308])
+    f.setReal([c.vr["r"]], [1e308])             # finite, but RK4's stages overflow to Inf
     f.exitInitializationMode()
     f.setReal([c.vr["delta"]], [1e308])
     with pytest.raises(FMICallException):
@@ -465,13 +464,13 @@ def test_cli_fmu_writes_and_refuses_to_overwrite(tmp_path, capsys, private_cache
 def test_struct_api_builds_pedantic_and_matches_python(tmp_path, private_cache):
     out = tmp_path / "api"
     files = ft.export_autopilot_struct(out)
-    assert {"ship_autopilot.h", "ship_autopilot.c", "test_ship_autopilot.c", "Makefile"} <= {
-        f.rsplit("/", 1)[1] for f in files}
-    header = (out / "ship_autopilot.h").read_text()
+    assert {"ship_autopilot_api.h", "ship_autopilot_api.c", "test_ship_autopilot.c",
+            "Makefile"} <= {f.rsplit("/", 1)[1] for f in files}
+    header = (out / "ship_autopilot_api.h").read_text()
     for sym in ("ship_autopilot_in", "ship_autopilot_out", "ship_autopilot_params",
                 "ship_autopilot_params_default", "ship_autopilot_step"):
         assert sym in header
-    assert "malloc" not in (out / "ship_autopilot.c").read_text()
+    assert "malloc" not in (out / "ship_autopilot_api.c").read_text()
     assert "-pedantic" in (out / "Makefile").read_text()
     proc = subprocess.run(["make", "-C", str(out), "check"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
