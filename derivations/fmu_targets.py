@@ -106,7 +106,7 @@ def ship_waypoints(params=None):
     rules = [Rule("R", legs - S["R"], f"must be shorter than every leg (the shortest is {legs:g} m)"),
              _zeta_rule(S)]
     return FmuSystem("ship_waypoints", xc, xd, [], plist, xdot, sample=ca.vertcat(wp_plus, delta_c),
-                     h=P["h"], step_name="h", rules=rules,
+                     h=P["h"], step_name="h", rules=rules, stop_time=sc.DEFAULT_STEPS * P["h"],
                      description="ship-waypoints: Nomoto ship, LOS guidance, PD autopilot, "
                                  "circle-of-acceptance waypoint switching (gnc_sym)")
 
@@ -197,6 +197,7 @@ def uav_altitude(params=None):
                             f"loop setting {n} (problem 2)")) for s, n in zip(pl, loop_names)]
     y = [(u_ctrl[i], Signal(v.name, v.unit, v.doc)) for i, v in enumerate(model.inputs)]
     return FmuSystem("uav_altitude", xc, [], [], plist, xdot, y=y, h=dt, step_name="dt",
+                     stop_time=p2.LOOP["T"],
                      description=f"uav-altitude: backstepping altitude loop of problem 2 at "
                                  f"Va = {top['Va']:g} m/s (gnc_sym)")
 

@@ -134,12 +134,14 @@ class FmuSystem:
         Extra rules on the parameters, checked by the exporter and by the FMU.
     description : str
         The FMU's description.
+    stop_time : float, optional
+        The ``DefaultExperiment`` stop time (s) written into the FMU.
     """
 
     def __init__(self, name, xc, xd, u, p, xdot, sample=None, y=(), h=0.1, step_name="h",
-                 rules=(), description=""):
+                 rules=(), description="", stop_time=None):
         cexport._check_ident(name, "name")
-        self.name, self.description = name, description
+        self.name, self.description, self.stop_time = name, description, stop_time
         self.xc, self.xd, self.u, self.p, self.y = list(xc), list(xd), list(u), list(p), list(y)
         self.rules = list(rules)
         self.step_name = step_name
@@ -249,7 +251,7 @@ class FmuSystem:
         h = check_value(self.step_name, values.get(self.step_name, self.h), "positive")
         out = FmuSystem(self.name, self.xc, self.xd, self.u, p, self.xdot,
                         self.sample_expr if self.xd else None, self.y, h, self.step_name,
-                        self.rules, self.description)
+                        self.rules, self.description, self.stop_time)
         out.check_rules()
         return out
 
@@ -512,7 +514,7 @@ def export_fmu(system, path, kind="cs", force=False, params=None, stop_time=None
     params : dict, optional
         Start values of parameters (and of the step ``system.step_name``) by name.
     stop_time : float, optional
-        ``DefaultExperiment stopTime``.
+        ``DefaultExperiment stopTime`` (default ``system.stop_time``).
 
     Returns
     -------
@@ -523,6 +525,7 @@ def export_fmu(system, path, kind="cs", force=False, params=None, stop_time=None
     path = check_output_path(path, force)
     system = system.with_params(params) if params else system
     system.check_rules()
+    stop_time = system.stop_time if stop_time is None else stop_time
     # GUID: a name-based UUID of the sources and the description without GUID and date, so the
     # same export gives the same GUID and any change gives another one.
     files0 = fmu_sources(system, kind)

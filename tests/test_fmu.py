@@ -88,6 +88,7 @@ def test_model_description_names_units_parameters_and_tool(fmus):
         assert float(by[n].start) == sc.PARAMS[n][0]
     assert by["h"].variability == "fixed" and float(by["h"].start) == 0.1
     assert by["psi"].unit == "rad" and by["U"].unit == "m/s" and by["T"].description
+    assert float(md.defaultExperiment.stopTime) == 2000.0 and float(md.defaultExperiment.stepSize) == 0.1
     md_me = read_model_description(fmus["ship-waypoints", "me"])
     assert [d.variable.name for d in md_me.derivatives] == ["der(N)", "der(E)", "der(psi)", "der(r)"]
     ap = {v.name: v for v in read_model_description(fmus["ship-autopilot", "cs"]).modelVariables}
