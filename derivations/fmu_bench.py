@@ -79,13 +79,13 @@ def bench(steps=None):
     _wn, Kp, Kd = sc.pd_gains(v["T"], v["K"], v["zeta"], v["omega_b"])
     p = dict(v, Kp=Kp, Kd=Kd, delta_max=math.radians(v["delta_max_deg"]))
     step = sc.closed_loop_step(WaypointManager(sc.WAYPOINTS, v["R"], cyclic=True, name="R"), h)
-    x0 = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
-    pv = [p[n] for n in sc.STEP_PARAMS]
-    sim.simulate(step, x0, steps, params=pv, state_names=sc.STATE_NAMES)                     # build and compile
+    x0 = dict(zip(sc.STATE_NAMES, (0.0, 0.0, 0.0, 0.0, 1.0)))
+    pv = {n: p[n] for n in step.param_names}
+    sim.simulate(step, x0, steps, params=pv)                     # build and compile
     t_c, res = math.inf, None
     for _ in range(3):
         t0 = time.perf_counter()
-        res = sim.simulate(step, x0, steps, params=pv, state_names=sc.STATE_NAMES)
+        res = sim.simulate(step, x0, steps, params=pv)
         t_c = min(t_c, time.perf_counter() - t0)
     with tempfile.TemporaryDirectory(prefix="gnc_sym_fmu_bench_") as tmp:
         path = _export(tmp)
@@ -112,7 +112,7 @@ def bench(steps=None):
         raise GncError(f"bench fmu-ship: the FMU and gnc_sym disagree (final difference {diff:.3g})")
     n_vm = min(steps, NUMPY_STEPS)
     t0 = time.perf_counter()
-    rv = sim.simulate(step, x0, n_vm, params=pv, backend="vm", state_names=sc.STATE_NAMES)
+    rv = sim.simulate(step, x0, n_vm, params=pv, backend="vm")
     t_vm = time.perf_counter() - t0
     n_np = min(steps, NUMPY_STEPS)
     t0 = time.perf_counter()

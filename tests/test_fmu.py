@@ -66,8 +66,8 @@ def _gnc_loop(steps, x0=None, params=None):
     p = dict(v, Kp=Kp, Kd=Kd, delta_max=math.radians(v["delta_max_deg"]))
     step = sc.closed_loop_step(wpm, v["h"])
     x0 = np.array([0.0, 0.0, 0.0, 0.0, 1.0]) if x0 is None else np.asarray(x0, float)
-    return sim.simulate(step, x0, steps, params=[p[n] for n in sc.STEP_PARAMS],
-                        state_names=sc.STATE_NAMES, dt=v["h"]), p
+    return sim.simulate(step, dict(zip(sc.STATE_NAMES, x0)), steps,
+                        params={n: p[n] for n in step.param_names}), p
 
 
 # ------------------------------------------------------------------------------------ validation
