@@ -42,6 +42,7 @@ from gnc_sym import simulate as sim
 from gnc_sym.errors import GncError, ParameterError
 from gnc_sym.guidance import WaypointManager, path_errors
 from gnc_sym.io import Result, resolve_params
+from gnc_sym.model import interconnect
 from gnc_sym.models import mariner as mariner_model
 from gnc_sym.models import ship
 
@@ -802,33 +803,22 @@ MISSION_STATES = STATE_NAMES + ["waypoint"]
 
 @functools.lru_cache(maxsize=8)
 def _mission_step(waypoints, R, h):
-    """One RK4 step of the mission loop on the nonlinear Mariner: (x, p) -> (x_next, delta_c).
+    """One RK4 step of the mission loop on the nonlinear Mariner, a named Step.
 
-    x = [u, v, r, N, E, ψ, δ, k] (k the active waypoint, switched at the start of the step in
-    the circle of acceptance or by the along-track test), δ_c from Problem 1's LOS + PD law
-    (:func:`gnc_sym.derivations.ship_scenarios.autopilot_law`), p = [model parameters; K_p, K_d,
-    Δ, δ_max of the autopilot].
+    The loop is composed by signal name (:func:`gnc_sym.model.interconnect`): the Mariner model
+    (input ``delta_c``), the waypoint switching and lookahead LOS of
+    :meth:`gnc_sym.guidance.WaypointManager.los_model` (the active waypoint k as a state, switched
+    at the start of the step in the circle of acceptance or by the along-track test) and
+    Problem 1's PD autopilot (:func:`gnc_sym.models.ship.pd_autopilot`, its command ``delta_c``
+    limited by ``delta_c_max``), held over the step. States [u, v, r, N, E, ψ, δ, waypoint];
+    parameters the model's and ``Delta, R, Kp, Kd, delta_c_max`` by name (``R`` here is the
+    default, checked against the legs).
     """
-    from gnc_sym.derivations.ship_scenarios import autopilot_law
-
     wpm = WaypointManager(np.asarray(waypoints), R, cyclic=False, switching="both", name="R")
-    m = _model()
-    n_p, nx = len(m.params), len(STATE_NAMES)
-    x = ca.SX.sym("x", nx + 1)
-    u = ca.SX.sym("delta_c")
-    p = ca.SX.sym("p", n_p + 4)
-    Kp, Kd, Delta, dmax = (p[n_p + i] for i in range(4))
-    iN, iE, ipsi, ir = (STATE_NAMES.index(n) for n in ("N", "E", "psi", "r"))
-    plant = ca.Function("mariner_plant", [x, u, p],
-                        [ca.vertcat(m.f(x[:nx], u, p[:n_p]), 0)], ["x", "delta_c", "p"],
-                        ["xdot"])
-    a, b = wpm.segment(x[nx])
-    dc = autopilot_law((x[iN], x[iE], x[ipsi], x[ir]), a, b, Kp, Kd, Delta, dmax)[0]
-    controller = ca.Function("mariner_autopilot", [x, p], [dc], ["x", "p"], ["delta_c"])
-    update = ca.Function("mariner_waypoint_switch", [x, p],
-                         [ca.vertcat(x[:nx], wpm.update(x[nx], x[iN], x[iE]))], ["x", "p"],
-                         ["x_plus"])
-    return sim.closed_loop_step(plant, controller, h, update=update, name="mariner_waypoints_step")
+    loop = interconnect([_model(), wpm.los_model(),
+                         ship.pd_autopilot(output="delta_c", limit="delta_c_max")],
+                        name="mariner_waypoints", outputs=["delta_c"])
+    return loop.step(h, hold=["delta_c"], name="mariner_waypoints_step")
 
 
 def _leg_errors(wps, N, E, k):
@@ -936,9 +926,10 @@ def mission(params=None, steps=None, identified=False, backend="c"):
     x0[-1] = 1.0
     for name, d in designs.items():
         step = _mission_step(tuple(map(tuple, wps)), float(d["R"]), h)
-        q = np.r_[pv, d["Kp"], d["Kd"], d["Delta"], math.radians(own["delta_max_deg"])]
-        res = sim.simulate(step, x0, steps, params=q, backend=backend,
-                           state_names=MISSION_STATES, dt=h)
+        q = {**P, "Kp": d["Kp"], "Kd": d["Kd"], "Delta": d["Delta"], "R": d["R"],
+             "delta_c_max": math.radians(own["delta_max_deg"])}
+        res = sim.simulate(step, dict(zip(MISSION_STATES, x0)), steps, params=q,
+                           backend=backend)
         summ, end, y_e = _summary(res.t, res["N"], res["E"], res["waypoint"],
                                   res.outputs["delta_c"], wps, h)
         summ["backend"] = res.backend

@@ -232,13 +232,17 @@ def kinematics_6dof():
     return m
 
 
-def pd_autopilot(Kp=1.0, Kd=0.0, saturation=True, name="pd_autopilot"):
+def pd_autopilot(Kp=1.0, Kd=0.0, saturation=True, name="pd_autopilot", output="delta",
+                 limit="delta_max", limit_default=DELTA_MAX):
     """PD heading autopilot δ = sat(−K_p ssa(ψ − ψ_d) − K_d r) as a controller Model ([F21] §15.3).
 
     :func:`gnc_sym.control.pd_heading` with the gains (and the rudder limit ``delta_max`` when
     ``saturation``) as parameters, so one compiled loop runs any gains. Composed with a ship
     model by signal name (:func:`gnc_sym.model.interconnect`): its inputs ``psi``, ``r`` are fed
     by the ship's states and ``psi_d`` by a guidance law (or, unconnected, by an input).
+
+    ``output`` names the command (e.g. ``delta_c`` for a ship whose rudder servo takes a
+    command) and ``limit`` its limit parameter (default ``delta_max``, ``limit_default`` rad).
 
     Returns
     -------
@@ -254,9 +258,9 @@ def pd_autopilot(Kp=1.0, Kd=0.0, saturation=True, name="pd_autopilot"):
     psi_d = m.input("psi_d", unit="rad", doc="desired heading")
     kp = m.param("Kp", Kp, unit="rad/rad", doc="proportional heading gain")
     kd = m.param("Kd", Kd, unit="s", doc="derivative heading gain")
-    dmax = m.param("delta_max", DELTA_MAX, unit="rad", domain="positive",
+    dmax = m.param(limit, limit_default, unit="rad", domain="positive",
                    doc="rudder limit") if saturation else None
-    m.output("delta", pd_heading(psi, psi_d, r, kp, kd, dmax), unit="rad")
+    m.output(output, pd_heading(psi, psi_d, r, kp, kd, dmax), unit="rad")
     return m
 
 
