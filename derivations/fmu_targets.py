@@ -202,11 +202,22 @@ def uav_altitude(params=None):
                                  f"Va = {top['Va']:g} m/s (gnc_sym)")
 
 
+def mariner(params=None):
+    """The Mariner-class nonlinear manoeuvring model (:func:`gnc_sym.models.mariner.mariner`) as
+    an FMU: states u, v, r, N, E, psi, delta, input the rudder command delta_c, every
+    hydrodynamic derivative a tunable parameter; RK4 with h = 0.1 s (the manoeuvres' step),
+    started at straight motion at U0 (u = v = r = 0 are perturbations)."""
+    from gnc_sym.models.mariner import mariner as mariner_model
+
+    return FmuSystem.from_model(mariner_model(), 0.1, params=params)
+
+
 #: name -> builder(params) -> FmuSystem. Add a vehicle with one line.
 TARGETS = {
     "ship-waypoints": ship_waypoints,
     "ship-autopilot": ship_autopilot,
     "uav-altitude": uav_altitude,
+    "mariner": mariner,
 }
 
 

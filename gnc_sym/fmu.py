@@ -192,7 +192,7 @@ class FmuSystem:
         xc = [(v.sym, Signal(v.name, v.unit, v.doc, float(s))) for v, s in zip(model.states, x0)]
         u = [(v.sym, Signal(v.name, v.unit, v.doc, float(s))) for v, s in zip(model.inputs, u0)]
         p = [(v.sym, Parameter(v.name, pv[v.name], v.unit, v.domain, v.doc)) for v in model.params]
-        outs = model.outputs if outputs is None else outputs
+        outs = {n: model.signal(n) for n in model.outputs} if outputs is None else outputs
         y = [(ca.SX(e), Signal(n)) for n, e in outs.items()]
         return cls(name or model.name, xc, [], u, p, model.f_expl_expr, y=y, h=h,
                    step_name=step_name, description=model.description or model.name)

@@ -502,3 +502,21 @@ def test_simulate_fmu_ship_writes_the_fmu_trajectory(tmp_path, capsys, private_c
     ref, _ = _gnc_loop(300, params={"U": 7.0})
     np.testing.assert_allclose(data["N"], ref["N"], rtol=0, atol=1e-9)
     assert cli.main(["simulate", "fmu-ship", "--steps", "300", "--out", str(csv)]) == 2
+
+
+def test_mariner_fmu_validates_and_equals_gnc_sym(tmp_path):
+    """The Mariner target: fmpy finds no problem, and a Co-Simulation run with a constant rudder
+    command equals gnc_sym.simulate of the same model and step (RK4, h = 0.1 s) to 1e-9."""
+    from gnc_sym.models.mariner import mariner
+    path = tmp_path / "mariner.fmu"
+    assert cli.main(["fmu", "mariner", "--out", str(path)]) == 0
+    assert validate_fmu(str(path)) == []
+    from fmpy import simulate_fmu
+    r = simulate_fmu(str(path), stop_time=60.0, output_interval=0.1,
+                     start_values={"delta_c": 0.1})
+    m = mariner()
+    ref = sim.simulate(m.step(0.1), dict.fromkeys(m.state_names, 0.0), 600,
+                       inputs={"delta_c": np.full(600, 0.1)})
+    for n in ("N", "E", "psi", "delta"):
+        np.testing.assert_allclose(r[n][-1], ref[n][-1], rtol=1e-9, atol=1e-9)
+    assert ref["psi"][-1] > 0   # positive rudder: a starboard turn
