@@ -166,3 +166,27 @@ def test_bench_agrees_on_a_run_shorter_than_one_block():
     out = sc.bench(steps=7)
     assert out["steps"] == 7 and out["numpy_steps"] == 7
     assert out["final_state"]["N"] == pytest.approx(3.5, abs=1e-9)
+
+
+@pytest.mark.skipif(not HAVE_CC, reason="needs a C compiler")
+def test_second_simulate_with_other_steps_and_set_compiles_nothing(tmp_path):
+    """Issue 9: N, the parameters and the acceptance radius are run-time values of the compiled
+    loop: after one `simulate ship-waypoints`, another with other --steps and --set values adds no
+    artefact to the (private) cache."""
+    import os
+    import sys
+    env = dict(os.environ, GNC_SYM_CACHE=str(tmp_path / "cache"))
+    cli = [sys.executable, "-c", "import sys; from gnc_sym.cli import main; sys.exit(main(sys.argv[1:]))"]
+    first = subprocess.run(cli + ["simulate", "ship-waypoints", "--steps", "2000", "--json"],
+                           capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    files = sorted(os.listdir(tmp_path / "cache"))
+    assert files, "the first run compiled its loop into the cache"
+    second = subprocess.run(cli + ["simulate", "ship-waypoints", "--steps", "7000", "--set", "R=150",
+                                   "--set", "T=30", "--set", "Delta=200", "--json"],
+                            capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert second.returncode == 0, second.stderr
+    assert sorted(os.listdir(tmp_path / "cache")) == files
+    import json
+    a, b = json.loads(first.stdout), json.loads(second.stdout)
+    assert a["steps"] == 2000 and b["steps"] == 7000 and a["final_state"] != b["final_state"]
