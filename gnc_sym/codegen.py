@@ -45,6 +45,7 @@ __all__ = [
     "find_compiler",
     "compile_functions",
     "compile_function",
+    "compile_source",
     "last_compile_was_cache_hit",
     "stats",
     "export_standalone",
@@ -252,26 +253,71 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
                   else "no C compiler found (tried $CC, cc, gcc)")
         return _fallback(funcs, reason)
 
+    with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
+        c_path, _ = _generate(funcs, name, tmp)
+        lib = compile_source(c_path.read_bytes(), name, flags=flags, openmp=openmp,
+                             compiler=compiler)
+    return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
+
+
+def compile_source(source, name: str, flags=None, openmp: bool = False, compiler=None) -> Path:
+    """Compile C source into a shared library in the cache (or find it there); return its path.
+
+    The library is ``cache_dir() / f"{name}_{digest}.so"`` with ``digest`` the first 24 hex
+    digits of ``sha256(source, compiler command, flags, casadi.__version__)`` (each part followed
+    by a NUL byte), compiled as ``$CC <flags> -fPIC -shared [-fopenmp] name.c -o lib.so -lm`` to
+    a temporary name and moved into place with :func:`os.replace` (concurrent processes are
+    safe). This is what :func:`compile_functions` runs on the text CasADi generates; it also
+    serves C that travelled to another machine (:mod:`gnc_sym.sweep`: each Dask worker compiles
+    the same text once into its own cache).
+
+    Parameters
+    ----------
+    source : bytes or str
+        The C translation unit.
+    name : str
+        Base name of the library (a C identifier is safest).
+    flags : sequence of str, optional
+        Replaces the default ``("-O2",)``; ``-fPIC -shared`` are always added.
+    openmp : bool
+        Add ``-fopenmp`` and keep libgomp loaded globally (casadi issue #2447).
+    compiler : list of str, optional
+        Compiler command; :func:`find_compiler` when omitted.
+
+    Returns
+    -------
+    pathlib.Path
+        The shared library.
+
+    Raises
+    ------
+    CompileError
+        No C compiler, or the compiler rejected the source.
+    """
+    if isinstance(source, str):
+        source = source.encode()
+    compiler = compiler or find_compiler()
+    if compiler is None:
+        raise CompileError("no C compiler found (tried $CC, cc, gcc)")
     flag_list = list(DEFAULT_FLAGS if flags is None else flags) + ["-fPIC", "-shared"]
     if openmp:
         flag_list.append("-fopenmp")
         _load_libgomp()
-
-    with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
-        c_path, _ = _generate(funcs, name, tmp)
-        source = c_path.read_bytes()
-        key = hashlib.sha256()
-        for part in (source, " ".join(compiler).encode(), " ".join(flag_list).encode(),
-                     ca.__version__.encode()):
-            key.update(part)
-            key.update(b"\0")
-        digest = key.hexdigest()[:24]
-        cache = cache_dir()
-        lib = cache / f"{name}_{digest}.so"
-        if lib.exists():
-            _STATS.cache_hits += 1
-            _STATS.last_cache_hit = True
-        else:
+    key = hashlib.sha256()
+    for part in (source, " ".join(compiler).encode(), " ".join(flag_list).encode(),
+                 ca.__version__.encode()):
+        key.update(part)
+        key.update(b"\0")
+    digest = key.hexdigest()[:24]
+    cache = cache_dir()
+    lib = cache / f"{name}_{digest}.so"
+    if lib.exists():
+        _STATS.cache_hits += 1
+        _STATS.last_cache_hit = True
+    else:
+        with tempfile.TemporaryDirectory(prefix="gnc_sym_cc_") as tmp:
+            c_path = Path(tmp) / f"{name}.c"
+            c_path.write_bytes(source)
             fd, tmp_lib = tempfile.mkstemp(prefix=f".{name}_", suffix=".so.tmp", dir=cache)
             os.close(fd)
             cmd = [*compiler, *flag_list, str(c_path), "-o", tmp_lib, "-lm"]
@@ -284,10 +330,10 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
             finally:
                 if os.path.exists(tmp_lib):
                     os.unlink(tmp_lib)
-            _STATS.compiles += 1
-            _STATS.last_cache_hit = False
-        _STATS.last_library = lib
-    return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
+        _STATS.compiles += 1
+        _STATS.last_cache_hit = False
+    _STATS.last_library = lib
+    return lib
 
 
 def compile_function(f: ca.Function, name: str | None = None, flags=None,
