@@ -57,7 +57,7 @@ from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
 __all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "text", "report", "reduced_kinematics",
            "virtual_control_choice", "backstepping_design", "alpha1_dot", "error_dynamics",
            "signals_and_sensors", "f_and_b", "display_expr", "closed_loop", "run_altitude_step", "monte_carlo_robustness",
-           "internal_dynamics", "export_law", "SCENARIOS", "CODEGEN"]
+           "internal_dynamics", "export_law", "sweep_problem", "SCENARIOS", "CODEGEN"]
 
 #: The ``--set`` parameters: name -> (default, domain, unit, doc).
 #: Va = 35 m/s: about 2.3 times the model's stall speed (≈ 15.3 m/s, :func:`uav.stall_speed`), so
@@ -710,6 +710,54 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
     out["errors"] = err
     out["factors"] = factors
     return out
+
+
+#: Domains of the loop parameters LOOP_P (the --set ranges of ``gnc-sym montecarlo uav-altitude``).
+LOOP_DOMAINS = {"k1": "positive", "k2": "positive", "h_d": "positive", "V_ref": "positive",
+                "delta_t0": "nonnegative", "kV_p": "nonnegative", "kV_i": "nonnegative",
+                "hdot_max": "positive", "k_ref": "positive", "k_phi": "nonnegative",
+                "k_p": "nonnegative", "k_r": "nonnegative", "delta_e_max": "positive"}
+
+
+def sweep_problem(params=None, T=None, steps=None):
+    """2f's study as a :class:`gnc_sym.sweep.SweepProblem`: every element of the loop's parameter
+    vector by name, the controller model's MC['perturbed'] parameters drawn uniformly in
+    1 ± MC['spread'] of their nominal values by default.
+
+    Parameter names: the true plant's model parameters by their model names (``m``, ``C_L0``,
+    ...), the controller's internal model as ``<name>_ctrl`` (``m_ctrl``, ...), and LOOP_P
+    (``k1``, ``k2``, ``h_d``, ``V_ref``, ...). Metrics at the end of the horizon T (the 2f
+    horizon of :func:`_horizon` by default), computed in the compiled code:
+    ``h_error_abs`` = |h(T) − h_d| (m, the worst run's), ``h_error`` = h(T) − h_d (m) and
+    ``Va_error_abs`` = |√(u² + v² + w²) − V_ref| (m/s).
+    """
+    from gnc_sym.sweep import SweepProblem, Uniform
+
+    if T is None and not steps:
+        T = _horizon(_resolve(params), MC["T"])
+    p, tr, pv, x0, dt, N, P = _prepare(params, steps=steps, T=T)
+    m = _model()
+    names = (list(m.param_names) + [f"{n}_ctrl" for n in m.param_names] + list(LOOP_P))
+    dom = {v.name: v.domain for v in m.params}
+    domains = {**dom, **{f"{n}_ctrl": d for n, d in dom.items()}, **LOOP_DOMAINS}
+    cl = closed_loop()
+    xN, pp = ca.SX.sym("x", len(x0)), ca.SX.sym("p", len(names))
+    ix = {n: i for i, n in enumerate(cl["names"])}
+    ip = {n: i for i, n in enumerate(names)}
+    err = xN[ix["h"]] - pp[ip["h_d"]]
+    Va = ca.sqrt(xN[ix["u"]] ** 2 + xN[ix["v"]] ** 2 + xN[ix["w"]] ** 2)
+    metrics = ca.Function("uav_metrics", [xN, pp], [ca.fabs(err), err, ca.fabs(Va - pp[ip["V_ref"]])],
+                          ["x", "p"], ["h_error_abs", "h_error", "Va_error_abs"])
+    s = MC["spread"]
+    vary = {}
+    for n in MC["perturbed"]:
+        v = float(pv[m.param_names.index(n)])
+        lo, hi = sorted((v * (1 - s), v * (1 + s)))
+        vary[f"{n}_ctrl"] = Uniform(lo, hi)
+    return SweepProblem(name="uav_altitude", step=_step(dt), x0=x0, N=N,
+                        params=dict(zip(names, map(float, P))), domains=domains, metrics=metrics,
+                        vary=vary, worst="h_error_abs", state_names=cl["names"], dt=dt,
+                        units={"h_error_abs": "m", "h_error": "m", "Va_error_abs": "m/s"})
 
 
 # --------------------------------------------------------------------------------------------------

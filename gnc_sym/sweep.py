@@ -1,0 +1,889 @@
+"""Monte Carlo and parameter sweeps of a compiled closed loop: one call, locally or on Dask.
+
+A sweep runs ``M`` independent closed-loop simulations of ``N`` steps
+
+.. math::
+    x^{(j)}_N = \\mathrm{step}^{\\circ N}\\big(x_0;\\ p^{(j)}\\big), \\qquad
+    m^{(j)} = \\mathrm{metrics}\\big(x^{(j)}_N,\\ p^{(j)}\\big), \\qquad j = 0, \\dots, M-1
+
+where ``step`` is a CasADi Function ``(x, p) -> x_next`` (e.g. from
+:func:`gnc_sym.simulate.closed_loop_step`), the parameter vector ``p`` has a **name** for every
+element, and the runs differ only in the parameters drawn by name:
+
+- at random, :class:`Uniform` ``(lo, hi)`` or :class:`Normal` ``(mean, std)``, from a seed;
+- on a grid (values by name; every combination, ``runs`` draws of the random ones at each point).
+
+**Same answer everywhere.** Run ``j`` draws its parameters from its own Philox counter-based
+generator keyed by ``(j, seed)`` (Salmon et al., "Parallel random numbers: as easy as 1, 2, 3",
+SC'11; ``numpy.random.Philox``), never from the order of execution: the parameters, and the
+metrics computed from them, are bitwise the same whatever the chunking, local or distributed.
+
+**Compiled once, by digest.** The whole run (``fold`` of the step with ``p`` shared, then the
+metrics) is generated as C together with a small OpenMP driver that runs a chunk of any size
+(``#pragma omp parallel for`` over the runs, each thread with its own CasADi work arrays); the
+C text and its SHA-256 digest form an :class:`Artefact`. Locally the chunks run one after the
+other in this process, each an OpenMP map over the cores (the parallelism of
+:func:`gnc_sym.simulate.monte_carlo`). With a Dask client the artefact is scattered once to
+every worker (content-addressed), each worker verifies the digest, compiles the text once into
+its own cache (:func:`gnc_sym.codegen.compile_source`) and runs one chunk per task; no CasADi
+Function is pickled. Dask reruns the chunks of a worker that dies.
+
+References
+----------
+CasADi user guide, "map, mapaccum and fold" and "Generating C code"; Dask distributed,
+"Futures" (``Client.scatter``, ``Client.submit``, ``as_completed``); J. K. Salmon, M. A. Moraes,
+R. O. Dror, D. E. Shaw, SC'11 (Philox).
+"""
+from __future__ import annotations
+
+import csv
+import ctypes
+import dataclasses
+import hashlib
+import math
+import os
+import tempfile
+import threading
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from gnc_sym import codegen
+from gnc_sym.errors import GncError, ParameterError
+from gnc_sym.io import refuse_existing_file
+from gnc_sym.model import check_value
+
+__all__ = ["Uniform", "Normal", "SweepProblem", "SweepResult", "Artefact", "build_artefact",
+           "parse_range", "check_range", "draw", "run_chunk", "with_accumulators", "connect",
+           "default_chunk", "sweep", "DISTRIBUTED_EXTRA"]
+
+#: The pyproject extra that brings Dask distributed.
+DISTRIBUTED_EXTRA = "distributed"
+#: Most runs per chunk by default (a UAV chunk of 1000 runs of 1500 steps is ~3 s of one core).
+MAX_DEFAULT_CHUNK = 1000
+
+
+# --------------------------------------------------------------------------------------------
+# Distributions
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Uniform:
+    """Uniform on [lo, hi]: ``lo + (hi - lo) * u`` with ``u`` uniform in [0, 1) (53-bit)."""
+
+    lo: float
+    hi: float
+    kind = "uniform"
+
+    def values(self, u):
+        """Map standard draws ``u`` to values (IEEE multiply and add: the same on every CPU)."""
+        return self.lo + (self.hi - self.lo) * u
+
+    def describe(self):
+        return f"{self.lo:g}:{self.hi:g}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Normal:
+    """Normal with ``mean`` and standard deviation ``std``: ``mean + std * z``, z ~ N(0, 1)."""
+
+    mean: float
+    std: float
+    kind = "normal"
+
+    def values(self, z):
+        """Map standard normal draws ``z`` to values."""
+        return self.mean + self.std * z
+
+    def describe(self):
+        return f"N({self.mean:g}, {self.std:g})"
+
+
+def _finite(name, v):
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise ParameterError(name, "must be a number", v) from None
+    if not math.isfinite(v):
+        raise ParameterError(name, "must be finite", v)
+    return v
+
+
+def check_range(name, dist, domain="real"):
+    """Refuse a distribution that is empty or leaves the parameter's domain.
+
+    Uniform: ``lo <= hi``, both ends finite and inside ``domain`` (for ``nonzero`` the interval
+    must not contain 0). Normal: ``std >= 0`` and a finite mean inside the domain (draws that land
+    outside it are failed runs, with the reason). Returns ``dist`` with float fields.
+    """
+    if isinstance(dist, Uniform):
+        lo, hi = _finite(name, dist.lo), _finite(name, dist.hi)
+        if lo > hi:
+            raise ParameterError(name, f"range LO:HI needs LO <= HI", f"{lo:g}:{hi:g}")
+        for end in (lo, hi):
+            try:
+                check_value(name, end, domain)
+            except ParameterError:
+                raise ParameterError(name, f"range must lie in the parameter's domain "
+                                     f"({domain})", f"{lo:g}:{hi:g}") from None
+        if domain == "nonzero" and lo < 0 < hi:
+            raise ParameterError(name, "range must not contain 0 (domain nonzero)",
+                                 f"{lo:g}:{hi:g}")
+        return Uniform(lo, hi)
+    if isinstance(dist, Normal):
+        mean, std = _finite(name, dist.mean), _finite(name, dist.std)
+        if std < 0:
+            raise ParameterError(name, "normal standard deviation must be >= 0", std)
+        check_value(name, mean, domain)
+        return Normal(mean, std)
+    raise ParameterError(name, "must be a Uniform or Normal distribution", dist)
+
+
+def parse_range(name, text):
+    """``"LO:HI"`` -> :class:`Uniform`; ``"VALUE"`` -> ``float`` (the parameter held there)."""
+    text = str(text).strip()
+    if ":" in text:
+        lo, _, hi = text.partition(":")
+        try:
+            return Uniform(float(lo), float(hi))
+        except ValueError:
+            raise ParameterError(name, "must be LO:HI (two numbers) or one number",
+                                 text) from None
+    try:
+        return float(text)
+    except ValueError:
+        raise ParameterError(name, "must be LO:HI (two numbers) or one number", text) from None
+
+
+# --------------------------------------------------------------------------------------------
+# Problem and compiled artefact
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class SweepProblem:
+    """A closed loop to sweep: step, start, horizon, named parameters and metrics.
+
+    Attributes
+    ----------
+    name : str
+        Label (scenario name), used in the C symbol names.
+    step : casadi.Function
+        ``(x, p) -> x_next[, ...]``; only the first output is folded.
+    x0 : array_like, shape (nx,)
+        Initial state of every run.
+    N : int
+        Steps per run.
+    params : dict of str to float
+        Nominal value of every element of ``p``, **in the order of p**.
+    domains : dict of str to str
+        Domain per parameter (``real``, ``positive``, ``nonnegative``, ``nonzero``); ``real``
+        when missing.
+    metrics : casadi.Function, optional
+        ``(x_N, p) -> (m_1, m_2, ...)``, scalar outputs named by the metric names; without it
+        the metrics are the final states (named by ``state_names``).
+    vary : dict of str to Uniform or Normal
+        Default random variation (the CLI's ``--set`` replaces or adds entries).
+    worst : str, optional
+        The metric whose largest value marks the worst run (default: the first metric).
+    state_names : list of str, optional
+        Names of the states (for final-state metrics).
+    dt : float, optional
+        Step length (s), for the record.
+    units : dict of str to str
+        Units of parameters and metrics, for the record.
+    """
+
+    name: str
+    step: ca.Function
+    x0: np.ndarray
+    N: int
+    params: dict
+    domains: dict = dataclasses.field(default_factory=dict)
+    metrics: ca.Function | None = None
+    vary: dict = dataclasses.field(default_factory=dict)
+    worst: str | None = None
+    state_names: list | None = None
+    dt: float | None = None
+    units: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        self.x0 = np.asarray(self.x0, dtype=float).reshape(-1)
+        if self.step.n_in() != 2:
+            raise ValueError(f"{self.step.name()} must take (x, p), has {self.step.n_in()} inputs")
+        if self.step.nnz_in(0) != self.x0.size or self.step.nnz_out(0) != self.x0.size:
+            raise ValueError(f"{self.step.name()}: x0 has {self.x0.size} elements, the step's "
+                             f"state {self.step.nnz_in(0)}")
+        if self.step.nnz_in(1) != len(self.params):
+            raise ValueError(f"{self.step.name()} takes {self.step.nnz_in(1)} parameters, "
+                             f"{len(self.params)} named")
+        if isinstance(self.N, bool) or int(self.N) != self.N or self.N < 1:
+            raise ParameterError("N", "must be an integer >= 1", self.N)
+        self.N = int(self.N)
+        if self.metrics is not None:
+            for i in range(self.metrics.n_out()):
+                if self.metrics.nnz_out(i) != 1:
+                    raise ValueError(f"metric {self.metrics.name_out(i)!r} must be a scalar")
+
+    @property
+    def param_names(self) -> list:
+        return list(self.params)
+
+    @property
+    def metric_names(self) -> list:
+        if self.metrics is None:
+            nx = self.x0.size
+            return list(self.state_names or [f"x[{i}]" for i in range(nx)])
+        return [self.metrics.name_out(i) for i in range(self.metrics.n_out())]
+
+
+@dataclasses.dataclass(frozen=True)
+class Artefact:
+    """The generated C of a whole run and its chunk driver, named by the SHA-256 of the text.
+
+    Only this travels to Dask workers (a few tens of kB, once per worker); :meth:`load` checks
+    the digest, compiles the text once into the local cache and loads the driver.
+    """
+
+    cname: str
+    source: bytes
+    digest: str
+    nx: int
+    n_p: int
+    n_m: int
+
+    def load(self):
+        """The chunk driver of this artefact in this process (compiled and loaded once)."""
+        return _load(self)
+
+
+_DRIVER = r"""
+/* gnc_sym.sweep chunk driver: M runs of RUN, run j reading X0 + j*x0_stride and P + j*NP and
+   writing OUT + j*NM; FLAG[j] is RUN's return code (-1: no work memory). Each OpenMP thread
+   has its own CasADi work arrays, so the runs are independent and their results do not
+   depend on the thread that computed them. */
+#include <stdlib.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+CASADI_SYMBOL_EXPORT int RUN_chunk(casadi_int M, const casadi_real* X0, casadi_int x0_stride,
+                                   const casadi_real* P, casadi_real* OUT, int* FLAG,
+                                   int threads) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  int n_threads = 1;
+  if (RUN_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
+#ifdef _OPENMP
+  n_threads = threads > 0 ? threads : omp_get_max_threads();
+#else
+  (void)threads;
+#endif
+#pragma omp parallel num_threads(n_threads)
+  {
+    const casadi_real** arg = (const casadi_real**)malloc(sizeof(*arg) * (size_t)(sz_arg + 1));
+    casadi_real** res = (casadi_real**)malloc(sizeof(*res) * (size_t)(sz_res + 1));
+    casadi_int* iw = (casadi_int*)malloc(sizeof(*iw) * (size_t)(sz_iw + 1));
+    casadi_real* w = (casadi_real*)malloc(sizeof(*w) * (size_t)(sz_w + 1));
+    int ok = arg && res && iw && w;
+    casadi_int j, i;
+#pragma omp for schedule(static)
+    for (j = 0; j < M; ++j) {
+      if (!ok) { FLAG[j] = -1; continue; }
+      for (i = 0; i < sz_arg; ++i) arg[i] = 0;
+      for (i = 0; i < sz_res; ++i) res[i] = 0;
+      arg[0] = X0 + j * x0_stride;
+      arg[1] = P + j * NP;
+      res[0] = OUT + j * NM;
+      FLAG[j] = RUN(arg, res, iw, w, 0);
+    }
+    free(arg); free(res); free(iw); free(w);
+  }
+  return 0;
+}
+"""
+
+_ARTEFACTS: dict = {}
+_ARTEFACTS_SIZE = 8
+
+
+def _c_ident(text):
+    out = "".join(c if c.isalnum() else "_" for c in text)
+    return out if out[:1].isalpha() else f"s_{out}"
+
+
+def build_artefact(problem: SweepProblem) -> Artefact:
+    """Generate the C of ``run(x0, p) = metrics(fold_N(step)(x0, p), p)`` and its chunk driver.
+
+    The fold shares ``p`` between the steps (:func:`gnc_sym.simulate` builds the same fold for
+    :func:`~gnc_sym.simulate.monte_carlo`); the metrics (or the final state) are one dense
+    column. Cached per (step, metrics, N) in this process.
+    """
+    from gnc_sym import simulate as _sim
+
+    key = (hash(problem.step), hash(problem.metrics), problem.N, problem.name)
+    hit = _ARTEFACTS.get(key)
+    if hit is not None:
+        return hit[0]
+    step = problem.step
+    xs, ps = ca.MX.sym("x0", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
+    plain = step
+    if step.n_out() > 1:
+        plain = ca.Function(f"{step.name()}_x", [xs, ps], [step.call([xs, ps])[0]],
+                            ["x", "p"], ["x_next"])
+    xN = _sim._fold_shared(plain, problem.N).call([xs, ps])[0]
+    if problem.metrics is not None:
+        m = ca.vertcat(*[ca.densify(o) for o in problem.metrics.call([xN, ps])])
+    else:
+        m = ca.vec(ca.densify(xN))
+    cname = _c_ident(f"sweep_{problem.name}_{problem.N}")
+    run = ca.Function(cname, [xs, ps], [m], ["x0", "p"], ["metrics"])
+    with tempfile.TemporaryDirectory(prefix="gnc_sym_sweep_") as tmp:
+        cg = ca.CodeGenerator(cname, dict(codegen.CODEGEN_OPTIONS))
+        cg.add(run)
+        cg.generate(tmp + "/")
+        text = (Path(tmp) / f"{cname}.c").read_text()
+    driver = (_DRIVER.replace("RUN", cname).replace("NP", str(run.nnz_in(1)))
+              .replace("NM", str(run.nnz_out(0))))
+    source = (text + driver).encode()
+    art = Artefact(cname=cname, source=source, digest=hashlib.sha256(source).hexdigest(),
+                   nx=run.nnz_in(0), n_p=run.nnz_in(1), n_m=run.nnz_out(0))
+    _ARTEFACTS[key] = (art, problem.step, problem.metrics)  # hold them: their hashes stay valid
+    while len(_ARTEFACTS) > _ARTEFACTS_SIZE:
+        _ARTEFACTS.pop(next(iter(_ARTEFACTS)))
+    return art
+
+
+_LOADED: dict = {}
+_LOAD_LOCK = threading.Lock()
+
+
+def _load(art: Artefact):
+    with _LOAD_LOCK:
+        fn = _LOADED.get(art.digest)
+        if fn is not None:
+            return fn
+        if hashlib.sha256(art.source).hexdigest() != art.digest:
+            raise GncError(f"sweep artefact {art.cname}: the C text does not match its digest "
+                           f"{art.digest[:12]} (corrupted in transit)")
+        lib_path = codegen.compile_source(art.source, art.cname, openmp=True)
+        lib = ctypes.CDLL(str(lib_path))
+        fn = getattr(lib, f"{art.cname}_chunk")
+        dp, ll = ctypes.POINTER(ctypes.c_double), ctypes.c_longlong
+        fn.argtypes = [ll, dp, ll, dp, dp, ctypes.POINTER(ctypes.c_int), ctypes.c_int]
+        fn.restype = ctypes.c_int
+        fn._gnc_lib = lib  # keep the library loaded while the function lives
+        _LOADED[art.digest] = fn
+        return fn
+
+
+# --------------------------------------------------------------------------------------------
+# Draws and chunks
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """What a chunk needs besides the artefact: seed, nominal p, x0, the varied parameters."""
+
+    seed: int
+    names: tuple
+    nominal: np.ndarray
+    x0: np.ndarray
+    vary: tuple            # ((index in p, Uniform | Normal), ...) in p order
+    grid: tuple            # ((index in p, values), ...) first name varies slowest
+    reps: int              # draws per grid point
+    domains: tuple         # domain of every element of p
+    threads: int           # OpenMP threads per chunk (0: the environment's default)
+
+    @property
+    def columns(self) -> list:
+        """Indices into p of the swept parameters (grid first, then random), for the results."""
+        return [i for i, _ in self.grid] + [i for i, _ in self.vary]
+
+
+def draw(plan: _Plan, start: int, count: int):
+    """Parameter vectors of runs ``start .. start+count-1`` and the reason a run cannot fly.
+
+    Run j: grid point ``j // reps`` (row-major over the grid names), and for each random
+    parameter, in the order of p, one draw of ``Generator(Philox(key=(j, seed)))``: ``random()``
+    for a Uniform, ``standard_normal()`` for a Normal. Returns ``(P, bad)`` with ``P`` of shape
+    (count, n_p) and ``bad`` a dict run -> reason (a Normal draw outside the domain).
+    """
+    P = np.tile(plan.nominal, (count, 1))
+    runs = np.arange(start, start + count)
+    if plan.grid:
+        sizes = [len(v) for _, v in plan.grid]
+        point = runs // plan.reps
+        for (idx, values), sub in zip(plan.grid, np.unravel_index(point, sizes)):
+            P[:, idx] = np.asarray(values)[sub]
+    bad = {}
+    if plan.vary:
+        D = np.empty((count, len(plan.vary)))
+        seed = np.uint64(plan.seed)
+        for r, j in enumerate(runs):
+            g = np.random.Generator(np.random.Philox(key=np.array([j, seed], dtype=np.uint64)))
+            for c, (_idx, dist) in enumerate(plan.vary):
+                D[r, c] = g.standard_normal() if dist.kind == "normal" else g.random()
+        for c, (idx, dist) in enumerate(plan.vary):
+            P[:, idx] = dist.values(D[:, c])
+            if dist.kind == "normal" and plan.domains[idx] != "real":
+                for r in range(count):
+                    try:
+                        check_value(plan.names[idx], P[r, idx], plan.domains[idx])
+                    except ParameterError:
+                        bad.setdefault(int(runs[r]), f"parameter '{plan.names[idx]}' drawn "
+                                       f"{P[r, idx]:.6g}, outside its domain "
+                                       f"({plan.domains[idx]})")
+                        P[r, idx] = plan.nominal[idx]
+    return P, bad
+
+
+def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
+    """Draw and run one chunk with the compiled driver (this is one Dask task).
+
+    Returns
+    -------
+    (start, params, metrics, flags, bad) with ``params`` (count, n_swept) the swept columns of
+    p, ``metrics`` (count, n_m), ``flags`` (count,) the run functions' return codes and ``bad``
+    the runs refused before flying (run -> reason).
+    """
+    fn = art.load()
+    P, bad = draw(plan, start, count)
+    P = np.ascontiguousarray(P)
+    X0 = np.ascontiguousarray(plan.x0, dtype=float)
+    out = np.empty((count, art.n_m))
+    flags = np.zeros(count, dtype=np.intc)
+    dp = ctypes.POINTER(ctypes.c_double)
+    rc = fn(count, X0.ctypes.data_as(dp), 0, P.ctypes.data_as(dp), out.ctypes.data_as(dp),
+            flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), int(plan.threads))
+    if rc != 0:
+        raise GncError(f"{art.cname}_chunk failed (return code {rc})")
+    for j in bad:
+        out[j - start, :] = np.nan
+    return start, P[:, plan.columns].copy(), out, flags, bad
+
+
+def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
+    """The same chunk in the CasADi VM (no C compiler): serial map of the same run Function."""
+    from gnc_sym import simulate as _sim
+
+    step = problem.step
+    xs, ps = ca.MX.sym("x0", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
+    plain = ca.Function("plain", [xs, ps], [step.call([xs, ps])[0]])
+    xN = _sim._fold_shared(plain, problem.N).call([xs, ps])[0]
+    m = (ca.vertcat(*problem.metrics.call([xN, ps])) if problem.metrics is not None
+         else ca.vec(xN))
+    run = ca.Function("run", [xs, ps], [m]).map(count)
+    P, bad = draw(plan, start, count)
+    out = np.array(run(ca.DM(np.tile(plan.x0, (count, 1)).T), ca.DM(P.T))).T.reshape(count, -1)
+    for j in bad:
+        out[j - start, :] = np.nan
+    return start, P[:, plan.columns].copy(), out, np.zeros(count, np.intc), bad
+
+
+def with_accumulators(step: ca.Function, signal: ca.Function, how, names=None,
+                      name=None) -> ca.Function:
+    """A step that also keeps running maxima / sums of signals, so metrics of a whole run are
+    computed in the compiled code without storing the trajectory.
+
+    .. math::
+        z = [x; a], \\qquad z^+ = \\big[\\mathrm{step}(x, p);\\
+        a_i \\oplus_i s_i(x, x^+, p)\\big], \\qquad \\oplus_i \\in \\{\\max, +\\}
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x, p) -> x_next[, ...]``.
+    signal : casadi.Function
+        ``(x, x_next, p) -> s`` (a column of signals, e.g. ``|y_e(x_next)|`` or a waypoint
+        switch ``k_next != k``).
+    how : sequence of {"max", "sum"}
+        One per signal.
+    names : sequence of str, optional
+        Names of the accumulators (appended to the state names by the caller).
+
+    Returns
+    -------
+    casadi.Function
+        ``(z, p) -> z_next`` with ``z = [x; a]``; start the accumulators at the value that is
+        neutral for the run (e.g. 0 for a maximum of absolute values, 0 for a count).
+    """
+    how = list(how)
+    n_s = signal.nnz_out(0)
+    if len(how) != n_s or any(h not in ("max", "sum") for h in how):
+        raise ParameterError("how", f"must give 'max' or 'sum' for each of {n_s} signals", how)
+    nx = step.nnz_in(0)
+    z = ca.SX.sym("z", nx + n_s) if step.is_a("SXFunction") and signal.is_a("SXFunction") \
+        else ca.MX.sym("z", nx + n_s)
+    S = type(z)
+    p = S.sym("p", step.sparsity_in(1))
+    x, a = z[:nx], z[nx:]
+    x_next = step.call([x, p])[0]
+    s = signal.call([x, x_next, p])[0]
+    a_next = ca.vertcat(*[ca.fmax(a[i], s[i]) if h == "max" else a[i] + s[i]
+                          for i, h in enumerate(how)])
+    return ca.Function(name or f"{step.name()}_acc", [z, p], [ca.vertcat(x_next, a_next)],
+                       ["x", "p"], ["x_next"])
+
+
+def default_chunk(runs: int, workers: int = 1) -> int:
+    """Runs per chunk when not given: ~8 chunks per worker (load balance, a lost worker costs
+    little), at most :data:`MAX_DEFAULT_CHUNK` (each task a few seconds), at least 1."""
+    return int(max(1, min(MAX_DEFAULT_CHUNK, math.ceil(runs / (8 * max(1, workers))))))
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class SweepResult:
+    """Per-run parameters and metrics by name, failures with their reason, and the run's record.
+
+    Attributes
+    ----------
+    name : str
+        Problem (scenario) name.
+    runs, seed : int
+        Number of runs and the seed.
+    params : dict of str to numpy.ndarray
+        The swept parameters, one value per run (shape (runs,)).
+    metrics : dict of str to numpy.ndarray
+        The metrics, one value per run (NaN for a failed run).
+    failures : dict of int to str
+        Failed runs and why (drawn outside the domain, evaluation error, non-finite metric).
+    worst_metric : str
+        The metric whose largest value marks the worst run.
+    backend : str
+        ``"local"`` (OpenMP in this process), ``"local-vm"`` (no compiler), ``"dask-local"``
+        (a LocalCluster) or ``"dask"`` (an existing scheduler).
+    workers, chunk : int
+        Dask workers (1 locally) and runs per chunk.
+    wall_time_s : float
+        Wall time of the runs (drawing, running, gathering; not compiling or connecting).
+    compile_s : float
+        Time to generate and compile (or find) the artefact here.
+    digest : str
+        SHA-256 of the artefact's C text.
+    """
+
+    name: str
+    runs: int
+    seed: int
+    params: dict
+    metrics: dict
+    failures: dict
+    worst_metric: str
+    backend: str = "local"
+    workers: int = 1
+    chunk: int = 1
+    wall_time_s: float = 0.0
+    compile_s: float = 0.0
+    digest: str = ""
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Mask of the runs that flew and gave finite metrics."""
+        mask = np.ones(self.runs, bool)
+        if self.failures:
+            mask[list(self.failures)] = False
+        return mask
+
+    def stats(self) -> dict:
+        """``{metric: {"mean", "p05", "p50", "p95", "max"}}`` over the runs that did not fail
+        (percentiles by linear interpolation, numpy's default; NaN when every run failed)."""
+        ok = self.ok
+        out = {}
+        for n, v in self.metrics.items():
+            e = v[ok]
+            if e.size == 0:
+                out[n] = {k: math.nan for k in ("mean", "p05", "p50", "p95", "max")}
+                continue
+            p05, p50, p95 = np.percentile(e, [5, 50, 95])
+            out[n] = {"mean": float(e.mean()), "p05": float(p05), "p50": float(p50),
+                      "p95": float(p95), "max": float(e.max())}
+        return out
+
+    def worst(self) -> dict:
+        """The run with the largest ``worst_metric`` among those that did not fail."""
+        ok = self.ok
+        if not ok.any():
+            return {"run": None, "metric": self.worst_metric, "value": math.nan,
+                    "params": {}, "metrics": {}}
+        v = np.where(ok, self.metrics[self.worst_metric], -np.inf)
+        j = int(np.argmax(v))
+        return {"run": j, "metric": self.worst_metric, "value": float(v[j]),
+                "params": {n: float(a[j]) for n, a in self.params.items()},
+                "metrics": {n: float(a[j]) for n, a in self.metrics.items()}}
+
+    def summary(self) -> dict:
+        """The CLI's ``montecarlo`` object: runs, seed, backend, workers, wall_time_s, failed,
+        metrics (statistics), worst."""
+        return {"runs": self.runs, "seed": self.seed, "backend": self.backend,
+                "workers": self.workers, "wall_time_s": self.wall_time_s,
+                "failed": len(self.failures), "metrics": self.stats(), "worst": self.worst()}
+
+    def to_csv(self, path, force: bool = False) -> Path:
+        """One row per run: ``run``, the swept parameters, the metrics, ``failure`` (empty when
+        the run flew); ``%.17g``. Written whole (temporary file, then :func:`os.replace`);
+        refuses an existing file unless ``force``."""
+        path = Path(path)
+        refuse_existing_file(path, force=force)
+        pn, mn = list(self.params), list(self.metrics)
+        P = np.column_stack([self.params[n] for n in pn]) if pn else np.empty((self.runs, 0))
+        Mx = np.column_stack([self.metrics[n] for n in mn])
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+        try:
+            with os.fdopen(fd, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(["run", *pn, *mn, "failure"])
+                for j in range(self.runs):
+                    w.writerow([j, *(f"{v:.17g}" for v in P[j]), *(f"{v:.17g}" for v in Mx[j]),
+                                self.failures.get(j, "")])
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+
+# --------------------------------------------------------------------------------------------
+# Dask
+# --------------------------------------------------------------------------------------------
+
+def _need_distributed(what):
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise GncError(f"{what} needs Dask distributed, which is not installed: "
+                       f"pip install 'gnc_sym[{DISTRIBUTED_EXTRA}]'") from None
+    return distributed
+
+
+class connect:
+    """Context manager giving ``(client, backend, workers)`` for a sweep.
+
+    ``scheduler="tcp://host:port"``: a client of that scheduler (``backend "dask"``), refused
+    in one line when it does not answer within ``timeout`` seconds or has no worker within
+    ``timeout``; ``workers=K``: a ``LocalCluster`` of K processes of one thread each (``backend
+    "dask-local"``), closed on exit; neither: ``(None, "local", 1)``.
+    """
+
+    def __init__(self, scheduler=None, workers=None, timeout=5.0):
+        if scheduler is not None and workers is not None:
+            raise ParameterError("scheduler", "give --scheduler or --workers, not both")
+        if workers is not None and (isinstance(workers, bool) or int(workers) != workers
+                                    or workers < 1):
+            raise ParameterError("workers", "must be an integer >= 1", workers)
+        self.scheduler, self.workers, self.timeout = scheduler, workers, float(timeout)
+        self.client = self.cluster = None
+        if scheduler is not None or workers is not None:
+            _need_distributed("--scheduler" if scheduler is not None else "--workers")
+
+    def __enter__(self):
+        if self.scheduler is None and self.workers is None:
+            return None, "local", 1
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            addr = str(self.scheduler)
+            try:
+                self.client = Client(addr, timeout=self.timeout)
+            except (OSError, TimeoutError, ValueError) as e:
+                raise GncError(f"scheduler '{addr}': not reachable within {self.timeout:g} s "
+                               f"({type(e).__name__})") from None
+            try:
+                self.client.wait_for_workers(1, timeout=self.timeout)
+            except (TimeoutError, OSError):
+                self.client.close()
+                raise GncError(f"scheduler '{addr}': no worker joined within "
+                               f"{self.timeout:g} s") from None
+            n = len(self.client.scheduler_info(n_workers=-1)["workers"])
+            return self.client, "dask", n
+        self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1,
+                                    processes=True, dashboard_address=None,
+                                    silence_logs=logging.ERROR)
+        self.client = Client(self.cluster)
+        return self.client, "dask-local", int(self.workers)
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+
+def _gather_dask(client, art, plan, chunks, on_chunk):
+    from distributed import as_completed
+
+    art_f = client.scatter(art, broadcast=True)     # content-addressed: one copy per worker
+    plan_f = client.scatter(plan, broadcast=True)
+    futures = [client.submit(run_chunk, art_f, plan_f, s, c, pure=False) for s, c in chunks]
+    try:
+        for fut in as_completed(futures):
+            on_chunk(fut.result())
+    except BaseException:  # Ctrl-C or a failed chunk: stop every task still queued or running
+        client.cancel(futures, force=True)
+        raise
+
+
+# --------------------------------------------------------------------------------------------
+# The sweep
+# --------------------------------------------------------------------------------------------
+
+def _plan(problem, runs, seed, vary, grid, threads):
+    names = problem.param_names
+    domains = [problem.domains.get(n, "real") for n in names]
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not \
+            0 <= seed < 2 ** 64:
+        raise ParameterError("seed", "must be an integer in [0, 2**64)", seed)
+    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
+        raise ParameterError("runs", "must be an integer >= 1", runs)
+    nominal = np.array([float(v) for v in problem.params.values()])
+    merged = dict(problem.vary)
+    merged.update(vary or {})
+    grid = dict(grid or {})
+    v_items, g_items = [], []
+    for n, d in merged.items():
+        if n not in problem.params:
+            raise ParameterError(n, f"unknown parameter of {problem.name} "
+                                    f"(known: {', '.join(names)})")
+        i = names.index(n)
+        if d is None:
+            continue
+        if isinstance(d, (int, float, np.floating, np.integer)) and not isinstance(d, bool):
+            nominal[i] = check_value(n, d, domains[i])   # held at this value
+            continue
+        if n in grid:
+            raise ParameterError(n, "is on the grid; it cannot also be drawn at random")
+        v_items.append((i, check_range(n, d, domains[i])))
+    for n, values in grid.items():
+        if n not in problem.params:
+            raise ParameterError(n, f"unknown parameter of {problem.name} "
+                                    f"(known: {', '.join(names)})")
+        i = names.index(n)
+        vals = np.array([check_value(n, v, domains[i]) for v in np.atleast_1d(values)])
+        if vals.size == 0:
+            raise ParameterError(n, "grid needs at least one value")
+        g_items.append((i, vals))
+    v_items.sort(key=lambda t: t[0])
+    points = int(np.prod([len(v) for _, v in g_items])) if g_items else 1
+    return _Plan(seed=int(seed), names=tuple(names), nominal=nominal, x0=problem.x0.copy(),
+                 vary=tuple(v_items), grid=tuple(g_items), reps=int(runs),
+                 domains=tuple(domains), threads=int(threads)), int(runs) * points
+
+
+def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None, client=None,
+          chunk: int | None = None, threads: int | None = None, backend: str | None = None,
+          workers: int | None = None, progress: bool | None = None, on_chunk=None,
+          desc: str | None = None) -> SweepResult:
+    """Run a Monte Carlo study or a parameter sweep of a compiled closed loop.
+
+    Run j flies :math:`x_N = \\mathrm{step}^{\\circ N}(x_0; p^{(j)})` and reports
+    :math:`m(x_N, p^{(j)})`, with :math:`p^{(j)}` the nominal parameters, the grid point of run
+    j and the random parameters drawn from ``Philox(key=(j, seed))`` (see :func:`draw`).
+
+    Parameters
+    ----------
+    problem : SweepProblem
+        Step, start, horizon, named parameters, metrics.
+    runs : int
+        Runs (per grid point when ``grid`` is given), >= 1.
+    seed : int
+        Seed in [0, 2**64).
+    vary : dict of str to Uniform, Normal or float, optional
+        Merged over ``problem.vary`` (a float holds the parameter at that value, ``None``
+        removes a default variation).
+    grid : dict of str to sequence of float, optional
+        Values by name; every combination (first name slowest) times ``runs``.
+    client : distributed.Client, optional
+        Run the chunks as Dask tasks; locally (in this process) when omitted.
+    chunk : int, optional
+        Runs per chunk (:func:`default_chunk`). Does not change the results.
+    threads : int, optional
+        OpenMP threads per chunk: default all (local) or 1 per task (Dask, which parallelises
+        over tasks; start ``dask worker --nworkers N`` with one process per core).
+    backend, workers : optional
+        Labels for the record (from :class:`connect`).
+    progress : bool, optional
+        ``False`` hides the bar (see :mod:`gnc_sym.progress` for when it shows).
+    on_chunk : callable, optional
+        ``on_chunk(done_runs, total_runs)`` after each chunk (e.g. a test killing a worker).
+
+    Returns
+    -------
+    SweepResult
+    """
+    from gnc_sym import progress as _progress
+
+    if chunk is not None and (isinstance(chunk, bool) or int(chunk) != chunk or chunk < 1):
+        raise ParameterError("chunk", "must be an integer >= 1", chunk)
+    if threads is None:
+        threads = 1 if client is not None else 0
+    plan, total = _plan(problem, runs, seed, vary, grid, threads)
+    n_workers = workers or (len(client.scheduler_info(n_workers=-1)["workers"])
+                            if client is not None else 1)
+    chunk = int(chunk) if chunk is not None else default_chunk(total, n_workers)
+    chunks = [(s, min(chunk, total - s)) for s in range(0, total, chunk)]
+
+    t0 = time.perf_counter()
+    vm = client is None and codegen.find_compiler() is None
+    art = None
+    if not vm:
+        art = build_artefact(problem)
+        if client is None:
+            art.load()          # compile (or find) here, outside the timed runs
+    compile_s = time.perf_counter() - t0
+    if vm:
+        warnings.warn("no C compiler: the sweep runs in the CasADi VM (same results, slower)",
+                      codegen.CodegenFallbackWarning, stacklevel=2)
+
+    n_cols = len(plan.columns)
+    P = np.empty((total, n_cols))
+    Mx = np.empty((total, len(problem.metric_names)))
+    failures: dict = {}
+    done = [0]
+
+    with _progress.bar(total=total, desc=desc or f"sweep {problem.name}", unit="run",
+                       enabled=progress) as bar:
+        def collect(res):
+            s, p, m, flags, bad = res
+            c = len(m)
+            P[s:s + c] = p
+            Mx[s:s + c] = m
+            failures.update(bad)
+            for r in np.flatnonzero(flags):
+                failures.setdefault(int(s + r), f"evaluation failed (code {int(flags[r])})")
+            done[0] += c
+            bar.update(c)
+            if on_chunk is not None:
+                on_chunk(done[0], total)
+
+        t1 = time.perf_counter()
+        if client is not None:
+            _gather_dask(client, art, plan, chunks, collect)
+        else:
+            for s, c in chunks:
+                collect(_run_chunk_vm(problem, plan, s, c) if vm else run_chunk(art, plan, s, c))
+        wall = time.perf_counter() - t1
+
+    names = problem.metric_names
+    bad_m = ~np.isfinite(Mx)
+    for j in np.flatnonzero(bad_m.any(axis=1)):
+        failures.setdefault(int(j), "non-finite metric(s): " + ", ".join(
+            n for n, b in zip(names, bad_m[j]) if b))
+    worst = problem.worst or names[0]
+    if worst not in names:
+        raise ParameterError("worst", f"must be a metric ({', '.join(names)})", worst)
+    cols = [plan.names[i] for i in plan.columns]
+    return SweepResult(name=problem.name, runs=total, seed=plan.seed,
+                       params={n: P[:, k].copy() for k, n in enumerate(cols)},
+                       metrics={n: Mx[:, k].copy() for k, n in enumerate(names)},
+                       failures=dict(sorted(failures.items())), worst_metric=worst,
+                       backend=backend or ("local-vm" if vm else
+                                           "local" if client is None else "dask"),
+                       workers=int(n_workers), chunk=chunk, wall_time_s=wall,
+                       compile_s=compile_s, digest=art.digest if art else "")
