@@ -132,9 +132,11 @@ def solve_all(problems, sets):
     """Solve the selected problems; returns one merged result dict (``params`` merged too)."""
     from .io import to_jsonable
 
+    from . import progress
+
     per = split_params(sets, problems)
     merged, params, results = {}, {}, {}
-    for n in problems:
+    for n in progress.steps(problems, desc="solve", unit="problem"):
         res = problem_module(n).solve(per[n])
         results[n] = res
         params.update(res.get("params", {}))
@@ -177,8 +179,11 @@ def cmd_simulate(args):
     sc = _scenario(args.scenario, _registries("SCENARIOS"))
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
-    summary = sc.simulate(steps=args.steps, out=args.out, plots=args.plots, force=args.force,
-                          params=parse_sets(args.set))
+    from . import progress
+
+    with progress.bar(desc=f"simulate {args.scenario}", unit="run"):   # elapsed time, after 2 s
+        summary = sc.simulate(steps=args.steps, out=args.out, plots=args.plots, force=args.force,
+                              params=parse_sets(args.set))
     from .io import to_jsonable
 
     if args.json:
@@ -208,8 +213,12 @@ def cmd_bench(args):
         n for n, s in scen.items() if hasattr(s, "bench"))
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
+    from . import progress
+
+    for n in names:   # refuse an unknown name before running any benchmark
+        _scenario(n, scen)
     out = {}
-    for n in names:
+    for n in progress.steps(names, desc="bench", unit="scenario"):
         sc = _scenario(n, scen)
         if not hasattr(sc, "bench"):
             raise ParameterError("scenario", f"'{n}' has no benchmark")
@@ -235,6 +244,7 @@ def build_parser():
     s.add_argument("--json", action="store_true")
     s.add_argument("--report", metavar="DIR")
     s.add_argument("--force", action="store_true", help="write into a non-empty report folder")
+    s.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     s.set_defaults(func=cmd_solve)
 
     s = sub.add_parser("simulate", help="run a closed-loop scenario")
@@ -245,6 +255,7 @@ def build_parser():
     s.add_argument("--set", action="append", metavar="NAME=VALUE", default=[])
     s.add_argument("--force", action="store_true", help="overwrite existing output files")
     s.add_argument("--json", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     s.set_defaults(func=cmd_simulate)
 
     s = sub.add_parser("codegen", help="export a control law as standalone C")
@@ -257,6 +268,7 @@ def build_parser():
     s.add_argument("--scenario")
     s.add_argument("--steps", type=int)
     s.add_argument("--json", action="store_true")
+    s.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     s.set_defaults(func=cmd_bench)
 
     for name, command in sorted(_registries("COMMANDS", prefix="cli_").items()):
@@ -269,6 +281,10 @@ def build_parser():
 def main(argv=None):
     """Entry point of the ``gnc-sym`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
+    if getattr(args, "quiet", False):
+        from . import progress
+
+        progress.set_quiet(True)
     try:
         return args.func(args)
     except GncError as e:

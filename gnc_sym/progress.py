@@ -3,7 +3,8 @@
 A bar appears only
 
 - when stderr is a terminal (``tqdm(disable=None)``: logs, pipes and CI stay clean),
-- when the run lasts longer than :data:`DELAY_S` (``tqdm(delay=...)``: short runs print nothing),
+- when the run lasts longer than :data:`DELAY_S` (``tqdm(delay=...)``: short runs print nothing;
+  ``GNC_SYM_PROGRESS_DELAY`` overrides it, e.g. 0 to see the bar at once),
 - and when nobody asked for quiet (:func:`set_quiet`, the CLI's ``--quiet``, or the environment
   variable ``GNC_SYM_QUIET=1``).
 
@@ -88,7 +89,11 @@ def bar(total=None, desc="", unit="it", enabled=None):
     except ImportError:  # pragma: no cover - tqdm is a core dependency
         yield _NoBar()
         return
-    b = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None, delay=DELAY_S,
+    try:
+        delay = float(os.environ.get("GNC_SYM_PROGRESS_DELAY", DELAY_S))
+    except ValueError:
+        delay = DELAY_S
+    b = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None, delay=delay,
              leave=False, dynamic_ncols=True)
     try:
         yield b

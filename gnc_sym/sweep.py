@@ -58,7 +58,7 @@ from gnc_sym.model import check_value
 
 __all__ = ["Uniform", "Normal", "SweepProblem", "SweepResult", "Artefact", "build_artefact",
            "parse_range", "check_range", "draw", "run_chunk", "with_accumulators", "connect",
-           "default_chunk", "sweep", "DISTRIBUTED_EXTRA"]
+           "default_chunk", "make_plan", "sweep", "DISTRIBUTED_EXTRA"]
 
 #: The pyproject extra that brings Dask distributed.
 DISTRIBUTED_EXTRA = "distributed"
@@ -734,7 +734,9 @@ def _gather_dask(client, art, plan, chunks, on_chunk):
 # The sweep
 # --------------------------------------------------------------------------------------------
 
-def _plan(problem, runs, seed, vary, grid, threads):
+def make_plan(problem, runs, seed, vary=None, grid=None, threads=0):
+    """Check a sweep's settings against the problem (every refusal, before any run) and return
+    ``(plan, total_runs)``: names known, ranges inside their domains, seed and runs valid."""
     names = problem.param_names
     domains = [problem.domains.get(n, "real") for n in names]
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not \
@@ -823,7 +825,7 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
         raise ParameterError("chunk", "must be an integer >= 1", chunk)
     if threads is None:
         threads = 1 if client is not None else 0
-    plan, total = _plan(problem, runs, seed, vary, grid, threads)
+    plan, total = make_plan(problem, runs, seed, vary, grid, threads)
     n_workers = workers or (len(client.scheduler_info(n_workers=-1)["workers"])
                             if client is not None else 1)
     chunk = int(chunk) if chunk is not None else default_chunk(total, n_workers)
