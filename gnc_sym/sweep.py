@@ -407,7 +407,8 @@ def draw(plan: _Plan, start: int, count: int):
     Run j: grid point ``j // reps`` (row-major over the grid names), and for each random
     parameter, in the order of p, one draw of ``Generator(Philox(key=(j, seed)))``: ``random()``
     for a Uniform, ``standard_normal()`` for a Normal. Returns ``(P, bad)`` with ``P`` of shape
-    (count, n_p) and ``bad`` a dict run -> reason (a Normal draw outside the domain).
+    (count, n_p) (as drawn) and ``bad`` a dict run -> reason (a Normal draw outside the domain:
+    that run is not flown, its metrics are NaN).
     """
     P = np.tile(plan.nominal, (count, 1))
     runs = np.arange(start, start + count)
@@ -434,8 +435,17 @@ def draw(plan: _Plan, start: int, count: int):
                         bad.setdefault(int(runs[r]), f"parameter '{plan.names[idx]}' drawn "
                                        f"{P[r, idx]:.6g}, outside its domain "
                                        f"({plan.domains[idx]})")
-                        P[r, idx] = plan.nominal[idx]
     return P, bad
+
+
+def _flyable(plan, P, bad, start):
+    """P with the refused runs' rows set to the nominal parameters (their metrics become NaN)."""
+    if not bad:
+        return P
+    P = P.copy()
+    for j in bad:
+        P[j - start] = plan.nominal
+    return P
 
 
 def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
@@ -448,8 +458,8 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
     the runs refused before flying (run -> reason).
     """
     fn = art.load()
-    P, bad = draw(plan, start, count)
-    P = np.ascontiguousarray(P)
+    P_drawn, bad = draw(plan, start, count)
+    P = np.ascontiguousarray(_flyable(plan, P_drawn, bad, start))
     X0 = np.ascontiguousarray(plan.x0, dtype=float)
     out = np.empty((count, art.n_m))
     flags = np.zeros(count, dtype=np.intc)
@@ -460,7 +470,7 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
         raise GncError(f"{art.cname}_chunk failed (return code {rc})")
     for j in bad:
         out[j - start, :] = np.nan
-    return start, P[:, plan.columns].copy(), out, flags, bad
+    return start, P_drawn[:, plan.columns].copy(), out, flags, bad
 
 
 def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
@@ -475,7 +485,8 @@ def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
          else ca.vec(xN))
     run = ca.Function("run", [xs, ps], [m]).map(count)
     P, bad = draw(plan, start, count)
-    out = np.array(run(ca.DM(np.tile(plan.x0, (count, 1)).T), ca.DM(P.T))).T.reshape(count, -1)
+    out = np.array(run(ca.DM(np.tile(plan.x0, (count, 1)).T),
+                       ca.DM(_flyable(plan, P, bad, start).T))).T.reshape(count, -1)
     for j in bad:
         out[j - start, :] = np.nan
     return start, P[:, plan.columns].copy(), out, np.zeros(count, np.intc), bad
