@@ -1109,30 +1109,64 @@ class _MonteCarloScenario:
                        header=",".join([*MC["perturbed"], "h_error"]), comments="", fmt="%.17g")
         return {k: v for k, v in mc.items() if k not in ("errors", "factors")}
 
+    #: Repetitions of each of the serial and the OpenMP run in the benchmark (alternated).
+    REPS = 5
+
     def bench(self, steps=None):
+        """Serial C against OpenMP C on the same 2f Monte Carlo, alternated REPS times.
+
+        One long serial run followed by one OpenMP run measured whatever the machine was doing
+        in those two seconds (1.03x, 1.29x and 1.76x in three runs, issue 13). Here the two
+        alternate (S, P, S, P, ...) so that a slow phase of a shared machine hits both, and the
+        medians, their spread (min, max) and the median of the per-pair speedups are reported,
+        with the CPU seconds per wall second of each run (the cores the process really got) and
+        the load average.
+        """
         dt = LOOP["dt"]
         T = steps * dt if steps else MC["T"]
         N = int(round(T / dt))
-        runs = {}
-        for par in (True, False):
+        for par in (False, True):
             monte_carlo_robustness(None, T=T, openmp=par, runs=8)  # compile
-            runs[par] = monte_carlo_robustness(None, T=T, openmp=par)
-        ser, omp = runs[False]["wall_time_s"], runs[True]["wall_time_s"]
-        if not np.allclose(runs[False]["errors"], runs[True]["errors"], atol=1e-9, equal_nan=True):
+        times = {False: [], True: []}
+        cores = {False: [], True: []}   # CPU seconds per wall second: the cores we really got
+        last = {}
+        load0 = os.getloadavg()[0]
+        for _ in range(self.REPS):
+            for par in (False, True):
+                c0, w0 = time.process_time(), time.perf_counter()
+                last[par] = monte_carlo_robustness(None, T=T, openmp=par)
+                cores[par].append((time.process_time() - c0) / (time.perf_counter() - w0))
+                times[par].append(last[par]["wall_time_s"])
+        if not np.array_equal(last[False]["errors"], last[True]["errors"], equal_nan=True):
             raise DesignError("uav-montecarlo: serial and OpenMP runs disagree")
-        M = runs[True]["runs"]
+        ser, omp = np.array(times[False]), np.array(times[True])
+        pair = ser / omp
+        M = last[True]["runs"]
         vm = monte_carlo_robustness(None, T=T, openmp=False, runs=2, backend="vm")
         base = _AltitudeScenario().bench(steps=N)
+        med_s, med_p = float(np.median(ser)), float(np.median(omp))
         return {"steps": N, "dt": dt, "final_state": base["final_state"],
                 # like for like: one thread each (serial C, VM, numpy); OpenMP throughput beside
-                "ns_per_step": {"generated_c": ser / (M * N) * 1e9,
+                "ns_per_step": {"generated_c": med_s / (M * N) * 1e9,
                                 "casadi_vm": vm["wall_time_s"] / (2 * N) * 1e9,
                                 "numpy_loop": base["ns_per_step"]["numpy_loop"]},
-                "openmp_ns_per_run_step": omp / (M * N) * 1e9,
-                "runs": M, "wall_time_s": {"serial": ser, "openmp": omp},
-                "speedup": ser / omp if omp > 0 else math.nan,
-                "threads": os.cpu_count(), "backend": runs[True]["backend"],
-                "h_error_abs_max": runs[True]["h_error_abs_max"]}
+                "openmp_ns_per_run_step": med_p / (M * N) * 1e9,
+                "runs": M, "repetitions": self.REPS,
+                "wall_time_s": {"serial": med_s, "openmp": med_p,
+                                "serial_min_max": [float(ser.min()), float(ser.max())],
+                                "openmp_min_max": [float(omp.min()), float(omp.max())],
+                                "serial_all": ser.tolist(), "openmp_all": omp.tolist()},
+                "speedup": med_s / med_p if med_p > 0 else math.nan,
+                "speedup_per_pair": {"median": float(np.median(pair)),
+                                     "min": float(pair.min()), "max": float(pair.max())},
+                "threads": os.cpu_count(), "backend": last[True]["backend"],
+                # < 1 serial or < threads with OpenMP: the machine was shared, the speedup is
+                # bounded by the cores we got, not by the code
+                "cores_used_median": {"serial": float(np.median(cores[False])),
+                                      "openmp": float(np.median(cores[True]))},
+                "load_average_1min": [load0, os.getloadavg()[0]],
+                "bitwise_identical": True,
+                "h_error_abs_max": last[True]["h_error_abs_max"]}
 
 
 SCENARIOS = {"uav-altitude": _AltitudeScenario(), "uav-montecarlo": _MonteCarloScenario()}
