@@ -108,43 +108,52 @@ def _identical(a, b):
 def bench_dask(steps=None, runs=None):
     """``bench --scenario montecarlo-dask``: 2 LocalCluster workers against 1 on the 2f study.
 
-    Measures (one repetition each; the machine decides the noise): the in-process run on one
-    OpenMP thread (the reference for the task overhead and the bitwise check), a LocalCluster of 1 worker and of 2
-    worker processes (one thread each) at the default chunk size, and checks that every run gives
-    bitwise the same parameters and metrics. ``steps`` shortens the horizon (default 2f's).
+    Measures (one repetition each): the in-process run on one OpenMP thread (the reference for
+    the bitwise check and the cost per run-step), a LocalCluster of 1 and of 2 worker processes
+    (one thread each) at the default chunk size. Beside the wall times, each chunk's own wall and
+    CPU seconds (measured in the task, where it ran) give the task overhead, the share of the
+    workers' time spent outside the chunks, ``1 - Σ task / (workers · wall)``, and the cores the
+    sweep really got, ``Σ task CPU / wall`` (on a shared machine below the worker count: then
+    the speedup is bounded by the machine, not by the code). ``steps`` shortens the horizon.
     """
+    import os
+
     from gnc_sym.errors import DesignError
-    from gnc_sym.sweep import connect, default_chunk, sweep
+    from gnc_sym.sweep import connect, sweep
 
     prob = uav_altitude(steps=steps)
     runs = int(runs or BENCH_RUNS)
     seed = 1
+    load0 = os.getloadavg()[0]
     sweep(prob, 4, seed=seed, progress=False)       # compile (cached)
     local1 = sweep(prob, runs, seed=seed, threads=1, progress=False)
-    timings, results = {}, {}
+    results = {}
     for k in (1, 2):
         with connect(workers=k) as (client, backend, n):
             sweep(prob, 2 * k, seed=seed, client=client, chunk=1, progress=False)  # warm workers
-            r = sweep(prob, runs, seed=seed, client=client, backend=backend, workers=n,
-                      progress=False)
-        timings[k], results[k] = r.wall_time_s, r
+            results[k] = sweep(prob, runs, seed=seed, client=client, backend=backend, workers=n,
+                               progress=False)
     for k, r in results.items():
         if not _identical(r, local1):
             raise DesignError(f"montecarlo-dask: {k} worker(s) and the local run differ")
-    chunk = default_chunk(runs, 2)
     run_steps = runs * prob.N
+
+    def record(r, k):
+        return {"wall_time_s": r.wall_time_s, "task_s": r.task_s, "task_cpu_s": r.task_cpu_s,
+                "chunk": r.chunk, "tasks": math.ceil(runs / r.chunk),
+                "task_overhead_fraction": 1.0 - r.task_s / (k * r.wall_time_s),
+                "cores_used": r.task_cpu_s / r.wall_time_s}
+
+    d1, d2 = record(results[1], 1), record(results[2], 2)
     return {"steps": prob.N, "dt": prob.dt, "runs": runs,
             "final_state": {"h_error_abs_max": float(np.nanmax(local1.metrics["h_error_abs"]))},
             "ns_per_step": {"generated_c": local1.wall_time_s / run_steps * 1e9,
                             "casadi_vm": math.nan, "numpy_loop": math.nan},
-            "ns_per_run_step": {"local_1_thread": local1.wall_time_s / run_steps * 1e9,
-                                "dask_1_worker": timings[1] / run_steps * 1e9,
-                                "dask_2_workers": timings[2] / run_steps * 1e9},
-            "wall_time_s": {"local_1_thread": local1.wall_time_s,
-                            "dask_1_worker": timings[1], "dask_2_workers": timings[2]},
-            "speedup_2_vs_1_worker": timings[1] / timings[2],
-            "default_chunk": chunk, "tasks": math.ceil(runs / chunk),
-            "task_overhead_fraction": timings[1] / local1.wall_time_s - 1.0,
+            "cpu_ns_per_run_step": local1.task_cpu_s / run_steps * 1e9,
+            "local_1_thread": record(local1, 1), "dask_1_worker": d1, "dask_2_workers": d2,
+            "speedup_2_vs_1_worker": d1["wall_time_s"] / d2["wall_time_s"],
+            "task_overhead_fraction": d1["task_overhead_fraction"],
+            "load_average_1min": [load0, os.getloadavg()[0]],
             "bitwise_identical": True}
 
 

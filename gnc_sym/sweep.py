@@ -453,11 +453,14 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
 
     Returns
     -------
-    (start, params, metrics, flags, bad) with ``params`` (count, n_swept) the swept columns of
-    p, ``metrics`` (count, n_m), ``flags`` (count,) the run functions' return codes and ``bad``
-    the runs refused before flying (run -> reason).
+    (start, params, metrics, flags, bad, (wall_s, cpu_s)) with ``params`` (count, n_swept) the
+    swept columns of p, ``metrics`` (count, n_m), ``flags`` (count,) the run functions' return
+    codes, ``bad`` the runs refused before flying (run -> reason), and the wall and process CPU
+    seconds of this chunk's draws and runs (CPU of every OpenMP thread; with one task per worker
+    process at a time, CPU / wall is the share of cores the task really got).
     """
     fn = art.load()
+    w0, c0 = time.perf_counter(), time.process_time()
     P_drawn, bad = draw(plan, start, count)
     P = np.ascontiguousarray(_flyable(plan, P_drawn, bad, start))
     X0 = np.ascontiguousarray(plan.x0, dtype=float)
@@ -470,7 +473,8 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
         raise GncError(f"{art.cname}_chunk failed (return code {rc})")
     for j in bad:
         out[j - start, :] = np.nan
-    return start, P_drawn[:, plan.columns].copy(), out, flags, bad
+    return (start, P_drawn[:, plan.columns].copy(), out, flags, bad,
+            (time.perf_counter() - w0, time.process_time() - c0))
 
 
 def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
@@ -484,12 +488,14 @@ def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
     m = (ca.vertcat(*problem.metrics.call([xN, ps])) if problem.metrics is not None
          else ca.vec(xN))
     run = ca.Function("run", [xs, ps], [m]).map(count)
+    w0, c0 = time.perf_counter(), time.process_time()
     P, bad = draw(plan, start, count)
     out = np.array(run(ca.DM(np.tile(plan.x0, (count, 1)).T),
                        ca.DM(_flyable(plan, P, bad, start).T))).T.reshape(count, -1)
     for j in bad:
         out[j - start, :] = np.nan
-    return start, P[:, plan.columns].copy(), out, np.zeros(count, np.intc), bad
+    return (start, P[:, plan.columns].copy(), out, np.zeros(count, np.intc), bad,
+            (time.perf_counter() - w0, time.process_time() - c0))
 
 
 def with_accumulators(step: ca.Function, signal: ca.Function, how, names=None,
@@ -576,6 +582,10 @@ class SweepResult:
         Time to generate and compile (or find) the artefact here.
     digest : str
         SHA-256 of the artefact's C text.
+    task_s, task_cpu_s : float
+        Sums over the chunks of the wall and CPU seconds spent inside them (drawing and running,
+        measured where they ran): ``wall_time_s * workers - task_s`` is the time the workers
+        waited for the scheduler, the data and Python (the task overhead).
     """
 
     name: str
@@ -591,6 +601,8 @@ class SweepResult:
     wall_time_s: float = 0.0
     compile_s: float = 0.0
     digest: str = ""
+    task_s: float = 0.0
+    task_cpu_s: float = 0.0
 
     @property
     def ok(self) -> np.ndarray:
@@ -730,8 +742,11 @@ class connect:
 def _gather_dask(client, art, plan, chunks, on_chunk):
     from distributed import as_completed
 
-    art_f = client.scatter(art, broadcast=True)     # content-addressed: one copy per worker
-    plan_f = client.scatter(plan, broadcast=True)
+    # one copy per worker; a fresh key per sweep (hash=False): a key derived from the content
+    # would be shared with the previous sweep's scatter, whose release may arrive after this
+    # one and delete it ("lost dependencies"). The worker recognises the artefact by its digest.
+    art_f = client.scatter(art, broadcast=True, hash=False)
+    plan_f = client.scatter(plan, broadcast=True, hash=False)
     futures = [client.submit(run_chunk, art_f, plan_f, s, c, pure=False) for s, c in chunks]
     try:
         for fut in as_completed(futures):
@@ -859,11 +874,14 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
     Mx = np.empty((total, len(problem.metric_names)))
     failures: dict = {}
     done = [0]
+    busy = [0.0, 0.0]
 
     with _progress.bar(total=total, desc=desc or f"sweep {problem.name}", unit="run",
                        enabled=progress) as bar:
         def collect(res):
-            s, p, m, flags, bad = res
+            s, p, m, flags, bad, (t_w, t_c) = res
+            busy[0] += t_w
+            busy[1] += t_c
             c = len(m)
             P[s:s + c] = p
             Mx[s:s + c] = m
@@ -899,4 +917,5 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
                        backend=backend or ("local-vm" if vm else
                                            "local" if client is None else "dask"),
                        workers=int(n_workers), chunk=chunk, wall_time_s=wall,
-                       compile_s=compile_s, digest=art.digest if art else "")
+                       compile_s=compile_s, digest=art.digest if art else "",
+                       task_s=busy[0], task_cpu_s=busy[1])
