@@ -44,8 +44,8 @@ def _add_arguments(p):
                        help="existing Dask scheduler, e.g. tcp://host:8786")
     where.add_argument("--workers", type=int, metavar="K",
                        help="start a Dask LocalCluster of K worker processes")
-    p.add_argument("--chunk", type=int, metavar="C", help="runs per task (default: ~8 per worker, "
-                   "at most 1000); does not change the results")
+    p.add_argument("--chunk", type=int, metavar="C", help="runs per task (default: tasks of ~1 s, "
+                   "at least 4 per worker, at most 1000 runs); does not change the results")
     p.add_argument("--steps", type=int, metavar="N", help="steps per run (default: the scenario's)")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S",
                    help="seconds to reach the scheduler and see a worker (default 5)")

@@ -58,11 +58,11 @@ from gnc_sym.model import check_value
 
 __all__ = ["Uniform", "Normal", "SweepProblem", "SweepResult", "Artefact", "build_artefact",
            "parse_range", "check_range", "draw", "run_chunk", "with_accumulators", "connect",
-           "default_chunk", "make_plan", "sweep", "DISTRIBUTED_EXTRA"]
+           "default_chunk", "run_cost_s", "make_plan", "sweep", "DISTRIBUTED_EXTRA"]
 
 #: The pyproject extra that brings Dask distributed.
 DISTRIBUTED_EXTRA = "distributed"
-#: Most runs per chunk by default (a UAV chunk of 1000 runs of 1500 steps is ~3 s of one core).
+#: Most runs per chunk by default (a UAV chunk of 1000 runs of 1500 steps is ~1 s of one core).
 MAX_DEFAULT_CHUNK = 1000
 
 
@@ -543,10 +543,33 @@ def with_accumulators(step: ca.Function, signal: ca.Function, how, names=None,
                        ["x", "p"], ["x_next"])
 
 
-def default_chunk(runs: int, workers: int = 1) -> int:
-    """Runs per chunk when not given: ~8 chunks per worker (load balance, a lost worker costs
-    little), at most :data:`MAX_DEFAULT_CHUNK` (each task a few seconds), at least 1."""
-    return int(max(1, min(MAX_DEFAULT_CHUNK, math.ceil(runs / (8 * max(1, workers))))))
+#: CPU seconds per SX instruction of a compiled step, measured here (UAV loop: 2029 instructions,
+#: ~0.6 us per step); only used to size the default chunks.
+S_PER_INSTRUCTION = 0.3e-9
+#: Wall seconds a task should last by default: the Dask task overhead measured here is ~5-30 ms,
+#: so a ~1 s task keeps it near 1 %.
+TASK_TARGET_S = 1.0
+
+
+def run_cost_s(problem: SweepProblem) -> float:
+    """Estimated CPU seconds of one run: ``N * instructions * S_PER_INSTRUCTION`` (SX steps;
+    MX steps count 10 instructions per call node, a guess)."""
+    n = problem.step.n_instructions()
+    if not problem.step.is_a("SXFunction"):
+        n *= 10
+    return problem.N * max(n, 1) * S_PER_INSTRUCTION
+
+
+def default_chunk(runs: int, workers: int = 1, run_s: float | None = None) -> int:
+    """Runs per chunk when not given (it never changes the results).
+
+    ``min(ceil(TASK_TARGET_S / run_s), ceil(runs / (4 * workers)), MAX_DEFAULT_CHUNK)``, at
+    least 1: tasks of about a second (the task overhead stays ~1 %), but at least 4 tasks per
+    worker (load balance; a lost worker costs a few tasks), and at most MAX_DEFAULT_CHUNK runs.
+    """
+    balance = math.ceil(runs / (4 * max(1, workers)))
+    target = math.ceil(TASK_TARGET_S / run_s) if run_s else MAX_DEFAULT_CHUNK
+    return int(max(1, min(target, balance, MAX_DEFAULT_CHUNK)))
 
 
 # --------------------------------------------------------------------------------------------
@@ -854,7 +877,8 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
     plan, total = make_plan(problem, runs, seed, vary, grid, threads)
     n_workers = workers or (len(client.scheduler_info(n_workers=-1)["workers"])
                             if client is not None else 1)
-    chunk = int(chunk) if chunk is not None else default_chunk(total, n_workers)
+    chunk = int(chunk) if chunk is not None else default_chunk(total, n_workers,
+                                                               run_cost_s(problem))
     chunks = [(s, min(chunk, total - s)) for s in range(0, total, chunk)]
 
     t0 = time.perf_counter()
