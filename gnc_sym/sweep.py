@@ -678,9 +678,9 @@ class SweepResult:
         pn, mn = list(self.params), list(self.metrics)
         P = np.column_stack([self.params[n] for n in pn]) if pn else np.empty((self.runs, 0))
         Mx = np.column_stack([self.metrics[n] for n in mn])
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
         try:
-            with os.fdopen(fd, "w", newline="") as fh:
+            with open(tmp, "w", newline="") as fh:     # the umask's permissions, as the final file
                 w = csv.writer(fh)
                 w.writerow(["run", *pn, *mn, "failure"])
                 for j in range(self.runs):

@@ -358,3 +358,21 @@ def test_progress_bar_only_on_a_terminal_and_not_with_quiet(tmp_path):
     assert rc == 0 and "/12 [" in seen
     rc, seen = on_pty(["--quiet"])
     assert rc == 0 and "/12" not in seen
+
+
+@pytest.mark.parametrize("extra", [[], ["--workers", "2"]])
+def test_ctrl_c_stops_the_runs_and_writes_nothing(extra, tmp_path):
+    p = subprocess.Popen(["gnc-sym", "montecarlo", "uav-altitude", "--steps", "300", "--runs",
+                          "200000", "--out", "mc.csv", *extra], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(6)                       # started, compiled, running (~40 s CPU of runs)
+        assert p.poll() is None
+        p.send_signal(signal.SIGINT)
+        _out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 130 and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []   # neither the table nor a temporary file
