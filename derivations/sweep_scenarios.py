@@ -145,10 +145,16 @@ def bench_dask(steps=None, runs=None):
                 "cores_used": r.task_cpu_s / r.wall_time_s}
 
     d1, d2 = record(results[1], 1), record(results[2], 2)
-    return {"steps": prob.N, "dt": prob.dt, "runs": runs,
-            "final_state": {"h_error_abs_max": float(np.nanmax(local1.metrics["h_error_abs"]))},
+    # the contract's like-for-like single-thread figures: the sweep's C beside the VM and numpy
+    # loop of the same closed loop (uav-altitude's bench, a few hundred steps of each)
+    from gnc_sym.derivations import problem2
+
+    base = problem2.SCENARIOS["uav-altitude"].bench(steps=prob.N)
+    return {"steps": prob.N, "dt": prob.dt, "runs": runs, "final_state": base["final_state"],
+            "h_error_abs_max": float(np.nanmax(local1.metrics["h_error_abs"])),
             "ns_per_step": {"generated_c": local1.wall_time_s / run_steps * 1e9,
-                            "casadi_vm": math.nan, "numpy_loop": math.nan},
+                            "casadi_vm": base["ns_per_step"]["casadi_vm"],
+                            "numpy_loop": base["ns_per_step"]["numpy_loop"]},
             "cpu_ns_per_run_step": local1.task_cpu_s / run_steps * 1e9,
             "local_1_thread": record(local1, 1), "dask_1_worker": d1, "dask_2_workers": d2,
             "speedup_2_vs_1_worker": d1["wall_time_s"] / d2["wall_time_s"],

@@ -324,6 +324,9 @@ def test_cli_without_dask_names_the_extra(monkeypatch, tmp_path, capsys):
                    "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 2 and "pip install 'gnc_sym[distributed]'" in err and not out.exists()
+    # the core runs without Dask: the same study in this process
+    rc = cli.main(["montecarlo", "ship-waypoints", "--runs", "3", "--steps", "50", "--json"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["montecarlo"]["backend"] == "local"
 
 
 def test_progress_bar_only_on_a_terminal_and_not_with_quiet(tmp_path):
@@ -376,3 +379,49 @@ def test_ctrl_c_stops_the_runs_and_writes_nothing(extra, tmp_path):
             p.wait()
     assert p.returncode == 130 and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []   # neither the table nor a temporary file
+
+
+# ------------------------------------------------------------------------------ scenarios
+def test_uav_sweep_nominal_run_is_the_nominal_simulation():
+    """Parameter names and order of the 2f sweep: held at nominal, the compiled fold's metrics
+    equal those of gnc_sym.simulate.simulate (a different run structure) on the same loop."""
+    from gnc_sym.derivations import sweep_scenarios as ss
+    from gnc_sym.simulate import simulate
+
+    prob = ss.uav_altitude(steps=300)
+    assert {"m", "m_ctrl", "C_Dp_ctrl", "k1", "h_d", "V_ref"} <= set(prob.params)
+    r = sw.sweep(prob, 1, vary={n: None for n in prob.vary}, progress=False)
+    sim = simulate(prob.step, prob.x0, prob.N, params=list(prob.params.values()),
+                   state_names=prob.state_names)
+    fin = sim.final()
+    Va = np.sqrt(fin["u"] ** 2 + fin["v"] ** 2 + fin["w"] ** 2)
+    assert r.metrics["h_error"][0] == pytest.approx(fin["h"] - prob.params["h_d"], abs=1e-9)
+    assert r.metrics["Va_error_abs"][0] == pytest.approx(abs(Va - prob.params["V_ref"]), abs=1e-9)
+    # the default variation is 2f's: the controller model's parameters within +-20 %
+    r = sw.sweep(prob, 20, seed=2, progress=False)
+    for n, v in r.params.items():
+        nom = prob.params[n]
+        assert n.endswith("_ctrl") and np.all(np.abs(v / nom - 1) <= 0.2 + 1e-12)
+
+
+def test_ship_sweep_metrics_match_the_simulated_mission():
+    from gnc_sym.derivations import ship_scenarios as shs
+    from gnc_sym.derivations import sweep_scenarios as ss
+
+    prob = ss.ship_waypoints(steps=6000)
+    r = sw.sweep(prob, 1, vary={"T": None, "K": None}, progress=False)
+    ref = shs.simulate(steps=6000)           # the contract scenario, stored trajectory
+    m = {n: float(v[0]) for n, v in r.metrics.items()}
+    assert m["waypoints_reached"] == ref["waypoints_reached"]
+    assert max(m["y_e_port_max"], m["y_e_starboard_max"]) == pytest.approx(
+        ref["max_cross_track"], abs=1e-9)
+
+
+def test_montecarlo_dask_bench_contract_on_a_small_study():
+    from gnc_sym.derivations import sweep_scenarios as ss
+
+    b = ss.bench_dask(steps=20, runs=64)
+    assert b["steps"] == 20 and b["runs"] == 64 and b["bitwise_identical"]
+    assert set(b["ns_per_step"]) == {"generated_c", "casadi_vm", "numpy_loop"}
+    assert all(v > 0 for v in b["ns_per_step"].values())
+    assert b["dask_2_workers"]["tasks"] >= 8 and 0 <= b["task_overhead_fraction"] < 1
