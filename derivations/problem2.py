@@ -746,7 +746,8 @@ def sweep_problem(params=None, T=None, steps=None):
     ip = {n: i for i, n in enumerate(names)}
     err = xN[ix["h"]] - pp[ip["h_d"]]
     Va = ca.sqrt(xN[ix["u"]] ** 2 + xN[ix["v"]] ** 2 + xN[ix["w"]] ** 2)
-    metrics = ca.Function("uav_metrics", [xN, pp], [ca.fabs(err), err, ca.fabs(Va - pp[ip["V_ref"]])],
+    metrics = ca.Function("uav_metrics", [xN, pp],
+                          [ca.fabs(err), err, ca.fabs(Va - pp[ip["V_ref"]])],
                           ["x", "p"], ["h_error_abs", "h_error", "Va_error_abs"])
     s = MC["spread"]
     vary = {}

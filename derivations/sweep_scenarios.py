@@ -19,7 +19,6 @@ and a bitwise identity check against the in-process run.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 

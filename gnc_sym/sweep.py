@@ -122,7 +122,7 @@ def check_range(name, dist, domain="real"):
     if isinstance(dist, Uniform):
         lo, hi = _finite(name, dist.lo), _finite(name, dist.hi)
         if lo > hi:
-            raise ParameterError(name, f"range LO:HI needs LO <= HI", f"{lo:g}:{hi:g}")
+            raise ParameterError(name, "range LO:HI needs LO <= HI", f"{lo:g}:{hi:g}")
         for end in (lo, hi):
             try:
                 check_value(name, end, domain)

@@ -33,8 +33,8 @@ def toy(N=40, metrics=True):
     if metrics:
         xN, pp = ca.SX.sym("x"), ca.SX.sym("p", 2)
         m = ca.Function("toy_m", [xN, pp], [xN, ca.log(xN)], ["x", "p"], ["x_N", "log_x_N"])
-    return sw.SweepProblem(name=f"toy{N}", step=step, x0=[2.0], N=N, params={"k": 0.5, "c": 1.0},
-                           domains={"k": "positive", "c": "real"}, metrics=m,
+    return sw.SweepProblem(name=f"toy{N}", step=step, x0=[2.0], N=N,
+                           params={"k": 0.5, "c": 1.0}, domains={"k": "positive", "c": "real"}, metrics=m,
                            vary={"k": sw.Uniform(0.2, 2.0)}, state_names=["x"], dt=H)
 
 
