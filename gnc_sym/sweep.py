@@ -13,6 +13,10 @@ element, and the runs differ only in the parameters drawn by name:
 - at random, :class:`Uniform` ``(lo, hi)`` or :class:`Normal` ``(mean, std)``, from a seed;
 - on a grid (values by name; every combination, ``runs`` draws of the random ones at each point).
 
+Metrics are computed in the compiled code (a CasADi Function of the final state and ``p``, with
+running maxima and sums over the run kept by :func:`with_accumulators`), or from the stored final
+states in numpy after each chunk (``SweepProblem.post``), where the chunk ran.
+
 **Same answer everywhere.** Run ``j`` draws its parameters from its own Philox counter-based
 generator keyed by ``(j, seed)`` (Salmon et al., "Parallel random numbers: as easy as 1, 2, 3",
 SC'11; ``numpy.random.Philox``), never from the order of execution: the parameters, and the
@@ -194,6 +198,14 @@ class SweepProblem:
         Step length (s), for the record.
     units : dict of str to str
         Units of parameters and metrics, for the record.
+    post : callable, optional
+        Metrics computed from the stored final states after each chunk, in numpy (on the worker
+        that ran it): ``post(final, params) -> {name: array}`` with ``final`` the final states
+        by state name and ``params`` every parameter by name, arrays of one value per run of the
+        chunk. To run on Dask it must be picklable: a function of a module the workers can
+        import (cloudpickle sends a function of ``__main__`` by value).
+    post_names : list of str
+        Names of the metrics ``post`` returns (after the compiled ones).
     """
 
     name: str
@@ -208,6 +220,8 @@ class SweepProblem:
     state_names: list | None = None
     dt: float | None = None
     units: dict = dataclasses.field(default_factory=dict)
+    post: object = None
+    post_names: list = dataclasses.field(default_factory=list)
 
     def __post_init__(self):
         self.x0 = np.asarray(self.x0, dtype=float).reshape(-1)
@@ -232,11 +246,19 @@ class SweepProblem:
         return list(self.params)
 
     @property
-    def metric_names(self) -> list:
+    def names_of_states(self) -> list:
+        return list(self.state_names or [f"x[{i}]" for i in range(self.x0.size)])
+
+    @property
+    def compiled_metric_names(self) -> list:
         if self.metrics is None:
-            nx = self.x0.size
-            return list(self.state_names or [f"x[{i}]" for i in range(nx)])
+            return [] if self.post is not None else self.names_of_states
         return [self.metrics.name_out(i) for i in range(self.metrics.n_out())]
+
+    @property
+    def metric_names(self) -> list:
+        """Compiled metrics (or the final states), then those of ``post``."""
+        return self.compiled_metric_names + list(self.post_names if self.post else [])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -321,7 +343,8 @@ def build_artefact(problem: SweepProblem) -> Artefact:
     """
     from gnc_sym import simulate as _sim
 
-    key = (hash(problem.step), hash(problem.metrics), problem.N, problem.name)
+    key = (hash(problem.step), hash(problem.metrics), problem.N, problem.name,
+           problem.post is not None)
     hit = _ARTEFACTS.get(key)
     if hit is not None:
         return hit[0]
@@ -332,10 +355,7 @@ def build_artefact(problem: SweepProblem) -> Artefact:
         plain = ca.Function(f"{step.name()}_x", [xs, ps], [step.call([xs, ps])[0]],
                             ["x", "p"], ["x_next"])
     xN = _sim._fold_shared(plain, problem.N).call([xs, ps])[0]
-    if problem.metrics is not None:
-        m = ca.vertcat(*[ca.densify(o) for o in problem.metrics.call([xN, ps])])
-    else:
-        m = ca.vec(ca.densify(xN))
+    m = _run_outputs(problem, xN, ps)
     cname = _c_ident(f"sweep_{problem.name}_{problem.N}")
     run = ca.Function(cname, [xs, ps], [m], ["x0", "p"], ["metrics"])
     with tempfile.TemporaryDirectory(prefix="gnc_sym_sweep_") as tmp:
@@ -352,6 +372,16 @@ def build_artefact(problem: SweepProblem) -> Artefact:
     while len(_ARTEFACTS) > _ARTEFACTS_SIZE:
         _ARTEFACTS.pop(next(iter(_ARTEFACTS)))
     return art
+
+
+def _run_outputs(problem, xN, ps):
+    """One dense column per run: the compiled metrics (or x_N), then x_N again for ``post``."""
+    parts = []
+    if problem.metrics is not None:
+        parts += [ca.densify(o) for o in problem.metrics.call([xN, ps])]
+    if problem.metrics is None or problem.post is not None:
+        parts.append(ca.vec(ca.densify(xN)))     # stored once, whichever needs it
+    return ca.vertcat(*parts)
 
 
 _LOADED: dict = {}
@@ -394,6 +424,10 @@ class _Plan:
     reps: int              # draws per grid point
     domains: tuple         # domain of every element of p
     threads: int           # OpenMP threads per chunk (0: the environment's default)
+    post: object = None    # post(final by state name, params by name) -> {name: array}
+    post_names: tuple = ()
+    n_compiled: int = 0    # compiled metrics before the stored final state
+    state_names: tuple = ()
 
     @property
     def columns(self) -> list:
@@ -471,10 +505,27 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
             flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), int(plan.threads))
     if rc != 0:
         raise GncError(f"{art.cname}_chunk failed (return code {rc})")
+    out = _post(plan, out, P)
     for j in bad:
         out[j - start, :] = np.nan
     return (start, P_drawn[:, plan.columns].copy(), out, flags, bad,
             (time.perf_counter() - w0, time.process_time() - c0))
+
+
+def _post(plan, out, P):
+    """Compiled metrics, then ``plan.post`` evaluated on the stored final states (numpy)."""
+    if plan.post is None:
+        return out
+    k = plan.n_compiled
+    final = {n: out[:, k + i] for i, n in enumerate(plan.state_names)}
+    params = {n: P[:, i] for i, n in enumerate(plan.names)}
+    extra = plan.post(final, params)
+    missing = [n for n in plan.post_names if n not in extra]
+    if missing:
+        raise GncError(f"post returned no metric {', '.join(missing)}")
+    cols = [np.broadcast_to(np.asarray(extra[n], dtype=float), (len(out),))
+            for n in plan.post_names]
+    return np.column_stack([out[:, :k], *cols]) if cols else out[:, :k]
 
 
 def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
@@ -485,13 +536,12 @@ def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
     xs, ps = ca.MX.sym("x0", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
     plain = ca.Function("plain", [xs, ps], [step.call([xs, ps])[0]])
     xN = _sim._fold_shared(plain, problem.N).call([xs, ps])[0]
-    m = (ca.vertcat(*problem.metrics.call([xN, ps])) if problem.metrics is not None
-         else ca.vec(xN))
-    run = ca.Function("run", [xs, ps], [m]).map(count)
+    run = ca.Function("run", [xs, ps], [_run_outputs(problem, xN, ps)]).map(count)
     w0, c0 = time.perf_counter(), time.process_time()
     P, bad = draw(plan, start, count)
     out = np.array(run(ca.DM(np.tile(plan.x0, (count, 1)).T),
                        ca.DM(_flyable(plan, P, bad, start).T))).T.reshape(count, -1)
+    out = _post(plan, out, _flyable(plan, P, bad, start))
     for j in bad:
         out[j - start, :] = np.nan
     return (start, P[:, plan.columns].copy(), out, np.zeros(count, np.intc), bad,
@@ -824,7 +874,10 @@ def make_plan(problem, runs, seed, vary=None, grid=None, threads=0):
     points = int(np.prod([len(v) for _, v in g_items])) if g_items else 1
     return _Plan(seed=int(seed), names=tuple(names), nominal=nominal, x0=problem.x0.copy(),
                  vary=tuple(v_items), grid=tuple(g_items), reps=int(runs),
-                 domains=tuple(domains), threads=int(threads)), int(runs) * points
+                 domains=tuple(domains), threads=int(threads), post=problem.post,
+                 post_names=tuple(problem.post_names if problem.post else ()),
+                 n_compiled=len(problem.compiled_metric_names) if problem.metrics is not None
+                 else 0, state_names=tuple(problem.names_of_states)), int(runs) * points
 
 
 def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None, client=None,

@@ -425,3 +425,22 @@ def test_montecarlo_dask_bench_contract_on_a_small_study():
     assert set(b["ns_per_step"]) == {"generated_c", "casadi_vm", "numpy_loop"}
     assert all(v > 0 for v in b["ns_per_step"].values())
     assert b["dask_2_workers"]["tasks"] >= 8 and 0 <= b["task_overhead_fraction"] < 1
+
+
+def _gap(final, params):
+    return {"gap": final["x"] - params["c"], "k_twice": 2 * params["k"]}
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_metrics_from_the_stored_final_state_in_numpy(compiled):
+    import dataclasses
+
+    prob = dataclasses.replace(toy(N=25, metrics=compiled), post=_gap,
+                               post_names=["gap", "k_twice"], name=f"toypost{compiled}")
+    r = sw.sweep(prob, 9, seed=8, vary={"c": sw.Uniform(-1.0, 1.0)}, progress=False)
+    k, c = r.params["k"], r.params["c"]
+    assert list(r.metrics) == (["x_N", "log_x_N"] if compiled else []) + ["gap", "k_twice"]
+    np.testing.assert_allclose(r.metrics["gap"], closed_form(k, c, N=25) - c, rtol=1e-12)
+    assert np.array_equal(r.metrics["k_twice"], 2 * k)
+    again = sw.sweep(prob, 9, seed=8, vary={"c": sw.Uniform(-1.0, 1.0)}, chunk=2, progress=False)
+    assert same(r, again)
