@@ -66,6 +66,11 @@ __all__ = ["Uniform", "Normal", "SweepProblem", "SweepResult", "Artefact", "buil
 
 #: The pyproject extra that brings Dask distributed.
 DISTRIBUTED_EXTRA = "distributed"
+#: Flags of the sweep's C: no fused multiply-add contraction (gcc contracts by default where the
+#: CPU has FMA, e.g. aarch64 or -march=native), so that workers of different CPUs give the same
+#: bits. (The same compiler and libm on every worker are still assumed: sin, atan2, ... may
+#: differ in the last bit between C libraries.)
+COMPILE_FLAGS = ("-O2", "-ffp-contract=off")
 #: Most runs per chunk by default (a UAV chunk of 1000 runs of 1500 steps is ~1 s of one core).
 MAX_DEFAULT_CHUNK = 1000
 
@@ -396,7 +401,8 @@ def _load(art: Artefact):
         if hashlib.sha256(art.source).hexdigest() != art.digest:
             raise GncError(f"sweep artefact {art.cname}: the C text does not match its digest "
                            f"{art.digest[:12]} (corrupted in transit)")
-        lib_path = codegen.compile_source(art.source, art.cname, openmp=True)
+        lib_path = codegen.compile_source(art.source, art.cname, flags=COMPILE_FLAGS,
+                                          openmp=True)
         lib = ctypes.CDLL(str(lib_path))
         fn = getattr(lib, f"{art.cname}_chunk")
         dp, ll = ctypes.POINTER(ctypes.c_double), ctypes.c_longlong
@@ -787,7 +793,10 @@ class connect:
             addr = str(self.scheduler)
             try:
                 self.client = Client(addr, timeout=self.timeout)
-            except (OSError, TimeoutError, ValueError) as e:
+            except ValueError:
+                raise ParameterError("scheduler", "must be a Dask scheduler address such as "
+                                     "tcp://host:8786", addr) from None
+            except (OSError, TimeoutError) as e:
                 raise GncError(f"scheduler '{addr}': not reachable within {self.timeout:g} s "
                                f"({type(e).__name__})") from None
             try:
