@@ -6,7 +6,9 @@ The scenarios are the ``SWEEPS`` registries of the ``derivations/sweep_*.py`` mo
 NAME=LO:HI`` draws that parameter uniformly in [LO, HI] (replacing the scenario's default range),
 ``--set NAME=VALUE`` holds it at VALUE. ``--scheduler tcp://host:port`` runs the chunks on an
 existing Dask scheduler, ``--workers K`` on a LocalCluster of K processes, neither in this
-process (OpenMP). Same seed, same per-run numbers, whatever the backend and the chunking.
+process (OpenMP). ``--grid NAME=V1,V2,...`` sweeps NAME over those values (every combination
+of the grid parameters, ``--runs`` runs at each point). Same seed, same per-run numbers,
+whatever the backend and the chunking.
 """
 from __future__ import annotations
 
@@ -39,6 +41,9 @@ def _add_arguments(p):
                    help="seed; run j draws from Philox(key=(j, S)) (default 0)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=LO:HI",
                    help="draw NAME uniformly in [LO, HI] (or hold it: NAME=VALUE)")
+    p.add_argument("--grid", action="append", default=[], metavar="NAME=V1,V2,...",
+                   help="sweep NAME over these values (every combination of the --grid "
+                        "parameters, --runs runs at each point)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="existing Dask scheduler, e.g. tcp://host:8786")
@@ -96,11 +101,22 @@ def _run(args):
             raise ParameterError(item, "must be given as NAME=LO:HI or NAME=VALUE")
         name, text = item.split("=", 1)
         vary[name.strip()] = sweep.parse_range(name.strip(), text)
+    grid = {}
+    for item in args.grid:
+        name, _, text = item.partition("=")
+        name = name.strip()
+        try:
+            grid[name] = [float(v) for v in text.split(",") if v.strip()]
+        except ValueError:
+            raise ParameterError(name, "--grid needs NAME=V1,V2,... (numbers)", text) from None
+        if not _ or not grid[name]:
+            raise ParameterError(item, "--grid needs NAME=V1,V2,... (numbers)")
     problem = registry[args.scenario](steps=args.steps)
-    sweep.make_plan(problem, args.runs, args.seed, vary)          # names, ranges, domains
+    sweep.make_plan(problem, args.runs, args.seed, vary, grid)    # names, ranges, domains
 
     with conn as (client, backend, n_workers):
-        res = sweep.sweep(problem, args.runs, seed=args.seed, vary=vary, client=client,
+        res = sweep.sweep(problem, args.runs, seed=args.seed, vary=vary, grid=grid,
+                          client=client,
                           chunk=args.chunk, backend=backend, workers=n_workers,
                           desc=f"montecarlo {args.scenario}")
     if args.out is not None:

@@ -807,9 +807,13 @@ class connect:
                                f"{self.timeout:g} s") from None
             n = len(self.client.scheduler_info(n_workers=-1)["workers"])
             return self.client, "dask", n
-        self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1,
-                                    processes=True, dashboard_address=None,
-                                    silence_logs=logging.ERROR)
+        try:
+            self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1,
+                                        processes=True, dashboard_address=None,
+                                        silence_logs=logging.ERROR)
+        except (OSError, RuntimeError, TimeoutError) as e:
+            raise GncError(f"could not start a Dask LocalCluster of {self.workers} worker "
+                           f"processes: {e}") from None
         self.client = Client(self.cluster)
         return self.client, "dask-local", int(self.workers)
 
@@ -853,9 +857,9 @@ def make_plan(problem, runs, seed, vary=None, grid=None, threads=0):
     if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
         raise ParameterError("runs", "must be an integer >= 1", runs)
     nominal = np.array([float(v) for v in problem.params.values()])
-    merged = dict(problem.vary)
-    merged.update(vary or {})
     grid = dict(grid or {})
+    merged = {n: d for n, d in problem.vary.items() if n not in grid}  # the grid replaces them
+    merged.update(vary or {})
     v_items, g_items = [], []
     for n, d in merged.items():
         if n not in problem.params:

@@ -444,3 +444,14 @@ def test_metrics_from_the_stored_final_state_in_numpy(compiled):
     assert np.array_equal(r.metrics["k_twice"], 2 * k)
     again = sw.sweep(prob, 9, seed=8, vary={"c": sw.Uniform(-1.0, 1.0)}, chunk=2, progress=False)
     assert same(r, again)
+
+
+def test_cli_grid_replaces_the_default_range_and_multiplies_the_runs(tmp_path):
+    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "300", "--grid",
+                 "T=18,22,26", "--out", "g.csv"], tmp_path)
+    assert p.returncode == 0, p.stderr
+    rows = list(csv.DictReader(open(tmp_path / "g.csv")))
+    assert [float(r["T"]) for r in rows] == [18, 18, 22, 22, 26, 26]
+    assert len({r["K"] for r in rows}) == 6                    # K still drawn per run
+    bad = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--grid", "T=-1,2"], tmp_path)
+    assert bad.returncode == 2 and "parameter 'T'" in bad.stderr
