@@ -27,8 +27,8 @@ metrics) is generated as C together with a small OpenMP driver that runs a chunk
 (``#pragma omp parallel for`` over the runs, each thread with its own CasADi work arrays); the
 C text and its SHA-256 digest form an :class:`Artefact`. Locally the chunks run one after the
 other in this process, each an OpenMP map over the cores (the parallelism of
-:func:`gnc_sym.simulate.monte_carlo`). With a Dask client the artefact is scattered once to
-every worker (content-addressed), each worker verifies the digest, compiles the text once into
+:func:`gnc_sym.simulate.monte_carlo`). With a Dask client the artefact is scattered to every
+worker (once per sweep), each worker verifies the digest, compiles the text once into
 its own cache (:func:`gnc_sym.codegen.compile_source`) and runs one chunk per task; no CasADi
 Function is pickled. Dask reruns the chunks of a worker that dies.
 
@@ -270,8 +270,10 @@ class SweepProblem:
 class Artefact:
     """The generated C of a whole run and its chunk driver, named by the SHA-256 of the text.
 
-    Only this travels to Dask workers (a few tens of kB, once per worker); :meth:`load` checks
-    the digest, compiles the text once into the local cache and loads the driver.
+    Only this travels to Dask workers (a few tens of kB, once per worker and sweep);
+    :meth:`load` checks the digest, compiles the text once into the local cache (a library
+    named by the digest of text, compiler, flags and CasADi version) and loads the driver once
+    per process.
     """
 
     cname: str
