@@ -45,6 +45,7 @@ __all__ = [
     "find_compiler",
     "compile_functions",
     "compile_function",
+    "compile_source",
     "build_library",
     "last_compile_was_cache_hit",
     "stats",
@@ -247,12 +248,14 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
     """
     funcs = _as_list(funcs)
     name = name or f"gnc_{funcs[0].name()}"
-    lib = build_library(funcs, name=name, flags=flags, openmp=openmp)
-    if lib is None:
+    compiler = find_compiler()
+    if compiler is None:
         cc_env = os.environ.get("CC")
         reason = (f"C compiler CC={cc_env!r} not found" if cc_env and cc_env.strip()
                   else "no C compiler found (tried $CC, cc, gcc)")
         return _fallback(funcs, reason)
+
+    lib = build_library(funcs, name=name, flags=flags, openmp=openmp)
     return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
 
 
@@ -260,11 +263,9 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
                   extra_source: str = "", options: dict | None = None) -> Path | None:
     """Generate C for CasADi Functions (plus ``extra_source``), compile it, cache the library.
 
-    The C file is ``casadi.CodeGenerator(name, {"with_header": True})`` of ``funcs`` followed by
-    ``extra_source`` (e.g. a driver loop calling the generated functions, see
-    :func:`gnc_sym.simulate.compile_run`; ``options`` are further CodeGenerator options), compiled as ``$CC <flags> -fPIC -shared [-fopenmp]
-    name.c -o lib.so -lm`` into :func:`cache_dir` under the key ``sha256(C source, compiler
-    command, flags, casadi.__version__)``: the same source never compiles twice.
+    The C file is ``casadi.CodeGenerator(name, {"with_header": True, **options})`` of ``funcs``
+    followed by ``extra_source`` (e.g. the driver loop of :func:`gnc_sym.simulate.compile_run`),
+    compiled by :func:`compile_source` (cached: the same source never compiles twice).
 
     Returns
     -------
@@ -281,30 +282,72 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
     compiler = find_compiler()
     if compiler is None:
         return None
+    with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
+        c_path, _ = _generate(funcs, name, tmp, options)
+        source = c_path.read_bytes()
+    if extra_source:
+        source += b"\n" + extra_source.encode()
+    return compile_source(source, name, flags=flags, openmp=openmp, compiler=compiler)
 
+
+def compile_source(source, name: str, flags=None, openmp: bool = False, compiler=None) -> Path:
+    """Compile C source into a shared library in the cache (or find it there); return its path.
+
+    The library is ``cache_dir() / f"{name}_{digest}.so"`` with ``digest`` the first 24 hex
+    digits of ``sha256(source, compiler command, flags, casadi.__version__)`` (each part followed
+    by a NUL byte), compiled as ``$CC <flags> -fPIC -shared [-fopenmp] name.c -o lib.so -lm`` to
+    a temporary name and moved into place with :func:`os.replace` (concurrent processes are
+    safe). This is what :func:`compile_functions` runs on the text CasADi generates; it also
+    serves C that travelled to another machine (:mod:`gnc_sym.sweep`: each Dask worker compiles
+    the same text once into its own cache).
+
+    Parameters
+    ----------
+    source : bytes or str
+        The C translation unit.
+    name : str
+        Base name of the library (a C identifier is safest).
+    flags : sequence of str, optional
+        Replaces the default ``("-O2",)``; ``-fPIC -shared`` are always added.
+    openmp : bool
+        Add ``-fopenmp`` and keep libgomp loaded globally (casadi issue #2447).
+    compiler : list of str, optional
+        Compiler command; :func:`find_compiler` when omitted.
+
+    Returns
+    -------
+    pathlib.Path
+        The shared library.
+
+    Raises
+    ------
+    CompileError
+        No C compiler, or the compiler rejected the source.
+    """
+    if isinstance(source, str):
+        source = source.encode()
+    compiler = compiler or find_compiler()
+    if compiler is None:
+        raise CompileError("no C compiler found (tried $CC, cc, gcc)")
     flag_list = list(DEFAULT_FLAGS if flags is None else flags) + ["-fPIC", "-shared"]
     if openmp:
         flag_list.append("-fopenmp")
         _load_libgomp()
-
-    with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
-        c_path, _ = _generate(funcs, name, tmp, options)
-        if extra_source:
-            with open(c_path, "a") as fh:
-                fh.write("\n" + extra_source)
-        source = c_path.read_bytes()
-        key = hashlib.sha256()
-        for part in (source, " ".join(compiler).encode(), " ".join(flag_list).encode(),
-                     ca.__version__.encode()):
-            key.update(part)
-            key.update(b"\0")
-        digest = key.hexdigest()[:24]
-        cache = cache_dir()
-        lib = cache / f"{name}_{digest}.so"
-        if lib.exists():
-            _STATS.cache_hits += 1
-            _STATS.last_cache_hit = True
-        else:
+    key = hashlib.sha256()
+    for part in (source, " ".join(compiler).encode(), " ".join(flag_list).encode(),
+                 ca.__version__.encode()):
+        key.update(part)
+        key.update(b"\0")
+    digest = key.hexdigest()[:24]
+    cache = cache_dir()
+    lib = cache / f"{name}_{digest}.so"
+    if lib.exists():
+        _STATS.cache_hits += 1
+        _STATS.last_cache_hit = True
+    else:
+        with tempfile.TemporaryDirectory(prefix="gnc_sym_cc_") as tmp:
+            c_path = Path(tmp) / f"{name}.c"
+            c_path.write_bytes(source)
             fd, tmp_lib = tempfile.mkstemp(prefix=f".{name}_", suffix=".so.tmp", dir=cache)
             os.close(fd)
             cmd = [*compiler, *flag_list, str(c_path), "-o", tmp_lib, "-lm"]
@@ -317,9 +360,9 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
             finally:
                 if os.path.exists(tmp_lib):
                     os.unlink(tmp_lib)
-            _STATS.compiles += 1
-            _STATS.last_cache_hit = False
-        _STATS.last_library = lib
+        _STATS.compiles += 1
+        _STATS.last_cache_hit = False
+    _STATS.last_library = lib
     return lib
 
 
