@@ -369,13 +369,13 @@ def closed_loop():
     The Aerosonde model (:func:`gnc_sym.models.uav.uav_model`, parameters ``p_true`` by their
     names) and the autopilot, a controller Model with states ``xi_V``, ``h_ref``, inputs the
     measured states (by name), parameters its internal model (every model parameter as
-    ``<name>_c``: equal to the plant's for the nominal loop, perturbed in 2f) and
+    ``<name>_ctrl``: equal to the plant's for the nominal loop, perturbed in 2f) and
     :data:`LOOP_P`, outputs ``delta_e, delta_a, delta_r, delta_t`` (and ``delta_e_raw``), are
     connected by :func:`gnc_sym.model.interconnect`. Control laws:
 
     - δ_e = sat((z1 + k2 z2 − α̇1 − f_c)/b_c, ±δ_e,max), z1 = h − h_ref, z2 = −w − α1,
       α1 = −k1 z1 − uθ: the law of :func:`backstepping_design` (its ``delta_e_casadi``) with the
-      model's states, h_ref for h_d, and f_c, b_c = the model's f, b with the ``_c`` parameters;
+      model's states, h_ref for h_d, and f_c, b_c = the model's f, b with the ``_ctrl`` parameters;
     - δ_t = sat(δ_t0 + kV_p (V_ref − V_a) + kV_i xi_V, 0, 1), xi_V' = V_ref − V_a ([BM12] §6.4);
     - δ_a = −k_φ φ − k_p p, δ_r = −k_r r (wings level, yaw damper);
     - h_ref' = sat(k_ref (h_d − h_ref), ±hdot_max).
@@ -397,7 +397,7 @@ def _closed_loop():
     ctrl = Model("uav_altitude_autopilot",
                  description="backstepping on elevator, throttle PI, wings level, reference filter")
     X = {n: ctrl.input(n, unit=m.var(n).unit, doc="measured state") for n in m.state_names}
-    pcv = [ctrl.param(f"{v.name}_c", v.default, unit=v.unit, domain=v.domain,
+    pcv = [ctrl.param(f"{v.name}_ctrl", v.default, unit=v.unit, domain=v.domain,
                       doc=f"the controller's internal model: {v.name}") for v in m.params]
     pc = ca.vertcat(*pcv)
     dflt = {"k1": PARAMS["k1"][0], "k2": PARAMS["k2"][0], "h_d": PARAMS["h_d"][0],
@@ -656,12 +656,12 @@ def signals_and_sensors():
 # --------------------------------------------------------------------------------------------------
 
 def _mc_params(p, tr, pv, M, seed):
-    """Per-run parameters by name: the controller's ``<name>_c`` of MC['perturbed'] times
+    """Per-run parameters by name: the controller's ``<name>_ctrl`` of MC['perturbed'] times
     independent uniform factors in 1 ± MC['spread'] (the true plant at its defaults)."""
     m = _model()
     rng = np.random.default_rng(seed)
     factors = 1 + rng.uniform(-MC["spread"], MC["spread"], size=(M, len(MC["perturbed"])))
-    named = {f"{n}_c": pv[m.param_names.index(n)] * factors[:, i]
+    named = {f"{n}_ctrl": pv[m.param_names.index(n)] * factors[:, i]
              for i, n in enumerate(MC["perturbed"])}
     return {**_loop_values(p, tr), **named}, factors
 
@@ -744,10 +744,9 @@ def sweep_problem(params=None, T=None, steps=None):
         T = _horizon(_resolve(params), MC["T"])
     p, tr, pv, x0, dt, N, P = _prepare(params, steps=steps, T=T)
     m = _model()
-    names = (list(m.param_names) + [f"{n}_ctrl" for n in m.param_names] + list(LOOP_P))
-    dom = {v.name: v.domain for v in m.params}
-    domains = {**dom, **{f"{n}_ctrl": d for n, d in dom.items()}, **LOOP_DOMAINS}
     cl = closed_loop()
+    names = cl["model"].param_names   # [p_true, p_ctrl (<name>_ctrl), LOOP_P]: the loop's, by name
+    domains = {**{v.name: v.domain for v in cl["model"].params}, **LOOP_DOMAINS}
     xN, pp = ca.SX.sym("x", len(x0)), ca.SX.sym("p", len(names))
     ix = {n: i for i, n in enumerate(cl["names"])}
     ip = {n: i for i, n in enumerate(names)}

@@ -57,9 +57,11 @@ def ship_waypoints(steps=None):
     _wn, Kp, Kd = ss.pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
     P.update(Kp=Kp, Kd=Kd, delta_max=math.radians(P["delta_max_deg"]))
     wpm = WaypointManager(ss.WAYPOINTS, P["R"], cyclic=True, name="R")
-    step = ss.closed_loop_step(wpm, P["h"])
+    named = ss.closed_loop_step(wpm, P["h"])   # the loop composed by name, parameters named
+    step = named.autonomous()
+    names = named.param_names
     x, xn = ca.SX.sym("x", 5), ca.SX.sym("xn", 5)
-    p = ca.SX.sym("p", len(ss.STEP_PARAMS))
+    p = ca.SX.sym("p", len(names))
     a, b = wpm.segment(xn[4])
     y_e = path_errors(xn[0], xn[1], a, b)[1]
     signal = ca.Function("ship_signals", [x, xn, p], [ca.vertcat(y_e, -y_e, xn[4] != x[4])])
@@ -73,12 +75,11 @@ def ship_waypoints(steps=None):
     N0, E0 = wpm.waypoints[0]
     x0 = [N0, E0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     N = int(steps) if steps else ss.DEFAULT_STEPS
-    domains = {"T": "positive", "K": "nonzero", "U": "positive", "Kp": "real", "Kd": "real",
-               "Delta": "positive", "delta_max": "positive"}
+    domains = {v.name: v.domain for v in named.model.params}
     s = SHIP_SPREAD
     vary = {n: Uniform(*sorted((P[n] * (1 - s), P[n] * (1 + s)))) for n in ("T", "K")}
     return SweepProblem(name="ship_waypoints", step=acc, x0=x0, N=N,
-                        params={n: float(P[n]) for n in ss.STEP_PARAMS}, domains=domains,
+                        params={n: float(P[n]) for n in names}, domains=domains,
                         metrics=metrics, vary=vary, worst="y_e_port_max",
                         state_names=ss.STATE_NAMES + ["y_e_starboard_max", "y_e_port_max",
                                                       "switches"], dt=P["h"],

@@ -831,6 +831,20 @@ class Step:
     input_names = property(lambda self: self.model.input_names)
     param_names = property(lambda self: self.model.param_names)
 
+    def autonomous(self) -> ca.Function:
+        """``(x, p) -> (x_next, y)``: the step of a model without inputs, for the engines that
+        take an (x, p) step (:func:`monte_carlo`, :mod:`gnc_sym.sweep`, ``fold``)."""
+        if self.input_names:
+            from .errors import ModelError
+            raise ModelError(f"step of '{self.model.name}' has inputs {self.input_names}; only a "
+                             "model without inputs is autonomous")
+        if getattr(self, "_xp", None) is None:
+            fn = self.function
+            xs, ps = ca.SX.sym("x", fn.sparsity_in(0)), ca.SX.sym("p", fn.sparsity_in(2))
+            self._xp = ca.Function(fn.name() + "_xp", [xs, ps],
+                                   fn.call([xs, ca.SX(0, 1), ps]), ["x", "p"], ["x_next", "y"])
+        return self._xp
+
     def param_vector(self, params=None) -> np.ndarray:
         """Parameters by name (defaults for the others, domains checked) as the vector ``p``."""
         return self.model.param_values(params)
@@ -1351,17 +1365,7 @@ def _monte_carlo_named(step, x0, N, params, openmp, backend, store, check_finite
         if inputs is None:
             raise ParameterError("inputs", f"required: the step has inputs {m.input_names}")
         U = _named_inputs(step, inputs, N) if isinstance(inputs, dict) else np.asarray(inputs)
-    fn = step.function
-    if not m.inputs:  # (x, u, p) with an empty u: run it as (x, p)
-        xs, ps = fn.mx_in(0), fn.mx_in(2)
-        fn = ca.Function(fn.name() + "_xp", [xs, ps], [fn.call([xs, ca.MX(0, 1), ps])[0]],
-                         ["x", "p"], ["x_next"])
-        step_key = ("xp", id(step))
-        hit = _RUN_CACHE.get(step_key)
-        if hit is None:
-            _cached(step_key, lambda: (step, fn))
-        else:
-            fn = hit[1]
+    fn = step.function if m.inputs else step.autonomous()  # (x, u, p) with an empty u: (x, p)
     res = monte_carlo(fn, X0, N, P, openmp=openmp, backend=backend, store=store,
                       state_names=m.state_names, check_finite=check_finite, inputs=U)
     res.params = {n: P[:, i].copy() for i, n in enumerate(m.param_names)}
