@@ -13,7 +13,8 @@ Example
 >>> T = m.param("T", 22.0, unit="s", domain="positive")
 >>> K = m.param("K", 0.1, unit="1/s", domain="nonzero")
 >>> m.set_dynamics(r=(K * delta - r) / T)
->>> float(m.xdot([0.0], [0.1]))  # (K δ - r)/T = 0.01/22
+Model('nomoto', x=['r'], u=['delta'], p=['T', 'K'])
+>>> float(m.xdot([0.0], [0.1])[0])  # (K δ - r)/T = 0.01/22
 0.00045454545454545455
 """
 from __future__ import annotations

@@ -21,6 +21,13 @@ def title(n):
     mod = importlib.import_module(f"gnc_sym.derivations.problem{n}")
     return getattr(mod, "TITLE", None) or f"Problem {n}"
 
+#: Where "ERRATA n" of the report is explained: the numbered entries of the repository's
+#: ``docs/errata.md`` (the documentation site's "Errata" page).
+ERRATA_NOTE = ("ERRATA n refers to entry n of the errata of the exam's printed solution: "
+               "`docs/errata.md` in the gnc_sym source (the Errata page of its documentation "
+               "site), which says for each what is printed, what is right, why, and the test "
+               "that shows it.")
+
 _JOBS = None   # (results, fig_dir) inherited by the forked workers of _sections
 
 
@@ -98,7 +105,8 @@ def write_report(out_dir, results, force=False):
     parts = ["# gnc_sym — the exam solved from the models", "",
              "Every number below is computed by gnc_sym from the models (CasADi expressions "
              "written once); where the printed solution differs from the exact result both are "
-             "shown with the ERRATA item that explains the difference.", ""]
+             "shown with the ERRATA item that explains the difference.", "",
+             f"> {ERRATA_NOTE}", ""]
     parts.append("Contents: " + ", ".join(f"[{title(n)}](#problem-{n})" for n in results))
     parts.append("")
     sections = _sections(results, figs)

@@ -22,7 +22,7 @@ with F_aero/m = rho V_a^2 S/(2m) [C_X(alpha) + C_Xq(alpha) c q/(2V_a) + C_Xdelta
 C_Y0 + C_Ybeta beta + C_Yp b p/(2V_a) + C_Yr b r/(2V_a) + C_Ydelta_a delta_a + C_Ydelta_r delta_r,
 C_Z(alpha) + C_Zq(alpha) c q/(2V_a) + C_Zdelta_e(alpha) delta_e] and the propeller force
 F_prop/m = rho S_prop C_prop/(2m) [(k_motor delta_t)^2 - V_a^2] along body x. The lift/drag model
-with the stall blend sigma(alpha) is that of ``shared/reference/aerosonde.md``:
+with the stall blend sigma(alpha) is that of ``docs/reference/aerosonde.md``:
 
     C_L = (1 - sigma)(C_L0 + C_Lalpha alpha) + sigma 2 sign(alpha) sin^2(alpha) cos(alpha)
     C_D = C_Dp + (C_L0 + C_Lalpha alpha)^2 / (pi e AR),   AR = b^2 / S
@@ -60,7 +60,7 @@ __all__ = ["AEROSONDE_SOURCE", "aerosonde_params", "inertia_constants", "air_dat
            "STATE_NAMES", "INPUT_NAMES"]
 
 AEROSONDE_SOURCE = ("R. W. Beard & T. W. McLain, Small Unmanned Aircraft, Princeton 2012, "
-                    "App. E, Table E.2 (Aerosonde), as given in shared/reference/aerosonde.md")
+                    "App. E, Table E.2 (Aerosonde), as given in docs/reference/aerosonde.md")
 
 STATE_NAMES = ["p_n", "p_e", "h", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r"]
 INPUT_NAMES = ["delta_e", "delta_a", "delta_r", "delta_t"]

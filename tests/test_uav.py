@@ -1,7 +1,7 @@
 """The Aerosonde model against an independent numpy evaluation of Beard & McLain's equations.
 
 The equations below are written out by hand from [BM12] §5.1 (the exam's Problem 2 model with
-ERRATA 12-14) and the figures are typed again from shared/reference/aerosonde.md (Table E.2), so a
+ERRATA 12-14) and the figures are typed again from docs/reference/aerosonde.md (Table E.2), so a
 typo in models/uav.py shows up as a mismatch.
 """
 import math
