@@ -15,6 +15,8 @@ import inspect
 import pkgutil
 from pathlib import Path
 
+from sphinx.pycode import ModuleAnalyzer
+
 PACKAGES = [
     ("gnc_sym", "The engine (vehicle-independent)"),
     ("gnc_sym.models", "Vehicles, sensors and navigation models"),
@@ -49,24 +51,32 @@ def _title(text, ch):
 
 
 def module_page(modname):
-    """reST of one module's page."""
+    """reST of one module's page: its description, a summary table, then every public name."""
     mod = importlib.import_module(modname)
-    doc = inspect.getdoc(mod) or ""
-    summary = doc.splitlines()[0] if doc else ""
     lines = _title(f"``{modname}``", "=")
-    lines += [f".. currentmodule:: {modname}", ""]
-    documented = []
+    lines += [f".. automodule:: {modname}", "   :no-members:", "", f".. currentmodule:: {modname}", ""]
+    try:
+        attr_docs = ModuleAnalyzer.for_module(modname).find_attr_docs()
+    except Exception:  # noqa: BLE001 - no source (a compiled module): no comments to read
+        attr_docs = {}
+    routines, others = [], []
     for n in public_names(modname):
         obj = getattr(mod, n, None)
-        # data (numbers, dicts, strings) has no docstring of its own: autodoc lists it below
-        if inspect.isfunction(obj) or inspect.isclass(obj) or inspect.isroutine(obj):
-            documented.append(n)
-    if documented:
-        lines += [".. autosummary::", "   :nosignatures:", ""]
-        lines += [f"   {n}" for n in documented]
-        lines += [""]
-    lines += [f".. automodule:: {modname}", "   :members:", "   :show-inheritance:", ""]
-    del summary
+        (routines if inspect.isclass(obj) or inspect.isroutine(obj) else others).append((n, obj))
+    if routines:
+        lines += [".. rubric:: Summary", "", ".. autosummary::", "   :nosignatures:", ""]
+        lines += [f"   {n}" for n, _ in routines] + [""]
+    for n, obj in routines + others:
+        if inspect.isclass(obj):
+            lines += [f".. autoclass:: {n}", "   :members:", "   :show-inheritance:", ""]
+        elif inspect.isroutine(obj):
+            lines += [f".. autofunction:: {n}", ""]
+        elif ("", n) in attr_docs:   # data with a ``#:`` comment (its value can be long)
+            lines += [f".. autodata:: {n}", "   :no-value:", ""]
+        else:   # data without a comment: autodoc would show its type's docstring (dict's...)
+            kind = type(obj).__name__
+            lines += [f".. py:data:: {n}", f"   :type: {kind}", "",
+                      "   Public data of the module (see the module's description above).", ""]
     return "\n".join(lines)
 
 

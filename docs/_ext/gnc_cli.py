@@ -11,9 +11,7 @@ import argparse
 import os
 
 from docutils import nodes
-from docutils.statemachine import StringList
 from sphinx.util.docutils import SphinxDirective
-from sphinx.util.nodes import nested_parse_with_titles
 
 WIDTH = "90"
 
@@ -42,26 +40,32 @@ def _help(parser):
 
 
 class GncSymCli(SphinxDirective):
-    """The directive: no arguments, no content."""
+    """The directive: no arguments, no content; emits docutils nodes (works in reST and MyST)."""
 
     has_content = False
+
+    def _literal(self, text):
+        node = nodes.literal_block(text, text)
+        node["language"] = "none"
+        return node
 
     def run(self):
         from gnc_sym.cli import build_parser
 
         parser = build_parser()
-        rst = ["::", ""] + ["   " + line for line in _help(parser).splitlines()] + [""]
+        out = [self._literal(_help(parser))]
         for name, (help_, sub) in subcommands(parser).items():
             title = f"gnc-sym {name}"
-            rst += [title, "-" * len(title), ""]
+            section = nodes.section()
+            section["ids"].append(nodes.make_id(title))
+            section["names"].append(nodes.fully_normalize_name(title))
+            section += nodes.title(title, title)
             if help_:
-                rst += [help_[0].upper() + help_[1:] + ".", ""]
-            rst += ["::", ""] + ["   " + line for line in _help(sub).splitlines()] + [""]
-        node = nodes.section()
-        node.document = self.state.document
-        nested_parse_with_titles(self.state, StringList(rst, source="gnc_sym.cli.build_parser"),
-                                 node)
-        return node.children
+                section += nodes.paragraph(text=help_[0].upper() + help_[1:] + ".")
+            section += self._literal(_help(sub))
+            self.state.document.note_implicit_target(section, section)
+            out.append(section)
+        return out
 
 
 def setup(app):

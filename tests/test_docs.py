@@ -1,0 +1,342 @@
+"""The documentation: errata references resolve, docstring examples run, the site builds with
+warnings as errors, and three of its pages render offline in headless Chromium.
+
+The site build executes every notebook (myst-nb); it is skipped when Sphinx is not installed
+(``pip install ".[docs]"`` or ``".[test]"`` brings it) and the browser check when no Chromium is.
+"""
+from __future__ import annotations
+
+import doctest
+import functools
+import http.server
+import importlib
+import os
+import pkgutil
+import re
+import shutil
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+SOURCES = ["gnc_sym", "models", "derivations", "notebooks"]
+
+# "ERRATA 7", "ERRATA 7-10", "ERRATA 12–14", "ERRATA 23 and 24", "ERRATA items 18-22"
+_CITE = re.compile(r"ERRATA(?:\s+items?)?\s+(\d+)(?:\s*(?:-|–|—|and|to)\s*(\d+))?")
+_ENTRY = re.compile(r"^### ERRATA (\d+) ", re.M)
+_TEST_NAME = re.compile(r"`tests/(test_\w+\.py)::(test_\w+)`")
+
+
+def cited_errata(text):
+    """The ERRATA numbers a text cites, ranges expanded (``12-14`` -> 12, 13, 14)."""
+    out = set()
+    for a, b in _CITE.findall(text):
+        lo, hi = int(a), int(b) if b else int(a)
+        assert lo <= hi, f"backwards range ERRATA {a}-{b}"
+        out.update(range(lo, hi + 1))
+    return out
+
+
+def _source_files():
+    for folder in SOURCES:
+        for path in sorted((ROOT / folder).rglob("*")):
+            if path.suffix in {".py", ".ipynb", ".md"} and "__pycache__" not in path.parts:
+                yield path
+
+
+def test_cited_errata_parser():
+    text = "x (ERRATA 7) y ERRATA 12-14, ERRATA 4–5; ERRATA 23 and 24, ERRATA items 18-22"
+    assert cited_errata(text) == {7, 12, 13, 14, 4, 5, 23, 24, 18, 19, 20, 21, 22}
+    assert cited_errata("the ERRATA item that explains") == set()
+
+
+def test_every_errata_reference_resolves():
+    errata = (DOCS / "errata.md").read_text(encoding="utf-8")
+    entries = [int(n) for n in _ENTRY.findall(errata)]
+    assert entries == list(range(1, len(entries) + 1)), "entries numbered 1, 2, ... in order"
+    for n in entries:   # each entry has its anchor and says the four things
+        assert f"(errata-{n})=" in errata, n
+    blocks = re.split(r"^### ERRATA \d+ ", errata, flags=re.M)[1:]
+    for n, block in zip(entries, blocks):
+        for part in ("**Printed:**", "**Right:**", "**Why:**", "**Shown by:**"):
+            assert part in block, f"ERRATA {n} lacks {part}"
+    unresolved = {}
+    n_cites = 0
+    for path in _source_files():
+        cited = cited_errata(path.read_text(encoding="utf-8"))
+        n_cites += len(cited)
+        missing = cited - set(entries)
+        if missing:
+            unresolved[str(path.relative_to(ROOT))] = sorted(missing)
+    assert n_cites > 20, "the scan found the citations"
+    assert not unresolved, f"ERRATA cited without an entry in docs/errata.md: {unresolved}"
+
+
+def test_tests_named_in_errata_exist():
+    errata = (DOCS / "errata.md").read_text(encoding="utf-8")
+    named = _TEST_NAME.findall(errata)
+    assert len(named) >= 24
+    for file, name in named:
+        src = (ROOT / "tests" / file).read_text(encoding="utf-8")
+        assert re.search(rf"^def {name}\(", src, re.M), f"tests/{file}::{name} does not exist"
+
+
+def test_notes_cited_by_the_code_are_in_the_repository():
+    """``docs/...`` paths, ``DESIGN.md`` and ``reference/<x>.md`` cited in the code exist here."""
+    missing = []
+    for path in _source_files():
+        text = path.read_text(encoding="utf-8")
+        for rel in re.findall(r"\bdocs/([\w./-]+\.md)", text):
+            if not (DOCS / rel).exists():
+                missing.append((path.name, "docs/" + rel))
+        for name in re.findall(r"\breference/([\w-]+\.md)", text):
+            if not (DOCS / "reference" / name).exists():
+                missing.append((path.name, "reference/" + name))
+        if re.search(r"\bDESIGN\.md\b", text) and not (DOCS / "DESIGN.md").exists():
+            missing.append((path.name, "DESIGN.md"))
+    assert not missing, missing
+
+
+def test_report_points_to_the_errata(tmp_path, monkeypatch):
+    from gnc_sym import report
+    from gnc_sym.io import Result
+
+    monkeypatch.setattr(report, "_sections", lambda results, figs: {n: "text" for n in results})
+    md = report.write_report(tmp_path / "rep", {"1": Result()}).read_text(encoding="utf-8")
+    assert "docs/errata.md" in md and (DOCS / "errata.md").exists()
+
+
+# ----------------------------------------------------------------------------------- doctests
+def _all_modules():
+    names = []
+    for package in ("gnc_sym", "gnc_sym.models", "gnc_sym.derivations"):
+        pkg = importlib.import_module(package)
+        names += sorted(f"{package}.{m.name}" for m in pkgutil.iter_modules(pkg.__path__))
+    return names
+
+
+MODULES = _all_modules()
+_NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
+
+
+class NumericChecker(doctest.OutputChecker):
+    """Doctest output check that accepts floats equal to 1e-9 relative (the text around them exact).
+
+    The last printed digit of a float computed by generated C or the CasADi VM may differ from the
+    docstring's; the example is about the value, not the rounding.
+    """
+
+    def check_output(self, want, got, optionflags):
+        if super().check_output(want, got, optionflags):
+            return True
+        if _NUMBER.sub("#", " ".join(want.split())) != _NUMBER.sub("#", " ".join(got.split())):
+            return False
+        w, g = _NUMBER.findall(want), _NUMBER.findall(got)
+        return len(w) == len(g) and all(
+            abs(float(a) - float(b)) <= 1e-9 * max(abs(float(a)), abs(float(b)), 1e-300)
+            for a, b in zip(w, g))
+
+
+def test_numeric_checker():
+    c, flags = NumericChecker(), doctest.NORMALIZE_WHITESPACE
+    assert c.check_output("0.00045454545454545455\n", "0.00045454545454545465\n", flags)
+    assert c.check_output("array([1.0, 2.5])\n", "array([1.0000000000001, 2.5])\n", flags)
+    assert not c.check_output("0.00045\n", "0.00046\n", flags)
+    assert not c.check_output("x = 1.0\n", "y = 1.0\n", flags)
+
+
+@pytest.mark.parametrize("modname", MODULES)
+def test_docstring_examples_run(modname, monkeypatch, tmp_path):
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(tmp_path)          # an example that writes a file writes it here
+    mod = importlib.import_module(modname)
+    tests = doctest.DocTestFinder().find(mod)
+    runner = doctest.DocTestRunner(NumericChecker(),
+                                    optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    for t in tests:
+        runner.run(t, out=lambda s: None)
+    res = runner.summarize(verbose=False)
+    if res.failed:
+        # run again with the report on stdout, so pytest shows which example failed and how
+        report = []
+        runner = doctest.DocTestRunner(NumericChecker(),
+                                    optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+        for t in doctest.DocTestFinder().find(mod):   # fresh globals: run() clears them
+            runner.run(t, out=report.append)
+        pytest.fail(f"{res.failed} of {res.attempted} examples of {modname} failed:\n"
+                    + "".join(report))
+
+
+def test_there_are_docstring_examples():
+    n = 0
+    for modname in MODULES:
+        n += sum(len(t.examples) for t in doctest.DocTestFinder().find(importlib.import_module(modname)))
+    assert n >= 20
+
+
+# ------------------------------------------------------------------------------ the site build
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    """Build the site once (fresh environment, -W --keep-going) into a temporary folder."""
+    pytest.importorskip("sphinx")
+    pytest.importorskip("myst_nb")
+    out = tmp_path_factory.mktemp("site")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # the notebooks execute, as in `make html`
+    proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going",
+                           "-E", "-q", "-d", str(out / ".doctrees"), str(DOCS), str(out / "html")],
+                          capture_output=True, text=True, env=env, timeout=1200)
+    # Sphinx's own messages read "<where>: WARNING: ..." (a notebook kernel's log lines do not)
+    warnings = [ln for ln in proc.stderr.splitlines()
+                if re.search(r": (WARNING|ERROR|CRITICAL|SEVERE):", ln)]
+    assert proc.returncode == 0 and not warnings, proc.stderr[-6000:]
+    return out / "html"
+
+
+def test_site_builds_without_warnings(site):
+    assert (site / "index.html").exists()
+    for page in ("getting-started", "errata", "cli", "api/index", "notebooks"):
+        assert (site / f"{page}.html").exists(), page
+
+
+def test_api_has_a_page_for_every_module_and_every_public_name(site):
+    for modname in MODULES:
+        page = site / "api" / f"{modname}.html"
+        assert page.exists(), modname
+        html = page.read_text(encoding="utf-8")
+        mod = importlib.import_module(modname)
+        for name in getattr(mod, "__all__", []):
+            assert f'id="{modname}.{name}"' in html, f"{modname}.{name} is not documented"
+
+
+def test_cli_reference_lists_every_subcommand(site):
+    from gnc_sym.cli import build_parser
+
+    html = (site / "cli.html").read_text(encoding="utf-8")
+    parser = build_parser()
+    subs = next(a for a in parser._actions if hasattr(a, "choices") and isinstance(a.choices, dict))
+    assert len(subs.choices) >= 4
+    for name, sub in subs.choices.items():
+        assert f"gnc-sym {name}" in html, name
+        for action in sub._actions:
+            for opt in action.option_strings:
+                assert opt in html, (name, opt)
+
+
+def test_every_notebook_is_rendered_with_its_outputs(site):
+    notebooks = sorted((ROOT / "notebooks").glob("*.ipynb"))
+    assert notebooks
+    for nb in notebooks:
+        html = (site / "notebooks" / f"{nb.stem}.html").read_text(encoding="utf-8")
+        assert "cell_output" in html, f"{nb.name} rendered without outputs"
+    # the notebooks that plot have their figures in the page and the files beside it
+    figs = 0
+    for nb in notebooks:
+        html = (site / "notebooks" / f"{nb.stem}.html").read_text(encoding="utf-8")
+        for src in re.findall(r'<img[^>]+src="([^"]+)"', html):
+            if src.startswith("data:"):
+                figs += 1
+                continue
+            assert (site / "notebooks" / src).resolve().exists(), (nb.name, src)
+            figs += 1
+    assert figs >= 3
+
+
+def test_site_loads_nothing_from_the_network(site):
+    mathjax = site / "_static" / "mathjax" / "tex-chtml.js"
+    assert mathjax.exists() and mathjax.stat().st_size > 100_000
+    pattern = re.compile(r'<(?:script|link|img|iframe)[^>]+(?:src|href)="((?:https?:)?//[^"]+)"')
+    remote = {}
+    for page in site.rglob("*.html"):
+        hits = pattern.findall(page.read_text(encoding="utf-8"))
+        if hits:
+            remote[str(page.relative_to(site))] = hits
+    assert not remote, remote
+    index = (site / "index.html").read_text(encoding="utf-8")
+    assert "_static/mathjax/tex-chtml.js" in index
+
+
+# -------------------------------------------------------------------------- the browser check
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome", "chrome"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+class _Handler(http.server.SimpleHTTPRequestHandler):
+    log = None
+
+    def log_message(self, fmt, *args):   # record, don't print
+        pass
+
+    def send_response(self, code, message=None):
+        self.log.append((self.path, code))
+        super().send_response(code, message)
+
+
+@pytest.fixture(scope="module")
+def served(site):
+    """The built site served on 127.0.0.1 (a free port); yields (base_url, request_log)."""
+    log = []
+    handler = functools.partial(type("H", (_Handler,), {"log": log}), directory=str(site))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}", log
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def _dump_dom(browser, url, profile):
+    # Everything but the local server is cut off: no host resolves except 127.0.0.1, and
+    # Chromium's own background traffic (updates, metrics, sync) is switched off.
+    cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+           "--no-first-run", "--no-default-browser-check", "--disable-extensions",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           "--disable-default-apps", "--disable-domain-reliability", "--metrics-recording-only",
+           "--disable-client-side-phishing-detection", "--disable-features=Translate,MediaRouter",
+           "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1",
+           f"--user-data-dir={profile}", "--virtual-time-budget=15000", "--dump-dom", url]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no Chromium installed")
+def test_pages_render_in_headless_chromium(served, site, tmp_path):
+    base, log = served
+    browser = _chromium()
+    api_page = "api/gnc_sym.design.html"
+    nb_page = sorted((site / "notebooks").glob("*.html"))[1]   # the ship notebook: math and figures
+    nb_page = f"notebooks/{nb_page.name}"
+    doms = {}
+    for page in ("index.html", api_page, nb_page):
+        log.clear()
+        doms[page] = _dump_dom(browser, f"{base}/{page}", tmp_path / "profile")
+        # (the browser asks for /favicon.ico by itself; no page links one)
+        failed = [(p, c) for p, c in log if c >= 400 and p != "/favicon.ico"]
+        assert not failed, f"{page}: missing resources {failed}"
+        requested = {p.split("?")[0] for p, _ in log}
+        assert f"/{page}" in requested
+        assert "/_static/mathjax/tex-chtml.js" in requested, f"{page} did not load MathJax"
+        assert any(p.endswith(".woff") for p in requested) or "mjx-container" not in doms[page]
+    # MathJax typeset the math (CHTML output elements, no raw TeX delimiters left)
+    for page in ("index.html", nb_page):
+        assert "<mjx-container" in doms[page], f"{page}: math not typeset"
+        assert "\\(" not in re.sub(r"<(script|pre|code)[\s\S]*?</\1>", "", doms[page]), page
+    # the API page shows the module's functions; the notebook page its figures
+    assert 'id="gnc_sym.design.lqr"' in doms[api_page]
+    imgs = re.findall(r'<img[^>]+src="([^"]+)"', doms[nb_page])
+    assert len(imgs) >= 1, "the notebook page has no figure"
+    fetched = {p for p, c in log if c == 200}
+    for src in imgs:
+        if not src.startswith("data:"):
+            assert any(p.endswith(src.split("/")[-1]) for p in fetched), src
