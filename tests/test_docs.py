@@ -314,29 +314,35 @@ def _dump_dom(browser, url, profile):
 def test_pages_render_in_headless_chromium(served, site, tmp_path):
     base, log = served
     browser = _chromium()
-    api_page = "api/gnc_sym.design.html"
-    nb_page = sorted((site / "notebooks").glob("*.html"))[1]   # the ship notebook: math and figures
-    nb_page = f"notebooks/{nb_page.name}"
-    doms = {}
-    for page in ("index.html", api_page, nb_page):
+    # an API page with docstring math (e.g. rk4_step's), and a notebook page with math and figures
+    api_page = next(f"api/{p.name}" for p in sorted((site / "api").glob("gnc_sym.*.html"))
+                    if 'class="math' in p.read_text(encoding="utf-8"))
+    nb_page = next(f"notebooks/{p.name}" for p in sorted((site / "notebooks").glob("*.html"))
+                   if "<img" in (t := p.read_text(encoding="utf-8")) and 'class="math' in t)
+    doms, fetched = {}, {}
+    for i, page in enumerate(("index.html", api_page, nb_page)):
         log.clear()
-        doms[page] = _dump_dom(browser, f"{base}/{page}", tmp_path / "profile")
+        # a fresh profile per page: nothing comes from Chromium's cache, every resource is asked for
+        doms[page] = _dump_dom(browser, f"{base}/{page}", tmp_path / f"profile{i}")
         # (the browser asks for /favicon.ico by itself; no page links one)
         failed = [(p, c) for p, c in log if c >= 400 and p != "/favicon.ico"]
         assert not failed, f"{page}: missing resources {failed}"
         requested = {p.split("?")[0] for p, _ in log}
+        fetched[page] = {p.split("?")[0] for p, c in log if c == 200}
         assert f"/{page}" in requested
+        assert any(p.endswith(".css") for p in requested), f"{page}: no style sheet loaded"
         assert "/_static/mathjax/tex-chtml.js" in requested, f"{page} did not load MathJax"
-        assert any(p.endswith(".woff") for p in requested) or "mjx-container" not in doms[page]
-    # MathJax typeset the math (CHTML output elements, no raw TeX delimiters left)
-    for page in ("index.html", nb_page):
+        # MathJax typeset the math: CHTML elements present, its fonts loaded, no raw TeX left
         assert "<mjx-container" in doms[page], f"{page}: math not typeset"
-        assert "\\(" not in re.sub(r"<(script|pre|code)[\s\S]*?</\1>", "", doms[page]), page
-    # the API page shows the module's functions; the notebook page its figures
-    assert 'id="gnc_sym.design.lqr"' in doms[api_page]
-    imgs = re.findall(r'<img[^>]+src="([^"]+)"', doms[nb_page])
-    assert len(imgs) >= 1, "the notebook page has no figure"
-    fetched = {p for p, c in log if c == 200}
+        assert any(p.endswith(".woff") for p in requested), f"{page}: MathJax fonts not loaded"
+        text = re.sub(r"<(script|pre|code|style)[\s\S]*?</\1>", "", doms[page])
+        assert "\\(" not in text and "\\[" not in text, f"{page}: TeX left untypeset"
+    # the API page shows the module's public functions; the notebook page its figures
+    mod = api_page[len("api/"):-len(".html")]
+    names = getattr(importlib.import_module(mod), "__all__", [])
+    assert names and all(f'id="{mod}.{n}"' in doms[api_page] for n in names)
+    imgs = [s for s in re.findall(r'<img[^>]+src="([^"]+)"', doms[nb_page])
+            if not s.startswith("data:")]
+    assert imgs, "the notebook page has no figure"
     for src in imgs:
-        if not src.startswith("data:"):
-            assert any(p.endswith(src.split("/")[-1]) for p in fetched), src
+        assert any(p.endswith("/" + src.split("/")[-1]) for p in fetched[nb_page]), src
