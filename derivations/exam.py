@@ -51,6 +51,7 @@ class SolveAll:
     """``solve-all``: wall time of the full report, cold and warm compiled-code cache."""
 
     def simulate(self, **_):
+        """Refused: ``solve-all`` only times the report (``gnc-sym bench``), it simulates nothing."""
         raise ParameterError("scenario", "'solve-all' is a benchmark only (use gnc-sym bench)")
 
     def bench(self, steps=None):

@@ -10,6 +10,7 @@ import doctest
 import functools
 import http.server
 import importlib
+import inspect
 import os
 import pkgutil
 import re
@@ -108,6 +109,30 @@ def test_report_points_to_the_errata(tmp_path, monkeypatch):
     monkeypatch.setattr(report, "_sections", lambda results, figs: {n: "text" for n in results})
     md = report.write_report(tmp_path / "rep", {"1": Result()}).read_text(encoding="utf-8")
     assert "docs/errata.md" in md and (DOCS / "errata.md").exists()
+
+
+def test_every_public_function_class_and_method_has_a_docstring():
+    sys.path.insert(0, str(DOCS / "_ext"))
+    try:
+        import gnc_apidoc
+    finally:
+        sys.path.remove(str(DOCS / "_ext"))
+    undocumented = []
+    for package, _ in gnc_apidoc.PACKAGES:
+        for modname in gnc_apidoc.modules_of(package):
+            mod = importlib.import_module(modname)
+            assert (mod.__doc__ or "").strip(), f"module {modname} has no docstring"
+            for name in gnc_apidoc.public_names(modname):
+                obj = getattr(mod, name, None)
+                if not (inspect.isroutine(obj) or inspect.isclass(obj)):
+                    continue
+                if not inspect.getdoc(obj):
+                    undocumented.append(f"{modname}.{name}")
+                if inspect.isclass(obj):
+                    for k, v in vars(obj).items():
+                        if not k.startswith("_") and inspect.isfunction(v) and not inspect.getdoc(v):
+                            undocumented.append(f"{modname}.{name}.{k}")
+    assert not undocumented, undocumented
 
 
 # ----------------------------------------------------------------------------------- doctests
