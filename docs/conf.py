@@ -52,6 +52,7 @@ nb_execution_timeout = 600
 nb_execution_raise_on_error = True        # a failing cell fails the build
 nb_execution_in_temp = True               # files a notebook writes go to a temporary folder
 nb_merge_streams = True
+nb_render_markdown_format = "myst"      # Markdown outputs (display(Markdown(...))) with $math$
 
 # ---- autodoc / numpydoc
 autodoc_default_options = {"members": True, "show-inheritance": True}

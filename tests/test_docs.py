@@ -361,7 +361,9 @@ def test_pages_render_in_headless_chromium(served, site, tmp_path):
         assert "<mjx-container" in doms[page], f"{page}: math not typeset"
         assert any(p.endswith(".woff") for p in requested), f"{page}: MathJax fonts not loaded"
         text = re.sub(r"<(script|pre|code|style)[\s\S]*?</\1>", "", doms[page])
-        assert "\\(" not in text and "\\[" not in text, f"{page}: TeX left untypeset"
+        text = re.sub(r"<[^>]+>", " ", text)
+        left = re.findall(r"\\\(|\\\[|\\(?:frac|left|right|dot|delta|psi|sqrt)\b", text)
+        assert not left, f"{page}: TeX left untypeset: {left[:5]}"
     # the API page shows the module's public functions; the notebook page its figures
     mod = api_page[len("api/"):-len(".html")]
     names = getattr(importlib.import_module(mod), "__all__", [])
