@@ -32,9 +32,13 @@ _ENTRY = re.compile(r"^### ERRATA (\d+) ", re.M)
 _TEST_NAME = re.compile(r"`tests/(test_\w+\.py)::(test_\w+)`")
 
 
+_CITE_LIST = re.compile(r"[\"']errata[\"']\s*:\s*\[([\d,\s]*)\]")   # results: "errata": [19, 20]
+
+
 def cited_errata(text):
-    """The ERRATA numbers a text cites, ranges expanded (``12-14`` -> 12, 13, 14)."""
-    out = set()
+    """The ERRATA numbers a text cites, ranges expanded (``12-14`` -> 12, 13, 14), and the
+    numbers of the ``"errata": [...]`` lists that results carry."""
+    out = {int(n) for lst in _CITE_LIST.findall(text) for n in re.findall(r"\d+", lst)}
     for a, b in _CITE.findall(text):
         lo, hi = int(a), int(b) if b else int(a)
         assert lo <= hi, f"backwards range ERRATA {a}-{b}"
@@ -53,6 +57,7 @@ def test_cited_errata_parser():
     text = "x (ERRATA 7) y ERRATA 12-14, ERRATA 4–5; ERRATA 23 and 24, ERRATA items 18-22"
     assert cited_errata(text) == {7, 12, 13, 14, 4, 5, 23, 24, 18, 19, 20, 21, 22}
     assert cited_errata("the ERRATA item that explains") == set()
+    assert cited_errata('res = {"errata": [19, 20]}') == {19, 20}
 
 
 def test_every_errata_reference_resolves():
@@ -84,6 +89,23 @@ def test_tests_named_in_errata_exist():
     for file, name in named:
         src = (ROOT / "tests" / file).read_text(encoding="utf-8")
         assert re.search(rf"^def {name}\(", src, re.M), f"tests/{file}::{name} does not exist"
+
+
+def test_errata_7_heading_loop_has_unit_dc_gain():
+    """ERRATA 7 by hand: T ψ'' + ψ' = K (K_p (ψ_d − ψ) − K_d ψ') gives K K_p/T over the monic
+    polynomial, so the DC gain is 1; the printed numerator K K_p would give T."""
+    import sympy as sp
+
+    from gnc_sym.derivations import problem1 as p1
+
+    s, T, K, Kp, Kd = sp.symbols("s T K Kp Kd")
+    hand = (K * Kp / T) / (s**2 + (1 + K * Kd) / T * s + K * Kp / T)
+    printed = (K * Kp) / (s**2 + (1 + K * Kd) / T * s + K * Kp / T)
+    H = p1.pd_design(22.0, 0.1, 1.0, 0.3)["transfer"]
+    H = H.subs({v: sp.Symbol(v.name) for v in H.free_symbols})   # drop the assumptions
+    assert sp.simplify(H - hand) == 0
+    assert sp.simplify(H.subs(s, 0)) == 1
+    assert sp.simplify(printed.subs(s, 0)) == T
 
 
 def test_notes_cited_by_the_code_are_in_the_repository():
