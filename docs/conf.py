@@ -36,6 +36,7 @@ extensions = [
     "sphinx-mathjax-offline",     # MathJax 3.2.2 from PyPI, served from _static/mathjax
     "gnc_apidoc",                 # docs/_ext: API pages for every module
     "gnc_cli",                    # docs/_ext: the CLI reference from the argparse parser
+    "gnc_notes",                  # docs/_ext: a page listing every page no toctree lists
 ]
 
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb", ".rst": "restructuredtext"}
@@ -115,8 +116,8 @@ def _literal_ranges(lines):
 def tidy_docstring(lines):
     """Return ``lines`` with the source-reader layouts turned into valid reST (in place).
 
-    - an inline absolute value ``|x|`` is not a substitution: ``|`` is escaped outside literal
-      and doctest blocks (a line that starts with ``|`` is a line block and is left alone);
+    - an absolute value ``|x|`` is not a substitution: ``|`` is escaped outside literal and
+      doctest blocks (a line that starts with ``| `` is a line block and is left alone);
     - a paragraph ending in ``:`` followed by an indented block that is not a list (an equation
       block, e.g. ``C_L = ...``) becomes ``::``, so the block is shown verbatim as written;
     - a ``References`` section lists one reference per paragraph (hanging indents undone).
@@ -124,7 +125,7 @@ def tidy_docstring(lines):
     lit = _literal_ranges(lines)
     out = []
     for i, line in enumerate(lines):
-        if i not in lit and not line.lstrip().startswith("|"):
+        if i not in lit and not re.match(r"\s*\|(\s|$)", line):   # "| text" is a line block
             line = re.sub(r"(?<!\\)\|", r"\\|", line)
         out.append(line)
     # "text:" + blank + deeper block (not a list, not a directive) -> "text::"
