@@ -136,7 +136,7 @@ def test_report_points_to_the_errata(tmp_path, monkeypatch):
 def test_every_public_function_class_and_method_has_a_docstring():
     sys.path.insert(0, str(DOCS / "_ext"))
     try:
-        import gnc_apidoc
+        import gnc_apidoc   # needs Sphinx only to build, not to list the modules
     finally:
         sys.path.remove(str(DOCS / "_ext"))
     undocumented = []
@@ -155,6 +155,60 @@ def test_every_public_function_class_and_method_has_a_docstring():
                         if not k.startswith("_") and inspect.isfunction(v) and not inspect.getdoc(v):
                             undocumented.append(f"{modname}.{name}.{k}")
     assert not undocumented, undocumented
+
+
+# ------------------------------------------------------------------- the site's own extensions
+@pytest.fixture(scope="module")
+def ext():
+    """The local Sphinx extensions of docs/_ext, importable without Sphinx running."""
+    sys.path.insert(0, str(DOCS / "_ext"))
+    try:
+        pytest.importorskip("sphinx")
+        import gnc_docstrings
+        import gnc_notes
+        yield {"docstrings": gnc_docstrings, "notes": gnc_notes}
+    finally:
+        sys.path.remove(str(DOCS / "_ext"))
+
+
+def test_tidy_docstring_layouts(ext):
+    tidy = ext["docstrings"].tidy_docstring
+    lines = ["Bound: |y_e| < U.", "", "| a line block", "", "::", "", "    |x| in a literal block",
+             "", ">>> abs(-1)  # |x|", "1"]
+    tidy(lines)
+    assert lines[0] == "Bound: \\|y_e\\| < U."            # absolute value: not a substitution
+    assert lines[2] == "| a line block"                      # line block untouched
+    assert "    |x| in a literal block" in lines and ">>> abs(-1)  # |x|" in lines
+    # "text:" + an equation block -> "text::" (shown verbatim)
+    lines = ["The model:", "", "    x' = a x", "           + b u"]
+    tidy(lines)
+    assert lines[0] == "The model::" and lines[2:] == ["    x' = a x", "           + b u"]
+    # an equation paragraph laid out over several indents -> a literal block
+    lines = ["Summary.", "", "s = a", "      / b", "C = d"]
+    tidy(lines)
+    assert lines[2:4] == ["::", ""] and lines[4:] == ["    s = a", "          / b", "    C = d"]
+    # numpydoc entries ("name : type" + deeper description) are left alone
+    lines = ["Parameters", "----------", "x : float", "    The value.", "y : int", "    Other."]
+    before = list(lines)
+    tidy(lines)
+    assert lines == before
+    # references: one paragraph per entry, hanging indents undone
+    lines = ["References", "----------", "[A1] First, Book,", "     2001.", "[B2] Second."]
+    tidy(lines)
+    assert lines[2:] == ["", "[A1] First, Book,", "2001.", "", "[B2] Second."]
+
+
+def test_pages_outside_every_toctree_are_collected(ext, tmp_path):
+    (tmp_path / "guide").mkdir()
+    (tmp_path / "index.md").write_text("# x\n\n```{toctree}\nguide/index\nlisted <listed>\n```\n")
+    (tmp_path / "guide" / "index.md").write_text("# g\n\n```{toctree}\n:glob:\n*\n```\n")
+    (tmp_path / "guide" / "a.md").write_text("# a\n")
+    (tmp_path / "listed.rst").write_text("L\n=\n\n.. toctree::\n   :maxdepth: 1\n\n   sub/b\n")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "b.md").write_text("# b\n")
+    (tmp_path / "fmu.md").write_text("# fmu\n")
+    (tmp_path / "testing.md").write_text("# testing\n")
+    assert ext["notes"].unlisted(tmp_path) == ["fmu", "testing"]
 
 
 # ----------------------------------------------------------------------------------- doctests

@@ -15,8 +15,6 @@ import inspect
 import pkgutil
 from pathlib import Path
 
-from sphinx.pycode import ModuleAnalyzer
-
 PACKAGES = [
     ("gnc_sym", "The engine (vehicle-independent)"),
     ("gnc_sym.models", "Vehicles, sensors and navigation models"),
@@ -55,6 +53,8 @@ def module_page(modname):
     mod = importlib.import_module(modname)
     lines = _title(f"``{modname}``", "=")
     lines += [f".. automodule:: {modname}", "   :no-members:", "", f".. currentmodule:: {modname}", ""]
+    from sphinx.pycode import ModuleAnalyzer
+
     try:
         attr_docs = ModuleAnalyzer.for_module(modname).find_attr_docs()
     except Exception:  # noqa: BLE001 - no source (a compiled module): no comments to read
