@@ -92,6 +92,7 @@ class Uniform:
         return self.lo + (self.hi - self.lo) * u
 
     def describe(self):
+        """The range as the CLI writes it, ``LO:HI``."""
         return f"{self.lo:g}:{self.hi:g}"
 
 
@@ -108,6 +109,7 @@ class Normal:
         return self.mean + self.std * z
 
     def describe(self):
+        """The distribution as text, ``N(mean, std)``."""
         return f"N({self.mean:g}, {self.std:g})"
 
 
@@ -444,7 +446,7 @@ class _Plan:
 
 
 def draw(plan: _Plan, start: int, count: int):
-    """Parameter vectors of runs ``start .. start+count-1`` and the reason a run cannot fly.
+    """Parameter vectors of the runs ``start`` to ``start + count - 1`` and the reason a run cannot fly.
 
     Run j: grid point ``j // reps`` (row-major over the grid names), and for each random
     parameter, in the order of p, one draw of ``Generator(Philox(key=(j, seed)))``: ``random()``
