@@ -9,7 +9,10 @@ the original one.
 - Compiled libraries are cached in the user cache directory (``$GNC_SYM_CACHE``, else
   ``$XDG_CACHE_HOME/gnc_sym``, else ``~/.cache/gnc_sym``), keyed by the SHA-256 of the generated C
   source, the compiler command and flags, and ``casadi.__version__``; the second identical request
-  compiles nothing.
+  compiles nothing. A cached library is loaded only after it is checked (:func:`verify_library`:
+  the SHA-256 written beside it when its compile finished, then its symbols via ``ctypes``);
+  a damaged or foreign one is rebuilt once with one :class:`CacheRebuildWarning`. Compiles write
+  ``.<lib>.<pid>.so.tmp`` and rename it into place; temporaries of dead processes are swept.
 - Without a C compiler the original Functions are returned (the CasADi virtual machine gives the
   same numbers, only slower) and one :class:`CodegenFallbackWarning` is issued per process.
 - :func:`export_standalone` writes a self-contained C project (source, header, Makefile and an
@@ -28,6 +31,7 @@ import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import warnings
 from pathlib import Path
@@ -39,6 +43,10 @@ from gnc_sym.io import prepare_out_dir
 
 __all__ = [
     "CodegenFallbackWarning",
+    "CacheRebuildWarning",
+    "verify_library",
+    "sweep_stale_temporaries",
+    "note_reuse",
     "CompileError",
     "CompileStats",
     "cache_dir",
@@ -123,7 +131,11 @@ def stats() -> CompileStats:
 
 
 def last_compile_was_cache_hit() -> bool | None:
-    """Return whether the most recent :func:`compile_functions` call was served from the cache."""
+    """Whether the most recent request for compiled code was served without compiling.
+
+    ``True`` for a verified cache hit or a run reusing code already loaded in this process,
+    ``False`` when the compiler ran, ``None`` before any request and after a VM run or fallback.
+    """
     return _STATS.last_cache_hit
 
 
@@ -210,6 +222,182 @@ def _fallback(funcs: list[ca.Function], reason: str) -> dict[str, ca.Function]:
     return {f.name(): f for f in funcs}
 
 
+class CacheRebuildWarning(UserWarning):
+    """A cached library failed its check (damaged, foreign or incomplete) and is rebuilt."""
+
+
+#: Temporaries in the cache older than this (seconds) are removed even when their owner may live.
+STALE_TEMP_AGE = 3600.0
+
+_TMP_SUFFIX = ".so.tmp"
+
+
+def _sidecar(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".sha256")
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _discard(lib: Path) -> None:
+    for p in (lib, _sidecar(lib)):
+        try:
+            p.unlink()
+        except FileNotFoundError:
+            pass
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True   # exists, owned by someone else
+    return True
+
+
+def sweep_stale_temporaries(directory, max_age: float = STALE_TEMP_AGE) -> list[Path]:
+    """Remove the compile temporaries (``.<name>.<pid>.so.tmp`` and their sidecars) left in
+    ``directory`` by a process that died (its pid no longer exists) or older than ``max_age``
+    seconds. Returns the removed paths.
+    """
+    import time
+
+    removed = []
+    now = time.time()
+    for p in Path(directory).glob(".*.tmp"):
+        parts = p.name.split(".")
+        pid = next((int(x) for x in reversed(parts) if x.isdigit()), None)
+        try:
+            old = now - p.stat().st_mtime > max_age
+        except FileNotFoundError:
+            continue
+        if old or (pid is not None and pid != os.getpid() and not _pid_alive(pid)):
+            try:
+                p.unlink()
+                removed.append(p)
+            except OSError:
+                pass
+    return removed
+
+
+def _check_symbols(path: Path, symbols) -> str | None:
+    """None when ``path`` loads with ctypes and exports every symbol, else the reason."""
+    try:
+        handle = ctypes.CDLL(str(path))
+    except OSError as e:
+        return f"does not load: {str(e).split(':')[-1].strip() or e}"
+    missing = [s for s in symbols if not hasattr(handle, s)]
+    if missing:
+        return f"lacks symbol(s) {', '.join(missing)}"
+    return None
+
+
+def _looks_like_library(path: Path) -> str | None:
+    size = path.stat().st_size
+    if size == 0:
+        return "empty file"
+    if sys.platform.startswith("linux"):
+        with open(path, "rb") as fh:
+            if fh.read(4) != b"\x7fELF":
+                return "not an ELF shared library"
+    return None
+
+
+def verify_library(lib, symbols, key: str | None = None) -> str | None:
+    """Check a cached library before it is loaded; ``None`` when it is good, else the reason.
+
+    Good means: the sidecar ``<lib>.sha256`` (JSON written when the compile finished) exists, names
+    the same cache ``key`` and ``symbols``, and its SHA-256 equals that of the library's bytes (so
+    the file is the one that was built: not truncated, flipped, emptied or replaced), and then,
+    only then, the library loads with ``ctypes`` and exports every symbol.
+    """
+    import json
+
+    lib = Path(lib)
+    side = _sidecar(lib)
+    if not lib.exists():
+        return "library missing"
+    try:
+        meta = json.loads(side.read_text())
+    except FileNotFoundError:
+        return "no digest beside it"
+    except (OSError, ValueError):
+        return "unreadable digest"
+    if not isinstance(meta, dict):
+        return "unreadable digest"
+    if key is not None and meta.get("key") != key:
+        return "digest of another build"
+    if list(meta.get("symbols", [])) != list(symbols):
+        return "built for other functions"
+    if meta.get("size") != lib.stat().st_size or meta.get("sha256") != _file_sha256(lib):
+        return "SHA-256 does not match"
+    return _check_symbols(lib, symbols)
+
+
+def _write_sidecar(lib: Path, tmp_lib: Path, symbols, key: str) -> None:
+    import json
+
+    meta = {"sha256": _file_sha256(tmp_lib), "size": tmp_lib.stat().st_size, "key": key,
+            "symbols": list(symbols)}
+    side = _sidecar(lib)
+    tmp = side.with_name(f".{side.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(meta))
+    os.replace(tmp, side)
+
+
+def _compile_log(cache: Path, name: str, key: str, cmd, text: str) -> Path:
+    log = cache / f"{name}_{key[:24]}.log"
+    tmp = log.with_name(f".{log.name}.{os.getpid()}.tmp")
+    tmp.write_text(shlex.join(cmd) + "\n\n" + text)
+    os.replace(tmp, log)
+    return log
+
+
+def _build_verified(compiler, flag_list, c_path, lib: Path, symbols, key: str,
+                    name: str) -> str | None:
+    """Compile into ``.<lib>.<pid>.so.tmp``, verify it, write the sidecar, rename into place.
+
+    Returns ``None`` on success, else why the compiler's output is unusable (nothing is left under
+    the final name). A compiler that fails raises :class:`CompileError` (one line, log on disk).
+    """
+    tmp_lib = lib.with_name(f".{lib.stem}.{os.getpid()}{_TMP_SUFFIX}")
+    cmd = [*compiler, *flag_list, str(c_path), "-o", str(tmp_lib), "-lm"]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            lines = [ln for ln in (proc.stderr or proc.stdout or "").splitlines() if ln.strip()]
+            first = next((ln for ln in lines if "error" in ln.lower()), lines[0] if lines else "")
+            log = _compile_log(lib.parent, name, key, cmd, (proc.stdout or "") + (proc.stderr or ""))
+            raise CompileError(f"compiling {name}.c with {Path(compiler[0]).name} failed (exit "
+                               f"{proc.returncode}): {first.strip()[:200]}; full log in '{log}'")
+        if not tmp_lib.exists():
+            return "no output file"
+        problem = _looks_like_library(tmp_lib) or _check_symbols(tmp_lib, symbols)
+        if problem:
+            return problem
+        _write_sidecar(lib, tmp_lib, symbols, key)
+        os.replace(tmp_lib, lib)
+        return None
+    finally:
+        if tmp_lib.exists():
+            tmp_lib.unlink()
+
+
+def note_reuse(backend: str) -> None:
+    """Record that a run used code already built in this process (``backend="c"``: counts as a
+    cache hit for :func:`last_compile_was_cache_hit`) or ran on the CasADi VM (``"vm"``: None)."""
+    _STATS.last_cache_hit = True if backend == "c" else None
+    if backend != "c":
+        _STATS.last_library = None
+
+
 def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool = False
                       ) -> dict[str, ca.Function]:
     """Generate C for CasADi Functions, compile it (cached) and load the result.
@@ -218,7 +406,12 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
     True})``, compiled as ``$CC <flags> -fPIC -shared [-fopenmp] name.c -o lib.so -lm`` and loaded
     with ``casadi.external(f.name(), lib.so)``. The library is cached under :func:`cache_dir` with
     the key ``sha256(C source, compiler command, flags, casadi.__version__)``; it is compiled to a
-    temporary name and moved into place with :func:`os.replace`, so concurrent processes are safe.
+    temporary name, checked (non-empty, loads, exports every Function), its SHA-256 written to
+    ``<lib>.sha256`` and moved into place with :func:`os.replace`, so concurrent processes are
+    safe and a killed compile leaves nothing under the final name. A cached library is loaded only
+    when :func:`verify_library` accepts it; otherwise it is rebuilt once (one
+    :class:`CacheRebuildWarning`). A compiler that exits 0 but writes no usable library (e.g.
+    ``CC=true``) gives the VM fallback with its warning.
 
     Parameters
     ----------
@@ -241,7 +434,8 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
     Raises
     ------
     CompileError
-        The compiler exists but failed on the generated code.
+        The compiler exists but failed on the generated code (one line; the full compiler log is
+        written beside the cache entry and named in the message).
     """
     funcs = _as_list(funcs)
     name = name or f"gnc_{funcs[0].name()}"
@@ -265,27 +459,28 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
                      ca.__version__.encode()):
             key.update(part)
             key.update(b"\0")
-        digest = key.hexdigest()[:24]
+        full_key = key.hexdigest()
         cache = cache_dir()
-        lib = cache / f"{name}_{digest}.so"
-        if lib.exists():
-            _STATS.cache_hits += 1
-            _STATS.last_cache_hit = True
-        else:
-            fd, tmp_lib = tempfile.mkstemp(prefix=f".{name}_", suffix=".so.tmp", dir=cache)
-            os.close(fd)
-            cmd = [*compiler, *flag_list, str(c_path), "-o", tmp_lib, "-lm"]
-            try:
-                proc = subprocess.run(cmd, capture_output=True, text=True)
-                if proc.returncode != 0:
-                    tail = "\n".join(proc.stderr.strip().splitlines()[-20:])
-                    raise CompileError(f"compiling {name}.c failed ({shlex.join(cmd)}):\n{tail}")
-                os.replace(tmp_lib, lib)
-            finally:
-                if os.path.exists(tmp_lib):
-                    os.unlink(tmp_lib)
-            _STATS.compiles += 1
-            _STATS.last_cache_hit = False
+        sweep_stale_temporaries(cache)
+        lib = cache / f"{name}_{full_key[:24]}.so"
+        symbols = [f.name() for f in funcs]
+        problem = None
+        if lib.exists() or _sidecar(lib).exists():
+            problem = verify_library(lib, symbols, full_key)
+            if problem is None:
+                _STATS.cache_hits += 1
+                _STATS.last_cache_hit = True
+                _STATS.last_library = lib
+                return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
+            _discard(lib)
+            warnings.warn(f"cached library '{lib}' failed its check ({problem}); rebuilding it",
+                          CacheRebuildWarning, stacklevel=2)
+        problem = _build_verified(compiler, flag_list, c_path, lib, symbols, full_key, name)
+        if problem is not None:
+            return _fallback(funcs, f"the C compiler ({shlex.join(compiler)}) gave no usable "
+                                    f"library ({problem})")
+        _STATS.compiles += 1
+        _STATS.last_cache_hit = False
         _STATS.last_library = lib
     return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
 

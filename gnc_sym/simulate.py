@@ -545,6 +545,7 @@ def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, d
 
 def _build(f: ca.Function, backend: str, openmp: bool = False) -> tuple[ca.Function, str]:
     if backend == "vm":
+        codegen.note_reuse("vm")
         return f, "vm"
     g = codegen.compile_function(f, openmp=openmp)
     return g, ("vm" if g is f else "c")
@@ -561,6 +562,8 @@ def _cached(key, build):
     hit = _RUN_CACHE.pop(key, None)
     if hit is None:
         hit = build()
+    else:
+        codegen.note_reuse(hit[-1])   # what last_compile_was_cache_hit reports
     _RUN_CACHE[key] = hit
     while len(_RUN_CACHE) > _RUN_CACHE_SIZE:
         _RUN_CACHE.pop(next(iter(_RUN_CACHE)))

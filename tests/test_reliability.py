@@ -1,0 +1,253 @@
+"""Reliability: a cached library is loaded only after it is checked; compiles and outputs are all or
+nothing on disk; a killed or interrupted run leaves no partial file under a final name.
+
+Independent facts used: the hand value sin(x)*y + atan2(x, y) of the demo function, the ELF magic
+number, and the file system itself (what exists after the run)."""
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import pytest
+
+from gnc_sym import codegen
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+
+def demo(name):
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    return ca.Function(name, [x, y], [ca.sin(x) * y + ca.atan2(x, y)], ["x", "y"], ["r"])
+
+
+def hand(x, y):
+    return math.sin(x) * y + math.atan2(x, y)
+
+
+def final_files(folder):
+    """Files under their final names (no dot-temporaries)."""
+    return sorted(p.name for p in Path(folder).iterdir() if not p.name.startswith("."))
+
+
+@pytest.fixture(scope="module")
+def seeded(tmp_path_factory):
+    """A cache holding the good library of 'rel_demo' and of 'rel_other' (built once)."""
+    src = tmp_path_factory.mktemp("seed_cache")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("GNC_SYM_CACHE", str(src))
+    try:
+        if codegen.find_compiler() is not None:
+            codegen.compile_function(demo("rel_demo"))
+            codegen.compile_function(demo("rel_other"))
+    finally:
+        mp.undo()
+    return src
+
+
+def _copy_seed(seeded, dest):
+    dest.mkdir()
+    for p in seeded.iterdir():
+        shutil.copy2(p, dest / p.name)   # new inodes: nothing this process has mapped
+    lib = next(dest.glob("gnc_rel_demo_*.so"))
+    other = next(dest.glob("gnc_rel_other_*.so"))
+    return lib, other
+
+
+def _truncate(lib, other):
+    data = lib.read_bytes()
+    lib.write_bytes(data[: len(data) // 3])
+
+
+def _flip(lib, other):
+    data = bytearray(lib.read_bytes())
+    for k in range(64, len(data), 97):
+        data[k] ^= 0xFF
+    lib.write_bytes(bytes(data))
+
+
+def _empty(lib, other):
+    lib.write_bytes(b"")
+
+
+def _garbage(lib, other):
+    lib.write_bytes(b"this is not a shared library\n" * 100)
+
+
+def _another_library(lib, other):
+    shutil.copy2(other, lib)                                   # the other function's bytes...
+    shutil.copy2(other.with_name(other.name + ".sha256"),
+                 lib.with_name(lib.name + ".sha256"))          # ...and its genuine digest
+
+
+def _no_digest(lib, other):
+    lib.with_name(lib.name + ".sha256").unlink()
+
+
+@needs_cc
+@pytest.mark.parametrize("damage", [_truncate, _flip, _empty, _garbage, _another_library,
+                                    _no_digest], ids=lambda f: f.__name__.strip("_"))
+def test_damaged_cache_is_rebuilt_once_with_one_warning(seeded, tmp_path, monkeypatch, damage):
+    lib, other = _copy_seed(seeded, tmp_path / "cache")
+    damage(lib, other)
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    assert codegen.verify_library(lib, ["rel_demo"]) is not None
+    before = codegen.stats().compiles
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        g = codegen.compile_function(demo("rel_demo"))
+    rebuilt = [w for w in caught if issubclass(w.category, codegen.CacheRebuildWarning)]
+    assert len(rebuilt) == 1 and len(caught) == 1
+    assert "\n" not in str(rebuilt[0].message) and lib.name in str(rebuilt[0].message)
+    assert codegen.stats().compiles == before + 1
+    assert codegen.last_compile_was_cache_hit() is False
+    assert g.is_a("External")
+    assert float(g(0.3, -1.2)) == pytest.approx(hand(0.3, -1.2), rel=1e-14)
+    assert codegen.verify_library(lib, ["rel_demo"]) is None
+    assert lib.read_bytes()[:4] == b"\x7fELF"
+    # the next request is a verified hit: no warning, no compile
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        codegen.compile_function(demo("rel_demo"))
+    assert caught == [] and codegen.stats().compiles == before + 1
+    assert codegen.last_compile_was_cache_hit() is True
+    assert not list((tmp_path / "cache").glob(".*"))
+
+
+@needs_cc
+def test_compiler_writing_nothing_stores_nothing(tmp_path, monkeypatch):
+    """CC=true exits 0 and writes an empty file: that is not a library."""
+    true = shutil.which("true")
+    if true is None:
+        pytest.skip("no `true` program")
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("GNC_SYM_CACHE", str(cache))
+    monkeypatch.setenv("CC", true)
+    monkeypatch.setattr(codegen, "_fallback_warned", False)
+    f = demo("rel_cctrue")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        g = codegen.compile_function(f)
+    assert g is f   # the CasADi VM: same numbers
+    assert float(g(0.3, -1.2)) == pytest.approx(hand(0.3, -1.2), rel=1e-15)
+    assert len(caught) == 1 and issubclass(caught[0].category, codegen.CodegenFallbackWarning)
+    assert "no usable library" in str(caught[0].message)
+    assert final_files(cache) == [] and not list(cache.glob(".*"))
+    monkeypatch.delenv("CC")
+    g = codegen.compile_function(f)
+    assert g.is_a("External") and float(g(0.3, -1.2)) == pytest.approx(hand(0.3, -1.2), rel=1e-14)
+
+
+def _fake_cc(tmp_path, body):
+    script = tmp_path / "fakecc.sh"
+    script.write_text("#!/bin/sh\n" + body)
+    script.chmod(0o755)
+    return str(script)
+
+
+def test_compiler_error_is_one_line_with_the_log_on_disk(tmp_path, monkeypatch):
+    cc = _fake_cc(tmp_path, 'echo "gen.c: In function f:" >&2\n'
+                            'echo "gen.c:3:1: error: expected ; before }" >&2\n'
+                            'echo "   3 | }" >&2\nexit 1\n')
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", cc)
+    with pytest.raises(codegen.CompileError) as err:
+        codegen.compile_function(demo("rel_ccfail"))
+    msg = str(err.value)
+    assert "\n" not in msg and "error: expected ;" in msg and "exit 1" in msg
+    log = Path(msg.split("full log in '")[1].rstrip("'"))
+    assert log.exists() and "   3 | }" in log.read_text()
+    assert not list((tmp_path / "cache").glob("*.so")) and not list((tmp_path / "cache").glob(".*"))
+
+
+def test_sweep_removes_dead_and_old_temporaries_only(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / f".gnc_a_0123.{dead.pid}.so.tmp").write_bytes(b"half")
+    live = tmp_path / f".gnc_b_0123.{os.getpid()}.so.tmp"
+    live.write_bytes(b"being written")
+    old = tmp_path / f".gnc_c_0123.{os.getpid()}.so.tmp"
+    old.write_bytes(b"old")
+    os.utime(old, (time.time() - 2 * codegen.STALE_TEMP_AGE,) * 2)
+    keep = tmp_path / "gnc_d_0123.so"
+    keep.write_bytes(b"final")
+    removed = codegen.sweep_stale_temporaries(tmp_path)
+    assert sorted(p.name for p in removed) == sorted(
+        [f".gnc_a_0123.{dead.pid}.so.tmp", old.name])
+    assert live.exists() and keep.exists()
+
+
+@needs_cc
+def test_sigkill_during_compile_leaves_nothing_usable_and_next_run_recovers(tmp_path):
+    cache = tmp_path / "cache"
+    started = tmp_path / "started"
+    real = shlex_join(codegen.find_compiler())
+    # a compiler that writes half a file under the output name, then hangs until killed
+    cc = _fake_cc(tmp_path, textwrap.dedent(f"""\
+        out=""; prev=""
+        for a in "$@"; do [ "$prev" = "-o" ] && out="$a"; prev="$a"; done
+        printf '\\177ELF half a library' > "$out"
+        touch {started}
+        sleep 60
+        exec {real} "$@"
+        """))
+    env = dict(os.environ, GNC_SYM_CACHE=str(cache), CC=cc)
+    code = ("import casadi as ca\nfrom gnc_sym import codegen\n"
+            "x, y = ca.SX.sym('x'), ca.SX.sym('y')\n"
+            "codegen.compile_function(ca.Function('rel_kill', [x, y], "
+            "[ca.sin(x) * y + ca.atan2(x, y)], ['x', 'y'], ['r']))\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(600):
+            if started.exists():
+                break
+            time.sleep(0.05)
+        assert started.exists(), "the compile never started"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert final_files(cache) == []          # nothing under a final name
+    assert list(cache.glob(".*.so.tmp"))      # the half file is a temporary...
+    env["CC"] = real
+    done = subprocess.run([sys.executable, "-c", code + "print(codegen.stats().compiles)"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "1" and done.stderr == ""
+    assert not list(cache.glob(".*"))         # ...swept by the next run
+    lib = next(cache.glob("gnc_rel_kill_*.so"))
+    assert codegen.verify_library(lib, ["rel_kill"]) is None
+
+
+def shlex_join(cmd):
+    import shlex
+
+    return shlex.join(cmd)
+
+
+@needs_cc
+def test_last_compile_was_cache_hit_follows_in_process_reuse_and_vm(tmp_path, monkeypatch):
+    from gnc_sym import simulate as sim
+
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    x = ca.SX.sym("x")
+    step = sim.rk4_step(ca.Function("rel_decay", [x], [-x]), 0.01)
+    r1 = sim.simulate(step, [1.0], 7)
+    assert codegen.last_compile_was_cache_hit() is False and r1.backend == "c"
+    r2 = sim.simulate(step, [1.0], 7)          # reused from this process's run cache
+    assert codegen.last_compile_was_cache_hit() is True
+    sim.simulate(step, [1.0], 7, backend="vm")
+    assert codegen.last_compile_was_cache_hit() is None
+    sim.simulate(step, [1.0], 7)
+    assert codegen.last_compile_was_cache_hit() is True
+    # RK4 of x' = -x: x_N = (1 - h + h^2/2 - h^3/6 + h^4/24)^N
+    h = 0.01
+    g = 1 - h + h ** 2 / 2 - h ** 3 / 6 + h ** 4 / 24
+    assert r2.x[-1, 0] == pytest.approx(g ** 7, rel=1e-14)
