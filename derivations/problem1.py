@@ -33,7 +33,7 @@ from gnc_sym.control import pd_heading
 from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
-from gnc_sym.io import Result, resolve_params
+from gnc_sym.io import Result, resolve_params, savefig_atomic
 from gnc_sym.linear import StateSpace, augment_integral, is_detectable
 from gnc_sym.model import check_value
 from gnc_sym.models import ship
@@ -585,7 +585,7 @@ def draw_block_diagram(lb, path, title=None):
     ax.axis("off")
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.01, right=0.99, bottom=0.03, top=0.92)
-    fig.savefig(path, dpi=120)
+    savefig_atomic(fig, path, force=True, dpi=120)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -864,7 +864,7 @@ def _lqr_figure(result, path):
         ax.legend(fontsize=8)
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.17, top=0.9, wspace=0.17)
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, force=True, dpi=110)
 
 
 def report(result, fig_dir):
@@ -1073,4 +1073,4 @@ def _mission_figure(m, path):
     ax2.set_title("cross-track error and rudder")
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.06, right=0.925, bottom=0.13, top=0.915, wspace=0.16)
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, force=True, dpi=110)

@@ -48,7 +48,8 @@ from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, 
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
 from gnc_sym.control import saturate
-from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.io import (Result, atomic_path, check_output_file, prepare_out_dir, resolve_params,
+                        savefig_atomic)
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
 from gnc_sym.simulate import monte_carlo, rk4, rk4_step, simulate
@@ -515,7 +516,10 @@ def run_altitude_step(params=None, steps=None, backend="c"):
     summary = {"h_final": float(res["h"][-1]), "h_error_final": float(err[-1]),
                "Va_error_final": float(Va[-1] - p["Va"]),
                "Va_error_max_last_10s": float(np.abs(Va[-int(10 / dt):] - p["Va"]).max()),
-               "settling_time_1m": t_settle, "delta_e_max_abs": float(np.abs(de_raw).max()),
+               "settling_time_1m": t_settle, **({} if math.isfinite(t_settle) else {
+                   "settling_time_1m_reason": "the altitude error is still above 1 m at the "
+                                              "end of the run"}),
+               "delta_e_max_abs": float(np.abs(de_raw).max()),
                "elevator_saturated": bool(np.abs(de_raw).max() > LOOP["delta_e_max"]),
                "steps": N, "dt": dt, "backend": res.backend}
     return {"result": res, "u": U, "Va": Va, "trim": tr, "params": p, "summary": summary}
@@ -864,7 +868,7 @@ def _plot_step(sim, path):
     fig.suptitle(f"Backstepping altitude step, Va = {p['Va']:g} m/s, k1 = {p['k1']:g}, k2 = {p['k2']:g}")
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.11, right=0.975, bottom=0.075, top=0.94, hspace=0.14)
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, force=True, dpi=110)
 
 
 def _plot_mc(mc, path):
@@ -889,7 +893,7 @@ def _plot_mc(mc, path):
     fig.subplots_adjust(left=0.075, right=0.96, bottom=0.17, top=0.86, wspace=0.22)
     fig.colorbar(sc, ax=ax[1], label="|h - h_d| (m)")
     fig.suptitle(f"2f Monte Carlo: {mc['runs']} runs, controller model ±{MC['spread']:.0%}")
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, force=True, dpi=110)
 
 
 def report(result, fig_dir):
@@ -1003,16 +1007,18 @@ class _AltitudeScenario:
     """``uav-altitude``: altitude step on the full model, generated C."""
 
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
-        if out is not None:
-            refuse_existing_file(out, force)
+        if out is not None:   # every refusal before the run
+            check_output_file(out, force)
+        if plots is not None:
+            prepare_out_dir(plots, force, create=False)
         sim = run_altitude_step(params, steps=steps)
-        if out is not None:
-            sim["result"].to_csv(out, overwrite=True)
         summary = dict(sim["summary"])
         if plots is not None:
-            fig = prepare_out_dir(plots, force) / "uav_altitude.png"   # same rule as every scenario
+            fig = prepare_out_dir(plots, force=True) / "uav_altitude.png"   # checked above
             _plot_step(sim, fig)
             summary["figure"] = str(fig)
+        if out is not None:
+            sim["result"].to_csv(out, force=force)
         summary["params"] = sim["params"]
         summary["settled"] = bool(abs(summary["h_error_final"]) <= 1.0
                                   and abs(summary["Va_error_final"]) <= 1.0)
@@ -1050,15 +1056,20 @@ class _MonteCarloScenario:
     """``uav-montecarlo``: the 2f Monte Carlo, serial against OpenMP (generated C)."""
 
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
+        if out is not None:   # every refusal before the run
+            check_output_file(out, force)
+        if plots is not None:
+            prepare_out_dir(plots, force, create=False)
         T = steps * LOOP["dt"] if steps else None
         mc = monte_carlo_robustness(params, T=T)
         if plots is not None:
-            fig = prepare_out_dir(plots, force) / "uav_montecarlo.png"   # same rule as every scenario
+            fig = prepare_out_dir(plots, force=True) / "uav_montecarlo.png"   # checked above
             _plot_mc(mc, fig)
         if out is not None:
-            refuse_existing_file(out, force)
-            np.savetxt(out, np.column_stack([mc["factors"], mc["errors"]]), delimiter=",",
-                       header=",".join([*MC["perturbed"], "h_error"]), comments="", fmt="%.17g")
+            with atomic_path(out, force=force) as tmp:
+                np.savetxt(tmp, np.column_stack([mc["factors"], mc["errors"]]), delimiter=",",
+                           header=",".join([*MC["perturbed"], "h_error"]), comments="",
+                           fmt="%.17g")
         return {k: v for k, v in mc.items() if k not in ("errors", "factors")}
 
     def bench(self, steps=None):
@@ -1158,6 +1169,7 @@ def export_law(out_dir, force=False, params=None):
         The files written.
     """
     p = _resolve(params)
+    prepare_out_dir(out_dir, force, create=False)   # refused before the analysis
     header = _example_header(p, internal_dynamics(p))
     cl = closed_loop()
     m = _model()

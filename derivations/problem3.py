@@ -34,7 +34,8 @@ import numpy as np
 from gnc_sym import codegen
 from gnc_sym import estimation as est
 from gnc_sym.errors import ParameterError
-from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.io import (Result, atomic_write, check_output_file, prepare_out_dir, resolve_params,
+                        savefig_atomic)
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -803,7 +804,7 @@ def figures(run, fig_dir, outage=OUTAGE):
         ax.set_xlabel("t (s)")
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.085, top=0.97, wspace=0.2, hspace=0.16)
-    fig.savefig(fig_dir / "p3_errors.png", dpi=100)
+    savefig_atomic(fig, fig_dir / "p3_errors.png", force=True, dpi=100)
     files.append("p3_errors.png")
     fig = Figure(figsize=(8, 5))
     axs = fig.subplots(2, 1, sharex=True)
@@ -825,7 +826,7 @@ def figures(run, fig_dir, outage=OUTAGE):
     axs[1].set_ylim(0, 3 * nb[1])
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.1, right=0.98, bottom=0.12, top=0.97, hspace=0.1)
-    fig.savefig(fig_dir / "p3_bias_nees.png", dpi=100)
+    savefig_atomic(fig, fig_dir / "p3_bias_nees.png", force=True, dpi=100)
     files.append("p3_bias_nees.png")
     return files
 
@@ -921,14 +922,16 @@ class InsKfScenario:
         """Run 3f (``steps`` IMU steps, default 300 s), write CSV ``out`` and figures ``plots``."""
         P, M, D = resolve(params)
         duration = DURATION if steps is None else steps * H_IMU
-        if out is not None:
-            refuse_existing_file(out, force)
+        if out is not None:   # every refusal before the run
+            check_output_file(out, force)
         if plots is not None:
-            prepare_out_dir(plots, force)
+            prepare_out_dir(plots, force, create=False)
         outage = OUTAGE if duration > OUTAGE[1] else (duration / 2, 0.7 * duration)
         run = run_estimators(P, M, D, duration=duration, outage=outage)
+        if plots is not None:
+            prepare_out_dir(plots, force=True)
         if out is not None:
-            with open(out, "w", newline="") as fh:
+            with atomic_write(out, force=force, newline="") as fh:   # whole or not at all
                 w = csv.writer(fh)
                 w.writerow(["t"] + [f"true_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS][:9]
                            + [f"kf_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS]

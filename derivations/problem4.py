@@ -29,7 +29,7 @@ import numpy as np
 
 from gnc_sym.control import pd_heading
 from gnc_sym.errors import DesignError, ParameterError
-from gnc_sym.io import Result, resolve_params
+from gnc_sym.io import Result, resolve_params, savefig_atomic
 from gnc_sym.model import Model
 from gnc_sym.models import ship, ship_hydro as hydro
 from gnc_sym.simulate import rk4_step, simulate
@@ -433,7 +433,7 @@ def _figures(result, fig_dir):
     ax.grid(True, alpha=0.3)
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.11, right=0.96, bottom=0.165, top=0.9)
-    fig.savefig(fig_dir / "p4_nomoto_disturbance.png", dpi=120)
+    savefig_atomic(fig, fig_dir / "p4_nomoto_disturbance.png", force=True, dpi=120)
 
     sw = getattr(result, "data", {}).get("payload_sweep") or _payload_sweep()
     fig = Figure(figsize=(7, 3.4))
@@ -447,7 +447,7 @@ def _figures(result, fig_dir):
     ax.grid(True, alpha=0.3)
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.11, right=0.975, bottom=0.175, top=0.89)
-    fig.savefig(fig_dir / "p4_periods.png", dpi=120)
+    savefig_atomic(fig, fig_dir / "p4_periods.png", force=True, dpi=120)
     return ["p4_periods.png", "p4_nomoto_disturbance.png"]
 
 

@@ -36,9 +36,9 @@ import numpy as np
 from gnc_sym import codegen, simulate as sim
 from gnc_sym.control import pd_heading
 from gnc_sym.design import omega_n_from_bandwidth
-from gnc_sym.errors import GncError, OutputExistsError, ParameterError
+from gnc_sym.errors import GncError, ParameterError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
-from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.io import check_output_file, prepare_out_dir, resolve_params, savefig_atomic
 from gnc_sym.kinematics import ssa
 from gnc_sym.models import ship
 
@@ -227,10 +227,10 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
     steps = _check_steps(steps, DEFAULT_STEPS)
     P = _resolve(params)
     wpm = _waypoint_manager(P)
-    if out is not None:
-        refuse_existing_file(out, force)
+    if out is not None:   # every refusal before the run
+        check_output_file(out, force)
     if plots is not None:
-        plot_dir = prepare_out_dir(plots, force)
+        plot_dir = prepare_out_dir(plots, force, create=False)
     res = _run(wpm, P, steps)
     X = res.x
     y_e = _cross_track(wpm, X)
@@ -243,9 +243,9 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
         "files": [],
     }
     if out is not None:
-        summary["files"].append(str(res.to_csv(out, overwrite=force)))
+        summary["files"].append(str(res.to_csv(out, force=force)))
     if plots is not None:
-        summary["files"] += _plots(res, y_e, wpm, plot_dir)
+        summary["files"] += _plots(res, y_e, wpm, prepare_out_dir(plot_dir, force=True))
     return summary
 
 
@@ -266,7 +266,7 @@ def _plots(res, y_e, wpm, folder):
     ax.set(xlabel="E (m)", ylabel="N (m)", aspect="equal", title="Track")
     ax.legend(loc="best")
     files.append(folder / "track.png")
-    fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+    savefig_atomic(fig, files[-1], force=True, dpi=120, bbox_inches="tight")
     plt.close(fig)
     for name, data, label, t in (
             ("cross_track", y_e, "y_e (m)", res.t),
@@ -276,7 +276,7 @@ def _plots(res, y_e, wpm, folder):
         ax.set(xlabel="t (s)", ylabel=label, title=name.replace("_", "-"))
         ax.grid(True, alpha=0.3)
         files.append(folder / f"{name}.png")
-        fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+        savefig_atomic(fig, files[-1], force=True, dpi=120, bbox_inches="tight")
         plt.close(fig)
     return [str(f) for f in files]
 
@@ -608,15 +608,13 @@ def export_autopilot(out_dir, force=False):
     Raises
     ------
     OutputExistsError
-        ``out_dir`` is not empty and ``force`` is false.
+        ``out_dir`` is a file, or is not empty and ``force`` is false.
 
     Returns
     -------
     list of str: the files written.
     """
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        raise OutputExistsError(f"output folder '{out}' is not empty; use --force to write into it")
+    out = prepare_out_dir(out_dir, force, create=False)   # a file, or a non-empty folder: refused
     P = _resolve(None)
     x, a, b = ca.SX.sym("x", 4), ca.SX.sym("wp_k", 2), ca.SX.sym("wp_k1", 2)
     delta = autopilot_law(x, a, b, P["Kp"], P["Kd"], P["Delta"], P["delta_max"])[0]

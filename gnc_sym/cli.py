@@ -150,7 +150,7 @@ def cmd_solve(args):
     if args.report:
         from .io import prepare_out_dir
 
-        prepare_out_dir(args.report, force=args.force)  # refuse before any work
+        prepare_out_dir(args.report, force=args.force, create=False)  # refuse before any work
     merged, results = solve_all(problems, sets)
     if args.report:
         from .report import write_report

@@ -39,7 +39,7 @@ from pathlib import Path
 import casadi as ca
 
 from gnc_sym.errors import GncError
-from gnc_sym.io import prepare_out_dir
+from gnc_sym.io import prepare_out_dir, replace_tree, staging_dir
 
 __all__ = [
     "CodegenFallbackWarning",
@@ -529,11 +529,13 @@ def export_standalone(funcs, out_dir, name: str, example_c: str, force: bool = F
     Raises
     ------
     OutputExistsError
-        ``out_dir`` is not empty (or is a file) and ``force`` is false.
+        ``out_dir`` is a file, or is not empty and ``force`` is false (decided before any write).
+        The files are written into a hidden folder beside ``out_dir`` and moved in when all are
+        complete (:func:`gnc_sym.io.replace_tree`).
     """
     funcs = _as_list(funcs)
     _check_c_name(name)
-    out = prepare_out_dir(out_dir, force=force)
+    out = prepare_out_dir(out_dir, force=force, create=False)
     with tempfile.TemporaryDirectory(prefix="gnc_sym_export_") as tmp:
         c_path, h_path = _generate(funcs, name, tmp)
         source = _STANDALONE_PREAMBLE + c_path.read_text()
@@ -547,9 +549,12 @@ def export_standalone(funcs, out_dir, name: str, example_c: str, force: bool = F
         "clean:\n\trm -f example\n\n"
         ".PHONY: clean\n"
     )
-    for fname, text in ((f"{name}.c", source), (f"{name}.h", header),
-                        ("Makefile", makefile), ("example.c", example_c)):
-        (out / fname).write_text(text)
+    # all or nothing: the project is written into a hidden folder beside out_dir, then moved in
+    with staging_dir(out) as stage:
+        for fname, text in ((f"{name}.c", source), (f"{name}.h", header),
+                            ("Makefile", makefile), ("example.c", example_c)):
+            (stage / fname).write_text(text)
+        replace_tree(stage, out, last=("Makefile",))
     return out
 
 

@@ -4,13 +4,19 @@
   SymPy expressions -> strings that ``sympy.sympify`` parses, as the CLI contract requires.
 - :func:`resolve_params`: defaults + ``--set`` overrides, each checked against its domain.
 - :func:`prepare_out_dir`: never write into a non-empty folder unless forced.
+- :func:`check_output_file`, :func:`atomic_path`, :func:`atomic_write`, :func:`write_text_atomic`,
+  :func:`savefig_atomic`, :func:`replace_tree`: files the user keeps are written whole or not at
+  all (a temporary name in the same folder, then :func:`os.replace`), and every refusal is decided
+  before the first byte (the house rule "Writing files users keep", docs/reliability.md).
 - :class:`Result`: what a problem's ``solve`` returns — the answers (a dict) plus ``data``, the
   arrays behind the report's figures, which are never serialised.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -36,12 +42,35 @@ class Result(dict):
         return (self.__class__, (dict(self),), {"data": self.data})
 
 
+def _nonfinite_reason(v) -> str | None:
+    """Why a value cannot be a JSON number (``None`` when it can)."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (float, np.floating)):
+        return None
+    v = float(v)
+    if math.isnan(v):
+        return "not a number (NaN)"
+    if math.isinf(v):
+        return f"{'+' if v > 0 else '-'}infinite: no finite value exists"
+    return None
+
+
 def to_jsonable(obj):
-    """Convert results to JSON types: arrays to lists, complex to [re, im], SymPy to str."""
+    """Convert results to JSON types: arrays to lists, complex to [re, im], SymPy to str.
+
+    The output is strict JSON (RFC 8259 has no NaN or Infinity): a non-finite number becomes
+    ``null``, and in a dict ``"<key>": null`` gets ``"<key>_reason"`` beside it (the producer's
+    own reason when it gave one, else what the value was, e.g. "+infinite: no finite value exists").
+    """
     import sympy
 
     if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
+        out = {}
+        for k, v in obj.items():
+            out[str(k)] = to_jsonable(v)
+            why = _nonfinite_reason(v)
+            if why is not None and f"{k}_reason" not in obj:
+                out[f"{k}_reason"] = why
+        return out
     if isinstance(obj, (list, tuple)):
         return [to_jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
@@ -51,15 +80,15 @@ def to_jsonable(obj):
     if isinstance(obj, (int, np.integer)):
         return int(obj)
     if isinstance(obj, (complex, np.complexfloating)):
-        return [float(obj.real), float(obj.imag)]
+        return [to_jsonable(float(obj.real)), to_jsonable(float(obj.imag))]
     if isinstance(obj, (float, np.floating)):
         v = float(obj)
-        return v if math.isfinite(v) else str(v)
+        return v if math.isfinite(v) else None
     if isinstance(obj, sympy.Basic):
         if isinstance(obj, sympy.Matrix) or getattr(obj, "is_Matrix", False):
             return [[to_jsonable(e) for e in obj.row(i)] for i in range(obj.rows)]
         if obj.is_number and obj.is_real and not obj.free_symbols:
-            return float(obj)
+            return to_jsonable(float(obj))
         return str(obj)
     if obj is None or isinstance(obj, str):
         return obj
@@ -85,18 +114,147 @@ def resolve_params(spec, overrides=None, strict=True):
     return out
 
 
-def prepare_out_dir(path, force=False):
-    """Create ``path`` if needed; refuse a non-empty folder unless ``force`` (returns a Path)."""
+def prepare_out_dir(path, force=False, create=True):
+    """Create ``path`` if needed; refuse a non-empty folder unless ``force`` (returns a Path).
+
+    A path that exists as a file is refused as a file; ``create=False`` only checks (nothing is
+    written), so that a command can decide every refusal before it computes anything.
+    """
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise OutputExistsError(f"output '{p}' exists and is not a folder")
+        raise OutputExistsError(f"output '{p}' is a file, not a folder")
     if p.is_dir() and any(p.iterdir()) and not force:
         raise OutputExistsError(f"output folder '{p}' is not empty; use --force to write into it")
-    p.mkdir(parents=True, exist_ok=True)
+    if not p.exists():
+        parent = _existing_ancestor(p)
+        if not os.access(parent, os.W_OK):
+            raise OutputExistsError(f"output folder '{p}' cannot be created ('{parent}' is not "
+                                    "writable)")
+    if create:
+        p.mkdir(parents=True, exist_ok=True)
     return p
 
 
+def _existing_ancestor(p: Path) -> Path:
+    q = p.absolute().parent
+    while not q.exists():
+        q = q.parent
+    return q
+
+
 def refuse_existing_file(path, force=False):
-    """Raise unless ``path`` does not exist or ``force`` is set."""
-    if os.path.exists(path) and not force:
-        raise OutputExistsError(f"file '{path}' exists; use --force to overwrite it")
+    """Raise unless ``path`` can be written as a file: see :func:`check_output_file`."""
+    check_output_file(path, force=force)
+
+
+def check_output_file(path, force=False) -> Path:
+    """Decide, before any work, whether ``path`` may be written as a file; returns it as a Path.
+
+    Refused (:class:`OutputExistsError`, one line naming the path): an existing file without
+    ``force``, a folder, a missing or unwritable parent folder.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise OutputExistsError(f"output '{p}' is a folder, not a file")
+    if p.exists() and not force:
+        raise OutputExistsError(f"file '{p}' exists; use --force to overwrite it")
+    parent = p.absolute().parent
+    if not parent.is_dir():
+        raise OutputExistsError(f"cannot write '{p}': folder '{p.parent}' does not exist")
+    if not os.access(parent, os.W_OK):
+        raise OutputExistsError(f"cannot write '{p}': folder '{p.parent}' is not writable")
+    return p
+
+
+def _temp_name(p: Path) -> Path:
+    # same folder (so os.replace is atomic), hidden, and ending like the target (matplotlib
+    # infers the format from the suffix)
+    return p.with_name(f".{p.stem}.tmp{os.getpid()}{p.suffix}")
+
+
+@contextlib.contextmanager
+def atomic_path(path, force=False):
+    """Yield a temporary path beside ``path``; when the block ends normally, rename it onto
+    ``path`` (:func:`os.replace`); on any exception (``KeyboardInterrupt`` too) delete it.
+
+    The refusal (:func:`check_output_file`) is decided before the block runs. An ``OSError``
+    names the final path, never the temporary one.
+    """
+    p = check_output_file(path, force=force)
+    tmp = _temp_name(p)
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror or str(e), str(p)) from None
+    finally:
+        with contextlib.suppress(OSError):
+            if tmp.exists():
+                tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_write(path, force=False, mode="w", **open_kwargs):
+    """Open a temporary file beside ``path`` for writing; rename it onto ``path`` when the block
+    ends normally, delete it otherwise (see :func:`atomic_path`). Yields the open file."""
+    with atomic_path(path, force=force) as tmp:
+        try:
+            fh = open(tmp, mode, **open_kwargs)
+        except OSError as e:
+            raise OSError(e.errno, e.strerror, str(path)) from None
+        with fh:
+            yield fh
+
+
+def write_text_atomic(path, text, force=False, encoding="utf-8") -> Path:
+    """Write ``text`` to ``path`` whole or not at all (see :func:`atomic_write`)."""
+    with atomic_write(path, force=force, encoding=encoding) as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def savefig_atomic(fig, path, force=False, **kwargs) -> Path:
+    """``fig.savefig(path, **kwargs)`` through a temporary name: a PNG exists complete or not at
+    all."""
+    with atomic_path(path, force=force) as tmp:
+        fig.savefig(tmp, **kwargs)
+    return Path(path)
+
+
+def replace_tree(src, dest, last=()) -> Path:
+    """Move the files of folder ``src`` (built completely beforehand) into folder ``dest``.
+
+    An empty or missing ``dest`` is replaced by ``src`` in one :func:`os.rename`; otherwise every
+    file is moved with :func:`os.replace` (each one whole), the names in ``last`` after all others
+    (a manifest written last marks the folder complete). ``src`` is removed.
+    """
+    src, dest = Path(src), Path(dest)
+    if not dest.exists() or (dest.is_dir() and not any(dest.iterdir())):
+        if dest.exists():
+            dest.rmdir()
+        os.rename(src, dest)
+        return dest
+    files = sorted((p for p in src.rglob("*") if p.is_file()),
+                   key=lambda p: (p.relative_to(src).as_posix() in last, str(p)))
+    for f in files:
+        target = dest / f.relative_to(src)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(f, target)
+    shutil.rmtree(src, ignore_errors=True)
+    return dest
+
+
+@contextlib.contextmanager
+def staging_dir(dest):
+    """Yield a hidden temporary folder beside ``dest`` (same file system); it is removed if the
+    block fails, so an interrupted run leaves nothing under a final name."""
+    d = Path(dest)
+    parent = d.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = parent / f".{d.name}.tmp{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -14,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from .io import prepare_out_dir, to_jsonable
+from .io import prepare_out_dir, replace_tree, staging_dir, to_jsonable
 
 def title(n):
     """Section title of problem ``n``: the derivation module's ``TITLE`` (the engine names no vehicle)."""
@@ -35,6 +35,14 @@ def _section_job(n):
         return True, _section(n, *_JOBS)
     except Exception:  # noqa: BLE001 - the parent renders it again and raises the real error
         return False, None
+
+
+def _ignore_sigint():
+    """Pool initializer: a Ctrl-C reaches the whole process group; the parent handles it (and
+    ends the pool), so a worker neither dies with a traceback nor prints one."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _workers(n_sections):
@@ -75,7 +83,7 @@ def _sections(results, figs):
     try:
         with warnings.catch_warnings():   # Python >= 3.12 warns of fork with threads (OpenMP's)
             warnings.simplefilter("ignore", DeprecationWarning)
-            with multiprocessing.get_context("fork").Pool(workers) as pool:
+            with multiprocessing.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
                 done = dict(zip(order, pool.map(_section_job, order, chunksize=1)))
     finally:
         _JOBS = None
@@ -83,30 +91,37 @@ def _sections(results, figs):
 
 
 def write_report(out_dir, results, force=False):
-    """Write ``report.md``, ``figures/*.png`` and ``solution.json`` into ``out_dir``.
+    """Write ``report.md``, ``figures/*.png`` and ``solution.json`` into ``out_dir``, all or nothing.
 
     ``results`` maps a problem number ("1".."4") to the dict its ``solve`` returned (a
     :class:`gnc_sym.io.Result`, whose ``data`` the figures are drawn from). Refuses a non-empty
-    folder unless ``force``. Returns the path of ``report.md``.
+    folder unless ``force`` (decided before anything is rendered). Everything is rendered into a
+    hidden staging folder beside ``out_dir`` and then moved in (:func:`gnc_sym.io.replace_tree`),
+    the manifest ``solution.json`` last: a folder without it is incomplete. Returns the path of
+    ``report.md``.
     """
     import matplotlib
 
     matplotlib.use("Agg")
-    out = prepare_out_dir(out_dir, force=force)
-    figs = out / "figures"
-    figs.mkdir(exist_ok=True)
-    parts = ["# gnc_sym — the exam solved from the models", "",
-             "Every number below is computed by gnc_sym from the models (CasADi expressions "
-             "written once); where the printed solution differs from the exact result both are "
-             "shown with the ERRATA item that explains the difference.", ""]
-    parts.append("Contents: " + ", ".join(f"[{title(n)}](#problem-{n})" for n in results))
-    parts.append("")
-    sections = _sections(results, figs)
-    merged = {}
-    for n, res in results.items():
-        parts += [f'<a id="problem-{n}"></a>', "", f"## {title(n)}", "", sections[n], ""]
-        merged.update(res)
-    path = out / "report.md"
-    path.write_text("\n".join(parts), encoding="utf-8")
-    (out / "solution.json").write_text(json.dumps(to_jsonable(merged), indent=1), encoding="utf-8")
-    return Path(path)
+    out = prepare_out_dir(out_dir, force=force, create=False)
+    with staging_dir(out) as stage:
+        figs = stage / "figures"
+        figs.mkdir()
+        parts = ["# gnc_sym — the exam solved from the models", "",
+                 "Every number below is computed by gnc_sym from the models (CasADi expressions "
+                 "written once); where the printed solution differs from the exact result both "
+                 "are shown with the ERRATA item that explains the difference.", ""]
+        parts.append("Contents: " + ", ".join(f"[{title(n)}](#problem-{n})" for n in results))
+        parts.append("")
+        sections = _sections(results, figs)
+        merged = {}
+        for n, res in results.items():
+            parts += [f'<a id="problem-{n}"></a>', "", f"## {title(n)}", "", sections[n], ""]
+            merged.update(res)
+        (stage / "report.md").write_text("\n".join(parts), encoding="utf-8")
+        (stage / "solution.json").write_text(
+            json.dumps(to_jsonable(merged), indent=1, allow_nan=False), encoding="utf-8")
+        if out.is_dir():   # an old manifest must not vouch for a half-replaced folder
+            (out / "solution.json").unlink(missing_ok=True)
+        replace_tree(stage, out, last=("solution.json",))
+    return Path(out / "report.md")

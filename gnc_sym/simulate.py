@@ -37,7 +37,7 @@ import numpy as np
 
 from gnc_sym import codegen
 from gnc_sym.errors import ParameterError, SimulationError
-from gnc_sym.io import refuse_existing_file
+from gnc_sym.io import atomic_path
 
 __all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
            "MonteCarloResult"]
@@ -270,18 +270,21 @@ class SimResult:
         """Final state as ``{name: float}``."""
         return {n: float(v) for n, v in zip(self.names, self.x[-1])}
 
-    def to_csv(self, path, overwrite: bool = False) -> Path:
-        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``).
+    def to_csv(self, path, force: bool = False, overwrite: bool | None = None) -> Path:
+        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``), whole or not at all.
 
-        Refuses an existing file unless ``overwrite`` (raises :class:`OutputExistsError`).
+        Refuses an existing file unless ``force`` (``overwrite`` is its older name), a folder or a
+        missing folder (raises :class:`OutputExistsError` before writing anything); the rows go
+        to a temporary file beside ``path`` that is renamed onto it when complete
+        (:func:`gnc_sym.io.atomic_path`).
         """
+        if overwrite is not None:
+            force = bool(overwrite) or force
         path = Path(path)
-        refuse_existing_file(path, force=overwrite)
-        data = np.column_stack([self.t, self.x])
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        np.savetxt(tmp, data, delimiter=",", fmt="%.17g", header=",".join(["t", *self.names]),
-                   comments="")
-        os.replace(tmp, path)
+        with atomic_path(path, force=force) as tmp:
+            data = np.column_stack([self.t, self.x])
+            np.savetxt(tmp, data, delimiter=",", fmt="%.17g",
+                       header=",".join(["t", *self.names]), comments="")
         return path
 
 
