@@ -50,11 +50,15 @@ def _children_cpu():
 class SolveAll:
     """``solve-all``: wall time of the full report, cold and warm compiled-code cache."""
 
+    steps_apply = False   # it times whole reports: ``--steps`` is refused, not ignored
+
     def simulate(self, **_):
         raise ParameterError("scenario", "'solve-all' is a benchmark only (use gnc-sym bench)")
 
     def bench(self, steps=None):
         """Run ``gnc-sym solve --problem all --report DIR`` on a cold, then a warm cache (seconds)."""
+        if steps is not None:
+            raise ParameterError("steps", "does not apply to scenario 'solve-all'", steps)
         times, cpu = {}, {}
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
         with tempfile.TemporaryDirectory() as tmp:

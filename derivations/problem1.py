@@ -33,7 +33,7 @@ from gnc_sym.control import pd_heading
 from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
-from gnc_sym.io import Result, resolve_params, savefig_atomic
+from gnc_sym.io import Result, check_ranges, resolve_params, savefig_atomic
 from gnc_sym.linear import StateSpace, augment_integral, is_detectable
 from gnc_sym.model import check_value
 from gnc_sym.models import ship
@@ -62,6 +62,23 @@ PARAMS = {
     "Delta": (None, "positive", "m", "lookahead distance of 1h (default: from the turning ability)"),
     "R_accept": (None, "positive", "m", "acceptance radius of 1h (default: from the turning "
                                         "ability)"),
+}
+
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges): beyond them the
+#: closed forms overflow or lose every digit, so a value there is refused by name.
+RANGES = {
+    "T": (1e-3, 1e5, "s", "a ship's Nomoto time constant"),
+    "K": (1e-6, 1e3, "1/s", "a ship's Nomoto gain"),
+    "U": (1e-4, 1e3, "m/s", "a vessel's forward speed"),
+    "delta_deg": (1e-6, 90.0, "deg", "a rudder angle"),
+    "zeta": (1e-3, 1e3, "", "a relative damping"),
+    "omega_b": (1e-6, 1e3, "rad/s", "a heading-loop bandwidth"),
+    "Kp_los": (1e-9, 1e3, "1/m", "a LOS gain"),
+    "y_e_max": (1e-6, 1e7, "m", "a cross-track error"),
+    "delta_max_deg": (1e-6, 90.0, "deg", "a rudder limit"),
+    "z_max": (1e-6, 1e10, "m s", "an integral of the cross-track error"),
+    "Delta": (1e-3, 1e7, "m", "a lookahead distance"),
+    "R_accept": (1e-3, 1e7, "m", "an acceptance radius"),
 }
 
 #: The printed solution's values, shown beside the exact ones (ERRATA 7–10). Not used in any
@@ -96,7 +113,7 @@ def resolve(params=None):
     for k, (default, domain, *_r) in PARAMS.items():
         if default is None:
             out[k] = None if params.get(k) is None else check_value(k, params[k], domain)
-    return out
+    return check_ranges(out, RANGES)
 
 
 def _exact(v):
@@ -139,7 +156,8 @@ def turning(T, K, U, delta):
     R = U / abs(r_ss) if r_ss != 0 else math.inf
     if not (math.isfinite(r_ss) and math.isfinite(R) and R > 0):
         # a zero rudder angle, or a time constant so extreme that r_ss = Kδ is lost in rounding
-        name, val = ("delta_deg", math.degrees(delta)) if abs(delta) < 1e-12 else ("T", T)
+        name, val = (("delta_deg", math.degrees(delta)) if abs(delta) < 1e-12
+                     else ("K", K) if abs(K * delta) < 1e-300 else ("T", T))
         raise ParameterError(name, f"gives no finite steady turn (r_ss = {r_ss:g} rad/s with "
                              f"T = {T:g} s, K = {K:g} 1/s, U = {U:g} m/s)", val)
     return {"turning_rate": r_ss, "turning_radius": R,
@@ -658,6 +676,10 @@ def solve(params=None):
     delta = math.radians(p["delta_deg"])
     delta_max = math.radians(p["delta_max_deg"])
     if abs(p["delta_deg"]) > p["delta_max_deg"]:
+        if "delta_max_deg" in (params or {}) and "delta_deg" not in (params or {}):
+            raise ParameterError("delta_max_deg", f"must be at least |delta_deg| = "
+                                 f"{abs(p['delta_deg']):g} deg (the rudder angle of 1a)",
+                                 p["delta_max_deg"])
         raise ParameterError("delta_deg", f"must be within the rudder limit ±delta_max_deg = "
                              f"±{p['delta_max_deg']:g} deg", p["delta_deg"])
     out = Result()
@@ -695,7 +717,11 @@ def solve(params=None):
                  "linearised_rate": float(e["a"].subs({sp.Symbol("U"): U,
                                                        sp.Symbol("Kp"): p["Kp_los"]}))}
 
-    f = pd_design(T, K, p["zeta"], p["omega_b"])
+    try:
+        f = pd_design(T, K, p["zeta"], p["omega_b"])
+    except DesignError as e:   # a joint condition: name every parameter in it
+        raise DesignError(f"{e}; 2*zeta*omega_n*T > 1 involves 'zeta' = {p['zeta']:g}, "
+                          f"'omega_b' = {p['omega_b']:g} rad/s and 'T' = {T:g} s") from None
     out["1f"] = {"omega_n": f["omega_n"], "Kp": f["Kp"], "Kd": f["Kd"], "bandwidth": f["bandwidth"],
                  "exact": {k: sympy_str(v) for k, v in f["exact"].items()},
                  "formulas": {k: sympy_str(v.subs(sp.Symbol("zeta"), _ZETA))

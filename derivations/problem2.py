@@ -46,9 +46,9 @@ import sympy as sp
 from gnc_sym import codegen
 from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
                                   time_derivative, vdot_check)
-from gnc_sym.errors import DesignError
+from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.control import saturate
-from gnc_sym.io import (Result, atomic_path, check_output_file, prepare_out_dir, resolve_params,
+from gnc_sym.io import (Result, atomic_path, check_output_file, check_ranges, prepare_out_dir, resolve_params,
                         savefig_atomic)
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import uav
@@ -71,6 +71,14 @@ PARAMS = {
     "h_d": (150.0, "positive", "m", "desired altitude (the loop starts level at 100 m)"),
     "k1": (0.5, "positive", "1/s", "backstepping gain of z1 = h - h_d"),
     "k2": (2.0, "positive", "1/s", "backstepping gain of z2 = -w - alpha1"),
+}
+
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "Va": (1.0, 340.0, "m/s", "a subsonic airspeed"),
+    "h_d": (0.0, 5e3, "m", "a small UAV's altitude (the run lasts the rate-limited climb)"),
+    "k1": (1e-3, 1e3, "1/s", "a backstepping gain"),
+    "k2": (1e-3, 1e3, "1/s", "a backstepping gain"),
 }
 
 #: The printed solution's forms, shown beside the exact ones (ERRATA 16).
@@ -120,7 +128,7 @@ def _model():
 
 
 def _resolve(params):
-    return resolve_params(PARAMS, params)
+    return check_ranges(resolve_params(PARAMS, params), RANGES)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -449,6 +457,14 @@ def _loop_vector(p, tr):
     return np.array([vals[n] for n in LOOP_P], float)
 
 
+def _trim(p):
+    """The wings-level trim at ``p['Va']``; no trim is a refusal naming ``Va``."""
+    try:
+        return uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    except DesignError as e:
+        raise ParameterError("Va", str(e), p["Va"]) from None
+
+
 def _climb_time(p):
     """Duration (s) of the rate-limited part of the reference, LOOP['h0'] -> h_d at
     LOOP['hdot_max']: |h_d - h0| / hdot_max (the exam's 50 m step: 20 s)."""
@@ -473,7 +489,7 @@ def _prepare(params, steps=None, T=None):
     [p_true, p_ctrl, loop]).
     """
     p = _resolve(params)
-    tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    tr = _trim(p)
     pv = _model().param_values()
     x0 = np.concatenate([tr.x, [0.0, LOOP["h0"]]])
     dt = LOOP["dt"]
@@ -731,7 +747,7 @@ def solve(params=None):
         No wings-level trim at Va (e.g. far below stall, or throttle > 1).
     """
     p = _resolve(params)
-    tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    tr = _trim(p)
     red = reduced_kinematics()
     vc = virtual_control_choice()
     d = backstepping_design()
@@ -1006,6 +1022,9 @@ def _numpy_rhs():
 class _AltitudeScenario:
     """``uav-altitude``: altitude step on the full model, generated C."""
 
+    #: memory of a run per step (trajectory, step outputs and their work copies), for --steps
+    bytes_per_step = 1024
+
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
         if out is not None:   # every refusal before the run
             check_output_file(out, force)
@@ -1054,6 +1073,11 @@ class _AltitudeScenario:
 
 class _MonteCarloScenario:
     """``uav-montecarlo``: the 2f Monte Carlo, serial against OpenMP (generated C)."""
+
+    bytes_per_step = 64   # final states only (fold): memory is not what bounds --steps here...
+    max_steps = 2 * 10 ** 9 // MC["runs"]   # ...the work is: runs x steps <= 2e9 RK4 steps
+    max_steps_why = (f"{MC['runs']} runs x steps must stay <= 2e9 RK4 steps, about an hour on "
+                     "one core")
 
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
         if out is not None:   # every refusal before the run

@@ -33,8 +33,8 @@ import numpy as np
 
 from gnc_sym import codegen
 from gnc_sym import estimation as est
-from gnc_sym.errors import ParameterError
-from gnc_sym.io import (Result, atomic_write, check_output_file, prepare_out_dir, resolve_params,
+from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir, resolve_params,
                         savefig_atomic)
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
@@ -61,6 +61,19 @@ PARAMS = {
     "omega_ins": (0.3, "positive", "rad/s", "natural frequency of the INS error dynamics (3e)"),
     "zeta_ins": (0.8, "positive", "", "relative damping of the INS error dynamics (3e)"),
 }
+
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "var_gnss": (1e-12, 1e12, "m^2", "a GNSS noise variance"),
+    "var_acc": (1e-16, 1e8, "(m/s^2)^2", "an accelerometer noise variance"),
+    "q_v": (1e-20, 1e8, "(m/s^2)^2 s", "a process-noise intensity"),
+    "q_b": (1e-24, 1e8, "(m/s^3)^2 s", "a bias random-walk intensity"),
+    "omega_ins": (1e-4, 1e2, "rad/s", "an INS error-dynamics frequency below the 100 Hz IMU rate"),
+    "zeta_ins": (1e-3, 1e3, "", "a relative damping"),
+}
+#: Eigenvalues of a mass matrix incl. added mass (kg) and largest |entry| of D (kg/s) admitted.
+M_RANGE = (1e-6, 1e12)
+D_MAX = 1e12
 
 H_IMU = 0.01          # s, 100 Hz IMU and filter rate
 T_GNSS = 1.0          # s, 1 Hz GNSS
@@ -102,7 +115,7 @@ def resolve(params=None):
     params = dict(params or {})
     M = _parse_matrix("M", params.pop("M")) if "M" in params else None
     D = _parse_matrix("D", params.pop("D")) if "D" in params else None
-    P = resolve_params(PARAMS, params)
+    P = check_ranges(resolve_params(PARAMS, params), RANGES)
     if abs(math.cos(P["theta"])) < 1e-6:
         raise ParameterError("theta", "must not be ±pi/2 (the Euler-angle singularity of T(Θ))",
                              P["theta"])
@@ -111,7 +124,28 @@ def resolve(params=None):
     else:
         d_M, d_D = nav.remus100_MD(U0)
         M, D = nav.check_M_D(d_M if M is None else M, d_D if D is None else D)
+        _check_mass_damping(M, D)
     return P, M, D
+
+
+def _check_mass_damping(M, D):
+    """M symmetric positive definite (a kinetic energy ½ νᵀMν > 0, [F21] §3.1, property of the
+    rigid-body and added-mass matrices), its eigenvalues and D's entries of physical size."""
+    scale = max(float(np.abs(M).max()), 1e-300)
+    if float(np.abs(M - M.T).max()) > 1e-9 * scale:
+        raise ParameterError("M", "must be symmetric (M = M^T: a mass matrix incl. added mass)",
+                             np.asarray(M).tolist())
+    eig = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if eig[0] <= 0:
+        raise ParameterError("M", "must be positive definite (the kinetic energy v^T M v / 2 > 0)",
+                             f"eigenvalues {eig.tolist()}")
+    lo, hi = M_RANGE
+    if eig[0] < lo or eig[-1] > hi:
+        raise ParameterError("M", f"must have eigenvalues within [{lo:g}, {hi:g}] kg (a vehicle's "
+                             "mass and added mass)", f"eigenvalues {eig.tolist()}")
+    if float(np.abs(D).max()) > D_MAX:
+        raise ParameterError("D", f"must have entries of magnitude <= {D_MAX:g} kg/s (a linear "
+                             "damping)", float(np.abs(D).max()))
 
 
 def models(M=None, D=None):
@@ -291,7 +325,11 @@ def _filters(P, mods):
     r_acc = P["var_acc"] + P["q_v"] / H_IMU * np.diag(F @ F.T)[3:6]
     r = np.concatenate([[P["var_gnss"]] * 3, r_acc])
     kf = est.ltv_kalman_filter(ltv, H_IMU, Qc, r)
-    ins = ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"])
+    try:
+        ins = ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"])
+    except DesignError as e:   # the certificate depends on both: name them
+        raise DesignError(f"parameters 'omega_ins' = {P['omega_ins']:g} rad/s and 'zeta_ins' = "
+                          f"{P['zeta_ins']:g}: {e}") from None
     obs = ins.pop("observer_step")   # the INS observer 3f runs is the one 3e analyses
     return kf, obs, ins
 
@@ -917,6 +955,9 @@ def report(result, fig_dir):
 
 class InsKfScenario:
     """``ins-kf``: the 3f run (truth, LTV KF, INS observer) with figures; bench of the KF step."""
+
+    #: memory per IMU step (truth, filter state and covariance, observer, their copies), --steps
+    bytes_per_step = 8192
 
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
         """Run 3f (``steps`` IMU steps, default 300 s), write CSV ``out`` and figures ``plots``."""

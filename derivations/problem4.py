@@ -28,8 +28,8 @@ import casadi as ca
 import numpy as np
 
 from gnc_sym.control import pd_heading
-from gnc_sym.errors import DesignError, ParameterError
-from gnc_sym.io import Result, resolve_params, savefig_atomic
+from gnc_sym.errors import DesignError, ParameterError, SimulationError
+from gnc_sym.io import Result, check_ranges, resolve_params, savefig_atomic
 from gnc_sym.model import Model
 from gnc_sym.models import ship, ship_hydro as hydro
 from gnc_sym.simulate import rk4_step, simulate
@@ -49,6 +49,16 @@ PARAMS = {
     "d_4c": (math.radians(2.0), "nonzero", "rad", "constant rudder-equivalent wind disturbance"),
     "omega_n_4c": (0.1, "positive", "rad/s", "natural frequency of the PD/PID heading loop"),
     "U_4e": (1.5, "positive", "m/s", "forward speed of the torpedo hull"),
+}
+
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "thrust_4b": (1e-3, 1e8, "N", "a propeller's bollard thrust"),
+    "D_prop_4b": (1e-3, 100.0, "m", "a propeller diameter"),
+    "A_R_4b": (1e-6, 1e4, "m^2", "a rudder area"),
+    "d_4c": (1e-9, math.pi / 2, "rad", "a rudder-equivalent disturbance"),
+    "omega_n_4c": (1e-4, 100.0, "rad/s", "a heading-loop natural frequency"),
+    "U_4e": (1e-3, 1e3, "m/s", "a hull's forward speed"),
 }
 
 #: Fixed data of the experiments (not user parameters), with their sources.
@@ -215,8 +225,12 @@ def disturbance_4c(d, omega_n, backend=BACKEND):
     sims = {}
     for name, over in runs.items():
         pv = m.param_values(over)
-        sims[name] = (simulate(step, np.zeros(3), N, params=pv, backend=backend,
-                               state_names=m.state_names, dt=H_4C), pv)
+        try:
+            sims[name] = (simulate(step, np.zeros(3), N, params=pv, backend=backend,
+                                   state_names=m.state_names, dt=H_4C), pv)
+        except SimulationError as e:   # a loop faster than the fixed RK4 step can follow
+            raise ParameterError("omega_n_4c", f"gives a loop too fast for the 4c simulation "
+                                 f"(RK4, h = {H_4C:g} s): {e}", omega_n) from None
     e_ss = d / g["Kp"]
     x_eq = m.steady_state([], p=runs["PD"], x_guess=[e_ss, 0.0, 0.0], free=["psi", "r"])
     # PD: the z state is not fed back (K_i = 0), so only the (psi, r) block is the loop
@@ -321,7 +335,7 @@ def solve(params=None):
     DesignError
         ``omega_n_4c`` too small for a PD design with K_d >= 0.
     """
-    p = resolve_params(PARAMS, params)
+    p = check_ranges(resolve_params(PARAMS, params), RANGES)
     if p["payload_4a"] > hydro.OTTER["mp_max"]:
         raise ParameterError("payload_4a", f"must be <= {hydro.OTTER['mp_max']} kg (Otter maximum)",
                              p["payload_4a"])

@@ -627,5 +627,6 @@ def export_autopilot(out_dir, force=False):
 
 
 SCENARIOS = {"ship-waypoints": SimpleNamespace(simulate=simulate, bench=bench, params=PARAMS,
-                                               doc=__doc__.splitlines()[0])}
+                                               doc=__doc__.splitlines()[0],
+                                               bytes_per_step=512)}   # memory per step, --steps
 CODEGEN = {"ship-autopilot": export_autopilot}

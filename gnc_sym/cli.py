@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import io
 import json
+import os
 import sys
 import time
 
@@ -172,11 +174,24 @@ def _scenario(name, registry):
     return registry[name]
 
 
+def _check_steps(sc, steps, name):
+    """``--steps`` against the memory the scenario's run needs (its ``bytes_per_step``, 1 KiB if
+    it states none) and its own cap (``max_steps``, ``max_steps_why``); before any work."""
+    from .io import check_steps
+
+    if steps is not None and getattr(sc, "steps_apply", True) is False:
+        raise ParameterError("steps", f"does not apply to scenario '{name}' (choose another "
+                             "--scenario or drop --steps)", steps)
+    check_steps(steps, getattr(sc, "bytes_per_step", 1024), getattr(sc, "max_steps", None),
+                getattr(sc, "max_steps_why", None))
+
+
 def cmd_simulate(args):
     """``gnc-sym simulate SCENARIO``: run a closed loop; CSV with ``--out``, PNGs with ``--plots``."""
     sc = _scenario(args.scenario, _registries("SCENARIOS"))
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
+    _check_steps(sc, args.steps, args.scenario)
     summary = sc.simulate(steps=args.steps, out=args.out, plots=args.plots, force=args.force,
                           params=parse_sets(args.set))
     from .io import to_jsonable
@@ -208,11 +223,14 @@ def cmd_bench(args):
         n for n, s in scen.items() if hasattr(s, "bench"))
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
-    out = {}
-    for n in names:
+    for n in names:   # every refusal before the first benchmark runs
         sc = _scenario(n, scen)
         if not hasattr(sc, "bench"):
             raise ParameterError("scenario", f"'{n}' has no benchmark")
+        _check_steps(sc, args.steps, n)
+    out = {}
+    for n in names:
+        sc = _scenario(n, scen)
         t0 = time.perf_counter()
         out[n] = sc.bench(steps=args.steps)
         if not args.json:
@@ -266,27 +284,102 @@ def build_parser():
     return p
 
 
-def main(argv=None):
-    """Entry point of the ``gnc-sym`` console script; returns the exit status."""
-    args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except GncError as e:
-        print(f"gnc-sym: error: {e}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # e.g. `gnc-sym solve | head`: the reader left, not an error of ours
-        import os
+class _Diagnostics:
+    """Hold back what a command prints on stderr while it runs: Python warnings (numpy, CasADi,
+    cvxpy) and C-level output on file descriptor 2 (CasADi's ``WARNING(...)`` notices, OpenMP).
+    :meth:`release` re-emits them when the command succeeded; after a refusal they are dropped,
+    so the error is exactly one line."""
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except OSError as e:
-        # an output path that cannot be written (missing folder, a file where a folder is
-        # wanted, no permission) is a user error: one line naming the path
-        where = f" '{e.filename}'" if getattr(e, "filename", None) else ""
-        print(f"gnc-sym: error: cannot use{where}: {e.strerror or e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:  # pragma: no cover
-        return 130
+    def __enter__(self):
+        import tempfile
+        import warnings
+
+        self._warn_ctx = warnings.catch_warnings(record=True)
+        self.warnings = self._warn_ctx.__enter__()
+        sys.stderr.flush()
+        self._py_stderr = sys.stderr   # CasADi's Python wheel prints its notices through it
+        sys.stderr = io.StringIO()
+        self._file = tempfile.TemporaryFile()
+        try:
+            self._saved = os.dup(2)
+            os.dup2(self._file.fileno(), 2)
+        except OSError:   # no fd 2 (embedded use): capture the Python warnings only
+            self._saved = None
+        return self
+
+    def __exit__(self, *exc):
+        held, sys.stderr = sys.stderr, self._py_stderr
+        self._held = held.getvalue()
+        try:
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        if self._saved is not None:
+            os.dup2(self._saved, 2)
+            os.close(self._saved)
+        self._warn_ctx.__exit__(None, None, None)
+        return False
+
+    def release(self):
+        """Write the held-back output and warnings to stderr (after ``__exit__``)."""
+        import warnings
+
+        self._file.seek(0)
+        text = self._file.read().decode("utf-8", "replace")
+        self._file.close()
+        for part in (text, self._held):
+            if part:
+                sys.stderr.write(part)
+        for w in self.warnings:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        sys.stderr.flush()
+
+    def drop(self):
+        self._file.close()
+
+
+def _one_line(text):
+    """A message as one line (a multi-line message is joined with '; ')."""
+    return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
+def main(argv=None):
+    """Entry point of the ``gnc-sym`` console script; returns the exit status.
+
+    A user error (:class:`GncError`, an unusable output path) exits with status 2 and exactly one
+    line on stderr: warnings and C-level prints of the computation are held back while it runs
+    and shown only when it succeeds (:class:`_Diagnostics`). Ctrl-C exits with 130 and one line.
+    """
+    args = build_parser().parse_args(argv)
+    diag = _Diagnostics()
+    error, status = None, 0
+    with diag:
+        try:
+            status = args.func(args)
+        except GncError as e:
+            error, status = _one_line(e), 2
+        except BrokenPipeError:  # e.g. `gnc-sym solve | head`: the reader left, not an error of ours
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            status = 0
+        except OSError as e:
+            # an output path that cannot be written (missing folder, a file where a folder is
+            # wanted, no permission) is a user error: one line naming the path
+            where = f" '{e.filename}'" if getattr(e, "filename", None) else ""
+            error, status = f"cannot use{where}: {e.strerror or e}", 2
+        except KeyboardInterrupt:
+            error, status = "interrupted (no partial output was kept)", 130
+        except Exception as e:  # noqa: BLE001 - a bug: one line unless GNC_SYM_DEBUG asks for more
+            if os.environ.get("GNC_SYM_DEBUG"):
+                raise
+            error = (f"internal error {type(e).__name__}: {_one_line(e)[:300]} (a bug in gnc_sym; "
+                     "GNC_SYM_DEBUG=1 shows the traceback)")
+            status = 1
+    if error is None:
+        diag.release()
+    else:
+        diag.drop()
+        print(f"gnc-sym: error: {error}", file=sys.stderr)
+    return status
 
 
 if __name__ == "__main__":  # pragma: no cover

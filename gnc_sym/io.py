@@ -114,6 +114,72 @@ def resolve_params(spec, overrides=None, strict=True):
     return out
 
 
+def check_ranges(values, ranges):
+    """Check that every value named in ``ranges`` lies in its physically sensible range.
+
+    ``ranges`` maps name -> ``(lo, hi, unit, why)``: the rule is ``lo <= |v| <= hi`` (``lo = 0``
+    admits zero; the sign is the domain's business, see :func:`resolve_params`). Values that are
+    ``None`` (a default computed later) are skipped. Raises :class:`ParameterError` naming the
+    parameter, the range with its unit and why, e.g. ``parameter 'T': must satisfy 0.001 <= |T|
+    <= 1e+05 s (a ship's Nomoto time constant) (got 1e+300)``. Returns ``values``.
+    """
+    for name, (lo, hi, unit, why) in ranges.items():
+        v = values.get(name)
+        if v is None:
+            continue
+        if not (lo <= abs(v) <= hi):
+            unit = f" {unit}" if unit else ""
+            raise ParameterError(name, f"must satisfy {lo:g} <= |{name}| <= {hi:g}{unit} ({why})",
+                                 v)
+    return values
+
+
+def memory_budget() -> int:
+    """Bytes a run may use: half of this machine's physical memory (``$GNC_SYM_MEMORY`` bytes
+    overrides it), so that a refused ``--steps`` is decided before any allocation."""
+    env = os.environ.get("GNC_SYM_MEMORY")
+    if env and env.strip().isdigit():
+        return int(env)
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+    except (ValueError, OSError, AttributeError):
+        return 4 * 2 ** 30
+
+
+def check_steps(steps, bytes_per_step, max_steps=None, why=None, name="steps"):
+    """Refuse a step count whose run cannot fit in memory (or exceeds ``max_steps``), by name.
+
+    The memory a run needs is ``steps * bytes_per_step`` (the stored trajectory and the work
+    arrays, as the scenario states it); the bound is :func:`memory_budget`. ``max_steps`` is a
+    further cap, explained by ``why`` (e.g. the work of a Monte Carlo). ``None`` passes.
+    Raises :class:`ParameterError` with the figures, e.g. ``parameter 'steps': must be <=
+    46000000 here (1e+12 steps need about 250 TiB at 264 B per step; ...)``.
+    """
+    if steps is None:
+        return None
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+        raise ParameterError(name, "must be an integer >= 1", steps)
+    steps = int(steps)
+    budget = memory_budget()
+    limit = max(1, budget // max(int(bytes_per_step), 1))
+    if steps > limit:
+        need = steps * bytes_per_step
+        raise ParameterError(name, f"must be <= {limit} on this machine ({steps} steps need about "
+                             f"{_size(need)} at {int(bytes_per_step)} B per step; the budget is "
+                             f"half the memory, {_size(budget)})", steps)
+    if max_steps is not None and steps > max_steps:
+        raise ParameterError(name, f"must be <= {int(max_steps)} ({why})" if why else
+                             f"must be <= {int(max_steps)}", steps)
+    return steps
+
+
+def _size(n) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+
+
 def prepare_out_dir(path, force=False, create=True):
     """Create ``path`` if needed; refuse a non-empty folder unless ``force`` (returns a Path).
 
