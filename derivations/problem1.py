@@ -70,7 +70,7 @@ RANGES = {
     "T": (1e-3, 1e5, "s", "a ship's Nomoto time constant"),
     "K": (1e-6, 1e3, "1/s", "a ship's Nomoto gain"),
     "U": (1e-4, 1e3, "m/s", "a vessel's forward speed"),
-    "delta_deg": (1e-6, 90.0, "deg", "a rudder angle"),
+    "delta_deg": (1e-6, 1e9, "deg", "a rudder angle; then within the rudder limit"),
     "zeta": (1e-3, 1e3, "", "a relative damping"),
     "omega_b": (1e-6, 1e3, "rad/s", "a heading-loop bandwidth"),
     "Kp_los": (1e-9, 1e3, "1/m", "a LOS gain"),

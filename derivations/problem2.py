@@ -46,7 +46,7 @@ import sympy as sp
 from gnc_sym import codegen
 from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, lie_derivative,
                                   time_derivative, vdot_check)
-from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.errors import DesignError
 from gnc_sym.control import saturate
 from gnc_sym.io import (Result, atomic_path, check_output_file, check_ranges, prepare_out_dir, resolve_params,
                         savefig_atomic)
@@ -462,7 +462,7 @@ def _trim(p):
     try:
         return uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
     except DesignError as e:
-        raise ParameterError("Va", str(e), p["Va"]) from None
+        raise DesignError(f"parameter 'Va': {e}") from None
 
 
 def _climb_time(p):

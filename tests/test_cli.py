@@ -26,7 +26,7 @@ def run(args, cwd):
     (["solve", "--problem", "1", "--set", "T=abc"], "'T': must be a number"),
     (["solve", "--problem", "1", "--set", "bogus=1"], "'bogus': unknown parameter"),
     (["solve", "--problem", "1", "--set", "T"], "NAME=VALUE"),
-    (["solve", "--problem", "1", "--set", "T=1e20"], "'T': gives no finite steady turn"),
+    (["solve", "--problem", "1", "--set", "T=1e20"], "'T': must satisfy 0.001 <= |T|"),
     (["solve", "--problem", "1", "--set", "delta_deg=200"], "'delta_deg': must be within the rudder"),
     (["solve", "--problem", "1", "--set", "U=0.001"], "'U': too slow for this mission"),
     (["solve", "--problem", "1", "--set", "zeta=0.1"], "zeta"),
