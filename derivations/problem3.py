@@ -103,6 +103,13 @@ def _parse_matrix(name, value):
         except ValueError:
             raise ParameterError(name, "must be a 3x3 matrix, e.g. [[1,0,0],[0,1,0],[0,0,1]]",
                                  value) from None
+
+        def numbers_only(v):   # JSON text: "1" or true are not numbers
+            if isinstance(v, list):
+                return all(numbers_only(e) for e in v)
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
+        if not numbers_only(value):
+            raise ParameterError(name, "must be a 3x3 matrix of numbers", value)
     return value
 
 

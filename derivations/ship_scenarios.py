@@ -36,9 +36,10 @@ import numpy as np
 from gnc_sym import codegen, simulate as sim
 from gnc_sym.control import pd_heading
 from gnc_sym.design import omega_n_from_bandwidth
-from gnc_sym.errors import GncError, ParameterError
+from gnc_sym.errors import DesignError, GncError, ParameterError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
-from gnc_sym.io import check_output_file, prepare_out_dir, resolve_params, savefig_atomic
+from gnc_sym.io import (check_output_file, check_ranges, prepare_out_dir, resolve_params,
+                        savefig_atomic)
 from gnc_sym.kinematics import ssa
 from gnc_sym.models import ship
 
@@ -61,6 +62,18 @@ PARAMS = {
     "omega_b": (0.3, "positive", "rad/s", "heading-loop bandwidth (-3.01 dB)"),
     "delta_max_deg": (35.0, "positive", "deg", "rudder limit"),
     "h": (0.1, "positive", "s", "RK4 step"),
+}
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "T": (1e-3, 1e5, "s", "a ship's Nomoto time constant"),
+    "K": (1e-6, 1e3, "1/s", "a ship's Nomoto gain"),
+    "U": (1e-4, 1e3, "m/s", "a vessel's forward speed"),
+    "Delta": (1e-3, 1e7, "m", "a lookahead distance"),
+    "R": (1e-3, 1e7, "m", "an acceptance radius"),
+    "zeta": (1e-3, 1e3, "", "a relative damping"),
+    "omega_b": (1e-6, 1e3, "rad/s", "a heading-loop bandwidth"),
+    "delta_max_deg": (1e-6, 90.0, "deg", "a rudder limit"),
+    "h": (1e-6, 10.0, "s", "an RK4 step"),
 }
 DEFAULT_STEPS = 20000       # 2000 s: more than one lap of the 8 km square at 5 m/s
 BENCH_STEPS = 1_000_000     # one call of the generated C
@@ -143,8 +156,12 @@ def closed_loop_step(wpm, h):
 
 def _resolve(params):
     """Scenario parameters (defaults + overrides, checked) and the derived design."""
-    P = resolve_params(PARAMS, params)
-    wn, Kp, Kd = pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
+    P = check_ranges(resolve_params(PARAMS, params), RANGES)
+    try:
+        wn, Kp, Kd = pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
+    except DesignError as e:   # a joint condition: name every parameter in it
+        raise DesignError(f"{e}; 2*zeta*omega_n*T > 1 involves 'zeta' = {P['zeta']:g}, "
+                          f"'omega_b' = {P['omega_b']:g} rad/s and 'T' = {P['T']:g} s") from None
     P.update(omega_n=wn, Kp=Kp, Kd=Kd, delta_max=math.radians(P["delta_max_deg"]))
     return P
 

@@ -1,0 +1,362 @@
+"""Fuzz suite of the command line: bad values and bad outputs for every parameter of every command.
+
+Every drawn case must end in exit status 2 with exactly one line on stderr that names the parameter
+(or flag) at fault, no traceback, and no file created or changed. The cases run in-process
+(``gnc_sym.cli.main``) because every refusal is decided before any computation; the signal and crash
+cases live in tests/test_reliability.py (subprocesses).
+
+Hypothesis profiles (environment variable ``GNC_SYM_FUZZ``): ``ci`` (default: fixed seed via
+``derandomize=True``, few examples, a few seconds per test) and ``long`` (random seeds, many
+examples) for local runs: ``GNC_SYM_FUZZ=long pytest tests/test_fuzz.py``. See docs/reliability.md.
+"""
+import math
+import os
+import re
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from gnc_sym import cli
+
+settings.register_profile("gnc_fuzz_ci", max_examples=25, derandomize=True, deadline=None,
+                          suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                 HealthCheck.too_slow])
+settings.register_profile("gnc_fuzz_long", max_examples=400, derandomize=False, deadline=None,
+                          suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                 HealthCheck.too_slow])
+FUZZ = settings.get_profile("gnc_fuzz_long" if os.environ.get("GNC_SYM_FUZZ") == "long"
+                            else "gnc_fuzz_ci")
+
+pytestmark = pytest.mark.usefixtures("private_cache")
+
+# -------------------------------------------------------------------------- what can be drawn
+
+#: (problem, name, domain, range or None) for every numeric --set parameter of solve
+SOLVE_PARAMS = [(n, name, spec[1], getattr(cli.problem_module(n), "RANGES", {}).get(name))
+                for n in cli.PROBLEMS for name, spec in cli.problem_module(n).PARAMS.items()]
+MATRIX_PARAMS = [(n, name) for n in cli.PROBLEMS
+                 for name in getattr(cli.problem_module(n), "MATRIX_PARAMS", {})]
+
+
+def _scenario_params():
+    """(scenario, name, domain, range) of the scenarios' --set parameters."""
+    from gnc_sym.derivations import problem2, problem3, ship_scenarios
+
+    out = [("ship-waypoints", k, v[1], ship_scenarios.RANGES.get(k))
+           for k, v in ship_scenarios.PARAMS.items()]
+    for sc in ("uav-altitude", "uav-montecarlo"):
+        out += [(sc, k, v[1], problem2.RANGES.get(k)) for k, v in problem2.PARAMS.items()]
+    out += [("ins-kf", k, v[1], problem3.RANGES.get(k)) for k, v in problem3.PARAMS.items()]
+    return out
+
+
+SCENARIO_PARAMS = _scenario_params()
+
+#: text that is not one finite number
+NOT_A_NUMBER = st.sampled_from(["", " ", "abc", "1e", "0x10", "nan", "NaN", "inf", "-inf",
+                                "+Infinity", "1e400", "-1e400", "1,5", "2 3", "--1", "1e+-300",
+                                "[1,2]", "[[1,0],[0,1]]", "[]", "None", "True"])
+
+
+def _outside(domain, rng):
+    """Numbers outside the domain, or outside the physical range of the parameter."""
+    bad = []
+    if domain in ("positive",):
+        bad += [st.just(0.0), st.just(-0.0), st.floats(-1e300, -1e-300)]
+    elif domain == "nonnegative":
+        bad += [st.floats(-1e300, -1e-300)]
+    elif domain == "nonzero":
+        bad += [st.just(0.0)]
+    if rng is not None:
+        lo, hi = rng[0], rng[1]
+        bad.append(st.floats(hi * 1.0001, 1e300).filter(lambda v: v > hi))
+        if lo > 0:
+            bad.append(st.floats(1e-300, lo * 0.9999).filter(lambda v: 0 < v < lo))
+    return st.one_of(*bad) if bad else st.nothing()
+
+
+def _value_text(v):
+    return v if isinstance(v, str) else repr(float(v))
+
+
+def _bad_case(params):
+    """Strategy of (owner, name, value text) with a value that must be refused."""
+    def for_param(p):
+        owner, name, domain, rng = p
+        choices = [NOT_A_NUMBER]
+        outside = _outside(domain, rng)
+        if not outside.is_empty:
+            choices.append(outside.map(_value_text))
+        return st.tuples(st.just(owner), st.just(name), st.one_of(*choices))
+    return st.sampled_from(params).flatmap(for_param)
+
+
+# -------------------------------------------------------------------------- checks
+
+def _run(argv, capsys):
+    try:
+        rc = cli.main(argv)
+    except SystemExit as e:   # argparse refusals exit from inside parse_args
+        rc = e.code
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def _snapshot(folder):
+    return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in Path(folder).rglob("*")}
+
+
+def assert_refused(rc, out, err, name):
+    lines = err.strip().splitlines()
+    assert rc == 2, (rc, err)
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "Error in Function" not in err
+    assert re.search(rf"(^|[^A-Za-z0-9_]){re.escape(name)}([^A-Za-z0-9_]|$)", lines[0]), \
+        f"{name!r} not named in {lines[0]!r}"
+    assert out == ""
+
+
+# -------------------------------------------------------------------------- the fuzz tests
+
+@FUZZ
+@given(case=_bad_case(SOLVE_PARAMS), with_report=st.booleans())
+def test_solve_refuses_every_bad_value_by_name(case, with_report, capsys, tmp_path_factory):
+    n, name, value = case
+    work = tmp_path_factory.mktemp("solve")
+    argv = ["solve", "--problem", n, "--set", f"{name}={value}", "--json"]
+    if with_report:
+        argv += ["--report", str(work / "report")]
+    rc, out, err = _run(argv, capsys)
+    assert_refused(rc, out, err, name)
+    assert list(work.iterdir()) == []   # the refused run created nothing, not even the folder
+
+
+BAD_MATRICES = st.sampled_from([
+    "[[1,2,0],[0,1,0],[0,0,1]]",          # not symmetric
+    "[[-5,0,0],[0,-5,0],[0,0,-5]]",       # negative definite
+    "[[-1,0,0],[0,-1,0],[0,0,-1]]",
+    "[[1,0,0],[0,-1,0],[0,0,1]]",          # indefinite
+    "[[1e-300,0,0],[0,1e-300,0],[0,0,1e-300]]",
+    "[[1e300,0,0],[0,1e300,0],[0,0,1e300]]",
+    "[[0,0,0],[0,1,0],[0,0,1]]",           # singular
+    "[[1,0],[0,1]]", "[1,2,3]", "[[1,0,0],[0,1,0]]", "[[1,0,0],[0,1,0],[0,0,1],[1,1,1]]",
+    "[[nan,0,0],[0,1,0],[0,0,1]]", "[[1,0,0],[0,1,0],[0,0,1e400]]", "[[a,b]]", "[", "[[1,0,0],",
+    '[["1",0,0],[0,1,0],[0,0,1]]', "[[true,0,0],[0,1,0],[0,0,1]]",
+])
+BAD_DAMPING = st.sampled_from([
+    "[[1e300,0,0],[0,1e300,0],[0,0,1e300]]", "[[1,0],[0,1]]", "[[nan,0,0],[0,1,0],[0,0,1]]",
+    "[[1,0,0],[0,1,0]]", "[1]", "[[x]]", "[[1,0,0],[0,1,0],[0,0,1e400]]",
+])
+
+
+@FUZZ
+@given(case=st.sampled_from(MATRIX_PARAMS), m=BAD_MATRICES, d=BAD_DAMPING)
+def test_matrix_parameters_are_refused_by_name(case, m, d, capsys):
+    n, name = case
+    value = m if name == "M" else d
+    rc, out, err = _run(["solve", "--problem", n, "--set", f"{name}={value}", "--json"], capsys)
+    assert_refused(rc, out, err, name)
+
+
+@FUZZ
+@given(name=st.from_regex(r"[A-Za-z_][A-Za-z0-9_]{0,12}", fullmatch=True),
+       problem=st.sampled_from(cli.PROBLEMS + ("all",)))
+def test_unknown_parameters_are_refused_by_name(name, problem, capsys):
+    known = {k for n in cli.PROBLEMS for k in cli._known(cli.problem_module(n))}
+    if name in known:
+        return
+    rc, out, err = _run(["solve", "--problem", problem, "--set", f"{name}=1"], capsys)
+    assert_refused(rc, out, err, name)
+
+
+@FUZZ
+@given(case=_bad_case(SCENARIO_PARAMS), with_out=st.booleans())
+def test_simulate_refuses_every_bad_value_by_name_and_writes_nothing(case, with_out, capsys,
+                                                                      tmp_path_factory):
+    sc, name, value = case
+    work = tmp_path_factory.mktemp("sim")
+    argv = ["simulate", sc, "--steps", "20", "--set", f"{name}={value}"]
+    if with_out:
+        argv += ["--out", str(work / "run.csv"), "--plots", str(work / "plots")]
+    rc, out, err = _run(argv, capsys)
+    assert_refused(rc, out, err, name)
+    assert list(work.iterdir()) == []
+
+
+STEPS = st.one_of(st.sampled_from(["0", "-5", "abc", "1.5", "", "1e3", "0x10", "nan"]),
+                  st.integers(10 ** 11, 10 ** 15).map(str))
+
+
+@FUZZ
+@given(sc=st.sampled_from(["ship-waypoints", "uav-altitude", "uav-montecarlo", "ins-kf"]),
+       steps=STEPS, command=st.sampled_from(["simulate", "bench"]))
+def test_steps_refused_before_any_work(sc, steps, command, capsys, tmp_path_factory):
+    work = tmp_path_factory.mktemp("steps")
+    argv = [command, sc if command == "simulate" else "--scenario", *([] if command == "simulate"
+                                                                       else [sc]),
+            f"--steps={steps}"]
+    if command == "simulate":
+        argv += ["--out", str(work / "o.csv")]
+    rc, out, err = _run(argv, capsys)
+    assert_refused(rc, out, err, "steps")
+    assert list(work.iterdir()) == []
+
+
+def test_bench_solve_all_refuses_steps(capsys):
+    rc, out, err = _run(["bench", "--scenario", "solve-all", "--steps", "1000000000000"], capsys)
+    assert_refused(rc, out, err, "steps")
+
+
+def test_huge_steps_refusal_gives_the_memory_figure(capsys):
+    rc, out, err = _run(["simulate", "ins-kf", "--steps", str(10 ** 12)], capsys)
+    assert_refused(rc, out, err, "steps")
+    assert "B per step" in err and re.search(r"\d+(\.\d+)? [KMGTP]iB", err)
+
+
+# -------------------------------------------------------------------------- outputs
+
+def _existing(work):
+    f = work / "keep.csv"
+    f.write_text("mine\n")
+    return f
+
+
+OUTPUT_FAULTS = ["existing_file", "folder_as_file", "missing_folder", "nonempty_plots",
+                 "plots_is_file"]
+
+
+@FUZZ
+@given(sc=st.sampled_from(["ship-waypoints", "uav-altitude", "uav-montecarlo", "ins-kf"]),
+       fault=st.sampled_from(OUTPUT_FAULTS))
+def test_simulate_output_refusals_write_nothing(sc, fault, capsys, tmp_path_factory):
+    work = tmp_path_factory.mktemp("out")
+    (work / "busy").mkdir()
+    (work / "busy" / "note.txt").write_text("mine")
+    (work / "file.txt").write_text("mine")
+    keep = _existing(work)
+    out, plots, needle = str(work / "new.csv"), str(work / "newplots"), None
+    if fault == "existing_file":
+        out, needle = str(keep), str(keep)
+    elif fault == "folder_as_file":
+        out, needle = str(work / "busy"), str(work / "busy")
+    elif fault == "missing_folder":
+        out, needle = str(work / "nodir" / "a.csv"), "nodir"
+    elif fault == "nonempty_plots":
+        plots, needle = str(work / "busy"), str(work / "busy")
+    elif fault == "plots_is_file":
+        plots, needle = str(work / "file.txt"), str(work / "file.txt")
+    before = _snapshot(work)
+    rc, o, err = _run(["simulate", sc, "--steps", "20", "--out", out, "--plots", plots], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert needle in err and ".tmp" not in err
+    assert _snapshot(work) == before   # nothing created, nothing changed
+
+
+@pytest.mark.parametrize("fault", ["file", "nonempty"])
+@pytest.mark.parametrize("target", ["ship-autopilot", "uav-altitude"])
+def test_codegen_output_refusals(target, fault, capsys, tmp_path):
+    dest = tmp_path / "dest"
+    if fault == "file":
+        dest.write_text("mine")
+    else:
+        dest.mkdir()
+        (dest / "note.txt").write_text("mine")
+    before = _snapshot(tmp_path)
+    rc, out, err = _run(["codegen", target, "--out", str(dest)], capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert ("is a file" in err) if fault == "file" else ("not empty" in err)
+    assert _snapshot(tmp_path) == before
+
+
+def test_report_refusal_of_nonempty_folder_before_solving(capsys, tmp_path, monkeypatch):
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "note.txt").write_text("mine")
+
+    def must_not_run(*a, **k):
+        raise AssertionError("solved before refusing the output")
+
+    monkeypatch.setattr(cli, "solve_all", must_not_run)
+    before = _snapshot(tmp_path)
+    rc, out, err = _run(["solve", "--problem", "4", "--report", str(busy)], capsys)
+    assert rc == 2 and "not empty" in err and len(err.strip().splitlines()) == 1
+    assert _snapshot(tmp_path) == before
+
+
+def test_montecarlo_refuses_existing_csv_before_running(capsys, tmp_path, monkeypatch):
+    """The issue's case: `simulate uav-montecarlo --out a.csv --plots newP` with a.csv existing."""
+    from gnc_sym.derivations import problem2
+
+    def must_not_run(*a, **k):
+        raise AssertionError("the Monte Carlo ran before the refusal")
+
+    monkeypatch.setattr(problem2, "monte_carlo_robustness", must_not_run)
+    a = tmp_path / "a.csv"
+    a.write_text("mine\n")
+    before = _snapshot(tmp_path)
+    rc, out, err = _run(["simulate", "uav-montecarlo", "--out", str(a), "--plots",
+                         str(tmp_path / "newP")], capsys)
+    assert rc == 2 and "exists" in err and "--force" in err
+    assert _snapshot(tmp_path) == before
+
+
+def test_altitude_with_nonempty_plots_writes_no_csv(capsys, tmp_path, monkeypatch):
+    """The issue's case: `simulate uav-altitude --out new.csv --plots P` with P non-empty."""
+    from gnc_sym.derivations import problem2
+
+    monkeypatch.setattr(problem2, "run_altitude_step",
+                        lambda *a, **k: (_ for _ in ()).throw(AssertionError("ran")))
+    P = tmp_path / "P"
+    P.mkdir()
+    (P / "x.png").write_bytes(b"mine")
+    before = _snapshot(tmp_path)
+    rc, out, err = _run(["simulate", "uav-altitude", "--out", str(tmp_path / "new.csv"),
+                         "--plots", str(P)], capsys)
+    assert rc == 2 and "not empty" in err
+    assert _snapshot(tmp_path) == before and not (tmp_path / "new.csv").exists()
+
+
+def test_json_of_a_refused_value_is_nothing_and_valid_json_otherwise(capsys):
+    """An extreme value inside the range: exit 0 and strict JSON (no NaN/Infinity tokens)."""
+    import json
+
+    rc, out, err = _run(["solve", "--problem", "4", "--set", "thrust_4b=1e8", "--json"], capsys)
+    assert rc == 0, err
+    doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"{c} in JSON"))
+
+    def finite(x):
+        if isinstance(x, float):
+            assert math.isfinite(x)
+        elif isinstance(x, dict):
+            for v in x.values():
+                finite(v)
+        elif isinstance(x, list):
+            for v in x:
+                finite(v)
+    finite(doc)
+
+
+# -------------------------------------------------------------------------- the issue's own cases
+
+I3 = "[[{0},0,0],[0,{0},0],[0,0,{0}]]"
+
+
+@pytest.mark.parametrize("problem,name,value", [
+    ("1", "K", "1e300"), ("1", "K", "-1e300"), ("1", "K", "1e-300"), ("1", "U", "1e300"),
+    ("1", "U", "1e-300"), ("1", "zeta", "1e300"), ("1", "omega_b", "1e300"),
+    ("1", "omega_b", "1e-300"), ("1", "y_e_max", "1e300"), ("1", "y_e_max", "1e-300"),
+    ("1", "z_max", "1e300"), ("1", "z_max", "1e-300"), ("1", "delta_max_deg", "1e300"),
+    ("1", "delta_max_deg", "1e-300"), ("1", "T", "1e-3"),
+    ("2", "k1", "1e-300"), ("2", "k1", "1e300"), ("2", "h_d", "1e300"), ("2", "Va", "1e300"),
+    ("2", "Va", "1e-300"), ("2", "Va", "340"),
+    ("3", "omega_ins", "1e-300"), ("3", "omega_ins", "1e300"), ("3", "zeta_ins", "1e300"),
+    ("3", "omega_ins", "100"), ("3", "M", I3.format("1e-300")), ("3", "D", I3.format("1e300")),
+    ("3", "M", "[[1,2,0],[0,1,0],[0,0,1]]"), ("3", "M", I3.format(-5)), ("3", "M", I3.format(-1)),
+    ("4", "D_prop_4b", "1e300"), ("4", "D_prop_4b", "1e-300"), ("4", "omega_n_4c", "1e300"),
+    ("4", "omega_n_4c", "100"), ("4", "d_4c", "1e300"), ("4", "d_4c", "-1e300"),
+])
+def test_issue_cases_are_refused_by_name(problem, name, value, capsys):
+    rc, out, err = _run(["solve", "--problem", problem, "--set", f"{name}={value}", "--json"],
+                        capsys)
+    assert_refused(rc, out, err, name)
