@@ -251,3 +251,191 @@ def test_last_compile_was_cache_hit_follows_in_process_reuse_and_vm(tmp_path, mo
     h = 0.01
     g = 1 - h + h ** 2 / 2 - h ** 3 / 6 + h ** 4 / 24
     assert r2.x[-1, 0] == pytest.approx(g ** 7, rel=1e-14)
+
+
+# -------------------------------------------------------------------------- all or nothing on disk
+
+def test_atomic_write_keeps_nothing_when_the_block_fails(tmp_path):
+    from gnc_sym import io as gio
+
+    target = tmp_path / "out.csv"
+    with pytest.raises(KeyboardInterrupt):
+        with gio.atomic_write(target) as fh:
+            fh.write("half a ro")
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+    gio.write_text_atomic(target, "a,b\n1,2\n")
+    assert target.read_text() == "a,b\n1,2\n"
+    with pytest.raises(gio.OutputExistsError):
+        gio.write_text_atomic(target, "other\n")
+    assert target.read_text() == "a,b\n1,2\n"
+    gio.write_text_atomic(target, "other\n", force=True)
+    assert target.read_text() == "other\n" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "out.csv"]
+
+
+def test_output_errors_name_the_final_path_never_the_temporary(tmp_path):
+    from gnc_sym import io as gio
+    from gnc_sym.errors import OutputExistsError
+
+    for bad, needle in ((tmp_path / "nodir" / "a.csv", "does not exist"),
+                        (tmp_path, "is a folder")):
+        with pytest.raises(OutputExistsError) as err:
+            gio.write_text_atomic(bad, "x")
+        assert str(bad) in str(err.value) and needle in str(err.value)
+        assert ".tmp" not in str(err.value)
+    assert list(tmp_path.iterdir()) == []
+    f = tmp_path / "f"
+    f.write_text("x")
+    with pytest.raises(OutputExistsError, match="is a file, not a folder"):
+        gio.prepare_out_dir(f)
+
+
+def test_to_csv_force_and_overwrite_alias(tmp_path):
+    import numpy as np
+
+    from gnc_sym.errors import OutputExistsError
+    from gnc_sym.simulate import SimResult
+
+    r = SimResult(t=np.array([0.0, 0.5]), x=np.array([[1.0, 2.0], [3.0, 4.0]]), names=["a", "b"],
+                  dt=0.5)
+    p = r.to_csv(tmp_path / "r.csv")
+    assert p.read_text().splitlines() == ["t,a,b", "0,1,2", "0.5,3,4"]
+    with pytest.raises(OutputExistsError):
+        r.to_csv(p)
+    r.to_csv(p, force=True)
+    r.to_csv(p, overwrite=True)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["r.csv"]
+
+
+def test_replace_tree_moves_the_manifest_last(tmp_path):
+    from gnc_sym import io as gio
+
+    src, dest = tmp_path / "src", tmp_path / "dest"
+    (src / "figures").mkdir(parents=True)
+    for name in ("solution.json", "report.md", "figures/a.png"):
+        (src / name).write_text(name)
+    dest.mkdir()
+    (dest / "old.txt").write_text("old")
+    order = []
+    real = os.replace
+
+    def spy(a, b):
+        order.append(Path(b).name)
+        return real(a, b)
+
+    import unittest.mock
+
+    with unittest.mock.patch.object(gio.os, "replace", spy):
+        gio.replace_tree(src, dest, last=("solution.json",))
+    assert order[-1] == "solution.json" and len(order) == 3
+    assert (dest / "figures" / "a.png").read_text() == "figures/a.png" and not src.exists()
+    # an empty (or missing) destination is replaced in one rename
+    src2 = tmp_path / "s2"
+    src2.mkdir()
+    (src2 / "x").write_text("x")
+    gio.replace_tree(src2, tmp_path / "fresh")
+    assert (tmp_path / "fresh" / "x").read_text() == "x"
+
+
+def test_json_has_null_with_a_reason_for_non_finite_numbers():
+    import json
+
+    import numpy as np
+
+    from gnc_sym.io import to_jsonable
+
+    doc = to_jsonable({"a": float("inf"), "b": np.float64("nan"), "c": [1.0, -np.inf],
+                       "d": 2.5, "e": float("inf"), "e_reason": "never settled",
+                       "z": complex(1, float("inf"))})
+    text = json.dumps(doc, allow_nan=False)   # raises on NaN/Infinity
+    assert json.loads(text) == {"a": None, "a_reason": "+infinite: no finite value exists",
+                                "b": None, "b_reason": "not a number (NaN)", "c": [1.0, None],
+                                "d": 2.5, "e": None, "e_reason": "never settled",
+                                "z": [1.0, None]}
+
+
+# -------------------------------------------------------------------------- SIGINT mid-run
+
+_EXE = Path(sys.executable).with_name("gnc-sym")
+
+
+def _interrupt(args, cwd, wait_for, env=None, timeout=120):
+    """Start the CLI, wait until ``wait_for()`` is true (the run is under way), send SIGINT."""
+    proc = subprocess.Popen([str(_EXE), *args], cwd=cwd, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while not wait_for() and proc.poll() is None and time.monotonic() - t0 < timeout:
+        time.sleep(0.02)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=timeout)
+    return proc.returncode, out, err
+
+
+def _partial_png(folder):
+    return [p for p in Path(folder).rglob("*.png") if p.stat().st_size == 0
+            or p.read_bytes()[:8] != b"\x89PNG\r\n\x1a\n"]
+
+
+@pytest.mark.skipif(not _EXE.exists(), reason="console script not installed")
+def test_sigint_during_csv_write_leaves_no_partial_file(tmp_path):
+    """SIGINT while the rows are written: no file under the final name, no temporary left."""
+    started = tmp_path / "writing"
+    code = textwrap.dedent(f"""\
+        import signal, time
+        from pathlib import Path
+        from gnc_sym.io import atomic_write
+        with atomic_write({str(tmp_path / 'o.csv')!r}) as fh:
+            fh.write("t,x\\n0,1\\n")
+            fh.flush()
+            Path({str(started)!r}).touch()
+            time.sleep(60)
+        """)
+    proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    for _ in range(1200):
+        if started.exists():
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["writing"]
+
+
+@pytest.mark.skipif(not _EXE.exists(), reason="console script not installed")
+def test_sigint_during_simulate_leaves_no_partial_csv(tmp_path):
+    """`simulate ins-kf --out o.csv` interrupted while the CSV is being written (its temporary
+    exists): nothing under o.csv, no temporary left, one line, exit 130."""
+    rc, out, err = _interrupt(["simulate", "ins-kf", "--steps", "60000", "--out", "o.csv"],
+                              tmp_path, lambda: bool(list(tmp_path.glob(".o.tmp*"))))
+    files = sorted(p.name for p in tmp_path.iterdir())
+    if rc == 0:   # the write finished between the poll and the signal: the file is whole
+        assert files == ["o.csv"] and len((tmp_path / "o.csv").read_text().splitlines()) == 60001
+    else:
+        assert rc == 130 and files == [], (rc, files, err)
+        assert len(err.strip().splitlines()) == 1 and "interrupted" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.skipif(not _EXE.exists(), reason="console script not installed")
+def test_sigint_during_report_rendering(tmp_path):
+    """SIGINT once the first figure is being rendered: no solution.json, no 0-byte or partial PNG
+    under a final name, no ForkPoolWorker traceback, one line on stderr."""
+    report = tmp_path / "R"
+
+    def rendering():
+        stage = list(tmp_path.glob(".R.tmp*"))
+        return bool(stage) and any(stage[0].rglob("*.png"))
+
+    rc, out, err = _interrupt(["solve", "--problem", "1", "--report", str(report)], tmp_path,
+                              rendering)
+    assert "ForkPoolWorker" not in err and "Traceback" not in err
+    if rc == 0:
+        assert (report / "solution.json").exists() and (report / "report.md").exists()
+    else:
+        assert rc == 130 and len(err.strip().splitlines()) == 1, err
+        assert not (report / "solution.json").exists()
+    if report.exists():
+        assert _partial_png(report) == []
+    assert not list(tmp_path.glob(".R.tmp*"))     # the staging folder went with the run
