@@ -330,8 +330,8 @@ class _Diagnostics:
         for part in (text, self._held):
             if part:
                 sys.stderr.write(part)
-        for w in self.warnings:
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        for w in self.warnings:   # as they would have been issued (the filters apply)
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
         sys.stderr.flush()
 
     def drop(self):

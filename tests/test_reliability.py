@@ -439,3 +439,53 @@ def test_sigint_during_report_rendering(tmp_path):
     if report.exists():
         assert _partial_png(report) == []
     assert not list(tmp_path.glob(".R.tmp*"))     # the staging folder went with the run
+
+
+# -------------------------------------------------------------------------- one line on stderr
+
+def _noisy(fail):
+    def solve_all(problems, sets):
+        import warnings
+
+        import numpy as np
+
+        from gnc_sym.errors import ParameterError
+
+        warnings.warn("a cvxpy-like UserWarning", UserWarning)
+        np.log(np.zeros(1))   # numpy RuntimeWarning: divide by zero
+        os.write(2, b'CasADi - WARNING("a C-level notice")\n')
+        sys.stderr.write("a Python-level stderr print\n")
+        if fail:
+            raise ParameterError("T", "must be > 0", -1)
+        return {"params": {}}, {}
+    return solve_all
+
+
+@pytest.mark.parametrize("fail", [True, False])
+def test_warnings_and_c_prints_are_held_back_unless_the_command_succeeds(fail, capfd,
+                                                                          monkeypatch):
+    from gnc_sym import cli
+
+    import warnings
+
+    monkeypatch.setattr(cli, "solve_all", _noisy(fail))
+    with warnings.catch_warnings(record=True) as shown:
+        warnings.simplefilter("always")
+        rc = cli.main(["solve", "--problem", "1", "--json"])
+    err = capfd.readouterr().err
+    if fail:
+        assert rc == 2 and err == "gnc-sym: error: parameter 'T': must be > 0 (got -1)\n"
+        assert shown == []
+    else:
+        assert rc == 0
+        assert "a C-level notice" in err and "a Python-level stderr print" in err
+        assert sorted(str(w.message) for w in shown) == [
+            "a cvxpy-like UserWarning", "divide by zero encountered in log"]
+
+
+def test_an_in_range_refusal_after_casadi_ran_is_one_line(tmp_path):
+    """Va = 340 m/s passes the range but has no trim (CasADi's Newton ran and warned)."""
+    p = subprocess.run([str(_EXE), "solve", "--problem", "2", "--set", "Va=340"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "'Va'" in p.stderr and "trim" in p.stderr
