@@ -562,14 +562,43 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
            "backend": "vm" if any(fn.is_a("SXFunction") or fn.is_a("MXFunction")
                                   for _b, _c, fn in blocks) else "c"}
     if not np.all(np.isfinite(nees_runs)):
-        from gnc_sym.errors import SimulationError
-        raise SimulationError("ins-kf: the run produced NaN/Inf")
+        _nonfinite_report(nees_runs, Y0, rows, t)
     nees_mc = np.mean(nees_runs, axis=0)
     out["nees_mc"] = nees_mc
     out["ns_per_step"] = _estimator_cost(kf, obs, backend=backend)
     out.update(_metrics(out, nees_mc, runs, outage))
     out["ins_design"] = ins
     return out
+
+
+def _nonfinite_report(nees_runs, Y0, rows, t):
+    """Raise SimulationError naming the first step, its time, the runs and (run 0) the states
+    that became NaN/Inf (like the ship's report from gnc_sym.simulate)."""
+    from gnc_sym.errors import SimulationError
+
+    bad = ~np.isfinite(nees_runs)
+    k = int(np.argmax(bad.any(axis=0)))
+    runs_bad = np.flatnonzero(bad[:, k])
+    names = {"x_true": [f"true_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS],
+             "kf_x": [f"kf_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS],
+             "ins_x": [f"ins_{n}" for n in nav.POSITION + nav.VELOCITY_N]}
+    where = []
+    fin = ~np.isfinite(Y0)
+    if fin.any():
+        k0 = int(np.argmax(fin.any(axis=1)))
+        for out, sl in rows.items():
+            cols = np.flatnonzero(fin[k0, sl])
+            labels = names.get(out, [])
+            where += [labels[c] if c < len(labels) else f"{out}[{c}]" for c in cols]
+        where = where[:6]
+        detail = (f"; run 0 first at step {k0} (t = {t[k0]:.6g} s) in {', '.join(where)}"
+                  if where else "")
+    else:
+        detail = ""
+    raise SimulationError(
+        f"ins-kf: NaN/Inf at step {k} (t = {t[k]:.6g} s) in the NEES of run(s) "
+        f"{', '.join(map(str, runs_bad[:5]))}{' ...' if len(runs_bad) > 5 else ''} of "
+        f"{nees_runs.shape[0]}{detail}")
 
 
 def _rmse(e):

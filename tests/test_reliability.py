@@ -489,3 +489,23 @@ def test_an_in_range_refusal_after_casadi_ran_is_one_line(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "'Va'" in p.stderr and "trim" in p.stderr
+
+
+def test_ins_kf_nonfinite_report_names_step_runs_and_states():
+    import numpy as np
+
+    from gnc_sym.derivations import problem3
+    from gnc_sym.errors import SimulationError
+
+    t = np.arange(10) * 0.01
+    nees = np.ones((3, 10))
+    nees[2, 7:] = np.nan
+    nees[1, 4:] = np.inf
+    rows = {"x_true": slice(0, 9), "kf_x": slice(9, 18), "nees": slice(18, 19)}
+    Y0 = np.zeros((10, 19))
+    Y0[6:, 9 + 4] = np.nan          # run 0: kf's v (the 5th kf state) first, at step 6
+    with pytest.raises(SimulationError) as err:
+        problem3._nonfinite_report(nees, Y0, rows, t)
+    msg = str(err.value)
+    assert "step 4 (t = 0.04 s)" in msg and "run(s) 1 of 3" in msg
+    assert "step 6 (t = 0.06 s) in kf_v" in msg and "\n" not in msg
