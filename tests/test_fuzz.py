@@ -360,3 +360,29 @@ def test_issue_cases_are_refused_by_name(problem, name, value, capsys):
     rc, out, err = _run(["solve", "--problem", problem, "--set", f"{name}={value}", "--json"],
                         capsys)
     assert_refused(rc, out, err, name)
+
+
+@FUZZ
+@given(name=st.from_regex(r"[a-z][a-z0-9-]{0,15}", fullmatch=True),
+       command=st.sampled_from(["simulate", "bench", "codegen"]))
+def test_unknown_scenarios_and_targets_are_refused(name, command, capsys, tmp_path_factory):
+    known = set(cli._registries("SCENARIOS")) | set(cli._registries("CODEGEN"))
+    if name in known:
+        return
+    work = tmp_path_factory.mktemp("unknown")
+    argv = {"simulate": ["simulate", name], "bench": ["bench", "--scenario", name],
+            "codegen": ["codegen", name, "--out", str(work / "c")]}[command]
+    rc, out, err = _run(argv, capsys)
+    assert_refused(rc, out, err, "scenario")
+    assert name in err and list(work.iterdir()) == []
+
+
+def test_force_does_not_let_a_folder_be_overwritten_as_a_file(capsys, tmp_path):
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "note.txt").write_text("mine")
+    before = _snapshot(tmp_path)
+    rc, out, err = _run(["simulate", "ship-waypoints", "--steps", "20", "--out", str(busy),
+                         "--force"], capsys)
+    assert rc == 2 and "is a folder" in err and ".tmp" not in err
+    assert _snapshot(tmp_path) == before
