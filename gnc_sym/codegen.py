@@ -244,14 +244,6 @@ def _file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _discard(lib: Path) -> None:
-    for p in (lib, _sidecar(lib)):
-        try:
-            p.unlink()
-        except FileNotFoundError:
-            pass
-
-
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -472,7 +464,8 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
                 _STATS.last_cache_hit = True
                 _STATS.last_library = lib
                 return {f.name(): ca.external(f.name(), str(lib)) for f in funcs}
-            _discard(lib)
+            # no deletion first: the rebuild replaces both files atomically, and a concurrent
+            # process may just have put a good library there
             warnings.warn(f"cached library '{lib}' failed its check ({problem}); rebuilding it",
                           CacheRebuildWarning, stacklevel=2)
         problem = _build_verified(compiler, flag_list, c_path, lib, symbols, full_key, name)
