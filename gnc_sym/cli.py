@@ -11,6 +11,7 @@ docs/PROTOCOL.md); the CLI adds them to its parser without knowing them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import io
 import json
@@ -348,12 +349,14 @@ def main(argv=None):
 
     A user error (:class:`GncError`, an unusable output path) exits with status 2 and exactly one
     line on stderr: warnings and C-level prints of the computation are held back while it runs
-    and shown only when it succeeds (:class:`_Diagnostics`). Ctrl-C exits with 130 and one line.
+    and shown only when it succeeds (:class:`_Diagnostics`); ``GNC_SYM_STDERR=live`` lets them
+    through as they happen (e.g. for progress bars). Ctrl-C exits with 130 and one line.
     """
     args = build_parser().parse_args(argv)
     diag = _Diagnostics()
     error, status = None, 0
-    with diag:
+    live = os.environ.get("GNC_SYM_STDERR") == "live"   # progress bars as they happen
+    with contextlib.nullcontext() if live else diag:
         try:
             status = args.func(args)
         except GncError as e:
@@ -367,17 +370,20 @@ def main(argv=None):
             where = f" '{e.filename}'" if getattr(e, "filename", None) else ""
             error, status = f"cannot use{where}: {e.strerror or e}", 2
         except KeyboardInterrupt:
-            error, status = "interrupted (no partial output was kept)", 130
+            error, status = "interrupted", 130
         except Exception as e:  # noqa: BLE001 - a bug: one line unless GNC_SYM_DEBUG asks for more
             if os.environ.get("GNC_SYM_DEBUG"):
                 raise
             error = (f"internal error {type(e).__name__}: {_one_line(e)[:300]} (a bug in gnc_sym; "
                      "GNC_SYM_DEBUG=1 shows the traceback)")
             status = 1
-    if error is None:
+    if live:
+        pass
+    elif error is None:
         diag.release()
     else:
         diag.drop()
+    if error is not None:
         print(f"gnc-sym: error: {error}", file=sys.stderr)
     return status
 
