@@ -296,10 +296,13 @@ def replace_tree(src, dest, last=()) -> Path:
     """
     src, dest = Path(src), Path(dest)
     if not dest.exists() or (dest.is_dir() and not any(dest.iterdir())):
-        if dest.exists():
-            dest.rmdir()
-        os.rename(src, dest)
-        return dest
+        try:
+            if dest.exists():
+                dest.rmdir()
+            os.rename(src, dest)
+            return dest
+        except OSError:   # e.g. dest is the working folder or a mount point: file by file
+            dest.mkdir(parents=True, exist_ok=True)
     files = sorted((p for p in src.rglob("*") if p.is_file()),
                    key=lambda p: (p.relative_to(src).as_posix() in last, str(p)))
     for f in files:
@@ -314,8 +317,8 @@ def replace_tree(src, dest, last=()) -> Path:
 def staging_dir(dest):
     """Yield a hidden temporary folder beside ``dest`` (same file system); it is removed if the
     block fails, so an interrupted run leaves nothing under a final name."""
-    d = Path(dest)
-    parent = d.absolute().parent
+    d = Path(dest).absolute()
+    parent = d.parent
     parent.mkdir(parents=True, exist_ok=True)
     tmp = parent / f".{d.name}.tmp{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)

@@ -338,6 +338,22 @@ def test_replace_tree_moves_the_manifest_last(tmp_path):
     assert (tmp_path / "fresh" / "x").read_text() == "x"
 
 
+def test_export_into_the_empty_working_folder(tmp_path, monkeypatch):
+    """`codegen ... --out .` in an empty folder: the folder cannot be renamed over, so the files
+    are moved in one by one; nothing is left beside it."""
+    import casadi as ca
+
+    work = tmp_path / "w"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    x = ca.SX.sym("x")
+    f = ca.Function("rel_twice", [x], [2 * x], ["x"], ["y"])
+    codegen.export_standalone(f, ".", "twice", codegen.example_main_source(f, "twice", ["x"]))
+    assert sorted(p.name for p in work.iterdir()) == ["Makefile", "example.c", "twice.c",
+                                                       "twice.h"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["w"]
+
+
 def test_json_has_null_with_a_reason_for_non_finite_numbers():
     import json
 
