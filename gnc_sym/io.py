@@ -290,19 +290,18 @@ def savefig_atomic(fig, path, force=False, **kwargs) -> Path:
 def replace_tree(src, dest, last=()) -> Path:
     """Move the files of folder ``src`` (built completely beforehand) into folder ``dest``.
 
-    An empty or missing ``dest`` is replaced by ``src`` in one :func:`os.rename`; otherwise every
-    file is moved with :func:`os.replace` (each one whole), the names in ``last`` after all others
-    (a manifest written last marks the folder complete). ``src`` is removed.
+    A missing ``dest`` becomes ``src`` in one :func:`os.rename`; into an existing folder every file
+    is moved with :func:`os.replace` (each one whole), the names in ``last`` after all others (a
+    manifest written last marks the folder complete). ``src`` is removed.
     """
     src, dest = Path(src), Path(dest)
-    if not dest.exists() or (dest.is_dir() and not any(dest.iterdir())):
+    if not dest.exists():
         try:
-            if dest.exists():
-                dest.rmdir()
             os.rename(src, dest)
             return dest
-        except OSError:   # e.g. dest is the working folder or a mount point: file by file
+        except OSError:   # e.g. another file system: file by file
             dest.mkdir(parents=True, exist_ok=True)
+    # an existing folder (maybe someone's working folder) is never removed: file by file
     files = sorted((p for p in src.rglob("*") if p.is_file()),
                    key=lambda p: (p.relative_to(src).as_posix() in last, str(p)))
     for f in files:

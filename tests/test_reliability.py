@@ -330,7 +330,7 @@ def test_replace_tree_moves_the_manifest_last(tmp_path):
         gio.replace_tree(src, dest, last=("solution.json",))
     assert order[-1] == "solution.json" and len(order) == 3
     assert (dest / "figures" / "a.png").read_text() == "figures/a.png" and not src.exists()
-    # an empty (or missing) destination is replaced in one rename
+    # a missing destination is the staged folder, renamed
     src2 = tmp_path / "s2"
     src2.mkdir()
     (src2 / "x").write_text("x")
@@ -339,7 +339,7 @@ def test_replace_tree_moves_the_manifest_last(tmp_path):
 
 
 def test_export_into_the_empty_working_folder(tmp_path, monkeypatch):
-    """`codegen ... --out .` in an empty folder: the folder cannot be renamed over, so the files
+    """`codegen ... --out .` in an empty folder: an existing folder is never removed, so the files
     are moved in one by one; nothing is left beside it."""
     import casadi as ca
 
