@@ -985,7 +985,7 @@ def simulate_waypoints(steps=None, out=None, plots=None, force=False, params=Non
                **({"identified": res["identified"]} if "identified" in res else {}),
                "backend": res["nonlinear"]["backend"], "files": []}
     if out is not None:
-        summary["files"].append(str(run.to_csv(out, overwrite=force)))
+        summary["files"].append(str(run.to_csv(out, force=force)))
     if folder is not None:
         from gnc_sym.derivations.mariner_report import plot_mission
 

@@ -48,8 +48,9 @@ from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, 
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
 from gnc_sym.control import saturate
+from gnc_sym.io import (Result, atomic_path, check_output_file, check_ranges, prepare_out_dir,
+                        resolve_params, savefig_atomic)
 from gnc_sym.linear import StateSpace, c2d
-from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.model import Model, interconnect
 from gnc_sym.models import uav
@@ -72,6 +73,14 @@ PARAMS = {
     "h_d": (150.0, "positive", "m", "desired altitude (the loop starts level at 100 m)"),
     "k1": (0.5, "positive", "1/s", "backstepping gain of z1 = h - h_d"),
     "k2": (2.0, "positive", "1/s", "backstepping gain of z2 = -w - alpha1"),
+}
+
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "Va": (1.0, 340.0, "m/s", "a subsonic airspeed"),
+    "h_d": (0.0, 5e3, "m", "a small UAV's altitude (the run lasts the rate-limited climb)"),
+    "k1": (1e-3, 1e3, "1/s", "a backstepping gain"),
+    "k2": (1e-3, 1e3, "1/s", "a backstepping gain"),
 }
 
 #: The printed solution's forms, shown beside the exact ones (ERRATA 16).
@@ -121,7 +130,7 @@ def _model():
 
 
 def _resolve(params):
-    return resolve_params(PARAMS, params)
+    return check_ranges(resolve_params(PARAMS, params), RANGES)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -452,6 +461,14 @@ def _loop_values(p, tr):
             "delta_t0": tr.delta_t, **{n: LOOP[n] for n in LOOP_P if n in LOOP}}
 
 
+def _trim(p):
+    """The wings-level trim at ``p['Va']``; no trim is a refusal naming ``Va``."""
+    try:
+        return uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    except DesignError as e:
+        raise DesignError(f"parameter 'Va': {e}") from None
+
+
 def _climb_time(p):
     """Duration (s) of the rate-limited part of the reference, LOOP['h0'] -> h_d at
     LOOP['hdot_max']: |h_d - h0| / hdot_max (the exam's 50 m step: 20 s)."""
@@ -476,7 +493,7 @@ def _prepare(params, steps=None, T=None):
     [p_true, p_ctrl, loop]).
     """
     p = _resolve(params)
-    tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    tr = _trim(p)
     pv = _model().param_values()
     x0 = np.concatenate([tr.x, [0.0, LOOP["h0"]]])
     dt = LOOP["dt"]
@@ -525,7 +542,10 @@ def run_altitude_step(params=None, steps=None, backend="c"):
     summary = {"h_final": float(res["h"][-1]), "h_error_final": float(err[-1]),
                "Va_error_final": float(Va[-1] - p["Va"]),
                "Va_error_max_last_10s": float(np.abs(Va[-int(10 / dt):] - p["Va"]).max()),
-               "settling_time_1m": t_settle, "delta_e_max_abs": float(np.abs(de_raw).max()),
+               "settling_time_1m": t_settle, **({} if math.isfinite(t_settle) else {
+                   "settling_time_1m_reason": "the altitude error is still above 1 m at the "
+                                              "end of the run"}),
+               "delta_e_max_abs": float(np.abs(de_raw).max()),
                "elevator_saturated": bool(np.abs(de_raw).max() > LOOP["delta_e_max"]),
                "steps": N, "dt": dt, "backend": res.backend}
     return {"result": res, "u": U, "Va": Va, "trim": tr, "params": p, "summary": summary}
@@ -782,7 +802,7 @@ def solve(params=None):
         No wings-level trim at Va (e.g. far below stall, or throttle > 1).
     """
     p = _resolve(params)
-    tr = uav.trim(p["Va"], model=_model(), h=LOOP["h0"])
+    tr = _trim(p)
     red = reduced_kinematics()
     vc = virtual_control_choice()
     d = backstepping_design()
@@ -919,7 +939,7 @@ def _plot_step(sim, path):
     fig.suptitle(f"Backstepping altitude step, Va = {p['Va']:g} m/s, k1 = {p['k1']:g}, k2 = {p['k2']:g}")
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.11, right=0.975, bottom=0.075, top=0.94, hspace=0.14)
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, force=True, dpi=110)
 
 
 def _plot_mc(mc, path):
@@ -944,7 +964,7 @@ def _plot_mc(mc, path):
     fig.subplots_adjust(left=0.075, right=0.96, bottom=0.17, top=0.86, wspace=0.22)
     fig.colorbar(sc, ax=ax[1], label="|h - h_d| (m)")
     fig.suptitle(f"2f Monte Carlo: {mc['runs']} runs, controller model ±{MC['spread']:.0%}")
-    fig.savefig(path, dpi=110)
+    savefig_atomic(fig, path, force=True, dpi=110)
 
 
 def report(result, fig_dir):
@@ -1057,17 +1077,22 @@ def _numpy_rhs():
 class _AltitudeScenario:
     """``uav-altitude``: altitude step on the full model, generated C."""
 
+    #: memory of a run per step (trajectory, step outputs and their work copies), for --steps
+    bytes_per_step = 1024
+
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
-        if out is not None:
-            refuse_existing_file(out, force)
+        if out is not None:   # every refusal before the run
+            check_output_file(out, force)
+        if plots is not None:
+            prepare_out_dir(plots, force, create=False)
         sim = run_altitude_step(params, steps=steps)
-        if out is not None:
-            sim["result"].to_csv(out, overwrite=True)
         summary = dict(sim["summary"])
         if plots is not None:
-            fig = prepare_out_dir(plots, force) / "uav_altitude.png"   # same rule as every scenario
+            fig = prepare_out_dir(plots, force=True) / "uav_altitude.png"   # checked above
             _plot_step(sim, fig)
             summary["figure"] = str(fig)
+        if out is not None:
+            sim["result"].to_csv(out, force=force)
         summary["params"] = sim["params"]
         summary["settled"] = bool(abs(summary["h_error_final"]) <= 1.0
                                   and abs(summary["Va_error_final"]) <= 1.0)
@@ -1104,16 +1129,26 @@ class _AltitudeScenario:
 class _MonteCarloScenario:
     """``uav-montecarlo``: the 2f Monte Carlo, serial against OpenMP (generated C)."""
 
+    bytes_per_step = 64   # final states only (fold): memory is not what bounds --steps here...
+    max_steps = 2 * 10 ** 9 // MC["runs"]   # ...the work is: runs x steps <= 2e9 RK4 steps
+    max_steps_why = (f"{MC['runs']} runs x steps must stay <= 2e9 RK4 steps, about an hour on "
+                     "one core")
+
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
+        if out is not None:   # every refusal before the run
+            check_output_file(out, force)
+        if plots is not None:
+            prepare_out_dir(plots, force, create=False)
         T = steps * LOOP["dt"] if steps else None
         mc = monte_carlo_robustness(params, T=T)
         if plots is not None:
-            fig = prepare_out_dir(plots, force) / "uav_montecarlo.png"   # same rule as every scenario
+            fig = prepare_out_dir(plots, force=True) / "uav_montecarlo.png"   # checked above
             _plot_mc(mc, fig)
         if out is not None:
-            refuse_existing_file(out, force)
-            np.savetxt(out, np.column_stack([mc["factors"], mc["errors"]]), delimiter=",",
-                       header=",".join([*MC["perturbed"], "h_error"]), comments="", fmt="%.17g")
+            with atomic_path(out, force=force) as tmp:
+                np.savetxt(tmp, np.column_stack([mc["factors"], mc["errors"]]), delimiter=",",
+                           header=",".join([*MC["perturbed"], "h_error"]), comments="",
+                           fmt="%.17g")
         return {k: v for k, v in mc.items() if k not in ("errors", "factors")}
 
     #: Repetitions of each of the serial and the OpenMP run in the benchmark (alternated).
@@ -1247,6 +1282,7 @@ def export_law(out_dir, force=False, params=None):
         The files written.
     """
     p = _resolve(params)
+    prepare_out_dir(out_dir, force, create=False)   # refused before the analysis
     header = _example_header(p, internal_dynamics(p))
     cl = closed_loop()
     m = _model()

@@ -33,8 +33,9 @@ import numpy as np
 
 from gnc_sym import codegen
 from gnc_sym import estimation as est
-from gnc_sym.errors import ParameterError
-from gnc_sym.io import Result, prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir, resolve_params,
+                        savefig_atomic)
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -60,6 +61,19 @@ PARAMS = {
     "omega_ins": (0.3, "positive", "rad/s", "natural frequency of the INS error dynamics (3e)"),
     "zeta_ins": (0.8, "positive", "", "relative damping of the INS error dynamics (3e)"),
 }
+
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "var_gnss": (1e-12, 1e12, "m^2", "a GNSS noise variance"),
+    "var_acc": (1e-16, 1e8, "(m/s^2)^2", "an accelerometer noise variance"),
+    "q_v": (1e-20, 1e8, "(m/s^2)^2 s", "a process-noise intensity"),
+    "q_b": (1e-24, 1e8, "(m/s^3)^2 s", "a bias random-walk intensity"),
+    "omega_ins": (1e-4, 1e2, "rad/s", "an INS error-dynamics frequency below the 100 Hz IMU rate"),
+    "zeta_ins": (1e-3, 1e3, "", "a relative damping"),
+}
+#: Eigenvalues of a mass matrix incl. added mass (kg) and largest |entry| of D (kg/s) admitted.
+M_RANGE = (1e-6, 1e12)
+D_MAX = 1e12
 
 H_IMU = 0.01          # s, 100 Hz IMU and filter rate
 T_GNSS = 1.0          # s, 1 Hz GNSS
@@ -89,6 +103,13 @@ def _parse_matrix(name, value):
         except ValueError:
             raise ParameterError(name, "must be a 3x3 matrix, e.g. [[1,0,0],[0,1,0],[0,0,1]]",
                                  value) from None
+
+        def numbers_only(v):   # JSON text: "1" or true are not numbers
+            if isinstance(v, list):
+                return all(numbers_only(e) for e in v)
+            return isinstance(v, (int, float)) and not isinstance(v, bool)
+        if not numbers_only(value):
+            raise ParameterError(name, "must be a 3x3 matrix of numbers", value)
     return value
 
 
@@ -101,7 +122,7 @@ def resolve(params=None):
     params = dict(params or {})
     M = _parse_matrix("M", params.pop("M")) if "M" in params else None
     D = _parse_matrix("D", params.pop("D")) if "D" in params else None
-    P = resolve_params(PARAMS, params)
+    P = check_ranges(resolve_params(PARAMS, params), RANGES)
     if abs(math.cos(P["theta"])) < 1e-6:
         raise ParameterError("theta", "must not be ±pi/2 (the Euler-angle singularity of T(Θ))",
                              P["theta"])
@@ -110,7 +131,28 @@ def resolve(params=None):
     else:
         d_M, d_D = nav.remus100_MD(U0)
         M, D = nav.check_M_D(d_M if M is None else M, d_D if D is None else D)
+        _check_mass_damping(M, D)
     return P, M, D
+
+
+def _check_mass_damping(M, D):
+    """M symmetric positive definite (a kinetic energy ½ νᵀMν > 0, [F21] §3.1, property of the
+    rigid-body and added-mass matrices), its eigenvalues and D's entries of physical size."""
+    scale = max(float(np.abs(M).max()), 1e-300)
+    if float(np.abs(M - M.T).max()) > 1e-9 * scale:
+        raise ParameterError("M", "must be symmetric (M = M^T: a mass matrix incl. added mass)",
+                             np.asarray(M).tolist())
+    eig = np.linalg.eigvalsh(0.5 * (M + M.T))
+    if eig[0] <= 0:
+        raise ParameterError("M", "must be positive definite (the kinetic energy v^T M v / 2 > 0)",
+                             f"eigenvalues {eig.tolist()}")
+    lo, hi = M_RANGE
+    if eig[0] < lo or eig[-1] > hi:
+        raise ParameterError("M", f"must have eigenvalues within [{lo:g}, {hi:g}] kg (a vehicle's "
+                             "mass and added mass)", f"eigenvalues {eig.tolist()}")
+    if float(np.abs(D).max()) > D_MAX:
+        raise ParameterError("D", f"must have entries of magnitude <= {D_MAX:g} kg/s (a linear "
+                             "damping)", float(np.abs(D).max()))
 
 
 def models(M=None, D=None):
@@ -291,7 +333,11 @@ def _filters(P, mods):
     r_acc = P["var_acc"] + P["q_v"] / H_IMU * np.diag(F @ F.T)[3:6]
     r = np.concatenate([[P["var_gnss"]] * 3, r_acc])
     kf = est.ltv_kalman_filter(ltv, H_IMU, Qc, r)
-    ins = ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"])
+    try:
+        ins = ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"])
+    except DesignError as e:   # the certificate depends on both: name them
+        raise DesignError(f"parameters 'omega_ins' = {P['omega_ins']:g} rad/s and 'zeta_ins' = "
+                          f"{P['zeta_ins']:g}: {e}") from None
     obs = ins.pop("observer_step")   # the INS observer 3f runs is the one 3e analyses
     return kf, obs, ins
 
@@ -435,14 +481,42 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
            "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"), "ins_x": get("ins_x"),
            "backend": res0.backend}
     if not np.all(np.isfinite(nees_runs)):
-        from gnc_sym.errors import SimulationError
-        raise SimulationError("ins-kf: the run produced NaN/Inf")
+        _nonfinite_report(nees_runs, res0.outputs, t)
     nees_mc = np.mean(nees_runs, axis=0)
     out["nees_mc"] = nees_mc
     out["ns_per_step"] = _estimator_cost(kf, obs, backend=backend)
     out.update(_metrics(out, nees_mc, runs, outage))
     out["ins_design"] = ins
     return out
+
+
+def _nonfinite_report(nees_runs, outputs, t):
+    """Raise SimulationError naming the first step, its time, the runs and (run 0, whose
+    ``outputs`` are by name) the states that became NaN/Inf (like the ship's report from
+    gnc_sym.simulate)."""
+    from gnc_sym.errors import SimulationError
+
+    bad = ~np.isfinite(nees_runs)
+    k = int(np.argmax(bad.any(axis=0)))
+    runs_bad = np.flatnonzero(bad[:, k])
+    names = {"x_true": [f"true_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS],
+             "kf_x": [f"kf_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS],
+             "ins_x": [f"ins_{n}" for n in nav.POSITION + nav.VELOCITY_N]}
+    detail, first = "", None
+    for out, arr in outputs.items():
+        a = np.asarray(arr).reshape(len(arr), -1)
+        rows_bad = ~np.isfinite(a).all(axis=1)
+        if rows_bad.any() and (first is None or int(np.argmax(rows_bad)) < first[0]):
+            k0 = int(np.argmax(rows_bad))
+            labels = names.get(out, [])
+            cols = np.flatnonzero(~np.isfinite(a[k0]))
+            first = (k0, [labels[c] if c < len(labels) else f"{out}[{c}]" for c in cols][:6])
+    if first is not None:
+        detail = f"; run 0 first at step {first[0]} (t = {t[first[0]]:.6g} s) in {', '.join(first[1])}"
+    raise SimulationError(
+        f"ins-kf: NaN/Inf at step {k} (t = {t[k]:.6g} s) in the NEES of run(s) "
+        f"{', '.join(map(str, runs_bad[:5]))}{' ...' if len(runs_bad) > 5 else ''} of "
+        f"{nees_runs.shape[0]}{detail}")
 
 
 def _rmse(e):
@@ -722,7 +796,7 @@ def figures(run, fig_dir, outage=OUTAGE):
         ax.set_xlabel("t (s)")
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.085, top=0.97, wspace=0.2, hspace=0.16)
-    fig.savefig(fig_dir / "p3_errors.png", dpi=100)
+    savefig_atomic(fig, fig_dir / "p3_errors.png", force=True, dpi=100)
     files.append("p3_errors.png")
     fig = Figure(figsize=(8, 5))
     axs = fig.subplots(2, 1, sharex=True)
@@ -744,7 +818,7 @@ def figures(run, fig_dir, outage=OUTAGE):
     axs[1].set_ylim(0, 3 * nb[1])
     # fixed margins: tight_layout would draw the figure twice
     fig.subplots_adjust(left=0.1, right=0.98, bottom=0.12, top=0.97, hspace=0.1)
-    fig.savefig(fig_dir / "p3_bias_nees.png", dpi=100)
+    savefig_atomic(fig, fig_dir / "p3_bias_nees.png", force=True, dpi=100)
     files.append("p3_bias_nees.png")
     return files
 
@@ -836,18 +910,23 @@ def report(result, fig_dir):
 class InsKfScenario:
     """``ins-kf``: the 3f run (truth, LTV KF, INS observer) with figures; bench of the KF step."""
 
+    #: memory per IMU step (truth, filter state and covariance, observer, their copies), --steps
+    bytes_per_step = 8192
+
     def simulate(self, steps=None, out=None, plots=None, force=False, params=None):
         """Run 3f (``steps`` IMU steps, default 300 s), write CSV ``out`` and figures ``plots``."""
         P, M, D = resolve(params)
         duration = DURATION if steps is None else steps * H_IMU
-        if out is not None:
-            refuse_existing_file(out, force)
+        if out is not None:   # every refusal before the run
+            check_output_file(out, force)
         if plots is not None:
-            prepare_out_dir(plots, force)
+            prepare_out_dir(plots, force, create=False)
         outage = OUTAGE if duration > OUTAGE[1] else (duration / 2, 0.7 * duration)
         run = run_estimators(P, M, D, duration=duration, outage=outage)
+        if plots is not None:
+            prepare_out_dir(plots, force=True)
         if out is not None:
-            with open(out, "w", newline="") as fh:
+            with atomic_write(out, force=force, newline="") as fh:   # whole or not at all
                 w = csv.writer(fh)
                 w.writerow(["t"] + [f"true_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS][:9]
                            + [f"kf_{n}" for n in nav.POSITION + nav.VELOCITY_B + nav.BIAS]

@@ -36,9 +36,10 @@ import numpy as np
 from gnc_sym import codegen, simulate as sim
 from gnc_sym.control import pd_heading
 from gnc_sym.design import omega_n_from_bandwidth
-from gnc_sym.errors import GncError, OutputExistsError, ParameterError
+from gnc_sym.errors import DesignError, GncError, ParameterError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
-from gnc_sym.io import prepare_out_dir, refuse_existing_file, resolve_params
+from gnc_sym.io import (check_output_file, check_ranges, prepare_out_dir, resolve_params,
+                        savefig_atomic)
 from gnc_sym.kinematics import ssa
 from gnc_sym.model import interconnect
 from gnc_sym.models import ship
@@ -62,6 +63,18 @@ PARAMS = {
     "omega_b": (0.3, "positive", "rad/s", "heading-loop bandwidth (-3.01 dB)"),
     "delta_max_deg": (35.0, "positive", "deg", "rudder limit"),
     "h": (0.1, "positive", "s", "RK4 step"),
+}
+#: Physically sensible magnitudes, checked up front (gnc_sym.io.check_ranges).
+RANGES = {
+    "T": (1e-3, 1e5, "s", "a ship's Nomoto time constant"),
+    "K": (1e-6, 1e3, "1/s", "a ship's Nomoto gain"),
+    "U": (1e-4, 1e3, "m/s", "a vessel's forward speed"),
+    "Delta": (1e-3, 1e7, "m", "a lookahead distance"),
+    "R": (1e-3, 1e7, "m", "an acceptance radius"),
+    "zeta": (1e-3, 1e3, "", "a relative damping"),
+    "omega_b": (1e-6, 1e3, "rad/s", "a heading-loop bandwidth"),
+    "delta_max_deg": (1e-6, 90.0, "deg", "a rudder limit"),
+    "h": (1e-6, 10.0, "s", "an RK4 step"),
 }
 DEFAULT_STEPS = 20000       # 2000 s: more than one lap of the 8 km square at 5 m/s
 BENCH_STEPS = 1_000_000     # one call of the generated C
@@ -145,8 +158,12 @@ def closed_loop_step(wpm, h, outputs=("delta",)):
 
 def _resolve(params):
     """Scenario parameters (defaults + overrides, checked) and the derived design."""
-    P = resolve_params(PARAMS, params)
-    wn, Kp, Kd = pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
+    P = check_ranges(resolve_params(PARAMS, params), RANGES)
+    try:
+        wn, Kp, Kd = pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
+    except DesignError as e:   # a joint condition: name every parameter in it
+        raise DesignError(f"{e}; 2*zeta*omega_n*T > 1 involves 'zeta' = {P['zeta']:g}, "
+                          f"'omega_b' = {P['omega_b']:g} rad/s and 'T' = {P['T']:g} s") from None
     P.update(omega_n=wn, Kp=Kp, Kd=Kd, delta_max=math.radians(P["delta_max_deg"]))
     return P
 
@@ -230,10 +247,10 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
     steps = _check_steps(steps, DEFAULT_STEPS)
     P = _resolve(params)
     wpm = _waypoint_manager(P)
-    if out is not None:
-        refuse_existing_file(out, force)
+    if out is not None:   # every refusal before the run
+        check_output_file(out, force)
     if plots is not None:
-        plot_dir = prepare_out_dir(plots, force)
+        plot_dir = prepare_out_dir(plots, force, create=False)
     res = _run(wpm, P, steps)
     X = res.x
     y_e = _cross_track(wpm, X)
@@ -246,9 +263,9 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
         "files": [],
     }
     if out is not None:
-        summary["files"].append(str(res.to_csv(out, overwrite=force)))
+        summary["files"].append(str(res.to_csv(out, force=force)))
     if plots is not None:
-        summary["files"] += _plots(res, y_e, wpm, plot_dir)
+        summary["files"] += _plots(res, y_e, wpm, prepare_out_dir(plot_dir, force=True))
     return summary
 
 
@@ -269,7 +286,7 @@ def _plots(res, y_e, wpm, folder):
     ax.set(xlabel="E (m)", ylabel="N (m)", aspect="equal", title="Track")
     ax.legend(loc="best")
     files.append(folder / "track.png")
-    fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+    savefig_atomic(fig, files[-1], force=True, dpi=120, bbox_inches="tight")
     plt.close(fig)
     for name, data, label, t in (
             ("cross_track", y_e, "y_e (m)", res.t),
@@ -279,7 +296,7 @@ def _plots(res, y_e, wpm, folder):
         ax.set(xlabel="t (s)", ylabel=label, title=name.replace("_", "-"))
         ax.grid(True, alpha=0.3)
         files.append(folder / f"{name}.png")
-        fig.savefig(files[-1], dpi=120, bbox_inches="tight")
+        savefig_atomic(fig, files[-1], force=True, dpi=120, bbox_inches="tight")
         plt.close(fig)
     return [str(f) for f in files]
 
@@ -616,15 +633,13 @@ def export_autopilot(out_dir, force=False):
     Raises
     ------
     OutputExistsError
-        ``out_dir`` is not empty and ``force`` is false.
+        ``out_dir`` is a file, or is not empty and ``force`` is false.
 
     Returns
     -------
     list of str: the files written.
     """
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        raise OutputExistsError(f"output folder '{out}' is not empty; use --force to write into it")
+    out = prepare_out_dir(out_dir, force, create=False)   # a file, or a non-empty folder: refused
     P = _resolve(None)
     x, a, b = ca.SX.sym("x", 4), ca.SX.sym("wp_k", 2), ca.SX.sym("wp_k1", 2)
     delta = autopilot_law(x, a, b, P["Kp"], P["Kd"], P["Delta"], P["delta_max"])[0]
@@ -637,5 +652,6 @@ def export_autopilot(out_dir, force=False):
 
 
 SCENARIOS = {"ship-waypoints": SimpleNamespace(simulate=simulate, bench=bench, params=PARAMS,
-                                               doc=__doc__.splitlines()[0])}
+                                               doc=__doc__.splitlines()[0],
+                                               bytes_per_step=512)}   # memory per step, --steps
 CODEGEN = {"ship-autopilot": export_autopilot}

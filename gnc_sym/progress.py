@@ -23,12 +23,21 @@ import contextlib
 import os
 import sys
 
-__all__ = ["DELAY_S", "set_quiet", "is_quiet", "bar", "steps"]
+__all__ = ["DELAY_S", "set_quiet", "set_stream", "is_quiet", "bar", "steps"]
 
 #: Seconds a run must last before its bar is drawn (the brief: runs expected to last > ~2 s).
 DELAY_S = 2.0
 
 _QUIET = False
+#: Where bars are drawn: ``None`` is ``sys.stderr``; the CLI sets the terminal's own stderr here,
+#: since it holds back ``sys.stderr`` while a command runs (one-line refusals).
+_STREAM = None
+
+
+def set_stream(stream) -> None:
+    """Draw bars on ``stream`` (a text file whose ``isatty`` decides whether they show)."""
+    global _STREAM
+    _STREAM = stream
 
 
 def set_quiet(quiet: bool = True) -> None:
@@ -93,7 +102,8 @@ def bar(total=None, desc="", unit="it", enabled=None):
         delay = float(os.environ.get("GNC_SYM_PROGRESS_DELAY", DELAY_S))
     except ValueError:
         delay = DELAY_S
-    b = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None, delay=delay,
+    b = tqdm(total=total, desc=desc, unit=unit, file=_STREAM or sys.stderr, disable=None,
+             delay=delay,
              leave=False, dynamic_ncols=True)
     try:
         yield b

@@ -38,7 +38,7 @@ import numpy as np
 
 from gnc_sym import codegen
 from gnc_sym.errors import ParameterError, SimulationError
-from gnc_sym.io import refuse_existing_file
+from gnc_sym.io import atomic_path
 
 __all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
            "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun"]
@@ -280,18 +280,21 @@ class SimResult:
         """Final state as ``{name: float}``."""
         return {n: float(v) for n, v in zip(self.names, self.x[-1])}
 
-    def to_csv(self, path, overwrite: bool = False) -> Path:
-        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``).
+    def to_csv(self, path, force: bool = False, overwrite: bool | None = None) -> Path:
+        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``), whole or not at all.
 
-        Refuses an existing file unless ``overwrite`` (raises :class:`OutputExistsError`).
+        Refuses an existing file unless ``force`` (``overwrite`` is its older name), a folder or a
+        missing folder (raises :class:`OutputExistsError` before writing anything); the rows go
+        to a temporary file beside ``path`` that is renamed onto it when complete
+        (:func:`gnc_sym.io.atomic_path`).
         """
+        if overwrite is not None:
+            force = bool(overwrite) or force
         path = Path(path)
-        refuse_existing_file(path, force=overwrite)
-        data = np.column_stack([self.t, self.x])
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        np.savetxt(tmp, data, delimiter=",", fmt="%.17g", header=",".join(["t", *self.names]),
-                   comments="")
-        os.replace(tmp, path)
+        with atomic_path(path, force=force) as tmp:
+            data = np.column_stack([self.t, self.x])
+            np.savetxt(tmp, data, delimiter=",", fmt="%.17g",
+                       header=",".join(["t", *self.names]), comments="")
         return path
 
 
@@ -561,6 +564,7 @@ def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, d
 
 def _build(f: ca.Function, backend: str, openmp: bool = False) -> tuple[ca.Function, str]:
     if backend == "vm":
+        codegen.note_reuse("vm")
         return f, "vm"
     g = codegen.compile_function(f, openmp=openmp)
     return g, ("vm" if g is f else "c")
@@ -577,6 +581,8 @@ def _cached(key, build):
     hit = _RUN_CACHE.pop(key, None)
     if hit is None:
         hit = build()
+    else:
+        codegen.note_reuse(hit[-1])   # what last_compile_was_cache_hit reports
     _RUN_CACHE[key] = hit
     while len(_RUN_CACHE) > _RUN_CACHE_SIZE:
         _RUN_CACHE.pop(next(iter(_RUN_CACHE)))
@@ -780,13 +786,13 @@ def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
     key = ("run", hash(step), openmp)
     hit = _RUN_CACHE.get(key)
     if hit is not None:
-        codegen.stats().last_cache_hit = True
+        codegen.note_reuse("c")   # built in this process: counts as a cache hit
         return hit[1]
     prefix = f"gnc_{dense.name()}"
     lib = codegen.build_library([dense], name=prefix, openmp=openmp,
-                                extra_source=_driver_source(dense, prefix))
-    if lib is None:
-        codegen.compile_functions([dense])  # no compiler: the one fallback warning
+                                extra_source=_driver_source(dense, prefix),
+                                symbols=[f"{prefix}_run", f"{prefix}_mc"])
+    if lib is None:   # no compiler or no usable library: warned once, the VM runs
         return None
     run = CompiledRun(dense, lib, prefix, openmp)
     _cached(key, lambda: (step, run))

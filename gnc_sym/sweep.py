@@ -406,6 +406,7 @@ def _load(art: Artefact):
             raise GncError(f"sweep artefact {art.cname}: the C text does not match its digest "
                            f"{art.digest[:12]} (corrupted in transit)")
         lib_path = codegen.compile_source(art.source, art.cname, flags=COMPILE_FLAGS,
+                                          symbols=[f"{art.cname}_chunk"],
                                           openmp=True)
         lib = ctypes.CDLL(str(lib_path))
         fn = getattr(lib, f"{art.cname}_chunk")
