@@ -255,7 +255,7 @@ def export_struct_api(out_dir, prefix, func, inputs, outputs, params, checks=Non
     """
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        raise OutputExistsError(f"output folder '{out}' is not empty; use --force to write into it")
+        raise OutputExistsError(f"output folder '{out}' is not empty; pass force=True to write into it")
     if not out.parent.is_dir():
         raise ParameterError("out", "folder must exist", str(out.parent))
     files = struct_api_sources(prefix, func, inputs, outputs, params, checks)

@@ -391,7 +391,8 @@ def main(argv=None):
         try:
             status = args.func(args)
         except GncError as e:
-            error, status = _one_line(e), 2
+            msg = e.cli_message() if hasattr(e, "cli_message") else str(e)
+            error, status = _one_line(msg), 2
         except BrokenPipeError:  # e.g. `gnc-sym solve | head`: the reader left, not an error of ours
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             status = 0

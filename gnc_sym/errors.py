@@ -31,7 +31,15 @@ class SimulationError(GncError, RuntimeError):
 
 
 class OutputExistsError(GncError, FileExistsError):
-    """Refusal to write into a non-empty folder without ``force``."""
+    """Refusal to write into a non-empty folder (or over a file) without ``force``.
+
+    The message speaks Python (``pass force=True``); :meth:`cli_message` is the same refusal for
+    a command-line user (``use --force``).
+    """
+
+    def cli_message(self):
+        """The message as the CLI prints it: the Python keyword becomes the flag."""
+        return str(self).replace("pass force=True", "use --force")
 
 
 class ModelError(GncError, ValueError):

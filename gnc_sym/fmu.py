@@ -490,7 +490,7 @@ def check_output_path(path, force=False):
     if path.is_dir():
         raise OutputExistsError(f"output '{path}' is a folder")
     if path.exists() and not force:
-        raise OutputExistsError(f"file '{path}' exists; use --force to overwrite it")
+        raise OutputExistsError(f"file '{path}' exists; pass force=True to overwrite it")
     return path
 
 

@@ -190,7 +190,7 @@ def prepare_out_dir(path, force=False, create=True):
     if p.exists() and not p.is_dir():
         raise OutputExistsError(f"output '{p}' is a file, not a folder")
     if p.is_dir() and any(p.iterdir()) and not force:
-        raise OutputExistsError(f"output folder '{p}' is not empty; use --force to write into it")
+        raise OutputExistsError(f"output folder '{p}' is not empty; pass force=True to write into it")
     if not p.exists():
         parent = _existing_ancestor(p)
         if not os.access(parent, os.W_OK):
@@ -223,7 +223,7 @@ def check_output_file(path, force=False) -> Path:
     if p.is_dir():
         raise OutputExistsError(f"output '{p}' is a folder, not a file")
     if p.exists() and not force:
-        raise OutputExistsError(f"file '{p}' exists; use --force to overwrite it")
+        raise OutputExistsError(f"file '{p}' exists; pass force=True to overwrite it")
     parent = p.absolute().parent
     if not parent.is_dir():
         raise OutputExistsError(f"cannot write '{p}': folder '{p.parent}' does not exist")

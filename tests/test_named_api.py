@@ -235,3 +235,19 @@ def test_readme_own_vehicle_example_runs_and_settles(private_cache, capsys):
     exec(compile(code, "README.md", "exec"), ns)
     assert ns["res"]["psi"][-1] == pytest.approx(0.5, abs=1e-3)
     assert ns["res"].params["T"] == 30.0
+
+
+def test_python_api_speaks_python_and_the_cli_speaks_cli(tmp_path, capsys):
+    """The same refusal: `force=True` from Python, `--force` from the command line."""
+    from gnc_sym.cli import main
+    from gnc_sym.errors import OutputExistsError
+    from gnc_sym.io import refuse_existing_file
+    f = tmp_path / "a.csv"
+    f.write_text("keep me\n")
+    with pytest.raises(OutputExistsError, match=r"pass force=True") as err:
+        refuse_existing_file(f)
+    assert "--force" not in str(err.value)
+    assert main(["simulate", "ship-waypoints", "--steps", "10", "--out", str(f)]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "use --force" in line and "force=True" not in line and len(line.splitlines()) == 1
+    assert f.read_text() == "keep me\n"

@@ -164,7 +164,7 @@ def test_csv_one_row_per_run_written_whole_and_never_overwritten(tmp_path):
     assert rows[0] == ["run", "k", "c", "x_N", "log_x_N", "failure"] and len(rows) == 7
     assert [float(v) for v in rows[3][1:3]] == [r.params["k"][2], r.params["c"][2]]  # %.17g
     assert all("log_x_N" in row[-1] for row in rows[1:])              # x_N < 0: log fails
-    with pytest.raises(GncError, match="--force"):
+    with pytest.raises(GncError, match="pass force=True"):   # the Python API speaks Python
         r.to_csv(out)
     r.to_csv(out, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.csv"]   # no temporary left
