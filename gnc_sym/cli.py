@@ -168,7 +168,9 @@ def cmd_solve(args):
         sys.stdout.write("\n")
     elif not args.report:
         for n in problems:
-            print(problem_module(n).text(results[n]))
+            from .report import presentation_module
+
+            print(presentation_module(n).text(results[n]))
     return 0
 
 

@@ -31,9 +31,20 @@ ERRATA_NOTE = ("ERRATA n refers to entry n of the errata of the exam's printed s
 _JOBS = None   # (results, fig_dir) inherited by the forked workers of _sections
 
 
+def presentation_module(n):
+    """Where problem ``n``'s ``text`` and ``report`` live: ``gnc_sym.derivations.problem<n>_report``
+    when the problem keeps its presentation apart from its derivation (docs/PROTOCOL.md), else
+    the derivation module itself."""
+    try:
+        return importlib.import_module(f"gnc_sym.derivations.problem{n}_report")
+    except ModuleNotFoundError as e:
+        if e.name != f"gnc_sym.derivations.problem{n}_report":
+            raise
+        return importlib.import_module(f"gnc_sym.derivations.problem{n}")
+
+
 def _section(n, results, figs):
-    mod = importlib.import_module(f"gnc_sym.derivations.problem{n}")
-    return mod.report(results[n], figs)
+    return presentation_module(n).report(results[n], figs)
 
 
 def _section_job(n):

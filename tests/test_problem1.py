@@ -13,6 +13,7 @@ import sympy as sp
 
 from gnc_sym.cli import main
 from gnc_sym.derivations import problem1 as p1
+from gnc_sym.derivations import problem1_report as p1r
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import to_jsonable
 
@@ -333,10 +334,10 @@ def test_cli_json_with_set(capsys):
 
 # ------------------------------------------------------------------------------------------ text, report
 def test_text_and_report(exam, tmp_path):
-    t = p1.text(exam)
+    t = p1r.text(exam)
     for k in ("1a", "1b", "1c", "1d", "1e", "1f", "1g", "1h"):
         assert k in t
-    md = p1.report(exam, tmp_path)
+    md = p1r.report(exam, tmp_path)
     import re
 
     figs = re.findall(r"\(figures/([\w.-]+\.png)\)", md)
@@ -376,7 +377,7 @@ def test_report_draws_1h_from_result_data(exam, tmp_path, monkeypatch):
         raise AssertionError("report() simulated the mission again")
 
     monkeypatch.setattr(p1, "waypoint_mission", no_second_run)
-    md = p1.report(exam, tmp_path)
+    md = p1r.report(exam, tmp_path)
     assert (tmp_path / "p1_mission.png").stat().st_size > 1000
     assert "corners included" in md and "once the first leg is acquired" not in md
     assert "data" not in to_jsonable(exam) and "mission" not in json.dumps(to_jsonable(exam))

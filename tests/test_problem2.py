@@ -7,6 +7,7 @@ import pytest
 import sympy as sp
 
 from gnc_sym.derivations import problem2 as P2
+from gnc_sym.derivations import problem2_report as P2r
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import to_jsonable
 
@@ -227,7 +228,7 @@ def test_report_draws_from_result_data(res, tmp_path, monkeypatch):
         monkeypatch.setattr(P2, name, no_second_run)
     assert not hasattr(P2, "_MC_CACHE")
     assert len(res.data["mc"]["errors"]) == res["2f"]["runs"] >= 1000
-    md = P2.report(res, tmp_path)
+    md = P2r.report(res, tmp_path)
     for png in ("p2_altitude_step.png", "p2_montecarlo.png"):
         assert (tmp_path / png).stat().st_size > 1000
     assert r"\dot\alpha_1" in md and "1 dot" not in md

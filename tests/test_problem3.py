@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from gnc_sym.derivations import problem3 as p3
+from gnc_sym.derivations import problem3_report as p3r
 from gnc_sym.errors import ParameterError
 from gnc_sym.io import to_jsonable
 
@@ -139,10 +140,10 @@ def test_covariance_stays_spd_over_a_million_steps():
 
 
 def test_report_and_text(result, tmp_path):
-    md = p3.report(result, tmp_path)
+    md = p3r.report(result, tmp_path)
     assert "3f" in md and (tmp_path / "p3_errors.png").exists()
     assert (tmp_path / "p3_bias_nees.png").exists()
-    assert "Problem 3" in p3.text(result)
+    assert "Problem 3" in p3r.text(result)
 
 
 @pytest.mark.parametrize("params, name", [
@@ -166,7 +167,7 @@ def test_report_draws_from_result_data(result, tmp_path, monkeypatch):
         raise AssertionError("report() ran the estimators again")
 
     monkeypatch.setattr(p3, "run_estimators", no_second_run)
-    p3.report(result, tmp_path)
+    p3r.report(result, tmp_path)
     assert (tmp_path / "p3_errors.png").stat().st_size > 1000
     assert "run" in result.data and "run" not in to_jsonable(result)
 

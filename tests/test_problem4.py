@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from gnc_sym.derivations import problem4
+from gnc_sym.derivations import problem4_report
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import Result, to_jsonable
 from gnc_sym.models import ship_hydro as hydro
@@ -182,10 +183,10 @@ def test_parameter_errors(name, value, rule):
 
 
 def test_text_and_report(res, tmp_path):
-    txt = problem4.text(res)
+    txt = problem4_report.text(res)
     for k, ans in (("4a", "YES"), ("4b", "YES"), ("4c", "NO"), ("4d", "NO"), ("4e", "YES")):
         assert f"{k}  {ans}" in txt
-    md = problem4.report(res, tmp_path)
+    md = problem4_report.report(res, tmp_path)
     for k in ("4a", "4b", "4c", "4d", "4e"):
         assert f"### {k}" in md
     assert "ERRATA 23" in md and "ERRATA 24" in md
