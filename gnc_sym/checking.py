@@ -33,6 +33,7 @@ import numpy as np
 import sympy
 
 from .errors import ParameterError
+from .model import check_value
 from .symbolic import sympy_str, to_sympy
 
 __all__ = ["FUNCTIONS", "param_symbols", "operating_point", "select", "subsystem",
@@ -85,12 +86,7 @@ def operating_point(model, at=None, x0=None, u0=None):
     x = np.zeros(len(xs)) if x0 is None else _vector("x0", xs, x0)
     u = np.zeros(len(us)) if u0 is None else _vector("u0", us, u0)
     for k, val in (at or {}).items():
-        try:
-            val = float(val)
-        except (TypeError, ValueError):
-            raise ParameterError(k, "must be a number", val) from None
-        if not math.isfinite(val):
-            raise ParameterError(k, "must be a finite number", val)
+        val = check_value(k, val, "real")   # a finite number, or ParameterError naming it
         if k in xs:
             x[xs.index(k)] = val
         elif k in us:

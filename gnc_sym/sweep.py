@@ -114,13 +114,7 @@ class Normal:
 
 
 def _finite(name, v):
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        raise ParameterError(name, "must be a number", v) from None
-    if not math.isfinite(v):
-        raise ParameterError(name, "must be finite", v)
-    return v
+    return check_value(name, v, "real")   # a finite number, or ParameterError naming it
 
 
 def check_range(name, dist, domain="real"):

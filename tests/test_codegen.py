@@ -168,7 +168,7 @@ def test_export_refuses_non_empty_folder_without_force(tmp_path):
     with pytest.raises(OutputExistsError) as err:
         codegen.export_standalone(f, out, "demo", "int main(void) { return 0; }\n")
     msg = str(err.value)
-    assert str(out) in msg and "--force" in msg and "\n" not in msg
+    assert str(out) in msg and "pass force=True" in msg and "\n" not in msg
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
     codegen.export_standalone(f, out, "demo", "int main(void) { return 0; }\n", force=True)
     assert (out / "notes.txt").read_text() == "keep me"
