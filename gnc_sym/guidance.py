@@ -88,23 +88,24 @@ def path_errors(N, E, wp_k, wp_k1):
     return s, y_e, chi_p
 
 
-def los_proportional(y_e, Kp):
+def los_proportional(y_e, Kp_los):
     """Proportional LOS law ψ_d = atan(−K_p y_e) (exam 1e; [F21] §12.4.2 with K_p = 1/Δ).
 
     Parameters
     ----------
     y_e : float or casadi symbol
         Cross-track error (m) relative to a path along the x-axis (χ_p = 0).
-    Kp : float or casadi symbol
-        LOS gain (1/m), > 0 for a stable loop.
+    Kp_los : float or casadi symbol
+        LOS gain K_p (1/m), > 0 for a stable loop (named ``Kp_los`` throughout gnc_sym, so that
+        it is never confused with the heading autopilot's ``Kp``).
 
     Returns
     -------
     psi_d : desired heading (rad), in (−π/2, π/2).
     """
-    if _is_sym(y_e, Kp):
-        return ca.atan(-Kp * y_e)
-    return math.atan(-_f(Kp) * _f(y_e))
+    if _is_sym(y_e, Kp_los):
+        return ca.atan(-Kp_los * y_e)
+    return math.atan(-_f(Kp_los) * _f(y_e))
 
 
 def los_lookahead(y_e, chi_p, Delta):
