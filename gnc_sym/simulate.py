@@ -909,18 +909,20 @@ def model_step(model, h, hold=(), name=None) -> Step:
     missing = [n for n in model.state_names if n not in model._f]
     if missing:
         raise ModelError(f"model '{model.name}': no dynamics for states {missing}")
-    y_keep = model.resolve(ca.vertcat(*model.outputs.values()), keep=hold) if model.outputs \
-        else ca.SX(0, 1)
-    s_def = ca.vertcat(*[model.resolve(model.signals[s][1]) for s in hold]) if hold \
-        else ca.SX(0, 1)
+    # the held signals and the outputs at the start of the step, from one evaluation at x⁺ (one
+    # call: their common subexpressions, e.g. the guidance inside the rudder command, are
+    # computed once); an output equal to a held signal is that same value
+    raw = [model.signals[s][1] for s in hold] + list(model.outputs.values())
+    both = model.resolve(ca.vertcat(*raw)) if raw else ca.SX(0, 1)   # one substitution: shared
+    s_def, y_full = both[:len(hold)], both[len(hold):]
     if model.updates:
         x_plus = ca.vertcat(*[model.resolve(model.updates[n]) if n in model.updates
                               else model.sym(n) for n in model.state_names])
     else:
         x_plus = x
     F = ca.Function("f_held", [x, u, p, S], [f_keep])
-    s_k = ca.substitute(s_def, x, x_plus)
-    y_k = ca.substitute(ca.substitute(y_keep, S, s_k) if hold else y_keep, x, x_plus)
+    G = ca.Function("held_and_outputs", [x, u, p], [s_def, y_full])
+    s_k, y_k = G(x_plus, u, p)
     x_next = rk4(lambda xx: F(xx, u, p, s_k), x_plus, h)
     fn = ca.Function(name or f"{model.name}_step", [x, u, p], [x_next, y_k],
                      ["x", "u", "p"], ["x_next", "y"])

@@ -251,3 +251,22 @@ def test_python_api_speaks_python_and_the_cli_speaks_cli(tmp_path, capsys):
     line = capsys.readouterr().err.strip()
     assert "use --force" in line and "force=True" not in line and len(line.splitlines()) == 1
     assert f.read_text() == "keep me\n"
+
+
+def test_outputs_of_a_step_with_a_discrete_update_are_taken_once_after_it():
+    """x⁺ = g(x) is applied once: a counter state k⁺ = k + 1 with output y = 10 k and a held
+    signal s = k must give y_j = 10 (j + 1) and s_j = j + 1 after step j's update (by hand)."""
+    a = Model("counter")
+    k = a.state("k")
+    a.set_dynamics(k=0)
+    a.set_update(k=k + 1)
+    a.output("y", 10 * k)
+    a.output("s", k)
+    b = Model("reader")
+    z = b.state("z")
+    b.set_dynamics(z=b.input("s"))
+    loop = interconnect([a, b], outputs=["y", "s"])
+    res = simulate(loop.step(1.0, hold=["s"]), {"k": 0.0, "z": 0.0}, 5, backend="vm")
+    np.testing.assert_array_equal(res["y"], [10, 20, 30, 40, 50])
+    np.testing.assert_array_equal(res["s"], [1, 2, 3, 4, 5])
+    np.testing.assert_array_equal(res["z"], [0, 1, 3, 6, 10, 15])   # ż = s held over each step
