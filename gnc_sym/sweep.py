@@ -22,9 +22,10 @@ generator keyed by ``(j, seed)`` (Salmon et al., "Parallel random numbers: as ea
 SC'11; ``numpy.random.Philox``), never from the order of execution: the parameters, and the
 metrics computed from them, are bitwise the same whatever the chunking, local or distributed.
 
-**Compiled once, by digest.** The whole run (``fold`` of the step with ``p`` shared, then the
-metrics) is generated as C together with a small OpenMP driver that runs a chunk of any size
-(``#pragma omp parallel for`` over the runs, each thread with its own CasADi work arrays); the
+**Compiled once, by digest.** The loop's step and its metrics are generated as C together with a
+small OpenMP driver that runs a chunk of any size for any horizon N (N steps of the step, then
+the metrics; ``#pragma omp parallel for`` over the runs, each thread with its own CasADi work
+arrays and state buffers), so one artefact serves every N and chunk size; the
 C text and its SHA-256 digest form an :class:`Artefact`. Locally the chunks run one after the
 other in this process, each an OpenMP map over the cores (the parallelism of
 :func:`gnc_sym.simulate.monte_carlo`). With a Dask client the artefact is scattered to every
@@ -285,20 +286,27 @@ class Artefact:
 
 
 _DRIVER = r"""
-/* gnc_sym.sweep chunk driver: M runs of RUN, run j reading X0 + j*x0_stride and P + j*NP and
-   writing OUT + j*NM; FLAG[j] is RUN's return code (-1: no work memory). Each OpenMP thread
-   has its own CasADi work arrays, so the runs are independent and their results do not
-   depend on the thread that computed them. */
+/* gnc_sym.sweep chunk driver: M runs of N steps of RUN_step (N at run time: one artefact per
+   loop structure), run j reading X0 + j*x0_stride and P + j*NP, then RUN_out(x_N, p) written to
+   OUT + j*NM; FLAG[j] is the first nonzero return code (-1: no work memory). Each OpenMP thread
+   has its own CasADi work arrays and state buffers, so the runs are independent and their
+   results do not depend on the thread that computed them. */
 #include <stdlib.h>
+#include <string.h>
 #ifdef _OPENMP
 #include <omp.h>
 #endif
-CASADI_SYMBOL_EXPORT int RUN_chunk(casadi_int M, const casadi_real* X0, casadi_int x0_stride,
-                                   const casadi_real* P, casadi_real* OUT, int* FLAG,
-                                   int threads) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+CASADI_SYMBOL_EXPORT int RUN_chunk(casadi_int M, casadi_int N, const casadi_real* X0,
+                                   casadi_int x0_stride, const casadi_real* P, casadi_real* OUT,
+                                   int* FLAG, int threads) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2;
   int n_threads = 1;
-  if (RUN_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
+  if (RUN_step_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
+  if (RUN_out_work(&a2, &r2, &i2, &w2)) return 1;
+  if (a2 > sz_arg) sz_arg = a2;
+  if (r2 > sz_res) sz_res = r2;
+  if (i2 > sz_iw) sz_iw = i2;
+  if (w2 > sz_w) sz_w = w2;
 #ifdef _OPENMP
   n_threads = threads > 0 ? threads : omp_get_max_threads();
 #else
@@ -310,19 +318,33 @@ CASADI_SYMBOL_EXPORT int RUN_chunk(casadi_int M, const casadi_real* X0, casadi_i
     casadi_real** res = (casadi_real**)malloc(sizeof(*res) * (size_t)(sz_res + 1));
     casadi_int* iw = (casadi_int*)malloc(sizeof(*iw) * (size_t)(sz_iw + 1));
     casadi_real* w = (casadi_real*)malloc(sizeof(*w) * (size_t)(sz_w + 1));
-    int ok = arg && res && iw && w;
-    casadi_int j, i;
+    casadi_real* xa = (casadi_real*)malloc(sizeof(*xa) * (size_t)(NX + 1));
+    casadi_real* xb = (casadi_real*)malloc(sizeof(*xb) * (size_t)(NX + 1));
+    int ok = arg && res && iw && w && xa && xb;
+    casadi_int j, i, k;
 #pragma omp for schedule(static)
     for (j = 0; j < M; ++j) {
+      casadi_real *x = xa, *xn = xb, *t;
+      int rc = 0;
       if (!ok) { FLAG[j] = -1; continue; }
       for (i = 0; i < sz_arg; ++i) arg[i] = 0;
       for (i = 0; i < sz_res; ++i) res[i] = 0;
-      arg[0] = X0 + j * x0_stride;
+      memcpy(x, X0 + j * x0_stride, sizeof(*x) * (size_t)NX);
       arg[1] = P + j * NP;
-      res[0] = OUT + j * NM;
-      FLAG[j] = RUN(arg, res, iw, w, 0);
+      for (k = 0; k < N && !rc; ++k) {
+        arg[0] = x;
+        res[0] = xn;
+        rc = RUN_step(arg, res, iw, w, 0);
+        t = x; x = xn; xn = t;
+      }
+      if (!rc) {
+        arg[0] = x;
+        res[0] = OUT + j * NM;
+        rc = RUN_out(arg, res, iw, w, 0);
+      }
+      FLAG[j] = rc;
     }
-    free(arg); free(res); free(iw); free(w);
+    free(arg); free(res); free(iw); free(w); free(xa); free(xb);
   }
   return 0;
 }
@@ -338,39 +360,37 @@ def _c_ident(text):
 
 
 def build_artefact(problem: SweepProblem) -> Artefact:
-    """Generate the C of ``run(x0, p) = metrics(fold_N(step)(x0, p), p)`` and its chunk driver.
+    """Generate the C of the loop's step, of ``out(x_N, p) = metrics(x_N, p)`` and the chunk driver.
 
-    The fold shares ``p`` between the steps (:func:`gnc_sym.simulate` builds the same fold for
-    :func:`~gnc_sym.simulate.monte_carlo`); the metrics (or the final state) are one dense
-    column. Cached per (step, metrics, N) in this process.
+    The driver runs N steps of the step (N is a run-time argument: one artefact, and one compile
+    per worker, for any horizon), then the metrics (or the final state), one dense column per
+    run. Cached per (step, metrics) in this process.
     """
-    from gnc_sym import simulate as _sim
-
-    key = (hash(problem.step), hash(problem.metrics), problem.N, problem.name,
-           problem.post is not None)
+    key = (hash(problem.step), hash(problem.metrics), problem.name, problem.post is not None)
     hit = _ARTEFACTS.get(key)
     if hit is not None:
         return hit[0]
     step = problem.step
-    xs, ps = ca.MX.sym("x0", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
-    plain = step
-    if step.n_out() > 1:
-        plain = ca.Function(f"{step.name()}_x", [xs, ps], [step.call([xs, ps])[0]],
-                            ["x", "p"], ["x_next"])
-    xN = _sim._fold_shared(plain, problem.N).call([xs, ps])[0]
-    m = _run_outputs(problem, xN, ps)
-    cname = _c_ident(f"sweep_{problem.name}_{problem.N}")
-    run = ca.Function(cname, [xs, ps], [m], ["x0", "p"], ["metrics"])
+    cname = _c_ident(f"sweep_{problem.name}")
+    xs, ps = ca.SX.sym("x", step.sparsity_in(0)), ca.SX.sym("p", step.sparsity_in(1))
+    S = ca.SX if step.is_a("SXFunction") else ca.MX
+    if S is ca.MX:
+        xs, ps = ca.MX.sym("x", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
+    plain = ca.Function(f"{cname}_step", [xs, ps], [ca.densify(step.call([xs, ps])[0])],
+                        ["x", "p"], ["x_next"])
+    out = ca.Function(f"{cname}_out", [xs, ps], [_run_outputs(problem, xs, ps)], ["x", "p"],
+                      ["metrics"])
     with tempfile.TemporaryDirectory(prefix="gnc_sym_sweep_") as tmp:
         cg = ca.CodeGenerator(cname, dict(codegen.CODEGEN_OPTIONS))
-        cg.add(run)
+        cg.add(plain)
+        cg.add(out)
         cg.generate(tmp + "/")
         text = (Path(tmp) / f"{cname}.c").read_text()
-    driver = (_DRIVER.replace("RUN", cname).replace("NP", str(run.nnz_in(1)))
-              .replace("NM", str(run.nnz_out(0))))
+    driver = (_DRIVER.replace("RUN", cname).replace("NP", str(plain.nnz_in(1)))
+              .replace("NM", str(out.nnz_out(0))).replace("NX", str(plain.nnz_in(0))))
     source = (text + driver).encode()
     art = Artefact(cname=cname, source=source, digest=hashlib.sha256(source).hexdigest(),
-                   nx=run.nnz_in(0), n_p=run.nnz_in(1), n_m=run.nnz_out(0))
+                   nx=plain.nnz_in(0), n_p=plain.nnz_in(1), n_m=out.nnz_out(0))
     _ARTEFACTS[key] = (art, problem.step, problem.metrics)  # hold them: their hashes stay valid
     while len(_ARTEFACTS) > _ARTEFACTS_SIZE:
         _ARTEFACTS.pop(next(iter(_ARTEFACTS)))
@@ -405,7 +425,7 @@ def _load(art: Artefact):
         lib = ctypes.CDLL(str(lib_path))
         fn = getattr(lib, f"{art.cname}_chunk")
         dp, ll = ctypes.POINTER(ctypes.c_double), ctypes.c_longlong
-        fn.argtypes = [ll, dp, ll, dp, dp, ctypes.POINTER(ctypes.c_int), ctypes.c_int]
+        fn.argtypes = [ll, ll, dp, ll, dp, dp, ctypes.POINTER(ctypes.c_int), ctypes.c_int]
         fn.restype = ctypes.c_int
         fn._gnc_lib = lib  # keep the library loaded while the function lives
         _LOADED[art.digest] = fn
@@ -433,6 +453,7 @@ class _Plan:
     post_names: tuple = ()
     n_compiled: int = 0    # compiled metrics before the stored final state
     state_names: tuple = ()
+    N: int = 1             # steps per run (a run-time argument of the compiled chunk driver)
 
     @property
     def columns(self) -> list:
@@ -506,7 +527,7 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
     out = np.empty((count, art.n_m))
     flags = np.zeros(count, dtype=np.intc)
     dp = ctypes.POINTER(ctypes.c_double)
-    rc = fn(count, X0.ctypes.data_as(dp), 0, P.ctypes.data_as(dp), out.ctypes.data_as(dp),
+    rc = fn(count, plan.N, X0.ctypes.data_as(dp), 0, P.ctypes.data_as(dp), out.ctypes.data_as(dp),
             flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), int(plan.threads))
     if rc != 0:
         raise GncError(f"{art.cname}_chunk failed (return code {rc})")
@@ -534,18 +555,19 @@ def _post(plan, out, P):
 
 
 def _run_chunk_vm(problem: SweepProblem, plan: _Plan, start: int, count: int):
-    """The same chunk in the CasADi VM (no C compiler): serial map of the same run Function."""
-    from gnc_sym import simulate as _sim
+    """The same chunk in the CasADi VM (no C compiler): the same N steps of the step for every
+    run (:func:`gnc_sym.simulate.monte_carlo` on the VM), then the same metrics Function."""
+    from gnc_sym.simulate import monte_carlo
 
     step = problem.step
-    xs, ps = ca.MX.sym("x0", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
-    plain = ca.Function("plain", [xs, ps], [step.call([xs, ps])[0]])
-    xN = _sim._fold_shared(plain, problem.N).call([xs, ps])[0]
-    run = ca.Function("run", [xs, ps], [_run_outputs(problem, xN, ps)]).map(count)
+    xs, ps = ca.MX.sym("x", step.sparsity_in(0)), ca.MX.sym("p", step.sparsity_in(1))
+    plain = ca.Function("sweep_step", [xs, ps], [step.call([xs, ps])[0]], ["x", "p"], ["x_next"])
+    outs = ca.Function("sweep_out", [xs, ps], [_run_outputs(problem, xs, ps)]).map(count)
     w0, c0 = time.perf_counter(), time.process_time()
     P, bad = draw(plan, start, count)
-    out = np.array(run(ca.DM(np.tile(plan.x0, (count, 1)).T),
-                       ca.DM(_flyable(plan, P, bad, start).T))).T.reshape(count, -1)
+    Pf = _flyable(plan, P, bad, start)
+    mc = monte_carlo(plain, plan.x0, plan.N, Pf, openmp=False, backend="vm", check_finite=False)
+    out = np.array(outs(ca.DM(mc.final.T), ca.DM(Pf.T))).T.reshape(count, -1)
     out = _post(plan, out, _flyable(plan, P, bad, start))
     for j in bad:
         out[j - start, :] = np.nan
@@ -889,7 +911,8 @@ def make_plan(problem, runs, seed, vary=None, grid=None, threads=0):
                  domains=tuple(domains), threads=int(threads), post=problem.post,
                  post_names=tuple(problem.post_names if problem.post else ()),
                  n_compiled=len(problem.compiled_metric_names) if problem.metrics is not None
-                 else 0, state_names=tuple(problem.names_of_states)), int(runs) * points
+                 else 0, state_names=tuple(problem.names_of_states),
+                 N=int(problem.N)), int(runs) * points
 
 
 def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None, client=None,

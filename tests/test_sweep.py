@@ -455,3 +455,25 @@ def test_cli_grid_replaces_the_default_range_and_multiplies_the_runs(tmp_path):
     assert len({r["K"] for r in rows}) == 6                    # K still drawn per run
     bad = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--grid", "T=-1,2"], tmp_path)
     assert bad.returncode == 2 and "parameter 'T'" in bad.stderr
+
+
+def test_the_horizon_is_a_run_time_value_one_artefact_for_any_N(private_cache):
+    """Issue 9 for sweeps: the compiled chunk driver takes N at run time, so sweeps of one loop
+    with two horizons share one artefact (one compile) and each matches the RK4 closed form."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p", 2)
+    f = ca.Function("f", [x, p], [-p[0] * (x - p[1])], ["x", "p"], ["xdot"])
+    step = rk4_step(f, H, name="toy_step_any_N")
+    xN, pp = ca.SX.sym("x"), ca.SX.sym("p", 2)
+    m = ca.Function("toy_m", [xN, pp], [xN], ["x", "p"], ["x_N"])
+
+    def problem(N):
+        return sw.SweepProblem(name="toy_any_N", step=step, x0=[2.0], N=N,
+                               params={"k": 0.5, "c": 1.0}, domains={"k": "positive", "c": "real"},
+                               metrics=m, vary={"k": sw.Uniform(0.2, 2.0)}, state_names=["x"],
+                               dt=H)
+    a, b = sw.build_artefact(problem(17)), sw.build_artefact(problem(230))
+    assert a.digest == b.digest
+    for N in (17, 230):
+        r = sw.sweep(problem(N), 5, seed=3, progress=False)
+        np.testing.assert_allclose(r.metrics["x_N"], closed_form(r.params["k"], 1.0, N=N),
+                                   rtol=1e-12)
