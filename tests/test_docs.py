@@ -290,7 +290,11 @@ def site(tmp_path_factory):
     env.pop("GNC_SYM_DOCS_EXECUTE", None)        # the notebooks execute, as in `make html`
     proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going",
                            "-E", "-q", "-d", str(out / ".doctrees"), str(DOCS), str(out / "html")],
-                          capture_output=True, text=True, env=env, timeout=1200)
+                          capture_output=True, text=True, env=env, timeout=1200,
+                          # `python -m` puts the working folder first on sys.path: run outside the
+                          # checkout, or its gnc_sym/ (without the mapped models/derivations)
+                          # shadows the installed package
+                          cwd=str(out))
     # Sphinx's own messages read "<where>: WARNING: ..." (a notebook kernel's log lines do not)
     warnings = [ln for ln in proc.stderr.splitlines()
                 if re.search(r": (WARNING|ERROR|CRITICAL|SEVERE):", ln)]
