@@ -278,6 +278,29 @@ class WaypointManager:
             return ca.vertcat(N, E)
         return self.waypoints[int(idx)].copy()
 
+    def segment_frame(self, k):
+        """(N_k, E_k, χ_p, cos χ_p, sin χ_p) of the segment active in state k.
+
+        χ_p = atan2(E_{k+1} − E_k, N_{k+1} − N_k) of every segment is computed once (``math``, the
+        C library's functions); for CasADi k the five values are looked up with one set of
+        branch-free indicators (k == j), so the frame costs a few multiply-adds per step.
+        """
+        n = self.n
+        rows = []
+        for act in range(n):
+            prev = (act - 1) % n
+            a, b = self.waypoints[prev], self.waypoints[act]
+            chi = math.atan2(b[1] - a[1], b[0] - a[0])
+            rows.append((a[0], a[1], chi, math.cos(chi), math.sin(chi)))
+        table = np.array(rows)
+        if not self.cyclic:
+            table[0] = table[1]          # state 0 means "heading for waypoint 1" too
+        _prev, act = self._indices(k)
+        if _is_sym(act):
+            ind = [act == j for j in range(n)]
+            return tuple(sum(ind[j] * table[j, c] for j in range(n)) for c in range(5))
+        return tuple(float(v) for v in table[int(act)])
+
     def segment(self, k):
         """The segment of state k: (wp_prev, wp_active), each (N, E) (m)."""
         i_prev, i_act = self._indices(k)
@@ -356,8 +379,11 @@ class WaypointManager:
         R = m.param("R", self.R, unit="m", domain="positive", doc="circle-of-acceptance radius")
         m.set_dynamics({state: 0})
         m.set_update({state: self.update(k, N, E, R)})
-        a, b = self.segment(k)
-        _s, y_e, chi_p = path_errors(N, E, a, b)
+        # the path frame of the active segment from tables made once (the waypoints are part of
+        # the structure): (N_k, E_k, χ_p, cos χ_p, sin χ_p) by the active index, so a step
+        # computes no atan2/sin/cos of constants; y_e as in path_errors ([F21] eq. 12.55)
+        Nk, Ek, chi_p, c, s_ = self.segment_frame(k)
+        y_e = -(N - Nk) * s_ + (E - Ek) * c
         m.output("psi_d", los_lookahead(y_e, chi_p, D), unit="rad")
         m.output("y_e", y_e, unit="m")
         m.output("chi_p", chi_p, unit="rad")

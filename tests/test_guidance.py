@@ -140,3 +140,26 @@ def test_path_errors_broadcast_over_a_trajectory():
     np.testing.assert_allclose(s, E, atol=1e-12)
     np.testing.assert_allclose(y_e, -N, atol=1e-12)
     assert float(chi) == pytest.approx(np.pi / 2)
+
+
+def test_segment_frame_is_path_errors_frame_for_every_active_index():
+    """The LOS model's tabled frame (N_k, E_k, chi_p, cos, sin) gives the y_e and chi_p of
+    path_errors at random positions, for every active index, numerically and in CasADi."""
+    import casadi as ca
+    import numpy as np
+    wps = [(0.0, 0.0), (1500.0, 300.0), (900.0, 2200.0), (-400.0, 800.0)]
+    rng = np.random.default_rng(2)
+    for cyclic in (True, False):
+        m = g.WaypointManager(wps, 50.0, cyclic=cyclic)
+        ks = ca.SX.sym("k")
+        frame = ca.Function("frame", [ks], [ca.vertcat(*m.segment_frame(ks))])
+        for k in range(len(wps)):
+            if not cyclic and k == 0:
+                continue
+            Nk, Ek, chi, c, s = m.segment_frame(k)
+            np.testing.assert_allclose(np.array(frame(k)).ravel(), [Nk, Ek, chi, c, s],
+                                       rtol=0, atol=1e-12)
+            for N, E in rng.uniform(-3000, 3000, size=(5, 2)):
+                _s, y_ref, chi_ref = g.path_errors(N, E, *m.segment(k))
+                assert chi == pytest.approx(chi_ref, abs=1e-15)
+                assert -(N - Nk) * s + (E - Ek) * c == pytest.approx(y_ref, abs=1e-9)
