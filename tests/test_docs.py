@@ -216,7 +216,10 @@ def _all_modules():
     names = []
     for package in ("gnc_sym", "gnc_sym.models", "gnc_sym.derivations"):
         pkg = importlib.import_module(package)
-        names += sorted(f"{package}.{m.name}" for m in pkgutil.iter_modules(pkg.__path__))
+        # the subpackages (gnc_sym.models, gnc_sym.derivations inside an installed gnc_sym) are
+        # the groups of the index, not pages of their own
+        names += sorted(f"{package}.{m.name}" for m in pkgutil.iter_modules(pkg.__path__)
+                        if not m.ispkg)
     return names
 
 
