@@ -44,15 +44,16 @@ IDENTIFIERS = {"ship-waypoints": "ship_waypoints", "ship-autopilot": "ship_autop
 def pd_gains_expr(T, K, zeta, omega_b):
     """PD heading gains as CasADi expressions of the design parameters (exam 1f; [F21] §15.3).
 
-    ω_n = ω_b / √g with g = a + √(a² + 1), a = 1 − 2ζ² (for a < 0 the same value as
-    1/(√(a² + 1) − a), without cancellation) — the bandwidth relation of
-    :func:`gnc_sym.design.omega_n_from_bandwidth`; then K_p = T ω_n²/K, K_d = (2ζω_nT − 1)/K
+    The same functions as the numeric design, on symbols: ω_n from the bandwidth
+    (:func:`gnc_sym.design.omega_n_from_bandwidth`), then K_p = T ω_n²/K, K_d = (2ζω_nT − 1)/K
     (:func:`gnc_sym.models.ship.nomoto_pd_gains`). Returns (omega_n, Kp, Kd).
     """
-    a = 1 - 2 * zeta ** 2
-    g = ca.if_else(a >= 0, a + ca.hypot(a, 1.0), 1.0 / (ca.hypot(a, 1.0) - a))
-    wn = omega_b / ca.sqrt(g)
-    return wn, T * wn ** 2 / K, (2 * zeta * wn * T - 1) / K
+    from gnc_sym.design import omega_n_from_bandwidth
+    from gnc_sym.models import ship
+
+    wn = omega_n_from_bandwidth(zeta, omega_b)
+    Kp, Kd = ship.nomoto_pd_gains(T, K, zeta, wn)
+    return wn, Kp, Kd
 
 
 def _design_params(spec, names, P):

@@ -155,11 +155,20 @@ def omega_n_from_bandwidth(zeta, omega_b):
 
     ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2))  (Fossen 2021, §15.3, eq. for the bandwidth of a
     second-order system).
+
+    ``zeta`` and ``omega_b`` may be CasADi symbols: the same relation is then a CasADi expression
+    (e.g. a design computed inside generated code from run-time parameters), without the checks.
     """
-    if zeta <= 0 or omega_b <= 0:
-        raise DesignError("omega_n_from_bandwidth: zeta and omega_b must be > 0")
+    import casadi as ca
+
     # 4ζ⁴ − 4ζ² + 2 = a² + 1 with a = 1 − 2ζ²; for a < 0 use a + √(a²+1) = 1/(√(a²+1) − a),
     # which avoids the cancellation of the printed form for large ζ
+    if isinstance(zeta, (ca.SX, ca.MX)) or isinstance(omega_b, (ca.SX, ca.MX)):
+        a = 1 - 2 * zeta ** 2
+        g = ca.if_else(a >= 0, a + ca.hypot(a, 1.0), 1.0 / (ca.hypot(a, 1.0) - a))
+        return omega_b / ca.sqrt(g)
+    if zeta <= 0 or omega_b <= 0:
+        raise DesignError("omega_n_from_bandwidth: zeta and omega_b must be > 0")
     a = 1 - 2 * zeta**2
     g = a + np.hypot(a, 1.0) if a >= 0 else 1.0 / (np.hypot(a, 1.0) - a)
     return omega_b / np.sqrt(g)

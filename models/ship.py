@@ -79,6 +79,8 @@ def nomoto_pd_gains(T, K, zeta, omega_n):
     -------
     Kp (rad/rad), Kd (s)
 
+    With CasADi symbols the same formulas come back as expressions, unchecked.
+
     Raises
     ------
     DesignError
@@ -94,6 +96,8 @@ def nomoto_pd_gains(T, K, zeta, omega_n):
     """
     Kp = T * omega_n**2 / K
     Kd = (2 * zeta * omega_n * T - 1) / K
+    if any(isinstance(v, (ca.SX, ca.MX)) for v in (T, K, zeta, omega_n)):
+        return Kp, Kd   # CasADi expressions (a design inside generated code): no check here
     if K * Kd < 0 or K * Kp <= 0:
         raise DesignError(
             f"parameter 'zeta': zeta = {zeta:g} needs the negative PD gain Kd = {Kd:.4g} "
