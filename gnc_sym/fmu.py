@@ -174,27 +174,59 @@ class FmuSystem:
     # ------------------------------------------------------------------ constructors
     @classmethod
     def from_model(cls, model, h, x0=None, u0=None, outputs=None, name=None, step_name="h",
-                   params=None):
-        """FMU of a :class:`gnc_sym.model.Model`: states, inputs, parameters and outputs as declared.
+                   params=None, hold=()):
+        """FMU of a :class:`gnc_sym.model.Model` (or a loop composed by
+        :func:`gnc_sym.model.interconnect`): states, inputs, parameters and outputs as declared.
 
         ẋ = f(x, u, p) (``model.f_expl_expr``), outputs y = h(x, u, p) (``model.outputs``, or
-        ``outputs``: dict name -> SX of the model's symbols); no sampled states. Every state is
-        also an FMU output (causality ``output``, start from ``x0``). ``params`` overrides
+        ``outputs``: dict name -> SX of the model's symbols). The states with a discrete update
+        (``Model.set_update``) and the internal signals named in ``hold`` become sampled states
+        x_d: at every sample x_d⁺ = (update(x), s(x⁺)), the held signals evaluated after the
+        update and held over the step, exactly as :meth:`gnc_sym.model.Model.step` with the same
+        ``hold`` (a sampled autopilot and its waypoint index). Every state is also an FMU output
+        (causality ``output``, start from ``x0``, by name or full length). ``params`` overrides
         parameter defaults (checked against their domains).
         """
-        x0 = np.zeros(len(model.states)) if x0 is None else np.asarray(x0, float).ravel()
+        from .errors import ModelError
+
+        x0 = model.state_vector(x0, missing="zero") if isinstance(x0, dict) or x0 is None \
+            else np.asarray(x0, float).ravel()
         u0 = np.zeros(len(model.inputs)) if u0 is None else np.asarray(u0, float).ravel()
         if x0.size != len(model.states):
             raise ParameterError("x0", f"must have {len(model.states)} values", x0.size)
         if u0.size != len(model.inputs):
             raise ParameterError("u0", f"must have {len(model.inputs)} values", u0.size)
+        hold = tuple(hold)
+        for n in hold:
+            if n not in model.signals:
+                raise ModelError(f"model '{model.name}': cannot hold '{n}': it is not an "
+                                 f"internal signal (signals: {', '.join(model.signals) or 'none'})")
         pv = dict(zip(model.param_names, model.param_values(params)))
-        xc = [(v.sym, Signal(v.name, v.unit, v.doc, float(s))) for v, s in zip(model.states, x0)]
+        sampled = [v for v in model.states if v.name in model.updates]
+        cont = [v for v in model.states if v.name not in model.updates]
+        start = dict(zip(model.state_names, x0.tolist()))
+        xc = [(v.sym, Signal(v.name, v.unit, v.doc, start[v.name])) for v in cont]
+        xd = [(v.sym, Signal(v.name, v.unit, v.doc, start[v.name])) for v in sampled]
+        xd += [(model.signals[n][0], Signal(n, model.output_units.get(n, ""),
+                                            "held over the step (sampled)", 0.0)) for n in hold]
         u = [(v.sym, Signal(v.name, v.unit, v.doc, float(s))) for v, s in zip(model.inputs, u0)]
         p = [(v.sym, Parameter(v.name, pv[v.name], v.unit, v.domain, v.doc)) for v in model.params]
-        outs = {n: model.signal(n) for n in model.outputs} if outputs is None else outputs
-        y = [(ca.SX(e), Signal(n)) for n, e in outs.items()]
-        return cls(name or model.name, xc, [], u, p, model.f_expl_expr, y=y, h=h,
+        xdot = model.resolve(ca.vertcat(*[model._f[v.name] for v in cont]), keep=hold) \
+            if cont else ca.SX(0, 1)
+        sample = None
+        if xd:
+            upd = ca.vertcat(*[model.resolve(model.updates[v.name]) for v in sampled]) \
+                if sampled else ca.SX(0, 1)
+            held = ca.vertcat(*[model.resolve(model.signals[n][1]) for n in hold]) if hold \
+                else ca.SX(0, 1)
+            if sampled:   # the held signals see the updated states (x⁺), as in Model.step
+                held = ca.substitute(held, ca.vertcat(*[v.sym for v in sampled]), upd)
+            sample = ca.vertcat(upd, held)
+        taken = {v.name for v in model.states} | set(hold)
+        outs = ({n: model.resolve(e, keep=hold) for n, e in model.outputs.items() if n not in taken}
+                if outputs is None else outputs)
+        y = [(ca.SX(e), Signal(n, model.output_units.get(n, ""))) for n, e in outs.items()]
+        return cls(name or model.name, xc, xd, u, p, xdot, sample=sample, y=y, h=h,
                    step_name=step_name, description=model.description or model.name)
 
     # ------------------------------------------------------------------ functions

@@ -520,3 +520,26 @@ def test_mariner_fmu_validates_and_equals_gnc_sym(tmp_path):
     for n in ("N", "E", "psi", "delta"):
         np.testing.assert_allclose(r[n][-1], ref[n][-1], rtol=1e-9, atol=1e-9)
     assert ref["psi"][-1] > 0   # positive rudder: a starboard turn
+
+
+def test_a_loop_composed_by_name_exports_with_its_update_and_held_command(tmp_path):
+    """FmuSystem.from_model on the ship-waypoints loop Model (interconnect of the ship, the LOS
+    guidance with its waypoint update and the PD autopilot, delta held): fmpy validates it and
+    its Co-Simulation equals gnc_sym.simulate of Model.step with the same hold to 1e-9."""
+    from fmpy import simulate_fmu
+    P = sc._resolve(None)
+    wpm = sc._waypoint_manager(P)
+    loop = sc.mission_loop(wpm, outputs=["delta"])
+    params = sc._loop_params(P)
+    x0 = dict(zip(sc.STATE_NAMES, (0.0, 0.0, 0.0, 0.0, 1.0)))
+    system = fmu.FmuSystem.from_model(loop, P["h"], x0=x0, params=params, hold=["delta"],
+                                      name="ship_loop_generic")
+    path = tmp_path / "loop.fmu"
+    fmu.export_fmu(system, path)
+    assert validate_fmu(str(path)) == []
+    steps = 6000   # 600 s at 5 m/s: past the first switch (about 1900 m along the first leg)
+    r = simulate_fmu(str(path), stop_time=steps * P["h"], output_interval=P["h"])
+    ref = sim.simulate(loop.step(P["h"], hold=["delta"]), x0, steps, params=params)
+    for n in ("N", "E", "psi", "r", "waypoint"):
+        np.testing.assert_allclose(r[n][-1], ref[n][-1], rtol=1e-9, atol=1e-9)
+    assert ref["waypoint"][-1] != 1.0   # the run switched waypoints
