@@ -53,7 +53,7 @@ from gnc_sym.linear import StateSpace, c2d
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.model import Model, interconnect
 from gnc_sym.models import uav
-from gnc_sym.simulate import monte_carlo, rk4, rk4_step, simulate
+from gnc_sym.simulate import monte_carlo, rk4, simulate
 from gnc_sym.symbolic import small_angle, to_casadi, to_sympy
 
 __all__ = ["PARAMS", "PRINTED", "LOOP", "MC", "solve", "reduced_kinematics",
@@ -505,14 +505,15 @@ def _prepare(params, steps=None, T=None):
 
 
 @functools.lru_cache(maxsize=None)
-def _step(dt):
-    return rk4_step(closed_loop()["rhs"], dt, name=f"uav_cl_rk4_{int(round(dt * 1e6))}us")
-
-
-@functools.lru_cache(maxsize=None)
 def _named_step(dt):
     """The loop Model's RK4 step (named: parameters by name), the law evaluated in every stage."""
     return closed_loop()["model"].step(dt, name=f"uav_cl_step_{int(round(dt * 1e6))}us")
+
+
+def _step(dt):
+    """The same step as ``(x, p) -> (x_next, y)`` with p in the loop's parameter order: one step
+    (and one compiled library) for the nominal run, its benchmark, 2f's Monte Carlo and the sweep."""
+    return _named_step(dt).autonomous()
 
 
 def run_altitude_step(params=None, steps=None, backend="c"):

@@ -1338,19 +1338,10 @@ def _runs_by_name(variables, values, what, owner, check):
         else:
             raise ModelError(f"model '{owner}': no value for {what} '{v.name}'")
         if check is not None:
-            bad = [c for c in np.unique(col) if not _ok(check, v, c)]
-            if bad:
-                check(v, bad[0])
+            for c in np.unique(col):
+                check(v, c)   # the first value outside the domain is refused by name
         cols.append(np.asarray(col, dtype=float))
     return np.column_stack(cols) if cols else np.zeros((M, 0)), M
-
-
-def _ok(check, v, c):
-    try:
-        check(v, c)
-        return True
-    except Exception:
-        return False
 
 
 def _monte_carlo_named(step, x0, N, params, openmp, backend, store, check_finite, inputs):
