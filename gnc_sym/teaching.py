@@ -70,7 +70,7 @@ def _draw_one(spec, rng):
     if step:
         n = int(math.floor((hi - lo) / step + 1e-9))
         v = lo + step * int(rng.integers(0, n + 1))
-        return float(round(v, 10))
+        return float(round(v, 10)) + 0.0   # + 0.0: no -0.0 in a printed number
     v = float(rng.uniform(lo, hi))
     return min(max(round_sig(v, int(spec.get("digits", 2))), lo), hi)
 
@@ -84,8 +84,9 @@ def draw_parameters(ranges, seed, accept=None, max_draws=200):
         name -> ``{"range": (lo, hi), "digits": n}`` (uniform, rounded to n significant digits,
         kept inside [lo, hi]) or ``{"range": (lo, hi), "step": s}`` (uniform on lo, lo + s, ...,
         <= hi). Drawn in the order of the dict.
-    seed : int
-        Seed of :func:`numpy.random.default_rng`; the same seed gives the same draw.
+    seed : int, sequence of int or numpy.random.Generator
+        Seed of :func:`numpy.random.default_rng` (or the generator itself); the same seed gives
+        the same draw.
     accept : callable, optional
         ``accept(params)`` raises :class:`ParameterError` or :class:`DesignError` for a draw that
         is not well-posed; it is then redrawn (from the same generator).
@@ -97,9 +98,14 @@ def draw_parameters(ranges, seed, accept=None, max_draws=200):
     (dict, int)
         The accepted parameters (name -> float) and the number of draws that were refused.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ParameterError("variant", "must be a non-negative integer", seed)
-    rng = np.random.default_rng(int(seed))
+    if isinstance(seed, np.random.Generator):
+        rng = seed
+    else:
+        parts = list(seed) if isinstance(seed, (list, tuple)) else [seed]
+        if not parts or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0
+                            for s in parts):
+            raise ParameterError("variant", "must be a non-negative integer", seed)
+        rng = np.random.default_rng([int(s) for s in parts])
     last = None
     for refused in range(max_draws):
         params = {name: _draw_one(spec, rng) for name, spec in ranges.items()}
