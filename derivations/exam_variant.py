@@ -194,9 +194,13 @@ def key_steps(question, params):
         return []
     if question not in EXPLAINED:
         return []
+    from gnc_sym.errors import GncError
     from gnc_sym.io import to_jsonable
 
-    return to_jsonable(explain(question, params).to_json()["steps"])
+    try:
+        return to_jsonable(explain(question, params).to_json()["steps"])
+    except GncError:   # the record refuses these numbers: the key keeps the solved answer only
+        return []
 
 
 def make_key(seed, drawn, solved):
