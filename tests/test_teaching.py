@@ -300,3 +300,26 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, capsys):
     rc, _, _ = cli(capsys, "exam", "--variant", "6", "--problems", "1", "--out",
                    str(tmp_path / "a"), "--force", "--quiet")
     assert rc == 0
+
+
+def test_key_steps_come_from_the_derivation_record_when_installed(monkeypatch):
+    import types
+
+    steps = [{"statement": "r_ss = K delta", "latex": "r = K\\delta", "justification": "r_dot = 0",
+              "value": 0.02}]
+
+    class Derivation:
+        def __init__(self, q, params):
+            self.q, self.params = q, params
+
+        def to_json(self):
+            return {"question": self.q, "title": "t", "params": self.params, "steps": steps,
+                    "answer": None}
+    fake = types.ModuleType("gnc_sym.derivations.explain")
+    fake.QUESTIONS = {"1a": "turning"}
+    fake.explain = lambda q, params=None: Derivation(q, params)
+    monkeypatch.setitem(sys.modules, "gnc_sym.derivations.explain", fake)
+    assert ev.key_steps("1a", {"U": 5.0}) == steps
+    assert ev.key_steps("4e", {}) == []          # a question the record does not explain
+    monkeypatch.setitem(sys.modules, "gnc_sym.derivations.explain", None)   # not installed
+    assert ev.key_steps("1a", {}) == []
