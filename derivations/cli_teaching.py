@@ -24,7 +24,8 @@ def _exam_args(p):
     p.add_argument("--out", required=True, metavar="DIR", help="folder for the exam text and key")
     p.add_argument("--problems", default="1,2,3,4", help="comma-separated problems (default 1,2,3,4)")
     p.add_argument("--force", action="store_true", help="write into a non-empty folder")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true",
+                   help='print {"exam": {"variant", "problems", "params", "files"}}')
     p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
 
 
@@ -46,9 +47,11 @@ def _run_exam(args):
 
 
 def _grade_args(p):
-    p.add_argument("--key", required=True, metavar="KEY.json")
-    p.add_argument("--answers", required=True, metavar="ANSWERS.json")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--key", required=True, metavar="KEY.json", help="the variant's key.json")
+    p.add_argument("--answers", required=True, metavar="ANSWERS.json",
+                   help='the student\'s {"variant", "answers": {QUESTION: {field: value}}}')
+    p.add_argument("--json", action="store_true",
+                   help='print {"grade": {"variant", "score", "max_score", "questions"}}')
 
 
 def _run_grade(args):

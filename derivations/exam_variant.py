@@ -418,7 +418,7 @@ def write_variant(seed, out, problems=None, force=False):
     """
     import os
 
-    from gnc_sym.io import prepare_out_dir, write_text_atomic
+    from gnc_sym.io import prepare_out_dir, replace_tree, staging_dir
 
     seed = check_seed(seed)
     problems = check_problems(problems)
@@ -431,13 +431,15 @@ def write_variant(seed, out, problems=None, force=False):
         _, M, D = problem3.resolve(_solve_params("3", drawn["3"]))
     md = render_markdown(seed, drawn, M, D)
     page = render_html(md, f"Exam — variant {seed}")
-    folder = prepare_out_dir(out, force=force)
     files = {"exam.md": md, "exam.html": page,
-             "key.json": json.dumps(key, indent=1, sort_keys=False) + "\n",
-             "answers-template.json": json.dumps(answers_template(key), indent=1) + "\n"}
-    written = []
-    for name, text in files.items():
-        path = os.path.join(str(folder), name)
-        write_text_atomic(path, text, force=True)
-        written.append(path)
+             "answers-template.json": json.dumps(answers_template(key), indent=1) + "\n",
+             "key.json": json.dumps(key, indent=1) + "\n"}
+    prepare_out_dir(out, force=force, create=False)
+    # the folder is built beside DIR and moved in (as the report is), key.json last
+    with staging_dir(out) as stage:
+        for name, text in files.items():
+            with open(os.path.join(stage, name), "w", encoding="utf-8", newline="\n") as f:
+                f.write(text)
+        replace_tree(stage, out, last=("key.json",))
+    written = [os.path.join(str(out), name) for name in files]
     return {"variant": seed, "problems": list(problems), "params": key["params"], "files": written}

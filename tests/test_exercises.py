@@ -18,20 +18,31 @@ import pytest
 pytest.importorskip("otter")
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCE = ROOT / "notebooks" / "exercises" / "ship_heading_autopilot.ipynb"
-NAME = SOURCE.stem
+EXERCISES = ROOT / "notebooks" / "exercises"
+SOURCES = sorted(EXERCISES.glob("*.ipynb"))
 OTTER = [sys.executable, "-m", "otter"]
+QUESTIONS = {"ship_heading_autopilot": {"q1_turning_radius": 2, "q2_natural_frequency": 1,
+                                        "q3_Kp": 1, "q4_Kd": 2, "q5_cross_track_model": 2},
+             "uav_altitude_backstepping": {"q1_z1": 1, "q2_alpha1": 2, "q3_alpha1_dot": 2,
+                                           "q4_error_dynamics": 2}}
 
 
 @pytest.fixture(scope="module")
-def dist(tmp_path_factory):
-    out = tmp_path_factory.mktemp("otter") / "dist"
-    subprocess.run(OTTER + ["assign", str(SOURCE), str(out)], check=True, capture_output=True,
-                   text=True, cwd=out.parent)
-    return out
+def dists(tmp_path_factory):
+    built = {}
+
+    def get(name):
+        if name not in built:
+            out = tmp_path_factory.mktemp("otter") / "dist"
+            subprocess.run(OTTER + ["assign", str(EXERCISES / f"{name}.ipynb"), str(out)],
+                           check=True, capture_output=True, text=True, cwd=out.parent)
+            built[name] = out
+        return built[name]
+    return get
 
 
 def _grade(dist, nb_path, tmp):
+    NAME = nb_path.stem
     zips = sorted((dist / "autograder").glob(f"{NAME}-autograder_*.zip"))
     assert len(zips) == 1
     out = tmp / "results"
@@ -42,36 +53,46 @@ def _grade(dist, nb_path, tmp):
     return {t["name"]: t for t in res["tests"] if "max_score" in t}
 
 
-def test_source_is_stored_without_outputs():
-    nb = nbformat.read(SOURCE, as_version=4)
-    assert all(not c.get("outputs") and c.get("execution_count") is None
-               for c in nb.cells if c.cell_type == "code")
+def test_sources_are_stored_without_outputs():
+    assert {p.stem for p in SOURCES} == set(QUESTIONS)
+    for path in SOURCES:
+        nb = nbformat.read(path, as_version=4)
+        assert all(not c.get("outputs") and c.get("execution_count") is None
+                   for c in nb.cells if c.cell_type == "code"), path.name
 
 
-def test_student_notebook_has_no_solutions(dist):
-    nb = nbformat.read(dist / "student" / f"{NAME}.ipynb", as_version=4)
+@pytest.mark.parametrize("name, solution", [
+    ("ship_heading_autopilot", "2 * zeta * omega_n * T - 1"),
+    ("uav_altitude_backstepping", "-k1 * z1 - u * theta")])
+def test_student_notebook_has_no_solutions(dists, name, solution):
+    nb = nbformat.read(dists(name) / "student" / f"{name}.ipynb", as_version=4)
     src = "\n".join(c.source for c in nb.cells)
-    assert "SOLUTION" not in src and "2 * zeta * omega_n * T - 1" not in src
-    assert "Kd = ..." in src and 'grader.check("q4_Kd")' in src
+    assert "SOLUTION" not in src and solution not in src
+    for q in QUESTIONS[name]:
+        assert f'grader.check("{q}")' in src
 
 
-def test_instructor_notebook_scores_full_marks(dist, tmp_path):
-    scores = _grade(dist, dist / "autograder" / f"{NAME}.ipynb", tmp_path)
-    assert set(scores) == {"q1_turning_radius", "q2_natural_frequency", "q3_Kp", "q4_Kd",
-                           "q5_cross_track_model"}
-    assert all(t["score"] == t["max_score"] > 0 for t in scores.values())
-    assert sum(t["max_score"] for t in scores.values()) == 8
+@pytest.mark.parametrize("name", sorted(QUESTIONS))
+def test_instructor_notebook_scores_full_marks(dists, tmp_path, name):
+    dist = dists(name)
+    scores = _grade(dist, dist / "autograder" / f"{name}.ipynb", tmp_path)
+    assert {q: t["max_score"] for q, t in scores.items()} == QUESTIONS[name]
+    assert all(t["score"] == t["max_score"] for t in scores.values())
 
 
-@pytest.mark.parametrize("question, right, wrong, step", [
-    ("q4_Kd", "Kd = (2 * zeta * omega_n * T - 1) / K", "Kd = (2 * zeta * omega_n * T + 1) / K",
+@pytest.mark.parametrize("name, question, right, wrong, step", [
+    ("ship_heading_autopilot", "q4_Kd", "Kd = (2 * zeta * omega_n * T - 1) / K", "Kd = (2 * zeta * omega_n * T + 1) / K",
      "step Kd = (2 zeta omega_n T - 1)/K"),
-    ("q5_cross_track_model", "A = np.array([[0, U, 0], [0, 0, 1], [0, 0, -1 / T]])",
+    ("ship_heading_autopilot", "q5_cross_track_model", "A = np.array([[0, U, 0], [0, 0, 1], [0, 0, -1 / T]])",
      "A = np.array([[0, 1, 0], [0, 0, 1], [0, 0, -1 / T]])",
      "entry (row 1, column 2) is 1, expected 10"),
+    ("uav_altitude_backstepping", "q2_alpha1", "alpha1 = -k1 * z1 - u * theta",
+     "alpha1 = -k1 * z1 + u * theta", "step alpha1 = -k1 z1 - u theta: alpha1: "),
 ])
-def test_one_planted_mistake_loses_exactly_its_points(dist, tmp_path, question, right, wrong,
-                                                      step):
+def test_one_planted_mistake_loses_exactly_its_points(dists, tmp_path, name, question, right,
+                                                      wrong, step):
+    dist = dists(name)
+    NAME = name
     src = dist / "autograder" / f"{NAME}.ipynb"
     nb = nbformat.read(src, as_version=4)
     hits = [c for c in nb.cells if c.cell_type == "code" and right in c.source]

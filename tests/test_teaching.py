@@ -296,6 +296,15 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, capsys):
                      for f in ("exam.md", "exam.html", "key.json")})
     assert outs[0] == outs[1]
     assert all(outs[0][f] != outs[2][f] for f in outs[0])
+    # seed 6's key equals gnc-sym solve --problem 1 on its numbers (another process)
+    key = json.loads(outs[2]["key.json"])
+    sets = [a for k in ev.RANGES["1"] for a in ("--set", f"{k}={key['params'][k]!r}")]
+    run = subprocess.run([sys.executable, "-c", "import sys; from gnc_sym.cli import main; "
+                          "sys.exit(main(sys.argv[1:]))", "solve", "--problem", "1", "--json",
+                          "--quiet", *sets], capture_output=True, text=True, check=True)
+    solved = json.loads(run.stdout)
+    for q in ("1a", "1b", "1c", "1d", "1e", "1f"):
+        assert {f: solved[q][src] for f, src in ev.QUESTIONS[q][1].items()} == key["answers"][q]
     # --force writes into the existing folder
     rc, _, _ = cli(capsys, "exam", "--variant", "6", "--problems", "1", "--out",
                    str(tmp_path / "a"), "--force", "--quiet")
