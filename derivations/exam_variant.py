@@ -34,8 +34,9 @@ import math
 
 from gnc_sym.errors import DesignError, ParameterError
 
-__all__ = ["RANGES", "QUESTIONS", "MANUAL", "draw", "well_posed", "make_key", "key_steps",
-           "render_markdown", "render_html", "answers_template", "write_variant"]
+__all__ = ["RANGES", "QUESTIONS", "MANUAL", "check_seed", "check_problems", "draw", "well_posed",
+           "make_key", "key_steps", "solve_variant", "render_markdown", "render_html",
+           "answers_template", "write_variant"]
 
 #: Drawn parameters per problem (see the module docstring): name -> spec of draw_parameters.
 RANGES = {
@@ -172,13 +173,13 @@ def draw(seed, problems=None, attempt=0):
     ``attempt`` > 0 skips that many accepted draws of every problem (used when the full solve
     refuses a draw the cheap checks accepted).
     """
+    import numpy as np
+
     from gnc_sym.teaching import draw_parameters
 
     seed = check_seed(seed)
     out = {}
     for n in check_problems(problems):
-        import numpy as np
-
         rng = np.random.default_rng([seed, int(n), attempt])
         out[n], _ = draw_parameters(RANGES[n], rng, accept=lambda p, n=n: well_posed(n, p))
     return out

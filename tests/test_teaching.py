@@ -89,6 +89,18 @@ def test_missing_and_wrong_shaped_answers_are_feedback_not_errors():
     assert r["points"] == 0 and "missing: b" in r["feedback"]
 
 
+def test_printed_rounded_pd_gains_are_accepted():
+    # ERRATA 9: at the exam's numbers the exact gains are Kp = 19.8 (1 + sqrt 2) = 47.8014 and
+    # Kd = 132/sqrt(sqrt 2 - 1) - 10 = 195.098; the printed 48.6 and 196.8 (from omega_n rounded
+    # to 0.47) are within the stated 2 %, the printed zeta = 0.1 design (Kd = -1.44) is not
+    key = {"variant": 0, "params": {}, "points": {"1f": 5}, "steps": {},
+           "answers": {"1f": {"Kp": 19.8 * (1 + math.sqrt(2)),
+                              "Kd": 132 / math.sqrt(math.sqrt(2) - 1) - 10}}}
+    assert teaching.check("1f", {"Kp": 48.6, "Kd": 196.8}, key)["points"] == 5
+    r = teaching.check("1f", {"Kp": 8.32, "Kd": -1.44}, key)
+    assert r["points"] == 0 and "Kp: 8.32" in r["feedback"] and "Kd: -1.44" in r["feedback"]
+
+
 def test_sets_and_choices():
     assert teaching.check("2e", {"signals": ["w", "h", "u"]}, HAND_KEY)["points"] == 3
     r = teaching.check("2e", {"signals": ["h", "u", "q"]}, HAND_KEY)
@@ -126,12 +138,20 @@ def test_draw_parameters_redraws_refused_draws():
 # variants: 200 seeds cheaply, one seed fully
 # ------------------------------------------------------------------------------------------------
 
-def test_200_variants_are_well_posed_and_distinct():
+def test_200_variants_are_well_posed_and_distinct(monkeypatch):
+    accepted = {}
+    check = ev.well_posed
+
+    def spy(n, p):   # the refusals of solve, recording the draws they accept
+        check(n, p)
+        accepted[n] = dict(p)
+    monkeypatch.setattr(ev, "well_posed", spy)
     seen = set()
     for seed in range(200):
+        accepted.clear()
         d = ev.draw(seed)
         for n, p in d.items():
-            ev.well_posed(n, p)    # raises for an ill-posed draw
+            assert accepted[n] == p, (seed, n)    # the draw returned is one the checks accepted
             for name, spec in ev.RANGES[n].items():
                 lo, hi = spec["range"]
                 assert lo <= p[name] <= hi, (seed, name)
@@ -240,7 +260,12 @@ def _mistakes(key):
     d["b"] = [0, 0, p["K"] / p["T"]]                               # ERRATA 4: b_a printed 3x1
     out["1d"] = (d, "b: must be a vector of 4 entries")
     out["2b"] = ({**a["2b"], "z1": "h"}, "z1")                     # ERRATA 16: z1 = h
-    out["1f"] = ({**a["1f"], "transfer_numerator": "K*Kp"}, "transfer_numerator")  # ERRATA 7
+    zeta = 0.1                                                     # ERRATA 8: printed zeta
+    x = 1 - 2 * zeta ** 2 + math.sqrt(4 * zeta ** 4 - 4 * zeta ** 2 + 2)
+    wn = p["omega_b"] / math.sqrt(x)
+    out["1f"] = ({**a["1f"], "omega_n": wn, "Kp": p["T"] * wn ** 2 / p["K"],
+                  "Kd": (2 * zeta * wn * p["T"] - 1) / p["K"]}, "omega_n")
+    out["1f "] = ({**a["1f"], "transfer_numerator": "K*Kp"}, "transfer_numerator")  # ERRATA 7
     z = copy.deepcopy(a["2d"])
     z["A_z"][1][0] = -z["A_z"][1][0]                               # sign in the error dynamics
     out["2d"] = (z, "entry (row 2, column 1)")
@@ -252,6 +277,7 @@ def test_each_typical_mistake_costs_exactly_its_sub_question(variant):
     _, key, _ = variant
     full = sum(key["points"].values())
     for q, (wrong, words) in _mistakes(key).items():
+        q = q.strip()     # "1f " is a second mistake in 1f
         answers = {"answers": {**key["answers"], q: wrong}}
         g = teaching.grade(key, answers)
         assert g["score"] == full - key["points"][q], q
