@@ -6,9 +6,12 @@ command line.
 - ``model show NAME [--latex] [--json] [--set P=V]...``: the equations, from the SymPy view of the
   CasADi model (:meth:`gnc_sym.model.Model.to_sympy`).
 - ``linearise NAME [--trim] [--at N=V]... [--set P=V]... [--states a,b] [--inputs c,d] [--symbolic]
-  [--json | --latex]``: exact Jacobians at a named operating point or the model's trim
+  [--transfer-functions] [--json | --latex]``: exact Jacobians at a named operating point or the model's trim
   (:mod:`gnc_sym.checking`, :mod:`gnc_sym.trim`). JSON: ``{"linearise": {"model", "states",
-  "inputs", "outputs", "x0", "u0", "params", "A", "B", "C", "D", "poles"}}``.
+  "inputs", "outputs", "x0", "u0", "params", "A", "B", "C", "D", "poles"}}``; with
+  ``--transfer-functions`` (a fixed-wing model) also ``"transfer_functions": {"trim",
+  "coefficients": {a_phi1 ...: {"book", "linearisation", "difference", "book_is_exact"}},
+  "explained", "transfer_functions"}`` (:func:`gnc_sym.fixedwing.transfer_function_coefficients`).
 - ``check NAME [--A M] [--B M] [--C M] [--D M] ...``: a hand-worked linearisation compared entry by
   entry (:func:`gnc_sym.checking.check_linearisation`). JSON: ``{"check": {"equal", "entries",
   "counterexample"}}``. Exit 0 whether equal or not; 2 for input that does not parse or fit.
@@ -311,9 +314,43 @@ def _linearise_args(parser):
     _point_args(parser)
     parser.add_argument("--symbolic", action="store_true",
                         help="keep the parameters not given with --set as symbols")
+    parser.add_argument("--transfer-functions", action="store_true", dest="transfer_functions",
+                        help="also Beard & McLain's chapter-5 coefficients (a_phi1 ... a_beta2) of "
+                             "a fixed-wing model: book formulas and linearisation side by side")
     g = parser.add_mutually_exclusive_group()
     g.add_argument("--json", action="store_true")
     g.add_argument("--latex", action="store_true", help="print the matrices as LaTeX")
+
+
+# figures of a registered model that its equations do not use but the book's formulas do
+# (the Aerosonde's linear drag C_D0 + C_Dalpha alpha of Table E.2): module, function
+_BOOK_FIGURES = {"aerosonde": ("gnc_sym.models.uav", "aerosonde_params")}
+
+#: The chapter-5 transfer functions the coefficients belong to ([BM12] §5.4).
+TRANSFER_FUNCTIONS = {
+    "phi/delta_a": "a_phi2 / (s (s + a_phi1))",
+    "chi/phi": "(g / V_g) / s",
+    "beta/delta_r": "a_beta2 / (s + a_beta1)",
+    "theta/delta_e": "a_theta3 / (s^2 + a_theta1 s + a_theta2)",
+    "h/theta": "V_a / s",
+    "V_a/delta_t": "a_V2 / (s + a_V1)",
+    "V_a/theta": "-a_V3 / (s + a_V1)",
+}
+
+
+def _transfer_functions(args, model, p, xs, us):
+    """The "transfer_functions" entry of linearise: :func:`gnc_sym.fixedwing.transfer_function_coefficients`."""
+    import importlib
+
+    from gnc_sym import fixedwing
+
+    book = {}
+    if args.name in _BOOK_FIGURES:
+        mod, fn = _BOOK_FIGURES[args.name]
+        book = getattr(importlib.import_module(mod), fn)()
+    res = fixedwing.transfer_function_coefficients(model, xs, us, p=p, book=book)
+    res["transfer_functions"] = dict(TRANSFER_FUNCTIONS)
+    return res
 
 
 def _sym_list(M):
@@ -329,7 +366,12 @@ def _run_linearise(args):
     from gnc_sym import checking
 
     entry, model, p, tp, states, inputs, outputs, at, x0, u0 = _prepare(args)
+    if args.transfer_functions:
+        from gnc_sym.fixedwing import check_fixed_wing
+
+        check_fixed_wing(model, "transfer-functions")   # refused before the trim
     xs, us = _operating_point(args, entry, model, p, tp, at, x0, u0)
+    tf = _transfer_functions(args, model, p, xs, us) if args.transfer_functions else None
     numeric = {**{k: v for k, v in entry.fixed.items() if k not in p}, **p}
     lin = checking.linearisation(model, xs, us, p=numeric, states=states, inputs=inputs,
                                  symbolic=args.symbolic, numeric_params=numeric, outputs=outputs)
@@ -339,7 +381,8 @@ def _run_linearise(args):
         print_json({"linearise": {"model": args.name, "states": lin["states"],
                                   "inputs": lin["inputs"], "outputs": lin["outputs"],
                                   "x0": lin["x0"], "u0": lin["u0"], "params": lin["params"],
-                                  **mats, "poles": poles}})
+                                  **mats, "poles": poles,
+                                  **({"transfer_functions": tf} if tf is not None else {})}})
         return 0
     mats = {k: (lin[k] if args.symbolic else sympy.Matrix(lin[k]) if lin[k].size else None)
             for k in "ABCD"}
@@ -361,6 +404,22 @@ def _run_linearise(args):
             else:
                 print(f"{k} =\n{M}")
         print(f"poles = {np.round(poles, 8)}")
+    if tf is not None:
+        t = tf["trim"]
+        print(f"chapter-5 coefficients at Va = {t['Va']:g} m/s, alpha* = {t['alpha']:.6g} rad "
+              "(Beard & McLain 2012 §5.4):")
+        print(f"  {'':9s} {'book':>14s} {'linearisation':>14s} {'difference':>12s}")
+        for n, c in tf["coefficients"].items():
+            tag = "" if c["book_is_exact"] else "  (book approximates)"
+            print(f"  {n:9s} {c['book']:14.9g} {c['linearisation']:14.9g} "
+                  f"{c['difference']:12.3g}{tag}")
+        ex = tf["explained"]
+        print(f"  a_V1: thrust along body x {ex['a_V1']['thrust_along_body_x']:.4g}, drag model "
+              f"{ex['a_V1']['drag_model']:.4g} (C_D book {ex['a_V1']['C_D_book']:.5g}, model "
+              f"{ex['a_V1']['C_D_model']:.5g}); a_V2: x cos(alpha*) = "
+              f"{ex['a_V2']['cos_alpha']:.6g}")
+        for k, v in tf["transfer_functions"].items():
+            print(f"  {k} = {v}")
     return 0
 
 

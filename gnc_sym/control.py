@@ -10,6 +10,8 @@ hand (e.g. :func:`gnc_sym.models.ship.nomoto_pd_gains` for a Nomoto ship).
   :class:`~gnc_sym.model.Model` with the integral states of an ``augment_integral`` design as its
   own states and the gains as run-time parameters, ready for
   :func:`gnc_sym.model.interconnect`;
+- :func:`pi_antiwindup`: u = sat(u_ff + k_p e + k_i z − d) with ż = e stopped while saturated in
+  the direction e drives (conditional integration, [BM12] §6.5);
 - :func:`pd_heading`: δ = sat(−K_p ssa(ψ − ψ_d) − K_d r), the PD heading autopilot
   ([F21] §15.3; exam 1f, 1h; its K_i = 0 special case of the PID law of §15.3 in 4c).
 
@@ -21,6 +23,8 @@ Reference
 ---------
 [F21] T. I. Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., Wiley
 2021, Ch. 15 (PID autopilots, actuator saturation).
+[BM12] R. W. Beard & T. W. McLain, *Small Unmanned Aircraft*, Princeton 2012, §6.5 (integrator
+anti-windup).
 """
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ import numpy as np
 
 from .kinematics import ssa
 
-__all__ = ["saturate", "pd_heading", "state_feedback"]
+__all__ = ["saturate", "pd_heading", "state_feedback", "pi_antiwindup"]
 
 _CA = (ca.SX, ca.MX, ca.DM)
 
@@ -165,3 +169,51 @@ def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, g
     for i, n in enumerate(sys.input_names):
         c.output(n, u[i])
     return c
+
+
+def pi_antiwindup(e, z, kp, ki, lo, hi, ff=0.0, d=0.0):
+    r"""Saturated PI law with conditional-integration anti-windup ([BM12] §6.5; [F21] §15.3).
+
+    .. math::
+
+        v = u_{ff} + k_p e + k_i z - d,\quad u = \operatorname{sat}_{[lo, hi]}(v),\quad
+        \dot z = \begin{cases} 0 & v > hi \text{ and } k_i e > 0,\ \text{or } v < lo
+        \text{ and } k_i e < 0\\ e & \text{otherwise} \end{cases}
+
+    so the integrator stops only while it would drive the output further into the limit (it
+    unwinds as soon as the error changes sign). Works for numbers and CasADi expressions (the
+    switch is an ``if_else``, generated as inline C).
+
+    Parameters
+    ----------
+    e : float or casadi expression
+        Error (command − measurement).
+    z : float or casadi symbol
+        Integrator state (the integral of e).
+    kp, ki : float or casadi symbol
+        Proportional and integral gains (either sign).
+    lo, hi : float or casadi symbol
+        Output limits.
+    ff : float or casadi expression
+        Feed-forward (e.g. the trim value of the actuator).
+    d : float or casadi expression
+        A derivative (damping) term subtracted before the limit, e.g. k_d q.
+
+    Returns
+    -------
+    (u, zdot)
+
+    Examples
+    --------
+    >>> pi_antiwindup(1.0, 0.0, 2.0, 1.0, -1.0, 1.0)     # saturated, e pushes further: frozen
+    (1.0, 0.0)
+    >>> pi_antiwindup(-1.0, 3.0, 2.0, 1.0, -1.0, 1.0)    # saturated, e unwinds: integrates
+    (1.0, -1.0)
+    """
+    v = ff + kp * e + ki * z - d
+    u = saturate(v, lo, hi)
+    if any(isinstance(a, _CA) for a in (e, z, kp, ki, lo, hi, ff, d)):
+        wind = ca.logic_or(ca.logic_and(v > hi, ki * e > 0), ca.logic_and(v < lo, ki * e < 0))
+        return u, ca.if_else(wind, 0, e)
+    wind = (v > hi and ki * e > 0) or (v < lo and ki * e < 0)
+    return u, (0.0 if wind else float(e))

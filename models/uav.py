@@ -52,6 +52,7 @@ import casadi as ca
 import numpy as np
 
 from gnc_sym.errors import DesignError
+from gnc_sym.fixedwing import inertia_constants  # [BM12] §3.3, re-exported here
 from gnc_sym.kinematics import Rzyx, Smtrx, Tzyx
 from gnc_sym.model import Model, check_value
 
@@ -132,23 +133,6 @@ def aerosonde_params(with_units=False):
     if with_units:
         return {k: (v, u, d) for k, (v, u, _dom, d) in _AEROSONDE.items()}
     return {k: v for k, (v, *_r) in _AEROSONDE.items()}
-
-
-def inertia_constants(Jx, Jy, Jz, Jxz):
-    """Inertia constants Gamma, Gamma_1..Gamma_8 of [BM12] §3.3 (numbers or CasADi symbols).
-
-    Gamma = Jx Jz - Jxz^2; G1 = Jxz (Jx - Jy + Jz)/Gamma; G2 = (Jz (Jz - Jy) + Jxz^2)/Gamma;
-    G3 = Jz/Gamma; G4 = Jxz/Gamma; G5 = (Jz - Jx)/Jy; G6 = Jxz/Jy;
-    G7 = ((Jx - Jy) Jx + Jxz^2)/Gamma; G8 = Jx/Gamma.
-
-    Returns
-    -------
-    dict with keys ``Gamma``, ``Gamma1`` ... ``Gamma8``.
-    """
-    G = Jx * Jz - Jxz ** 2
-    return {"Gamma": G, "Gamma1": Jxz * (Jx - Jy + Jz) / G, "Gamma2": (Jz * (Jz - Jy) + Jxz ** 2) / G,
-            "Gamma3": Jz / G, "Gamma4": Jxz / G, "Gamma5": (Jz - Jx) / Jy, "Gamma6": Jxz / Jy,
-            "Gamma7": ((Jx - Jy) * Jx + Jxz ** 2) / G, "Gamma8": Jx / G}
 
 
 def air_data(u, v, w):
