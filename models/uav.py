@@ -58,13 +58,15 @@ from gnc_sym.model import Model, check_value
 
 __all__ = ["AEROSONDE_SOURCE", "aerosonde_params", "inertia_constants", "air_data",
            "aero_coefficients", "uav_model", "Trim", "trim", "stall_speed",
-           "STATE_NAMES", "INPUT_NAMES"]
+           "STATE_NAMES", "INPUT_NAMES", "WIND_INPUTS"]
 
 AEROSONDE_SOURCE = ("R. W. Beard & T. W. McLain, Small Unmanned Aircraft, Princeton 2012, "
                     "App. E, Table E.2 (Aerosonde), as given in docs/reference/aerosonde.md")
 
 STATE_NAMES = ["p_n", "p_e", "h", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r"]
 INPUT_NAMES = ["delta_e", "delta_a", "delta_r", "delta_t"]
+#: The wind inputs of ``uav_model(wind=True)``: steady wind (NED) and gusts (body axes), m/s.
+WIND_INPUTS = ["wind_n", "wind_e", "wind_d", "u_wg", "v_wg", "w_wg"]
 
 # name: (value, unit, domain, description). The ONE place of the Aerosonde figures ([BM12] Table E.2).
 _AEROSONDE = {
@@ -186,13 +188,20 @@ def aero_coefficients(alpha, P):
     }
 
 
-def uav_model(name="aerosonde"):
+def uav_model(name="aerosonde", wind=False):
     """The 12-state Beard & McLain fixed-wing model as a :class:`gnc_sym.model.Model`.
 
     ẋ = f(x, u, p) with x = [p_n, p_e, h, u, v, w, phi, theta, psi, p, q, r],
     u = [delta_e, delta_a, delta_r, delta_t] and p the Aerosonde figures (defaults from
     :func:`aerosonde_params`); the equations are those of the module docstring ([BM12] §5.1,
     corrected per ERRATA 12-14). Outputs ``V_a``, ``alpha``, ``beta`` (no wind).
+
+    With ``wind=True`` ([BM12] §4.4) the model has six more inputs, the steady wind ``wind_n,
+    wind_e, wind_d`` (NED, m/s) and the gusts ``u_wg, v_wg, w_wg`` (body axes, m/s); the air data
+    come from the air-relative velocity v_r = v_b − (R_b^n(Θ)^T w_s + w_g)
+    (:func:`gnc_sym.wind.wind_triangle`), the kinematics and ω × v from the ground velocity v_b,
+    and the outputs add the ground speed ``V_g`` and course ``chi`` (zero wind gives the
+    wind-free model exactly).
 
     Returns
     -------
@@ -220,7 +229,13 @@ def uav_model(name="aerosonde"):
     phi, theta, psi = X["phi"], X["theta"], X["psi"]
     p, q, r = X["p"], X["q"], X["r"]
     de, da, dr, dt = U["delta_e"], U["delta_a"], U["delta_r"], U["delta_t"]
-    Va, alpha, beta = air_data(u, v, w)
+    if wind:
+        W = {n: mdl.input(n, unit="m/s") for n in WIND_INPUTS}
+        wb = Rzyx(phi, theta, psi).T @ ca.vertcat(W["wind_n"], W["wind_e"], W["wind_d"])
+        Va, alpha, beta = air_data(u - wb[0] - W["u_wg"], v - wb[1] - W["v_wg"],
+                                   w - wb[2] - W["w_wg"])
+    else:
+        Va, alpha, beta = air_data(u, v, w)
     co = aero_coefficients(alpha, P)
     Gm = inertia_constants(P["Jx"], P["Jy"], P["Jz"], P["Jxz"])
     rho, S, b, c, mass, g = P["rho"], P["S"], P["b_w"], P["c_w"], P["m"], P["g"]
@@ -261,6 +276,9 @@ def uav_model(name="aerosonde"):
                      phi=euler[0], theta=euler[1], psi=euler[2], p=pdot, q=qdot, r=rdot)
     mdl.output("V_a", Va, unit="m/s").output("alpha", alpha, unit="rad").output("beta", beta,
                                                                               unit="rad")
+    if wind:
+        mdl.output("V_g", ca.sqrt(ned[0] ** 2 + ned[1] ** 2 + ned[2] ** 2), unit="m/s")
+        mdl.output("chi", ca.atan2(ned[1], ned[0]), unit="rad")
     return mdl
 
 

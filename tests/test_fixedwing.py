@@ -284,3 +284,27 @@ def test_cli_transfer_functions_of_a_ship_refused(capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "\n" not in err
     assert "'transfer-functions': must be a fixed-wing model" in err
+
+
+# ---------------------------------------------------------------------------------- wind inputs
+def test_uav_in_a_steady_wind_is_the_trim_carried_by_the_air_mass():
+    """Galilean invariance: ground velocity = trim air velocity + wind keeps every rate of the trim;
+    the position moves with the wind; zero wind is the wind-free model."""
+    tr = trim(25.0)
+    plant, windy = uav_model(), uav_model(wind=True)
+    w_ned = np.array([1.5, 5.0, 0.0])
+    th = tr.theta
+    Rt = np.array([[math.cos(th), 0, -math.sin(th)], [0, 1, 0], [math.sin(th), 0, math.cos(th)]])
+    x = np.array(tr.x, dtype=float)
+    x[3:6] += Rt @ w_ned                       # body components of the wind (psi = phi = 0)
+    u = dict(zip(plant.input_names, tr.u), wind_n=w_ned[0], wind_e=w_ned[1], wind_d=0.0,
+             u_wg=0.0, v_wg=0.0, w_wg=0.0)
+    xd = windy.xdot(x, u)
+    assert np.max(np.abs(xd[3:])) < 1e-10
+    assert xd[0] == pytest.approx(25.0 + 1.5) and xd[1] == pytest.approx(5.0)
+    y = dict(zip(windy.output_names, np.array(windy.h(x, windy.input_vector(u),
+                                                      windy.param_values())).ravel()))
+    assert y["V_a"] == pytest.approx(25.0) and abs(y["beta"]) < 1e-12
+    assert y["chi"] == pytest.approx(math.atan2(5.0, 26.5))
+    calm = dict(u, wind_n=0.0, wind_e=0.0)
+    assert np.allclose(windy.xdot(tr.x, calm), plant.xdot(tr.x, tr.u), atol=0, rtol=0)
