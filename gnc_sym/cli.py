@@ -89,17 +89,18 @@ def _registries(attr, prefix=""):
     return out
 
 
-def parse_sets(items):
+def parse_sets(items, text=()):
     """Parse ``NAME=VALUE`` items: numbers become floats, a value starting with ``[`` (a matrix
     such as ``M=[[1,0,0],[0,1,0],[0,0,1]]``) is passed on as text for its problem to parse and
-    check. A malformed item is a ParameterError."""
+    check, and so is the value of a name in ``text`` (a word such as ``gust=light``, checked by
+    its scenario). A malformed item is a ParameterError."""
     out = {}
     for item in items or []:
         if "=" not in item:
             raise ParameterError(item, "must be given as NAME=VALUE")
         name, value = item.split("=", 1)
         name = name.strip()
-        if value.strip().startswith("["):
+        if value.strip().startswith("[") or name in text:
             out[name] = value.strip()
             continue
         try:
@@ -202,7 +203,7 @@ def cmd_simulate(args):
 
     with progress.bar(desc=f"simulate {args.scenario}", unit="run"):   # elapsed time, after 2 s
         summary = sc.simulate(steps=args.steps, out=args.out, plots=args.plots, force=args.force,
-                              params=parse_sets(args.set))
+                              params=parse_sets(args.set, getattr(sc, "text_params", ())))
     from .io import to_jsonable
 
     if args.json:

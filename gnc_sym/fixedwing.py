@@ -338,6 +338,8 @@ DESIGN_PARAMS = {
     "omega_n_V": (1.0, "rad/s", "positive", "airspeed-from-throttle natural frequency"),
     "zeta_V": (0.9, "", "positive", "airspeed-from-throttle damping"),
     "phi_max": (30 * _DEG, "rad", "positive", "roll-command limit (course loop output)"),
+    "k_r": (0.2, "rad/(rad/s)", "positive", "yaw-damper gain (rudder from washed-out yaw rate)"),
+    "p_wo": (0.45, "rad/s", "positive", "yaw-damper washout corner frequency"),
     "theta_max": (20 * _DEG, "rad", "positive", "pitch-command limit (altitude loop output)"),
 }
 
@@ -519,7 +521,7 @@ def successive_loop_closure(coefficients, Va, Vg=None, g=9.81, **design):
     return LoopDesign(k, wn, poles, P, a, Va, Vg, g, KDC, notes)
 
 
-def autopilot(design, trim=None, name="autopilot", pitch_holds="altitude"):
+def autopilot(design, trim=None, name="autopilot", pitch_holds="altitude", yaw="sideslip"):
     r"""The successive-loop-closure autopilot as a controller :class:`~gnc_sym.model.Model`.
 
     Laws ([BM12] ch. 6; PD/PI with saturation, integrators with conditional-integration
@@ -540,6 +542,13 @@ def autopilot(design, trim=None, name="autopilot", pitch_holds="altitude"):
 
         \delta_t = \operatorname{sat}_{[0,1]}(\delta_t^* + k_{p_V} e_V + k_{i_V} z_V),
 
+    With ``yaw="damper"`` the rudder is a yaw damper on the washed-out yaw rate instead
+    (Beard & McLain's second edition and mavsim, ch. 6):
+    :math:`\delta_r = \operatorname{sat}(k_r (r - x_{wo}))`, :math:`\dot x_{wo} = p_{wo}(r - x_{wo})`
+    — the book's first-order sideslip model keeps only the side force C_Yδr, whose sign is the
+    opposite of the yawing moment's effect on β for the Aerosonde (C_nδr < 0), so the sideslip
+    loop designed on it drives the full model's rudder into its limit.
+
     (with ``pitch_holds="airspeed"`` the pitch command holds the airspeed instead,
     :math:`\theta_c = \operatorname{sat}(\theta^* + k_{p_{V_2}} e_V + k_{i_{V_2}} z_{V_2})`, and
     the throttle is held at δ_t*: the book's climb zone).
@@ -552,21 +561,26 @@ def autopilot(design, trim=None, name="autopilot", pitch_holds="altitude"):
     trim : dict, optional
         ``theta``, ``delta_e``, ``delta_t`` of the trim (feed-forward; default 0, 0, 0.5).
     pitch_holds : {"altitude", "airspeed"}
+    yaw : {"sideslip", "damper"}
 
     Returns
     -------
     Model
         inputs ``chi_c, h_c, Va_c`` (commands) and ``chi, phi, p, beta, theta, q, h, V_a``
-        (measured); states ``z_chi, z_beta, z_h, z_V`` (or ``z_V2``); outputs ``delta_e,
+        (measured; ``r`` instead of ``beta`` with the yaw damper); states ``z_chi, z_beta, z_h,
+        z_V`` (``z_V2`` when the pitch holds the airspeed, ``x_wo`` for the damper); outputs ``delta_e,
         delta_a, delta_r, delta_t, phi_c, theta_c``.
     """
     if pitch_holds not in ("altitude", "airspeed"):
         raise ParameterError("pitch_holds", "must be 'altitude' or 'airspeed'", pitch_holds)
+    if yaw not in ("sideslip", "damper"):
+        raise ParameterError("yaw", "must be 'sideslip' or 'damper'", yaw)
     tr = {"theta": 0.0, "delta_e": 0.0, "delta_t": 0.5, **dict(trim or {})}
     m = Model(name, description="successive loop closure autopilot (Beard & McLain ch. 6)")
     cmd = {n: m.input(n, unit=un) for n, un in (("chi_c", "rad"), ("h_c", "m"), ("Va_c", "m/s"))}
     meas = {n: m.input(n, unit=un) for n, un in
-            (("chi", "rad"), ("phi", "rad"), ("p", "rad/s"), ("beta", "rad"), ("theta", "rad"),
+            (("chi", "rad"), ("phi", "rad"), ("p", "rad/s"),
+             ("beta", "rad") if yaw == "sideslip" else ("r", "rad/s"), ("theta", "rad"),
              ("q", "rad/s"), ("h", "m"), ("V_a", "m/s"))}
     K = {n: m.param(n, v, doc="successive-loop-closure gain") for n, v in design.gains.items()}
     L = {n: m.param(n, design.params[n], unit="rad", domain="positive", doc=DESIGN_PARAMS[n][3])
@@ -580,12 +594,22 @@ def autopilot(design, trim=None, name="autopilot", pitch_holds="altitude"):
                                   L["phi_max"])
     delta_a = saturate(K["k_p_phi"] * (phi_c - meas["phi"]) - K["k_d_phi"] * meas["p"],
                        L["delta_a_max"])
-    z_beta = m.state("z_beta", unit="rad s", doc="integral of the sideslip error")
-    delta_r, zd_beta = pi_antiwindup(-meas["beta"], z_beta, K["k_p_beta"], K["k_i_beta"],
-                                     -L["delta_r_max"], L["delta_r_max"])
+    dyn = {"z_chi": zd_chi}
+    if yaw == "sideslip":
+        z_beta = m.state("z_beta", unit="rad s", doc="integral of the sideslip error")
+        delta_r, dyn["z_beta"] = pi_antiwindup(-meas["beta"], z_beta, K["k_p_beta"],
+                                               K["k_i_beta"], -L["delta_r_max"],
+                                               L["delta_r_max"])
+    else:
+        x_wo = m.state("x_wo", unit="rad/s", doc="washout filter state (low-passed r)")
+        k_r = m.param("k_r", design.params["k_r"], unit="rad/(rad/s)", domain="positive",
+                      doc=DESIGN_PARAMS["k_r"][3])
+        p_wo = m.param("p_wo", design.params["p_wo"], unit="rad/s", domain="positive",
+                       doc=DESIGN_PARAMS["p_wo"][3])
+        dyn["x_wo"] = p_wo * (meas["r"] - x_wo)
+        delta_r = saturate(k_r * (meas["r"] - x_wo), L["delta_r_max"])
     # longitudinal: altitude (or airspeed) -> pitch -> elevator; airspeed -> throttle
     e_V = cmd["Va_c"] - meas["V_a"]
-    dyn = {"z_chi": zd_chi, "z_beta": zd_beta}
     if pitch_holds == "altitude":
         z_h = m.state("z_h", unit="m s", doc="integral of the altitude error")
         theta_c, dyn["z_h"] = pi_antiwindup(cmd["h_c"] - meas["h"], z_h, K["k_p_h"], K["k_i_h"],
