@@ -308,3 +308,52 @@ def test_uav_in_a_steady_wind_is_the_trim_carried_by_the_air_mass():
     assert y["chi"] == pytest.approx(math.atan2(5.0, 26.5))
     calm = dict(u, wind_n=0.0, wind_e=0.0)
     assert np.allclose(windy.xdot(tr.x, calm), plant.xdot(tr.x, tr.u), atol=0, rtol=0)
+
+
+# ---------------------------------------------------------------------------------- anti-windup
+def test_pi_antiwindup_freezes_only_while_pushing_into_the_limit():
+    from gnc_sym.control import pi_antiwindup
+
+    # unsaturated: u = ff + kp e + ki z, z' = e
+    assert pi_antiwindup(0.1, 0.2, 2.0, 1.0, -1.0, 1.0, ff=0.05) == (pytest.approx(0.45), 0.1)
+    # saturated high with e > 0 (ki > 0): frozen; with e < 0: integrates (unwinds)
+    assert pi_antiwindup(1.0, 0.0, 2.0, 1.0, -1.0, 1.0) == (1.0, 0.0)
+    assert pi_antiwindup(-0.1, 5.0, 2.0, 1.0, -1.0, 1.0) == (1.0, -0.1)
+    # a negative integral gain reverses the test (k_i e < 0 pushes the output down)
+    assert pi_antiwindup(1.0, 0.0, -2.0, -1.0, -1.0, 1.0) == (-1.0, 0.0)
+    # the CasADi form equals the numeric one on a grid
+    e, z = ca.SX.sym("e"), ca.SX.sym("z")
+    u, zd = pi_antiwindup(e, z, 2.0, -0.5, -0.3, 0.4, ff=0.1, d=0.05)
+    f = ca.Function("pi", [e, z], [u, zd])
+    for ev in np.linspace(-1, 1, 9):
+        for zv in np.linspace(-2, 2, 9):
+            un, zn = pi_antiwindup(float(ev), float(zv), 2.0, -0.5, -0.3, 0.4, ff=0.1, d=0.05)
+            uc, zc = (float(v) for v in f(ev, zv))
+            assert (uc, zc) == (pytest.approx(un, abs=1e-15), pytest.approx(zn, abs=1e-15))
+
+
+def test_full_model_closed_loop_is_stable_at_the_trim_with_the_inner_poles_near_design(at25):
+    """The autopilot on the full 12-state model (yaw damper), linearised at the trim: stable; the
+    pitch mode within 10 % of where the design on the transfer functions put it; the roll mode's
+    decay rate within 10 % but its frequency lower (-9.2 +- 3.6j against -9.9 +- 9.9j): the full
+    model's p' also depends on beta and r (C_p_beta, C_p_r), which a_phi2 / (s (s + a_phi1))
+    leaves out."""
+    plant, tr, res = at25
+    a = {n: v["linearisation"] for n, v in res["coefficients"].items()}
+    des = fw.successive_loop_closure(a, 25.0)
+    ap = fw.autopilot(des, trim={"theta": tr.theta, "delta_e": tr.delta_e,
+                                 "delta_t": tr.delta_t}, yaw="damper")
+    windy = uav_model(wind=True)
+    loop = interconnect([windy, ap], name="full_loop")
+    x0 = {n: 0.0 for n in loop.state_names}
+    x0.update(dict(zip(plant.state_names, tr.x)))
+    u0 = {n: 0.0 for n in loop.input_names}
+    u0.update(chi_c=0.0, h_c=float(tr.x[2]), Va_c=25.0)
+    ev = np.linalg.eigvals(loop.linearise(x0, u0).A)
+    keep = np.abs(ev) > 1e-8           # p_n, p_e (and psi) are integrators of the others
+    assert np.all(ev[keep].real < 0)
+    for w in des.poles["pitch"]:
+        assert np.min(np.abs(ev - w)) < 0.10 * abs(w), (w, np.sort_complex(ev))
+    w = des.poles["roll"][0]
+    roll = ev[np.argmin(np.abs(ev.real - w.real) + 10 * (np.abs(ev.imag) < 1))]
+    assert abs(roll.real - w.real) < 0.10 * abs(w.real) and 1 < abs(roll.imag) < abs(w.imag)
