@@ -34,11 +34,12 @@ from gnc_sym.guidance import WaypointManager
 from gnc_sym.io import resolve_params
 
 __all__ = ["TARGETS", "pd_gains_expr", "ship_waypoints", "ship_autopilot", "uav_altitude",
+           "uav_mission",
            "build", "export_autopilot_struct", "CODEGEN"]
 
 #: Model identifiers of the targets (C prefixes).
 IDENTIFIERS = {"ship-waypoints": "ship_waypoints", "ship-autopilot": "ship_autopilot",
-               "uav-altitude": "uav_altitude"}
+               "uav-altitude": "uav_altitude", "uav-mission": "uav_mission"}
 
 
 def pd_gains_expr(T, K, zeta, omega_b):
@@ -213,8 +214,18 @@ def mariner(params=None):
     return FmuSystem.from_model(mariner_model(), 0.1, params=params)
 
 
+def uav_mission(params=None):
+    """The ``uav-mission`` loop (:func:`gnc_sym.derivations.uav_mission.fmu_system`): Aerosonde
+    with wind inputs, successive-loop-closure autopilot, fillet path manager; the scenario's
+    ``--set`` values fix the design and the path at export."""
+    from gnc_sym.derivations import uav_mission
+
+    return uav_mission.fmu_system(params)
+
+
 #: name -> builder(params) -> FmuSystem. Add a vehicle with one line.
 TARGETS = {
+    "uav-mission": uav_mission,
     "ship-waypoints": ship_waypoints,
     "ship-autopilot": ship_autopilot,
     "uav-altitude": uav_altitude,

@@ -39,8 +39,8 @@ from gnc_sym.model import Model, check_value, interconnect
 from gnc_sym.models import uav
 from gnc_sym.wind import GUSTS, dryden_gusts, heading_for_course
 
-__all__ = ["SCENARIOS", "PARAMS", "WAYPOINTS", "ACTUATORS", "design", "mission_loop", "run",
-           "simulate"]
+__all__ = ["SCENARIOS", "PARAMS", "WAYPOINTS", "ACTUATORS", "design", "mission_loop", "setup",
+           "run", "simulate", "plot", "fmu_system"]
 
 #: The mission's waypoints (N, E) in m, flown at the altitude h_c: north, east, south, east
 #: (a right turn, a right turn, a left turn).
@@ -158,22 +158,16 @@ def _path_length(pm):
     return L
 
 
-def run(params=None, backend="c"):
-    """Fly the mission; returns a namespace with the result, the path, the design and metrics.
+def setup(params=None):
+    """Resolved parameters, trim, design, the composed loop, its path and its start state.
 
-    Metrics: ``waypoints_reached`` (of ``len(WAYPOINTS) - 1``), ``max_cross_track_m`` and
-    ``rms_cross_track_m`` (the path error of the active segment: e_py on lines, d − ρ on orbits),
-    ``p95_cross_track_m``, ``settled_cross_track_m`` (per leg after a turn: the largest |e_py| on
-    the second half of the leg), ``max_altitude_error_m``, ``max_roll_deg``,
-    ``saturated_fraction`` (per actuator, the fraction of steps at a limit).
+    The start: on the first leg at the trim, carried by the steady wind and crabbed to make good
+    the leg's course (:func:`gnc_sym.wind.heading_for_course`), integrators at zero, segment 0.
+    Returns a namespace ``P, trim, coefficients, design, loop, path, x0`` (x0 by state name).
     """
     P = _resolve(params)
     tr, coeffs, des = design(P["Va"], math.radians(P["phi_max_deg"]))
     loop, pm = mission_loop(P, tr, des)
-    h = P["h"]
-    Vg_min = P["Va"] - math.hypot(P["wind_n"], P["wind_e"])
-    N = int(math.ceil((_path_length(pm) / Vg_min * 1.1 + 20.0) / h))
-    # start on the first leg at the trim, carried by the wind, crabbed to make good its course
     chi0 = math.atan2(WAYPOINTS[1][1] - WAYPOINTS[0][1], WAYPOINTS[1][0] - WAYPOINTS[0][0])
     psi0, _Vg = heading_for_course(chi0, P["Va"], P["wind_n"], P["wind_e"])
     th = tr.theta
@@ -182,13 +176,33 @@ def run(params=None, backend="c"):
     x0 = {n: 0.0 for n in loop.state_names}
     x0.update(p_n=WAYPOINTS[0][0], p_e=WAYPOINTS[0][1], h=P["h_c"], u=vb[0], v=vb[1], w=vb[2],
               theta=th, psi=psi0, segment=0.0)
+    return SimpleNamespace(P=P, trim=tr, coefficients=coeffs, design=des, loop=loop, path=pm,
+                           x0=x0)
+
+
+def run(params=None, backend="c", steps=None):
+    """Fly the mission; returns a namespace with the result, the path, the design and metrics.
+
+    ``steps`` shortens the run (default: the path length at the lowest ground speed, +10 %,
+    +20 s). Metrics: ``waypoints_reached`` (of ``len(WAYPOINTS) - 1``), ``max_cross_track_m``
+    and ``rms_cross_track_m`` (the path error of the active segment: e_py on lines, d − ρ on
+    orbits), ``p95_cross_track_m``, ``settled_cross_track_m`` (per leg after a turn: the largest
+    |e_py| on the second half of the leg), ``max_altitude_error_m``, ``max_roll_deg``,
+    ``saturated_fraction`` (per actuator, the fraction of steps at a limit).
+    """
+    s = setup(params)
+    P, pm, loop = s.P, s.path, s.loop
+    h = P["h"]
+    Vg_min = P["Va"] - math.hypot(P["wind_n"], P["wind_e"])
+    N = int(steps) if steps else int(math.ceil((_path_length(pm) / Vg_min * 1.1 + 20.0) / h))
     gust = dryden_gusts(P["Va"], N, h, int(P["seed"]), P["gust"])
     inputs = {"wind_n": np.full(N, P["wind_n"]), "wind_e": np.full(N, P["wind_e"]),
               "wind_d": np.zeros(N), "u_wg": gust[:, 0], "v_wg": gust[:, 1], "w_wg": gust[:, 2]}
     step = loop.step(h, hold=list(ACTUATORS), name="uav_mission_step")
-    res = sim.simulate(step, x0, N, params={"Va": P["Va"]}, inputs=inputs, backend=backend)
-    return SimpleNamespace(P=P, trim=tr, coefficients=coeffs, design=des, loop=loop, path=pm,
-                           result=res, metrics=_metrics(res, pm, P, des), N=N)
+    res = sim.simulate(step, s.x0, N, params={"Va": P["Va"]}, inputs=inputs, backend=backend)
+    s.result, s.N = res, N
+    s.metrics = _metrics(res, pm, P, s.design)
+    return s
 
 
 def _metrics(res, pm, P, des):
@@ -358,6 +372,18 @@ def _path_points(pm, ds=2.0):
             pts.append(s["c"][:2] + s["rho"] * np.column_stack([np.cos(a), np.sin(a)]))
         prev = s["z"]
     return np.vstack(pts)
+
+
+def fmu_system(params=None):
+    """The mission loop as an FMU system (:meth:`gnc_sym.fmu.FmuSystem.from_model`): the 17
+    states, the path segment and the actuator commands as sampled states (held over the step, as
+    in :func:`run`), the six wind inputs (steady wind NED, gusts body axes), every gain, limit
+    and aircraft figure a parameter; started at :func:`setup`'s start state."""
+    from gnc_sym.fmu import FmuSystem
+
+    s = setup(params)
+    return FmuSystem.from_model(s.loop, s.P["h"], x0=s.x0, hold=list(ACTUATORS), step_name="dt",
+                                params={"Va": s.P["Va"]}, name="uav_mission")
 
 
 SCENARIOS = {"uav-mission": SimpleNamespace(simulate=simulate, params=PARAMS,

@@ -109,3 +109,22 @@ def test_cli_bad_input_one_line(capsys, sets, msg):
     rc = main(args)
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "\n" not in err and msg in err, err
+
+
+def test_fmu_of_the_mission_loop_equals_simulate(tmp_path, cache, monkeypatch):
+    """The mission loop exported as a Co-Simulation FMU (FmuSystem.from_model) and run by fmpy
+    equals gnc_sym's compiled simulate over 3 s (300 steps) in calm air."""
+    fmpy = pytest.importorskip("fmpy")
+    from gnc_sym import codegen, fmu
+
+    if codegen.find_compiler() is None:
+        pytest.skip("needs a C compiler")
+    monkeypatch.setenv("GNC_SYM_CACHE", str(cache))
+    path = tmp_path / "uav_mission.fmu"
+    fmu.export_fmu(um.fmu_system(), path, kind="cs")
+    res = fmpy.simulate_fmu(str(path), stop_time=3.0, output_interval=0.01)
+    ref = um.run(steps=300).result
+    for n in ("p_n", "p_e", "h", "u", "w", "phi", "theta", "psi", "q", "z_h", "z_V"):
+        scale = max(1.0, np.abs(ref[n]).max())
+        np.testing.assert_allclose(res[n], ref[n], rtol=0, atol=1e-9 * scale, err_msg=n)
+    assert ref["p_n"][-1] > 70.0                  # it flew 3 s along the first leg
