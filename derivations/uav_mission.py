@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from types import SimpleNamespace
 
+import casadi as ca
 import numpy as np
 
 from gnc_sym import fixedwing as fw
@@ -37,10 +38,10 @@ from gnc_sym.kinematics import Rzyx, ssa
 from gnc_sym.io import check_output_file, check_ranges, prepare_out_dir, savefig_atomic
 from gnc_sym.model import Model, check_value, interconnect
 from gnc_sym.models import uav
-from gnc_sym.wind import GUSTS, dryden_gusts, heading_for_course
+from gnc_sym.wind import GUSTS, dryden_gusts, dryden_model, heading_for_course
 
 __all__ = ["SCENARIOS", "PARAMS", "WAYPOINTS", "ACTUATORS", "design", "mission_loop", "setup",
-           "run", "simulate", "plot", "fmu_system"]
+           "run", "simulate", "plot", "fmu_system", "sweep_problem"]
 
 #: The mission's waypoints (N, E) in m, flown at the altitude h_c: north, east, south, east
 #: (a right turn, a right turn, a left turn).
@@ -125,10 +126,21 @@ def _commander():
     return m
 
 
-def mission_loop(P, tr, des):
+def _steady_wind(P):
+    m = Model("steady_wind", description="steady wind (NED)")
+    m.output("wind_n", ca.SX(P["wind_n"]), unit="m/s")
+    m.output("wind_e", ca.SX(P["wind_e"]), unit="m/s")
+    m.output("wind_d", ca.SX(0.0), unit="m/s")
+    return m
+
+
+def mission_loop(P, tr, des, gusts_inside=False):
     """Plant (with wind inputs) + autopilot + path manager + command, composed by name.
 
     External inputs: :data:`gnc_sym.models.uav.WIND_INPUTS` (steady wind and gusts per step).
+    With ``gusts_inside`` the loop has no inputs: a steady-wind source and the seeded Dryden
+    model (:func:`gnc_sym.wind.dryden_model`, parameter ``seed``) feed them, so the step is
+    autonomous (the Monte Carlo over gust seeds).
     """
     plant = uav.uav_model(wind=True)
     ap = fw.autopilot(des, trim={"theta": tr.theta, "delta_e": tr.delta_e,
@@ -137,8 +149,11 @@ def mission_loop(P, tr, des):
     pm = PathManager.fillets(wps, P["R"], Vg=P["Va"], phi_max=math.radians(P["phi_max_deg"]))
     guide = pm.follower_model(chi_inf=math.radians(P["chi_inf_deg"]), k_path=P["k_path"],
                               k_orbit=P["k_orbit"])
-    loop = interconnect([plant, ap, guide, _commander()], name="uav_mission",
-                        inputs=uav.WIND_INPUTS,
+    parts = [plant, ap, guide, _commander()]
+    if gusts_inside:
+        parts += [_steady_wind(P), dryden_model(P["Va"], P["h"], P["gust"])]
+    loop = interconnect(parts, name="uav_mission", inputs=None if gusts_inside else
+                        uav.WIND_INPUTS,
                         description="Aerosonde + successive-loop-closure autopilot + fillet "
                                     "path manager with line/orbit followers")
     return loop, pm
@@ -158,7 +173,7 @@ def _path_length(pm):
     return L
 
 
-def setup(params=None):
+def setup(params=None, gusts_inside=False):
     """Resolved parameters, trim, design, the composed loop, its path and its start state.
 
     The start: on the first leg at the trim, carried by the steady wind and crabbed to make good
@@ -167,7 +182,7 @@ def setup(params=None):
     """
     P = _resolve(params)
     tr, coeffs, des = design(P["Va"], math.radians(P["phi_max_deg"]))
-    loop, pm = mission_loop(P, tr, des)
+    loop, pm = mission_loop(P, tr, des, gusts_inside)
     chi0 = math.atan2(WAYPOINTS[1][1] - WAYPOINTS[0][1], WAYPOINTS[1][0] - WAYPOINTS[0][0])
     psi0, _Vg = heading_for_course(chi0, P["Va"], P["wind_n"], P["wind_e"])
     th = tr.theta
@@ -372,6 +387,45 @@ def _path_points(pm, ds=2.0):
             pts.append(s["c"][:2] + s["rho"] * np.column_stack([np.cos(a), np.sin(a)]))
         prev = s["z"]
     return np.vstack(pts)
+
+
+def sweep_problem(steps=None, params=None):
+    """``gnc-sym montecarlo uav-mission``: the mission over Dryden gust seeds (default moderate
+    gusts, a 5 m/s cross wind), the gusts generated inside the compiled step
+    (:func:`mission_loop` with ``gusts_inside``), metrics kept by running accumulators:
+    ``max_cross_track_m`` (largest |path error|), ``max_altitude_error_m``, ``segment_final``
+    (the path segment at the end: ``len(path) - 1`` when the last leg was reached)."""
+    from gnc_sym.sweep import SweepProblem, Uniform, with_accumulators
+
+    P = {"wind_e": 5.0, "gust": "moderate", **dict(params or {})}
+    s = setup(P, gusts_inside=True)
+    P, loop = s.P, s.loop
+    step = loop.step(P["h"], hold=list(ACTUATORS), name="uav_mission_mc_step").autonomous()
+    nx = len(loop.state_names)
+    x, xn = ca.SX.sym("x", nx), ca.SX.sym("xn", nx)
+    p = ca.SX.sym("p", len(loop.param_names))
+    e = ca.Function("e", [loop.x, loop.p], [loop.signal("e_path"),
+                                            loop.sym("h") - loop.signal("h_c")])
+    ev = e(xn, p)
+    signal = ca.Function("uav_signals", [x, xn, p], [ca.vertcat(ca.fabs(ev[0]), ca.fabs(ev[1]))])
+    acc = with_accumulators(step, signal, ["max", "max"], name="uav_mission_acc")
+    z = ca.SX.sym("z", nx + 2)
+    iseg = loop.state_names.index("segment")
+    metrics = ca.Function("uav_metrics", [z, p], [z[nx], z[nx + 1], z[iseg]],
+                          ["x", "p"], ["max_cross_track_m", "max_altitude_error_m",
+                                       "segment_final"])
+    Vg_min = P["Va"] - math.hypot(P["wind_n"], P["wind_e"])
+    N = int(steps) if steps else int(math.ceil((_path_length(s.path) / Vg_min * 1.1 + 20.0)
+                                               / P["h"]))
+    x0 = list(loop.state_vector(s.x0)) + [0.0, 0.0]
+    pv = dict(zip(loop.param_names, loop.param_values({"Va": P["Va"]}).tolist()))
+    return SweepProblem(name="uav_mission", step=acc, x0=x0, N=N, params=pv,
+                        domains={v.name: v.domain for v in loop.params}, metrics=metrics,
+                        vary={"seed": Uniform(0.0, 1.0e6)}, worst="max_cross_track_m",
+                        state_names=loop.state_names + ["max_cross_track_m",
+                                                        "max_altitude_error_m"],
+                        dt=P["h"], units={"max_cross_track_m": "m", "max_altitude_error_m": "m",
+                                          "segment_final": ""})
 
 
 def fmu_system(params=None):

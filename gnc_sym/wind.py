@@ -31,7 +31,7 @@ from .kinematics import Rzyx
 from .linear import StateSpace, c2d
 from .model import check_value
 
-__all__ = ["GUSTS", "wind_triangle", "heading_for_course", "dryden", "dryden_gusts"]
+__all__ = ["GUSTS", "wind_triangle", "heading_for_course", "dryden", "dryden_gusts", "dryden_model"]
 
 #: Dryden figures at low altitude (50 m), [BM12] Table 4.1: L_u, L_v, L_w (m), σ_u, σ_v, σ_w (m/s).
 GUSTS = {
@@ -223,3 +223,78 @@ def dryden_gusts(Va, N, h, seed, intensity="light", **figures):
         out[k] = sys.C @ x
         x = dsys.A @ x + Lq @ rng.standard_normal(5)
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# gusts inside a compiled loop: the exact discrete Dryden process driven by MRG32k3a
+# ------------------------------------------------------------------------------------------------
+_M1, _M2 = 4294967087.0, 4294944443.0          # L'Ecuyer (1999) MRG32k3a moduli
+_A12, _A13N, _A21, _A23N = 1403580.0, 810728.0, 527612.0, 1370589.0
+
+
+def _mrg_step(s):
+    """One MRG32k3a step on s = [x1(n-3), x1(n-2), x1(n-1), x2(n-3), x2(n-2), x2(n-1)] (floats
+    holding integers; every product stays below 2^53, so double arithmetic is exact, as in
+    L'Ecuyer's reference implementation). Returns (s_next, u in (0, 1))."""
+    p1 = ca.fmod(_A12 * s[1] - _A13N * s[0], _M1)
+    p1 = ca.if_else(p1 < 0, p1 + _M1, p1)
+    p2 = ca.fmod(_A21 * s[5] - _A23N * s[3], _M2)
+    p2 = ca.if_else(p2 < 0, p2 + _M2, p2)
+    d = p1 - p2
+    u = ca.if_else(d <= 0, d + _M1, d) / (_M1 + 1.0)
+    return [s[1], s[2], p1, s[4], s[5], p2], u
+
+
+def dryden_model(Va, h, intensity="light", name="dryden", **figures):
+    r"""Dryden gusts as a discrete-time :class:`~gnc_sym.model.Model`, seeded by a parameter.
+
+    The filter state follows the exact discretisation of :func:`dryden` at step h,
+    :math:`x_{k+1} = \Phi x_k + L\,\xi_k` with :math:`L L^T = Q_d` (:func:`gnc_sym.linear.c2d`,
+    Van Loan) and :math:`\xi_k \sim N(0, I_5)` from Box–Muller on MRG32k3a uniforms
+    (L'Ecuyer 1999; exact in double arithmetic), so a compiled loop with no inputs carries its
+    own gusts and a Monte Carlo varies only the parameter ``seed``. The generator state is
+    seeded at the first step from ``seed`` (x = 0 marks "not started"), and the filter starts at
+    rest (zero gust), its covariance reaching the stationary σ² within a few L/V_a.
+
+    Returns
+    -------
+    Model
+        states ``x_u, x_v1, x_v2, x_w1, x_w2`` and ``mrg_0`` … ``mrg_5`` (discrete updates, zero
+        continuous dynamics); parameter ``seed``; outputs ``u_wg, v_wg, w_wg`` (m/s).
+    """
+    from .model import Model
+
+    h = check_value("h", h, "positive")
+    sys = dryden(Va, intensity, **figures)
+    dsys, Qd = c2d(sys, h, Qc=np.eye(3), G=sys.B)
+    w, V = np.linalg.eigh(Qd)
+    Lq = V * np.sqrt(np.clip(w, 0.0, None))
+    m = Model(name, description=f"Dryden gusts ({intensity}, Va = {Va:g} m/s, h = {h:g} s), "
+                                "exact c2d driven by MRG32k3a")
+    X = [m.state(n, doc="Dryden filter state") for n in sys.state_names]
+    S = [m.state(f"mrg_{i}", doc="MRG32k3a generator state") for i in range(6)]
+    seed = m.param("seed", 1.0, domain="nonnegative", doc="gust seed")
+    started = S[2] > 0
+    base = ca.floor(seed)
+    init = [1.0 + ca.fmod(base * c + d, (_M1 if i < 3 else _M2) - 1.0)
+            for i, (c, d) in enumerate(((69069.0, 12345.0), (1664525.0, 1013904223.0),
+                                        (22695477.0, 1.0), (1103515245.0, 12345.0),
+                                        (134775813.0, 1.0), (214013.0, 2531011.0)))]
+    s = [ca.if_else(started, S[i], init[i]) for i in range(6)]
+    us = []
+    for _ in range(6):
+        s, u = _mrg_step(s)
+        us.append(u)
+    xi = []
+    for j in range(3):
+        r = ca.sqrt(-2 * ca.log(us[2 * j]))
+        xi += [r * ca.cos(2 * math.pi * us[2 * j + 1]), r * ca.sin(2 * math.pi * us[2 * j + 1])]
+    x = ca.vertcat(*X)
+    xn = ca.mtimes(ca.DM(dsys.A), x) + ca.mtimes(ca.DM(Lq), ca.vertcat(*xi[:5]))
+    m.set_dynamics({n: 0 for n in m.state_names})
+    m.set_update({**{n: xn[i] for i, n in enumerate(sys.state_names)},
+                  **{f"mrg_{i}": s[i] for i in range(6)}})
+    y = ca.mtimes(ca.DM(sys.C), x)
+    for i, n in enumerate(sys.output_names):
+        m.output(n, y[i], unit="m/s")
+    return m

@@ -128,3 +128,16 @@ def test_fmu_of_the_mission_loop_equals_simulate(tmp_path, cache, monkeypatch):
         scale = max(1.0, np.abs(ref[n]).max())
         np.testing.assert_allclose(res[n], ref[n], rtol=0, atol=1e-9 * scale, err_msg=n)
     assert ref["p_n"][-1] > 70.0                  # it flew 3 s along the first leg
+
+
+def test_montecarlo_over_gust_seeds(capsys):
+    """gnc-sym montecarlo uav-mission: moderate gusts and a 5 m/s cross wind generated inside the
+    compiled step, one seed per run: every run reaches the last leg, the worst path error stays
+    below 10 m, and the runs differ (the seeds are felt)."""
+    rc = main(["montecarlo", "uav-mission", "--runs", "6", "--seed", "3", "--json"])
+    out = json.loads(capsys.readouterr().out)["montecarlo"]
+    assert rc == 0 and out["runs"] == 6 and out["failed"] == 0
+    m = out["metrics"]
+    assert m["segment_final"]["p05"] == m["segment_final"]["max"] == len(um.setup().path) - 1
+    assert m["max_cross_track_m"]["max"] < 10.0
+    assert m["max_cross_track_m"]["max"] > m["max_cross_track_m"]["p05"]

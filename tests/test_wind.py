@@ -99,3 +99,54 @@ def test_wind_triangle_cross_wind_by_hand():
 def test_wind_at_or_above_airspeed_refused():
     with pytest.raises(ParameterError, match="'wind': must be below the airspeed Va = 25 m/s"):
         heading_for_course(0.0, 25.0, 20.0, 15.0)
+
+
+# ------------------------------------------------------------------ gusts inside a compiled loop
+def _mrg32k3a_ints(s, n):
+    """L'Ecuyer's MRG32k3a in Python integers (the generator's definition), n uniforms."""
+    m1, m2 = 4294967087, 4294944443
+    x1, x2 = list(s[:3]), list(s[3:])
+    out = []
+    for _ in range(n):
+        p1 = (1403580 * x1[1] - 810728 * x1[0]) % m1
+        p2 = (527612 * x2[2] - 1370589 * x2[0]) % m2
+        x1 = [x1[1], x1[2], p1]
+        x2 = [x2[1], x2[2], p2]
+        d = p1 - p2
+        out.append((d if d > 0 else d + m1) / (m1 + 1))
+    return x1 + x2, out
+
+
+def test_dryden_model_generator_is_mrg32k3a_exactly():
+    from gnc_sym.simulate import simulate
+    from gnc_sym.wind import dryden_model
+
+    m = dryden_model(25.0, 0.05, "light")
+    st = m.step(0.05)
+    r = simulate(st, {n: 0.0 for n in m.state_names}, 3, params={"seed": 42})
+    # the state after the first step: seeded from 42, then six generator steps per sample
+    m1, m2 = 4294967087, 4294944443
+    consts = ((69069, 12345), (1664525, 1013904223), (22695477, 1), (1103515245, 12345),
+              (134775813, 1), (214013, 2531011))
+    s0 = [1 + (42 * c + d) % ((m1 if i < 3 else m2) - 1) for i, (c, d) in enumerate(consts)]
+    s, _u = _mrg32k3a_ints(s0, 6)
+    got = [r[f"mrg_{i}"][1] for i in range(6)]
+    assert got == [float(v) for v in s]
+    s2, _u = _mrg32k3a_ints(s, 12)
+    assert [r[f"mrg_{i}"][3] for i in range(6)] == [float(v) for v in s2]
+
+
+def test_dryden_model_gusts_have_the_process_variance():
+    from gnc_sym.simulate import simulate
+    from gnc_sym.wind import dryden_model
+
+    m = dryden_model(25.0, 0.05, "moderate")
+    st = m.step(0.05)
+    f = GUSTS["moderate"]
+    runs = []
+    for seed in (1, 2):
+        r = simulate(st, {n: 0.0 for n in m.state_names}, 150_000, params={"seed": seed})
+        runs.append(np.column_stack([r["u_wg"], r["v_wg"], r["w_wg"]])[2000:])
+    for g in runs:
+        assert np.allclose(g.std(axis=0), [f["sigma_u"], f["sigma_v"], f["sigma_w"]], rtol=0.06)
+    assert abs(np.corrcoef(runs[0][:, 0], runs[1][:, 0])[0, 1]) < 0.05
