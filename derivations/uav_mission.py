@@ -284,7 +284,7 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
                **{k: m[k] for k in ("waypoints_reached", "max_cross_track_m", "rms_cross_track_m",
                                     "max_altitude_error_m", "max_roll_deg",
                                     "saturated_fraction")},
-               "gains": dict(r.design.gains), "poles": dict(r.design.poles)}
+               "gains": flown_gains(r.design), "poles": flown_poles(r.design)}
     files = []
     if out is not None:
         files.append(str(r.result.to_csv(out, force=force)))
@@ -293,6 +293,40 @@ def simulate(steps=None, out=None, plots=None, force=False, params=None):
     for f in files:
         print(f"written: {f}", file=sys.stderr)
     return {"simulate": summary}
+
+
+#: The loops the mission flies (the rudder is the yaw damper, the pitch holds the altitude).
+FLOWN_LOOPS = ("roll", "course", "pitch", "altitude", "airspeed_throttle")
+
+
+def flown_gains(des):
+    """The gains of the loops the mission flies, and the yaw damper's k_r, p_wo."""
+    skip = ("k_p_beta", "k_i_beta", "k_p_V2", "k_i_V2")
+    return {**{k: v for k, v in des.gains.items() if k not in skip},
+            "k_r": des.params["k_r"], "p_wo": des.params["p_wo"]}
+
+
+def flown_poles(des):
+    """The predicted closed-loop poles of the loops the mission flies."""
+    return {k: des.poles[k] for k in FLOWN_LOOPS}
+
+
+def text(summary):
+    """``gnc-sym simulate uav-mission`` without ``--json``: the summary for a reader."""
+    s = summary["simulate"]
+    P = s["params"]
+    lines = [f"uav-mission at Va = {P['Va']:g} m/s, wind ({P['wind_n']:g}, {P['wind_e']:g}) m/s, "
+             f"gusts {P['gust']} (seed {P['seed']:g})",
+             f"  waypoints reached: {s['waypoints_reached']} of {len(WAYPOINTS) - 1}",
+             f"  path error: max {s['max_cross_track_m']:.3g} m, rms {s['rms_cross_track_m']:.3g} m",
+             f"  altitude error: max {s['max_altitude_error_m']:.3g} m; roll: max "
+             f"{s['max_roll_deg']:.3g} deg",
+             "  saturated (fraction of time): " + ", ".join(
+                 f"{k} {v:.3g}" for k, v in s["saturated_fraction"].items()),
+             "  gains: " + ", ".join(f"{k} = {v:.5g}" for k, v in s["gains"].items())]
+    for k, v in s["poles"].items():
+        lines.append(f"  {k} poles: " + ", ".join(f"{complex(z):.4g}" for z in v))
+    return "\n".join(lines)
 
 
 def plot(r, folder):
@@ -440,6 +474,6 @@ def fmu_system(params=None):
                                 params={"Va": s.P["Va"]}, name="uav_mission")
 
 
-SCENARIOS = {"uav-mission": SimpleNamespace(simulate=simulate, params=PARAMS,
+SCENARIOS = {"uav-mission": SimpleNamespace(simulate=simulate, params=PARAMS, text=text,
                                             text_params=TEXT_PARAMS, steps_apply=False,
                                             doc=__doc__.splitlines()[0])}

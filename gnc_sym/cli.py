@@ -209,6 +209,8 @@ def cmd_simulate(args):
     if args.json:
         json.dump(to_jsonable(summary), sys.stdout, indent=1)
         sys.stdout.write("\n")
+    elif getattr(sc, "text", None) is not None:     # the scenario's own text summary
+        print(sc.text(summary))
     else:
         for k, v in to_jsonable(summary).items():
             print(f"{k}: {v}")

@@ -141,3 +141,11 @@ def test_montecarlo_over_gust_seeds(capsys):
     assert m["segment_final"]["p05"] == m["segment_final"]["max"] == len(um.setup().path) - 1
     assert m["max_cross_track_m"]["max"] < 10.0
     assert m["max_cross_track_m"]["max"] > m["max_cross_track_m"]["p05"]
+
+
+def test_cli_text_summary(capsys):
+    rc = main(["simulate", "uav-mission"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "waypoints reached: 4 of 4" in out and "roll poles:" in out
+    assert "sideslip" not in out          # the mission's rudder is the yaw damper (k_r, p_wo)
+    assert "k_r = 0.2" in out
