@@ -821,8 +821,11 @@ class PathManager:
                 if kind == "S":
                     segs.append({"kind": "line", "r": z - L * n, "q": n.copy(), "z": z, "n": n})
                 else:
+                    # an arc longer than a half turn starts inside its own end half-plane: the
+                    # book's manager waits for the opposite half-plane first ([BM12] Alg. 8)
                     segs.append({"kind": "orbit", "c": np.array([c[0], c[1], depth]), "rho": R,
-                                 "lam": float(lam), "z": z, "n": n})
+                                 "lam": float(lam), "z": z, "n": n,
+                                 "pre": bool(L > math.pi * R)})
         return cls(segs, R)
 
     # ------------------------------------------------------------------ use
@@ -830,7 +833,8 @@ class PathManager:
         return len(self.segments)
 
     def table(self):
-        """Segment data as an (n, 17) array: is_line, r(3), q(3), c(3), rho, lam, z(3), n(3)... ."""
+        """Segment data as an (n, 19) array: is_line, r(3), q(3), c(3), rho, lam, z(3), n(3), pre
+        (pre: the segment ends only after the opposite half-plane was entered first)."""
         rows = []
         for s in self.segments:
             line = s["kind"] == "line"
@@ -838,7 +842,7 @@ class PathManager:
             q = s["q"] if line else np.array([1.0, 0.0, 0.0])
             c = s["c"] if not line else np.zeros(3)
             rows.append([float(line), *r, *q, *c, s.get("rho", 1.0), s.get("lam", 1.0),
-                         *s["z"], *s["n"]])
+                         *s["z"], *s["n"], float(s.get("pre", False))])
         return np.array(rows)
 
     def follower_model(self, chi_inf=math.radians(60), k_path=0.02, k_orbit=2.0,
@@ -846,7 +850,9 @@ class PathManager:
         r"""Path manager and followers as a guidance :class:`~gnc_sym.model.Model`.
 
         State ``segment`` (index i of the active segment, :math:`\dot i = 0`) with the discrete
-        update :math:`i^+ = i + [(p - z_i)\cdot n_i \ge 0]` (up to the last segment); outputs
+        update :math:`i^+ = i + [(p - z_i)\cdot n_i \ge 0]` (up to the last segment; for an arc
+        longer than a half turn only once the state ``armed`` records that the opposite
+        half-plane :math:`(p - z_i)\cdot n_i < 0` was entered, [BM12] Algorithm 8); outputs
         ``chi_c`` and ``h_c`` of :func:`straight_line_follower` (line) or
         :func:`orbit_follower` (orbit) for the active segment, and ``e_path`` its path error
         (cross-track e_py of a line, d − ρ of an orbit).
@@ -874,9 +880,14 @@ class PathManager:
         p = [pn, pe, -h]
         chi_l, h_l, e_l = straight_line_follower(p, chi, r, q, ci, kp)
         chi_o, h_o, e_o = orbit_follower(p, chi, c, rho, lam, ko)
-        hit = ((pn - z[0]) * nn[0] + (pe - z[1]) * nn[1] + (-h - z[2]) * nn[2]) >= 0
-        m.set_dynamics({state: 0})
-        m.set_update({state: i + ca.logic_and(hit, i < n - 1)})
+        side = (pn - z[0]) * nn[0] + (pe - z[1]) * nn[1] + (-h - z[2]) * nn[2]
+        armed = m.state("armed", doc="1 once the opposite half-plane was entered (long arcs)")
+        pre = col[18]
+        go = ca.logic_and(ca.logic_and(side >= 0, ca.logic_or(pre < 0.5, armed > 0.5)),
+                          i < n - 1)
+        m.set_dynamics({state: 0, "armed": 0})
+        m.set_update({state: i + go,
+                      "armed": ca.if_else(go, 0, ca.logic_or(armed > 0.5, side < 0))})
         m.output("chi_c", is_line * chi_l + (1 - is_line) * chi_o, unit="rad")
         m.output("h_c", is_line * h_l + (1 - is_line) * h_o, unit="m")
         m.output("e_path", is_line * e_l + (1 - is_line) * e_o, unit="m")

@@ -208,3 +208,46 @@ def test_path_manager_model_switches_by_half_plane():
     p = c + 100 * np.array([math.cos(-math.pi / 4), math.sin(-math.pi / 4)])
     out = np.array(y([1], inp(p[0], p[1], 100, 0.8), pv)).ravel()
     assert out[0] == pytest.approx(-math.pi / 4 + math.pi / 2) and abs(out[2]) < 1e-9
+
+
+def _fly(pm, p0, chi0, V=20.0, h=0.05, T=400.0, k_chi=2.0):
+    """A point that turns its course towards the follower's command (chi' = k (chi_c - chi)),
+    flown through the manager's Model: the segments visited and the final position."""
+    m = pm.follower_model(k_path=0.05, k_orbit=3.0)
+    upd = ca.Function("u", [m.x, m.u, m.p], [ca.vertcat(*[m.updates[n] for n in m.state_names])])
+    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
+    pv = m.param_values()
+    x = np.zeros(len(m.state_names))
+    p, chi = np.array(p0, float), float(chi0)
+    visited, track = [0], []
+    for _ in range(int(T / h)):
+        u = {"p_n": p[0], "p_e": p[1], "h": 100.0, "chi": chi}
+        uv = [u[n] for n in m.input_names]
+        x = np.array(upd(x, uv, pv)).ravel()
+        i = int(round(x[m.state_names.index("segment")]))
+        if i != visited[-1]:
+            visited.append(i)
+        chi_c = float(np.array(y(x, uv, pv)).ravel()[0])
+        chi += h * k_chi * (chi_c - chi)
+        p += h * V * np.array([math.cos(chi), math.sin(chi)])
+        track.append(p.copy())
+    return visited, np.array(track)
+
+
+def test_dubins_manager_flies_a_long_first_arc_in_order():
+    # the goal is behind: the first arc of the shortest path is more than a half turn, which
+    # starts inside its own end half-plane; the manager waits for the opposite side first
+    pe, ce = [-200.0, 0.0], math.pi
+    path = dubins([0, 0, -100], 0.0, pe + [-100.0], ce, 100.0)
+    assert path.segments[0][1] > math.pi * 100.0
+    pm = PathManager.dubins_path([([0, 0, -100], 0.0), ([-200.0, 0.0, -100], ce)], 100.0)
+    visited, track = _fly(pm, [0.0, 0.0], 0.0, T=path.length / 20.0 + 30.0)
+    assert visited == [0, 1, 2]
+    # the flown track passes through the goal and stays near the Dubins path all along
+    assert np.min(np.hypot(*(track - np.array(pe)).T)) < 5.0   # course lag of the point
+    ref = path.sample(1.0)
+    near = [np.min(np.hypot(*(ref - q).T)) for q in track[: int(path.length / 20.0 / 0.05)]]
+    assert max(near) < 8.0
+    # without the waiting the first switch would come at once: the arc's end half-plane holds
+    z, n = path.half_planes[0]
+    assert (np.array([0.0, 0.0, -100.0]) - z) @ n >= 0
