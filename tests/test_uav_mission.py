@@ -149,3 +149,17 @@ def test_cli_text_summary(capsys):
     assert rc == 0 and "waypoints reached: 4 of 4" in out and "roll poles:" in out
     assert "sideslip" not in out          # the mission's rudder is the yaw damper (k_r, p_wo)
     assert "k_r = 0.2" in out
+
+
+def test_plots_and_another_airspeed(capsys, tmp_path):
+    """--plots writes the pilot's figures (a fresh folder); at Va = 30 m/s the design, trim and
+    mission are derived again and the mission is flown as well."""
+    rc = main(["simulate", "uav-mission", "--set", "Va=30", "--set", "R=250", "--json",
+               "--plots", str(tmp_path / "figs")])
+    d = json.loads(capsys.readouterr().out)["simulate"]
+    assert rc == 0 and d["waypoints_reached"] == 4 and d["params"]["Va"] == 30.0
+    assert max(d["saturated_fraction"].values()) <= 0.05
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
+        "commands.png", "ground_track.png", "states.png"]
+    rc = main(["simulate", "uav-mission", "--steps", "10"])
+    assert rc == 2 and "'steps'" in capsys.readouterr().err
