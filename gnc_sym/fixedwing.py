@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from .control import pi_antiwindup, saturate
-from .errors import DesignError, ModelError, ParameterError
+from .errors import DesignError, ParameterError
 from .kinematics import ssa
 from .model import Model, check_value
 
