@@ -8,8 +8,10 @@ From the model to the mission, nothing typed twice ([BM12] ch. 4-6, 10, 11):
    (:func:`gnc_sym.fixedwing.successive_loop_closure`, :func:`gnc_sym.fixedwing.autopilot`);
 3. the path: :data:`WAYPOINTS` with fillets of radius R, the line and orbit followers and the
    half-plane switching as a guidance Model (:class:`gnc_sym.guidance.PathManager`);
-4. the plant with wind inputs (:func:`gnc_sym.models.uav.uav_model` ``wind=True``): a steady wind
-   and seeded Dryden gusts sampled exactly (:func:`gnc_sym.wind.dryden_gusts`);
+4. the plant with wind inputs (:func:`gnc_sym.models.uav.uav_model` ``wind=True``) fed by a
+   steady wind and the seeded Dryden gusts of :func:`gnc_sym.wind.dryden_model` (the exact
+   discrete process inside the compiled step, so ``simulate --set seed=S`` is run S of the
+   Monte Carlo's process and ``gnc-sym montecarlo uav-mission`` varies only the seed);
 5. composed by name (:func:`gnc_sym.model.interconnect`: plant + autopilot + follower/manager +
    airspeed command), one RK4 step with the actuator commands held (a sampled autopilot,
    :meth:`gnc_sym.model.Model.step`), the whole run in one call of generated C
@@ -38,7 +40,7 @@ from gnc_sym.kinematics import Rzyx, ssa
 from gnc_sym.io import check_output_file, check_ranges, prepare_out_dir, savefig_atomic
 from gnc_sym.model import Model, check_value, interconnect
 from gnc_sym.models import uav
-from gnc_sym.wind import GUSTS, dryden_gusts, dryden_model, heading_for_course
+from gnc_sym.wind import GUSTS, dryden_model, heading_for_course
 
 __all__ = ["SCENARIOS", "PARAMS", "WAYPOINTS", "ACTUATORS", "design", "mission_loop", "setup",
            "run", "simulate", "plot", "fmu_system", "sweep_problem"]
@@ -196,7 +198,8 @@ def setup(params=None, gusts_inside=False):
 
 
 def run(params=None, backend="c", steps=None):
-    """Fly the mission; returns a namespace with the result, the path, the design and metrics.
+    """Fly the mission (gusts inside the step); returns a namespace with the result, the path,
+    the design and metrics.
 
     ``steps`` shortens the run (default: the path length at the lowest ground speed, +10 %,
     +20 s). Metrics: ``waypoints_reached`` (of ``len(WAYPOINTS) - 1``), ``max_cross_track_m``
@@ -205,16 +208,14 @@ def run(params=None, backend="c", steps=None):
     |e_py| on the second half of the leg), ``max_altitude_error_m``, ``max_roll_deg``,
     ``saturated_fraction`` (per actuator, the fraction of steps at a limit).
     """
-    s = setup(params)
+    s = setup(params, gusts_inside=True)
     P, pm, loop = s.P, s.path, s.loop
     h = P["h"]
     Vg_min = P["Va"] - math.hypot(P["wind_n"], P["wind_e"])
     N = int(steps) if steps else int(math.ceil((_path_length(pm) / Vg_min * 1.1 + 20.0) / h))
-    gust = dryden_gusts(P["Va"], N, h, int(P["seed"]), P["gust"])
-    inputs = {"wind_n": np.full(N, P["wind_n"]), "wind_e": np.full(N, P["wind_e"]),
-              "wind_d": np.zeros(N), "u_wg": gust[:, 0], "v_wg": gust[:, 1], "w_wg": gust[:, 2]}
     step = loop.step(h, hold=list(ACTUATORS), name="uav_mission_step")
-    res = sim.simulate(step, s.x0, N, params={"Va": P["Va"]}, inputs=inputs, backend=backend)
+    res = sim.simulate(step, s.x0, N, params={"Va": P["Va"], "seed": P["seed"]},
+                       backend=backend)
     s.result, s.N = res, N
     s.metrics = _metrics(res, pm, P, s.design)
     return s
