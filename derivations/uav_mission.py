@@ -43,7 +43,8 @@ from gnc_sym.models import uav
 from gnc_sym.wind import GUSTS, dryden_model, heading_for_course
 
 __all__ = ["SCENARIOS", "PARAMS", "WAYPOINTS", "ACTUATORS", "design", "mission_loop", "setup",
-           "run", "simulate", "plot", "fmu_system", "sweep_problem"]
+           "run", "simulate", "plot", "text", "flown_gains", "flown_poles", "fmu_system",
+           "sweep_problem"]
 
 #: The mission's waypoints (N, E) in m, flown at the altitude h_c: north, east, south, east
 #: (a right turn, a right turn, a left turn).
