@@ -28,7 +28,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from gnc_sym.design import bandwidth, lqr, omega_n_from_bandwidth
+from gnc_sym.derivation import eq, matrix_eq
+from gnc_sym.design import bandwidth, bryson, lqr, match_coefficients, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
 from gnc_sym.io import Result, check_ranges, resolve_params
@@ -131,7 +132,7 @@ def _is_exam(p, names):
 # 1a
 # --------------------------------------------------------------------------------------------------
 
-def turning(T, K, U, delta):
+def turning(T, K, U, delta, record=None):
     """Steady turning rate and radius of the Nomoto ship ([F21] §7.2; exam 1a, ERRATA 2).
 
     r_ss solves ṙ = (K δ − r)/T = 0 (numerically by :meth:`Model.steady_state`, and symbolically
@@ -156,6 +157,9 @@ def turning(T, K, U, delta):
     r = sp.Symbol("r")
     (r_formula,) = sp.solve(sp.Eq(rhs, 0), r)
     R = U / abs(r_ss) if r_ss != 0 else math.inf
+    if record is not None and math.isfinite(R):
+        _record_turning(record, rhs, r, r_formula, {"T": T, "K": K, "U": U, "delta": delta},
+                        r_ss, R)
     if not (math.isfinite(r_ss) and math.isfinite(R) and R > 0):
         # a zero rudder angle, or a time constant so extreme that r_ss = Kδ is lost in rounding
         name, val = (("delta_deg", math.degrees(delta)) if abs(delta) < 1e-12
@@ -167,11 +171,26 @@ def turning(T, K, U, delta):
             "turning_radius_formula": sp.Symbol("U") / sp.Abs(r_formula)}
 
 
+def _record_turning(record, rhs, r, r_formula, values, r_ss, R):
+    """The steps of 1a: the model, its steady state, the circle."""
+    Rs, Us, r_dot = sp.Symbol("R"), sp.Symbol("U"), sp.Symbol("r_dot")
+    record.set_values(values)
+    record.add("The Nomoto model of the ship's yaw rate", sp.Eq(r_dot, rhs),
+               "SymPy view of the CasADi model, T r_dot + r = K delta ([F21] §7.2)")
+    record.add("In a steady turn the yaw rate is constant", sp.Eq(0, rhs), "steady state: r_dot = 0")
+    record.add("Solve for the steady yaw rate", sp.Eq(r, r_formula), "linear in r",
+               follows="solve", value=r_ss)
+    record.add("A circle flown at speed U with yaw rate r has the radius", sp.Eq(Rs, Us / sp.Abs(r)),
+               "kinematics of a circle: U = R |r|")
+    record.add("Substitute the steady yaw rate", sp.Eq(Rs, Us / sp.Abs(r_formula)),
+               "substitution", follows="substitution", subs={r: r_formula}, value=R)
+
+
 # --------------------------------------------------------------------------------------------------
 # 1b
 # --------------------------------------------------------------------------------------------------
 
-def reduced_equations():
+def reduced_equations(record=None):
     """ψ̇ = r and ẏ_e = U ψ from the 6-DOF kinematics η̇ = J_Θ(η) ν ([F21] eq. 2.40; exam 1b).
 
     The path is the North axis (χ_p = 0), so y_e = E and ẏ_e = Ė. Both rows are reduced by
@@ -187,8 +206,14 @@ def reduced_equations():
     m = ship.kinematics_6dof()
     E_dot, psi_dot = m.dot("E"), m.dot("psi")
     U = sp.Symbol("U")
-    y_dot, a1 = small_angle(E_dot, ["phi", "theta", "psi"], zero=["v", "w"], subs={"u": U})
-    p_dot, a2 = small_angle(psi_dot, ["phi", "theta"], zero=["q"])
+    if record is not None:
+        record.add("The path is the North axis (chi_p = 0): the cross-track error is the East "
+                   "position", sp.Eq(sp.Symbol("y_e_dot"), sp.Symbol("E_dot")),
+                   "2-D frame with x North, y East; a straight line along x")
+    y_dot, a1 = small_angle(E_dot, ["phi", "theta", "psi"], zero=["v", "w"], subs={"u": U},
+                            record=record, name="E_dot")
+    p_dot, a2 = small_angle(psi_dot, ["phi", "theta"], zero=["q"], record=record,
+                            name="psi_dot")
     assumptions = []
     for a in ["path along the x (North) axis: chi_p = 0, so y_e = E and y_e_dot = E_dot",
               "straight line at constant speed: U = constant", *a1, *a2,
@@ -203,10 +228,14 @@ def reduced_equations():
 # 1c, 1d
 # --------------------------------------------------------------------------------------------------
 
-def _cross_track_linear(T, K, U):
+def _cross_track_linear(T, K, U, record=None):
     """Linearisation of the cross-track model at y_e = ψ = r = 0, δ = 0, χ_p = 0."""
     m = ship.cross_track()
-    sys = m.linearise(p={"T": T, "K": K, "U": U, "chi_p": 0.0})
+    if record is not None:
+        for n, e in m.to_sympy().items():
+            record.add(f"The cross-track model: {n}_dot", sp.Eq(sp.Symbol(f"{n}_dot"), e),
+                       "SymPy view of the CasADi model (ship.cross_track, [F21] Ch. 12)")
+    sys = m.linearise(p={"T": T, "K": K, "U": U, "chi_p": 0.0}, record=record)
     c = sys.output("y_e")[0]
     # the same matrices in symbols, from the CasADi Jacobians (for the report)
     A, B, _, _ = m.jacobians()
@@ -216,7 +245,7 @@ def _cross_track_linear(T, K, U):
     return sys, c, sym
 
 
-def lqr_design(T, K, U, y_e_max, delta_max):
+def lqr_design(T, K, U, y_e_max, delta_max, record=None):
     """LQR for the cross-track model with Bryson's weights ([F21] Ch. 16; exam 1c, ERRATA 3).
 
     ẋ = A x + b δ, y_e = cᵀ x, x = [y_e, ψ, r] (linearised cross-track model); minimise
@@ -231,10 +260,14 @@ def lqr_design(T, K, U, y_e_max, delta_max):
         ``states``, ``A``, ``b``, ``c``, ``q``, ``Q``, ``R``, ``K``, ``P``, ``poles``,
         ``observable`` ((A, cᵀ)), ``riccati_residual`` (max |.| of the ARE), ``symbolic``.
     """
-    sys, c, sym = _cross_track_linear(T, K, U)
-    q, R = 1.0 / y_e_max**2, 1.0 / delta_max**2
+    sys, c, sym = _cross_track_linear(T, K, U, record=record)
+    w = bryson({"y_e": y_e_max, "delta": delta_max}, record=record)
+    q, R = w[0, 0], w[1, 1]
     Q = q * np.outer(c, c)
-    Kg, P, E = lqr(sys.A, sys.B, Q, [[R]])
+    if record is not None:
+        record.add("The state weight weights the output y_e = c^T x only", matrix_eq("Q", Q),
+                   "Q = c q c^T (PSD; (A, c^T) is observable, ERRATA 3)", value=Q)
+    Kg, P, E = lqr(sys.A, sys.B, Q, [[R]], record=record)
     b = sys.B[:, 0]
     res = P @ sys.A + sys.A.T @ P - np.outer(P @ b, b @ P) / R + Q
     obs = StateSpace(sys.A, sys.B, c).is_observable()
@@ -243,7 +276,7 @@ def lqr_design(T, K, U, y_e_max, delta_max):
             "riccati_residual": float(np.abs(res).max()), "symbolic": sym}
 
 
-def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max):
+def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max, record=None):
     """LQR with integral action: x_a = [z, y_e, ψ, r], ż = y_e ([F21] §16; exam 1d, ERRATA 4–5).
 
     A_a = [[0, cᵀ], [0, A]], b_a = [0; b] (4×1), c_a = [0, 1, 0, 0]ᵀ, by
@@ -258,12 +291,21 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max):
         ``c_a_only`` (``refused``: the DesignError message, ``detectable``: the PBH test of
         :func:`gnc_sym.linear.is_detectable`, ``pbh_rank_at_0``).
     """
-    sys, _, _ = _cross_track_linear(T, K, U)
+    sys, _, _ = _cross_track_linear(T, K, U, record=record)
     aug = augment_integral(sys, "y_e", name="z")
     ca_ = aug.output("y_e")[0]
-    R = 1.0 / delta_max**2
-    Q = np.diag([1.0 / z_max**2, 1.0 / y_e_max**2, 0.0, 0.0])
-    Kg, P, E = lqr(aug.A, aug.B, Q, [[R]])
+    w = bryson({"z": z_max, "y_e": y_e_max, "delta": delta_max}, record=record)
+    R = w[2, 2]
+    Q = np.diag([w[0, 0], w[1, 1], 0.0, 0.0])
+    if record is not None:
+        record.add("Integral action: the state z with z_dot = y_e is added in front",
+                   (matrix_eq("A_a", aug.A), matrix_eq("b_a", aug.B), matrix_eq("c_a", ca_[:, None])),
+                   "A_a = [[0, c^T], [0, A]], b_a = [0; b] (gnc_sym.linear.augment_integral; "
+                   "ERRATA 4)", value={"A_a": aug.A, "b_a": aug.B[:, 0], "c_a": ca_})
+        record.add("The state weight weights z and y_e (weighting c_a alone is not detectable)",
+                   matrix_eq("Q_a", Q), "ERRATA 5: PBH rank 3 < 4 at s = 0 with Q_a = c_a q c_a^T",
+                   value=Q)
+    Kg, P, E = lqr(aug.A, aug.B, Q, [[R]], record=record)
     q = 1.0 / y_e_max**2
     Qbad = q * np.outer(ca_, ca_)
     try:
@@ -286,7 +328,7 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max):
 # 1e
 # --------------------------------------------------------------------------------------------------
 
-def los_cross_track():
+def los_cross_track(record=None, values=None):
     """Cross-track dynamics under proportional LOS, by SymPy ([F21] Ch. 12; exam 1e, ERRATA 6).
 
     Compose ψ_d = atan(−K_p y_e) with ẏ_e = U sin(ψ − χ_p) (cross-track model, χ_p = 0) and set
@@ -321,12 +363,44 @@ def los_cross_track():
     cond = sp.simplify(-a > 0)  # ẏ_e = a y_e exponentially stable iff a < 0
     cond_str = sympy_str(cond)
     V_dot = sp.simplify(y * f)
+    if record is not None:
+        _record_los(record, m, raw, f, y0, a, V_dot, psi_d, values)
     lim = sp.limit(f.subs({U: sp.Symbol("U", positive=True), Kps: sp.Symbol("Kp", positive=True)}),
                    y, sp.oo)
     lim = lim.subs({sp.Symbol("U", positive=True): U, sp.Symbol("Kp", positive=True): Kps})
     return {"f": f, "equilibrium": float(y0), "linearised": sp.expand(a * (y - y0)),
             "exponentially_stable_if": cond_str, "a": a, "V_dot": V_dot, "f_limit": lim,
             "composed": raw, "psi_d": to_sympy(psi_d)}
+
+
+def _record_los(record, m, raw, f, y0, a, V_dot, psi_d, values=None):
+    """The steps of 1e: the LOS law in the cross-track model, its equilibrium and linearisation."""
+    y, U, Kp = sp.Symbol("y_e"), sp.Symbol("U"), sp.Symbol("Kp")
+    if values:
+        record.set_values(values)
+    yd, psd = sp.Symbol("y_e_dot"), sp.Symbol("psi_d")
+    record.add("The cross-track kinematics", sp.Eq(yd, to_sympy(m.dot("y_e"))),
+               "SymPy view of the CasADi model (eq. 6 with chi_p = 0)")
+    record.add("The LOS guidance law", sp.Eq(psd, to_sympy(psi_d)), "eq. (7), K_p > 0 "
+               "(gnc_sym.guidance.los_proportional)")
+    first = record.add("Set psi = psi_d (and chi_p = 0)", sp.Eq(yd, raw), "perfect heading control",
+                       )
+    record.add("Use sin(atan x) = x / sqrt(1 + x^2)", sp.Eq(yd, f), "trigonometric identity "
+               "(the exam's hint)", follows="simplify", ref=first)
+    record.add("An equilibrium has y_e_dot = f(y_e, U) = 0", sp.Eq(0, f), "definition")
+    record.add("Solve f = 0: the equilibrium", sp.Eq(y, y0), "the numerator U K_p y_e vanishes "
+               "only at y_e = 0", follows="solve", value=float(y0))
+    lin = record.add("Linearise about y_e = 0: the slope of f there", sp.Eq(sp.Symbol("a"), a),
+                     "a = df/dy_e at y_e = 0")
+    record.add("The linearised cross-track dynamics", sp.Eq(yd, a * y),
+               "first-order Taylor expansion about the equilibrium")
+    rate = float(a.subs(values)) if values else None
+    record.add("Exponentially stable iff the slope is negative", sp.Eq(sp.Symbol("a"), -U * Kp),
+               "linear theory: y_e(t) = exp(a t) y_e(0); so U K_p > 0, i.e. U > 0 and K_p > 0",
+               follows="simplify", ref=lin, value=rate)
+    record.add("Lyapunov: V = y_e^2/2 has V_dot = y_e f < 0 for y_e != 0",
+               sp.Eq(sp.Symbol("V_dot"), V_dot), "Khalil Thm. 4.2: GAS; not GES since |f| < U "
+               "(ERRATA 6)")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -376,7 +450,7 @@ def _heading_loop():
             ca.vertcat(m.sym("T"), m.sym("K")), m.f_expl_expr, m.signal("delta"))
 
 
-def pd_design(T, K, zeta, omega_b):
+def pd_design(T, K, zeta, omega_b, record=None):
     """PD heading autopilot by pole placement, matched symbolically ([F21] §15.3; exam 1f).
 
     Closed loop of T ṙ + r = K δ, ψ̇ = r, δ = −K_p (ψ − ψ_d) − K_d r (from the CasADi model,
@@ -424,6 +498,8 @@ def pd_design(T, K, zeta, omega_b):
         raise DesignError(f"1f: the symbolic design (Kp = {Kp_v!r}, Kd = {Kd_v!r}) disagrees with "
                           f"ship.nomoto_pd_gains ({Kp_n!r}, {Kd_n!r})")
     bw = _loop_bandwidth(H, {Ts: T, Ks: K, Kps: Kp_v, Kds: Kd_v})
+    if record is not None:
+        _record_pd(record, {Ts: T, Ks: K, z: zeta, wb: omega_b}, wn_v, Kp_v, Kd_v, bw)
     return {"omega_n": wn_v, "Kp": Kp_v, "Kd": Kd_v, "bandwidth": bw,
             "exact": {"omega_n": wn_e, "Kp": Kp_e, "Kd": Kd_e},
             "formulas": {"omega_n": wn_f, "Kp": Kp_f, "Kd": Kd_f},
@@ -456,6 +532,79 @@ def _pd_symbolic():
     wn_f = wb / bandwidth_factor(z)
     return {"Kp": Kp_f, "Kd": Kd_f, "omega_n": wn_f, "char_poly": char.as_expr(),
             "transfer": H}
+
+
+def _record_pd(record, values, wn_v, Kp_v, Kd_v, bw):
+    """The steps of 1f: the loop from the model, the coefficient match, ω_n from ω_b, the gains."""
+    x, psi_d, g, p, xdot, delta = _heading_loop()
+    s, wn, z = sp.symbols("s omega_n zeta")
+    Ts, Ks, Kps, Kds, wb = sp.symbols("T K Kp Kd omega_b")
+    record.set_values({**values, wn: wn_v})
+    law = to_sympy(delta)
+    wrap = {fl: 0 for fl in law.atoms(sp.floor)}
+    dl = sp.Symbol("delta")
+    record.add("The PD law in the Nomoto model", sp.Eq(dl, law),
+               "delta = -Kp ssa(psi - psi_d) - Kd r, r_d = 0 (set-point control)")
+    if wrap:
+        record.add("Near the set point (|psi - psi_d| < pi) the angle wrapping ssa is the identity",
+                   sp.Eq(dl, law.subs(wrap)), "ssa(x) = x for |x| < pi", follows="substitution",
+                   subs=wrap)
+    names = [str(v) for v in ca.vertsplit(x)]
+    for n, e in zip(names, ca.vertsplit(xdot)):
+        e = to_sympy(e)
+        record.add(f"The closed loop: {n}_dot", sp.Eq(sp.Symbol(f"{n}_dot"), e.subs(
+            {fl: 0 for fl in e.atoms(sp.floor)})),
+                   "SymPy view of the composed CasADi loop (ship.heading_loop), |psi - psi_d| < pi")
+    A = to_sympy(ca.jacobian(xdot, x))
+    B = to_sympy(ca.jacobian(xdot, psi_d))
+    M = s * sp.eye(2) - A
+    H = sp.simplify((sp.Matrix([[1, 0]]) * M.adjugate() * B)[0, 0] / M.det())
+    record.add("The closed-loop transfer function psi/psi_d", sp.Eq(sp.Symbol("H"), H),
+               "C (sI - A)^-1 B; numerator K Kp / T (ERRATA 7)")
+    match_coefficients(sp.expand(M.det()), s ** 2 + 2 * z * wn * s + wn ** 2, [Kps, Kds], s,
+                       record=record)
+    record.add("omega_n from the bandwidth: |H(j omega_b)| = 1/sqrt(2)",
+               sp.Eq(wn, wb / bandwidth_factor(z)),
+               "omega_b = omega_n sqrt(1 - 2 zeta^2 + sqrt(4 zeta^4 - 4 zeta^2 + 2)) ([F21] §15.3;"
+               " ERRATA 9-10)", value=wn_v)
+    record.add("The proportional gain at the parameters", sp.Eq(Kps, Ts * wn ** 2 / Ks),
+               "the solution above with omega_n", value=Kp_v)
+    record.add("The derivative gain at the parameters", sp.Eq(Kds, (2 * Ts * wn * z - 1) / Ks),
+               "K_d > 0 needs 2 zeta omega_n T > 1 (ERRATA 8)", value=Kd_v)
+    record.add("Check: the designed loop's -3.01 dB frequency", sp.Eq(sp.Symbol("omega_b"), bw),
+               "gnc_sym.design.bandwidth of H at the gains", value=bw)
+
+
+def _record_blocks(record, lb):
+    """The steps of 1g: each block's law, and the signals that connect them by name."""
+    for bl in lb["blocks"]:
+        m = bl["model"]
+        for n, e in m.to_sympy().items():
+            lhs = sp.Symbol(f"{n}_dot") if n in m.state_names else sp.Symbol(n)
+            record.add(f"Block {bl['name']}: {lhs}", sp.Eq(lhs, e),
+                       f"inputs {', '.join(bl['inputs']) or '-'}; SymPy view of the block's Model")
+    record.add("The signals, connected by name (from block, to block, signal)", None,
+               "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]])
+
+
+def _record_mission(record, p, f, m):
+    """The steps of 1h: the circle of acceptance, the lookahead law, the run."""
+    N, E, Nk, Ek, R = sp.symbols("N E N_k1 E_k1 R")
+    chi_d, chi_p, y, D = sp.symbols("chi_d chi_p y_e Delta")
+    record.set_values({R: m["acceptance_radius"], D: m["lookahead"]})
+    record.add("Switch to waypoint k+1 inside its circle of acceptance",
+               sp.Le((Nk - N) ** 2 + (Ek - E) ** 2, R ** 2),
+               "[F21] §12.4; R from the turning ability unless given (ERRATA 11)",
+               value=m["acceptance_radius"])
+    record.add("Lookahead LOS on the active leg", sp.Eq(chi_d, chi_p + sp.atan(-y / D)),
+               "chi_d = chi_p + chi_r(y_e) ([F21] Ch. 12)", value=m["lookahead"])
+    record.add("The heading autopilot of 1f", (sp.Eq(sp.Symbol("Kp"), f["Kp"]),
+                                               sp.Eq(sp.Symbol("Kd"), f["Kd"])),
+               "pole placement, 1f", value={"Kp": f["Kp"], "Kd": f["Kd"]})
+    record.add("The mission, simulated in generated C", None,
+               f"{m['waypoints_reached']} of {m['waypoints_total']} waypoints reached",
+               value={"waypoints_reached": m["waypoints_reached"],
+                      "max_cross_track": m["max_cross_track"]})
 
 
 def _loop_bandwidth(H, values):
@@ -594,6 +743,150 @@ def _before_switch(k, y_e):
 # solve / text / report
 # --------------------------------------------------------------------------------------------------
 
+def _checked(params=None):
+    """:func:`resolve` and the joint refusals of :func:`solve` (rudder angle within the limit)."""
+    p = resolve(params)
+    if abs(p["delta_deg"]) > p["delta_max_deg"]:
+        if "delta_max_deg" in (params or {}) and "delta_deg" not in (params or {}):
+            raise ParameterError("delta_max_deg", f"must be at least |delta_deg| = "
+                                 f"{abs(p['delta_deg']):g} deg (the rudder angle of 1a)",
+                                 p["delta_max_deg"])
+        raise ParameterError("delta_deg", f"must be within the rudder limit ±delta_max_deg = "
+                             f"±{p['delta_max_deg']:g} deg", p["delta_deg"])
+    return p
+
+
+def _answer_1a(p, record=None):
+    T, K, U = p["T"], p["K"], p["U"]
+    a = turning(T, K, U, math.radians(p["delta_deg"]), record=record)
+    Rx = sp.simplify(a["turning_radius_formula"].subs(
+        {sp.Symbol("U"): _exact(U), sp.Symbol("K"): _exact(K),
+         sp.Symbol("delta"): _exact(p["delta_deg"]) * sp.pi / 180}))
+    return {"turning_rate": a["turning_rate"], "turning_radius": a["turning_radius"],
+            "turning_rate_formula": a["turning_rate_formula"],
+            "turning_radius_formula": a["turning_radius_formula"],
+            "turning_radius_exact": sympy_str(sp.Abs(Rx))}
+
+
+def _answer_1b(p, record=None):
+    b = reduced_equations(record=record)
+    return {"assumptions": b["assumptions"], "psi_dot": b["psi_dot"],
+            "y_e_dot": b["y_e_dot"], "E_dot_full": b["full"]["E_dot"],
+            "psi_dot_full": b["full"]["psi_dot"]}
+
+
+def _answer_1c(p, record=None):
+    c = lqr_design(p["T"], p["K"], p["U"], p["y_e_max"], math.radians(p["delta_max_deg"]),
+                   record=record)
+    out = {k: c[k] for k in ("states", "A", "b", "c", "Q", "R", "K", "P", "poles")}
+    out.update({"q": c["q"], "weights": "Bryson: q = 1/y_e_max^2, R = 1/delta_max^2",
+                "riccati_residual": c["riccati_residual"],
+                "A_symbolic": c["symbolic"]["A"], "b_symbolic": c["symbolic"]["b"]})
+    return out
+
+
+def _answer_1d(p, record=None):
+    d = lqr_integral_design(p["T"], p["K"], p["U"], p["y_e_max"],
+                            math.radians(p["delta_max_deg"]), p["z_max"], record=record)
+    out = {k: d[k] for k in ("states", "A", "b", "c", "Q", "R", "K", "P", "poles")}
+    out["c_a_only_refused"] = d["c_a_only"]["refused"]
+    out["pbh_rank_at_0_c_a_only"] = d["c_a_only"]["pbh_rank_at_0"]
+    return out
+
+
+def _answer_1e(p, record=None):
+    e = los_cross_track(record=record, values={"U": p["U"], "Kp": p["Kp_los"]})
+    return {"f": e["f"], "equilibrium": e["equilibrium"], "linearised": e["linearised"],
+            "exponentially_stable_if": e["exponentially_stable_if"],
+            "V_dot": e["V_dot"], "f_limit": e["f_limit"],
+            "nonlinear": "GAS and locally ES, not GES (|y_e_dot| < U)",
+            "linearised_rate": float(e["a"].subs({sp.Symbol("U"): p["U"],
+                                                  sp.Symbol("Kp"): p["Kp_los"]}))}
+
+
+def _design_1f(p, record=None):
+    T = p["T"]
+    try:
+        return pd_design(T, p["K"], p["zeta"], p["omega_b"], record=record)
+    except DesignError as e:   # a joint condition: name every parameter in it
+        raise DesignError(f"{e}; 2*zeta*omega_n*T > 1 involves 'zeta' = {p['zeta']:g}, "
+                          f"'omega_b' = {p['omega_b']:g} rad/s and 'T' = {T:g} s") from None
+
+
+def _answer_1f(p, record=None, f=None):
+    T, K = p["T"], p["K"]
+    f = f or _design_1f(p, record=record)
+    out = {"omega_n": f["omega_n"], "Kp": f["Kp"], "Kd": f["Kd"], "bandwidth": f["bandwidth"],
+           "exact": {k: sympy_str(v) for k, v in f["exact"].items()},
+           "formulas": {k: sympy_str(v.subs(sp.Symbol("zeta"), _ZETA))
+                        for k, v in f["formulas"].items()},
+           "note": "Zeta in the formulas is the relative damping ζ (in a string, 'zeta' "
+                   "would parse as SymPy's zeta function)",
+           "char_poly": f["char_poly"], "transfer": f["transfer"],
+           "transfer_numerator": sp.simplify(f["transfer"] * f["char_poly"])}
+    if _is_exam(p, ("T", "K", "zeta", "omega_b")):
+        out["printed"] = _printed_design(f, T, K)
+        try:
+            pd_design(T, K, PRINTED["zeta"], p["omega_b"])
+            out["printed_zeta_refused"] = None
+        except DesignError as err:
+            out["printed_zeta_refused"] = str(err)
+    return out
+
+
+def _answer_1g(p, record=None):
+    lb = loop_blocks()
+    if record is not None:
+        _record_blocks(record, lb)
+    return {"blocks": [{k: bl[k] for k in ("name", "inputs", "params", "outputs", "dynamic")}
+                       for bl in lb["blocks"]],
+            "signals": [list(s) for s in lb["signals"]]}
+
+
+def _answer_1h(p, f=None, record=None):
+    """1h's answer and the mission run behind it; sets ``p["Delta"]``, ``p["R"]`` to those used."""
+    f = f or _design_1f(p)
+    m = waypoint_mission(p)
+    if not (math.isclose(m["Kp"], f["Kp"], rel_tol=1e-9) and math.isclose(m["Kd"], f["Kd"],
+                                                                         rel_tol=1e-9)):
+        raise DesignError(f"1h: the mission's PD gains ({m['Kp']}, {m['Kd']}) differ from 1f's")
+    out = {k: m[k] for k in ("acceptance_radius", "lookahead", "waypoints_reached",
+                             "max_cross_track", "max_overshoot", "waypoints_total",
+                             "finished", "turning_radius", "max_cross_track_all", "time",
+                             "backend")}
+    out["waypoints"] = m["waypoints"]
+    out["max_cross_track_means"] = (
+        "largest |y_e| of the whole run, corners included: right after a switch the ship is up "
+        "to R off the new leg")
+    out["max_overshoot_means"] = (
+        "path keeping: largest |y_e| on a leg after the ship has first crossed that leg's line "
+        "(0: no leg is crossed, each is approached from one side)")
+    out["cross_track_before_switch"] = _before_switch(m["waypoint"], m["y_e"])
+    p["Delta"], p["R"] = m["lookahead"], m["acceptance_radius"]
+    if record is not None:
+        _record_mission(record, p, f, m)
+    return out, m
+
+
+def answer(key, params=None, record=None):
+    """The answer to one sub-question (``"1a"`` … ``"1h"``), as :func:`solve` gives it.
+
+    Runs only what ``key`` needs; with ``record`` (a :class:`gnc_sym.derivation.Derivation`)
+    the reasoning writes its steps to it. Returns ``(answer, params)`` (the resolved parameters,
+    with ``Delta`` and ``R`` as the mission chose them for 1h).
+    """
+    p = _checked(params)
+    if key == "1h":
+        ans, _ = _answer_1h(p, record=record)
+    else:
+        ans = _ANSWERS[key](p, record=record)
+    return ans, p
+
+
+_ANSWERS = {"1a": _answer_1a, "1b": _answer_1b, "1c": _answer_1c, "1d": _answer_1d,
+            "1e": _answer_1e, "1f": _answer_1f, "1g": _answer_1g}
+
+
 def solve(params=None):
     """Answer 1a–1h for the exam's parameters or those in ``params`` (see :data:`PARAMS`).
 
@@ -609,97 +902,14 @@ def solve(params=None):
     DesignError
         A PD design that needs a negative gain (e.g. ``zeta = 0.1``), naming zeta.
     """
-    p = resolve(params)
-    T, K, U = p["T"], p["K"], p["U"]
-    delta = math.radians(p["delta_deg"])
-    delta_max = math.radians(p["delta_max_deg"])
-    if abs(p["delta_deg"]) > p["delta_max_deg"]:
-        if "delta_max_deg" in (params or {}) and "delta_deg" not in (params or {}):
-            raise ParameterError("delta_max_deg", f"must be at least |delta_deg| = "
-                                 f"{abs(p['delta_deg']):g} deg (the rudder angle of 1a)",
-                                 p["delta_max_deg"])
-        raise ParameterError("delta_deg", f"must be within the rudder limit ±delta_max_deg = "
-                             f"±{p['delta_max_deg']:g} deg", p["delta_deg"])
+    p = _checked(params)
     out = Result()
-
-    a = turning(T, K, U, delta)
-    Rx = sp.simplify(a["turning_radius_formula"].subs(
-        {sp.Symbol("U"): _exact(U), sp.Symbol("K"): _exact(K),
-         sp.Symbol("delta"): _exact(p["delta_deg"]) * sp.pi / 180}))
-    out["1a"] = {"turning_rate": a["turning_rate"], "turning_radius": a["turning_radius"],
-                 "turning_rate_formula": a["turning_rate_formula"],
-                 "turning_radius_formula": a["turning_radius_formula"],
-                 "turning_radius_exact": sympy_str(sp.Abs(Rx))}
-
-    b = reduced_equations()
-    out["1b"] = {"assumptions": b["assumptions"], "psi_dot": b["psi_dot"],
-                 "y_e_dot": b["y_e_dot"], "E_dot_full": b["full"]["E_dot"],
-                 "psi_dot_full": b["full"]["psi_dot"]}
-
-    c = lqr_design(T, K, U, p["y_e_max"], delta_max)
-    out["1c"] = {k: c[k] for k in ("states", "A", "b", "c", "Q", "R", "K", "P", "poles")}
-    out["1c"].update({"q": c["q"], "weights": "Bryson: q = 1/y_e_max^2, R = 1/delta_max^2",
-                      "riccati_residual": c["riccati_residual"],
-                      "A_symbolic": c["symbolic"]["A"], "b_symbolic": c["symbolic"]["b"]})
-
-    d = lqr_integral_design(T, K, U, p["y_e_max"], delta_max, p["z_max"])
-    out["1d"] = {k: d[k] for k in ("states", "A", "b", "c", "Q", "R", "K", "P", "poles")}
-    out["1d"]["c_a_only_refused"] = d["c_a_only"]["refused"]
-    out["1d"]["pbh_rank_at_0_c_a_only"] = d["c_a_only"]["pbh_rank_at_0"]
-
-    e = los_cross_track()
-    out["1e"] = {"f": e["f"], "equilibrium": e["equilibrium"], "linearised": e["linearised"],
-                 "exponentially_stable_if": e["exponentially_stable_if"],
-                 "V_dot": e["V_dot"], "f_limit": e["f_limit"],
-                 "nonlinear": "GAS and locally ES, not GES (|y_e_dot| < U)",
-                 "linearised_rate": float(e["a"].subs({sp.Symbol("U"): U,
-                                                       sp.Symbol("Kp"): p["Kp_los"]}))}
-
-    try:
-        f = pd_design(T, K, p["zeta"], p["omega_b"])
-    except DesignError as e:   # a joint condition: name every parameter in it
-        raise DesignError(f"{e}; 2*zeta*omega_n*T > 1 involves 'zeta' = {p['zeta']:g}, "
-                          f"'omega_b' = {p['omega_b']:g} rad/s and 'T' = {T:g} s") from None
-    out["1f"] = {"omega_n": f["omega_n"], "Kp": f["Kp"], "Kd": f["Kd"], "bandwidth": f["bandwidth"],
-                 "exact": {k: sympy_str(v) for k, v in f["exact"].items()},
-                 "formulas": {k: sympy_str(v.subs(sp.Symbol("zeta"), _ZETA))
-                              for k, v in f["formulas"].items()},
-                 "note": "Zeta in the formulas is the relative damping ζ (in a string, 'zeta' "
-                         "would parse as SymPy's zeta function)",
-                 "char_poly": f["char_poly"], "transfer": f["transfer"],
-                 "transfer_numerator": sp.simplify(f["transfer"] * f["char_poly"])}
-    if _is_exam(p, ("T", "K", "zeta", "omega_b")):
-        out["1f"]["printed"] = _printed_design(f, T, K)
-        try:
-            pd_design(T, K, PRINTED["zeta"], p["omega_b"])
-            out["1f"]["printed_zeta_refused"] = None
-        except DesignError as err:
-            out["1f"]["printed_zeta_refused"] = str(err)
-
-    lb = loop_blocks()
-    out["1g"] = {"blocks": [{k: bl[k] for k in ("name", "inputs", "params", "outputs", "dynamic")}
-                            for bl in lb["blocks"]],
-                 "signals": [list(s) for s in lb["signals"]]}
-
-    m = waypoint_mission(p)
-    if not (math.isclose(m["Kp"], f["Kp"], rel_tol=1e-9) and math.isclose(m["Kd"], f["Kd"],
-                                                                         rel_tol=1e-9)):
-        raise DesignError(f"1h: the mission's PD gains ({m['Kp']}, {m['Kd']}) differ from 1f's")
-    out["1h"] = {k: m[k] for k in ("acceptance_radius", "lookahead", "waypoints_reached",
-                                   "max_cross_track", "max_overshoot", "waypoints_total",
-                                   "finished", "turning_radius", "max_cross_track_all", "time",
-                                   "backend")}
-    out["1h"]["waypoints"] = m["waypoints"]
-    out["1h"]["max_cross_track_means"] = (
-        "largest |y_e| of the whole run, corners included: right after a switch the ship is up "
-        "to R off the new leg")
-    out["1h"]["max_overshoot_means"] = (
-        "path keeping: largest |y_e| on a leg after the ship has first crossed that leg's line "
-        "(0: no leg is crossed, each is approached from one side)")
-    out["1h"]["cross_track_before_switch"] = _before_switch(m["waypoint"], m["y_e"])
-    p["Delta"], p["R"] = m["lookahead"], m["acceptance_radius"]
+    for k in ("1a", "1b", "1c", "1d", "1e"):
+        out[k] = _ANSWERS[k](p)
+    f = _design_1f(p)
+    out["1f"] = _answer_1f(p, f=f)
+    out["1g"] = _answer_1g(p)
+    out["1h"], m = _answer_1h(p, f)
     out["params"] = dict(p)
     out.data["mission"] = m   # the trajectory behind the 1h figure (not serialised)
     return out
-
-

@@ -74,7 +74,7 @@ def lie_derivative(alpha, x, f):
     return ca.jtimes(alpha, x, f)
 
 
-def time_derivative(alpha, x, f, symbols=None, *, rational=False):
+def time_derivative(alpha, x, f, symbols=None, *, rational=False, record=None, name=None):
     """Time derivative along ẋ = f(x), as CasADi and as SymPy.
 
     .. math:: \\dot\\alpha = \\frac{\\partial \\alpha}{\\partial x} f(x)
@@ -90,6 +90,11 @@ def time_derivative(alpha, x, f, symbols=None, *, rational=False):
         Passed to :func:`to_sympy` (SymPy symbols with assumptions, by CasADi name).
     rational : bool
         Passed to :func:`to_sympy`: constants such as 0.5 become ``Rational(1, 2)``.
+    record : gnc_sym.derivation.Derivation, optional
+        Writes α, the flow ẋ = f and α̇ by ``jtimes`` (checked there against SymPy's own
+        differentiation, ``follows="derivative"``). Return values unchanged.
+    name : str, optional
+        The name of α in the record (default ``"alpha"``).
 
     Returns
     -------
@@ -97,7 +102,22 @@ def time_derivative(alpha, x, f, symbols=None, *, rational=False):
     sympy_expr : sympy.Expr or sympy.Matrix
     """
     d = lie_derivative(alpha, x, f)
-    return d, to_sympy(d, symbols, rational=rational)
+    d_sp = to_sympy(d, symbols, rational=rational)
+    if record is not None:
+        a_sp = to_sympy(alpha, symbols, rational=rational)
+        xs = [to_sympy(x[i], symbols) for i in range(x.shape[0])]
+        fs = [to_sympy(f[i], symbols, rational=rational) for i in range(x.shape[0])]
+        nm = name or "alpha"
+        a_step = record.add(f"The function {nm} of the states", sympy.Eq(sympy.Symbol(nm), a_sp),
+                            "definition")
+        record.add("The states move along x_dot = f(x)",
+                   tuple(sympy.Eq(sympy.Symbol(f"{xi}_dot"), fi) for xi, fi in zip(xs, fs)),
+                   "the (reduced) model")
+        record.add(f"{nm}_dot = (d{nm}/dx) f(x), one forward-mode sweep (CasADi jtimes)",
+                   sympy.Eq(sympy.Symbol(f"{nm}_dot"), d_sp),
+                   "Lie derivative along the dynamics, [F21] Ch. 16", follows="derivative",
+                   subs=dict(zip(xs, fs)), ref=a_step)
+    return d, d_sp
 
 
 def lyapunov_derivative(V, x, f, symbols=None, *, rational=False):
@@ -148,7 +168,7 @@ def _resolve_symbol(v, expr):
     return sympy.sympify(v)
 
 
-def integrator_backstepping_step(z_dot, v, z, k, coupling=0):
+def integrator_backstepping_step(z_dot, v, z, k, coupling=0, record=None, name=None):
     """One step of integrator backstepping: the (virtual) control that gives ż = −k z − coupling.
 
     With the error dynamics affine in the (virtual) control v, ż = c(x) + a(x) v, choose
@@ -174,6 +194,12 @@ def integrator_backstepping_step(z_dot, v, z, k, coupling=0):
     coupling : sympy.Expr, optional
         Extra term of the target dynamics, ż = −k z − coupling (typically the previous error).
 
+    record : gnc_sym.derivation.Derivation, optional
+        Writes ż with the control, its coefficient a and remainder c, the control α and the
+        resulting ż = −k z − coupling (each checked against the step it follows from).
+    name : str, optional
+        The name of the error variable in the record (default ``str(z)``).
+
     Returns
     -------
     sympy.Expr
@@ -194,10 +220,28 @@ def integrator_backstepping_step(z_dot, v, z, k, coupling=0):
     c = sympy.expand(zd.subs(vs, 0))
     num, den = sympy.expand(-_sym(k) * _sym(z) - _sym(coupling) - c), a
     if den.is_number:
-        return sympy.expand(num / den)
-    if den.could_extract_minus_sign():
-        num, den = sympy.expand(-num), -den
-    return num / den
+        law = sympy.expand(num / den)
+    else:
+        if den.could_extract_minus_sign():
+            num, den = sympy.expand(-num), -den
+        law = num / den
+    if record is not None:
+        nm = name or str(z)
+        zdot = sympy.Symbol(f"{nm}_dot")
+        first = record.add(f"{nm}_dot with the control {vs} in it", sympy.Eq(zdot, zd),
+                           "the error dynamics")
+        record.add(f"It is affine in {vs}: {nm}_dot = c + a {vs}",
+                   (sympy.Eq(sympy.Symbol("a"), a), sympy.Eq(sympy.Symbol("c"), c)),
+                   f"a = d({nm}_dot)/d{vs}, c = {nm}_dot at {vs} = 0")
+        target = -_sym(k) * _sym(z) - _sym(coupling)
+        record.add(f"Choose {vs} so that {nm}_dot = {sympy.sstr(target)}", sympy.Eq(vs, law),
+                   f"{vs} = (-k {nm} - coupling - c)/a (integrator backstepping, [F21] Ch. 16; "
+                   "Khalil (2002) §14.3)")
+        sub = record.add(f"Substitute {vs} into {nm}_dot", sympy.Eq(zdot, zd.subs(vs, law)),
+                         "substitution", follows="substitution", subs={vs: law}, ref=first)
+        record.add(f"which simplifies to the target dynamics", sympy.Eq(zdot, target),
+                   "algebra", follows="simplify", ref=sub)
+    return law
 
 
 def _numeric_zero(d, n_points, tol, seed):

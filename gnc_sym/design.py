@@ -71,11 +71,14 @@ def _check_lqr(A, B, Q, R):
     return A, B, Q, R
 
 
-def lqr(A, B, Q, R):
+def lqr(A, B, Q, R, record=None):
     """Continuous-time LQR: minimise ∫ xᵀQx + uᵀRu dt subject to ẋ = Ax + Bu.
 
     S solves AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (scipy ``solve_continuous_are``), K = R⁻¹BᵀS, u = −Kx,
     E = eig(A − BK). (Fossen 2021, §16.1; Anderson & Moore, *Optimal Control*, 1990.)
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the cost, the Riccati equation,
+    S, K and the closed-loop matrix and poles are written to it
+    (:func:`gnc_sym.derivation.record_lqr`).
 
     Raises
     ------
@@ -93,6 +96,10 @@ def lqr(A, B, Q, R):
     if not (np.all(np.isfinite(E)) and E.real.max() < 0):
         raise DesignError(f"lqr: the closed loop is not asymptotically stable (max Re λ = "
                           f"{E.real.max():.3g}); (A, Q) is not detectable in practice")
+    if record is not None:
+        from .derivation import record_lqr
+
+        record_lqr(record, A, B, Q, R, S, K, E)
     return K, S, E
 
 
@@ -200,3 +207,99 @@ def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=None):
         raise DesignError("bandwidth: |H| never crosses the drop level")
     i = idx[0]
     return brentq(g, w[i], w[i + 1], xtol=1e-14, rtol=1e-14)
+
+
+def bryson(maxima, record=None, names=None):
+    """Bryson's rule: weights 1/(largest acceptable value)², one per variable.
+
+    .. math:: Q = \\operatorname{diag}\\left(\\frac{1}{x_{1,\\max}^2}, \\dots,
+              \\frac{1}{x_{n,\\max}^2}\\right)
+
+    Source: Bryson & Ho, *Applied Optimal Control*, 1975, §5.4; [F21] §16.1.
+
+    Parameters
+    ----------
+    maxima : dict or sequence
+        Largest acceptable magnitude of each variable (name -> value, or in order); > 0.
+    record : gnc_sym.derivation.Derivation, optional
+        Writes one step per weight, ``q_name = 1/name_max²``, with its value.
+    names : sequence of str, optional
+        Names for a sequence of maxima (default ``x1, x2, ...``).
+
+    Returns
+    -------
+    numpy.ndarray
+        The diagonal weight matrix.
+    """
+    import sympy as sp
+
+    if isinstance(maxima, dict):
+        names, vals = list(maxima), [float(v) for v in maxima.values()]
+    else:
+        vals = [float(v) for v in maxima]
+        names = list(names) if names else [f"x{i + 1}" for i in range(len(vals))]
+    for n, v in zip(names, vals):
+        if not (np.isfinite(v) and v > 0):
+            raise DesignError(f"bryson: the largest value of {n} must be > 0, got {v!r}")
+    if record is not None:
+        for n, v in zip(names, vals):
+            mx = sp.Symbol(f"{n}_max", positive=True)
+            record.set_values({mx: v})
+            record.add(f"Bryson's rule for {n}: the weight is one over the square of its largest "
+                       f"acceptable value {v:g}", sp.Eq(sp.Symbol(f"q_{n}"), 1 / mx ** 2),
+                       "Bryson & Ho (1975) §5.4", value=1.0 / v ** 2)
+    return np.diag([1.0 / v ** 2 for v in vals])
+
+
+def match_coefficients(char_poly, target, unknowns, s, record=None):
+    """Solve for ``unknowns`` so that two monic polynomials in ``s`` have equal coefficients.
+
+    .. math:: s^n + a_{n-1}(k) s^{n-1} + \\dots + a_0(k) = s^n + \\alpha_{n-1} s^{n-1}
+              + \\dots + \\alpha_0 \\;\\Rightarrow\\; a_i(k) = \\alpha_i
+
+    (pole placement by coefficient matching; [F21] §15.3, Franklin et al. §7.5). Both polynomials
+    are made monic first.
+
+    Parameters
+    ----------
+    char_poly, target : sympy.Expr
+        The closed-loop characteristic polynomial (in the unknown gains) and the desired one.
+    unknowns : sequence of sympy.Symbol
+    s : sympy.Symbol
+    record : gnc_sym.derivation.Derivation, optional
+        Writes the two polynomials, the coefficient equations and their solution.
+
+    Returns
+    -------
+    dict
+        unknown -> solution (SymPy).
+
+    Raises
+    ------
+    DesignError
+        If the degrees differ or the equations do not have exactly one solution.
+    """
+    import sympy as sp
+
+    a, b = sp.Poly(sp.expand(char_poly), s), sp.Poly(sp.expand(target), s)
+    a = sp.Poly(sp.expand(a.as_expr() / a.LC()), s)
+    b = sp.Poly(sp.expand(b.as_expr() / b.LC()), s)
+    if a.degree() != b.degree():
+        raise DesignError(f"match_coefficients: degree {a.degree()} against {b.degree()}")
+    eqs = [sp.Eq(x, y) for x, y in zip(a.all_coeffs()[1:], b.all_coeffs()[1:])]
+    sol = sp.solve(eqs, list(unknowns), dict=True)
+    if len(sol) != 1:
+        raise DesignError(f"match_coefficients: the coefficient equations have {len(sol)} solutions")
+    sol = {k: sp.simplify(v) for k, v in sol[0].items()}
+    if record is not None:
+        p = sp.Function("p")(s)
+        record.add("The closed-loop characteristic polynomial (monic)", sp.Eq(p, a.as_expr()),
+                   "det(sI - A_cl) of the closed loop")
+        record.add("The desired characteristic polynomial", sp.Eq(p, b.as_expr()),
+                   "design specification")
+        record.add("Equate the coefficients of equal powers of s", tuple(eqs),
+                   "two polynomials are equal iff their coefficients are")
+        record.add(f"Solve the coefficient equations for {', '.join(map(str, unknowns))}",
+                   tuple(sp.Eq(k, sol[k]) for k in unknowns), "linear in the gains",
+                   follows="solve")
+    return sol

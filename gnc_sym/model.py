@@ -465,13 +465,16 @@ class Model:
         return (ca.jacobian(f, self.x), ca.jacobian(f, self.u),
                 ca.jacobian(y, self.x), ca.jacobian(y, self.u))
 
-    def linearise(self, x0=None, u0=None, params=None, p=None):
+    def linearise(self, x0=None, u0=None, params=None, p=None, record=None):
         """Linearise about (x0, u0): exact Jacobians A = ∂f/∂x, B = ∂f/∂u, C = ∂h/∂x, D = ∂h/∂u.
 
         ``x0``, ``u0`` by name (dict; names not given are 0) or as full-length sequences (never
         broadcast); ``params`` overrides the defaults by name (``p=`` is the old spelling). With
         no outputs declared, C = I and D = 0 (the full state is the output). Returns a
-        :class:`gnc_sym.linear.StateSpace` with state, input and output names.
+        :class:`gnc_sym.linear.StateSpace` with state, input and output names. With ``record``
+        (a :class:`gnc_sym.derivation.Derivation`), every Jacobian entry that is not zero is
+        written to it, symbolic and at the operating point
+        (:func:`gnc_sym.derivation.record_linearisation`).
         """
         from .linear import StateSpace
 
@@ -479,10 +482,16 @@ class Model:
         x0 = self.state_vector(x0, missing="zero")
         u0 = self.input_vector(u0, missing="zero")
         pv = self._params(params, p)
-        A, B, C, D = self.jacobians()
+        J = A, B, C, D = self.jacobians()
         jac = ca.Function("linearisation", [self.x, self.u, self.p], [A, B, C, D])
         A, B, C, D = (np.array(M, dtype=float).reshape(M.shape) for M in
                       (ca.DM(v) for v in jac(x0, u0, pv)))
+        if record is not None:
+            from .derivation import record_linearisation
+
+            keys = "ABCD" if self.outputs else "AB"
+            record_linearisation(record, self, dict(zip(keys, J)), x0, u0, pv,
+                                 dict(zip("ABCD", (A, B, C, D))), self.output_names)
         A, B = A.reshape(nx, nx), B.reshape(nx, nu)
         if self.outputs:
             ny = self.y.shape[0]

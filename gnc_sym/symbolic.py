@@ -463,7 +463,7 @@ def _small_series(fn, a, order):
 
 
 def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), symbols=None,
-                return_info=False):
+                return_info=False, record=None, name=None):
     """Reduce an expression to first (or ``order``-th) order in small angles.
 
     The small angles ``a_i`` are scaled by a bookkeeping parameter, ``a_i -> eps a_i``, and the
@@ -515,6 +515,15 @@ def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), sym
         Only if ``return_info``: ``zero``, ``subs``, ``angles`` (SymPy symbols), ``higher_order``
         (the leading dropped Taylor term, summed over entries for a Matrix), ``negligible_dropped``
         (list of dropped terms) and ``first_order`` (the Taylor polynomial before ``negligible``).
+
+    Other Parameters
+    ----------------
+    record : gnc_sym.derivation.Derivation, optional
+        If given, the reduction is written to it: the expression, one step per assumption
+        (zeroed variable, substitution), the expansion in the small angles with the leading
+        term it drops, and one step per neglected term. The return values are unchanged.
+    name : str, optional
+        Left-hand side of the recorded equations (e.g. ``"E_dot"``).
     """
     if isinstance(expr, (ca.SX, ca.MX)):
         expr = to_sympy(expr, symbols)
@@ -578,8 +587,44 @@ def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), sym
         _, mono = t.as_coeff_Mul()
         text.append(f"{sympy.sstr(mono)} ≈ 0 (dropped {sympy.sstr(t)})")
 
+    if record is not None:
+        _record_small_angle(record, name, expr, zs, sub, angs, order, first, high, dropped,
+                            reduced)
     if return_info:
         info = {"zero": zs, "subs": sub, "angles": angs, "higher_order": high,
                 "negligible_dropped": dropped, "first_order": first}
         return reduced, text, info
     return reduced, text
+
+
+def _record_small_angle(record, name, expr, zs, sub, angs, order, first, high, dropped, reduced):
+    """The steps of :func:`small_angle` (see its ``record`` argument)."""
+    from .derivation import eq
+
+    lhs = name or "f"
+    cur = expr
+    record.add(f"Start from the model's {lhs}", eq(lhs, cur), "SymPy view of the CasADi model")
+    for z in zs:
+        cur = cur.subs(z, 0)
+        record.add(f"Assume {z} = 0", eq(lhs, cur), f"assumption: {z} = 0", follows="substitution",
+                   subs={z: 0})
+    for k, v in sub.items():
+        cur = cur.subs(k, v)
+        record.add(f"Assume {k} = {v}", eq(lhs, cur), f"assumption: {k} = {v}",
+                   follows="substitution", subs={k: v})
+    names = ", ".join(str(a) for a in angs)
+    why = "; ".join(f"sin({a}) ≈ {_small_series(sympy.sin, a, order)}, cos({a}) ≈ "
+                    f"{_small_series(sympy.cos, a, order)}" for a in angs)
+    drop = f"; drops terms of order >= {order + 1}, leading {sympy.sstr(high)}" if high != 0 else ""
+    record.add(f"Expand to order {order} in the small angles {names}", eq(lhs, first),
+               f"small angles: {why}{drop}", follows="series", small=angs, order=order)
+    cur = first
+    for t in dropped:
+        _, mono = t.as_coeff_Mul()
+        cur = cur.subs(mono, 0)
+        record.add(f"Neglect the product {sympy.sstr(mono)}", eq(lhs, cur),
+                   f"assumption: {sympy.sstr(mono)} ≈ 0 (drops {sympy.sstr(t)})",
+                   follows="substitution", subs={mono: 0})
+    if sympy.simplify(sympy.sympify(cur) - sympy.sympify(reduced)) != 0:  # pragma: no cover
+        record.add("Collect the reduced expression", eq(lhs, reduced), "algebra",
+                   follows="simplify")

@@ -1,0 +1,696 @@
+"""A derivation record: the steps from a model to an answer, each checked against the one before.
+
+A :class:`Derivation` is an ordered list of :class:`Step` s. Each step has a short statement in
+words, the equation as a SymPy object (taken from the SymPy view of the CasADi model, never typed
+again), the justification (the rule used, the assumption made, the reference) and its value at the
+given parameters. The engine's operations write their own steps when they are passed a record
+(the keyword ``record=``): :meth:`gnc_sym.model.Model.linearise`,
+:func:`gnc_sym.symbolic.small_angle`, :func:`gnc_sym.design.match_coefficients`,
+:func:`gnc_sym.design.lqr`, :func:`gnc_sym.backstepping.integrator_backstepping_step`,
+:func:`gnc_sym.backstepping.time_derivative`, :func:`gnc_sym.linear.c2d`,
+:func:`gnc_sym.estimation.error_dynamics`, :func:`gnc_sym.lyapunov.lyapunov_certificate`.
+
+A step may say how it follows from the step before (``follows``), or from an earlier step given
+as ``ref``:
+
+- ``"simplify"``: its right-hand side equals the previous right-hand side (SymPy simplification
+  of the difference, then random points where SymPy cannot decide);
+- ``"substitution"``: the same after applying ``subs`` (a dict) to the previous right-hand side;
+- ``"points"``: like ``"substitution"``, checked at random points only (for expressions where
+  simplification is slow);
+- ``"solve"``: the step's equations (``symbol = value``) solve the previous step's equations;
+- ``"numeric"``: its right-hand side is the previous one evaluated at the parameters (and
+  ``subs``), to a relative tolerance;
+- ``"identity"``: the step's own equation holds identically (left ≡ right);
+- ``"series"``: its right-hand side is the previous one to ``order`` in the ``small`` variables
+  a (scaled a -> εa, the difference and its first ``order`` derivatives in ε vanish at ε = 0:
+  a truncated Taylor expansion, e.g. sin φ ≈ φ);
+- ``"derivative"``: its right-hand side is the time derivative of the previous one along
+  ẋ = f, with ``subs`` = {x_i: f_i}: Σ_i ∂(previous)/∂x_i · f_i (SymPy differentiation; checks a
+  CasADi ``jtimes`` result independently);
+- ``None``: a definition or a statement read off the model (nothing to check against the step
+  before; a numeric value given beside a symbolic right-hand side is still checked).
+
+:meth:`Derivation.verify` checks every step and raises :class:`DerivationError` naming the first
+one that does not follow.
+
+The record renders as LaTeX (:meth:`Derivation.to_latex`, and ``_repr_latex_`` in a notebook),
+Markdown with ``$…$`` math (:meth:`Derivation.to_markdown`, ``_repr_markdown_``) and JSON
+(:meth:`Derivation.to_json`: ``{"question", "title", "params", "steps": [{"statement", "latex",
+"justification", "value"}], "answer"}``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import sympy as sp
+
+from .errors import GncError
+
+__all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "eq", "record_step",
+           "matrix_eq"]
+
+#: The ways a step may follow from the one before (see the module docstring).
+FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
+           "derivative")
+
+
+class DerivationError(GncError):
+    """A step of a derivation does not follow from the step before (raised by ``verify``)."""
+
+
+def _sympify(e):
+    if isinstance(e, (list, tuple)):
+        return tuple(_sympify(x) for x in e)
+    if isinstance(e, np.ndarray):
+        return sp.Matrix(e)
+    if isinstance(e, (sp.Basic, sp.MatrixBase)):
+        return e
+    try:
+        import casadi as ca
+        if isinstance(e, (ca.SX, ca.MX, ca.DM)):
+            from .symbolic import to_sympy
+            return to_sympy(e)
+    except ImportError:  # pragma: no cover
+        pass
+    return sp.sympify(e)
+
+
+def rhs(e):
+    """The right-hand side of an equation (``sympy.Eq``), or the expression itself."""
+    if isinstance(e, sp.Equality):
+        return e.rhs
+    return e
+
+
+def lhs(e):
+    """The left-hand side of an equation, or None for a bare expression."""
+    return e.lhs if isinstance(e, sp.Equality) else None
+
+
+def eq(name, value):
+    """``name = value`` as a ``sympy.Eq`` (``name`` a str becomes a Symbol; a Matrix value keeps
+    its shape through an unevaluated equation)."""
+    left = sp.Symbol(name) if isinstance(name, str) else name
+    value = _sympify(value)
+    return sp.Eq(left, value, evaluate=False)
+
+
+def matrix_eq(name, value):
+    """``name = M`` for a matrix value: the left side is a ``MatrixSymbol`` of M's shape."""
+    M = sp.Matrix(_sympify(value))
+    return sp.Eq(sp.MatrixSymbol(name, *M.shape), M, evaluate=False)
+
+
+def _auto_names(e, given=None):
+    """LaTeX names for symbols SymPy would render oddly: ``x_dot`` -> \\dot{x}, ``h_d`` stays,
+    ``k1`` -> k_{1}, ``y_e_max`` -> y_{e,\\max}; ``given`` wins."""
+    from sympy.printing.latex import translate
+
+    out = {}
+    items = e if isinstance(e, tuple) else (e,)
+    free = set()
+    for x in items:
+        free |= getattr(x, "free_symbols", set())
+    for s in free:
+        if not isinstance(s, sp.Symbol):
+            continue
+        n = s.name
+        if n.endswith("_dot") or n.endswith("_max"):
+            base = n[:-4]
+            b, _, sub = base.partition("_")
+            stem = b.rstrip("0123456789")
+            if stem and stem != b and not sub:
+                b, sub = stem, base[len(stem):]
+            head = translate(b)
+            tail = f"_{{{translate(sub)}}}" if sub else ""
+            out[s] = rf"\dot{{{head}}}{tail}" if n.endswith("_dot") else rf"{head}{tail}^{{\max}}"
+    out.update(given or {})
+    return out
+
+
+def _latex(e, symbol_names=None):
+    symbol_names = _auto_names(e, symbol_names)
+    kw = {"symbol_names": symbol_names} if symbol_names else {}
+    if isinstance(e, tuple):
+        return r" ,\quad ".join(_latex(x, symbol_names) for x in e)
+    if isinstance(e, sp.Equality):
+        return f"{_latex(e.lhs, symbol_names)} = {_latex(e.rhs, symbol_names)}"
+    return sp.latex(e, **kw)
+
+
+def _json_value(v):
+    from .io import to_jsonable
+
+    return to_jsonable(v)
+
+
+class Step:
+    """One step of a derivation.
+
+    Parameters
+    ----------
+    statement : str
+        What the step does, in words.
+    equation : sympy.Expr, sympy.Eq, sympy.Matrix or tuple of them
+        The step's equation (a tuple: a system, e.g. the coefficient equations).
+    justification : str
+        The rule, the assumption or the reference.
+    value : JSON-able, optional
+        The step's value at the record's parameters (a number, a list, a matrix).
+    follows : str or None
+        How it follows from the previous step (one of :data:`FOLLOWS`).
+    subs : dict, optional
+        The substitution applied to the previous step (``follows="substitution"``/``"points"``/
+        ``"numeric"``); keys are symbols or names.
+    symbol_names : dict, optional
+        LaTeX names of symbols (passed to ``sympy.latex``).
+    small, order
+        The small variables and the order of a ``follows="series"`` step.
+    ref : Step, optional
+        The earlier step this one follows from (default: the step before).
+    """
+
+    def __init__(self, statement, equation=None, justification="", value=None, follows=None,
+                 subs=None, symbol_names=None, small=(), order=1, ref=None):
+        if follows not in FOLLOWS:
+            raise ValueError(f"follows must be one of {FOLLOWS}, got {follows!r}")
+        self.statement = str(statement)
+        self.equation = None if equation is None else _sympify(equation)
+        self.justification = str(justification)
+        self.value = value
+        self.follows = follows
+        self.subs = dict(subs or {})
+        self.symbol_names = symbol_names
+        self.small = tuple(small or ())
+        self.order = int(order)
+        self.ref = ref
+
+    @property
+    def latex(self):
+        """The equation as LaTeX (``""`` for a step without an equation)."""
+        if self.equation is None:
+            return ""
+        return _latex(self.equation, self.symbol_names)
+
+    def to_json(self):
+        """``{"statement", "latex", "justification", "value"}``."""
+        return {"statement": self.statement, "latex": self.latex,
+                "justification": self.justification, "value": _json_value(self.value)}
+
+    def __repr__(self):
+        return f"Step({self.statement!r}, {self.equation!r}, follows={self.follows!r})"
+
+
+def _resolve_subs(subs, exprs):
+    free = set()
+    for e in exprs:
+        if e is not None:
+            free |= getattr(e, "free_symbols", set())
+    out = {}
+    for k, v in subs.items():
+        if isinstance(k, str):
+            match = [s for s in free if s.name == k]
+            k = match[0] if match else sp.Symbol(k)
+        out[k] = _sympify(v)
+    return out
+
+
+def _sides(e):
+    """Equations of a step as a list of (lhs, rhs) (a bare expression: (None, e))."""
+    items = e if isinstance(e, tuple) else (e,)
+    return [(lhs(x), rhs(x)) for x in items]
+
+
+def _as_matrix(e):
+    if isinstance(e, sp.MatrixBase):
+        return sp.Matrix(e)
+    return None
+
+
+def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
+    """a ≡ b (entry by entry for matrices) by simplification, or at random points."""
+    from .backstepping import _numeric_zero  # noqa: PLC0415 (engine-internal use)
+
+    A, B = _as_matrix(a), _as_matrix(b)
+    if A is not None or B is not None:
+        if A is None or B is None or A.shape != B.shape:
+            return False
+        return all(_same(x, y, how, n_points, tol, seed) for x, y in zip(A, B))
+    d = sp.sympify(a) - sp.sympify(b)
+    if d == 0:
+        return True
+    if how != "points":
+        try:
+            if sp.simplify(d) == 0:
+                return True
+        except Exception:  # noqa: BLE001 (SymPy may fail to simplify; fall back to points)
+            pass
+    if not d.free_symbols:
+        try:
+            return abs(complex(d.evalf())) <= tol * (1 + abs(complex(sp.sympify(a).evalf())))
+        except TypeError:
+            return False
+    scale = 1 + sp.Abs(a) + sp.Abs(b)
+    return _numeric_zero(d / scale, n_points, tol, seed)
+
+
+def _series_equal(old, new, small, order):
+    """old − new = O(ε^(order+1)) when each small variable a is scaled to ε a."""
+    eps = sp.Dummy("eps")
+    M_old, M_new = _as_matrix(old), _as_matrix(new)
+    pairs = zip(M_old, M_new) if M_old is not None else [(old, new)]
+    for a, b in pairs:
+        d = (sp.sympify(a) - sp.sympify(b)).subs({x: eps * x for x in small}, simultaneous=True)
+        for _ in range(order + 1):
+            if sp.simplify(d.subs(eps, 0)) != 0:
+                return False
+            d = sp.diff(d, eps)
+    return True
+
+
+def _numeric(e, values):
+    e = sp.sympify(e).subs(values)
+    if hasattr(e, "doit"):
+        e = e.doit()
+    if isinstance(e, sp.MatrixExpr) and not isinstance(e, sp.MatrixBase):
+        e = e.as_explicit()
+    if isinstance(e, sp.MatrixBase):
+        return np.array(e.evalf(), dtype=complex)
+    return complex(e.evalf())
+
+
+def _close(a, b, rtol=1e-6, atol=1e-9):
+    a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
+    if a.shape != b.shape and a.size != b.size:
+        return False
+    a, b = a.ravel(), b.ravel()
+    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
+    return bool(np.all(np.abs(a - b) <= rtol * scale + atol))
+
+
+def _value_array(v):
+    if v is None or isinstance(v, (str, bool, dict)):
+        return None
+    try:
+        arr = np.array(v, dtype=complex)
+    except (TypeError, ValueError):
+        if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) and len(x) == 2
+                                                      for x in v):
+            return np.array([complex(*x) for x in v])
+        return None
+    return arr
+
+
+class Derivation:
+    """An ordered record of steps answering one question (see the module docstring).
+
+    Parameters
+    ----------
+    question : str
+        The question's id (e.g. ``"1f"``).
+    title : str
+        One line saying what is derived.
+    params : dict, optional
+        The parameters the values are computed at (name -> number).
+    """
+
+    def __init__(self, question="", title="", params=None):
+        self.question, self.title = str(question), str(title)
+        self.params = dict(params or {})
+        self.steps: list[Step] = []
+        self.answer = None
+        #: numeric values of symbols used by ``verify`` for values (SymPy symbol -> number)
+        self.values = {}
+
+    # -- building ----------------------------------------------------------------------------
+    def add(self, statement, equation=None, justification="", value=None, follows=None,
+            subs=None, symbol_names=None, small=(), order=1, ref=None):
+        """Append a :class:`Step` (same arguments) and return it."""
+        st = Step(statement, equation, justification, value, follows, subs, symbol_names,
+                  small, order, ref)
+        self.steps.append(st)
+        return st
+
+    def extend(self, other):
+        """Append the steps of another Derivation (its values dict merged)."""
+        self.steps.extend(other.steps)
+        self.values.update(other.values)
+        return self
+
+    def set_values(self, mapping):
+        """Numeric values of symbols (names or symbols) at which step values are checked."""
+        for k, v in mapping.items():
+            self.values[sp.Symbol(k) if isinstance(k, str) else k] = v
+        return self
+
+    def __len__(self):
+        return len(self.steps)
+
+    def __iter__(self):
+        return iter(self.steps)
+
+    # -- checking ----------------------------------------------------------------------------
+    def _fail(self, i, why):
+        st = self.steps[i]
+        raise DerivationError(f"{self.question or 'derivation'} step {i + 1} "
+                              f"({st.statement!r}) does not follow: {why}")
+
+    def _values_for(self, exprs):
+        vals = {}
+        names = {str(k): v for k, v in self.values.items()}
+        for e in exprs:
+            for s in getattr(e, "free_symbols", set()):
+                if s in self.values:
+                    vals[s] = self.values[s]
+                elif s.name in names:
+                    vals[s] = names[s.name]
+        return vals
+
+    def verify(self, n_points=30, tol=1e-9, seed=0):
+        """Check every step; raise :class:`DerivationError` naming the first that fails.
+
+        A step with ``follows`` is checked against the step before it (see the module
+        docstring); a step whose right-hand side is symbolic and whose ``value`` is numeric is
+        checked to give that value at :attr:`values` (where every symbol has a value).
+
+        Returns
+        -------
+        int
+            The number of checks made.
+        """
+        checks = 0
+        prev = None
+        for i, st in enumerate(self.steps):
+            e = st.equation
+            how = st.follows
+            if st.ref is not None:
+                prev = st.ref
+            if how is not None and e is None:
+                self._fail(i, "it has no equation")
+            if how in ("simplify", "substitution", "points", "numeric"):
+                if prev is None or prev.equation is None:
+                    self._fail(i, "there is no previous equation")
+                cur, old = _sides(e), _sides(prev.equation)
+                if len(cur) != len(old):
+                    self._fail(i, f"{len(cur)} equations follow {len(old)}")
+                for (_, r_new), (_, r_old) in zip(cur, old):
+                    subs = _resolve_subs(st.subs, [r_old, r_new])
+                    r_sub = r_old.subs(subs) if subs else r_old
+                    if how == "numeric":
+                        vals = self._values_for([r_sub])
+                        try:
+                            a, b = _numeric(r_new, vals), _numeric(r_sub, vals)
+                        except (TypeError, ValueError) as err:
+                            self._fail(i, f"not numeric at the parameters ({err})")
+                        if not _close(a, b, rtol=1e-6):
+                            self._fail(i, f"{sp.sstr(r_new)} != {sp.sstr(r_sub)} at the parameters")
+                    elif not _same(r_new, r_sub, how, n_points, tol, seed):
+                        self._fail(i, f"{sp.sstr(r_new)} is not {sp.sstr(r_sub)}"
+                                   + (f" after {sp.sstr(subs)}" if subs else ""))
+                checks += 1
+            elif how == "derivative":
+                if prev is None or prev.equation is None:
+                    self._fail(i, "there is no previous equation to differentiate")
+                for (_, r_new), (_, r_old) in zip(_sides(e), _sides(prev.equation)):
+                    flow = _resolve_subs(st.subs, [r_old])
+                    want = sp.Add(*[sp.diff(r_old, x) * fx for x, fx in flow.items()])
+                    if not _same(r_new, want, "simplify", n_points, tol, seed):
+                        self._fail(i, f"{sp.sstr(r_new)} is not the derivative "
+                                   f"{sp.sstr(sp.expand(want))}")
+                checks += 1
+            elif how == "series":
+                if prev is None or prev.equation is None:
+                    self._fail(i, "there is no previous equation to expand")
+                for (_, r_new), (_, r_old) in zip(_sides(e), _sides(prev.equation)):
+                    small = list(_resolve_subs({a: 0 for a in st.small}, [r_old, r_new]))
+                    if not _series_equal(r_old, r_new, small, st.order):
+                        self._fail(i, f"{sp.sstr(r_new)} is not {sp.sstr(r_old)} to order "
+                                   f"{st.order} in {', '.join(map(str, small))}")
+                checks += 1
+            elif how == "solve":
+                if prev is None or prev.equation is None:
+                    self._fail(i, "there is no previous equation to solve")
+                sol = {}
+                for left, right in _sides(e):
+                    if left is None:
+                        self._fail(i, "a solution must be written as symbol = value")
+                    sol[left] = right
+                for left, right in _sides(prev.equation):
+                    if left is None:
+                        left = 0
+                    if not _same(sp.sympify(left).subs(sol), sp.sympify(right).subs(sol), "simplify",
+                                 n_points, tol, seed):
+                        self._fail(i, f"{sp.sstr(left)} = {sp.sstr(right)} does not hold at "
+                                   f"{sp.sstr(sol)}")
+                checks += 1
+            elif how == "identity":
+                for left, right in _sides(e):
+                    if left is None:
+                        self._fail(i, "an identity needs two sides")
+                    if not _same(left, right, "simplify", n_points, tol, seed):
+                        self._fail(i, f"{sp.sstr(left)} is not {sp.sstr(right)}")
+                checks += 1
+            checks += self._check_value(i, st)
+            prev = st
+        return checks
+
+    def _check_value(self, i, st):
+        """A numeric ``value`` beside a symbolic right-hand side: equal at :attr:`values`."""
+        if st.equation is None or st.value is None or isinstance(st.equation, tuple):
+            return 0
+        r = rhs(st.equation)
+        if not getattr(r, "free_symbols", None):
+            return 0   # a number or numeric matrix: the value restates it
+        want = _value_array(st.value)
+        if want is None:
+            return 0
+        vals = self._values_for([r])
+        if any(s not in vals for s in getattr(r, "free_symbols", set())):
+            return 0
+        try:
+            got = _numeric(r, vals)
+        except (TypeError, ValueError):
+            return 0
+        got = np.asarray(got)
+        if got.size != want.size:
+            if want.ndim == 2 and want.shape[-1] == 2 and got.size * 2 == want.size:
+                want = want[:, 0] + 1j * want[:, 1]
+            else:
+                self._fail(i, f"its value has {want.size} entries, its equation {got.size}")
+        if not _close(got, want, rtol=1e-6):
+            self._fail(i, f"its value {st.value!r} is not its equation at the parameters "
+                       f"({np.real_if_close(got).tolist()!r})")
+        return 1
+
+    # -- rendering ---------------------------------------------------------------------------
+    def _value_text(self, v):
+        v = _json_value(v)
+        if v is None:
+            return ""
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, list):
+            def fmt(x):
+                if isinstance(x, float):
+                    return f"{x:.4g}"
+                if isinstance(x, list):
+                    return "[" + ", ".join(fmt(y) for y in x) + "]"
+                return str(x)
+            return fmt(v)
+        return str(v)
+
+    def to_latex(self):
+        """The record as a LaTeX fragment: title, numbered steps (statement, displayed equation,
+        justification, value) and the answer."""
+        out = [rf"\textbf{{{_tex_text(self.question)}: {_tex_text(self.title)}}}", r"\begin{enumerate}"]
+        for st in self.steps:
+            item = [rf"\item {_tex_text(st.statement)}"]
+            if st.latex:
+                item.append(rf"\[ {st.latex} \]")
+            if st.justification:
+                item.append(rf"\emph{{{_tex_text(st.justification)}}}")
+            val = self._value_text(st.value)
+            if val:
+                item.append(rf"(value: \texttt{{{_tex_text(val)}}})")
+            out.append(" ".join(item))
+        out.append(r"\end{enumerate}")
+        return "\n".join(out)
+
+    def to_markdown(self):
+        """The record as Markdown: numbered steps with ``$$…$$`` display math."""
+        out = [f"**{self.question}: {self.title}**", ""]
+        if self.params:
+            out += ["Parameters: " + ", ".join(f"`{k}` = {_short(v)}" for k, v in self.params.items()),
+                    ""]
+        for n, st in enumerate(self.steps, 1):
+            out.append(f"{n}. {st.statement}")
+            if st.latex:
+                out += ["", f"   $$ {st.latex} $$", ""]
+            tail = []
+            if st.justification:
+                tail.append(f"*{st.justification}*")
+            val = self._value_text(st.value)
+            if val:
+                tail.append(f"(value: `{val}`)")
+            if tail:
+                out.append("   " + " ".join(tail))
+            out.append("")
+        return "\n".join(out)
+
+    def _repr_latex_(self):
+        # MathJax typesets math only: one aligned display of the equations, text as \text
+        rows = [rf"\textbf{{{_tex_text(self.question)}: {_tex_text(self.title)}}}"]
+        for n, st in enumerate(self.steps, 1):
+            rows.append(rf"\text{{{n}. {_tex_text(st.statement)}}}")
+            if st.latex:
+                rows.append(rf"\quad {st.latex}")
+        return "$$\\begin{array}{l}" + r" \\ ".join(rows) + r"\end{array}$$"
+
+    def _repr_markdown_(self):
+        return self.to_markdown()
+
+    def to_json(self):
+        """``{"question", "title", "params", "steps": [...], "answer"}`` (JSON types only)."""
+        return {"question": self.question, "title": self.title,
+                "params": _json_value(self.params),
+                "steps": [st.to_json() for st in self.steps],
+                "answer": _json_value(self.answer)}
+
+    def __repr__(self):
+        return f"Derivation({self.question!r}, {len(self.steps)} steps)"
+
+
+def _short(v):
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+def _tex_text(s):
+    """Plain text safe inside LaTeX text mode (specials escaped)."""
+    rep = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#",
+           "_": r"\_", "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\^{}"}
+    return "".join(rep.get(c, c) for c in str(s))
+
+
+def record_step(record, *args, **kwargs):
+    """``record.add(*args, **kwargs)`` if ``record`` is a :class:`Derivation`, else nothing.
+
+    The engine's operations call this with their optional ``record=`` argument, so that an
+    operation without a record does no extra work beyond building its arguments.
+    """
+    if record is None:
+        return None
+    return record.add(*args, **kwargs)
+
+
+def is_finite_number(v):
+    """True for a finite real number (helper for values)."""
+    try:
+        return math.isfinite(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _dot_latex(name):
+    from sympy.printing.latex import translate
+
+    base, _, sub = name.partition("_")
+    b = translate(base)
+    return rf"\dot{{{b}}}" + (f"_{{{translate(sub)}}}" if sub else "")
+
+
+def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=None):
+    """Write the steps of a linearisation to ``record`` (used by ``Model.linearise(record=)``).
+
+    For every Jacobian entry that is not identically zero: the entry ∂f_i/∂x_j in the model's
+    symbols (SymPy view of the CasADi AD Jacobian), then the same at the operating point (its
+    value there, from CasADi), and finally each matrix A, B (C, D if the model has outputs).
+    The record's :attr:`Derivation.values` get the operating point and the parameters.
+
+    Parameters
+    ----------
+    mats : dict
+        ``"A"``, ``"B"`` (and ``"C"``, ``"D"``): the SX Jacobians.
+    numeric : dict
+        The same matrices as numpy arrays at (x0, u0, pv).
+    """
+    from sympy.printing.latex import translate
+
+    from .symbolic import to_sympy
+
+    x0, u0, pv = (np.asarray(v, dtype=float).ravel() for v in (x0, u0, pv))
+    point = {**dict(zip(model.state_names, x0)), **dict(zip(model.input_names, u0))}
+    record.set_values({**dict(zip(model.param_names, pv)), **point})
+    rows = {"A": model.state_names, "B": model.state_names,
+            "C": output_names or [], "D": output_names or []}
+    cols = {"A": model.state_names, "B": model.input_names, "C": model.state_names,
+            "D": model.input_names}
+    for key in ("A", "B", "C", "D"):
+        if key not in mats:
+            continue
+        Ms = sp.Matrix(to_sympy(mats[key]))
+        if Ms.shape != numeric[key].shape:
+            Ms = Ms.reshape(*numeric[key].shape)
+        for i, r in enumerate(rows[key]):
+            for j, c in enumerate(cols[key]):
+                e = Ms[i, j]
+                if e == 0:
+                    continue
+                f = _dot_latex(r) if key in "AB" else translate(r)
+                name = sp.Symbol(f"{key}[{r},{c}]")
+                tex = {name: rf"\frac{{\partial {f}}}{{\partial {translate(c)}}}"}
+                free = {s.name: s for s in e.free_symbols}
+                at = {free[n]: v for n, v in point.items() if n in free}
+                record.add(f"{key}[{r}, {c}]: the derivative of {r}{'_dot' if key in 'AB' else ''} "
+                           f"by {c}", sp.Eq(name, e, evaluate=False),
+                           "exact Jacobian of the model (CasADi AD, SymPy view)",
+                           symbol_names=tex)
+                e0 = e.subs(at) if at else e
+                record.add(f"{key}[{r}, {c}] at the operating point", sp.Eq(name, e0, evaluate=False),
+                           ("operating point " + ", ".join(f"{n} = {_short(v)}" for n, v in
+                                                           point.items() if n in free))
+                           if at else "the entry does not depend on the states or inputs",
+                           value=float(numeric[key][i, j]), follows="substitution", subs=at,
+                           symbol_names=tex)
+        if numeric[key].size:
+            record.add(f"The matrix {key}", matrix_eq(key, sp.Matrix(numeric[key])),
+                       "entries above; every other entry is identically zero",
+                       value=numeric[key])
+
+
+def record_lqr(record, A, B, Q, R, S, K, E):
+    """Write the LQR steps (used by ``design.lqr(record=)``): the cost, the Riccati equation and
+    its residual at the solution S, K = R⁻¹BᵀS, A − BK and its eigenvalues. The matrices are
+    MatrixSymbols whose numeric values go into :attr:`Derivation.values`, so each step's value is
+    checked against its equation."""
+    n, m = B.shape
+    As, Bs, Qs, Rs, Ss, Ks = (sp.MatrixSymbol(k, *sh) for k, sh in
+                              (("A", (n, n)), ("B", (n, m)), ("Q", (n, n)), ("R", (m, m)),
+                               ("S", (n, n)), ("K", (m, n))))
+    record.set_values({As: sp.Matrix(A), Bs: sp.Matrix(B), Qs: sp.Matrix(Q), Rs: sp.Matrix(R),
+                       Ss: sp.Matrix(S), Ks: sp.Matrix(K)})
+    J = sp.Symbol("J")
+    L = sp.Symbol("L")
+    record.add("The cost to minimise along x_dot = A x + B u",
+               sp.Eq(J, sp.Integral(L, (sp.Symbol("t"), 0, sp.oo)), evaluate=False),
+               "linear quadratic regulator, [F21] §16.1", value={"Q": Q, "R": R},
+               symbol_names={L: r"\left(x^{\top} Q x + u^{\top} R u\right)"})
+    res = As.T * Ss + Ss * As - Ss * Bs * Rs.I * Bs.T * Ss + Qs
+    record.add("S solves the algebraic Riccati equation (its residual at the solution is zero)",
+               sp.Eq(sp.ZeroMatrix(n, n), res, evaluate=False),
+               "stabilising solution (scipy solve_continuous_are); Anderson & Moore (1990)",
+               value=np.zeros((n, n)))
+    record.add("The Riccati solution", sp.Eq(Ss, sp.Matrix(S), evaluate=False),
+               "symmetric positive definite", value=S)
+    record.add("The optimal gain, u = -K x", sp.Eq(Ks, Rs.I * Bs.T * Ss, evaluate=False),
+               "K = R^-1 B^T S", value=K)
+    Acl = sp.MatrixSymbol("A_cl", n, n)
+    record.add("The closed-loop matrix", sp.Eq(Acl, As - Bs * Ks, evaluate=False), "u = -K x",
+               value=np.asarray(A) - np.asarray(B) @ np.asarray(K))
+    lam = sp.Symbol("lambda")
+    record.add("The closed-loop poles: the eigenvalues of A_cl (all with negative real part)",
+               sp.Eq(sp.Determinant(lam * sp.Identity(n) - Acl), 0, evaluate=False),
+               "eigenvalues of A - B K (numpy)", value=np.asarray(E))
