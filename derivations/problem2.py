@@ -47,6 +47,7 @@ from gnc_sym.backstepping import (check_identity, integrator_backstepping_step, 
                                   time_derivative, vdot_check)
 from gnc_sym.errors import DesignError
 from gnc_sym.control import saturate
+from gnc_sym.derivation import matrix_eq
 from gnc_sym.io import (Result, atomic_path, check_output_file, check_ranges, prepare_out_dir,
                         resolve_params)
 from gnc_sym.linear import StateSpace, c2d
@@ -137,7 +138,7 @@ def _resolve(params):
 # 2a
 # --------------------------------------------------------------------------------------------------
 
-def reduced_kinematics():
+def reduced_kinematics(record=None):
     """ḣ ≈ uθ − w and θ̇ ≈ q from the model's full kinematics ([BM12] §5.1; exam eqs. 10-11).
 
     ḣ = u sinθ − v sinφ cosθ − w cosφ cosθ and θ̇ = q cosφ − r sinφ are expanded to first order
@@ -151,18 +152,19 @@ def reduced_kinematics():
         ``h_dot``, ``theta_dot`` (SymPy), ``first_order`` (before neglecting vφ, rφ) and
         ``assumptions`` (list of str).
     """
-    r = _reduced_kinematics()
+    r = _reduced_kinematics() if record is None else _reduced_kinematics.__wrapped__(record)
     return {"h_dot": r["h_dot"], "theta_dot": r["theta_dot"],
             "assumptions": list(r["assumptions"]), "first_order": dict(r["first_order"])}
 
 
 @functools.lru_cache(maxsize=None)
-def _reduced_kinematics():
+def _reduced_kinematics(record=None):
     """:func:`reduced_kinematics`, derived once per process (SymPy results are immutable)."""
     m = _model()
-    hd, ah, ih = small_angle(m.dot("h"), ["phi", "theta"], negligible=["v"], return_info=True)
+    hd, ah, ih = small_angle(m.dot("h"), ["phi", "theta"], negligible=["v"], return_info=True,
+                             record=record, name="h_dot")
     td, at, it = small_angle(m.dot("theta"), ["phi", "theta"], negligible=["r"],
-                             return_info=True)
+                             return_info=True, record=record, name="theta_dot")
     assumptions = []
     for a in ah + at:
         if a not in assumptions:
@@ -250,7 +252,7 @@ def _reduced_casadi():
     return S, x, fx
 
 
-def alpha1_dot(k1_val=None):
+def alpha1_dot(k1_val=None, record=None):
     """α̇1 along the reduced dynamics, in states only (exam 2c, eq. 22; ERRATA 17).
 
     α1 = −k1 (h − h_d) − uθ and α̇1 = (∂α1/∂x) ẋ = ``casadi.jtimes(alpha1, x, f_red)`` with
@@ -263,10 +265,14 @@ def alpha1_dot(k1_val=None):
     """
     S, x, fx = _reduced_casadi()
     a1 = -S["k1"] * (S["h"] - S["h_d"]) - S["u"] * S["theta"]
-    d_ca, d_sp = time_derivative(a1, x, fx)
+    d_ca, d_sp = time_derivative(a1, x, fx, record=record, name="alpha1")
     d_sp = sp.expand(d_sp)
     c = d_sp.coeff(k1)                     # group the k1 terms: -k1 (u theta - w) - u q
     d_sp = -k1 * sp.expand(-c) + sp.expand(d_sp - k1 * c)
+    if record is not None:
+        record.add("In closed form (k1 terms grouped): states only, no time derivatives",
+                   sp.Eq(a1dot, d_sp), "algebra; u_dot = 0", follows="simplify",
+                   symbol_names=LATEX_NAMES)
     return {"casadi": d_ca, "sympy": d_sp, "x": x, "alpha1": a1}
 
 
@@ -299,24 +305,59 @@ def backstepping_design():
 
 
 @functools.lru_cache(maxsize=None)
-def _backstepping_design():
-    """:func:`backstepping_design`, derived once per process (SymPy and SX results are immutable)."""
+def _backstepping_design(record=None):
+    """:func:`backstepping_design`, derived once per process (SymPy and SX results are immutable).
+
+    With ``record`` (uncached: :func:`_backstepping_design_record`) every step is written to it."""
+    R = record
     v = sp.Symbol("v")
     red = reduced_kinematics()
     z1_x = h - h_d
+    zd1 = sp.Symbol("z1_dot")
+    if R is not None:
+        R.add("Step 1: the altitude error", sp.Eq(z1, z1_x),
+              "h_d constant, so z1_dot = h_dot (ERRATA 16: z1 = h regulates h to 0)")
+        kin = R.add("z1_dot = h_dot, the reduced kinematics of 2a", sp.Eq(zd1, red["h_dot"]),
+                    "eq. (10)")
+        R.add("-w is the virtual control v", sp.Eq(zd1, red["h_dot"].subs(w, -v)),
+              "w_dot carries delta_e (u_dot = 0 by assumption)", follows="substitution",
+              subs={w: -v})
     z1_dot_v = red["h_dot"].subs(w, -v)                       # uθ + v
-    a1 = integrator_backstepping_step(z1_dot_v, v, z1_x, k1)  # −k1 (h − h_d) − uθ
+    a1 = integrator_backstepping_step(z1_dot_v, v, z1_x, k1, record=R, name="z1")
     a1_z = sp.expand(a1.subs(h, z1 + h_d))                    # −k1 z1 − uθ
     de = sp.Symbol("delta_e")
     z2_dot = -(f + b * de) - a1dot                        # −ẇ − α̇1
-    law = integrator_backstepping_step(z2_dot, de, z2, k2, coupling=z1)
+    if R is not None:
+        choose1 = [st for st in R.steps if st.statement.startswith("Choose v")][-1]
+        R.add("alpha1 in the error coordinates (eq. 13)", sp.Eq(alpha1, a1_z), "h = z1 + h_d",
+              follows="substitution", subs={h: z1 + h_d}, ref=choose1, symbol_names=LATEX_NAMES)
+        R.add("The second error: -w = alpha1 + z2", sp.Eq(z2, -w - alpha1), "definition",
+              symbol_names=LATEX_NAMES)
+        zv = [st for st in R.steps if st.statement.startswith("z1_dot with the control")][-1]
+        R.add("z1_dot in the errors (eq. 14)", sp.Eq(zd1, sp.expand(z1_dot_v.subs(v, a1_z + z2))),
+              "v = alpha1 + z2", follows="substitution", subs={v: a1_z + z2}, ref=zv)
+        R.add("Step 2: z2_dot = -w_dot - alpha1_dot with w_dot = f + b delta_e (eq. 15)",
+              sp.Eq(sp.Symbol("z2_dot"), z2_dot), "the model's w_dot is affine in delta_e",
+              symbol_names=LATEX_NAMES)
+    law = integrator_backstepping_step(z2_dot, de, z2, k2, coupling=z1, record=R, name="z2")
     law = sp.together(law)
+    if R is not None:
+        choose2 = [st for st in R.steps if st.statement.startswith("Choose delta_e")][-1]
+        R.add("The control law (eq. 19)", sp.Eq(de, law), "z1 + k2 z2 - alpha1_dot - f over b",
+              follows="simplify", ref=choose2, symbol_names=LATEX_NAMES)
     # error dynamics: ż1 with w = −(α1 + z2), ż2 with the law
     z1_dot = sp.expand(z1_dot_v.subs(v, a1_z + z2))
     z2_dot_cl = sp.simplify(z2_dot.subs(de, law))
     V = (z1 ** 2 + z2 ** 2) / 2
     target = -k1 * z1 ** 2 - k2 * z2 ** 2
     ok_z = vdot_check(V, [z1, z2], [z1_dot, z2_dot_cl], target)
+    if R is not None:
+        Vd = sp.Symbol("V_dot")
+        R.add("The Lyapunov function", sp.Eq(sp.Symbol("V"), V), "V = (z1^2 + z2^2)/2")
+        R.add("Its derivative along the closed loop", sp.Eq(Vd, z1 * z1_dot + z2 * z2_dot_cl),
+              "V_dot = z1 z1_dot + z2 z2_dot with eq. (14) and the law")
+        R.add("The cross terms z1 z2 cancel (eq. 20)", sp.Eq(Vd, target),
+              "the coupling term z1 in step 2", follows="simplify")
 
     # the same along the reduced closed loop, in the states (CasADi jtimes, then SymPy)
     S, x, fx = _reduced_casadi()
@@ -332,16 +373,36 @@ def _backstepping_design():
     Vx = 0.5 * (z1x ** 2 + z2x ** 2)
     Vdot_x = lie_derivative(Vx, x, f_cl)
     ok_x = check_identity(Vdot_x, -S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)
+    if R is not None:
+        R.add("Checked again in the states: V_dot(x) = jtimes(V(x), x, f_cl(x)) equals "
+              "-k1 z1(x)^2 - k2 z2(x)^2", None, "CasADi jtimes along the reduced closed loop, "
+              "then gnc_sym.backstepping.check_identity", value=bool(ok_x))
     return {"z1": z1_x, "alpha1": a1_z, "z2": -w - alpha1, "delta_e": law, "V": V,
             "V_dot": target, "z1_dot": z1_dot, "z2_dot": z2_dot_cl, "V_dot_verified": bool(ok_z),
             "V_dot_verified_states": bool(ok_x), "delta_e_casadi": law_x}
+
+
+def _backstepping_design_record(record):
+    """:func:`backstepping_design` writing its steps to ``record`` (not cached)."""
+    return dict(_backstepping_design.__wrapped__(record))
+
+
+def _record_choice(record, vc):
+    """2b: which of u, θ, w is the virtual control (the one whose derivative carries δ_e)."""
+    m = _model()
+    for n in ("u", "theta", "w"):
+        record.add(f"Does {n}_dot contain delta_e? {'yes' if vc['contains_delta_e'][n] else 'no'}",
+                   None, "casadi.depends_on(model.dot(n), delta_e)"
+                   + ("; but u_dot = 0 by assumption (V_a held by the throttle)" if n == "u" else ""),
+                   value=vc["contains_delta_e"][n])
+    record.add("So -w is the virtual control", None, vc["reason"], value=vc["virtual_control"])
 
 
 # --------------------------------------------------------------------------------------------------
 # 2d
 # --------------------------------------------------------------------------------------------------
 
-def error_dynamics(k1_val, k2_val, design=None):
+def error_dynamics(k1_val, k2_val, design=None, record=None):
     """ż = (−K + S) z with K = diag(k1, k2), S = [[0, 1], [−1, 0]] (exam eqs. 23-24).
 
     A_z = ∂(ż1, ż2)/∂(z1, z2) of the closed-loop error dynamics of :func:`backstepping_design`
@@ -360,11 +421,36 @@ def error_dynamics(k1_val, k2_val, design=None):
     if any(sp.simplify(e) != 0 for e in (F - Az_s * sp.Matrix([z1, z2]))):
         raise DesignError("the error dynamics are not linear in z")
     Az = np.array(Az_s.subs({k1: k1_val, k2: k2_val}), dtype=float)
+    if record is not None:
+        _record_error_dynamics(record, d, F, Az_s, Az, k1_val, k2_val)
     # certify (almost) the best rate, -max Re eig(A_z): one LMI solve instead of a bisection
     rate = 0.999 * float(-np.linalg.eigvals(Az).real.max())
-    cert = lyapunov_certificate(Az, rate=rate)
+    cert = lyapunov_certificate(Az, rate=rate, record=record)
     return {"A_z_symbolic": Az_s, "A_z": Az, "eigenvalues": np.linalg.eigvals(Az),
             "P": cert.P, "decay_rate": cert.rate, "certificate_verified": cert.verified}
+
+
+def _record_error_dynamics(record, d, F, Az_s, Az, k1_val, k2_val):
+    """The steps of 2d: the equilibrium, ż = (−K + S) z, V and V̇ = −zᵀKz."""
+    Z = sp.Matrix([z1, z2])
+    zd = sp.MatrixSymbol("z_dot", 2, 1)
+    record.set_values({k1: k1_val, k2: k2_val})
+    first = record.add("The closed-loop error dynamics of 2b", sp.Eq(zd, F, evaluate=False),
+                       "z1_dot = -k1 z1 + z2, z2_dot = -z1 - k2 z2")
+    record.add("At the equilibrium z_dot = 0: (z1, z2) = (0, 0), i.e. h = h_d, w = u theta",
+               (sp.Eq(z1, 0), sp.Eq(z2, 0)), "z_dot = A_z z with A_z invertible")
+    Km, Sm = sp.diag(k1, k2), sp.Matrix([[0, 1], [-1, 0]])
+    record.add("In matrix-vector form: z_dot = (-K + S) z", sp.Eq(zd, (-Km + Sm) * Z, evaluate=False),
+               "K = diag(k1, k2) > 0, S = -S^T (eqs. 23-24)", follows="simplify", ref=first)
+    record.add("A_z = -K + S at the gains", matrix_eq("A_z", Az_s), "Jacobian of z_dot in z",
+               value=Az)
+    V = (Z.T * Z)[0] / 2
+    Vd = sp.Symbol("V_dot")
+    v1 = record.add("V = z^T z / 2 along the error dynamics", sp.Eq(Vd, (Z.T * F)[0]),
+                    "V_dot = z^T z_dot (eqs. 25-26)")
+    record.add("z^T S z = 0, so V_dot = -z^T K z", sp.Eq(Vd, -(Z.T * Km * Z)[0]),
+               "S skew-symmetric; K > 0: V_dot negative definite, GES (Khalil Thm. 4.10)",
+               follows="simplify", ref=v1)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -792,29 +878,50 @@ def sweep_problem(params=None, T=None, steps=None):
 # solve, text, report
 # --------------------------------------------------------------------------------------------------
 
-def solve(params=None):
-    """Answer 2a-2f from the model for the given Va, h_d, k1, k2 (contract keys of DESIGN.md).
+def _answer_2a(p, record=None):
+    red = reduced_kinematics(record=record)
+    return {"assumptions": red["assumptions"], "h_dot": red["h_dot"],
+            "theta_dot": red["theta_dot"], "first_order": red["first_order"]}
 
-    Raises
-    ------
-    ParameterError
-        Unknown parameter, not a number, k1 <= 0, k2 <= 0, Va <= 0, h_d <= 0.
-    DesignError
-        No wings-level trim at Va (e.g. far below stall, or throttle > 1).
-    """
-    p = _resolve(params)
+
+def _answer_2b(p, record=None):
     tr = _trim(p)
-    red = reduced_kinematics()
     vc = virtual_control_choice()
-    d = backstepping_design()
-    ad = alpha1_dot()
-    hand = -k1 * (u * theta - w) - u * q
-    ez = error_dynamics(p["k1"], p["k2"], d)
-    internal = internal_dynamics(p)
-    sig = signals_and_sensors()
-    mc = monte_carlo_robustness(p)
-    step = run_altitude_step(p)   # the nominal loop: the report's figure and 2f's reference
+    if record is not None:
+        _record_choice(record, vc)
+    d = backstepping_design() if record is None else _backstepping_design_record(record)
     f_m, b_m = f_and_b()
+    if record is not None:
+        record.add("f and b from the model's w_dot = f + b delta_e",
+                   (sp.Eq(f, display_expr(f_m)), sp.Eq(b, display_expr(b_m))),
+                   "f = w_dot at delta_e = 0, b = d(w_dot)/d(delta_e) (eqs. 16-17; affine: checked)")
+        record.add("The trim the loop flies about", None, "gnc_sym.models.uav.trim, wings level",
+                   value={"alpha": tr.alpha, "theta": tr.theta, "delta_e": tr.delta_e,
+                          "delta_t": tr.delta_t})
+    return {"virtual_control": vc["virtual_control"], "virtual_control_reason": vc["reason"],
+            "contains_delta_e": vc["contains_delta_e"],
+            "z1": d["z1"], "z1_printed": PRINTED["z1"], "alpha1": d["alpha1"], "z2": d["z2"],
+            "delta_e": d["delta_e"], "V": d["V"], "V_dot": d["V_dot"],
+            "V_dot_verified": d["V_dot_verified"] and d["V_dot_verified_states"],
+            "f": display_expr(f_m), "b": display_expr(b_m),
+            "trim": {"alpha": tr.alpha, "theta": tr.theta, "delta_e": tr.delta_e,
+                     "delta_t": tr.delta_t, "Va": tr.Va, "residual": tr.residual}}
+
+
+def _answer_2c(p, record=None):
+    ad = alpha1_dot(record=record)
+    hand = -k1 * (u * theta - w) - u * q
+    if record is not None:
+        record.add("The hand result of the exam (eq. 22)", sp.Eq(a1dot, hand),
+                   "u_dot = 0, theta_dot = q, h_dot = u theta - w", follows="simplify",
+                   symbol_names=LATEX_NAMES)
+    return {"alpha1_dot": ad["sympy"], "equals_hand_result": bool(check_identity(ad["sympy"], hand)),
+            "hand_result": hand}
+
+
+def _answer_2d(p, record=None):
+    ez = error_dynamics(p["k1"], p["k2"], backstepping_design(), record=record)
+    internal = internal_dynamics(p)
     ev = ez["eigenvalues"]
     stab = (f"(z1, z2) = (0, 0) is globally exponentially stable for k1, k2 > 0: V = (z1^2 + z2^2)/2 "
             f"gives V_dot = -k1 z1^2 - k2 z2^2 <= -2 min(k1, k2) V (z^T S z = 0), so "
@@ -837,44 +944,114 @@ def solve(params=None):
         "h_d constant: a moving reference adds -h_d_dot to z1_dot (the loop uses a rate-limited "
         "reference and accepts the lag h_d_dot/k1 during the climb)",
     ]
-    result = Result({
-        "2a": {"assumptions": red["assumptions"], "h_dot": red["h_dot"],
-               "theta_dot": red["theta_dot"], "first_order": red["first_order"]},
-        "2b": {"virtual_control": vc["virtual_control"], "virtual_control_reason": vc["reason"],
-               "contains_delta_e": vc["contains_delta_e"],
-               "z1": d["z1"], "z1_printed": PRINTED["z1"], "alpha1": d["alpha1"], "z2": d["z2"],
-               "delta_e": d["delta_e"], "V": d["V"], "V_dot": d["V_dot"],
-               "V_dot_verified": d["V_dot_verified"] and d["V_dot_verified_states"],
-               "f": display_expr(f_m), "b": display_expr(b_m),
-               "trim": {"alpha": tr.alpha, "theta": tr.theta, "delta_e": tr.delta_e,
-                        "delta_t": tr.delta_t, "Va": tr.Va, "residual": tr.residual}},
-        "2c": {"alpha1_dot": ad["sympy"], "equals_hand_result": bool(check_identity(ad["sympy"], hand)),
-               "hand_result": hand},
-        "2d": {"equilibrium": [0.0, 0.0], "equilibrium_states": {"h": h_d, "w": u * theta},
-               "A_z_symbolic": ez["A_z_symbolic"], "A_z": ez["A_z"], "eigenvalues": ev,
-               "stability": stab, "P": ez["P"], "decay_rate": ez["decay_rate"],
-               "certificate_verified": ez["certificate_verified"], "not_covered": not_covered,
-               "pitch_mode": pm, "pitch_damping": internal["pitch_damping"],
-               "sampled_spectral_radius": {f"{Ts:g}": r for Ts, r in
-                                           internal["sampled_spectral_radius"].items()}},
-        "2e": {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]},
-        "2f": {k: v for k, v in mc.items() if k not in ("errors", "factors")},
-        "params": dict(p),
-    })
+    if record is not None:
+        record.add("What the proof does not cover: the pitch internal dynamics", None,
+                   not_covered[1], value={"pitch_mode": pm,
+                                          "pitch_damping": internal["pitch_damping"]})
+    return {"equilibrium": [0.0, 0.0], "equilibrium_states": {"h": h_d, "w": u * theta},
+            "A_z_symbolic": ez["A_z_symbolic"], "A_z": ez["A_z"], "eigenvalues": ev,
+            "stability": stab, "P": ez["P"], "decay_rate": ez["decay_rate"],
+            "certificate_verified": ez["certificate_verified"], "not_covered": not_covered,
+            "pitch_mode": pm, "pitch_damping": internal["pitch_damping"],
+            "sampled_spectral_radius": {f"{Ts:g}": r for Ts, r in
+                                        internal["sampled_spectral_radius"].items()}}
+
+
+def _answer_2e(p, record=None):
+    sig = signals_and_sensors()
+    if record is not None:
+        d = backstepping_design()
+        f_m, b_m = f_and_b()
+        ad = alpha1_dot()
+        law = d["delta_e"]
+        record.add("The law of 2b", sp.Eq(sp.Symbol("delta_e"), law), "eq. (19)")
+        full = law.subs({alpha1: d["alpha1"]}).subs({z1: h - h_d, z2: -w - d["alpha1"].subs(
+            z1, h - h_d), a1dot: ad["sympy"]})
+        record.add("Written in the states: z1 = h - h_d, z2 = -w - alpha1, alpha1_dot of 2c",
+                   sp.Eq(sp.Symbol("delta_e"), full), "substitution", follows="substitution",
+                   subs={z1: h - h_d, z2: -w - d["alpha1"].subs(z1, h - h_d), a1dot: ad["sympy"]},
+                   symbol_names=LATEX_NAMES)
+        record.add("f and b from the model bring in V_a, alpha (through u, v, w) and q",
+                   (sp.Eq(f, display_expr(f_m)), sp.Eq(b, display_expr(b_m))),
+                   "the model's w_dot (eqs. 16-17)")
+        record.add("The signals the law reads (free symbols of the law on the model)", None,
+                   "casadi.symvar of the law with the model's f and b", value=sig["signals"])
+        record.add("The sensors for them", None, "INS/GNSS, IMU, altimeter, air data",
+                   value=sig["sensors"])
+    return {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]}
+
+
+def _answer_2f(p, record=None):
+    mc = monte_carlo_robustness(p)
+    step = run_altitude_step(p)   # the nominal loop: the report's figure and 2f's reference
+    out = {k: v for k, v in mc.items() if k not in ("errors", "factors")}
     ns = step["summary"]
-    result["2f"]["nominal_step"] = {k: ns[k] for k in (
+    out["nominal_step"] = {k: ns[k] for k in (
         "h_error_final", "Va_error_final", "settling_time_1m", "delta_e_max_abs",
         "elevator_saturated")}
-    result["2f"]["nominal_step"]["T"] = float(step["result"].t[-1])
-    result["2f"]["reason"] = (
+    out["nominal_step"]["T"] = float(step["result"].t[-1])
+    out["reason"] = (
         f"with the controller's {', '.join(MC['perturbed'])} off by up to ±{MC['spread']:.0%}, "
         f"{(1 - mc['fraction_within_1m']) * 100:.1f} % of {mc['runs']} runs end more than "
         f"{MC['tolerance']:g} m from h_d (largest |h - h_d| = {mc['h_error_abs_max']:.3g} m, "
         f"{mc['diverged']} diverged): the law cancels f and divides by b, so a model error "
         "becomes a persistent disturbance in z_dot, and without integral action the altitude "
         "keeps a steady offset. Backstepping needs an accurate model (the exam's answer: No).")
+    if record is not None:
+        d = backstepping_design()
+        fh, bh = sp.symbols("f_hat b_hat")
+        de = sp.Symbol("delta_e")
+        law_hat = d["delta_e"].subs({f: fh, b: bh})
+        record.add("The law uses the controller's model f_hat, b_hat", sp.Eq(de, law_hat),
+                   "eq. (19) with the internal model")
+        z2d = -(f + b * de) - a1dot
+        first = record.add("The true error dynamics", sp.Eq(sp.Symbol("z2_dot"), z2d),
+                           "w_dot = f + b delta_e of the true plant", symbol_names=LATEX_NAMES)
+        record.add("With the law: the target dynamics plus a model-error term",
+                   sp.Eq(sp.Symbol("z2_dot"), z2d.subs(de, law_hat)), "substitution",
+                   follows="substitution", subs={de: law_hat}, ref=first, symbol_names=LATEX_NAMES)
+        record.add("Monte Carlo on the full nonlinear loop", None,
+                   f"{mc['runs']} runs, controller parameters {', '.join(MC['perturbed'])} "
+                   f"x U(1 ± {MC['spread']:g}) (generated C)",
+                   value={"fraction_within_1m": mc["fraction_within_1m"],
+                          "h_error_abs_max": mc["h_error_abs_max"], "diverged": mc["diverged"]})
+        record.add("So the law is not robust", None, out["reason"], value=out["robust"])
+    return out, {"step": step, "mc": mc}
+
+
+def answer(key, params=None, record=None):
+    """The answer to one sub-question (``"2a"`` … ``"2f"``), as :func:`solve` gives it.
+
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the reasoning writes its steps.
+    Returns ``(answer, params)``.
+    """
+    p = _resolve(params)
+    _trim(p)   # the refusal of solve for a Va without a trim, before any work
+    ans = _ANSWERS[key](p, record=record)
+    return (ans[0] if key == "2f" else ans), dict(p)
+
+
+_ANSWERS = {"2a": _answer_2a, "2b": _answer_2b, "2c": _answer_2c, "2d": _answer_2d,
+            "2e": _answer_2e, "2f": _answer_2f}
+
+
+def solve(params=None):
+    """Answer 2a-2f from the model for the given Va, h_d, k1, k2 (contract keys of DESIGN.md).
+
+    Raises
+    ------
+    ParameterError
+        Unknown parameter, not a number, k1 <= 0, k2 <= 0, Va <= 0, h_d <= 0.
+    DesignError
+        No wings-level trim at Va (e.g. far below stall, or throttle > 1).
+    """
+    p = _resolve(params)
+    _trim(p)
+    result = Result({k: _ANSWERS[k](p) for k in ("2a", "2b", "2c", "2d", "2e")})
+    result["2f"], data = _answer_2f(p)
+    result["params"] = dict(p)
     # the arrays behind the report's figures (not serialised): the nominal step and the runs
-    result.data.update(step=step, mc=mc)
+    result.data.update(data)
     return result
 
 

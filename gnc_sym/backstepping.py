@@ -111,7 +111,8 @@ def time_derivative(alpha, x, f, symbols=None, *, rational=False, record=None, n
         a_step = record.add(f"The function {nm} of the states", sympy.Eq(sympy.Symbol(nm), a_sp),
                             "definition")
         record.add("The states move along x_dot = f(x)",
-                   tuple(sympy.Eq(sympy.Symbol(f"{xi}_dot"), fi) for xi, fi in zip(xs, fs)),
+                   tuple(sympy.Eq(sympy.Symbol(f"{xi}_dot"), fi, evaluate=False)
+                         for xi, fi in zip(xs, fs)),
                    "the (reduced) model")
         record.add(f"{nm}_dot = (d{nm}/dx) f(x), one forward-mode sweep (CasADi jtimes)",
                    sympy.Eq(sympy.Symbol(f"{nm}_dot"), d_sp),

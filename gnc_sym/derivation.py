@@ -694,3 +694,31 @@ def record_lqr(record, A, B, Q, R, S, K, E):
     record.add("The closed-loop poles: the eigenvalues of A_cl (all with negative real part)",
                sp.Eq(sp.Determinant(lam * sp.Identity(n) - Acl), 0, evaluate=False),
                "eigenvalues of A - B K (numpy)", value=np.asarray(E))
+
+
+def record_certificate(record, As, P, rate):
+    """Write a Lyapunov certificate (used by ``lyapunov_certificate(record=)``): the LMI, P, and
+    the largest eigenvalue of AᵀP + PA + 2λP (≤ 0) and the smallest of P (> 0), both checked
+    against their equations at the numeric matrices."""
+    n = P.shape[0]
+    Ps, lam = sp.MatrixSymbol("P", n, n), sp.Symbol("lambda")
+    record.set_values({Ps: sp.Matrix(P), lam: rate})
+    V, Vd = sp.Symbol("V"), sp.Symbol("V_dot")
+    xs = sp.MatrixSymbol("x", n, 1)
+    record.add("A quadratic Lyapunov function V = x^T P x", sp.Eq(V, (xs.T * Ps * xs)[0, 0]),
+               "Khalil (2002) Thm. 4.10")
+    for k, A in enumerate(As):
+        name = "A" if len(As) == 1 else f"A_{k + 1}"
+        Am = sp.MatrixSymbol(name, n, n)
+        record.set_values({Am: sp.Matrix(A)})
+        record.add(f"The decay-rate LMI for {name}: A^T P + P A + 2 lambda P <= 0, P > 0",
+                   sp.Eq(sp.MatrixSymbol("N", n, n), Am.T * Ps + Ps * Am + 2 * lam * Ps,
+                         evaluate=False),
+                   "V_dot <= -2 lambda V (Boyd et al. 1994 §5.1; cvxpy + Clarabel)",
+                   value=np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P)
+        worst = float(np.linalg.eigvalsh(np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P).max())
+        record.add(f"Its largest eigenvalue is <= 0 (numpy): the rate {rate:.6g} 1/s is certified",
+                   None, "eigenvalues of the symmetric LMI matrix", value=worst)
+    record.add("P, normalised so that its smallest eigenvalue is 1", sp.Eq(Ps, sp.Matrix(P),
+                                                                          evaluate=False),
+               "P = P^T > 0: ||x(t)|| <= sqrt(cond P) exp(-lambda t) ||x(0)||", value=P)

@@ -58,7 +58,7 @@ def verify(P, As, rate):
     return worst / max(lam_min, 1e-300), lam_min > 0
 
 
-def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7):
+def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7, record=None):
     """Find P ≻ 0 with AᵢᵀP + PAᵢ ⪯ −2λP for one matrix or a list of matrices.
 
     With ``rate`` given, that λ is certified or :class:`DesignError` is raised. With
@@ -66,6 +66,9 @@ def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7):
     eigenvalue of the family), then backed off slightly so the result verifies robustly.
 
     Source: Boyd et al. 1994, §5.1 (decay-rate LMI); Khalil 2002, Thm. 4.10 (GES from V).
+
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the LMI, P and its check are
+    written to it (:func:`gnc_sym.derivation.record_certificate`).
 
     Returns
     -------
@@ -101,4 +104,8 @@ def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7):
     ok = pd and margin <= tol
     if not ok:
         raise DesignError(f"lyapunov_certificate: the solver's P does not verify (slack {margin:.3g})")
+    if record is not None:
+        from .derivation import record_certificate
+
+        record_certificate(record, As, P, float(lam * scale))
     return Certificate(P, float(lam * scale), float(margin), ok)
