@@ -29,12 +29,14 @@ import time
 
 import casadi as ca
 import numpy as np
+import sympy as sp
 
 from gnc_sym import codegen
 from gnc_sym import estimation as est
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir,
                         resolve_params)
+from gnc_sym.derivation import matrix_eq
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -178,7 +180,7 @@ def _attitude(P):
 # 3b
 # --------------------------------------------------------------------------------------------------
 
-def identity_32(n_points=200, seed=3):
+def identity_32(n_points=200, seed=3, record=None):
     """Max |z₂(engine) − z₂(32)| over random Θ, ω, vᵇ, v̇ᵇ (m/s²).
 
     z₂(engine) = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ the ``jtimes`` derivative of R(Θ)vᵇ along Θ̇ = T(Θ)ω
@@ -197,14 +199,49 @@ def identity_32(n_points=200, seed=3):
         claim = vbd + Smtrx(omega) @ vb - R.T @ G_N
         got = np.array(f(Theta, omega, vb, vbd, G_N)).ravel()
         worst = max(worst, float(np.abs(got - claim).max()))
+    if record is not None:
+        _record_32(record, worst)
     return worst
+
+
+def _record_32(record, worst):
+    """3b: z₂ = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ by jtimes, then eq. (32) (checked at random points)."""
+    import sympy as sp
+
+    from gnc_sym.derivation import matrix_eq
+    from gnc_sym.symbolic import to_sympy
+
+    Th = ca.SX.sym("Theta", 3)
+    om, v, vd, g = (ca.SX.sym(n, 3) for n in ("omega", "v", "vdot", "g"))
+    names = {"Theta": ["phi", "theta", "psi"], "omega": ["p", "q", "r"], "v": ["u", "v", "w"],
+             "vdot": ["u_dot", "v_dot", "w_dot"], "g": ["g_N", "g_E", "g_D"]}
+    syms = {}
+    for base, sx in (("Theta", Th), ("omega", om), ("v", v), ("vdot", vd), ("g", g)):
+        for i, n in enumerate(names[base]):
+            syms[sx[i].name()] = sp.Symbol(n)
+    vb = sp.Matrix([syms[v[i].name()] for i in range(3)])
+    R = to_sympy(Rzyx(Th[0], Th[1], Th[2]), syms)
+    record.add("The velocity in NED", sp.Eq(sp.MatrixSymbol("v_n", 3, 1), R * vb, evaluate=False),
+               "v^n = R(Theta) v^b, R = Rz(psi) Ry(theta) Rx(phi) ([F21] eq. 2.18)")
+    z2 = to_sympy(nav.specific_force(Th, om, v, vd, g), syms)
+    first = record.add("z2 = R^T (v_n_dot - g_n), v_n_dot = d/dt(R v_b) along Theta_dot = "
+                       "T(Theta) omega (CasADi jtimes)",
+                       sp.Eq(sp.MatrixSymbol("z_2", 3, 1), z2, evaluate=False),
+                       "eq. (31) without noise; gnc_sym.models.navigation.specific_force")
+    claim = (sp.Matrix([syms[vd[i].name()] for i in range(3)])
+             + to_sympy(Smtrx(om), syms) * vb
+             - R.T * sp.Matrix([syms[g[i].name()] for i in range(3)]))
+    record.add("which is eq. (32): v_b_dot + S(omega) v_b - R^T g_n (R^T R_dot = S(omega))",
+               sp.Eq(sp.MatrixSymbol("z_2", 3, 1), claim, evaluate=False),
+               "R_dot = R S(omega) ([F21] eq. 2.53); ERRATA 18 for the printed (34)",
+               follows="points", ref=first, value=worst)
 
 
 # --------------------------------------------------------------------------------------------------
 # 3e
 # --------------------------------------------------------------------------------------------------
 
-def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU):
+def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU, record=None):
     """INS observer (45)-(46) gains, error dynamics, and an LMI certificate of GES.
 
     K₁ = 2ζω₀ I₃, K₂ = ω₀² I₃ place each axis of x̃̇ = A_e x̃, A_e = [[−K₁, I], [−K₂, 0]] at the
@@ -228,10 +265,16 @@ def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU):
     K1, K2 = 2 * zeta * omega0 * np.eye(3), omega0 ** 2 * np.eye(3)
     L = np.vstack([K1, K2])
     noise = nav.ACC_NOISE + nav.GNSS_NOISE
-    Ae_sx, dep = est.error_dynamics(ins_model, L, noise=noise)
+    if record is not None:
+        _record_ins_gains(record, ins_model, omega0, zeta)
+    Ae_sx, dep = est.error_dynamics(ins_model, L, noise=noise, record=record)
     Ae = np.array(ca.DM(ca.Function("Ae", [ins_model.p], [Ae_sx])(np.zeros(3))))
     poles = np.linalg.eigvals(Ae)
-    cert = lyapunov_certificate(Ae, rate=0.9 * float(-poles.real.max()))  # 90 % of the abscissa
+    if record is not None:
+        record.add("The error poles: each axis at the roots of s^2 + 2 zeta omega0 s + omega0^2",
+                   None, "eigenvalues of A_e (numpy)", value=poles)
+    cert = lyapunov_certificate(Ae, rate=0.9 * float(-poles.real.max()),  # 90 % of the abscissa
+                                record=record)
     # the sampled implementation: the engine's IMU-rate step, its Jacobians in x̂ with and
     # without the fix (inputs, measurements and attitude at 0: they do not enter the Jacobian)
     obs = est.sampled_observer_step(ins_model, L, h, T_fix, noise=noise)
@@ -246,6 +289,26 @@ def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU):
             "certificate_margin": cert.margin,
             "sampled_spectral_radius": float(np.abs(np.linalg.eigvals(Md)).max()),
             "observer_step": obs}
+
+
+def _record_ins_gains(record, ins_model, omega0, zeta):
+    """3e: the INS model, u_a from z₂, the observer (45)-(46) and its gains."""
+    import sympy as sp
+
+    for n, e in ins_model.to_sympy().items():
+        lhs = sp.Symbol(f"{n}_dot") if n in ins_model.state_names else sp.Symbol(n)
+        record.add(f"The INS model: {lhs}", sp.Eq(lhs, e),
+                   "u_a^n = R z2 + g^n - R w2 solved from eq. (31) (eq. 44); SymPy view of the "
+                   "CasADi model (gnc_sym.models.navigation.ins)")
+    w0, z, s = sp.symbols("omega_0 zeta s")
+    K1, K2 = sp.symbols("K_1 K_2")
+    record.set_values({w0: omega0, z: zeta})
+    record.add("The observer (45)-(46): p_hat_dot = v_hat + K1 (z1 - p_hat), v_hat_dot = R z2 + "
+               "g_n + K2 (z1 - p_hat); per axis the error has s^2 + K1 s + K2",
+               sp.Eq(sp.Function("p")(s), s ** 2 + K1 * s + K2), "gnc_sym.estimation.luenberger")
+    record.add("Gains that place it at s^2 + 2 zeta omega0 s + omega0^2",
+               (sp.Eq(K1, 2 * z * w0), sp.Eq(K2, w0 ** 2)), "coefficient matching, K_i = k_i I_3",
+               value={"K1": 2 * zeta * omega0, "K2": omega0 ** 2})
 
 
 def _ua_identity(ins_model, n_points=50, seed=5):
@@ -659,13 +722,8 @@ def _ltv_answer(ltv, p):
             "z2_process_noise_coupling": m["F"]}
 
 
-def solve(params=None):
-    """Answer 3a-3f at the attitude and rates given (``PARAMS``; ``M``, ``D`` as 3x3 matrices)."""
-    P, M, D = resolve(params)
-    mods = models(M, D)
-    p = _attitude(P)
-    res = Result(params={**P, "M": M, "D": D})
-    res["3a"] = {
+def _answer_3a(ctx, record=None):
+    out = {
         "z1_position": {"underwater_vehicles": ["acoustic positioning (LBL, SBL, USBL)",
                                                 "DVL-aided dead reckoning", "GNSS at the surface"],
                         "surface_ships": ["GNSS (GPS, Galileo, GLONASS, BeiDou; DGNSS/RTK)",
@@ -676,17 +734,49 @@ def solve(params=None):
                     "surface_ships": ["GNSS", "radio navigation systems", "IMU"]},
         "errata": [22],
     }
-    res["3b"] = {"max_identity_error": identity_32(),
-                 "z2": "vdot_b + S(t)*v_b - R(t)^T*g_n + w2",
-                 "derivation": "v^n = R(Theta) v^b; vdot^n = jtimes(R v^b, [Theta; v^b], "
-                               "[T(Theta) omega; vdot^b]) = R (vdot^b + omega x v^b); "
-                               "z2 = R^T (vdot^n - g^n) + w2",
-                 "errata": [18]}
-    c = _ltv_answer(mods["ltv"], p)
+    if record is not None:
+        veh = ctx["mods"]["vehicle"]
+        for n, e in veh.to_sympy().items():
+            if n in veh.output_names and n.startswith("z"):
+                record.add(f"The measurement {n} of the vehicle model", sp.Eq(sp.Symbol(n), e),
+                           "SymPy view of the CasADi model (eqs. 30-31; ERRATA 22: z1 is the "
+                           "position, z2 the specific force)")
+        record.add("z1 (position): underwater, acoustic positioning; at the surface, GNSS or "
+                   "radio navigation", None, "[F21] Ch. 14", value=out["z1_position"])
+        record.add("z2 (specific force): accelerometers of an IMU", None, "[F21] Ch. 14",
+                   value=out["z2_specific_force"])
+    return out
+
+
+def _answer_3b(ctx, record=None):
+    out = {"max_identity_error": identity_32(record=record),
+           "z2": "vdot_b + S(t)*v_b - R(t)^T*g_n + w2",
+           "derivation": "v^n = R(Theta) v^b; vdot^n = jtimes(R v^b, [Theta; v^b], "
+                         "[T(Theta) omega; vdot^b]) = R (vdot^b + omega x v^b); "
+                         "z2 = R^T (vdot^n - g^n) + w2",
+           "errata": [18]}
+    return out
+
+
+def _answer_3c(ctx, record=None):
+    P, M, D, mods = ctx["P"], ctx["M"], ctx["D"], ctx["mods"]
+    if record is not None:
+        _record_ltv(record, mods["vehicle"], _attitude(P))
+    c = _ltv_answer(mods["ltv"], _attitude(P))
     c.update({"M": M, "D": D, "errata": [19, 20],
               "noise_model": "process noise v1 only on the kinetics (E = [0; I]); z2 contains "
                              "vdot_b and hence v1: w2 and v1 are correlated (ERRATA 20)"})
-    res["3c"] = c
+    if record is not None:
+        record.add("The process noise enters the kinetics only", matrix_eq("E", c["E"]),
+                   "E = [0_3; I_3] (ERRATA 19): dv_b/dv1 of the model", value=c["E"])
+    return c
+
+
+def _answer_3d(ctx, record=None):
+    P, M, D, mods = ctx["P"], ctx["M"], ctx["D"], ctx["mods"]
+    p = _attitude(P)
+    if record is not None:
+        _record_ltv(record, mods["vehicle_bias"], p)
     d = _ltv_answer(mods["ltv_bias"], p)
     man = nav.manoeuvre(D, U0)
     gram = gramian_observability(mods["ltv_bias"], man)
@@ -696,24 +786,102 @@ def solve(params=None):
               "gramian_scaled_min_eig": gram["scaled_min_eig"], "gramian_interval": gram["interval"],
               "frozen_rank": int(np.linalg.matrix_rank(obsv(m_b["A"], m_b["C"]))),
               "errata": [21]})
-    res["3d"] = d
-    f = run_estimators(P, M, D, mods=mods)
-    ins = f["ins_design"]
-    res["3e"] = {"K1": ins["K1"], "K2": ins["K2"], "error_poles": ins["error_poles"],
-                 "P": ins["P"], "decay_rate": ins["decay_rate"], "A_e": ins["A_e"],
-                 "error_dynamics_depend_on_R": ins["depends_on_R"],
-                 "ua_identity_error": _ua_identity(mods["ins"]),
-                 "sampled_spectral_radius": ins["sampled_spectral_radius"],
-                 "estimator": ["phat_dot = vhat + K1 (z1 - phat)",
-                               "vhat_dot = R(t) z2 + g_n + K2 (z1 - phat)"]}
+    if record is not None:
+        record.add("Frozen at one attitude, the observability matrix has rank", None,
+                   "rank [C; C A; ...; C A^8] (the bias is not observable without motion)",
+                   value=d["frozen_rank"])
+        record.add("Over the manoeuvre the LTV observability Gramian is positive definite", None,
+                   "W(t0, t1) = int Phi^T C^T C Phi dt ([Ch70] Thm. 5-9); smallest scaled "
+                   "eigenvalue", value=gram["scaled_min_eig"])
+    return d
+
+
+def _answer_3e(ctx, record=None):
+    P, mods = ctx["P"], ctx["mods"]
+    ins = ctx.get("ins") or ins_design(P["omega_ins"], P["zeta_ins"], ins_model=mods["ins"],
+                                       record=record)
+    return {"K1": ins["K1"], "K2": ins["K2"], "error_poles": ins["error_poles"],
+            "P": ins["P"], "decay_rate": ins["decay_rate"], "A_e": ins["A_e"],
+            "error_dynamics_depend_on_R": ins["depends_on_R"],
+            "ua_identity_error": _ua_identity(mods["ins"]),
+            "sampled_spectral_radius": ins["sampled_spectral_radius"],
+            "estimator": ["phat_dot = vhat + K1 (z1 - phat)",
+                          "vhat_dot = R(t) z2 + g_n + K2 (z1 - phat)"]}
+
+
+def _answer_3f(ctx, record=None):
+    P, M, D, mods = ctx["P"], ctx["M"], ctx["D"], ctx["mods"]
+    f = ctx.get("run") or run_estimators(P, M, D, mods=mods)
     keep = ["rmse_position", "rmse_velocity", "max_position_error_outage", "nees", "bias_error",
             "ns_per_step", "backend"]
-    res["3f"] = {k: f[k] for k in keep}
-    res["3f"].update({"duration": DURATION, "outage": list(OUTAGE), "imu_rate_hz": 1 / H_IMU,
-                      "gnss_rate_hz": 1 / T_GNSS})
-    res["3f"]["comparison"] = _comparison(res["3f"])
+    out = {k: f[k] for k in keep}
+    out.update({"duration": DURATION, "outage": list(OUTAGE), "imu_rate_hz": 1 / H_IMU,
+                "gnss_rate_hz": 1 / T_GNSS})
+    out["comparison"] = _comparison(out)
+    if record is not None:
+        _record_3f(record, ctx, out)
+    return out, f
+
+
+def _context(params):
+    P, M, D = resolve(params)
+    return {"P": P, "M": M, "D": D, "mods": models(M, D)}
+
+
+def answer(key, params=None, record=None):
+    """The answer to one sub-question (``"3a"`` … ``"3f"``), as :func:`solve` gives it.
+
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the reasoning writes its steps.
+    Returns ``(answer, params)``.
+    """
+    ctx = _context(params)
+    ans = _ANSWERS[key](ctx, record=record)
+    return (ans[0] if key == "3f" else ans), {**ctx["P"], "M": ctx["M"], "D": ctx["D"]}
+
+
+_ANSWERS = {"3a": _answer_3a, "3b": _answer_3b, "3c": _answer_3c, "3d": _answer_3d,
+            "3e": _answer_3e, "3f": _answer_3f}
+
+
+def solve(params=None):
+    """Answer 3a-3f at the attitude and rates given (``PARAMS``; ``M``, ``D`` as 3x3 matrices)."""
+    ctx = _context(params)
+    res = Result(params={**ctx["P"], "M": ctx["M"], "D": ctx["D"]})
+    for k in ("3a", "3b", "3c", "3d"):
+        res[k] = _ANSWERS[k](ctx)
+    f = run_estimators(ctx["P"], ctx["M"], ctx["D"], mods=ctx["mods"])
+    ctx.update(run=f, ins=f["ins_design"])
+    res["3e"] = _answer_3e(ctx)
+    res["3f"], _ = _answer_3f(ctx)
     res.data["run"] = f   # the 3f arrays behind the figures (not serialised)
     return res
+
+
+def _record_ltv(record, model, p):
+    """3c/3d: the model's rows, then each non-zero Jacobian entry (A(t), B, C(t), D(t))."""
+    for n, e in model.to_sympy().items():
+        lhs = sp.Symbol(f"{n}_dot") if n in model.state_names else sp.Symbol(n)
+        record.add(f"The model: {lhs}", sp.Eq(lhs, e), "SymPy view of the CasADi model "
+                   "(eqs. 27-28, 30, 32 with v_b_dot from (28))")
+    model.linearise(params=p, record=record)
+
+
+def _record_3f(record, ctx, out):
+    """3f: the Kalman filter's discretisation (c2d, Van Loan) at the parameters and the run."""
+    from gnc_sym.linear import StateSpace, c2d
+
+    P, mods = ctx["P"], ctx["mods"]
+    m = mods["ltv_bias"].at(_attitude(P))
+    Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
+    c2d(StateSpace(m["A"], m["B"]), H_IMU, Qc=Qc, G=m["E"], record=record)
+    record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,
+               "[F21] Ch. 13", value={"rmse_position": out["rmse_position"]["kf"]
+                                      if isinstance(out["rmse_position"], dict) else
+                                      out["rmse_position"], "nees": out["nees"]})
+    record.add("INS observer (3e): vehicle independent, deterministic, GES by Lyapunov", None,
+               "[F21] Ch. 14", value={"max_position_error_outage": out["max_position_error_outage"]})
+    record.add("Compared", None, "the same trajectory, GNSS outage "
+               f"{OUTAGE[0]:g}-{OUTAGE[1]:g} s", value=out["comparison"])
 
 
 # --------------------------------------------------------------------------------------------------

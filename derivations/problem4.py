@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import sympy as sp
 
 from gnc_sym.control import pd_heading
 from gnc_sym.errors import DesignError, ParameterError, SimulationError
@@ -286,7 +287,7 @@ def added_mass_4d(a=0.8, b=0.095):
 
 
 # ------------------------------------------------------------------------------------------- 4e
-def munk_4e(U, a=0.8, b=0.095):
+def munk_4e(U, a=0.8, b=0.095, record=None):
     """4e: linearise the surge-sway-yaw torpedo hull at u = U, v = r = 0, with and without Munk.
 
     :func:`~gnc_sym.models.ship_hydro.munk_surge_sway_yaw` linearised by
@@ -306,7 +307,7 @@ def munk_4e(U, a=0.8, b=0.095):
     for key, munk in (("", True), ("_no_munk", False)):
         m = hydro.munk_surge_sway_yaw(munk=munk, a=a, b=b)
         Xu = m.var("Xu").default
-        ss = m.linearise([U, 0.0, 0.0], [-Xu * U, 0.0])
+        ss = m.linearise([U, 0.0, 0.0], [-Xu * U, 0.0], record=record if munk else None)
         ev = np.sort_complex(np.linalg.eigvals(ss.A))
         out["A" + key], out["eigenvalues" + key] = ss.A, ev
         out["max_real_part" + key] = float(ev.real.max())
@@ -325,6 +326,131 @@ def _payload_sweep():
 
 
 # ------------------------------------------------------------------------------------ solve etc.
+def _checked(params=None):
+    """:func:`resolve_params` with the ranges and the joint refusals of :func:`solve`."""
+    p = check_ranges(resolve_params(PARAMS, params), RANGES)
+    if p["payload_4a"] > hydro.OTTER["mp_max"]:
+        raise ParameterError("payload_4a", f"must be <= {hydro.OTTER['mp_max']} kg (Otter maximum)",
+                             p["payload_4a"])
+    if p["delta_deg_4b"] > 30.0:
+        raise ParameterError("delta_deg_4b", "must be <= 30 deg (linear lift, before stall)",
+                             p["delta_deg_4b"])
+    return p
+
+
+def _answer_4a(p, record=None):
+    a = periods_4a(p["payload_4a"])
+    ans = "YES" if (abs(a["period_change"]["T_roll"]) > 1e-9
+                    or abs(a["period_change"]["T_pitch"]) > 1e-9) else "NO"
+    if record is not None:
+        I, A, C, T = sp.symbols("I A C T")
+        for name in ("light", "loaded"):
+            c = a[name]
+            for ax, (Ik, Ak, Ck) in (("roll", ("I_x", "A44", "C44")), ("pitch", ("I_y", "A55", "C55"))):
+                record.add(f"{name.capitalize()} condition, {ax}: the undamped natural period",
+                           sp.Eq(T, 2 * sp.pi * sp.sqrt((I + A) / C)),
+                           f"[F21] §4.3, C = rho g V GM (gnc_sym.models.ship_hydro); I = {c[Ik]:.4g}, "
+                           f"A = {c[Ak]:.4g}, C = {c[Ck]:.4g}",
+                           value=c[f"T_{ax}"])
+                record.steps[-1].values = {I: c[Ik], A: c[Ak], C: c[Ck]}
+        record.add("The load changes the inertia and GM, so the periods change", None,
+                   "loaded minus light (s); the sea state acts only through A44(omega) (ERRATA 24)",
+                   value=a["period_change"])
+        record.add(f"Answer: {ans}", None, "", value=ans)
+    return {"answer": ans, "evidence": a}
+
+
+def _answer_4b(p, record=None):
+    b = rudder_4b(p["thrust_4b"], p["D_prop_4b"], p["A_R_4b"], math.radians(p["delta_deg_4b"]))
+    ans = "YES" if b["lift"] > 0 else "NO"
+    if record is not None:
+        Va, Tt, D, rho, V, dl, AR = sp.symbols("V_a T D rho V_s delta A_R")
+        record.add("Slipstream of the propeller at zero ship speed (actuator disc)",
+                   sp.Eq(V, sp.sqrt(Va ** 2 + 8 * Tt / (rho * sp.pi * D ** 2))),
+                   "momentum theory, fully developed wake (gnc_sym.models.ship_hydro.slipstream_speed)",
+                   value=b["V_slip"])
+        record.steps[-1].values = {Va: 0.0, Tt: b["thrust"], D: b["D"], rho: hydro.RHO}
+        L = sp.Symbol("L")
+        lift = hydro.rudder_lift(V, dl, AR, RUDDER_ASPECT_RATIO)
+        record.add("Rudder lift in that slipstream", sp.Eq(L, lift),
+                   "L = rho/2 A_R C_L_alpha delta V_s^2 (gnc_sym.models.ship_hydro.rudder_lift)",
+                   value=b["lift"])
+        record.steps[-1].values = {V: b["V_slip"], dl: b["delta"], AR: b["area"]}
+        record.add(f"Lift > 0 with no ship speed: answer {ans}", None,
+                   "the propeller, not the ship speed, supplies the flow", value=ans)
+    return {"answer": ans, "evidence": b}
+
+
+def _answer_4c(p, record=None):
+    c = disturbance_4c(p["d_4c"], p["omega_n_4c"])
+    ans = "NO" if abs(c["e_final_PD"]) > 1e-6 * abs(c["d"]) else "YES"
+    if record is not None:
+        m = nomoto_heading_loop()
+        rows = m.to_sympy()
+        r, psi, Ki, Kp = sp.symbols("r psi Ki Kp")
+        rd = rows["r"]
+        wrap = {fl: 0 for fl in rd.atoms(sp.floor)}
+        record.add("The Nomoto ship with the disturbance d at the rudder, PID law",
+                   sp.Eq(sp.Symbol("r_dot"), rd),
+                   "SymPy view of the composed loop; eq. (47) read as an input disturbance (ERRATA 23)")
+        pd = record.add("PD: K_i = 0, and |psi - psi_d| < pi", sp.Eq(sp.Symbol("r_dot"),
+                        rd.subs(wrap).subs(Ki, 0)), "ssa is the identity there",
+                        follows="substitution", subs={**wrap, Ki: 0})
+        eq0 = sp.Eq(0, rd.subs(wrap).subs({Ki: 0, r: 0, sp.Symbol("psi_d"): 0, sp.Symbol("d_out"): 0}))
+        record.add("At rest (r = 0, psi_d = 0, no output step d_out) r_dot = 0", eq0, "equilibrium")
+        record.add("Solve for the heading: a steady error remains", sp.Eq(psi, sp.Symbol("d") / Kp),
+                   "e_ss = d / K_p", follows="solve", value=c["e_ss_closed_form"])
+        record.add("Simulated (RK4, generated C): the PD error does not vanish; PID removes it",
+                   None, "the open-loop integrator is before the disturbance",
+                   value={"e_final_PD": c["e_final_PD"], "e_final_PID": c["e_final_PID"]})
+        record.add(f"Answer: {ans}", None, "integral action is needed", value=ans)
+    return {"answer": ans, "evidence": c}
+
+
+def _answer_4d(p, record=None):
+    d = added_mass_4d()
+    ans = "NO" if d["max_abs_change"] > 0 else "YES"
+    if record is not None:
+        Hs, Ms = sp.MatrixSymbol("H", 6, 6), sp.MatrixSymbol("M_A", 6, 6)
+        record.set_values({Hs: sp.Matrix(hydro.Hmtrx(d["r"])), Ms: sp.Matrix(d["M_A"])})
+        record.add("The spheroid's added mass at its centre", sp.Eq(Ms, sp.Matrix(d["M_A"]),
+                                                                    evaluate=False),
+                   "gnc_sym.models.ship_hydro.spheroid_added_mass", value=d["M_A"])
+        record.add("Moved to the nose: M_A' = H^T(r) M_A H(r)", sp.Eq(sp.MatrixSymbol("M_A'", 6, 6),
+                   Hs.T * Ms * Hs, evaluate=False),
+                   "[F21] Ch. 3 system transformation, r = r_OP", value=d["M_A_moved"])
+        record.add(f"The matrix changes (largest change {d['max_abs_change']:.4g}): answer {ans}",
+                   None, "new couplings; the kinetic energy of a motion is the same",
+                   value=d["kinetic_energy"])
+    return {"answer": ans, "evidence": d}
+
+
+def _answer_4e(p, record=None):
+    e = munk_4e(p["U_4e"], record=record)
+    ans = "YES" if e["max_real_part"] > 0 else "NO"
+    if record is not None:
+        record.add("The eigenvalues of A: one is real and positive", None,
+                   "the Munk moment makes det of the sway-yaw block negative ([F21] Ch. 6)",
+                   value=e["eigenvalues"])
+        record.add(f"Answer: {ans}", None, "without the Munk term all eigenvalues are stable",
+                   value=e["max_real_part_no_munk"])
+    return {"answer": ans, "evidence": e}
+
+
+_ANSWERS = {"4a": _answer_4a, "4b": _answer_4b, "4c": _answer_4c, "4d": _answer_4d,
+            "4e": _answer_4e}
+
+
+def answer(key, params=None, record=None):
+    """The answer to one question (``"4a"`` … ``"4e"``), as :func:`solve` gives it.
+
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the experiment writes its steps.
+    Returns ``(answer, params)``.
+    """
+    p = _checked(params)
+    return _ANSWERS[key](p, record=record), dict(p)
+
+
 def solve(params=None):
     """Answer 4a–4e with the experiments above (see :data:`PARAMS` for ``--set`` names).
 
@@ -341,28 +467,10 @@ def solve(params=None):
     DesignError
         ``omega_n_4c`` too small for a PD design with K_d >= 0.
     """
-    p = check_ranges(resolve_params(PARAMS, params), RANGES)
-    if p["payload_4a"] > hydro.OTTER["mp_max"]:
-        raise ParameterError("payload_4a", f"must be <= {hydro.OTTER['mp_max']} kg (Otter maximum)",
-                             p["payload_4a"])
-    if p["delta_deg_4b"] > 30.0:
-        raise ParameterError("delta_deg_4b", "must be <= 30 deg (linear lift, before stall)",
-                             p["delta_deg_4b"])
-    a = periods_4a(p["payload_4a"])
-    a_ans = "YES" if (abs(a["period_change"]["T_roll"]) > 1e-9
-                      or abs(a["period_change"]["T_pitch"]) > 1e-9) else "NO"
-    b = rudder_4b(p["thrust_4b"], p["D_prop_4b"], p["A_R_4b"], math.radians(p["delta_deg_4b"]))
-    c = disturbance_4c(p["d_4c"], p["omega_n_4c"])
-    c_ans = "NO" if abs(c["e_final_PD"]) > 1e-6 * abs(c["d"]) else "YES"
-    d = added_mass_4d()
-    e = munk_4e(p["U_4e"])
-    return Result({
-        "4a": {"answer": a_ans, "evidence": a},
-        "4b": {"answer": "YES" if b["lift"] > 0 else "NO", "evidence": b},
-        "4c": {"answer": c_ans, "evidence": c},
-        "4d": {"answer": "NO" if d["max_abs_change"] > 0 else "YES", "evidence": d},
-        "4e": {"answer": "YES" if e["max_real_part"] > 0 else "NO", "evidence": e},
-        "params": dict(p),
-    }, data={"payload_sweep": _payload_sweep()})   # behind the 4a figure (not serialised)
+    p = _checked(params)
+    out = Result({k: f(p) for k, f in _ANSWERS.items()})
+    out["params"] = dict(p)
+    out.data["payload_sweep"] = _payload_sweep()   # behind the 4a figure (not serialised)
+    return out
 
 

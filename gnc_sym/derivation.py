@@ -330,11 +330,14 @@ class Derivation:
         """Append a :class:`Step` (same arguments) and return it."""
         st = Step(statement, equation, justification, value, follows, subs, symbol_names,
                   small, order, ref)
+        st.values = dict(self.values)   # the values in force when the step was written
         self.steps.append(st)
         return st
 
     def extend(self, other):
         """Append the steps of another Derivation (its values dict merged)."""
+        for st in other.steps:
+            st.values = {**self.values, **getattr(st, "values", {})}
         self.steps.extend(other.steps)
         self.values.update(other.values)
         return self
@@ -357,13 +360,14 @@ class Derivation:
         raise DerivationError(f"{self.question or 'derivation'} step {i + 1} "
                               f"({st.statement!r}) does not follow: {why}")
 
-    def _values_for(self, exprs):
+    def _values_for(self, exprs, values=None):
+        values = self.values if values is None else values
         vals = {}
-        names = {str(k): v for k, v in self.values.items()}
+        names = {str(k): v for k, v in values.items()}
         for e in exprs:
             for s in getattr(e, "free_symbols", set()):
-                if s in self.values:
-                    vals[s] = self.values[s]
+                if s in values:
+                    vals[s] = values[s]
                 elif s.name in names:
                     vals[s] = names[s.name]
         return vals
@@ -399,7 +403,7 @@ class Derivation:
                     subs = _resolve_subs(st.subs, [r_old, r_new])
                     r_sub = r_old.subs(subs) if subs else r_old
                     if how == "numeric":
-                        vals = self._values_for([r_sub])
+                        vals = self._values_for([r_sub], getattr(st, "values", None))
                         try:
                             a, b = _numeric(r_new, vals), _numeric(r_sub, vals)
                         except (TypeError, ValueError) as err:
@@ -466,7 +470,7 @@ class Derivation:
         want = _value_array(st.value)
         if want is None:
             return 0
-        vals = self._values_for([r])
+        vals = self._values_for([r], getattr(st, "values", None))
         if any(s not in vals for s in getattr(r, "free_symbols", set())):
             return 0
         try:
@@ -722,3 +726,61 @@ def record_certificate(record, As, P, rate):
     record.add("P, normalised so that its smallest eigenvalue is 1", sp.Eq(Ps, sp.Matrix(P),
                                                                           evaluate=False),
                "P = P^T > 0: ||x(t)|| <= sqrt(cond P) exp(-lambda t) ||x(0)||", value=P)
+
+
+def record_error_dynamics(record, A, C, L, Ae, depends):
+    """Write observer error dynamics (used by ``estimation.error_dynamics(record=)``):
+    x̃̇ = (A − L C) x̃ with A = ∂f/∂x, C = ∂h/∂x of the model (SymPy view) and the gain L."""
+    from .symbolic import to_sympy
+
+    As, Cs = sp.Matrix(to_sympy(A)), sp.Matrix(to_sympy(C))
+    Ls = sp.Matrix(L)
+    n, m = As.shape[0], Cs.shape[0]
+    Am, Cm, Lm = (sp.MatrixSymbol(k, *sh) for k, sh in (("A", (n, n)), ("C", (m, n)),
+                                                          ("L", (n, m))))
+    xt = sp.MatrixSymbol("e", n, 1)
+    record.set_values({Am: As, Cm: Cs, Lm: Ls})
+    record.add("A = df/dx of the model", sp.Eq(Am, As, evaluate=False), "exact Jacobian (CasADi AD)")
+    record.add("C = dh/dx of the measurement", sp.Eq(Cm, Cs, evaluate=False), "exact Jacobian")
+    record.add("The observer x_hat_dot = f(x_hat) + L (y - h(x_hat)): the error e = x - x_hat has",
+               sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (Am - Lm * Cm) * xt, evaluate=False),
+               "the model is linear in x; noise-free ([F21] Ch. 14)")
+    Ae_s = sp.Matrix(to_sympy(Ae))
+    record.add("A_e = A - L C", sp.Eq(sp.MatrixSymbol("A_e", n, n), Am - Lm * Cm, evaluate=False),
+               "Luenberger observer", value=np.array(Ae_s.evalf(), dtype=float)
+               if not Ae_s.free_symbols else None)
+    record.add("A_e does not depend on the time-varying parameters" if not depends else
+               "A_e depends on the time-varying parameters", None,
+               "casadi.depends_on(A_e, p)", value=bool(depends))
+
+
+def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
+    """Write a zero-order-hold discretisation (used by ``linear.c2d(record=)``): Φ and Γ from the
+    block exponential of [[A, B], [0, 0]] h, and with process noise Van Loan's
+    M = [[−A, G Qc Gᵀ], [0, Aᵀ]] h, e^M = [[·, F12], [0, F22]], Φ = F22ᵀ, Q_d = Φ F12. The
+    matrices are MatrixSymbols whose values are checked against each step's value."""
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    n, m = B.shape
+    As, Bs = sp.MatrixSymbol("A", n, n), sp.MatrixSymbol("B", n, m)
+    hs, t = sp.Symbol("h"), sp.Symbol("s")
+    record.set_values({As: sp.Matrix(A), Bs: sp.Matrix(B), hs: h})
+    Ph, Ga = sp.MatrixSymbol("Phi", n, n), sp.MatrixSymbol("Gamma", n, m)
+    record.add("Zero-order hold over one step h: Phi = e^(A h), Gamma = int_0^h e^(A s) ds B",
+               (sp.Eq(Ph, sp.exp(As * hs), evaluate=False),
+                sp.Eq(Ga, sp.Integral(sp.exp(As * t), (t, 0, hs)) * Bs, evaluate=False)),
+               "[F21] Ch. 13; exact", value={"h": h})
+    record.add("Both from one block exponential: e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
+               (sp.Eq(Ph, sp.Matrix(Phi), evaluate=False), sp.Eq(Ga, sp.Matrix(Gam), evaluate=False)),
+               "scipy.linalg.expm", value={"Phi": Phi, "Gamma": Gam})
+    if GQG is None:
+        return
+    Ws = sp.MatrixSymbol("W", n, n)
+    record.set_values({Ws: sp.Matrix(GQG)})
+    Qs = sp.MatrixSymbol("Q_d", n, n)
+    record.add("The discrete process-noise covariance", sp.Eq(Qs, sp.Integral(
+        sp.exp(As * t) * Ws * sp.exp(As.T * t), (t, 0, hs)), evaluate=False),
+        "W = G Q_c G^T (Van Loan 1978)", value={"W": GQG})
+    record.add("Van Loan: M = [[-A, W], [0, A^T]] h; e^M = [[., F12], [0, F22]]; Phi = F22^T, "
+               "Q_d = Phi F12", sp.Eq(Qs, sp.Matrix(Qd), evaluate=False),
+               "Van Loan (1978); F22^T equals the Phi above "
+               f"(difference {float(np.abs(F[n:, n:].T - Phi).max()):.2g})", value=Qd)

@@ -581,11 +581,13 @@ def luenberger(model, L, noise=(), outputs=None, name=None):
                        ["xhat", "u", "y", "p"], ["xhat_dot"])
 
 
-def error_dynamics(model, L, noise=(), outputs=None):
+def error_dynamics(model, L, noise=(), outputs=None, record=None):
     """Error dynamics x̃ = x − x̂ of :func:`luenberger` for a model linear in x: x̃̇ = (A − L C) x̃ + …
 
     Returns the SX matrix A_e(p) = ∂f/∂x − L ∂h/∂x (noise-free) and whether it depends on the
     parameters p (for the INS it does not: the error dynamics are the same for every R(t)).
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`), A, C, L and A_e are written to
+    it (:func:`gnc_sym.derivation.record_error_dynamics`).
     """
     f, h, _u, _ = _zero_noise(model, list(noise))
     outs = outputs or model.output_names
@@ -593,7 +595,13 @@ def error_dynamics(model, L, noise=(), outputs=None):
     Ae = ca.jacobian(f, model.x) - ca.mtimes(ca.DM(np.atleast_2d(L)), ca.jacobian(h[idx], model.x))
     if ca.depends_on(Ae, model.x):
         raise DesignError("error_dynamics: the model is not linear in its states")
-    return Ae, bool(ca.depends_on(Ae, model.p)) if model.params else False
+    dep = bool(ca.depends_on(Ae, model.p)) if model.params else False
+    if record is not None:
+        from .derivation import record_error_dynamics
+
+        record_error_dynamics(record, ca.jacobian(f, model.x), ca.jacobian(h[idx], model.x),
+                              np.atleast_2d(L), Ae, dep)
+    return Ae, dep
 
 
 def sampled_observer_step(model, L, h, T_fix, noise=(), outputs=None, name=None):

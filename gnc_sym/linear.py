@@ -210,7 +210,7 @@ def augment_integral(sys: StateSpace, output, name=None):
                       input_names=sys.input_names, output_names=sys.output_names)
 
 
-def c2d(sys: StateSpace, h, Qc=None, G=None):
+def c2d(sys: StateSpace, h, Qc=None, G=None, record=None):
     """Zero-order-hold discretisation, with Van Loan's method for process noise.
 
     Φ = e^{A h}, Γ = ∫₀ʰ e^{A s} ds B (exact, via the block exponential of [[A, B], [0, 0]] h).
@@ -219,6 +219,8 @@ def c2d(sys: StateSpace, h, Qc=None, G=None):
     M = [[−A, G Qc Gᵀ], [0, Aᵀ]] h, e^M = [[·, F12], [0, F22]], Φ = F22ᵀ, Q_d = Φ F12.
 
     Returns the discrete StateSpace (``dt = h``), and Q_d as well when ``Qc`` is given.
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the block exponentials and their
+    results are written to it (:func:`gnc_sym.derivation.record_c2d`).
     """
     n, m = sys.nx, sys.nu
     M = np.zeros((n + m, n + m))
@@ -228,6 +230,10 @@ def c2d(sys: StateSpace, h, Qc=None, G=None):
     dsys = StateSpace(Phi, Gam, sys.C.copy(), sys.D.copy(), sys.state_names, sys.input_names,
                       sys.output_names, dt=h)
     if Qc is None:
+        if record is not None:
+            from .derivation import record_c2d
+
+            record_c2d(record, sys.A, sys.B, h, Phi, Gam)
         return dsys
     G = np.eye(n) if G is None else _2d(G, rows=n)
     Qc = _2d(Qc)
@@ -236,4 +242,8 @@ def c2d(sys: StateSpace, h, Qc=None, G=None):
     F = sla.expm(V * h)
     Phi2 = F[n:, n:].T
     Qd = Phi2 @ F[:n, n:]
+    if record is not None:
+        from .derivation import record_c2d
+
+        record_c2d(record, sys.A, sys.B, h, Phi, Gam, G @ Qc @ G.T, F, 0.5 * (Qd + Qd.T))
     return dsys, 0.5 * (Qd + Qd.T)
