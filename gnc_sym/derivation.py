@@ -137,6 +137,10 @@ def _latex(e, symbol_names=None):
         return r" ,\quad ".join(_latex(x, symbol_names) for x in e)
     if isinstance(e, sp.Equality):
         return f"{_latex(e.lhs, symbol_names)} = {_latex(e.rhs, symbol_names)}"
+    if hasattr(e, "atoms"):   # display floats with 5 significant digits (the value keeps all)
+        fl = e.atoms(sp.Float)
+        if fl:
+            e = e.xreplace({f: sp.Float(f, 5) for f in fl})
     return sp.latex(e, **kw)
 
 
@@ -489,7 +493,11 @@ class Derivation:
         return 1
 
     # -- rendering ---------------------------------------------------------------------------
-    def _value_text(self, v):
+    def _value_text(self, v, limit=240):
+        text = self._value_text_full(v)
+        return text if len(text) <= limit else text[:limit] + " …"
+
+    def _value_text_full(self, v):
         v = _json_value(v)
         if v is None:
             return ""
@@ -766,8 +774,9 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
     record.set_values({As: sp.Matrix(A), Bs: sp.Matrix(B), hs: h})
     Ph, Ga = sp.MatrixSymbol("Phi", n, n), sp.MatrixSymbol("Gamma", n, m)
     record.add("Zero-order hold over one step h: Phi = e^(A h), Gamma = int_0^h e^(A s) ds B",
-               (sp.Eq(Ph, sp.exp(As * hs), evaluate=False),
-                sp.Eq(Ga, sp.Integral(sp.exp(As * t), (t, 0, hs)) * Bs, evaluate=False)),
+               (sp.Eq(Ph, sp.MatrixSymbol("e^{A h}", n, n), evaluate=False),
+                sp.Eq(Ga, sp.Integral(sp.Symbol("e^{A s}"), (t, 0, hs)) * sp.Symbol("B"),
+                      evaluate=False)),
                "[F21] Ch. 13; exact", value={"h": h})
     record.add("Both from one block exponential: e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
                (sp.Eq(Ph, sp.Matrix(Phi), evaluate=False), sp.Eq(Ga, sp.Matrix(Gam), evaluate=False)),
@@ -778,7 +787,7 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
     record.set_values({Ws: sp.Matrix(GQG)})
     Qs = sp.MatrixSymbol("Q_d", n, n)
     record.add("The discrete process-noise covariance", sp.Eq(Qs, sp.Integral(
-        sp.exp(As * t) * Ws * sp.exp(As.T * t), (t, 0, hs)), evaluate=False),
+        sp.Symbol("e^{A s} W e^{A^T s}"), (t, 0, hs)), evaluate=False),
         "W = G Q_c G^T (Van Loan 1978)", value={"W": GQG})
     record.add("Van Loan: M = [[-A, W], [0, A^T]] h; e^M = [[., F12], [0, F22]]; Phi = F22^T, "
                "Q_d = Phi F12", sp.Eq(Qs, sp.Matrix(Qd), evaluate=False),
