@@ -1,0 +1,237 @@
+"""The derivation record (gnc_sym.derivation): verify() accepts what follows and refuses what does
+not, the engine operations write steps whose values are right (closed forms worked by hand), and
+the renderers give Markdown with $$ math, balanced LaTeX and the JSON contract."""
+import json
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+
+from gnc_sym.backstepping import integrator_backstepping_step, time_derivative
+from gnc_sym.derivation import Derivation, DerivationError, Step
+from gnc_sym.design import bryson, lqr, match_coefficients
+from gnc_sym.linear import StateSpace, c2d
+from gnc_sym.lyapunov import lyapunov_certificate
+from gnc_sym.model import Model
+from gnc_sym.symbolic import small_angle
+
+x, y, a, b, k, z, v = sp.symbols("x y a b k z v")
+
+
+# ------------------------------------------------------------------ verify: each mode can fail
+@pytest.mark.parametrize("how, prev, new, subs, ok", [
+    ("simplify", sp.sin(x) ** 2 + sp.cos(x) ** 2, 1, None, True),
+    ("simplify", sp.sin(x) ** 2 + sp.cos(x) ** 2, 2, None, False),
+    ("substitution", a * x + b, 2 * x + b, {"a": 2}, True),
+    ("substitution", a * x + b, 3 * x + b, {"a": 2}, False),
+    ("points", sp.exp(sp.log(x ** 2 + 1)), x ** 2 + 1, None, True),
+    ("points", sp.exp(sp.log(x ** 2 + 1)), x ** 2 + 2, None, False),
+])
+def test_verify_each_mode_accepts_and_refuses(how, prev, new, subs, ok):
+    d = Derivation("t")
+    d.add("previous", sp.Eq(y, prev))
+    d.add("new", sp.Eq(y, new), follows=how, subs=subs)
+    if ok:
+        assert d.verify() == 1
+    else:
+        with pytest.raises(DerivationError, match="step 2"):
+            d.verify()
+
+
+def test_solve_series_derivative_identity_modes():
+    d = Derivation("t")
+    d.add("equation", sp.Eq(a * x - b, 0))
+    d.add("solution", sp.Eq(x, b / a), follows="solve")
+    d.add("expression", sp.Eq(y, sp.sin(x) * sp.cos(z)))
+    d.add("small x, z", sp.Eq(y, x), follows="series", small=[x, z])
+    d.add("a function", sp.Eq(y, x ** 2 * z))
+    d.add("its derivative along x_dot = z, z_dot = -x", sp.Eq(y, 2 * x * z ** 2 - x ** 3),
+          follows="derivative", subs={x: z, z: -x})
+    d.add("an identity", sp.Eq(sp.cosh(x) ** 2 - sp.sinh(x) ** 2, 1), follows="identity")
+    assert d.verify() == 4
+    for bad in [Step("wrong solution", sp.Eq(x, a / b), follows="solve"),
+                Step("wrong order", sp.Eq(y, x + 1), follows="series", small=[x, z]),
+                Step("wrong derivative", sp.Eq(y, 2 * x * z), follows="derivative", subs={x: z})]:
+        e = Derivation("t")
+        e.add("equation", sp.Eq(a * x - b, 0) if bad.follows == "solve" else
+              sp.Eq(y, sp.sin(x) * sp.cos(z)) if bad.follows == "series" else sp.Eq(y, x ** 2 * z))
+        e.steps.append(bad)
+        with pytest.raises(DerivationError, match=bad.statement):
+            e.verify()
+
+
+def test_broken_step_in_a_real_record_is_caught():
+    """A record written by the engine verifies; the same record with one equation altered fails
+    naming that step."""
+    d = Derivation("bs")
+    integrator_backstepping_step(x * y + v, v, z, k, record=d)
+    assert d.verify() >= 2
+    i = next(i for i, st in enumerate(d.steps) if st.statement.startswith("Substitute"))
+    d.steps[i].equation = sp.Eq(d.steps[i].equation.lhs, -2 * k * z)
+    with pytest.raises(DerivationError, match=f"step {i + 1}"):
+        d.verify()
+
+
+def test_a_wrong_value_is_caught():
+    d = Derivation("v").set_values({"a": 2.0, "b": 3.0})
+    d.add("sum", sp.Eq(y, a + b), value=5.0)
+    assert d.verify() == 1
+    d.add("product", sp.Eq(y, a * b), value=5.0)
+    with pytest.raises(DerivationError, match="step 2"):
+        d.verify()
+
+
+# ------------------------------------------------------------------ the engine writes its steps
+def test_small_angle_record():
+    phi, theta, u, w = sp.symbols("phi theta u w")
+    d = Derivation("2a")
+    red, _ = small_angle(u * sp.sin(theta) - w * sp.cos(phi) * sp.cos(theta), ["phi", "theta"],
+                         record=d, name="h_dot")
+    assert red == u * theta - w
+    assert d.steps[-1].equation.rhs == u * theta - w
+    assert "order >= 2" in d.steps[-1].justification
+    assert d.verify() >= 1
+
+
+def test_small_angle_record_zero_and_negligible():
+    phi, theta, u, v, w = sp.symbols("phi theta u v w")
+    e = u * sp.sin(theta) - v * sp.sin(phi) * sp.cos(theta) - w * sp.cos(phi) * sp.cos(theta)
+    d = Derivation("2a")
+    small_angle(e, ["phi", "theta"], negligible=["v"], record=d, name="h_dot")
+    assert d.steps[-1].equation.rhs == u * theta - w      # the v phi term dropped, as a step
+    assert any("phi*v" in st.statement for st in d.steps)
+    d2 = Derivation("1b")
+    small_angle(e, ["phi", "theta"], zero=["v"], subs={"u": sp.Symbol("U")}, record=d2)
+    assert [st.follows for st in d2.steps] == [None, "substitution", "substitution", "series"]
+    assert d.verify() and d2.verify()
+
+
+def test_linearise_record_pendulum():
+    """θ̈ = −(g/l) sin θ + u: A = [[0, 1], [−g/l cos θ0, 0]], B = [0; 1], by hand."""
+    m = Model("pendulum")
+    th, om = m.state("theta"), m.state("omega")
+    u = m.input("u")
+    g, L = m.param("g", 9.81), m.param("l", 2.0)
+    m.set_dynamics(theta=om, omega=-g / L * ca.sin(th) + u)
+    d = Derivation("lin")
+    m.linearise({"theta": math.pi / 3}, record=d)
+    vals = {st.statement: st.value for st in d.steps if st.value is not None and
+            "operating point" in st.statement}
+    assert vals["A[omega, theta] at the operating point"] == pytest.approx(-9.81 / 2 * 0.5)
+    assert vals["A[theta, omega] at the operating point"] == 1.0
+    assert vals["B[omega, u] at the operating point"] == 1.0
+    # zero entries are not written
+    assert not any(st.statement.startswith("A[theta, theta]") for st in d.steps)
+    assert d.verify() >= 3
+
+
+def test_lqr_record_double_integrator():
+    """ẍ = u, Q = I, R = 1: K = [1, √3] (the ARE solved by hand: S = [[√3, 1], [1, √3]])."""
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    d = Derivation("lqr")
+    lqr(A, B, np.eye(2), [[1.0]], record=d)
+    K = next(st.value for st in d.steps if st.statement.startswith("The optimal gain"))
+    np.testing.assert_allclose(K, [[1.0, math.sqrt(3)]], atol=1e-9)
+    S = next(st.value for st in d.steps if st.statement == "The Riccati solution")
+    np.testing.assert_allclose(S, [[math.sqrt(3), 1], [1, math.sqrt(3)]], atol=1e-9)
+    assert d.verify() >= 3   # residual, K = R^-1 B^T S and A_cl checked at the numbers
+
+
+def test_bryson_and_match_coefficients_records():
+    d = Derivation("w")
+    Q = bryson({"y_e": 10.0, "delta": 0.5}, record=d)
+    np.testing.assert_allclose(np.diag(Q), [0.01, 4.0])
+    s, Kp, Kd, T, K, zeta, wn = sp.symbols("s Kp Kd T K zeta omega_n")
+    sol = match_coefficients(T * s ** 2 + (1 + K * Kd) * s + K * Kp, s ** 2 + 2 * zeta * wn * s
+                             + wn ** 2, [Kp, Kd], s, record=d)
+    assert sp.simplify(sol[Kp] - T * wn ** 2 / K) == 0
+    assert sp.simplify(sol[Kd] - (2 * zeta * wn * T - 1) / K) == 0
+    assert d.verify() >= 3
+
+
+def test_time_derivative_record_checks_jtimes():
+    h, th, uu, ww, q, k1, hd = (ca.SX.sym(n) for n in ("h", "theta", "u", "w", "q", "k1", "h_d"))
+    X = ca.vertcat(h, th, uu, ww)
+    f = ca.vertcat(uu * th - ww, q, 0, ca.SX.sym("w_dot"))
+    d = Derivation("2c")
+    _, ds = time_derivative(-k1 * (h - hd) - uu * th, X, f, record=d, name="alpha1")
+    S = {n: sp.Symbol(n) for n in ("k1", "u", "theta", "w", "q")}
+    assert sp.expand(ds - (-S["k1"] * (S["u"] * S["theta"] - S["w"]) - S["u"] * S["q"])) == 0
+    assert d.verify() == 1
+
+
+def test_c2d_record_first_order():
+    """ẋ = −a x + u: Φ = e^{−ah}, Γ = (1 − e^{−ah})/a; Q_d = q (1 − e^{−2ah})/(2a)."""
+    aa, h, q = 0.7, 0.3, 2.0
+    d = Derivation("c2d")
+    c2d(StateSpace([[-aa]], [[1.0]]), h, Qc=[[q]], record=d)
+    blk = next(st.value for st in d.steps if "block exponential" in st.statement)
+    assert blk["Phi"][0][0] == pytest.approx(math.exp(-aa * h))
+    assert blk["Gamma"][0][0] == pytest.approx((1 - math.exp(-aa * h)) / aa)
+    Qd = d.steps[-1].value
+    assert Qd[0][0] == pytest.approx(q * (1 - math.exp(-2 * aa * h)) / (2 * aa))
+
+
+def test_certificate_record():
+    d = Derivation("lyap")
+    A = np.array([[-1.0, 1.0], [-1.0, -2.0]])
+    cert = lyapunov_certificate(A, rate=0.5, record=d)
+    worst = next(st.value for st in d.steps if st.statement.startswith("Its largest eigenvalue"))
+    assert worst <= 1e-9
+    np.testing.assert_allclose(d.steps[-1].value, cert.P)
+    assert d.verify() >= 1
+
+
+# ------------------------------------------------------------------ renderers
+def _record():
+    d = Derivation("x1", "a test", {"a": 2.0})
+    d.add("start", sp.Eq(y, sp.sin(x) ** 2 + sp.cos(x) ** 2), "definition")
+    d.add("simplify", sp.Eq(y, 1), "Pythagoras", follows="simplify", value=1.0)
+    d.add("a matrix", sp.Eq(sp.MatrixSymbol("M", 2, 2), sp.Matrix([[1, a], [0, 1]]),
+                            evaluate=False), "text with _ and % and {braces}")
+    d.answer = {"y": 1.0}
+    return d
+
+
+def _balanced(tex):
+    depth = 0
+    for i, c in enumerate(tex):
+        if c == "{" and (i == 0 or tex[i - 1] != "\\"):
+            depth += 1
+        elif c == "}" and (i == 0 or tex[i - 1] != "\\"):
+            depth -= 1
+        if depth < 0:
+            return False
+    return depth == 0 and tex.count(r"\begin{") == tex.count(r"\end{") \
+        and tex.count(r"\left") == tex.count(r"\right")
+
+
+def test_renderers():
+    d = _record()
+    md = d.to_markdown()
+    assert md.count("$$") == 2 * 3 and "Pythagoras" in md
+    tex = d.to_latex()
+    assert _balanced(tex) and r"\begin{enumerate}" in tex and r"\_" in tex
+    assert d._repr_latex_().startswith("$$") and _balanced(d._repr_latex_())
+    assert d._repr_markdown_() == md
+    j = json.loads(json.dumps(d.to_json()))
+    assert list(j) == ["question", "title", "params", "steps", "answer"]
+    assert all(list(s) == ["statement", "latex", "justification", "value"] for s in j["steps"])
+    assert j["steps"][1]["latex"] == "y = 1"
+
+
+def test_latex_parses_back():
+    """Each step's LaTeX parses back with SymPy's LaTeX parser (lark) to the same expression."""
+    from sympy.parsing.latex import parse_latex
+
+    d = Derivation("p")
+    T, K, wn, zeta, delta = sp.symbols("T K omega_n zeta delta")
+    for e in (T * wn ** 2 / K, (2 * T * wn * zeta - 1) / K, K * delta, sp.sqrt(T + K) / 2):
+        d.add("e", sp.Eq(y, e))
+    for st in d.steps:
+        back = parse_latex(st.latex.split(" = ", 1)[1], backend="lark")
+        names = {s.name.replace("{", "").replace("}", ""): s for s in back.free_symbols}
+        back = back.subs({s: sp.Symbol(n) for n, s in names.items()})
+        assert sp.simplify(back - st.equation.rhs) == 0, st.latex
