@@ -19,7 +19,7 @@ from collections import OrderedDict
 from gnc_sym.derivation import Derivation
 from gnc_sym.errors import ParameterError
 
-__all__ = ["QUESTIONS", "explain", "problem_of"]
+__all__ = ["QUESTIONS", "explain", "problem_of", "with_steps"]
 
 #: Every sub-question of the exam (question id -> title), in the exam's order.
 QUESTIONS = OrderedDict([
@@ -58,7 +58,7 @@ def problem_of(question):
     return question[0]
 
 
-def explain(question, params=None):
+def explain(question, params=None, data=None):
     """The derivation of one sub-question for the given parameters.
 
     Parameters
@@ -69,6 +69,10 @@ def explain(question, params=None):
         ``--set`` values of that question's problem (name -> number, or matrix text for
         Problem 3's ``M``, ``D``); checked as :func:`gnc_sym.cli.split_params` and the problem's
         ``resolve`` check them for ``solve``.
+
+    data : dict, optional
+        The ``data`` of a result ``solve`` returned for these parameters (its simulations), so
+        that 2f and 3f do not run again (the report uses this).
 
     Returns
     -------
@@ -87,7 +91,48 @@ def explain(question, params=None):
     per = split_params(dict(params or {}), (n,))
     mod = problem_module(n)
     d = Derivation(question, QUESTIONS[question])
-    ans, p = mod.answer(question, per[n], record=d)
+    ans, p = mod.answer(question, per[n], record=d, data=data)
     d.params = dict(p)
     d.answer = ans
     return d
+
+
+def _given(params):
+    """Resolved parameters as ``--set`` values again (None: chosen by the problem, not given)."""
+    return {k: v for k, v in (params or {}).items() if v is not None}
+
+
+def steps_markdown(d):
+    """The numbered steps of a derivation as Markdown (no title, no parameter line)."""
+    lines = d.to_markdown().splitlines()
+    start = next((i for i, ln in enumerate(lines) if ln[:1].isdigit()), len(lines))
+    return "\n".join(lines[start:]).rstrip()
+
+
+def with_steps(markdown, result, problem):
+    """A problem's report section with each sub-question's derivation before its answer.
+
+    After every heading ``### <q>…`` of ``markdown`` the steps of ``explain(q)`` at the result's
+    parameters are inserted (as a numbered list with display math), then the section's own text
+    (the answer) follows.
+
+    Parameters
+    ----------
+    markdown : str
+        The section (``problemN_report.report``).
+    result : dict
+        The problem's solved result (``params`` and, if present, ``data``).
+    problem : str
+        The problem number.
+    """
+    params = _given(result.get("params"))
+    data = getattr(result, "data", None)
+    out = []
+    for line in markdown.splitlines():
+        out.append(line)
+        m = line.startswith("### ") and line[4:6]
+        if m and m in QUESTIONS and m[0] == str(problem):
+            d = explain(m, params, data=data)
+            out += ["", f"**Derivation** (`gnc-sym explain {m}`; every step checked by "
+                        "`Derivation.verify`):", "", steps_markdown(d), "", "**Answer**"]
+    return "\n".join(out)

@@ -868,7 +868,7 @@ def _answer_1h(p, f=None, record=None):
     return out, m
 
 
-def answer(key, params=None, record=None):
+def answer(key, params=None, record=None, data=None):
     """The answer to one sub-question (``"1a"`` … ``"1h"``), as :func:`solve` gives it.
 
     Runs only what ``key`` needs; with ``record`` (a :class:`gnc_sym.derivation.Derivation`)

@@ -337,7 +337,9 @@ def report(result, fig_dir):
           + "; its distance from the active leg just before each switch is "
           + ", ".join(f"{v:.1f}" for v in h["cross_track_before_switch"]) + " m.", "",
           "![Waypoint mission](figures/p1_mission.png)", ""]
-    return "\n".join(L)
+    from gnc_sym.derivations.explain import with_steps
+
+    return with_steps("\n".join(L), result, "1")
 
 
 def _mission_figure(m, path):

@@ -981,9 +981,10 @@ def _answer_2e(p, record=None):
     return {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]}
 
 
-def _answer_2f(p, record=None):
-    mc = monte_carlo_robustness(p)
-    step = run_altitude_step(p)   # the nominal loop: the report's figure and 2f's reference
+def _answer_2f(p, record=None, data=None):
+    data = data or {}
+    mc = data.get("mc") or monte_carlo_robustness(p)
+    step = data.get("step") or run_altitude_step(p)   # the nominal loop: 2f's reference
     out = {k: v for k, v in mc.items() if k not in ("errors", "factors")}
     ns = step["summary"]
     out["nominal_step"] = {k: ns[k] for k in (
@@ -1019,15 +1020,17 @@ def _answer_2f(p, record=None):
     return out, {"step": step, "mc": mc}
 
 
-def answer(key, params=None, record=None):
+def answer(key, params=None, record=None, data=None):
     """The answer to one sub-question (``"2a"`` … ``"2f"``), as :func:`solve` gives it.
 
-    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the reasoning writes its steps.
-    Returns ``(answer, params)``.
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the reasoning writes its steps;
+    ``data`` (a solved result's ``data``: ``step``, ``mc``) spares 2f its runs. Returns
+    ``(answer, params)``.
     """
     p = _resolve(params)
     _trim(p)   # the refusal of solve for a Va without a trim, before any work
-    ans = _ANSWERS[key](p, record=record)
+    ans = (_answer_2f(p, record=record, data=data) if key == "2f"
+           else _ANSWERS[key](p, record=record))
     return (ans[0] if key == "2f" else ans), dict(p)
 
 

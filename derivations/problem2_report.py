@@ -196,4 +196,6 @@ def report(result, fig_dir):
         "",
     ]
     out += ["![Monte Carlo](figures/p2_montecarlo.png)", ""]
-    return "\n".join(out)
+    from gnc_sym.derivations.explain import with_steps
+
+    return with_steps("\n".join(out), result, "2")

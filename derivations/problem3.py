@@ -828,13 +828,15 @@ def _context(params):
     return {"P": P, "M": M, "D": D, "mods": models(M, D)}
 
 
-def answer(key, params=None, record=None):
+def answer(key, params=None, record=None, data=None):
     """The answer to one sub-question (``"3a"`` … ``"3f"``), as :func:`solve` gives it.
 
-    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the reasoning writes its steps.
-    Returns ``(answer, params)``.
+    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the reasoning writes its steps;
+    ``data`` (a solved result's ``data``: ``run``) spares 3f its run. Returns ``(answer, params)``.
     """
     ctx = _context(params)
+    if key == "3f" and data and data.get("run") is not None:
+        ctx["run"] = data["run"]
     ans = _ANSWERS[key](ctx, record=record)
     return (ans[0] if key == "3f" else ans), {**ctx["P"], "M": ctx["M"], "D": ctx["D"]}
 

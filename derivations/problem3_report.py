@@ -192,4 +192,6 @@ def report(result, fig_dir):
     L.append("")
     for k, v in f["comparison"].items():
         L += [f"**{k.replace('_', ' ')}**", ""] + [f"- {s}" for s in v] + [""]
-    return "\n".join(L)
+    from gnc_sym.derivations.explain import with_steps
+
+    return with_steps("\n".join(L), result, "3")

@@ -441,7 +441,7 @@ _ANSWERS = {"4a": _answer_4a, "4b": _answer_4b, "4c": _answer_4c, "4d": _answer_
             "4e": _answer_4e}
 
 
-def answer(key, params=None, record=None):
+def answer(key, params=None, record=None, data=None):
     """The answer to one question (``"4a"`` … ``"4e"``), as :func:`solve` gives it.
 
     With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the experiment writes its steps.

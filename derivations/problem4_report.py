@@ -214,4 +214,6 @@ def report(result, fig_dir):
           f"Without the Munk moment: $\\lambda = {_gl(e['eigenvalues_no_munk'])}$. The positive "
           f"eigenvalue {_g(e['max_real_part'])} 1/s is caused by the Coriolis (Munk) term: "
           "**YES**.", ""]
-    return "\n".join(R)
+    from gnc_sym.derivations.explain import with_steps
+
+    return with_steps("\n".join(R), result, "4")

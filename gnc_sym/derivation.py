@@ -126,6 +126,9 @@ def _auto_names(e, given=None):
             head = translate(b)
             tail = f"_{{{translate(sub)}}}" if sub else ""
             out[s] = rf"\dot{{{head}}}{tail}" if n.endswith("_dot") else rf"{head}{tail}^{{\max}}"
+        elif len(n) in (2, 3) and n[0].isupper() and n[1:].islower() and n[1:].isalpha() \
+                and translate(n) == n:
+            out[s] = f"{n[0]}_{{{n[1:]}}}"   # Kp -> K_{p}, Kd -> K_{d} (gains as Fossen writes them)
     out.update(given or {})
     return out
 
