@@ -19,7 +19,7 @@ from collections import OrderedDict
 from gnc_sym.derivation import Derivation
 from gnc_sym.errors import ParameterError
 
-__all__ = ["QUESTIONS", "explain", "problem_of", "with_steps"]
+__all__ = ["QUESTIONS", "explain", "problem_of", "with_steps", "steps_markdown"]
 
 #: Every sub-question of the exam (question id -> title), in the exam's order.
 QUESTIONS = OrderedDict([

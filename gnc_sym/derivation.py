@@ -48,8 +48,9 @@ import sympy as sp
 
 from .errors import GncError
 
-__all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "eq", "record_step",
-           "matrix_eq"]
+__all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
+           "record_step", "record_linearisation", "record_lqr", "record_certificate",
+           "record_error_dynamics", "record_c2d"]
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
