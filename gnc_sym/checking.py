@@ -162,7 +162,7 @@ def _out_rows(model, ix, outputs=None):
 
 
 def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=False,
-                  numeric_params=None, simplify=True, outputs=None):
+                  numeric_params=None, simplify=True, outputs=None, record=None):
     """A, B, C, D of ``model`` at (x0, u0), exact (AD): ẋ ≈ A δx + B δu, y ≈ C δx + D δu.
 
     Parameters
@@ -183,6 +183,9 @@ def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=Fals
         ``numeric_params`` (dict name -> value), substituted as numbers.
     simplify : bool
         ``sympy.simplify`` each symbolic entry (small entries only).
+    record : gnc_sym.derivation.Derivation, optional
+        Every Jacobian entry that is not zero is written to it, symbolic and at the operating
+        point (:func:`gnc_sym.derivation.record_linearisation`, of the whole model).
 
     Returns
     -------
@@ -212,6 +215,14 @@ def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=Fals
                                  f"linearisation there: {k}[{rn[k][i]}, {cn[k][j]}] = "
                                  f"{num[k][i, j]} (choose --at values where the model is "
                                  "defined, or --trim)")
+    if record is not None:
+        from .derivation import record_linearisation
+
+        full = {k: np.array(ca.DM(v), dtype=float).reshape(J[k].shape)
+                for k, v in zip("ABCD", fn(x0, u0, pv))}
+        keys = "ABCD" if model.outputs else "AB"
+        record_linearisation(record, model, {k: J[k] for k in keys}, x0, u0, pv, full,
+                             model.output_names)
     out = {"states": [model.state_names[i] for i in ix],
            "inputs": [model.input_names[i] for i in iu], "outputs": ynames,
            "x0": dict(zip(model.state_names, x0.tolist())),

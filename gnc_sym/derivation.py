@@ -602,14 +602,6 @@ def record_step(record, *args, **kwargs):
     return record.add(*args, **kwargs)
 
 
-def is_finite_number(v):
-    """True for a finite real number (helper for values)."""
-    try:
-        return math.isfinite(float(v))
-    except (TypeError, ValueError):
-        return False
-
-
 def _dot_latex(name):
     from sympy.printing.latex import translate
 

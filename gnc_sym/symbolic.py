@@ -625,6 +625,7 @@ def _record_small_angle(record, name, expr, zs, sub, angs, order, first, high, d
         record.add(f"Neglect the product {sympy.sstr(mono)}", eq(lhs, cur),
                    f"assumption: {sympy.sstr(mono)} ≈ 0 (drops {sympy.sstr(t)})",
                    follows="substitution", subs={mono: 0})
-    if sympy.simplify(sympy.sympify(cur) - sympy.sympify(reduced)) != 0:  # pragma: no cover
+    diff = sympy.simplify(sympy.sympify(cur) - sympy.sympify(reduced))
+    if (any(e != 0 for e in diff) if isinstance(diff, sympy.MatrixBase) else diff != 0):
         record.add("Collect the reduced expression", eq(lhs, reduced), "algebra",
                    follows="simplify")

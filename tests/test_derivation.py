@@ -235,3 +235,19 @@ def test_latex_parses_back():
         names = {s.name.replace("{", "").replace("}", ""): s for s in back.free_symbols}
         back = back.subs({s: sp.Symbol(n) for n, s in names.items()})
         assert sp.simplify(back - st.equation.rhs) == 0, st.latex
+
+
+def test_checking_linearisation_record_cross_track():
+    """ẏ_e = U sin(ψ − χ_p), ψ̇ = r, ṙ = (Kδ − r)/T at 0: A = [[0, U, 0], [0, 0, 1], [0, 0, −1/T]],
+    B = [0, 0, K/T] (the exam's 1c, by hand)."""
+    from gnc_sym.checking import linearisation
+    from gnc_sym.models import ship
+
+    m = ship.cross_track()
+    d = Derivation("1c")
+    linearisation(m, [0, 0, 0], [0], p={"T": 20.0, "K": 0.2, "U": 4.0}, record=d)
+    at = {st.statement.split(" at ")[0]: st.value for st in d.steps
+          if st.statement.endswith("at the operating point")}
+    assert at == pytest.approx({"A[y_e, psi]": 4.0, "A[psi, r]": 1.0, "A[r, r]": -1 / 20,
+                                "B[r, delta]": 0.2 / 20})
+    assert d.verify() >= 4
