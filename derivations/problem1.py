@@ -843,10 +843,11 @@ def _answer_1g(p, record=None):
             "signals": [list(s) for s in lb["signals"]]}
 
 
-def _answer_1h(p, f=None, record=None):
-    """1h's answer and the mission run behind it; sets ``p["Delta"]``, ``p["R"]`` to those used."""
+def _answer_1h(p, f=None, record=None, m=None):
+    """1h's answer and the mission run behind it (``m``, if already run for ``p``); sets
+    ``p["Delta"]``, ``p["R"]`` to those used."""
     f = f or _design_1f(p)
-    m = waypoint_mission(p)
+    m = m or waypoint_mission(p)
     if not (math.isclose(m["Kp"], f["Kp"], rel_tol=1e-9) and math.isclose(m["Kd"], f["Kd"],
                                                                          rel_tol=1e-9)):
         raise DesignError(f"1h: the mission's PD gains ({m['Kp']}, {m['Kd']}) differ from 1f's")
@@ -872,12 +873,13 @@ def answer(key, params=None, record=None, data=None):
     """The answer to one sub-question (``"1a"`` … ``"1h"``), as :func:`solve` gives it.
 
     Runs only what ``key`` needs; with ``record`` (a :class:`gnc_sym.derivation.Derivation`)
-    the reasoning writes its steps to it. Returns ``(answer, params)`` (the resolved parameters,
-    with ``Delta`` and ``R`` as the mission chose them for 1h).
+    the reasoning writes its steps to it; ``data`` (a solved result's ``data``: ``mission``)
+    spares 1h its run. Returns ``(answer, params)`` (the resolved parameters, with ``Delta`` and
+    ``R`` as the mission chose them for 1h).
     """
     p = _checked(params)
     if key == "1h":
-        ans, _ = _answer_1h(p, record=record)
+        ans, _ = _answer_1h(p, record=record, m=(data or {}).get("mission"))
     else:
         ans = _ANSWERS[key](p, record=record)
     return ans, p

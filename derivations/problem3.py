@@ -36,7 +36,7 @@ from gnc_sym import estimation as est
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir,
                         resolve_params)
-from gnc_sym.derivation import matrix_eq
+from gnc_sym.derivation import matrix_eq, record_kalman_error
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -208,7 +208,7 @@ def _record_32(record, worst):
     """3b: z₂ = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ by jtimes, then eq. (32) (checked at random points)."""
     import sympy as sp
 
-    from gnc_sym.derivation import matrix_eq
+    from gnc_sym.derivation import matrix_eq, record_kalman_error
     from gnc_sym.symbolic import to_sympy
 
     Th = ca.SX.sym("Theta", 3)
@@ -306,9 +306,10 @@ def _record_ins_gains(record, ins_model, omega0, zeta):
     record.add("The observer (45)-(46): p_hat_dot = v_hat + K1 (z1 - p_hat), v_hat_dot = R z2 + "
                "g_n + K2 (z1 - p_hat); per axis the error has s^2 + K1 s + K2",
                sp.Eq(sp.Function("p")(s), s ** 2 + K1 * s + K2), "gnc_sym.estimation.luenberger")
-    record.add("Gains that place it at s^2 + 2 zeta omega0 s + omega0^2",
-               (sp.Eq(K1, 2 * z * w0), sp.Eq(K2, w0 ** 2)), "coefficient matching, K_i = k_i I_3",
-               value={"K1": 2 * zeta * omega0, "K2": omega0 ** 2})
+    record.add("K1 places the damping: s^2 + 2 zeta omega0 s + omega0^2", sp.Eq(K1, 2 * z * w0),
+               "coefficient of s; K_1 = k_1 I_3", value=2 * zeta * omega0)
+    record.add("K2 places the frequency", sp.Eq(K2, w0 ** 2), "constant coefficient; K_2 = k_2 I_3",
+               value=omega0 ** 2)
 
 
 def _ua_identity(ins_model, n_points=50, seed=5):
@@ -875,7 +876,13 @@ def _record_3f(record, ctx, out):
     P, mods = ctx["P"], ctx["mods"]
     m = mods["ltv_bias"].at(_attitude(P))
     Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
-    c2d(StateSpace(m["A"], m["B"]), H_IMU, Qc=Qc, G=m["E"], record=record)
+    dsys, Qd = c2d(StateSpace(m["A"], m["B"]), H_IMU, Qc=Qc, G=m["E"], record=record)
+    record.add("Frozen at this attitude, with both measurements at every IMU step (an "
+               "illustration of the LTV filter's error dynamics)", None,
+               "R = diag(var_gnss I_3, var_acc I_3)",
+               value={"var_gnss": P["var_gnss"], "var_acc": P["var_acc"]})
+    record_kalman_error(record, dsys.A, m["C"], Qd,
+                        np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
     record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,
                "[F21] Ch. 13", value={"rmse_position": out["rmse_position"]["kf"]
                                       if isinstance(out["rmse_position"], dict) else

@@ -50,7 +50,7 @@ from .errors import GncError
 
 __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
            "record_step", "record_linearisation", "record_lqr", "record_certificate",
-           "record_error_dynamics", "record_c2d"]
+           "record_error_dynamics", "record_c2d", "record_kalman_error"]
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
@@ -279,11 +279,21 @@ def _series_equal(old, new, small, order):
 
 
 def _numeric(e, values):
-    e = sp.sympify(e).subs(values)
+    """``e`` at ``values`` as a complex number or array; expressions of MatrixSymbols are
+    evaluated with numpy (``sympy.lambdify``), never inverted symbolically."""
+    e = sp.sympify(e)
+    free = list(e.free_symbols)
+    if any(isinstance(s, sp.MatrixSymbol) for s in free):
+        missing = [s for s in free if s not in values]
+        if missing:
+            raise ValueError(f"no value for {missing}")
+        fn = sp.lambdify(free, e, modules="numpy")
+        args = [np.array(sp.Matrix(values[s]).evalf(), dtype=float)
+                if isinstance(s, sp.MatrixSymbol) else complex(values[s]) for s in free]
+        return np.asarray(fn(*args), dtype=complex)
+    e = e.subs(values)
     if hasattr(e, "doit"):
         e = e.doit()
-    if isinstance(e, sp.MatrixExpr) and not isinstance(e, sp.MatrixBase):
-        e = e.as_explicit()
     if isinstance(e, sp.MatrixBase):
         return np.array(e.evalf(), dtype=complex)
     return complex(e.evalf())
@@ -789,3 +799,61 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
                "Q_d = Phi F12", sp.Eq(Qs, sp.Matrix(Qd), evaluate=False),
                "Van Loan (1978); F22^T equals the Phi above "
                f"(difference {float(np.abs(F[n:, n:].T - Phi).max()):.2g})", value=Qd)
+
+
+def record_kalman_error(record, Phi, H, Qd, Rd):
+    """Write the error dynamics of a discrete Kalman filter at its steady state, with their
+    Lyapunov certificate.
+
+    The a-priori covariance P solves the discrete Riccati equation
+    P = Φ P Φᵀ − Φ P Hᵀ (H P Hᵀ + R)⁻¹ H P Φᵀ + Q_d (scipy ``solve_discrete_are`` of the dual
+    problem), K = P Hᵀ (H P Hᵀ + R)⁻¹, and the a-posteriori error evolves as
+    e_{k+1} = (I − K H) Φ e_k (+ noise). X ≻ 0 with A_eᵀ X A_e − X = −I (scipy
+    ``solve_discrete_lyapunov``) certifies that the noise-free error decays ([BS01] §5.2;
+    Anderson & Moore, *Optimal Filtering*, 1979, §4.4). Every matrix is a MatrixSymbol whose value
+    is checked against its step's equation.
+
+    Returns
+    -------
+    dict
+        ``P``, ``K``, ``A_e``, ``spectral_radius``, ``X``.
+    """
+    import scipy.linalg as sla
+
+    Phi, H, Qd, Rd = (np.atleast_2d(np.asarray(M, float)) for M in (Phi, H, Qd, Rd))
+    n, m = Phi.shape[0], H.shape[0]
+    P = sla.solve_discrete_are(Phi.T, H.T, Qd, Rd)
+    P = 0.5 * (P + P.T)
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rd)
+    Ae = (np.eye(n) - K @ H) @ Phi
+    rho = float(np.abs(np.linalg.eigvals(Ae)).max())
+    X = sla.solve_discrete_lyapunov(Ae.T, np.eye(n))
+    S = {k: sp.MatrixSymbol(k, *sh) for k, sh in (("Phi", (n, n)), ("H", (m, n)), ("Q_d", (n, n)),
+                                                 ("R", (m, m)), ("P", (n, n)), ("K", (n, m)),
+                                                 ("A_e", (n, n)), ("X", (n, n)))}
+    record.set_values({S["Phi"]: sp.Matrix(Phi), S["H"]: sp.Matrix(H), S["Q_d"]: sp.Matrix(Qd),
+                       S["R"]: sp.Matrix(Rd), S["P"]: sp.Matrix(P), S["K"]: sp.Matrix(K),
+                       S["A_e"]: sp.Matrix(Ae), S["X"]: sp.Matrix(X)})
+    Ph, Hs, Q, R, Ps, Ks, A, Xs = (S[k] for k in ("Phi", "H", "Q_d", "R", "P", "K", "A_e", "X"))
+    inn = (Hs * Ps * Hs.T + R).I
+    record.add("The steady-state a-priori covariance solves the discrete Riccati equation",
+               sp.Eq(sp.ZeroMatrix(n, n), Ph * Ps * Ph.T - Ph * Ps * Hs.T * inn * Hs * Ps * Ph.T + Q - Ps,
+                     evaluate=False),
+               "scipy solve_discrete_are (dual problem)", value=np.zeros((n, n)))
+    record.add("The Kalman gain", sp.Eq(Ks, Ps * Hs.T * inn, evaluate=False),
+               "K = P H^T (H P H^T + R)^-1", value=K)
+    e = sp.MatrixSymbol("e_k", n, 1)
+    record.add("The estimation error after each update", sp.Eq(sp.MatrixSymbol("e_k+1", n, 1),
+                                                              A * e, evaluate=False),
+               "e_{k+1} = (I - K H) Phi e_k + (I - K H) w_k - K v_k")
+    record.add("The error transition matrix", sp.Eq(A, (sp.Identity(n) - Ks * Hs) * Ph, evaluate=False),
+               "A_e = (I - K H) Phi", value=Ae)
+    record.add(f"Its spectral radius is {rho:.6g} < 1: the error decays", None,
+               "eigenvalues of A_e (numpy)", value=rho)
+    record.add("Lyapunov certificate: X > 0 with A_e^T X A_e - X = -I",
+               sp.Eq(sp.ZeroMatrix(n, n), A.T * Xs * A - Xs + sp.Identity(n), evaluate=False),
+               "V = e^T X e decreases by e^T e per step (scipy solve_discrete_lyapunov)",
+               value=np.zeros((n, n)))
+    record.add("The smallest eigenvalue of X is positive", None, "X = X^T > 0",
+               value=float(np.linalg.eigvalsh(0.5 * (X + X.T)).min()))
+    return {"P": P, "K": K, "A_e": Ae, "spectral_radius": rho, "X": X}
