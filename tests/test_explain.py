@@ -138,3 +138,15 @@ def test_cli_refusals(argv, name):
     assert len(err.strip().splitlines()) == 1 and name in err
     if name == "question":
         assert all(q in err for q in QUESTIONS)
+
+
+def test_report_sections_get_the_steps_before_the_answer():
+    from gnc_sym.derivations.explain import with_steps
+
+    md = with_steps("### 1a Steady-state turning\n\nthe answer: R = 573 m\n\n### Other\nx",
+                    {"params": {"U": 5.0, "Delta": None}}, "1")
+    lines = md.splitlines()
+    i, j = lines.index("**Answer**"), lines.index("the answer: R = 573 m")
+    assert lines[0].startswith("### 1a") and "gnc-sym explain 1a" in md and i < j
+    assert md.count("$$") >= 2 and "### Other\nx" in md
+    assert "1. The Nomoto model" in md
