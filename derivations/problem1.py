@@ -585,6 +585,21 @@ def _record_blocks(record, lb):
                        f"inputs {', '.join(bl['inputs']) or '-'}; SymPy view of the block's Model")
     record.add("The signals, connected by name (from block, to block, signal)", None,
                "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]])
+    # the composed loop is the blocks substituted into one another along those signals
+    rows = {n: e for bl in lb["blocks"] for n, e in bl["model"].to_sympy().items()}
+    loop = lb["loop"].to_sympy()
+    dl, pd_ = sp.Symbol("delta"), sp.Symbol("psi_d")
+    rd = sp.Symbol("r_dot")
+    ship_r = record.add("The ship's yaw rate, with the rudder angle as input", sp.Eq(rd, rows["r"]),
+                        "Nomoto block")
+    law = rows["delta"].subs(pd_, rows["psi_d"])
+    record.add("The autopilot's delta with the guidance's psi_d fed in", sp.Eq(dl, law),
+               "substitution along psi_d", follows="substitution", subs={pd_: rows["psi_d"]},
+               ref=record.steps[[st.statement for st in record.steps].index(
+                   "Block pd_autopilot: delta")])
+    record.add("The composed loop's r_dot: delta fed into the ship", sp.Eq(rd, loop["r"]),
+               "substitution along delta (interconnect's loop, checked at random points)",
+               follows="points", subs={dl: law}, ref=ship_r)
 
 
 def _record_mission(record, p, f, m):
