@@ -611,8 +611,24 @@ def _record_mission(record, p, f, m):
                sp.Le((Nk - N) ** 2 + (Ek - E) ** 2, R ** 2),
                "[F21] §12.4; R from the turning ability unless given (ERRATA 11)",
                value=m["acceptance_radius"])
-    record.add("Lookahead LOS on the active leg", sp.Eq(chi_d, chi_p + sp.atan(-y / D)),
-               "chi_d = chi_p + chi_r(y_e) ([F21] Ch. 12)", value=m["lookahead"])
+    from gnc_sym.guidance import los_lookahead, path_errors
+
+    Sx = {n: ca.SX.sym(n) for n in ("N", "E", "N_k", "E_k", "N_k1", "E_k1", "Delta", "y_e", "chi_p")}
+    _s, ye_x, chip_x = path_errors(Sx["N"], Sx["E"], (Sx["N_k"], Sx["E_k"]), (Sx["N_k1"], Sx["E_k1"]))
+    record.add("The cross-track error from the active leg k -> k+1", (
+        sp.Eq(y, to_sympy(ye_x)), sp.Eq(chi_p, to_sympy(chip_x))),
+        "rotation into the path frame ([F21] eq. 12.55; gnc_sym.guidance.path_errors)")
+    law = to_sympy(los_lookahead(Sx["y_e"], Sx["chi_p"], Sx["Delta"]))
+    record.add("Lookahead LOS on the active leg", sp.Eq(chi_d, law),
+               "chi_d = ssa(chi_p + chi_r(y_e)) ([F21] eqs. 12.64, 12.79; gnc_sym.guidance.los_lookahead)")
+    wrap = {fl: 0 for fl in law.atoms(sp.floor)}
+    record.add("With |chi_p + chi_r| < pi the wrapping is the identity", sp.Eq(chi_d, law.subs(wrap)),
+               "chi_d = chi_p + chi_r(y_e), the exam's form", follows="substitution", subs=wrap)
+    record.add(f"At y_e = Delta = {m['lookahead']:.4g} m off the path the ship is steered 45 deg "
+               "towards it", sp.Eq(sp.Symbol("chi_r"), sp.atan(-y / D)), "the lookahead distance "
+               "sets how sharply the ship turns back (chosen from its turning ability, ERRATA 11)",
+               value=-math.pi / 4)
+    record.steps[-1].values = {y: m["lookahead"], D: m["lookahead"]}
     record.add("The heading autopilot of 1f", (sp.Eq(sp.Symbol("Kp"), f["Kp"]),
                                                sp.Eq(sp.Symbol("Kd"), f["Kd"])),
                "pole placement, 1f", value={"Kp": f["Kp"], "Kd": f["Kd"]})
