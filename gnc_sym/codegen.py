@@ -54,6 +54,7 @@ __all__ = [
     "compile_functions",
     "compile_function",
     "compile_source",
+    "library_options",
     "build_library",
     "UnusableLibraryError",
     "last_compile_was_cache_hit",
@@ -62,11 +63,46 @@ __all__ = [
     "example_main_source",
 ]
 
-#: CodeGenerator options used for both the cached libraries and the standalone export.
+#: CodeGenerator options of the standalone export (and the base of :func:`library_options`).
 CODEGEN_OPTIONS = {"with_header": True, "casadi_real": "double"}
 
-#: Optimisation flags used when ``flags`` is not given; ``-fPIC -shared`` are always added.
-DEFAULT_FLAGS = ("-O2",)
+#: Options added for the cached libraries: CasADi's runtime helpers (``casadi_sq``,
+#: ``casadi_sign``, ``casadi_fmin``, ...) emitted ``static inline`` instead of as exported
+#: functions, so that the compiler inlines them into the step rather than calling them through
+#: the PLT (CasADi 3.8 ``CodeGenerator`` options ``static_aux`` and ``inline_aux``; dropped when
+#: the installed CasADi does not know them).
+FAST_OPTIONS = {"static_aux": True, "inline_aux": True}
+
+#: Flags used when ``flags`` is not given; ``-fPIC -shared`` are always added.
+#:
+#: - ``-fno-semantic-interposition``: calls inside the library (driver -> step -> CasADi's
+#:   internal function) are direct and may be inlined, not routed through the PLT in case another
+#:   library interposes the exported symbol (gcc manual, "Optimize Options");
+#: - ``-fno-math-errno``: ``sin``/``cos``/``sqrt`` need not set ``errno``, so gcc may fuse the
+#:   ``sin`` and ``cos`` of one argument into one ``sincos`` call and use the ``sqrtsd``
+#:   instruction; the values are those of the same libm functions, bit for bit;
+#: - ``-ffp-contract=off``: no fused multiply-add contraction where the CPU has FMA (aarch64,
+#:   ``-march=native``), so the bits do not depend on the CPU (what the sweep's workers need).
+#:
+#: None of them changes a floating-point result: the tests compare runs built with these flags
+#: bitwise against runs built with plain ``-O2`` and CasADi's default options.
+DEFAULT_FLAGS = ("-O2", "-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=off")
+
+_LIBRARY_OPTIONS = None
+
+
+def library_options() -> dict:
+    """CodeGenerator options of the cached libraries: :data:`CODEGEN_OPTIONS` plus
+    :data:`FAST_OPTIONS` when the installed CasADi accepts them (checked once per process)."""
+    global _LIBRARY_OPTIONS
+    if _LIBRARY_OPTIONS is None:
+        opts = {**CODEGEN_OPTIONS, **FAST_OPTIONS}
+        try:
+            ca.CodeGenerator("gnc_probe", opts)
+        except RuntimeError:   # an older CasADi: exported helpers, the same numbers
+            opts = dict(CODEGEN_OPTIONS)
+        _LIBRARY_OPTIONS = opts
+    return dict(_LIBRARY_OPTIONS)
 
 #: Flags the standalone Makefile builds with (the contract of ``gnc-sym codegen``).
 STANDALONE_CFLAGS = "-std=c99 -Wall -Wextra -Werror -O2"
@@ -192,8 +228,8 @@ def _as_list(funcs) -> list[ca.Function]:
 
 
 def _generate(funcs: list[ca.Function], name: str, directory: str,
-              options: dict | None = None) -> tuple[Path, Path]:
-    cg = ca.CodeGenerator(name, {**CODEGEN_OPTIONS, **(options or {})})
+              options: dict | None = None, base: dict | None = None) -> tuple[Path, Path]:
+    cg = ca.CodeGenerator(name, {**(CODEGEN_OPTIONS if base is None else base), **(options or {})})
     for f in funcs:
         cg.add(f)
     cg.generate(directory.rstrip("/") + "/")
@@ -417,7 +453,7 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
         Name of the generated C file and prefix of its internal symbols; defaults to
         ``"gnc_" + <first function name>``.
     flags : sequence of str, optional
-        Compiler flags replacing the default ``("-O2",)``; ``-fPIC -shared`` are always added.
+        Compiler flags replacing :data:`DEFAULT_FLAGS`; ``-fPIC -shared`` are always added.
     openmp : bool
         Add ``-fopenmp`` (needed for ``map(M, "openmp")``) and keep libgomp loaded globally.
 
@@ -476,7 +512,7 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
         _fallback(funcs, reason)
         return None
     with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
-        c_path, _ = _generate(funcs, name, tmp, options)
+        c_path, _ = _generate(funcs, name, tmp, options, base=library_options())
         source = c_path.read_bytes()
     if extra_source:
         source += b"\n" + extra_source.encode()
@@ -510,7 +546,7 @@ def compile_source(source, name: str, flags=None, openmp: bool = False, compiler
     name : str
         Base name of the library (a C identifier is safest).
     flags : sequence of str, optional
-        Replaces the default ``("-O2",)``; ``-fPIC -shared`` are always added.
+        Replaces :data:`DEFAULT_FLAGS`; ``-fPIC -shared`` are always added.
     openmp : bool
         Add ``-fopenmp`` and keep libgomp loaded globally (casadi issue #2447).
     compiler : list of str, optional

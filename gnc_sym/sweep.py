@@ -67,11 +67,12 @@ __all__ = ["Uniform", "Normal", "SweepProblem", "SweepResult", "Artefact", "buil
 
 #: The pyproject extra that brings Dask distributed.
 DISTRIBUTED_EXTRA = "distributed"
-#: Flags of the sweep's C: no fused multiply-add contraction (gcc contracts by default where the
-#: CPU has FMA, e.g. aarch64 or -march=native), so that workers of different CPUs give the same
-#: bits. (The same compiler and libm on every worker are still assumed: sin, atan2, ... may
-#: differ in the last bit between C libraries.)
-COMPILE_FLAGS = ("-O2", "-ffp-contract=off")
+#: Flags of the sweep's C, those of every compiled run (:data:`gnc_sym.codegen.DEFAULT_FLAGS`):
+#: among them no fused multiply-add contraction (gcc contracts by default where the CPU has FMA,
+#: e.g. aarch64 or -march=native), so that workers of different CPUs give the same bits. (The
+#: same compiler and libm on every worker are still assumed: sin, atan2, ... may differ in the
+#: last bit between C libraries.)
+COMPILE_FLAGS = codegen.DEFAULT_FLAGS
 #: Most runs per chunk by default (a UAV chunk of 1000 runs of 1500 steps is ~1 s of one core).
 MAX_DEFAULT_CHUNK = 1000
 
@@ -381,7 +382,7 @@ def build_artefact(problem: SweepProblem) -> Artefact:
     out = ca.Function(f"{cname}_out", [xs, ps], [_run_outputs(problem, xs, ps)], ["x", "p"],
                       ["metrics"])
     with tempfile.TemporaryDirectory(prefix="gnc_sym_sweep_") as tmp:
-        cg = ca.CodeGenerator(cname, dict(codegen.CODEGEN_OPTIONS))
+        cg = ca.CodeGenerator(cname, codegen.library_options())
         cg.add(plain)
         cg.add(out)
         cg.generate(tmp + "/")

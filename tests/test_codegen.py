@@ -1,5 +1,6 @@
 """Tests of gnc_sym.codegen: compiled C equals the VM, caching, VM fallback, standalone export."""
 
+import ctypes
 import math
 import shutil
 import subprocess
@@ -179,3 +180,35 @@ def test_example_main_source_checks_argument_count():
     f = demo_function("demo_args")
     with pytest.raises(ValueError):
         codegen.example_main_source(f, "demo", ["x", "y", "v0"])  # v only partly covered
+
+
+@needs_cc
+def test_library_helpers_are_static_and_the_numbers_unchanged():
+    """CasADi's runtime helpers (here casadi_sq and casadi_sign) are compiled ``static inline``
+    into the cached library (not exported: no PLT call per use) and the DEFAULT_FLAGS build gives
+    the same bits as a plain -O2 build with CasADi's default options, on values where the sign,
+    the square, sin/cos of one argument and floor all matter."""
+    x = ca.SX.sym("x", 3)
+    y = ca.vertcat(ca.sign(x[0]) * x[1] ** 2, ca.sin(x[2]) * ca.cos(x[2]) + ca.floor(x[0]),
+                   ca.cos(x[2] + x[1]) - ca.sin(x[2] + x[1]) ** 2)
+    f = ca.Function("helpers_fast", [x], [y], ["x"], ["y"])
+    lib = codegen.build_library([f], name="gnc_helpers_fast")
+    handle = ctypes.CDLL(str(lib))
+    assert hasattr(handle, "helpers_fast")
+    if "static_aux" in codegen.library_options():
+        assert not hasattr(handle, "gnc_helpers_fast_sq")
+        assert not hasattr(handle, "gnc_helpers_fast_sign")
+    g = ca.Function("helpers_plain", [x], [y], ["x"], ["y"])
+    plain = codegen.build_library([g], name="gnc_helpers_plain", flags=["-O2"],
+                                  options={"static_aux": False, "inline_aux": False}
+                                  if "static_aux" in codegen.library_options() else None)
+    assert hasattr(ctypes.CDLL(str(plain)), "gnc_helpers_plain_sq")   # exported by default
+    fast = ca.external("helpers_fast", str(lib))
+    slow = ca.external("helpers_plain", str(plain))
+    rng = np.random.default_rng(7)
+    for v in rng.uniform(-40, 40, size=(200, 3)).tolist() + [[0.0, -0.0, 1e300], [-3.5, 2, -0.0]]:
+        a, b = np.array(fast(v)).ravel(), np.array(slow(v)).ravel()
+        assert a.tobytes() == b.tobytes()
+        exact = [np.sign(v[0]) * v[1] ** 2, math.sin(v[2]) * math.cos(v[2]) + math.floor(v[0]),
+                 math.cos(v[2] + v[1]) - math.sin(v[2] + v[1]) ** 2]
+        np.testing.assert_allclose(a, exact, rtol=1e-12, atol=1e-12)
