@@ -540,6 +540,8 @@ def _evaluate(fn: ca.Function, args: list) -> np.ndarray:
 
 
 def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, dt) -> None:
+    """Raise :class:`SimulationError` at the first NaN/Inf of a finished run (the VM's path; the
+    C driver scans as it writes): the output of step k comes before state row k + 1."""
     bad_rows = ~np.all(np.isfinite(x), axis=1)
     k_x = int(np.argmax(bad_rows)) if bad_rows.any() else None
     k_o, out_name = None, None
@@ -550,15 +552,23 @@ def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, d
             k_o, out_name = int(np.argmax(rows)), n
     if k_x is None and k_o is None:
         return
-    unit = "s" if dt is not None else "(steps)"
     if k_o is not None and (k_x is None or k_o < k_x):  # output of step k_o is non-finite
-        raise SimulationError(
-            f"simulation produced NaN/Inf in output '{out_name}' during step {k_o} "
-            f"(t = {t[k_o]:.6g} {unit})")
-    states = [names[i] for i in np.flatnonzero(~np.isfinite(x[k_x]))]
-    what = "NaN" if np.isnan(x[k_x]).any() else "Inf"
+        _nonfinite_output(out_name, k_o, t, dt)
+    _nonfinite_state(x, k_x, t, names, dt)
+
+
+def _nonfinite_output(name: str, k: int, t: np.ndarray, dt) -> None:
+    unit = "s" if dt is not None else "(steps)"
+    raise SimulationError(f"simulation produced NaN/Inf in output '{name}' during step {k} "
+                          f"(t = {t[k]:.6g} {unit})")
+
+
+def _nonfinite_state(x: np.ndarray, k: int, t: np.ndarray, names: list, dt) -> None:
+    unit = "s" if dt is not None else "(steps)"
+    states = [names[i] for i in np.flatnonzero(~np.isfinite(x[k]))]
+    what = "NaN" if np.isnan(x[k]).any() else "Inf"
     raise SimulationError(
-        f"simulation produced {what} at step {k_x} (t = {t[k_x]:.6g} {unit}) in state(s) "
+        f"simulation produced {what} at step {k} (t = {t[k]:.6g} {unit}) in state(s) "
         f"{', '.join(states)}")
 
 
@@ -607,13 +617,18 @@ def _dense_step(step: ca.Function) -> ca.Function:
 
 
 def _driver_source(step: ca.Function, prefix: str) -> str:
-    """C99 text of ``<prefix>_run`` and ``<prefix>_mc`` calling the generated ``step``.
+    """C99 text of ``<prefix>_traj`` and ``<prefix>_mc`` calling the generated ``step``.
 
-    ``<prefix>_run(N, x0, a1, s1, a2, s2, Y)``: for k = 0..N-1, the step is called with x_k and
-    input i >= 1 read at ``a_i + k*s_i`` (stride 0: a constant such as the parameters, stride n:
-    one column per step); its outputs are written into row k of ``Y`` (row = [x_{k+1}, y_k...]),
-    and x_{k+1} is read back from that row for the next step. Returns 0, or 1 + k when step k
-    failed. No allocation: the work vectors are arrays of the sizes CasADi reports.
+    ``<prefix>_traj(N, a1, s1, a2, s2, X, O, check, bad)``: for k = 0..N-1, the step is called
+    with x_k read from row k of ``X`` (row 0 is x_0, filled by the caller) and input i >= 1 read
+    at ``a_i + k*s_i`` (stride 0: a constant such as the parameters, stride n: one column per
+    step); x_{k+1} is written straight into row k+1 of ``X`` ((N+1) by nx) and further output i
+    into row k of ``O[i-1]`` (N by nnz_i): the arrays the caller returns, nothing is copied after
+    the run. With ``check``, the values of each step are scanned for NaN/Inf as they are written
+    (the sum of ``v * 0`` is 0 exactly when every v is finite) and the run stops at the first
+    non-finite value: ``bad = {k, i}`` with i the output of step k, or ``{k, 0}`` for state row
+    k (x_0 is row 0); the return value is then 2. Returns 0, or 1 with ``bad[0] = k`` when the
+    step failed at step k. No allocation: the work vectors are arrays of the sizes CasADi reports.
 
     ``<prefix>_mc(M, N, X0, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR)``: M independent runs
     (``#pragma omp parallel for`` when compiled with -fopenmp), run j reading input i at
@@ -634,7 +649,12 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
     set_args = "".join(f"    arg[{i}] = a{i} ? a{i} + k * s{i} : 0;\n" for i in range(1, nin))
     set_args_mc = "".join(f"      arg[{i}] = a{i} ? a{i} + j * r{i} + k * s{i} : 0;\n"
                           for i in range(1, nin))
-    set_res = "".join(f"    res[{i}] = row + {offs[i]};\n" for i in range(nout))
+    outs = [(i, step.nnz_out(i)) for i in range(1, nout) if step.nnz_out(i) > 0]
+    set_res_traj = "".join(f"    res[{i}] = O[{i - 1}] + k * {n};\n" for i, n in outs)
+    scan_traj = "".join(f"      for (i = 0; i < {n}; ++i) acc += res[{i}][i] * 0.0;\n"
+                        for i, n in outs)
+    find_out = "".join(f"        for (i = 0; i < {n}; ++i) if (res[{i}][i] * 0.0 != 0.0) "
+                       f"{{ bad[0] = k; bad[1] = {i}; return 2; }}\n" for i, n in outs)
     set_res_mc = "      res[0] = xn;\n" + "".join(f"      res[{i}] = 0;\n" for i in range(1, nout))
     # stored outputs: every further output into yb (its rows as in Y, less the state)
     set_res_out = "".join(f"        res[{i}] = yb + {offs[i] - nx};\n" for i in range(1, nout))
@@ -642,27 +662,38 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
 /* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
 #define {prefix}_NX {nx}
 #define {prefix}_NY {ny}
-int {prefix}_run(long long N, const double* x0, {extra_in}, double* Y) {{
+CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
+                                       double* const* O, int check, long long* bad) {{
   const casadi_real* arg[{sz[0]}];
   casadi_real* res[{sz[1]}];
   casadi_int iw[{sz[2]}];
   casadi_real w[{sz[3]}];
-  const double* x = x0;
   long long k;
   int i;
+  double acc = 0.0;
   for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
   for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
-  (void)a2; (void)s2; (void)a1; (void)s1;
+  (void)a2; (void)s2; (void)a1; (void)s1; (void)O;
+  if (check) {{
+    for (i = 0; i < {nx}; ++i) acc += X[i] * 0.0;
+    if (acc != 0.0) {{ bad[0] = 0; bad[1] = 0; return 2; }}
+  }}
   for (k = 0; k < N; ++k) {{
-    double* row = Y + k * {ny};
-    arg[0] = x;
-{set_args}{set_res}    if ({f}(arg, res, iw, w, 0)) return (int)(1 + (k < 2147483646 ? k : 2147483646));
-    x = row;
+    arg[0] = X + k * {nx};
+    res[0] = X + (k + 1) * {nx};
+{set_args}{set_res_traj}    if ({f}(arg, res, iw, w, 0)) {{ bad[0] = k; return 1; }}
+    if (check) {{
+      for (i = 0; i < {nx}; ++i) acc += res[0][i] * 0.0;
+{scan_traj}      if (acc != 0.0) {{  /* the outputs of step k come before state row k + 1 */
+{find_out}        bad[0] = k + 1; bad[1] = 0; return 2;
+      }}
+    }}
   }}
   return 0;
 }}
 
-int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
+CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0, {mc_in},
+                                     double* XF,
                 long long nrows, const long long* rows, double* TR,
                 long long norows, const long long* orows, double* TO) {{
   long long j;
@@ -705,8 +736,8 @@ int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
 class CompiledRun:
     """A step compiled once with a C driver loop: N, x0, inputs and parameters are run-time values.
 
-    Built by :func:`compile_run`; :meth:`run` and :meth:`mc` call the driver through ctypes on
-    numpy buffers (no copy of the trajectory, no CasADi call per step). One library per step
+    Built by :func:`compile_run`; :meth:`trajectory` and :meth:`mc` call the driver through
+    ctypes on the numpy arrays they return (no copy of the trajectory, no CasADi call per step). One library per step
     structure, cached on disk by :func:`gnc_sym.codegen.build_library`: another N, x0 or
     parameter vector never generates or compiles again.
     """
@@ -715,9 +746,10 @@ class CompiledRun:
         self.step, self.library, self.openmp = step, Path(lib), openmp
         self._lib = ctypes.CDLL(str(lib))
         ll, P = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
-        self._run = getattr(self._lib, f"{prefix}_run")
-        self._run.restype = ctypes.c_int
-        self._run.argtypes = [ll, P, P, ll, P, ll, P]
+        self._traj = getattr(self._lib, f"{prefix}_traj")
+        self._traj.restype = ctypes.c_int
+        self._traj.argtypes = [ll, P, ll, P, ll, P, ctypes.POINTER(P), ctypes.c_int,
+                               ctypes.POINTER(ll)]
         self._mc = getattr(self._lib, f"{prefix}_mc")
         self._mc.restype = ctypes.c_int
         self._mc.argtypes = [ll, ll, P, P, ll, ll, P, ll, ll, P, ll,
@@ -741,15 +773,38 @@ class CompiledRun:
             out.append((a, s, r))
         return out
 
-    def run(self, N: int, x0, inputs=()) -> np.ndarray:
-        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)]."""
-        x0 = np.ascontiguousarray(x0, dtype=float)
-        Y = np.empty((N, self.ny))
+    def trajectory(self, N: int, x0, inputs=(), check_finite: bool = True) -> tuple:
+        """Run N steps into the result arrays: ``(X, outputs, bad)``.
+
+        ``X`` has shape (N+1, nx) (row 0 is ``x0``, row k the state after k steps) and
+        ``outputs[i-1]`` shape (N, nnz_i) (row k: further output i of step k); the driver writes
+        them in place, nothing is stacked or copied afterwards. ``inputs`` = [(array, stride)]
+        for step inputs 1 and 2. ``bad`` is ``None``, or, with ``check_finite``, where the run
+        stopped at the first NaN/Inf: ``(k, 0)`` for state row k, ``(k, i)`` for output i of
+        step k (rows after it are not computed).
+        """
+        X = np.empty((N + 1, self.nx))
+        X[0] = np.asarray(x0, dtype=float).reshape(-1)
+        step = self.step
+        outs = [np.empty((N, step.nnz_out(i))) for i in range(1, step.n_out())]
+        P = ctypes.POINTER(ctypes.c_double)
+        optr = (P * max(1, len(outs)))(*[self._ptr(o) for o in outs])
+        bad = (ctypes.c_longlong * 2)(0, 0)
         (a1, s1, _), (a2, s2, _) = self._inputs([(a, s, 0) for a, s in inputs])
-        rc = self._run(N, self._ptr(x0), self._ptr(a1), s1, self._ptr(a2), s2, self._ptr(Y))
-        if rc:
-            raise SimulationError(f"{self.step.name()} failed in step {rc - 1}")
-        return Y
+        rc = self._traj(N, self._ptr(a1), s1, self._ptr(a2), s2, self._ptr(X), optr,
+                        int(bool(check_finite)), bad)
+        if rc == 1:
+            raise SimulationError(f"{step.name()} failed in step {bad[0]}")
+        return X, outs, ((int(bad[0]), int(bad[1])) if rc == 2 else None)
+
+    def run(self, N: int, x0, inputs=()) -> np.ndarray:
+        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)].
+
+        The layout of :func:`_sim_function` (the VM's), stacked from :meth:`trajectory` (a copy;
+        :meth:`trajectory` is what :func:`simulate` calls). No NaN/Inf check.
+        """
+        X, outs, _ = self.trajectory(N, x0, inputs, check_finite=False)
+        return np.hstack([X[1:], *outs]) if outs else X[1:].copy()
 
     def mc(self, M: int, N: int, X0, inputs=(), rows=(), out_rows=()) -> tuple:
         """(XF (M, nx), TR (M, N+1, len(rows)) or None, TO (M, N, len(out_rows)) or None).
@@ -791,7 +846,7 @@ def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
     prefix = f"gnc_{dense.name()}"
     lib = codegen.build_library([dense], name=prefix, openmp=openmp,
                                 extra_source=_driver_source(dense, prefix),
-                                symbols=[f"{prefix}_run", f"{prefix}_mc"])
+                                symbols=[f"{prefix}_traj", f"{prefix}_mc"])
     if lib is None:   # no compiler or no usable library: warned once, the VM runs
         return None
     run = CompiledRun(dense, lib, prefix, openmp)
@@ -971,7 +1026,7 @@ def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
     if Y is not None and step.output_names:
         Y = np.asarray(Y).reshape(N, -1)
         for i, n in enumerate(step.output_names):
-            res.outputs[n] = Y[:, i].copy()
+            res.outputs[n] = Y[:, i]   # a column of the array the driver wrote
     for i, n in enumerate(step.input_names):
         res.outputs.setdefault(n, U[:, i].copy())
     res.params = dict(zip(step.param_names, pv.tolist()))
@@ -1051,32 +1106,43 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         args.append(_column(params, step.nnz_in(p_idx), "params") if params is not None
                     else np.zeros(0))
     run = compile_run(step) if backend == "c" else None
+    t = np.arange(N + 1) * (dt if dt is not None else 1.0)
     if run is not None:  # compiled once per step: N, x0, inputs and parameters at run time
         per = {}
         if u_idx is not None:
             per[u_idx] = (np.ascontiguousarray(args[1].T), step.nnz_in(u_idx))
         if p_idx is not None:
             per[p_idx] = (args[-1], 0)
-        Y = run.run(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
+        # the driver writes x and every output into the arrays returned and stops at the first
+        # NaN/Inf it meets (the scan is fused into the loop)
+        x, flat, bad = run.trajectory(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
+        if bad is not None:
+            k, i = bad
+            if i:
+                _nonfinite_output(step.name_out(i), k, t, dt)
+            _nonfinite_state(x, k, t, names, dt)
         used = "c"
     else:
         key = ("sim", hash(step), N, u_idx, p_idx)
         _, _sim, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, "vm")))
         Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
         used = "vm"
-    x = np.vstack([x0[None, :], Y[:, :nx]])
-    outputs, off = {}, nx
-    for i in range(1, step.n_out()):
+        x = np.vstack([x0[None, :], Y[:, :nx]])
+        flat, off = [], nx
+        for i in range(1, step.n_out()):
+            n = step.numel_out(i)   # densified
+            flat.append(Y[:, off:off + n])
+            off += n
+    outputs = {}
+    for i, arr in zip(range(1, step.n_out()), flat):
         r, c = step.size_out(i)
-        arr = Y[:, off:off + r * c].reshape(N, c, r).transpose(0, 2, 1).copy()  # (N, r, c)
-        off += r * c
         if c == 1:
-            arr = arr[:, :, 0]
-            if r == 1:
-                arr = arr[:, 0]
+            arr = arr.reshape(N) if r == 1 else arr   # views: nothing copied
+        else:   # (N, r, c) from column-major rows
+            arr = np.ascontiguousarray(arr.reshape(N, c, r).transpose(0, 2, 1))
         outputs[step.name_out(i)] = arr
-    t = np.arange(N + 1) * (dt if dt is not None else 1.0)
-    _first_nonfinite(x, t, names, outputs, dt)
+    if run is None:
+        _first_nonfinite(x, t, names, outputs, dt)
     return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)
 
 

@@ -164,6 +164,43 @@ def test_nan_reports_step_time_and_state(backend):
     assert np.all(np.isfinite(ok.x))
 
 
+@pytest.mark.parametrize("backend", ["vm", pytest.param("c", marks=needs_cc)])
+def test_nan_in_an_output_is_reported_before_the_state_it_precedes(backend):
+    """x_{k+1} = x_k - 1 (xdot = -10, h = 0.1, exact under RK4) from 5.5 and y_k = sqrt(x_k):
+    x_6 = -0.5 is finite but y_6 = sqrt(-0.5) is NaN, so the run fails during step 6, t = 0.6 s,
+    naming the output; from a non-finite x0 it fails at step 0 (the C driver scans as it writes,
+    the VM after the run: the same messages)."""
+    x = ca.SX.sym("x")
+    f = ca.Function("fall", [x], [ca.SX(-10.0)], ["x"], ["xdot"])
+    rk = sm.rk4_step(f, 0.1)
+    step = ca.Function("fall_y", [x], [rk(x), ca.sqrt(x)], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"output 'y' during step 6 \(t = 0\.6 s\)"):
+        sm.simulate(step, [5.5], 40, h=0.1, backend=backend)
+    ok = sm.simulate(step, [5.5], 6, h=0.1, backend=backend)   # steps 0..5: all finite
+    np.testing.assert_allclose(ok.outputs["y"], np.sqrt(5.5 - np.arange(6)), rtol=1e-15)
+    with pytest.raises(SimulationError, match=r"NaN at step 0 \(t = 0 s\) in state\(s\) x"):
+        sm.simulate(step, [np.nan], 3, h=0.1, backend=backend)
+
+
+@needs_cc
+def test_compiled_ship_loop_is_bitwise_the_vm_run():
+    """The generated C (static inlined helpers, -fno-semantic-interposition -fno-math-errno
+    -ffp-contract=off, the driver writing the result arrays and scanning them) gives the CasADi
+    VM's numbers bit for bit: every state and the rudder of the ship-waypoints mission, past
+    waypoint switches (floor, comparisons, atan, four sin/cos pairs per step)."""
+    from gnc_sym.derivations import ship_scenarios as sc
+
+    P = sc._resolve(None)
+    wpm = sc._waypoint_manager(P)
+    step = sc.closed_loop_step(wpm, P["h"])
+    x0 = dict(zip(sc.STATE_NAMES, sc._x0(wpm)))
+    c = sm.simulate(step, x0, 6000, params=sc._loop_params(P), backend="c")
+    vm = sm.simulate(step, x0, 6000, params=sc._loop_params(P), backend="vm")
+    assert c.backend == "c" and vm.backend == "vm"
+    assert c.x[-1, 4] > c.x[0, 4]            # a waypoint switch happened
+    assert np.array_equal(c.x, vm.x) and np.array_equal(c["delta"], vm["delta"])
+
+
 def test_simulate_argument_checks():
     step = sm.rk4_step(pendulum(), 0.1)
     with pytest.raises(ParameterError, match="params"):
