@@ -35,7 +35,6 @@ import numpy as np
 
 from gnc_sym import codegen, simulate as sim
 from gnc_sym.control import pd_heading
-from gnc_sym.design import omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, GncError, ParameterError
 from gnc_sym.guidance import WaypointManager, los_lookahead, path_errors
 from gnc_sym.io import (check_output_file, check_ranges, prepare_out_dir, resolve_params,
@@ -101,6 +100,8 @@ def pd_gains(T, K, zeta, omega_b):
         When the design needs derivative feedback of the wrong sign (2ζω_n T < 1, e.g. ζ = 0.1
         for the exam's ship, ERRATA 8), naming zeta.
     """
+    from gnc_sym.design import omega_n_from_bandwidth   # scipy.optimize: only when designing
+
     omega_n = float(omega_n_from_bandwidth(zeta, omega_b))
     Kp, Kd = ship.nomoto_pd_gains(T, K, zeta, omega_n)
     return omega_n, Kp, Kd

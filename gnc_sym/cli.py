@@ -75,18 +75,95 @@ def problem_module(n):
 
 def _registries(attr, prefix=""):
     """Merge ``attr`` dicts (SCENARIOS, CODEGEN, COMMANDS) of the derivations modules that have one
-    (only the modules whose name starts with ``prefix``)."""
+    (only the modules whose name starts with ``prefix``). Imports every such module; to find one
+    entry by name use :func:`_lookup`, which imports only the module that declares it."""
+    out = {}
+    for name in _registry_modules(attr, prefix):
+        mod = importlib.import_module(f"gnc_sym.derivations.{name}")
+        out.update(getattr(mod, attr, {}) or {})
+    return out
+
+
+def _registry_modules(attr, prefix=""):
+    """Names of the derivations modules (starting with ``prefix``) that may define ``attr``: those
+    whose source has a line starting with ``<attr> =`` (a module without one defines no registry;
+    the source is read as text, nothing is imported)."""
     import pkgutil
 
     import gnc_sym.derivations as d
 
-    out = {}
+    out = []
     for info in pkgutil.iter_modules(d.__path__):
         if not info.name.startswith(prefix):
             continue
-        mod = importlib.import_module(f"gnc_sym.derivations.{info.name}")
-        out.update(getattr(mod, attr, {}) or {})
+        text = _module_text(d.__path__, info.name)
+        if text is None or f"\n{attr} =" in text or text.startswith(f"{attr} ="):
+            out.append(info.name)
     return out
+
+
+def _module_text(paths, name):
+    for base in paths:
+        path = os.path.join(base, f"{name}.py")
+        if os.path.exists(path):
+            with open(path, encoding="utf-8") as fh:
+                return fh.read()
+    return None   # not a plain source file (a package, a compiled module): import it to know
+
+
+def _declared_keys(text, attr):
+    """The string keys of a top-level ``<attr> = {"name": ..., ...}`` dict literal in module
+    source ``text`` (parsed with :mod:`ast`, not executed), or ``None`` when it is not one."""
+    import ast
+
+    start = text.find(f"\n{attr} =") + 1 if not text.startswith(f"{attr} =") else 0
+    lines = text[start:].splitlines()
+    stmt = [lines[0]]
+    for line in lines[1:]:   # the statement's continuation lines are indented or close it
+        if line[:1] in (" ", "\t", "}", ")", "]") or not line.strip():
+            stmt.append(line)
+        else:
+            break
+    try:
+        node = ast.parse("\n".join(stmt)).body[0]
+    except (SyntaxError, IndexError):
+        return None
+    if not (isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict)):
+        return None
+    keys = [k.value if isinstance(k, ast.Constant) and isinstance(k.value, str) else None
+            for k in node.value.keys]
+    return None if None in keys else keys
+
+
+def _registry_index(attr, prefix=""):
+    """``{entry name: module name}`` of the ``attr`` registries, read from the modules' source
+    (:func:`_declared_keys`); a module whose registry is not a literal dict is imported instead."""
+    import gnc_sym.derivations as d
+
+    index = {}
+    for name in _registry_modules(attr, prefix):
+        text = _module_text(d.__path__, name)
+        keys = _declared_keys(text, attr) if text is not None else None
+        if keys is None:
+            mod = importlib.import_module(f"gnc_sym.derivations.{name}")
+            keys = list(getattr(mod, attr, {}) or {})
+        for k in keys:
+            index.setdefault(k, name)
+    return index
+
+
+def _lookup(attr, name, prefix=""):
+    """Entry ``name`` of the ``attr`` registries, importing only the module that declares it
+    (so that ``gnc-sym simulate ship-waypoints`` imports neither SymPy nor the FMU code); an
+    unknown name is a ParameterError listing the known ones."""
+    index = _registry_index(attr, prefix)
+    if name not in index:
+        raise ParameterError("scenario", f"must be one of {', '.join(sorted(index))}", name)
+    mod = importlib.import_module(f"gnc_sym.derivations.{index[name]}")
+    registry = getattr(mod, attr, {}) or {}
+    if name not in registry:   # declared in the text but not kept at import: look everywhere
+        return _scenario(name, _registries(attr, prefix))
+    return registry[name]
 
 
 def parse_sets(items):
@@ -194,7 +271,7 @@ def _check_steps(sc, steps, name):
 
 def cmd_simulate(args):
     """``gnc-sym simulate SCENARIO``: run a closed loop; CSV with ``--out``, PNGs with ``--plots``."""
-    sc = _scenario(args.scenario, _registries("SCENARIOS"))
+    sc = _lookup("SCENARIOS", args.scenario)
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
     _check_steps(sc, args.steps, args.scenario)
@@ -216,7 +293,7 @@ def cmd_simulate(args):
 
 def cmd_codegen(args):
     """``gnc-sym codegen TARGET --out DIR``: standalone C of a control law (refuses a non-empty DIR)."""
-    fn = _scenario(args.target, _registries("CODEGEN"))
+    fn = _lookup("CODEGEN", args.target)
     files = fn(args.out, force=args.force)
     for f in files:
         print(f)
@@ -227,7 +304,8 @@ def cmd_bench(args):
     """``gnc-sym bench``: each scenario as generated C, CasADi VM and numpy loop, in one run."""
     from .io import to_jsonable
 
-    scen = _registries("SCENARIOS")
+    scen = ({args.scenario: _lookup("SCENARIOS", args.scenario)} if args.scenario
+            else _registries("SCENARIOS"))
     names = [args.scenario] if args.scenario else sorted(
         n for n, s in scen.items() if hasattr(s, "bench"))
     if args.steps is not None and args.steps <= 0:

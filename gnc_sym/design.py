@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.optimize import brentq
 
 from .errors import DesignError
 from .linear import _2d, is_stabilisable
@@ -199,4 +198,6 @@ def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=None):
     if len(idx) == 0:
         raise DesignError("bandwidth: |H| never crosses the drop level")
     i = idx[0]
+    from scipy.optimize import brentq   # imported where used: a simulation start needs none
+
     return brentq(g, w[i], w[i + 1], xtol=1e-14, rtol=1e-14)

@@ -17,6 +17,7 @@ import contextlib
 import math
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,7 @@ def to_jsonable(obj):
     ``null``, and in a dict ``"<key>": null`` gets ``"<key>_reason"`` beside it (the producer's
     own reason when it gave one, else what the value was, e.g. "+infinite: no finite value exists").
     """
-    import sympy
+    sympy = sys.modules.get("sympy")   # a SymPy object exists only once SymPy is imported
 
     if isinstance(obj, dict):
         out = {}
@@ -84,7 +85,7 @@ def to_jsonable(obj):
     if isinstance(obj, (float, np.floating)):
         v = float(obj)
         return v if math.isfinite(v) else None
-    if isinstance(obj, sympy.Basic):
+    if sympy is not None and isinstance(obj, sympy.Basic):
         if isinstance(obj, sympy.Matrix) or getattr(obj, "is_Matrix", False):
             return [[to_jsonable(e) for e in obj.row(i)] for i in range(obj.rows)]
         if obj.is_number and obj.is_real and not obj.free_symbols:

@@ -1,0 +1,55 @@
+"""A command imports only what it uses: the module set of a run, not its time (the machine is noisy).
+
+``gnc-sym simulate ship-waypoints`` finds its scenario by reading the registries' source
+(gnc_sym.cli._lookup) and imports only the ship module: no SymPy, no FMU code, no scipy.optimize,
+no plotting, no cvxpy, no other derivation."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from gnc_sym import cli, codegen
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+_PROBE = """
+import json, sys
+from gnc_sym import cli
+status = cli.main(sys.argv[1:])
+print(json.dumps({"status": status, "modules": sorted(sys.modules)}))
+"""
+
+
+def _modules(args, cache):
+    env = dict(os.environ, GNC_SYM_CACHE=str(cache), MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["status"] == 0
+    return set(out["modules"])
+
+
+@needs_cc
+def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_optimize(cache):
+    mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json", "--quiet"], cache)
+    assert "gnc_sym.derivations.ship_scenarios" in mods and "casadi" in mods
+    for heavy in ("sympy", "gnc_sym.fmu", "gnc_sym.symbolic", "scipy.optimize", "matplotlib",
+                  "cvxpy", "gnc_sym.sweep", "gnc_sym.derivations.problem1",
+                  "gnc_sym.derivations.problem2", "gnc_sym.derivations.mariner",
+                  "gnc_sym.derivations.fmu_bench"):
+        assert heavy not in mods, heavy
+
+
+def test_registry_index_reads_every_scenario_without_importing_it():
+    """The index read from the source names the same entries as importing every module."""
+    for attr in ("SCENARIOS", "CODEGEN"):
+        index = cli._registry_index(attr)
+        assert sorted(index) == sorted(cli._registries(attr))
+    assert cli._registry_index("SCENARIOS")["ship-waypoints"] == "ship_scenarios"
+    assert cli._declared_keys('X = 1\nSCENARIOS = {"a": f(1,\n  2), "b": g}\nY = 2\n',
+                              "SCENARIOS") == ["a", "b"]
+    assert cli._declared_keys("SCENARIOS = make()\n", "SCENARIOS") is None
+    assert cli._declared_keys("SCENARIOS = {NAME: f}\n", "SCENARIOS") is None
