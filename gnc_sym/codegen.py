@@ -39,7 +39,6 @@ from pathlib import Path
 import casadi as ca
 
 from gnc_sym.errors import GncError
-from gnc_sym.io import prepare_out_dir, replace_tree, staging_dir
 
 __all__ = [
     "CodegenFallbackWarning",
@@ -656,6 +655,10 @@ def export_standalone(funcs, out_dir, name: str, example_c: str, force: bool = F
         The files are written into a hidden folder beside ``out_dir`` and moved in when all are
         complete (:func:`gnc_sym.io.replace_tree`).
     """
+    # gnc_sym.io (and through it gnc_sym.model) only here: codegen itself sits below the model
+    # layer, so codegen -> io -> model -> simulate -> codegen is no import circle
+    from gnc_sym.io import prepare_out_dir, replace_tree, staging_dir
+
     funcs = _as_list(funcs)
     _check_c_name(name)
     out = prepare_out_dir(out_dir, force=force, create=False)

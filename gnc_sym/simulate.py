@@ -41,7 +41,7 @@ from gnc_sym.errors import ParameterError, SimulationError
 from gnc_sym.io import atomic_path
 
 __all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
-           "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun"]
+           "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun", "bind_mc"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -616,7 +616,7 @@ def _dense_step(step: ca.Function) -> ca.Function:
                        step.name_in(), step.name_out())
 
 
-def _driver_source(step: ca.Function, prefix: str) -> str:
+def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = None) -> str:
     """C99 text of ``<prefix>_traj`` and ``<prefix>_mc`` calling the generated ``step``.
 
     ``<prefix>_traj(N, a1, s1, a2, s2, X, O, check, bad)``: for k = 0..N-1, the step is called
@@ -630,10 +630,17 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
     k (x_0 is row 0); the return value is then 2. Returns 0, or 1 with ``bad[0] = k`` when the
     step failed at step k. No allocation: the work vectors are arrays of the sizes CasADi reports.
 
-    ``<prefix>_mc(M, N, X0, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR)``: M independent runs
-    (``#pragma omp parallel for`` when compiled with -fopenmp), run j reading input i at
-    ``a_i + j*r_i + k*s_i``, final states into ``XF`` (M rows), and the states listed in ``rows``
-    at every step into ``TR`` (M by (N+1) by nrows).
+    ``<prefix>_mc(M, N, X0, x0_stride, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR, norows,
+    orows, TO, OUT, FLAG, threads)``: M independent runs (``#pragma omp parallel for``, static
+    schedule, over ``threads`` threads or OpenMP's default when 0, when compiled with -fopenmp),
+    run j starting from ``X0 + j*x0_stride`` (stride 0: one shared x0) and reading input i at
+    ``a_i + j*r_i + k*s_i``; final states into ``XF`` (M rows, if given), the states listed in
+    ``rows`` at every step into ``TR`` (M by (N+1) by nrows), the stored outputs ``orows`` into
+    ``TO``, and, when ``out`` (a Function ``(x_N, p) -> metrics`` generated in the same file) is
+    given, ``out(x_N, p_j)`` into ``OUT + j*nnz`` (the sweep's metrics); ``FLAG[j]`` (if given)
+    is run j's return code. Each thread's work arrays and state buffers live on its own stack;
+    a run writes only its own rows. This one driver serves :func:`simulate`,
+    :func:`monte_carlo` and :mod:`gnc_sym.sweep`.
     """
     f = step.name()
     nx, nin, nout = step.nnz_in(0), step.n_in(), step.n_out()
@@ -658,8 +665,23 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
     set_res_mc = "      res[0] = xn;\n" + "".join(f"      res[{i}] = 0;\n" for i in range(1, nout))
     # stored outputs: every further output into yb (its rows as in Y, less the state)
     set_res_out = "".join(f"        res[{i}] = yb + {offs[i] - nx};\n" for i in range(1, nout))
+    call_out = ""
+    if out is not None:   # metrics of the final state and the run's parameters (last input)
+        if nin < 2:
+            raise ValueError(f"{f}: metrics need a step (x, p) -> x_next")
+        pi = nin - 1
+        sz = [max(v, max(1, int(w))) for v, w in
+              zip(sz, (out.sz_arg(), out.sz_res(), out.sz_iw(), out.sz_w()))]
+        call_out = (f"    if (OUT && !rc) {{\n      for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;\n"
+                    f"      for (i = 0; i < {sz[1]}; ++i) res[i] = 0;\n      arg[0] = x;\n"
+                    f"      arg[1] = a{pi} ? a{pi} + j * r{pi} : 0;\n"
+                    f"      res[0] = OUT + j * {out.nnz_out(0)};\n"
+                    f"      rc = {out.name()}(arg, res, iw, w, 0);\n    }}\n")
     return f"""
 /* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 #define {prefix}_NX {nx}
 #define {prefix}_NY {ny}
 CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
@@ -692,15 +714,17 @@ CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
   return 0;
 }}
 
-CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0, {mc_in},
-                                     double* XF,
-                long long nrows, const long long* rows, double* TR,
-                long long norows, const long long* orows, double* TO) {{
+CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
+                                     long long x0_stride, {mc_in}, double* XF,
+                                     long long nrows, const long long* rows, double* TR,
+                                     long long norows, const long long* orows, double* TO,
+                                     double* OUT, int* FLAG, int threads) {{
   long long j;
   int fail = 0;
-  (void)a2; (void)s2; (void)r2; (void)a1; (void)s1; (void)r1;
-#pragma omp parallel for schedule(static)
+  (void)a2; (void)s2; (void)r2; (void)a1; (void)s1; (void)r1; (void)OUT; (void)threads;
+#pragma omp parallel for schedule(static) num_threads(threads > 0 ? threads : omp_get_max_threads()) reduction(|:fail)
   for (j = 0; j < M; ++j) {{
+    /* this thread's own work arrays and state buffers, on its stack */
     const casadi_real* arg[{sz[0]}];
     casadi_real* res[{sz[1]}];
     casadi_int iw[{sz[2]}];
@@ -711,26 +735,41 @@ CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
     double* tr = TR ? TR + j * (N + 1) * nrows : 0;
     double* to = TO ? TO + j * N * norows : 0;
     long long k, q;
-    int i;
+    int i, rc = 0;
     for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
     for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
-    for (i = 0; i < {nx}; ++i) x[i] = X0[j * {nx} + i];
+    for (i = 0; i < {nx}; ++i) x[i] = X0[j * x0_stride + i];
     if (tr) for (q = 0; q < nrows; ++q) tr[q] = x[rows[q]];
     for (k = 0; k < N; ++k) {{
       double* t;
       arg[0] = x;
 {set_args_mc}{set_res_mc}      if (to) {{
 {set_res_out}      }}
-      if ({f}(arg, res, iw, w, 0)) {{ fail = 1; break; }}
+      if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}
       t = x; x = xn; xn = t;
       if (tr) for (q = 0; q < nrows; ++q) tr[(k + 1) * nrows + q] = x[rows[q]];
       if (to) for (q = 0; q < norows; ++q) to[k * norows + q] = yb[orows[q]];
     }}
-    for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
+    if (XF) for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
+{call_out}    if (FLAG) FLAG[j] = rc;
+    fail |= rc != 0;
   }}
   return fail;
 }}
 """
+
+
+def bind_mc(lib: ctypes.CDLL, prefix: str):
+    """The ``<prefix>_mc`` entry of a library built with the driver of :func:`_driver_source`,
+    its ctypes signature set (used by :class:`CompiledRun` and by :mod:`gnc_sym.sweep`, whose
+    workers load the same driver from the C text of an artefact)."""
+    ll, P = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
+    fn = getattr(lib, f"{prefix}_mc")
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ll, ll, P, ll, P, ll, ll, P, ll, ll, P, ll, ctypes.POINTER(ll), P, ll,
+                   ctypes.POINTER(ll), P, P, ctypes.POINTER(ctypes.c_int), ctypes.c_int]
+    fn._gnc_lib = lib   # keep the library loaded while the function lives
+    return fn
 
 
 class CompiledRun:
@@ -750,10 +789,7 @@ class CompiledRun:
         self._traj.restype = ctypes.c_int
         self._traj.argtypes = [ll, P, ll, P, ll, P, ctypes.POINTER(P), ctypes.c_int,
                                ctypes.POINTER(ll)]
-        self._mc = getattr(self._lib, f"{prefix}_mc")
-        self._mc.restype = ctypes.c_int
-        self._mc.argtypes = [ll, ll, P, P, ll, ll, P, ll, ll, P, ll,
-                             ctypes.POINTER(ll), P, ll, ctypes.POINTER(ll), P]
+        self._mc = bind_mc(self._lib, prefix)
         self.nx = step.nnz_in(0)
         self.ny = sum(step.nnz_out(i) for i in range(step.n_out()))
 
@@ -820,10 +856,11 @@ class CompiledRun:
         TO = np.empty((M, N, len(orows))) if len(orows) else None
         (a1, s1, r1), (a2, s2, r2) = self._inputs(list(inputs))
         LP = ctypes.POINTER(ctypes.c_longlong)
-        rc = self._mc(M, N, self._ptr(X0), self._ptr(a1), s1, r1, self._ptr(a2), s2, r2,
-                      self._ptr(XF), len(rows), rows.ctypes.data_as(LP) if len(rows) else None,
-                      self._ptr(TR), len(orows), orows.ctypes.data_as(LP) if len(orows) else None,
-                      self._ptr(TO))
+        rc = self._mc(M, N, self._ptr(X0), self.nx, self._ptr(a1), s1, r1, self._ptr(a2), s2,
+                      r2, self._ptr(XF), len(rows),
+                      rows.ctypes.data_as(LP) if len(rows) else None, self._ptr(TR), len(orows),
+                      orows.ctypes.data_as(LP) if len(orows) else None, self._ptr(TO), None,
+                      None, 0)
         if rc:
             raise SimulationError(f"{self.step.name()} failed in a Monte Carlo run")
         return XF, TR, TO

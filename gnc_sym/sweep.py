@@ -56,7 +56,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from gnc_sym import codegen
+from gnc_sym import codegen, simulate
 from gnc_sym.errors import GncError, ParameterError
 from gnc_sym.io import refuse_existing_file
 from gnc_sym.model import check_value
@@ -286,71 +286,6 @@ class Artefact:
         return _load(self)
 
 
-_DRIVER = r"""
-/* gnc_sym.sweep chunk driver: M runs of N steps of RUN_step (N at run time: one artefact per
-   loop structure), run j reading X0 + j*x0_stride and P + j*NP, then RUN_out(x_N, p) written to
-   OUT + j*NM; FLAG[j] is the first nonzero return code (-1: no work memory). Each OpenMP thread
-   has its own CasADi work arrays and state buffers, so the runs are independent and their
-   results do not depend on the thread that computed them. */
-#include <stdlib.h>
-#include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-CASADI_SYMBOL_EXPORT int RUN_chunk(casadi_int M, casadi_int N, const casadi_real* X0,
-                                   casadi_int x0_stride, const casadi_real* P, casadi_real* OUT,
-                                   int* FLAG, int threads) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2;
-  int n_threads = 1;
-  if (RUN_step_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 1;
-  if (RUN_out_work(&a2, &r2, &i2, &w2)) return 1;
-  if (a2 > sz_arg) sz_arg = a2;
-  if (r2 > sz_res) sz_res = r2;
-  if (i2 > sz_iw) sz_iw = i2;
-  if (w2 > sz_w) sz_w = w2;
-#ifdef _OPENMP
-  n_threads = threads > 0 ? threads : omp_get_max_threads();
-#else
-  (void)threads;
-#endif
-#pragma omp parallel num_threads(n_threads)
-  {
-    const casadi_real** arg = (const casadi_real**)malloc(sizeof(*arg) * (size_t)(sz_arg + 1));
-    casadi_real** res = (casadi_real**)malloc(sizeof(*res) * (size_t)(sz_res + 1));
-    casadi_int* iw = (casadi_int*)malloc(sizeof(*iw) * (size_t)(sz_iw + 1));
-    casadi_real* w = (casadi_real*)malloc(sizeof(*w) * (size_t)(sz_w + 1));
-    casadi_real* xa = (casadi_real*)malloc(sizeof(*xa) * (size_t)(NX + 1));
-    casadi_real* xb = (casadi_real*)malloc(sizeof(*xb) * (size_t)(NX + 1));
-    int ok = arg && res && iw && w && xa && xb;
-    casadi_int j, i, k;
-#pragma omp for schedule(static)
-    for (j = 0; j < M; ++j) {
-      casadi_real *x = xa, *xn = xb, *t;
-      int rc = 0;
-      if (!ok) { FLAG[j] = -1; continue; }
-      for (i = 0; i < sz_arg; ++i) arg[i] = 0;
-      for (i = 0; i < sz_res; ++i) res[i] = 0;
-      memcpy(x, X0 + j * x0_stride, sizeof(*x) * (size_t)NX);
-      arg[1] = P + j * NP;
-      for (k = 0; k < N && !rc; ++k) {
-        arg[0] = x;
-        res[0] = xn;
-        rc = RUN_step(arg, res, iw, w, 0);
-        t = x; x = xn; xn = t;
-      }
-      if (!rc) {
-        arg[0] = x;
-        res[0] = OUT + j * NM;
-        rc = RUN_out(arg, res, iw, w, 0);
-      }
-      FLAG[j] = rc;
-    }
-    free(arg); free(res); free(iw); free(w); free(xa); free(xb);
-  }
-  return 0;
-}
-"""
-
 _ARTEFACTS: dict = {}
 _ARTEFACTS_SIZE = 8
 
@@ -387,9 +322,9 @@ def build_artefact(problem: SweepProblem) -> Artefact:
         cg.add(out)
         cg.generate(tmp + "/")
         text = (Path(tmp) / f"{cname}.c").read_text()
-    driver = (_DRIVER.replace("RUN", cname).replace("NP", str(plain.nnz_in(1)))
-              .replace("NM", str(out.nnz_out(0))).replace("NX", str(plain.nnz_in(0))))
-    source = (text + driver).encode()
+    # the one run driver of gnc_sym.simulate (its Monte Carlo entry, with the metrics after N
+    # steps): the same loop as simulate.monte_carlo, here as text that travels to the workers
+    source = (text + simulate._driver_source(plain, cname, out=out)).encode()
     art = Artefact(cname=cname, source=source, digest=hashlib.sha256(source).hexdigest(),
                    nx=plain.nnz_in(0), n_p=plain.nnz_in(1), n_m=out.nnz_out(0))
     _ARTEFACTS[key] = (art, problem.step, problem.metrics)  # hold them: their hashes stay valid
@@ -421,14 +356,8 @@ def _load(art: Artefact):
             raise GncError(f"sweep artefact {art.cname}: the C text does not match its digest "
                            f"{art.digest[:12]} (corrupted in transit)")
         lib_path = codegen.compile_source(art.source, art.cname, flags=COMPILE_FLAGS,
-                                          symbols=[f"{art.cname}_chunk"],
-                                          openmp=True)
-        lib = ctypes.CDLL(str(lib_path))
-        fn = getattr(lib, f"{art.cname}_chunk")
-        dp, ll = ctypes.POINTER(ctypes.c_double), ctypes.c_longlong
-        fn.argtypes = [ll, ll, dp, ll, dp, dp, ctypes.POINTER(ctypes.c_int), ctypes.c_int]
-        fn.restype = ctypes.c_int
-        fn._gnc_lib = lib  # keep the library loaded while the function lives
+                                          symbols=[f"{art.cname}_mc"], openmp=True)
+        fn = simulate.bind_mc(ctypes.CDLL(str(lib_path)), art.cname)
         _LOADED[art.digest] = fn
         return fn
 
@@ -528,10 +457,11 @@ def run_chunk(art: Artefact, plan: _Plan, start: int, count: int):
     out = np.empty((count, art.n_m))
     flags = np.zeros(count, dtype=np.intc)
     dp = ctypes.POINTER(ctypes.c_double)
-    rc = fn(count, plan.N, X0.ctypes.data_as(dp), 0, P.ctypes.data_as(dp), out.ctypes.data_as(dp),
-            flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), int(plan.threads))
-    if rc != 0:
-        raise GncError(f"{art.cname}_chunk failed (return code {rc})")
+    # M runs from one shared x0 (stride 0), p of run j at P + j*n_p, metrics into out; a run's
+    # return code goes to flags (the driver's own return value only says whether any failed)
+    fn(count, plan.N, X0.ctypes.data_as(dp), 0, P.ctypes.data_as(dp), 0, art.n_p, None, 0, 0,
+       None, 0, None, None, 0, None, None, out.ctypes.data_as(dp),
+       flags.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), int(plan.threads))
     out = _post(plan, out, P)
     for j in bad:
         out[j - start, :] = np.nan

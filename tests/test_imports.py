@@ -53,3 +53,12 @@ def test_registry_index_reads_every_scenario_without_importing_it():
                               "SCENARIOS") == ["a", "b"]
     assert cli._declared_keys("SCENARIOS = make()\n", "SCENARIOS") is None
     assert cli._declared_keys("SCENARIOS = {NAME: f}\n", "SCENARIOS") is None
+
+
+def test_codegen_sits_below_the_model_layer():
+    """gnc_sym.codegen imports no other gnc_sym module than errors (the circle codegen -> io ->
+    model -> simulate -> codegen is broken: io is imported inside export_standalone)."""
+    code = ("import sys, gnc_sym.codegen; "
+            "print(sorted(m for m in sys.modules if m.startswith('gnc_sym')))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == str(["gnc_sym", "gnc_sym.codegen", "gnc_sym.errors"])

@@ -404,6 +404,24 @@ def test_uav_sweep_nominal_run_is_the_nominal_simulation():
         assert n.endswith("_ctrl") and np.all(np.abs(v / nom - 1) <= 0.2 + 1e-12)
 
 
+def test_sweep_and_simulate_run_one_driver_bit_for_bit():
+    """The sweep's artefact carries gnc_sym.simulate's own run driver (its Monte Carlo entry with
+    the metrics after N steps): the nominal run's final height, through the metric
+    h_error = h - h_d, is exactly simulate's, and monte_carlo's final state is simulate's."""
+    from gnc_sym import simulate as sm
+    from gnc_sym.derivations import sweep_scenarios as ss
+
+    prob = ss.uav_altitude(steps=200)
+    assert b"_mc(long long M" in sw.build_artefact(prob).source
+    r = sw.sweep(prob, 1, vary={n: None for n in prob.vary}, progress=False)
+    pv = np.array(list(prob.params.values()))
+    run = sm.simulate(prob.step, prob.x0, prob.N, params=pv, state_names=prob.state_names)
+    assert run.backend == "c"
+    assert r.metrics["h_error"][0] == run.final()["h"] - prob.params["h_d"]
+    mc = sm.monte_carlo(prob.step, prob.x0, prob.N, pv[None, :], state_names=prob.state_names)
+    assert np.array_equal(mc.final[0], run.x[-1])
+
+
 def test_ship_sweep_metrics_match_the_simulated_mission():
     from gnc_sym.derivations import ship_scenarios as shs
     from gnc_sym.derivations import sweep_scenarios as ss
