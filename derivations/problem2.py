@@ -1034,7 +1034,57 @@ class _MonteCarloScenario:
                                       "openmp": float(np.median(cores[True]))},
                 "load_average_1min": [load0, os.getloadavg()[0]],
                 "bitwise_identical": True,
-                "h_error_abs_max": last[True]["h_error_abs_max"]}
+                "h_error_abs_max": last[True]["h_error_abs_max"],
+                "numba_peer": _numba_peer(N)}
+
+
+def _numba_peer(N, runs=(200, 2000), threads=(1, 2), rounds=5):
+    """The Monte Carlo kernel against numba's ``prange`` loop of the same step, or ``None``
+    without numba (the ``bench`` extra).
+
+    Both run M runs of N steps of :func:`_step` from the nominal start with the nominal
+    parameters: the engine's compiled driver (``CompiledRun.mc``, OpenMP over the runs) and
+    :func:`gnc_sym.numba_peer.numba_monte_carlo` (the same SX instructions as numba code),
+    alternated ``rounds`` times for each number of threads; reported are the median per-pair
+    ratios of process CPU time and of wall time (engine / numba: < 1 means the engine is
+    faster) and whether the final states agree bit for bit.
+    """
+    from gnc_sym import numba_peer
+    from gnc_sym.simulate import compile_run
+
+    if not numba_peer.available():
+        return None
+    import numba
+
+    f = _step(LOOP["dt"])
+    run = compile_run(f, openmp=True)
+    if run is None:
+        return None
+    _p, _tr, _pv, x0, _dt, _N, P = _prepare(None, N)
+    t0 = time.perf_counter()
+    nb = numba_peer.numba_monte_carlo(f)
+    X1 = np.array([x0], dtype=float)
+    nb(X1, np.array([P], dtype=float), 2, np.empty_like(X1))
+    out = {"numba_compile_s": time.perf_counter() - t0, "steps": N, "rounds": rounds}
+    for M in runs:
+        X0, Ps = np.tile(x0, (M, 1)), np.tile(P, (M, 1))
+        for t in threads:
+            numba.set_num_threads(min(t, numba.config.NUMBA_NUM_THREADS))
+            cpu, wall, same = [], [], True
+            for _ in range(rounds):
+                c0, w0 = time.process_time(), time.perf_counter()
+                XF_c = run.mc(M, N, X0, [(Ps, 0, Ps.shape[1]), (None, 0, 0)], threads=t)[0]
+                c1, w1 = time.process_time(), time.perf_counter()
+                XF_n = np.empty_like(X0)
+                nb(X0, Ps, N, XF_n)
+                c2, w2 = time.process_time(), time.perf_counter()
+                cpu.append((c1 - c0) / max(c2 - c1, 1e-9))
+                wall.append((w1 - w0) / max(w2 - w1, 1e-9))
+                same = same and np.array_equal(XF_c, XF_n)
+            out[f"runs_{M}_threads_{t}"] = {"cpu_ratio_engine_vs_numba": float(np.median(cpu)),
+                                            "wall_ratio_engine_vs_numba": float(np.median(wall)),
+                                            "bitwise_identical": bool(same)}
+    return out
 
 
 SCENARIOS = {"uav-altitude": _AltitudeScenario(), "uav-montecarlo": _MonteCarloScenario()}

@@ -22,6 +22,7 @@ from the ship's turning ability (ERRATA 11).
 from __future__ import annotations
 
 import ctypes
+import functools
 import math
 import os
 import subprocess
@@ -380,15 +381,16 @@ void ship_loop(long n, const double *x0, const double *p, const double *wp, int 
 """
 
 
-def _hand_c_library():
-    """Compile :data:`_HAND_C` with ``-O2`` into a temporary shared library (None: no compiler)."""
+def _hand_c_library(opt="-O2"):
+    """Compile :data:`_HAND_C` with ``opt`` (``-O2``; the benchmark uses ``-O3``) into a temporary
+    shared library (None: no compiler)."""
     cc = codegen.find_compiler()
     if cc is None:
         return None
     tmp = tempfile.mkdtemp(prefix="gnc_sym_handc_")
     src, lib = os.path.join(tmp, "ship_loop.c"), os.path.join(tmp, "ship_loop.so")
     Path(src).write_text(_HAND_C)
-    proc = subprocess.run([*cc, "-O2", "-fPIC", "-shared", src, "-o", lib, "-lm"],
+    proc = subprocess.run([*cc, opt, "-fPIC", "-shared", src, "-o", lib, "-lm"],
                           capture_output=True, text=True)
     if proc.returncode != 0:
         raise codegen.CompileError(f"hand-written C loop failed to compile:\n{proc.stderr[-2000:]}")
@@ -420,85 +422,189 @@ def _agree(A, B, label, rtol=1e-8, atol=1e-6):
         raise GncError(f"bench ship-waypoints: {label} disagree (max difference {diff})")
 
 
+@functools.lru_cache(maxsize=1)
+def numba_loop_function():
+    """The mission's loop as a numba ``@njit`` function (the same equations as :data:`_HAND_C`),
+    or ``None`` when numba is not installed (the ``bench`` extra). Compiled on first call."""
+    try:
+        import numba
+    except ImportError:
+        return None
+    PI = math.pi
+
+    @numba.njit(cache=False, fastmath=False)
+    def ship_loop(n, x0, p, wp, nwp, R, X, D):   # pragma: no cover - compiled by numba
+        T, K, U, Kp, Kd, Delta, dmax, h = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
+        N, E, psi, r = x0[0], x0[1], x0[2], x0[3]
+        k = int(x0[4])
+        for i in range(5):
+            X[0, i] = x0[i]
+        for i in range(n):
+            dN, dE = wp[k, 0] - N, wp[k, 1] - E
+            if dN * dN + dE * dE <= R * R:
+                k = (k + 1) % nwp
+            kp = (k + nwp - 1) % nwp
+            N0, E0, N1, E1 = wp[kp, 0], wp[kp, 1], wp[k, 0], wp[k, 1]
+            chi = math.atan2(E1 - E0, N1 - N0)
+            ye = -(N - N0) * math.sin(chi) + (E - E0) * math.cos(chi)
+            a = chi + math.atan(-ye / Delta)
+            psi_d = a - 2.0 * PI * math.floor((a + PI) / (2.0 * PI))
+            b = psi - psi_d
+            d = -Kp * (b - 2.0 * PI * math.floor((b + PI) / (2.0 * PI))) - Kd * r
+            d = dmax if d > dmax else (-dmax if d < -dmax else d)
+            k1N, k1E, k1p, k1r = U * math.cos(psi), U * math.sin(psi), r, (K * d - r) / T
+            p2, r2 = psi + h / 2 * k1p, r + h / 2 * k1r
+            k2N, k2E, k2p, k2r = U * math.cos(p2), U * math.sin(p2), r2, (K * d - r2) / T
+            p3, r3 = psi + h / 2 * k2p, r + h / 2 * k2r
+            k3N, k3E, k3p, k3r = U * math.cos(p3), U * math.sin(p3), r3, (K * d - r3) / T
+            p4, r4 = psi + h * k3p, r + h * k3r
+            k4N, k4E, k4p, k4r = U * math.cos(p4), U * math.sin(p4), r4, (K * d - r4) / T
+            N += h / 6 * (k1N + 2 * k2N + 2 * k3N + k4N)
+            E += h / 6 * (k1E + 2 * k2E + 2 * k3E + k4E)
+            psi += h / 6 * (k1p + 2 * k2p + 2 * k3p + k4p)
+            r += h / 6 * (k1r + 2 * k2r + 2 * k3r + k4r)
+            X[i + 1, 0], X[i + 1, 1], X[i + 1, 2], X[i + 1, 3], X[i + 1, 4] = N, E, psi, r, k
+            D[i] = d
+
+    return ship_loop
+
+
+#: Interleaved rounds of the benchmark (each round times every contender once, in turn).
+BENCH_ROUNDS = 7
+
+
 def bench(steps=None):
     """Time the mission as generated C, CasADi VM and numpy loop (DESIGN.md ``gnc-sym bench``).
 
     All run the same closed loop; the numpy loop on the first min(steps, 20000) steps. Their
     trajectories and rudder angles are checked to agree (rtol 1e-8, atol 1e-6 on every stored
-    state and on δ; the numpy loop on the common prefix), else :class:`GncError`. A plain
-    hand-written C loop of the same scenario (:data:`_HAND_C`, compiled now with -O2), is timed
-    too and checked against the others. The generated C and the hand-written loop each write the
-    whole trajectory into freshly allocated numpy arrays in one call; they are timed alternately
-    (7 rounds, the best of each), so that a busy machine slows both alike.
+    state and on δ; the numpy loop on the common prefix), else :class:`GncError`; the API run and
+    the compiled loop must agree bit for bit. Contenders, timed in turn in each of
+    :data:`BENCH_ROUNDS` rounds (so that a busy machine slows all alike), by process CPU time
+    and by wall time:
+
+    - ``api``: :func:`gnc_sym.simulate.simulate` of the named step (result by name, NaN scan);
+    - ``compiled_loop``: the same library's driver writing the trajectory
+      (:meth:`gnc_sym.simulate.CompiledRun.trajectory`);
+    - ``tight_loop``: the limit, the same generated step in the driver's loop that keeps only
+      the state (``CompiledRun.mc`` of one run, nothing stored);
+    - ``handwritten_c``: :data:`_HAND_C` compiled with ``-O3`` (the same equations by hand);
+    - ``numba``: the same equations as a numba ``@njit`` loop, when numba is installed.
 
     Returns
     -------
     dict
         ``steps``, ``dt``, ``final_state``, ``ns_per_step`` (``generated_c``, ``casadi_vm``,
-        ``numpy_loop``) as in the contract, plus extra keys ``handwritten_c_ns_per_step``,
-        ``ratio_generated_vs_handwritten_c``, ``speedup_vs_numpy``, ``numpy_steps`` and
-        ``backend`` (``"c"``, or ``"vm"`` when no compiler exists).
+        ``numpy_loop``) as in the contract, plus ``cpu_ns_per_step`` and ``wall_ns_per_step``
+        (medians over the rounds, per contender), ``cpu_ratios`` (medians of the per-round
+        CPU-time ratios: ``api_vs_handwritten_c``, ``api_vs_numba``,
+        ``compiled_loop_vs_handwritten_c``, ``compiled_loop_vs_tight_loop``,
+        ``api_vs_compiled_loop``), ``rounds``, ``load_average_1min``, and the older keys
+        ``handwritten_c_ns_per_step``, ``ratio_generated_vs_handwritten_c``,
+        ``speedup_vs_numpy``, ``numpy_steps`` and ``backend`` (``"c"``, or ``"vm"`` when no
+        compiler exists).
     """
     steps = _check_steps(steps, BENCH_STEPS)
     P = _resolve(None)
     wpm = _waypoint_manager(P)
     step = closed_loop_step(wpm, P["h"])
     x0 = _x0(wpm)
-    pv = step.param_vector(_loop_params(P))
-    # The run as gnc_sym.simulate runs it: the step compiled once with the generic C driver
-    # (N, x0 and p at run time, as the hand-written loop takes them), one output Y (row k =
-    # [x_{k+1}, delta_k]) written into a numpy array.
+    x0_named = dict(zip(STATE_NAMES, x0))
+    lp = _loop_params(P)
+    pv = step.param_vector(lp)
     run = sim.compile_run(step.function)
     backend = "vm" if run is None else "c"
-    hand = _hand_c_library()
+    hand = _hand_c_library(opt="-O3")
+    nb = numba_loop_function()
+    if nb is not None:   # compile it outside the timing
+        nb(2, x0, np.array([P[n] for n in _HAND_PARAMS], float), np.ascontiguousarray(wpm.waypoints),
+           wpm.n, wpm.R, np.empty((3, 5)), np.empty(2))
 
-    def timed(fn):
-        t0 = time.perf_counter()
-        out = fn()
-        return time.perf_counter() - t0, out
+    def api():
+        r = sim.simulate(step, x0_named, steps, params=lp, backend=backend)
+        return r.x, r["delta"]
 
-    def generated():
-        if run is None:
-            r = sim.simulate(step, dict(zip(STATE_NAMES, x0)), steps, params=_loop_params(P),
-                             backend="vm")
-            return np.column_stack([r.x[1:], r["delta"]])
-        return run.run(steps, x0, [(None, 0), (pv, 0)])
+    contenders = {"api": api}
+    if run is not None:
+        contenders["compiled_loop"] = lambda: run.trajectory(steps, x0, [(None, 0), (pv, 0)])
+        contenders["tight_loop"] = lambda: run.mc(1, steps, x0[None, :],
+                                                  [(None, 0, 0), (pv[None, :], 0, 0)])
+    if hand is not None:
+        contenders["handwritten_c"] = lambda: handwritten_c_loop(steps, fn=hand)
+    if nb is not None:
+        ph = np.array([P[n] for n in _HAND_PARAMS], dtype=float)
+        wp = np.ascontiguousarray(wpm.waypoints)
 
-    t_c = t_h = math.inf
-    res_h = None
-    for _ in range(7 if hand is not None else 3):
-        t, Y_c = timed(generated)
-        t_c = min(t_c, t)
-        if hand is not None:
-            t, res_h = timed(lambda: handwritten_c_loop(steps, fn=hand))
-            t_h = min(t_h, t)
-    t_vm, r_vm = timed(lambda: sim.simulate(step, dict(zip(STATE_NAMES, x0)), steps,
-                                            params=_loop_params(P), backend="vm"))
-    Y_vm = np.column_stack([r_vm.x[1:], r_vm["delta"]])
-    X_c, D_c = np.vstack([x0, Y_c[:, :5]]), Y_c[:, 5]
-    X_vm, D_vm = np.vstack([x0, Y_vm[:, :5]]), Y_vm[:, 5]
+        def numba_run():
+            X, D = np.empty((steps + 1, 5)), np.empty(steps)
+            nb(steps, x0, ph, wp, wpm.n, wpm.R, X, D)
+            return X, D
+        contenders["numba"] = numba_run
+    cpu = {k: [] for k in contenders}
+    wall = {k: [] for k in contenders}
+    last = {}
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
+    for _ in range(BENCH_ROUNDS if run is not None else 3):
+        for k, fn in contenders.items():
+            c0, w0 = time.process_time(), time.perf_counter()
+            last[k] = fn()
+            wall[k].append(time.perf_counter() - w0)
+            cpu[k].append(time.process_time() - c0)
+    t_vm, r_vm = _timed(lambda: sim.simulate(step, x0_named, steps, params=lp, backend="vm"))
+    X_c, D_c = last["api"]
+    X_vm, D_vm = r_vm.x, r_vm["delta"]
     n_np = min(steps, NUMPY_STEPS)
-    t_np, (X_np, D_np) = timed(lambda: numpy_loop(n_np))
+    t_np, (X_np, D_np) = _timed(lambda: numpy_loop(n_np))
     _agree(X_c, X_vm, "generated C and CasADi VM")
     _agree(D_c, D_vm, "generated C and CasADi VM (rudder)")
     _agree(X_np, X_c[: n_np + 1], "numpy loop and generated C")
     _agree(D_np, D_c[:n_np], "numpy loop and generated C (rudder)")
+    if run is not None:
+        X_l, outs, _ = last["compiled_loop"]
+        if not (np.array_equal(X_l, X_c) and np.array_equal(outs[0][:, 0], D_c)):
+            raise GncError("bench ship-waypoints: the API run and the compiled loop differ")
+        if not np.array_equal(last["tight_loop"][0][0], X_c[-1]):
+            raise GncError("bench ship-waypoints: the tight loop ends elsewhere than the API run")
+    for k in ("handwritten_c", "numba"):
+        if k in last:
+            _agree(last[k][0], X_c, f"{k} and generated C")
+            _agree(last[k][1], D_c, f"{k} and generated C (rudder)")
 
+    med = lambda v: float(np.median(v))   # noqa: E731
+    cpu_ns = {k: 1e9 * med(v) / steps for k, v in cpu.items()}
+    wall_ns = {k: 1e9 * med(v) / steps for k, v in wall.items()}
+
+    def ratio(a, b):
+        if a not in cpu or b not in cpu:
+            return None
+        return med(np.array(cpu[a]) / np.maximum(np.array(cpu[b]), 1e-9))
+
+    ratios = {"api_vs_handwritten_c": ratio("api", "handwritten_c"),
+              "api_vs_numba": ratio("api", "numba"),
+              "compiled_loop_vs_handwritten_c": ratio("compiled_loop", "handwritten_c"),
+              "compiled_loop_vs_tight_loop": ratio("compiled_loop", "tight_loop"),
+              "api_vs_compiled_loop": ratio("api", "compiled_loop")}
+    t_c = min(wall.get("compiled_loop", wall["api"]))
     ns = {"generated_c": 1e9 * t_c / steps, "casadi_vm": 1e9 * t_vm / steps,
           "numpy_loop": 1e9 * t_np / n_np}
     out = {"steps": steps, "dt": P["h"], "final_state": _final_state(X_c[-1]), "ns_per_step": ns,
+           "cpu_ns_per_step": cpu_ns, "wall_ns_per_step": wall_ns, "cpu_ratios": ratios,
+           "rounds": len(cpu["api"]), "load_average_1min": load, "cores": os.cpu_count(),
            "numpy_steps": n_np, "backend": backend}
     if hand is not None:
-        X_h, D_h = res_h
-        _agree(X_h, X_c, "hand-written C and generated C")
-        _agree(D_h, D_c, "hand-written C and generated C (rudder)")
-        out["handwritten_c_ns_per_step"] = 1e9 * t_h / steps
-        out["ratio_generated_vs_handwritten_c"] = t_c / t_h
+        out["handwritten_c_ns_per_step"] = 1e9 * min(wall["handwritten_c"]) / steps
+        out["ratio_generated_vs_handwritten_c"] = t_c / min(wall["handwritten_c"])
     else:
         out["handwritten_c_ns_per_step"] = None
         out["ratio_generated_vs_handwritten_c"] = None
     out["speedup_vs_numpy"] = ns["numpy_loop"] / ns["generated_c"]
     return out
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
 
 
 # ------------------------------------------------------------------------------------ 1h mission

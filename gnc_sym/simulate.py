@@ -842,11 +842,13 @@ class CompiledRun:
         X, outs, _ = self.trajectory(N, x0, inputs, check_finite=False)
         return np.hstack([X[1:], *outs]) if outs else X[1:].copy()
 
-    def mc(self, M: int, N: int, X0, inputs=(), rows=(), out_rows=()) -> tuple:
+    def mc(self, M: int, N: int, X0, inputs=(), rows=(), out_rows=(), threads: int = 0) -> tuple:
         """(XF (M, nx), TR (M, N+1, len(rows)) or None, TO (M, N, len(out_rows)) or None).
 
         ``inputs`` = [(array, step stride, run stride)]; ``rows`` the state indices stored at
-        every step; ``out_rows`` the indices (into the stacked further outputs) stored per step.
+        every step; ``out_rows`` the indices (into the stacked further outputs) stored per step;
+        ``threads`` the OpenMP threads (0: OpenMP's default; a library built without OpenMP
+        runs serially whatever it is).
         """
         X0 = np.ascontiguousarray(X0, dtype=float)
         XF = np.empty((M, self.nx))
@@ -860,7 +862,7 @@ class CompiledRun:
                       r2, self._ptr(XF), len(rows),
                       rows.ctypes.data_as(LP) if len(rows) else None, self._ptr(TR), len(orows),
                       orows.ctypes.data_as(LP) if len(orows) else None, self._ptr(TO), None,
-                      None, 0)
+                      None, int(threads))
         if rc:
             raise SimulationError(f"{self.step.name()} failed in a Monte Carlo run")
         return XF, TR, TO
