@@ -39,6 +39,20 @@ class Command:
         self.help, self.add_arguments, self.run = help, add_arguments, run
 
 
+def _since_start():
+    """(wall, CPU) seconds of this process so far: its start-up before the command runs."""
+    cpu = time.process_time()
+    try:   # Linux: the process start time from /proc
+        with open(f"/proc/{os.getpid()}/stat") as fh:
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as fh:
+            up = float(fh.read().split()[0])
+        wall = up - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        wall = cpu
+    return wall, cpu
+
+
 def print_json(obj):
     """Print ``obj`` as one JSON object on stdout (via :func:`gnc_sym.io.to_jsonable`)."""
     from .io import to_jsonable
@@ -209,6 +223,29 @@ def split_params(sets, problems):
     return per
 
 
+#: Wall and CPU seconds of each problem's solve (its module's import included) in this process,
+#: filled by :func:`solve_all` (``gnc-sym solve --profile`` prints them).
+PROFILE: dict = {}
+
+
+def _print_profile(t_start):
+    """``--profile``: where ``solve`` spent its time, on stderr (start-up, each problem, the
+    compiled-code cache's compiles and hits)."""
+    from . import codegen
+
+    st = codegen.stats()
+    wall = time.perf_counter() - t_start[0]
+    cpu = time.process_time() - t_start[1]
+    rows = [("start-up (imports, parser)", t_start[2], t_start[3])]
+    rows += [(f"problem {n}", w, c) for n, (w, c) in PROFILE.items()]
+    print("profile (s):     wall      cpu", file=sys.stderr)
+    for label, w, c in rows:
+        print(f"  {label:<28}{w:8.3f} {c:8.3f}", file=sys.stderr)
+    print(f"  {'total':<28}{wall + t_start[2]:8.3f} {cpu + t_start[3]:8.3f}", file=sys.stderr)
+    print(f"  compiled libraries: {st.compiles} compiled, {st.cache_hits} from the cache, "
+          f"{st.fallbacks} on the CasADi VM", file=sys.stderr)
+
+
 def solve_all(problems, sets):
     """Solve the selected problems; returns one merged result dict (``params`` merged too)."""
     from .io import to_jsonable
@@ -218,7 +255,9 @@ def solve_all(problems, sets):
     per = split_params(sets, problems)
     merged, params, results = {}, {}, {}
     for n in progress.steps(problems, desc="solve", unit="problem"):
+        w0, c0 = time.perf_counter(), time.process_time()
         res = problem_module(n).solve(per[n])
+        PROFILE[n] = (time.perf_counter() - w0, time.process_time() - c0)
         results[n] = res
         params.update(res.get("params", {}))
         merged.update({k: v for k, v in res.items() if k != "params"})
@@ -228,6 +267,7 @@ def solve_all(problems, sets):
 
 def cmd_solve(args):
     """``gnc-sym solve``: answer the selected problems (text, ``--json`` or ``--report DIR``)."""
+    t_start = (time.perf_counter(), time.process_time(), *_since_start())
     problems = PROBLEMS if args.problem == "all" else (args.problem,)
     sets = parse_sets(args.set)
     if args.report:
@@ -240,6 +280,8 @@ def cmd_solve(args):
 
         path = write_report(args.report, results, force=args.force)
         print(f"report written to {path}", file=sys.stderr)
+    if getattr(args, "profile", False):
+        _print_profile(t_start)
     if args.json:
         json.dump(merged, sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -343,6 +385,8 @@ def build_parser():
     s.add_argument("--report", metavar="DIR")
     s.add_argument("--force", action="store_true", help="write into a non-empty report folder")
     s.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    s.add_argument("--profile", action="store_true",
+                   help="print where the time went (start-up, each problem, compiles) on stderr")
     s.set_defaults(func=cmd_solve)
 
     s = sub.add_parser("simulate", help="run a closed-loop scenario")

@@ -62,3 +62,22 @@ def test_codegen_sits_below_the_model_layer():
             "print(sorted(m for m in sys.modules if m.startswith('gnc_sym')))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == str(["gnc_sym", "gnc_sym.codegen", "gnc_sym.errors"])
+
+
+def test_solve_profile_says_where_the_time_went(cache):
+    """``solve --profile`` prints start-up, each problem and the compiled-code counts on stderr
+    (held back until the command succeeds) and leaves the JSON on stdout unchanged."""
+    env = dict(os.environ, GNC_SYM_CACHE=str(cache), MPLBACKEND="Agg")
+    probe = "import sys; from gnc_sym import cli; sys.exit(cli.main(sys.argv[1:]))"
+    proc = subprocess.run([sys.executable, "-c", probe, "solve", "--problem", "1", "--json",
+                           "--quiet", "--profile"], capture_output=True, text=True, env=env,
+                          timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    json.loads(proc.stdout)
+    lines = proc.stderr.splitlines()
+    rows = {ln.split("  ")[1].strip(): ln for ln in lines if ln.startswith("  ") and "   " in ln}
+    assert "problem 1" in rows and "total" in rows and "start-up (imports, parser)" in rows
+    wall, cpu = map(float, rows["total"].split()[-2:])
+    w1, c1 = map(float, rows["problem 1"].split()[-2:])
+    assert 0 < w1 <= wall and 0 < c1 <= cpu
+    assert any("compiled libraries:" in ln for ln in lines)
