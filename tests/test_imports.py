@@ -33,6 +33,7 @@ def _modules(args, cache):
 
 
 @needs_cc
+@pytest.mark.slow
 def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_optimize(cache):
     mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json", "--quiet"], cache)
     assert "gnc_sym.derivations.ship_scenarios" in mods and "casadi" in mods
@@ -64,6 +65,7 @@ def test_codegen_sits_below_the_model_layer():
     assert proc.stdout.strip() == str(["gnc_sym", "gnc_sym.codegen", "gnc_sym.errors"])
 
 
+@pytest.mark.slow
 def test_solve_profile_says_where_the_time_went(cache):
     """``solve --profile`` prints start-up, each problem and the compiled-code counts on stderr
     (held back until the command succeeds) and leaves the JSON on stdout unchanged."""

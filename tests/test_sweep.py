@@ -404,6 +404,7 @@ def test_uav_sweep_nominal_run_is_the_nominal_simulation():
         assert n.endswith("_ctrl") and np.all(np.abs(v / nom - 1) <= 0.2 + 1e-12)
 
 
+@pytest.mark.slow
 def test_sweep_and_simulate_run_one_driver_bit_for_bit():
     """The sweep's artefact carries gnc_sym.simulate's own run driver (its Monte Carlo entry with
     the metrics after N steps): the nominal run's final height, through the metric
