@@ -1,15 +1,19 @@
-"""Fixed-step simulation: an RK4 step as a CasADi Function, whole runs as mapaccum/fold, Monte Carlo as map.
+"""Fixed-step simulation: an RK4 step as a CasADi Function, whole runs and Monte Carlo in one C driver.
 
 A model gives the continuous-time right-hand side ``xdot = f(x, u, p)``; integration is the
 caller's choice (Fossen's MSS convention, ``x = rk4(@model, h, x, ...)``). Here the classical
 fourth-order Runge-Kutta step is itself a :class:`casadi.Function`, so that
 
-- a whole run is one call of a tower of blocks (leaves of a few unrolled steps, levels of at
-  most a few hundred calls; like ``step.mapaccum(N)`` but each stored value copied only once
-  per level, see :func:`_sim_function`), never unrolled, no per-step Python loop, executed as
-  generated C (:mod:`gnc_sym.codegen`, cached) or by the CasADi virtual machine;
-- a Monte Carlo study is ``step.fold(N).map(M, "openmp")`` compiled with ``-fopenmp`` (the pip
-  wheel's VM runs ``map(..., "openmp")`` serially, so the generated C is what runs in parallel).
+- as generated C, the step is compiled once (cached, :func:`compile_run`) with one C driver
+  loop that every compiled run uses (:func:`simulate`, :func:`monte_carlo` and the sweeps of
+  :mod:`gnc_sym.sweep`): N, x0, inputs and parameters are run-time values, the trajectory is
+  written straight into the arrays returned and scanned for NaN/Inf as it is written, and the
+  Monte Carlo runs are a ``#pragma omp parallel for`` over the runs;
+- on the CasADi virtual machine (no compiler, or ``backend="vm"``) a whole run is one call of
+  a tower of blocks (leaves of a few unrolled steps, levels of at most a few hundred calls;
+  like ``step.mapaccum(N)`` but each stored value copied only once per level, see
+  :func:`_sim_function`), never unrolled, no per-step Python loop, and a Monte Carlo study is
+  ``step.fold(N).map(M)``. Both give the same numbers (the tests compare them bit for bit).
 
 Calling convention of a step Function: the first input is the state ``x`` and the first output
 ``x_next``. Other inputs are, in order, a per-step exogenous input ``u`` (held over the step) and
@@ -1079,10 +1083,9 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     .. math::
         x_{k+1} = \\mathrm{step}(x_k, u_k, p), \\qquad k = 0, \\dots, N-1
 
-    evaluated as a tower of blocks (the semantics of ``step.mapaccum(N)``: leaves of a few
-    unrolled steps, levels of at most a few hundred calls; never unrolled as a whole, no Python
-    loop; see :func:`_sim_function`), a named Function run as generated C (:func:`gnc_sym.codegen.compile_function`, cached)
-    or by the CasADi VM. With ``step`` from :func:`rk4_step` this is the classical RK4 integration
+    run as generated C by the compile-once driver of :func:`compile_run` (the results written
+    in place, NaN/Inf found as they are written), or on the CasADi VM as a tower of blocks (the
+    semantics of ``step.mapaccum(N)``; see :func:`_sim_function`); no Python loop either way. With ``step`` from :func:`rk4_step` this is the classical RK4 integration
     (Butcher 2016, sec. 23).
 
     Parameters
