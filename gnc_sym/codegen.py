@@ -28,6 +28,7 @@ import ctypes
 import dataclasses
 import hashlib
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -54,6 +55,7 @@ __all__ = [
     "compile_function",
     "compile_source",
     "library_options",
+    "pair_sin_cos",
     "build_library",
     "UnusableLibraryError",
     "last_compile_was_cache_hit",
@@ -233,6 +235,56 @@ def _generate(funcs: list[ca.Function], name: str, directory: str,
         cg.add(f)
     cg.generate(directory.rstrip("/") + "/")
     return Path(directory) / f"{name}.c", Path(directory) / f"{name}.h"
+
+
+_TRIG_LINE = re.compile(r"^(\s*)(a\d+)=(sin|cos)\((a\d+)\);$")
+_ASSIGN_LINE = re.compile(r"^\s*(a\d+)=")
+
+
+def pair_sin_cos(source: str) -> str:
+    """Put the ``sin`` and the ``cos`` of one argument side by side in CasADi's generated C.
+
+    In the straight-line code CasADi writes for an SX Function (``a12=cos(a03);`` ... many lines
+    ... ``a07=sin(a03);``) gcc fuses the two calls into one ``sincos`` only when nothing between
+    them stands in its way; after a long stretch it often keeps both (2 of the ship step's 4
+    pairs). Here, when ``a03`` is not assigned between the two lines, the second function is
+    computed right after the first into a new variable (``casadi_real a03_sin78=sin(a03);``) and
+    the later line takes that value (``a07=a03_sin78;``): the same function of the same value,
+    so the same bits, now adjacent, so gcc emits one ``sincos`` (with ``-fno-math-errno``).
+    Work variables are local to each generated function: the search restarts at every line that
+    opens or closes a function (column 0).
+    """
+    lines = source.split("\n")
+    pending: dict = {}   # argument -> (line index, function)
+    after: dict = {}     # line index -> line to insert after it
+    for i, line in enumerate(lines):
+        if line[:1] and not line[:1].isspace():   # a function's start or end: new scope
+            pending.clear()
+            continue
+        m = _TRIG_LINE.match(line)
+        if m:
+            indent, out, fn, arg = m.groups()
+            other = "cos" if fn == "sin" else "sin"
+            if pending.get(arg, (None, None))[1] == other:
+                j = pending.pop(arg)[0]
+                tmp = f"{arg}_{fn}{j}"
+                after[j] = f"{indent}casadi_real {tmp}={fn}({arg});"
+                lines[i] = f"{indent}{out}={tmp};"
+            pending.pop(out, None)
+            if out != arg:
+                pending[arg] = (i, fn)
+            continue
+        m = _ASSIGN_LINE.match(line)
+        if m:
+            pending.pop(m.group(1), None)
+    if not after:
+        return source
+    out_lines = []
+    for i, line in enumerate(lines):
+        out_lines.append(line)
+        if i in after:
+            out_lines.append(after[i])
+    return "\n".join(out_lines)
 
 
 def _load_libgomp():
@@ -512,7 +564,7 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
         return None
     with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
         c_path, _ = _generate(funcs, name, tmp, options, base=library_options())
-        source = c_path.read_bytes()
+        source = pair_sin_cos(c_path.read_text()).encode()
     if extra_source:
         source += b"\n" + extra_source.encode()
     try:

@@ -212,3 +212,26 @@ def test_library_helpers_are_static_and_the_numbers_unchanged():
         exact = [np.sign(v[0]) * v[1] ** 2, math.sin(v[2]) * math.cos(v[2]) + math.floor(v[0]),
                  math.cos(v[2] + v[1]) - math.sin(v[2] + v[1]) ** 2]
         np.testing.assert_allclose(a, exact, rtol=1e-12, atol=1e-12)
+
+
+def test_pair_sin_cos_moves_the_partner_next_to_the_first_call_only_when_safe():
+    src = "\n".join([
+        "static int casadi_f0(const casadi_real** arg) {",
+        "  a04=cos(a03);",
+        "  a05=(a04*a04);",
+        "  a06=sin(a03);",          # a03 untouched since cos(a03): paired
+        "  a08=sin(a07);",
+        "  a07=(a07+a05);",         # a07 reassigned: its cos below is another value
+        "  a09=cos(a07);",
+        "  a01=cos(a01);",          # overwrites its own argument: no partner possible
+        "  a02=sin(a01);",
+        "}",
+        "static int casadi_f1(const casadi_real** arg) {",
+        "  a10=sin(a03);",          # another function's a03: not paired with f0's
+        "}"])
+    out = codegen.pair_sin_cos(src).split("\n")
+    assert out[1:4] == ["  a04=cos(a03);", "  casadi_real a03_sin1=sin(a03);", "  a05=(a04*a04);"]
+    assert out[4] == "  a06=a03_sin1;"
+    assert "  a09=cos(a07);" in out and "  a02=sin(a01);" in out and "  a10=sin(a03);" in out
+    assert len(out) == len(src.split("\n")) + 1
+    assert codegen.pair_sin_cos("int f(void) {\n  a1=sin(a0);\n}") == "int f(void) {\n  a1=sin(a0);\n}"
