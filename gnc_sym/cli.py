@@ -111,9 +111,16 @@ def _registry_modules(attr, prefix=""):
         if not info.name.startswith(prefix):
             continue
         text = _module_text(d.__path__, info.name)
-        if text is None or f"\n{attr} =" in text or text.startswith(f"{attr} ="):
+        if text is None or _registry_line(attr).search(text):
             out.append(info.name)
     return out
+
+
+def _registry_line(attr):
+    """A line that binds ``attr`` at module level (``SCENARIOS = ...``, ``SCENARIOS: dict = ...``)."""
+    import re
+
+    return re.compile(rf"^{attr}\s*(:[^=\n]*)?=", re.M)
 
 
 def _module_text(paths, name):
@@ -130,8 +137,10 @@ def _declared_keys(text, attr):
     source ``text`` (parsed with :mod:`ast`, not executed), or ``None`` when it is not one."""
     import ast
 
-    start = text.find(f"\n{attr} =") + 1 if not text.startswith(f"{attr} =") else 0
-    lines = text[start:].splitlines()
+    m = _registry_line(attr).search(text)
+    if m is None:
+        return None
+    lines = text[m.start():].splitlines()
     stmt = [lines[0]]
     for line in lines[1:]:   # the statement's continuation lines are indented or close it
         if line[:1] in (" ", "\t", "}", ")", "]") or not line.strip():

@@ -83,3 +83,9 @@ def test_solve_profile_says_where_the_time_went(cache):
     w1, c1 = map(float, rows["problem 1"].split()[-2:])
     assert 0 < w1 <= wall and 0 < c1 <= cpu
     assert any("compiled libraries:" in ln for ln in lines)
+
+
+def test_an_annotated_registry_is_found_by_importing_it():
+    assert cli._registry_line("SCENARIOS").search("x = 1\nSCENARIOS: dict = {'a': 1}\n")
+    assert cli._declared_keys("SCENARIOS: dict = {'a': 1}\n", "SCENARIOS") is None  # -> import
+    assert not cli._registry_line("SCENARIOS").search("MY_SCENARIOS = {}\n  SCENARIOS = {}\n")
