@@ -39,6 +39,20 @@ class Command:
         self.help, self.add_arguments, self.run = help, add_arguments, run
 
 
+def _since_start():
+    """(wall, CPU) seconds of this process so far: its start-up before the command runs."""
+    cpu = time.process_time()
+    try:   # Linux: the process start time from /proc
+        with open(f"/proc/{os.getpid()}/stat") as fh:
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as fh:
+            up = float(fh.read().split()[0])
+        wall = up - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        wall = cpu
+    return wall, cpu
+
+
 def print_json(obj):
     """Print ``obj`` as one JSON object on stdout (via :func:`gnc_sym.io.to_jsonable`)."""
     from .io import to_jsonable
@@ -75,18 +89,104 @@ def problem_module(n):
 
 def _registries(attr, prefix=""):
     """Merge ``attr`` dicts (SCENARIOS, CODEGEN, COMMANDS) of the derivations modules that have one
-    (only the modules whose name starts with ``prefix``)."""
+    (only the modules whose name starts with ``prefix``). Imports every such module; to find one
+    entry by name use :func:`_lookup`, which imports only the module that declares it."""
+    out = {}
+    for name in _registry_modules(attr, prefix):
+        mod = importlib.import_module(f"gnc_sym.derivations.{name}")
+        out.update(getattr(mod, attr, {}) or {})
+    return out
+
+
+def _registry_modules(attr, prefix=""):
+    """Names of the derivations modules (starting with ``prefix``) that may define ``attr``: those
+    whose source has a line starting with ``<attr> =`` (a module without one defines no registry;
+    the source is read as text, nothing is imported)."""
     import pkgutil
 
     import gnc_sym.derivations as d
 
-    out = {}
+    out = []
     for info in pkgutil.iter_modules(d.__path__):
         if not info.name.startswith(prefix):
             continue
-        mod = importlib.import_module(f"gnc_sym.derivations.{info.name}")
-        out.update(getattr(mod, attr, {}) or {})
+        text = _module_text(d.__path__, info.name)
+        if text is None or _registry_line(attr).search(text):
+            out.append(info.name)
     return out
+
+
+def _registry_line(attr):
+    """A line that binds ``attr`` at module level (``SCENARIOS = ...``, ``SCENARIOS: dict = ...``)."""
+    import re
+
+    return re.compile(rf"^{attr}\s*(:[^=\n]*)?=", re.M)
+
+
+def _module_text(paths, name):
+    for base in paths:
+        path = os.path.join(base, f"{name}.py")
+        if os.path.exists(path):
+            with open(path, encoding="utf-8") as fh:
+                return fh.read()
+    return None   # not a plain source file (a package, a compiled module): import it to know
+
+
+def _declared_keys(text, attr):
+    """The string keys of a top-level ``<attr> = {"name": ..., ...}`` dict literal in module
+    source ``text`` (parsed with :mod:`ast`, not executed), or ``None`` when it is not one."""
+    import ast
+
+    m = _registry_line(attr).search(text)
+    if m is None:
+        return None
+    lines = text[m.start():].splitlines()
+    stmt = [lines[0]]
+    for line in lines[1:]:   # the statement's continuation lines are indented or close it
+        if line[:1] in (" ", "\t", "}", ")", "]") or not line.strip():
+            stmt.append(line)
+        else:
+            break
+    try:
+        node = ast.parse("\n".join(stmt)).body[0]
+    except (SyntaxError, IndexError):
+        return None
+    if not (isinstance(node, ast.Assign) and isinstance(node.value, ast.Dict)):
+        return None
+    keys = [k.value if isinstance(k, ast.Constant) and isinstance(k.value, str) else None
+            for k in node.value.keys]
+    return None if None in keys else keys
+
+
+def _registry_index(attr, prefix=""):
+    """``{entry name: module name}`` of the ``attr`` registries, read from the modules' source
+    (:func:`_declared_keys`); a module whose registry is not a literal dict is imported instead."""
+    import gnc_sym.derivations as d
+
+    index = {}
+    for name in _registry_modules(attr, prefix):
+        text = _module_text(d.__path__, name)
+        keys = _declared_keys(text, attr) if text is not None else None
+        if keys is None:
+            mod = importlib.import_module(f"gnc_sym.derivations.{name}")
+            keys = list(getattr(mod, attr, {}) or {})
+        for k in keys:
+            index.setdefault(k, name)
+    return index
+
+
+def _lookup(attr, name, prefix=""):
+    """Entry ``name`` of the ``attr`` registries, importing only the module that declares it
+    (so that ``gnc-sym simulate ship-waypoints`` imports neither SymPy nor the FMU code); an
+    unknown name is a ParameterError listing the known ones."""
+    index = _registry_index(attr, prefix)
+    if name not in index:
+        raise ParameterError("scenario", f"must be one of {', '.join(sorted(index))}", name)
+    mod = importlib.import_module(f"gnc_sym.derivations.{index[name]}")
+    registry = getattr(mod, attr, {}) or {}
+    if name not in registry:   # declared in the text but not kept at import: look everywhere
+        return _scenario(name, _registries(attr, prefix))
+    return registry[name]
 
 
 def parse_sets(items, text=()):
@@ -133,6 +233,29 @@ def split_params(sets, problems):
     return per
 
 
+#: Wall and CPU seconds of each problem's solve (its module's import included) in this process,
+#: filled by :func:`solve_all` (``gnc-sym solve --profile`` prints them).
+PROFILE: dict = {}
+
+
+def _print_profile(t_start):
+    """``--profile``: where ``solve`` spent its time, on stderr (start-up, each problem, the
+    compiled-code cache's compiles and hits)."""
+    from . import codegen
+
+    st = codegen.stats()
+    wall = time.perf_counter() - t_start[0]
+    cpu = time.process_time() - t_start[1]
+    rows = [("start-up (imports, parser)", t_start[2], t_start[3])]
+    rows += [(f"problem {n}", w, c) for n, (w, c) in PROFILE.items()]
+    print("profile (s):     wall      cpu", file=sys.stderr)
+    for label, w, c in rows:
+        print(f"  {label:<28}{w:8.3f} {c:8.3f}", file=sys.stderr)
+    print(f"  {'total':<28}{wall + t_start[2]:8.3f} {cpu + t_start[3]:8.3f}", file=sys.stderr)
+    print(f"  compiled libraries: {st.compiles} compiled, {st.cache_hits} from the cache, "
+          f"{st.fallbacks} on the CasADi VM", file=sys.stderr)
+
+
 def solve_all(problems, sets):
     """Solve the selected problems; returns one merged result dict (``params`` merged too)."""
     from .io import to_jsonable
@@ -142,7 +265,9 @@ def solve_all(problems, sets):
     per = split_params(sets, problems)
     merged, params, results = {}, {}, {}
     for n in progress.steps(problems, desc="solve", unit="problem"):
+        w0, c0 = time.perf_counter(), time.process_time()
         res = problem_module(n).solve(per[n])
+        PROFILE[n] = (time.perf_counter() - w0, time.process_time() - c0)
         results[n] = res
         params.update(res.get("params", {}))
         merged.update({k: v for k, v in res.items() if k != "params"})
@@ -152,6 +277,7 @@ def solve_all(problems, sets):
 
 def cmd_solve(args):
     """``gnc-sym solve``: answer the selected problems (text, ``--json`` or ``--report DIR``)."""
+    t_start = (time.perf_counter(), time.process_time(), *_since_start())
     problems = PROBLEMS if args.problem == "all" else (args.problem,)
     sets = parse_sets(args.set)
     if args.report:
@@ -164,6 +290,8 @@ def cmd_solve(args):
 
         path = write_report(args.report, results, force=args.force)
         print(f"report written to {path}", file=sys.stderr)
+    if getattr(args, "profile", False):
+        _print_profile(t_start)
     if args.json:
         json.dump(merged, sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -195,7 +323,7 @@ def _check_steps(sc, steps, name):
 
 def cmd_simulate(args):
     """``gnc-sym simulate SCENARIO``: run a closed loop; CSV with ``--out``, PNGs with ``--plots``."""
-    sc = _scenario(args.scenario, _registries("SCENARIOS"))
+    sc = _lookup("SCENARIOS", args.scenario)
     if args.steps is not None and args.steps <= 0:
         raise ParameterError("steps", "must be > 0", args.steps)
     _check_steps(sc, args.steps, args.scenario)
@@ -219,7 +347,7 @@ def cmd_simulate(args):
 
 def cmd_codegen(args):
     """``gnc-sym codegen TARGET --out DIR``: standalone C of a control law (refuses a non-empty DIR)."""
-    fn = _scenario(args.target, _registries("CODEGEN"))
+    fn = _lookup("CODEGEN", args.target)
     files = fn(args.out, force=args.force)
     for f in files:
         print(f)
@@ -230,7 +358,8 @@ def cmd_bench(args):
     """``gnc-sym bench``: each scenario as generated C, CasADi VM and numpy loop, in one run."""
     from .io import to_jsonable
 
-    scen = _registries("SCENARIOS")
+    scen = ({args.scenario: _lookup("SCENARIOS", args.scenario)} if args.scenario
+            else _registries("SCENARIOS"))
     names = [args.scenario] if args.scenario else sorted(
         n for n, s in scen.items() if hasattr(s, "bench"))
     if args.steps is not None and args.steps <= 0:
@@ -268,6 +397,8 @@ def build_parser():
     s.add_argument("--report", metavar="DIR")
     s.add_argument("--force", action="store_true", help="write into a non-empty report folder")
     s.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    s.add_argument("--profile", action="store_true",
+                   help="print where the time went (start-up, each problem, compiles) on stderr")
     s.set_defaults(func=cmd_solve)
 
     s = sub.add_parser("simulate", help="run a closed-loop scenario")

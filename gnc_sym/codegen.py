@@ -28,6 +28,7 @@ import ctypes
 import dataclasses
 import hashlib
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -39,7 +40,6 @@ from pathlib import Path
 import casadi as ca
 
 from gnc_sym.errors import GncError
-from gnc_sym.io import prepare_out_dir, replace_tree, staging_dir
 
 __all__ = [
     "CodegenFallbackWarning",
@@ -54,6 +54,8 @@ __all__ = [
     "compile_functions",
     "compile_function",
     "compile_source",
+    "library_options",
+    "pair_sin_cos",
     "build_library",
     "UnusableLibraryError",
     "last_compile_was_cache_hit",
@@ -62,11 +64,46 @@ __all__ = [
     "example_main_source",
 ]
 
-#: CodeGenerator options used for both the cached libraries and the standalone export.
+#: CodeGenerator options of the standalone export (and the base of :func:`library_options`).
 CODEGEN_OPTIONS = {"with_header": True, "casadi_real": "double"}
 
-#: Optimisation flags used when ``flags`` is not given; ``-fPIC -shared`` are always added.
-DEFAULT_FLAGS = ("-O2",)
+#: Options added for the cached libraries: CasADi's runtime helpers (``casadi_sq``,
+#: ``casadi_sign``, ``casadi_fmin``, ...) emitted ``static inline`` instead of as exported
+#: functions, so that the compiler inlines them into the step rather than calling them through
+#: the PLT (CasADi 3.8 ``CodeGenerator`` options ``static_aux`` and ``inline_aux``; dropped when
+#: the installed CasADi does not know them).
+FAST_OPTIONS = {"static_aux": True, "inline_aux": True}
+
+#: Flags used when ``flags`` is not given; ``-fPIC -shared`` are always added.
+#:
+#: - ``-fno-semantic-interposition``: calls inside the library (driver -> step -> CasADi's
+#:   internal function) are direct and may be inlined, not routed through the PLT in case another
+#:   library interposes the exported symbol (gcc manual, "Optimize Options");
+#: - ``-fno-math-errno``: ``sin``/``cos``/``sqrt`` need not set ``errno``, so gcc may fuse the
+#:   ``sin`` and ``cos`` of one argument into one ``sincos`` call and use the ``sqrtsd``
+#:   instruction; the values are those of the same libm functions, bit for bit;
+#: - ``-ffp-contract=off``: no fused multiply-add contraction where the CPU has FMA (aarch64,
+#:   ``-march=native``), so the bits do not depend on the CPU (what the sweep's workers need).
+#:
+#: None of them changes a floating-point result: the tests compare runs built with these flags
+#: bitwise against runs built with plain ``-O2`` and CasADi's default options.
+DEFAULT_FLAGS = ("-O2", "-fno-semantic-interposition", "-fno-math-errno", "-ffp-contract=off")
+
+_LIBRARY_OPTIONS = None
+
+
+def library_options() -> dict:
+    """CodeGenerator options of the cached libraries: :data:`CODEGEN_OPTIONS` plus
+    :data:`FAST_OPTIONS` when the installed CasADi accepts them (checked once per process)."""
+    global _LIBRARY_OPTIONS
+    if _LIBRARY_OPTIONS is None:
+        opts = {**CODEGEN_OPTIONS, **FAST_OPTIONS}
+        try:
+            ca.CodeGenerator("gnc_probe", opts)
+        except RuntimeError:   # an older CasADi: exported helpers, the same numbers
+            opts = dict(CODEGEN_OPTIONS)
+        _LIBRARY_OPTIONS = opts
+    return dict(_LIBRARY_OPTIONS)
 
 #: Flags the standalone Makefile builds with (the contract of ``gnc-sym codegen``).
 STANDALONE_CFLAGS = "-std=c99 -Wall -Wextra -Werror -O2"
@@ -192,12 +229,62 @@ def _as_list(funcs) -> list[ca.Function]:
 
 
 def _generate(funcs: list[ca.Function], name: str, directory: str,
-              options: dict | None = None) -> tuple[Path, Path]:
-    cg = ca.CodeGenerator(name, {**CODEGEN_OPTIONS, **(options or {})})
+              options: dict | None = None, base: dict | None = None) -> tuple[Path, Path]:
+    cg = ca.CodeGenerator(name, {**(CODEGEN_OPTIONS if base is None else base), **(options or {})})
     for f in funcs:
         cg.add(f)
     cg.generate(directory.rstrip("/") + "/")
     return Path(directory) / f"{name}.c", Path(directory) / f"{name}.h"
+
+
+_TRIG_LINE = re.compile(r"^(\s*)(a\d+)=(sin|cos)\((a\d+)\);$")
+_ASSIGN_LINE = re.compile(r"^\s*(a\d+)=")
+
+
+def pair_sin_cos(source: str) -> str:
+    """Put the ``sin`` and the ``cos`` of one argument side by side in CasADi's generated C.
+
+    In the straight-line code CasADi writes for an SX Function (``a12=cos(a03);`` ... many lines
+    ... ``a07=sin(a03);``) gcc fuses the two calls into one ``sincos`` only when nothing between
+    them stands in its way; after a long stretch it often keeps both (2 of the ship step's 4
+    pairs). Here, when ``a03`` is not assigned between the two lines, the second function is
+    computed right after the first into a new variable (``casadi_real a03_sin78=sin(a03);``) and
+    the later line takes that value (``a07=a03_sin78;``): the same function of the same value,
+    so the same bits, now adjacent, so gcc emits one ``sincos`` (with ``-fno-math-errno``).
+    Work variables are local to each generated function: the search restarts at every line that
+    opens or closes a function (column 0).
+    """
+    lines = source.split("\n")
+    pending: dict = {}   # argument -> (line index, function)
+    after: dict = {}     # line index -> line to insert after it
+    for i, line in enumerate(lines):
+        if line[:1] and not line[:1].isspace():   # a function's start or end: new scope
+            pending.clear()
+            continue
+        m = _TRIG_LINE.match(line)
+        if m:
+            indent, out, fn, arg = m.groups()
+            other = "cos" if fn == "sin" else "sin"
+            if pending.get(arg, (None, None))[1] == other:
+                j = pending.pop(arg)[0]
+                tmp = f"{arg}_{fn}{j}"
+                after[j] = f"{indent}casadi_real {tmp}={fn}({arg});"
+                lines[i] = f"{indent}{out}={tmp};"
+            pending.pop(out, None)
+            if out != arg:
+                pending[arg] = (i, fn)
+            continue
+        m = _ASSIGN_LINE.match(line)
+        if m:
+            pending.pop(m.group(1), None)
+    if not after:
+        return source
+    out_lines = []
+    for i, line in enumerate(lines):
+        out_lines.append(line)
+        if i in after:
+            out_lines.append(after[i])
+    return "\n".join(out_lines)
 
 
 def _load_libgomp():
@@ -417,7 +504,7 @@ def compile_functions(funcs, name: str | None = None, flags=None, openmp: bool =
         Name of the generated C file and prefix of its internal symbols; defaults to
         ``"gnc_" + <first function name>``.
     flags : sequence of str, optional
-        Compiler flags replacing the default ``("-O2",)``; ``-fPIC -shared`` are always added.
+        Compiler flags replacing :data:`DEFAULT_FLAGS`; ``-fPIC -shared`` are always added.
     openmp : bool
         Add ``-fopenmp`` (needed for ``map(M, "openmp")``) and keep libgomp loaded globally.
 
@@ -476,8 +563,8 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
         _fallback(funcs, reason)
         return None
     with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
-        c_path, _ = _generate(funcs, name, tmp, options)
-        source = c_path.read_bytes()
+        c_path, _ = _generate(funcs, name, tmp, options, base=library_options())
+        source = pair_sin_cos(c_path.read_text()).encode()
     if extra_source:
         source += b"\n" + extra_source.encode()
     try:
@@ -510,7 +597,7 @@ def compile_source(source, name: str, flags=None, openmp: bool = False, compiler
     name : str
         Base name of the library (a C identifier is safest).
     flags : sequence of str, optional
-        Replaces the default ``("-O2",)``; ``-fPIC -shared`` are always added.
+        Replaces :data:`DEFAULT_FLAGS`; ``-fPIC -shared`` are always added.
     openmp : bool
         Add ``-fopenmp`` and keep libgomp loaded globally (casadi issue #2447).
     compiler : list of str, optional
@@ -620,6 +707,10 @@ def export_standalone(funcs, out_dir, name: str, example_c: str, force: bool = F
         The files are written into a hidden folder beside ``out_dir`` and moved in when all are
         complete (:func:`gnc_sym.io.replace_tree`).
     """
+    # gnc_sym.io (and through it gnc_sym.model) only here: codegen itself sits below the model
+    # layer, so codegen -> io -> model -> simulate -> codegen is no import circle
+    from gnc_sym.io import prepare_out_dir, replace_tree, staging_dir
+
     funcs = _as_list(funcs)
     _check_c_name(name)
     out = prepare_out_dir(out_dir, force=force, create=False)

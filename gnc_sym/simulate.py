@@ -1,15 +1,19 @@
-"""Fixed-step simulation: an RK4 step as a CasADi Function, whole runs as mapaccum/fold, Monte Carlo as map.
+"""Fixed-step simulation: an RK4 step as a CasADi Function, whole runs and Monte Carlo in one C driver.
 
 A model gives the continuous-time right-hand side ``xdot = f(x, u, p)``; integration is the
 caller's choice (Fossen's MSS convention, ``x = rk4(@model, h, x, ...)``). Here the classical
 fourth-order Runge-Kutta step is itself a :class:`casadi.Function`, so that
 
-- a whole run is one call of a tower of blocks (leaves of a few unrolled steps, levels of at
-  most a few hundred calls; like ``step.mapaccum(N)`` but each stored value copied only once
-  per level, see :func:`_sim_function`), never unrolled, no per-step Python loop, executed as
-  generated C (:mod:`gnc_sym.codegen`, cached) or by the CasADi virtual machine;
-- a Monte Carlo study is ``step.fold(N).map(M, "openmp")`` compiled with ``-fopenmp`` (the pip
-  wheel's VM runs ``map(..., "openmp")`` serially, so the generated C is what runs in parallel).
+- as generated C, the step is compiled once (cached, :func:`compile_run`) with one C driver
+  loop that every compiled run uses (:func:`simulate`, :func:`monte_carlo` and the sweeps of
+  :mod:`gnc_sym.sweep`): N, x0, inputs and parameters are run-time values, the trajectory is
+  written straight into the arrays returned and scanned for NaN/Inf as it is written, and the
+  Monte Carlo runs are a ``#pragma omp parallel for`` over the runs;
+- on the CasADi virtual machine (no compiler, or ``backend="vm"``) a whole run is one call of
+  a tower of blocks (leaves of a few unrolled steps, levels of at most a few hundred calls;
+  like ``step.mapaccum(N)`` but each stored value copied only once per level, see
+  :func:`_sim_function`), never unrolled, no per-step Python loop, and a Monte Carlo study is
+  ``step.fold(N).map(M)``. Both give the same numbers (the tests compare them bit for bit).
 
 Calling convention of a step Function: the first input is the state ``x`` and the first output
 ``x_next``. Other inputs are, in order, a per-step exogenous input ``u`` (held over the step) and
@@ -41,7 +45,7 @@ from gnc_sym.errors import ParameterError, SimulationError
 from gnc_sym.io import atomic_path
 
 __all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
-           "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun"]
+           "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun", "bind_mc"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -540,6 +544,8 @@ def _evaluate(fn: ca.Function, args: list) -> np.ndarray:
 
 
 def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, dt) -> None:
+    """Raise :class:`SimulationError` at the first NaN/Inf of a finished run (the VM's path; the
+    C driver scans as it writes): the output of step k comes before state row k + 1."""
     bad_rows = ~np.all(np.isfinite(x), axis=1)
     k_x = int(np.argmax(bad_rows)) if bad_rows.any() else None
     k_o, out_name = None, None
@@ -550,15 +556,23 @@ def _first_nonfinite(x: np.ndarray, t: np.ndarray, names: list, outputs: dict, d
             k_o, out_name = int(np.argmax(rows)), n
     if k_x is None and k_o is None:
         return
-    unit = "s" if dt is not None else "(steps)"
     if k_o is not None and (k_x is None or k_o < k_x):  # output of step k_o is non-finite
-        raise SimulationError(
-            f"simulation produced NaN/Inf in output '{out_name}' during step {k_o} "
-            f"(t = {t[k_o]:.6g} {unit})")
-    states = [names[i] for i in np.flatnonzero(~np.isfinite(x[k_x]))]
-    what = "NaN" if np.isnan(x[k_x]).any() else "Inf"
+        _nonfinite_output(out_name, k_o, t, dt)
+    _nonfinite_state(x, k_x, t, names, dt)
+
+
+def _nonfinite_output(name: str, k: int, t: np.ndarray, dt) -> None:
+    unit = "s" if dt is not None else "(steps)"
+    raise SimulationError(f"simulation produced NaN/Inf in output '{name}' during step {k} "
+                          f"(t = {t[k]:.6g} {unit})")
+
+
+def _nonfinite_state(x: np.ndarray, k: int, t: np.ndarray, names: list, dt) -> None:
+    unit = "s" if dt is not None else "(steps)"
+    states = [names[i] for i in np.flatnonzero(~np.isfinite(x[k]))]
+    what = "NaN" if np.isnan(x[k]).any() else "Inf"
     raise SimulationError(
-        f"simulation produced {what} at step {k_x} (t = {t[k_x]:.6g} {unit}) in state(s) "
+        f"simulation produced {what} at step {k} (t = {t[k]:.6g} {unit}) in state(s) "
         f"{', '.join(states)}")
 
 
@@ -606,19 +620,31 @@ def _dense_step(step: ca.Function) -> ca.Function:
                        step.name_in(), step.name_out())
 
 
-def _driver_source(step: ca.Function, prefix: str) -> str:
-    """C99 text of ``<prefix>_run`` and ``<prefix>_mc`` calling the generated ``step``.
+def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = None) -> str:
+    """C99 text of ``<prefix>_traj`` and ``<prefix>_mc`` calling the generated ``step``.
 
-    ``<prefix>_run(N, x0, a1, s1, a2, s2, Y)``: for k = 0..N-1, the step is called with x_k and
-    input i >= 1 read at ``a_i + k*s_i`` (stride 0: a constant such as the parameters, stride n:
-    one column per step); its outputs are written into row k of ``Y`` (row = [x_{k+1}, y_k...]),
-    and x_{k+1} is read back from that row for the next step. Returns 0, or 1 + k when step k
-    failed. No allocation: the work vectors are arrays of the sizes CasADi reports.
+    ``<prefix>_traj(N, a1, s1, a2, s2, X, O, check, bad)``: for k = 0..N-1, the step is called
+    with x_k read from row k of ``X`` (row 0 is x_0, filled by the caller) and input i >= 1 read
+    at ``a_i + k*s_i`` (stride 0: a constant such as the parameters, stride n: one column per
+    step); x_{k+1} is written straight into row k+1 of ``X`` ((N+1) by nx) and further output i
+    into row k of ``O[i-1]`` (N by nnz_i): the arrays the caller returns, nothing is copied after
+    the run. With ``check``, the values of each step are scanned for NaN/Inf as they are written
+    (the sum of ``v * 0`` is 0 exactly when every v is finite) and the run stops at the first
+    non-finite value: ``bad = {k, i}`` with i the output of step k, or ``{k, 0}`` for state row
+    k (x_0 is row 0); the return value is then 2. Returns 0, or 1 with ``bad[0] = k`` when the
+    step failed at step k. No allocation: the work vectors are arrays of the sizes CasADi reports.
 
-    ``<prefix>_mc(M, N, X0, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR)``: M independent runs
-    (``#pragma omp parallel for`` when compiled with -fopenmp), run j reading input i at
-    ``a_i + j*r_i + k*s_i``, final states into ``XF`` (M rows), and the states listed in ``rows``
-    at every step into ``TR`` (M by (N+1) by nrows).
+    ``<prefix>_mc(M, N, X0, x0_stride, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR, norows,
+    orows, TO, OUT, FLAG, threads)``: M independent runs (``#pragma omp parallel for``, static
+    schedule, over ``threads`` threads or OpenMP's default when 0, when compiled with -fopenmp),
+    run j starting from ``X0 + j*x0_stride`` (stride 0: one shared x0) and reading input i at
+    ``a_i + j*r_i + k*s_i``; final states into ``XF`` (M rows, if given), the states listed in
+    ``rows`` at every step into ``TR`` (M by (N+1) by nrows), the stored outputs ``orows`` into
+    ``TO``, and, when ``out`` (a Function ``(x_N, p) -> metrics`` generated in the same file) is
+    given, ``out(x_N, p_j)`` into ``OUT + j*nnz`` (the sweep's metrics); ``FLAG[j]`` (if given)
+    is run j's return code. Each thread's work arrays and state buffers live on its own stack;
+    a run writes only its own rows. This one driver serves :func:`simulate`,
+    :func:`monte_carlo` and :mod:`gnc_sym.sweep`.
     """
     f = step.name()
     nx, nin, nout = step.nnz_in(0), step.n_in(), step.n_out()
@@ -634,42 +660,75 @@ def _driver_source(step: ca.Function, prefix: str) -> str:
     set_args = "".join(f"    arg[{i}] = a{i} ? a{i} + k * s{i} : 0;\n" for i in range(1, nin))
     set_args_mc = "".join(f"      arg[{i}] = a{i} ? a{i} + j * r{i} + k * s{i} : 0;\n"
                           for i in range(1, nin))
-    set_res = "".join(f"    res[{i}] = row + {offs[i]};\n" for i in range(nout))
+    outs = [(i, step.nnz_out(i)) for i in range(1, nout) if step.nnz_out(i) > 0]
+    set_res_traj = "".join(f"    res[{i}] = O[{i - 1}] + k * {n};\n" for i, n in outs)
+    scan_traj = "".join(f"      for (i = 0; i < {n}; ++i) acc += res[{i}][i] * 0.0;\n"
+                        for i, n in outs)
+    find_out = "".join(f"        for (i = 0; i < {n}; ++i) if (res[{i}][i] * 0.0 != 0.0) "
+                       f"{{ bad[0] = k; bad[1] = {i}; return 2; }}\n" for i, n in outs)
     set_res_mc = "      res[0] = xn;\n" + "".join(f"      res[{i}] = 0;\n" for i in range(1, nout))
     # stored outputs: every further output into yb (its rows as in Y, less the state)
     set_res_out = "".join(f"        res[{i}] = yb + {offs[i] - nx};\n" for i in range(1, nout))
+    call_out = ""
+    if out is not None:   # metrics of the final state and the run's parameters (last input)
+        if nin < 2:
+            raise ValueError(f"{f}: metrics need a step (x, p) -> x_next")
+        pi = nin - 1
+        sz = [max(v, max(1, int(w))) for v, w in
+              zip(sz, (out.sz_arg(), out.sz_res(), out.sz_iw(), out.sz_w()))]
+        call_out = (f"    if (OUT && !rc) {{\n      for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;\n"
+                    f"      for (i = 0; i < {sz[1]}; ++i) res[i] = 0;\n      arg[0] = x;\n"
+                    f"      arg[1] = a{pi} ? a{pi} + j * r{pi} : 0;\n"
+                    f"      res[0] = OUT + j * {out.nnz_out(0)};\n"
+                    f"      rc = {out.name()}(arg, res, iw, w, 0);\n    }}\n")
     return f"""
 /* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 #define {prefix}_NX {nx}
 #define {prefix}_NY {ny}
-int {prefix}_run(long long N, const double* x0, {extra_in}, double* Y) {{
+CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
+                                       double* const* O, int check, long long* bad) {{
   const casadi_real* arg[{sz[0]}];
   casadi_real* res[{sz[1]}];
   casadi_int iw[{sz[2]}];
   casadi_real w[{sz[3]}];
-  const double* x = x0;
   long long k;
   int i;
+  double acc = 0.0;
   for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
   for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
-  (void)a2; (void)s2; (void)a1; (void)s1;
+  (void)a2; (void)s2; (void)a1; (void)s1; (void)O;
+  if (check) {{
+    for (i = 0; i < {nx}; ++i) acc += X[i] * 0.0;
+    if (acc != 0.0) {{ bad[0] = 0; bad[1] = 0; return 2; }}
+  }}
   for (k = 0; k < N; ++k) {{
-    double* row = Y + k * {ny};
-    arg[0] = x;
-{set_args}{set_res}    if ({f}(arg, res, iw, w, 0)) return (int)(1 + (k < 2147483646 ? k : 2147483646));
-    x = row;
+    arg[0] = X + k * {nx};
+    res[0] = X + (k + 1) * {nx};
+{set_args}{set_res_traj}    if ({f}(arg, res, iw, w, 0)) {{ bad[0] = k; return 1; }}
+    if (check) {{
+      for (i = 0; i < {nx}; ++i) acc += res[0][i] * 0.0;
+{scan_traj}      if (acc != 0.0) {{  /* the outputs of step k come before state row k + 1 */
+{find_out}        bad[0] = k + 1; bad[1] = 0; return 2;
+      }}
+    }}
   }}
   return 0;
 }}
 
-int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
-                long long nrows, const long long* rows, double* TR,
-                long long norows, const long long* orows, double* TO) {{
+CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
+                                     long long x0_stride, {mc_in}, double* XF,
+                                     long long nrows, const long long* rows, double* TR,
+                                     long long norows, const long long* orows, double* TO,
+                                     double* OUT, int* FLAG, int threads) {{
   long long j;
   int fail = 0;
-  (void)a2; (void)s2; (void)r2; (void)a1; (void)s1; (void)r1;
-#pragma omp parallel for schedule(static)
+  (void)a2; (void)s2; (void)r2; (void)a1; (void)s1; (void)r1; (void)OUT; (void)threads;
+#pragma omp parallel for schedule(static) num_threads(threads > 0 ? threads : omp_get_max_threads()) reduction(|:fail)
   for (j = 0; j < M; ++j) {{
+    /* this thread's own work arrays and state buffers, on its stack */
     const casadi_real* arg[{sz[0]}];
     casadi_real* res[{sz[1]}];
     casadi_int iw[{sz[2]}];
@@ -680,33 +739,48 @@ int {prefix}_mc(long long M, long long N, const double* X0, {mc_in}, double* XF,
     double* tr = TR ? TR + j * (N + 1) * nrows : 0;
     double* to = TO ? TO + j * N * norows : 0;
     long long k, q;
-    int i;
+    int i, rc = 0;
     for (i = 0; i < {sz[0]}; ++i) arg[i] = 0;
     for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
-    for (i = 0; i < {nx}; ++i) x[i] = X0[j * {nx} + i];
+    for (i = 0; i < {nx}; ++i) x[i] = X0[j * x0_stride + i];
     if (tr) for (q = 0; q < nrows; ++q) tr[q] = x[rows[q]];
     for (k = 0; k < N; ++k) {{
       double* t;
       arg[0] = x;
 {set_args_mc}{set_res_mc}      if (to) {{
 {set_res_out}      }}
-      if ({f}(arg, res, iw, w, 0)) {{ fail = 1; break; }}
+      if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}
       t = x; x = xn; xn = t;
       if (tr) for (q = 0; q < nrows; ++q) tr[(k + 1) * nrows + q] = x[rows[q]];
       if (to) for (q = 0; q < norows; ++q) to[k * norows + q] = yb[orows[q]];
     }}
-    for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
+    if (XF) for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
+{call_out}    if (FLAG) FLAG[j] = rc;
+    fail |= rc != 0;
   }}
   return fail;
 }}
 """
 
 
+def bind_mc(lib: ctypes.CDLL, prefix: str):
+    """The ``<prefix>_mc`` entry of a library built with the driver of :func:`_driver_source`,
+    its ctypes signature set (used by :class:`CompiledRun` and by :mod:`gnc_sym.sweep`, whose
+    workers load the same driver from the C text of an artefact)."""
+    ll, P = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
+    fn = getattr(lib, f"{prefix}_mc")
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ll, ll, P, ll, P, ll, ll, P, ll, ll, P, ll, ctypes.POINTER(ll), P, ll,
+                   ctypes.POINTER(ll), P, P, ctypes.POINTER(ctypes.c_int), ctypes.c_int]
+    fn._gnc_lib = lib   # keep the library loaded while the function lives
+    return fn
+
+
 class CompiledRun:
     """A step compiled once with a C driver loop: N, x0, inputs and parameters are run-time values.
 
-    Built by :func:`compile_run`; :meth:`run` and :meth:`mc` call the driver through ctypes on
-    numpy buffers (no copy of the trajectory, no CasADi call per step). One library per step
+    Built by :func:`compile_run`; :meth:`trajectory` and :meth:`mc` call the driver through
+    ctypes on the numpy arrays they return (no copy of the trajectory, no CasADi call per step). One library per step
     structure, cached on disk by :func:`gnc_sym.codegen.build_library`: another N, x0 or
     parameter vector never generates or compiles again.
     """
@@ -715,13 +789,11 @@ class CompiledRun:
         self.step, self.library, self.openmp = step, Path(lib), openmp
         self._lib = ctypes.CDLL(str(lib))
         ll, P = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
-        self._run = getattr(self._lib, f"{prefix}_run")
-        self._run.restype = ctypes.c_int
-        self._run.argtypes = [ll, P, P, ll, P, ll, P]
-        self._mc = getattr(self._lib, f"{prefix}_mc")
-        self._mc.restype = ctypes.c_int
-        self._mc.argtypes = [ll, ll, P, P, ll, ll, P, ll, ll, P, ll,
-                             ctypes.POINTER(ll), P, ll, ctypes.POINTER(ll), P]
+        self._traj = getattr(self._lib, f"{prefix}_traj")
+        self._traj.restype = ctypes.c_int
+        self._traj.argtypes = [ll, P, ll, P, ll, P, ctypes.POINTER(P), ctypes.c_int,
+                               ctypes.POINTER(ll)]
+        self._mc = bind_mc(self._lib, prefix)
         self.nx = step.nnz_in(0)
         self.ny = sum(step.nnz_out(i) for i in range(step.n_out()))
 
@@ -741,21 +813,46 @@ class CompiledRun:
             out.append((a, s, r))
         return out
 
-    def run(self, N: int, x0, inputs=()) -> np.ndarray:
-        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)]."""
-        x0 = np.ascontiguousarray(x0, dtype=float)
-        Y = np.empty((N, self.ny))
-        (a1, s1, _), (a2, s2, _) = self._inputs([(a, s, 0) for a, s in inputs])
-        rc = self._run(N, self._ptr(x0), self._ptr(a1), s1, self._ptr(a2), s2, self._ptr(Y))
-        if rc:
-            raise SimulationError(f"{self.step.name()} failed in step {rc - 1}")
-        return Y
+    def trajectory(self, N: int, x0, inputs=(), check_finite: bool = True) -> tuple:
+        """Run N steps into the result arrays: ``(X, outputs, bad)``.
 
-    def mc(self, M: int, N: int, X0, inputs=(), rows=(), out_rows=()) -> tuple:
+        ``X`` has shape (N+1, nx) (row 0 is ``x0``, row k the state after k steps) and
+        ``outputs[i-1]`` shape (N, nnz_i) (row k: further output i of step k); the driver writes
+        them in place, nothing is stacked or copied afterwards. ``inputs`` = [(array, stride)]
+        for step inputs 1 and 2. ``bad`` is ``None``, or, with ``check_finite``, where the run
+        stopped at the first NaN/Inf: ``(k, 0)`` for state row k, ``(k, i)`` for output i of
+        step k (rows after it are not computed).
+        """
+        X = np.empty((N + 1, self.nx))
+        X[0] = np.asarray(x0, dtype=float).reshape(-1)
+        step = self.step
+        outs = [np.empty((N, step.nnz_out(i))) for i in range(1, step.n_out())]
+        P = ctypes.POINTER(ctypes.c_double)
+        optr = (P * max(1, len(outs)))(*[self._ptr(o) for o in outs])
+        bad = (ctypes.c_longlong * 2)(0, 0)
+        (a1, s1, _), (a2, s2, _) = self._inputs([(a, s, 0) for a, s in inputs])
+        rc = self._traj(N, self._ptr(a1), s1, self._ptr(a2), s2, self._ptr(X), optr,
+                        int(bool(check_finite)), bad)
+        if rc == 1:
+            raise SimulationError(f"{step.name()} failed in step {bad[0]}")
+        return X, outs, ((int(bad[0]), int(bad[1])) if rc == 2 else None)
+
+    def run(self, N: int, x0, inputs=()) -> np.ndarray:
+        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)].
+
+        The layout of :func:`_sim_function` (the VM's), stacked from :meth:`trajectory` (a copy;
+        :meth:`trajectory` is what :func:`simulate` calls). No NaN/Inf check.
+        """
+        X, outs, _ = self.trajectory(N, x0, inputs, check_finite=False)
+        return np.hstack([X[1:], *outs]) if outs else X[1:].copy()
+
+    def mc(self, M: int, N: int, X0, inputs=(), rows=(), out_rows=(), threads: int = 0) -> tuple:
         """(XF (M, nx), TR (M, N+1, len(rows)) or None, TO (M, N, len(out_rows)) or None).
 
         ``inputs`` = [(array, step stride, run stride)]; ``rows`` the state indices stored at
-        every step; ``out_rows`` the indices (into the stacked further outputs) stored per step.
+        every step; ``out_rows`` the indices (into the stacked further outputs) stored per step;
+        ``threads`` the OpenMP threads (0: OpenMP's default; a library built without OpenMP
+        runs serially whatever it is).
         """
         X0 = np.ascontiguousarray(X0, dtype=float)
         XF = np.empty((M, self.nx))
@@ -765,10 +862,11 @@ class CompiledRun:
         TO = np.empty((M, N, len(orows))) if len(orows) else None
         (a1, s1, r1), (a2, s2, r2) = self._inputs(list(inputs))
         LP = ctypes.POINTER(ctypes.c_longlong)
-        rc = self._mc(M, N, self._ptr(X0), self._ptr(a1), s1, r1, self._ptr(a2), s2, r2,
-                      self._ptr(XF), len(rows), rows.ctypes.data_as(LP) if len(rows) else None,
-                      self._ptr(TR), len(orows), orows.ctypes.data_as(LP) if len(orows) else None,
-                      self._ptr(TO))
+        rc = self._mc(M, N, self._ptr(X0), self.nx, self._ptr(a1), s1, r1, self._ptr(a2), s2,
+                      r2, self._ptr(XF), len(rows),
+                      rows.ctypes.data_as(LP) if len(rows) else None, self._ptr(TR), len(orows),
+                      orows.ctypes.data_as(LP) if len(orows) else None, self._ptr(TO), None,
+                      None, int(threads))
         if rc:
             raise SimulationError(f"{self.step.name()} failed in a Monte Carlo run")
         return XF, TR, TO
@@ -791,7 +889,7 @@ def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
     prefix = f"gnc_{dense.name()}"
     lib = codegen.build_library([dense], name=prefix, openmp=openmp,
                                 extra_source=_driver_source(dense, prefix),
-                                symbols=[f"{prefix}_run", f"{prefix}_mc"])
+                                symbols=[f"{prefix}_traj", f"{prefix}_mc"])
     if lib is None:   # no compiler or no usable library: warned once, the VM runs
         return None
     run = CompiledRun(dense, lib, prefix, openmp)
@@ -971,7 +1069,7 @@ def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
     if Y is not None and step.output_names:
         Y = np.asarray(Y).reshape(N, -1)
         for i, n in enumerate(step.output_names):
-            res.outputs[n] = Y[:, i].copy()
+            res.outputs[n] = Y[:, i]   # a column of the array the driver wrote
     for i, n in enumerate(step.input_names):
         res.outputs.setdefault(n, U[:, i].copy())
     res.params = dict(zip(step.param_names, pv.tolist()))
@@ -985,10 +1083,9 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     .. math::
         x_{k+1} = \\mathrm{step}(x_k, u_k, p), \\qquad k = 0, \\dots, N-1
 
-    evaluated as a tower of blocks (the semantics of ``step.mapaccum(N)``: leaves of a few
-    unrolled steps, levels of at most a few hundred calls; never unrolled as a whole, no Python
-    loop; see :func:`_sim_function`), a named Function run as generated C (:func:`gnc_sym.codegen.compile_function`, cached)
-    or by the CasADi VM. With ``step`` from :func:`rk4_step` this is the classical RK4 integration
+    run as generated C by the compile-once driver of :func:`compile_run` (the results written
+    in place, NaN/Inf found as they are written), or on the CasADi VM as a tower of blocks (the
+    semantics of ``step.mapaccum(N)``; see :func:`_sim_function`); no Python loop either way. With ``step`` from :func:`rk4_step` this is the classical RK4 integration
     (Butcher 2016, sec. 23).
 
     Parameters
@@ -1051,32 +1148,43 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         args.append(_column(params, step.nnz_in(p_idx), "params") if params is not None
                     else np.zeros(0))
     run = compile_run(step) if backend == "c" else None
+    t = np.arange(N + 1) * (dt if dt is not None else 1.0)
     if run is not None:  # compiled once per step: N, x0, inputs and parameters at run time
         per = {}
         if u_idx is not None:
             per[u_idx] = (np.ascontiguousarray(args[1].T), step.nnz_in(u_idx))
         if p_idx is not None:
             per[p_idx] = (args[-1], 0)
-        Y = run.run(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
+        # the driver writes x and every output into the arrays returned and stops at the first
+        # NaN/Inf it meets (the scan is fused into the loop)
+        x, flat, bad = run.trajectory(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
+        if bad is not None:
+            k, i = bad
+            if i:
+                _nonfinite_output(step.name_out(i), k, t, dt)
+            _nonfinite_state(x, k, t, names, dt)
         used = "c"
     else:
         key = ("sim", hash(step), N, u_idx, p_idx)
         _, _sim, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, "vm")))
         Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
         used = "vm"
-    x = np.vstack([x0[None, :], Y[:, :nx]])
-    outputs, off = {}, nx
-    for i in range(1, step.n_out()):
+        x = np.vstack([x0[None, :], Y[:, :nx]])
+        flat, off = [], nx
+        for i in range(1, step.n_out()):
+            n = step.numel_out(i)   # densified
+            flat.append(Y[:, off:off + n])
+            off += n
+    outputs = {}
+    for i, arr in zip(range(1, step.n_out()), flat):
         r, c = step.size_out(i)
-        arr = Y[:, off:off + r * c].reshape(N, c, r).transpose(0, 2, 1).copy()  # (N, r, c)
-        off += r * c
         if c == 1:
-            arr = arr[:, :, 0]
-            if r == 1:
-                arr = arr[:, 0]
+            arr = arr.reshape(N) if r == 1 else arr   # views: nothing copied
+        else:   # (N, r, c) from column-major rows
+            arr = np.ascontiguousarray(arr.reshape(N, c, r).transpose(0, 2, 1))
         outputs[step.name_out(i)] = arr
-    t = np.arange(N + 1) * (dt if dt is not None else 1.0)
-    _first_nonfinite(x, t, names, outputs, dt)
+    if run is None:
+        _first_nonfinite(x, t, names, outputs, dt)
     return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)
 
 

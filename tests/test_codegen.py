@@ -1,5 +1,6 @@
 """Tests of gnc_sym.codegen: compiled C equals the VM, caching, VM fallback, standalone export."""
 
+import ctypes
 import math
 import shutil
 import subprocess
@@ -179,3 +180,58 @@ def test_example_main_source_checks_argument_count():
     f = demo_function("demo_args")
     with pytest.raises(ValueError):
         codegen.example_main_source(f, "demo", ["x", "y", "v0"])  # v only partly covered
+
+
+@needs_cc
+def test_library_helpers_are_static_and_the_numbers_unchanged():
+    """CasADi's runtime helpers (here casadi_sq and casadi_sign) are compiled ``static inline``
+    into the cached library (not exported: no PLT call per use) and the DEFAULT_FLAGS build gives
+    the same bits as a plain -O2 build with CasADi's default options, on values where the sign,
+    the square, sin/cos of one argument and floor all matter."""
+    x = ca.SX.sym("x", 3)
+    y = ca.vertcat(ca.sign(x[0]) * x[1] ** 2, ca.sin(x[2]) * ca.cos(x[2]) + ca.floor(x[0]),
+                   ca.cos(x[2] + x[1]) - ca.sin(x[2] + x[1]) ** 2)
+    f = ca.Function("helpers_fast", [x], [y], ["x"], ["y"])
+    lib = codegen.build_library([f], name="gnc_helpers_fast")
+    handle = ctypes.CDLL(str(lib))
+    assert hasattr(handle, "helpers_fast")
+    if "static_aux" in codegen.library_options():
+        assert not hasattr(handle, "gnc_helpers_fast_sq")
+        assert not hasattr(handle, "gnc_helpers_fast_sign")
+    g = ca.Function("helpers_plain", [x], [y], ["x"], ["y"])
+    plain = codegen.build_library([g], name="gnc_helpers_plain", flags=["-O2"],
+                                  options={"static_aux": False, "inline_aux": False}
+                                  if "static_aux" in codegen.library_options() else None)
+    assert hasattr(ctypes.CDLL(str(plain)), "gnc_helpers_plain_sq")   # exported by default
+    fast = ca.external("helpers_fast", str(lib))
+    slow = ca.external("helpers_plain", str(plain))
+    rng = np.random.default_rng(7)
+    for v in rng.uniform(-40, 40, size=(200, 3)).tolist() + [[0.0, -0.0, 1e300], [-3.5, 2, -0.0]]:
+        a, b = np.array(fast(v)).ravel(), np.array(slow(v)).ravel()
+        assert a.tobytes() == b.tobytes()
+        exact = [np.sign(v[0]) * v[1] ** 2, math.sin(v[2]) * math.cos(v[2]) + math.floor(v[0]),
+                 math.cos(v[2] + v[1]) - math.sin(v[2] + v[1]) ** 2]
+        np.testing.assert_allclose(a, exact, rtol=1e-12, atol=1e-12)
+
+
+def test_pair_sin_cos_moves_the_partner_next_to_the_first_call_only_when_safe():
+    src = "\n".join([
+        "static int casadi_f0(const casadi_real** arg) {",
+        "  a04=cos(a03);",
+        "  a05=(a04*a04);",
+        "  a06=sin(a03);",          # a03 untouched since cos(a03): paired
+        "  a08=sin(a07);",
+        "  a07=(a07+a05);",         # a07 reassigned: its cos below is another value
+        "  a09=cos(a07);",
+        "  a01=cos(a01);",          # overwrites its own argument: no partner possible
+        "  a02=sin(a01);",
+        "}",
+        "static int casadi_f1(const casadi_real** arg) {",
+        "  a10=sin(a03);",          # another function's a03: not paired with f0's
+        "}"])
+    out = codegen.pair_sin_cos(src).split("\n")
+    assert out[1:4] == ["  a04=cos(a03);", "  casadi_real a03_sin1=sin(a03);", "  a05=(a04*a04);"]
+    assert out[4] == "  a06=a03_sin1;"
+    assert "  a09=cos(a07);" in out and "  a02=sin(a01);" in out and "  a10=sin(a03);" in out
+    assert len(out) == len(src.split("\n")) + 1
+    assert codegen.pair_sin_cos("int f(void) {\n  a1=sin(a0);\n}") == "int f(void) {\n  a1=sin(a0);\n}"
