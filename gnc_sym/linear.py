@@ -181,31 +181,73 @@ def is_detectable(A, C):
 
 
 def augment_integral(sys: StateSpace, output, name=None):
-    """Augment with integral states ż = y_sel = C_sel x (Fossen 2021, §16 LQR with integral action).
+    """Augment with integral states ż = y_sel = C_sel x (Fossen 2021, §16.2.2, LQR with integral action).
 
-    x_a = [z; x], A_a = [[0, C_sel], [0, A]], B_a = [0; B], C_a = [0, C] (the original outputs).
+    .. math::
+        x_a = \\begin{bmatrix} z \\\\ x \\end{bmatrix}, \\quad
+        A_a = \\begin{bmatrix} 0 & C_{sel} \\\\ 0 & A \\end{bmatrix}, \\quad
+        B_a = \\begin{bmatrix} 0 \\\\ B \\end{bmatrix}, \\quad
+        C_a = \\begin{bmatrix} 0 & C \\end{bmatrix}
+
+    (C_a keeps the original outputs.)
 
     Parameters
     ----------
     sys : StateSpace
-    output : str, int or list of them
-        The outputs (names or indices) to integrate.
-    name : str or list, optional
-        Names of the integral states (default ``z`` or ``z_<output>``).
+    output : str or list of str
+        The outputs to integrate, by name (``sys.output_names``).
+    name : str or list of str, optional
+        Names of the integral states, one per output. Default ``int_<output>`` (e.g.
+        ``int_psi_m``): derived from the output, so it never silently takes a name such as
+        ``z``, which in Fossen's notation is also the depth of an underwater vehicle.
+
+    Raises
+    ------
+    ModelError
+        An unknown output (named, with the outputs there are), a name that is already a state of
+        ``sys`` or given twice (naming both and the ``name=`` argument), the wrong number of
+        names, an output with feedthrough (D ≠ 0).
     """
-    outs = output if isinstance(output, (list, tuple)) else [output]
-    idx = [sys.output_names.index(o) if isinstance(o, str) else int(o) for o in outs]
+    from .errors import ModelError
+    from .model import _suggest
+
+    outs = list(output) if isinstance(output, (list, tuple)) else [output]
+    idx = []
+    for o in outs:
+        if not isinstance(o, str):
+            raise ModelError(f"augment_integral: output must be given by name (one of "
+                             f"{', '.join(sys.output_names)}), got {o!r}")
+        if o not in sys.output_names:
+            raise ModelError(f"augment_integral: output '{o}' is not an output of the system "
+                             f"(outputs: {', '.join(sys.output_names)})"
+                             f"{_suggest(o, sys.output_names)}")
+        idx.append(sys.output_names.index(o))
+    if name is None:
+        names, given = [f"int_{o}" for o in outs], False
+    else:
+        names, given = ([name] if isinstance(name, str) else list(name)), True
+        if len(names) != len(outs):
+            raise ModelError(f"augment_integral: name= gives {len(names)} names for "
+                             f"{len(outs)} integrated outputs {outs}")
+    for o, z in zip(outs, names):
+        if not (isinstance(z, str) and z.isidentifier()):
+            raise ModelError(f"augment_integral: name= {z!r} for the integral of '{o}' must be an "
+                             "identifier")
+        how = "name=" if given else f"the default name (int_<output>); pass name="
+        if z in sys.state_names:
+            raise ModelError(f"augment_integral: integral state '{z}' of output '{o}' clashes "
+                             f"with the state '{z}' of the system; choose another with {how}")
+        if names.count(z) > 1:
+            raise ModelError(f"augment_integral: integral state '{z}' is given for two outputs; "
+                             f"give distinct names with name=")
     Cs = sys.C[idx]
     if np.any(sys.D[idx] != 0):
-        raise ValueError("augment_integral: the integrated output must have no feedthrough (D = 0)")
+        raise ModelError("augment_integral: the integrated output must have no feedthrough "
+                         "(D = 0)")
     q, n, m = len(idx), sys.nx, sys.nu
     Aa = np.block([[np.zeros((q, q)), Cs], [np.zeros((n, q)), sys.A]])
     Ba = np.vstack([np.zeros((q, m)), sys.B])
     Ca = np.hstack([np.zeros((sys.ny, q)), sys.C])
-    if name is None:
-        names = ["z"] if q == 1 else [f"z_{sys.output_names[i]}" for i in idx]
-    else:
-        names = [name] if isinstance(name, str) else list(name)
     return StateSpace(Aa, Ba, Ca, sys.D.copy(), state_names=names + sys.state_names,
                       input_names=sys.input_names, output_names=sys.output_names)
 

@@ -88,14 +88,26 @@ class Entry:
 # composed models (closed loops and augmented plants), from the models' own Functions
 # ------------------------------------------------------------------------------------------------
 
-def augment_integral_model(model, state, name="z", model_name=None):
+def augment_integral_model(model, state, name=None, model_name=None):
     """``model`` with an integral state prepended: ż = x_state ([F21] §16, integral action).
 
     x_a = [z, x], ẋ_a = [x_state, f(x, u, p)]; inputs, parameters and outputs as in ``model``
-    (the original dynamics are called as its CasADi Function: composed, not copied).
+    (the original dynamics are called as its CasADi Function: composed, not copied). The integral
+    state is called ``name``, by default ``int_<state>`` (as
+    :func:`gnc_sym.linear.augment_integral`); a name already used by the model is refused.
     """
     if state not in model.state_names:
-        raise ParameterError("state", f"is not a state of model '{model.name}'", state)
+        raise ParameterError("state", f"is not a state of model '{model.name}' (states: "
+                             f"{', '.join(model.state_names)})", state)
+    if name is None:
+        name, how = f"int_{state}", "the default name (int_<state>); pass name="
+    else:
+        how = "name="
+    used = model.state_names + model.input_names + model.param_names + model.output_names
+    if name in used:
+        raise ParameterError("name", f"integral state '{name}' of '{state}' clashes with the "
+                             f"variable '{name}' of model '{model.name}'; choose another with "
+                             f"{how}", name)
     m = Model(model_name or f"{model.name}_integral",
               description=f"{model.description}; integral state {name}_dot = {state}")
     m.state(name, unit=f"{model.var(state).unit} s".strip(), doc=f"integral of {state}")

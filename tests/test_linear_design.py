@@ -58,7 +58,7 @@ def test_lqr_refusals():
 def test_augment_integral_shape_and_blocks():
     sys = StateSpace(A3, B3, [[1, 0, 0]], state_names=["y_e", "psi", "r"], output_names=["y_e"])
     a = augment_integral(sys, "y_e")
-    assert a.state_names == ["z", "y_e", "psi", "r"]
+    assert a.state_names == ["int_y_e", "y_e", "psi", "r"]   # the default name: int_<output>
     assert a.B.shape == (4, 1)
     np.testing.assert_array_equal(a.A[0], [0, 1, 0, 0])
     np.testing.assert_array_equal(a.A[1:, 1:], A3)
@@ -187,3 +187,41 @@ def test_lyapunov_certificate_refuses_a_solver_P_that_does_not_verify(monkeypatc
     c = lyap.lyapunov_certificate(A, rate=0.1)
     assert np.linalg.eigvalsh(c.P).min() > 0
     assert np.linalg.eigvalsh(A.T @ c.P + c.P @ A + 0.2 * c.P).max() <= 1e-7 * np.abs(c.P).max()
+
+
+def test_augment_integral_refuses_clashes_and_unknown_outputs_by_name():
+    """A depth state z (Fossen's notation) and an integral called z: refused at the call, naming
+    both and name=; an unknown output is named with a suggestion, not `'depth' is not in list`."""
+    from gnc_sym.errors import ModelError
+
+    sys = StateSpace(A3, B3, [[1, 0, 0]], state_names=["z", "w", "q"], output_names=["z_m"])
+    with pytest.raises(ModelError, match=r"integral state 'z' of output 'z_m' clashes with the "
+                                         r"state 'z'.*name="):
+        augment_integral(sys, "z_m", name="z")
+    ok = augment_integral(sys, "z_m")
+    assert ok.state_names == ["int_z_m", "z", "w", "q"]
+    with pytest.raises(ModelError, match=r"output 'depth' is not an output .*outputs: z_m"):
+        augment_integral(sys, "depth")
+    with pytest.raises(ModelError, match=r"output 'z_n' is not an output.*did you mean 'z_m'"):
+        augment_integral(sys, "z_n")
+    with pytest.raises(ModelError, match="name= gives 2 names for 1"):
+        augment_integral(sys, "z_m", name=["a", "b"])
+    sys2 = StateSpace(A3, B3, [[1, 0, 0]], state_names=["y_e", "psi", "int_y_e"],
+                      output_names=["y_e"])
+    with pytest.raises(ModelError, match=r"clashes with the state 'int_y_e'.*default name"):
+        augment_integral(sys2, "y_e")
+
+
+def test_augment_integral_model_default_name_and_clash():
+    from gnc_sym.errors import ParameterError
+    from gnc_sym.model import Model
+    from gnc_sym.models.registry import augment_integral_model
+
+    m = Model("auv")
+    z, w = m.state("z", "m"), m.state("w", "m/s")
+    m.set_dynamics(z=w, w=-w)
+    a = augment_integral_model(m, "z")
+    assert a.state_names == ["int_z", "z", "w"]
+    assert a.xdot({"int_z": 0, "z": 2.0, "w": 0.5}).tolist() == [2.0, 0.5, -0.5]
+    with pytest.raises(ParameterError, match=r"parameter 'name': integral state 'w' .*clashes"):
+        augment_integral_model(m, "z", name="w")

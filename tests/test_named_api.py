@@ -164,9 +164,9 @@ def test_integral_action_controller_composed_by_name_matches_the_design():
     aug = augment_integral(sys, "psi_m")
     Q, R = np.diag([1e-3, 1.0, 10.0]), np.eye(1)
     Kg, S, E = lqr(aug.A, aug.B, Q, R)
-    ctrl = state_feedback(aug, Kg, integral=["z"], name="lqr_i")
+    ctrl = state_feedback(aug, Kg, integral=["int_psi_m"], name="lqr_i")
     loop = interconnect([plant, ctrl], name="yaw_lqr_i")
-    assert loop.state_names == ["psi", "r", "z"] and loop.input_names == []
+    assert loop.state_names == ["psi", "r", "int_psi_m"] and loop.input_names == []
     A_cl = loop.linearise().A
     Ta, Ka = 22.0, 0.1
     A_a = np.array([[0, 1, 0], [0, 0, 1], [0, 0, -1 / Ta]])  # [z, psi, r] by hand
@@ -177,7 +177,7 @@ def test_integral_action_controller_composed_by_name_matches_the_design():
     S2 = sla.solve_continuous_are(A_a, B_a, Q, R)
     np.testing.assert_allclose(S, S2, rtol=1e-8)
     # gains are run-time parameters: another K, same structure
-    assert "K_delta_z" in loop.param_names
+    assert "K_delta_int_psi_m" in loop.param_names
 
 
 def test_named_monte_carlo_matches_single_runs(private_cache):
