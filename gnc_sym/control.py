@@ -29,7 +29,7 @@ import numpy as np
 
 from .kinematics import ssa
 
-__all__ = ["saturate", "pd_heading", "state_feedback"]
+__all__ = ["saturate", "pd_heading", "state_feedback", "ANTIWINDUP"]
 
 _CA = (ca.SX, ca.MX, ca.DM)
 
@@ -100,17 +100,46 @@ def pd_heading(psi, psi_d, r, Kp, Kd, delta_max=None):
     return delta if delta_max is None else saturate(delta, delta_max)
 
 
-def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, gain_prefix="K"):
-    """A state-feedback law u = −K (x_a − x_ref) as a controller Model, integral states included.
+#: Anti-windup schemes of :func:`state_feedback` for its integral states.
+ANTIWINDUP = ("back-calculation", "conditional")
+
+
+def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, gain_prefix="K",
+                   limits=None, outputs=None, antiwindup=None, tracking_time=1.0, inputs=None):
+    r"""A state-feedback law u = sat(−K (x_a − x_ref)) as a controller Model, integral states included.
 
     For a design on ``sys`` (a :class:`gnc_sym.linear.StateSpace`, typically from
     :func:`gnc_sym.linear.augment_integral`, with x_a = [z; x]): the states of ``sys`` named in
     ``integral`` become the controller's own states with ż = A_z (x_a − x_ref) (the rows of A
     of the augmentation, ż = C_sel x, Fossen 2021, §16.2.2 LQR with integral action); every other
     state of ``sys`` is an input of the controller under its name (measured), and the outputs are
-    ``sys.input_names``. The gains are parameters ``<gain_prefix>_<input>_<state>`` with K's values
-    as defaults, so a compiled loop runs any gain without recompiling. Composed with the plant by
-    :func:`gnc_sym.model.interconnect`, the integral state needs no hand wiring.
+    ``sys.input_names`` (renamed by ``outputs``). The gains are parameters
+    ``<gain_prefix>_<input>_<state>`` with K's values as defaults, so a compiled loop runs any
+    gain without recompiling. Composed with the plant by :func:`gnc_sym.model.interconnect`, the
+    integral state needs no hand wiring.
+
+    With actuator ``limits`` the output is the saturated command
+
+    .. math::
+        v = -K (x_a - x_{ref}), \qquad u_i = \mathrm{sat}(v_i) = \max(u_{i,\min}, \min(v_i, u_{i,\max}))
+
+    and the integral states are protected against windup (Åström & Murray, *Feedback Systems*,
+    2nd ed. 2021, §10.4 "Integrator windup"; Åström & Hägglund, *Advanced PID Control*, 2006,
+    §3.5) by
+
+    - ``"back-calculation"``: the integrators are driven back by the saturation error through
+      the tracking time constant :math:`T_t` (parameter ``T_t``),
+
+      .. math::
+          \dot z = A_z (x_a - x_{ref}) + \frac{1}{T_t} K_z^{+} (v - u)
+
+      with :math:`K_z` the columns of K of the integral states and :math:`K_z^{+}` its
+      pseudo-inverse: the integral part of the command is :math:`I = -K_z z`, and the PI form
+      :math:`\dot I = K_i e + (u - v)/T_t` of Åström & Hägglund gives this :math:`\dot z` (for
+      one input and one integral state :math:`K_z^{+} = 1/K_z`); while saturated high
+      (v > u) z grows so that −K_z z falls back towards the limit;
+    - ``"conditional"``: integration stops while any input is saturated (conditional
+      integration, clamping), :math:`\dot z = A_z (x_a - x_{ref})` if :math:`u = v`, else 0.
 
     Parameters
     ----------
@@ -119,36 +148,119 @@ def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, g
     K : array_like, shape (nu, nx)
         Gain of u = −K x_a (python-control's convention, :func:`gnc_sym.design.lqr`).
     integral : sequence of str
-        Names of the integral states of ``sys`` (e.g. ``["z"]``).
+        Names of the integral states of ``sys`` (e.g. ``["int_psi_m"]``).
     name : str
         Name of the controller model.
     setpoints : dict, optional
         ``{state: parameter name}``: regulate the state to that parameter (default 0), e.g.
         ``{"psi": "psi_ref"}``; the parameters are created with default 0.
+    gain_prefix : str
+        Prefix of the gain parameters.
+    limits : dict, optional
+        ``{input: u_max}`` (symmetric, ±u_max) or ``{input: (u_min, u_max)}`` by the input names
+        of ``sys``; parameters ``<output>_max`` (and ``<output>_min``) with these defaults.
+    outputs : dict, optional
+        ``{input of sys: output name}``: the controller's output names (e.g.
+        ``{"delta": "delta_c"}`` for a servo's command); default the input names.
+    inputs : dict, optional
+        ``{state of sys: input name}``: the controller's measured inputs (e.g.
+        ``{"psi": "psi_hat", "r": "r_hat"}`` to feed back an observer's estimates,
+        :func:`gnc_sym.estimation.luenberger_model`); default the state names.
+    antiwindup : {"back-calculation", "conditional"}, optional
+        Anti-windup of the integral states (needs ``limits`` and ``integral``).
+    tracking_time : float
+        Default of the parameter ``T_t`` (s) of back-calculation, > 0.
 
     Returns
     -------
     gnc_sym.model.Model
+
+    Raises
+    ------
+    ModelError
+        At the call, naming the argument: K of the wrong shape, an ``integral``, ``setpoints``,
+        ``limits`` or ``outputs`` name that is not a state/input of ``sys``, a limit with
+        u_min > u_max, an unknown anti-windup scheme or one without limits or integral states.
     """
     from .errors import ModelError
-    from .model import Model
+    from .model import Model, _suggest, check_value
 
-    K = np.atleast_2d(np.asarray(K, dtype=float))
-    nx, nu = len(sys.state_names), len(sys.input_names)
+    who = f"state_feedback '{name}'"
+    renamed = inputs
+    states, inputs = list(sys.state_names), list(sys.input_names)
+    nx, nu = len(states), len(inputs)
+    try:
+        K = np.atleast_2d(np.asarray(K, dtype=float))
+    except (TypeError, ValueError):
+        raise ModelError(f"{who}: K must be a {nu}x{nx} array of numbers") from None
     if K.shape != (nu, nx):
-        raise ModelError(f"state_feedback '{name}': K must be {nu}x{nx} (inputs {sys.input_names} "
-                         f"by states {sys.state_names}), got {K.shape}")
+        raise ModelError(f"{who}: K must be {nu}x{nx} (inputs {inputs} by states {states}), "
+                         f"got shape {K.shape}")
+    if not np.all(np.isfinite(K)):
+        raise ModelError(f"{who}: K must be finite")
+    integral = [integral] if isinstance(integral, str) else list(integral)
     for z in integral:
-        if z not in sys.state_names:
-            raise ModelError(f"state_feedback '{name}': '{z}' is not a state of the design "
-                             f"(states: {', '.join(sys.state_names)})")
+        if z not in states:
+            raise ModelError(f"{who}: integral= '{z}' is not a state of the design (states: "
+                             f"{', '.join(states)}){_suggest(z, states)}")
     setpoints = dict(setpoints or {})
+    for k, v in setpoints.items():
+        if k not in states:
+            raise ModelError(f"{who}: setpoints= key '{k}' is not a state of the design "
+                             f"(states: {', '.join(states)}){_suggest(k, states)}")
+        if k in integral:
+            raise ModelError(f"{who}: setpoints= key '{k}' is an integral state; give the "
+                             "setpoint of the integrated state instead")
+        if not (isinstance(v, str) and v.isidentifier()):
+            raise ModelError(f"{who}: setpoints= '{k}' must name a parameter (an identifier), "
+                             f"got {v!r}")
+    renamed = dict(renamed or {})
+    for k, v in renamed.items():
+        if k not in states or k in integral:
+            raise ModelError(f"{who}: inputs= key '{k}' is not a measured state of the design "
+                             f"(measured: {', '.join(x for x in states if x not in integral)})"
+                             f"{_suggest(k, states)}")
+        if not (isinstance(v, str) and v.isidentifier()):
+            raise ModelError(f"{who}: inputs= '{k}' must be renamed to an identifier, got {v!r}")
+    outputs = dict(outputs or {})
+    for k, v in outputs.items():
+        if k not in inputs:
+            raise ModelError(f"{who}: outputs= key '{k}' is not an input of the design (inputs: "
+                             f"{', '.join(inputs)}){_suggest(k, inputs)}")
+        if not (isinstance(v, str) and v.isidentifier()):
+            raise ModelError(f"{who}: outputs= '{k}' must be renamed to an identifier, got {v!r}")
+    out_names = [outputs.get(u, u) for u in inputs]
+    if len(set(out_names)) != nu:
+        raise ModelError(f"{who}: outputs= gives two inputs the same name ({out_names})")
+    lims = {}
+    for k, v in dict(limits or {}).items():
+        if k not in inputs:
+            raise ModelError(f"{who}: limits= key '{k}' is not an input of the design (inputs: "
+                             f"{', '.join(inputs)}){_suggest(k, inputs)}")
+        if isinstance(v, (tuple, list)):
+            if len(v) != 2:
+                raise ModelError(f"{who}: limits= '{k}' must be u_max or (u_min, u_max)")
+            lo, hi = (check_value(f"limits['{k}']", x) for x in v)
+        else:
+            hi = check_value(f"limits['{k}']", v, "positive")
+            lo = None
+        if lo is not None and lo > hi:
+            raise ModelError(f"{who}: limits= '{k}' has u_min {lo:g} > u_max {hi:g}")
+        lims[k] = (lo, hi)
+    if antiwindup is not None:
+        if antiwindup not in ANTIWINDUP:
+            raise ModelError(f"{who}: antiwindup= {antiwindup!r} is not one of "
+                             f"{', '.join(ANTIWINDUP)}{_suggest(antiwindup, ANTIWINDUP)}")
+        if not lims or not integral:
+            raise ModelError(f"{who}: antiwindup= needs limits= and integral= states (there is "
+                             "nothing to wind up otherwise)")
     c = Model(name)
     sym = {}
-    for n in sys.state_names:
-        sym[n] = c.state(n, doc="integral state") if n in integral else c.input(n)
+    for n in states:
+        sym[n] = (c.state(n, doc="integral state") if n in integral
+                  else c.input(renamed.get(n, n), doc=f"measured {n}"))
     err = []
-    for n in sys.state_names:
+    for n in states:
         e = sym[n]
         if n in setpoints:
             e = e - c.param(setpoints[n], 0.0, doc=f"setpoint of {n}")
@@ -156,12 +268,37 @@ def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, g
     e = ca.vertcat(*err)
     gains = ca.vertcat(*[ca.horzcat(*[c.param(f"{gain_prefix}_{u}_{x}", float(K[i, j]),
                                               doc=f"gain from {x} to {u}")
-                                      for j, x in enumerate(sys.state_names)])
-                         for i, u in enumerate(sys.input_names)])
-    for z in integral:
-        i = sys.state_names.index(z)
-        c.set_dynamics({z: ca.mtimes(ca.DM(sys.A[i:i + 1, :]), e)})
-    u = -ca.mtimes(gains, e)
-    for i, n in enumerate(sys.input_names):
+                                      for j, x in enumerate(states)])
+                         for i, u in enumerate(inputs)])
+    v = -ca.mtimes(gains, e)
+    u = []
+    for i, n in enumerate(inputs):
+        if n in lims:
+            lo, hi = lims[n]
+            o = out_names[i]
+            hi_s = c.param(f"{o}_max", hi, doc=f"upper limit of {o}")
+            lo_s = -hi_s if lo is None else c.param(f"{o}_min", lo, doc=f"lower limit of {o}")
+            u.append(saturate(v[i], lo_s, hi_s))
+        else:
+            u.append(v[i])
+    u = ca.vertcat(*u)
+    zdot = {z: ca.mtimes(ca.DM(sys.A[states.index(z):states.index(z) + 1, :]), e)
+            for z in integral}
+    if antiwindup == "back-calculation":
+        Tt = c.param("T_t", tracking_time, unit="s", domain="positive",
+                     doc="tracking time constant of the back-calculation anti-windup")
+        iz = [states.index(z) for z in integral]
+        Kz = ca.horzcat(*[gains[:, j] for j in iz])               # nu x q, symbolic gains
+        Kz_pinv = ca.pinv(Kz) if (nu, len(iz)) != (1, 1) else 1 / Kz
+        corr = ca.mtimes(Kz_pinv, v - u) / Tt
+        zdot = {z: zdot[z] + corr[k] for k, z in enumerate(integral)}
+    elif antiwindup == "conditional":
+        free = 1
+        for i in range(nu):
+            free = free * (u[i] == v[i])
+        zdot = {z: ca.if_else(free, ez, 0) for z, ez in zdot.items()}
+    if zdot:
+        c.set_dynamics(zdot)
+    for i, n in enumerate(out_names):
         c.output(n, u[i])
     return c
