@@ -766,25 +766,24 @@ def sweep_problem(params=None, T=None, steps=None):
     p, tr, pv, x0, dt, N, P = _prepare(params, steps=steps, T=T)
     m = _model()
     cl = closed_loop()
-    names = cl["model"].param_names   # [p_true, p_ctrl (<name>_ctrl), LOOP_P]: the loop's, by name
-    domains = {**{v.name: v.domain for v in cl["model"].params}, **LOOP_DOMAINS}
-    xN, pp = ca.SX.sym("x", len(x0)), ca.SX.sym("p", len(names))
-    ix = {n: i for i, n in enumerate(cl["names"])}
-    ip = {n: i for i, n in enumerate(names)}
-    err = xN[ix["h"]] - pp[ip["h_d"]]
-    Va = ca.sqrt(xN[ix["u"]] ** 2 + xN[ix["v"]] ** 2 + xN[ix["w"]] ** 2)
-    metrics = ca.Function("uav_metrics", [xN, pp],
-                          [ca.fabs(err), err, ca.fabs(Va - pp[ip["V_ref"]])],
-                          ["x", "p"], ["h_error_abs", "h_error", "Va_error_abs"])
+    named = _named_step(dt)
+    names = named.param_names   # [p_true, p_ctrl (<name>_ctrl), LOOP_P]: the loop's, by name
+
+    def metrics(x, q):
+        err = x["h"] - q["h_d"]
+        Va = ca.sqrt(x["u"] ** 2 + x["v"] ** 2 + x["w"] ** 2)
+        return {"h_error_abs": ca.fabs(err), "h_error": err,
+                "Va_error_abs": ca.fabs(Va - q["V_ref"])}
+
     s = MC["spread"]
     vary = {}
     for n in MC["perturbed"]:
         v = float(pv[m.param_names.index(n)])
         lo, hi = sorted((v * (1 - s), v * (1 + s)))
         vary[f"{n}_ctrl"] = Uniform(lo, hi)
-    return SweepProblem(name="uav_altitude", step=_step(dt), x0=x0, N=N,
-                        params=dict(zip(names, map(float, P))), domains=domains, metrics=metrics,
-                        vary=vary, worst="h_error_abs", state_names=cl["names"], dt=dt,
+    return SweepProblem(name="uav_altitude", step=named, x0=dict(zip(cl["names"], x0)), N=N,
+                        params=dict(zip(names, map(float, P))), domains=LOOP_DOMAINS,
+                        metrics=metrics, vary=vary, worst="h_error_abs",
                         units={"h_error_abs": "m", "h_error": "m", "Va_error_abs": "m/s"})
 
 

@@ -51,38 +51,34 @@ def ship_waypoints(steps=None):
     from gnc_sym.derivations import ship_scenarios as ss
     from gnc_sym.guidance import WaypointManager, path_errors
     from gnc_sym.io import resolve_params
-    from gnc_sym.sweep import SweepProblem, Uniform, with_accumulators
+    from gnc_sym.sweep import SweepProblem, Uniform
 
     P = resolve_params(ss.PARAMS, None)
     _wn, Kp, Kd = ss.pd_gains(P["T"], P["K"], P["zeta"], P["omega_b"])
     P.update(Kp=Kp, Kd=Kd, delta_max=math.radians(P["delta_max_deg"]))
     wpm = WaypointManager(ss.WAYPOINTS, P["R"], cyclic=True, name="R")
     named = ss.closed_loop_step(wpm, P["h"])   # the loop composed by name, parameters named
-    step = named.autonomous()
-    names = named.param_names
-    x, xn = ca.SX.sym("x", 5), ca.SX.sym("xn", 5)
-    p = ca.SX.sym("p", len(names))
-    a, b = wpm.segment(xn[4])
-    y_e = path_errors(xn[0], xn[1], a, b)[1]
-    signal = ca.Function("ship_signals", [x, xn, p], [ca.vertcat(y_e, -y_e, xn[4] != x[4])])
-    acc = with_accumulators(step, signal, ["max", "max", "sum"], name="ship_waypoints_acc")
-    z = ca.SX.sym("z", 8)
-    a_N, b_N = wpm.segment(z[4])
-    y_final = path_errors(z[0], z[1], a_N, b_N)[1]
-    metrics = ca.Function("ship_metrics", [z, p], [z[5], z[6], ca.fabs(y_final), z[7]],
-                          ["x", "p"], ["y_e_starboard_max", "y_e_port_max", "cross_track_final",
-                                       "waypoints_reached"])
+
+    def y_e(x):                                 # cross-track error from the active segment
+        a, b = wpm.segment(x["waypoint"])
+        return path_errors(x["N"], x["E"], a, b)[1]
+
+    accumulate = {"y_e_starboard_max": ("max", lambda x, xn, p: y_e(xn)),
+                  "y_e_port_max": ("max", lambda x, xn, p: -y_e(xn)),
+                  "switches": ("sum", lambda x, xn, p: xn["waypoint"] != x["waypoint"])}
+
+    def metrics(z, p):
+        return {"y_e_starboard_max": z["y_e_starboard_max"], "y_e_port_max": z["y_e_port_max"],
+                "cross_track_final": ca.fabs(y_e(z)), "waypoints_reached": z["switches"]}
+
     N0, E0 = wpm.waypoints[0]
-    x0 = [N0, E0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    x0 = {"N": N0, "E": E0, "psi": 0.0, "r": 0.0, "waypoint": 1.0}
     N = int(steps) if steps else ss.DEFAULT_STEPS
-    domains = {v.name: v.domain for v in named.model.params}
     s = SHIP_SPREAD
     vary = {n: Uniform(*sorted((P[n] * (1 - s), P[n] * (1 + s)))) for n in ("T", "K")}
-    return SweepProblem(name="ship_waypoints", step=acc, x0=x0, N=N,
-                        params={n: float(P[n]) for n in names}, domains=domains,
-                        metrics=metrics, vary=vary, worst="y_e_port_max",
-                        state_names=ss.STATE_NAMES + ["y_e_starboard_max", "y_e_port_max",
-                                                      "switches"], dt=P["h"],
+    return SweepProblem(name="ship_waypoints", step=named, x0=x0, N=N,
+                        params={n: float(P[n]) for n in named.param_names},
+                        metrics=metrics, accumulate=accumulate, vary=vary, worst="y_e_port_max",
                         units={"y_e_starboard_max": "m", "y_e_port_max": "m",
                                "cross_track_final": "m", "waypoints_reached": ""})
 

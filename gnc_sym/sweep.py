@@ -6,9 +6,10 @@ A sweep runs ``M`` independent closed-loop simulations of ``N`` steps
     x^{(j)}_N = \\mathrm{step}^{\\circ N}\\big(x_0;\\ p^{(j)}\\big), \\qquad
     m^{(j)} = \\mathrm{metrics}\\big(x^{(j)}_N,\\ p^{(j)}\\big), \\qquad j = 0, \\dots, M-1
 
-where ``step`` is a CasADi Function ``(x, p) -> x_next`` (e.g. from
-:func:`gnc_sym.simulate.closed_loop_step`), the parameter vector ``p`` has a **name** for every
-element, and the runs differ only in the parameters drawn by name:
+where ``step`` is a named :class:`gnc_sym.simulate.Step` (``Model.step(h)`` of a loop composed
+by name), every value (start, parameters, metrics) is given **by name** (:class:`SweepProblem`
+maps names to positions once and refuses unknown and missing ones), and the runs differ only in
+the parameters drawn by name:
 
 - at random, :class:`Uniform` ``(lo, hi)`` or :class:`Normal` ``(mean, std)``, from a seed;
 - on a grid (values by name; every combination, ``runs`` draws of the random ones at each point).
@@ -170,36 +171,49 @@ def parse_range(name, text):
 
 @dataclasses.dataclass
 class SweepProblem:
-    """A closed loop to sweep: step, start, horizon, named parameters and metrics.
+    """A closed loop to sweep, every value by name: named step, start, horizon, parameters, metrics.
+
+    Built from a named :class:`gnc_sym.simulate.Step` (``Model.step(h)`` of a loop without
+    external inputs, e.g. one composed by :func:`gnc_sym.model.interconnect`), as
+    :func:`gnc_sym.simulate.simulate` and :func:`gnc_sym.simulate.monte_carlo` take it. On
+    construction the names are mapped to positions once, and every refusal (an unknown or missing
+    name, a value outside its domain, a bare Function) is one line naming the argument, the name
+    and the rule. After construction ``step`` is the compiled engine's ``(z, p) -> z_next``
+    Function (``z`` = the states, then the accumulators), ``x0`` the start in that order,
+    ``params`` every parameter in the order of ``p`` and ``metrics`` a ``(z_N, p)`` Function;
+    the named step stays in ``named_step``.
 
     Attributes
     ----------
     name : str
         Label (scenario name), used in the C symbol names.
-    step : casadi.Function
-        ``(x, p) -> x_next[, ...]``; only the first output is folded.
-    x0 : array_like, shape (nx,)
-        Initial state of every run.
+    step : gnc_sym.simulate.Step
+        The loop's named step (no external inputs).
+    x0 : dict of str to float
+        Initial state by name: every state of the step (refused when one is missing or unknown);
+        accumulators may be given too (default 0).
     N : int
         Steps per run.
-    params : dict of str to float
-        Nominal value of every element of ``p``, **in the order of p**.
+    params : dict of str to float, optional
+        Nominal values by name, overriding the model's defaults (a parameter without a default
+        must be given; unknown names are refused; domains checked).
     domains : dict of str to str
-        Domain per parameter (``real``, ``positive``, ``nonnegative``, ``nonzero``); ``real``
-        when missing.
-    metrics : casadi.Function, optional
-        ``(x_N, p) -> (m_1, m_2, ...)``, scalar outputs named by the metric names; without it
-        the metrics are the final states (named by ``state_names``).
+        Domains stricter than the model's, by parameter name (``real``, ``positive``,
+        ``nonnegative``, ``nonzero``); the model's domain otherwise.
+    metrics : callable, optional
+        ``metrics(x, p) -> {metric: expression}`` with ``x`` the final states (and accumulators)
+        and ``p`` the parameters as dicts of CasADi symbols by name; each expression a scalar.
+        Without it the metrics are the final states (named by ``state_names``).
+    accumulate : dict of str to (how, signal), optional
+        Running quantities over the run, kept in the compiled step (:func:`with_accumulators`):
+        ``{name: ("max" | "sum", signal)}`` with ``signal(x, x_next, p) -> expression`` of the
+        states before and after each step and the parameters, dicts of symbols by name.
     vary : dict of str to Uniform or Normal
-        Default random variation (the CLI's ``--set`` replaces or adds entries).
+        Default random variation by name (the CLI's ``--set`` replaces or adds entries).
     worst : str, optional
         The metric whose largest value marks the worst run (default: the first metric).
-    state_names : list of str, optional
-        Names of the states (for final-state metrics).
-    dt : float, optional
-        Step length (s), for the record.
     units : dict of str to str
-        Units of parameters and metrics, for the record.
+        Units of metrics (parameters' units come from the model), for the record.
     post : callable, optional
         Metrics computed from the stored final states after each chunk, in numpy (on the worker
         that ran it): ``post(final, params) -> {name: array}`` with ``final`` the final states
@@ -208,40 +222,152 @@ class SweepProblem:
         import (cloudpickle sends a function of ``__main__`` by value).
     post_names : list of str
         Names of the metrics ``post`` returns (after the compiled ones).
+
+    Raises
+    ------
+    ParameterError
+        ``step`` not a named Step, unknown or missing names in ``x0``, ``params``, ``domains``,
+        ``vary``, ``accumulate``, a value outside its domain, a metric that is not a scalar.
+
+    Examples
+    --------
+    >>> from gnc_sym.model import Model
+    >>> m = Model("decay"); x = m.state("x"); k = m.param("k", 0.5, domain="positive")
+    >>> _ = m.set_dynamics(x=-k * x)
+    >>> prob = SweepProblem("decay", m.step(0.1), {"x": 1.0}, 10, params={"k": 0.7},
+    ...                     metrics=lambda x, p: {"x_N": x["x"]})
+    >>> prob.params, prob.metric_names
+    ({'k': 0.7}, ['x_N'])
     """
 
     name: str
-    step: ca.Function
-    x0: np.ndarray
+    step: object
+    x0: dict
     N: int
-    params: dict
+    params: dict | None = None
     domains: dict = dataclasses.field(default_factory=dict)
-    metrics: ca.Function | None = None
+    metrics: object = None
+    accumulate: dict | None = None
     vary: dict = dataclasses.field(default_factory=dict)
     worst: str | None = None
-    state_names: list | None = None
-    dt: float | None = None
     units: dict = dataclasses.field(default_factory=dict)
     post: object = None
     post_names: list = dataclasses.field(default_factory=list)
+    state_names: list = dataclasses.field(init=False, default=None)
+    dt: float | None = dataclasses.field(init=False, default=None)
+    named_step: object = dataclasses.field(init=False, default=None, repr=False)
 
     def __post_init__(self):
-        self.x0 = np.asarray(self.x0, dtype=float).reshape(-1)
-        if self.step.n_in() != 2:
-            raise ValueError(f"{self.step.name()} must take (x, p), has {self.step.n_in()} inputs")
-        if self.step.nnz_in(0) != self.x0.size or self.step.nnz_out(0) != self.x0.size:
-            raise ValueError(f"{self.step.name()}: x0 has {self.x0.size} elements, the step's "
-                             f"state {self.step.nnz_in(0)}")
-        if self.step.nnz_in(1) != len(self.params):
-            raise ValueError(f"{self.step.name()} takes {self.step.nnz_in(1)} parameters, "
-                             f"{len(self.params)} named")
-        if isinstance(self.N, bool) or int(self.N) != self.N or self.N < 1:
+        from gnc_sym.model import _suggest
+        from gnc_sym.simulate import Step
+
+        who = f"SweepProblem '{self.name}'"
+        if not isinstance(self.step, Step):
+            raise ParameterError("step", f"{who}: must be a named Step (Model.step(h), e.g. of a "
+                                 "loop composed by interconnect); a bare Function's states and "
+                                 "parameters have no names", type(self.step).__name__)
+        named = self.named_step = self.step
+        m = named.model
+        if m.inputs:
+            raise ParameterError("step", f"{who}: the step has external inputs "
+                                 f"{m.input_names}; a sweep needs a closed loop (connect them, or "
+                                 "make them parameters)")
+        if isinstance(self.N, bool) or not isinstance(self.N, (int, np.integer)) or self.N < 1:
             raise ParameterError("N", "must be an integer >= 1", self.N)
         self.N = int(self.N)
+        # parameters by name: overrides of the defaults, domains checked
+        params = self.params if self.params is not None else {}
+        if not isinstance(params, dict):
+            raise ParameterError("params", f"{who}: must be a dict by name (the parameters: "
+                                 f"{', '.join(m.param_names)}), not a sequence", type(params).__name__)
+        for k in params:
+            if k not in m.param_names:
+                raise ParameterError("params", f"{who}: '{k}' is not a parameter of "
+                                     f"'{m.name}'{_suggest(k, m.param_names)}")
+        for v in m.params:
+            if v.name not in params and v.default is None:
+                raise ParameterError("params", f"{who}: no value for parameter '{v.name}' (it "
+                                     "has no default)")
+        for k, d in self.domains.items():
+            if k not in m.param_names:
+                raise ParameterError("domains", f"{who}: '{k}' is not a parameter of "
+                                     f"'{m.name}'{_suggest(k, m.param_names)}")
+        self.domains = {**{v.name: v.domain for v in m.params}, **self.domains}
+        pv = m.param_values(params)
+        self.params = {n: check_value(n, float(v), self.domains[n])
+                       for n, v in zip(m.param_names, pv)}
+        for k in self.vary:
+            if k not in self.params:
+                raise ParameterError("vary", f"{who}: '{k}' is not a parameter of "
+                                     f"'{m.name}'{_suggest(k, m.param_names)}")
+        # the engine's (z, p) step, with the accumulators appended to the states
+        acc = dict(self.accumulate or {})
+        sn = m.state_names
+        for k, spec in acc.items():
+            if k in sn or k in self.params:
+                raise ParameterError("accumulate", f"{who}: '{k}' is already a state or "
+                                     "parameter name")
+            if not (isinstance(spec, tuple) and len(spec) == 2 and spec[0] in ("max", "sum")
+                    and callable(spec[1])):
+                raise ParameterError("accumulate", f"{who}: '{k}' must be ('max' or 'sum', "
+                                     "signal(x, x_next, p))", spec)
+        base = named.autonomous()
+        nx, n_p = len(sn), len(self.params)
+        if acc:
+            xs, xn, ps = ca.SX.sym("x", nx), ca.SX.sym("xn", nx), ca.SX.sym("p", n_p)
+            xd, xnd = dict(zip(sn, ca.vertsplit(xs))), dict(zip(sn, ca.vertsplit(xn)))
+            pd = dict(zip(self.params, ca.vertsplit(ps))) if n_p else {}
+            sig = [ca.SX(spec[1](xd, xnd, pd)) for spec in acc.values()]
+            for k, e in zip(acc, sig):
+                if e.numel() != 1:
+                    raise ParameterError("accumulate", f"{who}: signal '{k}' must be a scalar "
+                                         f"expression, got shape {e.shape}")
+            signal = ca.Function(f"{named.function.name()}_signals", [xs, xn, ps],
+                                 [ca.vertcat(*sig)])
+            self.step = with_accumulators(base, signal, [spec[0] for spec in acc.values()],
+                                          name=f"{named.function.name()}_acc")
+        else:
+            self.step = base
+        self.state_names = sn + list(acc)
+        # the start by name: every state, the accumulators optional (0)
+        x0 = self.x0
+        if not isinstance(x0, dict):
+            raise ParameterError("x0", f"{who}: must be a dict by name (the states: "
+                                 f"{', '.join(sn)})", type(x0).__name__)
+        for k in x0:
+            if k not in self.state_names:
+                raise ParameterError("x0", f"{who}: '{k}' is not a state of '{m.name}' (states: "
+                                     f"{', '.join(self.state_names)}){_suggest(k, self.state_names)}")
+        for k in sn:
+            if k not in x0:
+                raise ParameterError("x0", f"{who}: no value for state '{k}'")
+        self.x0 = np.array([check_value(k, x0.get(k, 0.0)) for k in self.state_names])
+        # metrics by name
         if self.metrics is not None:
-            for i in range(self.metrics.n_out()):
-                if self.metrics.nnz_out(i) != 1:
-                    raise ValueError(f"metric {self.metrics.name_out(i)!r} must be a scalar")
+            if not callable(self.metrics):
+                raise ParameterError("metrics", f"{who}: must be a callable metrics(x, p) -> "
+                                     "{name: expression} (dicts by name)",
+                                     type(self.metrics).__name__)
+            zs, ps = ca.SX.sym("x", len(self.state_names)), ca.SX.sym("p", n_p)
+            zd = dict(zip(self.state_names, ca.vertsplit(zs)))
+            pd = dict(zip(self.params, ca.vertsplit(ps))) if n_p else {}
+            out = self.metrics(zd, pd)
+            if not isinstance(out, dict) or not out:
+                raise ParameterError("metrics", f"{who}: metrics(x, p) must return a non-empty "
+                                     "dict {name: expression}")
+            exprs = []
+            for k, e in out.items():
+                e = ca.SX(e)
+                if e.numel() != 1:
+                    raise ParameterError("metrics", f"{who}: metric '{k}' must be a scalar, got "
+                                         f"shape {e.shape}")
+                exprs.append(e)
+            self.metrics = ca.Function(f"{_c_ident(self.name)}_metrics", [zs, ps], exprs,
+                                       ["x", "p"], list(out))
+        self.dt = named.h
+        model_units = {v.name: v.unit for v in m.params if v.unit}
+        model_units.update({v.name: v.unit for v in m.states if v.unit})
+        self.units = {**model_units, **self.units}
 
     @property
     def param_names(self) -> list:
@@ -249,7 +375,7 @@ class SweepProblem:
 
     @property
     def names_of_states(self) -> list:
-        return list(self.state_names or [f"x[{i}]" for i in range(self.x0.size)])
+        return list(self.state_names)
 
     @property
     def compiled_metric_names(self) -> list:

@@ -19,23 +19,28 @@ import pytest
 
 from gnc_sym import sweep as sw
 from gnc_sym.errors import GncError, ParameterError
-from gnc_sym.simulate import monte_carlo, rk4_step
+from gnc_sym.model import Model
+from gnc_sym.simulate import monte_carlo
 
 H = 0.1
 
 
-def toy(N=40, metrics=True):
+def toy_model():
+    """ẋ = −k (x − c), k > 0: the toy loop as a named Model."""
+    m = Model("toy")
+    x = m.state("x")
+    k, c = m.param("k", 0.5, domain="positive"), m.param("c", 1.0)
+    m.set_dynamics(x=-k * (x - c))
+    return m
+
+
+def toy(N=40, metrics=True, **kw):
     """ẋ = −k (x − c): RK4 gives x_N = c + (x0 − c) R(−k h)^N, R(z) = 1 + z + z²/2 + z³/6 + z⁴/24."""
-    x, p = ca.SX.sym("x"), ca.SX.sym("p", 2)
-    f = ca.Function("f", [x, p], [-p[0] * (x - p[1])], ["x", "p"], ["xdot"])
-    step = rk4_step(f, H, name=f"toy_step_{N}")
-    m = None
-    if metrics:
-        xN, pp = ca.SX.sym("x"), ca.SX.sym("p", 2)
-        m = ca.Function("toy_m", [xN, pp], [xN, ca.log(xN)], ["x", "p"], ["x_N", "log_x_N"])
-    return sw.SweepProblem(name=f"toy{N}", step=step, x0=[2.0], N=N,
-                           params={"k": 0.5, "c": 1.0}, domains={"k": "positive", "c": "real"}, metrics=m,
-                           vary={"k": sw.Uniform(0.2, 2.0)}, state_names=["x"], dt=H)
+    step = toy_model().step(H, name=f"toy_step_{N}")
+    m = (lambda x, p: {"x_N": x["x"], "log_x_N": ca.log(x["x"])}) if metrics else None
+    return sw.SweepProblem(name=kw.pop("name", f"toy{N}"), step=step, x0={"x": 2.0}, N=N,
+                           params={"k": 0.5, "c": 1.0}, metrics=m,
+                           vary={"k": sw.Uniform(0.2, 2.0)}, **kw)
 
 
 def closed_form(k, c, x0=2.0, N=40):
@@ -86,8 +91,7 @@ def test_final_states_equal_simulate_monte_carlo_bitwise():
     """The sweep's compiled run and monte_carlo's CasADi map fold the same step: same bits."""
     prob = toy(metrics=False)
     r = sw.sweep(prob, 12, seed=1, progress=False)
-    P = np.column_stack([r.params["k"], np.full(12, 1.0)])
-    mc = monte_carlo(prob.step, prob.x0, prob.N, P, state_names=["x"])
+    mc = monte_carlo(prob.named_step, {"x": 2.0}, prob.N, {"k": r.params["k"], "c": 1.0})
     assert mc.final[:, 0].tobytes() == r.metrics["x"].tobytes()
 
 
@@ -127,14 +131,12 @@ def test_failures_have_reasons_and_stay_out_of_the_statistics():
 
 
 def test_accumulators_keep_running_max_and_sum_in_the_compiled_step():
-    x, xn, p = ca.SX.sym("x"), ca.SX.sym("xn"), ca.SX.sym("p", 2)
-    base = toy(N=30)
-    sig = ca.Function("s", [x, xn, p], [ca.vertcat(ca.fabs(xn - 1.8), 1)])
-    acc = sw.with_accumulators(base.step, sig, ["max", "sum"])
-    z = ca.SX.sym("z", 3)
-    m = ca.Function("m", [z, p], [z[1], z[2]], ["z", "p"], ["dev_max", "steps"])
-    prob = sw.SweepProblem("acc", acc, [2.0, 0.0, 0.0], 30, {"k": 0.5, "c": 1.0}, metrics=m,
+    prob = sw.SweepProblem("acc", toy_model().step(H), {"x": 2.0}, 30, {"k": 0.5, "c": 1.0},
+                           accumulate={"dev_max": ("max", lambda x, xn, p: ca.fabs(xn["x"] - 1.8)),
+                                       "steps": ("sum", lambda x, xn, p: 1)},
+                           metrics=lambda z, p: {"dev_max": z["dev_max"], "steps": z["steps"]},
                            vary={"k": sw.Uniform(0.2, 2.0)})
+    assert prob.state_names == ["x", "dev_max", "steps"]
     r = sw.sweep(prob, 5, seed=2, progress=False)
     k = r.params["k"]
     z_ = -k[:, None] * H
@@ -142,6 +144,66 @@ def test_accumulators_keep_running_max_and_sum_in_the_compiled_step():
     traj = 1.0 + 1.0 * R ** np.arange(1, 31)          # x_1 .. x_30
     np.testing.assert_allclose(r.metrics["dev_max"], np.abs(traj - 1.8).max(axis=1), rtol=1e-12)
     assert list(r.metrics["steps"]) == [30.0] * 5
+    # the low-level with_accumulators on the engine's (x, p) step gives the same bits
+    x, xn, p = ca.SX.sym("x"), ca.SX.sym("xn"), ca.SX.sym("p", 2)
+    sig = ca.Function("s", [x, xn, p], [ca.vertcat(ca.fabs(xn - 1.8), 1)])
+    acc = sw.with_accumulators(toy_model().step(H).autonomous(), sig, ["max", "sum"])
+    zz = np.array([2.0, 0.0, 0.0])
+    for _ in range(30):
+        zz = np.array(acc(zz, [k[0], 1.0])).ravel()
+    assert zz[1] == pytest.approx(r.metrics["dev_max"][0], rel=1e-14)
+
+
+def test_values_go_by_name_swapping_the_dict_changes_nothing():
+    """Issue 21: params were used by position (a swapped dict gave a wrong result with no
+    failure); now the order of the dicts is irrelevant and the result is the closed form."""
+    a = sw.SweepProblem("ord1", toy_model().step(H), {"x": 2.0}, 40, {"k": 0.5, "c": 1.0},
+                        metrics=lambda x, p: {"x_N": x["x"]})
+    b = sw.SweepProblem("ord2", toy_model().step(H), {"x": 2.0}, 40, {"c": 1.0, "k": 0.5},
+                        metrics=lambda x, p: {"x_N": x["x"]})
+    ra, rb = (sw.sweep(q, 1, progress=False) for q in (a, b))
+    assert ra.metrics["x_N"][0] == rb.metrics["x_N"][0]
+    assert ra.metrics["x_N"][0] == pytest.approx(closed_form(0.5, 1.0), rel=1e-13)
+    assert a.params == b.params == {"k": 0.5, "c": 1.0}       # in the order of p
+    c = sw.SweepProblem("ord3", toy_model().step(H), {"x": 2.0}, 40)   # the model's defaults
+    assert c.params == {"k": 0.5, "c": 1.0}
+
+
+@pytest.mark.parametrize("kw,rule", [
+    ({"params": {"kk": 1.0}}, "parameter 'params': SweepProblem 'bad': 'kk' is not a parameter "
+                              "of 'toy'; did you mean 'k'?"),
+    ({"params": [0.5, 1.0]}, "parameter 'params': SweepProblem 'bad': must be a dict by name"),
+    ({"params": {"k": -1.0}}, "parameter 'k': must be > 0"),
+    ({"x0": {}}, "parameter 'x0': SweepProblem 'bad': no value for state 'x'"),
+    ({"x0": {"x": 1.0, "y": 2.0}}, "parameter 'x0': SweepProblem 'bad': 'y' is not a state"),
+    ({"x0": [2.0]}, "parameter 'x0': SweepProblem 'bad': must be a dict by name"),
+    ({"vary": {"q": sw.Uniform(0, 1)}}, "parameter 'vary': SweepProblem 'bad': 'q' is not a "
+                                        "parameter"),
+    ({"domains": {"kx": "positive"}}, "parameter 'domains'"),
+    ({"metrics": lambda x, p: {"v": ca.vertcat(x["x"], x["x"])}}, "metric 'v' must be a scalar"),
+    ({"accumulate": {"x": ("max", lambda x, xn, p: 1)}}, "'x' is already a state"),
+    ({"accumulate": {"a": ("min", lambda x, xn, p: 1)}}, "must be ('max' or 'sum'"),
+    ({"N": 0}, "parameter 'N': must be an integer >= 1"),
+])
+def test_constructor_refuses_each_trap_in_one_line_naming_it(kw, rule):
+    args = dict(name="bad", step=toy_model().step(H), x0={"x": 2.0}, N=10)
+    args.update(kw)
+    with pytest.raises(ParameterError) as e:
+        sw.SweepProblem(**args)
+    assert rule in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_bare_function_or_a_step_with_inputs_is_refused_by_name():
+    x, p = ca.SX.sym("x"), ca.SX.sym("p", 2)
+    f = ca.Function("f", [x, p], [-p[0] * x])
+    with pytest.raises(ParameterError, match="parameter 'step'.*must be a named Step"):
+        sw.SweepProblem("bare", f, {"x": 1.0}, 3)
+    m = Model("open")
+    xs = m.state("x")
+    u = m.input("u")
+    m.set_dynamics(x=u - xs)
+    with pytest.raises(ParameterError, match=r"external inputs \['u'\]"):
+        sw.SweepProblem("open", m.step(0.1), {"x": 1.0}, 3)
 
 
 @pytest.mark.parametrize("vary,rule", [
@@ -391,8 +453,8 @@ def test_uav_sweep_nominal_run_is_the_nominal_simulation():
     prob = ss.uav_altitude(steps=300)
     assert {"m", "m_ctrl", "C_Dp_ctrl", "k1", "h_d", "V_ref"} <= set(prob.params)
     r = sw.sweep(prob, 1, vary={n: None for n in prob.vary}, progress=False)
-    sim = simulate(prob.step, prob.x0, prob.N, params=list(prob.params.values()),
-                   state_names=prob.state_names)
+    sim = simulate(prob.named_step, dict(zip(prob.state_names, prob.x0)), prob.N,
+                   params=prob.params)
     fin = sim.final()
     Va = np.sqrt(fin["u"] ** 2 + fin["v"] ** 2 + fin["w"] ** 2)
     assert r.metrics["h_error"][0] == pytest.approx(fin["h"] - prob.params["h_d"], abs=1e-9)
@@ -433,10 +495,8 @@ def _gap(final, params):
 
 @pytest.mark.parametrize("compiled", [True, False])
 def test_metrics_from_the_stored_final_state_in_numpy(compiled):
-    import dataclasses
-
-    prob = dataclasses.replace(toy(N=25, metrics=compiled), post=_gap,
-                               post_names=["gap", "k_twice"], name=f"toypost{compiled}")
+    prob = toy(N=25, metrics=compiled, post=_gap, post_names=["gap", "k_twice"],
+               name=f"toypost{compiled}")
     r = sw.sweep(prob, 9, seed=8, vary={"c": sw.Uniform(-1.0, 1.0)}, progress=False)
     k, c = r.params["k"], r.params["c"]
     assert list(r.metrics) == (["x_N", "log_x_N"] if compiled else []) + ["gap", "k_twice"]
@@ -460,17 +520,13 @@ def test_cli_grid_replaces_the_default_range_and_multiplies_the_runs(tmp_path):
 def test_the_horizon_is_a_run_time_value_one_artefact_for_any_N(private_cache):
     """Issue 9 for sweeps: the compiled chunk driver takes N at run time, so sweeps of one loop
     with two horizons share one artefact (one compile) and each matches the RK4 closed form."""
-    x, p = ca.SX.sym("x"), ca.SX.sym("p", 2)
-    f = ca.Function("f", [x, p], [-p[0] * (x - p[1])], ["x", "p"], ["xdot"])
-    step = rk4_step(f, H, name="toy_step_any_N")
-    xN, pp = ca.SX.sym("x"), ca.SX.sym("p", 2)
-    m = ca.Function("toy_m", [xN, pp], [xN], ["x", "p"], ["x_N"])
+    step = toy_model().step(H, name="toy_step_any_N")
 
     def problem(N):
-        return sw.SweepProblem(name="toy_any_N", step=step, x0=[2.0], N=N,
-                               params={"k": 0.5, "c": 1.0}, domains={"k": "positive", "c": "real"},
-                               metrics=m, vary={"k": sw.Uniform(0.2, 2.0)}, state_names=["x"],
-                               dt=H)
+        return sw.SweepProblem(name="toy_any_N", step=step, x0={"x": 2.0}, N=N,
+                               params={"k": 0.5, "c": 1.0},
+                               metrics=lambda x, p: {"x_N": x["x"]},
+                               vary={"k": sw.Uniform(0.2, 2.0)})
     a, b = sw.build_artefact(problem(17)), sw.build_artefact(problem(230))
     assert a.digest == b.digest
     for N in (17, 230):
