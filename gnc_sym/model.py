@@ -573,7 +573,11 @@ def _topo_order(deps, owner):
     return order
 
 
-def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
+def _ident(text):
+    return "".join(c if c.isalnum() else "_" for c in str(text)).strip("_") or "u"
+
+
+def interconnect(parts, name="loop", inputs=None, outputs=None, description="", external=None):
     """Compose models by signal name into one :class:`Model` (python-control ``interconnect``).
 
     Every input of a part named ``s`` is fed by the signal ``s``: an output ``s`` of another part
@@ -582,6 +586,14 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
     Parameters merge by name (the same name is one parameter; their units and defaults must
     agree). States and outputs keep their names and must be unique across the parts. Discrete
     updates (:meth:`Model.set_update`) are kept.
+
+    Each connection compares the units of its two ends (:func:`gnc_sym.units.compatible`): an
+    empty unit is unspecified and accepted; declared units must mean the same number (``rad/s``
+    and ``1/s`` do, ``deg`` and ``rad`` do not), else the connection is refused naming the
+    signal and both units; convert explicitly with :func:`gnc_sym.units.converter`. The inputs
+    left unconnected are the loop's ``input_names``; one whose name is near that of an output
+    that feeds nothing (``delta_s`` and ``delta``) is refused as a likely typo unless declared
+    with ``external=`` (or listed in ``inputs=``).
 
     The connected inputs become internal signals of the result (``Model.signals``): every derived
     form has them substituted (so the loop linearises, prints in SymPy and compiles like any
@@ -599,6 +611,9 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
     outputs : sequence of str, optional
         Outputs of the loop (default: every output of every part), each a part's output, state or
         signal name.
+    external : sequence of str, optional
+        Unconnected inputs that are meant to be external (e.g. a setpoint ``psi_d`` beside an
+        unused output ``psi_m``): exempt from the near-name check.
 
     Returns
     -------
@@ -608,7 +623,8 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
     ------
     ModelError
         Duplicate state or output names, parameters that disagree, an algebraic loop, an unknown
-        name in ``inputs``/``outputs``.
+        name in ``inputs``/``outputs``/``external``, incompatible units at a connection, an
+        unconnected input near the name of an unused output.
     """
     parts = list(parts)
     if not parts or not all(isinstance(m, Model) for m in parts):
@@ -642,23 +658,37 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
             else:
                 seen[v.name] = v
                 loop.params.append(v)
-    # signals available: outputs, then states
-    producers = {}
+    # signals available: outputs, then states (with their units)
+    producers, units = {}, {}
     for m in parts:
         for k, e in m.outputs.items():
             if k in producers:
                 raise ModelError(f"interconnect '{name}': output '{k}' is produced by two parts "
                                  f"('{producers[k][0].name}' and '{m.name}')")
             producers[k] = (m, e)
+            units[k] = (m.output_units.get(k, ""), f"output of '{m.name}'")
     for m in parts:
         for v in m.states:
-            producers.setdefault(v.name, (m, v.sym))
-    # inputs: connected (signals) or external
-    ext = {}
+            if v.name not in producers:
+                producers[v.name] = (m, v.sym)
+                units[v.name] = (v.unit, f"state of '{m.name}'")
+    # inputs: connected (signals) or external; the units of the two ends must agree
+    from .units import compatible
+
+    def check_units(sig, v, m, src_unit, src_what):
+        if not compatible(src_unit, v.unit):
+            raise ModelError(f"interconnect '{name}': signal '{sig}' is in '{src_unit}' as the "
+                             f"{src_what} and in '{v.unit}' as the input of '{m.name}'; convert "
+                             f"it explicitly (gnc_sym.units.converter('{sig}_{_ident(src_unit)}"
+                             f"', '{src_unit}', '{sig}', '{v.unit}'))")
+
+    ext, ext_owner, used = {}, {}, set()
     for m in parts:
         for v in m.inputs:
             src = producers.get(v.name)
             if src is not None and src[0] is not m:
+                check_units(v.name, v, m, *units[v.name])
+                used.add(v.name)
                 if v.name in loop.signals:
                     rename(v.sym, loop.signals[v.name][0])
                 else:
@@ -667,9 +697,29 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
                 raise ModelError(f"interconnect '{name}': part '{m.name}' feeds its own input "
                                  f"'{v.name}'; close such a loop inside the part")
             elif v.name in ext:
+                check_units(v.name, v, m, ext[v.name].unit, f"input of '{ext_owner[v.name]}'")
                 rename(v.sym, ext[v.name].sym)
             else:
                 ext[v.name] = v
+                ext_owner[v.name] = m.name
+    # an input fed by nothing whose name is near that of an output fed to nothing (delta_s and
+    # delta) is a typo until it is declared external
+    declared = set(external or ()) | set(inputs or ())
+    for k in external or ():
+        if k not in ext:
+            raise ModelError(f"interconnect '{name}': external= '{k}' is not an unconnected "
+                             f"input of any part (unconnected: {', '.join(ext) or 'none'})"
+                             f"{_suggest(k, list(ext))}")
+    spare = [k for m in parts for k in m.outputs if k not in used]
+    for k in ext:
+        if k in declared:
+            continue
+        near = difflib.get_close_matches(k, spare, n=1, cutoff=0.6)
+        if near:
+            raise ModelError(f"interconnect '{name}': input '{k}' of '{ext_owner[k]}' is fed by "
+                             f"nothing, and output '{near[0]}' feeds nothing; did you mean "
+                             f"'{near[0]}'? Rename one, or declare '{k}' external with "
+                             f"external=['{k}'] (inputs left unconnected: {', '.join(ext)})")
     if inputs is not None:
         for k in inputs:
             if k in loop.signals:
