@@ -1,7 +1,8 @@
 """Controller design on linear models: LQR (Riccati and LMI), pole placement, bandwidth.
 
 Names and return orders follow python-control / MATLAB: ``K, S, E = lqr(A, B, Q, R)`` with the
-law u = −K x, S the stabilising Riccati solution and E the closed-loop eigenvalues.
+law u = −K x, S the stabilising Riccati solution and E the closed-loop eigenvalues; ``dlqr`` its
+discrete-time form, ``L, P, E = lqe(A, G, C, QN, RN)`` / ``dlqe`` the steady-state Kalman gains.
 """
 from __future__ import annotations
 
@@ -94,6 +95,143 @@ def lqr(A, B, Q, R):
         raise DesignError(f"lqr: the closed loop is not asymptotically stable (max Re λ = "
                           f"{E.real.max():.3g}); (A, Q) is not detectable in practice")
     return K, S, E
+
+
+def _dual_checks(fn, A, G, C, QN, RN, NN):
+    """Shapes and definiteness of the estimator weights; returns the dual LQR data."""
+    A = _2d(A)
+    n = A.shape[0]
+    G = _2d(G, rows=n)
+    C = _2d(C)
+    if G.shape[0] != n:
+        raise DesignError(f"{fn}: G must have {n} rows, got shape {G.shape}")
+    if C.shape[1] != n:
+        raise DesignError(f"{fn}: C must have {n} columns, got shape {C.shape}")
+    QN = _sym_psd(QN, "QN", strict=False)
+    RN = _sym_psd(RN, "RN", strict=True)
+    if QN.shape != (G.shape[1],) * 2:
+        raise DesignError(f"{fn}: QN must be {G.shape[1]}x{G.shape[1]} (one row per column of "
+                          f"G), got {QN.shape}")
+    if RN.shape != (C.shape[0],) * 2:
+        raise DesignError(f"{fn}: RN must be {C.shape[0]}x{C.shape[0]} (one row per output), "
+                          f"got {RN.shape}")
+    NN = np.zeros((G.shape[1], C.shape[0])) if NN is None else _2d(NN)
+    if NN.shape != (G.shape[1], C.shape[0]):
+        raise DesignError(f"{fn}: NN must be {G.shape[1]}x{C.shape[0]}, got {NN.shape}")
+    return A, G, C, QN, RN, NN
+
+
+def lqe(A, G, C, QN, RN, NN=None):
+    r"""Continuous-time steady-state Kalman(-Bucy) gain, python-control's ``L, P, E = lqe(A, G, C,
+    QN, RN[, NN])``.
+
+    For ẋ = A x + B u + G w, y = C x + v with E[w wᵀ] = QN, E[v vᵀ] = RN, E[w vᵀ] = NN, the
+    estimator :math:`\dot{\hat x} = A\hat x + B u + L (y - C\hat x)` has the gain
+
+    .. math::
+        L = (P C^T + G N_N) R_N^{-1}, \qquad
+        A P + P A^T - (P C^T + G N_N) R_N^{-1} (C P + N_N^T G^T) + G Q_N G^T = 0
+
+    (the dual of :func:`lqr`, scipy ``solve_continuous_are(Aᵀ, Cᵀ, G QN Gᵀ, RN, s=G NN)``), and
+    E = eig(A − L C). (Kalman & Bucy 1961; Anderson & Moore, *Optimal Filtering*, 1979, §3.4;
+    Åström & Murray, *Feedback Systems*, 2nd ed. 2021, §8.4.)
+
+    Raises
+    ------
+    DesignError
+        Weights of the wrong shape or definiteness, (A, C) not detectable.
+    """
+    from .linear import is_detectable
+
+    A, G, C, QN, RN, NN = _dual_checks("lqe", A, G, C, QN, RN, NN)
+    if not is_detectable(A, C):
+        raise DesignError("lqe: (A, C) is not detectable: an unstable mode is not seen by the "
+                          "outputs")
+    try:
+        P = sla.solve_continuous_are(A.T, C.T, G @ QN @ G.T, RN, s=G @ NN)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise DesignError(f"lqe: the Riccati equation has no stabilising solution ({e})") from None
+    P = 0.5 * (P + P.T)
+    L = np.linalg.solve(RN, C @ P + NN.T @ G.T).T
+    return L, P, np.linalg.eigvals(A - L @ C)
+
+
+def dlqr(A, B, Q, R, N=None):
+    r"""Discrete-time LQR, python-control's ``K, S, E = dlqr(A, B, Q, R[, N])``.
+
+    Minimise :math:`\sum_k x_k^T Q x_k + u_k^T R u_k + 2 x_k^T N u_k` subject to
+    :math:`x_{k+1} = A x_k + B u_k`: u = −K x with
+
+    .. math::
+        K = (B^T S B + R)^{-1} (B^T S A + N^T), \qquad
+        S = A^T S A - (A^T S B + N)(B^T S B + R)^{-1}(B^T S A + N^T) + Q
+
+    (scipy ``solve_discrete_are(A, B, Q, R, s=N)``), E = eig(A − B K), all |E| < 1.
+    (Franklin, Powell & Workman, *Digital Control of Dynamic Systems*, 3rd ed. 1998, §9.2.)
+
+    Raises
+    ------
+    DesignError
+        Weights of the wrong shape or definiteness, no stabilising solution.
+    """
+    A = _2d(A)
+    n = A.shape[0]
+    B = _2d(B, rows=n)
+    Q = _sym_psd(Q, "Q", strict=False)
+    R = _sym_psd(R, "R", strict=True)
+    if Q.shape != (n, n):
+        raise DesignError(f"dlqr: Q must be {n}x{n}, got {Q.shape}")
+    if R.shape != (B.shape[1],) * 2:
+        raise DesignError(f"dlqr: R must be {B.shape[1]}x{B.shape[1]}, got {R.shape}")
+    N = np.zeros((n, B.shape[1])) if N is None else _2d(N)
+    if N.shape != B.shape:
+        raise DesignError(f"dlqr: N must be {n}x{B.shape[1]}, got {N.shape}")
+    try:
+        S = sla.solve_discrete_are(A, B, Q, R, s=N)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise DesignError(f"dlqr: the Riccati equation has no stabilising solution ({e})") from None
+    S = 0.5 * (S + S.T)
+    K = np.linalg.solve(B.T @ S @ B + R, B.T @ S @ A + N.T)
+    E = np.linalg.eigvals(A - B @ K)
+    if not (np.all(np.isfinite(E)) and np.abs(E).max() < 1):
+        raise DesignError(f"dlqr: the closed loop is not asymptotically stable (max |λ| = "
+                          f"{np.abs(E).max():.3g}); (A, Q) is not detectable in practice")
+    return K, S, E
+
+
+def dlqe(A, G, C, QN, RN, NN=None):
+    r"""Discrete-time steady-state Kalman gain, python-control's ``L, P, E = dlqe(A, G, C, QN,
+    RN[, NN])``.
+
+    For x_{k+1} = A x_k + B u_k + G w_k, y_k = C x_k + v_k (E[w wᵀ] = QN, E[v vᵀ] = RN,
+    E[w vᵀ] = NN), P is the steady-state *prior* covariance and L the predictor gain of
+    :math:`\hat x_{k+1} = A\hat x_k + B u_k + L (y_k - C\hat x_k)`:
+
+    .. math::
+        P = A P A^T - (A P C^T + G N_N)(C P C^T + R_N)^{-1}(C P A^T + N_N^T G^T) + G Q_N G^T,
+        \qquad L = (A P C^T + G N_N)(C P C^T + R_N)^{-1}
+
+    (scipy ``solve_discrete_are(Aᵀ, Cᵀ, G QN Gᵀ, RN, s=G NN)``, the dual of :func:`dlqr`), and
+    E = eig(A − L C). The filter (measurement-update) gain is P Cᵀ (C P Cᵀ + R_N)⁻¹ = A⁻¹ L for
+    NN = 0. (Anderson & Moore, *Optimal Filtering*, 1979, §4.4; python-control ``dlqe``.)
+
+    Raises
+    ------
+    DesignError
+        Weights of the wrong shape or definiteness, no stabilising solution.
+    """
+    A, G, C, QN, RN, NN = _dual_checks("dlqe", A, G, C, QN, RN, NN)
+    try:
+        P = sla.solve_discrete_are(A.T, C.T, G @ QN @ G.T, RN, s=G @ NN)
+    except (np.linalg.LinAlgError, ValueError) as e:
+        raise DesignError(f"dlqe: the Riccati equation has no stabilising solution ({e})") from None
+    P = 0.5 * (P + P.T)
+    L = np.linalg.solve(C @ P @ C.T + RN, C @ P @ A.T + NN.T @ G.T).T
+    E = np.linalg.eigvals(A - L @ C)
+    if not (np.all(np.isfinite(E)) and np.abs(E).max() < 1):
+        raise DesignError(f"dlqe: the estimator is not asymptotically stable (max |λ| = "
+                          f"{np.abs(E).max():.3g}); (A, C) is not detectable")
+    return L, P, E
 
 
 def lqr_lmi(A, B, Q, R, solver="CLARABEL"):

@@ -49,7 +49,8 @@ from .simulate import rk4_step
 
 __all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees",
            "KalmanFilter", "ltv_kalman_filter", "discrete_kalman_filter", "luenberger",
-           "error_dynamics", "sampled_observer_step", "observability_gramian"]
+           "error_dynamics", "sampled_observer_step", "observability_gramian",
+           "luenberger_model", "kalman_observer", "kalman_filter_model", "kalman_start"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -623,6 +624,254 @@ def sampled_observer_step(model, L, h, T_fix, noise=(), outputs=None, name=None)
     xn = step(corr, u, model.p)
     return ca.Function(name or f"{model.name}_observer_step", [xh, u, y, model.p, mask], [xn],
                        ["xhat", "u", "y", "p", "mask"], ["xhat_next"])
+
+
+# --------------------------------------------------------------------------------------------
+# Observers as Models (named states, inputs, parameters: composed by interconnect)
+# --------------------------------------------------------------------------------------------
+
+def _observer_frame(model, noise, outputs, suffix, name, kind):
+    """A new Model with the estimate states ``<x><suffix>``, the known inputs and the measured
+    outputs as inputs (by their names), the model's parameters; and the model's f, h, A, C in
+    the observer's symbols (noise inputs set to zero)."""
+    from .model import Model, _suggest
+
+    noise = [noise] if isinstance(noise, str) else list(noise)
+    for n in noise:
+        if n not in model.input_names:
+            raise ParameterError("noise", f"'{n}' is not an input of model '{model.name}' "
+                                 f"(inputs: {', '.join(model.input_names)})"
+                                 f"{_suggest(n, model.input_names)}")
+    outs = list(outputs or model.output_names)
+    if not outs:
+        raise ParameterError("outputs", f"model '{model.name}' has no outputs to measure")
+    for o in outs:
+        if o not in model.output_names:
+            raise ParameterError("outputs", f"'{o}' is not an output of model '{model.name}' "
+                                 f"(outputs: {', '.join(model.output_names)})"
+                                 f"{_suggest(o, model.output_names)}")
+    o = Model(name or f"{model.name}_{kind}",
+              description=f"{kind} of {model.name} from the measurements {', '.join(outs)}")
+    used = set(model.state_names) | set(model.input_names) | set(model.param_names)
+    xs = []
+    for v in model.states:
+        nm = f"{v.name}{suffix}"
+        if nm in used or nm in outs:
+            raise ParameterError("suffix", f"estimate '{nm}' clashes with a variable of model "
+                                 f"'{model.name}'; choose another suffix", suffix)
+        xs.append(o.state(nm, unit=v.unit, doc=f"estimate of {v.name}"))
+    known = [v for v in model.inputs if v.name not in noise]
+    us = [o.input(v.name, unit=v.unit, doc=v.doc) for v in known]
+    ys = [o.input(k, unit=model.output_units.get(k, ""), doc=f"measured {k}") for k in outs]
+    ps = [o.param(v.name, v.default, unit=v.unit, domain=v.domain, doc=v.doc)
+          for v in model.params]
+    zero = {n: 0.0 for n in noise}
+    sub_from = ca.vertcat(model.x, *[model.sym(v.name) for v in known], model.p,
+                          *[model.sym(n) for n in noise])
+    sub_to = ca.vertcat(*xs, *us, *ps, *[ca.DM(zero[n]) for n in noise]) if (
+        xs or us or ps or noise) else ca.SX(0, 1)
+    idx = [model.output_names.index(k) for k in outs]
+    f = ca.substitute(model.f_expl_expr, sub_from, sub_to)
+    h = ca.substitute(model.y[idx], sub_from, sub_to)
+    xo = ca.vertcat(*xs)
+    return o, xo, ca.vertcat(*us) if us else ca.SX(0, 1), ca.vertcat(*ys), f, h, outs, known
+
+
+def _gain_params(o, L, rows, cols, prefix):
+    return ca.vertcat(*[ca.horzcat(*[o.param(f"{prefix}_{r}_{c}", float(L[i, j]),
+                                             doc=f"observer gain from {c} to {r}")
+                                     for j, c in enumerate(cols)]) for i, r in enumerate(rows)])
+
+
+def luenberger_model(model, L, noise=(), outputs=None, name=None, suffix="_hat",
+                     gain_prefix="L"):
+    """The observer x̂̇ = f(x̂, u, p) + L (y − h(x̂, u, p)) as a :class:`~gnc_sym.model.Model`.
+
+    The same law as :func:`luenberger` (Luenberger 1964; [F21] Ch. 14 fixed-gain observers), with
+    named ports, so that an observer-based loop is composed by :func:`gnc_sym.model.interconnect`:
+
+    - states ``<x><suffix>`` (e.g. ``psi_hat``; units of x), the estimates, which a controller
+      takes under those names (:func:`gnc_sym.control.state_feedback` with ``inputs=``);
+    - inputs: the model's known inputs under their names (e.g. the rudder ``delta`` the
+      controller also sends to the plant) and the measured outputs under their names (e.g.
+      ``psi_m``, fed by the plant's output);
+    - parameters: the model's (same names: one parameter with the plant's in a loop) and the
+      gains ``<gain_prefix>_<x>_<y>`` with L's values as defaults (run-time values).
+
+    Parameters
+    ----------
+    model : Model
+    L : array_like (nx, ny)
+        Observer gain, rows in state order, columns in the order of ``outputs``.
+    noise : sequence of str
+        Inputs that are noise (zero in the observer).
+    outputs : sequence of str, optional
+        The measured outputs (default all).
+    name, suffix, gain_prefix : str, optional
+
+    Returns
+    -------
+    Model
+    """
+    o, xo, _u, y, f, h, outs, _k = _observer_frame(model, noise, outputs, suffix, name,
+                                                   "observer")
+    L = np.atleast_2d(np.asarray(L, float))
+    if L.shape != (len(model.states), len(outs)):
+        raise ParameterError("L", f"must be {len(model.states)}x{len(outs)} (states "
+                             f"{model.state_names} by outputs {outs})", f"shape {L.shape}")
+    Ls = _gain_params(o, L, model.state_names, outs, gain_prefix)
+    fh = f + ca.mtimes(Ls, y - h)
+    o.set_dynamics({v.name: fh[i] for i, v in enumerate(o.states)})
+    return o
+
+
+def _linearisation(model, noise, outs, x0, u0, params):
+    sys = model.linearise(x0, u0, params=params)
+    iw = [model.input_names.index(n) for n in noise]
+    io = [sys.output_names.index(k) for k in outs]
+    return sys.A, sys.B[:, iw], sys.C[io]
+
+
+def kalman_observer(model, QN, RN, noise, outputs=None, x0=None, u0=None, params=None, NN=None,
+                    name=None, suffix="_hat", gain_prefix="L"):
+    """Steady-state (continuous-time) Kalman filter as a Model: :func:`luenberger_model` with the
+    gain of :func:`gnc_sym.design.lqe`.
+
+    For ẋ = f(x, u, w, p), y = h(x, u, p) + v linearised at (x0, u0) (by name; the model's
+    :meth:`~gnc_sym.model.Model.linearise` rule for missing values), A = ∂f/∂x, G = ∂f/∂w (the
+    columns of the ``noise`` inputs), C = ∂h/∂x of the measured outputs:
+    L = (P Cᵀ + G N_N) R_N⁻¹ with P the stabilising solution of the filter Riccati equation
+    (Kalman & Bucy 1961; Anderson & Moore, *Optimal Filtering*, 1979, §3.4). By the separation
+    principle, a state feedback on these estimates has the closed-loop poles
+    eig(A − B K) ∪ eig(A − L C).
+
+    Parameters
+    ----------
+    QN : array_like (nw, nw)
+        Process-noise intensity of the ``noise`` inputs.
+    RN : array_like (ny, ny)
+        Measurement-noise intensity of the measured outputs.
+    noise : sequence of str
+        The process-noise inputs of the model (>= 1).
+
+    Returns
+    -------
+    Model
+        Gains in its parameters ``L_<x>_<y>``.
+    """
+    from .design import lqe
+
+    noise = [noise] if isinstance(noise, str) else list(noise)
+    if not noise:
+        raise ParameterError("noise", "a Kalman filter needs at least one process-noise input")
+    o, *_rest = _observer_frame(model, noise, outputs, suffix, name, "kalman")   # the checks
+    outs = list(outputs or model.output_names)
+    A, G, C = _linearisation(model, noise, outs, x0, u0, params)
+    L, _P, _E = lqe(A, G, C, QN, RN, NN)
+    return luenberger_model(model, L, noise=noise, outputs=outs, name=name or
+                            f"{model.name}_kalman", suffix=suffix, gain_prefix=gain_prefix)
+
+
+def _pname(a, b):
+    return f"P_{a}_{b}"
+
+
+def kalman_filter_model(model, Qc, R, noise, outputs=None, name=None, suffix="_hat"):
+    r"""A time-varying (continuous-discrete) Kalman filter as a Model, for a model linear in x.
+
+    Prediction over each step by the model's dynamics, the covariance by the Riccati ODE;
+    correction at the start of every step (:meth:`~gnc_sym.model.Model.set_update`) by the
+    sequential scalar Joseph-form update of :func:`discrete_kalman_filter` ([BS01] §5.2, §7.4):
+
+    .. math::
+        \dot{\hat x} = f(\hat x, u, 0, p), \qquad
+        \dot P = A P + P A^T + G Q_c G^T, \qquad
+        A = \partial f/\partial x,\ G = \partial f/\partial w,
+
+        \hat x^+ = \hat x + K (z - C \hat x - D u), \quad
+        P^+ = (I - K C) P (I - K C)^T + K R K^T, \quad K = P C^T (C P C^T + R)^{-1}
+
+    (Gelb, *Applied Optimal Estimation*, 1974, Table 4.4-1, the continuous-discrete filter).
+    A, G, C, D may depend on the parameters and the known inputs (an LTV model, e.g. a measured
+    attitude as an input), so the gain varies with them and with P.
+
+    Its states are the estimates ``<x><suffix>`` and the covariance's upper triangle
+    ``P_<xi>_<xj>`` (i <= j, in state order; give the initial covariance with
+    :func:`kalman_start`); its inputs are the known inputs and the measured outputs (by name), so
+    it composes by :func:`gnc_sym.model.interconnect`. Simulate it with the measurement
+    interval as the step: ``Model.step(h)``.
+
+    Parameters
+    ----------
+    Qc : array_like (nw, nw)
+        Continuous process-noise intensity of the ``noise`` inputs (PSD).
+    R : array_like (ny,) or (ny, ny) diagonal
+        Measurement-noise variances of the measured outputs, > 0 (per sample).
+    noise : sequence of str
+        The model's process-noise inputs.
+
+    Returns
+    -------
+    Model
+    """
+    noise = [noise] if isinstance(noise, str) else list(noise)
+    o, xo, u, y, f, h, outs, known = _observer_frame(model, noise, outputs, suffix, name,
+                                                     "kf")
+    n = len(model.states)
+    Qc = _check_cov(Qc, len(noise), "Qc")
+    r = np.asarray(R, float)
+    r = np.diag(r) if r.ndim == 2 else r
+    r = _check_variances(r, "R")
+    if r.size != len(outs):
+        raise ParameterError("R", f"must have {len(outs)} variances (outputs {outs})", r.size)
+    # A, G, C, D in the observer's symbols (zero noise)
+    w = ca.vertcat(*[model.sym(k) for k in noise])
+    known_u = ca.vertcat(*[model.sym(v.name) for v in known]) if known else ca.SX(0, 1)
+    idx = [model.output_names.index(k) for k in outs]
+    sub_from = ca.vertcat(model.x, known_u, model.p, w)
+    sub_to = ca.vertcat(xo, u, *[o.sym(v.name) for v in model.params],
+                        ca.DM.zeros(len(noise), 1))
+    fx = model.f_expl_expr
+    A = ca.substitute(ca.jacobian(fx, model.x), sub_from, sub_to)
+    G = ca.substitute(ca.jacobian(fx, w), sub_from, sub_to)
+    C = ca.substitute(ca.jacobian(model.y[idx], model.x), sub_from, sub_to)
+    D = ca.substitute(ca.jacobian(model.y[idx], known_u), sub_from, sub_to) if known else \
+        ca.SX(len(outs), 0)
+    if ca.depends_on(ca.vertcat(ca.vec(C), ca.vec(D)), xo):
+        raise ParameterError("outputs", f"the measurements {outs} of model '{model.name}' must "
+                             "be linear in the states (z = C x + D u)")
+    names = model.state_names
+    Psym = {}
+    for i in range(n):
+        for j in range(i, n):
+            Psym[(i, j)] = o.state(_pname(names[i], names[j]),
+                                   doc=f"covariance of the errors of {names[i]} and {names[j]}")
+    P = ca.SX(n, n)
+    for (i, j), sym in Psym.items():
+        P[i, j] = sym
+        P[j, i] = sym
+    Pdot = ca.mtimes(A, P) + ca.mtimes(P, A.T) + ca.mtimes([G, ca.DM(Qc), G.T])
+    dyn = {f"{names[i]}{suffix}": f[i] for i in range(n)}
+    dyn.update({_pname(names[i], names[j]): Pdot[i, j] for (i, j) in Psym})
+    o.set_dynamics(dyn)
+    xu, Pu = _update(xo, P, y, u, C, D, r, ca.DM.ones(len(outs), 1))
+    upd = {f"{names[i]}{suffix}": xu[i] for i in range(n)}
+    upd.update({_pname(names[i], names[j]): Pu[i, j] for (i, j) in Psym})
+    o.set_update(upd)
+    return o
+
+
+def kalman_start(model, xhat0, P0, suffix="_hat"):
+    """Initial state of a :func:`kalman_filter_model` by name: ``{<x><suffix>: x̂₀, P_<xi>_<xj>:
+    P₀[i, j]}`` for the states of ``model`` (the filtered model), P₀ symmetric PSD (nx, nx)."""
+    names = model.state_names
+    n = len(names)
+    P0 = _check_cov(P0, n, "P0")
+    x0 = model.state_vector(xhat0)
+    out = {f"{k}{suffix}": float(v) for k, v in zip(names, x0)}
+    out.update({_pname(names[i], names[j]): float(P0[i, j]) for i in range(n)
+                for j in range(i, n)})
+    return out
 
 
 # --------------------------------------------------------------------------------------------
