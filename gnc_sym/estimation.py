@@ -630,11 +630,19 @@ def sampled_observer_step(model, L, h, T_fix, noise=(), outputs=None, name=None)
 # Observers as Models (named states, inputs, parameters: composed by interconnect)
 # --------------------------------------------------------------------------------------------
 
-def _observer_frame(model, noise, outputs, suffix, name, kind):
+def _observer_frame(model, noise, outputs, suffix, name, kind, states=None):
     """A new Model with the estimate states ``<x><suffix>``, the known inputs and the measured
     outputs as inputs (by their names), the model's parameters; and the model's f, h, A, C in
-    the observer's symbols (noise inputs set to zero)."""
+    the observer's symbols (noise inputs set to zero). ``states``: the estimated subset, whose
+    dynamics and measurements must not depend on the other states."""
     from .model import Model, _suggest
+
+    sel = list(states) if states is not None else model.state_names
+    for n in sel:
+        if n not in model.state_names:
+            raise ParameterError("states", f"'{n}' is not a state of model '{model.name}' "
+                                 f"(states: {', '.join(model.state_names)})"
+                                 f"{_suggest(n, model.state_names)}")
 
     noise = [noise] if isinstance(noise, str) else list(noise)
     for n in noise:
@@ -654,7 +662,7 @@ def _observer_frame(model, noise, outputs, suffix, name, kind):
               description=f"{kind} of {model.name} from the measurements {', '.join(outs)}")
     used = set(model.state_names) | set(model.input_names) | set(model.param_names)
     xs = []
-    for v in model.states:
+    for v in (model.var(n) for n in sel):
         nm = f"{v.name}{suffix}"
         if nm in used or nm in outs:
             raise ParameterError("suffix", f"estimate '{nm}' clashes with a variable of model "
@@ -666,13 +674,19 @@ def _observer_frame(model, noise, outputs, suffix, name, kind):
     ps = [o.param(v.name, v.default, unit=v.unit, domain=v.domain, doc=v.doc)
           for v in model.params]
     zero = {n: 0.0 for n in noise}
-    sub_from = ca.vertcat(model.x, *[model.sym(v.name) for v in known], model.p,
-                          *[model.sym(n) for n in noise])
+    sub_from = ca.vertcat(*[model.sym(n) for n in sel], *[model.sym(v.name) for v in known],
+                          model.p, *[model.sym(n) for n in noise])
     sub_to = ca.vertcat(*xs, *us, *ps, *[ca.DM(zero[n]) for n in noise]) if (
         xs or us or ps or noise) else ca.SX(0, 1)
     idx = [model.output_names.index(k) for k in outs]
-    f = ca.substitute(model.f_expl_expr, sub_from, sub_to)
+    isel = [model.state_names.index(n) for n in sel]
+    f = ca.substitute(model.f_expl_expr[isel], sub_from, sub_to)
     h = ca.substitute(model.y[idx], sub_from, sub_to)
+    others = [n for n in model.state_names if n not in sel]
+    for n in others:
+        if ca.depends_on(ca.vertcat(f, h), model.sym(n)):
+            raise ParameterError("states", f"the dynamics or measurements of {sel} depend on "
+                                 f"'{n}', which is not estimated; add it to states=")
     xo = ca.vertcat(*xs)
     return o, xo, ca.vertcat(*us) if us else ca.SX(0, 1), ca.vertcat(*ys), f, h, outs, known
 
@@ -684,7 +698,7 @@ def _gain_params(o, L, rows, cols, prefix):
 
 
 def luenberger_model(model, L, noise=(), outputs=None, name=None, suffix="_hat",
-                     gain_prefix="L"):
+                     gain_prefix="L", states=None):
     """The observer x̂̇ = f(x̂, u, p) + L (y − h(x̂, u, p)) as a :class:`~gnc_sym.model.Model`.
 
     The same law as :func:`luenberger` (Luenberger 1964; [F21] Ch. 14 fixed-gain observers), with
@@ -708,32 +722,37 @@ def luenberger_model(model, L, noise=(), outputs=None, name=None, suffix="_hat",
     outputs : sequence of str, optional
         The measured outputs (default all).
     name, suffix, gain_prefix : str, optional
+    states : sequence of str, optional
+        Estimate only these states (default all), e.g. the sway-yaw-heading part of a vessel
+        whose position states do not feed them (refused by name when they do).
 
     Returns
     -------
     Model
     """
     o, xo, _u, y, f, h, outs, _k = _observer_frame(model, noise, outputs, suffix, name,
-                                                   "observer")
+                                                   "observer", states)
+    sel = list(states) if states is not None else model.state_names
     L = np.atleast_2d(np.asarray(L, float))
-    if L.shape != (len(model.states), len(outs)):
-        raise ParameterError("L", f"must be {len(model.states)}x{len(outs)} (states "
-                             f"{model.state_names} by outputs {outs})", f"shape {L.shape}")
-    Ls = _gain_params(o, L, model.state_names, outs, gain_prefix)
+    if L.shape != (len(sel), len(outs)):
+        raise ParameterError("L", f"must be {len(sel)}x{len(outs)} (states "
+                             f"{sel} by outputs {outs})", f"shape {L.shape}")
+    Ls = _gain_params(o, L, sel, outs, gain_prefix)
     fh = f + ca.mtimes(Ls, y - h)
     o.set_dynamics({v.name: fh[i] for i, v in enumerate(o.states)})
     return o
 
 
-def _linearisation(model, noise, outs, x0, u0, params):
+def _linearisation(model, noise, outs, x0, u0, params, states):
     sys = model.linearise(x0, u0, params=params)
     iw = [model.input_names.index(n) for n in noise]
     io = [sys.output_names.index(k) for k in outs]
-    return sys.A, sys.B[:, iw], sys.C[io]
+    ix = [model.state_names.index(n) for n in states]
+    return sys.A[np.ix_(ix, ix)], sys.B[np.ix_(ix, iw)], sys.C[np.ix_(io, ix)]
 
 
 def kalman_observer(model, QN, RN, noise, outputs=None, x0=None, u0=None, params=None, NN=None,
-                    name=None, suffix="_hat", gain_prefix="L"):
+                    name=None, suffix="_hat", gain_prefix="L", states=None):
     """Steady-state (continuous-time) Kalman filter as a Model: :func:`luenberger_model` with the
     gain of :func:`gnc_sym.design.lqe`.
 
@@ -764,12 +783,14 @@ def kalman_observer(model, QN, RN, noise, outputs=None, x0=None, u0=None, params
     noise = [noise] if isinstance(noise, str) else list(noise)
     if not noise:
         raise ParameterError("noise", "a Kalman filter needs at least one process-noise input")
-    o, *_rest = _observer_frame(model, noise, outputs, suffix, name, "kalman")   # the checks
+    o, *_rest = _observer_frame(model, noise, outputs, suffix, name, "kalman", states)  # checks
     outs = list(outputs or model.output_names)
-    A, G, C = _linearisation(model, noise, outs, x0, u0, params)
+    sel = list(states) if states is not None else model.state_names
+    A, G, C = _linearisation(model, noise, outs, x0, u0, params, sel)
     L, _P, _E = lqe(A, G, C, QN, RN, NN)
     return luenberger_model(model, L, noise=noise, outputs=outs, name=name or
-                            f"{model.name}_kalman", suffix=suffix, gain_prefix=gain_prefix)
+                            f"{model.name}_kalman", suffix=suffix, gain_prefix=gain_prefix,
+                            states=sel)
 
 
 def _pname(a, b):

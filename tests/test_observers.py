@@ -190,3 +190,14 @@ def test_kalman_filter_model_refuses_a_nonlinear_measurement():
     m.output("y", x ** 2)
     with pytest.raises(ParameterError, match="must be linear in the states"):
         kalman_filter_model(m, [[1.0]], [1.0], noise=["w"])
+
+
+def test_an_observer_of_a_subset_of_states_refuses_a_dependence_on_the_rest():
+    """ψ̇ = r: an observer of ψ alone would need r (refused); the measurement ψ_m = ψ keeps an
+    observer of r alone from being built too (it depends on ψ)."""
+    with pytest.raises(ParameterError, match=r"depend on 'r', which is not estimated"):
+        luenberger_model(boat(), [[0.5]], noise=["w"], outputs=["psi_m"], states=["psi"])
+    with pytest.raises(ParameterError, match=r"depend on 'psi', which is not estimated"):
+        luenberger_model(boat(), [[0.5]], noise=["w"], outputs=["psi_m"], states=["r"])
+    with pytest.raises(ParameterError, match="'states'.*'q' is not a state"):
+        luenberger_model(boat(), [[0.5]], noise=["w"], states=["q"])
