@@ -255,19 +255,24 @@ def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, g
             raise ModelError(f"{who}: antiwindup= needs limits= and integral= states (there is "
                              "nothing to wind up otherwise)")
     c = Model(name)
+    un = getattr(sys, "units", {}) or {}            # units of the design's signals, if known
+
+    def gain_unit(u, x):
+        return f"{un[u]}/({un[x]})" if un.get(u) and un.get(x) else ""
+
     sym = {}
     for n in states:
-        sym[n] = (c.state(n, doc="integral state") if n in integral
-                  else c.input(renamed.get(n, n), doc=f"measured {n}"))
+        sym[n] = (c.state(n, unit=un.get(n, ""), doc="integral state") if n in integral
+                  else c.input(renamed.get(n, n), unit=un.get(n, ""), doc=f"measured {n}"))
     err = []
     for n in states:
         e = sym[n]
         if n in setpoints:
-            e = e - c.param(setpoints[n], 0.0, doc=f"setpoint of {n}")
+            e = e - c.param(setpoints[n], 0.0, unit=un.get(n, ""), doc=f"setpoint of {n}")
         err.append(e)
     e = ca.vertcat(*err)
     gains = ca.vertcat(*[ca.horzcat(*[c.param(f"{gain_prefix}_{u}_{x}", float(K[i, j]),
-                                              doc=f"gain from {x} to {u}")
+                                              unit=gain_unit(u, x), doc=f"gain from {x} to {u}")
                                       for j, x in enumerate(states)])
                          for i, u in enumerate(inputs)])
     v = -ca.mtimes(gains, e)
@@ -276,8 +281,9 @@ def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, g
         if n in lims:
             lo, hi = lims[n]
             o = out_names[i]
-            hi_s = c.param(f"{o}_max", hi, doc=f"upper limit of {o}")
-            lo_s = -hi_s if lo is None else c.param(f"{o}_min", lo, doc=f"lower limit of {o}")
+            hi_s = c.param(f"{o}_max", hi, unit=un.get(n, ""), doc=f"upper limit of {o}")
+            lo_s = -hi_s if lo is None else c.param(f"{o}_min", lo, unit=un.get(n, ""),
+                                                   doc=f"lower limit of {o}")
             u.append(saturate(v[i], lo_s, hi_s))
         else:
             u.append(v[i])
@@ -300,5 +306,5 @@ def state_feedback(sys, K, integral=(), name="state_feedback", setpoints=None, g
     if zdot:
         c.set_dynamics(zdot)
     for i, n in enumerate(out_names):
-        c.output(n, u[i])
+        c.output(n, u[i], unit=un.get(inputs[i], ""))
     return c

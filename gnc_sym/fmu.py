@@ -416,6 +416,24 @@ def _fmt(v):
     return repr(float(v))
 
 
+def _unit_definition(unit):
+    """``<Unit name=...>`` with its ``<BaseUnit>`` (SI exponents and factor, FMI 2.0.4 §2.2.2)
+    from :func:`gnc_sym.units.fmi_base_units`; a unit pint does not know keeps its name only."""
+    from gnc_sym.errors import ModelError
+    from gnc_sym.units import fmi_base_units
+
+    try:
+        base = fmi_base_units(unit)
+    except ModelError:
+        base = None
+    if base is None or any(not float(v).is_integer() for k, v in base.items() if k != "factor"):
+        return f"    <Unit name={quoteattr(unit)}/>\n"
+    attrs = "".join(f' {k}="{int(v)}"' for k, v in base.items() if k != "factor")
+    if "factor" in base:
+        attrs += f' factor="{_fmt(base["factor"])}"'
+    return f"    <Unit name={quoteattr(unit)}>\n      <BaseUnit{attrs}/>\n    </Unit>\n"
+
+
 def model_description(sys_, kind, guid, stop_time=None):
     """The ``modelDescription.xml`` text (FMI 2.0) of ``sys_`` for ``kind`` (``cs`` or ``me``)."""
     from gnc_sym import __version__ as ver
@@ -472,7 +490,7 @@ def model_description(sys_, kind, guid, stop_time=None):
                         "    </ScalarVariable>")
     outputs = [index[n] for k, n, _ in var if k in ("xc", "xd", "y")]
     initial = sorted([index[n] for k, n, _ in var if k == "y"] + der_index)
-    unit_defs = "".join(f"    <Unit name={quoteattr(u)}/>\n" for u in units)
+    unit_defs = "".join(_unit_definition(u) for u in units)
     caps = ('canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false" '
             'maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
             if kind == "cs" else 'completedIntegratorStepNotNeeded="true" ')

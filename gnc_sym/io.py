@@ -326,3 +326,27 @@ def staging_dir(dest):
         yield tmp
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def read_csv(path):
+    """Read a table written by :meth:`gnc_sym.simulate.SimResult.to_csv` back by name.
+
+    The header's columns are ``name`` or ``name [unit]``; returns ``(columns, units)`` with
+    ``columns`` a dict name -> numpy array (one value per row) and ``units`` a dict name -> unit
+    (``""`` where the header gives none).
+    """
+    import csv
+
+    with open(path, newline="") as fh:
+        head = next(csv.reader(fh))
+    names, units = [], {}
+    for col in head:
+        col = col.strip()
+        if col.endswith("]") and " [" in col:
+            n, _, u = col[:-1].partition(" [")
+        else:
+            n, u = col, ""
+        names.append(n)
+        units[n] = u
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {n: data[:, i].copy() for i, n in enumerate(names)}, units

@@ -31,6 +31,7 @@ class StateSpace:
     input_names: list = field(default_factory=list)
     output_names: list = field(default_factory=list)
     dt: float | None = None  # None: continuous time
+    units: dict = field(default_factory=dict)   # name -> unit of states, inputs and outputs
 
     def __post_init__(self):
         self.A = _2d(self.A)
@@ -105,7 +106,7 @@ class StateSpace:
         return StateSpace(self.A[np.ix_(S, S)], self.B[np.ix_(S, I)], self.C[np.ix_(O, S)],
                           self.D[np.ix_(O, I)], [self.state_names[i] for i in S],
                           [self.input_names[i] for i in I], [self.output_names[i] for i in O],
-                          dt=self.dt)
+                          dt=self.dt, units=dict(self.units))
 
     def output(self, name):
         """Row of C (and D) of a named output."""
@@ -248,8 +249,12 @@ def augment_integral(sys: StateSpace, output, name=None):
     Aa = np.block([[np.zeros((q, q)), Cs], [np.zeros((n, q)), sys.A]])
     Ba = np.vstack([np.zeros((q, m)), sys.B])
     Ca = np.hstack([np.zeros((sys.ny, q)), sys.C])
+    units = dict(sys.units)
+    for o, z in zip(outs, names):           # ∫ y dt: the output's unit times s
+        if units.get(o):
+            units[z] = f"{units[o]} s"
     return StateSpace(Aa, Ba, Ca, sys.D.copy(), state_names=names + sys.state_names,
-                      input_names=sys.input_names, output_names=sys.output_names)
+                      input_names=sys.input_names, output_names=sys.output_names, units=units)
 
 
 def c2d(sys: StateSpace, h, Qc=None, G=None):
@@ -268,7 +273,7 @@ def c2d(sys: StateSpace, h, Qc=None, G=None):
     E = sla.expm(M * h)
     Phi, Gam = E[:n, :n], E[:n, n:]
     dsys = StateSpace(Phi, Gam, sys.C.copy(), sys.D.copy(), sys.state_names, sys.input_names,
-                      sys.output_names, dt=h)
+                      sys.output_names, dt=h, units=dict(sys.units))
     if Qc is None:
         return dsys
     G = np.eye(n) if G is None else _2d(G, rows=n)

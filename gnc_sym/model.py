@@ -489,8 +489,10 @@ class Model:
             C, D, ynames = C.reshape(ny, nx), D.reshape(ny, nu), self.output_names
         else:
             C, D, ynames = np.eye(nx), np.zeros((nx, nu)), self.state_names
+        units = {v.name: v.unit for v in self.states + self.inputs if v.unit}
+        units.update({k: u for k, u in self.output_units.items() if u and k in ynames})
         return StateSpace(A, B, C, D, state_names=self.state_names, input_names=self.input_names,
-                          output_names=ynames)
+                          output_names=ynames, units=units)
 
     def to_sympy(self, symbols=None):
         """SymPy view derived from the CasADi expressions: dict state name -> ẋ expression.

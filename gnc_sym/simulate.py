@@ -245,6 +245,9 @@ class SimResult:
         ``"c"`` (generated C) or ``"vm"`` (CasADi virtual machine) - what actually ran.
     params : dict
         The parameters the run used, by name (a named :class:`Step` run).
+    units : dict
+        Units of the states, inputs and outputs by name, where the model declares them (a named
+        :class:`Step` run); they go into the CSV header (:meth:`to_csv`).
     """
 
     t: np.ndarray
@@ -254,6 +257,7 @@ class SimResult:
     outputs: dict = dataclasses.field(default_factory=dict)
     backend: str = "vm"
     params: dict = dataclasses.field(default_factory=dict)
+    units: dict = dataclasses.field(default_factory=dict)
 
     @property
     def h(self):
@@ -281,20 +285,24 @@ class SimResult:
         return {n: float(v) for n, v in zip(self.names, self.x[-1])}
 
     def to_csv(self, path, force: bool = False, overwrite: bool | None = None) -> Path:
-        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``), whole or not at all.
+        """Write ``t`` and the states as CSV (``%.17g``), whole or not at all.
 
-        Refuses an existing file unless ``force`` (``overwrite`` is its older name), a folder or a
-        missing folder (raises :class:`OutputExistsError` before writing anything); the rows go
-        to a temporary file beside ``path`` that is renamed onto it when complete
-        (:func:`gnc_sym.io.atomic_path`).
+        The header names each column with its unit where one is known, ``name [unit]`` (``t [s]``
+        when the step length is known, ``psi [rad]``; a bare ``name`` otherwise); read it back by
+        name with :func:`gnc_sym.io.read_csv`. Refuses an existing file unless ``force``
+        (``overwrite`` is its older name), a folder or a missing folder (raises
+        :class:`OutputExistsError` before writing anything); the rows go to a temporary file
+        beside ``path`` that is renamed onto it when complete (:func:`gnc_sym.io.atomic_path`).
         """
         if overwrite is not None:
             force = bool(overwrite) or force
         path = Path(path)
         with atomic_path(path, force=force) as tmp:
             data = np.column_stack([self.t, self.x])
-            np.savetxt(tmp, data, delimiter=",", fmt="%.17g",
-                       header=",".join(["t", *self.names]), comments="")
+            units = {"t": "s" if self.dt is not None else "", **self.units}
+            head = [f"{n} [{units[n]}]" if units.get(n) else n for n in ["t", *self.names]]
+            np.savetxt(tmp, data, delimiter=",", fmt="%.17g", header=",".join(head),
+                       comments="")
         return path
 
 
@@ -975,6 +983,8 @@ def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
     for i, n in enumerate(step.input_names):
         res.outputs.setdefault(n, U[:, i].copy())
     res.params = dict(zip(step.param_names, pv.tolist()))
+    res.units = {v.name: v.unit for v in m.states + m.inputs if v.unit}
+    res.units.update({n: u for n, u in m.output_units.items() if u})
     return res
 
 

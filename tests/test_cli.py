@@ -125,7 +125,7 @@ def test_simulate_scenarios_write_csv_and_figures_and_refuse_overwrite(scenario,
     json.loads(p.stdout)
     rows = list(csv.reader(open(tmp_path / "run.csv")))
     # header, then one row a stored sample: x0 and N steps (ins-kf stores N IMU samples from t0)
-    assert rows[0][0] == "t" and len(rows) - 1 in (steps, steps + 1)
+    assert rows[0][0] in ("t", "t [s]") and len(rows) - 1 in (steps, steps + 1)
     assert all(v == v for v in map(float, rows[-1]))               # finite numbers, no NaN
     assert len(list((tmp_path / "figs").glob("*.png"))) >= figs
     again = run(args, tmp_path)

@@ -26,6 +26,7 @@ from gnc_sym.derivations import fmu_targets as ft  # noqa: E402
 from gnc_sym.derivations import ship_scenarios as sc  # noqa: E402
 from gnc_sym.errors import OutputExistsError, ParameterError  # noqa: E402
 from gnc_sym.guidance import WaypointManager  # noqa: E402
+from gnc_sym.io import read_csv  # noqa: E402
 from gnc_sym.model import Model  # noqa: E402
 from gnc_sym.models import ship  # noqa: E402
 
@@ -95,6 +96,29 @@ def test_model_description_names_units_parameters_and_tool(fmus):
     assert [n for n, v in ap.items() if v.causality == "input"] == [
         "N", "E", "psi", "r", "N_k", "E_k", "N_k1", "E_k1"]
     assert [n for n, v in ap.items() if v.causality == "output"] == ["delta"]
+
+
+def test_unit_definitions_carry_si_base_units(tmp_path):
+    """Every unit of the modelDescription is defined with its SI base exponents (FMI 2.0.4
+    §2.2.2), read back by fmpy: by hand rad/s = rad¹ s⁻¹, m/s = m¹ s⁻¹, deg = rad¹ · π/180."""
+    m = Model("units_demo")
+    psi, U = m.state("psi", "rad"), m.state("x", "m")
+    d = m.input("delta_deg", "deg")
+    k = m.param("k", 0.5, "m/s")
+    m.set_dynamics(psi=d * math.pi / 180, x=k)
+    m.output("psi_dot", d * math.pi / 180, unit="rad/s")
+    sys_ = fmu.FmuSystem.from_model(m, H, name="units_demo")
+    xml = fmu.model_description(sys_, "me", "{00000000-0000-0000-0000-000000000000}")
+    (tmp_path / "modelDescription.xml").write_text(xml)
+    md = read_model_description(str(tmp_path / "modelDescription.xml"), validate=False)
+    units = {u.name: u.baseUnit for u in md.unitDefinitions}
+    assert {"rad", "m", "deg", "m/s", "rad/s"} <= set(units)
+    assert (units["rad/s"].rad, units["rad/s"].s, units["rad/s"].m) == (1, -1, 0)
+    assert (units["m/s"].m, units["m/s"].s, units["m/s"].factor) == (1, -1, 1.0)
+    assert units["deg"].rad == 1 and units["deg"].factor == pytest.approx(math.pi / 180,
+                                                                           rel=1e-15)
+    by = {v.name: v for v in md.modelVariables}
+    assert by["delta_deg"].unit == "deg" and by["k"].unit == "m/s"
 
 
 def test_fmu_zip_carries_sources_that_build_elsewhere(fmus, tmp_path):
@@ -167,7 +191,8 @@ def test_start_values_equal_the_same_set_in_gnc_sym_simulate(fmus, tmp_path, cap
         argv += ["--set", f"{k}={v}"]
     assert cli.main(argv) == 0
     capsys.readouterr()
-    data = np.genfromtxt(csv, delimiter=",", names=True)
+    data, csv_units = read_csv(csv)                 # the header carries the units: N [m], ...
+    assert csv_units["N"] == "m" and csv_units["psi"] == "rad" and csv_units["t"] == "s"
     res = fmpy.simulate_fmu(fmus["ship-waypoints", "cs"], stop_time=300.0, output_interval=H,
                             start_values=sets)
     for n in ("N", "E", "psi", "r"):
@@ -498,7 +523,7 @@ def test_simulate_fmu_ship_writes_the_fmu_trajectory(tmp_path, capsys, private_c
     csv = tmp_path / "f.csv"
     assert cli.main(["simulate", "fmu-ship", "--steps", "300", "--set", "U=7", "--out",
                      str(csv)]) == 0
-    data = np.genfromtxt(csv, delimiter=",", names=True)
+    data, _units = read_csv(csv)
     ref, _ = _gnc_loop(300, params={"U": 7.0})
     np.testing.assert_allclose(data["N"], ref["N"], rtol=0, atol=1e-9)
     assert cli.main(["simulate", "fmu-ship", "--steps", "300", "--out", str(csv)]) == 2

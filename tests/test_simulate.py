@@ -182,7 +182,7 @@ def test_to_csv_round_trip_and_refuses_overwrite(tmp_path):
     res = sm.simulate(sm.rk4_step(linear_rhs(), 0.1), [1, 0, 0], 10, backend="vm", dt=0.1,
                       state_names=["a", "b", "c"])
     path = res.to_csv(tmp_path / "run.csv")
-    assert path.read_text().splitlines()[0] == "t,a,b,c"
+    assert path.read_text().splitlines()[0] == "t [s],a,b,c"   # h is in s; states have no unit
     back = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_array_equal(back, np.column_stack([res.t, res.x]))
     with pytest.raises(OutputExistsError):

@@ -151,3 +151,26 @@ def test_two_input_back_calculation_uses_the_pseudo_inverse():
     kz = Kg[:, 0]
     ref = x + kz @ (v - u) / (kz @ kz) / 2.0
     assert float(c.f([z], [x], c.param_values())) == pytest.approx(ref, rel=1e-12)
+
+
+def test_units_travel_from_the_model_to_the_controller_and_are_checked():
+    from gnc_sym import units
+
+    def yaw(rudder_unit):
+        m = Model("yaw")
+        psi, r = m.state("psi", "rad"), m.state("r", "rad/s")
+        d = m.input("delta", rudder_unit)
+        m.set_dynamics(psi=r, r=(0.1 * d - r) / 20.0)
+        m.output("psi_m", psi, unit="rad")
+        return m
+
+    aug = augment_integral(yaw("rad").linearise(), "psi_m")
+    c = state_feedback(aug, [[0.01, 1.0, 10.0]], integral=["int_psi_m"],
+                       setpoints={"psi": "psi_ref"}, limits={"delta": 0.6})
+    assert c.var("psi_ref").unit == "rad" and c.var("int_psi_m").unit == "rad s"
+    assert c.var("delta_max").unit == "rad" and c.output_units["delta"] == "rad"
+    assert units.factor(c.var("K_delta_r").unit, "s") == 1.0          # rad/(rad/s) = s
+    assert interconnect([yaw("rad"), c]).input_names == []
+    with pytest.raises(ModelError, match="signal 'delta' is in 'rad' as the output of "
+                                         "'state_feedback' and in 'deg'"):
+        interconnect([yaw("deg"), c])

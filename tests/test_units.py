@@ -106,3 +106,21 @@ def test_a_used_output_does_not_make_a_near_name_suspicious():
     """psi_d (a setpoint) beside a state psi, or an output that feeds something: no refusal."""
     loop = interconnect([source("rad"), plant("rad")], name="l")   # 'e' vs nothing near
     assert loop.input_names == ["e"]
+
+
+def test_csv_header_carries_units_and_reads_back_by_name(tmp_path):
+    from gnc_sym.io import read_csv
+    from gnc_sym.simulate import simulate
+
+    m = Model("lag")
+    x = m.state("psi", unit="rad")
+    y = m.state("q")                                    # no unit: a bare name
+    tau = m.param("tau", 2.0, unit="s", domain="positive")
+    m.set_dynamics(psi=-x / tau, q=-y)
+    res = simulate(m.step(0.5), {"psi": 1.0, "q": 1.0}, 4, backend="vm")
+    path = res.to_csv(tmp_path / "lag.csv")
+    assert path.read_text().splitlines()[0] == "t [s],psi [rad],q"
+    cols, u = read_csv(path)
+    assert u == {"t": "s", "psi": "rad", "q": ""}
+    np.testing.assert_array_equal(cols["psi"], res["psi"])
+    np.testing.assert_array_equal(cols["t"], [0, 0.5, 1.0, 1.5, 2.0])
