@@ -407,7 +407,9 @@ class KalmanFilter:
     - ``cov_step(P, p, mask) -> P_next``: the same covariance recursion alone.
 
     ``p`` is the vector of time-varying parameters (empty for an LTI filter); ``r`` the measurement
-    variances (diagonal R), ``names`` the state names.
+    variances (diagonal R), ``names`` the state names. The Functions take and return CasADi
+    values (for code generation and symbolic use); :meth:`filter` runs a measurement sequence
+    and returns numpy arrays.
     """
 
     predict: ca.Function
@@ -422,6 +424,47 @@ class KalmanFilter:
     nz: int
     npar: int
     update_form: str = "joseph"
+
+    def filter(self, z, x0, P0, u=None, p=None, mask=None) -> dict:
+        """Run the filter over a measurement sequence numerically; numpy arrays out.
+
+        For k = 0 … N−1: update with z_k (where mask_k = 1), then predict with u_k, p_k
+        (:attr:`step`). ``z`` (N, nz); ``u`` (N, nu) or None (zeros); ``p`` (N, npar), one
+        vector (npar,) for every step, or None; ``mask`` (N, nz) or None (all ones).
+
+        Returns
+        -------
+        dict
+            ``x_post`` (N, nx) and ``P_post`` (N, nx, nx), the estimates after each update;
+            ``x_prior`` (N+1, nx) and ``P_prior`` (N+1, nx, nx), starting with (x0, P0) and
+            then the prediction after each step; ``names`` the state names. numpy arrays, never
+            CasADi DM.
+        """
+        z = np.atleast_2d(np.asarray(z, float))
+        N = z.shape[0]
+        if z.shape[1] != self.nz:
+            raise ParameterError("z", f"must have {self.nz} columns (one per measurement)",
+                                 f"shape {z.shape}")
+        x = np.asarray(x0, float).reshape(self.nx)
+        P = _check_cov(P0, self.nx, "P0")
+        U = np.zeros((N, self.nu)) if u is None else np.asarray(u, float).reshape(N, self.nu)
+        if p is None:
+            Pp = np.zeros((N, self.npar))
+        else:
+            Pp = np.asarray(p, float)
+            Pp = np.tile(Pp.reshape(1, self.npar), (N, 1)) if Pp.ndim == 1 else \
+                Pp.reshape(N, self.npar)
+        Mk = np.ones((N, self.nz)) if mask is None else np.asarray(mask, float).reshape(N,
+                                                                                       self.nz)
+        xs, Ps = np.empty((N + 1, self.nx)), np.empty((N + 1, self.nx, self.nx))
+        xu, Pu = np.empty((N, self.nx)), np.empty((N, self.nx, self.nx))
+        xs[0], Ps[0] = x, P
+        for k in range(N):
+            xn, Pn, xa, Pa = self.step(xs[k], Ps[k], z[k], U[k], Pp[k], Mk[k])
+            xs[k + 1], Ps[k + 1] = np.array(xn).ravel(), np.array(Pn)
+            xu[k], Pu[k] = np.array(xa).ravel(), np.array(Pa)
+        return {"x_post": xu, "P_post": Pu, "x_prior": xs, "P_prior": Ps,
+                "names": list(self.names)}
 
 
 def _build_kf(name, Phi, Gam, Qd, H, Dz, r, p, names, update="joseph"):

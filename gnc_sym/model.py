@@ -93,7 +93,7 @@ def _suggest(name, known):
     return f"; did you mean '{close[0]}'?" if close else ""
 
 
-def named_vector(variables, values, what, owner, missing="error", check=None):
+def named_vector(variables, values, what, owner, missing="error", check=None, fill=None):
     """A numeric vector in the order of ``variables`` from values given by name.
 
     Parameters
@@ -112,6 +112,9 @@ def named_vector(variables, values, what, owner, missing="error", check=None):
         when it has none).
     check : callable, optional
         ``check(var, value) -> float`` (e.g. the parameter domain test).
+    fill : float, optional
+        The value of every variable a dict leaves out, given explicitly (e.g. ``fill=0``);
+        overrides ``missing``.
 
     Raises
     ------
@@ -122,6 +125,8 @@ def named_vector(variables, values, what, owner, missing="error", check=None):
     n = len(names)
     if values is None:
         values = {}
+    if fill is not None:
+        fill = _finite(owner, what, "fill", fill)
     if isinstance(values, dict):
         unknown = [k for k in values if k not in names]
         if unknown:
@@ -132,13 +137,17 @@ def named_vector(variables, values, what, owner, missing="error", check=None):
         for v in variables:
             if v.name in values:
                 val = values[v.name]
+            elif fill is not None:
+                val = fill
             elif missing == "zero":
                 val = 0.0
             elif missing == "default" and v.default is not None:
                 val = v.default
             else:
                 raise ModelError(f"model '{owner}': no value for {what} '{v.name}'"
-                                 + ("" if missing != "default" else " (it has no default)"))
+                                 + (" (it has no default)" if missing == "default" else
+                                    f"; give every {what} by name, or fill=0 to give those "
+                                    "left out a value explicitly"))
             out.append(check(v, val) if check else _finite(owner, what, v.name, val))
         return np.array(out, dtype=float)
     arr = values
@@ -381,13 +390,15 @@ class Model:
         return ca.Function(self.name + "_h", [self.x, self.u, self.p], [self.y],
                            ["x", "u", "p"], ["y"])
 
-    def state_vector(self, values, missing="error"):
-        """States by name (dict) or full-length sequence -> vector in state order."""
-        return named_vector(self.states, values, "state", self.name, missing=missing)
+    def state_vector(self, values, missing="error", fill=None):
+        """States by name (dict) or full-length sequence -> vector in state order (numpy);
+        a state left out of a dict is refused by name unless ``fill`` gives its value."""
+        return named_vector(self.states, values, "state", self.name, missing=missing, fill=fill)
 
-    def input_vector(self, values, missing="error"):
-        """Inputs by name (dict) or full-length sequence -> vector in input order."""
-        return named_vector(self.inputs, values, "input", self.name, missing=missing)
+    def input_vector(self, values, missing="error", fill=None):
+        """Inputs by name (dict) or full-length sequence -> vector in input order (numpy);
+        an input left out of a dict is refused by name unless ``fill`` gives its value."""
+        return named_vector(self.inputs, values, "input", self.name, missing=missing, fill=fill)
 
     def param_values(self, overrides=None, strict=True):
         """Numeric parameter vector: defaults with ``overrides`` (dict name -> value) applied.
@@ -416,8 +427,14 @@ class Model:
         return np.array(vals, dtype=float)
 
     def defaults(self):
-        """Parameter defaults as a dict name -> value."""
+        """Parameter defaults as a dict name -> value (``None`` where there is none)."""
         return {v.name: v.default for v in self.params}
+
+    def param_dict(self, overrides=None, strict=True):
+        """The parameters by name: :meth:`param_values` as a dict name -> float, in the order of
+        ``p`` (``param_dict(o) == dict(zip(param_names, param_values(o)))``): the defaults of
+        :meth:`defaults` with ``overrides`` applied, every value checked."""
+        return dict(zip(self.param_names, self.param_values(overrides, strict).tolist()))
 
     def _params(self, params, p):
         if p is not None:
@@ -465,19 +482,22 @@ class Model:
         return (ca.jacobian(f, self.x), ca.jacobian(f, self.u),
                 ca.jacobian(y, self.x), ca.jacobian(y, self.u))
 
-    def linearise(self, x0=None, u0=None, params=None, p=None):
+    def linearise(self, x0=None, u0=None, params=None, p=None, fill=None):
         """Linearise about (x0, u0): exact Jacobians A = ∂f/∂x, B = ∂f/∂u, C = ∂h/∂x, D = ∂h/∂u.
 
-        ``x0``, ``u0`` by name (dict; names not given are 0) or as full-length sequences (never
-        broadcast); ``params`` overrides the defaults by name (``p=`` is the old spelling). With
-        no outputs declared, C = I and D = 0 (the full state is the output). Returns a
-        :class:`gnc_sym.linear.StateSpace` with state, input and output names.
+        ``x0``, ``u0`` by name (dict) or as full-length sequences (never broadcast); omitted
+        (``None``), the point is the origin x = 0, u = 0. The rule for missing values is that of
+        :func:`gnc_sym.simulate.simulate`: a dict that leaves a name out is refused by name,
+        unless ``fill`` gives the value of those left out explicitly (``fill=0``). ``params``
+        overrides the defaults by name (``p=`` is the old spelling). With no outputs declared,
+        C = I and D = 0 (the full state is the output). Returns a
+        :class:`gnc_sym.linear.StateSpace` (numpy arrays) with state, input and output names.
         """
         from .linear import StateSpace
 
         nx, nu = len(self.states), len(self.inputs)
-        x0 = self.state_vector(x0, missing="zero")
-        u0 = self.input_vector(u0, missing="zero")
+        x0 = self.state_vector({} if x0 is None else x0, fill=0.0 if x0 is None else fill)
+        u0 = self.input_vector({} if u0 is None else u0, fill=0.0 if u0 is None else fill)
         pv = self._params(params, p)
         A, B, C, D = self.jacobians()
         jac = ca.Function("linearisation", [self.x, self.u, self.p], [A, B, C, D])

@@ -968,9 +968,9 @@ def _named_inputs(step: Step, inputs, N) -> np.ndarray:
     return a
 
 
-def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
+def _simulate_named(step: Step, x0, N, params, inputs, backend, fill=None) -> "SimResult":
     m = step.model
-    xv = m.state_vector(x0)
+    xv = m.state_vector(x0, fill=fill)
     pv = step.param_vector(params)
     U = _named_inputs(step, inputs, N)
     res = simulate(step.function, xv, N, params=pv, inputs=U if U.shape[1] else None,
@@ -989,7 +989,8 @@ def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
 
 
 def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
-             state_names=None, h: float | None = None, dt: float | None = None) -> SimResult:
+             state_names=None, h: float | None = None, dt: float | None = None,
+             fill: float | None = None) -> SimResult:
     """Run ``N`` steps of ``step`` in one call of a compiled run Function.
 
     .. math::
@@ -1026,6 +1027,10 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     h : float, optional
         Step length (s), for ``SimResult.t``; step indices when omitted (``dt`` is the old
         spelling). A Step knows its own h.
+    fill : float, optional
+        For a Step: the value of the states ``x0`` leaves out, given explicitly (``fill=0``);
+        without it a missing state is refused by name (the rule of
+        :meth:`gnc_sym.model.Model.linearise` too).
 
     Returns
     -------
@@ -1041,7 +1046,10 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     N = _check_n(N)
     backend = _check_backend(backend)
     if isinstance(step, Step):
-        return _simulate_named(step, x0, N, params, inputs, backend)
+        return _simulate_named(step, x0, N, params, inputs, backend, fill)
+    if fill is not None:
+        raise ParameterError("fill", "applies to a named Step's x0 by name; a bare Function "
+                             "takes a full x0")
     if h is not None and dt is not None:
         raise ParameterError("h", "give h= (the step length), not both h= and dt=")
     dt = h if h is not None else dt
