@@ -300,7 +300,7 @@ def test_to_csv_force_and_overwrite_alias(tmp_path):
     r = SimResult(t=np.array([0.0, 0.5]), x=np.array([[1.0, 2.0], [3.0, 4.0]]), names=["a", "b"],
                   dt=0.5)
     p = r.to_csv(tmp_path / "r.csv")
-    assert p.read_text().splitlines() == ["t,a,b", "0,1,2", "0.5,3,4"]
+    assert p.read_text().splitlines() == ["t [s],a,b", "0,1,2", "0.5,3,4"]   # dt in s
     with pytest.raises(OutputExistsError):
         r.to_csv(p)
     r.to_csv(p, force=True)
