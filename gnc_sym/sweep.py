@@ -344,7 +344,7 @@ class SweepProblem:
         self.x0 = np.array([check_value(k, x0.get(k, 0.0)) for k in self.state_names])
         # metrics by name
         if self.metrics is not None:
-            if not callable(self.metrics):
+            if not callable(self.metrics) or isinstance(self.metrics, ca.Function):
                 raise ParameterError("metrics", f"{who}: must be a callable metrics(x, p) -> "
                                      "{name: expression} (dicts by name)",
                                      type(self.metrics).__name__)

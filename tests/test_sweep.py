@@ -181,6 +181,8 @@ def test_values_go_by_name_swapping_the_dict_changes_nothing():
                                         "parameter"),
     ({"domains": {"kx": "positive"}}, "parameter 'domains'"),
     ({"metrics": lambda x, p: {"v": ca.vertcat(x["x"], x["x"])}}, "metric 'v' must be a scalar"),
+    ({"metrics": (lambda s: ca.Function("m", [s], [s]))(ca.SX.sym("x"))},
+     "parameter 'metrics': SweepProblem 'bad': must be a callable metrics(x, p)"),
     ({"accumulate": {"x": ("max", lambda x, xn, p: 1)}}, "'x' is already a state"),
     ({"accumulate": {"a": ("min", lambda x, xn, p: 1)}}, "must be ('max' or 'sum'"),
     ({"N": 0}, "parameter 'N': must be an integer >= 1"),
