@@ -49,7 +49,8 @@ from .simulate import rk4_step
 
 __all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees",
            "KalmanFilter", "ltv_kalman_filter", "discrete_kalman_filter", "luenberger",
-           "error_dynamics", "sampled_observer_step", "observability_gramian"]
+           "error_dynamics", "sampled_observer_step", "observability_gramian",
+           "luenberger_model", "kalman_observer", "kalman_filter_model", "kalman_start"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -406,7 +407,9 @@ class KalmanFilter:
     - ``cov_step(P, p, mask) -> P_next``: the same covariance recursion alone.
 
     ``p`` is the vector of time-varying parameters (empty for an LTI filter); ``r`` the measurement
-    variances (diagonal R), ``names`` the state names.
+    variances (diagonal R), ``names`` the state names. The Functions take and return CasADi
+    values (for code generation and symbolic use); :meth:`filter` runs a measurement sequence
+    and returns numpy arrays.
     """
 
     predict: ca.Function
@@ -421,6 +424,47 @@ class KalmanFilter:
     nz: int
     npar: int
     update_form: str = "joseph"
+
+    def filter(self, z, x0, P0, u=None, p=None, mask=None) -> dict:
+        """Run the filter over a measurement sequence numerically; numpy arrays out.
+
+        For k = 0 … N−1: update with z_k (where mask_k = 1), then predict with u_k, p_k
+        (:attr:`step`). ``z`` (N, nz); ``u`` (N, nu) or None (zeros); ``p`` (N, npar), one
+        vector (npar,) for every step, or None; ``mask`` (N, nz) or None (all ones).
+
+        Returns
+        -------
+        dict
+            ``x_post`` (N, nx) and ``P_post`` (N, nx, nx), the estimates after each update;
+            ``x_prior`` (N+1, nx) and ``P_prior`` (N+1, nx, nx), starting with (x0, P0) and
+            then the prediction after each step; ``names`` the state names. numpy arrays, never
+            CasADi DM.
+        """
+        z = np.atleast_2d(np.asarray(z, float))
+        N = z.shape[0]
+        if z.shape[1] != self.nz:
+            raise ParameterError("z", f"must have {self.nz} columns (one per measurement)",
+                                 f"shape {z.shape}")
+        x = np.asarray(x0, float).reshape(self.nx)
+        P = _check_cov(P0, self.nx, "P0")
+        U = np.zeros((N, self.nu)) if u is None else np.asarray(u, float).reshape(N, self.nu)
+        if p is None:
+            Pp = np.zeros((N, self.npar))
+        else:
+            Pp = np.asarray(p, float)
+            Pp = np.tile(Pp.reshape(1, self.npar), (N, 1)) if Pp.ndim == 1 else \
+                Pp.reshape(N, self.npar)
+        Mk = np.ones((N, self.nz)) if mask is None else np.asarray(mask, float).reshape(N,
+                                                                                       self.nz)
+        xs, Ps = np.empty((N + 1, self.nx)), np.empty((N + 1, self.nx, self.nx))
+        xu, Pu = np.empty((N, self.nx)), np.empty((N, self.nx, self.nx))
+        xs[0], Ps[0] = x, P
+        for k in range(N):
+            xn, Pn, xa, Pa = self.step(xs[k], Ps[k], z[k], U[k], Pp[k], Mk[k])
+            xs[k + 1], Ps[k + 1] = np.array(xn).ravel(), np.array(Pn)
+            xu[k], Pu[k] = np.array(xa).ravel(), np.array(Pa)
+        return {"x_post": xu, "P_post": Pu, "x_prior": xs, "P_prior": Ps,
+                "names": list(self.names)}
 
 
 def _build_kf(name, Phi, Gam, Qd, H, Dz, r, p, names, update="joseph"):
@@ -631,6 +675,275 @@ def sampled_observer_step(model, L, h, T_fix, noise=(), outputs=None, name=None)
     xn = step(corr, u, model.p)
     return ca.Function(name or f"{model.name}_observer_step", [xh, u, y, model.p, mask], [xn],
                        ["xhat", "u", "y", "p", "mask"], ["xhat_next"])
+
+
+# --------------------------------------------------------------------------------------------
+# Observers as Models (named states, inputs, parameters: composed by interconnect)
+# --------------------------------------------------------------------------------------------
+
+def _observer_frame(model, noise, outputs, suffix, name, kind, states=None):
+    """A new Model with the estimate states ``<x><suffix>``, the known inputs and the measured
+    outputs as inputs (by their names), the model's parameters; and the model's f, h, A, C in
+    the observer's symbols (noise inputs set to zero). ``states``: the estimated subset, whose
+    dynamics and measurements must not depend on the other states."""
+    from .model import Model, _suggest
+
+    sel = list(states) if states is not None else model.state_names
+    for n in sel:
+        if n not in model.state_names:
+            raise ParameterError("states", f"'{n}' is not a state of model '{model.name}' "
+                                 f"(states: {', '.join(model.state_names)})"
+                                 f"{_suggest(n, model.state_names)}")
+
+    noise = [noise] if isinstance(noise, str) else list(noise)
+    for n in noise:
+        if n not in model.input_names:
+            raise ParameterError("noise", f"'{n}' is not an input of model '{model.name}' "
+                                 f"(inputs: {', '.join(model.input_names)})"
+                                 f"{_suggest(n, model.input_names)}")
+    outs = list(outputs or model.output_names)
+    if not outs:
+        raise ParameterError("outputs", f"model '{model.name}' has no outputs to measure")
+    for o in outs:
+        if o not in model.output_names:
+            raise ParameterError("outputs", f"'{o}' is not an output of model '{model.name}' "
+                                 f"(outputs: {', '.join(model.output_names)})"
+                                 f"{_suggest(o, model.output_names)}")
+    o = Model(name or f"{model.name}_{kind}",
+              description=f"{kind} of {model.name} from the measurements {', '.join(outs)}")
+    used = set(model.state_names) | set(model.input_names) | set(model.param_names)
+    xs = []
+    for v in (model.var(n) for n in sel):
+        nm = f"{v.name}{suffix}"
+        if nm in used or nm in outs:
+            raise ParameterError("suffix", f"estimate '{nm}' clashes with a variable of model "
+                                 f"'{model.name}'; choose another suffix", suffix)
+        xs.append(o.state(nm, unit=v.unit, doc=f"estimate of {v.name}"))
+    known = [v for v in model.inputs if v.name not in noise]
+    us = [o.input(v.name, unit=v.unit, doc=v.doc) for v in known]
+    ys = [o.input(k, unit=model.output_units.get(k, ""), doc=f"measured {k}") for k in outs]
+    ps = [o.param(v.name, v.default, unit=v.unit, domain=v.domain, doc=v.doc)
+          for v in model.params]
+    zero = {n: 0.0 for n in noise}
+    sub_from = ca.vertcat(*[model.sym(n) for n in sel], *[model.sym(v.name) for v in known],
+                          model.p, *[model.sym(n) for n in noise])
+    sub_to = ca.vertcat(*xs, *us, *ps, *[ca.DM(zero[n]) for n in noise]) if (
+        xs or us or ps or noise) else ca.SX(0, 1)
+    idx = [model.output_names.index(k) for k in outs]
+    isel = [model.state_names.index(n) for n in sel]
+    f = ca.substitute(model.f_expl_expr[isel], sub_from, sub_to)
+    h = ca.substitute(model.y[idx], sub_from, sub_to)
+    others = [n for n in model.state_names if n not in sel]
+    for n in others:
+        if ca.depends_on(ca.vertcat(f, h), model.sym(n)):
+            raise ParameterError("states", f"the dynamics or measurements of {sel} depend on "
+                                 f"'{n}', which is not estimated; add it to states=")
+    xo = ca.vertcat(*xs)
+    return o, xo, ca.vertcat(*us) if us else ca.SX(0, 1), ca.vertcat(*ys), f, h, outs, known
+
+
+def _gain_params(o, L, rows, cols, prefix):
+    return ca.vertcat(*[ca.horzcat(*[o.param(f"{prefix}_{r}_{c}", float(L[i, j]),
+                                             doc=f"observer gain from {c} to {r}")
+                                     for j, c in enumerate(cols)]) for i, r in enumerate(rows)])
+
+
+def luenberger_model(model, L, noise=(), outputs=None, name=None, suffix="_hat",
+                     gain_prefix="L", states=None):
+    """The observer x̂̇ = f(x̂, u, p) + L (y − h(x̂, u, p)) as a :class:`~gnc_sym.model.Model`.
+
+    The same law as :func:`luenberger` (Luenberger 1964; [F21] Ch. 14 fixed-gain observers), with
+    named ports, so that an observer-based loop is composed by :func:`gnc_sym.model.interconnect`:
+
+    - states ``<x><suffix>`` (e.g. ``psi_hat``; units of x), the estimates, which a controller
+      takes under those names (:func:`gnc_sym.control.state_feedback` with ``inputs=``);
+    - inputs: the model's known inputs under their names (e.g. the rudder ``delta`` the
+      controller also sends to the plant) and the measured outputs under their names (e.g.
+      ``psi_m``, fed by the plant's output);
+    - parameters: the model's (same names: one parameter with the plant's in a loop) and the
+      gains ``<gain_prefix>_<x>_<y>`` with L's values as defaults (run-time values).
+
+    Parameters
+    ----------
+    model : Model
+    L : array_like (nx, ny)
+        Observer gain, rows in state order, columns in the order of ``outputs``.
+    noise : sequence of str
+        Inputs that are noise (zero in the observer).
+    outputs : sequence of str, optional
+        The measured outputs (default all).
+    name, suffix, gain_prefix : str, optional
+    states : sequence of str, optional
+        Estimate only these states (default all), e.g. the sway-yaw-heading part of a vessel
+        whose position states do not feed them (refused by name when they do).
+
+    Returns
+    -------
+    Model
+    """
+    o, xo, _u, y, f, h, outs, _k = _observer_frame(model, noise, outputs, suffix, name,
+                                                   "observer", states)
+    sel = list(states) if states is not None else model.state_names
+    L = np.atleast_2d(np.asarray(L, float))
+    if L.shape != (len(sel), len(outs)):
+        raise ParameterError("L", f"must be {len(sel)}x{len(outs)} (states "
+                             f"{sel} by outputs {outs})", f"shape {L.shape}")
+    Ls = _gain_params(o, L, sel, outs, gain_prefix)
+    fh = f + ca.mtimes(Ls, y - h)
+    o.set_dynamics({v.name: fh[i] for i, v in enumerate(o.states)})
+    return o
+
+
+def _linearisation(model, noise, outs, x0, u0, params, states):
+    sys = model.linearise(x0, u0, params=params)
+    iw = [model.input_names.index(n) for n in noise]
+    io = [sys.output_names.index(k) for k in outs]
+    ix = [model.state_names.index(n) for n in states]
+    return sys.A[np.ix_(ix, ix)], sys.B[np.ix_(ix, iw)], sys.C[np.ix_(io, ix)]
+
+
+def kalman_observer(model, QN, RN, noise, outputs=None, x0=None, u0=None, params=None, NN=None,
+                    name=None, suffix="_hat", gain_prefix="L", states=None):
+    """Steady-state (continuous-time) Kalman filter as a Model: :func:`luenberger_model` with the
+    gain of :func:`gnc_sym.design.lqe`.
+
+    For ẋ = f(x, u, w, p), y = h(x, u, p) + v linearised at (x0, u0) (by name; the model's
+    :meth:`~gnc_sym.model.Model.linearise` rule for missing values), A = ∂f/∂x, G = ∂f/∂w (the
+    columns of the ``noise`` inputs), C = ∂h/∂x of the measured outputs:
+    L = (P Cᵀ + G N_N) R_N⁻¹ with P the stabilising solution of the filter Riccati equation
+    (Kalman & Bucy 1961; Anderson & Moore, *Optimal Filtering*, 1979, §3.4). By the separation
+    principle, a state feedback on these estimates has the closed-loop poles
+    eig(A − B K) ∪ eig(A − L C).
+
+    Parameters
+    ----------
+    QN : array_like (nw, nw)
+        Process-noise intensity of the ``noise`` inputs.
+    RN : array_like (ny, ny)
+        Measurement-noise intensity of the measured outputs.
+    noise : sequence of str
+        The process-noise inputs of the model (>= 1).
+
+    Returns
+    -------
+    Model
+        Gains in its parameters ``L_<x>_<y>``.
+    """
+    from .design import lqe
+
+    noise = [noise] if isinstance(noise, str) else list(noise)
+    if not noise:
+        raise ParameterError("noise", "a Kalman filter needs at least one process-noise input")
+    o, *_rest = _observer_frame(model, noise, outputs, suffix, name, "kalman", states)  # checks
+    outs = list(outputs or model.output_names)
+    sel = list(states) if states is not None else model.state_names
+    A, G, C = _linearisation(model, noise, outs, x0, u0, params, sel)
+    L, _P, _E = lqe(A, G, C, QN, RN, NN)
+    return luenberger_model(model, L, noise=noise, outputs=outs, name=name or
+                            f"{model.name}_kalman", suffix=suffix, gain_prefix=gain_prefix,
+                            states=sel)
+
+
+def _pname(a, b):
+    return f"P_{a}_{b}"
+
+
+def kalman_filter_model(model, Qc, R, noise, outputs=None, name=None, suffix="_hat"):
+    r"""A time-varying (continuous-discrete) Kalman filter as a Model, for a model linear in x.
+
+    Prediction over each step by the model's dynamics, the covariance by the Riccati ODE;
+    correction at the start of every step (:meth:`~gnc_sym.model.Model.set_update`) by the
+    sequential scalar Joseph-form update of :func:`discrete_kalman_filter` ([BS01] §5.2, §7.4):
+
+    .. math::
+        \dot{\hat x} = f(\hat x, u, 0, p), \qquad
+        \dot P = A P + P A^T + G Q_c G^T, \qquad
+        A = \partial f/\partial x,\ G = \partial f/\partial w,
+
+        \hat x^+ = \hat x + K (z - C \hat x - D u), \quad
+        P^+ = (I - K C) P (I - K C)^T + K R K^T, \quad K = P C^T (C P C^T + R)^{-1}
+
+    (Gelb, *Applied Optimal Estimation*, 1974, Table 4.4-1, the continuous-discrete filter).
+    A, G, C, D may depend on the parameters and the known inputs (an LTV model, e.g. a measured
+    attitude as an input), so the gain varies with them and with P.
+
+    Its states are the estimates ``<x><suffix>`` and the covariance's upper triangle
+    ``P_<xi>_<xj>`` (i <= j, in state order; give the initial covariance with
+    :func:`kalman_start`); its inputs are the known inputs and the measured outputs (by name), so
+    it composes by :func:`gnc_sym.model.interconnect`. Simulate it with the measurement
+    interval as the step: ``Model.step(h)``.
+
+    Parameters
+    ----------
+    Qc : array_like (nw, nw)
+        Continuous process-noise intensity of the ``noise`` inputs (PSD).
+    R : array_like (ny,) or (ny, ny) diagonal
+        Measurement-noise variances of the measured outputs, > 0 (per sample).
+    noise : sequence of str
+        The model's process-noise inputs.
+
+    Returns
+    -------
+    Model
+    """
+    noise = [noise] if isinstance(noise, str) else list(noise)
+    o, xo, u, y, f, h, outs, known = _observer_frame(model, noise, outputs, suffix, name,
+                                                     "kf")
+    n = len(model.states)
+    Qc = _check_cov(Qc, len(noise), "Qc")
+    r = np.asarray(R, float)
+    r = np.diag(r) if r.ndim == 2 else r
+    r = _check_variances(r, "R")
+    if r.size != len(outs):
+        raise ParameterError("R", f"must have {len(outs)} variances (outputs {outs})", r.size)
+    # A, G, C, D in the observer's symbols (zero noise)
+    w = ca.vertcat(*[model.sym(k) for k in noise])
+    known_u = ca.vertcat(*[model.sym(v.name) for v in known]) if known else ca.SX(0, 1)
+    idx = [model.output_names.index(k) for k in outs]
+    sub_from = ca.vertcat(model.x, known_u, model.p, w)
+    sub_to = ca.vertcat(xo, u, *[o.sym(v.name) for v in model.params],
+                        ca.DM.zeros(len(noise), 1))
+    fx = model.f_expl_expr
+    A = ca.substitute(ca.jacobian(fx, model.x), sub_from, sub_to)
+    G = ca.substitute(ca.jacobian(fx, w), sub_from, sub_to)
+    C = ca.substitute(ca.jacobian(model.y[idx], model.x), sub_from, sub_to)
+    D = ca.substitute(ca.jacobian(model.y[idx], known_u), sub_from, sub_to) if known else \
+        ca.SX(len(outs), 0)
+    if ca.depends_on(ca.vertcat(ca.vec(C), ca.vec(D)), xo):
+        raise ParameterError("outputs", f"the measurements {outs} of model '{model.name}' must "
+                             "be linear in the states (z = C x + D u)")
+    names = model.state_names
+    Psym = {}
+    for i in range(n):
+        for j in range(i, n):
+            Psym[(i, j)] = o.state(_pname(names[i], names[j]),
+                                   doc=f"covariance of the errors of {names[i]} and {names[j]}")
+    P = ca.SX(n, n)
+    for (i, j), sym in Psym.items():
+        P[i, j] = sym
+        P[j, i] = sym
+    Pdot = ca.mtimes(A, P) + ca.mtimes(P, A.T) + ca.mtimes([G, ca.DM(Qc), G.T])
+    dyn = {f"{names[i]}{suffix}": f[i] for i in range(n)}
+    dyn.update({_pname(names[i], names[j]): Pdot[i, j] for (i, j) in Psym})
+    o.set_dynamics(dyn)
+    xu, Pu = _update(xo, P, y, u, C, D, r, ca.DM.ones(len(outs), 1))
+    upd = {f"{names[i]}{suffix}": xu[i] for i in range(n)}
+    upd.update({_pname(names[i], names[j]): Pu[i, j] for (i, j) in Psym})
+    o.set_update(upd)
+    return o
+
+
+def kalman_start(model, xhat0, P0, suffix="_hat"):
+    """Initial state of a :func:`kalman_filter_model` by name: ``{<x><suffix>: x̂₀, P_<xi>_<xj>:
+    P₀[i, j]}`` for the states of ``model`` (the filtered model), P₀ symmetric PSD (nx, nx)."""
+    names = model.state_names
+    n = len(names)
+    P0 = _check_cov(P0, n, "P0")
+    x0 = model.state_vector(xhat0)
+    out = {f"{k}{suffix}": float(v) for k, v in zip(names, x0)}
+    out.update({_pname(names[i], names[j]): float(P0[i, j]) for i in range(n)
+                for j in range(i, n)})
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -93,7 +93,7 @@ def _suggest(name, known):
     return f"; did you mean '{close[0]}'?" if close else ""
 
 
-def named_vector(variables, values, what, owner, missing="error", check=None):
+def named_vector(variables, values, what, owner, missing="error", check=None, fill=None):
     """A numeric vector in the order of ``variables`` from values given by name.
 
     Parameters
@@ -112,6 +112,9 @@ def named_vector(variables, values, what, owner, missing="error", check=None):
         when it has none).
     check : callable, optional
         ``check(var, value) -> float`` (e.g. the parameter domain test).
+    fill : float, optional
+        The value of every variable a dict leaves out, given explicitly (e.g. ``fill=0``);
+        overrides ``missing``.
 
     Raises
     ------
@@ -122,6 +125,8 @@ def named_vector(variables, values, what, owner, missing="error", check=None):
     n = len(names)
     if values is None:
         values = {}
+    if fill is not None:
+        fill = _finite(owner, what, "fill", fill)
     if isinstance(values, dict):
         unknown = [k for k in values if k not in names]
         if unknown:
@@ -132,13 +137,17 @@ def named_vector(variables, values, what, owner, missing="error", check=None):
         for v in variables:
             if v.name in values:
                 val = values[v.name]
+            elif fill is not None:
+                val = fill
             elif missing == "zero":
                 val = 0.0
             elif missing == "default" and v.default is not None:
                 val = v.default
             else:
                 raise ModelError(f"model '{owner}': no value for {what} '{v.name}'"
-                                 + ("" if missing != "default" else " (it has no default)"))
+                                 + (" (it has no default)" if missing == "default" else
+                                    f"; give every {what} by name, or fill=0 to give those "
+                                    "left out a value explicitly"))
             out.append(check(v, val) if check else _finite(owner, what, v.name, val))
         return np.array(out, dtype=float)
     arr = values
@@ -381,13 +390,15 @@ class Model:
         return ca.Function(self.name + "_h", [self.x, self.u, self.p], [self.y],
                            ["x", "u", "p"], ["y"])
 
-    def state_vector(self, values, missing="error"):
-        """States by name (dict) or full-length sequence -> vector in state order."""
-        return named_vector(self.states, values, "state", self.name, missing=missing)
+    def state_vector(self, values, missing="error", fill=None):
+        """States by name (dict) or full-length sequence -> vector in state order (numpy);
+        a state left out of a dict is refused by name unless ``fill`` gives its value."""
+        return named_vector(self.states, values, "state", self.name, missing=missing, fill=fill)
 
-    def input_vector(self, values, missing="error"):
-        """Inputs by name (dict) or full-length sequence -> vector in input order."""
-        return named_vector(self.inputs, values, "input", self.name, missing=missing)
+    def input_vector(self, values, missing="error", fill=None):
+        """Inputs by name (dict) or full-length sequence -> vector in input order (numpy);
+        an input left out of a dict is refused by name unless ``fill`` gives its value."""
+        return named_vector(self.inputs, values, "input", self.name, missing=missing, fill=fill)
 
     def param_values(self, overrides=None, strict=True):
         """Numeric parameter vector: defaults with ``overrides`` (dict name -> value) applied.
@@ -416,8 +427,14 @@ class Model:
         return np.array(vals, dtype=float)
 
     def defaults(self):
-        """Parameter defaults as a dict name -> value."""
+        """Parameter defaults as a dict name -> value (``None`` where there is none)."""
         return {v.name: v.default for v in self.params}
+
+    def param_dict(self, overrides=None, strict=True):
+        """The parameters by name: :meth:`param_values` as a dict name -> float, in the order of
+        ``p`` (``param_dict(o) == dict(zip(param_names, param_values(o)))``): the defaults of
+        :meth:`defaults` with ``overrides`` applied, every value checked."""
+        return dict(zip(self.param_names, self.param_values(overrides, strict).tolist()))
 
     def _params(self, params, p):
         if p is not None:
@@ -465,22 +482,25 @@ class Model:
         return (ca.jacobian(f, self.x), ca.jacobian(f, self.u),
                 ca.jacobian(y, self.x), ca.jacobian(y, self.u))
 
-    def linearise(self, x0=None, u0=None, params=None, p=None, record=None):
+    def linearise(self, x0=None, u0=None, params=None, p=None, fill=None, record=None):
         """Linearise about (x0, u0): exact Jacobians A = ∂f/∂x, B = ∂f/∂u, C = ∂h/∂x, D = ∂h/∂u.
 
-        ``x0``, ``u0`` by name (dict; names not given are 0) or as full-length sequences (never
-        broadcast); ``params`` overrides the defaults by name (``p=`` is the old spelling). With
-        no outputs declared, C = I and D = 0 (the full state is the output). Returns a
-        :class:`gnc_sym.linear.StateSpace` with state, input and output names. With ``record``
-        (a :class:`gnc_sym.derivation.Derivation`), every Jacobian entry that is not zero is
-        written to it, symbolic and at the operating point
+        ``x0``, ``u0`` by name (dict) or as full-length sequences (never broadcast); omitted
+        (``None``), the point is the origin x = 0, u = 0. The rule for missing values is that of
+        :func:`gnc_sym.simulate.simulate`: a dict that leaves a name out is refused by name,
+        unless ``fill`` gives the value of those left out explicitly (``fill=0``). ``params``
+        overrides the defaults by name (``p=`` is the old spelling). With no outputs declared,
+        C = I and D = 0 (the full state is the output). Returns a
+        :class:`gnc_sym.linear.StateSpace` (numpy arrays) with state, input and output names.
+        With ``record`` (a :class:`gnc_sym.derivation.Derivation`), every Jacobian entry that is
+        not zero is written to it, symbolic and at the operating point
         (:func:`gnc_sym.derivation.record_linearisation`).
         """
         from .linear import StateSpace
 
         nx, nu = len(self.states), len(self.inputs)
-        x0 = self.state_vector(x0, missing="zero")
-        u0 = self.input_vector(u0, missing="zero")
+        x0 = self.state_vector({} if x0 is None else x0, fill=0.0 if x0 is None else fill)
+        u0 = self.input_vector({} if u0 is None else u0, fill=0.0 if u0 is None else fill)
         pv = self._params(params, p)
         J = A, B, C, D = self.jacobians()
         jac = ca.Function("linearisation", [self.x, self.u, self.p], [A, B, C, D])
@@ -498,8 +518,10 @@ class Model:
             C, D, ynames = C.reshape(ny, nx), D.reshape(ny, nu), self.output_names
         else:
             C, D, ynames = np.eye(nx), np.zeros((nx, nu)), self.state_names
+        units = {v.name: v.unit for v in self.states + self.inputs if v.unit}
+        units.update({k: u for k, u in self.output_units.items() if u and k in ynames})
         return StateSpace(A, B, C, D, state_names=self.state_names, input_names=self.input_names,
-                          output_names=ynames)
+                          output_names=ynames, units=units)
 
     def to_sympy(self, symbols=None):
         """SymPy view derived from the CasADi expressions: dict state name -> ẋ expression.
@@ -582,7 +604,11 @@ def _topo_order(deps, owner):
     return order
 
 
-def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
+def _ident(text):
+    return "".join(c if c.isalnum() else "_" for c in str(text)).strip("_") or "u"
+
+
+def interconnect(parts, name="loop", inputs=None, outputs=None, description="", external=None):
     """Compose models by signal name into one :class:`Model` (python-control ``interconnect``).
 
     Every input of a part named ``s`` is fed by the signal ``s``: an output ``s`` of another part
@@ -591,6 +617,14 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
     Parameters merge by name (the same name is one parameter; their units and defaults must
     agree). States and outputs keep their names and must be unique across the parts. Discrete
     updates (:meth:`Model.set_update`) are kept.
+
+    Each connection compares the units of its two ends (:func:`gnc_sym.units.compatible`): an
+    empty unit is unspecified and accepted; declared units must mean the same number (``rad/s``
+    and ``1/s`` do, ``deg`` and ``rad`` do not), else the connection is refused naming the
+    signal and both units; convert explicitly with :func:`gnc_sym.units.converter`. The inputs
+    left unconnected are the loop's ``input_names``; one whose name is near that of an output
+    that feeds nothing (``delta_s`` and ``delta``) is refused as a likely typo unless declared
+    with ``external=`` (or listed in ``inputs=``).
 
     The connected inputs become internal signals of the result (``Model.signals``): every derived
     form has them substituted (so the loop linearises, prints in SymPy and compiles like any
@@ -608,6 +642,9 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
     outputs : sequence of str, optional
         Outputs of the loop (default: every output of every part), each a part's output, state or
         signal name.
+    external : sequence of str, optional
+        Unconnected inputs that are meant to be external (e.g. a setpoint ``psi_d`` beside an
+        unused output ``psi_m``): exempt from the near-name check.
 
     Returns
     -------
@@ -617,7 +654,8 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
     ------
     ModelError
         Duplicate state or output names, parameters that disagree, an algebraic loop, an unknown
-        name in ``inputs``/``outputs``.
+        name in ``inputs``/``outputs``/``external``, incompatible units at a connection, an
+        unconnected input near the name of an unused output.
     """
     parts = list(parts)
     if not parts or not all(isinstance(m, Model) for m in parts):
@@ -651,23 +689,37 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
             else:
                 seen[v.name] = v
                 loop.params.append(v)
-    # signals available: outputs, then states
-    producers = {}
+    # signals available: outputs, then states (with their units)
+    producers, units = {}, {}
     for m in parts:
         for k, e in m.outputs.items():
             if k in producers:
                 raise ModelError(f"interconnect '{name}': output '{k}' is produced by two parts "
                                  f"('{producers[k][0].name}' and '{m.name}')")
             producers[k] = (m, e)
+            units[k] = (m.output_units.get(k, ""), f"output of '{m.name}'")
     for m in parts:
         for v in m.states:
-            producers.setdefault(v.name, (m, v.sym))
-    # inputs: connected (signals) or external
-    ext = {}
+            if v.name not in producers:
+                producers[v.name] = (m, v.sym)
+                units[v.name] = (v.unit, f"state of '{m.name}'")
+    # inputs: connected (signals) or external; the units of the two ends must agree
+    from .units import compatible
+
+    def check_units(sig, v, m, src_unit, src_what):
+        if not compatible(src_unit, v.unit):
+            raise ModelError(f"interconnect '{name}': signal '{sig}' is in '{src_unit}' as the "
+                             f"{src_what} and in '{v.unit}' as the input of '{m.name}'; convert "
+                             f"it explicitly (gnc_sym.units.converter('{sig}_{_ident(src_unit)}"
+                             f"', '{src_unit}', '{sig}', '{v.unit}'))")
+
+    ext, ext_owner, used = {}, {}, set()
     for m in parts:
         for v in m.inputs:
             src = producers.get(v.name)
             if src is not None and src[0] is not m:
+                check_units(v.name, v, m, *units[v.name])
+                used.add(v.name)
                 if v.name in loop.signals:
                     rename(v.sym, loop.signals[v.name][0])
                 else:
@@ -676,9 +728,29 @@ def interconnect(parts, name="loop", inputs=None, outputs=None, description=""):
                 raise ModelError(f"interconnect '{name}': part '{m.name}' feeds its own input "
                                  f"'{v.name}'; close such a loop inside the part")
             elif v.name in ext:
+                check_units(v.name, v, m, ext[v.name].unit, f"input of '{ext_owner[v.name]}'")
                 rename(v.sym, ext[v.name].sym)
             else:
                 ext[v.name] = v
+                ext_owner[v.name] = m.name
+    # an input fed by nothing whose name is near that of an output fed to nothing (delta_s and
+    # delta) is a typo until it is declared external
+    declared = set(external or ()) | set(inputs or ())
+    for k in external or ():
+        if k not in ext:
+            raise ModelError(f"interconnect '{name}': external= '{k}' is not an unconnected "
+                             f"input of any part (unconnected: {', '.join(ext) or 'none'})"
+                             f"{_suggest(k, list(ext))}")
+    spare = [k for m in parts for k in m.outputs if k not in used]
+    for k in ext:
+        if k in declared:
+            continue
+        near = difflib.get_close_matches(k, spare, n=1, cutoff=0.6)
+        if near:
+            raise ModelError(f"interconnect '{name}': input '{k}' of '{ext_owner[k]}' is fed by "
+                             f"nothing, and output '{near[0]}' feeds nothing; did you mean "
+                             f"'{near[0]}'? Rename one, or declare '{k}' external with "
+                             f"external=['{k}'] (inputs left unconnected: {', '.join(ext)})")
     if inputs is not None:
         for k in inputs:
             if k in loop.signals:

@@ -249,6 +249,9 @@ class SimResult:
         ``"c"`` (generated C) or ``"vm"`` (CasADi virtual machine) - what actually ran.
     params : dict
         The parameters the run used, by name (a named :class:`Step` run).
+    units : dict
+        Units of the states, inputs and outputs by name, where the model declares them (a named
+        :class:`Step` run); they go into the CSV header (:meth:`to_csv`).
     """
 
     t: np.ndarray
@@ -258,6 +261,7 @@ class SimResult:
     outputs: dict = dataclasses.field(default_factory=dict)
     backend: str = "vm"
     params: dict = dataclasses.field(default_factory=dict)
+    units: dict = dataclasses.field(default_factory=dict)
 
     @property
     def h(self):
@@ -285,20 +289,24 @@ class SimResult:
         return {n: float(v) for n, v in zip(self.names, self.x[-1])}
 
     def to_csv(self, path, force: bool = False, overwrite: bool | None = None) -> Path:
-        """Write ``t`` and the states as CSV (header ``t,<names>``, ``%.17g``), whole or not at all.
+        """Write ``t`` and the states as CSV (``%.17g``), whole or not at all.
 
-        Refuses an existing file unless ``force`` (``overwrite`` is its older name), a folder or a
-        missing folder (raises :class:`OutputExistsError` before writing anything); the rows go
-        to a temporary file beside ``path`` that is renamed onto it when complete
-        (:func:`gnc_sym.io.atomic_path`).
+        The header names each column with its unit where one is known, ``name [unit]`` (``t [s]``
+        when the step length is known, ``psi [rad]``; a bare ``name`` otherwise); read it back by
+        name with :func:`gnc_sym.io.read_csv`. Refuses an existing file unless ``force``
+        (``overwrite`` is its older name), a folder or a missing folder (raises
+        :class:`OutputExistsError` before writing anything); the rows go to a temporary file
+        beside ``path`` that is renamed onto it when complete (:func:`gnc_sym.io.atomic_path`).
         """
         if overwrite is not None:
             force = bool(overwrite) or force
         path = Path(path)
         with atomic_path(path, force=force) as tmp:
             data = np.column_stack([self.t, self.x])
-            np.savetxt(tmp, data, delimiter=",", fmt="%.17g",
-                       header=",".join(["t", *self.names]), comments="")
+            units = {"t": "s" if self.dt is not None else "", **self.units}
+            head = [f"{n} [{units[n]}]" if units.get(n) else n for n in ["t", *self.names]]
+            np.savetxt(tmp, data, delimiter=",", fmt="%.17g", header=",".join(head),
+                       comments="")
         return path
 
 
@@ -1058,9 +1066,9 @@ def _named_inputs(step: Step, inputs, N) -> np.ndarray:
     return a
 
 
-def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
+def _simulate_named(step: Step, x0, N, params, inputs, backend, fill=None) -> "SimResult":
     m = step.model
-    xv = m.state_vector(x0)
+    xv = m.state_vector(x0, fill=fill)
     pv = step.param_vector(params)
     U = _named_inputs(step, inputs, N)
     res = simulate(step.function, xv, N, params=pv, inputs=U if U.shape[1] else None,
@@ -1073,11 +1081,14 @@ def _simulate_named(step: Step, x0, N, params, inputs, backend) -> "SimResult":
     for i, n in enumerate(step.input_names):
         res.outputs.setdefault(n, U[:, i].copy())
     res.params = dict(zip(step.param_names, pv.tolist()))
+    res.units = {v.name: v.unit for v in m.states + m.inputs if v.unit}
+    res.units.update({n: u for n, u in m.output_units.items() if u})
     return res
 
 
 def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
-             state_names=None, h: float | None = None, dt: float | None = None) -> SimResult:
+             state_names=None, h: float | None = None, dt: float | None = None,
+             fill: float | None = None) -> SimResult:
     """Run ``N`` steps of ``step`` in one call of a compiled run Function.
 
     .. math::
@@ -1113,6 +1124,10 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     h : float, optional
         Step length (s), for ``SimResult.t``; step indices when omitted (``dt`` is the old
         spelling). A Step knows its own h.
+    fill : float, optional
+        For a Step: the value of the states ``x0`` leaves out, given explicitly (``fill=0``);
+        without it a missing state is refused by name (the rule of
+        :meth:`gnc_sym.model.Model.linearise` too).
 
     Returns
     -------
@@ -1128,7 +1143,10 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     N = _check_n(N)
     backend = _check_backend(backend)
     if isinstance(step, Step):
-        return _simulate_named(step, x0, N, params, inputs, backend)
+        return _simulate_named(step, x0, N, params, inputs, backend, fill)
+    if fill is not None:
+        raise ParameterError("fill", "applies to a named Step's x0 by name; a bare Function "
+                             "takes a full x0")
     if h is not None and dt is not None:
         raise ParameterError("h", "give h= (the step length), not both h= and dt=")
     dt = h if h is not None else dt
