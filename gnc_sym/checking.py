@@ -27,6 +27,7 @@ from __future__ import annotations
 import ast
 import math
 import random
+import re
 
 import casadi as ca
 import numpy as np
@@ -38,7 +39,7 @@ from .symbolic import sympy_str, to_sympy
 
 __all__ = ["FUNCTIONS", "param_symbols", "operating_point", "select", "subsystem",
            "linearisation", "parse_expression", "parse_matrix", "fit_shape", "parse_given",
-           "compare", "check_linearisation"]
+           "compare", "check_linearisation", "LIMITS", "VERDICTS"]
 
 #: Functions a hand-worked matrix may call (name -> SymPy function).
 FUNCTIONS = {"sin": sympy.sin, "cos": sympy.cos, "tan": sympy.tan, "asin": sympy.asin,
@@ -192,7 +193,8 @@ def linearisation(model, x0, u0, p=None, states=None, inputs=None, symbolic=Fals
         parameter values), ``params`` (dict of the values used), ``x0``, ``u0`` (dicts by name).
     """
     ix, iu = select(model, states, inputs)
-    x0, u0 = np.asarray(x0, float), np.asarray(u0, float)
+    x0 = _vector("x0", model.state_names, x0)
+    u0 = _vector("u0", model.input_names, u0)
     pv = model.param_values(p)
     rows, ynames = _out_rows(model, ix, outputs)
     J = _jacobians(model)
@@ -255,58 +257,189 @@ _BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
            ast.Mult: lambda a, b: a * b, ast.Div: lambda a, b: a / b,
            ast.Pow: lambda a, b: a ** b}
 
+#: Bounds of a hand-worked entry, checked before SymPy evaluates anything: characters of the
+#: whole text, digits of an integer literal, nesting depth (parentheses and calls; a chain
+#: a + b + c ... counts once), nodes of one entry, and the magnitude of a numeric exponent of
+#: an expression (a number's power, 10**-300, is bounded by the floating-point range instead).
+LIMITS = {"length": 20000, "digits": 40, "depth": 40, "nodes": 2000, "exponent": 64}
+#: Largest magnitude (bits of a numerator or denominator) a number built while parsing may reach.
+_MAX_BITS = 1100
 
-def _node(n, symbols, name):
-    """An ast node -> SymPy, refusing everything outside the whitelist (no eval)."""
+
+class _Ctx:
+    """Where an entry is (for messages) and the symbols it may use."""
+
+    def __init__(self, symbols, name, where=""):
+        self.symbols, self.name, self.where = symbols, name, where
+
+    def error(self, rule, value=None):
+        return ParameterError(self.name, f"{self.where}: {rule}" if self.where else rule, value)
+
+
+def _chain(n, ops):
+    """Operands and operators of a left-nested chain a ∘ b ∘ c ... (∘ in ``ops``), iteratively:
+    a 60-term sum is 60 operands, not 60 levels of recursion."""
+    items = []
+    while isinstance(n, ast.BinOp) and type(n.op) in ops:
+        items.append((type(n.op), n.right))
+        n = n.left
+    items.reverse()
+    return n, items
+
+
+def _check_number(v, ctx):
+    """A number built while parsing must stay representable: finite and within ~1e330."""
+    if v.is_Number:
+        if v in (sympy.nan, sympy.oo, -sympy.oo, sympy.zoo) or not v.is_finite:
+            raise ctx.error("is not a finite number")
+        if isinstance(v, sympy.Rational) and \
+                max(abs(int(v.p)).bit_length(), int(v.q).bit_length()) > _MAX_BITS:
+            raise ctx.error("has a number beyond the floating-point range (about 1e308)")
+    elif v.has(sympy.zoo, sympy.nan, sympy.oo):
+        raise ctx.error("is not finite (a division by zero or an infinity)")
+    return v
+
+
+def _pow(base, exp, ctx):
+    if exp.is_Number:
+        # a symbol's power is bounded by LIMITS["exponent"]; a number's by the float range
+        lim = LIMITS["exponent"] if not base.is_Number else 4096
+        if abs(exp) > lim:
+            raise ctx.error(f"has an exponent of magnitude > {lim}", str(exp))
+        if base.is_Number and base != 0 and exp.is_Rational:
+            # |base|**exp within the float range, decided from logarithms before it is computed
+            mag = float(exp) * (math.log(abs(int(base.p))) - math.log(int(base.q))) \
+                if isinstance(base, sympy.Rational) else float(exp) * math.log(abs(float(base)))
+            if abs(mag) > 760:
+                raise ctx.error("has a power beyond the floating-point range (about 1e308)")
+    elif exp.is_number:
+        raise ctx.error("has a numeric exponent that is not a plain number; write it as one")
+    elif base.is_Number and abs(base) > 1e6:
+        raise ctx.error("has a large number raised to a symbolic power; use exp(...)")
+    return base ** exp
+
+
+def _node(n, symbols, name, ctx=None):
+    """An ast node -> SymPy, refusing everything outside the whitelist (no eval).
+
+    Chains of + − and of * / are folded iteratively; every number built is checked to be finite
+    and representable, and every numeric exponent to be at most ``LIMITS["exponent"]`` in
+    magnitude, *before* SymPy evaluates the power (``9**9**9`` is refused, not computed).
+    """
+    ctx = ctx or _Ctx(symbols, name)
+    if isinstance(n, ast.BinOp) and isinstance(n.op, (ast.Add, ast.Sub, ast.Mult, ast.Div)):
+        ops = (ast.Add, ast.Sub) if isinstance(n.op, (ast.Add, ast.Sub)) else (ast.Mult, ast.Div)
+        first, rest = _chain(n, ops)
+        acc = _node(first, symbols, name, ctx)
+        terms = [acc]
+        for op, right in rest:
+            r = _node(right, symbols, name, ctx)
+            if op is ast.Sub:
+                r = -r
+            elif op is ast.Div:
+                if r == 0:
+                    raise ctx.error("divides by zero")
+                r = 1 / r
+            terms.append(r)
+        out = sympy.Add(*terms) if ops[0] is ast.Add else sympy.Mul(*terms)
+        return _check_number(out, ctx)
     if isinstance(n, ast.Constant) and isinstance(n.value, (int, float)) \
             and not isinstance(n.value, bool):
         v = n.value
-        return sympy.Integer(v) if isinstance(v, int) else sympy.Rational(repr(v))
+        if isinstance(v, int):
+            if len(str(abs(v))) > LIMITS["digits"]:
+                raise ctx.error(f"has an integer literal longer than {LIMITS['digits']} digits")
+            return sympy.Integer(v)
+        if not math.isfinite(v):
+            raise ctx.error("is not a finite number (a literal beyond about 1e308)")
+        return sympy.Rational(repr(v))
     if isinstance(n, ast.Name):
         if n.id in symbols:
             return symbols[n.id]
         if n.id in _CONSTANTS:
             return _CONSTANTS[n.id]
-        raise ParameterError(name, f"unknown symbol '{n.id}' (the model's symbols: "
-                                   f"{', '.join(symbols)}; and pi)")
-    if isinstance(n, ast.BinOp) and type(n.op) in _BINOPS:
-        return _BINOPS[type(n.op)](_node(n.left, symbols, name), _node(n.right, symbols, name))
+        raise ctx.error(f"unknown symbol '{n.id}' (the model's symbols: "
+                        f"{', '.join(symbols)}; and pi)")
+    if isinstance(n, ast.BinOp) and isinstance(n.op, ast.Pow):
+        base = _node(n.left, symbols, name, ctx)
+        exp = _node(n.right, symbols, name, ctx)
+        return _check_number(_pow(base, exp, ctx), ctx)
     if isinstance(n, ast.UnaryOp) and isinstance(n.op, (ast.USub, ast.UAdd)):
-        v = _node(n.operand, symbols, name)
+        v = _node(n.operand, symbols, name, ctx)
         return -v if isinstance(n.op, ast.USub) else v
     if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and not n.keywords:
         fn = FUNCTIONS.get(n.func.id)
         if fn is None:
-            raise ParameterError(name, f"unknown function '{n.func.id}' (allowed: "
-                                       f"{', '.join(sorted(FUNCTIONS))})")
+            raise ctx.error(f"unknown function '{n.func.id}' (allowed: "
+                            f"{', '.join(sorted(FUNCTIONS))})")
         try:
-            return fn(*[_node(a, symbols, name) for a in n.args])
+            return _check_number(fn(*[_node(a, symbols, name, ctx) for a in n.args]), ctx)
         except TypeError:
-            raise ParameterError(name, f"wrong number of arguments to '{n.func.id}'") from None
+            raise ctx.error(f"wrong number of arguments to '{n.func.id}'") from None
     what = type(n).__name__
-    raise ParameterError(name, f"cannot be parsed: '{what}' is not allowed in a matrix entry "
-                               "(numbers, + - * / ^, the model's symbols and "
-                               f"{', '.join(sorted(FUNCTIONS))} only)")
+    raise ctx.error(f"cannot be parsed: '{what}' is not allowed in a matrix entry "
+                    "(numbers, + - * / ^, the model's symbols and "
+                    f"{', '.join(sorted(FUNCTIONS))} only)")
+
+
+def _family(op):
+    return 0 if isinstance(op, (ast.Add, ast.Sub)) else 1 if isinstance(op, (ast.Mult, ast.Div)) \
+        else id(type(op))
+
+
+def _measure(tree, name):
+    """Nesting depth and node count of the tree, iteratively (no recursion on deep input);
+    a chain a + b + c ... or a * b * c ... is one level, as :func:`_node` folds it."""
+    stack, nodes = [(tree, 0)], 0
+    while stack:
+        n, d = stack.pop()
+        nodes += 1
+        if d > LIMITS["depth"]:
+            raise ParameterError(name, f"is nested too deeply (more than {LIMITS['depth']} "
+                                       "levels of parentheses or calls)")
+        for c in ast.iter_child_nodes(n):
+            same = (isinstance(n, ast.BinOp) and isinstance(c, ast.BinOp) and c is n.left
+                    and _family(c.op) == _family(n.op))
+            stack.append((c, d if same or isinstance(c, (ast.operator, ast.unaryop, ast.expr_context))
+                          else d + 1))
+    return nodes
 
 
 def _ast(text, name):
     src = str(text).strip().replace("^", "**")
     if not src:
         raise ParameterError(name, "is empty")
-    if len(src) > 20000:
-        raise ParameterError(name, "is too long (more than 20000 characters)")
+    if len(src) > LIMITS["length"]:
+        raise ParameterError(name, f"is too long (more than {LIMITS['length']} characters)")
+    if re.search(r",\s*(\]|\)|;|$)", src):
+        raise ParameterError(name, "has a trailing comma (an entry is missing)", str(text))
     if ";" in src and src.startswith("[") and src.endswith("]") and "[" not in src[1:-1]:
         # MATLAB style [a, b; c, d]
         src = "[" + ",".join(f"[{row}]" for row in src[1:-1].split(";")) + "]"
     try:
-        return ast.parse(src, mode="eval").body
-    except SyntaxError as e:
-        raise ParameterError(name, f"cannot be parsed ({e.msg})", str(text)) from None
+        tree = ast.parse(src, mode="eval").body
+    except (SyntaxError, RecursionError, MemoryError) as e:
+        msg = getattr(e, "msg", None) or "nested too deeply"
+        raise ParameterError(name, f"cannot be parsed ({msg})", str(text)) from None
+    _measure(tree, name)
+    return tree
+
+
+def _entry(n, symbols, name, where):
+    if _measure(n, name) > LIMITS["nodes"]:
+        raise ParameterError(name, f"{where}: is too large (more than {LIMITS['nodes']} terms)")
+    return _node(n, symbols, name, _Ctx(symbols, name, where))
 
 
 def parse_expression(text, symbols, name="expression"):
-    """One entry written by hand -> SymPy expression in ``symbols`` (dict name -> Symbol)."""
-    return _node(_ast(text, name), symbols, name)
+    """One entry written by hand -> SymPy expression in ``symbols`` (dict name -> Symbol).
+
+    Bounded before anything is evaluated (:data:`LIMITS`): the text's length, integer literals'
+    digits, nesting depth, the entry's node count and numeric exponents' magnitude; a number that
+    is not finite (``1e999``) or leaves the floating-point range is refused. Every refusal is a
+    :class:`ParameterError` naming ``name``.
+    """
+    return _entry(_ast(text, name), symbols, name, "")
 
 
 def parse_matrix(text, symbols, name="matrix"):
@@ -314,8 +447,10 @@ def parse_matrix(text, symbols, name="matrix"):
 
     Accepts nested lists ``[[a, b], [c, d]]`` (rows), a flat list ``[a, b, c]`` (a column vector,
     as b = [0; 0; K/T] is written), MATLAB rows ``[a, b; c, d]`` or a single entry. Entries as in
-    :func:`parse_expression`. Raises :class:`ParameterError` naming ``name`` for text that does not
-    parse, an unknown symbol or function, or rows of different lengths.
+    :func:`parse_expression`. Raises :class:`ParameterError` naming ``name`` (and the entry, as
+    ``entry (i, j)``) for text that does not parse, a trailing comma, an unknown symbol or
+    function, a number that is not finite, a bound of :data:`LIMITS` exceeded, or rows of
+    different lengths.
     """
     tree = _ast(text, name)
     if isinstance(tree, (ast.List, ast.Tuple)):
@@ -324,7 +459,8 @@ def parse_matrix(text, symbols, name="matrix"):
             raise ParameterError(name, "is an empty matrix")
         nested = [isinstance(e, (ast.List, ast.Tuple)) for e in items]
         if all(nested):
-            rows = [[_node(e, symbols, name) for e in r.elts] for r in items]
+            rows = [[_entry(e, symbols, name, f"entry ({i}, {j})") for j, e in enumerate(r.elts)]
+                    for i, r in enumerate(items)]
             lens = {len(r) for r in rows}
             if len(lens) != 1 or 0 in lens:
                 raise ParameterError(name, "has rows of different lengths",
@@ -332,8 +468,9 @@ def parse_matrix(text, symbols, name="matrix"):
             return sympy.Matrix(rows)
         if any(nested):
             raise ParameterError(name, "mixes rows and entries (write [[..],[..]] or [a, b, c])")
-        return sympy.Matrix([[_node(e, symbols, name)] for e in items])
-    return sympy.Matrix([[_node(tree, symbols, name)]])
+        return sympy.Matrix([[_entry(e, symbols, name, f"entry ({i}, 0)")]
+                             for i, e in enumerate(items)])
+    return sympy.Matrix([[_entry(tree, symbols, name, "entry (0, 0)")]])
 
 
 def fit_shape(name, G, shape, row_names, col_names):
@@ -406,17 +543,39 @@ def _differs(g, m, point, tol=1e-9):
     return abs(a - b) > tol * (1 + abs(a) + abs(b))
 
 
-def _sym_equal(g, m, n_check=20, seed=1):
+def _rel_gap(a, b, atol):
+    """|a − b| / max(|b|, atol): the gap relative to the model's value (absolute near zero)."""
+    d = abs(a - b)
+    return 0.0 if d == 0 else d / max(abs(b), atol, 1e-300)
+
+
+#: The three verdicts of an entry: identical as expressions (SymPy shows the difference is 0);
+#: equal within rtol/atol at the points tried (numbers, or symbols SymPy could not prove equal);
+#: different.
+VERDICTS = ("identical", "within_tolerance", "different")
+
+
+def _sym_verdict(g, m, rtol, atol, n_check=20, seed=1):
+    """(verdict, largest relative gap, points tried) of a symbolic entry against the model's.
+
+    "identical" when ``simplify(g − m) == 0`` (then gap 0 and no points are needed); otherwise the
+    two are evaluated at the parameter points of :func:`_points` and are "within_tolerance" when
+    |g − m| <= atol + rtol |m| at every point where both are finite, else "different".
+    """
     d = sympy.simplify(g - m)
     if d == 0:
-        return True
-    # SymPy could not show it is zero: decide at points of the domains
+        return "identical", 0.0, 0
     syms = (g.free_symbols | m.free_symbols)
-    for k, pt in enumerate(_points(syms, n_random=n_check, seed=seed)):
-        res = _differs(g, m, pt)
-        if res:
-            return False
-    return True
+    gap, n = 0.0, 0
+    for pt in _points(syms, n_random=n_check, seed=seed):
+        a, b = _value(g, pt), _value(m, pt)
+        if a is None or b is None:
+            continue
+        n += 1
+        gap = max(gap, _rel_gap(a, b, atol))
+        if abs(a - b) > atol + rtol * abs(b):
+            return "different", gap, n
+    return ("within_tolerance" if n else "different"), gap, n
 
 
 def _jsonable_number(v):
@@ -437,15 +596,22 @@ def compare(given, model_sym, model_num, rtol=1e-6, atol=1e-9):
     model_num : dict name -> numpy.ndarray
         The model's numeric matrices at the parameter values.
     rtol, atol : float
-        Tolerance of numeric entries: |given − model| <= atol + rtol |model|.
+        Tolerance: |given − model| <= atol + rtol |model| (numeric entries at the parameter
+        values; symbolic entries SymPy cannot prove identical, at each parameter point tried).
 
     Returns
     -------
     dict
-        ``{"equal", "entries": [{"matrix", "row", "col", "given", "model", "equal"}],
-        "counterexample"}`` (the ``check`` contract); symbolic entries carry SymPy strings,
-        numeric ones numbers; ``counterexample`` is ``{"point": {param: value}, "entries": [...]}``
-        at which every differing symbolic entry (or the first ones) disagree, else None.
+        ``{"equal", "entries": [{"matrix", "row", "col", "given", "model", "equal", "verdict",
+        "max_rel_gap", "points"}], "counterexample", "verdict", "max_rel_gap", "points", "rtol",
+        "atol"}`` (the ``check`` contract). ``verdict`` says what was shown: ``"identical"``
+        (SymPy equivalence: simplify(given − model) = 0, or the same number), ``"within_tolerance"``
+        (equal within rtol/atol at ``points`` points, the largest relative gap
+        |given − model| / max(|model|, atol) being ``max_rel_gap``), or ``"different"``; the
+        top-level verdict is the weakest of the entries'. ``equal`` is True unless an entry is
+        different. Symbolic entries carry SymPy strings, numeric ones numbers;
+        ``counterexample`` is ``{"point": {param: value}, "entries": [...]}`` at which every
+        differing symbolic entry (or the first ones) disagree, else None.
     """
     entries, sym_bad = [], []
     for name, G in given.items():
@@ -460,18 +626,29 @@ def compare(given, model_sym, model_num, rtol=1e-6, atol=1e-9):
                                              str(g))
                     mv = float(Mn[i, j])
                     ok = bool(abs(gv.real - mv) <= atol + rtol * abs(mv))
+                    gap = _rel_gap(gv.real, mv, atol)
+                    verdict = "identical" if gv.real == mv else \
+                        "within_tolerance" if ok else "different"
                     entries.append({"matrix": name, "row": i, "col": j, "given": gv.real,
-                                    "model": mv, "equal": ok})
+                                    "model": mv, "equal": ok, "verdict": verdict,
+                                    "max_rel_gap": gap, "points": 1})
                     continue
                 m = sympy.sympify(model_sym(name, i, j))
-                ok = bool(_sym_equal(g, m))
+                verdict, gap, npts = _sym_verdict(g, m, rtol, atol)
+                ok = verdict != "different"
                 entries.append({"matrix": name, "row": i, "col": j, "given": sympy_str(g),
-                                "model": sympy_str(m), "equal": ok})
+                                "model": sympy_str(m), "equal": ok, "verdict": verdict,
+                                "max_rel_gap": gap, "points": npts})
                 if not ok:
                     sym_bad.append((name, i, j, g, m))
     counter = _counterexample(sym_bad) if sym_bad else None
+    rank = {v: k for k, v in enumerate(VERDICTS)}
+    overall = max((e["verdict"] for e in entries), key=rank.get, default="identical")
     return {"equal": all(e["equal"] for e in entries), "entries": entries,
-            "counterexample": counter}
+            "counterexample": counter, "verdict": overall,
+            "max_rel_gap": max((e["max_rel_gap"] for e in entries if e["equal"]), default=0.0),
+            "points": max((e["points"] for e in entries), default=0),
+            "rtol": float(rtol), "atol": float(atol)}
 
 
 def _counterexample(bad):

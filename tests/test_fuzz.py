@@ -18,6 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gnc_sym import cli
+from gnc_sym.errors import ParameterError
 
 settings.register_profile("gnc_fuzz_ci", max_examples=25, derandomize=True, deadline=None,
                           suppress_health_check=[HealthCheck.function_scoped_fixture,
@@ -386,3 +387,112 @@ def test_force_does_not_let_a_folder_be_overwritten_as_a_file(capsys, tmp_path):
                          "--force"], capsys)
     assert rc == 2 and "is a folder" in err and ".tmp" not in err
     assert _snapshot(tmp_path) == before
+
+
+# -------------------------------------------------------------------------- the checker's parser
+# (issue 23): every expression is bounded before SymPy evaluates it; refusals name the matrix
+
+#: texts that must be refused quickly, each with a word of the rule it breaks
+BAD_ENTRIES = [("10**10**10", "exponent"), ("9**9**9", "exponent"), ("T**(10**9)", "exponent"),
+               ("(T+1)**100000", "exponent"), ("T**-100", "exponent"),
+               ("2**5000", "exponent"), ("2**2000", "floating-point"), ("1e999", "finite"),
+               ("-1e999", "finite"), ("1e309*0", "finite"), ("T,", "trailing comma"),
+               ("[[0,U,0],[0,0,1],[0,0,T,]]", "trailing comma"), ("1/(T-T)", "zero"),
+               ("10**300*10**300", "floating-point"), ("9" * 50, "digits"),
+               ("+".join(["sin(T)"] * 700), "too large"),
+               ("sin(" * 45 + "T" + ")" * 45, "nested")]
+
+
+@pytest.mark.parametrize("text,rule", BAD_ENTRIES, ids=[r for _t, r in BAD_ENTRIES])
+def test_checker_refuses_unbounded_or_non_finite_entries(text, rule, capsys):
+    rc, out, err = _run(["check", "cross-track", f"--A={text}"], capsys)
+    assert_refused(rc, out, err, "A")
+    assert rule in err
+
+
+@FUZZ
+@given(base=st.sampled_from(["2", "10", "T", "(T+1)", "U", "9**9", "pi"]),
+       exp=st.integers(4097, 10 ** 12), sign=st.sampled_from(["", "-"]),
+       where=st.sampled_from(["{e}", "[[0,U,0],[0,0,1],[0,0,{e}]]", "[0,0,{e}]"]))
+def test_checker_bounds_every_exponent(base, exp, sign, where, capsys):
+    from gnc_sym import checking
+
+    e = f"{base}**({sign}{exp})"
+    syms = checking.param_symbols(__import__("gnc_sym.models.registry", fromlist=["x"])
+                                  .build("cross-track"))
+    with pytest.raises(ParameterError, match="'A'.*(exponent|floating-point)"):
+        checking.parse_matrix(where.format(e=e), syms, "A")
+
+
+@FUZZ
+@given(mant=st.floats(1, 9.99), exp=st.integers(309, 100000), neg=st.booleans(),
+       times=st.sampled_from(["", "*0", "*T", "-T"]))
+def test_checker_refuses_non_finite_literals_by_entry(mant, exp, neg, times, capsys):
+    lit = f"{'-' if neg else ''}{mant:.3f}e{exp}{times}"
+    rc, out, err = _run(["check", "cross-track", "--B", f"[0, 0, {lit}]"], capsys)
+    assert_refused(rc, out, err, "B")
+    assert "entry (2, 0)" in err and "finite" in err
+
+
+@FUZZ
+@given(n=st.integers(2, 120))
+def test_checker_long_sums_and_products_are_no_recursion_error(n, capsys):
+    """A sum of n equal terms -1/(n T) is the model's -1/T: identical, whatever n; a product
+    of up to 64 T's is T**n (sizes under the bounds are accepted, not refused)."""
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+
+    s = "+".join([f"-1/({n}*T)"] * n)
+    res = checking.check_linearisation(registry.build("cross-track"),
+                                       {"A": f"[[0,U,0],[0,0,1],[0,0,{s}]]"}, [0, 0, 0], [0],
+                                       symbolic_fixed={"chi_p": 0.0})["check"]
+    assert res["equal"] and res["verdict"] == "identical"
+    prod = "*".join(["T"] * min(n, 64))
+    syms = checking.param_symbols(registry.build("cross-track"))
+    T = syms["T"]
+    assert checking.parse_expression(prod, syms, "A") == T ** min(n, 64)
+
+
+# -------------------------------------------------------------------------- the checker's verdict
+
+def _check_json(capsys, *args):
+    import json
+
+    rc, out, err = _run(["check", "cross-track", *args, "--json"], capsys)
+    assert rc == 0, err
+    return json.loads(out)["check"]
+
+
+@pytest.mark.parametrize("entry,eps", [("-1/T+1e-9", 1e-9), ("-1/T+1e-12", 1e-12)])
+def test_check_near_miss_is_within_tolerance_not_identical(entry, eps, capsys):
+    """-1/T + eps differs from -1/T as an expression: "within_tolerance", with the gap at the
+    largest T tried; at T the relative gap is eps / (1/T) = eps T (worked by hand)."""
+    c = _check_json(capsys, "--A", f"[[0,U,0],[0,0,1],[0,0,{entry}]]")
+    e = c["entries"][8]
+    assert c["equal"] is True and c["verdict"] == "within_tolerance"
+    assert e["verdict"] == "within_tolerance" and e["points"] >= 20
+    # the points tried include T = 2 and stay within T <= 11: 2 eps <= gap <= 11 eps
+    assert 2 * eps * (1 - 1e-3) <= e["max_rel_gap"] <= 11 * eps * (1 + 1e-3)  # doubles
+    assert c["max_rel_gap"] == e["max_rel_gap"]
+    assert all(x["verdict"] == "identical" for x in c["entries"][:8])
+    rc, out, _err = _run(["check", "cross-track", "--A", f"[[0,U,0],[0,0,1],[0,0,{entry}]]"],
+                         capsys)
+    assert rc == 0 and out.startswith("equal within rtol") and "not shown identical" in out
+    assert "A[2,2]" in out and "largest relative gap" in out
+
+
+def test_check_relative_near_miss_and_identical_and_different(capsys):
+    c = _check_json(capsys, "--A", "[[0,U,0],[0,0,1],[0,0,-(1+1e-10)/T]]")
+    assert c["verdict"] == "within_tolerance"
+    assert c["max_rel_gap"] == pytest.approx(1e-10, rel=1e-6)   # (1+1e-10)/T vs 1/T
+    c = _check_json(capsys, "--A", "[[0,U,0],[0,0,1],[0,0,-1/T]]")
+    assert c["verdict"] == "identical" and c["max_rel_gap"] == 0
+    assert c["entries"][8]["points"] == 0     # proved, not sampled
+    c = _check_json(capsys, "--A", "[[0,U,0],[0,0,1],[0,0,-1/T+1e-3]]")
+    assert c["verdict"] == "different" and c["equal"] is False and c["counterexample"]
+    # a number: identical only when it is the model's double exactly
+    c = _check_json(capsys, "--set", "T=4", "--A", "[[0,10,0],[0,0,1],[0,0,-0.25]]")
+    assert c["verdict"] == "identical" and c["rtol"] == 1e-6 and c["atol"] == 1e-9
+    c = _check_json(capsys, "--set", "T=4", "--A", "[[0,10,0],[0,0,1],[0,0,-0.2500000001]]")
+    assert c["verdict"] == "within_tolerance"
+    assert c["max_rel_gap"] == pytest.approx(1e-10 / 0.25, rel=1e-4)
