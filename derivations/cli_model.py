@@ -11,7 +11,9 @@ command line.
   "inputs", "outputs", "x0", "u0", "params", "A", "B", "C", "D", "poles"}}``.
 - ``check NAME [--A M] [--B M] [--C M] [--D M] ...``: a hand-worked linearisation compared entry by
   entry (:func:`gnc_sym.checking.check_linearisation`). JSON: ``{"check": {"equal", "entries",
-  "counterexample"}}``. Exit 0 whether equal or not; 2 for input that does not parse or fit.
+  "counterexample", "verdict", "max_rel_gap", "points", "rtol", "atol"}}``: ``verdict`` is
+  "identical" (SymPy equivalence), "within_tolerance" (equal within rtol/atol at the points
+  tried, largest relative gap ``max_rel_gap``) or "different". Exit 0 whether equal or not; 2 for input that does not parse or fit.
 
 Thin on purpose: the registry, SymPy and CasADi are imported inside ``run``.
 """
@@ -104,7 +106,7 @@ def _registry():
                               free=["u", "w", "theta", "h", "xi_V", "h_ref"],
                               residuals=["u", "w", "q", "h", "xi_V", "h_ref"],
                               guess=_uav_loop_guess, at=["p_n", "p_e", "psi"]),
-            kind="closed loop")
+            kind="closed loop", default_point="trim")
     return registry
 
 
@@ -153,7 +155,10 @@ def _split_sets(entry, model, items):
 def _point_args(parser):
     parser.add_argument("name", metavar="NAME", help="registered model (gnc-sym model list)")
     parser.add_argument("--trim", action="store_true",
-                        help="linearise at the model's trim (see gnc-sym model list)")
+                        help="linearise at the model's trim (see gnc-sym model list); without "
+                             "--trim, --at, --x0, --u0 the point is the model's default one: "
+                             "zero, or the trim for models whose zero point is not an operating "
+                             "point (aerosonde, uav-altitude-loop)")
     parser.add_argument("--at", action="append", metavar="NAME=VALUE", default=[],
                         help="operating point by name (SI, rad); unnamed states/inputs are zero; "
                              "with --trim: the values the trim holds fixed")
@@ -168,6 +173,13 @@ def _point_args(parser):
                              "has y = x: name states)")
 
 
+def _default_trim(args, entry):
+    """No point given and the model's default point is its trim (e.g. the UAV: V_a = 0 is not an
+    operating point)."""
+    return (not args.trim and not args.at and args.x0 is None and args.u0 is None
+            and entry.default_point == "trim")
+
+
 def _prepare(args):
     """Validate everything the command line names (no computation yet)."""
     from gnc_sym import checking
@@ -175,6 +187,8 @@ def _prepare(args):
     entry = registry.entry(args.name)
     model = registry.build(args.name)
     p, tp = _split_sets(entry, model, args.set)
+    if _default_trim(args, entry):
+        args.trim = True   # the model's documented default point (registry Entry.default_point)
     if tp and not args.trim:
         raise ParameterError(next(iter(tp)), "is a trim parameter; give it with --trim")
     states, inputs = _names(args.states, "states"), _names(args.inputs, "inputs")
@@ -405,9 +419,18 @@ def _run_check(args):
     c = res["check"]
     bad = [e for e in c["entries"] if not e["equal"]]
     n = len(c["entries"])
+    if c["verdict"] == "identical":
+        print(f"identical: all {n} entries of {', '.join(sorted(given))} are the model's "
+              "(symbols by SymPy equivalence, numbers exactly)")
+        return 0
     if c["equal"]:
-        print(f"equal: all {n} entries of {', '.join(sorted(given))} agree with the model "
-              f"(numbers to rtol {args.rtol:g}, atol {args.atol:g}; symbols by SymPy equivalence)")
+        near = [e for e in c["entries"] if e["verdict"] == "within_tolerance"]
+        where = ", ".join(f"{e['matrix']}[{e['row']},{e['col']}]" for e in near[:6])
+        more = f" and {len(near) - 6} more" if len(near) > 6 else ""
+        print(f"equal within rtol {args.rtol:g}, atol {args.atol:g} (not shown identical): "
+              f"{len(near)} of {n} entries ({where}{more}) agree at the points tried "
+              f"(up to {c['points']}); largest relative gap {c['max_rel_gap']:.3g}; the other "
+              f"{n - len(near)} are identical")
         return 0
     print(f"NOT equal: {len(bad)} of {n} entries differ")
     for e in bad:

@@ -66,6 +66,10 @@ class Entry:
     fixed: dict = field(default_factory=dict)
     kind: str = "model"          # "model" or "closed loop"
     lazy: str = ""               # "module:function" of a factory imported on first use
+    #: the point used when none is given: "zero" (every state and input 0) or "trim" (the trim at
+    #: its default parameters: for models whose zero point is not an operating point, e.g. a UAV
+    #: at V_a = 0, which has no finite linearisation)
+    default_point: str = "zero"
 
     def available(self):
         """True when the factory can be imported (always for non-lazy entries)."""
@@ -263,7 +267,7 @@ _ENTRIES = [
           "[BM12] §5.1, App. E Table E.2; exam P2 (ERRATA 12-14); models/uav.py uav_model()",
           TrimSpec("wings-level, level flight at airspeed Va (alpha, delta_e, delta_t solved; "
                    "[BM12] §5.3)", params={"Va": (35.0, "m/s", "positive", "trim airspeed")},
-                   solver=_uav_trim, at=["h"])),
+                   solver=_uav_trim, at=["h"]), default_point="trim"),
     Entry("vehicle", _nav("vehicle"),
           "exam P3 vehicle: p_dot = R(Theta) v, M v_dot + D v = tau; z1, z2 measured",
           "exam P3 eqs. (27)-(31); REMUS 100 M, D; models/navigation.py vehicle()"),
@@ -288,9 +292,17 @@ _BUILT = {}
 
 
 def register(name, factory, description, source="", trim=None, fixed=None, kind="model",
-             lazy=""):
-    """Add (or replace) a model under the CLI name ``name``; returns its :class:`Entry`."""
-    e = Entry(name, factory, description, source, trim, dict(fixed or {}), kind, lazy)
+             lazy="", default_point="zero"):
+    """Add (or replace) a model under the CLI name ``name``; returns its :class:`Entry`.
+
+    ``default_point``: "zero" or "trim" (needs ``trim``), the point linearise and check use when
+    none is given.
+    """
+    if default_point not in ("zero", "trim") or (default_point == "trim" and trim is None):
+        raise ParameterError("default_point", "must be 'zero' or 'trim' (with a trim)",
+                             default_point)
+    e = Entry(name, factory, description, source, trim, dict(fixed or {}), kind, lazy,
+              default_point)
     _REGISTRY[name] = e
     _BUILT.pop(name, None)
     return e
@@ -345,7 +357,7 @@ def describe(name):
         "outputs": list(m.output_names),
         "params": [{"name": v.name, "default": _num(v.default), "unit": v.unit,
                     "domain": v.domain} for v in m.params],
-        "trim": trim, "fixed_in_symbolic": dict(e.fixed),
+        "trim": trim, "fixed_in_symbolic": dict(e.fixed), "default_point": e.default_point,
     }
 
 
@@ -390,7 +402,7 @@ def solve_trim(name, p=None, tparams=None, at=None):
 def _point(name, at, p, trim, tparams):
     from gnc_sym.checking import operating_point
 
-    if trim:
+    if trim or (not at and entry(name).default_point == "trim"):
         return solve_trim(name, p=p, tparams=tparams, at=at)
     if tparams:
         raise ParameterError(next(iter(tparams)), "is a trim parameter; use it with trim=True")

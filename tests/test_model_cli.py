@@ -278,10 +278,13 @@ def test_model_list(capsys):
 def test_check_right_derivation_is_equal(capsys):
     c = cli_json(capsys, "check", "cross-track", "--A", "[[0,U,0],[0,0,1],[0,0,-1/T]]",
                  "--B", "[0; 0; K/T]")["check"]
-    assert set(c) == {"equal", "entries", "counterexample"}
+    assert set(c) == {"equal", "entries", "counterexample", "verdict", "max_rel_gap", "points",
+                      "rtol", "atol"}
     assert c["equal"] is True and c["counterexample"] is None
+    assert c["verdict"] == "identical" and c["max_rel_gap"] == 0
     assert len(c["entries"]) == 12
-    assert set(c["entries"][0]) == {"matrix", "row", "col", "given", "model", "equal"}
+    assert set(c["entries"][0]) == {"matrix", "row", "col", "given", "model", "equal", "verdict",
+                                    "max_rel_gap", "points"}
     # an equivalent form written differently is still equal (SymPy equivalence)
     c = cli_json(capsys, "check", "cross-track",
                  "--A", "[[0, U*(sin(psi)^2 + cos(psi)^2), 0], [0, 0, 1], [0, 0, -T/T^2]]")["check"]
@@ -392,7 +395,7 @@ def test_linearise_json_keys_exactly(capsys):
     (["linearise", "aerosonde", "--trim", "--set", "Va=6"], "no wings-level trim at Va = 6"),
     (["linearise", "aerosonde", "--trim", "--set", "Va=-6"], "'Va': must be > 0"),
     (["linearise", "kinematics-6dof", "--trim"], "defines no trim"),
-    (["linearise", "aerosonde"], "no finite linearisation"),   # V_a = 0 at the zero state
+    (["linearise", "aerosonde", "--at", "h=100"], "no finite linearisation"),  # V_a = 0 there
     (["check", "cross-track", "--A", "[[0,U,0],[0,0,1]]"], "'A': must be 3x3"),
     (["check", "cross-track", "--A", "[[0,U,0],[0,0,1],[0,0,-1/T]"], "'A': cannot be parsed"),
     (["check", "cross-track", "--A", "[[0,U,0],[0,0,1],[0,0,-1/Q]]"], "unknown symbol 'Q'"),
@@ -424,8 +427,11 @@ def test_python_api_and_registration():
     assert res["check"]["equal"] is True
     lin = registry.linearise("heading-pd", trim=True, p={"psi_d": 0.3})
     assert lin["x0"]["psi"] == pytest.approx(0.3, abs=1e-12)
-    with pytest.raises(ParameterError, match="'Va'"):
-        registry.linearise("aerosonde", tparams={"Va": 30})
+    with pytest.raises(ParameterError, match="'Va'"):   # an explicit point takes no trim value
+        registry.linearise("aerosonde", at={"h": 100.0}, tparams={"Va": 30})
+    # with no point the UAV's default point is its trim (V_a = 0 is no operating point)
+    x0 = registry.linearise("aerosonde", tparams={"Va": 30})["x0"]
+    assert math.sqrt(x0["u"] ** 2 + x0["v"] ** 2 + x0["w"] ** 2) == pytest.approx(30, rel=1e-9)
 
     def tank():
         m = Model("tank")
@@ -552,3 +558,19 @@ def test_los_loop_closed_form_and_poles_along_any_path(capsys):
     roots = np.roots([1, (1 + K * kd) / T, K * kp / T, K * kp * U / (T * D)])
     got = np.array([complex(*p) for p in out["poles"]])
     np.testing.assert_allclose(np.sort_complex(got), np.sort_complex(roots), rtol=1e-9)
+
+
+def test_default_point_of_the_uav_is_its_trim(capsys):
+    """Issue 23: no options give an operating point. The UAV's zero state has V_a = 0 (no finite
+    linearisation); its documented default point is the trim at Va = 35 m/s, h = 100 m."""
+    d = cli_json(capsys, "linearise", "aerosonde")["linearise"]
+    x = d["x0"]
+    assert math.sqrt(x["u"] ** 2 + x["v"] ** 2 + x["w"] ** 2) == pytest.approx(35, rel=1e-9)
+    assert x["h"] == 100 and np.all(np.isfinite(np.array(d["A"], float)))
+    assert registry.describe("aerosonde")["default_point"] == "trim"
+    assert registry.describe("nomoto")["default_point"] == "zero"
+    d = cli_json(capsys, "linearise", "uav-altitude-loop")["linearise"]
+    hd = registry.build("uav-altitude-loop").var("h_d").default
+    assert d["x0"]["h"] == pytest.approx(hd) and d["x0"]["h_ref"] == pytest.approx(hd)
+    d = cli_json(capsys, "linearise", "aerosonde", "--symbolic", "--states", "u,w")["linearise"]
+    assert len(d["A"]) == 2 and len(d["A"][0]) == 2
