@@ -9,8 +9,50 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import brentq
 
-from .errors import DesignError
+from .errors import DesignError, ParameterError
 from .linear import _2d, is_stabilisable
+
+
+def check_matrix(name, M, rows=None, cols=None, square=False):
+    """``M`` as a finite 2-D float array with the wanted shape, or a one-line
+    :class:`ParameterError` naming ``name`` (not a number, NaN/inf entries, wrong shape).
+
+    A row given for a one-column matrix of ``rows`` rows is transposed (as :func:`_2d`).
+    """
+    try:
+        A = _2d(M, rows=rows)
+    except (TypeError, ValueError):
+        raise ParameterError(name, "must be a matrix of numbers", type(M).__name__) from None
+    if A.ndim != 2 or A.size == 0:
+        raise ParameterError(name, "must be a non-empty 2-D matrix", f"shape {A.shape}")
+    if not np.all(np.isfinite(A)):
+        i, j = np.argwhere(~np.isfinite(A))[0]
+        raise ParameterError(name, f"must have finite entries ({name}[{i},{j}] = {A[i, j]})")
+    if square and A.shape[0] != A.shape[1]:
+        raise ParameterError(name, "must be square", f"shape {A.shape}")
+    want = (rows if rows is not None else A.shape[0], cols if cols is not None else A.shape[1])
+    if A.shape != want:
+        raise ParameterError(name, f"must be {want[0]}x{want[1]}", f"{A.shape[0]}x{A.shape[1]}")
+    return A
+
+
+def check_poles(poles, n):
+    """``n`` finite poles, complex ones in conjugate pairs (a real gain cannot place an unpaired
+    complex pole), as a complex array; :class:`ParameterError` naming ``poles`` otherwise."""
+    try:
+        p = np.asarray(poles, dtype=complex).ravel()
+    except (TypeError, ValueError):
+        raise ParameterError("poles", "must be numbers", poles) from None
+    if p.size != n:
+        raise ParameterError("poles", f"{n} poles needed (one per state)", p.size)
+    if not np.all(np.isfinite(p)):
+        raise ParameterError("poles", "must be finite", p.tolist())
+    for z in p[np.abs(p.imag) > 0]:
+        tol = 1e-9 * max(1.0, abs(z))
+        if np.sum(np.abs(p - z) <= tol) != np.sum(np.abs(p - np.conj(z)) <= tol):
+            raise ParameterError("poles", f"complex pole {z} has no conjugate partner; complex "
+                                 "poles of a real system come in pairs", p.tolist())
+    return p
 
 
 def is_weight_detectable(A, Q, rtol=1e-10):
@@ -54,9 +96,11 @@ def _sym_psd(M, name, strict):
 
 
 def _check_lqr(A, B, Q, R):
-    A = _2d(A)
+    A = check_matrix("A", A, square=True)
     n = A.shape[0]
-    B = _2d(B, rows=n)
+    B = check_matrix("B", B, rows=n)
+    check_matrix("Q", Q, rows=n, cols=n)
+    check_matrix("R", R, rows=B.shape[1], cols=B.shape[1])
     Q = _sym_psd(Q, "Q", strict=False)
     R = _sym_psd(R, "R", strict=True)
     if Q.shape != (n, n):
@@ -130,12 +174,10 @@ def place(A, B, poles):
     """
     from scipy.signal import place_poles
 
-    A = _2d(A)
+    A = check_matrix("A", A, square=True)
     n = A.shape[0]
-    B = _2d(B, rows=n)
-    poles = np.asarray(poles, dtype=complex)
-    if len(poles) != n:
-        raise DesignError(f"place: {n} poles needed, got {len(poles)}")
+    B = check_matrix("B", B, rows=n)
+    poles = check_poles(poles, n)
     if B.shape[1] == 1:
         from .linear import ctrb
 

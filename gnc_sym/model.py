@@ -194,6 +194,10 @@ class Model:
     updates: dict = field(default_factory=dict)
     output_units: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        if not (isinstance(self.name, str) and self.name.strip()):
+            raise ModelError(f"Model: the name must be a non-empty string (got {self.name!r})")
+
     # ------------------------------------------------------------------ building
     def _new(self, kind, name, default, unit, domain, doc):
         if not (isinstance(name, str) and name.isidentifier()):
@@ -247,6 +251,12 @@ class Model:
             hint = (f"declare it with m.param('{free[0]}', default)" if free else "")
             raise ModelError(f"model '{self.name}': {what} uses symbol '{free[0]}' that is not "
                              f"declared in this model; {hint} (or m.state / m.input)")
+        for k in range(f.n_instructions()):
+            if f.instruction_id(k) == ca.OP_CONST:
+                c = f.instruction_constant(k)
+                if not math.isfinite(c):
+                    raise ModelError(f"model '{self.name}': {what} has a constant that is not "
+                                     f"finite ({c}); a number beyond about 1e308 in it?")
         return e
 
     def set_dynamics(self, mapping=None, **exprs):
@@ -279,6 +289,14 @@ class Model:
         """Declare an output y_name = h(x, u, p)."""
         if not (isinstance(name, str) and name.isidentifier()):
             raise ModelError(f"model '{self.name}': output name {name!r} must be an identifier")
+        if name in self.outputs:
+            raise ModelError(f"model '{self.name}': output '{name}' defined twice")
+        clash = next((k for k, vs in (("state", self.states), ("input", self.inputs),
+                                      ("parameter", self.params))
+                      if any(v.name == name for v in vs)), None)
+        if clash:
+            raise ModelError(f"model '{self.name}': output '{name}' has the name of a {clash}; "
+                             f"give it its own name (e.g. '{name}_m')")
         self.outputs[name] = self._check_expr(expr, f"output '{name}'")
         if unit:
             self.output_units[name] = unit

@@ -38,7 +38,7 @@ import numpy as np
 
 from gnc_sym import codegen
 from gnc_sym.errors import ParameterError, SimulationError
-from gnc_sym.io import atomic_path
+from gnc_sym.io import atomic_path, check_steps
 
 __all__ = ["rk4", "rk4_step", "closed_loop_step", "simulate", "monte_carlo", "SimResult",
            "MonteCarloResult", "Step", "model_step", "compile_run", "CompiledRun"]
@@ -339,6 +339,29 @@ def _check_n(N) -> int:
     if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
         raise ParameterError("N", "must be an integer >= 1", N)
     return int(N)
+
+
+def _check_step(step) -> ca.Function:
+    """The Function of ``step`` (a :class:`Step` or a casadi.Function taking (x[, u][, p]))."""
+    fn = step.function if isinstance(step, Step) else step
+    if not isinstance(fn, ca.Function):
+        raise ParameterError("step", "must be a Step (Model.step(h)) or a casadi.Function "
+                             "(x[, u][, p]) -> x_next", type(step).__name__)
+    if not 1 <= fn.n_in() <= 3 or fn.n_out() < 1:
+        raise ParameterError("step", f"{fn.name()} has {fn.n_in()} inputs and {fn.n_out()} "
+                             "outputs; a step takes (x[, u][, p]) and returns x_next first")
+    if fn.size_out(0) != fn.size_in(0):
+        raise ParameterError("step", f"{fn.name()}: x_next {fn.size_out(0)} differs from x "
+                             f"{fn.size_in(0)}")
+    return fn
+
+
+def run_bytes_per_step(fn: ca.Function) -> int:
+    """Bytes a run of ``fn`` keeps per step: every output and the per-step input, as doubles,
+    three times (the run's result, the trajectory arrays and the named copies)."""
+    per = sum(fn.nnz_out(i) for i in range(fn.n_out()))
+    per += fn.nnz_in(1) if fn.n_in() >= 2 else 0
+    return 3 * 8 * max(per, 1)
 
 
 def _check_backend(backend) -> str:
@@ -1030,6 +1053,8 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
     """
     N = _check_n(N)
     backend = _check_backend(backend)
+    fn = _check_step(step)
+    check_steps(N, run_bytes_per_step(fn), name="N")
     if isinstance(step, Step):
         return _simulate_named(step, x0, N, params, inputs, backend)
     if h is not None and dt is not None:

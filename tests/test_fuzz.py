@@ -14,6 +14,7 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -496,3 +497,170 @@ def test_check_relative_near_miss_and_identical_and_different(capsys):
     c = _check_json(capsys, "--set", "T=4", "--A", "[[0,10,0],[0,0,1],[0,0,-0.2500000001]]")
     assert c["verdict"] == "within_tolerance"
     assert c["max_rel_gap"] == pytest.approx(1e-10 / 0.25, rel=1e-4)
+
+
+# -------------------------------------------------------------------------- the Python API
+# (issue 23, class 9): mistakes refused by name with a GncError, never a foreign exception
+
+def _boat():
+    from gnc_sym.model import Model
+
+    m = Model("boat")
+    r = m.state("r")
+    d = m.input("delta")
+    T = m.param("T", 2.0, domain="positive")
+    m.set_dynamics(r=(d - r) / T)
+    m.output("r_m", r)
+    return m, r
+
+
+@pytest.mark.parametrize("name", [None, 123, "", "  ", 1.5, ["boat"]])
+def test_model_name_must_be_a_string(name):
+    from gnc_sym.errors import ModelError
+    from gnc_sym.model import Model
+
+    with pytest.raises(ModelError, match="name"):
+        Model(name)
+
+
+def test_outputs_twice_or_named_like_a_variable_are_refused():
+    from gnc_sym.errors import ModelError
+
+    m, r = _boat()
+    for name, what in [("r_m", "twice"), ("r", "state"), ("delta", "input"), ("T", "parameter")]:
+        with pytest.raises(ModelError, match=what):
+            m.output(name, r)
+    assert m.output_names == ["r_m"]
+
+
+@FUZZ
+@given(c=st.sampled_from([math.inf, -math.inf, math.nan]), op=st.sampled_from(["*", "+", "/"]))
+def test_non_finite_constants_in_dynamics_are_refused(c, op):
+    from gnc_sym.errors import ModelError
+    from gnc_sym.model import Model
+
+    m = Model("b2")
+    x = m.state("x")
+    e = {"*": c * x, "+": x + c, "/": x / c if c == c else x * c}[op]
+    with pytest.raises(ModelError, match="not finite"):
+        m.set_dynamics(x=e)
+
+
+def test_simulate_refuses_what_is_not_a_step_by_name():
+    import casadi as ca
+
+    from gnc_sym.simulate import simulate
+
+    a = ca.SX.sym("a")
+    four = ca.Function("four", [a, ca.SX.sym("b"), ca.SX.sym("c"), ca.SX.sym("d")], [a])
+    for step, rule in [("f", "must be a Step"), (None, "must be a Step"), (four, "4 inputs"),
+                       (ca.Function("g", [xx := ca.SX.sym("x", 2)], [xx[0]]), "differs")]:
+        with pytest.raises(ParameterError, match=f"'step'.*{rule}"):
+            simulate(step, [0.0, 0.0], 10)
+
+
+def test_simulate_checks_memory_before_allocating(monkeypatch):
+    from gnc_sym.simulate import simulate
+
+    m, _r = _boat()
+    monkeypatch.setenv("GNC_SYM_MEMORY", str(2 ** 30))
+    with pytest.raises(ParameterError, match="'N'.*memory"):
+        simulate(m.step(0.1), {"r": 0.0}, 10 ** 12)
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda d: d.lqr(np.eye(2), [[0], [1]], np.eye(3), 1), "Q"),
+    (lambda d: d.lqr([[0, 1], [0, 0]], [[0], [1], [0]], np.eye(2), 1), "B"),
+    (lambda d: d.lqr([[np.nan, 1], [0, 0]], [[0], [1]], np.eye(2), 1), "A"),
+    (lambda d: d.lqr([[0, 1], [0, 0]], [[0], [1]], [[np.inf, 0], [0, 1]], 1), "Q"),
+    (lambda d: d.lqr([[0, 1], [0, 0]], [[0], [1]], np.eye(2), [[np.nan]]), "R"),
+    (lambda d: d.lqr(np.ones((2, 3)), [[0], [1]], np.eye(2), 1), "A"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1 + 1j, -2]), "poles"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1 + 1j, -1 + 1j]), "poles"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1, np.inf]), "poles"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1]), "poles"),
+])
+def test_design_inputs_are_checked_by_name(call, name):
+    from gnc_sym import design
+
+    with pytest.raises(ParameterError) as e:
+        call(design)
+    assert e.value.name == name and "\n" not in str(e.value)
+
+
+def test_place_accepts_conjugate_pairs():
+    """A double integrator placed at -1 ± 1j: s² + 2s + 2, so K = [2, 2] (by hand)."""
+    from gnc_sym import design
+
+    K = design.place([[0, 1], [0, 0]], [[0], [1]], [-1 + 1j, -1 - 1j])
+    assert K == pytest.approx(np.array([[2.0, 2.0]]), abs=1e-12)
+
+
+@pytest.mark.parametrize("Phi,name", [(np.ones((2, 3)), "Phi"), ([[np.nan, 0], [0, 1]], "Phi"),
+                                      (np.eye(3), "Gamma")])
+def test_kalman_filter_matrices_are_checked_by_name(Phi, name):
+    from gnc_sym import estimation
+
+    with pytest.raises(ParameterError) as e:
+        estimation.discrete_kalman_filter(Phi, np.zeros((2, 1)), [[1, 0]], np.eye(2), [1])
+    assert e.value.name == name
+
+
+def test_linearisation_checks_the_operating_point():
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+
+    m = registry.build("nomoto")
+    with pytest.raises(ParameterError, match="'x0'.*1 entries"):
+        checking.linearisation(m, [0, 0, 0, 0], [0])
+    with pytest.raises(ParameterError, match="'x0'.*finite"):
+        checking.linearisation(m, [np.nan], [0])
+    with pytest.raises(ParameterError, match="'u0'"):
+        checking.linearisation(m, [0], [])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, "abc"])
+def test_trim_refuses_non_finite_fixed_values(bad):
+    from gnc_sym.trim import trim
+
+    m, _r = _boat()
+    with pytest.raises(ParameterError, match="'r'.*finite"):
+        trim(m, ["delta"], ["r"], fixed={"r": bad})
+
+
+# -------------------------------------------------------------------------- results that look right
+# (issue 23, class 7)
+
+def test_ud_update_keeps_a_bad_prior_visible():
+    """Bierman's update factorises P; the pivot clamp must not turn a NaN or an indefinite
+    prior into a valid-looking posterior. Joseph: P = NaN stays NaN."""
+    import casadi as ca
+
+    from gnc_sym import estimation
+
+    args = (np.eye(2), np.zeros((2, 1)), [[1, 0]], 0.01 * np.eye(2), [2.0])
+    ud = estimation.discrete_kalman_filter(*args, update="ud")
+    jo = estimation.discrete_kalman_filter(*args)
+    upd = lambda kf, P: [np.array(v) for v in kf.update([1, 1], P, [0], [0], ca.DM(0, 1), [1])]
+    for P in (np.full((2, 2), np.nan), np.diag([1.0, np.nan])):
+        assert np.isnan(upd(jo, P)[1]).any()
+        x, Pp = upd(ud, P)
+        assert np.isnan(Pp).all() and np.isnan(x).all()
+    x, Pp = upd(ud, -np.eye(2))          # not PSD: Joseph gives -2 (visible), ud now NaN
+    assert np.isnan(Pp).all()
+    assert upd(jo, -np.eye(2))[1][0, 0] == pytest.approx(-2.0)   # -1 + 1/(r-1)... by hand: -2
+    # a good prior is unchanged by the check: P = I, r = 2: P+ = diag(1 - 1/3, 1) = diag(2/3, 1)
+    x, Pp = upd(ud, np.eye(2))
+    assert Pp == pytest.approx(np.diag([2 / 3, 1.0]), abs=1e-15)
+    assert x.ravel() == pytest.approx([1 - 1 / 3, 1.0], abs=1e-15)
+
+
+def test_trim_tolerance_is_relative(capsys):
+    """uav-altitude-loop at h_d = 1e6 m: Newton's floor is ~eps * 1e6; the trim is found."""
+    import json
+
+    rc, out, err = _run(["linearise", "uav-altitude-loop", "--trim", "--set", "h_d=1e6",
+                         "--json"], capsys)
+    assert rc == 0, err
+    x0 = json.loads(out)["linearise"]["x0"]
+    assert x0["h"] == pytest.approx(1e6, rel=1e-9) and x0["h_ref"] == pytest.approx(1e6)
