@@ -274,7 +274,7 @@ def _update(x, P, z, u, H, Dz, r, mask):
     return x, P
 
 
-def ud_factor(P):
+def ud_factor(P, with_check=False):
     """UDUᵀ factorisation of a symmetric PSD matrix, written out symbolically (no pivoting).
 
     .. math:: P = U \\operatorname{diag}(d) U^\\top,\\quad
@@ -292,22 +292,32 @@ def ud_factor(P):
     P : casadi.SX (n, n)
         Symmetric; only the upper triangle is read.
 
+    with_check : bool
+        Also return ``ok``: 1 when every pivot before clamping is >= −1e-9 max_j |P_jj| (P is
+        PSD up to rounding) and none is NaN, else 0. The clamp alone would turn a NaN or a
+        clearly indefinite P (e.g. −I) into a valid-looking one.
+
     Returns
     -------
     U : casadi.SX (n, n), unit upper triangular
     d : list of casadi.SX, the n pivots (>= 0)
+    ok : casadi.SX, only with ``with_check``
     """
     n = P.shape[0]
     U = [[ca.SX(1.0) if i == j else ca.SX(0.0) for j in range(n)] for i in range(n)]
     d = [None] * n
+    scale = ca.mmax(ca.fabs(ca.diag(P))) if n else ca.SX(0)
+    ok = ca.SX(1)
     for j in range(n - 1, -1, -1):
         dj = P[j, j] - sum((U[j][k] ** 2 * d[k] for k in range(j + 1, n)), 0)
+        ok = ok * (dj >= -1e-9 * scale)      # false for NaN too
         dj = ca.fmax(dj, 0)
         d[j] = dj
         for i in range(j):
             num = P[i, j] - sum((U[i][k] * U[j][k] * d[k] for k in range(j + 1, n)), 0)
             U[i][j] = ca.if_else(dj > 0, num / ca.if_else(dj > 0, dj, 1), 0)
-    return ca.vertcat(*[ca.horzcat(*row) for row in U]), d
+    Um = ca.vertcat(*[ca.horzcat(*row) for row in U])
+    return (Um, d, ok) if with_check else (Um, d)
 
 
 def _bierman(x, U, d, hi, innov, r, mask):
@@ -354,13 +364,18 @@ def _ud_compose(U, d):
 
 
 def _update_ud(x, P, z, u, H, Dz, r, mask):
-    """Sequential scalar updates on the UDUᵀ factors of P (factorised once, recomposed once)."""
-    U, d = ud_factor(P)
+    """Sequential scalar updates on the UDUᵀ factors of P (factorised once, recomposed once).
+
+    A prior P that is NaN or not PSD (a pivot below −1e-9 max |P_jj|) makes x⁺ and P⁺ NaN, so
+    the fault stays visible as with the Joseph form (the factorisation's clamp would hide it).
+    """
+    U, d, ok = ud_factor(P, with_check=True)
     for i in range(H.shape[0]):
         hi = H[i, :].T
         innov = z[i] - ca.mtimes(H[i, :], x) - (ca.mtimes(Dz[i, :], u) if Dz.shape[1] else 0)
         x, U, d = _bierman(x, U, d, hi, innov, r[i], mask[i])
-    return x, _ud_compose(U, d)
+    poison = ca.if_else(ok, 0, np.nan)
+    return x + poison, _ud_compose(U, d) + poison
 
 
 UPDATES = {"joseph": _update, "ud": _update_ud}
@@ -518,18 +533,19 @@ def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf", 
     -------
     KalmanFilter
     """
+    from .design import check_matrix
+
     _check_update(update)
-    Phi = np.atleast_2d(np.asarray(Phi, float))
+    Phi = check_matrix("Phi", Phi, square=True)
     n = Phi.shape[0]
-    Gamma = np.asarray(Gamma, float).reshape(n, -1)
-    H = np.atleast_2d(np.asarray(H, float))
-    if H.shape[1] != n:
-        raise ParameterError("H", f"must have {n} columns", f"shape {H.shape}")
+    Gamma = np.zeros((n, 0)) if np.size(Gamma) == 0 else check_matrix("Gamma", Gamma, rows=n)
+    H = check_matrix("H", H, cols=n)
     Qd = _check_cov(Qd, n, "Qd")
     r = _check_variances(r, "R")
     if r.size != H.shape[0]:
         raise ParameterError("R", f"must have {H.shape[0]} variances", r.size)
-    D = np.zeros((H.shape[0], Gamma.shape[1])) if D is None else np.asarray(D, float)
+    D = np.zeros((H.shape[0], Gamma.shape[1])) if D is None or np.size(D) == 0 else \
+        check_matrix("D", D, rows=H.shape[0], cols=Gamma.shape[1])
     return _build_kf(name, ca.DM(Phi), ca.DM(Gamma), ca.DM(Qd), ca.DM(H), ca.DM(D), r,
                      ca.SX(0, 1), names or [f"x{i}" for i in range(n)], update)
 

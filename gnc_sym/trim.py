@@ -24,6 +24,7 @@ Ch. 7 (steady turning, straight-line motion).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -76,7 +77,9 @@ def trim(model, free, residuals=None, fixed=None, targets=None, outputs=None, gu
     (dict name -> value, zero when not named). Newton's method (CasADi ``rootfinder``, exact
     Jacobians) from ``guess`` (dict name -> value for free variables; default their ``fixed``
     value or 0), then from each dict in ``guesses``, until one converges to a residual below
-    ``tol`` (max-norm).
+    ``tol · max(1, max|z|, max|fixed|)`` (max-norm; relative to the size of the point, as
+    Newton's floor is the rounding of its terms: a trim at h = 1e6 m is accepted at 1e-10
+    relative, not refused for a residual of 2e-10).
 
     Parameters
     ----------
@@ -90,7 +93,7 @@ def trim(model, free, residuals=None, fixed=None, targets=None, outputs=None, gu
     p : dict or array, optional
         Parameter overrides (dict, checked against the domains) or a full parameter vector.
     tol : float
-        Acceptance bound on the max-norm of the residual.
+        Relative acceptance bound on the max-norm of the residual (see above), in (0, 1).
     max_iter : int
         Newton iterations per starting guess.
     guesses : list of dict, optional
@@ -135,6 +138,22 @@ def trim(model, free, residuals=None, fixed=None, targets=None, outputs=None, gu
         raise ParameterError("free", f"a trim of model '{model.name}' needs as many distinct free "
                                      f"variables as equations: {len(free)} free ({', '.join(free)}) "
                                      f"for {n_eq} equations")
+    for what, d in (("fixed", fixed), ("targets", targets), ("outputs", outputs),
+                    ("guess", guess or {})):
+        for n, v in d.items():
+            try:
+                ok = math.isfinite(float(v))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise ParameterError(n, f"trim {what} value must be a finite number", v)
+    for gs in guesses or []:
+        for n, v in dict(gs).items():
+            if n not in names:
+                raise ParameterError("guesses", f"'{n}' is not a state or input of model "
+                                                f"'{model.name}'")
+    if not (isinstance(tol, (int, float)) and 0 < tol < 1):
+        raise ParameterError("tol", "must be a number in (0, 1)", tol)
     pv = _pvec(model, p)
     base = np.array([float(fixed.get(n, 0.0)) for n in names])
     fi = [names.index(n) for n in free]
@@ -163,11 +182,14 @@ def trim(model, free, residuals=None, fixed=None, targets=None, outputs=None, gu
         if not np.all(np.isfinite(sol)):
             continue
         res = float(np.abs(np.array(g(sol))).max()) if n_eq else 0.0
+        # relative acceptance: Newton's floor is rounding of the terms, ~ eps |z|
+        bound = tol * max(1.0, float(np.abs(sol).max(initial=0.0)),
+                          float(np.abs(base).max(initial=0.0)))
         if best is None or res < best[1]:
-            best = (sol, res)
-        if res < tol:
+            best = (sol, res, bound)
+        if res < bound:
             break
-    if best is None or best[1] >= tol:
+    if best is None or best[1] >= best[2]:
         what = ", ".join([f"d{n}/dt = {targets.get(n, 0.0):g}" for n in residuals]
                          + [f"{n} = {c:g}" for n, c in outputs.items()])
         got = "" if best is None else f" (best residual {best[1]:.3g})"
