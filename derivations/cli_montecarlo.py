@@ -6,7 +6,11 @@ The scenarios are the ``SWEEPS`` registries of the ``derivations/sweep_*.py`` mo
 NAME=LO:HI`` draws that parameter uniformly in [LO, HI] (replacing the scenario's default range),
 ``--set NAME=VALUE`` holds it at VALUE. ``--scheduler tcp://host:port`` runs the chunks on an
 existing Dask scheduler, ``--workers K`` on a LocalCluster of K processes, neither in this
-process (OpenMP). ``--grid NAME=V1,V2,...`` sweeps NAME over those values (every combination
+process (OpenMP). A lost scheduler or lost workers stop the run with one line saying what was
+lost and how many runs had finished; with ``--out FILE.csv`` the finished runs are written to
+``FILE.partial.csv`` (atomically; the others marked "not run"). Before any run, the stored
+results are checked against the memory budget and the estimated time against the time limit
+(:func:`gnc_sym.io.check_work`; ``--force-large`` lifts the time limit only). ``--grid NAME=V1,V2,...`` sweeps NAME over those values (every combination
 of the grid parameters, ``--runs`` runs at each point). Same seed, same per-run numbers,
 whatever the backend and the chunking.
 """
@@ -52,8 +56,12 @@ def _add_arguments(p):
     p.add_argument("--chunk", type=int, metavar="C", help="runs per task (default: tasks of ~1 s, "
                    "at least 4 per worker, at most 1000 runs); does not change the results")
     p.add_argument("--steps", type=int, metavar="N", help="steps per run (default: the scenario's)")
-    p.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                   help="seconds to reach the scheduler and see a worker (default 5)")
+    p.add_argument("--timeout", default="5", metavar="S",
+                   help="seconds to reach the scheduler and see a worker (default 5, at most "
+                        "3600)")
+    p.add_argument("--force-large", action="store_true",
+                   help="run even when the estimated time exceeds the limit (never the memory "
+                        "limit)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--out", metavar="FILE.csv", help="one row per run: parameters and metrics")
     p.add_argument("--force", action="store_true", help="overwrite --out")
@@ -67,11 +75,92 @@ def _positive_int(name, value):
         raise ParameterError(name, "must be an integer >= 1", value)
 
 
+#: Largest --timeout (s): beyond an hour a missing scheduler is not worth waiting for.
+TIMEOUT_MAX_S = 3600.0
+#: Memory one Dask worker process takes (CasADi, numpy, the compiled artefact), for the check of
+#: --workers against the memory budget.
+WORKER_BYTES = 250 * 2 ** 20
+#: Bytes kept per run: each stored column (parameters, metrics, final states) as a double, in
+#: the result arrays and once more while the per-run table or the statistics are made.
+_COPIES = 2
+
+
+def _timeout(text):
+    """``--timeout`` as a finite number of seconds in (0, TIMEOUT_MAX_S]."""
+    import math
+
+    from gnc_sym.errors import ParameterError
+
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise ParameterError("timeout", "must be a number of seconds", text) from None
+    if not (math.isfinite(v) and 0 < v <= TIMEOUT_MAX_S):
+        raise ParameterError("timeout", f"must be a finite number of seconds in (0, "
+                                        f"{TIMEOUT_MAX_S:g}]", text)
+    return v
+
+
+def _check_workers(workers):
+    """``--workers``: at most 4 processes per core, and their memory within the budget."""
+    import os
+
+    from gnc_sym.errors import ParameterError
+    from gnc_sym.io import check_work
+
+    if workers is None:
+        return
+    cap = 4 * (os.cpu_count() or 1)
+    if workers > cap:
+        raise ParameterError("workers", f"must be <= {cap} on this machine (4 worker processes "
+                                        f"per core; it has {os.cpu_count() or 1})", workers)
+    check_work("workers", f"{workers} worker processes", nbytes=workers * WORKER_BYTES)
+
+
+def check_size(problem, plan, total, workers, force_large=False):
+    """Refuse a sweep whose stored results exceed the memory budget, or whose estimated time
+    (runs x :func:`gnc_sym.sweep.run_cost_s` / workers) exceeds the time limit unless
+    ``force_large`` (:func:`gnc_sym.io.check_work`); before any run, with both figures."""
+    from gnc_sym import sweep
+    from gnc_sym.io import check_work
+
+    cols = len(plan.columns) + len(problem.metric_names) + len(problem.names_of_states)
+    nbytes = float(total) * cols * 8 * _COPIES
+    seconds = float(total) * sweep.run_cost_s(problem) / max(1, workers)
+    what = (f"{total:.3g} runs x {problem.N} steps ({cols} stored values per run, {workers} "
+            "worker(s))")
+    name = "runs" if not plan.grid else "runs, grid"
+    check_work(name, what, nbytes=nbytes)
+    check_work(f"{name}, steps", what, seconds=seconds, force_large=force_large)
+
+
+def partial_path(out):
+    """Where the finished runs of a stopped sweep go: ``FILE.partial.csv`` beside ``--out``
+    (never ``--out`` itself, which would then look complete)."""
+    from pathlib import Path
+
+    p = Path(out)
+    return p.with_name(p.stem + ".partial" + (p.suffix or ".csv"))
+
+
+def _save_partial(e, args):
+    """Write the finished runs of a stopped sweep (only when --out asked for a table),
+    atomically, marked partial by name and by the "not run" failures; the sentence to add."""
+    if args.out is None or e.partial is None or e.done == 0:
+        return ""
+    path = partial_path(args.out)
+    try:
+        e.partial.to_csv(path, force=args.force)
+    except Exception as w:                                # noqa: BLE001 - report, don't mask
+        return f" (the partial table could not be written: {w})"
+    return f"; the {e.done} finished runs are in {path} (partial)"
+
+
 def _run(args):
     import os
 
     from gnc_sym import progress, sweep
-    from gnc_sym.errors import ParameterError
+    from gnc_sym.errors import GncError, ParameterError
     from gnc_sym.io import refuse_existing_file, to_jsonable
 
     if args.quiet:
@@ -83,8 +172,8 @@ def _run(args):
     _positive_int("steps", args.steps)
     if args.seed < 0:
         raise ParameterError("seed", "must be an integer >= 0", args.seed)
-    if not args.timeout > 0:
-        raise ParameterError("timeout", "must be > 0", args.timeout)
+    args.timeout = _timeout(args.timeout)
+    _check_workers(args.workers)
     registry = sweeps()
     if args.scenario not in registry:
         raise ParameterError("scenario", f"must be one of {', '.join(sorted(registry))}",
@@ -105,20 +194,33 @@ def _run(args):
     for item in args.grid:
         name, _, text = item.partition("=")
         name = name.strip()
+        if not _ or not name:
+            raise ParameterError(item, "--grid needs NAME=V1,V2,... (numbers)")
+        items = text.split(",")
+        if any(not v.strip() for v in items):
+            raise ParameterError(name, "--grid has an empty value (write NAME=V1,V2,...)", text)
         try:
-            grid[name] = [float(v) for v in text.split(",") if v.strip()]
+            grid[name] = [float(v) for v in items]
         except ValueError:
             raise ParameterError(name, "--grid needs NAME=V1,V2,... (numbers)", text) from None
-        if not _ or not grid[name]:
+        if not grid[name]:
             raise ParameterError(item, "--grid needs NAME=V1,V2,... (numbers)")
     problem = registry[args.scenario](steps=args.steps)
-    sweep.make_plan(problem, args.runs, args.seed, vary, grid)    # names, ranges, domains
+    plan, total = sweep.make_plan(problem, args.runs, args.seed, vary, grid)  # names, ranges
+    local_workers = args.workers or (os.cpu_count() or 1)
+    if args.scheduler is None:
+        check_size(problem, plan, total, local_workers, args.force_large)
 
-    with conn as (client, backend, n_workers):
-        res = sweep.sweep(problem, args.runs, seed=args.seed, vary=vary, grid=grid,
-                          client=client,
-                          chunk=args.chunk, backend=backend, workers=n_workers,
-                          desc=f"montecarlo {args.scenario}")
+    try:
+        with conn as (client, backend, n_workers):
+            if args.scheduler is not None:
+                check_size(problem, plan, total, n_workers, args.force_large)
+            res = sweep.sweep(problem, args.runs, seed=args.seed, vary=vary, grid=grid,
+                              client=client,
+                              chunk=args.chunk, backend=backend, workers=n_workers,
+                              desc=f"montecarlo {args.scenario}")
+    except sweep.DistributedFailure as e:
+        raise GncError(str(e) + _save_partial(e, args)) from None
     if args.out is not None:
         res.to_csv(args.out, force=args.force)
     summary = res.summary()

@@ -783,6 +783,38 @@ def _need_distributed(what):
     return distributed
 
 
+def supported_schemes() -> dict:
+    """Scheduler address schemes this install can use: {scheme: None} for the usable ones,
+    and the reason for those distributed knows but that cannot be used here."""
+    import importlib.util
+
+    out = {"tcp": None}
+    out["ucx"] = None if importlib.util.find_spec("ucp") or importlib.util.find_spec(
+        "distributed_ucxx") else "needs ucx-py (UCX), which is not installed"
+    out["tls"] = ("needs TLS certificates (distributed.Security), which gnc-sym does not "
+                  "configure; use tcp:// (e.g. through an SSH tunnel)")
+    out["inproc"] = "is in-process only; give a tcp:// address of a running scheduler"
+    out["ws"] = out["wss"] = "is not supported by gnc-sym; use tcp://"
+    return out
+
+
+def _check_scheme(addr):
+    scheme = addr.split("://", 1)[0].lower() if "://" in addr else "tcp"
+    schemes = supported_schemes()
+    usable = ", ".join(f"{k}://" for k, why in schemes.items() if why is None)
+    if scheme not in schemes:
+        raise ParameterError("scheduler", f"unknown address scheme '{scheme}://' (usable here: "
+                                          f"{usable})", addr)
+    if schemes[scheme] is not None:
+        raise ParameterError("scheduler", f"'{scheme}://' {schemes[scheme]} (usable here: "
+                                          f"{usable})", addr)
+
+
+_DASK_LOGGERS = ("distributed", "distributed.client", "distributed.scheduler",
+                 "distributed.worker", "distributed.nanny", "distributed.core",
+                 "distributed.comm", "distributed.batched", "tornado", "asyncio")
+
+
 class connect:
     """Context manager giving ``(client, backend, workers)`` for a sweep.
 
@@ -798,15 +830,29 @@ class connect:
         if workers is not None and (isinstance(workers, bool) or int(workers) != workers
                                     or workers < 1):
             raise ParameterError("workers", "must be an integer >= 1", workers)
-        self.scheduler, self.workers, self.timeout = scheduler, workers, float(timeout)
+        try:
+            timeout = float(timeout)
+        except (TypeError, ValueError):
+            raise ParameterError("timeout", "must be a number of seconds", timeout) from None
+        if not (math.isfinite(timeout) and timeout > 0):
+            raise ParameterError("timeout", "must be a finite number of seconds > 0", timeout)
+        self.scheduler, self.workers, self.timeout = scheduler, workers, timeout
         self.client = self.cluster = None
         if scheduler is not None or workers is not None:
             _need_distributed("--scheduler" if scheduler is not None else "--workers")
+        if scheduler is not None:
+            _check_scheme(str(scheduler))
 
     def __enter__(self):
         if self.scheduler is None and self.workers is None:
             return None, "local", 1
         import logging
+
+        # a lost worker or scheduler is reported in one line (DistributedFailure); Dask's own
+        # ERROR lines and tracebacks about it would otherwise follow a run that recovered
+        self._levels = {n: logging.getLogger(n).level for n in _DASK_LOGGERS}
+        for n in _DASK_LOGGERS:
+            logging.getLogger(n).setLevel(logging.CRITICAL)
 
         from distributed import Client, LocalCluster
 
@@ -831,7 +877,7 @@ class connect:
         try:
             self.cluster = LocalCluster(n_workers=int(self.workers), threads_per_worker=1,
                                         processes=True, dashboard_address=None,
-                                        silence_logs=logging.ERROR)
+                                        silence_logs=logging.CRITICAL)
         except (OSError, RuntimeError, TimeoutError) as e:
             raise GncError(f"could not start a Dask LocalCluster of {self.workers} worker "
                            f"processes: {e}") from None
@@ -839,28 +885,137 @@ class connect:
         return self.client, "dask-local", int(self.workers)
 
     def __exit__(self, *exc):
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        import contextlib
+        import logging
+
+        with contextlib.suppress(Exception):   # a lost scheduler: closing may fail too
+            if self.client is not None:
+                self.client.close(timeout=self.timeout)
+        with contextlib.suppress(Exception):
+            if self.cluster is not None:
+                self.cluster.close(timeout=self.timeout)
+        for n, lvl in getattr(self, "_levels", {}).items():
+            logging.getLogger(n).setLevel(lvl)
         return False
 
 
+class DistributedFailure(GncError):
+    """Dask lost the scheduler or workers during a sweep (one line: what was lost and how many
+    runs had finished). ``partial`` is then the :class:`SweepResult` of the finished runs (the
+    others are failures "not run: ..."), set by :func:`sweep`; None before."""
+
+    def __init__(self, what, done, total):
+        self.what, self.done, self.total = what, int(done), int(total)
+        self.partial = None
+        super().__init__(f"the distributed sweep stopped: {what}; {self.done} of {self.total} "
+                         "runs had finished")
+
+
+#: Seconds to wait for the artefact and the plan to reach every worker (a worker killed during
+#: the replication would otherwise keep the scatter waiting for ever).
+SCATTER_TIMEOUT_S = 120.0
+
+
+def _n_workers(client):
+    """Workers the scheduler knows now (a call to the scheduler, not the client's cache)."""
+    return len(client.nthreads())
+
+
+def _lost(client, exc):
+    """What a Dask exception during a sweep says was lost, or None for a genuine chunk error."""
+    from distributed import CancelledError
+
+    try:
+        from distributed.scheduler import KilledWorker
+    except ImportError:                                   # pragma: no cover
+        KilledWorker = ()
+    try:
+        from distributed.comm.core import CommClosedError
+    except ImportError:                                   # pragma: no cover
+        CommClosedError = OSError
+    text = str(exc)
+    if getattr(client, "status", "running") != "running" or "scheduler-connection-lost" in text:
+        return "the connection to the Dask scheduler was lost"
+    if isinstance(exc, (CancelledError, KilledWorker, CommClosedError, KeyError, OSError,
+                        TimeoutError)):
+        try:
+            n = _n_workers(client)
+            left = f"{n} worker(s) left"
+        except Exception:                                 # noqa: BLE001 - scheduler gone too
+            return "the connection to the Dask scheduler was lost"
+        what = ("a worker died while running a chunk" if isinstance(exc, KilledWorker)
+                else "Dask worker(s) were lost")
+        return f"{what} ({left})"
+    return None
+
+
+#: Poll interval of a sweep's Dask loop (s), and how long it waits with no worker at all
+#: before it stops (tasks of a cluster without workers would otherwise wait for ever).
+POLL_S = 0.05
+NO_WORKER_S = 30.0
+
+
+def _cancel(client, futures):
+    try:
+        client.cancel(futures, force=True)
+    except Exception:                                     # noqa: BLE001 - scheduler gone
+        pass
+
+
 def _gather_dask(client, art, plan, chunks, on_chunk):
+    """Run ``chunks`` as Dask tasks, calling ``on_chunk(result)`` as each one finishes.
+
+    A lost scheduler or lost workers (cancelled futures, a killed worker, a closed connection, a
+    replication that does not finish within :data:`SCATTER_TIMEOUT_S`) raise
+    :class:`DistributedFailure` naming what was lost and the runs finished; every task still
+    queued is cancelled. A chunk's own error, and Ctrl-C, propagate unchanged.
+    """
     from distributed import as_completed
 
+    total = sum(c for _s, c in chunks)
+    done = [0]
     # one copy per worker; a fresh key per sweep (hash=False): a key derived from the content
     # would be shared with the previous sweep's scatter, whose release may arrive after this
     # one and delete it ("lost dependencies"). The worker recognises the artefact by its digest.
-    art_f = client.scatter(art, broadcast=True, hash=False)
-    plan_f = client.scatter(plan, broadcast=True, hash=False)
+    try:
+        art_f = client.scatter(art, broadcast=True, hash=False, timeout=SCATTER_TIMEOUT_S)
+        plan_f = client.scatter(plan, broadcast=True, hash=False, timeout=SCATTER_TIMEOUT_S)
+    except Exception as e:                                # noqa: BLE001 - classified below
+        what = _lost(client, e)
+        if what is None and not isinstance(e, TimeoutError):
+            raise
+        raise DistributedFailure(what or "the compiled loop could not be sent to every worker "
+                                 f"within {SCATTER_TIMEOUT_S:g} s", 0, total) from None
     futures = [client.submit(run_chunk, art_f, plan_f, s, c, pure=False) for s, c in chunks]
     try:
-        for fut in as_completed(futures):
-            on_chunk(fut.result())
-    except BaseException:  # Ctrl-C or a failed chunk: stop every task still queued or running
-        client.cancel(futures, force=True)
+        ac = as_completed(futures)
+        alone_since, checked = None, time.monotonic()
+        while not ac.is_empty():
+            batch = ac.next_batch(block=False)
+            if not batch:   # nothing finished: is anybody left to run the rest?
+                time.sleep(POLL_S)
+                if time.monotonic() - checked < 1.0:
+                    continue
+                checked = time.monotonic()
+                n = _n_workers(client)
+                alone_since = None if n else (alone_since or time.monotonic())
+                if alone_since is not None and time.monotonic() - alone_since > NO_WORKER_S:
+                    raise DistributedFailure(f"every Dask worker was lost (none joined within "
+                                             f"{NO_WORKER_S:g} s)", done[0], total)
+                continue
+            for fut in batch:
+                res = fut.result()
+                on_chunk(res)
+                done[0] += len(res[2])
+    except DistributedFailure:
+        _cancel(client, futures)
         raise
+    except BaseException as e:  # Ctrl-C or a failed chunk: stop every task still queued or running
+        _cancel(client, futures)
+        what = _lost(client, e) if isinstance(e, Exception) else None
+        if what is None:
+            raise
+        raise DistributedFailure(what, done[0], total) from None
 
 
 # --------------------------------------------------------------------------------------------
@@ -982,8 +1137,10 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
                       codegen.CodegenFallbackWarning, stacklevel=2)
 
     n_cols = len(plan.columns)
-    P = np.empty((total, n_cols))
-    Mx = np.empty((total, len(problem.metric_names)))
+    P = np.full((total, n_cols), np.nan)
+    Mx = np.full((total, len(problem.metric_names)), np.nan)
+    got = np.zeros(total, dtype=bool)
+    failure = None
     failures: dict = {}
     done = [0]
     busy = [0.0, 0.0]
@@ -997,6 +1154,7 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
             c = len(m)
             P[s:s + c] = p
             Mx[s:s + c] = m
+            got[s:s + c] = True
             failures.update(bad)
             for r in np.flatnonzero(flags):
                 failures.setdefault(int(s + r), f"evaluation failed (code {int(flags[r])})")
@@ -1007,7 +1165,12 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
 
         t1 = time.perf_counter()
         if client is not None:
-            _gather_dask(client, art, plan, chunks, collect)
+            try:
+                _gather_dask(client, art, plan, chunks, collect)
+            except DistributedFailure as e:   # the finished runs become its partial result
+                failure = e
+                for j in np.flatnonzero(~got):
+                    failures[int(j)] = f"not run ({e.what})"
         else:
             for s, c in chunks:
                 collect(_run_chunk_vm(problem, plan, s, c) if vm else run_chunk(art, plan, s, c))
@@ -1022,7 +1185,7 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
     if worst not in names:
         raise ParameterError("worst", f"must be a metric ({', '.join(names)})", worst)
     cols = [plan.names[i] for i in plan.columns]
-    return SweepResult(name=problem.name, runs=total, seed=plan.seed,
+    res = SweepResult(name=problem.name, runs=total, seed=plan.seed,
                        params={n: P[:, k].copy() for k, n in enumerate(cols)},
                        metrics={n: Mx[:, k].copy() for k, n in enumerate(names)},
                        failures=dict(sorted(failures.items())), worst_metric=worst,
@@ -1031,3 +1194,7 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
                        workers=int(n_workers), chunk=chunk, wall_time_s=wall,
                        compile_s=compile_s, digest=art.digest if art else "",
                        task_s=busy[0], task_cpu_s=busy[1])
+    if failure is not None:
+        failure.partial = res
+        raise failure
+    return res

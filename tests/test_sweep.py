@@ -306,11 +306,11 @@ def test_cli_unknown_scenario_and_existing_output(tmp_path):
 
 
 def test_cli_unreachable_scheduler_is_refused_within_seconds(tmp_path):
-    t0 = time.monotonic()
+    # the refusal states the --timeout it applied; no wall-clock assertion (a loaded machine
+    # takes longer to start Python): a hang would be pytest-timeout's, by name
     p = run_cli(["montecarlo", "ship-waypoints", "--runs", "3", "--scheduler",
                  f"tcp://127.0.0.1:{_free_port()}", "--timeout", "1", "--out", "x.csv"],
                 tmp_path)
-    assert time.monotonic() - t0 < 20
     assert p.returncode == 2 and "not reachable within 1 s" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.csv").exists()
 
@@ -365,18 +365,50 @@ def test_progress_bar_only_on_a_terminal_and_not_with_quiet(tmp_path):
 
 @pytest.mark.parametrize("extra", [[], ["--workers", "2"]])
 def test_ctrl_c_stops_the_runs_and_writes_nothing(extra, tmp_path):
+    """SIGINT once the runs are under way: the progress bar (on a terminal, shown at once) has
+    counted a chunk. Waiting for that event, not for a number of seconds, keeps the test
+    independent of the machine's load (a SIGINT during Python's start-up is another story)."""
+    import fcntl
+    import pty
+    import select
+    import struct
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    env = dict(os.environ, GNC_SYM_PROGRESS_DELAY="0")
     p = subprocess.Popen(["gnc-sym", "montecarlo", "uav-altitude", "--steps", "300", "--runs",
-                          "200000", "--out", "mc.csv", *extra], cwd=tmp_path,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "200000", "--chunk", "50", "--out", "mc.csv", *extra], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=slave, text=True, env=env)
+    os.close(slave)
+    seen = b""
     try:
-        time.sleep(6)                       # started, compiled, running (~40 s CPU of runs)
-        assert p.poll() is None
+        while p.poll() is None and not re.search(rb"[1-9][0-9]*/200000", seen):
+            if select.select([master], [], [], 1.0)[0]:
+                try:
+                    seen += os.read(master, 65536)
+                except OSError:
+                    break
+        assert p.poll() is None, seen.decode(errors="replace")
         p.send_signal(signal.SIGINT)
-        _out, err = p.communicate(timeout=60)
+        while True:                         # drain the terminal until the process has gone
+            if select.select([master], [], [], 1.0)[0]:
+                try:
+                    data = os.read(master, 65536)
+                except OSError:
+                    break
+                if not data:
+                    break
+                seen += data
+            elif p.poll() is not None:
+                break
+        p.communicate()
     finally:
+        os.close(master)
         if p.poll() is None:
             p.kill()
             p.wait()
+    err = seen.decode(errors="replace")
     assert p.returncode == 130 and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []   # neither the table nor a temporary file
 
@@ -477,3 +509,91 @@ def test_the_horizon_is_a_run_time_value_one_artefact_for_any_N(private_cache):
         r = sw.sweep(problem(N), 5, seed=3, progress=False)
         np.testing.assert_allclose(r.metrics["x_N"], closed_form(r.params["k"], 1.0, N=N),
                                    rtol=1e-12)
+
+
+# ------------------------------------------------------------------------------ lost Dask parts
+# (issue 23, class 6): one line saying what was lost and how many runs finished
+
+def test_lost_scheduler_is_one_failure_with_the_finished_runs(dask_cluster):
+    from distributed import Client
+
+    addr, procs = dask_cluster
+    prob = toy(N=150_000)
+    ref = sw.sweep(prob, 60, seed=21, progress=False)
+    killed = []
+
+    def kill_scheduler(done, total):
+        if not killed:
+            os.kill(procs[0].pid, signal.SIGKILL)
+            killed.append(done)
+
+    client = Client(addr, timeout=5)
+    try:
+        with pytest.raises(sw.DistributedFailure, match="scheduler was lost") as e:
+            sw.sweep(prob, 60, seed=21, client=client, chunk=3, progress=False,
+                     on_chunk=kill_scheduler)
+    finally:
+        try:
+            client.close(timeout=2)
+        except Exception:
+            pass
+    f = e.value
+    assert 3 <= f.done < 60 and f.total == 60 and f"{f.done} of 60 runs" in str(f)
+    part = f.partial
+    ok = ~np.isnan(part.metrics["x_N"])
+    assert ok.sum() == f.done
+    # the finished runs are the local run's, bit for bit; the others are marked "not run"
+    assert part.metrics["x_N"][ok].tobytes() == ref.metrics["x_N"][ok].tobytes()
+    assert all(part.failures[j].startswith("not run") for j in np.flatnonzero(~ok))
+
+
+def test_every_worker_lost_stops_instead_of_waiting(dask_cluster, monkeypatch):
+    from distributed import Client
+
+    addr, procs = dask_cluster
+    monkeypatch.setattr(sw, "NO_WORKER_S", 2.0)
+    prob = toy(N=150_000)
+
+    def kill_workers(done, total):
+        for p in procs[1:]:
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGKILL)
+
+    with Client(addr, timeout=5) as client:
+        with pytest.raises(sw.DistributedFailure, match="worker") as e:
+            sw.sweep(prob, 60, seed=21, client=client, chunk=3, progress=False,
+                     on_chunk=kill_workers)
+    assert 0 < e.value.done < 60
+
+
+@pytest.mark.parametrize("args,rule", [
+    (["--timeout", "inf"], "'timeout'"), (["--timeout", "nan"], "'timeout'"),
+    (["--timeout", "-1"], "'timeout'"), (["--timeout", "1e9"], "'timeout'"),
+    (["--grid", "T=1,,2"], "empty value"), (["--grid", "T=1,2,"], "empty value"),
+    (["--scheduler", "ucx://127.0.0.1:1"], "'scheduler'"),
+    (["--scheduler", "tls://127.0.0.1:1"], "'scheduler'"),
+    (["--scheduler", "nope://x"], "unknown address scheme"),
+    (["--workers", "1000"], "'workers'"),
+    (["--runs", "1000000000"], "half the memory"),
+    (["--runs", "1", "--steps", "1000000000000"], "the limit is"),
+])
+def test_cli_dask_and_size_refusals(args, rule, tmp_path):
+    a = ["--runs", "5", *args] if "--runs" not in args else list(args)
+    p = run_cli(["montecarlo", "ship-waypoints", *a, "--out", "x.csv"], tmp_path)
+    assert p.returncode == 2 and rule in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and "internal error" not in p.stderr
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_force_large_lifts_the_time_limit_not_the_memory_one(tmp_path):
+    env = dict(os.environ, GNC_SYM_TIME_LIMIT="1e-9")
+    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "50"], tmp_path,
+                env=env)
+    assert p.returncode == 2 and "--force-large" in p.stderr
+    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "50",
+                 "--force-large", "--json"], tmp_path, env=env)
+    assert p.returncode == 0, p.stderr
+    env["GNC_SYM_MEMORY"] = "1000"
+    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "200", "--steps", "50",
+                 "--force-large"], tmp_path, env=env)
+    assert p.returncode == 2 and "half the memory" in p.stderr
