@@ -41,7 +41,7 @@ import sympy
 from gnc_sym import simulate as sim
 from gnc_sym.errors import GncError, ParameterError
 from gnc_sym.guidance import WaypointManager, path_errors
-from gnc_sym.io import Result, resolve_params
+from gnc_sym.io import Result, check_ranges, resolve_params
 from gnc_sym.model import interconnect
 from gnc_sym.models import mariner as mariner_model
 from gnc_sym.models import ship
@@ -90,6 +90,24 @@ MISSION_PARAMS = {
 #: Mission waypoints in ship lengths (N, E): legs of 15-20 L, a starboard and two port turns.
 MISSION_WAYPOINTS_L = ((0.0, 0.0), (20.0, 0.0), (20.0, 15.0), (35.0, 15.0), (35.0, 0.0))
 
+#: Physical ranges of the vessel's parameters and of the commands' own numbers
+#: {name: (lo, hi, unit, why)}, checked (|v| in [lo, hi]) before any computation
+#: (:func:`gnc_sym.io.check_ranges`); outside them the derivation breaks down numerically
+#: (U0 = 1e-300 makes the linearisation singular) or the run's size explodes (h = 1e-6).
+RANGES = {
+    "U0": (0.5, 15.0, "m/s", "a cargo ship's speed through the water"),
+    "L": (20.0, 400.0, "m", "a ship's length between perpendiculars"),
+    "m": (1e-4, 1.0, "", "the Mariner's non-dimensional mass m' (about 0.0080)"),
+    "Iz": (1e-5, 1.0, "", "the Mariner's non-dimensional yaw inertia Iz' (about 0.00039)"),
+    "h": (1e-2, 1.0, "s", "RK4 step of the manoeuvring model (servo time constant ~1 s)"),
+    "sample": (5e-2, 60.0, "s", "sampling interval of a zig-zag trial's record"),
+    "reversals": (2.0, 20.0, "", "rudder reversals of a zig-zag trial"),
+}
+#: Longest time the rudder may take to reach the commanded angle in a manoeuvre (s): IMO
+#: A.601 asks 35 deg to 30 deg the other side in 28 s; a rudder that takes minutes turns the
+#: ship by its asymmetry, not by the manoeuvre.
+RUDDER_REACH_MAX_S = 120.0
+
 _CHUNK = 2000           # RK4 steps per call of the compiled run (one library for every run)
 _T_MAX = 20000.0        # longest manoeuvre leg simulated (s)
 _NO_CURRENT = ("V_c", "beta_c")
@@ -108,7 +126,7 @@ def _model():
     return mariner_model.mariner()
 
 
-def split_params(params, spec, allow_model=True, exclude=()):
+def split_params(params, spec, allow_model=True, exclude=(), why_excluded=None):
     """Split ``params`` into the command's own (``spec``, checked) and the model's parameters.
 
     A name known to neither, or a model parameter in ``exclude``, raises :class:`ParameterError`
@@ -129,12 +147,14 @@ def split_params(params, spec, allow_model=True, exclude=()):
         else:
             known = list(spec) + ([n for n in model.param_names if n not in exclude]
                                   if allow_model else [])
-            rule = (f"not available here ({', '.join(exclude)}: the manoeuvres are run in calm "
-                    "water)" if k in exclude else f"unknown parameter (known: {', '.join(known)})")
+            why = why_excluded or "the manoeuvres are run in calm water"
+            rule = (f"not available here ({', '.join(exclude)}: {why})" if k in exclude
+                    else f"unknown parameter (known: {', '.join(known)})")
             raise ParameterError(k, rule)
     spec_set = {k: s for k, s in spec.items() if s[0] is not None or k in own}
     out = resolve_params(spec_set, own)
     out.update({k: None for k in spec if k not in out})
+    check_ranges({**mp, **{k: v for k, v in out.items() if v is not None}}, RANGES)
     return out, mp
 
 
@@ -147,6 +167,16 @@ def _check_rudder(rudder_deg, mp):
     if not 0 < rudder_deg <= dmax * (1 + 1e-12):
         raise ParameterError("rudder_deg", f"must be in (0, {dmax:g}] deg (the rudder limit)",
                              rudder_deg)
+    # the rudder must reach the command: rate-limited travel plus ~4 servo time constants
+    rate = mp.get("delta_dot_max", _model().var("delta_dot_max").default)
+    tau = mp.get("T_delta", _model().var("T_delta").default)
+    reach = math.radians(rudder_deg) / rate + 4.0 * tau
+    if not reach <= RUDDER_REACH_MAX_S:
+        raise ParameterError("delta_dot_max, T_delta",
+                             f"the rudder would need about {reach:.3g} s to reach "
+                             f"{rudder_deg:g} deg (rudder_deg/delta_dot_max + 4 T_delta); a "
+                             f"manoeuvre needs it within {RUDDER_REACH_MAX_S:g} s, else the turn "
+                             "is the hull's asymmetry, not the rudder's")
 
 
 def check_params(kind, params=None):
@@ -158,7 +188,9 @@ def check_params(kind, params=None):
     :class:`ParameterError` naming the parameter.
     """
     if kind == "nomoto":
-        return split_params(params, {})
+        return split_params(params, {}, exclude=_NO_CURRENT,
+                            why_excluded="a current has no place in the Nomoto derivation, "
+                                         "a linearisation in calm water")
     if kind == "turning-circle":
         own, mp = split_params(params, {k: MANOEUVRE_PARAMS[k] for k in ("rudder_deg", "h")},
                                exclude=_NO_CURRENT)

@@ -173,6 +173,52 @@ def check_steps(steps, bytes_per_step, max_steps=None, why=None, name="steps"):
     return steps
 
 
+#: Default limit of the estimated wall time of one command (s); ``$GNC_SYM_TIME_LIMIT`` overrides
+#: it, an explicit ``--force-large`` (``force_large=True``) lifts it. The memory limit is never
+#: lifted.
+TIME_LIMIT_S = 600.0
+
+
+def time_limit() -> float:
+    """Seconds a command may be estimated to take (:data:`TIME_LIMIT_S` or
+    ``$GNC_SYM_TIME_LIMIT``)."""
+    env = os.environ.get("GNC_SYM_TIME_LIMIT", "").strip()
+    try:
+        v = float(env) if env else TIME_LIMIT_S
+    except ValueError:
+        v = TIME_LIMIT_S
+    return v if v > 0 and math.isfinite(v) else TIME_LIMIT_S
+
+
+def check_work(name, what, nbytes=0.0, seconds=0.0, force_large=False):
+    """Refuse work whose memory or estimated time is beyond the limits, before it starts.
+
+    ``nbytes``: memory the work needs (bound :func:`memory_budget`, never lifted); ``seconds``:
+    its estimated wall time (bound :func:`time_limit`, lifted by ``force_large``). ``what``
+    describes the work (e.g. "1e9 runs x 20 stored values"). Raises :class:`ParameterError`
+    naming ``name`` with the estimate and the limit, e.g. ``parameter 'runs': 1e+09 runs x 5
+    values need about 37.3 GiB; the limit is half the memory, 11.8 GiB``. Returns None.
+    """
+    budget = memory_budget()
+    if not nbytes <= budget:
+        raise ParameterError(name, f"{what} need about {_size(nbytes)}; the limit is half the "
+                                   f"memory, {_size(budget)} ($GNC_SYM_MEMORY)")
+    lim = time_limit()
+    if not force_large and not seconds <= lim:
+        raise ParameterError(name, f"{what} would take about {_duration(seconds)}; the limit is "
+                                   f"{_duration(lim)} (--force-large / force_large=True lifts it; "
+                                   "$GNC_SYM_TIME_LIMIT)")
+
+
+def _duration(s) -> str:
+    if not math.isfinite(s):
+        return "forever"
+    for unit, k in (("days", 86400), ("h", 3600), ("min", 60)):
+        if s >= 2 * k:
+            return f"{s / k:.3g} {unit}"
+    return f"{s:.3g} s"
+
+
 def _size(n) -> str:
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
         if n < 1024 or unit == "PiB":
