@@ -31,7 +31,7 @@ import casadi as ca
 from gnc_sym.errors import ParameterError
 from gnc_sym.fmu import FmuSystem, Parameter, Rule, Signal
 from gnc_sym.guidance import WaypointManager
-from gnc_sym.io import resolve_params
+from gnc_sym.io import check_ranges, resolve_params
 
 __all__ = ["TARGETS", "pd_gains_expr", "ship_waypoints", "ship_autopilot", "uav_altitude",
            "build", "export_autopilot_struct", "CODEGEN"]
@@ -63,6 +63,20 @@ def _design_params(spec, names, P):
     return syms, plist
 
 
+def _range_rules(S, ranges):
+    """The scenario's physical ranges (``RANGES``, as ``simulate`` checks them) as FMU rules
+    on the parameter symbols ``S``: lo <= |p| <= hi, checked by the FMU itself at
+    fmi2EnterInitializationMode and whenever a tunable parameter is set."""
+    out = []
+    for n, (lo, hi, unit, why) in ranges.items():
+        if n in S:
+            a = ca.fabs(S[n])
+            out.append(Rule(n, ca.fmin(a - lo * (1 - 1e-12), hi * (1 + 1e-12) - a),
+                            f"must satisfy {lo:g} <= |{n}| <= {hi:g}{' ' + unit if unit else ''} "
+                            f"({why})"))
+    return out
+
+
 def _zeta_rule(S):
     wn = pd_gains_expr(S["T"], S["K"], S["zeta"], S["omega_b"])[0]
     return Rule("zeta", 2 * S["zeta"] * wn * S["T"] - 1,
@@ -78,7 +92,7 @@ def ship_waypoints(params=None):
     from gnc_sym.derivations import ship_scenarios as sc
     from gnc_sym.models import ship
 
-    P = resolve_params(sc.PARAMS, params)
+    P = check_ranges(resolve_params(sc.PARAMS, params), sc.RANGES)   # as simulate refuses
     wpm = WaypointManager(sc.WAYPOINTS, P["R"], cyclic=True, name="R")  # checks R on the path
     model = ship.path_following()
     N, E, psi, r = (model.sym(n) for n in ("N", "E", "psi", "r"))
@@ -105,7 +119,7 @@ def ship_waypoints(params=None):
     xd = [(wp, Signal("waypoint", "", "index of the active waypoint (0-3), cyclic", 1.0)),
           (delta, Signal("delta", "rad", "rudder angle held over the step (LOS + PD)", 0.0))]
     rules = [Rule("R", legs - S["R"], f"must be shorter than every leg (the shortest is {legs:g} m)"),
-             _zeta_rule(S)]
+             _zeta_rule(S), *_range_rules(S, sc.RANGES)]
     return FmuSystem("ship_waypoints", xc, xd, [], plist, xdot, sample=ca.vertcat(wp_plus, delta_c),
                      h=P["h"], step_name="h", rules=rules, stop_time=sc.DEFAULT_STEPS * P["h"],
                      description="ship-waypoints: Nomoto ship, LOS guidance, PD autopilot, "
@@ -122,7 +136,7 @@ def ship_autopilot(params=None):
 
     names = ["T", "K", "zeta", "omega_b", "Delta", "delta_max_deg"]
     spec = {n: sc.PARAMS[n] for n in names + ["h"]}
-    P = resolve_params(spec, params)
+    P = check_ranges(resolve_params(spec, params), sc.RANGES)
     S, plist = _design_params(spec, names, P)
     units = {"N": "m", "E": "m", "psi": "rad", "r": "rad/s", "N_k": "m", "E_k": "m",
              "N_k1": "m", "E_k1": "m"}
@@ -140,7 +154,7 @@ def ship_autopilot(params=None):
     u[6] = (U["N_k1"], Signal("N_k1", "m", docs["N_k1"], 2000.0))   # a valid leg at the start
     return FmuSystem("ship_autopilot", [], [], u, plist, ca.SX(0, 1),
                      y=[(delta, Signal("delta", "rad", "rudder angle (LOS + PD, saturated)"))],
-                     h=P["h"], step_name="h", rules=[_zeta_rule(S)],
+                     h=P["h"], step_name="h", rules=[_zeta_rule(S), *_range_rules(S, sc.RANGES)],
                      description="ship-autopilot: LOS guidance and PD heading autopilot (gnc_sym)")
 
 
@@ -163,7 +177,8 @@ def uav_altitude(params=None):
         if k not in known:
             raise ParameterError(k, "unknown parameter of uav-altitude (known: Va, dt, "
                                     f"{', '.join(loop_names)} and the aircraft's coefficients)")
-    top = resolve_params(p2.PARAMS, {k: v for k, v in params.items() if k in p2.PARAMS})
+    top = check_ranges(resolve_params(p2.PARAMS, {k: v for k, v in params.items()
+                                                  if k in p2.PARAMS}), p2.RANGES)
     dt = resolve_params({"dt": (p2.LOOP["dt"], "positive", "s", "")},
                         {k: v for k, v in params.items() if k == "dt"})["dt"]
     tr = uav.trim(top["Va"], model=model, h=p2.LOOP["h0"])
@@ -208,9 +223,12 @@ def mariner(params=None):
     an FMU: states u, v, r, N, E, psi, delta, input the rudder command delta_c, every
     hydrodynamic derivative a tunable parameter; RK4 with h = 0.1 s (the manoeuvres' step),
     started at straight motion at U0 (u = v = r = 0 are perturbations)."""
+    from gnc_sym.derivations.mariner import RANGES
     from gnc_sym.models.mariner import mariner as mariner_model
 
-    return FmuSystem.from_model(mariner_model(), 0.1, params=params)
+    m = mariner_model()
+    check_ranges(dict(params or {}), {k: v for k, v in RANGES.items() if k in m.param_names})
+    return FmuSystem.from_model(m, 0.1, params=params)
 
 
 #: name -> builder(params) -> FmuSystem. Add a vehicle with one line.

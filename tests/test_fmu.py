@@ -543,3 +543,76 @@ def test_a_loop_composed_by_name_exports_with_its_update_and_held_command(tmp_pa
     for n in ("N", "E", "psi", "r", "waypoint"):
         np.testing.assert_allclose(r[n][-1], ref[n][-1], rtol=1e-9, atol=1e-9)
     assert ref["waypoint"][-1] != 1.0   # the run switched waypoints
+
+
+# ------------------------------------------------------------------------------------ hosts kept safe
+# (issue 23, class 5): an FMU refuses, with a log message, what would hang its host
+
+def _initialised(path, sets=()):
+    c = _Logged(path)
+    c.f.setupExperiment(startTime=0.0)
+    for name, v in sets:
+        c.f.setReal([c.vr[name]], [v])
+    c.f.enterInitializationMode()
+    c.f.exitInitializationMode()
+    return c
+
+
+@pytest.mark.parametrize("H", [1e9, 1e11, float("inf"), float("nan"), 0.0, -0.1])
+def test_do_step_too_long_or_not_positive_is_an_error_at_once(fmus, H):
+    c = _initialised(fmus["ship-waypoints", "cs"])
+    with pytest.raises(FMICallException):
+        c.f.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
+    msg = c.last()
+    assert "fmi2DoStep" in msg and ("internal steps" in msg or "finite number > 0" in msg), msg
+    c.f.freeInstance()
+
+
+def test_a_start_step_of_1e_9_cannot_hang_do_step(fmus):
+    """h = 1e-9 s set as a start value: one communication step of 0.1 s would be 1e8 RK4 steps;
+    refused with the count and the bound instead (the mariner FMU likewise)."""
+    for target in ("ship-waypoints", "mariner"):
+        c = _Logged(fmus[target, "cs"])
+        c.f.setupExperiment(startTime=0.0)
+        c.f.setReal([c.vr["h"]], [1e-9])
+        c.f.enterInitializationMode()
+        c.f.exitInitializationMode()
+        with pytest.raises(FMICallException):
+            c.f.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.1)
+        assert "1e+08 internal steps" in c.last() and "at most 10000000" in c.last()
+        c.f.freeInstance()
+
+
+@pytest.mark.parametrize("name,value", [("T", 1e300), ("U", 1e300), ("K", 1e-300)])
+def test_start_values_outside_their_ranges_are_refused_at_enter_initialization(fmus, name,
+                                                                                value):
+    c = _Logged(fmus["ship-waypoints", "cs"])
+    c.f.setupExperiment(startTime=0.0)
+    c.f.setReal([c.vr[name]], [value])
+    with pytest.raises(FMICallException):
+        c.f.enterInitializationMode()
+    assert f"'{name}'" in c.last() and "must satisfy" in c.last()
+    c.f.freeInstance()
+
+
+def test_out_of_range_value_references_are_errors(fmus):
+    c = _initialised(fmus["ship-waypoints", "cs"])
+    n = max(c.vr.values()) + 1
+    for vr in (n, n + 1000, 2 ** 31):
+        with pytest.raises(FMICallException):
+            c.f.getReal([vr])
+        assert "unknown value reference" in c.last()
+        with pytest.raises(FMICallException):
+            c.f.setReal([vr], [1.0])
+    c.f.freeInstance()
+
+
+@pytest.mark.parametrize("sets,name", [(["h=1e-9"], "h"), (["T=1e300"], "T"),
+                                       (["U=1e300"], "U")])
+def test_cli_fmu_refuses_what_simulate_refuses(sets, name, tmp_path, capsys, private_cache):
+    out = tmp_path / "x.fmu"
+    for argv in (["fmu", "ship-waypoints", "--out", str(out)], ["simulate", "ship-waypoints"]):
+        rc = cli.main([*argv, *[a for s in sets for a in ("--set", s)]])
+        err = capsys.readouterr().err
+        assert rc == 2 and f"'{name}'" in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()

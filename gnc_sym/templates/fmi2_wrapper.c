@@ -40,6 +40,11 @@
 #define GNC_VR_DER (GNC_VR_Y + GNC_NY)
 #define GNC_NVR (GNC_VR_DER + GNC_NX)
 #define GNC_DIM(n) ((n) > 0 ? (n) : 1)
+/* Most internal steps one fmi2DoStep may take: a communication step of 1e11 s with h = 0.1 s
+ * (or a start value h = 1e-9) is refused at once with a message instead of hanging the host. */
+#ifndef GNC_MAX_STEPS_PER_DOSTEP
+#define GNC_MAX_STEPS_PER_DOSTEP 10000000L
+#endif
 
 enum { ST_INSTANTIATED, ST_INIT, ST_STEP, ST_EVENT, ST_CONT, ST_TERMINATED, ST_ERROR };
 
@@ -286,6 +291,11 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     CHECK_C(c);
     if (inst(c)->state != ST_INSTANTIATED)
         return FAIL(inst(c), "fmi2EnterInitializationMode: only allowed after fmi2Instantiate or fmi2Reset");
+    /* start values set since fmi2Instantiate: domains, rules and ranges checked now */
+    if (!(isfinite(inst(c)->v[GNC_VR_H]) && inst(c)->v[GNC_VR_H] > 0))
+        return FAIL(inst(c), "fmi2EnterInitializationMode: parameter '%s' (the step) must be a finite number > 0 (got %g)",
+                    GNC_NAMES[GNC_VR_H], inst(c)->v[GNC_VR_H]);
+    if (check_rules(inst(c)) != fmi2OK) return fmi2Error;
     inst(c)->state = ST_INIT;
     return fmi2OK;
 }
@@ -342,7 +352,9 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     if (!vr || !value) return FAIL(s, "fmi2GetReal: vr or value is NULL");
     for (i = 0; i < nvr; ++i) {
         long r = (long)vr[i];
-        if (r >= GNC_NVR) return FAIL(s, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
+        /* a Co-Simulation FMU describes no der(x) variables: their references are unknown there */
+        if (r >= GNC_NVR || (s->kind == fmi2CoSimulation && r >= GNC_VR_DER))
+            return FAIL(s, "fmi2GetReal: unknown value reference %u", (unsigned)vr[i]);
         if (r >= GNC_VR_DER) need_der = 1;
         else if (r >= GNC_VR_Y) need_y = 1;
     }
@@ -634,7 +646,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     h = s->v[GNC_VR_H];
     H = communicationStepSize;
     n_real = floor(H / h + 1e-9);
-    if (n_real > 1e12) return FAIL(s, "fmi2DoStep: communicationStepSize %g is too many steps of h = %g", H, h);
+    if (!(n_real <= (double)GNC_MAX_STEPS_PER_DOSTEP))
+        return FAIL(s, "fmi2DoStep: communicationStepSize %g needs %.3g internal steps of h = %g; at most %ld "
+                    "per call (call fmi2DoStep with shorter steps)", H, n_real, h, (long)GNC_MAX_STEPS_PER_DOSTEP);
     n = (long)n_real;
     rest = H - (double)n * h;
     if (fabs(rest) <= 1e-9 * H) rest = 0.0;
