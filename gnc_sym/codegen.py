@@ -146,15 +146,27 @@ def cache_dir() -> Path:
     """Directory holding the compiled libraries.
 
     ``$GNC_SYM_CACHE`` if set, else ``$XDG_CACHE_HOME/gnc_sym``, else ``~/.cache/gnc_sym``
-    (XDG Base Directory Specification). Created on demand.
+    (XDG Base Directory Specification); with no home folder either (``HOME`` unset, no passwd
+    entry), ``<tmp>/gnc_sym-cache-<uid>``. Created on demand; a folder that cannot be created
+    is an ``OSError`` naming it.
     """
     override = os.environ.get("GNC_SYM_CACHE")
     if override:
         path = Path(override).expanduser()
     else:
-        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        path = Path(base).expanduser() / "gnc_sym"
-    path.mkdir(parents=True, exist_ok=True)
+        base = os.environ.get("XDG_CACHE_HOME")
+        if not base:
+            try:
+                base = str(Path.home() / ".cache")
+            except (RuntimeError, KeyError):   # HOME unset and no passwd entry
+                base = None
+        path = (Path(base).expanduser() / "gnc_sym" if base else
+                Path(tempfile.gettempdir()) / f"gnc_sym-cache-{os.getuid()}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OSError(e.errno, f"{e.strerror} (the compiled-code cache folder; set "
+                               "GNC_SYM_CACHE to another one)", str(path)) from None
     return path
 
 
@@ -364,6 +376,10 @@ def _build_verified(compiler, flag_list, c_path, lib: Path, symbols, key: str,
     the final name). A compiler that fails raises :class:`CompileError` (one line, log on disk).
     """
     tmp_lib = lib.with_name(f".{lib.stem}.{os.getpid()}{_TMP_SUFFIX}")
+    k = 0
+    while tmp_lib.is_dir() or tmp_lib.is_symlink():   # someone's folder under our name: another
+        k += 1
+        tmp_lib = lib.with_name(f".{lib.stem}.{os.getpid()}_{k}{_TMP_SUFFIX}")
     cmd = [*compiler, *flag_list, str(c_path), "-o", str(tmp_lib), "-lm"]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -382,8 +398,19 @@ def _build_verified(compiler, flag_list, c_path, lib: Path, symbols, key: str,
         os.replace(tmp_lib, lib)
         return None
     finally:
-        if tmp_lib.exists():
+        if tmp_lib.is_file():
             tmp_lib.unlink()
+
+
+def _library_path(cache: Path, name: str, key: str) -> Path:
+    """``<name>_<key>.so`` in ``cache``; if that name (or its sidecar) is taken by a folder, the
+    first ``<name>_<key>~N.so`` that is not (deterministic, so later runs find it)."""
+    lib = cache / f"{name}_{key}.so"
+    k = 0
+    while lib.is_dir() or _sidecar(lib).is_dir():
+        k += 1
+        lib = cache / f"{name}_{key}~{k}.so"
+    return lib
 
 
 def note_reuse(backend: str) -> None:
@@ -546,7 +573,7 @@ def compile_source(source, name: str, flags=None, openmp: bool = False, compiler
     full_key = key.hexdigest()
     cache = cache_dir()
     sweep_stale_temporaries(cache)
-    lib = cache / f"{name}_{full_key[:24]}.so"
+    lib = _library_path(cache, name, full_key[:24])
     symbols = list(symbols)
     if lib.exists() or _sidecar(lib).exists():
         problem = verify_library(lib, symbols, full_key)

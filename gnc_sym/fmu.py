@@ -52,6 +52,7 @@ import numpy as np
 from gnc_sym import cexport
 from gnc_sym.codegen import CompileError, cache_dir, find_compiler
 from gnc_sym.errors import GncError, OutputExistsError, ParameterError
+from gnc_sym.io import file_mode
 from gnc_sym.model import check_value
 from gnc_sym.simulate import rk4
 
@@ -569,9 +570,14 @@ def export_fmu(system, path, kind="cs", force=False, params=None, stop_time=None
     files = fmu_sources(system, kind, guid)
     xml = model_description(system, kind, guid, stop_time)
     lib = _compile(files, system.name)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp",
+                                   dir=path.parent or ".")
+    except OSError as e:     # name the user's file, not the temporary
+        raise OSError(e.errno, e.strerror, str(path)) from None
     os.close(fd)
     try:
+        os.chmod(tmp, file_mode())     # mkstemp's 0600 -> what any new file gets (0644)
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", xml)
             z.write(lib, f"binaries/linux64/{system.name}.so")
@@ -583,6 +589,8 @@ def export_fmu(system, path, kind="cs", force=False, params=None, stop_time=None
                        "2012-2019 Modelica Association Project \"FMI\", under the 2-Clause BSD\n"
                        "License stated at the top of each file.\n")
         os.replace(tmp, path)
+    except OSError as e:     # a full disk or a read-only folder: the user's file, by name
+        raise OSError(e.errno, e.strerror, str(path)) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -358,6 +358,46 @@ def replace_tree(src, dest, last=()) -> Path:
     return dest
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True      # exists, someone else's
+    return True
+
+
+def sweep_stale_staging(dest) -> list:
+    """Remove the staging folders ``.<name>.tmp<PID>`` beside ``dest`` whose process has died
+    (a SIGKILLed run cannot clean up after itself); returns the removed paths. Folders of
+    living processes, and anything not named so, are left alone."""
+    import re
+
+    d = Path(dest).absolute()
+    pat = re.compile(rf"^\.{re.escape(d.name)}\.tmp(\d+)$")
+    removed = []
+    try:
+        entries = list(d.parent.iterdir())
+    except OSError:
+        return removed
+    for q in entries:
+        m = pat.match(q.name)
+        if m and q.is_dir() and not q.is_symlink() and int(m.group(1)) != os.getpid() \
+                and not _pid_alive(int(m.group(1))):
+            shutil.rmtree(q, ignore_errors=True)
+            removed.append(q)
+    return removed
+
+
+def file_mode(base: int = 0o666) -> int:
+    """The permissions a new file gets here: ``base`` less the process umask (0644 for the
+    usual umask 022), for files written through :func:`tempfile.mkstemp` (mode 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return base & ~mask
+
+
 @contextlib.contextmanager
 def staging_dir(dest):
     """Yield a hidden temporary folder beside ``dest`` (same file system); it is removed if the
@@ -365,9 +405,13 @@ def staging_dir(dest):
     d = Path(dest).absolute()
     parent = d.parent
     parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_staging(d)
     tmp = parent / f".{d.name}.tmp{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    try:
+        tmp.mkdir()
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(dest)) from None
     try:
         yield tmp
     finally:

@@ -764,6 +764,8 @@ class SweepResult:
                     w.writerow([j, *(f"{v:.17g}" for v in P[j]), *(f"{v:.17g}" for v in Mx[j]),
                                 self.failures.get(j, "")])
             os.replace(tmp, path)
+        except OSError as e:     # a full disk: the user's file by name, never the temporary
+            raise OSError(e.errno, e.strerror, str(path)) from None
         finally:
             if os.path.exists(tmp):
                 os.unlink(tmp)
@@ -997,7 +999,13 @@ def _gather_dask(client, art, plan, chunks, on_chunk):
                 if time.monotonic() - checked < 1.0:
                     continue
                 checked = time.monotonic()
-                n = _n_workers(client)
+                try:
+                    n = _n_workers(client)
+                except Exception:                         # noqa: BLE001 - a slow answer
+                    if getattr(client, "status", "running") not in ("running", "connecting"):
+                        raise DistributedFailure("the connection to the Dask scheduler was "
+                                                 "lost", done[0], total) from None
+                    continue                              # busy scheduler: ask again later
                 alone_since = None if n else (alone_since or time.monotonic())
                 if alone_since is not None and time.monotonic() - alone_since > NO_WORKER_S:
                     raise DistributedFailure(f"every Dask worker was lost (none joined within "
@@ -1015,7 +1023,9 @@ def _gather_dask(client, art, plan, chunks, on_chunk):
         what = _lost(client, e) if isinstance(e, Exception) else None
         if what is None:
             raise
-        raise DistributedFailure(what, done[0], total) from None
+        detail = str(e).strip().splitlines()[0][:120] if str(e).strip() else ""
+        raise DistributedFailure(f"{what} [{type(e).__name__}{': ' + detail if detail else ''}]",
+                                 done[0], total) from None
 
 
 # --------------------------------------------------------------------------------------------

@@ -194,7 +194,7 @@ def test_sigkill_during_compile_leaves_nothing_usable_and_next_run_recovers(tmp_
         for a in "$@"; do [ "$prev" = "-o" ] && out="$a"; prev="$a"; done
         printf '\\177ELF half a library' > "$out"
         touch {started}
-        sleep 60
+        sleep 3600
         exec {real} "$@"
         """))
     env = dict(os.environ, GNC_SYM_CACHE=str(cache), CC=cc)
@@ -205,10 +205,7 @@ def test_sigkill_during_compile_leaves_nothing_usable_and_next_run_recovers(tmp_
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        for _ in range(600):
-            if started.exists():
-                break
-            time.sleep(0.05)
+        _wait_until(started.exists, proc)       # no wall-time limit: pytest-timeout has it
         assert started.exists(), "the compile never started"
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
@@ -376,16 +373,21 @@ def test_json_has_null_with_a_reason_for_non_finite_numbers():
 _EXE = Path(sys.executable).with_name("gnc-sym")
 
 
-def _interrupt(args, cwd, wait_for, env=None, timeout=120):
+def _wait_until(event, proc, poll=0.02):
+    """Wait until ``event()`` is true or ``proc`` has ended, however long it takes: no test
+    depends on how fast a loaded machine is (a hang is pytest-timeout's, by the test's name)."""
+    while not event() and proc.poll() is None:
+        time.sleep(poll)
+
+
+def _interrupt(args, cwd, wait_for, env=None):
     """Start the CLI, wait until ``wait_for()`` is true (the run is under way), send SIGINT."""
     proc = subprocess.Popen([str(_EXE), *args], cwd=cwd, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    t0 = time.monotonic()
-    while not wait_for() and proc.poll() is None and time.monotonic() - t0 < timeout:
-        time.sleep(0.02)
+    _wait_until(wait_for, proc)
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=timeout)
+    out, err = proc.communicate()
     return proc.returncode, out, err
 
 
@@ -406,13 +408,11 @@ def test_sigint_during_csv_write_leaves_no_partial_file(tmp_path):
             fh.write("t,x\\n0,1\\n")
             fh.flush()
             Path({str(started)!r}).touch()
-            time.sleep(60)
+            time.sleep(3600)
         """)
     proc = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
-    for _ in range(1200):
-        if started.exists():
-            break
-        time.sleep(0.05)
+    _wait_until(started.exists, proc)
+    assert started.exists(), proc.communicate()[1]
     proc.send_signal(signal.SIGINT)
     proc.communicate(timeout=60)
     assert proc.returncode != 0
@@ -524,3 +524,92 @@ def test_ins_kf_nonfinite_report_names_step_runs_and_states():
     msg = str(err.value)
     assert "step 4 (t = 0.04 s)" in msg and "run(s) 1 of 3" in msg
     assert "step 6 (t = 0.06 s) in kf_v" in msg and "\n" not in msg
+
+
+# -------------------------------------------------------------------------- names and places
+# (issue 23, class 8): messages name the user's file, the cache works around what it finds
+
+def test_home_unset_without_a_cache_variable_falls_back_to_tmp(monkeypatch, tmp_path):
+    import tempfile
+
+    for k in ("GNC_SYM_CACHE", "XDG_CACHE_HOME", "HOME"):
+        monkeypatch.delenv(k, raising=False)
+
+    def no_home():
+        raise RuntimeError("Could not determine home directory")
+    monkeypatch.setattr(Path, "home", staticmethod(no_home))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    d = codegen.cache_dir()
+    assert d == tmp_path / f"gnc_sym-cache-{os.getuid()}" and d.is_dir()
+
+
+@needs_cc
+def test_a_folder_under_the_library_or_temporary_name_is_worked_around(tmp_path, monkeypatch):
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    f = ca.Function("rel_dir", [x], [ca.sin(x) + 2 * x], ["x"], ["y"])
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "a"))
+    codegen.compile_function(f)
+    first = Path(codegen.stats().last_library)
+    # the same library in a fresh cache whose final and temporary names are someone's folders
+    b = tmp_path / "b"
+    b.mkdir()
+    (b / first.name).mkdir()
+    (b / f".{first.stem}.{os.getpid()}.so.tmp").mkdir()
+    monkeypatch.setenv("GNC_SYM_CACHE", str(b))
+    codegen.compile_function(f)
+    lib = Path(codegen.stats().last_library)
+    assert lib.name == f"{first.stem}~1.so" and lib.is_file()
+    assert (b / first.name).is_dir() and (b / f".{first.stem}.{os.getpid()}.so.tmp").is_dir()
+    assert codegen.verify_library(lib, ["rel_dir"]) is None
+    codegen.compile_function(f)
+    assert Path(codegen.stats().last_library) == lib and codegen.last_compile_was_cache_hit()
+
+
+def test_staging_folders_of_dead_processes_are_swept(tmp_path):
+    dest = tmp_path / "rep"
+    dead = tmp_path / ".rep.tmp999999999"
+    alive = tmp_path / f".rep.tmp{os.getppid()}"
+    other = tmp_path / ".other.tmp999999999"
+    for d in (dead, alive, other):
+        d.mkdir()
+        (d / "f.txt").write_text("x")
+    from gnc_sym.io import staging_dir
+
+    with staging_dir(dest) as st:
+        assert st.is_dir()
+    assert not dead.exists() and alive.is_dir() and other.is_dir()
+
+
+@needs_cc
+def test_fmu_file_mode_follows_the_umask_and_errors_name_the_fmu(tmp_path, monkeypatch, capsys):
+    import errno
+    import stat
+    import zipfile
+
+    from gnc_sym import cli
+
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "a.fmu"
+        assert cli.main(["fmu", "ship-autopilot", "--out", str(out)]) == 0
+        assert stat.S_IMODE(out.stat().st_mode) == 0o644
+        os.umask(0o027)
+        out2 = tmp_path / "b.fmu"
+        assert cli.main(["fmu", "ship-autopilot", "--out", str(out2)]) == 0
+        assert stat.S_IMODE(out2.stat().st_mode) == 0o640
+    finally:
+        os.umask(old)
+    capsys.readouterr()
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", full)
+    out3 = tmp_path / "c.fmu"
+    assert cli.main(["fmu", "ship-autopilot", "--out", str(out3)]) == 2
+    err = capsys.readouterr().err
+    assert f"'{out3}'" in err and "No space left" in err and ".tmp" not in err
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != "" or p.name.startswith(".")) \
+        == ["a.fmu", "b.fmu"]
