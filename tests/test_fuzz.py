@@ -664,3 +664,87 @@ def test_trim_tolerance_is_relative(capsys):
     assert rc == 0, err
     x0 = json.loads(out)["linearise"]["x0"]
     assert x0["h"] == pytest.approx(1e6, rel=1e-9) and x0["h_ref"] == pytest.approx(1e6)
+
+
+# -------------------------------------------------------------------------- sizes and ranges
+# (issue 23, class 4): parameters silently ignored or extreme are refused before any work
+
+@pytest.mark.parametrize("argv,name", [
+    (["nomoto", "--vessel", "mariner", "--set", "V_c=1"], "V_c"),
+    (["nomoto", "--set", "beta_c=0.3"], "beta_c"),
+    (["nomoto", "--set", "U0=1e-300"], "U0"), (["nomoto", "--set", "U0=1e300"], "U0"),
+    (["nomoto", "--set", "L=1e-300"], "L"),
+    (["manoeuvre", "turning-circle", "--set", "h=1e-6"], "h"),
+    (["manoeuvre", "zigzag", "--set", "h=10"], "h"),
+    (["manoeuvre", "turning-circle", "--set", "delta_dot_max=1e-9"], "delta_dot_max"),
+    (["manoeuvre", "turning-circle", "--set", "T_delta=1e9"], "T_delta"),
+    (["identify", "nomoto", "--set", "sample=1e-3"], "sample"),
+    (["identify", "nomoto", "--set", "reversals=1e9"], "reversals"),
+])
+def test_mariner_extremes_and_ignored_parameters_are_refused(argv, name, capsys, monkeypatch):
+    from gnc_sym.derivations import mariner
+
+    def boom(*a, **k):
+        raise AssertionError("the run started")
+    monkeypatch.setattr(mariner, "_run_until", boom)
+    monkeypatch.setattr(mariner, "nomoto_symbolic", boom)
+    rc, out, err = _run([*argv, "--json"], capsys)
+    assert_refused(rc, out, err, name)
+
+
+@FUZZ
+@given(U0=st.one_of(st.floats(1e-300, 0.49), st.floats(15.01, 1e300)),
+       kind=st.sampled_from(["nomoto", "turning-circle", "zigzag", "identify"]))
+def test_mariner_speed_outside_its_range_is_refused(U0, kind, capsys):
+    argv = {"nomoto": ["nomoto"], "identify": ["identify", "nomoto"]}.get(kind,
+                                                                          ["manoeuvre", kind])
+    rc, out, err = _run([*argv, "--set", f"U0={U0!r}", "--json"], capsys)
+    assert_refused(rc, out, err, "U0")
+
+
+def test_check_work_names_the_estimate_and_the_limit(monkeypatch):
+    from gnc_sym.io import check_work
+
+    monkeypatch.setenv("GNC_SYM_MEMORY", str(2 ** 30))
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "60")
+    with pytest.raises(ParameterError, match=r"'runs'.*2 GiB.*1 GiB"):
+        check_work("runs", "many runs", nbytes=2 * 2 ** 30, seconds=1, force_large=True)
+    with pytest.raises(ParameterError, match=r"'runs'.*2 h.*60 s"):
+        check_work("runs", "many runs", nbytes=1, seconds=7200)
+    check_work("runs", "many runs", nbytes=1, seconds=7200, force_large=True)   # lifted
+    with pytest.raises(ParameterError, match="forever"):
+        check_work("steps", "x", seconds=math.inf)
+
+
+@settings(FUZZ, max_examples=min(FUZZ.max_examples, 6))   # each builds the scenario's loop
+@given(runs=st.integers(10 ** 9, 10 ** 13), scenario=st.sampled_from(["ship-waypoints",
+                                                                       "uav-altitude"]))
+def test_montecarlo_sizes_are_refused_before_any_run(runs, scenario, capsys, monkeypatch):
+    """runs x stored values beyond half the memory: refused by name with the figure, and the
+    sweep is never entered (it would fail the test)."""
+    from gnc_sym import sweep
+
+    def boom(*a, **k):
+        raise AssertionError("the sweep started")
+    monkeypatch.setattr(sweep, "sweep", boom)
+    monkeypatch.setenv("GNC_SYM_MEMORY", str(2 ** 32))
+    rc, out, err = _run(["montecarlo", scenario, "--runs", str(runs)], capsys)
+    assert_refused(rc, out, err, "runs")
+    assert "half the memory" in err
+
+
+@FUZZ
+@given(timeout=st.sampled_from(["inf", "-inf", "nan", "0", "-1", "1e9", "", "abc", "1e400"]))
+def test_montecarlo_timeout_is_parsed_and_checked(timeout, capsys):
+    rc, out, err = _run(["montecarlo", "ship-waypoints", "--runs", "2",
+                         f"--timeout={timeout}"], capsys)
+    assert_refused(rc, out, err, "timeout")
+
+
+@FUZZ
+@given(values=st.lists(st.sampled_from(["1", "2.5", "", " ", "3"]), min_size=2, max_size=5)
+       .filter(lambda v: any(not x.strip() for x in v)))
+def test_montecarlo_grid_with_an_empty_value_is_refused(values, capsys):
+    rc, out, err = _run(["montecarlo", "ship-waypoints", "--runs", "2", "--grid",
+                         "T=" + ",".join(values)], capsys)
+    assert_refused(rc, out, err, "T")

@@ -597,3 +597,24 @@ def test_force_large_lifts_the_time_limit_not_the_memory_one(tmp_path):
     p = run_cli(["montecarlo", "ship-waypoints", "--runs", "200", "--steps", "50",
                  "--force-large"], tmp_path, env=env)
     assert p.returncode == 2 and "half the memory" in p.stderr
+
+
+def test_a_recovered_local_cluster_run_prints_no_dask_errors(capfd):
+    """A worker of a LocalCluster killed mid-sweep: the sweep recovers (Dask reruns the chunks)
+    and stderr carries none of Dask's ERROR lines or tracebacks about the lost worker."""
+    prob = toy(N=150_000)
+    ref = sw.sweep(prob, 40, seed=3, progress=False)
+    capfd.readouterr()
+    killed = []
+    with sw.connect(workers=2, timeout=30) as (client, backend, n):
+        pids = list(client.run(os.getpid).values())
+
+        def kill_one(done, total):
+            if not killed:
+                os.kill(pids[0], signal.SIGKILL)
+                killed.append(done)
+        r = sw.sweep(prob, 40, seed=3, client=client, chunk=2, progress=False,
+                     on_chunk=kill_one)
+    err = capfd.readouterr().err
+    assert killed and same(r, ref)
+    assert "ERROR" not in err and "Traceback" not in err, err[:2000]
