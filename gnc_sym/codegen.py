@@ -586,10 +586,14 @@ def compile_source(source, name: str, flags=None, openmp: bool = False, compiler
         # process may just have put a good library there
         warnings.warn(f"cached library '{lib}' failed its check ({problem}); rebuilding it",
                       CacheRebuildWarning, stacklevel=2)
-    with tempfile.TemporaryDirectory(prefix="gnc_sym_cc_") as tmp:
-        c_path = Path(tmp) / f"{name}.c"
-        c_path.write_bytes(source)
-        problem = _build_verified(compiler, flag_list, c_path, lib, symbols, full_key, name)
+    try:
+        with tempfile.TemporaryDirectory(prefix="gnc_sym_cc_") as tmp:
+            c_path = Path(tmp) / f"{name}.c"
+            c_path.write_bytes(source)
+            problem = _build_verified(compiler, flag_list, c_path, lib, symbols, full_key, name)
+    except OSError as e:     # a full or read-only cache: name the library the user's run needs
+        raise OSError(e.errno, f"{e.strerror} (compiled-code cache; GNC_SYM_CACHE chooses "
+                               "another folder)", str(lib)) from None
     if problem is not None:
         raise UnusableLibraryError(f"the C compiler ({shlex.join(compiler)}) gave no usable "
                                    f"library ({problem})")

@@ -618,3 +618,25 @@ def test_a_recovered_local_cluster_run_prints_no_dask_errors(capfd):
     err = capfd.readouterr().err
     assert killed and same(r, ref)
     assert "ERROR" not in err and "Traceback" not in err, err[:2000]
+
+
+def test_partial_results_go_to_a_file_marked_partial_only_with_out(tmp_path):
+    """The CLI's handling of a stopped sweep: the finished runs of DistributedFailure.partial are
+    written atomically to FILE.partial.csv (never FILE.csv), the others marked "not run"."""
+    from types import SimpleNamespace
+
+    from gnc_sym.derivations import cli_montecarlo as cm
+
+    res = sw.sweep(toy(), 6, seed=1, progress=False)
+    res.failures.update({j: "not run (Dask worker(s) were lost)" for j in (4, 5)})
+    e = sw.DistributedFailure("Dask worker(s) were lost", 4, 6)
+    e.partial = res
+    assert cm._save_partial(e, SimpleNamespace(out=None, force=False)) == ""
+    out = tmp_path / "mc.csv"
+    msg = cm._save_partial(e, SimpleNamespace(out=str(out), force=False))
+    part = tmp_path / "mc.partial.csv"
+    assert not out.exists() and part.exists() and str(part) in msg and "(partial)" in msg
+    rows = list(csv.DictReader(part.open()))
+    assert len(rows) == 6 and [r["failure"].startswith("not run") for r in rows] == \
+        [False] * 4 + [True] * 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mc.partial.csv"]   # no temporary
