@@ -429,7 +429,9 @@ def check(name, given, at=None, p=None, states=None, inputs=None, trim=False, tp
           rtol=1e-6, atol=1e-9, outputs=None):
     """``gnc-sym check`` from Python: hand-worked matrices ``given`` (dict "A"/"B"/"C"/"D" -> text)
     against model ``name``'s linearisation (:func:`gnc_sym.checking.check_linearisation`);
-    returns ``{"check": {"equal", "entries", "counterexample"}}``."""
+    returns ``{"check": {"equal", "entries", "counterexample", "verdict", "max_rel_gap", "points",
+    "rtol", "atol"}}`` (:func:`gnc_sym.checking.compare`). With no ``at``, the point is the
+    entry's ``default_point`` (zero, or the trim for the UAV models)."""
     from gnc_sym.checking import check_linearisation, parse_given
 
     e, m = entry(name), build(name)
