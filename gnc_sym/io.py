@@ -174,6 +174,52 @@ def check_steps(steps, bytes_per_step, max_steps=None, why=None, name="steps"):
     return steps
 
 
+#: Default limit of the estimated wall time of one command (s); ``$GNC_SYM_TIME_LIMIT`` overrides
+#: it, an explicit ``--force-large`` (``force_large=True``) lifts it. The memory limit is never
+#: lifted.
+TIME_LIMIT_S = 600.0
+
+
+def time_limit() -> float:
+    """Seconds a command may be estimated to take (:data:`TIME_LIMIT_S` or
+    ``$GNC_SYM_TIME_LIMIT``)."""
+    env = os.environ.get("GNC_SYM_TIME_LIMIT", "").strip()
+    try:
+        v = float(env) if env else TIME_LIMIT_S
+    except ValueError:
+        v = TIME_LIMIT_S
+    return v if v > 0 and math.isfinite(v) else TIME_LIMIT_S
+
+
+def check_work(name, what, nbytes=0.0, seconds=0.0, force_large=False):
+    """Refuse work whose memory or estimated time is beyond the limits, before it starts.
+
+    ``nbytes``: memory the work needs (bound :func:`memory_budget`, never lifted); ``seconds``:
+    its estimated wall time (bound :func:`time_limit`, lifted by ``force_large``). ``what``
+    describes the work (e.g. "1e9 runs x 20 stored values"). Raises :class:`ParameterError`
+    naming ``name`` with the estimate and the limit, e.g. ``parameter 'runs': 1e+09 runs x 5
+    values need about 37.3 GiB; the limit is half the memory, 11.8 GiB``. Returns None.
+    """
+    budget = memory_budget()
+    if not nbytes <= budget:
+        raise ParameterError(name, f"{what} need about {_size(nbytes)}; the limit is half the "
+                                   f"memory, {_size(budget)} ($GNC_SYM_MEMORY)")
+    lim = time_limit()
+    if not force_large and not seconds <= lim:
+        raise ParameterError(name, f"{what} would take about {_duration(seconds)}; the limit is "
+                                   f"{_duration(lim)} (--force-large / force_large=True lifts it; "
+                                   "$GNC_SYM_TIME_LIMIT)")
+
+
+def _duration(s) -> str:
+    if not math.isfinite(s):
+        return "forever"
+    for unit, k in (("days", 86400), ("h", 3600), ("min", 60)):
+        if s >= 2 * k:
+            return f"{s / k:.3g} {unit}"
+    return f"{s:.3g} s"
+
+
 def _size(n) -> str:
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
         if n < 1024 or unit == "PiB":
@@ -313,6 +359,46 @@ def replace_tree(src, dest, last=()) -> Path:
     return dest
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True      # exists, someone else's
+    return True
+
+
+def sweep_stale_staging(dest) -> list:
+    """Remove the staging folders ``.<name>.tmp<PID>`` beside ``dest`` whose process has died
+    (a SIGKILLed run cannot clean up after itself); returns the removed paths. Folders of
+    living processes, and anything not named so, are left alone."""
+    import re
+
+    d = Path(dest).absolute()
+    pat = re.compile(rf"^\.{re.escape(d.name)}\.tmp(\d+)$")
+    removed = []
+    try:
+        entries = list(d.parent.iterdir())
+    except OSError:
+        return removed
+    for q in entries:
+        m = pat.match(q.name)
+        if m and q.is_dir() and not q.is_symlink() and int(m.group(1)) != os.getpid() \
+                and not _pid_alive(int(m.group(1))):
+            shutil.rmtree(q, ignore_errors=True)
+            removed.append(q)
+    return removed
+
+
+def file_mode(base: int = 0o666) -> int:
+    """The permissions a new file gets here: ``base`` less the process umask (0644 for the
+    usual umask 022), for files written through :func:`tempfile.mkstemp` (mode 0600)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return base & ~mask
+
+
 @contextlib.contextmanager
 def staging_dir(dest):
     """Yield a hidden temporary folder beside ``dest`` (same file system); it is removed if the
@@ -320,9 +406,13 @@ def staging_dir(dest):
     d = Path(dest).absolute()
     parent = d.parent
     parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale_staging(d)
     tmp = parent / f".{d.name}.tmp{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    try:
+        tmp.mkdir()
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(dest)) from None
     try:
         yield tmp
     finally:

@@ -14,10 +14,12 @@ import os
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gnc_sym import cli
+from gnc_sym.errors import ParameterError
 
 settings.register_profile("gnc_fuzz_ci", max_examples=25, derandomize=True, deadline=None,
                           suppress_health_check=[HealthCheck.function_scoped_fixture,
@@ -386,3 +388,363 @@ def test_force_does_not_let_a_folder_be_overwritten_as_a_file(capsys, tmp_path):
                          "--force"], capsys)
     assert rc == 2 and "is a folder" in err and ".tmp" not in err
     assert _snapshot(tmp_path) == before
+
+
+# -------------------------------------------------------------------------- the checker's parser
+# (issue 23): every expression is bounded before SymPy evaluates it; refusals name the matrix
+
+#: texts that must be refused quickly, each with a word of the rule it breaks
+BAD_ENTRIES = [("10**10**10", "exponent"), ("9**9**9", "exponent"), ("T**(10**9)", "exponent"),
+               ("(T+1)**100000", "exponent"), ("T**-100", "exponent"),
+               ("2**5000", "exponent"), ("2**2000", "floating-point"), ("1e999", "finite"),
+               ("-1e999", "finite"), ("1e309*0", "finite"), ("T,", "trailing comma"),
+               ("[[0,U,0],[0,0,1],[0,0,T,]]", "trailing comma"), ("1/(T-T)", "zero"),
+               ("10**300*10**300", "floating-point"), ("9" * 50, "digits"),
+               ("+".join(["sin(T)"] * 700), "too large"),
+               ("sin(" * 45 + "T" + ")" * 45, "nested")]
+
+
+@pytest.mark.parametrize("text,rule", BAD_ENTRIES, ids=[r for _t, r in BAD_ENTRIES])
+def test_checker_refuses_unbounded_or_non_finite_entries(text, rule, capsys):
+    rc, out, err = _run(["check", "cross-track", f"--A={text}"], capsys)
+    assert_refused(rc, out, err, "A")
+    assert rule in err
+
+
+@FUZZ
+@given(base=st.sampled_from(["2", "10", "T", "(T+1)", "U", "9**9", "pi"]),
+       exp=st.integers(4097, 10 ** 12), sign=st.sampled_from(["", "-"]),
+       where=st.sampled_from(["{e}", "[[0,U,0],[0,0,1],[0,0,{e}]]", "[0,0,{e}]"]))
+def test_checker_bounds_every_exponent(base, exp, sign, where, capsys):
+    from gnc_sym import checking
+
+    e = f"{base}**({sign}{exp})"
+    syms = checking.param_symbols(__import__("gnc_sym.models.registry", fromlist=["x"])
+                                  .build("cross-track"))
+    with pytest.raises(ParameterError, match="'A'.*(exponent|floating-point)"):
+        checking.parse_matrix(where.format(e=e), syms, "A")
+
+
+@FUZZ
+@given(mant=st.floats(1, 9.99), exp=st.integers(309, 100000), neg=st.booleans(),
+       times=st.sampled_from(["", "*0", "*T", "-T"]))
+def test_checker_refuses_non_finite_literals_by_entry(mant, exp, neg, times, capsys):
+    lit = f"{'-' if neg else ''}{mant:.3f}e{exp}{times}"
+    rc, out, err = _run(["check", "cross-track", "--B", f"[0, 0, {lit}]"], capsys)
+    assert_refused(rc, out, err, "B")
+    assert "entry (2, 0)" in err and "finite" in err
+
+
+@FUZZ
+@given(n=st.integers(2, 120))
+def test_checker_long_sums_and_products_are_no_recursion_error(n, capsys):
+    """A sum of n equal terms -1/(n T) is the model's -1/T: identical, whatever n; a product
+    of up to 64 T's is T**n (sizes under the bounds are accepted, not refused)."""
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+
+    s = "+".join([f"-1/({n}*T)"] * n)
+    res = checking.check_linearisation(registry.build("cross-track"),
+                                       {"A": f"[[0,U,0],[0,0,1],[0,0,{s}]]"}, [0, 0, 0], [0],
+                                       symbolic_fixed={"chi_p": 0.0})["check"]
+    assert res["equal"] and res["verdict"] == "identical"
+    prod = "*".join(["T"] * min(n, 64))
+    syms = checking.param_symbols(registry.build("cross-track"))
+    T = syms["T"]
+    assert checking.parse_expression(prod, syms, "A") == T ** min(n, 64)
+
+
+# -------------------------------------------------------------------------- the checker's verdict
+
+def _check_json(capsys, *args):
+    import json
+
+    rc, out, err = _run(["check", "cross-track", *args, "--json"], capsys)
+    assert rc == 0, err
+    return json.loads(out)["check"]
+
+
+@pytest.mark.parametrize("entry,eps", [("-1/T+1e-9", 1e-9), ("-1/T+1e-12", 1e-12)])
+def test_check_near_miss_is_within_tolerance_not_identical(entry, eps, capsys):
+    """-1/T + eps differs from -1/T as an expression: "within_tolerance", with the gap at the
+    largest T tried; at T the relative gap is eps / (1/T) = eps T (worked by hand)."""
+    c = _check_json(capsys, "--A", f"[[0,U,0],[0,0,1],[0,0,{entry}]]")
+    e = c["entries"][8]
+    assert c["equal"] is True and c["verdict"] == "within_tolerance"
+    assert e["verdict"] == "within_tolerance" and e["points"] >= 20
+    # the points tried include T = 2 and stay within T <= 11: 2 eps <= gap <= 11 eps
+    assert 2 * eps * (1 - 1e-3) <= e["max_rel_gap"] <= 11 * eps * (1 + 1e-3)  # doubles
+    assert c["max_rel_gap"] == e["max_rel_gap"]
+    assert all(x["verdict"] == "identical" for x in c["entries"][:8])
+    rc, out, _err = _run(["check", "cross-track", "--A", f"[[0,U,0],[0,0,1],[0,0,{entry}]]"],
+                         capsys)
+    assert rc == 0 and out.startswith("equal within rtol") and "not shown identical" in out
+    assert "A[2,2]" in out and "largest relative gap" in out
+
+
+def test_check_relative_near_miss_and_identical_and_different(capsys):
+    c = _check_json(capsys, "--A", "[[0,U,0],[0,0,1],[0,0,-(1+1e-10)/T]]")
+    assert c["verdict"] == "within_tolerance"
+    assert c["max_rel_gap"] == pytest.approx(1e-10, rel=1e-6)   # (1+1e-10)/T vs 1/T
+    c = _check_json(capsys, "--A", "[[0,U,0],[0,0,1],[0,0,-1/T]]")
+    assert c["verdict"] == "identical" and c["max_rel_gap"] == 0
+    assert c["entries"][8]["points"] == 0     # proved, not sampled
+    c = _check_json(capsys, "--A", "[[0,U,0],[0,0,1],[0,0,-1/T+1e-3]]")
+    assert c["verdict"] == "different" and c["equal"] is False and c["counterexample"]
+    # a number: identical only when it is the model's double exactly
+    c = _check_json(capsys, "--set", "T=4", "--A", "[[0,10,0],[0,0,1],[0,0,-0.25]]")
+    assert c["verdict"] == "identical" and c["rtol"] == 1e-6 and c["atol"] == 1e-9
+    c = _check_json(capsys, "--set", "T=4", "--A", "[[0,10,0],[0,0,1],[0,0,-0.2500000001]]")
+    assert c["verdict"] == "within_tolerance"
+    assert c["max_rel_gap"] == pytest.approx(1e-10 / 0.25, rel=1e-4)
+
+
+# -------------------------------------------------------------------------- the Python API
+# (issue 23, class 9): mistakes refused by name with a GncError, never a foreign exception
+
+def _boat():
+    from gnc_sym.model import Model
+
+    m = Model("boat")
+    r = m.state("r")
+    d = m.input("delta")
+    T = m.param("T", 2.0, domain="positive")
+    m.set_dynamics(r=(d - r) / T)
+    m.output("r_m", r)
+    return m, r
+
+
+@pytest.mark.parametrize("name", [None, 123, "", "  ", 1.5, ["boat"]])
+def test_model_name_must_be_a_string(name):
+    from gnc_sym.errors import ModelError
+    from gnc_sym.model import Model
+
+    with pytest.raises(ModelError, match="name"):
+        Model(name)
+
+
+def test_outputs_twice_or_named_like_a_variable_are_refused():
+    from gnc_sym.errors import ModelError
+
+    m, r = _boat()
+    for name, what in [("r_m", "twice"), ("r", "state"), ("delta", "input"), ("T", "parameter")]:
+        with pytest.raises(ModelError, match=what):
+            m.output(name, r)
+    assert m.output_names == ["r_m"]
+
+
+@FUZZ
+@given(c=st.sampled_from([math.inf, -math.inf, math.nan]), op=st.sampled_from(["*", "+", "/"]))
+def test_non_finite_constants_in_dynamics_are_refused(c, op):
+    from gnc_sym.errors import ModelError
+    from gnc_sym.model import Model
+
+    m = Model("b2")
+    x = m.state("x")
+    e = {"*": c * x, "+": x + c, "/": x / c if c == c else x * c}[op]
+    with pytest.raises(ModelError, match="not finite"):
+        m.set_dynamics(x=e)
+
+
+def test_simulate_refuses_what_is_not_a_step_by_name():
+    import casadi as ca
+
+    from gnc_sym.simulate import simulate
+
+    a = ca.SX.sym("a")
+    four = ca.Function("four", [a, ca.SX.sym("b"), ca.SX.sym("c"), ca.SX.sym("d")], [a])
+    for step, rule in [("f", "must be a Step"), (None, "must be a Step"), (four, "4 inputs"),
+                       (ca.Function("g", [xx := ca.SX.sym("x", 2)], [xx[0]]), "differs")]:
+        with pytest.raises(ParameterError, match=f"'step'.*{rule}"):
+            simulate(step, [0.0, 0.0], 10)
+
+
+def test_simulate_checks_memory_before_allocating(monkeypatch):
+    from gnc_sym.simulate import simulate
+
+    m, _r = _boat()
+    monkeypatch.setenv("GNC_SYM_MEMORY", str(2 ** 30))
+    with pytest.raises(ParameterError, match="'N'.*memory"):
+        simulate(m.step(0.1), {"r": 0.0}, 10 ** 12)
+
+
+@pytest.mark.parametrize("call,name", [
+    (lambda d: d.lqr(np.eye(2), [[0], [1]], np.eye(3), 1), "Q"),
+    (lambda d: d.lqr([[0, 1], [0, 0]], [[0], [1], [0]], np.eye(2), 1), "B"),
+    (lambda d: d.lqr([[np.nan, 1], [0, 0]], [[0], [1]], np.eye(2), 1), "A"),
+    (lambda d: d.lqr([[0, 1], [0, 0]], [[0], [1]], [[np.inf, 0], [0, 1]], 1), "Q"),
+    (lambda d: d.lqr([[0, 1], [0, 0]], [[0], [1]], np.eye(2), [[np.nan]]), "R"),
+    (lambda d: d.lqr(np.ones((2, 3)), [[0], [1]], np.eye(2), 1), "A"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1 + 1j, -2]), "poles"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1 + 1j, -1 + 1j]), "poles"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1, np.inf]), "poles"),
+    (lambda d: d.place([[0, 1], [0, 0]], [[0], [1]], [-1]), "poles"),
+])
+def test_design_inputs_are_checked_by_name(call, name):
+    from gnc_sym import design
+
+    with pytest.raises(ParameterError) as e:
+        call(design)
+    assert e.value.name == name and "\n" not in str(e.value)
+
+
+def test_place_accepts_conjugate_pairs():
+    """A double integrator placed at -1 ± 1j: s² + 2s + 2, so K = [2, 2] (by hand)."""
+    from gnc_sym import design
+
+    K = design.place([[0, 1], [0, 0]], [[0], [1]], [-1 + 1j, -1 - 1j])
+    assert K == pytest.approx(np.array([[2.0, 2.0]]), abs=1e-12)
+
+
+@pytest.mark.parametrize("Phi,name", [(np.ones((2, 3)), "Phi"), ([[np.nan, 0], [0, 1]], "Phi"),
+                                      (np.eye(3), "Gamma")])
+def test_kalman_filter_matrices_are_checked_by_name(Phi, name):
+    from gnc_sym import estimation
+
+    with pytest.raises(ParameterError) as e:
+        estimation.discrete_kalman_filter(Phi, np.zeros((2, 1)), [[1, 0]], np.eye(2), [1])
+    assert e.value.name == name
+
+
+def test_linearisation_checks_the_operating_point():
+    from gnc_sym import checking
+    from gnc_sym.models import registry
+
+    m = registry.build("nomoto")
+    with pytest.raises(ParameterError, match="'x0'.*1 entries"):
+        checking.linearisation(m, [0, 0, 0, 0], [0])
+    with pytest.raises(ParameterError, match="'x0'.*finite"):
+        checking.linearisation(m, [np.nan], [0])
+    with pytest.raises(ParameterError, match="'u0'"):
+        checking.linearisation(m, [0], [])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, "abc"])
+def test_trim_refuses_non_finite_fixed_values(bad):
+    from gnc_sym.trim import trim
+
+    m, _r = _boat()
+    with pytest.raises(ParameterError, match="'r'.*finite"):
+        trim(m, ["delta"], ["r"], fixed={"r": bad})
+
+
+# -------------------------------------------------------------------------- results that look right
+# (issue 23, class 7)
+
+def test_ud_update_keeps_a_bad_prior_visible():
+    """Bierman's update factorises P; the pivot clamp must not turn a NaN or an indefinite
+    prior into a valid-looking posterior. Joseph: P = NaN stays NaN."""
+    import casadi as ca
+
+    from gnc_sym import estimation
+
+    args = (np.eye(2), np.zeros((2, 1)), [[1, 0]], 0.01 * np.eye(2), [2.0])
+    ud = estimation.discrete_kalman_filter(*args, update="ud")
+    jo = estimation.discrete_kalman_filter(*args)
+    upd = lambda kf, P: [np.array(v) for v in kf.update([1, 1], P, [0], [0], ca.DM(0, 1), [1])]
+    for P in (np.full((2, 2), np.nan), np.diag([1.0, np.nan])):
+        assert np.isnan(upd(jo, P)[1]).any()
+        x, Pp = upd(ud, P)
+        assert np.isnan(Pp).all() and np.isnan(x).all()
+    x, Pp = upd(ud, -np.eye(2))          # not PSD: Joseph gives -2 (visible), ud now NaN
+    assert np.isnan(Pp).all()
+    assert upd(jo, -np.eye(2))[1][0, 0] == pytest.approx(-2.0)   # -1 + 1/(r-1)... by hand: -2
+    # a good prior is unchanged by the check: P = I, r = 2: P+ = diag(1 - 1/3, 1) = diag(2/3, 1)
+    x, Pp = upd(ud, np.eye(2))
+    assert Pp == pytest.approx(np.diag([2 / 3, 1.0]), abs=1e-15)
+    assert x.ravel() == pytest.approx([1 - 1 / 3, 1.0], abs=1e-15)
+
+
+def test_trim_tolerance_is_relative(capsys):
+    """uav-altitude-loop at h_d = 1e6 m: Newton's floor is ~eps * 1e6; the trim is found."""
+    import json
+
+    rc, out, err = _run(["linearise", "uav-altitude-loop", "--trim", "--set", "h_d=1e6",
+                         "--json"], capsys)
+    assert rc == 0, err
+    x0 = json.loads(out)["linearise"]["x0"]
+    assert x0["h"] == pytest.approx(1e6, rel=1e-9) and x0["h_ref"] == pytest.approx(1e6)
+
+
+# -------------------------------------------------------------------------- sizes and ranges
+# (issue 23, class 4): parameters silently ignored or extreme are refused before any work
+
+@pytest.mark.parametrize("argv,name", [
+    (["nomoto", "--vessel", "mariner", "--set", "V_c=1"], "V_c"),
+    (["nomoto", "--set", "beta_c=0.3"], "beta_c"),
+    (["nomoto", "--set", "U0=1e-300"], "U0"), (["nomoto", "--set", "U0=1e300"], "U0"),
+    (["nomoto", "--set", "L=1e-300"], "L"),
+    (["manoeuvre", "turning-circle", "--set", "h=1e-6"], "h"),
+    (["manoeuvre", "zigzag", "--set", "h=10"], "h"),
+    (["manoeuvre", "turning-circle", "--set", "delta_dot_max=1e-9"], "delta_dot_max"),
+    (["manoeuvre", "turning-circle", "--set", "T_delta=1e9"], "T_delta"),
+    (["identify", "nomoto", "--set", "sample=1e-3"], "sample"),
+    (["identify", "nomoto", "--set", "reversals=1e9"], "reversals"),
+])
+def test_mariner_extremes_and_ignored_parameters_are_refused(argv, name, capsys, monkeypatch):
+    from gnc_sym.derivations import mariner
+
+    def boom(*a, **k):
+        raise AssertionError("the run started")
+    monkeypatch.setattr(mariner, "_run_until", boom)
+    monkeypatch.setattr(mariner, "nomoto_symbolic", boom)
+    rc, out, err = _run([*argv, "--json"], capsys)
+    assert_refused(rc, out, err, name)
+
+
+@FUZZ
+@given(U0=st.one_of(st.floats(1e-300, 0.49), st.floats(15.01, 1e300)),
+       kind=st.sampled_from(["nomoto", "turning-circle", "zigzag", "identify"]))
+def test_mariner_speed_outside_its_range_is_refused(U0, kind, capsys):
+    argv = {"nomoto": ["nomoto"], "identify": ["identify", "nomoto"]}.get(kind,
+                                                                          ["manoeuvre", kind])
+    rc, out, err = _run([*argv, "--set", f"U0={U0!r}", "--json"], capsys)
+    assert_refused(rc, out, err, "U0")
+
+
+def test_check_work_names_the_estimate_and_the_limit(monkeypatch):
+    from gnc_sym.io import check_work
+
+    monkeypatch.setenv("GNC_SYM_MEMORY", str(2 ** 30))
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "60")
+    with pytest.raises(ParameterError, match=r"'runs'.*2 GiB.*1 GiB"):
+        check_work("runs", "many runs", nbytes=2 * 2 ** 30, seconds=1, force_large=True)
+    with pytest.raises(ParameterError, match=r"'runs'.*2 h.*60 s"):
+        check_work("runs", "many runs", nbytes=1, seconds=7200)
+    check_work("runs", "many runs", nbytes=1, seconds=7200, force_large=True)   # lifted
+    with pytest.raises(ParameterError, match="forever"):
+        check_work("steps", "x", seconds=math.inf)
+
+
+@settings(FUZZ, max_examples=min(FUZZ.max_examples, 6))   # each builds the scenario's loop
+@given(runs=st.integers(10 ** 9, 10 ** 13), scenario=st.sampled_from(["ship-waypoints",
+                                                                       "uav-altitude"]))
+def test_montecarlo_sizes_are_refused_before_any_run(runs, scenario, capsys, monkeypatch):
+    """runs x stored values beyond half the memory: refused by name with the figure, and the
+    sweep is never entered (it would fail the test)."""
+    from gnc_sym import sweep
+
+    def boom(*a, **k):
+        raise AssertionError("the sweep started")
+    monkeypatch.setattr(sweep, "sweep", boom)
+    monkeypatch.setenv("GNC_SYM_MEMORY", str(2 ** 32))
+    rc, out, err = _run(["montecarlo", scenario, "--runs", str(runs)], capsys)
+    assert_refused(rc, out, err, "runs")
+    assert "half the memory" in err
+
+
+@FUZZ
+@given(timeout=st.sampled_from(["inf", "-inf", "nan", "0", "-1", "1e9", "", "abc", "1e400"]))
+def test_montecarlo_timeout_is_parsed_and_checked(timeout, capsys):
+    rc, out, err = _run(["montecarlo", "ship-waypoints", "--runs", "2",
+                         f"--timeout={timeout}"], capsys)
+    assert_refused(rc, out, err, "timeout")
+
+
+@FUZZ
+@given(values=st.lists(st.sampled_from(["1", "2.5", "", " ", "3"]), min_size=2, max_size=5)
+       .filter(lambda v: any(not x.strip() for x in v)))
+def test_montecarlo_grid_with_an_empty_value_is_refused(values, capsys):
+    rc, out, err = _run(["montecarlo", "ship-waypoints", "--runs", "2", "--grid",
+                         "T=" + ",".join(values)], capsys)
+    assert_refused(rc, out, err, "T")
