@@ -7,7 +7,8 @@ Everything the site needs comes from PyPI (the ``docs`` extra) and from the chec
 - the CLI reference by ``_ext/gnc_cli.py`` from :func:`gnc_sym.cli.build_parser` (so the
   subcommands plugged in through ``derivations/cli_*.py`` appear too);
 - the notebooks (``notebooks/`` through the ``docs/notebooks`` link) are executed by myst-nb during
-  the build; an error in a cell fails the build;
+  the build (an error in a cell fails the build) through its execution cache: a notebook runs again
+  only when its code cells or the installed package's sources change (see ``_cache_by_sources``);
 - math is typeset by MathJax 3 shipped inside the PyPI package ``sphinx-mathjax-offline`` and
   copied into ``_static/mathjax``: no page loads anything from the network.
 """
@@ -17,7 +18,11 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "_ext"))
-os.environ.setdefault("MPLBACKEND", "Agg")   # notebook kernels inherit it: figures without a display
+# The notebook kernels inherit this process's environment. With MPLBACKEND=Agg (as a headless
+# shell or CI sets it) a kernel draws into no output at all and every figure is lost from the
+# site; without it ipykernel selects its inline backend, so each figure is a PNG output of its cell.
+# (This process itself plots nothing; headless, matplotlib falls back to Agg by itself.)
+os.environ.pop("MPLBACKEND", None)
 
 import gnc_sym  # noqa: E402  (the installed package: `pip install ".[docs]"`)
 
@@ -48,7 +53,9 @@ highlight_language = "none"              # docstring `::` blocks are equations, 
 # ---- MyST / myst-nb
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
-nb_execution_mode = os.environ.get("GNC_SYM_DOCS_EXECUTE", "force")   # every notebook, every build
+# "cache": jupyter-cache stores each executed notebook keyed by its code cells; a rebuild with no
+# change executes nothing. GNC_SYM_DOCS_EXECUTE=force runs them all again, "off" none.
+nb_execution_mode = os.environ.get("GNC_SYM_DOCS_EXECUTE", "cache")
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True        # a failing cell fails the build
 nb_execution_in_temp = True               # files a notebook writes go to a temporary folder
@@ -81,3 +88,47 @@ html_theme_options = {
 }
 html_last_updated_fmt = None
 
+
+
+# ---- the execution cache, keyed by the package's sources too
+def _sources_digest():
+    """SHA-256 (16 hex digits) of every file of the installed gnc_sym packages (code, templates).
+
+    jupyter-cache keys a notebook by its code cells only; a notebook whose cells did not change
+    but whose library did must run again, or the site shows outputs of old code.
+    """
+    import hashlib
+
+    import gnc_sym.derivations
+    import gnc_sym.models
+
+    h = hashlib.sha256()
+    for pkg in (gnc_sym, gnc_sym.models, gnc_sym.derivations):
+        for folder in map(Path, pkg.__path__):
+            for f in sorted(folder.rglob("*")):
+                if f.is_file() and "__pycache__" not in f.parts and f.suffix not in {".pyc", ".so"}:
+                    h.update(str(f.relative_to(folder)).encode() + b"\0" + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _cache_by_sources(app):
+    """Put myst-nb's cache in ``<build>/.jupyter_cache/<sources digest>`` (beside the output
+    folder, so ``_build/`` for ``make html`` and the test's temporary folder for the test), and
+    remove the caches of other sources."""
+    import shutil
+
+    cfg = app.env.mystnb_config
+    if os.environ.get("GNC_SYM_DOCS_CACHE"):             # a cache folder chosen by the caller
+        root = Path(os.environ["GNC_SYM_DOCS_CACHE"])
+    else:
+        root = Path(app.outdir).parent / ".jupyter_cache"
+    digest = _sources_digest()
+    for old in root.glob("*"):
+        if old.is_dir() and old.name != digest:
+            shutil.rmtree(old, ignore_errors=True)
+    app.env.mystnb_config = cfg.copy(execution_cache_path=str(root / digest))
+
+
+def setup(app):
+    # after myst-nb's own builder-inited handler (priority 500), which sets the default path
+    app.connect("builder-inited", _cache_by_sources, priority=900)

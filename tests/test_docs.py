@@ -11,6 +11,7 @@ import functools
 import http.server
 import importlib
 import inspect
+import json
 import os
 import pkgutil
 import re
@@ -289,8 +290,11 @@ def site(tmp_path_factory):
     pytest.importorskip("sphinx")
     pytest.importorskip("myst_nb")
     out = tmp_path_factory.mktemp("site")
+    # MPLBACKEND=Agg as a headless CI has it: conf.py must keep it from the notebook kernels
     env = dict(os.environ, MPLBACKEND="Agg")
-    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # the notebooks execute, as in `make html`
+    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # myst-nb's "cache" mode, as in `make html`
+    env.pop("GNC_SYM_DOCS_CACHE", None)          # its cache beside this build: empty, so every
+                                                 # notebook executes here, never stale outputs
     proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going",
                            "-E", "-q", "-d", str(out / ".doctrees"), str(DOCS), str(out / "html")],
                           capture_output=True, text=True, env=env, timeout=1200,
@@ -352,6 +356,37 @@ def test_every_notebook_is_rendered_with_its_outputs(site):
             assert (site / "notebooks" / src).resolve().exists(), (nb.name, src)
             figs += 1
     assert figs >= 3
+
+
+_PLOTS = re.compile(r"^(?:\w+(?:\s*,\s*\w+)*\s*=\s*)?plt\.(?:figure|subplots|plot|hist|semilogx|"
+                    r"semilogy|loglog|scatter|step|imshow)\(", re.M)
+
+
+def test_every_figure_of_every_notebook_is_on_its_page(site):
+    """Each image output of each executed notebook is an <img> of its page, and every cell that
+    draws at its top level (``plt.subplots(...)``, ``plt.plot(...)``, ...) has one: with the
+    kernels on a non-interactive backend (MPLBACKEND=Agg inherited from the build) those cells
+    have no output at all, and the site would show none of the figures."""
+    executed = site.parent / "jupyter_execute" / "notebooks"
+    total, missing = 0, []
+    for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        cells = json.loads((executed / nb.name).read_text(encoding="utf-8"))["cells"]
+        n_img = 0
+        for i, cell in enumerate(c for c in cells if c["cell_type"] == "code"):
+            imgs = sum(1 for o in cell.get("outputs", []) if any(k.startswith("image/")
+                                                                 for k in o.get("data", {})))
+            if _PLOTS.search("".join(cell["source"])) and not imgs:
+                missing.append(f"{nb.name}, code cell {i + 1}")
+            n_img += imgs
+        html = (site / "notebooks" / f"{nb.stem}.html").read_text(encoding="utf-8")
+        shown = [s for s in re.findall(r'<img[^>]+src="([^"]+)"', html)
+                 if s.startswith(("data:image", "../_images/"))]
+        assert len(shown) == n_img, f"{nb.name}: {n_img} figures, {len(shown)} on its page"
+        for src in shown:
+            assert src.startswith("data:") or (site / "notebooks" / src).resolve().exists(), src
+        total += n_img
+    assert not missing, f"cells that plot but have no figure: {missing}"
+    assert total >= 10     # 00, 01 x4, 02 x2, 03 x2, 04 x2, 06, 07 at the time of writing
 
 
 def test_site_loads_nothing_from_the_network(site):
