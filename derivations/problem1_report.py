@@ -152,7 +152,7 @@ def _lqr_figure(result, path):
             for _ in t[1:]:
                 xs.append(zoh.A @ xs[-1] + zoh.B[:, 0] * dd)
             ax.plot(t, [x[iy] for x in xs], label=lab)
-        ax.axhline(0, color="0.6", lw=0.8)
+        ax.axhline(0, color="0.6", lw=0.8, label="$y_e = 0$ (on the path)")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("$y_e$ (m)")
         ax.set_title(title, fontsize=10)
@@ -235,7 +235,9 @@ def report(result, fig_dir):
           f"K = {_bm(np.atleast_2d(d['K']))}$$", "",
           f"$$P = {_bm(d['P'])}$$", "",
           "closed-loop poles: " + ", ".join(f"${_fmt(z, 4)}$" for z in d["poles"]) + ".", "",
-          "![LQR and LQR with integral action](figures/p1_lqr_response.png)", "",
+          "![Cross-track error y_e(t) of the linear LQR (1c) and LQR-with-integral (1d) loops, "
+          "from an initial offset and under a constant rudder offset](figures/p1_lqr_response.png)",
+          "",
           "*Figure (linear models): both loops bring an initial offset back; under a constant "
           "rudder offset only the integral state removes the steady cross-track error "
           "(plain LQR: y_e → d/K_1).*", ""]
@@ -336,7 +338,9 @@ def report(result, fig_dir):
              "closes on each new leg from one side")
           + "; its distance from the active leg just before each switch is "
           + ", ".join(f"{v:.1f}" for v in h["cross_track_before_switch"]) + " m.", "",
-          "![Waypoint mission](figures/p1_mission.png)", ""]
+          "![1h waypoint mission: the ship's track against the path and the circles of "
+          "acceptance, and its cross-track error and rudder angle over time]"
+          "(figures/p1_mission.png)", ""]
     return "\n".join(L)
 
 
@@ -351,13 +355,14 @@ def _mission_figure(m, path):
     ax1.plot(wp[:, 1], wp[:, 0], "k--", lw=0.8, label="path")
     for j, (n_, e_) in enumerate(wp):
         ax1.add_patch(Circle((e_, n_), m["acceptance_radius"], fill=False, color="0.6",
-                                 lw=0.8))
+                                 lw=0.8, label="circle of acceptance"))
         ax1.annotate(f"wp {j}", (e_, n_), textcoords="offset points", xytext=(4, 4), fontsize=8)
     ax1.plot(m["E"], m["N"], label="ship")
     ax1.set_xlabel("E (m)")
     ax1.set_ylabel("N (m)")
     ax1.set_aspect("equal")
-    ax1.legend(loc="best", fontsize=8)
+    by_label = dict(zip(*ax1.get_legend_handles_labels()[::-1]))   # one entry per kind
+    ax1.legend(by_label.values(), by_label.keys(), loc="best", fontsize=8)
     ax1.set_title(f"Δ = {m['lookahead']:.0f} m, R = {m['acceptance_radius']:.0f} m")
     ax2.plot(m["t"], m["y_e"], label="$y_e$ (m)")
     ax2.set_xlabel("t (s)")

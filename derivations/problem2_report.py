@@ -17,7 +17,18 @@ from gnc_sym.symbolic import sympy_str
 from gnc_sym.derivations.problem2 import (LOOP, MC, _latex, monte_carlo_robustness,
                                           run_altitude_step)
 
-__all__ = ["text", "report"]
+__all__ = ["text", "report", "ALT_TEXT"]
+
+#: What each figure of the report shows (its alt text).
+ALT_TEXT = {
+    "p2_altitude_step.png": "2d altitude step of the backstepping loop on the full model: altitude "
+                            "h against its rate-limited reference and h_d, airspeed V_a, pitch and "
+                            "angle of attack, elevator δ_e (deg) and throttle δ_t (%) on their own "
+                            "axes",
+    "p2_montecarlo.png": "2f Monte Carlo: histogram of the final altitude error h(T) − h_d with the "
+                         "±1 m tolerance, and the error of each run against the controller's mass "
+                         "and C_Lδe factors",
+}
 
 
 def text(result):
@@ -62,26 +73,28 @@ def _plot_step(sim, path):
     from matplotlib.figure import Figure
 
     res, U, p = sim["result"], sim["u"], sim["params"]
-    fig = Figure(figsize=(7, 8))
-    ax = fig.subplots(4, 1, sharex=True)
-    ax[0].plot(res.t, res["h"], label="h")
-    ax[0].plot(res.t, res["h_ref"], "--", label="h_ref (rate-limited)")
-    ax[0].axhline(p["h_d"], color="k", lw=0.5)
+    fig = Figure(figsize=(7, 9.5))
+    ax = fig.subplots(5, 1, sharex=True)
+    ax[0].plot(res.t, res["h"], label="$h$")
+    ax[0].plot(res.t, res["h_ref"], "--", label="$h_{ref}$ (rate-limited)")
+    ax[0].axhline(p["h_d"], color="k", lw=0.5, label=f"$h_d$ = {p['h_d']:g} m")
     ax[0].set_ylabel("altitude (m)")
-    ax[0].legend()
-    ax[1].plot(res.t, sim["Va"])
-    ax[1].set_ylabel("V_a (m/s)")
-    ax[2].plot(res.t, np.degrees(res["theta"]), label="theta")
-    ax[2].plot(res.t, np.degrees(np.arctan2(res["w"], res["u"])), label="alpha")
-    ax[2].set_ylabel("deg")
-    ax[2].legend()
-    ax[3].plot(res.t, np.degrees(U[:, 0]), label="delta_e (deg)")
-    ax[3].plot(res.t, 100 * U[:, 3], label="delta_t (%)")
-    ax[3].set_xlabel("t (s)")
-    ax[3].legend()
+    ax[0].legend(fontsize=8)
+    ax[1].plot(res.t, sim["Va"], label="$V_a$")
+    ax[1].set_ylabel("$V_a$ (m/s)")
+    ax[2].plot(res.t, np.degrees(res["theta"]), label=r"pitch $\theta$")
+    ax[2].plot(res.t, np.degrees(np.arctan2(res["w"], res["u"])), label=r"angle of attack $\alpha$")
+    ax[2].set_ylabel("angle (deg)")
+    ax[2].legend(fontsize=8)
+    # elevator (deg) and throttle (%) have different units and ranges: one axis each
+    ax[3].plot(res.t, np.degrees(U[:, 0]), label=r"elevator $\delta_e$")
+    ax[3].set_ylabel(r"$\delta_e$ (deg)")
+    ax[4].plot(res.t, 100 * U[:, 3], color="C1", label=r"throttle $\delta_t$")
+    ax[4].set_ylabel(r"$\delta_t$ (%)")
+    ax[4].set_xlabel("t (s)")
     fig.suptitle(f"Backstepping altitude step, Va = {p['Va']:g} m/s, k1 = {p['k1']:g}, k2 = {p['k2']:g}")
     # fixed margins: tight_layout would draw the figure twice
-    fig.subplots_adjust(left=0.11, right=0.975, bottom=0.075, top=0.94, hspace=0.14)
+    fig.subplots_adjust(left=0.11, right=0.975, bottom=0.06, top=0.95, hspace=0.14)
     savefig_atomic(fig, path, force=True, dpi=110)
 
 
@@ -92,9 +105,12 @@ def _plot_mc(mc, path):
     e = mc["errors"]
     fig = Figure(figsize=(9, 3.5))
     ax = fig.subplots(1, 2)
-    ax[0].hist(e[np.isfinite(e)], bins=40)
-    ax[0].axvline(-MC["tolerance"], color="k", lw=0.6)
-    ax[0].axvline(MC["tolerance"], color="k", lw=0.6)
+    ax[0].hist(e[np.isfinite(e)], bins=40, label="runs per bin")
+    tol = MC["tolerance"]
+    for x in (-tol, tol):
+        ax[0].axvline(x, color="k", lw=0.6, label=f"±{tol:g} m tolerance")
+    by_label = dict(zip(*ax[0].get_legend_handles_labels()[::-1]))   # the two lines: one entry
+    ax[0].legend(by_label.values(), by_label.keys(), fontsize=7)
     ax[0].set_xlabel(f"h(T) - h_d (m), T = {mc['T']:g} s")
     ax[0].set_ylabel("runs")
     fac = mc["factors"]
@@ -183,7 +199,7 @@ def report(result, fig_dir):
         f"$V_a$ error {s['Va_error_final']:.2e} m/s, settled within 1 m after "
         f"{s['settling_time_1m']:.1f} s, largest $|\\delta_e|$ = {s['delta_e_max_abs']:.3f} rad.",
         "",
-        "![altitude step](figures/p2_altitude_step.png)",
+        f"![{ALT_TEXT['p2_altitude_step.png']}](figures/p2_altitude_step.png)",
         "",
         "### 2f",
         f"robust = **{r['2f']['robust']}**. {r['2f']['reason']}",
@@ -195,5 +211,5 @@ def report(result, fig_dir):
         f"{r['2f']['h_error_abs_max']:.3g} | {r['2f']['fraction_within_1m']:.1%} | {r['2f']['diverged']} |",
         "",
     ]
-    out += ["![Monte Carlo](figures/p2_montecarlo.png)", ""]
+    out += [f"![{ALT_TEXT['p2_montecarlo.png']}](figures/p2_montecarlo.png)", ""]
     return "\n".join(out)

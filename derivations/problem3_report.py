@@ -20,7 +20,17 @@ from gnc_sym.derivations.problem3 import (  # noqa: F401 - the derivation this p
     run_estimators,
 )
 
-__all__ = ["text", "report", "figures"]
+__all__ = ["text", "report", "figures", "ALT_TEXT"]
+
+#: What each figure of :func:`figures` shows (its alt text in the report).
+ALT_TEXT = {
+    "p3_errors.png": "3f position errors (N, E, D; m) and velocity errors (m/s) of the INS "
+                     "observer and the LTV Kalman filter, with the KF's ±3σ band and the GNSS "
+                     "outage shaded",
+    "p3_bias_nees.png": "3f accelerometer-bias estimates of the KF with their ±3σ bands against "
+                        "the true biases, and the Monte-Carlo NEES of the KF between its 95 % "
+                        "bounds, the GNSS outage shaded",
+}
 
 
 def text(result):
@@ -80,10 +90,11 @@ def figures(run, fig_dir, outage=OUTAGE):
     for i, ax in enumerate(axs[:, 1]):
         ax.plot(t, e["ins_v"][:, i], lw=0.8, label="INS observer")
         ax.plot(t, e["kf_v"][:, i], lw=0.8, label="LTV KF (NED)")
-        ax.axvspan(*outage, color="orange", alpha=0.15)
+        ax.axvspan(*outage, color="orange", alpha=0.15, label="GNSS outage")
         ax.set_ylabel(f"{nav.VELOCITY_N[i]} error (m/s)")
         ax.set_ylim(-1, 1)
     axs[0, 0].legend(fontsize=7)
+    axs[0, 1].legend(fontsize=7)
     for ax in axs[-1]:
         ax.set_xlabel("t (s)")
     # fixed margins: tight_layout would draw the figure twice
@@ -93,18 +104,24 @@ def figures(run, fig_dir, outage=OUTAGE):
     fig = Figure(figsize=(8, 5))
     axs = fig.subplots(2, 1, sharex=True)
     for i in range(3):
-        axs[0].plot(t, kf_x[:, 6 + i], label=f"$\\hat b_{'xyz'[i]}$")
+        xyz = "xyz"[i]
+        line, = axs[0].plot(t, kf_x[:, 6 + i], label=f"KF estimate $\\hat b_{xyz}$")
         axs[0].fill_between(t, kf_x[:, 6 + i] - 3 * s[:, 6 + i],
-                            kf_x[:, 6 + i] + 3 * s[:, 6 + i], alpha=0.2)
-        axs[0].axhline(BIAS_TRUE[i], ls="--", color="k", lw=0.7)
-    axs[0].axvspan(*outage, color="orange", alpha=0.15)
+                            kf_x[:, 6 + i] + 3 * s[:, 6 + i], alpha=0.2, color=line.get_color(),
+                            label=f"$\\hat b_{xyz} \\pm 3\\sigma$")
+        axs[0].axhline(BIAS_TRUE[i], ls="--", color=line.get_color(), lw=0.7,
+                       label=f"true $b_{xyz}$ = {BIAS_TRUE[i]:g}")
+    axs[0].axvspan(*outage, color="orange", alpha=0.15, label="GNSS outage")
     axs[0].set_ylabel("bias (m/s²)")
-    axs[0].legend(fontsize=7)
-    axs[1].plot(t, nees_mc, lw=0.6)
+    axs[0].legend(fontsize=7, ncol=4)
+    axs[1].plot(t, nees_mc, lw=0.6, label=f"KF NEES, average of {run['nees']['runs']} runs")
     nb = run["nees"]["bounds_95"]
-    for b in nb:
-        axs[1].axhline(b, color="r", ls="--", lw=0.8)
-    axs[1].axvspan(*outage, color="orange", alpha=0.15)
+    for b, which in zip(nb, ("lower", "upper")):
+        axs[1].axhline(b, color="r", ls="--", lw=0.8,
+                       label=f"95 % {which} bound of the {run['nees']['runs']}-run average: "
+                             f"{b:.3g}")
+    axs[1].axvspan(*outage, color="orange", alpha=0.15, label="GNSS outage")
+    axs[1].legend(fontsize=7, ncol=2, loc="upper right")
     axs[1].set_ylabel(f"NEES ({run['nees']['runs']} runs)")
     axs[1].set_xlabel("t (s)")
     axs[1].set_ylim(0, 3 * nb[1])
@@ -188,7 +205,7 @@ def report(result, fig_dir):
          f"95 % bounds [{f['nees']['bounds_95'][0]:.3g}, {f['nees']['bounds_95'][1]:.3g}], "
          f"{100 * f['nees']['fraction_inside']:.0f} % of the instants inside. Bias-estimate error "
          f"at the end {np.abs(f['bias_error']['final']).max():.2g} m/s².", ""]
-    L += [f"![errors](figures/{fn})" for fn in files]
+    L += [f"![{ALT_TEXT[fn]}](figures/{fn})" for fn in files]
     L.append("")
     for k, v in f["comparison"].items():
         L += [f"**{k.replace('_', ' ')}**", ""] + [f"- {s}" for s in v] + [""]

@@ -138,7 +138,8 @@ def report(result, fig_dir):
           f"its eigenvalues $\\pm i\\omega$: {_g(ep['light']['T_roll'])} / "
           f"{_g(ep['light']['T_pitch'])} s (light), {_g(ep['loaded']['T_roll'])} / "
           f"{_g(ep['loaded']['T_pitch'])} s (loaded).", "",
-          "![natural periods vs payload](figures/p4_periods.png)", "",
+          "![4a natural periods in roll and pitch of the Otter USV against the payload mass]"
+          "(figures/p4_periods.png)", "",
           "**Sea state (ERRATA 24).** The sea state does not appear in the formula. It enters only "
           "indirectly: the added inertia is frequency dependent, "
           "$A_{44}(\\omega) = A_\\infty + b(\\omega_r^2-\\omega^2)/D(\\omega)$ "
@@ -189,7 +190,9 @@ def report(result, fig_dir):
           f"*Other reading* (an additive output step $y = \\psi + d$): PD drives "
           f"$y - \\psi_d$ to {_g(c['output_reading']['y_final_PD'], 3)} rad — the type-1 loop "
           "rejects it and the answer would flip to YES; that reading is not the intended one.", "",
-          "![4c responses](figures/p4_nomoto_disturbance.png)", ""]
+          "![4c heading error of the Nomoto loop under a constant disturbance: PD and PID with an "
+          "input disturbance, PD with an output step, and the closed-form offset d/K_p]"
+          "(figures/p4_nomoto_disturbance.png)", ""]
     # 4d
     R += [f"### 4d — added mass independent of the origin: **{result['4d']['answer']}**", "",
           "Moving the origin by $r$ (from the new origin to the old one): "

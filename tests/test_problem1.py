@@ -398,3 +398,11 @@ def test_old_spelling_R_accept_still_sets_R():
     assert old["params"]["R"] == new["params"]["R"] == 400.0
     assert old["1h"]["acceptance_radius"] == new["1h"]["acceptance_radius"] == 400.0
     assert old["1h"]["max_cross_track"] == new["1h"]["max_cross_track"]
+
+
+def test_report_figures_explain_themselves(exam, tmp_path, monkeypatch):
+    from report_figures import check_report_figures
+
+    md, saved = check_report_figures(p1r, exam, tmp_path, monkeypatch,
+                                     diagrams=("p1_block_diagram.png",))
+    assert {n for _, n in saved} >= {"p1_lqr_response.png", "p1_mission.png"}

@@ -240,3 +240,27 @@ def test_2f_nominal_loop_settles_where_the_perturbed_ones_do_not(res):
     nom = res["2f"]["nominal_step"]
     assert abs(nom["h_error_final"]) < 1.0 and abs(nom["Va_error_final"]) < 1.0
     assert res["2f"]["fraction_within_1m"] < 1.0
+
+
+def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
+    """Legends for every line (the ±1 m tolerance too), alt texts; δ_e and δ_t on their own axes."""
+    from report_figures import check_report_figures, unexplained_artists
+
+    _, saved = check_report_figures(P2r, res, tmp_path, monkeypatch)
+    figs = dict((name, fig) for fig, name in saved)
+    step = figs["p2_altitude_step.png"]
+    units = [ax.get_ylabel() for ax in step.axes]
+    de = [u for u in units if "delta_e" in u]
+    dt = [u for u in units if "delta_t" in u]
+    assert de == [r"$\delta_e$ (deg)"] and dt == [r"$\delta_t$ (%)"], units
+    mc = figs["p2_montecarlo.png"]
+    labels = [t.get_text() for t in mc.axes[0].get_legend().get_texts()]
+    assert "±1 m tolerance" in labels
+    # the check itself: an unlabelled line is caught
+    from matplotlib.figure import Figure
+    f = Figure()
+    ax = f.subplots()
+    ax.plot([0, 1], [0, 1], label="a")
+    ax.axhline(0.5)
+    ax.legend()
+    assert [b[2] for b in unexplained_artists(f)] == ["_child1"]

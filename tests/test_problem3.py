@@ -205,3 +205,16 @@ def test_runs_equal_one_plain_run_of_the_step():
     np.testing.assert_allclose(one["kf_x"], ref.outputs["kf_x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(one["ins_x"], ref.outputs["ins_x"], rtol=0, atol=1e-12)
     np.testing.assert_allclose(one["nees_mc"], ref.outputs["nees"], rtol=1e-10, atol=0)
+
+
+def test_report_figures_explain_themselves(result, tmp_path, monkeypatch):
+    """p3_bias_nees names its outage band, 95 % NEES bounds and true biases; distinct alt texts."""
+    from report_figures import check_report_figures
+
+    md, saved = check_report_figures(p3r, result, tmp_path, monkeypatch)
+    fig = dict((name, fig) for fig, name in saved)["p3_bias_nees.png"]
+    labels = " | ".join(t.get_text() for ax in fig.axes if ax.get_legend()
+                        for t in ax.get_legend().get_texts())
+    for part in ("GNSS outage", "95 % lower bound", "95 % upper bound", "true $b_x$", "NEES"):
+        assert part in labels, (part, labels)
+    assert "![errors]" not in md

@@ -212,3 +212,10 @@ def test_report_uses_result_data_and_the_parallel_report_matches(res, tmp_path, 
     broken = Result({"params": {}}, data={"x": 1})   # data: so it goes to a worker
     with pytest.raises(KeyError):   # a section failing in a worker fails here, with its error
         rp._sections({"4": broken}, tmp_path / "b")
+
+
+def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
+    from report_figures import check_report_figures
+
+    _, saved = check_report_figures(problem4_report, res, tmp_path, monkeypatch)
+    assert len(saved) == 2
