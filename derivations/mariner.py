@@ -5,7 +5,9 @@ and Problem 1's autopilot run on the nonlinear hull.
   (:meth:`gnc_sym.model.Model.linearise`, exact Jacobians), take the sway-yaw subsystem
   ẋ = A x + b δ, x = [v, r], and read the second-order Nomoto model off it ([F21] §7.2):
 
-      r/δ (s) = c (sI − A)⁻¹ b = K (1 + T3 s) / ((1 + T1 s)(1 + T2 s)),   T = T1 + T2 − T3,
+  .. math::
+      \\frac{r}{\\delta}(s) = c (sI - A)^{-1} b = \\frac{K (1 + T_3 s)}{(1 + T_1 s)(1 + T_2 s)},
+      \\qquad T = T_1 + T_2 - T_3,
 
   with the transfer function worked in SymPy from the model's SymPy view (symbolic in the
   hydrodynamic derivatives, L and U0), then evaluated;
@@ -191,10 +193,12 @@ def nomoto_symbolic():
     graph) is differentiated by SymPy at straight motion u = v = r = δ = 0:
     A = ∂(v̇, ṙ)/∂(v, r), b = ∂(v̇, ṙ)/∂δ — a differentiation independent of CasADi's, which
     :func:`nomoto` compares with :meth:`Model.linearise`. Then
-    G(s) = [0 1] (sI − A)⁻¹ b = (b_r s + a_rv b_v − a_vv b_r) / (s² − tr A s + det A) and
+    :math:`G(s) = [0\\ 1] (sI - A)^{-1} b = (b_r s + a_{rv} b_v - a_{vv} b_r) / (s^2 - \\operatorname{tr} A\\, s + \\det A)`
+    and ([F21] §7.2)
 
-        K = (a_rv b_v − a_vv b_r)/det A,   T3 = b_r/(a_rv b_v − a_vv b_r),
-        T1 T2 = 1/det A,   T1 + T2 = −tr A/det A   ([F21] §7.2).
+    .. math::
+        K = \\frac{a_{rv} b_v - a_{vv} b_r}{\\det A},\\quad T_3 = \\frac{b_r}{a_{rv} b_v - a_{vv} b_r},
+        \\quad T_1 T_2 = \\frac{1}{\\det A},\\quad T_1 + T_2 = -\\frac{\\operatorname{tr} A}{\\det A}.
 
     Returns
     -------

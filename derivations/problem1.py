@@ -382,7 +382,9 @@ def pd_design(T, K, zeta, omega_b):
     Closed loop of T ṙ + r = K δ, ψ̇ = r, δ = −K_p (ψ − ψ_d) − K_d r (from the CasADi model,
     translated to SymPy):
 
-        ψ/ψ_d = (K K_p/T) / (s² + (1 + K K_d)/T s + K K_p/T)    (ERRATA 7: numerator K K_p/T)
+    .. math::
+        \\frac{\\psi}{\\psi_d} = \\frac{K K_p/T}{s^2 + \\frac{1 + K K_d}{T} s + \\frac{K K_p}{T}}
+        \\qquad (\\text{ERRATA 7: numerator } K K_p/T)
 
     Matching the denominator with s² + 2ζω_n s + ω_n² (``sympy.solve`` of the coefficient
     equations) gives K_p = T ω_n²/K, K_d = (2ζω_n T − 1)/K, with ω_n = ω_b/√x from

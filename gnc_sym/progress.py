@@ -8,7 +8,9 @@ A bar appears only
 - and when nobody asked for quiet (:func:`set_quiet`, the CLI's ``--quiet``, or the environment
   variable ``GNC_SYM_QUIET=1``).
 
-Usage::
+Usage:
+
+.. code-block:: python
 
     with progress.bar(total=n_runs, desc="montecarlo", unit="run") as bar:
         for chunk in chunks:

@@ -473,13 +473,20 @@ def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), sym
     applied before the expansion; terms of the result that are listed as ``negligible`` are
     dropped afterwards. Every step is reported as a human-readable assumption.
 
-    Examples (exam P1 1b, P2 2a; [F21] Ch. 2 kinematics, ERRATA 15)::
+    Examples (exam P1 1b, P2 2a; [F21] Ch. 2 kinematics, ERRATA 15):
 
-        Ė = u sinψ cosθ + v(cosψ cosφ + sinφ sinθ sinψ) + w(sinθ sinψ cosφ − cosψ sinφ)
-            small φ, θ, ψ; v = w = 0; u = U          ->  U ψ
-        ψ̇ = q sinφ/cosθ + r cosφ/cosθ, small φ, θ; q = 0      ->  r
-        ḣ = u sinθ − v sinφ cosθ − w cosφ cosθ, small φ, θ    ->  u θ − v φ − w
-            ... and with v = 0, or with negligible=[v] (v φ ≈ 0)  ->  u θ − w
+    .. math::
+        \\begin{aligned}
+        \\dot E &= u \\sin\\psi\\cos\\theta + v(\\cos\\psi\\cos\\phi + \\sin\\phi\\sin\\theta\\sin\\psi)
+            + w(\\sin\\theta\\sin\\psi\\cos\\phi - \\cos\\psi\\sin\\phi)
+            &&\\to U\\psi \\quad (\\text{small } \\phi, \\theta, \\psi;\\ v = w = 0;\\ u = U) \\\\
+        \\dot\\psi &= q \\sin\\phi/\\cos\\theta + r \\cos\\phi/\\cos\\theta
+            &&\\to r \\quad (\\text{small } \\phi, \\theta;\\ q = 0) \\\\
+        \\dot h &= u \\sin\\theta - v \\sin\\phi\\cos\\theta - w \\cos\\phi\\cos\\theta
+            &&\\to u\\theta - v\\phi - w \\quad (\\text{small } \\phi, \\theta) \\\\
+            & &&\\to u\\theta - w \\quad (\\text{and } v = 0, \\text{ or } \\texttt{negligible=[v]}:
+            \\ v\\phi \\approx 0)
+        \\end{aligned}
 
     Parameters
     ----------

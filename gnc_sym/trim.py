@@ -1,9 +1,14 @@
 """Trim (steady operating points) of any :class:`gnc_sym.model.Model`, by name.
 
-A trim is a point (x*, u*) at which chosen state derivatives take chosen values,
+A trim is a point :math:`(x^*, u^*)` at which chosen state derivatives take chosen values,
 
-    f_i(x*, u*, p) = ẋ*_i   for every i in ``residuals``    (ẋ*_i = 0 unless given in ``targets``),
-    g_j(x*, u*, p) = c_j    for every output j in ``outputs`` (e.g. airspeed V_a = 30 m/s),
+.. math::
+    \\begin{aligned}
+    f_i(x^*, u^*, p) &= \\dot x^*_i && \\text{for every } i \\text{ in residuals}
+        \\quad (\\dot x^*_i = 0 \\text{ unless given in targets}), \\\\
+    g_j(x^*, u^*, p) &= c_j && \\text{for every output } j \\text{ in outputs}
+        \\quad (\\text{e.g. airspeed } V_a = 30 \\text{ m/s}),
+    \\end{aligned}
 
 solved for the ``free`` states and inputs while every other state and input is held at its value in
 ``fixed`` (zero when not named). Equations and unknowns are matched by count, so the problem is a

@@ -1,24 +1,36 @@
-"""Mariner-class cargo vessel: the 3-DOF nonlinear surge-sway-yaw manoeuvring model.
+r"""Mariner-class cargo vessel: the 3-DOF nonlinear surge-sway-yaw manoeuvring model.
 
 The model of Chislett & Strøm-Tejsen (1965) in the prime (non-dimensional) system, as given in
 [F21] and in Fossen's MSS ``mariner.m`` (``shared/reference/mariner.md``). States
 
-    u      surge-speed perturbation Δu about U0 (m/s)        N, E   position of the origin (m)
-    v      sway speed (m/s)                                   psi    heading ψ (rad, not wrapped)
-    r      yaw rate (rad/s)                                   delta  actual rudder angle δ (rad)
+=========  =================================================
+``u``      surge-speed perturbation Δu about U0 (m/s)
+``v``      sway speed (m/s)
+``r``      yaw rate (rad/s)
+``N, E``   position of the origin (m)
+``psi``    heading ψ (rad, not wrapped)
+``delta``  actual rudder angle δ (rad)
+=========  =================================================
 
-input ``delta_c`` (commanded rudder, rad). With U = sqrt((U0 + u)² + v²) and the primed
-quantities u' = u/U, v' = v/U, r' = r L/U, δ_h = −δ:
+input ``delta_c`` (commanded rudder, rad). With :math:`U = \sqrt{(U_0 + u)^2 + v^2}` and the
+primed quantities :math:`u' = u/U,\ v' = v/U,\ r' = r L/U,\ \delta_h = -\delta`:
 
-    u̇ = X' (U²/L) / m11
-    v̇ = −(−m33 Y' + m23 N') (U²/L) / det,     ṙ = (−m32 Y' + m22 N') (U²/L²) / det
-    Ṅ = (cos ψ (U0/U + u') − sin ψ v') U + V_c cos β_c
-    Ė = (sin ψ (U0/U + u') + cos ψ v') U + V_c sin β_c
-    ψ̇ = r' U/L = r
-    δ̇ = sat((sat(δ_c, δ_max) − δ) / T_delta, δ̇_max)
+.. math::
+    \begin{aligned}
+    \dot u &= X' \frac{U^2/L}{m_{11}},\qquad
+    \dot v = -\frac{(-m_{33} Y' + m_{23} N')\, U^2/L}{\det},\qquad
+    \dot r = \frac{(-m_{32} Y' + m_{22} N')\, U^2/L^2}{\det} \\
+    \dot N &= \big(\cos\psi\,(U_0/U + u') - \sin\psi\, v'\big) U + V_c \cos\beta_c \\
+    \dot E &= \big(\sin\psi\,(U_0/U + u') + \cos\psi\, v'\big) U + V_c \sin\beta_c \\
+    \dot\psi &= r' U/L = r \\
+    \dot\delta &= \operatorname{sat}\big((\operatorname{sat}(\delta_c, \delta_{max}) - \delta)
+        / T_\delta,\ \dot\delta_{max}\big)
+    \end{aligned}
 
-det = m22 m33 − m23 m32, m11 = m − X_u̇, m22 = m − Y_v̇, m23 = m x_G − Y_ṙ, m32 = m x_G − N_v̇,
-m33 = I_z − N_ṙ, and X', Y', N' the polynomial force and moment expansions of
+:math:`\det = m_{22} m_{33} - m_{23} m_{32}`, :math:`m_{11} = m - X_{\dot u}`,
+:math:`m_{22} = m - Y_{\dot v}`, :math:`m_{23} = m x_G - Y_{\dot r}`,
+:math:`m_{32} = m x_G - N_{\dot v}`, :math:`m_{33} = I_z - N_{\dot r}`, and X', Y', N' the
+polynomial force and moment expansions of
 :func:`mariner` (all derivatives named as in MSS, e.g. ``Yvvr`` for Y'_vvr).
 
 **Sign convention.** The hydrodynamic coefficients are those of the source, in which a positive
@@ -101,11 +113,16 @@ _POSITIVE = {"m", "Iz"}
 def hydrodynamics(c, u, v, r, d):
     """Prime surge force X', sway force Y' and yaw moment N' ([CS65]; [F21] Ch. 7; MSS mariner.m).
 
-    X' = Xu u + Xuu u² + Xuuu u³ + Xvv v² + Xrr r² + Xrv r v + Xdd δ² + Xudd u δ² + Xvd v δ
-         + Xuvd u v δ
-    Y' = Yv v + Yr r + Yvvv v³ + Yvvr v² r + Yvu v u + Yru r u + Yd δ + Yddd δ³ + Yud u δ
-         + Yuud u² δ + Yvdd v δ² + Yvvd v² δ + (Y0 + Y0u u + Y0uu u²)
-    N' = the same terms with N in place of Y.
+    .. math::
+        \\begin{aligned}
+        X' &= X_u u + X_{uu} u^2 + X_{uuu} u^3 + X_{vv} v^2 + X_{rr} r^2 + X_{rv} r v
+            + X_{dd} \\delta^2 + X_{udd} u \\delta^2 + X_{vd} v \\delta + X_{uvd} u v \\delta \\\\
+        Y' &= Y_v v + Y_r r + Y_{vvv} v^3 + Y_{vvr} v^2 r + Y_{vu} v u + Y_{ru} r u + Y_d \\delta
+            + Y_{ddd} \\delta^3 + Y_{ud} u \\delta + Y_{uud} u^2 \\delta + Y_{vdd} v \\delta^2
+            + Y_{vvd} v^2 \\delta + (Y_0 + Y_{0u} u + Y_{0uu} u^2)
+        \\end{aligned}
+
+    and :math:`N'` the same terms with N in place of Y.
 
     Parameters
     ----------

@@ -1,34 +1,57 @@
-"""Fixed-wing UAV: the 12-state Beard & McLain model with the Aerosonde figures, and its trim.
+r"""Fixed-wing UAV: the 12-state Beard & McLain model with the Aerosonde figures, and its trim.
 
 States x = [p_n, p_e, h, u, v, w, phi, theta, psi, p, q, r] (m, m/s, rad, rad/s; h = -p_d is the
 altitude), inputs u = [delta_e, delta_a, delta_r, delta_t] (rad, rad, rad, throttle 0..1). No wind,
 so the air-relative velocity is the body velocity:
 
-    V_a = sqrt(u^2 + v^2 + w^2),  alpha = atan2(w, u),  beta = asin(v / V_a)
+.. math::
+    V_a = \sqrt{u^2 + v^2 + w^2},\qquad \alpha = \operatorname{atan2}(w, u),\qquad
+    \beta = \arcsin(v / V_a)
 
 Equations of motion ([BM12] §5.1 summary of the nonlinear equations; exam Problem 2 as corrected by
-ERRATA 12-14: the psi-dot and p-dot lines separated, V_a (not V_c) in r-dot, C_Yr, C_pr, C_rr):
+ERRATA 12-14: the psi-dot and p-dot lines separated, V_a (not V_c) in r-dot, C_Yr, C_pr, C_rr),
+with :math:`R_b^n` = ``Rzyx`` ([F21] eq. 2.18) and :math:`T_\Theta` = ``Tzyx`` ([F21] eq. 2.29):
 
-    [p_n, p_e, -h]' = R_b^n(Theta) [u, v, w]                    (Rzyx, Fossen 2021 eq. 2.18)
-    [u, v, w]'      = -omega x v_b + R_b^n(Theta)^T [0, 0, g] + F_aero/m + F_prop/m
-    [phi, theta, psi]' = T_Theta(Theta) [p, q, r]               (Tzyx, Fossen 2021 eq. 2.29)
-    p' = G1 p q - G2 q r + 1/2 rho V_a^2 S b [C_p0 + C_pbeta beta + C_pp b p/(2V_a) + C_pr b r/(2V_a)
-                                            + C_pdelta_a delta_a + C_pdelta_r delta_r]
-    q' = G5 p r - G6 (p^2 - r^2) + rho V_a^2 S c/(2 Jy) [C_m0 + C_malpha alpha + C_mq c q/(2V_a)
-                                                       + C_mdelta_e delta_e]
-    r' = G7 p q - G1 q r + 1/2 rho V_a^2 S b [C_r0 + ... (as p' with C_r*)]
+.. math::
+    \begin{aligned}
+    [\dot p_n, \dot p_e, -\dot h]^\top &= R_b^n(\Theta)\,[u, v, w]^\top \\
+    [\dot u, \dot v, \dot w]^\top &= -\omega \times v_b + R_b^n(\Theta)^\top [0, 0, g]^\top
+        + F_{aero}/m + F_{prop}/m \\
+    [\dot\phi, \dot\theta, \dot\psi]^\top &= T_\Theta(\Theta)\,[p, q, r]^\top \\
+    \dot p &= \Gamma_1 p q - \Gamma_2 q r + \tfrac12 \rho V_a^2 S b \Big[C_{p_0} + C_{p_\beta}\beta
+        + C_{p_p} \frac{b p}{2V_a} + C_{p_r} \frac{b r}{2V_a} + C_{p_{\delta_a}}\delta_a
+        + C_{p_{\delta_r}}\delta_r\Big] \\
+    \dot q &= \Gamma_5 p r - \Gamma_6 (p^2 - r^2) + \frac{\rho V_a^2 S c}{2 J_y} \Big[C_{m_0}
+        + C_{m_\alpha}\alpha + C_{m_q} \frac{c q}{2V_a} + C_{m_{\delta_e}}\delta_e\Big] \\
+    \dot r &= \Gamma_7 p q - \Gamma_1 q r + \tfrac12 \rho V_a^2 S b \big[C_{r_0} + \dots\big]
+        \quad (\text{as } \dot p \text{ with the } C_{r_*})
+    \end{aligned}
 
-with F_aero/m = rho V_a^2 S/(2m) [C_X(alpha) + C_Xq(alpha) c q/(2V_a) + C_Xdelta_e(alpha) delta_e,
-C_Y0 + C_Ybeta beta + C_Yp b p/(2V_a) + C_Yr b r/(2V_a) + C_Ydelta_a delta_a + C_Ydelta_r delta_r,
-C_Z(alpha) + C_Zq(alpha) c q/(2V_a) + C_Zdelta_e(alpha) delta_e] and the propeller force
-F_prop/m = rho S_prop C_prop/(2m) [(k_motor delta_t)^2 - V_a^2] along body x. The lift/drag model
-with the stall blend sigma(alpha) is that of ``docs/reference/aerosonde.md``:
+with
 
-    C_L = (1 - sigma)(C_L0 + C_Lalpha alpha) + sigma 2 sign(alpha) sin^2(alpha) cos(alpha)
-    C_D = C_Dp + (C_L0 + C_Lalpha alpha)^2 / (pi e AR),   AR = b^2 / S
-    C_X = -C_D cos(alpha) + C_L sin(alpha),   C_Z = -C_D sin(alpha) - C_L cos(alpha)
+.. math::
+    \frac{F_{aero}}{m} = \frac{\rho V_a^2 S}{2m} \begin{bmatrix}
+    C_X(\alpha) + C_{X_q}(\alpha) \frac{c q}{2V_a} + C_{X_{\delta_e}}(\alpha)\,\delta_e \\
+    C_{Y_0} + C_{Y_\beta}\beta + C_{Y_p} \frac{b p}{2V_a} + C_{Y_r} \frac{b r}{2V_a}
+    + C_{Y_{\delta_a}}\delta_a + C_{Y_{\delta_r}}\delta_r \\
+    C_Z(\alpha) + C_{Z_q}(\alpha) \frac{c q}{2V_a} + C_{Z_{\delta_e}}(\alpha)\,\delta_e
+    \end{bmatrix}
 
-and likewise C_Xq, C_Zq from (C_Lq, C_Dq), C_Xdelta_e, C_Zdelta_e from (C_Ldelta_e, C_Ddelta_e).
+and the propeller force
+:math:`F_{prop}/m = \rho S_{prop} C_{prop}/(2m)\,[(k_{motor}\delta_t)^2 - V_a^2]` along body x.
+The lift/drag model with the stall blend :math:`\sigma(\alpha)` is that of
+``docs/reference/aerosonde.md``:
+
+.. math::
+    \begin{aligned}
+    C_L &= (1 - \sigma)(C_{L_0} + C_{L_\alpha}\alpha)
+        + \sigma\, 2 \operatorname{sign}(\alpha) \sin^2\alpha \cos\alpha \\
+    C_D &= C_{D_p} + \frac{(C_{L_0} + C_{L_\alpha}\alpha)^2}{\pi e AR},\qquad AR = b^2 / S \\
+    C_X &= -C_D \cos\alpha + C_L \sin\alpha,\qquad C_Z = -C_D \sin\alpha - C_L \cos\alpha
+    \end{aligned}
+
+and likewise :math:`C_{X_q}, C_{Z_q}` from :math:`(C_{L_q}, C_{D_q})`, :math:`C_{X_{\delta_e}},
+C_{Z_{\delta_e}}` from :math:`(C_{L_{\delta_e}}, C_{D_{\delta_e}})`.
 
 Every figure is a :class:`gnc_sym.model.Model` parameter with its Aerosonde default, so the same
 model serves as the true plant and, with perturbed parameters, as a controller's internal model.
@@ -154,7 +177,8 @@ def inertia_constants(Jx, Jy, Jz, Jxz):
 def air_data(u, v, w):
     """Airspeed, angle of attack and sideslip without wind ([BM12] §2.3, eq. 2.8).
 
-    V_a = sqrt(u^2 + v^2 + w^2), alpha = atan2(w, u), beta = asin(v / V_a).
+    :math:`V_a = \\sqrt{u^2 + v^2 + w^2}`, :math:`\\alpha = \\operatorname{atan2}(w, u)`,
+    :math:`\\beta = \\arcsin(v / V_a)`.
     Accepts CasADi symbols or numbers (numbers give floats).
     """
     L = ca if any(isinstance(a, (ca.SX, ca.MX)) for a in (u, v, w)) else math
@@ -165,12 +189,17 @@ def air_data(u, v, w):
 def aero_coefficients(alpha, P):
     """Body-axis longitudinal coefficients of [BM12] §4.2 with the stall blend (aerosonde.md).
 
-    sigma(alpha) = (1 + e^{-M(alpha-alpha0)} + e^{M(alpha+alpha0)})
-                   / ((1 + e^{-M(alpha-alpha0)})(1 + e^{M(alpha+alpha0)}))
-    C_L = (1-sigma)(C_L0 + C_Lalpha alpha) + sigma 2 sign(alpha) sin^2 alpha cos alpha
-    C_D = C_Dp + (C_L0 + C_Lalpha alpha)^2/(pi e AR),  AR = b^2/S
-    C_X = -C_D cos alpha + C_L sin alpha,  C_Z = -C_D sin alpha - C_L cos alpha
-    C_Xq = -C_Dq cos alpha + C_Lq sin alpha, C_Zq = -C_Dq sin alpha - C_Lq cos alpha (same for delta_e)
+    .. math::
+        \\begin{aligned}
+        \\sigma(\\alpha) &= \\frac{1 + e^{-M(\\alpha-\\alpha_0)} + e^{M(\\alpha+\\alpha_0)}}
+            {(1 + e^{-M(\\alpha-\\alpha_0)})(1 + e^{M(\\alpha+\\alpha_0)})} \\\\
+        C_L &= (1-\\sigma)(C_{L_0} + C_{L_\\alpha}\\alpha)
+            + \\sigma\\, 2 \\operatorname{sign}(\\alpha) \\sin^2\\alpha \\cos\\alpha \\\\
+        C_D &= C_{D_p} + \\frac{(C_{L_0} + C_{L_\\alpha}\\alpha)^2}{\\pi e AR},\\qquad AR = b^2/S \\\\
+        C_X &= -C_D \\cos\\alpha + C_L \\sin\\alpha,\\qquad C_Z = -C_D \\sin\\alpha - C_L \\cos\\alpha \\\\
+        C_{X_q} &= -C_{D_q} \\cos\\alpha + C_{L_q} \\sin\\alpha,\\qquad
+        C_{Z_q} = -C_{D_q} \\sin\\alpha - C_{L_q} \\cos\\alpha \\quad (\\text{same for } \\delta_e)
+        \\end{aligned}
 
     Parameters
     ----------

@@ -389,6 +389,75 @@ def test_every_figure_of_every_notebook_is_on_its_page(site):
     assert total >= 10     # 00, 01 x4, 02 x2, 03 x2, 04 x2, 06, 07 at the time of writing
 
 
+_TEX = re.compile(r"\\(?:frac|dot|ddot|hat|tilde|sqrt|partial|alpha|beta|gamma|delta|epsilon|zeta|"
+                  r"theta|lambda|mu|nu|xi|pi|rho|sigma|tau|phi|chi|psi|omega|Gamma|Delta|Theta|"
+                  r"Phi|Psi|Omega|mathbf|mathrm|operatorname|begin|end|left|right|quad|qquad|"
+                  r"cdot|times|top|int|sum|le|ge|leq|geq|approx|infty|to)(?![A-Za-z])"
+                  r"|\\\(|\\\[|\$\$|[A-Za-z0-9)\]}]\^\{|[A-Za-z0-9]_\{")
+# an equation laid out in a verbatim block: an assignment with a power, a subscript, a root, a
+# transpose or a dotted (derivative) letter, as the docstrings used to write them
+_PSEUDO = re.compile(r"=.*(?:\^|_\{|\bsqrt\(|\batan2?\(|[\u0307\u0302]|\bdet\b|\bsin\b|\bcos\b|"
+                     r"[²³⁻¹]|\bexp\(|\be\^)|\w'\s*=")
+
+
+def _page_text(html):
+    """The text a reader sees: scripts, styles, verbatim/code and typeset math removed."""
+    html = re.sub(r"<(script|style)[\s\S]*?</\1>", " ", html)
+    html = re.sub(r'<(span|div) class="math[^"]*">[\s\S]*?</\1>', " ", html)
+    html = re.sub(r"<(pre|code)[^>]*>[\s\S]*?</\1>", " ", html)
+    return re.sub(r"<[^>]+>", " ", html)
+
+
+def _site_pages(site):
+    return [p for p in sorted(site.rglob("*.html"))
+            if not {"_static", "_sources", "_modules"} & set(p.relative_to(site).parts)
+            and p.name not in {"genindex.html", "search.html", "py-modindex.html"}]
+
+
+def test_no_raw_tex_and_no_pseudo_tex_code_blocks(site):
+    """No page shows TeX source as text, no API page writes an equation as a verbatim block (they
+    are ``:math:`` / ``.. math::``), and the pages with equations have typeset math."""
+    import html as htmllib
+
+    raw, blocks = {}, {}
+    for page in _site_pages(site):
+        name = str(page.relative_to(site))
+        html = page.read_text(encoding="utf-8")
+        left = _TEX.findall(_page_text(html))
+        if left:
+            raw[name] = left[:5]
+        if name.startswith("api/"):
+            for pre in re.findall(r'<div class="highlight-(?:none|default|text) notranslate">'
+                                  r'<div class="highlight"><pre>([\s\S]*?)</pre>', html):
+                text = htmllib.unescape(re.sub(r"<[^>]+>", "", pre))
+                if text.lstrip().startswith(">>>"):
+                    continue                       # a doctest
+                if _PSEUDO.search(text) or _TEX.search(text):
+                    blocks.setdefault(name, []).append(text.strip().splitlines()[0][:70])
+            for code in re.findall(r"<code[^>]*>([\s\S]*?)</code>", html):
+                text = htmllib.unescape(re.sub(r"<[^>]+>", "", code))
+                if _TEX.search(text):
+                    blocks.setdefault(name, []).append(text[:70])
+    assert not raw, f"raw TeX shown as text: {raw}"
+    assert not blocks, f"equations in code blocks (write :math: / .. math::): {blocks}"
+    # math is typeset: MathJax spans on the pages whose sources write math
+    n_math = {}
+    for page in _site_pages(site):
+        n_math[str(page.relative_to(site))] = page.read_text(encoding="utf-8").count('class="math')
+    for must in ("errata.html", "api/gnc_sym.models.uav.html", "api/gnc_sym.models.mariner.html",
+                 "api/gnc_sym.trim.html", "api/gnc_sym.estimation.html", "guide/estimation.html"):
+        assert n_math.get(must, 0) >= 2, (must, n_math.get(must))
+    assert sum(1 for n in n_math.values() if n) >= 30, "pages with typeset math"
+
+
+def test_pseudo_tex_detector():
+    assert _PSEUDO.search("V_a = sqrt(u^2 + v^2 + w^2)")
+    assert _PSEUDO.search("u̇ = X' (U²/L) / m11") and _PSEUDO.search("X' = Xu u + Xuu u²")
+    assert not _PSEUDO.search("typedef struct { double N; } x_in;")
+    assert _TEX.search(r"\\frac{a}{b}") and _TEX.search("e^{Ah}") and _TEX.search("C_{Ddelta}")
+    assert not _TEX.search("cache_dir() / f\"{name}_{digest}.so\"") and not _TEX.search("a_b")
+
+
 def test_site_loads_nothing_from_the_network(site):
     mathjax = site / "_static" / "mathjax" / "tex-chtml.js"
     assert mathjax.exists() and mathjax.stat().st_size > 100_000

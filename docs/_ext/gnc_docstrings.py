@@ -75,6 +75,7 @@ def tidy_docstring(lines):
         s = line.strip()
         if s and i not in lit and prev is not None and i > 0 and not out[i - 1].strip() \
                 and _indent(line) > _indent(prev) and not prev.rstrip().endswith("::") \
+                and not prev.lstrip().startswith(".. ") \
                 and not _LIST_ITEM.match(line) and not s.startswith((".. ", ":", ">>>")):
             fixed += [" " * _indent(prev) + "::", ""]
         fixed.append(line)
