@@ -199,6 +199,14 @@ def test_tidy_docstring_layouts(ext):
     assert lines[2:] == ["", "[A1] First, Book,", "2001.", "", "[B2] Second."]
 
 
+def test_doc_paths_in_docstrings_become_links(ext):
+    link = ext["docstrings"].link_doc_refs
+    assert link("see ``docs/reference/aerosonde.md``:") == \
+        "see :doc:`docs/reference/aerosonde.md </reference/aerosonde>`:"
+    assert link("(docs/estimation.md says)") == "(:doc:`docs/estimation.md </estimation>` says)"
+    assert link("the ``report.md`` and docs/nothing.md") == "the ``report.md`` and docs/nothing.md"
+
+
 def test_pages_outside_every_toctree_are_collected(ext, tmp_path):
     (tmp_path / "guide").mkdir()
     (tmp_path / "index.md").write_text("# x\n\n```{toctree}\nguide/index\nlisted <listed>\n```\n")
@@ -438,6 +446,11 @@ def test_no_raw_tex_and_no_pseudo_tex_code_blocks(site):
                 text = htmllib.unescape(re.sub(r"<[^>]+>", "", code))
                 if _TEX.search(text):
                     blocks.setdefault(name, []).append(text[:70])
+            for code in re.findall(r"<code[^>]*>([\s\S]*?)</code>", html):   # a page by its path
+                text = htmllib.unescape(re.sub(r"<[^>]+>", "", code)).strip()
+                m = re.fullmatch(r"(?:docs/|shared/)?([\w/-]+)\.md", text)
+                if m and (DOCS / f"{m.group(1)}.md").exists() and "<a " not in code:
+                    blocks.setdefault(name, []).append(f"{text} (not a link)")
     assert not raw, f"raw TeX shown as text: {raw}"
     assert not blocks, f"equations in code blocks (write :math: / .. math::): {blocks}"
     # math is typeset: MathJax spans on the pages whose sources write math
@@ -532,7 +545,10 @@ def test_pages_render_in_headless_chromium(served, site, tmp_path):
     nb_page = next(f"notebooks/{p.name}" for p in sorted((site / "notebooks").glob("*.html"))
                    if "<img" in (t := p.read_text(encoding="utf-8")) and 'class="math' in t)
     doms, fetched = {}, {}
-    for i, page in enumerate(("index.html", api_page, nb_page)):
+    # and the pages a student reads for the equations: the errata, a model's API page, the guide
+    pages = ("index.html", api_page, nb_page, "errata.html", "api/gnc_sym.models.uav.html",
+             "guide/estimation.html")
+    for i, page in enumerate(pages):
         log.clear()
         # a fresh profile per page: nothing comes from Chromium's cache, every resource is asked for
         doms[page] = _dump_dom(browser, f"{base}/{page}", tmp_path / f"profile{i}")
@@ -551,6 +567,12 @@ def test_pages_render_in_headless_chromium(served, site, tmp_path):
         text = re.sub(r"<[^>]+>", " ", text)
         left = re.findall(r"\\\(|\\\[|\\(?:frac|left|right|dot|delta|psi|sqrt)\b", text)
         assert not left, f"{page}: TeX left untypeset: {left[:5]}"
+        # every math element of the page is typeset, and none failed (MathJax marks a TeX error
+        # with <mjx-merror>)
+        static = (site / page).read_text(encoding="utf-8")
+        n_math = len(re.findall(r'<(?:span|div) class="math[^"]*"', static))
+        assert doms[page].count("<mjx-container") >= n_math, (page, n_math)
+        assert "<mjx-merror" not in doms[page], f"{page}: MathJax could not typeset some TeX"
     # the API page shows the module's public functions; the notebook page its figures
     mod = api_page[len("api/"):-len(".html")]
     names = getattr(importlib.import_module(mod), "__all__", [])

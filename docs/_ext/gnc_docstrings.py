@@ -8,6 +8,7 @@ on every docstring autodoc and autosummary read, before numpydoc (priority 400 <
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 _LIST_ITEM = re.compile(r"^\s*([-*+•]|\d+[.)]|\(\w\)|\[\w+\])\s")
 _SECTION_RULE = re.compile(r"^\s*-{3,}\s*$")
@@ -38,6 +39,22 @@ def _literal_ranges(lines):
     return inside
 
 
+_DOCS = Path(__file__).resolve().parents[1]
+# a note of the site cited by its path: ``docs/estimation.md``, docs/PROTOCOL.md, ``DESIGN.md``,
+# ``shared/reference/mariner.md`` (the path in the checkout that the reader of the source follows)
+_DOC_REF = re.compile(r"``((?:docs/|shared/)?([\w/-]+)\.md)``|(?<![\w/`<:])(docs/([\w/-]+)\.md)\b")
+
+
+def link_doc_refs(line):
+    """``docs/x.md`` (in double backticks or bare) -> a link to the page x, when the site has it."""
+    def repl(m):
+        shown, name = (m.group(1), m.group(2)) if m.group(1) else (m.group(3), m.group(4))
+        if not (_DOCS / f"{name}.md").exists():
+            return m.group(0)
+        return f":doc:`{shown} </{name}>`"
+    return _DOC_REF.sub(repl, line)
+
+
 def tidy_docstring(lines):
     """Return ``lines`` with the source-reader layouts turned into valid reST (in place).
 
@@ -45,13 +62,16 @@ def tidy_docstring(lines):
       doctest blocks (a line that starts with ``| `` is a line block and is left alone);
     - a paragraph ending in ``:`` followed by an indented block that is not a list (an equation
       block, e.g. ``C_L = ...``) becomes ``::``, so the block is shown verbatim as written;
-    - a ``References`` section lists one reference per paragraph (hanging indents undone).
+    - a ``References`` section lists one reference per paragraph (hanging indents undone);
+    - a page of the site cited by its path (``docs/estimation.md``) becomes a link to it.
     """
     lit = _literal_ranges(lines)
     out = []
     for i, line in enumerate(lines):
         if i not in lit and not re.match(r"\s*\|(\s|$)", line):   # "| text" is a line block
             line = re.sub(r"(?<!\\)\|", r"\\|", line)
+        if i not in lit:
+            line = link_doc_refs(line)
         out.append(line)
     # "text:" + blank + deeper block (not a list, not a directive) -> "text::"
     for i in range(len(out) - 2):
