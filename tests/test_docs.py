@@ -291,6 +291,38 @@ def test_there_are_docstring_examples():
     assert n >= 20
 
 
+# ------------------------------------------------------------------------------ the user guide
+#: the guide's topics (issue 19): each page has a worked example that runs and typeset equations
+GUIDE = ["models", "linearisation", "design", "estimation", "simulation", "codegen", "montecarlo",
+         "teaching"]
+
+
+@pytest.mark.parametrize("page", GUIDE)
+def test_guide_page_has_a_worked_example_that_runs(page, monkeypatch, tmp_path):
+    """The ``>>>`` examples of docs/guide/<page>.md run (doctest, outputs compared to 1e-9), and
+    the page writes its equations as math (a displayed ``$$`` block)."""
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(tmp_path)
+    path = DOCS / "guide" / f"{page}.md"
+    text = path.read_text(encoding="utf-8")
+    assert len(text.split()) >= 300, f"{page}: a stub"
+    assert re.search(r"^\$\$$", text, re.M), f"{page}: no displayed equation"
+    assert "```python" not in text, f"{page}: code that nothing runs (write it as >>> examples)"
+    test = doctest.DocTestParser().get_doctest(text, {}, f"guide/{page}", str(path), 0)
+    assert len(test.examples) >= 3, f"{page}: no worked example"
+    runner = doctest.DocTestRunner(NumericChecker(),
+                                    optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    report = []
+    runner.run(test, out=report.append)
+    assert not runner.failures, "".join(report)
+
+
+def test_guide_lists_every_topic_page():
+    index = (DOCS / "guide" / "index.md").read_text(encoding="utf-8")
+    for page in GUIDE:
+        assert re.search(rf"^{page}$", index, re.M), page
+
+
 # ------------------------------------------------------------------------------ the site build
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
