@@ -58,9 +58,13 @@ def matrix_text(M, digits=4):
 
 
 def latex(expr, names=None):
-    """``sympy.latex`` of an expression (or a string SymPy parses) with ``names`` {Symbol: LaTeX}."""
+    """:func:`gnc_sym.symbolic.latex` of an expression (or a string SymPy parses): every symbol as
+    :func:`gnc_sym.symbolic.latex_name` writes it (``C_Ddelta_e`` -> :math:`C_{D_{\\delta_{e}}}`),
+    ``names`` {Symbol: LaTeX} taking precedence."""
+    from gnc_sym.symbolic import latex as _latex
+
     e = sp.sympify(expr) if isinstance(expr, str) else expr
-    return sp.latex(e, symbol_names=names or {})
+    return _latex(e, names)
 
 
 def poly_latex(poly_expr, var="s", names=None, coef_latex=None):

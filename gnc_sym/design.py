@@ -16,9 +16,9 @@ from .linear import _2d, is_stabilisable
 def is_weight_detectable(A, Q, rtol=1e-10):
     """(A, Q) detectable: rank [λI − A; Q] = n for every eigenvalue λ of A with Re λ >= 0.
 
-    For Q ⪰ 0, ker Q = ker Q^{1/2}, so the PBH test is made on Q itself (Kailath 1980, §2.4;
+    For Q ⪰ 0, :math:`\\ker Q = \\ker Q^{1/2}`, so the PBH test is made on Q itself (Kailath 1980, §2.4;
     Anderson & Moore 1990, §3.4: the ARE has a stabilising solution iff (A, B) is stabilisable and
-    (A, Q^{1/2}) detectable). Taking square roots of Q's eigenvalues would turn a zero eigenvalue
+    :math:`(A, Q^{1/2})` detectable). Taking square roots of Q's eigenvalues would turn a zero eigenvalue
     computed as 1e-17 into 3e-9, a weight that passes any rank tolerance. The blocks are scaled as a
     whole (‖λI − A‖ and ‖Q‖), never row by row: a row of round-off in Q must not become a weight.
     """

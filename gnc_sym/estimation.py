@@ -5,7 +5,8 @@ Everything is vehicle independent and built from a :class:`gnc_sym.model.Model`:
 - :func:`ltv_matrices`: A(p) = ∂f/∂x, B = ∂f/∂u, E = ∂f/∂v, C(p) = ∂h/∂x, D(p) = ∂h/∂u and the noise
   couplings of the outputs, as exact Jacobians (CasADi AD) of a model that is linear in x, u and
   the noise; p holds the time-varying parameters (e.g. a measured attitude).
-- :func:`discretise`: Φ = e^{Ah}, Γ = ∫₀ʰ e^{As} ds B, Q_d = ∫₀ʰ e^{As} E Q_c Eᵀ e^{Aᵀs} ds by their
+- :func:`discretise`: :math:`\\Phi = e^{Ah}`, :math:`\\Gamma = \\int_0^h e^{As} ds\\, B`,
+  :math:`Q_d = \\int_0^h e^{As} E Q_c E^\\top e^{A^\\top s} ds` by their
   Taylor series (Van Loan's integrals written as series, so that they are CasADi expressions and can
   be evaluated per step for an LTV system and generated to C). :func:`gnc_sym.linear.c2d` is the
   exact (expm) version for LTI systems.
@@ -171,8 +172,9 @@ def discretise(A, B, E, Qc, h, order=6):
         Q_d = \\sum_{k=0}^{K} \\frac{h^{k+1}}{(k+1)!} \\mathcal{L}^k(E Q_c E^\\top),
         \\ \\mathcal{L}(X) = A X + X A^\\top
 
-    Q_d is [VL78]'s integral ∫₀ʰ e^{As} E Q_c Eᵀ e^{Aᵀs} ds expanded term by term (each term is
-    symmetric). The truncation error is O((‖A‖h)^{K+1}/(K+1)!); use it where ‖A‖h ≪ 1 (an IMU
+    :math:`Q_d` is [VL78]'s integral :math:`\\int_0^h e^{As} E Q_c E^\\top e^{A^\\top s} ds` expanded term
+    by term (each term is symmetric). The truncation error is
+    :math:`O((\\|A\\|h)^{K+1}/(K+1)!)`; use it where ‖A‖h ≪ 1 (an IMU
     step), and :func:`gnc_sym.linear.c2d` (exact expm) for LTI systems and long steps.
 
     Parameters
@@ -483,7 +485,7 @@ def ltv_kalman_filter(ltv: LTVMatrices, h, Qc, r, order=6, name="ltv_kf", update
 
 
 def discrete_kalman_filter(Phi, Gamma, H, Qd, r, D=None, names=None, name="kf", update="joseph"):
-    """Discrete-time Kalman filter x_{k+1} = Φ x_k + Γ u_k + w_k, z_k = H x_k + D u_k + v_k.
+    """Discrete-time Kalman filter :math:`x_{k+1} = \\Phi x_k + \\Gamma u_k + w_k`, :math:`z_k = H x_k + D u_k + v_k`.
 
     Constant matrices, e.g. from :func:`gnc_sym.linear.c2d` (Van Loan). Same Functions as
     :func:`ltv_kalman_filter` with an empty parameter vector ([F21] Ch. 13; [BS01] §5.2).

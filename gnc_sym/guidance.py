@@ -53,7 +53,7 @@ def _f(x):
 def path_errors(N, E, wp_k, wp_k1):
     """Along-track distance, cross-track error and path angle relative to a straight segment.
 
-    χ_p = atan2(E_{k+1} − E_k, N_{k+1} − N_k) and, rotating the position into the path frame
+    :math:`\\chi_p = \\operatorname{atan2}(E_{k+1} - E_k, N_{k+1} - N_k)` and, rotating the position into the path frame
     ([F21] §12.4.1, eq. 12.55),
 
     s   =  (N − N_k) cos χ_p + (E − E_k) sin χ_p     (along track, from waypoint k),
@@ -64,7 +64,7 @@ def path_errors(N, E, wp_k, wp_k1):
     N, E : float, numpy array or casadi symbol
         Position (m); arrays broadcast (a whole trajectory at once).
     wp_k, wp_k1 : sequence of two floats (or arrays) or casadi symbols
-        Previous waypoint (N_k, E_k) and active waypoint (N_{k+1}, E_{k+1}) (m).
+        Previous waypoint :math:`(N_k, E_k)` and active waypoint :math:`(N_{k+1}, E_{k+1})` (m).
 
     Returns
     -------
@@ -281,7 +281,7 @@ class WaypointManager:
     def segment_frame(self, k):
         """(N_k, E_k, χ_p, cos χ_p, sin χ_p) of the segment active in state k.
 
-        χ_p = atan2(E_{k+1} − E_k, N_{k+1} − N_k) of every segment is computed once (``math``, the
+        :math:`\\chi_p = \\operatorname{atan2}(E_{k+1} - E_k, N_{k+1} - N_k)` of every segment is computed once (``math``, the
         C library's functions); for CasADi k the five values are looked up with one set of
         branch-free indicators (k == j), so the frame costs a few multiply-adds per step.
         """

@@ -59,11 +59,11 @@ class StateSpace:
         return np.linalg.eigvals(self.A)
 
     def ctrb(self):
-        """Controllability matrix [B, AB, ..., A^{n-1}B]."""
+        """Controllability matrix :math:`[B, AB, \\dots, A^{n-1}B]`."""
         return ctrb(self.A, self.B)
 
     def obsv(self):
-        """Observability matrix [C; CA; ...; CA^{n-1}]."""
+        """Observability matrix :math:`[C; CA; \\dots; CA^{n-1}]`."""
         return obsv(self.A, self.C)
 
     def is_controllable(self):
@@ -130,7 +130,8 @@ class StateSpace:
 
 
 def ctrb(A, B):
-    """Controllability matrix 𝒞 = [B, AB, …, A^{n−1}B]; (A, B) controllable iff rank 𝒞 = n (Kalman 1960)."""
+    """Controllability matrix :math:`\\mathcal{C} = [B, AB, \\dots, A^{n-1}B]`; (A, B) controllable iff
+    :math:`\\operatorname{rank}\\mathcal{C} = n` (Kalman 1960)."""
     A, B = _2d(A), _2d(B, rows=_2d(A).shape[0])
     n = A.shape[0]
     blocks, M = [], B
@@ -141,7 +142,8 @@ def ctrb(A, B):
 
 
 def obsv(A, C):
-    """Observability matrix 𝒪 = [C; CA; …; CA^{n−1}]; (A, C) observable iff rank 𝒪 = n (Kalman 1960)."""
+    """Observability matrix :math:`\\mathcal{O} = [C; CA; \\dots; CA^{n-1}]`; (A, C) observable iff
+    :math:`\\operatorname{rank}\\mathcal{O} = n` (Kalman 1960)."""
     return ctrb(_2d(A).T, _2d(C).T).T
 
 
@@ -213,10 +215,12 @@ def augment_integral(sys: StateSpace, output, name=None):
 def c2d(sys: StateSpace, h, Qc=None, G=None):
     """Zero-order-hold discretisation, with Van Loan's method for process noise.
 
-    Φ = e^{A h}, Γ = ∫₀ʰ e^{A s} ds B (exact, via the block exponential of [[A, B], [0, 0]] h).
-    With continuous noise intensity ``Qc`` entering through ``G`` (default I), the discrete
-    covariance is Q_d = ∫₀ʰ e^{A s} G Qc Gᵀ e^{Aᵀ s} ds (Van Loan 1978): form
-    M = [[−A, G Qc Gᵀ], [0, Aᵀ]] h, e^M = [[·, F12], [0, F22]], Φ = F22ᵀ, Q_d = Φ F12.
+    :math:`\\Phi = e^{A h}`, :math:`\\Gamma = \\int_0^h e^{A s} ds\\, B` (exact, via the block exponential
+    of :math:`[[A, B], [0, 0]] h`). With continuous noise intensity ``Qc`` entering through ``G``
+    (default I), the discrete covariance is
+    :math:`Q_d = \\int_0^h e^{A s} G Q_c G^\\top e^{A^\\top s} ds` (Van Loan 1978): form
+    :math:`M = [[-A, G Q_c G^\\top], [0, A^\\top]] h`, :math:`e^M = [[\\cdot, F_{12}], [0, F_{22}]]`,
+    :math:`\\Phi = F_{22}^\\top`, :math:`Q_d = \\Phi F_{12}`.
 
     Returns the discrete StateSpace (``dt = h``), and Q_d as well when ``Qc`` is given.
     """

@@ -2,7 +2,7 @@
 
 A certificate for ẋ = A x (or for every A in a finite family, i.e. a common quadratic Lyapunov
 function) is P = Pᵀ ≻ 0 with AᵀP + PA ⪯ −2λP. Then V = xᵀPx satisfies V̇ ≤ −2λV, so
-‖x(t)‖ ≤ √(cond P) e^{−λt} ‖x(0)‖: global exponential stability with rate λ
+:math:`\\|x(t)\\| \\le \\sqrt{\\operatorname{cond} P}\\, e^{-\\lambda t} \\|x(0)\\|`: global exponential stability with rate λ
 (Khalil, *Nonlinear Systems*, 3rd ed., Thm. 4.10; Boyd et al., *LMIs in System and Control
 Theory*, 1994, §5.1). Every certificate is re-verified with numpy eigenvalues after the solve.
 """

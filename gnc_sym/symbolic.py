@@ -25,7 +25,7 @@ import math
 import casadi as ca
 import sympy
 
-__all__ = ["to_sympy", "to_casadi", "small_angle", "latex", "sympy_str"]
+__all__ = ["to_sympy", "to_casadi", "small_angle", "latex", "latex_name", "sympy_str"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -374,12 +374,60 @@ _CASADI_FUNCS.update({"Abs": ca.fabs, "fabs": ca.fabs, "abs": ca.fabs, "Min": ca
                       "Max": ca.fmax, "amin": ca.fmin, "amax": ca.fmax})
 
 
-def latex(expr, **kwargs):
-    """LaTeX of a SymPy (or CasADi, translated first) expression: a thin wrapper of ``sympy.latex``.
+_GREEK = ("alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "iota", "kappa",
+          "lambda", "mu", "nu", "xi", "pi", "rho", "sigma", "tau", "upsilon", "phi", "chi", "psi",
+          "omega", "Gamma", "Delta", "Theta", "Lambda", "Xi", "Pi", "Sigma", "Phi", "Psi", "Omega")
+_GREEK_SET = set(_GREEK)
+
+
+def _latex_word(w):
+    """(before, after) of one ``_``-separated piece: a subscript that follows goes between them."""
+    if w in _GREEK_SET:
+        return "\\" + w, ""
+    for g in sorted(_GREEK, key=len, reverse=True):       # C_Ddelta -> D with subscript delta
+        if len(w) == len(g) + 1 and w.endswith(g) and w[0].isalpha():
+            return f"{w[0]}_{{\\{g}", "}"
+    head = w.rstrip("0123456789")
+    if head and head != w:                                 # k1 -> k_{1}, alpha0 -> alpha_{0}
+        b, a = _latex_word(head)
+        return f"{b}{a}_{{{w[len(head):]}", "}"
+    return w, ""
+
+
+def latex_name(name):
+    """LaTeX of a model name, read as the textbooks write it.
+
+    ``_`` opens a subscript of the piece before it, nested (``C_Ddelta_e`` -> :math:`C_{D_{\\delta_{e}}}`,
+    ``C_Lalpha`` -> :math:`C_{L_{\\alpha}}`); a Greek letter's name is the letter
+    (``omega_n`` -> :math:`\\omega_{n}`), also after one letter (``Ddelta`` -> :math:`D_{\\delta}`);
+    trailing digits are a subscript (``k1`` -> :math:`k_{1}`). SymPy's own printer reads
+    ``C_Ddelta_e`` as C with the subscripts "Ddelta" and "e" side by side.
+
+    >>> latex_name("C_Ddelta_e"), latex_name("omega_n"), latex_name("k1"), latex_name("h_ref")
+    ('C_{D_{\\\\delta_{e}}}', '\\\\omega_{n}', 'k_{1}', 'h_{ref}')
+    """
+    parts = name.split("_")
+    if not all(parts):                                     # "_x", "a__b": not a textbook name
+        return sympy.latex(sympy.Symbol(name))
+    out = ""
+    for p in reversed(parts):                              # innermost subscript first
+        b, a = _latex_word(p)
+        out = f"{b}_{{{out}}}{a}" if out else b + a
+    return out
+
+
+def latex(expr, names=None, **kwargs):
+    """LaTeX of a SymPy (or CasADi, translated first) expression, its symbols by :func:`latex_name`.
+
+    A thin wrapper of ``sympy.latex`` whose ``symbol_names`` default to :func:`latex_name` of every
+    free symbol (so ``C_Ddelta_e`` prints as :math:`C_{D_{\\delta_{e}}}`, not SymPy's
+    ``C_{Ddelta e}``); ``names`` ({Symbol: LaTeX}) overrides some of them.
 
     Parameters
     ----------
     expr : sympy.Basic or casadi.SX
+    names : dict, optional
+        LaTeX of chosen symbols, taking precedence over :func:`latex_name`.
     **kwargs
         Passed to :func:`sympy.latex`.
 
@@ -389,7 +437,12 @@ def latex(expr, **kwargs):
     """
     if isinstance(expr, (ca.SX, ca.Function)):
         expr = to_sympy(expr)
-    return sympy.latex(expr, **kwargs)
+    expr = sympy.sympify(expr)
+    symbol_names = {s: latex_name(s.name) for s in getattr(expr, "free_symbols", ())
+                    if isinstance(s, sympy.Symbol)}
+    symbol_names.update(kwargs.pop("symbol_names", {}) or {})
+    symbol_names.update(names or {})
+    return sympy.latex(expr, symbol_names=symbol_names, **kwargs)
 
 
 def sympy_str(expr):

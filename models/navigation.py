@@ -62,12 +62,14 @@ G = 9.81
 def remus100_MD(u0=1.5):
     """Mass and damping matrices of the REMUS 100 AUV in surge, sway and heave.
 
-    M = diag(m − X_u̇, m − Y_v̇, m − Z_ẇ), D = diag(−X_{u|u|} u₀, −Y_{uv} u₀, −Z_{uw} u₀): rigid-body
-    mass plus added mass, and the damping of a linear model D vᵇ that reproduces the quadratic
-    axial drag X_{u|u|} u|u| and the body-and-fin lift Y_{uv} u v, Z_{uw} u w at the cruise speed
-    u₀ (the equivalent, secant linear damping). Figures from [P01]: m = W/g = 299 N / 9.81 m/s² =
-    30.48 kg, X_u̇ = −0.930 kg, Y_v̇ = Z_ẇ = −35.5 kg, X_{u|u|} = −1.62 kg/m, Y_{uv} = Z_{uw} =
-    −28.6 kg/m. Rotational coupling (m z_g terms, Coriolis) is outside the exam's model (28).
+    :math:`M = \\operatorname{diag}(m - X_{\\dot u}, m - Y_{\\dot v}, m - Z_{\\dot w})`,
+    :math:`D = \\operatorname{diag}(-X_{u|u|} u_0, -Y_{uv} u_0, -Z_{uw} u_0)`: rigid-body
+    mass plus added mass, and the damping of a linear model :math:`D v^b` that reproduces the
+    quadratic axial drag :math:`X_{u|u|} u|u|` and the body-and-fin lift :math:`Y_{uv} u v`,
+    :math:`Z_{uw} u w` at the cruise speed :math:`u_0` (the equivalent, secant linear damping).
+    Figures from [P01]: m = W/g = 299 N / 9.81 m/s² = 30.48 kg, :math:`X_{\\dot u} = -0.930` kg,
+    :math:`Y_{\\dot v} = Z_{\\dot w} = -35.5` kg, :math:`X_{u|u|} = -1.62` kg/m,
+    :math:`Y_{uv} = Z_{uw} = -28.6` kg/m. Rotational coupling (m z_g terms, Coriolis) is outside the exam's model (28).
 
     Parameters
     ----------

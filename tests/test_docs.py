@@ -178,6 +178,9 @@ def test_tidy_docstring_layouts(ext):
              "", ">>> abs(-1)  # |x|", "1"]
     tidy(lines)
     assert lines[0] == "Bound: \\|y_e\\| < U."            # absolute value: not a substitution
+    role = ["Drag :math:`X_{u|u|} u|u|` at |u| > 0."]
+    tidy(role)
+    assert role == ["Drag :math:`X_{u|u|} u|u|` at \\|u\\| > 0."]   # TeX's | left alone
     assert lines[2] == "| a line block"                      # line block untouched
     assert "    |x| in a literal block" in lines and ">>> abs(-1)  # |x|" in lines
     # "text:" + an equation block -> "text::" (shown verbatim)
@@ -443,7 +446,7 @@ _PSEUDO = re.compile(r"=.*(?:\^|_\{|\bsqrt\(|\batan2?\(|[\u0307\u0302]|\bdet\b|\
 def _page_text(html):
     """The text a reader sees: scripts, styles, verbatim/code and typeset math removed."""
     html = re.sub(r"<(script|style)[\s\S]*?</\1>", " ", html)
-    html = re.sub(r'<(span|div) class="math[^"]*">[\s\S]*?</\1>', " ", html)
+    html = re.sub(r'<(span|div) class="(?:[^"]* )?math(?: [^"]*)?">[\s\S]*?</\1>', " ", html)
     html = re.sub(r"<(pre|code)[^>]*>[\s\S]*?</\1>", " ", html)
     return re.sub(r"<[^>]+>", " ", html)
 

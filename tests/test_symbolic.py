@@ -171,6 +171,10 @@ def test_latex():
     theta, u = sympy.symbols("theta u")
     assert latex(u * theta) == r"\theta u"
     assert latex(ca.sin(ca.SX.sym("phi"))) == r"\sin{\left(\phi \right)}"
+    # model names as the textbooks write them (SymPy alone prints C_{Ddelta e})
+    e = sympy.Symbol("C_Ddelta_e") * sympy.Symbol("w") + sympy.Symbol("omega_n")
+    assert latex(e) == r"C_{D_{\delta_{e}}} w + \omega_{n}"
+    assert sympy.latex(sympy.Symbol("C_Ddelta_e")) == r"C_{Ddelta e}"   # what it replaces
 
 
 # ------------------------------------------------------------------ small-angle reductions

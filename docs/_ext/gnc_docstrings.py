@@ -69,7 +69,9 @@ def tidy_docstring(lines):
     out = []
     for i, line in enumerate(lines):
         if i not in lit and not re.match(r"\s*\|(\s|$)", line):   # "| text" is a line block
-            line = re.sub(r"(?<!\\)\|", r"\\|", line)
+            # (not inside a :math:`...` role, where | is TeX's and \| would be a double bar)
+            line = "".join(part if part.startswith(":math:`") else re.sub(r"(?<!\\)\|", r"\\|", part)
+                           for part in re.split(r"(:math:`[^`]*`)", line))
         if i not in lit:
             line = link_doc_refs(line)
         out.append(line)
