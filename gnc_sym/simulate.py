@@ -742,7 +742,8 @@ class CompiledRun:
         return out
 
     def run(self, N: int, x0, inputs=()) -> np.ndarray:
-        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)]."""
+        """Y of shape (N, ny): row k = :math:`[x_{k+1}, y_k]` (the outputs of step k); ``inputs`` =
+        [(array, stride)]."""
         x0 = np.ascontiguousarray(x0, dtype=float)
         Y = np.empty((N, self.ny))
         (a1, s1, _), (a2, s2, _) = self._inputs([(a, s, 0) for a, s in inputs])
