@@ -420,8 +420,8 @@ def latex(expr, names=None, **kwargs):
     """LaTeX of a SymPy (or CasADi, translated first) expression, its symbols by :func:`latex_name`.
 
     A thin wrapper of ``sympy.latex`` whose ``symbol_names`` default to :func:`latex_name` of every
-    free symbol (so ``C_Ddelta_e`` prints as :math:`C_{D_{\\delta_{e}}}`, not SymPy's
-    ``C_{Ddelta e}``); ``names`` ({Symbol: LaTeX}) overrides some of them.
+    free symbol (so ``C_Ddelta_e`` prints as :math:`C_{D_{\\delta_{e}}}`, where SymPy alone sets the
+    subscripts "Ddelta" and "e" side by side); ``names`` ({Symbol: LaTeX}) overrides some of them.
 
     Parameters
     ----------
