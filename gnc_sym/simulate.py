@@ -869,7 +869,8 @@ class CompiledRun:
         return X, outs, ((int(bad[0]), int(bad[1])) if rc == 2 else None)
 
     def run(self, N: int, x0, inputs=()) -> np.ndarray:
-        """Y of shape (N, ny): row k = [x_{k+1}, outputs of step k]; ``inputs`` = [(array, stride)].
+        """Y of shape (N, ny): row k = :math:`[x_{k+1}, y_k]` (the outputs of step k); ``inputs`` =
+        [(array, stride)].
 
         The layout of :func:`_sim_function` (the VM's), stacked from :meth:`trajectory` (a copy;
         :meth:`trajectory` is what :func:`simulate` calls). No NaN/Inf check.

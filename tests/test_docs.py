@@ -11,6 +11,7 @@ import functools
 import http.server
 import importlib
 import inspect
+import json
 import os
 import pkgutil
 import re
@@ -177,6 +178,9 @@ def test_tidy_docstring_layouts(ext):
              "", ">>> abs(-1)  # |x|", "1"]
     tidy(lines)
     assert lines[0] == "Bound: \\|y_e\\| < U."            # absolute value: not a substitution
+    role = ["Drag :math:`X_{u|u|} u|u|` at |u| > 0."]
+    tidy(role)
+    assert role == ["Drag :math:`X_{u|u|} u|u|` at \\|u\\| > 0."]   # TeX's | left alone
     assert lines[2] == "| a line block"                      # line block untouched
     assert "    |x| in a literal block" in lines and ">>> abs(-1)  # |x|" in lines
     # "text:" + an equation block -> "text::" (shown verbatim)
@@ -196,6 +200,14 @@ def test_tidy_docstring_layouts(ext):
     lines = ["References", "----------", "[A1] First, Book,", "     2001.", "[B2] Second."]
     tidy(lines)
     assert lines[2:] == ["", "[A1] First, Book,", "2001.", "", "[B2] Second."]
+
+
+def test_doc_paths_in_docstrings_become_links(ext):
+    link = ext["docstrings"].link_doc_refs
+    assert link("see ``docs/reference/aerosonde.md``:") == \
+        "see :doc:`docs/reference/aerosonde.md </reference/aerosonde>`:"
+    assert link("(docs/estimation.md says)") == "(:doc:`docs/estimation.md </estimation>` says)"
+    assert link("the ``report.md`` and docs/nothing.md") == "the ``report.md`` and docs/nothing.md"
 
 
 def test_pages_outside_every_toctree_are_collected(ext, tmp_path):
@@ -282,6 +294,38 @@ def test_there_are_docstring_examples():
     assert n >= 20
 
 
+# ------------------------------------------------------------------------------ the user guide
+#: the guide's topics (issue 19): each page has a worked example that runs and typeset equations
+GUIDE = ["models", "linearisation", "design", "estimation", "simulation", "codegen", "montecarlo",
+         "teaching"]
+
+
+@pytest.mark.parametrize("page", GUIDE)
+def test_guide_page_has_a_worked_example_that_runs(page, monkeypatch, tmp_path):
+    """The ``>>>`` examples of docs/guide/<page>.md run (doctest, outputs compared to 1e-9), and
+    the page writes its equations as math (a displayed ``$$`` block)."""
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.chdir(tmp_path)
+    path = DOCS / "guide" / f"{page}.md"
+    text = path.read_text(encoding="utf-8")
+    assert len(text.split()) >= 300, f"{page}: a stub"
+    assert re.search(r"^\$\$$", text, re.M), f"{page}: no displayed equation"
+    assert "```python" not in text, f"{page}: code that nothing runs (write it as >>> examples)"
+    test = doctest.DocTestParser().get_doctest(text, {}, f"guide/{page}", str(path), 0)
+    assert len(test.examples) >= 3, f"{page}: no worked example"
+    runner = doctest.DocTestRunner(NumericChecker(),
+                                    optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    report = []
+    runner.run(test, out=report.append)
+    assert not runner.failures, "".join(report)
+
+
+def test_guide_lists_every_topic_page():
+    index = (DOCS / "guide" / "index.md").read_text(encoding="utf-8")
+    for page in GUIDE:
+        assert re.search(rf"^{page}$", index, re.M), page
+
+
 # ------------------------------------------------------------------------------ the site build
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
@@ -289,8 +333,11 @@ def site(tmp_path_factory):
     pytest.importorskip("sphinx")
     pytest.importorskip("myst_nb")
     out = tmp_path_factory.mktemp("site")
+    # MPLBACKEND=Agg as a headless CI has it: conf.py must keep it from the notebook kernels
     env = dict(os.environ, MPLBACKEND="Agg")
-    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # the notebooks execute, as in `make html`
+    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # myst-nb's "cache" mode, as in `make html`
+    env.pop("GNC_SYM_DOCS_CACHE", None)          # its cache beside this build: empty, so every
+                                                 # notebook executes here, never stale outputs
     proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going",
                            "-E", "-q", "-d", str(out / ".doctrees"), str(DOCS), str(out / "html")],
                           capture_output=True, text=True, env=env, timeout=1200,
@@ -352,6 +399,111 @@ def test_every_notebook_is_rendered_with_its_outputs(site):
             assert (site / "notebooks" / src).resolve().exists(), (nb.name, src)
             figs += 1
     assert figs >= 3
+
+
+_PLOTS = re.compile(r"^(?:\w+(?:\s*,\s*\w+)*\s*=\s*)?plt\.(?:figure|subplots|plot|hist|semilogx|"
+                    r"semilogy|loglog|scatter|step|imshow)\(", re.M)
+
+
+def test_every_figure_of_every_notebook_is_on_its_page(site):
+    """Each image output of each executed notebook is an <img> of its page, and every cell that
+    draws at its top level (``plt.subplots(...)``, ``plt.plot(...)``, ...) has one: with the
+    kernels on a non-interactive backend (MPLBACKEND=Agg inherited from the build) those cells
+    have no output at all, and the site would show none of the figures."""
+    executed = site.parent / "jupyter_execute" / "notebooks"
+    total, missing = 0, []
+    for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
+        cells = json.loads((executed / nb.name).read_text(encoding="utf-8"))["cells"]
+        n_img = 0
+        for i, cell in enumerate(c for c in cells if c["cell_type"] == "code"):
+            imgs = sum(1 for o in cell.get("outputs", []) if any(k.startswith("image/")
+                                                                 for k in o.get("data", {})))
+            if _PLOTS.search("".join(cell["source"])) and not imgs:
+                missing.append(f"{nb.name}, code cell {i + 1}")
+            n_img += imgs
+        html = (site / "notebooks" / f"{nb.stem}.html").read_text(encoding="utf-8")
+        shown = [s for s in re.findall(r'<img[^>]+src="([^"]+)"', html)
+                 if s.startswith(("data:image", "../_images/"))]
+        assert len(shown) == n_img, f"{nb.name}: {n_img} figures, {len(shown)} on its page"
+        for src in shown:
+            assert src.startswith("data:") or (site / "notebooks" / src).resolve().exists(), src
+        total += n_img
+    assert not missing, f"cells that plot but have no figure: {missing}"
+    assert total >= 10     # 00, 01 x4, 02 x2, 03 x2, 04 x2, 06, 07 at the time of writing
+
+
+_TEX = re.compile(r"\\(?:frac|dot|ddot|hat|tilde|sqrt|partial|alpha|beta|gamma|delta|epsilon|zeta|"
+                  r"theta|lambda|mu|nu|xi|pi|rho|sigma|tau|phi|chi|psi|omega|Gamma|Delta|Theta|"
+                  r"Phi|Psi|Omega|mathbf|mathrm|operatorname|begin|end|left|right|quad|qquad|"
+                  r"cdot|times|top|int|sum|le|ge|leq|geq|approx|infty|to)(?![A-Za-z])"
+                  r"|\\\(|\\\[|\$\$|[A-Za-z0-9)\]}]\^\{|[A-Za-z0-9]_\{")
+# an equation laid out in a verbatim block: an assignment with a power, a subscript, a root, a
+# transpose or a dotted (derivative) letter, as the docstrings used to write them
+_PSEUDO = re.compile(r"=.*(?:\^|_\{|\bsqrt\(|\batan2?\(|[\u0307\u0302]|\bdet\b|\bsin\b|\bcos\b|"
+                     r"[²³⁻¹]|\bexp\(|\be\^)|\w'\s*=")
+
+
+def _page_text(html):
+    """The text a reader sees: scripts, styles, verbatim/code and typeset math removed."""
+    html = re.sub(r"<(script|style)[\s\S]*?</\1>", " ", html)
+    html = re.sub(r'<(span|div) class="(?:[^"]* )?math(?: [^"]*)?">[\s\S]*?</\1>', " ", html)
+    html = re.sub(r"<(pre|code)[^>]*>[\s\S]*?</\1>", " ", html)
+    return re.sub(r"<[^>]+>", " ", html)
+
+
+def _site_pages(site):
+    return [p for p in sorted(site.rglob("*.html"))
+            if not {"_static", "_sources", "_modules"} & set(p.relative_to(site).parts)
+            and p.name not in {"genindex.html", "search.html", "py-modindex.html"}]
+
+
+def test_no_raw_tex_and_no_pseudo_tex_code_blocks(site):
+    """No page shows TeX source as text, no API page writes an equation as a verbatim block (they
+    are ``:math:`` / ``.. math::``), and the pages with equations have typeset math."""
+    import html as htmllib
+
+    raw, blocks = {}, {}
+    for page in _site_pages(site):
+        name = str(page.relative_to(site))
+        html = page.read_text(encoding="utf-8")
+        left = _TEX.findall(_page_text(html))
+        if left:
+            raw[name] = left[:5]
+        if name.startswith("api/"):
+            for pre in re.findall(r'<div class="highlight-(?:none|default|text) notranslate">'
+                                  r'<div class="highlight"><pre>([\s\S]*?)</pre>', html):
+                text = htmllib.unescape(re.sub(r"<[^>]+>", "", pre))
+                if text.lstrip().startswith(">>>"):
+                    continue                       # a doctest
+                if _PSEUDO.search(text) or _TEX.search(text):
+                    blocks.setdefault(name, []).append(text.strip().splitlines()[0][:70])
+            for code in re.findall(r"<code[^>]*>([\s\S]*?)</code>", html):
+                text = htmllib.unescape(re.sub(r"<[^>]+>", "", code))
+                if _TEX.search(text):
+                    blocks.setdefault(name, []).append(text[:70])
+            for code in re.findall(r"<code[^>]*>([\s\S]*?)</code>", html):   # a page by its path
+                text = htmllib.unescape(re.sub(r"<[^>]+>", "", code)).strip()
+                m = re.fullmatch(r"(?:docs/|shared/)?([\w/-]+)\.md", text)
+                if m and (DOCS / f"{m.group(1)}.md").exists() and "<a " not in code:
+                    blocks.setdefault(name, []).append(f"{text} (not a link)")
+    assert not raw, f"raw TeX shown as text: {raw}"
+    assert not blocks, f"equations in code blocks (write :math: / .. math::): {blocks}"
+    # math is typeset: MathJax spans on the pages whose sources write math
+    n_math = {}
+    for page in _site_pages(site):
+        n_math[str(page.relative_to(site))] = page.read_text(encoding="utf-8").count('class="math')
+    for must in ("errata.html", "api/gnc_sym.models.uav.html", "api/gnc_sym.models.mariner.html",
+                 "api/gnc_sym.trim.html", "api/gnc_sym.estimation.html", "guide/estimation.html"):
+        assert n_math.get(must, 0) >= 2, (must, n_math.get(must))
+    assert sum(1 for n in n_math.values() if n) >= 30, "pages with typeset math"
+
+
+def test_pseudo_tex_detector():
+    assert _PSEUDO.search("V_a = sqrt(u^2 + v^2 + w^2)")
+    assert _PSEUDO.search("u̇ = X' (U²/L) / m11") and _PSEUDO.search("X' = Xu u + Xuu u²")
+    assert not _PSEUDO.search("typedef struct { double N; } x_in;")
+    assert _TEX.search(r"\\frac{a}{b}") and _TEX.search("e^{Ah}") and _TEX.search("C_{Ddelta}")
+    assert not _TEX.search("cache_dir() / f\"{name}_{digest}.so\"") and not _TEX.search("a_b")
 
 
 def test_site_loads_nothing_from_the_network(site):
@@ -428,7 +580,10 @@ def test_pages_render_in_headless_chromium(served, site, tmp_path):
     nb_page = next(f"notebooks/{p.name}" for p in sorted((site / "notebooks").glob("*.html"))
                    if "<img" in (t := p.read_text(encoding="utf-8")) and 'class="math' in t)
     doms, fetched = {}, {}
-    for i, page in enumerate(("index.html", api_page, nb_page)):
+    # and the pages a student reads for the equations: the errata, a model's API page, the guide
+    pages = ("index.html", api_page, nb_page, "errata.html", "api/gnc_sym.models.uav.html",
+             "guide/estimation.html")
+    for i, page in enumerate(pages):
         log.clear()
         # a fresh profile per page: nothing comes from Chromium's cache, every resource is asked for
         doms[page] = _dump_dom(browser, f"{base}/{page}", tmp_path / f"profile{i}")
@@ -447,6 +602,12 @@ def test_pages_render_in_headless_chromium(served, site, tmp_path):
         text = re.sub(r"<[^>]+>", " ", text)
         left = re.findall(r"\\\(|\\\[|\\(?:frac|left|right|dot|delta|psi|sqrt)\b", text)
         assert not left, f"{page}: TeX left untypeset: {left[:5]}"
+        # every math element of the page is typeset, and none failed (MathJax marks a TeX error
+        # with <mjx-merror>)
+        static = (site / page).read_text(encoding="utf-8")
+        n_math = len(re.findall(r'<(?:span|div) class="math[^"]*"', static))
+        assert doms[page].count("<mjx-container") >= n_math, (page, n_math)
+        assert "<mjx-merror" not in doms[page], f"{page}: MathJax could not typeset some TeX"
     # the API page shows the module's public functions; the notebook page its figures
     mod = api_page[len("api/"):-len(".html")]
     names = getattr(importlib.import_module(mod), "__all__", [])
