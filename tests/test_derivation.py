@@ -116,7 +116,7 @@ def test_linearise_record_pendulum():
     g, L = m.param("g", 9.81), m.param("l", 2.0)
     m.set_dynamics(theta=om, omega=-g / L * ca.sin(th) + u)
     d = Derivation("lin")
-    m.linearise({"theta": math.pi / 3}, record=d)
+    m.linearise({"theta": math.pi / 3, "omega": 0.0}, record=d)
     vals = {st.statement: st.value for st in d.steps if st.value is not None and
             "operating point" in st.statement}
     assert vals["A[omega, theta] at the operating point"] == pytest.approx(-9.81 / 2 * 0.5)
