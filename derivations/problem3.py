@@ -736,17 +736,62 @@ def _answer_3a(ctx, record=None):
         "errata": [22],
     }
     if record is not None:
-        veh = ctx["mods"]["vehicle"]
-        for n, e in veh.to_sympy().items():
-            if n in veh.output_names and n.startswith("z"):
-                record.add(f"The measurement {n} of the vehicle model", sp.Eq(sp.Symbol(n), e),
-                           "SymPy view of the CasADi model (eqs. 30-31; ERRATA 22: z1 is the "
-                           "position, z2 the specific force)")
-        record.add("z1 (position): underwater, acoustic positioning; at the surface, GNSS or "
-                   "radio navigation", None, "[F21] Ch. 14", value=out["z1_position"])
-        record.add("z2 (specific force): accelerometers of an IMU", None, "[F21] Ch. 14",
-                   value=out["z2_specific_force"])
+        _record_3a(record, ctx["mods"]["vehicle"], out)
     return out
+
+
+def _record_3a(record, veh, out):
+    """3a: z1, z2 read off the vehicle model (each checked against its CasADi output at random
+    points), then written as the sensors see them: z1 = pⁿ + w1, z2 = v̇ᵇ + S(ω)vᵇ − Rᵀgⁿ + w2
+    with the model's own v̇ᵇ (checked against the model's z2 at random points)."""
+    view = veh.to_sympy()
+    S = {n: sp.Symbol(n) for n in (nav.POSITION + nav.VELOCITY_B + nav.GRAVITY + nav.ATTITUDE
+                                  + nav.RATES + nav.GNSS_NOISE + nav.ACC_NOISE)}
+    col = lambda names: sp.Matrix([S[n] for n in names])   # noqa: E731
+    vdot = record.add("The kinetics of the vehicle model: v_b_dot = M^-1 (tau - D v_b) + v1",
+                      sp.Eq(sp.MatrixSymbol("v_b_dot", 3, 1),
+                            sp.Matrix([view[n] for n in nav.VELOCITY_B]), evaluate=False),
+                      "SymPy view of the CasADi model, eq. (28); checked against the model",
+                      follows="model", model=ca.vertcat(*[veh.dot(n) for n in nav.VELOCITY_B]))
+    z1m = record.add("The position measurement z1 of the vehicle model",
+                     sp.Eq(sp.MatrixSymbol("z_1", 3, 1), sp.Matrix([view[n] for n in nav.Z1]),
+                           evaluate=False),
+                     "SymPy view of the model's outputs z1_x, z1_y, z1_z (eq. 30; ERRATA 22)",
+                     follows="model", model=ca.vertcat(*[veh.signal(n) for n in nav.Z1]))
+    record.add("z1 = p^n + w1: the position in NED plus noise, so a position sensor",
+               sp.Eq(sp.MatrixSymbol("z_1", 3, 1), col(nav.POSITION) + col(nav.GNSS_NOISE),
+                     evaluate=False), "eq. (30)", follows="simplify", ref=z1m)
+    z2m = record.add("The specific-force measurement z2 of the vehicle model",
+                     sp.Eq(sp.MatrixSymbol("z_2", 3, 1), sp.Matrix([view[n] for n in nav.Z2]),
+                           evaluate=False),
+                     "SymPy view of the model's outputs z2_x, z2_y, z2_z (eq. 31, built by "
+                     "specific_force with jtimes)",
+                     follows="model", model=ca.vertcat(*[veh.signal(n) for n in nav.Z2]))
+    R = sp.Matrix(_sx_view(Rzyx(*[ca.SX.sym(n) for n in nav.ATTITUDE])))
+    Sw = sp.Matrix(_sx_view(Smtrx(ca.vertcat(*[ca.SX.sym(n) for n in nav.RATES]))))
+    claim = _rhs_of(vdot) + Sw * col(nav.VELOCITY_B) - R.T * col(nav.GRAVITY) + col(nav.ACC_NOISE)
+    record.add("z2 = v_b_dot + S(omega) v_b - R^T g_n + w2 (with the model's v_b_dot): the "
+               "acceleration of the vehicle minus gravity, in BODY, so an accelerometer",
+               sp.Eq(sp.MatrixSymbol("z_2", 3, 1), claim, evaluate=False),
+               "R_dot = R S(omega) ([F21] eq. 2.53); checked against the model's z2 at random "
+               "points", follows="points", ref=z2m)
+    record.add("z1 (position): underwater, acoustic positioning (LBL, SBL, USBL); at the "
+               "surface, GNSS or radio navigation", None, "[F21] Ch. 14 (a sensor list)",
+               value=out["z1_position"], prose=True)
+    record.add("z2 (specific force): accelerometers of an IMU", None,
+               "[F21] Ch. 14 (a sensor list)", value=out["z2_specific_force"], prose=True)
+
+
+def _rhs_of(step):
+    """The right-hand side of a recorded step's equation."""
+    return step.equation.rhs
+
+
+def _sx_view(sx):
+    """The SymPy view of a CasADi expression of named scalar symbols."""
+    from gnc_sym.symbolic import to_sympy
+
+    return to_sympy(sx)
 
 
 def _answer_3b(ctx, record=None):

@@ -28,8 +28,16 @@ as ``ref``:
 - ``"derivative"``: its right-hand side is the time derivative of the previous one along
   ẋ = f, with ``subs`` = {x_i: f_i}: Σ_i ∂(previous)/∂x_i · f_i (SymPy differentiation; checks a
   CasADi ``jtimes`` result independently);
-- ``None``: a definition or a statement read off the model (nothing to check against the step
-  before; a numeric value given beside a symbolic right-hand side is still checked).
+- ``"model"``: its right-hand side is the SymPy view of the CasADi expression given as
+  ``model=`` (an SX scalar or vector): both are evaluated at random points of the expression's
+  symbols (CasADi numerically, SymPy by ``lambdify``), so an equation read off a model is checked
+  against the model itself;
+- ``None``: a definition (nothing to check against the step before; a numeric value given beside
+  a symbolic right-hand side is still checked).
+
+A step written with ``prose=True`` is a statement in words only (a sensor list, a comparison), with
+nothing to check; :meth:`Derivation.unchecked` lists the steps that are neither checked by
+``verify`` nor marked prose, and :meth:`Derivation.prose` those marked prose.
 
 :meth:`Derivation.verify` checks every step and raises :class:`DerivationError` naming the first
 one that does not follow.
@@ -54,7 +62,7 @@ __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
-           "derivative")
+           "derivative", "model")
 
 
 class DerivationError(GncError):
@@ -178,10 +186,15 @@ class Step:
         The small variables and the order of a ``follows="series"`` step.
     ref : Step, optional
         The earlier step this one follows from (default: the step before).
+    model : casadi.SX, optional
+        The CasADi expression a ``follows="model"`` step's right-hand side is checked against.
+    prose : bool
+        A statement in words only, nothing to check (kept rare; see :meth:`Derivation.prose`).
     """
 
     def __init__(self, statement, equation=None, justification="", value=None, follows=None,
-                 subs=None, symbol_names=None, small=(), order=1, ref=None):
+                 subs=None, symbol_names=None, small=(), order=1, ref=None, model=None,
+                 prose=False):
         if follows not in FOLLOWS:
             raise ValueError(f"follows must be one of {FOLLOWS}, got {follows!r}")
         self.statement = str(statement)
@@ -194,6 +207,12 @@ class Step:
         self.small = tuple(small or ())
         self.order = int(order)
         self.ref = ref
+        if follows == "model" and model is None:
+            raise ValueError("a follows='model' step needs model= (the CasADi expression)")
+        self.model = model
+        self.prose = bool(prose)
+        #: checks ``verify`` made on this step (None before ``verify``)
+        self.checks = None
 
     @property
     def latex(self):
@@ -262,6 +281,34 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
             return False
     scale = 1 + sp.Abs(a) + sp.Abs(b)
     return _numeric_zero(d / scale, n_points, tol, seed)
+
+
+def _same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
+    """SymPy ``expr`` equals the CasADi expression ``model`` at random points of its symbols
+    (matched by name; uniform in (-1, 1), away from zero)."""
+    import casadi as ca
+
+    sx = ca.SX(model)
+    syms = ca.symvar(sx)
+    fn = ca.Function("model", syms, [sx])
+    E = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else sp.Matrix([expr])
+    by_name = {s.name: s for s in E.free_symbols}
+    names = [s.name() for s in syms]
+    extra = set(by_name) - set(names)
+    if extra:
+        return False
+    args = [by_name.get(n, sp.Dummy(n)) for n in names]
+    lam = sp.lambdify(args, E, modules="numpy")
+    rng = np.random.default_rng(seed)
+    for _ in range(n_points):
+        x = rng.uniform(0.1, 1.0, len(syms)) * rng.choice([-1.0, 1.0], len(syms))
+        want = np.array(fn(*x)).ravel() if syms else np.array(fn()).ravel()
+        got = np.asarray(lam(*x), dtype=float).ravel()
+        if got.size != want.size:
+            return False
+        if not np.all(np.abs(got - want) <= 1e-7 * (1 + np.abs(want))):
+            return False
+    return True
 
 
 def _series_equal(old, new, small, order):
@@ -344,10 +391,10 @@ class Derivation:
 
     # -- building ----------------------------------------------------------------------------
     def add(self, statement, equation=None, justification="", value=None, follows=None,
-            subs=None, symbol_names=None, small=(), order=1, ref=None):
+            subs=None, symbol_names=None, small=(), order=1, ref=None, model=None, prose=False):
         """Append a :class:`Step` (same arguments) and return it."""
         st = Step(statement, equation, justification, value, follows, subs, symbol_names,
-                  small, order, ref)
+                  small, order, ref, model, prose)
         st.values = dict(self.values)   # the values in force when the step was written
         self.steps.append(st)
         return st
@@ -405,6 +452,7 @@ class Derivation:
         checks = 0
         prev = None
         for i, st in enumerate(self.steps):
+            before = checks
             e = st.equation
             how = st.follows
             if st.ref is not None:
@@ -474,9 +522,27 @@ class Derivation:
                     if not _same(left, right, "simplify", n_points, tol, seed):
                         self._fail(i, f"{sp.sstr(left)} is not {sp.sstr(right)}")
                 checks += 1
+            elif how == "model":
+                if not _same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,
+                                       st.model, n_points, tol, seed):
+                    self._fail(i, f"{sp.sstr(rhs(e))} is not the model's expression at random "
+                               "points")
+                checks += 1
             checks += self._check_value(i, st)
+            st.checks = checks - before
             prev = st
         return checks
+
+    def unchecked(self):
+        """The steps ``verify`` checked nothing of and that are not marked prose (runs
+        ``verify`` first if it has not run). A derivation whose every step follows has none."""
+        if any(st.checks is None for st in self.steps):
+            self.verify()
+        return [st for st in self.steps if not st.checks and not st.prose]
+
+    def prose(self):
+        """The steps marked ``prose=True`` (statements in words only)."""
+        return [st for st in self.steps if st.prose]
 
     def _check_value(self, i, st):
         """A numeric ``value`` beside a symbolic right-hand side: equal at :attr:`values`."""
