@@ -36,7 +36,7 @@ from gnc_sym import estimation as est
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir,
                         resolve_params)
-from gnc_sym.derivation import matrix_eq, record_kalman_error
+from gnc_sym.derivation import matrix_eq, record_kalman_error, rhs
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -205,35 +205,47 @@ def identity_32(n_points=200, seed=3, record=None):
 
 
 def _record_32(record, worst):
-    """3b: z₂ = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ by jtimes, then eq. (32) (checked at random points)."""
-    import sympy as sp
+    """3b: vⁿ = R vᵇ, Θ̇ = T(Θ)ω, v̇ⁿ by jtimes (checked by SymPy differentiation),
+    z₂ = Rᵀ(v̇ⁿ − gⁿ) (checked against the engine's specific_force), Ṙ = R S(ω), then eq. (32)
+    (checked at random points)."""
+    from gnc_sym.backstepping import lie_derivative
+    from gnc_sym.kinematics import Tzyx
 
-    from gnc_sym.derivation import matrix_eq, record_kalman_error
-    from gnc_sym.symbolic import to_sympy
-
-    Th = ca.SX.sym("Theta", 3)
-    om, v, vd, g = (ca.SX.sym(n, 3) for n in ("omega", "v", "vdot", "g"))
-    names = {"Theta": ["phi", "theta", "psi"], "omega": ["p", "q", "r"], "v": ["u", "v", "w"],
-             "vdot": ["u_dot", "v_dot", "w_dot"], "g": ["g_N", "g_E", "g_D"]}
-    syms = {}
-    for base, sx in (("Theta", Th), ("omega", om), ("v", v), ("vdot", vd), ("g", g)):
-        for i, n in enumerate(names[base]):
-            syms[sx[i].name()] = sp.Symbol(n)
-    vb = sp.Matrix([syms[v[i].name()] for i in range(3)])
-    R = to_sympy(Rzyx(Th[0], Th[1], Th[2]), syms)
-    record.add("The velocity in NED", sp.Eq(sp.MatrixSymbol("v_n", 3, 1), R * vb, evaluate=False),
-               "v^n = R(Theta) v^b, R = Rz(psi) Ry(theta) Rx(phi) ([F21] eq. 2.18)")
-    z2 = to_sympy(nav.specific_force(Th, om, v, vd, g), syms)
-    first = record.add("z2 = R^T (v_n_dot - g_n), v_n_dot = d/dt(R v_b) along Theta_dot = "
-                       "T(Theta) omega (CasADi jtimes)",
-                       sp.Eq(sp.MatrixSymbol("z_2", 3, 1), z2, evaluate=False),
-                       "eq. (31) without noise; gnc_sym.models.navigation.specific_force")
-    claim = (sp.Matrix([syms[vd[i].name()] for i in range(3)])
-             + to_sympy(Smtrx(om), syms) * vb
-             - R.T * sp.Matrix([syms[g[i].name()] for i in range(3)]))
+    Th, om, v, vd, g = (ca.vertcat(*[ca.SX.sym(n) for n in names]) for names in (
+        nav.ATTITUDE, nav.RATES, nav.VELOCITY_B, ["u_dot", "v_dot", "w_dot"], nav.GRAVITY))
+    sym = lambda x: sp.Matrix(_sx_view(x))   # noqa: E731
+    R_sx = Rzyx(Th[0], Th[1], Th[2])
+    R, vb, vbd, gn, Sw = sym(R_sx), sym(v), sym(vd), sym(g), sym(Smtrx(om))
+    Thd_sx = ca.mtimes(Tzyx(Th[0], Th[1]), om)
+    v_n_sx = ca.mtimes(R_sx, v)
+    vn = record.add("The velocity in NED", sp.Eq(sp.MatrixSymbol("v_n", 3, 1), sym(v_n_sx),
+                                                 evaluate=False),
+                    "v^n = R(Theta) v^b, R = Rz(psi) Ry(theta) Rx(phi) ([F21] eq. 2.18); "
+                    "checked against the CasADi expression", follows="model", model=v_n_sx)
+    thd = record.add("The attitude moves along Theta_dot = T(Theta) omega",
+                     sp.Eq(sp.MatrixSymbol("Theta_dot", 3, 1), sym(Thd_sx), evaluate=False),
+                     "[F21] eq. 2.29", follows="model", model=Thd_sx)
+    vnd_sx = lie_derivative(v_n_sx, ca.vertcat(Th, v), ca.vertcat(Thd_sx, vd))
+    flow = {**dict(zip(nav.ATTITUDE, rhs(thd.equation))), **dict(zip(nav.VELOCITY_B, vbd))}
+    vnd = record.add("v_n_dot = d/dt (R v_b) along Theta_dot and v_b_dot (CasADi jtimes)",
+                     sp.Eq(sp.MatrixSymbol("v_n_dot", 3, 1), sym(vnd_sx), evaluate=False),
+                     "chain rule; the jtimes result checked against SymPy's derivative",
+                     follows="derivative", subs=flow, ref=vn)
+    z2_sx = nav.specific_force(Th, om, v, vd, g)
+    first = record.add("z2 = R^T (v_n_dot - g_n): the engine's specific force",
+                       sp.Eq(sp.MatrixSymbol("z_2", 3, 1), R.T * (rhs(vnd.equation) - gn), evaluate=False),
+                       "eq. (31) without noise; gnc_sym.models.navigation.specific_force "
+                       "(checked against it)", follows="model", model=z2_sx)
+    Rdot = sp.zeros(3, 3)
+    for x, fx in zip(nav.ATTITUDE, rhs(thd.equation)):
+        Rdot += sp.diff(R, sp.Symbol(x)) * fx
+    record.add("R_dot = R S(omega)", sp.Eq(Rdot, R * Sw, evaluate=False),
+               "[F21] eq. 2.53, so R^T R_dot = S(omega) (checked at random points)",
+               follows="identity")
+    claim = vbd + Sw * vb - R.T * gn
     record.add("which is eq. (32): v_b_dot + S(omega) v_b - R^T g_n (R^T R_dot = S(omega))",
                sp.Eq(sp.MatrixSymbol("z_2", 3, 1), claim, evaluate=False),
-               "R_dot = R S(omega) ([F21] eq. 2.53); ERRATA 18 for the printed (34)",
+               "R^T v_n_dot = v_b_dot + R^T R_dot v_b; ERRATA 18 for the printed (34)",
                follows="points", ref=first, value=worst)
 
 

@@ -485,7 +485,10 @@ class Derivation:
                     self._fail(i, "there is no previous equation to differentiate")
                 for (_, r_new), (_, r_old) in zip(_sides(e), _sides(prev.equation)):
                     flow = _resolve_subs(st.subs, [r_old])
-                    want = sp.Add(*[sp.diff(r_old, x) * fx for x, fx in flow.items()])
+                    terms = [sp.diff(r_old, x) * fx for x, fx in flow.items()]
+                    want = terms[0]
+                    for t in terms[1:]:   # matrices too (sp.Add does not take matrices)
+                        want = want + t
                     if not _same(r_new, want, "simplify", n_points, tol, seed):
                         self._fail(i, f"{sp.sstr(r_new)} is not the derivative "
                                    f"{sp.sstr(sp.expand(want))}")
