@@ -964,20 +964,42 @@ def _answer_2e(p, record=None):
         f_m, b_m = f_and_b()
         ad = alpha1_dot()
         law = d["delta_e"]
-        record.add("The law of 2b", sp.Eq(sp.Symbol("delta_e"), law), "eq. (19)")
-        full = law.subs({alpha1: d["alpha1"]}).subs({z1: h - h_d, z2: -w - d["alpha1"].subs(
-            z1, h - h_d), a1dot: ad["sympy"]})
+        de = sp.Symbol("delta_e")
+        m = _model()
+        fm, bm = to_sympy(f_m), to_sympy(b_m)
+        record.add("The model's w_dot is affine in delta_e: w_dot = f + b delta_e, with f and b "
+                   "read off the model", sp.Eq(to_sympy(m.dot("w")), fm + bm * de,
+                                               evaluate=False),
+                   "f = w_dot at delta_e = 0, b = d w_dot / d delta_e (eqs. 16-17)",
+                   follows="identity")
+        record.add("2b asks z2_dot = -z1 - k2 z2, with z2 = -w - alpha1 so "
+                   "z2_dot = -(f + b delta_e) - alpha1_dot",
+                   sp.Eq(-(f + b * de) - a1dot, -z1 - k2 * z2),
+                   "eq. (19) of 2b: the design requirement (a premise, nothing to check)",
+                   symbol_names=LATEX_NAMES, prose=True)
+        record.add("The law of 2b solves it for delta_e", sp.Eq(de, law), "eq. (19)",
+                   follows="solve", symbol_names=LATEX_NAMES)
+        subs = {z1: h - h_d, z2: -w - d["alpha1"].subs(z1, h - h_d), a1dot: ad["sympy"]}
+        full = law.subs({alpha1: d["alpha1"]}).subs(subs)
         record.add("Written in the states: z1 = h - h_d, z2 = -w - alpha1, alpha1_dot of 2c",
-                   sp.Eq(sp.Symbol("delta_e"), full), "substitution", follows="substitution",
-                   subs={z1: h - h_d, z2: -w - d["alpha1"].subs(z1, h - h_d), a1dot: ad["sympy"]},
+                   sp.Eq(de, full), "substitution", follows="substitution", subs=subs,
                    symbol_names=LATEX_NAMES)
-        record.add("f and b from the model bring in V_a, alpha (through u, v, w) and q",
-                   (sp.Eq(f, display_expr(f_m)), sp.Eq(b, display_expr(b_m))),
-                   "the model's w_dot (eqs. 16-17)")
-        record.add("The signals the law reads (free symbols of the law on the model)", None,
-                   "casadi.symvar of the law with the model's f and b", value=sig["signals"])
+        cl = closed_loop()
+        law_sx = cl["law_expr"](m.x, ca.SX.sym("h_d"), m.p, ca.SX.sym("k1"), ca.SX.sym("k2"))
+        on_model = to_sympy(law_sx)
+        record.add("With the model's f and b: the law on the model (its CasADi expression)",
+                   sp.Eq(de, on_model), "f, b of the model's w_dot substituted (checked at "
+                   "random points)", follows="points", subs={f: fm, b: bm})
+        record.add("The same, checked against the CasADi law the simulations fly",
+                   sp.Eq(de, on_model), "closed_loop()['law_expr']", follows="model",
+                   model=law_sx)
+        record.add("The signals the law reads: its free symbols that are states or the "
+                   "reference", sp.Eq(sp.Symbol("signals"), sp.FiniteSet(
+                       *[sp.Symbol(n) for n in sig["signals"]]), evaluate=False),
+                   "free symbols of the law on the model (parameters and gains are known)",
+                   follows="free_symbols", among=m.state_names + ["h_d"], value=sig["signals"])
         record.add("The sensors for them", None, "INS/GNSS, IMU, altimeter, air data",
-                   value=sig["sensors"])
+                   value=sig["sensors"], prose=True)
     return {"signals": sig["signals"], "sensors": sig["sensors"], "not_read": sig["not_read"]}
 
 

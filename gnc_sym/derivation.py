@@ -32,6 +32,9 @@ as ``ref``:
   ``model=`` (an SX scalar or vector): both are evaluated at random points of the expression's
   symbols (CasADi numerically, SymPy by ``lambdify``), so an equation read off a model is checked
   against the model itself;
+- ``"free_symbols"``: its right-hand side is a set (``sympy.FiniteSet``) of symbols equal to
+  the free symbols of the previous right-hand side that are among ``among=`` (names or
+  symbols), e.g. the signals a control law reads;
 - ``None``: a definition (nothing to check against the step before; a numeric value given beside
   a symbolic right-hand side is still checked).
 
@@ -62,7 +65,7 @@ __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
-           "derivative", "model")
+           "derivative", "model", "free_symbols")
 
 
 class DerivationError(GncError):
@@ -188,13 +191,16 @@ class Step:
         The earlier step this one follows from (default: the step before).
     model : casadi.SX, optional
         The CasADi expression a ``follows="model"`` step's right-hand side is checked against.
+    among : iterable, optional
+        The candidate symbols (or names) of a ``follows="free_symbols"`` step.
     prose : bool
-        A statement in words only, nothing to check (kept rare; see :meth:`Derivation.prose`).
+        A statement with nothing to check: words only (a sensor list), or a premise such as a
+        design requirement (kept rare; see :meth:`Derivation.prose`).
     """
 
     def __init__(self, statement, equation=None, justification="", value=None, follows=None,
                  subs=None, symbol_names=None, small=(), order=1, ref=None, model=None,
-                 prose=False):
+                 prose=False, among=()):
         if follows not in FOLLOWS:
             raise ValueError(f"follows must be one of {FOLLOWS}, got {follows!r}")
         self.statement = str(statement)
@@ -211,6 +217,7 @@ class Step:
             raise ValueError("a follows='model' step needs model= (the CasADi expression)")
         self.model = model
         self.prose = bool(prose)
+        self.among = tuple(among or ())
         #: checks ``verify`` made on this step (None before ``verify``)
         self.checks = None
 
@@ -391,10 +398,11 @@ class Derivation:
 
     # -- building ----------------------------------------------------------------------------
     def add(self, statement, equation=None, justification="", value=None, follows=None,
-            subs=None, symbol_names=None, small=(), order=1, ref=None, model=None, prose=False):
+            subs=None, symbol_names=None, small=(), order=1, ref=None, model=None, prose=False,
+            among=()):
         """Append a :class:`Step` (same arguments) and return it."""
         st = Step(statement, equation, justification, value, follows, subs, symbol_names,
-                  small, order, ref, model, prose)
+                  small, order, ref, model, prose, among)
         st.values = dict(self.values)   # the values in force when the step was written
         self.steps.append(st)
         return st
@@ -524,6 +532,20 @@ class Derivation:
                         self._fail(i, "an identity needs two sides")
                     if not _same(left, right, "simplify", n_points, tol, seed):
                         self._fail(i, f"{sp.sstr(left)} is not {sp.sstr(right)}")
+                checks += 1
+            elif how == "free_symbols":
+                if prev is None or prev.equation is None:
+                    self._fail(i, "there is no previous equation to read symbols from")
+                names = {str(a) for a in st.among}
+                old = set()
+                for _, r_old in _sides(prev.equation):
+                    old |= {s.name for s in getattr(r_old, "free_symbols", set())}
+                want = old & names if names else old
+                got = {str(x) for x in rhs(e)} if isinstance(rhs(e), (sp.Set, tuple, list)) \
+                    else None
+                if got != want:
+                    self._fail(i, f"{sorted(got or [])} are not the free symbols "
+                               f"{sorted(want)} of the previous step")
                 checks += 1
             elif how == "model":
                 if not _same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,
