@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from gnc_sym.derivation import eq, matrix_eq
+from gnc_sym.derivation import eq, matrix_eq, record_model
 from gnc_sym.design import bandwidth, bryson, lqr, match_coefficients, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
@@ -232,9 +232,8 @@ def _cross_track_linear(T, K, U, record=None):
     """Linearisation of the cross-track model at y_e = ψ = r = 0, δ = 0, χ_p = 0."""
     m = ship.cross_track()
     if record is not None:
-        for n, e in m.to_sympy().items():
-            record.add(f"The cross-track model: {n}_dot", sp.Eq(sp.Symbol(f"{n}_dot"), e),
-                       "SymPy view of the CasADi model (ship.cross_track, [F21] Ch. 12)")
+        record_model(record, m, "The cross-track model",
+                     "SymPy view of the CasADi model (ship.cross_track, [F21] Ch. 12)")
     sys = m.linearise(p={"T": T, "K": K, "U": U, "chi_p": 0.0}, record=record)
     c = sys.output("y_e")[0]
     # the same matrices in symbols, from the CasADi Jacobians (for the report)
@@ -579,10 +578,8 @@ def _record_blocks(record, lb):
     """The steps of 1g: each block's law, and the signals that connect them by name."""
     for bl in lb["blocks"]:
         m = bl["model"]
-        for n, e in m.to_sympy().items():
-            lhs = sp.Symbol(f"{n}_dot") if n in m.state_names else sp.Symbol(n)
-            record.add(f"Block {bl['name']}: {lhs}", sp.Eq(lhs, e),
-                       f"inputs {', '.join(bl['inputs']) or '-'}; SymPy view of the block's Model")
+        record_model(record, m, f"Block {bl['name']}",
+                     f"inputs {', '.join(bl['inputs']) or '-'}; SymPy view of the block's Model")
     record.add("The signals, connected by name (from block, to block, signal)", None,
                "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]])
     # the composed loop is the blocks substituted into one another along those signals

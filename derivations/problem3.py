@@ -36,7 +36,7 @@ from gnc_sym import estimation as est
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir,
                         resolve_params)
-from gnc_sym.derivation import matrix_eq, record_kalman_error, rhs
+from gnc_sym.derivation import matrix_eq, record_kalman_error, record_model, rhs
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -307,11 +307,9 @@ def _record_ins_gains(record, ins_model, omega0, zeta):
     """3e: the INS model, u_a from z₂, the observer (45)-(46) and its gains."""
     import sympy as sp
 
-    for n, e in ins_model.to_sympy().items():
-        lhs = sp.Symbol(f"{n}_dot") if n in ins_model.state_names else sp.Symbol(n)
-        record.add(f"The INS model: {lhs}", sp.Eq(lhs, e),
-                   "u_a^n = R z2 + g^n - R w2 solved from eq. (31) (eq. 44); SymPy view of the "
-                   "CasADi model (gnc_sym.models.navigation.ins)")
+    record_model(record, ins_model, "The INS model",
+                 "u_a^n = R z2 + g^n - R w2 solved from eq. (31) (eq. 44); SymPy view of the "
+                 "CasADi model (gnc_sym.models.navigation.ins)")
     w0, z, s = sp.symbols("omega_0 zeta s")
     K1, K2 = sp.symbols("K_1 K_2")
     record.set_values({w0: omega0, z: zeta})
@@ -919,10 +917,8 @@ def solve(params=None):
 
 def _record_ltv(record, model, p):
     """3c/3d: the model's rows, then each non-zero Jacobian entry (A(t), B, C(t), D(t))."""
-    for n, e in model.to_sympy().items():
-        lhs = sp.Symbol(f"{n}_dot") if n in model.state_names else sp.Symbol(n)
-        record.add(f"The model: {lhs}", sp.Eq(lhs, e), "SymPy view of the CasADi model "
-                   "(eqs. 27-28, 30, 32 with v_b_dot from (28))")
+    record_model(record, model, "The model", "SymPy view of the CasADi model "
+                 "(eqs. 27-28, 30, 32 with v_b_dot from (28))")
     model.linearise(params=p, record=record)
 
 

@@ -60,7 +60,7 @@ import sympy as sp
 from .errors import GncError
 
 __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
-           "record_step", "record_linearisation", "record_lqr", "record_certificate",
+           "record_step", "record_model", "record_linearisation", "record_lqr", "record_certificate",
            "record_error_dynamics", "record_c2d", "record_kalman_error"]
 
 #: The ways a step may follow from the one before (see the module docstring).
@@ -309,7 +309,7 @@ def _same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
     rng = np.random.default_rng(seed)
     for _ in range(n_points):
         x = rng.uniform(0.1, 1.0, len(syms)) * rng.choice([-1.0, 1.0], len(syms))
-        want = np.array(fn(*x)).ravel() if syms else np.array(fn()).ravel()
+        want = np.array(fn.call([float(a) for a in x])[0]).ravel()
         got = np.asarray(lam(*x), dtype=float).ravel()
         if got.size != want.size:
             return False
@@ -711,6 +711,35 @@ def _dot_latex(name):
     return rf"\dot{{{b}}}" + (f"_{{{translate(sub)}}}" if sub else "")
 
 
+def record_model(record, model, what="The model", justification="SymPy view of the CasADi model",
+                 names=None):
+    """Write a model's equations to ``record``, each checked against its CasADi expression.
+
+    One step per state (ẋ_n = f_n) and per output (y_n = h_n), in the model's order, with
+    ``follows="model"``: :meth:`Derivation.verify` evaluates the SymPy view and the CasADi
+    expression at random points, so an equation read off the model is checked, not stated.
+
+    Parameters
+    ----------
+    model : gnc_sym.model.Model
+    what : str
+        The statement's head (``"<what>: <lhs>"``).
+    names : list of str, optional
+        The states and outputs to write (default: all).
+    """
+    view = model.to_sympy()
+    steps = []
+    for n, e in view.items():
+        if names is not None and n not in names:
+            continue
+        is_state = n in model.state_names
+        left = sp.Symbol(f"{n}_dot") if is_state else sp.Symbol(n)
+        sx = model.dot(n) if is_state else model.signal(n)
+        steps.append(record.add(f"{what}: {left}", sp.Eq(left, e), justification,
+                                follows="model", model=sx))
+    return steps
+
+
 def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=None):
     """Write the steps of a linearisation to ``record`` (used by ``Model.linearise(record=)``).
 
@@ -753,10 +782,13 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
                 tex = {name: rf"\frac{{\partial {f}}}{{\partial {translate(c)}}}"}
                 free = {s.name: s for s in e.free_symbols}
                 at = {free[n]: v for n, v in point.items() if n in free}
+                sx = mats[key]
+                chk = ({"follows": "model", "model": sx[i, j]}
+                       if (sx.shape[0], sx.shape[1]) == numeric[key].shape else {})
                 record.add(f"{key}[{r}, {c}]: the derivative of {r}{'_dot' if key in 'AB' else ''} "
                            f"by {c}", sp.Eq(name, e, evaluate=False),
-                           "exact Jacobian of the model (CasADi AD, SymPy view)",
-                           symbol_names=tex)
+                           "exact Jacobian of the model (CasADi AD, SymPy view; checked against "
+                           "it at random points)", symbol_names=tex, **chk)
                 e0 = e.subs(at) if at else e
                 record.add(f"{key}[{r}, {c}] at the operating point", sp.Eq(name, e0, evaluate=False),
                            ("operating point " + ", ".join(f"{n} = {_short(v)}" for n, v in
@@ -765,9 +797,9 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
                            value=float(numeric[key][i, j]), follows="substitution", subs=at,
                            symbol_names=tex)
         if numeric[key].size:
-            record.add(f"The matrix {key}", matrix_eq(key, sp.Matrix(numeric[key])),
-                       "entries above; every other entry is identically zero",
-                       value=numeric[key])
+            record.add(f"The matrix {key}", matrix_eq(key, Ms),
+                       "entries above; every other entry is identically zero (its value at the "
+                       "operating point checked)", value=numeric[key])
 
 
 def record_lqr(record, A, B, Q, R, S, K, E):
