@@ -344,6 +344,20 @@ def _answer_4a(p, record=None):
                     or abs(a["period_change"]["T_pitch"]) > 1e-9) else "NO"
     if record is not None:
         I, A, C, T = sp.symbols("I A C T")
+        s_, wn, x = sp.symbols("s omega_n phi")
+        record.add("Undamped roll (pitch) about the equilibrium: (I + A) phi_ddot + C phi = 0, "
+                   "characteristic polynomial", sp.Eq(0, (I + A) * s_ ** 2 + C),
+                   "[F21] §4.3, linear restoring C = rho g V GM (a premise: the model's 1-DOF "
+                   "equation)", prose=True)
+        record.add("On the imaginary axis, s = j omega_n", sp.Eq(0, C - (I + A) * wn ** 2),
+                   "substituted", follows="substitution", subs={s_: sp.I * wn})
+        record.add("The undamped natural frequency", sp.Eq(wn, sp.sqrt(C / (I + A))),
+                   "the positive root (checked by substitution)", follows="solve")
+        record.add("The period is one cycle", sp.Eq(T, 2 * sp.pi / wn),
+                   "definition of the period (nothing to check)", prose=True)
+        general = record.add("with omega_n = sqrt(C / (I + A))",
+                             sp.Eq(T, 2 * sp.pi * sp.sqrt((I + A) / C)),
+                             "substituted", follows="substitution", subs={wn: sp.sqrt(C / (I + A))})
         for name in ("light", "loaded"):
             c = a[name]
             for ax, (Ik, Ak, Ck) in (("roll", ("I_x", "A44", "C44")), ("pitch", ("I_y", "A55", "C55"))):
@@ -351,12 +365,20 @@ def _answer_4a(p, record=None):
                            sp.Eq(T, 2 * sp.pi * sp.sqrt((I + A) / C)),
                            f"[F21] §4.3, C = rho g V GM (gnc_sym.models.ship_hydro); I = {c[Ik]:.4g}, "
                            f"A = {c[Ak]:.4g}, C = {c[Ck]:.4g}",
-                           value=c[f"T_{ax}"])
+                           value=c[f"T_{ax}"], follows="simplify", ref=general)
                 record.steps[-1].values = {I: c[Ik], A: c[Ak], C: c[Ck]}
-        record.add("The load changes the inertia and GM, so the periods change", None,
-                   "loaded minus light (s); the sea state acts only through A44(omega) (ERRATA 24)",
-                   value=a["period_change"])
-        record.add(f"Answer: {ans}", None, "", value=ans)
+        for ax, (Ik, Ak, Ck) in (("roll", ("I_x", "A44", "C44")), ("pitch", ("I_y", "A55", "C55"))):
+            Il, Al, Cl, Ih, Ah, Ch = sp.symbols("I_light A_light C_light I_loaded A_loaded "
+                                                "C_loaded")
+            dT = (2 * sp.pi * sp.sqrt((Ih + Ah) / Ch)) - 2 * sp.pi * sp.sqrt((Il + Al) / Cl)
+            record.add(f"The load changes the {ax} period: T_loaded - T_light",
+                       sp.Eq(sp.Symbol(f"Delta_T_{ax}"), dT),
+                       "loaded minus light (s); the sea state acts only through A44(omega) "
+                       "(ERRATA 24)", value=a["period_change"][f"T_{ax}"])
+            record.steps[-1].values = {Il: a["light"][Ik], Al: a["light"][Ak],
+                                       Cl: a["light"][Ck], Ih: a["loaded"][Ik],
+                                       Ah: a["loaded"][Ak], Ch: a["loaded"][Ck]}
+        record.add(f"Answer: {ans}", None, "the periods differ", value=ans, prose=True)
     return {"answer": ans, "evidence": a}
 
 
@@ -376,8 +398,14 @@ def _answer_4b(p, record=None):
                    "L = rho/2 A_R C_L_alpha delta V_s^2 (gnc_sym.models.ship_hydro.rudder_lift)",
                    value=b["lift"])
         record.steps[-1].values = {V: b["V_slip"], dl: b["delta"], AR: b["area"]}
+        slip = sp.sqrt(Va ** 2 + 8 * Tt / (rho * sp.pi * D ** 2))
+        record.add("At zero ship speed (V_a = 0) in the slipstream", sp.Eq(L, lift.subs(
+            {V: slip.subs(Va, 0)})), "the two steps above composed", follows="substitution",
+                   subs={V: slip.subs(Va, 0)}, value=b["lift"])
+        record.steps[-1].values = {Tt: b["thrust"], D: b["D"], rho: hydro.RHO, dl: b["delta"],
+                                   AR: b["area"]}
         record.add(f"Lift > 0 with no ship speed: answer {ans}", None,
-                   "the propeller, not the ship speed, supplies the flow", value=ans)
+                   "the propeller, not the ship speed, supplies the flow", value=ans, prose=True)
     return {"answer": ans, "evidence": b}
 
 
@@ -419,9 +447,12 @@ def _answer_4d(p, record=None):
         record.add("Moved to the nose: M_A' = H^T(r) M_A H(r)", sp.Eq(sp.MatrixSymbol("M_A'", 6, 6),
                    Hs.T * Ms * Hs, evaluate=False),
                    "[F21] Ch. 3 system transformation, r = r_OP", value=d["M_A_moved"])
+        record.add("The change of the matrix: M_A' - M_A", sp.Eq(sp.MatrixSymbol("Delta_M_A", 6, 6),
+                   Hs.T * Ms * Hs - Ms, evaluate=False), "new couplings (checked at the values)",
+                   value=np.asarray(d["M_A_moved"]) - np.asarray(d["M_A"]))
         record.add(f"The matrix changes (largest change {d['max_abs_change']:.4g}): answer {ans}",
                    None, "new couplings; the kinetic energy of a motion is the same",
-                   value=d["kinetic_energy"])
+                   value=d["kinetic_energy"], prose=True)
     return {"answer": ans, "evidence": d}
 
 
