@@ -150,3 +150,66 @@ def test_report_sections_get_the_steps_before_the_answer():
     assert lines[0].startswith("### 1a") and "gnc-sym explain 1a" in md and i < j
     assert md.count("$$") >= 2 and "### Other\nx" in md
     assert "1. The Nomoto model" in md
+
+
+#: the sub-questions whose every step is checked: (question, most prose-marked steps allowed)
+DEEPENED = {"2e": 2, "3a": 2, "3b": 0, "4a": 3, "4b": 1}
+
+#: the unchecked steps (neither checked by verify nor marked prose) each sub-question still has;
+#: a ratchet: a derivation may lose unchecked steps, never gain them (lower these as it deepens)
+UNCHECKED_AT_MOST = {"1a": 3, "1b": 3, "1c": 4, "1d": 5, "1e": 7, "1f": 8, "1g": 2, "1h": 5,
+                     "2a": 2, "2b": 19, "2c": 2, "2d": 7, "2e": 0, "2f": 4,
+                     "3a": 0, "3b": 0, "3c": 2, "3d": 3, "3e": 9, "3f": 11,
+                     "4a": 0, "4b": 0, "4c": 4, "4d": 1, "4e": 2}
+
+
+@pytest.mark.parametrize("q", list(DEEPENED))
+def test_deepened_questions_check_every_step(q):
+    d = _explained(q, False)
+    assert d.unchecked() == [], [st.statement for st in d.unchecked()]
+    assert len(d.prose()) <= DEEPENED[q]
+    assert all(st.checks >= 1 for st in d.steps if not st.prose)
+    d = _explained(q, True)   # at another parameter set too
+    assert d.unchecked() == [] and len(d.prose()) <= DEEPENED[q]
+
+
+@pytest.mark.parametrize("q", list(QUESTIONS))
+def test_no_sub_question_gains_unchecked_steps(q):
+    d = _explained(q, False)
+    got = [st.statement for st in d.unchecked()]
+    assert len(got) <= UNCHECKED_AT_MOST[q], got
+    assert len(d.prose()) <= 3   # prose-marked steps stay rare
+
+
+def test_a_broken_measurement_of_3a_fails():
+    """3a's z2 written with the wrong sign of gravity no longer matches the vehicle model."""
+    from gnc_sym.derivation import DerivationError
+    import sympy as sp
+
+    d = explain("3a")
+    i = next(i for i, st in enumerate(d.steps) if st.statement.startswith("z2 = v_b_dot"))
+    g = sp.Matrix(sp.symbols("g_N g_E g_D"))
+    eq_ = d.steps[i].equation
+    d.steps[i].equation = sp.Eq(eq_.lhs, eq_.rhs + sp.Matrix([0, 0, 2 * g[2]]),
+                                evaluate=False)
+    with pytest.raises(DerivationError, match=f"step {i + 1}"):
+        d.verify()
+    d = explain("3a")   # a model equation read wrongly (a coefficient off by 1 %)
+    eq_ = d.steps[0].equation
+    d.steps[0].equation = sp.Eq(eq_.lhs, 1.01 * eq_.rhs, evaluate=False)
+    with pytest.raises(DerivationError, match="step 1 "):
+        d.verify()
+
+
+def test_a_wrong_signal_list_of_2e_fails():
+    from gnc_sym.derivation import DerivationError
+    import sympy as sp
+
+    d = explain("2e")
+    i = next(i for i, st in enumerate(d.steps) if st.follows == "free_symbols")
+    assert {str(x) for x in d.steps[i].equation.rhs} >= {"h", "h_d", "w"}
+    d.steps[i].equation = sp.Eq(d.steps[i].equation.lhs,
+                                sp.FiniteSet(*[x for x in d.steps[i].equation.rhs
+                                               if str(x) != "h_d"]), evaluate=False)
+    with pytest.raises(DerivationError, match=f"step {i + 1}"):
+        d.verify()
