@@ -251,3 +251,43 @@ def test_checking_linearisation_record_cross_track():
     assert at == pytest.approx({"A[y_e, psi]": 4.0, "A[psi, r]": 1.0, "A[r, r]": -1 / 20,
                                 "B[r, delta]": 0.2 / 20})
     assert d.verify() >= 4
+
+
+def test_model_step_is_checked_against_the_casadi_expression():
+    import casadi as ca
+    import sympy as sp
+
+    from gnc_sym.derivation import Derivation, DerivationError
+
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    X, Y = sp.symbols("x y")
+    d = Derivation("t")
+    d.add("read off", sp.Eq(sp.Symbol("f"), sp.sin(X) * Y + X ** 2), follows="model",
+          model=ca.sin(x) * y + x ** 2)
+    assert d.verify() == 1 and d.unchecked() == []
+    d.steps[0].equation = sp.Eq(sp.Symbol("f"), sp.cos(X) * Y + X ** 2)   # misread
+    with pytest.raises(DerivationError, match="step 1"):
+        d.verify()
+    d = Derivation("t")   # a vector expression
+    d.add("v", sp.Eq(sp.MatrixSymbol("v", 2, 1), sp.Matrix([X * Y, X - Y]), evaluate=False),
+          follows="model", model=ca.vertcat(x * y, x - y))
+    assert d.verify() == 1
+
+
+def test_free_symbols_step_and_the_unchecked_and_prose_lists():
+    import sympy as sp
+
+    from gnc_sym.derivation import Derivation, DerivationError
+
+    a, b, k, h = sp.symbols("a b k h")
+    d = Derivation("t")
+    d.add("a law", sp.Eq(sp.Symbol("u"), -k * (a - h) + b))
+    d.add("the signals it reads", sp.Eq(sp.Symbol("s"), sp.FiniteSet(a, h), evaluate=False),
+          follows="free_symbols", among=["a", "h", "c"])
+    d.add("a sensor list", None, value=["GNSS"], prose=True)
+    assert d.verify() == 1
+    assert [st.statement for st in d.unchecked()] == ["a law"]
+    assert [st.statement for st in d.prose()] == ["a sensor list"]
+    d.steps[1].equation = sp.Eq(sp.Symbol("s"), sp.FiniteSet(a), evaluate=False)  # h forgotten
+    with pytest.raises(DerivationError, match="step 2"):
+        d.verify()
