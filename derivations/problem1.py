@@ -606,18 +606,23 @@ def _record_mission(record, p, f, m):
     record.set_values({R: m["acceptance_radius"], D: m["lookahead"]})
     record.add("Switch to waypoint k+1 inside its circle of acceptance",
                sp.Le((Nk - N) ** 2 + (Ek - E) ** 2, R ** 2),
-               "[F21] §12.4; R from the turning ability unless given (ERRATA 11)",
-               value=m["acceptance_radius"])
+               "[F21] §12.4; R from the turning ability unless given (ERRATA 11); the switching "
+               "rule (a premise, nothing to check)", value=m["acceptance_radius"], prose=True)
     from gnc_sym.guidance import los_lookahead, path_errors
 
     Sx = {n: ca.SX.sym(n) for n in ("N", "E", "N_k", "E_k", "N_k1", "E_k1", "Delta", "y_e", "chi_p")}
     _s, ye_x, chip_x = path_errors(Sx["N"], Sx["E"], (Sx["N_k"], Sx["E_k"]), (Sx["N_k1"], Sx["E_k1"]))
-    record.add("The cross-track error from the active leg k -> k+1", (
-        sp.Eq(y, to_sympy(ye_x)), sp.Eq(chi_p, to_sympy(chip_x))),
-        "rotation into the path frame ([F21] eq. 12.55; gnc_sym.guidance.path_errors)")
-    law = to_sympy(los_lookahead(Sx["y_e"], Sx["chi_p"], Sx["Delta"]))
+    record.add("The path angle of the active leg k -> k+1", sp.Eq(chi_p, to_sympy(chip_x)),
+               "atan2 of the leg ([F21] eq. 12.55; gnc_sym.guidance.path_errors, checked "
+               "against it)", follows="model", model=chip_x)
+    record.add("The cross-track error from the active leg", sp.Eq(y, to_sympy(ye_x)),
+               "rotation into the path frame ([F21] eq. 12.55; gnc_sym.guidance.path_errors, "
+               "checked against it)", follows="model", model=ye_x)
+    law_x = los_lookahead(Sx["y_e"], Sx["chi_p"], Sx["Delta"])
+    law = to_sympy(law_x)
     record.add("Lookahead LOS on the active leg", sp.Eq(chi_d, law),
-               "chi_d = ssa(chi_p + chi_r(y_e)) ([F21] eqs. 12.64, 12.79; gnc_sym.guidance.los_lookahead)")
+               "chi_d = ssa(chi_p + chi_r(y_e)) ([F21] eqs. 12.64, 12.79; "
+               "gnc_sym.guidance.los_lookahead, checked against it)", follows="model", model=law_x)
     wrap = {fl: 0 for fl in law.atoms(sp.floor)}
     record.add("With |chi_p + chi_r| < pi the wrapping is the identity", sp.Eq(chi_d, law.subs(wrap)),
                "chi_d = chi_p + chi_r(y_e), the exam's form", follows="substitution", subs=wrap)
@@ -626,13 +631,18 @@ def _record_mission(record, p, f, m):
                "sets how sharply the ship turns back (chosen from its turning ability, ERRATA 11)",
                value=-math.pi / 4)
     record.steps[-1].values = {y: m["lookahead"], D: m["lookahead"]}
-    record.add("The heading autopilot of 1f", (sp.Eq(sp.Symbol("Kp"), f["Kp"]),
-                                               sp.Eq(sp.Symbol("Kd"), f["Kd"])),
-               "pole placement, 1f", value={"Kp": f["Kp"], "Kd": f["Kd"]})
+    at = {sp.Symbol("T"): p["T"], sp.Symbol("K"): p["K"], sp.Symbol("zeta"): p["zeta"],
+          sp.Symbol("omega_n"): f["omega_n"]}
+    for g in ("Kp", "Kd"):
+        record.add(f"The heading autopilot of 1f: {g}", sp.Eq(sp.Symbol(g), f["formulas"][g]),
+                   "coefficient matching of 1f (its value at the mission's T, K, zeta, omega_n "
+                   "checked)", value=f[g])
+        record.steps[-1].values = dict(at)
     record.add("The mission, simulated in generated C", None,
-               f"{m['waypoints_reached']} of {m['waypoints_total']} waypoints reached",
+               f"{m['waypoints_reached']} of {m['waypoints_total']} waypoints reached (a "
+               "simulation result, nothing to check symbolically)",
                value={"waypoints_reached": m["waypoints_reached"],
-                      "max_cross_track": m["max_cross_track"]})
+                      "max_cross_track": m["max_cross_track"]}, prose=True)
 
 
 def _loop_bandwidth(H, values):
