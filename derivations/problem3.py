@@ -939,11 +939,13 @@ def _record_3f(record, ctx, out):
     record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,
                "[F21] Ch. 13", value={"rmse_position": out["rmse_position"]["kf"]
                                       if isinstance(out["rmse_position"], dict) else
-                                      out["rmse_position"], "nees": out["nees"]})
+                                      out["rmse_position"], "nees": out["nees"]}, prose=True)
     record.add("INS observer (3e): vehicle independent, deterministic, GES by Lyapunov", None,
-               "[F21] Ch. 14", value={"max_position_error_outage": out["max_position_error_outage"]})
+               "[F21] Ch. 14", value={"max_position_error_outage": out["max_position_error_outage"]},
+               prose=True)
     record.add("Compared", None, "the same trajectory, GNSS outage "
-               f"{OUTAGE[0]:g}-{OUTAGE[1]:g} s", value=out["comparison"])
+               f"{OUTAGE[0]:g}-{OUTAGE[1]:g} s (run results)", value=out["comparison"],
+               prose=True)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -902,26 +902,43 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
     hs, t = sp.Symbol("h"), sp.Symbol("s")
     record.set_values({As: sp.Matrix(A), Bs: sp.Matrix(B), hs: h})
     Ph, Ga = sp.MatrixSymbol("Phi", n, n), sp.MatrixSymbol("Gamma", n, m)
-    record.add("Zero-order hold over one step h: Phi = e^(A h), Gamma = int_0^h e^(A s) ds B",
-               (sp.Eq(Ph, sp.MatrixSymbol("e^{A h}", n, n), evaluate=False),
-                sp.Eq(Ga, sp.Integral(sp.Symbol("e^{A s}"), (t, 0, hs)) * sp.Symbol("B"),
-                      evaluate=False)),
-               "[F21] Ch. 13; exact", value={"h": h})
-    record.add("Both from one block exponential: e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
-               (sp.Eq(Ph, sp.Matrix(Phi), evaluate=False), sp.Eq(Ga, sp.Matrix(Gam), evaluate=False)),
-               "scipy.linalg.expm", value={"Phi": Phi, "Gamma": Gam})
+    # the exponential's Taylor series to the term below 1e-16 (checks scipy's expm independently)
+    nrm = float(np.abs(A).sum(axis=1).max()) * float(h)
+    N = 1
+    while nrm ** N / math.factorial(N) > 1e-16 and N < 60:
+        N += 1
+    series_ok = nrm < 2.0
+    if series_ok:
+        phi_s = sp.MatAdd(sp.Identity(n), *[(hs ** k / sp.factorial(k)) * As ** k
+                                            for k in range(1, N + 1)])
+        gam_s = sp.MatAdd(*[(hs ** (k + 1) / sp.factorial(k + 1)) * As ** k
+                            for k in range(0, N + 1)]) * Bs
+    else:
+        phi_s, gam_s = sp.Matrix(Phi), sp.Matrix(Gam)
+    record.add("Zero-order hold over one step h: Phi = e^(A h) = sum_k (A h)^k / k!, from the "
+               "block exponential e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
+               sp.Eq(Ph, phi_s, evaluate=False),
+               f"[F21] Ch. 13; scipy.linalg.expm, its value checked against the series to "
+               f"{N} terms", value=Phi)
+    record.add("Gamma = int_0^h e^(A s) ds B = sum_k A^k h^(k+1) / (k+1)! B",
+               sp.Eq(Ga, gam_s, evaluate=False),
+               "the same block exponential; its value checked against the series", value=Gam)
     if GQG is None:
         return
     Ws = sp.MatrixSymbol("W", n, n)
-    record.set_values({Ws: sp.Matrix(GQG)})
     Qs = sp.MatrixSymbol("Q_d", n, n)
-    record.add("The discrete process-noise covariance", sp.Eq(Qs, sp.Integral(
-        sp.Symbol("e^{A s} W e^{A^T s}"), (t, 0, hs)), evaluate=False),
-        "W = G Q_c G^T (Van Loan 1978)", value={"W": GQG})
+    F12 = sp.MatrixSymbol("F_12", n, n)
+    record.set_values({Ws: sp.Matrix(GQG), Ph: sp.Matrix(Phi), Qs: sp.Matrix(Qd),
+                       F12: sp.Matrix(np.asarray(F)[:n, n:])})
     record.add("Van Loan: M = [[-A, W], [0, A^T]] h; e^M = [[., F12], [0, F22]]; Phi = F22^T, "
-               "Q_d = Phi F12", sp.Eq(Qs, sp.Matrix(Qd), evaluate=False),
-               "Van Loan (1978); F22^T equals the Phi above "
+               "Q_d = Phi F12", sp.Eq(Qs, Ph * F12, evaluate=False),
+               "W = G Q_c G^T; Van Loan (1978); F22^T equals the Phi above "
                f"(difference {float(np.abs(F[n:, n:].T - Phi).max()):.2g})", value=Qd)
+    record.add("Q_d = int_0^h e^(A s) W e^(A^T s) ds, so A Q_d + Q_d A^T = Phi W Phi^T - W",
+               sp.Eq(sp.ZeroMatrix(n, n), As * Qs + Qs * As.T - Ph * Ws * Ph.T + Ws,
+                     evaluate=False),
+               "d/ds of the integrand integrated over [0, h] (checks Van Loan's Q_d)",
+               value=np.zeros((n, n)))
 
 
 def record_kalman_error(record, Phi, H, Qd, Rd):

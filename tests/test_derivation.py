@@ -167,11 +167,16 @@ def test_c2d_record_first_order():
     aa, h, q = 0.7, 0.3, 2.0
     d = Derivation("c2d")
     c2d(StateSpace([[-aa]], [[1.0]]), h, Qc=[[q]], record=d)
-    blk = next(st.value for st in d.steps if "block exponential" in st.statement)
-    assert blk["Phi"][0][0] == pytest.approx(math.exp(-aa * h))
-    assert blk["Gamma"][0][0] == pytest.approx((1 - math.exp(-aa * h)) / aa)
-    Qd = d.steps[-1].value
-    assert Qd[0][0] == pytest.approx(q * (1 - math.exp(-2 * aa * h)) / (2 * aa))
+    phi = next(st for st in d.steps if "block exponential" in st.statement)
+    gam = next(st for st in d.steps if st.statement.startswith("Gamma"))
+    assert np.asarray(phi.value)[0][0] == pytest.approx(math.exp(-aa * h))
+    assert np.asarray(gam.value)[0][0] == pytest.approx((1 - math.exp(-aa * h)) / aa)
+    Qd = next(st for st in d.steps if st.statement.startswith("Van Loan")).value
+    assert np.asarray(Qd)[0][0] == pytest.approx(q * (1 - math.exp(-2 * aa * h)) / (2 * aa))
+    assert d.verify() >= 4 and d.unchecked() == []   # series and Lyapunov identity checks
+    phi.value = np.array([[math.exp(-aa * h) * 1.001]])   # a wrong Phi: the series refuses it
+    with pytest.raises(DerivationError, match="step 1"):
+        d.verify()
 
 
 def test_certificate_record():
