@@ -1025,20 +1025,35 @@ def _answer_2f(p, record=None, data=None):
         fh, bh = sp.symbols("f_hat b_hat")
         de = sp.Symbol("delta_e")
         law_hat = d["delta_e"].subs({f: fh, b: bh})
+        record.add("2b's error variable", sp.Eq(z2, -w - alpha1),
+                   "the definition of z2 in 2b (nothing to check)", prose=True)
+        first = record.add("2b asks its derivative along w_dot = f + b delta_e (the true plant) "
+                           "to be -z1 - k2 z2", sp.Eq(-z1 - k2 * z2, -(f + b * de) - a1dot),
+                           "chain rule (checked); the left side is the target of eq. (19)",
+                           follows="derivative", subs={w: f + b * de, alpha1: a1dot},
+                           symbol_names=LATEX_NAMES)
+        record.add("The law of 2b solves it for delta_e", sp.Eq(de, d["delta_e"]), "eq. (19)",
+                   follows="solve", symbol_names=LATEX_NAMES)
         record.add("The law uses the controller's model f_hat, b_hat", sp.Eq(de, law_hat),
-                   "eq. (19) with the internal model")
+                   "eq. (19) with the internal model", follows="substitution",
+                   subs={f: fh, b: bh}, symbol_names=LATEX_NAMES)
         z2d = -(f + b * de) - a1dot
-        first = record.add("The true error dynamics", sp.Eq(sp.Symbol("z2_dot"), z2d),
-                           "w_dot = f + b delta_e of the true plant", symbol_names=LATEX_NAMES)
-        record.add("With the law: the target dynamics plus a model-error term",
-                   sp.Eq(sp.Symbol("z2_dot"), z2d.subs(de, law_hat)), "substitution",
-                   follows="substitution", subs={de: law_hat}, ref=first, symbol_names=LATEX_NAMES)
+        true = record.add("The true error dynamics with that law",
+                          sp.Eq(sp.Symbol("z2_dot"), z2d.subs(de, law_hat)), "substitution",
+                          follows="substitution", subs={de: law_hat}, ref=first,
+                          symbol_names=LATEX_NAMES)
+        record.add("With b_hat = b: the target dynamics plus the model error f_hat - f, a "
+                   "persistent disturbance", sp.Eq(sp.Symbol("z2_dot"), -z1 - k2 * z2 + fh - f),
+                   "substitution (checked)", follows="substitution", subs={bh: b}, ref=true,
+                   symbol_names=LATEX_NAMES)
         record.add("Monte Carlo on the full nonlinear loop", None,
                    f"{mc['runs']} runs, controller parameters {', '.join(MC['perturbed'])} "
                    f"x U(1 ± {MC['spread']:g}) (generated C)",
                    value={"fraction_within_1m": mc["fraction_within_1m"],
-                          "h_error_abs_max": mc["h_error_abs_max"], "diverged": mc["diverged"]})
-        record.add("So the law is not robust", None, out["reason"], value=out["robust"])
+                          "h_error_abs_max": mc["h_error_abs_max"], "diverged": mc["diverged"]},
+                   prose=True)
+        record.add("So the law is not robust", None, out["reason"], value=out["robust"],
+                   prose=True)
     return out, {"step": step, "mc": mc}
 
 

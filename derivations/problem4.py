@@ -344,7 +344,7 @@ def _answer_4a(p, record=None):
                     or abs(a["period_change"]["T_pitch"]) > 1e-9) else "NO"
     if record is not None:
         I, A, C, T = sp.symbols("I A C T")
-        s_, wn, x = sp.symbols("s omega_n phi")
+        s_, wn = sp.symbols("s omega_n")
         record.add("Undamped roll (pitch) about the equilibrium: (I + A) phi_ddot + C phi = 0, "
                    "characteristic polynomial", sp.Eq(0, (I + A) * s_ ** 2 + C),
                    "[F21] §4.3, linear restoring C = rho g V GM (a premise: the model's 1-DOF "
