@@ -36,7 +36,7 @@ from gnc_sym import estimation as est
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.io import (Result, atomic_write, check_output_file, check_ranges, prepare_out_dir,
                         resolve_params)
-from gnc_sym.derivation import matrix_eq, record_kalman_error
+from gnc_sym.derivation import matrix_eq, record_kalman_error, record_model, rhs
 from gnc_sym.kinematics import Rzyx, Smtrx
 from gnc_sym.lyapunov import lyapunov_certificate
 from gnc_sym.models import navigation as nav
@@ -205,35 +205,47 @@ def identity_32(n_points=200, seed=3, record=None):
 
 
 def _record_32(record, worst):
-    """3b: z₂ = Rᵀ(v̇ⁿ − gⁿ) with v̇ⁿ by jtimes, then eq. (32) (checked at random points)."""
-    import sympy as sp
+    """3b: vⁿ = R vᵇ, Θ̇ = T(Θ)ω, v̇ⁿ by jtimes (checked by SymPy differentiation),
+    z₂ = Rᵀ(v̇ⁿ − gⁿ) (checked against the engine's specific_force), Ṙ = R S(ω), then eq. (32)
+    (checked at random points)."""
+    from gnc_sym.backstepping import lie_derivative
+    from gnc_sym.kinematics import Tzyx
 
-    from gnc_sym.derivation import matrix_eq, record_kalman_error
-    from gnc_sym.symbolic import to_sympy
-
-    Th = ca.SX.sym("Theta", 3)
-    om, v, vd, g = (ca.SX.sym(n, 3) for n in ("omega", "v", "vdot", "g"))
-    names = {"Theta": ["phi", "theta", "psi"], "omega": ["p", "q", "r"], "v": ["u", "v", "w"],
-             "vdot": ["u_dot", "v_dot", "w_dot"], "g": ["g_N", "g_E", "g_D"]}
-    syms = {}
-    for base, sx in (("Theta", Th), ("omega", om), ("v", v), ("vdot", vd), ("g", g)):
-        for i, n in enumerate(names[base]):
-            syms[sx[i].name()] = sp.Symbol(n)
-    vb = sp.Matrix([syms[v[i].name()] for i in range(3)])
-    R = to_sympy(Rzyx(Th[0], Th[1], Th[2]), syms)
-    record.add("The velocity in NED", sp.Eq(sp.MatrixSymbol("v_n", 3, 1), R * vb, evaluate=False),
-               "v^n = R(Theta) v^b, R = Rz(psi) Ry(theta) Rx(phi) ([F21] eq. 2.18)")
-    z2 = to_sympy(nav.specific_force(Th, om, v, vd, g), syms)
-    first = record.add("z2 = R^T (v_n_dot - g_n), v_n_dot = d/dt(R v_b) along Theta_dot = "
-                       "T(Theta) omega (CasADi jtimes)",
-                       sp.Eq(sp.MatrixSymbol("z_2", 3, 1), z2, evaluate=False),
-                       "eq. (31) without noise; gnc_sym.models.navigation.specific_force")
-    claim = (sp.Matrix([syms[vd[i].name()] for i in range(3)])
-             + to_sympy(Smtrx(om), syms) * vb
-             - R.T * sp.Matrix([syms[g[i].name()] for i in range(3)]))
+    Th, om, v, vd, g = (ca.vertcat(*[ca.SX.sym(n) for n in names]) for names in (
+        nav.ATTITUDE, nav.RATES, nav.VELOCITY_B, ["u_dot", "v_dot", "w_dot"], nav.GRAVITY))
+    sym = lambda x: sp.Matrix(_sx_view(x))   # noqa: E731
+    R_sx = Rzyx(Th[0], Th[1], Th[2])
+    R, vb, vbd, gn, Sw = sym(R_sx), sym(v), sym(vd), sym(g), sym(Smtrx(om))
+    Thd_sx = ca.mtimes(Tzyx(Th[0], Th[1]), om)
+    v_n_sx = ca.mtimes(R_sx, v)
+    vn = record.add("The velocity in NED", sp.Eq(sp.MatrixSymbol("v_n", 3, 1), sym(v_n_sx),
+                                                 evaluate=False),
+                    "v^n = R(Theta) v^b, R = Rz(psi) Ry(theta) Rx(phi) ([F21] eq. 2.18); "
+                    "checked against the CasADi expression", follows="model", model=v_n_sx)
+    thd = record.add("The attitude moves along Theta_dot = T(Theta) omega",
+                     sp.Eq(sp.MatrixSymbol("Theta_dot", 3, 1), sym(Thd_sx), evaluate=False),
+                     "[F21] eq. 2.29", follows="model", model=Thd_sx)
+    vnd_sx = lie_derivative(v_n_sx, ca.vertcat(Th, v), ca.vertcat(Thd_sx, vd))
+    flow = {**dict(zip(nav.ATTITUDE, rhs(thd.equation))), **dict(zip(nav.VELOCITY_B, vbd))}
+    vnd = record.add("v_n_dot = d/dt (R v_b) along Theta_dot and v_b_dot (CasADi jtimes)",
+                     sp.Eq(sp.MatrixSymbol("v_n_dot", 3, 1), sym(vnd_sx), evaluate=False),
+                     "chain rule; the jtimes result checked against SymPy's derivative",
+                     follows="derivative", subs=flow, ref=vn)
+    z2_sx = nav.specific_force(Th, om, v, vd, g)
+    first = record.add("z2 = R^T (v_n_dot - g_n): the engine's specific force",
+                       sp.Eq(sp.MatrixSymbol("z_2", 3, 1), R.T * (rhs(vnd.equation) - gn), evaluate=False),
+                       "eq. (31) without noise; gnc_sym.models.navigation.specific_force "
+                       "(checked against it)", follows="model", model=z2_sx)
+    Rdot = sp.zeros(3, 3)
+    for x, fx in zip(nav.ATTITUDE, rhs(thd.equation)):
+        Rdot += sp.diff(R, sp.Symbol(x)) * fx
+    record.add("R_dot = R S(omega)", sp.Eq(Rdot, R * Sw, evaluate=False),
+               "[F21] eq. 2.53, so R^T R_dot = S(omega) (checked at random points)",
+               follows="identity")
+    claim = vbd + Sw * vb - R.T * gn
     record.add("which is eq. (32): v_b_dot + S(omega) v_b - R^T g_n (R^T R_dot = S(omega))",
                sp.Eq(sp.MatrixSymbol("z_2", 3, 1), claim, evaluate=False),
-               "R_dot = R S(omega) ([F21] eq. 2.53); ERRATA 18 for the printed (34)",
+               "R^T v_n_dot = v_b_dot + R^T R_dot v_b; ERRATA 18 for the printed (34)",
                follows="points", ref=first, value=worst)
 
 
@@ -295,11 +307,9 @@ def _record_ins_gains(record, ins_model, omega0, zeta):
     """3e: the INS model, u_a from z₂, the observer (45)-(46) and its gains."""
     import sympy as sp
 
-    for n, e in ins_model.to_sympy().items():
-        lhs = sp.Symbol(f"{n}_dot") if n in ins_model.state_names else sp.Symbol(n)
-        record.add(f"The INS model: {lhs}", sp.Eq(lhs, e),
-                   "u_a^n = R z2 + g^n - R w2 solved from eq. (31) (eq. 44); SymPy view of the "
-                   "CasADi model (gnc_sym.models.navigation.ins)")
+    record_model(record, ins_model, "The INS model",
+                 "u_a^n = R z2 + g^n - R w2 solved from eq. (31) (eq. 44); SymPy view of the "
+                 "CasADi model (gnc_sym.models.navigation.ins)")
     w0, z, s = sp.symbols("omega_0 zeta s")
     K1, K2 = sp.symbols("K_1 K_2")
     record.set_values({w0: omega0, z: zeta})
@@ -736,17 +746,62 @@ def _answer_3a(ctx, record=None):
         "errata": [22],
     }
     if record is not None:
-        veh = ctx["mods"]["vehicle"]
-        for n, e in veh.to_sympy().items():
-            if n in veh.output_names and n.startswith("z"):
-                record.add(f"The measurement {n} of the vehicle model", sp.Eq(sp.Symbol(n), e),
-                           "SymPy view of the CasADi model (eqs. 30-31; ERRATA 22: z1 is the "
-                           "position, z2 the specific force)")
-        record.add("z1 (position): underwater, acoustic positioning; at the surface, GNSS or "
-                   "radio navigation", None, "[F21] Ch. 14", value=out["z1_position"])
-        record.add("z2 (specific force): accelerometers of an IMU", None, "[F21] Ch. 14",
-                   value=out["z2_specific_force"])
+        _record_3a(record, ctx["mods"]["vehicle"], out)
     return out
+
+
+def _record_3a(record, veh, out):
+    """3a: z1, z2 read off the vehicle model (each checked against its CasADi output at random
+    points), then written as the sensors see them: z1 = pⁿ + w1, z2 = v̇ᵇ + S(ω)vᵇ − Rᵀgⁿ + w2
+    with the model's own v̇ᵇ (checked against the model's z2 at random points)."""
+    view = veh.to_sympy()
+    S = {n: sp.Symbol(n) for n in (nav.POSITION + nav.VELOCITY_B + nav.GRAVITY + nav.ATTITUDE
+                                  + nav.RATES + nav.GNSS_NOISE + nav.ACC_NOISE)}
+    col = lambda names: sp.Matrix([S[n] for n in names])   # noqa: E731
+    vdot = record.add("The kinetics of the vehicle model: v_b_dot = M^-1 (tau - D v_b) + v1",
+                      sp.Eq(sp.MatrixSymbol("v_b_dot", 3, 1),
+                            sp.Matrix([view[n] for n in nav.VELOCITY_B]), evaluate=False),
+                      "SymPy view of the CasADi model, eq. (28); checked against the model",
+                      follows="model", model=ca.vertcat(*[veh.dot(n) for n in nav.VELOCITY_B]))
+    z1m = record.add("The position measurement z1 of the vehicle model",
+                     sp.Eq(sp.MatrixSymbol("z_1", 3, 1), sp.Matrix([view[n] for n in nav.Z1]),
+                           evaluate=False),
+                     "SymPy view of the model's outputs z1_x, z1_y, z1_z (eq. 30; ERRATA 22)",
+                     follows="model", model=ca.vertcat(*[veh.signal(n) for n in nav.Z1]))
+    record.add("z1 = p^n + w1: the position in NED plus noise, so a position sensor",
+               sp.Eq(sp.MatrixSymbol("z_1", 3, 1), col(nav.POSITION) + col(nav.GNSS_NOISE),
+                     evaluate=False), "eq. (30)", follows="simplify", ref=z1m)
+    z2m = record.add("The specific-force measurement z2 of the vehicle model",
+                     sp.Eq(sp.MatrixSymbol("z_2", 3, 1), sp.Matrix([view[n] for n in nav.Z2]),
+                           evaluate=False),
+                     "SymPy view of the model's outputs z2_x, z2_y, z2_z (eq. 31, built by "
+                     "specific_force with jtimes)",
+                     follows="model", model=ca.vertcat(*[veh.signal(n) for n in nav.Z2]))
+    R = sp.Matrix(_sx_view(Rzyx(*[ca.SX.sym(n) for n in nav.ATTITUDE])))
+    Sw = sp.Matrix(_sx_view(Smtrx(ca.vertcat(*[ca.SX.sym(n) for n in nav.RATES]))))
+    claim = _rhs_of(vdot) + Sw * col(nav.VELOCITY_B) - R.T * col(nav.GRAVITY) + col(nav.ACC_NOISE)
+    record.add("z2 = v_b_dot + S(omega) v_b - R^T g_n + w2 (with the model's v_b_dot): the "
+               "acceleration of the vehicle minus gravity, in BODY, so an accelerometer",
+               sp.Eq(sp.MatrixSymbol("z_2", 3, 1), claim, evaluate=False),
+               "R_dot = R S(omega) ([F21] eq. 2.53); checked against the model's z2 at random "
+               "points", follows="points", ref=z2m)
+    record.add("z1 (position): underwater, acoustic positioning (LBL, SBL, USBL); at the "
+               "surface, GNSS or radio navigation", None, "[F21] Ch. 14 (a sensor list)",
+               value=out["z1_position"], prose=True)
+    record.add("z2 (specific force): accelerometers of an IMU", None,
+               "[F21] Ch. 14 (a sensor list)", value=out["z2_specific_force"], prose=True)
+
+
+def _rhs_of(step):
+    """The right-hand side of a recorded step's equation."""
+    return step.equation.rhs
+
+
+def _sx_view(sx):
+    """The SymPy view of a CasADi expression of named scalar symbols."""
+    from gnc_sym.symbolic import to_sympy
+
+    return to_sympy(sx)
 
 
 def _answer_3b(ctx, record=None):
@@ -862,10 +917,8 @@ def solve(params=None):
 
 def _record_ltv(record, model, p):
     """3c/3d: the model's rows, then each non-zero Jacobian entry (A(t), B, C(t), D(t))."""
-    for n, e in model.to_sympy().items():
-        lhs = sp.Symbol(f"{n}_dot") if n in model.state_names else sp.Symbol(n)
-        record.add(f"The model: {lhs}", sp.Eq(lhs, e), "SymPy view of the CasADi model "
-                   "(eqs. 27-28, 30, 32 with v_b_dot from (28))")
+    record_model(record, model, "The model", "SymPy view of the CasADi model "
+                 "(eqs. 27-28, 30, 32 with v_b_dot from (28))")
     model.linearise(params=p, record=record)
 
 
@@ -886,11 +939,13 @@ def _record_3f(record, ctx, out):
     record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,
                "[F21] Ch. 13", value={"rmse_position": out["rmse_position"]["kf"]
                                       if isinstance(out["rmse_position"], dict) else
-                                      out["rmse_position"], "nees": out["nees"]})
+                                      out["rmse_position"], "nees": out["nees"]}, prose=True)
     record.add("INS observer (3e): vehicle independent, deterministic, GES by Lyapunov", None,
-               "[F21] Ch. 14", value={"max_position_error_outage": out["max_position_error_outage"]})
+               "[F21] Ch. 14", value={"max_position_error_outage": out["max_position_error_outage"]},
+               prose=True)
     record.add("Compared", None, "the same trajectory, GNSS outage "
-               f"{OUTAGE[0]:g}-{OUTAGE[1]:g} s", value=out["comparison"])
+               f"{OUTAGE[0]:g}-{OUTAGE[1]:g} s (run results)", value=out["comparison"],
+               prose=True)
 
 
 # --------------------------------------------------------------------------------------------------

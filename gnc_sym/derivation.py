@@ -28,8 +28,19 @@ as ``ref``:
 - ``"derivative"``: its right-hand side is the time derivative of the previous one along
   ẋ = f, with ``subs`` = {x_i: f_i}: Σ_i ∂(previous)/∂x_i · f_i (SymPy differentiation; checks a
   CasADi ``jtimes`` result independently);
-- ``None``: a definition or a statement read off the model (nothing to check against the step
-  before; a numeric value given beside a symbolic right-hand side is still checked).
+- ``"model"``: its right-hand side is the SymPy view of the CasADi expression given as
+  ``model=`` (an SX scalar or vector): both are evaluated at random points of the expression's
+  symbols (CasADi numerically, SymPy by ``lambdify``), so an equation read off a model is checked
+  against the model itself;
+- ``"free_symbols"``: its right-hand side is a set (``sympy.FiniteSet``) of symbols equal to
+  the free symbols of the previous right-hand side that are among ``among=`` (names or
+  symbols), e.g. the signals a control law reads;
+- ``None``: a definition (nothing to check against the step before; a numeric value given beside
+  a symbolic right-hand side is still checked).
+
+A step written with ``prose=True`` is a statement in words only (a sensor list, a comparison), with
+nothing to check; :meth:`Derivation.unchecked` lists the steps that are neither checked by
+``verify`` nor marked prose, and :meth:`Derivation.prose` those marked prose.
 
 :meth:`Derivation.verify` checks every step and raises :class:`DerivationError` naming the first
 one that does not follow.
@@ -49,12 +60,12 @@ import sympy as sp
 from .errors import GncError
 
 __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
-           "record_step", "record_linearisation", "record_lqr", "record_certificate",
+           "record_step", "record_model", "record_linearisation", "record_lqr", "record_certificate",
            "record_error_dynamics", "record_c2d", "record_kalman_error"]
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
-           "derivative")
+           "derivative", "model", "free_symbols")
 
 
 class DerivationError(GncError):
@@ -178,10 +189,18 @@ class Step:
         The small variables and the order of a ``follows="series"`` step.
     ref : Step, optional
         The earlier step this one follows from (default: the step before).
+    model : casadi.SX, optional
+        The CasADi expression a ``follows="model"`` step's right-hand side is checked against.
+    among : iterable, optional
+        The candidate symbols (or names) of a ``follows="free_symbols"`` step.
+    prose : bool
+        A statement with nothing to check: words only (a sensor list), or a premise such as a
+        design requirement (kept rare; see :meth:`Derivation.prose`).
     """
 
     def __init__(self, statement, equation=None, justification="", value=None, follows=None,
-                 subs=None, symbol_names=None, small=(), order=1, ref=None):
+                 subs=None, symbol_names=None, small=(), order=1, ref=None, model=None,
+                 prose=False, among=()):
         if follows not in FOLLOWS:
             raise ValueError(f"follows must be one of {FOLLOWS}, got {follows!r}")
         self.statement = str(statement)
@@ -194,6 +213,13 @@ class Step:
         self.small = tuple(small or ())
         self.order = int(order)
         self.ref = ref
+        if follows == "model" and model is None:
+            raise ValueError("a follows='model' step needs model= (the CasADi expression)")
+        self.model = model
+        self.prose = bool(prose)
+        self.among = tuple(among or ())
+        #: checks ``verify`` made on this step (None before ``verify``)
+        self.checks = None
 
     @property
     def latex(self):
@@ -262,6 +288,34 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
             return False
     scale = 1 + sp.Abs(a) + sp.Abs(b)
     return _numeric_zero(d / scale, n_points, tol, seed)
+
+
+def _same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
+    """SymPy ``expr`` equals the CasADi expression ``model`` at random points of its symbols
+    (matched by name; uniform in (-1, 1), away from zero)."""
+    import casadi as ca
+
+    sx = ca.SX(model)
+    syms = ca.symvar(sx)
+    fn = ca.Function("model", syms, [sx])
+    E = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else sp.Matrix([expr])
+    by_name = {s.name: s for s in E.free_symbols}
+    names = [s.name() for s in syms]
+    extra = set(by_name) - set(names)
+    if extra:
+        return False
+    args = [by_name.get(n, sp.Dummy(n)) for n in names]
+    lam = sp.lambdify(args, E, modules="numpy")
+    rng = np.random.default_rng(seed)
+    for _ in range(n_points):
+        x = rng.uniform(0.1, 1.0, len(syms)) * rng.choice([-1.0, 1.0], len(syms))
+        want = np.array(fn.call([float(a) for a in x])[0]).ravel()
+        got = np.asarray(lam(*x), dtype=float).ravel()
+        if got.size != want.size:
+            return False
+        if not np.all(np.abs(got - want) <= 1e-7 * (1 + np.abs(want))):
+            return False
+    return True
 
 
 def _series_equal(old, new, small, order):
@@ -344,10 +398,11 @@ class Derivation:
 
     # -- building ----------------------------------------------------------------------------
     def add(self, statement, equation=None, justification="", value=None, follows=None,
-            subs=None, symbol_names=None, small=(), order=1, ref=None):
+            subs=None, symbol_names=None, small=(), order=1, ref=None, model=None, prose=False,
+            among=()):
         """Append a :class:`Step` (same arguments) and return it."""
         st = Step(statement, equation, justification, value, follows, subs, symbol_names,
-                  small, order, ref)
+                  small, order, ref, model, prose, among)
         st.values = dict(self.values)   # the values in force when the step was written
         self.steps.append(st)
         return st
@@ -405,6 +460,7 @@ class Derivation:
         checks = 0
         prev = None
         for i, st in enumerate(self.steps):
+            before = checks
             e = st.equation
             how = st.follows
             if st.ref is not None:
@@ -437,7 +493,10 @@ class Derivation:
                     self._fail(i, "there is no previous equation to differentiate")
                 for (_, r_new), (_, r_old) in zip(_sides(e), _sides(prev.equation)):
                     flow = _resolve_subs(st.subs, [r_old])
-                    want = sp.Add(*[sp.diff(r_old, x) * fx for x, fx in flow.items()])
+                    terms = [sp.diff(r_old, x) * fx for x, fx in flow.items()]
+                    want = terms[0]
+                    for t in terms[1:]:   # matrices too (sp.Add does not take matrices)
+                        want = want + t
                     if not _same(r_new, want, "simplify", n_points, tol, seed):
                         self._fail(i, f"{sp.sstr(r_new)} is not the derivative "
                                    f"{sp.sstr(sp.expand(want))}")
@@ -474,9 +533,41 @@ class Derivation:
                     if not _same(left, right, "simplify", n_points, tol, seed):
                         self._fail(i, f"{sp.sstr(left)} is not {sp.sstr(right)}")
                 checks += 1
+            elif how == "free_symbols":
+                if prev is None or prev.equation is None:
+                    self._fail(i, "there is no previous equation to read symbols from")
+                names = {str(a) for a in st.among}
+                old = set()
+                for _, r_old in _sides(prev.equation):
+                    old |= {s.name for s in getattr(r_old, "free_symbols", set())}
+                want = old & names if names else old
+                got = {str(x) for x in rhs(e)} if isinstance(rhs(e), (sp.Set, tuple, list)) \
+                    else None
+                if got != want:
+                    self._fail(i, f"{sorted(got or [])} are not the free symbols "
+                               f"{sorted(want)} of the previous step")
+                checks += 1
+            elif how == "model":
+                if not _same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,
+                                       st.model, n_points, tol, seed):
+                    self._fail(i, f"{sp.sstr(rhs(e))} is not the model's expression at random "
+                               "points")
+                checks += 1
             checks += self._check_value(i, st)
+            st.checks = checks - before
             prev = st
         return checks
+
+    def unchecked(self):
+        """The steps ``verify`` checked nothing of and that are not marked prose (runs
+        ``verify`` first if it has not run). A derivation whose every step follows has none."""
+        if any(st.checks is None for st in self.steps):
+            self.verify()
+        return [st for st in self.steps if not st.checks and not st.prose]
+
+    def prose(self):
+        """The steps marked ``prose=True`` (statements in words only)."""
+        return [st for st in self.steps if st.prose]
 
     def _check_value(self, i, st):
         """A numeric ``value`` beside a symbolic right-hand side: equal at :attr:`values`."""
@@ -620,6 +711,35 @@ def _dot_latex(name):
     return rf"\dot{{{b}}}" + (f"_{{{translate(sub)}}}" if sub else "")
 
 
+def record_model(record, model, what="The model", justification="SymPy view of the CasADi model",
+                 names=None):
+    """Write a model's equations to ``record``, each checked against its CasADi expression.
+
+    One step per state (ẋ_n = f_n) and per output (y_n = h_n), in the model's order, with
+    ``follows="model"``: :meth:`Derivation.verify` evaluates the SymPy view and the CasADi
+    expression at random points, so an equation read off the model is checked, not stated.
+
+    Parameters
+    ----------
+    model : gnc_sym.model.Model
+    what : str
+        The statement's head (``"<what>: <lhs>"``).
+    names : list of str, optional
+        The states and outputs to write (default: all).
+    """
+    view = model.to_sympy()
+    steps = []
+    for n, e in view.items():
+        if names is not None and n not in names:
+            continue
+        is_state = n in model.state_names
+        left = sp.Symbol(f"{n}_dot") if is_state else sp.Symbol(n)
+        sx = model.dot(n) if is_state else model.signal(n)
+        steps.append(record.add(f"{what}: {left}", sp.Eq(left, e), justification,
+                                follows="model", model=sx))
+    return steps
+
+
 def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=None):
     """Write the steps of a linearisation to ``record`` (used by ``Model.linearise(record=)``).
 
@@ -662,10 +782,13 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
                 tex = {name: rf"\frac{{\partial {f}}}{{\partial {translate(c)}}}"}
                 free = {s.name: s for s in e.free_symbols}
                 at = {free[n]: v for n, v in point.items() if n in free}
+                sx = mats[key]
+                chk = ({"follows": "model", "model": sx[i, j]}
+                       if (sx.shape[0], sx.shape[1]) == numeric[key].shape else {})
                 record.add(f"{key}[{r}, {c}]: the derivative of {r}{'_dot' if key in 'AB' else ''} "
                            f"by {c}", sp.Eq(name, e, evaluate=False),
-                           "exact Jacobian of the model (CasADi AD, SymPy view)",
-                           symbol_names=tex)
+                           "exact Jacobian of the model (CasADi AD, SymPy view; checked against "
+                           "it at random points)", symbol_names=tex, **chk)
                 e0 = e.subs(at) if at else e
                 record.add(f"{key}[{r}, {c}] at the operating point", sp.Eq(name, e0, evaluate=False),
                            ("operating point " + ", ".join(f"{n} = {_short(v)}" for n, v in
@@ -674,9 +797,9 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
                            value=float(numeric[key][i, j]), follows="substitution", subs=at,
                            symbol_names=tex)
         if numeric[key].size:
-            record.add(f"The matrix {key}", matrix_eq(key, sp.Matrix(numeric[key])),
-                       "entries above; every other entry is identically zero",
-                       value=numeric[key])
+            record.add(f"The matrix {key}", matrix_eq(key, Ms),
+                       "entries above; every other entry is identically zero (its value at the "
+                       "operating point checked)", value=numeric[key])
 
 
 def record_lqr(record, A, B, Q, R, S, K, E):
@@ -779,26 +902,43 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
     hs, t = sp.Symbol("h"), sp.Symbol("s")
     record.set_values({As: sp.Matrix(A), Bs: sp.Matrix(B), hs: h})
     Ph, Ga = sp.MatrixSymbol("Phi", n, n), sp.MatrixSymbol("Gamma", n, m)
-    record.add("Zero-order hold over one step h: Phi = e^(A h), Gamma = int_0^h e^(A s) ds B",
-               (sp.Eq(Ph, sp.MatrixSymbol("e^{A h}", n, n), evaluate=False),
-                sp.Eq(Ga, sp.Integral(sp.Symbol("e^{A s}"), (t, 0, hs)) * sp.Symbol("B"),
-                      evaluate=False)),
-               "[F21] Ch. 13; exact", value={"h": h})
-    record.add("Both from one block exponential: e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
-               (sp.Eq(Ph, sp.Matrix(Phi), evaluate=False), sp.Eq(Ga, sp.Matrix(Gam), evaluate=False)),
-               "scipy.linalg.expm", value={"Phi": Phi, "Gamma": Gam})
+    # the exponential's Taylor series to the term below 1e-16 (checks scipy's expm independently)
+    nrm = float(np.abs(A).sum(axis=1).max()) * float(h)
+    N = 1
+    while nrm ** N / math.factorial(N) > 1e-16 and N < 60:
+        N += 1
+    series_ok = nrm < 2.0
+    if series_ok:
+        phi_s = sp.MatAdd(sp.Identity(n), *[(hs ** k / sp.factorial(k)) * As ** k
+                                            for k in range(1, N + 1)])
+        gam_s = sp.MatAdd(*[(hs ** (k + 1) / sp.factorial(k + 1)) * As ** k
+                            for k in range(0, N + 1)]) * Bs
+    else:
+        phi_s, gam_s = sp.Matrix(Phi), sp.Matrix(Gam)
+    record.add("Zero-order hold over one step h: Phi = e^(A h) = sum_k (A h)^k / k!, from the "
+               "block exponential e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
+               sp.Eq(Ph, phi_s, evaluate=False),
+               f"[F21] Ch. 13; scipy.linalg.expm, its value checked against the series to "
+               f"{N} terms", value=Phi)
+    record.add("Gamma = int_0^h e^(A s) ds B = sum_k A^k h^(k+1) / (k+1)! B",
+               sp.Eq(Ga, gam_s, evaluate=False),
+               "the same block exponential; its value checked against the series", value=Gam)
     if GQG is None:
         return
     Ws = sp.MatrixSymbol("W", n, n)
-    record.set_values({Ws: sp.Matrix(GQG)})
     Qs = sp.MatrixSymbol("Q_d", n, n)
-    record.add("The discrete process-noise covariance", sp.Eq(Qs, sp.Integral(
-        sp.Symbol("e^{A s} W e^{A^T s}"), (t, 0, hs)), evaluate=False),
-        "W = G Q_c G^T (Van Loan 1978)", value={"W": GQG})
+    F12 = sp.MatrixSymbol("F_12", n, n)
+    record.set_values({Ws: sp.Matrix(GQG), Ph: sp.Matrix(Phi), Qs: sp.Matrix(Qd),
+                       F12: sp.Matrix(np.asarray(F)[:n, n:])})
     record.add("Van Loan: M = [[-A, W], [0, A^T]] h; e^M = [[., F12], [0, F22]]; Phi = F22^T, "
-               "Q_d = Phi F12", sp.Eq(Qs, sp.Matrix(Qd), evaluate=False),
-               "Van Loan (1978); F22^T equals the Phi above "
+               "Q_d = Phi F12", sp.Eq(Qs, Ph * F12, evaluate=False),
+               "W = G Q_c G^T; Van Loan (1978); F22^T equals the Phi above "
                f"(difference {float(np.abs(F[n:, n:].T - Phi).max()):.2g})", value=Qd)
+    record.add("Q_d = int_0^h e^(A s) W e^(A^T s) ds, so A Q_d + Q_d A^T = Phi W Phi^T - W",
+               sp.Eq(sp.ZeroMatrix(n, n), As * Qs + Qs * As.T - Ph * Ws * Ph.T + Ws,
+                     evaluate=False),
+               "d/ds of the integrand integrated over [0, h] (checks Van Loan's Q_d)",
+               value=np.zeros((n, n)))
 
 
 def record_kalman_error(record, Phi, H, Qd, Rd):
