@@ -292,9 +292,7 @@ class WaypointManager:
             a, b = self.waypoints[prev], self.waypoints[act]
             chi = math.atan2(b[1] - a[1], b[0] - a[0])
             rows.append((a[0], a[1], chi, math.cos(chi), math.sin(chi)))
-        table = np.array(rows)
-        if not self.cyclic:
-            table[0] = table[1]          # state 0 means "heading for waypoint 1" too
+        table = np.array(rows)       # row 0 is used by a cyclic path only (act >= 1 otherwise)
         _prev, act = self._indices(k)
         if _is_sym(act):
             ind = [act == j for j in range(n)]

@@ -153,9 +153,7 @@ def test_segment_frame_is_path_errors_frame_for_every_active_index():
         m = g.WaypointManager(wps, 50.0, cyclic=cyclic)
         ks = ca.SX.sym("k")
         frame = ca.Function("frame", [ks], [ca.vertcat(*m.segment_frame(ks))])
-        for k in range(len(wps)):
-            if not cyclic and k == 0:
-                continue
+        for k in range(len(wps)):   # k = 0 of an open path heads for waypoint 1 as k = 1
             Nk, Ek, chi, c, s = m.segment_frame(k)
             np.testing.assert_allclose(np.array(frame(k)).ravel(), [Nk, Ek, chi, c, s],
                                        rtol=0, atol=1e-12)

@@ -346,6 +346,33 @@ def test_check_numeric_tolerance(capsys):
     assert c["equal"] is True
 
 
+def test_check_numeric_tolerance_scales_with_the_entry_magnitude():
+    """|given - model| <= atol + rtol |model| (rtol 1e-6, atol 1e-9): b = K/T of the Nomoto
+    model at 1e-8 and at 1e6. 2e-8 against 1e-8 differs (a tolerance of rtol alone, or rtol
+    times 1 rather than |model|, calls them equal); 1e6 + 0.5 against 1e6 is equal (within
+    rtol |model| = 1) and 1e6 + 2 is not (an absolute tolerance alone says so only by chance)."""
+    from gnc_sym.models import ship
+
+    m = ship.nomoto()
+
+    def equal(b, K):
+        return checking.check_linearisation(m, {"B": f"[[{b!r}]]"}, [0.0], [0.0],
+                                            p={"T": 1.0, "K": K})["check"]["equal"]
+
+    assert equal(1e-8, 1e-8) is True
+    assert equal(2e-8, 1e-8) is False
+    assert equal(1e-8 + 5e-10, 1e-8) is True        # within atol
+    assert equal(1e-8 + 2e-9, 1e-8) is False        # beyond atol + rtol |b| = 1.00000001e-9
+    assert equal(1e6 + 0.5, 1e6) is True
+    assert equal(1e6 + 2.0, 1e6) is False
+    assert equal(-1e6 - 0.5, -1e6) is True           # |model|, not model
+    assert equal(-1e6 - 2.0, -1e6) is False
+    c = checking.check_linearisation(m, {"B": "[[1.001e6]]"}, [0.0], [0.0], p={"T": 1.0, "K": 1e6},
+                                     rtol=1e-2)["check"]
+    assert c["equal"] is True                        # the rtol given is the one used
+    assert c["entries"][0]["model"] == 1e6 and c["entries"][0]["given"] == 1.001e6
+
+
 def test_check_symbolic_against_the_model_parameters(capsys):
     """Symbols the model holds numerically (--set) are numbers on both sides."""
     c = cli_json(capsys, "check", "cross-track", "--set", "T=5", "--A",

@@ -86,9 +86,36 @@ def test_final_states_equal_simulate_monte_carlo_bitwise():
     """The sweep's compiled run and monte_carlo's CasADi map fold the same step: same bits."""
     prob = toy(metrics=False)
     r = sw.sweep(prob, 12, seed=1, progress=False)
-    P = np.column_stack([r.params["k"], np.full(12, 1.0)])
-    mc = monte_carlo(prob.step, prob.x0, prob.N, P, state_names=["x"])
+    # the parameters drawn independently (numpy's Philox stream, as documented), not the sweep's
+    k = np.array([0.2 + 1.8 * np.random.Generator(np.random.Philox(
+        key=np.array([j, 1], dtype=np.uint64))).random() for j in range(12)])
+    assert r.params["k"].tobytes() == k.tobytes()
+    mc = monte_carlo(prob.step, prob.x0, prob.N, np.column_stack([k, np.full(12, 1.0)]),
+                     state_names=["x"])
     assert mc.final[:, 0].tobytes() == r.metrics["x"].tobytes()
+    np.testing.assert_allclose(r.metrics["x"], closed_form(k, 1.0), rtol=1e-13)
+
+
+def test_grid_of_two_names_is_row_major_first_name_slowest():
+    """Two grid names (3 x 2 points, 2 draws each): the first name varies slowest, so k and c
+    are told apart from a column-major or a transposed ordering; each run's metric is the
+    closed form at its own (k, c)."""
+    prob = toy()
+    r = sw.sweep(prob, 2, seed=0, grid={"k": [0.5, 1.0, 2.0], "c": [1.5, 3.0]}, progress=False)
+    assert r.runs == 12 and sorted(r.params) == ["c", "k"]
+    np.testing.assert_array_equal(r.params["k"], [0.5] * 4 + [1.0] * 4 + [2.0] * 4)
+    np.testing.assert_array_equal(r.params["c"], [1.5, 1.5, 3.0, 3.0] * 3)
+    np.testing.assert_allclose(r.metrics["x_N"], closed_form(r.params["k"], r.params["c"]),
+                               rtol=1e-13)
+    np.testing.assert_allclose(r.metrics["x_N"][[0, 2, 4, 6, 8, 10]],
+                               closed_form([0.5, 0.5, 1.0, 1.0, 2.0, 2.0], np.array([1.5, 3.0] * 3)),
+                               rtol=1e-13)
+    # the other order of the names: c slowest
+    q = sw.sweep(prob, 1, seed=0, grid={"c": [1.5, 3.0], "k": [0.5, 1.0, 2.0]}, progress=False)
+    np.testing.assert_array_equal(q.params["c"], [1.5] * 3 + [3.0] * 3)
+    np.testing.assert_array_equal(q.params["k"], [0.5, 1.0, 2.0] * 2)
+    np.testing.assert_allclose(q.metrics["x_N"], closed_form([0.5, 1.0, 2.0] * 2,
+                                                             np.array([1.5] * 3 + [3.0] * 3)), rtol=1e-13)
 
 
 def test_grid_by_name_times_random_draws():

@@ -1,0 +1,67 @@
+"""gnc_sym.trim with prescribed derivatives (``targets``), against hand-worked steady turns.
+
+A steady turn is a trim whose heading moves at a chosen rate: the residual of ψ is ψ̇ − ψ̇* = 0,
+not ψ̇ = 0. The closed forms are worked by hand here:
+
+- first-order Nomoto ship, T ṙ + r = K δ, ψ̇ = r: the steady turn r* = ψ̇* needs δ* = ψ̇*/K
+  (Fossen 2021, §7.2; r = K δ in the steady state), with the sign of ψ̇*;
+- the cross-track kinematics ẏ_e = U sin(ψ − χ_p): a steady drift ẏ_e* = c off a path at χ_p
+  needs ψ* = χ_p + asin(c/U), with r* = δ* = 0.
+"""
+import math
+
+import pytest
+
+from gnc_sym.errors import DesignError, ParameterError
+from gnc_sym.models import ship
+from gnc_sym.trim import trim
+
+
+@pytest.mark.parametrize("psi_dot", [0.01, -0.02, 0.004])
+def test_nomoto_steady_turn_rudder_is_rate_over_gain(psi_dot):
+    m = ship.nomoto_yaw()
+    K, T = 0.07, 40.0
+    tp = trim(m, free=["r", "delta"], residuals=["psi", "r"], targets={"psi": psi_dot},
+              p={"K": K, "T": T}, fixed={"psi": 0.3})
+    d = tp.as_dict()
+    assert d["x"]["r"] == pytest.approx(psi_dot, rel=1e-12)
+    assert d["u"]["delta"] == pytest.approx(psi_dot / K, rel=1e-12)
+    assert math.copysign(1.0, d["u"]["delta"]) == math.copysign(1.0, psi_dot)   # the sign
+    assert d["x"]["psi"] == 0.3                                                  # held
+    assert d["xdot"]["psi"] == pytest.approx(psi_dot, rel=1e-12)
+    assert d["xdot"]["r"] == pytest.approx(0.0, abs=1e-12)
+    assert tp.residual < 1e-10
+
+
+def test_path_following_steady_turn_by_speed_and_radius():
+    """At U = 5 m/s on a circle of radius 250 m to port: ψ̇* = −U/R = −0.02 rad/s, δ* = ψ̇*/K
+    for the default K of the model (0.1 1/s)."""
+    m = ship.path_following()
+    U, R = 5.0, 250.0
+    tp = trim(m, free=["r", "delta"], residuals=["psi", "r"], targets={"psi": -U / R},
+              p={"U": U})
+    assert tp.as_dict()["x"]["r"] == pytest.approx(-0.02, rel=1e-12)
+    assert tp.as_dict()["u"]["delta"] == pytest.approx(-0.02 / 0.1, rel=1e-12)
+
+
+@pytest.mark.parametrize("c", [2.0, -1.5])
+def test_cross_track_steady_drift_heading_is_asin(c):
+    m = ship.cross_track()
+    U, chi_p = 10.0, 0.4
+    tp = trim(m, free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"y_e": c},
+              p={"U": U, "chi_p": chi_p})
+    d = tp.as_dict()
+    assert d["x"]["psi"] == pytest.approx(chi_p + math.asin(c / U), rel=1e-12)
+    assert d["x"]["r"] == pytest.approx(0.0, abs=1e-14)
+    assert d["u"]["delta"] == pytest.approx(0.0, abs=1e-14)
+    assert d["xdot"]["y_e"] == pytest.approx(c, rel=1e-12)
+
+
+def test_unreachable_target_is_refused_naming_it():
+    """ẏ_e = 12 m/s at U = 10 m/s has no solution (|sin| <= 1): a DesignError naming the target."""
+    m = ship.cross_track()
+    with pytest.raises(DesignError, match=r"dy_e/dt = 12"):
+        trim(m, free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"y_e": 12.0},
+             p={"U": 10.0})
+    with pytest.raises(ParameterError, match="residuals"):
+        trim(m, free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"x": 1.0})
