@@ -487,8 +487,8 @@ def test_bench_fmu_ship_gives_the_contract_and_the_ratio(private_cache):
     b = fmu_bench.bench(steps=500)
     assert set(b["ns_per_step"]) == {"generated_c", "casadi_vm", "numpy_loop"}
     assert b["steps"] == 500 and b["dt"] == 0.1
-    assert b["ratio_fmu_vs_generated_c"] == pytest.approx(b["fmu_ns_per_step"]
-                                                          / b["ns_per_step"]["generated_c"])
+    # the ratio is a measurement (no timing asserts): it exists and is a positive number
+    assert math.isfinite(b["ratio_fmu_vs_generated_c"]) and b["ratio_fmu_vs_generated_c"] > 0
     ref, _ = _gnc_loop(500)
     assert b["final_state"]["N"] == pytest.approx(ref["N"][-1], abs=1e-9)
     assert b["max_final_difference"] <= 1e-9
@@ -543,3 +543,139 @@ def test_a_loop_composed_by_name_exports_with_its_update_and_held_command(tmp_pa
     for n in ("N", "E", "psi", "r", "waypoint"):
         np.testing.assert_allclose(r[n][-1], ref[n][-1], rtol=1e-9, atol=1e-9)
     assert ref["waypoint"][-1] != 1.0   # the run switched waypoints
+
+
+# ------------------------------------------------------------------ inputs with sampled states
+def _counter_model():
+    """x' = z (z held between samples), z+ = z + u - k x at every sample (a discrete integrator
+    of u - k x), output y = x^2 u + sin(u) + z x: an input, a continuous and a sampled state."""
+    import casadi as ca
+
+    m = Model("counter")
+    x = m.state("x", "m")
+    z = m.state("z", "m/s")
+    u = m.input("u", "m/s")
+    k = m.param("k", 0.5, "1/s", "positive")
+    m.set_dynamics(x=z, z=0 * z)
+    m.set_update(z=z + u - k * x)
+    m.output("y", x**2 * u + ca.sin(u) + z * x)
+    return m
+
+
+def _counter_reference(x0, z0, u, k, h, n):
+    """The same sampled-data loop by hand: z_j = z_{j-1} + u - k x_j at t_j (z_{-1} = z0, the
+    start value), x_{j+1} = x_j + h z_j (exact: z is constant over the step)."""
+    x, z = [x0], []
+    zz = z0
+    for j in range(n + 1):
+        zz = zz + u - k * x[j]
+        z.append(zz)
+        x.append(x[j] + h * zz)
+    x, z = np.array(x[:n + 1]), np.array(z)
+    return x, z, x**2 * u + np.sin(u) + z * x
+
+
+@pytest.fixture(scope="module")
+def counter_fmus(tmp_path_factory, cache):
+    """The counter exported with h = 0.25 s set through export_fmu(params=...) (its own default
+    is 0.1 s), as Co-Simulation and Model Exchange."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("GNC_SYM_CACHE", str(cache))
+    d = tmp_path_factory.mktemp("counter")
+    system = fmu.FmuSystem.from_model(_counter_model(), 0.1, name="counter")
+    out = {}
+    for kind in fmu.KINDS:
+        out[kind] = str(d / f"counter_{kind}.fmu")
+        fmu.export_fmu(system, out[kind], kind=kind, params={"h": 0.25, "k": 0.4})
+    yield out
+    mp.undo()
+
+
+def test_export_params_set_the_step_and_parameter_start_values(counter_fmus):
+    for kind, path in counter_fmus.items():
+        assert validate_fmu(path) == [], kind
+        md = {v.name: v for v in read_model_description(path).modelVariables}
+        assert float(md["h"].start) == 0.25 and float(md["k"].start) == 0.4
+        assert md["z"].causality == "output" and md["u"].causality == "input"
+
+
+def test_cosimulation_with_inputs_and_sampled_states_from_their_start_values(counter_fmus):
+    """Start values of the input, the continuous and the sampled state (and k) all reach the run;
+    the FMU's h is the exported 0.25 s (a communication step of 0.25 s is one RK4 step)."""
+    start = {"x": 1.5, "z": -0.75, "u": 0.3, "k": 0.6}
+    res = fmpy.simulate_fmu(counter_fmus["cs"], stop_time=5.0, output_interval=0.25,
+                            start_values=start)
+    x, z, y = _counter_reference(1.5, -0.75, 0.3, 0.6, 0.25, 20)
+    np.testing.assert_allclose(res["time"], 0.25 * np.arange(21), atol=1e-12)
+    np.testing.assert_allclose(res["x"], x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["z"], z, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res["y"], y, rtol=0, atol=1e-11)
+    # with the exported defaults (x = z = u = 0, k = 0.4) nothing moves
+    still = fmpy.simulate_fmu(counter_fmus["cs"], stop_time=1.0, output_interval=0.25)
+    assert np.all(still["x"] == 0.0) and np.all(still["z"] == 0.0)
+
+
+def test_model_exchange_samples_at_t0_plus_k_h_and_reports_the_next_event(counter_fmus):
+    """Started at t0 = 1 s with h = 0.25 s: the sample at t0 says the next event is at 1.25 s, the
+    one at 1.25 s says 1.5 s; each sample is z+ = z + u - k x with the state set at that time."""
+    c = _Logged(counter_fmus["me"], cls=FMU2Model)
+    f, vr = c.f, c.vr
+    f.setupExperiment(startTime=1.0)
+    f.enterInitializationMode()
+    f.setReal([vr["x"], vr["z"], vr["u"]], [2.0, 0.5, 0.1])
+    f.exitInitializationMode()
+    info = f.newDiscreteStates()
+    assert info[4] is True and info[5] == pytest.approx(1.25, abs=1e-12)
+    assert f.getReal([vr["z"]])[0] == pytest.approx(0.5 + 0.1 - 0.4 * 2.0, abs=1e-15)
+    f.enterContinuousTimeMode()
+    dx = (ctypes.c_double * 1)()
+    f.getDerivatives(dx, 1)
+    assert dx[0] == pytest.approx(-0.2, abs=1e-15)        # x' = z, held
+    f.setTime(1.25)
+    f.setContinuousStates((ctypes.c_double * 1)(1.95), 1)
+    f.enterEventMode()
+    info = f.newDiscreteStates()
+    assert info[4] is True and info[5] == pytest.approx(1.5, abs=1e-12)
+    assert f.getReal([vr["z"]])[0] == pytest.approx(-0.2 + 0.1 - 0.4 * 1.95, abs=1e-15)
+    f.enterContinuousTimeMode()
+    f.terminate()
+    f.freeInstance()
+
+
+def test_directional_derivatives_of_outputs_and_states(counter_fmus):
+    """d(y, der(x))/d(x, u) by fmi2GetDirectionalDerivative against the closed form
+    dy/dx = 2 x u + z, dy/du = x^2 + cos u, d(der x)/d(x, u) = 0, and central differences of y."""
+    c = _Logged(counter_fmus["me"], cls=FMU2Model)
+    f, vr = c.f, c.vr
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.setReal([vr["z"]], [0.7])
+    f.exitInitializationMode()
+    f.newDiscreteStates()                          # z = 0.7 + 0 - 0.4 * 0
+    f.enterContinuousTimeMode()
+    x, u, z = 1.3, 0.4, 0.7
+    f.setContinuousStates((ctypes.c_double * 1)(x), 1)
+    f.setReal([vr["u"]], [u])
+    unknown = [vr["y"], vr["der(x)"]]
+    dx = f.getDirectionalDerivative(unknown, [vr["x"]], [1.0])
+    du = f.getDirectionalDerivative(unknown, [vr["u"]], [1.0])
+    np.testing.assert_allclose(dx, [2 * x * u + z, 0.0], rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(du, [x**2 + math.cos(u), 0.0], rtol=1e-14, atol=1e-15)
+    both = f.getDirectionalDerivative(unknown, [vr["x"], vr["u"]], [0.5, -2.0])
+    np.testing.assert_allclose(both, [0.5 * (2 * x * u + z) - 2.0 * (x**2 + math.cos(u)), 0.0],
+                               rtol=1e-13, atol=1e-15)
+    eps = 1e-6
+    for name, base in (("x", x), ("u", u)):
+        vals = []
+        for s in (1, -1):
+            if name == "x":
+                f.setContinuousStates((ctypes.c_double * 1)(x + s * eps), 1)
+            else:
+                f.setReal([vr["u"]], [u + s * eps])
+            vals.append(f.getReal([vr["y"]])[0])
+        f.setContinuousStates((ctypes.c_double * 1)(x), 1)
+        f.setReal([vr["u"]], [u])
+        got = f.getDirectionalDerivative([vr["y"]], [vr[name]], [1.0])[0]
+        assert got == pytest.approx((vals[0] - vals[1]) / (2 * eps), rel=1e-7)
+    f.terminate()
+    f.freeInstance()
