@@ -65,3 +65,51 @@ def test_unreachable_target_is_refused_naming_it():
              p={"U": 10.0})
     with pytest.raises(ParameterError, match="residuals"):
         trim(m, free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"x": 1.0})
+
+
+def _two_roots():
+    """y' = y (y - 1.5): trims at y = 0 and y = 1.5; Newton from 0 stays at 0, from 1 goes to 1.5
+    (1 - (1 - 1.5)/(2 - 1.5) = 2, then on to 1.5)."""
+    from gnc_sym.model import Model
+
+    m = Model("two_roots")
+    y = m.state("y")
+    m.set_dynamics(y=y * (y - 1.5))
+    m.output("twice", 2 * y)
+    return m
+
+
+def test_default_start_is_zero_and_a_guess_selects_the_other_trim():
+    m = _two_roots()
+    assert trim(m, free=["y"]).x[0] == 0.0
+    assert trim(m, free=["y"], guess={"y": 1.0}).x[0] == pytest.approx(1.5, rel=1e-14)
+    # an output equation instead of the derivative: 2 y = 1 -> y = 0.5 (dy/dt left free)
+    tp = trim(m, free=["y"], residuals=[], outputs={"twice": 1.0})
+    assert tp.x[0] == pytest.approx(0.5, rel=1e-14)
+    assert tp.xdot[0] == pytest.approx(0.5 * (0.5 - 1.5), rel=1e-14)
+
+
+def test_a_start_that_does_not_converge_is_refused_and_the_next_one_is_tried():
+    """Cross-track drift of 2 m/s at U = 10 m/s (psi* = asin(0.2)): two Newton iterations from
+    psi = 1.2 leave a residual of about 1e-4 (refused: not below tol = 1e-10); from psi = 0.2
+    they converge, so the same call with that second start succeeds."""
+    m = ship.cross_track()
+    kw = dict(free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"y_e": 2.0},
+              p={"U": 10.0}, max_iter=2)
+    with pytest.raises(DesignError, match="best residual"):
+        trim(m, guess={"psi": 1.2}, **kw)
+    tp = trim(m, guess={"psi": 1.2}, guesses=[{"psi": 0.2}], **kw)
+    assert tp.as_dict()["x"]["psi"] == pytest.approx(math.asin(0.2), rel=1e-12)
+    assert tp.residual < 1e-10
+
+
+def test_names_are_checked_before_any_computation():
+    m = _two_roots()
+    with pytest.raises(ParameterError, match=r"'outputs'.*'twyce'.*known: twice"):
+        trim(m, free=["y"], residuals=[], outputs={"twyce": 1.0})
+    with pytest.raises(ParameterError, match=r"'free'.*distinct"):
+        trim(ship.nomoto_yaw(), free=["r", "r"], residuals=["psi", "r"])
+    with pytest.raises(ParameterError, match=r"'free'.*'q'"):
+        trim(m, free=["q"])
+    with pytest.raises(ParameterError, match=r"'x'"):
+        trim(m, free=["y"], fixed={"x": 1.0})
