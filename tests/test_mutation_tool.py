@@ -1,0 +1,82 @@
+"""The mutation tool's smoke run (cosmic-ray; docs/testing.md, "Mutation testing").
+
+The full per-module runs are local and slow (minutes to hours on a shared machine); here the
+session files are checked against the tree, and one real cosmic-ray session, with the project's
+operator filter, runs on a small function copied into a temporary folder (never the checkout:
+cosmic-ray mutates files in place) and must kill every mutant it runs.
+"""
+from __future__ import annotations
+
+import shlex
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+pytestmark = pytest.mark.mutation
+
+ROOT = Path(__file__).resolve().parents[1]
+SESSIONS = sorted((ROOT / "tests" / "mutation").glob("*.toml"))
+
+
+def test_every_session_names_an_existing_module_and_existing_tests():
+    assert len(SESSIONS) >= 10
+    for path in SESSIONS:
+        cfg = tomllib.loads(path.read_text())["cosmic-ray"]
+        assert (ROOT / cfg["module-path"]).is_file(), path.name
+        argv = shlex.split(cfg["test-command"])
+        assert argv[0] == "pytest" and "-x" in argv, path.name
+        files = [a for a in argv if a.startswith("tests/")]
+        assert files and all((ROOT / f).is_file() for f in files), path.name
+        assert cfg["distributor"]["name"] == "local"     # one worker
+        assert cfg["filters"]["operators-filter"]["exclude-operators"], path.name
+    covered = {tomllib.loads(p.read_text())["cosmic-ray"]["module-path"] for p in SESSIONS}
+    assert {"gnc_sym/trim.py", "models/mariner.py", "derivations/mariner.py"} <= covered
+
+
+TOY = '''
+def heun_amplification(z):
+    """R(z) = 1 + z + z^2/2, the amplification factor of Heun's method (RK2)."""
+    return 1 + z + z**2 / 2
+'''
+
+CHECK = '''
+from fractions import Fraction as F
+from toy import heun_amplification as R
+# exact values by hand: R(-1/2) = 1 - 1/2 + 1/8 = 5/8, R(1/3) = 25/18, R(-2) = 1
+assert R(F(-1, 2)) == F(5, 8), R(F(-1, 2))
+assert R(F(1, 3)) == F(25, 18)
+assert R(F(-2)) == 1
+'''
+
+
+@pytest.mark.skipif(shutil.which("cosmic-ray") is None, reason="cosmic-ray is not installed")
+def test_a_cosmic_ray_session_kills_every_mutant_of_a_small_function(tmp_path):
+    (tmp_path / "toy.py").write_text(TOY)
+    (tmp_path / "check.py").write_text(CHECK)
+    filt = tomllib.loads((ROOT / "tests" / "mutation" / "trim.toml").read_text())
+    excl = filt["cosmic-ray"]["filters"]["operators-filter"]["exclude-operators"]
+    cfg = tmp_path / "toy.toml"
+    cfg.write_text("[cosmic-ray]\nmodule-path = \"toy.py\"\ntimeout = 30.0\nexcluded-modules = []\n"
+                   f"test-command = \"{sys.executable} check.py\"\n\n"
+                   "[cosmic-ray.distributor]\nname = \"local\"\n\n"
+                   "[cosmic-ray.filters.operators-filter]\nexclude-operators = ["
+                   + ", ".join(repr(e).replace("'", '"') for e in excl) + "]\n")
+    bindir = Path(shutil.which("cosmic-ray")).parent
+    db = tmp_path / "toy.sqlite"
+
+    def run(*argv):
+        return subprocess.run([str(bindir / argv[0]), *argv[1:]], cwd=tmp_path, text=True,
+                              capture_output=True, timeout=120, check=True).stdout
+
+    run("cosmic-ray", "init", str(cfg), str(db))
+    run("cr-filter-operators", str(db), str(cfg))
+    run("cosmic-ray", "exec", str(cfg), str(db))
+    report = run("cr-report", str(db))
+    assert (tmp_path / "toy.py").read_text() == TOY        # restored after every mutant
+    killed = report.count("test outcome: TestOutcome.KILLED")
+    survived = report.count("test outcome: TestOutcome.SURVIVED")
+    assert killed >= 10 and survived == 0, report[-2000:]
