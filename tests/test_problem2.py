@@ -135,6 +135,65 @@ def test_2f_monte_carlo(res):
     assert mc["diverged"] == 0
 
 
+def _mc_factors(runs, seed=2):
+    """2f's perturbation factors as the exam states them: independent uniform draws in 1 ± 20 %
+    of numpy's default_rng(2), one row per run, one column per perturbed parameter."""
+    return 1 + np.random.default_rng(seed).uniform(-0.2, 0.2, size=(runs, 5))
+
+
+def _independent_run(factors):
+    """h(T) - h_d of one 2f run by scipy's DOP853 on the closed loop's right-hand side, the
+    controller's m, C_L0, C_Lalpha, C_Ldelta_e, C_Dp scaled by ``factors``, the plant nominal."""
+    from scipy.integrate import solve_ivp
+
+    cl = P2.closed_loop()
+    loop = cl["model"]
+    nominal = P2.run_altitude_step(steps=1)
+    tr = nominal["trim"]
+    values = {"k1": 0.5, "k2": 2.0, "h_d": 150.0, "V_ref": 35.0, "delta_t0": tr.delta_t,
+              **{n: P2.LOOP[n] for n in ("hdot_max", "k_ref", "kV_p", "kV_i", "k_phi", "k_p",
+                                         "k_r", "delta_e_max")}}
+    for name, fac in zip(("m", "C_L0", "C_Lalpha", "C_Ldelta_e", "C_Dp"), factors):
+        values[f"{name}_ctrl"] = loop.var(name).default * fac
+    P = loop.param_values(values)
+    x0 = nominal["result"].x[0]
+    assert x0[loop.state_names.index("h")] == 100.0
+    rhs = cl["rhs"]
+    sol = solve_ivp(lambda t, x: np.array(rhs(x, P)).ravel(), (0.0, 30.0), x0, method="DOP853",
+                    rtol=1e-10, atol=1e-10)
+    return sol.y[loop.state_names.index("h"), -1] - 150.0
+
+
+def test_2f_monte_carlo_is_seeded_and_its_runs_equal_independent_integrations():
+    """The draws are default_rng(2)'s (dropping or changing the seed fails), each run's altitude
+    error at T = 30 s equals scipy's integration of that run, and the statistics are those of
+    the independently integrated errors."""
+    M = 5
+    mc = P2.monte_carlo_robustness(runs=M)
+    f = _mc_factors(M)
+    np.testing.assert_array_equal(mc["factors"], f)
+    assert mc["T"] == 30.0 and mc["perturbed"] == ["m", "C_L0", "C_Lalpha", "C_Ldelta_e", "C_Dp"]
+    err = np.array([_independent_run(row) for row in f])
+    np.testing.assert_allclose(mc["errors"], err, rtol=0, atol=1e-5)
+    assert mc["h_error_mean"] == pytest.approx(err.mean(), abs=1e-5)
+    assert mc["h_error_std"] == pytest.approx(err.std(), abs=1e-5)
+    assert mc["h_error_abs_max"] == pytest.approx(np.abs(err).max(), abs=1e-5)
+    assert mc["fraction_within_1m"] == np.mean(np.abs(err) <= 1.0)
+    worst = int(np.argmax(np.abs(err)))
+    assert mc["worst_factors"] == pytest.approx(dict(zip(mc["perturbed"], f[worst])), rel=1e-15)
+    # another seed draws other factors (the seed is honoured, not ignored)
+    np.testing.assert_array_equal(P2.monte_carlo_robustness(runs=2, seed=5)["factors"],
+                                  _mc_factors(2, seed=5))
+
+
+def test_2f_thousand_runs_are_the_seeded_draws_and_the_worst_is_integrated_independently(res):
+    mc, data = res["2f"], res.data["mc"]
+    np.testing.assert_array_equal(data["factors"], _mc_factors(mc["runs"]))
+    worst = np.array([mc["worst_factors"][n] for n in mc["perturbed"]])
+    # the worst run is the most violent one: RK4 at 0.02 s and DOP853 agree to about 5e-5 m
+    assert abs(_independent_run(worst)) == pytest.approx(mc["h_error_abs_max"], abs=5e-4)
+
+
 @pytest.mark.parametrize("params", [None, {"Va": 25.0, "k1": 0.3, "k2": 1.5, "h_d": 130.0}])
 def test_closed_loop_settles(params):
     s = P2.run_altitude_step(params)["summary"]
