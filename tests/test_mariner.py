@@ -35,8 +35,11 @@ REF = dict(
 DMAX, DDMAX = math.radians(40), math.radians(5)
 
 
-def xdot_ref(x, dc, c=REF):
-    """The prime-system equations of mariner.md in numpy; positive rudder -> starboard."""
+def xdot_ref(x, dc, c=REF, T_delta=1.0, V_c=0.0, beta_c=0.0):
+    """The prime-system equations of mariner.md in numpy; positive rudder -> starboard.
+
+    With a constant irrotational current (V_c towards beta_c from North) added to the kinematics
+    only (Fossen 2021, §10.3) and a servo delta_dot = sat((sat(dc) - delta) / T_delta)."""
     du, v, r, _N, _E, psi, delta = x
     L, U0 = c["L"], c["U0"]
     U = math.sqrt((U0 + du) ** 2 + v ** 2)
@@ -56,13 +59,13 @@ def xdot_ref(x, dc, c=REF):
     m32, m33 = c["m"] * c["xG"] - c["Nvdot"], c["Iz"] - c["Nrdot"]
     det = m22 * m33 - m23 * m32
     dcs = min(max(dc, -DMAX), DMAX)
-    ddot = min(max(dcs - delta, -DDMAX), DDMAX)
+    ddot = min(max((dcs - delta) / T_delta, -DDMAX), DDMAX)
     return np.array([
         X * (U**2 / L) / m11,
         -(-m33 * F["Y"] + m23 * F["N"]) * (U**2 / L) / det,
         (-m32 * F["Y"] + m22 * F["N"]) * (U**2 / L**2) / det,
-        (math.cos(psi) * (U0 / U + u) - math.sin(psi) * vp) * U,
-        (math.sin(psi) * (U0 / U + u) + math.cos(psi) * vp) * U,
+        (math.cos(psi) * (U0 / U + u) - math.sin(psi) * vp) * U + V_c * math.cos(beta_c),
+        (math.sin(psi) * (U0 / U + u) + math.cos(psi) * vp) * U + V_c * math.sin(beta_c),
         rp * U / L,
         ddot,
     ])
@@ -129,6 +132,30 @@ def test_model_equals_independent_numpy_equations():
                   rng.uniform(-1e3, 1e3, 2), rng.uniform(-4, 4), rng.uniform(-0.7, 0.7)]
         dc = rng.uniform(-0.9, 0.9)
         np.testing.assert_allclose(m.xdot(x, [dc]), xdot_ref(x, dc), rtol=1e-12, atol=1e-15)
+
+
+def test_model_with_a_current_and_a_slow_servo_equals_independent_equations():
+    """V_c != 0, beta_c and T_delta != 1: the current terms of the kinematics and the servo's
+    division by T_delta (commands near delta, so the rate limit does not hide the division)."""
+    m = mariner_model()
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        x = np.r_[rng.uniform(-1, 0.5), rng.uniform(-1, 1), rng.uniform(-0.02, 0.02),
+                  rng.uniform(-1e3, 1e3, 2), rng.uniform(-4, 4), rng.uniform(-0.6, 0.6)]
+        dc = x[6] + rng.uniform(-0.04, 0.04)
+        q = {"V_c": rng.uniform(0.2, 2.0), "beta_c": rng.uniform(-math.pi, math.pi),
+             "T_delta": rng.uniform(0.3, 4.0)}
+        want = xdot_ref(x, dc, **q)
+        assert abs(want[6]) < DDMAX   # the servo is not rate limited here
+        np.testing.assert_allclose(m.xdot(x, [dc], params=q), want, rtol=1e-12, atol=1e-15)
+    # by hand: at rest on course North, a 1 m/s current towards the East adds exactly (0, 1)
+    x = np.zeros(7)
+    got = m.xdot(x, [0.0], params={"V_c": 1.0, "beta_c": math.pi / 2})
+    assert got[3] == pytest.approx(REF["U0"], abs=1e-12) and got[4] == pytest.approx(1.0)
+    # and a servo of T = 4 s closes a 2 deg error at 0.5 deg/s (unsaturated)
+    x[6] = math.radians(1.0)
+    got = m.xdot(x, [math.radians(3.0)], params={"T_delta": 4.0})
+    assert got[6] == pytest.approx(math.radians(0.5), rel=1e-12)
 
 
 def test_positive_rudder_turns_to_starboard():
@@ -202,11 +229,11 @@ def test_nomoto_scales_with_speed_as_the_prime_system_says(nom):
 
 
 # ---------------------------------------------------------------- manoeuvres
-def _ivp_turn(rudder_deg, degs):
+def _ivp_turn(rudder_deg, degs, **q):
     """Turning circle by scipy solve_ivp (DOP853, tight tolerances) with event location."""
     dc = math.radians(rudder_deg)
     events = [lambda t, x, a=math.radians(d): x[5] - a for d in degs]
-    sol = solve_ivp(lambda t, x: xdot_ref(x, dc), (0, 600), np.zeros(7), method="DOP853",
+    sol = solve_ivp(lambda t, x: xdot_ref(x, dc, **q), (0, 600), np.zeros(7), method="DOP853",
                     rtol=1e-11, atol=1e-11, events=events, max_step=0.5)
     return [sol.y_events[i][0] for i in range(len(degs))]
 
@@ -231,14 +258,19 @@ def test_steady_radius_equals_a_circle_fitted_to_the_track(tc):
 
 
 def test_turning_circle_imo_verdict_from_the_numbers(tc):
+    """Limits from L (4.5 L, 5 L), the value, margin and verdict from the independent
+    integration's advance and tactical diameter (not from the result's own numbers)."""
     r = tc[0.1]
     L = REF["L"]
-    assert r["imo"]["advance"]["limit"] == pytest.approx(4.5 * L)
-    assert r["imo"]["tactical_diameter"]["limit"] == pytest.approx(5 * L)
-    for k in ("advance", "tactical_diameter"):
+    x90, x180 = _ivp_turn(35.0, (90.0, 180.0))
+    for k, limit, value in (("advance", 4.5 * L, x90[3]), ("tactical_diameter", 5 * L, x180[4])):
         c = r["imo"][k]
-        assert c["pass"] == (r[k] <= c["limit"])
-        assert c["margin"] == pytest.approx(c["limit"] - r[k])
+        assert c["limit"] == pytest.approx(limit, rel=1e-12)
+        assert c["value"] == pytest.approx(value, rel=1e-4)
+        assert c["margin"] == pytest.approx(limit - value, abs=1e-4 * value)
+        assert c["pass"] is bool(value <= limit) and c["applies"] is True
+    # at 20 deg the standard does not apply (its rudder is 35 deg)
+    assert mariner.turning_circle({"rudder_deg": 20.0})["imo"]["advance"]["applies"] is False
 
 
 def _ivp_zigzag(rudder_deg, heading_deg):
@@ -258,6 +290,87 @@ def _ivp_zigzag(rudder_deg, heading_deg):
             break
         x, t0 = sol.y_events[0][0], sol.t_events[0][0]
     return math.degrees(psi_ext[0]) - heading_deg, -heading_deg - math.degrees(psi_ext[1])
+
+
+def _ivp_zigzag_full(rudder_deg, heading_deg, **q):
+    """The zig-zag by solve_ivp with the distance run s (s' = sqrt((U0 + u)^2 + v^2)) as an
+    eighth state: reversal instants and states, the peaks (r = 0) after each reversal."""
+    a, d = math.radians(heading_deg), math.radians(rudder_deg)
+
+    def rhs(z, s):
+        x = z[:7]
+        return np.r_[xdot_ref(x, s * d, **q), math.hypot(REF["U0"] + x[0], x[1])]
+
+    z, t0, out = np.zeros(8), 0.0, {"rev": [], "peak": []}
+    for leg, sign in enumerate((1.0, -1.0, 1.0)):
+        ev_rev = lambda t, z, s=sign: s * z[5] - a  # noqa: E731
+        ev_rev.terminal, ev_rev.direction = True, 1
+        ev_ext = lambda t, z: z[2]  # noqa: E731
+        sol = solve_ivp(lambda t, z, s=sign: rhs(z, s), (t0, t0 + 2000), z, method="DOP853",
+                        rtol=1e-12,
+                        atol=1e-12, max_step=0.5, events=[ev_rev, ev_ext])
+        if leg > 0:
+            out["peak"].append((sol.t_events[1][0], sol.y_events[1][0]))
+        if leg == 2:
+            break
+        z, t0 = sol.y_events[0][0], sol.t_events[0][0]
+        out["rev"].append((t0, z.copy()))
+    return out
+
+
+@pytest.fixture(scope="module")
+def zz_ref():
+    return _ivp_zigzag_full(10.0, 10.0)
+
+
+def test_zigzag_first_reversal_distance_equals_an_independent_integral(zz, zz_ref):
+    """The distance run to the first rudder reversal (IMO's initial turning ability) against the
+    integral of the speed through the water, located by solve_ivp's event (not within 10 %)."""
+    t1, z1 = zz_ref["rev"][0]
+    r = zz[0.1]
+    assert r["reversal_times"][0] == pytest.approx(t1, abs=1e-6)
+    assert r["initial_turning_distance"] == pytest.approx(z1[7], rel=2e-7)
+    assert r["imo"]["initial_turning"]["value"] == pytest.approx(z1[7], rel=2e-7)
+    assert r["imo"]["initial_turning"]["pass"] is bool(z1[7] <= 2.5 * REF["L"])
+
+
+def test_zigzag_state_at_each_overshoot_peak(zz, zz_ref):
+    """At a heading extremum the yaw rate is zero, and the whole state there (time, heading,
+    position, rudder) is that of the independent integration's r = 0 event."""
+    peaks = zz[0.1].data["peaks"]
+    assert len(peaks) == 2
+    for (t, x), (t_ref, z_ref) in zip(peaks, zz_ref["peak"]):
+        assert abs(x[2]) < 1e-10                      # r = 0 at the peak
+        assert t == pytest.approx(t_ref, abs=1e-6)
+        np.testing.assert_allclose(x[[3, 4]], z_ref[[3, 4]], rtol=0, atol=1e-5)   # m
+        assert x[5] == pytest.approx(z_ref[5], abs=1e-9)                          # rad
+        assert x[6] == pytest.approx(z_ref[6], abs=1e-10)                         # rudder
+    assert zz[0.1]["first_overshoot_time"] == pytest.approx(zz_ref["peak"][0][0], abs=1e-6)
+    assert zz[0.1]["second_overshoot_time"] == pytest.approx(zz_ref["peak"][1][0], abs=1e-6)
+
+
+def test_zigzag_with_a_slow_servo_equals_an_independent_integration():
+    """T_delta = 3 s (the default 1 s hides a servo that ignores or multiplies by T_delta)."""
+    ref = _ivp_zigzag_full(10.0, 10.0, T_delta=3.0)
+    r = mariner.zigzag({"T_delta": 3.0})
+    a = math.radians(10.0)
+    assert r["first_overshoot_deg"] == pytest.approx(math.degrees(ref["peak"][0][1][5] - a),
+                                                     abs=1e-3)
+    assert r["second_overshoot_deg"] == pytest.approx(math.degrees(-a - ref["peak"][1][1][5]),
+                                                      abs=1e-3)
+    for got, (t, _z) in zip(r["reversal_times"], ref["rev"]):
+        assert got == pytest.approx(t, abs=1e-6)
+    assert r["initial_turning_distance"] == pytest.approx(ref["rev"][0][1][7], rel=2e-7)
+    for (t, x), (t_ref, z_ref) in zip(r.data["peaks"], ref["peak"]):
+        assert abs(x[2]) < 1e-10 and t == pytest.approx(t_ref, abs=1e-6)
+
+
+def test_turning_circle_with_a_slow_servo_equals_an_independent_integration():
+    x90, x180 = _ivp_turn(35.0, (90.0, 180.0), T_delta=2.5)
+    r = mariner.turning_circle({"T_delta": 2.5})
+    assert r["advance"] == pytest.approx(x90[3], rel=1e-6)
+    assert r["transfer"] == pytest.approx(x90[4], rel=1e-6)
+    assert r["tactical_diameter"] == pytest.approx(x180[4], rel=1e-6)
 
 
 def test_zigzag_equals_an_independent_integration(zz):
@@ -312,12 +425,71 @@ def ident():
     return mariner.identify()
 
 
-def test_identified_high_frequency_gain_close_to_derived(ident, nom):
-    assert abs((ident["K"] / ident["T"]) / (nom["K"] / nom["T"]) - 1) < 0.15
-    assert ident["residual_deg"] < 3.0
+def _nomoto_heading(theta, t, delta):
+    """Heading of T r' + r = K (delta + d0), psi' = r from rest, delta linear between samples
+    (solve_ivp, an integration independent of the fit's RK4 map)."""
+    K, T, d0 = theta
+    sol = solve_ivp(lambda tt, z: [z[1], (K * (np.interp(tt, t, delta) + d0) - z[1]) / T],
+                    (t[0], t[-1]), [0.0, 0.0], t_eval=t, method="DOP853", rtol=1e-11,
+                    atol=1e-13, max_step=float(t[1] - t[0]))
+    return sol.y[0]
+
+
+def _gauss_newton(trials, theta):
+    """At theta (K, T, d0): the heading residuals of the trial records by solve_ivp, their
+    central-difference Jacobian, Ljung's (§9.3) covariance sigma^2 (J^T J)^-1 with
+    sigma^2 = RSS/(n - 3), and the Gauss-Newton step -(J^T J)^-1 J^T r (zero at a minimum)."""
+    def res(th):
+        return np.concatenate([tr["psi_meas"][1:] - _nomoto_heading(th, tr["t"], tr["delta"])[1:]
+                               for tr in trials])
+
+    th = np.asarray(theta, float)
+    r0 = res(th)
+    J = np.empty((r0.size, 3))
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = 1e-5 * abs(th[i])
+        J[:, i] = -(res(th + e) - res(th - e)) / (2 * e[i])      # d(model)/d(theta)
+    JtJ = J.T @ J
+    cov = float(r0 @ r0) / (r0.size - 3) * np.linalg.inv(JtJ)
+    step = np.linalg.solve(JtJ, J.T @ r0)
+    return {"rms": math.sqrt(float(r0 @ r0) / r0.size), "std": np.sqrt(np.diag(cov)),
+            "cov": cov, "step": step}
+
+
+def _check_fit(result, trials):
+    """The identified (K, T, d0) minimises the independently computed residual (its Gauss-Newton
+    step is a small fraction of the standard deviation) and the reported RMS, std and K/T std are
+    the independent ones at that point."""
+    th = np.array([result["K"], result["T"], math.radians(result["offset_deg"])])
+    gn = _gauss_newton(trials, th)
+    std = gn["std"]
+    # the fit integrates by RK4 at the 1 s sampling interval, this check exactly: their optima
+    # differ by 1-4 % of a standard deviation (a wrong fit would be many away)
+    assert np.all(np.abs(gn["step"]) < 0.1 * std), (gn["step"], std)
+    assert result["residual_deg"] == pytest.approx(math.degrees(gn["rms"]), rel=1e-6)
+    assert result["std"]["K"] == pytest.approx(std[0], rel=1e-3)
+    assert result["std"]["T"] == pytest.approx(std[1], rel=1e-3)
+    assert result["std"]["offset_deg"] == pytest.approx(math.degrees(std[2]), rel=1e-3)
+    g = np.array([1 / th[1], -th[0] / th[1] ** 2, 0.0])
+    assert result["K_over_T_std"] == pytest.approx(math.sqrt(g @ gn["cov"] @ g), rel=1e-3)
+    assert result["identifiability"]["corr_K_T"] == pytest.approx(
+        gn["cov"][0, 1] / (std[0] * std[1]), abs=5e-4)
+    return th
+
+
+def test_identified_model_and_its_standard_deviations_equal_an_independent_fit(ident):
+    """K, T, offset minimise the residual of an independent integration of the trial records, and
+    their standard deviations (and that of K/T) are its finite-difference Gauss-Newton ones."""
+    trials = ident.data["trials"]
+    assert [tr["first"] for tr in trials] == ["starboard", "port"]
     assert ident["success"]
-    # the hull's asymmetry: about a degree of rudder offset
-    assert 0.5 < abs(ident["offset_deg"]) < 2.0
+    th = _check_fit(ident, trials)
+    # the physics: the hull's asymmetry is about a degree of rudder offset, and the derived model
+    # (by hand partials, not the fit) has a K/T near the identified one
+    K, T1, T2, T3 = nomoto_from(*hand_sway_yaw())
+    assert abs((th[0] / th[1]) / (K / (T1 + T2 - T3)) - 1) < 0.15
+    assert 0.5 < abs(math.degrees(th[2])) < 2.0
 
 
 def test_identification_reports_separate_K_T_poorly_determined(ident):
@@ -328,12 +500,27 @@ def test_identification_reports_separate_K_T_poorly_determined(ident):
     assert f"{idf['corr_K_T']:.4f}" in idf["statement"]
 
 
-def test_identification_with_noise_is_seeded():
-    a = mariner.identify({"noise_deg": 0.5, "seed": 3, "sides": 1})
-    b = mariner.identify({"noise_deg": 0.5, "seed": 3, "sides": 1})
+def test_identification_noise_is_numpys_seeded_stream_and_differs_between_trials():
+    """The heading noise of the two trials is one stream of default_rng(seed), drawn in turn:
+    the port-first trial continues the starboard-first one (not a second copy of it), the
+    execute point is noise-free, and the noisy fit's std equals the independent one."""
+    sigma = math.radians(0.5)
+    a = mariner.identify({"noise_deg": 0.5, "seed": 3})
+    tr = a.data["trials"]
+    n0, n1 = tr[0]["t"].size, tr[1]["t"].size
+    z = np.random.default_rng(3).standard_normal(n0 + n1) * sigma
+    z0, z1 = z[:n0].copy(), z[n0:].copy()
+    z0[0] = z1[0] = 0.0
+    np.testing.assert_allclose(tr[0]["psi_meas"] - tr[0]["psi"], z0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tr[1]["psi_meas"] - tr[1]["psi"], z1, rtol=0, atol=1e-12)
+    m = min(n0, n1)
+    assert np.max(np.abs(z0[1:m] - z1[1:m])) > sigma
+    _check_fit(a, tr)
     c = mariner.identify({"noise_deg": 0.5, "seed": 4, "sides": 1})
-    assert a["K"] == b["K"] and a["K"] != c["K"]
-    assert a["std"]["K"] > 0
+    z4 = np.random.default_rng(4).standard_normal(c.data["trials"][0]["t"].size) * sigma
+    z4[0] = 0.0
+    np.testing.assert_allclose(c.data["trials"][0]["psi_meas"] - c.data["trials"][0]["psi"], z4,
+                               rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------- mission
@@ -358,6 +545,26 @@ def test_mission_gains_are_problem1_pole_placement(miss, nom):
     assert d["Kd"] == pytest.approx((2 * zeta * wn * nom["T"] - 1) / nom["K"], rel=1e-10)
 
 
+def test_mission_current_direction_is_in_degrees_towards_from_north():
+    """beta_c_deg = 30 sets the drift (V_c cos 30 deg, V_c sin 30 deg): the track minus the
+    integral of the velocity through the water (trapezoid on the stored states) over the time."""
+    Vc = 1.2
+    res = mariner.mission({"V_c": Vc, "beta_c_deg": 30.0}, steps=3000).data["derived"]["res"]
+    t, u, v, psi = res.t, res["u"], res["v"], res["psi"]
+    U0 = REF["U0"]
+    n_dot = np.cos(psi) * (U0 + u) - np.sin(psi) * v
+    e_dot = np.sin(psi) * (U0 + u) + np.cos(psi) * v
+
+    def trapz(y):
+        return float(np.sum(np.diff(t) * (y[1:] + y[:-1]) / 2))
+
+    T = t[-1] - t[0]
+    drift = ((res["N"][-1] - res["N"][0] - trapz(n_dot)) / T,
+             (res["E"][-1] - res["E"][0] - trapz(e_dot)) / T)
+    assert drift == pytest.approx((Vc * math.cos(math.radians(30)),
+                                   Vc * math.sin(math.radians(30))), abs=2e-3)
+
+
 def test_mission_legs_are_several_ship_lengths():
     wps = np.asarray(mariner.MISSION_WAYPOINTS_L)
     assert np.min(np.hypot(*np.diff(wps, axis=0).T)) >= 5
@@ -373,7 +580,13 @@ def test_cli_nomoto_keys(capsys):
     out = _json(capsys, ["nomoto", "--vessel", "mariner", "--json"])["nomoto"]
     assert {"K", "T1", "T2", "T3", "T", "A", "b", "published"} <= set(out)
     assert np.shape(out["A"]) == (2, 2) and len(out["b"]) == 2
-    assert out["published"]["K"] == 0.185
+    # the numbers, against the hand partials (not the module's published table)
+    A, b = hand_sway_yaw()
+    np.testing.assert_allclose(out["A"], A, rtol=1e-12)
+    np.testing.assert_allclose(out["b"], b, rtol=1e-12)
+    K, T1, T2, T3 = nomoto_from(A, b)
+    assert out["K"] == pytest.approx(K, rel=1e-10) and out["T"] == pytest.approx(T1 + T2 - T3,
+                                                                                rel=1e-10)
 
 
 def test_cli_manoeuvre_keys(capsys, tmp_path):
