@@ -205,9 +205,10 @@ def test_derived_nomoto_matches_finite_differences_of_the_numpy_model(nom):
 
 
 def test_derived_nomoto_within_one_percent_of_published(nom):
+    ind = dict(zip(("K", "T1", "T2", "T3"), nomoto_from(*hand_sway_yaw())))
     for k, v in (("K", 0.185), ("T1", 118.0), ("T2", 7.8), ("T3", 18.5)):
-        assert abs(nom[k] / v - 1) < 0.01, k
-        assert nom["rel_diff"][k] == pytest.approx(nom[k] / v - 1)
+        assert abs(ind[k] / v - 1) < 0.01, k
+        assert nom["rel_diff"][k] == pytest.approx(ind[k] / v - 1, abs=1e-9)
 
 
 def test_symbolic_gain_is_the_textbook_closed_form():
@@ -541,8 +542,10 @@ def test_mission_gains_are_problem1_pole_placement(miss, nom):
     d = miss["design"]
     zeta, wb = 1.0, 0.05
     wn = wb / math.sqrt(1 - 2 * zeta**2 + math.sqrt(4 * zeta**4 - 4 * zeta**2 + 2))
-    assert d["Kp"] == pytest.approx(nom["T"] * wn**2 / nom["K"], rel=1e-10)
-    assert d["Kd"] == pytest.approx((2 * zeta * wn * nom["T"] - 1) / nom["K"], rel=1e-10)
+    K, T1, T2, T3 = nomoto_from(*hand_sway_yaw())   # the independent Nomoto model
+    T = T1 + T2 - T3
+    assert d["Kp"] == pytest.approx(T * wn**2 / K, rel=1e-9)
+    assert d["Kd"] == pytest.approx((2 * zeta * wn * T - 1) / K, rel=1e-9)
 
 
 def test_mission_current_direction_is_in_degrees_towards_from_north():
