@@ -163,6 +163,8 @@ def trim(model, free, residuals=None, fixed=None, targets=None, outputs=None, gu
         if not np.all(np.isfinite(sol)):
             continue
         res = float(np.abs(np.array(g(sol))).max()) if n_eq else 0.0
+        if not np.isfinite(res):   # a NaN residual (e.g. sqrt of a negative start) is no trim
+            continue
         if best is None or res < best[1]:
             best = (sol, res)
         if res < tol:

@@ -113,3 +113,34 @@ def test_names_are_checked_before_any_computation():
         trim(m, free=["q"])
     with pytest.raises(ParameterError, match=r"'x'"):
         trim(m, free=["y"], fixed={"x": 1.0})
+
+
+def test_a_start_where_the_equations_are_not_finite_is_no_trim():
+    """y' = sqrt(y) - 1 from y = -1: the residual is NaN there (it was accepted as a trim, NaN
+    not being >= tol); the next start (0.5) converges to y = 1."""
+    import casadi as ca
+    from gnc_sym.model import Model
+
+    m = Model("root_of_sqrt")
+    y = m.state("y")
+    m.set_dynamics(y=ca.sqrt(y) - 1)
+    with pytest.raises(DesignError, match="no trim"):
+        trim(m, free=["y"], guess={"y": -1.0})
+    assert trim(m, free=["y"], guess={"y": -1.0}, guesses=[{"y": 0.5}]).x[0] == pytest.approx(1.0)
+
+
+def test_the_first_converged_start_is_returned_and_the_best_failure_is_reported():
+    """With tol = 1e-9, three Newton iterations from psi = 1.2 reach a residual of about 2e-10:
+    accepted, so the second start (which would reach 1e-16) is not tried. With one iteration,
+    neither start converges and the refusal reports the smaller residual (psi = 0.2's, about
+    2e-6, not psi = 1.2's 0.11). No equations and no unknowns: residual exactly 0."""
+    m = ship.cross_track()
+    kw = dict(free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"y_e": 2.0},
+              p={"U": 10.0})
+    tp = trim(m, max_iter=3, tol=1e-9, guess={"psi": 1.2}, guesses=[{"psi": 0.2}], **kw)
+    assert 1e-12 < tp.residual < 1e-9
+    with pytest.raises(DesignError) as e:
+        trim(m, max_iter=1, guess={"psi": 0.2}, guesses=[{"psi": 1.2}], **kw)
+    best = float(str(e.value).split("best residual ")[1].rstrip(")"))
+    assert best < 1e-4
+    assert trim(_two_roots(), free=[], residuals=[]).residual == 0.0
