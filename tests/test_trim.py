@@ -60,7 +60,7 @@ def test_cross_track_steady_drift_heading_is_asin(c):
 def test_unreachable_target_is_refused_naming_it():
     """ẏ_e = 12 m/s at U = 10 m/s has no solution (|sin| <= 1): a DesignError naming the target."""
     m = ship.cross_track()
-    with pytest.raises(DesignError, match=r"dy_e/dt = 12"):
+    with pytest.raises(DesignError, match=r"dy_e/dt = 12, dpsi/dt = 0, dr/dt = 0 for psi"):
         trim(m, free=["psi", "r", "delta"], residuals=["y_e", "psi", "r"], targets={"y_e": 12.0},
              p={"U": 10.0})
     with pytest.raises(ParameterError, match="residuals"):
@@ -109,6 +109,10 @@ def test_names_are_checked_before_any_computation():
         trim(m, free=["y"], residuals=[], outputs={"twyce": 1.0})
     with pytest.raises(ParameterError, match=r"'free'.*distinct"):
         trim(ship.nomoto_yaw(), free=["r", "r"], residuals=["psi", "r"])
+    with pytest.raises(ParameterError, match=r"'free'.*1 free \(r\) for 2 equations"):
+        trim(ship.nomoto_yaw(), free=["r"], residuals=["psi", "r"])
+    with pytest.raises(ParameterError, match=r"'free'.*2 free \(r, delta\) for 1 equations"):
+        trim(ship.nomoto_yaw(), free=["r", "delta"], residuals=["r"])
     with pytest.raises(ParameterError, match=r"'free'.*'q'"):
         trim(m, free=["q"])
     with pytest.raises(ParameterError, match=r"'x'"):
