@@ -91,3 +91,21 @@ def test_Hmtrx_moves_velocity_to_another_point():
     v_P = nu[:3] + np.cross(nu[3:], r)
     np.testing.assert_allclose(Hmtrx(r) @ nu, np.r_[v_P, nu[3:]], atol=1e-13)
     np.testing.assert_allclose(np.linalg.inv(Hmtrx(r)), Hmtrx(-r), atol=1e-13)
+
+
+def test_Smtrx_of_symbols_and_of_lists_is_the_cross_product():
+    """S(a) b = a x b for a CasADi vector, a list of CasADi scalars (mixed with a number), and a
+    plain list of numbers (numpy out, not CasADi)."""
+    import casadi as ca
+
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=3), rng.normal(size=3)
+    s = ca.SX.sym("a", 3)
+    f = ca.Function("S", [s], [Smtrx(s)])
+    np.testing.assert_allclose(np.array(f(a)) @ b, np.cross(a, b), atol=1e-14)
+    y = ca.SX.sym("y")
+    g = ca.Function("S", [y], [Smtrx([a[0], y, a[2]])])
+    np.testing.assert_allclose(np.array(g(a[1])) @ b, np.cross(a, b), atol=1e-14)
+    plain = Smtrx(list(a))
+    assert isinstance(plain, np.ndarray)
+    np.testing.assert_allclose(plain @ b, np.cross(a, b), atol=1e-14)
