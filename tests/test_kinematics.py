@@ -109,3 +109,22 @@ def test_Smtrx_of_symbols_and_of_lists_is_the_cross_product():
     plain = Smtrx(list(a))
     assert isinstance(plain, np.ndarray)
     np.testing.assert_allclose(plain @ b, np.cross(a, b), atol=1e-14)
+
+
+def test_Hmtrx_of_symbols_equals_the_numeric_one():
+    import casadi as ca
+    from gnc_sym.kinematics import Hmtrx
+
+    r = np.array([1.5, -0.4, 2.0])
+    s = ca.SX.sym("r", 3)
+    H = np.array(ca.Function("H", [s], [Hmtrx(s)])(r))
+    assert H.shape == (6, 6)
+    nu = np.array([2.0, 0.3, -0.1, 0.05, -0.02, 0.1])
+    np.testing.assert_allclose(H @ nu, np.r_[nu[:3] + np.cross(nu[3:], r), nu[3:]], atol=1e-13)
+
+
+def test_ssa_keeps_the_shape_of_its_argument():
+    assert type(ssa(3 * np.pi)) is float and ssa(3 * np.pi) == pytest.approx(-np.pi)
+    out = ssa(np.array([0.5, 3 * np.pi, -4.0]))
+    assert isinstance(out, np.ndarray) and out.shape == (3,)
+    np.testing.assert_allclose(out, [0.5, -np.pi, 2 * np.pi - 4.0], atol=1e-12)
