@@ -148,3 +148,15 @@ def test_the_first_converged_start_is_returned_and_the_best_failure_is_reported(
     best = float(str(e.value).split("best residual ")[1].rstrip(")"))
     assert best < 1e-4
     assert trim(_two_roots(), free=[], residuals=[]).residual == 0.0
+
+
+def test_a_start_where_newton_diverges_is_skipped_for_the_next():
+    """y' = y^2 - 2 from y = 0: the Jacobian is zero, Newton's step is infinite (no finite
+    point); the next start, y = 1, converges to sqrt(2)."""
+    from gnc_sym.model import Model
+
+    m = Model("sqrt_two")
+    y = m.state("y")
+    m.set_dynamics(y=y**2 - 2)
+    tp = trim(m, free=["y"], guess={"y": 0.0}, guesses=[{"y": 1.0}])
+    assert tp.x[0] == pytest.approx(math.sqrt(2.0), rel=1e-14)
