@@ -11,10 +11,14 @@ import shlex
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
+
+try:
+    import tomllib                                  # Python >= 3.11
+except ModuleNotFoundError:                         # 3.10: the backport, if installed
+    tomllib = pytest.importorskip("tomli")
 
 pytestmark = pytest.mark.mutation
 
