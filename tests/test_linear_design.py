@@ -117,6 +117,11 @@ def test_lyapunov_certificate_rate_and_family():
     assert c.rate == pytest.approx(2.5, rel=1e-3)
     margin, pd = verify(c.P, [A], c.rate)
     assert pd and margin <= 1e-7
+    # normalised as documented: lambda_min(P) = 1
+    assert np.linalg.eigvalsh(c.P).min() == pytest.approx(1.0, rel=1e-12)
+    # verify's positive-definiteness flag says no to an indefinite P (eigenvalues 1, -0.5),
+    # whatever the inequality
+    assert not verify(np.diag([1.0, -0.5]), [-np.eye(2)], 0.1)[1]
     # a family sharing P = I with rate min(k): certify rate 1.9 for both
     A2 = np.array([[-k1, 0.5], [-0.5, -k2]])
     c2 = lyapunov_certificate([A, A2], rate=1.9)
