@@ -117,6 +117,11 @@ def test_lyapunov_certificate_rate_and_family():
     assert c.rate == pytest.approx(2.5, rel=1e-3)
     margin, pd = verify(c.P, [A], c.rate)
     assert pd and margin <= 1e-7
+    # the reported margin is the inequality at the reported rate, by hand in numpy
+    Pc = c.P
+    by_hand = np.linalg.eigvalsh(A.T @ Pc + Pc @ A + 2 * c.rate * Pc).max() / np.linalg.eigvalsh(
+        Pc).min()
+    assert c.margin == pytest.approx(by_hand, abs=1e-9)
     # normalised as documented: lambda_min(P) = 1
     assert np.linalg.eigvalsh(c.P).min() == pytest.approx(1.0, rel=1e-12)
     # verify's positive-definiteness flag says no to an indefinite P (eigenvalues 1, -0.5),
