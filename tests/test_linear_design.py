@@ -137,7 +137,7 @@ def test_lyapunov_certificate_rate_and_family():
     # and the rate the family cannot have (above the spectral abscissa of A) is refused
     with pytest.raises(DesignError):
         lyapunov_certificate([A, A2], rate=2.6)
-    with pytest.raises(DesignError):
+    with pytest.raises(DesignError, match="not Hurwitz"):
         lyapunov_certificate(np.array([[0.1, 0], [0, -1]]))
 
 
