@@ -187,6 +187,8 @@ def trim(model, free, residuals=None, fixed=None, targets=None, outputs=None, gu
         if not np.all(np.isfinite(sol)):
             continue
         res = float(np.abs(np.array(g(sol))).max()) if n_eq else 0.0
+        if not np.isfinite(res):   # a NaN residual (e.g. sqrt of a negative start) is no trim
+            continue
         # relative acceptance: Newton's floor is rounding of the terms, ~ eps |z|
         bound = tol * max(1.0, float(np.abs(sol).max(initial=0.0)),
                           float(np.abs(base).max(initial=0.0)))
