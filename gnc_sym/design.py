@@ -7,7 +7,6 @@ discrete-time form, ``L, P, E = lqe(A, G, C, QN, RN)`` / ``dlqe`` the steady-sta
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 
 from .errors import DesignError, ParameterError
 from .linear import _2d, is_stabilisable
@@ -129,6 +128,8 @@ def lqr(A, B, Q, R, record=None):
     DesignError
         If Q is not PSD, R not PD, (A, B) not stabilisable or (A, Q) not detectable.
     """
+    import scipy.linalg as sla   # imported where used: a simulation start needs none
+
     A, B, Q, R = _check_lqr(A, B, Q, R)
     try:
         S = sla.solve_continuous_are(A, B, Q, R)
@@ -191,6 +192,8 @@ def lqe(A, G, C, QN, RN, NN=None):
     DesignError
         Weights of the wrong shape or definiteness, (A, C) not detectable.
     """
+    import scipy.linalg as sla   # imported where used: a simulation start needs none
+
     from .linear import is_detectable
 
     A, G, C, QN, RN, NN = _dual_checks("lqe", A, G, C, QN, RN, NN)
@@ -233,6 +236,8 @@ def dlqr(A, B, Q, R, N=None):
         raise DesignError(f"dlqr: Q must be {n}x{n}, got {Q.shape}")
     if R.shape != (B.shape[1],) * 2:
         raise DesignError(f"dlqr: R must be {B.shape[1]}x{B.shape[1]}, got {R.shape}")
+    import scipy.linalg as sla   # imported where used: a simulation start needs none
+
     N = np.zeros((n, B.shape[1])) if N is None else _2d(N)
     if N.shape != B.shape:
         raise DesignError(f"dlqr: N must be {n}x{B.shape[1]}, got {N.shape}")
@@ -270,6 +275,8 @@ def dlqe(A, G, C, QN, RN, NN=None):
     DesignError
         Weights of the wrong shape or definiteness, no stabilising solution.
     """
+    import scipy.linalg as sla   # imported where used: a simulation start needs none
+
     A, G, C, QN, RN, NN = _dual_checks("dlqe", A, G, C, QN, RN, NN)
     try:
         P = sla.solve_discrete_are(A.T, C.T, G @ QN @ G.T, RN, s=G @ NN)

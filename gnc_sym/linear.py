@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 
 
 def _2d(M, rows=None):
@@ -273,6 +272,8 @@ def c2d(sys: StateSpace, h, Qc=None, G=None, record=None):
     With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the block exponentials and their
     results are written to it (:func:`gnc_sym.derivation.record_c2d`).
     """
+    import scipy.linalg as sla   # imported where used: a simulation start needs none
+
     n, m = sys.nx, sys.nu
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = sys.A, sys.B

@@ -1,8 +1,9 @@
 """A command imports only what it uses: the module set of a run, not its time (the machine is noisy).
 
 ``gnc-sym simulate ship-waypoints`` finds its scenario by reading the registries' source
-(gnc_sym.cli._lookup) and imports only the ship module: no SymPy, no FMU code, no scipy.optimize,
-no plotting, no cvxpy, no other derivation."""
+(gnc_sym.cli._lookup) and imports only the ship module: no SymPy, no FMU code, no scipy at all
+(scipy.linalg is imported inside design's and linear's Riccati/expm functions), no plotting, no cvxpy,
+fmpy or Dask, no other derivation."""
 import json
 import os
 import subprocess
@@ -34,14 +35,17 @@ def _modules(args, cache):
 
 @needs_cc
 @pytest.mark.slow
-def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_optimize(cache):
+def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_scipy(cache):
     mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json", "--quiet"], cache)
     assert "gnc_sym.derivations.ship_scenarios" in mods and "casadi" in mods
-    for heavy in ("sympy", "gnc_sym.fmu", "gnc_sym.symbolic", "scipy.optimize", "matplotlib",
-                  "cvxpy", "gnc_sym.sweep", "gnc_sym.derivations.problem1",
-                  "gnc_sym.derivations.problem2", "gnc_sym.derivations.mariner",
-                  "gnc_sym.derivations.fmu_bench"):
+    for heavy in ("gnc_sym.fmu", "gnc_sym.symbolic", "gnc_sym.sweep",
+                  "gnc_sym.derivations.problem1", "gnc_sym.derivations.problem2",
+                  "gnc_sym.derivations.mariner", "gnc_sym.derivations.fmu_bench"):
         assert heavy not in mods, heavy
+    # no package of these, not even a submodule (scipy.linalg came in through design and linear)
+    for package in ("scipy", "sympy", "matplotlib", "cvxpy", "fmpy", "dask"):
+        loaded = sorted(m for m in mods if m == package or m.startswith(package + "."))
+        assert not loaded, loaded[:5]
 
 
 def test_registry_index_reads_every_scenario_without_importing_it():
