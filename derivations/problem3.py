@@ -597,9 +597,11 @@ def _metrics(o, nees_mc, runs, outage):
     after = t >= min(30.0, 0.5 * t[-1])   # after the initial transient (half of a short run)
     during = (t >= outage[0]) & (t < outage[1])
     n = 9
-    from scipy.stats import chi2  # here, not at import: scipy.stats alone takes ~0.4 s to load
+    # chi-square quantile F^-1(q; k) = 2 P^-1(k/2, q), P the regularised lower incomplete gamma
+    # function: what scipy.stats.chi2.ppf computes (bitwise), without loading scipy.stats (~1 s)
+    from scipy.special import gammaincinv
 
-    lo, hi = chi2.ppf(0.025, runs * n) / runs, chi2.ppf(0.975, runs * n) / runs
+    lo, hi = (2 * float(gammaincinv(runs * n / 2, q)) / runs for q in (0.025, 0.975))
     b_err = o["kf_x"][:, 6:9] - BIAS_TRUE
     last = t >= t[-1] - 50.0
     rm = {k: {"all": _rmse(v[after]), "outage": _rmse(v[during])} for k, v in e.items()}
