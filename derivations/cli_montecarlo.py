@@ -10,7 +10,9 @@ process (OpenMP). A lost scheduler or lost workers stop the run with one line sa
 lost and how many runs had finished; with ``--out FILE.csv`` the finished runs are written to
 ``FILE.partial.csv`` (atomically; the others marked "not run"). Before any run, the stored
 results are checked against the memory budget and the estimated time against the time limit
-(:func:`gnc_sym.io.check_work`; ``--force-large`` lifts the time limit only). ``--grid NAME=V1,V2,...`` sweeps NAME over those values (every combination
+by the engine's :func:`gnc_sym.sweep.check_size` (first on a static estimate, then on one run
+timed on the built artefact, :func:`gnc_sym.sweep.calibrate_run_s`); ``--force-large`` lifts
+the time limit only. ``--grid NAME=V1,V2,...`` sweeps NAME over those values (every combination
 of the grid parameters, ``--runs`` runs at each point). Same seed, same per-run numbers,
 whatever the backend and the chunking.
 """
@@ -80,9 +82,6 @@ TIMEOUT_MAX_S = 3600.0
 #: Memory one Dask worker process takes (CasADi, numpy, the compiled artefact), for the check of
 #: --workers against the memory budget.
 WORKER_BYTES = 250 * 2 ** 20
-#: Bytes kept per run: each stored column (parameters, metrics, final states) as a double, in
-#: the result arrays and once more while the per-run table or the statistics are made.
-_COPIES = 2
 
 
 def _timeout(text):
@@ -115,23 +114,6 @@ def _check_workers(workers):
         raise ParameterError("workers", f"must be <= {cap} on this machine (4 worker processes "
                                         f"per core; it has {os.cpu_count() or 1})", workers)
     check_work("workers", f"{workers} worker processes", nbytes=workers * WORKER_BYTES)
-
-
-def check_size(problem, plan, total, workers, force_large=False):
-    """Refuse a sweep whose stored results exceed the memory budget, or whose estimated time
-    (runs x :func:`gnc_sym.sweep.run_cost_s` / workers) exceeds the time limit unless
-    ``force_large`` (:func:`gnc_sym.io.check_work`); before any run, with both figures."""
-    from gnc_sym import sweep
-    from gnc_sym.io import check_work
-
-    cols = len(plan.columns) + len(problem.metric_names) + len(problem.names_of_states)
-    nbytes = float(total) * cols * 8 * _COPIES
-    seconds = float(total) * sweep.run_cost_s(problem) / max(1, workers)
-    what = (f"{total:.3g} runs x {problem.N} steps ({cols} stored values per run, {workers} "
-            "worker(s))")
-    name = "runs" if not plan.grid else "runs, grid"
-    check_work(name, what, nbytes=nbytes)
-    check_work(f"{name}, steps", what, seconds=seconds, force_large=force_large)
 
 
 def partial_path(out):
@@ -208,15 +190,14 @@ def _run(args):
     problem = registry[args.scenario](steps=args.steps)
     plan, total = sweep.make_plan(problem, args.runs, args.seed, vary, grid)  # names, ranges
     local_workers = args.workers or (os.cpu_count() or 1)
-    if args.scheduler is None:
-        check_size(problem, plan, total, local_workers, args.force_large)
+    if args.scheduler is None:      # the engine's own check, before connecting (static estimate)
+        sweep.check_size(problem, plan, total, local_workers, args.force_large)
 
     try:
         with conn as (client, backend, n_workers):
-            if args.scheduler is not None:
-                check_size(problem, plan, total, n_workers, args.force_large)
+            # sweep() checks again on the time of one run measured on the built artefact
             res = sweep.sweep(problem, args.runs, seed=args.seed, vary=vary, grid=grid,
-                              client=client,
+                              client=client, force_large=args.force_large,
                               chunk=args.chunk, backend=backend, workers=n_workers,
                               desc=f"montecarlo {args.scenario}")
     except sweep.DistributedFailure as e:

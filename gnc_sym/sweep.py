@@ -64,7 +64,8 @@ from gnc_sym.model import check_value
 
 __all__ = ["Uniform", "Normal", "SweepProblem", "SweepResult", "Artefact", "build_artefact",
            "parse_range", "check_range", "draw", "run_chunk", "with_accumulators", "connect",
-           "default_chunk", "run_cost_s", "make_plan", "sweep", "DISTRIBUTED_EXTRA"]
+           "default_chunk", "run_cost_s", "calibrate_run_s", "check_size", "make_plan", "sweep",
+           "DISTRIBUTED_EXTRA"]
 
 #: The pyproject extra that brings Dask distributed.
 DISTRIBUTED_EXTRA = "distributed"
@@ -694,6 +695,79 @@ def run_cost_s(problem: SweepProblem) -> float:
     return problem.N * max(n, 1) * S_PER_INSTRUCTION
 
 
+#: Steps of the first calibration run (doubled until it takes CALIBRATION_MIN_CPU_S of CPU, or
+#: reaches the run's own N), and the CPU time it must reach to be above the clock's noise.
+CALIBRATION_STEPS = 2000
+CALIBRATION_MIN_CPU_S = 0.02
+#: Factor applied to the calibrated time of the runs: the calibration is a single-threaded,
+#: warm, uncontended run; OpenMP scheduling, the draws, a loaded machine and cores shared with
+#: other work make the real runs slower (measured here: 1.3-2x on a quiet 2-core machine).
+TIME_SAFETY = 3.0
+#: Bytes kept per run: each stored column (parameters, metrics, final states) as a double, in
+#: the result arrays and once more while the per-run table or the statistics are made.
+RESULT_COPIES = 2
+
+
+def calibrate_run_s(problem: SweepProblem, plan, art=None) -> float:
+    """Seconds of one run of ``problem``, measured on the artefact that will fly it.
+
+    One run of :math:`n` steps (:data:`CALIBRATION_STEPS`, doubled until it takes at least
+    :data:`CALIBRATION_MIN_CPU_S` of process CPU time or reaches N) at the nominal parameters,
+    one thread; with :math:`t(n)` the larger of its CPU and wall times (the wall time carries
+    the machine's load now), the cost of a run is :math:`t_\\mathrm{run} = N\\, t(n) / n`.
+    ``art``: the loaded
+    :class:`Artefact` (``None`` measures the CasADi VM, as the sweep would run without a
+    compiler). Costs a few milliseconds to a few tenths of a second.
+    """
+    n = max(1, min(CALIBRATION_STEPS, plan.N))
+    cal = dataclasses.replace(plan, vary=(), grid=(), reps=1, threads=1, post=None,
+                              post_names=())
+    while True:
+        c = dataclasses.replace(cal, N=n)
+        w0, c0 = time.perf_counter(), time.process_time()
+        if art is not None:
+            run_chunk(art, c, 0, 1)
+        else:
+            _run_chunk_vm(problem, c, 0, 1)
+        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        if cpu >= CALIBRATION_MIN_CPU_S or n >= plan.N:
+            return max(cpu, wall, 1e-9) / n * plan.N
+        n = min(plan.N, 2 * n)
+
+
+def check_size(problem: SweepProblem, plan, total: int, workers: int = 1,
+               force_large: bool = False, run_s: float | None = None) -> float:
+    """Refuse, before any run, a sweep beyond the memory budget or the time limit.
+
+    Memory: :math:`\\mathrm{total} \\times (n_\\mathrm{swept} + n_\\mathrm{metrics} + n_x)
+    \\times 8\\,\\mathrm{B} \\times` :data:`RESULT_COPIES` against
+    :func:`gnc_sym.io.memory_budget` (never lifted). Time:
+    :math:`\\mathrm{total} \\times t_\\mathrm{run} \\times` :data:`TIME_SAFETY`
+    :math:`/ \\min(\\mathrm{workers}, \\mathrm{cores}, \\mathrm{total})` against :func:`gnc_sym.io.time_limit`
+    (``force_large`` lifts it), with :math:`t_\\mathrm{run}` = ``run_s`` (from
+    :func:`calibrate_run_s`) or, before the artefact exists, the static :func:`run_cost_s`
+    (a lower bound: it refuses only what is surely too long). One line naming the parameter
+    (``runs``, ``runs, grid``, ``runs, steps``), the estimate and the limit
+    (:func:`gnc_sym.io.check_work`). Returns the estimated seconds.
+    """
+    from gnc_sym.io import check_work
+
+    cols = len(plan.columns) + len(problem.metric_names) + len(problem.names_of_states)
+    nbytes = float(total) * cols * 8 * RESULT_COPIES
+    name = "runs, grid" if plan.grid else "runs"
+    workers = max(1, int(workers or 1))
+    par = max(1, min(workers, int(total), os.cpu_count() or 1))   # a run is not split
+    measured = run_s is not None
+    run_s = run_s if measured else run_cost_s(problem)
+    seconds = float(total) * run_s * (TIME_SAFETY if measured else 1.0) / par
+    what = (f"{total:.3g} runs x {problem.N:.3g} steps ({cols} stored values per run, {workers} "
+            f"worker(s), {'measured' if measured else 'static estimate'} {run_s:.3g} s per run"
+            + (f" x safety {TIME_SAFETY:g}" if measured else "") + ")")
+    check_work(name, what, nbytes=nbytes)
+    check_work(f"{name}, steps", what, seconds=seconds, force_large=force_large)
+    return seconds
+
+
 def default_chunk(runs: int, workers: int = 1, run_s: float | None = None) -> int:
     """Runs per chunk when not given (it never changes the results).
 
@@ -1140,7 +1214,7 @@ def make_plan(problem, runs, seed, vary=None, grid=None, threads=0):
 def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None, client=None,
           chunk: int | None = None, threads: int | None = None, backend: str | None = None,
           workers: int | None = None, progress: bool | None = None, on_chunk=None,
-          desc: str | None = None) -> SweepResult:
+          desc: str | None = None, force_large: bool = False) -> SweepResult:
     """Run a Monte Carlo study or a parameter sweep of a compiled closed loop.
 
     Run j flies :math:`x_N = \\mathrm{step}^{\\circ N}(x_0; p^{(j)})` and reports
@@ -1173,6 +1247,11 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
         ``False`` hides the bar (see :mod:`gnc_sym.progress` for when it shows).
     on_chunk : callable, optional
         ``on_chunk(done_runs, total_runs)`` after each chunk (e.g. a test killing a worker).
+    force_large : bool
+        Run even when the estimated time exceeds :func:`gnc_sym.io.time_limit` (the memory
+        budget is never lifted). The size is checked by :func:`check_size` before any work
+        (static estimate), then again on the time of one run measured on the built artefact
+        (:func:`calibrate_run_s`) before the runs start.
 
     Returns
     -------
@@ -1187,6 +1266,9 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
     plan, total = make_plan(problem, runs, seed, vary, grid, threads)
     n_workers = workers or (len(client.scheduler_info(n_workers=-1)["workers"])
                             if client is not None else 1)
+    # in parallel: the Dask workers, or this process's OpenMP threads
+    par = n_workers if client is not None else (threads if threads > 0 else os.cpu_count() or 1)
+    check_size(problem, plan, total, par, force_large)      # before any work
     chunk = int(chunk) if chunk is not None else default_chunk(total, n_workers,
                                                                run_cost_s(problem))
     chunks = [(s, min(chunk, total - s)) for s in range(0, total, chunk)]
@@ -1196,12 +1278,14 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
     art = None
     if not vm:
         art = build_artefact(problem)
-        if client is None:
-            art.load()          # compile (or find) here, outside the timed runs
+        art.load()          # compile (or find) here, outside the timed runs (and to calibrate)
     compile_s = time.perf_counter() - t0
     if vm:
         warnings.warn("no C compiler: the sweep runs in the CasADi VM (same results, slower)",
                       codegen.CodegenFallbackWarning, stacklevel=2)
+    # the honest estimate: one run's cost measured on what will fly it, before the runs
+    check_size(problem, plan, total, par, force_large,
+               run_s=calibrate_run_s(problem, plan, art))
 
     n_cols = len(plan.columns)
     P = np.full((total, n_cols), np.nan)

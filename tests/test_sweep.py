@@ -676,6 +676,80 @@ def test_force_large_lifts_the_time_limit_not_the_memory_one(tmp_path):
     assert p.returncode == 2 and "half the memory" in p.stderr
 
 
+GRID32 = "U=" + ",".join(f"{3 + 0.1 * i:.1f}" for i in range(32))
+
+
+@pytest.mark.parametrize("args,what", [
+    (["--runs", "1", "--steps", "1000000000"], "1 runs x 1e+09 steps"),
+    (["--runs", "1000", "--grid", GRID32], "3.2e+04 runs x 2e+04 steps"),
+])
+def test_long_runs_are_refused_in_one_line_with_estimate_and_limit(args, what, tmp_path):
+    """The issue's hangs (a billion steps; a 32-value grid x 1000 runs) are refused before any
+    run, in one line naming the parameters, with the estimate and the limit; --force-large
+    lifts the time refusal (checked with a refused memory budget, so that nothing runs)."""
+    env = dict(os.environ, GNC_SYM_TIME_LIMIT="2")
+    p = run_cli(["montecarlo", "ship-waypoints", *args, "--out", "x.csv"], tmp_path, env=env)
+    line = p.stderr.strip()
+    assert p.returncode == 2 and len(line.splitlines()) == 1, p.stderr
+    assert "'runs" in line and "steps'" in line and what in line, line
+    assert "would take about" in line and "the limit is 2 s" in line, line
+    assert "internal error" not in line and not (tmp_path / "x.csv").exists()
+    # --force-large lifts that refusal but not the memory one
+    env["GNC_SYM_MEMORY"] = "10"           # bytes: even one run's stored values exceed it
+    p = run_cli(["montecarlo", "ship-waypoints", *args, "--force-large"], tmp_path, env=env)
+    assert p.returncode == 2 and "half the memory" in p.stderr and "would take" not in p.stderr
+
+
+def test_python_sweep_refuses_what_the_cli_refuses(monkeypatch):
+    """sweep() itself checks, before any work: a billion steps is refused by time (lifted by
+    force_large=True), the stored results beyond the budget by memory (never lifted)."""
+    ran = []
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "2")
+    monkeypatch.setattr(sw, "build_artefact", lambda *a: ran.append("built"))
+    with pytest.raises(ParameterError, match=r"'runs, steps'.*would take about .*the limit "
+                                             r"is 2 s .*force_large=True"):
+        sw.sweep(toy(N=10 ** 10), 1, progress=False, on_chunk=lambda *a: ran.append(a))
+    with pytest.raises(ParameterError, match=r"'runs, grid, steps'.*3.2e\+04 runs"):
+        sw.sweep(toy(N=200_000), 1000, grid={"c": list(np.linspace(1, 2, 32))}, progress=False)
+    monkeypatch.setenv("GNC_SYM_MEMORY", "1000")
+    with pytest.raises(ParameterError, match="half the memory"):
+        sw.sweep(toy(N=10 ** 9), 200, progress=False, force_large=True)
+    assert ran == []          # refused before building anything or running
+
+
+def test_the_time_check_uses_one_run_measured_on_the_artefact(monkeypatch):
+    """A sweep the static estimate lets through is refused on the calibrated cost of a run
+    (measured on the loaded artefact, before any run); force_large=True lifts it."""
+    calls, ran = [], []
+
+    def slow(problem, plan, art):
+        calls.append((art is not None and art.load() is not None, plan.N))
+        return 1e4                                     # s per run, as if measured
+
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "60")
+    monkeypatch.setattr(sw, "calibrate_run_s", slow)
+    prob = toy()
+    # 3 runs x 1e4 s x safety 3 on one thread = 9e4 s = 25 h
+    with pytest.raises(ParameterError, match=r"measured 1e\+04 s per run x safety 3\) would "
+                                             r"take about 25 h; the limit is 60 s"):
+        sw.sweep(prob, 3, threads=1, progress=False, on_chunk=lambda *a: ran.append(a))
+    assert ran == [] and calls == [(True, prob.N)]
+    r = sw.sweep(prob, 3, threads=1, progress=False, force_large=True)
+    np.testing.assert_allclose(r.metrics["x_N"], closed_form(r.params["k"], 1.0), rtol=1e-13)
+
+
+def test_calibration_flies_the_artefact_no_longer_than_the_run():
+    """calibrate_run_s measures a run of at most N steps (here N = 3: the whole run) and
+    reports a positive, finite CPU time; the sweep's results are untouched by it."""
+    prob = toy(N=3)
+    plan, total = sw.make_plan(prob, 4, 0)
+    t = sw.calibrate_run_s(prob, plan, sw.build_artefact(prob))
+    assert 0 < t < 60 and np.isfinite(t)
+    r = sw.sweep(prob, 4, seed=0, progress=False)
+    np.testing.assert_allclose(r.metrics["x_N"], closed_form(r.params["k"], 1.0, N=3),
+                               rtol=1e-13)
+
+
 def test_a_recovered_local_cluster_run_prints_no_dask_errors(capfd):
     """A worker of a LocalCluster killed mid-sweep: the sweep recovers (Dask reruns the chunks)
     and stderr carries none of Dask's ERROR lines or tracebacks about the lost worker."""
