@@ -733,6 +733,52 @@ def test_montecarlo_sizes_are_refused_before_any_run(runs, scenario, capsys, mon
     assert "half the memory" in err
 
 
+@settings(FUZZ, max_examples=min(FUZZ.max_examples, 6))   # each builds the scenario's loop
+@given(steps=st.integers(10 ** 9, 10 ** 12), force=st.booleans())
+def test_montecarlo_long_runs_are_refused_before_any_run(steps, force, capsys, monkeypatch):
+    """A billion steps or more: beyond the time limit (refused unless --force-large), and with
+    --force-large still refused when the stored values exceed the memory budget; in one line,
+    and the sweep is never entered."""
+    from gnc_sym import sweep
+
+    def boom(*a, **k):
+        raise AssertionError("the sweep started")
+    monkeypatch.setattr(sweep, "sweep", boom)
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "1")
+    if force:
+        monkeypatch.setenv("GNC_SYM_MEMORY", "10")
+    else:                       # (the fixture outlives one example)
+        monkeypatch.delenv("GNC_SYM_MEMORY", raising=False)
+    rc, out, err = _run(["montecarlo", "ship-waypoints", "--runs", "1", "--steps", str(steps),
+                         *(["--force-large"] if force else [])], capsys)
+    assert_refused(rc, out, err, "runs")
+    assert ("half the memory" if force else "would take about") in err
+
+
+@FUZZ
+@given(N=st.integers(10 ** 10, 10 ** 15), runs=st.integers(1, 10 ** 6))
+def test_python_sweep_checks_sizes_like_the_cli(N, runs, monkeypatch):
+    """sweep.sweep() from Python: the same refusal, before anything is built; force_large=True
+    never lifts the memory budget."""
+    from gnc_sym import sweep
+    from gnc_sym.model import Model
+
+    m = Model("decay")
+    x = m.state("x")
+    m.set_dynamics(x=-m.param("k", 1.0, domain="positive") * x)
+    prob = sweep.SweepProblem(name="decay", step=m.step(0.1), x0={"x": 1.0}, N=N,
+                              params={"k": 1.0},
+                              vary={"k": sweep.Uniform(0.5, 1.5)})
+    monkeypatch.setattr(sweep, "build_artefact", lambda *a: pytest.fail("built"))
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "1")
+    monkeypatch.delenv("GNC_SYM_MEMORY", raising=False)      # (the fixture outlives one example)
+    with pytest.raises(ParameterError, match=r"'runs, steps'.*would take about.*the limit is 1 s"):
+        sweep.sweep(prob, runs, progress=False)
+    monkeypatch.setenv("GNC_SYM_MEMORY", "10")
+    with pytest.raises(ParameterError, match=r"'runs'.*half the memory"):
+        sweep.sweep(prob, runs, progress=False, force_large=True)
+
+
 @FUZZ
 @given(timeout=st.sampled_from(["inf", "-inf", "nan", "0", "-1", "1e9", "", "abc", "1e400"]))
 def test_montecarlo_timeout_is_parsed_and_checked(timeout, capsys):
