@@ -713,25 +713,24 @@ def calibrate_run_s(problem: SweepProblem, plan, art=None) -> float:
 
     One run of :math:`n` steps (:data:`CALIBRATION_STEPS`, doubled until it takes at least
     :data:`CALIBRATION_MIN_CPU_S` of process CPU time or reaches N) at the nominal parameters,
-    one thread; with :math:`t(n)` the larger of its CPU and wall times (the wall time carries
-    the machine's load now), the cost of a run is :math:`t_\\mathrm{run} = N\\, t(n) / n`.
-    ``art``: the loaded
-    :class:`Artefact` (``None`` measures the CasADi VM, as the sweep would run without a
-    compiler). Costs a few milliseconds to a few tenths of a second.
+    one thread; with :math:`t(n)` its process CPU time (not the wall time: the estimate, and
+    so a refusal, must not depend on how loaded the machine is at that moment), the cost of a
+    run is :math:`t_\\mathrm{run} = N\\, t(n) / n`. ``art``: the loaded :class:`Artefact`
+    (``None`` measures the CasADi VM, as the sweep would run without a compiler). Costs a few milliseconds to a few tenths of a second.
     """
     n = max(1, min(CALIBRATION_STEPS, plan.N))
     cal = dataclasses.replace(plan, vary=(), grid=(), reps=1, threads=1, post=None,
                               post_names=())
     while True:
         c = dataclasses.replace(cal, N=n)
-        w0, c0 = time.perf_counter(), time.process_time()
+        c0 = time.process_time()
         if art is not None:
             run_chunk(art, c, 0, 1)
         else:
             _run_chunk_vm(problem, c, 0, 1)
-        cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+        cpu = time.process_time() - c0
         if cpu >= CALIBRATION_MIN_CPU_S or n >= plan.N:
-            return max(cpu, wall, 1e-9) / n * plan.N
+            return max(cpu, 1e-9) / n * plan.N
         n = min(plan.N, 2 * n)
 
 
@@ -1276,16 +1275,19 @@ def sweep(problem: SweepProblem, runs: int, seed: int = 0, vary=None, grid=None,
     t0 = time.perf_counter()
     vm = client is None and codegen.find_compiler() is None
     art = None
+    here = client is None or codegen.find_compiler() is not None   # can load it here
     if not vm:
         art = build_artefact(problem)
-        art.load()          # compile (or find) here, outside the timed runs (and to calibrate)
+        if here:
+            art.load()      # compile (or find) here, outside the timed runs (and to calibrate)
     compile_s = time.perf_counter() - t0
     if vm:
         warnings.warn("no C compiler: the sweep runs in the CasADi VM (same results, slower)",
                       codegen.CodegenFallbackWarning, stacklevel=2)
-    # the honest estimate: one run's cost measured on what will fly it, before the runs
+    # the honest estimate: one run's cost measured on what will fly it, before the runs (in
+    # the VM, slower, when Dask workers compile what this process cannot)
     check_size(problem, plan, total, par, force_large,
-               run_s=calibrate_run_s(problem, plan, art))
+               run_s=calibrate_run_s(problem, plan, art if here else None))
 
     n_cols = len(plan.columns)
     P = np.full((total, n_cols), np.nan)

@@ -431,7 +431,8 @@ def test_progress_bar_only_on_a_terminal_and_not_with_quiet(tmp_path):
 def test_ctrl_c_stops_the_runs_and_writes_nothing(extra, tmp_path):
     """SIGINT once the runs are under way: the progress bar (on a terminal, shown at once) has
     counted a chunk. Waiting for that event, not for a number of seconds, keeps the test
-    independent of the machine's load (a SIGINT during Python's start-up is another story)."""
+    independent of the machine's load (a SIGINT during Python's start-up is another story).
+    The run is long on purpose: --force-large, or a loaded machine's estimate refuses it."""
     import fcntl
     import pty
     import select
@@ -442,7 +443,8 @@ def test_ctrl_c_stops_the_runs_and_writes_nothing(extra, tmp_path):
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     env = dict(os.environ, GNC_SYM_PROGRESS_DELAY="0")
     p = subprocess.Popen(["gnc-sym", "montecarlo", "uav-altitude", "--steps", "300", "--runs",
-                          "200000", "--chunk", "50", "--out", "mc.csv", *extra], cwd=tmp_path,
+                          "200000", "--chunk", "50", "--out", "mc.csv", "--force-large",
+                          *extra], cwd=tmp_path,
                          stdout=subprocess.PIPE, stderr=slave, text=True, env=env)
     os.close(slave)
     seen = b""
