@@ -431,37 +431,33 @@ def sweep_problem(steps=None, params=None):
     (:func:`mission_loop` with ``gusts_inside``), metrics kept by running accumulators:
     ``max_cross_track_m`` (largest |path error|), ``max_altitude_error_m``, ``segment_final``
     (the path segment at the end: ``len(path) - 1`` when the last leg was reached)."""
-    from gnc_sym.sweep import SweepProblem, Uniform, with_accumulators
+    from gnc_sym.sweep import SweepProblem, Uniform
 
     P = {"wind_e": 5.0, "gust": "moderate", **dict(params or {})}
     s = setup(P, gusts_inside=True)
     P, loop = s.P, s.loop
-    step = loop.step(P["h"], hold=list(ACTUATORS), name="uav_mission_mc_step").autonomous()
-    nx = len(loop.state_names)
-    x, xn = ca.SX.sym("x", nx), ca.SX.sym("xn", nx)
-    p = ca.SX.sym("p", len(loop.param_names))
-    e = ca.Function("e", [loop.x, loop.p], [loop.signal("e_path"),
-                                            loop.sym("h") - loop.signal("h_c")])
-    ev = e(xn, p)
-    signal = ca.Function("uav_signals", [x, xn, p], [ca.vertcat(ca.fabs(ev[0]), ca.fabs(ev[1]))])
-    acc = with_accumulators(step, signal, ["max", "max"], name="uav_mission_acc")
-    z = ca.SX.sym("z", nx + 2)
-    iseg = loop.state_names.index("segment")
-    metrics = ca.Function("uav_metrics", [z, p], [z[nx], z[nx + 1], z[iseg]],
-                          ["x", "p"], ["max_cross_track_m", "max_altitude_error_m",
-                                       "segment_final"])
+    step = loop.step(P["h"], hold=list(ACTUATORS), name="uav_mission_mc_step")
+    errors = ca.Function("uav_errors", [loop.x, loop.p],
+                         [loop.signal("e_path"), loop.sym("h") - loop.signal("h_c")])
+
+    def error(k):   # |path error| (k = 0) or |altitude error| (k = 1) after the step, by name
+        return lambda x, xn, p: ca.fabs(errors(ca.vertcat(*[xn[n] for n in loop.state_names]),
+                                               ca.vertcat(*[p[n] for n in loop.param_names]))[k])
+
+    accumulate = {"max_cross_track_m": ("max", error(0)), "max_altitude_error_m": ("max", error(1))}
+
+    def metrics(z, p):
+        return {"max_cross_track_m": z["max_cross_track_m"],
+                "max_altitude_error_m": z["max_altitude_error_m"], "segment_final": z["segment"]}
+
     Vg_min = P["Va"] - math.hypot(P["wind_n"], P["wind_e"])
     N = int(steps) if steps else int(math.ceil((_path_length(s.path) / Vg_min * 1.1 + 20.0)
                                                / P["h"]))
-    x0 = list(loop.state_vector(s.x0)) + [0.0, 0.0]
-    pv = dict(zip(loop.param_names, loop.param_values({"Va": P["Va"]}).tolist()))
-    return SweepProblem(name="uav_mission", step=acc, x0=x0, N=N, params=pv,
-                        domains={v.name: v.domain for v in loop.params}, metrics=metrics,
+    return SweepProblem(name="uav_mission", step=step, x0=dict(s.x0), N=N,
+                        params={"Va": P["Va"]}, metrics=metrics, accumulate=accumulate,
                         vary={"seed": Uniform(0.0, 1.0e6)}, worst="max_cross_track_m",
-                        state_names=loop.state_names + ["max_cross_track_m",
-                                                        "max_altitude_error_m"],
-                        dt=P["h"], units={"max_cross_track_m": "m", "max_altitude_error_m": "m",
-                                          "segment_final": ""})
+                        units={"max_cross_track_m": "m", "max_altitude_error_m": "m",
+                               "segment_final": ""})
 
 
 def fmu_system(params=None):

@@ -189,6 +189,10 @@ def _tf_plant(a, tr):
     return m
 
 
+# the autopilot's commands come from outside the loop (chi_c is not a typo of the roll loop's
+# phi_c: interconnect asks for such near-names to be declared)
+COMMANDS = ["chi_c", "h_c", "Va_c"]
+
 @pytest.fixture(scope="module")
 def tf_loop(at25):
     _plant, tr, res = at25
@@ -196,7 +200,7 @@ def tf_loop(at25):
     des = fw.successive_loop_closure(a, 25.0)
     ap = fw.autopilot(des, trim={"theta": tr.theta, "delta_e": tr.delta_e,
                                  "delta_t": tr.delta_t})
-    loop = interconnect([_tf_plant(a, tr), ap], name="tf_loop")
+    loop = interconnect([_tf_plant(a, tr), ap], name="tf_loop", external=COMMANDS)
     x0 = {n: 0.0 for n in loop.state_names}
     x0.update(theta=tr.theta, h=100.0, V_a=25.0)
     u0 = {"chi_c": 0.0, "h_c": 100.0, "Va_c": 25.0}
@@ -227,7 +231,7 @@ def _outer_error(at25, W):
     des = fw.successive_loop_closure(a, 25.0, W_chi=W, W_h=W, zeta_chi=0.707, zeta_h=0.707)
     ap = fw.autopilot(des, trim={"theta": tr.theta, "delta_e": tr.delta_e,
                                  "delta_t": tr.delta_t})
-    loop = interconnect([_tf_plant(a, tr), ap])
+    loop = interconnect([_tf_plant(a, tr), ap], external=COMMANDS)
     x0 = {n: 0.0 for n in loop.state_names}
     x0.update(theta=tr.theta, h=100.0, V_a=25.0)
     lin = loop.linearise(x0, {"chi_c": 0.0, "h_c": 100.0, "Va_c": 25.0})
@@ -344,7 +348,7 @@ def test_full_model_closed_loop_is_stable_at_the_trim_with_the_inner_poles_near_
     ap = fw.autopilot(des, trim={"theta": tr.theta, "delta_e": tr.delta_e,
                                  "delta_t": tr.delta_t}, yaw="damper")
     windy = uav_model(wind=True)
-    loop = interconnect([windy, ap], name="full_loop")
+    loop = interconnect([windy, ap], name="full_loop", external=COMMANDS)
     x0 = {n: 0.0 for n in loop.state_names}
     x0.update(dict(zip(plant.state_names, tr.x)))
     u0 = {n: 0.0 for n in loop.input_names}

@@ -87,8 +87,11 @@ def test_cli_json_contract(capsys, tmp_path):
     assert {"k_p_phi", "k_d_phi", "k_p_chi", "k_i_chi", "k_p_theta", "k_d_theta", "k_p_h",
             "k_i_h", "k_p_V", "k_i_V"} <= set(s["gains"])
     assert {"roll", "course", "pitch", "altitude", "airspeed_throttle"} <= set(s["poles"])
-    head = (tmp_path / "m.csv").read_text().splitlines()[0].split(",")
-    assert head[:4] == ["t", "p_n", "p_e", "h"] and "segment" in head
+    from gnc_sym.io import read_csv
+
+    cols, units = read_csv(tmp_path / "m.csv")
+    assert list(cols)[:4] == ["t", "p_n", "p_e", "h"] and "segment" in cols
+    assert units["t"] == "s" and units["p_n"] == "m" and units["h"] == "m"
     # the file exists now: refused without --force, one line
     rc = main(["simulate", "uav-mission", "--out", str(tmp_path / "m.csv")])
     assert rc == 2 and "\n" not in capsys.readouterr().err.strip()
