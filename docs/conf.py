@@ -46,7 +46,10 @@ extensions = [
 
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb", ".rst": "restructuredtext"}
 root_doc = "index"
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "README.md"]
+# notebooks/exercises/ are otter-grader sources: their solutions and hidden tests are the
+# teacher's (docs/teaching.md says how to make the student notebooks), never published on the site
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "README.md",
+                    "notebooks/exercises"]
 templates_path = []
 highlight_language = "none"              # docstring `::` blocks are equations, not Python
 
