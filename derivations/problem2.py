@@ -316,10 +316,11 @@ def _backstepping_design(record=None):
     zd1 = sp.Symbol("z1_dot")
     if R is not None:
         R.add("Step 1: the altitude error", sp.Eq(z1, z1_x),
-              "h_d constant, so z1_dot = h_dot (ERRATA 16: z1 = h regulates h to 0)")
+              "definition; h_d constant (ERRATA 16: z1 = h regulates h to 0)", prose=True)
         kin = R.add("z1_dot = h_dot, the reduced kinematics of 2a", sp.Eq(zd1, red["h_dot"]),
-                    "eq. (10)")
-        R.add("-w is the virtual control v", sp.Eq(zd1, red["h_dot"].subs(w, -v)),
+                    "eq. (10): d(h - h_d)/dt along h_dot of 2a", follows="derivative",
+                    subs={h: red["h_dot"]})
+        zv = R.add("-w is the virtual control v", sp.Eq(zd1, red["h_dot"].subs(w, -v)),
               "w_dot carries delta_e (u_dot = 0 by assumption)", follows="substitution",
               subs={w: -v})
     z1_dot_v = red["h_dot"].subs(w, -v)                       # uθ + v
@@ -331,13 +332,17 @@ def _backstepping_design(record=None):
         choose1 = [st for st in R.steps if st.statement.startswith("Choose v")][-1]
         R.add("alpha1 in the error coordinates (eq. 13)", sp.Eq(alpha1, a1_z), "h = z1 + h_d",
               follows="substitution", subs={h: z1 + h_d}, ref=choose1, symbol_names=LATEX_NAMES)
-        R.add("The second error: -w = alpha1 + z2", sp.Eq(z2, -w - alpha1), "definition",
-              symbol_names=LATEX_NAMES)
-        zv = [st for st in R.steps if st.statement.startswith("z1_dot with the control")][-1]
+        z2_def = R.add("The second error: -w = alpha1 + z2", sp.Eq(z2, -w - alpha1),
+                       "definition", symbol_names=LATEX_NAMES, prose=True)
         R.add("z1_dot in the errors (eq. 14)", sp.Eq(zd1, sp.expand(z1_dot_v.subs(v, a1_z + z2))),
               "v = alpha1 + z2", follows="substitution", subs={v: a1_z + z2}, ref=zv)
-        R.add("Step 2: z2_dot = -w_dot - alpha1_dot with w_dot = f + b delta_e (eq. 15)",
+        w_dot, a1_dot_s = sp.Symbol("w_dot"), sp.Symbol("alpha1_dot")
+        R.add("Step 2: z2_dot = -w_dot - alpha1_dot", sp.Eq(sp.Symbol("z2_dot"), -w_dot - a1_dot_s),
+              "time derivative of z2 = -w - alpha1", follows="derivative",
+              subs={w: w_dot, alpha1: a1_dot_s}, ref=z2_def, symbol_names=LATEX_NAMES)
+        R.add("with w_dot = f + b delta_e (eq. 15)",
               sp.Eq(sp.Symbol("z2_dot"), z2_dot), "the model's w_dot is affine in delta_e",
+              follows="substitution", subs={w_dot: f + b * de, a1_dot_s: a1dot},
               symbol_names=LATEX_NAMES)
     law = integrator_backstepping_step(z2_dot, de, z2, k2, coupling=z1, record=R, name="z2")
     law = sp.together(law)
@@ -353,9 +358,11 @@ def _backstepping_design(record=None):
     ok_z = vdot_check(V, [z1, z2], [z1_dot, z2_dot_cl], target)
     if R is not None:
         Vd = sp.Symbol("V_dot")
-        R.add("The Lyapunov function", sp.Eq(sp.Symbol("V"), V), "V = (z1^2 + z2^2)/2")
+        R.add("The Lyapunov function", sp.Eq(sp.Symbol("V"), V), "V = (z1^2 + z2^2)/2 (a choice)",
+              prose=True)
         R.add("Its derivative along the closed loop", sp.Eq(Vd, z1 * z1_dot + z2 * z2_dot_cl),
-              "V_dot = z1 z1_dot + z2 z2_dot with eq. (14) and the law")
+              "V_dot = z1 z1_dot + z2 z2_dot with eq. (14) and the law", follows="derivative",
+              subs={z1: z1_dot, z2: z2_dot_cl})
         R.add("The cross terms z1 z2 cancel (eq. 20)", sp.Eq(Vd, target),
               "the coupling term z1 in step 2", follows="simplify")
 
@@ -375,8 +382,10 @@ def _backstepping_design(record=None):
     ok_x = check_identity(Vdot_x, -S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)
     if R is not None:
         R.add("Checked again in the states: V_dot(x) = jtimes(V(x), x, f_cl(x)) equals "
-              "-k1 z1(x)^2 - k2 z2(x)^2", None, "CasADi jtimes along the reduced closed loop, "
-              "then gnc_sym.backstepping.check_identity", value=bool(ok_x))
+              "-k1 z1(x)^2 - k2 z2(x)^2",
+              sp.Eq(Vd, to_sympy(-S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)),
+              "CasADi jtimes along the reduced closed loop (the model check evaluates it), "
+              "then gnc_sym.backstepping.check_identity", follows="model", model=Vdot_x)
     return {"z1": z1_x, "alpha1": a1_z, "z2": -w - alpha1, "delta_e": law, "V": V,
             "V_dot": target, "z1_dot": z1_dot, "z2_dot": z2_dot_cl, "V_dot_verified": bool(ok_z),
             "V_dot_verified_states": bool(ok_x), "delta_e_casadi": law_x}
@@ -391,11 +400,16 @@ def _record_choice(record, vc):
     """2b: which of u, θ, w is the virtual control (the one whose derivative carries δ_e)."""
     m = _model()
     for n in ("u", "theta", "w"):
-        record.add(f"Does {n}_dot contain delta_e? {'yes' if vc['contains_delta_e'][n] else 'no'}",
-                   None, "casadi.depends_on(model.dot(n), delta_e)"
-                   + ("; but u_dot = 0 by assumption (V_a held by the throttle)" if n == "u" else ""),
-                   value=vc["contains_delta_e"][n])
-    record.add("So -w is the virtual control", None, vc["reason"], value=vc["virtual_control"])
+        record.add(f"The model's {n}_dot", sp.Eq(sp.Symbol(f"{n}_dot"), to_sympy(m.dot(n))),
+                   "SymPy view of the CasADi model", follows="model", model=m.dot(n))
+        has = vc["contains_delta_e"][n]
+        record.add(f"Does {n}_dot contain delta_e? {'yes' if has else 'no'}",
+                   sp.Eq(sp.Symbol(f"delta_e in {n}_dot"),
+                         sp.FiniteSet(sp.Symbol("delta_e")) if has else sp.S.EmptySet, evaluate=False),
+                   "its free symbols among delta_e (casadi.depends_on(model.dot(n), delta_e))"
+                   + ("; but u_dot = 0 by assumption (V_a held by the throttle)" if n == "u" else "")
+                   + (". " + vc["reason"] if n == "w" else ""),
+                   value=has, follows="free_symbols", among=("delta_e",))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -891,12 +905,20 @@ def _answer_2b(p, record=None):
     d = backstepping_design() if record is None else _backstepping_design_record(record)
     f_m, b_m = f_and_b()
     if record is not None:
-        record.add("f and b from the model's w_dot = f + b delta_e",
-                   (sp.Eq(f, display_expr(f_m)), sp.Eq(b, display_expr(b_m))),
-                   "f = w_dot at delta_e = 0, b = d(w_dot)/d(delta_e) (eqs. 16-17; affine: checked)")
-        record.add("The trim the loop flies about", None, "gnc_sym.models.uav.trim, wings level",
-                   value={"alpha": tr.alpha, "theta": tr.theta, "delta_e": tr.delta_e,
-                          "delta_t": tr.delta_t})
+        record.add("f from the model's w_dot = f + b delta_e", sp.Eq(f, to_sympy(f_m)),
+                   "f = w_dot at delta_e = 0 (eq. 16)", follows="model", model=f_m)
+        record.add("b from the model's w_dot = f + b delta_e", sp.Eq(b, to_sympy(b_m)),
+                   "b = d(w_dot)/d(delta_e) (eq. 17; affine: checked)", follows="model",
+                   model=b_m)
+        m = _model()
+        fb = ca.Function("fb", [m.x, m.u, m.p], [f_m, b_m])
+        f_t, b_t = (float(v) for v in fb(tr.x, tr.u, m.param_values()))
+        record.set_values({f: f_t, b: b_t})
+        record.add("The trim the loop flies about: w_dot = 0 there, so delta_e = -f/b at the "
+                   "trim state", sp.Eq(sp.Symbol("delta_e"), -f / b),
+                   "gnc_sym.models.uav.trim, wings level (alpha, theta, delta_t: "
+                   f"{tr.alpha:.6g}, {tr.theta:.6g}, {tr.delta_t:.6g}); f, b at the trim "
+                   "state", value=tr.delta_e)
     return {"virtual_control": vc["virtual_control"], "virtual_control_reason": vc["reason"],
             "contains_delta_e": vc["contains_delta_e"],
             "z1": d["z1"], "z1_printed": PRINTED["z1"], "alpha1": d["alpha1"], "z2": d["z2"],

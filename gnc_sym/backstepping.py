@@ -229,15 +229,24 @@ def integrator_backstepping_step(z_dot, v, z, k, coupling=0, record=None, name=N
     if record is not None:
         nm = name or str(z)
         zdot = sympy.Symbol(f"{nm}_dot")
-        first = record.add(f"{nm}_dot with the control {vs} in it", sympy.Eq(zdot, zd),
-                           "the error dynamics")
-        record.add(f"It is affine in {vs}: {nm}_dot = c + a {vs}",
-                   (sympy.Eq(sympy.Symbol("a"), a), sympy.Eq(sympy.Symbol("c"), c)),
-                   f"a = d({nm}_dot)/d{vs}, c = {nm}_dot at {vs} = 0")
+        last = record.steps[-1] if getattr(record, "steps", None) else None
+        if last is not None and isinstance(last.equation, sympy.Equality) \
+                and sympy.simplify(last.equation.rhs - zd) == 0:
+            first = last   # the caller has just written z_dot with the control in it
+        else:
+            first = record.add(f"{nm}_dot with the control {vs} in it", sympy.Eq(zdot, zd),
+                               "the error dynamics")
+        affine = sympy.Add(c, sympy.Mul(a, vs, evaluate=False), evaluate=False)
+        record.add(f"It is affine in {vs}: {nm}_dot = c + a {vs}, a = {sympy.sstr(a)}, "
+                   f"c = {sympy.sstr(c)}", sympy.Eq(zdot, affine),
+                   f"a = d({nm}_dot)/d{vs}, c = {nm}_dot at {vs} = 0", follows="simplify",
+                   ref=first)
         target = -_sym(k) * _sym(z) - _sym(coupling)
+        record.add(f"Require {nm}_dot = {sympy.sstr(target)}", sympy.Eq(target, affine),
+                   "the target error dynamics (integrator backstepping, [F21] Ch. 16; "
+                   "Khalil (2002) §14.3)", follows="simplify")
         record.add(f"Choose {vs} so that {nm}_dot = {sympy.sstr(target)}", sympy.Eq(vs, law),
-                   f"{vs} = (-k {nm} - coupling - c)/a (integrator backstepping, [F21] Ch. 16; "
-                   "Khalil (2002) §14.3)")
+                   f"{vs} = (-k {nm} - coupling - c)/a solves it", follows="solve")
         sub = record.add(f"Substitute {vs} into {nm}_dot", sympy.Eq(zdot, zd.subs(vs, law)),
                          "substitution", follows="substitution", subs={vs: law}, ref=first)
         record.add(f"which simplifies to the target dynamics", sympy.Eq(zdot, target),
