@@ -449,10 +449,17 @@ def _record_error_dynamics(record, d, F, Az_s, Az, k1_val, k2_val):
     Z = sp.Matrix([z1, z2])
     zd = sp.MatrixSymbol("z_dot", 2, 1)
     record.set_values({k1: k1_val, k2: k2_val})
+    de = sp.Symbol("delta_e")
+    record.add("The error dynamics of 2b before the law: z1_dot (eq. 14), z2_dot (eq. 15)",
+               sp.Eq(zd, sp.Matrix([d["z1_dot"], -(f + b * de) - a1dot]), evaluate=False),
+               "from 2b", prose=True)
     first = record.add("The closed-loop error dynamics of 2b", sp.Eq(zd, F, evaluate=False),
-                       "z1_dot = -k1 z1 + z2, z2_dot = -z1 - k2 z2")
-    record.add("At the equilibrium z_dot = 0: (z1, z2) = (0, 0), i.e. h = h_d, w = u theta",
-               (sp.Eq(z1, 0), sp.Eq(z2, 0)), "z_dot = A_z z with A_z invertible")
+                       "the law (eq. 19) substituted: z1_dot = -k1 z1 + z2, z2_dot = -z1 - k2 z2",
+                       follows="substitution", subs={de: d["delta_e"]})
+    record.add("At (z1, z2) = (0, 0), i.e. h = h_d, w = u theta: z_dot = 0, the equilibrium",
+               sp.Eq(zd, sp.zeros(2, 1), evaluate=False),
+               "z_dot = A_z z with A_z invertible: the only one", follows="substitution",
+               subs={z1: 0, z2: 0}, ref=first)
     Km, Sm = sp.diag(k1, k2), sp.Matrix([[0, 1], [-1, 0]])
     record.add("In matrix-vector form: z_dot = (-K + S) z", sp.Eq(zd, (-Km + Sm) * Z, evaluate=False),
                "K = diag(k1, k2) > 0, S = -S^T (eqs. 23-24)", follows="simplify", ref=first)
@@ -460,8 +467,11 @@ def _record_error_dynamics(record, d, F, Az_s, Az, k1_val, k2_val):
                value=Az)
     V = (Z.T * Z)[0] / 2
     Vd = sp.Symbol("V_dot")
+    v0 = record.add("The Lyapunov function V = z^T z / 2", sp.Eq(sp.Symbol("V"), V),
+                    "eq. (25) (the candidate)", prose=True)
     v1 = record.add("V = z^T z / 2 along the error dynamics", sp.Eq(Vd, (Z.T * F)[0]),
-                    "V_dot = z^T z_dot (eqs. 25-26)")
+                    "V_dot = z^T z_dot (eqs. 25-26)", follows="derivative",
+                    subs={z1: F[0], z2: F[1]}, ref=v0)
     record.add("z^T S z = 0, so V_dot = -z^T K z", sp.Eq(Vd, -(Z.T * Km * Z)[0]),
                "S skew-symmetric; K > 0: V_dot negative definite, GES (Khalil Thm. 4.10)",
                follows="simplify", ref=v1)
@@ -966,9 +976,13 @@ def _answer_2d(p, record=None):
         "reference and accepts the lag h_d_dot/k1 during the climb)",
     ]
     if record is not None:
-        record.add("What the proof does not cover: the pitch internal dynamics", None,
-                   not_covered[1], value={"pitch_mode": pm,
-                                          "pitch_damping": internal["pitch_damping"]})
+        sr, si = sp.symbols("sigma_p omega_p")
+        record.set_values({sr: float(pm.real), si: float(abs(pm.imag))})
+        record.add("What the proof does not cover: the pitch internal dynamics, the mode "
+                   f"{pm.real:.3f} ± {abs(pm.imag):.3f}j rad/s and its damping ratio",
+                   sp.Eq(sp.Symbol("zeta_p"), -sr / sp.sqrt(sr ** 2 + si ** 2)),
+                   not_covered[1] + " (zeta = -sigma/|s| of the mode s = sigma ± j omega)",
+                   value=internal["pitch_damping"])
     return {"equilibrium": [0.0, 0.0], "equilibrium_states": {"h": h_d, "w": u * theta},
             "A_z_symbolic": ez["A_z_symbolic"], "A_z": ez["A_z"], "eigenvalues": ev,
             "stability": stab, "P": ez["P"], "decay_rate": ez["decay_rate"],

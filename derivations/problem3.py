@@ -283,8 +283,27 @@ def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU, record=None)
     Ae = np.array(ca.DM(ca.Function("Ae", [ins_model.p], [Ae_sx])(np.zeros(3))))
     poles = np.linalg.eigvals(Ae)
     if record is not None:
+        import sympy as sp
+
+        s_, w0, z = sp.symbols("s omega_0 zeta")
+        Ae_n = sp.Matrix(Ae)
+        chi = record.add("The error dynamics' characteristic polynomial det(sI - A_e)",
+                         sp.Eq(sp.Function("chi")(s_), (s_ * sp.eye(Ae.shape[0]) - Ae_n).det()),
+                         "A_e at the gains; checked against CasADi's det of sI - A_e",
+                         follows="model", model=ca.det(ca.SX.sym("s") * ca.SX.eye(Ae.shape[0])
+                                                       - ca.DM(Ae)))
+        record.add("= (s^2 + K1 s + K2)^3 with K1 = 2 zeta omega0, K2 = omega0^2: each axis "
+                   "has s^2 + 2 zeta omega0 s + omega0^2",
+                   sp.Eq(sp.Function("chi")(s_),
+                         (s_ ** 2 + 2 * zeta * omega0 * s_ + omega0 ** 2) ** 3),
+                   "K1, K2 of (45)-(46) at the parameters", follows="simplify", ref=chi)
+        uniq = np.unique(np.round(poles, 9))
+        root = sp.sqrt(z ** 2 - 1)
         record.add("The error poles: each axis at the roots of s^2 + 2 zeta omega0 s + omega0^2",
-                   None, "eigenvalues of A_e (numpy)", value=poles)
+                   sp.Eq(sp.Symbol("s_e"), sp.Matrix([-z * w0 - w0 * root, -z * w0 + w0 * root]),
+                         evaluate=False),
+                   "eigenvalues of A_e (numpy), each three times; the quadratic formula",
+                   value=uniq if uniq.size == 2 else poles)
     cert = lyapunov_certificate(Ae, rate=0.9 * float(-poles.real.max()),  # 90 % of the abscissa
                                 record=record)
     # the sampled implementation: the engine's IMU-rate step, its Jacobians in x̂ with and
@@ -315,7 +334,8 @@ def _record_ins_gains(record, ins_model, omega0, zeta):
     record.set_values({w0: omega0, z: zeta})
     record.add("The observer (45)-(46): p_hat_dot = v_hat + K1 (z1 - p_hat), v_hat_dot = R z2 + "
                "g_n + K2 (z1 - p_hat); per axis the error has s^2 + K1 s + K2",
-               sp.Eq(sp.Function("p")(s), s ** 2 + K1 * s + K2), "gnc_sym.estimation.luenberger")
+               sp.Eq(sp.Function("p")(s), s ** 2 + K1 * s + K2), "gnc_sym.estimation.luenberger "
+               "(the exam's observer; its error dynamics are derived below)", prose=True)
     record.add("K1 places the damping: s^2 + 2 zeta omega0 s + omega0^2", sp.Eq(K1, 2 * z * w0),
                "coefficient of s; K_1 = k_1 I_3", value=2 * zeta * omega0)
     record.add("K2 places the frequency", sp.Eq(K2, w0 ** 2), "constant coefficient; K_2 = k_2 I_3",

@@ -847,27 +847,42 @@ def record_certificate(record, As, P, rate):
     V, Vd = sp.Symbol("V"), sp.Symbol("V_dot")
     xs = sp.MatrixSymbol("x", n, 1)
     record.add("A quadratic Lyapunov function V = x^T P x", sp.Eq(V, (xs.T * Ps * xs)[0, 0]),
-               "Khalil (2002) Thm. 4.10")
+               "Khalil (2002) Thm. 4.10 (the candidate; P is found below)", prose=True)
     for k, A in enumerate(As):
         name = "A" if len(As) == 1 else f"A_{k + 1}"
         Am = sp.MatrixSymbol(name, n, n)
         record.set_values({Am: sp.Matrix(A)})
+        N = np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P
+        Ns = sp.MatrixSymbol(f"N_{k + 1}" if len(As) > 1 else "N", n, n)
         record.add(f"The decay-rate LMI for {name}: A^T P + P A + 2 lambda P <= 0, P > 0",
-                   sp.Eq(sp.MatrixSymbol("N", n, n), Am.T * Ps + Ps * Am + 2 * lam * Ps,
-                         evaluate=False),
-                   "V_dot <= -2 lambda V (Boyd et al. 1994 §5.1; cvxpy + Clarabel)",
-                   value=np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P)
-        worst = float(np.linalg.eigvalsh(np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P).max())
+                   sp.Eq(Ns, Am.T * Ps + Ps * Am + 2 * lam * Ps, evaluate=False),
+                   "V_dot <= -2 lambda V (Boyd et al. 1994 §5.1; cvxpy + Clarabel)", value=N)
+        ev, vecs = np.linalg.eigh((N + N.T) / 2)
+        vs = sp.MatrixSymbol(f"v_{k + 1}" if len(As) > 1 else "v", n, 1)
+        record.set_values({Ns: sp.Matrix(N), vs: sp.Matrix(vecs[:, -1])})
         record.add(f"Its largest eigenvalue is <= 0 (numpy): the rate {rate:.6g} 1/s is certified",
-                   None, "eigenvalues of the symmetric LMI matrix", value=worst)
-    record.add("P, normalised so that its smallest eigenvalue is 1", sp.Eq(Ps, sp.Matrix(P),
-                                                                          evaluate=False),
-               "P = P^T > 0: ||x(t)|| <= sqrt(cond P) exp(-lambda t) ||x(0)||", value=P)
+                   sp.Eq(sp.Symbol("lambda_max"), (vs.T * Ns * vs)[0, 0]),
+                   "eigenvalues of the symmetric LMI matrix; the Rayleigh quotient of its unit "
+                   "eigenvector v gives the eigenvalue", value=float(ev[-1]))
+    evp, vecp = np.linalg.eigh(P)
+    us = sp.MatrixSymbol("u_P", n, 1)
+    record.set_values({us: sp.Matrix(vecp[:, 0])})
+    record.add("P (in the answer), normalised so that its smallest eigenvalue is 1",
+               sp.Eq(sp.Symbol("lambda_min"), (us.T * Ps * us)[0, 0]),
+               "P = P^T > 0: ||x(t)|| <= sqrt(cond P) exp(-lambda t) ||x(0)||; the Rayleigh "
+               "quotient of P's unit eigenvector u_P", value=float(evp[0]))
 
 
-def record_error_dynamics(record, A, C, L, Ae, depends):
+def record_error_dynamics(record, A, C, L, Ae, depends, f=None, h=None, x=None, p=None):
     """Write observer error dynamics (used by ``estimation.error_dynamics(record=)``):
-    x̃̇ = (A − L C) x̃ with A = ∂f/∂x, C = ∂h/∂x of the model (SymPy view) and the gain L."""
+    x̃̇ = (A − L C) x̃ with A = ∂f/∂x, C = ∂h/∂x of the model (SymPy view) and the gain L.
+
+    A and C are checked against their CasADi Jacobians; with the model's ``f``, ``h``, states
+    ``x`` and parameters ``p`` (CasADi), the error dynamics
+    :math:`\\dot e = f(x) - f(\\hat x) - L (h(x) - h(\\hat x)) = (A - L C)(x - \\hat x)` are checked
+    against the model at random points, and the parameters A_e depends on are read off it."""
+    import casadi as ca
+
     from .symbolic import to_sympy
 
     As, Cs = sp.Matrix(to_sympy(A)), sp.Matrix(to_sympy(C))
@@ -875,20 +890,47 @@ def record_error_dynamics(record, A, C, L, Ae, depends):
     n, m = As.shape[0], Cs.shape[0]
     Am, Cm, Lm = (sp.MatrixSymbol(k, *sh) for k, sh in (("A", (n, n)), ("C", (m, n)),
                                                           ("L", (n, m))))
-    xt = sp.MatrixSymbol("e", n, 1)
     record.set_values({Am: As, Cm: Cs, Lm: Ls})
-    record.add("A = df/dx of the model", sp.Eq(Am, As, evaluate=False), "exact Jacobian (CasADi AD)")
-    record.add("C = dh/dx of the measurement", sp.Eq(Cm, Cs, evaluate=False), "exact Jacobian")
-    record.add("The observer x_hat_dot = f(x_hat) + L (y - h(x_hat)): the error e = x - x_hat has",
-               sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (Am - Lm * Cm) * xt, evaluate=False),
-               "the model is linear in x; noise-free ([F21] Ch. 14)")
+    record.add("A = df/dx of the model", sp.Eq(Am, As, evaluate=False),
+               "exact Jacobian (CasADi AD)", follows="model", model=ca.SX(A))
+    record.add("C = dh/dx of the measurement", sp.Eq(Cm, Cs, evaluate=False), "exact Jacobian",
+               follows="model", model=ca.SX(C))
+    what = "The observer x_hat_dot = f(x_hat) + L (y - h(x_hat)): the error e = x - x_hat has"
+    why = "the model is linear in x; noise-free ([F21] Ch. 14)"
+    if f is not None and h is not None and x is not None:
+        names = [str(ca.SX(x)[i]) for i in range(ca.SX(x).shape[0])]   # in the order of x
+        xh = ca.vertcat(*[ca.SX.sym(nm + "_hat") for nm in names])
+        Ld = ca.DM(np.atleast_2d(np.asarray(L, float)))
+        e_ca = (f - ca.substitute(f, x, xh)) - ca.mtimes(Ld, h - ca.substitute(h, x, xh))
+        X = sp.Matrix([sp.Symbol(nm) for nm in names])
+        Xh = sp.Matrix([sp.Symbol(nm + "_hat") for nm in names])
+        record.add(what + " e_dot = f(x) - f(x_hat) - L (h(x) - h(x_hat)) = (A - L C) e",
+                   sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (As - Ls * Cs) * (X - Xh),
+                         evaluate=False), why + "; checked against the model's f and h",
+                   follows="model", model=e_ca)
+    else:
+        xt = sp.MatrixSymbol("e", n, 1)
+        record.add(what, sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (Am - Lm * Cm) * xt,
+                               evaluate=False), why)
     Ae_s = sp.Matrix(to_sympy(Ae))
     record.add("A_e = A - L C", sp.Eq(sp.MatrixSymbol("A_e", n, n), Am - Lm * Cm, evaluate=False),
                "Luenberger observer", value=np.array(Ae_s.evalf(), dtype=float)
                if not Ae_s.free_symbols else None)
-    record.add("A_e does not depend on the time-varying parameters" if not depends else
-               "A_e depends on the time-varying parameters", None,
-               "casadi.depends_on(A_e, p)", value=bool(depends))
+    if p is not None:
+        record.add("A_e of the model", sp.Eq(sp.MatrixSymbol("A_e", n, n), Ae_s, evaluate=False),
+                   "the SymPy view of CasADi's A_e", follows="model", model=ca.SX(Ae))
+        pn = [str(v) for v in ca.symvar(ca.SX(p))]
+        dep = sorted(str(s_) for s_ in Ae_s.free_symbols if str(s_) in pn)
+        record.add("A_e does not depend on the time-varying parameters" if not dep else
+                   "A_e depends on the time-varying parameters",
+                   sp.Eq(sp.Symbol("p_in_A_e"), sp.FiniteSet(*[sp.Symbol(d_) for d_ in dep])
+                         if dep else sp.S.EmptySet, evaluate=False),
+                   "the free symbols of A_e among the parameters (casadi.depends_on(A_e, p))",
+                   follows="free_symbols", among=pn, value=bool(depends))
+    else:
+        record.add("A_e does not depend on the time-varying parameters" if not depends else
+                   "A_e depends on the time-varying parameters", None,
+                   "casadi.depends_on(A_e, p)", value=bool(depends))
 
 
 def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):

@@ -662,7 +662,7 @@ def error_dynamics(model, L, noise=(), outputs=None, record=None):
         from .derivation import record_error_dynamics
 
         record_error_dynamics(record, ca.jacobian(f, model.x), ca.jacobian(h[idx], model.x),
-                              np.atleast_2d(L), Ae, dep)
+                              np.atleast_2d(L), Ae, dep, f=f, h=h[idx], x=model.x, p=model.p)
     return Ae, dep
 
 

@@ -185,8 +185,10 @@ def test_certificate_record():
     cert = lyapunov_certificate(A, rate=0.5, record=d)
     worst = next(st.value for st in d.steps if st.statement.startswith("Its largest eigenvalue"))
     assert worst <= 1e-9
-    np.testing.assert_allclose(d.steps[-1].value, cert.P)
-    assert d.verify() >= 1
+    # P normalised: its smallest eigenvalue (the Rayleigh quotient the last step checks) is 1
+    assert d.steps[-1].value == pytest.approx(1.0)
+    assert np.linalg.eigvalsh(cert.P).min() == pytest.approx(1.0)
+    assert d.verify() >= 3 and d.unchecked() == []
 
 
 # ------------------------------------------------------------------ renderers
