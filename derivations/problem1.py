@@ -545,23 +545,29 @@ def _record_pd(record, values, wn_v, Kp_v, Kd_v, bw):
     wrap = {fl: 0 for fl in law.atoms(sp.floor)}
     dl = sp.Symbol("delta")
     record.add("The PD law in the Nomoto model", sp.Eq(dl, law),
-               "delta = -Kp ssa(psi - psi_d) - Kd r, r_d = 0 (set-point control)")
+               "delta = -Kp ssa(psi - psi_d) - Kd r, r_d = 0 (set-point control)",
+               follows="model", model=delta)
     if wrap:
         record.add("Near the set point (|psi - psi_d| < pi) the angle wrapping ssa is the identity",
                    sp.Eq(dl, law.subs(wrap)), "ssa(x) = x for |x| < pi", follows="substitution",
                    subs=wrap)
     names = [str(v) for v in ca.vertsplit(x)]
-    for n, e in zip(names, ca.vertsplit(xdot)):
-        e = to_sympy(e)
+    for n, e_ca in zip(names, ca.vertsplit(xdot)):
+        e = to_sympy(e_ca)
         record.add(f"The closed loop: {n}_dot", sp.Eq(sp.Symbol(f"{n}_dot"), e.subs(
             {fl: 0 for fl in e.atoms(sp.floor)})),
-                   "SymPy view of the composed CasADi loop (ship.heading_loop), |psi - psi_d| < pi")
+                   "SymPy view of the composed CasADi loop (ship.heading_loop), |psi - psi_d| < pi"
+                   " (checked against it where ssa is the identity)", follows="model", model=e_ca)
     A = to_sympy(ca.jacobian(xdot, x))
     B = to_sympy(ca.jacobian(xdot, psi_d))
     M = s * sp.eye(2) - A
     H = sp.simplify((sp.Matrix([[1, 0]]) * M.adjugate() * B)[0, 0] / M.det())
+    s_ca = ca.SX.sym("s")
+    A_ca, B_ca = ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)
+    H_ca = ca.mtimes(ca.DM([[1, 0]]), ca.mtimes(ca.inv(s_ca * ca.SX.eye(2) - A_ca), B_ca))
     record.add("The closed-loop transfer function psi/psi_d", sp.Eq(sp.Symbol("H"), H),
-               "C (sI - A)^-1 B; numerator K Kp / T (ERRATA 7)")
+               "C (sI - A)^-1 B with A, B the Jacobians of the loop; numerator K Kp / T "
+               "(ERRATA 7); checked against CasADi's inverse", follows="model", model=H_ca)
     match_coefficients(sp.expand(M.det()), s ** 2 + 2 * z * wn * s + wn ** 2, [Kps, Kds], s,
                        record=record)
     record.add("omega_n from the bandwidth: |H(j omega_b)| = 1/sqrt(2)",
@@ -572,8 +578,12 @@ def _record_pd(record, values, wn_v, Kp_v, Kd_v, bw):
                "the solution above with omega_n", value=Kp_v)
     record.add("The derivative gain at the parameters", sp.Eq(Kds, (2 * Ts * wn * z - 1) / Ks),
                "K_d > 0 needs 2 zeta omega_n T > 1 (ERRATA 8)", value=Kd_v)
-    record.add("Check: the designed loop's -3.01 dB frequency", sp.Eq(sp.Symbol("omega_b"), bw),
-               "gnc_sym.design.bandwidth of H at the gains", value=bw)
+    w3 = sp.Symbol("omega_3dB")
+    record.set_values({Kps: Kp_v, Kds: Kd_v, w3: bw})
+    record.add(f"Check: the designed loop's -3.01 dB frequency omega_3dB = {bw:.6g} rad/s "
+               "(gnc_sym.design.bandwidth): |H(j omega_3dB)| = 1/sqrt(2)",
+               sp.Eq(sp.Symbol("|H|"), sp.Abs(H.subs(s, sp.I * w3))),
+               "H at the gains, evaluated at the measured bandwidth", value=1 / math.sqrt(2))
 
 
 def _record_blocks(record, lb):

@@ -35,6 +35,10 @@ as ``ref``:
 - ``"free_symbols"``: its right-hand side is a set (``sympy.FiniteSet``) of symbols equal to
   the free symbols of the previous right-hand side that are among ``among=`` (names or
   symbols), e.g. the signals a control law reads;
+- ``"coefficients"``: its equations ``c_j = d_j`` (j = 0 … n−1) are the coefficients of
+  s^(n−1−j) of two monic polynomials in the variable ``among=(s,)``: the right-hand side of
+  ``ref`` (c) and of the step just before (d), i.e. c(s) − d(s) ≡ Σ_j (c_j − d_j) s^(n−1−j)
+  (coefficient matching);
 - ``None``: a definition (nothing to check against the step before; a numeric value given beside
   a symbolic right-hand side is still checked).
 
@@ -65,7 +69,7 @@ __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
-           "derivative", "model", "free_symbols")
+           "derivative", "model", "free_symbols", "coefficients")
 
 
 class DerivationError(GncError):
@@ -546,6 +550,21 @@ class Derivation:
                 if got != want:
                     self._fail(i, f"{sorted(got or [])} are not the free symbols "
                                f"{sorted(want)} of the previous step")
+                checks += 1
+            elif how == "coefficients":
+                last_st = self.steps[i - 1] if i > 0 else None
+                if prev is None or last_st is None or prev.equation is None \
+                        or last_st.equation is None or len(st.among) != 1:
+                    self._fail(i, "coefficient matching needs ref=, the step before and among=(s,)")
+                c_poly, d_poly = rhs(prev.equation), rhs(last_st.equation)
+                var = list(_resolve_subs({st.among[0]: 0}, [c_poly, d_poly]))[0]
+                sides = _sides(e)
+                n = len(sides)
+                total = sum(((sp.sympify(l_) - sp.sympify(r_)) * var ** (n - 1 - j)
+                             for j, (l_, r_) in enumerate(sides)), sp.S.Zero)
+                if not _same(sp.expand(c_poly - d_poly), total, "simplify", n_points, tol, seed):
+                    self._fail(i, "its equations are not the coefficients of equal powers of "
+                               f"{var} of {sp.sstr(c_poly)} and {sp.sstr(d_poly)}")
                 checks += 1
             elif how == "model":
                 if not _same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,

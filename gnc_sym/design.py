@@ -474,12 +474,15 @@ def match_coefficients(char_poly, target, unknowns, s, record=None):
     sol = {k: sp.simplify(v) for k, v in sol[0].items()}
     if record is not None:
         p = sp.Function("p")(s)
-        record.add("The closed-loop characteristic polynomial (monic)", sp.Eq(p, a.as_expr()),
-                   "det(sI - A_cl) of the closed loop")
+        lc = sp.Poly(sp.expand(char_poly), s).LC()
+        closed = record.add("The closed-loop characteristic polynomial divided by its leading "
+                            "coefficient (monic)", sp.Eq(sp.expand(char_poly) / lc, a.as_expr()),
+                            "det(sI - A_cl) of the closed loop", follows="identity")
         record.add("The desired characteristic polynomial", sp.Eq(p, b.as_expr()),
-                   "design specification")
+                   "design specification", prose=True)
         record.add("Equate the coefficients of equal powers of s", tuple(eqs),
-                   "two polynomials are equal iff their coefficients are")
+                   "two polynomials are equal iff their coefficients are",
+                   follows="coefficients", ref=closed, among=(s,))
         record.add(f"Solve the coefficient equations for {', '.join(map(str, unknowns))}",
                    tuple(sp.Eq(k, sol[k]) for k in unknowns), "linear in the gains",
                    follows="solve")

@@ -298,3 +298,19 @@ def test_free_symbols_step_and_the_unchecked_and_prose_lists():
     d.steps[1].equation = sp.Eq(sp.Symbol("s"), sp.FiniteSet(a), evaluate=False)  # h forgotten
     with pytest.raises(DerivationError, match="step 2"):
         d.verify()
+
+
+def test_coefficient_matching_check():
+    """follows="coefficients": the equations must be the coefficients of equal powers of s of the
+    referenced polynomial and the one just before; a wrong coefficient is refused."""
+    s, a1, a0, w = sp.symbols("s a1 a0 w")
+    d = Derivation("coef")
+    p = sp.Function("p")(s)
+    cl = d.add("closed", sp.Eq(p, s ** 2 + a1 * s + a0))
+    d.add("desired", sp.Eq(p, s ** 2 + 2 * w * s + w ** 2))
+    d.add("equate", (sp.Eq(a1, 2 * w), sp.Eq(a0, w ** 2)), follows="coefficients", ref=cl,
+          among=(s,))
+    assert d.verify() == 1
+    d.steps[-1].equation = (sp.Eq(a1, w ** 2), sp.Eq(a0, 2 * w))   # powers swapped
+    with pytest.raises(DerivationError, match="step 3"):
+        d.verify()
