@@ -378,28 +378,36 @@ def _record_los(record, m, raw, f, y0, a, V_dot, psi_d, values=None):
     if values:
         record.set_values(values)
     yd, psd = sp.Symbol("y_e_dot"), sp.Symbol("psi_d")
-    record.add("The cross-track kinematics", sp.Eq(yd, to_sympy(m.dot("y_e"))),
-               "SymPy view of the CasADi model (eq. 6 with chi_p = 0)")
-    record.add("The LOS guidance law", sp.Eq(psd, to_sympy(psi_d)), "eq. (7), K_p > 0 "
-               "(gnc_sym.guidance.los_proportional)")
+    kin = record.add("The cross-track kinematics", sp.Eq(yd, to_sympy(m.dot("y_e"))),
+                     "SymPy view of the CasADi model (eq. 6 with chi_p = 0)", follows="model",
+                     model=m.dot("y_e"))
+    law = record.add("The LOS guidance law", sp.Eq(psd, to_sympy(psi_d)), "eq. (7), K_p > 0 "
+                     "(gnc_sym.guidance.los_proportional)", follows="model", model=psi_d)
     first = record.add("Set psi = psi_d (and chi_p = 0)", sp.Eq(yd, raw), "perfect heading control",
-                       )
+                       follows="substitution", subs={"psi": law.equation.rhs, "chi_p": 0},
+                       ref=kin)
     record.add("Use sin(atan x) = x / sqrt(1 + x^2)", sp.Eq(yd, f), "trigonometric identity "
                "(the exam's hint)", follows="simplify", ref=first)
-    record.add("An equilibrium has y_e_dot = f(y_e, U) = 0", sp.Eq(0, f), "definition")
+    record.add("An equilibrium has y_e_dot = f(y_e, U) = 0", sp.Eq(0, f), "definition",
+               follows="simplify")
     record.add("Solve f = 0: the equilibrium", sp.Eq(y, y0), "the numerator U K_p y_e vanishes "
                "only at y_e = 0", follows="solve", value=float(y0))
+    fp = record.add("The slope of f", sp.Eq(sp.Symbol("a"), sp.diff(f, y)), "a = df/dy_e",
+                    follows="derivative", subs={y: 1}, ref=first)
     lin = record.add("Linearise about y_e = 0: the slope of f there", sp.Eq(sp.Symbol("a"), a),
-                     "a = df/dy_e at y_e = 0")
+                     "a = df/dy_e at y_e = 0", follows="substitution", subs={y: y0}, ref=fp)
     record.add("The linearised cross-track dynamics", sp.Eq(yd, a * y),
-               "first-order Taylor expansion about the equilibrium")
+               "first-order Taylor expansion about the equilibrium", follows="series",
+               small=(y,), order=1, ref=first)
     rate = float(a.subs(values)) if values else None
     record.add("Exponentially stable iff the slope is negative", sp.Eq(sp.Symbol("a"), -U * Kp),
                "linear theory: y_e(t) = exp(a t) y_e(0); so U K_p > 0, i.e. U > 0 and K_p > 0",
                follows="simplify", ref=lin, value=rate)
+    record.add("The Lyapunov function V = y_e^2/2", sp.Eq(sp.Symbol("V"), y ** 2 / 2),
+               "the candidate", prose=True)
     record.add("Lyapunov: V = y_e^2/2 has V_dot = y_e f < 0 for y_e != 0",
                sp.Eq(sp.Symbol("V_dot"), V_dot), "Khalil Thm. 4.2: GAS; not GES since |f| < U "
-               "(ERRATA 6)")
+               "(ERRATA 6); V_dot = dV/dy_e f", follows="derivative", subs={y: f})
 
 
 # --------------------------------------------------------------------------------------------------
