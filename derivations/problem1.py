@@ -297,13 +297,25 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max, record=None):
     R = w[2, 2]
     Q = np.diag([w[0, 0], w[1, 1], 0.0, 0.0])
     if record is not None:
-        record.add("Integral action: the state z with z_dot = y_e is added in front",
-                   (matrix_eq("A_a", aug.A), matrix_eq("b_a", aug.B), matrix_eq("c_a", ca_[:, None])),
-                   "A_a = [[0, c^T], [0, A]], b_a = [0; b] (gnc_sym.linear.augment_integral; "
-                   "ERRATA 4)", value={"A_a": aug.A, "b_a": aug.B[:, 0], "c_a": ca_})
+        n_x = sys.A.shape[0]
+        As_, bs_, cs_ = (sp.MatrixSymbol(k, *sh) for k, sh in
+                         (("A", (n_x, n_x)), ("b", (n_x, 1)), ("c", (1, n_x))))
+        record.set_values({As_: sp.Matrix(sys.A), bs_: sp.Matrix(sys.B),
+                           cs_: sp.Matrix(np.atleast_2d(sys.C[sys.output_names.index("y_e")]))})
+        just = ("A_a = [[0, c^T], [0, A]], b_a = [0; b] (gnc_sym.linear.augment_integral; "
+                "ERRATA 4), c the y_e row of C")
+        record.add("Integral action: the state z with z_dot = y_e is added in front: A_a",
+                   sp.Eq(sp.MatrixSymbol("A_a", n_x + 1, n_x + 1), sp.BlockMatrix(
+                       [[sp.ZeroMatrix(1, 1), cs_], [sp.ZeroMatrix(n_x, 1), As_]]),
+                       evaluate=False), just, value=aug.A)
+        record.add("and b_a", sp.Eq(sp.MatrixSymbol("b_a", n_x + 1, 1), sp.BlockMatrix(
+                       [[sp.ZeroMatrix(1, 1)], [bs_]]), evaluate=False), just, value=aug.B)
+        zm, ym = sp.Symbol("z_max", positive=True), sp.Symbol("y_e_max", positive=True)
         record.add("The state weight weights z and y_e (weighting c_a alone is not detectable)",
-                   matrix_eq("Q_a", Q), "ERRATA 5: PBH rank 3 < 4 at s = 0 with Q_a = c_a q c_a^T",
-                   value=Q)
+                   sp.Eq(sp.MatrixSymbol("Q_a", 4, 4), sp.diag(1 / zm ** 2, 1 / ym ** 2, 0, 0),
+                         evaluate=False),
+                   "Bryson's weights on z and y_e; ERRATA 5: PBH rank 3 < 4 at s = 0 with "
+                   "Q_a = c_a q c_a^T", value=Q)
     Kg, P, E = lqr(aug.A, aug.B, Q, [[R]], record=record)
     q = 1.0 / y_e_max**2
     Qbad = q * np.outer(ca_, ca_)

@@ -836,7 +836,8 @@ def record_lqr(record, A, B, Q, R, S, K, E):
     L = sp.Symbol("L")
     record.add("The cost to minimise along x_dot = A x + B u",
                sp.Eq(J, sp.Integral(L, (sp.Symbol("t"), 0, sp.oo)), evaluate=False),
-               "linear quadratic regulator, [F21] §16.1", value={"Q": Q, "R": R},
+               "linear quadratic regulator, [F21] §16.1 (the problem posed)", prose=True,
+               value={"Q": Q, "R": R},
                symbol_names={L: r"\left(x^{\top} Q x + u^{\top} R u\right)"})
     res = As.T * Ss + Ss * As - Ss * Bs * Rs.I * Bs.T * Ss + Qs
     record.add("S solves the algebraic Riccati equation (its residual at the solution is zero)",
@@ -844,16 +845,35 @@ def record_lqr(record, A, B, Q, R, S, K, E):
                "stabilising solution (scipy solve_continuous_are); Anderson & Moore (1990)",
                value=np.zeros((n, n)))
     record.add("The Riccati solution", sp.Eq(Ss, sp.Matrix(S), evaluate=False),
-               "symmetric positive definite", value=S)
+               "symmetric positive definite (the numbers scipy returns; the residual above "
+               "checks them)", value=S, prose=True)
     record.add("The optimal gain, u = -K x", sp.Eq(Ks, Rs.I * Bs.T * Ss, evaluate=False),
                "K = R^-1 B^T S", value=K)
     Acl = sp.MatrixSymbol("A_cl", n, n)
     record.add("The closed-loop matrix", sp.Eq(Acl, As - Bs * Ks, evaluate=False), "u = -K x",
                value=np.asarray(A) - np.asarray(B) @ np.asarray(K))
+    E = np.asarray(E)
     lam = sp.Symbol("lambda")
-    record.add("The closed-loop poles: the eigenvalues of A_cl (all with negative real part)",
-               sp.Eq(sp.Determinant(lam * sp.Identity(n) - Acl), 0, evaluate=False),
-               "eigenvalues of A - B K (numpy)", value=np.asarray(E))
+    Acl_n = sp.Matrix(np.asarray(A) - np.asarray(B) @ np.asarray(K))
+    chi = Acl_n.charpoly(lam).as_expr()   # det(lambda I - A_cl), SymPy's Berkowitz algorithm
+    lams = sp.symbols(f"lambda_1:{len(E) + 1}")
+    record.set_values({lm: complex(e) for lm, e in zip(lams, E)})
+    record.add("The closed-loop characteristic polynomial det(lambda I - A_cl)",
+               sp.Eq(sp.Function("p")(lam), chi), "SymPy's charpoly of A - B K at the numbers",
+               follows="model", model=_charpoly_casadi(np.asarray(Acl_n, dtype=float), "lambda"))
+    record.add("The closed-loop poles: the eigenvalues of A_cl (all with negative real part) "
+               f"{', '.join(f'{complex(e):.4g}' for e in E)}: each a root of p",
+               sp.Eq(sp.Symbol("p(lambda_i)"), sp.Matrix([chi.subs(lam, lm) for lm in lams]),
+                     evaluate=False),
+               "eigenvalues of A - B K (numpy)", value=np.zeros(len(E)))
+
+
+def _charpoly_casadi(M, name):
+    """det(λI − M) as a CasADi expression in the SX symbol ``name`` (an independent check)."""
+    import casadi as ca
+
+    lam = ca.SX.sym(name)
+    return ca.det(lam * ca.SX.eye(M.shape[0]) - ca.DM(M))
 
 
 def record_certificate(record, As, P, rate):
