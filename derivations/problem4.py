@@ -420,18 +420,24 @@ def _answer_4c(p, record=None):
         wrap = {fl: 0 for fl in rd.atoms(sp.floor)}
         record.add("The Nomoto ship with the disturbance d at the rudder, PID law",
                    sp.Eq(sp.Symbol("r_dot"), rd),
-                   "SymPy view of the composed loop; eq. (47) read as an input disturbance (ERRATA 23)")
+                   "SymPy view of the composed loop; eq. (47) read as an input disturbance "
+                   "(ERRATA 23)", follows="model", model=m.dot("r"))
         pd = record.add("PD: K_i = 0, and |psi - psi_d| < pi", sp.Eq(sp.Symbol("r_dot"),
                         rd.subs(wrap).subs(Ki, 0)), "ssa is the identity there",
                         follows="substitution", subs={**wrap, Ki: 0})
+        record.set_values({"d": c["d"], Kp: c["Kp"]})
         eq0 = sp.Eq(0, rd.subs(wrap).subs({Ki: 0, r: 0, sp.Symbol("psi_d"): 0, sp.Symbol("d_out"): 0}))
-        record.add("At rest (r = 0, psi_d = 0, no output step d_out) r_dot = 0", eq0, "equilibrium")
+        record.add("At rest (r = 0, psi_d = 0, no output step d_out) r_dot = 0", eq0, "equilibrium",
+                   follows="substitution", subs={r: 0, "psi_d": 0, "d_out": 0}, ref=pd)
         record.add("Solve for the heading: a steady error remains", sp.Eq(psi, sp.Symbol("d") / Kp),
                    "e_ss = d / K_p", follows="solve", value=c["e_ss_closed_form"])
-        record.add("Simulated (RK4, generated C): the PD error does not vanish; PID removes it",
-                   None, "the open-loop integrator is before the disturbance",
-                   value={"e_final_PD": c["e_final_PD"], "e_final_PID": c["e_final_PID"]})
-        record.add(f"Answer: {ans}", None, "integral action is needed", value=ans)
+        d_ = sp.Symbol("d")
+        record.add("Simulated (RK4, generated C): the final PD error is d/K_p, the PID error 0",
+                   sp.Eq(sp.Symbol("e_final"), sp.Matrix([d_ / Kp, 0 * d_]), evaluate=False),
+                   "the open-loop integrator is before the disturbance; the simulation "
+                   f"(e_final_PD, e_final_PID at t = {c['t_end']:g} s) against the closed form",
+                   value=[c["e_final_PD"], c["e_final_PID"]])
+        record.add(f"Answer: {ans}", None, "integral action is needed", value=ans, prose=True)
     return {"answer": ans, "evidence": c}
 
 
