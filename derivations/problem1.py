@@ -176,12 +176,14 @@ def _record_turning(record, rhs, r, r_formula, values, r_ss, R):
     Rs, Us, r_dot = sp.Symbol("R"), sp.Symbol("U"), sp.Symbol("r_dot")
     record.set_values(values)
     record.add("The Nomoto model of the ship's yaw rate", sp.Eq(r_dot, rhs),
-               "SymPy view of the CasADi model, T r_dot + r = K delta ([F21] §7.2)")
-    record.add("In a steady turn the yaw rate is constant", sp.Eq(0, rhs), "steady state: r_dot = 0")
+               "SymPy view of the CasADi model, T r_dot + r = K delta ([F21] §7.2)",
+               follows="model", model=ship.nomoto().dot("r"))
+    record.add("In a steady turn the yaw rate is constant", sp.Eq(0, rhs), "steady state: r_dot = 0",
+               follows="simplify")
     record.add("Solve for the steady yaw rate", sp.Eq(r, r_formula), "linear in r",
                follows="solve", value=r_ss)
     record.add("A circle flown at speed U with yaw rate r has the radius", sp.Eq(Rs, Us / sp.Abs(r)),
-               "kinematics of a circle: U = R |r|")
+               "kinematics of a circle: U = R |r| (a premise)", prose=True)
     record.add("Substitute the steady yaw rate", sp.Eq(Rs, Us / sp.Abs(r_formula)),
                "substitution", follows="substitution", subs={r: r_formula}, value=R)
 
@@ -209,7 +211,8 @@ def reduced_equations(record=None):
     if record is not None:
         record.add("The path is the North axis (chi_p = 0): the cross-track error is the East "
                    "position", sp.Eq(sp.Symbol("y_e_dot"), sp.Symbol("E_dot")),
-                   "2-D frame with x North, y East; a straight line along x")
+                   "2-D frame with x North, y East; a straight line along x (a premise)",
+                   prose=True)
     y_dot, a1 = small_angle(E_dot, ["phi", "theta", "psi"], zero=["v", "w"], subs={"u": U},
                             record=record, name="E_dot")
     p_dot, a2 = small_angle(psi_dot, ["phi", "theta"], zero=["q"], record=record,

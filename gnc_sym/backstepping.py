@@ -108,12 +108,15 @@ def time_derivative(alpha, x, f, symbols=None, *, rational=False, record=None, n
         xs = [to_sympy(x[i], symbols) for i in range(x.shape[0])]
         fs = [to_sympy(f[i], symbols, rational=rational) for i in range(x.shape[0])]
         nm = name or "alpha"
+        chk = {"follows": "model"} if symbols is None and not rational else {}
         a_step = record.add(f"The function {nm} of the states", sympy.Eq(sympy.Symbol(nm), a_sp),
-                            "definition")
+                            "definition (its CasADi expression)",
+                            **({**chk, "model": ca.SX(alpha)} if chk else {}))
         record.add("The states move along x_dot = f(x)",
-                   tuple(sympy.Eq(sympy.Symbol(f"{xi}_dot"), fi, evaluate=False)
-                         for xi, fi in zip(xs, fs)),
-                   "the (reduced) model")
+                   sympy.Eq(sympy.Matrix([sympy.Symbol(f"{xi}_dot") for xi in xs]),
+                            sympy.Matrix(fs), evaluate=False),
+                   "the (reduced) model (its CasADi expression)",
+                   **({**chk, "model": ca.SX(f)} if chk else {}))
         record.add(f"{nm}_dot = (d{nm}/dx) f(x), one forward-mode sweep (CasADi jtimes)",
                    sympy.Eq(sympy.Symbol(f"{nm}_dot"), d_sp),
                    "Lie derivative along the dynamics, [F21] Ch. 16", follows="derivative",

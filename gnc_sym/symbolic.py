@@ -585,6 +585,7 @@ def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), sym
     name : str, optional
         Left-hand side of the recorded equations (e.g. ``"E_dot"``).
     """
+    source = expr if isinstance(expr, ca.SX) and symbols is None else None
     if isinstance(expr, (ca.SX, ca.MX)):
         expr = to_sympy(expr, symbols)
     expr = sympy.sympify(expr)
@@ -649,7 +650,7 @@ def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), sym
 
     if record is not None:
         _record_small_angle(record, name, expr, zs, sub, angs, order, first, high, dropped,
-                            reduced)
+                            reduced, source)
     if return_info:
         info = {"zero": zs, "subs": sub, "angles": angs, "higher_order": high,
                 "negligible_dropped": dropped, "first_order": first}
@@ -657,13 +658,19 @@ def small_angle(expr, angles, zero=(), order=1, *, subs=None, negligible=(), sym
     return reduced, text
 
 
-def _record_small_angle(record, name, expr, zs, sub, angs, order, first, high, dropped, reduced):
-    """The steps of :func:`small_angle` (see its ``record`` argument)."""
+def _record_small_angle(record, name, expr, zs, sub, angs, order, first, high, dropped, reduced,
+                        source=None):
+    """The steps of :func:`small_angle` (see its ``record`` argument); ``source`` the CasADi
+    expression ``expr`` was read from (the first step is checked against it)."""
     from .derivation import eq
 
     lhs = name or "f"
     cur = expr
-    record.add(f"Start from the model's {lhs}", eq(lhs, cur), "SymPy view of the CasADi model")
+    if source is not None:
+        record.add(f"Start from the model's {lhs}", eq(lhs, cur), "SymPy view of the CasADi model",
+                   follows="model", model=source)
+    else:
+        record.add(f"Start from the model's {lhs}", eq(lhs, cur), "SymPy view of the CasADi model")
     for z in zs:
         cur = cur.subs(z, 0)
         record.add(f"Assume {z} = 0", eq(lhs, cur), f"assumption: {z} = 0", follows="substitution",

@@ -159,7 +159,7 @@ def test_time_derivative_record_checks_jtimes():
     _, ds = time_derivative(-k1 * (h - hd) - uu * th, X, f, record=d, name="alpha1")
     S = {n: sp.Symbol(n) for n in ("k1", "u", "theta", "w", "q")}
     assert sp.expand(ds - (-S["k1"] * (S["u"] * S["theta"] - S["w"]) - S["u"] * S["q"])) == 0
-    assert d.verify() == 1
+    assert d.verify() == 3 and d.unchecked() == []   # alpha, f against CasADi; the derivative
 
 
 def test_c2d_record_first_order():
