@@ -267,8 +267,12 @@ def lqr_design(T, K, U, y_e_max, delta_max, record=None):
     q, R = w[0, 0], w[1, 1]
     Q = q * np.outer(c, c)
     if record is not None:
-        record.add("The state weight weights the output y_e = c^T x only", matrix_eq("Q", Q),
-                   "Q = c q c^T (PSD; (A, c^T) is observable, ERRATA 3)", value=Q)
+        cm, qs = sp.MatrixSymbol("c", len(c), 1), sp.Symbol("q")
+        record.set_values({cm: sp.Matrix(c), qs: q})
+        record.add("The state weight weights the output y_e = c^T x only",
+                   sp.Eq(sp.MatrixSymbol("Q", len(c), len(c)), qs * cm * cm.T, evaluate=False),
+                   "Q = c q c^T with q Bryson's weight on y_e (PSD; (A, c^T) is observable, "
+                   "ERRATA 3)", value=Q)
     Kg, P, E = lqr(sys.A, sys.B, Q, [[R]], record=record)
     b = sys.B[:, 0]
     res = P @ sys.A + sys.A.T @ P - np.outer(P @ b, b @ P) / R + Q
@@ -616,14 +620,15 @@ def _record_blocks(record, lb):
         record_model(record, m, f"Block {bl['name']}",
                      f"inputs {', '.join(bl['inputs']) or '-'}; SymPy view of the block's Model")
     record.add("The signals, connected by name (from block, to block, signal)", None,
-               "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]])
+               "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]], prose=True)
     # the composed loop is the blocks substituted into one another along those signals
     rows = {n: e for bl in lb["blocks"] for n, e in bl["model"].to_sympy().items()}
     loop = lb["loop"].to_sympy()
     dl, pd_ = sp.Symbol("delta"), sp.Symbol("psi_d")
     rd = sp.Symbol("r_dot")
+    ship_m = next(bl["model"] for bl in lb["blocks"] if "r" in bl["model"].state_names)
     ship_r = record.add("The ship's yaw rate, with the rudder angle as input", sp.Eq(rd, rows["r"]),
-                        "Nomoto block")
+                        "Nomoto block", follows="model", model=ship_m.dot("r"))
     law = rows["delta"].subs(pd_, rows["psi_d"])
     record.add("The autopilot's delta with the guidance's psi_d fed in", sp.Eq(dl, law),
                "substitution along psi_d", follows="substitution", subs={pd_: rows["psi_d"]},
