@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 
+import casadi as ca
 import numpy as np
 import sympy as sp
 
@@ -449,7 +450,8 @@ def _answer_4d(p, record=None):
         record.set_values({Hs: sp.Matrix(hydro.Hmtrx(d["r"])), Ms: sp.Matrix(d["M_A"])})
         record.add("The spheroid's added mass at its centre", sp.Eq(Ms, sp.Matrix(d["M_A"]),
                                                                     evaluate=False),
-                   "gnc_sym.models.ship_hydro.spheroid_added_mass", value=d["M_A"])
+                   "gnc_sym.models.ship_hydro.spheroid_added_mass (the model's data, Lamb's "
+                   "k-factors)", value=d["M_A"], prose=True)
         record.add("Moved to the nose: M_A' = H^T(r) M_A H(r)", sp.Eq(sp.MatrixSymbol("M_A'", 6, 6),
                    Hs.T * Ms * Hs, evaluate=False),
                    "[F21] Ch. 3 system transformation, r = r_OP", value=d["M_A_moved"])
@@ -466,11 +468,24 @@ def _answer_4e(p, record=None):
     e = munk_4e(p["U_4e"], record=record)
     ans = "YES" if e["max_real_part"] > 0 else "NO"
     if record is not None:
-        record.add("The eigenvalues of A: one is real and positive", None,
-                   "the Munk moment makes det of the sway-yaw block negative ([F21] Ch. 6)",
-                   value=e["eigenvalues"])
+        lam = sp.Symbol("lambda")
+        A_n = sp.Matrix(np.asarray(e["A"], dtype=float))
+        chi = A_n.charpoly(lam).as_expr()   # det(lambda I - A), SymPy's Berkowitz algorithm
+        record.add("The characteristic polynomial of A", sp.Eq(sp.Function("p")(lam), chi),
+                   "SymPy's charpoly at the numbers, checked against CasADi's det",
+                   follows="model", model=ca.det(ca.SX.sym("lambda") * ca.SX.eye(A_n.shape[0])
+                                                 - ca.DM(np.asarray(e["A"], dtype=float))))
+        ev = np.asarray(e["eigenvalues"])
+        lams = sp.symbols(f"lambda_1:{len(ev) + 1}")
+        record.set_values({lm: complex(v) for lm, v in zip(lams, ev)})
+        record.add("The eigenvalues of A (" + ", ".join(f"{complex(v):.4g}" for v in ev)
+                   + "): one is real and positive; each a root of p",
+                   sp.Eq(sp.Symbol("p(lambda_i)"), sp.Matrix([chi.subs(lam, lm) for lm in lams]),
+                         evaluate=False),
+                   "the Munk moment makes det of the sway-yaw block negative ([F21] Ch. 6); "
+                   "eigenvalues by numpy", value=np.zeros(len(ev)))
         record.add(f"Answer: {ans}", None, "without the Munk term all eigenvalues are stable",
-                   value=e["max_real_part_no_munk"])
+                   value=e["max_real_part_no_munk"], prose=True)
     return {"answer": ans, "evidence": e}
 
 
