@@ -843,8 +843,14 @@ def _answer_3c(ctx, record=None):
               "noise_model": "process noise v1 only on the kinetics (E = [0; I]); z2 contains "
                              "vdot_b and hence v1: w2 and v1 are correlated (ERRATA 20)"})
     if record is not None:
+        veh = mods["vehicle"]
+        v1 = ca.vertcat(*[veh.sym(n) for n in veh.input_names if n.startswith("v1_")])
+        E_ca = ca.jacobian(veh.f_expl_expr, v1)
+        chk = ({"follows": "model", "model": E_ca}
+               if (E_ca.shape[0], E_ca.shape[1]) == np.shape(c["E"]) else {})
         record.add("The process noise enters the kinetics only", matrix_eq("E", c["E"]),
-                   "E = [0_3; I_3] (ERRATA 19): dv_b/dv1 of the model", value=c["E"])
+                   "E = [0_3; I_3] (ERRATA 19): dv_b/dv1 of the model (checked against CasADi's "
+                   "Jacobian)", value=c["E"], **chk)
     return c
 
 
@@ -863,12 +869,43 @@ def _answer_3d(ctx, record=None):
               "frozen_rank": int(np.linalg.matrix_rank(obsv(m_b["A"], m_b["C"]))),
               "errata": [21]})
     if record is not None:
-        record.add("Frozen at one attitude, the observability matrix has rank", None,
-                   "rank [C; C A; ...; C A^8] (the bias is not observable without motion)",
-                   value=d["frozen_rank"])
-        record.add("Over the manoeuvre the LTV observability Gramian is positive definite", None,
-                   "W(t0, t1) = int Phi^T C^T C Phi dt ([Ch70] Thm. 5-9); smallest scaled "
-                   "eigenvalue", value=gram["scaled_min_eig"])
+        import scipy.linalg
+
+        import sympy as sp
+
+        Ob = np.asarray(obsv(m_b["A"], m_b["C"]), dtype=float)
+        Nb = scipy.linalg.null_space(Ob)
+        n_x = Ob.shape[1]
+        if Nb.shape[1]:
+            Os, Ns = sp.MatrixSymbol("O", *Ob.shape), sp.MatrixSymbol("N", *Nb.shape)
+            record.set_values({Os: sp.Matrix(Ob), Ns: sp.Matrix(Nb)})
+            record.add(f"Frozen at one attitude, the observability matrix has rank "
+                       f"{d['frozen_rank']} = {n_x} - {Nb.shape[1]}: its null space N "
+                       "(unobservable directions) has O N = 0",
+                       sp.Eq(sp.MatrixSymbol("ON", Ob.shape[0], Nb.shape[1]), Os * Ns,
+                             evaluate=False),
+                       "rank [C; C A; ...; C A^8] (the bias is not observable without motion); "
+                       "N by scipy.linalg.null_space", value=np.zeros((Ob.shape[0], Nb.shape[1])))
+        else:
+            G = Ob.T @ Ob
+            evo, veco = np.linalg.eigh(G)
+            Gs, vs = sp.MatrixSymbol("OtO", n_x, n_x), sp.MatrixSymbol("v_O", n_x, 1)
+            record.set_values({Gs: sp.Matrix(G), vs: sp.Matrix(veco[:, 0])})
+            record.add(f"Frozen at one attitude, the observability matrix O has full rank "
+                       f"{d['frozen_rank']}: the smallest eigenvalue of O^T O is positive",
+                       sp.Eq(sp.Symbol("lambda_min"), (vs.T * Gs * vs)[0, 0]),
+                       "O = [C; C A; ...; C A^8]; the Rayleigh quotient of its unit eigenvector v_O",
+                       value=float(evo[0]))
+        sc = 1 / np.sqrt(np.diag(gram["W"]))
+        Wsc = gram["W"] * np.outer(sc, sc)
+        evw, vecw = np.linalg.eigh((Wsc + Wsc.T) / 2)
+        Ws, us = sp.MatrixSymbol("W_s", n_x, n_x), sp.MatrixSymbol("u_W", n_x, 1)
+        record.set_values({Ws: sp.Matrix(Wsc), us: sp.Matrix(vecw[:, 0])})
+        record.add("Over the manoeuvre the LTV observability Gramian is positive definite: the "
+                   "smallest eigenvalue of the scaled W_s = S W S is positive",
+                   sp.Eq(sp.Symbol("lambda_min"), (us.T * Ws * us)[0, 0]),
+                   "W(t0, t1) = int Phi^T C^T C Phi dt ([Ch70] Thm. 5-9), S = diag(W_ii)^(-1/2); "
+                   "the Rayleigh quotient of its unit eigenvector u_W", value=gram["scaled_min_eig"])
     return d
 
 

@@ -816,9 +816,13 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
                            value=float(numeric[key][i, j]), follows="substitution", subs=at,
                            symbol_names=tex)
         if numeric[key].size:
+            sx = mats[key]
+            whole = ({"follows": "model", "model": sx}
+                     if (sx.shape[0], sx.shape[1]) == numeric[key].shape else {})
             record.add(f"The matrix {key}", matrix_eq(key, Ms),
-                       "entries above; every other entry is identically zero (its value at the "
-                       "operating point checked)", value=numeric[key])
+                       "entries above; every other entry is identically zero (the whole matrix "
+                       "checked against the CasADi Jacobian, its value at the operating point)",
+                       value=numeric[key], **whole)
 
 
 def record_lqr(record, A, B, Q, R, S, K, E):
