@@ -987,10 +987,15 @@ def _record_3f(record, ctx, out):
     m = mods["ltv_bias"].at(_attitude(P))
     Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
     dsys, Qd = c2d(StateSpace(m["A"], m["B"]), H_IMU, Qc=Qc, G=m["E"], record=record)
+    import sympy as sp
+
+    vg, va = sp.symbols("var_gnss var_acc")
+    record.set_values({vg: P["var_gnss"], va: P["var_acc"]})
     record.add("Frozen at this attitude, with both measurements at every IMU step (an "
-               "illustration of the LTV filter's error dynamics)", None,
-               "R = diag(var_gnss I_3, var_acc I_3)",
-               value={"var_gnss": P["var_gnss"], "var_acc": P["var_acc"]})
+               "illustration of the LTV filter's error dynamics): the measurement covariance",
+               sp.Eq(sp.MatrixSymbol("R", 6, 6), sp.diag(*([vg] * 3 + [va] * 3)), evaluate=False),
+               "R = diag(var_gnss I_3, var_acc I_3) at the parameters",
+               value=np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
     record_kalman_error(record, dsys.A, m["C"], Qd,
                         np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
     record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,

@@ -1073,12 +1073,25 @@ def record_kalman_error(record, Phi, H, Qd, Rd):
                "e_{k+1} = (I - K H) Phi e_k + (I - K H) w_k - K v_k")
     record.add("The error transition matrix", sp.Eq(A, (sp.Identity(n) - Ks * Hs) * Ph, evaluate=False),
                "A_e = (I - K H) Phi", value=Ae)
-    record.add(f"Its spectral radius is {rho:.6g} < 1: the error decays", None,
-               "eigenvalues of A_e (numpy)", value=rho)
+    ev = np.linalg.eigvals(Ae)
+    top = complex(ev[int(np.argmax(np.abs(ev)))])
+    lam, lt = sp.Symbol("lambda"), sp.Symbol("lambda_max")
+    chi = sp.Matrix(Ae).charpoly(lam).as_expr()   # det(lambda I - A_e), SymPy's Berkowitz
+    record.set_values({lt: top})
+    record.add(f"Its spectral radius is {rho:.6g} < 1: the error decays",
+               sp.Eq(sp.Symbol("(p(lambda_max), |lambda_max|)"),
+                     sp.Matrix([chi.subs(lam, lt), sp.Abs(lt)]), evaluate=False),
+               "eigenvalues of A_e (numpy); the largest, lambda_max, is a root of "
+               "p = det(lambda I - A_e) (SymPy's charpoly) of modulus rho", value=[0.0, rho])
     record.add("Lyapunov certificate: X > 0 with A_e^T X A_e - X = -I",
                sp.Eq(sp.ZeroMatrix(n, n), A.T * Xs * A - Xs + sp.Identity(n), evaluate=False),
                "V = e^T X e decreases by e^T e per step (scipy solve_discrete_lyapunov)",
                value=np.zeros((n, n)))
-    record.add("The smallest eigenvalue of X is positive", None, "X = X^T > 0",
-               value=float(np.linalg.eigvalsh(0.5 * (X + X.T)).min()))
+    evx, vecx = np.linalg.eigh(0.5 * (X + X.T))
+    ux = sp.MatrixSymbol("u_X", n, 1)
+    record.set_values({ux: sp.Matrix(vecx[:, 0])})
+    record.add("The smallest eigenvalue of X is positive", sp.Eq(sp.Symbol("lambda_min"),
+                                                                 (ux.T * Xs * ux)[0, 0]),
+               "X = X^T > 0; the Rayleigh quotient of its unit eigenvector u_X",
+               value=float(evx[0]))
     return {"P": P, "K": K, "A_e": Ae, "spectral_radius": rho, "X": X}

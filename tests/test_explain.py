@@ -159,7 +159,7 @@ DEEPENED = {"1h": 2, "2e": 2, "2f": 3, "3a": 2, "3b": 0, "4a": 3, "4b": 1}
 #: a ratchet: a derivation may lose unchecked steps, never gain them (lower these as it deepens)
 UNCHECKED_AT_MOST = {"1a": 0, "1b": 0, "1c": 0, "1d": 0, "1e": 0, "1f": 0, "1g": 0, "1h": 0,
                      "2a": 0, "2b": 0, "2c": 0, "2d": 0, "2e": 0, "2f": 0,
-                     "3a": 0, "3b": 0, "3c": 0, "3d": 0, "3e": 0, "3f": 4,
+                     "3a": 0, "3b": 0, "3c": 0, "3d": 0, "3e": 0, "3f": 1,
                      "4a": 0, "4b": 0, "4c": 0, "4d": 0, "4e": 0}
 
 
