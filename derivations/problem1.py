@@ -176,12 +176,14 @@ def _record_turning(record, rhs, r, r_formula, values, r_ss, R):
     Rs, Us, r_dot = sp.Symbol("R"), sp.Symbol("U"), sp.Symbol("r_dot")
     record.set_values(values)
     record.add("The Nomoto model of the ship's yaw rate", sp.Eq(r_dot, rhs),
-               "SymPy view of the CasADi model, T r_dot + r = K delta ([F21] §7.2)")
-    record.add("In a steady turn the yaw rate is constant", sp.Eq(0, rhs), "steady state: r_dot = 0")
+               "SymPy view of the CasADi model, T r_dot + r = K delta ([F21] §7.2)",
+               follows="model", model=ship.nomoto().dot("r"))
+    record.add("In a steady turn the yaw rate is constant", sp.Eq(0, rhs), "steady state: r_dot = 0",
+               follows="simplify")
     record.add("Solve for the steady yaw rate", sp.Eq(r, r_formula), "linear in r",
                follows="solve", value=r_ss)
     record.add("A circle flown at speed U with yaw rate r has the radius", sp.Eq(Rs, Us / sp.Abs(r)),
-               "kinematics of a circle: U = R |r|")
+               "kinematics of a circle: U = R |r| (a premise)", prose=True)
     record.add("Substitute the steady yaw rate", sp.Eq(Rs, Us / sp.Abs(r_formula)),
                "substitution", follows="substitution", subs={r: r_formula}, value=R)
 
@@ -209,7 +211,8 @@ def reduced_equations(record=None):
     if record is not None:
         record.add("The path is the North axis (chi_p = 0): the cross-track error is the East "
                    "position", sp.Eq(sp.Symbol("y_e_dot"), sp.Symbol("E_dot")),
-                   "2-D frame with x North, y East; a straight line along x")
+                   "2-D frame with x North, y East; a straight line along x (a premise)",
+                   prose=True)
     y_dot, a1 = small_angle(E_dot, ["phi", "theta", "psi"], zero=["v", "w"], subs={"u": U},
                             record=record, name="E_dot")
     p_dot, a2 = small_angle(psi_dot, ["phi", "theta"], zero=["q"], record=record,
@@ -264,8 +267,12 @@ def lqr_design(T, K, U, y_e_max, delta_max, record=None):
     q, R = w[0, 0], w[1, 1]
     Q = q * np.outer(c, c)
     if record is not None:
-        record.add("The state weight weights the output y_e = c^T x only", matrix_eq("Q", Q),
-                   "Q = c q c^T (PSD; (A, c^T) is observable, ERRATA 3)", value=Q)
+        cm, qs = sp.MatrixSymbol("c", len(c), 1), sp.Symbol("q")
+        record.set_values({cm: sp.Matrix(c), qs: q})
+        record.add("The state weight weights the output y_e = c^T x only",
+                   sp.Eq(sp.MatrixSymbol("Q", len(c), len(c)), qs * cm * cm.T, evaluate=False),
+                   "Q = c q c^T with q Bryson's weight on y_e (PSD; (A, c^T) is observable, "
+                   "ERRATA 3)", value=Q)
     Kg, P, E = lqr(sys.A, sys.B, Q, [[R]], record=record)
     b = sys.B[:, 0]
     res = P @ sys.A + sys.A.T @ P - np.outer(P @ b, b @ P) / R + Q
@@ -297,13 +304,25 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max, record=None):
     R = w[2, 2]
     Q = np.diag([w[0, 0], w[1, 1], 0.0, 0.0])
     if record is not None:
-        record.add("Integral action: the state z with z_dot = y_e is added in front",
-                   (matrix_eq("A_a", aug.A), matrix_eq("b_a", aug.B), matrix_eq("c_a", ca_[:, None])),
-                   "A_a = [[0, c^T], [0, A]], b_a = [0; b] (gnc_sym.linear.augment_integral; "
-                   "ERRATA 4)", value={"A_a": aug.A, "b_a": aug.B[:, 0], "c_a": ca_})
+        n_x = sys.A.shape[0]
+        As_, bs_, cs_ = (sp.MatrixSymbol(k, *sh) for k, sh in
+                         (("A", (n_x, n_x)), ("b", (n_x, 1)), ("c", (1, n_x))))
+        record.set_values({As_: sp.Matrix(sys.A), bs_: sp.Matrix(sys.B),
+                           cs_: sp.Matrix(np.atleast_2d(sys.C[sys.output_names.index("y_e")]))})
+        just = ("A_a = [[0, c^T], [0, A]], b_a = [0; b] (gnc_sym.linear.augment_integral; "
+                "ERRATA 4), c the y_e row of C")
+        record.add("Integral action: the state z with z_dot = y_e is added in front: A_a",
+                   sp.Eq(sp.MatrixSymbol("A_a", n_x + 1, n_x + 1), sp.BlockMatrix(
+                       [[sp.ZeroMatrix(1, 1), cs_], [sp.ZeroMatrix(n_x, 1), As_]]),
+                       evaluate=False), just, value=aug.A)
+        record.add("and b_a", sp.Eq(sp.MatrixSymbol("b_a", n_x + 1, 1), sp.BlockMatrix(
+                       [[sp.ZeroMatrix(1, 1)], [bs_]]), evaluate=False), just, value=aug.B)
+        zm, ym = sp.Symbol("z_max", positive=True), sp.Symbol("y_e_max", positive=True)
         record.add("The state weight weights z and y_e (weighting c_a alone is not detectable)",
-                   matrix_eq("Q_a", Q), "ERRATA 5: PBH rank 3 < 4 at s = 0 with Q_a = c_a q c_a^T",
-                   value=Q)
+                   sp.Eq(sp.MatrixSymbol("Q_a", 4, 4), sp.diag(1 / zm ** 2, 1 / ym ** 2, 0, 0),
+                         evaluate=False),
+                   "Bryson's weights on z and y_e; ERRATA 5: PBH rank 3 < 4 at s = 0 with "
+                   "Q_a = c_a q c_a^T", value=Q)
     Kg, P, E = lqr(aug.A, aug.B, Q, [[R]], record=record)
     q = 1.0 / y_e_max**2
     Qbad = q * np.outer(ca_, ca_)
@@ -378,28 +397,36 @@ def _record_los(record, m, raw, f, y0, a, V_dot, psi_d, values=None):
     if values:
         record.set_values(values)
     yd, psd = sp.Symbol("y_e_dot"), sp.Symbol("psi_d")
-    record.add("The cross-track kinematics", sp.Eq(yd, to_sympy(m.dot("y_e"))),
-               "SymPy view of the CasADi model (eq. 6 with chi_p = 0)")
-    record.add("The LOS guidance law", sp.Eq(psd, to_sympy(psi_d)), "eq. (7), K_p > 0 "
-               "(gnc_sym.guidance.los_proportional)")
+    kin = record.add("The cross-track kinematics", sp.Eq(yd, to_sympy(m.dot("y_e"))),
+                     "SymPy view of the CasADi model (eq. 6 with chi_p = 0)", follows="model",
+                     model=m.dot("y_e"))
+    law = record.add("The LOS guidance law", sp.Eq(psd, to_sympy(psi_d)), "eq. (7), K_p > 0 "
+                     "(gnc_sym.guidance.los_proportional)", follows="model", model=psi_d)
     first = record.add("Set psi = psi_d (and chi_p = 0)", sp.Eq(yd, raw), "perfect heading control",
-                       )
+                       follows="substitution", subs={"psi": law.equation.rhs, "chi_p": 0},
+                       ref=kin)
     record.add("Use sin(atan x) = x / sqrt(1 + x^2)", sp.Eq(yd, f), "trigonometric identity "
                "(the exam's hint)", follows="simplify", ref=first)
-    record.add("An equilibrium has y_e_dot = f(y_e, U) = 0", sp.Eq(0, f), "definition")
+    record.add("An equilibrium has y_e_dot = f(y_e, U) = 0", sp.Eq(0, f), "definition",
+               follows="simplify")
     record.add("Solve f = 0: the equilibrium", sp.Eq(y, y0), "the numerator U K_p y_e vanishes "
                "only at y_e = 0", follows="solve", value=float(y0))
+    fp = record.add("The slope of f", sp.Eq(sp.Symbol("a"), sp.diff(f, y)), "a = df/dy_e",
+                    follows="derivative", subs={y: 1}, ref=first)
     lin = record.add("Linearise about y_e = 0: the slope of f there", sp.Eq(sp.Symbol("a"), a),
-                     "a = df/dy_e at y_e = 0")
+                     "a = df/dy_e at y_e = 0", follows="substitution", subs={y: y0}, ref=fp)
     record.add("The linearised cross-track dynamics", sp.Eq(yd, a * y),
-               "first-order Taylor expansion about the equilibrium")
+               "first-order Taylor expansion about the equilibrium", follows="series",
+               small=(y,), order=1, ref=first)
     rate = float(a.subs(values)) if values else None
     record.add("Exponentially stable iff the slope is negative", sp.Eq(sp.Symbol("a"), -U * Kp),
                "linear theory: y_e(t) = exp(a t) y_e(0); so U K_p > 0, i.e. U > 0 and K_p > 0",
                follows="simplify", ref=lin, value=rate)
+    record.add("The Lyapunov function V = y_e^2/2", sp.Eq(sp.Symbol("V"), y ** 2 / 2),
+               "the candidate", prose=True)
     record.add("Lyapunov: V = y_e^2/2 has V_dot = y_e f < 0 for y_e != 0",
                sp.Eq(sp.Symbol("V_dot"), V_dot), "Khalil Thm. 4.2: GAS; not GES since |f| < U "
-               "(ERRATA 6)")
+               "(ERRATA 6); V_dot = dV/dy_e f", follows="derivative", subs={y: f})
 
 
 # --------------------------------------------------------------------------------------------------
@@ -545,23 +572,29 @@ def _record_pd(record, values, wn_v, Kp_v, Kd_v, bw):
     wrap = {fl: 0 for fl in law.atoms(sp.floor)}
     dl = sp.Symbol("delta")
     record.add("The PD law in the Nomoto model", sp.Eq(dl, law),
-               "delta = -Kp ssa(psi - psi_d) - Kd r, r_d = 0 (set-point control)")
+               "delta = -Kp ssa(psi - psi_d) - Kd r, r_d = 0 (set-point control)",
+               follows="model", model=delta)
     if wrap:
         record.add("Near the set point (|psi - psi_d| < pi) the angle wrapping ssa is the identity",
                    sp.Eq(dl, law.subs(wrap)), "ssa(x) = x for |x| < pi", follows="substitution",
                    subs=wrap)
     names = [str(v) for v in ca.vertsplit(x)]
-    for n, e in zip(names, ca.vertsplit(xdot)):
-        e = to_sympy(e)
+    for n, e_ca in zip(names, ca.vertsplit(xdot)):
+        e = to_sympy(e_ca)
         record.add(f"The closed loop: {n}_dot", sp.Eq(sp.Symbol(f"{n}_dot"), e.subs(
             {fl: 0 for fl in e.atoms(sp.floor)})),
-                   "SymPy view of the composed CasADi loop (ship.heading_loop), |psi - psi_d| < pi")
+                   "SymPy view of the composed CasADi loop (ship.heading_loop), |psi - psi_d| < pi"
+                   " (checked against it where ssa is the identity)", follows="model", model=e_ca)
     A = to_sympy(ca.jacobian(xdot, x))
     B = to_sympy(ca.jacobian(xdot, psi_d))
     M = s * sp.eye(2) - A
     H = sp.simplify((sp.Matrix([[1, 0]]) * M.adjugate() * B)[0, 0] / M.det())
+    s_ca = ca.SX.sym("s")
+    A_ca, B_ca = ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)
+    H_ca = ca.mtimes(ca.DM([[1, 0]]), ca.mtimes(ca.inv(s_ca * ca.SX.eye(2) - A_ca), B_ca))
     record.add("The closed-loop transfer function psi/psi_d", sp.Eq(sp.Symbol("H"), H),
-               "C (sI - A)^-1 B; numerator K Kp / T (ERRATA 7)")
+               "C (sI - A)^-1 B with A, B the Jacobians of the loop; numerator K Kp / T "
+               "(ERRATA 7); checked against CasADi's inverse", follows="model", model=H_ca)
     match_coefficients(sp.expand(M.det()), s ** 2 + 2 * z * wn * s + wn ** 2, [Kps, Kds], s,
                        record=record)
     record.add("omega_n from the bandwidth: |H(j omega_b)| = 1/sqrt(2)",
@@ -572,8 +605,12 @@ def _record_pd(record, values, wn_v, Kp_v, Kd_v, bw):
                "the solution above with omega_n", value=Kp_v)
     record.add("The derivative gain at the parameters", sp.Eq(Kds, (2 * Ts * wn * z - 1) / Ks),
                "K_d > 0 needs 2 zeta omega_n T > 1 (ERRATA 8)", value=Kd_v)
-    record.add("Check: the designed loop's -3.01 dB frequency", sp.Eq(sp.Symbol("omega_b"), bw),
-               "gnc_sym.design.bandwidth of H at the gains", value=bw)
+    w3 = sp.Symbol("omega_3dB")
+    record.set_values({Kps: Kp_v, Kds: Kd_v, w3: bw})
+    record.add(f"Check: the designed loop's -3.01 dB frequency omega_3dB = {bw:.6g} rad/s "
+               "(gnc_sym.design.bandwidth): |H(j omega_3dB)| = 1/sqrt(2)",
+               sp.Eq(sp.Symbol("|H|"), sp.Abs(H.subs(s, sp.I * w3))),
+               "H at the gains, evaluated at the measured bandwidth", value=1 / math.sqrt(2))
 
 
 def _record_blocks(record, lb):
@@ -583,14 +620,15 @@ def _record_blocks(record, lb):
         record_model(record, m, f"Block {bl['name']}",
                      f"inputs {', '.join(bl['inputs']) or '-'}; SymPy view of the block's Model")
     record.add("The signals, connected by name (from block, to block, signal)", None,
-               "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]])
+               "gnc_sym.model.interconnect", value=[list(x) for x in lb["signals"]], prose=True)
     # the composed loop is the blocks substituted into one another along those signals
     rows = {n: e for bl in lb["blocks"] for n, e in bl["model"].to_sympy().items()}
     loop = lb["loop"].to_sympy()
     dl, pd_ = sp.Symbol("delta"), sp.Symbol("psi_d")
     rd = sp.Symbol("r_dot")
+    ship_m = next(bl["model"] for bl in lb["blocks"] if "r" in bl["model"].state_names)
     ship_r = record.add("The ship's yaw rate, with the rudder angle as input", sp.Eq(rd, rows["r"]),
-                        "Nomoto block")
+                        "Nomoto block", follows="model", model=ship_m.dot("r"))
     law = rows["delta"].subs(pd_, rows["psi_d"])
     record.add("The autopilot's delta with the guidance's psi_d fed in", sp.Eq(dl, law),
                "substitution along psi_d", follows="substitution", subs={pd_: rows["psi_d"]},

@@ -283,8 +283,27 @@ def ins_design(omega0, zeta, T_fix=T_GNSS, ins_model=None, h=H_IMU, record=None)
     Ae = np.array(ca.DM(ca.Function("Ae", [ins_model.p], [Ae_sx])(np.zeros(3))))
     poles = np.linalg.eigvals(Ae)
     if record is not None:
+        import sympy as sp
+
+        s_, w0, z = sp.symbols("s omega_0 zeta")
+        Ae_n = sp.Matrix(Ae)
+        chi = record.add("The error dynamics' characteristic polynomial det(sI - A_e)",
+                         sp.Eq(sp.Function("chi")(s_), (s_ * sp.eye(Ae.shape[0]) - Ae_n).det()),
+                         "A_e at the gains; checked against CasADi's det of sI - A_e",
+                         follows="model", model=ca.det(ca.SX.sym("s") * ca.SX.eye(Ae.shape[0])
+                                                       - ca.DM(Ae)))
+        record.add("= (s^2 + K1 s + K2)^3 with K1 = 2 zeta omega0, K2 = omega0^2: each axis "
+                   "has s^2 + 2 zeta omega0 s + omega0^2",
+                   sp.Eq(sp.Function("chi")(s_),
+                         (s_ ** 2 + 2 * zeta * omega0 * s_ + omega0 ** 2) ** 3),
+                   "K1, K2 of (45)-(46) at the parameters", follows="simplify", ref=chi)
+        uniq = np.unique(np.round(poles, 9))
+        root = sp.sqrt(z ** 2 - 1)
         record.add("The error poles: each axis at the roots of s^2 + 2 zeta omega0 s + omega0^2",
-                   None, "eigenvalues of A_e (numpy)", value=poles)
+                   sp.Eq(sp.Symbol("s_e"), sp.Matrix([-z * w0 - w0 * root, -z * w0 + w0 * root]),
+                         evaluate=False),
+                   "eigenvalues of A_e (numpy), each three times; the quadratic formula",
+                   value=uniq if uniq.size == 2 else poles)
     cert = lyapunov_certificate(Ae, rate=0.9 * float(-poles.real.max()),  # 90 % of the abscissa
                                 record=record)
     # the sampled implementation: the engine's IMU-rate step, its Jacobians in x̂ with and
@@ -315,7 +334,8 @@ def _record_ins_gains(record, ins_model, omega0, zeta):
     record.set_values({w0: omega0, z: zeta})
     record.add("The observer (45)-(46): p_hat_dot = v_hat + K1 (z1 - p_hat), v_hat_dot = R z2 + "
                "g_n + K2 (z1 - p_hat); per axis the error has s^2 + K1 s + K2",
-               sp.Eq(sp.Function("p")(s), s ** 2 + K1 * s + K2), "gnc_sym.estimation.luenberger")
+               sp.Eq(sp.Function("p")(s), s ** 2 + K1 * s + K2), "gnc_sym.estimation.luenberger "
+               "(the exam's observer; its error dynamics are derived below)", prose=True)
     record.add("K1 places the damping: s^2 + 2 zeta omega0 s + omega0^2", sp.Eq(K1, 2 * z * w0),
                "coefficient of s; K_1 = k_1 I_3", value=2 * zeta * omega0)
     record.add("K2 places the frequency", sp.Eq(K2, w0 ** 2), "constant coefficient; K_2 = k_2 I_3",
@@ -825,8 +845,14 @@ def _answer_3c(ctx, record=None):
               "noise_model": "process noise v1 only on the kinetics (E = [0; I]); z2 contains "
                              "vdot_b and hence v1: w2 and v1 are correlated (ERRATA 20)"})
     if record is not None:
+        veh = mods["vehicle"]
+        v1 = ca.vertcat(*[veh.sym(n) for n in veh.input_names if n.startswith("v1_")])
+        E_ca = ca.jacobian(veh.f_expl_expr, v1)
+        chk = ({"follows": "model", "model": E_ca}
+               if (E_ca.shape[0], E_ca.shape[1]) == np.shape(c["E"]) else {})
         record.add("The process noise enters the kinetics only", matrix_eq("E", c["E"]),
-                   "E = [0_3; I_3] (ERRATA 19): dv_b/dv1 of the model", value=c["E"])
+                   "E = [0_3; I_3] (ERRATA 19): dv_b/dv1 of the model (checked against CasADi's "
+                   "Jacobian)", value=c["E"], **chk)
     return c
 
 
@@ -845,12 +871,43 @@ def _answer_3d(ctx, record=None):
               "frozen_rank": int(np.linalg.matrix_rank(obsv(m_b["A"], m_b["C"]))),
               "errata": [21]})
     if record is not None:
-        record.add("Frozen at one attitude, the observability matrix has rank", None,
-                   "rank [C; C A; ...; C A^8] (the bias is not observable without motion)",
-                   value=d["frozen_rank"])
-        record.add("Over the manoeuvre the LTV observability Gramian is positive definite", None,
-                   "W(t0, t1) = int Phi^T C^T C Phi dt ([Ch70] Thm. 5-9); smallest scaled "
-                   "eigenvalue", value=gram["scaled_min_eig"])
+        import scipy.linalg
+
+        import sympy as sp
+
+        Ob = np.asarray(obsv(m_b["A"], m_b["C"]), dtype=float)
+        Nb = scipy.linalg.null_space(Ob)
+        n_x = Ob.shape[1]
+        if Nb.shape[1]:
+            Os, Ns = sp.MatrixSymbol("O", *Ob.shape), sp.MatrixSymbol("N", *Nb.shape)
+            record.set_values({Os: sp.Matrix(Ob), Ns: sp.Matrix(Nb)})
+            record.add(f"Frozen at one attitude, the observability matrix has rank "
+                       f"{d['frozen_rank']} = {n_x} - {Nb.shape[1]}: its null space N "
+                       "(unobservable directions) has O N = 0",
+                       sp.Eq(sp.MatrixSymbol("ON", Ob.shape[0], Nb.shape[1]), Os * Ns,
+                             evaluate=False),
+                       "rank [C; C A; ...; C A^8] (the bias is not observable without motion); "
+                       "N by scipy.linalg.null_space", value=np.zeros((Ob.shape[0], Nb.shape[1])))
+        else:
+            G = Ob.T @ Ob
+            evo, veco = np.linalg.eigh(G)
+            Gs, vs = sp.MatrixSymbol("OtO", n_x, n_x), sp.MatrixSymbol("v_O", n_x, 1)
+            record.set_values({Gs: sp.Matrix(G), vs: sp.Matrix(veco[:, 0])})
+            record.add(f"Frozen at one attitude, the observability matrix O has full rank "
+                       f"{d['frozen_rank']}: the smallest eigenvalue of O^T O is positive",
+                       sp.Eq(sp.Symbol("lambda_min"), (vs.T * Gs * vs)[0, 0]),
+                       "O = [C; C A; ...; C A^8]; the Rayleigh quotient of its unit eigenvector v_O",
+                       value=float(evo[0]))
+        sc = 1 / np.sqrt(np.diag(gram["W"]))
+        Wsc = gram["W"] * np.outer(sc, sc)
+        evw, vecw = np.linalg.eigh((Wsc + Wsc.T) / 2)
+        Ws, us = sp.MatrixSymbol("W_s", n_x, n_x), sp.MatrixSymbol("u_W", n_x, 1)
+        record.set_values({Ws: sp.Matrix(Wsc), us: sp.Matrix(vecw[:, 0])})
+        record.add("Over the manoeuvre the LTV observability Gramian is positive definite: the "
+                   "smallest eigenvalue of the scaled W_s = S W S is positive",
+                   sp.Eq(sp.Symbol("lambda_min"), (us.T * Ws * us)[0, 0]),
+                   "W(t0, t1) = int Phi^T C^T C Phi dt ([Ch70] Thm. 5-9), S = diag(W_ii)^(-1/2); "
+                   "the Rayleigh quotient of its unit eigenvector u_W", value=gram["scaled_min_eig"])
     return d
 
 
@@ -932,10 +989,15 @@ def _record_3f(record, ctx, out):
     m = mods["ltv_bias"].at(_attitude(P))
     Qc = np.diag([P["q_v"]] * 3 + [P["q_b"]] * 3)
     dsys, Qd = c2d(StateSpace(m["A"], m["B"]), H_IMU, Qc=Qc, G=m["E"], record=record)
+    import sympy as sp
+
+    vg, va = sp.symbols("var_gnss var_acc")
+    record.set_values({vg: P["var_gnss"], va: P["var_acc"]})
     record.add("Frozen at this attitude, with both measurements at every IMU step (an "
-               "illustration of the LTV filter's error dynamics)", None,
-               "R = diag(var_gnss I_3, var_acc I_3)",
-               value={"var_gnss": P["var_gnss"], "var_acc": P["var_acc"]})
+               "illustration of the LTV filter's error dynamics): the measurement covariance",
+               sp.Eq(sp.MatrixSymbol("R", 6, 6), sp.diag(*([vg] * 3 + [va] * 3)), evaluate=False),
+               "R = diag(var_gnss I_3, var_acc I_3) at the parameters",
+               value=np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
     record_kalman_error(record, dsys.A, m["C"], Qd,
                         np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
     record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,

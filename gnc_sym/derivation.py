@@ -35,6 +35,10 @@ as ``ref``:
 - ``"free_symbols"``: its right-hand side is a set (``sympy.FiniteSet``) of symbols equal to
   the free symbols of the previous right-hand side that are among ``among=`` (names or
   symbols), e.g. the signals a control law reads;
+- ``"coefficients"``: its equations ``c_j = d_j`` (j = 0 … n−1) are the coefficients of
+  s^(n−1−j) of two monic polynomials in the variable ``among=(s,)``: the right-hand side of
+  ``ref`` (c) and of the step just before (d), i.e. c(s) − d(s) ≡ Σ_j (c_j − d_j) s^(n−1−j)
+  (coefficient matching);
 - ``None``: a definition (nothing to check against the step before; a numeric value given beside
   a symbolic right-hand side is still checked).
 
@@ -65,7 +69,7 @@ __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq
 
 #: The ways a step may follow from the one before (see the module docstring).
 FOLLOWS = (None, "simplify", "substitution", "points", "solve", "numeric", "identity", "series",
-           "derivative", "model", "free_symbols")
+           "derivative", "model", "free_symbols", "coefficients")
 
 
 class DerivationError(GncError):
@@ -547,6 +551,21 @@ class Derivation:
                     self._fail(i, f"{sorted(got or [])} are not the free symbols "
                                f"{sorted(want)} of the previous step")
                 checks += 1
+            elif how == "coefficients":
+                last_st = self.steps[i - 1] if i > 0 else None
+                if prev is None or last_st is None or prev.equation is None \
+                        or last_st.equation is None or len(st.among) != 1:
+                    self._fail(i, "coefficient matching needs ref=, the step before and among=(s,)")
+                c_poly, d_poly = rhs(prev.equation), rhs(last_st.equation)
+                var = list(_resolve_subs({st.among[0]: 0}, [c_poly, d_poly]))[0]
+                sides = _sides(e)
+                n = len(sides)
+                total = sum(((sp.sympify(l_) - sp.sympify(r_)) * var ** (n - 1 - j)
+                             for j, (l_, r_) in enumerate(sides)), sp.S.Zero)
+                if not _same(sp.expand(c_poly - d_poly), total, "simplify", n_points, tol, seed):
+                    self._fail(i, "its equations are not the coefficients of equal powers of "
+                               f"{var} of {sp.sstr(c_poly)} and {sp.sstr(d_poly)}")
+                checks += 1
             elif how == "model":
                 if not _same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,
                                        st.model, n_points, tol, seed):
@@ -797,9 +816,13 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
                            value=float(numeric[key][i, j]), follows="substitution", subs=at,
                            symbol_names=tex)
         if numeric[key].size:
+            sx = mats[key]
+            whole = ({"follows": "model", "model": sx}
+                     if (sx.shape[0], sx.shape[1]) == numeric[key].shape else {})
             record.add(f"The matrix {key}", matrix_eq(key, Ms),
-                       "entries above; every other entry is identically zero (its value at the "
-                       "operating point checked)", value=numeric[key])
+                       "entries above; every other entry is identically zero (the whole matrix "
+                       "checked against the CasADi Jacobian, its value at the operating point)",
+                       value=numeric[key], **whole)
 
 
 def record_lqr(record, A, B, Q, R, S, K, E):
@@ -817,7 +840,8 @@ def record_lqr(record, A, B, Q, R, S, K, E):
     L = sp.Symbol("L")
     record.add("The cost to minimise along x_dot = A x + B u",
                sp.Eq(J, sp.Integral(L, (sp.Symbol("t"), 0, sp.oo)), evaluate=False),
-               "linear quadratic regulator, [F21] §16.1", value={"Q": Q, "R": R},
+               "linear quadratic regulator, [F21] §16.1 (the problem posed)", prose=True,
+               value={"Q": Q, "R": R},
                symbol_names={L: r"\left(x^{\top} Q x + u^{\top} R u\right)"})
     res = As.T * Ss + Ss * As - Ss * Bs * Rs.I * Bs.T * Ss + Qs
     record.add("S solves the algebraic Riccati equation (its residual at the solution is zero)",
@@ -825,16 +849,35 @@ def record_lqr(record, A, B, Q, R, S, K, E):
                "stabilising solution (scipy solve_continuous_are); Anderson & Moore (1990)",
                value=np.zeros((n, n)))
     record.add("The Riccati solution", sp.Eq(Ss, sp.Matrix(S), evaluate=False),
-               "symmetric positive definite", value=S)
+               "symmetric positive definite (the numbers scipy returns; the residual above "
+               "checks them)", value=S, prose=True)
     record.add("The optimal gain, u = -K x", sp.Eq(Ks, Rs.I * Bs.T * Ss, evaluate=False),
                "K = R^-1 B^T S", value=K)
     Acl = sp.MatrixSymbol("A_cl", n, n)
     record.add("The closed-loop matrix", sp.Eq(Acl, As - Bs * Ks, evaluate=False), "u = -K x",
                value=np.asarray(A) - np.asarray(B) @ np.asarray(K))
+    E = np.asarray(E)
     lam = sp.Symbol("lambda")
-    record.add("The closed-loop poles: the eigenvalues of A_cl (all with negative real part)",
-               sp.Eq(sp.Determinant(lam * sp.Identity(n) - Acl), 0, evaluate=False),
-               "eigenvalues of A - B K (numpy)", value=np.asarray(E))
+    Acl_n = sp.Matrix(np.asarray(A) - np.asarray(B) @ np.asarray(K))
+    chi = Acl_n.charpoly(lam).as_expr()   # det(lambda I - A_cl), SymPy's Berkowitz algorithm
+    lams = sp.symbols(f"lambda_1:{len(E) + 1}")
+    record.set_values({lm: complex(e) for lm, e in zip(lams, E)})
+    record.add("The closed-loop characteristic polynomial det(lambda I - A_cl)",
+               sp.Eq(sp.Function("p")(lam), chi), "SymPy's charpoly of A - B K at the numbers",
+               follows="model", model=_charpoly_casadi(np.asarray(Acl_n, dtype=float), "lambda"))
+    record.add("The closed-loop poles: the eigenvalues of A_cl (all with negative real part) "
+               f"{', '.join(f'{complex(e):.4g}' for e in E)}: each a root of p",
+               sp.Eq(sp.Symbol("p(lambda_i)"), sp.Matrix([chi.subs(lam, lm) for lm in lams]),
+                     evaluate=False),
+               "eigenvalues of A - B K (numpy)", value=np.zeros(len(E)))
+
+
+def _charpoly_casadi(M, name):
+    """det(λI − M) as a CasADi expression in the SX symbol ``name`` (an independent check)."""
+    import casadi as ca
+
+    lam = ca.SX.sym(name)
+    return ca.det(lam * ca.SX.eye(M.shape[0]) - ca.DM(M))
 
 
 def record_certificate(record, As, P, rate):
@@ -847,27 +890,42 @@ def record_certificate(record, As, P, rate):
     V, Vd = sp.Symbol("V"), sp.Symbol("V_dot")
     xs = sp.MatrixSymbol("x", n, 1)
     record.add("A quadratic Lyapunov function V = x^T P x", sp.Eq(V, (xs.T * Ps * xs)[0, 0]),
-               "Khalil (2002) Thm. 4.10")
+               "Khalil (2002) Thm. 4.10 (the candidate; P is found below)", prose=True)
     for k, A in enumerate(As):
         name = "A" if len(As) == 1 else f"A_{k + 1}"
         Am = sp.MatrixSymbol(name, n, n)
         record.set_values({Am: sp.Matrix(A)})
+        N = np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P
+        Ns = sp.MatrixSymbol(f"N_{k + 1}" if len(As) > 1 else "N", n, n)
         record.add(f"The decay-rate LMI for {name}: A^T P + P A + 2 lambda P <= 0, P > 0",
-                   sp.Eq(sp.MatrixSymbol("N", n, n), Am.T * Ps + Ps * Am + 2 * lam * Ps,
-                         evaluate=False),
-                   "V_dot <= -2 lambda V (Boyd et al. 1994 §5.1; cvxpy + Clarabel)",
-                   value=np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P)
-        worst = float(np.linalg.eigvalsh(np.asarray(A).T @ P + P @ np.asarray(A) + 2 * rate * P).max())
+                   sp.Eq(Ns, Am.T * Ps + Ps * Am + 2 * lam * Ps, evaluate=False),
+                   "V_dot <= -2 lambda V (Boyd et al. 1994 §5.1; cvxpy + Clarabel)", value=N)
+        ev, vecs = np.linalg.eigh((N + N.T) / 2)
+        vs = sp.MatrixSymbol(f"v_{k + 1}" if len(As) > 1 else "v", n, 1)
+        record.set_values({Ns: sp.Matrix(N), vs: sp.Matrix(vecs[:, -1])})
         record.add(f"Its largest eigenvalue is <= 0 (numpy): the rate {rate:.6g} 1/s is certified",
-                   None, "eigenvalues of the symmetric LMI matrix", value=worst)
-    record.add("P, normalised so that its smallest eigenvalue is 1", sp.Eq(Ps, sp.Matrix(P),
-                                                                          evaluate=False),
-               "P = P^T > 0: ||x(t)|| <= sqrt(cond P) exp(-lambda t) ||x(0)||", value=P)
+                   sp.Eq(sp.Symbol("lambda_max"), (vs.T * Ns * vs)[0, 0]),
+                   "eigenvalues of the symmetric LMI matrix; the Rayleigh quotient of its unit "
+                   "eigenvector v gives the eigenvalue", value=float(ev[-1]))
+    evp, vecp = np.linalg.eigh(P)
+    us = sp.MatrixSymbol("u_P", n, 1)
+    record.set_values({us: sp.Matrix(vecp[:, 0])})
+    record.add("P (in the answer), normalised so that its smallest eigenvalue is 1",
+               sp.Eq(sp.Symbol("lambda_min"), (us.T * Ps * us)[0, 0]),
+               "P = P^T > 0: ||x(t)|| <= sqrt(cond P) exp(-lambda t) ||x(0)||; the Rayleigh "
+               "quotient of P's unit eigenvector u_P", value=float(evp[0]))
 
 
-def record_error_dynamics(record, A, C, L, Ae, depends):
+def record_error_dynamics(record, A, C, L, Ae, depends, f=None, h=None, x=None, p=None):
     """Write observer error dynamics (used by ``estimation.error_dynamics(record=)``):
-    x̃̇ = (A − L C) x̃ with A = ∂f/∂x, C = ∂h/∂x of the model (SymPy view) and the gain L."""
+    x̃̇ = (A − L C) x̃ with A = ∂f/∂x, C = ∂h/∂x of the model (SymPy view) and the gain L.
+
+    A and C are checked against their CasADi Jacobians; with the model's ``f``, ``h``, states
+    ``x`` and parameters ``p`` (CasADi), the error dynamics
+    :math:`\\dot e = f(x) - f(\\hat x) - L (h(x) - h(\\hat x)) = (A - L C)(x - \\hat x)` are checked
+    against the model at random points, and the parameters A_e depends on are read off it."""
+    import casadi as ca
+
     from .symbolic import to_sympy
 
     As, Cs = sp.Matrix(to_sympy(A)), sp.Matrix(to_sympy(C))
@@ -875,20 +933,47 @@ def record_error_dynamics(record, A, C, L, Ae, depends):
     n, m = As.shape[0], Cs.shape[0]
     Am, Cm, Lm = (sp.MatrixSymbol(k, *sh) for k, sh in (("A", (n, n)), ("C", (m, n)),
                                                           ("L", (n, m))))
-    xt = sp.MatrixSymbol("e", n, 1)
     record.set_values({Am: As, Cm: Cs, Lm: Ls})
-    record.add("A = df/dx of the model", sp.Eq(Am, As, evaluate=False), "exact Jacobian (CasADi AD)")
-    record.add("C = dh/dx of the measurement", sp.Eq(Cm, Cs, evaluate=False), "exact Jacobian")
-    record.add("The observer x_hat_dot = f(x_hat) + L (y - h(x_hat)): the error e = x - x_hat has",
-               sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (Am - Lm * Cm) * xt, evaluate=False),
-               "the model is linear in x; noise-free ([F21] Ch. 14)")
+    record.add("A = df/dx of the model", sp.Eq(Am, As, evaluate=False),
+               "exact Jacobian (CasADi AD)", follows="model", model=ca.SX(A))
+    record.add("C = dh/dx of the measurement", sp.Eq(Cm, Cs, evaluate=False), "exact Jacobian",
+               follows="model", model=ca.SX(C))
+    what = "The observer x_hat_dot = f(x_hat) + L (y - h(x_hat)): the error e = x - x_hat has"
+    why = "the model is linear in x; noise-free ([F21] Ch. 14)"
+    if f is not None and h is not None and x is not None:
+        names = [str(ca.SX(x)[i]) for i in range(ca.SX(x).shape[0])]   # in the order of x
+        xh = ca.vertcat(*[ca.SX.sym(nm + "_hat") for nm in names])
+        Ld = ca.DM(np.atleast_2d(np.asarray(L, float)))
+        e_ca = (f - ca.substitute(f, x, xh)) - ca.mtimes(Ld, h - ca.substitute(h, x, xh))
+        X = sp.Matrix([sp.Symbol(nm) for nm in names])
+        Xh = sp.Matrix([sp.Symbol(nm + "_hat") for nm in names])
+        record.add(what + " e_dot = f(x) - f(x_hat) - L (h(x) - h(x_hat)) = (A - L C) e",
+                   sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (As - Ls * Cs) * (X - Xh),
+                         evaluate=False), why + "; checked against the model's f and h",
+                   follows="model", model=e_ca)
+    else:
+        xt = sp.MatrixSymbol("e", n, 1)
+        record.add(what, sp.Eq(sp.MatrixSymbol("e_dot", n, 1), (Am - Lm * Cm) * xt,
+                               evaluate=False), why)
     Ae_s = sp.Matrix(to_sympy(Ae))
     record.add("A_e = A - L C", sp.Eq(sp.MatrixSymbol("A_e", n, n), Am - Lm * Cm, evaluate=False),
                "Luenberger observer", value=np.array(Ae_s.evalf(), dtype=float)
                if not Ae_s.free_symbols else None)
-    record.add("A_e does not depend on the time-varying parameters" if not depends else
-               "A_e depends on the time-varying parameters", None,
-               "casadi.depends_on(A_e, p)", value=bool(depends))
+    if p is not None:
+        record.add("A_e of the model", sp.Eq(sp.MatrixSymbol("A_e", n, n), Ae_s, evaluate=False),
+                   "the SymPy view of CasADi's A_e", follows="model", model=ca.SX(Ae))
+        pn = [str(v) for v in ca.symvar(ca.SX(p))]
+        dep = sorted(str(s_) for s_ in Ae_s.free_symbols if str(s_) in pn)
+        record.add("A_e does not depend on the time-varying parameters" if not dep else
+                   "A_e depends on the time-varying parameters",
+                   sp.Eq(sp.Symbol("p_in_A_e"), sp.FiniteSet(*[sp.Symbol(d_) for d_ in dep])
+                         if dep else sp.S.EmptySet, evaluate=False),
+                   "the free symbols of A_e among the parameters (casadi.depends_on(A_e, p))",
+                   follows="free_symbols", among=pn, value=bool(depends))
+    else:
+        record.add("A_e does not depend on the time-varying parameters" if not depends else
+                   "A_e depends on the time-varying parameters", None,
+                   "casadi.depends_on(A_e, p)", value=bool(depends))
 
 
 def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
@@ -988,12 +1073,25 @@ def record_kalman_error(record, Phi, H, Qd, Rd):
                "e_{k+1} = (I - K H) Phi e_k + (I - K H) w_k - K v_k")
     record.add("The error transition matrix", sp.Eq(A, (sp.Identity(n) - Ks * Hs) * Ph, evaluate=False),
                "A_e = (I - K H) Phi", value=Ae)
-    record.add(f"Its spectral radius is {rho:.6g} < 1: the error decays", None,
-               "eigenvalues of A_e (numpy)", value=rho)
+    ev = np.linalg.eigvals(Ae)
+    top = complex(ev[int(np.argmax(np.abs(ev)))])
+    lam, lt = sp.Symbol("lambda"), sp.Symbol("lambda_max")
+    chi = sp.Matrix(Ae).charpoly(lam).as_expr()   # det(lambda I - A_e), SymPy's Berkowitz
+    record.set_values({lt: top})
+    record.add(f"Its spectral radius is {rho:.6g} < 1: the error decays",
+               sp.Eq(sp.Symbol("(p(lambda_max), |lambda_max|)"),
+                     sp.Matrix([chi.subs(lam, lt), sp.Abs(lt)]), evaluate=False),
+               "eigenvalues of A_e (numpy); the largest, lambda_max, is a root of "
+               "p = det(lambda I - A_e) (SymPy's charpoly) of modulus rho", value=[0.0, rho])
     record.add("Lyapunov certificate: X > 0 with A_e^T X A_e - X = -I",
                sp.Eq(sp.ZeroMatrix(n, n), A.T * Xs * A - Xs + sp.Identity(n), evaluate=False),
                "V = e^T X e decreases by e^T e per step (scipy solve_discrete_lyapunov)",
                value=np.zeros((n, n)))
-    record.add("The smallest eigenvalue of X is positive", None, "X = X^T > 0",
-               value=float(np.linalg.eigvalsh(0.5 * (X + X.T)).min()))
+    evx, vecx = np.linalg.eigh(0.5 * (X + X.T))
+    ux = sp.MatrixSymbol("u_X", n, 1)
+    record.set_values({ux: sp.Matrix(vecx[:, 0])})
+    record.add("The smallest eigenvalue of X is positive", sp.Eq(sp.Symbol("lambda_min"),
+                                                                 (ux.T * Xs * ux)[0, 0]),
+               "X = X^T > 0; the Rayleigh quotient of its unit eigenvector u_X",
+               value=float(evx[0]))
     return {"P": P, "K": K, "A_e": Ae, "spectral_radius": rho, "X": X}

@@ -159,7 +159,7 @@ def test_time_derivative_record_checks_jtimes():
     _, ds = time_derivative(-k1 * (h - hd) - uu * th, X, f, record=d, name="alpha1")
     S = {n: sp.Symbol(n) for n in ("k1", "u", "theta", "w", "q")}
     assert sp.expand(ds - (-S["k1"] * (S["u"] * S["theta"] - S["w"]) - S["u"] * S["q"])) == 0
-    assert d.verify() == 1
+    assert d.verify() == 3 and d.unchecked() == []   # alpha, f against CasADi; the derivative
 
 
 def test_c2d_record_first_order():
@@ -185,8 +185,10 @@ def test_certificate_record():
     cert = lyapunov_certificate(A, rate=0.5, record=d)
     worst = next(st.value for st in d.steps if st.statement.startswith("Its largest eigenvalue"))
     assert worst <= 1e-9
-    np.testing.assert_allclose(d.steps[-1].value, cert.P)
-    assert d.verify() >= 1
+    # P normalised: its smallest eigenvalue (the Rayleigh quotient the last step checks) is 1
+    assert d.steps[-1].value == pytest.approx(1.0)
+    assert np.linalg.eigvalsh(cert.P).min() == pytest.approx(1.0)
+    assert d.verify() >= 3 and d.unchecked() == []
 
 
 # ------------------------------------------------------------------ renderers
@@ -295,4 +297,20 @@ def test_free_symbols_step_and_the_unchecked_and_prose_lists():
     assert [st.statement for st in d.prose()] == ["a sensor list"]
     d.steps[1].equation = sp.Eq(sp.Symbol("s"), sp.FiniteSet(a), evaluate=False)  # h forgotten
     with pytest.raises(DerivationError, match="step 2"):
+        d.verify()
+
+
+def test_coefficient_matching_check():
+    """follows="coefficients": the equations must be the coefficients of equal powers of s of the
+    referenced polynomial and the one just before; a wrong coefficient is refused."""
+    s, a1, a0, w = sp.symbols("s a1 a0 w")
+    d = Derivation("coef")
+    p = sp.Function("p")(s)
+    cl = d.add("closed", sp.Eq(p, s ** 2 + a1 * s + a0))
+    d.add("desired", sp.Eq(p, s ** 2 + 2 * w * s + w ** 2))
+    d.add("equate", (sp.Eq(a1, 2 * w), sp.Eq(a0, w ** 2)), follows="coefficients", ref=cl,
+          among=(s,))
+    assert d.verify() == 1
+    d.steps[-1].equation = (sp.Eq(a1, w ** 2), sp.Eq(a0, 2 * w))   # powers swapped
+    with pytest.raises(DerivationError, match="step 3"):
         d.verify()
