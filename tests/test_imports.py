@@ -7,6 +7,7 @@ fmpy or Dask, no other derivation."""
 import json
 import os
 import subprocess
+import tempfile
 import sys
 
 import pytest
@@ -23,10 +24,15 @@ print(json.dumps({"status": status, "modules": sorted(sys.modules)}))
 """
 
 
+# `python -c` puts the working folder first on sys.path: run outside the checkout, or its gnc_sym/
+# (without the mapped models/ and derivations/) shadows the installed package
+OUTSIDE = tempfile.gettempdir()
+
+
 def _modules(args, cache):
     env = dict(os.environ, GNC_SYM_CACHE=str(cache), MPLBACKEND="Agg")
     proc = subprocess.run([sys.executable, "-c", _PROBE, *args], capture_output=True, text=True,
-                          env=env, timeout=600)
+                          env=env, timeout=600, cwd=OUTSIDE)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["status"] == 0
@@ -77,7 +83,7 @@ def test_solve_profile_says_where_the_time_went(cache):
     probe = "import sys; from gnc_sym import cli; sys.exit(cli.main(sys.argv[1:]))"
     proc = subprocess.run([sys.executable, "-c", probe, "solve", "--problem", "1", "--json",
                            "--quiet", "--profile"], capture_output=True, text=True, env=env,
-                          timeout=900)
+                          timeout=900, cwd=OUTSIDE)
     assert proc.returncode == 0, proc.stderr
     json.loads(proc.stdout)
     lines = proc.stderr.splitlines()

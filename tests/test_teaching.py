@@ -15,6 +15,7 @@ import json
 import math
 import os
 import subprocess
+import tempfile
 import sys
 
 import numpy as np
@@ -27,6 +28,11 @@ from gnc_sym.derivations import exam_variant as ev
 from gnc_sym.errors import ParameterError
 
 SEED = 3
+
+
+# `python -c` puts the working folder first on sys.path: run outside the checkout, or its gnc_sym/
+# (without the mapped models/ and derivations/) shadows the installed package
+OUTSIDE = tempfile.gettempdir()
 
 
 def cli(capsys, *args):
@@ -220,7 +226,7 @@ def test_key_equals_gnc_sym_solve_on_the_same_numbers(variant):
         sets += ["--set", f"{k}={v!r}"]
     run = subprocess.run([sys.executable, "-c", "import sys; from gnc_sym.cli import main; "
                           "sys.exit(main(sys.argv[1:]))", "solve", "--json", "--quiet", *sets],
-                         capture_output=True, text=True, check=True)
+                         capture_output=True, text=True, check=True, cwd=OUTSIDE)
     solved = json.loads(run.stdout)
     for q, fields in key["answers"].items():
         for f, v in fields.items():
@@ -327,7 +333,8 @@ def test_same_seed_same_bytes_other_seed_differs(tmp_path, capsys):
     sets = [a for k in ev.RANGES["1"] for a in ("--set", f"{k}={key['params'][k]!r}")]
     run = subprocess.run([sys.executable, "-c", "import sys; from gnc_sym.cli import main; "
                           "sys.exit(main(sys.argv[1:]))", "solve", "--problem", "1", "--json",
-                          "--quiet", *sets], capture_output=True, text=True, check=True)
+                          "--quiet", *sets], capture_output=True, text=True, check=True,
+                         cwd=OUTSIDE)
     solved = json.loads(run.stdout)
     for q in ("1a", "1b", "1c", "1d", "1e", "1f"):
         assert {f: solved[q][src] for f, src in ev.QUESTIONS[q][1].items()} == key["answers"][q]
