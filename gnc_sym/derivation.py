@@ -484,7 +484,7 @@ class Derivation:
                         vals = self._values_for([r_sub], getattr(st, "values", None))
                         try:
                             a, b = _numeric(r_new, vals), _numeric(r_sub, vals)
-                        except (TypeError, ValueError) as err:
+                        except Exception as err:   # noqa: BLE001 - reported, never passed
                             self._fail(i, f"not numeric at the parameters ({err})")
                         if not _close(a, b, rtol=1e-6):
                             self._fail(i, f"{sp.sstr(r_new)} != {sp.sstr(r_sub)} at the parameters")
@@ -589,7 +589,11 @@ class Derivation:
         return [st for st in self.steps if st.prose]
 
     def _check_value(self, i, st):
-        """A numeric ``value`` beside a symbolic right-hand side: equal at :attr:`values`."""
+        """A numeric ``value`` beside a symbolic right-hand side: equal at :attr:`values`.
+
+        Returns 1 when checked, 0 when there is nothing to check (no numeric value, or a symbol
+        without a value: the step then counts as unchecked unless it follows); a right-hand side
+        that cannot be evaluated raises :class:`DerivationError` naming the step."""
         if st.equation is None or st.value is None or isinstance(st.equation, tuple):
             return 0
         r = rhs(st.equation)
@@ -600,11 +604,12 @@ class Derivation:
             return 0
         vals = self._values_for([r], getattr(st, "values", None))
         if any(s not in vals for s in getattr(r, "free_symbols", set())):
-            return 0
+            return 0   # no value to check at: nothing counted (unchecked unless it follows)
         try:
             got = _numeric(r, vals)
-        except (TypeError, ValueError):
-            return 0
+        except Exception as err:   # noqa: BLE001 - any failure is reported, never a pass
+            self._fail(i, f"its equation cannot be evaluated at the parameters to check its value "
+                       f"({type(err).__name__}: {err})")
         got = np.asarray(got)
         if got.size != want.size:
             if want.ndim == 2 and want.shape[-1] == 2 and got.size * 2 == want.size:

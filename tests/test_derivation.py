@@ -314,3 +314,24 @@ def test_coefficient_matching_check():
     d.steps[-1].equation = (sp.Eq(a1, w ** 2), sp.Eq(a0, 2 * w))   # powers swapped
     with pytest.raises(DerivationError, match="step 3"):
         d.verify()
+
+
+def test_a_value_that_cannot_be_evaluated_is_reported_not_passed():
+    """A step whose right-hand side fails to evaluate (a MatrixSymbol named 'O^T O' is no Python
+    name, so lambdify cannot build it) is a DerivationError naming the step, never a silent pass;
+    a step whose symbols have no value counts as unchecked."""
+    d = Derivation("t")
+    M = sp.MatrixSymbol("O^T O", 2, 2)
+    d.set_values({M: sp.Matrix([[2.0, 0.0], [0.0, 3.0]])})
+    u = sp.MatrixSymbol("u", 2, 1)
+    d.set_values({u: sp.Matrix([1.0, 1.0])})
+    d.add("the Gram trace", sp.Eq(sp.Symbol("t"), (u.T * M * u)[0, 0]), value=5.0)
+    with pytest.raises(DerivationError, match=r"step 1 \('the Gram trace'\).*cannot be evaluated"):
+        d.verify()
+    G = sp.MatrixSymbol("G", 2, 2)   # the same step with a valid name checks (1 2 1 + 1 3 1 = 5, by hand)
+    d.steps[0].equation = sp.Eq(sp.Symbol("t"), (u.T * G * u)[0, 0])
+    d.steps[0].values = {G: sp.Matrix([[2.0, 0.0], [0.0, 3.0]]), u: sp.Matrix([1.0, 1.0])}
+    assert d.verify() == 1 and d.unchecked() == []
+    d.steps[0].values = {}           # no value for G: nothing checked, so the step is unchecked
+    d.verify()
+    assert [st.statement for st in d.unchecked()] == ["the Gram trace"]
