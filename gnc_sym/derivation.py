@@ -279,6 +279,8 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
     d = sp.sympify(a) - sp.sympify(b)
     if d == 0:
         return True
+    if isinstance(d, sp.MatrixExpr):
+        return _same_matrix_expr(sp.sympify(a), sp.sympify(b), how, n_points, tol, seed)
     if how != "points":
         try:
             if sp.simplify(d) == 0:
@@ -292,6 +294,44 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
             return False
     scale = 1 + sp.Abs(a) + sp.Abs(b)
     return _numeric_zero(d / scale, n_points, tol, seed)
+
+
+def _lambdify(free, e):
+    """``sympy.lambdify(free, e)`` (numpy) with every symbol renamed to a valid Python name first
+    (names such as ``v_k+1`` or ``O^T O`` are otherwise replaced by scalar dummies, which
+    MatrixSymbols cannot be)."""
+    ren = {s: (sp.MatrixSymbol(f"_m{i}", *s.shape) if isinstance(s, sp.MatrixSymbol)
+               else sp.Symbol(f"_s{i}")) for i, s in enumerate(free)}
+    return sp.lambdify([ren[s] for s in free], e.xreplace(ren), modules="numpy")
+
+
+def _same_matrix_expr(a, b, how, n_points=30, tol=1e-9, seed=0):
+    """a ≡ b for expressions of MatrixSymbols: the expanded difference simplifies to the zero
+    matrix, or both agree (entry by entry, relative to their size) with every MatrixSymbol a
+    random matrix of its shape (numpy via ``sympy.lambdify``; scalars uniform in (-1, 1))."""
+    if a.shape != b.shape:
+        return False
+    if how != "points":
+        try:
+            z = sp.simplify(sp.expand(a - b))
+            if z == 0 or isinstance(z, sp.ZeroMatrix):
+                return True
+        except Exception:  # noqa: BLE001 (SymPy may fail to simplify; fall back to points)
+            pass
+    free = sorted(a.free_symbols | b.free_symbols, key=str)
+    fa, fb = _lambdify(free, a), _lambdify(free, b)
+    rng = np.random.default_rng(seed)
+    for _ in range(max(3, min(n_points, 10))):
+        args = [rng.uniform(-1.0, 1.0, size=s.shape) if isinstance(s, sp.MatrixSymbol)
+                else rng.uniform(-1.0, 1.0) for s in free]
+        va = np.asarray(fa(*args), dtype=complex)
+        vb = np.asarray(fb(*args), dtype=complex)
+        if va.size != vb.size:
+            return False
+        scale = 1.0 + max(float(np.abs(va).max(initial=0.0)), float(np.abs(vb).max(initial=0.0)))
+        if float(np.abs(va.ravel() - vb.ravel()).max(initial=0.0)) > tol * scale * 10:
+            return False
+    return True
 
 
 def _same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
@@ -345,7 +385,7 @@ def _numeric(e, values):
         missing = [s for s in free if s not in values]
         if missing:
             raise ValueError(f"no value for {missing}")
-        fn = sp.lambdify(free, e, modules="numpy")
+        fn = _lambdify(free, e)
         args = [np.array(sp.Matrix(values[s]).evalf(), dtype=float)
                 if isinstance(s, sp.MatrixSymbol) else complex(values[s]) for s in free]
         return np.asarray(fn(*args), dtype=complex)
@@ -1031,8 +1071,8 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
                value=np.zeros((n, n)))
 
 
-def record_kalman_error(record, Phi, H, Qd, Rd):
-    """Write the error dynamics of a discrete Kalman filter at its steady state, with their
+def record_kalman_error(record, Phi, H, Qd, Rd, Gam=None, seed=0):
+    r"""Write the error dynamics of a discrete Kalman filter at its steady state, with their
     Lyapunov certificate.
 
     The a-priori covariance P solves the discrete Riccati equation
@@ -1043,6 +1083,22 @@ def record_kalman_error(record, Phi, H, Qd, Rd):
     Anderson & Moore, *Optimal Filtering*, 1979, §4.4). Every matrix is a MatrixSymbol whose value
     is checked against its step's equation.
 
+    The error recursion is derived from the plant and the filter:
+
+    .. math::
+
+        x_{k+1} = \Phi x_k + \Gamma u_k + w_k,\quad z_{k+1} = H x_{k+1} + v_{k+1},\quad
+        \hat x^-_{k+1} = \Phi \hat x_k + \Gamma u_k,\quad
+        \hat x_{k+1} = \hat x^-_{k+1} + K (z_{k+1} - H \hat x^-_{k+1}),
+
+    so :math:`e_{k+1} = x_{k+1} - \hat x_{k+1} = (I - K H)\Phi e_k + (I - K H) w_k - K v_{k+1}`.
+    Its first form is checked at random x_k, x̂_k, u_k, w_k, v_{k+1} (``seed``) against one
+    predict and update of the engine's :func:`gnc_sym.estimation.discrete_kalman_filter` (CasADi,
+    sequential scalar updates at the steady-state prior P; R diagonal), the others by SymPy
+    simplification and substitution of the MatrixSymbols.
+
+    ``Gam`` is the input matrix Γ (default: no input).
+
     Returns
     -------
     dict
@@ -1052,6 +1108,8 @@ def record_kalman_error(record, Phi, H, Qd, Rd):
 
     Phi, H, Qd, Rd = (np.atleast_2d(np.asarray(M, float)) for M in (Phi, H, Qd, Rd))
     n, m = Phi.shape[0], H.shape[0]
+    Gam = np.zeros((n, 1)) if Gam is None or np.size(Gam) == 0 else \
+        np.asarray(Gam, float).reshape(n, -1)
     P = sla.solve_discrete_are(Phi.T, H.T, Qd, Rd)
     P = 0.5 * (P + P.T)
     K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rd)
@@ -1072,11 +1130,9 @@ def record_kalman_error(record, Phi, H, Qd, Rd):
                "scipy solve_discrete_are (dual problem)", value=np.zeros((n, n)))
     record.add("The Kalman gain", sp.Eq(Ks, Ps * Hs.T * inn, evaluate=False),
                "K = P H^T (H P H^T + R)^-1", value=K)
-    e = sp.MatrixSymbol("e_k", n, 1)
-    record.add("The estimation error after each update", sp.Eq(sp.MatrixSymbol("e_k+1", n, 1),
-                                                              A * e, evaluate=False),
-               "e_{k+1} = (I - K H) Phi e_k + (I - K H) w_k - K v_k")
-    record.add("The error transition matrix", sp.Eq(A, (sp.Identity(n) - Ks * Hs) * Ph, evaluate=False),
+    _record_error_recursion(record, Phi, Gam, H, P, K, Rd, Ph, Hs, Ps, Ks, seed)
+    record.add("so the error transition matrix is A_e = (I - K H) Phi: e_{k+1} = A_e e_k",
+               sp.Eq(A, (sp.Identity(n) - Ks * Hs) * Ph, evaluate=False),
                "A_e = (I - K H) Phi", value=Ae)
     ev = np.linalg.eigvals(Ae)
     top = complex(ev[int(np.argmax(np.abs(ev)))])
@@ -1100,3 +1156,51 @@ def record_kalman_error(record, Phi, H, Qd, Rd):
                "X = X^T > 0; the Rayleigh quotient of its unit eigenvector u_X",
                value=float(evx[0]))
     return {"P": P, "K": K, "A_e": Ae, "spectral_radius": rho, "X": X}
+
+
+def _record_error_recursion(record, Phi, Gam, H, P, K, Rd, Ph, Hs, Ps, Ks, seed=0):
+    """The steps e_{k+1} = x_{k+1} − x̂_{k+1} → (I − K H) Φ e_k + (I − K H) w_k − K v_{k+1}
+    → its noise-free part (see :func:`record_kalman_error`)."""
+    from .estimation import discrete_kalman_filter
+
+    n, m, p = Phi.shape[0], H.shape[0], Gam.shape[1]
+    rng = np.random.default_rng(seed)
+    xk, xh, uk, wk, vk = (rng.uniform(-1.0, 1.0, k) for k in (n, n, p, n, m))
+    x1 = Phi @ xk + Gam @ uk + wk                       # the plant one step on
+    z1 = H @ x1 + vk
+    if np.allclose(Rd, np.diag(np.diag(Rd))):           # the engine's filter (diagonal R)
+        kf = discrete_kalman_filter(Phi, Gam, H, np.eye(n), np.diag(Rd))
+        none = np.zeros((0, 1))
+        xp = np.array(kf.predict(xh, P, uk, none)[0]).ravel()
+        xh1 = np.array(kf.update(xp, P, z1, uk, none, np.ones(m))[0]).ravel()
+        how = "one predict and update of the engine's discrete_kalman_filter (CasADi)"
+    else:                                               # a full R: the batch update by numpy
+        xp = Phi @ xh + Gam @ uk
+        xh1 = xp + K @ (z1 - H @ xp)
+        how = "the batch update by numpy (R not diagonal)"
+    G = sp.MatrixSymbol("Gamma", n, p)
+    x, xs = sp.MatrixSymbol("x_k", n, 1), sp.MatrixSymbol("xhat_k", n, 1)
+    u, w, v = sp.MatrixSymbol("u_k", p, 1), sp.MatrixSymbol("w_k", n, 1), \
+        sp.MatrixSymbol("v_k+1", m, 1)
+    e, e1 = sp.MatrixSymbol("e_k", n, 1), sp.MatrixSymbol("e_k+1", n, 1)
+    record.set_values({G: sp.Matrix(Gam), x: sp.Matrix(xk), xs: sp.Matrix(xh), u: sp.Matrix(uk),
+                       w: sp.Matrix(wk), v: sp.Matrix(vk)})
+    x_next, x_prior = Ph * x + G * u + w, Ph * xs + G * u
+    I_KH = sp.Identity(n) - Ks * Hs
+    record.add("The error after the update, e_{k+1} = x_{k+1} - xhat_{k+1}: the plant "
+               "x_{k+1} = Phi x_k + Gamma u_k + w_k, z_{k+1} = H x_{k+1} + v_{k+1}, less the filter "
+               "xhat^- = Phi xhat_k + Gamma u_k, xhat_{k+1} = xhat^- + K (z_{k+1} - H xhat^-)",
+               sp.Eq(e1, x_next - (x_prior + Ks * (Hs * x_next + v - Hs * x_prior)),
+                     evaluate=False),
+               f"[BS01] §5.2; its value at random x_k, xhat_k, u_k, w_k, v_k+1 is {how} at the "
+               "steady-state prior P", value=x1 - xh1)
+    record.add("Collected: the input cancels",
+               sp.Eq(e1, I_KH * Ph * (x - xs) + I_KH * w - Ks * v, evaluate=False),
+               "expand and collect (SymPy, MatrixSymbols)", follows="simplify")
+    record.add("With e_k = x_k - xhat_k", sp.Eq(e1, I_KH * Ph * e + I_KH * w - Ks * v,
+                                                evaluate=False),
+               "x_k = e_k + xhat_k", follows="substitution", subs={x: e + xs})
+    record.add("Without the noise (w_k = 0, v_k+1 = 0): the error evolves by (I - K H) Phi",
+               sp.Eq(e1, I_KH * Ph * e, evaluate=False),
+               "the noise terms (I - K H) w_k - K v_k+1 drive it, zero-mean", follows="substitution",
+               subs={w: sp.ZeroMatrix(n, 1), v: sp.ZeroMatrix(m, 1)})

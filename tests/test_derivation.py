@@ -317,21 +317,48 @@ def test_coefficient_matching_check():
 
 
 def test_a_value_that_cannot_be_evaluated_is_reported_not_passed():
-    """A step whose right-hand side fails to evaluate (a MatrixSymbol named 'O^T O' is no Python
-    name, so lambdify cannot build it) is a DerivationError naming the step, never a silent pass;
-    a step whose symbols have no value counts as unchecked."""
+    """A step whose right-hand side fails to evaluate (numpy's printer has no trace of a
+    MatrixSymbol) is a DerivationError naming the step, never a silent pass; a MatrixSymbol
+    whose name is no Python name ('O^T O') evaluates; a step whose symbols have no value counts
+    as unchecked."""
     d = Derivation("t")
     M = sp.MatrixSymbol("O^T O", 2, 2)
     d.set_values({M: sp.Matrix([[2.0, 0.0], [0.0, 3.0]])})
-    u = sp.MatrixSymbol("u", 2, 1)
-    d.set_values({u: sp.Matrix([1.0, 1.0])})
-    d.add("the Gram trace", sp.Eq(sp.Symbol("t"), (u.T * M * u)[0, 0]), value=5.0)
+    d.add("the Gram trace", sp.Eq(sp.Symbol("t"), sp.Trace(M), evaluate=False), value=5.0)
     with pytest.raises(DerivationError, match=r"step 1 \('the Gram trace'\).*cannot be evaluated"):
         d.verify()
-    G = sp.MatrixSymbol("G", 2, 2)   # the same step with a valid name checks (1 2 1 + 1 3 1 = 5, by hand)
-    d.steps[0].equation = sp.Eq(sp.Symbol("t"), (u.T * G * u)[0, 0])
-    d.steps[0].values = {G: sp.Matrix([[2.0, 0.0], [0.0, 3.0]]), u: sp.Matrix([1.0, 1.0])}
-    assert d.verify() == 1 and d.unchecked() == []
+    u = sp.MatrixSymbol("u", 2, 1)   # u^T G u at u = (1, 1): 2 + 3 = 5, by hand
+    for name in ("G", "O^T O"):
+        G = sp.MatrixSymbol(name, 2, 2)
+        d.steps[0].equation = sp.Eq(sp.Symbol("t"), (u.T * G * u)[0, 0])
+        d.steps[0].values = {G: sp.Matrix([[2.0, 0.0], [0.0, 3.0]]), u: sp.Matrix([1.0, 1.0])}
+        assert d.verify() == 1 and d.unchecked() == []
+        d.steps[0].value = 6.0
+        with pytest.raises(DerivationError, match="step 1"):
+            d.verify()
+        d.steps[0].value = 5.0
     d.steps[0].values = {}           # no value for G: nothing checked, so the step is unchecked
     d.verify()
     assert [st.statement for st in d.unchecked()] == ["the Gram trace"]
+
+
+def test_matrix_symbol_steps_simplify_and_substitute():
+    """Steps of MatrixSymbols: A (B + C) - A B = A C holds (simplify and points); A B = B A
+    does not (non-commuting), and a substitution of a MatrixSymbol is applied."""
+    A, B, C = (sp.MatrixSymbol(k, 2, 2) for k in "ABC")
+    x, y = sp.MatrixSymbol("x_k+1", 2, 1), sp.MatrixSymbol("y", 2, 1)
+    for how in ("simplify", "points"):
+        d = Derivation("m")
+        d.add("start", sp.Eq(y, A * (B + C) * x - A * B * x, evaluate=False))
+        d.add("collected", sp.Eq(y, A * C * x, evaluate=False), follows=how)
+        assert d.verify() == 1
+        d.steps[1].equation = sp.Eq(y, C * A * x, evaluate=False)
+        with pytest.raises(DerivationError, match="step 2"):
+            d.verify()
+    d = Derivation("s")
+    d.add("start", sp.Eq(y, A * x, evaluate=False))
+    d.add("x = B y", sp.Eq(y, A * B * y, evaluate=False), follows="substitution", subs={x: B * y})
+    assert d.verify() == 1
+    d.steps[1].subs = {x: C * y}
+    with pytest.raises(DerivationError, match="step 2"):
+        d.verify()
