@@ -999,7 +999,7 @@ def _record_3f(record, ctx, out):
                "R = diag(var_gnss I_3, var_acc I_3) at the parameters",
                value=np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
     record_kalman_error(record, dsys.A, m["C"], Qd,
-                        np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3))
+                        np.diag([P["var_gnss"]] * 3 + [P["var_acc"]] * 3), Gam=dsys.B)
     record.add("KF (3c-3d): a model-based, stochastic estimator with a covariance", None,
                "[F21] Ch. 13", value={"rmse_position": out["rmse_position"]["kf"]
                                       if isinstance(out["rmse_position"], dict) else

@@ -155,14 +155,6 @@ def test_report_sections_get_the_steps_before_the_answer():
 #: the sub-questions whose every step is checked: (question, most prose-marked steps allowed)
 DEEPENED = {"1h": 2, "2e": 2, "2f": 3, "3a": 2, "3b": 0, "4a": 3, "4b": 1}
 
-#: the unchecked steps (neither checked by verify nor marked prose) each sub-question still has;
-#: a ratchet: a derivation may lose unchecked steps, never gain them (lower these as it deepens)
-UNCHECKED_AT_MOST = {"1a": 0, "1b": 0, "1c": 0, "1d": 0, "1e": 0, "1f": 0, "1g": 0, "1h": 0,
-                     "2a": 0, "2b": 0, "2c": 0, "2d": 0, "2e": 0, "2f": 0,
-                     "3a": 0, "3b": 0, "3c": 0, "3d": 0, "3e": 0, "3f": 1,
-                     "4a": 0, "4b": 0, "4c": 0, "4d": 0, "4e": 0}
-
-
 @pytest.mark.parametrize("q", list(DEEPENED))
 def test_deepened_questions_check_every_step(q):
     d = _explained(q, False)
@@ -174,11 +166,34 @@ def test_deepened_questions_check_every_step(q):
 
 
 @pytest.mark.parametrize("q", list(QUESTIONS))
-def test_no_sub_question_gains_unchecked_steps(q):
+def test_no_sub_question_has_an_unchecked_step(q):
+    """Every step of every sub-question is checked by verify or marked prose (rare)."""
     d = _explained(q, False)
-    got = [st.statement for st in d.unchecked()]
-    assert len(got) <= UNCHECKED_AT_MOST[q], got
+    assert [st.statement for st in d.unchecked()] == []
     assert len(d.prose()) <= 3   # prose-marked steps stay rare
+
+
+def test_3f_error_recursion_is_derived_and_a_broken_step_fails():
+    """e_{k+1} = (I - K H) Phi e_k + noise from the plant and the filter: the first form against
+    the engine's Kalman filter at numbers, the rest by SymPy; a gain off by 1 % or a noise term
+    dropped no longer follows."""
+    from gnc_sym.derivation import DerivationError
+    import sympy as sp
+
+    d = explain("3f")
+    i = next(i for i, st in enumerate(d.steps) if st.statement.startswith("The error after the"))
+    assert [st.follows for st in d.steps[i:i + 4]] == [None, "simplify", "substitution",
+                                                       "substitution"]
+    d.verify()
+    assert all(st.checks == 1 for st in d.steps[i:i + 5])
+    for j, change in ((i, lambda r, s: r.xreplace({s["K"]: 1.01 * s["K"]})),
+                      (i + 1, lambda r, s: r - s["w_k"])):
+        d = explain("3f")
+        eq_ = d.steps[j].equation
+        syms = {str(x): x for x in eq_.rhs.free_symbols}
+        d.steps[j].equation = sp.Eq(eq_.lhs, change(eq_.rhs, syms), evaluate=False)
+        with pytest.raises(DerivationError, match=f"step {j + 1} "):
+            d.verify()
 
 
 def test_a_broken_measurement_of_3a_fails():
