@@ -14,7 +14,8 @@ A step may say how it follows from the step before (``follows``), or from an ear
 as ``ref``:
 
 - ``"simplify"``: its right-hand side equals the previous right-hand side (SymPy simplification
-  of the difference, then random points where SymPy cannot decide);
+  of the difference, then random points where SymPy cannot decide; for expressions of
+  MatrixSymbols, the expanded difference, then random matrices of their shapes);
 - ``"substitution"``: the same after applying ``subs`` (a dict) to the previous right-hand side;
 - ``"points"``: like ``"substitution"``, checked at random points only (for expressions where
   simplification is slow);
