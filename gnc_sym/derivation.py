@@ -1079,7 +1079,7 @@ def record_kalman_error(record, Phi, H, Qd, Rd, Gam=None, seed=0):
     The a-priori covariance P solves the discrete Riccati equation
     P = Φ P Φᵀ − Φ P Hᵀ (H P Hᵀ + R)⁻¹ H P Φᵀ + Q_d (scipy ``solve_discrete_are`` of the dual
     problem), K = P Hᵀ (H P Hᵀ + R)⁻¹, and the a-posteriori error evolves as
-    e_{k+1} = (I − K H) Φ e_k (+ noise). X ≻ 0 with A_eᵀ X A_e − X = −I (scipy
+    :math:`e_{k+1} = (I - K H) \Phi e_k` (+ noise). X ≻ 0 with A_eᵀ X A_e − X = −I (scipy
     ``solve_discrete_lyapunov``) certifies that the noise-free error decays ([BS01] §5.2;
     Anderson & Moore, *Optimal Filtering*, 1979, §4.4). Every matrix is a MatrixSymbol whose value
     is checked against its step's equation.
@@ -1093,7 +1093,7 @@ def record_kalman_error(record, Phi, H, Qd, Rd, Gam=None, seed=0):
         \hat x_{k+1} = \hat x^-_{k+1} + K (z_{k+1} - H \hat x^-_{k+1}),
 
     so :math:`e_{k+1} = x_{k+1} - \hat x_{k+1} = (I - K H)\Phi e_k + (I - K H) w_k - K v_{k+1}`.
-    Its first form is checked at random x_k, x̂_k, u_k, w_k, v_{k+1} (``seed``) against one
+    Its first form is checked at random x_k, x̂_k, u_k, w_k, :math:`v_{k+1}` (``seed``) against one
     predict and update of the engine's :func:`gnc_sym.estimation.discrete_kalman_filter` (CasADi,
     sequential scalar updates at the steady-state prior P; R diagonal), the others by SymPy
     simplification and substitution of the MatrixSymbols.
@@ -1160,8 +1160,8 @@ def record_kalman_error(record, Phi, H, Qd, Rd, Gam=None, seed=0):
 
 
 def _record_error_recursion(record, Phi, Gam, H, P, K, Rd, Ph, Hs, Ps, Ks, seed=0):
-    """The steps e_{k+1} = x_{k+1} − x̂_{k+1} → (I − K H) Φ e_k + (I − K H) w_k − K v_{k+1}
-    → its noise-free part (see :func:`record_kalman_error`)."""
+    r"""The steps :math:`e_{k+1} = x_{k+1} - \hat x_{k+1} \to (I - K H) \Phi e_k + (I - K H) w_k
+    - K v_{k+1}` and its noise-free part (see :func:`record_kalman_error`)."""
     from .estimation import discrete_kalman_filter
 
     n, m, p = Phi.shape[0], H.shape[0], Gam.shape[1]

@@ -258,7 +258,7 @@ def dlqe(A, G, C, QN, RN, NN=None):
     r"""Discrete-time steady-state Kalman gain, python-control's ``L, P, E = dlqe(A, G, C, QN,
     RN[, NN])``.
 
-    For x_{k+1} = A x_k + B u_k + G w_k, y_k = C x_k + v_k (E[w wᵀ] = QN, E[v vᵀ] = RN,
+    For :math:`x_{k+1} = A x_k + B u_k + G w_k`, :math:`y_k = C x_k + v_k` (E[w wᵀ] = QN, E[v vᵀ] = RN,
     E[w vᵀ] = NN), P is the steady-state *prior* covariance and L the predictor gain of
     :math:`\hat x_{k+1} = A\hat x_k + B u_k + L (y_k - C\hat x_k)`:
 

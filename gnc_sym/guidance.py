@@ -742,7 +742,7 @@ class PathManager:
     def fillets(cls, waypoints, R, Vg=None, phi_max=None, g=9.81):
         r"""Waypoint path with a fillet of radius R at every interior waypoint ([BM12] §11.1).
 
-        At waypoint w_i with incoming and outgoing unit directions q_{i−1}, q_i and the angle
+        At waypoint w_i with incoming and outgoing unit directions :math:`q_{i-1}`, :math:`q_i` and the angle
         :math:`\varrho = \arccos(-q_{i-1}^T q_i)` between the legs, the fillet circle has centre
         :math:`c = w_i - \frac{R}{\sin(\varrho/2)}\frac{q_{i-1} - q_i}{\|q_{i-1} - q_i\|}` and
         direction :math:`\lambda = \operatorname{sign}(q_{i-1,n} q_{i,e} - q_{i-1,e} q_{i,n})`;
