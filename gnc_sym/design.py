@@ -94,18 +94,19 @@ def _sym_psd(M, name, strict):
     return 0.5 * (M + M.T)
 
 
-def _check_lqr(A, B, Q, R):
+def _lq_data(A, B, Q, R):
+    """The data of an LQ problem (continuous or discrete) checked: finite A (square), B (n rows),
+    Q (n x n, symmetric positive semidefinite), R (m x m, symmetric positive definite)."""
     A = check_matrix("A", A, square=True)
     n = A.shape[0]
     B = check_matrix("B", B, rows=n)
-    check_matrix("Q", Q, rows=n, cols=n)
-    check_matrix("R", R, rows=B.shape[1], cols=B.shape[1])
-    Q = _sym_psd(Q, "Q", strict=False)
-    R = _sym_psd(R, "R", strict=True)
-    if Q.shape != (n, n):
-        raise DesignError(f"Q must be {n}x{n}, got {Q.shape}")
-    if R.shape != (B.shape[1],) * 2:
-        raise DesignError(f"R must be {B.shape[1]}x{B.shape[1]}, got {R.shape}")
+    Q = _sym_psd(check_matrix("Q", Q, rows=n, cols=n), "Q", strict=False)
+    R = _sym_psd(check_matrix("R", R, rows=B.shape[1], cols=B.shape[1]), "R", strict=True)
+    return A, B, Q, R
+
+
+def _check_lqr(A, B, Q, R):
+    A, B, Q, R = _lq_data(A, B, Q, R)
     if not is_stabilisable(A, B):
         raise DesignError("(A, B) is not stabilisable: an unstable mode cannot be reached by the input")
     if not is_weight_detectable(A, Q):
@@ -150,14 +151,10 @@ def lqr(A, B, Q, R, record=None):
 
 def _dual_checks(fn, A, G, C, QN, RN, NN):
     """Shapes and definiteness of the estimator weights; returns the dual LQR data."""
-    A = _2d(A)
+    A = check_matrix("A", A, square=True)   # finite entries and shapes, as lqr's data
     n = A.shape[0]
-    G = _2d(G, rows=n)
-    C = _2d(C)
-    if G.shape[0] != n:
-        raise DesignError(f"{fn}: G must have {n} rows, got shape {G.shape}")
-    if C.shape[1] != n:
-        raise DesignError(f"{fn}: C must have {n} columns, got shape {C.shape}")
+    G = check_matrix("G", G, rows=n)
+    C = check_matrix("C", C, cols=n)
     QN = _sym_psd(QN, "QN", strict=False)
     RN = _sym_psd(RN, "RN", strict=True)
     if QN.shape != (G.shape[1],) * 2:
@@ -189,6 +186,8 @@ def lqe(A, G, C, QN, RN, NN=None):
 
     Raises
     ------
+    ParameterError
+        A matrix with a non-finite entry or of the wrong shape (as :func:`check_matrix`).
     DesignError
         Weights of the wrong shape or definiteness, (A, C) not detectable.
     """
@@ -224,18 +223,13 @@ def dlqr(A, B, Q, R, N=None):
 
     Raises
     ------
+    ParameterError
+        A matrix with a non-finite entry or of the wrong shape (as :func:`check_matrix`).
     DesignError
         Weights of the wrong shape or definiteness, no stabilising solution.
     """
-    A = _2d(A)
+    A, B, Q, R = _lq_data(A, B, Q, R)   # finite, shapes and definiteness, as lqr's
     n = A.shape[0]
-    B = _2d(B, rows=n)
-    Q = _sym_psd(Q, "Q", strict=False)
-    R = _sym_psd(R, "R", strict=True)
-    if Q.shape != (n, n):
-        raise DesignError(f"dlqr: Q must be {n}x{n}, got {Q.shape}")
-    if R.shape != (B.shape[1],) * 2:
-        raise DesignError(f"dlqr: R must be {B.shape[1]}x{B.shape[1]}, got {R.shape}")
     import scipy.linalg as sla   # imported where used: a simulation start needs none
 
     N = np.zeros((n, B.shape[1])) if N is None else _2d(N)
@@ -272,6 +266,8 @@ def dlqe(A, G, C, QN, RN, NN=None):
 
     Raises
     ------
+    ParameterError
+        A matrix with a non-finite entry or of the wrong shape (as :func:`check_matrix`).
     DesignError
         Weights of the wrong shape or definiteness, no stabilising solution.
     """

@@ -235,3 +235,20 @@ def test_augment_integral_model_default_name_and_clash():
     assert a.xdot({"int_z": 0, "z": 2.0, "w": 0.5}).tolist() == [2.0, 0.5, -0.5]
     with pytest.raises(ParameterError, match=r"parameter 'name': integral state 'w' .*clashes"):
         augment_integral_model(m, "z", name="w")
+
+
+def test_dlqr_and_lqe_refuse_non_finite_and_misshapen_data_by_name():
+    """dlqr and lqe check their data as lqr does (one rule, gnc_sym.design._lq_data / check_matrix):
+    a NaN entry or a wrong shape is a ParameterError naming the matrix and the entry."""
+    from gnc_sym.design import dlqr, lqe
+    from gnc_sym.errors import ParameterError
+
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])
+    with pytest.raises(ParameterError, match=r"'A'.*A\[1,0\] = nan"):
+        dlqr([[1.0, 0.1], [np.nan, 1.0]], B, np.eye(2), [[1.0]])
+    with pytest.raises(ParameterError, match="'Q': must be 2x2"):
+        dlqr(A, B, np.eye(3), [[1.0]])
+    with pytest.raises(ParameterError, match=r"'C'.*C\[0,1\] = inf"):
+        lqe(A, np.eye(2), [[1.0, np.inf]], np.eye(2), [[1.0]])
+    with pytest.raises(ParameterError, match="'G': must be 2x"):
+        lqe(A, np.eye(3), [[1.0, 0.0]], np.eye(3), [[1.0]])
