@@ -157,6 +157,10 @@ def _latex(e, symbol_names=None):
         return r" ,\quad ".join(_latex(x, symbol_names) for x in e)
     if isinstance(e, sp.Equality):
         return f"{_latex(e.lhs, symbol_names)} = {_latex(e.rhs, symbol_names)}"
+    if isinstance(e, sp.Expr):   # ssa(a), not its floor form (gnc_sym.symbolic.fold_ssa)
+        from .symbolic import fold_ssa
+
+        e = fold_ssa(e)
     if hasattr(e, "atoms"):   # display floats with 5 significant digits (the value keeps all)
         fl = e.atoms(sp.Float)
         if fl:

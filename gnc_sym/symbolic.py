@@ -25,7 +25,8 @@ import math
 import casadi as ca
 import sympy
 
-__all__ = ["to_sympy", "to_casadi", "small_angle", "latex", "latex_name", "sympy_str"]
+__all__ = ["to_sympy", "to_casadi", "small_angle", "latex", "latex_name", "sympy_str", "SSA",
+           "fold_ssa"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -416,6 +417,86 @@ def latex_name(name):
     return out
 
 
+class SSA(sympy.Function):
+    r"""The smallest signed angle as a SymPy function, for display:
+    :math:`\operatorname{ssa}(x) = x - 2\pi \lfloor (x + \pi) / (2\pi) \rfloor`, in [−π, π)
+    ([F21] eq. 2.236; :func:`gnc_sym.kinematics.ssa`). Prints as ``ssa(x)`` and
+    :math:`\operatorname{ssa}(x)`; evaluates numerically through that floor form."""
+
+    nargs = 1
+
+    def _latex(self, printer):
+        return r"\operatorname{ssa}\left(%s\right)" % printer._print(self.args[0])
+
+    def _sympystr(self, printer):
+        return "ssa(%s)" % printer._print(self.args[0])
+
+    def _eval_rewrite_as_floor(self, x, **kwargs):
+        return x - 2 * sympy.pi * sympy.floor((x + sympy.pi) / (2 * sympy.pi))
+
+    def _eval_evalf(self, prec):
+        return self.rewrite(sympy.floor)._eval_evalf(prec)
+
+
+def _ssa_argument(F):
+    """``a`` when ``F`` is ``floor(a/(2π) + 1/2)`` (the floor of :func:`gnc_sym.kinematics.ssa` as
+    the graph translation writes it, in floats), with near-integer coefficients made exact."""
+    arg = F.args[0]
+    if not isinstance(arg, sympy.Add):
+        return None
+    half = [t for t in arg.args if t.is_Number and abs(float(t) - 0.5) < 1e-12]
+    if len(half) != 1:
+        return None
+    a = sympy.expand((arg - half[0]) * 2 * math.pi)
+    coeffs = a.as_coefficients_dict()
+    if not coeffs or any(not c.is_Number or abs(float(c) - round(float(c))) > 1e-9
+                         or round(float(c)) == 0 for c in coeffs.values()):
+        return None
+    return sympy.Add(*[int(round(float(c))) * t for t, c in coeffs.items()])
+
+
+def fold_ssa(expr, n_check=8, seed=0):
+    r"""``expr`` with every :math:`a - 2\pi\lfloor a/(2\pi) + 1/2\rfloor` written as
+    :class:`SSA` ``(a)``, the smallest signed angle it is (display only: a student reads
+    :math:`\operatorname{ssa}(\psi - \psi_d)`, not the floor). The rewrite is checked at
+    ``n_check`` random points; where it does not hold, or ``expr`` has no such floor, ``expr`` is
+    returned unchanged.
+
+    >>> import casadi as ca
+    >>> from gnc_sym.kinematics import ssa
+    >>> psi, psi_d, Kp = ca.SX.sym("psi"), ca.SX.sym("psi_d"), ca.SX.sym("Kp")
+    >>> fold_ssa(to_sympy(-Kp * ssa(psi - psi_d)))
+    -Kp*ssa(psi - psi_d)
+    """
+    if not isinstance(expr, sympy.Basic) or not expr.has(sympy.floor):
+        return expr
+    out = expr
+    for F in sorted(expr.atoms(sympy.floor), key=sympy.default_sort_key):
+        a = _ssa_argument(F)
+        if a is not None:
+            out = out.subs(F, (a - SSA(a)) / (2 * math.pi))
+    if out == expr or out.has(sympy.floor):
+        return expr
+    # the 2π of the floor over the 2π it was divided by: a float 1.0 that was not in expr
+    new = out.atoms(sympy.Float) - expr.atoms(sympy.Float)
+    out = out.xreplace({f: sympy.Integer(round(float(f))) for f in new
+                        if abs(float(f) - round(float(f))) < 1e-12})
+    import random
+
+    rng = random.Random(seed)
+    syms = sorted(expr.free_symbols, key=lambda v: v.name)
+    try:
+        f, g = (sympy.lambdify(syms, e, "math") for e in (expr, out.rewrite(sympy.floor)))
+        for _ in range(n_check):
+            pt = [rng.uniform(-4.0, 4.0) for _ in syms]
+            x, y = complex(f(*pt)), complex(g(*pt))
+            if abs(x - y) > 1e-9 * max(1.0, abs(x)):
+                return expr
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError, NameError):
+        return expr    # not checkable at numbers (matrices, special functions): leave it as it is
+    return out
+
+
 def latex(expr, names=None, **kwargs):
     """LaTeX of a SymPy (or CasADi, translated first) expression, its symbols by :func:`latex_name`.
 
@@ -437,7 +518,7 @@ def latex(expr, names=None, **kwargs):
     """
     if isinstance(expr, (ca.SX, ca.Function)):
         expr = to_sympy(expr)
-    expr = sympy.sympify(expr)
+    expr = fold_ssa(sympy.sympify(expr))
     symbol_names = {s: latex_name(s.name) for s in getattr(expr, "free_symbols", ())
                     if isinstance(s, sympy.Symbol)}
     symbol_names.update(kwargs.pop("symbol_names", {}) or {})

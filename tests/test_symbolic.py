@@ -271,3 +271,27 @@ def test_to_casadi_is_the_inverse_of_to_sympy_on_a_model_expression():
     assert val == pytest.approx(math.atan2(0.3, 2.0) * math.exp(-0.3) + math.sqrt(2.0), rel=1e-15)
     with pytest.raises(ModelError, match="symbol.*b"):
         to_casadi(e, {"a": xa})
+
+
+def test_fold_ssa_shows_the_smallest_signed_angle_not_its_floor():
+    """The SymPy view of ψ − ψ_d wrapped by kinematics.ssa is shown as ssa(ψ − ψ_d) (Fossen eq.
+    2.236: ssa(x) = mod(x + π, 2π) − π, evaluated here with numpy); a floor of another shape is
+    left alone."""
+    import casadi as ca
+    import numpy as np
+    import sympy as sp
+
+    from gnc_sym.kinematics import ssa
+    from gnc_sym.symbolic import SSA, fold_ssa, latex, to_sympy
+
+    psi, psi_d, Kp = ca.SX.sym("psi"), ca.SX.sym("psi_d"), ca.SX.sym("Kp")
+    e = to_sympy(-Kp * ssa(psi - psi_d))
+    P, Pd, K = sp.symbols("psi psi_d Kp")
+    assert fold_ssa(e) == -K * SSA(P - Pd)
+    assert r"\operatorname{ssa}\left(\psi - \psi_{d}\right)" in latex(e)
+    for x in (-7.0, -3.0, 0.3, 3.1, 12.5):   # the display function is the same function
+        assert float(SSA(sp.Float(x)).evalf()) == pytest.approx(np.mod(x + np.pi, 2 * np.pi) - np.pi,
+                                                                abs=1e-12)
+    x = sp.Symbol("x")
+    for other in (sp.floor(0.159154943091895 * x + 0.7), sp.floor(x), x - 3 * sp.floor(x / 3)):
+        assert fold_ssa(other) == other
