@@ -705,7 +705,8 @@ class Derivation:
         return "\n".join(out)
 
     def to_markdown(self):
-        """The record as Markdown: numbered steps with ``$$…$$`` display math."""
+        """The record as Markdown: numbered steps, each equation as display math (between double
+        dollar signs, as MyST and Jupyter read it)."""
         out = [f"**{self.question}: {self.title}**", ""]
         if self.params:
             out += ["Parameters: " + ", ".join(f"`{k}` = {_short(v)}" for k, v in self.params.items()),
