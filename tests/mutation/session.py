@@ -21,7 +21,9 @@ What it does, in order:
    surviving mutant; ``--json`` prints the totals as one JSON object instead.
 
 A session resumes where it stopped: run the same line again with ``--resume`` (no new copy, no
-new init). The score is killed / (killed + survived); incompetent mutants (the test command
+new init). After turning survivors into tests, ``--rerun-survivors`` copies the tests again into
+the session's tree (the module under test must be unchanged: the mutants' positions refer to it)
+and runs only the mutants that survived. The score is killed / (killed + survived); incompetent mutants (the test command
 could not run, e.g. a syntax error) and timeouts are counted apart.
 """
 from __future__ import annotations
@@ -34,6 +36,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -107,6 +110,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sample", type=int, default=None, help="run a seeded sample of N mutants")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--resume", action="store_true", help="continue the last session of NAME")
+    ap.add_argument("--rerun-survivors", action="store_true",
+                    help="copy the tests again and re-run only the surviving mutants")
     ap.add_argument("--report", action="store_true", help="only print the last session's totals")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
@@ -118,7 +123,19 @@ def main(argv=None) -> int:
     base = WORK / a.name
     tree, db = base / "tree", base / "session.sqlite"
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    if not (a.resume or a.report):
+    if a.rerun_survivors:
+        if not db.is_file():
+            ap.error(f"--rerun-survivors: no session of {a.name} under {base}")
+        module = tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
+        if (ROOT / module).read_bytes() != (tree / module).read_bytes():
+            ap.error(f"--rerun-survivors: {module} changed since the session began; start anew")
+        shutil.rmtree(tree / "tests")
+        shutil.copytree(ROOT / "tests", tree / "tests", ignore=IGNORE)
+        con = sqlite3.connect(db)
+        con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'")
+        con.commit()
+        con.close()
+    elif not (a.resume or a.report):
         base.mkdir(parents=True, exist_ok=True)
         copy_tree(tree)
         db.unlink(missing_ok=True)
