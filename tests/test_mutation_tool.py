@@ -84,3 +84,56 @@ def test_a_cosmic_ray_session_kills_every_mutant_of_a_small_function(tmp_path):
     killed = report.count("test outcome: TestOutcome.KILLED")
     survived = report.count("test outcome: TestOutcome.SURVIVED")
     assert killed >= 10 and survived == 0, report[-2000:]
+
+
+def _fake_session(path, ids):
+    """A cosmic-ray session sqlite with one pending mutant per id (rows 1..n), schema of 8.x."""
+    import sqlite3
+    con = sqlite3.connect(path)
+    con.execute("CREATE TABLE work_items (job_id VARCHAR NOT NULL PRIMARY KEY)")
+    con.execute("CREATE TABLE mutation_specs (module_path VARCHAR, operator_name VARCHAR, "
+                "operator_args JSON, occurrence INTEGER, start_pos_row INTEGER, start_pos_col "
+                "INTEGER, end_pos_row INTEGER, end_pos_col INTEGER, definition_name VARCHAR, "
+                "job_id VARCHAR NOT NULL PRIMARY KEY)")
+    con.execute("CREATE TABLE work_results (worker_outcome VARCHAR(9), output TEXT, test_outcome "
+                "VARCHAR(11), diff TEXT, job_id VARCHAR NOT NULL PRIMARY KEY)")
+    for row, jid in enumerate(ids, start=1):
+        con.execute("INSERT INTO work_items VALUES (?)", (jid,))
+        con.execute("INSERT INTO mutation_specs VALUES ('m.py', 'op', '{}', 0, ?, 0, ?, 1, 'f', ?)",
+                    (row, row, jid))
+    con.commit()
+    return con
+
+
+def test_the_session_sample_depends_on_the_mutants_positions_not_on_cosmic_rays_job_ids(tmp_path):
+    sys.path.insert(0, str(ROOT / "tests" / "mutation"))
+    try:
+        import session
+    finally:
+        sys.path.pop(0)
+    kept = []
+    for k, ids in enumerate([[f"a{i:02d}" for i in range(20)], [f"z{19 - i:02d}" for i in range(20)]]):
+        db = tmp_path / f"s{k}.sqlite"
+        _fake_session(db, ids).close()
+        assert session.sample(db, 7, seed=3) == 7
+        con = __import__("sqlite3").connect(db)
+        rows = sorted(r[0] for r in con.execute("SELECT start_pos_row FROM mutation_specs"))
+        items = con.execute("SELECT count(*) FROM work_items").fetchone()[0]
+        assert len(rows) == 7 == items
+        kept.append(rows)
+    assert kept[0] == kept[1]                               # same lines kept, other job ids
+    # a sample at least as large as the session keeps everything
+    db = tmp_path / "all.sqlite"
+    _fake_session(db, ["x", "y", "w"]).close()
+    assert session.sample(db, 5, seed=0) == 3
+    # the totals: killed / (killed + survived); timeouts and incompetents counted apart
+    con = _fake_session(tmp_path / "t.sqlite", list("abcdef"))
+    for jid, w, t in [("a", "NORMAL", "KILLED"), ("b", "NORMAL", "KILLED"), ("c", "NORMAL",
+                      "KILLED"), ("d", "NORMAL", "SURVIVED"), ("e", "TIMEOUT", None),
+                      ("f", "NORMAL", "INCOMPETENT")]:
+        con.execute("INSERT INTO work_results VALUES (?, '', ?, ?, ?)", (w, t, f"diff {jid}", jid))
+    con.commit()
+    con.close()
+    t = session.totals(tmp_path / "t.sqlite")
+    assert (t["killed"], t["survived"], t["timeout"], t["incompetent"]) == (3, 1, 1, 1)
+    assert t["score"] == 0.75 and t["survivors"] == ["diff d"]
