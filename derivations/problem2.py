@@ -308,7 +308,48 @@ def backstepping_design():
 def _backstepping_design(record=None):
     """:func:`backstepping_design`, derived once per process (SymPy and SX results are immutable).
 
-    With ``record`` (uncached: :func:`_backstepping_design_record`) every step is written to it."""
+    With ``record`` (uncached: :func:`_backstepping_design_record`) every step is written to it.
+    Without, the SymPy results come from the verified result cache when an earlier run derived
+    them from the same source (:func:`gnc_sym.resultcache.cached`): a loaded law is used only
+    when, in CasADi on the reduced states, V_dot(x) = -k1 z1(x)^2 - k2 z2(x)^2 at random points
+    (:func:`gnc_sym.derivation.same_as_casadi`); its CasADi form is rebuilt from it."""
+    if record is not None:
+        return _backstepping_derive(record)
+    from gnc_sym.derivation import same_as_casadi
+    from gnc_sym.resultcache import cached
+
+    def compute():
+        d = _backstepping_derive(None)
+        return {k: v for k, v in d.items() if k != "delta_e_casadi"}
+
+    def check(d):
+        _, Vdot_x, target_x = _law_in_states(d["delta_e"])
+        return same_as_casadi(sp.Integer(0), Vdot_x - target_x, seed=None)
+
+    d = cached("problem2.backstepping_design", None, compute, check)
+    return {**d, "delta_e_casadi": _law_in_states(d["delta_e"])[0]}
+
+
+def _law_in_states(law):
+    """The 2b law on the reduced CasADi states: (law(x), V_dot(x) along the reduced closed loop,
+    -k1 z1(x)^2 - k2 z2(x)^2), z1 = h - h_d, z2 = -w - alpha1(x), alpha1_dot from
+    :func:`alpha1_dot`."""
+    S, x, fx = _reduced_casadi()
+    ad = alpha1_dot()
+    a1_x = ad["alpha1"]
+    z1x = S["h"] - S["h_d"]
+    z2x = -S["w"] - a1_x
+    law_x = to_casadi(law, {"z1": z1x, "z2": z2x, "alpha1_dot": ad["casadi"], "f": S["f"],
+                             "b": S["b"], "k2": S["k2"]})
+    if ca.depends_on(law_x, ca.vertcat(S["delta_e"], S["q_dot"])):
+        raise DesignError("the backstepping law depends on delta_e or q_dot")
+    f_cl = ca.substitute(fx, S["delta_e"], law_x)
+    Vx = 0.5 * (z1x ** 2 + z2x ** 2)
+    return law_x, lie_derivative(Vx, x, f_cl), -S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2
+
+
+def _backstepping_derive(record=None):
+    """The derivation of :func:`backstepping_design` (every step to ``record`` when given)."""
     R = record
     v = sp.Symbol("v")
     red = reduced_kinematics()
@@ -367,23 +408,12 @@ def _backstepping_design(record=None):
               "the coupling term z1 in step 2", follows="simplify")
 
     # the same along the reduced closed loop, in the states (CasADi jtimes, then SymPy)
-    S, x, fx = _reduced_casadi()
-    ad = alpha1_dot()
-    a1_x = ad["alpha1"]
-    z1x = S["h"] - S["h_d"]
-    z2x = -S["w"] - a1_x
-    law_x = to_casadi(law, {"z1": z1x, "z2": z2x, "alpha1_dot": ad["casadi"], "f": S["f"],
-                             "b": S["b"], "k2": S["k2"]})
-    if ca.depends_on(law_x, ca.vertcat(S["delta_e"], S["q_dot"])):
-        raise DesignError("the backstepping law depends on delta_e or q_dot")
-    f_cl = ca.substitute(fx, S["delta_e"], law_x)
-    Vx = 0.5 * (z1x ** 2 + z2x ** 2)
-    Vdot_x = lie_derivative(Vx, x, f_cl)
-    ok_x = check_identity(Vdot_x, -S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)
+    law_x, Vdot_x, target_x = _law_in_states(law)
+    ok_x = check_identity(Vdot_x, target_x)
     if R is not None:
         R.add("Checked again in the states: V_dot(x) = jtimes(V(x), x, f_cl(x)) equals "
               "-k1 z1(x)^2 - k2 z2(x)^2",
-              sp.Eq(Vd, to_sympy(-S["k1"] * z1x ** 2 - S["k2"] * z2x ** 2)),
+              sp.Eq(Vd, to_sympy(target_x)),
               "CasADi jtimes along the reduced closed loop (the model check evaluates it), "
               "then gnc_sym.backstepping.check_identity", follows="model", model=Vdot_x)
     return {"z1": z1_x, "alpha1": a1_z, "z2": -w - alpha1, "delta_e": law, "V": V,
@@ -393,7 +423,7 @@ def _backstepping_design(record=None):
 
 def _backstepping_design_record(record):
     """:func:`backstepping_design` writing its steps to ``record`` (not cached)."""
-    return dict(_backstepping_design.__wrapped__(record))
+    return dict(_backstepping_derive(record))
 
 
 def _record_choice(record, vc):
@@ -797,6 +827,51 @@ def _mc_params(p, tr, pv, M, seed):
     return {**_loop_values(p, tr), **named}, factors
 
 
+#: The final states 2f's statistics read (and that a cached Monte Carlo is checked on).
+_MC_FINAL = ("h", "u", "v", "w")
+
+
+def _mc_runs(dt, x0, N, P, M, openmp, backend):
+    """The M runs of 2f's Monte Carlo in generated C: the final ``h, u, v, w`` of every run, the
+    run's ``parallel`` and ``backend`` and its ``wall_time_s``.
+
+    Deterministic (fixed inputs, one compiled step), so it is kept across runs by
+    :func:`gnc_sym.resultcache.cached`, keyed on the package source and every input; a loaded
+    entry is used only after two of its runs (the worst and one drawn at random) are flown again
+    and give the same final states bit for bit. ``wall_time_s`` is then the wall time of the run
+    that produced the numbers.
+    """
+    from gnc_sym.resultcache import cached
+
+    step = _named_step(dt)
+
+    def compute():
+        t0 = time.perf_counter()
+        res = monte_carlo(step, x0, N, P, openmp=openmp, backend=backend, check_finite=False)
+        wall = time.perf_counter() - t0
+        fin = res.final_dict()
+        return {"final": {n: np.array(fin[n]) for n in _MC_FINAL}, "parallel": res.parallel,
+                "backend": res.backend, "wall_time_s": wall}
+
+    def check(v):
+        fin = v["final"]
+        if any(np.shape(fin[n]) != (M,) for n in _MC_FINAL):
+            return False
+        err = np.abs(fin["h"] - np.asarray(P["h_d"]))
+        rows = sorted({int(np.nanargmax(np.where(np.isfinite(err), err, np.inf))),
+                       int(np.random.default_rng().integers(M))})
+        sub = {k: (np.asarray(val)[rows] if np.ndim(val) == 1 and len(val) == M else val)
+               for k, val in P.items()}
+        again = monte_carlo(step, x0, N, sub, openmp=False, backend=backend,
+                            check_finite=False).final_dict()
+        return all(np.array_equal(np.asarray(again[n]), fin[n][rows], equal_nan=True)
+                   for n in _MC_FINAL)
+
+    return cached("problem2.monte_carlo", {"dt": dt, "x0": np.asarray(x0, float), "N": int(N),
+                                           "P": P, "M": M, "openmp": bool(openmp),
+                                           "backend": backend}, compute, check)
+
+
 def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend="c", seed=None):
     """2f: the nominal law against a true plant, with the controller's parameters perturbed.
 
@@ -823,11 +898,9 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
     p, tr, pv, x0, dt, N, _P = _prepare(params, T=T)
     M = int(runs or MC["runs"])
     P, factors = _mc_params(p, tr, pv, M, MC["seed"] if seed is None else seed)
-    t0 = time.perf_counter()
-    res = monte_carlo(_named_step(dt), x0, N, P, openmp=openmp, backend=backend,
-                      check_finite=False)
-    wall = time.perf_counter() - t0
-    fin = res.final_dict()
+    runs_out = _mc_runs(dt, x0, N, P, M, openmp, backend)
+    wall = runs_out["wall_time_s"]
+    fin = runs_out["final"]
     err = fin["h"] - p["h_d"]
     Va = np.sqrt(fin["u"] ** 2 + fin["v"] ** 2 + fin["w"] ** 2)
     ok = np.isfinite(err) & np.isfinite(Va)
@@ -843,7 +916,7 @@ def monte_carlo_robustness(params=None, runs=None, T=None, openmp=True, backend=
            "Va_error_abs_max": float(np.abs(Va[ok] - p["Va"]).max()) if e.size else math.nan,
            "diverged": int((~ok).sum()),
            "worst_factors": {n: float(factors[worst, i]) for i, n in enumerate(MC["perturbed"])},
-           "wall_time_s": wall, "parallel": res.parallel, "backend": res.backend}
+           "wall_time_s": wall, "parallel": runs_out["parallel"], "backend": runs_out["backend"]}
     out["robust"] = bool(out["diverged"] == 0 and out["fraction_within_1m"] == 1.0)
     out["errors"] = err
     out["factors"] = factors

@@ -517,6 +517,61 @@ def _estimator_cost(kf, obs, steps=3000, backend="c"):
     return out
 
 
+#: The outputs of run 0 that 3f keeps (its figures and metrics read them).
+_RUN0_OUTPUTS = ("x_true", "v_n", "Theta", "kf_x", "kf_sigma", "ins_x", "nees")
+
+
+def _estimator_runs(step, S, N, noise, backend, inputs):
+    """The runs of 3f: run 0 by :func:`gnc_sym.simulate.simulate` (the outputs of
+    ``_RUN0_OUTPUTS``), the NEES of every run by :func:`gnc_sym.simulate.monte_carlo` (one OpenMP
+    C call; run by run on the VM), and the backend used.
+
+    Deterministic (fixed seed, one compiled step), so it is kept across runs by
+    :func:`gnc_sym.resultcache.cached`, keyed on the package source and ``inputs`` (everything
+    the runs are drawn from); a loaded entry is used only after run 0 and one other run drawn at
+    random are flown again and give the same outputs and NEES bit for bit.
+    """
+    from gnc_sym.resultcache import cached
+
+    runs = S.shape[0]
+
+    def run0():
+        res0 = simulate(step, S[0], N, inputs=noise[0], backend=backend)
+        return res0, {n: np.array(res0.outputs[n]) for n in _RUN0_OUTPUTS}
+
+    def compute():
+        # run 0 is "the" trajectory of the figures (every output, by name); the NEES of every
+        # run comes from the engine's Monte Carlo with per-step inputs (one OpenMP C call)
+        res0, out0 = run0()
+        if backend == "vm":
+            nees_runs = np.vstack([res0.outputs["nees"]] + [
+                simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
+                for r in range(1, runs)])
+        else:
+            mc = monte_carlo(step, S, N, None, inputs=noise, store_outputs=["nees"],
+                             check_finite=False)
+            nees_runs = mc.outputs["nees"]
+        return {"run0": out0, "nees_runs": np.array(nees_runs), "backend": res0.backend}
+
+    def check(v):
+        if np.shape(v["nees_runs"])[0] != runs or set(v["run0"]) != set(_RUN0_OUTPUTS):
+            return False
+        res0, out0 = run0()
+        if res0.backend != v["backend"] or not all(
+                np.array_equal(out0[n], v["run0"][n], equal_nan=True) for n in _RUN0_OUTPUTS):
+            return False
+        r = int(np.random.default_rng().integers(runs))
+        if backend == "vm":
+            again = simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
+        else:
+            again = monte_carlo(step, S[r:r + 1], N, None, inputs=noise[r:r + 1],
+                                store_outputs=["nees"], check_finite=False).outputs["nees"][0]
+        return np.array_equal(np.asarray(again).ravel(), np.asarray(v["nees_runs"][r]).ravel(),
+                              equal_nan=True)
+
+    return cached("problem3.estimator_runs", inputs, compute, check)
+
+
 def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0, backend="c",
                    mods=None):
     """Simulate the truth and run the LTV KF (3d) and the INS observer (3e) on it.
@@ -558,22 +613,16 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
         xhat0[6:] = 0.0
         ins0 = np.concatenate([xhat0[0:3], R0 @ xhat0[3:6]])     # the same initial errors
         S[r] = np.concatenate([[0.0], x_true0, xhat0, _P0().ravel(order="F"), ins0])
-    # run 0 is "the" trajectory of the figures (every output, by name); the NEES of every run
-    # comes from the engine's Monte Carlo with per-step inputs (one OpenMP C call)
-    res0 = simulate(step, S[0], N, inputs=noise[0], backend=backend)
-    if backend == "vm":
-        nees_runs = np.vstack([res0.outputs["nees"]] + [
-            simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
-            for r in range(1, runs)])
-    else:
-        mc = monte_carlo(step, S, N, None, inputs=noise, store_outputs=["nees"],
-                         check_finite=False)
-        nees_runs = mc.outputs["nees"]
-    get = lambda name: np.ascontiguousarray(res0.outputs[name])  # noqa: E731
+    runs_out = _estimator_runs(step, S, N, noise, backend,
+                               {"P": P, "M": M, "D": D, "duration": duration, "outage": outage,
+                                "runs": runs, "seed": seed, "backend": backend})
+    nees_runs = runs_out["nees_runs"]
+    get = lambda name: np.ascontiguousarray(runs_out["run0"][name])  # noqa: E731
     out = {"t": t, "truth": get("x_true"), "v_n": get("v_n"), "Theta": get("Theta"),
            "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"), "ins_x": get("ins_x"),
-           "backend": res0.backend}
+           "backend": runs_out["backend"]}
     if not np.all(np.isfinite(nees_runs)):
+        res0 = simulate(step, S[0], N, inputs=noise[0], backend=backend)
         _nonfinite_report(nees_runs, res0.outputs, t)
     nees_mc = np.mean(nees_runs, axis=0)
     out["nees_mc"] = nees_mc

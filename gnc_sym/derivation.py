@@ -65,6 +65,7 @@ import sympy as sp
 from .errors import GncError
 
 __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
+           "same_as_casadi",
            "record_step", "record_model", "record_linearisation", "record_lqr", "record_certificate",
            "record_error_dynamics", "record_c2d", "record_kalman_error"]
 
@@ -339,9 +340,15 @@ def _same_matrix_expr(a, b, how, n_points=30, tol=1e-9, seed=0):
     return True
 
 
-def _same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
-    """SymPy ``expr`` equals the CasADi expression ``model`` at random points of its symbols
-    (matched by name; uniform in (-1, 1), away from zero)."""
+def same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
+    """SymPy ``expr`` equals the CasADi expression ``model`` at random points of its symbols.
+
+    .. math:: |e(x_i) - m(x_i)| \le 10^{-7} (1 + |m(x_i)|), \quad i = 1, \dots, n
+
+    Symbols are matched by name, each drawn uniformly in (0.1, 1) with a random sign; ``expr``
+    may use no symbol the model lacks. The check of a ``follows="model"`` step, and of a SymPy
+    result loaded from :mod:`gnc_sym.resultcache`. ``seed=None`` draws fresh points.
+    """
     import casadi as ca
 
     sx = ca.SX(model)
@@ -612,7 +619,7 @@ class Derivation:
                                f"{var} of {sp.sstr(c_poly)} and {sp.sstr(d_poly)}")
                 checks += 1
             elif how == "model":
-                if not _same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,
+                if not same_as_casadi(rhs(e) if not isinstance(e, tuple) else e[0].rhs,
                                        st.model, n_points, tol, seed):
                     self._fail(i, f"{sp.sstr(rhs(e))} is not the model's expression at random "
                                "points")

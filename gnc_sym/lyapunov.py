@@ -70,12 +70,38 @@ def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7, record=None)
     With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the LMI, P and its check are
     written to it (:func:`gnc_sym.derivation.record_certificate`).
 
+    A certificate found by an earlier run for the same family, rate, solver and tolerance comes
+    from the verified result cache (:func:`gnc_sym.resultcache.cached`; the solver and cvxpy are
+    then not loaded): it is used only when :func:`verify` accepts it again here, with the same
+    slack bit for bit.
+
     Returns
     -------
     Certificate with P normalised so that λ_min(P) = 1.
     """
+    from .resultcache import cached
+
     As = A if isinstance(A, (list, tuple)) else [A]
     As = [np.atleast_2d(np.asarray(M, float)) for M in As]
+
+    def check(v):
+        P, lam, margin = v
+        again, pd = verify(P, As, lam)
+        return bool(pd) and again <= tol and float(again) == margin
+
+    P, lam, margin = cached("lyapunov.certificate", {"A": As, "rate": rate, "solver": solver,
+                                                     "tol": tol},
+                            lambda: _certify(As, rate, solver, tol), check)
+    if record is not None:
+        from .derivation import record_certificate
+
+        record_certificate(record, As, P, lam)
+    return Certificate(P, lam, margin, True)
+
+
+def _certify(As, rate, solver, tol):
+    """(P, λ, slack) of :func:`lyapunov_certificate` by the SDP (bisection on λ when ``rate`` is
+    None), P verified by :func:`verify`."""
     scale = max(np.abs(M).max() for M in As) or 1.0
     Asc = [M / scale for M in As]
     if rate is not None:
@@ -104,8 +130,4 @@ def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7, record=None)
     ok = pd and margin <= tol
     if not ok:
         raise DesignError(f"lyapunov_certificate: the solver's P does not verify (slack {margin:.3g})")
-    if record is not None:
-        from .derivation import record_certificate
-
-        record_certificate(record, As, P, float(lam * scale))
-    return Certificate(P, float(lam * scale), float(margin), ok)
+    return P, float(lam * scale), float(margin)
