@@ -28,7 +28,8 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from gnc_sym.derivation import eq, matrix_eq, record_model
+from gnc_sym.derivation import (agrees_to_first_order, eq, matrix_eq, record_model,
+                                same_as_casadi)
 from gnc_sym.design import bandwidth, bryson, lqr, match_coefficients, omega_n_from_bandwidth
 from gnc_sym.errors import DesignError, ParameterError
 from gnc_sym.guidance import los_proportional
@@ -36,7 +37,7 @@ from gnc_sym.io import Result, check_ranges, resolve_params
 from gnc_sym.linear import StateSpace, augment_integral, is_detectable
 from gnc_sym.model import Model, check_value, interconnect
 from gnc_sym.models import ship
-from gnc_sym.symbolic import small_angle, sympy_str, to_sympy
+from gnc_sym.symbolic import small_angle, sympy_str, to_casadi, to_sympy
 
 __all__ = ["PARAMS", "PRINTED", "solve", "resolve", "turning", "reduced_equations", "lqr_design",
            "lqr_integral_design", "los_cross_track", "bandwidth_factor", "pd_design",
@@ -132,6 +133,31 @@ def _is_exam(p, names):
 # 1a
 # --------------------------------------------------------------------------------------------------
 
+def _cached(kind, inputs, compute, check):
+    """``compute()`` through the verified result cache (:func:`gnc_sym.resultcache.cached`): a
+    SymPy result of an earlier run from the same source is used only when ``check`` accepts it
+    (a spot check against the CasADi model at fresh random points)."""
+    from gnc_sym.resultcache import cached
+
+    return cached(f"problem1.{kind}", inputs, compute, check)
+
+
+def _steady_rate_formula(record_rhs=None):
+    """r_ss in T, K, delta: ``sympy.solve`` of the Nomoto model's r_dot = 0 (SymPy view)."""
+    def compute():
+        rhs = ship.nomoto().to_sympy()["r"]
+        (r_formula,) = sp.solve(sp.Eq(rhs, 0), sp.Symbol("r"))
+        return r_formula
+
+    def check(r_formula):   # the CasADi model's r_dot vanishes at r = r_formula
+        m = ship.nomoto()
+        r_ca = to_casadi(r_formula, {n: m.sym(n) for n in ("T", "K", "delta")})
+        return same_as_casadi(sp.Integer(0), ca.substitute(m.dot("r"), m.sym("r"), r_ca),
+                              seed=None)
+
+    return _cached("steady_rate_formula", None, compute, check)
+
+
 def turning(T, K, U, delta, record=None):
     """Steady turning rate and radius of the Nomoto ship ([F21] §7.2; exam 1a, ERRATA 2).
 
@@ -153,13 +179,12 @@ def turning(T, K, U, delta, record=None):
     """
     m = ship.nomoto()
     r_ss = float(m.steady_state([delta], p={"T": T, "K": K})[0])
-    rhs = m.to_sympy()["r"]
     r = sp.Symbol("r")
-    (r_formula,) = sp.solve(sp.Eq(rhs, 0), r)
+    r_formula = _steady_rate_formula()
     R = U / abs(r_ss) if r_ss != 0 else math.inf
     if record is not None and math.isfinite(R):
-        _record_turning(record, rhs, r, r_formula, {"T": T, "K": K, "U": U, "delta": delta},
-                        r_ss, R)
+        _record_turning(record, m.to_sympy()["r"], r, r_formula,
+                        {"T": T, "K": K, "U": U, "delta": delta}, r_ss, R)
     if not (math.isfinite(r_ss) and math.isfinite(R) and R > 0):
         # a zero rudder angle, or a time constant so extreme that r_ss = Kδ is lost in rounding
         name, val = (("delta_deg", math.degrees(delta)) if abs(delta) < 1e-12
@@ -205,6 +230,26 @@ def reduced_equations(record=None):
         ``psi_dot``, ``y_e_dot`` (SymPy), ``assumptions`` (list of str, without duplicates),
         ``full`` (the unreduced SymPy rows Ė and ψ̇).
     """
+    if record is None:
+        return _cached("reduced_equations", None, lambda: _reduced_equations(None),
+                       _check_reduced_equations)
+    return _reduced_equations(record)
+
+
+def _check_reduced_equations(v):
+    """The full rows are the model's E_dot and psi_dot; the reduced rows agree with them to first
+    order in the small angles (v = w = q = 0, u = U)."""
+    m = ship.kinematics_6dof()
+    E_dot, psi_dot = m.dot("E"), m.dot("psi")
+    return (same_as_casadi(v["full"]["E_dot"], E_dot, seed=None)
+            and same_as_casadi(v["full"]["psi_dot"], psi_dot, seed=None)
+            and agrees_to_first_order(v["y_e_dot"], E_dot, ["phi", "theta", "psi"],
+                                      at={"v": 0.0, "w": 0.0, "u": "U"})
+            and agrees_to_first_order(v["psi_dot"], psi_dot, ["phi", "theta"], at={"q": 0.0}))
+
+
+def _reduced_equations(record=None):
+    """The derivation of :func:`reduced_equations`."""
     m = ship.kinematics_6dof()
     E_dot, psi_dot = m.dot("E"), m.dot("psi")
     U = sp.Symbol("U")
@@ -363,11 +408,38 @@ def los_cross_track(record=None, values=None):
         ``f``, ``equilibrium`` (number), ``linearised`` (``a*y_e``), ``exponentially_stable_if``
         (str), ``a`` (∂f/∂y_e at 0), ``V_dot``, ``f_limit`` (lim f as y_e → ∞), ``steps``.
     """
+    if record is None:
+        return _cached("los_cross_track", None, lambda: _los_cross_track(None),
+                       _check_los_cross_track)
+    return _los_cross_track(record, values)
+
+
+def _los_casadi():
+    """(cross-track model, Kp, psi_d, f): the LOS law composed with the model in CasADi."""
     m = ship.cross_track()
     Kp = ca.SX.sym("Kp")
     psi_d = los_proportional(m.sym("y_e"), Kp)
     f_ca = ca.substitute(m.dot("y_e"), ca.vertcat(m.sym("psi"), m.sym("chi_p")),
                          ca.vertcat(psi_d, 0))
+    return m, Kp, psi_d, f_ca
+
+
+def _check_los_cross_track(v):
+    """Every expression of 1e against the composed CasADi model: f, the law, a = df/dy_e at the
+    equilibrium, V_dot = y_e f, the linearisation, f(equilibrium) = 0, f at y_e = 1e12/Kp."""
+    m, Kp, psi_d, f_ca = _los_casadi()
+    y = m.sym("y_e")
+    a_ca = ca.substitute(ca.jacobian(f_ca, y), y, v["equilibrium"])
+    return all(same_as_casadi(e, c, seed=None) for e, c in (
+        (v["f"], f_ca), (v["composed"], f_ca), (v["psi_d"], psi_d), (v["a"], a_ca),
+        (v["V_dot"], y * f_ca), (v["linearised"], a_ca * (y - v["equilibrium"])),
+        (sp.Integer(0), ca.substitute(f_ca, y, v["equilibrium"])),
+        (v["f_limit"], ca.substitute(f_ca, y, 1e12 / Kp))))
+
+
+def _los_cross_track(record=None, values=None):
+    """The derivation of :func:`los_cross_track`."""
+    m, Kp, psi_d, f_ca = _los_casadi()
     raw = to_sympy(f_ca)
     y, U, Kps = sp.Symbol("y_e"), sp.Symbol("U"), sp.Symbol("Kp")
     x = sp.Wild("x")
@@ -505,6 +577,68 @@ def pd_design(T, K, zeta, omega_b, record=None):
         ``omega_n``, ``Kp``, ``Kd``, ``bandwidth`` (floats); ``exact`` (SymPy numbers);
         ``formulas`` (SymPy, in T, K, zeta, omega_n, omega_b); ``char_poly``, ``transfer``.
     """
+    # the numeric design refuses an unrealisable one (naming zeta) before the exact algebra
+    wn_n = float(omega_n_from_bandwidth(zeta, omega_b))
+    Kp_n, Kd_n = ship.nomoto_pd_gains(T, K, zeta, wn_n)
+    if record is None:
+        return _cached("pd_design", {"T": T, "K": K, "zeta": zeta, "omega_b": omega_b},
+                       lambda: _pd_design(T, K, zeta, omega_b),
+                       lambda v: _check_pd_design(v, T, K, zeta, omega_b, Kp_n, Kd_n, wn_n))
+    return _pd_design(T, K, zeta, omega_b, record)
+
+
+def _heading_loop_numeric():
+    """The heading loop's CasADi Jacobians A(T, K, Kp, Kd), B (d xdot / d psi_d) as a Function."""
+    x, psi_d, g, p, xdot, _ = _heading_loop()
+    return ca.Function("heading_AB", [p, g], [ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)])
+
+
+def _check_pd_design(v, T, K, zeta, omega_b, Kp_n, Kd_n, wn_n):
+    """1f against the CasADi heading loop: the numbers are the numeric design's and the exact
+    values' floats; with the formulas for Kp, Kd the loop's A has trace -2 zeta omega_n and
+    determinant omega_n^2; char_poly = det(sI - A) and transfer = C (sI - A)^-1 B at random
+    points; |H(j bandwidth)| = |H(0)|/sqrt(2) with the loop's own A, B."""
+    if not (all(float(v["exact"][k]) == v[k] for k in ("omega_n", "Kp", "Kd"))
+            and math.isclose(v["omega_n"], wn_n, rel_tol=1e-12)
+            and math.isclose(v["Kp"], Kp_n, rel_tol=1e-12)
+            and math.isclose(v["Kd"], Kd_n, rel_tol=1e-12,
+                             abs_tol=1e-12 * (2 * zeta * wn_n * T + 1) / abs(K))):
+        return False
+    x, psi_d, g, p, xdot, _ = _heading_loop()
+    A, B = ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)
+    S = {n: ca.SX.sym(n) for n in ("T", "K", "zeta", "omega_n", "s")}
+    gains = ca.vertcat(*[to_casadi(v["formulas"][k], S) for k in ("Kp", "Kd")])
+    A_f = ca.substitute(ca.substitute(A, p, ca.vertcat(S["T"], S["K"])), g, gains)
+    if not (same_as_casadi(-2 * sp.Symbol("zeta") * sp.Symbol("omega_n"), ca.trace(A_f), seed=None)
+            and same_as_casadi(sp.Symbol("omega_n") ** 2, ca.det(A_f), seed=None)):
+        return False
+    sI_A = S["s"] * ca.SX.eye(2) - A
+    if not (same_as_casadi(v["char_poly"], ca.det(sI_A), seed=None)
+            and same_as_casadi(v["transfer"], ca.solve(sI_A, B)[0], seed=None)):
+        return False
+    zs, wbs = sp.Symbol("zeta"), sp.Symbol("omega_b")
+    wn_of = sp.lambdify([zs, wbs], v["formulas"]["omega_n"])
+    rng = np.random.default_rng()
+    for z0, wb0 in rng.uniform(0.3, 2.0, size=(5, 2)):   # omega_b is the -3.01 dB frequency
+        w0 = float(wn_of(z0, wb0))
+        h = w0 ** 2 / abs(complex(-wb0 ** 2, 2 * z0 * w0 * wb0) + w0 ** 2)
+        if not math.isclose(h, 1 / math.sqrt(2), rel_tol=1e-9):
+            return False
+    return _bandwidth_ok(v["bandwidth"], T, K, v["Kp"], v["Kd"])
+
+
+def _bandwidth_ok(bw, T, K, Kp, Kd):
+    """|H(j bw)| = |H(0)|/sqrt(2) for the CasADi heading loop with these numbers."""
+    A, B = (np.array(M, dtype=float) for M in _heading_loop_numeric()([T, K], [Kp, Kd]))
+
+    def H(s):
+        return np.linalg.solve(s * np.eye(2) - A, B)[0, 0]
+
+    return math.isclose(abs(H(1j * bw)), abs(H(0.0)) / math.sqrt(2), rel_tol=1e-9)
+
+
+def _pd_design(T, K, zeta, omega_b, record=None):
+    """The derivation of :func:`pd_design`."""
     sym = _pd_symbolic()
     s, wn, z = sp.symbols("s omega_n zeta")
     Ts, Ks, Kps, Kds, wb = sp.symbols("T K Kp Kd omega_b")
@@ -686,7 +820,21 @@ def _record_mission(record, p, f, m):
 
 
 def _loop_bandwidth(H, values):
-    """−3.01 dB frequency (|H| = |H(0)|/√2) of the SymPy transfer function H(s) at ``values``."""
+    """−3.01 dB frequency (|H| = |H(0)|/√2) of the SymPy transfer function H(s) at ``values``.
+
+    Through the verified result cache: a stored frequency is used when |H(jω)| = |H(0)|/√2
+    holds there again."""
+    def check(bw):
+        Hn = sp.lambdify(sp.Symbol("s"), H.subs(values))
+        return math.isclose(abs(complex(Hn(1j * bw))), abs(complex(Hn(0.0))) / math.sqrt(2),
+                            rel_tol=1e-9)
+
+    return _cached("loop_bandwidth", {"H": H, "values": values},
+                   lambda: _loop_bandwidth_of(H, values), check)
+
+
+def _loop_bandwidth_of(H, values):
+    """The computation of :func:`_loop_bandwidth` (coefficients, then design.bandwidth)."""
     s = sp.Symbol("s")
     num, den = sp.fraction(sp.together(H.subs(values)))
     num = [float(c) for c in sp.Poly(num, s).all_coeffs()]
@@ -837,9 +985,11 @@ def _checked(params=None):
 def _answer_1a(p, record=None):
     T, K, U = p["T"], p["K"], p["U"]
     a = turning(T, K, U, math.radians(p["delta_deg"]), record=record)
-    Rx = sp.simplify(a["turning_radius_formula"].subs(
-        {sp.Symbol("U"): _exact(U), sp.Symbol("K"): _exact(K),
-         sp.Symbol("delta"): _exact(p["delta_deg"]) * sp.pi / 180}))
+    values = {sp.Symbol("U"): _exact(U), sp.Symbol("K"): _exact(K),
+              sp.Symbol("delta"): _exact(p["delta_deg"]) * sp.pi / 180}
+    Rx = _cached("turning_radius_exact", {"R": a["turning_radius_formula"], "values": values},
+                 lambda: sp.simplify(a["turning_radius_formula"].subs(values)),
+                 lambda v: math.isclose(float(v), a["turning_radius"], rel_tol=1e-12))
     return {"turning_rate": a["turning_rate"], "turning_radius": a["turning_radius"],
             "turning_rate_formula": a["turning_rate_formula"],
             "turning_radius_formula": a["turning_radius_formula"],
@@ -901,7 +1051,7 @@ def _answer_1f(p, record=None, f=None):
            "note": "Zeta in the formulas is the relative damping ζ (in a string, 'zeta' "
                    "would parse as SymPy's zeta function)",
            "char_poly": f["char_poly"], "transfer": f["transfer"],
-           "transfer_numerator": sp.simplify(f["transfer"] * f["char_poly"])}
+           "transfer_numerator": _numerator(f["transfer"], f["char_poly"])}
     if _is_exam(p, ("T", "K", "zeta", "omega_b")):
         out["printed"] = _printed_design(f, T, K)
         try:
@@ -910,6 +1060,21 @@ def _answer_1f(p, record=None, f=None):
         except DesignError as err:
             out["printed_zeta_refused"] = str(err)
     return out
+
+
+def _numerator(H, char):
+    """``simplify(H * char)``, the numerator of H over its characteristic polynomial (through
+    the verified result cache: a stored one must equal H · char at random points, with s, T, K,
+    Kp, Kd of the CasADi heading loop)."""
+    def check(num):
+        x, psi_d, g, p, xdot, _ = _heading_loop()
+        s_ = ca.SX.sym("s")
+        sI_A = s_ * ca.SX.eye(2) - ca.jacobian(xdot, x)
+        return same_as_casadi(num, ca.solve(sI_A, ca.jacobian(xdot, psi_d))[0] * ca.det(sI_A),
+                              seed=None)
+
+    return _cached("transfer_numerator", {"H": H, "char": char},
+                   lambda: sp.simplify(H * char), check)
 
 
 def _answer_1g(p, record=None):

@@ -529,15 +529,17 @@ def _estimator_runs(step, S, N, noise, backend, inputs):
     Deterministic (fixed seed, one compiled step), so it is kept across runs by
     :func:`gnc_sym.resultcache.cached`, keyed on the package source and ``inputs`` (everything
     the runs are drawn from); a loaded entry is used only after run 0 and one other run drawn at
-    random are flown again and give the same outputs and NEES bit for bit.
+    random are flown again over their first ``N // 10`` steps (the same step from the same state
+    with the same inputs: the same bits) and give the same outputs and NEES bit for bit there.
     """
     from gnc_sym.resultcache import cached
 
     runs = S.shape[0]
+    K = max(1, N // 10)
 
-    def run0():
-        res0 = simulate(step, S[0], N, inputs=noise[0], backend=backend)
-        return res0, {n: np.array(res0.outputs[n]) for n in _RUN0_OUTPUTS}
+    def run0(n=N):
+        res0 = simulate(step, S[0], n, inputs=noise[0][:n], backend=backend)
+        return res0, {o: np.array(res0.outputs[o]) for o in _RUN0_OUTPUTS}
 
     def compute():
         # run 0 is "the" trajectory of the figures (every output, by name); the NEES of every
@@ -556,18 +558,20 @@ def _estimator_runs(step, S, N, noise, backend, inputs):
     def check(v):
         if np.shape(v["nees_runs"])[0] != runs or set(v["run0"]) != set(_RUN0_OUTPUTS):
             return False
-        res0, out0 = run0()
+        if any(np.shape(v["run0"][n])[:1] != (N,) for n in _RUN0_OUTPUTS):
+            return False
+        res0, out0 = run0(K)
         if res0.backend != v["backend"] or not all(
-                np.array_equal(out0[n], v["run0"][n], equal_nan=True) for n in _RUN0_OUTPUTS):
+                np.array_equal(out0[n], v["run0"][n][:K], equal_nan=True) for n in _RUN0_OUTPUTS):
             return False
         r = int(np.random.default_rng().integers(runs))
         if backend == "vm":
-            again = simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
+            again = simulate(step, S[r], K, inputs=noise[r][:K], backend="vm").outputs["nees"]
         else:
-            again = monte_carlo(step, S[r:r + 1], N, None, inputs=noise[r:r + 1],
+            again = monte_carlo(step, S[r:r + 1], K, None, inputs=noise[r:r + 1, :K],
                                 store_outputs=["nees"], check_finite=False).outputs["nees"][0]
-        return np.array_equal(np.asarray(again).ravel(), np.asarray(v["nees_runs"][r]).ravel(),
-                              equal_nan=True)
+        return np.array_equal(np.asarray(again).ravel(),
+                              np.asarray(v["nees_runs"][r]).ravel()[:K], equal_nan=True)
 
     return cached("problem3.estimator_runs", inputs, compute, check)
 

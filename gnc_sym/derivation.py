@@ -65,7 +65,7 @@ import sympy as sp
 from .errors import GncError
 
 __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
-           "same_as_casadi",
+           "same_as_casadi", "agrees_to_first_order",
            "record_step", "record_model", "record_linearisation", "record_lqr", "record_certificate",
            "record_error_dynamics", "record_c2d", "record_kalman_error"]
 
@@ -343,7 +343,7 @@ def _same_matrix_expr(a, b, how, n_points=30, tol=1e-9, seed=0):
 def same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
     """SymPy ``expr`` equals the CasADi expression ``model`` at random points of its symbols.
 
-    .. math:: |e(x_i) - m(x_i)| \le 10^{-7} (1 + |m(x_i)|), \quad i = 1, \dots, n
+    .. math:: |e(x_i) - m(x_i)| \\le 10^{-7} (1 + |m(x_i)|), \\quad i = 1, \\dots, n
 
     Symbols are matched by name, each drawn uniformly in (0.1, 1) with a random sign; ``expr``
     may use no symbol the model lacks. The check of a ``follows="model"`` step, and of a SymPy
@@ -370,6 +370,44 @@ def same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
         if got.size != want.size:
             return False
         if not np.all(np.abs(got - want) <= 1e-7 * (1 + np.abs(want))):
+            return False
+    return True
+
+
+def agrees_to_first_order(expr, model, small, at=None, eps=1e-4, n_points=10, seed=None):
+    """SymPy ``expr`` is the CasADi expression ``model`` to first order in the ``small`` symbols.
+
+    .. math:: |e(x_i) - m(x_i)| \\le 10^{2} \\varepsilon^2 (1 + |m(x_i)|)
+
+    at random points with every symbol named in ``small`` drawn as ε·(0.1 … 1) with a random sign
+    and the others in (0.1, 1) with a random sign; ``at`` fixes model symbols before that:
+    ``{"v": 0}`` (a number) or ``{"u": "U"}`` (the value drawn for the SymPy symbol ``U``). The
+    numeric check of a small-angle reduction (:func:`gnc_sym.symbolic.small_angle`) against the
+    model it was read off: the neglected terms are O(ε²). ``seed=None`` draws fresh points.
+    """
+    import casadi as ca
+
+    at = dict(at or {})
+    sx = ca.SX(model)
+    syms = ca.symvar(sx)
+    fn = ca.Function("model", syms, [sx])
+    E = sp.Matrix(expr) if isinstance(expr, sp.MatrixBase) else sp.Matrix([expr])
+    free = sorted(E.free_symbols, key=lambda s: s.name)
+    names = [s.name() for s in syms]
+    if {s.name for s in free} - set(names) - {v for v in at.values() if isinstance(v, str)}:
+        return False
+    lam = sp.lambdify(free, E, modules="numpy")
+    rng = np.random.default_rng(seed)
+    every = sorted(set(names) | {s.name for s in free})
+    small = set(small)
+    for _ in range(n_points):
+        val = {n: rng.uniform(0.1, 1.0) * rng.choice([-1.0, 1.0]) * (eps if n in small else 1.0)
+               for n in every}
+        for n, v in at.items():
+            val[n] = val[v] if isinstance(v, str) else float(v)
+        want = np.array(fn.call([val[n] for n in names])[0], dtype=float).ravel()
+        got = np.asarray(lam(*[val[s.name] for s in free]), dtype=float).ravel()
+        if got.size != want.size or not np.all(np.abs(got - want) <= 1e2 * eps ** 2 * (1 + np.abs(want))):
             return False
     return True
 

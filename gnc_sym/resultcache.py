@@ -72,6 +72,7 @@ _STATS = ResultCacheStats()
 _SOURCE_DIGEST: str | None = None
 _MEMO: dict = {}
 _SYMPY_NS: dict | None = None
+_VERSIONS: dict | None = None
 
 
 def stats() -> ResultCacheStats:
@@ -134,6 +135,9 @@ def source_digest() -> str:
 
 
 def _versions():
+    global _VERSIONS
+    if _VERSIONS is not None:
+        return _VERSIONS
     from importlib import metadata
 
     out = {"python": sys.version.split()[0]}
@@ -142,6 +146,7 @@ def _versions():
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = None
+    _VERSIONS = out
     return out
 
 
