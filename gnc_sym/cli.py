@@ -238,12 +238,30 @@ def split_params(sets, problems):
 PROFILE: dict = {}
 
 
+def _import_baseline_cpu():
+    """CPU seconds (user + sys) of ``python -c "import casadi, numpy"`` in a fresh process: the
+    floor of any gnc_sym command, measured beside the command it is compared with."""
+    import resource
+    import subprocess
+
+    def children():
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
+    c0 = children()
+    subprocess.run([sys.executable, "-c", "import casadi, numpy"], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return children() - c0
+
+
 def _print_profile(t_start):
     """``--profile``: where ``solve`` spent its time, on stderr (start-up, each problem, the
-    compiled-code cache's compiles and hits)."""
-    from . import codegen
+    compiled-code and result caches' hits, and the total against the import of casadi and
+    numpy alone)."""
+    from . import codegen, resultcache
 
     st = codegen.stats()
+    rs = resultcache.stats()
     wall = time.perf_counter() - t_start[0]
     cpu = time.process_time() - t_start[1]
     rows = [("start-up (imports, parser)", t_start[2], t_start[3])]
@@ -254,6 +272,16 @@ def _print_profile(t_start):
     print(f"  {'total':<28}{wall + t_start[2]:8.3f} {cpu + t_start[3]:8.3f}", file=sys.stderr)
     print(f"  compiled libraries: {st.compiles} compiled, {st.cache_hits} from the cache, "
           f"{st.fallbacks} on the CasADi VM", file=sys.stderr)
+    state = "" if resultcache.enabled() else " (GNC_SYM_RESULT_CACHE=off)"
+    print(f"  results: {rs.hits} from the cache (verified), {rs.computed} computed, "
+          f"{rs.rejected} rejected{state}", file=sys.stderr)
+    total = cpu + t_start[3]
+    try:
+        base = _import_baseline_cpu()
+        print(f"  cpu {total:.3f} s = {total / base:.1f}x python -c 'import casadi, numpy' "
+              f"({base:.3f} s, measured now)", file=sys.stderr)
+    except Exception:   # noqa: BLE001 - the profile never fails a run
+        pass
 
 
 def solve_all(problems, sets):

@@ -1,5 +1,11 @@
 """Shared fixtures."""
+import os
+
 import pytest
+
+# The tests compute what they test: results of earlier runs (gnc_sym.resultcache) are neither
+# read nor written unless a test turns the cache on for itself (tests/test_resultcache.py)
+os.environ.setdefault("GNC_SYM_RESULT_CACHE", "off")
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,243 @@
+"""The verified across-run result cache (gnc_sym.resultcache): what is loaded is checked first.
+
+Each test turns the cache on for itself, in a private folder (the suite runs with it off,
+tests/conftest.py). Independent values: the LOS cross-track dynamics of 1e worked by hand,
+f(y_e) = -U Kp y_e / sqrt(1 + Kp^2 y_e^2) (Fossen 2021, Ch. 12), and a Lyapunov certificate
+checked by its eigenvalues.
+"""
+import hashlib
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import warnings
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from gnc_sym import codegen, resultcache as rc
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture
+def on(tmp_path, monkeypatch):
+    """The result cache on, in a fresh folder, with fresh counters and no memo."""
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "on")
+    rc.reset_stats()
+    yield tmp_path / "cache"
+    rc.reset_stats()
+
+
+def _entries(folder, kind):
+    return sorted((folder / "results").glob(f"{kind}_*.json"))
+
+
+def _rewrite(path, mutate):
+    """Replace an entry's payload by ``mutate(decoded value)`` with a VALID digest: only the
+    numeric check can tell."""
+    head, payload = path.read_text().split("\n", 1)
+    meta = json.loads(head)
+    new = json.dumps(rc.encode(mutate(rc.decode(json.loads(payload)))), separators=(",", ":"))
+    meta["sha256"] = hashlib.sha256(new.encode()).hexdigest()
+    path.write_text(json.dumps(meta) + "\n" + new)
+
+
+def test_encoding_gives_back_the_same_value():
+    x, u = sp.Symbol("x", positive=True), sp.Dummy("u")
+    value = {"e": x ** 2 + sp.sqrt(2) * u, x: [1, -0.0, math.nan, math.inf, (3, "z")],
+             "M": sp.Matrix([[x, 1], [0, sp.Rational(1, 3)]]), "a": np.arange(6.0).reshape(2, 3),
+             "g": np.float64(0.1), "b": np.array([True, False]), "c": 1 + 2j}
+    back = rc.decode(json.loads(json.dumps(rc.encode(value))))
+    assert rc._same(back, value)
+    assert back["e"].free_symbols == {x, u} and back["e"].subs({x: 2, u: 1}) == 4 + sp.sqrt(2)
+    assert math.copysign(1.0, back[x][1]) == -1.0 and math.isnan(back[x][2])
+    assert back["a"].dtype == np.float64 and back["a"][1, 2] == 5.0
+    with pytest.raises(TypeError):
+        rc.encode(object())
+
+
+def test_second_call_is_loaded_and_checked_not_computed(on):
+    calls, checks = [], []
+
+    def compute():
+        calls.append(1)
+        return {"y": np.linspace(0.0, 1.0, 5)}
+
+    def check(v):
+        checks.append(v)
+        return True
+
+    first = rc.cached("test.lin", {"n": 5}, compute, check)
+    rc.reset_stats()                     # a new process: nothing in memory, the file remains
+    second = rc.cached("test.lin", {"n": 5}, compute, check)
+    assert len(calls) == 1 and len(checks) == 1
+    assert second["y"].tobytes() == first["y"].tobytes()
+    assert rc.stats().hits == 1 and rc.stats().computed == 0
+    rc.cached("test.lin", {"n": 6}, compute, check)          # other inputs: another key
+    assert len(calls) == 2 and len(_entries(on, "test.lin")) == 2
+
+
+def test_off_neither_reads_nor_writes(on, monkeypatch):
+    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "off")
+    calls = []
+    for _ in range(2):
+        rc.cached("test.off", None, lambda: calls.append(1) or 1.0)
+    assert len(calls) == 2 and not (on / "results").exists()
+
+
+def test_a_damaged_entry_is_recomputed(on):
+    calls = []
+    rc.cached("test.dmg", None, lambda: calls.append(1) or [1.5, 2.5])
+    (path,) = _entries(on, "test.dmg")
+    text = path.read_text()
+    path.write_text(text.replace("2.5", "2.4"))       # a flipped digit: the digest no longer fits
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="SHA-256"):
+        assert rc.cached("test.dmg", None, lambda: calls.append(1) or [1.5, 2.5]) == [1.5, 2.5]
+    assert len(calls) == 2 and rc.stats().rejected == 1
+    path.write_text("{not json")                       # truncated / garbage
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="unreadable"):
+        rc.cached("test.dmg", None, lambda: calls.append(1) or [1.5, 2.5])
+    assert len(calls) == 3
+    rc.reset_stats()                                   # and it was rewritten whole
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rc.cached("test.dmg", None, lambda: calls.append(1) or [1.5, 2.5])
+    assert len(calls) == 3
+
+
+def test_a_wrong_expression_with_a_valid_digest_fails_the_model_check(on):
+    """1e's LOS dynamics: an entry whose f is wrong (sign flipped) but whose digest fits is
+    caught by the spot check against the composed CasADi model and recomputed."""
+    from gnc_sym.derivations import problem1 as p1
+
+    p1.los_cross_track()
+    (path,) = _entries(on, "problem1.los_cross_track")
+
+    def flip(v):
+        return {**v, "f": -v["f"]}
+
+    _rewrite(path, flip)
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+        e = p1.los_cross_track()
+    assert rc.stats().rejected == 1 and rc.stats().computed == 1
+    y, U, Kp = sp.symbols("y_e U Kp")
+    # by hand: U = 2, Kp = 0.5, y_e = 3: -2*0.5*3/sqrt(1 + 2.25) = -3/sqrt(3.25)
+    assert float(e["f"].subs({y: 3, U: 2, Kp: 0.5})) == pytest.approx(-3 / math.sqrt(3.25), 1e-14)
+    rc.reset_stats()                                   # the rewritten entry is sound again
+    assert p1.los_cross_track()["f"] == e["f"] and rc.stats().hits == 1
+
+
+def test_a_wrong_certificate_is_rejected_by_its_inequality(on):
+    from gnc_sym.lyapunov import lyapunov_certificate
+
+    A = np.array([[-1.0, 10.0], [0.0, -1.0]])
+    lyapunov_certificate(A, rate=0.1)
+    (path,) = _entries(on, "lyapunov.certificate")
+    # P = I does not certify A: A^T + A has the eigenvalue 8 > 0 (by hand)
+    _rewrite(path, lambda v: (np.eye(2), v[1], v[2]))
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning):
+        c = lyapunov_certificate(A, rate=0.1)
+    assert np.linalg.eigvalsh(c.P).min() > 0
+    assert np.linalg.eigvalsh(A.T @ c.P + c.P @ A + 0.2 * c.P).max() <= 1e-7 * np.abs(c.P).max()
+
+
+@needs_cc
+def test_monte_carlo_entry_is_checked_by_flying_runs_again(on):
+    from gnc_sym.derivations import problem2 as p2
+
+    first = p2.monte_carlo_robustness(runs=8)
+    (path,) = _entries(on, "problem2.monte_carlo")
+
+    def nudge(v):
+        fin = dict(v["final"])
+        fin["h"] = fin["h"] + 1e-9                     # every run off by a nanometre
+        return {**v, "final": fin}
+
+    _rewrite(path, nudge)
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+        again = p2.monte_carlo_robustness(runs=8)
+    assert again["errors"].tobytes() == first["errors"].tobytes()
+    rc.reset_stats()
+    hit = p2.monte_carlo_robustness(runs=8)            # sound: loaded, and the same bits
+    assert rc.stats().hits == 1 and hit["errors"].tobytes() == first["errors"].tobytes()
+
+
+def test_an_edited_source_gives_a_new_key(on, tmp_path, monkeypatch):
+    names = [n for n, _ in rc._source_files()]
+    assert "gnc_sym/resultcache.py" in names
+    assert "gnc_sym.derivations/problem1.py" in names and "gnc_sym.models/ship.py" in names
+    src = tmp_path / "mod.py"
+    src.write_text("X = 1\n")
+    monkeypatch.setattr(rc, "_source_files", lambda: [("gnc_sym/mod.py", src)])
+    rc.reset_stats()
+    k1 = rc.entry_key("test.src", {"a": 1.0})
+    assert rc.entry_key("test.src", {"a": 1.0}) == k1
+    src.write_text("X = 2\n")                          # one edit
+    rc.reset_stats()                                   # (a new process reads the source again)
+    assert rc.entry_key("test.src", {"a": 1.0}) != k1
+    calls = []
+    rc.cached("test.src", None, lambda: calls.append(1) or 1.0)
+    src.write_text("X = 3\n")
+    rc.reset_stats()
+    rc.cached("test.src", None, lambda: calls.append(1) or 1.0)
+    assert len(calls) == 2                             # the old entry is never looked up
+
+
+def test_entries_live_in_the_compiled_code_cache_folder_even_without_home(monkeypatch, tmp_path):
+    for var in ("GNC_SYM_CACHE", "XDG_CACHE_HOME", "HOME"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(tmp_path))
+    monkeypatch.setattr("pathlib.Path.home", lambda: (_ for _ in ()).throw(RuntimeError()))
+    p = rc.entry_path("problem1.x", "ab" * 32)
+    assert p.parent == codegen.cache_dir() / "results"
+    assert str(p).startswith(str(tmp_path)) and p.name == "problem1.x_" + "ab" * 12 + ".json"
+
+
+#: Fields of ``solve --json`` that are measured times (they differ between any two runs).
+_TIMED = [("2f", "wall_time_s"), ("3f", "ns_per_step", "kf"), ("3f", "ns_per_step", "ins"),
+          ("3f", "comparison", "kf_disadvantages", 1), ("3f", "comparison", "observer_advantages", 1)]
+
+
+def _masked(text):
+    d = json.loads(text)
+    for path in _TIMED:
+        node = d
+        for k in path[:-1]:
+            node = node[k]
+        node[path[-1]] = "<timed>"
+    return json.dumps(d, indent=1)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_cached_and_uncached_solve_json_are_the_same(tmp_path):
+    """``solve --problem all --json`` uncached, then filling the cache, then from it: the same
+    text but for the measured times; the warm run loads its results (and says so)."""
+    env = dict(os.environ, GNC_SYM_CACHE=str(tmp_path / "cache"), MPLBACKEND="Agg")
+    cmd = [sys.executable, "-c", "import sys; from gnc_sym.cli import main; sys.exit(main())",
+           "solve", "--problem", "all", "--json", "--quiet", "--profile"]
+
+    def run(mode):
+        proc = subprocess.run(cmd, env={**env, "GNC_SYM_RESULT_CACHE": mode}, cwd=tmp_path,
+                              capture_output=True, text=True, timeout=1200)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        return proc.stdout, proc.stderr
+
+    plain, _ = run("off")
+    filled, err_fill = run("on")
+    warm, err_warm = run("on")
+    assert "0 from the cache" in err_fill and " 0 computed, 0 rejected" in err_warm
+    assert _masked(filled) == _masked(plain)
+    assert _masked(warm) == _masked(plain)
+    # and only the timed fields differ: the rest is byte for byte what the command printed
+    assert warm.count("\n") == plain.count("\n")
