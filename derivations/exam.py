@@ -6,7 +6,10 @@ command twice in fresh processes, first with an empty cache folder, then with th
 and reports wall and CPU time of each (CPU time well above wall time is the OpenMP parts; wall time
 well above CPU time means the machine was busy: the load average at the start is reported too).
 A third fresh process, warm, times the stages (imports, each problem's ``solve``, the report) the
-same way the command runs them, so that the next optimisation starts from a profile.
+same way the command runs them, so that the next optimisation starts from a profile. Last, the
+warm ``solve --problem all --json`` (issue 22: at most 3 s CPU, with the compiled-code and result
+caches filled by the runs before) is timed three times, each beside ``python -c "import casadi,
+numpy"`` (CPU time of the child, user + sys; medians, and their ratio).
 """
 from __future__ import annotations
 
@@ -77,8 +80,22 @@ class SolveAll:
             proc = subprocess.run([sys.executable, "-c", _STAGES, os.path.join(tmp, "stages")],
                                   check=True, env=env, cwd=tmp, capture_output=True, text=True)
             stages = json.loads(proc.stdout.strip().splitlines()[-1])
+            json_cpu, base_cpu = [], []
+            for _ in range(3):   # interleaved pairs: the same load for both
+                for args, into in ((["-c", "import casadi, numpy"], base_cpu),
+                                   (["-c", _CLI, "solve", "--problem", "all", "--json",
+                                     "--quiet"], json_cpu)):
+                    c0 = _children_cpu()
+                    subprocess.run([sys.executable, *args], check=True, env=env, cwd=tmp,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                    into.append(_children_cpu() - c0)
+        warm_json = sorted(json_cpu)[1]
+        base = sorted(base_cpu)[1]
         return {"steps": 1, "dt": None, "final_state": {},
                 "wall_s": times, "cpu_s": cpu, "warm_stages_s": stages,
+                "warm_json_cpu_s": warm_json, "import_casadi_numpy_cpu_s": base,
+                "warm_json_over_import": warm_json / base if base > 0 else None,
+                "warm_json_cpu_target_s": 3.0,
                 "cores": os.cpu_count(), "load_average_1min_at_start": load,
                 "targets_s": {"cold_cache": 60.0, "warm_cache": 10.0},
                 "within_targets": times["cold_cache"] < 60.0 and times["warm_cache"] < 10.0}

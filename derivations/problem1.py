@@ -241,8 +241,8 @@ def _check_reduced_equations(v):
     order in the small angles (v = w = q = 0, u = U)."""
     m = ship.kinematics_6dof()
     E_dot, psi_dot = m.dot("E"), m.dot("psi")
-    return (same_as_casadi(v["full"]["E_dot"], E_dot, seed=None)
-            and same_as_casadi(v["full"]["psi_dot"], psi_dot, seed=None)
+    return (same_as_casadi(sp.Matrix([v["full"]["E_dot"], v["full"]["psi_dot"]]),
+                           ca.vertcat(E_dot, psi_dot), seed=None)
             and agrees_to_first_order(v["y_e_dot"], E_dot, ["phi", "theta", "psi"],
                                       at={"v": 0.0, "w": 0.0, "u": "U"})
             and agrees_to_first_order(v["psi_dot"], psi_dot, ["phi", "theta"], at={"q": 0.0}))
@@ -430,11 +430,12 @@ def _check_los_cross_track(v):
     m, Kp, psi_d, f_ca = _los_casadi()
     y = m.sym("y_e")
     a_ca = ca.substitute(ca.jacobian(f_ca, y), y, v["equilibrium"])
-    return all(same_as_casadi(e, c, seed=None) for e, c in (
-        (v["f"], f_ca), (v["composed"], f_ca), (v["psi_d"], psi_d), (v["a"], a_ca),
-        (v["V_dot"], y * f_ca), (v["linearised"], a_ca * (y - v["equilibrium"])),
-        (sp.Integer(0), ca.substitute(f_ca, y, v["equilibrium"])),
-        (v["f_limit"], ca.substitute(f_ca, y, 1e12 / Kp))))
+    pairs = ((v["f"], f_ca), (v["composed"], f_ca), (v["psi_d"], psi_d), (v["a"], a_ca),
+             (v["V_dot"], y * f_ca), (v["linearised"], a_ca * (y - v["equilibrium"])),
+             (sp.Integer(0), ca.substitute(f_ca, y, v["equilibrium"])),
+             (v["f_limit"], ca.substitute(f_ca, y, 1e12 / Kp)))
+    return same_as_casadi(sp.Matrix([e for e, _ in pairs]), ca.vertcat(*[c for _, c in pairs]),
+                          seed=None)
 
 
 def _los_cross_track(record=None, values=None):
@@ -606,21 +607,18 @@ def _check_pd_design(v, T, K, zeta, omega_b, Kp_n, Kd_n, wn_n):
         return False
     x, psi_d, g, p, xdot, _ = _heading_loop()
     A, B = ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)
-    S = {n: ca.SX.sym(n) for n in ("T", "K", "zeta", "omega_n", "s")}
+    S = {"T": p[0], "K": p[1], **{n: ca.SX.sym(n) for n in ("zeta", "omega_n", "s")}}
     gains = ca.vertcat(*[to_casadi(v["formulas"][k], S) for k in ("Kp", "Kd")])
-    A_f = ca.substitute(ca.substitute(A, p, ca.vertcat(S["T"], S["K"])), g, gains)
-    if not (same_as_casadi(-2 * sp.Symbol("zeta") * sp.Symbol("omega_n"), ca.trace(A_f), seed=None)
-            and same_as_casadi(sp.Symbol("omega_n") ** 2, ca.det(A_f), seed=None)):
-        return False
+    A_f = ca.substitute(A, g, gains)
     sI_A = S["s"] * ca.SX.eye(2) - A
-    if not (same_as_casadi(v["char_poly"], ca.det(sI_A), seed=None)
-            and same_as_casadi(v["transfer"], ca.solve(sI_A, B)[0], seed=None)):
+    zs, wns = sp.Symbol("zeta"), sp.Symbol("omega_n")
+    if not same_as_casadi(sp.Matrix([-2 * zs * wns, wns ** 2, v["char_poly"], v["transfer"]]),
+                          ca.vertcat(ca.trace(A_f), ca.det(A_f), ca.det(sI_A),
+                                     ca.solve(sI_A, B)[0]), seed=None):
         return False
-    zs, wbs = sp.Symbol("zeta"), sp.Symbol("omega_b")
-    wn_of = sp.lambdify([zs, wbs], v["formulas"]["omega_n"])
     rng = np.random.default_rng()
     for z0, wb0 in rng.uniform(0.3, 2.0, size=(5, 2)):   # omega_b is the -3.01 dB frequency
-        w0 = float(wn_of(z0, wb0))
+        w0 = float(v["formulas"]["omega_n"].subs({zs: z0, sp.Symbol("omega_b"): wb0}))
         h = w0 ** 2 / abs(complex(-wb0 ** 2, 2 * z0 * w0 * wb0) + w0 ** 2)
         if not math.isclose(h, 1 / math.sqrt(2), rel_tol=1e-9):
             return False
@@ -825,9 +823,9 @@ def _loop_bandwidth(H, values):
     Through the verified result cache: a stored frequency is used when |H(jω)| = |H(0)|/√2
     holds there again."""
     def check(bw):
-        Hn = sp.lambdify(sp.Symbol("s"), H.subs(values))
-        return math.isclose(abs(complex(Hn(1j * bw))), abs(complex(Hn(0.0))) / math.sqrt(2),
-                            rel_tol=1e-9)
+        Hv, s = H.subs(values), sp.Symbol("s")
+        return math.isclose(abs(complex(Hv.subs(s, 1j * bw))), abs(complex(Hv.subs(s, 0))) /
+                            math.sqrt(2), rel_tol=1e-9)
 
     return _cached("loop_bandwidth", {"H": H, "values": values},
                    lambda: _loop_bandwidth_of(H, values), check)

@@ -152,14 +152,38 @@ def reduced_kinematics(record=None):
         ``h_dot``, ``theta_dot`` (SymPy), ``first_order`` (before neglecting vφ, rφ) and
         ``assumptions`` (list of str).
     """
-    r = _reduced_kinematics() if record is None else _reduced_kinematics.__wrapped__(record)
+    r = _reduced_kinematics() if record is None else _derive_reduced_kinematics(record)
     return {"h_dot": r["h_dot"], "theta_dot": r["theta_dot"],
             "assumptions": list(r["assumptions"]), "first_order": dict(r["first_order"])}
 
 
 @functools.lru_cache(maxsize=None)
 def _reduced_kinematics(record=None):
-    """:func:`reduced_kinematics`, derived once per process (SymPy results are immutable)."""
+    """:func:`reduced_kinematics`, derived once per process (SymPy results are immutable).
+
+    Without ``record`` through the verified result cache: a stored reduction is used only when
+    its rows agree with the model's h_dot and theta_dot to first order in phi, theta (v = r = 0
+    for the final rows) at fresh random points (:func:`gnc_sym.derivation.agrees_to_first_order`)."""
+    if record is not None:
+        return _derive_reduced_kinematics(record)
+    from gnc_sym.derivation import agrees_to_first_order
+    from gnc_sym.resultcache import cached
+
+    def check(v):
+        m = _model()
+        hd, td = m.dot("h"), m.dot("theta")
+        rows, fo = ca.vertcat(hd, td), v["first_order"]
+        return (agrees_to_first_order(sp.Matrix([v["h_dot"], v["theta_dot"]]), rows,
+                                      ["phi", "theta"], at={"v": 0.0, "r": 0.0})
+                and agrees_to_first_order(sp.Matrix([fo["h_dot"], fo["theta_dot"]]), rows,
+                                          ["phi", "theta"]))
+
+    return cached("problem2.reduced_kinematics", None, lambda: _derive_reduced_kinematics(None),
+                  check)
+
+
+def _derive_reduced_kinematics(record=None):
+    """The derivation of :func:`reduced_kinematics` (every step to ``record`` when given)."""
     m = _model()
     hd, ah, ih = small_angle(m.dot("h"), ["phi", "theta"], negligible=["v"], return_info=True,
                              record=record, name="h_dot")

@@ -34,7 +34,6 @@ import math
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq
 
 from gnc_sym.errors import ParameterError
 from gnc_sym.kinematics import Hmtrx  # noqa: F401  (re-exported: H(r) lives in the engine)
@@ -213,6 +212,8 @@ def natural_period_fixed_point(inertia, restoring, added_of_omega):
     -------
     (T, omega) : natural period (s) and frequency (rad/s).
     """
+    from scipy.optimize import brentq   # imported where used: importing the models needs none
+
     w_hi = 10 * math.sqrt(restoring / inertia)
     w = brentq(lambda w: w**2 * (inertia + added_of_omega(w)) - restoring, 1e-9, w_hi,
                xtol=1e-14, rtol=1e-14)
