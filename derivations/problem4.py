@@ -70,6 +70,22 @@ BACKEND = "c"                  # generated C (falls back to the CasADi VM withou
 
 
 # ------------------------------------------------------------------------------------------- 4a
+def _resonance(inertia, restoring, added_of_omega, inputs):
+    """:func:`gnc_sym.models.ship_hydro.natural_period_fixed_point` through the verified result
+    cache (keyed on ``inputs``, everything ``added_of_omega`` is made of): a stored (T, ω) is used
+    only when ω² (I + A(ω)) = C holds there again to 1e-10 C and T = 2π/ω."""
+    from gnc_sym.resultcache import cached
+
+    def check(v):
+        T, w = v
+        resid = w ** 2 * (inertia + added_of_omega(w)) - restoring
+        return w > 0 and T == 2 * math.pi / w and abs(resid) <= 1e-10 * abs(restoring)
+
+    return cached("problem4.resonance", inputs,
+                  lambda: hydro.natural_period_fixed_point(inertia, restoring, added_of_omega),
+                  check)
+
+
 def periods_4a(payload):
     """4a: natural roll/pitch periods of the Otter USV, light (m_p = 0) and with ``payload`` kg.
 
@@ -104,7 +120,9 @@ def periods_4a(payload):
         def A_of(w, A_inf=A_inf, A_0=A_0):
             return hydro.radiation_added_mass(w, A_inf, A_0, A44_MODEL["omega_r"],
                                               A44_MODEL["zeta_r"])[0]
-        T_fp, w_fp = hydro.natural_period_fixed_point(c["I_x"], c["C44"], A_of)
+        T_fp, w_fp = _resonance(c["I_x"], c["C44"], A_of,
+                                {"I": c["I_x"], "C": c["C44"], "A_inf": A_inf, "A_0": A_0,
+                                 "kernel": dict(A44_MODEL)})
         at_peak = {s: {"omega_p": wp, "A44": A_of(wp),
                        "T_roll": hydro.natural_period(c["I_x"], A_of(wp), c["C44"])}
                    for s, wp in SEA_STATES.items()}

@@ -223,21 +223,29 @@ def _masked(text):
 def test_cached_and_uncached_solve_json_are_the_same(tmp_path):
     """``solve --problem all --json`` uncached, then filling the cache, then from it: the same
     text but for the measured times; the warm run loads its results (and says so)."""
-    env = dict(os.environ, GNC_SYM_CACHE=str(tmp_path / "cache"), MPLBACKEND="Agg")
-    cmd = [sys.executable, "-c", "import sys; from gnc_sym.cli import main; sys.exit(main())",
-           "solve", "--problem", "all", "--json", "--quiet", "--profile"]
+    env = dict(os.environ, GNC_SYM_CACHE=str(tmp_path / "cache"), MPLBACKEND="Agg",
+               MODULES=str(tmp_path / "modules.json"))
+    probe = ("import json, os, sys; from gnc_sym.cli import main; status = main(); "
+             "open(os.environ['MODULES'], 'w').write(json.dumps(sorted(sys.modules))); "
+             "sys.exit(status)")
+    cmd = [sys.executable, "-c", probe, "solve", "--problem", "all", "--json", "--quiet",
+           "--profile"]
 
     def run(mode):
         proc = subprocess.run(cmd, env={**env, "GNC_SYM_RESULT_CACHE": mode}, cwd=tmp_path,
                               capture_output=True, text=True, timeout=1200)
         assert proc.returncode == 0, proc.stderr[-2000:]
-        return proc.stdout, proc.stderr
+        return proc.stdout, proc.stderr, set(json.loads((tmp_path / "modules.json").read_text()))
 
-    plain, _ = run("off")
-    filled, err_fill = run("on")
-    warm, err_warm = run("on")
+    plain, _, mods_plain = run("off")
+    filled, err_fill, _ = run("on")
+    warm, err_warm, mods_warm = run("on")
     assert "0 from the cache" in err_fill and " 0 computed, 0 rejected" in err_warm
     assert _masked(filled) == _masked(plain)
     assert _masked(warm) == _masked(plain)
     # and only the timed fields differ: the rest is byte for byte what the command printed
     assert warm.count("\n") == plain.count("\n")
+    # the warm run solves no LMI (cvxpy, Clarabel), calls no simplify (sympy.physics, loaded by
+    # it) and no root finder (scipy.optimize); the uncached one needed all three
+    for heavy in ("cvxpy", "clarabel", "sympy.physics", "scipy.optimize"):
+        assert heavy in mods_plain and heavy not in mods_warm, heavy
