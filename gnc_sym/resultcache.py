@@ -332,7 +332,8 @@ def cached(kind: str, inputs, compute, check=None):
 
     Returns
     -------
-    The value (loaded entries are memoised for the rest of the process).
+    The value. Loaded and stored entries are memoised for the rest of the process: treat them as
+    read-only. A cache folder that cannot be created or written costs the cache, not the value.
     """
     if not enabled():
         _STATS.computed += 1
@@ -340,7 +341,12 @@ def cached(kind: str, inputs, compute, check=None):
     key = entry_key(kind, inputs)
     if key in _MEMO:
         return _MEMO[key]
-    path = entry_path(kind, key)
+    try:
+        path = entry_path(kind, key)
+    except OSError:          # no usable cache folder: the answer, without the cache
+        _STATS.computed += 1
+        _STATS.not_stored += 1
+        return compute()
     if path.exists():
         value, problem = _load(path, key)
         if problem is None and check is not None:

@@ -90,6 +90,16 @@ def test_off_neither_reads_nor_writes(on, monkeypatch):
     assert len(calls) == 2 and not (on / "results").exists()
 
 
+def test_an_unusable_cache_folder_costs_the_cache_not_the_answer(on, tmp_path, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("GNC_SYM_CACHE", str(blocker / "cache"))   # cannot be created
+    calls = []
+    for _ in range(2):
+        assert rc.cached("test.ro", None, lambda: calls.append(1) or 2.5) == 2.5
+    assert len(calls) == 2 and rc.stats().not_stored == 2
+
+
 def test_a_damaged_entry_is_recomputed(on):
     calls = []
     rc.cached("test.dmg", None, lambda: calls.append(1) or [1.5, 2.5])
