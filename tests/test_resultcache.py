@@ -182,6 +182,34 @@ def test_monte_carlo_entry_is_checked_by_flying_runs_again(on):
     assert rc.stats().hits == 1 and hit["errors"].tobytes() == first["errors"].tobytes()
 
 
+@needs_cc
+def test_estimator_runs_entry_is_checked_by_flying_runs_again(on):
+    """3f's runs (20 s, 3 runs): a NEES sequence off by 1e-12 in one run, or run 0's trajectory
+    off in one sample, is caught by the runs flown again (whichever run is drawn: all are off)."""
+    from gnc_sym.derivations import problem3 as p3
+
+    P, M, D = p3.resolve()
+    kw = dict(duration=20.0, outage=(8.0, 12.0), runs=3)
+    first = p3.run_estimators(P, M, D, **kw)
+    (path,) = _entries(on, "problem3.estimator_runs")
+
+    def nudge(v):
+        run0 = dict(v["run0"])
+        run0["kf_x"] = run0["kf_x"].copy()
+        run0["kf_x"][5, 0] += 1e-9                     # one sample, early: inside the replay
+        return {**v, "run0": run0, "nees_runs": v["nees_runs"] * (1 + 1e-12)}
+
+    _rewrite(path, nudge)
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+        again = p3.run_estimators(P, M, D, **kw)
+    assert again["kf_x"].tobytes() == first["kf_x"].tobytes()
+    assert again["nees_mc"].tobytes() == first["nees_mc"].tobytes()
+    rc.reset_stats()
+    hit = p3.run_estimators(P, M, D, **kw)
+    assert rc.stats().hits >= 1 and hit["nees_mc"].tobytes() == first["nees_mc"].tobytes()
+
+
 def test_an_edited_source_gives_a_new_key(on, tmp_path, monkeypatch):
     names = [n for n, _ in rc._source_files()]
     assert "gnc_sym/resultcache.py" in names
