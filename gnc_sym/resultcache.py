@@ -5,7 +5,7 @@ keeps, in the same folder (:func:`gnc_sym.codegen.cache_dir`, sub-folder ``resul
 without ``HOME``), what the derivations compute from them: SymPy expressions (as ``srepr`` text),
 numbers and arrays (their exact bytes). The rules are those of the compiled-code cache:
 
-- **Keyed on everything that produced the entry**: the SHA-256 of every ``.py`` file of the
+- **Keyed on everything that produced the entry**: the SHA-256 of every file of the
   installed ``gnc_sym`` package (engine, ``models``, ``derivations``), the versions of Python and
   of the numerical libraries, the entry's kind and its inputs (parameters, arrays by their bytes).
   An edited source file gives a new key: nothing stale is ever looked up.
@@ -95,8 +95,8 @@ def enabled() -> bool:
 
 
 def _source_files():
-    """Every ``.py`` file of the gnc_sym package and its installed sub-packages, with a stable
-    relative name (package, path inside it)."""
+    """Every file of the gnc_sym package and its installed sub-packages (``.py`` and package data
+    such as the C templates; no bytecode), with a stable relative name (package, path inside)."""
     import gnc_sym
 
     roots = [("gnc_sym", p) for p in gnc_sym.__path__]
@@ -109,8 +109,8 @@ def _source_files():
     out = []
     for pkg, root in roots:
         base = Path(root)
-        for f in sorted(base.rglob("*.py")):
-            if "__pycache__" in f.parts:
+        for f in sorted(base.rglob("*")):   # the .py files and the data they read (templates)
+            if "__pycache__" in f.parts or not f.is_file() or f.suffix in (".pyc", ".so"):
                 continue
             out.append((f"{pkg}/{f.relative_to(base).as_posix()}", f))
     return sorted(set(out))
@@ -119,8 +119,9 @@ def _source_files():
 def source_digest() -> str:
     """SHA-256 of the package source that produces the cached results.
 
-    Over the sorted (name, bytes) of every ``.py`` file of ``gnc_sym``, ``gnc_sym.models`` and
-    ``gnc_sym.derivations`` (each part followed by a NUL byte); computed once per process.
+    Over the sorted (name, bytes) of every file of ``gnc_sym``, ``gnc_sym.models`` and
+    ``gnc_sym.derivations`` (:func:`_source_files`; each part followed by a NUL byte); computed
+    once per process.
     """
     global _SOURCE_DIGEST
     if _SOURCE_DIGEST is None:
@@ -332,8 +333,10 @@ def cached(kind: str, inputs, compute, check=None):
 
     Returns
     -------
-    The value. Loaded and stored entries are memoised for the rest of the process: treat them as
-    read-only. A cache folder that cannot be created or written costs the cache, not the value.
+    object
+        The value. Loaded and stored entries are memoised for the rest of the process: treat
+        them as read-only. A cache folder that cannot be created or written costs the cache, not
+        the value.
     """
     if not enabled():
         _STATS.computed += 1
