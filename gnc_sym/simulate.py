@@ -236,7 +236,9 @@ class SimResult:
     Attributes
     ----------
     t : numpy.ndarray, shape (N+1,)
-        Times ``k * dt`` (step indices when ``dt`` is None).
+        Times ``k * dt`` (step indices when ``dt`` is None). :func:`simulate` passes
+        ``t=None``: the array is then made on first use (1.6 MB at N = 2e5, a third of a
+        millisecond of page faults that a caller reading only ``x`` need not pay).
     x : numpy.ndarray, shape (N+1, nx)
         States; row 0 is ``x0``, row k the state after k steps.
     names : list of str
@@ -262,6 +264,19 @@ class SimResult:
     backend: str = "vm"
     params: dict = dataclasses.field(default_factory=dict)
     units: dict = dataclasses.field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.t is None:   # made on first use, by __getattr__
+            del self.t
+
+    def __getattr__(self, name):
+        if name != "t" or "x" not in self.__dict__:
+            raise AttributeError(name)
+        t = np.arange(self.x.shape[0], dtype=float)   # k * dt, the bits of arange(N + 1) * dt
+        if self.dt is not None:
+            t *= self.dt
+        self.t = t
+        return t
 
     @property
     def h(self):
@@ -651,6 +666,13 @@ def _dense_step(step: ca.Function) -> ca.Function:
                        step.name_in(), step.name_out())
 
 
+#: Steps of at most this many SX instructions are inlined into the driver's loops (and, on
+#: x86-64 Linux, compiled twice, see :func:`_driver_source`); a larger step is called: its call
+#: costs nothing next to its work, and six inlined copies of it would take six times as long
+#: to compile (the UAV loop: 0.5 s -> 3 s of gcc).
+INLINE_LIMIT = 1000
+
+
 def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = None) -> str:
     """C99 text of ``<prefix>_traj`` and ``<prefix>_mc`` calling the generated ``step``.
 
@@ -660,10 +682,11 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
     step); x_{k+1} is written straight into row k+1 of ``X`` ((N+1) by nx) and further output i
     into row k of ``O[i-1]`` (N by nnz_i): the arrays the caller returns, nothing is copied after
     the run. With ``check``, the values of each step are scanned for NaN/Inf as they are written
-    (the sum of ``v * 0`` is 0 exactly when every v is finite) and the run stops at the first
-    non-finite value: ``bad = {k, i}`` with i the output of step k, or ``{k, 0}`` for state row
-    k (x_0 is row 0); the return value is then 2. Returns 0, or 1 with ``bad[0] = k`` when the
-    step failed at step k. No allocation: the work vectors are arrays of the sizes CasADi reports.
+    (their sum times 0 is 0 unless one of them is NaN/Inf or the sum overflows; only then are the
+    values looked at one by one) and the run stops at the first non-finite value:
+    ``bad = {k, i}`` with i the output of step k, or ``{k, 0}`` for state row k (x_0 is row 0);
+    the return value is then 2. Returns 0, or 1 with ``bad[0] = k`` when the step failed at
+    step k. No allocation: the work vectors are arrays of the sizes CasADi reports.
 
     ``<prefix>_mc(M, N, X0, x0_stride, a1, s1, r1, a2, s2, r2, XF, nrows, rows, TR, norows,
     orows, TO, OUT, FLAG, threads)``: M independent runs (``#pragma omp parallel for``, static
@@ -676,6 +699,20 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
     is run j's return code. Each thread's work arrays and state buffers live on its own stack;
     a run writes only its own rows. This one driver serves :func:`simulate`,
     :func:`monte_carlo` and :mod:`gnc_sym.sweep`.
+
+    With GCC or Clang a step of at most :data:`INLINE_LIMIT` SX instructions is inlined into
+    each loop (``flatten``; a larger one, or an MX step, is compiled as with ``-DGNC_PLAIN_DRIVER``), every
+    input pointer the
+    step reads is non-null (an input not given points at zeros: CasADi's meaning of a null
+    input) and the compiler is told so, so CasADi's ``arg[i] ? ... : 0`` and ``res[i] != 0``
+    tests fold away; the Monte Carlo loop that stores no output passes null output pointers, so
+    the compiler drops the work of the outputs nobody reads. With GCC on x86-64 Linux the two
+    entries are also compiled twice (``target_clones``): for SSE4.1, where ``floor`` is one
+    ``roundsd`` instead of a sequence of conversions (on the critical path of a step with an
+    ``ssa``), and for any x86-64; the loader picks the one the CPU runs. ``floor`` is exact, so
+    both give the same bits. The arithmetic of the step is untouched: the same operations in
+    the same order, the same bits. ``-DGNC_NO_TARGET_CLONES`` builds only the x86-64 version,
+    ``-DGNC_PLAIN_DRIVER`` an ordinary call of the step (what the tests compare them with).
     """
     f = step.name()
     nx, nin, nout = step.nnz_in(0), step.n_in(), step.n_out()
@@ -686,20 +723,24 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
         offs.append(o)
         o += step.nnz_out(i)
     nyb = max(1, ny - nx)
+    nz = max([1] + [int(step.nnz_in(i)) for i in range(nin)])
     extra_in = ", ".join(f"const double* a{i}, long long s{i}" for i in range(1, 3))
     mc_in = ", ".join(f"const double* a{i}, long long s{i}, long long r{i}" for i in range(1, 3))
-    set_args = "".join(f"    arg[{i}] = a{i} ? a{i} + k * s{i} : 0;\n" for i in range(1, nin))
-    set_args_mc = "".join(f"      arg[{i}] = a{i} ? a{i} + j * r{i} + k * s{i} : 0;\n"
+    set_args = "".join(f"    arg[{i}] = a{i} ? a{i} + k * s{i} : {prefix}_zeros;\n"
+                       f"    GNC_NONNULL(arg[{i}]);\n" for i in range(1, nin))
+    set_args_mc = "".join(f"        arg[{i}] = a{i} ? a{i} + j * r{i} + k * s{i} : "
+                          f"{prefix}_zeros;\n        GNC_NONNULL(arg[{i}]);\n"
                           for i in range(1, nin))
     outs = [(i, step.nnz_out(i)) for i in range(1, nout) if step.nnz_out(i) > 0]
-    set_res_traj = "".join(f"    res[{i}] = O[{i - 1}] + k * {n};\n" for i, n in outs)
-    scan_traj = "".join(f"      for (i = 0; i < {n}; ++i) acc += res[{i}][i] * 0.0;\n"
-                        for i, n in outs)
+    set_res_traj = "".join(f"    res[{i}] = O[{i - 1}] + k * {n};\n    GNC_NONNULL(res[{i}]);\n"
+                           for i, n in outs)
+    sum_traj = " + ".join([f"xn[{i}]" for i in range(nx)]
+                          + [f"res[{i}][{q}]" for i, n in outs for q in range(n)]) or "0.0"
     find_out = "".join(f"        for (i = 0; i < {n}; ++i) if (res[{i}][i] * 0.0 != 0.0) "
                        f"{{ bad[0] = k; bad[1] = {i}; return 2; }}\n" for i, n in outs)
-    set_res_mc = "      res[0] = xn;\n" + "".join(f"      res[{i}] = 0;\n" for i in range(1, nout))
     # stored outputs: every further output into yb (its rows as in Y, less the state)
     set_res_out = "".join(f"        res[{i}] = yb + {offs[i] - nx};\n" for i in range(1, nout))
+    set_res_none = "".join(f"        res[{i}] = 0;\n" for i in range(1, nout))
     call_out = ""
     if out is not None:   # metrics of the final state and the run's parameters (last input)
         if nin < 2:
@@ -712,14 +753,54 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
                     f"      arg[1] = a{pi} ? a{pi} + j * r{pi} : 0;\n"
                     f"      res[0] = OUT + j * {out.nnz_out(0)};\n"
                     f"      rc = {out.name()}(arg, res, iw, w, 0);\n    }}\n")
+
+    def mc_loop(store: bool) -> str:
+        """The N steps of run j: storing states/outputs (``store``) or only the final state."""
+        body = (f"      for (k = 0; k < N; ++k) {{\n        double* t;\n        arg[0] = x;\n"
+                f"        GNC_NONNULL(x);\n{set_args_mc}        res[0] = xn;\n"
+                f"        GNC_NONNULL(xn);\n")
+        if store:
+            body += (f"{set_res_out}        if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}\n"
+                     "        t = x; x = xn; xn = t;\n"
+                     "        if (tr) for (q = 0; q < nrows; ++q) "
+                     "tr[(k + 1) * nrows + q] = x[rows[q]];\n"
+                     "        if (to) for (q = 0; q < norows; ++q) "
+                     "to[k * norows + q] = yb[orows[q]];\n      }\n")
+        else:
+            body += (f"{set_res_none}        if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}\n"
+                     "        t = x; x = xn; xn = t;\n      }\n")
+        return body
+
+    small = step.is_a("SXFunction") and step.n_instructions() <= INLINE_LIMIT
+    plain = "" if small else (f"#ifndef GNC_PLAIN_DRIVER   /* {step.n_instructions()} "
+                              "instructions: called, not inlined */\n#define GNC_PLAIN_DRIVER\n"
+                              "#endif\n")
     return f"""
 /* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
 #ifdef _OPENMP
 #include <omp.h>
 #endif
+{plain}#if defined(GNC_PLAIN_DRIVER) || !defined(__GNUC__)
+/* -DGNC_PLAIN_DRIVER: an ordinary call of the step (what the tests compare the others with) */
+#define GNC_FLATTEN
+#define GNC_NONNULL(p) ((void)0)
+#elif !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__) \
+    && !defined(GNC_NO_TARGET_CLONES)
+/* the step inlined into each loop, compiled twice: for SSE4.1 (floor in one roundsd) and for
+   any x86-64, the loader picking the one the CPU runs (an ifunc); the same bits either way */
+#define GNC_FLATTEN __attribute__((flatten, target_clones("sse4.1", "default")))
+#define GNC_NONNULL(p) do {{ if (!(p)) __builtin_unreachable(); }} while (0)
+#else
+/* the step inlined into each loop; a pointer the caller knows is non-null, told to the compiler */
+#define GNC_FLATTEN __attribute__((flatten))
+#define GNC_NONNULL(p) do {{ if (!(p)) __builtin_unreachable(); }} while (0)
+#endif
 #define {prefix}_NX {nx}
 #define {prefix}_NY {ny}
-CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
+/* an input not given: zeros (what a null input means to CasADi) */
+static const casadi_real {prefix}_zeros[{nz}] = {{0}};
+
+GNC_FLATTEN CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
                                        double* const* O, int check, long long* bad) {{
   const casadi_real* arg[{sz[0]}];
   casadi_real* res[{sz[1]}];
@@ -736,20 +817,22 @@ CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
     if (acc != 0.0) {{ bad[0] = 0; bad[1] = 0; return 2; }}
   }}
   for (k = 0; k < N; ++k) {{
+    double* xn = X + (k + 1) * {nx};
     arg[0] = X + k * {nx};
-    res[0] = X + (k + 1) * {nx};
+    GNC_NONNULL(arg[0]);
+    res[0] = xn;
+    GNC_NONNULL(xn);
 {set_args}{set_res_traj}    if ({f}(arg, res, iw, w, 0)) {{ bad[0] = k; return 1; }}
-    if (check) {{
-      for (i = 0; i < {nx}; ++i) acc += res[0][i] * 0.0;
-{scan_traj}      if (acc != 0.0) {{  /* the outputs of step k come before state row k + 1 */
-{find_out}        bad[0] = k + 1; bad[1] = 0; return 2;
-      }}
+    if (check && ({sum_traj}) * 0.0 != 0.0) {{
+      /* a NaN/Inf, or finite values whose sum overflowed: look at them one by one;
+         the outputs of step k come before state row k + 1 */
+{find_out}      for (i = 0; i < {nx}; ++i) if (xn[i] * 0.0 != 0.0) {{ bad[0] = k + 1; bad[1] = 0; return 2; }}
     }}
   }}
   return 0;
 }}
 
-CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
+GNC_FLATTEN CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
                                      long long x0_stride, {mc_in}, double* XF,
                                      long long nrows, const long long* rows, double* TR,
                                      long long norows, const long long* orows, double* TO,
@@ -775,16 +858,9 @@ CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
     for (i = 0; i < {sz[1]}; ++i) res[i] = 0;
     for (i = 0; i < {nx}; ++i) x[i] = X0[j * x0_stride + i];
     if (tr) for (q = 0; q < nrows; ++q) tr[q] = x[rows[q]];
-    for (k = 0; k < N; ++k) {{
-      double* t;
-      arg[0] = x;
-{set_args_mc}{set_res_mc}      if (to) {{
-{set_res_out}      }}
-      if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}
-      t = x; x = xn; xn = t;
-      if (tr) for (q = 0; q < nrows; ++q) tr[(k + 1) * nrows + q] = x[rows[q]];
-      if (to) for (q = 0; q < norows; ++q) to[k * norows + q] = yb[orows[q]];
-    }}
+    if (tr || to) {{
+{mc_loop(True)}    }} else {{   /* only the final state: the outputs' work is dead code */
+{mc_loop(False)}    }}
     if (XF) for (i = 0; i < {nx}; ++i) XF[j * {nx} + i] = x[i];
 {call_out}    if (FLAG) FLAG[j] = rc;
     fail |= rc != 0;
@@ -912,12 +988,12 @@ def compile_run(step: ca.Function, openmp: bool = False) -> CompiledRun | None:
     with N, x_0, the per-step inputs u_k and the parameters p given at run time. Returns ``None``
     when no C compiler is available (callers fall back to the CasADi VM).
     """
-    dense = _dense_step(step)
     key = ("run", hash(step), openmp)
     hit = _RUN_CACHE.get(key)
     if hit is not None:
         codegen.note_reuse("c")   # built in this process: counts as a cache hit
         return hit[1]
+    dense = _dense_step(step)
     prefix = f"gnc_{dense.name()}"
     lib = codegen.build_library([dense], name=prefix, openmp=openmp,
                                 extra_source=_driver_source(dense, prefix),
@@ -1192,7 +1268,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         args.append(_column(params, step.nnz_in(p_idx), "params") if params is not None
                     else np.zeros(0))
     run = compile_run(step) if backend == "c" else None
-    t = np.arange(N + 1) * (dt if dt is not None else 1.0)
+    t = None   # SimResult.t is made on first use; an error message makes its own
     if run is not None:  # compiled once per step: N, x0, inputs and parameters at run time
         per = {}
         if u_idx is not None:
@@ -1204,6 +1280,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         x, flat, bad = run.trajectory(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
         if bad is not None:
             k, i = bad
+            t = SimResult(None, x, names, dt).t
             if i:
                 _nonfinite_output(step.name_out(i), k, t, dt)
             _nonfinite_state(x, k, t, names, dt)
@@ -1228,7 +1305,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
             arr = np.ascontiguousarray(arr.reshape(N, c, r).transpose(0, 2, 1))
         outputs[step.name_out(i)] = arr
     if run is None:
-        _first_nonfinite(x, t, names, outputs, dt)
+        _first_nonfinite(x, SimResult(None, x, names, dt).t, names, outputs, dt)
     return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)
 
 

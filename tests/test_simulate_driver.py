@@ -1,0 +1,79 @@
+"""The compile-once C driver of gnc_sym.simulate: its fast builds give the plain build's bits.
+
+The driver inlines the step into its loops (``flatten``), tells the compiler which pointers are
+non-null, drops the outputs nobody stores in the Monte Carlo loop and, with GCC on x86-64 Linux,
+is compiled twice (``target_clones``: SSE4.1, where ``floor`` is one ``roundsd``, and any
+x86-64). None of that may change a number: each build is compared bit for bit with an ordinary
+call of the step (``-DGNC_PLAIN_DRIVER``) and with the CasADi VM.
+"""
+import casadi as ca
+import numpy as np
+import pytest
+
+from gnc_sym import codegen, simulate as sm
+from gnc_sym.errors import SimulationError
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+
+def _ship():
+    from gnc_sym.derivations import ship_scenarios as sc
+
+    P = sc._resolve(None)
+    wpm = sc._waypoint_manager(P)
+    step = sc.closed_loop_step(wpm, P["h"])
+    return step, sc._x0(wpm), step.param_vector(sc._loop_params(P))
+
+
+def _build(f, define):
+    """``f`` with the driver compiled with DEFAULT_FLAGS plus ``-D<define>`` (None: as shipped)."""
+    prefix = f"gnc_{f.name()}"
+    flags = list(codegen.DEFAULT_FLAGS) + ([f"-D{define}"] if define else [])
+    lib = codegen.build_library([f], name=prefix, flags=flags,
+                                extra_source=sm._driver_source(f, prefix),
+                                symbols=[f"{prefix}_traj", f"{prefix}_mc"])
+    return sm.CompiledRun(f, lib, prefix, openmp=False)
+
+
+@needs_cc
+def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm():
+    """Ship-waypoints mission (ssa's floor twice per step, atan, four sin/cos pairs, waypoint
+    switches by comparison): the trajectory, the rudder, the Monte Carlo final state (outputs not
+    stored: their work is dead code there) and the stored rows agree bit for bit between the
+    shipped driver, the one without target clones, the plain call and the CasADi VM."""
+    step, x0, p = _ship()
+    f = sm._dense_step(step.function)
+    N = 10000
+    vm = sm.simulate(step.function, x0, N, params=p, backend="vm")
+    assert len(np.unique(vm.x[:, 4])) >= 3   # two waypoint switches: the select branches run
+    runs = {d: _build(f, d) for d in (None, "GNC_NO_TARGET_CLONES", "GNC_PLAIN_DRIVER")}
+    for define, run in runs.items():
+        X, outs, bad = run.trajectory(N, x0, [(None, 0), (p, 0)])
+        assert bad is None
+        assert X.tobytes() == vm.x.tobytes(), define
+        assert outs[0][:, 0].tobytes() == vm.outputs["y"].tobytes(), define
+        XF, _, _ = run.mc(2, N, np.array([x0, x0]), [(None, 0, 0), (p[None, :], 0, 0)])
+        assert XF.tobytes() == np.array([vm.x[-1], vm.x[-1]]).tobytes(), define
+        XF2, TR, TO = run.mc(1, N, x0[None, :], [(None, 0, 0), (p[None, :], 0, 0)],
+                             rows=[2, 4], out_rows=[0])
+        assert XF2[0].tobytes() == vm.x[-1].tobytes(), define
+        assert TR[0].tobytes() == vm.x[:, [2, 4]].tobytes(), define
+        assert TO[0, :, 0].tobytes() == vm.outputs["y"].tobytes(), define
+
+
+@needs_cc
+@pytest.mark.parametrize("backend", ["vm", "c"])
+def test_finite_values_whose_sum_overflows_are_not_reported(backend):
+    """x_{k+1} = x_k with x = (1e308, 1e308) and y = x_0: every value is finite but their sum is
+    +inf. The C driver's quick test (the sum of a step's values, times 0) flags the step; the
+    values looked at one by one are all finite, so the run goes on to the end; an Inf from
+    step 3 on (x_0 doubled when k = 3 via the counter state) is still reported at its step."""
+    x = ca.SX.sym("x", 3)
+    keep = ca.Function("keep", [x], [x, x[0]], ["x"], ["x_next", "y"])
+    r = sm.simulate(keep, [1e308, 1e308, 0.0], 20, backend=backend)
+    assert np.all(r.x == np.array([1e308, 1e308, 0.0])) and np.all(r.outputs["y"] == 1e308)
+    # x_2 doubles when the counter x_2 reaches 3: x_0 = 2e308 = inf in row 4 (after step 3)
+    grow = ca.Function("grow", [x], [ca.vertcat(ca.if_else(x[2] == 3, 2 * x[0], x[0]), x[1],
+                                                x[2] + 1), x[1]], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"Inf at step 4 \(t = 4 \(steps\)\) in state\(s\) x\[0\]"):
+        sm.simulate(grow, [1e308, 1e308, 0.0], 20, backend=backend)
