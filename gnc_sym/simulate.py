@@ -666,10 +666,11 @@ def _dense_step(step: ca.Function) -> ca.Function:
                        step.name_in(), step.name_out())
 
 
-#: Steps of at most this many SX instructions are inlined into the driver's loops (and, on
-#: x86-64 Linux, compiled twice, see :func:`_driver_source`); a larger step is called: its call
-#: costs nothing next to its work, and six inlined copies of it would take six times as long
-#: to compile (the UAV loop: 0.5 s -> 3 s of gcc).
+#: Steps of at most this many SX instructions are inlined into each of the driver's loops (and
+#: compiled once per target, see :func:`_driver_source`); a larger step is compiled once per
+#: target in a wrapper the loops call: its call costs nothing next to its work, and six inlined
+#: copies would take gcc six times as long (the UAV loop: 3 s instead of 0.5 s; as a wrapper
+#: with two targets 1.3 s).
 INLINE_LIMIT = 1000
 
 
@@ -701,18 +702,19 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
     :func:`monte_carlo` and :mod:`gnc_sym.sweep`.
 
     With GCC or Clang a step of at most :data:`INLINE_LIMIT` SX instructions is inlined into
-    each loop (``flatten``; a larger one, or an MX step, is compiled as with ``-DGNC_PLAIN_DRIVER``), every
-    input pointer the
-    step reads is non-null (an input not given points at zeros: CasADi's meaning of a null
-    input) and the compiler is told so, so CasADi's ``arg[i] ? ... : 0`` and ``res[i] != 0``
-    tests fold away; the Monte Carlo loop that stores no output passes null output pointers, so
-    the compiler drops the work of the outputs nobody reads. With GCC on x86-64 Linux the two
-    entries are also compiled twice (``target_clones``): for SSE4.1, where ``floor`` is one
-    ``roundsd`` instead of a sequence of conversions (on the critical path of a step with an
-    ``ssa``), and for any x86-64; the loader picks the one the CPU runs. ``floor`` is exact, so
-    both give the same bits. The arithmetic of the step is untouched: the same operations in
-    the same order, the same bits. ``-DGNC_NO_TARGET_CLONES`` builds only the x86-64 version,
-    ``-DGNC_PLAIN_DRIVER`` an ordinary call of the step (what the tests compare them with).
+    each loop (``flatten``), every input pointer the step reads is non-null (an input not given
+    points at zeros: CasADi's meaning of a null input) and the compiler is told so, so CasADi's
+    ``arg[i] ? ... : 0`` and ``res[i] != 0`` tests fold away, and the Monte Carlo loop that
+    stores no output passes null output pointers, so the compiler may drop the work of the
+    outputs nobody reads; a larger step (or an MX one) is inlined into one wrapper,
+    ``<prefix>_step``, that the loops call. With GCC on x86-64 Linux that code (the loops, or the
+    wrapper) is compiled twice (``target_clones``): for AVX (VEX encoding: three-operand
+    instructions, 5-8 % fewer of them, and ``floor`` as one ``vroundsd`` instead of a sequence of
+    conversions on the critical path of an ``ssa``) and for any x86-64; the loader picks the one
+    the CPU runs. No FMA is formed (``-ffp-contract=off``) and ``floor`` is exact, so both give
+    the same bits: the arithmetic of the step is untouched, the same operations in the same
+    order. ``-DGNC_NO_TARGET_CLONES`` builds only the x86-64 version, ``-DGNC_PLAIN_DRIVER`` an
+    ordinary call of the step (what the tests compare them with).
     """
     f = step.name()
     nx, nin, nout = step.nnz_in(0), step.n_in(), step.n_out()
@@ -754,53 +756,61 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
                     f"      res[0] = OUT + j * {out.nnz_out(0)};\n"
                     f"      rc = {out.name()}(arg, res, iw, w, 0);\n    }}\n")
 
+    small = step.is_a("SXFunction") and step.n_instructions() <= INLINE_LIMIT
+    call = f if small else f"{prefix}_step"
+    entry = "GNC_FLATTEN GNC_CLONES " if small else ""
+    wrapper = "" if small else (
+        f"/* {step.n_instructions()} instructions: one copy of the step per target, called from "
+        f"the loops */\nstatic GNC_FLATTEN GNC_CLONES int {prefix}_step(const casadi_real** arg, "
+        "casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {\n"
+        f"  return {f}(arg, res, iw, w, mem);\n}}\n")
+
     def mc_loop(store: bool) -> str:
         """The N steps of run j: storing states/outputs (``store``) or only the final state."""
         body = (f"      for (k = 0; k < N; ++k) {{\n        double* t;\n        arg[0] = x;\n"
                 f"        GNC_NONNULL(x);\n{set_args_mc}        res[0] = xn;\n"
                 f"        GNC_NONNULL(xn);\n")
         if store:
-            body += (f"{set_res_out}        if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}\n"
+            body += (f"{set_res_out}        if ({call}(arg, res, iw, w, 0)) {{ rc = 1; break; }}\n"
                      "        t = x; x = xn; xn = t;\n"
                      "        if (tr) for (q = 0; q < nrows; ++q) "
                      "tr[(k + 1) * nrows + q] = x[rows[q]];\n"
                      "        if (to) for (q = 0; q < norows; ++q) "
                      "to[k * norows + q] = yb[orows[q]];\n      }\n")
         else:
-            body += (f"{set_res_none}        if ({f}(arg, res, iw, w, 0)) {{ rc = 1; break; }}\n"
+            body += (f"{set_res_none}        if ({call}(arg, res, iw, w, 0)) {{ rc = 1; break; }}\n"
                      "        t = x; x = xn; xn = t;\n      }\n")
         return body
 
-    small = step.is_a("SXFunction") and step.n_instructions() <= INLINE_LIMIT
-    plain = "" if small else (f"#ifndef GNC_PLAIN_DRIVER   /* {step.n_instructions()} "
-                              "instructions: called, not inlined */\n#define GNC_PLAIN_DRIVER\n"
-                              "#endif\n")
     return f"""
 /* ---- gnc_sym.simulate compile-once driver for {f} (N, x0, inputs, parameters at run time) ---- */
 #ifdef _OPENMP
 #include <omp.h>
 #endif
-{plain}#if defined(GNC_PLAIN_DRIVER) || !defined(__GNUC__)
+#if defined(GNC_PLAIN_DRIVER) || !defined(__GNUC__)
 /* -DGNC_PLAIN_DRIVER: an ordinary call of the step (what the tests compare the others with) */
 #define GNC_FLATTEN
+#define GNC_CLONES
 #define GNC_NONNULL(p) ((void)0)
 #elif !defined(__clang__) && defined(__x86_64__) && defined(__GLIBC__) \
     && !defined(GNC_NO_TARGET_CLONES)
-/* the step inlined into each loop, compiled twice: for SSE4.1 (floor in one roundsd) and for
-   any x86-64, the loader picking the one the CPU runs (an ifunc); the same bits either way */
-#define GNC_FLATTEN __attribute__((flatten, target_clones("sse4.1", "default")))
+/* the step compiled twice: for AVX (VEX encoding, floor in one vroundsd) and for any x86-64,
+   the loader picking the one the CPU runs (an ifunc); the same bits either way */
+#define GNC_FLATTEN __attribute__((flatten))
+#define GNC_CLONES __attribute__((target_clones("avx", "default")))
 #define GNC_NONNULL(p) do {{ if (!(p)) __builtin_unreachable(); }} while (0)
 #else
 /* the step inlined into each loop; a pointer the caller knows is non-null, told to the compiler */
 #define GNC_FLATTEN __attribute__((flatten))
+#define GNC_CLONES
 #define GNC_NONNULL(p) do {{ if (!(p)) __builtin_unreachable(); }} while (0)
 #endif
 #define {prefix}_NX {nx}
 #define {prefix}_NY {ny}
 /* an input not given: zeros (what a null input means to CasADi) */
 static const casadi_real {prefix}_zeros[{nz}] = {{0}};
-
-GNC_FLATTEN CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
+{wrapper}
+{entry}CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, double* X,
                                        double* const* O, int check, long long* bad) {{
   const casadi_real* arg[{sz[0]}];
   casadi_real* res[{sz[1]}];
@@ -822,7 +832,7 @@ GNC_FLATTEN CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, doub
     GNC_NONNULL(arg[0]);
     res[0] = xn;
     GNC_NONNULL(xn);
-{set_args}{set_res_traj}    if ({f}(arg, res, iw, w, 0)) {{ bad[0] = k; return 1; }}
+{set_args}{set_res_traj}    if ({call}(arg, res, iw, w, 0)) {{ bad[0] = k; return 1; }}
     if (check && ({sum_traj}) * 0.0 != 0.0) {{
       /* a NaN/Inf, or finite values whose sum overflowed: look at them one by one;
          the outputs of step k come before state row k + 1 */
@@ -832,7 +842,7 @@ GNC_FLATTEN CASADI_SYMBOL_EXPORT int {prefix}_traj(long long N, {extra_in}, doub
   return 0;
 }}
 
-GNC_FLATTEN CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
+{entry}CASADI_SYMBOL_EXPORT int {prefix}_mc(long long M, long long N, const double* X0,
                                      long long x0_stride, {mc_in}, double* XF,
                                      long long nrows, const long long* rows, double* TR,
                                      long long norows, const long long* orows, double* TO,

@@ -1,10 +1,11 @@
 """The compile-once C driver of gnc_sym.simulate: its fast builds give the plain build's bits.
 
 The driver inlines the step into its loops (``flatten``), tells the compiler which pointers are
-non-null, drops the outputs nobody stores in the Monte Carlo loop and, with GCC on x86-64 Linux,
-is compiled twice (``target_clones``: SSE4.1, where ``floor`` is one ``roundsd``, and any
-x86-64). None of that may change a number: each build is compared bit for bit with an ordinary
-call of the step (``-DGNC_PLAIN_DRIVER``) and with the CasADi VM.
+non-null, drops the outputs nobody stores in the Monte Carlo loop (a large step: inlines it into
+one wrapper the loops call) and, with GCC on x86-64 Linux, is compiled twice (``target_clones``:
+AVX, where ``floor`` is one ``vroundsd``, and any x86-64). None of that may change a number:
+each build is compared bit for bit with an ordinary call of the step (``-DGNC_PLAIN_DRIVER``)
+and with the CasADi VM.
 """
 import casadi as ca
 import numpy as np
@@ -36,16 +37,21 @@ def _build(f, define):
 
 
 @needs_cc
-def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm():
+@pytest.mark.parametrize("limit", [sm.INLINE_LIMIT, 0], ids=["inlined", "wrapper"])
+def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm(limit, monkeypatch):
     """Ship-waypoints mission (ssa's floor twice per step, atan, four sin/cos pairs, waypoint
     switches by comparison): the trajectory, the rudder, the Monte Carlo final state (outputs not
     stored: their work is dead code there) and the stored rows agree bit for bit between the
-    shipped driver, the one without target clones, the plain call and the CasADi VM."""
+    shipped driver, the one without target clones, the plain call and the CasADi VM, with the
+    step inlined into the loops and (INLINE_LIMIT = 0, as for a large step) into a wrapper."""
+    monkeypatch.setattr(sm, "INLINE_LIMIT", limit)
     step, x0, p = _ship()
     f = sm._dense_step(step.function)
     N = 10000
     vm = sm.simulate(step.function, x0, N, params=p, backend="vm")
     assert len(np.unique(vm.x[:, 4])) >= 3   # two waypoint switches: the select branches run
+    wrapper = f"static GNC_FLATTEN GNC_CLONES int gnc_{f.name()}_step("
+    assert (wrapper in sm._driver_source(f, f"gnc_{f.name()}")) == (limit == 0)
     runs = {d: _build(f, d) for d in (None, "GNC_NO_TARGET_CLONES", "GNC_PLAIN_DRIVER")}
     for define, run in runs.items():
         X, outs, bad = run.trajectory(N, x0, [(None, 0), (p, 0)])
