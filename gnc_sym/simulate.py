@@ -707,7 +707,7 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
     ``arg[i] ? ... : 0`` and ``res[i] != 0`` tests fold away, and the Monte Carlo loop that
     stores no output passes null output pointers, so the compiler may drop the work of the
     outputs nobody reads; a larger step (or an MX one) is inlined into one wrapper,
-    ``<prefix>_step``, that the loops call. With GCC on x86-64 Linux that code (the loops, or the
+    ``<prefix>__step``, that the loops call. With GCC on x86-64 Linux that code (the loops, or the
     wrapper) is compiled twice (``target_clones``): for AVX (VEX encoding: three-operand
     instructions, 5-8 % fewer of them, and ``floor`` as one ``vroundsd`` instead of a sequence of
     conversions on the critical path of an ``ssa``) and for any x86-64; the loader picks the one
@@ -757,11 +757,11 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
                     f"      rc = {out.name()}(arg, res, iw, w, 0);\n    }}\n")
 
     small = step.is_a("SXFunction") and step.n_instructions() <= INLINE_LIMIT
-    call = f if small else f"{prefix}_step"
+    call = f if small else f"{prefix}__step"   # CasADi refuses "__" in names: no clash
     entry = "GNC_FLATTEN GNC_CLONES " if small else ""
     wrapper = "" if small else (
         f"/* {step.n_instructions()} instructions: one copy of the step per target, called from "
-        f"the loops */\nstatic GNC_FLATTEN GNC_CLONES int {prefix}_step(const casadi_real** arg, "
+        f"the loops */\nstatic GNC_FLATTEN GNC_CLONES int {call}(const casadi_real** arg, "
         "casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {\n"
         f"  return {f}(arg, res, iw, w, mem);\n}}\n")
 

@@ -50,7 +50,7 @@ def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm(limit
     N = 10000
     vm = sm.simulate(step.function, x0, N, params=p, backend="vm")
     assert len(np.unique(vm.x[:, 4])) >= 3   # two waypoint switches: the select branches run
-    wrapper = f"static GNC_FLATTEN GNC_CLONES int gnc_{f.name()}_step("
+    wrapper = f"static GNC_FLATTEN GNC_CLONES int gnc_{f.name()}__step("
     assert (wrapper in sm._driver_source(f, f"gnc_{f.name()}")) == (limit == 0)
     runs = {d: _build(f, d) for d in (None, "GNC_NO_TARGET_CLONES", "GNC_PLAIN_DRIVER")}
     for define, run in runs.items():
