@@ -672,6 +672,9 @@ def _dense_step(step: ca.Function) -> ca.Function:
 #: copies would take gcc six times as long (the UAV loop: 3 s instead of 0.5 s; as a wrapper
 #: with two targets 1.3 s).
 INLINE_LIMIT = 1000
+#: The NaN/Inf scan of a trajectory step adds at most this many values in one written-out sum,
+#: more in loops.
+SCAN_TERMS = 64
 
 
 def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = None) -> str:
@@ -736,8 +739,16 @@ def _driver_source(step: ca.Function, prefix: str, out: ca.Function | None = Non
     outs = [(i, step.nnz_out(i)) for i in range(1, nout) if step.nnz_out(i) > 0]
     set_res_traj = "".join(f"    res[{i}] = O[{i - 1}] + k * {n};\n    GNC_NONNULL(res[{i}]);\n"
                            for i, n in outs)
-    sum_traj = " + ".join([f"xn[{i}]" for i in range(nx)]
-                          + [f"res[{i}][{q}]" for i, n in outs for q in range(n)]) or "0.0"
+    if nx + sum(n for _, n in outs) <= SCAN_TERMS:   # one sum, written out
+        sum_traj = " + ".join([f"xn[{i}]" for i in range(nx)]
+                              + [f"res[{i}][{q}]" for i, n in outs for q in range(n)])
+        sum_traj = f"    if (check && ({sum_traj}) * 0.0 != 0.0) {{\n"
+    else:   # many values: the same sum in loops
+        sum_traj = (f"    double sum = 0.0;\n    if (check) {{\n"
+                    f"      for (i = 0; i < {nx}; ++i) sum += xn[i];\n"
+                    + "".join(f"      for (i = 0; i < {n}; ++i) sum += res[{i}][i];\n"
+                              for i, n in outs)
+                    + "    }\n    if (check && sum * 0.0 != 0.0) {\n")
     find_out = "".join(f"        for (i = 0; i < {n}; ++i) if (res[{i}][i] * 0.0 != 0.0) "
                        f"{{ bad[0] = k; bad[1] = {i}; return 2; }}\n" for i, n in outs)
     # stored outputs: every further output into yb (its rows as in Y, less the state)
@@ -833,8 +844,7 @@ static const casadi_real {prefix}_zeros[{nz}] = {{0}};
     res[0] = xn;
     GNC_NONNULL(xn);
 {set_args}{set_res_traj}    if ({call}(arg, res, iw, w, 0)) {{ bad[0] = k; return 1; }}
-    if (check && ({sum_traj}) * 0.0 != 0.0) {{
-      /* a NaN/Inf, or finite values whose sum overflowed: look at them one by one;
+{sum_traj}      /* a NaN/Inf, or finite values whose sum overflowed: look at them one by one;
          the outputs of step k come before state row k + 1 */
 {find_out}      for (i = 0; i < {nx}; ++i) if (xn[i] * 0.0 != 0.0) {{ bad[0] = k + 1; bad[1] = 0; return 2; }}
     }}

@@ -68,12 +68,15 @@ def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm(limit
 
 
 @needs_cc
-@pytest.mark.parametrize("backend", ["vm", "c"])
-def test_finite_values_whose_sum_overflows_are_not_reported(backend):
+@pytest.mark.parametrize("backend, terms", [("vm", 64), ("c", 64), ("c", 0)],
+                         ids=["vm", "c-sum", "c-loops"])
+def test_finite_values_whose_sum_overflows_are_not_reported(backend, terms, monkeypatch):
     """x_{k+1} = x_k with x = (1e308, 1e308) and y = x_0: every value is finite but their sum is
     +inf. The C driver's quick test (the sum of a step's values, times 0) flags the step; the
     values looked at one by one are all finite, so the run goes on to the end; an Inf from
-    step 3 on (x_0 doubled when k = 3 via the counter state) is still reported at its step."""
+    step 3 on (x_0 doubled when k = 3 via the counter state) is still reported at its step.
+    SCAN_TERMS = 0: the sum made in loops, as for a step with many outputs."""
+    monkeypatch.setattr(sm, "SCAN_TERMS", terms)
     x = ca.SX.sym("x", 3)
     keep = ca.Function("keep", [x], [x, x[0]], ["x"], ["x_next", "y"])
     r = sm.simulate(keep, [1e308, 1e308, 0.0], 20, backend=backend)
