@@ -1,0 +1,121 @@
+"""Mutation-score tests of gnc_sym/control.py (issue 24): saturate, pd_heading, pi_antiwindup.
+
+Every expected value is worked by hand in the comment beside it (the law's definition,
+[BM12] §6.5 and [F21] §15.3), never recomputed with the code under test. The numeric and the
+CasADi branch of each law are checked against the same hand values.
+"""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gnc_sym.control import pd_heading, pi_antiwindup, saturate
+
+
+def _ca_eval(fn, *vals):
+    """Evaluate ``fn`` on CasADi SX symbols at ``vals`` (every output as a float)."""
+    syms = [ca.SX.sym(f"a{i}") for i in range(len(vals))]
+    out = fn(*syms)
+    out = out if isinstance(out, tuple) else (out,)
+    f = ca.Function("f", syms, [ca.SX(o) for o in out])
+    res = f(*vals)
+    res = res if isinstance(res, tuple) else (res,)
+    return tuple(float(r) for r in res)
+
+
+# (u, lo, hi, sat(u)) by hand
+SAT = [(2.0, -1.0, 1.5, 1.5), (1.5, -1.0, 1.5, 1.5), (-3.0, -1.0, 1.5, -1.0),
+       (-1.0, -1.0, 1.5, -1.0), (0.25, -1.0, 1.5, 0.25), (0.7, 0.2, 0.9, 0.7),
+       (0.1, 0.2, 0.9, 0.2), (5.0, 0.2, 0.9, 0.9)]
+
+
+@pytest.mark.parametrize("u, lo, hi, want", SAT)
+def test_saturate_numbers_and_casadi_by_hand(u, lo, hi, want):
+    assert saturate(u, lo, hi) == want
+    assert _ca_eval(lambda a: saturate(a, lo, hi), u) == (want,)
+    assert _ca_eval(lambda a, b, c: saturate(a, b, c), u, lo, hi) == (want,)
+
+
+def test_saturate_symmetric_limit_and_types():
+    # saturate(u, 0.5) is sat on [-0.5, 0.5]
+    assert saturate(0.7, 0.5) == 0.5 and saturate(-0.7, 0.5) == -0.5
+    assert saturate(0.3, 0.5) == 0.3 and saturate(-0.3, 0.5) == -0.3
+    assert _ca_eval(lambda a: saturate(a, 0.5), -0.7) == (-0.5,)
+    assert _ca_eval(lambda a: saturate(a, 0.5), 0.7) == (0.5,)
+    assert type(saturate(0.2, 1.0)) is float
+    arr = saturate(np.array([-2.0, 0.1, 3.0]), 1.0)
+    assert isinstance(arr, np.ndarray) and arr.tolist() == [-1.0, 0.1, 1.0]
+    # a symbolic limit with a numeric u takes the CasADi branch
+    lim = ca.SX.sym("m")
+    f = ca.Function("f", [lim], [saturate(2.0, lim)])
+    assert float(f(1.25)) == 1.25
+
+
+def test_saturate_equal_limits_pass_and_inverted_limits_refused():
+    assert saturate(3.0, 0.4, 0.4) == 0.4          # lo == hi is allowed: the single value
+    with pytest.raises(ValueError, match="lower limit"):
+        saturate(0.0, 1.0, 0.5)
+
+
+def test_saturate_nan_stays_nan_in_casadi():
+    (v,) = _ca_eval(lambda a: saturate(a, -1.0, 1.0), float("nan"))
+    assert math.isnan(v)
+
+
+@pytest.mark.parametrize("psi, psi_d, r, Kp, Kd, dmax, want", [
+    # -Kp*ssa(psi - psi_d) - Kd*r by hand
+    (0.3, 0.1, 0.05, 2.0, 4.0, None, -2.0 * 0.2 - 4.0 * 0.05),            # -0.6
+    (0.1, 0.3, -0.05, 2.0, 4.0, None, 2.0 * 0.2 + 4.0 * 0.05),            # +0.6
+    (0.3, 0.1, 0.05, 2.0, 4.0, 0.5, -0.5),                                # clipped at -0.5
+    (0.1, 0.3, -0.05, 2.0, 4.0, 0.5, 0.5),                                # clipped at +0.5
+    (0.3, 0.1, 0.0, 1.0, 0.0, 0.5, -0.2),                                 # within the limit
+    # across the cut: psi - psi_d = -6.26 rad, ssa = -6.26 + 2 pi = 0.023185...
+    (-3.13, 3.13, 0.0, 1.0, 0.0, None, -(-6.26 + 2 * math.pi)),
+])
+def test_pd_heading_by_hand(psi, psi_d, r, Kp, Kd, dmax, want):
+    assert pd_heading(psi, psi_d, r, Kp, Kd, dmax) == pytest.approx(want, abs=1e-12)
+    got = _ca_eval(lambda a, b, c: pd_heading(a, b, c, Kp, Kd, dmax), psi, psi_d, r)
+    assert got[0] == pytest.approx(want, abs=1e-12)
+
+
+# (e, z, kp, ki, lo, hi, ff, d, u, zdot) by hand: v = ff + kp e + ki z - d
+PI = [
+    (1.0, 0.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, 1.0, 0.0),    # v = 2 > hi, ki e > 0: frozen
+    (-1.0, 3.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, 1.0, -1.0),  # v = -2 + 3 = 1 = hi: integrates
+    (-1.0, 4.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, 1.0, -1.0),  # v = 2 > hi, ki e < 0: unwinds
+    (-1.0, 0.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, -1.0, 0.0),  # v = -2 < lo, ki e < 0: frozen
+    (1.0, -4.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, -1.0, 1.0),  # v = -2 < lo, ki e > 0: unwinds
+    (0.2, 0.1, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, 0.5, 0.2),    # v = 0.5 inside: integrates
+    # negative ki: v = 0.5*1 + (-1)*(-3) = 3.5 > hi, ki e = -1 < 0: integrates
+    (1.0, -3.0, 0.5, -1.0, -1.0, 1.0, 0.0, 0.0, 1.0, 1.0),
+    # negative ki, e = -1: v = -0.5 - 3 = -3.5 < lo, ki e = 1 > 0: integrates
+    (-1.0, 3.0, 0.5, -1.0, -1.0, 1.0, 0.0, 0.0, -1.0, -1.0),
+    # negative ki, e = -1: v = -0.5 + 3 = 2.5 > hi, ki e = 1 > 0: frozen
+    (-1.0, -3.0, 0.5, -1.0, -1.0, 1.0, 0.0, 0.0, 1.0, 0.0),
+    # ff and d: v = 0.3 + 1*0.1 + 0 - 0.25 = 0.15 on [0, 1]
+    (0.1, 0.0, 1.0, 2.0, 0.0, 1.0, 0.3, 0.25, 0.15, 0.1),
+    # d pulls v below lo: v = 0.3 + 0.1 - 0.6 = -0.2 < lo = 0 with ki e > 0: integrates
+    (0.1, 0.0, 1.0, 2.0, 0.0, 1.0, 0.3, 0.6, 0.0, 0.1),
+    # ff pushes v above hi: v = 1.2 + 0.1 = 1.3 > 1, ki e > 0: frozen
+    (0.1, 0.0, 1.0, 2.0, 0.0, 1.0, 1.2, 0.0, 1.0, 0.0),
+    # exactly at the limit (v = hi = 1, not above): integrates
+    (0.5, 0.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, 1.0, 0.5),
+    # exactly at the lower limit (v = lo = -1): integrates
+    (-0.5, 0.0, 2.0, 1.0, -1.0, 1.0, 0.0, 0.0, -1.0, -0.5),
+    # ki = 0 (P only) above the limit: ki e = 0 is not > 0, z integrates
+    (1.0, 0.0, 2.0, 0.0, -1.0, 1.0, 0.0, 0.0, 1.0, 1.0),
+]
+
+
+@pytest.mark.parametrize("e, z, kp, ki, lo, hi, ff, d, u, zdot", PI)
+def test_pi_antiwindup_every_branch_by_hand(e, z, kp, ki, lo, hi, ff, d, u, zdot):
+    got = pi_antiwindup(e, z, kp, ki, lo, hi, ff=ff, d=d)
+    assert got[0] == pytest.approx(u, abs=1e-12) and got[1] == pytest.approx(zdot, abs=1e-12)
+    assert type(got[1]) is float
+    sym = _ca_eval(lambda a, b: pi_antiwindup(a, b, kp, ki, lo, hi, ff=ff, d=d), e, z)
+    assert sym == pytest.approx((u, zdot), abs=1e-12)
+    # every argument symbolic (a compiled loop tunes gains, limits, trim and damping at run time)
+    allsym = _ca_eval(lambda *a: pi_antiwindup(a[0], a[1], a[2], a[3], a[4], a[5], ff=a[6],
+                                               d=a[7]), e, z, kp, ki, lo, hi, ff, d)
+    assert allsym == pytest.approx((u, zdot), abs=1e-12)
