@@ -119,3 +119,34 @@ def test_pi_antiwindup_every_branch_by_hand(e, z, kp, ki, lo, hi, ff, d, u, zdot
     allsym = _ca_eval(lambda *a: pi_antiwindup(a[0], a[1], a[2], a[3], a[4], a[5], ff=a[6],
                                                d=a[7]), e, z, kp, ki, lo, hi, ff, d)
     assert allsym == pytest.approx((u, zdot), abs=1e-12)
+
+
+def test_state_feedback_refuses_a_gain_that_is_not_numbers():
+    from gnc_sym.control import state_feedback
+    from gnc_sym.errors import ModelError
+    from gnc_sym.linear import StateSpace
+
+    sys = StateSpace(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([[0.0], [1.0]]),
+                     state_names=["psi", "r"], input_names=["delta"])
+    with pytest.raises(ModelError, match="K must be a 1x2 array of numbers"):
+        state_feedback(sys, [[1j, 1.0]])                # float(1j): a TypeError
+    with pytest.raises(ModelError, match="K must be a 1x2 array of numbers"):
+        state_feedback(sys, [["fast", 1.0]])            # float("fast"): a ValueError
+
+
+def test_state_feedback_renamed_measurements():
+    from gnc_sym.control import state_feedback
+    from gnc_sym.errors import ModelError
+    from gnc_sym.linear import StateSpace
+
+    # x_a = [z; psi; r], z' = psi
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    sys = StateSpace(A, np.array([[0.0], [0.0], [1.0]]), state_names=["z", "psi", "r"],
+                     input_names=["delta"])
+    K = [[0.5, 2.0, 3.0]]
+    c = state_feedback(sys, K, integral=["z"], inputs={"psi": "psi_hat", "r": "r_hat"})
+    assert c.input_names == ["psi_hat", "r_hat"] and c.state_names == ["z"]
+    with pytest.raises(ModelError, match="inputs= key 'z' is not a measured state"):
+        state_feedback(sys, K, integral=["z"], inputs={"z": "z_hat"})
+    with pytest.raises(ModelError, match="inputs= key 'q' is not a measured state"):
+        state_feedback(sys, K, integral=["z"], inputs={"q": "q_hat"})
