@@ -1,0 +1,157 @@
+"""Mutation-score tests of gnc_sym/guidance.py (issue 24).
+
+Independent sources: geometry worked by hand in the comments (legs, circles of acceptance on
+their boundary, turn radii V_g²/(g tan φ)), and the numeric branch of each law against its
+CasADi branch evaluated by CasADi at the same point.
+"""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from gnc_sym import guidance as g
+from gnc_sym.errors import ParameterError
+
+SQUARE = [(0.0, 0.0), (2000.0, 0.0), (2000.0, 2000.0), (0.0, 2000.0)]
+
+
+def test_waypoint_manager_refusals_name_the_rule():
+    with pytest.raises(ParameterError, match="'waypoints': must be a list of at least two"):
+        g.WaypointManager([(0.0, 0.0)], 1.0)
+    with pytest.raises(ParameterError, match="'waypoints': must be a list of at least two"):
+        g.WaypointManager([(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], 0.1)
+    with pytest.raises(ParameterError, match="'waypoints': must be finite"):
+        g.WaypointManager([(0.0, 0.0), (float("nan"), 1.0)], 0.1)
+    with pytest.raises(ParameterError, match="'switching': must be 'circle'"):
+        g.WaypointManager(SQUARE, 10.0, switching="sphere")
+    with pytest.raises(ParameterError, match="waypoints 1 and 2 coincide"):
+        g.WaypointManager([(0.0, 0.0), (5.0, 0.0), (5.0, 0.0)], 1.0)
+    with pytest.raises(ParameterError, match="waypoints 2 and 0 coincide"):
+        g.WaypointManager([(0.0, 0.0), (5.0, 0.0), (0.0, 0.0)], 1.0, cyclic=True)
+    # R equal to the shortest leg (3 m, waypoint 1 to 2) is refused, just below is accepted
+    with pytest.raises(ParameterError, match="waypoint 1 to 2, is 3 m"):
+        g.WaypointManager([(0.0, 0.0), (10.0, 0.0), (10.0, 3.0)], 3.0, name="R_acc")
+    m = g.WaypointManager([(0.0, 0.0), (10.0, 0.0), (10.0, 3.0)], 2.999)
+    assert m.R == 2.999 and m.n == 3 and list(m.legs) == [10.0, 3.0]
+    assert "n=3" in repr(m) and "cyclic=False" in repr(m)
+
+
+@pytest.mark.parametrize("cyclic, k, prev, act", [
+    (False, 0, 0, 1), (False, 1, 0, 1), (False, 3, 2, 3), (False, 4, 2, 3), (False, 7, 2, 3),
+    (True, 0, 3, 0), (True, 1, 0, 1), (True, 3, 2, 3)])
+def test_segment_lookup_numeric_and_symbolic(cyclic, k, prev, act):
+    m = g.WaypointManager(SQUARE, 100.0, cyclic=cyclic)
+    a, b = m.segment(k)
+    assert list(a) == list(SQUARE[prev]) and list(b) == list(SQUARE[act])
+    ks = ca.SX.sym("k")
+    sa, sb = m.segment(ks)
+    f = ca.Function("f", [ks], [sa, sb])
+    fa, fb = f(k)
+    assert np.ravel(fa).tolist() == list(SQUARE[prev]) and np.ravel(fb).tolist() == list(SQUARE[act])
+    # the path frame of the same segment: origin at the previous waypoint, chi_p along the leg
+    chi = math.atan2(SQUARE[act][1] - SQUARE[prev][1], SQUARE[act][0] - SQUARE[prev][0])
+    want = (SQUARE[prev][0], SQUARE[prev][1], chi, math.cos(chi), math.sin(chi))
+    assert m.segment_frame(k) == pytest.approx(want, abs=1e-12)
+    fr = ca.Function("fr", [ks], list(m.segment_frame(ks)))
+    assert [float(v) for v in fr(k)] == pytest.approx(want, abs=1e-12)
+
+
+@pytest.mark.parametrize("switching, N, E, want", [
+    ("circle", 1900.0, 0.0, 1.0),            # exactly on the circle of radius 100: reached
+    ("circle", 1899.0, 0.0, 0.0),
+    ("circle", 2000.0, 100.0, 1.0),
+    ("along_track", 1900.0, 500.0, 1.0),     # s = 1900 = L - R exactly: reached
+    ("along_track", 1899.0, 0.0, 0.0),
+    ("both", 1899.0, 0.0, 0.0),
+    ("both", 1950.0, 500.0, 1.0),
+    ("both", 1960.0, 0.0, 1.0),
+])
+def test_reached_boundaries_numeric_and_symbolic(switching, N, E, want):
+    m = g.WaypointManager(SQUARE, 100.0, switching=switching)
+    assert m.reached(1, N, E) == want
+    k, n, e = ca.SX.sym("k"), ca.SX.sym("N"), ca.SX.sym("E")
+    f = ca.Function("f", [k, n, e], [m.reached(k, n, e)])
+    assert float(f(1, N, E)) == want
+    # a radius given at the call replaces the manager's (a compiled loop's parameter)
+    assert m.reached(1, 1850.0, 0.0, R=150.0) == 1.0
+    assert float(ca.Function("h", [k, n, e], [m.reached(k, n, e, R=150.0)])(1, 1850.0, 0.0)) == 1.0
+
+
+def test_finished_path_does_not_switch_again_and_cyclic_wraps():
+    m = g.WaypointManager(SQUARE, 100.0)
+    # k = 4 = n: finished, at the last waypoint (0, 2000) the test is not reported again
+    assert m.reached(4, 0.0, 2000.0) == 0.0 and m.update(4, 0.0, 2000.0) == 4.0
+    assert m.reached(3, 0.0, 2000.0) == 1.0 and m.update(3, 0.0, 2000.0) == 4.0
+    assert m.finished(4) and not m.finished(3)
+    mc = g.WaypointManager(SQUARE, 100.0, cyclic=True)
+    assert mc.update(3, 0.0, 2000.0) == 0.0 and not mc.finished(4)
+    assert mc.update(0, 0.0, 0.0) == 1.0 and mc.update(0, 500.0, 0.0) == 0.0
+    f = mc.update_function()
+    assert float(f(3, 0.0, 2000.0)) == 0.0 and float(f(2, 2000.0, 2000.0)) == 3.0
+
+
+def test_los_model_outputs_by_hand():
+    from gnc_sym.simulate import simulate
+
+    m = g.WaypointManager(SQUARE, 100.0).los_model(Delta=200.0)
+    assert m.input_names == ["N", "E"] and m.state_names == ["waypoint"]
+    # on leg 0 -> 1 (north), 50 m east of it: y_e = 50, psi_d = atan(-50/200)
+    r = simulate(m.step(0.1), {"waypoint": 1.0}, 2, inputs={"N": [500.0, 500.0], "E": [50.0, 50.0]})
+    assert r["y_e"][0] == pytest.approx(50.0) and r["chi_p"][0] == pytest.approx(0.0)
+    assert r["psi_d"][0] == pytest.approx(math.atan(-0.25))
+
+
+def test_los_laws_and_crab_by_hand():
+    assert g.los_proportional(10.0, 0.02) == pytest.approx(math.atan(-0.2))
+    assert g.los_lookahead(-30.0, 0.5, 60.0) == pytest.approx(0.5 + math.atan(0.5))
+    # across the cut: chi_p = 3.1, chi_r = atan(1) -> wrapped to 3.1 + pi/4 - 2 pi
+    assert g.los_lookahead(-1.0, 3.1, 1.0) == pytest.approx(3.1 + math.pi / 4 - 2 * math.pi)
+    with pytest.raises(ParameterError, match="'Delta'"):
+        g.los_lookahead(1.0, 0.0, 0.0)
+    assert g.crab_angle(3.0, 4.0) == pytest.approx(math.atan2(4.0, 3.0))
+    u, v = ca.SX.sym("u"), ca.SX.sym("v")
+    assert float(ca.Function("f", [u, v], [g.crab_angle(u, v)])(3.0, -4.0)) == pytest.approx(
+        math.atan2(-4.0, 3.0))
+    assert g.course_to_heading(3.0, -0.5) == pytest.approx(3.5 - 2 * math.pi)
+    # course east, current 1 m/s north at 2 m/s through the water: V_perp = -1, beta = asin(-1/2)
+    assert g.crab_angle_current(math.pi / 2, 2.0, 1.0, 0.0) == pytest.approx(-math.pi / 6)
+    s = [ca.SX.sym(n) for n in "abcd"]
+    fc = ca.Function("f", s, [g.crab_angle_current(*s)])
+    assert float(fc(math.pi / 2, 2.0, 1.0, 0.0)) == pytest.approx(-math.pi / 6)
+    with pytest.raises(Exception, match="cross current 2 m/s is not below"):
+        g.crab_angle_current(math.pi / 2, 2.0, 2.0, 0.0)
+
+
+def test_min_turn_radius_and_radius_check_by_hand():
+    # 20 m/s at 45 deg bank: R = 400 / 9.81
+    assert g.min_turn_radius(20.0, math.pi / 4) == pytest.approx(400 / 9.81)
+    assert g.min_turn_radius(20.0, math.pi / 4, g=10.0) == pytest.approx(40.0)
+    with pytest.raises(ParameterError, match="'phi_max': must be below pi/2"):
+        g.min_turn_radius(20.0, math.pi / 2)
+    with pytest.raises(ParameterError, match="'g'"):
+        g.min_turn_radius(20.0, 0.5, g=0.0)
+    # a Dubins radius just above R_min = 40 m is accepted, below refused
+    p = g.dubins([0, 0], 0.0, [500, 0], 0.0, 40.000001, Vg=20.0, phi_max=math.pi / 4, g=10.0)
+    assert p.length == pytest.approx(500.0)
+    with pytest.raises(ParameterError, match="'R': must be >= the turn radius"):
+        g.dubins([0, 0], 0.0, [500, 0], 0.0, 39.9, Vg=20.0, phi_max=math.pi / 4, g=10.0)
+
+
+def test_followers_refusals():
+    with pytest.raises(ParameterError, match="'q': must have a horizontal component"):
+        g.straight_line_follower([0, 0, 0], 0.0, [0, 0, 0], [0, 0, 1], 1.0, 0.1)
+    with pytest.raises(ParameterError, match="'k_path'"):
+        g.straight_line_follower([0, 0, 0], 0.0, [0, 0, 0], [1, 0, 0], 1.0, 0.0)
+    # chi_inf = pi/2 exactly is allowed
+    chi_c, _h, e = g.straight_line_follower([0, 10, 0], 0.0, [0, 0, 0], [1, 0, 0], math.pi / 2, 1e9)
+    assert e == pytest.approx(10.0) and chi_c == pytest.approx(-math.pi / 2, abs=1e-6)
+    with pytest.raises(ParameterError, match="'rho'"):
+        g.orbit_follower([0, 0, 0], 0.0, [1, 0, 0], 0.0, 1, 1.0)
+    with pytest.raises(ParameterError, match="'k_orbit'"):
+        g.orbit_follower([0, 0, 0], 0.0, [1, 0, 0], 1.0, 1, 0.0)
+    with pytest.raises(ParameterError, match="'lam'"):
+        g.orbit_follower([0, 0, 0], 0.0, [1, 0, 0], 1.0, 0, 1.0)
+    # inside the orbit (d = rho / 2), clockwise at the north point: pi/2 + atan(-k/2) + 0
+    chi_c, _h, d = g.orbit_follower([50.0, 0.0, 0.0], 0.0, [0, 0, 0], 100.0, 1, 2.0)
+    assert d == pytest.approx(-50.0) and chi_c == pytest.approx(math.pi / 2 + math.atan(-1.0))
