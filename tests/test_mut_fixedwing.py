@@ -38,3 +38,151 @@ def test_inertia_constants_aerosonde_and_casadi():
     f = ca.Function("f", s, list(out.values()))
     for k, v in zip(out, f(Jx, Jy, Jz, Jxz)):
         assert float(v) == pytest.approx(num[k], rel=1e-14), k
+
+
+import math
+
+import numpy as np
+
+from gnc_sym.errors import DesignError, ParameterError
+
+# made-up chapter-5 coefficients, negative control effectiveness where the sign matters
+A = dict(a_phi1=3.0, a_phi2=-40.0, a_theta1=2.0, a_theta2=5.0, a_theta3=-30.0, a_V1=0.5,
+         a_V2=8.0, a_V3=9.8, a_beta1=0.6, a_beta2=-0.2)
+D = dict(delta_a_max=0.5, e_phi_max=0.25, delta_r_max=0.4, e_beta_max=0.1, delta_e_max=0.6,
+         e_theta_max=0.2, zeta_phi=0.5, zeta_beta=0.8, zeta_theta=0.6, W_chi=4.0, zeta_chi=1.0,
+         W_h=10.0, zeta_h=0.5, W_V2=5.0, zeta_V2=1.0, omega_n_V=2.0, zeta_V=0.5)
+
+
+def test_loop_closure_with_negative_effectiveness_by_hand():
+    des = fw.successive_loop_closure(A, 20.0, **D)
+    k = des.gains
+    # roll: k_p = 0.5/0.25 * sign(-40) = -2; wn^2 = 40 * 2 = 80; k_d = (2*0.5*sqrt80 - 3)/(-40)
+    assert k["k_p_phi"] == -2.0 and des.omega_n["phi"] == pytest.approx(math.sqrt(80))
+    assert k["k_d_phi"] == pytest.approx((math.sqrt(80) - 3.0) / -40.0)
+    # course with Vg = Va = 20 by default: wn = sqrt80/4, k_p = 2 wn 20/9.81, k_i = wn^2 20/9.81
+    assert des.Vg == 20.0
+    assert k["k_p_chi"] == pytest.approx(2 * math.sqrt(80) / 4 * 20 / 9.81)
+    assert k["k_i_chi"] == pytest.approx(5.0 * 20 / 9.81)
+    # sideslip: k_p = -4; wn = (0.6 + 0.8)/(1.6) = 0.875; k_i = 0.875^2 / (-0.2)
+    assert k["k_p_beta"] == -4.0 and k["k_i_beta"] == pytest.approx(0.875 ** 2 / -0.2)
+    # pitch: k_p = -3, wn^2 = 5 + 30*3 = 95, K_DC = 90/95
+    assert k["k_p_theta"] == pytest.approx(-3.0) and des.omega_n["theta"] == pytest.approx(math.sqrt(95))
+    assert k["k_d_theta"] == pytest.approx((1.2 * math.sqrt(95) - 2.0) / -30.0)
+    assert des.K_theta_DC == pytest.approx(90 / 95)
+    assert k["k_p_V"] == pytest.approx((2.0 - 0.5) / 8.0) and k["k_i_V"] == pytest.approx(0.5)
+    # the poles: roots of each loop's polynomial by hand
+    assert np.sort_complex(des.poles["roll"]) == pytest.approx(
+        np.sort_complex(np.roots([1, math.sqrt(80), 80])))
+    assert np.sort_complex(des.poles["pitch"]) == pytest.approx(
+        np.sort_complex(np.roots([1, 1.2 * math.sqrt(95), 95])))
+    assert np.sort_complex(des.poles["sideslip"]) == pytest.approx(
+        np.sort_complex(np.roots([1, 1.4, 0.875 ** 2])))
+    wc = math.sqrt(80) / 4
+    assert np.sort_complex(des.poles["course"]) == pytest.approx(
+        np.sort_complex(np.roots([1, 2 * wc, wc ** 2])))
+    wh = math.sqrt(95) / 10
+    assert np.sort_complex(des.poles["altitude"]) == pytest.approx(
+        np.sort_complex(np.roots([1, wh, wh ** 2])))
+    wv = math.sqrt(95) / 5
+    assert np.sort_complex(des.poles["airspeed_pitch"]) == pytest.approx(
+        np.sort_complex(np.roots([1, 2 * wv, wv ** 2])))
+    assert np.sort_complex(des.poles["airspeed_throttle"]) == pytest.approx(
+        np.sort_complex(np.roots([1, 2.0, 4.0])))
+    # the complex pole with Im >= 0 first
+    assert des.poles["roll"][0].imag > 0 and des.poles["roll"][1].imag < 0
+    assert des.notes == []
+    d = des.as_dict()
+    assert d["Va"] == 20.0 and d["Vg"] == 20.0 and d["gains"]["k_p_phi"] == -2.0
+    assert d["K_theta_DC"] == pytest.approx(90 / 95) and len(d["poles"]["roll"]) == 2
+
+
+def test_loop_closure_refusals_and_notes():
+    with pytest.raises(ParameterError, match="'a_V3': is a chapter-5 coefficient"):
+        fw.successive_loop_closure({k: v for k, v in A.items() if k != "a_V3"}, 20.0)
+    for n in ("a_phi2", "a_theta3", "a_beta2", "a_V2"):
+        with pytest.raises(DesignError, match=f"{n} = 0"):
+            fw.successive_loop_closure({**A, n: 0.0}, 20.0)
+    # pitch omega_n^2 = -100 + 30 * 3 = -10 <= 0, and exactly 0 (-90 + 90)
+    with pytest.raises(DesignError, match="pitch loop omega_n"):
+        fw.successive_loop_closure({**A, "a_theta2": -100.0}, 20.0, **D)
+    with pytest.raises(DesignError, match="pitch loop omega_n"):
+        fw.successive_loop_closure({**A, "a_theta2": -90.0}, 20.0, **D)
+    with pytest.raises(ParameterError, match="'Vg'"):
+        fw.successive_loop_closure(A, 20.0, Vg=0.0)
+    with pytest.raises(ParameterError, match="'Va'"):
+        fw.successive_loop_closure(A, -1.0)
+    # a_beta1 + a_beta2 k_p_beta = -0.8 + (-0.2)(-4) = 0: the sideslip note
+    des = fw.successive_loop_closure({**A, "a_beta1": -0.8}, 20.0, **D)
+    assert des.notes and "sideslip" in des.notes[0]
+    des = fw.successive_loop_closure(A, 20.0, Vg=10.0, **D)
+    assert des.gains["k_i_chi"] == pytest.approx(5.0 * 10 / 9.81)
+
+
+def _outputs(m, x, u):
+    y = np.array(m.h(m.state_vector(x), m.input_vector(u), m.param_values())).ravel()
+    return dict(zip(m.output_names, y)), dict(zip(m.state_names, m.xdot(x, u)))
+
+
+TRIM = {"theta": 0.05, "delta_e": -0.02, "delta_t": 0.6}
+
+
+def test_autopilot_laws_by_hand_altitude_and_sideslip():
+    des = fw.successive_loop_closure(A, 20.0, **D)
+    k = des.gains
+    ap = fw.autopilot(des, trim=TRIM)
+    assert ap.state_names == ["z_chi", "z_beta", "z_h", "z_V"]
+    u = dict(chi_c=0.01, h_c=100.2, Va_c=20.1, chi=0.0, phi=0.001, p=0.002, beta=0.001,
+             theta=0.05, q=0.001, h=100.0, V_a=20.0)
+    x = dict(z_chi=0.0, z_beta=0.0, z_h=0.0, z_V=0.0)
+    y, xd = _outputs(ap, x, u)
+    phi_c = k["k_p_chi"] * 0.01
+    assert y["phi_c"] == pytest.approx(phi_c)
+    assert y["delta_a"] == pytest.approx(k["k_p_phi"] * (phi_c - 0.001) - k["k_d_phi"] * 0.002)
+    assert y["delta_r"] == pytest.approx(-k["k_p_beta"] * 0.001)
+    th_c = 0.05 + k["k_p_h"] * 0.2
+    assert y["theta_c"] == pytest.approx(th_c)
+    assert y["delta_e"] == pytest.approx(-0.02 + k["k_p_theta"] * (th_c - 0.05) - k["k_d_theta"] * 0.001)
+    assert y["delta_t"] == pytest.approx(0.6 + k["k_p_V"] * 0.1)
+    assert xd == pytest.approx({"z_chi": 0.01, "z_beta": -0.001, "z_h": 0.2, "z_V": 0.1})
+    # far off: every output at its limit; the course error across the cut is small
+    u2 = dict(u, chi_c=3.1, chi=-3.1, h_c=1e4, Va_c=60.0, beta=-1.0, phi=-2.0)
+    y2, xd2 = _outputs(ap, x, u2)
+    assert y2["phi_c"] == pytest.approx(-D.get("phi_max", 30 * math.pi / 180))   # ssa(6.2) < 0
+    assert xd2["z_chi"] == 0.0        # saturated low, e < 0 drives further into it: frozen
+    assert y2["theta_c"] == pytest.approx(20 * math.pi / 180) and xd2["z_h"] == 0.0
+    assert y2["delta_t"] == 1.0 and xd2["z_V"] == 0.0
+    assert abs(y2["delta_a"]) == pytest.approx(0.5) and abs(y2["delta_r"]) == pytest.approx(0.4)
+    assert abs(y2["delta_e"]) == pytest.approx(0.6)
+
+
+def test_autopilot_airspeed_from_pitch_and_yaw_damper_by_hand():
+    des = fw.successive_loop_closure(A, 20.0, **D)
+    k = des.gains
+    ap = fw.autopilot(des, trim=TRIM, pitch_holds="airspeed", yaw="damper")
+    assert ap.state_names == ["z_chi", "x_wo", "z_V2"]
+    assert "r" in ap.input_names and "beta" not in ap.input_names
+    u = dict(chi_c=0.0, h_c=0.0, Va_c=20.1, chi=0.0, phi=0.0, p=0.0, r=0.05,
+             theta=0.05, q=0.0, h=0.0, V_a=20.0)
+    x = dict(z_chi=0.0, x_wo=0.01, z_V2=0.0)
+    y, xd = _outputs(ap, x, u)
+    # damper: delta_r = k_r (r - x_wo) = 0.2 * 0.04; x_wo' = p_wo (r - x_wo) = 0.45 * 0.04
+    assert y["delta_r"] == pytest.approx(0.2 * 0.04) and xd["x_wo"] == pytest.approx(0.45 * 0.04)
+    th_c = 0.05 + k["k_p_V2"] * 0.1
+    assert y["theta_c"] == pytest.approx(th_c) and xd["z_V2"] == pytest.approx(0.1)
+    assert y["delta_t"] == pytest.approx(0.6)         # throttle held at trim
+    assert y["delta_e"] == pytest.approx(-0.02 + k["k_p_theta"] * (th_c - 0.05))
+    # a trim throttle above 1 is clipped
+    ap2 = fw.autopilot(des, trim={**TRIM, "delta_t": 1.4}, pitch_holds="airspeed")
+    y2, _ = _outputs(ap2, dict(z_chi=0.0, z_beta=0.0, z_V2=0.0), {**{k_: v for k_, v in u.items() if k_ != "r"}, "beta": 0.0})
+    assert y2["delta_t"] == 1.0
+    # default trim: delta_t* = 0.5, theta* = delta_e* = 0
+    ap3 = fw.autopilot(des)
+    y3, _ = _outputs(ap3, dict(z_chi=0.0, z_beta=0.0, z_h=0.0, z_V=0.0),
+                     dict(chi_c=0.0, h_c=0.0, Va_c=20.0, chi=0.0, phi=0.0, p=0.0, beta=0.0,
+                          theta=0.0, q=0.0, h=0.0, V_a=20.0))
+    assert y3["delta_t"] == 0.5 and y3["theta_c"] == 0.0 and y3["delta_e"] == 0.0
+    with pytest.raises(ParameterError, match="'pitch_holds'"):
+        fw.autopilot(des, pitch_holds="speed")
+    with pytest.raises(ParameterError, match="'yaw'"):
+        fw.autopilot(des, yaw="rudder")
