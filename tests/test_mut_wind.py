@@ -170,3 +170,14 @@ def test_dryden_model_seed_is_floored_and_gusts_have_zero_mean():
         # mean zero within a few standard errors of a correlated sequence (time constant L/Va)
         se = sg * math.sqrt(2 * L / 25.0 / (0.05 * len(g)))
         assert abs(g.mean()) < 5 * se, k
+
+
+def test_dryden_gusts_first_sample_is_stationary_not_at_rest():
+    # started from the stationary covariance, the first sample of each seed is N(0, sigma^2);
+    # over 60 seeds the sample variance lies in [0.45, 1.7] sigma^2 (chi-square, 60 dof, the
+    # 99.9 % interval is about [0.5, 1.6]); a start from rest would give exactly 0
+    f = GUSTS["light"]
+    y0 = np.array([dryden_gusts(25.0, 1, 0.01, seed=s)[0] for s in range(60)])
+    sig2 = np.array([f["sigma_u"], f["sigma_v"], f["sigma_w"]]) ** 2
+    ratio = (y0 ** 2).mean(axis=0) / sig2
+    assert np.all((ratio > 0.45) & (ratio < 1.7)), ratio
