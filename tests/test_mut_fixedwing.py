@@ -186,3 +186,60 @@ def test_autopilot_airspeed_from_pitch_and_yaw_damper_by_hand():
         fw.autopilot(des, pitch_holds="speed")
     with pytest.raises(ParameterError, match="'yaw'"):
         fw.autopilot(des, yaw="rudder")
+
+
+def test_design_defaults_are_the_published_ones():
+    # the defaults the design reports (LoopDesign.params, the CLI's JSON), typed here in the
+    # units a user reads them: degrees for limits, plain numbers for dampings and separations
+    deg = math.pi / 180
+    want = dict(delta_a_max=45 * deg, e_phi_max=15 * deg, zeta_phi=0.707, W_chi=8.0,
+                zeta_chi=1.0, delta_r_max=30 * deg, e_beta_max=10 * deg, zeta_beta=0.707,
+                delta_e_max=45 * deg, e_theta_max=10 * deg, zeta_theta=0.707, W_h=15.0,
+                zeta_h=0.9, W_V2=10.0, zeta_V2=0.9, omega_n_V=1.0, zeta_V=0.9, phi_max=30 * deg,
+                k_r=0.2, p_wo=0.45, theta_max=20 * deg)
+    des = fw.successive_loop_closure(A, 20.0)
+    assert des.params == pytest.approx(want, rel=1e-15) and set(des.params) == set(want)
+    # and they are what the gains were computed with
+    assert des.gains == pytest.approx(fw.successive_loop_closure(A, 20.0, **want).gains)
+
+
+def test_exact_coefficients_off_trim_by_finite_differences_of_the_flow():
+    """At a sideslipping, pitching point the air-data rates by nested central differences: in
+    time along the body-axis flow (β = asin(v/V_a), V_a = |(u, v, w)|), then in the variable."""
+    from gnc_sym.models.uav import trim, uav_model
+
+    plant = uav_model()
+    tr = trim(25.0, model=plant)
+    names = plant.state_names
+    Va0, al0, be0 = 24.0, 0.08, 0.12
+    base = dict(zip(names, np.array(tr.x, dtype=float)))
+    base.update(p=0.05, q=-0.03, r=0.04, phi=0.1)
+    u0 = np.array(tr.u, dtype=float)
+
+    def state(Va, al, be):
+        x = dict(base, u=Va * math.cos(al) * math.cos(be), v=Va * math.sin(be),
+                 w=Va * math.sin(al) * math.cos(be))
+        return np.array([x[n] for n in names])
+
+    def air(x):
+        u, v, w = x[names.index("u")], x[names.index("v")], x[names.index("w")]
+        Va = math.sqrt(u * u + v * v + w * w)
+        return Va, math.asin(v / Va)
+
+    def rate(x, uu, which, eps=1e-5):
+        f = plant.xdot(x, uu)
+        return (air(x + eps * f)[which] - air(x - eps * f)[which]) / (2 * eps)
+
+    d = 1e-4
+    x0 = state(Va0, al0, be0)
+    ex = fw.tf_coefficients_exact(plant, x0, u0)
+    a_beta1 = -(rate(state(Va0, al0, be0 + d), u0, 1) - rate(state(Va0, al0, be0 - d), u0, 1)) / (2 * d)
+    a_V1 = -(rate(state(Va0 + d, al0, be0), u0, 0) - rate(state(Va0 - d, al0, be0), u0, 0)) / (2 * d)
+    ir = plant.input_names.index("delta_r")
+    up, um = u0.copy(), u0.copy()
+    up[ir] += d
+    um[ir] -= d
+    a_beta2 = (rate(x0, up, 1) - rate(x0, um, 1)) / (2 * d)
+    assert ex["a_beta1"] == pytest.approx(a_beta1, rel=1e-4)
+    assert ex["a_V1"] == pytest.approx(a_V1, rel=1e-4)
+    assert ex["a_beta2"] == pytest.approx(a_beta2, rel=1e-4)
