@@ -243,3 +243,18 @@ def test_exact_coefficients_off_trim_by_finite_differences_of_the_flow():
     assert ex["a_beta1"] == pytest.approx(a_beta1, rel=1e-4)
     assert ex["a_V1"] == pytest.approx(a_V1, rel=1e-4)
     assert ex["a_beta2"] == pytest.approx(a_beta2, rel=1e-4)
+
+
+def test_autopilot_units_carry_through():
+    # angles in rad, the throttle a fraction (no unit), gains as they come; interconnect checks
+    # these units against the plant's, so a wrong one is a real wiring fault
+    ap = fw.autopilot(fw.successive_loop_closure(A, 20.0), trim=TRIM)
+    unit = {v.name: v.unit for v in ap.params + ap.inputs + ap.states}
+    assert unit["theta_trim"] == "rad" and unit["delta_e_trim"] == "rad"
+    assert unit["delta_t_trim"] == ""
+    assert all(unit[n] == "rad" for n in ("delta_a_max", "delta_r_max", "delta_e_max",
+                                          "phi_max", "theta_max"))
+    assert (unit["chi_c"], unit["h_c"], unit["Va_c"], unit["p"], unit["V_a"]) == (
+        "rad", "m", "m/s", "rad/s", "m/s")
+    assert ap.output_units.get("delta_t", "") == "" and ap.output_units["delta_e"] == "rad"
+    assert ap.output_units["phi_c"] == "rad" and ap.output_units["theta_c"] == "rad"
