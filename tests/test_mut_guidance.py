@@ -104,6 +104,10 @@ def test_los_model_outputs_by_hand():
 
 def test_los_laws_and_crab_by_hand():
     assert g.los_proportional(10.0, 0.02) == pytest.approx(math.atan(-0.2))
+    y, k = ca.SX.sym("y"), ca.SX.sym("k")
+    fp = ca.Function("fp", [y, k], [g.los_proportional(y, k)])
+    assert float(fp(10.0, 0.02)) == pytest.approx(math.atan(-0.2))
+    assert float(fp(-40.0, 0.05)) == pytest.approx(math.atan(2.0))
     assert g.los_lookahead(-30.0, 0.5, 60.0) == pytest.approx(0.5 + math.atan(0.5))
     # across the cut: chi_p = 3.1, chi_r = atan(1) -> wrapped to 3.1 + pi/4 - 2 pi
     assert g.los_lookahead(-1.0, 3.1, 1.0) == pytest.approx(3.1 + math.pi / 4 - 2 * math.pi)
