@@ -159,3 +159,26 @@ def test_followers_refusals():
     # inside the orbit (d = rho / 2), clockwise at the north point: pi/2 + atan(-k/2) + 0
     chi_c, _h, d = g.orbit_follower([50.0, 0.0, 0.0], 0.0, [0, 0, 0], 100.0, 1, 2.0)
     assert d == pytest.approx(-50.0) and chi_c == pytest.approx(math.pi / 2 + math.atan(-1.0))
+
+
+def test_path_manager_armed_state_by_hand():
+    """The 'armed' flag of a long arc: 1 once the opposite half-plane was entered, 0 again (not
+    any other value) when the segment switches ([BM12] Algorithm 8)."""
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
+    m = pm.follower_model()
+    upd = ca.Function("u", [m.x, m.u, m.p], [ca.vertcat(*[m.updates[n] for n in m.state_names])])
+    pv = m.param_values()
+    si, ai = m.state_names.index("segment"), m.state_names.index("armed")
+
+    def step(seg, armed, pn, pe):
+        x = [0.0, 0.0]
+        x[si], x[ai] = seg, armed
+        d = {"p_n": pn, "p_e": pe, "h": 100.0, "chi": 0.0}
+        out = np.array(upd(x, [d[n] for n in m.input_names], pv)).ravel()
+        return out[si], out[ai]
+
+    # line 0 ends at H((400, 0), north): before it, the point is in the opposite half-plane
+    assert step(0, 0.0, 300.0, 0.0) == (0.0, 1.0)
+    assert step(0, 1.0, 300.0, 0.0) == (0.0, 1.0)          # stays armed
+    assert step(0, 1.0, 401.0, 0.0) == (1.0, 0.0)          # switches, disarmed to exactly 0
+    assert step(0, 0.0, 401.0, 0.0) == (1.0, 0.0)
