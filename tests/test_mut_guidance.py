@@ -182,3 +182,18 @@ def test_path_manager_armed_state_by_hand():
     assert step(0, 1.0, 300.0, 0.0) == (0.0, 1.0)          # stays armed
     assert step(0, 1.0, 401.0, 0.0) == (1.0, 0.0)          # switches, disarmed to exactly 0
     assert step(0, 0.0, 401.0, 0.0) == (1.0, 0.0)
+
+
+def test_fillets_need_both_tangent_lengths_of_a_leg():
+    # a right-angle fillet of R = 100 needs R / tan(45 deg) = 100 m on each leg at the corner:
+    # the first leg is 50 m long, so the fillet does not fit
+    with pytest.raises(ParameterError, match="waypoints 0 and 1 are 50 m apart.*allow \\(100 m\\)"):
+        g.PathManager.fillets([[0, 0], [50, 0], [50, 500]], 100.0)
+    # two right-angle corners 150 m apart need 100 + 100 = 200 m between them
+    with pytest.raises(ParameterError, match="waypoints 1 and 2 are 150 m apart.*allow \\(200 m\\)"):
+        g.PathManager.fillets([[0, 0], [500, 0], [500, 150], [1000, 150]], 100.0)
+    # 201 m apart: they fit, and a straight-through waypoint adds no fillet
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 201], [1000, 201]], 100.0)
+    assert [s["kind"] for s in pm.segments] == ["line", "orbit", "line", "orbit", "line"]
+    pm = g.PathManager.fillets([[0, 0], [300, 0], [600, 0]], 100.0)
+    assert [s["kind"] for s in pm.segments] == ["line"]
