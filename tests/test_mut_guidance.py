@@ -197,3 +197,33 @@ def test_fillets_need_both_tangent_lengths_of_a_leg():
     assert [s["kind"] for s in pm.segments] == ["line", "orbit", "line", "orbit", "line"]
     pm = g.PathManager.fillets([[0, 0], [300, 0], [600, 0]], 100.0)
     assert [s["kind"] for s in pm.segments] == ["line"]
+
+
+def test_fillet_of_a_60_degree_turn_is_tangent_to_both_legs():
+    # north, then 60 deg to the right at w1 = (500, 0): the legs meet at 120 deg, so the tangent
+    # length is R / tan(60 deg) = R / sqrt(3) and the centre is R from both legs
+    R = 90.0
+    w1 = np.array([500.0, 0.0])
+    qa, qb = np.array([1.0, 0.0]), np.array([0.5, math.sqrt(3) / 2])
+    pm = g.PathManager.fillets([[0, 0], list(w1), list(w1 + 400 * qb)], R)
+    line, orbit, last = pm.segments
+    c = orbit["c"][:2]
+    t = R / math.sqrt(3)
+    assert line["z"][:2] == pytest.approx(w1 - t * qa) and orbit["z"][:2] == pytest.approx(w1 + t * qb)
+    for z, q in ((line["z"][:2], qa), (orbit["z"][:2], qb)):
+        assert np.linalg.norm(c - z) == pytest.approx(R)           # the tangent point is on it
+        assert (c - z) @ q == pytest.approx(0.0, abs=1e-9)         # and the radius normal to the leg
+    assert orbit["lam"] == 1.0 and orbit["rho"] == R               # a right (clockwise) turn
+    assert last["r"][:2] == pytest.approx(w1 + t * qb)
+
+
+def test_path_manager_outputs_are_finite_at_the_table_placeholders():
+    # on the first line, exactly at its start (0, 0), which is also the placeholder centre of
+    # the line rows: the command is the line's course, not NaN from the orbit branch
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
+    m = pm.follower_model()
+    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
+    d = {"p_n": 0.0, "p_e": 0.0, "h": 0.0, "chi": 0.0}
+    out = dict(zip(m.output_names, np.array(y([0.0, 0.0], [d[n] for n in m.input_names],
+                                                m.param_values())).ravel()))
+    assert out["chi_c"] == 0.0 and out["e_path"] == 0.0 and out["h_c"] == 0.0
