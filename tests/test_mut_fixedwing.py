@@ -258,3 +258,22 @@ def test_autopilot_units_carry_through():
         "rad", "m", "m/s", "rad/s", "m/s")
     assert ap.output_units.get("delta_t", "") == "" and ap.output_units["delta_e"] == "rad"
     assert ap.output_units["phi_c"] == "rad" and ap.output_units["theta_c"] == "rad"
+
+
+def test_book_a_V1_with_elevator_drag_by_hand():
+    # the Aerosonde's C_Ddelta_e is 0; with 0.1 and delta_e = -0.2 the elevator lowers the drag:
+    # a_V1 = rho Va S / m (C_D0 + C_Dalpha alpha + C_Ddelta_e delta_e) + rho S_prop C_prop Va / m
+    P = dict(rho=1.2, S=0.5, m=10.0, Jx=0.8, Jy=1.1, Jz=1.7, Jxz=0.1, g=9.81, S_prop=0.2,
+             C_prop=1.0, k_motor=80.0, C_lp=-0.26, C_np=0.022, C_ldelta_a=0.08, C_ndelta_a=0.06,
+             C_Ybeta=-0.98, C_Ydelta_r=-0.17, C_mq=-3.6, C_malpha=-0.38, C_mdelta_e=-0.5,
+             C_D0=0.03, C_Dalpha=0.3, C_Ddelta_e=0.1, b_w=2.9, c_w=0.19)
+    Va, al, de = 20.0, 0.05, -0.2
+    got = fw.tf_coefficients_book(P, Va, al, 0.1, de, 0.4)
+    want = 1.2 * 20 * 0.5 / 10 * (0.03 + 0.3 * 0.05 + 0.1 * -0.2) + 1.2 * 0.2 * 1.0 * 20 / 10
+    assert got["a_V1"] == pytest.approx(want, rel=1e-14)          # 1.2 * 0.025 + 0.48 = 0.51
+    assert want == pytest.approx(0.51)
+    with pytest.raises(ParameterError, match="'C_Ddelta_e': is needed by the book"):
+        fw.tf_coefficients_book({k: v for k, v in P.items() if k != "C_Ddelta_e"}, Va, al, 0.1,
+                                de, 0.4)
+    with pytest.raises(ParameterError, match="'b_w': is needed by the book"):
+        fw.tf_coefficients_book({k: v for k, v in P.items() if k != "b_w"}, Va, al, 0.1, de, 0.4)
