@@ -479,7 +479,8 @@ def match_coefficients(char_poly, target, unknowns, s, record=None):
         p = sp.Function("p")(s)
         lc = sp.Poly(sp.expand(char_poly), s).LC()
         closed = record.add("The closed-loop characteristic polynomial divided by its leading "
-                            "coefficient (monic)", sp.Eq(sp.expand(char_poly) / lc, a.as_expr()),
+                            "coefficient (monic)",
+                            sp.Eq(sp.expand(char_poly) / lc, a.as_expr(), evaluate=False),
                             "det(sI - A_cl) of the closed loop", follows="identity")
         record.add("The desired characteristic polynomial", sp.Eq(p, b.as_expr()),
                    "design specification", prose=True)

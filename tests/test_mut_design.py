@@ -1,0 +1,262 @@
+"""Mutation-driven tests of gnc_sym/design.py (issue 24): closed forms worked by hand,
+python-control and scipy as second opinions, and every refusal by its rule."""
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.linalg as sla
+import sympy as sp
+
+from gnc_sym.derivation import Derivation
+from gnc_sym.design import (bandwidth, bryson, check_matrix, check_poles, dlqe, dlqr,
+                            is_weight_detectable, lqe, lqr, lqr_lmi, match_coefficients,
+                            omega_n_from_bandwidth, place)
+from gnc_sym.errors import DesignError, ParameterError
+
+control = pytest.importorskip("control")
+
+A2 = np.array([[0.0, 1.0], [0.0, 0.0]])       # double integrator
+B2 = np.array([[0.0], [1.0]])
+
+
+def test_check_matrix_rules():
+    assert check_matrix("B", [1.0, 2.0], rows=2).shape == (2, 1)     # a row for a column
+    with pytest.raises(ParameterError, match="'M': must be a matrix of numbers"):
+        check_matrix("M", [["a", "b"]])
+    with pytest.raises(ParameterError, match="'M': must be a non-empty 2-D matrix"):
+        check_matrix("M", np.zeros((0, 2)))
+    with pytest.raises(ParameterError, match="'M': must be a non-empty 2-D matrix"):
+        check_matrix("M", np.zeros((2, 2, 2)))
+    with pytest.raises(ParameterError, match=r"'M': must be square"):
+        check_matrix("M", np.ones((2, 3)), square=True)
+    assert check_matrix("M", np.ones((3, 3)), square=True).shape == (3, 3)
+    with pytest.raises(ParameterError, match=r"'M': must be 2x3"):
+        check_matrix("M", np.ones((2, 2)), rows=2, cols=3)
+    with pytest.raises(ParameterError, match=r"must be 3x2"):
+        check_matrix("M", np.ones((2, 2)), rows=3)
+    with pytest.raises(ParameterError, match=r"M\[0,1\] = -inf"):
+        check_matrix("M", [[1.0, -np.inf]])
+
+
+def test_check_poles_rules():
+    p = check_poles([-1 + 2j, -1 - 2j, -3], 3)
+    assert p.dtype == complex and p.tolist() == [-1 + 2j, -1 - 2j, -3]
+    with pytest.raises(ParameterError, match="3 poles needed"):
+        check_poles([-1, -2], 3)
+    with pytest.raises(ParameterError, match="must be finite"):
+        check_poles([-1, np.nan], 2)
+    with pytest.raises(ParameterError, match="must be numbers"):
+        check_poles(["x", "y"], 2)
+    with pytest.raises(ParameterError, match="no conjugate partner"):
+        check_poles([-1 + 2j, -1 + 2j], 2)
+    with pytest.raises(ParameterError, match="no conjugate partner"):
+        check_poles([-1 + 2j, -1 - 2j, -1 + 2j, -5], 4)
+    # a partner off by rounding (relative 1e-12) is a partner; by 1e-6 it is not
+    check_poles([-1 + 2j, -1 - 2j * (1 + 1e-12)], 2)
+    with pytest.raises(ParameterError, match="no conjugate partner"):
+        check_poles([-1 + 2j, -1 - 2j * (1 + 1e-6)], 2)
+
+
+def test_is_weight_detectable_by_hand():
+    # Q = 0: detectable iff A is Hurwitz
+    assert is_weight_detectable(np.diag([-1.0, -2.0]), np.zeros((2, 2)))
+    assert not is_weight_detectable(np.diag([-1.0, 0.0]), np.zeros((2, 2)))
+    # the unstable mode e2 weighted: yes; only the stable mode weighted: no
+    assert is_weight_detectable(np.diag([-1.0, 1.0]), np.diag([0.0, 1.0]))
+    assert not is_weight_detectable(np.diag([-1.0, 1.0]), np.diag([1.0, 0.0]))
+    # the integrator (λ = 0, on the axis) must be weighted too
+    assert not is_weight_detectable(np.diag([0.0, -1.0]), np.diag([0.0, 1.0]))
+    # a weight 1e-6 of the norm is a weight; a round-off 1e-14 is not
+    assert is_weight_detectable(np.diag([1.0, -1.0]), np.diag([1e-6, 1.0]))
+    assert not is_weight_detectable(np.diag([1.0, -1.0]), np.diag([1e-14, 1.0]))
+    assert is_weight_detectable(np.diag([1.0, -1.0]), np.diag([1e-14, 1.0]), rtol=1e-16)
+    # stable but slightly: not tested (Re λ < 0): any Q
+    assert is_weight_detectable(np.diag([-1e-3, -1.0]), np.diag([0.0, 1.0]))
+
+
+def test_lqr_of_the_double_integrator_and_its_refusals():
+    """Q = diag(q, 0), R = 1: K = [√q, √(2√q)] (by hand from the ARE)."""
+    q = 4.0
+    K, S, E = lqr(A2, B2, np.diag([q, 0.0]), 1.0)
+    np.testing.assert_allclose(K, [[np.sqrt(q), np.sqrt(2 * np.sqrt(q))]], rtol=1e-12)
+    np.testing.assert_allclose(S, S.T, atol=0)
+    assert np.all(E.real < 0)
+    with pytest.raises(DesignError, match="R must be positive definite"):
+        lqr(A2, B2, np.eye(2), 0.0)
+    with pytest.raises(DesignError, match="Q must be positive semidefinite"):
+        lqr(A2, B2, np.diag([1.0, -1.0]), 1.0)
+    with pytest.raises(DesignError, match="Q must be symmetric"):
+        lqr(A2, B2, [[1.0, 0.5], [0.0, 1.0]], 1.0)
+    with pytest.raises(DesignError, match="not stabilisable"):
+        lqr(np.diag([1.0, -1.0]), [[0.0], [1.0]], np.eye(2), 1.0)
+    with pytest.raises(DesignError, match=r"\(A, Q\) is not detectable"):
+        lqr(A2, B2, np.diag([0.0, 1.0]), 1.0)
+    # a weight on the boundary of semidefiniteness is accepted (eigenvalue 0 exactly)
+    lqr(A2, B2, [[1.0, 1.0], [1.0, 1.0]], 1.0)
+    # and R at 1e-13 of Q's scale is still positive definite by the rule (tol 1e-12 · max(1, ·))
+    with pytest.raises(DesignError, match="R must be positive definite"):
+        lqr(A2, B2, np.eye(2), 1e-13)
+
+
+def test_lqr_lmi_equals_the_riccati_solution():
+    K, S, E = lqr_lmi(A2, B2, np.diag([4.0, 0.0]), [[1.0]])
+    np.testing.assert_allclose(K, [[2.0, 2.0]], rtol=1e-5)
+    Sref = sla.solve_continuous_are(A2, B2, np.diag([4.0, 0.0]), [[1.0]])
+    np.testing.assert_allclose(S, Sref, rtol=1e-5, atol=1e-6)
+    # scaled weights (‖Q‖ = 1e3): the same gain as scipy's
+    Q = np.diag([1e3, 10.0])
+    K2, S2, _ = lqr_lmi(A2, B2, Q, [[2.0]])
+    K2ref = np.linalg.solve([[2.0]], B2.T @ sla.solve_continuous_are(A2, B2, Q, [[2.0]]))
+    np.testing.assert_allclose(K2, K2ref, rtol=1e-4)
+
+
+def test_dlqr_dlqe_with_cross_terms_against_python_control():
+    rng = np.random.default_rng(3)
+    Ad = 0.5 * rng.normal(size=(3, 3))
+    Bd = rng.normal(size=(3, 2))
+    Q, R = np.diag([1.0, 2.0, 3.0]), np.diag([1.0, 0.5])
+    N = 0.05 * rng.normal(size=(3, 2))
+    ours, theirs = dlqr(Ad, Bd, Q, R, N), control.dlqr(Ad, Bd, Q, R, N)
+    for a, b in zip(ours[:2], theirs[:2]):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.sort_complex(ours[2]), np.sort_complex(theirs[2]), rtol=1e-9)
+    with pytest.raises(DesignError, match="dlqr: N must be 3x2"):
+        dlqr(Ad, Bd, Q, R, np.zeros((2, 3)))
+    # the scalar case by hand: x+ = a x + u, q = r = 1: S = a² S − a² S²/(S + 1) + 1
+    a = 2.0
+    K, S, E = dlqr([[a]], [[1.0]], [[1.0]], [[1.0]])
+    s = (a * a + np.sqrt((a * a) ** 2 + 4)) / 2       # S² − a² S − 1 = 0
+    assert S[0, 0] == pytest.approx(s, rel=1e-12)
+    assert K[0, 0] == pytest.approx(a * s / (s + 1), rel=1e-12)
+    assert abs(E[0]) < 1
+    # dlqe: scalar by hand, x+ = a x + w, y = x + v, QN = RN = 1: P = a² P/(P + 1) + 1
+    L, P, E = dlqe([[a]], [[1.0]], [[1.0]], [[1.0]], [[1.0]])
+    p = (a * a + np.sqrt((a * a) ** 2 + 4)) / 2
+    assert P[0, 0] == pytest.approx(p, rel=1e-12)
+    assert L[0, 0] == pytest.approx(a * p / (p + 1), rel=1e-12)
+    assert E[0] == pytest.approx(a - a * p / (p + 1), rel=1e-12)
+
+
+def test_lqe_scalar_by_hand_and_dual_refusals():
+    """ẋ = a x + w, y = x + v, QN = q, RN = r: P = r(a + √(a² + q/r)), L = P/r."""
+    a, q, r = 1.5, 2.0, 0.5
+    L, P, E = lqe([[a]], [[1.0]], [[1.0]], [[q]], [[r]])
+    p = r * (a + np.sqrt(a * a + q / r))
+    assert P[0, 0] == pytest.approx(p, rel=1e-12)
+    assert L[0, 0] == pytest.approx(p / r, rel=1e-12)
+    assert E[0] == pytest.approx(a - p / r, rel=1e-12)
+    # with G = 2: the noise enters 4 q
+    L2, P2, _ = lqe([[a]], [[2.0]], [[1.0]], [[q]], [[r]])
+    assert P2[0, 0] == pytest.approx(r * (a + np.sqrt(a * a + 4 * q / r)), rel=1e-12)
+    # C = 3: y = 3x + v
+    L3, P3, _ = lqe([[a]], [[1.0]], [[3.0]], [[q]], [[r]])
+    p3 = r * (a + np.sqrt(a * a + 9 * q / r)) / 9
+    assert P3[0, 0] == pytest.approx(p3, rel=1e-12)
+    assert L3[0, 0] == pytest.approx(3 * p3 / r, rel=1e-12)
+    Ar = np.diag([-1.0, -2.0])
+    with pytest.raises(DesignError, match="lqe: RN must be 1x1"):
+        lqe(Ar, np.eye(2), [[1.0, 0.0]], np.eye(2), np.eye(2))
+    with pytest.raises(DesignError, match="dlqe: QN must be 2x2"):
+        dlqe(0.5 * Ar, np.eye(2), [[1.0, 0.0]], np.eye(1), [[1.0]])
+    with pytest.raises(DesignError, match="lqe: NN must be 2x1"):
+        lqe(Ar, np.eye(2), [[1.0, 0.0]], np.eye(2), [[1.0]], NN=np.zeros((1, 2)))
+    with pytest.raises(DesignError, match="QN must be positive semidefinite"):
+        lqe(Ar, np.eye(2), [[1.0, 0.0]], -np.eye(2), [[1.0]])
+    with pytest.raises(DesignError, match="dlqe: the estimator is not asymptotically stable|"
+                                          "dlqe: the Riccati"):
+        dlqe(np.diag([2.0, 0.5]), np.eye(2), [[0.0, 1.0]], np.eye(2), [[1.0]])
+
+
+def test_place_ackermann_by_hand_and_mimo():
+    # double integrator, poles p1, p2: s² + K2 s + K1 = (s − p1)(s − p2)
+    K = place(A2, B2, [-2.0, -3.0])
+    np.testing.assert_allclose(K, [[6.0, 5.0]], rtol=1e-12)
+    K = place(A2, B2, [-1 + 1j, -1 - 1j])
+    np.testing.assert_allclose(K, [[2.0, 2.0]], rtol=1e-12)
+    assert K.dtype == float and K.shape == (1, 2)
+    # third order, companion form: the gain is the coefficient difference (by hand)
+    A3 = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, -2.0, -3.0]])
+    K3 = place(A3, [[0.0], [0.0], [1.0]], [-1.0, -2.0, -4.0])   # s³ + 7s² + 14s + 8
+    np.testing.assert_allclose(K3, [[8.0 - 1.0, 14.0 - 2.0, 7.0 - 3.0]], rtol=1e-12)
+    with pytest.raises(DesignError, match="not controllable"):
+        place(np.diag([-1.0, -2.0]), [[0.0], [1.0]], [-1.0, -3.0])
+    # two inputs: scipy's place_poles; the closed loop has the poles asked for
+    Bm = np.eye(2)
+    Km = place(np.diag([1.0, 2.0]), Bm, [-1.0, -5.0])
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(np.diag([1.0, 2.0]) - Bm @ Km).real),
+                               [-5.0, -1.0], rtol=1e-10)
+
+
+def test_omega_n_from_bandwidth_closed_form_casadi_and_refusals():
+    # Fossen's printed form ω_b = ω_n √(1 − 2ζ² + √(4ζ⁴ − 4ζ² + 2)) at moderate ζ
+    for zeta in (0.3, 0.7, 1.2):
+        wn = omega_n_from_bandwidth(zeta, 0.5)
+        assert 0.5 == pytest.approx(wn * np.sqrt(1 - 2 * zeta ** 2 + np.sqrt(
+            4 * zeta ** 4 - 4 * zeta ** 2 + 2)), rel=1e-13)
+        z, w = ca.SX.sym("z"), ca.SX.sym("w")
+        f = ca.Function("f", [z, w], [omega_n_from_bandwidth(z, w)])
+        assert float(f(zeta, 0.5)) == pytest.approx(wn, rel=1e-14)
+    with pytest.raises(DesignError, match="zeta and omega_b must be > 0"):
+        omega_n_from_bandwidth(0.0, 1.0)
+    with pytest.raises(DesignError, match="zeta and omega_b must be > 0"):
+        omega_n_from_bandwidth(0.7, 0.0)
+    f = ca.Function("f", [z], [omega_n_from_bandwidth(z, 0.5)])
+    assert float(f(50.0)) == pytest.approx(omega_n_from_bandwidth(50.0, 0.5), rel=1e-12)
+
+
+def test_bandwidth_of_a_first_order_lag_other_drops_and_refusal():
+    """H = a/(s + a): |H(jω)| = a/√(ω² + a²), so |H| = d·|H(0)| at ω = a √(1/d² − 1)."""
+    a = 3.0
+    assert bandwidth([a], [1.0, a]) == pytest.approx(a, rel=1e-10)
+    assert bandwidth([a], [1.0, a], drop=0.5) == pytest.approx(a * np.sqrt(3.0), rel=1e-10)
+    assert bandwidth([2 * a], [1.0, a], drop=0.5) == pytest.approx(a * np.sqrt(3.0), rel=1e-10)
+    assert bandwidth([a], [1.0, a], w_max=100.0) == pytest.approx(a, rel=1e-10)
+    # a slow pole at 1e-3 rad/s: found although far below 1
+    assert bandwidth([1e-3], [1.0, 1e-3]) == pytest.approx(1e-3, rel=1e-9)
+    # a fast lead-lag (s + 100)/(s + 1000)·10: |H| rises, never falls to 1/√2 of |H(0)|
+    with pytest.raises(DesignError, match="never crosses"):
+        bandwidth([10.0, 1000.0], [1.0, 1000.0])
+    with pytest.raises(DesignError, match="never crosses"):
+        bandwidth([a], [1.0, a], w_max=1.0)
+
+
+def test_bryson_values_names_and_refusals():
+    np.testing.assert_array_equal(bryson([2.0, 0.5]), np.diag([0.25, 4.0]))
+    np.testing.assert_array_equal(bryson({"y_e": 10.0}), [[0.01]])
+    d = Derivation("q")
+    bryson([2.0, 0.5], record=d, names=["psi", "r"])
+    assert [s.value for s in d.steps] == [0.25, 4.0]
+    assert d.steps[1].equation == sp.Eq(sp.Symbol("q_r"), 1 / sp.Symbol("r_max", positive=True) ** 2)
+    d2 = Derivation("q")
+    bryson([2.0, 0.5], record=d2)
+    assert d2.steps[0].equation.lhs == sp.Symbol("q_x1")
+    assert d2.steps[1].equation.lhs == sp.Symbol("q_x2")
+    for bad in (0.0, -1.0, np.inf, np.nan):
+        with pytest.raises(DesignError, match="bryson: the largest value of x2 must be > 0"):
+            bryson([1.0, bad])
+    with pytest.raises(DesignError, match="largest value of delta"):
+        bryson({"y_e": 1.0, "delta": 0.0})
+
+
+def test_match_coefficients_by_hand_and_refusals():
+    s, kp, kd, T, K = sp.symbols("s K_p K_d T K", positive=True)
+    wn, zeta = sp.symbols("omega_n zeta", positive=True)
+    # T s² + (1 + K K_d) s + K K_p = T (s² + 2ζω_n s + ω_n²): not monic on the left
+    sol = match_coefficients(T * s ** 2 + (1 + K * kd) * s + K * kp,
+                             3 * (s ** 2 + 2 * zeta * wn * s + wn ** 2), [kp, kd], s)
+    assert sp.simplify(sol[kp] - T * wn ** 2 / K) == 0
+    assert sp.simplify(sol[kd] - (2 * zeta * wn * T - 1) / K) == 0
+    with pytest.raises(DesignError, match="degree 2 against 3"):
+        match_coefficients(s ** 2 + kp * s + kd, (s + 1) ** 3, [kp, kd], s)
+    with pytest.raises(DesignError, match="have 0 solutions"):
+        match_coefficients(s ** 2 + kp * s + kp, s ** 2 + 2 * s + 3, [kp], s)
+    with pytest.raises(DesignError, match="have 2 solutions"):
+        k = sp.Symbol("k")                      # k² = 4: k = ±2
+        match_coefficients(s ** 2 + k ** 2 * s + 1, s ** 2 + 4 * s + 1, [k], s)
+    d = Derivation("p")
+    match_coefficients(2 * s ** 2 + 2 * kd * s + 2 * kp, s ** 2 + 3 * s + 5, [kp, kd], s, record=d)
+    assert len(d.steps) == 4
+    # a numeric leading coefficient: the step still shows both sides (it was SymPy's `True`)
+    assert isinstance(d.steps[0].equation, sp.Equality)
+    assert d.steps[0].equation.rhs == s ** 2 + kd * s + kp
+    assert d.steps[-1].equation == (sp.Eq(kp, 5), sp.Eq(kd, 3))
+    assert d.verify() >= 2
