@@ -1,0 +1,305 @@
+"""Mutation-driven tests of gnc_sym/estimation.py (issue 24): one scalar Kalman step worked by
+hand, the LTV matrices of a small model by hand, observers as Models by hand, and every refusal
+by its rule."""
+import casadi as ca
+import numpy as np
+import pytest
+
+from gnc_sym import estimation as est
+from gnc_sym.errors import DesignError, ModelError, ParameterError
+from gnc_sym.model import Model
+
+
+def _tracker():
+    """ṗ = v + c·a_m, v̇ = −v/tau + w; z = p + 2 u_m + e (c, tau parameters; by hand below)."""
+    m = Model("trk")
+    p, v = m.state("p", "m"), m.state("v", "m/s")
+    a, w, e = m.input("a_m", "m/s^2"), m.input("w", "m/s^2"), m.input("e", "m")
+    c, tau = m.param("c", 0.5), m.param("tau", 4.0)
+    m.set_dynamics(p=v + c * a, v=-v / tau + w)
+    m.output("z", p + 2 * a + e, unit="m")
+    return m
+
+
+def test_ltv_matrices_by_hand_and_by_name():
+    ltv = est.ltv_matrices(_tracker(), ["a_m"], ["w"], ["e"])
+    assert (ltv.nx, ltv.nu, ltv.nv, ltv.nz) == (2, 1, 1, 1)
+    M = ltv.at({"c": 0.5, "tau": 4.0})
+    np.testing.assert_array_equal(M["A"], [[0.0, 1.0], [0.0, -0.25]])
+    np.testing.assert_array_equal(M["B"], [[0.5], [0.0]])
+    np.testing.assert_array_equal(M["E"], [[0.0], [1.0]])
+    np.testing.assert_array_equal(M["C"], [[1.0, 0.0]])
+    np.testing.assert_array_equal(M["D"], [[2.0]])
+    np.testing.assert_array_equal(M["F"], [[0.0]])
+    np.testing.assert_array_equal(M["G"], [[1.0]])
+    M2 = ltv.at([2.0, 1.0])                               # in the order of param_names
+    assert M2["B"][0, 0] == 2.0 and M2["A"][1, 1] == -1.0
+    with pytest.raises(ModelError, match=r"unknown \['k'\]"):
+        ltv.at({"c": 0.5, "tau": 4.0, "k": 1.0})
+    with pytest.raises(ModelError, match=r"missing \['tau'\]"):
+        ltv.at({"c": 0.5})
+    with pytest.raises(ModelError, match="2 parameter values needed"):
+        ltv.at([1.0])
+    with pytest.raises(ValueError, match="exactly one role"):
+        est.ltv_matrices(_tracker(), ["a_m"], ["w"])
+    with pytest.raises(ValueError, match="exactly one role"):
+        est.ltv_matrices(_tracker(), ["a_m", "w"], ["w"], ["e"])
+
+
+def test_ltv_matrices_refuse_an_affine_term():
+    m = Model("aff")
+    x, u = m.state("x"), m.input("u")
+    m.set_dynamics(x=-x + u + 1.0)
+    with pytest.raises(DesignError, match="not zero at the origin"):
+        est.ltv_matrices(m, ["u"], [])
+    m2 = Model("aff2")
+    x, u = m2.state("x"), m2.input("u")
+    m2.set_dynamics(x=-x + u)
+    m2.output("y", x + 1e-3)
+    with pytest.raises(DesignError, match="not zero at the origin"):
+        est.ltv_matrices(m2, ["u"], [])
+
+
+def test_discretise_scalar_by_hand_and_refusal():
+    """ẋ = −a x + b u + e v: Φ = e^{−ah}, Γ = b(1 − e^{−ah})/a, Q_d = e² q (1 − e^{−2ah})/(2a)."""
+    a, b, e, q, h = 0.8, 2.0, 1.5, 0.3, 0.2
+    Phi, Gam, Qd = (float(M) for M in est.discretise([[-a]], [[b]], [[e]], [[q]], h, order=12))
+    assert Phi == pytest.approx(np.exp(-a * h), rel=1e-13)
+    assert Gam == pytest.approx(b * (1 - np.exp(-a * h)) / a, rel=1e-13)
+    assert Qd == pytest.approx(e * e * q * (1 - np.exp(-2 * a * h)) / (2 * a), rel=1e-12)
+    # order 1: Φ = 1 − ah, Γ = b(h − a h²/2), Q_d = e²q(h − a h²) (the series by hand)
+    Phi1, Gam1, Qd1 = (float(M) for M in est.discretise([[-a]], [[b]], [[e]], [[q]], h, order=1))
+    assert Phi1 == pytest.approx(1 - a * h, rel=1e-14)
+    assert Gam1 == pytest.approx(b * (h - a * h * h / 2), rel=1e-14)
+    assert Qd1 == pytest.approx(e * e * q * (h - a * h * h), rel=1e-14)
+    for bad in (0.0, -0.1):
+        with pytest.raises(ParameterError, match="'h': must be > 0"):
+            est.discretise([[-a]], [[b]], [[e]], [[q]], bad)
+
+
+def _scalar_step(x, P, z, u, a, b, q, r, d=0.0):
+    """One update-then-predict of the scalar filter, by hand."""
+    K = P / (P + r)
+    xp = x + K * (z - x - d * u)
+    Pp = (1 - K) ** 2 * P + K * K * r
+    return a * xp + b * u, a * a * Pp + q, xp, Pp
+
+
+@pytest.mark.parametrize("update", ["joseph", "ud"])
+def test_scalar_filter_by_hand_with_feedthrough_and_mask(update):
+    a, b, q, r, d = 0.9, 0.5, 0.04, 0.25, 0.3
+    kf = est.discrete_kalman_filter([[a]], [[b]], [[1.0]], [[q]], [r], D=[[d]], names=["p"],
+                                    update=update)
+    assert kf.names == ["p"] and (kf.nx, kf.nu, kf.nz, kf.npar) == (1, 1, 1, 0)
+    z, u = [1.0, 0.4, -0.2], [0.2, -1.0, 0.5]
+    out = kf.filter(np.array(z)[:, None], [0.1], [[2.0]], u=np.array(u)[:, None],
+                    mask=[[1], [0], [1]])
+    x, P = 0.1, 2.0
+    for k in range(3):
+        if k == 1:                    # masked: the prior is kept
+            xp, Pp = x, P
+            xn, Pn = a * x + b * u[k], a * a * P + q
+        else:
+            xn, Pn, xp, Pp = _scalar_step(x, P, z[k], u[k], a, b, q, r, d)
+        assert out["x_post"][k, 0] == pytest.approx(xp, rel=1e-12)
+        assert out["P_post"][k, 0, 0] == pytest.approx(Pp, rel=1e-12)
+        assert out["x_prior"][k + 1, 0] == pytest.approx(xn, rel=1e-12)
+        assert out["P_prior"][k + 1, 0, 0] == pytest.approx(Pn, rel=1e-12)
+        x, P = xn, Pn
+    assert out["x_prior"][0, 0] == 0.1 and out["P_prior"][0, 0, 0] == 2.0
+    assert out["names"] == ["p"]
+    assert out["x_post"].shape == (3, 1) and out["P_prior"].shape == (4, 1, 1)
+    # predict and update alone
+    xp, Pp = kf.predict(1.0, 2.0, 0.5, np.zeros(0))
+    assert float(xp) == pytest.approx(a + b * 0.5) and float(Pp) == pytest.approx(a * a * 2 + q)
+    xu, Pu = kf.update(1.0, 2.0, 3.0, 0.5, np.zeros(0), 1.0)
+    K = 2.0 / (2.0 + r)
+    assert float(xu) == pytest.approx(1.0 + K * (3.0 - 1.0 - d * 0.5), rel=1e-12)
+    assert float(Pu) == pytest.approx(2.0 * r / (2.0 + r), rel=1e-12)
+    Pn = kf.cov_step(2.0, np.zeros(0), 1.0)
+    assert float(Pn) == pytest.approx(a * a * 2.0 * r / (2.0 + r) + q, rel=1e-12)
+
+
+def test_two_measurements_processed_in_turn_equal_the_batch_update():
+    """Two scalar fixes of one state: P⁺ = 1/(1/P + 1/r1 + 1/r2) and the weighted mean (by hand)."""
+    kf = est.discrete_kalman_filter([[1.0]], np.zeros((1, 0)), [[1.0], [1.0]], [[0.0]], [0.5, 2.0])
+    xu, Pu = kf.update(0.0, 1.0, np.array([1.0, 3.0]), np.zeros(0), np.zeros(0),
+                       np.array([1.0, 1.0]))
+    Pb = 1 / (1 / 1.0 + 1 / 0.5 + 1 / 2.0)
+    assert float(Pu) == pytest.approx(Pb, rel=1e-12)
+    assert float(xu) == pytest.approx(Pb * (0.0 / 1.0 + 1.0 / 0.5 + 3.0 / 2.0), rel=1e-12)
+    # the second one masked: only the first counts
+    xu, Pu = kf.update(0.0, 1.0, np.array([1.0, 3.0]), np.zeros(0), np.zeros(0),
+                       np.array([1.0, 0.0]))
+    assert float(Pu) == pytest.approx(1 / (1 + 2.0), rel=1e-12)
+    assert float(xu) == pytest.approx(2.0 / 3.0, rel=1e-12)
+
+
+def test_filter_parameters_tiled_and_refusals():
+    ltv = est.ltv_matrices(_tracker(), ["a_m"], ["w"], ["e"])
+    kf = est.ltv_kalman_filter(ltv, 0.1, [[0.01]], [0.2])
+    assert kf.h == 0.1 and kf.npar == 2
+    z, u = np.array([[1.0], [1.2]]), np.array([[0.1], [0.0]])
+    one = kf.filter(z, [0.0, 0.0], np.eye(2), u=u, p=[0.5, 4.0])
+    two = kf.filter(z, [0.0, 0.0], np.eye(2), u=u, p=[[0.5, 4.0], [0.5, 4.0]])
+    np.testing.assert_array_equal(one["x_post"], two["x_post"])
+    other = kf.filter(z, [0.0, 0.0], np.eye(2), u=u, p=[[0.5, 4.0], [0.5, 1.0]])
+    assert not np.allclose(other["x_prior"][2], one["x_prior"][2])
+    # first update by hand: z − C x − D u = 1 − 0 − 2·0.1, K = P Cᵀ/(C P Cᵀ + r) = (1, 0)/1.2
+    np.testing.assert_allclose(one["x_post"][0], [0.8 / 1.2, 0.0], rtol=1e-12)
+    with pytest.raises(ParameterError, match="'z': must have 1 columns"):
+        kf.filter(np.ones((2, 2)), [0.0, 0.0], np.eye(2))
+    with pytest.raises(ParameterError, match="'P0': must be a 2x2 matrix"):
+        kf.filter(z, [0.0, 0.0], np.eye(3))
+    with pytest.raises(ParameterError, match="'P0': must be a finite symmetric matrix"):
+        kf.filter(z, [0.0, 0.0], [[1.0, 0.1], [0.0, 1.0]])
+    with pytest.raises(ParameterError, match="'P0': must be a finite symmetric matrix"):
+        kf.filter(z, [0.0, 0.0], [[1.0, 0.0], [0.0, np.nan]])
+    with pytest.raises(ParameterError, match="'P0': must be positive semidefinite"):
+        kf.filter(z, [0.0, 0.0], np.diag([1.0, -1e-3]))
+    kf.filter(z, [0.0, 0.0], np.diag([1.0, 0.0]))          # PSD is enough
+    with pytest.raises(ParameterError, match="'R': must have 1 variances"):
+        est.ltv_kalman_filter(ltv, 0.1, [[0.01]], [0.2, 0.3])
+    with pytest.raises(ParameterError, match="'Qc': must be a 1x1"):
+        est.ltv_kalman_filter(ltv, 0.1, np.eye(2), [0.2])
+    with pytest.raises(ParameterError, match="'update'"):
+        est.ltv_kalman_filter(ltv, 0.1, [[0.01]], [0.2], update="square-root")
+    with pytest.raises(ParameterError, match="'R': measurement variances must be finite"):
+        est.discrete_kalman_filter(np.eye(1), np.zeros((1, 0)), np.eye(1), np.eye(1), [np.inf])
+    with pytest.raises(ParameterError, match="'R': must have 2 variances"):
+        est.discrete_kalman_filter(np.eye(1), np.zeros((1, 0)), [[1.0], [1.0]], np.eye(1), [1.0])
+    with pytest.raises(ParameterError, match="'D': must be 1x1"):
+        est.discrete_kalman_filter(np.eye(1), [[1.0]], np.eye(1), np.eye(1), [1.0], D=[[1.0, 2.0]])
+
+
+def test_nees_and_ldl_of_a_2x2_by_hand():
+    P = ca.DM([[4.0, 2.0], [2.0, 3.0]])
+    L, d = est.ldl_pivots(P)
+    assert float(d[0]) == 4.0 and float(d[1]) == pytest.approx(3.0 - 2.0 * 2.0 / 4.0)
+    assert float(L[1][0]) == 0.5 and L[0][0] == 1 and L[1][1] == 1
+    e = [1.0, 2.0]
+    # eᵀ P⁻¹ e with P⁻¹ = [[3, −2], [−2, 4]]/8: (3 − 8 + 16)/8
+    assert float(est.nees(e, P)) == pytest.approx(11 / 8, rel=1e-14)
+
+
+def test_ud_factor_of_a_2x2_by_hand_and_its_check():
+    P = ca.SX(ca.DM([[4.0, 2.0], [2.0, 3.0]]))
+    U, d, ok = est.ud_factor(P, with_check=True)
+    # d2 = 3, U12 = 2/3, d1 = 4 − (2/3)²·3 = 8/3
+    f = ca.Function("f", [], [U, ca.vertcat(*d), ok])
+    Uv, dv, okv = (np.array(v) for v in f.call([]))
+    np.testing.assert_allclose(Uv, [[1.0, 2 / 3], [0.0, 1.0]], rtol=1e-14)
+    np.testing.assert_allclose(dv.ravel(), [8 / 3, 3.0], rtol=1e-14)
+    assert okv.item() == 1.0
+
+    def ev(e):
+        return np.array(ca.Function("g", [], [e]).call([])[0]).item()
+
+    _, d2, ok2 = est.ud_factor(ca.SX(ca.DM([[-1.0, 0.0], [0.0, 1.0]])), with_check=True)
+    assert ev(ok2) == 0.0
+    assert ev(d2[0]) == 0.0      # clamped to 0
+    _, _, ok3 = est.ud_factor(ca.SX(ca.DM([[1.0, 0.0], [0.0, -1e-12]])), with_check=True)
+    assert ev(ok3) == 1.0         # rounding, not a fault
+    assert len(est.ud_factor(P)) == 2
+
+
+def test_gramian_of_a_scalar_and_refusal():
+    """ẋ = −a x, z = x: W = (1 − e^{−2aT})/(2a)."""
+    t = ca.SX.sym("t")
+    a = 0.5
+    Af = ca.Function("A", [t], [ca.DM([[-a]])])
+    Cf = ca.Function("C", [t], [ca.DM([[1.0]])])
+    W = est.observability_gramian(Af, Cf, 1.0, 3.0, steps=400)
+    assert W[0, 0] == pytest.approx((1 - np.exp(-2 * a * 2.0)) / (2 * a), rel=1e-10)
+    # C(t) = t: W = ∫_{t0}^{t1} t² e^{−2a(t − t0)} dt, by scipy quadrature
+    from scipy.integrate import quad
+    Ct = ca.Function("C", [t], [ca.reshape(t, 1, 1)])
+    W2 = est.observability_gramian(Af, Ct, 1.0, 3.0, steps=400)
+    ref = quad(lambda s: s * s * np.exp(-2 * a * (s - 1.0)), 1.0, 3.0)[0]
+    assert W2[0, 0] == pytest.approx(ref, rel=1e-9)
+    with pytest.raises(ParameterError, match="'t1': must be > t0"):
+        est.observability_gramian(Af, Cf, 1.0, 1.0)
+
+
+def test_luenberger_observers_by_hand():
+    m = _tracker()
+    L = np.array([[2.0], [0.5]])
+    obs = est.luenberger(m, L, noise=["w", "e"])
+    # p̂̇ = v̂ + c a + 2 (z − p̂ − 2a), v̂̇ = −v̂/τ + 0.5 (z − p̂ − 2a), at c = 0.5, τ = 4
+    out = np.array(obs([1.0, 2.0], [0.4], [3.0], [0.5, 4.0])).ravel()
+    innov = 3.0 - 1.0 - 0.8
+    np.testing.assert_allclose(out, [2.0 + 0.2 + 2.0 * innov, -0.5 + 0.5 * innov], rtol=1e-14)
+    with pytest.raises(ParameterError, match="'L': must be 2x1"):
+        est.luenberger(m, np.ones((1, 2)), noise=["w", "e"])
+    Ae, dep = est.error_dynamics(m, L, noise=["w", "e"])
+    f = ca.Function("ae", [m.p], [Ae])
+    np.testing.assert_allclose(np.array(f([0.5, 4.0])), [[-2.0, 1.0], [-0.5, -0.25]])
+    assert dep is True                        # τ enters A
+    # the sampled step without a fix (mask 0) is the RK4 dead-reckoning alone
+    st = est.sampled_observer_step(m, L, 0.1, 1.0, noise=["w", "e"])
+    xn = np.array(st([1.0, 2.0], [0.0], [3.0], [0.5, 4.0], 0.0)).ravel()
+    # ṗ = v, v̇ = −v/4: v(h) = 2 e^{−h/4}, p(h) = 1 + 8 (1 − e^{−h/4}); RK4 error O(h⁵)
+    np.testing.assert_allclose(xn, [1 + 8 * (1 - np.exp(-0.025)), 2 * np.exp(-0.025)], rtol=1e-9)
+
+
+def test_luenberger_model_ports_gains_and_refusals():
+    m = _tracker()
+    o = est.luenberger_model(m, [[2.0], [0.5]], noise=["w", "e"])
+    assert o.name == "trk_observer"
+    assert o.state_names == ["p_hat", "v_hat"]
+    assert o.input_names == ["a_m", "z"]
+    assert o.param_names == ["c", "tau", "L_p_z", "L_v_z"]
+    assert [p.default for p in o.params] == [0.5, 4.0, 2.0, 0.5]
+    xd = o.xdot({"p_hat": 1.0, "v_hat": 2.0}, {"a_m": 0.4, "z": 3.0})
+    innov = 3.0 - 1.0 - 0.8
+    np.testing.assert_allclose(xd, [2.0 + 0.2 + 2.0 * innov, -0.5 + 0.5 * innov], rtol=1e-14)
+    with pytest.raises(ParameterError, match="'L': must be 2x1"):
+        est.luenberger_model(m, [[2.0, 1.0]], noise=["w", "e"])
+    with pytest.raises(ParameterError, match="'noise': 'q' is not an input"):
+        est.luenberger_model(m, [[2.0], [0.5]], noise=["q"])
+    with pytest.raises(ParameterError, match="'outputs': 'y' is not an output"):
+        est.luenberger_model(m, [[2.0], [0.5]], noise=["w", "e"], outputs=["y"])
+    with pytest.raises(ParameterError, match="'states': 'q' is not a state"):
+        est.luenberger_model(m, [[2.0]], noise=["w", "e"], states=["q"])
+    with pytest.raises(ParameterError, match="'suffix': estimate 'p' clashes|'suffix'"):
+        est.luenberger_model(m, [[2.0], [0.5]], noise=["w", "e"], suffix="")
+    m2 = Model("quiet")
+    m2.set_dynamics(x=-m2.state("x"))
+    with pytest.raises(ParameterError, match="'outputs': model 'quiet' has no outputs"):
+        est.luenberger_model(m2, [[1.0]])
+    # a single noise name as a string
+    o2 = est.luenberger_model(m, [[2.0], [0.5]], noise="w", name="obs2")
+    assert o2.name == "obs2" and o2.input_names == ["a_m", "e", "z"]
+
+
+def test_kalman_observer_gain_by_hand_and_refusals():
+    """ṗ = v, v̇ = w (QN = q), z = p + e (RN = r): L = [√(2√(q/r)), √(q/r)] (by hand)."""
+    m = Model("di")
+    p, v = m.state("p"), m.state("v")
+    w = m.input("w")
+    m.set_dynamics(p=v, v=w)
+    m.output("z", p)
+    q, r = 4.0, 0.25
+    o = est.kalman_observer(m, [[q]], [[r]], noise="w")
+    g = {pp.name: pp.default for pp in o.params}
+    assert g["L_p_z"] == pytest.approx(np.sqrt(2 * np.sqrt(q / r)), rel=1e-10)
+    assert g["L_v_z"] == pytest.approx(np.sqrt(q / r), rel=1e-10)
+    assert o.name == "di_kalman"
+    with pytest.raises(ParameterError, match="'noise': a Kalman filter needs at least one"):
+        est.kalman_observer(m, [[q]], [[r]], noise=[])
+
+
+def test_kalman_filter_model_and_start_refusals():
+    m = _tracker()
+    kfm = est.kalman_filter_model(m, [[0.01]], np.diag([0.2]), noise=["w"], outputs=["z"])
+    assert kfm.state_names == ["p_hat", "v_hat", "P_p_p", "P_p_v", "P_v_v"]
+    s0 = est.kalman_start(m, {"p": 1.0, "v": 2.0}, [[1.0, 0.1], [0.1, 2.0]])
+    assert s0 == {"p_hat": 1.0, "v_hat": 2.0, "P_p_p": 1.0, "P_p_v": 0.1, "P_v_v": 2.0}
+    with pytest.raises(ParameterError, match="'P0': must be a 2x2"):
+        est.kalman_start(m, {"p": 1.0, "v": 2.0}, np.eye(3))
+    with pytest.raises(ParameterError, match="'R': must have 1 variances"):
+        est.kalman_filter_model(m, [[0.01]], [0.2, 0.3], noise=["w"])
+    with pytest.raises(ParameterError, match="'R': measurement variances must be finite and > 0"):
+        est.kalman_filter_model(m, [[0.01]], [0.0], noise=["w"])
+    with pytest.raises(ParameterError, match="'Qc': must be a 2x2"):
+        est.kalman_filter_model(m, [[0.01]], [0.2], noise=["w", "e"])
