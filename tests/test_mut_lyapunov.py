@@ -61,3 +61,23 @@ def test_a_solver_error_is_a_design_error(monkeypatch):
         lyapunov_certificate(np.diag([-1.0, -2.0]), rate=0.1)
     with pytest.raises(DesignError, match="no common quadratic Lyapunov function"):
         lyapunov_certificate(np.diag([-1.0, -2.0]))
+
+
+def test_verify_of_an_indefinite_P_reports_a_violation():
+    # P = diag(1, −0.5), A = −I, rate 0.1: AᵀP + PA + 0.2 P = −1.8 P = diag(−1.8, 0.9); the worst
+    # eigenvalue 0.9 > 0 must stay positive whatever λ_min(P) < 0 is (it is not divided by −0.5)
+    m, pd = verify(np.diag([1.0, -0.5]), [-np.eye(2)], 0.1)
+    assert m > 0 and not pd
+
+
+def test_a_small_positive_slack_is_refused(monkeypatch):
+    # A = [[−1, 2], [0, −1]], P = I: AᵀP + PA + 0.2 I has eigenvalues 0.2 and −3.8 (by hand):
+    # slack 0.2, far above the tolerance 1e-7
+    A = np.array([[-1.0, 2.0], [0.0, -1.0]])
+    assert np.linalg.eigvalsh(A.T + A + 0.2 * np.eye(2)).max() == pytest.approx(0.2)
+    monkeypatch.setattr(lyap, "_solve", lambda As, rate, solver: np.eye(2))
+    with pytest.raises(DesignError, match=r"does not verify \(slack 0.2\)"):
+        lyapunov_certificate(A, rate=0.1)
+    # an explicit looser tol accepts it: the slack is reported as the margin
+    c = lyapunov_certificate(A, rate=0.1, tol=0.5)
+    assert c.margin == pytest.approx(0.2) and c.verified
