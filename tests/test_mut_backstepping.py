@@ -151,3 +151,25 @@ def test_vdot_check_lengths_and_targets():
     # V = z1² (no ½): V̇ = 2 z1 ż1
     assert vdot_check(Z1 ** 2, ["z1"], [-K1 * Z1], -2 * K1 * Z1 ** 2)
     assert not vdot_check(Z1 ** 2, ["z1"], [-K1 * Z1], -K1 * Z1 ** 2)
+
+
+def test_check_identity_proves_symbolically_first():
+    # SymPy proves sin² + cos² = 1 exactly, so it holds even at tol = 0; by the numeric
+    # fallback alone, round-off (about 1e-16 at some of the points) refuses it at tol = 0
+    s = sympy.sin(X) ** 2 + sympy.cos(X) ** 2
+    assert check_identity(s, 1, tol=0.0)
+    # matrices of transposed shapes are different, whichever comes first
+    assert not check_identity(sympy.Matrix([[X, 2 * X]]), sympy.Matrix([X, 2 * X]))
+
+
+def test_numeric_fallback_at_tol_zero_sees_round_off(numeric_only):
+    assert not check_identity(sympy.sin(X) ** 2 + sympy.cos(X) ** 2, 1, tol=0.0)
+
+
+def test_numeric_fallback_draws_in_the_documented_ranges(numeric_only):
+    # positive symbols in (0.1, 3): sign(x − 0.05) is 1 there (it is −1 below 0.05)
+    xp = sympy.Symbol("x", positive=True)
+    assert check_identity(sympy.sign(xp - 0.05), 1)
+    # other symbols in (−3, 3): sign(3.05 − x) is 1 there, and sign(x + 2.9) is not
+    assert check_identity(sympy.sign(3.05 - X), 1)
+    assert not check_identity(sympy.sign(X + 2.9), 1)
