@@ -260,3 +260,15 @@ def test_match_coefficients_by_hand_and_refusals():
     assert d.steps[0].equation.rhs == s ** 2 + kd * s + kp
     assert d.steps[-1].equation == (sp.Eq(kp, 5), sp.Eq(kd, 3))
     assert d.verify() >= 2
+
+
+@pytest.mark.parametrize("eps", [1.0, 1e-12])
+def test_weight_detectability_does_not_depend_on_the_time_unit(eps):
+    """A = ε [[1, 1], [0, 1]] (a Jordan block, eigenvalue ε > 0 twice), Q = diag(1, 0): x₁ sees
+    x₂ through the coupling, rank [C; CA/ε] = rank [[1, 0], [1, 1]] = 2 for every ε > 0
+    (by hand), so (A, Q) is detectable in any time unit; Q = diag(0, 1) weights only x₂,
+    which x₁ does not feed: not detectable."""
+    J = eps * np.array([[1.0, 1.0], [0.0, 1.0]])
+    assert np.linalg.matrix_rank(np.vstack([[1.0, 0.0], J[0] / eps])) == 2
+    assert is_weight_detectable(J, np.diag([1.0, 0.0]))
+    assert not is_weight_detectable(J, np.diag([0.0, 1.0]))
