@@ -129,3 +129,22 @@ def test_c2d_of_a_double_integrator_by_hand():
     _, Qs = c2d(StateSpace([[-a, 0.0], [1.0, -2 * a]], np.zeros((2, 1))), h, Qc=np.diag([q, 0.0]))
     assert Qs[0, 0] == pytest.approx(q * (1 - np.exp(-2 * a * h)) / (2 * a), rel=1e-12)
     assert Qs[0, 1] == pytest.approx(Qs[1, 0], rel=1e-14)
+
+
+def test_to_control_keeps_the_sample_time_and_names():
+    control = pytest.importorskip("control")
+    d = c2d(StateSpace([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], state_names=["p", "v"],
+                       input_names=["a"]), 0.5)
+    cs = d.to_control()
+    assert cs.dt == 0.5 and cs.state_labels == ["p", "v"] and cs.input_labels == ["a"]
+    assert StateSpace(A3, B3).to_control().dt == 0
+
+
+def test_pbh_treats_a_mode_within_round_off_of_the_axis_as_marginal():
+    # Re λ = −1e-10 >= −1e-9·max(1, |λ|): checked, and unreachable, so not stabilisable
+    assert not is_stabilisable(np.diag([-1e-10, -1.0]), [[0.0], [1.0]])
+    assert not is_detectable(np.diag([-1e-10, -1.0]), [[0.0, 1.0]])
+    # the tolerance is relative to |λ|: λ = −1e-7 ± 1e3 j is within 1e-9·|λ| = 1e-6 of the axis,
+    # so it counts as marginal and, unreachable, is refused
+    Aw = np.array([[-1e-7, 1e3], [-1e3, -1e-7]])
+    assert not is_stabilisable(sla.block_diag(Aw, [[-1.0]]), [[0.0], [0.0], [1.0]])
