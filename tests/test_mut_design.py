@@ -272,3 +272,38 @@ def test_weight_detectability_does_not_depend_on_the_time_unit(eps):
     assert np.linalg.matrix_rank(np.vstack([[1.0, 0.0], J[0] / eps])) == 2
     assert is_weight_detectable(J, np.diag([1.0, 0.0]))
     assert not is_weight_detectable(J, np.diag([0.0, 1.0]))
+
+
+def test_dlqe_with_cross_covariance_scalar_by_hand():
+    """x⁺ = a x + w, y = x + v, E[w²] = q, E[v²] = r, E[w v] = n: the prior covariance solves
+    P = a²P − (aP + n)²/(P + r) + q, i.e. P² + (r − a²r + 2an − q) P + n² − q r = 0 (by hand),
+    and L = (aP + n)/(P + r)."""
+    a, q, r, n = 2.0, 1.0, 1.0, 0.3
+    b, c = r - a * a * r + 2 * a * n - q, n * n - q * r
+    p = (-b + np.sqrt(b * b - 4 * c)) / 2
+    L, P, E = dlqe([[a]], [[1.0]], [[1.0]], [[q]], [[r]], NN=[[n]])
+    assert P[0, 0] == pytest.approx(p, rel=1e-12)
+    assert L[0, 0] == pytest.approx((a * p + n) / (p + r), rel=1e-12)
+    assert E[0] == pytest.approx(a - (a * p + n) / (p + r), rel=1e-12)
+    # the continuous one likewise: 2aP − (P + n)²/r + q = 0, L = (P + n)/r
+    L, P, E = lqe([[a]], [[1.0]], [[1.0]], [[q]], [[r]], NN=[[n]])
+    pc = (a * r - n) + np.sqrt((a * r - n) ** 2 + q * r - n * n)
+    assert P[0, 0] == pytest.approx(pc, rel=1e-12)
+    assert L[0, 0] == pytest.approx((pc + n) / r, rel=1e-12)
+
+
+def test_lqr_refuses_a_riccati_solution_that_does_not_stabilise(monkeypatch):
+    """The closed-loop check is the guard against a wrong ARE answer: feed it one. For
+    ẋ = 0.5 x + u, S = 0.1 gives K = 0.1 and A − BK = 0.4 > 0 (by hand): refused."""
+    import scipy.linalg
+
+    monkeypatch.setattr(scipy.linalg, "solve_continuous_are", lambda *a, **k: np.array([[0.1]]))
+    with pytest.raises(DesignError, match=r"lqr: the closed loop is not asymptotically stable "
+                                          r"\(max Re λ = 0.4\)"):
+        lqr([[0.5]], [[1.0]], [[1.0]], [[1.0]])
+    monkeypatch.setattr(scipy.linalg, "solve_discrete_are", lambda *a, **k: np.array([[0.1]]))
+    # x⁺ = 2x + u, S = 0.1: K = (0.1 + 1)⁻¹ 0.2, A − BK = 2 − 0.2/1.1 > 1
+    with pytest.raises(DesignError, match="dlqr: the closed loop is not asymptotically stable"):
+        dlqr([[2.0]], [[1.0]], [[1.0]], [[1.0]])
+    with pytest.raises(DesignError, match="dlqe: the estimator is not asymptotically stable"):
+        dlqe([[2.0]], [[1.0]], [[1.0]], [[1.0]], [[1.0]])
