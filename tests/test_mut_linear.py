@@ -148,3 +148,17 @@ def test_pbh_treats_a_mode_within_round_off_of_the_axis_as_marginal():
     # so it counts as marginal and, unreachable, is refused
     Aw = np.array([[-1e-7, 1e3], [-1e3, -1e-7]])
     assert not is_stabilisable(sla.block_diag(Aw, [[-1.0]]), [[0.0], [0.0], [1.0]])
+
+
+def test_c2d_record_with_noise_holds_the_van_loan_covariance():
+    """ẋ = −a x + u with white noise q: the recorded Q_d is q (1 − e^{−2ah})/(2a) (by hand)."""
+    from gnc_sym.derivation import Derivation
+
+    a, h, q = 0.7, 0.3, 2.0
+    d = Derivation("c2d")
+    _, Qd = c2d(StateSpace([[-a]], [[1.0]]), h, Qc=[[q]], record=d)
+    want = q * (1 - np.exp(-2 * a * h)) / (2 * a)
+    assert Qd[0, 0] == pytest.approx(want, rel=1e-12)
+    rec = next(st for st in d.steps if st.statement.startswith("Van Loan")).value
+    assert np.asarray(rec)[0][0] == pytest.approx(want, rel=1e-12)
+    assert d.verify() >= 4
