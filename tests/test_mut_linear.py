@@ -162,3 +162,12 @@ def test_c2d_record_with_noise_holds_the_van_loan_covariance():
     rec = next(st for st in d.steps if st.statement.startswith("Van Loan")).value
     assert np.asarray(rec)[0][0] == pytest.approx(want, rel=1e-12)
     assert d.verify() >= 4
+
+
+def test_pbh_rank_scales_rows_as_well_as_columns():
+    """ẋ₁ = x₁ + 1e-12 u (x₁ in a unit 1e12 times larger), ẋ₂ = −x₂ + u: the unstable mode is
+    reached, only weakly in these units; rank [λI − A, B] at λ = 1 is 2 (b₁ ≠ 0, by hand)."""
+    A = np.diag([1.0, -1.0])
+    assert is_stabilisable(A, [[1e-12], [1.0]])
+    assert is_detectable(A, [[1e-12, 1.0]])
+    assert not is_stabilisable(A, [[0.0], [1.0]])
