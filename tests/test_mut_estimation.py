@@ -303,3 +303,12 @@ def test_kalman_filter_model_and_start_refusals():
         est.kalman_filter_model(m, [[0.01]], [0.0], noise=["w"])
     with pytest.raises(ParameterError, match="'Qc': must be a 2x2"):
         est.kalman_filter_model(m, [[0.01]], [0.2], noise=["w", "e"])
+
+
+def test_ud_factor_gives_a_zero_pivot_a_zero_column():
+    """P = [[1, 0], [0, 0]] (singular): d = (1, 0) and, as documented, the column of U over the
+    zero pivot is zero (U = I), not an arbitrary entry."""
+    U, d = est.ud_factor(ca.SX(ca.DM([[1.0, 0.0], [0.0, 0.0]])))
+    Uv, dv = (np.array(v) for v in ca.Function("f", [], [U, ca.vertcat(*d)]).call([]))
+    np.testing.assert_array_equal(Uv, np.eye(2))
+    np.testing.assert_array_equal(dv.ravel(), [1.0, 0.0])
