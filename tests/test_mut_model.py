@@ -94,3 +94,17 @@ def test_an_output_produced_by_two_parts_names_both():
     b.output("y", xb)
     with pytest.raises(ModelError, match=r"output 'y' is produced by two parts \('a' and 'b'\)"):
         interconnect([a, b])
+
+
+def test_var_returns_the_variable_of_that_exact_name():
+    m = Model("ab")
+    a = m.state("a", "m")
+    m.input("c", "N")
+    m.param("b", 2.0, "1/s", domain="positive")
+    m.set_dynamics(a=-m.sym("b") * a)
+    v = m.var("b")
+    assert (v.name, v.default, v.unit, v.domain) == ("b", 2.0, "1/s", "positive")
+    assert m.var("c").unit == "N" and m.var("a").unit == "m"
+    # substitute checks the value against b's own domain (a state has none)
+    with pytest.raises(ParameterError, match="parameter 'b': must be > 0"):
+        m.substitute(b=-1.0)
