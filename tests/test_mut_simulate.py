@@ -288,3 +288,36 @@ def test_monte_carlo_names_the_run_that_ends_non_finite(backend, private_cache):
         sim.monte_carlo(f, [1.0], 2, [[1.0], [0.0], [2.0]], backend=backend, state_names=["x"])
     r = sim.monte_carlo(f, [1.0], 2, [[1.0], [0.0], [2.0]], backend=backend, check_finite=False)
     assert r.final[0, 0] == 1.0 and math.isinf(r.final[1, 0]) and r.final[2, 0] == 0.25
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_stored_outputs_have_their_shapes_and_values(private_cache):
+    """x+ = p x; outputs a = x, b = 2 x (scalars) and v = [x, p] during each step."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("gm", [x, p], [p * x, x, 2 * x, ca.vertcat(x, p)], ["x", "p"],
+                    ["x_next", "a", "b", "v"])
+    P = np.array([[0.5], [2.0]])
+    r = sim.monte_carlo(f, [1.0], 3, P, store_outputs=["b", "v", "a"], openmp=False)
+    xs = np.array([[1.0, 0.5, 0.25], [1.0, 2.0, 4.0]])     # x during steps 0, 1, 2
+    assert r.outputs["a"].shape == (2, 3) and r.outputs["b"].shape == (2, 3)
+    np.testing.assert_array_equal(r.outputs["a"], xs)
+    np.testing.assert_array_equal(r.outputs["b"], 2 * xs)
+    assert r.outputs["v"].shape == (2, 3, 2)
+    np.testing.assert_array_equal(r.outputs["v"][:, :, 0], xs)
+    np.testing.assert_array_equal(r.outputs["v"][:, :, 1], [[0.5] * 3, [2.0] * 3])
+    np.testing.assert_array_equal(r.final[:, 0], [0.125, 8.0])
+    with pytest.raises(ParameterError, match="parameter 'store_outputs'.*outputs: a, b, v"):
+        sim.monte_carlo(f, [1.0], 3, P, store_outputs=["c"])
+    with pytest.raises(ParameterError, match="parameter 'store'.*states: x"):
+        sim.monte_carlo(f, [1.0], 3, P, store=["y"])
+
+
+def test_driver_with_metrics_refuses_a_step_without_parameters():
+    x = ca.SX.sym("x")
+    f = ca.Function("only_x", [x], [x])
+    out = ca.Function("m", [x, ca.SX.sym("p")], [x])
+    with pytest.raises(ValueError, match="only_x: metrics need a step \\(x, p\\) -> x_next"):
+        sim._driver_source(f, "pfx", out=out)
+    g = ca.Function("xp", [x, ca.SX.sym("p")], [x])
+    text = sim._driver_source(g, "pfx", out=out)
+    assert "arg[1] = a1 ? a1 + j * r1 : 0;" in text      # the metrics read run j's parameters
