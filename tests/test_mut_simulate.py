@@ -202,6 +202,8 @@ def test_run_bytes_per_step_counts_outputs_and_the_input_by_hand():
     assert sim.run_bytes_per_step(f) == 3 * 8 * (3 + 3 + 2)
     g = ca.Function("g", [x], [x])
     assert sim.run_bytes_per_step(g) == 3 * 8 * 3
+    f2 = ca.Function("f2", [x, u], [x])                       # (x, u): u counts too
+    assert sim.run_bytes_per_step(f2) == 3 * 8 * (3 + 2)
     e = ca.Function("e", [ca.SX(0, 1)], [ca.SX(0, 1)])
     assert sim.run_bytes_per_step(e) == 3 * 8
 
@@ -321,3 +323,41 @@ def test_driver_with_metrics_refuses_a_step_without_parameters():
     g = ca.Function("xp", [x, ca.SX.sym("p")], [x])
     text = sim._driver_source(g, "pfx", out=out)
     assert "arg[1] = a1 ? a1 + j * r1 : 0;" in text      # the metrics read run j's parameters
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_of_an_x_u_step_takes_the_runs_from_x0(private_cache):
+    """x+ = x + u for two states, three runs from their own x0, the inputs shared."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    f = ca.Function("xu", [x, u], [x + u], ["x", "u"], ["x_next"])
+    X0 = np.array([[0.0, 1.0], [2.0, 3.0], [4.0, 5.0]])
+    U = np.array([[1.0, 10.0], [2.0, 20.0]])
+    r = sim.monte_carlo(f, X0, 2, None, inputs=U, openmp=False)
+    np.testing.assert_array_equal(r.final, X0 + [3.0, 30.0])
+    r1 = sim.monte_carlo(f, [0.0, 1.0], 2, None, inputs=U, openmp=False)     # one run
+    np.testing.assert_array_equal(r1.final, [[3.0, 31.0]])
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_stored_output_of_a_twelve_state_step_in_c(private_cache):
+    """The driver's output buffer for 12 states and one output (a = sum x, during the step)."""
+    x, p = ca.SX.sym("x", 12), ca.SX.sym("p")
+    f = ca.Function("big", [x, p], [p * x, ca.sum1(x)], ["x", "p"], ["x_next", "a"])
+    r = sim.monte_carlo(f, np.arange(12.0), 3, [[0.5], [1.0]], store_outputs=["a"], openmp=False)
+    assert r.backend == "c"
+    np.testing.assert_allclose(r.outputs["a"], [[66.0, 33.0, 16.5], [66.0, 66.0, 66.0]])
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_named_monte_carlo_with_inputs_by_name_or_array(private_cache):
+    h, N = 0.1, 8
+    F = np.cos(0.5 * np.arange(N))
+    step = mass_spring().step(h)
+    for inputs in ({"F": F}, F[:, None]):
+        r = sim.monte_carlo(step, {"x": 1.0, "v": 0.0}, N, {"k": [4.0, 9.0]}, inputs=inputs,
+                            openmp=False)
+        for j, k in enumerate((4.0, 9.0)):
+            X, _ = msd_ref([1.0, 0.0], F, N, h, k=k)
+            np.testing.assert_allclose(r.final[j], X[-1], rtol=1e-13)
+    with pytest.raises(ParameterError, match="required: the step has inputs \\['F'\\]"):
+        sim.monte_carlo(step, {"x": 1.0, "v": 0.0}, N, {})
