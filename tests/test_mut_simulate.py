@@ -361,3 +361,39 @@ def test_named_monte_carlo_with_inputs_by_name_or_array(private_cache):
             np.testing.assert_allclose(r.final[j], X[-1], rtol=1e-13)
     with pytest.raises(ParameterError, match="required: the step has inputs \\['F'\\]"):
         sim.monte_carlo(step, {"x": 1.0, "v": 0.0}, N, {})
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_compiled_run_of_a_step_without_inputs_by_its_defaults(private_cache):
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("rot", [x], [ca.vertcat(-x[1], x[0])], ["x"], ["x_next"])   # 90 deg turn
+    run = sim.compile_run(f)
+    X, outs, bad = run.trajectory(4, [1.0, 0.0])
+    assert X.tolist() == [[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0], [1.0, 0.0]]
+    assert outs == [] and bad is None
+    assert run.run(2, [1.0, 0.0]).tolist() == [[0.0, 1.0], [-1.0, 0.0]]
+    XF, TR, TO = run.mc(2, 3, np.array([[1.0, 0.0], [0.0, 2.0]]))
+    assert XF.tolist() == [[0.0, -1.0], [2.0, 0.0]] and TR is None and TO is None
+
+
+def test_monte_carlo_params_must_be_one_row_per_run():
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("sc", [x, p], [p * x])
+    for bad in (2.0, [[1.0, 2.0]], np.zeros((0, 1))):
+        with pytest.raises(ParameterError, match="parameter 'params': must have shape \\(M, 1\\)"):
+            sim.monte_carlo(f, [1.0], 2, bad, backend="vm")
+    r = sim.monte_carlo(f, [1.0], 2, [2.0, 3.0], backend="vm")        # (M,) for one parameter
+    assert r.final[:, 0].tolist() == [4.0, 9.0]
+
+
+def test_vm_run_names_the_earliest_non_finite_output():
+    """Outputs a = 1/(x - 3) and b = 1/(x - 1) with x_k = k: b is infinite in step 1, a in 3."""
+    x = ca.SX.sym("x")
+    f = ca.Function("cnt", [x], [x + 1, 1 / (x - 3), 1 / (x - 1)], ["x"], ["x_next", "a", "b"])
+    with pytest.raises(SimulationError, match="NaN/Inf in output 'b' during step 1 "
+                                              "\\(t = 0.5 s\\)"):
+        sim.simulate(f, [0.0], 6, backend="vm", h=0.5)
+    g = ca.Function("cnt2", [x], [x + 1, 1 / (x - 1), 1 / (x - 3)], ["x"], ["x_next", "a", "b"])
+    with pytest.raises(SimulationError, match="NaN/Inf in output 'a' during step 1 "
+                                              "\\(t = 1 \\(steps\\)\\)"):
+        sim.simulate(g, [0.0], 6, backend="vm")
