@@ -397,3 +397,24 @@ def test_vm_run_names_the_earliest_non_finite_output():
     with pytest.raises(SimulationError, match="NaN/Inf in output 'a' during step 1 "
                                               "\\(t = 1 \\(steps\\)\\)"):
         sim.simulate(g, [0.0], 6, backend="vm")
+
+
+def test_a_sparse_state_input_is_refused_by_its_name():
+    s = ca.SX.sym("s", ca.Sparsity.diag(2))
+    f = ca.Function("sp", [s], [2 * s], ["s"], ["x_next"])
+    with pytest.raises(ValueError, match="state input 's' must be dense"):
+        sim.simulate(f, [1.0, 2.0], 2, backend="vm")
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_scalar_input_as_a_vector_or_a_column(private_cache):
+    """x+ = p x + u with u_k = k + 1 shared by the runs."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p")
+    f = ca.Function("xup", [x, u, p], [p * x + u], ["x", "u", "p"], ["x_next"])
+    U = np.array([1.0, 2.0, 3.0])
+    for inputs in (U, U[:, None]):
+        r = sim.monte_carlo(f, [1.0], 3, [[1.0], [2.0]], inputs=inputs, openmp=False)
+        # p = 1: 1 + 1 + 2 + 3 = 7; p = 2: ((2 + 1) * 2 + 2) * 2 + 3 = 19
+        assert r.final[:, 0].tolist() == [7.0, 19.0]
+    with pytest.raises(ParameterError, match="parameter 'inputs': must have shape \\(3, 1\\)"):
+        sim.monte_carlo(f, [1.0], 3, [[1.0], [2.0]], inputs=np.ones(4), openmp=False)
