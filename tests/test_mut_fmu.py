@@ -65,6 +65,8 @@ def test_the_step_function_is_rk4_then_the_sample_at_the_end():
     # J = d(xdot, y)/d(xc, u): [[-c, 1], [u, x]]
     np.testing.assert_allclose(np.array(F["jac"](xc, xd, u, p)), [[-0.1, 1.0], [0.75, 1.5]],
                                rtol=1e-15)
+    # no rules: check(p) gives no value (a 0 would read as a broken rule, c > 0 required)
+    assert np.array(F["check"](p)).size == 0 and F["check"].size_out(0) == (0, 1)
     assert [f.name() for f in F.values()] == ["ctr_rhs", "ctr_sample", "ctr_out", "ctr_rk4",
                                               "ctr_check", "ctr_jac"]
 
@@ -234,3 +236,19 @@ def test_output_path_refusals_come_first(tmp_path):
     with pytest.raises(ParameterError, match="parameter 'kind'"):
         fmu.export_fmu(system(), tmp_path / "f.fmu", kind="xx")
     assert (tmp_path / "e.fmu").read_text() == "keep" and not (tmp_path / "f.fmu").exists()
+
+
+def test_unit_definitions_carry_every_si_exponent():
+    """V = kg m2 s-3 A-1, K (kelvin) and deg = (pi/180) rad (FMI 2.0 BaseUnit)."""
+    m = Model("el")
+    v = m.state("v", "V")
+    T = m.state("T", "K")
+    a = m.input("a", "deg")
+    m.set_dynamics(v=-v + a, T=-T)
+    root, _ = _xml("cs", fmu.FmuSystem.from_model(m, 0.1))
+    base = {u.get("name"): dict(u.find("BaseUnit").attrib) for u in root.find("UnitDefinitions")
+            if u.find("BaseUnit") is not None}
+    assert base["V"] == {"kg": "1", "m": "2", "s": "-3", "A": "-1"}
+    assert base["K"] == {"K": "1"}
+    assert base["deg"]["rad"] == "1"
+    assert float(base["deg"]["factor"]) == pytest.approx(3.141592653589793 / 180, rel=1e-15)
