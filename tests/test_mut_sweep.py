@@ -245,3 +245,21 @@ def test_grid_points_row_major_and_normal_draws_outside_the_domain_refused():
     # a Normal on a real parameter is never refused
     plan, _ = sw.make_plan(problem(), 40, 3, vary={"c": sw.Normal(0.0, 1.0)})
     assert sw.draw(plan, 0, 40)[1] == {}
+
+
+def test_without_a_compiler_the_vm_sweep_warns_at_the_callers_line(monkeypatch):
+    """The same numbers in the VM; the warning points at the line that called sweep()."""
+    from gnc_sym import codegen
+
+    p = problem(N=5)
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    with pytest.warns(codegen.CodegenFallbackWarning, match="no C compiler") as rec:
+        r = sw.sweep(p, 2, 0, grid={"k": [0.5, 1.0]}, progress=False)
+    assert rec[0].filename == __file__
+    assert r.backend == "local-vm"
+    # x' = -k (x - c), RK4 of h = 0.1 over 5 steps from 2: c + (x0 - c) R(-k h)^5
+    for j, k in enumerate([0.5, 0.5, 1.0, 1.0]):
+        z = -k * 0.1
+        R = 1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24
+        assert r.metrics["x_N"][j] == pytest.approx(1.0 + R ** 5, rel=1e-13)
+        assert r.metrics["twice"][j] == pytest.approx(2.0 * (1.0 + R ** 5), rel=1e-13)
