@@ -263,3 +263,20 @@ def test_without_a_compiler_the_vm_sweep_warns_at_the_callers_line(monkeypatch):
         R = 1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24
         assert r.metrics["x_N"][j] == pytest.approx(1.0 + R ** 5, rel=1e-13)
         assert r.metrics["twice"][j] == pytest.approx(2.0 * (1.0 + R ** 5), rel=1e-13)
+
+
+def test_connect_checks_its_arguments_before_connecting():
+    pytest.importorskip("distributed")
+    for w in (0, -1, 1.5, True):
+        with pytest.raises(ParameterError, match="parameter 'workers': must be an integer >= 1"):
+            sw.connect(workers=w)
+    c = sw.connect(workers=2)                           # no cluster is started until entered
+    assert (c.workers, c.timeout, c.client, c.cluster) == (2, 5.0, None, None)
+    with pytest.raises(ParameterError, match="parameter 'scheduler': give --scheduler or "
+                                             "--workers, not both"):
+        sw.connect(scheduler="tcp://127.0.0.1:1", workers=1)
+    for t in (0.0, -1.0, math.inf, "x"):
+        with pytest.raises(ParameterError, match="parameter 'timeout'"):
+            sw.connect(timeout=t)
+    with sw.connect() as got:
+        assert got == (None, "local", 1)
