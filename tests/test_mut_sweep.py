@@ -280,3 +280,12 @@ def test_connect_checks_its_arguments_before_connecting():
             sw.connect(timeout=t)
     with sw.connect() as got:
         assert got == (None, "local", 1)
+
+
+def test_check_size_estimate_by_the_formula():
+    """seconds = total * run_s * 3 (measured) / min(workers, total, cores), static: x 1."""
+    p = problem(N=100)
+    plan, total = sw.make_plan(p, 10, 0)
+    assert sw.check_size(p, plan, 10, 1, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
+    assert sw.check_size(p, plan, 1, 8, run_s=0.01) == pytest.approx(0.03, rel=1e-12)
+    assert sw.check_size(p, plan, 10, 1) == pytest.approx(10 * sw.run_cost_s(p), rel=1e-12)
