@@ -493,6 +493,15 @@ def test_identified_model_and_its_standard_deviations_equal_an_independent_fit(i
     assert 0.5 < abs(math.degrees(th[2])) < 2.0
 
 
+def test_identified_relative_errors_are_against_the_derived_nomoto(ident, nom):
+    """K_rel_error = K_identified / K_derived - 1 (and T), with the derived model of test
+    ``nom`` (default parameters for both)."""
+    idf = ident["identifiability"]
+    assert idf["K_rel_error"] == pytest.approx(ident["K"] / nom["K"] - 1, rel=1e-9, abs=1e-12)
+    assert idf["T_rel_error"] == pytest.approx(ident["T"] / nom["T"] - 1, rel=1e-9, abs=1e-12)
+    assert f"{100 * (ident['K'] / nom['K'] - 1):+.1f} %" in idf["statement"]
+
+
 def test_identification_reports_separate_K_T_poorly_determined(ident):
     idf = ident["identifiability"]
     assert abs(ident["rel_diff"]["K"]) > 3 * abs(ident["rel_diff"]["K_over_T"])

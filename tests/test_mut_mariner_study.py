@@ -97,3 +97,11 @@ def test_imo_limits_are_continuous_at_10_and_30_seconds():
     assert mariner.imo_zigzag_limits(300.0, 10.0) == pytest.approx((20.0, 40.0))
     assert mariner.imo_zigzag_limits(290.0, 10.0) == pytest.approx((19.5, 39.25))
     assert mariner.imo_zigzag_limits(101.0, 10.0) == pytest.approx((10.05, 25.075))
+
+
+def test_the_ship_length_range_starts_at_20_m():
+    own, mp = mariner.check_params("nomoto", {"L": 20.0})
+    assert mp == {"L": 20.0}
+    with pytest.raises(ParameterError, match="parameter 'L': must satisfy 20 <= \\|L\\| <= 400 m"):
+        mariner.check_params("nomoto", {"L": 19.9})
+    assert mariner.check_params("nomoto", {"L": 400.0})[1] == {"L": 400.0}
