@@ -500,6 +500,14 @@ def test_identified_relative_errors_are_against_the_derived_nomoto(ident, nom):
     assert idf["K_rel_error"] == pytest.approx(ident["K"] / nom["K"] - 1, rel=1e-9, abs=1e-12)
     assert idf["T_rel_error"] == pytest.approx(ident["T"] / nom["T"] - 1, rel=1e-9, abs=1e-12)
     assert f"{100 * (ident['K'] / nom['K'] - 1):+.1f} %" in idf["statement"]
+    kt = nom["K"] / nom["T"]
+    assert ident["derived"] == pytest.approx({"K": nom["K"], "T": nom["T"], "K_over_T": kt},
+                                             rel=1e-12)
+    assert ident["K_over_T"] == pytest.approx(ident["K"] / ident["T"], rel=1e-12)
+    assert ident["rel_diff"] == pytest.approx({"K": ident["K"] / nom["K"] - 1,
+                                               "T": ident["T"] / nom["T"] - 1,
+                                               "K_over_T": ident["K"] / ident["T"] / kt - 1},
+                                              rel=1e-9, abs=1e-12)
 
 
 def test_identification_reports_separate_K_T_poorly_determined(ident):
