@@ -191,6 +191,17 @@ def test_derived_nomoto_equals_independent_transfer_function(nom):
     assert nom["check"] < 1e-10   # the SymPy expressions give the same numbers
 
 
+def test_derived_nomoto_equals_the_hand_transfer_function_at_points(nom):
+    """The printed G(s) (8 digits) at s = 0, 0.01, 0.2: K (1 + T3 s) / ((1 + T1 s)(1 + T2 s))
+    from the hand partials through scipy's ss2tf."""
+    G = nom["transfer_function"]
+    (s_,) = G.free_symbols
+    K, T1, T2, T3 = nomoto_from(*hand_sway_yaw())
+    for sv in (0.0, 0.01, 0.2):
+        want = K * (1 + T3 * sv) / ((1 + T1 * sv) * (1 + T2 * sv))
+        assert float(G.subs(s_, sv)) == pytest.approx(want, rel=1e-6)
+
+
 def test_derived_nomoto_matches_finite_differences_of_the_numpy_model(nom):
     eps = 1e-6
     cols = []
@@ -545,6 +556,16 @@ def test_identification_noise_is_numpys_seeded_stream_and_differs_between_trials
 @pytest.fixture(scope="module")
 def miss():
     return mariner.mission()
+
+
+def test_mission_cross_track_statistics_are_those_of_its_track(miss):
+    """RMS and maximum of the cross-track error over the flown track (the definitions)."""
+    for key, name in (("nonlinear", "derived"), ("linear", "linear")):
+        y = np.asarray(miss.data[name]["y_e"], float)
+        s = miss[key]
+        assert s["rms_cross_track"] == pytest.approx(math.sqrt(np.mean(y ** 2)), rel=1e-12)
+        assert s["max_cross_track"] == pytest.approx(np.max(np.abs(y)), rel=1e-12)
+        assert 0 < s["rms_cross_track"] < s["max_cross_track"]
 
 
 def test_mission_reaches_every_waypoint_on_the_nonlinear_ship(miss):
