@@ -105,3 +105,17 @@ def test_the_ship_length_range_starts_at_20_m():
     with pytest.raises(ParameterError, match="parameter 'L': must satisfy 20 <= \\|L\\| <= 400 m"):
         mariner.check_params("nomoto", {"L": 19.9})
     assert mariner.check_params("nomoto", {"L": 400.0})[1] == {"L": 400.0}
+
+
+def test_simulate_waypoints_takes_one_step_and_refuses_zero_before_any_run(tmp_path):
+    from gnc_sym.errors import OutputExistsError
+
+    out = tmp_path / "kept.csv"
+    out.write_text("keep")
+    # steps = 1 passes the steps rule, so the existing file is what is refused (nothing runs)
+    with pytest.raises(OutputExistsError):
+        mariner.simulate_waypoints(steps=1, out=out)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ParameterError, match="parameter 'steps': must be an integer >= 1"):
+            mariner.simulate_waypoints(steps=bad, out=out)
+    assert out.read_text() == "keep"
