@@ -119,3 +119,18 @@ def test_simulate_waypoints_takes_one_step_and_refuses_zero_before_any_run(tmp_p
         with pytest.raises(ParameterError, match="parameter 'steps': must be an integer >= 1"):
             mariner.simulate_waypoints(steps=bad, out=out)
     assert out.read_text() == "keep"
+
+
+def test_leg_overshoot_counts_only_after_the_first_crossing_of_the_line():
+    """A leg due North from (0, 0): y_e = E. The approach from E = -5 m is excluded; after the
+    first crossing the largest |y_e| is 3 m; the second leg (due East, y_e = -(N - 100)) never
+    crosses, so it adds nothing."""
+    import numpy as np
+
+    wps = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
+    N = np.array([0.0, 10.0, 20.0, 30.0, 99.0, 98.0])
+    E = np.array([-5.0, 2.0, -1.0, 3.0, 10.0, 20.0])
+    k = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0])
+    y_e, worst = mariner._leg_errors(wps, N, E, k)
+    np.testing.assert_allclose(y_e, [-5.0, 2.0, -1.0, 3.0, 1.0, 2.0], atol=1e-12)
+    assert worst == pytest.approx(3.0)
