@@ -1,0 +1,393 @@
+"""gnc_sym.checking, the decisions of ``gnc-sym check`` (issue 24, mutation score).
+
+Every test asserts a value worked by hand: the tolerance boundary |g − m| <= atol + rtol |m| at
+exactly representable numbers, the cross-track Jacobian of ẏ_e = U sin ψ, ψ̇ = r,
+ṙ = (K δ − r)/T written out by hand, parsed arithmetic evaluated by hand, and the bounds of
+:data:`gnc_sym.checking.LIMITS` at and one past the limit. A wrong answer called right (or a
+right one called wrong) is the failure each test guards.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import sympy
+
+from gnc_sym import checking
+from gnc_sym.errors import ParameterError
+from gnc_sym.models import ship
+
+U, T, K = sympy.symbols("U T K", positive=True)
+x = sympy.Symbol("x", real=True)
+
+
+def _num(g, m, rtol, atol):
+    res = checking.compare({"A": sympy.Matrix([[g]])}, None, {"A": np.array([[m]])},
+                           rtol=rtol, atol=atol)
+    return res, res["entries"][0]
+
+
+# ------------------------------------------------------------------------------------------------
+# numeric entries: |g - m| <= atol + rtol |m|, at the boundary (dyadic numbers: exact)
+# ------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("m", [1.0, -1.0])
+def test_numeric_entry_exactly_at_the_tolerance_is_equal_and_just_past_it_is_not(m):
+    # atol + rtol |m| = 0.25 + 0.5 * 1 = 0.75: g = m +- 0.75 is on the boundary
+    for g in (m + 0.75, m - 0.75):
+        res, e = _num(sympy.Rational(repr(g)), m, 0.5, 0.25)
+        assert e["equal"] is True and res["equal"] is True
+        assert e["verdict"] == "within_tolerance" and res["verdict"] == "within_tolerance"
+        assert e["max_rel_gap"] == 0.75 and res["max_rel_gap"] == 0.75     # 0.75 / max(|m|, atol)
+        assert e["given"] == g and e["model"] == m and e["points"] == 1
+    res, e = _num(sympy.Rational(m + 0.8125), m, 0.5, 0.25)
+    assert e["equal"] is False and res["equal"] is False and e["verdict"] == "different"
+    assert res["verdict"] == "different" and res["counterexample"] is None
+
+
+def test_numeric_entry_tolerance_relative_to_the_model_not_to_the_answer():
+    # m = 4, g = 6: |g - m| = 2; rtol |m| = 0.5 * 4 = 2 -> equal; rtol |g| would be 3
+    _res, e = _num(sympy.Integer(6), 4.0, 0.5, 0.0)
+    assert e["equal"] is True
+    # m = 6, g = 4: rtol |m| = 3 >= 2 -> equal; m = 4, g = 6.5 -> 2.5 > 2 -> different
+    assert _num(sympy.Integer(4), 6.0, 0.5, 0.0)[1]["equal"] is True
+    assert _num(sympy.Rational(13, 2), 4.0, 0.5, 0.0)[1]["equal"] is False
+    # near zero the gap is absolute: m = 0, g = 0.5, atol = 0.25: gap 0.5 / 0.25 = 2
+    _res, e = _num(sympy.Rational(1, 2), 0.0, 0.0, 0.25)
+    assert e["equal"] is False and e["max_rel_gap"] == 2.0
+
+
+def test_the_same_number_is_identical_and_the_weakest_entry_decides():
+    G = sympy.Matrix([[1, sympy.Rational(3, 2)]])
+    res = checking.compare({"A": G}, None, {"A": np.array([[1.0, 1.5]])})
+    assert res["equal"] is True and res["verdict"] == "identical" and res["max_rel_gap"] == 0
+    assert [e["verdict"] for e in res["entries"]] == ["identical", "identical"]
+    G = sympy.Matrix([[1, sympy.Rational(3, 2)], [2, 5]])
+    Mn = np.array([[1.0, 1.5 * (1 + 1e-9)], [3.0, 5.0]])
+    res = checking.compare({"A": G}, None, {"A": Mn})
+    assert [e["verdict"] for e in res["entries"]] == ["identical", "within_tolerance",
+                                                      "different", "identical"]
+    assert res["verdict"] == "different" and res["equal"] is False
+    assert [(e["row"], e["col"]) for e in res["entries"]] == [(0, 0), (0, 1), (1, 0), (1, 1)]
+    # the largest gap of the entries that are equal: |1.5 - 1.5(1 + 1e-9)| / 1.5(1 + 1e-9)
+    assert res["max_rel_gap"] == pytest.approx(1e-9 / (1 + 1e-9), rel=1e-6)
+    res = checking.compare({"A": G[:1, :]}, None, {"A": Mn[:1, :]})
+    assert res["verdict"] == "within_tolerance" and res["equal"] is True
+
+
+def test_a_complex_or_infinite_numeric_entry_is_refused():
+    for g in (sympy.sqrt(-1), sympy.I + 1):
+        with pytest.raises(ParameterError, match="not a finite real number"):
+            _num(g, 0.0, 1e-6, 1e-9)
+
+
+# ------------------------------------------------------------------------------------------------
+# symbolic entries: SymPy equivalence, then points
+# ------------------------------------------------------------------------------------------------
+
+def _sym(g, m, rtol=1e-6, atol=1e-9):
+    res = checking.compare({"A": sympy.Matrix([[g]])}, lambda *_: m, {"A": np.zeros((1, 1))},
+                           rtol=rtol, atol=atol)
+    return res, res["entries"][0]
+
+
+def test_symbolic_entries_identical_within_tolerance_and_different():
+    res, e = _sym(U * (sympy.sin(x) ** 2 + sympy.cos(x) ** 2), U)
+    assert e["equal"] is True and e["verdict"] == "identical" and e["points"] == 0
+    # U (1 + 1e-8) against U: relative gap 1e-8 everywhere, within rtol 1e-6
+    res, e = _sym(U * sympy.Rational(100000001, 100000000), U)
+    assert e["equal"] is True and e["verdict"] == "within_tolerance" and e["points"] > 5
+    assert e["max_rel_gap"] == pytest.approx(1e-8, rel=1e-6)
+    assert res["max_rel_gap"] == pytest.approx(1e-8, rel=1e-6) and res["counterexample"] is None
+    # the same with rtol 1e-9: different (the relative gap is 1e-8 > 1e-9 + atol / U)
+    res, e = _sym(U * sympy.Rational(100000001, 100000000), U, rtol=1e-9, atol=0.0)
+    assert e["equal"] is False and e["verdict"] == "different" and res["equal"] is False
+    # -1/T against -T: different, and the first nice point T = 2 disagrees: -2 vs -1/2
+    res, e = _sym(-T, -1 / T)
+    assert e["equal"] is False and e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"T": 2.0}
+    assert ce["entries"] == [{"matrix": "A", "row": 0, "col": 0, "given": -2.0, "model": -0.5}]
+
+
+def test_counterexample_where_every_differing_entry_disagrees():
+    # U against 2 agrees at U = 2 (the first nice point), U against U^2 differs there; both
+    # differ at U = 3, the second nice point
+    G = sympy.Matrix([[U, U]])
+    ms = {(0, 0): sympy.Integer(2), (0, 1): U ** 2}
+    res = checking.compare({"A": G}, lambda _n, i, j: ms[(i, j)], {"A": np.zeros((1, 2))})
+    assert res["equal"] is False
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 3.0}
+    assert [(e["given"], e["model"]) for e in ce["entries"]] == [(3.0, 2.0), (3.0, 9.0)]
+
+
+def test_counterexample_falls_back_to_the_first_entrys_point():
+    # x + |x| differs from 0 only for x > 0, x - |x| only for x < 0: never both; the point is
+    # the first nice real value where the first one differs, x = 1 (then x + |x| = 2)
+    G = sympy.Matrix([[x + sympy.Abs(x), x - sympy.Abs(x)]])
+    res = checking.compare({"A": G}, lambda *_: sympy.Integer(0), {"A": np.zeros((1, 2))})
+    assert [e["equal"] for e in res["entries"]] == [False, False]
+    ce = res["counterexample"]
+    assert ce["point"] == {"x": 1.0}
+    assert [(e["given"], e["model"]) for e in ce["entries"]] == [(2.0, 0.0), (0.0, 0.0)]
+
+
+def test_points_respect_the_domains():
+    a = sympy.Symbol("a", positive=True)
+    b = sympy.Symbol("b", nonnegative=True)
+    c = sympy.Symbol("c", nonzero=True, real=True)
+    d = sympy.Symbol("d", real=True)
+    pts = list(checking._points([d, c, b, a], n_random=300, seed=3))
+    assert len(pts) == 7 + 300
+    assert all(p[a] > 0 and p[b] >= 0 and p[c] != 0 for p in pts)
+    assert any(p[d] < 0 for p in pts[7:]) and any(p[c] < 0 for p in pts[7:])
+    assert any(p[c] < 0 for p in pts[:7]) and any(p[b] == 0 for p in pts[:7])
+    # random magnitudes log-uniform in [0.1, 10]
+    mags = [abs(float(p[a])) for p in pts[7:]]
+    assert 0.1 <= min(mags) < 0.2 and 5 < max(mags) <= 10.0
+    # symbols sorted by name, each on its own stride of the nice values: the first point
+    first = pts[0]
+    # (sorted a, b, c, d = i 0..3; the k-th point takes the nice value (k + 2 i) mod len)
+    assert pts[0] == {a: 2, b: sympy.Rational(1, 2), c: -7, d: 0}
+    assert pts[1] == {a: 3, b: 5, c: sympy.Rational(-3, 2), d: 1}
+
+
+def test_an_entry_finite_nowhere_is_not_equal():
+    # a model entry that is infinite at every point tried (complex infinity) proves nothing
+    a = sympy.Symbol("a", positive=True)
+    verdict, _gap, n = checking._sym_verdict(a, sympy.zoo * a, 1e-6, 1e-9)
+    assert verdict == "different" and n == 0
+
+
+# ------------------------------------------------------------------------------------------------
+# parsing: arithmetic by hand, and the LIMITS at and past the bound
+# ------------------------------------------------------------------------------------------------
+
+S = {"a": sympy.Symbol("a", real=True), "b": sympy.Symbol("b", real=True)}
+A_, B_ = S["a"], S["b"]
+
+
+@pytest.mark.parametrize("text,want", [
+    ("a - b - 1", A_ - B_ - 1), ("a / b / 2", A_ / (2 * B_)), ("a*b/4", A_ * B_ / 4),
+    ("-a + +b", B_ - A_), ("2^3 - 3**2", -1), ("a^2 * b", A_ ** 2 * B_), ("1 - 2 - 3", -4),
+    ("12 / 4 / 3", 1), ("0.25 * 8", 2), ("pi/2", sympy.pi / 2), ("sin(a)^2 + cos(a)^2", 1),
+    ("atan2(b, a)", sympy.atan2(B_, A_)), ("abs(-3)", 3), ("0/5", 0),
+])
+def test_parse_expression_arithmetic(text, want):
+    assert sympy.simplify(checking.parse_expression(text, S) - want) == 0
+
+
+def test_parse_matrix_forms():
+    col = checking.parse_matrix("[a, 0, b]", S)
+    assert col.shape == (3, 1) and list(col) == [A_, 0, B_]
+    m = checking.parse_matrix("[a, b; 1, 2]", S)
+    assert m == sympy.Matrix([[A_, B_], [1, 2]])
+    assert checking.parse_matrix("[[a, b], [1, -2]]", S) == sympy.Matrix([[A_, B_], [1, -2]])
+    assert checking.parse_matrix("a-b", S) == sympy.Matrix([[A_ - B_]])
+    for bad, needle in [("[[a, b], [1]]", "rows of different lengths"), ("[[a], 1]", "mixes"),
+                        ("[]", "empty matrix"), ("[[], []]", "rows of different lengths"),
+                        ("[a, b,]", "trailing comma"), ("a/0", "divides by zero"),
+                        ("a/(b-b)", "divides by zero"), ("c", "unknown symbol 'c'"),
+                        ("foo(a)", "unknown function 'foo'"), ("sin(a, b)", "wrong number"),
+                        ("   ", "is empty"), ("1e999", "not a finite number")]:
+        with pytest.raises(ParameterError, match=needle):
+            checking.parse_matrix(bad, S, "A")
+
+
+def test_parse_limits_at_and_past_each_bound():
+    L = checking.LIMITS
+    assert checking.parse_expression("9" * L["digits"], S) == int("9" * L["digits"])
+    with pytest.raises(ParameterError, match="integer literal"):
+        checking.parse_expression("9" * (L["digits"] + 1), S)
+    assert checking.parse_expression(f"a^{L['exponent']}", S) == A_ ** 64
+    assert checking.parse_expression(f"a^-{L['exponent']}", S) == A_ ** -64
+    with pytest.raises(ParameterError, match="exponent of magnitude > 64"):
+        checking.parse_expression(f"a^{L['exponent'] + 1}", S)
+    with pytest.raises(ParameterError, match="exponent of magnitude > 64"):
+        checking.parse_expression(f"a^-{L['exponent'] + 1}", S)
+    # a number's power: bounded by the float range (log10 |x^e| <= 760 / ln 10 = 330)
+    assert checking.parse_expression("10^300", S) == sympy.Integer(10) ** 300
+    assert checking.parse_expression("10^-300", S) == sympy.Rational(1, 10 ** 300)
+    assert checking.parse_expression("2^1000", S) == sympy.Integer(2) ** 1000
+    assert checking.parse_expression("(1/2)^1000", S) == sympy.Rational(1, 2 ** 1000)
+    for bad in ("10^331", "10^-331", "0.5^2000", "2^4097", "(-10)^331"):
+        with pytest.raises(ParameterError, match="beyond the floating-point|magnitude > 4096"):
+            checking.parse_expression(bad, S)
+    with pytest.raises(ParameterError, match="not a plain number"):
+        checking.parse_expression("a^sqrt(2)", S)
+    with pytest.raises(ParameterError, match="large number raised"):
+        checking.parse_expression("2000000^a", S)
+    assert checking.parse_expression("1000000^a", S) == sympy.Integer(10 ** 6) ** A_
+    # depth: 40 nested calls are accepted, 41 refused
+    deep = lambda k: "sin(" * k + "a" + ")" * k   # noqa: E731
+    checking.parse_expression(deep(L["depth"] - 1), S)
+    with pytest.raises(ParameterError, match="nested too deeply"):
+        checking.parse_expression(deep(L["depth"] + 1), S)
+    # a chain a + a + ... counts as one level and its terms as nodes
+    assert checking.parse_expression("+".join(["a"] * 200), S) == 200 * A_
+    with pytest.raises(ParameterError, match="too large"):
+        checking.parse_expression("+".join(["a"] * 1000), S)
+    with pytest.raises(ParameterError, match="too long"):
+        checking.parse_expression("a" + " " * L["length"] + "+a", S)
+    assert checking.parse_expression("a" + " " * (L["length"] - 10) + "+a", S) == 2 * A_
+
+
+def test_parse_depth_boundary_exactly():
+    # ast depth of sin^k(a): the Call nodes at depths 0..k-1, their Name func and the argument
+    # at depth k; accepted while the deepest node is at depth <= 40
+    checking.parse_expression("sin(" * 39 + "a" + ")" * 39, S)
+    with pytest.raises(ParameterError, match="nested too deeply"):
+        checking.parse_expression("sin(" * 41 + "a" + ")" * 41, S)
+
+
+def test_parse_big_numbers_are_bounded_by_bits():
+    # a product of literals beyond ~1e330 is refused before SymPy builds it further
+    with pytest.raises(ParameterError, match="beyond the floating-point range"):
+        checking.parse_expression("*".join(["1" + "0" * 39] * 9), S)      # 1e351
+    v = checking.parse_expression("*".join(["1" + "0" * 39] * 8), S)       # 1e312, 1037 bits
+    assert v == sympy.Integer(10) ** 312
+
+
+# ------------------------------------------------------------------------------------------------
+# operating point, subsystems, linearisation of the cross-track model (by hand)
+# ------------------------------------------------------------------------------------------------
+
+def test_operating_point_by_name_and_full_vectors():
+    m = ship.cross_track()
+    x, u = checking.operating_point(m, at={"r": 0.5, "delta": -0.1})
+    assert x.tolist() == [0.0, 0.0, 0.5] and u.tolist() == [-0.1]
+    x, u = checking.operating_point(m, at={"psi": 2.0}, x0=[1, 1, 1], u0=[3])
+    assert x.tolist() == [1.0, 2.0, 1.0] and u.tolist() == [3.0]
+    for kw, needle in [({"at": {"U": 1}}, "'U'"), ({"x0": [1, 2]}, "3 entries"),
+                       ({"x0": [1, 2, float("nan")]}, "finite"), ({"u0": ["a"]}, "numbers")]:
+        with pytest.raises(ParameterError, match=needle):
+            checking.operating_point(m, **kw)
+
+
+def test_select_subsystem_order_and_refusals():
+    m = ship.cross_track()
+    assert checking.select(m, ["r", "y_e"], []) == [[2, 0], []]
+    assert checking.select(m) == [[0, 1, 2], [0]]
+    assert checking.subsystem(m, ["r", "psi"], outputs=["psi"]) == (["r", "psi"], ["delta"],
+                                                                     ["psi"])
+    assert checking.subsystem(m, ["r", "psi"]) == (["r", "psi"], ["delta"], ["r", "psi"])
+    for kw, needle in [({"states": ["r", "r"]}, "twice"), ({"inputs": ["rudder"]}, "an input"),
+                       ({"states": ["q"]}, "a state"), ({"outputs": ["q"]}, "'q'"),
+                       ({"outputs": ["r", "r"]}, "twice")]:
+        with pytest.raises(ParameterError, match=needle):
+            checking.subsystem(m, **kw)
+
+
+def test_linearisation_subsystem_by_hand():
+    """ẏ_e = U sin ψ, ψ̇ = r, ṙ = (K δ − r)/T at ψ = 0.3: ∂ẏ_e/∂ψ = U cos 0.3."""
+    m = ship.cross_track()
+    p = {"U": 4.0, "T": 8.0, "K": 0.5}
+    lin = checking.linearisation(m, [0, 0.3, 0], [0], p=p, states=["r", "psi", "y_e"],
+                                 outputs=["y_e", "r"])
+    assert lin["states"] == ["r", "psi", "y_e"] and lin["outputs"] == ["y_e", "r"]
+    A = np.array([[-1 / 8, 0, 0], [1, 0, 0], [0, 4 * math.cos(0.3), 0]])
+    np.testing.assert_allclose(lin["A"], A, rtol=1e-14, atol=0)
+    np.testing.assert_allclose(lin["B"], [[0.5 / 8], [0], [0]], rtol=1e-14, atol=0)
+    np.testing.assert_array_equal(lin["C"], [[0, 0, 1], [1, 0, 0]])
+    np.testing.assert_array_equal(lin["D"], [[0], [0]])
+    assert sorted(np.round(lin["poles"].real, 12)) == [-0.125, 0, 0]
+    assert lin["x0"] == {"y_e": 0.0, "psi": 0.3, "r": 0.0} and lin["u0"] == {"delta": 0.0}
+    assert lin["params"]["U"] == 4.0 and lin["params"]["T"] == 8.0
+    s = checking.linearisation(m, [0, 0, 0], [0], states=["r", "psi", "y_e"], symbolic=True,
+                               numeric_params={"K": 0.5, "chi_p": 0.0})
+    syms = checking.param_symbols(m)
+    Us, Ts = syms["U"], syms["T"]
+    assert sympy.simplify(s["A"] - sympy.Matrix([[-1 / Ts, 0, 0], [1, 0, 0], [0, Us, 0]])) == \
+        sympy.zeros(3, 3)
+    assert sympy.simplify(s["B"] - sympy.Matrix([sympy.Rational(1, 2) / Ts, 0, 0])) == \
+        sympy.zeros(3, 1)
+    assert s["C"] == sympy.eye(3) and s["D"] == sympy.zeros(3, 1)
+
+
+def test_check_linearisation_of_a_reordered_subsystem():
+    """The symbolic model entry is taken at the subsystem's row and column (states r, psi, y_e:
+    A = [[-1/T, 0, 0], [1, 0, 0], [0, U, 0]], B = [K/T, 0, 0], C of outputs y_e: [0, 0, 1])."""
+    m = ship.cross_track()
+    kw = dict(states=["r", "psi", "y_e"], outputs=["y_e"], symbolic_fixed={"chi_p": 0.0})
+    good = {"A": "[[-1/T, 0, 0], [1, 0, 0], [0, U, 0]]", "B": "[K/T, 0, 0]", "C": "[[0, 0, 1]]",
+            "D": "[[0]]"}
+    c = checking.check_linearisation(m, good, [0, 0, 0], [0], **kw)["check"]
+    assert c["equal"] is True and c["verdict"] == "identical" and len(c["entries"]) == 9 + 3 + 3 + 1
+    for k, wrong in [("A", "[[-1/T, 0, 0], [1, 0, 0], [U, 0, 0]]"), ("A", "[[0, 0, 0], [1, 0, 0], [0, U, -1/T]]"),
+                     ("B", "[0, 0, K/T]"), ("C", "[[1, 0, 0]]"), ("B", "[K*T, 0, 0]")]:
+        c = checking.check_linearisation(m, {**good, k: wrong}, [0, 0, 0], [0], **kw)["check"]
+        assert c["equal"] is False, (k, wrong)
+    # states at the operating point are numbers in the answer: U cos(psi) at psi = 0.5
+    c = checking.check_linearisation(m, {"A": "[[0, U*cos(psi), 0], [0, 0, 1], [0, 0, -1/T]]"},
+                                     [0, 0.5, 0], [0], symbolic_fixed={"chi_p": 0.0})["check"]
+    assert c["equal"] is True
+    c = checking.check_linearisation(m, {"A": "[[0, U*cos(0.5), 0], [0, 0, 1], [0, 0, -1/T]]"},
+                                     [0, 0.5, 0], [0], symbolic_fixed={"chi_p": 0.0})["check"]
+    assert c["equal"] is True
+    c = checking.check_linearisation(m, {"A": "[[0, U*cos(0.4), 0], [0, 0, 1], [0, 0, -1/T]]"},
+                                     [0, 0.5, 0], [0], symbolic_fixed={"chi_p": 0.0})["check"]
+    assert c["equal"] is False
+    # symbolic_fixed holds chi_p at a number unless p gives another: U cos(psi - chi_p)
+    c = checking.check_linearisation(m, {"A": "[[0, U*cos(0.5 - 0.2), 0], [0, 0, 1], [0, 0, -1/T]]"},
+                                     [0, 0.5, 0], [0], p={"chi_p": 0.2},
+                                     symbolic_fixed={"chi_p": 0.0})["check"]
+    assert c["equal"] is True
+    c = checking.check_linearisation(m, {"A": "[[0, U*cos(0.5), 0], [0, 0, 1], [0, 0, -1/T]]"},
+                                     [0, 0.5, 0], [0], p={"chi_p": 0.2},
+                                     symbolic_fixed={"chi_p": 0.0})["check"]
+    assert c["equal"] is False
+    # a parameter given a number is a number on both sides: -1/T with T = 4 is -0.25
+    c = checking.check_linearisation(m, {"A": "[[0, U, 0], [0, 0, 1], [0, 0, -0.25]]"},
+                                     [0, 0, 0], [0], p={"T": 4.0, "chi_p": 0.0})["check"]
+    assert c["equal"] is True
+    c = checking.check_linearisation(m, {"A": "[[0, U, 0], [0, 0, 1], [0, 0, -0.25]]"},
+                                     [0, 0, 0], [0], p={"T": 5.0, "chi_p": 0.0})["check"]
+    assert c["equal"] is False
+    # the numeric tolerance is passed on
+    c = checking.check_linearisation(m, {"A": "[[0, U, 0], [0, 0, 1], [0, 0, -0.2501]]"},
+                                     [0, 0, 0], [0], p={"T": 4.0, "chi_p": 0.0}, rtol=1e-3)["check"]
+    assert c["equal"] is True and c["rtol"] == 1e-3
+    c = checking.check_linearisation(m, {"A": "[[0, U, 0], [0, 0, 1], [0, 0, -0.2501]]"},
+                                     [0, 0, 0], [0], p={"T": 4.0, "chi_p": 0.0}, atol=2e-4, rtol=0)["check"]
+    assert c["equal"] is True and c["atol"] == 2e-4
+
+
+def test_parse_given_refusals_and_shapes():
+    m = ship.cross_track()
+    with pytest.raises(ParameterError, match="'E'"):
+        checking.parse_given(m, {"E": "[1]"})
+    with pytest.raises(ParameterError, match="at least one"):
+        checking.parse_given(m, {})
+    with pytest.raises(ParameterError, match=r"must be 3x1"):
+        checking.parse_given(m, {"B": "[[1, 2]]"})
+    # a column for a one-row matrix is transposed (c = [1, 0, 0] for C of one output)
+    g = checking.parse_given(m, {"C": "[1, 0, 0]"}, outputs=["y_e"])
+    assert g["C"].shape == (1, 3)
+    G = checking.fit_shape("C", sympy.Matrix([1, 2]), (1, 2), ["y"], ["a", "b"])
+    assert G == sympy.Matrix([[1, 2]])
+    with pytest.raises(ParameterError, match="must be 2x1"):
+        checking.fit_shape("B", sympy.Matrix([[1, 2]]), (2, 1), ["a", "b"], ["u"])
+
+
+def test_linearisation_refuses_a_point_where_the_model_is_not_finite():
+    from gnc_sym.model import Model
+    import casadi as ca
+
+    m = Model("inv")
+    xs = m.state("x")
+    m.input("u")
+    m.set_dynamics(x=ca.sqrt(xs))
+    with pytest.raises(ParameterError, match=r"no finite linearisation there: A\[x, x\]"):
+        checking.linearisation(m, [0.0], [0.0])
+    lin = checking.linearisation(m, [4.0], [0.0])
+    assert lin["A"][0, 0] == 0.25 and lin["B"][0, 0] == 0.0   # d sqrt(x)/dx = 1/(2 sqrt 4)
+
+
+def test_param_symbols_carry_the_domains():
+    m = ship.cross_track()
+    s = checking.param_symbols(m)
+    assert s["U"].is_positive and s["T"].is_positive is not None
+    assert s["psi"].is_real and s["psi"].is_positive is None
+    assert s["chi_p"].is_real and s["chi_p"].is_positive is None
