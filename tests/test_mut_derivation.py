@@ -1,0 +1,432 @@
+"""gnc_sym.derivation, the record's verification (issue 24, mutation score).
+
+A wrong step that ``verify`` lets through is the failure each test guards: every ``follows``
+mode gets a right step (it verifies) and a near miss (it is refused, naming the step), the
+tolerances are probed at their boundary, and the Kalman error record is checked against the
+scalar Riccati equation solved by hand.
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+
+from gnc_sym.derivation import (Derivation, DerivationError, Step, eq, lhs, matrix_eq,
+                                record_kalman_error, record_step, rhs)
+from gnc_sym import derivation as dv
+
+x, y, z, a, b, c, s = sp.symbols("x y z a b c s")
+
+
+def Eq(left, right):
+    """An unevaluated equation (a Matrix or a set on the right stays as it is)."""
+    return sp.Eq(left, right, evaluate=False)
+
+
+def two(prev, new, **kw):
+    d = Derivation("t")
+    d.add("previous", prev)
+    d.add("new", new, **kw)
+    return d
+
+
+def refused(d, step):
+    with pytest.raises(DerivationError, match=f"step {step} "):
+        d.verify()
+
+
+# ------------------------------------------------------------------------------------------------
+# each mode: right and a near miss
+# ------------------------------------------------------------------------------------------------
+
+def test_simplify_and_substitution_of_systems_pair_the_equations_in_order():
+    prev = (Eq(y, 2 * a + a), Eq(z, b * b))
+    d = two(prev, (Eq(y, 3 * a), Eq(z, b ** 2)), follows="simplify")
+    assert d.verify() == 1 and d.steps[1].checks == 1
+    refused(two(prev, (Eq(y, b ** 2), Eq(z, 3 * a)), follows="simplify"), 2)
+    refused(two(prev, (Eq(y, 3 * a), Eq(z, b ** 2 + 1)), follows="simplify"), 2)
+    refused(two(prev, (Eq(y, 3 * a),), follows="simplify"), 2)                 # 1 follows 2
+    d = two(prev, (Eq(y, 6), Eq(z, b ** 2)), follows="substitution", subs={"a": 2})
+    assert d.verify() == 1
+    refused(two(prev, (Eq(y, 6), Eq(z, 4)), follows="substitution", subs={"a": 2}), 2)
+    # a substitution given by the Symbol itself, and one by a name not in the expression
+    assert two(Eq(y, a * x), Eq(y, 5 * x), follows="substitution", subs={a: 5}).verify()
+    refused(two(Eq(y, a * x), Eq(y, 5 * x), follows="substitution", subs={"q": 5}), 2)
+
+
+def test_a_step_that_follows_needs_an_equation_and_a_previous_one():
+    for how in ("simplify", "substitution", "points", "numeric", "derivative", "series", "solve",
+                "free_symbols"):
+        d = Derivation("t")
+        d.add("first", Eq(y, x), follows=how, subs={x: 1} if how == "derivative" else None)
+        with pytest.raises(DerivationError, match="step 1 .*no previous equation"):
+            d.verify()
+        d = Derivation("t")
+        d.add("definition", None, value=1.0)
+        d.add("second", Eq(y, x), follows=how, subs={x: 1} if how == "derivative" else None)
+        with pytest.raises(DerivationError, match="step 2 .*no previous equation"):
+            d.verify()
+        d = two(Eq(y, x), None, follows=how)
+        with pytest.raises(DerivationError, match="step 2 .*has no equation"):
+            d.verify()
+    with pytest.raises(ValueError, match="follows must be one of"):
+        Step("x", Eq(y, x), follows="guess")
+    with pytest.raises(ValueError, match="needs model="):
+        Step("x", Eq(y, x), follows="model")
+
+
+def test_ref_checks_against_the_referenced_step_and_then_goes_on_from_this_one():
+    d = Derivation("t")
+    first = d.add("first", Eq(y, (x + 1) ** 2))
+    d.add("unrelated", Eq(z, a))
+    d.add("expanded", Eq(y, x ** 2 + 2 * x + 1), follows="simplify", ref=first)
+    d.add("again", Eq(y, (x + 1) * (x + 1)), follows="simplify")   # after "expanded"
+    assert d.verify() == 2
+    d = Derivation("t")
+    first = d.add("first", Eq(y, (x + 1) ** 2))
+    d.add("unrelated", Eq(z, a))
+    d.add("expanded", Eq(y, a), follows="simplify", ref=first)
+    refused(d, 3)
+
+
+def test_numeric_mode_tolerance_is_relative_1e_6_to_the_larger_of_1_and_the_value():
+    def d_num(new, prev=Eq(y, a * b), vals={"a": 1000.0, "b": 2.0}, subs=None):
+        d = Derivation("t").set_values(vals)
+        d.add("symbolic", prev)
+        d.add("numbers", Eq(y, new), follows="numeric", subs=subs)
+        return d
+
+    assert d_num(2000.0).verify() == 1
+    assert d_num(2000.0 + 1.9e-3).verify() == 1        # within 1e-6 * 2000 + 1e-9
+    refused(d_num(2000.0 + 2.1e-3), 2)
+    refused(d_num(2000.0 - 2.1e-3), 2)
+    small = {"a": 1e-3, "b": 1e-3}                       # value 1e-6: the scale is 1
+    assert d_num(1e-6 + 9e-7, vals=small).verify() == 1
+    refused(d_num(1e-6 + 1.1e-6, vals=small), 2)
+    assert d_num(4.0, subs={"b": 2.0}, vals={"a": 2.0}).verify() == 1   # subs then the values
+    refused(d_num(4.0, subs={"b": 3.0}, vals={"a": 2.0}), 2)
+    with pytest.raises(DerivationError, match="step 2 .*not numeric at the parameters"):
+        d_num(4.0, vals={"a": 2.0}).verify()              # b has no value
+
+
+def test_close_by_hand():
+    assert dv._close([1.0, 2.0], [1.0, 2.0 + 2e-6])           # scale max(1, 2.000002)
+    assert not dv._close([1.0, 2.0], [1.0, 2.0 + 2.1e-6 * 2])
+    assert dv._close([0.0], [1e-9])
+    assert not dv._close([0.0], [1.5e-6])
+    assert dv._close(5.0, 5.000004, rtol=1e-6) and not dv._close(5.0, 5.00001, rtol=1e-6)
+    assert dv._close(0.0, 1e-9, rtol=0.0, atol=1e-9) and not dv._close(0.0, 2e-9, rtol=0, atol=1e-9)
+    assert dv._close([[1, 2]], [1, 2]) and not dv._close([1, 2], [1, 2, 3])
+    assert dv._close(1j, 1j) and not dv._close(1j, -1j)
+
+
+def test_same_without_symbols_is_relative_to_the_new_side():
+    assert dv._same(sp.Float(1000.0) + sp.Float(5e-7), sp.Float(1000.0), "simplify")
+    assert not dv._same(sp.Float(1000.0) + sp.Float(2e-6), sp.Float(1000.0), "simplify")
+    assert not dv._same(sp.Float(1e-3), sp.Float(0.0), "simplify", tol=1e-9)
+    assert dv._same(sp.Float(1e-10), sp.Float(0.0), "simplify", tol=1e-9)
+    assert not dv._same(sp.Matrix([1, 2]), sp.Matrix([[1, 2]]), "simplify")
+    assert not dv._same(sp.Matrix([1, 2]), 1, "simplify")
+    assert dv._same(sp.Matrix([x + x, 1]), sp.Matrix([2 * x, 1]), "simplify")
+    assert not dv._same(sp.Matrix([x + x, 1]), sp.Matrix([2 * x, 2]), "simplify")
+
+
+def test_points_mode_refuses_a_tiny_relative_difference():
+    # exp(log(1 + x^2)) against 1 + x^2 (1 + 1e-6): the points see the relative gap 1e-6 > 1e-9
+    refused(two(Eq(y, sp.exp(sp.log(x ** 2 + 1))), Eq(y, (x ** 2 + 1) * (1 + 1e-6)),
+                follows="points"), 2)
+    assert two(Eq(y, sp.exp(sp.log(x ** 2 + 1))), Eq(y, x ** 2 + 1),
+               follows="points").verify() == 1
+
+
+def test_solve_mode_every_equation_must_hold_at_the_solution():
+    prev = (Eq(a + b, 3), Eq(a - b, 1))
+    assert two(prev, (Eq(a, 2), Eq(b, 1)), follows="solve").verify() == 1
+    refused(two(prev, (Eq(a, 1), Eq(b, 2)), follows="solve"), 2)      # a + b holds only
+    refused(two(prev, (Eq(a, 3), Eq(b, 0)), follows="solve"), 2)      # a + b holds only
+    # an expression (no left side) means "= 0"
+    assert two(a ** 2 - 4, Eq(a, 2), follows="solve").verify() == 1
+    assert two(a ** 2 - 4, Eq(a, -2), follows="solve").verify() == 1
+    refused(two(a ** 2 - 4, Eq(a, 4), follows="solve"), 2)
+    with pytest.raises(DerivationError, match="symbol = value"):
+        two(a ** 2 - 4, a - 2, follows="solve").verify()
+
+
+def test_series_mode_order_and_small_variables():
+    prev = Eq(y, sp.cos(x) * a)
+    assert two(prev, Eq(y, a), follows="series", small=[x]).verify() == 1      # order 1
+    refused(two(prev, Eq(y, a), follows="series", small=[x], order=2), 2)       # -a x^2 / 2
+    assert two(prev, Eq(y, a - a * x ** 2 / 2), follows="series", small=[x],
+               order=3).verify() == 1
+    refused(two(prev, Eq(y, a - a * x ** 2 / 3), follows="series", small=[x], order=2), 2)
+    refused(two(prev, Eq(y, a + x), follows="series", small=[x]), 2)
+    refused(two(Eq(y, sp.sin(x)), Eq(y, 0), follows="series", small=[x]), 2)
+    # small given by name; a variable not declared small is not expanded
+    assert two(Eq(y, sp.sin(x) * b), Eq(y, x * b), follows="series",
+               small=["x"]).verify() == 1
+    refused(two(Eq(y, sp.sin(x) * sp.sin(b)), Eq(y, x * b), follows="series",
+                small=["x"]), 2)
+    # matrices entry by entry
+    assert two(Eq(y, sp.Matrix([sp.sin(x), sp.cos(x)])), Eq(y, sp.Matrix([x, 1])),
+               follows="series", small=[x]).verify() == 1
+    refused(two(Eq(y, sp.Matrix([sp.sin(x), sp.cos(x)])), Eq(y, sp.Matrix([x, 0])),
+                follows="series", small=[x]), 2)
+
+
+def test_derivative_mode_sums_every_state():
+    prev = Eq(y, x ** 2 + x * z)
+    flow = {x: z, z: -x}          # d/dt = 2 x z + z^2 - x^2
+    assert two(prev, Eq(y, 2 * x * z + z ** 2 - x ** 2), follows="derivative",
+               subs=flow).verify() == 1
+    refused(two(prev, Eq(y, 2 * x * z + z ** 2), follows="derivative", subs=flow), 2)
+    refused(two(prev, Eq(y, z ** 2 - x ** 2), follows="derivative", subs=flow), 2)
+    refused(two(prev, Eq(y, -(2 * x * z + z ** 2 - x ** 2)), follows="derivative",
+                subs=flow), 2)
+    # three states, and a matrix
+    prev = Eq(y, sp.Matrix([x * y * z, x + z]))
+    flow = {x: 1, y: 2, z: 3}
+    want = sp.Matrix([y * z + 2 * x * z + 3 * x * y, 4])
+    assert two(prev, Eq(y, want), follows="derivative", subs=flow).verify() == 1
+    refused(two(prev, Eq(y, want + sp.Matrix([0, 1])), follows="derivative", subs=flow), 2)
+
+
+def test_identity_mode():
+    d = Derivation("t")
+    d.add("id", (Eq(sp.sin(2 * x), 2 * sp.sin(x) * sp.cos(x)), Eq(a * (b + c), a * b + a * c)),
+          follows="identity")
+    assert d.verify() == 1
+    d = Derivation("t")
+    d.add("id", (Eq(sp.sin(2 * x), 2 * sp.sin(x) * sp.cos(x)), Eq(a * (b + c), a * b + c)),
+          follows="identity")
+    refused(d, 1)
+    d = Derivation("t")
+    d.add("id", sp.sin(x) - sp.sin(x), follows="identity")
+    with pytest.raises(DerivationError, match="two sides"):
+        d.verify()
+
+
+def test_free_symbols_mode_with_and_without_among():
+    prev = Eq(y, a * x + b)
+    assert two(prev, Eq(z, sp.FiniteSet(a, b, x)), follows="free_symbols").verify() == 1
+    refused(two(prev, Eq(z, sp.FiniteSet(a, b)), follows="free_symbols"), 2)
+    refused(two(prev, Eq(z, sp.FiniteSet(a, b, x, c)), follows="free_symbols"), 2)
+    assert two(prev, Eq(z, sp.FiniteSet(x)), follows="free_symbols",
+               among=["x", "c"]).verify() == 1
+    assert two(prev, Eq(z, sp.S.EmptySet), follows="free_symbols",
+               among=[c]).verify() == 1
+    refused(two(prev, Eq(z, sp.S.EmptySet), follows="free_symbols", among=[x]), 2)
+    refused(two(prev, Eq(z, x), follows="free_symbols", among=[x]), 2)     # not a set
+    # a system: the symbols of every equation
+    assert two((Eq(y, a), Eq(z, b)), Eq(z, sp.FiniteSet(a, b)),
+               follows="free_symbols").verify() == 1
+
+
+def test_coefficients_mode_powers_in_order():
+    p = sp.Function("p")(s)
+
+    def rec(eqs, among=(s,)):
+        d = Derivation("c")
+        cl = d.add("closed", Eq(p, s ** 3 + a * s ** 2 + b * s + c))
+        d.add("desired", Eq(p, s ** 3 + 3 * s ** 2 + 3 * s + 1))
+        d.add("match", eqs, follows="coefficients", ref=cl, among=among)
+        return d
+
+    assert rec((Eq(a, 3), Eq(b, 3), Eq(c, 1))).verify() == 1
+    assert rec((Eq(a - 3, 0), Eq(b, 3), Eq(c - 1, 0))).verify() == 1
+    refused(rec((Eq(a, 3), Eq(b, 3), Eq(c, 3))), 3)
+    refused(rec((Eq(a, 1), Eq(b, 3), Eq(c, 3))), 3)
+    refused(rec((Eq(c, 1), Eq(b, 3), Eq(a, 3))), 3)
+    refused(rec((Eq(a, 3), Eq(b, 3))), 3)
+    with pytest.raises(DerivationError, match="needs ref=, the step before and among"):
+        rec((Eq(a, 3), Eq(b, 3), Eq(c, 1)), among=()).verify()
+    with pytest.raises(DerivationError, match="needs ref="):
+        rec((Eq(a, 3), Eq(b, 3), Eq(c, 1)), among=(s, a)).verify()
+    d = Derivation("c")
+    d.add("match", (Eq(a, 3),), follows="coefficients", ref=Step("x", p), among=(s,))
+    with pytest.raises(DerivationError, match="needs ref="):
+        d.verify()
+
+
+def test_model_mode_against_casadi_at_points():
+    X, Y = ca.SX.sym("X"), ca.SX.sym("Y")
+    Xs, Ys = sp.symbols("X Y")
+    ok = two(Eq(y, 0), Eq(y, Xs * Ys ** 2), follows="model", model=X * Y ** 2)
+    assert ok.verify() == 1
+    refused(two(Eq(y, 0), Eq(y, Xs * Ys ** 2 * (1 + 1e-6)), follows="model",
+                model=X * Y ** 2), 2)
+    refused(two(Eq(y, 0), Eq(y, Xs * Ys ** 2 + sp.Symbol("Z")), follows="model",
+                model=X * Y ** 2), 2)             # a symbol the model does not have
+    refused(two(Eq(y, 0), Eq(y, sp.Matrix([Xs, Ys])), follows="model",
+                model=ca.vertcat(X, Y, X)), 2)     # sizes differ
+    refused(two(Eq(y, 0), Eq(y, Xs), follows="model", model=X + 0 * Y + Y ** 3), 2)
+    # the model's symbols not in the expression: must not matter where the model does not
+    # depend on them, and a constant term is checked
+    assert two(Eq(y, 0), Eq(y, Xs + 2), follows="model", model=X + 2).verify() == 1
+    refused(two(Eq(y, 0), Eq(y, Xs + 2), follows="model", model=X - 2), 2)
+    # the points are away from zero and of both signs: |X| differs from X at some point
+    refused(two(Eq(y, 0), Eq(y, Xs), follows="model", model=ca.fabs(X)), 2)
+    refused(two(Eq(y, 0), Eq(y, Xs), follows="model", model=ca.fmax(X, -X)), 2)
+    refused(two(Eq(y, 0), Eq(y, sp.Abs(Xs)), follows="model", model=X), 2)
+    # a tuple: its first equation
+    d = Derivation("t")
+    d.add("m", (Eq(y, Xs * 2), Eq(z, 0)), follows="model", model=2 * X)
+    assert d.verify() == 1
+
+
+# ------------------------------------------------------------------------------------------------
+# values beside a symbolic equation
+# ------------------------------------------------------------------------------------------------
+
+def test_values_are_checked_at_the_values_in_force_when_the_step_was_written():
+    d = Derivation("v").set_values({"a": 2.0, "b": 3.0})
+    d.add("sum", Eq(y, a + b), value=5.0)
+    d.add("difference", Eq(y, a - b), value=-1.0)
+    d.add("vector", Eq(y, sp.Matrix([a, a * b])), value=[2.0, 6.0])
+    d.add("matrix", Eq(y, sp.Matrix([[a, 0], [0, b]])), value=np.diag([2.0, 3.0]))
+    d.set_values({"a": 10.0})
+    d.add("later", Eq(y, a + b), value=13.0)
+    assert d.verify() == 5 and d.unchecked() == []
+    for i, bad in [(0, 5.00001), (1, 1.0), (2, [2.0, 6.1]), (3, np.diag([3.0, 2.0])),
+                   (4, 5.0)]:
+        good = d.steps[i].value
+        d.steps[i].value = bad
+        refused(d, i + 1)
+        d.steps[i].value = good
+    d.steps[2].value = [2.0, 6.0, 0.0]
+    with pytest.raises(DerivationError, match="its value has 3 entries, its equation 2"):
+        d.verify()
+
+
+def test_complex_values_as_pairs_and_values_not_checked():
+    lam = sp.Symbol("lam")
+    d = Derivation("v").set_values({"lam": 1 + 2j})
+    d.add("roots", Eq(y, sp.Matrix([lam, sp.conjugate(lam)])), value=[[1.0, 2.0], [1.0, -2.0]])
+    assert d.verify() == 1
+    d.steps[0].value = [[1.0, 2.0], [1.0, 2.0]]
+    refused(d, 1)
+    # nothing to check: a number equation, a string, a dict, a tuple equation, a free symbol
+    d = Derivation("v").set_values({"a": 1.0})
+    d.add("number", Eq(y, 3), value=4.0)
+    d.add("text", Eq(y, a), value="one")
+    d.add("dict", Eq(y, a), value={"a": 1})
+    d.add("bool", Eq(y, a), value=True)
+    d.add("system", (Eq(y, a), Eq(z, a)), value=[5.0, 5.0])
+    d.add("no value for b", Eq(y, a + b), value=7.0)
+    assert d.verify() == 0
+    assert len(d.unchecked()) == 6
+
+
+def test_values_looked_up_by_name_and_extend_merges():
+    a_pos = sp.Symbol("a", positive=True)        # another Symbol of the same name
+    d = Derivation("v").set_values({sp.Symbol("a"): 4.0})
+    d.add("root", Eq(y, sp.sqrt(a_pos)), value=2.0)
+    assert d.verify() == 1
+    d.steps[0].value = 4.0
+    refused(d, 1)
+    e = Derivation("w").set_values({"b": 3.0})
+    e.add("b squared", Eq(y, b ** 2), value=9.0)
+    d.steps[0].value = 2.0
+    d.extend(e)
+    assert len(d) == 2 and [st.statement for st in d] == ["root", "b squared"]
+    assert d.values[sp.Symbol("b")] == 3.0 and d.verify() == 2
+    assert d.steps[1].values[sp.Symbol("a")] == 4.0
+
+
+def test_unchecked_runs_verify_and_prose_is_listed_apart():
+    d = Derivation("u")
+    d.add("definition", Eq(y, x ** 2))
+    d.add("follows", Eq(y, x * x), follows="simplify")
+    d.add("words", None, prose=True)
+    assert [st.statement for st in d.unchecked()] == ["definition"]
+    assert [st.statement for st in d.prose()] == ["words"]
+    assert [st.checks for st in d.steps] == [0, 1, 0]
+
+
+# ------------------------------------------------------------------------------------------------
+# small public helpers
+# ------------------------------------------------------------------------------------------------
+
+def test_equation_helpers():
+    e = eq("y", [1, 2])
+    assert lhs(e) == sp.Symbol("y") and rhs(e) == (1, 2)
+    assert lhs(x + 1) is None and rhs(x + 1) == x + 1
+    m = matrix_eq("M", np.eye(2))
+    assert m.lhs.shape == (2, 2) and m.rhs - sp.eye(2) == sp.zeros(2, 2)
+    assert record_step(None, "nothing") is None
+    d = Derivation("r")
+    st = record_step(d, "one", Eq(y, 1))
+    assert d.steps == [st] and repr(d) == "Derivation('r', 1 steps)"
+    assert Step("s", np.array([[1, 2]])).equation == sp.Matrix([[1, 2]])
+    assert Step("s", ca.SX.sym("q") * 2).equation == 2 * sp.Symbol("q")
+
+
+def test_markdown_values_and_parameters():
+    d = Derivation("q", "title", {"a": 1.23456789, "n": 3})
+    d.add("v", Eq(y, 1), value=1.23456789)
+    d.add("m", Eq(y, 2), value=[[1.23456, 2.0], [3, 4]])
+    d.add("long", Eq(y, 3), value=list(range(200)))
+    md = d.to_markdown()
+    assert "`a` = 1.23457, `n` = 3" in md
+    assert "(value: `1.23457`)" in md and "(value: `[[1.235, 2], [3, 4]]`)" in md
+    long = next(line for line in md.splitlines() if "value: `[0, 1" in line)
+    assert long.endswith(" …`)") and len(long) < 270
+    assert "$$ y = 1 $$" in md
+    tex = d.to_latex()
+    assert r"\textbf{q: title}" in tex and r"(value: \texttt{1.23457})" in tex
+
+
+# ------------------------------------------------------------------------------------------------
+# the Kalman error record, scalar, by hand
+# ------------------------------------------------------------------------------------------------
+
+def test_kalman_error_record_scalar_riccati_by_hand():
+    """x_{k+1} = φ x_k + w, z = x + v: the a-priori P solves
+    P = φ² P R / (P + R) + Q, i.e. P² + (R − φ² R − Q) P − Q R = 0; K = P / (P + R),
+    A_e = (1 − K) φ, X = 1 / (1 − A_e²)."""
+    phi, Q, R = 0.9, 0.5, 2.0
+    bq = R - phi ** 2 * R - Q
+    P = (-bq + math.sqrt(bq ** 2 + 4 * Q * R)) / 2
+    K = P / (P + R)
+    Ae = (1 - K) * phi
+    d = Derivation("kf")
+    out = record_kalman_error(d, [[phi]], [[1.0]], [[Q]], [[R]], Gam=[[0.3]], seed=2)
+    assert out["P"][0, 0] == pytest.approx(P, rel=1e-12)
+    assert out["K"][0, 0] == pytest.approx(K, rel=1e-12)
+    assert out["A_e"][0, 0] == pytest.approx(Ae, rel=1e-12)
+    assert out["spectral_radius"] == pytest.approx(abs(Ae), rel=1e-12)
+    assert out["X"][0, 0] == pytest.approx(1 / (1 - Ae ** 2), rel=1e-12)
+    assert d.verify() >= 8 and d.unchecked() == []
+    # the error after one step at the record's random point, by hand: (1 - K) (phi e + w) - K v
+    st = next(st for st in d.steps if st.statement.startswith("The error after the update"))
+    rng = np.random.default_rng(2)
+    xk, xh, uk, wk, vk = (rng.uniform(-1.0, 1.0, 1) for _ in range(5))
+    want = (1 - K) * (phi * (xk - xh) + wk) - K * vk
+    assert np.asarray(st.value).ravel() == pytest.approx(want, rel=1e-9)
+    # the eigenvalue step: (p(lambda_max), |lambda_max|) = (0, rho)
+    ev = next(st for st in d.steps if st.statement.startswith("Its spectral radius"))
+    assert ev.value == [0.0, pytest.approx(abs(Ae), rel=1e-12)]
+    # a wrong gain in the record is refused
+    kst = next(i for i, st in enumerate(d.steps) if st.statement == "The Kalman gain")
+    d.steps[kst].value = np.array([[K * 1.001]])
+    refused(d, kst + 1)
+
+
+def test_kalman_error_record_full_R_and_no_input():
+    """Two outputs with a full R: the batch update; no input Γ."""
+    Phi = np.array([[1.0, 0.1], [0.0, 0.95]])
+    H = np.eye(2)
+    Qd = np.diag([0.01, 0.02])
+    Rd = np.array([[0.5, 0.1], [0.1, 0.4]])
+    d = Derivation("kf2")
+    out = record_kalman_error(d, Phi, H, Qd, Rd)
+    P, K = out["P"], out["K"]
+    # the Riccati residual and the gain, by numpy
+    res = Phi @ P @ Phi.T - Phi @ P @ H.T @ np.linalg.inv(H @ P @ H.T + Rd) @ H @ P @ Phi.T + Qd - P
+    assert np.abs(res).max() < 1e-10
+    np.testing.assert_allclose(K, P @ H.T @ np.linalg.inv(H @ P @ H.T + Rd), rtol=1e-12)
+    np.testing.assert_allclose(out["A_e"], (np.eye(2) - K @ H) @ Phi, rtol=1e-12)
+    assert d.verify() >= 8 and d.unchecked() == []
+    assert any("batch update by numpy" in st.justification for st in d.steps)
