@@ -391,3 +391,65 @@ def test_param_symbols_carry_the_domains():
     assert s["U"].is_positive and s["T"].is_positive is not None
     assert s["psi"].is_real and s["psi"].is_positive is None
     assert s["chi_p"].is_real and s["chi_p"].is_positive is None
+
+
+def test_symbolic_linearisation_rows_of_a_reordered_subsystem_with_outputs():
+    """The symbolic A, B take the chosen states' rows and C, D the output rows: states
+    (psi, y_e), outputs (r) of the cross-track model (no declared outputs: y = x)."""
+    m = ship.cross_track()
+    s = checking.linearisation(m, [0, 0, 0], [0], states=["psi", "y_e"], outputs=["r"],
+                               symbolic=True, numeric_params={"chi_p": 0.0})
+    U_ = checking.param_symbols(m)["U"]
+    assert s["A"] == sympy.Matrix([[0, 0], [U_, 0]])          # psi_dot = r; y_e_dot = U psi
+    assert s["B"] == sympy.zeros(2, 1)
+    assert s["C"] == sympy.zeros(1, 2) and s["D"] == sympy.zeros(1, 1)   # r is not chosen
+    s = checking.linearisation(m, [0, 0, 0], [0], states=["r", "y_e"], outputs=["y_e"],
+                               symbolic=True, numeric_params={"chi_p": 0.0, "K": 0.5,
+                                                              "T": 2.0})
+    assert s["A"] == sympy.Matrix([[-sympy.Rational(1, 2), 0], [0, 0]])
+    assert s["B"] == sympy.Matrix([sympy.Rational(1, 4), 0])
+    assert s["C"] == sympy.Matrix([[0, 1]]) and s["D"] == sympy.zeros(1, 1)
+
+
+def test_a_numbers_power_bound_is_4096_whatever_the_magnitude():
+    assert checking.parse_expression("1^4096", S) == 1
+    assert checking.parse_expression("(-1)^-4096", S) == 1
+    for bad in ("1^4097", "1^-4097"):
+        with pytest.raises(ParameterError, match="exponent of magnitude > 4096"):
+            checking.parse_expression(bad, S)
+
+
+def test_node_count_bound_exactly():
+    # a chain of n names has 4 n - 2 nodes (Name, Load, BinOp, Add); a unary minus adds 2:
+    # -a + a + ... (500 names) is exactly 2000 nodes, one more name is 2004
+    assert checking.parse_expression("-a+" + "+".join(["a"] * 499), S) == 498 * A_
+    with pytest.raises(ParameterError, match="too large"):
+        checking.parse_expression("-a+" + "+".join(["a"] * 500), S)
+
+
+def test_fit_shape_refuses_a_larger_matrix():
+    m = ship.cross_track()
+    with pytest.raises(ParameterError, match=r"'B'.*must be 3x1.*4x1"):
+        checking.parse_given(m, {"B": "[0, 0, K/T, 0]"})
+    with pytest.raises(ParameterError, match=r"'A'.*must be 3x3.*3x4"):
+        checking.parse_given(m, {"A": "[[0, U, 0, 0], [0, 0, 1, 0], [0, 0, -1/T, 0]]"})
+
+
+def test_the_first_points_tried_are_the_simple_values_of_each_domain():
+    """The counterexample a student sees is the first simple point where the two differ:
+    2, 3, 1/2, 5, 7, 3/2, 11 for a positive parameter; 2, 3, 1/2, 5, 0, 7 when it may be zero;
+    2, -3, 1/2, 5, -7, -3/2 when nonzero; 1, -2, 1/2, 3, -3/2, 5, 0 for a real one (the tables
+    of the counterexample search, docs/reliability.md)."""
+    h = sympy.Rational(1, 2)
+    want = {"positive": [2, 3, h, 5, 7, 3 * h, 11], "nonnegative": [2, 3, h, 5, 0, 7],
+            "nonzero": [2, -3, h, 5, -7, -3 * h], "real": [1, -2, h, 3, -3 * h, 5, 0]}
+    for dom, vals in want.items():
+        sym = sympy.Symbol("q", **{"nonzero": {"nonzero": True, "real": True}}.get(
+            dom, {dom: True}))
+        got = [p[sym] for p in checking._points([sym], n_random=0)]
+        assert got == [vals[k % len(vals)] for k in range(7)], dom
+    # so the counterexample of U against U + (U - 2)(U - 3) (a positive U) is U = 1/2:
+    # given 1/2 + (-3/2)(-5/2) = 17/4
+    res, _e = _sym(U + (U - 2) * (U - 3), U)
+    assert res["counterexample"]["point"] == {"U": 0.5}
+    assert res["counterexample"]["entries"][0]["given"] == 4.25
