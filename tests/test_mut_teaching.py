@@ -421,3 +421,13 @@ def test_refused_draws_are_redrawn_from_the_same_generator_until_max_draws():
         raise ValueError("a bug, not a refusal")
     with pytest.raises(ValueError):
         teaching.draw_parameters(spec, 1, other)
+
+
+def test_a_wrong_shape_names_the_keys_rows_and_columns():
+    K = key({"m": {"A": [[1.0, 0.0, 2.0], [0.0, 1.0, 3.0]]}})
+    r = teaching.check("m", {"A": [[1, 0], [0, 1]]}, K)
+    assert (r["points"], r["feedback"]) == (0, "A: must be 2x3 (got 2x2)")
+    r = teaching.check("m", {"A": [[1, 0, 2], [0, 1, 3]]}, K)
+    assert r["points"] == 3
+    r = teaching.check("m", {"A": [[1, 0], [0, 1], [2, 3]]}, K)      # the transpose: refused
+    assert (r["points"], r["feedback"]) == (0, "A: must be 2x3 (got 3x2)")
