@@ -153,6 +153,11 @@ def test_expression_positive_parameters_decide_equivalence():
     assert teaching.check("e", {"f": "sqrt(U^2)"}, neg)["points"] == 0
     free = key({"e": {"f": "U"}})
     assert teaching.check("e", {"f": "abs(U)"}, free)["points"] == 0
+    # any positive value makes a positive symbol, also one below 1 (a time constant of 0.5 s)
+    small = key({"e": {"f": "T"}}, params={"T": 0.5})
+    assert teaching.check("e", {"f": "sqrt(T^2)"}, small)["points"] == 3
+    zero = key({"e": {"f": "T"}}, params={"T": 0.0})
+    assert teaching.check("e", {"f": "sqrt(T^2)"}, zero)["points"] == 0
 
 
 def test_expression_key_that_is_a_number_and_answers_that_are_numbers():
