@@ -430,3 +430,62 @@ def test_kalman_error_record_full_R_and_no_input():
     np.testing.assert_allclose(out["A_e"], (np.eye(2) - K @ H) @ Phi, rtol=1e-12)
     assert d.verify() >= 8 and d.unchecked() == []
     assert any("batch update by numpy" in st.justification for st in d.steps)
+
+
+# ------------------------------------------------------------------------------------------------
+# records written by the engine: names, a zero matrix, a stiff step
+# ------------------------------------------------------------------------------------------------
+
+def test_a_zero_matrix_does_not_follow_from_a_product_of_matrix_symbols():
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    for how in ("simplify", "points"):
+        refused(two(Eq(M, A * B), Eq(M, sp.ZeroMatrix(2, 2)), follows=how), 2)
+        refused(two(Eq(M, sp.ZeroMatrix(2, 2)), Eq(M, A * B), follows=how), 2)
+        assert two(Eq(M, A * B - A * B), Eq(M, sp.ZeroMatrix(2, 2)), follows=how).verify() == 1
+        assert two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows=how).verify() == 1
+
+
+def test_certificate_record_names_each_matrix_of_a_family():
+    """P = I certifies rate 1/2 for A_1 = -I and A_2 = [[-1, 1/2], [-1/2, -1]] (by hand:
+    A^T + A + I = -I for both, so the largest eigenvalue is -1)."""
+    from gnc_sym.derivation import record_certificate
+
+    A1 = -np.eye(2)
+    A2 = np.array([[-1.0, 0.5], [-0.5, -1.0]])
+    d = Derivation("fam")
+    record_certificate(d, [A1, A2], np.eye(2), 0.5)
+    lmi = [st for st in d.steps if st.statement.startswith("The decay-rate LMI")]
+    assert [st.statement.split(":")[0] for st in lmi] == ["The decay-rate LMI for A_1",
+                                                           "The decay-rate LMI for A_2"]
+    tops = [st for st in d.steps if st.statement.startswith("Its largest eigenvalue")]
+    assert [st.value for st in tops] == [pytest.approx(-1.0), pytest.approx(-1.0)]
+    assert [sorted(str(s_) for s_ in st.equation.rhs.free_symbols) for st in tops] == \
+        [["N_1", "v_1"], ["N_2", "v_2"]]
+    assert d.verify() >= 5 and d.unchecked() == []
+    d = Derivation("one")
+    record_certificate(d, [A2], np.eye(2), 0.5)
+    assert any(st.statement.startswith("The decay-rate LMI for A:") for st in d.steps)
+    top = next(st for st in d.steps if st.statement.startswith("Its largest eigenvalue"))
+    assert sorted(str(s_) for s_ in top.equation.rhs.free_symbols) == ["N", "v"]
+    assert d.verify() >= 3
+
+
+def test_c2d_record_of_a_stiff_step_verifies():
+    """x_dot = -3 x + u over h = 2.5 (a h = 7.5): Phi = e^-7.5, Gamma = (1 - e^-7.5)/3 (by
+    hand); the record does not use a series that would need about 40 terms."""
+    from gnc_sym.linear import StateSpace, c2d
+
+    d = Derivation("stiff")
+    c2d(StateSpace([[-3.0]], [[1.0]]), 2.5, record=d)
+    phi, gam = d.steps[0], d.steps[1]
+    assert np.asarray(phi.value)[0][0] == pytest.approx(math.exp(-7.5), rel=1e-10)
+    assert np.asarray(gam.value)[0][0] == pytest.approx((1 - math.exp(-7.5)) / 3, rel=1e-10)
+    d.verify()
+    # a small step uses the series: x_dot = -0.5 x + u, h = 0.2 (a h = 0.1): 0.1^N / N! <= 1e-16
+    # first at N = 11 (0.1^10 / 10! = 2.8e-17 already: N = 10)
+    d = Derivation("series")
+    c2d(StateSpace([[-0.5]], [[1.0]]), 0.2, record=d)
+    n_terms = next(k for k in range(1, 60) if 0.1 ** k / math.factorial(k) <= 1e-16)
+    assert f"series to {n_terms} terms" in d.steps[0].justification
+    assert d.verify() == 2 and d.unchecked() == []
