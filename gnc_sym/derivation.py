@@ -839,7 +839,8 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
     for key in ("A", "B", "C", "D"):
         if key not in mats:
             continue
-        Ms = sp.Matrix(to_sympy(mats[key]))
+        Ms = to_sympy(mats[key])   # a 1x1 Jacobian comes back as a scalar
+        Ms = sp.Matrix(Ms) if isinstance(Ms, sp.MatrixBase) else sp.Matrix([[Ms]])
         if Ms.shape != numeric[key].shape:
             Ms = Ms.reshape(*numeric[key].shape)
         for i, r in enumerate(rows[key]):

@@ -489,3 +489,85 @@ def test_c2d_record_of_a_stiff_step_verifies():
     n_terms = next(k for k in range(1, 60) if 0.1 ** k / math.factorial(k) <= 1e-16)
     assert f"series to {n_terms} terms" in d.steps[0].justification
     assert d.verify() == 2 and d.unchecked() == []
+
+
+def _two_state_model():
+    from gnc_sym.model import Model
+
+    m = Model("osc")
+    p_, q_ = m.state("p"), m.state("q")
+    u_ = m.input("u")
+    w = m.param("w", 2.0, domain="positive")
+    m.set_dynamics(p=q_, q=-w * p_ + 3 * u_)
+    m.output("y", p_)
+    return m
+
+
+def test_error_dynamics_record_is_checked_against_the_model():
+    """p_dot = q, q_dot = -w p + 3 u, y = p, L = [l1, l2]: e_dot = [[-l1, 1], [-w - l2, 0]] e
+    (by hand); the record's e_dot step is checked against f(x) - f(x_hat) - L (h(x) - h(x_hat))."""
+    from gnc_sym.estimation import error_dynamics
+
+    m = _two_state_model()
+    d = Derivation("obs")
+    Ae, dep = error_dynamics(m, [[4.0], [5.0]], record=d)
+    assert dep is True
+    W = sp.Symbol("w")
+    step = next(st for st in d.steps if st.statement == "A_e of the model")
+    assert sp.simplify(step.equation.rhs - sp.Matrix([[-4, 1], [-W - 5, 0]])) == sp.zeros(2, 2)
+    edot = next(st for st in d.steps if "e_dot = f(x) - f(x_hat)" in st.statement)
+    P, Q, Ph, Qh = sp.symbols("p q p_hat q_hat")
+    want = sp.Matrix([[-4, 1], [-W - 5, 0]]) * sp.Matrix([P - Ph, Q - Qh])
+    assert sp.simplify(edot.equation.rhs - want) == sp.zeros(2, 1)
+    free = next(st for st in d.steps if st.follows == "free_symbols")
+    assert free.equation.rhs == sp.FiniteSet(W)
+    # every step is checked but the definition A_e = A - L C (symbolic here: no value)
+    assert d.verify() >= 5
+    assert [st.statement for st in d.unchecked()] == ["A_e = A - L C"]
+    edot.equation = Eq(edot.equation.lhs, want + sp.Matrix([0, P - Ph]))   # a wrong error law
+    refused(d, d.steps.index(edot) + 1)
+
+
+def test_linearisation_record_checks_a_non_square_B_against_the_model():
+    """B = [[0], [3]] of p_dot = q, q_dot = -w p + 3 u: each entry step follows the model, so a
+    B entry that has the right value but the wrong expression is refused."""
+    m = _two_state_model()
+    d = Derivation("lin")
+    m.linearise({"p": 0.0, "q": 0.0}, record=d)
+    b = next(st for st in d.steps if st.statement.startswith("B[q, u]: the derivative"))
+    assert b.follows == "model" and b.equation.rhs == 3
+    whole = next(st for st in d.steps if st.statement == "The matrix B")
+    assert whole.follows == "model"
+    c = next(st for st in d.steps if st.statement.startswith("C[y, p]: the derivative"))
+    assert c.follows == "model" and c.equation.rhs == 1
+    assert d.verify() >= 6 and d.unchecked() == []
+    a = next(st for st in d.steps if st.statement.startswith("A[q, p]: the derivative"))
+    W = next(s_ for s_ in a.equation.rhs.free_symbols if s_.name == "w")
+    assert a.equation.rhs == -W
+    a.equation = Eq(a.equation.lhs, -W ** 2 / 2)    # -2 at w = 2 as well, but not the model
+    refused(d, d.steps.index(a) + 1)
+
+
+def test_linearisation_record_of_one_state_one_input_one_output():
+    """x_dot = -a x + 2 u, y = x (a = 3): every Jacobian is 1x1, A = -3, B = 2, C = 1, D = 0 (by
+    hand). The record was a TypeError for a 1x1 Jacobian (SymPy's view of a 1x1 SX is a
+    scalar, which sympy.Matrix does not take)."""
+    from gnc_sym.model import Model
+
+    m = Model("first_order")
+    xs = m.state("x")
+    u = m.input("u")
+    a_ = m.param("a", 3.0)
+    m.set_dynamics(x=-a_ * xs + 2 * u)
+    m.output("y", xs)
+    d = Derivation("lin1")
+    m.linearise({"x": 0.5}, record=d)
+    vals = {st.statement: st.value for st in d.steps if st.statement.endswith("operating point")}
+    assert vals == {"A[x, x] at the operating point": -3.0, "B[x, u] at the operating point": 2.0,
+                    "C[y, x] at the operating point": 1.0}
+    mats = {st.statement: np.asarray(st.value) for st in d.steps
+            if st.statement.startswith("The matrix")}
+    assert {k: v.tolist() for k, v in mats.items()} == {
+        "The matrix A": [[-3.0]], "The matrix B": [[2.0]], "The matrix C": [[1.0]],
+        "The matrix D": [[0.0]]}
+    assert d.verify() >= 10 and d.unchecked() == []
