@@ -571,22 +571,25 @@ def _sym_verdict(g, m, rtol, atol, n_check=20, seed=1):
 
     "identical" when ``simplify(g − m) == 0`` (then gap 0 and no points are needed); otherwise the
     two are evaluated at the parameter points of :func:`_points` and are "within_tolerance" when
-    |g − m| <= atol + rtol |m| at every point where both are finite, else "different".
+    |g − m| <= atol + rtol |m| at every point where both are finite, and both are finite at more
+    points than those where only one of them is (an entry undefined wherever the model is defined
+    but at one point is not shown equal by that point), else "different".
     """
     d = sympy.simplify(g - m)
     if d == 0:
         return "identical", 0.0, 0
     syms = (g.free_symbols | m.free_symbols)
-    gap, n = 0.0, 0
+    gap, n, one_sided = 0.0, 0, 0
     for pt in _points(syms, n_random=n_check, seed=seed):
         a, b = _value(g, pt), _value(m, pt)
         if a is None or b is None:
+            one_sided += (a is None) != (b is None)
             continue
         n += 1
         gap = max(gap, _rel_gap(a, b, atol))
         if abs(a - b) > atol + rtol * abs(b):
             return "different", gap, n
-    return ("within_tolerance" if n else "different"), gap, n
+    return ("within_tolerance" if n > one_sided else "different"), gap, n
 
 
 def _jsonable_number(v):

@@ -453,3 +453,28 @@ def test_the_first_points_tried_are_the_simple_values_of_each_domain():
     res, _e = _sym(U + (U - 2) * (U - 3), U)
     assert res["counterexample"]["point"] == {"U": 0.5}
     assert res["counterexample"]["entries"][0]["given"] == 4.25
+
+
+def test_an_entry_defined_at_one_point_only_is_not_shown_equal():
+    """U psi / (|sign psi| - 1) divides by zero wherever psi != 0, and is 0 = U psi at psi = 0:
+    one point where both are finite against 26 where only the model is (7 simple points and 20
+    random ones) shows nothing; it was called within_tolerance from that single point (a wrong
+    hand-worked entry or exam answer passed). A removable singularity at one simple point
+    (|sign(psi - 1)| / sign(psi - 1)^2 is 1 but at psi = 1) still compares at the 26 others."""
+    psi = sympy.Symbol("psi", real=True)
+    undefined = U * psi / (sympy.Abs(sympy.sign(psi)) - 1)
+    for g, m in ((undefined, U * psi), (U * psi, undefined)):
+        verdict, _gap, n = checking._sym_verdict(g, m, 1e-6, 1e-9)
+        assert (verdict, n) == ("different", 1)
+    res, e = _sym(undefined, U * psi)
+    assert e["equal"] is False and res["equal"] is False and e["verdict"] == "different"
+    hole = U * psi * sympy.Abs(sympy.sign(psi - 1)) / sympy.sign(psi - 1) ** 2
+    verdict, _gap, n = checking._sym_verdict(hole, U * psi, 1e-6, 1e-9)
+    assert (verdict, n) == ("within_tolerance", 26)
+    # and through the check of a hand-worked matrix: the cross-track A[y_e, psi] entry
+    m = ship.cross_track()
+    bad = "[[0, U*psi/(abs(sign(psi)) - 1) + U, 0], [0, 0, 1], [0, 0, -1/T]]"
+    c = checking.check_linearisation(m, {"A": bad}, [0, 0, 0], [0],
+                                     symbolic_fixed={"chi_p": 0.0})["check"]
+    # psi is the operating point's 0 here: the entry is the number U + 0, equal
+    assert c["equal"] is True

@@ -436,3 +436,15 @@ def test_a_wrong_shape_names_the_keys_rows_and_columns():
     assert r["points"] == 3
     r = teaching.check("m", {"A": [[1, 0], [0, 1], [2, 3]]}, K)      # the transpose: refused
     assert (r["points"], r["feedback"]) == (0, "A: must be 2x3 (got 3x2)")
+
+
+def test_an_answer_undefined_almost_everywhere_scores_nothing():
+    """U psi / (|sign psi| - 1) is a division by zero for every psi != 0 and 0 at psi = 0, where
+    U psi is 0 too: it was graded correct from that one point."""
+    K = key({"e": {"f": "U*psi"}}, params={"U": 10.0})
+    for wrong in ("U*psi/(abs(sign(psi)) - 1)", "-U*psi/(abs(sign(psi)) - 1)"):
+        r = teaching.check("e", {"f": wrong}, K)
+        assert (r["verdict"], r["points"]) == ("wrong", 0), wrong
+        assert "is not equivalent to the expected expression" in r["feedback"]
+    r = teaching.check("e", {"f": "U*psi*abs(sign(psi - 1))/sign(psi - 1)^2"}, K)
+    assert (r["verdict"], r["points"]) == ("correct", 3)
