@@ -571,3 +571,38 @@ def test_linearisation_record_of_one_state_one_input_one_output():
         "The matrix A": [[-3.0]], "The matrix B": [[2.0]], "The matrix C": [[1.0]],
         "The matrix D": [[0.0]]}
     assert d.verify() >= 10 and d.unchecked() == []
+
+
+# ------------------------------------------------------------------------------------------------
+# rendering: LaTeX names and escapes, by hand
+# ------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, tex", [
+    ("x_dot", r"\dot{x}"), ("psi_dot", r"\dot{\psi}"), ("k1_dot", r"\dot{k}_{1}"),
+    ("y_e_dot", r"\dot{y}_{e}"), ("y_e_max", r"y_{e}^{\max}"), ("delta_max", r"\delta^{\max}"),
+    ("Kp", r"K_{p}"), ("Kd", r"K_{d}"), ("Kpd", r"K_{pd}"), ("Phi", r"\Phi"), ("KP", r"KP"),
+    ("Kpdq", r"Kpdq"), ("K1", r"K_{1}"),
+])
+def test_latex_names_of_symbols(name, tex):
+    st = Step("s", Eq(sp.Symbol(name), 1))
+    assert st.latex == f"{tex} = 1"
+
+
+def test_latex_floats_are_shown_with_five_digits_and_text_is_escaped():
+    st = Step("s", Eq(y, sp.Float(3.14159265) * x))
+    assert st.latex == "y = 3.1416 x"
+    assert st.equation.rhs == sp.Float(3.14159265) * x            # the value keeps all digits
+    assert Step("s", (Eq(y, 1), Eq(z, 2))).latex == r"y = 1 ,\quad z = 2"
+    assert Step("s").latex == "" and Step("s").to_json()["latex"] == ""
+    assert dv._tex_text("a_b & 50% $x$ #1 {y} ~ ^ \\") == (
+        r"a\_b \& 50\% \$x\$ \#1 \{y\} \textasciitilde{} \^{} \textbackslash{}")
+    d = Derivation("1a", "t_x")
+    d.add("first & only", Eq(y, 2), "why", value=2.0)
+    d.add("no equation", None)
+    r = d._repr_latex_()
+    assert r == (r"$$\begin{array}{l}\textbf{1a: t\_x} \\ \text{1. first \& only} \\ "
+                 r"\quad y = 2 \\ \text{2. no equation}\end{array}$$")
+    tex = d.to_latex()
+    assert tex.splitlines() == [r"\textbf{1a: t\_x}", r"\begin{enumerate}",
+                                r"\item first \& only \[ y = 2 \] \emph{why} (value: \texttt{2})",
+                                r"\item no equation", r"\end{enumerate}"]
