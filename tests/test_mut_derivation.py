@@ -606,3 +606,26 @@ def test_latex_floats_are_shown_with_five_digits_and_text_is_escaped():
     assert tex.splitlines() == [r"\textbf{1a: t\_x}", r"\begin{enumerate}",
                                 r"\item first \& only \[ y = 2 \] \emph{why} (value: \texttt{2})",
                                 r"\item no equation", r"\end{enumerate}"]
+
+
+def test_model_mode_refuses_more_entries_than_the_model_has():
+    X = ca.SX.sym("X")
+    Xs = sp.Symbol("X")
+    refused(two(Eq(y, 0), Eq(y, sp.Matrix([Xs, Xs, Xs])), follows="model", model=X), 2)
+    refused(two(Eq(y, 0), Eq(y, Xs), follows="model", model=ca.vertcat(X, X)), 2)
+
+
+def test_lqr_record_has_only_its_premise_and_the_solver_output_as_prose():
+    """Double integrator, Q = I, R = 1: the Riccati solution S = [[sqrt 3, 1], [1, sqrt 3]] and
+    K = [1, sqrt 3] (by hand); every step but the cost (the problem posed) and S (scipy's
+    numbers, checked by the residual step) is checked."""
+    from gnc_sym.design import lqr
+
+    d = Derivation("lqr")
+    res = lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), [[1.0]], record=d)
+    K = np.asarray(res[0] if isinstance(res, tuple) else getattr(res, "K", res))
+    np.testing.assert_allclose(np.ravel(K), [1.0, math.sqrt(3.0)], rtol=1e-9)
+    d.verify()
+    assert [st.statement for st in d.prose()] == [
+        "The cost to minimise along x_dot = A x + B u", "The Riccati solution"]
+    assert d.unchecked() == []
