@@ -629,3 +629,10 @@ def test_lqr_record_has_only_its_premise_and_the_solver_output_as_prose():
     assert [st.statement for st in d.prose()] == [
         "The cost to minimise along x_dot = A x + B u", "The Riccati solution"]
     assert d.unchecked() == []
+
+
+def test_value_text_is_cut_after_240_characters():
+    d = Derivation("cut")
+    assert d._value_text("x" * 240) == "x" * 240
+    assert d._value_text("x" * 241) == "x" * 240 + " …"
+    assert d._value_text("abc", limit=3) == "abc" and d._value_text("abcd", limit=3) == "abc …"
