@@ -447,12 +447,23 @@ def _numeric(e, values):
     return complex(e.evalf())
 
 
-def _close(a, b, rtol=1e-6, atol=1e-9):
+def _close(a, b, rtol=1e-6, atol=1e-12):
+    """|a - b| <= rtol * s + atol entrywise, s = max(|a|, |b|) over all entries (relative).
+
+    The scale is the largest magnitude of either side, so a matrix's rounding-level entries
+    are judged against its size, while a small value (1e-8 written as 2e-8) is told apart.
+    A side that is exactly zero everywhere (a residual: "the Riccati equation's left side is
+    0") has no size of its own; it is judged with s = 1, i.e. the other side must be zero to
+    rtol in absolute terms, as its rounding is relative to the terms that cancelled.
+    """
     a, b = np.asarray(a, dtype=complex), np.asarray(b, dtype=complex)
     if a.shape != b.shape and a.size != b.size:
         return False
     a, b = a.ravel(), b.ravel()
-    scale = max(1.0, float(np.abs(b).max(initial=0.0)))
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return False
+    amax, bmax = float(np.abs(a).max(initial=0.0)), float(np.abs(b).max(initial=0.0))
+    scale = 1.0 if amax == 0.0 or bmax == 0.0 else max(amax, bmax)
     return bool(np.all(np.abs(a - b) <= rtol * scale + atol))
 
 

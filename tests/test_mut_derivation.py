@@ -92,7 +92,7 @@ def test_ref_checks_against_the_referenced_step_and_then_goes_on_from_this_one()
     refused(d, 3)
 
 
-def test_numeric_mode_tolerance_is_relative_1e_6_to_the_larger_of_1_and_the_value():
+def test_numeric_mode_tolerance_is_relative_1e_6_to_the_larger_side():
     def d_num(new, prev=Eq(y, a * b), vals={"a": 1000.0, "b": 2.0}, subs=None):
         d = Derivation("t").set_values(vals)
         d.add("symbolic", prev)
@@ -100,12 +100,15 @@ def test_numeric_mode_tolerance_is_relative_1e_6_to_the_larger_of_1_and_the_valu
         return d
 
     assert d_num(2000.0).verify() == 1
-    assert d_num(2000.0 + 1.9e-3).verify() == 1        # within 1e-6 * 2000 + 1e-9
+    assert d_num(2000.0 + 1.9e-3).verify() == 1        # within 1e-6 * 2000.0019 + 1e-12
     refused(d_num(2000.0 + 2.1e-3), 2)
     refused(d_num(2000.0 - 2.1e-3), 2)
-    small = {"a": 1e-3, "b": 1e-3}                       # value 1e-6: the scale is 1
-    assert d_num(1e-6 + 9e-7, vals=small).verify() == 1
-    refused(d_num(1e-6 + 1.1e-6, vals=small), 2)
+    small = {"a": 1e-3, "b": 1e-3}                       # value 1e-6: relative to 1e-6 itself
+    assert d_num(1e-6 * (1 + 5e-7), vals=small).verify() == 1
+    refused(d_num(1e-6 * (1 + 5e-6), vals=small), 2)
+    refused(d_num(1.9e-6, vals=small), 2)                # was passed by an absolute 1e-6
+    tiny = {"a": 1e-5, "b": 1e-3}                        # 1e-8 written as 2e-8: refused
+    refused(d_num(2e-8, vals=tiny), 2)
     assert d_num(4.0, subs={"b": 2.0}, vals={"a": 2.0}).verify() == 1   # subs then the values
     refused(d_num(4.0, subs={"b": 3.0}, vals={"a": 2.0}), 2)
     with pytest.raises(DerivationError, match="step 2 .*not numeric at the parameters"):
@@ -113,10 +116,14 @@ def test_numeric_mode_tolerance_is_relative_1e_6_to_the_larger_of_1_and_the_valu
 
 
 def test_close_by_hand():
-    assert dv._close([1.0, 2.0], [1.0, 2.0 + 2e-6])           # scale max(1, 2.000002)
+    assert dv._close([1.0, 2.0], [1.0, 2.0 + 2e-6])           # scale max(|a|, |b|) = 2.000002
     assert not dv._close([1.0, 2.0], [1.0, 2.0 + 2.1e-6 * 2])
-    assert dv._close([0.0], [1e-9])
-    assert not dv._close([0.0], [1.5e-6])
+    assert dv._close([0.0, 0.0], [9e-7, 0.0])                 # a residual: zero to 1e-6 absolute
+    assert not dv._close([0.0], [1.1e-6])
+    assert not dv._close([1e-8], [2e-8])                      # small values stay relative
+    assert dv._close([1e-8], [1e-8 * (1 + 9e-7)])
+    assert dv._close([1.0, 1e-17], [1.0, 0.0])                # an entry judged by the matrix
+    assert not dv._close([float("nan")], [float("nan")])
     assert dv._close(5.0, 5.000004, rtol=1e-6) and not dv._close(5.0, 5.00001, rtol=1e-6)
     assert dv._close(0.0, 1e-9, rtol=0.0, atol=1e-9) and not dv._close(0.0, 2e-9, rtol=0, atol=1e-9)
     assert dv._close([[1, 2]], [1, 2]) and not dv._close([1, 2], [1, 2, 3])
