@@ -357,7 +357,8 @@ def trim(Va, model=None, p=None, h=100.0, alpha_max=None, delta_e_max=math.radia
     Va : float
         Airspeed (m/s), > 0.
     model : Model, optional
-        Default :func:`uav_model`.
+        Default :func:`uav_model`; ``uav_model(wind=True)`` too (inputs by name: every input
+        but ``delta_e`` and ``delta_t`` is held at zero, so the trim is in still air).
     p : dict, optional
         Parameter overrides (e.g. a perturbed mass).
     h : float
@@ -388,7 +389,10 @@ def trim(Va, model=None, p=None, h=100.0, alpha_max=None, delta_e_max=math.radia
     z = ca.SX.sym("z", 3)  # alpha, delta_e, delta_t
     al, de, dt = z[0], z[1], z[2]
     x = ca.vertcat(0, 0, h, Va * ca.cos(al), 0, Va * ca.sin(al), 0, al, 0, 0, 0, 0)
-    uu = ca.vertcat(de, 0, 0, dt)
+    # inputs by name: delta_e, delta_t; every other input (delta_a, delta_r, a wind) is zero
+    i_e, i_t = mdl.input_names.index("delta_e"), mdl.input_names.index("delta_t")
+    uu = ca.vertcat(*[de if i == i_e else dt if i == i_t else 0
+                      for i in range(len(mdl.input_names))])
     xd = mdl.f(x, uu, pv)
     idx = [mdl.state_names.index(n) for n in ("u", "w", "q")]
     g = ca.Function("trim_residual", [z], [xd[idx]])
@@ -421,7 +425,8 @@ def trim(Va, model=None, p=None, h=100.0, alpha_max=None, delta_e_max=math.radia
         raise DesignError(f"no wings-level trim at Va = {Va:g} m/s: it needs throttle "
                           f"delta_t = {delta_t:.3f} outside [0, 1]")
     xs = np.array([0, 0, h, Va * math.cos(alpha), 0, Va * math.sin(alpha), 0, alpha, 0, 0, 0, 0])
-    us = np.array([delta_e, 0.0, 0.0, delta_t])
+    us = np.zeros(len(mdl.input_names))
+    us[i_e], us[i_t] = delta_e, delta_t
     target = np.zeros(12)
     target[0] = Va
     res = float(np.abs(mdl.xdot(xs, us, pv) - target).max())
