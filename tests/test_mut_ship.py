@@ -89,6 +89,9 @@ def test_pd_gains_refuse_kp_of_the_wrong_sign_and_name_the_numbers():
     # T = -4, ζ = -0.5, ω_n = 0.5, K = 1: K_d = (2 - 1)/1 = 1 > 0 but K_p = -4·0.25 = -1 < 0
     with pytest.raises(DesignError, match="zeta"):
         ship.nomoto_pd_gains(-4.0, 1.0, -0.5, 0.5)
+    # T = -1, ζ = -1, ω_n = 0.5, K = 1: K_d = (1 - 1)/1 = 0 (allowed), K_p = -0.25 in (-1, 0)
+    with pytest.raises(DesignError, match="zeta"):
+        ship.nomoto_pd_gains(-1.0, 1.0, -1.0, 0.5)
     # ω_n = 0: K_p = 0 (K K_p <= 0) and K_d = -1/K
     with pytest.raises(DesignError):
         ship.nomoto_pd_gains(22.0, 0.1, 1.0, 0.0)
@@ -159,6 +162,8 @@ def test_kinematics_6dof_every_row_against_numpy():
     m = ship.kinematics_6dof()
     assert m.state_names == ["N", "E", "D", "phi", "theta", "psi"]
     assert m.input_names == ["u", "v", "w", "p", "q", "r"] and m.param_names == []
+    assert [v.unit for v in m.inputs] == ["m/s"] * 3 + ["rad/s"] * 3
+    assert [v.unit for v in m.states] == ["m"] * 3 + ["rad"] * 3
     rng = np.random.default_rng(3)
     for _ in range(5):
         att = rng.uniform(-1.2, 1.2, 3)
