@@ -331,7 +331,9 @@ def to_casadi(expr, values):
 
     ``values`` maps the name of each free symbol of ``expr`` to the CasADi expression (or number)
     that replaces it; the expression is evaluated by ``sympy.lambdify`` onto CasADi arithmetic
-    (``math`` functions map to CasADi's overloads), so a law derived in SymPy (e.g. a backstepping
+    (``math`` functions map to CasADi's overloads; ``sign``, ``Piecewise`` and ``And``/``Or``/``Not``
+    to ``casadi.sign``, nested ``casadi.if_else`` and ``casadi.logic_*``, so that the Piecewise
+    of a translated ``if_else`` comes back), so a law derived in SymPy (e.g. a backstepping
     control) is simulated, differentiated and code-generated as CasADi without being typed twice.
 
     Parameters
@@ -362,8 +364,50 @@ def to_casadi(expr, values):
     missing = [s.name for s in free if s.name not in values]
     if missing:
         raise ModelError(f"to_casadi: no CasADi value for symbol(s) {', '.join(missing)} in {expr}")
-    fn = sympy.lambdify(free, expr, modules=[_CASADI_FUNCS, "math"])
+    fn = sympy.lambdify(free, expr, modules=[_CASADI_FUNCS, "math"], printer=_casadi_printer())
     return ca.SX(fn(*[values[s.name] for s in free]))
+
+
+def _casadi_printer():
+    """The lambdify printer of :func:`to_casadi`: lambdify's own (the names of ``_CASADI_FUNCS`` as
+    calls), but ``sign``, ``Piecewise`` and the
+    logic operators as CasADi calls (Python's ``x if c else y``, ``and``, ``copysign`` would ask a
+    CasADi symbol for its truth value)."""
+    from sympy.printing.lambdarepr import LambdaPrinter    # lambdify's own default printer
+
+    class _CasadiPrinter(LambdaPrinter):
+        def _print_sign(self, e):
+            return f"sign({self._print(e.args[0])})"
+
+        def _print_Piecewise(self, e):
+            out = None
+            for val, cond in reversed(e.args):
+                if out is None:
+                    # the last branch: taken when no earlier condition holds (NaN if none is True)
+                    out = self._print(val) if cond == sympy.true else (
+                        f"if_else({self._print(cond)}, {self._print(val)}, nan)")
+                else:
+                    out = f"if_else({self._print(cond)}, {self._print(val)}, {out})"
+            return out
+
+        def _print_And(self, e):
+            return self._logic("logic_and", e.args)
+
+        def _print_Or(self, e):
+            return self._logic("logic_or", e.args)
+
+        def _print_Not(self, e):
+            return f"logic_not({self._print(e.args[0])})"
+
+        def _logic(self, fn, args):
+            out = self._print(args[0])
+            for a in args[1:]:
+                out = f"{fn}({out}, {self._print(a)})"
+            return out
+
+    return _CasadiPrinter({"fully_qualified_modules": False, "inline": True,
+                           "allow_unknown_functions": True,
+                           "user_functions": {k: k for k in _CASADI_FUNCS}})
 
 
 #: SymPy function names -> CasADi functions for :func:`to_casadi` (``math``'s would turn a CasADi
@@ -372,7 +416,9 @@ _CASADI_FUNCS = {n: getattr(ca, n) for n in (
     "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh",
     "atanh", "exp", "log", "sqrt", "floor", "ceil", "sign", "fmin", "fmax", "erf")}
 _CASADI_FUNCS.update({"Abs": ca.fabs, "fabs": ca.fabs, "abs": ca.fabs, "Min": ca.fmin,
-                      "Max": ca.fmax, "amin": ca.fmin, "amax": ca.fmax})
+                      "Max": ca.fmax, "amin": ca.fmin, "amax": ca.fmax, "if_else": ca.if_else,
+                      "logic_and": ca.logic_and, "logic_or": ca.logic_or,
+                      "logic_not": ca.logic_not, "nan": float("nan")})
 
 
 _GREEK = ("alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "iota", "kappa",
