@@ -57,7 +57,8 @@ def _parse(unit):
 
 def factor(from_unit, to_unit) -> float:
     """The number c with value[to_unit] = c · value[from_unit] (e.g. ``factor("deg", "rad")`` =
-    π/180), from pint. Refuses units of different dimensions or with an offset (°C).
+    π/180), from pint. Refuses units of different dimensions or with an offset (°C, °F: 1 °C
+    is 274.15 K but 2 °C is not 2 · 274.15 K).
 
     Raises
     ------
@@ -72,9 +73,17 @@ def factor(from_unit, to_unit) -> float:
         raise ModelError(f"units '{a}' and '{b}' have different dimensions "
                          f"({qa.dimensionality} and {qb.dimensionality}); no conversion")
     try:
+        if _has_offset(qa) or _has_offset(qb):
+            raise ValueError("offset")
         return float(qa.to(qb.units).magnitude)
     except Exception:
         raise ModelError(f"units '{a}' and '{b}' differ by an offset; convert by hand") from None
+
+
+def _has_offset(q):
+    """True for a unit whose zero is not the base unit's zero (°C, °F): pint converts 1 °C to
+    274.15 K, which is no factor (value[K] = value[°C] + 273.15)."""
+    return _registry().Quantity(0.0, q.units).to_base_units().magnitude != 0
 
 
 def compatible(a, b) -> bool:
@@ -119,12 +128,15 @@ def fmi_base_units(unit) -> dict:
     """FMI 2.0 ``<BaseUnit>`` attributes of a unit: SI base exponents (``kg, m, s, A, K, mol,
     cd, rad``) and ``factor`` (value in base units = factor · value), e.g. ``"deg"`` ->
     ``{"rad": 1, "factor": π/180}``, ``"N m/rad"`` -> ``{"kg": 1, "m": 2, "s": -2, "rad": -1}``.
-    Angles (radian, degree) are kept as the base unit ``rad``, as FMI defines it."""
+    Angles (radian, degree) are kept as the base unit ``rad``, as FMI defines it. A unit with an
+    offset (°C, °F) is refused (:class:`ModelError`): it has no factor."""
     ureg = _registry()
     u = normalise(unit)
     if u in _DIMENSIONLESS:
         return {}
-    _parse(u)   # refuse an unknown unit in one line
+    if _has_offset(_parse(u)):   # (and refuse an unknown unit in one line)
+        raise ModelError(f"unit {unit!r} has an offset (its zero is not the base unit's); "
+                         "no FMI factor")
     out, fac = {}, 1.0
     for name, exp in ureg.parse_units(u)._units.items():
         q = ureg.Quantity(1.0, name)
