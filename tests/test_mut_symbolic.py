@@ -251,6 +251,18 @@ def test_fold_ssa_refuses_a_rewrite_that_is_false_at_numbers():
     assert fold_ssa(e, n_check=0) == fold_ssa(e)
 
 
+def test_fold_ssa_leaves_what_it_cannot_check_at_numbers():
+    a = ca.SX.sym("a")
+    A = sp.Symbol("a")
+    # an undefined function (math has no g: NameError) and a matrix (complex() of it: TypeError)
+    e = to_sympy(ssa(a)) + sp.Function("g")(A)
+    assert fold_ssa(e) == e and fold_ssa(e).has(sp.floor)
+    M = sp.ImmutableMatrix([to_sympy(ssa(a)), A])
+    assert fold_ssa(M) == M
+    # the same floor alone, checkable: folded
+    assert fold_ssa(to_sympy(ssa(a)) + A) == SSA(A) + A
+
+
 def test_latex_names_override_and_symbol_names_keyword():
     e = sp.Symbol("omega_n") * sp.Symbol("k1")
     assert latex(e) == r"k_{1} \omega_{n}"
