@@ -126,6 +126,11 @@ def test_constants_nan_inf_and_the_rational_denominator_limit():
     assert isinstance(to_sympy(0.25 * x).coeff(X), sp.Float)       # rational=False: a Float
     # 1/3 in binary is not exactly 333/999 ... but limit_denominator finds 1/3 and it round-trips
     assert to_sympy(x / 3.0, rational=True) == X / 3
+    # a float just above 1/3 is no fraction with denominator <= 1000: it stays Float
+    c = to_sympy(x * (1 / 3 + 1e-9), rational=True).coeff(X)
+    assert isinstance(c, sp.Float) and float(c) == 1 / 3 + 1e-9
+    c = to_sympy(x * (1 / 3 - 1e-9), rational=True).coeff(X)
+    assert isinstance(c, sp.Float) and float(c) == 1 / 3 - 1e-9
     # a float that is no small fraction stays Float
     assert isinstance(to_sympy(0.1234567 * x, rational=True).coeff(X), sp.Float)
 
@@ -141,6 +146,11 @@ def test_inputs_numbers_dm_and_refusals():
     # dense 2x3: column-major storage read back row by row
     M = ca.vertcat(ca.horzcat(x, y, 2 * x), ca.horzcat(3 * y, x * y, x - y))
     assert to_sympy(M) == sp.Matrix([[X, Y, 2 * X], [3 * Y, X * Y, X - Y]])
+    # empty matrices keep their shape (not read as a scalar)
+    for shape in ((0, 3), (1, 0), (0, 1), (0, 0)):
+        e = to_sympy(ca.SX(*shape))
+        assert isinstance(e, sp.MatrixBase) and e.shape == shape
+    assert to_sympy(ca.SX(1, 1)) == 0 and not isinstance(to_sympy(ca.SX(1, 1)), sp.MatrixBase)
     # simplify works on a matrix too
     assert to_sympy(ca.vertcat(ca.sin(x) ** 2 + ca.cos(x) ** 2, x), simplify=True) == \
         sp.Matrix([1, X])
