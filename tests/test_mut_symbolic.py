@@ -378,3 +378,10 @@ def test_small_angle_record_steps_from_a_casadi_model():
     assert d2.steps[0].follows is None and str(d2.steps[0].equation.lhs) == "f"
     # a reduction whose expansion already equals the result adds no "collect" step
     assert len(d2.steps) == 2
+
+
+def test_small_angle_record_of_a_matrix_adds_no_collect_step():
+    d = Derivation("m")
+    small_angle(sp.Matrix([sp.sin(phi) * u, sp.cos(theta)]), [phi, theta], record=d)
+    assert [st.follows for st in d.steps] == [None, "series"]
+    assert d.steps[-1].equation.rhs == sp.Matrix([u * phi, 1])
