@@ -12,7 +12,8 @@ the original one.
   compiles nothing. A cached library is loaded only after it is checked (:func:`verify_library`:
   the SHA-256 written beside it when its compile finished, then its symbols via ``ctypes``);
   a damaged or foreign one is rebuilt once with one :class:`CacheRebuildWarning`. Compiles write
-  ``.<lib>.<pid>.so.tmp`` and rename it into place; temporaries of dead processes are swept.
+  ``.<lib>.<pid>.so.tmp`` and rename it into place (library and digest together, under
+  :func:`publish_lock`); temporaries of dead processes are swept.
 - Without a C compiler the original Functions are returned (the CasADi virtual machine gives the
   same numbers, only slower) and one :class:`CodegenFallbackWarning` is issued per process.
 - :func:`export_standalone` writes a self-contained C project (source, header, Makefile and an
@@ -24,6 +25,7 @@ Reference: CasADi user guide, section "Generating C code"
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import dataclasses
 import hashlib
@@ -46,6 +48,7 @@ __all__ = [
     "CacheRebuildWarning",
     "verify_library",
     "sweep_stale_temporaries",
+    "publish_lock",
     "note_reuse",
     "CompileError",
     "CompileStats",
@@ -455,6 +458,31 @@ def _compile_log(cache: Path, name: str, key: str, cmd, text: str) -> Path:
     return log
 
 
+@contextlib.contextmanager
+def publish_lock(directory):
+    """Hold an exclusive lock on the cache folder ``directory`` while a library and its digest are
+    put in place (``fcntl.flock`` on the folder itself: no lock file is left behind).
+
+    A library and its ``.sha256`` sidecar are two files, each replaced atomically but not together:
+    a process checking the cache between the two would see a digest without its library (or the
+    digest of another build) and rebuild with a :class:`CacheRebuildWarning`. Publishing holds
+    this lock, and a check that fails is repeated under it before anything is rebuilt, so
+    concurrent processes (``pytest -n``, Dask workers on one machine) never see half a pair.
+    Compiling itself happens outside the lock. Where ``fcntl`` is missing (Windows) it does nothing.
+    """
+    try:
+        import fcntl
+    except ImportError:                  # no flock: the old, unlocked behaviour
+        yield
+        return
+    fd = os.open(str(directory), os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)                     # closing the descriptor releases the lock
+
+
 def _build_verified(compiler, flag_list, c_path, lib: Path, symbols, key: str,
                     name: str) -> str | None:
     """Compile into ``.<lib>.<pid>.so.tmp``, verify it, write the sidecar, rename into place.
@@ -481,8 +509,9 @@ def _build_verified(compiler, flag_list, c_path, lib: Path, symbols, key: str,
         problem = _looks_like_library(tmp_lib) or _check_symbols(tmp_lib, symbols)
         if problem:
             return problem
-        _write_sidecar(lib, tmp_lib, symbols, key)
-        os.replace(tmp_lib, lib)
+        with publish_lock(lib.parent):    # the pair changes together for every reader
+            _write_sidecar(lib, tmp_lib, symbols, key)
+            os.replace(tmp_lib, lib)
         return None
     finally:
         if tmp_lib.is_file():
@@ -664,6 +693,11 @@ def compile_source(source, name: str, flags=None, openmp: bool = False, compiler
     symbols = list(symbols)
     if lib.exists() or _sidecar(lib).exists():
         problem = verify_library(lib, symbols, full_key)
+        if problem is not None:
+            # another process may be between writing the digest and renaming the library into
+            # place (or the reverse, for a replaced pair): look again once it has published
+            with publish_lock(cache):
+                problem = verify_library(lib, symbols, full_key)
         if problem is None:
             _STATS.cache_hits += 1
             _STATS.last_cache_hit = True

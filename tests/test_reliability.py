@@ -121,6 +121,56 @@ def test_damaged_cache_is_rebuilt_once_with_one_warning(seeded, tmp_path, monkey
 
 
 @needs_cc
+def test_a_check_during_another_process_publish_waits_for_it(seeded, tmp_path, monkeypatch):
+    """The state another process leaves between its two renames (the digest in place, the
+    library not yet) is not a damaged cache: the check that fails is repeated under the publish
+    lock, after the publisher has renamed its library into place, and finds a verified hit (no
+    rebuild, no warning). Deterministic: the "publisher" (a thread holding the lock, as
+    ``_build_verified`` does) finishes only once the first check has failed."""
+    import threading
+
+    lib, other = _copy_seed(seeded, tmp_path / "cache")
+    staged = lib.with_name(f".{lib.stem}.{os.getpid()}.so.tmp")   # a live pid: not swept
+    os.replace(lib, staged)                                  # the digest is there, the library not
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    first_check_failed, held = threading.Event(), threading.Event()
+    real_verify = codegen.verify_library
+    checks = []
+
+    def verify(*args, **kw):
+        problem = real_verify(*args, **kw)
+        checks.append(problem)
+        if problem is not None:
+            first_check_failed.set()
+        return problem
+
+    monkeypatch.setattr(codegen, "verify_library", verify)
+
+    def publisher():
+        with codegen.publish_lock(tmp_path / "cache"):
+            held.set()
+            first_check_failed.wait(timeout=300)
+            os.replace(staged, lib)
+
+    t = threading.Thread(target=publisher)
+    t.start()
+    held.wait(timeout=300)
+    before = codegen.stats().compiles
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            g = codegen.compile_function(demo("rel_demo"))
+    finally:
+        first_check_failed.set()
+        t.join(timeout=300)
+    assert checks == ["library missing", None]               # failed once, then the hit
+    assert caught == [] and codegen.stats().compiles == before
+    assert codegen.last_compile_was_cache_hit() is True
+    assert float(g(0.3, -1.2)) == pytest.approx(hand(0.3, -1.2), rel=1e-14)
+    assert not list((tmp_path / "cache").glob(".*"))         # the lock leaves no file behind
+
+
+@needs_cc
 def test_compiler_writing_nothing_stores_nothing(tmp_path, monkeypatch):
     """CC=true exits 0 and writes an empty file: that is not a library."""
     true = shutil.which("true")
