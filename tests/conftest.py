@@ -1,5 +1,23 @@
-"""Shared fixtures."""
+"""Shared fixtures, and the layout of the suite for parallel runs (pytest-xdist).
+
+The README's command runs the suite on two processes, ``pytest -n 2 --dist loadgroup
+--no-loadscope-reorder``: each work unit (an ``xdist_group``) runs whole on one worker, and units
+are handed out in collection order, which :func:`pytest_collection_modifyitems` sets (the longest
+units first, so that none of them is left to run alone at the end). Without ``-n`` the same tests
+run in one process, in the order of their files.
+"""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
 
 
 @pytest.fixture(scope="session")
@@ -15,12 +33,73 @@ def private_cache(cache, monkeypatch):
     return cache
 
 
+class SiteBuild:
+    """The outcome of one build of the documentation site (see :func:`site_build`)."""
+
+    def __init__(self, out: Path, proc: subprocess.CompletedProcess):
+        self.html = out / "html"
+        #: the notebooks as myst-nb executed them during the build (outputs included)
+        self.executed = out / "jupyter_execute" / "notebooks"
+        self.returncode = proc.returncode
+        self.stderr = proc.stderr
+        # Sphinx's own messages read "<where>: WARNING: ..." (a notebook kernel's log lines do not)
+        self.warnings = [ln for ln in proc.stderr.splitlines()
+                         if re.search(r": (WARNING|ERROR|CRITICAL|SEVERE):", ln)]
+
+    @property
+    def ok(self) -> bool:
+        return self.returncode == 0 and not self.warnings
+
+
+@pytest.fixture(scope="session")
+def site_build(tmp_path_factory):
+    """Build the site once per session (fresh environment, -W --keep-going) into a temporary folder.
+
+    The build executes every notebook of notebooks/ (myst-nb, an error in a cell fails it): the
+    site tests of tests/test_docs.py read the pages, and tests/test_notebooks.py reads the executed
+    notebooks, so each notebook runs once in the suite. Skipped when Sphinx or myst-nb is missing.
+    """
+    pytest.importorskip("sphinx")
+    pytest.importorskip("myst_nb")
+    out = tmp_path_factory.mktemp("site")
+    # MPLBACKEND=Agg as a headless CI has it: conf.py must keep it from the notebook kernels
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # myst-nb's "cache" mode, as in `make html`
+    env.pop("GNC_SYM_DOCS_CACHE", None)          # its cache beside this build: empty, so every
+                                                 # notebook executes here, never stale outputs
+    proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going",
+                           "-E", "-q", "-d", str(out / ".doctrees"), str(DOCS), str(out / "html")],
+                          capture_output=True, text=True, env=env, timeout=1200,
+                          # `python -m` puts the working folder first on sys.path: run outside the
+                          # checkout, or its gnc_sym/ (without the mapped models/derivations)
+                          # shadows the installed package
+                          cwd=str(out))
+    return SiteBuild(out, proc)
+
+
+# ------------------------------------------------------------------ markers and the xdist layout
 #: Test modules that are end-to-end as a whole (each test a CLI run in a subprocess, a notebook
 #: executed or the docs built): marked ``slow``, so that ``pytest -m "not slow"`` is a quick loop.
 SLOW_MODULES = {"test_cli.py", "test_notebooks.py", "test_docs.py", "test_model_cli.py"}
+
+#: The work units that take longest, longest first (measured: docs/scaling.md, "The test suite").
+#: Every other module follows in the order of its file. A unit is a whole module (its module and
+#: session fixtures are built once), except "docs-site": every test that reads the one site build.
+LONGEST_FIRST = ["docs-site"]
+
+
+def _group(item) -> str:
+    if "site_build" in item.fixturenames:      # the fixture closure: the site or its notebooks
+        return "docs-site"
+    return item.path.name
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
+        item.add_marker(pytest.mark.xdist_group(_group(item)))
+    if os.environ.get("PYTEST_XDIST_WORKER"):   # the order the xdist scheduler hands units out
+        rank = {g: i for i, g in enumerate(LONGEST_FIRST)}
+        # a stable sort: within a unit, and among the units not listed, the files' order stays
+        items.sort(key=lambda it: rank.get(_group(it), len(rank)))

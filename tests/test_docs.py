@@ -328,28 +328,11 @@ def test_guide_lists_every_topic_page():
 
 # ------------------------------------------------------------------------------ the site build
 @pytest.fixture(scope="module")
-def site(tmp_path_factory):
-    """Build the site once (fresh environment, -W --keep-going) into a temporary folder."""
-    pytest.importorskip("sphinx")
-    pytest.importorskip("myst_nb")
-    out = tmp_path_factory.mktemp("site")
-    # MPLBACKEND=Agg as a headless CI has it: conf.py must keep it from the notebook kernels
-    env = dict(os.environ, MPLBACKEND="Agg")
-    env.pop("GNC_SYM_DOCS_EXECUTE", None)        # myst-nb's "cache" mode, as in `make html`
-    env.pop("GNC_SYM_DOCS_CACHE", None)          # its cache beside this build: empty, so every
-                                                 # notebook executes here, never stale outputs
-    proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going",
-                           "-E", "-q", "-d", str(out / ".doctrees"), str(DOCS), str(out / "html")],
-                          capture_output=True, text=True, env=env, timeout=1200,
-                          # `python -m` puts the working folder first on sys.path: run outside the
-                          # checkout, or its gnc_sym/ (without the mapped models/derivations)
-                          # shadows the installed package
-                          cwd=str(out))
-    # Sphinx's own messages read "<where>: WARNING: ..." (a notebook kernel's log lines do not)
-    warnings = [ln for ln in proc.stderr.splitlines()
-                if re.search(r": (WARNING|ERROR|CRITICAL|SEVERE):", ln)]
-    assert proc.returncode == 0 and not warnings, proc.stderr[-6000:]
-    return out / "html"
+def site(site_build):
+    """The site, built once per session (tests/conftest.py: ``site_build``) with -W --keep-going
+    into a temporary folder: no warning, no error."""
+    assert site_build.returncode == 0 and not site_build.warnings, site_build.stderr[-6000:]
+    return site_build.html
 
 
 def test_site_builds_without_warnings(site):

@@ -287,21 +287,23 @@ def _free_port():
 
 
 @pytest.fixture
-def dask_cluster(private_cache):
+def dask_cluster(private_cache, tmp_path):
     """`dask scheduler` and two `dask worker` processes (no nanny: a killed worker stays dead)
-    on 127.0.0.1, random free ports; always terminated."""
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
+    on 127.0.0.1, always terminated. The scheduler binds a port of its own choosing (``--port 0``)
+    and writes its address to a scheduler file the workers read: no port is picked here and freed
+    for someone else (a parallel test process) to take first."""
+    sched_file = tmp_path / "scheduler.json"
     env = dict(os.environ, GNC_SYM_CACHE=str(private_cache))
     procs = []
     common = dict(env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                   start_new_session=True)
     try:
         procs.append(subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host",
-                                       "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                                      **common))
+                                       "127.0.0.1", "--port", "0", "--no-dashboard",
+                                       "--scheduler-file", str(sched_file)], **common))
         for _ in range(2):
-            procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", addr,
+            procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker",
+                                           "--scheduler-file", str(sched_file),
                                            "--nthreads", "1", "--no-nanny", "--no-dashboard",
                                            "--host", "127.0.0.1"], **common))
         from distributed import Client
@@ -309,10 +311,11 @@ def dask_cluster(private_cache):
         deadline = time.monotonic() + 60
         while True:
             try:
+                addr = json.loads(sched_file.read_text())["address"]
                 with Client(addr, timeout=2) as c:
                     c.wait_for_workers(2, timeout=30)
                 break
-            except (OSError, TimeoutError):
+            except (OSError, TimeoutError, ValueError, KeyError):
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.3)
