@@ -85,11 +85,13 @@ SLOW_MODULES = {"test_cli.py", "test_notebooks.py", "test_docs.py", "test_model_
 #: The work units that take longest, longest first (measured: docs/scaling.md, "The test suite").
 #: Every other module follows in the order of its file. A unit is a whole module (its module and
 #: session fixtures are built once), except "docs-site": every test that reads the one site build.
-LONGEST_FIRST = ["docs-site"]
+LONGEST_FIRST = ["docs-site", "test_sweep.py", "test_teaching.py", "test_explain.py"]
 
 
 def _group(item) -> str:
-    if "site_build" in item.fixturenames:      # the fixture closure: the site or its notebooks
+    # the fixture closure: the site's tests, and the notebooks' (executed_by_docs asks for
+    # site_build at run time, so that a missing Sphinx falls back instead of skipping)
+    if {"site_build", "executed_by_docs"} & set(item.fixturenames):
         return "docs-site"
     return item.path.name
 

@@ -472,6 +472,10 @@ def test_ctrl_c_stops_the_runs_and_writes_nothing(extra, tmp_path):
     master, slave = pty.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     env = dict(os.environ, GNC_SYM_PROGRESS_DELAY="0")
+    # a loaded machine starves the local cluster's event loops: Dask's 30 s comm timeouts then
+    # drop the scheduler ("connection lost") before any chunk is counted; this test is about Ctrl-C
+    env.update(DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="600s",
+               DASK_DISTRIBUTED__COMM__TIMEOUTS__TCP="600s")
     p = subprocess.Popen(["gnc-sym", "montecarlo", "uav-altitude", "--steps", "300", "--runs",
                           "200000", "--chunk", "50", "--out", "mc.csv", "--force-large",
                           *extra], cwd=tmp_path,
