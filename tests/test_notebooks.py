@@ -4,6 +4,8 @@ Each notebook is executed once in the suite: the docs build (``site_build`` in t
 myst-nb, an error in any cell fails it) runs them all, and the test of a notebook reads the copy
 that build executed. When the build cannot run (no Sphinx or myst-nb) or failed, a notebook's test
 executes the notebook itself with nbclient, so a failing notebook is still named by its own test.
+(The build's kernels draw with ipykernel's inline backend, so figures are outputs too; the
+fallback runs them headless on Agg, as this test always did.)
 """
 import json
 from pathlib import Path
