@@ -11,14 +11,7 @@ import pytest
 from gnc_sym import fmu
 from gnc_sym.errors import OutputExistsError, ParameterError
 from gnc_sym.model import Model
-
-
-def rk4_np(f, x, h):
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + h * (k1 + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+from test_mut_simulate import rk4_np   # Butcher's RK4 typed in numpy (tests/), not the engine's
 
 
 def counter():
