@@ -618,17 +618,86 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
                   else "no C compiler found (tried $CC, cc, gcc)")
         _fallback(funcs, reason)
         return None
+    all_symbols = [f.name() for f in funcs] + list(symbols)
+    pre = _prekey(funcs, name, flags, openmp, extra_source, options, compiler, all_symbols)
+    lib = _indexed_library(name, pre, all_symbols)
+    if lib is not None:
+        return lib
     with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
         c_path, _ = _generate(funcs, name, tmp, options, base=library_options())
         source = pair_sin_cos(c_path.read_text()).encode()
     if extra_source:
         source += b"\n" + extra_source.encode()
     try:
-        return compile_source(source, name, flags=flags, openmp=openmp, compiler=compiler,
-                              symbols=[f.name() for f in funcs] + list(symbols))
+        lib = compile_source(source, name, flags=flags, openmp=openmp, compiler=compiler,
+                             symbols=all_symbols)
     except UnusableLibraryError as e:
         _fallback(funcs, str(e))
         return None
+    _index_library(name, pre, lib)
+    return lib
+
+
+def _prekey(funcs, name, flags, openmp, extra_source, options, compiler, symbols) -> str:
+    """SHA-256 of everything :func:`build_library`'s C text and flags are made from, without
+    generating it: the package source (:func:`gnc_sym.resultcache.source_digest`: the generator,
+    the driver templates), CasADi's version, each Function's serialization, the options, flags,
+    compiler and symbols. Two calls with the same pre-key generate the same C."""
+    from gnc_sym.resultcache import source_digest
+
+    h = hashlib.sha256()
+    for part in (source_digest(), ca.__version__, name, repr(sorted((options or {}).items())),
+                 repr(sorted(library_options().items())), repr(None if flags is None
+                                                              else list(flags)),
+                 repr(bool(openmp)), " ".join(compiler), extra_source, repr(list(symbols)),
+                 *(f.serialize() for f in funcs)):
+        h.update(part.encode() if isinstance(part, str) else part)
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _index_path(name: str, pre: str) -> Path:
+    return cache_dir() / "index" / f"{name}_{pre[:24]}.json"
+
+
+def _indexed_library(name: str, pre: str, symbols) -> Path | None:
+    """The library an earlier :func:`build_library` call with this pre-key built, if the index
+    names it and :func:`verify_library` accepts it (digest, key, symbols); else ``None`` (the C is
+    generated and looked up by its own key as before)."""
+    import json
+
+    try:
+        meta = json.loads(_index_path(name, pre).read_text())
+        if meta.get("prekey") != pre:
+            return None
+        key = str(meta["key"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+    if not re.fullmatch(r"[0-9a-f]{64}", key):
+        return None
+    lib = _library_path(cache_dir(), name, key[:24])
+    if verify_library(lib, symbols, key) is not None:
+        return None
+    _STATS.cache_hits += 1
+    _STATS.last_cache_hit = True
+    _STATS.last_library = lib
+    return lib
+
+
+def _index_library(name: str, pre: str, lib: Path) -> None:
+    """Remember which library the pre-key built (its full key read from the library's digest);
+    a cache folder that refuses the write costs only the shortcut."""
+    import json
+
+    from gnc_sym.io import write_text_atomic
+
+    try:
+        key = json.loads(_sidecar(lib).read_text())["key"]
+        path = _index_path(name, pre)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps({"prekey": pre, "key": key}), force=True)
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
 
 
 def compile_source(source, name: str, flags=None, openmp: bool = False, compiler=None,

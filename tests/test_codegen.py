@@ -8,6 +8,8 @@ import warnings
 
 import casadi as ca
 import numpy as np
+import os
+
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
@@ -235,3 +237,40 @@ def test_pair_sin_cos_moves_the_partner_next_to_the_first_call_only_when_safe():
     assert "  a09=cos(a07);" in out and "  a02=sin(a01);" in out and "  a10=sin(a03);" in out
     assert len(out) == len(src.split("\n")) + 1
     assert codegen.pair_sin_cos("int f(void) {\n  a1=sin(a0);\n}") == "int f(void) {\n  a1=sin(a0);\n}"
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_a_second_build_of_the_same_function_finds_its_library_without_generating_c(
+        monkeypatch, tmp_path):
+    """The pre-key index: same Function, flags and package -> the verified library, no C text
+    generated; a damaged index or a different Function goes the long way (and is right)."""
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path))
+    x = ca.SX.sym("x")
+    f = ca.Function("sq1", [x], [x * x + 1.0])
+    lib = codegen.build_library([f], name="gnc_idx")
+    calls = []
+    real = codegen._generate
+    monkeypatch.setattr(codegen, "_generate", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert codegen.build_library([f], name="gnc_idx") == lib and calls == []
+    assert float(ca.external("sq1", str(lib))(3.0)) == 10.0          # 3^2 + 1 by hand
+    # an index naming a key that is not there, or unreadable: generated again, same library
+    (idx,) = (tmp_path / "index").glob("gnc_idx_*.json")
+    for bad in ('{"prekey": "x", "key": "' + "0" * 64 + '"}', "not json", '{"key": 5}'):
+        idx.write_text(bad)
+        assert codegen.build_library([f], name="gnc_idx") == lib
+    assert len(calls) == 3
+    # another expression: another pre-key, another library with its own value
+    g = ca.Function("sq1", [x], [x * x + 2.0])
+    lib_g = codegen.build_library([g], name="gnc_idx")
+    assert lib_g != lib and float(ca.external("sq1", str(lib_g))(3.0)) == 11.0
+    # the library itself damaged (a new file put in its place: the checked one is mapped in this
+    # process): the index is not trusted past verify_library, the C is generated, a rebuild
+    h = ca.Function("sq1", [x], [x * x + 3.0])
+    lib_h = codegen.build_library([h], name="gnc_idx")
+    bad = tmp_path / "bad.so"
+    data = lib_h.read_bytes()
+    bad.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))     # one bit pattern flipped
+    os.replace(bad, lib_h)
+    with pytest.warns(codegen.CacheRebuildWarning):
+        lib_h2 = codegen.build_library([h], name="gnc_idx")
+    assert len(calls) == 6 and float(ca.external("sq1", str(lib_h2))(3.0)) == 12.0

@@ -54,7 +54,10 @@ def seeded(tmp_path_factory):
 def _copy_seed(seeded, dest):
     dest.mkdir()
     for p in seeded.iterdir():
-        shutil.copy2(p, dest / p.name)   # new inodes: nothing this process has mapped
+        if p.is_dir():                   # the pre-key index: copied too, the library decides
+            shutil.copytree(p, dest / p.name)
+        else:
+            shutil.copy2(p, dest / p.name)   # new inodes: nothing this process has mapped
     lib = next(dest.glob("gnc_rel_demo_*.so"))
     other = next(dest.glob("gnc_rel_other_*.so"))
     return lib, other
