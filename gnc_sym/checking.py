@@ -264,10 +264,6 @@ def _to_sym(e, syms, simplify):
 # parsing hand-worked matrices
 # ------------------------------------------------------------------------------------------------
 
-_BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b,
-           ast.Mult: lambda a, b: a * b, ast.Div: lambda a, b: a / b,
-           ast.Pow: lambda a, b: a ** b}
-
 #: Bounds of a hand-worked entry, checked before SymPy evaluates anything: characters of the
 #: whole text, digits of an integer literal, nesting depth (parentheses and calls; a chain
 #: a + b + c ... counts once), nodes of one entry, and the magnitude of a numeric exponent of
