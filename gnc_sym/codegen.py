@@ -678,6 +678,11 @@ def _indexed_library(name: str, pre: str, symbols) -> Path | None:
     lib = _library_path(cache_dir(), name, key[:24])
     if verify_library(lib, symbols, key) is not None:
         return None
+    return _count_hit(lib)
+
+
+def _count_hit(lib: Path) -> Path:
+    """Count a verified cached library as this process's last cache hit; return it."""
     _STATS.cache_hits += 1
     _STATS.last_cache_hit = True
     _STATS.last_library = lib
@@ -768,10 +773,7 @@ def compile_source(source, name: str, flags=None, openmp: bool = False, compiler
             with publish_lock(cache):
                 problem = verify_library(lib, symbols, full_key)
         if problem is None:
-            _STATS.cache_hits += 1
-            _STATS.last_cache_hit = True
-            _STATS.last_library = lib
-            return lib
+            return _count_hit(lib)
         # no deletion first: the rebuild replaces both files atomically, and a concurrent
         # process may just have put a good library there
         warnings.warn(f"cached library '{lib}' failed its check ({problem}); rebuilding it",
