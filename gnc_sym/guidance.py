@@ -778,9 +778,12 @@ class PathManager:
             L = float(np.linalg.norm(w[i + 1] - w[i]))
             need = tang[i] + tang[i + 1]
             if need > L:
-                raise ParameterError("waypoints", f"waypoints {i} and {i + 1} are {L:.6g} m apart, "
-                                                  f"closer than the fillets of radius R = {R:g} m "
-                                                  f"allow ({need:.6g} m)")
+                d = 6               # enough digits that the two lengths never print equal
+                while d < 17 and f"{L:.{d}g}" == f"{need:.{d}g}":
+                    d += 1
+                raise ParameterError("waypoints", f"waypoints {i} and {i + 1} are {L:.{d}g} m "
+                                                  f"apart, closer than the fillets of radius "
+                                                  f"R = {R:g} m allow ({need:.{d}g} m)")
         segs = []
         for i in range(1, len(w) - 1):
             qa, qb = q[i - 1], q[i]

@@ -192,6 +192,11 @@ def test_fillets_need_both_tangent_lengths_of_a_leg():
     # two right-angle corners 150 m apart need 100 + 100 = 200 m between them
     with pytest.raises(ParameterError, match="waypoints 1 and 2 are 150 m apart.*allow \\(200 m\\)"):
         g.PathManager.fillets([[0, 0], [500, 0], [500, 150], [1000, 150]], 100.0)
+    # a leg shorter than the fillets by 1e-9 m: the message prints the two lengths apart
+    # (two right-angle corners of R = 100 need exactly 200 m; the leg is 200 - 1e-9 m)
+    with pytest.raises(ParameterError,
+                       match=r"are 199\.999999999 m apart.*allow \(200 m\)"):
+        g.PathManager.fillets([[0, 0], [500, 0], [500, 200 - 1e-9], [1000, 200 - 1e-9]], 100.0)
     # 201 m apart: they fit, and a straight-through waypoint adds no fillet
     pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 201], [1000, 201]], 100.0)
     assert [s["kind"] for s in pm.segments] == ["line", "orbit", "line", "orbit", "line"]
