@@ -146,7 +146,7 @@ def test_delay_from_the_environment_and_a_bad_value_falls_back(term, monkeypatch
     monkeypatch.setenv("GNC_SYM_PROGRESS_DELAY", "3600")
     with progress.bar(total=2, desc="slow") as b:
         b.update(1)
-        b.refresh()
+        b.update(1)
     assert term.getvalue() == ""          # an hour's delay: nothing yet
     monkeypatch.setenv("GNC_SYM_PROGRESS_DELAY", "soon")
     with progress.bar(total=2, desc="bad") as b:
