@@ -669,3 +669,15 @@ def test_the_module_runs_as_a_script(fake, monkeypatch, capsys):
             warnings.simplefilter("ignore", RuntimeWarning)   # already imported as gnc_sym.cli
             runpy.run_module("gnc_sym.cli", run_name="__main__")
     assert e.value.code == 0 and capsys.readouterr().out == "d/toy.c\nd/toy.h\n"
+
+
+def test_without_a_file_descriptor_2_only_pythons_stderr_is_held(fake, capfd, monkeypatch):
+    def no_dup(fd):
+        raise OSError(9, "Bad file descriptor")
+
+    with monkeypatch.context() as m:
+        m.setattr(cli.os, "dup", no_dup)      # embedded use: nothing to save and redirect
+        assert cli.main(["zz-echo", "--fail", "param"]) == 2
+    assert capfd.readouterr().err == (
+        "C-level notice\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
+    assert progress._STREAM is None
