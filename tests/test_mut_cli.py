@@ -129,7 +129,8 @@ FILES_B = {
         CALLS = []
         def solve(p):
             CALLS.append(dict(p))
-            return Result({"10a": "YES", "params": {}}, data={"x": 1})
+            return Result({"10a": "YES", "x_note": "a key after 'params' in order",
+                           "params": {}}, data={"x": 1})
         def text(res):
             return "10a: YES"
         def report(res, figs):
@@ -180,6 +181,10 @@ FILES_B = {
                 raise BrokenPipeError
             if a.fail == "exit":
                 raise SystemExit(5)
+            if a.fail == "bar":
+                from gnc_sym import progress
+                progress._STREAM.write("BAR 1/2\\n")     # what tqdm writes while it runs
+                raise ParameterError("n", "must be >= 0", a.n)
             print_json({"zz": {"n": a.n}})
             return 0 if a.n >= 0 else 3
 
@@ -344,7 +349,7 @@ def test_solve_json_is_one_object_of_answers_and_params(fake, capsys):
     assert cli.main(["solve", "--json", "--set", "T=30", "--set", "U=2"]) == 0
     out, err = capsys.readouterr()
     assert out == ('{\n "7a": {\n  "twice_T": 60.0\n },\n "8a": 3.0,\n "10a": "YES",\n'
-                   ' "params": {\n  "T": 30.0,\n  "K": 1.0,\n  "U": 2.0\n }\n}\n')
+                   ' "x_note": "a key after \'params\' in order",\n "params": {\n  "T": 30.0,\n  "K": 1.0,\n  "U": 2.0\n }\n}\n')
     assert err == ""
     assert mod("problem7").CALLS == [{"T": 30.0}] and mod("problem8").CALLS == [{"U": 2.0}]
 
@@ -681,3 +686,11 @@ def test_without_a_file_descriptor_2_only_pythons_stderr_is_held(fake, capfd, mo
     assert capfd.readouterr().err == (
         "C-level notice\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
     assert progress._STREAM is None
+
+
+def test_bars_reach_the_terminal_while_the_rest_is_held(fake, capfd, monkeypatch):
+    # Python's stderr writing to file descriptor 2, as on a terminal (pytest's capture does not)
+    monkeypatch.setattr(sys, "stderr", os.fdopen(2, "w", buffering=1, closefd=False))
+    assert cli.main(["zz-echo", "--fail", "bar"]) == 2
+    assert capfd.readouterr().err == (
+        "BAR 1/2\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
