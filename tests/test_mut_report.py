@@ -240,3 +240,39 @@ def test_the_old_manifest_goes_before_the_new_files_move_in(problems, tmp_path, 
         report.write_report(out, results(tmp_path, names=("93",)), force=True)
     assert not (out / "solution.json").exists()     # the half-replaced folder is not vouched for
     assert (out / "report.md").exists()
+
+
+def test_three_workers_when_asked_for(problems, tmp_path, monkeypatch):
+    monkeypatch.setenv("GNC_SYM_REPORT_JOBS", "3")
+    res = results(tmp_path, names=("91", "92", "93"))
+    assert report._sections(res, tmp_path) == {n: f"Section {n} text." for n in res}
+    assert str(os.getpid()) not in {pid for _, pid in log(tmp_path)}
+
+
+def test_sections_are_handed_out_one_at_a_time(problems, tmp_path, monkeypatch):
+    """Problem 1 (handed out first) waits for 3 and 2: done only if another worker takes both
+    while it waits, i.e. the sections are handed out one by one (not two to a worker)."""
+    import time
+
+    monkeypatch.setenv("GNC_SYM_REPORT_JOBS", "2")
+    for n in ("1", "2", "3"):
+        monkeypatch.setitem(sys.modules, PREFIX + n, types.ModuleType(PREFIX + n))
+        monkeypatch.setitem(sys.modules, PREFIX + n + "_report", sys.modules[PREFIX + n])
+        sys.modules[PREFIX + n].report = lambda result, figs, n=n: _render(n, result, figs)
+
+    def first(result, figs):
+        deadline = time.monotonic() + 5.0      # a guard against waiting forever, not a timing
+        while not ((figs / "p3.png").exists() and (figs / "p2.png").exists()):
+            if time.monotonic() > deadline:
+                raise TimeoutError("sections 3 and 2 were not rendered meanwhile")
+            time.sleep(0.01)
+        return _render("1", result, figs)
+
+    sys.modules[PREFIX + "1"].report = first
+    figs = tmp_path / "figs"
+    figs.mkdir()
+    res = results(tmp_path, names=("2", "3", "1"))
+    assert report._sections(res, figs) == {n: f"Section {n} text." for n in ("2", "3", "1")}
+    rendered = log(tmp_path)
+    assert sorted(n for n, _ in rendered) == ["1", "2", "3"]
+    assert str(os.getpid()) not in {pid for _, pid in rendered}
