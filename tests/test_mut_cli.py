@@ -528,6 +528,7 @@ def test_simulate_json_text_and_plain_summaries(fake, capsys):
      "later, "
      "nosteps, packaged, toy, worded (got 'nope')"),
     (["bench", "--steps", "0"], "parameter 'steps': must be > 0 (got 0)"),
+    (["bench", "--steps", "-3"], "parameter 'steps': must be > 0 (got -3)"),
     (["bench", "--scenario", "nosteps"], "parameter 'scenario': 'nosteps' has no benchmark"),
     (["bench", "--steps", "51"], "parameter 'steps': must be <= 50 (the gust table has 50 rows) "
      "(got 51)"),
