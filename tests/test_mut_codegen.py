@@ -1,0 +1,387 @@
+"""Tests of gnc_sym.codegen written against its mutants (docs/testing.md, "Measured scores").
+
+Independent values only: a hand-written C file compiled by the system compiler and called through
+``ctypes`` (2 x + 1 by hand), the SHA-256 of the library's bytes by :mod:`hashlib`, the cache key
+rebuilt from the recipe the docstring of :func:`gnc_sym.codegen.compile_source` states, ``flock``
+from another process, and the file system after each call.
+"""
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import json
+import os
+import re
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import casadi as ca
+import pytest
+
+from gnc_sym import codegen
+
+needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler")
+
+AFFINE_C = b"double affine(double x) { return 2.0 * x + 1.0; }\n"
+
+
+def _affine(lib):
+    fn = ctypes.CDLL(str(lib)).affine
+    fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double]
+    return fn
+
+
+def _key(source: bytes, compiler, flags) -> str:
+    """The cache key as compile_source's docstring states it: sha256 of the source, the compiler
+    command, the flags (with ``-fPIC -shared``) and casadi.__version__, each followed by NUL."""
+    h = hashlib.sha256()
+    for part in (source, " ".join(compiler).encode(), " ".join(flags).encode(),
+                 ca.__version__.encode()):
+        h.update(part + b"\0")
+    return h.hexdigest()
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    folder = tmp_path / "cache"
+    monkeypatch.setenv("GNC_SYM_CACHE", str(folder))
+    return folder
+
+
+# ------------------------------------------------------------------ compile_source and the digest
+
+@needs_cc
+def test_compile_source_names_the_library_by_the_documented_key_and_digest(cache):
+    cc = codegen.find_compiler()
+    before = (codegen.stats().compiles, codegen.stats().cache_hits)
+    lib = codegen.compile_source(AFFINE_C.decode(), "gnc_affine", symbols=["affine"])
+    key = _key(AFFINE_C, cc, [*codegen.DEFAULT_FLAGS, "-fPIC", "-shared"])
+    assert lib == cache / f"gnc_affine_{key[:24]}.so"
+    assert _affine(lib)(3.0) == 7.0 and _affine(lib)(-0.5) == 0.0      # 2 x + 1 by hand
+    meta = json.loads((cache / (lib.name + ".sha256")).read_text())
+    data = lib.read_bytes()
+    assert data[:4] == b"\x7fELF"
+    assert meta == {"sha256": hashlib.sha256(data).hexdigest(), "size": len(data), "key": key,
+                    "symbols": ["affine"]}
+    assert codegen.stats().compiles == before[0] + 1 and codegen.stats().cache_hits == before[1]
+    assert codegen.last_compile_was_cache_hit() is False and codegen.stats().last_library == lib
+    assert sorted(p.name for p in cache.iterdir()) == sorted([lib.name, lib.name + ".sha256"])
+    # the same bytes again: a verified hit, nothing compiled
+    assert codegen.compile_source(AFFINE_C, "gnc_affine", symbols=["affine"]) == lib
+    assert codegen.stats().compiles == before[0] + 1 and codegen.stats().cache_hits == before[1] + 1
+    assert codegen.last_compile_was_cache_hit() is True and codegen.stats().last_library == lib
+    # other flags: another key, another library, the same numbers
+    lib1 = codegen.compile_source(AFFINE_C, "gnc_affine", flags=["-O0"], symbols=["affine"])
+    assert lib1.name == f"gnc_affine_{_key(AFFINE_C, cc, ['-O0', '-fPIC', '-shared'])[:24]}.so"
+    assert _affine(lib1)(3.0) == 7.0
+
+
+@needs_cc
+def test_compile_source_refuses_a_library_without_its_symbols(cache):
+    with pytest.raises(codegen.UnusableLibraryError, match="lacks symbol.*nosuch"):
+        codegen.compile_source(AFFINE_C, "gnc_nosym", symbols=["affine", "nosuch"])
+    assert not cache.exists() or not list(cache.glob("*.so")) and not list(cache.glob(".*"))
+
+
+@needs_cc
+def test_a_library_whose_digest_is_of_other_bytes_is_rebuilt(cache):
+    lib = codegen.compile_source(AFFINE_C, "gnc_redo", symbols=["affine"])
+    side = lib.with_name(lib.name + ".sha256")
+    meta = json.loads(side.read_text())
+    side.write_text(json.dumps({**meta, "sha256": "0" * 64}))
+    with pytest.warns(codegen.CacheRebuildWarning, match="SHA-256 does not match"):
+        again = codegen.compile_source(AFFINE_C, "gnc_redo", symbols=["affine"])
+    assert again == lib and codegen.last_compile_was_cache_hit() is False
+    assert json.loads(side.read_text())["sha256"] == hashlib.sha256(lib.read_bytes()).hexdigest()
+
+
+OMP_C = b"""#include <omp.h>
+int nthreads(void) {
+  int n = 0;
+#pragma omp parallel num_threads(2)
+  {
+#pragma omp master
+    n = omp_get_num_threads();
+  }
+  return n;
+}
+"""
+
+
+@needs_cc
+def test_openmp_adds_the_flag_and_keeps_libgomp_loaded(cache, monkeypatch):
+    monkeypatch.setenv("OMP_DYNAMIC", "false")
+    lib = codegen.compile_source(OMP_C, "gnc_omp", openmp=True, symbols=["nthreads"])
+    key = _key(OMP_C, codegen.find_compiler(),
+               [*codegen.DEFAULT_FLAGS, "-fPIC", "-shared", "-fopenmp"])
+    assert lib.name == f"gnc_omp_{key[:24]}.so"
+    assert ctypes.CDLL(str(lib)).nthreads() == 2             # the parallel region ran on two
+    assert codegen._LIBGOMP                         # loaded globally (casadi issue #2447)
+    # without -fopenmp the pragma is ignored: one thread (omp_* resolved from the loaded libgomp)
+    plain = codegen.compile_source(OMP_C, "gnc_omp", openmp=False, symbols=["nthreads"])
+    assert plain != lib and ctypes.CDLL(str(plain)).nthreads() == 1
+
+
+def test_compile_source_without_a_compiler_is_a_compile_error(monkeypatch, cache):
+    monkeypatch.setattr(codegen, "find_compiler", lambda: None)
+    with pytest.raises(codegen.CompileError, match="no C compiler"):
+        codegen.compile_source(AFFINE_C, "gnc_none")
+
+
+# ------------------------------------------------------------------------------ verify_library
+
+@needs_cc
+def test_verify_library_names_each_problem(cache):
+    lib = codegen.compile_source(AFFINE_C, "gnc_ver", symbols=["affine"])
+    key = json.loads(lib.with_name(lib.name + ".sha256").read_text())["key"]
+    side = lib.with_name(lib.name + ".sha256")
+    good = side.read_text()
+    assert codegen.verify_library(lib, ["affine"], key) is None
+    assert codegen.verify_library(lib, ["affine"]) is None                  # no key: not compared
+    assert codegen.verify_library(lib, ["affine"], "f" * 64) == "digest of another build"
+    assert codegen.verify_library(lib, ["other"], key) == "built for other functions"
+    assert codegen.verify_library(lib, [], key) == "built for other functions"
+    assert codegen.verify_library(cache / "missing.so", ["affine"]) == "library missing"
+    meta = json.loads(good)
+    side.write_text(json.dumps({**meta, "size": meta["size"] + 1}))
+    assert codegen.verify_library(lib, ["affine"], key) == "SHA-256 does not match"
+    side.write_text("[1, 2]")
+    assert codegen.verify_library(lib, ["affine"], key) == "unreadable digest"
+    side.write_text("{not json")
+    assert codegen.verify_library(lib, ["affine"], key) == "unreadable digest"
+    side.unlink()
+    assert codegen.verify_library(lib, ["affine"], key) == "no digest beside it"
+    # a digest that matches but symbols the library does not export: the ctypes check decides
+    side.write_text(json.dumps({**meta, "symbols": ["affine", "absent"]}))
+    assert codegen.verify_library(lib, ["affine", "absent"], key) == "lacks symbol(s) absent"
+
+
+def test_looks_like_library_and_check_symbols(tmp_path):
+    empty = tmp_path / "e.so"
+    empty.write_bytes(b"")
+    assert codegen._looks_like_library(empty) == "empty file"
+    text = tmp_path / "t.so"
+    text.write_bytes(b"\x7fELX rest")
+    if sys.platform.startswith("linux"):
+        assert codegen._looks_like_library(text) == "not an ELF shared library"
+    elf = tmp_path / "f.so"
+    elf.write_bytes(b"\x7fELF")
+    assert codegen._looks_like_library(elf) is None
+    assert codegen._check_symbols(text, []).startswith("does not load")
+
+
+# ------------------------------------------------------------------------ the compile's failures
+
+def _fake_cc(tmp_path, body):
+    script = tmp_path / "fakecc.sh"
+    script.write_text("#!/bin/sh\n" + body)
+    script.chmod(0o755)
+    return [str(script)]
+
+
+def test_a_failing_compiler_gives_its_first_error_line_and_the_log(tmp_path, cache):
+    cc = _fake_cc(tmp_path, 'echo "note: first" >&2\necho "x.c:1: Error: " "$(printf %0300d 0)" >&2\n'
+                            'exit 3\n')
+    with pytest.raises(codegen.CompileError) as err:
+        codegen.compile_source(AFFINE_C, "gnc_fail", compiler=cc, symbols=["affine"])
+    msg = str(err.value)
+    key = _key(AFFINE_C, cc, [*codegen.DEFAULT_FLAGS, "-fPIC", "-shared"])
+    log = cache / f"gnc_fail_{key[:24]}.log"
+    assert f"full log in '{log}'" in msg and "(exit 3)" in msg and "fakecc.sh failed" in msg
+    first = msg.split("(exit 3): ")[1].split("; full log")[0]
+    assert first == ("x.c:1: Error:  " + "0" * 300)[:200]                  # cut at 200 characters
+    text = log.read_text()
+    assert text.startswith(cc[0] + " ") and "note: first" in text and "-o" in text
+    assert sorted(p.name for p in cache.iterdir()) == [log.name]          # no library, no temp
+
+
+def test_a_failing_compiler_without_an_error_word_gives_its_first_line(tmp_path, cache):
+    cc = _fake_cc(tmp_path, 'echo "" >&2\necho "  only this  " >&2\necho "then that" >&2\nexit 1\n')
+    with pytest.raises(codegen.CompileError, match=r"\(exit 1\): only this; full log"):
+        codegen.compile_source(AFFINE_C, "gnc_fail2", compiler=cc)
+
+
+def test_a_compiler_that_writes_nothing_is_unusable_and_build_library_falls_back(
+        tmp_path, cache, monkeypatch):
+    cc = _fake_cc(tmp_path, "exit 0\n")
+    with pytest.raises(codegen.UnusableLibraryError, match=r"fakecc.sh\) gave no usable library "
+                                                          r"\(no output file\)"):
+        codegen.compile_source(AFFINE_C, "gnc_nothing", compiler=cc)
+    monkeypatch.setenv("CC", cc[0])
+    monkeypatch.setattr(codegen, "_fallback_warned", False)
+    x = ca.SX.sym("x")
+    f = ca.Function("nothing_f", [x], [2 * x + 1])
+    before = codegen.stats().fallbacks
+    with pytest.warns(codegen.CodegenFallbackWarning, match="no output file"):
+        assert codegen.build_library([f]) is None
+    assert codegen.stats().fallbacks == before + 1
+    assert codegen.last_compile_was_cache_hit() is None and codegen.stats().last_library is None
+    assert not list(cache.glob("*.so")) and not list(cache.glob(".*"))
+
+
+def test_build_library_names_the_missing_cc(monkeypatch, cache):
+    monkeypatch.setattr(codegen, "_fallback_warned", False)
+    x = ca.SX.sym("x")
+    f = ca.Function("nocc_f", [x], [x])
+    monkeypatch.setenv("CC", "/no/such/cc-xyz")
+    with pytest.warns(codegen.CodegenFallbackWarning, match=r"C compiler CC='/no/such/cc-xyz' "
+                                                           r"not found"):
+        assert codegen.build_library(f) is None
+    monkeypatch.setattr(codegen, "_fallback_warned", False)
+    monkeypatch.setenv("CC", "   ")
+    monkeypatch.setattr(codegen.shutil, "which", lambda name: None)
+    with pytest.warns(codegen.CodegenFallbackWarning, match=r"no C compiler found \(tried \$CC"):
+        assert codegen.build_library(f) is None
+
+
+def test_find_compiler_order_and_blank_cc(monkeypatch):
+    found = {"cc": None, "gcc": "/opt/bin/gcc", "mycc": "/opt/bin/mycc"}
+    monkeypatch.setattr(codegen.shutil, "which", lambda name: found.get(name))
+    monkeypatch.delenv("CC", raising=False)
+    assert codegen.find_compiler() == ["/opt/bin/gcc"]
+    found["cc"] = "/usr/bin/cc"
+    assert codegen.find_compiler() == ["/usr/bin/cc"]
+    monkeypatch.setenv("CC", " ")                    # blank: as if unset
+    assert codegen.find_compiler() == ["/usr/bin/cc"]
+    monkeypatch.setenv("CC", "mycc -O1 -g")
+    assert codegen.find_compiler() == ["/opt/bin/mycc", "-O1", "-g"]
+
+
+# ---------------------------------------------------------------------------- build_library
+
+@needs_cc
+def test_build_library_appends_extra_source_and_its_symbols(cache):
+    x = ca.SX.sym("x")
+    f = ca.Function("half_f", [x], [x / 2])
+    extra = "double extra_three(void) { return 3.0; }"
+    lib = codegen.build_library([f], name="gnc_extra", extra_source=extra, symbols=["extra_three"])
+    assert lib.name.startswith("gnc_extra_")
+    h = ctypes.CDLL(str(lib))
+    h.extra_three.restype = ctypes.c_double
+    assert h.extra_three() == 3.0
+    assert float(ca.external("half_f", str(lib))(5.0)) == 2.5
+    meta = json.loads(lib.with_name(lib.name + ".sha256").read_text())
+    assert meta["symbols"] == ["half_f", "extra_three"]
+    # the default name: gnc_ + the first Function's name; the index file names it too
+    lib2 = codegen.build_library(f)
+    assert lib2.name.startswith("gnc_half_f_") and lib2 != lib
+    (idx,) = (cache / "index").glob("gnc_half_f_*.json")
+    entry = json.loads(idx.read_text())
+    assert entry["key"] == json.loads(lib2.with_name(lib2.name + ".sha256").read_text())["key"]
+    assert idx.name == f"gnc_half_f_{entry['prekey'][:24]}.json"
+    assert re.fullmatch(r"[0-9a-f]{64}", entry["prekey"])
+    # an index entry whose pre-key field differs from its file's is not trusted
+    calls = []
+    real = codegen._generate
+    import unittest.mock as um
+    with um.patch.object(codegen, "_generate", lambda *a, **k: calls.append(1) or real(*a, **k)):
+        assert codegen.build_library(f) == lib2 and calls == []
+        idx.write_text(json.dumps({**entry, "prekey": "0" * 64}))
+        assert codegen.build_library(f) == lib2 and calls == [1]
+        idx.write_text(json.dumps({**entry, "key": entry["key"].upper()}))   # not lower hex
+        assert codegen.build_library(f) == lib2 and calls == [1, 1]
+
+
+@needs_cc
+def test_the_prekey_separates_what_changes_the_c(cache):
+    x = ca.SX.sym("x")
+    f = ca.Function("pk_f", [x], [x + 1])
+    cc = codegen.find_compiler()
+    base = dict(funcs=[f], name="gnc_pk", flags=None, openmp=False, extra_source="",
+                options=None, compiler=cc, symbols=["pk_f"])
+    k0 = codegen._prekey(**base)
+    assert k0 == codegen._prekey(**base)
+    others = [dict(name="gnc_pk2"), dict(flags=["-O2"]), dict(openmp=True),
+              dict(extra_source="int z;"), dict(options={"casadi_int": "long"}),
+              dict(compiler=[*cc, "-g"]), dict(symbols=["pk_f", "more"]),
+              dict(funcs=[ca.Function("pk_f", [x], [x + 2])])]
+    keys = {codegen._prekey(**{**base, **o}) for o in others}
+    assert len(keys) == len(others) and k0 not in keys
+
+
+# ------------------------------------------------------------------------------ small helpers
+
+def test_as_list_refusals_and_a_dict():
+    x = ca.SX.sym("x")
+    f, g = ca.Function("a_f", [x], [x]), ca.Function("b_f", [x], [x])
+    assert codegen._as_list({"one": f, "two": g}) == [f, g]
+    assert codegen._as_list(f) == [f]
+    with pytest.raises(TypeError):
+        codegen._as_list([])
+    with pytest.raises(TypeError):
+        codegen._as_list([f, "b_f"])
+    with pytest.raises(ValueError, match="distinct"):
+        codegen._as_list([f, ca.Function("a_f", [x], [2 * x])])
+
+
+def test_library_path_steps_around_folders(tmp_path):
+    assert codegen._library_path(tmp_path, "n", "k") == tmp_path / "n_k.so"
+    (tmp_path / "n_k.so").mkdir()
+    (tmp_path / "n_k~1.so.sha256").mkdir()
+    assert codegen._library_path(tmp_path, "n", "k") == tmp_path / "n_k~2.so"
+
+
+def test_note_reuse_and_the_stats():
+    codegen.note_reuse("c")
+    assert codegen.last_compile_was_cache_hit() is True
+    lib = codegen.stats().last_library
+    codegen.note_reuse("vm")
+    assert codegen.last_compile_was_cache_hit() is None and codegen.stats().last_library is None
+    codegen.stats().last_library = lib
+
+
+def test_sweep_keeps_young_and_own_temporaries(tmp_path):
+    import time
+
+    own = tmp_path / f".gnc_x_1.{os.getpid()}.so.tmp"
+    own.write_bytes(b"")
+    young_unknown = tmp_path / ".gnc_y.so.tmp"              # no pid in the name, young: kept
+    young_unknown.write_bytes(b"")
+    old_unknown = tmp_path / ".gnc_z.so.tmp"
+    old_unknown.write_bytes(b"")
+    os.utime(old_unknown, (time.time() - 100.0,) * 2)
+    assert codegen.sweep_stale_temporaries(tmp_path, max_age=50.0) == [old_unknown]
+    assert own.exists() and young_unknown.exists()
+    os.utime(own, (time.time() - 100.0,) * 2)
+    assert codegen.sweep_stale_temporaries(tmp_path, max_age=50.0) == [own]
+
+
+def test_publish_lock_excludes_another_process(tmp_path):
+    probe = ("import fcntl, os, sys\nfd = os.open(sys.argv[1], os.O_RDONLY)\n"
+             "try:\n    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)\n    print('free')\n"
+             "except BlockingIOError:\n    print('held')\n")
+    run = lambda: subprocess.run([sys.executable, "-c", probe, str(tmp_path)],  # noqa: E731
+                                 capture_output=True, text=True, check=True).stdout.strip()
+    with codegen.publish_lock(tmp_path):
+        assert run() == "held"
+    assert run() == "free"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_pair_sin_cos_names_the_temporary_by_the_first_line_and_keeps_other_text():
+    src = "\n".join(["int f(void) {", "  a1=sin(a0);", "  a2=a1;", "  a3=cos(a0);",
+                     "  a4=cos(a9);", "  a5=sin(a9);", "}", ""])
+    out = codegen.pair_sin_cos(src).split("\n")
+    assert out == ["int f(void) {", "  a1=sin(a0);", "  casadi_real a0_cos1=cos(a0);", "  a2=a1;",
+                   "  a3=a0_cos1;", "  a4=cos(a9);", "  casadi_real a9_sin4=sin(a9);",
+                   "  a5=a9_sin4;", "}", ""]
+    # a pair already used is not paired again; the same function twice is no pair
+    src2 = "\n".join(["int f(void) {", "  a1=sin(a0);", "  a2=sin(a0);", "}"])
+    assert codegen.pair_sin_cos(src2) == src2
+
+
+@needs_cc
+def test_pair_sin_cos_in_a_compiled_function_keeps_the_values(cache):
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("trig_f", [x], [ca.vertcat(ca.sin(x[0]) * x[1], x[1] ** 2,
+                                              ca.cos(x[0]) + x[1])])
+    g = codegen.compile_function(f)
+    import math
+
+    for v in ([0.3, -1.2], [2.0, 0.5]):
+        out = [float(e) for e in ca.vertsplit(g(v))]
+        assert out == pytest.approx([math.sin(v[0]) * v[1], v[1] ** 2, math.cos(v[0]) + v[1]],
+                                    rel=1e-15)
+
