@@ -385,3 +385,113 @@ def test_pair_sin_cos_in_a_compiled_function_keeps_the_values(cache):
         assert out == pytest.approx([math.sin(v[0]) * v[1], v[1] ** 2, math.cos(v[0]) + v[1]],
                                     rel=1e-15)
 
+
+
+def test_cache_dir_creates_its_parents_and_names_a_folder_it_cannot_create(tmp_path, monkeypatch):
+    deep = tmp_path / "a" / "b" / "c"
+    monkeypatch.setenv("GNC_SYM_CACHE", str(deep))
+    assert codegen.cache_dir() == deep and deep.is_dir()
+    assert codegen.cache_dir() == deep                     # again: it exists, fine
+    (tmp_path / "file").write_text("x")
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "file" / "sub"))
+    with pytest.raises(OSError, match="compiled-code cache folder; set GNC_SYM_CACHE") as err:
+        codegen.cache_dir()
+    assert err.value.filename == str(tmp_path / "file" / "sub")
+    monkeypatch.setenv("GNC_SYM_CACHE", "")               # empty: as if unset
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "x" / "y"))
+    assert codegen.cache_dir() == tmp_path / "x" / "y" / "gnc_sym"
+
+
+# -------------------------------------------------------------------------- standalone export
+
+@needs_cc
+def test_example_program_prints_a_sparse_output_densely_and_zeros_for_an_uncovered_input(
+        tmp_path):
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    m = ca.SX(2, 3)                                    # structural zeros except two entries
+    m[1, 0] = x[1] + p
+    m[0, 2] = 5 * x[0]
+    f = ca.Function("sparse_f", [x, p], [m, x[0] * x[1] + p], ["x", "p"], ["m", "s"])
+    names = ['x"0', "x%1\\"]                            # quoted into C strings
+    src = codegen.example_main_source(f, "sp", names)
+    out = codegen.export_standalone(f, tmp_path / "sp", "sp", src)
+    cc = codegen.find_compiler()
+    build = subprocess.run([*cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-o", "ex",
+                            "example.c", "sp.c", "-lm"], cwd=out, capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(out / "ex"), "0.5", "-3"], capture_output=True, text=True,
+                         check=True)
+    # p not given: CasADi reads the null pointer as 0; m dense column-major by hand
+    assert [float(s) for s in run.stdout.split()] == [0.0, -3.0, 0.0, 0.0, 2.5, 0.0, -1.5]
+    bad = subprocess.run([str(out / "ex"), "1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.endswith('usage: ' + str(out / "ex")
+                                                       + ' x"0 x%1\\\n')
+    nan = subprocess.run([str(out / "ex"), "1", "2x"], capture_output=True, text=True)
+    assert nan.returncode == 2 and nan.stderr == "not a number: 2x\n"
+
+
+def test_example_main_source_refuses_a_sparse_input_and_a_bad_name():
+    x = ca.SX.sym("x", ca.Sparsity.diag(2))
+    f = ca.Function("sp_in", [x], [ca.sum1(ca.densify(x))])
+    with pytest.raises(ValueError, match="input 'i0' of sp_in is not dense"):
+        codegen.example_main_source(f, "s", ["a", "b"])
+    y = ca.SX.sym("y")
+    g = ca.Function("g1", [y], [y])
+    with pytest.raises(ValueError, match="not a valid C identifier"):
+        codegen.example_main_source(g, "1bad", ["y"])
+    with pytest.raises(ValueError, match=r"2 argv values .*\[1\]"):
+        codegen.example_main_source(g, "ok", ["y", "z"])
+
+
+def test_library_options_without_the_fast_options(monkeypatch):
+    real = ca.CodeGenerator
+
+    def old_casadi(name, opts=None):
+        if opts and "static_aux" in opts:
+            raise RuntimeError("unknown option static_aux")
+        return real(name, opts or {})
+
+    monkeypatch.setattr(codegen, "_LIBRARY_OPTIONS", None)
+    monkeypatch.setattr(codegen.ca, "CodeGenerator", old_casadi)
+    assert codegen.library_options() == {"with_header": True, "casadi_real": "double"}
+    monkeypatch.setattr(codegen, "_LIBRARY_OPTIONS", None)
+    monkeypatch.setattr(codegen.ca, "CodeGenerator", real)
+    opts = codegen.library_options()
+    assert opts == {"with_header": True, "casadi_real": "double", "static_aux": True,
+                    "inline_aux": True}
+    opts["with_header"] = False                           # a copy: the cached value unchanged
+    assert codegen.library_options()["with_header"] is True
+
+
+@needs_cc
+def test_a_cache_that_refuses_the_write_is_an_oserror_naming_the_library(cache, monkeypatch):
+    import errno
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(codegen, "_write_sidecar", full)
+    with pytest.raises(OSError, match=r"No space left on device \(compiled-code cache; "
+                                      r"GNC_SYM_CACHE chooses another folder\)") as err:
+        codegen.compile_source(AFFINE_C, "gnc_full", symbols=["affine"])
+    key = _key(AFFINE_C, codegen.find_compiler(), [*codegen.DEFAULT_FLAGS, "-fPIC", "-shared"])
+    assert err.value.errno == errno.ENOSPC
+    assert err.value.filename == str(cache / f"gnc_full_{key[:24]}.so")
+    assert list(cache.iterdir()) == []                    # the temporary removed
+
+
+@needs_cc
+def test_a_digest_left_without_its_library_is_rebuilt_with_the_warning(cache):
+    lib = codegen.compile_source(AFFINE_C, "gnc_orphan", symbols=["affine"])
+    lib.unlink()                                           # the digest stays behind
+    with pytest.warns(codegen.CacheRebuildWarning, match="library missing"):
+        again = codegen.compile_source(AFFINE_C, "gnc_orphan", symbols=["affine"])
+    assert again == lib and _affine(lib)(1.0) == 3.0
+
+
+def test_a_compiler_that_reports_on_stdout_only(tmp_path, cache):
+    cc = _fake_cc(tmp_path, 'echo "x.c:2: error: on stdout"\nexit 4\n')
+    with pytest.raises(codegen.CompileError, match=r"\(exit 4\): x.c:2: error: on stdout; full"):
+        codegen.compile_source(AFFINE_C, "gnc_stdout", compiler=cc)
+    (log,) = cache.glob("gnc_stdout_*.log")
+    assert log.read_text().endswith("\n\nx.c:2: error: on stdout\n")
