@@ -145,8 +145,10 @@ def test_verify_library_names_each_problem(cache):
     assert codegen.verify_library(lib, [], key) == "built for other functions"
     assert codegen.verify_library(cache / "missing.so", ["affine"]) == "library missing"
     meta = json.loads(good)
-    side.write_text(json.dumps({**meta, "size": meta["size"] + 1}))
-    assert codegen.verify_library(lib, ["affine"], key) == "SHA-256 does not match"
+    for wrong in ({"size": meta["size"] + 1}, {"size": meta["size"] - 1}, {"sha256": "0" * 64},
+                  {"sha256": "f" * 64}):               # digests on either side of the true one
+        side.write_text(json.dumps({**meta, **wrong}))
+        assert codegen.verify_library(lib, ["affine"], key) == "SHA-256 does not match", wrong
     side.write_text("[1, 2]")
     assert codegen.verify_library(lib, ["affine"], key) == "unreadable digest"
     side.write_text("{not json")
@@ -184,6 +186,7 @@ def _fake_cc(tmp_path, body):
 def test_a_failing_compiler_gives_its_first_error_line_and_the_log(tmp_path, cache):
     cc = _fake_cc(tmp_path, 'echo "note: first" >&2\necho "x.c:1: Error: " "$(printf %0300d 0)" >&2\n'
                             'exit 3\n')
+    cc = [*cc, "-DGNC=1"]                                  # named by its program, not its flag
     with pytest.raises(codegen.CompileError) as err:
         codegen.compile_source(AFFINE_C, "gnc_fail", compiler=cc, symbols=["affine"])
     msg = str(err.value)
@@ -324,9 +327,11 @@ def test_library_path_steps_around_folders(tmp_path):
 
 
 def test_note_reuse_and_the_stats():
-    codegen.note_reuse("c")
-    assert codegen.last_compile_was_cache_hit() is True
     lib = codegen.stats().last_library
+    codegen.stats().last_library = Path("/somewhere/gnc_x.so")
+    codegen.note_reuse("c")                               # the library stays the last one
+    assert codegen.last_compile_was_cache_hit() is True
+    assert codegen.stats().last_library == Path("/somewhere/gnc_x.so")
     codegen.note_reuse("vm")
     assert codegen.last_compile_was_cache_hit() is None and codegen.stats().last_library is None
     codegen.stats().last_library = lib
@@ -495,3 +500,55 @@ def test_a_compiler_that_reports_on_stdout_only(tmp_path, cache):
         codegen.compile_source(AFFINE_C, "gnc_stdout", compiler=cc)
     (log,) = cache.glob("gnc_stdout_*.log")
     assert log.read_text().endswith("\n\nx.c:2: error: on stdout\n")
+
+
+def test_the_fallback_warning_points_at_the_callers_line(monkeypatch, cache):
+    monkeypatch.setattr(codegen, "_fallback_warned", False)
+    monkeypatch.setenv("CC", "/no/such/cc-abc")
+    x = ca.SX.sym("x")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert codegen.build_library(ca.Function("warn_f", [x], [x])) is None
+    (w,) = caught
+    assert w.filename == __file__                          # stacklevel: the line calling it
+
+
+def test_pid_alive_of_a_process_of_another_user(monkeypatch):
+    def denied(pid, sig):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(codegen.os, "kill", denied)
+    assert codegen._pid_alive(12345) is True
+
+
+def test_sweep_survives_a_temporary_that_vanishes_or_will_not_go(tmp_path, monkeypatch):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stuck = tmp_path / f".gnc_s.{dead.pid}.so.tmp"
+    stuck.write_bytes(b"")
+    gone = tmp_path / f".gnc_g.{dead.pid}.so.tmp"
+    real_glob = Path.glob
+    monkeypatch.setattr(Path, "glob", lambda self, pat: iter([gone, *real_glob(self, pat)]))
+    real_unlink = Path.unlink
+
+    def unlink(self, *a, **k):
+        if self == stuck:
+            raise PermissionError(13, "busy")
+        return real_unlink(self, *a, **k)
+
+    monkeypatch.setattr(Path, "unlink", unlink)
+    assert codegen.sweep_stale_temporaries(tmp_path) == []
+    assert stuck.exists()
+
+
+@needs_cc
+def test_default_name_is_the_first_functions_and_an_index_that_cannot_be_written(cache):
+    x = ca.SX.sym("x")
+    f, g = ca.Function("first_f", [x], [x + 1]), ca.Function("second_f", [x], [x - 1])
+    cache.mkdir(parents=True)
+    (cache / "index").write_text("a file where the index folder goes")
+    lib = codegen.build_library([f, g])
+    assert lib.name.startswith("gnc_first_f_")
+    assert float(ca.external("second_f", str(lib))(4.0)) == 3.0
+    assert (cache / "index").read_text() == "a file where the index folder goes"
+    assert codegen.build_library([f, g]) == lib                # the long way, the same library
