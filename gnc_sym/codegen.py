@@ -622,6 +622,8 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
     pre = _prekey(funcs, name, flags, openmp, extra_source, options, compiler, all_symbols)
     lib = _indexed_library(name, pre, all_symbols)
     if lib is not None:
+        if openmp:       # as compile_source does: the caller loads an -fopenmp library next
+            _load_libgomp()
         return lib
     with tempfile.TemporaryDirectory(prefix="gnc_sym_cg_") as tmp:
         c_path, _ = _generate(funcs, name, tmp, options, base=library_options())

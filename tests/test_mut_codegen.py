@@ -552,3 +552,21 @@ def test_default_name_is_the_first_functions_and_an_index_that_cannot_be_written
     assert float(ca.external("second_f", str(lib))(4.0)) == 3.0
     assert (cache / "index").read_text() == "a file where the index folder goes"
     assert codegen.build_library([f, g]) == lib                # the long way, the same library
+
+
+@needs_cc
+def test_an_openmp_library_found_by_its_prekey_still_keeps_libgomp_loaded(cache, monkeypatch):
+    """Real bug: the pre-key shortcut returned an -fopenmp library without loading libgomp
+    globally (only compile_source did), so a warm process ran OpenMP code against a libgomp
+    that could be unloaded first (casadi issue #2447)."""
+    x = ca.SX.sym("x")
+    f = ca.Function("omp_idx", [x], [3 * x])
+    lib = codegen.build_library([f], openmp=True)
+    loads = []
+    monkeypatch.setattr(codegen, "_load_libgomp", lambda: loads.append(1))
+    calls = []
+    real = codegen._generate
+    monkeypatch.setattr(codegen, "_generate", lambda *a, **k: calls.append(1) or real(*a, **k))
+    assert codegen.build_library([f], openmp=True) == lib and calls == []   # the shortcut
+    assert loads == [1]
+    assert codegen.build_library([f], openmp=False) != lib and loads == [1]
