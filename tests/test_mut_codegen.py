@@ -413,9 +413,10 @@ def test_cache_dir_creates_its_parents_and_names_a_folder_it_cannot_create(tmp_p
 def test_example_program_prints_a_sparse_output_densely_and_zeros_for_an_uncovered_input(
         tmp_path):
     x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
-    m = ca.SX(2, 3)                                    # structural zeros except two entries
+    m = ca.SX(3, 2)                                    # structural zeros except three entries
     m[1, 0] = x[1] + p
-    m[0, 2] = 5 * x[0]
+    m[0, 1] = 5 * x[0]
+    m[2, 1] = x[0] - x[1]
     f = ca.Function("sparse_f", [x, p], [m, x[0] * x[1] + p], ["x", "p"], ["m", "s"])
     names = ['x"0', "x%1\\"]                            # quoted into C strings
     src = codegen.example_main_source(f, "sp", names)
@@ -427,7 +428,7 @@ def test_example_program_prints_a_sparse_output_densely_and_zeros_for_an_uncover
     run = subprocess.run([str(out / "ex"), "0.5", "-3"], capture_output=True, text=True,
                          check=True)
     # p not given: CasADi reads the null pointer as 0; m dense column-major by hand
-    assert [float(s) for s in run.stdout.split()] == [0.0, -3.0, 0.0, 0.0, 2.5, 0.0, -1.5]
+    assert [float(s) for s in run.stdout.split()] == [0.0, -3.0, 0.0, 2.5, 0.0, 3.5, -1.5]
     bad = subprocess.run([str(out / "ex"), "1"], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.endswith('usage: ' + str(out / "ex")
                                                        + ' x"0 x%1\\\n')
