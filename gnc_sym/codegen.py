@@ -960,6 +960,8 @@ def example_main_source(func: ca.Function, name: str, argv_inputs: list[str]) ->
     ]
     for k, off in enumerate(offsets):
         lines.append(f"  arg[{k}] = in + {off};")
+    if not offsets:   # no argv values: `in` is only written, which -Wall -Werror refuses
+        lines.append("  (void)in;")
     for k in range(func.n_out()):
         lines.append(f"  res[{k}] = out{k};")
     lines += [

@@ -571,3 +571,21 @@ def test_an_openmp_library_found_by_its_prekey_still_keeps_libgomp_loaded(cache,
     assert codegen.build_library([f], openmp=True) == lib and calls == []   # the shortcut
     assert loads == [1]
     assert codegen.build_library([f], openmp=False) != lib and loads == [1]
+
+
+@needs_cc
+def test_an_example_with_no_argv_values_and_an_all_zero_output_is_iso_c99(tmp_path):
+    """Real bug: with no argv values, ``in`` was only written and ``-Wall -Werror`` refused the
+    example ("set but not used"). Built with -pedantic-errors too: no zero-size arrays (the
+    buffers of an empty argv and of an output with no nonzeros keep one element)."""
+    x = ca.SX.sym("x")
+    f = ca.Function("noargs", [x], [2 * x + 1, ca.SX(2, 1)], ["x"], ["y", "z"])
+    out = codegen.export_standalone(f, tmp_path / "na", "na",
+                                    codegen.example_main_source(f, "na", []))
+    cc = codegen.find_compiler()
+    build = subprocess.run([*cc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic-errors",
+                            "-o", "ex", "example.c", "na.c", "-lm"], cwd=out,
+                           capture_output=True, text=True)
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(out / "ex")], capture_output=True, text=True, check=True)
+    assert [float(v) for v in run.stdout.split()] == [1.0, 0.0, 0.0]   # x read as 0: 2*0 + 1
