@@ -589,3 +589,23 @@ def test_an_example_with_no_argv_values_and_an_all_zero_output_is_iso_c99(tmp_pa
     assert build.returncode == 0, build.stderr
     run = subprocess.run([str(out / "ex")], capture_output=True, text=True, check=True)
     assert [float(v) for v in run.stdout.split()] == [1.0, 0.0, 0.0]   # x read as 0: 2*0 + 1
+
+
+@needs_cc
+def test_a_folder_and_a_link_under_the_temporary_names_are_stepped_around(tmp_path, monkeypatch):
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "a"))
+    first = codegen.compile_source(AFFINE_C, "gnc_tmpname", symbols=["affine"])
+    b = tmp_path / "b"
+    b.mkdir()
+    folder = b / f".{first.stem}.{os.getpid()}.so.tmp"       # the first temporary name: a folder
+    folder.mkdir()
+    target = tmp_path / "keep.txt"
+    target.write_text("the user's file")
+    link = b / f".{first.stem}.{os.getpid()}_1.so.tmp"       # the second: a link to a user's file
+    link.symlink_to(target)
+    monkeypatch.setenv("GNC_SYM_CACHE", str(b))
+    lib = codegen.compile_source(AFFINE_C, "gnc_tmpname", symbols=["affine"])
+    assert lib == b / first.name and _affine(lib)(2.0) == 5.0
+    assert folder.is_dir() and link.is_symlink() and target.read_text() == "the user's file"
+    assert sorted(p.name for p in b.iterdir()) == sorted([folder.name, link.name, lib.name,
+                                                          lib.name + ".sha256"])
