@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import warnings
@@ -609,3 +610,33 @@ def test_a_folder_and_a_link_under_the_temporary_names_are_stepped_around(tmp_pa
     assert folder.is_dir() and link.is_symlink() and target.read_text() == "the user's file"
     assert sorted(p.name for p in b.iterdir()) == sorted([folder.name, link.name, lib.name,
                                                           lib.name + ".sha256"])
+
+
+def _needs_libgomp(lib) -> bool:
+    """Whether the ELF's dynamic section lists libgomp (binutils' readelf, not our code)."""
+    out = subprocess.run(["readelf", "-d", str(lib)], capture_output=True, text=True, check=True)
+    return "libgomp" in out.stdout
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("readelf") is None, reason="no readelf")
+def test_compile_function_and_functions_build_without_openmp_unless_asked(cache):
+    """A map(4, "openmp") holds an ``omp parallel for``: linked against libgomp only when
+    ``openmp=True`` (without -fopenmp the pragma is ignored); the default is without."""
+    x = ca.SX.sym("x")
+    m = ca.Function("omp_body", [x], [x + 6]).map(4, "openmp")
+    g = codegen.compile_function(m)
+    assert not _needs_libgomp(codegen.stats().last_library)
+    codegen.compile_functions([m])
+    assert not _needs_libgomp(codegen.stats().last_library)
+    g = codegen.compile_function(m, openmp=True)
+    assert _needs_libgomp(codegen.stats().last_library)
+    assert [float(v) for v in ca.horzsplit(g(ca.DM([[1, 2, 3, 4]])))] == [7, 8, 9, 10]
+
+
+def test_a_compiler_killed_by_a_signal_is_a_failed_compile_not_an_empty_one(tmp_path, cache):
+    cc = _fake_cc(tmp_path, 'echo "cc1: killed" >&2\nkill -9 $$\n')
+    with pytest.raises(codegen.CompileError) as err:
+        codegen.compile_source(AFFINE_C, "gnc_killed", compiler=cc)
+    assert not isinstance(err.value, codegen.UnusableLibraryError)
+    assert "failed (exit -9): cc1: killed; full log in" in str(err.value)
