@@ -85,9 +85,10 @@ def to_jsonable(obj):
     if isinstance(obj, (float, np.floating)):
         v = float(obj)
         return v if math.isfinite(v) else None
+    if sympy is not None and isinstance(obj, sympy.MatrixBase):
+        # before Basic: a mutable sympy.Matrix is not a sympy.Basic (it became its repr)
+        return [[to_jsonable(e) for e in obj.row(i)] for i in range(obj.rows)]
     if sympy is not None and isinstance(obj, sympy.Basic):
-        if isinstance(obj, sympy.Matrix) or getattr(obj, "is_Matrix", False):
-            return [[to_jsonable(e) for e in obj.row(i)] for i in range(obj.rows)]
         if obj.is_number and obj.is_real and not obj.free_symbols:
             return to_jsonable(float(obj))
         return str(obj)
