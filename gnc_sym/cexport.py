@@ -26,14 +26,14 @@ acados' generated solver interface (one struct per model, ``<model>_acados_*`` s
 """
 from __future__ import annotations
 
-import os
 import tempfile
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from gnc_sym.errors import OutputExistsError, ParameterError
+from gnc_sym.errors import ParameterError
+from gnc_sym.io import prepare_out_dir, write_text_atomic
 
 __all__ = ["STRICT_CFLAGS", "casadi_sources", "call_layer_source", "struct_api_sources",
            "export_struct_api"]
@@ -246,25 +246,24 @@ def struct_api_sources(prefix, func, inputs, outputs, params, checks=None):
 def export_struct_api(out_dir, prefix, func, inputs, outputs, params, checks=None, force=False):
     """Write :func:`struct_api_sources` into ``out_dir`` (``make -C out_dir check`` runs the test).
 
-    Refuses a non-empty ``out_dir`` without ``force`` (:class:`OutputExistsError`), before any
-    work; each file is written to a temporary name in the folder and moved into place.
+    Refuses, before any work (:func:`gnc_sym.io.prepare_out_dir`), a non-empty ``out_dir``
+    without ``force`` and an ``out_dir`` that is a file (:class:`OutputExistsError`), and a
+    missing parent folder (:class:`ParameterError`); each file is written whole or not at all
+    (:func:`gnc_sym.io.write_text_atomic`: a temporary name in the folder, then moved into
+    place), with the permissions any new file gets (0644 under the usual umask).
 
     Returns
     -------
     list of str: the files written.
     """
     out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
-        raise OutputExistsError(f"output folder '{out}' is not empty; pass force=True to write into it")
     if not out.parent.is_dir():
         raise ParameterError("out", "folder must exist", str(out.parent))
+    prepare_out_dir(out, force=force, create=False)
     files = struct_api_sources(prefix, func, inputs, outputs, params, checks)
     out.mkdir(exist_ok=True)
     written = []
     for name, text in files.items():
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=out)
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, out / name)
+        write_text_atomic(out / name, text, force=True)
         written.append(str(out / name))
     return written
