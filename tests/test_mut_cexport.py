@@ -51,6 +51,13 @@ def _three_in_two_out():
                                           ca.vertcat(y[1] * z, x - y[0], ca.exp(z))])
 
 
+def _five_in_three_out():
+    """Five inputs, three outputs and a work vector of two: smaller than the pointer arrays, so
+    an array sized by the wrong one of CasADi's sizes overflows (the sanitizer stops)."""
+    x = [ca.SX.sym(f"x{k}") for k in range(5)]
+    return ca.Function("gcm", x, [x[0] + x[4], x[1], x[2] * x[3]])
+
+
 DRIVER = r"""
 #include <stdio.h>
 #include "tw_api.h"
@@ -60,7 +67,8 @@ int main(void) {
   tw_in in; tw_out out; tw_params p = tw_params_default();
   nil_in nin; nil_out nout; nil_params np = nil_params_default();
   const double x = 0.3, y[2] = {0.9, -1.7}, z = 0.45;
-  const double* arg[3]; double r0, r1[3]; double* res[2]; int i;
+  const double* arg[5]; double r0, r1[3], q[3]; double* res[3]; int i;
+  const double v[5] = {1.5, -2.0, 3.0, 0.25, -0.125};
   printf("%.17g %.17g\n", p.k, p.c);
   in.a = 0.7; in.b = -1.3;
   printf("%d\n", tw_step(&in, &out, &p));
@@ -75,6 +83,10 @@ int main(void) {
   arg[0] = &x; arg[1] = y; arg[2] = &z; res[0] = &r0; res[1] = r1;
   printf("%d\n", gcl_call(arg, res));
   printf("%.17g %.17g %.17g %.17g\n", r0, r1[0], r1[1], r1[2]);
+  for (i = 0; i < 5; ++i) arg[i] = &v[i];
+  res[0] = &q[0]; res[1] = &q[1]; res[2] = &q[2];
+  printf("%d\n", gcm_call(arg, res));
+  printf("%.17g %.17g %.17g\n", q[0], q[1], q[2]);
   return 0;
 }
 """
@@ -88,9 +100,9 @@ def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("cexport")
     tw = cexport.struct_api_sources("tw", _two_by_two(), INPUTS, OUTPUTS, PARAMS)
     nil = cexport.struct_api_sources("nil", _nothing_in(), [], [("out0", "", "")], [])
-    g = _three_in_two_out()
-    csrc, chdr = cexport.casadi_sources([g], "gcl_casadi")
-    lh, ls = cexport.call_layer_source([g], "gcl_casadi.h", "gcl_call.h")
+    g, g5 = _three_in_two_out(), _five_in_three_out()
+    csrc, chdr = cexport.casadi_sources([g, g5], "gcl_casadi")
+    lh, ls = cexport.call_layer_source([g, g5], "gcl_casadi.h", "gcl_call.h")
     files = {**tw, **nil, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
              "gcl_call.c": ls, "driver.c": DRIVER}
     for name, text in files.items():
@@ -153,12 +165,14 @@ def test_call_layer_equals_the_casadi_vm(built):
     np.testing.assert_allclose(_floats(o[8]), want, rtol=1e-15, atol=0)
     hand = [0.3 * math.sin(0.9) + 0.45, -1.7 * 0.45, 0.3 - 0.9, math.exp(0.45)]
     np.testing.assert_allclose(_floats(o[8]), hand, rtol=1e-14, atol=0)
+    assert o[9] == "0" and _floats(o[10]) == [1.5 - 0.125, -2.0, 0.75]   # exact in binary
 
 
 def test_call_layer_header_and_prototypes(built):
     h = built["lh"].splitlines()
     assert h[:2] == ["#ifndef GCL_CALL_H", "#define GCL_CALL_H"] and h[-1] == "#endif"
     assert "int gcl_call(const double** arg, double** res);" in h
+    assert "int gcm_call(const double** arg, double** res);" in h
     s = built["ls"].splitlines()
     assert '#include "gcl_casadi.h"' in s and '#include "gcl_call.h"' in s
     assert "malloc(" not in built["ls"]

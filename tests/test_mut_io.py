@@ -316,6 +316,10 @@ def test_atomic_write_passes_mode_and_open_arguments(tmp_path):
     with io.atomic_write(q, newline="\r\n") as fh:
         fh.write("a\nb\n")
     assert q.read_bytes() == b"a\r\nb\r\n"
+    with pytest.raises(OutputExistsError):           # by default an existing file is kept
+        with io.atomic_write(q):
+            raise AssertionError("the block must not run")
+    assert q.read_bytes() == b"a\r\nb\r\n"
 
 
 # ------------------------------------------------------------------------------ folders
