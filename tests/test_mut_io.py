@@ -167,6 +167,9 @@ def test_check_work_limits_and_messages(monkeypatch):
     monkeypatch.setenv("GNC_SYM_MEMORY", "2048")
     monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "100")
     assert io.check_work("runs", "3 runs", nbytes=2048, seconds=100) is None
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "0.5")
+    assert io.check_work("runs", "3 runs", nbytes=10) is None     # no time given: 0 s
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "100")
     with pytest.raises(ParameterError) as e:
         io.check_work("runs", "3 runs", nbytes=2049)
     assert str(e.value) == ("parameter 'runs': 3 runs need about 2 KiB; the limit is half the "
@@ -342,16 +345,17 @@ def test_replace_tree_into_a_missing_folder_is_one_rename(tmp_path):
 
 def test_replace_tree_into_an_existing_folder_file_by_file_manifest_last(tmp_path, monkeypatch):
     src, dest = tmp_path / "src", tmp_path / "dest"
-    _tree(src, {"MANIFEST": "M", "z.txt": "Z", "sub/b.txt": "B", "a.txt": "A"})
+    _tree(src, {"MANIFEST": "M", "z.txt": "Z", "sub/b.txt": "B", "a.txt": "A",
+                "sub/deep/c.txt": "C"})
     _tree(dest, {"mine.txt": "keep", "a.txt": "old"})
     order = []
     real = os.replace
     monkeypatch.setattr(os, "replace", lambda a, b: (order.append(Path(b).relative_to(dest)
                                                                   .as_posix()), real(a, b)))
     io.replace_tree(src, dest, last=("MANIFEST",))
-    assert order == ["a.txt", "sub/b.txt", "z.txt", "MANIFEST"]
+    assert order == ["a.txt", "sub/b.txt", "sub/deep/c.txt", "z.txt", "MANIFEST"]
     assert _contents(dest) == {"MANIFEST": "M", "z.txt": "Z", "sub/b.txt": "B", "a.txt": "A",
-                               "mine.txt": "keep"}
+                               "sub/deep/c.txt": "C", "mine.txt": "keep"}
     assert not src.exists()
 
 
@@ -372,9 +376,23 @@ def _dead_pid():
     return p.pid
 
 
-def test_pid_alive(monkeypatch):
+@pytest.fixture
+def living():
+    """A child process that dies of any signal but 0 (SIGHUP at its default, even under nohup)."""
+    import signal
+
+    p = subprocess.Popen(["sleep", "60"],
+                         preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_DFL))
+    yield p
+    p.kill()
+    p.wait()
+
+
+def test_pid_alive(living, monkeypatch):   # living first: torn down after the patch
     assert io._pid_alive(os.getpid()) is True
     assert io._pid_alive(_dead_pid()) is False
+    assert io._pid_alive(living.pid) is True
+    assert living.poll() is None                  # asked with signal 0: nothing was sent
 
     def eperm(pid, sig):
         raise PermissionError(errno.EPERM, "Operation not permitted")
@@ -382,7 +400,7 @@ def test_pid_alive(monkeypatch):
     assert io._pid_alive(12345) is True           # exists, someone else's
 
 
-def test_sweep_stale_staging_removes_only_dead_processes_folders(tmp_path):
+def test_sweep_stale_staging_removes_only_dead_processes_folders(tmp_path, living):
     dest = tmp_path / "out"
     dead = _dead_pid()
     stale = tmp_path / f".out.tmp{dead}"
@@ -390,7 +408,7 @@ def test_sweep_stale_staging_removes_only_dead_processes_folders(tmp_path):
     (stale / "sub" / "f").write_text("x")
     mine = tmp_path / f".out.tmp{os.getpid()}"
     mine.mkdir()
-    alive = tmp_path / ".out.tmp1"                 # pid 1 lives
+    alive = tmp_path / f".out.tmp{living.pid}"
     alive.mkdir()
     afile = tmp_path / f".out.tmp{dead + 1}"
     afile.write_text("a file, not a staging folder")
@@ -404,6 +422,7 @@ def test_sweep_stale_staging_removes_only_dead_processes_folders(tmp_path):
     assert not stale.exists()
     assert all(p.exists() for p in (mine, alive, afile, other, suffixed, link))
     assert io.sweep_stale_staging(tmp_path / "no" / "such" / "out") == []
+    assert living.poll() is None
 
 
 def test_file_mode_is_base_less_the_umask_and_keeps_the_umask():
@@ -417,10 +436,10 @@ def test_file_mode_is_base_less_the_umask_and_keeps_the_umask():
 
 
 def test_staging_dir_beside_dest_removed_after_and_on_failure(tmp_path):
-    dest = tmp_path / "p" / "out"
-    stale = tmp_path / "p" / f".out.tmp{_dead_pid()}"
+    dest = tmp_path / "p" / "q" / "out"              # two missing levels: created
+    stale = tmp_path / "p" / "q" / f".out.tmp{_dead_pid()}"
     with io.staging_dir(str(dest)) as tmp:
-        assert tmp == tmp_path / "p" / f".out.tmp{os.getpid()}" and tmp.is_dir()
+        assert tmp == tmp_path / "p" / "q" / f".out.tmp{os.getpid()}" and tmp.is_dir()
         assert list(tmp.iterdir()) == []
         (tmp / "f").write_text("x")
         stale.mkdir()
@@ -432,6 +451,16 @@ def test_staging_dir_beside_dest_removed_after_and_on_failure(tmp_path):
             assert not stale.exists()              # the dead process's folder was swept
             raise RuntimeError("stop")
     assert not tmp.exists() and not dest.exists()
+
+
+def test_staging_then_replace_tree_the_usual_pair(tmp_path):
+    # the block moves the staging folder away itself: leaving the block is still clean
+    dest = tmp_path / "run"
+    with io.staging_dir(dest) as tmp:
+        _tree(tmp, {"a.csv": "1", "MANIFEST": "m"})
+        io.replace_tree(tmp, dest, last=("MANIFEST",))
+    assert _contents(dest) == {"a.csv": "1", "MANIFEST": "m"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 
 def test_staging_dir_that_cannot_be_made_names_dest(tmp_path, monkeypatch):
