@@ -150,7 +150,7 @@ def test_check_steps_cap_with_and_without_why(monkeypatch):
     assert str(e.value) == "parameter 'steps': must be <= 50 (got 51)"
 
 
-@pytest.mark.parametrize("env, want", [("", 600.0), ("30", 30.0), (" 2.5 ", 2.5), ("abc", 600.0),
+@pytest.mark.parametrize("env, want", [("", 600.0), ("30", 30.0), (" 2.5 ", 2.5), ("0.5", 0.5), ("abc", 600.0),
                                        ("-5", 600.0), ("0", 600.0), ("inf", 600.0),
                                        ("nan", 600.0)])
 def test_time_limit(env, want, monkeypatch):
@@ -167,6 +167,7 @@ def test_check_work_limits_and_messages(monkeypatch):
     monkeypatch.setenv("GNC_SYM_MEMORY", "2048")
     monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "100")
     assert io.check_work("runs", "3 runs", nbytes=2048, seconds=100) is None
+    assert io.check_work("runs", "3 runs", nbytes=1, seconds=50) is None
     monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "0.5")
     assert io.check_work("runs", "3 runs", nbytes=10) is None     # no time given: 0 s
     monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "100")
