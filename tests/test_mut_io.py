@@ -347,16 +347,16 @@ def test_replace_tree_into_a_missing_folder_is_one_rename(tmp_path):
 def test_replace_tree_into_an_existing_folder_file_by_file_manifest_last(tmp_path, monkeypatch):
     src, dest = tmp_path / "src", tmp_path / "dest"
     _tree(src, {"MANIFEST": "M", "z.txt": "Z", "sub/b.txt": "B", "a.txt": "A",
-                "sub/deep/c.txt": "C"})
+                "deep/er/c.txt": "C"})
     _tree(dest, {"mine.txt": "keep", "a.txt": "old"})
     order = []
     real = os.replace
     monkeypatch.setattr(os, "replace", lambda a, b: (order.append(Path(b).relative_to(dest)
                                                                   .as_posix()), real(a, b)))
     io.replace_tree(src, dest, last=("MANIFEST",))
-    assert order == ["a.txt", "sub/b.txt", "sub/deep/c.txt", "z.txt", "MANIFEST"]
+    assert order == ["a.txt", "deep/er/c.txt", "sub/b.txt", "z.txt", "MANIFEST"]
     assert _contents(dest) == {"MANIFEST": "M", "z.txt": "Z", "sub/b.txt": "B", "a.txt": "A",
-                               "sub/deep/c.txt": "C", "mine.txt": "keep"}
+                               "deep/er/c.txt": "C", "mine.txt": "keep"}
     assert not src.exists()
 
 
