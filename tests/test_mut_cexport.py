@@ -25,15 +25,24 @@ SAN = ["-O0", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
        "-fno-omit-frame-pointer"]
 
 INPUTS = [("a", "m", "the first input"), ("b", "", "")]
-OUTPUTS = [("y1", "rad", "k a + sin b"), ("y2", "s", "closes */ a comment")]
+OUTPUTS = [("y1", "rad", "k L(a) + sin b"), ("y2", "s", "closes */ a comment")]
 PARAMS = [("k", 0.1, "1/s", "gain"), ("c", -2.5, "", "offset")]
 
 
 def _two_by_two():
-    """y = (k a + sin b, c a b - k): each output reads both inputs and both parameters
-    differently, so a swapped field or index changes a number."""
+    """y = (k L(a) + S(b), c a b - k) with L a linear interpolant of the line 2a + 1 (so L(a)
+    = 2a + 1 everywhere, extrapolated too) and S(b) = sin b an MX Function never inlined: each
+    output reads both inputs and both parameters differently, so a swapped field or index
+    changes a number; L and S are call nodes in the SX graph, so the generated C uses the iw
+    (L) and w (S, more than iw's size) work vectors: a pure SX expression needs neither, and a
+    work array of the wrong size would go unseen."""
     a, p = ca.SX.sym("a", 2), ca.SX.sym("p", 2)
-    return ca.Function("tw_law", [a, p], [ca.vertcat(p[0] * a[0] + ca.sin(a[1]),
+    grid = [-1.0, 0.0, 1.0, 2.0]
+    L = ca.interpolant("tw_line", "linear", [grid], [2 * g + 1 for g in grid])
+    u = ca.MX.sym("u")
+    S = ca.Function("tw_sin", [u], [ca.sum1(ca.sin(ca.repmat(u, 8, 1))) / 8],
+                    {"never_inline": True})     # sin u through a vector of 8 in w
+    return ca.Function("tw_law", [a, p], [ca.vertcat(p[0] * L(a[0]) + S(a[1]),
                                                      p[1] * a[0] * a[1] - p[0])])
 
 
@@ -58,6 +67,12 @@ def _five_in_three_out():
     return ca.Function("gcm", x, [x[0] + x[4], x[1], x[2] * x[3]])
 
 
+def _mx_with_work():
+    """An MX Function whose vectors live in w (its iw is empty): u . sin(u) for u in R^3."""
+    u = ca.MX.sym("u", 3)
+    return ca.Function("gcw", [u], [ca.dot(u, ca.sin(u))])
+
+
 DRIVER = r"""
 #include <stdio.h>
 #include "tw_api.h"
@@ -68,7 +83,7 @@ int main(void) {
   nil_in nin; nil_out nout; nil_params np = nil_params_default();
   const double x = 0.3, y[2] = {0.9, -1.7}, z = 0.45;
   const double* arg[5]; double r0, r1[3], q[3]; double* res[3]; int i;
-  const double v[5] = {1.5, -2.0, 3.0, 0.25, -0.125};
+  const double v[5] = {1.5, -2.0, 3.0, 0.25, -0.125}, y3[3] = {0.5, -1.25, 2.0};
   printf("%.17g %.17g\n", p.k, p.c);
   in.a = 0.7; in.b = -1.3;
   printf("%d\n", tw_step(&in, &out, &p));
@@ -87,6 +102,9 @@ int main(void) {
   res[0] = &q[0]; res[1] = &q[1]; res[2] = &q[2];
   printf("%d\n", gcm_call(arg, res));
   printf("%.17g %.17g %.17g\n", q[0], q[1], q[2]);
+  arg[0] = y3; res[0] = &r0;
+  printf("%d\n", gcw_call(arg, res));
+  printf("%.17g\n", r0);
   return 0;
 }
 """
@@ -100,9 +118,9 @@ def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("cexport")
     tw = cexport.struct_api_sources("tw", _two_by_two(), INPUTS, OUTPUTS, PARAMS)
     nil = cexport.struct_api_sources("nil", _nothing_in(), [], [("out0", "", "")], [])
-    g, g5 = _three_in_two_out(), _five_in_three_out()
-    csrc, chdr = cexport.casadi_sources([g, g5], "gcl_casadi")
-    lh, ls = cexport.call_layer_source([g, g5], "gcl_casadi.h", "gcl_call.h")
+    g, g5, gw = _three_in_two_out(), _five_in_three_out(), _mx_with_work()
+    csrc, chdr = cexport.casadi_sources([g, g5, gw], "gcl_casadi")
+    lh, ls = cexport.call_layer_source([g, g5, gw], "gcl_casadi.h", "gcl_call.h")
     files = {**tw, **nil, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
              "gcl_call.c": ls, "driver.c": DRIVER}
     for name, text in files.items():
@@ -136,8 +154,8 @@ def test_struct_api_step_equals_the_casadi_vm_by_name(built):
     assert o[1] == "0" and o[3] == "0"
     for line, a, p in ((o[2], [0.7, -1.3], [0.1, -2.5]), (o[4], [-3.0, 0.25], [2.0, 0.5])):
         want = np.array(f(a, p)).ravel()
-        # and by hand: (k a + sin b, c a b - k)
-        hand = [p[0] * a[0] + math.sin(a[1]), p[1] * a[0] * a[1] - p[0]]
+        # and by hand: (k (2a + 1) + sin b, c a b - k)
+        hand = [p[0] * (2 * a[0] + 1) + math.sin(a[1]), p[1] * a[0] * a[1] - p[0]]
         np.testing.assert_allclose(_floats(line), want, rtol=1e-15, atol=0)
         np.testing.assert_allclose(_floats(line), hand, rtol=1e-14, atol=0)
 
@@ -166,6 +184,10 @@ def test_call_layer_equals_the_casadi_vm(built):
     hand = [0.3 * math.sin(0.9) + 0.45, -1.7 * 0.45, 0.3 - 0.9, math.exp(0.45)]
     np.testing.assert_allclose(_floats(o[8]), hand, rtol=1e-14, atol=0)
     assert o[9] == "0" and _floats(o[10]) == [1.5 - 0.125, -2.0, 0.75]   # exact in binary
+    u = [0.5, -1.25, 2.0]
+    assert o[11] == "0"
+    np.testing.assert_allclose(_floats(o[12]), [sum(x * math.sin(x) for x in u)], rtol=1e-14)
+    np.testing.assert_allclose(_floats(o[12]), [float(_mx_with_work()(u))], rtol=1e-15)
 
 
 def test_call_layer_header_and_prototypes(built):
@@ -191,7 +213,7 @@ def test_header_fields_carry_doc_and_unit_in_order(built):
     i = h.index("typedef struct {")
     assert h[i:i + 4] == ["typedef struct {", "  double a; /* the first input [m] */",
                           "  double b;", "} tw_in;"]
-    assert h[i + 5:i + 9] == ["typedef struct {", "  double y1; /* k a + sin b [rad] */",
+    assert h[i + 5:i + 9] == ["typedef struct {", "  double y1; /* k L(a) + sin b [rad] */",
                               "  double y2; /* closes * / a comment [s] */", "} tw_out;"]
     assert h[i + 10:i + 14] == ["typedef struct {", "  double k; /* gain [1/s] */",
                                 "  double c; /* offset */", "} tw_params;"]
