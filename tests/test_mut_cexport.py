@@ -350,6 +350,12 @@ def test_export_refusals_come_before_any_write(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
     cexport.export_struct_api(out, "tw", f, INPUTS, OUTPUTS, PARAMS, force=True)
     assert (out / "notes.txt").read_text() == "keep" and (out / "tw_api.h").is_file()
+    # exported again with force: every file replaced (here the new default of k)
+    cexport.export_struct_api(out, "tw", f, INPUTS, OUTPUTS, [("k", 0.75, "1/s", "gain"),
+                                                              PARAMS[1]], force=True)
+    assert "  p.k = 0.75;" in (out / "tw_api.c").read_text().splitlines()
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["notes.txt", "tw_casadi.c", "tw_casadi.h", "tw_api.h", "tw_api.c", "test_tw.c", "Makefile"])
     empty = tmp_path / "empty"
     empty.mkdir()
     assert len(cexport.export_struct_api(str(empty), "tw", f, INPUTS, OUTPUTS, PARAMS)) == 6
