@@ -73,10 +73,21 @@ def _mx_with_work():
     return ca.Function("gcw", [u], [ca.dot(u, ca.sin(u))])
 
 
+def _one_call():
+    """y = k S(b), S = sin through a never-inlined MX Function: a call node, so the pointer
+    array of results is longer than the outputs while iw is empty (an array sized by iw's
+    size is too short for r)."""
+    b, p = ca.SX.sym("b", 1), ca.SX.sym("p", 1)
+    u = ca.MX.sym("u")
+    S = ca.Function("sw_sin", [u], [ca.sin(u)], {"never_inline": True})
+    return ca.Function("sw_law", [b, p], [p[0] * S(b)])
+
+
 DRIVER = r"""
 #include <stdio.h>
 #include "tw_api.h"
 #include "nil_api.h"
+#include "sw_api.h"
 #include "gcl_call.h"
 int main(void) {
   tw_in in; tw_out out; tw_params p = tw_params_default();
@@ -105,6 +116,12 @@ int main(void) {
   arg[0] = y3; res[0] = &r0;
   printf("%d\n", gcw_call(arg, res));
   printf("%.17g\n", r0);
+  {
+    sw_in sin_; sw_out sout; sw_params sp = sw_params_default();
+    sin_.b = 0.6;
+    i = sw_step(&sin_, &sout, &sp);
+    printf("%d %.17g\n", i, sout.y);
+  }
   return 0;
 }
 """
@@ -118,16 +135,18 @@ def built(tmp_path_factory):
     root = tmp_path_factory.mktemp("cexport")
     tw = cexport.struct_api_sources("tw", _two_by_two(), INPUTS, OUTPUTS, PARAMS)
     nil = cexport.struct_api_sources("nil", _nothing_in(), [], [("out0", "", "")], [])
+    sw = cexport.struct_api_sources("sw", _one_call(), [("b", "", "")], [("y", "", "")],
+                                    [("k", -1.5, "", "")])
     g, g5, gw = _three_in_two_out(), _five_in_three_out(), _mx_with_work()
     csrc, chdr = cexport.casadi_sources([g, g5, gw], "gcl_casadi")
     lh, ls = cexport.call_layer_source([g, g5, gw], "gcl_casadi.h", "gcl_call.h")
-    files = {**tw, **nil, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
+    files = {**tw, **nil, **sw, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
              "gcl_call.c": ls, "driver.c": DRIVER}
     for name, text in files.items():
         if name not in ("Makefile",) and not name.startswith("test_"):
             (root / name).write_text(text)
-    srcs = ["driver.c", "tw_api.c", "tw_casadi.c", "nil_api.c", "nil_casadi.c", "gcl_casadi.c",
-            "gcl_call.c"]
+    srcs = ["driver.c", "tw_api.c", "tw_casadi.c", "nil_api.c", "nil_casadi.c", "sw_api.c",
+            "sw_casadi.c", "gcl_casadi.c", "gcl_call.c"]
     proc = subprocess.run(["gcc", *STRICT, *SAN, "-o", "drv", *srcs, "-lm"], cwd=root,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -171,6 +190,16 @@ def test_struct_api_without_inputs_or_parameters(built):
     hdr = built["nil"]["nil_api.h"].splitlines()
     assert hdr.count("  double unused_;") == 2      # nil_in and nil_params
     assert "  p.unused_ = 0.0;" in built["nil"]["nil_api.c"].splitlines()
+
+
+@gcc
+def test_struct_api_over_a_call_node(built):
+    f = _one_call()
+    assert f.sz_res() > 1 and f.sz_iw() == 0
+    i, y = built["out"][13].split()
+    assert i == "0"
+    np.testing.assert_allclose(float(y), [-1.5 * math.sin(0.6)], rtol=1e-14)
+    np.testing.assert_allclose(float(y), float(f(0.6, -1.5)), rtol=1e-15)
 
 
 @gcc
@@ -308,7 +337,8 @@ def _func(n_in_sizes, out_sizes):
 
 
 @pytest.mark.parametrize("sizes", [((2, 2, 1), (2,)), ((2,), (2,)), ((2, 2), (2, 2)),
-                                   ((3, 2), (2,)), ((2, 1), (2,)), ((2, 2), (3,))])
+                                   ((3, 2), (2,)), ((1, 2), (2,)), ((2, 1), (2,)),
+                                   ((2, 3), (2,)), ((2, 2), (3,)), ((2, 2), (1,))])
 def test_the_function_must_be_in_p_to_out_of_the_field_counts(sizes):
     f = _func(*sizes)
     with pytest.raises(ParameterError) as e:
