@@ -74,13 +74,15 @@ def _mx_with_work():
 
 
 def _one_call():
-    """y = k S(b), S = sin through a never-inlined MX Function: a call node, so the pointer
-    array of results is longer than the outputs while iw is empty (an array sized by iw's
-    size is too short for r)."""
+    """y = k S(b)[0], S = (sin, cos, 2u, u², u + 1) a never-inlined MX Function: a call node of
+    five outputs, so the pointer array of results is longer than that of arguments and than
+    the outputs while iw is empty (an array sized by another of CasADi's sizes is too short
+    for r)."""
     b, p = ca.SX.sym("b", 1), ca.SX.sym("p", 1)
     u = ca.MX.sym("u")
-    S = ca.Function("sw_sin", [u], [ca.sin(u)], {"never_inline": True})
-    return ca.Function("sw_law", [b, p], [p[0] * S(b)])
+    S = ca.Function("sw_sin", [u], [ca.sin(u), ca.cos(u), 2 * u, u * u, u + 1],
+                    {"never_inline": True})
+    return ca.Function("sw_law", [b, p], [p[0] * S(b)[0]])
 
 
 DRIVER = r"""
@@ -122,6 +124,12 @@ int main(void) {
     i = sw_step(&sin_, &sout, &sp);
     printf("%d %.17g\n", i, sout.y);
   }
+  {
+    const double bb = 0.6, kk = -1.5; double yy = 0.0;
+    arg[0] = &bb; arg[1] = &kk; res[0] = &yy;
+    i = sw_law_call(arg, res);       /* more result pointers than arguments (a call node) */
+    printf("%d %.17g\n", i, yy);
+  }
   return 0;
 }
 """
@@ -137,9 +145,9 @@ def built(tmp_path_factory):
     nil = cexport.struct_api_sources("nil", _nothing_in(), [], [("out0", "", "")], [])
     sw = cexport.struct_api_sources("sw", _one_call(), [("b", "", "")], [("y", "", "")],
                                     [("k", -1.5, "", "")])
-    g, g5, gw = _three_in_two_out(), _five_in_three_out(), _mx_with_work()
-    csrc, chdr = cexport.casadi_sources([g, g5, gw], "gcl_casadi")
-    lh, ls = cexport.call_layer_source([g, g5, gw], "gcl_casadi.h", "gcl_call.h")
+    g, g5, gw, g1 = _three_in_two_out(), _five_in_three_out(), _mx_with_work(), _one_call()
+    csrc, chdr = cexport.casadi_sources([g, g5, gw, g1], "gcl_casadi")
+    lh, ls = cexport.call_layer_source([g, g5, gw, g1], "gcl_casadi.h", "gcl_call.h")
     files = {**tw, **nil, **sw, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
              "gcl_call.c": ls, "driver.c": DRIVER}
     for name, text in files.items():
@@ -195,10 +203,13 @@ def test_struct_api_without_inputs_or_parameters(built):
 @gcc
 def test_struct_api_over_a_call_node(built):
     f = _one_call()
-    assert f.sz_res() > 1 and f.sz_iw() == 0
+    assert f.sz_res() > f.sz_arg() > 1 and f.sz_iw() == 0
     i, y = built["out"][13].split()
     assert i == "0"
     np.testing.assert_allclose(float(y), [-1.5 * math.sin(0.6)], rtol=1e-14)
+    np.testing.assert_allclose(float(y), float(f(0.6, -1.5)), rtol=1e-15)
+    i, y = built["out"][14].split()                  # the same through the call layer
+    assert i == "0"
     np.testing.assert_allclose(float(y), float(f(0.6, -1.5)), rtol=1e-15)
 
 
@@ -338,7 +349,8 @@ def _func(n_in_sizes, out_sizes):
 
 @pytest.mark.parametrize("sizes", [((2, 2, 1), (2,)), ((2,), (2,)), ((2, 2), (2, 2)),
                                    ((3, 2), (2,)), ((1, 2), (2,)), ((2, 1), (2,)),
-                                   ((2, 3), (2,)), ((2, 2), (3,)), ((2, 2), (1,))])
+                                   ((2, 3), (2,)), ((2, 2), (3,)), ((2, 2), (1,)),
+                                   ((2, 2), ())])
 def test_the_function_must_be_in_p_to_out_of_the_field_counts(sizes):
     f = _func(*sizes)
     with pytest.raises(ParameterError) as e:
