@@ -25,24 +25,26 @@ SAN = ["-O0", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
        "-fno-omit-frame-pointer"]
 
 INPUTS = [("a", "m", "the first input"), ("b", "", "")]
-OUTPUTS = [("y1", "rad", "k L(a) + sin b"), ("y2", "s", "closes */ a comment")]
+OUTPUTS = [("y1", "rad", "k L(a, b) + sin b"), ("y2", "s", "closes */ a comment")]
 PARAMS = [("k", 0.1, "1/s", "gain"), ("c", -2.5, "", "offset")]
 
 
 def _two_by_two():
-    """y = (k L(a) + S(b), c a b - k) with L a linear interpolant of the line 2a + 1 (so L(a)
-    = 2a + 1 everywhere, extrapolated too) and S(b) = sin b an MX Function never inlined: each
+    """y = (k L(a, b) + S(b), c a b - k) with L a bilinear interpolant of the plane 2a + 3b + 1
+    (so L = 2a + 3b + 1 everywhere, extrapolated too) and S(b) = sin b an MX Function never inlined: each
     output reads both inputs and both parameters differently, so a swapped field or index
     changes a number; L and S are call nodes in the SX graph, so the generated C uses the iw
     (L) and w (S, more than iw's size) work vectors: a pure SX expression needs neither, and a
     work array of the wrong size would go unseen."""
     a, p = ca.SX.sym("a", 2), ca.SX.sym("p", 2)
     grid = [-1.0, 0.0, 1.0, 2.0]
-    L = ca.interpolant("tw_line", "linear", [grid], [2 * g + 1 for g in grid])
+    # a plane 2a + 3b + 1 on a 4 x 4 grid (values with the first coordinate fastest)
+    L = ca.interpolant("tw_line", "linear", [grid, grid],
+                       [2 * ga + 3 * gb + 1 for gb in grid for ga in grid])
     u = ca.MX.sym("u")
     S = ca.Function("tw_sin", [u], [ca.sum1(ca.sin(ca.repmat(u, 8, 1))) / 8],
                     {"never_inline": True})     # sin u through a vector of 8 in w
-    return ca.Function("tw_law", [a, p], [ca.vertcat(p[0] * L(a[0]) + S(a[1]),
+    return ca.Function("tw_law", [a, p], [ca.vertcat(p[0] * L(a) + S(a[1]),
                                                      p[1] * a[0] * a[1] - p[0])])
 
 
@@ -130,6 +132,12 @@ int main(void) {
     i = sw_law_call(arg, res);       /* more result pointers than arguments (a call node) */
     printf("%d %.17g\n", i, yy);
   }
+  {
+    const double aa[2] = {0.7, -1.3}, pp[2] = {0.1, -2.5}; double tt[2];
+    arg[0] = aa; arg[1] = pp; res[0] = tt;
+    i = tw_law_call(arg, res);
+    printf("%d %.17g %.17g\n", i, tt[0], tt[1]);
+  }
   return 0;
 }
 """
@@ -146,8 +154,9 @@ def built(tmp_path_factory):
     sw = cexport.struct_api_sources("sw", _one_call(), [("b", "", "")], [("y", "", "")],
                                     [("k", -1.5, "", "")])
     g, g5, gw, g1 = _three_in_two_out(), _five_in_three_out(), _mx_with_work(), _one_call()
-    csrc, chdr = cexport.casadi_sources([g, g5, gw, g1], "gcl_casadi")
-    lh, ls = cexport.call_layer_source([g, g5, gw, g1], "gcl_casadi.h", "gcl_call.h")
+    layer = [g, g5, gw, g1, _two_by_two()]           # the last two have call nodes (iw, w)
+    csrc, chdr = cexport.casadi_sources(layer, "gcl_casadi")
+    lh, ls = cexport.call_layer_source(layer, "gcl_casadi.h", "gcl_call.h")
     files = {**tw, **nil, **sw, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
              "gcl_call.c": ls, "driver.c": DRIVER}
     for name, text in files.items():
@@ -181,8 +190,8 @@ def test_struct_api_step_equals_the_casadi_vm_by_name(built):
     assert o[1] == "0" and o[3] == "0"
     for line, a, p in ((o[2], [0.7, -1.3], [0.1, -2.5]), (o[4], [-3.0, 0.25], [2.0, 0.5])):
         want = np.array(f(a, p)).ravel()
-        # and by hand: (k (2a + 1) + sin b, c a b - k)
-        hand = [p[0] * (2 * a[0] + 1) + math.sin(a[1]), p[1] * a[0] * a[1] - p[0]]
+        # and by hand: (k (2a + 3b + 1) + sin b, c a b - k)
+        hand = [p[0] * (2 * a[0] + 3 * a[1] + 1) + math.sin(a[1]), p[1] * a[0] * a[1] - p[0]]
         np.testing.assert_allclose(_floats(line), want, rtol=1e-15, atol=0)
         np.testing.assert_allclose(_floats(line), hand, rtol=1e-14, atol=0)
 
@@ -211,6 +220,12 @@ def test_struct_api_over_a_call_node(built):
     i, y = built["out"][14].split()                  # the same through the call layer
     assert i == "0"
     np.testing.assert_allclose(float(y), float(f(0.6, -1.5)), rtol=1e-15)
+
+
+@gcc
+def test_call_layer_over_call_nodes_equals_the_struct_api(built):
+    i, *y = built["out"][15].split()
+    assert i == "0" and [float(v) for v in y] == _floats(built["out"][2])
 
 
 @gcc
@@ -253,7 +268,7 @@ def test_header_fields_carry_doc_and_unit_in_order(built):
     i = h.index("typedef struct {")
     assert h[i:i + 4] == ["typedef struct {", "  double a; /* the first input [m] */",
                           "  double b;", "} tw_in;"]
-    assert h[i + 5:i + 9] == ["typedef struct {", "  double y1; /* k L(a) + sin b [rad] */",
+    assert h[i + 5:i + 9] == ["typedef struct {", "  double y1; /* k L(a, b) + sin b [rad] */",
                               "  double y2; /* closes * / a comment [s] */", "} tw_out;"]
     assert h[i + 10:i + 14] == ["typedef struct {", "  double k; /* gain [1/s] */",
                                 "  double c; /* offset */", "} tw_params;"]
