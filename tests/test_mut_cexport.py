@@ -48,6 +48,11 @@ def _two_by_two():
                                                      p[1] * a[0] * a[1] - p[0])])
 
 
+def _nothing_out():
+    """One input, no parameters and no outputs (the output struct's placeholder)."""
+    return ca.Function("non_law", [ca.SX.sym("a", 1), ca.SX.sym("p", 0, 1)], [ca.SX(0, 1)])
+
+
 def _nothing_in():
     """No inputs, no parameters, one constant output (the placeholder fields and arrays)."""
     e = ca.SX(0, 1)
@@ -92,6 +97,7 @@ DRIVER = r"""
 #include "tw_api.h"
 #include "nil_api.h"
 #include "sw_api.h"
+#include "non_api.h"
 #include "gcl_call.h"
 int main(void) {
   tw_in in; tw_out out; tw_params p = tw_params_default();
@@ -138,6 +144,11 @@ int main(void) {
     i = tw_law_call(arg, res);
     printf("%d %.17g %.17g\n", i, tt[0], tt[1]);
   }
+  {
+    non_in n0; non_out n1; non_params n2 = non_params_default();
+    n0.a = 1.0; n1.unused_ = 0.0;
+    printf("%d\n", non_step(&n0, &n1, &n2));
+  }
   return 0;
 }
 """
@@ -153,17 +164,18 @@ def built(tmp_path_factory):
     nil = cexport.struct_api_sources("nil", _nothing_in(), [], [("out0", "", "")], [])
     sw = cexport.struct_api_sources("sw", _one_call(), [("b", "", "")], [("y", "", "")],
                                     [("k", -1.5, "", "")])
+    non = cexport.struct_api_sources("non", _nothing_out(), [("a", "", "")], [], [])
     g, g5, gw, g1 = _three_in_two_out(), _five_in_three_out(), _mx_with_work(), _one_call()
     layer = [g, g5, gw, g1, _two_by_two()]           # the last two have call nodes (iw, w)
     csrc, chdr = cexport.casadi_sources(layer, "gcl_casadi")
     lh, ls = cexport.call_layer_source(layer, "gcl_casadi.h", "gcl_call.h")
-    files = {**tw, **nil, **sw, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
+    files = {**tw, **nil, **sw, **non, "gcl_casadi.c": csrc, "gcl_casadi.h": chdr, "gcl_call.h": lh,
              "gcl_call.c": ls, "driver.c": DRIVER}
     for name, text in files.items():
         if name not in ("Makefile",) and not name.startswith("test_"):
             (root / name).write_text(text)
     srcs = ["driver.c", "tw_api.c", "tw_casadi.c", "nil_api.c", "nil_casadi.c", "sw_api.c",
-            "sw_casadi.c", "gcl_casadi.c", "gcl_call.c"]
+            "sw_casadi.c", "non_api.c", "non_casadi.c", "gcl_casadi.c", "gcl_call.c"]
     proc = subprocess.run(["gcc", *STRICT, *SAN, "-o", "drv", *srcs, "-lm"], cwd=root,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
@@ -207,6 +219,7 @@ def test_struct_api_without_inputs_or_parameters(built):
     hdr = built["nil"]["nil_api.h"].splitlines()
     assert hdr.count("  double unused_;") == 2      # nil_in and nil_params
     assert "  p.unused_ = 0.0;" in built["nil"]["nil_api.c"].splitlines()
+    assert built["out"][16] == "0"                  # no outputs at all: a step that succeeds
 
 
 @gcc
