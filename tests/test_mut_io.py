@@ -432,6 +432,10 @@ def test_file_mode_is_base_less_the_umask_and_keeps_the_umask():
         assert io.file_mode() == 0o640
         assert io.file_mode(0o777) == 0o750
         assert os.umask(0o027) == 0o027
+        os.umask(0)
+        assert io.file_mode() == 0o666                # rw for everyone less nothing
+        os.umask(0o022)
+        assert io.file_mode() == 0o644
     finally:
         os.umask(old)
 
