@@ -304,6 +304,9 @@ def test_an_os_error_names_the_final_path_not_the_temporary_one(tmp_path):
         with io.atomic_path(p):
             pass                                   # nothing written: the rename fails
     assert e.value.filename == str(p) and e.value.errno == errno.ENOENT
+    assert e.value.strerror == os.strerror(errno.ENOENT)     # the temporary name nowhere
+    assert ".tmp" not in str(e.value) and str(e.value) == \
+        f"[Errno {errno.ENOENT}] {os.strerror(errno.ENOENT)}: '{p}'"
     with pytest.raises(OSError) as e:
         with io.atomic_write(p, mode="r"):         # the temporary file cannot be opened
             pass
