@@ -1341,9 +1341,21 @@ class _MonteCarloScenario:
         """
         dt = LOOP["dt"]
         T = steps * dt if steps else MC["T"]
-        N = int(round(T / dt))
+        stats = monte_carlo_robustness(None, T=T)   # the statistics (a verified cache entry)
+        p, tr, pv, x0, dt, N, _P = _prepare(None, T=T)
+        M = stats["runs"]
+        P, _factors = _mc_params(p, tr, pv, M, MC["seed"])
+        step = _named_step(dt)
+
+        def fly(par, P=P):
+            return monte_carlo(step, x0, N, P, openmp=par, backend="c", check_finite=False)
+
+        few = {k: (np.asarray(v)[:8] if np.ndim(v) == 1 and len(v) == M else v)
+               for k, v in P.items()}
         for par in (False, True):
-            monte_carlo_robustness(None, T=T, openmp=par, runs=8)  # compile
+            fly(par, few)   # compile (or load) both libraries before any timing
+        # each repetition flies the M runs again (not the result cache, whose wall time would be
+        # the one of the run that made the entry, the same number REPS times)
         times = {False: [], True: []}
         cores = {False: [], True: []}   # CPU seconds per wall second: the cores we really got
         last = {}
@@ -1351,14 +1363,16 @@ class _MonteCarloScenario:
         for _ in range(self.REPS):
             for par in (False, True):
                 c0, w0 = time.process_time(), time.perf_counter()
-                last[par] = monte_carlo_robustness(None, T=T, openmp=par)
-                cores[par].append((time.process_time() - c0) / (time.perf_counter() - w0))
-                times[par].append(last[par]["wall_time_s"])
-        if not np.array_equal(last[False]["errors"], last[True]["errors"], equal_nan=True):
+                last[par] = fly(par)
+                w1 = time.perf_counter()
+                cores[par].append((time.process_time() - c0) / (w1 - w0))
+                times[par].append(w1 - w0)
+        h = {par: np.asarray(last[par].final_dict()["h"]) for par in (False, True)}
+        if not (np.array_equal(h[False], h[True], equal_nan=True)
+                and np.array_equal(h[True] - p["h_d"], stats["errors"], equal_nan=True)):
             raise DesignError("uav-montecarlo: serial and OpenMP runs disagree")
         ser, omp = np.array(times[False]), np.array(times[True])
         pair = ser / omp
-        M = last[True]["runs"]
         vm = monte_carlo_robustness(None, T=T, openmp=False, runs=2, backend="vm")
         base = _AltitudeScenario().bench(steps=N)
         med_s, med_p = float(np.median(ser)), float(np.median(omp))
@@ -1376,14 +1390,14 @@ class _MonteCarloScenario:
                 "speedup": med_s / med_p if med_p > 0 else math.nan,
                 "speedup_per_pair": {"median": float(np.median(pair)),
                                      "min": float(pair.min()), "max": float(pair.max())},
-                "threads": os.cpu_count(), "backend": last[True]["backend"],
+                "threads": os.cpu_count(), "backend": last[True].backend,
                 # < 1 serial or < threads with OpenMP: the machine was shared, the speedup is
                 # bounded by the cores we got, not by the code
                 "cores_used_median": {"serial": float(np.median(cores[False])),
                                       "openmp": float(np.median(cores[True]))},
                 "load_average_1min": [load0, os.getloadavg()[0]],
                 "bitwise_identical": True,
-                "h_error_abs_max": last[True]["h_error_abs_max"],
+                "h_error_abs_max": stats["h_error_abs_max"],
                 "numba_peer": _numba_peer(N)}
 
 

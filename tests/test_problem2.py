@@ -323,3 +323,38 @@ def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
     ax.axhline(0.5)
     ax.legend()
     assert [b[2] for b in unexplained_artists(f)] == ["_child1"]
+
+
+def test_montecarlo_bench_flies_every_repetition(tmp_path, monkeypatch):
+    """`bench --scenario uav-montecarlo`: each of the REPS serial and REPS OpenMP wall times is a
+    flight of all the runs measured there, even with the result cache on (the bench once read
+    the cached entry's wall time, the same number REPS times: min == max == every entry).
+    The result entries go to tmp_path; the compiled libraries are the suite's."""
+    from gnc_sym import resultcache
+
+    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "on")
+    monkeypatch.setattr(resultcache, "entry_path", lambda kind, key: tmp_path / f"{kind}_{key}")
+    monkeypatch.setattr(P2, "_numba_peer", lambda N: None)
+    monkeypatch.setattr(P2._AltitudeScenario, "bench", lambda self, steps: {   # not timed here
+        "final_state": {}, "ns_per_step": {"numpy_loop": 1.0}})
+    flights = []
+    real = P2.monte_carlo
+
+    def counting(step, x0, N, P, openmp=True, **kw):
+        res = real(step, x0, N, P, openmp=openmp, **kw)
+        flights.append((openmp, res.final_dict()["h"].size, N))
+        return res
+
+    monkeypatch.setattr(P2, "monte_carlo", counting)
+    sc = P2.SCENARIOS["uav-montecarlo"]
+    b = sc.bench(steps=20)
+    M = b["runs"]
+    assert b["steps"] == 20 and b["repetitions"] == sc.REPS == 5 and M == P2.MC["runs"]
+    for par in (False, True):
+        assert flights.count((par, M, 20)) >= sc.REPS   # (+1: the statistics, if not cached)
+    wall = b["wall_time_s"]
+    for mode in ("serial", "openmp"):
+        times = wall[f"{mode}_all"]
+        assert len(times) == sc.REPS and len(set(times)) == sc.REPS
+        assert wall[f"{mode}_min_max"] == [min(times), max(times)]
+        assert wall[mode] == float(np.median(times))
