@@ -42,7 +42,8 @@ def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm(limit
     """Ship-waypoints mission (ssa's floor twice per step, atan, four sin/cos pairs, waypoint
     switches by comparison): the trajectory, the rudder, the Monte Carlo final state (outputs not
     stored: their work is dead code there) and the stored rows agree bit for bit between the
-    shipped driver, the one without target clones, the plain call and the CasADi VM, with the
+    shipped driver, the one without target clones, the plain call, the one with glibc's errno
+    wrappers (codegen.direct_libm off) and the CasADi VM, with the
     step inlined into the loops and (INLINE_LIMIT = 0, as for a large step) into a wrapper."""
     monkeypatch.setattr(sm, "INLINE_LIMIT", limit)
     step, x0, p = _ship()
@@ -52,7 +53,8 @@ def test_every_driver_build_gives_the_same_bits_as_a_plain_call_and_the_vm(limit
     assert len(np.unique(vm.x[:, 4])) >= 3   # two waypoint switches: the select branches run
     wrapper = f"static GNC_FLATTEN GNC_CLONES int gnc_{f.name()}__step("
     assert (wrapper in sm._driver_source(f, f"gnc_{f.name()}")) == (limit == 0)
-    runs = {d: _build(f, d) for d in (None, "GNC_NO_TARGET_CLONES", "GNC_PLAIN_DRIVER")}
+    runs = {d: _build(f, d) for d in (None, "GNC_NO_TARGET_CLONES", "GNC_PLAIN_DRIVER",
+                                      "GNC_LIBM_WRAPPERS")}
     for define, run in runs.items():
         X, outs, bad = run.trajectory(N, x0, [(None, 0), (p, 0)])
         assert bad is None
@@ -86,3 +88,44 @@ def test_finite_values_whose_sum_overflows_are_not_reported(backend, terms, monk
                                                 x[2] + 1), x[1]], ["x"], ["x_next", "y"])
     with pytest.raises(SimulationError, match=r"Inf at step 4 \(t = 4 \(steps\)\) in state\(s\) x\[0\]"):
         sm.simulate(grow, [1e308, 1e308, 0.0], 20, backend=backend)
+
+
+def _libm_cases():
+    """(x, y) pairs at the edges of exp, log, pow and atan2: overflow, underflow, subnormal
+    results, zeros of both signs, infinities, NaN, out-of-domain arguments, and ordinary
+    values drawn at random."""
+    inf, nan = np.inf, np.nan
+    edge = [(710.0, 2.0), (-746.0, 0.5), (-708.5, 1e-310), (0.0, -0.0), (-0.0, 0.0),
+            (-0.0, -0.0), (inf, -inf), (-inf, inf), (nan, 1.0), (1.0, nan), (-8.0, 1 / 3),
+            (0.0, -1.0), (-1.0, inf), (1e-300, 1e300), (-1e-300, -1e300), (-2.0, -3.0),
+            (1.0, 0.0), (5e-324, 1e308)]
+    rng = np.random.default_rng(5)
+    rand = np.column_stack([rng.uniform(-30, 30, 200), rng.uniform(1e-3, 40, 200)])
+    return np.vstack([np.array(edge), rand])
+
+
+@needs_cc
+def test_direct_libm_gives_the_wrapped_calls_bits():
+    """exp, log, pow and atan2 past glibc's errno wrappers (codegen.direct_libm, the default on
+    x86-64 glibc): at every edge case and at random arguments the values are bitwise those of
+    the ordinary calls (-DGNC_LIBM_WRAPPERS), and those of the CasADi VM (C++ std functions)
+    up to the sign of a NaN (the VM's log of a negative number is a NaN of the other sign)."""
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    f = ca.Function("libm_edges", [x, y],
+                    [ca.vertcat(ca.exp(x), ca.log(y), ca.log(x), ca.power(x, y),
+                                ca.power(y, x), ca.atan2(x, y), ca.atan2(y, x))])
+    xy = _libm_cases()
+    F = f.map(len(xy))
+    vm = np.array(F(xy[:, 0], xy[:, 1]))
+    src = codegen.direct_libm("#include <math.h>\n")
+    assert all(f"__{n}_finite@GLIBC_2.15" in src for n in ("exp", "log", "pow", "atan2"))
+    got = {}
+    for define in (None, "GNC_LIBM_WRAPPERS"):
+        flags = list(codegen.DEFAULT_FLAGS) + ([f"-D{define}"] if define else [])
+        c = codegen.compile_functions([F], name=f"gnc_libm_{define or 'direct'}", flags=flags)
+        got[define] = np.array(c[F.name()](xy[:, 0], xy[:, 1]))
+    assert got[None].tobytes() == got["GNC_LIBM_WRAPPERS"].tobytes()
+    nan = np.isnan(vm)
+    assert 10 < nan.sum() < nan.size and np.array_equal(np.isnan(got[None]), nan)
+    assert got[None][~nan].tobytes() == vm[~nan].tobytes()
+    assert np.isinf(vm).sum() >= 5 and (vm[~nan] == 0).sum() >= 3   # the edges are reached
