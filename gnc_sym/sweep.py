@@ -448,7 +448,8 @@ def build_artefact(problem: SweepProblem) -> Artefact:
         cg.add(plain)
         cg.add(out)
         cg.generate(tmp + "/")
-        text = codegen.pair_sin_cos((Path(tmp) / f"{cname}.c").read_text())
+        text = (Path(tmp) / f"{cname}.c").read_text()
+    text = codegen.direct_libm(codegen.pair_sin_cos(text))   # as codegen.build_library does
     # the one run driver of gnc_sym.simulate (its Monte Carlo entry, with the metrics after N
     # steps): the same loop as simulate.monte_carlo, here as text that travels to the workers
     source = (text + simulate._driver_source(plain, cname, out=out)).encode()
