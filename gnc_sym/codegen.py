@@ -643,6 +643,8 @@ def build_library(funcs, name: str | None = None, flags=None, openmp: bool = Fal
     """Generate C for CasADi Functions (plus ``extra_source``), compile it, cache the library.
 
     The C file is ``casadi.CodeGenerator(name, {"with_header": True, **options})`` of ``funcs``
+    (its ``sin``/``cos`` pairs side by side, :func:`pair_sin_cos`, and ``exp``, ``log``, ``pow``,
+    ``atan2`` past glibc's errno wrappers, :func:`direct_libm`: the same bits)
     followed by ``extra_source`` (e.g. the driver loop of :func:`gnc_sym.simulate.compile_run`,
     whose entry points are listed in ``symbols``), compiled by :func:`compile_source` (verified
     cache: the same source never compiles twice, a damaged library is rebuilt).
