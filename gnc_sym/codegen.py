@@ -60,6 +60,7 @@ __all__ = [
     "library_options",
     "pair_sin_cos",
     "direct_libm",
+    "direct_libm_available",
     "build_library",
     "UnusableLibraryError",
     "last_compile_was_cache_hit",
@@ -316,6 +317,33 @@ _DIRECT_LIBM_BLOCK = """
 """
 
 
+_DIRECT_LIBM_FOUND: dict = {}
+
+
+def direct_libm_available(names=DIRECT_LIBM) -> bool:
+    """Whether this process's C library has every ``__<f>_finite@GLIBC_2.15`` of ``names``.
+
+    Looked up with ``dlvsym`` in ``libm.so.6`` (once per name and process). When one is missing
+    (another C library, a glibc built without the compatibility symbols, another target),
+    :func:`direct_libm` leaves the source alone, so a library never fails to load for want of
+    a symbol and fall back to the CasADi VM.
+    """
+    missing = [n for n in names if n not in _DIRECT_LIBM_FOUND]
+    if missing:
+        try:
+            libm = ctypes.CDLL("libm.so.6")
+            dlvsym = ctypes.CDLL(None).dlvsym
+            dlvsym.restype = ctypes.c_void_p
+            dlvsym.argtypes = [ctypes.c_void_p, ctypes.c_char_p, ctypes.c_char_p]
+            for n in missing:
+                _DIRECT_LIBM_FOUND[n] = bool(dlvsym(libm._handle, f"__{n}_finite".encode(),
+                                                    b"GLIBC_2.15"))
+        except (OSError, AttributeError):       # no libm.so.6 or no dlvsym: not glibc
+            for n in missing:
+                _DIRECT_LIBM_FOUND[n] = False
+    return all(_DIRECT_LIBM_FOUND[n] for n in names)
+
+
 def direct_libm(source: str, names=DIRECT_LIBM) -> str:
     """``source`` (C that includes ``<math.h>``) with ``exp``, ``log``, ``pow`` and ``atan2``
     routed past glibc's errno wrappers on x86-64 Linux.
@@ -336,7 +364,7 @@ def direct_libm(source: str, names=DIRECT_LIBM) -> str:
     their domain.
     """
     key = "#include <math.h>"
-    if key not in source:
+    if key not in source or not direct_libm_available(names):
         return source
     decls = []
     for n in names:

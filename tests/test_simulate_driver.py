@@ -129,3 +129,30 @@ def test_direct_libm_gives_the_wrapped_calls_bits():
     assert 10 < nan.sum() < nan.size and np.array_equal(np.isnan(got[None]), nan)
     assert got[None][~nan].tobytes() == vm[~nan].tobytes()
     assert np.isinf(vm).sum() >= 5 and (vm[~nan] == 0).sum() >= 3   # the edges are reached
+
+
+def test_direct_libm_is_used_only_where_the_c_library_has_the_symbols(monkeypatch):
+    """direct_libm_available agrees with the dynamic symbol table of libm (binutils' readelf, an
+    independent reader), and with one name missing the source is left as it was, so a library
+    can never fail to load for want of a compatibility symbol."""
+    import ctypes.util
+    import shutil
+    import subprocess
+    libm = ctypes.util.find_library("m")
+    readelf = shutil.which("readelf")
+    if libm and readelf:
+        path = subprocess.run(["gcc", "-print-file-name=libm.so.6"], capture_output=True,
+                              text=True).stdout.strip()
+        if path and path != "libm.so.6":
+            table = subprocess.run([readelf, "--dyn-syms", "-W", path], capture_output=True,
+                                   text=True).stdout
+            has = all(f"__{n}_finite@GLIBC_2.15" in table for n in codegen.DIRECT_LIBM)
+            assert codegen.direct_libm_available() == has
+    src = "#include <math.h>\ndouble f(double x) { return exp(x); }\n"
+    monkeypatch.setitem(codegen._DIRECT_LIBM_FOUND, "pow", False)
+    assert not codegen.direct_libm_available()
+    assert codegen.direct_libm(src) == src
+    assert codegen.direct_libm_available(("exp",)) == codegen._DIRECT_LIBM_FOUND["exp"]
+    out = codegen.direct_libm(src, names=("exp",))
+    assert (out != src) == codegen._DIRECT_LIBM_FOUND["exp"]
+    assert "__pow_finite" not in out
