@@ -263,7 +263,7 @@ def _numeric_zero(d, n_points, tol, seed):
     if not syms:
         val = complex(d.evalf())
         return abs(val) <= tol
-    fn = sympy.lambdify(syms, d, modules="numpy")
+    fn = sympy.lambdify(syms, d, modules=[np])   # numpy's namespace, no `from numpy import *`
     rng = np.random.default_rng(seed)
     good = 0
     for _ in range(20 * n_points):

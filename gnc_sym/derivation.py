@@ -302,13 +302,20 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
     return _numeric_zero(d / scale, n_points, tol, seed)
 
 
+#: ``sympy.lambdify``'s ``modules`` for numpy: the numpy module itself. lambdify then looks names up
+#: in numpy's namespace and prints the same code as for ``modules="numpy"``, but skips that
+#: string's ``from numpy import *``, which with numpy 2 imports every numpy submodule
+#: (numpy.testing, numpy.f2py, numpy.ma, ...: about 0.2 s of CPU in a warm ``solve``).
+_NUMPY = [np]
+
+
 def _lambdify(free, e):
     """``sympy.lambdify(free, e)`` (numpy) with every symbol renamed to a valid Python name first
     (names such as ``v_k+1`` or ``O^T O`` are otherwise replaced by scalar dummies, which
     MatrixSymbols cannot be)."""
     ren = {s: (sp.MatrixSymbol(f"_m{i}", *s.shape) if isinstance(s, sp.MatrixSymbol)
                else sp.Symbol(f"_s{i}")) for i, s in enumerate(free)}
-    return sp.lambdify([ren[s] for s in free], e.xreplace(ren), modules="numpy")
+    return sp.lambdify([ren[s] for s in free], e.xreplace(ren), modules=_NUMPY)
 
 
 def _same_matrix_expr(a, b, how, n_points=30, tol=1e-9, seed=0):
@@ -361,7 +368,7 @@ def same_as_casadi(expr, model, n_points=30, tol=1e-9, seed=0):
     if extra:
         return False
     args = [by_name.get(n, sp.Dummy(n)) for n in names]
-    lam = sp.lambdify(args, E, modules="numpy")
+    lam = sp.lambdify(args, E, modules=_NUMPY)
     rng = np.random.default_rng(seed)
     for _ in range(n_points):
         x = rng.uniform(0.1, 1.0, len(syms)) * rng.choice([-1.0, 1.0], len(syms))
@@ -396,7 +403,7 @@ def agrees_to_first_order(expr, model, small, at=None, eps=1e-4, n_points=10, se
     names = [s.name() for s in syms]
     if {s.name for s in free} - set(names) - {v for v in at.values() if isinstance(v, str)}:
         return False
-    lam = sp.lambdify(free, E, modules="numpy")
+    lam = sp.lambdify(free, E, modules=_NUMPY)
     rng = np.random.default_rng(seed)
     every = sorted(set(names) | {s.name for s in free})
     small = set(small)

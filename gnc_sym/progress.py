@@ -72,6 +72,15 @@ class _NoBar:
         pass
 
 
+def _is_terminal(stream) -> bool:
+    """Whether ``stream`` is a terminal: the test of ``tqdm(disable=None)`` (a stream without
+    ``isatty``, or one that is closed, counts as not a terminal)."""
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError, OSError):
+        return False
+
+
 @contextlib.contextmanager
 def bar(total=None, desc="", unit="it", enabled=None):
     """A tqdm bar on stderr (runs done of ``total``, rate, ETA), shown after :data:`DELAY_S`.
@@ -92,7 +101,10 @@ def bar(total=None, desc="", unit="it", enabled=None):
     ------
     An object with ``update(n)``, ``set_postfix_str(s)`` and ``set_description_str(s)``.
     """
-    if enabled is False or is_quiet():
+    stream = _STREAM or sys.stderr
+    if enabled is False or is_quiet() or not _is_terminal(stream):
+        # tqdm(disable=None) would hide this bar too: without importing tqdm (about 0.07 s of
+        # CPU: importlib.metadata, email, logging, multiprocessing) at every CLI start
         yield _NoBar()
         return
     try:
@@ -104,7 +116,7 @@ def bar(total=None, desc="", unit="it", enabled=None):
         delay = float(os.environ.get("GNC_SYM_PROGRESS_DELAY", DELAY_S))
     except ValueError:
         delay = DELAY_S
-    b = tqdm(total=total, desc=desc, unit=unit, file=_STREAM or sys.stderr, disable=None,
+    b = tqdm(total=total, desc=desc, unit=unit, file=stream, disable=None,
              delay=delay,
              leave=False, dynamic_ncols=True)
     try:

@@ -42,14 +42,15 @@ def _modules(args, cache):
 @needs_cc
 @pytest.mark.slow
 def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_scipy(cache):
-    mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json", "--quiet"], cache)
+    # no --quiet: stderr is a pipe here, so no bar, and tqdm is not even imported
+    mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json"], cache)
     assert "gnc_sym.derivations.ship_scenarios" in mods and "casadi" in mods
     for heavy in ("gnc_sym.fmu", "gnc_sym.symbolic", "gnc_sym.sweep",
                   "gnc_sym.derivations.problem1", "gnc_sym.derivations.problem2",
                   "gnc_sym.derivations.mariner", "gnc_sym.derivations.fmu_bench"):
         assert heavy not in mods, heavy
     # no package of these, not even a submodule (scipy.linalg came in through design and linear)
-    for package in ("scipy", "sympy", "matplotlib", "cvxpy", "fmpy", "dask"):
+    for package in ("scipy", "sympy", "matplotlib", "cvxpy", "fmpy", "dask", "tqdm"):
         loaded = sorted(m for m in mods if m == package or m.startswith(package + "."))
         assert not loaded, loaded[:5]
 
