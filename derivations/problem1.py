@@ -318,7 +318,7 @@ def lqr_design(T, K, U, y_e_max, delta_max, record=None):
                    sp.Eq(sp.MatrixSymbol("Q", len(c), len(c)), qs * cm * cm.T, evaluate=False),
                    "Q = c q c^T with q Bryson's weight on y_e (PSD; (A, c^T) is observable, "
                    "ERRATA 3)", value=Q)
-    Kg, P, E = lqr(sys.A, sys.B, Q, [[R]], record=record)
+    Kg, P, E = lqr(sys.A, sys.B, Q, [[R]], record=record, cache=True)   # S verified on load
     b = sys.B[:, 0]
     res = P @ sys.A + sys.A.T @ P - np.outer(P @ b, b @ P) / R + Q
     obs = StateSpace(sys.A, sys.B, c).is_observable()
@@ -368,7 +368,7 @@ def lqr_integral_design(T, K, U, y_e_max, delta_max, z_max, record=None):
                          evaluate=False),
                    "Bryson's weights on z and y_e; ERRATA 5: PBH rank 3 < 4 at s = 0 with "
                    "Q_a = c_a q c_a^T", value=Q)
-    Kg, P, E = lqr(aug.A, aug.B, Q, [[R]], record=record)
+    Kg, P, E = lqr(aug.A, aug.B, Q, [[R]], record=record, cache=True)   # S verified on load
     q = 1.0 / y_e_max**2
     Qbad = q * np.outer(ca_, ca_)
     try:

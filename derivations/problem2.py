@@ -758,7 +758,7 @@ def internal_dynamics(params=None):
     rho = {}
     n = A.shape[0]
     for Ts in (0.002, 0.005, 0.01):
-        zoh = c2d(StateSpace(Ar, Bu), Ts)  # zero-order hold: Φ = e^{A Ts}, Γ = ∫ e^{A s} ds B
+        zoh = c2d(StateSpace(Ar, Bu), Ts, cache=True)  # zero-order hold: Φ = e^{A Ts}, Γ = ∫ e^{A s} ds B
         Phi, Gam = zoh.A, zoh.B
         # p_n, p_e, psi are pure integrators that nothing feeds back (eigenvalue 1): left out
         keep = [i for i in range(n) if cl["names"][i] not in ("p_n", "p_e", "psi")]

@@ -680,11 +680,9 @@ def _metrics(o, nees_mc, runs, outage):
     after = t >= min(30.0, 0.5 * t[-1])   # after the initial transient (half of a short run)
     during = (t >= outage[0]) & (t < outage[1])
     n = 9
-    # chi-square quantile F^-1(q; k) = 2 P^-1(k/2, q), P the regularised lower incomplete gamma
-    # function: what scipy.stats.chi2.ppf computes (bitwise), without loading scipy.stats (~1 s)
-    from scipy.special import gammaincinv
-
-    lo, hi = (2 * float(gammaincinv(runs * n / 2, q)) / runs for q in (0.025, 0.975))
+    # chi-square quantile F^-1(q; k) = 2 P^-1(k/2, q): scipy's gammaincinv (what
+    # scipy.stats.chi2.ppf computes, bitwise), from the verified result cache when warm
+    lo, hi = (est.chi2_quantile(q, runs * n, cache=True) / runs for q in (0.025, 0.975))
     b_err = o["kf_x"][:, 6:9] - BIAS_TRUE
     last = t >= t[-1] - 50.0
     rm = {k: {"all": _rmse(v[after]), "outage": _rmse(v[during])} for k, v in e.items()}

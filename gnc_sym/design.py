@@ -115,27 +115,87 @@ def _check_lqr(A, B, Q, R):
     return A, B, Q, R
 
 
-def lqr(A, B, Q, R, record=None):
+def care_solution_ok(A, B, Q, R, S, rtol=1e-12):
+    r"""Whether ``S`` is the stabilising solution of the continuous algebraic Riccati equation.
+
+    .. math::
+        \lVert A^\top S + S A - S B R^{-1} B^\top S + Q \rVert_{\max}
+        \le \mathrm{rtol}\,(1 + \lVert A^\top S\rVert_{\max}
+        + \lVert S B R^{-1} B^\top S\rVert_{\max} + \lVert Q\rVert_{\max}),
+
+    S symmetric (to the same relative tolerance) and positive semidefinite, and
+    :math:`A - B R^{-1} B^\top S` Hurwitz. The stabilising solution is unique (Anderson & Moore,
+    *Optimal Control*, 1990, §3.4; Lancaster & Rodman, *Algebraic Riccati Equations*, 1995,
+    Thm. 7.9.3), so these conditions identify it; numpy only (the check of a cached
+    :func:`care` result, which must not load scipy). scipy's solutions of the exam's 1c/1d
+    leave a relative residual of about 3e-15; S off by 2e-12 of itself already fails.
+    """
+    A, B, Q, R, S = (np.asarray(M, dtype=float) for M in (A, B, Q, R, S))
+    n = A.shape[0]
+    if S.shape != (n, n) or not np.all(np.isfinite(S)):
+        return False
+    G = B @ np.linalg.solve(R, B.T)
+    AS, SGS = A.T @ S, S @ G @ S
+    scale = 1.0 + np.abs(AS).max() + np.abs(SGS).max() + np.abs(Q).max()
+    if np.abs(AS + AS.T - SGS + Q).max() > rtol * scale:
+        return False
+    if np.abs(S - S.T).max() > rtol * (1.0 + np.abs(S).max()):
+        return False
+    if np.linalg.eigvalsh(0.5 * (S + S.T)).min() < -rtol * (1.0 + np.abs(S).max()):
+        return False
+    return bool(np.linalg.eigvals(A - G @ S).real.max() < 0)
+
+
+def care(A, B, Q, R, cache=False):
+    """Stabilising solution S of AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (scipy ``solve_continuous_are``).
+
+    With ``cache=True`` the solution goes through the verified result cache
+    (:func:`gnc_sym.resultcache.cached`, keyed on the bytes of A, B, Q, R and the package
+    source): a stored S is used only when :func:`care_solution_ok` accepts it (numpy only, so a
+    warm ``gnc-sym solve`` never imports scipy.linalg). The inputs are not checked here (see
+    :func:`lqr`).
+
+    Raises
+    ------
+    DesignError
+        If scipy finds no stabilising solution.
+    """
+    A, B, Q, R = (np.array(M, dtype=float) for M in (A, B, Q, R))
+
+    def compute():
+        import scipy.linalg as sla   # imported where used: a simulation start needs none
+
+        try:
+            return sla.solve_continuous_are(A, B, Q, R)
+        except (np.linalg.LinAlgError, ValueError) as e:
+            raise DesignError(f"lqr: the Riccati equation has no stabilising solution ({e})"
+                              ) from None
+
+    if not cache:
+        return compute()
+    from .resultcache import cached
+
+    return cached("design.care", {"A": A, "B": B, "Q": Q, "R": R}, compute,
+                  lambda S: care_solution_ok(A, B, Q, R, S))
+
+
+def lqr(A, B, Q, R, record=None, cache=False):
     """Continuous-time LQR: minimise ∫ xᵀQx + uᵀRu dt subject to ẋ = Ax + Bu.
 
-    S solves AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (scipy ``solve_continuous_are``), K = R⁻¹BᵀS, u = −Kx,
-    E = eig(A − BK). (Fossen 2021, §16.1; Anderson & Moore, *Optimal Control*, 1990.)
-    With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the cost, the Riccati equation,
-    S, K and the closed-loop matrix and poles are written to it
-    (:func:`gnc_sym.derivation.record_lqr`).
+    S solves AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (scipy ``solve_continuous_are``, :func:`care`),
+    K = R⁻¹BᵀS, u = −Kx, E = eig(A − BK). (Fossen 2021, §16.1; Anderson & Moore, *Optimal
+    Control*, 1990.) With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the cost, the
+    Riccati equation, S, K and the closed-loop matrix and poles are written to it
+    (:func:`gnc_sym.derivation.record_lqr`). ``cache=True``: S from the verified result cache
+    (:func:`care`).
 
     Raises
     ------
     DesignError
         If Q is not PSD, R not PD, (A, B) not stabilisable or (A, Q) not detectable.
     """
-    import scipy.linalg as sla   # imported where used: a simulation start needs none
-
     A, B, Q, R = _check_lqr(A, B, Q, R)
-    try:
-        S = sla.solve_continuous_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as e:
-        raise DesignError(f"lqr: the Riccati equation has no stabilising solution ({e})") from None
+    S = care(A, B, Q, R, cache=cache)
     S = 0.5 * (S + S.T)
     K = np.linalg.solve(R, B.T @ S)
     E = np.linalg.eigvals(A - B @ K)

@@ -51,7 +51,8 @@ from .simulate import rk4_step
 __all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees",
            "KalmanFilter", "ltv_kalman_filter", "discrete_kalman_filter", "luenberger",
            "error_dynamics", "sampled_observer_step", "observability_gramian",
-           "luenberger_model", "kalman_observer", "kalman_filter_model", "kalman_start"]
+           "luenberger_model", "kalman_observer", "kalman_filter_model", "kalman_start",
+           "gamma_p", "chi2_quantile"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,6 +252,65 @@ def nees(e, P):
     for i in range(n):
         y.append(e[i] - sum((L[i][k] * y[k] for k in range(i)), 0))
     return sum((y[i] ** 2 / d[i] for i in range(n)), 0)
+
+
+def gamma_p(a, x):
+    r"""Regularised lower incomplete gamma function P(a, x) = γ(a, x)/Γ(a), a > 0, x ≥ 0.
+
+    .. math::
+        P(a, x) = \frac{x^a e^{-x}}{\Gamma(a + 1)} \sum_{k=0}^{\infty}
+        \frac{x^k}{(a + 1)(a + 2) \cdots (a + k)}
+
+    (Abramowitz & Stegun 6.5.4 and 6.5.29; Numerical Recipes 3rd ed. §6.2), the terms summed
+    until they no longer change the sum; the prefactor in logarithms (``math.lgamma``). Plain
+    Python: the check of a cached :func:`chi2_quantile`, which must not load scipy. Absolute
+    error about a·1e-15 for x up to a few times a (the series has about x terms; against
+    scipy's ``special.gammainc``).
+    """
+    a, x = float(a), float(x)
+    if not (a > 0 and x >= 0 and math.isfinite(x)):
+        raise ParameterError("x", "must be finite and >= 0 (and a > 0)", (a, x))
+    if x == 0:
+        return 0.0
+    term = total = 1.0
+    k = 0
+    while True:
+        k += 1
+        term *= x / (a + k)
+        if total + term == total:
+            break
+        total += term
+    return min(1.0, math.exp(a * math.log(x) - x - math.lgamma(a + 1.0)) * total)
+
+
+def chi2_quantile(q, dof, cache=False):
+    r"""Quantile of the chi-square distribution: F⁻¹(q; k) = 2 P⁻¹(k/2, q).
+
+    P⁻¹ is scipy's ``special.gammaincinv`` (what ``scipy.stats.chi2.ppf`` computes, bitwise, without
+    loading scipy.stats); the NEES consistency bounds of [BS01] §5.4. ``cache=True``: through
+    the verified result cache (:func:`gnc_sym.resultcache.cached`), a stored value x used only
+    when :math:`|P(k/2, x/2) - q| \le 2\cdot 10^{-15} (k/2 + 10)` by :func:`gamma_p` (plain
+    Python, so that a warm ``gnc-sym solve`` imports no scipy): for k = 90 this refuses a value
+    off by more than about 3e-13 of itself.
+    """
+    q, dof = float(q), float(dof)
+    if not (0 < q < 1):
+        raise ParameterError("q", "must be in (0, 1)", q)
+    if not dof > 0:
+        raise ParameterError("dof", "must be > 0", dof)
+
+    def compute():
+        from scipy.special import gammaincinv
+
+        return 2 * float(gammaincinv(dof / 2, q))
+
+    if not cache:
+        return compute()
+    from .resultcache import cached
+
+    tol = 2e-15 * (dof / 2 + 10)   # gamma_p's rounding grows with a = k/2
+    return cached("estimation.chi2_quantile", {"q": q, "dof": dof}, compute,
+                  lambda x: type(x) is float and x > 0 and abs(gamma_p(dof / 2, x / 2) - q) <= tol)
 
 
 def _sym(M):

@@ -6,6 +6,7 @@ Ch. 16 for integral action by state augmentation.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -258,7 +259,56 @@ def augment_integral(sys: StateSpace, output, name=None):
                       input_names=sys.input_names, output_names=sys.output_names, units=units)
 
 
-def c2d(sys: StateSpace, h, Qc=None, G=None, record=None):
+def expm_ok(M, E, rtol=1e-12):
+    r"""Whether ``E`` is :math:`e^{M}`, numpy only: against the Taylor series after scaling and
+    squaring (Moler & Van Loan, SIAM Review 45, 2003, method 3),
+
+    .. math::
+        e^{M} = \left(\sum_{k=0}^{K} \frac{(M/2^s)^k}{k!}\right)^{2^s}, \qquad
+        \lVert M/2^s \rVert_1 \le 1/2,
+
+    the sum taken until its terms vanish in double precision; entries must agree to
+    ``rtol (1 + max |E|)``. The check of a cached :func:`expm` (which must not load scipy).
+    """
+    M, E = np.asarray(M, dtype=float), np.asarray(E, dtype=float)
+    if M.ndim != 2 or E.shape != M.shape or not np.all(np.isfinite(E)):
+        return False
+    norm = float(np.abs(M).sum(axis=0).max()) if M.size else 0.0
+    s = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
+    X = M / 2.0 ** s
+    T = S = np.eye(M.shape[0])
+    for k in range(1, 60):
+        T = T @ X / k
+        S = S + T
+        if not np.any(np.abs(T) > 1e-18 * np.abs(S)):
+            break
+    for _ in range(s):
+        S = S @ S
+    return bool(np.abs(S - E).max() <= rtol * (1.0 + np.abs(E).max()))
+
+
+def expm(M, cache=False):
+    """Matrix exponential :math:`e^{M}` (scipy ``linalg.expm``, Padé with scaling and squaring).
+
+    ``cache=True``: through the verified result cache (:func:`gnc_sym.resultcache.cached`, keyed
+    on the bytes of M and the package source); a stored value is used only when :func:`expm_ok`
+    accepts it (numpy only, so that a warm ``gnc-sym solve`` imports no scipy.linalg).
+    """
+    M = np.array(M, dtype=float)
+
+    def compute():
+        import scipy.linalg as sla   # imported where used: a simulation start needs none
+
+        return sla.expm(M)
+
+    if not cache:
+        return compute()
+    from .resultcache import cached
+
+    return cached("linear.expm", {"M": M}, compute, lambda E: expm_ok(M, E))
+
+
+def c2d(sys: StateSpace, h, Qc=None, G=None, record=None, cache=False):
     """Zero-order-hold discretisation, with Van Loan's method for process noise.
 
     :math:`\\Phi = e^{A h}`, :math:`\\Gamma = \\int_0^h e^{A s} ds\\, B` (exact, via the block exponential
@@ -270,14 +320,13 @@ def c2d(sys: StateSpace, h, Qc=None, G=None, record=None):
 
     Returns the discrete StateSpace (``dt = h``), and Q_d as well when ``Qc`` is given.
     With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the block exponentials and their
-    results are written to it (:func:`gnc_sym.derivation.record_c2d`).
+    results are written to it (:func:`gnc_sym.derivation.record_c2d`). ``cache=True``: the
+    exponentials from the verified result cache (:func:`expm`).
     """
-    import scipy.linalg as sla   # imported where used: a simulation start needs none
-
     n, m = sys.nx, sys.nu
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = sys.A, sys.B
-    E = sla.expm(M * h)
+    E = expm(M * h, cache=cache)
     Phi, Gam = E[:n, :n], E[:n, n:]
     dsys = StateSpace(Phi, Gam, sys.C.copy(), sys.D.copy(), sys.state_names, sys.input_names,
                       sys.output_names, dt=h, units=dict(sys.units))
@@ -291,7 +340,7 @@ def c2d(sys: StateSpace, h, Qc=None, G=None, record=None):
     Qc = _2d(Qc)
     V = np.zeros((2 * n, 2 * n))
     V[:n, :n], V[:n, n:], V[n:, n:] = -sys.A, G @ Qc @ G.T, sys.A.T
-    F = sla.expm(V * h)
+    F = expm(V * h, cache=cache)
     Phi2 = F[n:, n:].T
     Qd = Phi2 @ F[:n, n:]
     if record is not None:

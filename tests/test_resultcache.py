@@ -287,3 +287,85 @@ def test_cached_and_uncached_solve_json_are_the_same(tmp_path):
     # it) and no root finder (scipy.optimize); the uncached one needed all three
     for heavy in ("cvxpy", "clarabel", "sympy.physics", "scipy.optimize"):
         assert heavy in mods_plain and heavy not in mods_warm, heavy
+    # nor any of scipy (its Riccati, expm and chi-square results are checked with numpy), nor
+    # the numpy submodules that `from numpy import *` (scipy's, lambdify's "numpy") loads
+    assert "scipy.linalg" in mods_plain and "scipy.special" in mods_plain
+    for heavy in ("scipy", "numpy.testing", "numpy.f2py", "numpy.ma"):
+        loaded = sorted(m for m in mods_warm if m == heavy or m.startswith(heavy + "."))
+        assert not loaded, loaded[:5]
+
+
+# -- the numpy-only checks that keep scipy out of a warm solve -----------------------------------
+
+def test_a_wrong_riccati_solution_is_rejected(on):
+    """Double integrator, Q = I, R = 1: S = [[sqrt 3, 1], [1, sqrt 3]] by hand (Anderson & Moore
+    1990, §3.3). A stored S off by 1e-9, or the other (not stabilising) solution of the same
+    equation, is refused and recomputed."""
+    from gnc_sym import design
+
+    A, B, Q, R = [[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), [[1.0]]
+    s3 = math.sqrt(3.0)
+    K, S, _ = design.lqr(A, B, Q, R, cache=True)
+    np.testing.assert_allclose(S, [[s3, 1.0], [1.0, s3]], rtol=1e-12)
+    np.testing.assert_allclose(K, [[1.0, s3]], rtol=1e-12)
+    (path,) = _entries(on, "design.care")
+    other = np.array([[-s3, 1.0], [1.0, -s3]])          # A^T S + S A - S B B^T S + I = 0 too
+    assert np.abs(np.array(A).T @ other + other @ np.array(A)
+                  - other @ np.array(B) @ np.array(B).T @ other + Q).max() < 1e-12
+    for wrong in (lambda v: v * (1 + 1e-9), lambda v: other):
+        _rewrite(path, wrong)
+        rc.reset_stats()
+        with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+            _, S2, _ = design.lqr(A, B, Q, R, cache=True)
+        np.testing.assert_allclose(S2, [[s3, 1.0], [1.0, s3]], rtol=1e-12)
+        assert rc.stats().rejected == 1
+    rc.reset_stats()
+    design.lqr(A, B, Q, R, cache=True)
+    assert rc.stats().hits == 1
+
+
+def test_a_wrong_matrix_exponential_is_rejected(on):
+    """exp([[0, w], [-w, 0]]) is the rotation [[cos w, sin w], [-sin w, cos w]] (by hand); its
+    transpose, or it off by 1e-10, is refused."""
+    from gnc_sym import linear
+
+    w = 0.7
+    M = np.array([[0.0, w], [-w, 0.0]])
+    rot = np.array([[math.cos(w), math.sin(w)], [-math.sin(w), math.cos(w)]])
+    np.testing.assert_allclose(linear.expm(M, cache=True), rot, rtol=0, atol=1e-15)
+    (path,) = _entries(on, "linear.expm")
+    for wrong in (lambda v: v.T.copy(), lambda v: v * (1 + 1e-10)):
+        _rewrite(path, wrong)
+        rc.reset_stats()
+        with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+            E = linear.expm(M, cache=True)
+        np.testing.assert_allclose(E, rot, rtol=0, atol=1e-15)
+    assert linear.expm_ok(M, rot) and not linear.expm_ok(M, rot.T)
+
+
+def test_gamma_p_closed_forms():
+    """P(1, x) = 1 - exp(-x), P(1/2, x) = erf(sqrt x), P(2, x) = 1 - (1 + x) exp(-x)
+    (Abramowitz & Stegun 6.5.13, 6.5.17)."""
+    from gnc_sym.estimation import gamma_p
+
+    for x in (1e-3, 0.4, 1.0, 3.0, 12.0):
+        assert gamma_p(1, x) == pytest.approx(1 - math.exp(-x), rel=1e-14, abs=1e-16)
+        assert gamma_p(0.5, x) == pytest.approx(math.erf(math.sqrt(x)), rel=1e-14, abs=1e-16)
+        assert gamma_p(2, x) == pytest.approx(1 - (1 + x) * math.exp(-x), rel=1e-13, abs=1e-16)
+    assert gamma_p(3.0, 0.0) == 0.0
+
+
+def test_a_wrong_chi_square_quantile_is_rejected(on):
+    """The 97.5 % quantile of chi-square with 90 degrees of freedom is 118.136 (tables, e.g.
+    NIST/SEMATECH e-Handbook 1.3.6.7.4); a stored value off by 1e-11 of itself is refused."""
+    from gnc_sym.estimation import chi2_quantile
+
+    x = chi2_quantile(0.975, 90, cache=True)
+    assert x == pytest.approx(118.136, abs=5e-4)
+    (path,) = _entries(on, "estimation.chi2_quantile")
+    _rewrite(path, lambda v: v * (1 + 1e-11))
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+        assert chi2_quantile(0.975, 90, cache=True) == x
+    rc.reset_stats()
+    assert chi2_quantile(0.975, 90, cache=True) == x and rc.stats().hits == 1
