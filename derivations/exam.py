@@ -23,7 +23,8 @@ import time
 
 from gnc_sym.errors import GncError, ParameterError
 
-_CLI = "import sys; from gnc_sym.cli import main; sys.exit(main(sys.argv[1:]))"
+#: What the ``gnc-sym`` console script runs (``console_main``: the command, then a fast exit).
+_CLI = "from gnc_sym.cli import console_main; console_main()"
 
 _STAGES = """
 import json, sys, time

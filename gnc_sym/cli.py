@@ -584,5 +584,33 @@ def main(argv=None):
     return status
 
 
+def console_main():
+    """Entry point of the ``gnc-sym`` console script: :func:`main`, then a fast exit.
+
+    Once the command is done, its output flushed and the ``atexit`` handlers run (temporary
+    folders, logging), the process ends with ``os._exit``: the interpreter's teardown of every
+    module and object (SymPy's class graph, CasADi's objects) is skipped, about 0.2 s of CPU
+    after a ``solve``, 0.05 s after a ``simulate``; the same as Instagram's
+    ``atexit.register(os._exit, 0)``. The ordinary exit is kept when another thread still runs
+    (it would be joined), when flushing fails (a closed pipe reports as usual), and with
+    ``GNC_SYM_FAST_EXIT=0``. :func:`main` itself (for tests and embedding) returns as before.
+    """
+    import threading
+
+    status = main()
+    if (os.environ.get("GNC_SYM_FAST_EXIT", "").strip().lower() in ("0", "no", "off", "false")
+            or threading.active_count() > 1):
+        sys.exit(status)
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        sys.exit(status)
+    import atexit
+
+    atexit._run_exitfuncs()   # what Python runs at exit before the teardown; then no teardown
+    os._exit(status if isinstance(status, int) else 1)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console_main()

@@ -100,3 +100,23 @@ def test_an_annotated_registry_is_found_by_importing_it():
     assert cli._registry_line("SCENARIOS").search("x = 1\nSCENARIOS: dict = {'a': 1}\n")
     assert cli._declared_keys("SCENARIOS: dict = {'a': 1}\n", "SCENARIOS") is None  # -> import
     assert not cli._registry_line("SCENARIOS").search("MY_SCENARIOS = {}\n  SCENARIOS = {}\n")
+
+
+@needs_cc
+def test_console_exit_runs_atexit_flushes_and_keeps_the_status(tmp_path, cache):
+    """``console_main`` (the ``gnc-sym`` script) ends with ``os._exit`` after the command: the
+    JSON on a pipe is complete, atexit handlers still ran, a refusal still exits 2 with one line."""
+    flag = tmp_path / "atexit_ran"
+    code = ("import atexit, sys; from gnc_sym import cli; "
+            f"atexit.register(lambda: open({str(flag)!r}, 'w').write('yes')); "
+            "sys.argv = ['gnc-sym'] + sys.argv[1:]; cli.console_main()")
+    env = dict(os.environ, GNC_SYM_CACHE=str(cache))
+    ok = subprocess.run([sys.executable, "-c", code, "simulate", "ship-waypoints", "--steps",
+                         "50", "--json"],
+                        capture_output=True, text=True, env=env, cwd=OUTSIDE, timeout=300)
+    bad = subprocess.run([sys.executable, "-c", code, "simulate", "no-such-scenario"],
+                         capture_output=True, text=True, env=env, cwd=OUTSIDE, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["steps"] == 50 and flag.read_text() == "yes"
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert bad.stderr.count("\n") == 1 and "scenario" in bad.stderr
