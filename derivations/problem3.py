@@ -374,7 +374,7 @@ def gramian_observability(ltv, man, t1=60.0, steps=1200):
     smallest eigenvalue is unit-free (> 1e-9 required).
     """
     W = est.observability_gramian(_ltv_of_t(ltv, man, "A"), _ltv_of_t(ltv, man, "C"), 0.0, t1,
-                                  steps)
+                                  steps, cache=True)   # segments flown again on load
     s = 1 / np.sqrt(np.diag(W))
     lam = np.linalg.eigvalsh(W * np.outer(s, s))
     return {"W": W, "scaled_min_eig": float(lam.min()), "rank": int(np.linalg.matrix_rank(W)),

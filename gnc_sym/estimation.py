@@ -1028,7 +1028,7 @@ def kalman_start(model, xhat0, P0, suffix="_hat"):
 # Observability of an LTV system
 # --------------------------------------------------------------------------------------------
 
-def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm"):
+def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm", cache=False):
     """Observability Gramian of ẋ = A(t) x, z = C(t) x ([Ch70] Thm. 5-9).
 
     .. math::
@@ -1046,6 +1046,13 @@ def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm"):
         Interval (s), t1 > t0.
     steps : int
     backend : {"vm", "c"}
+    cache : bool
+        Through the verified result cache (:func:`gnc_sym.resultcache.cached`, keyed on both
+        Functions' serialization, the interval, ``steps`` and ``backend``): the fold is flown in
+        up to 12 equal segments and the states at their ends are kept; a stored entry is used
+        only when its first state is the start and its last segment and one drawn at random,
+        flown again from the stored state before them, give the stored state after them bit
+        for bit (the same step on the same state: the same bits as the one fold).
 
     Returns
     -------
@@ -1063,12 +1070,37 @@ def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm"):
     dW = ca.mtimes([Phi.T, C.T, C, Phi])
     f = ca.Function("gramian_rhs", [s], [ca.vertcat(1, ca.vec(dPhi), ca.vec(dW))], ["x"], ["xdot"])
     step = rk4_step(f, (t1 - t0) / steps, name="gramian_step")
-    run = step.fold(steps)
+    s0 = np.concatenate([[t0], np.eye(n).ravel(order="F"), np.zeros(n * n)])
+    segments = max(d for d in range(1, 13) if steps % d == 0) if cache else 1
+    run = step.fold(steps // segments)
     run = ca.Function("gramian_run", [run.mx_in(0)], [run(run.mx_in(0))])
     if backend == "c":
         from .codegen import compile_function
         run = compile_function(run)
-    s0 = np.concatenate([[t0], np.eye(n).ravel(order="F"), np.zeros(n * n)])
-    sf = np.array(run(s0)).ravel()
+    if not cache:
+        sf = np.array(run(s0)).ravel()
+    else:
+        from .resultcache import cached
+
+        def fly(s):
+            return np.array(run(s)).ravel()
+
+        def compute():
+            ends = [s0]
+            for _ in range(segments):
+                ends.append(fly(ends[-1]))
+            return np.vstack(ends)
+
+        def check(ends):
+            if ends.shape != (segments + 1, s0.size) or ends[0].tobytes() != s0.tobytes():
+                return False
+            k = int(np.random.default_rng().integers(segments))
+            return all(fly(ends[i]).tobytes() == ends[i + 1].tobytes()
+                       for i in sorted({segments - 1, k}))
+
+        sf = cached("estimation.observability_gramian",
+                    {"A": A_of_t.serialize(), "C": C_of_t.serialize(), "t0": float(t0),
+                     "t1": float(t1), "steps": int(steps), "backend": backend},
+                    compute, check)[-1]
     W = sf[1 + n * n:].reshape(n, n, order="F")
     return 0.5 * (W + W.T)

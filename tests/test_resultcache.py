@@ -369,3 +369,42 @@ def test_a_wrong_chi_square_quantile_is_rejected(on):
         assert chi2_quantile(0.975, 90, cache=True) == x
     rc.reset_stats()
     assert chi2_quantile(0.975, 90, cache=True) == x and rc.stats().hits == 1
+
+
+def test_a_wrong_gramian_entry_is_rejected_by_the_segments_flown_again(on):
+    """ẋ = [[0, 1], [0, 0]] x, z = x₁: Φ = [[1, t], [0, 1]], W(0, T) = [[T, T²/2], [T²/2, T³/3]]
+    by hand (RK4 integrates these polynomials exactly). A stored last state off by 1e-12, or a
+    first state that is not the start, is refused; the segmented fold gives the one fold's bits."""
+    import casadi as ca
+
+    from gnc_sym import estimation as est
+
+    t = ca.SX.sym("t")
+    A = ca.Function("A", [t], [ca.DM([[0.0, 1.0], [0.0, 0.0]]) + 0 * t])
+    C = ca.Function("C", [t], [ca.DM([[1.0, 0.0]]) + 0 * t])
+    T = 3.0
+    want = np.array([[T, T ** 2 / 2], [T ** 2 / 2, T ** 3 / 3]])
+    W = est.observability_gramian(A, C, 0.0, T, steps=60, cache=True)
+    np.testing.assert_allclose(W, want, rtol=1e-12)
+    assert W.tobytes() == est.observability_gramian(A, C, 0.0, T, steps=60).tobytes()
+    (path,) = _entries(on, "estimation.observability_gramian")
+
+    def last_off(v):
+        v = v.copy()
+        v[-1, -1] *= 1 + 1e-12
+        return v
+
+    def first_off(v):
+        v = v.copy()
+        v[0, 0] = 1.0
+        return v
+
+    for wrong in (last_off, first_off):
+        _rewrite(path, wrong)
+        rc.reset_stats()
+        with pytest.warns(codegen.CacheRebuildWarning, match="numeric check"):
+            again = est.observability_gramian(A, C, 0.0, T, steps=60, cache=True)
+        assert again.tobytes() == W.tobytes()
+    rc.reset_stats()
+    est.observability_gramian(A, C, 0.0, T, steps=60, cache=True)
+    assert rc.stats().hits == 1
