@@ -18,7 +18,9 @@ numbers and arrays (their exact bytes). The rules are those of the compiled-code
   (SymPy ``==``, arrays bit for bit, the same types), so a hit returns what the computation
   returned; a value that cannot be encoded is simply not cached.
 - **Written whole or not at all**: :func:`gnc_sym.io.write_text_atomic` (temporary name, then
-  ``os.replace``); a full or read-only cache folder costs the cache, never the answer.
+  ``os.replace``); a full or read-only cache folder costs the cache, never the answer. Large
+  arrays (:data:`BLOB_BYTES`) go raw into a data file beside the entry, written first; the
+  entry's first line holds its SHA-256 too, checked before anything is decoded.
 
 ``GNC_SYM_RESULT_CACHE=off`` computes everything afresh and neither reads nor writes the cache
 (the compiled-code cache is unaffected). :func:`stats` counts hits, computations and rejections in
@@ -41,7 +43,12 @@ __all__ = ["ResultCacheStats", "cached", "enabled", "source_digest", "entry_key"
            "encode", "decode", "stats", "reset_stats"]
 
 #: Bumped when the entry format changes (part of every key).
-FORMAT = 1
+FORMAT = 2
+
+#: Arrays of at least this many bytes go, raw, into the entry's data file ``<entry>.bin`` (its
+#: SHA-256 in the entry's first line): 3f's 12 MB of runs load in 0.02 s instead of 0.13 s of
+#: UTF-8, JSON and base64 decoding.
+BLOB_BYTES = 1 << 16
 
 _VERSIONED = ("casadi", "numpy", "sympy", "scipy", "cvxpy", "clarabel")
 
@@ -153,13 +160,15 @@ def _versions():
 
 # -- encoding ---------------------------------------------------------------------------------
 
-def encode(value):
+def encode(value, blobs=None):
     """A JSON-able form of ``value`` that :func:`decode` turns back into an equal value.
 
     Numbers, strings, ``None`` and booleans as themselves (floats by ``repr``, exact); lists;
     tuples and dicts tagged (dict keys may be any encodable value, e.g. SymPy symbols); numpy
-    arrays and scalars by dtype, shape and bytes (base64); SymPy expressions by ``srepr`` and
-    SymPy matrices entry by entry. Anything else raises ``TypeError``.
+    arrays and scalars by dtype, shape and bytes (base64; with a list ``blobs``, an array of
+    :data:`BLOB_BYTES` or more is appended to it raw and encoded by its offset and length in
+    their concatenation); SymPy expressions by ``srepr`` and SymPy matrices entry by entry.
+    Anything else raises ``TypeError``.
     """
     if value is None or isinstance(value, (bool, str)):
         return value
@@ -170,15 +179,19 @@ def encode(value):
     if type(value) is complex:
         return {"c": [repr(value.real), repr(value.imag)]}
     if type(value) is list:
-        return [encode(v) for v in value]
+        return [encode(v, blobs) for v in value]
     if type(value) is tuple:
-        return {"t": [encode(v) for v in value]}
+        return {"t": [encode(v, blobs) for v in value]}
     if type(value) is dict:
-        return {"d": [[encode(k), encode(v)] for k, v in value.items()]}
+        return {"d": [[encode(k, blobs), encode(v, blobs)] for k, v in value.items()]}
     if isinstance(value, np.ndarray):
         if value.dtype.hasobject:
             raise TypeError("object arrays are not cacheable")
         a = np.ascontiguousarray(value)
+        if blobs is not None and a.nbytes >= BLOB_BYTES:
+            blobs.append(a.tobytes())
+            return {"b": [sum(map(len, blobs[:-1])), a.nbytes], "dtype": a.dtype.str,
+                    "shape": list(a.shape)}
         return {"a": base64.b64encode(a.tobytes()).decode("ascii"), "dtype": a.dtype.str,
                 "shape": list(a.shape)}
     if isinstance(value, np.generic):
@@ -195,20 +208,28 @@ def encode(value):
     raise TypeError(f"{type(value).__name__} is not cacheable")
 
 
-def decode(obj):
-    """The value :func:`encode` encoded (SymPy is imported only when an entry holds SymPy)."""
+def decode(obj, blob=b""):
+    """The value :func:`encode` encoded, ``blob`` the concatenated ``blobs`` of the encoding
+    (SymPy is imported only when an entry holds SymPy)."""
     if obj is None or isinstance(obj, (bool, str, int)):
         return obj
     if isinstance(obj, list):
-        return [decode(v) for v in obj]
+        return [decode(v, blob) for v in obj]
     if "f" in obj:
         return float(obj["f"])
     if "c" in obj:
         return complex(float(obj["c"][0]), float(obj["c"][1]))
     if "t" in obj:
-        return tuple(decode(v) for v in obj["t"])
+        return tuple(decode(v, blob) for v in obj["t"])
     if "d" in obj:
-        return {decode(k): decode(v) for k, v in obj["d"]}
+        return {decode(k, blob): decode(v, blob) for k, v in obj["d"]}
+    if "b" in obj:
+        start, size = obj["b"]
+        if start < 0 or start + size > len(blob):
+            raise ValueError("an array outside the entry's data file")
+        dtype = np.dtype(obj["dtype"])
+        a = np.frombuffer(blob, dtype=dtype, count=size // dtype.itemsize, offset=start)
+        return a.reshape(obj["shape"]).copy()
     if "a" in obj:
         a = np.frombuffer(base64.b64decode(obj["a"]), dtype=np.dtype(obj["dtype"]))
         return a.reshape(obj["shape"]).copy()
@@ -289,26 +310,41 @@ def _load(path: Path, key: str):
         return None, "written for another key"
     if hashlib.sha256(payload.encode()).hexdigest() != meta.get("sha256"):
         return None, "its SHA-256 does not match its content"
+    blob = b""
+    if "blob_sha256" in meta:
+        try:
+            blob = path.with_suffix(".bin").read_bytes()
+        except OSError as e:
+            return None, f"its data file is unreadable ({type(e).__name__})"
+        if hashlib.sha256(blob).hexdigest() != meta["blob_sha256"]:
+            return None, "its data file's SHA-256 does not match its content"
     try:
-        return decode(json.loads(payload)), None
+        return decode(json.loads(payload), blob), None
     except Exception as e:  # noqa: BLE001 - any damage is a rejection, never a crash
         return None, f"does not decode ({type(e).__name__})"
 
 
 def _store(path: Path, key: str, value) -> bool:
-    from .io import write_text_atomic
+    from .io import atomic_write, write_text_atomic
 
+    blobs = []
     try:
-        enc = encode(value)
+        enc = encode(value, blobs)
         payload = json.dumps(enc, separators=(",", ":"), allow_nan=False)
-        if not _same(decode(json.loads(payload)), value):
+        blob = b"".join(blobs)
+        if not _same(decode(json.loads(payload), blob), value):
             return False
     except (TypeError, ValueError):
         return False
-    head = json.dumps({"key": key, "sha256": hashlib.sha256(payload.encode()).hexdigest()})
+    meta = {"key": key, "sha256": hashlib.sha256(payload.encode()).hexdigest()}
+    if blobs:   # the data file first: an entry names only a data file already whole
+        meta["blob_sha256"] = hashlib.sha256(blob).hexdigest()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path, head + "\n" + payload, force=True)
+        if blobs:
+            with atomic_write(path.with_suffix(".bin"), force=True, mode="wb") as fh:
+                fh.write(blob)
+        write_text_atomic(path, json.dumps(meta) + "\n" + payload, force=True)
     except OSError:
         return False
     return True

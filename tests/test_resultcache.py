@@ -42,8 +42,16 @@ def _rewrite(path, mutate):
     numeric check can tell."""
     head, payload = path.read_text().split("\n", 1)
     meta = json.loads(head)
-    new = json.dumps(rc.encode(mutate(rc.decode(json.loads(payload)))), separators=(",", ":"))
+    data = path.with_suffix(".bin")
+    blob = data.read_bytes() if "blob_sha256" in meta else b""
+    blobs = []
+    new = json.dumps(rc.encode(mutate(rc.decode(json.loads(payload), blob)), blobs),
+                     separators=(",", ":"))
     meta["sha256"] = hashlib.sha256(new.encode()).hexdigest()
+    meta.pop("blob_sha256", None)
+    if blobs:          # large arrays: their data file rewritten, with its valid digest
+        data.write_bytes(b"".join(blobs))
+        meta["blob_sha256"] = hashlib.sha256(b"".join(blobs)).hexdigest()
     path.write_text(json.dumps(meta) + "\n" + new)
 
 
@@ -408,3 +416,33 @@ def test_a_wrong_gramian_entry_is_rejected_by_the_segments_flown_again(on):
     rc.reset_stats()
     est.observability_gramian(A, C, 0.0, T, steps=60, cache=True)
     assert rc.stats().hits == 1
+
+
+def test_large_arrays_live_raw_in_a_checked_data_file(on):
+    """An array of BLOB_BYTES or more is stored raw beside the entry; a data file with one byte
+    changed, or missing, makes the entry recomputed (the digest in the entry's first line)."""
+    big = np.arange(rc.BLOB_BYTES // 8 + 3, dtype=float) / 7.0
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"big": big, "small": np.arange(3.0), "t": (big[:5].copy(), 1.5)}
+
+    first = rc.cached("test.blob", None, compute)
+    (path,) = _entries(on, "test.blob")
+    data = path.with_suffix(".bin")
+    assert data.stat().st_size == big.nbytes and "blob_sha256" in path.read_text().split("\n")[0]
+    rc.reset_stats()
+    back = rc.cached("test.blob", None, compute)
+    assert len(calls) == 1 and rc._same(back, first) and back["big"].flags.writeable
+    raw = bytearray(data.read_bytes())
+    raw[100] ^= 1
+    data.write_bytes(bytes(raw))
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="data file"):
+        assert rc._same(rc.cached("test.blob", None, compute), first)
+    data.unlink()
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="data file"):
+        rc.cached("test.blob", None, compute)
+    assert len(calls) == 3 and data.exists()
