@@ -412,8 +412,16 @@ def cmd_bench(args):
     return 0
 
 
-def build_parser():
-    """The argparse parser of the ``gnc-sym`` command (subcommands per the DESIGN.md contract)."""
+#: The subcommands :func:`build_parser` defines itself (the others come from ``cli_*`` modules).
+BUILTIN_COMMANDS = ("solve", "simulate", "codegen", "bench")
+
+
+def build_parser(argv=None):
+    """The argparse parser of the ``gnc-sym`` command (subcommands per the DESIGN.md contract).
+
+    With ``argv`` (the arguments about to be parsed) whose command is one of
+    :data:`BUILTIN_COMMANDS`, the plugged-in subcommands are left out: their ``cli_*`` modules
+    are then not imported (0.015 s of every ``simulate``); ``None`` builds the whole parser."""
     p = _Parser(prog="gnc-sym", description="Symbolic and optimisation-based GNC design for ships "
                                              "and small UAVs: solve the exam from the models.")
     sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
@@ -453,6 +461,9 @@ def build_parser():
     s.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     s.set_defaults(func=cmd_bench)
 
+    command_word = next((a for a in argv if not a.startswith("-")), None) if argv else None
+    if command_word in BUILTIN_COMMANDS:
+        return p
     for name, command in sorted(_registries("COMMANDS", prefix="cli_").items()):
         s = sub.add_parser(name, help=command.help)
         command.add_arguments(s)
@@ -543,7 +554,7 @@ def main(argv=None):
     through as they happen. Progress bars (:mod:`gnc_sym.progress`) are drawn on the terminal's
     own stderr meanwhile. Ctrl-C exits with 130 and one line.
     """
-    args = build_parser().parse_args(argv)
+    args = build_parser(sys.argv[1:] if argv is None else argv).parse_args(argv)
     if getattr(args, "quiet", False):
         from . import progress
 

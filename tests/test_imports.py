@@ -49,6 +49,8 @@ def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_scipy(cache):
                   "gnc_sym.derivations.problem1", "gnc_sym.derivations.problem2",
                   "gnc_sym.derivations.mariner", "gnc_sym.derivations.fmu_bench"):
         assert heavy not in mods, heavy
+    # a built-in command's parser leaves the plugged-in subcommands (cli_* modules) out
+    assert not [m for m in mods if m.startswith("gnc_sym.derivations.cli_")]
     # no package of these, not even a submodule (scipy.linalg came in through design and linear)
     for package in ("scipy", "sympy", "matplotlib", "cvxpy", "fmpy", "dask", "tqdm"):
         loaded = sorted(m for m in mods if m == package or m.startswith(package + "."))
@@ -120,3 +122,13 @@ def test_console_exit_runs_atexit_flushes_and_keeps_the_status(tmp_path, cache):
     assert json.loads(ok.stdout)["steps"] == 50 and flag.read_text() == "yes"
     assert bad.returncode == 2 and bad.stdout == ""
     assert bad.stderr.count("\n") == 1 and "scenario" in bad.stderr
+
+
+def test_the_whole_parser_still_has_the_plugged_in_commands():
+    """build_parser() (the docs' CLI reference) and a plugged-in command's own argv keep every
+    subcommand; a built-in command's argv builds only the built-in ones."""
+    names = lambda p: set(p._subparsers._group_actions[0].choices)  # noqa: E731
+    whole = names(cli.build_parser())
+    assert {"explain", "solve", "simulate"} <= whole
+    assert names(cli.build_parser(["explain", "1a"])) == whole
+    assert names(cli.build_parser(["simulate", "ship-waypoints"])) == set(cli.BUILTIN_COMMANDS)
