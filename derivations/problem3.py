@@ -549,10 +549,13 @@ def _estimator_runs(step, S, N, noise, backend, inputs):
             nees_runs = np.vstack([res0.outputs["nees"]] + [
                 simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
                 for r in range(1, runs)])
-        else:
-            mc = monte_carlo(step, S, N, None, inputs=noise, store_outputs=["nees"],
+        elif runs > 1:   # run 0's NEES is res0's (the same bits): the others in one C call
+            mc = monte_carlo(step, S[1:], N, None, inputs=noise[1:], store_outputs=["nees"],
                              check_finite=False)
-            nees_runs = mc.outputs["nees"]
+            nees_runs = np.vstack([np.asarray(res0.outputs["nees"]).reshape(1, -1),
+                                   np.asarray(mc.outputs["nees"]).reshape(runs - 1, -1)])
+        else:
+            nees_runs = np.asarray(res0.outputs["nees"]).reshape(1, -1)
         return {"run0": out0, "nees_runs": np.array(nees_runs), "backend": res0.backend}
 
     def check(v):
