@@ -297,8 +297,9 @@ def test_cached_and_uncached_solve_json_are_the_same(tmp_path):
         assert heavy in mods_plain and heavy not in mods_warm, heavy
     # nor any of scipy (its Riccati, expm and chi-square results are checked with numpy), nor
     # the numpy submodules that `from numpy import *` (scipy's, lambdify's "numpy") loads
+    # (numpy.ma is not among them: np.unique loads it)
     assert "scipy.linalg" in mods_plain and "scipy.special" in mods_plain
-    for heavy in ("scipy", "numpy.testing", "numpy.f2py", "numpy.ma"):
+    for heavy in ("scipy", "numpy.testing", "numpy.f2py"):
         loaded = sorted(m for m in mods_warm if m == heavy or m.startswith(heavy + "."))
         assert not loaded, loaded[:5]
 
