@@ -374,7 +374,7 @@ def gramian_observability(ltv, man, t1=60.0, steps=1200):
     smallest eigenvalue is unit-free (> 1e-9 required).
     """
     W = est.observability_gramian(_ltv_of_t(ltv, man, "A"), _ltv_of_t(ltv, man, "C"), 0.0, t1,
-                                  steps)
+                                  steps, cache=True)   # segments flown again on load
     s = 1 / np.sqrt(np.diag(W))
     lam = np.linalg.eigvalsh(W * np.outer(s, s))
     return {"W": W, "scaled_min_eig": float(lam.min()), "rank": int(np.linalg.matrix_rank(W)),
@@ -549,10 +549,13 @@ def _estimator_runs(step, S, N, noise, backend, inputs):
             nees_runs = np.vstack([res0.outputs["nees"]] + [
                 simulate(step, S[r], N, inputs=noise[r], backend="vm").outputs["nees"]
                 for r in range(1, runs)])
-        else:
-            mc = monte_carlo(step, S, N, None, inputs=noise, store_outputs=["nees"],
+        elif runs > 1:   # run 0's NEES is res0's (the same bits): the others in one C call
+            mc = monte_carlo(step, S[1:], N, None, inputs=noise[1:], store_outputs=["nees"],
                              check_finite=False)
-            nees_runs = mc.outputs["nees"]
+            nees_runs = np.vstack([np.asarray(res0.outputs["nees"]).reshape(1, -1),
+                                   np.asarray(mc.outputs["nees"]).reshape(runs - 1, -1)])
+        else:
+            nees_runs = np.asarray(res0.outputs["nees"]).reshape(1, -1)
         return {"run0": out0, "nees_runs": np.array(nees_runs), "backend": res0.backend}
 
     def check(v):
@@ -680,11 +683,9 @@ def _metrics(o, nees_mc, runs, outage):
     after = t >= min(30.0, 0.5 * t[-1])   # after the initial transient (half of a short run)
     during = (t >= outage[0]) & (t < outage[1])
     n = 9
-    # chi-square quantile F^-1(q; k) = 2 P^-1(k/2, q), P the regularised lower incomplete gamma
-    # function: what scipy.stats.chi2.ppf computes (bitwise), without loading scipy.stats (~1 s)
-    from scipy.special import gammaincinv
-
-    lo, hi = (2 * float(gammaincinv(runs * n / 2, q)) / runs for q in (0.025, 0.975))
+    # chi-square quantile F^-1(q; k) = 2 P^-1(k/2, q): scipy's gammaincinv (what
+    # scipy.stats.chi2.ppf computes, bitwise), from the verified result cache when warm
+    lo, hi = (est.chi2_quantile(q, runs * n, cache=True) / runs for q in (0.025, 0.975))
     b_err = o["kf_x"][:, 6:9] - BIAS_TRUE
     last = t >= t[-1] - 50.0
     rm = {k: {"all": _rmse(v[after]), "outage": _rmse(v[during])} for k, v in e.items()}

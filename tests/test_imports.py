@@ -42,14 +42,17 @@ def _modules(args, cache):
 @needs_cc
 @pytest.mark.slow
 def test_simulate_ship_waypoints_imports_neither_sympy_nor_fmu_nor_scipy(cache):
-    mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json", "--quiet"], cache)
+    # no --quiet: stderr is a pipe here, so no bar, and tqdm is not even imported
+    mods = _modules(["simulate", "ship-waypoints", "--steps", "200", "--json"], cache)
     assert "gnc_sym.derivations.ship_scenarios" in mods and "casadi" in mods
     for heavy in ("gnc_sym.fmu", "gnc_sym.symbolic", "gnc_sym.sweep",
                   "gnc_sym.derivations.problem1", "gnc_sym.derivations.problem2",
                   "gnc_sym.derivations.mariner", "gnc_sym.derivations.fmu_bench"):
         assert heavy not in mods, heavy
+    # a built-in command's parser leaves the plugged-in subcommands (cli_* modules) out
+    assert not [m for m in mods if m.startswith("gnc_sym.derivations.cli_")]
     # no package of these, not even a submodule (scipy.linalg came in through design and linear)
-    for package in ("scipy", "sympy", "matplotlib", "cvxpy", "fmpy", "dask"):
+    for package in ("scipy", "sympy", "matplotlib", "cvxpy", "fmpy", "dask", "tqdm"):
         loaded = sorted(m for m in mods if m == package or m.startswith(package + "."))
         assert not loaded, loaded[:5]
 
@@ -99,3 +102,33 @@ def test_an_annotated_registry_is_found_by_importing_it():
     assert cli._registry_line("SCENARIOS").search("x = 1\nSCENARIOS: dict = {'a': 1}\n")
     assert cli._declared_keys("SCENARIOS: dict = {'a': 1}\n", "SCENARIOS") is None  # -> import
     assert not cli._registry_line("SCENARIOS").search("MY_SCENARIOS = {}\n  SCENARIOS = {}\n")
+
+
+@needs_cc
+def test_console_exit_runs_atexit_flushes_and_keeps_the_status(tmp_path, cache):
+    """``console_main`` (the ``gnc-sym`` script) ends with ``os._exit`` after the command: the
+    JSON on a pipe is complete, atexit handlers still ran, a refusal still exits 2 with one line."""
+    flag = tmp_path / "atexit_ran"
+    code = ("import atexit, sys; from gnc_sym import cli; "
+            f"atexit.register(lambda: open({str(flag)!r}, 'w').write('yes')); "
+            "sys.argv = ['gnc-sym'] + sys.argv[1:]; cli.console_main()")
+    env = dict(os.environ, GNC_SYM_CACHE=str(cache))
+    ok = subprocess.run([sys.executable, "-c", code, "simulate", "ship-waypoints", "--steps",
+                         "50", "--json"],
+                        capture_output=True, text=True, env=env, cwd=OUTSIDE, timeout=300)
+    bad = subprocess.run([sys.executable, "-c", code, "simulate", "no-such-scenario"],
+                         capture_output=True, text=True, env=env, cwd=OUTSIDE, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert json.loads(ok.stdout)["steps"] == 50 and flag.read_text() == "yes"
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert bad.stderr.count("\n") == 1 and "scenario" in bad.stderr
+
+
+def test_the_whole_parser_still_has_the_plugged_in_commands():
+    """build_parser() (the docs' CLI reference) and a plugged-in command's own argv keep every
+    subcommand; a built-in command's argv builds only the built-in ones."""
+    names = lambda p: set(p._subparsers._group_actions[0].choices)  # noqa: E731
+    whole = names(cli.build_parser())
+    assert {"explain", "solve", "simulate"} <= whole
+    assert names(cli.build_parser(["explain", "1a"])) == whole
+    assert names(cli.build_parser(["simulate", "ship-waypoints"])) == set(cli.BUILTIN_COMMANDS)
