@@ -337,6 +337,40 @@ def run_cli(args, cwd, env=None, timeout=300):
                           env=env, timeout=timeout)
 
 
+@pytest.fixture
+def cli_here(tmp_path, monkeypatch, capsys):
+    """``gnc-sym ARGS`` run by ``cli.main`` in this process, in ``tmp_path``, for the refusals
+    and small runs that are not about the process (a console script's exit status and stderr
+    are tests/test_cli.py's; the runs through a real scheduler, the progress bar on a terminal
+    and Ctrl-C below still run ``gnc-sym`` in a process of its own): a Python start-up and
+    import saved per call. Returns ``(returncode, stdout, stderr)`` as ``subprocess.run`` does;
+    ``env`` sets variables for the call. A warning would have been a second line on a process's
+    stderr: here every warning is recorded and refused."""
+    import types
+    import warnings
+
+    from gnc_sym import cli
+
+    monkeypatch.chdir(tmp_path)
+
+    def run(args, env=None):
+        with monkeypatch.context() as mp, warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            for k, v in (env or {}).items():
+                mp.setenv(k, v)
+            try:
+                rc = cli.main(list(args))
+            except SystemExit as e:          # argparse refusals exit from inside parse_args
+                rc = e.code
+        cap = capsys.readouterr()
+        # the categories Python's default filters hide from a process's stderr aside
+        shown = [w for w in seen if not issubclass(w.category, (
+            DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning))]
+        assert not shown, [str(w.message) for w in shown]
+        return types.SimpleNamespace(returncode=rc, stdout=cap.out, stderr=cap.err)
+    return run
+
+
 def test_scheduler_run_through_the_cli_is_bitwise_the_local_run(dask_cluster, tmp_path):
     addr, _ = dask_cluster
     common = ["montecarlo", "ship-waypoints", "--runs", "30", "--steps", "400", "--seed", "4",
@@ -384,27 +418,26 @@ def test_a_worker_killed_mid_sweep_has_its_chunks_rerun(dask_cluster):
     (["--runs", "5", "--set", "T=a:b"], "LO:HI"),
     (["--runs", "5", "--workers", "0"], "parameter 'workers'"),
 ])
-def test_cli_bad_input_is_one_line_exit_2_nothing_written(args, rule, tmp_path):
-    p = run_cli(["montecarlo", "ship-waypoints", *args, "--out", "x.csv"], tmp_path)
+def test_cli_bad_input_is_one_line_exit_2_nothing_written(args, rule, tmp_path, cli_here):
+    p = cli_here(["montecarlo", "ship-waypoints", *args, "--out", "x.csv"])
     assert p.returncode == 2 and rule in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.csv").exists()
 
 
-def test_cli_unknown_scenario_and_existing_output(tmp_path):
-    p = run_cli(["montecarlo", "nope", "--runs", "3"], tmp_path)
+def test_cli_unknown_scenario_and_existing_output(tmp_path, cli_here):
+    p = cli_here(["montecarlo", "nope", "--runs", "3"])
     assert p.returncode == 2 and "uav-altitude" in p.stderr and "ship-waypoints" in p.stderr
     (tmp_path / "x.csv").write_text("keep")
-    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "3", "--out", "x.csv"], tmp_path)
+    p = cli_here(["montecarlo", "ship-waypoints", "--runs", "3", "--out", "x.csv"])
     assert p.returncode == 2 and "--force" in p.stderr
     assert (tmp_path / "x.csv").read_text() == "keep"
 
 
-def test_cli_unreachable_scheduler_is_refused_within_seconds(tmp_path):
+def test_cli_unreachable_scheduler_is_refused_within_seconds(tmp_path, cli_here):
     # the refusal states the --timeout it applied; no wall-clock assertion (a loaded machine
     # takes longer to start Python): a hang would be pytest-timeout's, by name
-    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "3", "--scheduler",
-                 f"tcp://127.0.0.1:{_free_port()}", "--timeout", "1", "--out", "x.csv"],
-                tmp_path)
+    p = cli_here(["montecarlo", "ship-waypoints", "--runs", "3", "--scheduler",
+                  f"tcp://127.0.0.1:{_free_port()}", "--timeout", "1", "--out", "x.csv"])
     assert p.returncode == 2 and "not reachable within 1 s" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "x.csv").exists()
 
@@ -595,14 +628,14 @@ def test_metrics_from_the_stored_final_state_in_numpy(compiled):
     assert same(r, again)
 
 
-def test_cli_grid_replaces_the_default_range_and_multiplies_the_runs(tmp_path):
-    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "300", "--grid",
-                 "T=18,22,26", "--out", "g.csv"], tmp_path)
+def test_cli_grid_replaces_the_default_range_and_multiplies_the_runs(tmp_path, cli_here):
+    p = cli_here(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "300", "--grid",
+                  "T=18,22,26", "--out", "g.csv"])
     assert p.returncode == 0, p.stderr
     rows = list(csv.DictReader(open(tmp_path / "g.csv")))
     assert [float(r["T"]) for r in rows] == [18, 18, 22, 22, 26, 26]
     assert len({r["K"] for r in rows}) == 6                    # K still drawn per run
-    bad = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--grid", "T=-1,2"], tmp_path)
+    bad = cli_here(["montecarlo", "ship-waypoints", "--runs", "2", "--grid", "T=-1,2"])
     assert bad.returncode == 2 and "parameter 'T'" in bad.stderr
 
 
@@ -690,25 +723,24 @@ def test_every_worker_lost_stops_instead_of_waiting(dask_cluster, monkeypatch):
     (["--runs", "1000000000"], "half the memory"),
     (["--runs", "1", "--steps", "1000000000000"], "the limit is"),
 ])
-def test_cli_dask_and_size_refusals(args, rule, tmp_path):
+def test_cli_dask_and_size_refusals(args, rule, tmp_path, cli_here):
     a = ["--runs", "5", *args] if "--runs" not in args else list(args)
-    p = run_cli(["montecarlo", "ship-waypoints", *a, "--out", "x.csv"], tmp_path)
+    p = cli_here(["montecarlo", "ship-waypoints", *a, "--out", "x.csv"])
     assert p.returncode == 2 and rule in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "internal error" not in p.stderr
     assert not (tmp_path / "x.csv").exists()
 
 
-def test_force_large_lifts_the_time_limit_not_the_memory_one(tmp_path):
-    env = dict(os.environ, GNC_SYM_TIME_LIMIT="1e-9")
-    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "50"], tmp_path,
-                env=env)
+def test_force_large_lifts_the_time_limit_not_the_memory_one(tmp_path, cli_here):
+    env = dict(GNC_SYM_TIME_LIMIT="1e-9")
+    p = cli_here(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "50"], env=env)
     assert p.returncode == 2 and "--force-large" in p.stderr
-    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "50",
-                 "--force-large", "--json"], tmp_path, env=env)
+    p = cli_here(["montecarlo", "ship-waypoints", "--runs", "2", "--steps", "50",
+                  "--force-large", "--json"], env=env)
     assert p.returncode == 0, p.stderr
     env["GNC_SYM_MEMORY"] = "1000"
-    p = run_cli(["montecarlo", "ship-waypoints", "--runs", "200", "--steps", "50",
-                 "--force-large"], tmp_path, env=env)
+    p = cli_here(["montecarlo", "ship-waypoints", "--runs", "200", "--steps", "50",
+                  "--force-large"], env=env)
     assert p.returncode == 2 and "half the memory" in p.stderr
 
 
@@ -719,12 +751,13 @@ GRID32 = "U=" + ",".join(f"{3 + 0.1 * i:.1f}" for i in range(32))
     (["--runs", "1", "--steps", "1000000000"], "1 runs x 1e+09 steps"),
     (["--runs", "1000", "--grid", GRID32], "3.2e+04 runs x 2e+04 steps"),
 ])
-def test_long_runs_are_refused_in_one_line_with_estimate_and_limit(args, what, tmp_path):
+def test_long_runs_are_refused_in_one_line_with_estimate_and_limit(args, what, tmp_path,
+                                                                   cli_here):
     """The issue's hangs (a billion steps; a 32-value grid x 1000 runs) are refused before any
     run, in one line naming the parameters, with the estimate and the limit; --force-large
     lifts the time refusal (checked with a refused memory budget, so that nothing runs)."""
-    env = dict(os.environ, GNC_SYM_TIME_LIMIT="2")
-    p = run_cli(["montecarlo", "ship-waypoints", *args, "--out", "x.csv"], tmp_path, env=env)
+    env = dict(GNC_SYM_TIME_LIMIT="2")
+    p = cli_here(["montecarlo", "ship-waypoints", *args, "--out", "x.csv"], env=env)
     line = p.stderr.strip()
     assert p.returncode == 2 and len(line.splitlines()) == 1, p.stderr
     assert "'runs" in line and "steps'" in line and what in line, line
@@ -732,7 +765,7 @@ def test_long_runs_are_refused_in_one_line_with_estimate_and_limit(args, what, t
     assert "internal error" not in line and not (tmp_path / "x.csv").exists()
     # --force-large lifts that refusal but not the memory one
     env["GNC_SYM_MEMORY"] = "10"           # bytes: even one run's stored values exceed it
-    p = run_cli(["montecarlo", "ship-waypoints", *args, "--force-large"], tmp_path, env=env)
+    p = cli_here(["montecarlo", "ship-waypoints", *args, "--force-large"], env=env)
     assert p.returncode == 2 and "half the memory" in p.stderr and "would take" not in p.stderr
 
 
