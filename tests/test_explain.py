@@ -38,6 +38,14 @@ def _explained(q, other):
     return explain(q, OTHER[q[0]] if other else None)
 
 
+@functools.lru_cache(maxsize=None)
+def _verified(q, other):
+    """The number of checks ``verify()`` made on the shared derivation of ``_explained``: it is
+    verified once per session (verify is deterministic, its random points have seed 0), not once
+    per test that needs it verified."""
+    return _explained(q, other).verify()
+
+
 def _strip(obj):
     if isinstance(obj, dict):
         return {k: _strip(v) for k, v in obj.items() if k not in TIMINGS}
@@ -63,7 +71,7 @@ def test_every_step_verifies(q, other):
     assert d.question == q and d.title == QUESTIONS[q] and len(d.steps) >= 2
     assert all(st.statement and (st.equation is not None or st.value is not None)
                for st in d.steps)
-    d.verify()
+    _verified(q, other)
     if other:
         for k, v in OTHER[q[0]].items():
             assert d.params[k] == pytest.approx(v)
@@ -79,8 +87,8 @@ def test_answer_is_solves(q):
 def test_the_derivations_have_checked_steps():
     """The symbolic sub-questions check most of their steps (not only state them)."""
     for q in ("1a", "1b", "1c", "1d", "1e", "1f", "2a", "2b", "2c", "2d", "3c", "3e", "4c"):
-        assert _explained(q, False).verify() >= 2, q
-    assert _explained("3b", False).verify() >= 1   # eq. (32) at random points
+        assert _verified(q, False) >= 2, q
+    assert _verified("3b", False) >= 1   # eq. (32) at random points
 
 
 def test_a_broken_step_of_an_exam_derivation_fails():
@@ -157,6 +165,7 @@ DEEPENED = {"1h": 2, "2e": 2, "2f": 3, "3a": 2, "3b": 0, "4a": 3, "4b": 1}
 
 @pytest.mark.parametrize("q", list(DEEPENED))
 def test_deepened_questions_check_every_step(q):
+    _verified(q, False), _verified(q, True)       # st.checks are counted by verify()
     d = _explained(q, False)
     assert d.unchecked() == [], [st.statement for st in d.unchecked()]
     assert len(d.prose()) <= DEEPENED[q]
@@ -168,6 +177,7 @@ def test_deepened_questions_check_every_step(q):
 @pytest.mark.parametrize("q", list(QUESTIONS))
 def test_no_sub_question_has_an_unchecked_step(q):
     """Every step of every sub-question is checked by verify or marked prose (rare)."""
+    _verified(q, False)
     d = _explained(q, False)
     assert [st.statement for st in d.unchecked()] == []
     assert len(d.prose()) <= 3   # prose-marked steps stay rare
