@@ -37,6 +37,42 @@ def private_cache(cache, monkeypatch):
     return cache
 
 
+@pytest.fixture
+def cli_here(tmp_path, monkeypatch, capsys):
+    """``gnc-sym ARGS`` run by ``cli.main`` in this process, in ``tmp_path``: for refusals and
+    small runs that are not about the process (a Python start-up and the imports saved per
+    call). Tests about the process itself (the console script's exit status, a real scheduler,
+    a progress bar on a terminal, Ctrl-C) still run ``gnc-sym`` in a process of its own.
+
+    Returns an object with ``returncode``, ``stdout`` and ``stderr`` as ``subprocess.run``'s;
+    ``env`` sets variables for the call. A warning a process would print (a second line on its
+    stderr) fails the call here: warnings are recorded, and only the categories Python's default
+    filters hide from a process's stderr are let through."""
+    import types
+    import warnings
+
+    from gnc_sym import cli
+
+    monkeypatch.chdir(tmp_path)
+
+    def run(args, env=None):
+        with monkeypatch.context() as mp, warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            for k, v in (env or {}).items():
+                mp.setenv(k, v)
+            try:
+                rc = cli.main(list(args))
+            except SystemExit as e:          # argparse refusals exit from inside parse_args
+                rc = e.code
+        cap = capsys.readouterr()
+        # the categories Python's default filters hide from a process's stderr aside
+        shown = [w for w in seen if not issubclass(w.category, (
+            DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning))]
+        assert not shown, [str(w.message) for w in shown]
+        return types.SimpleNamespace(returncode=rc, stdout=cap.out, stderr=cap.err)
+    return run
+
+
 class SiteBuild:
     """The outcome of one build of the documentation site (see :func:`site_build`)."""
 

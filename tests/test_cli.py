@@ -1,5 +1,6 @@
 """The command-line contract: exit 2 with one line naming the parameter and the rule; no traceback;
-no file overwritten without --force. Runs the installed console script in a clean folder."""
+no file overwritten without --force. Runs the installed console script in a clean folder (most
+refusals through ``cli.main`` in the test process: see PROCESS_CASES)."""
 import json
 import shutil
 import subprocess
@@ -15,6 +16,14 @@ EXE = str(_beside) if _beside.exists() else shutil.which("gnc-sym")
 def run(args, cwd):
     assert EXE, "the gnc-sym console script is not installed"
     return subprocess.run([EXE, *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+#: the refusals also run through the installed console script, one of each command
+PROCESS_CASES = {("solve", "--problem", "1", "--set", "T=-1"),
+                 ("solve", "--problem", "1", "--set", "T"),               # argparse's own exit
+                 ("solve", "--problem", "3", "--set", "M=[[0,0,0],[0,1,0],[0,0,1]]"),
+                 ("simulate", "no-such-scenario"),
+                 ("codegen", "no-such-target", "--out", "x")}
 
 
 @pytest.mark.parametrize("args,needle", [
@@ -41,8 +50,11 @@ def run(args, cwd):
     (["simulate", "no-such-scenario"], "'scenario'"),
     (["codegen", "no-such-target", "--out", "x"], "'scenario'"),
 ])
-def test_user_errors_are_one_line_exit_2(args, needle, tmp_path):
-    p = run(args, tmp_path)
+def test_user_errors_are_one_line_exit_2(args, needle, tmp_path, cli_here):
+    # the rule's message comes from the library: cli.main in this process checks it; the
+    # console script's own exit status and stderr are checked on one refusal of each command
+    # (PROCESS_CASES), so that the other cases skip a Python start-up each
+    p = run(args, tmp_path) if tuple(args) in PROCESS_CASES else cli_here(args)
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1, p.stderr

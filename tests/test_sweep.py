@@ -337,40 +337,6 @@ def run_cli(args, cwd, env=None, timeout=300):
                           env=env, timeout=timeout)
 
 
-@pytest.fixture
-def cli_here(tmp_path, monkeypatch, capsys):
-    """``gnc-sym ARGS`` run by ``cli.main`` in this process, in ``tmp_path``, for the refusals
-    and small runs that are not about the process (a console script's exit status and stderr
-    are tests/test_cli.py's; the runs through a real scheduler, the progress bar on a terminal
-    and Ctrl-C below still run ``gnc-sym`` in a process of its own): a Python start-up and
-    import saved per call. Returns ``(returncode, stdout, stderr)`` as ``subprocess.run`` does;
-    ``env`` sets variables for the call. A warning would have been a second line on a process's
-    stderr: here every warning is recorded and refused."""
-    import types
-    import warnings
-
-    from gnc_sym import cli
-
-    monkeypatch.chdir(tmp_path)
-
-    def run(args, env=None):
-        with monkeypatch.context() as mp, warnings.catch_warnings(record=True) as seen:
-            warnings.simplefilter("always")
-            for k, v in (env or {}).items():
-                mp.setenv(k, v)
-            try:
-                rc = cli.main(list(args))
-            except SystemExit as e:          # argparse refusals exit from inside parse_args
-                rc = e.code
-        cap = capsys.readouterr()
-        # the categories Python's default filters hide from a process's stderr aside
-        shown = [w for w in seen if not issubclass(w.category, (
-            DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning))]
-        assert not shown, [str(w.message) for w in shown]
-        return types.SimpleNamespace(returncode=rc, stdout=cap.out, stderr=cap.err)
-    return run
-
-
 def test_scheduler_run_through_the_cli_is_bitwise_the_local_run(dask_cluster, tmp_path):
     addr, _ = dask_cluster
     common = ["montecarlo", "ship-waypoints", "--runs", "30", "--steps", "400", "--seed", "4",
