@@ -41,8 +41,10 @@ def unexplained_artists(fig):
     return out
 
 
-def check_report_figures(module, result, fig_dir, monkeypatch, diagrams=()):
-    """Run ``module.report(result, fig_dir)``; assert the rules above for every figure saved."""
+def run_report(module, result, fig_dir, monkeypatch):
+    """Run ``module.report(result, fig_dir)`` with its ``savefig_atomic`` recorded: returns
+    ``(markdown, [(Figure, file name), ...])``. A problem's tests run it once (a module fixture)
+    and check the same report several ways."""
     saved = []
     original = module.savefig_atomic
 
@@ -53,6 +55,13 @@ def check_report_figures(module, result, fig_dir, monkeypatch, diagrams=()):
     monkeypatch.setattr(module, "savefig_atomic", record)
     md = module.report(result, fig_dir)
     assert saved, f"{module.__name__}.report saved no figure"
+    return md, saved
+
+
+def check_report_figures(module, result, fig_dir, monkeypatch, diagrams=(), ran=None):
+    """Run ``module.report(result, fig_dir)`` (or take ``ran``, :func:`run_report`'s answer);
+    assert the rules above for every figure saved."""
+    md, saved = ran if ran is not None else run_report(module, result, fig_dir, monkeypatch)
     alts = dict((name, alt) for alt, name in _ALT.findall(md))
     for fig, name in saved:
         alt = alts.get(name)

@@ -333,17 +333,37 @@ def test_cli_json_with_set(capsys):
 
 
 # ------------------------------------------------------------------------------------------ text, report
-def test_text_and_report(exam, tmp_path):
+@pytest.fixture(scope="module")
+def report_run(exam, tmp_path_factory):
+    """``p1r.report`` run once for the three report tests, as each ran it before: with
+    ``p1.waypoint_mission`` refused (1h is drawn from the Result's data, the mission is not
+    simulated again) and every figure saved recorded. Returns (markdown, saved, folder)."""
+    from report_figures import run_report
+
+    def no_second_run(*_a, **_k):
+        raise AssertionError("report() simulated the mission again")
+
+    folder = tmp_path_factory.mktemp("p1_report")
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setattr(p1, "waypoint_mission", no_second_run)
+        md, saved = run_report(p1r, exam, folder, mp)
+    finally:
+        mp.undo()
+    return md, saved, folder
+
+
+def test_text_and_report(exam, report_run):
     t = p1r.text(exam)
     for k in ("1a", "1b", "1c", "1d", "1e", "1f", "1g", "1h"):
         assert k in t
-    md = p1r.report(exam, tmp_path)
+    md, _, folder = report_run
     import re
 
     figs = re.findall(r"\(figures/([\w.-]+\.png)\)", md)
     assert {"p1_block_diagram.png", "p1_mission.png", "p1_lqr_response.png"} <= set(figs)
     for name in figs:
-        assert (tmp_path / name).stat().st_size > 1000
+        assert (folder / name).stat().st_size > 1000
     cited = {int(n) for n in re.findall(r"ERRATA (\d+)", md)}
     cited |= {int(n) for n in re.findall(r"\| (\d+)(?:, (\d+))? \|$", md, flags=re.M)
               for n in n if n}
@@ -372,13 +392,9 @@ def test_1h_reports_whole_run_and_path_keeping_separately(exam):
     assert len(h["cross_track_before_switch"]) == h["waypoints_reached"]
 
 
-def test_report_draws_1h_from_result_data(exam, tmp_path, monkeypatch):
-    def no_second_run(*_a, **_k):
-        raise AssertionError("report() simulated the mission again")
-
-    monkeypatch.setattr(p1, "waypoint_mission", no_second_run)
-    md = p1r.report(exam, tmp_path)
-    assert (tmp_path / "p1_mission.png").stat().st_size > 1000
+def test_report_draws_1h_from_result_data(exam, report_run):
+    md, _, folder = report_run          # made with waypoint_mission refused
+    assert (folder / "p1_mission.png").stat().st_size > 1000
     assert "corners included" in md and "once the first leg is acquired" not in md
     assert "data" not in to_jsonable(exam) and "mission" not in json.dumps(to_jsonable(exam))
 
@@ -400,9 +416,10 @@ def test_old_spelling_R_accept_still_sets_R():
     assert old["1h"]["max_cross_track"] == new["1h"]["max_cross_track"]
 
 
-def test_report_figures_explain_themselves(exam, tmp_path, monkeypatch):
+def test_report_figures_explain_themselves(exam, report_run):
     from report_figures import check_report_figures
 
-    md, saved = check_report_figures(p1r, exam, tmp_path, monkeypatch,
-                                     diagrams=("p1_block_diagram.png",))
+    md, saved, _ = report_run
+    check_report_figures(p1r, exam, None, None, diagrams=("p1_block_diagram.png",),
+                         ran=(md, saved))
     assert {n for _, n in saved} >= {"p1_lqr_response.png", "p1_mission.png"}

@@ -139,10 +139,30 @@ def test_covariance_stays_spd_over_a_million_steps():
     assert r["max_variance"] >= np.diag(Pf).max()
 
 
-def test_report_and_text(result, tmp_path):
-    md = p3r.report(result, tmp_path)
-    assert "3f" in md and (tmp_path / "p3_errors.png").exists()
-    assert (tmp_path / "p3_bias_nees.png").exists()
+@pytest.fixture(scope="module")
+def report_run(result, tmp_path_factory):
+    """``p3r.report`` run once for the three report tests below, as each ran it before: with
+    ``p3.run_estimators`` refused (the report draws from result.data, it does not run the
+    estimators again) and every figure it saves recorded. Returns (markdown, saved, folder)."""
+    from report_figures import run_report
+
+    def no_second_run(*_a, **_k):
+        raise AssertionError("report() ran the estimators again")
+
+    folder = tmp_path_factory.mktemp("p3_report")
+    mp = pytest.MonkeyPatch()
+    try:
+        mp.setattr(p3, "run_estimators", no_second_run)
+        md, saved = run_report(p3r, result, folder, mp)
+    finally:
+        mp.undo()
+    return md, saved, folder
+
+
+def test_report_and_text(result, report_run):
+    md, _, folder = report_run
+    assert "3f" in md and (folder / "p3_errors.png").exists()
+    assert (folder / "p3_bias_nees.png").exists()
     assert "Problem 3" in p3r.text(result)
 
 
@@ -162,13 +182,9 @@ def test_bad_input_is_a_parameter_error(params, name):
 
 
 
-def test_report_draws_from_result_data(result, tmp_path, monkeypatch):
-    def no_second_run(*_a, **_k):
-        raise AssertionError("report() ran the estimators again")
-
-    monkeypatch.setattr(p3, "run_estimators", no_second_run)
-    p3r.report(result, tmp_path)
-    assert (tmp_path / "p3_errors.png").stat().st_size > 1000
+def test_report_draws_from_result_data(result, report_run):
+    _, _, folder = report_run           # made with run_estimators refused
+    assert (folder / "p3_errors.png").stat().st_size > 1000
     assert "run" in result.data and "run" not in to_jsonable(result)
 
 
@@ -207,11 +223,12 @@ def test_runs_equal_one_plain_run_of_the_step():
     np.testing.assert_allclose(one["nees_mc"], ref.outputs["nees"], rtol=1e-10, atol=0)
 
 
-def test_report_figures_explain_themselves(result, tmp_path, monkeypatch):
+def test_report_figures_explain_themselves(result, report_run):
     """p3_bias_nees names its outage band, 95 % NEES bounds and true biases; distinct alt texts."""
     from report_figures import check_report_figures
 
-    md, saved = check_report_figures(p3r, result, tmp_path, monkeypatch)
+    md, saved, _ = report_run
+    check_report_figures(p3r, result, None, None, ran=(md, saved))
     fig = dict((name, fig) for fig, name in saved)["p3_bias_nees.png"]
     labels = " | ".join(t.get_text() for ax in fig.axes if ax.get_legend()
                         for t in ax.get_legend().get_texts())
