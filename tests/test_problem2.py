@@ -278,18 +278,34 @@ def test_codegen_example_states_the_sample_rate(res, tmp_path):
     assert "Ts <= 2 ms" in " ".join(res["2d"]["not_covered"])
 
 
-def test_report_draws_from_result_data(res, tmp_path, monkeypatch):
-    """report() uses the runs solve() made (Result.data), and renders alpha1_dot as a dot."""
+@pytest.fixture(scope="module")
+def report_run(res, tmp_path_factory):
+    """``P2r.report`` run once for the two report tests, as each ran it before: with the step
+    run and the Monte Carlo refused (the report draws from Result.data) and every figure saved
+    recorded. Returns (markdown, saved, folder)."""
+    from report_figures import run_report
+
     def no_second_run(*_a, **_k):
         raise AssertionError("report() simulated again")
 
-    for name in ("run_altitude_step", "monte_carlo_robustness"):
-        monkeypatch.setattr(P2, name, no_second_run)
+    folder = tmp_path_factory.mktemp("p2_report")
+    mp = pytest.MonkeyPatch()
+    try:
+        for name in ("run_altitude_step", "monte_carlo_robustness"):
+            mp.setattr(P2, name, no_second_run)
+        md, saved = run_report(P2r, res, folder, mp)
+    finally:
+        mp.undo()
+    return md, saved, folder
+
+
+def test_report_draws_from_result_data(res, report_run):
+    """report() uses the runs solve() made (Result.data), and renders alpha1_dot as a dot."""
     assert not hasattr(P2, "_MC_CACHE")
     assert len(res.data["mc"]["errors"]) == res["2f"]["runs"] >= 1000
-    md = P2r.report(res, tmp_path)
+    md, _, folder = report_run          # made with the runs refused
     for png in ("p2_altitude_step.png", "p2_montecarlo.png"):
-        assert (tmp_path / png).stat().st_size > 1000
+        assert (folder / png).stat().st_size > 1000
     assert r"\dot\alpha_1" in md and "1 dot" not in md
     j = to_jsonable(res)
     assert "errors" not in j["2f"] and "factors" not in j["2f"]
@@ -301,11 +317,12 @@ def test_2f_nominal_loop_settles_where_the_perturbed_ones_do_not(res):
     assert res["2f"]["fraction_within_1m"] < 1.0
 
 
-def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
+def test_report_figures_explain_themselves(res, report_run):
     """Legends for every line (the ±1 m tolerance too), alt texts; δ_e and δ_t on their own axes."""
     from report_figures import check_report_figures, unexplained_artists
 
-    _, saved = check_report_figures(P2r, res, tmp_path, monkeypatch)
+    md, saved, _ = report_run
+    check_report_figures(P2r, res, None, None, ran=(md, saved))
     figs = dict((name, fig) for fig, name in saved)
     step = figs["p2_altitude_step.png"]
     units = [ax.get_ylabel() for ax in step.axes]
