@@ -190,11 +190,11 @@ def test_3f_error_recursion_is_derived_and_a_broken_step_fails():
     from gnc_sym.derivation import DerivationError
     import sympy as sp
 
-    d = explain("3f")
+    d = _explained("3f", False)            # the shared derivation, verified once
     i = next(i for i, st in enumerate(d.steps) if st.statement.startswith("The error after the"))
     assert [st.follows for st in d.steps[i:i + 4]] == [None, "simplify", "substitution",
                                                        "substitution"]
-    d.verify()
+    _verified("3f", False)
     assert all(st.checks == 1 for st in d.steps[i:i + 5])
     for j, change in ((i, lambda r, s: r.xreplace({s["K"]: 1.01 * s["K"]})),
                       (i + 1, lambda r, s: r - s["w_k"])):
