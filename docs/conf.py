@@ -42,6 +42,7 @@ extensions = [
     "gnc_cli",                    # docs/_ext: the CLI reference from the argparse parser
     "gnc_notes",                  # docs/_ext: a page listing every page no toctree lists
     "gnc_docstrings",             # docs/_ext: |x|, equation blocks, references -> valid reST
+    "gnc_numpydoc_template",      # docs/_ext: numpydoc's template compiled once (after numpydoc)
 ]
 
 source_suffix = {".md": "myst-nb", ".ipynb": "myst-nb", ".rst": "restructuredtext"}
