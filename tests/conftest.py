@@ -125,7 +125,8 @@ SLOW_MODULES = {"test_cli.py", "test_notebooks.py", "test_docs.py", "test_model_
 #: The work units that take longest, longest first (measured: docs/scaling.md, "The test suite").
 #: Every other module follows in the order of its file. A unit is a whole module (its module and
 #: session fixtures are built once), except "docs-site": every test that reads the one site build.
-LONGEST_FIRST = ["docs-site", "test_sweep.py", "test_teaching.py", "test_explain.py"]
+LONGEST_FIRST = ["docs-site", "test_sweep.py", "test_explain.py", "test_cli.py", "test_teaching.py",
+                 "test_fmu.py", "test_exercises.py"]
 
 
 def _group(item) -> str:
