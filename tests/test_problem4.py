@@ -182,16 +182,31 @@ def test_parameter_errors(name, value, rule):
         problem4.solve({name: value})
 
 
-def test_text_and_report(res, tmp_path):
+@pytest.fixture(scope="module")
+def report_run(res, tmp_path_factory):
+    """``problem4_report.report`` run once for the two report tests, its figures recorded.
+    Returns (markdown, saved, folder)."""
+    from report_figures import run_report
+
+    folder = tmp_path_factory.mktemp("p4_report")
+    mp = pytest.MonkeyPatch()
+    try:
+        md, saved = run_report(problem4_report, res, folder, mp)
+    finally:
+        mp.undo()
+    return md, saved, folder
+
+
+def test_text_and_report(res, report_run):
     txt = problem4_report.text(res)
     for k, ans in (("4a", "YES"), ("4b", "YES"), ("4c", "NO"), ("4d", "NO"), ("4e", "YES")):
         assert f"{k}  {ans}" in txt
-    md = problem4_report.report(res, tmp_path)
+    md, _, folder = report_run
     for k in ("4a", "4b", "4c", "4d", "4e"):
         assert f"### {k}" in md
     assert "ERRATA 23" in md and "ERRATA 24" in md
     for png in ("p4_periods.png", "p4_nomoto_disturbance.png"):
-        assert (tmp_path / png).stat().st_size > 1000
+        assert (folder / png).stat().st_size > 1000
         assert f"figures/{png}" in md
 
 
@@ -214,8 +229,9 @@ def test_report_uses_result_data_and_the_parallel_report_matches(res, tmp_path, 
         rp._sections({"4": broken}, tmp_path / "b")
 
 
-def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
+def test_report_figures_explain_themselves(res, report_run):
     from report_figures import check_report_figures
 
-    _, saved = check_report_figures(problem4_report, res, tmp_path, monkeypatch)
+    md, saved, _ = report_run
+    check_report_figures(problem4_report, res, None, None, ran=(md, saved))
     assert len(saved) == 2
