@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import re
 
+import pytest
+
 _ALT = re.compile(r"!\[([^\]]*)\]\(figures/([^)\s]+)\)")
 
 
@@ -56,6 +58,22 @@ def run_report(module, result, fig_dir, monkeypatch):
     md = module.report(result, fig_dir)
     assert saved, f"{module.__name__}.report saved no figure"
     return md, saved
+
+
+def report_once(module, result, folder, refuse=(), message="report() ran it again"):
+    """:func:`run_report` for a module fixture (its own MonkeyPatch, undone after), with each
+    ``(owner, name)`` of ``refuse`` replaced by a function that fails with ``message``: the
+    report must draw from the Result's data, not compute again. Returns (markdown, saved)."""
+    def refused(*_a, **_k):
+        raise AssertionError(message)
+
+    mp = pytest.MonkeyPatch()
+    try:
+        for owner, name in refuse:
+            mp.setattr(owner, name, refused)
+        return run_report(module, result, folder, mp)
+    finally:
+        mp.undo()
 
 
 def check_report_figures(module, result, fig_dir, monkeypatch, diagrams=(), ran=None):

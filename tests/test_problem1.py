@@ -338,18 +338,11 @@ def report_run(exam, tmp_path_factory):
     """``p1r.report`` run once for the three report tests, as each ran it before: with
     ``p1.waypoint_mission`` refused (1h is drawn from the Result's data, the mission is not
     simulated again) and every figure saved recorded. Returns (markdown, saved, folder)."""
-    from report_figures import run_report
-
-    def no_second_run(*_a, **_k):
-        raise AssertionError("report() simulated the mission again")
+    from report_figures import report_once
 
     folder = tmp_path_factory.mktemp("p1_report")
-    mp = pytest.MonkeyPatch()
-    try:
-        mp.setattr(p1, "waypoint_mission", no_second_run)
-        md, saved = run_report(p1r, exam, folder, mp)
-    finally:
-        mp.undo()
+    md, saved = report_once(p1r, exam, folder, refuse=[(p1, "waypoint_mission")],
+                            message="report() simulated the mission again")
     return md, saved, folder
 
 

@@ -283,19 +283,11 @@ def report_run(res, tmp_path_factory):
     """``P2r.report`` run once for the two report tests, as each ran it before: with the step
     run and the Monte Carlo refused (the report draws from Result.data) and every figure saved
     recorded. Returns (markdown, saved, folder)."""
-    from report_figures import run_report
-
-    def no_second_run(*_a, **_k):
-        raise AssertionError("report() simulated again")
+    from report_figures import report_once
 
     folder = tmp_path_factory.mktemp("p2_report")
-    mp = pytest.MonkeyPatch()
-    try:
-        for name in ("run_altitude_step", "monte_carlo_robustness"):
-            mp.setattr(P2, name, no_second_run)
-        md, saved = run_report(P2r, res, folder, mp)
-    finally:
-        mp.undo()
+    md, saved = report_once(P2r, res, folder, message="report() simulated again",
+                            refuse=[(P2, "run_altitude_step"), (P2, "monte_carlo_robustness")])
     return md, saved, folder
 
 

@@ -144,18 +144,11 @@ def report_run(result, tmp_path_factory):
     """``p3r.report`` run once for the three report tests below, as each ran it before: with
     ``p3.run_estimators`` refused (the report draws from result.data, it does not run the
     estimators again) and every figure it saves recorded. Returns (markdown, saved, folder)."""
-    from report_figures import run_report
-
-    def no_second_run(*_a, **_k):
-        raise AssertionError("report() ran the estimators again")
+    from report_figures import report_once
 
     folder = tmp_path_factory.mktemp("p3_report")
-    mp = pytest.MonkeyPatch()
-    try:
-        mp.setattr(p3, "run_estimators", no_second_run)
-        md, saved = run_report(p3r, result, folder, mp)
-    finally:
-        mp.undo()
+    md, saved = report_once(p3r, result, folder, refuse=[(p3, "run_estimators")],
+                            message="report() ran the estimators again")
     return md, saved, folder
 
 

@@ -186,14 +186,10 @@ def test_parameter_errors(name, value, rule):
 def report_run(res, tmp_path_factory):
     """``problem4_report.report`` run once for the two report tests, its figures recorded.
     Returns (markdown, saved, folder)."""
-    from report_figures import run_report
+    from report_figures import report_once
 
     folder = tmp_path_factory.mktemp("p4_report")
-    mp = pytest.MonkeyPatch()
-    try:
-        md, saved = run_report(problem4_report, res, folder, mp)
-    finally:
-        mp.undo()
+    md, saved = report_once(problem4_report, res, folder)
     return md, saved, folder
 
 
