@@ -620,7 +620,8 @@ def console_main():
     import atexit
 
     atexit._run_exitfuncs()   # what Python runs at exit before the teardown; then no teardown
-    os._exit(status if isinstance(status, int) else 1)
+    # sys.exit's meaning of the status: None is success, an int is itself, anything else 1
+    os._exit(0 if status is None else status if isinstance(status, int) else 1)
 
 
 if __name__ == "__main__":  # pragma: no cover

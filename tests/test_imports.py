@@ -124,6 +124,18 @@ def test_console_exit_runs_atexit_flushes_and_keeps_the_status(tmp_path, cache):
     assert bad.stderr.count("\n") == 1 and "scenario" in bad.stderr
 
 
+@pytest.mark.parametrize("status, code", [(None, 0), (0, 0), (3, 3), ("bad", 1)])
+def test_console_exit_keeps_sys_exits_meaning_of_the_status(status, code):
+    """A command that returns None succeeded (what ``sys.exit(None)`` means): the fast exit gives 0
+    for it, the int itself for an int, 1 for anything else, as the ordinary exit would."""
+    prog = (f"from gnc_sym import cli; cli.main = lambda: {status!r}; cli.console_main()")
+    fast = subprocess.run([sys.executable, "-c", prog], capture_output=True, text=True,
+                          cwd=OUTSIDE, timeout=120)
+    slow = subprocess.run([sys.executable, "-c", f"import sys; sys.exit({status!r})"],
+                          capture_output=True, text=True, timeout=120)
+    assert fast.returncode == code == slow.returncode
+
+
 def test_the_whole_parser_still_has_the_plugged_in_commands():
     """build_parser() (the docs' CLI reference) and a plugged-in command's own argv keep every
     subcommand; a built-in command's argv builds only the built-in ones."""
