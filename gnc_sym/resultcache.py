@@ -40,8 +40,8 @@ import numpy as np
 __all__ = ["ResultCacheStats", "cached", "enabled", "source_digest", "entry_key", "entry_path",
            "encode", "decode", "stats", "reset_stats"]
 
-#: Bumped when the entry format changes (part of every key).
-FORMAT = 1
+#: Bumped when the entry format changes (part of every key). 2: SymPy matrices carry their shape.
+FORMAT = 2
 
 _VERSIONED = ("casadi", "numpy", "sympy", "scipy", "cvxpy", "clarabel")
 
@@ -159,7 +159,7 @@ def encode(value):
     Numbers, strings, ``None`` and booleans as themselves (floats by ``repr``, exact); lists;
     tuples and dicts tagged (dict keys may be any encodable value, e.g. SymPy symbols); numpy
     arrays and scalars by dtype, shape and bytes (base64); SymPy expressions by ``srepr`` and
-    SymPy matrices entry by entry. Anything else raises ``TypeError``.
+    SymPy matrices entry by entry with their shape. Anything else raises ``TypeError``.
     """
     if value is None or isinstance(value, (bool, str)):
         return value
@@ -178,9 +178,9 @@ def encode(value):
     if isinstance(value, np.ndarray):
         if value.dtype.hasobject:
             raise TypeError("object arrays are not cacheable")
-        a = np.ascontiguousarray(value)
-        return {"a": base64.b64encode(a.tobytes()).decode("ascii"), "dtype": a.dtype.str,
-                "shape": list(a.shape)}
+        # C-order bytes (not np.ascontiguousarray, which makes a 0-d array 1-d)
+        return {"a": base64.b64encode(value.tobytes(order="C")).decode("ascii"),
+                "dtype": value.dtype.str, "shape": list(value.shape)}
     if isinstance(value, np.generic):
         a = np.asarray(value)
         return {"g": base64.b64encode(a.tobytes()).decode("ascii"), "dtype": a.dtype.str}
@@ -188,7 +188,7 @@ def encode(value):
     if sympy is not None:
         if isinstance(value, sympy.MatrixBase):
             return {"M": [[sympy.srepr(value[i, j]) for j in range(value.cols)]
-                          for i in range(value.rows)],
+                          for i in range(value.rows)], "shape": [value.rows, value.cols],
                     "immutable": isinstance(value, sympy.ImmutableMatrix)}
         if isinstance(value, sympy.Basic):
             return {"s": sympy.srepr(value)}
@@ -211,15 +211,15 @@ def decode(obj):
         return {decode(k): decode(v) for k, v in obj["d"]}
     if "a" in obj:
         a = np.frombuffer(base64.b64decode(obj["a"]), dtype=np.dtype(obj["dtype"]))
-        return a.reshape(obj["shape"]).copy()
+        return a.reshape(tuple(obj["shape"])).copy()
     if "g" in obj:
         return np.frombuffer(base64.b64decode(obj["g"]), dtype=np.dtype(obj["dtype"]))[0]
     import sympy
 
     if "M" in obj:
-        rows = [[_parse(e) for e in row] for row in obj["M"]]
         cls = sympy.ImmutableMatrix if obj["immutable"] else sympy.Matrix
-        return cls(rows) if rows and rows[0] else cls(len(rows), 0, [])
+        rows, cols = obj["shape"]          # (a matrix with no rows has no row to count columns)
+        return cls(rows, cols, [_parse(e) for row in obj["M"] for e in row])
     if "s" in obj:
         return _parse(obj["s"])
     raise ValueError(f"unknown cache encoding {sorted(obj)}")
