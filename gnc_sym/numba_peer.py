@@ -33,9 +33,15 @@ _UNARY = {"OP_NEG": "-{a}", "OP_SQ": "{a} * {a}", "OP_TWICE": "2.0 * {a}",
           "OP_NOT": "1.0 if {a} == 0.0 else 0.0", "OP_ASSIGN": "{a}", "OP_INV": "1.0 / {a}",
           "OP_SIGN": "(-1.0 if {a} < 0.0 else (1.0 if {a} > 0.0 else {a}))",
           "OP_FABS": "abs({a})"}
-for _f in ("sin", "cos", "tan", "asin", "acos", "atan", "exp", "log", "sqrt", "floor", "ceil",
-           "sinh", "cosh", "tanh"):
+for _f in ("sin", "cos", "tan", "asin", "acos", "atan", "exp", "log", "sqrt", "sinh", "cosh",
+           "tanh"):
     _UNARY[f"OP_{_f.upper()}"] = f"math.{_f}({{a}})"
+# C's floor and ceil, not Python's: math.floor/ceil return an int, which loses the sign of a zero
+# result (C: ceil(-0.5) = -0.0) and fails for inf and NaN; a float of 2^52 or more (or inf, NaN)
+# is its own floor and ceiling, and a zero result has the sign of the argument
+for _f in ("floor", "ceil"):
+    _UNARY[f"OP_{_f.upper()}"] = (f"(math.copysign(float(math.{_f}({{a}})), {{a}}) "
+                                  f"if abs({{a}}) < 4503599627370496.0 else {{a}})")
 
 
 def available() -> bool:
