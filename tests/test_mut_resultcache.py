@@ -195,11 +195,19 @@ def test_round_trip_of_empty_and_odd_shapes():
 
 def test_same_is_strict_about_types_bits_and_forms():
     x = sp.Symbol("x")
-    assert rc._same(1.0, 1.0) and not rc._same(1.0, 1) and not rc._same(0.0, -0.0)
+    assert rc._same(1.0, 1.0) and not rc._same(1.0, 1)
+    assert not rc._same(0.0, -0.0) and not rc._same(-0.0, 0.0)        # both orders
+    assert not rc._same(0.5, 0.25) and not rc._same(0.25, 0.5)
     assert rc._same(math.nan, math.nan)
     a = np.array([1.0, 2.0])
     assert rc._same(a, a.copy())
-    assert not rc._same(a, a.astype(np.float32)) and not rc._same(a, a.reshape(2, 1))
+    assert not rc._same(a, a.astype(np.float32)) and not rc._same(a.astype(np.float32), a)
+    assert not rc._same(a, a.reshape(2, 1)) and not rc._same(a.reshape(2, 1), a)
+    z8, zf = np.zeros(2, dtype=np.int64), np.zeros(2)         # the same bytes, other dtypes
+    assert not rc._same(z8, zf) and not rc._same(zf, z8)
+    # the same scalar type and bytes, another dtype (a day, a second): not the same value
+    assert not rc._same(np.datetime64(1, "s"), np.datetime64(1, "D"))
+    assert not rc._same(np.datetime64(1, "D"), np.datetime64(1, "s"))
     assert not rc._same(a, np.array([1.0, 2.0000000000000004]))
     assert rc._same(np.float64(1), np.float64(1)) and not rc._same(np.float64(1), np.float64(2))
     assert not rc._same(np.float32(1), np.float32(1).astype(np.float16))
