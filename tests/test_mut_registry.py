@@ -278,3 +278,18 @@ def test_the_uav_trim_holds_h_and_flies_level_at_va():
     assert dict(zip(R.build("aerosonde").state_names, R.solve_trim("aerosonde")[0]))["h"] == 100.0
     assert dict(zip(R.build("aerosonde").state_names,
                     R.solve_trim("aerosonde")[0]))["u"] > 34.0                # Va = 35 by default
+
+
+def test_the_parameters_held_in_the_symbolic_view_by_entry():
+    want = {"cross-track": {"chi_p": 0.0}, "cross-track-integral": {"chi_p": 0.0},
+            "heading-pd": {"psi_d": 0.0, "delta_max": DMAX},
+            "ship-los-loop": {"chi_p": 0.0, "delta_max": DMAX}}
+    for name in ("nomoto", "path-following", "kinematics-6dof", "vehicle", "ins", "aerosonde",
+                 *want):
+        assert R.entry(name).fixed == want.get(name, {}), name
+    # the path-fixed frame chi_p = 0: A of the cross-track model at zero is the exam's 1c
+    A = R.linearise("cross-track", symbolic=True)["A"]
+    assert sorted(s.name for s in A.free_symbols) == ["T", "U"]           # chi_p is a number
+    v = {s: {"U": 7.0, "T": 4.0}[s.name] for s in A.free_symbols}
+    assert np.array(A.subs(v), dtype=float) == pytest.approx(
+        np.array([[0, 7.0, 0], [0, 0, 1], [0, 0, -0.25]]), abs=1e-15)
