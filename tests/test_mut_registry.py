@@ -235,6 +235,8 @@ def test_trim_refusals_name_the_parameter(tank):
         R.solve_trim("kinematics-6dof")
     with pytest.raises(ParameterError, match=r"'psi'.*may only hold h fixed"):
         R.solve_trim("aerosonde", at={"psi": 0.1, "h": 50.0})
+    with pytest.raises(ParameterError, match=r"^parameter 'phi'"):  # the first one refused
+        R.solve_trim("aerosonde", at={"phi": 0.1, "h": 50.0, "psi": 0.2})
     with pytest.raises(ParameterError, match="'Va'"):
         R.solve_trim("aerosonde", tparams={"Va": -3.0})
     R.register("at-none-t", R.entry(tank).factory, "t",
