@@ -352,3 +352,18 @@ def test_a_folder_that_cannot_be_written_costs_the_cache_not_the_value(on):
     for _ in range(2):
         assert rc.cached("t.ro", None, lambda: calls.append(1) or 4.5) == 4.5
     assert len(calls) == 2 and _counts() == (0, 2, 0, 2)
+
+
+def test_counters_of_a_new_process_start_at_zero():
+    assert rc.ResultCacheStats() == rc.ResultCacheStats(hits=0, computed=0, rejected=0,
+                                                        not_stored=0)
+    s = rc.ResultCacheStats()
+    assert (s.hits, s.computed, s.rejected, s.not_stored) == (0, 0, 0, 0)
+
+
+def test_no_cache_folder_at_all_counts_each_computation_once(on, tmp_path, monkeypatch):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("GNC_SYM_CACHE", str(blocker / "cache"))   # cache_dir() raises OSError
+    assert [rc.cached("t.nodir", None, lambda: 2.5) for _ in range(3)] == [2.5] * 3
+    assert _counts() == (0, 3, 0, 3)
