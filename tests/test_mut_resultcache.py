@@ -216,7 +216,7 @@ def test_same_is_strict_about_types_bits_and_forms():
     assert rc._same({"a": 1, "b": 2}, {"a": 1, "b": 2})
     assert not rc._same({"a": 1, "b": 2}, {"b": 2, "a": 1})       # the order is kept
     assert not rc._same({"a": 1}, {"a": 1, "b": 2}) and not rc._same({"a": 1}, {"a": 2})
-    assert not rc._same({"a": 1}, {"b": 1})
+    assert not rc._same({"a": 1}, {"b": 1}) and not rc._same({"b": 1}, {"a": 1})
     assert rc._same(sp.Matrix([[x, 1]]), sp.Matrix([[x, 1]]))
     assert not rc._same(sp.Matrix([[x, 1]]), sp.Matrix([[x], [1]]))
     assert not rc._same(sp.Matrix([[x, 1]]), sp.Matrix([[x, 2]]))
