@@ -295,3 +295,11 @@ def test_the_parameters_held_in_the_symbolic_view_by_entry():
     v = {s: {"U": 7.0, "T": 4.0}[s.name] for s in A.free_symbols}
     assert np.array(A.subs(v), dtype=float) == pytest.approx(
         np.array([[0, 7.0, 0], [0, 0, 1], [0, 0, -0.25]]), abs=1e-15)
+
+
+def test_check_is_at_the_point_given_not_at_the_trim_by_default():
+    # at psi = 0.5 the cross-track row is U cos(psi - chi_p) = U cos(0.5); at the trim (psi = 0)
+    # it would be U
+    given = {"A": "[[0, U*cos(0.5), 0], [0, 0, 1], [0, 0, -1/T]]"}
+    assert R.check("cross-track", given, at={"psi": 0.5})["check"]["equal"] is True
+    assert R.check("cross-track", given, at={"psi": 0.5}, trim=True)["check"]["equal"] is False
