@@ -49,6 +49,7 @@ def test_a_sparse_first_output_writes_its_nonzeros_only():
     assert out.tolist() == [3.5]
 
 
+@pytest.mark.filterwarnings("ignore:.*encountered in scalar:RuntimeWarning")   # 0/0, 0**-x
 @pytest.mark.parametrize("op", [
     lambda a, b: a - b, lambda a, b: a / b, lambda a, b: ca.atan2(a, b), lambda a, b: a ** b,
     lambda a, b: a ** 3, lambda a, b: a < b, lambda a, b: a <= b, lambda a, b: a == b,
