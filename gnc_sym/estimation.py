@@ -51,7 +51,8 @@ from .simulate import rk4_step
 __all__ = ["LTVMatrices", "ltv_matrices", "discretise", "ldl_pivots", "ud_factor", "nees",
            "KalmanFilter", "ltv_kalman_filter", "discrete_kalman_filter", "luenberger",
            "error_dynamics", "sampled_observer_step", "observability_gramian",
-           "luenberger_model", "kalman_observer", "kalman_filter_model", "kalman_start"]
+           "luenberger_model", "kalman_observer", "kalman_filter_model", "kalman_start",
+           "gamma_p", "chi2_quantile"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,6 +252,65 @@ def nees(e, P):
     for i in range(n):
         y.append(e[i] - sum((L[i][k] * y[k] for k in range(i)), 0))
     return sum((y[i] ** 2 / d[i] for i in range(n)), 0)
+
+
+def gamma_p(a, x):
+    r"""Regularised lower incomplete gamma function P(a, x) = γ(a, x)/Γ(a), a > 0, x ≥ 0.
+
+    .. math::
+        P(a, x) = \frac{x^a e^{-x}}{\Gamma(a + 1)} \sum_{k=0}^{\infty}
+        \frac{x^k}{(a + 1)(a + 2) \cdots (a + k)}
+
+    (Abramowitz & Stegun 6.5.4 and 6.5.29; Numerical Recipes 3rd ed. §6.2), the terms summed
+    until they no longer change the sum; the prefactor in logarithms (``math.lgamma``). Plain
+    Python: the check of a cached :func:`chi2_quantile`, which must not load scipy. Absolute
+    error about a·1e-15 for x up to a few times a (the series has about x terms; against
+    scipy's ``special.gammainc``).
+    """
+    a, x = float(a), float(x)
+    if not (a > 0 and x >= 0 and math.isfinite(x)):
+        raise ParameterError("x", "must be finite and >= 0 (and a > 0)", (a, x))
+    if x == 0:
+        return 0.0
+    term = total = 1.0
+    k = 0
+    while True:
+        k += 1
+        term *= x / (a + k)
+        if total + term == total:
+            break
+        total += term
+    return min(1.0, math.exp(a * math.log(x) - x - math.lgamma(a + 1.0)) * total)
+
+
+def chi2_quantile(q, dof, cache=False):
+    r"""Quantile of the chi-square distribution: F⁻¹(q; k) = 2 P⁻¹(k/2, q).
+
+    P⁻¹ is scipy's ``special.gammaincinv`` (what ``scipy.stats.chi2.ppf`` computes, bitwise, without
+    loading scipy.stats); the NEES consistency bounds of [BS01] §5.4. ``cache=True``: through
+    the verified result cache (:func:`gnc_sym.resultcache.cached`), a stored value x used only
+    when :math:`|P(k/2, x/2) - q| \le 2\cdot 10^{-15} (k/2 + 10)` by :func:`gamma_p` (plain
+    Python, so that a warm ``gnc-sym solve`` imports no scipy): for k = 90 this refuses a value
+    off by more than about 3e-13 of itself.
+    """
+    q, dof = float(q), float(dof)
+    if not (0 < q < 1):
+        raise ParameterError("q", "must be in (0, 1)", q)
+    if not dof > 0:
+        raise ParameterError("dof", "must be > 0", dof)
+
+    def compute():
+        from scipy.special import gammaincinv
+
+        return 2 * float(gammaincinv(dof / 2, q))
+
+    if not cache:
+        return compute()
+    from .resultcache import cached
+
+    tol = 2e-15 * (dof / 2 + 10)   # gamma_p's rounding grows with a = k/2
+    return cached("estimation.chi2_quantile", {"q": q, "dof": dof}, compute,
+                  lambda x: type(x) is float and x > 0 and abs(gamma_p(dof / 2, x / 2) - q) <= tol)
 
 
 def _sym(M):
@@ -968,7 +1028,7 @@ def kalman_start(model, xhat0, P0, suffix="_hat"):
 # Observability of an LTV system
 # --------------------------------------------------------------------------------------------
 
-def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm"):
+def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm", cache=False):
     """Observability Gramian of ẋ = A(t) x, z = C(t) x ([Ch70] Thm. 5-9).
 
     .. math::
@@ -986,6 +1046,13 @@ def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm"):
         Interval (s), t1 > t0.
     steps : int
     backend : {"vm", "c"}
+    cache : bool
+        Through the verified result cache (:func:`gnc_sym.resultcache.cached`, keyed on both
+        Functions' serialization, the interval, ``steps`` and ``backend``): the fold is flown in
+        up to 12 equal segments and the states at their ends are kept; a stored entry is used
+        only when its first state is the start and its last segment and one drawn at random,
+        flown again from the stored state before them, give the stored state after them bit
+        for bit (the same step on the same state: the same bits as the one fold).
 
     Returns
     -------
@@ -1003,12 +1070,37 @@ def observability_gramian(A_of_t, C_of_t, t0, t1, steps=2000, backend="vm"):
     dW = ca.mtimes([Phi.T, C.T, C, Phi])
     f = ca.Function("gramian_rhs", [s], [ca.vertcat(1, ca.vec(dPhi), ca.vec(dW))], ["x"], ["xdot"])
     step = rk4_step(f, (t1 - t0) / steps, name="gramian_step")
-    run = step.fold(steps)
+    s0 = np.concatenate([[t0], np.eye(n).ravel(order="F"), np.zeros(n * n)])
+    segments = max(d for d in range(1, 13) if steps % d == 0) if cache else 1
+    run = step.fold(steps // segments)
     run = ca.Function("gramian_run", [run.mx_in(0)], [run(run.mx_in(0))])
     if backend == "c":
         from .codegen import compile_function
         run = compile_function(run)
-    s0 = np.concatenate([[t0], np.eye(n).ravel(order="F"), np.zeros(n * n)])
-    sf = np.array(run(s0)).ravel()
+    if not cache:
+        sf = np.array(run(s0)).ravel()
+    else:
+        from .resultcache import cached
+
+        def fly(s):
+            return np.array(run(s)).ravel()
+
+        def compute():
+            ends = [s0]
+            for _ in range(segments):
+                ends.append(fly(ends[-1]))
+            return np.vstack(ends)
+
+        def check(ends):
+            if ends.shape != (segments + 1, s0.size) or ends[0].tobytes() != s0.tobytes():
+                return False
+            k = int(np.random.default_rng().integers(segments))
+            return all(fly(ends[i]).tobytes() == ends[i + 1].tobytes()
+                       for i in sorted({segments - 1, k}))
+
+        sf = cached("estimation.observability_gramian",
+                    {"A": A_of_t.serialize(), "C": C_of_t.serialize(), "t0": float(t0),
+                     "t1": float(t1), "steps": int(steps), "backend": backend},
+                    compute, check)[-1]
     W = sf[1 + n * n:].reshape(n, n, order="F")
     return 0.5 * (W + W.T)

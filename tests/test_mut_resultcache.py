@@ -114,7 +114,7 @@ def test_versions_name_python_and_each_library(monkeypatch):
 
 
 def test_entry_key_is_sha256_of_the_json_written_by_hand(fixed_key):
-    text = '{"format":2,"inputs":{"d":[["n",{"f":"1.5"}]]},"kind":"k.x","source":"SRC",' \
+    text = '{"format":3,"inputs":{"d":[["n",{"f":"1.5"}]]},"kind":"k.x","source":"SRC",' \
            '"versions":{"python":"3"}}'
     assert rc.entry_key("k.x", {"n": 1.5}) == hashlib.sha256(text.encode()).hexdigest()
     assert rc.entry_key("k.y", {"n": 1.5}) != rc.entry_key("k.x", {"n": 1.5})

@@ -278,18 +278,26 @@ def test_codegen_example_states_the_sample_rate(res, tmp_path):
     assert "Ts <= 2 ms" in " ".join(res["2d"]["not_covered"])
 
 
-def test_report_draws_from_result_data(res, tmp_path, monkeypatch):
-    """report() uses the runs solve() made (Result.data), and renders alpha1_dot as a dot."""
-    def no_second_run(*_a, **_k):
-        raise AssertionError("report() simulated again")
+@pytest.fixture(scope="module")
+def report_run(res, tmp_path_factory):
+    """``P2r.report`` run once for the two report tests, as each ran it before: with the step
+    run and the Monte Carlo refused (the report draws from Result.data) and every figure saved
+    recorded. Returns (markdown, saved, folder)."""
+    from report_figures import report_once
 
-    for name in ("run_altitude_step", "monte_carlo_robustness"):
-        monkeypatch.setattr(P2, name, no_second_run)
+    folder = tmp_path_factory.mktemp("p2_report")
+    md, saved = report_once(P2r, res, folder, message="report() simulated again",
+                            refuse=[(P2, "run_altitude_step"), (P2, "monte_carlo_robustness")])
+    return md, saved, folder
+
+
+def test_report_draws_from_result_data(res, report_run):
+    """report() uses the runs solve() made (Result.data), and renders alpha1_dot as a dot."""
     assert not hasattr(P2, "_MC_CACHE")
     assert len(res.data["mc"]["errors"]) == res["2f"]["runs"] >= 1000
-    md = P2r.report(res, tmp_path)
+    md, _, folder = report_run          # made with the runs refused
     for png in ("p2_altitude_step.png", "p2_montecarlo.png"):
-        assert (tmp_path / png).stat().st_size > 1000
+        assert (folder / png).stat().st_size > 1000
     assert r"\dot\alpha_1" in md and "1 dot" not in md
     j = to_jsonable(res)
     assert "errors" not in j["2f"] and "factors" not in j["2f"]
@@ -301,11 +309,12 @@ def test_2f_nominal_loop_settles_where_the_perturbed_ones_do_not(res):
     assert res["2f"]["fraction_within_1m"] < 1.0
 
 
-def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
+def test_report_figures_explain_themselves(res, report_run):
     """Legends for every line (the ±1 m tolerance too), alt texts; δ_e and δ_t on their own axes."""
     from report_figures import check_report_figures, unexplained_artists
 
-    _, saved = check_report_figures(P2r, res, tmp_path, monkeypatch)
+    md, saved, _ = report_run
+    check_report_figures(P2r, res, None, None, ran=(md, saved))
     figs = dict((name, fig) for fig, name in saved)
     step = figs["p2_altitude_step.png"]
     units = [ax.get_ylabel() for ax in step.axes]
@@ -323,3 +332,38 @@ def test_report_figures_explain_themselves(res, tmp_path, monkeypatch):
     ax.axhline(0.5)
     ax.legend()
     assert [b[2] for b in unexplained_artists(f)] == ["_child1"]
+
+
+def test_montecarlo_bench_flies_every_repetition(tmp_path, monkeypatch):
+    """`bench --scenario uav-montecarlo`: each of the REPS serial and REPS OpenMP wall times is a
+    flight of all the runs measured there, even with the result cache on (the bench once read
+    the cached entry's wall time, the same number REPS times: min == max == every entry).
+    The result entries go to tmp_path; the compiled libraries are the suite's."""
+    from gnc_sym import resultcache
+
+    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "on")
+    monkeypatch.setattr(resultcache, "entry_path", lambda kind, key: tmp_path / f"{kind}_{key}")
+    monkeypatch.setattr(P2, "_numba_peer", lambda N: None)
+    monkeypatch.setattr(P2._AltitudeScenario, "bench", lambda self, steps: {   # not timed here
+        "final_state": {}, "ns_per_step": {"numpy_loop": 1.0}})
+    flights = []
+    real = P2.monte_carlo
+
+    def counting(step, x0, N, P, openmp=True, **kw):
+        res = real(step, x0, N, P, openmp=openmp, **kw)
+        flights.append((openmp, res.final_dict()["h"].size, N))
+        return res
+
+    monkeypatch.setattr(P2, "monte_carlo", counting)
+    sc = P2.SCENARIOS["uav-montecarlo"]
+    b = sc.bench(steps=20)
+    M = b["runs"]
+    assert b["steps"] == 20 and b["repetitions"] == sc.REPS == 5 and M == P2.MC["runs"]
+    for par in (False, True):
+        assert flights.count((par, M, 20)) >= sc.REPS   # (+1: the statistics, if not cached)
+    wall = b["wall_time_s"]
+    for mode in ("serial", "openmp"):
+        times = wall[f"{mode}_all"]
+        assert len(times) == sc.REPS and len(set(times)) == sc.REPS
+        assert wall[f"{mode}_min_max"] == [min(times), max(times)]
+        assert wall[mode] == float(np.median(times))
