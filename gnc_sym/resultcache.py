@@ -42,8 +42,9 @@ import numpy as np
 __all__ = ["ResultCacheStats", "cached", "enabled", "source_digest", "entry_key", "entry_path",
            "encode", "decode", "stats", "reset_stats"]
 
-#: Bumped when the entry format changes (part of every key).
-FORMAT = 2
+#: Bumped when the entry format changes (part of every key). 2: large arrays in a data file;
+#: 3: SymPy matrices carry their shape.
+FORMAT = 3
 
 #: Arrays of at least this many bytes go, raw, into the entry's data file ``<entry>.bin`` (its
 #: SHA-256 in the entry's first line): 3f's 12 MB of runs load in 0.02 s instead of 0.13 s of
@@ -167,8 +168,8 @@ def encode(value, blobs=None):
     tuples and dicts tagged (dict keys may be any encodable value, e.g. SymPy symbols); numpy
     arrays and scalars by dtype, shape and bytes (base64; with a list ``blobs``, an array of
     :data:`BLOB_BYTES` or more is appended to it raw and encoded by its offset and length in
-    their concatenation); SymPy expressions by ``srepr`` and SymPy matrices entry by entry.
-    Anything else raises ``TypeError``.
+    their concatenation); SymPy expressions by ``srepr`` and SymPy matrices entry by entry with
+    their shape. Anything else raises ``TypeError``.
     """
     if value is None or isinstance(value, (bool, str)):
         return value
@@ -187,7 +188,8 @@ def encode(value, blobs=None):
     if isinstance(value, np.ndarray):
         if value.dtype.hasobject:
             raise TypeError("object arrays are not cacheable")
-        a = np.ascontiguousarray(value)
+        # C order; the reshape keeps a 0-d array 0-d (np.ascontiguousarray makes it 1-d)
+        a = np.ascontiguousarray(value).reshape(value.shape)
         if blobs is not None and a.nbytes >= BLOB_BYTES:
             blobs.append(a.tobytes())
             return {"b": [sum(map(len, blobs[:-1])), a.nbytes], "dtype": a.dtype.str,
@@ -201,7 +203,7 @@ def encode(value, blobs=None):
     if sympy is not None:
         if isinstance(value, sympy.MatrixBase):
             return {"M": [[sympy.srepr(value[i, j]) for j in range(value.cols)]
-                          for i in range(value.rows)],
+                          for i in range(value.rows)], "shape": [value.rows, value.cols],
                     "immutable": isinstance(value, sympy.ImmutableMatrix)}
         if isinstance(value, sympy.Basic):
             return {"s": sympy.srepr(value)}
@@ -229,18 +231,18 @@ def decode(obj, blob=b""):
             raise ValueError("an array outside the entry's data file")
         dtype = np.dtype(obj["dtype"])
         a = np.frombuffer(blob, dtype=dtype, count=size // dtype.itemsize, offset=start)
-        return a.reshape(obj["shape"]).copy()
+        return a.reshape(tuple(obj["shape"])).copy()
     if "a" in obj:
         a = np.frombuffer(base64.b64decode(obj["a"]), dtype=np.dtype(obj["dtype"]))
-        return a.reshape(obj["shape"]).copy()
+        return a.reshape(tuple(obj["shape"])).copy()
     if "g" in obj:
         return np.frombuffer(base64.b64decode(obj["g"]), dtype=np.dtype(obj["dtype"]))[0]
     import sympy
 
     if "M" in obj:
-        rows = [[_parse(e) for e in row] for row in obj["M"]]
         cls = sympy.ImmutableMatrix if obj["immutable"] else sympy.Matrix
-        return cls(rows) if rows and rows[0] else cls(len(rows), 0, [])
+        rows, cols = obj["shape"]          # (a matrix with no rows has no row to count columns)
+        return cls(rows, cols, [_parse(e) for row in obj["M"] for e in row])
     if "s" in obj:
         return _parse(obj["s"])
     raise ValueError(f"unknown cache encoding {sorted(obj)}")
