@@ -578,6 +578,10 @@ def main(argv=None):
             error, status = f"cannot use{where}: {e.strerror or e}", 2
         except KeyboardInterrupt:
             error, status = "interrupted", 130
+        except SystemExit as e:   # the command's own sys.exit: its status, as sys.exit means it
+            status = 0 if e.code is None else e.code if isinstance(e.code, int) else 1
+            if not isinstance(e.code, (int, type(None))):
+                error = _one_line(e.code)
         except Exception as e:  # noqa: BLE001 - a bug: one line unless GNC_SYM_DEBUG asks for more
             if os.environ.get("GNC_SYM_DEBUG"):
                 raise
@@ -625,4 +629,6 @@ def console_main():
 
 
 if __name__ == "__main__":  # pragma: no cover
-    console_main()
+    # `python -m gnc_sym.cli`: the ordinary exit (runpy may run this inside another program,
+    # which console_main's os._exit would end); the console script has the fast one
+    sys.exit(main())

@@ -621,15 +621,19 @@ def test_live_stderr_lets_the_notices_through_even_on_failure(fake, capfd, monke
     assert capfd.readouterr().err == "gnc-sym: error: parameter 'n': must be >= 0 (got 3)\n"
 
 
-def test_debug_shows_the_real_exception_and_system_exit_passes(fake, monkeypatch, capfd):
+def test_debug_shows_the_real_exception_and_a_commands_system_exit_is_its_status(fake, monkeypatch, capfd):
     monkeypatch.setenv("GNC_SYM_DEBUG", "1")
     with pytest.raises(RuntimeError, match="broke here"):
         cli.main(["zz-echo", "--fail", "crash"])
     monkeypatch.delenv("GNC_SYM_DEBUG")
-    with pytest.raises(SystemExit) as e:
-        cli.main(["zz-echo", "--fail", "exit"])
-    assert e.value.code == 5
     capfd.readouterr()
+    # the command's own sys.exit(5) is its status, and what it printed meanwhile is not lost
+    # (held back, then released as after any command that ended without an error)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert cli.main(["zz-echo", "--fail", "exit"]) == 5
+    assert capfd.readouterr().err == "C-level notice\npython notice\n"
+    assert [str(w.message) for w in caught] == ["careful now"]
 
 
 def test_a_reader_leaving_the_pipe_is_not_an_error(fake, capfd):
