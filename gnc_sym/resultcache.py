@@ -367,7 +367,8 @@ def cached(kind: str, inputs, compute, check=None):
     check : callable, optional
         ``check(value) -> bool``, applied to a loaded value before it is used: a numeric spot
         check against the CasADi model (:func:`gnc_sym.derivation.same_as_casadi`) or a re-run of
-        sampled runs. A loaded value that fails it is recomputed.
+        sampled runs. A loaded value that fails it is recomputed; a computed value that fails it
+        is returned but not stored.
 
     Returns
     -------
@@ -408,8 +409,19 @@ def cached(kind: str, inputs, compute, check=None):
                       CacheRebuildWarning, stacklevel=2)
     value = compute()
     _STATS.computed += 1
-    if _store(path, key, value):
+    # a value its own check rejects (a tolerance too tight for these inputs) is not stored: it
+    # would be rejected, warned about and recomputed on every later run
+    if _passes(check, value) and _store(path, key, value):
         _MEMO[key] = value
     else:
         _STATS.not_stored += 1
     return value
+
+
+def _passes(check, value) -> bool:
+    if check is None:
+        return True
+    try:
+        return bool(check(value))
+    except Exception:  # noqa: BLE001 - a check that cannot run: the value is used, not stored
+        return False

@@ -261,9 +261,15 @@ def test_a_loaded_entry_without_a_check_is_used(on, fixed_key):
     assert rc.cached("t.nocheck", None, lambda: pytest.fail("computed")) == [1, 2]
 
 
-def test_a_computed_value_is_not_checked(on):
-    rc.cached("t.nochk", None, lambda: 1.0, lambda v: pytest.fail("checked"))
-    assert _counts() == (0, 1, 0, 0)
+def test_a_computed_value_that_fails_its_check_is_returned_but_not_stored(on):
+    """Stored, it would be rejected with a warning and recomputed on every later run."""
+    seen = []
+    for _ in range(2):
+        assert rc.cached("t.tight", None, lambda: 1.0, lambda v: seen.append(v) or False) == 1.0
+    assert seen == [1.0, 1.0] and not (on / "results").exists() and _counts() == (0, 2, 0, 2)
+    rc.reset_stats()
+    assert rc.cached("t.ok", None, lambda: 2.0, lambda v: v == 2.0) == 2.0
+    assert _counts() == (0, 1, 0, 0) and len(list((on / "results").rglob("*"))) >= 1
 
 
 @pytest.mark.parametrize("head_payload, reason", [
@@ -307,7 +313,7 @@ def test_a_failed_or_raising_check_rejects_the_entry(on, fixed_key):
         raise ArithmeticError("no point")
     with pytest.warns(codegen.CacheRebuildWarning, match="its check raised ArithmeticError: no point"):
         assert rc.cached("t.chk", None, lambda: 3.0, boom) == 3.0
-    assert _counts() == (0, 1, 1, 0)
+    assert _counts() == (0, 1, 1, 1)     # the fresh value cannot pass the check either: not stored
 
 
 def test_a_value_that_does_not_come_back_exactly_is_not_stored(on):
