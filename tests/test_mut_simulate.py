@@ -90,7 +90,10 @@ def test_named_inputs_by_array_and_the_refusals_name_the_input():
                          ({"G": F}, "'G' is not an input \\(inputs: F\\)"),
                          ({}, "no values for input 'F'"),
                          ({"F": F[:-1]}, "input 'F' needs 5 values"),
-                         (np.zeros((N, 2)), "must have shape \\(5, 1\\)")):
+                         (np.zeros((N, 2)), "must have shape \\(5, 1\\)"),
+                         # smaller shapes too (a tuple order `>` would let them through)
+                         (np.zeros((N - 1, 1)), "must have shape \\(5, 1\\)"),
+                         (F, "must have shape \\(5, 1\\)")):
         with pytest.raises(ParameterError, match=rule):
             sim.simulate(step, x0, N, inputs=inputs, backend="vm")
     with pytest.raises(ModelError, match="no value for state 'v'"):
@@ -418,3 +421,34 @@ def test_monte_carlo_scalar_input_as_a_vector_or_a_column(private_cache):
         assert r.final[:, 0].tolist() == [7.0, 19.0]
     with pytest.raises(ParameterError, match="parameter 'inputs': must have shape \\(3, 1\\)"):
         sim.monte_carlo(f, [1.0], 3, [[1.0], [2.0]], inputs=np.ones(4), openmp=False)
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_of_a_step_with_an_empty_input_needs_no_inputs(private_cache):
+    """An (x, u, p) step whose u has no entries (a loop without free inputs): runs without
+    ``inputs``; x+ = p x gives x_3 = p^3 x_0. One state more than the empty input: the rule
+    must look at u's size, not at x's."""
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u", 0), ca.SX.sym("p")
+    f = ca.Function("xp0", [x, u, p], [p * x], ["x", "u", "p"], ["x_next"])
+    r = sim.monte_carlo(f, [1.0, -2.0], 3, [[2.0], [0.5]], openmp=False)
+    assert r.final.tolist() == [[8.0, -16.0], [0.125, -0.25]]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_a_vm_run_compiles_nothing_and_reports_no_cache_hit(private_cache):
+    """backend="vm" runs the CasADi VM: nothing is compiled (the cache folder is unchanged) and
+    last_compile_was_cache_hit() is None after it (its docstring), even right after a C run.
+    x+ = p x: x_k = p^k."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("vm_only", [x, p], [p * x], ["x", "p"], ["x_next"])
+    assert sim.simulate(f, [1.0], 3, params=[2.0]).backend == "c"
+    assert codegen.last_compile_was_cache_hit() is not None
+    before = sorted(private_cache.rglob("*"))
+    r = sim.simulate(f, [1.0], 3, params=[2.0], backend="vm")
+    assert r.x[:, 0].tolist() == [1.0, 2.0, 4.0, 8.0] and r.backend == "vm"
+    assert codegen.last_compile_was_cache_hit() is None
+    sim.simulate(f, [1.0], 1, params=[2.0], backend="c")
+    mc = sim.monte_carlo(f, [1.0], 3, [[2.0], [3.0]], backend="vm")
+    assert mc.final[:, 0].tolist() == [8.0, 27.0] and mc.backend == "vm"
+    assert codegen.last_compile_was_cache_hit() is None
+    assert sorted(private_cache.rglob("*")) == before
