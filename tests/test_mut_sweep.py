@@ -265,6 +265,23 @@ def test_without_a_compiler_the_vm_sweep_warns_at_the_callers_line(monkeypatch):
         assert r.metrics["twice"][j] == pytest.approx(2.0 * (1.0 + R ** 5), rel=1e-13)
 
 
+def test_on_chunk_gets_the_runs_done_so_far_and_the_total(monkeypatch):
+    """5 runs in chunks of 2 (VM, no compiler): on_chunk sees 2, 4, 5 of 5; the chunk size is
+    recorded."""
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    seen = []
+    with pytest.warns(Warning, match="no C compiler"):
+        r = sw.sweep(problem(N=2), 5, 0, chunk=2, progress=False,
+                     on_chunk=lambda done, total: seen.append((done, total)))
+    assert seen == [(2, 5), (4, 5), (5, 5)] and r.chunk == 2 and r.runs == 5
+
+
+@pytest.mark.parametrize("chunk", [0, -1, 1.5, True])
+def test_sweep_chunk_must_be_an_integer_of_at_least_one(chunk):
+    with pytest.raises(ParameterError, match="parameter 'chunk': must be an integer >= 1"):
+        sw.sweep(problem(), 3, 0, chunk=chunk, progress=False)
+
+
 def test_connect_checks_its_arguments_before_connecting():
     pytest.importorskip("distributed")
     for w in (0, -1, 1.5, True):
