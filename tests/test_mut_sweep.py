@@ -276,6 +276,25 @@ def test_on_chunk_gets_the_runs_done_so_far_and_the_total(monkeypatch):
     assert seen == [(2, 5), (4, 5), (5, 5)] and r.chunk == 2 and r.runs == 5
 
 
+def test_vm_chunks_blank_the_runs_drawn_outside_the_domain(monkeypatch):
+    """VM sweep, k ~ Normal(0.3, 0.5) on a positive k, chunks of 3 (seed 1 draws k < 0 for
+    runs 0, 3 and 4: two in the second chunk): exactly those runs have NaN metrics and a
+    failure; the others equal RK4 in closed form at their drawn k."""
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    with pytest.warns(Warning, match="no C compiler"):
+        r = sw.sweep(problem(N=5), 8, 1, vary={"k": sw.Normal(0.3, 0.5)}, chunk=3,
+                     progress=False)
+    k = r.params["k"]
+    assert sorted(r.failures) == [0, 3, 4] and np.flatnonzero(k <= 0).tolist() == [0, 3, 4]
+    for j in range(8):
+        if k[j] <= 0:
+            assert np.isnan(r.metrics["x_N"][j]) and np.isnan(r.metrics["twice"][j])
+        else:
+            z = -k[j] * 0.1
+            R = 1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24
+            assert r.metrics["x_N"][j] == pytest.approx(1.0 + R ** 5, rel=1e-13)
+
+
 @pytest.mark.parametrize("chunk", [0, -1, 1.5, True])
 def test_sweep_chunk_must_be_an_integer_of_at_least_one(chunk):
     with pytest.raises(ParameterError, match="parameter 'chunk': must be an integer >= 1"):
