@@ -325,3 +325,17 @@ def test_check_size_estimate_by_the_formula():
     assert sw.check_size(p, plan, 10, 1, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
     assert sw.check_size(p, plan, 1, 8, run_s=0.01) == pytest.approx(0.03, rel=1e-12)
     assert sw.check_size(p, plan, 10, 1) == pytest.approx(10 * sw.run_cost_s(p), rel=1e-12)
+
+
+def test_check_size_memory_bound_by_hand(monkeypatch):
+    """Stored per run: 1 swept parameter + 2 metrics + 1 final state = 4 doubles, twice
+    (RESULT_COPIES): 1000 runs need 1000 * 4 * 8 * 2 = 64000 B; refused one byte below."""
+    p = problem(N=100)
+    plan, total = sw.make_plan(p, 1000, 0, vary={"k": sw.Uniform(0.4, 0.6)})
+    assert total == 1000 and len(plan.columns) == 1
+    monkeypatch.setenv("GNC_SYM_MEMORY", "64000")
+    sw.check_size(p, plan, total, 1, run_s=1e-9)
+    monkeypatch.setenv("GNC_SYM_MEMORY", "63999")
+    with pytest.raises(ParameterError, match=r"parameter 'runs': 1e\+03 runs x 100 steps "
+                                             r"\(4 stored values per run, 1 worker\(s\)"):
+        sw.check_size(p, plan, total, 1, run_s=1e-9)
