@@ -339,3 +339,13 @@ def test_check_size_memory_bound_by_hand(monkeypatch):
     with pytest.raises(ParameterError, match=r"parameter 'runs': 1e\+03 runs x 100 steps "
                                              r"\(4 stored values per run, 1 worker\(s\)"):
         sw.check_size(p, plan, total, 1, run_s=1e-9)
+
+
+def test_distributions_are_values_frozen_and_hashable():
+    """A checked range cannot change under the plan that holds it; equal ranges hash equal."""
+    import dataclasses
+
+    for d, field in ((sw.Uniform(0.5, 2.0), "lo"), (sw.Normal(0.0, 1.5), "std")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(d, field, 3.0)
+        assert hash(d) == hash(type(d)(*dataclasses.astuple(d))) and len({d, d}) == 1
