@@ -349,3 +349,28 @@ def test_distributions_are_values_frozen_and_hashable():
         with pytest.raises(dataclasses.FrozenInstanceError):
             setattr(d, field, 3.0)
         assert hash(d) == hash(type(d)(*dataclasses.astuple(d))) and len({d, d}) == 1
+
+
+def test_check_size_divides_the_time_by_the_runs_in_parallel(monkeypatch):
+    """par = max(1, min(workers, total, cores)), cores = os.cpu_count() or 1 (patched here):
+    10 runs of 0.01 s x safety 3 = 0.3 s, over 2 workers 0.15 s, over 8 workers on 4 cores
+    0.075 s, and with the core count unknown (None) 0.3 s (one core assumed)."""
+    p = problem(N=100)
+    plan, _ = sw.make_plan(p, 10, 0)
+    monkeypatch.setattr(sw.os, "cpu_count", lambda: 4)
+    assert sw.check_size(p, plan, 10, 2, run_s=0.01) == pytest.approx(0.15, rel=1e-12)
+    assert sw.check_size(p, plan, 10, 8, run_s=0.01) == pytest.approx(0.075, rel=1e-12)
+    monkeypatch.setattr(sw.os, "cpu_count", lambda: None)
+    assert sw.check_size(p, plan, 10, 8, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
+
+
+def test_connect_to_an_address_nobody_answers_is_refused_in_one_line():
+    """Nothing listens on port 9 of this host: the client is refused by name (never a local
+    cluster started instead)."""
+    pytest.importorskip("distributed")
+    from gnc_sym.errors import GncError
+
+    with pytest.raises(GncError, match=r"scheduler 'tcp://127.0.0.1:9': not reachable within "
+                                       r"0.5 s"):
+        with sw.connect(scheduler="tcp://127.0.0.1:9", timeout=0.5):
+            pass
