@@ -374,3 +374,11 @@ def test_connect_to_an_address_nobody_answers_is_refused_in_one_line():
                                        r"0.5 s"):
         with sw.connect(scheduler="tcp://127.0.0.1:9", timeout=0.5):
             pass
+
+
+def test_state_names_come_from_the_step_and_are_not_an_argument():
+    """SweepProblem's state names are the named step's (read-only): the keyword is refused."""
+    with pytest.raises(TypeError, match="state_names"):
+        sw.SweepProblem(name="lagp", step=lag_model().step(0.1), x0={"x": 2.0}, N=10,
+                        metrics=lambda x, p: {"x_N": x["x"]}, state_names=["y"])
+    assert problem().state_names == ["x"]
