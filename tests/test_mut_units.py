@@ -120,3 +120,13 @@ def test_fmi_base_units_refusals():
     with pytest.raises(ModelError, match="no FMI base unit"):
         units.fmi_base_units("gncwidget")
     assert units.fmi_base_units("byte") == {"factor": 8.0}      # dimensionless, but 8 bits
+
+
+def test_an_offset_below_the_base_zero_is_refused_too():
+    """A unit whose zero lies below the base unit's (defined here: 0 degneg = -10 K) differs by
+    an offset as much as degC does (its zero 273.15 K above): no factor either way."""
+    units._registry().define("degneg = kelvin; offset: -10")
+    with pytest.raises(ModelError, match="offset"):
+        units.factor("degneg", "K")
+    with pytest.raises(ModelError, match="offset"):
+        units.factor("K", "degneg")
