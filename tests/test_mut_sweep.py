@@ -265,6 +265,42 @@ def test_without_a_compiler_the_vm_sweep_warns_at_the_callers_line(monkeypatch):
         assert r.metrics["twice"][j] == pytest.approx(2.0 * (1.0 + R ** 5), rel=1e-13)
 
 
+def test_on_chunk_gets_the_runs_done_so_far_and_the_total(monkeypatch):
+    """5 runs in chunks of 2 (VM, no compiler): on_chunk sees 2, 4, 5 of 5; the chunk size is
+    recorded."""
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    seen = []
+    with pytest.warns(Warning, match="no C compiler"):
+        r = sw.sweep(problem(N=2), 5, 0, chunk=2, progress=False,
+                     on_chunk=lambda done, total: seen.append((done, total)))
+    assert seen == [(2, 5), (4, 5), (5, 5)] and r.chunk == 2 and r.runs == 5
+
+
+def test_vm_chunks_blank_the_runs_drawn_outside_the_domain(monkeypatch):
+    """VM sweep, k ~ Normal(0.3, 0.5) on a positive k, chunks of 3 (seed 1 draws k < 0 for
+    runs 0, 3 and 4: two in the second chunk): exactly those runs have NaN metrics and a
+    failure; the others equal RK4 in closed form at their drawn k."""
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    with pytest.warns(Warning, match="no C compiler"):
+        r = sw.sweep(problem(N=5), 8, 1, vary={"k": sw.Normal(0.3, 0.5)}, chunk=3,
+                     progress=False)
+    k = r.params["k"]
+    assert sorted(r.failures) == [0, 3, 4] and np.flatnonzero(k <= 0).tolist() == [0, 3, 4]
+    for j in range(8):
+        if k[j] <= 0:
+            assert np.isnan(r.metrics["x_N"][j]) and np.isnan(r.metrics["twice"][j])
+        else:
+            z = -k[j] * 0.1
+            R = 1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24
+            assert r.metrics["x_N"][j] == pytest.approx(1.0 + R ** 5, rel=1e-13)
+
+
+@pytest.mark.parametrize("chunk", [0, -1, 1.5, True])
+def test_sweep_chunk_must_be_an_integer_of_at_least_one(chunk):
+    with pytest.raises(ParameterError, match="parameter 'chunk': must be an integer >= 1"):
+        sw.sweep(problem(), 3, 0, chunk=chunk, progress=False)
+
+
 def test_connect_checks_its_arguments_before_connecting():
     pytest.importorskip("distributed")
     for w in (0, -1, 1.5, True):
@@ -289,3 +325,60 @@ def test_check_size_estimate_by_the_formula():
     assert sw.check_size(p, plan, 10, 1, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
     assert sw.check_size(p, plan, 1, 8, run_s=0.01) == pytest.approx(0.03, rel=1e-12)
     assert sw.check_size(p, plan, 10, 1) == pytest.approx(10 * sw.run_cost_s(p), rel=1e-12)
+
+
+def test_check_size_memory_bound_by_hand(monkeypatch):
+    """Stored per run: 1 swept parameter + 2 metrics + 1 final state = 4 doubles, twice
+    (RESULT_COPIES): 1000 runs need 1000 * 4 * 8 * 2 = 64000 B; refused one byte below."""
+    p = problem(N=100)
+    plan, total = sw.make_plan(p, 1000, 0, vary={"k": sw.Uniform(0.4, 0.6)})
+    assert total == 1000 and len(plan.columns) == 1
+    monkeypatch.setenv("GNC_SYM_MEMORY", "64000")
+    sw.check_size(p, plan, total, 1, run_s=1e-9)
+    monkeypatch.setenv("GNC_SYM_MEMORY", "63999")
+    with pytest.raises(ParameterError, match=r"parameter 'runs': 1e\+03 runs x 100 steps "
+                                             r"\(4 stored values per run, 1 worker\(s\)"):
+        sw.check_size(p, plan, total, 1, run_s=1e-9)
+
+
+def test_distributions_are_values_frozen_and_hashable():
+    """A checked range cannot change under the plan that holds it; equal ranges hash equal."""
+    import dataclasses
+
+    for d, field in ((sw.Uniform(0.5, 2.0), "lo"), (sw.Normal(0.0, 1.5), "std")):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(d, field, 3.0)
+        assert hash(d) == hash(type(d)(*dataclasses.astuple(d))) and len({d, d}) == 1
+
+
+def test_check_size_divides_the_time_by_the_runs_in_parallel(monkeypatch):
+    """par = max(1, min(workers, total, cores)), cores = os.cpu_count() or 1 (patched here):
+    10 runs of 0.01 s x safety 3 = 0.3 s, over 2 workers 0.15 s, over 8 workers on 4 cores
+    0.075 s, and with the core count unknown (None) 0.3 s (one core assumed)."""
+    p = problem(N=100)
+    plan, _ = sw.make_plan(p, 10, 0)
+    monkeypatch.setattr(sw.os, "cpu_count", lambda: 4)
+    assert sw.check_size(p, plan, 10, 2, run_s=0.01) == pytest.approx(0.15, rel=1e-12)
+    assert sw.check_size(p, plan, 10, 8, run_s=0.01) == pytest.approx(0.075, rel=1e-12)
+    monkeypatch.setattr(sw.os, "cpu_count", lambda: None)
+    assert sw.check_size(p, plan, 10, 8, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
+
+
+def test_connect_to_an_address_nobody_answers_is_refused_in_one_line():
+    """Nothing listens on port 9 of this host: the client is refused by name (never a local
+    cluster started instead)."""
+    pytest.importorskip("distributed")
+    from gnc_sym.errors import GncError
+
+    with pytest.raises(GncError, match=r"scheduler 'tcp://127.0.0.1:9': not reachable within "
+                                       r"0.5 s"):
+        with sw.connect(scheduler="tcp://127.0.0.1:9", timeout=0.5):
+            pass
+
+
+def test_state_names_come_from_the_step_and_are_not_an_argument():
+    """SweepProblem's state names are the named step's (read-only): the keyword is refused."""
+    with pytest.raises(TypeError, match="state_names"):
+        sw.SweepProblem(name="lagp", step=lag_model().step(0.1), x0={"x": 2.0}, N=10,
+                        metrics=lambda x, p: {"x_N": x["x"]}, state_names=["y"])
+    assert problem().state_names == ["x"]
