@@ -81,3 +81,51 @@ def test_a_small_positive_slack_is_refused(monkeypatch):
     # an explicit looser tol accepts it: the slack is reported as the margin
     c = lyapunov_certificate(A, rate=0.1, tol=0.5)
     assert c.margin == pytest.approx(0.2) and c.verified
+
+
+# -- the second sample's survivors (seed 1) ------------------------------------------------------
+
+def test_the_certified_rate_is_backed_off_from_the_largest_one():
+    """A = −I: every λ ≤ 1 is certified by P = I (AᵀP + PA + 2λP = 2(λ − 1)I), none above, so the
+    bisection converges to 1 to within 1e-6 and the rate is backed off by 1e-4 below it."""
+    c = lyapunov_certificate(-np.eye(2))
+    assert 0.9999 * (1 - 2e-6) <= c.rate <= 0.9999 * (1 + 1e-9)
+    assert np.allclose(c.P, np.eye(2), atol=1e-6)
+
+
+def test_a_slow_member_is_resolved_to_the_bisections_relative_precision():
+    """diag(−1e-3, −1): the largest rate is the slow eigenvalue's 1e-3 (P diagonal); found to
+    1e-6 of itself (relative to the rate, not to the family's scale of 1) and backed off."""
+    c = lyapunov_certificate(np.diag([-1e-3, -1.0]))
+    assert 1e-3 * 0.9999 * (1 - 2e-6) <= c.rate <= 1e-3 * 0.9999 * (1 + 1e-6)
+
+
+def test_the_trace_minimal_p_at_a_given_rate_matches_an_independent_solve():
+    """For a non-normal A at λ = 0.5, P is the trace-minimal solution of P ⪰ I,
+    AᵀP + PA + 2λP ⪯ 0 (normalised to λ_min(P) = 1): the same SDP solved by SCS (another
+    algorithm, first-order splitting) in the test."""
+    import cvxpy as cp
+
+    A, lam = np.array([[-1.0, 3.0], [0.0, -2.0]]), 0.5
+    P = cp.Variable((2, 2), symmetric=True)
+    M = A.T @ P + P @ A + 2 * lam * P
+    cp.Problem(cp.Minimize(cp.trace(P)), [P >> np.eye(2), 0.5 * (M + M.T) << 0]).solve(
+        solver="SCS", eps=1e-10, max_iters=200000)
+    ref = P.value / np.linalg.eigvalsh(P.value).min()
+    assert lyapunov_certificate(A, rate=lam).P == pytest.approx(ref, rel=2e-4, abs=2e-4)
+
+
+def test_a_family_of_large_entries_is_scaled_before_the_solve():
+    """1e8·A with A = [[−1, 3], [0, −2]]: the certified rate scales with A, 1e8 times that of A
+    (whose largest rate is its slowest eigenvalue's 1, backed off by 1e-4); at entries of 1e8 the
+    SDP finds it only on the matrices divided by their largest entry."""
+    A = np.array([[-1.0, 3.0], [0.0, -2.0]])
+    small = lyapunov_certificate(A).rate
+    big = lyapunov_certificate(1e8 * A)
+    assert big.rate == pytest.approx(1e8 * small, rel=1e-6)
+    assert 0.9999 * (1 - 2e-6) <= small <= 0.9999
+
+
+def test_the_zero_matrix_with_a_rate_is_a_design_error_not_a_division():
+    with pytest.raises(DesignError, match="no P > 0 certifies decay rate 0.1"):
+        lyapunov_certificate(np.zeros((2, 2)), rate=0.1)

@@ -81,9 +81,10 @@ def test_second_call_is_loaded_and_checked_not_computed(on):
         return True
 
     first = rc.cached("test.lin", {"n": 5}, compute, check)
+    assert len(calls) == 1 and len(checks) == 1     # checked before it is stored
     rc.reset_stats()                     # a new process: nothing in memory, the file remains
     second = rc.cached("test.lin", {"n": 5}, compute, check)
-    assert len(calls) == 1 and len(checks) == 1
+    assert len(calls) == 1 and len(checks) == 2     # loaded, and checked again before use
     assert second["y"].tobytes() == first["y"].tobytes()
     assert rc.stats().hits == 1 and rc.stats().computed == 0
     rc.cached("test.lin", {"n": 6}, compute, check)          # other inputs: another key
