@@ -93,11 +93,13 @@ def test_the_certified_rate_is_backed_off_from_the_largest_one():
     assert np.allclose(c.P, np.eye(2), atol=1e-6)
 
 
-def test_a_slow_member_is_resolved_to_the_bisections_relative_precision():
-    """diag(−1e-3, −1): the largest rate is the slow eigenvalue's 1e-3 (P diagonal); found to
-    1e-6 of itself (relative to the rate, not to the family's scale of 1) and backed off."""
-    c = lyapunov_certificate(np.diag([-1e-3, -1.0]))
-    assert 1e-3 * 0.9999 * (1 - 2e-6) <= c.rate <= 1e-3 * 0.9999 * (1 + 1e-6)
+@pytest.mark.parametrize("a", [1e-3, 1e-5])
+def test_a_slow_member_is_resolved_to_the_bisections_relative_precision(a):
+    """diag(−a, −1): the largest rate is the slow eigenvalue's a (P diagonal); found to 1e-6 of
+    itself (relative to the rate, not to the family's scale of 1: the bisection starts from
+    [0, a], and 30 halvings of a wider bracket would leave 1e-9 absolute) and backed off."""
+    c = lyapunov_certificate(np.diag([-a, -1.0]))
+    assert a * 0.9999 * (1 - 2e-6) <= c.rate <= a * 0.9999 * (1 + 1e-6)
 
 
 def test_the_trace_minimal_p_at_a_given_rate_matches_an_independent_solve():
