@@ -38,6 +38,18 @@ def private_cache(cache, monkeypatch):
 
 
 @pytest.fixture
+def result_cache_on(tmp_path, monkeypatch):
+    """gnc_sym.resultcache on, in a fresh folder (returned), with fresh counters and no memo."""
+    from gnc_sym import resultcache
+
+    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "on")
+    resultcache.reset_stats()
+    yield tmp_path / "cache"
+    resultcache.reset_stats()
+
+
+@pytest.fixture
 def cli_here(tmp_path, monkeypatch, capsys):
     """``gnc-sym ARGS`` run by ``cli.main`` in this process, in ``tmp_path``: for refusals and
     small runs that are not about the process (a Python start-up and the imports saved per

@@ -20,13 +20,9 @@ from gnc_sym import codegen, resultcache as rc
 
 
 @pytest.fixture
-def on(tmp_path, monkeypatch):
-    """The result cache on, in a fresh folder, with fresh counters and no memo."""
-    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "on")
-    rc.reset_stats()
-    yield tmp_path / "cache"
-    rc.reset_stats()
+def on(result_cache_on):
+    """The result cache on, in a fresh folder (tests/conftest.py)."""
+    return result_cache_on
 
 
 @pytest.fixture

@@ -24,13 +24,9 @@ needs_cc = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C comp
 
 
 @pytest.fixture
-def on(tmp_path, monkeypatch):
-    """The result cache on, in a fresh folder, with fresh counters and no memo."""
-    monkeypatch.setenv("GNC_SYM_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setenv("GNC_SYM_RESULT_CACHE", "on")
-    rc.reset_stats()
-    yield tmp_path / "cache"
-    rc.reset_stats()
+def on(result_cache_on):
+    """The result cache on, in a fresh folder (tests/conftest.py)."""
+    return result_cache_on
 
 
 def _entries(folder, kind):
