@@ -452,3 +452,37 @@ def test_a_vm_run_compiles_nothing_and_reports_no_cache_hit(private_cache):
     assert mc.final[:, 0].tolist() == [8.0, 27.0] and mc.backend == "vm"
     assert codegen.last_compile_was_cache_hit() is None
     assert sorted(private_cache.rglob("*")) == before
+
+
+# -- a third sample (seed 2) ----------------------------------------------------------------------
+
+def test_rk4_step_names_both_shapes_when_xdot_and_x_differ():
+    x, u = ca.SX.sym("x", 3), ca.SX.sym("u", 2)
+    f = ca.Function("f", [x, u], [x[:2] + u], ["x", "u"], ["xdot"])
+    with pytest.raises(ValueError, match=r"^f: xdot has shape \(2, 1\) but x has \(3, 1\)$"):
+        sim.rk4_step(f, 0.1)
+
+
+def test_closed_loop_refuses_a_controller_whose_p_is_larger_than_the_plants():
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    p2, p3 = ca.SX.sym("p", 2), ca.SX.sym("p", 3)
+    f = ca.Function("plant", [x, u, p2], [-p2[0] * x + u], ["x", "u", "p"], ["xdot"])
+    k = ca.Function("ctrl", [x, p3], [-p3[0] * x], ["x", "p"], ["u"])
+    with pytest.raises(ValueError, match=r"parameter shapes differ: \(2, 1\) vs \(3, 1\) \(ctrl\)"):
+        sim.closed_loop_step(f, k, 0.1)
+
+
+def test_a_per_step_input_that_is_a_row_is_refused():
+    x, u = ca.SX.sym("x"), ca.SX.sym("u", 1, 2)
+    f = ca.Function("rowin", [x, u], [x + u[0] + u[1]], ["x", "u"], ["x_next"])
+    with pytest.raises(ValueError, match="per-step input 'u' must be a dense column"):
+        sim.simulate(f, [0.0], 3, inputs=np.zeros((3, 2)), backend="vm")
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_compiled_run_stacks_the_step_outputs_beside_the_next_state(private_cache):
+    """x_{k+1} = x_k / 2 with output y_k = 3 x_k: row k of run() is [x_{k+1}, y_k]."""
+    x = ca.SX.sym("x")
+    f = ca.Function("half", [x], [x / 2, 3 * x], ["x"], ["x_next", "y"])
+    Y = sim.compile_run(f).run(3, [8.0])
+    assert Y.tolist() == [[4.0, 24.0], [2.0, 12.0], [1.0, 6.0]]

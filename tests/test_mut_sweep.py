@@ -133,6 +133,21 @@ def test_run_cost_is_N_instructions_times_the_constant():
     assert sw.run_cost_s(p) == pytest.approx(1000 * n * 0.3e-9, rel=1e-12)
 
 
+
+def test_run_cost_of_an_mx_step_counts_ten_per_instruction():
+    """The docstring's rule for MX steps (call nodes are dearer: 10 instructions each): a stand-in
+    problem with an MX step of a known instruction count."""
+    import types
+
+    import casadi as ca
+    x = ca.MX.sym("x")
+    g = ca.Function("g", [x], [ca.sin(x) * x])
+    n = g.n_instructions()
+    assert n > 1
+    stand_in = types.SimpleNamespace(step=g, N=7)
+    assert sw.run_cost_s(stand_in) == pytest.approx(7 * 10 * n * 0.3e-9, rel=1e-12)
+
+
 # ------------------------------------------------------------------------------ accumulators
 def test_with_accumulators_keeps_a_max_and_a_sum():
     x, p = ca.SX.sym("x"), ca.SX.sym("p")
@@ -382,3 +397,22 @@ def test_state_names_come_from_the_step_and_are_not_an_argument():
         sw.SweepProblem(name="lagp", step=lag_model().step(0.1), x0={"x": 2.0}, N=10,
                         metrics=lambda x, p: {"x_N": x["x"]}, state_names=["y"])
     assert problem().state_names == ["x"]
+
+
+def test_task_times_are_summed_from_zero_over_the_chunks(monkeypatch):
+    """Local chunks run one after another inside the timed loop: their summed wall time task_s
+    is positive and at most the sweep's wall time; the CPU time is summed apart from it."""
+    seen = []
+    real = sw.run_chunk
+
+    def spy(*a, **k):
+        out = real(*a, **k)
+        seen.append(out[-1])
+        return out
+    monkeypatch.setattr(sw, "run_chunk", spy)
+    r = sw.sweep(problem(N=2), 5, 0, chunk=2, progress=False)
+    chunks = seen[-3:]            # the three chunks (2, 2, 1 runs), after the calibration's runs
+    assert len(seen) >= 3
+    assert r.task_s == pytest.approx(sum(w for w, _ in chunks), rel=0, abs=1e-12)
+    assert r.task_cpu_s == pytest.approx(sum(c for _, c in chunks), rel=0, abs=1e-12)
+    assert 0.0 < r.task_s <= r.wall_time_s
