@@ -723,7 +723,10 @@ def _prekey(funcs, name, flags, openmp, extra_source, options, compiler, symbols
     """SHA-256 of everything :func:`build_library`'s C text and flags are made from, without
     generating it: the package source (:func:`gnc_sym.resultcache.source_digest`: the generator,
     the driver templates), CasADi's version, each Function's serialization, the options, flags,
-    compiler and symbols. Two calls with the same pre-key generate the same C."""
+    compiler and symbols, and whether :func:`direct_libm` rewrites the C on this machine
+    (:func:`direct_libm_available`; a cache folder shared with a machine whose C library lacks
+    the symbols must not hand it a library that needs them). Two calls with the same pre-key
+    generate the same C."""
     from gnc_sym.resultcache import source_digest
 
     h = hashlib.sha256()
@@ -731,7 +734,7 @@ def _prekey(funcs, name, flags, openmp, extra_source, options, compiler, symbols
                  repr(sorted(library_options().items())), repr(None if flags is None
                                                               else list(flags)),
                  repr(bool(openmp)), " ".join(compiler), extra_source, repr(list(symbols)),
-                 *(f.serialize() for f in funcs)):
+                 repr(direct_libm_available()), *(f.serialize() for f in funcs)):
         h.update(part.encode() if isinstance(part, str) else part)
         h.update(b"\0")
     return h.hexdigest()

@@ -305,6 +305,22 @@ def test_the_prekey_separates_what_changes_the_c(cache):
     assert len(keys) == len(others) and k0 not in keys
 
 
+@needs_cc
+def test_the_prekey_separates_machines_with_and_without_the_direct_libm_symbols(monkeypatch):
+    """direct_libm's rewrite depends on the C library: a machine without glibc's __<f>_finite
+    symbols generates other C, so it must not find the other machine's library by pre-key."""
+    x = ca.SX.sym("x")
+    args = dict(funcs=[ca.Function("pk_e", [x], [ca.exp(x)])], name="gnc_pk", flags=None,
+                openmp=False, extra_source="", options=None,
+                compiler=codegen.find_compiler(), symbols=["pk_e"])
+    keys = set()
+    for found in (True, False):
+        monkeypatch.setattr(codegen, "_DIRECT_LIBM_FOUND", dict.fromkeys(codegen.DIRECT_LIBM,
+                                                                          found))
+        keys.add(codegen._prekey(**args))
+    assert len(keys) == 2
+
+
 # ------------------------------------------------------------------------------ small helpers
 
 def test_as_list_refusals_and_a_dict():
