@@ -851,6 +851,13 @@ def _mc_params(p, tr, pv, M, seed):
     return {**_loop_values(p, tr), **named}, factors
 
 
+def _some_runs(P, M, which):
+    """The Monte Carlo parameters ``P`` (by name) of the runs ``which`` (indices or a slice):
+    per-run arrays (one value for each of the M runs) indexed, shared values kept."""
+    return {k: (np.asarray(v)[which] if np.ndim(v) == 1 and len(v) == M else v)
+            for k, v in P.items()}
+
+
 #: The final states 2f's statistics read (and that a cached Monte Carlo is checked on).
 _MC_FINAL = ("h", "u", "v", "w")
 
@@ -884,8 +891,7 @@ def _mc_runs(dt, x0, N, P, M, openmp, backend):
         err = np.abs(fin["h"] - np.asarray(P["h_d"]))
         rows = sorted({int(np.nanargmax(np.where(np.isfinite(err), err, np.inf))),
                        int(np.random.default_rng().integers(M))})
-        sub = {k: (np.asarray(val)[rows] if np.ndim(val) == 1 and len(val) == M else val)
-               for k, val in P.items()}
+        sub = _some_runs(P, M, rows)
         again = monte_carlo(step, x0, N, sub, openmp=False, backend=backend,
                             check_finite=False).final_dict()
         return all(np.array_equal(np.asarray(again[n]), fin[n][rows], equal_nan=True)
@@ -1350,8 +1356,7 @@ class _MonteCarloScenario:
         def fly(par, P=P):
             return monte_carlo(step, x0, N, P, openmp=par, backend="c", check_finite=False)
 
-        few = {k: (np.asarray(v)[:8] if np.ndim(v) == 1 and len(v) == M else v)
-               for k, v in P.items()}
+        few = _some_runs(P, M, slice(0, 8))
         for par in (False, True):
             fly(par, few)   # compile (or load) both libraries before any timing
         # each repetition flies the M runs again (not the result cache, whose wall time would be
