@@ -588,10 +588,23 @@ def pd_design(T, K, zeta, omega_b, record=None):
     return _pd_design(T, K, zeta, omega_b, record)
 
 
+def _heading_AB():
+    """(A, B, gains, params): the heading loop's Jacobians A = d xdot / d x and
+    B = d xdot / d psi_d (SX in T, K, Kp, Kd), with its gain and parameter vectors."""
+    x, psi_d, g, p, xdot, _ = _heading_loop()
+    return ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d), g, p
+
+
 def _heading_loop_numeric():
     """The heading loop's CasADi Jacobians A(T, K, Kp, Kd), B (d xdot / d psi_d) as a Function."""
-    x, psi_d, g, p, xdot, _ = _heading_loop()
-    return ca.Function("heading_AB", [p, g], [ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)])
+    A, B, g, p = _heading_AB()
+    return ca.Function("heading_AB", [p, g], [A, B])
+
+
+def _is_minus_3db(H, bw):
+    """|H(j bw)| = |H(0)|/√2 to 1e-9, H a callable of the complex s: bw is the −3.01 dB
+    frequency."""
+    return math.isclose(abs(H(1j * bw)), abs(H(0.0)) / math.sqrt(2), rel_tol=1e-9)
 
 
 def _check_pd_design(v, T, K, zeta, omega_b, Kp_n, Kd_n, wn_n):
@@ -605,8 +618,7 @@ def _check_pd_design(v, T, K, zeta, omega_b, Kp_n, Kd_n, wn_n):
             and math.isclose(v["Kd"], Kd_n, rel_tol=1e-12,
                              abs_tol=1e-12 * (2 * zeta * wn_n * T + 1) / abs(K))):
         return False
-    x, psi_d, g, p, xdot, _ = _heading_loop()
-    A, B = ca.jacobian(xdot, x), ca.jacobian(xdot, psi_d)
+    A, B, g, p = _heading_AB()
     S = {"T": p[0], "K": p[1], **{n: ca.SX.sym(n) for n in ("zeta", "omega_n", "s")}}
     gains = ca.vertcat(*[to_casadi(v["formulas"][k], S) for k in ("Kp", "Kd")])
     A_f = ca.substitute(A, g, gains)
@@ -629,10 +641,7 @@ def _bandwidth_ok(bw, T, K, Kp, Kd):
     """|H(j bw)| = |H(0)|/sqrt(2) for the CasADi heading loop with these numbers."""
     A, B = (np.array(M, dtype=float) for M in _heading_loop_numeric()([T, K], [Kp, Kd]))
 
-    def H(s):
-        return np.linalg.solve(s * np.eye(2) - A, B)[0, 0]
-
-    return math.isclose(abs(H(1j * bw)), abs(H(0.0)) / math.sqrt(2), rel_tol=1e-9)
+    return _is_minus_3db(lambda s: np.linalg.solve(s * np.eye(2) - A, B)[0, 0], bw)
 
 
 def _pd_design(T, K, zeta, omega_b, record=None):
@@ -673,9 +682,7 @@ def _pd_symbolic():
     From the CasADi heading loop: the characteristic polynomial, ψ/ψ_d(s), K_p and K_d solved
     from the coefficient match (in T, K, ζ, ω_n) and ω_n(ζ, ω_b) from the bandwidth condition.
     """
-    x, psi_d, g, p, xdot, _ = _heading_loop()
-    A = to_sympy(ca.jacobian(xdot, x))
-    B = to_sympy(ca.jacobian(xdot, psi_d))
+    A, B = (to_sympy(M) for M in _heading_AB()[:2])
     s, wn, z = sp.symbols("s omega_n zeta")
     Ts, Ks, Kps, Kds, wb = sp.symbols("T K Kp Kd omega_b")
     Cm = sp.Matrix([[1, 0]])  # ψ
@@ -824,8 +831,7 @@ def _loop_bandwidth(H, values):
     holds there again."""
     def check(bw):
         Hv, s = H.subs(values), sp.Symbol("s")
-        return math.isclose(abs(complex(Hv.subs(s, 1j * bw))), abs(complex(Hv.subs(s, 0))) /
-                            math.sqrt(2), rel_tol=1e-9)
+        return _is_minus_3db(lambda sv: complex(Hv.subs(s, sv)), bw)
 
     return _cached("loop_bandwidth", {"H": H, "values": values},
                    lambda: _loop_bandwidth_of(H, values), check)
@@ -1065,11 +1071,9 @@ def _numerator(H, char):
     the verified result cache: a stored one must equal H · char at random points, with s, T, K,
     Kp, Kd of the CasADi heading loop)."""
     def check(num):
-        x, psi_d, g, p, xdot, _ = _heading_loop()
-        s_ = ca.SX.sym("s")
-        sI_A = s_ * ca.SX.eye(2) - ca.jacobian(xdot, x)
-        return same_as_casadi(num, ca.solve(sI_A, ca.jacobian(xdot, psi_d))[0] * ca.det(sI_A),
-                              seed=None)
+        A, B, _, _ = _heading_AB()
+        sI_A = ca.SX.sym("s") * ca.SX.eye(2) - A
+        return same_as_casadi(num, ca.solve(sI_A, B)[0] * ca.det(sI_A), seed=None)
 
     return _cached("transfer_numerator", {"H": H, "char": char},
                    lambda: sp.simplify(H * char), check)
