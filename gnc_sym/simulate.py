@@ -229,6 +229,15 @@ def closed_loop_step(f: ca.Function, controller: ca.Function, h: float,
 # Results
 # --------------------------------------------------------------------------------------------
 
+def _times(n, dt):
+    """The n times ``k * dt`` (s) of rows k = 0 .. n-1 (step indices when ``dt`` is None): the
+    bits of ``arange(n) * dt``."""
+    t = np.arange(n, dtype=float)
+    if dt is not None:
+        t *= dt
+    return t
+
+
 @dataclasses.dataclass
 class SimResult:
     """Trajectory of a simulation.
@@ -272,11 +281,8 @@ class SimResult:
     def __getattr__(self, name):
         if name != "t" or "x" not in self.__dict__:
             raise AttributeError(name)
-        t = np.arange(self.x.shape[0], dtype=float)   # k * dt, the bits of arange(N + 1) * dt
-        if self.dt is not None:
-            t *= self.dt
-        self.t = t
-        return t
+        self.t = _times(self.x.shape[0], self.dt)
+        return self.t
 
     @property
     def h(self):
@@ -1300,7 +1306,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         x, flat, bad = run.trajectory(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
         if bad is not None:
             k, i = bad
-            t = SimResult(None, x, names, dt).t
+            t = _times(x.shape[0], dt)
             if i:
                 _nonfinite_output(step.name_out(i), k, t, dt)
             _nonfinite_state(x, k, t, names, dt)
@@ -1325,7 +1331,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
             arr = np.ascontiguousarray(arr.reshape(N, c, r).transpose(0, 2, 1))
         outputs[step.name_out(i)] = arr
     if run is None:
-        _first_nonfinite(x, SimResult(None, x, names, dt).t, names, outputs, dt)
+        _first_nonfinite(x, _times(x.shape[0], dt), names, outputs, dt)
     return SimResult(t=t, x=x, names=names, dt=dt, outputs=outputs, backend=used)
 
 
