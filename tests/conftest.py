@@ -150,6 +150,11 @@ def _group(item) -> str:
 
 
 def pytest_collection_modifyitems(config, items):
+    keep = os.environ.get("GNC_SYM_MUT_TESTS")   # the mutation runs' fast mode (tests/mutation/covered.py)
+    if keep:
+        wanted = set(Path(keep).read_text().split("\n"))
+        config.hook.pytest_deselected(items=[it for it in items if it.nodeid not in wanted])
+        items[:] = [it for it in items if it.nodeid in wanted]
     for item in items:
         if item.path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)

@@ -137,3 +137,78 @@ def test_the_session_sample_depends_on_the_mutants_positions_not_on_cosmic_rays_
     t = session.totals(tmp_path / "t.sqlite")
     assert (t["killed"], t["survived"], t["timeout"], t["incompetent"]) == (3, 1, 1, 1)
     assert t["score"] == 0.75 and t["survivors"] == ["diff d"]
+
+
+def _load(name):
+    sys.path.insert(0, str(ROOT / "tests" / "mutation"))
+    try:
+        return __import__(name)
+    finally:
+        sys.path.pop(0)
+
+
+SOURCE = '''\
+X = 1
+
+
+@decorator(2)
+def outer(a):
+    b = a + 1
+
+    def inner(c):
+        return c * 2
+    return inner(b)
+
+
+class K:
+    y = 3
+
+    def method(self):
+        return self.y
+'''
+
+
+def test_the_fast_mode_maps_a_changed_line_to_the_tests_of_its_innermost_function(tmp_path):
+    session, covered = _load("session"), _load("covered")
+    # spans by hand: outer from its decorator (line 4) to line 10, inner 8-9, K.method 16-17
+    spans = {f["name"]: (f["start"], f["end"]) for f in session.functions(SOURCE)}
+    assert spans == {"outer": (4, 10), "outer.inner": (8, 9), "K.method": (16, 17)}
+    before = SOURCE.splitlines()
+    after = list(before)
+    after[8] = "        return c / 2"                      # line 9 changed, in inner
+    assert covered.changed_lines(before, after) == {9}
+    assert covered.changed_lines(before, before) == set()
+    fns = [dict(name=n, start=s, end=e, tests=t) for (n, (s, e)), t in
+           zip(spans.items(), [["t::a", "t::b"], ["t::b"], []])]
+    assert covered.innermost(fns, 9)["name"] == "outer.inner"
+    assert covered.innermost(fns, 6)["name"] == "outer"
+    assert covered.innermost(fns, 14) is None                # class level: acts at import
+    cover = {"functions": fns}
+    assert covered.tests_for(cover, before, after) == ["t::b"]
+    at_import = list(before)
+    at_import[0] = "X = 2"
+    assert covered.tests_for(cover, before, at_import) is None        # the whole selection
+    in_method = list(before)
+    in_method[16] = "        return -self.y"
+    assert covered.tests_for(cover, before, in_method) is None        # no test runs it
+    both = list(after)
+    both[5] = "    b = a - 1"
+    assert covered.tests_for(cover, before, both) == ["t::a", "t::b"]
+    # --only keeps the mutants inside the named functions: rows 1..17 of a fake session
+    db = tmp_path / "s.sqlite"
+    _fake_session(db, [f"j{i:02d}" for i in range(17)]).close()
+    assert session.only(db, SOURCE, ["inner", "K.method"]) == 4       # rows 8, 9, 16, 17
+    con = __import__("sqlite3").connect(db)
+    assert sorted(r[0] for r in con.execute("SELECT start_pos_row FROM mutation_specs")) == [8, 9, 16, 17]
+
+
+def test_the_conftest_keeps_only_the_tests_the_fast_mode_names(tmp_path):
+    keep = tmp_path / "keep.txt"
+    node = "tests/test_mutation_tool.py::test_every_session_names_an_existing_module_and_existing_tests"
+    keep.write_text(node + "\n")
+    out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p",
+                          "no:cacheprovider", "tests/test_mutation_tool.py"], cwd=ROOT, text=True,
+                         capture_output=True, env={**__import__("os").environ,
+                                                   "GNC_SYM_MUT_TESTS": str(keep)}, timeout=120)
+    listed = [ln for ln in out.stdout.splitlines() if "::" in ln]
+    assert listed == [node], out.stdout

@@ -4,6 +4,7 @@ One line, from the top of a checkout (docs/testing.md, "Mutation testing")::
 
     python tests/mutation/session.py trim                 # every mutant of gnc_sym/trim.py
     python tests/mutation/session.py guidance --sample 40 --seed 0
+    python tests/mutation/session.py design --only care_solution_ok,care   # these functions only
 
 What it does, in order:
 
@@ -17,19 +18,29 @@ What it does, in order:
 3. with ``--sample N``: keeps N of the mutants, drawn by ``random.Random(seed).sample`` from the
    list sorted by (line, column, operator, occurrence) -- the same N for the same source, whatever
    cosmic-ray's job ids -- and deletes the others from the session's sqlite;
-4. ``nice -n 15 cosmic-ray exec`` (one worker), then prints the totals and the diff of every
-   surviving mutant; ``--json`` prints the totals as one JSON object instead.
+4. runs the session's whole test selection once under coverage (pytest-cov, one context per
+   test) and writes, for every function of the module, the tests that execute it;
+5. ``nice -n 15 cosmic-ray exec`` (one worker) with the test command wrapped by ``covered.py``:
+   each mutant runs only the tests that execute the function it changed (the whole selection
+   for a mutant at module or class level, or in a function no test runs in-process); then every
+   survivor is run again with the whole selection, so the outcome is the whole selection's
+   (``--all-tests``: the whole selection for every mutant, no coverage run);
+6. prints the totals and the diff of every surviving mutant; ``--json`` prints the totals as one
+   JSON object instead.
 
 A session resumes where it stopped: run the same line again with ``--resume`` (no new copy, no
 new init). After turning survivors into tests, ``--rerun-survivors`` copies the tests again into
 the session's tree (the module under test must be unchanged: the mutants' positions refer to it)
-and runs only the mutants that survived. The score is killed / (killed + survived); incompetent mutants (the test command
+and runs only the mutants that survived, with the whole selection. The score is killed / (killed + survived); incompetent mutants (the test command
 could not run, e.g. a syntax error) and timeouts are counted apart.
 """
 from __future__ import annotations
 
 import argparse
+import ast
 import json
+import re
+import shlex
 import os
 import random
 import shutil
@@ -75,6 +86,96 @@ def sample(db: Path, n: int, seed: int) -> int:
     return n
 
 
+def only(db: Path, source: str, names: list[str]) -> int:
+    """Keep only the mutants inside the named functions (qualified, ``Class.method``, or plain
+    names); return how many are left."""
+    spans = [f for f in functions(source) if f["name"] in names or f["name"].split(".")[-1] in names]
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT job_id, start_pos_row FROM mutation_specs").fetchall()
+    drop = [(j,) for j, row in rows if not any(f["start"] <= row <= f["end"] for f in spans)]
+    con.executemany("DELETE FROM mutation_specs WHERE job_id = ?", drop)
+    con.executemany("DELETE FROM work_items WHERE job_id = ?", drop)
+    con.commit()
+    con.close()
+    return len(rows) - len(drop)
+
+
+def functions(source: str) -> list[dict]:
+    """Every function of a module's source: its qualified name and span (decorators included)."""
+    out = []
+
+    def walk(node, prefix):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                name = prefix + child.name
+                if not isinstance(child, ast.ClassDef):
+                    start = min([child.lineno] + [d.lineno for d in child.decorator_list])
+                    out.append({"name": name, "start": start, "end": child.end_lineno})
+                walk(child, name + ".")
+            else:
+                walk(child, prefix)
+    walk(ast.parse(source), "")
+    return out
+
+
+def covermap(tree: Path, cfg: dict, base: Path, env: dict) -> Path:
+    """Run the session's whole selection once under coverage, one context per test (pytest-cov's
+    ``--cov-context=test``), and write ``base/covermap.json``: per function of the module, the
+    tests that executed a line of its span. Refuses if the selection fails on the unmutated tree."""
+    module = tree / cfg["module-path"]
+    pristine = base / "pristine.py"
+    shutil.copyfile(module, pristine)
+    rc = base / "coveragerc"
+    rc.write_text(f"[run]\ninclude =\n    {module}\n    {module.resolve()}\n")
+    data = base / "coverage.data"
+    data.unlink(missing_ok=True)
+    argv = shlex.split(cfg["test-command"]) + [
+        "--cov", f"--cov-config={rc}", "--cov-context=test", "--cov-report="]
+    done = subprocess.run(["nice", "-n", "15", *argv], cwd=tree, capture_output=True, text=True,
+                          env=dict(env, COVERAGE_FILE=str(data)))
+    if done.returncode != 0:
+        sys.exit(f"{cfg['module-path']}: the session's tests fail on the unmutated tree "
+                 f"(exit {done.returncode}):\n{done.stdout[-2000:]}")
+    from coverage import CoverageData
+    cov = CoverageData(basename=str(data))
+    cov.read()
+    by_line: dict[int, set[str]] = {}
+    for f in cov.measured_files():
+        if Path(f).resolve() == module.resolve():
+            for line, contexts in (cov.contexts_by_lineno(f) or {}).items():
+                by_line.setdefault(line, set()).update(c.rsplit("|", 1)[0] for c in contexts if c)
+    funcs = functions(pristine.read_text())
+    for fn in funcs:
+        fn["tests"] = sorted(set().union(*[by_line.get(n, set())
+                                           for n in range(fn["start"], fn["end"] + 1)]))
+    out = base / "covermap.json"
+    out.write_text(json.dumps({"module": str(module), "pristine": str(pristine),
+                               "functions": funcs}, indent=1))
+    return out
+
+
+def fast_config(cfg_path: Path, cfg: dict, tree: Path, cover: Path, base: Path) -> Path:
+    """The session file with its test command wrapped by ``covered.py`` (the fast mode)."""
+    wrapped = (f"{sys.executable} {tree / 'tests' / 'mutation' / 'covered.py'} {cover} -- "
+               + cfg["test-command"])
+    text, n = re.subn(r"(?m)^test-command\s*=.*$", lambda _: "test-command = " + json.dumps(wrapped),
+                      cfg_path.read_text())
+    if n != 1:
+        sys.exit(f"{cfg_path.name}: expected one test-command line, found {n}")
+    out = base / "fast.toml"
+    out.write_text(text)
+    return out
+
+
+def survivors_pending(db: Path) -> int:
+    """Delete the survivors' results (so that ``exec`` runs them again); return how many."""
+    con = sqlite3.connect(db)
+    n = con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'").rowcount
+    con.commit()
+    con.close()
+    return n
+
+
 def totals(db: Path) -> dict:
     """Counts of the session's outcomes and the survivors' diffs."""
     con = sqlite3.connect(db)
@@ -113,6 +214,10 @@ def main(argv=None) -> int:
     ap.add_argument("--rerun-survivors", action="store_true",
                     help="copy the tests again and re-run only the surviving mutants")
     ap.add_argument("--report", action="store_true", help="only print the last session's totals")
+    ap.add_argument("--only", default=None, metavar="F[,G...]",
+                    help="only the mutants inside these functions (e.g. new code)")
+    ap.add_argument("--all-tests", action="store_true",
+                    help="run the whole selection for every mutant (no coverage-guided subset)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     cfg = SESSIONS / f"{a.name}.toml"
@@ -120,6 +225,13 @@ def main(argv=None) -> int:
         ap.error(f"name: no session file {cfg.relative_to(ROOT)}")
     if a.sample is not None and a.sample < 1:
         ap.error("--sample: must be a positive number of mutants")
+    if a.only:
+        defined = functions((ROOT / tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"])
+                            .read_text())
+        missing = set(a.only.split(",")) - {n for f in defined
+                                            for n in (f["name"], f["name"].split(".")[-1])}
+        if missing:
+            ap.error(f"--only: the module defines no function {', '.join(sorted(missing))}")
     base = WORK / a.name
     tree, db = base / "tree", base / "session.sqlite"
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -131,10 +243,7 @@ def main(argv=None) -> int:
             ap.error(f"--rerun-survivors: {module} changed since the session began; start anew")
         shutil.rmtree(tree / "tests")
         shutil.copytree(ROOT / "tests", tree / "tests", ignore=IGNORE)
-        con = sqlite3.connect(db)
-        con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'")
-        con.commit()
-        con.close()
+        survivors_pending(db)
     elif not (a.resume or a.report):
         base.mkdir(parents=True, exist_ok=True)
         copy_tree(tree)
@@ -150,13 +259,28 @@ def main(argv=None) -> int:
         con.executemany("DELETE FROM work_items WHERE job_id = ?", skipped)
         con.commit()
         con.close()
+        if a.only:
+            module = tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
+            only(db, (tree / module).read_text(), a.only.split(","))
         if a.sample is not None:
             sample(db, a.sample, a.seed)
     if not db.is_file():
         ap.error(f"--resume/--report: no session of {a.name} under {base}")
     if not a.report:
-        subprocess.run(["nice", "-n", "15", "cosmic-ray", "exec",
-                        str(tree / cfg.relative_to(ROOT)), str(db)], cwd=tree, env=env, check=True)
+        session = str(tree / cfg.relative_to(ROOT))
+        execute = lambda config, **more: subprocess.run(   # noqa: E731
+            ["nice", "-n", "15", "cosmic-ray", "exec", config, str(db)], cwd=tree,
+            env=dict(env, **more), check=True)
+        fast = base / "fast.toml"
+        if a.all_tests or a.rerun_survivors:
+            execute(session)   # the survivors again: the whole selection, as the confirmation
+        else:
+            if not (a.resume and fast.is_file()):
+                spec = tomllib.loads(cfg.read_text())["cosmic-ray"]
+                fast = fast_config(cfg, spec, tree, covermap(tree, spec, base, env), base)
+            execute(str(fast))
+            if survivors_pending(db):   # confirm each survivor with the whole selection
+                execute(str(fast), GNC_SYM_MUT_ALL="1")
     t = totals(db)
     if a.json:
         print(json.dumps({k: v for k, v in t.items() if k != "survivors"}))
