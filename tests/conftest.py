@@ -152,9 +152,10 @@ def _group(item) -> str:
 def pytest_collection_modifyitems(config, items):
     keep = os.environ.get("GNC_SYM_MUT_TESTS")   # the mutation runs' fast mode (tests/mutation/covered.py)
     if keep:
-        wanted = set(Path(keep).read_text().split("\n"))
-        config.hook.pytest_deselected(items=[it for it in items if it.nodeid not in wanted])
-        items[:] = [it for it in items if it.nodeid in wanted]
+        wanted = set(Path(keep).read_text().split("\n"))   # node ids, or a file for all its tests
+        chosen = lambda it: it.nodeid in wanted or it.nodeid.split("::")[0] in wanted   # noqa: E731
+        config.hook.pytest_deselected(items=[it for it in items if not chosen(it)])
+        items[:] = [it for it in items if chosen(it)]
     for item in items:
         if item.path.name in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)

@@ -212,3 +212,14 @@ def test_the_conftest_keeps_only_the_tests_the_fast_mode_names(tmp_path):
                                                    "GNC_SYM_MUT_TESTS": str(keep)}, timeout=120)
     listed = [ln for ln in out.stdout.splitlines() if "::" in ln]
     assert listed == [node], out.stdout
+    # a file named keeps every test of it; a fixture's setup context selects its file
+    keep.write_text("tests/test_mutation_tool.py\n")
+    out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p",
+                          "no:cacheprovider", "tests/test_mutation_tool.py", "tests/test_mut_errors.py"],
+                         cwd=ROOT, text=True, capture_output=True, timeout=120,
+                         env={**__import__("os").environ, "GNC_SYM_MUT_TESTS": str(keep)})
+    listed = [ln for ln in out.stdout.splitlines() if "::" in ln]
+    assert len(listed) >= 5 and all(ln.startswith("tests/test_mutation_tool.py::") for ln in listed)
+    session = _load("session")
+    assert session._selector("tests/t.py::test_a[1]|run") == "tests/t.py::test_a[1]"
+    assert session._selector("tests/t.py::test_a[1]|setup") == "tests/t.py"

@@ -8,7 +8,8 @@ for every function of the module, its lines and the tests that executed one of t
 For the mutant in place, the changed lines are found by comparing the module with its pristine
 copy (cosmic-ray rewrites the file through parso, which keeps every other byte); each changed line
 is looked up in the innermost function that contains it, and the selection's pytest command runs
-with only those tests kept (``GNC_SYM_MUT_TESTS``: tests/conftest.py deselects the others). A
+with only those tests kept (``GNC_SYM_MUT_TESTS``: tests/conftest.py deselects the others; a
+test file named there keeps all its tests, for a function a fixture's setup runs). A
 mutant outside every function (module or class level: it acts at import), in a function that no
 test of the selection runs in-process, or one that pytest cannot select (exit 4 or 5) gets the
 whole selection, as does every mutant when ``GNC_SYM_MUT_ALL`` is set (``session.py`` sets it to

@@ -118,6 +118,14 @@ def functions(source: str) -> list[dict]:
     return out
 
 
+def _selector(context: str) -> str:
+    """The tests to keep for a pytest-cov context ``nodeid|phase``: the test itself for its run,
+    its whole file for a fixture's setup (a module-scoped fixture is set up once, in the context
+    of the first test that asks for it, and its value is read by the others)."""
+    node, _, phase = context.rpartition("|")
+    return node.split("::")[0] if phase == "setup" else node
+
+
 def covermap(tree: Path, cfg: dict, base: Path, env: dict) -> Path:
     """Run the session's whole selection once under coverage, one context per test (pytest-cov's
     ``--cov-context=test``), and write ``base/covermap.json``: per function of the module, the
@@ -143,7 +151,7 @@ def covermap(tree: Path, cfg: dict, base: Path, env: dict) -> Path:
     for f in cov.measured_files():
         if Path(f).resolve() == module.resolve():
             for line, contexts in (cov.contexts_by_lineno(f) or {}).items():
-                by_line.setdefault(line, set()).update(c.rsplit("|", 1)[0] for c in contexts if c)
+                by_line.setdefault(line, set()).update(_selector(c) for c in contexts if c)
     funcs = functions(pristine.read_text())
     for fn in funcs:
         fn["tests"] = sorted(set().union(*[by_line.get(n, set())
