@@ -173,3 +173,43 @@ def test_numeric_fallback_draws_in_the_documented_ranges(numeric_only):
     # other symbols in (−3, 3): sign(3.05 − x) is 1 there, and sign(x + 2.9) is not
     assert check_identity(sympy.sign(3.05 - X), 1)
     assert not check_identity(sympy.sign(X + 2.9), 1)
+
+
+def test_numeric_fallback_scale_has_a_floor_of_one(numeric_only):
+    # (a − b)/(1 + |a| + |b|): between small expressions the scale is about 1, so a difference of
+    # 1e-6 x is refused at tol 1e-9 (a scale 1/|a| + |b| ≈ 1e6/|x| would let it through)
+    assert not check_identity(1e-6 * X, 0)
+    assert not check_identity(0, 1e-6 * X)
+
+
+def test_numeric_fallback_evaluates_exactly_n_points(numeric_only, monkeypatch):
+    # the docstring: evaluated at n_points points where it is defined (an identity that SymPy is
+    # not asked to prove: sin² + cos² − 1, zero to round-off everywhere)
+    calls = []
+    real = bs.sympy.lambdify
+
+    def spy(*args, **kwargs):
+        fn = real(*args, **kwargs)
+
+        def counted(*p):
+            calls.append(p)
+            return fn(*p)
+        return counted
+
+    monkeypatch.setattr(bs.sympy, "lambdify", spy)
+    assert check_identity(sympy.sin(X) ** 2 + sympy.cos(X) ** 2, 1, n_points=7)
+    assert len(calls) == 7
+    calls.clear()
+    assert check_identity(sympy.sin(X) ** 2 + sympy.cos(X) ** 2, 1, n_points=1)
+    assert len(calls) == 1
+
+
+def test_backstepping_record_shows_the_coefficient_times_the_control():
+    # the affine step is written c + a·v with a shown even when a = 1 (θu + 1·v), as its
+    # statement says, not simplified to θu + v
+    d = Derivation("2b")
+    integrator_backstepping_step(U * TH + V, "v", Z1, K1, record=d, name="z_1")
+    rhs = d.steps[1].equation.rhs
+    assert rhs.is_Add
+    prods = [t for t in rhs.args if isinstance(t, sympy.Mul) and V in t.args]
+    assert len(prods) == 1 and prods[0].args == (1, V)
