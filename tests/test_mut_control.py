@@ -5,6 +5,7 @@ Every expected value is worked by hand in the comment beside it (the law's defin
 CasADi branch of each law are checked against the same hand values.
 """
 import math
+import re
 
 import casadi as ca
 import numpy as np
@@ -150,3 +151,30 @@ def test_state_feedback_renamed_measurements():
         state_feedback(sys, K, integral=["z"], inputs={"z": "z_hat"})
     with pytest.raises(ModelError, match="inputs= key 'q' is not a measured state"):
         state_feedback(sys, K, integral=["z"], inputs={"q": "q_hat"})
+
+
+@pytest.mark.parametrize("K, shape", [([[1.0, 2.0, 3.0]], "(1, 3)"),          # one column too many
+                                      ([[1.0, 2.0], [3.0, 4.0]], "(2, 2)"),   # one row too many
+                                      ([[1.0], [2.0]], "(2, 1)")])            # transposed
+def test_state_feedback_refuses_a_gain_of_any_other_shape(K, shape):
+    # a 1-input, 2-state design takes exactly a 1x2 K: a larger one is refused too, not cut down
+    # to its first entries
+    from gnc_sym.control import state_feedback
+    from gnc_sym.errors import ModelError
+    from gnc_sym.linear import StateSpace
+
+    sys = StateSpace(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([[0.0], [1.0]]),
+                     state_names=["psi", "r"], input_names=["delta"])
+    msg = r"K must be 1x2 \(inputs .*, got shape " + re.escape(shape)
+    with pytest.raises(ModelError, match=msg):
+        state_feedback(sys, K)
+
+
+def test_saturate_derivative_at_the_closed_limits_is_the_linear_branch():
+    # sat(u) on [lo, hi] with u = lo or u = hi exactly: the value is the limit either way, and
+    # both ends alike keep the linear branch's slope d sat/du = 1 (a linearisation at a trim on
+    # the limit, e.g. a throttle trimmed at 0, keeps the actuator's effect); strictly outside
+    # the slope is 0
+    a = ca.SX.sym("a")
+    jac = ca.Function("j", [a], [ca.jacobian(saturate(a, -1.0, 1.5), a)])
+    assert [float(jac(u)) for u in (-1.0, 1.5, 0.2, -1.2, 1.7)] == [1.0, 1.0, 1.0, 0.0, 0.0]
