@@ -45,7 +45,8 @@ def saturate(u, lo, hi=None):
     For CasADi values written as nested ``if_else`` selections, which CasADi generates as inline C
     ternaries (``c ? a : 0``), where ``fmin``/``fmax`` are calls into the generated library's
     wrappers and on into libm. The values equal ``numpy.clip`` for every finite u, and a NaN u
-    stays NaN (as with ``numpy.clip``) instead of being clipped to a limit.
+    stays NaN (as with ``numpy.clip``) instead of being clipped to a limit. At u = lo or u = hi
+    exactly the CasADi Jacobian is that of the linear branch (d sat/du = 1, both limits alike).
 
     Parameters
     ----------
