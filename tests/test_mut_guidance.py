@@ -232,3 +232,42 @@ def test_path_manager_outputs_are_finite_at_the_table_placeholders():
     out = dict(zip(m.output_names, np.array(y([0.0, 0.0], [d[n] for n in m.input_names],
                                                 m.param_values())).ravel()))
     assert out["chi_c"] == 0.0 and out["e_path"] == 0.0 and out["h_c"] == 0.0
+
+
+def test_errors_leg_length_numeric_and_symbolic_by_hand():
+    # a 3-4-5 leg from (0, 0) to (300, 400) (N, E), chi_p = atan2(400, 300): L = 500; the point
+    # (N, E) = (300, 0) lies s = 300 cos chi_p = 180 along it and y_e = −300 sin chi_p = −240
+    # (port side): by hand
+    m = g.WaypointManager([(0.0, 0.0), (300.0, 400.0), (0.0, 900.0)], 10.0)
+    want = (180.0, -240.0, math.atan2(400.0, 300.0), 500.0)
+    assert m.errors(0, 300.0, 0.0) == pytest.approx(want, abs=1e-9)
+    ks, N, E = ca.SX.sym("k"), ca.SX.sym("N"), ca.SX.sym("E")
+    f = ca.Function("f", [ks, N, E], list(m.errors(ks, N, E)))
+    assert [float(v) for v in f(0, 300.0, 0.0)] == pytest.approx(want, abs=1e-9)
+    # state k = 2 flies the second leg, (300, 400) -> (0, 900): L = hypot(300, 500)
+    assert float(f(2, 300.0, 400.0)[3]) == pytest.approx(math.hypot(300.0, 500.0), abs=1e-9)
+
+
+def test_dubins_manager_waits_only_on_arcs_longer_than_a_half_turn():
+    # north at (0, 0) to east at (100, 100), R = 100: one quarter turn right about (0, 100), a
+    # line of length 0 and an arc of length 0 (all shorter than a half turn, pi R): no waiting
+    pm = g.PathManager.dubins_path([([0.0, 0.0, -100.0], 0.0),
+                                    ([100.0, 100.0, -100.0], math.pi / 2)], 100.0)
+    T = pm.table()
+    assert T[:, 0].tolist() == [0.0, 1.0, 0.0]
+    assert T[0, 7:10].tolist() == pytest.approx([0.0, 100.0, -100.0], abs=1e-9)
+    assert T[:, 18].tolist() == [0.0, 0.0, 0.0]
+    # the goal behind (south at (-200, 0)): the first arc is more than a half turn, it waits
+    pm2 = g.PathManager.dubins_path([([0.0, 0.0, -100.0], 0.0),
+                                     ([-200.0, 0.0, -100.0], math.pi)], 100.0)
+    assert pm2.table()[0, 18] == 1.0
+
+
+def test_crab_angle_current_off_the_axes_numeric_and_symbolic():
+    # chi_d = 30°, U_r = 2, current (V_N, V_E) = (1, 0.4): V_perp = −1·sin 30° + 0.4·cos 30°
+    # = −0.5 + 0.2·√3, beta_c = asin(V_perp / 2) (sin 30° = 1/2 exactly, unlike the 90° cases)
+    want = math.asin((-0.5 + 0.2 * math.sqrt(3.0)) / 2.0)
+    assert g.crab_angle_current(math.pi / 6, 2.0, 1.0, 0.4) == pytest.approx(want, abs=1e-12)
+    s = [ca.SX.sym(n) for n in ("chi_d", "U_r", "V_N", "V_E")]
+    fc = ca.Function("f", s, [g.crab_angle_current(*s)])
+    assert float(fc(math.pi / 6, 2.0, 1.0, 0.4)) == pytest.approx(want, abs=1e-12)
