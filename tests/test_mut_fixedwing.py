@@ -277,3 +277,20 @@ def test_book_a_V1_with_elevator_drag_by_hand():
                                 de, 0.4)
     with pytest.raises(ParameterError, match="'b_w': is needed by the book"):
         fw.tf_coefficients_book({k: v for k, v in P.items() if k != "b_w"}, Va, al, 0.1, de, 0.4)
+
+
+def test_autopilot_throttle_floor_is_zero():
+    # far too fast (V_a = 40 m/s for Va_c = 5): δ_t* + k_p_V e_V is far below 0, and the
+    # throttle's range is [0, 1] ([BM12] §6.5: no reverse thrust), not [−1, 1]
+    des = fw.successive_loop_closure(A, 20.0, **D)
+    assert des.gains["k_p_V"] * -35.0 + 0.6 < -1.0
+    ap = fw.autopilot(des, trim=TRIM)
+    u = dict(chi_c=0.0, h_c=100.0, Va_c=5.0, chi=0.0, phi=0.0, p=0.0, beta=0.0,
+             theta=0.05, q=0.0, h=100.0, V_a=40.0)
+    y, xd = _outputs(ap, dict(z_chi=0.0, z_beta=0.0, z_h=0.0, z_V=0.0), u)
+    assert y["delta_t"] == 0.0
+    # just below the floor: δ_t* + k_p_V e_V = −0.05 is held at 0, not passed through
+    e = (-0.05 - 0.6) / des.gains["k_p_V"]
+    y, _ = _outputs(ap, dict(z_chi=0.0, z_beta=0.0, z_h=0.0, z_V=0.0), dict(u, Va_c=20.0 + e,
+                                                                               V_a=20.0))
+    assert y["delta_t"] == 0.0
