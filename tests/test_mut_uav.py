@@ -230,3 +230,13 @@ def test_trim_refusal_boundaries_alpha_and_elevator():
     # the default elevator limit is 45 degrees: a trim needing |δe| ≈ 0.16 rad passes, 0.1 rad not
     with pytest.raises(DesignError, match=r"\|delta_e\| = 0\.109 rad > 0\.100 rad"):
         uav.trim(25.0, delta_e_max=0.1)
+
+
+def test_input_and_state_units():
+    # surfaces in rad, the throttle a fraction (no unit): [BM12] §4.1; states as Table 3.1
+    mdl = uav.uav_model()
+    assert {v.name: v.unit for v in mdl.inputs} == {"delta_e": "rad", "delta_a": "rad",
+                                                     "delta_r": "rad", "delta_t": ""}
+    assert {v.name: v.unit for v in mdl.states} == {
+        "p_n": "m", "p_e": "m", "h": "m", "u": "m/s", "v": "m/s", "w": "m/s", "phi": "rad",
+        "theta": "rad", "psi": "rad", "p": "rad/s", "q": "rad/s", "r": "rad/s"}
