@@ -213,3 +213,18 @@ def test_backstepping_record_shows_the_coefficient_times_the_control():
     assert rhs.is_Add
     prods = [t for t in rhs.args if isinstance(t, sympy.Mul) and V in t.args]
     assert len(prods) == 1 and prods[0].args == (1, V)
+
+
+def test_lie_derivative_refuses_an_f_longer_than_x():
+    # ẋ must have the shape of x: one entry too many (or a second column) is refused by name
+    x = ca.SX.sym("x", 2)
+    for f in ([x[1], -x[0], 1.0], ca.horzcat(x, x)):
+        with pytest.raises(ValueError, match=r"f must have the shape of x \(2, 1\)"):
+            lie_derivative(x[0] * x[1], x, f)
+
+
+def test_numeric_fallback_positive_draws_stay_below_3(numeric_only):
+    # positive symbols in (0.1, 3), the upper end as for the others: sign(3.05 − x) is 1 there
+    xp = sympy.Symbol("x", positive=True)
+    assert check_identity(sympy.sign(3.05 - xp), 1)
+    assert not check_identity(sympy.sign(2.9 - xp), 1)
