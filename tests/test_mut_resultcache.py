@@ -369,3 +369,97 @@ def test_no_cache_folder_at_all_counts_each_computation_once(on, tmp_path, monke
     monkeypatch.setenv("GNC_SYM_CACHE", str(blocker / "cache"))   # cache_dir() raises OSError
     assert [rc.cached("t.nodir", None, lambda: 2.5) for _ in range(3)] == [2.5] * 3
     assert _counts() == (0, 3, 0, 3)
+
+
+# -- the data file of large arrays (BLOB_BYTES, the "b" form) ----------------------------------
+
+def test_arrays_from_blob_bytes_up_go_into_the_data_file_by_offset_and_length():
+    """The documented threshold (>= BLOB_BYTES = 65536 bytes), and the offsets of two arrays in
+    the concatenation: the second starts where the first ends."""
+    small = np.zeros(65535, dtype=np.uint8)
+    first = np.arange(65536, dtype=np.uint8)             # 65536 bytes exactly
+    second = np.full((2, 4096), 0.5)                     # 2 * 4096 * 8 = 65536 bytes
+    blobs = []
+    assert "a" in rc.encode(small, blobs) and blobs == []
+    assert rc.encode(first, blobs) == {"b": [0, 65536], "dtype": "|u1", "shape": [65536]}
+    assert rc.encode(second, blobs) == {"b": [65536, 65536], "dtype": "<f8", "shape": [2, 4096]}
+    assert blobs == [bytes(range(256)) * 256, b"\x00\x00\x00\x00\x00\x00\xe0\x3f" * 8192]
+    assert "a" in rc.encode(first)                       # without a list: inline, as before
+
+
+def test_decode_reads_an_array_at_its_offset_in_the_data_file():
+    blob = bytes(range(16))
+    got = rc.decode({"b": [4, 8], "dtype": "<u2", "shape": [2, 2]}, blob)
+    # little-endian pairs (4, 5), (6, 7), (8, 9), (10, 11): 4 + 5 * 256 = 1284, ...
+    assert got.tolist() == [[1284, 1798], [2312, 2826]] and got.dtype == np.uint16
+    assert got.flags.writeable and got.flags.owndata       # a copy, not a view of the file
+    last = rc.decode({"b": [8, 8], "dtype": "|u1", "shape": [8]}, blob)   # ends at the file's end
+    assert last.tolist() == list(range(8, 16))
+
+
+@pytest.mark.parametrize("start, size", [(9, 8), (-1, 8), (-8, 8), (0, 17)])
+def test_an_array_outside_the_data_file_does_not_decode(start, size):
+    with pytest.raises(ValueError, match="outside the entry's data file"):
+        rc.decode({"b": [start, size], "dtype": "|u1", "shape": [size]}, bytes(range(16)))
+
+
+def _blob_entry(path, key, blob, payload, blob_digest=None):
+    head = {"key": key, "sha256": hashlib.sha256(payload.encode()).hexdigest(),
+            "blob_sha256": hashlib.sha256(blob).hexdigest() if blob_digest is None else blob_digest}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".bin").write_bytes(blob)
+    path.write_text(json.dumps(head) + "\n" + payload)
+
+
+def test_a_hand_built_entry_with_a_data_file_is_loaded(on, fixed_key):
+    key = rc.entry_key("t.blob", None)
+    path = rc.entry_path("t.blob", key)
+    _blob_entry(path, key, b"\x01\x00\x02\x00", '{"b":[2,2],"dtype":"<u2","shape":[1]}')
+    got = rc.cached("t.blob", None, lambda: pytest.fail("computed"))
+    assert got.tolist() == [2] and _counts() == (1, 0, 0, 0)
+
+
+@pytest.mark.parametrize("damage, reason", [
+    ("missing", r"its data file is unreadable \(FileNotFoundError\)"),
+    ("digest", "its data file's SHA-256 does not match its content"),
+])
+def test_a_damaged_data_file_is_rejected_with_its_reason(on, fixed_key, damage, reason):
+    key = rc.entry_key("t.blob2", None)
+    path = rc.entry_path("t.blob2", key)
+    _blob_entry(path, key, b"\x07", '{"b":[0,1],"dtype":"|u1","shape":[1]}',
+                blob_digest=hashlib.sha256(b"\x08").hexdigest() if damage == "digest" else None)
+    if damage == "missing":
+        path.with_suffix(".bin").unlink()
+    with pytest.warns(codegen.CacheRebuildWarning, match=reason):
+        assert rc.cached("t.blob2", None, lambda: 4.0) == 4.0
+    assert _counts() == (0, 1, 1, 0)
+    head = json.loads(path.read_text().split("\n", 1)[0])   # rewritten without a data file
+    assert "blob_sha256" not in head
+
+
+def test_the_data_file_on_disk_is_the_arrays_raw_bytes_and_its_digest(on, fixed_key):
+    big = np.arange(8192, dtype="<i8")                   # 65536 bytes
+    rc.cached("t.blob3", None, lambda: [big, 1])
+    (path,) = (on / "results").glob("t.blob3_*.json")
+    head, payload = path.read_text().split("\n", 1)
+    raw = path.with_suffix(".bin").read_bytes()
+    assert raw == b"".join(int(i).to_bytes(8, "little", signed=True) for i in range(8192))
+    assert json.loads(head)["blob_sha256"] == hashlib.sha256(raw).hexdigest()
+    assert json.loads(payload) == [{"b": [0, 65536], "dtype": "<i8", "shape": [8192]}, 1]
+
+
+def test_a_damaged_data_file_is_replaced_by_the_recomputed_one(on):
+    """The recomputed entry overwrites the old data file (``force``): the next run loads it."""
+    big = np.arange(8192, dtype="<u8")                   # 65536 bytes
+    rc.cached("t.blob4", None, lambda: big)
+    (path,) = (on / "results").glob("t.blob4_*.json")
+    data = path.with_suffix(".bin")
+    data.write_bytes(b"\x00" * 65536)
+    rc.reset_stats()
+    with pytest.warns(codegen.CacheRebuildWarning, match="data file's SHA-256"):
+        rc.cached("t.blob4", None, lambda: big)
+    assert _counts() == (0, 1, 1, 0)                     # recomputed and stored again
+    assert data.read_bytes() == b"".join(i.to_bytes(8, "little") for i in range(8192))
+    rc.reset_stats()
+    assert rc.cached("t.blob4", None, lambda: pytest.fail("computed")).tolist() == list(range(8192))
+    assert _counts() == (1, 0, 0, 0)
