@@ -1,6 +1,8 @@
 """gnc_sym.cli in-process: what a user sees (exit status, the one-line message, stdout, files).
 
-Every call is ``cli.main([...])`` in this process (no console script started). The commands run
+Every call is ``cli.main([...])`` in this process (no console script started), but for the fast
+exit of ``console_main`` (``os._exit`` would end pytest): a small Python per case, with ``main``
+replaced, that reports the interpreter's teardown from a ``__del__``. The commands run
 against stand-in derivation modules written to two temporary folders that replace
 ``gnc_sym.derivations.__path__`` for the test: problems 7, 8 and 10, scenario registries
 declared as literal dicts, as a call, annotated, in a package, and a ``cli_zz`` plug-in with
@@ -11,7 +13,9 @@ JSON object on stdout).
 import importlib
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import textwrap
 import types
 import warnings
@@ -179,8 +183,9 @@ FILES_B = {
                 raise KeyboardInterrupt
             if a.fail == "pipe":
                 raise BrokenPipeError
-            if a.fail == "exit":
-                raise SystemExit(5)
+            if a.fail.startswith("exit"):     # the command's own sys.exit(code)
+                raise SystemExit({"exit": 5, "exit-none": None, "exit-zero": 0,
+                                  "exit-text": "stopped\\n here"}[a.fail])
             if a.fail == "bar":
                 from gnc_sym import progress
                 progress._STREAM.write("BAR 1/2\\n")     # what tqdm writes while it runs
@@ -636,6 +641,29 @@ def test_debug_shows_the_real_exception_and_a_commands_system_exit_is_its_status
     assert [str(w.message) for w in caught] == ["careful now"]
 
 
+@pytest.mark.parametrize("fail, status", [("exit-none", 0), ("exit-zero", 0), ("exit", 5)])
+def test_a_commands_sys_exit_with_a_status_is_that_status_and_its_output_is_kept(
+        fail, status, fake, capfd):
+    """``sys.exit()`` and ``sys.exit(0)`` are success, ``sys.exit(5)`` is 5 (as Python's own exit
+    means them); what the command printed meanwhile is released, as after any success."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        got = cli.main(["zz-echo", "--fail", fail])
+    assert type(got) is int and got == status
+    assert capfd.readouterr() == ("", "C-level notice\npython notice\n")
+    assert [str(w.message) for w in caught] == ["careful now"]
+
+
+def test_a_commands_sys_exit_with_a_message_is_status_1_and_that_one_line(fake, capfd):
+    """``sys.exit("text")``: Python prints the text and exits 1; here the text is the one error
+    line (joined to one line), and the held-back notices are dropped like after any error."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert cli.main(["zz-echo", "--fail", "exit-text"]) == 1
+    assert capfd.readouterr() == ("", "gnc-sym: error: stopped; here\n")
+    assert caught == []
+
+
 def test_a_reader_leaving_the_pipe_is_not_an_error(fake, capfd):
     saved = os.dup(1)
     try:
@@ -699,3 +727,85 @@ def test_bars_reach_the_terminal_while_the_rest_is_held(fake, capfd, monkeypatch
     assert cli.main(["zz-echo", "--fail", "bar"]) == 2
     assert capfd.readouterr().err == (
         "BAR 1/2\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
+
+
+# --- console_main's fast exit, each case in its own Python (its os._exit would end pytest) ------
+
+OUTSIDE = tempfile.gettempdir()
+
+# A program that runs console_main with main() replaced; an object of __main__ says, from its
+# __del__, that the interpreter's teardown ran (os._exit skips it), an atexit handler says it ran.
+PROG = """
+import atexit, os, sys, threading, time
+from gnc_sym import cli
+
+class Teardown:
+    def __del__(self, write=os.write):
+        write(2, b"teardown\\n")
+
+keep = Teardown()
+atexit.register(lambda write=os.write: write(2, b"atexit\\n"))
+
+def main():
+    print("answer")            # left in stdout's buffer: the fast exit must flush it
+    mode = sys.argv[1]
+    if mode == "thread":       # a thread still running when the command returns
+        def late():
+            time.sleep(0.3)
+            os.write(2, b"thread done\\n")
+        threading.Thread(target=late).start()
+    if mode in ("flush-oserror", "flush-valueerror"):
+        exc = OSError if mode == "flush-oserror" else ValueError
+        class Broken:              # its first flush fails, later ones (Python's at exit) work
+            failed = False
+            def write(self, s):
+                return len(s)
+            def flush(self):
+                if not Broken.failed:
+                    Broken.failed = True
+                    raise exc("closed")
+        sys.stdout = Broken()
+    return eval(sys.argv[2])
+
+cli.main = main
+cli.console_main()
+"""
+
+
+def run_console(mode, status, **env):
+    e = {k: v for k, v in os.environ.items() if k != "GNC_SYM_FAST_EXIT"}
+    e.update(env)
+    return subprocess.run([sys.executable, "-c", PROG, mode, repr(status)], capture_output=True,
+                          text=True, cwd=OUTSIDE, env=e, timeout=120)
+
+
+@pytest.mark.parametrize("status, code", [(None, 0), (0, 0), (3, 3), ("bad", 1)])
+def test_fast_exit_skips_the_teardown_runs_atexit_and_keeps_the_status(status, code):
+    p = run_console("plain", status)
+    assert p.returncode == code
+    assert p.stdout == "answer\n" and p.stderr == "atexit\n"
+
+
+@pytest.mark.parametrize("value", ["0", "no", " OFF ", "False"])
+def test_fast_exit_turned_off_is_the_ordinary_exit(value):
+    p = run_console("plain", 3, GNC_SYM_FAST_EXIT=value)
+    assert p.returncode == 3
+    assert p.stdout == "answer\n" and p.stderr == "atexit\nteardown\n"
+
+
+def test_fast_exit_left_on_by_other_values():
+    p = run_console("plain", 3, GNC_SYM_FAST_EXIT="1")
+    assert (p.returncode, p.stderr) == (3, "atexit\n")
+
+
+def test_a_running_thread_gets_the_ordinary_exit_and_is_joined():
+    p = run_console("thread", 4)
+    assert p.returncode == 4
+    assert p.stdout == "answer\n" and p.stderr == "thread done\natexit\nteardown\n"
+
+
+@pytest.mark.parametrize("mode", ["flush-oserror", "flush-valueerror"])
+def test_a_failed_flush_gets_the_ordinary_exit_with_the_status(mode):
+    p = run_console(mode, 5)
+    assert p.returncode == 5
+    assert p.stderr == "atexit\nteardown\n"

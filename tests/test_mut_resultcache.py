@@ -463,3 +463,47 @@ def test_a_damaged_data_file_is_replaced_by_the_recomputed_one(on):
     rc.reset_stats()
     assert rc.cached("t.blob4", None, lambda: pytest.fail("computed")).tolist() == list(range(8192))
     assert _counts() == (1, 0, 0, 0)
+
+
+def test_an_int_subclass_is_not_encoded_as_a_plain_int():
+    """Only ``int`` itself is JSON's number: a subclass (an enum member, a flag) is refused, or
+    its entry would key and decode as the plain int."""
+    import enum
+
+    class Gear(enum.IntEnum):
+        LOW = 3
+
+    class Count(int):
+        pass
+    for v in (Gear.LOW, Count(3)):
+        with pytest.raises(TypeError, match="is not cacheable"):
+            rc.encode(v)
+    assert rc.encode(3) == 3 and rc.encode(True) is True
+
+
+def test_the_rebuild_warning_points_at_the_callers_line(on, fixed_key):
+    key = rc.entry_key("t.where", None)
+    _write_entry(rc.entry_path("t.where", key), key, '[1]', digest="0" * 64)
+    with pytest.warns(codegen.CacheRebuildWarning) as rec:
+        rc.cached("t.where", None, lambda: [2])
+    assert [w.filename for w in rec] == [__file__]
+
+
+@pytest.mark.parametrize("other", ["0" * 64, "f" * 64])
+def test_an_entry_of_a_key_below_or_above_is_foreign(on, fixed_key, other):
+    key = rc.entry_key("t.key", 1)
+    _write_entry(rc.entry_path("t.key", key), other, "[1]")
+    with pytest.warns(codegen.CacheRebuildWarning, match="written for another key"):
+        assert rc.cached("t.key", 1, lambda: [2]) == [2]
+
+
+def test_a_cache_folder_removed_while_computing_is_made_again_for_the_entry(on):
+    """The folder is made for the entry with its parents: a cache emptied by another process
+    during a long computation (``rm -rf`` of the cache) still gets the result."""
+    import shutil
+
+    def compute():
+        shutil.rmtree(on)
+        return [7]
+    assert rc.cached("t.gone", None, compute) == [7]
+    assert _counts() == (0, 1, 0, 0) and len(list((on / "results").glob("t.gone_*.json"))) == 1
