@@ -514,6 +514,22 @@ def test_simulate_json_text_and_plain_summaries(fake, capsys):
     assert capsys.readouterr().out == "final: [1.5, 2.0]\nsteps: None\n"
 
 
+def test_a_builtin_command_imports_no_plug_in(fake, monkeypatch, capsys):
+    """The parser of a built-in command is built without the plug-in commands (their modules are
+    not imported): from main's argv when given (sys.argv not read), else from sys.argv after the
+    program's name."""
+    monkeypatch.setattr(sys, "argv", ["gnc-sym", "zz-echo"])
+    assert cli.main(["simulate", "toy", "--json"]) == 0
+    assert PKG + "cli_zz" not in sys.modules
+    monkeypatch.setattr(sys, "argv", ["gnc-sym", "simulate", "toy", "--json"])
+    assert cli.main() == 0
+    assert PKG + "cli_zz" not in sys.modules
+    monkeypatch.setattr(sys, "argv", ["gnc-sym", "zz-echo", "--n", "2"])
+    assert cli.main() == 0
+    assert PKG + "cli_zz" in sys.modules
+    assert capsys.readouterr().out.endswith('{\n "zz": {\n  "n": 2\n }\n}\n')
+
+
 @pytest.mark.parametrize("args,message", [
     (["simulate", "toy", "--steps", "0"], "parameter 'steps': must be > 0 (got 0)"),
     (["simulate", "toy", "--steps", "-3"], "parameter 'steps': must be > 0 (got -3)"),
