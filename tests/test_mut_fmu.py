@@ -2,6 +2,7 @@
 table against values worked by hand (a numpy RK4 typed again, the FMI 2.0 attribute rules) --
 the survivors of its mutation session (docs/testing.md) turned into tests.
 """
+import sys
 import xml.etree.ElementTree as ET
 
 import casadi as ca
@@ -245,3 +246,57 @@ def test_unit_definitions_carry_every_si_exponent():
     assert base["K"] == {"K": "1"}
     assert base["deg"]["rad"] == "1"
     assert float(base["deg"]["factor"]) == pytest.approx(3.141592653589793 / 180, rel=1e-15)
+
+
+def test_every_function_takes_column_vectors_even_when_a_group_is_empty():
+    """A system with no sampled states, inputs, parameters or outputs: its empty arguments are
+    0 x 1 columns like the others (the C call layer and the FMU read them as vectors)."""
+    m = Model("lag")
+    x = m.state("x")
+    m.set_dynamics(x=-x)
+    s = fmu.FmuSystem.from_model(m, 0.1)
+    for f in s.functions().values():
+        for i in range(f.n_in()):
+            assert f.size2_in(i) == 1, (f.name(), f.name_in(i), f.size_in(i))
+        for i in range(f.n_out()):
+            assert f.size2_out(i) == 1, (f.name(), f.name_out(i), f.size_out(i))
+
+
+def test_the_compiled_library_is_cached_by_every_source_file(tmp_path, monkeypatch):
+    """Two FMUs of one name whose sources differ get two libraries; the same sources get the
+    library already built (the compiler is not run again). A stand-in compiler (Python) writes
+    the sources it was given into the library file."""
+    cc = tmp_path / "fakecc.py"
+    cc.write_text("import sys\nargs = sys.argv[1:]\nout = args[args.index('-o') + 1]\n"
+                  "srcs = [a for a in args if a.endswith('.c')]\n"
+                  "open(out, 'w').write(''.join(open(s).read() for s in srcs))\n"
+                  "open(sys.argv[0] + '.log', 'a').write('ran\\n')\n")
+    monkeypatch.setattr(fmu, "find_compiler", lambda: [sys.executable, str(cc)])
+    monkeypatch.setattr(fmu, "cache_dir", lambda: tmp_path)
+    files = {"fmi2_wrapper.c": "/* w */\n", "m_call.c": "/* call */\n", "m_casadi.c": "/* A */\n",
+             "gnc_model_config.h": "#define X 1\n"}
+    a = fmu._compile(files, "m")
+    b = fmu._compile(dict(files, **{"m_casadi.c": "/* B */\n"}), "m")
+    c = fmu._compile(dict(files, **{"gnc_model_config.h": "#define X 2\n"}), "m")
+    assert len({a, b, c}) == 3
+    assert a.read_text() == "/* w */\n/* call */\n/* A */\n"
+    assert b.read_text() == "/* w */\n/* call */\n/* B */\n"
+    assert fmu._compile(dict(files), "m") == a
+    assert (tmp_path / "fakecc.py.log").read_text() == "ran\n" * 3
+
+
+def test_each_domain_code_in_the_table_is_the_wrappers_case_for_that_rule():
+    """GNC_DOMAIN holds, per parameter, the code the C wrapper's ``domain_rule`` switch reads:
+    a parameter of each domain gets the case that states its rule (none for a real one)."""
+    import re
+
+    m = Model("dom")
+    x = m.state("x")
+    ps = [m.param(f"p_{d}", 1.0, "", d) for d in ("real", "positive", "nonnegative", "nonzero")]
+    m.set_dynamics(x=-x * ps[0] * ps[1] * ps[2] * ps[3])
+    src = fmu.fmu_sources(fmu.FmuSystem.from_model(m, 0.1), "cs")
+    codes = re.search(r"GNC_DOMAIN\[4\] = \{(.*)\};", src["gnc_model_config.h"]).group(1)
+    cases = dict(re.findall(r'case (\d): return "(must be [^"]*)";',
+                            src["fmi2_wrapper.c"].split("domain_rule")[1].split("}")[0]))
+    rules = [cases.get(c.strip(), "none") for c in codes.split(",")]
+    assert rules == ["none", "must be > 0", "must be >= 0", "must be != 0"]
