@@ -300,3 +300,30 @@ def test_each_domain_code_in_the_table_is_the_wrappers_case_for_that_rule():
                             src["fmi2_wrapper.c"].split("domain_rule")[1].split("}")[0]))
     rules = [cases.get(c.strip(), "none") for c in codes.split(",")]
     assert rules == ["none", "must be > 0", "must be >= 0", "must be != 0"]
+
+
+@pytest.mark.parametrize("unit", ["K**0.5", "A**0.5", "cd**0.5", "m**0.5"])
+def test_a_unit_with_a_fractional_si_exponent_keeps_its_name_only(unit):
+    """FMI 2.0's BaseUnit exponents are integers: sqrt(K) (a noise density's unit) has none."""
+    assert fmu._unit_definition(unit) == f'    <Unit name="{unit}"/>\n'
+
+
+def test_a_held_signal_without_sampled_states_is_the_only_sampled_state():
+    """x' = u with a static controller u = -2 x held over the step (no discrete update): between
+    samples x' = u_held; at the sample u+ = -2 x(t + h). One step from x = 1, u = -3:
+    x(h) = 1 - 3 h exactly (u is constant), u+ = -2 (1 - 3 h)."""
+    from gnc_sym.model import interconnect
+
+    plant = Model("pl")
+    plant.state("x")
+    plant.set_dynamics(x=plant.input("u"))
+    ctrl = Model("ct")
+    ctrl.output("u", -2.0 * ctrl.input("x"))
+    loop = interconnect([plant, ctrl], name="lp")
+    sys_ = fmu.FmuSystem.from_model(loop, 0.1, x0=[1.0], hold=["u"])
+    assert [(k, n) for k, n, _ in sys_.variables][:2] == [("xc", "x"), ("xd", "u")]
+    F = sys_.functions()
+    assert float(F["rhs"](1.0, -3.0, [], [])) == -3.0
+    assert float(F["sample"](0.25, -3.0, [], [])) == -0.5
+    xc, xd = F["step"](1.0, -3.0, [], [], 0.1)
+    assert float(xc) == pytest.approx(0.7, rel=1e-15) and float(xd) == pytest.approx(-1.4, rel=1e-15)
