@@ -249,17 +249,27 @@ def test_unit_definitions_carry_every_si_exponent():
 
 
 def test_every_function_takes_column_vectors_even_when_a_group_is_empty():
-    """A system with no sampled states, inputs, parameters or outputs: its empty arguments are
-    0 x 1 columns like the others (the C call layer and the FMU read them as vectors)."""
+    """A system with one state and no sampled states, inputs, parameters or outputs: its empty
+    arguments are 0 x 1 columns like the others (the C call layer and the FMU read them as
+    vectors), not 1 x 1 or 0 x 2; the step's h is a scalar."""
     m = Model("lag")
     x = m.state("x")
     m.set_dynamics(x=-x)
     s = fmu.FmuSystem.from_model(m, 0.1)
+    shape = {"xc": (1, 1), "xd": (0, 1), "u": (0, 1), "p": (0, 1), "h": (1, 1),
+             "xcdot": (1, 1), "xd_next": (0, 1), "y": (0, 1), "xc_next": (1, 1), "c": (0, 1),
+             "J": (1, 1)}
     for f in s.functions().values():
         for i in range(f.n_in()):
-            assert f.size2_in(i) == 1, (f.name(), f.name_in(i), f.size_in(i))
+            assert f.size_in(i) == shape[f.name_in(i)], (f.name(), f.name_in(i))
         for i in range(f.n_out()):
-            assert f.size2_out(i) == 1, (f.name(), f.name_out(i), f.size_out(i))
+            assert f.size_out(i) == shape[f.name_out(i)], (f.name(), f.name_out(i))
+
+
+def test_the_default_step_is_a_tenth_of_a_second():
+    x = ca.SX.sym("x")
+    s = fmu.FmuSystem("d", [(x, fmu.Signal("x"))], [], [], [], -x)
+    assert s.h == 0.1 and s.param_defaults() == {"h": 0.1}
 
 
 def test_the_compiled_library_is_cached_by_every_source_file(tmp_path, monkeypatch):
