@@ -181,3 +181,30 @@ def test_dryden_gusts_first_sample_is_stationary_not_at_rest():
     sig2 = np.array([f["sigma_u"], f["sigma_v"], f["sigma_w"]]) ** 2
     ratio = (y0 ** 2).mean(axis=0) / sig2
     assert np.all((ratio > 0.45) & (ratio < 1.7)), ratio
+
+
+# [BM12] Table 4.1, low altitude (50 m), typed here (also /work/shared/reference): L in m, σ in m/s
+BOOK = {"none": (200.0, 200.0, 50.0, 0.0, 0.0, 0.0),
+        "light": (200.0, 200.0, 50.0, 1.06, 1.06, 0.7),
+        "moderate": (200.0, 200.0, 50.0, 2.12, 2.12, 1.4)}
+
+
+@pytest.mark.parametrize("intensity", sorted(BOOK))
+def test_each_intensity_is_the_books_figures(intensity):
+    """The filters of each named intensity are the book's transfer functions with Table 4.1's
+    figures (not the module's own table read back)."""
+    Lu, Lv, Lw, su, sv, sw = BOOK[intensity]
+    Va = 25.0
+    sys = dryden(Va, intensity)
+    for s in (0.2j, 1.5j, 0.1 + 0.7j):
+        assert _tf(sys, 0, s) == pytest.approx(su * math.sqrt(2 * Va / Lu) / (s + Va / Lu),
+                                               rel=1e-12, abs=1e-300)
+        for i, L, sg in ((1, Lv, sv), (2, Lw, sw)):
+            a = Va / L
+            assert _tf(sys, i, s) == pytest.approx(
+                sg * math.sqrt(3 * Va / L) * (s + a / math.sqrt(3)) / (s + a) ** 2,
+                rel=1e-12, abs=1e-300)
+    # the poles, which the σ = 0 of "none" leaves visible: -Va/L_u and the double -Va/L_v, -Va/L_w
+    np.testing.assert_allclose(sorted(np.linalg.eigvals(sys.A).real),
+                               sorted([-Va / Lu, -Va / Lv, -Va / Lv, -Va / Lw, -Va / Lw]),
+                               rtol=1e-6)
