@@ -208,3 +208,20 @@ def test_each_intensity_is_the_books_figures(intensity):
     np.testing.assert_allclose(sorted(np.linalg.eigvals(sys.A).real),
                                sorted([-Va / Lu, -Va / Lv, -Va / Lv, -Va / Lw, -Va / Lw]),
                                rtol=1e-6)
+
+
+def test_mrg_step_wraps_a_remainder_of_minus_one():
+    """MRG32k3a's first component at the state where its remainder is exactly -1 (810728 s0 = 1
+    mod m1, s1 = 0): wrapped to m1 - 1, as L'Ecuyer's recurrence in Python integers gives."""
+    from gnc_sym.wind import _mrg_step
+
+    m1, m2 = 4294967087, 4294944443
+    s0 = pow(810728, -1, m1)
+    s = [s0, 0, 5, 1, 2, 3]
+    nxt, u = _mrg_step([ca.DM(float(v)) for v in s])
+    p1 = (1403580 * s[1] - 810728 * s[0]) % m1          # Python's % is never negative
+    p2 = (527612 * s[5] - 1370589 * s[3]) % m2
+    assert p1 == m1 - 1
+    assert [float(v) for v in nxt] == [0.0, 5.0, float(p1), 2.0, 3.0, float(p2)]
+    d = p1 - p2
+    assert float(u) == (d if d > 0 else d + m1) / (m1 + 1)
