@@ -486,3 +486,271 @@ def test_compiled_run_stacks_the_step_outputs_beside_the_next_state(private_cach
     f = ca.Function("half", [x], [x / 2, 3 * x], ["x"], ["x_next", "y"])
     Y = sim.compile_run(f).run(3, [8.0])
     assert Y.tolist() == [[4.0, 24.0], [2.0, 12.0], [1.0, 6.0]]
+
+
+# -- the C driver's work arrays, under AddressSanitizer (a class: every size the driver gives) ----
+#
+# The driver declares the step's work arrays (arg, res, iw, w) and its state buffers on the stack
+# with the sizes CasADi reports, clears them in loops and hands them to the step. A wrong size or
+# loop bound (sz_arg for sz_res, the iw array sized by the result count, ...) writes or reads past
+# an array only for a step whose sizes differ in that order, and then silently: no number changes.
+# Here the driver is compiled into a small C program with -fsanitize=address,undefined for steps
+# whose sizes differ in every order that matters, every array the caller passes allocated to its
+# exact size, and run: any access past an array stops it. The numbers it prints are compared with
+# CasADi's own evaluation of the step, called step by step here.
+
+def _asan_compiler():
+    cc = codegen.find_compiler()
+    if cc is None:
+        return None
+    import subprocess
+    import tempfile
+    from pathlib import Path
+    d = Path(tempfile.mkdtemp(prefix="gnc_asan_probe_"))
+    (d / "t.c").write_text("int main(void) { return 0; }\n")
+    ok = subprocess.run([cc[0], "-fsanitize=address,undefined", str(d / "t.c"), "-o",
+                         str(d / "t")], capture_output=True).returncode == 0
+    return cc[0] if ok else None
+
+
+_ASAN_CC = _asan_compiler()
+needs_asan = pytest.mark.skipif(_ASAN_CC is None, reason="needs a C compiler with ASan/UBSan")
+
+
+def _asan_program(f, out, N, M, X0, A):
+    """C text: the generated step (and metrics), the driver, and a main that runs <prefix>_traj
+    on run 0 and <prefix>_mc on all M runs (storing every state and output, then storing none),
+    every array malloc'ed to its exact size; prints each result array on one line."""
+    prefix = f"gnc_{f.name()}"
+    nin, nout, nx = f.n_in(), f.n_out(), f.nnz_in(0)
+    nnz_in = [f.nnz_in(i) for i in range(nin)] + [0] * (3 - nin)
+    nnz_out = [f.nnz_out(i) for i in range(nout)]
+    ne = sum(nnz_out[1:])
+    nm = out.nnz_out(0) if out is not None else 0
+
+    def arr(name, values, ctype="double"):
+        vals = ", ".join(repr(float(v)) if ctype == "double" else str(int(v)) for v in values)
+        return (f"  {ctype}* {name} = malloc(sizeof({ctype}) * {len(values)});\n"
+                f"  {{ const {ctype} v[] = {{{vals}}}; memcpy({name}, v, sizeof v); }}\n")
+
+    def show(name, n):
+        return (f'  printf("{name}"); for (k = 0; k < {n}; ++k) printf(" %.17g", (double){name}[k]);'
+                ' printf("\\n");\n')
+
+    c = "#include <stdio.h>\n#include <stdlib.h>\n#include <string.h>\nint main(void) {\n"
+    c += f"  long long k, bad[2] = {{0, 0}};\n  int rc;\n"
+    c += f"  double* X = malloc(sizeof(double) * {(N + 1) * nx});\n"
+    c += "".join(f"  X[{i}] = {float(X0[0][i])!r};\n" for i in range(nx))
+    c += arr("X0", np.ravel(X0))
+    for i in (1, 2):
+        c += arr(f"a{i}", np.ravel(A[i])) if nnz_in[i] else f"  double* a{i} = 0;\n"
+    c += f"  double* O[{max(1, nout - 1)}] = {{0}};\n"
+    c += "".join(f"  O[{i - 1}] = malloc(sizeof(double) * {N * nnz_out[i]});\n"
+                 for i in range(1, nout) if nnz_out[i])
+    c += (f"  rc = {prefix}_traj({N}, a1, {nnz_in[1]}, a2, {nnz_in[2]}, X, O, 1, bad);\n"
+          '  printf("traj_rc %d\\n", rc);\n' + show("X", (N + 1) * nx))
+    c += "".join(show(f"O[{i - 1}]", N * nnz_out[i]) for i in range(1, nout) if nnz_out[i])
+    c += f"  double* XF = malloc(sizeof(double) * {M * nx});\n"
+    c += arr("rows", list(range(nx - 1, -1, -1)), "long long")
+    c += f"  double* TR = malloc(sizeof(double) * {M * (N + 1) * nx});\n"
+    c += (arr("orows", list(range(ne - 1, -1, -1)), "long long") +
+          f"  double* TO = malloc(sizeof(double) * {M * N * ne});\n") if ne else \
+        "  long long* orows = 0;\n  double* TO = 0;\n"
+    c += (f"  double* OUT = malloc(sizeof(double) * {M * nm});\n" if nm else
+          "  double* OUT = 0;\n")
+    c += f"  int* FLAG = malloc(sizeof(int) * {M});\n"
+    mc = (f"{prefix}_mc({M}, {N}, X0, {nx}, a1, {nnz_in[1]}, {N * nnz_in[1]}, a2, {nnz_in[2]}, "
+          f"{N * nnz_in[2]}, XF, ")
+    c += (f"  rc = {mc}{nx}, rows, TR, {ne}, orows, TO, OUT, FLAG, 1);\n"
+          '  printf("mc_rc %d\\n", rc);\n' + show("XF", M * nx) + show("TR", M * (N + 1) * nx)
+          + (show("TO", M * N * ne) if ne else "") + (show("OUT", M * nm) if nm else "")
+          + show("FLAG", M))
+    c += (f"  rc = {mc}0, 0, 0, 0, 0, 0, OUT, FLAG, 1);\n"
+          '  printf("mc0_rc %d\\n", rc);\n' + show("XF", M * nx) + "  return 0;\n}\n")
+    return c
+
+
+def _asan_run(f, tmp_path, out=None, N=3, M=2):
+    """Compile and run the driver of ``f`` under ASan/UBSan; return (results by line name, the
+    reference computed step by step with CasADi's own evaluation of ``f``)."""
+    import subprocess
+    f = sim._dense_step(f)
+    prefix = f"gnc_{f.name()}"
+    nin, nx = f.n_in(), f.nnz_in(0)
+    rng = np.random.default_rng(5)
+    X0 = rng.uniform(-1.0, 1.0, (M, nx))
+    A = {i: rng.uniform(-1.0, 1.0, (M, N, f.nnz_in(i))) if i < nin else None for i in (1, 2)}
+    cg = ca.CodeGenerator("step.c")   # CasADi prefixes its own helpers with the file's name
+    cg.add(f)
+    if out is not None:
+        cg.add(out)
+    cg.generate(str(tmp_path) + "/")
+    src = (tmp_path / "step.c").read_text() + sim._driver_source(f, prefix, out) + \
+        _asan_program(f, out, N, M, X0, A)
+    (tmp_path / "run.c").write_text(src)
+    exe = tmp_path / "run"
+    cc = subprocess.run([_ASAN_CC, "-O0", "-g", "-fsanitize=address,undefined",
+                         "-fno-sanitize-recover=all", "-fno-omit-frame-pointer",
+                         str(tmp_path / "run.c"), "-o", str(exe), "-lm"],
+                        capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr[-3000:]
+    done = subprocess.run([str(exe)], capture_output=True, text=True,
+                          env={"ASAN_OPTIONS": "detect_leaks=0", "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = {}
+    for line in done.stdout.splitlines():
+        name, *vals = line.split()
+        got.setdefault(name, []).append(np.array([float(v) for v in vals]))
+    # the reference: CasADi's evaluation of f, one call per step
+    ref = {"X": [], "O": [], "XF": [], "OUT": []}
+    for j in range(M):
+        x, xs, ys = X0[j], [X0[j]], []
+        for k in range(N):
+            args = [x] + [A[i][j, k] for i in range(1, nin)]
+            res = [np.array(r, dtype=float).ravel(order="F") for r in f(*args)] \
+                if f.n_out() > 1 else [np.array(f(*args), dtype=float).ravel(order="F")]
+            x = res[0]
+            xs.append(x)
+            ys.append(np.concatenate(res[1:]) if len(res) > 1 else np.zeros(0))
+        ref["X"].append(np.array(xs))
+        ref["O"].append(np.array(ys))
+        ref["XF"].append(x)
+        if out is not None:
+            ref["OUT"].append(np.array(out(x, A[nin - 1][j, 0]), dtype=float).ravel())
+    return got, ref
+
+
+def _check_asan_numbers(f, got, ref, N, M):
+    nx = f.nnz_in(0)
+    assert got["traj_rc"][0].tolist() == [0.0] and got["mc_rc"][0].tolist() == [0.0]
+    np.testing.assert_allclose(got["X"][0].reshape(N + 1, nx), ref["X"][0], rtol=1e-14, atol=1e-15)
+    outs = [f.nnz_out(i) for i in range(1, f.n_out()) if f.nnz_out(i)]
+    off = 0
+    for i, n in enumerate(outs):
+        np.testing.assert_allclose(got[f"O[{i}]"][0].reshape(N, n) if f"O[{i}]" in got else None,
+                                   ref["O"][0][:, off:off + n], rtol=1e-14, atol=1e-15)
+        off += n
+    for XF in got["XF"]:   # the storing loop and the one that stores nothing
+        np.testing.assert_allclose(XF.reshape(M, nx), np.array(ref["XF"]), rtol=1e-14, atol=1e-15)
+    TR = got["TR"][0].reshape(M, N + 1, nx)
+    np.testing.assert_allclose(TR, np.array(ref["X"])[:, :, ::-1], rtol=1e-14, atol=1e-15)
+    if "TO" in got:
+        TO = got["TO"][0].reshape(M, N, -1)
+        np.testing.assert_allclose(TO, np.array(ref["O"])[:, :, ::-1], rtol=1e-14, atol=1e-15)
+    assert got["FLAG"][0].tolist() == [0.0] * M
+
+
+def _tri_step():
+    """MX: x (10) holds a lower-triangular 4-by-4 L by its nonzeros; x+ = nonzeros of Lᵀ / 2 and
+    y = sum of x. The sparse transpose uses 4 integers of work (sz_iw 5 > sz_res, < sz_w), its
+    result count is below its argument count, and an MX step is called through the driver's
+    wrapper."""
+    x = ca.MX.sym("x", 10)
+    L = ca.MX(ca.Sparsity.lower(4), x)
+    upper = [r + 4 * c for c in range(4) for r in range(c + 1)]   # Lᵀ's nonzeros, column-major
+    xn = 0.5 * ca.vec(ca.densify(L.T))[upper]
+    return ca.Function("tri", [x], [xn, ca.sum1(x)], ["x"], ["x_next", "s"])
+
+
+def _asan_steps():
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u"), ca.SX.sym("p", 2)
+    xup = ca.Function("xup", [x, u, p], [ca.vertcat(p[0] * x[1] + u, -p[1] * x[0]), x[0] * u],
+                      ["x", "u", "p"], ["x_next", "y"])        # sz_arg 3 > sz_res 2
+    outs3 = ca.Function("outs3", [x], [ca.vertcat(x[1], -x[0]), x[0] + x[1], ca.vertcat(x[0], 2 * x[1])],
+                        ["x"], ["x_next", "a", "b"])           # sz_arg 1 < sz_res 3
+    return {"xup": xup, "outs3": outs3, "tri": _tri_step()}
+
+
+@needs_asan
+@pytest.mark.parametrize("name", ["xup", "outs3", "tri"])
+def test_driver_stays_inside_its_arrays_under_asan_and_gives_casadis_numbers(name, tmp_path):
+    f = _asan_steps()[name]
+    if name == "tri":
+        assert f.sz_iw() - 1 > f.sz_res() and f.sz_arg() > f.sz_res()   # the orders meant
+    got, ref = _asan_run(f, tmp_path)
+    _check_asan_numbers(sim._dense_step(f), got, ref, 3, 2)
+
+
+@needs_asan
+def test_driver_with_metrics_stays_inside_its_arrays_under_asan(tmp_path):
+    """The sweep's metrics call after each run, out(x_N, p_j): a step (x, p) with four further
+    outputs (sz_res 5 above the sz_arg 4 of the metrics, an MX call with its own work sizes)."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    f = ca.Function("xpm", [x, p], [ca.vertcat(p[0] * x[1], -p[1] * x[0]), x[0], x[1] * p[0],
+                                    x[0] - p[1], ca.vertcat(x[1], p[0])],
+                    ["x", "p"], ["x_next", "a", "b", "c", "d"])
+    xm, pm = ca.MX.sym("x", 2), ca.MX.sym("p", 2)
+    inner = ca.Function("inner", [x, p], [ca.vertcat(x[0] * p[1], x[1] + p[0], ca.sumsqr(x))])
+    out = ca.Function("xpm_metrics", [xm, pm], [inner(xm, pm) + 1.0])
+    assert f.sz_res() > out.sz_arg() > f.sz_arg()   # the orders meant
+    got, ref = _asan_run(f, tmp_path, out=out)
+    _check_asan_numbers(f, got, ref, 3, 2)
+    np.testing.assert_allclose(got["OUT"][0].reshape(2, 3), np.array(ref["OUT"]), rtol=1e-14)
+
+
+# -- a fifth sample (seed 5) -----------------------------------------------------------------------
+
+def _decay():
+    """x' = -a x + b: RK4's step is the Taylor polynomial of exp(-a h) to 4th order (exactly)."""
+    m = Model("decay")
+    x = m.state("x", "m")
+    a = m.param("a", 1.0, "1/s", "positive")
+    b = m.param("b", 0.0, "m/s")
+    m.set_dynamics(x=-a * x + b)
+    return m
+
+
+def _rk4_decay(a, b, x0, h, N):
+    """x_{k+1} = g x_k + c b with g = 1 - ah + (ah)^2/2 - (ah)^3/6 + (ah)^4/24 and, for the
+    constant b, c = h (1 - ah/2 + (ah)^2/6 - (ah)^3/24) (the same polynomial, integrated)."""
+    z = a * h
+    g = 1 - z + z ** 2 / 2 - z ** 3 / 6 + z ** 4 / 24
+    c = h * (1 - z / 2 + z ** 2 / 6 - z ** 3 / 24)
+    x = x0
+    for _ in range(N):
+        x = g * x + c * b
+    return x
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_mixes_per_run_arrays_and_scalars(backend, private_cache):
+    """params {"a": [1, 2, 4], "b": 0.5}: the scalar b is every run's, beside a's per-run array."""
+    st = _decay().step(0.1)
+    r = sim.monte_carlo(st, {"x": 1.0}, 5, {"a": [1.0, 2.0, 4.0], "b": 0.5}, backend=backend,
+                        openmp=False)
+    want = [_rk4_decay(a, 0.5, 1.0, 0.1, 5) for a in (1.0, 2.0, 4.0)]
+    np.testing.assert_allclose(r.final[:, 0], want, rtol=1e-14)
+    assert r.params["b"].tolist() == [0.5, 0.5, 0.5] and r.params["a"].tolist() == [1, 2, 4]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_monte_carlo_of_one_run_is_allowed(backend, private_cache):
+    """M = 1 is the smallest number of runs (params of shape (1, np)): accepted, x_3 = p^3 x_0."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("one_run", [x, p], [p * x], ["x", "p"], ["x_next"])
+    r = sim.monte_carlo(f, [1.5], 3, [[2.0]], backend=backend, openmp=False)
+    assert r.final.tolist() == [[12.0]]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_model_without_states_steps_its_outputs(backend, private_cache):
+    """A pure gain y = k u (no state): its step has an empty x and x_next of the same (0, 1)
+    shape, and the run gives y_k = k u_k."""
+    m = Model("gain")
+    u = m.input("u", "N")
+    k = m.param("k", 3.0)
+    m.output("y", k * u, "N")
+    st = m.step(0.1)
+    assert st.function.size_in(0) == (0, 1) and st.function.size_out(0) == (0, 1)
+    r = sim.simulate(st, {}, 3, inputs={"u": np.array([1.0, 2.0, 4.0])}, backend=backend)
+    assert r.x.shape == (4, 0) and r["y"].tolist() == [3.0, 6.0, 12.0]
+
+
+def test_a_flat_input_for_an_empty_per_step_input_is_refused_with_its_own_shape():
+    """A step whose u has no entries, given a flat (3,) array: refused, the message showing the
+    shape given, (3,) (not a reshaped (3, 1))."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u", 0)
+    f = ca.Function("u0", [x, u], [2 * x], ["x", "u"], ["x_next"])
+    with pytest.raises(ParameterError, match=r"must have shape \(3, 0\) \(got \(3,\)\)"):
+        sim.simulate(f, [1.0], 3, inputs=np.zeros(3), backend="vm")
+
