@@ -754,3 +754,216 @@ def test_a_flat_input_for_an_empty_per_step_input_is_refused_with_its_own_shape(
     with pytest.raises(ParameterError, match=r"must have shape \(3, 0\) \(got \(3,\)\)"):
         sim.simulate(f, [1.0], 3, inputs=np.zeros(3), backend="vm")
 
+
+
+# -- a class: every refusal of the module on both sides of its boundary, and the boundary accepted --
+#
+# The survivors of every sample included refusals whose comparison was flipped to one side
+# (`!=` -> `>` or `<`, `<` -> `<=`, a number in the message): a test that tries only a larger
+# shape, or never the smallest value allowed, lets them through. Each rule below is tried with a
+# value just above and just below it, the message checked with the numbers it must carry.
+
+def _fx(n_x=3, n_xdot=None, extra=()):
+    x = ca.SX.sym("x", n_x)
+    ins = [x] + [ca.SX.sym(nm, n) for nm, n in extra]
+    xd = x[:n_xdot] if n_xdot is not None and n_xdot <= n_x else \
+        ca.vertcat(x, ca.SX.zeros((n_xdot or n_x) - n_x))
+    return ca.Function("f", ins, [xd], ["x"] + [nm for nm, _ in extra], ["xdot"])
+
+
+def _step_of(ins, outs, name="s"):
+    return ca.Function(name, ins, outs)
+
+
+_X3 = ca.SX.sym("x", 3)
+_REFUSALS = {
+    # rk4_step / closed_loop_step: h
+    "h 0": (lambda: sim.rk4_step(_fx(), 0.0), ParameterError, r"'h': must be a finite number > 0"),
+    "h < 0": (lambda: sim.rk4_step(_fx(), -1e-3), ParameterError, r"'h': must be a finite"),
+    "h nan": (lambda: sim.rk4_step(_fx(), float("nan")), ParameterError, r"'h': must be a finite"),
+    "h inf": (lambda: sim.rk4_step(_fx(), float("inf")), ParameterError, r"'h': must be a finite"),
+    "h text": (lambda: sim.rk4_step(_fx(), "x"), ParameterError, r"'h': must be a number"),
+    # rk4_step: shapes, inputs, outputs
+    "xdot larger": (lambda: sim.rk4_step(_fx(3, 4), 0.1), ValueError,
+                    r"^f: xdot has shape \(4, 1\) but x has \(3, 1\)$"),
+    "xdot smaller": (lambda: sim.rk4_step(_fx(3, 2), 0.1), ValueError,
+                     r"^f: xdot has shape \(2, 1\) but x has \(3, 1\)$"),
+    "no input": (lambda: sim.rk4_step(ca.Function("c", [], [ca.DM(1.0)]), 0.1), ValueError,
+                 r"^c needs a state input and an xdot output$"),
+    "no output": (lambda: sim.rk4_step(ca.Function("c", [_X3], []), 0.1), ValueError,
+                  r"^c needs a state input and an xdot output$"),
+    # closed_loop_step: input counts by role, p shapes, u shapes
+    "plant 1 input": (lambda: sim.closed_loop_step(_fx(1), _fx(1), 0.1), ValueError,
+                      r"^plant f must have 2 or 3 inputs, has 1$"),
+    "plant 4 inputs": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1), ("p", 1), ("q", 1))), _fx(1), 0.1), ValueError,
+        r"^plant f must have 2 or 3 inputs, has 4$"),
+    "controller 3 inputs": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1),)), _fx(1, extra=(("p", 1), ("q", 1))), 0.1), ValueError,
+        r"^controller f must have 1 or 2 inputs, has 3$"),
+    "update 3 inputs": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1),)), _fx(1), 0.1, update=_fx(1, extra=(("p", 1), ("q", 1)))),
+        ValueError, r"^update f must have 1 or 2 inputs, has 3$"),
+    "p smaller": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1), ("p", 3))), _fx(1, extra=(("p", 2),)), 0.1), ValueError,
+        r"^parameter shapes differ: \(3, 1\) vs \(2, 1\) \(f\)$"),
+    "update p larger": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1), ("p", 2))), _fx(1), 0.1, update=_fx(1, extra=(("p", 3),))),
+        ValueError, r"^parameter shapes differ: \(2, 1\) vs \(3, 1\) \(f\)$"),
+    "u larger": (lambda: sim.closed_loop_step(_fx(1, extra=(("u", 1),)), _fx(1, 2), 0.1),
+                 ValueError, r"^controller output \(2, 1\) does not match plant input u \(1, 1\)$"),
+    "u smaller": (lambda: sim.closed_loop_step(_fx(1, extra=(("u", 2),)), _fx(1), 0.1),
+                  ValueError, r"^controller output \(1, 1\) does not match plant input u \(2, 1\)$"),
+    # simulate: the step
+    "step not a Function": (lambda: sim.simulate(lambda x: x, [0.0], 2), ParameterError,
+                            r"'step': must be a Step .* \(got 'function'\)"),
+    "step 0 inputs": (lambda: sim.simulate(ca.Function("z", [], [ca.DM(1.0)]), [], 2),
+                      ParameterError, r"z has 0 inputs and 1 outputs"),
+    "step 4 inputs": (lambda: sim.simulate(_fx(1, extra=(("a", 1), ("b", 1), ("c", 1))), [0.0], 2),
+                      ParameterError, r"f has 4 inputs and 1 outputs"),
+    "step 0 outputs": (lambda: sim.simulate(ca.Function("z", [_X3], []), [0, 0, 0], 2),
+                       ParameterError, r"z has 1 inputs and 0 outputs"),
+    "x_next larger": (lambda: sim.simulate(_fx(3, 4), [0, 0, 0], 2), ParameterError,
+                      r"f: x_next \(4, 1\) differs from x \(3, 1\)"),
+    "x_next smaller": (lambda: sim.simulate(_fx(3, 2), [0, 0, 0], 2), ParameterError,
+                       r"f: x_next \(2, 1\) differs from x \(3, 1\)"),
+    # simulate: names and vectors
+    "names more": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, state_names="abcd", backend="vm"),
+                   ParameterError, r"'state_names': must have 3 names"),
+    "names fewer": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, state_names="ab", backend="vm"),
+                    ParameterError, r"'state_names': must have 3 names"),
+    "x0 longer": (lambda: sim.simulate(_fx(), [0, 0, 0, 0], 2, backend="vm"), ParameterError,
+                  r"'x0': must have 3 elements \(got \(4,\)\)"),
+    "x0 shorter": (lambda: sim.simulate(_fx(), [0, 0], 2, backend="vm"), ParameterError,
+                   r"'x0': must have 3 elements \(got \(2,\)\)"),
+    "params longer": (lambda: sim.simulate(_fx(1, extra=(("p", 2),)), [0], 2, params=[1, 2, 3],
+                                           backend="vm"), ParameterError,
+                      r"'params': must have 2 elements \(got \(3,\)\)"),
+    "params shorter": (lambda: sim.simulate(_fx(1, extra=(("p", 2),)), [0], 2, params=[1],
+                                            backend="vm"), ParameterError,
+                       r"'params': must have 2 elements \(got \(1,\)\)"),
+    "inputs and params to 2": (lambda: sim.simulate(_fx(1, extra=(("p", 1),)), [0], 2,
+                                                    params=[1], inputs=np.zeros((2, 1))),
+                               ParameterError, r"'inputs': f has one input besides x"),
+    "inputs to 1": (lambda: sim.simulate(_fx(1), [0], 2, inputs=np.zeros((2, 1))),
+                    ParameterError, r"'inputs': f takes no per-step input"),
+    "params to 1": (lambda: sim.simulate(_fx(1), [0], 2, params=[1.0]),
+                    ParameterError, r"'params': f takes no parameters"),
+    "u required": (lambda: sim.simulate(_fx(1, extra=(("u", 2), ("p", 1))), [0], 2, params=[1]),
+                   ParameterError, r"'inputs': required by f \(input 'u', 2 values\)"),
+    "p required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 2))), [0], 2,
+                                        inputs=np.zeros((2, 1))),
+                   ParameterError, r"'params': required by f \(input 'p', 2 values\)"),
+    "inputs rows more": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                              inputs=np.zeros((4, 2)), backend="vm"),
+                         ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(4, 2\)\)"),
+    "inputs rows fewer": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                               inputs=np.zeros((2, 2)), backend="vm"),
+                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(2, 2\)\)"),
+    "inputs cols more": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                              inputs=np.zeros((3, 3)), backend="vm"),
+                         ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(3, 3\)\)"),
+    "inputs cols fewer": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                               inputs=np.zeros((3, 1)), backend="vm"),
+                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(3, 1\)\)"),
+    "flat inputs for 2": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                               inputs=np.zeros(3), backend="vm"),
+                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(3,\)\)"),
+    "scalar input": (lambda: sim.simulate(_fx(1, extra=(("u", 1),)), [0], 3, inputs=1.0,
+                                          backend="vm"),
+                     ParameterError, r"'inputs': must have shape \(3, 1\) \(got \(\)\)"),
+    "h and dt": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, h=0.1, dt=0.1), ParameterError,
+                 r"'h': give h= \(the step length\), not both"),
+    "dt 0": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, dt=0.0), ParameterError,
+             r"'h': must be a finite number > 0"),
+    "fill bare": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, fill=0.0), ParameterError,
+                  r"'fill': applies to a named Step"),
+    # monte_carlo
+    "mc 1 input": (lambda: sim.monte_carlo(_fx(1), [0], 2, [[1.0]], backend="vm"), ValueError,
+                   r"^f must take \(x, p\), \(x, u\) or \(x, u, p\) for monte_carlo, has 1 inputs$"),
+    "mc u required": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2, [[1.0]]),
+                      ParameterError, r"'inputs': required by f \(input 'u'\)"),
+    "mc inputs to xp": (lambda: sim.monte_carlo(_fx(1, extra=(("p", 1),)), [0], 2, [[1.0]],
+                                                inputs=np.zeros((2, 1))),
+                        ParameterError, r"'inputs': f takes no per-step input"),
+    "mc params cols more": (lambda: sim.monte_carlo(_fx(1, extra=(("p", 2),)), [0], 2,
+                                                    np.zeros((2, 3)), backend="vm"),
+                            ParameterError, r"'params': must have shape \(M, 2\) \(got \(2, 3\)\)"),
+    "mc params cols fewer": (lambda: sim.monte_carlo(_fx(1, extra=(("p", 2),)), [0], 2,
+                                                     np.zeros((2, 1)), backend="vm"),
+                             ParameterError, r"'params': must have shape \(M, 2\) \(got \(2, 1\)\)"),
+    "mc x0 runs more": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), np.zeros((3, 2)), 2,
+                                                np.ones((2, 1)), backend="vm"),
+                        ParameterError, r"'x0': must have shape \(2,\) or \(2, 2\) \(got \(3, 2\)\)"),
+    "mc x0 runs fewer": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), np.zeros((1, 2)), 2,
+                                                 np.ones((2, 1)), backend="vm"),
+                         ParameterError, r"'x0': must have shape \(2,\) or \(2, 2\) \(got \(1, 2\)\)"),
+    "mc x0 short": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), [0.0], 2,
+                                            np.ones((2, 1)), backend="vm"),
+                    ParameterError, r"'x0': must have 2 elements \(got \(1,\)\)"),
+    "mc inputs rows": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                               np.ones((2, 1)), inputs=np.zeros((3, 1))),
+                       ParameterError,
+                       r"'inputs': must have shape \(2, 1\) or \(2, 2, 1\) \(got \(3, 1\)\)"),
+    "mc inputs runs": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                               np.ones((2, 1)), inputs=np.zeros((3, 2, 1))),
+                       ParameterError,
+                       r"'inputs': must have shape \(2, 1\) or \(2, 2, 1\) \(got \(3, 2, 1\)\)"),
+    "mc store": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), [0, 0], 2, np.ones((2, 1)),
+                                         store=["q"], backend="vm"),
+                 ParameterError, r"'store': unknown state \(states: x\[0\], x\[1\]\) \(got 'q'\)"),
+    "mc store_outputs": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), [0, 0], 2,
+                                                 np.ones((2, 1)), store_outputs=["y"]),
+                         ParameterError, r"'store_outputs': unknown output \(outputs: none\)"),
+    "mc vm inputs": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                             np.ones((2, 1)), inputs=np.zeros((2, 1)),
+                                             backend="vm"),
+                     ParameterError, r"'backend': per-step inputs and stored outputs"),
+}
+
+
+@pytest.mark.parametrize("case", list(_REFUSALS))
+def test_every_refusal_on_both_sides_of_its_boundary(case, private_cache):
+    call, exc, rule = _REFUSALS[case]
+    with pytest.raises(exc, match=rule):
+        call()
+
+
+def test_the_boundary_values_themselves_are_accepted():
+    """The smallest h, a 1-entry state, one step, a shared x0 for M runs, x0 of exactly (M, nx)."""
+    step = sim.rk4_step(_fx(1, extra=(("p", 1),)), 5e-324)     # the smallest positive double
+    r = sim.simulate(step, [2.0], 1, params=[0.0], backend="vm")
+    assert r.x[:, 0].tolist() == [2.0, 2.0] and r.names == ["x"]
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    f = ca.Function("sc2", [x, p], [p * x], ["x", "p"], ["x_next"])
+    a = sim.monte_carlo(f, [1.0, -1.0], 2, [[2.0], [3.0]], backend="vm")
+    b = sim.monte_carlo(f, [[1.0, -1.0], [1.0, -1.0]], 2, [[2.0], [3.0]], backend="vm")
+    assert a.final.tolist() == b.final.tolist() == [[4.0, -4.0], [9.0, -9.0]]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("who", ["plant", "controller", "update"])
+def test_closed_loop_gives_p_to_exactly_the_functions_that_take_it(who, backend, private_cache):
+    """Plant x' = -a x + u, controller u = -k x, update x+ = x + d; only ``who`` takes p (its
+    one parameter), the others use the constants a = 1, k = 2, d = 0.25. Against RK4 by hand."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p")
+    val = {"plant": 3.0, "controller": 0.5, "update": -0.5}[who]
+    a = p if who == "plant" else 1.0
+    k = p if who == "controller" else 2.0
+    d = p if who == "update" else 0.25
+    plant = ca.Function("plant", [x, u] + ([p] if who == "plant" else []), [-a * x + u])
+    ctrl = ca.Function("ctrl", [x] + ([p] if who == "controller" else []), [-k * x])
+    upd = ca.Function("upd", [x] + ([p] if who == "update" else []), [x + d])
+    step = sim.closed_loop_step(plant, ctrl, 0.1, update=upd)
+    assert step.size_in(1) == (1, 1)
+    r = sim.simulate(step, [1.0], 4, params=[val], backend=backend)
+    av, kv, dv = [val if who == w else c for w, c in (("plant", 1.0), ("controller", 2.0),
+                                                        ("update", 0.25))]
+    xs, us = [1.0], []
+    for _ in range(4):
+        xp = xs[-1] + dv
+        uk = -kv * xp
+        us.append(uk)
+        xs.append(float(rk4_np(lambda s: -av * s + uk, np.array([xp]), 0.1)[0]))
+    np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-14)
+    np.testing.assert_allclose(r.outputs["i1"], us, rtol=1e-14)
