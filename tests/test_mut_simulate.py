@@ -967,3 +967,94 @@ def test_closed_loop_gives_p_to_exactly_the_functions_that_take_it(who, backend,
         xs.append(float(rk4_np(lambda s: -av * s + uk, np.array([xp]), 0.1)[0]))
     np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-14)
     np.testing.assert_allclose(r.outputs["i1"], us, rtol=1e-14)
+
+
+# -- a class: the paths no test took (the coverage of the session's selection) ---------------------
+
+def test_a_sim_result_copies_and_pickles_with_its_lazy_times():
+    """SimResult.t is made on first use (``__getattr__``): any other missing attribute is an
+    AttributeError (what copy and pickle probe for), so a result copies and pickles, t intact."""
+    import copy
+    import pickle
+    x = ca.SX.sym("x")
+    r = sim.simulate(ca.Function("dbl", [x], [2 * x]), [1.0], 3, backend="vm", h=0.5)
+    with pytest.raises(AttributeError, match="nope"):
+        r.nope
+    for c in (copy.deepcopy(r), pickle.loads(pickle.dumps(r))):
+        assert c.x[:, 0].tolist() == [1.0, 2.0, 4.0, 8.0] and c.t.tolist() == [0, 0.5, 1, 1.5]
+
+
+def test_an_mx_step_runs_on_the_vm_in_leaves_of_ten(private_cache):
+    """An MX step (an MX right-hand side under rk4_step): 25 steps of x' = -x/2 against the
+    RK4 polynomial, and its run's leaves are blocks of 10 steps."""
+    x = ca.MX.sym("x")
+    step = sim.rk4_step(ca.Function("mxdecay", [x], [-0.5 * x]), 0.2)
+    assert not step.is_a("SXFunction") and sim._leaf_size(step, 25) == 10
+    r = sim.simulate(step, [1.0], 25, backend="vm")
+    np.testing.assert_allclose(r.x[:, 0], [_rk4_decay(0.5, 0.0, 1.0, 0.2, k) for k in range(26)],
+                               rtol=1e-14)
+
+
+def test_without_a_compiler_simulate_and_monte_carlo_run_on_the_vm(monkeypatch, private_cache):
+    """codegen.build_library returning None (no compiler): compile_run gives None and both runs
+    fall back to the VM, with the same numbers (x+ = p x)."""
+    monkeypatch.setattr(codegen, "build_library", lambda *a, **k: None)
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("nocc", [x, p], [p * x], ["x", "p"], ["x_next"])
+    assert sim.compile_run(f) is None
+    r = sim.simulate(f, [1.0], 3, params=[3.0], backend="c")
+    assert r.backend == "vm" and r.x[:, 0].tolist() == [1.0, 3.0, 9.0, 27.0]
+    mc = sim.monte_carlo(f, [1.0], 2, [[2.0], [5.0]], backend="c")
+    assert mc.backend == "vm" and mc.final[:, 0].tolist() == [4.0, 25.0]
+
+
+def test_named_refusals_of_the_named_monte_carlo():
+    st = _decay().step(0.1)
+    with pytest.raises(ModelError, match=r"model 'decay': 'q' is not a parameter "
+                                         r"\(its parameters: a, b\)"):
+        sim.monte_carlo(st, {"x": 1.0}, 2, {"q": 1.0}, backend="vm")
+    with pytest.raises(ModelError, match=r"model 'decay': 'y' is not a state"):
+        sim.monte_carlo(st, {"y": 1.0}, 2, {"a": 1.0}, backend="vm")
+    with pytest.raises(ModelError, match=r"model 'decay': no value for state 'x'"):
+        sim.monte_carlo(st, {}, 2, {"a": 1.0}, backend="vm")
+    with pytest.raises(ModelError, match=r"per-run parameter arrays differ in length"):
+        sim.monte_carlo(st, {"x": 1.0}, 2, {"a": [1.0, 2.0], "b": [0.0, 1.0, 2.0]}, backend="vm")
+    with pytest.raises(ModelError, match=r"model 'decay': 3 initial states for 2 parameter sets"):
+        sim.monte_carlo(st, {"x": [1.0, 2.0, 3.0]}, 2, {"a": [1.0, 2.0]}, backend="vm")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_x0_as_a_vector_or_per_run_with_shared_params(backend, private_cache):
+    """x0 as a plain vector (every run), and x0 per run by name with one parameter set (tiled)."""
+    st = _decay().step(0.1)
+    a = sim.monte_carlo(st, [2.0], 3, {"a": [1.0, 3.0]}, backend=backend, openmp=False)
+    np.testing.assert_allclose(a.final[:, 0], [_rk4_decay(v, 0.0, 2.0, 0.1, 3) for v in (1, 3)],
+                               rtol=1e-14)
+    b = sim.monte_carlo(st, {"x": [1.0, -2.0, 4.0]}, 3, {"a": 2.0, "b": 0.5}, backend=backend,
+                        openmp=False)
+    np.testing.assert_allclose(b.final[:, 0], [_rk4_decay(2.0, 0.5, v, 0.1, 3) for v in (1, -2, 4)],
+                               rtol=1e-14)
+    assert b.params["a"].tolist() == [2.0, 2.0, 2.0]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_inputs_per_run_are_read_with_the_runs_stride(private_cache):
+    """x+ = p x + u0 - u1 with a different input sequence per run, (M, N, 2): run j reads its
+    own rows (run stride N * nu = 6 values)."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u", 2), ca.SX.sym("p")
+    f = ca.Function("xup_runs", [x, u, p], [p * x + u[0] - u[1]], ["x", "u", "p"], ["x_next"])
+    U = np.array([[[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [20.0, 0.0], [0.0, 30.0]]])
+    r = sim.monte_carlo(f, [0.0], 3, [[1.0], [2.0]], inputs=U, openmp=False)
+    # p = 1: 1 + 2 + 3 = 6; p = 2: ((0 * 2 + 10) * 2 + 20) * 2 - 30 = 50
+    assert r.final[:, 0].tolist() == [6.0, 50.0]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_of_an_x_u_step_takes_the_runs_from_per_run_inputs(private_cache):
+    """An (x, u) step, one x0 for all, inputs (M, N, 1) with M = 2 runs of N = 3 steps: two runs
+    (the first axis), each summing its own inputs."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    f = ca.Function("xu_runs", [x, u], [x + u], ["x", "u"], ["x_next"])
+    U = np.array([[[1.0], [2.0], [3.0]], [[10.0], [20.0], [40.0]]])
+    r = sim.monte_carlo(f, [0.5], 3, None, inputs=U, openmp=False)
+    assert r.final[:, 0].tolist() == [6.5, 70.5]
