@@ -1136,11 +1136,11 @@ def model_step(model, h, hold=(), name=None) -> Step:
                              f"signal (signals: {', '.join(model.signals) or 'none'})")
     x, u, p = model.x, model.u, model.p
     S = ca.vertcat(*[model.signals[s][0] for s in hold]) if hold else ca.SX(0, 1)
+    missing = [n for n in model.state_names if n not in model._f]
+    if missing:   # before the dynamics are read (a bare KeyError otherwise)
+        raise ModelError(f"model '{model.name}': no dynamics for states {missing}")
     f_keep = model.resolve(ca.vertcat(*[model._f[n] for n in model.state_names]), keep=hold) \
         if model.states else ca.SX(0, 1)
-    missing = [n for n in model.state_names if n not in model._f]
-    if missing:
-        raise ModelError(f"model '{model.name}': no dynamics for states {missing}")
     # the held signals and the outputs at the start of the step, from one evaluation at x⁺ (one
     # call: their common subexpressions, e.g. the guidance inside the rudder command, are
     # computed once); an output equal to a held signal is that same value

@@ -1008,6 +1008,17 @@ def test_without_a_compiler_simulate_and_monte_carlo_run_on_the_vm(monkeypatch, 
     assert mc.backend == "vm" and mc.final[:, 0].tolist() == [4.0, 25.0]
 
 
+def test_a_model_step_names_the_states_without_dynamics():
+    """A bug: model_step read every state's dynamics before its own check, so a state without
+    dynamics raised a bare KeyError('v') instead of the ModelError that names it."""
+    m = Model("nodyn")
+    m.state("x")
+    m.state("v")
+    m.set_dynamics(x=m.sym("v"))
+    with pytest.raises(ModelError, match=r"model 'nodyn': no dynamics for states \['v'\]"):
+        m.step(0.1)
+
+
 def test_named_refusals_of_the_named_monte_carlo():
     st = _decay().step(0.1)
     with pytest.raises(ModelError, match=r"model 'decay': 'q' is not a parameter "
