@@ -854,6 +854,12 @@ _REFUSALS = {
     "p required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 2))), [0], 2,
                                         inputs=np.zeros((2, 1))),
                    ParameterError, r"'params': required by f \(input 'p', 2 values\)"),
+    "u of 1 required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                             params=[1]),
+                        ParameterError, r"'inputs': required by f \(input 'u', 1 values\)"),
+    "p of 1 required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                             inputs=np.zeros((2, 1))),
+                        ParameterError, r"'params': required by f \(input 'p', 1 values\)"),
     "inputs rows more": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
                                               inputs=np.zeros((4, 2)), backend="vm"),
                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(4, 2\)\)"),
@@ -1069,3 +1075,51 @@ def test_monte_carlo_of_an_x_u_step_takes_the_runs_from_per_run_inputs(private_c
     U = np.array([[[1.0], [2.0], [3.0]], [[10.0], [20.0], [40.0]]])
     r = sim.monte_carlo(f, [0.5], 3, None, inputs=U, openmp=False)
     assert r.final[:, 0].tolist() == [6.5, 70.5]
+
+
+# -- a sixth sample (seed 6) -----------------------------------------------------------------------
+
+def test_quiet_stderr_silences_fd_2_and_gives_it_back():
+    """Inside the block a write to file descriptor 2 goes nowhere; after it fd 2 is the same
+    file as before (not a copy of stdout nor another descriptor)."""
+    import os
+    before = os.fstat(2)
+    with sim.quiet_stderr():
+        inside = os.fstat(2)
+        os.write(2, b"unseen\n")
+    after = os.fstat(2)
+    assert (inside.st_dev, inside.st_ino) == (os.stat(os.devnull).st_dev,
+                                              os.stat(os.devnull).st_ino)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    with sim.quiet_stderr(False):
+        assert (os.fstat(2).st_dev, os.fstat(2).st_ino) == (before.st_dev, before.st_ino)
+
+
+def test_monte_carlo_refuses_a_scalar_input_by_name():
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p")
+    f = ca.Function("xup_s", [x, u, p], [p * x + u], ["x", "u", "p"], ["x_next"])
+    with pytest.raises(ParameterError, match=r"'inputs': must have shape \(3, 1\) or "
+                                             r"\(2, 3, 1\) \(got \(\)\)"):
+        sim.monte_carlo(f, [1.0], 3, [[1.0], [2.0]], inputs=1.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS[1:])   # the VM: see the fix below
+def test_named_monte_carlo_of_a_model_without_parameters(backend, private_cache):
+    """x' = -x, no parameters: each run from its own x0, x_N = g^N x_0 (g the RK4 polynomial)."""
+    m = Model("free_decay")
+    x = m.state("x")
+    m.set_dynamics(x=-x)
+    r = sim.monte_carlo(m.step(0.5), {"x": [1.0, -2.0]}, 2, None, backend=backend, openmp=False)
+    np.testing.assert_allclose(r.final[:, 0], [_rk4_decay(1.0, 0.0, v, 0.5, 2) for v in (1, -2)],
+                               rtol=1e-15)
+    assert r.params == {}
+
+
+def test_named_inputs_refuse_a_larger_array_with_the_named_rule():
+    """An (N, nu + 1) array for a named step is refused by the named rule (its columns by name),
+    before the bare Function's own check."""
+    step = mass_spring().step(0.1)
+    for shape in ((5, 2), (6, 1), (4, 1)):
+        with pytest.raises(ParameterError, match=r"must have shape \(5, 1\) \(columns \['F'\]\) "
+                                                 r"or be a dict by name"):
+            sim.simulate(step, {"x": 0.0, "v": 0.0}, 5, inputs=np.zeros(shape), backend="vm")
