@@ -1347,9 +1347,10 @@ def _fold_shared(step: ca.Function, N: int, base: int = 64) -> ca.Function:
     nx = step.nnz_in(0)
     z = _sym_type(step).sym("z", nx + step.nnz_in(1))  # SX: the unit step is one flat graph
     x = ca.reshape(z[:nx], step.size_in(0))
-    p = ca.reshape(z[nx:], step.size_in(1))
+    zp = ca.vec(z[nx:])   # vec: an empty slice of a 1-by-1 z is 1-by-0, not 0-by-1
+    p = ca.reshape(zp, step.size_in(1))
     x_next = step.call([x, p])[0]
-    unit = ca.Function(f"{step.name()}_z1", [z], [ca.vertcat(ca.vec(x_next), z[nx:])])
+    unit = ca.Function(f"{step.name()}_z1", [z], [ca.vertcat(ca.vec(x_next), zp)])
 
     def power(g: ca.Function, count: int, n: int) -> ca.Function:
         """g applied n times, g itself being `count` steps."""
@@ -1586,8 +1587,8 @@ def _runs_by_name(variables, values, what, owner, check):
     cols = []
     for v in variables:
         if v.name in values:
-            col = np.broadcast_to(np.asarray(values[v.name], dtype=float).ravel(), (M,)) \
-                if np.ndim(values[v.name]) == 0 else np.asarray(values[v.name], dtype=float)
+            # a scalar for every run, or M values in any shape (M counts them by np.size)
+            col = np.broadcast_to(np.asarray(values[v.name], dtype=float).ravel(), (M,))
         elif check is not None and v.default is not None:
             col = np.full(M, v.default)
         else:

@@ -1103,9 +1103,11 @@ def test_monte_carlo_refuses_a_scalar_input_by_name():
         sim.monte_carlo(f, [1.0], 3, [[1.0], [2.0]], inputs=1.0)
 
 
-@pytest.mark.parametrize("backend", BACKENDS[1:])   # the VM: see the fix below
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_named_monte_carlo_of_a_model_without_parameters(backend, private_cache):
-    """x' = -x, no parameters: each run from its own x0, x_N = g^N x_0 (g the RK4 polynomial)."""
+    """x' = -x, no parameters: each run from its own x0, x_N = g^N x_0 (g the RK4 polynomial).
+    A bug on the VM: _fold_shared sliced the empty p off a 1-by-1 z as 1-by-0 (CasADi's rule for
+    a 1-by-1 matrix) and vertcat refused it."""
     m = Model("free_decay")
     x = m.state("x")
     m.set_dynamics(x=-x)
@@ -1123,3 +1125,13 @@ def test_named_inputs_refuse_a_larger_array_with_the_named_rule():
         with pytest.raises(ParameterError, match=r"must have shape \(5, 1\) \(columns \['F'\]\) "
                                                  r"or be a dict by name"):
             sim.simulate(step, {"x": 0.0, "v": 0.0}, 5, inputs=np.zeros(shape), backend="vm")
+
+
+def test_named_monte_carlo_takes_per_run_values_in_any_shape():
+    """A bug: per-run values are counted by np.size, but a row [[1, 2, 4]] was kept as a (1, 3)
+    column and the run matrix came out (1, 3): refused as params of the wrong shape. Now the
+    three values are three runs, as a flat list is."""
+    st = _decay().step(0.1)
+    r = sim.monte_carlo(st, {"x": 1.0}, 4, {"a": [[1.0, 2.0, 4.0]]}, backend="vm")
+    np.testing.assert_allclose(r.final[:, 0], [_rk4_decay(a, 0.0, 1.0, 0.1, 4) for a in (1, 2, 4)],
+                               rtol=1e-14)
