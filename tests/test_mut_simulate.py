@@ -486,3 +486,652 @@ def test_compiled_run_stacks_the_step_outputs_beside_the_next_state(private_cach
     f = ca.Function("half", [x], [x / 2, 3 * x], ["x"], ["x_next", "y"])
     Y = sim.compile_run(f).run(3, [8.0])
     assert Y.tolist() == [[4.0, 24.0], [2.0, 12.0], [1.0, 6.0]]
+
+
+# -- the C driver's work arrays, under AddressSanitizer (a class: every size the driver gives) ----
+#
+# The driver declares the step's work arrays (arg, res, iw, w) and its state buffers on the stack
+# with the sizes CasADi reports, clears them in loops and hands them to the step. A wrong size or
+# loop bound (sz_arg for sz_res, the iw array sized by the result count, ...) writes or reads past
+# an array only for a step whose sizes differ in that order, and then silently: no number changes.
+# Here the driver is compiled into a small C program with -fsanitize=address,undefined for steps
+# whose sizes differ in every order that matters, every array the caller passes allocated to its
+# exact size, and run: any access past an array stops it. The numbers it prints are compared with
+# CasADi's own evaluation of the step, called step by step here.
+
+def _asan_compiler():
+    cc = codegen.find_compiler()
+    if cc is None:
+        return None
+    import subprocess
+    import tempfile
+    from pathlib import Path
+    d = Path(tempfile.mkdtemp(prefix="gnc_asan_probe_"))
+    (d / "t.c").write_text("int main(void) { return 0; }\n")
+    ok = subprocess.run([cc[0], "-fsanitize=address,undefined", str(d / "t.c"), "-o",
+                         str(d / "t")], capture_output=True).returncode == 0
+    return cc[0] if ok else None
+
+
+_ASAN_CC = _asan_compiler()
+needs_asan = pytest.mark.skipif(_ASAN_CC is None, reason="needs a C compiler with ASan/UBSan")
+
+
+def _asan_program(f, out, N, M, X0, A):
+    """C text: the generated step (and metrics), the driver, and a main that runs <prefix>_traj
+    on run 0 and <prefix>_mc on all M runs (storing every state and output, then storing none),
+    every array malloc'ed to its exact size; prints each result array on one line."""
+    prefix = f"gnc_{f.name()}"
+    nin, nout, nx = f.n_in(), f.n_out(), f.nnz_in(0)
+    nnz_in = [f.nnz_in(i) for i in range(nin)] + [0] * (3 - nin)
+    nnz_out = [f.nnz_out(i) for i in range(nout)]
+    ne = sum(nnz_out[1:])
+    nm = out.nnz_out(0) if out is not None else 0
+
+    def arr(name, values, ctype="double"):
+        vals = ", ".join(repr(float(v)) if ctype == "double" else str(int(v)) for v in values)
+        return (f"  {ctype}* {name} = malloc(sizeof({ctype}) * {len(values)});\n"
+                f"  {{ const {ctype} v[] = {{{vals}}}; memcpy({name}, v, sizeof v); }}\n")
+
+    def show(name, n):
+        return (f'  printf("{name}"); for (k = 0; k < {n}; ++k) printf(" %.17g", (double){name}[k]);'
+                ' printf("\\n");\n')
+
+    c = "#include <stdio.h>\n#include <stdlib.h>\n#include <string.h>\nint main(void) {\n"
+    c += f"  long long k, bad[2] = {{0, 0}};\n  int rc;\n"
+    c += f"  double* X = malloc(sizeof(double) * {(N + 1) * nx});\n"
+    c += "".join(f"  X[{i}] = {float(X0[0][i])!r};\n" for i in range(nx))
+    c += arr("X0", np.ravel(X0))
+    for i in (1, 2):
+        c += arr(f"a{i}", np.ravel(A[i])) if nnz_in[i] else f"  double* a{i} = 0;\n"
+    c += f"  double* O[{max(1, nout - 1)}] = {{0}};\n"
+    c += "".join(f"  O[{i - 1}] = malloc(sizeof(double) * {N * nnz_out[i]});\n"
+                 for i in range(1, nout) if nnz_out[i])
+    c += (f"  rc = {prefix}_traj({N}, a1, {nnz_in[1]}, a2, {nnz_in[2]}, X, O, 1, bad);\n"
+          '  printf("traj_rc %d\\n", rc);\n' + show("X", (N + 1) * nx))
+    c += "".join(show(f"O[{i - 1}]", N * nnz_out[i]) for i in range(1, nout) if nnz_out[i])
+    c += f"  double* XF = malloc(sizeof(double) * {M * nx});\n"
+    c += arr("rows", list(range(nx - 1, -1, -1)), "long long")
+    c += f"  double* TR = malloc(sizeof(double) * {M * (N + 1) * nx});\n"
+    c += (arr("orows", list(range(ne - 1, -1, -1)), "long long") +
+          f"  double* TO = malloc(sizeof(double) * {M * N * ne});\n") if ne else \
+        "  long long* orows = 0;\n  double* TO = 0;\n"
+    c += (f"  double* OUT = malloc(sizeof(double) * {M * nm});\n" if nm else
+          "  double* OUT = 0;\n")
+    c += f"  int* FLAG = malloc(sizeof(int) * {M});\n"
+    mc = (f"{prefix}_mc({M}, {N}, X0, {nx}, a1, {nnz_in[1]}, {N * nnz_in[1]}, a2, {nnz_in[2]}, "
+          f"{N * nnz_in[2]}, XF, ")
+    c += (f"  rc = {mc}{nx}, rows, TR, {ne}, orows, TO, OUT, FLAG, 1);\n"
+          '  printf("mc_rc %d\\n", rc);\n' + show("XF", M * nx) + show("TR", M * (N + 1) * nx)
+          + (show("TO", M * N * ne) if ne else "") + (show("OUT", M * nm) if nm else "")
+          + show("FLAG", M))
+    c += (f"  rc = {mc}0, 0, 0, 0, 0, 0, OUT, FLAG, 1);\n"
+          '  printf("mc0_rc %d\\n", rc);\n' + show("XF", M * nx) + "  return 0;\n}\n")
+    return c
+
+
+def _asan_run(f, tmp_path, out=None, N=3, M=2):
+    """Compile and run the driver of ``f`` under ASan/UBSan; return (results by line name, the
+    reference computed step by step with CasADi's own evaluation of ``f``)."""
+    import subprocess
+    f = sim._dense_step(f)
+    prefix = f"gnc_{f.name()}"
+    nin, nx = f.n_in(), f.nnz_in(0)
+    rng = np.random.default_rng(5)
+    X0 = rng.uniform(-1.0, 1.0, (M, nx))
+    A = {i: rng.uniform(-1.0, 1.0, (M, N, f.nnz_in(i))) if i < nin else None for i in (1, 2)}
+    cg = ca.CodeGenerator("step.c")   # CasADi prefixes its own helpers with the file's name
+    cg.add(f)
+    if out is not None:
+        cg.add(out)
+    cg.generate(str(tmp_path) + "/")
+    src = (tmp_path / "step.c").read_text() + sim._driver_source(f, prefix, out) + \
+        _asan_program(f, out, N, M, X0, A)
+    (tmp_path / "run.c").write_text(src)
+    exe = tmp_path / "run"
+    cc = subprocess.run([_ASAN_CC, "-O0", "-g", "-fsanitize=address,undefined",
+                         "-fno-sanitize-recover=all", "-fno-omit-frame-pointer",
+                         str(tmp_path / "run.c"), "-o", str(exe), "-lm"],
+                        capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr[-3000:]
+    done = subprocess.run([str(exe)], capture_output=True, text=True,
+                          env={"ASAN_OPTIONS": "detect_leaks=0", "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = {}
+    for line in done.stdout.splitlines():
+        name, *vals = line.split()
+        got.setdefault(name, []).append(np.array([float(v) for v in vals]))
+    # the reference: CasADi's evaluation of f, one call per step
+    ref = {"X": [], "O": [], "XF": [], "OUT": []}
+    for j in range(M):
+        x, xs, ys = X0[j], [X0[j]], []
+        for k in range(N):
+            args = [x] + [A[i][j, k] for i in range(1, nin)]
+            res = [np.array(r, dtype=float).ravel(order="F") for r in f(*args)] \
+                if f.n_out() > 1 else [np.array(f(*args), dtype=float).ravel(order="F")]
+            x = res[0]
+            xs.append(x)
+            ys.append(np.concatenate(res[1:]) if len(res) > 1 else np.zeros(0))
+        ref["X"].append(np.array(xs))
+        ref["O"].append(np.array(ys))
+        ref["XF"].append(x)
+        if out is not None:
+            ref["OUT"].append(np.array(out(x, A[nin - 1][j, 0]), dtype=float).ravel())
+    return got, ref
+
+
+def _check_asan_numbers(f, got, ref, N, M):
+    nx = f.nnz_in(0)
+    assert got["traj_rc"][0].tolist() == [0.0] and got["mc_rc"][0].tolist() == [0.0]
+    np.testing.assert_allclose(got["X"][0].reshape(N + 1, nx), ref["X"][0], rtol=1e-14, atol=1e-15)
+    outs = [f.nnz_out(i) for i in range(1, f.n_out()) if f.nnz_out(i)]
+    off = 0
+    for i, n in enumerate(outs):
+        np.testing.assert_allclose(got[f"O[{i}]"][0].reshape(N, n) if f"O[{i}]" in got else None,
+                                   ref["O"][0][:, off:off + n], rtol=1e-14, atol=1e-15)
+        off += n
+    for XF in got["XF"]:   # the storing loop and the one that stores nothing
+        np.testing.assert_allclose(XF.reshape(M, nx), np.array(ref["XF"]), rtol=1e-14, atol=1e-15)
+    TR = got["TR"][0].reshape(M, N + 1, nx)
+    np.testing.assert_allclose(TR, np.array(ref["X"])[:, :, ::-1], rtol=1e-14, atol=1e-15)
+    if "TO" in got:
+        TO = got["TO"][0].reshape(M, N, -1)
+        np.testing.assert_allclose(TO, np.array(ref["O"])[:, :, ::-1], rtol=1e-14, atol=1e-15)
+    assert got["FLAG"][0].tolist() == [0.0] * M
+
+
+def _tri_step():
+    """MX: x (10) holds a lower-triangular 4-by-4 L by its nonzeros; x+ = nonzeros of Lᵀ / 2 and
+    y = sum of x. The sparse transpose uses 4 integers of work (sz_iw 5 > sz_res, < sz_w), its
+    result count is below its argument count, and an MX step is called through the driver's
+    wrapper."""
+    x = ca.MX.sym("x", 10)
+    L = ca.MX(ca.Sparsity.lower(4), x)
+    upper = [r + 4 * c for c in range(4) for r in range(c + 1)]   # Lᵀ's nonzeros, column-major
+    xn = 0.5 * ca.vec(ca.densify(L.T))[upper]
+    return ca.Function("tri", [x], [xn, ca.sum1(x)], ["x"], ["x_next", "s"])
+
+
+def _asan_steps():
+    x, u, p = ca.SX.sym("x", 2), ca.SX.sym("u"), ca.SX.sym("p", 2)
+    xup = ca.Function("xup", [x, u, p], [ca.vertcat(p[0] * x[1] + u, -p[1] * x[0]), x[0] * u],
+                      ["x", "u", "p"], ["x_next", "y"])        # sz_arg 3 > sz_res 2
+    outs3 = ca.Function("outs3", [x], [ca.vertcat(x[1], -x[0]), x[0] + x[1], ca.vertcat(x[0], 2 * x[1])],
+                        ["x"], ["x_next", "a", "b"])           # sz_arg 1 < sz_res 3
+    return {"xup": xup, "outs3": outs3, "tri": _tri_step()}
+
+
+@needs_asan
+@pytest.mark.parametrize("name", ["xup", "outs3", "tri"])
+def test_driver_stays_inside_its_arrays_under_asan_and_gives_casadis_numbers(name, tmp_path):
+    f = _asan_steps()[name]
+    if name == "tri":
+        assert f.sz_iw() - 1 > f.sz_res() and f.sz_arg() > f.sz_res()   # the orders meant
+    got, ref = _asan_run(f, tmp_path)
+    _check_asan_numbers(sim._dense_step(f), got, ref, 3, 2)
+
+
+@needs_asan
+def test_driver_with_metrics_stays_inside_its_arrays_under_asan(tmp_path):
+    """The sweep's metrics call after each run, out(x_N, p_j): a step (x, p) with four further
+    outputs (sz_res 5 above the sz_arg 4 of the metrics, an MX call with its own work sizes)."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 2)
+    f = ca.Function("xpm", [x, p], [ca.vertcat(p[0] * x[1], -p[1] * x[0]), x[0], x[1] * p[0],
+                                    x[0] - p[1], ca.vertcat(x[1], p[0])],
+                    ["x", "p"], ["x_next", "a", "b", "c", "d"])
+    xm, pm = ca.MX.sym("x", 2), ca.MX.sym("p", 2)
+    inner = ca.Function("inner", [x, p], [ca.vertcat(x[0] * p[1], x[1] + p[0], ca.sumsqr(x))])
+    out = ca.Function("xpm_metrics", [xm, pm], [inner(xm, pm) + 1.0])
+    assert f.sz_res() > out.sz_arg() > f.sz_arg()   # the orders meant
+    got, ref = _asan_run(f, tmp_path, out=out)
+    _check_asan_numbers(f, got, ref, 3, 2)
+    np.testing.assert_allclose(got["OUT"][0].reshape(2, 3), np.array(ref["OUT"]), rtol=1e-14)
+
+
+# -- a fifth sample (seed 5) -----------------------------------------------------------------------
+
+def _decay():
+    """x' = -a x + b: RK4's step is the Taylor polynomial of exp(-a h) to 4th order (exactly)."""
+    m = Model("decay")
+    x = m.state("x", "m")
+    a = m.param("a", 1.0, "1/s", "positive")
+    b = m.param("b", 0.0, "m/s")
+    m.set_dynamics(x=-a * x + b)
+    return m
+
+
+def _rk4_decay(a, b, x0, h, N):
+    """x_{k+1} = g x_k + c b with g = 1 - ah + (ah)^2/2 - (ah)^3/6 + (ah)^4/24 and, for the
+    constant b, c = h (1 - ah/2 + (ah)^2/6 - (ah)^3/24) (the same polynomial, integrated)."""
+    z = a * h
+    g = 1 - z + z ** 2 / 2 - z ** 3 / 6 + z ** 4 / 24
+    c = h * (1 - z / 2 + z ** 2 / 6 - z ** 3 / 24)
+    x = x0
+    for _ in range(N):
+        x = g * x + c * b
+    return x
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_mixes_per_run_arrays_and_scalars(backend, private_cache):
+    """params {"a": [1, 2, 4], "b": 0.5}: the scalar b is every run's, beside a's per-run array."""
+    st = _decay().step(0.1)
+    r = sim.monte_carlo(st, {"x": 1.0}, 5, {"a": [1.0, 2.0, 4.0], "b": 0.5}, backend=backend,
+                        openmp=False)
+    want = [_rk4_decay(a, 0.5, 1.0, 0.1, 5) for a in (1.0, 2.0, 4.0)]
+    np.testing.assert_allclose(r.final[:, 0], want, rtol=1e-14)
+    assert r.params["b"].tolist() == [0.5, 0.5, 0.5] and r.params["a"].tolist() == [1, 2, 4]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_monte_carlo_of_one_run_is_allowed(backend, private_cache):
+    """M = 1 is the smallest number of runs (params of shape (1, np)): accepted, x_3 = p^3 x_0."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("one_run", [x, p], [p * x], ["x", "p"], ["x_next"])
+    r = sim.monte_carlo(f, [1.5], 3, [[2.0]], backend=backend, openmp=False)
+    assert r.final.tolist() == [[12.0]]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_model_without_states_steps_its_outputs(backend, private_cache):
+    """A pure gain y = k u (no state): its step has an empty x and x_next of the same (0, 1)
+    shape, and the run gives y_k = k u_k."""
+    m = Model("gain")
+    u = m.input("u", "N")
+    k = m.param("k", 3.0)
+    m.output("y", k * u, "N")
+    st = m.step(0.1)
+    assert st.function.size_in(0) == (0, 1) and st.function.size_out(0) == (0, 1)
+    r = sim.simulate(st, {}, 3, inputs={"u": np.array([1.0, 2.0, 4.0])}, backend=backend)
+    assert r.x.shape == (4, 0) and r["y"].tolist() == [3.0, 6.0, 12.0]
+
+
+def test_a_flat_input_for_an_empty_per_step_input_is_refused_with_its_own_shape():
+    """A step whose u has no entries, given a flat (3,) array: refused, the message showing the
+    shape given, (3,) (not a reshaped (3, 1))."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u", 0)
+    f = ca.Function("u0", [x, u], [2 * x], ["x", "u"], ["x_next"])
+    with pytest.raises(ParameterError, match=r"must have shape \(3, 0\) \(got \(3,\)\)"):
+        sim.simulate(f, [1.0], 3, inputs=np.zeros(3), backend="vm")
+
+
+
+# -- a class: every refusal of the module on both sides of its boundary, and the boundary accepted --
+#
+# The survivors of every sample included refusals whose comparison was flipped to one side
+# (`!=` -> `>` or `<`, `<` -> `<=`, a number in the message): a test that tries only a larger
+# shape, or never the smallest value allowed, lets them through. Each rule below is tried with a
+# value just above and just below it, the message checked with the numbers it must carry.
+
+def _fx(n_x=3, n_xdot=None, extra=()):
+    x = ca.SX.sym("x", n_x)
+    ins = [x] + [ca.SX.sym(nm, n) for nm, n in extra]
+    xd = x[:n_xdot] if n_xdot is not None and n_xdot <= n_x else \
+        ca.vertcat(x, ca.SX.zeros((n_xdot or n_x) - n_x))
+    return ca.Function("f", ins, [xd], ["x"] + [nm for nm, _ in extra], ["xdot"])
+
+
+def _step_of(ins, outs, name="s"):
+    return ca.Function(name, ins, outs)
+
+
+_X3 = ca.SX.sym("x", 3)
+_REFUSALS = {
+    # rk4_step / closed_loop_step: h
+    "h 0": (lambda: sim.rk4_step(_fx(), 0.0), ParameterError, r"'h': must be a finite number > 0"),
+    "h < 0": (lambda: sim.rk4_step(_fx(), -1e-3), ParameterError, r"'h': must be a finite"),
+    "h nan": (lambda: sim.rk4_step(_fx(), float("nan")), ParameterError, r"'h': must be a finite"),
+    "h inf": (lambda: sim.rk4_step(_fx(), float("inf")), ParameterError, r"'h': must be a finite"),
+    "h text": (lambda: sim.rk4_step(_fx(), "x"), ParameterError, r"'h': must be a number"),
+    # rk4_step: shapes, inputs, outputs
+    "xdot larger": (lambda: sim.rk4_step(_fx(3, 4), 0.1), ValueError,
+                    r"^f: xdot has shape \(4, 1\) but x has \(3, 1\)$"),
+    "xdot smaller": (lambda: sim.rk4_step(_fx(3, 2), 0.1), ValueError,
+                     r"^f: xdot has shape \(2, 1\) but x has \(3, 1\)$"),
+    "no input": (lambda: sim.rk4_step(ca.Function("c", [], [ca.DM(1.0)]), 0.1), ValueError,
+                 r"^c needs a state input and an xdot output$"),
+    "no output": (lambda: sim.rk4_step(ca.Function("c", [_X3], []), 0.1), ValueError,
+                  r"^c needs a state input and an xdot output$"),
+    # closed_loop_step: input counts by role, p shapes, u shapes
+    "plant 1 input": (lambda: sim.closed_loop_step(_fx(1), _fx(1), 0.1), ValueError,
+                      r"^plant f must have 2 or 3 inputs, has 1$"),
+    "plant 4 inputs": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1), ("p", 1), ("q", 1))), _fx(1), 0.1), ValueError,
+        r"^plant f must have 2 or 3 inputs, has 4$"),
+    "controller 3 inputs": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1),)), _fx(1, extra=(("p", 1), ("q", 1))), 0.1), ValueError,
+        r"^controller f must have 1 or 2 inputs, has 3$"),
+    "update 3 inputs": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1),)), _fx(1), 0.1, update=_fx(1, extra=(("p", 1), ("q", 1)))),
+        ValueError, r"^update f must have 1 or 2 inputs, has 3$"),
+    "p smaller": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1), ("p", 3))), _fx(1, extra=(("p", 2),)), 0.1), ValueError,
+        r"^parameter shapes differ: \(3, 1\) vs \(2, 1\) \(f\)$"),
+    "update p larger": (lambda: sim.closed_loop_step(
+        _fx(1, extra=(("u", 1), ("p", 2))), _fx(1), 0.1, update=_fx(1, extra=(("p", 3),))),
+        ValueError, r"^parameter shapes differ: \(2, 1\) vs \(3, 1\) \(f\)$"),
+    "u larger": (lambda: sim.closed_loop_step(_fx(1, extra=(("u", 1),)), _fx(1, 2), 0.1),
+                 ValueError, r"^controller output \(2, 1\) does not match plant input u \(1, 1\)$"),
+    "u smaller": (lambda: sim.closed_loop_step(_fx(1, extra=(("u", 2),)), _fx(1), 0.1),
+                  ValueError, r"^controller output \(1, 1\) does not match plant input u \(2, 1\)$"),
+    # simulate: the step
+    "step not a Function": (lambda: sim.simulate(lambda x: x, [0.0], 2), ParameterError,
+                            r"'step': must be a Step .* \(got 'function'\)"),
+    "step 0 inputs": (lambda: sim.simulate(ca.Function("z", [], [ca.DM(1.0)]), [], 2),
+                      ParameterError, r"z has 0 inputs and 1 outputs"),
+    "step 4 inputs": (lambda: sim.simulate(_fx(1, extra=(("a", 1), ("b", 1), ("c", 1))), [0.0], 2),
+                      ParameterError, r"f has 4 inputs and 1 outputs"),
+    "step 0 outputs": (lambda: sim.simulate(ca.Function("z", [_X3], []), [0, 0, 0], 2),
+                       ParameterError, r"z has 1 inputs and 0 outputs"),
+    "x_next larger": (lambda: sim.simulate(_fx(3, 4), [0, 0, 0], 2), ParameterError,
+                      r"f: x_next \(4, 1\) differs from x \(3, 1\)"),
+    "x_next smaller": (lambda: sim.simulate(_fx(3, 2), [0, 0, 0], 2), ParameterError,
+                       r"f: x_next \(2, 1\) differs from x \(3, 1\)"),
+    # simulate: names and vectors
+    "names more": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, state_names="abcd", backend="vm"),
+                   ParameterError, r"'state_names': must have 3 names"),
+    "names fewer": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, state_names="ab", backend="vm"),
+                    ParameterError, r"'state_names': must have 3 names"),
+    "x0 longer": (lambda: sim.simulate(_fx(), [0, 0, 0, 0], 2, backend="vm"), ParameterError,
+                  r"'x0': must have 3 elements \(got \(4,\)\)"),
+    "x0 shorter": (lambda: sim.simulate(_fx(), [0, 0], 2, backend="vm"), ParameterError,
+                   r"'x0': must have 3 elements \(got \(2,\)\)"),
+    "params longer": (lambda: sim.simulate(_fx(1, extra=(("p", 2),)), [0], 2, params=[1, 2, 3],
+                                           backend="vm"), ParameterError,
+                      r"'params': must have 2 elements \(got \(3,\)\)"),
+    "params shorter": (lambda: sim.simulate(_fx(1, extra=(("p", 2),)), [0], 2, params=[1],
+                                            backend="vm"), ParameterError,
+                       r"'params': must have 2 elements \(got \(1,\)\)"),
+    "inputs and params to 2": (lambda: sim.simulate(_fx(1, extra=(("p", 1),)), [0], 2,
+                                                    params=[1], inputs=np.zeros((2, 1))),
+                               ParameterError, r"'inputs': f has one input besides x"),
+    "inputs to 1": (lambda: sim.simulate(_fx(1), [0], 2, inputs=np.zeros((2, 1))),
+                    ParameterError, r"'inputs': f takes no per-step input"),
+    "params to 1": (lambda: sim.simulate(_fx(1), [0], 2, params=[1.0]),
+                    ParameterError, r"'params': f takes no parameters"),
+    "u required": (lambda: sim.simulate(_fx(1, extra=(("u", 2), ("p", 1))), [0], 2, params=[1]),
+                   ParameterError, r"'inputs': required by f \(input 'u', 2 values\)"),
+    "p required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 2))), [0], 2,
+                                        inputs=np.zeros((2, 1))),
+                   ParameterError, r"'params': required by f \(input 'p', 2 values\)"),
+    "u of 1 required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                             params=[1]),
+                        ParameterError, r"'inputs': required by f \(input 'u', 1 values\)"),
+    "p of 1 required": (lambda: sim.simulate(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                             inputs=np.zeros((2, 1))),
+                        ParameterError, r"'params': required by f \(input 'p', 1 values\)"),
+    "inputs rows more": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                              inputs=np.zeros((4, 2)), backend="vm"),
+                         ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(4, 2\)\)"),
+    "inputs rows fewer": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                               inputs=np.zeros((2, 2)), backend="vm"),
+                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(2, 2\)\)"),
+    "inputs cols more": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                              inputs=np.zeros((3, 3)), backend="vm"),
+                         ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(3, 3\)\)"),
+    "inputs cols fewer": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                               inputs=np.zeros((3, 1)), backend="vm"),
+                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(3, 1\)\)"),
+    "flat inputs for 2": (lambda: sim.simulate(_fx(1, extra=(("u", 2),)), [0], 3,
+                                               inputs=np.zeros(3), backend="vm"),
+                          ParameterError, r"'inputs': must have shape \(3, 2\) \(got \(3,\)\)"),
+    "scalar input": (lambda: sim.simulate(_fx(1, extra=(("u", 1),)), [0], 3, inputs=1.0,
+                                          backend="vm"),
+                     ParameterError, r"'inputs': must have shape \(3, 1\) \(got \(\)\)"),
+    "h and dt": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, h=0.1, dt=0.1), ParameterError,
+                 r"'h': give h= \(the step length\), not both"),
+    "dt 0": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, dt=0.0), ParameterError,
+             r"'h': must be a finite number > 0"),
+    "fill bare": (lambda: sim.simulate(_fx(), [0, 0, 0], 2, fill=0.0), ParameterError,
+                  r"'fill': applies to a named Step"),
+    # monte_carlo
+    "mc 1 input": (lambda: sim.monte_carlo(_fx(1), [0], 2, [[1.0]], backend="vm"), ValueError,
+                   r"^f must take \(x, p\), \(x, u\) or \(x, u, p\) for monte_carlo, has 1 inputs$"),
+    "mc u required": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2, [[1.0]]),
+                      ParameterError, r"'inputs': required by f \(input 'u'\)"),
+    "mc inputs to xp": (lambda: sim.monte_carlo(_fx(1, extra=(("p", 1),)), [0], 2, [[1.0]],
+                                                inputs=np.zeros((2, 1))),
+                        ParameterError, r"'inputs': f takes no per-step input"),
+    "mc params cols more": (lambda: sim.monte_carlo(_fx(1, extra=(("p", 2),)), [0], 2,
+                                                    np.zeros((2, 3)), backend="vm"),
+                            ParameterError, r"'params': must have shape \(M, 2\) \(got \(2, 3\)\)"),
+    "mc params cols fewer": (lambda: sim.monte_carlo(_fx(1, extra=(("p", 2),)), [0], 2,
+                                                     np.zeros((2, 1)), backend="vm"),
+                             ParameterError, r"'params': must have shape \(M, 2\) \(got \(2, 1\)\)"),
+    "mc x0 runs more": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), np.zeros((3, 2)), 2,
+                                                np.ones((2, 1)), backend="vm"),
+                        ParameterError, r"'x0': must have shape \(2,\) or \(2, 2\) \(got \(3, 2\)\)"),
+    "mc x0 runs fewer": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), np.zeros((1, 2)), 2,
+                                                 np.ones((2, 1)), backend="vm"),
+                         ParameterError, r"'x0': must have shape \(2,\) or \(2, 2\) \(got \(1, 2\)\)"),
+    "mc x0 short": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), [0.0], 2,
+                                            np.ones((2, 1)), backend="vm"),
+                    ParameterError, r"'x0': must have 2 elements \(got \(1,\)\)"),
+    "mc inputs rows": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                               np.ones((2, 1)), inputs=np.zeros((3, 1))),
+                       ParameterError,
+                       r"'inputs': must have shape \(2, 1\) or \(2, 2, 1\) \(got \(3, 1\)\)"),
+    "mc inputs runs": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                               np.ones((2, 1)), inputs=np.zeros((3, 2, 1))),
+                       ParameterError,
+                       r"'inputs': must have shape \(2, 1\) or \(2, 2, 1\) \(got \(3, 2, 1\)\)"),
+    "mc store": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), [0, 0], 2, np.ones((2, 1)),
+                                         store=["q"], backend="vm"),
+                 ParameterError, r"'store': unknown state \(states: x\[0\], x\[1\]\) \(got 'q'\)"),
+    "mc store_outputs": (lambda: sim.monte_carlo(_fx(2, extra=(("p", 1),)), [0, 0], 2,
+                                                 np.ones((2, 1)), store_outputs=["y"]),
+                         ParameterError, r"'store_outputs': unknown output \(outputs: none\)"),
+    "mc vm inputs": (lambda: sim.monte_carlo(_fx(1, extra=(("u", 1), ("p", 1))), [0], 2,
+                                             np.ones((2, 1)), inputs=np.zeros((2, 1)),
+                                             backend="vm"),
+                     ParameterError, r"'backend': per-step inputs and stored outputs"),
+}
+
+
+@pytest.mark.parametrize("case", list(_REFUSALS))
+def test_every_refusal_on_both_sides_of_its_boundary(case, private_cache):
+    call, exc, rule = _REFUSALS[case]
+    with pytest.raises(exc, match=rule):
+        call()
+
+
+def test_the_boundary_values_themselves_are_accepted():
+    """The smallest h, a 1-entry state, one step, a shared x0 for M runs, x0 of exactly (M, nx)."""
+    step = sim.rk4_step(_fx(1, extra=(("p", 1),)), 5e-324)     # the smallest positive double
+    r = sim.simulate(step, [2.0], 1, params=[0.0], backend="vm")
+    assert r.x[:, 0].tolist() == [2.0, 2.0] and r.names == ["x"]
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    f = ca.Function("sc2", [x, p], [p * x], ["x", "p"], ["x_next"])
+    a = sim.monte_carlo(f, [1.0, -1.0], 2, [[2.0], [3.0]], backend="vm")
+    b = sim.monte_carlo(f, [[1.0, -1.0], [1.0, -1.0]], 2, [[2.0], [3.0]], backend="vm")
+    assert a.final.tolist() == b.final.tolist() == [[4.0, -4.0], [9.0, -9.0]]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("who", ["plant", "controller", "update"])
+def test_closed_loop_gives_p_to_exactly_the_functions_that_take_it(who, backend, private_cache):
+    """Plant x' = -a x + u, controller u = -k x, update x+ = x + d; only ``who`` takes p (its
+    one parameter), the others use the constants a = 1, k = 2, d = 0.25. Against RK4 by hand."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p")
+    val = {"plant": 3.0, "controller": 0.5, "update": -0.5}[who]
+    a = p if who == "plant" else 1.0
+    k = p if who == "controller" else 2.0
+    d = p if who == "update" else 0.25
+    plant = ca.Function("plant", [x, u] + ([p] if who == "plant" else []), [-a * x + u])
+    ctrl = ca.Function("ctrl", [x] + ([p] if who == "controller" else []), [-k * x])
+    upd = ca.Function("upd", [x] + ([p] if who == "update" else []), [x + d])
+    step = sim.closed_loop_step(plant, ctrl, 0.1, update=upd)
+    assert step.size_in(1) == (1, 1)
+    r = sim.simulate(step, [1.0], 4, params=[val], backend=backend)
+    av, kv, dv = [val if who == w else c for w, c in (("plant", 1.0), ("controller", 2.0),
+                                                        ("update", 0.25))]
+    xs, us = [1.0], []
+    for _ in range(4):
+        xp = xs[-1] + dv
+        uk = -kv * xp
+        us.append(uk)
+        xs.append(float(rk4_np(lambda s: -av * s + uk, np.array([xp]), 0.1)[0]))
+    np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-14)
+    np.testing.assert_allclose(r.outputs["i1"], us, rtol=1e-14)
+
+
+# -- a class: the paths no test took (the coverage of the session's selection) ---------------------
+
+def test_a_sim_result_copies_and_pickles_with_its_lazy_times():
+    """SimResult.t is made on first use (``__getattr__``): any other missing attribute is an
+    AttributeError (what copy and pickle probe for), so a result copies and pickles, t intact."""
+    import copy
+    import pickle
+    x = ca.SX.sym("x")
+    r = sim.simulate(ca.Function("dbl", [x], [2 * x]), [1.0], 3, backend="vm", h=0.5)
+    with pytest.raises(AttributeError, match="nope"):
+        r.nope
+    for c in (copy.deepcopy(r), pickle.loads(pickle.dumps(r))):
+        assert c.x[:, 0].tolist() == [1.0, 2.0, 4.0, 8.0] and c.t.tolist() == [0, 0.5, 1, 1.5]
+
+
+def test_an_mx_step_runs_on_the_vm_in_leaves_of_ten(private_cache):
+    """An MX step (an MX right-hand side under rk4_step): 25 steps of x' = -x/2 against the
+    RK4 polynomial, and its run's leaves are blocks of 10 steps."""
+    x = ca.MX.sym("x")
+    step = sim.rk4_step(ca.Function("mxdecay", [x], [-0.5 * x]), 0.2)
+    assert not step.is_a("SXFunction") and sim._leaf_size(step, 25) == 10
+    r = sim.simulate(step, [1.0], 25, backend="vm")
+    np.testing.assert_allclose(r.x[:, 0], [_rk4_decay(0.5, 0.0, 1.0, 0.2, k) for k in range(26)],
+                               rtol=1e-14)
+
+
+def test_without_a_compiler_simulate_and_monte_carlo_run_on_the_vm(monkeypatch, private_cache):
+    """codegen.build_library returning None (no compiler): compile_run gives None and both runs
+    fall back to the VM, with the same numbers (x+ = p x)."""
+    monkeypatch.setattr(codegen, "build_library", lambda *a, **k: None)
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("nocc", [x, p], [p * x], ["x", "p"], ["x_next"])
+    assert sim.compile_run(f) is None
+    r = sim.simulate(f, [1.0], 3, params=[3.0], backend="c")
+    assert r.backend == "vm" and r.x[:, 0].tolist() == [1.0, 3.0, 9.0, 27.0]
+    mc = sim.monte_carlo(f, [1.0], 2, [[2.0], [5.0]], backend="c")
+    assert mc.backend == "vm" and mc.final[:, 0].tolist() == [4.0, 25.0]
+
+
+def test_a_model_step_names_the_states_without_dynamics():
+    """A bug: model_step read every state's dynamics before its own check, so a state without
+    dynamics raised a bare KeyError('v') instead of the ModelError that names it."""
+    m = Model("nodyn")
+    m.state("x")
+    m.state("v")
+    m.set_dynamics(x=m.sym("v"))
+    with pytest.raises(ModelError, match=r"model 'nodyn': no dynamics for states \['v'\]"):
+        m.step(0.1)
+
+
+def test_named_refusals_of_the_named_monte_carlo():
+    st = _decay().step(0.1)
+    with pytest.raises(ModelError, match=r"model 'decay': 'q' is not a parameter "
+                                         r"\(its parameters: a, b\)"):
+        sim.monte_carlo(st, {"x": 1.0}, 2, {"q": 1.0}, backend="vm")
+    with pytest.raises(ModelError, match=r"model 'decay': 'y' is not a state"):
+        sim.monte_carlo(st, {"y": 1.0}, 2, {"a": 1.0}, backend="vm")
+    with pytest.raises(ModelError, match=r"model 'decay': no value for state 'x'"):
+        sim.monte_carlo(st, {}, 2, {"a": 1.0}, backend="vm")
+    with pytest.raises(ModelError, match=r"per-run parameter arrays differ in length"):
+        sim.monte_carlo(st, {"x": 1.0}, 2, {"a": [1.0, 2.0], "b": [0.0, 1.0, 2.0]}, backend="vm")
+    with pytest.raises(ModelError, match=r"model 'decay': 3 initial states for 2 parameter sets"):
+        sim.monte_carlo(st, {"x": [1.0, 2.0, 3.0]}, 2, {"a": [1.0, 2.0]}, backend="vm")
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_x0_as_a_vector_or_per_run_with_shared_params(backend, private_cache):
+    """x0 as a plain vector (every run), and x0 per run by name with one parameter set (tiled)."""
+    st = _decay().step(0.1)
+    a = sim.monte_carlo(st, [2.0], 3, {"a": [1.0, 3.0]}, backend=backend, openmp=False)
+    np.testing.assert_allclose(a.final[:, 0], [_rk4_decay(v, 0.0, 2.0, 0.1, 3) for v in (1, 3)],
+                               rtol=1e-14)
+    b = sim.monte_carlo(st, {"x": [1.0, -2.0, 4.0]}, 3, {"a": 2.0, "b": 0.5}, backend=backend,
+                        openmp=False)
+    np.testing.assert_allclose(b.final[:, 0], [_rk4_decay(2.0, 0.5, v, 0.1, 3) for v in (1, -2, 4)],
+                               rtol=1e-14)
+    assert b.params["a"].tolist() == [2.0, 2.0, 2.0]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_inputs_per_run_are_read_with_the_runs_stride(private_cache):
+    """x+ = p x + u0 - u1 with a different input sequence per run, (M, N, 2): run j reads its
+    own rows (run stride N * nu = 6 values)."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u", 2), ca.SX.sym("p")
+    f = ca.Function("xup_runs", [x, u, p], [p * x + u[0] - u[1]], ["x", "u", "p"], ["x_next"])
+    U = np.array([[[1.0, 0.0], [2.0, 0.0], [3.0, 0.0]], [[10.0, 0.0], [20.0, 0.0], [0.0, 30.0]]])
+    r = sim.monte_carlo(f, [0.0], 3, [[1.0], [2.0]], inputs=U, openmp=False)
+    # p = 1: 1 + 2 + 3 = 6; p = 2: ((0 * 2 + 10) * 2 + 20) * 2 - 30 = 50
+    assert r.final[:, 0].tolist() == [6.0, 50.0]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_monte_carlo_of_an_x_u_step_takes_the_runs_from_per_run_inputs(private_cache):
+    """An (x, u) step, one x0 for all, inputs (M, N, 1) with M = 2 runs of N = 3 steps: two runs
+    (the first axis), each summing its own inputs."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    f = ca.Function("xu_runs", [x, u], [x + u], ["x", "u"], ["x_next"])
+    U = np.array([[[1.0], [2.0], [3.0]], [[10.0], [20.0], [40.0]]])
+    r = sim.monte_carlo(f, [0.5], 3, None, inputs=U, openmp=False)
+    assert r.final[:, 0].tolist() == [6.5, 70.5]
+
+
+# -- a sixth sample (seed 6) -----------------------------------------------------------------------
+
+def test_quiet_stderr_silences_fd_2_and_gives_it_back():
+    """Inside the block a write to file descriptor 2 goes nowhere; after it fd 2 is the same
+    file as before (not a copy of stdout nor another descriptor)."""
+    import os
+    before = os.fstat(2)
+    with sim.quiet_stderr():
+        inside = os.fstat(2)
+        os.write(2, b"unseen\n")
+    after = os.fstat(2)
+    assert (inside.st_dev, inside.st_ino) == (os.stat(os.devnull).st_dev,
+                                              os.stat(os.devnull).st_ino)
+    assert (after.st_dev, after.st_ino) == (before.st_dev, before.st_ino)
+    with sim.quiet_stderr(False):
+        assert (os.fstat(2).st_dev, os.fstat(2).st_ino) == (before.st_dev, before.st_ino)
+
+
+def test_monte_carlo_refuses_a_scalar_input_by_name():
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p")
+    f = ca.Function("xup_s", [x, u, p], [p * x + u], ["x", "u", "p"], ["x_next"])
+    with pytest.raises(ParameterError, match=r"'inputs': must have shape \(3, 1\) or "
+                                             r"\(2, 3, 1\) \(got \(\)\)"):
+        sim.monte_carlo(f, [1.0], 3, [[1.0], [2.0]], inputs=1.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_of_a_model_without_parameters(backend, private_cache):
+    """x' = -x, no parameters: each run from its own x0, x_N = g^N x_0 (g the RK4 polynomial).
+    A bug on the VM: _fold_shared sliced the empty p off a 1-by-1 z as 1-by-0 (CasADi's rule for
+    a 1-by-1 matrix) and vertcat refused it."""
+    m = Model("free_decay")
+    x = m.state("x")
+    m.set_dynamics(x=-x)
+    r = sim.monte_carlo(m.step(0.5), {"x": [1.0, -2.0]}, 2, None, backend=backend, openmp=False)
+    np.testing.assert_allclose(r.final[:, 0], [_rk4_decay(1.0, 0.0, v, 0.5, 2) for v in (1, -2)],
+                               rtol=1e-15)
+    assert r.params == {}
+
+
+def test_named_inputs_refuse_a_larger_array_with_the_named_rule():
+    """An (N, nu + 1) array for a named step is refused by the named rule (its columns by name),
+    before the bare Function's own check."""
+    step = mass_spring().step(0.1)
+    for shape in ((5, 2), (6, 1), (4, 1)):
+        with pytest.raises(ParameterError, match=r"must have shape \(5, 1\) \(columns \['F'\]\) "
+                                                 r"or be a dict by name"):
+            sim.simulate(step, {"x": 0.0, "v": 0.0}, 5, inputs=np.zeros(shape), backend="vm")
+
+
+def test_named_monte_carlo_takes_per_run_values_in_any_shape():
+    """A bug: per-run values are counted by np.size, but a row [[1, 2, 4]] was kept as a (1, 3)
+    column and the run matrix came out (1, 3): refused as params of the wrong shape. Now the
+    three values are three runs, as a flat list is."""
+    st = _decay().step(0.1)
+    r = sim.monte_carlo(st, {"x": 1.0}, 4, {"a": [[1.0, 2.0, 4.0]]}, backend="vm")
+    np.testing.assert_allclose(r.final[:, 0], [_rk4_decay(a, 0.0, 1.0, 0.1, 4) for a in (1, 2, 4)],
+                               rtol=1e-14)
