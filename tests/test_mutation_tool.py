@@ -223,3 +223,26 @@ def test_the_conftest_keeps_only_the_tests_the_fast_mode_names(tmp_path):
     session = _load("session")
     assert session._selector("tests/t.py::test_a[1]|run") == "tests/t.py::test_a[1]"
     assert session._selector("tests/t.py::test_a[1]|setup") == "tests/t.py"
+
+
+def test_the_fast_mode_stops_a_test_run_that_passes_its_memory_limit():
+    covered = _load("covered")
+    grow = [sys.executable, "-c", "import time\nx = []\nwhile True:\n    x.append(bytearray(10**7))\n"
+            "    time.sleep(0.01)"]
+    assert covered.run(grow, limit_mb=200) == 1                  # stopped, counts as killed
+    assert covered.run([sys.executable, "-c", "x = bytearray(10**6)"], limit_mb=200) == 0
+    assert covered.run([sys.executable, "-c", "raise SystemExit(3)"], limit_mb=200) == 3
+
+
+def test_resume_puts_back_the_module_a_stopped_run_left_mutated(tmp_path, monkeypatch, capsys):
+    session = _load("session")
+    monkeypatch.setattr(session, "WORK", tmp_path)
+    original = (ROOT / "gnc_sym" / "trim.py").read_text()
+    (tmp_path / "trim" / "tree" / "gnc_sym").mkdir(parents=True)
+    (tmp_path / "trim" / "pristine.py").write_text(original)
+    left = tmp_path / "trim" / "tree" / "gnc_sym" / "trim.py"
+    left.write_text(original.replace("def trim(", "def trim_(", 1))       # a mutant left in place
+    with pytest.raises(SystemExit):                                    # no session to resume
+        session.main(["trim", "--resume"])
+    assert left.read_text() == original
+    assert "restored" in capsys.readouterr().out

@@ -59,13 +59,46 @@ def tests_for(cover: dict, before: list[str], after: list[str]) -> list[str] | N
     return sorted(tests)
 
 
+MEM_MB = float(os.environ.get("GNC_SYM_MUT_MEM_MB", "6000"))
+
+
+def rss_mb(pid: int) -> float:
+    """Resident memory of a process, MB (0 when it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            for line in fh:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return 0.0
+
+
+def run(command: list[str], env: dict | None = None, limit_mb: float = MEM_MB) -> int:
+    """Run the test command; stop it (exit 1: the mutant is killed) when its resident memory
+    passes ``limit_mb`` (``GNC_SYM_MUT_MEM_MB``, 6000 by default): a mutant that grows a list
+    without end would otherwise take the shared machine's memory. Resident memory, not an address
+    space limit, which AddressSanitizer's tests could not live with."""
+    proc = subprocess.Popen(command, env=env)   # in cosmic-ray's process group: its timeout kills it
+    while True:
+        try:
+            return proc.wait(timeout=0.5)
+        except subprocess.TimeoutExpired:
+            if rss_mb(proc.pid) > limit_mb:
+                proc.kill()
+                proc.wait()
+                print(f"covered.py: the tests passed {limit_mb:.0f} MB of resident memory; "
+                      "stopped (the mutant counts as killed)", file=sys.stderr)
+                return 1
+
+
 def main(argv: list[str]) -> int:
     if len(argv) < 3 or argv[1] != "--":
         print("usage: covered.py MAP -- TEST-COMMAND...", file=sys.stderr)
         return 2
     cover = json.loads(Path(argv[0]).read_text())
     command = argv[2:]
-    whole = lambda: subprocess.run(command).returncode   # noqa: E731
+    whole = lambda: run(command)   # noqa: E731
     if os.environ.get("GNC_SYM_MUT_ALL"):
         return whole()
     before = Path(cover["pristine"]).read_text().splitlines()
@@ -76,7 +109,7 @@ def main(argv: list[str]) -> int:
     with tempfile.NamedTemporaryFile("w", suffix=".txt", delete=False) as fh:
         fh.write("\n".join(tests) + "\n")
     try:
-        rc = subprocess.run(command, env=dict(os.environ, GNC_SYM_MUT_TESTS=fh.name)).returncode
+        rc = run(command, env=dict(os.environ, GNC_SYM_MUT_TESTS=fh.name))
     finally:
         os.unlink(fh.name)
     return whole() if rc in (4, 5) else rc

@@ -243,6 +243,12 @@ def main(argv=None) -> int:
     base = WORK / a.name
     tree, db = base / "tree", base / "session.sqlite"
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    pristine = base / "pristine.py"
+    if (a.rerun_survivors or a.resume) and pristine.is_file():
+        module = tree / tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
+        if module.is_file() and module.read_bytes() != pristine.read_bytes():
+            shutil.copyfile(pristine, module)   # a stopped exec left its mutant in place
+            print(f"{module.name}: restored from {pristine} (a stopped run left a mutant in it)")
     if a.rerun_survivors:
         if not db.is_file():
             ap.error(f"--rerun-survivors: no session of {a.name} under {base}")
