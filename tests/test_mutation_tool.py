@@ -246,3 +246,18 @@ def test_resume_puts_back_the_module_a_stopped_run_left_mutated(tmp_path, monkey
         session.main(["trim", "--resume"])
     assert left.read_text() == original
     assert "restored" in capsys.readouterr().out
+
+
+def test_only_survivors_of_a_subset_are_run_again_to_confirm(tmp_path):
+    session, covered = _load("session"), _load("covered")
+    assert session.WHOLE == covered.WHOLE
+    con = _fake_session(tmp_path / "s.sqlite", list("abc"))
+    for jid, out in [("a", covered.WHOLE + "\n...."), ("b", "...."), ("c", None)]:
+        con.execute("INSERT INTO work_results VALUES ('NORMAL', ?, 'SURVIVED', '', ?)", (out, jid))
+    con.commit()
+    con.close()
+    assert session.survivors_pending(tmp_path / "s.sqlite", subset_only=True) == 2
+    con = __import__("sqlite3").connect(tmp_path / "s.sqlite")
+    assert [r[0] for r in con.execute("SELECT job_id FROM work_results")] == ["a"]
+    con.close()
+    assert session.survivors_pending(tmp_path / "s.sqlite") == 1

@@ -59,6 +59,7 @@ def tests_for(cover: dict, before: list[str], after: list[str]) -> list[str] | N
     return sorted(tests)
 
 
+WHOLE = "covered.py: the whole selection ran"
 MEM_MB = float(os.environ.get("GNC_SYM_MUT_MEM_MB", "6000"))
 
 
@@ -98,9 +99,11 @@ def main(argv: list[str]) -> int:
         return 2
     cover = json.loads(Path(argv[0]).read_text())
     command = argv[2:]
-    whole = lambda: run(command)   # noqa: E731
+    def whole() -> int:
+        print(WHOLE, flush=True)   # session.py does not run this mutant again to confirm it
+        return run(command)
     if os.environ.get("GNC_SYM_MUT_ALL"):
-        return whole()
+        return run(command)
     before = Path(cover["pristine"]).read_text().splitlines()
     after = Path(cover["module"]).read_text().splitlines()
     tests = tests_for(cover, before, after)

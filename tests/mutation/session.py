@@ -175,10 +175,17 @@ def fast_config(cfg_path: Path, cfg: dict, tree: Path, cover: Path, base: Path) 
     return out
 
 
-def survivors_pending(db: Path) -> int:
-    """Delete the survivors' results (so that ``exec`` runs them again); return how many."""
+WHOLE = "covered.py: the whole selection ran"   # covered.WHOLE, printed where it ran the whole selection
+
+
+def survivors_pending(db: Path, subset_only: bool = False) -> int:
+    """Delete the survivors' results (so that ``exec`` runs them again); return how many. With
+    ``subset_only``, only those whose tests were a subset (the others already had the whole
+    selection)."""
     con = sqlite3.connect(db)
-    n = con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'").rowcount
+    n = con.execute("DELETE FROM work_results WHERE lower(test_outcome) = 'survived'"
+                    + (" AND instr(coalesce(output, ''), ?) = 0" if subset_only else ""),
+                    (WHOLE,) if subset_only else ()).rowcount
     con.commit()
     con.close()
     return n
@@ -293,7 +300,7 @@ def main(argv=None) -> int:
                 spec = tomllib.loads(cfg.read_text())["cosmic-ray"]
                 fast = fast_config(cfg, spec, tree, covermap(tree, spec, base, env), base)
             execute(str(fast))
-            if survivors_pending(db):   # confirm each survivor with the whole selection
+            if survivors_pending(db, subset_only=True):   # confirm with the whole selection
                 execute(str(fast), GNC_SYM_MUT_ALL="1")
     t = totals(db)
     if a.json:
