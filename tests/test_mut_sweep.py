@@ -416,3 +416,551 @@ def test_task_times_are_summed_from_zero_over_the_chunks(monkeypatch):
     assert r.task_s == pytest.approx(sum(w for w, _ in chunks), rel=0, abs=1e-12)
     assert r.task_cpu_s == pytest.approx(sum(c for _, c in chunks), rel=0, abs=1e-12)
     assert 0.0 < r.task_s <= r.wall_time_s
+
+
+# ------------------------------------------------------------------------------ remote runs, faked
+# The Dask paths (scatter, submit, the poll loop, the classification of what was lost, connect)
+# against stand-ins that follow distributed's documented behaviour, so that they run in a second
+# and need no cluster: `scheduler_info(n_workers)` lists islice(workers, n) with -1 for all
+# (distributed.Scheduler.identity), `as_completed(...).next_batch(block=False)` returns the
+# futures finished since the last call, `nthreads()` asks the scheduler. (Test names avoid the
+# words the mutation session's -k filter drops.)
+
+import itertools
+import logging
+import types
+
+
+class Clock:
+    """A clock that only moves when the code under test sleeps (exact binary steps)."""
+
+    def __init__(self, t=0.0, limit=100.0):
+        self.t, self.limit = t, limit
+
+    def monotonic(self):
+        return self.t
+
+    def sleep(self, dt):
+        self.t += dt
+        if self.t > self.limit:
+            raise AssertionError(f"the poll loop never stopped (t = {self.t})")
+
+
+class Future:
+    def __init__(self, remote, fn, args, index):
+        self.remote, self.fn, self.args, self.index = remote, fn, args, index
+
+    def result(self):
+        exc = self.remote.fail.get(self.index)
+        if exc is not None:
+            raise exc
+        return self.fn(*[a[1] if isinstance(a, tuple) and a[:1] == ("scattered",) else a
+                         for a in self.args])
+
+
+class AsCompleted:
+    """distributed.as_completed: next_batch(block=False) gives what finished, here one future
+    per call whenever the remote says it is ready."""
+
+    def __init__(self, futures):
+        self.left = list(futures)
+
+    def is_empty(self):
+        return not self.left
+
+    def next_batch(self, block=True):
+        assert block is False                 # the loop polls; it must never block
+        if not self.left[0].remote.ready():
+            return []
+        return [self.left.pop(0)]
+
+
+class Remote:
+    """Stands in for distributed.Client."""
+
+    def __init__(self, n=2, fail=None, counts=None, ready=None, status="running",
+                 scatter_error=None, nthreads_error=None):
+        self.n, self.fail, self.status = n, dict(fail or {}), status
+        self.counts = list(counts or [])           # worker counts nthreads() answers in turn
+        self.ready = ready or (lambda: True)
+        self.scatter_error, self.nthreads_error = scatter_error, nthreads_error
+        self.scattered, self.submitted, self.cancelled, self.asked = [], [], [], []
+
+    def scheduler_info(self, n_workers=-1):
+        ws = {f"tcp://127.0.0.1:{4000 + i}": {"nthreads": 1} for i in range(self.n)}
+        n = len(ws) if n_workers == -1 else n_workers
+        return {"workers": dict(itertools.islice(ws.items(), n))}
+
+    def nthreads(self):
+        err = self.nthreads_error(len(self.asked)) if self.nthreads_error else None
+        n = self.counts.pop(0) if self.counts else self.n
+        self.asked.append(n)
+        if err is not None:
+            raise err
+        return {f"tcp://127.0.0.1:{4000 + i}": 1 for i in range(n)}
+
+    def scatter(self, data, broadcast=False, hash=True, timeout=None):
+        self.scattered.append({"data": data, "broadcast": broadcast, "hash": hash,
+                               "timeout": timeout})
+        if self.scatter_error is not None:
+            raise self.scatter_error
+        return ("scattered", data)
+
+    def submit(self, fn, *args, pure=True):
+        self.submitted.append((fn, args[2:], pure))
+        return Future(self, fn, args, len(self.submitted) - 1)
+
+    def cancel(self, futures, force=False):
+        self.cancelled.append((len(futures), force))
+
+
+@pytest.fixture
+def remote(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(distributed, "as_completed", AsCompleted)
+    return Remote
+
+
+def chunk_result(s, c):
+    """What run_chunk returns for runs s..s+c-1: one metric equal to the run index."""
+    return (s, np.zeros((c, 0)), np.arange(s, s + c, dtype=float)[:, None], np.zeros(c, np.intc),
+            {}, (0.0, 0.0))
+
+
+def vary_problem(N=10):
+    return problem(N=N, vary={"k": sw.Uniform(0.2, 2.0)})
+
+
+def test_remote_chunks_are_the_local_runs_bit_for_bit_and_sent_once_each(remote):
+    """7 runs in chunks of 2 on a remote pool of 3: the same bits as the local sweep; the
+    artefact and the plan are scattered once each to every worker under a fresh key
+    (broadcast, hash=False, the scatter timeout), each chunk is one impure task of run_chunk,
+    the plan runs one thread per task, and the record says dask with 3 workers."""
+    prob = vary_problem()
+    ref = sw.sweep(prob, 7, seed=3, progress=False)
+    rem = remote(n=3)
+    seen = []
+    r = sw.sweep(prob, 7, seed=3, client=rem, chunk=2, progress=False,
+                 on_chunk=lambda d, t: seen.append((d, t)))
+    for n in ref.metrics:
+        assert r.metrics[n].tobytes() == ref.metrics[n].tobytes()
+    assert r.params["k"].tobytes() == ref.params["k"].tobytes() and r.failures == {}
+    assert (r.backend, r.workers, r.chunk, r.digest) == ("dask", 3, 2, ref.digest)
+    assert seen == [(2, 7), (4, 7), (6, 7), (7, 7)]
+    assert [(type(s["data"]).__name__, s["broadcast"], s["hash"], s["timeout"])
+            for s in rem.scattered] == [("Artefact", True, False, 120.0),
+                                        ("_Plan", True, False, 120.0)]
+    assert rem.scattered[1]["data"].threads == 1
+    assert rem.submitted == [(sw.run_chunk, (s, c), False) for s, c in
+                             ((0, 2), (2, 2), (4, 2), (6, 1))]
+    assert rem.cancelled == []
+    # the workers given as a label win over the scheduler's count; threads given are kept
+    r = sw.sweep(prob, 7, seed=3, client=remote(n=3), chunk=7, workers=5, threads=2,
+                 backend="dask-local", progress=False)
+    assert (r.backend, r.workers) == ("dask-local", 5)
+
+
+def test_remote_sweep_time_check_counts_the_pool_and_local_threads(remote, monkeypatch):
+    """check_size gets the runs in parallel: the remote pool's size (3), the local threads
+    asked for (2), else every core (4 patched), else 1 when the count is unknown."""
+    got = []
+    real = sw.check_size
+
+    def spy(problem, plan, total, workers=1, force_large=False, run_s=None):
+        got.append(workers)
+        return real(problem, plan, total, workers, force_large, run_s)
+    monkeypatch.setattr(sw, "check_size", spy)
+    prob = problem(N=2)
+    sw.sweep(prob, 4, client=remote(n=3), progress=False)
+    sw.sweep(prob, 4, threads=2, progress=False)
+    monkeypatch.setattr(sw.os, "cpu_count", lambda: 4)
+    sw.sweep(prob, 4, progress=False)
+    monkeypatch.setattr(sw.os, "cpu_count", lambda: None)
+    sw.sweep(prob, 4, progress=False)
+    assert got == [3, 3, 2, 2, 4, 4, 1, 1]      # the static check, then the calibrated one
+
+
+@pytest.mark.parametrize("exc, what", [
+    ("killed", "a worker died while running a chunk (2 worker(s) left)"),
+    ("cancelled", "Dask worker(s) were lost (2 worker(s) left)"),
+    ("commclosed", "Dask worker(s) were lost (2 worker(s) left)"),
+    ("oserror", "Dask worker(s) were lost (2 worker(s) left)"),
+], ids=["killed", "cancelled", "commclosed", "oserror"])
+def test_a_chunk_lost_remotely_stops_with_the_finished_runs(remote, exc, what):
+    """The third of four chunks (2, 2, 2, 1 runs) is lost: one DistributedFailure naming what
+    was lost, the 4 runs finished of 7; the partial result holds runs 0-3 as the local run
+    and marks exactly runs 4-6 "not run"; every task is cancelled (force)."""
+    from distributed import CancelledError
+    from distributed.comm.core import CommClosedError
+    from distributed.scheduler import KilledWorker
+
+    e = {"killed": KilledWorker("run_chunk-2", types.SimpleNamespace(address="tcp://w"), 3),
+         "cancelled": CancelledError("run_chunk-2"),
+         "commclosed": CommClosedError("in <TCP>: Stream is closed"),
+         "oserror": OSError("connection reset")}[exc]
+    prob = vary_problem()
+    ref = sw.sweep(prob, 7, seed=3, progress=False)
+    rem = remote(n=2, fail={2: e})
+    with pytest.raises(sw.DistributedFailure) as info:
+        sw.sweep(prob, 7, seed=3, client=rem, chunk=2, progress=False)
+    f = info.value
+    assert (f.what.split(" [")[0], f.done, f.total) == (what, 4, 7)
+    assert f.what.endswith(f"[{type(e).__name__}: {str(e).strip().splitlines()[0][:120]}]")
+    assert str(f) == f"the distributed sweep stopped: {f.what}; 4 of 7 runs had finished"
+    part = f.partial
+    assert part.metrics["x_N"][:4].tobytes() == ref.metrics["x_N"][:4].tobytes()
+    assert np.isnan(part.metrics["x_N"][4:]).all()
+    assert part.failures == {j: f"not run ({f.what})" for j in (4, 5, 6)}
+    assert rem.cancelled == [(4, True)]
+
+
+def test_a_chunks_own_error_and_an_interrupt_propagate_unchanged(remote):
+    prob = problem(N=2)
+    for e in (ValueError("post failed"), KeyboardInterrupt()):
+        rem = remote(fail={1: e})
+        with pytest.raises(type(e)) as info:
+            sw.sweep(prob, 6, client=rem, chunk=2, progress=False)
+        assert info.value is e and rem.cancelled == [(3, True)]
+
+
+def test_scatter_failures(remote):
+    """A connection lost during the scatter is one failure, 0 of 7 done, nothing submitted;
+    any other error is the caller's, unchanged."""
+    plan, total = sw.make_plan(problem(), 7, 0)
+    chunks = [(0, 4), (4, 3)]
+    rem = remote(scatter_error=OSError("gone"), status="closed")
+    with pytest.raises(sw.DistributedFailure) as info:
+        sw._gather_dask(rem, "art", plan, chunks, lambda r: None)
+    assert (info.value.what, info.value.done, info.value.total) == (
+        "the connection to the Dask scheduler was lost", 0, 7)
+    assert rem.submitted == [] and len(rem.scattered) == 1
+    rem = remote(scatter_error=ValueError("not picklable"))
+    with pytest.raises(ValueError, match="not picklable"):
+        sw._gather_dask(rem, "art", plan, chunks, lambda r: None)
+
+
+def gather(rem, clock, monkeypatch, n_chunks=1):
+    monkeypatch.setattr(sw, "time", clock)
+    monkeypatch.setattr(sw, "POLL_S", 0.25)
+    monkeypatch.setattr(sw, "NO_WORKER_S", 2.0)
+    chunks = [(2 * i, 2) for i in range(n_chunks)]
+    got = []
+    return got, lambda: sw._gather_dask(rem, None, None, [(s, c) for s, c in chunks],
+                                        got.append)
+
+
+def test_no_remote_left_stops_after_the_grace_time_asking_once_a_second(remote, monkeypatch):
+    """Nothing finishes and nobody is left: polls every 0.25 s, asks the scheduler once a
+    second (t = 1, 2, 3, 4), alone since t = 1, and stops when more than 2 s have passed
+    (at t = 4; at t = 3 exactly 2 s have)."""
+    clock = Clock()
+    rem = remote(n=0, ready=lambda: False)
+    rem.submit = lambda fn, *a, pure=True: Future(rem, lambda *x: chunk_result(0, 2), (), 0)
+    _, run = gather(rem, clock, monkeypatch)
+    with pytest.raises(sw.DistributedFailure) as info:
+        run()
+    assert info.value.what == "every Dask worker was lost (none joined within 2 s)"
+    assert (info.value.done, info.value.total, clock.t) == (0, 2, 4.0)
+    assert rem.asked == [0, 0, 0, 0] and rem.cancelled == [(1, True)]
+    # one back at t = 2 restarts the grace time: alone from t = 3, stopped at t = 6
+    clock = Clock()
+    rem = remote(n=0, counts=[0, 1, 0, 0, 0, 0], ready=lambda: False)
+    rem.submit = lambda fn, *a, pure=True: Future(rem, lambda *x: chunk_result(0, 2), (), 0)
+    _, run = gather(rem, clock, monkeypatch)
+    with pytest.raises(sw.DistributedFailure, match="none joined"):
+        run()
+    assert clock.t == 6.0 and rem.asked == [0, 1, 0, 0, 0, 0]
+
+
+@pytest.mark.parametrize("status", ["running", "connecting"])
+def test_a_busy_remote_is_asked_again_and_the_runs_finish(remote, monkeypatch, status):
+    """nthreads() fails at t = 1 and 2 (a busy scheduler; the client running or reconnecting):
+    the loop asks again later, and the chunks that finish from t = 2.5 are all collected."""
+    clock = Clock()
+    rem = remote(n=2, status=status, ready=lambda: clock.t >= 2.5,
+                 nthreads_error=lambda i: TimeoutError("busy") if i < 2 else None)
+    rem.submit = lambda fn, *a, pure=True: Future(rem, chunk_result, a[2:], 0)
+    got, run = gather(rem, clock, monkeypatch, n_chunks=3)
+    run()
+    assert [g[0] for g in got] == [0, 2, 4] and clock.t == 2.5 and len(rem.asked) == 2
+
+
+def test_a_remote_that_stops_answering_while_closed_is_lost(remote, monkeypatch):
+    """One chunk done at t = 0, then nothing; at t = 1 nthreads() fails and the client is
+    closed: one failure, 2 of 6 runs done."""
+    clock = Clock()
+    rem = remote(n=2, status="closed", ready=lambda once=iter([True]): next(once, False),
+                 nthreads_error=lambda i: OSError("closed"))
+    rem.submit = lambda fn, *a, pure=True: Future(rem, chunk_result, a[2:], 0)
+    got, run = gather(rem, clock, monkeypatch, n_chunks=3)
+    with pytest.raises(sw.DistributedFailure) as info:
+        run()
+    assert info.value.what == "the connection to the Dask scheduler was lost"
+    assert (info.value.done, info.value.total, clock.t, len(got)) == (2, 6, 1.0, 1)
+
+
+def test_lost_names_what_a_remote_error_says_was_lost():
+    """_lost: the client's status or the message first, then the exception's class; a genuine
+    chunk error is None."""
+    pytest.importorskip("distributed")
+    from distributed import CancelledError
+
+    ok = types.SimpleNamespace(status="running", nthreads=lambda: {"a": 1, "b": 1, "c": 1})
+    assert sw._lost(ok, ValueError("x")) is None
+    assert sw._lost(ok, CancelledError("x")) == "Dask worker(s) were lost (3 worker(s) left)"
+    for e in (KeyError("k"), TimeoutError("t"), OSError("o")):
+        assert sw._lost(ok, e) == "Dask worker(s) were lost (3 worker(s) left)"
+    lost = "the connection to the Dask scheduler was lost"
+    assert sw._lost(ok, ValueError("scheduler-connection-lost")) == lost
+    assert sw._lost(types.SimpleNamespace(status="closed"), ValueError("x")) == lost
+    assert sw._lost(object(), ValueError("x")) is None     # no status: taken as running
+
+    def gone():
+        raise OSError("gone")
+    assert sw._lost(types.SimpleNamespace(status="running", nthreads=gone),
+                    CancelledError("x")) == lost
+
+
+class FakeClient:
+    """distributed.Client(address or cluster, timeout=...) as connect() calls it."""
+
+    made = []
+
+    def __init__(self, where, timeout=None):
+        self.where, self.timeout, self.closed, self.waited = where, timeout, "open", None
+        if where == "tcp://bad:1":
+            raise ValueError("bad address")
+        if where == "tcp://down:1":
+            raise OSError("refused")
+        FakeClient.made.append(self)
+        self.remote = Remote(n=3)
+
+    def wait_for_workers(self, n, timeout=None):
+        self.waited = (n, timeout)
+        if self.where == "tcp://empty:1":
+            raise TimeoutError("none")
+
+    def scheduler_info(self, n_workers=-1):
+        return self.remote.scheduler_info(n_workers)
+
+    def close(self, timeout=None):
+        self.closed = timeout
+        if self.where == "tcp://noisy:1":
+            raise RuntimeError("closing failed")
+
+
+class FakeCluster:
+    made = []
+
+    def __init__(self, **kw):
+        self.kw, self.closed = kw, None
+        if isinstance(kw.get("n_workers"), int) and kw["n_workers"] == 7:
+            raise FakeCluster.error
+        FakeCluster.made.append(self)
+
+    def close(self, timeout=None):
+        self.closed = timeout
+
+
+@pytest.fixture
+def fake_dask(monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    monkeypatch.setattr(distributed, "Client", FakeClient)
+    monkeypatch.setattr(distributed, "LocalCluster", FakeCluster)
+    FakeClient.made, FakeCluster.made = [], []
+    return distributed
+
+
+def test_connect_by_address_and_its_refusals(fake_dask):
+    levels = {n: logging.getLogger(n).level for n in sw._DASK_LOGGERS}
+    logging.getLogger("distributed.worker").setLevel(logging.INFO)
+    try:
+        with sw.connect(scheduler="tcp://ok:1", timeout=2.5) as (client, backend, n):
+            assert (backend, n) == ("dask", 3)
+            assert (client.where, client.timeout, client.waited) == ("tcp://ok:1", 2.5, (1, 2.5))
+            assert all(logging.getLogger(k).level == logging.CRITICAL for k in sw._DASK_LOGGERS)
+        assert client.closed == 2.5
+        assert logging.getLogger("distributed.worker").level == logging.INFO
+        assert logging.getLogger("tornado").level == levels["tornado"]
+    finally:
+        for k, v in levels.items():
+            logging.getLogger(k).setLevel(v)
+    with pytest.raises(ParameterError, match=r"parameter 'scheduler': must be a Dask scheduler "
+                                             r"address such as tcp://host:8786"):
+        with sw.connect(scheduler="tcp://bad:1"):
+            pass
+    with pytest.raises(sw.GncError, match=r"^scheduler 'tcp://down:1': not reachable within "
+                                          r"5 s \(OSError\)$"):
+        with sw.connect(scheduler="tcp://down:1"):
+            pass
+    with pytest.raises(sw.GncError, match=r"^scheduler 'tcp://empty:1': no worker joined "
+                                          r"within 1.5 s$"):
+        with sw.connect(scheduler="tcp://empty:1", timeout=1.5):
+            pass
+    assert FakeClient.made[-1].where == "tcp://empty:1"
+    assert FakeClient.made[-1].closed is None              # closed (no timeout) before refusing
+
+
+def test_connect_starts_and_closes_a_local_pool(fake_dask):
+    with sw.connect(workers=2, timeout=4.0) as (client, backend, n):
+        assert (backend, n) == ("dask-local", 2)
+        cl = FakeCluster.made[-1]
+        assert cl.kw == {"n_workers": 2, "threads_per_worker": 1, "processes": True,
+                         "dashboard_address": None, "silence_logs": logging.CRITICAL}
+        assert client.where is cl
+    assert (client.closed, cl.closed) == (4.0, 4.0)
+    # an error inside the block propagates; a close that fails does not replace it
+    with pytest.raises(KeyError, match="inside"):
+        with sw.connect(scheduler="tcp://noisy:1"):
+            raise KeyError("inside")
+    assert FakeClient.made[-1].closed == 5.0
+
+
+@pytest.mark.parametrize("error", [OSError("no ports"), RuntimeError("no ports"),
+                                   TimeoutError("no ports")])
+def test_a_local_pool_that_cannot_start_is_one_line(fake_dask, error):
+    FakeCluster.error = error
+    with pytest.raises(sw.GncError, match=r"^could not start a Dask LocalCluster of 7 worker "
+                                          r"processes: no ports$"):
+        with sw.connect(workers=7):
+            pass
+
+
+def test_address_schemes_and_a_missing_distributed(monkeypatch):
+    pytest.importorskip("distributed")
+    import importlib.util
+    import sys
+
+    s = sw.supported_schemes()
+    assert s["tcp"] is None and "TLS certificates" in s["tls"] and "in-process" in s["inproc"]
+    assert s["ws"] == s["wss"] == "is not supported by gnc-sym; use tcp://"
+    has_ucx = bool(importlib.util.find_spec("ucp") or importlib.util.find_spec("distributed_ucxx"))
+    assert (s["ucx"] is None) == has_ucx
+    sw.connect(scheduler="TCP://h:1")                       # scheme case-insensitive
+    sw.connect(scheduler="h:8786")                          # no scheme: tcp
+    usable = "tcp://" + (", ucx://" if has_ucx else "")
+    with pytest.raises(ParameterError, match=rf"parameter 'scheduler': unknown address scheme "
+                                             rf"'nope://' \(usable here: {usable}\)"):
+        sw.connect(scheduler="nope://x")
+    with pytest.raises(ParameterError, match=r"parameter 'scheduler': 'tls://' needs TLS"):
+        sw.connect(scheduler="tls://h:1")
+    with pytest.raises(ParameterError, match=r"'ws://' is not supported"):
+        sw.connect(scheduler="ws://h:1")
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    for kw, flag in (({"workers": 2}, "--workers"), ({"scheduler": "tcp://h:1"}, "--scheduler")):
+        with pytest.raises(sw.GncError, match=rf"^{flag} needs Dask distributed, which is not "
+                                              r"installed: pip install 'gnc_sym\[distributed\]'$"):
+            sw.connect(**kw)
+
+
+# ------------------------------------------------------------------------------ the record
+class Ticks:
+    """time as sweep.py reads it, every clock moving by a fixed tick per reading."""
+
+    def __init__(self, wall=1.0, cpu=0.5):
+        self.w, self.c, self.dw, self.dc = 1000.0, 50.0, wall, cpu
+
+    def perf_counter(self):
+        self.w += self.dw
+        return self.w
+
+    def process_time(self):
+        self.c += self.dc
+        return self.c
+
+
+def test_compile_and_task_times_by_a_ticking_clock(monkeypatch):
+    """Every clock reading advances 1 s (wall) or 0.5 s (CPU): nothing reads the wall clock
+    between the two readings around the build, so compile_s is one tick; each of the three
+    chunks reads each clock twice, so task_s = 3 x 1 s and task_cpu_s = 3 x 0.5 s."""
+    prob = problem(N=2)
+    sw.sweep(prob, 5, chunk=2, progress=False)           # built and loaded once before
+    monkeypatch.setattr(sw, "time", Ticks())
+    r = sw.sweep(prob, 5, chunk=2, progress=False)
+    assert (r.compile_s, r.task_s, r.task_cpu_s) == (1.0, 3.0, 1.5)
+    assert r.wall_time_s >= r.task_s
+
+
+def test_a_run_whose_evaluation_failed_is_named_at_its_own_index(monkeypatch):
+    """The driver's return code of run 1 of the chunk starting at 2 (and of run 0 of the
+    first) is that run's failure; the other runs are untouched."""
+    real = sw.run_chunk
+
+    def flag(art, plan, s, c):
+        out = list(real(art, plan, s, c))
+        if c == 2 and s in (0, 2):
+            out[3] = np.array([3, 0] if s == 0 else [0, 4], dtype=np.intc)
+        return tuple(out)
+    monkeypatch.setattr(sw, "run_chunk", flag)
+    r = sw.sweep(problem(N=2), 5, chunk=2, progress=False)
+    assert r.failures == {0: "evaluation failed (code 3)", 3: "evaluation failed (code 4)"}
+    assert r.ok.tolist() == [False, True, True, False, True]
+
+
+def test_calibration_doubles_its_steps_until_the_cpu_time_is_measurable(monkeypatch):
+    """A run costs 2**-20 s of CPU per step (a stand-in chunk moving a fake CPU clock):
+    2000, 4000, 8000, 16000 steps take less than 0.02 s, 32000 steps 0.0305 s, so the
+    calibration flies those five, one run each from run 0, on one thread, with no draws and
+    no post; t_run = N x 2**-20. A run of 3000 steps is flown whole once (2000, then 3000)."""
+    cpu = types.SimpleNamespace(t=1234.5)
+    flown = []
+
+    def chunk(art, plan, start, count):
+        flown.append((plan.N, start, count, plan.threads, plan.vary, plan.grid, plan.reps,
+                      plan.post))
+        cpu.t += plan.N * 2.0 ** -20
+    monkeypatch.setattr(sw, "run_chunk", chunk)
+    monkeypatch.setattr(sw, "time", types.SimpleNamespace(process_time=lambda: cpu.t))
+    prob = problem(N=10 ** 6, post=lambda f, p: {"y": f["x"]}, post_names=["y"])
+    plan, _ = sw.make_plan(prob, 8, 1, vary={"k": sw.Uniform(0.4, 0.6)},
+                           grid={"c": [1.0, 2.0]}, threads=3)
+    t = sw.calibrate_run_s(prob, plan, art="artefact")
+    assert t == 10 ** 6 * 2.0 ** -20
+    assert [f[0] for f in flown] == [2000, 4000, 8000, 16000, 32000]
+    assert {f[1:] for f in flown} == {(0, 1, 1, (), (), 1, None)}
+    flown.clear()
+    plan, _ = sw.make_plan(problem(N=3000), 8, 1)
+    assert sw.calibrate_run_s(problem(N=3000), plan, art="artefact") == 3000 * 2.0 ** -20
+    assert [f[0] for f in flown] == [2000, 3000]
+    flown.clear()
+    plan, _ = sw.make_plan(problem(N=5), 8, 1)              # shorter than the first run
+    assert sw.calibrate_run_s(problem(N=5), plan, art="artefact") == 5 * 2.0 ** -20
+    assert [f[0] for f in flown] == [5]
+    # a run too fast for the clock counts 1e-9 s, not 0
+    monkeypatch.setattr(sw, "run_chunk", lambda *a: flown.append(a[1].N))
+    flown.clear()
+    assert sw.calibrate_run_s(problem(N=5), plan, art="artefact") == 1e-9 / 5 * 5
+    # without an artefact the VM chunk is timed instead
+    vm = []
+    flown.clear()
+    monkeypatch.setattr(sw, "_run_chunk_vm", lambda problem, plan, s, c: vm.append(
+        (plan.N, s, c)) or setattr(cpu, "t", cpu.t + 1.0))
+    assert sw.calibrate_run_s(problem(N=5), plan) == 1.0 and vm == [(5, 0, 1)] and flown == []
+
+
+def test_check_size_counts_at_least_one_in_parallel():
+    """workers 0, None or negative count as one: the message says 1 worker(s)."""
+    p = problem(N=100)
+    plan, total = sw.make_plan(p, 10, 0)
+    import os as _os
+    old = _os.environ.get("GNC_SYM_MEMORY")
+    _os.environ["GNC_SYM_MEMORY"] = "10"
+    try:
+        for w in (0, None, -3):
+            with pytest.raises(ParameterError, match=r"\(\d+ stored values per run, 1 worker\(s\)"):
+                sw.check_size(p, plan, total, w, run_s=0.01)
+    finally:
+        if old is None:
+            del _os.environ["GNC_SYM_MEMORY"]
+        else:
+            _os.environ["GNC_SYM_MEMORY"] = old
+    for w in (0, None, -3):
+        assert sw.check_size(p, plan, 10, w, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
+
+
+def test_a_result_built_by_hand_records_no_run():
+    """SweepResult's record defaults: local, 1 worker, chunks of 1, no times, no digest."""
+    r = sw.SweepResult(name="n", runs=0, seed=0, params={}, metrics={}, failures={},
+                       worst_metric="m")
+    assert (r.backend, r.workers, r.chunk, r.wall_time_s, r.compile_s, r.digest, r.task_s,
+            r.task_cpu_s) == ("local", 1, 1, 0.0, 0.0, "", 0.0, 0.0)
