@@ -964,3 +964,53 @@ def test_a_result_built_by_hand_records_no_run():
                        worst_metric="m")
     assert (r.backend, r.workers, r.chunk, r.wall_time_s, r.compile_s, r.digest, r.task_s,
             r.task_cpu_s) == ("local", 1, 1, 0.0, 0.0, "", 0.0, 0.0)
+
+
+# ------------------------------------------------------------------------------ artefacts and the VM
+def test_c_names_of_any_label():
+    """Labels become C identifiers: every non-alphanumeric character an underscore, an s_
+    prefix where the result would not start with a letter."""
+    p = problem(name="3-dof ship")
+    assert p.metrics.name() == "s_3_dof_ship_metrics"
+    assert sw.build_artefact(p).cname == "sweep_3_dof_ship"
+    assert problem(name="lag p").metrics.name() == "lag_p_metrics"
+
+
+def test_artefacts_are_cached_per_problem_and_the_oldest_of_nine_dropped():
+    """build_artefact returns the same object for the same problem; with post the final state
+    is stored after the metrics (n_m 2 + 1); a ninth problem drops the first one's entry."""
+    base = [problem(name=f"cache{i}") for i in range(9)]
+    first = sw.build_artefact(base[0])
+    assert sw.build_artefact(base[0]) is first and first.n_m == 2 and first.nx == 1
+    assert first.n_p == 2
+    post = problem(name="cache0", post=lambda f, p: {"y": f["x"]}, post_names=["y"])
+    assert sw.build_artefact(post).n_m == 3
+    for q in base[1:8]:
+        sw.build_artefact(q)
+    # base[0], post and base[1..7] make 9 entries of 8: base[0]'s went first
+    kept = sw.build_artefact(base[7])
+    assert sw.build_artefact(base[7]) is kept
+    again = sw.build_artefact(base[0])
+    assert again is not first and again.digest == first.digest
+
+
+def test_vm_sweep_with_accumulators_post_and_refused_draws(monkeypatch):
+    """No compiler, no compiled metrics: post's metrics from the stored final states (a step
+    count accumulated, the gap to c), k ~ N(0.3, 0.5) on a positive k (refused runs NaN),
+    chunks of 3: each run that flew is the RK4 closed form, its count N."""
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    p = problem(N=4, metrics=None, accumulate={"n": ("sum", lambda x, xn, p: 1.0)},
+                post=lambda f, q: {"gap": f["x"] - q["c"], "n": f["n"]}, post_names=["gap", "n"])
+    assert p.metric_names == ["gap", "n"]       # no compiled metrics: post's only
+    with pytest.warns(Warning, match="no C compiler"):
+        r = sw.sweep(p, 8, 1, vary={"k": sw.Normal(0.3, 0.5)}, chunk=3, progress=False)
+    k = r.params["k"]
+    assert sorted(r.failures) == np.flatnonzero(k <= 0).tolist() == [0, 3, 4]
+    for j in range(8):
+        if k[j] <= 0:
+            assert all(np.isnan(r.metrics[n][j]) for n in ("n", "gap"))
+            continue
+        z = -k[j] * 0.1
+        x4 = 1.0 + (1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24) ** 4
+        assert r.metrics["gap"][j] == pytest.approx(x4 - 1.0, rel=1e-12)
+        assert r.metrics["n"][j] == 4.0
