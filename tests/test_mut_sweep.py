@@ -1014,3 +1014,38 @@ def test_vm_sweep_with_accumulators_post_and_refused_draws(monkeypatch):
         x4 = 1.0 + (1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24) ** 4
         assert r.metrics["gap"][j] == pytest.approx(x4 - 1.0, rel=1e-12)
         assert r.metrics["n"][j] == 4.0
+
+
+# ------------------------------------------------------------------------------ the result's parts
+def test_the_worst_metric_is_chosen_by_name_or_refused():
+    p = problem(N=3, worst="twice")
+    r = sw.sweep(p, 3, 0, vary={"k": sw.Uniform(0.4, 0.6)}, progress=False)
+    assert r.worst_metric == "twice" and r.worst()["value"] == r.metrics["twice"].max()
+    assert sw.sweep(problem(N=3), 2, 0, progress=False).worst_metric == "x_N"   # the first
+    with pytest.raises(ParameterError, match=r"^parameter 'worst': must be a metric "
+                                             r"\(x_N, twice\)"):
+        sw.sweep(problem(N=3, worst="x"), 2, 0, progress=False)
+
+
+def test_failures_are_listed_by_run_and_name_every_non_finite_metric():
+    """k ~ N(0.5, 1) refuses some runs (found while drawing), c ~ N(3, 2) makes log and sqrt
+    of x_N - 2 non-finite for others (found after the runs): one dict in run order, both
+    metrics named."""
+    p = problem(N=5, metrics=lambda x, q: {"log": ca.log(x["x"] - 2.0),
+                                           "root": ca.sqrt(x["x"] - 2.0)})
+    r = sw.sweep(p, 30, 4, vary={"k": sw.Normal(0.5, 1.0), "c": sw.Normal(2.0, 2.0)},
+                 progress=False)
+    k, c = r.params["k"], r.params["c"]
+    z = -k * 0.1
+    x5 = c + (2.0 - c) * (1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24) ** 5
+    drawn = {j for j in range(30) if k[j] <= 0}
+    below = {j for j in range(30) if j not in drawn and x5[j] < 2.0}
+    assert drawn and below and list(r.failures) == sorted(drawn | below)
+    assert all(r.failures[j] == "non-finite metric(s): log, root" for j in below)
+
+
+def test_csv_of_a_sweep_with_nothing_varied(tmp_path):
+    r = sw.sweep(problem(N=2), 2, 0, progress=False)
+    assert r.params == {}
+    rows = r.to_csv(tmp_path / "n.csv").read_text().splitlines()
+    assert rows[0] == "run,x_N,twice,failure" and len(rows) == 3 and rows[2].startswith("1,")
