@@ -1114,11 +1114,16 @@ def _gather_dask(client, art, plan, chunks, on_chunk):
         art_f = client.scatter(art, broadcast=True, hash=False, timeout=SCATTER_TIMEOUT_S)
         plan_f = client.scatter(plan, broadcast=True, hash=False, timeout=SCATTER_TIMEOUT_S)
     except Exception as e:                                # noqa: BLE001 - classified below
-        what = _lost(client, e)
-        if what is None and not isinstance(e, TimeoutError):
-            raise
-        raise DistributedFailure(what or "the compiled loop could not be sent to every worker "
-                                 f"within {SCATTER_TIMEOUT_S:g} s", 0, total) from None
+        # a timeout while connected is the replication's own (TimeoutError is an OSError,
+        # which _lost would report as lost workers); anything else as _lost classifies it
+        if isinstance(e, TimeoutError) and getattr(client, "status", "running") == "running":
+            what = ("the compiled loop could not be sent to every worker within "
+                    f"{SCATTER_TIMEOUT_S:g} s")
+        else:
+            what = _lost(client, e)
+            if what is None:
+                raise
+        raise DistributedFailure(what, 0, total) from None
     futures = [client.submit(run_chunk, art_f, plan_f, s, c, pure=False) for s, c in chunks]
     try:
         ac = as_completed(futures)

@@ -1049,3 +1049,20 @@ def test_csv_of_a_sweep_with_nothing_varied(tmp_path):
     assert r.params == {}
     rows = r.to_csv(tmp_path / "n.csv").read_text().splitlines()
     assert rows[0] == "run,x_N,twice,failure" and len(rows) == 3 and rows[2].startswith("1,")
+
+
+def test_a_scatter_that_times_out_says_so(remote):
+    """A scatter that does not finish within SCATTER_TIMEOUT_S while the client is connected
+    is one failure naming the timeout, 0 of 7 done, nothing submitted (it was reported as lost
+    workers: TimeoutError is an OSError); closed meanwhile, it is the lost connection."""
+    plan, total = sw.make_plan(problem(), 7, 0)
+    rem = remote(scatter_error=TimeoutError("slow"))
+    with pytest.raises(sw.DistributedFailure) as info:
+        sw._gather_dask(rem, "art", plan, [(0, 4), (4, 3)], lambda r: None)
+    assert (info.value.what, info.value.done, info.value.total) == (
+        "the compiled loop could not be sent to every worker within 120 s", 0, 7)
+    assert rem.submitted == []
+    rem = remote(scatter_error=TimeoutError("slow"), status="closing")
+    with pytest.raises(sw.DistributedFailure) as info:
+        sw._gather_dask(rem, "art", plan, [(0, 7)], lambda r: None)
+    assert info.value.what == "the connection to the Dask scheduler was lost"
