@@ -878,7 +878,7 @@ def test_compile_and_task_times_by_a_ticking_clock(monkeypatch):
     monkeypatch.setattr(sw, "time", Ticks())
     r = sw.sweep(prob, 5, chunk=2, progress=False)
     assert (r.compile_s, r.task_s, r.task_cpu_s) == (1.0, 3.0, 1.5)
-    assert r.wall_time_s >= r.task_s
+    assert 3.0 <= r.wall_time_s <= 10.0     # the chunks' six readings and the end: 7 ticks
 
 
 def test_a_run_whose_evaluation_failed_is_named_at_its_own_index(monkeypatch):
@@ -1066,3 +1066,110 @@ def test_a_scatter_that_times_out_says_so(remote):
     with pytest.raises(sw.DistributedFailure) as info:
         sw._gather_dask(rem, "art", plan, [(0, 7)], lambda r: None)
     assert info.value.what == "the connection to the Dask scheduler was lost"
+
+
+def accumulating(name, **kw):
+    """x' = -k (x - c) with n counting the steps: states x, n."""
+    return problem(name=name, accumulate={"n": ("sum", lambda x, xn, p: 1.0)}, **kw)
+
+
+def test_post_reads_each_stored_state_after_the_compiled_metrics():
+    """One compiled metric (3x), then the stored final states x and n: post sees x and n by
+    name (x_N in closed form, n = N), a scalar it returns is broadcast to every run, a name it
+    does not return is refused, and with no post names only the compiled metrics remain."""
+    seen = {}
+
+    def post(f, q):
+        seen.update(f)
+        return {"gap": f["x"] - q["c"], "steps": f["n"], "one": 1.0}
+    p = accumulating("postn", N=6, metrics=lambda x, q: {"thrice": 3 * x["x"]}, post=post,
+                     post_names=["gap", "steps", "one"])
+    r = sw.sweep(p, 4, 2, vary={"k": sw.Uniform(0.4, 0.6)}, progress=False)
+    z = -r.params["k"] * 0.1
+    x6 = 1.0 + (1 + z + z ** 2 / 2 + z ** 3 / 6 + z ** 4 / 24) ** 6
+    np.testing.assert_allclose(r.metrics["thrice"], 3 * x6, rtol=1e-13)
+    np.testing.assert_allclose(r.metrics["gap"], x6 - 1.0, rtol=1e-12)
+    assert r.metrics["steps"].tolist() == [6.0] * 4 and r.metrics["one"].tolist() == [1.0] * 4
+    assert set(seen) == {"x", "n"}
+    bad = accumulating("postbad", N=2, post=lambda f, q: {"gap": f["x"]}, post_names=["gap", "y"])
+    with pytest.raises(sw.GncError, match="^post returned no metric y$"):
+        sw.sweep(bad, 2, 0, progress=False)
+    none = accumulating("postnone", N=2, post=lambda f, q: {}, post_names=[])
+    assert list(sw.sweep(none, 2, 0, progress=False).metrics) == ["x_N", "twice"]
+
+
+def test_with_accumulators_of_an_mx_signal():
+    """An MX signal makes the accumulated step MX; the numbers are those of the SX case."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    step = ca.Function("s", [x, p], [p * x])
+    xm, xnm, pm = ca.MX.sym("x"), ca.MX.sym("xn"), ca.MX.sym("p")
+    sig = ca.Function("g", [xm, xnm, pm], [ca.vertcat(ca.fabs(xnm - xm), xnm)])
+    acc = sw.with_accumulators(step, sig, ["max", "sum"])
+    assert acc.is_a("MXFunction")
+    z = ca.DM([1.0, 0.0, 0.0])
+    for _ in range(3):
+        z = acc(z, -2.0)
+    assert np.array(z).ravel().tolist() == [-8.0, 12.0, -6.0]
+
+
+def test_held_values_are_checked_against_the_domain():
+    p = problem()
+    with pytest.raises(ParameterError, match="^parameter 'k': must be > 0"):
+        sw.make_plan(p, 2, 0, vary={"k": -1.0})
+    with pytest.raises(ParameterError, match="parameter 'k': must be a Uniform or Normal"):
+        sw.make_plan(p, 2, 0, vary={"k": True})
+    plan, _ = sw.make_plan(p, 2, 0, vary={"k": np.float64(2.5), "c": 3})
+    assert plan.nominal.tolist() == [2.5, 3.0] and plan.vary == ()
+
+
+def test_check_size_messages_name_the_grid_and_the_kind_of_estimate(monkeypatch):
+    p = problem(N=100)
+    plan, total = sw.make_plan(p, 10, 0, grid={"c": [1.0, 2.0]})
+    assert total == 20
+    monkeypatch.setenv("GNC_SYM_TIME_LIMIT", "1e-12")
+    with pytest.raises(ParameterError, match=r"^parameter 'runs, grid, steps': 20 runs x 100 "
+                                             r"steps \(4 stored values per run, 2 worker\(s\), "
+                                             r"static estimate [0-9.e+-]+ s per run\) would"):
+        sw.check_size(p, plan, total, 2)
+    with pytest.raises(ParameterError, match=r"measured 0\.01 s per run x safety 3\) would "
+                                             r"take"):
+        sw.check_size(p, plan, total, 2, run_s=0.01)
+    assert sw.check_size(p, plan, total, 2, run_s=0.01, force_large=True) > 0
+    monkeypatch.setenv("GNC_SYM_MEMORY", "10")
+    with pytest.raises(ParameterError, match=r"^parameter 'runs, grid': 20 runs"):
+        sw.check_size(p, plan, total, 2, force_large=True)
+
+
+def test_ucx_is_usable_with_either_package(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    for have in ("ucp", "distributed_ucxx"):
+        monkeypatch.setattr(importlib.util, "find_spec",
+                            lambda n, *a, _h=have: object() if n == _h else real(n, *a))
+        assert sw.supported_schemes()["ucx"] is None
+    monkeypatch.setattr(importlib.util, "find_spec", lambda n, *a: None)
+    assert sw.supported_schemes()["ucx"] == "needs ucx-py (UCX), which is not installed"
+
+
+def test_a_remote_sweep_calibrates_on_what_flies_it(remote, monkeypatch):
+    """With a compiler here the calibration flies the loaded artefact; without one (workers
+    compile) the artefact is still built and sent, the calibration runs in the VM."""
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def cal(problem, plan, art=None):
+        seen.append(art)
+        raise Stop
+    monkeypatch.setattr(sw, "calibrate_run_s", cal)
+    p = problem(N=3)
+    with pytest.raises(Stop):
+        sw.sweep(p, 4, client=remote(), progress=False)
+    assert isinstance(seen[-1], sw.Artefact)
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    monkeypatch.setattr(sw.Artefact, "load", lambda self: pytest.fail("loaded here"))
+    with pytest.raises(Stop):
+        sw.sweep(p, 4, client=remote(), progress=False)
+    assert seen[-1] is None
