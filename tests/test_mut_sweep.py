@@ -732,6 +732,8 @@ class FakeClient:
             raise ValueError("bad address")
         if where == "tcp://down:1":
             raise OSError("refused")
+        if where == "tcp://slow:1":
+            raise TimeoutError("slow")
         FakeClient.made.append(self)
         self.remote = Remote(n=3)
 
@@ -793,6 +795,10 @@ def test_connect_by_address_and_its_refusals(fake_dask):
                                           r"5 s \(OSError\)$"):
         with sw.connect(scheduler="tcp://down:1"):
             pass
+    with pytest.raises(sw.GncError, match=r"^scheduler 'tcp://slow:1': not reachable within "
+                                          r"5 s \(TimeoutError\)$"):
+        with sw.connect(scheduler="tcp://slow:1"):
+            pass
     with pytest.raises(sw.GncError, match=r"^scheduler 'tcp://empty:1': no worker joined "
                                           r"within 1.5 s$"):
         with sw.connect(scheduler="tcp://empty:1", timeout=1.5):
@@ -809,6 +815,8 @@ def test_connect_starts_and_closes_a_local_pool(fake_dask):
                          "dashboard_address": None, "silence_logs": logging.CRITICAL}
         assert client.where is cl
     assert (client.closed, cl.closed) == (4.0, 4.0)
+    with sw.connect(workers=1) as (client, backend, n):        # one process is a pool
+        assert (backend, n, FakeCluster.made[-1].kw["n_workers"]) == ("dask-local", 1, 1)
     # an error inside the block propagates; a close that fails does not replace it
     with pytest.raises(KeyError, match="inside"):
         with sw.connect(scheduler="tcp://noisy:1"):
@@ -926,6 +934,15 @@ def test_calibration_doubles_its_steps_until_the_cpu_time_is_measurable(monkeypa
     plan, _ = sw.make_plan(problem(N=5), 8, 1)              # shorter than the first run
     assert sw.calibrate_run_s(problem(N=5), plan, art="artefact") == 5 * 2.0 ** -20
     assert [f[0] for f in flown] == [5]
+    # a first run of exactly CALIBRATION_MIN_CPU_S is enough (>=): no second run
+    monkeypatch.setattr(sw, "run_chunk", lambda *a: flown.append(a[1].N) or setattr(
+        cpu, "t", 0.02))
+    cpu.t = 0.0
+    flown.clear()
+    plan, _ = sw.make_plan(problem(N=10 ** 6), 8, 1)
+    assert sw.calibrate_run_s(problem(N=10 ** 6), plan, art="a") == 0.02 / 2000 * 10 ** 6
+    assert flown == [2000]
+    plan, _ = sw.make_plan(problem(N=5), 8, 1)
     # a run too fast for the clock counts 1e-9 s, not 0
     monkeypatch.setattr(sw, "run_chunk", lambda *a: flown.append(a[1].N))
     flown.clear()
@@ -956,6 +973,7 @@ def test_check_size_counts_at_least_one_in_parallel():
             _os.environ["GNC_SYM_MEMORY"] = old
     for w in (0, None, -3):
         assert sw.check_size(p, plan, 10, w, run_s=0.01) == pytest.approx(0.3, rel=1e-12)
+    assert sw.check_size(p, plan, 0, 2, run_s=0.01) == 0.0          # no run: nothing to divide
 
 
 def test_a_result_built_by_hand_records_no_run():
@@ -1120,6 +1138,11 @@ def test_held_values_are_checked_against_the_domain():
         sw.make_plan(p, 2, 0, vary={"k": True})
     plan, _ = sw.make_plan(p, 2, 0, vary={"k": np.float64(2.5), "c": 3})
     assert plan.nominal.tolist() == [2.5, 3.0] and plan.vary == ()
+    # an entry removed (None) or held does not end the others' processing
+    plan, _ = sw.make_plan(p, 2, 0, vary={"k": None, "c": 4.0})
+    assert plan.nominal.tolist() == [0.5, 4.0] and plan.vary == ()
+    plan, _ = sw.make_plan(p, 2, 0, vary={"k": 2.0, "c": sw.Uniform(0.0, 1.0)})
+    assert plan.nominal.tolist() == [2.0, 1.0] and plan.vary == ((1, sw.Uniform(0.0, 1.0)),)
 
 
 def test_check_size_messages_name_the_grid_and_the_kind_of_estimate(monkeypatch):
