@@ -525,8 +525,8 @@ def draw(plan: _Plan, start: int, count: int):
     Run j: grid point ``j // reps`` (row-major over the grid names), and for each random
     parameter, in the order of p, one draw of ``Generator(Philox(key=(j, seed)))``: ``random()``
     for a Uniform, ``standard_normal()`` for a Normal. Returns ``(P, bad)`` with ``P`` of shape
-    (count, n_p) (as drawn) and ``bad`` a dict run -> reason (a Normal draw outside the domain:
-    that run is not flown, its metrics are NaN).
+    (count, n_p) (as drawn) and ``bad`` a dict run -> reason (a Normal draw outside the domain,
+    or any draw that overflowed to ±inf: that run is not flown, its metrics are NaN).
     """
     P = np.tile(plan.nominal, (count, 1))
     runs = np.arange(start, start + count)
@@ -544,15 +544,19 @@ def draw(plan: _Plan, start: int, count: int):
             for c, (_idx, dist) in enumerate(plan.vary):
                 D[r, c] = g.standard_normal() if dist.kind == "normal" else g.random()
         for c, (idx, dist) in enumerate(plan.vary):
-            P[:, idx] = dist.values(D[:, c])
-            if dist.kind == "normal" and plan.domains[idx] != "real":
-                for r in range(count):
-                    try:
-                        check_value(plan.names[idx], P[r, idx], plan.domains[idx])
-                    except ParameterError:
-                        bad.setdefault(int(runs[r]), f"parameter '{plan.names[idx]}' drawn "
-                                       f"{P[r, idx]:.6g}, outside its domain "
-                                       f"({plan.domains[idx]})")
+            with np.errstate(over="ignore", invalid="ignore"):   # refused below, by reason
+                P[:, idx] = dist.values(D[:, c])
+            # a Normal may leave the domain, and any draw may overflow to +-inf (a std or a
+            # range beyond the largest double): those runs are refused, never flown
+            rows = (range(count) if dist.kind == "normal" and plan.domains[idx] != "real"
+                    else np.flatnonzero(~np.isfinite(P[:, idx])))
+            for r in rows:
+                try:
+                    check_value(plan.names[idx], P[r, idx], plan.domains[idx])
+                except ParameterError:
+                    bad.setdefault(int(runs[r]), f"parameter '{plan.names[idx]}' drawn "
+                                   f"{P[r, idx]:.6g}, outside its domain "
+                                   f"({plan.domains[idx]})")
     return P, bad
 
 

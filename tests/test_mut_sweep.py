@@ -1196,3 +1196,26 @@ def test_a_remote_sweep_calibrates_on_what_flies_it(remote, monkeypatch):
     with pytest.raises(Stop):
         sw.sweep(p, 4, client=remote(), progress=False)
     assert seen[-1] is None
+
+
+def test_draws_that_overflow_are_refused_not_flown():
+    """A range or a standard deviation beyond the largest double overflows to ±inf: such runs
+    are refused with the reason, on a real parameter too (check_value's finite rule). The
+    expected runs from numpy's Philox stream: u > 0 for Uniform(-1e308, 1e308) (hi - lo = inf),
+    |1e308 z| = inf for Normal(0, 1e308)."""
+    p = problem()
+    plan, total = sw.make_plan(p, 40, 7, vary={"c": sw.Normal(0.0, 1e308)})
+    P, bad = sw.draw(plan, 0, total)
+    z = np.array([np.random.Generator(np.random.Philox(
+        key=np.array([j, 7], dtype=np.uint64))).standard_normal() for j in range(40)])
+    with np.errstate(over="ignore"):
+        over = set(np.flatnonzero(np.isinf(1e308 * z)).tolist())
+    assert over and set(bad) == over
+    j = min(over)
+    assert bad[j] == f"parameter 'c' drawn {P[j, 1]:.6g}, outside its domain (real)"
+    assert P[j, 1] in (np.inf, -np.inf)
+    plan, total = sw.make_plan(p, 5, 0, vary={"c": sw.Uniform(-1e308, 1e308)})
+    P, bad = sw.draw(plan, 0, total)
+    assert set(bad) == set(range(5)) and bad[0].startswith("parameter 'c' drawn inf")
+    r = sw.sweep(p, 5, 0, vary={"c": sw.Uniform(-1e308, 1e308)}, progress=False)
+    assert all(r.failures[j].startswith("parameter 'c' drawn inf") for j in range(5))
