@@ -1219,3 +1219,40 @@ def test_draws_that_overflow_are_refused_not_flown():
     assert set(bad) == set(range(5)) and bad[0].startswith("parameter 'c' drawn inf")
     r = sw.sweep(p, 5, 0, vary={"c": sw.Uniform(-1e308, 1e308)}, progress=False)
     assert all(r.failures[j].startswith("parameter 'c' drawn inf") for j in range(5))
+
+
+def test_vm_chunk_times_by_a_ticking_clock(monkeypatch):
+    """The VM chunks time themselves as the compiled ones: one tick of each clock per chunk."""
+    monkeypatch.setattr(sw.codegen, "find_compiler", lambda *a, **k: None)
+    monkeypatch.setattr(sw, "time", Ticks())
+    with pytest.warns(Warning, match="no C compiler"):
+        r = sw.sweep(problem(N=2), 5, chunk=2, progress=False)
+    assert (r.compile_s, r.task_s, r.task_cpu_s) == (1.0, 3.0, 1.5)
+
+
+def test_a_local_sweep_records_a_count_of_one_and_its_default_chunk():
+    """Locally: 1 worker, and the default chunk for 10 runs is min(ceil(1 s / run cost),
+    ceil(10 / 4), 1000) = 3 (the run cost of this loop is far below a second)."""
+    p = problem(N=2)
+    assert sw.run_cost_s(p) < 0.1
+    r = sw.sweep(p, 10, progress=False)
+    assert (r.workers, r.chunk, r.backend) == (1, 3, "local")
+
+
+def test_an_artefact_is_refused_whatever_side_of_its_digest_the_corruption_hashes():
+    """The digest check is an equality: corruptions hashing above and below the true digest
+    are both refused before anything is compiled."""
+    import hashlib
+
+    art = sw.build_artefact(problem(name="digest"))
+    sides = {}
+    for i in range(64):
+        src = art.source + f"\n/* {i} */\n".encode()
+        sides.setdefault(hashlib.sha256(src).hexdigest() > art.digest, src)
+        if len(sides) == 2:
+            break
+    assert set(sides) == {True, False}
+    for src in sides.values():
+        bad = sw.Artefact(art.cname, src, art.digest, art.nx, art.n_p, art.n_m)
+        with pytest.raises(sw.GncError, match="does not match its digest"):
+            bad.load()
