@@ -25,8 +25,12 @@ _BINARY = {"OP_ADD": "{a} + {b}", "OP_SUB": "{a} - {b}", "OP_MUL": "{a} * {b}",
            "OP_DIV": "{a} / {b}", "OP_ATAN2": "math.atan2({a}, {b})",
            "OP_LT": "1.0 if {a} < {b} else 0.0", "OP_LE": "1.0 if {a} <= {b} else 0.0",
            "OP_EQ": "1.0 if {a} == {b} else 0.0", "OP_NE": "1.0 if {a} != {b} else 0.0",
-           "OP_IF_ELSE_ZERO": "{b} if {a} != 0.0 else 0.0", "OP_FMIN": "min({a}, {b})",
-           "OP_FMAX": "max({a}, {b})", "OP_POW": "{a} ** {b}", "OP_CONSTPOW": "{a} ** {b}",
+           "OP_IF_ELSE_ZERO": "{b} if {a} != 0.0 else 0.0",
+           # C's fmin/fmax: a NaN argument gives the other one (Python's and numba's min/max
+           # return a first-argument NaN)
+           "OP_FMIN": "({b} if {a} != {a} else min({a}, {b}))",
+           "OP_FMAX": "({b} if {a} != {a} else max({a}, {b}))",
+           "OP_POW": "{a} ** {b}", "OP_CONSTPOW": "{a} ** {b}",
            "OP_AND": "1.0 if ({a} != 0.0 and {b} != 0.0) else 0.0",
            "OP_OR": "1.0 if ({a} != 0.0 or {b} != 0.0) else 0.0"}
 _UNARY = {"OP_NEG": "-{a}", "OP_SQ": "{a} * {a}", "OP_TWICE": "2.0 * {a}",

@@ -87,6 +87,27 @@ def test_floor_and_ceil_are_cs_keeping_the_sign_of_zero_and_inf(fn):
         assert got.tobytes() == want.tobytes() or (np.isnan(got[0]) and np.isnan(want[0])), v
 
 
+def test_fmin_and_fmax_of_a_nan_are_the_other_argument_as_in_c():
+    """C99 F.9.9.2-3: fmin(NaN, y) = fmin(y, NaN) = y (CasADi's VM and its C); Python's and
+    numba's min/max return a NaN given first. Run as Python and, with numba, compiled."""
+    a, b = ca.SX.sym("a"), ca.SX.sym("b")
+    f = ca.Function("mm", [a, b], [ca.vertcat(ca.fmin(a, b), ca.fmax(a, b))])
+    nan = math.nan
+    want = {(nan, 1.5): [1.5, 1.5], (-2.0, nan): [-2.0, -2.0], (nan, -0.0): [-0.0, -0.0],
+            (0.5, -3.0): [-3.0, 0.5]}
+    steps = [_python(f)]
+    if numba_peer.available():
+        steps.append(numba_peer.numba_step(f))
+    for step in steps:
+        for (av, bv), w in want.items():
+            out = np.full(2, 7.0)
+            step(np.array([av]), np.array([bv]), out)
+            assert out.tobytes() == np.array(w).tobytes() == _vm(f, av, bv).tobytes(), (av, bv)
+        out = np.empty(2)
+        step(np.array([nan]), np.array([nan]), out)
+        assert np.isnan(out).all()
+
+
 def test_infinite_constants_are_written_as_math_inf():
     x = ca.SX.sym("x")
     f = ca.Function("inf", [x], [ca.vertcat(ca.if_else(x > 0, ca.inf, -ca.inf), x * ca.inf)])
@@ -116,9 +137,12 @@ def test_without_numba_there_is_no_step_and_no_monte_carlo(monkeypatch):
     assert numba_peer.numba_step(f) is None and numba_peer.numba_monte_carlo(f) is None
 
 
-def test_compiled_step_and_monte_carlo_are_the_vm_bit_for_bit():
-    pytest.importorskip("numba")
+def test_compiled_step_and_monte_carlo_are_the_vm_bit_for_bit(monkeypatch, tmp_path):
+    numba = pytest.importorskip("numba")
     assert numba_peer.available() is True
+    # compiled fresh, never cached: numba's cache=True writes index and object files beside the
+    # installed package (here redirected to tmp_path, which must stay empty)
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
     x, p = ca.SX.sym("x", 2), ca.SX.sym("p", 1)
     # x0 p0 + x1 with x0 = p0 = 1 + 2^-30, x1 = -(1 + 2^-29): the product rounds to 1 + 2^-29, so
     # 0.0 exactly; fastmath would contract it to a fused multiply-add, 2^-60
@@ -142,3 +166,4 @@ def test_compiled_step_and_monte_carlo_are_the_vm_bit_for_bit():
         assert XF[j].tobytes() == xj.tobytes(), j
     mc(X0, P, 0, XF)                                          # no step: the start
     assert XF.tobytes() == X0.tobytes()
+    assert list(tmp_path.rglob("*")) == []
