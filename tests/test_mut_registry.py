@@ -303,3 +303,23 @@ def test_check_is_at_the_point_given_not_at_the_trim_by_default():
     given = {"A": "[[0, U*cos(0.5), 0], [0, 0, 1], [0, 0, -1/T]]"}
     assert R.check("cross-track", given, at={"psi": 0.5})["check"]["equal"] is True
     assert R.check("cross-track", given, at={"psi": 0.5}, trim=True)["check"]["equal"] is False
+
+
+def test_the_vehicle_bias_entry_has_the_bias_states_of_exam_3d():
+    """vehicle-bias: x = [p, v, b] with b_dot = v2 and z2 = R^T (v_dot^n - g^n) + b (exam P3 3d);
+    at rest and level (v = 0, tau = 0, Theta = 0) z2 = b - g^n, worked by hand."""
+    plain, biased = R.build("vehicle"), R.build("vehicle-bias")
+    assert plain.state_names == ["x", "y", "z", "u", "v", "w"]
+    assert biased.state_names == plain.state_names + ["b_x", "b_y", "b_z"]
+    x = dict.fromkeys(biased.state_names, 0.0)
+    x.update(b_x=0.1, b_y=-0.2, b_z=0.3)
+    u = dict.fromkeys(biased.input_names, 0.0)
+    u.update(g_D=9.81, v2_x=1.0, v2_y=2.0, v2_z=3.0)
+    xv = np.array([x[n] for n in biased.state_names])
+    uv = np.array([u[n] for n in biased.input_names])
+    pv = biased.param_values()
+    xdot = dict(zip(biased.state_names, np.array(biased.f(xv, uv, pv)).ravel()))
+    assert [xdot[n] for n in ("b_x", "b_y", "b_z")] == [1.0, 2.0, 3.0]
+    y = dict(zip(biased.output_names, np.array(biased.h(xv, uv, pv)).ravel()))
+    assert [y[n] for n in ("z2_x", "z2_y", "z2_z")] == pytest.approx([0.1, -0.2, 0.3 - 9.81],
+                                                                     abs=1e-15)
