@@ -131,3 +131,51 @@ def test_a_family_of_large_entries_is_scaled_before_the_solve():
 def test_the_zero_matrix_with_a_rate_is_a_design_error_not_a_division():
     with pytest.raises(DesignError, match="no P > 0 certifies decay rate 0.1"):
         lyapunov_certificate(np.zeros((2, 2)), rate=0.1)
+
+
+# -- the whole-module run's survivors -------------------------------------------------------------
+
+def test_a_hurwitz_pair_without_a_common_quadratic_lyapunov_function_is_refused_as_such():
+    """A1 = [[−1, a], [0, −1]], A2 = A1ᵀ, each Hurwitz. For 2 × 2 matrices a common quadratic
+    Lyapunov function exists iff A1 A2 and A1 A2⁻¹ have no negative real eigenvalue (Shorten &
+    Narendra, 2003). By hand A1 A2⁻¹ = [[1 − a², −a], [a, 1]]: trace 2 − a², determinant 1, so
+    for a = 10 both eigenvalues are real and negative (−49 ± √2400): refused at the feasibility
+    test (rate 0); for a = 1.5 (trace −0.25, complex pair) a certificate exists."""
+    def pair(a):
+        A1 = np.array([[-1.0, a], [0.0, -1.0]])
+        return [A1, A1.T]
+
+    A1, A2 = pair(10.0)
+    ev = np.linalg.eigvals(A1 @ np.linalg.inv(A2))
+    assert np.allclose(np.sort(ev.real), [-49 - np.sqrt(2400), -49 + np.sqrt(2400)])
+    assert np.allclose(ev.imag, 0)
+    with pytest.raises(DesignError, match="no common quadratic Lyapunov function exists"):
+        lyapunov_certificate(pair(10.0))
+    c = lyapunov_certificate(pair(1.5))
+    assert c.rate > 0
+    for A in pair(1.5):
+        assert np.linalg.eigvalsh(A.T @ c.P + c.P @ A + 2 * c.rate * c.P).max() <= 1e-7 * np.abs(
+            c.P).max()
+
+
+def test_a_cached_certificate_is_used_only_if_it_verifies_again_with_the_same_slack(monkeypatch):
+    """The check handed to the result cache (a loaded entry is used only when it passes), given
+    entries worked by hand for A = −I: P = I at λ = 0.25 has the slack −2 + 0.5 = −1.5 (kept);
+    the same P with a slack recorded as −1.6 or −1.4 (not bit for bit) and P = I at λ = 2 (slack
+    −2 + 4 = +2: positive definite but not a certificate) are refused."""
+    import gnc_sym.resultcache as rc
+
+    seen = {}
+
+    def fake(kind, inputs, compute, check=None):
+        seen["check"] = check
+        return np.eye(2), 0.25, -1.5
+
+    monkeypatch.setattr(rc, "cached", fake)
+    c = lyapunov_certificate(-np.eye(2))
+    assert (c.rate, c.margin) == (0.25, -1.5)
+    check = seen["check"]
+    assert check((np.eye(2), 0.25, -1.5))
+    assert not check((np.eye(2), 0.25, -1.6))
+    assert not check((np.eye(2), 0.25, -1.4))
+    assert not check((np.eye(2), 2.0, 2.0))
