@@ -179,3 +179,19 @@ def test_a_cached_certificate_is_used_only_if_it_verifies_again_with_the_same_sl
     assert not check((np.eye(2), 0.25, -1.6))
     assert not check((np.eye(2), 0.25, -1.4))
     assert not check((np.eye(2), 2.0, 2.0))
+    # P = diag(1, −0.5) is not positive definite: refused even with its own slack recorded
+    bad = np.diag([1.0, -0.5])
+    assert not check((bad, 0.25, float(verify(bad, [-np.eye(2)], 0.25)[0])))
+
+
+def test_a_slack_equal_to_tol_is_accepted_and_one_ulp_above_refused(monkeypatch):
+    """The rule is slack <= tol (inclusive): A = [[−1, 2], [0, −1]] with P = I at λ = 0.1 has
+    the slack 0.2 (eigenvalues of AᵀP + PA + 0.2 P: 0.2 and −3.8, by hand); tol set to numpy's
+    value of that slack is accepted, the next float below it refused."""
+    A = np.array([[-1.0, 2.0], [0.0, -1.0]])
+    slack = float(np.linalg.eigvalsh(A.T + A + 0.2 * np.eye(2)).max())
+    assert slack == pytest.approx(0.2, rel=1e-12)
+    monkeypatch.setattr(lyap, "_solve", lambda As, rate, solver: np.eye(2))
+    assert lyapunov_certificate(A, rate=0.1, tol=slack).margin == slack
+    with pytest.raises(DesignError, match="does not verify"):
+        lyapunov_certificate(A, rate=0.1, tol=np.nextafter(slack, 0.0))
