@@ -195,3 +195,11 @@ def test_a_slack_equal_to_tol_is_accepted_and_one_ulp_above_refused(monkeypatch)
     assert lyapunov_certificate(A, rate=0.1, tol=slack).margin == slack
     with pytest.raises(DesignError, match="does not verify"):
         lyapunov_certificate(A, rate=0.1, tol=np.nextafter(slack, 0.0))
+
+
+def test_the_bisection_stops_at_the_first_relative_width_below_1e6():
+    """A = −I: every mid of [0, 1] is certifiable (P = I, 2(λ − 1) I ⪯ 0), so lo = 1 − 2⁻ⁿ and
+    hi = 1 after n halvings; the first n with 2⁻ⁿ < 1e-6 is 20, so the rate is
+    (1 − 2⁻²⁰)(1 − 1e-4) by hand (30 halvings would give 1 − 2⁻³⁰)."""
+    c = lyapunov_certificate(-np.eye(2))
+    assert c.rate == pytest.approx((1 - 2.0 ** -20) * (1 - 1e-4), rel=1e-13)
