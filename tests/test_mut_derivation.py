@@ -453,6 +453,23 @@ def test_a_zero_matrix_does_not_follow_from_a_product_of_matrix_symbols():
         assert two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows=how).verify() == 1
 
 
+def test_sympy_failing_to_simplify_falls_back_to_the_random_points(monkeypatch):
+    """SymPy raising inside ``simplify`` is no verdict: equal expressions (matrix expressions
+    and scalars) still verify at random points and different ones are still refused."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+
+    def fails(*args, **kwargs):
+        raise RuntimeError("SymPy could not simplify")
+
+    monkeypatch.setattr(sp, "simplify", fails)
+    assert two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="simplify").verify() == 1
+    refused(two(Eq(M, A * B), Eq(M, B * A), follows="simplify"), 2)      # AB != BA
+    assert two(Eq(y, (a + b) ** 2), Eq(y, a ** 2 + 2 * a * b + b ** 2),
+               follows="simplify").verify() == 1
+    refused(two(Eq(y, (a + b) ** 2), Eq(y, a ** 2 + b ** 2), follows="simplify"), 2)
+
+
 def test_certificate_record_names_each_matrix_of_a_family():
     """P = I certifies rate 1/2 for A_1 = -I and A_2 = [[-1, 1/2], [-1/2, -1]] (by hand:
     A^T + A + I = -I for both, so the largest eigenvalue is -1)."""
