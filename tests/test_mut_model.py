@@ -108,3 +108,66 @@ def test_var_returns_the_variable_of_that_exact_name():
     # substitute checks the value against b's own domain (a state has none)
     with pytest.raises(ParameterError, match="parameter 'b': must be > 0"):
         m.substitute(b=-1.0)
+
+
+# ------------------------------------------------------------------------------ seed-5 survivors
+def two_states():
+    m = Model("pair")
+    a, b = m.state("a"), m.state("b")
+    m.set_dynamics(a=-a, b=-2 * b)
+    return m
+
+
+def test_a_column_or_row_array_is_a_full_length_sequence_but_a_block_is_refused():
+    m = Model("four")
+    xs = [m.state(n) for n in "abcd"]
+    m.set_dynamics(**{n: -s for n, s in zip("abcd", xs)})
+    col = np.array([[1.0], [2.0], [3.0], [4.0]])
+    assert m.state_vector(col).tolist() == [1.0, 2.0, 3.0, 4.0]
+    assert m.state_vector(col.T).tolist() == [1.0, 2.0, 3.0, 4.0]
+    # four values as a 2x2 block are not a sequence in state order: refused, nothing reshaped
+    with pytest.raises(ModelError, match=r"4 state values needed in the order \[a, b, c, d\]"):
+        m.state_vector(np.array([[1.0, 2.0], [3.0, 4.0]]))
+    # xdot of the column: -x (the dynamics are -a, -b, -c, -d)
+    assert m.xdot(col).tolist() == [-1.0, -2.0, -3.0, -4.0]
+
+
+def test_an_output_name_that_is_a_string_but_not_an_identifier_is_refused():
+    m = two_states()
+    for bad in ("a b", "y-1", "1y", ""):
+        with pytest.raises(ModelError, match="output name .* must be an identifier"):
+            m.output(bad, m.sym("a"))
+    with pytest.raises(ModelError, match="output name 3 must be an identifier"):
+        m.output(3, m.sym("a"))
+    assert m.output("y_1", m.sym("a")).output_names == ["y_1"]
+
+
+def test_steady_state_of_some_states_holds_the_others_at_the_guess():
+    """a' = -a + b + 1, b' = -2 b + 4: both free, b = 2 and a = 3; with b held at 1, a = 2
+    (one equation, a' = 0, for one unknown)."""
+    m = Model("two")
+    a, b = m.state("a"), m.state("b")
+    m.set_dynamics(a=-a + b + 1, b=-2 * b + 4)
+    assert m.steady_state({}).tolist() == pytest.approx([3.0, 2.0], abs=1e-12)
+    assert m.steady_state({}, x_guess={"b": 1.0}, free=["a"]).tolist() == \
+        pytest.approx([2.0, 1.0], abs=1e-12)
+    assert m.steady_state({}, x_guess={"a": 5.0}, free=["b"]).tolist() == \
+        pytest.approx([5.0, 2.0], abs=1e-12)
+
+
+def test_a_unit_mismatch_names_the_converter_to_write():
+    plant, ctrl = Model("plant"), Model("ctrl")
+    r = plant.state("r", "rad/s")
+    d = plant.input("delta", "rad")
+    plant.set_dynamics(r=d - r)
+    e = ctrl.state("e")
+    ctrl.set_dynamics(e=-e)
+    ctrl.output("delta", e, unit="deg")
+    with pytest.raises(ModelError, match=r"converter\('delta_deg', 'deg', 'delta', 'rad'\)"):
+        interconnect([plant, ctrl])
+    ctrl2 = Model("ctrl2")
+    e2 = ctrl2.state("e2")
+    ctrl2.set_dynamics(e2=-e2)
+    ctrl2.output("delta", e2, unit="deg/s")       # '/' is not a name character: deg_s
+    with pytest.raises(ModelError, match=r"converter\('delta_deg_s', 'deg/s', 'delta', 'rad'\)"):
+        interconnect([plant, ctrl2])
