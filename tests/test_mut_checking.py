@@ -478,3 +478,53 @@ def test_an_entry_defined_at_one_point_only_is_not_shown_equal():
                                      symbolic_fixed={"chi_p": 0.0})["check"]
     # psi is the operating point's 0 here: the entry is the number U + 0, equal
     assert c["equal"] is True
+
+
+def test_a_point_where_the_two_agree_to_rounding_is_no_counterexample():
+    """U (1 - 2e-9) + (U - 2)^2 against U: at U = 2 (the first simple point) they agree to
+    |a - b| = 4e-9 <= 1e-9 (1 + |a| + |b|) = 5e-9, which is rounding, not a counterexample; the
+    point shown is U = 3, where the given entry is 3 (1 - 2e-9) + 1 and the model's 3."""
+    g = U * (1 - sympy.Rational(2, 10 ** 9)) + (U - 2) ** 2
+    res, e = _sym(g, U)
+    assert e["equal"] is False and e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 3.0}
+    assert ce["entries"][0]["given"] == pytest.approx(4.0 - 6e-9, rel=1e-15)
+    assert ce["entries"][0]["model"] == 3.0
+
+
+def test_no_entry_equal_gives_a_largest_gap_of_zero():
+    """max_rel_gap is the largest gap of the entries that are equal: none here, so 0."""
+    res, e = _num(sympy.Integer(3), 1.0, 1e-6, 1e-9)
+    assert e["equal"] is False and e["max_rel_gap"] == 2.0     # |3 - 1| / 1
+    assert res["max_rel_gap"] == 0.0
+    res = checking.compare({"A": sympy.Matrix([[3, 5]])}, None, {"A": np.array([[1.0, 1.0]])})
+    assert res["equal"] is False and res["max_rel_gap"] == 0.0
+
+
+def test_a_wrong_constant_is_shown_at_the_first_simple_point():
+    """5 U against 5 U + 1 differs by 1 everywhere: the counterexample is the first simple
+    point of a positive U, U = 2 (given 10, model 11)."""
+    res, e = _sym(5 * U, 5 * U + 1)
+    assert e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 2.0}
+    assert [(c["given"], c["model"]) for c in ce["entries"]] == [(10.0, 11.0)]
+
+
+def test_a_nonnegative_parameter_is_a_nonnegative_symbol():
+    """ẋ = −c x with c >= 0: a hand-worked A = −|c| is the model's −c (|c| = c for c >= 0),
+    identical by SymPy; −c² is not (c = 2, the first simple point: −4 against −2)."""
+    from gnc_sym.model import Model
+
+    m = Model("decay")
+    xs = m.state("x")
+    c = m.param("c", 0.5, domain="nonnegative")
+    m.set_dynamics(x=-c * xs)
+    syms = checking.param_symbols(m)
+    assert syms["c"].is_nonnegative is True and syms["x"].is_real is True
+    res = checking.check_linearisation(m, {"A": "[[-abs(c)]]"}, [0.0], [])["check"]
+    assert res["equal"] is True and res["verdict"] == "identical"
+    res = checking.check_linearisation(m, {"A": "[[-c^2]]"}, [0.0], [])["check"]
+    assert res["equal"] is False and res["counterexample"]["point"] == {"c": 2.0}
+    assert res["counterexample"]["entries"][0]["given"] == -4.0
