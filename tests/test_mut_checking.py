@@ -528,3 +528,24 @@ def test_a_nonnegative_parameter_is_a_nonnegative_symbol():
     res = checking.check_linearisation(m, {"A": "[[-c^2]]"}, [0.0], [])["check"]
     assert res["equal"] is False and res["counterexample"]["point"] == {"c": 2.0}
     assert res["counterexample"]["entries"][0]["given"] == -4.0
+
+
+def test_a_built_number_of_exactly_1100_bits_is_kept_and_one_bit_more_is_refused():
+    """2^1099 has 1100 bits, the largest a number built while parsing may have (its numerator
+    or its denominator); 2^1100 has 1101 and is refused, by name. Each factor 2^300 is within
+    the float range on its own."""
+    assert checking.parse_expression("2^300*2^300*2^300*2^199", {}) == sympy.Integer(2) ** 1099
+    assert checking.parse_expression("1/(2^300*2^300*2^300*2^199)", {}) == \
+        sympy.Rational(1, 2 ** 1099)
+    for text in ("2^300*2^300*2^300*2^200", "1/(2^300*2^300*2^300*2^200)"):
+        with pytest.raises(ParameterError, match="'n': has a number beyond the floating-point"):
+            checking.parse_expression(text, {}, "n")
+
+
+def test_a_refusal_names_the_entry_of_a_matrix_and_nothing_for_one_expression():
+    with pytest.raises(ParameterError) as err:
+        checking.parse_matrix("[[1, foo], [2, 3]]", {}, "A")
+    assert str(err.value).startswith("parameter 'A': entry (0, 1): unknown symbol 'foo'")
+    with pytest.raises(ParameterError) as err:
+        checking.parse_expression("foo", {}, "e")
+    assert str(err.value).startswith("parameter 'e': unknown symbol 'foo'")
