@@ -470,6 +470,26 @@ def test_sympy_failing_to_simplify_falls_back_to_the_random_points(monkeypatch):
     refused(two(Eq(y, (a + b) ** 2), Eq(y, a ** 2 + b ** 2), follows="simplify"), 2)
 
 
+def test_matrix_points_of_another_size_are_refused_never_accepted(monkeypatch):
+    """The random-matrix comparison refuses two sides whose values have different sizes (a
+    guard: lambdify gives arrays of the expressions' shapes, so a wrapped ``_lambdify`` that
+    drops an entry of one side plays the failure); equal values of one size still verify."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    right = two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points")
+    assert right.verify() == 1
+    real = dv._lambdify
+
+    def short(free, e):
+        f = real(free, e)
+        if e == A * B + A * A:
+            return lambda *args: np.ravel(f(*args))[:3]
+        return f
+
+    monkeypatch.setattr(dv, "_lambdify", short)
+    refused(two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points"), 2)
+
+
 def test_certificate_record_names_each_matrix_of_a_family():
     """P = I certifies rate 1/2 for A_1 = -I and A_2 = [[-1, 1/2], [-1/2, -1]] (by hand:
     A^T + A + I = -I for both, so the largest eigenvalue is -1)."""
