@@ -490,6 +490,30 @@ def test_matrix_points_of_another_size_are_refused_never_accepted(monkeypatch):
     refused(two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points"), 2)
 
 
+def test_matrix_expressions_are_compared_at_3_to_10_random_draws(monkeypatch):
+    """Without simplification (``"points"``) two matrix expressions are compared at
+    max(3, min(n_points, 10)) draws of random matrices: 3 for n_points = 1 or 3, 5 for 5, 10
+    for the default 30 (each side evaluated once per draw, counted by a spy)."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    real, calls = dv._lambdify, []
+
+    def counted(free, e):
+        f = real(free, e)
+
+        def g(*args):
+            calls.append(e)
+            return f(*args)
+        return g
+
+    monkeypatch.setattr(dv, "_lambdify", counted)
+    for n_points, draws in ((1, 3), (3, 3), (4, 4), (5, 5), (30, 10)):
+        calls.clear()
+        d = two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points")
+        assert d.verify(n_points=n_points) == 1
+        assert len(calls) == 2 * draws, n_points
+
+
 def test_certificate_record_names_each_matrix_of_a_family():
     """P = I certifies rate 1/2 for A_1 = -I and A_2 = [[-1, 1/2], [-1/2, -1]] (by hand:
     A^T + A + I = -I for both, so the largest eigenvalue is -1)."""
