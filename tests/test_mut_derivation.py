@@ -596,6 +596,25 @@ def test_error_dynamics_record_is_checked_against_the_model():
     refused(d, d.steps.index(edot) + 1)
 
 
+def test_error_dynamics_record_without_the_model_states_e_dot_as_a_product():
+    """Without f, h, x the record states e_dot = (A - L C) e with MatrixSymbols (a 2-state
+    A = [[0, 1], [-2, -3]], C = [1, 0], L = [4, 5]: A_e = [[-4, 1], [-7, -3]] by hand)."""
+    from gnc_sym.derivation import record_error_dynamics
+
+    A = ca.SX(ca.DM([[0.0, 1.0], [-2.0, -3.0]]))
+    C = ca.SX(ca.DM([[1.0, 0.0]]))
+    L = np.array([[4.0], [5.0]])
+    d = Derivation("obs")
+    record_error_dynamics(d, A, C, L, ca.SX(ca.DM([[-4.0, 1.0], [-7.0, -3.0]])), False)
+    Am, Cm, Lm = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("C", 1, 2), sp.MatrixSymbol("L", 2, 1)
+    edot = d.steps[2]
+    assert edot.equation.lhs == sp.MatrixSymbol("e_dot", 2, 1)
+    assert edot.equation.rhs == (Am - Lm * Cm) * sp.MatrixSymbol("e", 2, 1)
+    ae = next(st for st in d.steps if st.statement == "A_e = A - L C")
+    assert np.array(ae.value).tolist() == [[-4.0, 1.0], [-7.0, -3.0]]
+    assert d.steps[-1].value is False and d.verify() >= 3
+
+
 def test_linearisation_record_checks_a_non_square_B_against_the_model():
     """B = [[0], [3]] of p_dot = q, q_dot = -w p + 3 u: each entry step follows the model, so a
     B entry that has the right value but the wrong expression is refused."""
