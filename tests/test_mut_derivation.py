@@ -723,3 +723,48 @@ def test_value_text_is_cut_after_240_characters():
     assert d._value_text("x" * 240) == "x" * 240
     assert d._value_text("x" * 241) == "x" * 240 + " …"
     assert d._value_text("abc", limit=3) == "abc" and d._value_text("abcd", limit=3) == "abc …"
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-5 survivors: the CasADi comparisons and a value that is no array
+# ------------------------------------------------------------------------------------------------
+
+def test_same_as_casadi_tolerance_is_1e_7_of_one_plus_the_model_value():
+    """The model 1000 x at x in ±(0.1, 1): |m| >= 100, so the tolerance 1e-7 (1 + |m|) is at
+    least 1.01e-5 and at most 1.001e-4: an offset of 1e-6 passes, 2e-4 does not."""
+    X = ca.SX.sym("x")
+    xs = sp.Symbol("x")
+    assert dv.same_as_casadi(1000 * xs, 1000 * X)
+    assert dv.same_as_casadi(1000 * xs + sp.Rational(1, 10 ** 6), 1000 * X)
+    assert not dv.same_as_casadi(1000 * xs + sp.Rational(2, 10 ** 4), 1000 * X)
+    assert not dv.same_as_casadi(1000 * xs + y, 1000 * X)          # y: not a model symbol
+
+
+def test_agrees_to_first_order_of_a_small_angle():
+    """U sin(phi) is U phi to first order in phi (the error U phi^3 / 6 is O(eps^3)); U phi^2
+    and 2 U phi are not; cos(phi) is 1 to first order, with v fixed at 0 by ``at``."""
+    phi, U_ = ca.SX.sym("phi"), ca.SX.sym("U")
+    p, u = sp.Symbol("phi"), sp.Symbol("U")
+    assert dv.agrees_to_first_order(u * p, U_ * ca.sin(phi), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(2 * u * p, U_ * ca.sin(phi), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(u, U_ * ca.cos(phi) + phi, ["phi"], seed=0)
+    v = ca.SX.sym("v")
+    assert dv.agrees_to_first_order(u, U_ * ca.cos(phi) + v, ["phi"], at={"v": 0}, seed=0)
+    assert not dv.agrees_to_first_order(u, U_ * ca.cos(phi) + v, ["phi"], seed=0)
+    # a vector: both entries, and a SymPy side of another size is refused
+    both = ca.vertcat(U_ * ca.sin(phi), ca.cos(phi))
+    assert dv.agrees_to_first_order(sp.Matrix([u * p, 1]), both, ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(sp.Matrix([u * p]), both, ["phi"], seed=0)
+
+
+def test_a_ragged_value_is_not_read_as_complex_pairs():
+    """[[1, 2], [3]] is no value (not an array, not a list of (re, im) pairs): the step is not
+    checked; [[1, 2], [3, 0]] is the pairs 1 + 2j and 3."""
+    d = Derivation("t")
+    d.set_values({a: 1 + 2j, b: 3.0})
+    st = d.add("v", Eq(y, sp.Matrix([a, b])), value=[[1.0, 2.0], [3.0]])
+    assert d.verify() == 0 and st.checks == 0 and d.unchecked() == [st]
+    d = Derivation("t")
+    d.set_values({a: 1 + 2j, b: 3.0})
+    st = d.add("v", Eq(y, sp.Matrix([a, b])), value=[[1.0, 2.0], [3.0, 0.0]])
+    assert d.verify() == 1 and st.checks == 1
