@@ -171,3 +171,41 @@ def test_a_unit_mismatch_names_the_converter_to_write():
     ctrl2.output("delta", e2, unit="deg/s")       # '/' is not a name character: deg_s
     with pytest.raises(ModelError, match=r"converter\('delta_deg_s', 'deg/s', 'delta', 'rad'\)"):
         interconnect([plant, ctrl2])
+
+
+# ------------------------------------------------------------------------------ seed-6 survivors
+def test_a_scalar_for_a_vector_is_named_a_scalar():
+    m = lag()
+    with pytest.raises(ModelError, match=r"1 state values needed in the order \[r\] \(or a dict "
+                                         r"by name\), got a scalar; nothing is broadcast"):
+        m.state_vector(0.5)
+    with pytest.raises(ModelError, match=r"got 2 values"):
+        m.state_vector([0.5, 1.0])
+
+
+def test_an_undeclared_symbol_is_named_in_the_message_and_the_hint():
+    m = Model("free")
+    xs = m.state("x")
+    q, w = ca.SX.sym("q"), ca.SX.sym("w")
+    with pytest.raises(ModelError) as err:
+        m.set_dynamics(x=q * xs + w)
+    msg = str(err.value)
+    named = msg.split("uses symbol '")[1].split("'")[0]
+    assert named in ("q", "w")
+    assert f"declare it with m.param('{named}', default)" in msg
+
+
+def test_sym_of_a_connected_signal_is_its_symbol_not_its_definition():
+    plant, ctrl = Model("plant"), Model("ctrl")
+    r = plant.state("r")
+    d = plant.input("delta")
+    plant.set_dynamics(r=d - r)
+    e = ctrl.state("e")
+    ctrl.set_dynamics(e=-e)
+    ctrl.output("delta", 2 * e)
+    loop = interconnect([plant, ctrl])
+    s = loop.sym("delta")
+    assert s.is_symbolic() and s.name() == "delta"
+    # its definition is the controller's output 2 e (signal() resolves it)
+    f = ca.Function("f", [loop.x], [loop.signal("delta")])
+    assert float(f(ca.DM([0.0, 1.5]))) == 3.0
