@@ -209,3 +209,28 @@ def test_sym_of_a_connected_signal_is_its_symbol_not_its_definition():
     # its definition is the controller's output 2 e (signal() resolves it)
     f = ca.Function("f", [loop.x], [loop.signal("delta")])
     assert float(f(ca.DM([0.0, 1.5]))) == 3.0
+
+
+def test_param_dict_refuses_an_unknown_name_unless_told_not_to():
+    m = lag()
+    with pytest.raises(ParameterError, match="parameter 'TT': unknown parameter of model 'lag'"):
+        m.param_dict({"TT": 3.0})
+    assert m.param_dict({"TT": 3.0}, strict=False) == {"T": 20.0, "K": 0.5}
+    assert m.param_dict({"T": 3.0}) == {"T": 3.0, "K": 0.5}
+
+
+def test_a_model_without_states_has_an_empty_state_column():
+    m = Model("gain")
+    u = m.input("u")
+    k = m.param("k", 2.0)
+    m.output("y", k * u)
+    assert m.x.shape == (0, 1) and m.h.size_in(0) == (0, 1)
+    assert float(m.h(ca.DM(0, 1), 1.5, 2.0)) == 3.0
+
+
+def test_steady_state_refuses_a_free_name_that_is_not_a_state():
+    m = two_states()
+    with pytest.raises(ModelError, match="free state 'c' is not a state"):
+        m.steady_state({}, free=["c"])
+    with pytest.raises(ModelError, match="free state 'aa' is not a state; did you mean 'a'"):
+        m.steady_state({}, free=["aa"])
