@@ -234,3 +234,16 @@ def test_steady_state_refuses_a_free_name_that_is_not_a_state():
         m.steady_state({}, free=["c"])
     with pytest.raises(ModelError, match="free state 'aa' is not a state; did you mean 'a'"):
         m.steady_state({}, free=["aa"])
+
+
+def test_a_part_that_feeds_its_own_input_is_refused():
+    m = Model("selfish")
+    xs = m.state("x")
+    m.output("u", 2 * xs)          # declared before an input of the same name (not refused)
+    u = m.input("u")
+    m.set_dynamics(x=u - xs)
+    other = Model("other")
+    z = other.state("z")
+    other.set_dynamics(z=-z)
+    with pytest.raises(ModelError, match="part 'selfish' feeds its own input 'u'"):
+        interconnect([m, other])
