@@ -549,3 +549,15 @@ def test_a_refusal_names_the_entry_of_a_matrix_and_nothing_for_one_expression():
     with pytest.raises(ParameterError) as err:
         checking.parse_expression("foo", {}, "e")
     assert str(err.value).startswith("parameter 'e': unknown symbol 'foo'")
+
+
+def test_a_float_number_raised_to_a_power_is_bounded_by_its_logarithm():
+    """A symbol bound to a float (9.81): g^300 is 10^297.5 (300 ln 9.81 = 685 < 760), kept;
+    g^400 would be 10^396.7 (400 ln 9.81 = 913 > 760), refused before it is computed."""
+    syms = {"g": sympy.Float(9.81)}
+    v = checking.parse_expression("g^300", syms)
+    assert math.log10(float(v)) == pytest.approx(300 * math.log10(9.81), rel=1e-12)
+    with pytest.raises(ParameterError, match="has a power beyond the floating-point range"):
+        checking.parse_expression("g^400", syms, "e")
+    with pytest.raises(ParameterError, match="has a power beyond the floating-point range"):
+        checking.parse_expression("g^(-400)", syms, "e")
