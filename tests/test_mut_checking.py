@@ -561,3 +561,19 @@ def test_a_float_number_raised_to_a_power_is_bounded_by_its_logarithm():
         checking.parse_expression("g^400", syms, "e")
     with pytest.raises(ParameterError, match="has a power beyond the floating-point range"):
         checking.parse_expression("g^(-400)", syms, "e")
+
+
+def test_matlab_rows_only_without_inner_brackets():
+    """[a, b; c, d] is MATLAB's rows; a ';' inside nested brackets is a syntax error, named as
+    such (not rewritten into rows of lists)."""
+    assert checking.parse_matrix("[1, 2; 3, 4]", {}, "A") == sympy.Matrix([[1, 2], [3, 4]])
+    with pytest.raises(ParameterError, match=r"'A': cannot be parsed \(invalid syntax\)"):
+        checking.parse_matrix("[[1; 2]]", {}, "A")
+
+
+def test_a_counterexample_value_is_real_when_its_imaginary_part_is_rounding():
+    """|im| <= 1e-12 (1 + |re|) is rounding: 1e-13 j is 0.0, 2 + 1e-12 j is 2.0; 1e-11 j is
+    kept as the pair [0, 1e-11]."""
+    assert checking._jsonable_number(1e-13j) == 0.0
+    assert checking._jsonable_number(2 + 1e-12j) == 2.0
+    assert checking._jsonable_number(1e-11j) == [0.0, 1e-11]
