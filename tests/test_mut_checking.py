@@ -577,3 +577,26 @@ def test_a_counterexample_value_is_real_when_its_imaginary_part_is_rounding():
     assert checking._jsonable_number(1e-13j) == 0.0
     assert checking._jsonable_number(2 + 1e-12j) == 2.0
     assert checking._jsonable_number(1e-11j) == [0.0, 1e-11]
+
+
+def test_entries_of_up_to_60_operations_are_simplified():
+    """x (y_0 + 1) − x y_0 + y_1 + … + y_k: SymPy simplifies it (to x + y_1 + …) when it has
+    at most 60 operations (counted by sympy.count_ops) and leaves a larger entry as it is."""
+    import casadi as ca
+    from gnc_sym.symbolic import to_sympy
+
+    X = ca.SX.sym("x")
+    syms = {"x": sympy.Symbol("x", real=True)}
+    seen = {}
+    for k in range(2, 80):
+        ys = [ca.SX.sym(f"y{i}") for i in range(k)]
+        for i in range(k):
+            syms[f"y{i}"] = sympy.Symbol(f"y{i}", real=True)
+        e = X * (ys[0] + 1) - X * ys[0] + sum(ys[2:], ys[1])
+        n = sympy.count_ops(to_sympy(e, symbols=syms, rational=True))
+        if n in (60, 61):
+            seen[n] = sympy.count_ops(checking._to_sym(e, syms, True))
+        if n > 61:
+            break
+    assert seen[61] == 61          # left as it is
+    assert seen[60] < 60           # simplified: x (y_0 + 1) - x y_0 is x
