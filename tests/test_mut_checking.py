@@ -600,3 +600,11 @@ def test_entries_of_up_to_60_operations_are_simplified():
             break
     assert seen[61] == 61          # left as it is
     assert seen[60] < 60           # simplified: x (y_0 + 1) - x y_0 is x
+
+
+def test_the_counterexample_search_tries_the_simple_points_then_200_random_ones():
+    """7 simple values of a positive parameter, then 200 random points of its domain."""
+    pts = list(checking._points([U]))
+    assert len(pts) == 7 + 200
+    assert [p[U] for p in pts[:3]] == [2, 3, sympy.Rational(1, 2)]
+    assert all(0.1 <= float(p[U]) <= 10.0 for p in pts[7:])
