@@ -478,3 +478,133 @@ def test_an_entry_defined_at_one_point_only_is_not_shown_equal():
                                      symbolic_fixed={"chi_p": 0.0})["check"]
     # psi is the operating point's 0 here: the entry is the number U + 0, equal
     assert c["equal"] is True
+
+
+def test_a_point_where_the_two_agree_to_rounding_is_no_counterexample():
+    """U (1 - 2e-9) + (U - 2)^2 against U: at U = 2 (the first simple point) they agree to
+    |a - b| = 4e-9 <= 1e-9 (1 + |a| + |b|) = 5e-9, which is rounding, not a counterexample; the
+    point shown is U = 3, where the given entry is 3 (1 - 2e-9) + 1 and the model's 3."""
+    g = U * (1 - sympy.Rational(2, 10 ** 9)) + (U - 2) ** 2
+    res, e = _sym(g, U)
+    assert e["equal"] is False and e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 3.0}
+    assert ce["entries"][0]["given"] == pytest.approx(4.0 - 6e-9, rel=1e-15)
+    assert ce["entries"][0]["model"] == 3.0
+
+
+def test_no_entry_equal_gives_a_largest_gap_of_zero():
+    """max_rel_gap is the largest gap of the entries that are equal: none here, so 0."""
+    res, e = _num(sympy.Integer(3), 1.0, 1e-6, 1e-9)
+    assert e["equal"] is False and e["max_rel_gap"] == 2.0     # |3 - 1| / 1
+    assert res["max_rel_gap"] == 0.0
+    res = checking.compare({"A": sympy.Matrix([[3, 5]])}, None, {"A": np.array([[1.0, 1.0]])})
+    assert res["equal"] is False and res["max_rel_gap"] == 0.0
+
+
+def test_a_wrong_constant_is_shown_at_the_first_simple_point():
+    """5 U against 5 U + 1 differs by 1 everywhere: the counterexample is the first simple
+    point of a positive U, U = 2 (given 10, model 11)."""
+    res, e = _sym(5 * U, 5 * U + 1)
+    assert e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 2.0}
+    assert [(c["given"], c["model"]) for c in ce["entries"]] == [(10.0, 11.0)]
+
+
+def test_a_nonnegative_parameter_is_a_nonnegative_symbol():
+    """ẋ = −c x with c >= 0: a hand-worked A = −|c| is the model's −c (|c| = c for c >= 0),
+    identical by SymPy; −c² is not (c = 2, the first simple point: −4 against −2)."""
+    from gnc_sym.model import Model
+
+    m = Model("decay")
+    xs = m.state("x")
+    c = m.param("c", 0.5, domain="nonnegative")
+    m.set_dynamics(x=-c * xs)
+    syms = checking.param_symbols(m)
+    assert syms["c"].is_nonnegative is True and syms["x"].is_real is True
+    res = checking.check_linearisation(m, {"A": "[[-abs(c)]]"}, [0.0], [])["check"]
+    assert res["equal"] is True and res["verdict"] == "identical"
+    res = checking.check_linearisation(m, {"A": "[[-c^2]]"}, [0.0], [])["check"]
+    assert res["equal"] is False and res["counterexample"]["point"] == {"c": 2.0}
+    assert res["counterexample"]["entries"][0]["given"] == -4.0
+
+
+def test_a_built_number_of_exactly_1100_bits_is_kept_and_one_bit_more_is_refused():
+    """2^1099 has 1100 bits, the largest a number built while parsing may have (its numerator
+    or its denominator); 2^1100 has 1101 and is refused, by name. Each factor 2^300 is within
+    the float range on its own."""
+    assert checking.parse_expression("2^300*2^300*2^300*2^199", {}) == sympy.Integer(2) ** 1099
+    assert checking.parse_expression("1/(2^300*2^300*2^300*2^199)", {}) == \
+        sympy.Rational(1, 2 ** 1099)
+    for text in ("2^300*2^300*2^300*2^200", "1/(2^300*2^300*2^300*2^200)"):
+        with pytest.raises(ParameterError, match="'n': has a number beyond the floating-point"):
+            checking.parse_expression(text, {}, "n")
+
+
+def test_a_refusal_names_the_entry_of_a_matrix_and_nothing_for_one_expression():
+    with pytest.raises(ParameterError) as err:
+        checking.parse_matrix("[[1, foo], [2, 3]]", {}, "A")
+    assert str(err.value).startswith("parameter 'A': entry (0, 1): unknown symbol 'foo'")
+    with pytest.raises(ParameterError) as err:
+        checking.parse_expression("foo", {}, "e")
+    assert str(err.value).startswith("parameter 'e': unknown symbol 'foo'")
+
+
+def test_a_float_number_raised_to_a_power_is_bounded_by_its_logarithm():
+    """A symbol bound to a float (9.81): g^300 is 10^297.5 (300 ln 9.81 = 685 < 760), kept;
+    g^400 would be 10^396.7 (400 ln 9.81 = 913 > 760), refused before it is computed."""
+    syms = {"g": sympy.Float(9.81)}
+    v = checking.parse_expression("g^300", syms)
+    assert math.log10(float(v)) == pytest.approx(300 * math.log10(9.81), rel=1e-12)
+    with pytest.raises(ParameterError, match="has a power beyond the floating-point range"):
+        checking.parse_expression("g^400", syms, "e")
+    with pytest.raises(ParameterError, match="has a power beyond the floating-point range"):
+        checking.parse_expression("g^(-400)", syms, "e")
+
+
+def test_matlab_rows_only_without_inner_brackets():
+    """[a, b; c, d] is MATLAB's rows; a ';' inside nested brackets is a syntax error, named as
+    such (not rewritten into rows of lists)."""
+    assert checking.parse_matrix("[1, 2; 3, 4]", {}, "A") == sympy.Matrix([[1, 2], [3, 4]])
+    with pytest.raises(ParameterError, match=r"'A': cannot be parsed \(invalid syntax\)"):
+        checking.parse_matrix("[[1; 2]]", {}, "A")
+
+
+def test_a_counterexample_value_is_real_when_its_imaginary_part_is_rounding():
+    """|im| <= 1e-12 (1 + |re|) is rounding: 1e-13 j is 0.0, 2 + 1e-12 j is 2.0; 1e-11 j is
+    kept as the pair [0, 1e-11]."""
+    assert checking._jsonable_number(1e-13j) == 0.0
+    assert checking._jsonable_number(2 + 1e-12j) == 2.0
+    assert checking._jsonable_number(1e-11j) == [0.0, 1e-11]
+
+
+def test_entries_of_up_to_60_operations_are_simplified():
+    """x (y_0 + 1) − x y_0 + y_1 + … + y_k: SymPy simplifies it (to x + y_1 + …) when it has
+    at most 60 operations (counted by sympy.count_ops) and leaves a larger entry as it is."""
+    import casadi as ca
+    from gnc_sym.symbolic import to_sympy
+
+    X = ca.SX.sym("x")
+    syms = {"x": sympy.Symbol("x", real=True)}
+    seen = {}
+    for k in range(2, 80):
+        ys = [ca.SX.sym(f"y{i}") for i in range(k)]
+        for i in range(k):
+            syms[f"y{i}"] = sympy.Symbol(f"y{i}", real=True)
+        e = X * (ys[0] + 1) - X * ys[0] + sum(ys[2:], ys[1])
+        n = sympy.count_ops(to_sympy(e, symbols=syms, rational=True))
+        if n in (60, 61):
+            seen[n] = sympy.count_ops(checking._to_sym(e, syms, True))
+        if n > 61:
+            break
+    assert seen[61] == 61          # left as it is
+    assert seen[60] < 60           # simplified: x (y_0 + 1) - x y_0 is x
+
+
+def test_the_counterexample_search_tries_the_simple_points_then_200_random_ones():
+    """7 simple values of a positive parameter, then 200 random points of its domain."""
+    pts = list(checking._points([U]))
+    assert len(pts) == 7 + 200
+    assert [p[U] for p in pts[:3]] == [2, 3, sympy.Rational(1, 2)]
+    assert all(0.1 <= float(p[U]) <= 10.0 for p in pts[7:])

@@ -453,6 +453,67 @@ def test_a_zero_matrix_does_not_follow_from_a_product_of_matrix_symbols():
         assert two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows=how).verify() == 1
 
 
+def test_sympy_failing_to_simplify_falls_back_to_the_random_points(monkeypatch):
+    """SymPy raising inside ``simplify`` is no verdict: equal expressions (matrix expressions
+    and scalars) still verify at random points and different ones are still refused."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+
+    def fails(*args, **kwargs):
+        raise RuntimeError("SymPy could not simplify")
+
+    monkeypatch.setattr(sp, "simplify", fails)
+    assert two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="simplify").verify() == 1
+    refused(two(Eq(M, A * B), Eq(M, B * A), follows="simplify"), 2)      # AB != BA
+    assert two(Eq(y, (a + b) ** 2), Eq(y, a ** 2 + 2 * a * b + b ** 2),
+               follows="simplify").verify() == 1
+    refused(two(Eq(y, (a + b) ** 2), Eq(y, a ** 2 + b ** 2), follows="simplify"), 2)
+
+
+def test_matrix_points_of_another_size_are_refused_never_accepted(monkeypatch):
+    """The random-matrix comparison refuses two sides whose values have different sizes (a
+    guard: lambdify gives arrays of the expressions' shapes, so a wrapped ``_lambdify`` that
+    drops an entry of one side plays the failure); equal values of one size still verify."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    right = two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points")
+    assert right.verify() == 1
+    real = dv._lambdify
+
+    def short(free, e):
+        f = real(free, e)
+        if e == A * B + A * A:
+            return lambda *args: np.ravel(f(*args))[:3]
+        return f
+
+    monkeypatch.setattr(dv, "_lambdify", short)
+    refused(two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points"), 2)
+
+
+def test_matrix_expressions_are_compared_at_3_to_10_random_draws(monkeypatch):
+    """Without simplification (``"points"``) two matrix expressions are compared at
+    max(3, min(n_points, 10)) draws of random matrices: 3 for n_points = 1 or 3, 5 for 5, 10
+    for the default 30 (each side evaluated once per draw, counted by a spy)."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    real, calls = dv._lambdify, []
+
+    def counted(free, e):
+        f = real(free, e)
+
+        def g(*args):
+            calls.append(e)
+            return f(*args)
+        return g
+
+    monkeypatch.setattr(dv, "_lambdify", counted)
+    for n_points, draws in ((1, 3), (3, 3), (4, 4), (5, 5), (30, 10)):
+        calls.clear()
+        d = two(Eq(M, A * (B + A)), Eq(M, A * B + A * A), follows="points")
+        assert d.verify(n_points=n_points) == 1
+        assert len(calls) == 2 * draws, n_points
+
+
 def test_certificate_record_names_each_matrix_of_a_family():
     """P = I certifies rate 1/2 for A_1 = -I and A_2 = [[-1, 1/2], [-1/2, -1]] (by hand:
     A^T + A + I = -I for both, so the largest eigenvalue is -1)."""
@@ -533,6 +594,25 @@ def test_error_dynamics_record_is_checked_against_the_model():
     assert [st.statement for st in d.unchecked()] == ["A_e = A - L C"]
     edot.equation = Eq(edot.equation.lhs, want + sp.Matrix([0, P - Ph]))   # a wrong error law
     refused(d, d.steps.index(edot) + 1)
+
+
+def test_error_dynamics_record_without_the_model_states_e_dot_as_a_product():
+    """Without f, h, x the record states e_dot = (A - L C) e with MatrixSymbols (a 2-state
+    A = [[0, 1], [-2, -3]], C = [1, 0], L = [4, 5]: A_e = [[-4, 1], [-7, -3]] by hand)."""
+    from gnc_sym.derivation import record_error_dynamics
+
+    A = ca.SX(ca.DM([[0.0, 1.0], [-2.0, -3.0]]))
+    C = ca.SX(ca.DM([[1.0, 0.0]]))
+    L = np.array([[4.0], [5.0]])
+    d = Derivation("obs")
+    record_error_dynamics(d, A, C, L, ca.SX(ca.DM([[-4.0, 1.0], [-7.0, -3.0]])), False)
+    Am, Cm, Lm = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("C", 1, 2), sp.MatrixSymbol("L", 2, 1)
+    edot = d.steps[2]
+    assert edot.equation.lhs == sp.MatrixSymbol("e_dot", 2, 1)
+    assert edot.equation.rhs == (Am - Lm * Cm) * sp.MatrixSymbol("e", 2, 1)
+    ae = next(st for st in d.steps if st.statement == "A_e = A - L C")
+    assert np.array(ae.value).tolist() == [[-4.0, 1.0], [-7.0, -3.0]]
+    assert d.steps[-1].value is False and d.verify() >= 3
 
 
 def test_linearisation_record_checks_a_non_square_B_against_the_model():
@@ -643,3 +723,48 @@ def test_value_text_is_cut_after_240_characters():
     assert d._value_text("x" * 240) == "x" * 240
     assert d._value_text("x" * 241) == "x" * 240 + " …"
     assert d._value_text("abc", limit=3) == "abc" and d._value_text("abcd", limit=3) == "abc …"
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-5 survivors: the CasADi comparisons and a value that is no array
+# ------------------------------------------------------------------------------------------------
+
+def test_same_as_casadi_tolerance_is_1e_7_of_one_plus_the_model_value():
+    """The model 1000 x at x in ±(0.1, 1): |m| >= 100, so the tolerance 1e-7 (1 + |m|) is at
+    least 1.01e-5 and at most 1.001e-4: an offset of 1e-6 passes, 2e-4 does not."""
+    X = ca.SX.sym("x")
+    xs = sp.Symbol("x")
+    assert dv.same_as_casadi(1000 * xs, 1000 * X)
+    assert dv.same_as_casadi(1000 * xs + sp.Rational(1, 10 ** 6), 1000 * X)
+    assert not dv.same_as_casadi(1000 * xs + sp.Rational(2, 10 ** 4), 1000 * X)
+    assert not dv.same_as_casadi(1000 * xs + y, 1000 * X)          # y: not a model symbol
+
+
+def test_agrees_to_first_order_of_a_small_angle():
+    """U sin(phi) is U phi to first order in phi (the error U phi^3 / 6 is O(eps^3)); U phi^2
+    and 2 U phi are not; cos(phi) is 1 to first order, with v fixed at 0 by ``at``."""
+    phi, U_ = ca.SX.sym("phi"), ca.SX.sym("U")
+    p, u = sp.Symbol("phi"), sp.Symbol("U")
+    assert dv.agrees_to_first_order(u * p, U_ * ca.sin(phi), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(2 * u * p, U_ * ca.sin(phi), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(u, U_ * ca.cos(phi) + phi, ["phi"], seed=0)
+    v = ca.SX.sym("v")
+    assert dv.agrees_to_first_order(u, U_ * ca.cos(phi) + v, ["phi"], at={"v": 0}, seed=0)
+    assert not dv.agrees_to_first_order(u, U_ * ca.cos(phi) + v, ["phi"], seed=0)
+    # a vector: both entries, and a SymPy side of another size is refused
+    both = ca.vertcat(U_ * ca.sin(phi), ca.cos(phi))
+    assert dv.agrees_to_first_order(sp.Matrix([u * p, 1]), both, ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(sp.Matrix([u * p]), both, ["phi"], seed=0)
+
+
+def test_a_ragged_value_is_not_read_as_complex_pairs():
+    """[[1, 2], [3]] is no value (not an array, not a list of (re, im) pairs): the step is not
+    checked; [[1, 2], [3, 0]] is the pairs 1 + 2j and 3."""
+    d = Derivation("t")
+    d.set_values({a: 1 + 2j, b: 3.0})
+    st = d.add("v", Eq(y, sp.Matrix([a, b])), value=[[1.0, 2.0], [3.0]])
+    assert d.verify() == 0 and st.checks == 0 and d.unchecked() == [st]
+    d = Derivation("t")
+    d.set_values({a: 1 + 2j, b: 3.0})
+    st = d.add("v", Eq(y, sp.Matrix([a, b])), value=[[1.0, 2.0], [3.0, 0.0]])
+    assert d.verify() == 1 and st.checks == 1

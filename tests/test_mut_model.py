@@ -108,3 +108,142 @@ def test_var_returns_the_variable_of_that_exact_name():
     # substitute checks the value against b's own domain (a state has none)
     with pytest.raises(ParameterError, match="parameter 'b': must be > 0"):
         m.substitute(b=-1.0)
+
+
+# ------------------------------------------------------------------------------ seed-5 survivors
+def two_states():
+    m = Model("pair")
+    a, b = m.state("a"), m.state("b")
+    m.set_dynamics(a=-a, b=-2 * b)
+    return m
+
+
+def test_a_column_or_row_array_is_a_full_length_sequence_but_a_block_is_refused():
+    m = Model("four")
+    xs = [m.state(n) for n in "abcd"]
+    m.set_dynamics(**{n: -s for n, s in zip("abcd", xs)})
+    col = np.array([[1.0], [2.0], [3.0], [4.0]])
+    assert m.state_vector(col).tolist() == [1.0, 2.0, 3.0, 4.0]
+    assert m.state_vector(col.T).tolist() == [1.0, 2.0, 3.0, 4.0]
+    # four values as a 2x2 block are not a sequence in state order: refused, nothing reshaped
+    with pytest.raises(ModelError, match=r"4 state values needed in the order \[a, b, c, d\]"):
+        m.state_vector(np.array([[1.0, 2.0], [3.0, 4.0]]))
+    # xdot of the column: -x (the dynamics are -a, -b, -c, -d)
+    assert m.xdot(col).tolist() == [-1.0, -2.0, -3.0, -4.0]
+
+
+def test_an_output_name_that_is_a_string_but_not_an_identifier_is_refused():
+    m = two_states()
+    for bad in ("a b", "y-1", "1y", ""):
+        with pytest.raises(ModelError, match="output name .* must be an identifier"):
+            m.output(bad, m.sym("a"))
+    with pytest.raises(ModelError, match="output name 3 must be an identifier"):
+        m.output(3, m.sym("a"))
+    assert m.output("y_1", m.sym("a")).output_names == ["y_1"]
+
+
+def test_steady_state_of_some_states_holds_the_others_at_the_guess():
+    """a' = -a + b + 1, b' = -2 b + 4: both free, b = 2 and a = 3; with b held at 1, a = 2
+    (one equation, a' = 0, for one unknown)."""
+    m = Model("two")
+    a, b = m.state("a"), m.state("b")
+    m.set_dynamics(a=-a + b + 1, b=-2 * b + 4)
+    assert m.steady_state({}).tolist() == pytest.approx([3.0, 2.0], abs=1e-12)
+    assert m.steady_state({}, x_guess={"b": 1.0}, free=["a"]).tolist() == \
+        pytest.approx([2.0, 1.0], abs=1e-12)
+    assert m.steady_state({}, x_guess={"a": 5.0}, free=["b"]).tolist() == \
+        pytest.approx([5.0, 2.0], abs=1e-12)
+
+
+def test_a_unit_mismatch_names_the_converter_to_write():
+    plant, ctrl = Model("plant"), Model("ctrl")
+    r = plant.state("r", "rad/s")
+    d = plant.input("delta", "rad")
+    plant.set_dynamics(r=d - r)
+    e = ctrl.state("e")
+    ctrl.set_dynamics(e=-e)
+    ctrl.output("delta", e, unit="deg")
+    with pytest.raises(ModelError, match=r"converter\('delta_deg', 'deg', 'delta', 'rad'\)"):
+        interconnect([plant, ctrl])
+    ctrl2 = Model("ctrl2")
+    e2 = ctrl2.state("e2")
+    ctrl2.set_dynamics(e2=-e2)
+    ctrl2.output("delta", e2, unit="deg/s")       # '/' is not a name character: deg_s
+    with pytest.raises(ModelError, match=r"converter\('delta_deg_s', 'deg/s', 'delta', 'rad'\)"):
+        interconnect([plant, ctrl2])
+
+
+# ------------------------------------------------------------------------------ seed-6 survivors
+def test_a_scalar_for_a_vector_is_named_a_scalar():
+    m = lag()
+    with pytest.raises(ModelError, match=r"1 state values needed in the order \[r\] \(or a dict "
+                                         r"by name\), got a scalar; nothing is broadcast"):
+        m.state_vector(0.5)
+    with pytest.raises(ModelError, match=r"got 2 values"):
+        m.state_vector([0.5, 1.0])
+
+
+def test_an_undeclared_symbol_is_named_in_the_message_and_the_hint():
+    m = Model("free")
+    xs = m.state("x")
+    q, w = ca.SX.sym("q"), ca.SX.sym("w")
+    with pytest.raises(ModelError) as err:
+        m.set_dynamics(x=q * xs + w)
+    msg = str(err.value)
+    named = msg.split("uses symbol '")[1].split("'")[0]
+    assert named in ("q", "w")
+    assert f"declare it with m.param('{named}', default)" in msg
+
+
+def test_sym_of_a_connected_signal_is_its_symbol_not_its_definition():
+    plant, ctrl = Model("plant"), Model("ctrl")
+    r = plant.state("r")
+    d = plant.input("delta")
+    plant.set_dynamics(r=d - r)
+    e = ctrl.state("e")
+    ctrl.set_dynamics(e=-e)
+    ctrl.output("delta", 2 * e)
+    loop = interconnect([plant, ctrl])
+    s = loop.sym("delta")
+    assert s.is_symbolic() and s.name() == "delta"
+    # its definition is the controller's output 2 e (signal() resolves it)
+    f = ca.Function("f", [loop.x], [loop.signal("delta")])
+    assert float(f(ca.DM([0.0, 1.5]))) == 3.0
+
+
+def test_param_dict_refuses_an_unknown_name_unless_told_not_to():
+    m = lag()
+    with pytest.raises(ParameterError, match="parameter 'TT': unknown parameter of model 'lag'"):
+        m.param_dict({"TT": 3.0})
+    assert m.param_dict({"TT": 3.0}, strict=False) == {"T": 20.0, "K": 0.5}
+    assert m.param_dict({"T": 3.0}) == {"T": 3.0, "K": 0.5}
+
+
+def test_a_model_without_states_has_an_empty_state_column():
+    m = Model("gain")
+    u = m.input("u")
+    k = m.param("k", 2.0)
+    m.output("y", k * u)
+    assert m.x.shape == (0, 1) and m.h.size_in(0) == (0, 1)
+    assert float(m.h(ca.DM(0, 1), 1.5, 2.0)) == 3.0
+
+
+def test_steady_state_refuses_a_free_name_that_is_not_a_state():
+    m = two_states()
+    with pytest.raises(ModelError, match="free state 'c' is not a state"):
+        m.steady_state({}, free=["c"])
+    with pytest.raises(ModelError, match="free state 'aa' is not a state; did you mean 'a'"):
+        m.steady_state({}, free=["aa"])
+
+
+def test_a_part_that_feeds_its_own_input_is_refused():
+    m = Model("selfish")
+    xs = m.state("x")
+    m.output("u", 2 * xs)          # declared before an input of the same name (not refused)
+    u = m.input("u")
+    m.set_dynamics(x=u - xs)
+    other = Model("other")
+    z = other.state("z")
+    other.set_dynamics(z=-z)
+    with pytest.raises(ModelError, match="part 'selfish' feeds its own input 'u'"):
+        interconnect([m, other])
