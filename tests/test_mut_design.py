@@ -307,3 +307,113 @@ def test_lqr_refuses_a_riccati_solution_that_does_not_stabilise(monkeypatch):
         dlqr([[2.0]], [[1.0]], [[1.0]], [[1.0]])
     with pytest.raises(DesignError, match="dlqe: the estimator is not asymptotically stable"):
         dlqe([[2.0]], [[1.0]], [[1.0]], [[1.0]], [[1.0]])
+
+
+# -- care and its numpy-only check (round 22: the verified result cache) -------------------------
+
+def _scalar_care(a, b, q, r):
+    """Stabilising root of 2aS − b²S²/r + q = 0 (by hand): S = r (a + √(a² + b² q / r)) / b²."""
+    return r * (a + np.sqrt(a * a + b * b * q / r)) / (b * b)
+
+
+def _care_threshold(A, B, Q, R, S, rtol=1e-12):
+    """care_solution_ok's documented residual tolerance, typed again in numpy."""
+    G = B @ np.linalg.inv(R) @ B.T
+    return rtol * (1 + np.abs(A.T @ S).max() + np.abs(S @ G @ S).max() + np.abs(Q).max())
+
+
+@pytest.mark.parametrize("a, b, q, r", [(1.0, 1.0, 1.0, 1.0), (0.5, 2.0, 10.0, 3.0),
+                                        (-2.0, 1.0, 0.1, 0.01), (0.0, 1.0, 4.0, 1.0)])
+def test_care_of_a_scalar_system_by_hand_and_its_check_at_the_tolerance(a, b, q, r):
+    from gnc_sym.design import care, care_solution_ok
+
+    S0 = _scalar_care(a, b, q, r)
+    M = [np.array([[v]]) for v in (a, b, q, r)]
+    assert care(*M)[0, 0] == pytest.approx(S0, rel=1e-13)
+    assert care_solution_ok(*M, [[S0]])
+    # the residual is linear in a small dS: 2 (a − b² S / r) dS; below and above the documented
+    # tolerance rtol (1 + |AᵀS| + |SGS| + |Q|)
+    slope = abs(2 * (a - b * b * S0 / r))
+    thr = _care_threshold(*M, np.array([[S0]]))
+    for f, ok in ((0.8, True), (1.25, False)):
+        for sgn in (1, -1):
+            dS = sgn * f * thr / slope
+            assert care_solution_ok(*M, [[S0 + dS]]) is ok, (f, sgn)
+
+
+def test_care_against_scipy_and_the_check_of_a_three_state_two_input_system():
+    from gnc_sym.design import care, care_solution_ok
+
+    A = np.array([[0.0, 1.0, 0.0], [-2.0, -0.3, 1.0], [0.5, 0.0, 0.4]])
+    B = np.array([[0.0, 1.0], [1.0, 0.0], [0.2, 1.0]])
+    Q = np.diag([3.0, 1.0, 0.5])
+    R = np.array([[2.0, 0.3], [0.3, 1.0]])
+    want = sla.solve_continuous_are(A, B, Q, R)
+    S = care(A, B, Q, R)
+    np.testing.assert_allclose(S, want, rtol=1e-12, atol=1e-13)
+    assert care_solution_ok(A, B, Q, R, want)
+    thr = _care_threshold(A, B, Q, R, want)
+    # one entry, symmetrically, off by far below / above what the tolerance allows
+    E = np.zeros((3, 3))
+    E[0, 2] = E[2, 0] = 1.0
+    assert care_solution_ok(A, B, Q, R, want + 1e-3 * thr * E)
+    assert not care_solution_ok(A, B, Q, R, want + 1e3 * thr * E)
+    assert not care_solution_ok(A, B, Q, R, want * (1 + 1e-9))
+    assert not care_solution_ok(A, B, Q, R, want.T @ np.diag([1.0, 1.0, 1.0 + 1e-6]))
+    # the solution of another R is not this one's
+    assert not care_solution_ok(A, B, Q, 2 * R, want)
+
+
+def test_care_check_refuses_shapes_nan_asymmetry_indefinite_and_non_stabilising():
+    from gnc_sym.design import care_solution_ok
+
+    # A = −I, B = 0: AᵀS + SᵀA = −Q for S = Q/2 + any skew K (exactly), A − GS = −I Hurwitz:
+    # only the symmetry rule tells; tolerance 1e-12 (1 + max|S|) = 1.5e-12 here
+    A, B, R = -np.eye(2), np.zeros((2, 1)), np.eye(1)
+    Q = np.eye(2)
+    S0 = 0.5 * Q
+    K = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    assert care_solution_ok(A, B, Q, R, S0)
+    assert care_solution_ok(A, B, Q, R, S0 + 0.6e-12 * K)      # |S − Sᵀ| = 1.2e-12
+    assert not care_solution_ok(A, B, Q, R, S0 + 0.9e-12 * K)  # 1.8e-12
+    assert not care_solution_ok(A, B, Q, R, S0 + 1e-3 * K)
+    # Q indefinite: S = Q/2 solves the equation and stabilises, but is not PSD
+    for e, ok in ((1.2e-12, True), (1.8e-12, False), (0.5, False)):
+        Qe = np.diag([1.0, -2 * e])
+        assert care_solution_ok(A, B, Qe, R, 0.5 * Qe) is ok, e
+    # shapes and NaN: False, not an exception
+    assert not care_solution_ok(A, B, Q, R, np.eye(3))
+    assert not care_solution_ok(A, B, Q, R, np.zeros((2, 1)))
+    assert not care_solution_ok(A, B, Q, R, [[0.5, np.nan], [np.nan, 0.5]])
+    assert not care_solution_ok(A, B, Q, R, [[0.5, np.inf], [0.0, 0.5]])
+    # ẋ = a x + u, q = 0: S = 0 solves 2aS − S² = 0 and is PSD, but A − GS = a is not Hurwitz
+    # (the stabilising root is S = 2a); a = 0: S = 0 leaves an integrator on the axis
+    one = np.eye(1)
+    assert not care_solution_ok(0.3 * one, one, 0 * one, one, [[0.0]])
+    assert care_solution_ok(0.3 * one, one, 0 * one, one, [[0.6]])
+    assert not care_solution_ok(0 * one, one, 0 * one, one, [[0.0]])
+    # double integrator, Q = I, R = 1 (Anderson & Moore 1990 §3.3): the other root is refused
+    s3 = np.sqrt(3.0)
+    assert care_solution_ok(A2, B2, np.eye(2), one, [[s3, 1.0], [1.0, s3]])
+    assert not care_solution_ok(A2, B2, np.eye(2), one, [[-s3, 1.0], [1.0, -s3]])
+    # the default rtol is 1e-12: an S off by 1e-11 of itself is refused, by 1e-14 accepted
+    S = np.array([[s3, 1.0], [1.0, s3]])
+    assert care_solution_ok(A2, B2, np.eye(2), one, S * (1 + 1e-14))
+    assert not care_solution_ok(A2, B2, np.eye(2), one, S * (1 + 1e-11))
+    assert care_solution_ok(A2, B2, np.eye(2), one, S * (1 + 1e-11), rtol=1e-9)
+
+
+def test_care_refuses_a_system_without_a_stabilising_solution_and_is_not_cached_by_default(
+        result_cache_on):
+    from gnc_sym.design import care
+
+    with pytest.raises(DesignError, match="lqr: the Riccati equation has no stabilising solution"):
+        care([[1.0]], [[0.0]], [[1.0]], [[1.0]])          # an unstable mode no input reaches
+    care(A2, B2, np.eye(2), [[1.0]])
+    assert not list((result_cache_on / "results").glob("design.care_*.json"))
+    S = care(A2, B2, np.eye(2), [[1.0]], cache=True)
+    assert len(list((result_cache_on / "results").glob("design.care_*.json"))) == 1
+    np.testing.assert_allclose(S, [[np.sqrt(3), 1.0], [1.0, np.sqrt(3)]], rtol=1e-12)
+    K, S2, _ = lqr(A2, B2, np.eye(2), [[1.0]], cache=True)   # lqr's cache= path: the same entry
+    assert len(list((result_cache_on / "results").glob("design.care_*.json"))) == 1
+    np.testing.assert_allclose(K, [[1.0, np.sqrt(3)]], rtol=1e-12)

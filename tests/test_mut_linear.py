@@ -171,3 +171,95 @@ def test_pbh_rank_scales_rows_as_well_as_columns():
     assert is_stabilisable(A, [[1e-12], [1.0]])
     assert is_detectable(A, [[1e-12, 1.0]])
     assert not is_stabilisable(A, [[0.0], [1.0]])
+
+
+# -- expm and its numpy-only check (round 22: the verified result cache) -------------------------
+
+def _rot(w):
+    return np.array([[np.cos(w), np.sin(w)], [-np.sin(w), np.cos(w)]])
+
+
+def test_expm_of_closed_forms_and_scipy():
+    from gnc_sym.linear import expm, expm_ok
+
+    # a rotation generator: e^{[[0, w], [−w, 0]]} = [[cos w, sin w], [−sin w, cos w]] (by hand)
+    for w in (0.3, 0.7, 2.5, 40.0):
+        M = np.array([[0.0, w], [-w, 0.0]])
+        np.testing.assert_allclose(expm(M), _rot(w), rtol=0, atol=1e-13 * max(1, w))
+        assert expm_ok(M, _rot(w))
+        assert not expm_ok(M, _rot(w).T) and not expm_ok(M, _rot(-w))
+    # a Jordan block: e^{[[a, b], [0, a]]} = e^a [[1, b], [0, 1]]; nilpotent: I + N exactly
+    for a, b in ((-30.0, 5.0), (-3.0, 40.0), (2.0, 0.1), (0.0, 1.0)):
+        M = np.array([[a, b], [0.0, a]])
+        want = np.exp(a) * np.array([[1.0, b], [0.0, 1.0]])
+        np.testing.assert_allclose(expm(M), want, rtol=1e-13, atol=1e-300)
+        assert expm_ok(M, want), (a, b)
+        assert not expm_ok(M, want * (1 + 1e-9) + 1e-9), (a, b)
+    # larger norms with cancellation (scaling and squaring needed) against scipy
+    rng = np.random.default_rng(3)
+    for scale in (0.05, 1.0, 8.0, 30.0):
+        M = scale * rng.standard_normal((4, 4)) - scale * np.eye(4)
+        E = sla.expm(M)
+        assert expm_ok(M, E), scale
+        Ep = E.copy()
+        Ep[1, 2] += 1e-9 * (1 + np.abs(E).max())
+        assert not expm_ok(M, Ep), scale
+    # exact zero error and rtol = 0
+    assert expm_ok(np.zeros((2, 2)), np.eye(2), rtol=0.0)
+    assert expm_ok(np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[1.0, 1.0], [0.0, 1.0]]),
+                   rtol=0.0)
+    # a 0 x 0 M: its exponential is the 0 x 0 matrix
+    assert expm_ok(np.zeros((0, 0)), np.zeros((0, 0)))
+
+
+def test_expm_check_at_its_tolerance_and_its_refusals():
+    from gnc_sym.linear import expm_ok
+
+    # the documented rule: entries agree to rtol (1 + max|E|), rtol = 1e-12
+    for w, M, E in ((0.7, None, None), (None, np.diag([3.0, -1.0]), np.diag([np.exp(3), np.exp(-1)]))):
+        if M is None:
+            M, E = np.array([[0.0, w], [-w, 0.0]]), _rot(w)
+        thr = 1e-12 * (1 + np.abs(E).max())
+        for f, ok in ((0.8, True), (1.25, False)):
+            for sgn in (1, -1):
+                Ep = E.copy()
+                Ep[0, 1] += sgn * f * thr
+                assert expm_ok(M, Ep) is ok, (f, sgn)
+        Ep = E.copy()
+        Ep[0, 1] += 1.25 * thr
+        assert expm_ok(M, Ep, rtol=1e-11)
+    M = np.array([[0.0, 0.7], [-0.7, 0.0]])
+    assert not expm_ok(np.zeros(2), np.ones(2))                 # not a matrix
+    assert not expm_ok(np.zeros((1, 2, 2)), np.ones((1, 2, 2)))
+    assert not expm_ok(M, _rot(0.7)[:, :1])                    # E of another shape
+    assert not expm_ok(M, np.eye(3))
+    bad = _rot(0.7)
+    bad[0, 0] = np.nan
+    assert not expm_ok(M, bad)
+
+
+def test_expm_and_c2d_cache_only_when_asked(result_cache_on):
+    """ẍ = u: Φ = [[1, h], [0, 1]], Γ = [h²/2, h], Q_d = q [[h³/3, h²/2], [h²/2, h]] by hand,
+    through the result cache (one entry per exponential) and not by default."""
+    from gnc_sym.linear import expm
+
+    entries = lambda: sorted((result_cache_on / "results").glob("linear.expm_*.json"))  # noqa: E731
+    M = np.array([[0.0, 0.7], [-0.7, 0.0]])
+    np.testing.assert_allclose(expm(M), _rot(0.7), atol=1e-15)
+    assert not entries()
+    np.testing.assert_allclose(expm(M, cache=True), _rot(0.7), atol=1e-15)
+    assert len(entries()) == 1
+    h, q = 0.4, 3.0
+    sys = StateSpace([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]])
+    c2d(sys, h)
+    c2d(sys, h, Qc=[[q]], G=[[0.0], [1.0]])
+    assert len(entries()) == 1
+    for _ in range(2):                                         # computed, then loaded
+        d = c2d(sys, h, cache=True)
+        np.testing.assert_allclose(d.A, [[1, h], [0, 1]], rtol=1e-14)
+        np.testing.assert_allclose(d.B, [[h * h / 2], [h]], rtol=1e-14)
+        d2, Qd = c2d(sys, h, Qc=[[q]], G=[[0.0], [1.0]], cache=True)
+        np.testing.assert_allclose(d2.A, [[1, h], [0, 1]], rtol=1e-14)
+        np.testing.assert_allclose(Qd, q * np.array([[h ** 3 / 3, h ** 2 / 2],
+                                                     [h ** 2 / 2, h]]), rtol=1e-12)
+        assert len(entries()) == 3                             # M h, Van Loan's V h
