@@ -312,3 +312,126 @@ def test_ud_factor_gives_a_zero_pivot_a_zero_column():
     Uv, dv = (np.array(v) for v in ca.Function("f", [], [U, ca.vertcat(*d)]).call([]))
     np.testing.assert_array_equal(Uv, np.eye(2))
     np.testing.assert_array_equal(dv.ravel(), [1.0, 0.0])
+
+
+# -- gamma_p, chi2_quantile and the Gramian's cached segments (round 22) -------------------------
+
+def test_gamma_p_against_scipy_closed_forms_and_its_refusals():
+    """P(a, x) against scipy.special.gammainc; P(1, x) = 1 − e^{−x}, P(3, x) = 1 − e^{−x}(1 + x
+    + x²/2) (Abramowitz & Stegun 6.5.13); a probability never exceeds 1."""
+    from scipy.special import gammainc
+
+    for a in (0.5, 1.0, 2.5, 7.0, 45.0):
+        for x in (1e-6, 0.3, 1.0, 0.5 * a, a, 2 * a, 4 * a + 3):
+            assert est.gamma_p(a, x) == pytest.approx(gammainc(a, x), rel=1e-13, abs=a * 2e-15)
+    for x in (1e-8, 0.05, 2.0, 9.0, 30.0):
+        assert est.gamma_p(1, x) == pytest.approx(-np.expm1(-x), rel=1e-14, abs=1e-16)
+        assert est.gamma_p(3, x) == pytest.approx(1 - np.exp(-x) * (1 + x + x * x / 2),
+                                                  rel=1e-12, abs=1e-15)
+    # far in the tail the series' prefactor rounds above 1: P is clamped to 1
+    for a, x in ((0.5, 31.5), (0.5, 32.175), (1.0, 40.0), (3.0, 60.0)):
+        assert est.gamma_p(a, x) <= 1.0 and est.gamma_p(a, x) == pytest.approx(1.0, abs=1e-15)
+    assert est.gamma_p(2.0, 0.0) == 0.0 and est.gamma_p(0.5, 0) == 0.0
+    assert type(est.gamma_p(2, 1)) is float
+    for a, x in ((0.0, 1.0), (-1.0, 1.0), (1.0, -1e-300), (1.0, -1.0), (1.0, np.inf),
+                 (1.0, np.nan), (np.nan, 1.0)):
+        with pytest.raises(ParameterError, match="'x': must be finite and >= 0"):
+            est.gamma_p(a, x)
+
+
+def _capture_cached(monkeypatch):
+    """Replace the result cache by a recorder: (kind, key, compute, check) of the last call."""
+    from gnc_sym import resultcache
+
+    seen = {}
+
+    def fake(kind, key, compute, check):
+        seen.update(kind=kind, key=key, compute=compute, check=check)
+        return compute()
+
+    monkeypatch.setattr(resultcache, "cached", fake)
+    return seen
+
+
+def test_chi2_quantile_against_scipy_its_refusals_and_its_check(monkeypatch, result_cache_on):
+    from scipy.stats import chi2
+
+    for q in (0.025, 0.5, 0.975):
+        for k in (1, 2, 3, 90):
+            x = est.chi2_quantile(q, k)
+            assert type(x) is float and x == pytest.approx(chi2.ppf(q, k), rel=1e-14)
+    # chi-square with 2 dof is exponential with mean 2: F⁻¹(q) = −2 ln(1 − q) (by hand)
+    assert est.chi2_quantile(0.3, 2) == pytest.approx(-2 * np.log(0.7), rel=1e-14)
+    for q in (0.0, 1.0, -0.1, 1.5):
+        with pytest.raises(ParameterError, match="'q': must be in \\(0, 1\\)"):
+            est.chi2_quantile(q, 3)
+    for k in (0, -2):
+        with pytest.raises(ParameterError, match="'dof': must be > 0"):
+            est.chi2_quantile(0.5, k)
+    est.chi2_quantile(0.975, 90)                       # not cached unless asked
+    assert not list((result_cache_on / "results").glob("estimation.chi2_quantile_*"))
+    seen = _capture_cached(monkeypatch)
+    # the check of a stored value: |P(k/2, x/2) − q| <= 2e-15 (k/2 + 10); the CDF moves by
+    # f(x) dx, so x off by c · tol / f(x) is accepted for c < 1 and refused for c > 1
+    for q, k in ((0.3, 2), (0.025, 1), (0.975, 3), (0.5, 12)):
+        x = est.chi2_quantile(q, k, cache=True)
+        assert seen["kind"] == "estimation.chi2_quantile" and seen["key"] == {"q": q, "dof": k}
+        check, tol = seen["check"], 2e-15 * (k / 2 + 10)
+        assert check(x) and check(float(chi2.ppf(q, k)))
+        dx = tol / chi2.pdf(x, k)
+        for c, ok in ((0.3, True), (3.0, False)):
+            assert check(float(x + c * dx)) is ok and check(float(x - c * dx)) is ok, (q, k, c)
+        assert not check(-x) and not check(0.0)
+        assert not check(np.float64(x)) and not check([x])     # a stored float, nothing else
+    x = est.chi2_quantile(0.975, 90, cache=True)
+    assert seen["check"](x) and not seen["check"](x * (1 + 1e-11))
+
+
+def test_gramian_cached_in_segments_and_each_rule_of_their_check(monkeypatch):
+    """ẋ = [[0, 1], [0, 0]] x, z = x₁: W(0, T) = [[T, T²/2], [T²/2, T³/3]] by hand; with cache=True
+    the fold is flown in the largest number of equal segments up to 12 (60 steps: 12, 77: 11,
+    26: 2, 13: 1), the states at their ends kept; the check re-flies the last segment and one
+    drawn at random."""
+    t = ca.SX.sym("t")
+    A = ca.Function("A", [t], [ca.DM([[0.0, 1.0], [0.0, 0.0]]) + 0 * t])
+    C = ca.Function("C", [t], [ca.DM([[1.0, 0.0]]) + 0 * t])
+    T = 3.0
+    want = np.array([[T, T ** 2 / 2], [T ** 2 / 2, T ** 3 / 3]])
+    seen = _capture_cached(monkeypatch)
+    drawn = []
+
+    class Rng:                                         # the "random" segment, chosen by the test
+        def integers(self, n):
+            drawn.append(n)
+            return pick
+
+    monkeypatch.setattr(est.np.random, "default_rng", lambda: Rng())
+    for steps, segments in ((60, 12), (77, 11), (26, 2), (13, 1)):
+        W = est.observability_gramian(A, C, 0.0, T, steps=steps, cache=True)
+        np.testing.assert_allclose(W, want, rtol=1e-12)
+        assert seen["kind"] == "estimation.observability_gramian"
+        assert seen["key"]["steps"] == steps and seen["key"]["t1"] == T
+        ends = seen["compute"]()
+        assert ends.shape == (segments + 1, 1 + 2 * 4)
+        np.testing.assert_array_equal(ends[0], [0.0, 1, 0, 0, 1, 0, 0, 0, 0])
+        np.testing.assert_allclose(ends[:, 0], np.linspace(0.0, T, segments + 1), rtol=1e-13)
+        np.testing.assert_allclose(ends[-1, 5:].reshape(2, 2, order="F"), want, rtol=1e-12)
+        check = seen["check"]
+        pick = 0
+        assert check(ends) and drawn[-1] == segments
+        assert not check(ends[:-1]) and not check(np.vstack([ends, ends[-1:]]))
+        assert not check(ends[:, :-1])
+        first = ends.copy()
+        first[0, 1] = 1.0 + 1e-15
+        assert not check(first)
+        last = ends.copy()
+        last[-1, -1] *= 1 + 1e-12
+        assert not check(last)
+        if segments > 2:
+            mid = ends.copy()
+            mid[3, 5] *= 1 + 1e-12           # the end of segment 3, the start of segment 4
+            for pick in (2, 3):
+                assert not check(mid), pick
+    # without the cache: one fold, the same bits
+    W1 = est.observability_gramian(A, C, 0.0, T, steps=60)
+    assert W1.tobytes() == est.observability_gramian(A, C, 0.0, T, steps=60, cache=True).tobytes()
