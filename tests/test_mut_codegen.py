@@ -656,3 +656,82 @@ def test_a_compiler_killed_by_a_signal_is_a_failed_compile_not_an_empty_one(tmp_
         codegen.compile_source(AFFINE_C, "gnc_killed", compiler=cc)
     assert not isinstance(err.value, codegen.UnusableLibraryError)
     assert "failed (exit -9): cc1: killed; full log in" in str(err.value)
+
+
+# -- direct_libm and direct_libm_available (round 22) -------------------------------------------
+
+LIBM_C = """/* direct_libm test */
+#include <stdio.h>
+#include <math.h>
+double t_exp(double x) { return exp(x); }
+double t_log(double x) { return log(x); }
+double t_pow(double x, double y) { return pow(x, y); }
+double t_atan2(double y, double x) { return atan2(y, x); }
+"""
+
+
+def test_direct_libm_puts_its_block_right_after_math_h_and_nowhere_without_it():
+    head, tail = LIBM_C.split("#include <math.h>")
+    out = codegen.direct_libm(LIBM_C)
+    if not codegen.direct_libm_available():
+        assert out == LIBM_C
+        return
+    before, after = out.split("#include <math.h>")
+    assert before == head and after.endswith(tail) and after.startswith("\n\n/* gnc_sym")
+    # each function declared with its own arity and mapped by a macro of that arity
+    for n, params in (("exp", "double"), ("log", "double"), ("pow", "double, double"),
+                      ("atan2", "double, double")):
+        assert f"extern double gnc_{n}_finite({params}) __attribute__" in out
+        assert f".symver gnc_{n}_finite,__{n}_finite@GLIBC_2.15" in out
+        args = "x" if params == "double" else "x, y"
+        assert f"#define {n}({args}) gnc_{n}_finite({args})" in out
+    # no <math.h>: nothing to route, the source is returned as it was (and names= is honoured)
+    plain = "double f(double x) { return x; }\n"
+    assert codegen.direct_libm(plain) == plain
+    only_exp = codegen.direct_libm(LIBM_C, names=("exp",))
+    assert "gnc_exp_finite" in only_exp and "gnc_pow_finite" not in only_exp
+
+
+@needs_cc
+def test_direct_libm_source_compiles_and_gives_libm_values(cache):
+    """The rewritten C, compiled with -Wall -Werror, against Python's math (the same libm)."""
+    import math as _m
+
+    src = codegen.direct_libm(LIBM_C)
+    lib = codegen.compile_source(src, "gnc_direct_libm_t", flags=[*codegen.DEFAULT_FLAGS, "-Wall",
+                                                                   "-Werror"],
+                                 symbols=["t_exp", "t_log", "t_pow", "t_atan2"])
+    so = ctypes.CDLL(str(lib))
+    for n, k in (("t_exp", 1), ("t_log", 1), ("t_pow", 2), ("t_atan2", 2)):
+        getattr(so, n).restype = ctypes.c_double
+        getattr(so, n).argtypes = [ctypes.c_double] * k
+    for x in (0.3, 1.7, 25.0):
+        assert so.t_exp(x) == _m.exp(x) and so.t_log(x) == _m.log(x)
+        assert so.t_pow(x, 1.3) == _m.pow(x, 1.3) and so.t_pow(1.3, x) == _m.pow(1.3, x)
+        assert so.t_atan2(x, -0.4) == _m.atan2(x, -0.4) and so.t_atan2(-0.4, x) == _m.atan2(-0.4, x)
+
+
+def test_direct_libm_available_looks_each_name_up_once_and_says_no_without_glibc(monkeypatch):
+    import ctypes as _ct
+
+    monkeypatch.setattr(codegen, "_DIRECT_LIBM_FOUND", {})
+    assert codegen.direct_libm_available(("no_such_libm_fn",)) is False
+    assert codegen._DIRECT_LIBM_FOUND == {"no_such_libm_fn": False}
+    has = codegen.direct_libm_available(("exp",))
+    assert set(codegen._DIRECT_LIBM_FOUND) == {"no_such_libm_fn", "exp"}
+    assert codegen.direct_libm_available(("exp", "no_such_libm_fn")) is False
+    # looked up once: a second call does not open libm again
+    calls = []
+    real = _ct.CDLL
+    monkeypatch.setattr(_ct, "CDLL", lambda *a, **k: calls.append(a) or real(*a, **k))
+    assert codegen.direct_libm_available(("exp",)) is has and not calls
+    # no libm.so.6 (another C library): every name missing, none raises
+    monkeypatch.setattr(codegen, "_DIRECT_LIBM_FOUND", {})
+
+    def no_libm(*a, **k):
+        raise OSError("libm.so.6: cannot open shared object file")
+
+    monkeypatch.setattr(_ct, "CDLL", no_libm)
+    assert codegen.direct_libm_available() is False
+    assert codegen._DIRECT_LIBM_FOUND == dict.fromkeys(codegen.DIRECT_LIBM, False)
+    assert codegen.direct_libm(LIBM_C) == LIBM_C
