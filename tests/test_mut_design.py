@@ -417,3 +417,19 @@ def test_care_refuses_a_system_without_a_stabilising_solution_and_is_not_cached_
     K, S2, _ = lqr(A2, B2, np.eye(2), [[1.0]], cache=True)   # lqr's cache= path: the same entry
     assert len(list((result_cache_on / "results").glob("design.care_*.json"))) == 1
     np.testing.assert_allclose(K, [[1.0, np.sqrt(3)]], rtol=1e-12)
+
+
+def test_care_check_with_rtol_zero_accepts_an_exact_solution():
+    """Exact arithmetic cases: ẋ = u, q = 4, r = 1 gives S = 2 (2aS − S² + 4 = 0 at a = 0) with a
+    residual of exactly 0; A = −I, B = 0, Q = diag(1, 0) gives S = diag(1/2, 0), exactly
+    symmetric and singular PSD. Each rule compares with ``>`` / ``<``: a zero error passes at
+    rtol = 0."""
+    from gnc_sym.design import care_solution_ok
+
+    one = np.eye(1)
+    assert care_solution_ok(0 * one, one, 4 * one, one, [[2.0]], rtol=0.0)
+    assert not care_solution_ok(0 * one, one, 4 * one, one, [[2.0 + 2 ** -51]], rtol=0.0)
+    Q = np.diag([1.0, 0.0])
+    assert care_solution_ok(-np.eye(2), np.zeros((2, 1)), Q, one, 0.5 * Q, rtol=0.0)
+    assert care_solution_ok(-np.eye(2), np.zeros((2, 1)), np.eye(2), one, 0.5 * np.eye(2),
+                            rtol=0.0)

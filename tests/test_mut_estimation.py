@@ -373,13 +373,15 @@ def test_chi2_quantile_against_scipy_its_refusals_and_its_check(monkeypatch, res
     seen = _capture_cached(monkeypatch)
     # the check of a stored value: |P(k/2, x/2) − q| <= 2e-15 (k/2 + 10); the CDF moves by
     # f(x) dx, so x off by c · tol / f(x) is accepted for c < 1 and refused for c > 1
-    for q, k in ((0.3, 2), (0.025, 1), (0.975, 3), (0.5, 12)):
+    # (gamma_p's own error at these points is under 5 % of tol: measured against the quantile)
+    for q, k, lo, hi in ((0.3, 2, 0.95, 1.05), (0.025, 20, 0.9, 1.1), (0.025, 12, 0.9, 1.1),
+                         (0.025, 1, 0.5, 2.0), (0.975, 3, 0.5, 2.0)):
         x = est.chi2_quantile(q, k, cache=True)
         assert seen["kind"] == "estimation.chi2_quantile" and seen["key"] == {"q": q, "dof": k}
         check, tol = seen["check"], 2e-15 * (k / 2 + 10)
         assert check(x) and check(float(chi2.ppf(q, k)))
         dx = tol / chi2.pdf(x, k)
-        for c, ok in ((0.3, True), (3.0, False)):
+        for c, ok in ((lo, True), (hi, False)):
             assert check(float(x + c * dx)) is ok and check(float(x - c * dx)) is ok, (q, k, c)
         assert not check(-x) and not check(0.0)
         assert not check(np.float64(x)) and not check([x])     # a stored float, nothing else
