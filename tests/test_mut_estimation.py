@@ -437,3 +437,24 @@ def test_gramian_cached_in_segments_and_each_rule_of_their_check(monkeypatch):
     # without the cache: one fold, the same bits
     W1 = est.observability_gramian(A, C, 0.0, T, steps=60)
     assert W1.tobytes() == est.observability_gramian(A, C, 0.0, T, steps=60, cache=True).tobytes()
+
+
+def test_gramian_of_a_three_state_chain_and_the_backend_it_compiles_for(monkeypatch):
+    """ẋ₁ = x₂, ẋ₂ = x₃, z = x₁: CΦ(t) = [1, t, t²/2], so W(0, T)ᵢⱼ = T^{i+j+1} / ((i+j+1) cᵢ cⱼ),
+    c = (1, 1, 2) (by hand; the n = 3 case tells n² from nⁿ, equal at n = 1, 2). Only
+    ``backend="c"`` compiles the fold."""
+    from gnc_sym import codegen
+
+    t = ca.SX.sym("t")
+    A = ca.Function("A", [t], [ca.DM([[0.0, 1, 0], [0, 0, 1], [0, 0, 0]]) + 0 * t])
+    C = ca.Function("C", [t], [ca.DM([[1.0, 0, 0]]) + 0 * t])
+    T, c = 2.0, (1.0, 1.0, 2.0)
+    want = np.array([[T ** (i + j + 1) / ((i + j + 1) * c[i] * c[j]) for j in range(3)]
+                     for i in range(3)])
+    compiled = []
+    monkeypatch.setattr(codegen, "compile_function", lambda f: compiled.append(f) or f)
+    W = est.observability_gramian(A, C, 0.0, T, steps=400)
+    np.testing.assert_allclose(W, want, rtol=1e-9)
+    assert compiled == []
+    Wc = est.observability_gramian(A, C, 0.0, T, steps=400, backend="c")
+    assert len(compiled) == 1 and Wc.tobytes() == W.tobytes()
