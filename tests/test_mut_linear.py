@@ -263,3 +263,19 @@ def test_expm_and_c2d_cache_only_when_asked(result_cache_on):
         np.testing.assert_allclose(Qd, q * np.array([[h ** 3 / 3, h ** 2 / 2],
                                                      [h ** 2 / 2, h]]), rtol=1e-12)
         assert len(entries()) == 3                             # M h, Van Loan's V h
+
+
+def test_c2d_of_a_triple_integrator_with_white_jerk_by_hand():
+    """ẋ = [[0, 1, 0], [0, 0, 1], [0, 0, 0]] x + [0, 0, 1]ᵀ u, white jerk of intensity q:
+    Φ = [[1, h, h²/2], [0, 1, h], [0, 0, 1]], Γ = [h³/6, h²/2, h], Q_d = q [[h⁵/20, h⁴/8, h³/6],
+    [h⁴/8, h³/3, h²/2], [h³/6, h²/2, h]] (Bar-Shalom et al. 2001 §6.2.3). Three states: the
+    Van Loan block is 2n × 2n, not 2n × 2ⁿ (equal for n = 1, 2)."""
+    h, q = 0.3, 2.0
+    sys = StateSpace([[0.0, 1, 0], [0, 0, 1], [0, 0, 0]], [[0.0], [0.0], [1.0]])
+    d, Qd = c2d(sys, h, Qc=[[q]], G=[[0.0], [0.0], [1.0]])
+    np.testing.assert_allclose(d.A, [[1, h, h * h / 2], [0, 1, h], [0, 0, 1]], rtol=1e-14,
+                               atol=1e-16)
+    np.testing.assert_allclose(d.B, [[h ** 3 / 6], [h * h / 2], [h]], rtol=1e-13)
+    want = q * np.array([[h ** 5 / 20, h ** 4 / 8, h ** 3 / 6], [h ** 4 / 8, h ** 3 / 3, h ** 2 / 2],
+                         [h ** 3 / 6, h ** 2 / 2, h]])
+    np.testing.assert_allclose(Qd, want, rtol=1e-11)
