@@ -279,3 +279,13 @@ def test_c2d_of_a_triple_integrator_with_white_jerk_by_hand():
     want = q * np.array([[h ** 5 / 20, h ** 4 / 8, h ** 3 / 6], [h ** 4 / 8, h ** 3 / 3, h ** 2 / 2],
                          [h ** 3 / 6, h ** 2 / 2, h]])
     np.testing.assert_allclose(Qd, want, rtol=1e-11)
+
+
+def test_pbh_scales_columns_as_well_as_rows():
+    """Two inputs in units 1e12 apart: B = [[1, 1e-12], [1, 2e-12]] has det 1e-12 ≠ 0, so with
+    A = 0 every mode is reached (by hand); within each row the second input's entries are 1e-12
+    of the first's, so only the column scaling keeps its column from counting as zero."""
+    B = np.array([[1.0, 1e-12], [1.0, 2e-12]])
+    assert is_stabilisable(np.zeros((2, 2)), B)
+    assert not is_stabilisable(np.zeros((2, 2)), [[1.0, 1e-12], [1.0, 1e-12]])   # rank 1
+    assert is_detectable(np.zeros((2, 2)), B.T)
