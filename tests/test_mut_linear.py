@@ -289,3 +289,11 @@ def test_pbh_scales_columns_as_well_as_rows():
     assert is_stabilisable(np.zeros((2, 2)), B)
     assert not is_stabilisable(np.zeros((2, 2)), [[1.0, 1e-12], [1.0, 1e-12]])   # rank 1
     assert is_detectable(np.zeros((2, 2)), B.T)
+
+
+def test_to_control_without_python_control_says_how_to_install_it(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "control", None)      # `import control` raises ImportError
+    with pytest.raises(ImportError, match="python-control is not installed: pip install control"):
+        StateSpace(A3, B3).to_control()
