@@ -297,3 +297,8 @@ def test_to_control_without_python_control_says_how_to_install_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "control", None)      # `import control` raises ImportError
     with pytest.raises(ImportError, match="python-control is not installed: pip install control"):
         StateSpace(A3, B3).to_control()
+
+
+def test_state_space_refuses_a_c_with_more_columns_than_states():
+    with pytest.raises(ValueError, match="C must have 3 columns"):
+        StateSpace(A3, B3, np.ones((1, 4)))
