@@ -214,6 +214,9 @@ class Model:
                              "(letters, digits, _)")
         if any(v.name == name for v in self.states + self.inputs + self.params):
             raise ModelError(f"model '{self.name}': variable '{name}' defined twice")
+        if name in self.outputs:
+            raise ModelError(f"model '{self.name}': variable '{name}' has the name of an output; "
+                             "give it its own name")
         if domain not in _DOMAINS:
             raise ModelError(f"model '{self.name}': domain {domain!r} of '{name}' is not one of "
                              f"{', '.join(DOMAINS)}{_suggest(domain, DOMAINS)}")
@@ -304,7 +307,8 @@ class Model:
                                       ("parameter", self.params))
                       if any(v.name == name for v in vs)), None)
         if clash:
-            raise ModelError(f"model '{self.name}': output '{name}' has the name of a {clash}; "
+            raise ModelError(f"model '{self.name}': output '{name}' has the name of "
+                             f"{'an' if clash == 'input' else 'a'} {clash}; "
                              f"give it its own name (e.g. '{name}_m')")
         self.outputs[name] = self._check_expr(expr, f"output '{name}'")
         if unit:

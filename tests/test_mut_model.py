@@ -239,11 +239,29 @@ def test_steady_state_refuses_a_free_name_that_is_not_a_state():
 def test_a_part_that_feeds_its_own_input_is_refused():
     m = Model("selfish")
     xs = m.state("x")
-    m.output("u", 2 * xs)          # declared before an input of the same name (not refused)
     u = m.input("u")
+    m.outputs["u"] = 2 * xs        # past the builder's refusal (a model assembled by hand)
     m.set_dynamics(x=u - xs)
     other = Model("other")
     z = other.state("z")
     other.set_dynamics(z=-z)
     with pytest.raises(ModelError, match="part 'selfish' feeds its own input 'u'"):
         interconnect([m, other])
+
+
+@pytest.mark.parametrize("kind", ["state", "input", "param"])
+def test_a_variable_named_as_an_existing_output_is_refused_either_order(kind):
+    m = Model("clash")
+    x = m.state("x")
+    m.output("y", 2 * x)
+    declare = getattr(m, kind)
+    args = ("y", 1.0) if kind == "param" else ("y",)
+    with pytest.raises(ModelError, match="model 'clash': variable 'y' has the name of an output"):
+        declare(*args)
+    m2 = Model("clash2")
+    m2.input("u")
+    with pytest.raises(ModelError, match="output 'u' has the name of an input;"):
+        m2.output("u", m2.state("z"))
+    m2.param("k", 1.0)
+    with pytest.raises(ModelError, match="output 'k' has the name of a parameter;"):
+        m2.output("k", 1.0)
