@@ -543,11 +543,12 @@ def _value(e, point):
     return v
 
 
-def _differs(g, m, point, tol=1e-9):
+def _differs(g, m, point, rtol, atol):
+    """|g − m| > atol + rtol |m| at ``point`` (the rule of the verdict); None where one is undefined."""
     a, b = _value(g, point), _value(m, point)
     if a is None or b is None:
         return None
-    return abs(a - b) > tol * (1 + abs(a) + abs(b))
+    return abs(a - b) > atol + rtol * abs(b)
 
 
 def _rel_gap(a, b, atol):
@@ -651,7 +652,7 @@ def compare(given, model_sym, model_num, rtol=1e-6, atol=1e-9):
                                 "max_rel_gap": gap, "points": npts})
                 if not ok:
                     sym_bad.append((name, i, j, g, m))
-    counter = _counterexample(sym_bad) if sym_bad else None
+    counter = _counterexample(sym_bad, rtol, atol) if sym_bad else None
     rank = {v: k for k, v in enumerate(VERDICTS)}
     overall = max((e["verdict"] for e in entries), key=rank.get, default="identical")
     return {"equal": all(e["equal"] for e in entries), "entries": entries,
@@ -661,13 +662,13 @@ def compare(given, model_sym, model_num, rtol=1e-6, atol=1e-9):
             "rtol": float(rtol), "atol": float(atol)}
 
 
-def _counterexample(bad):
+def _counterexample(bad, rtol, atol):
     syms = set()
     for *_ij, g, m in bad:
         syms |= g.free_symbols | m.free_symbols
     first_any = None
     for pt in _points(syms):
-        flags = [_differs(g, m, pt) for *_ij, g, m in bad]
+        flags = [_differs(g, m, pt, rtol, atol) for *_ij, g, m in bad]
         if all(flags):
             return _counter_dict(bad, pt)
         if first_any is None and flags and flags[0]:

@@ -481,9 +481,10 @@ def test_an_entry_defined_at_one_point_only_is_not_shown_equal():
 
 
 def test_a_point_where_the_two_agree_to_rounding_is_no_counterexample():
-    """U (1 - 2e-9) + (U - 2)^2 against U: at U = 2 (the first simple point) they agree to
-    |a - b| = 4e-9 <= 1e-9 (1 + |a| + |b|) = 5e-9, which is rounding, not a counterexample; the
-    point shown is U = 3, where the given entry is 3 (1 - 2e-9) + 1 and the model's 3."""
+    """U (1 - 2e-9) + (U - 2)^2 against U: at U = 2 (the first simple point) they agree within
+    the check's tolerance, |a - b| = 4e-9 <= atol + rtol |b| = 1e-9 + 2e-6, so U = 2 is no
+    counterexample; the point shown is U = 3, where the given entry is 3 (1 - 2e-9) + 1 and the
+    model's 3."""
     g = U * (1 - sympy.Rational(2, 10 ** 9)) + (U - 2) ** 2
     res, e = _sym(g, U)
     assert e["equal"] is False and e["verdict"] == "different"
@@ -608,3 +609,19 @@ def test_the_counterexample_search_tries_the_simple_points_then_200_random_ones(
     assert len(pts) == 7 + 200
     assert [p[U] for p in pts[:3]] == [2, 3, sympy.Rational(1, 2)]
     assert all(0.1 <= float(p[U]) <= 10.0 for p in pts[7:])
+
+
+def test_the_counterexample_uses_the_callers_tolerance_not_a_fixed_one():
+    """U (1 + 1e-10) against U with rtol = 1e-12, atol = 0: the verdict is "different"
+    (1e-10 U > 1e-12 U at every point), and the first simple point U = 2 shows it: 2 + 2e-10
+    against 2. A fixed 1e-9 (1 + |a| + |b|) = 5e-9 would call them equal there and at every
+    simple point, and show no counterexample at all."""
+    g = U * (1 + sympy.Rational(1, 10 ** 10))
+    res, e = _sym(g, U, rtol=1e-12, atol=0.0)
+    assert e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce is not None and ce["point"] == {"U": 2.0}
+    assert ce["entries"][0]["given"] == pytest.approx(2.0 + 2e-10, rel=1e-15, abs=0)
+    # with the defaults (rtol 1e-6) the same entry is equal: no counterexample is looked for
+    res, e = _sym(g, U)
+    assert e["verdict"] == "within_tolerance" and res["counterexample"] is None
