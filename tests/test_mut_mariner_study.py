@@ -134,3 +134,315 @@ def test_leg_overshoot_counts_only_after_the_first_crossing_of_the_line():
     y_e, worst = mariner._leg_errors(wps, N, E, k)
     np.testing.assert_allclose(y_e, [-5.0, 2.0, -1.0, 3.0, 1.0, 2.0], atol=1e-12)
     assert worst == pytest.approx(3.0)
+
+
+# ---------------------------------------------------------------- identification and mission
+# cheap versions of the slow tests of tests/test_mariner.py (the selection of the mutation
+# session): 2 reversals a trial, RK4 h = 0.5 s for the mission; independent references from
+# tests/test_mariner.py (the equations typed again in numpy, the hand partials, solve_ivp)
+import numpy as np  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+
+from test_mariner import REF, _check_fit, _gauss_newton, hand_sway_yaw, nomoto_from, xdot_ref  # noqa: E402,E501
+
+CHEAP_ID = {"sides": 2.0, "reversals": 2.0}
+
+
+def _ivp_trial(first, reversals, rudder_deg=10.0, heading_deg=10.0):
+    """One zig-zag trial by solve_ivp (dense): rudder first*d, reversed at +-heading, until the
+    heading extremum (r = 0) after the last reversal; returns psi(t) and delta(t) and the end."""
+    a, d = math.radians(heading_deg), math.radians(rudder_deg)
+    x, t0, legs = np.zeros(7), 0.0, []
+    sign = first
+    for i in range(reversals + 1):
+        if i < reversals:
+            ev = lambda t, x, s=sign: s * x[5] - a  # noqa: E731
+        else:
+            ev = lambda t, x, s=sign: s * x[2]  # noqa: E731
+        ev.terminal, ev.direction = True, 1
+        sol = solve_ivp(lambda t, x, s=sign: xdot_ref(x, s * d), (t0, t0 + 2000), x,
+                        method="DOP853", rtol=1e-11, atol=1e-11, max_step=0.5, events=[ev],
+                        dense_output=True)
+        legs.append(sol)
+        x, t0 = sol.y_events[0][0], sol.t_events[0][0]
+        sign = -sign
+
+    def at(t):
+        out = np.empty((len(t), 7))
+        for j, tt in enumerate(t):
+            leg = next((s for s in legs if tt <= s.t[-1]), legs[-1])
+            out[j] = leg.sol(tt)
+        return out
+    return at, t0
+
+
+@pytest.fixture(scope="module")
+def ident_cheap():
+    return mariner.identify(CHEAP_ID)
+
+
+@pytest.fixture(scope="module")
+def nom_hand():
+    K, T1, T2, T3 = nomoto_from(*hand_sway_yaw())
+    return {"K": K, "T": T1 + T2 - T3}
+
+
+def test_identify_trials_are_the_zigzags_of_an_independent_integration(ident_cheap):
+    """Starboard first then port first, two reversals each, ending at the heading extremum after
+    the last reversal, sampled every 1 s from t = 0: heading and rudder angle at the samples."""
+    trials = ident_cheap.data["trials"]
+    assert [tr["first"] for tr in trials] == ["starboard", "port"]
+    for tr, info, first in zip(trials, ident_cheap["trials"], (1.0, -1.0)):
+        at, t_end = _ivp_trial(first, 2)
+        assert info["duration"] == pytest.approx(np.floor(t_end + 1e-9), abs=1e-9)
+        np.testing.assert_allclose(tr["t"], np.arange(0.0, np.floor(t_end) + 0.5, 1.0), atol=1e-12)
+        X = at(tr["t"])
+        np.testing.assert_allclose(tr["psi"], X[:, 5], rtol=0, atol=2e-6)
+        # the rudder is rate limited: a kink inside a stored step, linearly interpolated
+        np.testing.assert_allclose(tr["delta"], X[:, 6], rtol=0, atol=1e-4)
+        np.testing.assert_array_equal(tr["psi_meas"], tr["psi"])   # noise_deg = 0
+    assert ident_cheap["samples"] == sum(tr["t"].size - 1 for tr in trials)
+
+
+def test_identify_cheap_fit_equals_an_independent_fit(ident_cheap, nom_hand):
+    """(K, T, d0) minimise an independent integration's residual; std, K/T std and the
+    correlation are its Gauss-Newton ones; the comparison with the derived Nomoto model uses the
+    hand partials' K and T."""
+    assert ident_cheap["success"]
+    trials = ident_cheap.data["trials"]
+    th = _check_fit(ident_cheap, trials)
+    gn = _gauss_newton(trials, th)
+    K, T = th[0], th[1]
+    Kd, Td = nom_hand["K"], nom_hand["T"]
+    assert ident_cheap["derived"] == pytest.approx({"K": Kd, "T": Td, "K_over_T": Kd / Td},
+                                                   rel=1e-9)
+    assert ident_cheap["rel_diff"] == pytest.approx(
+        {"K": K / Kd - 1, "T": T / Td - 1, "K_over_T": (K / T) / (Kd / Td) - 1}, rel=1e-8,
+        abs=1e-12)
+    assert ident_cheap["K_over_T"] == pytest.approx(K / T, rel=1e-12)
+    assert ident_cheap["offset_deg"] == pytest.approx(math.degrees(th[2]), rel=1e-12)
+    idf = ident_cheap["identifiability"]
+    assert idf["K_rel_error"] == pytest.approx(K / Kd - 1, rel=1e-8, abs=1e-12)
+    assert idf["T_rel_error"] == pytest.approx(T / Td - 1, rel=1e-8, abs=1e-12)
+    assert idf["rel_std_K"] == pytest.approx(gn["std"][0] / K, rel=1e-3)
+    assert idf["rel_std_T"] == pytest.approx(gn["std"][1] / T, rel=1e-3)
+    g = np.array([1 / T, -K / T**2, 0.0])
+    assert idf["rel_std_K_over_T"] == pytest.approx(math.sqrt(g @ gn["cov"] @ g) / (K / T),
+                                                    rel=1e-3)
+    # the largest residual, and the RMS residual with T moved to the derived T (K/T kept)
+    r_fit = np.concatenate([tr["psi_meas"][1:] - tr["psi_fit"][1:] for tr in trials])
+    assert ident_cheap["residual_max_deg"] == pytest.approx(
+        math.degrees(np.max(np.abs(r_fit))), rel=1e-9)
+    from test_mariner import _nomoto_heading
+
+    th_v = (K * Td / T, Td, th[2])
+    rv = np.concatenate([tr["psi_meas"][1:] - _nomoto_heading(th_v, tr["t"], tr["delta"])[1:]
+                         for tr in trials])
+    assert idf["residual_deg_at_derived_T"] == pytest.approx(
+        math.degrees(math.sqrt(np.mean(rv**2))), rel=2e-2)
+    assert idf["residual_deg_at_derived_T"] > ident_cheap["residual_deg"]
+
+
+def test_identify_condition_number_of_the_relative_K_T_information(ident_cheap):
+    """cond of J^T J in relative units (K, T scaled by their values), J by central differences
+    of an independent integration (solve_ivp) at the identified parameters."""
+    trials = ident_cheap.data["trials"]
+    from test_mariner import _nomoto_heading
+
+    th = np.array([ident_cheap["K"], ident_cheap["T"], math.radians(ident_cheap["offset_deg"])])
+
+    def model(tt):
+        return np.concatenate([_nomoto_heading(tt, tr["t"], tr["delta"])[1:] for tr in trials])
+
+    J = np.empty((model(th).size, 2))
+    for i in range(2):
+        e = np.zeros(3)
+        e[i] = 1e-5 * th[i]
+        J[:, i] = (model(th + e) - model(th - e)) / (2 * e[i]) * th[i]   # d/d(ln theta_i)
+    ev = np.linalg.eigvalsh(J.T @ J)
+    cond = ident_cheap["identifiability"]["condition_number_K_T"]
+    assert cond == pytest.approx(ev.max() / ev.min(), rel=1e-3)
+    st = ident_cheap["identifiability"]["statement"]
+    assert f"{cond:.3g}" in st and "from one 10/10 zig-zag" in st
+
+
+def test_identify_sample_too_long_for_the_trial_is_refused():
+    """A 2-reversal trial lasts 138.4 s: a 15.5 s interval gives 9 samples (refused), 15 s
+    gives 10 (accepted)."""
+    at, t_end = _ivp_trial(1.0, 2)
+    assert 9 * 15.0 < t_end < 9 * 15.5
+    with pytest.raises(ParameterError, match="parameter 'sample': too long for a trial"):
+        mariner.identify({"sides": 1.0, "reversals": 2.0, "sample": 15.5})
+    r = mariner.identify({"sides": 1.0, "reversals": 2.0, "sample": 15.0})
+    assert r.data["trials"][0]["t"].size == 10
+    assert [tr["first"] for tr in r["trials"]] == ["starboard"]
+
+
+def test_identify_noise_stream_of_the_cheap_trials():
+    """One default_rng(seed) stream for both trials, drawn in turn; noise_deg in degrees."""
+    sigma = math.radians(0.3)
+    a = mariner.identify({**CHEAP_ID, "noise_deg": 0.3, "seed": 2.0})
+    tr = a.data["trials"]
+    n0, n1 = tr[0]["t"].size, tr[1]["t"].size
+    z = np.random.default_rng(2).standard_normal(n0 + n1) * sigma
+    z0, z1 = z[:n0].copy(), z[n0:].copy()
+    z0[0] = z1[0] = 0.0
+    np.testing.assert_allclose(tr[0]["psi_meas"] - tr[0]["psi"], z0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(tr[1]["psi_meas"] - tr[1]["psi"], z1, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------- mission, cheap (h = 0.5 s)
+def _ssa(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _mission_ref(design, steps, h, V_c=0.0, beta_c=0.0, dmax=math.radians(35.0)):
+    """The first leg of the mission, North from (0, 0) (y_e = E, chi_p = 0), by a numpy RK4 of
+    the equations typed again, the PD + LOS command held over each step."""
+    x = np.zeros(7)
+    X, D = [x.copy()], []
+    for _ in range(steps):
+        psi_d = math.atan(-x[4] / design["Delta"])
+        dc = min(max(-design["Kp"] * _ssa(x[5] - psi_d) - design["Kd"] * x[2], -dmax), dmax)
+        f = lambda z: xdot_ref(z, dc, V_c=V_c, beta_c=beta_c)  # noqa: E731
+        k1 = f(x)
+        k2 = f(x + h / 2 * k1)
+        k3 = f(x + h / 2 * k2)
+        k4 = f(x + h * k3)
+        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        X.append(x.copy())
+        D.append(dc)
+    return np.array(X), np.array(D)
+
+
+@pytest.fixture(scope="module")
+def miss_cheap():
+    return mariner.mission({"h": 0.5, "V_c": 0.5, "beta_c_deg": 30.0}, steps=500)
+
+
+def test_mission_design_is_problem1s_rules_on_the_hand_nomoto(miss_cheap, nom_hand):
+    """K_p = T w_n^2/K, K_d = (2 zeta w_n T - 1)/K (w_n from w_b = 0.05 by the bandwidth formula),
+    R_turn = U/(K delta_max), Delta = 2 (R_turn + U T), R = R_turn + U T (below half the
+    shortest leg, 7.5 L)."""
+    d = miss_cheap["design"]
+    K, T, U = nom_hand["K"], nom_hand["T"], REF["U0"]
+    zeta, wb = 1.0, 0.05
+    wn = wb / math.sqrt(1 - 2 * zeta**2 + math.sqrt(4 * zeta**4 - 4 * zeta**2 + 2))
+    assert d["omega_n"] == pytest.approx(wn, rel=1e-9)
+    assert d["Kp"] == pytest.approx(T * wn**2 / K, rel=1e-9)
+    assert d["Kd"] == pytest.approx((2 * zeta * wn * T - 1) / K, rel=1e-9)
+    R = U / (K * math.radians(35.0)) + U * T
+    assert R < 7.5 * REF["L"]
+    assert d["R"] == pytest.approx(R, rel=1e-9) and d["Delta"] == pytest.approx(2 * R, rel=1e-9)
+    assert (d["T"], d["K"]) == pytest.approx((T, K), rel=1e-9)
+    np.testing.assert_allclose(miss_cheap["waypoints"],
+                               np.array(mariner.MISSION_WAYPOINTS_L) * REF["L"], rtol=1e-12)
+    assert miss_cheap["current"] == {"V_c": 0.5, "beta_c_deg": 30.0}
+    assert miss_cheap["steps"] == 500 and miss_cheap["h"] == 0.5
+
+
+def test_mission_acceptance_radius_is_capped_at_half_the_shortest_leg(nom_hand):
+    """A 5 deg rudder limit: R_turn + U T exceeds 7.5 L, so R = 7.5 L; Delta stays 2 (R_turn + U T)."""
+    r = mariner.mission({"h": 0.5, "delta_max_deg": 5.0}, steps=1)
+    K, T, U = nom_hand["K"], nom_hand["T"], REF["U0"]
+    R = U / (K * math.radians(5.0)) + U * T
+    assert R > 7.5 * REF["L"]
+    assert r["design"]["R"] == pytest.approx(7.5 * REF["L"], rel=1e-12)
+    assert r["design"]["Delta"] == pytest.approx(2 * R, rel=1e-9)
+    # given Delta and R are kept
+    r = mariner.mission({"h": 0.5, "Delta": 500.0, "R": 300.0}, steps=1)
+    assert (r["design"]["Delta"], r["design"]["R"]) == (500.0, 300.0)
+
+
+def test_mission_first_leg_in_a_current_equals_an_independent_rk4(miss_cheap):
+    """500 steps of 0.5 s (before the first switch, near 290 s) in a 0.5 m/s current towards 30 deg: the
+    nonlinear run's states and rudder commands against a numpy RK4 of the loop typed again."""
+    res = miss_cheap.data["derived"]["res"]
+    X, D = _mission_ref(miss_cheap["design"], 500, 0.5, V_c=0.5, beta_c=math.radians(30.0))
+    np.testing.assert_allclose(res.t, 0.5 * np.arange(501), atol=1e-12)
+    for i, n in enumerate(mariner.STATE_NAMES):
+        np.testing.assert_allclose(res[n], X[:, i], rtol=1e-7, atol=1e-9 * max(1.0, np.abs(X[:, i]).max()),
+                                   err_msg=n)
+    np.testing.assert_array_equal(res["waypoint"], np.ones(501))
+    np.testing.assert_allclose(res.outputs["delta_c"], D, rtol=1e-7, atol=1e-12)
+    assert np.abs(X[:, 4]).max() > 5.0     # the current sets the ship off: the law acts
+
+
+def test_mission_summary_by_the_definitions(miss_cheap):
+    """Not finished in 250 s: the summary over the whole run, y_e = E on the first leg; the
+    rudder statistics over the commands of the steps."""
+    res = miss_cheap.data["derived"]["res"]
+    s = miss_cheap["nonlinear"]
+    y = res["E"]                          # first leg North from (0, 0): y_e = E
+    assert s["waypoints_reached"] == 0 and not s["finished"] and s["waypoints_total"] == 4
+    assert s["time"] == pytest.approx(250.0)
+    assert s["rms_cross_track"] == pytest.approx(math.sqrt(np.mean(y**2)), rel=1e-9)
+    assert s["max_cross_track"] == pytest.approx(np.max(np.abs(y)), rel=1e-9)
+    dc = res.outputs["delta_c"]
+    assert s["max_abs_rudder_deg"] == pytest.approx(math.degrees(np.max(np.abs(dc))), rel=1e-9)
+    assert s["mean_abs_rudder_deg"] == pytest.approx(math.degrees(np.mean(np.abs(dc))), rel=1e-9)
+    # the largest |y_e| after the first crossing of the line (E changes sign)
+    cross = np.nonzero(np.sign(y[1:]) != np.sign(y[:-1]))[0]
+    want = np.max(np.abs(y[cross[0] + 1:])) if cross.size else 0.0
+    assert s["max_overshoot"] == pytest.approx(want, rel=1e-9, abs=1e-12)
+    assert miss_cheap["params"]["beta_c"] == pytest.approx(math.radians(30.0))
+
+
+def test_mission_linear_prediction_summary(miss_cheap):
+    """The linear run (Nomoto ship at U0, no current): its summary by the definitions, over the
+    samples up to the end of the run."""
+    lin, s = miss_cheap.data["linear"], miss_cheap["linear"]
+    wps = np.array(mariner.MISSION_WAYPOINTS_L) * REF["L"]
+    N, E = np.asarray(lin["N"]), np.asarray(lin["E"])
+    end = lin["end"]
+    assert s["finished"] and s["waypoints_reached"] == 4
+    assert s["time"] == pytest.approx(lin["t"][end])
+    k = np.asarray(miss_cheap.data["linear"]["t"]).size
+    assert k > end
+    # y_e to the active leg, by hand: the cross product of the leg direction and the position
+    ye = np.asarray(lin["y_e"])
+    assert ye.size == end + 1
+    assert s["rms_cross_track"] == pytest.approx(math.sqrt(np.mean(ye**2)), rel=1e-12)
+    assert s["max_cross_track"] == pytest.approx(np.max(np.abs(ye)), rel=1e-12)
+    # on the first leg (North from the origin) y_e = E
+    first = np.hypot(N - wps[1, 0], E - wps[1, 1]) > 1.01 * miss_cheap["design"]["R"]
+    first &= np.arange(N.size) < np.argmax(~first)
+    np.testing.assert_allclose(ye[first[:end + 1]], E[:end + 1][first[:end + 1]], atol=1e-9)
+
+
+def test_mission_steps_rule_and_default():
+    """steps must be an integer >= 1; by default three times the sailing time of the 65 L path."""
+    for bad in (0, 2.5, True):
+        with pytest.raises(ParameterError, match="parameter 'steps': must be an integer >= 1"):
+            mariner.mission({"h": 0.5}, steps=bad)
+    r = mariner.mission({"h": 1.0, "U0": 15.0, "L": 20.0}, steps=None)
+    assert r["steps"] == math.ceil(3.0 * 65 * 20.0 / 15.0 / 1.0) + 1
+
+
+def test_simulate_waypoints_csv_and_summary(tmp_path):
+    """The scenario's CSV holds t and the eight states of the nonlinear run (checked against the
+    numpy RK4), the final waypoint as an integer; an existing file is kept unless force."""
+    out = tmp_path / "track.csv"
+    s = mariner.simulate_waypoints(steps=4, out=out, params={"h": 0.5})
+    assert s["steps"] == 4 and s["dt"] == 0.5 and s["files"] == [str(out)]
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    X, _ = _mission_ref(s["design"], 4, 0.5)
+    np.testing.assert_allclose(rows[:, 0], 0.5 * np.arange(5), atol=1e-12)
+    np.testing.assert_allclose(rows[:, 1:8], X, rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(rows[:, 8], 1.0)
+    assert s["final_state"]["waypoint"] == 1 and isinstance(s["final_state"]["waypoint"], int)
+    assert s["final_state"]["N"] == pytest.approx(X[-1, 3], rel=1e-9)
+    assert "identified" not in s and s["backend"] == s["nonlinear"]["backend"]
+    assert s["linear"]["finished"]
+    s2 = mariner.simulate_waypoints(steps=2, out=out, params={"h": 0.5}, force=True)
+    assert np.loadtxt(out, delimiter=",", skiprows=1).shape == (3, 9) and s2["steps"] == 2
+    sc = mariner.SCENARIOS["mariner-waypoints"]
+    assert sc.simulate is mariner.simulate_waypoints and sc.params is mariner.MISSION_PARAMS
+
+
+def test_vessel_mariner_and_unstable_sway_yaw_refused():
+    m = mariner.vessel("mariner")
+    assert m.state_names == ["u", "v", "r", "N", "E", "psi", "delta"]
+    # Yv > 0 (a sway force that pushes along the sway): an unstable pole, no Nomoto form
+    with pytest.raises(mariner.GncError, match="not real and stable"):
+        mariner.nomoto({"Yv": 1160e-5})
