@@ -414,6 +414,17 @@ def test_zigzag_imo_criteria(zz):
     # distance run by the first reversal: at most U0 times its instant (the ship slows)
     assert 0.9 * REF["U0"] * r["reversal_times"][0] < c["value"] <= REF["U0"] * r[
         "reversal_times"][0]
+    assert c["applies"] is True and c["unit"] == "m"
+    # the overshoot criteria apply to the 10/10 zig-zag; value, margin and verdict from the
+    # independent integration's overshoots
+    ov = _ivp_zigzag(10.0, 10.0)
+    for key, value, limit in (("first_overshoot", ov[0], 5 + 0.5 * lu),
+                              ("second_overshoot", ov[1], 17.5 + 0.75 * lu)):
+        c = r["imo"][key]
+        assert c["applies"] is True and c["unit"] == "deg"
+        assert c["value"] == pytest.approx(value, abs=1e-3)
+        assert c["margin"] == pytest.approx(limit - value, abs=1e-3)
+        assert c["pass"] is bool(value <= limit)
 
 
 # ---------------------------------------------------------------- identification

@@ -271,7 +271,7 @@ def test_identify_sample_too_long_for_the_trial_is_refused():
     gives 10 (accepted)."""
     at, t_end = _ivp_trial(1.0, 2)
     assert 9 * 15.0 < t_end < 9 * 15.5
-    with pytest.raises(ParameterError, match="parameter 'sample': too long for a trial"):
+    with pytest.raises(ParameterError, match="parameter 'sample': too long for a trial of 138 s"):
         mariner.identify({"sides": 1.0, "reversals": 2.0, "sample": 15.5})
     r = mariner.identify({"sides": 1.0, "reversals": 2.0, "sample": 15.0})
     assert r.data["trials"][0]["t"].size == 10
@@ -446,3 +446,69 @@ def test_vessel_mariner_and_unstable_sway_yaw_refused():
     # Yv > 0 (a sway force that pushes along the sway): an unstable pole, no Nomoto form
     with pytest.raises(mariner.GncError, match="not real and stable"):
         mariner.nomoto({"Yv": 1160e-5})
+
+
+# ---------------------------------------------------------------- the symbolic Nomoto model, fit refusals
+def test_nomoto_symbolic_time_constants_and_gain_at_the_defaults():
+    """The SymPy T1, T2 (larger and smaller root), T3, K, T1 T2 and T1 + T2 evaluated at the
+    default parameters equal those of the hand partials through scipy's ss2tf."""
+    import sympy
+
+    s = mariner.nomoto_symbolic()
+    S = s["symbols"]
+    vals = {S[k]: v for k, v in REF.items() if k in S}
+    vals.update({S[k]: v for k, v in (("delta_max", math.radians(40.0)), ("T_delta", 1.0),
+                                       ("delta_dot_max", math.radians(5.0)), ("V_c", 0.0),
+                                       ("beta_c", 0.0)) if k in S})
+    K, T1, T2, T3 = nomoto_from(*hand_sway_yaw())
+    for key, want in (("T1", T1), ("T2", T2), ("T3", T3), ("K", K), ("T1T2", T1 * T2),
+                      ("T1_plus_T2", T1 + T2)):
+        got = float(sympy.N(s[key].subs(vals)))
+        assert got == pytest.approx(want, rel=1e-9), key
+
+
+def test_complex_sway_yaw_poles_are_refused():
+    """N'_v = +264e-5 (the sign flipped): the sway-yaw poles are -0.0678 +- 0.0351j (hand
+    partials), stable but oscillatory: no second-order Nomoto form with real time constants."""
+    c = dict(REF, Nv=264e-5)
+    ev = np.linalg.eigvals(hand_sway_yaw(c)[0])
+    assert np.all(ev.real < 0) and np.all(np.abs(ev.imag) > 0.03)
+    with pytest.raises(mariner.GncError, match="not real and stable"):
+        mariner.nomoto({"Nv": 264e-5})
+
+
+@pytest.mark.parametrize("bad", ["short", "shape", "interval"])
+def test_fit_nomoto_refuses_records_it_cannot_fit(bad):
+    t = np.arange(0.0, 20.0, 1.0)
+    psi, delta = 0.01 * t, np.full(t.size, 0.1)
+    rec = {"short": (t[:4], psi[:4], delta[:4]), "shape": (t, psi[:-1], delta),
+           "interval": (np.r_[t[:10], t[10:] + 0.5], psi, delta)}[bad]
+    with pytest.raises(mariner.GncError, match="at least 5 samples of \\(t, psi, delta\\) at the "
+                                               "same uniform interval"):
+        mariner.fit_nomoto([(t, psi, delta), rec])
+
+
+def test_leg_errors_segments_start_at_each_switch():
+    """Legs North then East from (0, 0), (100, 0), (100, 100). The first leg's largest |y_e|
+    after its first crossing is its second sample (4 m); the second leg begins at sample 4 with
+    |y_e| = 10 m and never crosses its line, so it adds nothing."""
+    wps = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
+    N = np.array([0.0, 10.0, 20.0, 30.0, 90.0, 95.0])
+    E = np.array([-5.0, 4.0, -1.0, 3.0, 10.0, 20.0])
+    k = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0])
+    y_e, worst = mariner._leg_errors(wps, N, E, k)
+    np.testing.assert_allclose(y_e, [-5.0, 4.0, -1.0, 3.0, 10.0, 5.0], atol=1e-12)
+    assert worst == pytest.approx(4.0)
+
+
+def test_zigzag_imo_criteria_by_the_pair_of_angles():
+    """20/20: only the first overshoot, limit 25 deg, applies; any other pair: a note, no
+    criterion (IMO MSC.137(76) sets limits for 10/10 and 20/20 only)."""
+    r = mariner.zigzag({"rudder_deg": 20.0, "heading_deg": 20.0})
+    c = r["imo"]["first_overshoot"]
+    assert c["limit"] == 25.0 and c["applies"] is True and c["unit"] == "deg"
+    assert c["margin"] == pytest.approx(25.0 - r["first_overshoot_deg"], rel=1e-12)
+    assert "second_overshoot" not in r["imo"] and "initial_turning" not in r["imo"]
+    r = mariner.zigzag({"rudder_deg": 15.0, "heading_deg": 10.0})
+    assert set(r["imo"]) == {"L", "U", "L_over_U", "note"}
+    assert r["imo"]["L_over_U"] == pytest.approx(REF["L"] / REF["U0"], rel=1e-12)
