@@ -512,3 +512,13 @@ def test_zigzag_imo_criteria_by_the_pair_of_angles():
     r = mariner.zigzag({"rudder_deg": 15.0, "heading_deg": 10.0})
     assert set(r["imo"]) == {"L", "U", "L_over_U", "note"}
     assert r["imo"]["L_over_U"] == pytest.approx(REF["L"] / REF["U0"], rel=1e-12)
+
+
+def test_identify_refusal_names_the_trial_duration_rounded():
+    """With 10.5986 deg of rudder the 2-reversal trial ends at 134.5012 s (solve_ivp; the RK4
+    run's last stored sample before it is 3 ms earlier): the refusal of a 60 s interval names
+    135 s, the end of the record rounded."""
+    _at, t_end = _ivp_trial(1.0, 2, rudder_deg=10.5986)
+    assert 134.5005 < t_end < 134.502
+    with pytest.raises(ParameterError, match="too long for a trial of 135 s"):
+        mariner.identify({"sides": 1.0, "reversals": 2.0, "rudder_deg": 10.5986, "sample": 60.0})
