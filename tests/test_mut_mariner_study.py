@@ -415,8 +415,9 @@ def test_mission_steps_rule_and_default():
     for bad in (0, 2.5, True):
         with pytest.raises(ParameterError, match="parameter 'steps': must be an integer >= 1"):
             mariner.mission({"h": 0.5}, steps=bad)
-    r = mariner.mission({"h": 1.0, "U0": 15.0, "L": 20.0}, steps=None)
-    assert r["steps"] == math.ceil(3.0 * 65 * 20.0 / 15.0 / 1.0) + 1
+    r = mariner.mission({"h": 0.5}, steps=None)      # the step compiled for the tests above
+    assert r["steps"] == math.ceil(3.0 * 65 * REF["L"] / REF["U0"] / 0.5) + 1 == 8134
+    assert r["nonlinear"]["finished"] and r["nonlinear"]["waypoints_reached"] == 4
 
 
 def test_simulate_waypoints_csv_and_summary(tmp_path):
