@@ -1,7 +1,12 @@
-"""derivations/mariner.py: the refusals decided before any computation, against the rules worked
-by hand (the rudder limit of 40 deg, its reach time rudder/rate + 4 T_delta, the integer rules,
-the IMO limits by L/U) -- fast tests for the Mariner study's mutation session (docs/testing.md);
-the manoeuvres themselves are checked against solve_ivp in tests/test_mariner.py.
+"""derivations/mariner.py: fast tests for the Mariner study's mutation session (docs/testing.md).
+
+The refusals decided before any computation, against the rules worked by hand (the rudder limit
+of 40 deg, its reach time rudder/rate + 4 T_delta, the integer rules, the IMO limits by L/U); and
+cheap versions of the slow identification and mission tests of tests/test_mariner.py (two
+2-reversal trials, the mission at h = 0.5 s), against its independent references: the equations
+typed again in numpy, the hand partials through scipy's ss2tf, solve_ivp zig-zags, a
+Gauss-Newton on solve_ivp, a numpy RK4 of the autopilot loop. The manoeuvres themselves are
+checked against solve_ivp in tests/test_mariner.py.
 """
 import math
 
@@ -241,6 +246,14 @@ def test_identify_cheap_fit_equals_an_independent_fit(ident_cheap, nom_hand):
     assert idf["residual_deg_at_derived_T"] == pytest.approx(
         math.degrees(math.sqrt(np.mean(rv**2))), rel=2e-2)
     assert idf["residual_deg_at_derived_T"] > ident_cheap["residual_deg"]
+    # the statement's numbers, formatted from the independent values
+    st = idf["statement"]
+    rel = (100 * gn["std"][0] / K, 100 * gn["std"][1] / T)
+    assert f"(relative std devs {rel[0]:.2g} % and {rel[1]:.2g} % against" in st, st
+    assert f"K/T is within {100 * abs((K / T) / (Kd / Td) - 1):.1f} %" in st, st
+    assert (f"miss the derived K, T by {100 * (K / Kd - 1):+.1f} % and "
+            f"{100 * (T / Td - 1):+.1f} %") in st, st
+    assert f"moving T to the derived {Td:.1f} s" in st, st
 
 
 def test_identify_condition_number_of_the_relative_K_T_information(ident_cheap):
