@@ -269,6 +269,22 @@ def test_steady_radius_equals_a_circle_fitted_to_the_track(tc):
     assert r["steady_radius"] == pytest.approx(r["steady_radius_fit"], rel=1e-4)
 
 
+def test_steady_radius_and_its_circle_fit_equal_the_independent_turn(tc):
+    """R = U/|r| at the 720 deg event of solve_ivp; the circle fitted to the last half of the
+    run (by time, from halfway between the 180 and 720 deg events) is that steady circle to
+    2e-6 (a fit that starts at the 180 deg event, in the transient, is 1.6e-5 off)."""
+    ev = lambda t, x: x[5] - math.radians(720.0)  # noqa: E731
+    ev.terminal = True
+    sol = solve_ivp(lambda t, x: xdot_ref(x, math.radians(35.0)), (0, 2000), np.zeros(7),
+                    method="DOP853", rtol=1e-11, atol=1e-11, events=[ev], max_step=0.5)
+    x = sol.y_events[0][0]
+    R = math.hypot(REF["U0"] + x[0], x[1]) / abs(x[2])
+    r = tc[0.1]
+    assert r["times"]["end"] == pytest.approx(sol.t_events[0][0], abs=1e-5)
+    assert r["steady_radius"] == pytest.approx(R, rel=1e-7)
+    assert r["steady_radius_fit"] == pytest.approx(R, rel=2e-6)
+
+
 def test_turning_circle_imo_verdict_from_the_numbers(tc):
     """Limits from L (4.5 L, 5 L), the value, margin and verdict from the independent
     integration's advance and tactical diameter (not from the result's own numbers)."""
@@ -437,10 +453,12 @@ def test_fit_recovers_a_first_order_nomoto_model():
     sol = solve_ivp(lambda tt, z: [z[1], (K * (dfun(tt) + d0) - z[1]) / T], (0, t[-1]),
                     [0.0, 0.0], t_eval=t, rtol=1e-11, atol=1e-12, max_step=0.25)
     fit = mariner.fit_nomoto([(t, sol.y[0], delta)])
-    assert fit["K"] == pytest.approx(K, rel=1e-3)
-    assert fit["T"] == pytest.approx(T, rel=1e-3)
-    assert fit["offset"] == pytest.approx(d0, rel=1e-3)
-    assert fit["residual_rms"] < 1e-4
+    # the fit's RK4 with the rudder linear between samples is the exact model to (h/T)^4: the
+    # parameters come back to 1e-8 (a step that read the rudder at the wrong end: 1 %)
+    assert fit["K"] == pytest.approx(K, rel=1e-6)
+    assert fit["T"] == pytest.approx(T, rel=1e-6)
+    assert fit["offset"] == pytest.approx(d0, rel=1e-6)
+    assert fit["residual_rms"] < 1e-6
 
 
 @pytest.fixture(scope="module")
