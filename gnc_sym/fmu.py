@@ -439,6 +439,9 @@ def model_description(sys_, kind, guid, stop_time=None):
     """The ``modelDescription.xml`` text (FMI 2.0) of ``sys_`` for ``kind`` (``cs`` or ``me``)."""
     from gnc_sym import __version__ as ver
 
+    if kind not in KINDS:
+        raise ParameterError("kind", "must be 'cs' or 'me'", kind)
+
     nx = len(sys_.xc)
     var = sys_.variables
     rows, units = [], []

@@ -164,6 +164,12 @@ def _xml(kind, s=None, stop_time=None):
     return root, {v.get("name"): v for v in root.iter("ScalarVariable")}
 
 
+@pytest.mark.parametrize("kind", ["CS", "ab", "", "mx"])
+def test_model_description_refuses_a_kind_other_than_cs_or_me(kind):
+    with pytest.raises(ParameterError, match="parameter 'kind': must be 'cs' or 'me'"):
+        fmu.model_description(system(), kind, "{g}")
+
+
 @pytest.mark.parametrize("kind", fmu.KINDS)
 def test_model_description_variables_by_the_fmi_rules(kind):
     root, v = _xml(kind)
