@@ -271,11 +271,12 @@ def expm_ok(M, E, rtol=1e-12):
     ``rtol (1 + max |E|)``. The check of a cached :func:`expm` (which must not load scipy).
     """
     M, E = np.asarray(M, dtype=float), np.asarray(E, dtype=float)
-    if M.ndim != 2 or E.shape != M.shape or not np.all(np.isfinite(E)):
+    if (M.ndim != 2 or M.shape[0] != M.shape[1] or E.shape != M.shape
+            or not np.all(np.isfinite(E))):
         return False
     if not M.size:                   # e^M of a 0 x 0 M is the 0 x 0 matrix
         return True
-    norm = float(np.abs(M).sum(axis=0).max()) if M.size else 0.0
+    norm = float(np.abs(M).sum(axis=0).max())
     s = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
     X = M / 2.0 ** s
     T = S = np.eye(M.shape[0])

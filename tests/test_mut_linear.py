@@ -210,6 +210,9 @@ def test_expm_of_closed_forms_and_scipy():
                    rtol=0.0)
     # a 0 x 0 M: its exponential is the 0 x 0 matrix
     assert expm_ok(np.zeros((0, 0)), np.zeros((0, 0)))
+    # a matrix that is not square has no exponential: "no", not a numpy error
+    assert expm_ok(np.zeros((2, 3)), np.zeros((2, 3))) is False
+    assert expm_ok(np.zeros((1, 2)), np.ones((1, 2))) is False
 
 
 def test_expm_check_at_its_tolerance_and_its_refusals():
