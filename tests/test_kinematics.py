@@ -75,7 +75,8 @@ def test_Smtrx_cross_product():
 
 @pytest.mark.parametrize("a,expected", [(0.0, 0.0), (np.pi + 0.1, -np.pi + 0.1),
                                         (-np.pi - 0.1, np.pi - 0.1), (7.0, 7.0 - 2 * np.pi),
-                                        (-3.0, -3.0)])
+                                        (-3.0, -3.0), (2.5, 2.5), (-2.5, -2.5),
+                                        (9.0, 9.0 - 2 * np.pi), (np.pi, -np.pi)])
 def test_ssa_numeric_and_symbolic(a, expected):
     assert ssa(a) == pytest.approx(expected, abs=1e-12)
     x = ca.SX.sym("x")
@@ -128,3 +129,38 @@ def test_ssa_keeps_the_shape_of_its_argument():
     out = ssa(np.array([0.5, 3 * np.pi, -4.0]))
     assert isinstance(out, np.ndarray) and out.shape == (3,)
     np.testing.assert_allclose(out, [0.5, -np.pi, 2 * np.pi - 4.0], atol=1e-12)
+
+
+def _T_book(phi, theta):
+    c, s, t = np.cos, np.sin, np.tan
+    return np.array([[1, s(phi) * t(theta), c(phi) * t(theta)],
+                     [0, c(phi), -s(phi)],
+                     [0, s(phi) / c(theta), c(phi) / c(theta)]])
+
+
+@pytest.mark.parametrize("sym", [ca.SX, ca.MX])
+def test_J_of_symbols_is_the_6x6_block_diagonal(sym):
+    """J(η) for SX and MX η: 6 x 6, diag(R_zyx, T_Θ) with zero off-diagonal blocks (Fossen 2021,
+    eq. 2.40), evaluated against the rotations and T typed from the book."""
+    eta = sym.sym("eta", 6)
+    M = J(eta)
+    assert M.shape == (6, 6) and isinstance(M, sym)
+    e = np.array([1.0, -2.0, 3.0, 0.1, -0.4, 0.3])
+    got = np.array(ca.Function("J", [eta], [M])(e))
+    want = np.zeros((6, 6))
+    want[:3, :3] = Rz(e[5]) @ Ry(e[4]) @ Rx(e[3])
+    want[3:, 3:] = _T_book(e[3], e[4])
+    np.testing.assert_allclose(got, want, atol=1e-13)
+
+
+def test_symbolic_rotations_use_casadi_not_numpy():
+    """Rzyx, Tzyx and J of CasADi symbols are built with CasADi's functions: numpy's on a CasADi
+    value is a legacy path that CasADi warns about (FutureWarning, casadi #2959)."""
+    import warnings
+
+    x = ca.SX.sym("x", 6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Rzyx(x[3], x[4], x[5]), Tzyx(x[3], x[4]), J(x)
+        y = ca.MX.sym("y", 3)
+        Rzyx(y[0], y[1], y[2]), Tzyx(y[0], y[1])
