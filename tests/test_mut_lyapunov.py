@@ -203,3 +203,31 @@ def test_the_bisection_stops_at_the_first_relative_width_below_1e6():
     (1 − 2⁻²⁰)(1 − 1e-4) by hand (30 halvings would give 1 − 2⁻³⁰)."""
     c = lyapunov_certificate(-np.eye(2))
     assert c.rate == pytest.approx((1 - 2.0 ** -20) * (1 - 1e-4), rel=1e-13)
+
+
+def test_verify_scales_the_slack_by_lambda_min_and_calls_a_singular_P_not_definite():
+    """By hand, A = -I, λ = 1/4: AᵀP + PA + 2λP = -1.5 P. For P = I/2 the largest eigenvalue is
+    -0.75 and λ_min(P) = 1/2, so the slack is -1.5 (scaled by λ_min, not by 1); P = diag(1, 0)
+    has λ_min = 0: not positive definite."""
+    A = -np.eye(2)
+    slack, pd = verify(0.5 * np.eye(2), [A], 0.25)
+    assert slack == pytest.approx(-1.5, rel=1e-14) and pd
+    slack, pd = verify(np.diag([1.0, 0.0]), [A], 0.1)
+    assert not pd
+
+
+def test_a_solver_stopped_at_its_iteration_limit_is_no_certificate(monkeypatch):
+    """cvxpy fills the variables' values for the status "user_limit" too (a solver stopped by its
+    iteration limit); such a P is not the SDP's solution and must not be taken as one."""
+    import cvxpy as cp
+
+    solve = cp.Problem.solve
+
+    def stopped(self, *a, **k):
+        out = solve(self, *a, **k)
+        self._status = "user_limit"
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", stopped)
+    with pytest.raises(DesignError):
+        lyapunov_certificate(-np.eye(2), rate=0.5)
