@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import DesignError
+from .errors import DesignError, ParameterError
 
 
 @dataclass
@@ -83,6 +83,12 @@ def lyapunov_certificate(A, rate=None, solver="CLARABEL", tol=1e-7, record=None)
 
     As = A if isinstance(A, (list, tuple)) else [A]
     As = [np.atleast_2d(np.asarray(M, float)) for M in As]
+    n = As[0].shape[0] if As else 0
+    if n < 1 or any(M.ndim != 2 or M.shape != (n, n) for M in As):
+        raise ParameterError("A", "must be a square matrix, or a list of square matrices of one "
+                             "size", [M.shape for M in As])
+    if not all(np.all(np.isfinite(M)) for M in As):
+        raise ParameterError("A", "entries must be finite numbers")
 
     def check(v):
         P, lam, margin = v

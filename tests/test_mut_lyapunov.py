@@ -231,3 +231,19 @@ def test_a_solver_stopped_at_its_iteration_limit_is_no_certificate(monkeypatch):
     monkeypatch.setattr(cp.Problem, "solve", stopped)
     with pytest.raises(DesignError):
         lyapunov_certificate(-np.eye(2), rate=0.5)
+
+
+@pytest.mark.parametrize("A", [np.zeros((2, 3)), [-np.eye(2), -np.eye(3)], [], np.zeros((0, 0)),
+                               [-np.eye(2), np.ones((1, 2, 2))]])
+def test_a_family_of_matrices_that_are_not_square_of_one_size_is_refused_by_name(A):
+    from gnc_sym.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="parameter 'A': must be a square matrix, or a list"):
+        lyapunov_certificate(A)
+
+
+def test_a_matrix_with_a_non_finite_entry_is_refused_by_name():
+    from gnc_sym.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="parameter 'A': entries must be finite numbers"):
+        lyapunov_certificate(np.array([[-1.0, np.nan], [0.0, -1.0]]))
