@@ -558,22 +558,29 @@ def test_identification_reports_separate_K_T_poorly_determined(ident):
     assert f"{idf['corr_K_T']:.4f}" in idf["statement"]
 
 
+def assert_one_noise_stream(trials, seed, sigma):
+    """The heading noise of two zig-zag trials is numpy's default_rng(seed) stream times sigma,
+    drawn in turn (the second trial continues the first), and zero at each execute point;
+    returns the two noise sequences."""
+    n0, n1 = trials[0]["t"].size, trials[1]["t"].size
+    z = np.random.default_rng(seed).standard_normal(n0 + n1) * sigma
+    z0, z1 = z[:n0].copy(), z[n0:].copy()
+    z0[0] = z1[0] = 0.0
+    for tr, want in zip(trials, (z0, z1)):
+        np.testing.assert_allclose(tr["psi_meas"] - tr["psi"], want, rtol=0, atol=1e-12)
+    return z0, z1
+
+
 def test_identification_noise_is_numpys_seeded_stream_and_differs_between_trials():
     """The heading noise of the two trials is one stream of default_rng(seed), drawn in turn:
     the port-first trial continues the starboard-first one (not a second copy of it), the
     execute point is noise-free, and the noisy fit's std equals the independent one."""
     sigma = math.radians(0.5)
     a = mariner.identify({"noise_deg": 0.5, "seed": 3})
-    tr = a.data["trials"]
-    n0, n1 = tr[0]["t"].size, tr[1]["t"].size
-    z = np.random.default_rng(3).standard_normal(n0 + n1) * sigma
-    z0, z1 = z[:n0].copy(), z[n0:].copy()
-    z0[0] = z1[0] = 0.0
-    np.testing.assert_allclose(tr[0]["psi_meas"] - tr[0]["psi"], z0, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(tr[1]["psi_meas"] - tr[1]["psi"], z1, rtol=0, atol=1e-12)
-    m = min(n0, n1)
+    z0, z1 = assert_one_noise_stream(a.data["trials"], 3, sigma)
+    m = min(z0.size, z1.size)
     assert np.max(np.abs(z0[1:m] - z1[1:m])) > sigma
-    _check_fit(a, tr)
+    _check_fit(a, a.data["trials"])
     c = mariner.identify({"noise_deg": 0.5, "seed": 4, "sides": 1})
     z4 = np.random.default_rng(4).standard_normal(c.data["trials"][0]["t"].size) * sigma
     z4[0] = 0.0

@@ -126,19 +126,27 @@ def test_simulate_waypoints_takes_one_step_and_refuses_zero_before_any_run(tmp_p
     assert out.read_text() == "keep"
 
 
-def test_leg_overshoot_counts_only_after_the_first_crossing_of_the_line():
-    """A leg due North from (0, 0): y_e = E. The approach from E = -5 m is excluded; after the
-    first crossing the largest |y_e| is 3 m; the second leg (due East, y_e = -(N - 100)) never
-    crosses, so it adds nothing."""
+@pytest.mark.parametrize("N,E,want,worst", [
+    # the approach from E = -5 m is excluded; after the first crossing the largest |y_e| is 3 m;
+    # the second leg (due East, y_e = -(N - 100)) never crosses, so it adds nothing
+    ([0.0, 10.0, 20.0, 30.0, 99.0, 98.0], [-5.0, 2.0, -1.0, 3.0, 10.0, 20.0],
+     [-5.0, 2.0, -1.0, 3.0, 1.0, 2.0], 3.0),
+    # the first leg's largest |y_e| after its first crossing is its second sample (4 m); the
+    # second leg begins at sample 4 with |y_e| = 10 m and never crosses its line
+    ([0.0, 10.0, 20.0, 30.0, 90.0, 95.0], [-5.0, 4.0, -1.0, 3.0, 10.0, 20.0],
+     [-5.0, 4.0, -1.0, 3.0, 10.0, 5.0], 4.0),
+], ids=["overshoot-after-the-first-crossing", "segments-start-at-each-switch"])
+def test_leg_errors_by_hand(N, E, want, worst):
+    """Legs due North then due East from (0, 0), (100, 0), (100, 100): y_e = E on the first,
+    y_e = -(N - 100) on the second; the worst |y_e| counts only after a leg first crosses its
+    line, each leg from the sample where it becomes active."""
     import numpy as np
 
     wps = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
-    N = np.array([0.0, 10.0, 20.0, 30.0, 99.0, 98.0])
-    E = np.array([-5.0, 2.0, -1.0, 3.0, 10.0, 20.0])
     k = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0])
-    y_e, worst = mariner._leg_errors(wps, N, E, k)
-    np.testing.assert_allclose(y_e, [-5.0, 2.0, -1.0, 3.0, 1.0, 2.0], atol=1e-12)
-    assert worst == pytest.approx(3.0)
+    y_e, got = mariner._leg_errors(wps, np.array(N), np.array(E), k)
+    np.testing.assert_allclose(y_e, want, atol=1e-12)
+    assert got == pytest.approx(worst)
 
 
 # ---------------------------------------------------------------- identification and mission
@@ -148,7 +156,8 @@ def test_leg_overshoot_counts_only_after_the_first_crossing_of_the_line():
 import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from test_mariner import REF, _check_fit, _gauss_newton, hand_sway_yaw, nomoto_from, xdot_ref  # noqa: E402,E501
+from test_mariner import (REF, _check_fit, _gauss_newton, assert_one_noise_stream,  # noqa: E402
+                          hand_sway_yaw, nomoto_from, xdot_ref)
 
 CHEAP_ID = {"sides": 2.0, "reversals": 2.0}
 
@@ -293,15 +302,8 @@ def test_identify_sample_too_long_for_the_trial_is_refused():
 
 def test_identify_noise_stream_of_the_cheap_trials():
     """One default_rng(seed) stream for both trials, drawn in turn; noise_deg in degrees."""
-    sigma = math.radians(0.3)
     a = mariner.identify({**CHEAP_ID, "noise_deg": 0.3, "seed": 2.0})
-    tr = a.data["trials"]
-    n0, n1 = tr[0]["t"].size, tr[1]["t"].size
-    z = np.random.default_rng(2).standard_normal(n0 + n1) * sigma
-    z0, z1 = z[:n0].copy(), z[n0:].copy()
-    z0[0] = z1[0] = 0.0
-    np.testing.assert_allclose(tr[0]["psi_meas"] - tr[0]["psi"], z0, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(tr[1]["psi_meas"] - tr[1]["psi"], z1, rtol=0, atol=1e-12)
+    assert_one_noise_stream(a.data["trials"], 2, math.radians(0.3))
 
 
 # ---------------------------------------------------------------- mission, cheap (h = 0.5 s)
@@ -500,19 +502,6 @@ def test_fit_nomoto_refuses_records_it_cannot_fit(bad):
     with pytest.raises(mariner.GncError, match="at least 5 samples of \\(t, psi, delta\\) at the "
                                                "same uniform interval"):
         mariner.fit_nomoto([(t, psi, delta), rec])
-
-
-def test_leg_errors_segments_start_at_each_switch():
-    """Legs North then East from (0, 0), (100, 0), (100, 100). The first leg's largest |y_e|
-    after its first crossing is its second sample (4 m); the second leg begins at sample 4 with
-    |y_e| = 10 m and never crosses its line, so it adds nothing."""
-    wps = np.array([[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]])
-    N = np.array([0.0, 10.0, 20.0, 30.0, 90.0, 95.0])
-    E = np.array([-5.0, 4.0, -1.0, 3.0, 10.0, 20.0])
-    k = np.array([1.0, 1.0, 1.0, 1.0, 2.0, 2.0])
-    y_e, worst = mariner._leg_errors(wps, N, E, k)
-    np.testing.assert_allclose(y_e, [-5.0, 4.0, -1.0, 3.0, 10.0, 5.0], atol=1e-12)
-    assert worst == pytest.approx(4.0)
 
 
 def test_zigzag_imo_criteria_by_the_pair_of_angles():
