@@ -57,10 +57,13 @@ def _section_job(n):
 
 def _ignore_sigint():
     """Pool initializer: a Ctrl-C reaches the whole process group; the parent handles it (and
-    ends the pool), so a worker neither dies with a traceback nor prints one."""
+    ends the pool), so a worker neither dies with a traceback nor prints one. The worker is
+    forked with SIGINT blocked (:func:`_sections`), so a Ctrl-C between its fork and this line
+    stays pending and is then discarded by the ignore, instead of interrupting its start."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def _workers(n_sections):
@@ -89,6 +92,7 @@ def _sections(results, figs):
     if workers < 2:
         return {n: _section(n, results, figs) for n in names}
     import multiprocessing
+    import signal
     import warnings
 
     import matplotlib.backends.backend_agg  # noqa: F401  (imported once, inherited by the workers)
@@ -101,7 +105,14 @@ def _sections(results, figs):
     try:
         with warnings.catch_warnings():   # Python >= 3.12 warns of fork with threads (OpenMP's)
             warnings.simplefilter("ignore", DeprecationWarning)
-            with multiprocessing.get_context("fork").Pool(workers, initializer=_ignore_sigint) as pool:
+            # forked with SIGINT blocked: the workers (and the pool's threads, which fork any
+            # replacement worker) inherit the mask, and a Ctrl-C meanwhile waits for the parent
+            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                pool = multiprocessing.get_context("fork").Pool(workers, initializer=_ignore_sigint)
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            with pool:
                 done = dict(zip(order, pool.map(_section_job, order, chunksize=1)))
     finally:
         _JOBS = None

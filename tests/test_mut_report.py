@@ -276,3 +276,53 @@ def test_sections_are_handed_out_one_at_a_time(problems, tmp_path, monkeypatch):
     rendered = log(tmp_path)
     assert sorted(n for n, _ in rendered) == ["1", "2", "3"]
     assert str(os.getpid()) not in {pid for _, pid in rendered}
+
+
+def test_the_pool_is_forked_with_sigint_blocked_and_its_workers_ignore_it(problems, tmp_path,
+                                                                       monkeypatch):
+    """A Ctrl-C that reaches a worker between its fork and its initializer must not interrupt it
+    (it printed a ForkPoolWorker traceback): the pool is made with SIGINT blocked, the parent's
+    mask is given back after, and the initializer ignores SIGINT and unblocks it."""
+    import multiprocessing
+    import os
+    import signal
+
+    masks = []
+
+    class Pool:
+        def __init__(self, n, initializer=None):
+            masks.append(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()))
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *a):
+            return False
+
+        def map(self, fn, items, chunksize=None):
+            return [(True, n) for n in items]
+
+    monkeypatch.setattr(multiprocessing, "get_context", lambda kind: types.SimpleNamespace(Pool=Pool))
+    monkeypatch.setenv("GNC_SYM_REPORT_JOBS", "2")
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    report._sections({n: Result(data={"x": 1}) for n in ("1", "2")}, tmp_path)
+    assert masks == [True]
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, set()) == before
+    # the initializer, in a forked child born with SIGINT blocked and one pending
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:   # pragma: no cover - the child
+        try:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            os.kill(os.getpid(), signal.SIGINT)            # pending while blocked
+            report._ignore_sigint()                        # discarded here, not raised
+            ok = (signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+                  and signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set()))
+            os.write(w, b"1" if ok else b"0")
+        finally:
+            os._exit(0)
+    os.close(w)
+    got = os.read(r, 1)
+    os.close(r)
+    os.waitpid(pid, 0)
+    assert got == b"1"
