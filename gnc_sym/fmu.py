@@ -101,14 +101,6 @@ class Rule:
     text: str
 
 
-def _signals(items, what):
-    out = []
-    for it in items:
-        s = it if isinstance(it, Signal) else Signal(*it) if isinstance(it, (tuple, list)) else Signal(it)
-        out.append(s)
-    return out
-
-
 class FmuSystem:
     """A sampled-data system ready for FMI export (see the module text for the equations).
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from gnc_sym import fmu
+from gnc_sym.codegen import CompileError
 from gnc_sym.errors import OutputExistsError, ParameterError
 from gnc_sym.model import Model
 from test_mut_simulate import rk4_np   # Butcher's RK4 typed in numpy (tests/), not the engine's
@@ -343,3 +344,39 @@ def test_a_held_signal_without_sampled_states_is_the_only_sampled_state():
     assert float(F["sample"](0.25, -3.0, [], [])) == -0.5
     xc, xd = F["step"](1.0, -3.0, [], [], 0.1)
     assert float(xc) == pytest.approx(0.7, rel=1e-15) and float(xd) == pytest.approx(-1.4, rel=1e-15)
+
+
+def test_a_compiler_that_fails_is_reported_with_the_last_lines_of_its_errors(tmp_path, monkeypatch):
+    """A compiler exiting non-zero: CompileError naming the FMU and the last 20 lines of what the
+    compiler wrote to stderr (25 lines written: lines 6..25 shown), no library left behind."""
+    cc = tmp_path / "badcc.py"
+    cc.write_text("import sys\nfor k in range(1, 26):\n    print(f'error line {k}', file=sys.stderr)\n"
+                  "print('to stdout')\nsys.exit(1)\n")
+    monkeypatch.setattr(fmu, "find_compiler", lambda: [sys.executable, str(cc)])
+    monkeypatch.setattr(fmu, "cache_dir", lambda: tmp_path)
+    files = {"fmi2_wrapper.c": "", "m_call.c": "", "m_casadi.c": "", "gnc_model_config.h": ""}
+    with pytest.raises(CompileError) as e:
+        fmu._compile(files, "m")
+    msg = str(e.value)
+    assert msg.startswith("compiling the FMU m failed:\n")
+    assert msg.splitlines()[1:] == [f"error line {k}" for k in range(6, 26)]
+    assert not list(tmp_path.glob("*.so"))
+
+
+def test_model_exchange_derivatives_have_their_own_value_references():
+    """Model Exchange, two continuous states: der(x1), der(x2) follow the n variables with value
+    references n and n + 1 (each distinct from every variable's), and each ModelStructure
+    derivative names its own der() by index."""
+    m = Model("two")
+    x1, x2 = m.state("x1"), m.state("x2")
+    m.set_dynamics(x1=x2, x2=-x1)
+    s = fmu.FmuSystem.from_model(m, 0.1)
+    root = ET.fromstring(fmu.model_description(s, "me", "{g}").encode())
+    svs = list(root.iter("ScalarVariable"))
+    refs = {v.get("name"): int(v.get("valueReference")) for v in svs}
+    n = len(s.variables)
+    assert refs["der(x1)"] == n and refs["der(x2)"] == n + 1
+    assert len(set(refs.values())) == len(refs)
+    order = [v.get("name") for v in svs]
+    ders = [int(u.get("index")) for u in root.find("ModelStructure").find("Derivatives")]
+    assert [order[i - 1] for i in ders] == ["der(x1)", "der(x2)"]
