@@ -250,7 +250,6 @@ def test_resume_puts_back_the_module_a_stopped_run_left_mutated(tmp_path, monkey
 
 def test_only_survivors_of_a_subset_are_run_again_to_confirm(tmp_path):
     session, covered = _load("session"), _load("covered")
-    assert session.WHOLE == covered.WHOLE
     con = _fake_session(tmp_path / "s.sqlite", list("abc"))
     for jid, out in [("a", covered.WHOLE + "\n...."), ("b", "...."), ("c", None)]:
         con.execute("INSERT INTO work_results VALUES ('NORMAL', ?, 'SURVIVED', '', ?)", (out, jid))

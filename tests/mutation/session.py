@@ -50,6 +50,9 @@ import sys
 import tomllib
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from covered import WHOLE  # noqa: E402  (printed by the wrapper where it ran the whole selection)
+
 ROOT = Path(__file__).resolve().parents[2]
 SESSIONS = ROOT / "tests" / "mutation"
 WORK = Path(os.environ.get("GNC_SYM_MUTATION_DIR", "/tmp/gnc_sym_mut"))
@@ -89,7 +92,7 @@ def sample(db: Path, n: int, seed: int) -> int:
 def only(db: Path, source: str, names: list[str]) -> int:
     """Keep only the mutants inside the named functions (qualified, ``Class.method``, or plain
     names); return how many are left."""
-    spans = [f for f in functions(source) if f["name"] in names or f["name"].split(".")[-1] in names]
+    spans = [f for f in functions(source) if set(_names(f)) & set(names)]
     con = sqlite3.connect(db)
     rows = con.execute("SELECT job_id, start_pos_row FROM mutation_specs").fetchall()
     drop = [(j,) for j, row in rows if not any(f["start"] <= row <= f["end"] for f in spans)]
@@ -98,6 +101,11 @@ def only(db: Path, source: str, names: list[str]) -> int:
     con.commit()
     con.close()
     return len(rows) - len(drop)
+
+
+def _names(f: dict) -> tuple[str, str]:
+    """The two names ``--only`` accepts for a function: qualified (``Class.method``) and plain."""
+    return f["name"], f["name"].split(".")[-1]
 
 
 def functions(source: str) -> list[dict]:
@@ -175,7 +183,6 @@ def fast_config(cfg_path: Path, cfg: dict, tree: Path, cover: Path, base: Path) 
     return out
 
 
-WHOLE = "covered.py: the whole selection ran"   # covered.WHOLE, printed where it ran the whole selection
 
 
 def survivors_pending(db: Path, subset_only: bool = False) -> int:
@@ -243,8 +250,7 @@ def main(argv=None) -> int:
     if a.only:
         defined = functions((ROOT / tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"])
                             .read_text())
-        missing = set(a.only.split(",")) - {n for f in defined
-                                            for n in (f["name"], f["name"].split(".")[-1])}
+        missing = set(a.only.split(",")) - {n for f in defined for n in _names(f)}
         if missing:
             ap.error(f"--only: the module defines no function {', '.join(sorted(missing))}")
     base = WORK / a.name
