@@ -37,13 +37,17 @@ def test_Rzyx_symbolic_equals_numeric():
     np.testing.assert_allclose(np.array(f(a)), Rzyx(*a), atol=1e-14)
 
 
+def _T_book(phi, theta):
+    """T_Θ typed from the book (Fossen 2021, eq. 2.29)."""
+    c, s, t = np.cos, np.sin, np.tan
+    return np.array([[1, s(phi) * t(theta), c(phi) * t(theta)],
+                     [0, c(phi), -s(phi)],
+                     [0, s(phi) / c(theta), c(phi) / c(theta)]])
+
+
 def test_Tzyx_textbook_and_euler_rate_identity():
     phi, theta = 0.3, -0.7
-    c, s, t = np.cos, np.sin, np.tan
-    T_book = np.array([[1, s(phi) * t(theta), c(phi) * t(theta)],
-                       [0, c(phi), -s(phi)],
-                       [0, s(phi) / c(theta), c(phi) / c(theta)]])
-    np.testing.assert_allclose(Tzyx(phi, theta), T_book, atol=1e-14)
+    np.testing.assert_allclose(Tzyx(phi, theta), _T_book(phi, theta), atol=1e-14)
     # Ṙ = R S(ω) with Θ̇ = T ω, checked by a central difference along Θ(t)
     Th = np.array([0.3, -0.7, 1.1])
     w = np.array([0.2, -0.1, 0.4])
@@ -129,13 +133,6 @@ def test_ssa_keeps_the_shape_of_its_argument():
     out = ssa(np.array([0.5, 3 * np.pi, -4.0]))
     assert isinstance(out, np.ndarray) and out.shape == (3,)
     np.testing.assert_allclose(out, [0.5, -np.pi, 2 * np.pi - 4.0], atol=1e-12)
-
-
-def _T_book(phi, theta):
-    c, s, t = np.cos, np.sin, np.tan
-    return np.array([[1, s(phi) * t(theta), c(phi) * t(theta)],
-                     [0, c(phi), -s(phi)],
-                     [0, s(phi) / c(theta), c(phi) / c(theta)]])
 
 
 @pytest.mark.parametrize("sym", [ca.SX, ca.MX])
