@@ -449,7 +449,8 @@ def _criterion(value, limit, applies=True, unit="m", what=""):
             "rule": what}
 
 
-def _ground_speed(X, U0, V_c=0.0):
+def _speed(X, U0):
+    """Speed through the water U = sqrt((U0 + u)^2 + v^2) (m/s) of states ``X`` (one per row)."""
     iu, iv = STATE_NAMES.index("u"), STATE_NAMES.index("v")
     return np.hypot(U0 + X[:, iu], X[:, iv])
 
@@ -463,7 +464,8 @@ def turning_circle(params=None, backend="c"):
 
     - advance: N at ψ = 90°, transfer: E at ψ = 90°, tactical diameter: E at ψ = 180°;
     - steady turning radius: R = U/r at the end of the run (two full turns, ψ = 720°), with U the
-      speed over ground, and a least-squares circle fitted to the last turn beside it.
+      speed through the water (the manoeuvre runs in calm water: no current is accepted, so it
+      is also the speed over ground), and a least-squares circle fitted to the last turn beside it.
 
     The instants ψ = 90°, 180° are located inside the RK4 step (:func:`_run_until`). IMO
     MSC.137(76): advance <= 4.5 L, tactical diameter <= 5 L (the standard's rudder is 35°).
@@ -500,7 +502,7 @@ def turning_circle(params=None, backend="c"):
         events[deg] = (t0, x.copy())
     iN, iE, ir = (STATE_NAMES.index(n) for n in ("N", "E", "r"))
     tt, XX, _ = traj.arrays()
-    U_end = float(_ground_speed(x[None, :], P["U0"])[0])
+    U_end = float(_speed(x[None, :], P["U0"])[0])
     R_steady = U_end / abs(x[ir])
     last = tt >= events[180.0][0] + (events[720.0][0] - events[180.0][0]) * 0.5
     Rfit = _circle_fit(XX[last, iN], XX[last, iE])[2]
@@ -615,7 +617,7 @@ def zigzag(params=None, backend="c"):
     L, U0 = P["L"], P["U0"]
     # distance run to the first reversal (trapezoid on the samples, the last interval partial)
     first = t <= revs[0][0]
-    sp = _ground_speed(X, U0)
+    sp = _speed(X, U0)
     dist1 = float(np.sum(np.diff(t[first]) * (sp[first][1:] + sp[first][:-1]) / 2))
     lim1, lim2 = imo_zigzag_limits(L, U0)
     pair = (round(own["rudder_deg"], 9), round(own["heading_deg"], 9))
