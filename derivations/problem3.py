@@ -628,9 +628,8 @@ def run_estimators(P, M, D, duration=DURATION, outage=OUTAGE, runs=RUNS, seed=0,
     out = {"t": t, "truth": get("x_true"), "v_n": get("v_n"), "Theta": get("Theta"),
            "gnss": gnss, "kf_x": get("kf_x"), "kf_sigma": get("kf_sigma"), "ins_x": get("ins_x"),
            "backend": runs_out["backend"]}
-    if not np.all(np.isfinite(nees_runs)):
-        res0 = simulate(step, S[0], N, inputs=noise[0], backend=backend)
-        _nonfinite_report(nees_runs, res0.outputs, t)
+    if not np.all(np.isfinite(nees_runs)):   # run 0's outputs by name are at hand: no second flight
+        _nonfinite_report(nees_runs, runs_out["run0"], t)
     nees_mc = np.mean(nees_runs, axis=0)
     out["nees_mc"] = nees_mc
     out["ns_per_step"] = _estimator_cost(kf, obs, backend=backend)

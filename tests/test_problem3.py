@@ -228,3 +228,28 @@ def test_report_figures_explain_themselves(result, report_run):
     for part in ("GNSS outage", "95 % lower bound", "95 % upper bound", "true $b_x$", "NEES"):
         assert part in labels, (part, labels)
     assert "![errors]" not in md
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_a_nonfinite_nees_run_is_reported_from_the_runs_without_flying_run_0_again(monkeypatch):
+    """A run whose NEES turned NaN is one SimulationError naming its step, its time and the run,
+    from run 0's outputs as the runs returned them: simulate is not called after the runs."""
+    from gnc_sym.errors import SimulationError
+
+    P, M, D = p3.resolve(None)
+    mods = p3.models(M, D)
+    runs, flights = p3._estimator_runs, []
+
+    def nan_in_run_1(*a, **k):
+        out = dict(runs(*a, **k))
+        nees = np.array(out["nees_runs"], dtype=float)
+        nees[1, 37:] = np.nan      # run 1 from step 37 (t = 0.37 s at 100 Hz)
+        out["nees_runs"] = nees
+        monkeypatch.setattr(p3, "simulate", lambda *a, **k: flights.append(a) or 1 / 0)
+        return out
+
+    monkeypatch.setattr(p3, "_estimator_runs", nan_in_run_1)
+    with pytest.raises(SimulationError) as err:
+        p3.run_estimators(P, M, D, duration=100 * p3.H_IMU, outage=(0.2, 0.5), runs=2, mods=mods)
+    assert "step 37 (t = 0.37 s)" in str(err.value) and "run(s) 1 of 2" in str(err.value)
+    assert flights == []
