@@ -423,10 +423,7 @@ def _column(value, size: int, label: str) -> np.ndarray:
 
 def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
     """Indices (u_index, p_index) of the per-step input and the constant parameters, or None."""
-    n = step.n_in()
-    if step.size_out(0) != step.size_in(0):
-        raise ValueError(f"{step.name()}: x_next {step.size_out(0)} differs from x "
-                         f"{step.size_in(0)}")
+    n = step.n_in()   # 1 to 3, x_next shaped as x: checked by _check_step before
     if n == 1:
         roles = (None, None)
     elif n == 2:
@@ -434,10 +431,8 @@ def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
             raise ParameterError("inputs", f"{step.name()} has one input besides x; give inputs "
                                  "or params, not both")
         roles = (1, None) if have_inputs else (None, 1)
-    elif n == 3:
-        roles = (1, 2)
     else:
-        raise ValueError(f"{step.name()} has {n} inputs; a step takes (x[, u][, p])")
+        roles = (1, 2)
     u_idx, p_idx = roles
     if have_inputs and u_idx is None:
         raise ParameterError("inputs", f"{step.name()} takes no per-step input")
@@ -523,14 +518,8 @@ def _sim_function(step: ca.Function, N: int, u_idx, p_idx, leaf=None,
         x, U, p = signature(S, n)
         cols, xx = [], x
         for k in range(n):
-            call = [xx]
-            for i in range(1, step.n_in()):
-                if i == u_idx:
-                    call.append(U[:, k])
-                elif i == p_idx:
-                    call.append(p)
-                else:  # zero-size input
-                    call.append(S(step.size1_in(i), step.size2_in(i)))
+            # every input after x has a role (_roles): the per-step input or the parameters
+            call = [xx] + [U[:, k] if i == u_idx else p for i in range(1, step.n_in())]
             outs = step.call(call)
             xx = outs[0]
             cols.append(ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs]))
@@ -562,9 +551,8 @@ def _sim_function(step: ca.Function, N: int, u_idx, p_idx, leaf=None,
     return block(N, top)
 
 
-def _build_sim(step, N, u_idx, p_idx, backend):
-    sim = _sim_function(step, N, u_idx, p_idx)
-    return (sim, *_build(sim, backend))
+def _build_sim(step, N, u_idx, p_idx):
+    return _on_vm(_sim_function(step, N, u_idx, p_idx))
 
 
 def _evaluate(fn: ca.Function, args: list) -> np.ndarray:
@@ -628,12 +616,12 @@ def _nonfinite_state(x: np.ndarray, k: int, t: np.ndarray, names: list, dt) -> N
         f"{', '.join(states)}")
 
 
-def _build(f: ca.Function, backend: str, openmp: bool = False) -> tuple[ca.Function, str]:
-    if backend == "vm":
-        codegen.note_reuse("vm")
-        return f, "vm"
-    g = codegen.compile_function(f, openmp=openmp)
-    return g, ("vm" if g is f else "c")
+def _on_vm(f: ca.Function) -> tuple[ca.Function, str]:
+    """``(f, "vm")``: a run Function evaluated on the CasADi VM, noted as no compile for
+    :func:`gnc_sym.codegen.last_compile_was_cache_hit` (compiled runs go through
+    :func:`compile_run`)."""
+    codegen.note_reuse("vm")
+    return f, "vm"
 
 
 # Building a run of 10^6 steps takes about 1 s (the leaves are unrolled in SX), and generating its C
@@ -1313,7 +1301,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         used = "c"
     else:
         key = ("sim", hash(step), N, u_idx, p_idx)
-        _, _sim, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, "vm")))
+        _, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx)))
         Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
         used = "vm"
         x = np.vstack([x0[None, :], Y[:, :nx]])
@@ -1389,7 +1377,7 @@ def quiet_stderr(active=True):
         os.close(saved)
 
 
-def _build_mc(step, N, M, rows, par, backend):
+def _build_mc(step, N, M, rows, par):
     """Named Function (x0s nx-by-M, ps np-by-M) -> (xf nx-by-M[, traj]) of run.map(M, par)."""
     nx, n_p = step.nnz_in(0), step.nnz_in(1)
     x_sym = ca.MX.sym("x0", step.sparsity_in(0))
@@ -1413,7 +1401,7 @@ def _build_mc(step, N, M, rows, par, backend):
     Ps = ca.MX.sym("ps", n_p, M)
     mc_named = ca.Function(f"mc_{par}_{step.name()}_{N}_{M}", [X0s, Ps], mc.call([X0s, Ps]),
                            ["x0", "p"], ["xf"] + (["traj"] if rows else []))
-    return _build(mc_named, backend, openmp=(par == "openmp"))
+    return _on_vm(mc_named)
 
 
 def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
@@ -1483,7 +1471,6 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         raise ParameterError("inputs", f"{step.name()} takes no per-step input")
     nx = step.nnz_in(0)
     if p_idx is None:
-        n_p = 0
         X0a = np.asarray(x0, dtype=float)
         Ua = np.asarray(inputs, dtype=float)
         M = X0a.shape[0] if X0a.ndim == 2 else (Ua.shape[0] if Ua.ndim == 3 else 1)
@@ -1550,7 +1537,7 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
             raise ParameterError("backend", "per-step inputs and stored outputs in monte_carlo "
                                  "need the generated C backend (a C compiler)")
         key = ("mc", hash(step), N, M, tuple(rows), par)
-        _, fn, _u = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par, "vm")))
+        _, fn, _u = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par)))
         res = fn.call([ca.DM(X0.T), ca.DM(P.T)])
         final = np.asarray(res[0]).T.copy()
         traj = {}
