@@ -1135,3 +1135,153 @@ def test_named_monte_carlo_takes_per_run_values_in_any_shape():
     r = sim.monte_carlo(st, {"x": 1.0}, 4, {"a": [[1.0, 2.0, 4.0]]}, backend="vm")
     np.testing.assert_allclose(r.final[:, 0], [_rk4_decay(a, 0.0, 1.0, 0.1, 4) for a in (1, 2, 4)],
                                rtol=1e-14)
+
+
+# -- round 4: the branches no test took (the session's coverage with --cov-branch) and results
+# -- checked only loosely, by class of bug ------------------------------------------------------
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_state_row_and_the_output_read_from_it_name_the_state(backend, private_cache):
+    """x+ = 10 x from 1e308, y_k = x_k: x_1 = 10^309 overflows to Inf (state row 1), and y_1,
+    the output of step 1, is read from that row. Row 1 is written before step 1 runs, so the
+    state is named (the tie), as an Inf (not a NaN), at t = 1 step (no h given)."""
+    x = ca.SX.sym("x")
+    f = ca.Function("ten", [x], [10 * x, x], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced Inf at step 1 "
+                                              r"\(t = 1 \(steps\)\) in state\(s\) x$"):
+        sim.simulate(f, [1e308], 4, backend=backend)
+    # the same with a second, finite state: only the infinite one is named, with its time in s
+    z = ca.SX.sym("z", 3)
+    g = ca.Function("ten3", [z], [ca.vertcat(z[0], 10 * z[1], -10 * z[2]), z[1]],
+                    ["z"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced Inf at step 1 "
+                                              r"\(t = 0\.25 s\) in state\(s\) b, c$"):
+        sim.simulate(g, [1.0, 1e308, 1e308], 3, h=0.25, backend=backend,
+                     state_names=["a", "b", "c"])
+    # a NaN beside an Inf in the same row is reported as a NaN
+    h = ca.Function("nan_inf", [z], [ca.vertcat(z[0] * 0 + np.inf, z[1] - z[1] + np.nan, z[2]),
+                                     z[0]], ["z"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced NaN at step 1 .* "
+                                              r"in state\(s\) a, b$"):
+        sim.simulate(h, [1.0, 1.0, 1.0], 3, h=0.25, backend=backend, state_names=["a", "b", "c"])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_an_output_non_finite_before_its_state_row_is_the_output(backend, private_cache):
+    """y_k = 1/(x_k - 2) and x+ = x + 1 + 0 y from 0: y_2 is infinite during step 2 and makes
+    state row 3 a NaN (0 * Inf): the output of step 2 comes before row 3 and is named. Then
+    x+ = 1/(x - 2), y = x - 2 from 2.5: x_1 = 2, row 2 infinite before step 2 reads it."""
+    x = ca.SX.sym("x")
+    f = ca.Function("cnt", [x], [x + 1 + 0 * (1 / (x - 2)), 1 / (x - 2)], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced NaN/Inf in output 'y' during "
+                                              r"step 2 \(t = 1 s\)$"):
+        sim.simulate(f, [0.0], 5, h=0.5, backend=backend)
+    g = ca.Function("inv", [x], [1 / (x - 2), x - 2], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced Inf at step 2 \(t = 1 s\) "
+                                              r"in state\(s\) x$"):
+        sim.simulate(g, [2.5], 5, h=0.5, backend=backend)
+
+
+def test_a_sim_result_given_its_times_keeps_them_and_reads_by_name():
+    """A SimResult built with its own t keeps that array (no times made from dt); a name that is
+    neither a state nor an output is refused with both lists ('none' for no outputs); h is dt."""
+    t = np.array([0.0, 0.5, 2.0])
+    r = sim.SimResult(t=t, x=np.array([[1.0], [2.0], [3.0]]), names=["q"], dt=0.5)
+    assert r.t is t and r.h == 0.5 and r["q"].tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(KeyError, match=r"no state or output named 'w' \(states: q; outputs: "
+                                       r"none\)"):
+        r["w"]
+    with pytest.raises(AttributeError):
+        r.missing_attribute
+    r2 = sim.SimResult(t=None, x=np.arange(8.0).reshape(4, 2), names=["a", "b"], dt=None,
+                       outputs={"u": np.array([5.0, 6.0, 7.0])})
+    assert r2.t.tolist() == [0.0, 1.0, 2.0, 3.0] and r2.h is None
+    assert list(r2.as_dict()) == ["t", "a", "b", "u"] and r2["u"].tolist() == [5.0, 6.0, 7.0]
+    assert r2.final() == {"a": 6.0, "b": 7.0} and r2["b"].tolist() == [1.0, 3.0, 5.0, 7.0]
+
+
+def test_csv_of_a_run_without_a_step_length_has_a_bare_t(tmp_path):
+    x = ca.SX.sym("x")
+    f = ca.Function("half", [x], [x / 2], ["x"], ["x_next"])
+    r = sim.simulate(f, [4.0], 2, backend="vm", state_names=["q"])
+    p = r.to_csv(tmp_path / "r.csv")
+    assert p.read_text().splitlines() == ["t,q", "0,4", "1,2", "2,1"]
+
+
+def test_the_run_cache_keeps_the_most_recently_used_runs(monkeypatch, private_cache):
+    """The VM's run cache holds _RUN_CACHE_SIZE runs; a run used again is the most recent, so the
+    least recently *used* one goes when a new run is added."""
+    monkeypatch.setattr(sim, "_RUN_CACHE", {})
+    x = ca.SX.sym("x")
+    size = sim._RUN_CACHE_SIZE
+    steps = [ca.Function(f"c{i}", [x], [x + i], ["x"], ["x_next"]) for i in range(size + 1)]
+    for s in steps[:size]:
+        sim.simulate(s, [0.0], 1, backend="vm")
+    assert len(sim._RUN_CACHE) == size
+    assert sim.simulate(steps[0], [0.0], 1, backend="vm").x[-1, 0] == 0.0   # used again
+    assert sim.simulate(steps[size], [0.0], 1, backend="vm").x[-1, 0] == size
+    kept = {k[1] for k in sim._RUN_CACHE}
+    assert len(sim._RUN_CACHE) == size
+    assert kept == {hash(s) for s in [steps[0]] + steps[2:]}   # steps[1]: least recently used
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_compile_run_again_is_the_same_run_and_a_cache_hit(private_cache):
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("cr_hit", [x, p], [p * x], ["x", "p"], ["x_next"])
+    a = sim.compile_run(f)
+    b = sim.compile_run(f)
+    assert b is a and codegen.last_compile_was_cache_hit() is True and not a.openmp
+    c = sim.compile_run(f, openmp=True)
+    assert c is not a and c.openmp
+    X, outs, bad = a.trajectory(3, [1.0], [(np.array([2.0]), 0)])
+    assert X[:, 0].tolist() == [1.0, 2.0, 4.0, 8.0] and outs == [] and bad is None
+    XF, TR, TO = c.mc(2, 3, np.array([1.0, 3.0]), [(np.array([2.0, -1.0]), 0, 1)], rows=[0],
+                      threads=1)
+    assert XF[:, 0].tolist() == [8.0, -3.0] and TO is None   # run j reads p at a1 + j * r1
+    assert TR[0, :, 0].tolist() == [1.0, 2.0, 4.0, 8.0]
+    assert TR[1, :, 0].tolist() == [3.0, -3.0, 3.0, -3.0]
+
+
+@pytest.mark.parametrize("N", [64, 65, 128, 64 * 64])
+def test_vm_monte_carlo_fold_at_multiples_of_its_block(N, private_cache):
+    """The shared-parameter fold in blocks of 64 at N = 64, 128, 4096 (no remainder) and one
+    past: x+ = a x + 1 from 0 gives x_N = (a^N - 1)/(a - 1) exactly for a = 1/2 up to rounding."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("aff", [x, p], [p * x + 1], ["x", "p"], ["x_next"])
+    r = sim.monte_carlo(f, [0.0], N, [[0.5], [1.0]], backend="vm", openmp=False)
+    assert r.final[0, 0] == pytest.approx((0.5 ** N - 1) / (0.5 - 1), rel=1e-15)
+    assert r.final[1, 0] == N
+
+
+def test_evaluate_refuses_an_argument_of_another_size_on_either_side():
+    """A run Function's buffer reads exactly nnz values of each argument: one fewer (a read
+    past the array) or one more is refused by name before the call."""
+    x = ca.SX.sym("x", 2)
+    run = sim._sim_function(ca.Function("d", [x], [x / 2], ["x"], ["x_next"]), 3, None, None)
+    for bad in ([1.0], [1.0, 2.0, 3.0]):
+        with pytest.raises(ValueError, match=r"input 'x0' of sim_d_3 needs 2 values, got "
+                                             f"{len(bad)}$"):
+            sim._evaluate(run, [np.array(bad)])
+    assert sim._evaluate(run, [np.array([8.0, 4.0])]).tolist() == [[4.0, 2.0], [2.0, 1.0],
+                                                                  [1.0, 0.5]]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_monte_carlo_stores_several_states_in_the_order_asked(backend, private_cache):
+    """x+ = [x0 + x1, p x1]: stored as ['b', 'a'] for M = 3 runs, each column against the
+    closed form a_k = a_0 + b_0 (1 - p^k)/(1 - p), b_k = b_0 p^k, in the order asked."""
+    z, p = ca.SX.sym("z", 2), ca.SX.sym("p")
+    f = ca.Function("geo", [z, p], [ca.vertcat(z[0] + z[1], p * z[1])], ["z", "p"], ["x_next"])
+    P = [[0.5], [2.0], [-1.0]]
+    X0 = [[0.0, 1.0], [1.0, 2.0], [3.0, -4.0]]
+    r = sim.monte_carlo(f, X0, 4, P, backend=backend, openmp=False, store=["b", "a"],
+                        state_names=["a", "b"])
+    assert list(r.trajectories) == ["b", "a"]
+    for j, ((a0, b0), (pj,)) in enumerate(zip(X0, P)):
+        k = np.arange(5)
+        np.testing.assert_allclose(r.trajectories["b"][j], b0 * pj ** k, rtol=1e-15)
+        np.testing.assert_allclose(r.trajectories["a"][j], a0 + b0 * (1 - pj ** k) / (1 - pj),
+                                   rtol=1e-15)
+    np.testing.assert_allclose(r.final, [[a0 + b0 * (1 - pj ** 4) / (1 - pj), b0 * pj ** 4]
+                                         for (a0, b0), (pj,) in zip(X0, P)], rtol=1e-15)
