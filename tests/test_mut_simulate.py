@@ -1285,3 +1285,62 @@ def test_monte_carlo_stores_several_states_in_the_order_asked(backend, private_c
                                    rtol=1e-15)
     np.testing.assert_allclose(r.final, [[a0 + b0 * (1 - pj ** 4) / (1 - pj), b0 * pj ** 4]
                                          for (a0, b0), (pj,) in zip(X0, P)], rtol=1e-15)
+
+
+def test_a_bare_step_without_states_has_no_state_names(private_cache):
+    """x of shape (0, 1), y = 2 u: no state, so no name (not the input's name 'x')."""
+    x, u = ca.SX.sym("x", 0), ca.SX.sym("u")
+    f = ca.Function("gain0", [x, u], [x, 2 * u], ["x", "u"], ["x_next", "y"])
+    r = sim.simulate(f, [], 3, inputs=np.array([1.0, 2.0, 4.0]), backend="vm")
+    assert r.names == [] and r.x.shape == (4, 0) and r["y"].tolist() == [2.0, 4.0, 8.0]
+
+
+def _tower(fn):
+    """The VM run's tower read from the Functions themselves: {block name: (steps, [the
+    names of the blocks it calls, in order])}, a leaf calling none."""
+    seen, todo = {}, [fn]
+    while todo:
+        g = todo.pop()
+        if g.name() in seen:
+            continue
+        calls = []
+        if g.is_a("MXFunction"):
+            calls = [g.instruction_MX(k).which_function() for k in range(g.n_instructions())
+                     if g.instruction_id(k) == ca.OP_CALL]
+        seen[g.name()] = (g.size_out(0)[1], [c.name() for c in calls])
+        todo += calls
+    return seen
+
+
+@pytest.mark.parametrize("N, leaf, calls", [(37, 3, 4), (48, 3, 4), (49, 3, 4), (12, 3, 4),
+                                            (3, 3, 4), (4, 3, 4), (200, 5, 2), (1000, 1, 10)])
+def test_the_vm_run_is_a_tower_of_at_most_calls_blocks_per_level(N, leaf, calls):
+    """_sim_function's documented shape: leaves of at most `leaf` unrolled steps; a level calls
+    one inner block at most `calls` times in sequence, then at most one smaller block for the
+    remainder; as few levels as `calls` allows (the smallest L with calls^L leaves >= the
+    number of leaves); the blocks' steps add up to N; and the run's numbers are x_k = x_0 / 2^k."""
+    x = ca.SX.sym("x")
+    run = sim._sim_function(ca.Function("d", [x], [x / 2], ["x"], ["x_next"]), N, None, None,
+                            leaf=leaf, calls=calls)
+    tower = _tower(run)
+    n_leaves, levels_needed = -(-N // leaf), 0
+    while calls ** levels_needed < n_leaves:
+        levels_needed += 1
+
+    def height(name):
+        steps, called = tower[name]
+        if not called:
+            assert steps <= leaf, (name, steps)
+            return 0
+        inner = called[0]
+        n_inner = sum(c == inner for c in called)
+        rest = [c for c in called if c != inner]
+        assert called[:n_inner] == [inner] * n_inner and n_inner <= calls, (name, called)
+        assert len(rest) <= 1 and all(tower[c][0] < tower[inner][0] for c in rest), (name, called)
+        assert sum(tower[c][0] for c in called) == steps, name
+        return 1 + max(height(c) for c in set(called))
+
+    assert tower[run.name()][0] == N
+    assert height(run.name()) == max(levels_needed, 0)
+    Y = sim._evaluate(run, [np.array([2.0 ** 40])])
+    assert Y[:, 0].tolist() == [2.0 ** (40 - k) for k in range(1, N + 1)]
