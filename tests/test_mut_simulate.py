@@ -1344,3 +1344,20 @@ def test_the_vm_run_is_a_tower_of_at_most_calls_blocks_per_level(N, leaf, calls)
     assert height(run.name()) == max(levels_needed, 0)
     Y = sim._evaluate(run, [np.array([2.0 ** 40])])
     assert Y[:, 0].tolist() == [2.0 ** (40 - k) for k in range(1, N + 1)]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_closed_loop_where_nothing_takes_p_has_a_0_by_1_p(backend, private_cache):
+    """The docstring's rule: p is 0-by-1 when no Function takes it (an empty column, what
+    simulate and monte_carlo pass for 'no parameters'); plant x' = -x + u, u = -x / 2 held over
+    the step, from 2."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    step = sim.closed_loop_step(ca.Function("pl", [x, u], [-x + u]),
+                                ca.Function("ct", [x], [-x / 2]), 0.2)
+    assert step.size_in(1) == (0, 1) and step.name_in() == ["i0", "p"]
+    r = sim.simulate(step, [2.0], 3, backend=backend)
+    xs = [2.0]
+    for _ in range(3):
+        uk = -xs[-1] / 2
+        xs.append(float(rk4_np(lambda s: -s + uk, np.array([xs[-1]]), 0.2)[0]))
+    np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-15)
