@@ -1361,3 +1361,77 @@ def test_a_closed_loop_where_nothing_takes_p_has_a_0_by_1_p(backend, private_cac
         uk = -xs[-1] / 2
         xs.append(float(rk4_np(lambda s: -s + uk, np.array([xs[-1]]), 0.2)[0]))
     np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("who", ["controller", "update"])
+def test_a_p_shaped_unlike_x_given_to_the_controller_or_the_update_alone(who, backend,
+                                                                          private_cache):
+    """p = [g, d] (2 values) for a 1-state loop, taken by the controller alone (u = -g x + d)
+    or the update alone (x+ = g x + d): p's shape is read from that Function's own p input, not
+    from another input of the same Function (x's shape differs). Against RK4 by hand."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p", 2)
+    plant = ca.Function("pl", [x, u], [-x + u])
+    if who == "controller":
+        ctrl, upd = ca.Function("ct", [x, p], [-p[0] * x + p[1]]), None
+    else:
+        ctrl, upd = ca.Function("ct", [x], [-x]), ca.Function("up", [x, p], [p[0] * x + p[1]])
+    step = sim.closed_loop_step(plant, ctrl, 0.1, update=upd)
+    assert step.size_in(1) == (2, 1)
+    g, d = 0.5, 0.25
+    r = sim.simulate(step, [1.0], 3, params=[g, d], backend=backend)
+    xs = [1.0]
+    for _ in range(3):
+        xp = g * xs[-1] + d if who == "update" else xs[-1]
+        uk = -g * xp + d if who == "controller" else -xp
+        xs.append(float(rk4_np(lambda s: -s + uk, np.array([xp]), 0.1)[0]))
+    np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_of_two_states_from_one_x0_for_every_run(backend, private_cache):
+    """x' = v, v' = -w x (w per run): one x0 (by name, or a vector) is repeated for the M = 2
+    runs whatever the number of states; against RK4 by hand."""
+    m = Model("osc")
+    x, v = m.state("x"), m.state("v")
+    w = m.param("w", 1.0)
+    m.set_dynamics(x=v, v=-w * x)
+    st = m.step(0.1)
+    ref = []
+    for wj in (1.0, 4.0):
+        s = np.array([1.0, -0.5])
+        for _ in range(3):
+            s = rk4_np(lambda q: np.array([q[1], -wj * q[0]]), s, 0.1)
+        ref.append(s)
+    for x0 in ({"x": 1.0, "v": -0.5}, [1.0, -0.5]):
+        r = sim.monte_carlo(st, x0, 3, {"w": [1.0, 4.0]}, backend=backend, openmp=False)
+        np.testing.assert_allclose(r.final, ref, rtol=1e-14)
+
+
+def test_monte_carlo_refuses_params_of_three_dimensions():
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("sc", [x, p], [p * x], ["x", "p"], ["x_next"])
+    with pytest.raises(ParameterError, match=r"'params': must have shape \(M, 1\) "
+                                             r"\(got \(2, 1, 1\)\)"):
+        sim.monte_carlo(f, [1.0], 2, np.ones((2, 1, 1)), backend="vm")
+
+
+def test_a_model_without_inputs_takes_an_empty_dict_of_inputs():
+    m = Model("decay0")
+    x = m.state("x")
+    m.set_dynamics(x=-x)
+    r = sim.simulate(m.step(0.5), {"x": 2.0}, 2, inputs={}, backend="vm")
+    np.testing.assert_allclose(r["x"], [_rk4_decay(1.0, 0.0, 2.0, 0.5, k) for k in range(3)],
+                               rtol=1e-15)
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_compiled_run_without_the_check_computes_past_an_inf(private_cache):
+    """CompiledRun.run has no NaN/Inf check: x+ = 10 x from 1e307 is 1e308, then Inf in every
+    row after (computed, not left unwritten where a check would have stopped)."""
+    x = ca.SX.sym("x")
+    run = sim.compile_run(ca.Function("ten_c", [x], [10 * x], ["x"], ["x_next"]))
+    Y = run.run(5, [1e307])
+    assert Y[0, 0] == pytest.approx(1e308, rel=1e-15) and np.all(np.isposinf(Y[1:, 0]))
+    X, _, bad = run.trajectory(5, [1e307])
+    assert bad == (2, 0) and X[2, 0] == np.inf
