@@ -465,7 +465,8 @@ _LEVEL_CALLS = 400
 
 
 def _leaf_size(step: ca.Function, N: int) -> int:
-    """Steps unrolled into one leaf block: ~_LEAF_INSTRUCTIONS SX instructions, 10 for MX."""
+    """Steps unrolled into one leaf block: ~_LEAF_INSTRUCTIONS SX instructions (at most 64
+    steps, at least one, at most N), 10 for MX (at most N)."""
     if step.is_a("SXFunction"):
         return max(1, min(N, 64, _LEAF_INSTRUCTIONS // max(1, step.n_instructions())))
     return min(N, 10)

@@ -1435,3 +1435,27 @@ def test_compiled_run_without_the_check_computes_past_an_inf(private_cache):
     assert Y[0, 0] == pytest.approx(1e308, rel=1e-15) and np.all(np.isposinf(Y[1:, 0]))
     X, _, bad = run.trajectory(5, [1e307])
     assert bad == (2, 0) and X[2, 0] == np.inf
+
+
+def test_a_leaf_holds_about_two_thousand_instructions_within_its_bounds():
+    """_leaf_size's rule: floor(2000 / instructions) steps, at most 64, at least one, at most N
+    (SX); 10 for MX, at most N. x -> sin(x) + x/2 chained k = 1, 250, 800 times: at most 31,
+    667 to 1000, and more than 2000 instructions (CasADi's own count)."""
+    x = ca.SX.sym("x")
+
+    def chain(k):
+        e = x
+        for _ in range(k):
+            e = ca.sin(e) + 0.5 * x
+        return ca.Function(f"chain{k}", [x], [e])
+
+    tiny, mid, big = chain(1), chain(250), chain(800)
+    # the ranges that fix the expected sizes (CasADi 3.6/3.7 count 6, 753 and 2403)
+    assert tiny.n_instructions() <= 31 and 667 <= mid.n_instructions() <= 1000 < 2000 < \
+        big.n_instructions()
+    assert [sim._leaf_size(tiny, n) for n in (1, 5, 64, 65, 10 ** 6)] == [1, 5, 64, 64, 64]
+    assert [sim._leaf_size(mid, n) for n in (1, 2, 3, 100)] == [1, 2, 2, 2]
+    assert [sim._leaf_size(big, n) for n in (1, 2, 100)] == [1, 1, 1]
+    mx = ca.MX.sym("x")
+    f = ca.Function("mxs", [mx], [ca.sin(mx)])
+    assert [sim._leaf_size(f, n) for n in (3, 10, 11, 500)] == [3, 10, 10, 10]
