@@ -1531,7 +1531,10 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         final, TR, TO = run.mc(M, N, X0, per, rows, out_rows)
         traj = {s: TR[:, :, i].copy() for i, s in enumerate(store)} if rows else {}
         for o, sl in out_slices.items():
-            outputs[o] = TO[:, :, sl].copy() if sl.stop - sl.start > 1 else TO[:, :, sl.start].copy()
+            if sl.stop - sl.start == 1:   # one value per step: (M, N)
+                outputs[o] = TO[:, :, sl.start].copy()
+            else:   # (M, N, size); an output without entries is (M, N, 0), stored or not
+                outputs[o] = TO[:, :, sl].copy() if TO is not None else np.empty((M, N, 0))
         used = "c"
     else:
         if u_idx is not None or store_outputs or p_idx is None:

@@ -1459,3 +1459,19 @@ def test_a_leaf_holds_about_two_thousand_instructions_within_its_bounds():
     mx = ca.MX.sym("x")
     f = ca.Function("mxs", [mx], [ca.sin(mx)])
     assert [sim._leaf_size(f, n) for n in (3, 10, 11, 500)] == [3, 10, 10, 10]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_a_stored_output_without_entries_is_an_empty_array_per_step(private_cache):
+    """A bug (seed 9): a stored output with no entries (e of shape (0, 1)) was read as the
+    column at its offset, i.e. the NEXT stored output's values (or failed on a missing array
+    when stored alone). It is (M, N, 0), the (M, N, size) rule with size 0; beside it a = 3 x is
+    (M, N) with its own values. x+ = p x from 1 for p = 2, -1."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("emp", [x, p], [p * x, ca.SX(0, 1), 3 * x], ["x", "p"],
+                    ["x_next", "e", "a"])
+    r = sim.monte_carlo(f, [1.0], 3, [[2.0], [-1.0]], store_outputs=["e", "a"], openmp=False)
+    assert r.outputs["e"].shape == (2, 3, 0)
+    assert r.outputs["a"].tolist() == [[3.0, 6.0, 12.0], [3.0, -3.0, 3.0]]
+    alone = sim.monte_carlo(f, [1.0], 3, [[2.0], [-1.0]], store_outputs=["e"], openmp=False)
+    assert alone.outputs["e"].shape == (2, 3, 0) and alone.final[:, 0].tolist() == [8.0, -1.0]
