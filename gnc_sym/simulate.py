@@ -1446,7 +1446,9 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         every run, or one sequence per run.
     store_outputs : sequence of str, optional
         Further outputs of the step (by their Function output names) kept at every step, as
-        ``MonteCarloResult.outputs[name]`` of shape (M, N) or (M, N, size) (generated C only).
+        ``MonteCarloResult.outputs[name]`` of shape (M, N) or (M, N, size) (generated C only);
+        the size entries are the output's, dense, column by column (a sparse output's zeros
+        included, as :func:`simulate` gives them).
 
     Returns
     -------
@@ -1507,9 +1509,9 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     out_names = [step.name_out(i) for i in range(1, step.n_out())]
     out_rows, out_slices, off = [], {}, 0
     offsets = {}
-    for i in range(1, step.n_out()):
-        offsets[step.name_out(i)] = (off, step.nnz_out(i))
-        off += step.nnz_out(i)
+    for i in range(1, step.n_out()):   # the driver's layout: the dense step's (_dense_step)
+        offsets[step.name_out(i)] = (off, step.numel_out(i))
+        off += step.numel_out(i)
     for o in store_outputs:
         if o not in offsets:
             raise ParameterError("store_outputs", f"unknown output (outputs: "

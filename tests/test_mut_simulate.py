@@ -1475,3 +1475,22 @@ def test_a_stored_output_without_entries_is_an_empty_array_per_step(private_cach
     assert r.outputs["a"].tolist() == [[3.0, 6.0, 12.0], [3.0, -3.0, 3.0]]
     alone = sim.monte_carlo(f, [1.0], 3, [[2.0], [-1.0]], store_outputs=["e"], openmp=False)
     assert alone.outputs["e"].shape == (2, 3, 0) and alone.final[:, 0].tolist() == [8.0, -1.0]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_stored_outputs_after_a_sparse_output_are_read_where_the_driver_wrote_them(
+        private_cache):
+    """A bug: the stored outputs' offsets counted a sparse output's nonzeros, but the driver
+    runs the dense step and writes its dense entries: D = diag(x) (2 nonzeros, 4 entries) put
+    a = 3 x_0 two places early (a read D's zeros) and D read [d00, 0]. Now D is its 4 entries
+    column by column, as simulate gives it, and a its own values; x+ = p x from (1, 2), p = 2."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    f = ca.Function("spo", [x, p], [p * x, ca.diag(x), 3 * x[0]], ["x", "p"],
+                    ["x_next", "D", "a"])
+    r = sim.monte_carlo(f, [1.0, 2.0], 2, [[2.0], [-1.0]], store_outputs=["D", "a"],
+                        openmp=False)
+    assert r.outputs["a"].tolist() == [[3.0, 6.0], [3.0, -3.0]]
+    assert r.outputs["D"].tolist() == [[[1.0, 0.0, 0.0, 2.0], [2.0, 0.0, 0.0, 4.0]],
+                                       [[1.0, 0.0, 0.0, 2.0], [-1.0, 0.0, 0.0, -2.0]]]
+    s = sim.simulate(f, [1.0, 2.0], 2, params=[2.0], backend="c")
+    assert [Dk.ravel(order="F").tolist() for Dk in s.outputs["D"]] == r.outputs["D"][0].tolist()
