@@ -445,6 +445,17 @@ def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
     return roles
 
 
+def _dense_entries(step: ca.Function, idx: int, nonzeros: np.ndarray) -> np.ndarray:
+    """The nonzeros of input ``idx`` placed as its dense entries, column by column: what the
+    dense step of the C driver (:func:`_dense_step`) reads; the zeros between them stay 0."""
+    sp = step.sparsity_in(idx)
+    if sp.is_dense():
+        return nonzeros
+    dense = np.zeros(sp.numel())
+    dense[np.asarray(sp.find(), dtype=int)] = nonzeros
+    return dense
+
+
 def _per_step(inputs, step, idx, N) -> np.ndarray:
     """(N, nu) array -> nu-by-N matrix, column k used during step k."""
     nu = step.nnz_in(idx)
@@ -1289,7 +1300,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         if u_idx is not None:
             per[u_idx] = (np.ascontiguousarray(args[1].T), step.nnz_in(u_idx))
         if p_idx is not None:
-            per[p_idx] = (args[-1], 0)
+            per[p_idx] = (_dense_entries(step, p_idx, args[-1]), 0)
         # the driver writes x and every output into the arrays returned and stops at the first
         # NaN/Inf it meets (the scan is fused into the loop)
         x, flat, bad = run.trajectory(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
@@ -1472,6 +1483,12 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         raise ParameterError("inputs", f"required by {step.name()} (input {step.name_in(1)!r})")
     if u_idx is None and inputs is not None:
         raise ParameterError("inputs", f"{step.name()} takes no per-step input")
+    for i in range(step.n_in()):   # the C driver and the VM fold index dense columns
+        if not step.sparsity_in(i).is_dense():
+            sp = step.sparsity_in(i)
+            raise ValueError(f"input {step.name_in(i)!r} of {step.name()} must be dense for "
+                             f"monte_carlo ({sp.size1()}-by-{sp.size2()} with {sp.nnz()} "
+                             "nonzeros); simulate takes sparse parameters")
     nx = step.nnz_in(0)
     if p_idx is None:
         X0a = np.asarray(x0, dtype=float)

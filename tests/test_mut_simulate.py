@@ -1494,3 +1494,19 @@ def test_stored_outputs_after_a_sparse_output_are_read_where_the_driver_wrote_th
                                        [[1.0, 0.0, 0.0, 2.0], [-1.0, 0.0, 0.0, -2.0]]]
     s = sim.simulate(f, [1.0, 2.0], 2, params=[2.0], backend="c")
     assert [Dk.ravel(order="F").tolist() for Dk in s.outputs["D"]] == r.outputs["D"][0].tolist()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_sparse_parameter_input_is_placed_by_its_nonzeros(backend, private_cache):
+    """A bug: the C driver runs the dense step, which reads a parameter input's dense entries,
+    but simulate passed its nonzeros: p = diag(2, 3) (2 nonzeros, 4 entries) read [2, 3] as
+    p00, p10 and past the array for p01, p11. x+ = p x from (1, 1): (2, 3), (4, 9), both
+    backends alike. monte_carlo (whose VM fold and C driver both index dense columns) refuses
+    a sparse input by name, before any build."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", ca.Sparsity.diag(2))
+    f = ca.Function("spp", [x, p], [ca.mtimes(p, x)], ["x", "p"], ["x_next"])
+    r = sim.simulate(f, [1.0, 1.0], 2, params=[2.0, 3.0], backend=backend)
+    assert r.x.tolist() == [[1.0, 1.0], [2.0, 3.0], [4.0, 9.0]]
+    with pytest.raises(ValueError, match=r"^input 'p' of spp must be dense for monte_carlo "
+                                         r"\(2-by-2 with 2 nonzeros\)"):
+        sim.monte_carlo(f, [1.0, 1.0], 2, [[2.0, 3.0]], backend=backend)
