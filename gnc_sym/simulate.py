@@ -1162,7 +1162,7 @@ def model_step(model, h, hold=(), name=None) -> Step:
 
 
 def _named_inputs(step: Step, inputs, N) -> np.ndarray:
-    """Per-step inputs by name ({name: array (N,) or scalar}) or an (N, nu) array -> (N, nu)."""
+    """Per-step inputs by name ({name: array of N values}) or an (N, nu) array -> (N, nu)."""
     names = step.input_names
     nu = len(names)
     if inputs is None:
