@@ -391,8 +391,9 @@ def _check_step(step) -> ca.Function:
 
 def run_bytes_per_step(fn: ca.Function) -> int:
     """Bytes a run of ``fn`` keeps per step: every output and the per-step input, as doubles,
-    three times (the run's result, the trajectory arrays and the named copies)."""
-    per = sum(fn.nnz_out(i) for i in range(fn.n_out()))
+    three times (the run's result, the trajectory arrays and the named copies); an output is
+    kept with all its entries (a sparse one densified, as the runs store it)."""
+    per = sum(fn.numel_out(i) for i in range(fn.n_out()))
     per += fn.nnz_in(1) if fn.n_in() >= 2 else 0
     return 3 * 8 * max(per, 1)
 

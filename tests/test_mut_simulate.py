@@ -1510,3 +1510,11 @@ def test_a_sparse_parameter_input_is_placed_by_its_nonzeros(backend, private_cac
     with pytest.raises(ValueError, match=r"^input 'p' of spp must be dense for monte_carlo "
                                          r"\(2-by-2 with 2 nonzeros\)"):
         sim.monte_carlo(f, [1.0, 1.0], 2, [[2.0, 3.0]], backend=backend)
+
+
+def test_run_bytes_per_step_counts_a_sparse_output_densified():
+    """Both backends store a sparse output with all its entries (diag(x): 9 of them for 3
+    nonzeros), so the memory estimate counts 3 (x) + 9 (D), three copies of 8 bytes."""
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("dg", [x], [x, ca.diag(x)])
+    assert f.nnz_out(1) == 3 and sim.run_bytes_per_step(f) == 3 * 8 * (3 + 9)
