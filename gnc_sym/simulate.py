@@ -391,8 +391,9 @@ def _check_step(step) -> ca.Function:
 
 def run_bytes_per_step(fn: ca.Function) -> int:
     """Bytes a run of ``fn`` keeps per step: every output and the per-step input, as doubles,
-    three times (the run's result, the trajectory arrays and the named copies)."""
-    per = sum(fn.nnz_out(i) for i in range(fn.n_out()))
+    three times (the run's result, the trajectory arrays and the named copies); an output is
+    kept with all its entries (a sparse one densified, as the runs store it)."""
+    per = sum(fn.numel_out(i) for i in range(fn.n_out()))
     per += fn.nnz_in(1) if fn.n_in() >= 2 else 0
     return 3 * 8 * max(per, 1)
 
@@ -423,10 +424,7 @@ def _column(value, size: int, label: str) -> np.ndarray:
 
 def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
     """Indices (u_index, p_index) of the per-step input and the constant parameters, or None."""
-    n = step.n_in()
-    if step.size_out(0) != step.size_in(0):
-        raise ValueError(f"{step.name()}: x_next {step.size_out(0)} differs from x "
-                         f"{step.size_in(0)}")
+    n = step.n_in()   # 1 to 3, x_next shaped as x: checked by _check_step before
     if n == 1:
         roles = (None, None)
     elif n == 2:
@@ -434,10 +432,8 @@ def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
             raise ParameterError("inputs", f"{step.name()} has one input besides x; give inputs "
                                  "or params, not both")
         roles = (1, None) if have_inputs else (None, 1)
-    elif n == 3:
-        roles = (1, 2)
     else:
-        raise ValueError(f"{step.name()} has {n} inputs; a step takes (x[, u][, p])")
+        roles = (1, 2)
     u_idx, p_idx = roles
     if have_inputs and u_idx is None:
         raise ParameterError("inputs", f"{step.name()} takes no per-step input")
@@ -448,6 +444,17 @@ def _roles(step: ca.Function, have_inputs: bool, have_params: bool) -> tuple:
             raise ParameterError(label, f"required by {step.name()} "
                                  f"(input {step.name_in(idx)!r}, {step.nnz_in(idx)} values)")
     return roles
+
+
+def _dense_entries(step: ca.Function, idx: int, nonzeros: np.ndarray) -> np.ndarray:
+    """The nonzeros of input ``idx`` placed as its dense entries, column by column: what the
+    dense step of the C driver (:func:`_dense_step`) reads; the zeros between them stay 0."""
+    sp = step.sparsity_in(idx)
+    if sp.is_dense():
+        return nonzeros
+    dense = np.zeros(sp.numel())
+    dense[np.asarray(sp.find(), dtype=int)] = nonzeros
+    return dense
 
 
 def _per_step(inputs, step, idx, N) -> np.ndarray:
@@ -470,7 +477,8 @@ _LEVEL_CALLS = 400
 
 
 def _leaf_size(step: ca.Function, N: int) -> int:
-    """Steps unrolled into one leaf block: ~_LEAF_INSTRUCTIONS SX instructions, 10 for MX."""
+    """Steps unrolled into one leaf block: ~_LEAF_INSTRUCTIONS SX instructions (at most 64
+    steps, at least one, at most N), 10 for MX (at most N)."""
     if step.is_a("SXFunction"):
         return max(1, min(N, 64, _LEAF_INSTRUCTIONS // max(1, step.n_instructions())))
     return min(N, 10)
@@ -523,14 +531,8 @@ def _sim_function(step: ca.Function, N: int, u_idx, p_idx, leaf=None,
         x, U, p = signature(S, n)
         cols, xx = [], x
         for k in range(n):
-            call = [xx]
-            for i in range(1, step.n_in()):
-                if i == u_idx:
-                    call.append(U[:, k])
-                elif i == p_idx:
-                    call.append(p)
-                else:  # zero-size input
-                    call.append(S(step.size1_in(i), step.size2_in(i)))
+            # every input after x has a role (_roles): the per-step input or the parameters
+            call = [xx] + [U[:, k] if i == u_idx else p for i in range(1, step.n_in())]
             outs = step.call(call)
             xx = outs[0]
             cols.append(ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs]))
@@ -562,9 +564,8 @@ def _sim_function(step: ca.Function, N: int, u_idx, p_idx, leaf=None,
     return block(N, top)
 
 
-def _build_sim(step, N, u_idx, p_idx, backend):
-    sim = _sim_function(step, N, u_idx, p_idx)
-    return (sim, *_build(sim, backend))
+def _build_sim(step, N, u_idx, p_idx):
+    return _on_vm(_sim_function(step, N, u_idx, p_idx))
 
 
 def _evaluate(fn: ca.Function, args: list) -> np.ndarray:
@@ -628,12 +629,12 @@ def _nonfinite_state(x: np.ndarray, k: int, t: np.ndarray, names: list, dt) -> N
         f"{', '.join(states)}")
 
 
-def _build(f: ca.Function, backend: str, openmp: bool = False) -> tuple[ca.Function, str]:
-    if backend == "vm":
-        codegen.note_reuse("vm")
-        return f, "vm"
-    g = codegen.compile_function(f, openmp=openmp)
-    return g, ("vm" if g is f else "c")
+def _on_vm(f: ca.Function) -> tuple[ca.Function, str]:
+    """``(f, "vm")``: a run Function evaluated on the CasADi VM, noted as no compile for
+    :func:`gnc_sym.codegen.last_compile_was_cache_hit` (compiled runs go through
+    :func:`compile_run`)."""
+    codegen.note_reuse("vm")
+    return f, "vm"
 
 
 # Building a run of 10^6 steps takes about 1 s (the leaves are unrolled in SX), and generating its C
@@ -1162,7 +1163,7 @@ def model_step(model, h, hold=(), name=None) -> Step:
 
 
 def _named_inputs(step: Step, inputs, N) -> np.ndarray:
-    """Per-step inputs by name ({name: array (N,) or scalar}) or an (N, nu) array -> (N, nu)."""
+    """Per-step inputs by name ({name: array of N values}) or an (N, nu) array -> (N, nu)."""
     names = step.input_names
     nu = len(names)
     if inputs is None:
@@ -1300,7 +1301,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         if u_idx is not None:
             per[u_idx] = (np.ascontiguousarray(args[1].T), step.nnz_in(u_idx))
         if p_idx is not None:
-            per[p_idx] = (args[-1], 0)
+            per[p_idx] = (_dense_entries(step, p_idx, args[-1]), 0)
         # the driver writes x and every output into the arrays returned and stops at the first
         # NaN/Inf it meets (the scan is fused into the loop)
         x, flat, bad = run.trajectory(N, x0, [per.get(i, (None, 0)) for i in (1, 2)])
@@ -1313,7 +1314,7 @@ def simulate(step, x0, N: int, params=None, inputs=None, backend: str = "c",
         used = "c"
     else:
         key = ("sim", hash(step), N, u_idx, p_idx)
-        _, _sim, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx, "vm")))
+        _, fn, _u = _cached(key, lambda: (step, *_build_sim(step, N, u_idx, p_idx)))
         Y = _evaluate(fn, args)  # (N, ny): row k = [x_{k+1}, vec(y_k), ...]
         used = "vm"
         x = np.vstack([x0[None, :], Y[:, :nx]])
@@ -1389,7 +1390,7 @@ def quiet_stderr(active=True):
         os.close(saved)
 
 
-def _build_mc(step, N, M, rows, par, backend):
+def _build_mc(step, N, M, rows, par):
     """Named Function (x0s nx-by-M, ps np-by-M) -> (xf nx-by-M[, traj]) of run.map(M, par)."""
     nx, n_p = step.nnz_in(0), step.nnz_in(1)
     x_sym = ca.MX.sym("x0", step.sparsity_in(0))
@@ -1413,7 +1414,7 @@ def _build_mc(step, N, M, rows, par, backend):
     Ps = ca.MX.sym("ps", n_p, M)
     mc_named = ca.Function(f"mc_{par}_{step.name()}_{N}_{M}", [X0s, Ps], mc.call([X0s, Ps]),
                            ["x0", "p"], ["xf"] + (["traj"] if rows else []))
-    return _build(mc_named, backend, openmp=(par == "openmp"))
+    return _on_vm(mc_named)
 
 
 def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
@@ -1457,7 +1458,9 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         every run, or one sequence per run.
     store_outputs : sequence of str, optional
         Further outputs of the step (by their Function output names) kept at every step, as
-        ``MonteCarloResult.outputs[name]`` of shape (M, N) or (M, N, size) (generated C only).
+        ``MonteCarloResult.outputs[name]`` of shape (M, N) or (M, N, size) (generated C only);
+        the size entries are the output's, dense, column by column (a sparse output's zeros
+        included, as :func:`simulate` gives them).
 
     Returns
     -------
@@ -1481,9 +1484,14 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         raise ParameterError("inputs", f"required by {step.name()} (input {step.name_in(1)!r})")
     if u_idx is None and inputs is not None:
         raise ParameterError("inputs", f"{step.name()} takes no per-step input")
+    for i in range(step.n_in()):   # the C driver and the VM fold index dense columns
+        if not step.sparsity_in(i).is_dense():
+            sp = step.sparsity_in(i)
+            raise ValueError(f"input {step.name_in(i)!r} of {step.name()} must be dense for "
+                             f"monte_carlo ({sp.size1()}-by-{sp.size2()} with {sp.nnz()} "
+                             "nonzeros); simulate takes sparse parameters")
     nx = step.nnz_in(0)
     if p_idx is None:
-        n_p = 0
         X0a = np.asarray(x0, dtype=float)
         Ua = np.asarray(inputs, dtype=float)
         M = X0a.shape[0] if X0a.ndim == 2 else (Ua.shape[0] if Ua.ndim == 3 else 1)
@@ -1519,9 +1527,9 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
     out_names = [step.name_out(i) for i in range(1, step.n_out())]
     out_rows, out_slices, off = [], {}, 0
     offsets = {}
-    for i in range(1, step.n_out()):
-        offsets[step.name_out(i)] = (off, step.nnz_out(i))
-        off += step.nnz_out(i)
+    for i in range(1, step.n_out()):   # the driver's layout: the dense step's (_dense_step)
+        offsets[step.name_out(i)] = (off, step.numel_out(i))
+        off += step.numel_out(i)
     for o in store_outputs:
         if o not in offsets:
             raise ParameterError("store_outputs", f"unknown output (outputs: "
@@ -1543,14 +1551,17 @@ def monte_carlo(step: ca.Function, x0, N: int, params, openmp: bool = True,
         final, TR, TO = run.mc(M, N, X0, per, rows, out_rows)
         traj = {s: TR[:, :, i].copy() for i, s in enumerate(store)} if rows else {}
         for o, sl in out_slices.items():
-            outputs[o] = TO[:, :, sl].copy() if sl.stop - sl.start > 1 else TO[:, :, sl.start].copy()
+            if sl.stop - sl.start == 1:   # one value per step: (M, N)
+                outputs[o] = TO[:, :, sl.start].copy()
+            else:   # (M, N, size); an output without entries is (M, N, 0), stored or not
+                outputs[o] = TO[:, :, sl].copy() if TO is not None else np.empty((M, N, 0))
         used = "c"
     else:
         if u_idx is not None or store_outputs or p_idx is None:
             raise ParameterError("backend", "per-step inputs and stored outputs in monte_carlo "
                                  "need the generated C backend (a C compiler)")
         key = ("mc", hash(step), N, M, tuple(rows), par)
-        _, fn, _u = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par, "vm")))
+        _, fn, _u = _cached(key, lambda: (step, *_build_mc(step, N, M, rows, par)))
         res = fn.call([ca.DM(X0.T), ca.DM(P.T)])
         final = np.asarray(res[0]).T.copy()
         traj = {}

@@ -1135,3 +1135,386 @@ def test_named_monte_carlo_takes_per_run_values_in_any_shape():
     r = sim.monte_carlo(st, {"x": 1.0}, 4, {"a": [[1.0, 2.0, 4.0]]}, backend="vm")
     np.testing.assert_allclose(r.final[:, 0], [_rk4_decay(a, 0.0, 1.0, 0.1, 4) for a in (1, 2, 4)],
                                rtol=1e-14)
+
+
+# -- round 4: the branches no test took (the session's coverage with --cov-branch) and results
+# -- checked only loosely, by class of bug ------------------------------------------------------
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_state_row_and_the_output_read_from_it_name_the_state(backend, private_cache):
+    """x+ = 10 x from 1e308, y_k = x_k: x_1 = 10^309 overflows to Inf (state row 1), and y_1,
+    the output of step 1, is read from that row. Row 1 is written before step 1 runs, so the
+    state is named (the tie), as an Inf (not a NaN), at t = 1 step (no h given)."""
+    x = ca.SX.sym("x")
+    f = ca.Function("ten", [x], [10 * x, x], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced Inf at step 1 "
+                                              r"\(t = 1 \(steps\)\) in state\(s\) x$"):
+        sim.simulate(f, [1e308], 4, backend=backend)
+    # the same with a second, finite state: only the infinite one is named, with its time in s
+    z = ca.SX.sym("z", 3)
+    g = ca.Function("ten3", [z], [ca.vertcat(z[0], 10 * z[1], -10 * z[2]), z[1]],
+                    ["z"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced Inf at step 1 "
+                                              r"\(t = 0\.25 s\) in state\(s\) b, c$"):
+        sim.simulate(g, [1.0, 1e308, 1e308], 3, h=0.25, backend=backend,
+                     state_names=["a", "b", "c"])
+    # a NaN beside an Inf in the same row is reported as a NaN
+    h = ca.Function("nan_inf", [z], [ca.vertcat(z[0] * 0 + np.inf, z[1] - z[1] + np.nan, z[2]),
+                                     z[0]], ["z"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced NaN at step 1 .* "
+                                              r"in state\(s\) a, b$"):
+        sim.simulate(h, [1.0, 1.0, 1.0], 3, h=0.25, backend=backend, state_names=["a", "b", "c"])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_an_output_non_finite_before_its_state_row_is_the_output(backend, private_cache):
+    """y_k = 1/(x_k - 2) and x+ = x + 1 + 0 y from 0: y_2 is infinite during step 2 and makes
+    state row 3 a NaN (0 * Inf): the output of step 2 comes before row 3 and is named. Then
+    x+ = 1/(x - 2), y = x - 2 from 2.5: x_1 = 2, row 2 infinite before step 2 reads it."""
+    x = ca.SX.sym("x")
+    f = ca.Function("cnt", [x], [x + 1 + 0 * (1 / (x - 2)), 1 / (x - 2)], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced NaN/Inf in output 'y' during "
+                                              r"step 2 \(t = 1 s\)$"):
+        sim.simulate(f, [0.0], 5, h=0.5, backend=backend)
+    g = ca.Function("inv", [x], [1 / (x - 2), x - 2], ["x"], ["x_next", "y"])
+    with pytest.raises(SimulationError, match=r"^simulation produced Inf at step 2 \(t = 1 s\) "
+                                              r"in state\(s\) x$"):
+        sim.simulate(g, [2.5], 5, h=0.5, backend=backend)
+
+
+def test_a_sim_result_given_its_times_keeps_them_and_reads_by_name():
+    """A SimResult built with its own t keeps that array (no times made from dt); a name that is
+    neither a state nor an output is refused with both lists ('none' for no outputs); h is dt."""
+    t = np.array([0.0, 0.5, 2.0])
+    r = sim.SimResult(t=t, x=np.array([[1.0], [2.0], [3.0]]), names=["q"], dt=0.5)
+    assert r.t is t and r.h == 0.5 and r["q"].tolist() == [1.0, 2.0, 3.0]
+    with pytest.raises(KeyError, match=r"no state or output named 'w' \(states: q; outputs: "
+                                       r"none\)"):
+        r["w"]
+    with pytest.raises(AttributeError):
+        r.missing_attribute
+    r2 = sim.SimResult(t=None, x=np.arange(8.0).reshape(4, 2), names=["a", "b"], dt=None,
+                       outputs={"u": np.array([5.0, 6.0, 7.0])})
+    assert r2.t.tolist() == [0.0, 1.0, 2.0, 3.0] and r2.h is None
+    assert list(r2.as_dict()) == ["t", "a", "b", "u"] and r2["u"].tolist() == [5.0, 6.0, 7.0]
+    assert r2.final() == {"a": 6.0, "b": 7.0} and r2["b"].tolist() == [1.0, 3.0, 5.0, 7.0]
+
+
+def test_csv_of_a_run_without_a_step_length_has_a_bare_t(tmp_path):
+    x = ca.SX.sym("x")
+    f = ca.Function("half", [x], [x / 2], ["x"], ["x_next"])
+    r = sim.simulate(f, [4.0], 2, backend="vm", state_names=["q"])
+    p = r.to_csv(tmp_path / "r.csv")
+    assert p.read_text().splitlines() == ["t,q", "0,4", "1,2", "2,1"]
+
+
+def test_the_run_cache_keeps_the_most_recently_used_runs(monkeypatch, private_cache):
+    """The VM's run cache holds _RUN_CACHE_SIZE runs; a run used again is the most recent, so the
+    least recently *used* one goes when a new run is added."""
+    monkeypatch.setattr(sim, "_RUN_CACHE", {})
+    x = ca.SX.sym("x")
+    size = sim._RUN_CACHE_SIZE
+    steps = [ca.Function(f"c{i}", [x], [x + i], ["x"], ["x_next"]) for i in range(size + 1)]
+    for s in steps[:size]:
+        sim.simulate(s, [0.0], 1, backend="vm")
+    assert len(sim._RUN_CACHE) == size
+    assert sim.simulate(steps[0], [0.0], 1, backend="vm").x[-1, 0] == 0.0   # used again
+    assert sim.simulate(steps[size], [0.0], 1, backend="vm").x[-1, 0] == size
+    kept = {k[1] for k in sim._RUN_CACHE}
+    assert len(sim._RUN_CACHE) == size
+    assert kept == {hash(s) for s in [steps[0]] + steps[2:]}   # steps[1]: least recently used
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_compile_run_again_is_the_same_run_and_a_cache_hit(private_cache):
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("cr_hit", [x, p], [p * x], ["x", "p"], ["x_next"])
+    a = sim.compile_run(f)
+    b = sim.compile_run(f)
+    assert b is a and codegen.last_compile_was_cache_hit() is True and not a.openmp
+    c = sim.compile_run(f, openmp=True)
+    assert c is not a and c.openmp
+    X, outs, bad = a.trajectory(3, [1.0], [(np.array([2.0]), 0)])
+    assert X[:, 0].tolist() == [1.0, 2.0, 4.0, 8.0] and outs == [] and bad is None
+    XF, TR, TO = c.mc(2, 3, np.array([1.0, 3.0]), [(np.array([2.0, -1.0]), 0, 1)], rows=[0],
+                      threads=1)
+    assert XF[:, 0].tolist() == [8.0, -3.0] and TO is None   # run j reads p at a1 + j * r1
+    assert TR[0, :, 0].tolist() == [1.0, 2.0, 4.0, 8.0]
+    assert TR[1, :, 0].tolist() == [3.0, -3.0, 3.0, -3.0]
+
+
+@pytest.mark.parametrize("N", [64, 65, 128, 64 * 64])
+def test_vm_monte_carlo_fold_at_multiples_of_its_block(N, private_cache):
+    """The shared-parameter fold in blocks of 64 at N = 64, 128, 4096 (no remainder) and one
+    past: x+ = a x + 1 from 0 gives x_N = (a^N - 1)/(a - 1) exactly for a = 1/2 up to rounding."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("aff", [x, p], [p * x + 1], ["x", "p"], ["x_next"])
+    r = sim.monte_carlo(f, [0.0], N, [[0.5], [1.0]], backend="vm", openmp=False)
+    assert r.final[0, 0] == pytest.approx((0.5 ** N - 1) / (0.5 - 1), rel=1e-15)
+    assert r.final[1, 0] == N
+
+
+def test_evaluate_refuses_an_argument_of_another_size_on_either_side():
+    """A run Function's buffer reads exactly nnz values of each argument: one fewer (a read
+    past the array) or one more is refused by name before the call."""
+    x = ca.SX.sym("x", 2)
+    run = sim._sim_function(ca.Function("d", [x], [x / 2], ["x"], ["x_next"]), 3, None, None)
+    for bad in ([1.0], [1.0, 2.0, 3.0]):
+        with pytest.raises(ValueError, match=r"input 'x0' of sim_d_3 needs 2 values, got "
+                                             f"{len(bad)}$"):
+            sim._evaluate(run, [np.array(bad)])
+    assert sim._evaluate(run, [np.array([8.0, 4.0])]).tolist() == [[4.0, 2.0], [2.0, 1.0],
+                                                                  [1.0, 0.5]]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_monte_carlo_stores_several_states_in_the_order_asked(backend, private_cache):
+    """x+ = [x0 + x1, p x1]: stored as ['b', 'a'] for M = 3 runs, each column against the
+    closed form a_k = a_0 + b_0 (1 - p^k)/(1 - p), b_k = b_0 p^k, in the order asked."""
+    z, p = ca.SX.sym("z", 2), ca.SX.sym("p")
+    f = ca.Function("geo", [z, p], [ca.vertcat(z[0] + z[1], p * z[1])], ["z", "p"], ["x_next"])
+    P = [[0.5], [2.0], [-1.0]]
+    X0 = [[0.0, 1.0], [1.0, 2.0], [3.0, -4.0]]
+    r = sim.monte_carlo(f, X0, 4, P, backend=backend, openmp=False, store=["b", "a"],
+                        state_names=["a", "b"])
+    assert list(r.trajectories) == ["b", "a"]
+    for j, ((a0, b0), (pj,)) in enumerate(zip(X0, P)):
+        k = np.arange(5)
+        np.testing.assert_allclose(r.trajectories["b"][j], b0 * pj ** k, rtol=1e-15)
+        np.testing.assert_allclose(r.trajectories["a"][j], a0 + b0 * (1 - pj ** k) / (1 - pj),
+                                   rtol=1e-15)
+    np.testing.assert_allclose(r.final, [[a0 + b0 * (1 - pj ** 4) / (1 - pj), b0 * pj ** 4]
+                                         for (a0, b0), (pj,) in zip(X0, P)], rtol=1e-15)
+
+
+def test_a_bare_step_without_states_has_no_state_names(private_cache):
+    """x of shape (0, 1), y = 2 u: no state, so no name (not the input's name 'x')."""
+    x, u = ca.SX.sym("x", 0), ca.SX.sym("u")
+    f = ca.Function("gain0", [x, u], [x, 2 * u], ["x", "u"], ["x_next", "y"])
+    r = sim.simulate(f, [], 3, inputs=np.array([1.0, 2.0, 4.0]), backend="vm")
+    assert r.names == [] and r.x.shape == (4, 0) and r["y"].tolist() == [2.0, 4.0, 8.0]
+
+
+def _tower(fn):
+    """The VM run's tower read from the Functions themselves: {block name: (steps, [the
+    names of the blocks it calls, in order])}, a leaf calling none."""
+    seen, todo = {}, [fn]
+    while todo:
+        g = todo.pop()
+        if g.name() in seen:
+            continue
+        calls = []
+        if g.is_a("MXFunction"):
+            calls = [g.instruction_MX(k).which_function() for k in range(g.n_instructions())
+                     if g.instruction_id(k) == ca.OP_CALL]
+        seen[g.name()] = (g.size_out(0)[1], [c.name() for c in calls])
+        todo += calls
+    return seen
+
+
+@pytest.mark.parametrize("N, leaf, calls", [(37, 3, 4), (48, 3, 4), (49, 3, 4), (12, 3, 4),
+                                            (3, 3, 4), (4, 3, 4), (200, 5, 2), (1000, 1, 10)])
+def test_the_vm_run_is_a_tower_of_at_most_calls_blocks_per_level(N, leaf, calls):
+    """_sim_function's documented shape: leaves of at most `leaf` unrolled steps; a level calls
+    one inner block at most `calls` times in sequence, then at most one smaller block for the
+    remainder; as few levels as `calls` allows (the smallest L with calls^L leaves >= the
+    number of leaves); the blocks' steps add up to N; and the run's numbers are x_k = x_0 / 2^k."""
+    x = ca.SX.sym("x")
+    run = sim._sim_function(ca.Function("d", [x], [x / 2], ["x"], ["x_next"]), N, None, None,
+                            leaf=leaf, calls=calls)
+    tower = _tower(run)
+    n_leaves, levels_needed = -(-N // leaf), 0
+    while calls ** levels_needed < n_leaves:
+        levels_needed += 1
+
+    def height(name):
+        steps, called = tower[name]
+        if not called:
+            assert steps <= leaf, (name, steps)
+            return 0
+        inner = called[0]
+        n_inner = sum(c == inner for c in called)
+        rest = [c for c in called if c != inner]
+        assert called[:n_inner] == [inner] * n_inner and n_inner <= calls, (name, called)
+        assert len(rest) <= 1 and all(tower[c][0] < tower[inner][0] for c in rest), (name, called)
+        assert sum(tower[c][0] for c in called) == steps, name
+        return 1 + max(height(c) for c in set(called))
+
+    assert tower[run.name()][0] == N
+    assert height(run.name()) == max(levels_needed, 0)
+    Y = sim._evaluate(run, [np.array([2.0 ** 40])])
+    assert Y[:, 0].tolist() == [2.0 ** (40 - k) for k in range(1, N + 1)]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_closed_loop_where_nothing_takes_p_has_a_0_by_1_p(backend, private_cache):
+    """The docstring's rule: p is 0-by-1 when no Function takes it (an empty column, what
+    simulate and monte_carlo pass for 'no parameters'); plant x' = -x + u, u = -x / 2 held over
+    the step, from 2."""
+    x, u = ca.SX.sym("x"), ca.SX.sym("u")
+    step = sim.closed_loop_step(ca.Function("pl", [x, u], [-x + u]),
+                                ca.Function("ct", [x], [-x / 2]), 0.2)
+    assert step.size_in(1) == (0, 1) and step.name_in() == ["i0", "p"]
+    r = sim.simulate(step, [2.0], 3, backend=backend)
+    xs = [2.0]
+    for _ in range(3):
+        uk = -xs[-1] / 2
+        xs.append(float(rk4_np(lambda s: -s + uk, np.array([xs[-1]]), 0.2)[0]))
+    np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("who", ["controller", "update"])
+def test_a_p_shaped_unlike_x_given_to_the_controller_or_the_update_alone(who, backend,
+                                                                          private_cache):
+    """p = [g, d] (2 values) for a 1-state loop, taken by the controller alone (u = -g x + d)
+    or the update alone (x+ = g x + d): p's shape is read from that Function's own p input, not
+    from another input of the same Function (x's shape differs). Against RK4 by hand."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p", 2)
+    plant = ca.Function("pl", [x, u], [-x + u])
+    if who == "controller":
+        ctrl, upd = ca.Function("ct", [x, p], [-p[0] * x + p[1]]), None
+    else:
+        ctrl, upd = ca.Function("ct", [x], [-x]), ca.Function("up", [x, p], [p[0] * x + p[1]])
+    step = sim.closed_loop_step(plant, ctrl, 0.1, update=upd)
+    assert step.size_in(1) == (2, 1)
+    g, d = 0.5, 0.25
+    r = sim.simulate(step, [1.0], 3, params=[g, d], backend=backend)
+    xs = [1.0]
+    for _ in range(3):
+        xp = g * xs[-1] + d if who == "update" else xs[-1]
+        uk = -g * xp + d if who == "controller" else -xp
+        xs.append(float(rk4_np(lambda s: -s + uk, np.array([xp]), 0.1)[0]))
+    np.testing.assert_allclose(r.x[:, 0], xs, rtol=1e-15)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_named_monte_carlo_of_two_states_from_one_x0_for_every_run(backend, private_cache):
+    """x' = v, v' = -w x (w per run): one x0 (by name, or a vector) is repeated for the M = 2
+    runs whatever the number of states; against RK4 by hand."""
+    m = Model("osc")
+    x, v = m.state("x"), m.state("v")
+    w = m.param("w", 1.0)
+    m.set_dynamics(x=v, v=-w * x)
+    st = m.step(0.1)
+    ref = []
+    for wj in (1.0, 4.0):
+        s = np.array([1.0, -0.5])
+        for _ in range(3):
+            s = rk4_np(lambda q: np.array([q[1], -wj * q[0]]), s, 0.1)
+        ref.append(s)
+    for x0 in ({"x": 1.0, "v": -0.5}, [1.0, -0.5]):
+        r = sim.monte_carlo(st, x0, 3, {"w": [1.0, 4.0]}, backend=backend, openmp=False)
+        np.testing.assert_allclose(r.final, ref, rtol=1e-14)
+
+
+def test_monte_carlo_refuses_params_of_three_dimensions():
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("sc", [x, p], [p * x], ["x", "p"], ["x_next"])
+    with pytest.raises(ParameterError, match=r"'params': must have shape \(M, 1\) "
+                                             r"\(got \(2, 1, 1\)\)"):
+        sim.monte_carlo(f, [1.0], 2, np.ones((2, 1, 1)), backend="vm")
+
+
+def test_a_model_without_inputs_takes_an_empty_dict_of_inputs():
+    m = Model("decay0")
+    x = m.state("x")
+    m.set_dynamics(x=-x)
+    r = sim.simulate(m.step(0.5), {"x": 2.0}, 2, inputs={}, backend="vm")
+    np.testing.assert_allclose(r["x"], [_rk4_decay(1.0, 0.0, 2.0, 0.5, k) for k in range(3)],
+                               rtol=1e-15)
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_compiled_run_without_the_check_computes_past_an_inf(private_cache):
+    """CompiledRun.run has no NaN/Inf check: x+ = 10 x from 1e307 is 1e308, then Inf in every
+    row after (computed, not left unwritten where a check would have stopped)."""
+    x = ca.SX.sym("x")
+    run = sim.compile_run(ca.Function("ten_c", [x], [10 * x], ["x"], ["x_next"]))
+    Y = run.run(5, [1e307])
+    assert Y[0, 0] == pytest.approx(1e308, rel=1e-15) and np.all(np.isposinf(Y[1:, 0]))
+    X, _, bad = run.trajectory(5, [1e307])
+    assert bad == (2, 0) and X[2, 0] == np.inf
+
+
+def test_a_leaf_holds_about_two_thousand_instructions_within_its_bounds():
+    """_leaf_size's rule: floor(2000 / instructions) steps, at most 64, at least one, at most N
+    (SX); 10 for MX, at most N. x -> sin(x) + x/2 chained k = 1, 250, 800 times: at most 31,
+    667 to 1000, and more than 2000 instructions (CasADi's own count)."""
+    x = ca.SX.sym("x")
+
+    def chain(k):
+        e = x
+        for _ in range(k):
+            e = ca.sin(e) + 0.5 * x
+        return ca.Function(f"chain{k}", [x], [e])
+
+    tiny, mid, big = chain(1), chain(250), chain(800)
+    # the ranges that fix the expected sizes (CasADi 3.6/3.7 count 6, 753 and 2403)
+    assert tiny.n_instructions() <= 31 and 667 <= mid.n_instructions() <= 1000 < 2000 < \
+        big.n_instructions()
+    assert [sim._leaf_size(tiny, n) for n in (1, 5, 64, 65, 10 ** 6)] == [1, 5, 64, 64, 64]
+    assert [sim._leaf_size(mid, n) for n in (1, 2, 3, 100)] == [1, 2, 2, 2]
+    assert [sim._leaf_size(big, n) for n in (1, 2, 100)] == [1, 1, 1]
+    mx = ca.MX.sym("x")
+    f = ca.Function("mxs", [mx], [ca.sin(mx)])
+    assert [sim._leaf_size(f, n) for n in (3, 10, 11, 500)] == [3, 10, 10, 10]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_a_stored_output_without_entries_is_an_empty_array_per_step(private_cache):
+    """A bug (seed 9): a stored output with no entries (e of shape (0, 1)) was read as the
+    column at its offset, i.e. the NEXT stored output's values (or failed on a missing array
+    when stored alone). It is (M, N, 0), the (M, N, size) rule with size 0; beside it a = 3 x is
+    (M, N) with its own values. x+ = p x from 1 for p = 2, -1."""
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    f = ca.Function("emp", [x, p], [p * x, ca.SX(0, 1), 3 * x], ["x", "p"],
+                    ["x_next", "e", "a"])
+    r = sim.monte_carlo(f, [1.0], 3, [[2.0], [-1.0]], store_outputs=["e", "a"], openmp=False)
+    assert r.outputs["e"].shape == (2, 3, 0)
+    assert r.outputs["a"].tolist() == [[3.0, 6.0, 12.0], [3.0, -3.0, 3.0]]
+    alone = sim.monte_carlo(f, [1.0], 3, [[2.0], [-1.0]], store_outputs=["e"], openmp=False)
+    assert alone.outputs["e"].shape == (2, 3, 0) and alone.final[:, 0].tolist() == [8.0, -1.0]
+
+
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="needs a C compiler")
+def test_stored_outputs_after_a_sparse_output_are_read_where_the_driver_wrote_them(
+        private_cache):
+    """A bug: the stored outputs' offsets counted a sparse output's nonzeros, but the driver
+    runs the dense step and writes its dense entries: D = diag(x) (2 nonzeros, 4 entries) put
+    a = 3 x_0 two places early (a read D's zeros) and D read [d00, 0]. Now D is its 4 entries
+    column by column, as simulate gives it, and a its own values; x+ = p x from (1, 2), p = 2."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p")
+    f = ca.Function("spo", [x, p], [p * x, ca.diag(x), 3 * x[0]], ["x", "p"],
+                    ["x_next", "D", "a"])
+    r = sim.monte_carlo(f, [1.0, 2.0], 2, [[2.0], [-1.0]], store_outputs=["D", "a"],
+                        openmp=False)
+    assert r.outputs["a"].tolist() == [[3.0, 6.0], [3.0, -3.0]]
+    assert r.outputs["D"].tolist() == [[[1.0, 0.0, 0.0, 2.0], [2.0, 0.0, 0.0, 4.0]],
+                                       [[1.0, 0.0, 0.0, 2.0], [-1.0, 0.0, 0.0, -2.0]]]
+    s = sim.simulate(f, [1.0, 2.0], 2, params=[2.0], backend="c")
+    assert [Dk.ravel(order="F").tolist() for Dk in s.outputs["D"]] == r.outputs["D"][0].tolist()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_sparse_parameter_input_is_placed_by_its_nonzeros(backend, private_cache):
+    """A bug: the C driver runs the dense step, which reads a parameter input's dense entries,
+    but simulate passed its nonzeros: p = diag(2, 3) (2 nonzeros, 4 entries) read [2, 3] as
+    p00, p10 and past the array for p01, p11. x+ = p x from (1, 1): (2, 3), (4, 9), both
+    backends alike. monte_carlo (whose VM fold and C driver both index dense columns) refuses
+    a sparse input by name, before any build."""
+    x, p = ca.SX.sym("x", 2), ca.SX.sym("p", ca.Sparsity.diag(2))
+    f = ca.Function("spp", [x, p], [ca.mtimes(p, x)], ["x", "p"], ["x_next"])
+    r = sim.simulate(f, [1.0, 1.0], 2, params=[2.0, 3.0], backend=backend)
+    assert r.x.tolist() == [[1.0, 1.0], [2.0, 3.0], [4.0, 9.0]]
+    with pytest.raises(ValueError, match=r"^input 'p' of spp must be dense for monte_carlo "
+                                         r"\(2-by-2 with 2 nonzeros\)"):
+        sim.monte_carlo(f, [1.0, 1.0], 2, [[2.0, 3.0]], backend=backend)
+
+
+def test_run_bytes_per_step_counts_a_sparse_output_densified():
+    """Both backends store a sparse output with all its entries (diag(x): 9 of them for 3
+    nonzeros), so the memory estimate counts 3 (x) + 9 (D), three copies of 8 bytes."""
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("dg", [x], [x, ca.diag(x)])
+    assert f.nnz_out(1) == 3 and sim.run_bytes_per_step(f) == 3 * 8 * (3 + 9)
