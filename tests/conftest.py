@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +19,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
+
+# A shell starts a background job (`pytest ... &` without job control, nohup) with SIGINT ignored,
+# and an ignored signal stays ignored across fork and exec: the CLI processes of the Ctrl-C tests
+# would never see the SIGINT they are sent. Python's own handler, as a terminal's start gives it,
+# is reset to the default at exec, so every child starts as it would from a terminal.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 # The tests compute what they test: results of earlier runs (gnc_sym.resultcache) are neither
 # read nor written unless a test turns the cache on for itself (tests/test_resultcache.py)

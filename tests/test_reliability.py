@@ -666,3 +666,30 @@ def test_fmu_file_mode_follows_the_umask_and_errors_name_the_fmu(tmp_path, monke
     assert f"'{out3}'" in err and "No space left" in err and ".tmp" not in err
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != "" or p.name.startswith(".")) \
         == ["a.fmu", "b.fmu"]
+
+
+def test_a_suite_started_with_sigint_ignored_gives_its_children_the_default(tmp_path):
+    """A background job of a shell without job control (``pytest ... &``, nohup) starts with
+    SIGINT ignored, and a child would inherit that: the Ctrl-C tests' CLI processes would not
+    stop. tests/conftest.py gives the suite Python's handler back, so its children start with
+    the default disposition and Python's KeyboardInterrupt, as from a terminal."""
+    (tmp_path / "conftest.py").write_text((Path(__file__).parent / "conftest.py").read_text())
+    (tmp_path / "test_probe.py").write_text(textwrap.dedent("""\
+        import signal, subprocess, sys
+
+        def test_child():
+            code = "import signal; print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)"
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+            assert out.stdout.strip() == "True", out
+        """))
+    ignore = lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)   # noqa: E731
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+           "--rootdir", str(tmp_path), str(tmp_path / "test_probe.py")]
+    got = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, preexec_fn=ignore,
+                         timeout=600)
+    assert got.returncode == 0 and "1 passed" in got.stdout, got.stdout + got.stderr
+    # the probe can fail: without the conftest, the ignored SIGINT reaches the child
+    (tmp_path / "conftest.py").unlink()
+    got = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, preexec_fn=ignore,
+                         timeout=600)
+    assert got.returncode == 1 and "1 failed" in got.stdout, got.stdout + got.stderr
