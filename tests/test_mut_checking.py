@@ -9,7 +9,9 @@ right one called wrong) is the failure each test guards.
 from __future__ import annotations
 
 import math
+import random
 
+import casadi as ca
 import numpy as np
 import pytest
 import sympy
@@ -625,3 +627,348 @@ def test_the_counterexample_uses_the_callers_tolerance_not_a_fixed_one():
     # with the defaults (rtol 1e-6) the same entry is equal: no counterexample is looked for
     res, e = _sym(g, U)
     assert e["verdict"] == "within_tolerance" and res["counterexample"] is None
+
+
+# ------------------------------------------------------------------------------------------------
+# round 3 (issue 24): the lines and branches the selection did not run, and boundaries tried on
+# one side only (found with --cov-branch over the session's selection, before the seed-8 sample)
+# ------------------------------------------------------------------------------------------------
+
+def test_a_vector_of_too_many_entries_is_refused_as_one_of_too_few():
+    """x0 of 4 entries for 3 states is refused as 2 entries is; the message names the count
+    wanted and the state names, and the count given."""
+    m = ship.cross_track()
+    for x0, got in (([1, 2], "2 entries"), ([1, 2, 3, 4], "4 entries")):
+        with pytest.raises(ParameterError) as err:
+            checking.operating_point(m, x0=x0)
+        assert str(err.value) == (f"parameter 'x0': must have 3 entries (y_e, psi, r) "
+                                  f"(got '{got}')")
+    with pytest.raises(ParameterError, match=r"'u0': must have 1 entries \(delta\)"):
+        checking.operating_point(m, u0=[0.0, 1.0])
+    with pytest.raises(ParameterError, match="'x0': must have 3 entries"):
+        checking.linearisation(m, [0, 0, 0, 0], [0])
+
+
+def test_an_unknown_name_at_the_operating_point_lists_the_states_and_inputs():
+    from gnc_sym.model import Model
+
+    m = ship.cross_track()
+    with pytest.raises(ParameterError) as err:
+        checking.operating_point(m, at={"q": 1.0})
+    assert str(err.value) == ("parameter 'q': is not a state or input of model "
+                              "'ship_cross_track' (states: y_e, psi, r; inputs: delta)")
+    n = Model("drift")
+    n.state("x")
+    n.set_dynamics(x=ca.DM(1.0))
+    with pytest.raises(ParameterError, match=r"\(states: x; inputs: none\)$"):
+        checking.operating_point(n, at={"u": 1.0})
+    xn, un = checking.operating_point(n, at={"x": 2.5})
+    assert xn.tolist() == [2.5] and un.tolist() == []
+    with pytest.raises(ParameterError, match="'inputs': names a variable twice"):
+        checking.select(m, inputs=["delta", "delta"])
+    with pytest.raises(ParameterError, match=r"'inputs': 'x' is not an input of model 'drift' "
+                                             r"\(known: none\)"):
+        checking.select(n, inputs=["x"])
+
+
+def _with_outputs():
+    """x1' = x2, x2' = -a sin x1 + b u; y1 = x1 + 2 x2, y2 = x2 u."""
+    from gnc_sym.model import Model
+
+    m = Model("two")
+    x1, x2 = m.state("x1"), m.state("x2")
+    u = m.input("u")
+    a, b = m.param("a", 3.0, domain="positive"), m.param("b", 0.5)
+    m.set_dynamics(x1=x2, x2=-a * ca.sin(x1) + b * u)
+    m.output("y1", x1 + 2 * x2)
+    m.output("y2", x2 * u)
+    return m
+
+
+def test_a_model_with_declared_outputs_linearised_by_hand():
+    """At x = (1, 3), u = 2, a = 3, b = 1/2: A = [[0, 1], [-3 cos 1, 0]], B = [0, 1/2],
+    C = [[1, 2], [0, u]] = [[1, 2], [0, 2]], D = [0, x2] = [0, 3]; outputs=["y2"] keeps the
+    second rows, ["y2", "y1"] swaps them."""
+    m = _with_outputs()
+    lin = checking.linearisation(m, [1.0, 3.0], [2.0])
+    np.testing.assert_allclose(lin["A"], [[0, 1], [-3 * math.cos(1.0), 0]], rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(lin["B"], [[0], [0.5]])
+    np.testing.assert_array_equal(lin["C"], [[1, 2], [0, 2]])
+    np.testing.assert_array_equal(lin["D"], [[0], [3]])
+    assert lin["outputs"] == ["y1", "y2"]
+    lin = checking.linearisation(m, [1.0, 3.0], [2.0], outputs=["y2", "y1"], states=["x2"])
+    np.testing.assert_array_equal(lin["C"], [[2], [2]])       # dy2/dx2 = u, dy1/dx2 = 2
+    np.testing.assert_array_equal(lin["D"], [[3], [0]])
+    assert checking.subsystem(m) == (["x1", "x2"], ["u"], ["y1", "y2"])
+    assert checking.subsystem(m, outputs=["y2"]) == (["x1", "x2"], ["u"], ["y2"])
+    with pytest.raises(ParameterError) as err:
+        checking.subsystem(m, outputs=["x1"])
+    assert str(err.value) == ("parameter 'outputs': 'x1' is not an output of model 'two' "
+                              "(known: y1, y2)")
+    with pytest.raises(ParameterError, match=r"is not an output \(a state: the model declares "
+                                             r"none\) of model 'ship_cross_track'"):
+        checking.subsystem(ship.cross_track(), outputs=["y1"])
+    # a symbolic C, D of the declared outputs: y2 = x2 u is u = 2 and x2 = 3 there
+    s = checking.linearisation(m, [1.0, 3.0], [2.0], symbolic=True, outputs=["y2"])
+    assert s["C"] == sympy.Matrix([[0, 2]]) and s["D"] == sympy.Matrix([[3]])
+    a = checking.param_symbols(m)["a"]
+    assert float(s["A"][1, 0] / a) == pytest.approx(-math.cos(1.0), rel=1e-14)
+    # and a check of hand-worked C, D against them
+    c = checking.check_linearisation(m, {"C": "[[1, 2], [0, u]]", "D": "[0, x2]"},
+                                     [1.0, 3.0], [2.0])["check"]
+    assert c["equal"] is True and c["verdict"] == "identical"
+    c = checking.check_linearisation(m, {"D": "[x2, 0]"}, [1.0, 3.0], [2.0])["check"]
+    assert c["equal"] is False
+
+
+def test_the_linearisation_is_recorded_whole_with_outputs_and_without():
+    """record= writes every non-zero Jacobian entry of the whole model (not the subsystem's),
+    its value at the operating point, and the matrices C, D only for declared outputs."""
+    from gnc_sym.derivation import Derivation
+
+    m = _with_outputs()
+    d = Derivation("lin")
+    lin = checking.linearisation(m, [1.0, 3.0], [2.0], states=["x2"], outputs=["y2"], record=d)
+    vals = {st.statement: st.value for st in d.steps if st.statement.endswith("operating point")}
+    assert vals["A[x2, x1] at the operating point"] == pytest.approx(-3 * math.cos(1.0),
+                                                                     rel=1e-15)
+    assert vals["A[x1, x2] at the operating point"] == 1.0
+    assert vals["B[x2, u] at the operating point"] == 0.5
+    assert vals["C[y1, x2] at the operating point"] == 2.0
+    assert vals["C[y2, x2] at the operating point"] == 2.0
+    assert vals["D[y2, u] at the operating point"] == 3.0
+    assert lin["A"].shape == (1, 1)                  # the subsystem, while the record is whole
+    d = Derivation("lin")
+    checking.linearisation(ship.cross_track(), [0, 0, 0], [0], record=d)
+    statements = [st.statement for st in d.steps]
+    assert "The matrix A" in statements and "The matrix B" in statements
+    assert not any(s.startswith(("C[", "D[", "The matrix C", "The matrix D")) for s in statements)
+
+
+def test_symbolic_entries_are_simplified_unless_asked_not_to():
+    """x' = x (a + a b) / (1 + b): A = (a + a b)/(1 + b), which SymPy simplifies to a; with
+    simplify=False the entry is left as CasADi wrote it (the same value)."""
+    from gnc_sym.model import Model
+
+    m = Model("ratio")
+    xs = m.state("x")
+    a, b = m.param("a", 2.0, domain="positive"), m.param("b", 1.0, domain="positive")
+    m.set_dynamics(x=xs * (a + a * b) / (1 + b))
+    sa = checking.param_symbols(m)["a"]
+    s = checking.linearisation(m, [0.0], [], symbolic=True)
+    assert s["A"][0, 0] == sa
+    s = checking.linearisation(m, [0.0], [], symbolic=True, simplify=False)
+    assert s["A"][0, 0] != sa and sympy.simplify(s["A"][0, 0] - sa) == 0
+
+
+def test_a_number_that_is_not_finite_is_refused_where_it_is_built():
+    """0^-1 is complex infinity (not a SymPy Number), atan2(0, 0) is nan (a Number): each is
+    refused by name, with its own rule."""
+    for text in ("0^-1", "log(0)", "tan(pi/2)", "(a - a)^-2"):
+        with pytest.raises(ParameterError, match=r"'e': is not finite \(a division by zero"):
+            checking.parse_expression(text, S, "e")
+    for text in ("atan2(0, 0)", "atan2(a - a, 0)"):
+        with pytest.raises(ParameterError, match=r"'e': is not a finite number$"):
+            checking.parse_expression(text, S, "e")
+
+
+def test_a_rational_power_is_bounded_by_the_logarithm_of_its_value_on_both_sides():
+    """|p/q|^e is within the float range when |e (ln p − ln q)| <= 760: (3/2)^600 is
+    600 ln 1.5 = 243 (kept; 3^600 has 951 bits), its inverse too; 10^330 is 759.85 (kept),
+    2^1096 is 759.69 (kept) and 2^1097 is 760.38 (refused, although it has only 1098 bits)."""
+    assert checking.parse_expression("(3/2)^600", S) == sympy.Rational(3, 2) ** 600
+    assert checking.parse_expression("(2/3)^600", S) == sympy.Rational(2, 3) ** 600
+    assert checking.parse_expression("(3/2)^-600", S) == sympy.Rational(2, 3) ** 600
+    assert checking.parse_expression("10^330", S) == sympy.Integer(10) ** 330
+    assert checking.parse_expression("2^1096", S) == sympy.Integer(2) ** 1096
+    for text in ("2^1097", "2^-1097", "(-2)^1097", "(1/2)^1097"):
+        with pytest.raises(ParameterError, match="'e': has a power beyond the floating-point"):
+            checking.parse_expression(text, S, "e")
+
+
+def test_alternating_sums_and_products_count_one_level_each():
+    """((a + 1) * 2 + 1) * 2 ...: a sum inside a product (and a product inside a sum) is a new
+    level, unlike a chain of one kind: 40 alternations are accepted, 41 refused."""
+    def alt(k):
+        s = "a"
+        for i in range(k):
+            s = f"({s})*2" if i % 2 else f"({s})+1"
+        return s
+
+    assert checking.parse_expression(alt(40), S) == 2 ** 20 * A_ + 2 ** 21 - 2
+    with pytest.raises(ParameterError, match="nested too deeply"):
+        checking.parse_expression(alt(41), S)
+    # 41 levels of one kind are a single chain: accepted
+    assert checking.parse_expression("(" * 41 + "a" + "+1)" * 41, S) == A_ + 41
+
+
+def test_the_length_bound_exactly():
+    """20000 characters (after stripping) are accepted, 20001 refused."""
+    L = checking.LIMITS["length"]
+    text = "a" + " " * (L - 3) + "+a"
+    assert len(text) == L and checking.parse_expression(text, S) == 2 * A_
+    with pytest.raises(ParameterError, match="too long"):
+        checking.parse_expression("a" + " " * (L - 2) + "+a", S)
+
+
+def _random_points(names_domains, n, seed):
+    """The random points re-implemented: names sorted, each value exp(U(ln 0.1, ln 10)) drawn by
+    random.Random(seed), then a fair coin (negative when >= 1/2) for a real or nonzero one."""
+    rng = random.Random(seed)
+    out = []
+    for _ in range(n):
+        pt = {}
+        for name, dom in sorted(names_domains.items()):
+            mag = math.exp(rng.uniform(math.log(0.1), math.log(10.0)))
+            if dom in ("real", "nonzero"):
+                mag = mag if rng.random() < 0.5 else -mag
+            pt[name] = mag
+        out.append(pt)
+    return out
+
+
+def test_the_random_points_are_log_uniform_in_each_domain_from_the_seed():
+    a = sympy.Symbol("a", positive=True)
+    b = sympy.Symbol("b", nonnegative=True)
+    c = sympy.Symbol("c", nonzero=True, real=True)
+    d = sympy.Symbol("d", real=True)
+    for seed in (0, 1, 5):
+        got = [{s.name: float(v) for s, v in p.items()}
+               for p in list(checking._points([d, c, b, a], n_random=30, seed=seed))[7:]]
+        want = _random_points({"a": "positive", "b": "nonnegative", "c": "nonzero",
+                               "d": "real"}, 30, seed)
+        assert got == want
+
+
+def test_the_counterexample_search_draws_its_random_points_from_seed_0():
+    """U + P(U), P = (U − 2)(U − 3)(2U − 1)(U − 5)(U − 7)(2U − 3)(U − 11), equals U at the
+    seven simple points of a positive U and nowhere else: the counterexample is the first
+    random point of the search (seed 0), the verdict's first random point (seed 1) shows it."""
+    P = (U - 2) * (U - 3) * (2 * U - 1) * (U - 5) * (U - 7) * (2 * U - 3) * (U - 11)
+    res, e = _sym(U + P, U)
+    assert e["verdict"] == "different" and e["points"] == 8     # 7 simple points, 1 random
+    u0 = _random_points({"U": "positive"}, 1, 0)[0]["U"]
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": pytest.approx(u0, rel=1e-15)}
+    p0 = (u0 - 2) * (u0 - 3) * (2 * u0 - 1) * (u0 - 5) * (u0 - 7) * (2 * u0 - 3) * (u0 - 11)
+    assert ce["entries"][0]["given"] == pytest.approx(u0 + p0, rel=1e-12)
+    assert ce["entries"][0]["model"] == pytest.approx(u0, rel=1e-15)
+
+
+def test_the_verdicts_points_are_the_simple_ones_and_20_random_from_seed_1():
+    """U + 1e-9 against U is within tolerance everywhere (1e-9 <= atol + rtol U); its relative
+    gap 1e-9 / U is largest at the smallest U tried: of the simple points 1/2, of the 20 random
+    points of seed 1 their minimum (0.101); 27 points in all."""
+    res, e = _sym(U + sympy.Rational(1, 10 ** 9), U)
+    assert e["verdict"] == "within_tolerance" and e["points"] == 27
+    umin = min(min(p["U"] for p in _random_points({"U": "positive"}, 20, 1)), 0.5)
+    assert umin < 0.5
+    assert e["max_rel_gap"] == pytest.approx(1e-9 / umin, rel=1e-9)
+    assert res["max_rel_gap"] == e["max_rel_gap"]
+
+
+def test_a_point_where_only_one_side_is_defined_is_skipped_by_the_counterexample_search():
+    """U + 1/(U − 2) against U: undefined at U = 2 (the first simple point), so the
+    counterexample is U = 3 (given 4, model 3)."""
+    res, e = _sym(U + 1 / (U - 2), U)
+    assert e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 3.0}
+    assert [(c["given"], c["model"]) for c in ce["entries"]] == [(4.0, 3.0)]
+
+
+def test_as_many_one_sided_points_as_compared_ones_is_not_equal():
+    """psi / (|sign psi| + |sign(psi − 1)| − 2) is defined at psi = 0 and 1 only (0 and −1),
+    −psi / (|sign psi| − 1) at psi = 0 only (0): one point compared, one where only one side is
+    defined, the rest undefined on both sides; one is not more than one: different."""
+    psi = sympy.Symbol("psi", real=True)
+    g = -psi / (sympy.Abs(sympy.sign(psi)) - 1)
+    m = psi / (sympy.Abs(sympy.sign(psi)) + sympy.Abs(sympy.sign(psi - 1)) - 2)
+    for a, b in ((g, m), (m, g)):
+        verdict, _gap, n = checking._sym_verdict(a, b, 1e-6, 1e-9)
+        assert (verdict, n) == ("different", 1)
+
+
+def test_an_entry_defined_at_one_point_has_no_counterexample():
+    """U psi / (|sign psi| − 1) against U psi: they agree at psi = 0, the only point where both
+    are defined, so no point shows them different."""
+    psi = sympy.Symbol("psi", real=True)
+    res, e = _sym(U * psi / (sympy.Abs(sympy.sign(psi)) - 1), U * psi)
+    assert e["verdict"] == "different" and res["counterexample"] is None
+
+
+def test_the_fallback_point_is_the_first_where_the_first_differing_entry_differs():
+    """x − |x| differs from 0 only for x < 0, x + |x| only for x > 0: never both. The first
+    simple real point x = 1 shows only the second, so the point shown is x = −2, the first where
+    the first entry differs (given −4 and 0)."""
+    G = sympy.Matrix([[x - sympy.Abs(x), x + sympy.Abs(x)]])
+    res = checking.compare({"A": G}, lambda *_: sympy.Integer(0), {"A": np.zeros((1, 2))})
+    ce = res["counterexample"]
+    assert ce["point"] == {"x": -2.0}
+    assert [(e["given"], e["model"]) for e in ce["entries"]] == [(-4.0, 0.0), (0.0, 0.0)]
+
+
+def test_a_gap_from_zero_with_no_absolute_tolerance_is_relative_to_1e300():
+    """m = 0, g = 3, atol = 0: the gap |g − m| / max(|m|, atol) would divide by zero; it is
+    3 / 1e-300 = 3e300."""
+    _res, e = _num(sympy.Integer(3), 0.0, 1e-6, 0.0)
+    assert e["equal"] is False and e["max_rel_gap"] == pytest.approx(3e300, rel=1e-12)
+    _res, e = _num(sympy.Integer(0), 0.0, 1e-6, 0.0)
+    assert e["verdict"] == "identical" and e["max_rel_gap"] == 0.0
+
+
+def test_an_infinite_or_undefined_numeric_entry_is_refused():
+    for g in (sympy.oo, -sympy.oo, sympy.zoo, sympy.nan):
+        with pytest.raises(ParameterError) as err:
+            _num(g, 0.0, 1e-6, 1e-9)
+        assert str(err.value).startswith("parameter 'A': entry (0, 0) is not a finite real number")
+
+
+def test_a_matrix_with_no_entries_is_equal_with_no_points():
+    """B of a subsystem without inputs is 3x0: nothing to compare, equal and identical, no
+    points, gap 0, no counterexample."""
+    res = checking.compare({"B": sympy.zeros(3, 0)}, None, {"B": np.zeros((3, 0))})
+    assert res == {"equal": True, "entries": [], "counterexample": None, "verdict": "identical",
+                   "max_rel_gap": 0.0, "points": 0, "rtol": 1e-6, "atol": 1e-9}
+
+
+def test_matrices_given_as_sympy_are_checked_as_text_is():
+    """parse_given takes a sympy.Matrix as it is (no parsing), shape-checked the same way."""
+    m = ship.cross_track()
+    syms = checking.param_symbols(m)
+    A = sympy.Matrix([[0, syms["U"], 0], [0, 0, 1], [0, 0, -1 / syms["T"]]])
+    g = checking.parse_given(m, {"A": A, "B": "[0, 0, K/T]"})
+    assert g["A"] is A
+    c = checking.check_linearisation(m, {"A": A}, [0, 0, 0], [0],
+                                     symbolic_fixed={"chi_p": 0.0})["check"]
+    assert c["equal"] is True and c["verdict"] == "identical"
+    with pytest.raises(ParameterError, match=r"'B': must be 3x1"):
+        checking.parse_given(m, {"B": sympy.Matrix([[0, 0, 1]])})
+
+
+def test_text_too_deep_for_the_parser_is_refused_by_name():
+    """Python's parser gives up on 6000 chained subscripts (RecursionError) and 19000 unary
+    minus signs (MemoryError), both within the length bound: each is refused as nested too
+    deeply, not raised as the parser's error."""
+    for text in ("a" + "[0]" * 6000, "-" * 19000 + "a"):
+        assert len(text) <= checking.LIMITS["length"]
+        with pytest.raises(ParameterError, match=r"'A': cannot be parsed \(nested too deeply\)"):
+            checking.parse_matrix(text, S, "A")
+
+
+def test_a_vector_that_is_not_a_list_of_numbers_is_refused():
+    """A dict (TypeError in numpy) and ragged rows (ValueError) are refused alike."""
+    m = ship.cross_track()
+    for x0 in ({"y_e": 1.0}, [[1.0], [2.0, 3.0]], "abc"):
+        with pytest.raises(ParameterError, match="'x0': must be a list of numbers"):
+            checking.operating_point(m, x0=x0)
+
+
+def test_an_expression_that_does_not_evaluate_to_a_number_has_no_value():
+    """A symbol left free, an undefined function, complex infinity: no value (None), so the
+    point is skipped rather than the comparison failing."""
+    assert checking._value(U + 1, {}) is None
+    assert checking._value(sympy.Function("f")(2), {}) is None
+    assert checking._value(1 / (U - 2), {U: 2}) is None
+    assert checking._value(1 / (U - 2), {U: 3}) == 1.0
+    assert checking._value(sympy.sqrt(-U), {U: 4}) == 2j
