@@ -971,3 +971,86 @@ def test_an_expression_that_does_not_evaluate_to_a_number_has_no_value():
     assert checking._value(1 / (U - 2), {U: 2}) is None
     assert checking._value(1 / (U - 2), {U: 3}) == 1.0
     assert checking._value(sympy.sqrt(-U), {U: 4}) == 2j
+
+
+@pytest.mark.parametrize("text,node", [
+    ("True", "Constant"), ("None", "Constant"), ("'abc'", "Constant"), ("math.sin(a)", "Call"),
+    ("sin(x=a)", "Call"), ("a if a else b", "IfExp"), ("a[0]", "Subscript"), ("a.b", "Attribute"),
+    ("a < b", "Compare"), ("lambda: a", "Lambda"), ("{a}", "Set"),
+])
+def test_anything_outside_the_whitelist_is_refused_by_its_node(text, node):
+    """A boolean, None or a string is no number; a method, a keyword argument, a conditional,
+    a subscript, an attribute, a comparison, a lambda, a set: each refused by its ast node."""
+    with pytest.raises(ParameterError) as err:
+        checking.parse_expression(text, S, "e")
+    assert str(err.value).startswith(f"parameter 'e': cannot be parsed: '{node}' is not allowed")
+
+
+def test_the_depth_bound_at_40_calls_exactly():
+    """sin^40(a): the deepest node (a) at depth 40 is accepted."""
+    checking.parse_expression("sin(" * 40 + "a" + ")" * 40, S)
+
+
+def test_a_symbolic_identical_entry_has_no_gap():
+    res, e = _sym(U * (sympy.sin(x) ** 2 + sympy.cos(x) ** 2), U)
+    assert (e["verdict"], e["max_rel_gap"], e["points"]) == ("identical", 0.0, 0)
+    assert res["max_rel_gap"] == 0.0 and res["points"] == 0
+
+
+def test_one_one_sided_point_against_two_compared_ones_is_within_tolerance():
+    """psi / (s0 + s1 − 2) (s_k = |sign(psi − k)|, s_{−2} for psi + 2) is defined at psi = 0, 1
+    (0 and −1); psi / (s0 + s1 + s_{−2} − 3) at psi = 0, 1, −2 (0, −1, 2): they agree at the two
+    points where both are defined, one point has only one side: 2 > 1, within tolerance."""
+    psi = sympy.Symbol("psi", real=True)
+    s = lambda e: sympy.Abs(sympy.sign(e))   # noqa: E731
+    g = psi / (s(psi) + s(psi - 1) - 2)
+    m = psi / (s(psi) + s(psi - 1) + s(psi + 2) - 3)
+    verdict, gap, n = checking._sym_verdict(g, m, 1e-6, 1e-9)
+    assert (verdict, gap, n) == ("within_tolerance", 0.0, 2)
+
+
+def test_the_imaginary_rounding_bound_is_relative_to_one_plus_the_real_part():
+    """|im| <= 1e-12 (1 + |re|): 1e-12 j is real (0.0), 1.5e-12 j is not; 3 + 3.5e-12 j is 3
+    (bound 4e-12), 3 + 4.5e-12 j is not."""
+    assert checking._jsonable_number(1e-12j) == 0.0
+    assert checking._jsonable_number(1.5e-12j) == [0.0, 1.5e-12]
+    assert checking._jsonable_number(3 + 3.5e-12j) == 3.0
+    assert checking._jsonable_number(3 + 4.5e-12j) == [3.0, 4.5e-12]
+
+
+def test_each_parameter_domain_gives_its_symbol_assumptions():
+    """positive, nonnegative, nonzero (and real), real: the SymPy symbols of a model's
+    parameters carry the domain (a nonzero parameter is real too: sqrt(k^2) is |k|)."""
+    from gnc_sym.model import Model
+
+    m = Model("domains")
+    xs = m.state("x")
+    ks = {d: m.param(f"k_{d}", 1.0, domain=d) for d in ("positive", "nonnegative", "nonzero",
+                                                        "real")}
+    m.set_dynamics(x=xs * sum(ks.values()))
+    s = checking.param_symbols(m)
+    assert s["k_positive"].is_positive is True
+    assert s["k_nonnegative"].is_nonnegative is True and s["k_nonnegative"].is_positive is None
+    assert s["k_nonzero"].is_nonzero is True and s["k_nonzero"].is_real is True
+    assert s["k_nonzero"].is_positive is None
+    assert s["k_real"].is_real is True and s["k_real"].is_nonzero is None
+    assert sympy.sqrt(s["k_nonzero"] ** 2) == sympy.Abs(s["k_nonzero"])
+
+
+def test_a_checked_entry_shows_the_models_simplified_entry():
+    """x' = x (a + a b)/(1 + b): the model's entry in the check is shown simplified, "a"."""
+    from gnc_sym.model import Model
+
+    m = Model("ratio")
+    xs = m.state("x")
+    a, b = m.param("a", 2.0, domain="positive"), m.param("b", 1.0, domain="positive")
+    m.set_dynamics(x=xs * (a + a * b) / (1 + b))
+    c = checking.check_linearisation(m, {"A": "[[a]]"}, [0.0], [])["check"]
+    assert c["verdict"] == "identical" and c["entries"][0]["model"] == "a"
+
+
+def test_numbers_substituted_in_a_symbolic_linearisation_are_exact_rationals():
+    """K = 0.5, T = 2: B = K/T = 1/4 as a SymPy Rational (not the Float 0.25)."""
+    s = checking.linearisation(ship.cross_track(), [0, 0, 0], [0], symbolic=True,
+                               numeric_params={"chi_p": 0.0, "K": 0.5, "T": 2.0})
+    assert s["B"][2, 0] == sympy.Rational(1, 4) and isinstance(s["B"][2, 0], sympy.Rational)
