@@ -1054,3 +1054,12 @@ def test_numbers_substituted_in_a_symbolic_linearisation_are_exact_rationals():
     s = checking.linearisation(ship.cross_track(), [0, 0, 0], [0], symbolic=True,
                                numeric_params={"chi_p": 0.0, "K": 0.5, "T": 2.0})
     assert s["B"][2, 0] == sympy.Rational(1, 4) and isinstance(s["B"][2, 0], sympy.Rational)
+
+
+def test_the_node_bound_one_past_it():
+    """-a + a + ... (500 names) is 2000 nodes; three of its names written as the constant 1
+    (a Constant has no Load child: one node less each) after one more name is 2001: refused."""
+    text = "-a+" + "+".join(["a"] * 497 + ["1"] * 3)
+    with pytest.raises(ParameterError, match="too large"):
+        checking.parse_expression(text, S)
+    assert checking.parse_expression("-a+" + "+".join(["a"] * 496 + ["1"] * 3), S) == 495 * A_ + 3
