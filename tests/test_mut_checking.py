@@ -1063,3 +1063,26 @@ def test_the_node_bound_one_past_it():
     with pytest.raises(ParameterError, match="too large"):
         checking.parse_expression(text, S)
     assert checking.parse_expression("-a+" + "+".join(["a"] * 496 + ["1"] * 3), S) == 495 * A_ + 3
+
+
+def test_a_symbolic_gap_exactly_at_the_tolerance_is_within_it():
+    """U + 1/4 against U with rtol 0, atol 1/4: the gap is exactly 1/4 at the simple points
+    (binary fractions): within the tolerance (<=), at the verdict and at the counterexample
+    search alike; 5/16 is past it."""
+    g = U + sympy.Rational(1, 4)
+    assert checking._sym_verdict(g, U, 0.0, 0.25, n_check=0)[0] == "within_tolerance"
+    assert checking._differs(g, U, {U: 2}, 0.0, 0.25) is False
+    assert checking._differs(U + sympy.Rational(5, 16), U, {U: 2}, 0.0, 0.25) is True
+    assert checking._sym_verdict(U + sympy.Rational(5, 16), U, 0.0, 0.25, n_check=0)[0] == \
+        "different"
+
+
+def test_the_counterexample_tolerance_grows_with_the_models_magnitude():
+    """U (1 + 5e-7) + (U − 2)^2 against U: at U = 2 the gap 1e-6 is within atol + rtol |m| =
+    1e-9 + 2e-6 (a tolerance rtol / |m| = 5e-7 would not hold it), so the point shown is U = 3,
+    where the (U − 2)^2 term makes them differ by 1 + 1.5e-6."""
+    res, e = _sym(U * (1 + sympy.Rational(5, 10 ** 7)) + (U - 2) ** 2, U)
+    assert e["verdict"] == "different"
+    ce = res["counterexample"]
+    assert ce["point"] == {"U": 3.0}
+    assert ce["entries"][0]["given"] == pytest.approx(4 + 1.5e-6, rel=1e-14)
