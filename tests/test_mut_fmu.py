@@ -380,3 +380,386 @@ def test_model_exchange_derivatives_have_their_own_value_references():
     order = [v.get("name") for v in svs]
     ders = [int(u.get("index")) for u in root.find("ModelStructure").find("Derivatives")]
     assert [order[i - 1] for i in ders] == ["der(x1)", "der(x2)"]
+
+
+# ------------------------------------------------------------------ export without a compiler
+def _fake_library(tmp_path, monkeypatch):
+    """export_fmu with its compiler step replaced by a file of known bytes (no C compiler)."""
+    lib = tmp_path / "lib.so"
+    lib.write_bytes(b"\x7fELF stand-in")
+    seen = []
+
+    def compile_(files, name):
+        seen.append((sorted(files), name))
+        return lib
+    monkeypatch.setattr(fmu, "_compile", compile_)
+    return seen
+
+
+def test_export_writes_the_zip_the_fmi_layout_names(tmp_path, monkeypatch):
+    """The zip holds modelDescription.xml, binaries/linux64/<id>.so (the library's bytes), every
+    source under sources/ and the headers' licence; the GUID of the XML is the one returned and
+    the one of the C table; the result names the variables by role."""
+    import re
+    import zipfile
+
+    seen = _fake_library(tmp_path, monkeypatch)
+    out = fmu.export_fmu(system(), tmp_path / "c.fmu", kind="me")
+    with zipfile.ZipFile(tmp_path / "c.fmu") as z:
+        names = set(z.namelist())
+        xml = z.read("modelDescription.xml").decode()
+        lib = z.read("binaries/linux64/ctr.so")
+        cfg = z.read("sources/gnc_model_config.h").decode()
+        lic = z.read("documentation/licenses/fmi2-headers.txt").decode()
+    assert lib == b"\x7fELF stand-in"
+    srcs = {"ctr_casadi.c", "ctr_casadi.h", "ctr_call.c", "ctr_call.h", "gnc_model_config.h",
+            "fmi2_wrapper.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h",
+            "Makefile"}
+    assert names == ({"modelDescription.xml", "binaries/linux64/ctr.so",
+                      "documentation/licenses/fmi2-headers.txt"} | {f"sources/{s}" for s in srcs})
+    assert seen == [(sorted(srcs), "ctr")]
+    assert "2-Clause BSD" in lic and "fmi2TypesPlatform.h" in lic
+    guid = out["guid"]
+    assert re.fullmatch(r"\{[0-9a-f]{8}-[0-9a-f]{4}-5[0-9a-f]{3}-[89ab][0-9a-f]{3}-[0-9a-f]{12}\}", guid)
+    assert f'guid="{guid}"' in xml and f"#define GNC_GUID \"{guid}\"" in cfg
+    assert ET.fromstring(xml.encode()).find("ModelExchange") is not None
+    assert out == {"path": str(tmp_path / "c.fmu"), "kind": "me", "guid": guid,
+                   "model_identifier": "ctr",
+                   "variables": {"states": ["x"], "sampled": ["z"], "inputs": ["u"],
+                                 "parameters": ["k", "c", "h"], "outputs": ["x", "z", "y"]}}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.fmu", "lib.so"]   # no temporary
+
+
+def test_the_guid_is_a_name_based_uuid_of_the_sources_and_the_description(tmp_path, monkeypatch):
+    """GUID = uuid5(URL, "gnc_sym:" + sha256(sources in name order + the XML lines without the
+    date), the sources taken with fmu_sources' default all-zero GUID and the XML with "{}"):
+    rebuilt here from the zip's own files; the same export at another time gives the same GUID, another kind or start value
+    another one."""
+    import datetime as dt
+    import hashlib
+    import uuid
+    import zipfile
+
+    _fake_library(tmp_path, monkeypatch)
+    times = iter([dt.datetime(2020, 1, 1, 0, 0, k, tzinfo=dt.timezone.utc) for k in range(60)])
+
+    class _Clock(dt.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return next(times)
+
+    class _Mod:
+        datetime, timezone = _Clock, dt.timezone
+    monkeypatch.setattr(fmu, "datetime", _Mod)
+    g1 = fmu.export_fmu(system(), tmp_path / "a.fmu")["guid"]
+    with zipfile.ZipFile(tmp_path / "a.fmu") as z:
+        files = {n[len("sources/"):]: z.read(n).decode() for n in z.namelist()
+                 if n.startswith("sources/")}
+        xml = z.read("modelDescription.xml").decode()
+    zero = "{00000000-0000-0000-0000-000000000000}"
+    text = "".join(files[k].replace(g1, zero) for k in sorted(files))
+    lines = "\n".join(li for li in xml.replace(g1, "{}").splitlines()
+                      if "generationDateAndTime" not in li)
+    digest = hashlib.sha256(text.encode() + lines.encode()).hexdigest()
+    assert g1 == "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, "gnc_sym:" + digest)) + "}"
+    g2 = fmu.export_fmu(system(), tmp_path / "b.fmu")["guid"]          # another second
+    assert g2 == g1
+    assert fmu.export_fmu(system(), tmp_path / "c.fmu", kind="me")["guid"] != g1
+    assert fmu.export_fmu(system(), tmp_path / "d.fmu", params={"k": 0.75})["guid"] != g1
+
+
+def test_export_params_and_stop_time_reach_the_description(tmp_path, monkeypatch):
+    import zipfile
+
+    _fake_library(tmp_path, monkeypatch)
+
+    def xml_of(path):
+        with zipfile.ZipFile(path) as z:
+            return ET.fromstring(z.read("modelDescription.xml"))
+    s = system()
+    s.stop_time = 7.5
+    fmu.export_fmu(s, tmp_path / "a.fmu", params={"k": 0.25, "h": 0.05})
+    root = xml_of(tmp_path / "a.fmu")
+    v = {e.get("name"): e for e in root.iter("ScalarVariable")}
+    assert v["k"].find("Real").get("start") == "0.25" and v["h"].find("Real").get("start") == "0.05"
+    assert root.find("DefaultExperiment").get("stopTime") == "7.5"
+    assert root.find("DefaultExperiment").get("stepSize") == "0.05"
+    fmu.export_fmu(s, tmp_path / "b.fmu", stop_time=3.0)
+    assert xml_of(tmp_path / "b.fmu").find("DefaultExperiment").get("stopTime") == "3.0"
+    with pytest.raises(ParameterError, match="parameter 'k': must be > 0"):
+        fmu.export_fmu(s, tmp_path / "c.fmu", params={"k": -1.0})
+    assert not (tmp_path / "c.fmu").exists()
+
+
+def test_export_checks_the_rules_of_the_system_itself(tmp_path, monkeypatch):
+    """A system built with a parameter breaking its rule is refused before anything is written."""
+    seen = _fake_library(tmp_path, monkeypatch)
+    a, xs = ca.SX.sym("a"), ca.SX.sym("x")
+    s = fmu.FmuSystem("r", [(xs, fmu.Signal("x"))], [], [], [(a, fmu.Parameter("a", 0.5))], -a * xs,
+                      rules=[fmu.Rule("a", a - 1.0, "must be more than 1")])
+    with pytest.raises(ParameterError, match=r"parameter 'a': must be more than 1 \(got 0.5\)"):
+        fmu.export_fmu(s, tmp_path / "r.fmu")
+    assert seen == [] and not (tmp_path / "r.fmu").exists()
+
+
+def test_export_names_the_users_file_when_writing_fails(tmp_path, monkeypatch):
+    """A full disk while the zip is written, or a temporary that cannot be made: an OSError
+    naming the .fmu asked for (not the temporary), and no temporary left behind."""
+    import errno
+    import zipfile
+
+    _fake_library(tmp_path, monkeypatch)
+    real = zipfile.ZipFile.writestr
+
+    def full(self, name, data, *a, **k):
+        if str(name).startswith("sources/"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, name, data, *a, **k)
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", full)
+    with pytest.raises(OSError) as e:
+        fmu.export_fmu(system(), tmp_path / "a.fmu")
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(tmp_path / "a.fmu")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lib.so"]
+    monkeypatch.setattr(zipfile.ZipFile, "writestr", real)
+
+    def no_temp(*a, **k):
+        raise OSError(errno.EACCES, "Permission denied", "/somewhere/.a.fmu.x.tmp")
+    monkeypatch.setattr(fmu.tempfile, "mkstemp", no_temp)
+    with pytest.raises(OSError) as e:
+        fmu.export_fmu(system(), tmp_path / "a.fmu")
+    assert e.value.errno == errno.EACCES and e.value.filename == str(tmp_path / "a.fmu")
+
+
+def test_the_fmu_file_gets_the_mode_of_any_new_file(tmp_path, monkeypatch):
+    import os
+    import stat
+
+    _fake_library(tmp_path, monkeypatch)
+    old = os.umask(0o022)
+    try:
+        fmu.export_fmu(system(), tmp_path / "a.fmu")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.fmu").stat().st_mode) == 0o644
+
+
+def test_a_relative_fmu_path_is_checked_in_the_current_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert fmu.check_output_path("a.fmu") == fmu.Path("a.fmu")
+    (tmp_path / "a.fmu").write_text("keep")
+    with pytest.raises(OutputExistsError, match="file 'a.fmu' exists; pass force=True"):
+        fmu.check_output_path("a.fmu")
+
+
+# ------------------------------------------------------------------ compiler
+def test_no_compiler_is_a_clear_error(monkeypatch):
+    from gnc_sym.errors import GncError
+
+    monkeypatch.setattr(fmu, "find_compiler", lambda: None)
+    with pytest.raises(GncError, match="FMU export needs a C compiler"):
+        fmu._compile({"fmi2_wrapper.c": ""}, "m")
+
+
+def test_the_compiler_gets_the_flags_the_sources_and_libm(tmp_path, monkeypatch):
+    """The command is cc FMU_CFLAGS -o <tmp>/<id>.so wrapper call casadi -lm (written out here);
+    the library lands in the cache as fmu_<id>_<24 hex>.so with no temporary beside it; another
+    compiler is another key."""
+    import json
+    import re
+
+    cc = tmp_path / "logcc.py"
+    cc.write_text("import sys, json\nargs = sys.argv[1:]\nopen(args[args.index('-o') + 1], 'w')"
+                  ".write('lib')\nopen(sys.argv[0] + '.json', 'a').write(json.dumps(args) + '\\n')\n")
+    monkeypatch.setattr(fmu, "find_compiler", lambda: [sys.executable, str(cc)])
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    monkeypatch.setattr(fmu, "cache_dir", lambda: cache)
+    files = {"fmi2_wrapper.c": "w", "q_call.c": "c", "q_casadi.c": "a", "gnc_model_config.h": "h"}
+    lib = fmu._compile(files, "q")
+    args = json.loads((tmp_path / "logcc.py.json").read_text())
+    flags = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared",
+             "-fvisibility=hidden"]
+    assert args[:len(flags)] == flags and args[len(flags)] == "-o"
+    assert fmu.Path(args[len(flags) + 1]).name == "q.so"
+    assert [fmu.Path(a).name for a in args[len(flags) + 2:]] == ["fmi2_wrapper.c", "q_call.c",
+                                                                 "q_casadi.c", "-lm"]
+    assert re.fullmatch(r"fmu_q_[0-9a-f]{24}\.so", lib.name) and lib.read_text() == "lib"
+    assert [p.name for p in cache.iterdir()] == [lib.name]
+    monkeypatch.setattr(fmu, "find_compiler", lambda: [sys.executable, "-B", str(cc)])
+    assert fmu._compile(files, "q") != lib
+
+
+# ------------------------------------------------------------------ model description, sources
+def test_repr_names_every_group():
+    assert repr(system()) == "FmuSystem('ctr', xc=['x'], xd=['z'], u=['u'], p=['k', 'c'], y=['y'])"
+
+
+def test_model_exchange_defines_the_unit_of_a_derivative_not_yet_defined():
+    """psi in rad: der(psi) in rad/s, a unit no variable has, appended to UnitDefinitions with
+    rad = 1, s = -1; a state without unit gives a derivative without unit."""
+    m = Model("hd")
+    psi = m.state("psi", "rad")
+    n = m.state("n")
+    m.set_dynamics(psi=-psi, n=-n)
+    root, v = _xml("me", fmu.FmuSystem.from_model(m, 0.1))
+    assert v["der(psi)"].find("Real").get("unit") == "rad/s"
+    assert v["der(n)"].find("Real").get("unit") is None
+    defs = root.find("UnitDefinitions")
+    assert [u.get("name") for u in defs] == ["rad", "s", "rad/s"]
+    assert dict(defs[2].find("BaseUnit").attrib) == {"rad": "1", "s": "-1"}
+    root, v = _xml("cs", fmu.FmuSystem.from_model(m, 0.1))
+    assert [u.get("name") for u in root.find("UnitDefinitions")] == ["rad", "s"]
+
+
+def test_a_system_without_outputs_has_no_outputs_element():
+    """Only an input (no state, no output): ModelStructure has no Outputs, Derivatives or
+    InitialUnknowns; the h parameter is variable 1 in s."""
+    u = ca.SX.sym("u")
+    s = fmu.FmuSystem("io", [], [], [(u, fmu.Signal("u"))], [], None)
+    for kind in fmu.KINDS:
+        root, v = _xml(kind, s)
+        assert list(root.find("ModelStructure")) == []
+        assert list(v) == ["u", "h"] and v["h"].get("valueReference") == "1"
+
+
+@pytest.mark.parametrize("kind", fmu.KINDS)
+def test_model_description_header_and_capabilities_by_kind(kind):
+    root, _ = _xml(kind)
+    assert root.get("fmiVersion") == "2.0" and root.get("modelName") == "ctr"
+    assert root.get("description") == "ctr" and root.get("guid") == "{g}"
+    assert root.get("numberOfEventIndicators") == "0"
+    assert root.get("variableNamingConvention") == "structured"
+    assert root.get("generationTool").startswith("gnc_sym ")
+    assert f"(CasADi {ca.__version__})" in root.get("generationTool")
+    cs, me = root.find("CoSimulation"), root.find("ModelExchange")
+    el = cs if kind == "cs" else me
+    assert (cs is None) == (kind == "me") and (me is None) == (kind == "cs")
+    assert el.get("providesDirectionalDerivative") == "true"
+    assert el.get("needsExecutionTool") == "false"
+    if kind == "cs":
+        assert el.get("canHandleVariableCommunicationStepSize") == "true"
+        assert el.get("canInterpolateInputs") == "false"
+        assert el.get("maxOutputDerivativeOrder") == "0"
+        assert el.get("completedIntegratorStepNotNeeded") is None
+    else:
+        assert el.get("completedIntegratorStepNotNeeded") == "true"
+        assert el.get("canHandleVariableCommunicationStepSize") is None
+    assert [c.get("name") for c in root.find("LogCategories")] == ["logStatusError", "logAll"]
+    assert root.find("DefaultExperiment").get("startTime") == "0.0"
+    d = fmu.FmuSystem("dd", [(ca.SX.sym("x"), fmu.Signal("x"))], [], [], [], -ca.SX.sym("x"),
+                      description="a lag")
+    assert _xml(kind, d)[0].get("description") == "a lag"
+
+
+def test_parameter_domains_and_fixed_ones_in_the_description_and_table():
+    """Fixed parameters are variability "fixed" and 1 in GNC_FIXED; only a nonnegative one has
+    min="0"; the domain's rule is the description of a parameter without doc; a real one keeps
+    its doc alone."""
+    x = ca.SX.sym("x")
+    ps = [ca.SX.sym(n) for n in "abcd"]
+    s = fmu.FmuSystem("pd", [(x, fmu.Signal("x"))], [], [],
+                      [(ps[0], fmu.Parameter("a", 1.0, doc="plain")),
+                       (ps[1], fmu.Parameter("b", 2.0, domain="positive", fixed=True)),
+                       (ps[2], fmu.Parameter("c", 0.0, domain="nonnegative")),
+                       (ps[3], fmu.Parameter("d", -1.0, domain="nonzero", fixed=True))],
+                      -x * ps[0])
+    _, v = _xml("cs", s)
+    assert [v[n].get("variability") for n in "abcd"] == ["tunable", "fixed", "tunable", "fixed"]
+    assert [v[n].get("description") for n in "abcd"] == ["plain", "domain: > 0", "domain: >= 0",
+                                                        "domain: != 0"]
+    assert [v[n].find("Real").get("min") for n in "abcd"] == [None, None, "0", None]
+    assert [v[n].find("Real").get("start") for n in "abcd"] == ["1.0", "2.0", "0.0", "-1.0"]
+    cfg = fmu.fmu_sources(s, "cs")["gnc_model_config.h"]
+    assert "GNC_FIXED[4] = {0, 1, 0, 1}" in cfg and "GNC_DOMAIN[4] = {0, 1, 2, 3}" in cfg
+
+
+def test_config_header_rules_are_c_strings_and_functions_are_named():
+    """Rule names and texts in C string syntax (a quote and a backslash escaped), GNC_NR their
+    count, the call macros named <id>_<role>_call; the names table carries der() in CS too."""
+    a, xs = ca.SX.sym("a"), ca.SX.sym("x")
+    s = fmu.FmuSystem("rr", [(xs, fmu.Signal("x"))], [], [], [(a, fmu.Parameter("a", 2.0))], -a * xs,
+                      rules=[fmu.Rule("a", a - 1.0, 'must be "more" than 1 \\ one'),
+                             fmu.Rule("a", 5.0 - a, "must be less than 5")])
+    cfg = fmu.fmu_sources(s, "cs")["gnc_model_config.h"]
+    assert "#define GNC_NR 2" in cfg and "#define GNC_KIND 0" in cfg
+    assert 'GNC_RULE_NAME[2] = {"a", "a"}' in cfg
+    assert 'GNC_RULE_TEXT[2] = {"must be \\"more\\" than 1 \\\\ one", "must be less than 5"}' in cfg
+    assert 'GNC_NAMES[3] = {"x", "a", "h", "der(x)"}' not in cfg
+    assert 'GNC_NAMES[4] = {"x", "a", "h", "der(x)"}' in cfg
+    for role in ("rhs", "sample", "out", "rk4", "check", "jac"):
+        assert f"{role}_call" in cfg and f" rr_{role}_call" in cfg
+    assert "#define GNC_STEP rr_rk4_call" in cfg and "#define GNC_HAS_JAC 1" in cfg
+    assert '#include "rr_call.h"' in cfg and '#define GNC_MODEL_NAME "rr"' in cfg
+    none = fmu.fmu_sources(system(), "cs")["gnc_model_config.h"]
+    assert 'GNC_RULE_NAME[1] = {""}' in none and 'GNC_RULE_TEXT[1] = {""}' in none
+
+
+def test_fmu_sources_carry_the_templates_and_a_makefile_of_the_flags():
+    from pathlib import Path
+
+    src = fmu.fmu_sources(system(), "cs")
+    tpl = Path(fmu.__file__).with_name("templates")
+    for h in ("fmi2_wrapper.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+        assert src[h] == (tpl / h).read_text(), h
+    mk = src["Makefile"].splitlines()
+    assert ("CFLAGS = -std=c99 -O2 -Wall -Wextra -Werror -pedantic -fPIC -shared "
+            "-fvisibility=hidden") in mk
+    assert "ctr.so: fmi2_wrapper.c ctr_call.c ctr_casadi.c gnc_model_config.h" in mk
+    assert "\t$(CC) $(CFLAGS) -o ctr.so fmi2_wrapper.c ctr_call.c ctr_casadi.c $(LDLIBS)" in mk
+    assert "LDLIBS = -lm" in mk
+    assert "ctr_rhs" in src["ctr_casadi.c"] and "ctr_jac" in src["ctr_casadi.h"]
+
+
+# ------------------------------------------------------------------ from_model's options
+def test_from_model_takes_outputs_name_step_name_and_params():
+    """outputs= replaces the model's outputs (by name, in order), name= the identifier,
+    step_name= the step parameter, params= the defaults (checked); the description falls back
+    to the model's name; an unknown parameter or a value outside its domain is refused."""
+    m = counter()
+    x = m.states[0].sym
+    s = fmu.FmuSystem.from_model(m, 0.3, outputs={"w": 2.0 * x, "v": x + 1.0}, name="other",
+                                 step_name="dt", params={"k": 2.0})
+    assert [(k, n) for k, n, _ in s.variables] == [
+        ("xc", "x"), ("xd", "z"), ("u", "u"), ("p", "k"), ("p", "c"), ("h", "dt"), ("y", "w"),
+        ("y", "v")]
+    assert s.name == "other" and s.description == "ctr" and s.h == 0.3
+    assert s.param_defaults() == {"k": 2.0, "c": 0.0, "dt": 0.3}
+    np.testing.assert_allclose(np.array(s.functions()["out"](1.5, 0.0, 0.0, [2.0, 0.0])).ravel(),
+                               [3.0, 2.5])
+    assert s.functions()["rhs"].name() == "other_rhs"
+    with pytest.raises(ParameterError, match="parameter 'k': must be > 0"):
+        fmu.FmuSystem.from_model(m, 0.3, params={"k": 0.0})
+    d = Model("dm", description="a described model")
+    d.set_dynamics(q=-d.state("q"))
+    assert fmu.FmuSystem.from_model(d, 0.1).description == "a described model"
+
+
+def test_with_params_keeps_everything_else():
+    s = system()
+    s.stop_time, s.description = 4.0, "kept"
+    t = s.with_params({"c": 0.5})
+    assert (t.stop_time, t.description, t.name, t.h, t.step_name) == (4.0, "kept", "ctr", 0.2, "h")
+    assert [n for _, n, _ in t.variables] == [n for _, n, _ in s.variables]
+    F = t.functions()
+    assert float(F["sample"](1.5, -0.25, 0.75, [0.4, 0.5])) == pytest.approx(-0.25 - 0.6)
+    assert float(F["rhs"](1.5, -0.25, 0.75, [0.4, 0.5])) == pytest.approx(-0.25 + 0.75 - 0.75)
+    assert t.with_params(None).param_defaults() == t.param_defaults()
+
+
+def test_a_broken_rule_reports_its_parameters_value():
+    a, b, xs = ca.SX.sym("a"), ca.SX.sym("b"), ca.SX.sym("x")
+    s = fmu.FmuSystem("r", [(xs, fmu.Signal("x"))], [], [],
+                      [(a, fmu.Parameter("a", 3.0)), (b, fmu.Parameter("b", 2.5))], -a * xs,
+                      rules=[fmu.Rule("b", b - a, "must be more than a")])
+    with pytest.raises(ParameterError, match=r"^parameter 'b': must be more than a \(got 2.5\)$"):
+        s.check_rules()
+    ok = s.with_params({"b": 3.5})
+    assert ok.param_defaults()["b"] == 3.5
+
+
+def test_an_unknown_unit_keeps_its_name_and_a_scaled_one_its_factor():
+    assert fmu._unit_definition("furlong_blob") == '    <Unit name="furlong_blob"/>\n'
+    assert fmu._unit_definition("km") == ('    <Unit name="km">\n      <BaseUnit m="1" '
+                                          'factor="1000.0"/>\n    </Unit>\n')
+    assert fmu._unit_definition("m/s") == ('    <Unit name="m/s">\n      <BaseUnit m="1" s="-1"/>'
+                                           '\n    </Unit>\n')
