@@ -507,3 +507,41 @@ def test_a_cache_folder_removed_while_computing_is_made_again_for_the_entry(on):
         return [7]
     assert rc.cached("t.gone", None, compute) == [7]
     assert _counts() == (0, 1, 0, 0) and len(list((on / "results").glob("t.gone_*.json"))) == 1
+
+
+def test_source_files_of_a_package_tree_built_by_hand(tmp_path, monkeypatch):
+    """The three package roots replaced by folders written here: every file kept under its
+    package's name (data files and sub-folders too), bytecode, shared libraries and anything in
+    __pycache__ left out, a root listed twice counted once, the list sorted (by hand)."""
+    import gnc_sym
+    from gnc_sym import derivations, models
+
+    files = {"pkg/a.py": "1", "pkg/z.pyc": "b", "pkg/lib.so": "e", "pkg/c.so.txt": "t",
+             "pkg/__pycache__/a.cpython-311.pyc": "b", "pkg/__pycache__/note.txt": "n",
+             "pkg/templates/t.c": "c", "pkg/sub/b.py": "2", "mod/m.py": "3", "der/d.py": "4"}
+    for rel, text in files.items():
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    (tmp_path / "pkg" / "empty").mkdir()
+    monkeypatch.setattr(gnc_sym, "__path__", [str(tmp_path / "pkg"), str(tmp_path / "pkg")])
+    monkeypatch.setattr(models, "__path__", [str(tmp_path / "mod")])
+    monkeypatch.setattr(derivations, "__path__", [str(tmp_path / "der")])
+    got = rc._source_files()
+    assert got == [("gnc_sym.derivations/d.py", tmp_path / "der" / "d.py"),
+                   ("gnc_sym.models/m.py", tmp_path / "mod" / "m.py"),
+                   ("gnc_sym/a.py", tmp_path / "pkg" / "a.py"),
+                   ("gnc_sym/c.so.txt", tmp_path / "pkg" / "c.so.txt"),
+                   ("gnc_sym/sub/b.py", tmp_path / "pkg" / "sub" / "b.py"),
+                   ("gnc_sym/templates/t.c", tmp_path / "pkg" / "templates" / "t.c")]
+
+
+def test_a_large_array_without_a_blob_list_is_encoded_inline(fixed_key):
+    """encode without ``blobs`` (a key's inputs) writes even an array of BLOB_BYTES or more
+    inline as base64, so a large input array is keyed by its bytes."""
+    a = np.arange(rc.BLOB_BYTES // 8, dtype="<f8")
+    enc = rc.encode(a)
+    assert set(enc) == {"a", "dtype", "shape"} and base64.b64decode(enc["a"]) == a.tobytes()
+    b = a.copy()
+    b[-1] = -1.0
+    assert rc.entry_key("k.big", a) != rc.entry_key("k.big", b)
+    assert rc.entry_key("k.big", a) == rc.entry_key("k.big", a.copy())
