@@ -763,3 +763,34 @@ def test_an_unknown_unit_keeps_its_name_and_a_scaled_one_its_factor():
                                           'factor="1000.0"/>\n    </Unit>\n')
     assert fmu._unit_definition("m/s") == ('    <Unit name="m/s">\n      <BaseUnit m="1" s="-1"/>'
                                            '\n    </Unit>\n')
+
+
+def test_a_system_without_continuous_states_steps_only_its_sample():
+    """No continuous state, one sampled state n+ = n + u and an output y = 3 n: the step's
+    xc_next is a 0 x 1 column and its xd_next is the sample; the Jacobian has the output's row
+    and the input's column only, dy/du = 0."""
+    n, u = ca.SX.sym("n"), ca.SX.sym("u")
+    s = fmu.FmuSystem("dz", [], [(n, fmu.Signal("n", start=2.0))], [(u, fmu.Signal("u"))], [],
+                      None, sample=n + u, y=[(3.0 * n, fmu.Signal("y"))])
+    F = s.functions()
+    xc, xd = F["step"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1), 0.1)
+    assert xc.shape == (0, 1) and float(xd) == 2.5
+    assert F["step"].size_out(0) == (0, 1) and F["rhs"].size_out(0) == (0, 1)
+    assert float(F["out"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1))) == 6.0
+    assert F["jac"].size_out(0) == (1, 1)
+    assert float(F["jac"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1))) == 0.0
+
+
+def test_a_held_signal_keeps_its_unit_and_starts_at_zero():
+    from gnc_sym.model import interconnect
+
+    plant = Model("pl")
+    plant.state("x", "m")
+    plant.set_dynamics(x=plant.input("u", "m/s"))
+    ctrl = Model("ct")
+    ctrl.output("u", -2.0 * ctrl.input("x", "m"), unit="m/s")
+    loop = interconnect([plant, ctrl], name="lp")
+    s = fmu.FmuSystem.from_model(loop, 0.1, x0=[1.0], hold=["u"])
+    (_, held), = [(k, o) for k, n, o in s.variables if k == "xd"]
+    assert (held.name, held.unit, held.start) == ("u", "m/s", 0.0)
+    assert held.doc == "held over the step (sampled)"
