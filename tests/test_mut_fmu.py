@@ -794,3 +794,28 @@ def test_a_held_signal_keeps_its_unit_and_starts_at_zero():
     (_, held), = [(k, o) for k, n, o in s.variables if k == "xd"]
     assert (held.name, held.unit, held.start) == ("u", "m/s", 0.0)
     assert held.doc == "held over the step (sampled)"
+
+
+def test_xdot_with_fewer_elements_than_states_is_refused():
+    x1, x2 = ca.SX.sym("x1"), ca.SX.sym("x2")
+    with pytest.raises(ValueError, match="xdot has 1 elements for 2 states"):
+        fmu.FmuSystem("d", [(x1, fmu.Signal("x1")), (x2, fmu.Signal("x2"))], [], [], [], -x1)
+
+
+def test_a_model_whose_only_state_is_sampled_exports_without_continuous_states():
+    """n' = 0 with n+ = n + u at every sample (a discrete integrator): no continuous state, n
+    the one sampled state; one step from n = 2 with u = 0.5 gives 2.5, the output y = 3 n."""
+    m = Model("di")
+    n = m.state("n")
+    u = m.input("u")
+    m.set_dynamics(n=0 * n)
+    m.set_update(n=n + u)
+    m.output("y", 3.0 * n)
+    s = fmu.FmuSystem.from_model(m, 0.1, x0=[2.0], u0=[0.5])
+    assert [(k, nm) for k, nm, _ in s.variables] == [("xd", "n"), ("u", "u"), ("h", "h"),
+                                                     ("y", "y")]
+    F = s.functions()
+    assert F["rhs"].size_out(0) == (0, 1)
+    xc, xd = F["step"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1), 0.1)
+    assert xc.shape == (0, 1) and float(xd) == 2.5
+    assert float(F["out"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1))) == 6.0
