@@ -819,3 +819,14 @@ def test_a_model_whose_only_state_is_sampled_exports_without_continuous_states()
     xc, xd = F["step"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1), 0.1)
     assert xc.shape == (0, 1) and float(xd) == 2.5
     assert float(F["out"](ca.DM(0, 1), 2.0, 0.5, ca.DM(0, 1))) == 6.0
+
+
+def test_start_vectors_too_long_or_too_short_are_refused_either_way():
+    """x0 with one value more than the states, u0 with one fewer than the inputs (the other
+    sides are in test_start_vectors_of_the_wrong_length_are_refused_by_name)."""
+    with pytest.raises(ParameterError, match=r"parameter 'x0': must have 2 values \(got 3\)"):
+        fmu.FmuSystem.from_model(counter(), 0.2, x0=[1.0, 2.0, 3.0])
+    with pytest.raises(ParameterError, match=r"parameter 'u0': must have 1 values \(got 0\)"):
+        fmu.FmuSystem.from_model(counter(), 0.2, u0=[])
+    s = fmu.FmuSystem.from_model(counter(), 0.2, x0=np.array([[5.0], [6.0]]), u0=np.array([[7.0]]))
+    assert [o.start for _, _, o in s.variables[:3]] == [5.0, 6.0, 7.0]
