@@ -354,8 +354,11 @@ def fmu_sources(sys_, kind="cs", guid="{00000000-0000-0000-0000-000000000000}"):
     ``<id>_casadi.c/.h`` (CasADi's C of :meth:`FmuSystem.functions`), ``<id>_call.c/.h`` (the
     no-malloc call layer, :func:`gnc_sym.cexport.call_layer_source`), ``gnc_model_config.h``,
     ``fmi2_wrapper.c`` and the FMI 2.0 headers (2-clause BSD, Modelica Association), and a
-    ``Makefile`` building ``<id>.so``.
+    ``Makefile`` building ``<id>.so``. A ``kind`` other than ``cs`` or ``me`` is refused
+    (:class:`ParameterError`) before anything is generated.
     """
+    if kind not in KINDS:
+        raise ParameterError("kind", "must be 'cs' or 'me'", kind)
     F = list(sys_.functions().values())
     n = sys_.name
     csrc, chdr = cexport.casadi_sources(F, f"{n}_casadi")

@@ -830,3 +830,22 @@ def test_start_vectors_too_long_or_too_short_are_refused_either_way():
         fmu.FmuSystem.from_model(counter(), 0.2, u0=[])
     s = fmu.FmuSystem.from_model(counter(), 0.2, x0=np.array([[5.0], [6.0]]), u0=np.array([[7.0]]))
     assert [o.start for _, _, o in s.variables[:3]] == [5.0, 6.0, 7.0]
+
+
+def test_signal_and_parameter_defaults():
+    """A Signal starts at 0 without unit or doc; a Parameter is real, tunable, without unit."""
+    assert fmu.Signal("s") == fmu.Signal("s", "", "", 0.0)
+    assert fmu.Parameter("p", 2.0) == fmu.Parameter("p", 2.0, "", "real", "", False)
+    u, q = ca.SX.sym("u"), ca.SX.sym("q")
+    s = fmu.FmuSystem("df", [], [], [(u, fmu.Signal("u"))], [(q, fmu.Parameter("q", 2.0))], None)
+    _, v = _xml("cs", s)
+    assert v["u"].find("Real").get("start") == "0.0" and v["q"].get("variability") == "tunable"
+    assert "GNC_START[3] = {0.0, 2.0, 0.1}" in fmu.fmu_sources(s, "cs")["gnc_model_config.h"]
+
+
+@pytest.mark.parametrize("kind", ["CS", "ab", "", "mx"])
+def test_fmu_sources_refuse_a_kind_other_than_cs_or_me(kind):
+    """The C table's GNC_KIND is 0 for cs and 1 for me: any other string was written as Model
+    Exchange (only export_fmu checked the kind)."""
+    with pytest.raises(ParameterError, match="parameter 'kind': must be 'cs' or 'me'"):
+        fmu.fmu_sources(system(), kind)
