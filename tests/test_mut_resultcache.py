@@ -545,3 +545,11 @@ def test_a_large_array_without_a_blob_list_is_encoded_inline(fixed_key):
     b[-1] = -1.0
     assert rc.entry_key("k.big", a) != rc.entry_key("k.big", b)
     assert rc.entry_key("k.big", a) == rc.entry_key("k.big", a.copy())
+
+
+def test_numpy_scalars_of_other_bytes_are_not_the_same_in_either_order():
+    """2.0 and 1.0 as float64: the little-endian bytes of 1.0 (…f0 3f) sort above those of 2.0
+    (…00 40), so an order test in place of equality passes one of the two orders."""
+    for a, b in ((np.float64(1), np.float64(2)), (np.int32(1), np.int32(256))):
+        assert not rc._same(a, b) and not rc._same(b, a)
+    assert rc._same(np.float64(2), np.float64(2.0))
