@@ -553,3 +553,19 @@ def test_numpy_scalars_of_other_bytes_are_not_the_same_in_either_order():
     for a, b in ((np.float64(1), np.float64(2)), (np.int32(1), np.int32(256))):
         assert not rc._same(a, b) and not rc._same(b, a)
     assert rc._same(np.float64(2), np.float64(2.0))
+
+
+def test_a_longer_sequence_is_not_the_same_as_its_prefix_in_either_order():
+    """zip stops at the shorter one: only the length tells [1, 2, 3] from [1, 2], each way."""
+    assert not rc._same([1, 2, 3], [1, 2]) and not rc._same([1, 2], [1, 2, 3])
+    assert not rc._same((1, 2, 3), (1, 2)) and not rc._same((1, 2), (1, 2, 3))
+    assert not rc._same([0.5], []) and rc._same((0.5, 1), (0.5, 1))
+
+
+def test_sympy_values_equal_by_sympy_but_written_otherwise_are_not_the_same():
+    """Symbol('x', commutative=True) == Symbol('x') in SymPy, but their srepr differ (the
+    explicit assumption is written out): not the same value, in either order."""
+    a, b = sp.Symbol("x", commutative=True), sp.Symbol("x")
+    assert a == b and sp.srepr(a) != sp.srepr(b)          # the premise, by SymPy itself
+    assert not rc._same(a, b) and not rc._same(b, a)
+    assert rc._same(a, sp.Symbol("x", commutative=True))
