@@ -569,3 +569,21 @@ def test_sympy_values_equal_by_sympy_but_written_otherwise_are_not_the_same():
     assert a == b and sp.srepr(a) != sp.srepr(b)          # the premise, by SymPy itself
     assert not rc._same(a, b) and not rc._same(b, a)
     assert rc._same(a, sp.Symbol("x", commutative=True))
+
+
+def test_source_files_of_an_install_without_a_sub_package(tmp_path, monkeypatch):
+    """gnc_sym.models cannot be imported (an install without it: None in sys.modules makes the
+    import raise ImportError): its files are simply not part of the digest, the others are."""
+    import sys
+
+    import gnc_sym
+    from gnc_sym import derivations
+
+    for rel in ("pkg/a.py", "der/d.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x")
+    monkeypatch.setattr(gnc_sym, "__path__", [str(tmp_path / "pkg")])
+    monkeypatch.setattr(derivations, "__path__", [str(tmp_path / "der")])
+    monkeypatch.setitem(sys.modules, "gnc_sym.models", None)
+    assert rc._source_files() == [("gnc_sym.derivations/d.py", tmp_path / "der" / "d.py"),
+                                  ("gnc_sym/a.py", tmp_path / "pkg" / "a.py")]
