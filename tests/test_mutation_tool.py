@@ -260,3 +260,23 @@ def test_only_survivors_of_a_subset_are_run_again_to_confirm(tmp_path):
     assert [r[0] for r in con.execute("SELECT job_id FROM work_results")] == ["a"]
     con.close()
     assert session.survivors_pending(tmp_path / "s.sqlite") == 1
+
+
+def test_the_session_copy_leaves_out_caches_and_coverage_data(tmp_path, monkeypatch):
+    """copy_tree: the checkout as the installed package (models and derivations linked under
+    gnc_sym), without .git, bytecode, pytest's and coverage's data (a coverage run beside the
+    session must not ride along into every session tree)."""
+    session = _load("session")
+    src = tmp_path / "src"
+    for f in ("gnc_sym/a.py", "models/m.py", "derivations/d.py", "tests/test_a.py",
+              ".git/HEAD", "gnc_sym/__pycache__/a.pyc", ".coverage", ".coverage.host.1",
+              "htmlcov/index.html", ".pytest_cache/x"):
+        (src / f).parent.mkdir(parents=True, exist_ok=True)
+        (src / f).write_text("x")
+    monkeypatch.setattr(session, "ROOT", src)
+    dest = tmp_path / "tree"
+    session.copy_tree(dest)
+    files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
+    assert files == ["derivations/d.py", "gnc_sym/a.py", "models/m.py", "tests/test_a.py"]
+    assert (dest / "gnc_sym" / "models").is_symlink() and (dest / "gnc_sym/models/m.py").is_file()
+    assert (dest / "gnc_sym/derivations/d.py").is_file()

@@ -57,7 +57,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SESSIONS = ROOT / "tests" / "mutation"
 WORK = Path(os.environ.get("GNC_SYM_MUTATION_DIR", "/tmp/gnc_sym_mut"))
 IGNORE = shutil.ignore_patterns(".git", "__pycache__", "*.pyc", ".pytest_cache", "_build",
-                                "*.egg-info", ".ipynb_checkpoints", "build", "dist", ".hypothesis")
+                                "*.egg-info", ".ipynb_checkpoints", "build", "dist", ".hypothesis",
+                                ".coverage", ".coverage.*", "htmlcov")
 
 
 def copy_tree(dest: Path) -> None:
