@@ -433,3 +433,110 @@ def test_care_check_with_rtol_zero_accepts_an_exact_solution():
     assert care_solution_ok(-np.eye(2), np.zeros((2, 1)), Q, one, 0.5 * Q, rtol=0.0)
     assert care_solution_ok(-np.eye(2), np.zeros((2, 1)), np.eye(2), one, 0.5 * np.eye(2),
                             rtol=0.0)
+
+
+# -- round 23: the rules' tolerances tried on both sides, the stability guards at the boundary ----
+
+def test_check_poles_too_many_and_the_partner_tolerance_of_a_small_pole():
+    """One pole per state, not more; the partner tolerance is 1e-9 · max(1, |z|): absolute
+    1e-9 for |z| = 0.22 (0.5e-9 off is a partner, 1.5e-9 is not)."""
+    with pytest.raises(ParameterError, match=r"3 poles needed \(one per state\) \(got 4\)"):
+        check_poles([-1, -2, -3, -4], 3)
+    z = -0.1 + 0.2j
+    check_poles([z, np.conj(z) + 0.5e-9j], 2)
+    with pytest.raises(ParameterError, match="no conjugate partner"):
+        check_poles([z, np.conj(z) + 1.5e-9j], 2)
+
+
+def test_weight_detectability_at_zero_and_near_the_axis():
+    """A = 0 (every mode on the axis): detectable iff Q has full rank (PBH with λI − A = 0);
+    a mode within 1e-9 of the axis counts as on it, one at −1.5e-9 as stable (the documented
+    rounding allowance, both sides); at rtol = 0 an exactly zero singular value is no rank."""
+    assert is_weight_detectable(np.zeros((2, 2)), np.eye(2))
+    assert not is_weight_detectable(np.zeros((2, 2)), np.diag([1.0, 0.0]))
+    assert not is_weight_detectable(np.diag([-0.5e-9, -1.0]), np.diag([0.0, 1.0]))
+    assert is_weight_detectable(np.diag([-1.5e-9, -1.0]), np.diag([0.0, 1.0]))
+    # λ = 1: [λI − A; Q] / scales = [[0, 0], [0, 1], [0, 0], [0, 1]], rank 1 exactly
+    assert not is_weight_detectable(np.diag([1.0, -1.0]), np.diag([0.0, 1.0]), rtol=0.0)
+    assert is_weight_detectable(np.diag([-1.0, 1.0]), np.diag([0.0, 1.0]), rtol=0.0)
+
+
+def test_weight_rules_tolerances_on_both_sides():
+    """Symmetry within 1e-12 · max(1, max|M|), eigenvalues within 1e-12 · max(1, max|λ|):
+    tried just inside and just outside, at unit scale and at 0.1 (where the max(1, ·) holds)."""
+    ok = lambda Q, R=1.0: lqr(A2, B2, Q, R)  # noqa: E731
+    ok([[1.0, 0.5e-12], [0.0, 1.0]])
+    with pytest.raises(DesignError, match="Q must be symmetric"):
+        ok([[1.0, 1.5e-12], [0.0, 1.0]])
+    ok(0.1 * np.array([[1.0, 0.5e-11], [0.0, 1.0]]))          # asymmetry 0.5e-12 at scale 0.1
+    ok(np.diag([1.0, -0.5e-12]))
+    with pytest.raises(DesignError, match=r"Q must be positive semidefinite \(smallest "
+                                          r"eigenvalue -1.5e-12\)"):
+        ok(np.diag([1.0, -1.5e-12]))
+    ok(np.diag([0.1, -0.5e-12]))                                # max|λ| = 0.1: tolerance 1e-12
+    K, _, _ = ok(np.eye(2), 1.5e-12)                           # R above 1e-12: definite
+    # double integrator, Q = I, R = r (by hand from the ARE): K = [1/√r, √(1/r + 2/√r)]
+    r = 1.5e-12
+    np.testing.assert_allclose(K, [[1 / np.sqrt(r), np.sqrt(1 / r + 2 / np.sqrt(r))]], rtol=1e-6)
+
+
+def test_estimator_weights_must_be_square():
+    Ar = np.diag([-1.0, -2.0])
+    for QN in ([[1.0, 0.0]], [[1.0], [0.0]]):
+        with pytest.raises(DesignError, match=r"QN must be square, got shape"):
+            lqe(Ar, np.eye(2), [[1.0, 0.0]], QN, [[1.0]])
+
+
+def test_discrete_designs_refuse_a_closed_loop_on_the_unit_circle():
+    """x⁺ = x + u with q = 0: S = 0, K = 0, E = 1 exactly (by hand): not asymptotically stable.
+    The estimator x⁺ = x, y = x + v with no process noise likewise: P = 0, L = 0, E = 1."""
+    with pytest.raises(DesignError, match=r"dlqr: the closed loop is not asymptotically stable "
+                                          r"\(max \|λ\| = 1\)"):
+        dlqr([[1.0]], [[1.0]], [[0.0]], [[1.0]])
+    with pytest.raises(DesignError, match=r"dlqe: the estimator is not asymptotically stable "
+                                          r"\(max \|λ\| = 1\)"):
+        dlqe([[1.0]], [[0.0]], [[1.0]], [[1.0]], [[1.0]])
+    # x⁺ = 2x, no input: no stabilising solution at all (scipy's failure, as a DesignError)
+    with pytest.raises(DesignError, match="dlqr: the Riccati equation has no stabilising solution"):
+        dlqr([[2.0]], [[0.0]], [[1.0]], [[1.0]])
+
+
+def test_lqr_refuses_a_closed_loop_on_the_axis(monkeypatch):
+    """ẋ = 0.5 x + u with S = 0.5 (not the stabilising root 0.5 + √1.25): K = 0.5 and
+    A − BK = 0 exactly (by hand), on the imaginary axis: refused."""
+    import scipy.linalg
+
+    monkeypatch.setattr(scipy.linalg, "solve_continuous_are", lambda *a, **k: np.array([[0.5]]))
+    with pytest.raises(DesignError, match=r"lqr: the closed loop is not asymptotically stable "
+                                          r"\(max Re λ = 0\)"):
+        lqr([[0.5]], [[1.0]], [[1.0]], [[1.0]])
+
+
+def test_riccati_failures_are_design_errors(monkeypatch):
+    """scipy's LinAlgError / ValueError from the Riccati solvers become one-line DesignErrors
+    naming the design, and a failed SDP (no value) a DesignError of lqr_lmi."""
+    import cvxpy
+    import scipy.linalg
+
+    for exc in (np.linalg.LinAlgError("singular"), ValueError("bad")):
+        def boom(*a, _e=exc, **k):
+            raise _e
+        monkeypatch.setattr(scipy.linalg, "solve_continuous_are", boom)
+        with pytest.raises(DesignError, match=r"lqe: the Riccati equation has no stabilising "
+                                              r"solution \((singular|bad)\)"):
+            lqe([[-1.0]], [[1.0]], [[1.0]], [[1.0]], [[1.0]])
+        monkeypatch.setattr(scipy.linalg, "solve_discrete_are", boom)
+        with pytest.raises(DesignError, match="dlqr: the Riccati equation has no stabilising"):
+            dlqr([[0.5]], [[1.0]], [[1.0]], [[1.0]])
+    monkeypatch.setattr(cvxpy.Problem, "solve", lambda self, *a, **k: None)
+    with pytest.raises(DesignError, match=r"lqr_lmi: the SDP failed"):
+        lqr_lmi(A2, B2, np.eye(2), [[1.0]])
+
+
+def test_match_coefficients_records_only_the_lower_coefficients():
+    """Monic polynomials: the leading coefficients are 1 = 1 and are not an equation; the record's
+    third step holds exactly the equations of s¹ and s⁰."""
+    s, kp, kd = sp.symbols("s K_p K_d")
+    d = Derivation("p")
+    match_coefficients(s ** 2 + kd * s + kp, s ** 2 + 3 * s + 5, [kp, kd], s, record=d)
+    assert d.steps[2].equation == (sp.Eq(kd, 3), sp.Eq(kp, 5))

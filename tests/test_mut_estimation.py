@@ -458,3 +458,122 @@ def test_gramian_of_a_three_state_chain_and_the_backend_it_compiles_for(monkeypa
     assert compiled == []
     Wc = est.observability_gramian(A, C, 0.0, T, steps=400, backend="c")
     assert len(compiled) == 1 and Wc.tobytes() == W.tobytes()
+
+
+# -- round 23: two outputs, a subset of states, an impulse of another area, the tolerances -------
+
+def _pair():
+    """ȧ = −0.2 a + b + u + w, ḃ = −0.5 b + 0.3 w; y1 = a + b + 0.5 u, y2 = a − 2 b."""
+    m = Model("pair")
+    a, b = m.state("a"), m.state("b")
+    u, w = m.input("u"), m.input("w")
+    m.set_dynamics(a=-0.2 * a + b + u + w, b=-0.5 * b + 0.3 * w)
+    m.output("y1", a + b + 0.5 * u)
+    m.output("y2", a - 2 * b)
+    return m
+
+
+A_PAIR = np.array([[-0.2, 1.0], [0.0, -0.5]])
+G_PAIR = np.array([[1.0], [0.3]])
+H_PAIR = np.array([[1.0, 1.0], [1.0, -2.0]])
+
+
+def test_kalman_filter_model_of_two_outputs_against_the_information_form():
+    """The update at the start of a step against the batch information form (numpy, not the
+    sequential Joseph form): P⁺ = (P⁻¹ + HᵀR⁻¹H)⁻¹, x̂⁺ = P⁺(P⁻¹x̂ + HᵀR⁻¹(z − D u)); the
+    dynamics of x̂ and of P's upper triangle against A x̂ + B u and A P + P Aᵀ + G Q Gᵀ. R given
+    as a diagonal matrix or as its diagonal: the same filter."""
+    m, q, R = _pair(), 0.7, np.diag([0.3, 0.5])
+    kf = est.kalman_filter_model(m, [[q]], R, noise=["w"])
+    assert kf.state_names == ["a_hat", "b_hat", "P_a_a", "P_a_b", "P_b_b"]
+    assert kf.input_names == ["u", "y1", "y2"]
+    x, P, u, z = np.array([0.4, -1.1]), np.array([[2.0, 0.3], [0.3, 0.8]]), 0.6, [1.5, 0.2]
+    s = est.kalman_start(m, {"a": x[0], "b": x[1]}, P)
+    inp = {"u": u, "y1": z[0], "y2": z[1]}
+    xdot = kf.xdot(s, inp)
+    Pd = A_PAIR @ P + P @ A_PAIR.T + q * G_PAIR @ G_PAIR.T
+    np.testing.assert_allclose(xdot, [*(A_PAIR @ x + [u, 0.0]), Pd[0, 0], Pd[0, 1], Pd[1, 1]],
+                               rtol=1e-13, atol=1e-15)
+    syms = [kf.sym(k) for k in kf.state_names + kf.input_names]
+    g = ca.Function("g", [ca.vertcat(*syms), kf.p],
+                    [ca.vertcat(*[kf.updates[k] for k in kf.state_names])])
+    out = np.array(g([*s.values(), *inp.values()], kf.param_values())).ravel()
+    Ri = np.linalg.inv(R)
+    Pp = np.linalg.inv(np.linalg.inv(P) + H_PAIR.T @ Ri @ H_PAIR)
+    xp = Pp @ (np.linalg.solve(P, x) + H_PAIR.T @ Ri @ (np.array(z) - [0.5 * u, 0.0]))
+    np.testing.assert_allclose(out, [*xp, Pp[0, 0], Pp[0, 1], Pp[1, 1]], rtol=1e-12)
+    kf1 = est.kalman_filter_model(m, [[q]], [0.3, 0.5], noise=["w"])
+    out1 = np.array(ca.Function("g1", [ca.vertcat(*[kf1.sym(k) for k in kf1.state_names
+                                                     + kf1.input_names]), kf1.p],
+                                [ca.vertcat(*[kf1.updates[k] for k in kf1.state_names])])(
+        [*s.values(), *inp.values()], kf1.param_values())).ravel()
+    np.testing.assert_allclose(out1, out, rtol=1e-14)
+    with pytest.raises(ParameterError, match=r"'R': must have 2 variances \(outputs"):
+        est.kalman_filter_model(m, [[q]], [0.3], noise=["w"])
+
+
+def test_observers_of_a_subset_of_states():
+    """ẋ₁ = −x₁ + u + w, ẋ₂ = x₁ (x₂ feeds nothing), y = 2 x₁: an observer of x₁ alone.
+    Luenberger: x̂̇₁ = −x̂₁ + u + ℓ (y − 2 x̂₁). Kalman (a = −1, c = 2, QN = q, RN = r): P solves
+    2aP − c²P²/r + q = 0, P = r (a + √(a² + c²q/r)) / c², L = c P / r (by hand)."""
+    m = Model("sub")
+    x1, x2 = m.state("x1"), m.state("x2")
+    u, w = m.input("u"), m.input("w")
+    m.set_dynamics(x1=-x1 + u + w, x2=x1)
+    m.output("y", 2 * x1)
+    o = est.luenberger_model(m, [[0.5]], noise=["w"], states=["x1"])
+    assert o.state_names == ["x1_hat"] and o.param_names == ["L_x1_y"]
+    assert o.xdot({"x1_hat": 0.3}, {"u": 0.2, "y": 1.0})[0] == pytest.approx(
+        -0.3 + 0.2 + 0.5 * (1.0 - 0.6), rel=1e-14)
+    q, r, a, c = 3.0, 0.2, -1.0, 2.0
+    k = est.kalman_observer(m, [[q]], [[r]], noise="w", states=["x1"])
+    P = r * (a + np.sqrt(a * a + c * c * q / r)) / (c * c)
+    assert k.state_names == ["x1_hat"]
+    assert k.params[0].default == pytest.approx(c * P / r, rel=1e-12)
+
+
+def test_sampled_observer_step_applies_an_impulse_of_area_T_fix():
+    """ṗ = v, v̇ = a, y = p: at a fix x̂⁺ = x̂ + T_fix L (y − p̂), then RK4 of the double
+    integrator (exact for a polynomial of degree 2): p + h v + h²a/2, v + h a."""
+    m = Model("dbl")
+    p, v = m.state("p"), m.state("v")
+    a = m.input("a")
+    m.set_dynamics(p=v, v=a)
+    m.output("y", p)
+    L, h, T_fix = np.array([[1.2], [0.36]]), 0.1, 0.5
+    st = est.sampled_observer_step(m, L, h, T_fix)
+    x, acc, y = np.array([1.0, 2.0]), 0.4, 3.0
+    xc = x + T_fix * L.ravel() * (y - x[0])
+    for mask, xs in ((1.0, xc), (0.0, x)):
+        xn = np.array(st(x, [acc], [y], np.zeros(0), mask)).ravel()
+        np.testing.assert_allclose(xn, [xs[0] + h * xs[1] + h * h * acc / 2, xs[1] + h * acc],
+                                   rtol=1e-14)
+
+
+def test_covariance_rules_tolerances_on_both_sides():
+    """Symmetry and semidefiniteness of a covariance within 1e-12 · max(1, max|P|): just inside
+    is accepted, just outside refused, also at scale 0.1 (where the max(1, ·) holds)."""
+    m = _tracker()
+    start = lambda P: est.kalman_start(m, {"p": 0.0, "v": 0.0}, P)  # noqa: E731
+    start([[1.0, 0.5e-12], [0.0, 1.0]])
+    with pytest.raises(ParameterError, match="'P0': must be a finite symmetric matrix"):
+        start([[1.0, 1.5e-12], [0.0, 1.0]])
+    start([[0.1, 0.5e-12], [0.0, 0.1]])
+    start(np.diag([1.0, -0.5e-12]))
+    with pytest.raises(ParameterError, match="'P0': must be positive semidefinite"):
+        start(np.diag([1.0, -1.5e-12]))
+    start(np.diag([0.1, -0.5e-12]))
+    with pytest.raises(ParameterError, match="'P0': must be a finite symmetric matrix"):
+        start([[np.inf, 0.0], [0.0, 1.0]])
+
+
+def test_linearity_refusals_name_the_function_and_the_matrix():
+    m = Model("cube")
+    x = m.state("x")
+    u = m.input("u")
+    m.set_dynamics(x=-x ** 3 + u)
+    m.output("y", x)
+    with pytest.raises(DesignError, match=r"ltv_matrices: A of 'cube' depends on the states"):
+        est.ltv_matrices(m, ["u"], [])
+    with pytest.raises(DesignError, match="error_dynamics: the model is not linear in its states"):
+        est.error_dynamics(m, [[1.0]])
