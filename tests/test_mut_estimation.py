@@ -577,3 +577,31 @@ def test_linearity_refusals_name_the_function_and_the_matrix():
         est.ltv_matrices(m, ["u"], [])
     with pytest.raises(DesignError, match="error_dynamics: the model is not linear in its states"):
         est.error_dynamics(m, [[1.0]])
+
+
+def test_covariance_asymmetry_exactly_at_the_bound_is_accepted():
+    """The rule is |P − Pᵀ| <= 1e-12 · max(1, max|P|) (within, not below): an asymmetry of
+    exactly 1e-12 on a unit covariance (both sides exact binary numbers) is accepted."""
+    s = est.kalman_start(_tracker(), {"p": 0.0, "v": 0.0}, [[1.0, 1e-12], [0.0, 1.0]])
+    assert s["P_p_v"] == 1e-12
+
+
+def test_an_observer_of_no_states_is_refused_by_the_dependence_rule():
+    """states=[] for a model without inputs or parameters: nothing to substitute but the
+    measurement still reads x, so the refusal names it (not a CasADi sparsity error)."""
+    m = Model("bare")
+    x = m.state("x")
+    m.set_dynamics(x=-x)
+    m.output("y", x)
+    with pytest.raises(ParameterError, match=r"'states': the dynamics or measurements of \[\] "
+                                             r"depend on 'x', which is not estimated"):
+        est.luenberger_model(m, np.zeros((0, 1)), states=[])
+
+
+def test_ldl_pivots_keep_a_unit_diagonal_at_a_zero_pivot():
+    """P = [[4, 2], [2, 1]] (singular, PSD): d = (4, 1 − 0.5²·4) = (4, 0), L₂₁ = 0.5 by hand;
+    L stays unit lower triangular (its diagonal is 1, not the 0/0 of the pivot's quotient)."""
+    L, d = est.ldl_pivots(ca.DM([[4.0, 2.0], [2.0, 1.0]]))
+    assert float(d[0]) == 4.0 and float(d[1]) == 0.0
+    assert float(L[1][0]) == 0.5
+    assert float(L[0][0]) == 1.0 and float(L[1][1]) == 1.0
