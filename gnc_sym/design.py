@@ -249,7 +249,9 @@ def lqe(A, G, C, QN, RN, NN=None):
     ParameterError
         A matrix with a non-finite entry or of the wrong shape (as :func:`check_matrix`).
     DesignError
-        Weights of the wrong shape or definiteness, (A, C) not detectable.
+        Weights of the wrong shape or definiteness, (A, C) not detectable, or an estimator
+        that is not asymptotically stable (max Re E >= 0: a mode on the imaginary axis
+        without process noise, where the Riccati equation has no stabilising solution).
     """
     import scipy.linalg as sla   # imported where used: a simulation start needs none
 
@@ -265,7 +267,12 @@ def lqe(A, G, C, QN, RN, NN=None):
         raise DesignError(f"lqe: the Riccati equation has no stabilising solution ({e})") from None
     P = 0.5 * (P + P.T)
     L = np.linalg.solve(RN, C @ P + NN.T @ G.T).T
-    return L, P, np.linalg.eigvals(A - L @ C)
+    E = np.linalg.eigvals(A - L @ C)
+    if not (np.all(np.isfinite(E)) and E.real.max() < 0):
+        raise DesignError(f"lqe: the estimator is not asymptotically stable (max Re λ = "
+                          f"{E.real.max():.3g}); a mode on the imaginary axis gets no process "
+                          "noise ((A, G QN^1/2) is not stabilisable)")
+    return L, P, E
 
 
 def dlqr(A, B, Q, R, N=None):
@@ -439,7 +446,7 @@ def bandwidth(num, den, drop=1 / np.sqrt(2), w_max=None):
     h0 = abs(freqresp(num, den, [0.0])[0])
     g = lambda w: abs(freqresp(num, den, [w])[0]) - drop * h0  # noqa: E731
     if w_max is None:  # well past every pole and zero of H
-        roots = np.abs(np.r_[np.roots(num), np.roots(den)]) if len(den) > 1 else np.zeros(0)
+        roots = np.abs(np.r_[np.roots(num), np.roots(den)])   # a constant has no roots
         w_max = 1e4 * max(roots.max(initial=0.0), 1.0)
     w_min = 1e-8 * min(np.abs(np.roots(den)).min(initial=1.0), 1.0) if len(den) > 1 else 1e-8
     w = np.logspace(np.log10(max(w_min, 1e-300)), np.log10(w_max), 4000)

@@ -540,3 +540,26 @@ def test_match_coefficients_records_only_the_lower_coefficients():
     d = Derivation("p")
     match_coefficients(s ** 2 + kd * s + kp, s ** 2 + 3 * s + 5, [kp, kd], s, record=d)
     assert d.steps[2].equation == (sp.Eq(kd, 3), sp.Eq(kp, 5))
+
+
+def test_bandwidth_of_a_polynomial_sees_its_zeros():
+    """H(s) = s² + 2ζω₀s + ω₀² (zeros, no poles; ζ = 0.05, ω₀ = 1e5 rad/s): with x = ω²/ω₀²,
+    |H(jω)|² = ω₀⁴((1 − x)² + 4ζ²x) = ω₀⁴/2 at x = a − √(a² − 1/2), a = 1 − 2ζ² (by hand), past
+    1e4 rad/s: the search must reach past the zeros of H when its denominator is a constant
+    (it stopped at 1e4 and reported no crossing)."""
+    w0, z = 1e5, 0.05
+    a = 1 - 2 * z * z
+    want = w0 * np.sqrt(a - np.sqrt(a * a - 0.5))
+    assert bandwidth([1.0, 2 * z * w0, w0 ** 2], [1.0]) == pytest.approx(want, rel=1e-10)
+    assert bandwidth([1.0, 2 * z * w0, w0 ** 2], [2.0]) == pytest.approx(want, rel=1e-10)
+
+
+def test_lqe_refuses_an_estimator_on_the_axis():
+    """An undamped oscillator ẋ₁ = x₂, ẋ₂ = −x₁ with no process noise (G = 0), y = x₁: P = 0
+    solves the filter Riccati equation, L = 0 and E = ±j (by hand): no stabilising solution
+    exists ((A, G) is not stabilisable), so lqe refuses, as dlqe and lqr do."""
+    with pytest.raises(DesignError, match=r"lqe: the estimator is not asymptotically stable "
+                                          r"\(max Re λ = 0\)"):
+        lqe([[0.0, 1.0], [-1.0, 0.0]], [[0.0], [0.0]], [[1.0, 0.0]], [[1.0]], [[1.0]])
+    with pytest.raises(DesignError, match="lqe: the estimator is not asymptotically stable"):
+        lqe([[0.0]], [[0.0]], [[1.0]], [[1.0]], [[1.0]])
