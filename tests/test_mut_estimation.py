@@ -605,3 +605,30 @@ def test_ldl_pivots_keep_a_unit_diagonal_at_a_zero_pivot():
     assert float(d[0]) == 4.0 and float(d[1]) == 0.0
     assert float(L[1][0]) == 0.5
     assert float(L[0][0]) == 1.0 and float(L[1][1]) == 1.0
+
+
+def test_luenberger_and_error_dynamics_of_one_output_of_two():
+    """The pair's second output alone, y2 = a − 2b, ℓ = (0.4, −0.1): x̂̇ = A x̂ + (u, 0) +
+    ℓ (y2 − â + 2 b̂); the error dynamics A − ℓ C₂ (by hand); no parameters: not time-varying."""
+    m, ell = _pair(), np.array([[0.4], [-0.1]])
+    obs = est.luenberger(m, ell, noise=["w"], outputs=["y2"])
+    xh, u, y2 = np.array([0.5, -0.2]), 0.3, 1.1
+    innov = y2 - (xh[0] - 2 * xh[1])
+    want = A_PAIR @ xh + [u, 0.0] + ell.ravel() * innov
+    np.testing.assert_allclose(np.array(obs(xh, [u], [y2], np.zeros(0))).ravel(), want,
+                               rtol=1e-14)
+    Ae, dep = est.error_dynamics(m, ell, noise=["w"], outputs=["y2"])
+    np.testing.assert_allclose(np.array(ca.DM(Ae)), A_PAIR - ell @ [[1.0, -2.0]], rtol=1e-14)
+    assert dep is False
+    with pytest.raises(ParameterError, match="'L': must be 2x1"):
+        est.luenberger(m, np.ones((2, 2)), noise=["w"], outputs=["y2"])
+
+
+def test_discrete_kalman_filter_defaults():
+    """No input (Γ empty) and no names: x0, x1, ...; D defaults to zero columns."""
+    kf = est.discrete_kalman_filter(np.eye(2), [], [[1.0, 0.0]], np.eye(2), [0.5])
+    assert kf.names == ["x0", "x1"] and (kf.nx, kf.nu, kf.nz, kf.npar) == (2, 0, 1, 0)
+    xu, Pu = kf.update([1.0, 2.0], np.eye(2), [3.0], np.zeros(0), np.zeros(0), [1.0])
+    # K = P hᵀ/(h P hᵀ + r) = (1, 0)/1.5
+    np.testing.assert_allclose(np.array(xu).ravel(), [1.0 + 2.0 / 1.5, 2.0], rtol=1e-14)
+    np.testing.assert_allclose(np.array(Pu), [[0.5 / 1.5, 0.0], [0.0, 1.0]], rtol=1e-14)
