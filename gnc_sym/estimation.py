@@ -197,6 +197,8 @@ def discretise(A, B, E, Qc, h, order=6):
     A, B, E, Qc = (M if isinstance(M, (ca.SX, ca.MX)) else ca.DM(np.atleast_2d(np.asarray(M, float)))
                    for M in (A, B, E, Qc))
     n = A.shape[0]
+    if A.shape[1] != n:
+        raise ParameterError("A", "must be square (n x n)", f"shape {A.shape}")
     Phi, Gam, Qd = ca.DM.eye(n), B * h, ca.DM.zeros(n, n)
     Ak = ca.DM.eye(n)
     X = ca.mtimes([E, Qc, E.T])

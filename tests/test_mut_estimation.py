@@ -632,3 +632,11 @@ def test_discrete_kalman_filter_defaults():
     # K = P hᵀ/(h P hᵀ + r) = (1, 0)/1.5
     np.testing.assert_allclose(np.array(xu).ravel(), [1.0 + 2.0 / 1.5, 2.0], rtol=1e-14)
     np.testing.assert_allclose(np.array(Pu), [[0.5 / 1.5, 0.0], [0.0, 1.0]], rtol=1e-14)
+
+
+def test_discretise_refuses_a_non_square_A():
+    """A 2x3 "state matrix" was accepted at order 0 (A unused) and returned a 2x2 Φ; it is
+    refused by name whatever the order."""
+    for order in (0, 3):
+        with pytest.raises(ParameterError, match=r"'A': must be square \(n x n\)"):
+            est.discretise(np.ones((2, 3)), np.ones((2, 1)), np.ones((2, 1)), [[1.0]], 0.1, order)
