@@ -735,3 +735,99 @@ def test_direct_libm_available_looks_each_name_up_once_and_says_no_without_glibc
     assert codegen.direct_libm_available() is False
     assert codegen._DIRECT_LIBM_FOUND == dict.fromkeys(codegen.DIRECT_LIBM, False)
     assert codegen.direct_libm(LIBM_C) == LIBM_C
+
+
+# -- boundaries and messages tried on both sides (written from a reading, before the seed-8 run) --
+
+def test_a_fresh_compile_stats_counts_nothing_and_knows_no_library():
+    """The counters start at zero in a process (the docstring: "Counters ... in this process")."""
+    import dataclasses
+
+    assert dataclasses.asdict(codegen.CompileStats()) == {
+        "compiles": 0, "cache_hits": 0, "fallbacks": 0, "last_cache_hit": None,
+        "last_library": None}
+
+
+def test_an_elf_longer_than_its_magic_is_a_library_and_a_foreign_one_says_why(tmp_path):
+    elf = tmp_path / "long.so"
+    elf.write_bytes(b"\x7fELF\x02\x01\x01" + b"\0" * 57)   # a 64-byte ELF header's start
+    assert codegen._looks_like_library(elf) is None
+    junk = tmp_path / "junk.so"
+    junk.write_bytes(b"\x7fELX" + b"\0" * 200)
+    if sys.platform.startswith("linux"):
+        # glibc's dlerror() is "<path>: invalid ELF header": the reason is the part after the path
+        assert codegen._check_symbols(junk, ["a"]) == "does not load: invalid ELF header"
+
+
+@needs_cc
+def test_check_symbols_lists_every_missing_symbol_in_order(cache):
+    lib = codegen.compile_source(AFFINE_C, "gnc_syms", symbols=["affine"])
+    assert codegen._check_symbols(lib, ["affine"]) is None
+    assert codegen._check_symbols(lib, ["zeta", "affine", "alpha"]) == "lacks symbol(s) zeta, alpha"
+
+
+def test_library_path_with_only_the_library_name_taken_is_the_first_alternative(tmp_path):
+    (tmp_path / "n_k.so").mkdir()
+    assert codegen._library_path(tmp_path, "n", "k") == tmp_path / "n_k~1.so"
+    (tmp_path / "n_k~1.so").mkdir()
+    (tmp_path / "n_k~2.so").mkdir()
+    assert codegen._library_path(tmp_path, "n", "k") == tmp_path / "n_k~3.so"
+
+
+def test_sweep_age_is_strictly_more_than_max_age_and_one_hour_by_default(tmp_path, monkeypatch):
+    """A temporary whose owner may live is removed only when older than ``max_age`` (strictly),
+    by default ``STALE_TEMP_AGE`` = one hour: 3599.5 s and 3600 s kept, 3600.5 s removed."""
+    import time
+
+    t0 = 1_700_000_000.0
+    files = {}
+    for label, age in (("a", 3599.5), ("b", 3600.0), ("c", 3600.5)):
+        p = tmp_path / f".gnc_{label}.so.tmp"                  # no pid in the name: age decides
+        p.write_bytes(b"")
+        os.utime(p, (t0 - age, t0 - age))
+        files[label] = p
+    monkeypatch.setattr(time, "time", lambda: t0)
+    assert codegen.STALE_TEMP_AGE == 3600.0
+    assert codegen.sweep_stale_temporaries(tmp_path) == [files["c"]]
+    assert files["a"].exists() and files["b"].exists()
+    assert codegen.sweep_stale_temporaries(tmp_path, max_age=3600.0) == []
+    assert sorted(codegen.sweep_stale_temporaries(tmp_path, max_age=3599.9)) == [files["b"]]
+
+
+def test_sweep_keeps_a_young_temporary_of_a_live_process_and_removes_it_once_dead(tmp_path):
+    child = subprocess.Popen(["sleep", "60"])
+    try:
+        assert codegen._pid_alive(child.pid) is True and codegen._pid_alive(os.getpid()) is True
+        tmp = tmp_path / f".gnc_live.{child.pid}.so.tmp"
+        side = tmp_path / f".gnc_live_k.so.sha256.{child.pid}.tmp"   # a sidecar's temporary
+        tmp.write_bytes(b"")
+        side.write_bytes(b"")
+        assert codegen.sweep_stale_temporaries(tmp_path) == [] and tmp.exists() and side.exists()
+    finally:
+        child.kill()
+        child.wait()
+    assert codegen._pid_alive(child.pid) is False
+    assert sorted(codegen.sweep_stale_temporaries(tmp_path)) == sorted([tmp, side])
+
+
+def test_without_libgomp_it_is_looked_for_once_and_reported_absent(monkeypatch):
+    tries = []
+
+    def no_gomp(name, mode=0):
+        tries.append((name, mode))
+        raise OSError(f"{name}: cannot open shared object file")
+
+    monkeypatch.setattr(codegen, "_LIBGOMP", None)
+    monkeypatch.setattr(codegen.ctypes, "CDLL", no_gomp)
+    assert codegen._load_libgomp() is False
+    assert codegen._load_libgomp() is False
+    assert tries == [("libgomp.so.1", ctypes.RTLD_GLOBAL)]
+
+
+def test_a_non_ascii_identifier_is_no_c_name():
+    x = ca.SX.sym("x")
+    g = ca.Function("g_ascii", [x], [x])
+    assert "caf\u00e9".isidentifier()                   # Python would take it; C99 does not
+    with pytest.raises(ValueError, match="'caf\u00e9' is not a valid C identifier"):
+        codegen.example_main_source(g, "caf\u00e9", ["x"])
+    assert "#include \"cafe.h\"" in codegen.example_main_source(g, "cafe", ["x"])
