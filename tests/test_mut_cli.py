@@ -825,3 +825,26 @@ def test_a_failed_flush_gets_the_ordinary_exit_with_the_status(mode):
     p = run_console(mode, 5)
     assert p.returncode == 5
     assert p.stderr == "atexit\nteardown\n"
+
+
+# --- _check_steps' defaults, for a scenario that states none of them --------------------------
+
+def test_a_scenario_stating_nothing_is_counted_at_1_kib_per_step_without_a_cap(monkeypatch):
+    """``bytes_per_step`` defaults to 1 KiB (the docstring), ``max_steps`` to no cap, and
+    ``steps_apply`` to true: under ``GNC_SYM_MEMORY=1024000`` exactly 1000 steps fit."""
+    monkeypatch.setenv("GNC_SYM_MEMORY", "1024000")
+    bare = types.SimpleNamespace()
+    assert cli._check_steps(bare, 1000, "bare") is None
+    assert cli._check_steps(bare, None, "bare") is None
+    with pytest.raises(ParameterError) as e:
+        cli._check_steps(bare, 1001, "bare")
+    assert str(e.value) == ("parameter 'steps': must be <= 1000 on this machine (1001 steps need "
+                            "about 1e+03 KiB at 1024 B per step; the budget is half the memory, "
+                            "1e+03 KiB) (got 1001)")
+    capped = types.SimpleNamespace(max_steps=5)         # a cap without its reason
+    assert cli._check_steps(capped, 5, "capped") is None
+    with pytest.raises(ParameterError) as e:
+        cli._check_steps(capped, 6, "capped")
+    assert str(e.value) == "parameter 'steps': must be <= 5 (got 6)"
+    # steps that do not apply are refused only when given
+    assert cli._check_steps(types.SimpleNamespace(steps_apply=False), None, "x") is None
