@@ -831,3 +831,30 @@ def test_a_non_ascii_identifier_is_no_c_name():
     with pytest.raises(ValueError, match="'caf\u00e9' is not a valid C identifier"):
         codegen.example_main_source(g, "caf\u00e9", ["x"])
     assert "#include \"cafe.h\"" in codegen.example_main_source(g, "cafe", ["x"])
+
+
+def test_a_compiler_writing_an_empty_or_foreign_file_is_named_by_the_first_check(tmp_path, cache):
+    """The output is checked as a file first (empty, not ELF), then loaded: the reason is the first
+    check that fails, and nothing is left in the cache."""
+    find_out = 'out=""; prev=""\nfor a in "$@"; do [ "$prev" = "-o" ] && out="$a"; prev="$a"; done\n'
+    cc = _fake_cc(tmp_path, find_out + ': > "$out"\n')
+    with pytest.raises(codegen.UnusableLibraryError, match=r"usable library \(empty file\)$"):
+        codegen.compile_source(AFFINE_C, "gnc_emptyout", compiler=cc, symbols=["affine"])
+    cc = _fake_cc(tmp_path, find_out + 'printf "#!/bin/sh\\n" > "$out"\n')
+    if sys.platform.startswith("linux"):
+        with pytest.raises(codegen.UnusableLibraryError,
+                           match=r"usable library \(not an ELF shared library\)$"):
+            codegen.compile_source(AFFINE_C, "gnc_textout", compiler=cc, symbols=["affine"])
+    assert not list(cache.glob("*.so")) and not list(cache.glob(".*"))
+
+
+@needs_cc
+def test_the_rebuild_warning_points_at_the_line_calling_compile_source(cache):
+    lib = codegen.compile_source(AFFINE_C, "gnc_warnline", symbols=["affine"])
+    lib.with_name(lib.name + ".sha256").write_text("{not json")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        codegen.compile_source(AFFINE_C, "gnc_warnline", symbols=["affine"])
+    (w,) = caught
+    assert w.category is codegen.CacheRebuildWarning and "(unreadable digest)" in str(w.message)
+    assert w.filename == __file__
