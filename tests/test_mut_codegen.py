@@ -858,3 +858,17 @@ def test_the_rebuild_warning_points_at_the_line_calling_compile_source(cache):
     (w,) = caught
     assert w.category is codegen.CacheRebuildWarning and "(unreadable digest)" in str(w.message)
     assert w.filename == __file__
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("readelf") is None, reason="no readelf")
+def test_build_library_and_compile_source_build_without_openmp_by_default(cache):
+    x = ca.SX.sym("x")
+    m = ca.Function("omp_dflt", [x], [x - 6]).map(4, "openmp")
+    assert not _needs_libgomp(codegen.build_library(m))
+    src = (b"int count(void) {\n  int n = 0, i;\n#pragma omp parallel for reduction(+:n)\n"
+           b"  for (i = 0; i < 4; ++i) n += 1;\n  return n;\n}\n")   # no omp_* call
+    lib = codegen.compile_source(src, "gnc_omp_dflt", symbols=["count"])
+    assert ctypes.CDLL(str(lib)).count() == 4
+    key = _key(src, codegen.find_compiler(), [*codegen.DEFAULT_FLAGS, "-fPIC", "-shared"])
+    assert lib.name == f"gnc_omp_dflt_{key[:24]}.so" and not _needs_libgomp(lib)
