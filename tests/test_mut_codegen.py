@@ -752,10 +752,12 @@ def test_an_elf_longer_than_its_magic_is_a_library_and_a_foreign_one_says_why(tm
     elf = tmp_path / "long.so"
     elf.write_bytes(b"\x7fELF\x02\x01\x01" + b"\0" * 57)   # a 64-byte ELF header's start
     assert codegen._looks_like_library(elf) is None
-    junk = tmp_path / "junk.so"
+    (tmp_path / "a:b").mkdir()
+    junk = tmp_path / "a:b" / "junk.so"                    # a colon in the path too
     junk.write_bytes(b"\x7fELX" + b"\0" * 200)
     if sys.platform.startswith("linux"):
-        # glibc's dlerror() is "<path>: invalid ELF header": the reason is the part after the path
+        # glibc's dlerror() is "<path>: invalid ELF header": the reason is the part after the
+        # last colon, whatever colons the path holds
         assert codegen._check_symbols(junk, ["a"]) == "does not load: invalid ELF header"
 
 
@@ -872,3 +874,13 @@ def test_build_library_and_compile_source_build_without_openmp_by_default(cache)
     assert ctypes.CDLL(str(lib)).count() == 4
     key = _key(src, codegen.find_compiler(), [*codegen.DEFAULT_FLAGS, "-fPIC", "-shared"])
     assert lib.name == f"gnc_omp_dflt_{key[:24]}.so" and not _needs_libgomp(lib)
+
+
+def test_without_a_cache_variable_the_cache_is_under_the_home_folder(tmp_path, monkeypatch):
+    """XDG Base Directory Specification: ``$XDG_CACHE_HOME`` unset or empty means
+    ``$HOME/.cache``, so the cache is ``~/.cache/gnc_sym``."""
+    monkeypatch.delenv("GNC_SYM_CACHE", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", "")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert codegen.cache_dir() == tmp_path / "home" / ".cache" / "gnc_sym"
+    assert (tmp_path / "home" / ".cache" / "gnc_sym").is_dir()
