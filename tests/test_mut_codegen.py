@@ -884,3 +884,20 @@ def test_without_a_cache_variable_the_cache_is_under_the_home_folder(tmp_path, m
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert codegen.cache_dir() == tmp_path / "home" / ".cache" / "gnc_sym"
     assert (tmp_path / "home" / ".cache" / "gnc_sym").is_dir()
+
+
+def test_pair_sin_cos_keeps_a_scope_for_any_indentation():
+    """Only a line starting in column 0 opens or closes a function: one space of indentation
+    is inside it, and the pair is made."""
+    src = "\n".join(["int f(void) {", " a1=sin(a0);", " a2=cos(a0);", "}"])
+    assert codegen.pair_sin_cos(src).split("\n") == [
+        "int f(void) {", " a1=sin(a0);", " casadi_real a0_cos1=cos(a0);", " a2=a0_cos1;", "}"]
+
+
+@needs_cc
+def test_compile_functions_names_the_file_after_the_first_function(cache):
+    x = ca.SX.sym("x")
+    f, g = ca.Function("cf_first", [x], [x + 2]), ca.Function("cf_second", [x], [3 * x])
+    out = codegen.compile_functions([f, g])
+    assert codegen.stats().last_library.name.startswith("gnc_cf_first_")
+    assert float(out["cf_first"](1.0)) == 3.0 and float(out["cf_second"](2.0)) == 6.0
