@@ -901,3 +901,16 @@ def test_compile_functions_names_the_file_after_the_first_function(cache):
     out = codegen.compile_functions([f, g])
     assert codegen.stats().last_library.name.startswith("gnc_cf_first_")
     assert float(out["cf_first"](1.0)) == 3.0 and float(out["cf_second"](2.0)) == 6.0
+
+
+def test_a_fresh_process_warns_at_its_first_fallback(tmp_path):
+    """In a new process (no test has set ``_fallback_warned``) the first fallback warns, once."""
+    code = ("import warnings\nimport casadi as ca\nfrom gnc_sym import codegen\n"
+            "warnings.simplefilter('always')\nx = ca.SX.sym('x')\n"
+            "for n in ('fw_a', 'fw_b'):\n"
+            "    assert codegen.build_library(ca.Function(n, [x], [x])) is None\n")
+    env = dict(os.environ, CC="/no/such/cc-fresh", GNC_SYM_CACHE=str(tmp_path))
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.count("CodegenFallbackWarning") == 1
+    assert "C compiler CC='/no/such/cc-fresh' not found" in done.stderr
