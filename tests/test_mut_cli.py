@@ -274,6 +274,8 @@ def test_declared_keys_of_a_literal_dict_and_when_they_cannot_be_read():
     assert cli._declared_keys('SCENARIOS = {\n\t"a": 1,\n    "b": [\n]}\nX = {"c": 3}\n',
                               "SCENARIOS") == ["a", "b"]
     assert cli._declared_keys('SCENARIOS = {"a": (\n)}\n', "SCENARIOS") == ["a"]
+    # the registry's own statement is the first of its line, whatever follows it there
+    assert cli._declared_keys('SCENARIOS = {"a": 1}; X = 2\n', "SCENARIOS") == ["a"]
 
 
 def test_registry_index_reads_literal_registries_without_importing_them(fake):
@@ -734,6 +736,26 @@ def test_without_a_file_descriptor_2_only_pythons_stderr_is_held(fake, capfd, mo
         assert cli.main(["zz-echo", "--fail", "param"]) == 2
     assert capfd.readouterr().err == (
         "C-level notice\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
+    assert progress._STREAM is None
+
+
+def test_no_descriptor_left_for_the_bars_sends_them_to_pythons_stderr(fake, capfd, monkeypatch):
+    """fd 2 saved, but no second descriptor for the bars (e.g. EMFILE): the bars go to Python's
+    own stderr, the command still runs, and its one error line follows them."""
+    real_dup, calls = os.dup, []
+
+    def dup_once(fd):
+        calls.append(fd)
+        if len(calls) > 1:
+            raise OSError(24, "Too many open files")
+        return real_dup(fd)
+
+    with monkeypatch.context() as m:
+        m.setattr(cli.os, "dup", dup_once)
+        assert cli.main(["zz-echo", "--fail", "bar"]) == 2
+    assert len(calls) == 2
+    assert capfd.readouterr().err == (
+        "BAR 1/2\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
     assert progress._STREAM is None
 
 
