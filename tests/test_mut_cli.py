@@ -583,7 +583,11 @@ def test_codegen_prints_each_file(fake, capsys):
 
 def test_bench_every_scenario_with_a_benchmark(fake, capsys, monkeypatch):
     assert cli.main(["bench", "--steps", "7", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    text = capsys.readouterr().out
+    out = json.loads(text)
+    # one object, indented by one space like every --json of the CLI (written out by hand)
+    assert text.startswith('{\n "called": {\n  "steps": 7,\n  "ns_per_step": {\n'
+                           '   "generated_c": 3.0\n  }\n },\n') and text.endswith("\n }\n}\n")
     assert sorted(out) == ["called", "later", "toy", "worded"]
     assert out["later"] == {"steps": 7, "ns_per_step": {"generated_c": 3.0}}
     assert [e[1] for e in mod("zz_scen").LOG] == ["called", "later", "shadowed", "worded"]
