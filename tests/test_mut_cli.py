@@ -11,6 +11,7 @@ numbers are written out by hand (DESIGN.md "Contract": exit 2 and one line for a
 JSON object on stdout).
 """
 import importlib
+import io
 import json
 import os
 import subprocess
@@ -729,6 +730,40 @@ def test_the_module_runs_as_a_script(fake, monkeypatch, capsys):
             warnings.simplefilter("ignore", RuntimeWarning)   # already imported as gnc_sym.cli
             runpy.run_module("gnc_sym.cli", run_name="__main__")
     assert e.value.code == 0 and capsys.readouterr().out == "d/toy.c\nd/toy.h\n"
+
+
+def test_the_module_run_under_another_name_runs_no_command(fake, monkeypatch, capsys):
+    """Only ``__main__`` runs the command: a program running the module under another name
+    (``runpy`` with its own ``run_name``, one that sorts before ``__main__``) gets no exit."""
+    import runpy
+
+    monkeypatch.setattr(sys, "argv", ["gnc-sym", "codegen", "toy-c", "--out", "d"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # already imported as gnc_sym.cli
+        ns = runpy.run_module("gnc_sym.cli", run_name="A_host")
+    assert ns["__name__"] == "A_host" and callable(ns["main"])
+    assert capsys.readouterr() == ("", "")
+
+
+def test_a_python_stderr_that_cannot_flush_does_not_change_the_ending(fake, capfd, monkeypatch):
+    """Flushing Python's stderr after the command may fail (the reader left meanwhile: OSError;
+    closed: ValueError); the command's status and its one error line stand."""
+    class Unflushable(io.StringIO):
+        def __init__(self, exc):
+            super().__init__()
+            self.exc, self.flushes = exc, 0
+
+        def flush(self):                    # the first flush (before the command) works
+            self.flushes += 1
+            if self.flushes > 1:
+                raise self.exc
+
+    for exc in (BrokenPipeError(32, "Broken pipe"), ValueError("I/O operation on closed file")):
+        err = Unflushable(exc)
+        monkeypatch.setattr(sys, "stderr", err)
+        assert cli.main(["zz-echo", "--fail", "param"]) == 2
+        assert err.getvalue() == "gnc-sym: error: parameter 'n': must be >= 0 (got 3)\n"
+        assert err.flushes >= 2
 
 
 def test_without_a_file_descriptor_2_only_pythons_stderr_is_held(fake, capfd, monkeypatch):
