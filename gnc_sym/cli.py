@@ -545,6 +545,28 @@ def _one_line(text):
     return "; ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
+def _stderr_if_closed():
+    """Give a process started with its stderr closed (``gnc-sym ... 2>&-``) one on the null
+    device, before anything is written or opened.
+
+    Python sets ``sys.stderr`` to ``None`` when file descriptor 2 is closed at start-up, so
+    every diagnostic (the one error line, the held-back notices) would fail with an
+    ``AttributeError`` before the command ran; and the next file opened would take descriptor 2
+    and receive CasADi's C-level notices (the daemon rule: keep 0, 1 and 2 open, W. R.
+    Stevens, *Advanced Programming in the UNIX Environment*, "Daemon Coding Rules").
+    """
+    if sys.stderr is not None:
+        return
+    try:
+        os.fstat(2)
+    except OSError:   # closed: put the null device there
+        fd = os.open(os.devnull, os.O_WRONLY)
+        if fd != 2:
+            os.dup2(fd, 2)
+            os.close(fd)
+    sys.stderr = open(os.devnull, "w")
+
+
 def main(argv=None):
     """Entry point of the ``gnc-sym`` console script; returns the exit status.
 
@@ -552,8 +574,10 @@ def main(argv=None):
     line on stderr: warnings and C-level prints of the computation are held back while it runs
     and shown only when it succeeds (:class:`_Diagnostics`); ``GNC_SYM_STDERR=live`` lets them
     through as they happen. Progress bars (:mod:`gnc_sym.progress`) are drawn on the terminal's
-    own stderr meanwhile. Ctrl-C exits with 130 and one line.
+    own stderr meanwhile. Ctrl-C exits with 130 and one line. A closed stderr is replaced by
+    the null device first (:func:`_stderr_if_closed`).
     """
+    _stderr_if_closed()
     args = build_parser(sys.argv[1:] if argv is None else argv).parse_args(argv)
     if getattr(args, "quiet", False):
         from . import progress

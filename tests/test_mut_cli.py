@@ -909,3 +909,36 @@ def test_a_scenario_stating_nothing_is_counted_at_1_kib_per_step_without_a_cap(m
     assert str(e.value) == "parameter 'steps': must be <= 5 (got 6)"
     # steps that do not apply are refused only when given
     assert cli._check_steps(types.SimpleNamespace(steps_apply=False), None, "x") is None
+
+
+# --- a process started with its stderr closed (`gnc-sym ... 2>&-`) -----------------------------
+
+CLOSED_PROG = """
+import os, sys
+from gnc_sym import cli
+rc = cli.main(["solve", "--set", "bogus"])          # refused before any import: exit 2
+null = os.path.samestat(os.fstat(2), os.stat(os.devnull))
+fd = os.open(os.devnull, os.O_RDONLY)               # a file opened next does not take fd 2
+print(rc, null, fd != 2)
+"""
+
+
+@pytest.mark.parametrize("redirect", ["2>&-", "0<&- 2>&-"])
+def test_a_closed_stderr_is_replaced_by_the_null_device_and_the_refusal_stands(redirect):
+    """Real bug: with descriptor 2 closed Python's ``sys.stderr`` is None and every command
+    ended in an AttributeError (exit 1) before it ran; now stderr is the null device (at
+    descriptor 2 too, also when descriptor 0 is closed as well) and the refusal exits 2."""
+    done = subprocess.run(["sh", "-c", f'exec "$0" -c "$1" {redirect}', sys.executable,
+                           CLOSED_PROG], capture_output=True, text=True, cwd=OUTSIDE)
+    assert (done.returncode, done.stdout) == (0, "2 True True\n")
+
+
+def test_no_python_stderr_with_descriptor_2_open_keeps_descriptor_2(fake, capfd, monkeypatch):
+    """Embedded use with ``sys.stderr`` None but descriptor 2 open: Python's messages go to the
+    null device, descriptor 2 is left as it is (its C-level notices held back as ever)."""
+    before = os.fstat(2)
+    monkeypatch.setattr(sys, "stderr", None)
+    assert cli.main(["zz-echo", "--fail", "param"]) == 2
+    assert sys.stderr.name == os.devnull
+    assert os.path.samestat(os.fstat(2), before)
+    assert capfd.readouterr() == ("", "")
