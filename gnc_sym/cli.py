@@ -546,8 +546,8 @@ def _one_line(text):
 
 
 def _stderr_if_closed():
-    """Give a process started with its stderr closed (``gnc-sym ... 2>&-``) one on the null
-    device, before anything is written or opened.
+    """Give a process started with its stderr closed (``gnc-sym ... 2>&-``) the null device at
+    descriptor 2 and a ``sys.stderr`` on it, before anything is written or opened.
 
     Python sets ``sys.stderr`` to ``None`` when file descriptor 2 is closed at start-up, so
     every diagnostic (the one error line, the held-back notices) would fail with an
@@ -559,12 +559,10 @@ def _stderr_if_closed():
         return
     try:
         os.fstat(2)
-    except OSError:   # closed: put the null device there
-        fd = os.open(os.devnull, os.O_WRONLY)
-        if fd != 2:
-            os.dup2(fd, 2)
-            os.close(fd)
-    sys.stderr = open(os.devnull, "w")
+    except OSError:   # closed: the null device there (and at 0 too when that was closed as well)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+    # as Python's own: line-buffered, on descriptor 2 (never closing it)
+    sys.stderr = open(2, "w", buffering=1, closefd=False)
 
 
 def main(argv=None):

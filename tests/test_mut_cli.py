@@ -919,7 +919,8 @@ from gnc_sym import cli
 rc = cli.main(["solve", "--set", "bogus"])          # refused before any import: exit 2
 null = os.path.samestat(os.fstat(2), os.stat(os.devnull))
 fd = os.open(os.devnull, os.O_RDONLY)               # a file opened next does not take fd 2
-print(rc, null, fd != 2)
+sys.stderr.close()                                  # Python's stderr never closes fd 2
+print(rc, null, fd != 2, os.path.samestat(os.fstat(2), os.stat(os.devnull)))
 """
 
 
@@ -930,15 +931,15 @@ def test_a_closed_stderr_is_replaced_by_the_null_device_and_the_refusal_stands(r
     descriptor 2 too, also when descriptor 0 is closed as well) and the refusal exits 2."""
     done = subprocess.run(["sh", "-c", f'exec "$0" -c "$1" {redirect}', sys.executable,
                            CLOSED_PROG], capture_output=True, text=True, cwd=OUTSIDE)
-    assert (done.returncode, done.stdout) == (0, "2 True True\n")
+    assert (done.returncode, done.stdout) == (0, "2 True True True\n")
 
 
-def test_no_python_stderr_with_descriptor_2_open_keeps_descriptor_2(fake, capfd, monkeypatch):
-    """Embedded use with ``sys.stderr`` None but descriptor 2 open: Python's messages go to the
-    null device, descriptor 2 is left as it is (its C-level notices held back as ever)."""
+def test_no_python_stderr_with_descriptor_2_open_writes_to_descriptor_2(fake, capfd, monkeypatch):
+    """Embedded use with ``sys.stderr`` None but descriptor 2 open: descriptor 2 is left as it
+    is and Python's stderr writes to it, line by line: the one error line is there when
+    ``main`` returns (the C-level notices held back and dropped as ever)."""
     before = os.fstat(2)
     monkeypatch.setattr(sys, "stderr", None)
     assert cli.main(["zz-echo", "--fail", "param"]) == 2
-    assert sys.stderr.name == os.devnull
-    assert os.path.samestat(os.fstat(2), before)
-    assert capfd.readouterr() == ("", "")
+    assert sys.stderr.fileno() == 2 and os.path.samestat(os.fstat(2), before)
+    assert capfd.readouterr() == ("", "gnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
