@@ -943,3 +943,15 @@ def test_no_python_stderr_with_descriptor_2_open_writes_to_descriptor_2(fake, ca
     assert cli.main(["zz-echo", "--fail", "param"]) == 2
     assert sys.stderr.fileno() == 2 and os.path.samestat(os.fstat(2), before)
     assert capfd.readouterr() == ("", "gnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
+
+
+def test_no_python_stderr_in_a_process_whose_descriptor_2_is_open_keeps_it():
+    """``sys.stderr`` None with descriptor 2 open (a host that dropped Python's stderr), in a
+    process with no other descriptor open past 2: descriptor 2 is checked itself (not replaced
+    by the null device) and the one error line reaches it."""
+    code = ("import sys\nsys.stderr = None\nfrom gnc_sym import cli\n"
+            "print(cli.main(['solve', '--set', 'bogus']))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=OUTSIDE)
+    assert (done.returncode, done.stdout) == (0, "2\n")
+    assert done.stderr == "gnc-sym: error: parameter 'bogus': must be given as NAME=VALUE\n"
