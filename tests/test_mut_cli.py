@@ -11,6 +11,7 @@ numbers are written out by hand (DESIGN.md "Contract": exit 2 and one line for a
 JSON object on stdout).
 """
 import importlib
+import io
 import json
 import os
 import subprocess
@@ -274,6 +275,8 @@ def test_declared_keys_of_a_literal_dict_and_when_they_cannot_be_read():
     assert cli._declared_keys('SCENARIOS = {\n\t"a": 1,\n    "b": [\n]}\nX = {"c": 3}\n',
                               "SCENARIOS") == ["a", "b"]
     assert cli._declared_keys('SCENARIOS = {"a": (\n)}\n', "SCENARIOS") == ["a"]
+    # the registry's own statement is the first of its line, whatever follows it there
+    assert cli._declared_keys('SCENARIOS = {"a": 1}; X = 2\n', "SCENARIOS") == ["a"]
 
 
 def test_registry_index_reads_literal_registries_without_importing_them(fake):
@@ -581,7 +584,11 @@ def test_codegen_prints_each_file(fake, capsys):
 
 def test_bench_every_scenario_with_a_benchmark(fake, capsys, monkeypatch):
     assert cli.main(["bench", "--steps", "7", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    text = capsys.readouterr().out
+    out = json.loads(text)
+    # one object, indented by one space like every --json of the CLI (written out by hand)
+    assert text.startswith('{\n "called": {\n  "steps": 7,\n  "ns_per_step": {\n'
+                           '   "generated_c": 3.0\n  }\n },\n') and text.endswith("\n }\n}\n")
     assert sorted(out) == ["called", "later", "toy", "worded"]
     assert out["later"] == {"steps": 7, "ns_per_step": {"generated_c": 3.0}}
     assert [e[1] for e in mod("zz_scen").LOG] == ["called", "later", "shadowed", "worded"]
@@ -725,6 +732,40 @@ def test_the_module_runs_as_a_script(fake, monkeypatch, capsys):
     assert e.value.code == 0 and capsys.readouterr().out == "d/toy.c\nd/toy.h\n"
 
 
+def test_the_module_run_under_another_name_runs_no_command(fake, monkeypatch, capsys):
+    """Only ``__main__`` runs the command: a program running the module under another name
+    (``runpy`` with its own ``run_name``, one that sorts before ``__main__``) gets no exit."""
+    import runpy
+
+    monkeypatch.setattr(sys, "argv", ["gnc-sym", "codegen", "toy-c", "--out", "d"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)      # already imported as gnc_sym.cli
+        ns = runpy.run_module("gnc_sym.cli", run_name="A_host")
+    assert ns["__name__"] == "A_host" and callable(ns["main"])
+    assert capsys.readouterr() == ("", "")
+
+
+def test_a_python_stderr_that_cannot_flush_does_not_change_the_ending(fake, capfd, monkeypatch):
+    """Flushing Python's stderr after the command may fail (the reader left meanwhile: OSError;
+    closed: ValueError); the command's status and its one error line stand."""
+    class Unflushable(io.StringIO):
+        def __init__(self, exc):
+            super().__init__()
+            self.exc, self.flushes = exc, 0
+
+        def flush(self):                    # the first flush (before the command) works
+            self.flushes += 1
+            if self.flushes > 1:
+                raise self.exc
+
+    for exc in (BrokenPipeError(32, "Broken pipe"), ValueError("I/O operation on closed file")):
+        err = Unflushable(exc)
+        monkeypatch.setattr(sys, "stderr", err)
+        assert cli.main(["zz-echo", "--fail", "param"]) == 2
+        assert err.getvalue() == "gnc-sym: error: parameter 'n': must be >= 0 (got 3)\n"
+        assert err.flushes >= 2
+
+
 def test_without_a_file_descriptor_2_only_pythons_stderr_is_held(fake, capfd, monkeypatch):
     def no_dup(fd):
         raise OSError(9, "Bad file descriptor")
@@ -734,6 +775,26 @@ def test_without_a_file_descriptor_2_only_pythons_stderr_is_held(fake, capfd, mo
         assert cli.main(["zz-echo", "--fail", "param"]) == 2
     assert capfd.readouterr().err == (
         "C-level notice\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
+    assert progress._STREAM is None
+
+
+def test_no_descriptor_left_for_the_bars_sends_them_to_pythons_stderr(fake, capfd, monkeypatch):
+    """fd 2 saved, but no second descriptor for the bars (e.g. EMFILE): the bars go to Python's
+    own stderr, the command still runs, and its one error line follows them."""
+    real_dup, calls = os.dup, []
+
+    def dup_once(fd):
+        calls.append(fd)
+        if len(calls) > 1:
+            raise OSError(24, "Too many open files")
+        return real_dup(fd)
+
+    with monkeypatch.context() as m:
+        m.setattr(cli.os, "dup", dup_once)
+        assert cli.main(["zz-echo", "--fail", "bar"]) == 2
+    assert len(calls) == 2
+    assert capfd.readouterr().err == (
+        "BAR 1/2\ngnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
     assert progress._STREAM is None
 
 
@@ -825,3 +886,72 @@ def test_a_failed_flush_gets_the_ordinary_exit_with_the_status(mode):
     p = run_console(mode, 5)
     assert p.returncode == 5
     assert p.stderr == "atexit\nteardown\n"
+
+
+# --- _check_steps' defaults, for a scenario that states none of them --------------------------
+
+def test_a_scenario_stating_nothing_is_counted_at_1_kib_per_step_without_a_cap(monkeypatch):
+    """``bytes_per_step`` defaults to 1 KiB (the docstring), ``max_steps`` to no cap, and
+    ``steps_apply`` to true: under ``GNC_SYM_MEMORY=1024000`` exactly 1000 steps fit."""
+    monkeypatch.setenv("GNC_SYM_MEMORY", "1024000")
+    bare = types.SimpleNamespace()
+    assert cli._check_steps(bare, 1000, "bare") is None
+    assert cli._check_steps(bare, None, "bare") is None
+    with pytest.raises(ParameterError) as e:
+        cli._check_steps(bare, 1001, "bare")
+    assert str(e.value) == ("parameter 'steps': must be <= 1000 on this machine (1001 steps need "
+                            "about 1e+03 KiB at 1024 B per step; the budget is half the memory, "
+                            "1e+03 KiB) (got 1001)")
+    capped = types.SimpleNamespace(max_steps=5)         # a cap without its reason
+    assert cli._check_steps(capped, 5, "capped") is None
+    with pytest.raises(ParameterError) as e:
+        cli._check_steps(capped, 6, "capped")
+    assert str(e.value) == "parameter 'steps': must be <= 5 (got 6)"
+    # steps that do not apply are refused only when given
+    assert cli._check_steps(types.SimpleNamespace(steps_apply=False), None, "x") is None
+
+
+# --- a process started with its stderr closed (`gnc-sym ... 2>&-`) -----------------------------
+
+CLOSED_PROG = """
+import os, sys
+from gnc_sym import cli
+rc = cli.main(["solve", "--set", "bogus"])          # refused before any import: exit 2
+null = os.path.samestat(os.fstat(2), os.stat(os.devnull))
+fd = os.open(os.devnull, os.O_RDONLY)               # a file opened next does not take fd 2
+sys.stderr.close()                                  # Python's stderr never closes fd 2
+print(rc, null, fd != 2, os.path.samestat(os.fstat(2), os.stat(os.devnull)))
+"""
+
+
+@pytest.mark.parametrize("redirect", ["2>&-", "0<&- 2>&-"])
+def test_a_closed_stderr_is_replaced_by_the_null_device_and_the_refusal_stands(redirect):
+    """Real bug: with descriptor 2 closed Python's ``sys.stderr`` is None and every command
+    ended in an AttributeError (exit 1) before it ran; now stderr is the null device (at
+    descriptor 2 too, also when descriptor 0 is closed as well) and the refusal exits 2."""
+    done = subprocess.run(["sh", "-c", f'exec "$0" -c "$1" {redirect}', sys.executable,
+                           CLOSED_PROG], capture_output=True, text=True, cwd=OUTSIDE)
+    assert (done.returncode, done.stdout) == (0, "2 True True True\n")
+
+
+def test_no_python_stderr_with_descriptor_2_open_writes_to_descriptor_2(fake, capfd, monkeypatch):
+    """Embedded use with ``sys.stderr`` None but descriptor 2 open: descriptor 2 is left as it
+    is and Python's stderr writes to it, line by line: the one error line is there when
+    ``main`` returns (the C-level notices held back and dropped as ever)."""
+    before = os.fstat(2)
+    monkeypatch.setattr(sys, "stderr", None)
+    assert cli.main(["zz-echo", "--fail", "param"]) == 2
+    assert sys.stderr.fileno() == 2 and os.path.samestat(os.fstat(2), before)
+    assert capfd.readouterr() == ("", "gnc-sym: error: parameter 'n': must be >= 0 (got 3)\n")
+
+
+def test_no_python_stderr_in_a_process_whose_descriptor_2_is_open_keeps_it():
+    """``sys.stderr`` None with descriptor 2 open (a host that dropped Python's stderr), in a
+    process with no other descriptor open past 2: descriptor 2 is checked itself (not replaced
+    by the null device) and the one error line reaches it."""
+    code = ("import sys\nsys.stderr = None\nfrom gnc_sym import cli\n"
+            "print(cli.main(['solve', '--set', 'bogus']))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=OUTSIDE)
+    assert (done.returncode, done.stdout) == (0, "2\n")
+    assert done.stderr == "gnc-sym: error: parameter 'bogus': must be given as NAME=VALUE\n"
