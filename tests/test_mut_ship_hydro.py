@@ -182,3 +182,66 @@ def test_munk_model_against_the_equations(munk):
     assert d.defaults()["Nr"] == pytest.approx(-(s0["Iz"] - s0["Nrdot"]) / 1.0, rel=1e-14)
     w = hydro.munk_surge_sway_yaw(rho=1000.0)
     assert w.defaults()["m"] == pytest.approx(4 / 3 * math.pi * 1000 * 0.8 * 0.095**2)
+
+
+def _lamb_by_quadrature(a, b):
+    """Lamb's ellipsoid integrals of a spheroid (semi-axes a, b, b) by quadrature, and the added
+    inertia of rotation about z in the a, b form of Lamb (Hydrodynamics, Ch. V: the ellipsoid):
+
+    α₀ = a b² ∫₀^∞ dλ / ((a² + λ)^{3/2} (b² + λ)),  β₀ = a b² ∫₀^∞ dλ / ((a² + λ)^{1/2} (b² + λ)²),
+    k' = (a² − b²)² (β₀ − α₀) / ((a² + b²) (2 (a² − b²) − (a² + b²) (β₀ − α₀))).
+    """
+    from scipy.integrate import quad
+
+    al = a * b**2 * quad(lambda t: 1 / ((a**2 + t) ** 1.5 * (b**2 + t)), 0, np.inf,
+                         epsabs=0, epsrel=1e-13)[0]
+    be = a * b**2 * quad(lambda t: 1 / ((a**2 + t) ** 0.5 * (b**2 + t) ** 2), 0, np.inf,
+                         epsabs=0, epsrel=1e-13)[0]
+    d2, s2 = a**2 - b**2, a**2 + b**2
+    kp = d2**2 * (be - al) / (s2 * (2 * d2 - s2 * (be - al)))
+    return al / (2 - al), be / (2 - be), kp
+
+
+@pytest.mark.parametrize("a, b", [(1.3, 1.0), (2.0, 1.0), (0.8, 0.095), (5.0, 1.0), (3.0, 2.9)])
+def test_spheroid_k_factors_against_lambs_integrals_by_quadrature(a, b):
+    # the closed forms in e (the module) against the integrals themselves (a route without e)
+    k1, k2, kp = _lamb_by_quadrature(a, b)
+    s = hydro.spheroid_added_mass(a, b, rho=1000.0)
+    assert (s["k1"], s["k2"], s["k_prime"]) == pytest.approx((k1, k2, kp), rel=1e-8)
+    m = 4 / 3 * math.pi * 1000.0 * a * b**2
+    Iz = m * (a**2 + b**2) / 5
+    assert (s["m"], s["Iz"]) == pytest.approx((m, Iz), rel=1e-14)
+    assert (s["Xudot"], s["Yvdot"], s["Nrdot"]) == pytest.approx((-k1 * m, -k2 * m, -kp * Iz),
+                                                                 rel=1e-8)
+
+
+def test_natural_period_fixed_point_below_one_rad_per_s():
+    # a ship's roll: ω = √(C/(I + A)) = √(40/160) = 0.5 rad/s, T = 4π (the bracket starts at 1e-9)
+    T, w = hydro.natural_period_fixed_point(100.0, 40.0, lambda w: 60.0)
+    assert (T, w) == pytest.approx((4 * math.pi, 0.5), rel=1e-12)
+    # with the frequency-dependent added mass of the retardation model, against the root of
+    # ω² (I + A(ω)) − C found by numpy on a fine grid and refined by bisection in the test
+    Aw = lambda w: hydro.radiation_added_mass(w, 40.0, 90.0, 0.6, 0.5)[0]   # noqa: E731
+    f = lambda w: w**2 * (100.0 + Aw(w)) - 40.0                            # noqa: E731
+    grid = np.linspace(1e-3, 2.0, 4001)
+    i = int(np.argmax(np.array([f(x) for x in grid]) > 0))
+    lo, hi = grid[i - 1], grid[i]
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+    T, w = hydro.natural_period_fixed_point(100.0, 40.0, Aw)
+    assert w == pytest.approx(lo, rel=1e-12) and T == pytest.approx(2 * math.pi / lo, rel=1e-12)
+
+
+@pytest.mark.parametrize("frac, found", [(1 / 90, True), (1 / 110, False)])
+def test_natural_period_fixed_point_searches_up_to_ten_times_sqrt_c_over_i(frac, found):
+    # I + A = I·frac puts the root at √(C/(I frac)) = √(1/frac) √(C/I): 9.49 (inside the
+    # documented (0, 10 √(C/I))) and 10.49 (outside: Brent's bracket has no sign change)
+    I, C = 4.0, 9.0
+    added = lambda w: -I * (1 - frac)   # noqa: E731
+    if found:
+        T, w = hydro.natural_period_fixed_point(I, C, added)
+        assert w == pytest.approx(math.sqrt(C / (I * frac)), rel=1e-12)
+    else:
+        with pytest.raises(ValueError, match="different signs"):
+            hydro.natural_period_fixed_point(I, C, added)
