@@ -151,3 +151,28 @@ def test_manoeuvre_attitude_rates_and_force(t):
     np.testing.assert_allclose(tau2, D2 @ v2, rtol=1e-13, atol=1e-14)
     tau3 = np.array(nav.manoeuvre(u0=2.0)(t)[2]).ravel()
     np.testing.assert_allclose(tau3, nav.remus100_MD(2.0)[1] @ v2, rtol=1e-13, atol=1e-14)
+
+
+def test_check_M_D_singular_value_ratio_at_its_threshold_both_sides():
+    # the rule: refused when σ_min <= 1e-12 σ_max. σ = (2, 2, 2e-12) is exactly at it (2e-12 is
+    # 1e-12·2 in binary too: the same product), σ_min one part in 1e6 above it is accepted
+    with pytest.raises(ParameterError, match="nonsingular") as e:
+        nav.check_M_D(np.diag([2.0, 2.0, 1e-12 * 2.0]), np.eye(3))
+    assert e.value.name == "M"
+    M, _ = nav.check_M_D(np.diag([2.0, 2.0, 2.000002e-12]), np.eye(3))
+    assert M[2, 2] == 2.000002e-12
+    # the zero matrix has no scale of its own (σ_max = 0): refused, not divided by zero
+    with pytest.raises(ParameterError, match="nonsingular"):
+        nav.check_M_D(np.zeros((3, 3)), np.eye(3))
+    # a 3x3 D of any rank is accepted (only M must be invertible)
+    nav.check_M_D(np.eye(3), np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("shape", [(3,), (3, 4), (4, 3), (1, 3, 3)])
+def test_check_M_D_refuses_other_shapes_naming_the_shape(shape):
+    with pytest.raises(ParameterError, match=r"3x3 matrix") as e:
+        nav.check_M_D(np.ones(shape), np.eye(3))
+    assert e.value.name == "M" and str(shape) in str(e.value)
+    with pytest.raises(ParameterError, match=r"3x3 matrix") as e:
+        nav.check_M_D(np.eye(3), np.ones(shape))
+    assert e.value.name == "D"

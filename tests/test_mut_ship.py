@@ -221,3 +221,13 @@ def test_nomoto_yaw_dynamics():
     x = m.xdot([0.3, 0.02], [-2.0], {"d": 0.01})
     lim = 35 * math.pi / 180
     assert x == pytest.approx([0.02, (0.1 * (-lim + 0.01) - 0.02) / 22])
+
+
+def test_pd_gains_refuse_a_negative_gain_ship_needing_kd_of_the_other_sign():
+    # K = −0.1 (a ship turning the other way), ζ = 0.1: K_d = (0.44 − 1)/(−0.1) = +5.6 > 0 but
+    # K K_d = −0.56 < 0 (the rule is on the product, not on K_d's sign)
+    with pytest.raises(DesignError, match="zeta") as e:
+        ship.nomoto_pd_gains(22.0, -0.1, 0.1, 0.1)
+    assert "Kd = 5.6" in str(e.value)
+    # and K = −0.1 with ζ = 1 is accepted: K_p = −2.2, K_d = −34 (both products positive)
+    assert ship.nomoto_pd_gains(22.0, -0.1, 1.0, 0.1) == pytest.approx((-2.2, -34.0), rel=1e-12)
