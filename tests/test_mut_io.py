@@ -8,6 +8,7 @@ import errno
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -148,6 +149,9 @@ def test_check_steps_cap_with_and_without_why(monkeypatch):
     with pytest.raises(ParameterError) as e:
         io.check_steps(51, 1, max_steps=50)
     assert str(e.value) == "parameter 'steps': must be <= 50 (got 51)"
+    # below the cap (not only at it) is accepted too: the rule is steps <= max_steps
+    assert io.check_steps(1, 1, max_steps=50) == 1
+    assert io.check_steps(49, 1, max_steps=50.0, why="the Monte Carlo's work") == 49
 
 
 @pytest.mark.parametrize("env, want", [("", 600.0), ("30", 30.0), (" 2.5 ", 2.5), ("0.5", 0.5), ("abc", 600.0),
@@ -550,3 +554,21 @@ def test_savefig_atomic_infers_the_format_from_the_suffix(tmp_path):
     assert int.from_bytes(data[16:20], "big") == 100 and int.from_bytes(data[20:24], "big") == 50
     assert svg == tmp_path / "f.svg" and b"<svg" in svg.read_bytes()[:400]
     assert sorted(x.name for x in tmp_path.iterdir()) == ["f.png", "f.svg"]
+
+
+def test_sweep_stale_staging_when_another_sweeper_removed_the_folder_first(tmp_path, monkeypatch):
+    # two runs sweeping the same folder at once: the second finds the stale folder gone between
+    # listing it and removing it; that is no error (the folder is gone, as wanted)
+    dest = tmp_path / "out"
+    dead = _dead_pid()
+    stale = tmp_path / f".out.tmp{dead}"
+    (stale / "sub").mkdir(parents=True)
+    (stale / "sub" / "f").write_text("x")
+    real = io._pid_alive
+
+    def racing(pid):           # the other sweeper removes the folder as this one checks the pid
+        shutil.rmtree(stale)
+        return real(pid)
+    monkeypatch.setattr(io, "_pid_alive", racing)
+    assert io.sweep_stale_staging(dest) == [stale]
+    assert not stale.exists()
