@@ -231,3 +231,11 @@ def test_pd_gains_refuse_a_negative_gain_ship_needing_kd_of_the_other_sign():
     assert "Kd = 5.6" in str(e.value)
     # and K = −0.1 with ζ = 1 is accepted: K_p = −2.2, K_d = −34 (both products positive)
     assert ship.nomoto_pd_gains(22.0, -0.1, 1.0, 0.1) == pytest.approx((-2.2, -34.0), rel=1e-12)
+
+
+def test_pd_gains_rule_is_on_the_product_at_any_magnitude_of_k():
+    # K K_p = T ω_n² > 0 for every K != 0 of the domain: K = 1e-170, T = ζ = ω_n = 1 gives
+    # K_p = 1/K = 1e170 and K_d = (2 − 1)/K = 1e170, accepted (a quotient K/K_p = K² would
+    # underflow to 0 there and refuse them)
+    Kp, Kd = ship.nomoto_pd_gains(1.0, 1e-170, 1.0, 1.0)
+    assert (Kp, Kd) == pytest.approx((1e170, 1e170), rel=1e-12)
