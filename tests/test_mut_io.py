@@ -113,8 +113,9 @@ def test_memory_budget_from_the_environment_or_half_the_memory(monkeypatch):
     assert io.memory_budget() == 4294967296
 
 
-@pytest.mark.parametrize("bad", [True, 2.5, 0, -3])
+@pytest.mark.parametrize("bad", [True, 2.5, 0, -3, "100", 1.0000001])
 def test_check_steps_refuses_what_is_not_an_integer_of_at_least_one(bad, monkeypatch):
+    # text is not a count either (a value the caller forgot to parse): refused by name
     monkeypatch.setenv("GNC_SYM_MEMORY", "1000")
     with pytest.raises(ParameterError) as e:
         io.check_steps(bad, 1, name="n_steps")
