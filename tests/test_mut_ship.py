@@ -239,3 +239,10 @@ def test_pd_gains_rule_is_on_the_product_at_any_magnitude_of_k():
     # underflow to 0 there and refuse them)
     Kp, Kd = ship.nomoto_pd_gains(1.0, 1e-170, 1.0, 1.0)
     assert (Kp, Kd) == pytest.approx((1e170, 1e170), rel=1e-12)
+
+
+def test_pd_gains_refuse_a_proportional_gain_of_zero_even_with_kd_positive():
+    # the documented rule K K_p <= 0 at K_p = 0 where K K_d > 0: T = K = 1, ω_n = 1e-200 (ω_n²
+    # underflows, K_p = T ω_n²/K = 0: no heading feedback), ζ = 1e200 (2 ζ ω_n T = 2, K_d = 1)
+    with pytest.raises(DesignError, match="zeta"):
+        ship.nomoto_pd_gains(1.0, 1.0, 1e200, 1e-200)
