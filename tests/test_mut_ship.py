@@ -221,3 +221,28 @@ def test_nomoto_yaw_dynamics():
     x = m.xdot([0.3, 0.02], [-2.0], {"d": 0.01})
     lim = 35 * math.pi / 180
     assert x == pytest.approx([0.02, (0.1 * (-lim + 0.01) - 0.02) / 22])
+
+
+def test_pd_gains_refuse_a_negative_gain_ship_needing_kd_of_the_other_sign():
+    # K = −0.1 (a ship turning the other way), ζ = 0.1: K_d = (0.44 − 1)/(−0.1) = +5.6 > 0 but
+    # K K_d = −0.56 < 0 (the rule is on the product, not on K_d's sign)
+    with pytest.raises(DesignError, match="zeta") as e:
+        ship.nomoto_pd_gains(22.0, -0.1, 0.1, 0.1)
+    assert "Kd = 5.6" in str(e.value)
+    # and K = −0.1 with ζ = 1 is accepted: K_p = −2.2, K_d = −34 (both products positive)
+    assert ship.nomoto_pd_gains(22.0, -0.1, 1.0, 0.1) == pytest.approx((-2.2, -34.0), rel=1e-12)
+
+
+def test_pd_gains_rule_is_on_the_product_at_any_magnitude_of_k():
+    # K K_p = T ω_n² > 0 for every K != 0 of the domain: K = 1e-170, T = ζ = ω_n = 1 gives
+    # K_p = 1/K = 1e170 and K_d = (2 − 1)/K = 1e170, accepted (a quotient K/K_p = K² would
+    # underflow to 0 there and refuse them)
+    Kp, Kd = ship.nomoto_pd_gains(1.0, 1e-170, 1.0, 1.0)
+    assert (Kp, Kd) == pytest.approx((1e170, 1e170), rel=1e-12)
+
+
+def test_pd_gains_refuse_a_proportional_gain_of_zero_even_with_kd_positive():
+    # the documented rule K K_p <= 0 at K_p = 0 where K K_d > 0: T = K = 1, ω_n = 1e-200 (ω_n²
+    # underflows, K_p = T ω_n²/K = 0: no heading feedback), ζ = 1e200 (2 ζ ω_n T = 2, K_d = 1)
+    with pytest.raises(DesignError, match="zeta"):
+        ship.nomoto_pd_gains(1.0, 1.0, 1e200, 1e-200)
