@@ -136,7 +136,14 @@ def test_the_session_sample_depends_on_the_mutants_positions_not_on_cosmic_rays_
     con.close()
     t = session.totals(tmp_path / "t.sqlite")
     assert (t["killed"], t["survived"], t["timeout"], t["incompetent"]) == (3, 1, 1, 1)
-    assert t["score"] == 0.75 and t["survivors"] == ["diff d"]
+    assert t["score"] == 0.75 and t["survivors"] == ["diff d"] and "population" not in t
+    # the population a sample was drawn from is kept beside it: 11 after the filter, 7 kept
+    db = tmp_path / "pop.sqlite"
+    _fake_session(db, [f"p{i}" for i in range(11)]).close()
+    assert session.note_population(db, "filter") == 11
+    session.sample(db, 7, seed=1)
+    t = session.totals(db)
+    assert t["mutants"] == 7 and t["population"] == {"filter": 11}
 
 
 def _load(name):

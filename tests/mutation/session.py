@@ -199,10 +199,25 @@ def survivors_pending(db: Path, subset_only: bool = False) -> int:
     return n
 
 
+def note_population(db: Path, stage: str) -> int:
+    """Record in ``db`` how many mutants the session has at ``stage`` ("filter": after the
+    operator filter, the module's population; "only": after ``--only``); return the count."""
+    con = sqlite3.connect(db)
+    n = con.execute("SELECT count(*) FROM mutation_specs").fetchone()[0]
+    con.execute("CREATE TABLE IF NOT EXISTS gnc_population (stage TEXT PRIMARY KEY, n INTEGER)")
+    con.execute("INSERT OR REPLACE INTO gnc_population VALUES (?, ?)", (stage, n))
+    con.commit()
+    con.close()
+    return n
+
+
 def totals(db: Path) -> dict:
-    """Counts of the session's outcomes and the survivors' diffs."""
+    """Counts of the session's outcomes and the survivors' diffs; ``population``: the mutants
+    after the filter (and after ``--only``) that a sample was drawn from, where recorded."""
     con = sqlite3.connect(db)
     total = con.execute("SELECT count(*) FROM mutation_specs").fetchone()[0]
+    has = con.execute("SELECT count(*) FROM sqlite_master WHERE name = 'gnc_population'").fetchone()[0]
+    population = dict(con.execute("SELECT stage, n FROM gnc_population")) if has else {}
     res = con.execute("SELECT r.worker_outcome, r.test_outcome, r.diff, s.start_pos_row "
                       "FROM work_results r JOIN mutation_specs s USING (job_id)").fetchall()
     con.close()
@@ -224,6 +239,8 @@ def totals(db: Path) -> dict:
             out["other"] += 1
     scored = out["killed"] + out["survived"]
     out["score"] = round(out["killed"] / scored, 4) if scored else None
+    if population:
+        out["population"] = population
     out["survivors"] = [d for _, d in sorted(survivors)]
     return out
 
@@ -287,9 +304,11 @@ def main(argv=None) -> int:
         con.executemany("DELETE FROM work_items WHERE job_id = ?", skipped)
         con.commit()
         con.close()
+        note_population(db, "filter")
         if a.only:
             module = tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
             only(db, (tree / module).read_text(), a.only.split(","))
+            note_population(db, "only")
         if a.sample is not None:
             sample(db, a.sample, a.seed)
     if not db.is_file():
