@@ -768,3 +768,220 @@ def test_a_ragged_value_is_not_read_as_complex_pairs():
     d.set_values({a: 1 + 2j, b: 3.0})
     st = d.add("v", Eq(y, sp.Matrix([a, b])), value=[[1.0, 2.0], [3.0, 0.0]])
     assert d.verify() == 1 and st.checks == 1
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-8 round (written while the sample ran, from the selection's branch coverage and the
+# results checked only loosely): the code no test ran, boundaries tried on one side only
+# ------------------------------------------------------------------------------------------------
+
+def test_record_model_writes_each_state_and_output_checked_against_the_model():
+    """p_dot = q, q_dot = -w p + 3 u, y = p: one step per state (``<name>_dot``) and per output,
+    in the model's order, each ``follows="model"``; ``names`` keeps those named, in the model's
+    order; a wrong right-hand side is refused by the model check."""
+    from gnc_sym.derivation import record_model
+
+    m = _two_state_model()
+    d = Derivation("m")
+    steps = record_model(d, m, "The oscillator", "by hand")
+    assert [st.statement for st in steps] == ["The oscillator: p_dot", "The oscillator: q_dot",
+                                              "The oscillator: y"]
+    assert d.steps == steps and all(st.follows == "model" for st in steps)
+    assert all(st.justification == "by hand" for st in steps)
+    P, Q, U, W = sp.symbols("p q u w")
+    free = {s_.name: s_ for st in steps for s_ in st.equation.free_symbols}
+    want = [(sp.Symbol("p_dot"), Q), (sp.Symbol("q_dot"), -W * P + 3 * U), (sp.Symbol("y"), P)]
+    for st, (left, right) in zip(steps, want):
+        assert st.equation.lhs == left
+        assert sp.expand(st.equation.rhs.subs({free[k]: sp.Symbol(k) for k in free}) - right) == 0
+    assert d.verify() == 3 and d.unchecked() == []
+    steps[1].equation = Eq(steps[1].equation.lhs, steps[1].equation.rhs + free["q"])
+    refused(d, 2)
+    d = Derivation("names")
+    steps = record_model(d, m, names=["y", "q"])
+    assert [st.statement for st in steps] == ["The model: q_dot", "The model: y"]
+    assert steps[0].justification == "SymPy view of the CasADi model"
+    assert d.verify() == 2
+    # an output's step is checked against the output, a state's against its derivative
+    d = Derivation("swap")
+    st = record_model(d, m, names=["y"])[0]
+    st.equation = Eq(st.equation.lhs, free["q"])     # p_dot's right side, not y = p
+    refused(d, 1)
+
+
+def test_step_repr_and_markdown_by_hand():
+    assert repr(Step("s", Eq(y, 1), follows="simplify")) == "Step('s', Eq(y, 1), follows='simplify')"
+    d = Derivation("q", "t")
+    d.add("first", Eq(y, 2), "why", value=2.0)
+    d.add("bare")
+    d.add("words only", None, "a reason")
+    d.add("a value only", None, value=3.5)
+    assert d.to_markdown().split("\n") == [
+        "**q: t**", "",
+        "1. first", "", "   $$ y = 2 $$", "", "   *why* (value: `2`)", "",
+        "2. bare", "",
+        "3. words only", "   *a reason*", "",
+        "4. a value only", "   (value: `3.5`)", ""]
+    d = Derivation("q", "t", {"k": 0.5})
+    assert d.to_markdown().split("\n") == ["**q: t**", "", "Parameters: `k` = 0.5", ""]
+
+
+def test_a_set_on_the_right_is_rendered_by_sympy():
+    st = Step("s", Eq(z, sp.FiniteSet(a, b)))
+    assert st.latex == r"z = \left\{a, b\right\}"
+
+
+def test_substitution_by_name_finds_a_symbol_with_assumptions():
+    """``subs={"a": 2}`` names the expression's own ``a`` (here positive): a plain Symbol("a")
+    would not be substituted and the right step would be refused."""
+    ap = sp.Symbol("a", positive=True)
+    assert two(Eq(y, ap * x), Eq(y, 2 * x), follows="substitution", subs={"a": 2}).verify() == 1
+    refused(two(Eq(y, ap * x), Eq(y, ap * x), follows="substitution", subs={"a": 2}), 2)
+
+
+def test_same_of_an_unevaluable_constant_is_false():
+    """A difference with no free symbols that is no number (an undefined function at 1) is not
+    zero: ``complex`` raises TypeError, and the comparison says no."""
+    f = sp.Function("f")
+    assert not dv._same(f(1), sp.Integer(0), "points")
+    assert not dv._same(f(1) + 1, sp.Integer(1), "points")
+    refused(two(Eq(y, 0), Eq(y, f(1)), follows="points"), 2)
+
+
+def test_matrix_expressions_of_two_shapes_are_not_the_same():
+    A, C = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("C", 2, 1)
+    for how in ("simplify", "points"):
+        assert not dv._same_matrix_expr(A, C, how)
+        assert not dv._same_matrix_expr(A * C, C.T, how)
+        assert dv._same_matrix_expr(A * C + C, (A + sp.Identity(2)) * C, how)
+
+
+def test_matrix_expressions_scalars_are_drawn_of_both_signs_and_tolerance_is_1e_8():
+    """Scalars in an expression of MatrixSymbols are drawn in (-1, 1): c A is not A, nor
+    c^2 A, -c A, |c| ... ; the sides agree to 10 tol (1 + max|entry|) = 1e-8 (1 + max)."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    for how in ("simplify", "points"):
+        refused(two(Eq(M, c * A), Eq(M, A), follows=how), 2)
+        refused(two(Eq(M, c * A), Eq(M, c ** 2 * A), follows=how), 2)
+        refused(two(Eq(M, A * B), Eq(M, B * A), follows=how), 2)
+        assert two(Eq(M, c * (A + B)), Eq(M, c * A + c * B), follows=how).verify() == 1
+    assert two(Eq(M, A), Eq(M, (1 + 5e-9) * A), follows="points").verify() == 1
+    refused(two(Eq(M, A), Eq(M, (1 + 3e-8) * A), follows="points"), 2)
+    assert dv._same_matrix_expr(A, (1 + 5e-9) * A, "points")
+    assert not dv._same_matrix_expr(A, (1 + 3e-8) * A, "points")
+    assert not dv._same_matrix_expr(A, (1 + 3e-9) * A, "points", tol=1e-10)
+
+
+def test_numeric_mode_with_a_matrix_symbol_without_a_value_is_refused():
+    A = sp.MatrixSymbol("A", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    d = Derivation("n").set_values({A: sp.eye(2)})
+    d.add("symbolic", Eq(M, 2 * A))
+    d.add("numbers", Eq(M, sp.Matrix([[2, 0], [0, 2]])), follows="numeric")
+    assert d.verify() == 1
+    d = Derivation("n").set_values({A: sp.eye(2)})
+    d.add("symbolic", Eq(M, 2 * A * sp.MatrixSymbol("B", 2, 2)))
+    d.add("numbers", Eq(M, sp.Matrix([[2, 0], [0, 2]])), follows="numeric")
+    with pytest.raises(DerivationError, match=r"step 2 .*not numeric at the parameters "
+                                              r"\(no value for \[B\]\)"):
+        d.verify()
+    with pytest.raises(ValueError, match=r"no value for \[B\]"):
+        dv._numeric(A * sp.MatrixSymbol("B", 2, 2), {A: sp.eye(2)})
+    # a scalar beside the matrices is read as a number: 2 c A at c = 1.5, A = I
+    got = dv._numeric(c * A, {A: sp.eye(2), c: 1.5})
+    np.testing.assert_array_equal(got, 1.5 * np.eye(2))
+
+
+def test_agrees_to_first_order_fixes_a_model_symbol_to_a_sympy_one_and_bounds_second_order():
+    """``at={"u": "U"}``: the model's u takes the value drawn for the SymPy U, so u sin(phi) is
+    U phi; a SymPy symbol neither in the model nor named in ``at`` is refused. The tolerance is
+    1e2 eps^2 (1 + |m|) with eps = 1e-4: a second-order term 50 phi^2 (at most 5e-7) passes,
+    1000 phi^2 (up to 1e-5) does not."""
+    phi, u = ca.SX.sym("phi"), ca.SX.sym("u")
+    p, U, Z = sp.symbols("phi U Z")
+    assert dv.agrees_to_first_order(U * p, u * ca.sin(phi), ["phi"], at={"u": "U"}, seed=0)
+    assert not dv.agrees_to_first_order(2 * U * p, u * ca.sin(phi), ["phi"], at={"u": "U"},
+                                        seed=0)
+    assert not dv.agrees_to_first_order(U * p, u * ca.sin(phi), ["phi"], seed=0)   # U unknown
+    assert not dv.agrees_to_first_order(p * Z, ca.sin(phi), ["phi"], seed=0)
+    sph = sp.Symbol("phi")
+    assert dv.agrees_to_first_order(sph + 50 * sph ** 2, ca.sin(phi), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(sph + 1000 * sph ** 2, ca.sin(phi), ["phi"], seed=0)
+    # a model symbol fixed at a number: 1 + v at v = 0.5 is 1.5 (not its random draw)
+    v = ca.SX.sym("v")
+    assert dv.agrees_to_first_order(sp.Float(1.5), 1 + v + 0 * phi, ["phi"], at={"v": 0.5},
+                                    seed=0)
+    assert not dv.agrees_to_first_order(sp.Float(1.5), 1 + v + 0 * phi, ["phi"], at={"v": 0.4},
+                                        seed=0)
+
+
+def test_linearisation_record_names_and_a_model_without_inputs():
+    """The LaTeX of an entry is d(state_dot)/d(state) (underscored names as subscripts), an
+    output's d(y)/d(state); the justification of an entry at the operating point names the
+    point's values it depends on. A model without inputs writes no matrix B."""
+    from gnc_sym.model import Model
+
+    m = Model("track")
+    ye, chi = m.state("y_e"), m.state("chi")
+    U = m.param("U", 2.0)
+    m.set_dynamics(y_e=U * ca.sin(chi), chi=-chi)
+    m.output("y", ye)
+    d = Derivation("lin")
+    m.linearise({"y_e": 0.0, "chi": 0.25}, record=d)
+    st = next(st for st in d.steps if st.statement == "A[y_e, chi]: the derivative of y_e_dot by chi")
+    assert st.latex == r"\frac{\partial \dot{y}_{e}}{\partial \chi} = U \cos{\left(\chi \right)}"
+    at = next(st for st in d.steps if st.statement == "A[y_e, chi] at the operating point")
+    assert at.justification == "operating point chi = 0.25"
+    assert at.value == pytest.approx(2.0 * math.cos(0.25), rel=1e-12)
+    assert at.latex == r"\frac{\partial \dot{y}_{e}}{\partial \chi} = 0.96891 U"
+    const = next(st for st in d.steps if st.statement == "A[chi, chi] at the operating point")
+    assert const.justification == "the entry does not depend on the states or inputs"
+    c = next(st for st in d.steps if st.statement.startswith("C[y, y_e]: the derivative"))
+    assert c.statement == "C[y, y_e]: the derivative of y by y_e"
+    assert c.latex == r"\frac{\partial y}{\partial y_e} = 1"
+    assert [st.statement for st in d.steps if st.statement.startswith("The matrix")] == \
+        ["The matrix A", "The matrix C"]
+    assert not any(st.statement.startswith("B[") for st in d.steps)
+    assert d.verify() >= 8 and d.unchecked() == []
+
+
+def test_certificate_record_of_three_states_uses_the_extreme_eigenvalues():
+    """A = diag(-1, -2, -3), P = diag(1, 2, 3), rate 1/2: N = A P + P A + P = diag(-1, -6, -15)
+    (by hand), so the largest eigenvalue is -1 and P's smallest is 1 (with three states the
+    first and last eigenvalues are not the second)."""
+    from gnc_sym.derivation import record_certificate
+
+    d = Derivation("three")
+    record_certificate(d, [np.diag([-1.0, -2.0, -3.0])], np.diag([1.0, 2.0, 3.0]), 0.5)
+    top = next(st for st in d.steps if st.statement.startswith("Its largest eigenvalue"))
+    assert top.value == pytest.approx(-1.0)
+    assert "the rate 0.5 1/s is certified" in top.statement
+    lmi = next(st for st in d.steps if st.statement.startswith("The decay-rate LMI"))
+    np.testing.assert_allclose(lmi.value, np.diag([-1.0, -6.0, -15.0]), atol=1e-14)
+    assert d.steps[-1].value == pytest.approx(1.0)
+    assert d.verify() == 3 and d.unchecked() == []
+
+
+def test_c2d_record_series_has_the_terms_it_claims_and_switches_at_norm_2():
+    """x_dot = -0.5 x + u, h = 0.2: Phi's series is I + N terms, Gamma's N + 1 (k = 0 ... N),
+    N the first with 0.1^N / N! <= 1e-16; ||A||_inf h below 2 uses the series, from 2 on the
+    numbers (a = 1, h = 1.99 and h = 2.01)."""
+    from gnc_sym.linear import StateSpace, c2d
+
+    d = Derivation("series")
+    c2d(StateSpace([[-0.5]], [[1.0]]), 0.2, record=d)
+    n_terms = next(k for k in range(1, 60) if 0.1 ** k / math.factorial(k) <= 1e-16)
+    phi, gam = d.steps[0].equation.rhs, d.steps[1].equation.rhs
+    assert isinstance(phi, sp.MatAdd) and len(phi.args) == n_terms + 1
+    hs = sp.Symbol("h")
+    powers = sorted(int(sp.degree(sp.Mul(*[f for f in t.args if not isinstance(f, sp.MatrixExpr)]),
+                                  hs)) for t in phi.args if t != sp.Identity(1))
+    assert powers == list(range(1, n_terms + 1))
+    inner = gam.args[0] if isinstance(gam, sp.MatMul) else gam
+    assert isinstance(inner, sp.MatAdd) and len(inner.args) == n_terms + 1
+    for h, series in ((2.01, False), (1.99, True)):
+        d = Derivation("edge")
+        c2d(StateSpace([[-1.0]], [[1.0]]), h, record=d)
+        assert isinstance(d.steps[0].equation.rhs, sp.MatAdd) is series, h
+    assert d.verify() == 2     # the last, h = 1.99: both values checked against the series
