@@ -985,3 +985,56 @@ def test_c2d_record_series_has_the_terms_it_claims_and_switches_at_norm_2():
         c2d(StateSpace([[-1.0]], [[1.0]]), h, record=d)
         assert isinstance(d.steps[0].equation.rhs, sp.MatAdd) is series, h
     assert d.verify() == 2     # the last, h = 1.99: both values checked against the series
+
+
+def test_c2d_record_series_length_is_set_by_the_infinity_norm():
+    """A = [[-1, 1/2], [0, -1/5]], h = 0.1: the largest row sum of |A| is 1.5 (the largest column
+    sum 1), so ||A||_inf h = 0.15 and the series runs to the first N with 0.15^N / N! <= 1e-16:
+    N = 11 (0.1 would give 10). Both values verify."""
+    from gnc_sym.linear import StateSpace, c2d
+
+    d = Derivation("inf")
+    c2d(StateSpace([[-1.0, 0.5], [0.0, -0.2]], [[0.0], [1.0]]), 0.1, record=d)
+    n_terms = next(k for k in range(1, 60) if 0.15 ** k / math.factorial(k) <= 1e-16)
+    assert n_terms == 11
+    assert f"series to {n_terms} terms" in d.steps[0].justification
+    assert len(d.steps[0].equation.rhs.args) == n_terms + 1
+    assert d.verify() == 2 and d.unchecked() == []
+
+
+def test_kalman_error_record_keeps_the_input_matrix_and_lqr_cost_by_hand():
+    """Gamma = [[0.3]] is the record's value of the MatrixSymbol Gamma (the input cancels in the
+    error, so only the record's values show it); the LQR cost is J = int_0^oo (x'Qx + u'Ru) dt."""
+    from gnc_sym.design import lqr
+
+    d = Derivation("kf")
+    record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[[0.3]], seed=2)
+    assert d.values[sp.MatrixSymbol("Gamma", 1, 1)] == sp.Matrix([[0.3]])
+    d = Derivation("kf0")
+    record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[], seed=2)
+    assert d.values[sp.MatrixSymbol("Gamma", 1, 1)] == sp.Matrix([[0.0]])
+    d = Derivation("lqr")
+    lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), [[1.0]], record=d)
+    assert d.steps[0].latex == (r"J = \int\limits_{0}^{\infty} \left(x^{\top} Q x + u^{\top} R u"
+                                r"\right)\, dt")
+
+
+def test_error_dynamics_record_without_the_model_says_which_dependence_and_a_record_unnamed():
+    """Without the parameters p the last step states the dependence it is given (in words):
+    ``depends=False`` "does not depend", True "depends". A record without a question is named
+    "derivation" in its errors."""
+    from gnc_sym.derivation import record_error_dynamics
+
+    A = ca.SX(ca.DM([[0.0, 1.0], [-2.0, -3.0]]))
+    C = ca.SX(ca.DM([[1.0, 0.0]]))
+    Ae = ca.SX(ca.DM([[-4.0, 1.0], [-7.0, -3.0]]))
+    for dep, words in ((False, "A_e does not depend on the time-varying parameters"),
+                       (True, "A_e depends on the time-varying parameters")):
+        d = Derivation("obs")
+        record_error_dynamics(d, A, C, np.array([[4.0], [5.0]]), Ae, dep)
+        assert d.steps[-1].statement == words and d.steps[-1].value is dep
+    d = Derivation()
+    d.add("only", Eq(y, 1), follows="simplify")
+    with pytest.raises(DerivationError, match=r"^derivation step 1 \('only'\) does not follow: "
+                                              "there is no previous equation$"):
+        d.verify()
