@@ -1038,3 +1038,27 @@ def test_error_dynamics_record_without_the_model_says_which_dependence_and_a_rec
     with pytest.raises(DerivationError, match=r"^derivation step 1 \('only'\) does not follow: "
                                               "there is no previous equation$"):
         d.verify()
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-8 survivors
+# ------------------------------------------------------------------------------------------------
+
+def test_a_column_is_not_its_transpose_though_their_entries_agree():
+    """C (2x1) and C^T (1x2) have the same entries: only the shapes tell them apart, whichever
+    is given first."""
+    C = sp.MatrixSymbol("C", 2, 1)
+    for how in ("simplify", "points"):
+        assert not dv._same_matrix_expr(C, C.T, how)
+        assert not dv._same_matrix_expr(C.T, C, how)
+        assert dv._same_matrix_expr(C.T.T, C, how)
+
+
+def test_a_value_with_fewer_entries_than_its_equation_is_refused_by_its_count():
+    d = Derivation("v").set_values({"a": 2.0})
+    d.add("vector", Eq(y, sp.Matrix([a, 3 * a])), value=[2.0])
+    with pytest.raises(DerivationError, match="its value has 1 entries, its equation 2"):
+        d.verify()
+    d.steps[0].value = [2.0, 6.0, 0.0]
+    with pytest.raises(DerivationError, match="its value has 3 entries, its equation 2"):
+        d.verify()
