@@ -62,7 +62,7 @@ import math
 import numpy as np
 import sympy as sp
 
-from .errors import GncError
+from .errors import GncError, ParameterError
 
 __all__ = ["Step", "Derivation", "DerivationError", "FOLLOWS", "rhs", "lhs", "eq", "matrix_eq",
            "same_as_casadi", "agrees_to_first_order",
@@ -248,16 +248,23 @@ class Step:
 
 
 def _resolve_subs(subs, exprs):
+    """``subs`` with its names resolved against the free symbols of ``exprs``: a name stands for
+    every free symbol of that name (Symbols of one name with other assumptions are other
+    symbols; picking one of them would depend on set order), or for a plain Symbol of that
+    name if none has it."""
     free = set()
     for e in exprs:
         if e is not None:
             free |= getattr(e, "free_symbols", set())
     out = {}
     for k, v in subs.items():
+        v = _sympify(v)
         if isinstance(k, str):
-            match = [s for s in free if s.name == k]
-            k = match[0] if match else sp.Symbol(k)
-        out[k] = _sympify(v)
+            for s in sorted((s for s in free if s.name == k), key=sp.default_sort_key) \
+                    or [sp.Symbol(k)]:
+                out[s] = v
+        else:
+            out[k] = v
     return out
 
 
@@ -282,11 +289,15 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
         if A is None or B is None or A.shape != B.shape:
             return False
         return all(_same(x, y, how, n_points, tol, seed) for x, y in zip(A, B))
-    d = sp.sympify(a) - sp.sympify(b)
+    a, b = sp.sympify(a), sp.sympify(b)
+    if (isinstance(a, sp.MatrixExpr) or isinstance(b, sp.MatrixExpr)) \
+            and getattr(a, "shape", None) != getattr(b, "shape", None):
+        return False   # SymPy would raise ShapeError on a - b
+    d = a - b
     if d == 0:
         return True
     if isinstance(d, sp.MatrixExpr):
-        return _same_matrix_expr(sp.sympify(a), sp.sympify(b), how, n_points, tol, seed)
+        return _same_matrix_expr(a, b, how, n_points, tol, seed)
     if how != "points":
         try:
             if sp.simplify(d) == 0:
@@ -295,7 +306,7 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
             pass
     if not d.free_symbols:
         try:
-            return abs(complex(d.evalf())) <= tol * (1 + abs(complex(sp.sympify(a).evalf())))
+            return abs(complex(d.evalf())) <= tol * (1 + abs(complex(a.evalf())))
         except TypeError:
             return False
     scale = 1 + sp.Abs(a) + sp.Abs(b)
@@ -1095,34 +1106,49 @@ def record_c2d(record, A, B, h, Phi, Gam, GQG=None, F=None, Qd=None):
     """Write a zero-order-hold discretisation (used by ``linear.c2d(record=)``): Φ and Γ from the
     block exponential of [[A, B], [0, 0]] h, and with process noise Van Loan's
     M = [[−A, G Qc Gᵀ], [0, Aᵀ]] h, e^M = [[·, F12], [0, F22]], Φ = F22ᵀ, Q_d = Φ F12. The
-    matrices are MatrixSymbols whose values are checked against each step's value."""
+    matrices are MatrixSymbols whose values are checked against each step's value.
+
+    Φ and Γ are checked against their Taylor series (to the first term below 1e-16): for
+    :math:`\\|A\\|_\\infty h \\ge 2` the step is first scaled by :math:`2^{-s}` (the smallest s with
+    :math:`\\|A\\|_\\infty h / 2^s < 2`) and squared back (Moler & Van Loan 2003, scaling and
+    squaring):
+
+    .. math:: \\Phi(2t) = \\Phi(t)^2, \\qquad \\Gamma(2t) = (I + \\Phi(t))\\,\\Gamma(t)."""
     A, B = np.asarray(A, float), np.asarray(B, float)
     n, m = B.shape
     As, Bs = sp.MatrixSymbol("A", n, n), sp.MatrixSymbol("B", n, m)
     hs, t = sp.Symbol("h"), sp.Symbol("s")
     record.set_values({As: sp.Matrix(A), Bs: sp.Matrix(B), hs: h})
     Ph, Ga = sp.MatrixSymbol("Phi", n, n), sp.MatrixSymbol("Gamma", n, m)
-    # the exponential's Taylor series to the term below 1e-16 (checks scipy's expm independently)
+    # the exponential's Taylor series to the term below 1e-16 (checks scipy's expm independently);
+    # a step with ||A||_inf h >= 2 is scaled by 2^-s first and squared back (scaling and
+    # squaring): Phi(2t) = Phi(t)^2, Gamma(2t) = (I + Phi(t)) Gamma(t)
     nrm = float(np.abs(A).sum(axis=1).max()) * float(h)
+    sq = 0
+    while nrm / 2 ** sq >= 2.0:
+        sq += 1
+    r = nrm / 2 ** sq
     N = 1
-    while nrm ** N / math.factorial(N) > 1e-16 and N < 60:
+    while r ** N / math.factorial(N) > 1e-16 and N < 60:
         N += 1
-    series_ok = nrm < 2.0
-    if series_ok:
-        phi_s = sp.MatAdd(sp.Identity(n), *[(hs ** k / sp.factorial(k)) * As ** k
-                                            for k in range(1, N + 1)])
-        gam_s = sp.MatAdd(*[(hs ** (k + 1) / sp.factorial(k + 1)) * As ** k
-                            for k in range(0, N + 1)]) * Bs
-    else:
-        phi_s, gam_s = sp.Matrix(Phi), sp.Matrix(Gam)
+    ts = hs / 2 ** sq
+    phi_s = sp.MatAdd(sp.Identity(n), *[(ts ** k / sp.factorial(k)) * As ** k
+                                        for k in range(1, N + 1)])
+    gam_s = sp.MatAdd(*[(ts ** (k + 1) / sp.factorial(k + 1)) * As ** k
+                        for k in range(0, N + 1)]) * Bs
+    if sq:
+        gam_s = sp.MatMul(*[sp.MatAdd(sp.Identity(n), sp.MatPow(phi_s, 2 ** j))
+                            for j in reversed(range(sq))], gam_s)
+        phi_s = sp.MatPow(phi_s, 2 ** sq)
+    how = f"the series to {N} terms" + (f" of e^(A h / 2^{sq}), squared {sq} times" if sq else "")
     record.add("Zero-order hold over one step h: Phi = e^(A h) = sum_k (A h)^k / k!, from the "
                "block exponential e^([[A, B], [0, 0]] h) = [[Phi, Gamma], [0, I]]",
                sp.Eq(Ph, phi_s, evaluate=False),
-               f"[F21] Ch. 13; scipy.linalg.expm, its value checked against the series to "
-               f"{N} terms", value=Phi)
+               f"[F21] Ch. 13; scipy.linalg.expm, its value checked against {how}", value=Phi)
     record.add("Gamma = int_0^h e^(A s) ds B = sum_k A^k h^(k+1) / (k+1)! B",
                sp.Eq(Ga, gam_s, evaluate=False),
-               "the same block exponential; its value checked against the series", value=Gam)
+               "the same block exponential; its value checked against the series"
+               + (f" (Gamma(2t) = (I + Phi(t)) Gamma(t), {sq} times)" if sq else ""), value=Gam)
     if GQG is None:
         return
     Ws = sp.MatrixSymbol("W", n, n)
@@ -1177,6 +1203,8 @@ def record_kalman_error(record, Phi, H, Qd, Rd, Gam=None, seed=0):
     import scipy.linalg as sla
 
     Phi, H, Qd, Rd = (np.atleast_2d(np.asarray(M, float)) for M in (Phi, H, Qd, Rd))
+    if Phi.ndim != 2 or Phi.shape[0] != Phi.shape[1]:
+        raise ParameterError("Phi", "must be a square matrix", Phi.shape)
     n, m = Phi.shape[0], H.shape[0]
     Gam = np.zeros((n, 1)) if Gam is None or np.size(Gam) == 0 else \
         np.asarray(Gam, float).reshape(n, -1)

@@ -541,7 +541,10 @@ def test_certificate_record_names_each_matrix_of_a_family():
 
 def test_c2d_record_of_a_stiff_step_verifies():
     """x_dot = -3 x + u over h = 2.5 (a h = 7.5): Phi = e^-7.5, Gamma = (1 - e^-7.5)/3 (by
-    hand); the record does not use a series that would need about 40 terms."""
+    hand). A direct series would need about 40 terms: the record scales the step by 2^-2
+    (7.5 / 4 = 1.875 < 2) and squares back twice, Phi = Phi(h/4)^4,
+    Gamma = (I + Phi(h/2)) (I + Phi(h/4)) Gamma(h/4), so both values are checked (they were
+    stated unchecked before), and a wrong one is refused."""
     from gnc_sym.linear import StateSpace, c2d
 
     d = Derivation("stiff")
@@ -549,7 +552,22 @@ def test_c2d_record_of_a_stiff_step_verifies():
     phi, gam = d.steps[0], d.steps[1]
     assert np.asarray(phi.value)[0][0] == pytest.approx(math.exp(-7.5), rel=1e-10)
     assert np.asarray(gam.value)[0][0] == pytest.approx((1 - math.exp(-7.5)) / 3, rel=1e-10)
-    d.verify()
+    assert "squared 2 times" in phi.justification and "2 times" in gam.justification
+    assert isinstance(phi.equation.rhs, sp.MatPow) and phi.equation.rhs.exp == 4
+    assert d.verify() == 2 and d.unchecked() == []
+    for st, good in ((phi, phi.value), (gam, gam.value)):
+        st.value = np.asarray(good) * (1 + 1e-4)
+        refused(d, d.steps.index(st) + 1)
+        st.value = good
+    # a step of norm 2 (a = 1, h = 2): scaled once, Phi = Phi(h/2)^2
+    d = Derivation("two")
+    c2d(StateSpace([[-1.0, 0.0], [0.0, -0.5]], [[1.0], [1.0]]), 2.0, record=d)
+    assert d.steps[0].equation.rhs.exp == 2
+    np.testing.assert_allclose(np.asarray(d.steps[0].value), np.diag([math.exp(-2), math.exp(-1)]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.ravel(d.steps[1].value),
+                               [1 - math.exp(-2), (1 - math.exp(-1)) / 0.5], rtol=1e-12)
+    assert d.verify() == 2 and d.unchecked() == []
     # a small step uses the series: x_dot = -0.5 x + u, h = 0.2 (a h = 0.1): 0.1^N / N! <= 1e-16
     # first at N = 11 (0.1^10 / 10! = 2.8e-17 already: N = 10)
     d = Derivation("series")
@@ -965,8 +983,8 @@ def test_certificate_record_of_three_states_uses_the_extreme_eigenvalues():
 
 def test_c2d_record_series_has_the_terms_it_claims_and_switches_at_norm_2():
     """x_dot = -0.5 x + u, h = 0.2: Phi's series is I + N terms, Gamma's N + 1 (k = 0 ... N),
-    N the first with 0.1^N / N! <= 1e-16; ||A||_inf h below 2 uses the series, from 2 on the
-    numbers (a = 1, h = 1.99 and h = 2.01)."""
+    N the first with 0.1^N / N! <= 1e-16; ||A||_inf h below 2 uses the series itself, from 2 on
+    the series of the step halved, squared (a = 1, h = 1.99 and h = 2.01)."""
     from gnc_sym.linear import StateSpace, c2d
 
     d = Derivation("series")
@@ -984,7 +1002,8 @@ def test_c2d_record_series_has_the_terms_it_claims_and_switches_at_norm_2():
         d = Derivation("edge")
         c2d(StateSpace([[-1.0]], [[1.0]]), h, record=d)
         assert isinstance(d.steps[0].equation.rhs, sp.MatAdd) is series, h
-    assert d.verify() == 2     # the last, h = 1.99: both values checked against the series
+        assert isinstance(d.steps[0].equation.rhs, sp.MatPow) is not series, h
+        assert d.verify() == 2
 
 
 def test_c2d_record_series_length_is_set_by_the_infinity_norm():
@@ -1062,3 +1081,36 @@ def test_a_value_with_fewer_entries_than_its_equation_is_refused_by_its_count():
     d.steps[0].value = [2.0, 6.0, 0.0]
     with pytest.raises(DerivationError, match="its value has 3 entries, its equation 2"):
         d.verify()
+
+
+def test_a_name_stands_for_every_symbol_of_that_name():
+    """``subs={"a": 2}`` with two symbols named a (one positive, one not) substitutes both:
+    picking one would depend on the order of a set (on the hash seed)."""
+    a0, a1 = sp.Symbol("a"), sp.Symbol("a", positive=True)
+    prev = Eq(y, a0 * x + a1)
+    assert two(prev, Eq(y, 2 * x + 2), follows="substitution", subs={"a": 2}).verify() == 1
+    refused(two(prev, Eq(y, 2 * x + a1), follows="substitution", subs={"a": 2}), 2)
+    refused(two(prev, Eq(y, a0 * x + 2), follows="substitution", subs={"a": 2}), 2)
+    # in a series the name declares both small
+    assert two(Eq(y, sp.sin(a0) + sp.sin(a1)), Eq(y, a0 + a1), follows="series",
+               small=["a"]).verify() == 1
+
+
+def test_matrix_expressions_of_two_shapes_are_refused_naming_the_step():
+    """A step C^T after C (2x1 and 1x2) is refused as not following (it raised SymPy's
+    ShapeError from the subtraction before); a matrix expression is not a scalar."""
+    C, M = sp.MatrixSymbol("C", 2, 1), sp.MatrixSymbol("M", 2, 1)
+    for how in ("simplify", "points"):
+        refused(two(Eq(M, C), Eq(M, C.T), follows=how), 2)
+        assert not dv._same(C, C.T, how) and not dv._same(C.T, C, how)
+        assert not dv._same(C, sp.Integer(0), how) and not dv._same(sp.Integer(0), C, how)
+        assert dv._same(C.T.T, C, how)
+
+
+def test_kalman_error_record_refuses_a_phi_that_is_not_square():
+    from gnc_sym.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"parameter 'Phi': must be a square matrix "
+                                             r"\(got \(2, 3\)\)"):
+        record_kalman_error(Derivation("kf"), np.ones((2, 3)), np.ones((1, 3)), np.eye(3),
+                            [[1.0]], Gam=[[1.0], [1.0]])
