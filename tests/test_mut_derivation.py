@@ -1114,3 +1114,35 @@ def test_kalman_error_record_refuses_a_phi_that_is_not_square():
                                              r"\(got \(2, 3\)\)"):
         record_kalman_error(Derivation("kf"), np.ones((2, 3)), np.ones((1, 3)), np.eye(3),
                             [[1.0]], Gam=[[1.0], [1.0]])
+
+
+def test_casadi_comparisons_draw_their_points_where_the_docstrings_say():
+    """same_as_casadi draws every symbol in ±(0.1, 1): X equals the model clipped to [-1, 1]
+    and zeroed inside (-0.1, 0.1), and no longer when the clip is at 0.9 or the zero band at
+    0.2. agrees_to_first_order draws a small symbol in ±eps (0.1, 1) and the others in
+    ±(0.1, 1)."""
+    X = ca.SX.sym("X")
+    xs = sp.Symbol("X")
+
+    def band(lo, hi):
+        return ca.if_else(ca.fabs(X) < lo, 0, ca.fmin(ca.fmax(X, -hi), hi))
+
+    assert dv.same_as_casadi(xs, band(0.1, 1.0))
+    assert not dv.same_as_casadi(xs, band(0.1, 0.9))
+    assert not dv.same_as_casadi(xs, band(0.2, 1.0))
+    eps = 1e-4
+    p = ca.SX.sym("phi")
+    ps = sp.Symbol("phi")
+    assert dv.agrees_to_first_order(xs + ps, band(0.1, 1.0) + ca.if_else(
+        ca.fabs(p) < 0.1 * eps, 1, ca.fmin(ca.fmax(p, -eps), eps)), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(xs + ps, band(0.1, 1.0) + ca.fmin(ca.fmax(p, -0.9 * eps),
+                                                                          0.9 * eps),
+                                        ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(xs + ps, band(0.1, 0.9) + p, ["phi"], seed=0)
+
+
+def test_kalman_error_record_of_a_diagonal_R_is_checked_against_the_engine_filter():
+    d = Derivation("kf")
+    record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[[0.3]], seed=2)
+    st = next(st for st in d.steps if st.statement.startswith("The error after the update"))
+    assert "one predict and update of the engine's discrete_kalman_filter" in st.justification
