@@ -1146,3 +1146,14 @@ def test_kalman_error_record_of_a_diagonal_R_is_checked_against_the_engine_filte
     record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[[0.3]], seed=2)
     st = next(st for st in d.steps if st.statement.startswith("The error after the update"))
     assert "one predict and update of the engine's discrete_kalman_filter" in st.justification
+
+
+def test_points_tolerance_is_relative_to_both_sides():
+    """At random points the difference is judged against 1 + |a| + |b|: 1000 x (1 + 1e-10)
+    against 1000 x differs by 1e-7 |x|, relative 5e-11 < 1e-9 (accepted), while 1000 x (1 + 1e-8)
+    is 5e-9 relative (refused)."""
+    big = 1000 * x
+    assert dv._same(big * (1 + sp.Float(1e-10)), big, "points")
+    assert dv._same(big, big * (1 + sp.Float(1e-10)), "points")
+    assert not dv._same(big * (1 + sp.Float(1e-8)), big, "points")
+    assert not dv._same(big, big * (1 + sp.Float(1e-8)), "points")
