@@ -1157,3 +1157,29 @@ def test_points_tolerance_is_relative_to_both_sides():
     assert dv._same(big, big * (1 + sp.Float(1e-10)), "points")
     assert not dv._same(big * (1 + sp.Float(1e-8)), big, "points")
     assert not dv._same(big, big * (1 + sp.Float(1e-8)), "points")
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-9 survivors
+# ------------------------------------------------------------------------------------------------
+
+def test_matrix_expressions_agree_to_ten_tol_of_their_size():
+    """A + [[1000 + d, 0], [0, 0]] against A + [[1000, 0], [0, 0]]: the difference d in one entry
+    is judged against 10 tol (1 + max|entry|), here 1e-8 (1000 ... 1001): d = 9.5e-6 is accepted,
+    d = 1.01e-5 refused (9 tol would refuse the first, 11 tol accept the second)."""
+    A = sp.MatrixSymbol("A", 2, 2)
+    base = sp.Matrix([[1000, 0], [0, 0]])
+    for dd, ok in ((9.5e-6, True), (1.01e-5, False)):
+        near = sp.Matrix([[1000 + dd, 0], [0, 0]])
+        assert dv._same_matrix_expr(A + near, A + base, "points") is ok, dd
+        assert dv._same_matrix_expr(A + base, A + near, "points") is ok, dd
+
+
+def test_agrees_to_first_order_refuses_more_entries_than_the_model():
+    """Two SymPy entries against a model of one: refused (not compared each with the one)."""
+    phi, U_ = ca.SX.sym("phi"), ca.SX.sym("U")
+    p, u = sp.Symbol("phi"), sp.Symbol("U")
+    assert not dv.agrees_to_first_order(sp.Matrix([u * p, u * p]), U_ * ca.sin(phi), ["phi"],
+                                        seed=0)
+    assert not dv.agrees_to_first_order(sp.Matrix([u * p, u * p, 1]),
+                                        ca.vertcat(U_ * ca.sin(phi), U_ * phi), ["phi"], seed=0)
