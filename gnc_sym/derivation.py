@@ -304,13 +304,16 @@ def _same(a, b, how, n_points=30, tol=1e-9, seed=0):
                 return True
         except Exception:  # noqa: BLE001 (SymPy may fail to simplify; fall back to points)
             pass
-    if not d.free_symbols:
+    if not d.free_symbols and not a.free_symbols:   # two numbers (else: a constant d, at points)
         try:
             return abs(complex(d.evalf())) <= tol * (1 + abs(complex(a.evalf())))
         except TypeError:
             return False
     scale = 1 + sp.Abs(a) + sp.Abs(b)
-    return _numeric_zero(d / scale, n_points, tol, seed)
+    try:
+        return _numeric_zero(d / scale, n_points, tol, seed)
+    except (NameError, TypeError):   # an undefined function (f(x)) has no value at any point
+        return False
 
 
 #: ``sympy.lambdify``'s ``modules`` for numpy: the numpy module itself. lambdify then looks names up
@@ -915,8 +918,6 @@ def record_linearisation(record, model, mats, x0, u0, pv, numeric, output_names=
             continue
         Ms = to_sympy(mats[key])   # a 1x1 Jacobian comes back as a scalar
         Ms = sp.Matrix(Ms) if isinstance(Ms, sp.MatrixBase) else sp.Matrix([[Ms]])
-        if Ms.shape != numeric[key].shape:
-            Ms = Ms.reshape(*numeric[key].shape)
         for i, r in enumerate(rows[key]):
             for j, c in enumerate(cols[key]):
                 e = Ms[i, j]

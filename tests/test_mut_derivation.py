@@ -1183,3 +1183,22 @@ def test_agrees_to_first_order_refuses_more_entries_than_the_model():
                                         seed=0)
     assert not dv.agrees_to_first_order(sp.Matrix([u * p, u * p, 1]),
                                         ca.vertcat(U_ * ca.sin(phi), U_ * phi), ["phi"], seed=0)
+
+
+def test_a_rounding_level_constant_between_symbolic_sides_is_no_difference():
+    """x + 0.1 + 0.2 is x + 0.3 (their difference 5.6e-17 has no symbols, but the sides do: it
+    was refused, as the size of a side with symbols is no number); a constant difference of
+    1e-8 is still refused, and 1e-10 accepted (relative to 1 + |a| + |b| >= 1)."""
+    f1, f2, f3 = sp.Float(0.1), sp.Float(0.2), sp.Float(0.3)
+    assert dv._same(x + f1 + f2, x + f3, "simplify")
+    assert dv._same(x + f1 + f2, x + f3, "points")
+    assert two(Eq(y, x + f1 + f2), Eq(y, x + f3), follows="simplify").verify() == 1
+    assert dv._same(x + sp.Float(1e-10), x, "points")
+    assert not dv._same(x + sp.Float(1e-8), x, "points")
+    assert not dv._same(x + sp.Float(1e-8), x, "simplify")
+    # an undefined function has no value at a point: not shown equal, and the step is refused
+    # naming it (it raised lambdify's NameError)
+    f = sp.Function("f")
+    for how in ("simplify", "points"):
+        assert not dv._same(x + f(x), x, how) and not dv._same(x + f(1), x, how)
+        refused(two(Eq(y, x), Eq(y, x + f(x)), follows=how), 2)
