@@ -1202,3 +1202,21 @@ def test_a_rounding_level_constant_between_symbolic_sides_is_no_difference():
     for how in ("simplify", "points"):
         assert not dv._same(x + f(x), x, how) and not dv._same(x + f(1), x, how)
         refused(two(Eq(y, x), Eq(y, x + f(x)), follows=how), 2)
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-10 survivor
+# ------------------------------------------------------------------------------------------------
+
+def test_kalman_error_record_of_one_measurement_of_two_states_has_its_shapes():
+    """H = [1, 0] (one measurement, two states): H is 1x2, R 1x1, K 2x1 in the record (the
+    numbers alone would not tell: numpy multiplies the arrays whatever the symbols' shapes)."""
+    Phi = np.array([[1.0, 0.1], [0.0, 0.9]])
+    d = Derivation("kf")
+    out = record_kalman_error(d, Phi, [[1.0, 0.0]], np.diag([0.01, 0.02]), [[0.5]])
+    assert out["K"].shape == (2, 1)
+    for name, shape in (("H", (1, 2)), ("R", (1, 1)), ("K", (2, 1)), ("P", (2, 2))):
+        assert sp.MatrixSymbol(name, *shape) in d.values, name
+    gain = next(st for st in d.steps if st.statement == "The Kalman gain")
+    assert gain.equation.lhs.shape == (2, 1)
+    assert d.verify() >= 8 and d.unchecked() == []
