@@ -541,7 +541,10 @@ def test_certificate_record_names_each_matrix_of_a_family():
 
 def test_c2d_record_of_a_stiff_step_verifies():
     """x_dot = -3 x + u over h = 2.5 (a h = 7.5): Phi = e^-7.5, Gamma = (1 - e^-7.5)/3 (by
-    hand); the record does not use a series that would need about 40 terms."""
+    hand). A direct series would need about 40 terms: the record scales the step by 2^-2
+    (7.5 / 4 = 1.875 < 2) and squares back twice, Phi = Phi(h/4)^4,
+    Gamma = (I + Phi(h/2)) (I + Phi(h/4)) Gamma(h/4), so both values are checked (they were
+    stated unchecked before), and a wrong one is refused."""
     from gnc_sym.linear import StateSpace, c2d
 
     d = Derivation("stiff")
@@ -549,7 +552,22 @@ def test_c2d_record_of_a_stiff_step_verifies():
     phi, gam = d.steps[0], d.steps[1]
     assert np.asarray(phi.value)[0][0] == pytest.approx(math.exp(-7.5), rel=1e-10)
     assert np.asarray(gam.value)[0][0] == pytest.approx((1 - math.exp(-7.5)) / 3, rel=1e-10)
-    d.verify()
+    assert "squared 2 times" in phi.justification and "2 times" in gam.justification
+    assert isinstance(phi.equation.rhs, sp.MatPow) and phi.equation.rhs.exp == 4
+    assert d.verify() == 2 and d.unchecked() == []
+    for st, good in ((phi, phi.value), (gam, gam.value)):
+        st.value = np.asarray(good) * (1 + 1e-4)
+        refused(d, d.steps.index(st) + 1)
+        st.value = good
+    # a step of norm 2 (a = 1, h = 2): scaled once, Phi = Phi(h/2)^2
+    d = Derivation("two")
+    c2d(StateSpace([[-1.0, 0.0], [0.0, -0.5]], [[1.0], [1.0]]), 2.0, record=d)
+    assert d.steps[0].equation.rhs.exp == 2
+    np.testing.assert_allclose(np.asarray(d.steps[0].value), np.diag([math.exp(-2), math.exp(-1)]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(np.ravel(d.steps[1].value),
+                               [1 - math.exp(-2), (1 - math.exp(-1)) / 0.5], rtol=1e-12)
+    assert d.verify() == 2 and d.unchecked() == []
     # a small step uses the series: x_dot = -0.5 x + u, h = 0.2 (a h = 0.1): 0.1^N / N! <= 1e-16
     # first at N = 11 (0.1^10 / 10! = 2.8e-17 already: N = 10)
     d = Derivation("series")
@@ -768,3 +786,437 @@ def test_a_ragged_value_is_not_read_as_complex_pairs():
     d.set_values({a: 1 + 2j, b: 3.0})
     st = d.add("v", Eq(y, sp.Matrix([a, b])), value=[[1.0, 2.0], [3.0, 0.0]])
     assert d.verify() == 1 and st.checks == 1
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-8 round (written while the sample ran, from the selection's branch coverage and the
+# results checked only loosely): the code no test ran, boundaries tried on one side only
+# ------------------------------------------------------------------------------------------------
+
+def test_record_model_writes_each_state_and_output_checked_against_the_model():
+    """p_dot = q, q_dot = -w p + 3 u, y = p: one step per state (``<name>_dot``) and per output,
+    in the model's order, each ``follows="model"``; ``names`` keeps those named, in the model's
+    order; a wrong right-hand side is refused by the model check."""
+    from gnc_sym.derivation import record_model
+
+    m = _two_state_model()
+    d = Derivation("m")
+    steps = record_model(d, m, "The oscillator", "by hand")
+    assert [st.statement for st in steps] == ["The oscillator: p_dot", "The oscillator: q_dot",
+                                              "The oscillator: y"]
+    assert d.steps == steps and all(st.follows == "model" for st in steps)
+    assert all(st.justification == "by hand" for st in steps)
+    P, Q, U, W = sp.symbols("p q u w")
+    free = {s_.name: s_ for st in steps for s_ in st.equation.free_symbols}
+    want = [(sp.Symbol("p_dot"), Q), (sp.Symbol("q_dot"), -W * P + 3 * U), (sp.Symbol("y"), P)]
+    for st, (left, right) in zip(steps, want):
+        assert st.equation.lhs == left
+        assert sp.expand(st.equation.rhs.subs({free[k]: sp.Symbol(k) for k in free}) - right) == 0
+    assert d.verify() == 3 and d.unchecked() == []
+    steps[1].equation = Eq(steps[1].equation.lhs, steps[1].equation.rhs + free["q"])
+    refused(d, 2)
+    d = Derivation("names")
+    steps = record_model(d, m, names=["y", "q"])
+    assert [st.statement for st in steps] == ["The model: q_dot", "The model: y"]
+    assert steps[0].justification == "SymPy view of the CasADi model"
+    assert d.verify() == 2
+    # an output's step is checked against the output, a state's against its derivative
+    d = Derivation("swap")
+    st = record_model(d, m, names=["y"])[0]
+    st.equation = Eq(st.equation.lhs, free["q"])     # p_dot's right side, not y = p
+    refused(d, 1)
+
+
+def test_step_repr_and_markdown_by_hand():
+    assert repr(Step("s", Eq(y, 1), follows="simplify")) == "Step('s', Eq(y, 1), follows='simplify')"
+    d = Derivation("q", "t")
+    d.add("first", Eq(y, 2), "why", value=2.0)
+    d.add("bare")
+    d.add("words only", None, "a reason")
+    d.add("a value only", None, value=3.5)
+    assert d.to_markdown().split("\n") == [
+        "**q: t**", "",
+        "1. first", "", "   $$ y = 2 $$", "", "   *why* (value: `2`)", "",
+        "2. bare", "",
+        "3. words only", "   *a reason*", "",
+        "4. a value only", "   (value: `3.5`)", ""]
+    d = Derivation("q", "t", {"k": 0.5})
+    assert d.to_markdown().split("\n") == ["**q: t**", "", "Parameters: `k` = 0.5", ""]
+
+
+def test_a_set_on_the_right_is_rendered_by_sympy():
+    st = Step("s", Eq(z, sp.FiniteSet(a, b)))
+    assert st.latex == r"z = \left\{a, b\right\}"
+
+
+def test_substitution_by_name_finds_a_symbol_with_assumptions():
+    """``subs={"a": 2}`` names the expression's own ``a`` (here positive): a plain Symbol("a")
+    would not be substituted and the right step would be refused."""
+    ap = sp.Symbol("a", positive=True)
+    assert two(Eq(y, ap * x), Eq(y, 2 * x), follows="substitution", subs={"a": 2}).verify() == 1
+    refused(two(Eq(y, ap * x), Eq(y, ap * x), follows="substitution", subs={"a": 2}), 2)
+
+
+def test_same_of_an_unevaluable_constant_is_false():
+    """A difference with no free symbols that is no number (an undefined function at 1) is not
+    zero: ``complex`` raises TypeError, and the comparison says no."""
+    f = sp.Function("f")
+    assert not dv._same(f(1), sp.Integer(0), "points")
+    assert not dv._same(f(1) + 1, sp.Integer(1), "points")
+    refused(two(Eq(y, 0), Eq(y, f(1)), follows="points"), 2)
+
+
+def test_matrix_expressions_of_two_shapes_are_not_the_same():
+    A, C = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("C", 2, 1)
+    for how in ("simplify", "points"):
+        assert not dv._same_matrix_expr(A, C, how)
+        assert not dv._same_matrix_expr(A * C, C.T, how)
+        assert dv._same_matrix_expr(A * C + C, (A + sp.Identity(2)) * C, how)
+
+
+def test_matrix_expressions_scalars_are_drawn_of_both_signs_and_tolerance_is_1e_8():
+    """Scalars in an expression of MatrixSymbols are drawn in (-1, 1): c A is not A, nor
+    c^2 A, -c A, |c| ... ; the sides agree to 10 tol (1 + max|entry|) = 1e-8 (1 + max)."""
+    A, B = sp.MatrixSymbol("A", 2, 2), sp.MatrixSymbol("B", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    for how in ("simplify", "points"):
+        refused(two(Eq(M, c * A), Eq(M, A), follows=how), 2)
+        refused(two(Eq(M, c * A), Eq(M, c ** 2 * A), follows=how), 2)
+        refused(two(Eq(M, A * B), Eq(M, B * A), follows=how), 2)
+        assert two(Eq(M, c * (A + B)), Eq(M, c * A + c * B), follows=how).verify() == 1
+    assert two(Eq(M, A), Eq(M, (1 + 5e-9) * A), follows="points").verify() == 1
+    refused(two(Eq(M, A), Eq(M, (1 + 3e-8) * A), follows="points"), 2)
+    assert dv._same_matrix_expr(A, (1 + 5e-9) * A, "points")
+    assert not dv._same_matrix_expr(A, (1 + 3e-8) * A, "points")
+    assert not dv._same_matrix_expr(A, (1 + 3e-9) * A, "points", tol=1e-10)
+
+
+def test_numeric_mode_with_a_matrix_symbol_without_a_value_is_refused():
+    A = sp.MatrixSymbol("A", 2, 2)
+    M = sp.MatrixSymbol("M", 2, 2)
+    d = Derivation("n").set_values({A: sp.eye(2)})
+    d.add("symbolic", Eq(M, 2 * A))
+    d.add("numbers", Eq(M, sp.Matrix([[2, 0], [0, 2]])), follows="numeric")
+    assert d.verify() == 1
+    d = Derivation("n").set_values({A: sp.eye(2)})
+    d.add("symbolic", Eq(M, 2 * A * sp.MatrixSymbol("B", 2, 2)))
+    d.add("numbers", Eq(M, sp.Matrix([[2, 0], [0, 2]])), follows="numeric")
+    with pytest.raises(DerivationError, match=r"step 2 .*not numeric at the parameters "
+                                              r"\(no value for \[B\]\)"):
+        d.verify()
+    with pytest.raises(ValueError, match=r"no value for \[B\]"):
+        dv._numeric(A * sp.MatrixSymbol("B", 2, 2), {A: sp.eye(2)})
+    # a scalar beside the matrices is read as a number: 2 c A at c = 1.5, A = I
+    got = dv._numeric(c * A, {A: sp.eye(2), c: 1.5})
+    np.testing.assert_array_equal(got, 1.5 * np.eye(2))
+
+
+def test_agrees_to_first_order_fixes_a_model_symbol_to_a_sympy_one_and_bounds_second_order():
+    """``at={"u": "U"}``: the model's u takes the value drawn for the SymPy U, so u sin(phi) is
+    U phi; a SymPy symbol neither in the model nor named in ``at`` is refused. The tolerance is
+    1e2 eps^2 (1 + |m|) with eps = 1e-4: a second-order term 50 phi^2 (at most 5e-7) passes,
+    1000 phi^2 (up to 1e-5) does not."""
+    phi, u = ca.SX.sym("phi"), ca.SX.sym("u")
+    p, U, Z = sp.symbols("phi U Z")
+    assert dv.agrees_to_first_order(U * p, u * ca.sin(phi), ["phi"], at={"u": "U"}, seed=0)
+    assert not dv.agrees_to_first_order(2 * U * p, u * ca.sin(phi), ["phi"], at={"u": "U"},
+                                        seed=0)
+    assert not dv.agrees_to_first_order(U * p, u * ca.sin(phi), ["phi"], seed=0)   # U unknown
+    assert not dv.agrees_to_first_order(p * Z, ca.sin(phi), ["phi"], seed=0)
+    sph = sp.Symbol("phi")
+    assert dv.agrees_to_first_order(sph + 50 * sph ** 2, ca.sin(phi), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(sph + 1000 * sph ** 2, ca.sin(phi), ["phi"], seed=0)
+    # a model symbol fixed at a number: 1 + v at v = 0.5 is 1.5 (not its random draw)
+    v = ca.SX.sym("v")
+    assert dv.agrees_to_first_order(sp.Float(1.5), 1 + v + 0 * phi, ["phi"], at={"v": 0.5},
+                                    seed=0)
+    assert not dv.agrees_to_first_order(sp.Float(1.5), 1 + v + 0 * phi, ["phi"], at={"v": 0.4},
+                                        seed=0)
+
+
+def test_linearisation_record_names_and_a_model_without_inputs():
+    """The LaTeX of an entry is d(state_dot)/d(state) (underscored names as subscripts), an
+    output's d(y)/d(state); the justification of an entry at the operating point names the
+    point's values it depends on. A model without inputs writes no matrix B."""
+    from gnc_sym.model import Model
+
+    m = Model("track")
+    ye, chi = m.state("y_e"), m.state("chi")
+    U = m.param("U", 2.0)
+    m.set_dynamics(y_e=U * ca.sin(chi), chi=-chi)
+    m.output("y", ye)
+    d = Derivation("lin")
+    m.linearise({"y_e": 0.0, "chi": 0.25}, record=d)
+    st = next(st for st in d.steps if st.statement == "A[y_e, chi]: the derivative of y_e_dot by chi")
+    assert st.latex == r"\frac{\partial \dot{y}_{e}}{\partial \chi} = U \cos{\left(\chi \right)}"
+    at = next(st for st in d.steps if st.statement == "A[y_e, chi] at the operating point")
+    assert at.justification == "operating point chi = 0.25"
+    assert at.value == pytest.approx(2.0 * math.cos(0.25), rel=1e-12)
+    assert at.latex == r"\frac{\partial \dot{y}_{e}}{\partial \chi} = 0.96891 U"
+    const = next(st for st in d.steps if st.statement == "A[chi, chi] at the operating point")
+    assert const.justification == "the entry does not depend on the states or inputs"
+    c = next(st for st in d.steps if st.statement.startswith("C[y, y_e]: the derivative"))
+    assert c.statement == "C[y, y_e]: the derivative of y by y_e"
+    assert c.latex == r"\frac{\partial y}{\partial y_e} = 1"
+    assert [st.statement for st in d.steps if st.statement.startswith("The matrix")] == \
+        ["The matrix A", "The matrix C"]
+    assert not any(st.statement.startswith("B[") for st in d.steps)
+    assert d.verify() >= 8 and d.unchecked() == []
+
+
+def test_certificate_record_of_three_states_uses_the_extreme_eigenvalues():
+    """A = diag(-1, -2, -3), P = diag(1, 2, 3), rate 1/2: N = A P + P A + P = diag(-1, -6, -15)
+    (by hand), so the largest eigenvalue is -1 and P's smallest is 1 (with three states the
+    first and last eigenvalues are not the second)."""
+    from gnc_sym.derivation import record_certificate
+
+    d = Derivation("three")
+    record_certificate(d, [np.diag([-1.0, -2.0, -3.0])], np.diag([1.0, 2.0, 3.0]), 0.5)
+    top = next(st for st in d.steps if st.statement.startswith("Its largest eigenvalue"))
+    assert top.value == pytest.approx(-1.0)
+    assert "the rate 0.5 1/s is certified" in top.statement
+    lmi = next(st for st in d.steps if st.statement.startswith("The decay-rate LMI"))
+    np.testing.assert_allclose(lmi.value, np.diag([-1.0, -6.0, -15.0]), atol=1e-14)
+    assert d.steps[-1].value == pytest.approx(1.0)
+    assert d.verify() == 3 and d.unchecked() == []
+
+
+def test_c2d_record_series_has_the_terms_it_claims_and_switches_at_norm_2():
+    """x_dot = -0.5 x + u, h = 0.2: Phi's series is I + N terms, Gamma's N + 1 (k = 0 ... N),
+    N the first with 0.1^N / N! <= 1e-16; ||A||_inf h below 2 uses the series itself, from 2 on
+    the series of the step halved, squared (a = 1, h = 1.99 and h = 2.01)."""
+    from gnc_sym.linear import StateSpace, c2d
+
+    d = Derivation("series")
+    c2d(StateSpace([[-0.5]], [[1.0]]), 0.2, record=d)
+    n_terms = next(k for k in range(1, 60) if 0.1 ** k / math.factorial(k) <= 1e-16)
+    phi, gam = d.steps[0].equation.rhs, d.steps[1].equation.rhs
+    assert isinstance(phi, sp.MatAdd) and len(phi.args) == n_terms + 1
+    hs = sp.Symbol("h")
+    powers = sorted(int(sp.degree(sp.Mul(*[f for f in t.args if not isinstance(f, sp.MatrixExpr)]),
+                                  hs)) for t in phi.args if t != sp.Identity(1))
+    assert powers == list(range(1, n_terms + 1))
+    inner = gam.args[0] if isinstance(gam, sp.MatMul) else gam
+    assert isinstance(inner, sp.MatAdd) and len(inner.args) == n_terms + 1
+    for h, series in ((2.01, False), (1.99, True)):
+        d = Derivation("edge")
+        c2d(StateSpace([[-1.0]], [[1.0]]), h, record=d)
+        assert isinstance(d.steps[0].equation.rhs, sp.MatAdd) is series, h
+        assert isinstance(d.steps[0].equation.rhs, sp.MatPow) is not series, h
+        assert d.verify() == 2
+
+
+def test_c2d_record_series_length_is_set_by_the_infinity_norm():
+    """A = [[-1, 1/2], [0, -1/5]], h = 0.1: the largest row sum of |A| is 1.5 (the largest column
+    sum 1), so ||A||_inf h = 0.15 and the series runs to the first N with 0.15^N / N! <= 1e-16:
+    N = 11 (0.1 would give 10). Both values verify."""
+    from gnc_sym.linear import StateSpace, c2d
+
+    d = Derivation("inf")
+    c2d(StateSpace([[-1.0, 0.5], [0.0, -0.2]], [[0.0], [1.0]]), 0.1, record=d)
+    n_terms = next(k for k in range(1, 60) if 0.15 ** k / math.factorial(k) <= 1e-16)
+    assert n_terms == 11
+    assert f"series to {n_terms} terms" in d.steps[0].justification
+    assert len(d.steps[0].equation.rhs.args) == n_terms + 1
+    assert d.verify() == 2 and d.unchecked() == []
+
+
+def test_kalman_error_record_keeps_the_input_matrix_and_lqr_cost_by_hand():
+    """Gamma = [[0.3]] is the record's value of the MatrixSymbol Gamma (the input cancels in the
+    error, so only the record's values show it); the LQR cost is J = int_0^oo (x'Qx + u'Ru) dt."""
+    from gnc_sym.design import lqr
+
+    d = Derivation("kf")
+    record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[[0.3]], seed=2)
+    assert d.values[sp.MatrixSymbol("Gamma", 1, 1)] == sp.Matrix([[0.3]])
+    d = Derivation("kf0")
+    record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[], seed=2)
+    assert d.values[sp.MatrixSymbol("Gamma", 1, 1)] == sp.Matrix([[0.0]])
+    d = Derivation("lqr")
+    lqr([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.eye(2), [[1.0]], record=d)
+    assert d.steps[0].latex == (r"J = \int\limits_{0}^{\infty} \left(x^{\top} Q x + u^{\top} R u"
+                                r"\right)\, dt")
+
+
+def test_error_dynamics_record_without_the_model_says_which_dependence_and_a_record_unnamed():
+    """Without the parameters p the last step states the dependence it is given (in words):
+    ``depends=False`` "does not depend", True "depends". A record without a question is named
+    "derivation" in its errors."""
+    from gnc_sym.derivation import record_error_dynamics
+
+    A = ca.SX(ca.DM([[0.0, 1.0], [-2.0, -3.0]]))
+    C = ca.SX(ca.DM([[1.0, 0.0]]))
+    Ae = ca.SX(ca.DM([[-4.0, 1.0], [-7.0, -3.0]]))
+    for dep, words in ((False, "A_e does not depend on the time-varying parameters"),
+                       (True, "A_e depends on the time-varying parameters")):
+        d = Derivation("obs")
+        record_error_dynamics(d, A, C, np.array([[4.0], [5.0]]), Ae, dep)
+        assert d.steps[-1].statement == words and d.steps[-1].value is dep
+    d = Derivation()
+    d.add("only", Eq(y, 1), follows="simplify")
+    with pytest.raises(DerivationError, match=r"^derivation step 1 \('only'\) does not follow: "
+                                              "there is no previous equation$"):
+        d.verify()
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-8 survivors
+# ------------------------------------------------------------------------------------------------
+
+def test_a_column_is_not_its_transpose_though_their_entries_agree():
+    """C (2x1) and C^T (1x2) have the same entries: only the shapes tell them apart, whichever
+    is given first."""
+    C = sp.MatrixSymbol("C", 2, 1)
+    for how in ("simplify", "points"):
+        assert not dv._same_matrix_expr(C, C.T, how)
+        assert not dv._same_matrix_expr(C.T, C, how)
+        assert dv._same_matrix_expr(C.T.T, C, how)
+
+
+def test_a_value_with_fewer_entries_than_its_equation_is_refused_by_its_count():
+    d = Derivation("v").set_values({"a": 2.0})
+    d.add("vector", Eq(y, sp.Matrix([a, 3 * a])), value=[2.0])
+    with pytest.raises(DerivationError, match="its value has 1 entries, its equation 2"):
+        d.verify()
+    d.steps[0].value = [2.0, 6.0, 0.0]
+    with pytest.raises(DerivationError, match="its value has 3 entries, its equation 2"):
+        d.verify()
+
+
+def test_a_name_stands_for_every_symbol_of_that_name():
+    """``subs={"a": 2}`` with two symbols named a (one positive, one not) substitutes both:
+    picking one would depend on the order of a set (on the hash seed)."""
+    a0, a1 = sp.Symbol("a"), sp.Symbol("a", positive=True)
+    prev = Eq(y, a0 * x + a1)
+    assert two(prev, Eq(y, 2 * x + 2), follows="substitution", subs={"a": 2}).verify() == 1
+    refused(two(prev, Eq(y, 2 * x + a1), follows="substitution", subs={"a": 2}), 2)
+    refused(two(prev, Eq(y, a0 * x + 2), follows="substitution", subs={"a": 2}), 2)
+    # in a series the name declares both small
+    assert two(Eq(y, sp.sin(a0) + sp.sin(a1)), Eq(y, a0 + a1), follows="series",
+               small=["a"]).verify() == 1
+
+
+def test_matrix_expressions_of_two_shapes_are_refused_naming_the_step():
+    """A step C^T after C (2x1 and 1x2) is refused as not following (it raised SymPy's
+    ShapeError from the subtraction before); a matrix expression is not a scalar."""
+    C, M = sp.MatrixSymbol("C", 2, 1), sp.MatrixSymbol("M", 2, 1)
+    for how in ("simplify", "points"):
+        refused(two(Eq(M, C), Eq(M, C.T), follows=how), 2)
+        assert not dv._same(C, C.T, how) and not dv._same(C.T, C, how)
+        assert not dv._same(C, sp.Integer(0), how) and not dv._same(sp.Integer(0), C, how)
+        assert dv._same(C.T.T, C, how)
+
+
+def test_kalman_error_record_refuses_a_phi_that_is_not_square():
+    from gnc_sym.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"parameter 'Phi': must be a square matrix "
+                                             r"\(got \(2, 3\)\)"):
+        record_kalman_error(Derivation("kf"), np.ones((2, 3)), np.ones((1, 3)), np.eye(3),
+                            [[1.0]], Gam=[[1.0], [1.0]])
+
+
+def test_casadi_comparisons_draw_their_points_where_the_docstrings_say():
+    """same_as_casadi draws every symbol in ±(0.1, 1): X equals the model clipped to [-1, 1]
+    and zeroed inside (-0.1, 0.1), and no longer when the clip is at 0.9 or the zero band at
+    0.2. agrees_to_first_order draws a small symbol in ±eps (0.1, 1) and the others in
+    ±(0.1, 1)."""
+    X = ca.SX.sym("X")
+    xs = sp.Symbol("X")
+
+    def band(lo, hi):
+        return ca.if_else(ca.fabs(X) < lo, 0, ca.fmin(ca.fmax(X, -hi), hi))
+
+    assert dv.same_as_casadi(xs, band(0.1, 1.0))
+    assert not dv.same_as_casadi(xs, band(0.1, 0.9))
+    assert not dv.same_as_casadi(xs, band(0.2, 1.0))
+    eps = 1e-4
+    p = ca.SX.sym("phi")
+    ps = sp.Symbol("phi")
+    assert dv.agrees_to_first_order(xs + ps, band(0.1, 1.0) + ca.if_else(
+        ca.fabs(p) < 0.1 * eps, 1, ca.fmin(ca.fmax(p, -eps), eps)), ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(xs + ps, band(0.1, 1.0) + ca.fmin(ca.fmax(p, -0.9 * eps),
+                                                                          0.9 * eps),
+                                        ["phi"], seed=0)
+    assert not dv.agrees_to_first_order(xs + ps, band(0.1, 0.9) + p, ["phi"], seed=0)
+
+
+def test_kalman_error_record_of_a_diagonal_R_is_checked_against_the_engine_filter():
+    d = Derivation("kf")
+    record_kalman_error(d, [[0.9]], [[1.0]], [[0.5]], [[2.0]], Gam=[[0.3]], seed=2)
+    st = next(st for st in d.steps if st.statement.startswith("The error after the update"))
+    assert "one predict and update of the engine's discrete_kalman_filter" in st.justification
+
+
+def test_points_tolerance_is_relative_to_both_sides():
+    """At random points the difference is judged against 1 + |a| + |b|: 1000 x (1 + 1e-10)
+    against 1000 x differs by 1e-7 |x|, relative 5e-11 < 1e-9 (accepted), while 1000 x (1 + 1e-8)
+    is 5e-9 relative (refused)."""
+    big = 1000 * x
+    assert dv._same(big * (1 + sp.Float(1e-10)), big, "points")
+    assert dv._same(big, big * (1 + sp.Float(1e-10)), "points")
+    assert not dv._same(big * (1 + sp.Float(1e-8)), big, "points")
+    assert not dv._same(big, big * (1 + sp.Float(1e-8)), "points")
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-9 survivors
+# ------------------------------------------------------------------------------------------------
+
+def test_matrix_expressions_agree_to_ten_tol_of_their_size():
+    """A + [[1000 + d, 0], [0, 0]] against A + [[1000, 0], [0, 0]]: the difference d in one entry
+    is judged against 10 tol (1 + max|entry|), here 1e-8 (1000 ... 1001): d = 9.5e-6 is accepted,
+    d = 1.01e-5 refused (9 tol would refuse the first, 11 tol accept the second)."""
+    A = sp.MatrixSymbol("A", 2, 2)
+    base = sp.Matrix([[1000, 0], [0, 0]])
+    for dd, ok in ((9.5e-6, True), (1.01e-5, False)):
+        near = sp.Matrix([[1000 + dd, 0], [0, 0]])
+        assert dv._same_matrix_expr(A + near, A + base, "points") is ok, dd
+        assert dv._same_matrix_expr(A + base, A + near, "points") is ok, dd
+
+
+def test_agrees_to_first_order_refuses_more_entries_than_the_model():
+    """Two SymPy entries against a model of one: refused (not compared each with the one)."""
+    phi, U_ = ca.SX.sym("phi"), ca.SX.sym("U")
+    p, u = sp.Symbol("phi"), sp.Symbol("U")
+    assert not dv.agrees_to_first_order(sp.Matrix([u * p, u * p]), U_ * ca.sin(phi), ["phi"],
+                                        seed=0)
+    assert not dv.agrees_to_first_order(sp.Matrix([u * p, u * p, 1]),
+                                        ca.vertcat(U_ * ca.sin(phi), U_ * phi), ["phi"], seed=0)
+
+
+def test_a_rounding_level_constant_between_symbolic_sides_is_no_difference():
+    """x + 0.1 + 0.2 is x + 0.3 (their difference 5.6e-17 has no symbols, but the sides do: it
+    was refused, as the size of a side with symbols is no number); a constant difference of
+    1e-8 is still refused, and 1e-10 accepted (relative to 1 + |a| + |b| >= 1)."""
+    f1, f2, f3 = sp.Float(0.1), sp.Float(0.2), sp.Float(0.3)
+    assert dv._same(x + f1 + f2, x + f3, "simplify")
+    assert dv._same(x + f1 + f2, x + f3, "points")
+    assert two(Eq(y, x + f1 + f2), Eq(y, x + f3), follows="simplify").verify() == 1
+    assert dv._same(x + sp.Float(1e-10), x, "points")
+    assert not dv._same(x + sp.Float(1e-8), x, "points")
+    assert not dv._same(x + sp.Float(1e-8), x, "simplify")
+    # an undefined function has no value at a point: not shown equal, and the step is refused
+    # naming it (it raised lambdify's NameError)
+    f = sp.Function("f")
+    for how in ("simplify", "points"):
+        assert not dv._same(x + f(x), x, how) and not dv._same(x + f(1), x, how)
+        refused(two(Eq(y, x), Eq(y, x + f(x)), follows=how), 2)
+
+
+# ------------------------------------------------------------------------------------------------
+# seed-10 survivor
+# ------------------------------------------------------------------------------------------------
+
+def test_kalman_error_record_of_one_measurement_of_two_states_has_its_shapes():
+    """H = [1, 0] (one measurement, two states): H is 1x2, R 1x1, K 2x1 in the record (the
+    numbers alone would not tell: numpy multiplies the arrays whatever the symbols' shapes)."""
+    Phi = np.array([[1.0, 0.1], [0.0, 0.9]])
+    d = Derivation("kf")
+    out = record_kalman_error(d, Phi, [[1.0, 0.0]], np.diag([0.01, 0.02]), [[0.5]])
+    assert out["K"].shape == (2, 1)
+    for name, shape in (("H", (1, 2)), ("R", (1, 1)), ("K", (2, 1)), ("P", (2, 2))):
+        assert sp.MatrixSymbol(name, *shape) in d.values, name
+    gain = next(st for st in d.steps if st.statement == "The Kalman gain")
+    assert gain.equation.lhs.shape == (2, 1)
+    assert d.verify() >= 8 and d.unchecked() == []
