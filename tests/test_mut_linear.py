@@ -305,3 +305,142 @@ def test_to_control_without_python_control_says_how_to_install_it(monkeypatch):
 def test_state_space_refuses_a_c_with_more_columns_than_states():
     with pytest.raises(ValueError, match="C must have 3 columns"):
         StateSpace(A3, B3, np.ones((1, 4)))
+
+
+# -- by class of bug (round of seed 8, written from the selection's branch coverage and a reading
+#    of the code, before the seed-8 sample was drawn) ----------------------------------------------
+
+def test_only_a_single_row_is_taken_for_a_column():
+    # a (1, n) row for n states is a column; a 2 x 3 B for 3 states is refused, not transposed
+    assert StateSpace(np.eye(2), [1.0, 2.0]).B.tolist() == [[1.0], [2.0]]
+    with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(2, 3\)$"):
+        StateSpace(A3, np.ones((2, 3)))
+    # one state and a row of two: two inputs, not transposed
+    s = StateSpace([[-1.0]], [[1.0, 2.0]])
+    assert s.B.tolist() == [[1.0, 2.0]] and (s.nu, s.input_names) == (2, ["u0", "u1"])
+    # a square B is kept as given (B[0, 1] = 2 stays there)
+    assert StateSpace(np.eye(2), [[1.0, 2.0], [3.0, 4.0]]).B.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+    # D given flat is shaped (outputs, inputs)
+    d = StateSpace(np.eye(2), [[1.0], [0.0]], np.eye(2), [0.5, 0.25])
+    assert d.D.tolist() == [[0.5], [0.25]]
+    assert StateSpace(np.eye(2), np.ones((2, 3)), [[1.0, 0.0]]).D.tolist() == [[0.0, 0.0, 0.0]]
+
+
+def test_ranks_of_a_three_state_chain_need_every_power():
+    """x1' = x2, x2' = x3, x3' = u: ctrb = antidiagonal ones (rank 3 only with A²B); from x1 the
+    chain is observable, from x3 it is not (by hand)."""
+    A = np.array([[0.0, 1, 0], [0, 0, 1], [0, 0, 0]])
+    s = StateSpace(A, [[0.0], [0.0], [1.0]], [[1.0, 0, 0]])
+    assert ctrb(A, [[0.0], [0.0], [1.0]]).tolist() == [[0, 0, 1], [0, 1, 0], [1, 0, 0]]
+    assert obsv(A, [[1.0, 0, 0]]).tolist() == [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+    assert s.is_controllable() and s.is_observable()
+    s3 = StateSpace(A, [[1.0], [0.0], [0.0]], [[0.0, 0, 1]])
+    assert not s3.is_controllable() and not s3.is_observable()
+    assert not s3.is_stabilisable() and not s3.is_detectable()
+    assert StateSpace(A, [[0.0], [0.0], [1.0]]).poles().tolist() == [0.0, 0.0, 0.0]
+
+
+def test_pbh_tolerance_both_sides_of_its_boundary():
+    """A mode is checked when Re λ >= −1e-9 max(1, |λ|): λ = −0.9e-9 is, −1.1e-9 is not (|λ| < 1);
+    λ = −0.9e-6 ± 1e3 j is, −1.1e-6 ± 1e3 j is not (|λ| ≈ 1e3). Unreachable, checked modes make
+    the pair not stabilisable."""
+    B = [[0.0], [1.0]]
+    assert not is_stabilisable(np.diag([-0.9e-9, -1.0]), B)
+    assert is_stabilisable(np.diag([-1.1e-9, -1.0]), B)
+    assert not is_detectable(np.diag([-0.9e-9, -1.0]), [[0.0, 1.0]])
+    assert is_detectable(np.diag([-1.1e-9, -1.0]), [[0.0, 1.0]])
+    for re, ok in ((-0.9e-6, False), (-1.1e-6, True)):
+        Aw = sla.block_diag(np.array([[re, 1e3], [-1e3, re]]), [[-1.0]])
+        assert is_stabilisable(Aw, [[0.0], [0.0], [1.0]]) is ok
+        assert is_detectable(Aw, [[0.0, 0.0, 1.0]]) is ok
+    # a reachable unstable mode and the zero system
+    assert is_stabilisable([[2.0]], [[1.0]]) and not is_stabilisable([[0.0]], [[0.0]])
+    assert is_stabilisable([[-2.0]], [[0.0]])
+
+
+def test_subsystem_keeps_the_sample_time_and_the_given_input_order():
+    s = StateSpace(np.diag([1.0, 2.0]), [[1.0, 2.0], [3.0, 4.0]], [[1.0, 0.0], [0.0, 1.0]],
+                   [[0.1, 0.2], [0.3, 0.4]], ["a", "b"], ["u", "v"], ["ya", "yb"], dt=0.5)
+    sub = s.subsystem(["b"], inputs=["v", "u"], outputs=["yb", "ya"])
+    assert sub.B.tolist() == [[4.0, 3.0]] and sub.C.tolist() == [[1.0], [0.0]]
+    assert sub.D.tolist() == [[0.4, 0.3], [0.2, 0.1]] and sub.dt == 0.5
+    assert (sub.input_names, sub.output_names) == (["v", "u"], ["yb", "ya"])
+    with pytest.raises(ValueError, match=r"^subsystem: 'c' is not a state \(its states: a, b\)$"):
+        s.subsystem(["a", "c"])
+    c, d = s.output("ya")
+    assert c.tolist() == [1.0, 0.0] and d.tolist() == [0.1, 0.2]
+
+
+def test_augment_integral_names_clashes_and_feedthrough_of_the_integrated_output_only():
+    s = StateSpace(A3, B3, [[1, 0, 0], [0, 1, 0]], [[0.0], [0.7]],
+                   state_names=["y_e", "psi", "int_y"], input_names=["delta"],
+                   output_names=["y", "psi_m"], units={"y": "m", "psi_m": ""})
+    # D of psi_m is not zero, but only y is integrated
+    a = augment_integral(s, "y", name="zy")
+    assert a.state_names == ["zy", "y_e", "psi", "int_y"] and a.units == {"y": "m", "zy": "m s",
+                                                                          "psi_m": ""}
+    assert a.A[0].tolist() == [0.0, 1.0, 0.0, 0.0] and a.D.tolist() == [[0.0], [0.7]]
+    a2 = augment_integral(s, ("y",), name=["zz"])
+    assert a2.state_names[0] == "zz"
+    with pytest.raises(ModelError, match=r"integral state 'int_y' of output 'y' clashes with the "
+                                         r"state 'int_y' of the system; choose another with the "
+                                         r"default name \(int_<output>\); pass name="):
+        augment_integral(s, "y")
+    with pytest.raises(ModelError, match=r"integral state 'psi' of output 'y' clashes with the "
+                                         r"state 'psi' of the system; choose another with name=$"):
+        augment_integral(s, "y", name="psi")
+    with pytest.raises(ModelError, match=r"^augment_integral: name= gives 2 names for 1 integrated "
+                                         r"outputs \['y'\]$"):
+        augment_integral(s, "y", name=["a", "b"])
+    with pytest.raises(ModelError, match=r"^augment_integral: output 'yy' is not an output of the "
+                                         r"system \(outputs: y, psi_m\); did you mean 'y'\?$"):
+        augment_integral(s, "yy")
+    with pytest.raises(ModelError, match=r"no feedthrough \(D = 0\)"):
+        augment_integral(s, ["y", "psi_m"], name=["a", "b"])
+
+
+def test_c2d_of_one_state_and_two_inputs_by_hand():
+    """ẋ = −a x + b1 u1 + b2 u2: Φ = e^{−ah}, Γ = (1 − e^{−ah})/a [b1, b2]; noise through g:
+    Q_d = g² q (1 − e^{−2ah})/(2a) (by hand)."""
+    a, b1, b2, g, q, h = 0.5, 2.0, -3.0, 1.5, 0.8, 0.4
+    s = StateSpace([[-a]], [[b1, b2]], [[2.0]], [[0.0, 1.0]], ["x"], ["u1", "u2"], ["y"],
+                   units={"x": "m"})
+    d = c2d(s, h)
+    assert d.A[0, 0] == pytest.approx(np.exp(-a * h), rel=1e-14)
+    np.testing.assert_allclose(d.B, [[b1 * (1 - np.exp(-a * h)) / a,
+                                      b2 * (1 - np.exp(-a * h)) / a]], rtol=1e-13)
+    assert d.C.tolist() == [[2.0]] and d.D.tolist() == [[0.0, 1.0]] and d.dt == h
+    assert (d.state_names, d.input_names, d.output_names) == (["x"], ["u1", "u2"], ["y"])
+    d2, Qd = c2d(s, h, Qc=[[q]], G=[[g]])
+    assert Qd[0, 0] == pytest.approx(g * g * q * (1 - np.exp(-2 * a * h)) / (2 * a), rel=1e-12)
+    np.testing.assert_allclose(d2.B, d.B, rtol=1e-14)
+    assert d2.units == {"x": "m"} and d2.dt == h and d2.output_names == ["y"]
+
+
+def test_c2d_noise_through_a_row_g_and_an_asymmetric_a():
+    """ẋ1 = −a x1, ẋ2 = x1 − c x2 with white noise of intensity q on x1 (G given as a row [1, 0]):
+    Q_d[0, 0] = q (1 − e^{−2ah})/(2a), Q_d[0, 1] = q ∫ e^{−as} (e^{−as} − e^{−cs})/(c − a) ds
+    (by hand), Q_d symmetric."""
+    a, c, q, h = 0.7, 1.9, 2.0, 0.5
+    s = StateSpace([[-a, 0.0], [1.0, -c]], np.zeros((2, 1)))
+    _, Qd = c2d(s, h, Qc=[[q]], G=[1.0, 0.0])
+    i2a = (1 - np.exp(-2 * a * h)) / (2 * a)
+    iac = (1 - np.exp(-(a + c) * h)) / (a + c)
+    assert Qd[0, 0] == pytest.approx(q * i2a, rel=1e-12)
+    assert Qd[0, 1] == pytest.approx(q * (i2a - iac) / (c - a), rel=1e-12)
+    assert Qd[1, 0] == Qd[0, 1]
+
+
+def test_c2d_record_without_noise_holds_phi_and_gamma():
+    """ẋ = −a x + u: the recorded Φ = e^{−ah} and Γ = (1 − e^{−ah})/a (by hand)."""
+    from gnc_sym.derivation import Derivation
+
+    a, h = 0.7, 0.3
+    d = Derivation("c2d")
+    out = c2d(StateSpace([[-a]], [[1.0]]), h, record=d)
+    assert isinstance(out, StateSpace)
+    assert [st.statement.split(" ")[0] for st in d.steps] == ["Zero-order", "Gamma"]
+    assert np.asarray(d.steps[0].value).tolist() == [[pytest.approx(np.exp(-a * h), rel=1e-13)]]
+    assert np.asarray(d.steps[1].value).tolist() == \
+        [[pytest.approx((1 - np.exp(-a * h)) / a, rel=1e-13)]]
+    assert d.verify() >= 1
