@@ -783,3 +783,20 @@ def test_ident_makes_a_name_of_a_unit():
 
     assert [_ident(t) for t in ("deg/s", "/s/", "//", "", "m s^-1", "rad")] == \
         ["deg_s", "s", "u", "u", "m_s__1", "rad"]
+
+
+# ------------------------------------------------------------------------------ seed-8 survivors
+def test_a_value_that_is_no_number_at_all_is_refused_by_name():
+    m = two_states()
+    for bad, shown in ((None, "None"), ([1.0], r"\[1.0\]"), ({"x": 1}, r"\{'x': 1\}")):
+        with pytest.raises(ModelError, match=rf"^model 'pair': state 'a' must be a number "
+                                             rf"\(got {shown}\)$"):
+            m.state_vector({"a": bad, "b": 1.0})
+
+
+def test_only_missing_default_says_it_has_no_default():
+    m = two_states()
+    for how in ("error", "zero ", "abc", "a"):
+        with pytest.raises(ModelError) as err:
+            m.state_vector({"a": 1.0}, missing=how)
+        assert "it has no default" not in str(err.value)
