@@ -93,6 +93,9 @@ def _suggest(name, known):
     return f"; did you mean '{close[0]}'?" if close else ""
 
 
+_MISSING = ("error", "zero", "default")
+
+
 def named_vector(variables, values, what, owner, missing="error", check=None, fill=None):
     """A numeric vector in the order of ``variables`` from values given by name.
 
@@ -119,8 +122,12 @@ def named_vector(variables, values, what, owner, missing="error", check=None, fi
     Raises
     ------
     ModelError
-        Unknown names, a missing value or a sequence of the wrong length, each named.
+        Unknown names, a missing value or a sequence of the wrong length, each named; a
+        ``missing`` that is not one of its three rules.
     """
+    if missing not in _MISSING:
+        raise ModelError(f"model '{owner}': missing={missing!r} is not one of "
+                         f"{', '.join(_MISSING)}")
     names = [v.name for v in variables]
     n = len(names)
     if values is None:
@@ -585,8 +592,12 @@ class Model:
         try:
             sol = np.array(rf(xg[idx])).ravel()
         except RuntimeError:
+            sol = None
+        # CasADi's Newton reports success with NaN where the Jacobian is singular on the way
+        # (f = x^2 + 1 has no root): a solution that is not finite is no steady state
+        if sol is None or not np.all(np.isfinite(sol)):
             raise ModelError(f"model '{self.name}': no steady state found for {free} at these "
-                             "inputs and parameters (Newton did not converge)") from None
+                             "inputs and parameters (Newton did not converge)")
         out = xg.copy()
         out[idx] = sol
         return out

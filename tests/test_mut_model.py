@@ -800,3 +800,22 @@ def test_only_missing_default_says_it_has_no_default():
         with pytest.raises(ModelError) as err:
             m.state_vector({"a": 1.0}, missing=how)
         assert "it has no default" not in str(err.value)
+    # a rule that is none of the three is refused by name (it used to act as "error")
+    for how in ("zero ", "abc", "defualt", None):
+        with pytest.raises(ModelError, match=rf"^model 'pair': missing={how!r} is not one of "
+                                             r"error, zero, default$"):
+            m.state_vector({"a": 1.0, "b": 2.0}, missing=how)
+
+
+def test_steady_state_that_newton_cannot_find_is_refused_by_name():
+    m = Model("noroot")
+    x = m.state("x")
+    m.set_dynamics(x=x * x + 1)
+    with pytest.raises(ModelError, match=r"^model 'noroot': no steady state found for \['x'\] at "
+                                         r"these inputs and parameters"):
+        m.steady_state({})
+    m2 = Model("noroot2")
+    y = m2.state("y")
+    m2.set_dynamics(y=ca.atan(y) + 2)      # |atan| < pi/2 < 2: no root, Newton diverges
+    with pytest.raises(ModelError, match=r"no steady state found for \['y'\]"):
+        m2.steady_state({}, x_guess=[1.0])
