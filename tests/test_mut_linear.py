@@ -444,3 +444,34 @@ def test_c2d_record_without_noise_holds_phi_and_gamma():
     assert np.asarray(d.steps[1].value).tolist() == \
         [[pytest.approx((1 - np.exp(-a * h)) / a, rel=1e-13)]]
     assert d.verify() >= 1
+
+
+# -- seed-8 survivors ---------------------------------------------------------------------------
+
+def test_expm_check_says_no_to_a_stack_of_square_matrices():
+    """A (2, 2, 2) M is no matrix: "no", although the series would run on it by broadcasting
+    (e^0 = I in each slice)."""
+    from gnc_sym.linear import expm_ok
+
+    stack = np.broadcast_to(np.eye(2), (2, 2, 2)).copy()
+    assert expm_ok(np.zeros((2, 2, 2)), stack) is False
+    assert expm_ok(np.zeros((2, 2)), np.eye(2)) is True
+
+
+def test_a_row_shorter_than_the_states_is_not_turned_into_a_column():
+    """B = [1, 2] for three states is refused as it was given, a 1 x 2 row."""
+    with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(1, 2\)$"):
+        StateSpace(A3, [1.0, 2.0])
+    with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(1, 4\)$"):
+        StateSpace(A3, [1.0, 2.0, 3.0, 4.0])
+
+
+def test_expm_check_of_a_small_nilpotent_matrix_is_exact_down_to_a_subnormal_entry():
+    """‖M‖₁ <= 1/2 needs no scaling: e^M = I + M exactly for M = [[0, a], [0, 0]], so at rtol = 0
+    the exact exponential is accepted even for the smallest subnormal a (halving it would lose it)."""
+    from gnc_sym.linear import expm_ok
+
+    for a in (0.5, 0.3, np.nextafter(0.0, 1.0)):
+        M = np.array([[0.0, a], [0.0, 0.0]])
+        assert expm_ok(M, np.eye(2) + M, rtol=0.0), a
+        assert not expm_ok(M, np.eye(2), rtol=0.0), a
