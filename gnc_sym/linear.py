@@ -259,6 +259,13 @@ def augment_integral(sys: StateSpace, output, name=None):
                       input_names=sys.input_names, output_names=sys.output_names, units=units)
 
 
+def _halvings(M):
+    r"""The scaling of :func:`expm_ok`'s series: the least :math:`s \ge 0` with
+    :math:`\lVert M/2^s \rVert_1 \le 1/2`, the 1-norm the largest column sum of :math:`|M|`."""
+    norm = float(np.abs(M).sum(axis=0).max())
+    return max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
+
+
 def expm_ok(M, E, rtol=1e-12):
     r"""Whether ``E`` is :math:`e^{M}`, numpy only: against the Taylor series after scaling and
     squaring (Moler & Van Loan, SIAM Review 45, 2003, method 3),
@@ -268,16 +275,16 @@ def expm_ok(M, E, rtol=1e-12):
         \lVert M/2^s \rVert_1 \le 1/2,
 
     the sum taken until its terms vanish in double precision; entries must agree to
-    ``rtol (1 + max |E|)``. The check of a cached :func:`expm` (which must not load scipy).
+    ``rtol (1 + max |E|)``; an M or E that is not a finite square matrix pair is "no". The check
+    of a cached :func:`expm` (which must not load scipy).
     """
     M, E = np.asarray(M, dtype=float), np.asarray(E, dtype=float)
     if (M.ndim != 2 or M.shape[0] != M.shape[1] or E.shape != M.shape
-            or not np.all(np.isfinite(E))):
+            or not np.all(np.isfinite(E)) or not np.all(np.isfinite(M))):
         return False
     if not M.size:                   # e^M of a 0 x 0 M is the 0 x 0 matrix
         return True
-    norm = float(np.abs(M).sum(axis=0).max())
-    s = max(0, int(math.ceil(math.log2(norm / 0.5)))) if norm > 0.5 else 0
+    s = _halvings(M)
     X = M / 2.0 ** s
     T = S = np.eye(M.shape[0])
     for k in range(1, 60):

@@ -475,3 +475,43 @@ def test_expm_check_of_a_small_nilpotent_matrix_is_exact_down_to_a_subnormal_ent
         M = np.array([[0.0, a], [0.0, 0.0]])
         assert expm_ok(M, np.eye(2) + M, rtol=0.0), a
         assert not expm_ok(M, np.eye(2), rtol=0.0), a
+
+
+# -- seed-9 survivors ---------------------------------------------------------------------------
+
+def test_a_b_with_more_rows_than_states_is_refused():
+    with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(4, 1\)$"):
+        StateSpace(A3, np.ones((4, 1)))
+    with pytest.raises(ValueError, match=r"^B must have 1 rows, got shape \(2, 2\)$"):
+        StateSpace([[-1.0]], np.ones((2, 2)))
+
+
+def test_expm_check_says_no_to_a_tall_matrix():
+    from gnc_sym.linear import expm_ok
+
+    assert expm_ok(np.zeros((3, 2)), np.zeros((3, 2))) is False
+    assert expm_ok(np.ones((2, 1)), np.ones((2, 1))) is False
+
+
+def test_expm_check_scales_by_the_least_power_of_two_in_the_one_norm():
+    """‖M/2^s‖₁ <= 1/2 with the least s (the 1-norm the largest column sum of |M|), by hand:
+    M = [[1, 1], [0, 0]] has column sums 1, 1 (row sums 2, 0): s = 1; a norm of 3 needs s = 3
+    (3/8), 0.75 needs 1, 0.5 and 0.3 none, 1000 needs 11 (1000/2048)."""
+    from gnc_sym.linear import _halvings
+
+    assert _halvings(np.array([[1.0, 1.0], [0.0, 0.0]])) == 1
+    assert _halvings(np.array([[1.0, 0.0], [1.0, 0.0]])) == 2      # column sum 2: 2/4
+    for norm, s in ((3.0, 3), (0.75, 1), (0.5, 0), (0.3, 0), (0.0, 0), (1.0, 1), (2.0, 2),
+                    (1000.0, 11), (1e300, 998)):
+        assert _halvings(np.array([[0.0, norm], [0.0, 0.0]])) == s, norm
+        assert _halvings(np.array([[-norm]])) == s, norm
+
+
+def test_expm_check_says_no_to_an_m_that_is_not_finite():
+    """e^M of an M with Inf or NaN entries is nothing the check can confirm: "no" (an infinite
+    norm used to raise OverflowError in the scaling)."""
+    from gnc_sym.linear import expm_ok
+
+    for bad in (np.inf, -np.inf, np.nan):
+        assert expm_ok(np.array([[bad]]), np.array([[1.0]])) is False
+        assert expm_ok(np.array([[0.0, bad], [0.0, 0.0]]), np.eye(2)) is False
