@@ -515,3 +515,19 @@ def test_expm_check_says_no_to_an_m_that_is_not_finite():
     for bad in (np.inf, -np.inf, np.nan):
         assert expm_ok(np.array([[bad]]), np.array([[1.0]])) is False
         assert expm_ok(np.array([[0.0, bad], [0.0, 0.0]]), np.eye(2)) is False
+
+
+# -- seed-10 survivors --------------------------------------------------------------------------
+
+def test_the_row_rule_holds_for_a_system_without_states():
+    """A (1, n) row for n states is a column, also at n = 0: a 1 x 0 row is the 0 x 1 column of
+    one input."""
+    s = StateSpace(np.zeros((0, 0)), np.zeros((1, 0)))
+    assert (s.B.shape, s.nx, s.nu, s.ny) == ((0, 1), 0, 1, 0)
+
+
+def test_ctrb_of_an_a_that_is_not_square_is_refused():
+    """A 1 x 2 A has no controllability matrix; the row B = [1, 2] is not made a column for it."""
+    with pytest.raises(ValueError):
+        ctrb([[1.0, 2.0]], [1.0, 2.0])
+    assert ctrb([[0.5]], [1.0, 2.0]).tolist() == [[1.0, 2.0]]    # one state, two inputs: [B]
