@@ -409,12 +409,17 @@ def test_pid_alive(living, monkeypatch):   # living first: torn down after the p
     assert io._pid_alive(12345) is True           # exists, someone else's
 
 
-def test_sweep_stale_staging_removes_only_dead_processes_folders(tmp_path, living):
-    dest = tmp_path / "out"
-    dead = _dead_pid()
-    stale = tmp_path / f".out.tmp{dead}"
+def _dead_staging(tmp_path):
+    """``tmp_path/out``'s staging folder left by a dead process, with a file in a subfolder."""
+    stale = tmp_path / f".out.tmp{_dead_pid()}"
     (stale / "sub").mkdir(parents=True)
     (stale / "sub" / "f").write_text("x")
+    return tmp_path / "out", stale
+
+
+def test_sweep_stale_staging_removes_only_dead_processes_folders(tmp_path, living):
+    dest, stale = _dead_staging(tmp_path)
+    dead = int(stale.name.removeprefix(".out.tmp"))
     mine = tmp_path / f".out.tmp{os.getpid()}"
     mine.mkdir()
     alive = tmp_path / f".out.tmp{living.pid}"
@@ -560,11 +565,7 @@ def test_savefig_atomic_infers_the_format_from_the_suffix(tmp_path):
 def test_sweep_stale_staging_when_another_sweeper_removed_the_folder_first(tmp_path, monkeypatch):
     # two runs sweeping the same folder at once: the second finds the stale folder gone between
     # listing it and removing it; that is no error (the folder is gone, as wanted)
-    dest = tmp_path / "out"
-    dead = _dead_pid()
-    stale = tmp_path / f".out.tmp{dead}"
-    (stale / "sub").mkdir(parents=True)
-    (stale / "sub" / "f").write_text("x")
+    dest, stale = _dead_staging(tmp_path)
     real = io._pid_alive
 
     def racing(pid):           # the other sweeper removes the folder as this one checks the pid

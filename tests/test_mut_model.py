@@ -195,7 +195,8 @@ def test_an_undeclared_symbol_is_named_in_the_message_and_the_hint():
     assert f"declare it with m.param('{named}', default)" in msg
 
 
-def test_sym_of_a_connected_signal_is_its_symbol_not_its_definition():
+def _plant_and_controller():
+    """plant r' = delta - r; controller e' = -e with the output delta = 2 e (the pair, unconnected)."""
     plant, ctrl = Model("plant"), Model("ctrl")
     r = plant.state("r")
     d = plant.input("delta")
@@ -203,6 +204,11 @@ def test_sym_of_a_connected_signal_is_its_symbol_not_its_definition():
     e = ctrl.state("e")
     ctrl.set_dynamics(e=-e)
     ctrl.output("delta", 2 * e)
+    return plant, ctrl, e
+
+
+def test_sym_of_a_connected_signal_is_its_symbol_not_its_definition():
+    plant, ctrl, e = _plant_and_controller()
     loop = interconnect([plant, ctrl])
     s = loop.sym("delta")
     assert s.is_symbolic() and s.name() == "delta"
@@ -479,13 +485,7 @@ def test_xdot_inputs_default_to_zero_only_when_not_given_and_params_or_p():
 
 
 def test_dot_and_signal_by_name():
-    plant, ctrl = Model("plant"), Model("ctrl")
-    r = plant.state("r")
-    d = plant.input("delta")
-    plant.set_dynamics(r=d - r)
-    e = ctrl.state("e")
-    ctrl.set_dynamics(e=-e)
-    ctrl.output("delta", 2 * e)
+    plant, ctrl, e = _plant_and_controller()
     ctrl.output("e2", e * e)
     loop = interconnect([plant, ctrl])
     x = ca.DM([0.5, 1.5])                       # r, e

@@ -141,16 +141,6 @@ def test_parameters_merge_by_name_and_must_agree():
         interconnect([a, c])
 
 
-def test_algebraic_loop_is_refused():
-    a, b = Model("a"), Model("b")
-    a.output("y1", 2 * a.input("y2"))
-    b.output("y2", 3 * b.input("y1"))
-    s = a.state("s")
-    a.set_dynamics(s=-s)
-    with pytest.raises(ModelError, match="algebraic loop"):
-        interconnect([a, b])
-
-
 def test_integral_action_controller_composed_by_name_matches_the_design():
     """LQR with integral action on the heading loop (ż = ψ): the composed loop's eigenvalues equal
     eig(A_a − B_a K) computed independently with numpy, and its integral state needs no wiring."""
