@@ -130,22 +130,58 @@ class StateSpace:
                 "outputs": self.output_names}
 
 
-def ctrb(A, B):
-    """Controllability matrix :math:`\\mathcal{C} = [B, AB, \\dots, A^{n-1}B]`; (A, B) controllable iff
-    :math:`\\operatorname{rank}\\mathcal{C} = n` (Kalman 1960)."""
-    A, B = _2d(A), _2d(B, rows=_2d(A).shape[0])
-    n = A.shape[0]
+def _pair(A, B):
+    """A (square) and B (n rows; a 1 x n row taken as the column) checked, refused by name."""
+    from .errors import ParameterError
+
+    A = _2d(A)
+    if A.shape[0] != A.shape[1]:
+        raise ParameterError("A", f"must be square (n x n), got shape {A.shape}")
+    B2 = _2d(B, rows=A.shape[0])
+    if B2.shape[0] != A.shape[0]:
+        raise ParameterError("B", f"must have {A.shape[0]} rows (one per state of A), got shape "
+                                  f"{_2d(B).shape}")
+    return A, B2
+
+
+def _dual_pair(A, C):
+    """A (square) and C (n columns) checked, refused by name; returns Aᵀ and Cᵀ (the dual pair)."""
+    from .errors import ParameterError
+
+    A = _2d(A)
+    if A.shape[0] != A.shape[1]:
+        raise ParameterError("A", f"must be square (n x n), got shape {A.shape}")
+    Ct = _2d(_2d(C).T, rows=A.shape[0])
+    if Ct.shape[0] != A.shape[0]:
+        raise ParameterError("C", f"must have {A.shape[0]} columns (one per state of A), got "
+                                  f"shape {_2d(C).shape}")
+    return A.T, Ct
+
+
+def _krylov(A, B):
     blocks, M = [], B
-    for _ in range(n):
+    for _ in range(A.shape[0]):
         blocks.append(M)
         M = A @ M
     return np.hstack(blocks)
 
 
+def ctrb(A, B):
+    """Controllability matrix :math:`\\mathcal{C} = [B, AB, \\dots, A^{n-1}B]`; (A, B) controllable iff
+    :math:`\\operatorname{rank}\\mathcal{C} = n` (Kalman 1960).
+
+    Raises :class:`~gnc_sym.errors.ParameterError` for an A that is not square or a B without
+    one row per state (a 1 x n row is taken as the column of one input)."""
+    return _krylov(*_pair(A, B))
+
+
 def obsv(A, C):
     """Observability matrix :math:`\\mathcal{O} = [C; CA; \\dots; CA^{n-1}]`; (A, C) observable iff
-    :math:`\\operatorname{rank}\\mathcal{O} = n` (Kalman 1960)."""
-    return ctrb(_2d(A).T, _2d(C).T).T
+    :math:`\\operatorname{rank}\\mathcal{O} = n` (Kalman 1960), the dual :math:`\\mathcal{C}(A^\\top, C^\\top)^\\top`.
+
+    Raises :class:`~gnc_sym.errors.ParameterError` for an A that is not square or a C without
+    one column per state."""
+    return _krylov(*_dual_pair(A, C)).T
 
 
 def _equilibrated_rank(M, rtol=1e-10):
@@ -173,14 +209,12 @@ def _pbh(A, B, tol=1e-9):
 
 def is_stabilisable(A, B):
     """(A, B) stabilisable by the PBH test: rank [λI − A, B] = n for all Re λ >= 0 (Kailath 1980)."""
-    A = _2d(A)
-    return _pbh(A, _2d(B, rows=A.shape[0]))
+    return _pbh(*_pair(A, B))
 
 
 def is_detectable(A, C):
     """(A, C) detectable by the PBH test: rank [λI − A; C] = n for all Re λ >= 0 (dual of PBH)."""
-    A = _2d(A)
-    return _pbh(A.T, _2d(C).T)
+    return _pbh(*_dual_pair(A, C))
 
 
 def augment_integral(sys: StateSpace, output, name=None):
@@ -333,7 +367,18 @@ def c2d(sys: StateSpace, h, Qc=None, G=None, record=None, cache=False):
     results are written to it (:func:`gnc_sym.derivation.record_c2d`). ``cache=True``: the
     exponentials from the verified result cache (:func:`expm`).
     """
+    from .errors import ParameterError
+
     n, m = sys.nx, sys.nu
+    if Qc is not None:
+        G = np.eye(n) if G is None else _2d(G, rows=n)
+        if G.shape[0] != n:
+            raise ParameterError("G", f"must have {n} rows (one per state), got shape {G.shape}")
+        Qc = _2d(Qc)
+        k = G.shape[1]
+        if Qc.shape != (k, k):
+            raise ParameterError("Qc", f"must be square with {k} rows and columns (one per column "
+                                       f"of G), got shape {Qc.shape}")
     M = np.zeros((n + m, n + m))
     M[:n, :n], M[:n, n:] = sys.A, sys.B
     E = expm(M * h, cache=cache)
@@ -346,8 +391,6 @@ def c2d(sys: StateSpace, h, Qc=None, G=None, record=None, cache=False):
 
             record_c2d(record, sys.A, sys.B, h, Phi, Gam)
         return dsys
-    G = np.eye(n) if G is None else _2d(G, rows=n)
-    Qc = _2d(Qc)
     V = np.zeros((2 * n, 2 * n))
     V[:n, :n], V[:n, n:], V[n:, n:] = -sys.A, G @ Qc @ G.T, sys.A.T
     F = expm(V * h, cache=cache)

@@ -531,3 +531,79 @@ def test_ctrb_of_an_a_that_is_not_square_is_refused():
     with pytest.raises(ValueError):
         ctrb([[1.0, 2.0]], [1.0, 2.0])
     assert ctrb([[0.5]], [1.0, 2.0]).tolist() == [[1.0, 2.0]]    # one state, two inputs: [B]
+
+
+# -- shape refusals of ctrb, obsv, is_stabilisable, is_detectable and c2d (defects found by the
+#    seed-10 helper): each rule tried on both sides, the message naming the argument --------------
+
+def _refused(name, rule, call):
+    from gnc_sym.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=rf"^parameter '{name}': {rule}$") as e:
+        call()
+    assert e.value.name == name
+
+
+def test_ctrb_and_obsv_refuse_an_a_that_is_not_square_by_name():
+    for A, shape in (([[1.0, 2.0]], r"\(1, 2\)"), (np.ones((3, 2)), r"\(3, 2\)"),
+                     (np.ones((2, 3)), r"\(2, 3\)")):
+        for f in (ctrb, obsv, is_stabilisable, is_detectable):
+            _refused("A", rf"must be square \(n x n\), got shape {shape}", lambda: f(A, [[1.0]]))
+    # square: accepted, [B, AB] and [C; CA] by hand
+    assert ctrb([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]]).tolist() == [[0, 1], [1, 0]]
+    assert obsv([[0.0, 1.0], [0.0, 0.0]], [[1.0, 0.0]]).tolist() == [[1, 0], [0, 1]]
+
+
+def test_ctrb_refuses_a_b_whose_rows_are_not_the_states_by_name():
+    A = np.zeros((3, 3))
+    for B, shape in ((np.ones((2, 1)), r"\(2, 1\)"), (np.ones((4, 1)), r"\(4, 1\)"),
+                     ([1.0, 2.0], r"\(1, 2\)"), (np.ones((2, 3)), r"\(2, 3\)")):
+        _refused("B", rf"must have 3 rows \(one per state of A\), got shape {shape}",
+                 lambda: ctrb(A, B))
+        _refused("B", rf"must have 3 rows \(one per state of A\), got shape {shape}",
+                 lambda: is_stabilisable(A, B))
+    assert ctrb(A, np.ones((3, 2))).shape == (3, 6)             # 3 rows: accepted
+    assert ctrb(A, [1.0, 2.0, 3.0]).shape == (3, 3)             # the row taken as the column
+    assert is_stabilisable(-np.eye(3), np.zeros((3, 1)))        # stable A: no B needed
+
+
+def test_obsv_refuses_a_c_whose_columns_are_not_the_states_by_name():
+    A = np.zeros((3, 3))
+    for C, shape in ((np.ones((1, 2)), r"\(1, 2\)"), (np.ones((1, 4)), r"\(1, 4\)"),
+                     (np.ones((2, 2)), r"\(2, 2\)"), (np.ones((3, 4)), r"\(3, 4\)")):
+        _refused("C", rf"must have 3 columns \(one per state of A\), got shape {shape}",
+                 lambda: obsv(A, C))
+        _refused("C", rf"must have 3 columns \(one per state of A\), got shape {shape}",
+                 lambda: is_detectable(A, C))
+    assert obsv(A, np.ones((2, 3))).shape == (6, 3)             # 3 columns: accepted
+    assert obsv(A, [1.0, 2.0, 3.0]).shape == (3, 3)
+    assert is_detectable(-np.eye(3), np.zeros((1, 3)))
+
+
+def test_c2d_refuses_a_g_whose_rows_are_not_the_states_by_name():
+    """A 1 x 2 G for three states used to be broadcast, G Qc Gᵀ (1 x 1) filling the whole noise
+    block; a G of 2 or 4 rows is refused as well, naming G and the rule."""
+    s = StateSpace(np.zeros((3, 3)), np.zeros((3, 1)))
+    for G, shape in (([[1.0, 2.0]], r"\(1, 2\)"), (np.ones((2, 1)), r"\(2, 1\)"),
+                     (np.ones((4, 1)), r"\(4, 1\)"), (np.ones((2, 3)), r"\(2, 3\)")):
+        _refused("G", rf"must have 3 rows \(one per state\), got shape {shape}",
+                 lambda: c2d(s, 0.1, Qc=[[1.0]], G=G))
+    # 3 rows: white noise q on the first state of ẋ = 0 gives Q_d = q h there, 0 elsewhere
+    _, Qd = c2d(s, 0.1, Qc=[[2.0]], G=[[1.0], [0.0], [0.0]])
+    np.testing.assert_allclose(Qd, np.diag([0.2, 0.0, 0.0]), atol=1e-15)
+
+
+def test_c2d_refuses_a_qc_that_does_not_match_gs_columns_by_name():
+    s = StateSpace(np.zeros((2, 2)), np.zeros((2, 1)))
+    for Qc, G, shape, k in ((np.eye(2), [[1.0], [0.0]], r"\(2, 2\)", 1),       # too big
+                            ([[1.0]], None, r"\(1, 1\)", 2),                    # G = I: 2 x 2
+                            (np.eye(3), None, r"\(3, 3\)", 2),
+                            (np.ones((2, 1)), np.eye(2), r"\(2, 1\)", 2),       # not square
+                            (np.ones((1, 2)), [[1.0], [0.0]], r"\(1, 2\)", 1)):
+        _refused("Qc", rf"must be square with {k} rows and columns \(one per column of G\), "
+                       rf"got shape {shape}", lambda: c2d(s, 0.1, Qc=Qc, G=G))
+    # matching: ẋ = 0 gives Q_d = G Qc Gᵀ h
+    _, Qd = c2d(s, 0.5, Qc=np.diag([1.0, 3.0]))
+    np.testing.assert_allclose(Qd, np.diag([0.5, 1.5]), atol=1e-15)
+    _, Qd = c2d(s, 0.5, Qc=4.0, G=[[1.0], [1.0]])               # a scalar intensity, one column
+    np.testing.assert_allclose(Qd, np.full((2, 2), 2.0), atol=1e-15)
