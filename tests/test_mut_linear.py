@@ -607,3 +607,60 @@ def test_c2d_refuses_a_qc_that_does_not_match_gs_columns_by_name():
     np.testing.assert_allclose(Qd, np.diag([0.5, 1.5]), atol=1e-15)
     _, Qd = c2d(s, 0.5, Qc=4.0, G=[[1.0], [1.0]])               # a scalar intensity, one column
     np.testing.assert_allclose(Qd, np.full((2, 2), 2.0), atol=1e-15)
+
+
+# -- whole-module run (round 24): tests by class for the thin spots -------------------------------
+
+def _chain(n, c=0.5):
+    """The n x n nilpotent chain M = c N (N the upper shift) and e^M = Σ_k (cN)^k / k! by hand:
+    entry (i, i + k) is c^k / k!, formed as the scalar recurrence t_k = t_{k-1} c / k (c a power
+    of two, so each product is exact and each division rounds once, as a series must)."""
+    M = np.diag(np.full(n - 1, c), 1)
+    E, t = np.eye(n), 1.0
+    for k in range(1, n):
+        t = t * c / k
+        E += np.diag(np.full(n - k, t), k)
+    return M, E
+
+
+def test_expm_check_sums_every_term_of_a_long_nilpotent_chain():
+    """A 60 x 60 chain has 59 nonzero powers; the last, (M^59)/59! ≈ 1.3e-98 at entry (0, 59),
+    is no rounding of anything (that entry of e^M is that term alone): at rtol = 0 the exact
+    exponential is accepted, and one without its last term (or with it doubled) is not. A
+    relative stop is what keeps the series going there (each new entry is new)."""
+    from gnc_sym.linear import expm_ok
+
+    M, E = _chain(60)
+    assert E[0, 59] == pytest.approx(0.5 ** 59 / __import__("math").factorial(59), rel=1e-13)
+    assert expm_ok(M, E, rtol=0.0)
+    for wrong in (0.0, 2 * E[0, 59]):
+        F = E.copy()
+        F[0, 59] = wrong
+        assert not expm_ok(M, F, rtol=0.0), wrong
+    M, E = _chain(20)                       # 1e-9 > terms > 1e-18: still summed
+    assert expm_ok(M, E, rtol=0.0)
+    F = E.copy()
+    F[0, 19] = 0.0
+    assert not expm_ok(M, F, rtol=0.0)
+
+
+def test_expm_check_says_no_to_an_e_of_fewer_dimensions_that_would_broadcast():
+    """e^0 = [[1]]: the number 1 or the vector [1] is no 1 x 1 matrix (they would broadcast
+    against it), nor is a 2 x 1 column against a 2 x 2 M."""
+    from gnc_sym.linear import expm_ok
+
+    assert expm_ok(np.zeros((1, 1)), [[1.0]]) is True
+    for E in (1.0, [1.0], np.ones((1, 1, 1))):
+        assert expm_ok(np.zeros((1, 1)), E) is False, E
+    assert expm_ok(np.zeros((2, 2)), np.ones((2, 1))) is False
+    assert expm_ok(np.zeros((2, 2)), np.ones((1, 2))) is False
+
+
+def test_augment_integral_refuses_a_negative_feedthrough_too():
+    """D ≠ 0 is the rule, not D > 0: y = x − 0.5 u (and a D that is −1e-300) is refused."""
+    for d in (-0.5, -1e-300, 0.25):
+        s = StateSpace([[-1.0]], [[1.0]], [[1.0]], [[d]], output_names=["y"])
+        with pytest.raises(ModelError, match=r"no feedthrough \(D = 0\)"):
+            augment_integral(s, "y")
+    a = augment_integral(StateSpace([[-1.0]], [[1.0]], [[1.0]], [[0.0]], output_names=["y"]), "y")
+    assert a.A.tolist() == [[0.0, 1.0], [0.0, -1.0]]
