@@ -664,3 +664,32 @@ def test_augment_integral_refuses_a_negative_feedthrough_too():
             augment_integral(s, "y")
     a = augment_integral(StateSpace([[-1.0]], [[1.0]], [[1.0]], [[0.0]], output_names=["y"]), "y")
     assert a.A.tolist() == [[0.0, 1.0], [0.0, -1.0]]
+
+
+def test_augment_integral_refuses_fewer_names_than_outputs():
+    """Two outputs integrated with one name would lose one integral state (zip stops early)."""
+    s = StateSpace([[0.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], output_names=["p", "v"])
+    with pytest.raises(ModelError, match=r"^augment_integral: name= gives 1 names for 2 "
+                                         r"integrated outputs \['p', 'v'\]$"):
+        augment_integral(s, ["p", "v"], name=["zp"])
+    a = augment_integral(s, ["p", "v"], name=["zp", "zv"])
+    assert a.state_names == ["zp", "zv", "x0", "x1"] and a.A[:2].tolist() == [[0, 0, 1, 0],
+                                                                             [0, 0, 0, 1]]
+
+
+def test_equilibrated_rank_cuts_at_1e_10_of_the_largest_singular_value_in_any_units():
+    """[[1, b], [b, 1]] with b = 1 − δ has rows and columns of one norm, so the equilibration
+    leaves its singular values' ratio δ / (2 − δ) (eigenvalues 1 ± b, by hand) unchanged; rows
+    and columns rescaled by 1e6 and 1e-6 (units)
+    change it by less than 1e-6 of itself. The cut is at 1e-10: a ratio
+    of 0.5e-10 is rank 1, 2e-10 is rank 2."""
+    from gnc_sym.linear import _equilibrated_rank
+
+    for ratio, rank in ((0.5e-10, 1), (2e-10, 2), (0.0, 1), (1.0, 2)):
+        d = 2 * ratio / (1 + ratio)                 # δ / (2 − δ) = ratio
+        M = np.array([[1.0, 1.0 - d], [1.0 - d, 1.0]])
+        for L, R in ((np.eye(2), np.eye(2)), (np.diag([1e6, 1.0]), np.diag([1.0, 1e-6]))):
+            assert _equilibrated_rank(L @ M @ R) == rank, (ratio, L[0, 0])
+    assert _equilibrated_rank(np.zeros((2, 3))) == 0
+    assert _equilibrated_rank(np.zeros((0, 2))) == 0
+    assert _equilibrated_rank([[1e-300, 0.0], [0.0, 0.0]]) == 1    # tiny, but not zero
