@@ -693,3 +693,24 @@ def test_equilibrated_rank_cuts_at_1e_10_of_the_largest_singular_value_in_any_un
     assert _equilibrated_rank(np.zeros((2, 3))) == 0
     assert _equilibrated_rank(np.zeros((0, 2))) == 0
     assert _equilibrated_rank([[1e-300, 0.0], [0.0, 0.0]]) == 1    # tiny, but not zero
+
+
+def test_a_b_of_no_rows_is_not_turned_into_a_column():
+    """Only a single row is taken as a column: a 0 x 3 B for three states is refused as given,
+    not read as the 3 x 0 B of a system without inputs (which is accepted)."""
+    with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(0, 3\)$"):
+        StateSpace(A3, np.zeros((0, 3)))
+    _refused("B", r"must have 3 rows \(one per state of A\), got shape \(0, 3\)",
+             lambda: ctrb(A3, np.zeros((0, 3))))
+    s = StateSpace(A3, np.zeros((3, 0)))
+    assert (s.nu, s.B.shape, s.D.shape) == (0, (3, 0), (3, 0))
+
+
+def test_pbh_counts_an_eigenvalue_exactly_at_the_tolerance_as_marginal():
+    """Re λ >= −1e-9 max(1, |λ|) includes its bound: λ = −1e-9 (a 1 x 1 A, its eigenvalue exactly
+    the entry) with no input reaching it is not stabilisable (nor detectable without output);
+    λ = −2e-9 is stable, so both hold."""
+    assert np.linalg.eigvals(np.array([[-1e-9]]))[0] == -1e-9
+    assert not is_stabilisable([[-1e-9]], [[0.0]])
+    assert not is_detectable([[-1e-9]], [[0.0]])
+    assert is_stabilisable([[-2e-9]], [[0.0]]) and is_detectable([[-2e-9]], [[0.0]])
