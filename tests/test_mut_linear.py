@@ -479,6 +479,13 @@ def test_expm_check_of_a_small_nilpotent_matrix_is_exact_down_to_a_subnormal_ent
 
 # -- seed-9 survivors ---------------------------------------------------------------------------
 
+def test_a_that_is_not_square_is_refused_either_way():
+    with pytest.raises(ValueError, match=r"^A must be square, got shape \(3, 2\)$"):
+        StateSpace(np.ones((3, 2)), np.ones((3, 1)))
+    with pytest.raises(ValueError, match=r"^A must be square, got shape \(2, 3\)$"):
+        StateSpace(np.ones((2, 3)), np.ones((2, 1)))
+
+
 def test_a_b_with_more_rows_than_states_is_refused():
     with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(4, 1\)$"):
         StateSpace(A3, np.ones((4, 1)))
@@ -682,10 +689,12 @@ def test_equilibrated_rank_cuts_at_1e_10_of_the_largest_singular_value_in_any_un
     leaves its singular values' ratio δ / (2 − δ) (eigenvalues 1 ± b, by hand) unchanged; rows
     and columns rescaled by 1e6 and 1e-6 (units)
     change it by less than 1e-6 of itself. The cut is at 1e-10: a ratio
-    of 0.5e-10 is rank 1, 2e-10 is rank 2."""
+    of 0.9e-10 is rank 1, 1.1e-10 is rank 2 (s_max = √2 here, so a cut of 1e-10 / s_max would
+    count 0.6e-10 too)."""
     from gnc_sym.linear import _equilibrated_rank
 
-    for ratio, rank in ((0.5e-10, 1), (2e-10, 2), (0.0, 1), (1.0, 2)):
+    for ratio, rank in ((0.6e-10, 1), (0.9e-10, 1), (1.1e-10, 2), (2e-10, 2), (0.0, 1),
+                        (1.0, 2)):
         d = 2 * ratio / (1 + ratio)                 # δ / (2 − δ) = ratio
         M = np.array([[1.0, 1.0 - d], [1.0 - d, 1.0]])
         for L, R in ((np.eye(2), np.eye(2)), (np.diag([1e6, 1.0]), np.diag([1.0, 1e-6]))):
