@@ -479,6 +479,13 @@ def test_expm_check_of_a_small_nilpotent_matrix_is_exact_down_to_a_subnormal_ent
 
 # -- seed-9 survivors ---------------------------------------------------------------------------
 
+def test_a_that_is_not_square_is_refused_either_way():
+    with pytest.raises(ValueError, match=r"^A must be square, got shape \(3, 2\)$"):
+        StateSpace(np.ones((3, 2)), np.ones((3, 1)))
+    with pytest.raises(ValueError, match=r"^A must be square, got shape \(2, 3\)$"):
+        StateSpace(np.ones((2, 3)), np.ones((2, 1)))
+
+
 def test_a_b_with_more_rows_than_states_is_refused():
     with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(4, 1\)$"):
         StateSpace(A3, np.ones((4, 1)))
@@ -531,3 +538,188 @@ def test_ctrb_of_an_a_that_is_not_square_is_refused():
     with pytest.raises(ValueError):
         ctrb([[1.0, 2.0]], [1.0, 2.0])
     assert ctrb([[0.5]], [1.0, 2.0]).tolist() == [[1.0, 2.0]]    # one state, two inputs: [B]
+
+
+# -- shape refusals of ctrb, obsv, is_stabilisable, is_detectable and c2d (defects found by the
+#    seed-10 helper): each rule tried on both sides, the message naming the argument --------------
+
+def _refused(name, rule, call):
+    from gnc_sym.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=rf"^parameter '{name}': {rule}$") as e:
+        call()
+    assert e.value.name == name
+
+
+def test_ctrb_and_obsv_refuse_an_a_that_is_not_square_by_name():
+    for A, shape in (([[1.0, 2.0]], r"\(1, 2\)"), (np.ones((3, 2)), r"\(3, 2\)"),
+                     (np.ones((2, 3)), r"\(2, 3\)")):
+        for f in (ctrb, obsv, is_stabilisable, is_detectable):
+            _refused("A", rf"must be square \(n x n\), got shape {shape}", lambda: f(A, [[1.0]]))
+    # square: accepted, [B, AB] and [C; CA] by hand
+    assert ctrb([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]]).tolist() == [[0, 1], [1, 0]]
+    assert obsv([[0.0, 1.0], [0.0, 0.0]], [[1.0, 0.0]]).tolist() == [[1, 0], [0, 1]]
+
+
+def test_ctrb_refuses_a_b_whose_rows_are_not_the_states_by_name():
+    A = np.zeros((3, 3))
+    for B, shape in ((np.ones((2, 1)), r"\(2, 1\)"), (np.ones((4, 1)), r"\(4, 1\)"),
+                     ([1.0, 2.0], r"\(1, 2\)"), (np.ones((2, 3)), r"\(2, 3\)")):
+        _refused("B", rf"must have 3 rows \(one per state of A\), got shape {shape}",
+                 lambda: ctrb(A, B))
+        _refused("B", rf"must have 3 rows \(one per state of A\), got shape {shape}",
+                 lambda: is_stabilisable(A, B))
+    assert ctrb(A, np.ones((3, 2))).shape == (3, 6)             # 3 rows: accepted
+    assert ctrb(A, [1.0, 2.0, 3.0]).shape == (3, 3)             # the row taken as the column
+    assert is_stabilisable(-np.eye(3), np.zeros((3, 1)))        # stable A: no B needed
+
+
+def test_obsv_refuses_a_c_whose_columns_are_not_the_states_by_name():
+    A = np.zeros((3, 3))
+    for C, shape in ((np.ones((1, 2)), r"\(1, 2\)"), (np.ones((1, 4)), r"\(1, 4\)"),
+                     (np.ones((2, 2)), r"\(2, 2\)"), (np.ones((3, 4)), r"\(3, 4\)")):
+        _refused("C", rf"must have 3 columns \(one per state of A\), got shape {shape}",
+                 lambda: obsv(A, C))
+        _refused("C", rf"must have 3 columns \(one per state of A\), got shape {shape}",
+                 lambda: is_detectable(A, C))
+    assert obsv(A, np.ones((2, 3))).shape == (6, 3)             # 3 columns: accepted
+    assert obsv(A, [1.0, 2.0, 3.0]).shape == (3, 3)
+    assert is_detectable(-np.eye(3), np.zeros((1, 3)))
+
+
+def test_c2d_refuses_a_g_whose_rows_are_not_the_states_by_name():
+    """A 1 x 2 G for three states used to be broadcast, G Qc Gᵀ (1 x 1) filling the whole noise
+    block; a G of 2 or 4 rows is refused as well, naming G and the rule."""
+    s = StateSpace(np.zeros((3, 3)), np.zeros((3, 1)))
+    for G, shape in (([[1.0, 2.0]], r"\(1, 2\)"), (np.ones((2, 1)), r"\(2, 1\)"),
+                     (np.ones((4, 1)), r"\(4, 1\)"), (np.ones((2, 3)), r"\(2, 3\)")):
+        _refused("G", rf"must have 3 rows \(one per state\), got shape {shape}",
+                 lambda: c2d(s, 0.1, Qc=[[1.0]], G=G))
+    # 3 rows: white noise q on the first state of ẋ = 0 gives Q_d = q h there, 0 elsewhere
+    _, Qd = c2d(s, 0.1, Qc=[[2.0]], G=[[1.0], [0.0], [0.0]])
+    np.testing.assert_allclose(Qd, np.diag([0.2, 0.0, 0.0]), atol=1e-15)
+
+
+def test_c2d_refuses_a_qc_that_does_not_match_gs_columns_by_name():
+    s = StateSpace(np.zeros((2, 2)), np.zeros((2, 1)))
+    for Qc, G, shape, k in ((np.eye(2), [[1.0], [0.0]], r"\(2, 2\)", 1),       # too big
+                            ([[1.0]], None, r"\(1, 1\)", 2),                    # G = I: 2 x 2
+                            (np.eye(3), None, r"\(3, 3\)", 2),
+                            (np.ones((2, 1)), np.eye(2), r"\(2, 1\)", 2),       # not square
+                            (np.ones((1, 2)), [[1.0], [0.0]], r"\(1, 2\)", 1)):
+        _refused("Qc", rf"must be square with {k} rows and columns \(one per column of G\), "
+                       rf"got shape {shape}", lambda: c2d(s, 0.1, Qc=Qc, G=G))
+    # matching: ẋ = 0 gives Q_d = G Qc Gᵀ h
+    _, Qd = c2d(s, 0.5, Qc=np.diag([1.0, 3.0]))
+    np.testing.assert_allclose(Qd, np.diag([0.5, 1.5]), atol=1e-15)
+    _, Qd = c2d(s, 0.5, Qc=4.0, G=[[1.0], [1.0]])               # a scalar intensity, one column
+    np.testing.assert_allclose(Qd, np.full((2, 2), 2.0), atol=1e-15)
+
+
+# -- whole-module run (round 24): tests by class for the thin spots -------------------------------
+
+def _chain(n, c=0.5):
+    """The n x n nilpotent chain M = c N (N the upper shift) and e^M = Σ_k (cN)^k / k! by hand:
+    entry (i, i + k) is c^k / k!, formed as the scalar recurrence t_k = t_{k-1} c / k (c a power
+    of two, so each product is exact and each division rounds once, as a series must)."""
+    M = np.diag(np.full(n - 1, c), 1)
+    E, t = np.eye(n), 1.0
+    for k in range(1, n):
+        t = t * c / k
+        E += np.diag(np.full(n - k, t), k)
+    return M, E
+
+
+def test_expm_check_sums_every_term_of_a_long_nilpotent_chain():
+    """A 60 x 60 chain has 59 nonzero powers; the last, (M^59)/59! ≈ 1.3e-98 at entry (0, 59),
+    is no rounding of anything (that entry of e^M is that term alone): at rtol = 0 the exact
+    exponential is accepted, and one without its last term (or with it doubled) is not. A
+    relative stop is what keeps the series going there (each new entry is new)."""
+    from gnc_sym.linear import expm_ok
+
+    M, E = _chain(60)
+    assert E[0, 59] == pytest.approx(0.5 ** 59 / __import__("math").factorial(59), rel=1e-13)
+    assert expm_ok(M, E, rtol=0.0)
+    for wrong in (0.0, 2 * E[0, 59]):
+        F = E.copy()
+        F[0, 59] = wrong
+        assert not expm_ok(M, F, rtol=0.0), wrong
+    M, E = _chain(20)                       # 1e-9 > terms > 1e-18: still summed
+    assert expm_ok(M, E, rtol=0.0)
+    F = E.copy()
+    F[0, 19] = 0.0
+    assert not expm_ok(M, F, rtol=0.0)
+
+
+def test_expm_check_says_no_to_an_e_of_fewer_dimensions_that_would_broadcast():
+    """e^0 = [[1]]: the number 1 or the vector [1] is no 1 x 1 matrix (they would broadcast
+    against it), nor is a 2 x 1 column against a 2 x 2 M."""
+    from gnc_sym.linear import expm_ok
+
+    assert expm_ok(np.zeros((1, 1)), [[1.0]]) is True
+    for E in (1.0, [1.0], np.ones((1, 1, 1))):
+        assert expm_ok(np.zeros((1, 1)), E) is False, E
+    assert expm_ok(np.zeros((2, 2)), np.ones((2, 1))) is False
+    assert expm_ok(np.zeros((2, 2)), np.ones((1, 2))) is False
+
+
+def test_augment_integral_refuses_a_negative_feedthrough_too():
+    """D ≠ 0 is the rule, not D > 0: y = x − 0.5 u (and a D that is −1e-300) is refused."""
+    for d in (-0.5, -1e-300, 0.25):
+        s = StateSpace([[-1.0]], [[1.0]], [[1.0]], [[d]], output_names=["y"])
+        with pytest.raises(ModelError, match=r"no feedthrough \(D = 0\)"):
+            augment_integral(s, "y")
+    a = augment_integral(StateSpace([[-1.0]], [[1.0]], [[1.0]], [[0.0]], output_names=["y"]), "y")
+    assert a.A.tolist() == [[0.0, 1.0], [0.0, -1.0]]
+
+
+def test_augment_integral_refuses_fewer_names_than_outputs():
+    """Two outputs integrated with one name would lose one integral state (zip stops early)."""
+    s = StateSpace([[0.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], output_names=["p", "v"])
+    with pytest.raises(ModelError, match=r"^augment_integral: name= gives 1 names for 2 "
+                                         r"integrated outputs \['p', 'v'\]$"):
+        augment_integral(s, ["p", "v"], name=["zp"])
+    a = augment_integral(s, ["p", "v"], name=["zp", "zv"])
+    assert a.state_names == ["zp", "zv", "x0", "x1"] and a.A[:2].tolist() == [[0, 0, 1, 0],
+                                                                             [0, 0, 0, 1]]
+
+
+def test_equilibrated_rank_cuts_at_1e_10_of_the_largest_singular_value_in_any_units():
+    """[[1, b], [b, 1]] with b = 1 − δ has rows and columns of one norm, so the equilibration
+    leaves its singular values' ratio δ / (2 − δ) (eigenvalues 1 ± b, by hand) unchanged; rows
+    and columns rescaled by 1e6 and 1e-6 (units)
+    change it by less than 1e-6 of itself. The cut is at 1e-10: a ratio
+    of 0.9e-10 is rank 1, 1.1e-10 is rank 2 (s_max = √2 here, so a cut of 1e-10 / s_max would
+    count 0.6e-10 too)."""
+    from gnc_sym.linear import _equilibrated_rank
+
+    for ratio, rank in ((0.6e-10, 1), (0.9e-10, 1), (1.1e-10, 2), (2e-10, 2), (0.0, 1),
+                        (1.0, 2)):
+        d = 2 * ratio / (1 + ratio)                 # δ / (2 − δ) = ratio
+        M = np.array([[1.0, 1.0 - d], [1.0 - d, 1.0]])
+        for L, R in ((np.eye(2), np.eye(2)), (np.diag([1e6, 1.0]), np.diag([1.0, 1e-6]))):
+            assert _equilibrated_rank(L @ M @ R) == rank, (ratio, L[0, 0])
+    assert _equilibrated_rank(np.zeros((2, 3))) == 0
+    assert _equilibrated_rank(np.zeros((0, 2))) == 0
+    assert _equilibrated_rank([[1e-300, 0.0], [0.0, 0.0]]) == 1    # tiny, but not zero
+
+
+def test_a_b_of_no_rows_is_not_turned_into_a_column():
+    """Only a single row is taken as a column: a 0 x 3 B for three states is refused as given,
+    not read as the 3 x 0 B of a system without inputs (which is accepted)."""
+    with pytest.raises(ValueError, match=r"^B must have 3 rows, got shape \(0, 3\)$"):
+        StateSpace(A3, np.zeros((0, 3)))
+    _refused("B", r"must have 3 rows \(one per state of A\), got shape \(0, 3\)",
+             lambda: ctrb(A3, np.zeros((0, 3))))
+    s = StateSpace(A3, np.zeros((3, 0)))
+    assert (s.nu, s.B.shape, s.D.shape) == (0, (3, 0), (3, 0))
+
+
+def test_pbh_counts_an_eigenvalue_exactly_at_the_tolerance_as_marginal():
+    """Re λ >= −1e-9 max(1, |λ|) includes its bound: λ = −1e-9 (a 1 x 1 A, its eigenvalue exactly
+    the entry) with no input reaching it is not stabilisable (nor detectable without output);
+    λ = −2e-9 is stable, so both hold."""
+    assert np.linalg.eigvals(np.array([[-1e-9]]))[0] == -1e-9
+    assert not is_stabilisable([[-1e-9]], [[0.0]])
+    assert not is_detectable([[-1e-9]], [[0.0]])
+    assert is_stabilisable([[-2e-9]], [[0.0]]) and is_detectable([[-2e-9]], [[0.0]])
