@@ -365,7 +365,9 @@ def c2d(sys: StateSpace, h, Qc=None, G=None, record=None, cache=False):
     Returns the discrete StateSpace (``dt = h``), and Q_d as well when ``Qc`` is given.
     With ``record`` (a :class:`gnc_sym.derivation.Derivation`) the block exponentials and their
     results are written to it (:func:`gnc_sym.derivation.record_c2d`). ``cache=True``: the
-    exponentials from the verified result cache (:func:`expm`).
+    exponentials from the verified result cache (:func:`expm`). A ``G`` without one row per
+    state, or a ``Qc`` that is not square with one row per column of ``G``, is refused
+    (:class:`gnc_sym.errors.ParameterError`) before any exponential is formed.
     """
     from .errors import ParameterError
 
