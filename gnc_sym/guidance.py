@@ -580,10 +580,12 @@ class DubinsPath:
                 "half_planes": [{"z": z.tolist(), "n": n.tolist()} for z, n in self.half_planes]}
 
     def sample(self, ds=1.0):
-        """Points (N, E) along the path every ``ds`` metres (for plots and tests)."""
+        """Points (N, E) along the path every ``ds`` metres (for plots and tests): the start,
+        then ceil(L/ds) evenly spaced points of each segment of length L (none for a
+        zero-length one, so no point is repeated)."""
         pts, p, chi = [], self._p0.copy(), self._chi0
         for kind, L, c, lam in self.segments:
-            n = max(int(math.ceil(L / ds)), 1)
+            n = int(math.ceil(L / ds))
             for i in range(1, n + 1):
                 s = L * i / n
                 if kind == "S":

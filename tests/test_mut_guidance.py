@@ -271,3 +271,80 @@ def test_crab_angle_current_off_the_axes_numeric_and_symbolic():
     s = [ca.SX.sym(n) for n in ("chi_d", "U_r", "V_N", "V_E")]
     fc = ca.Function("f", s, [g.crab_angle_current(*s)])
     assert float(fc(math.pi / 6, 2.0, 1.0, 0.4)) == pytest.approx(want, abs=1e-12)
+
+
+def test_dubins_sample_has_no_repeated_point_at_a_zero_length_arc():
+    # from (0, 0) north to (500, 0) north: RSR with two arcs of length 0 and the 500 m straight;
+    # every ds = 100 m: the start and 5 points on the straight, none repeated
+    p = g.dubins([0, 0], 0.0, [500, 0], 0.0, 50.0)
+    assert [L for _k, L, *_r in p.segments] == [0.0, 500.0, 0.0]
+    assert p.sample(100.0).tolist() == [[0.0, 0.0], [100.0, 0.0], [200.0, 0.0], [300.0, 0.0],
+                                        [400.0, 0.0], [500.0, 0.0]]
+
+
+def _update(m):
+    return ca.Function("u", [m.x, m.u, m.p], [ca.vertcat(*[m.updates[n] for n in m.state_names])])
+
+
+def test_guidance_models_states_are_held_between_updates():
+    # the waypoint and segment indices and the armed flag change only at the discrete update:
+    # their continuous rates are 0 ([F21] §12.4, [BM12] Algorithm 8), at any state and input
+    los = g.WaypointManager(SQUARE, 100.0).los_model(Delta=200.0)
+    assert los.xdot([1.0], {"N": 30.0, "E": -40.0}).tolist() == [0.0]
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
+    m = pm.follower_model()
+    d = {"p_n": 300.0, "p_e": 20.0, "h": 100.0, "chi": 0.3}
+    for x in ([0.0, 0.0], [1.0, 1.0], [2.0, 0.0]):
+        assert m.xdot(x, d).tolist() == [0.0, 0.0]
+
+
+def test_path_manager_default_orbit_gain_is_two():
+    # on the fillet (segment 1, a right turn about c with rho = 100) at 150 m due north of c:
+    # chi_c = phi + lam (pi/2 + atan(k_orbit (d - rho) / rho)) = 0 + (pi/2 + atan(2 * 0.5))
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
+    m = pm.follower_model()
+    orbit = pm.segments[1]
+    assert orbit["kind"] == "orbit" and orbit["rho"] == 100.0 and orbit["lam"] == 1.0
+    c = orbit["c"]
+    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
+    d = {"p_n": c[0] + 150.0, "p_e": c[1], "h": 0.0, "chi": 0.0}
+    out = dict(zip(m.output_names, np.array(y([1.0, 0.0], [d[n] for n in m.input_names],
+                                                m.param_values())).ravel()))
+    assert out["chi_c"] == pytest.approx(math.pi / 2 + math.atan(1.0), abs=1e-12)
+    assert out["e_path"] == pytest.approx(50.0)
+
+
+def test_path_manager_half_plane_of_a_climbing_leg_counts_the_altitude():
+    # waypoints (N, E, D): the first leg climbs 100 m over 500 m, then a level right angle turn.
+    # By [BM12] §11.1 the first line ends at H(z, q0), z = w1 - R / tan(rho/2) q0, with
+    # rho = acos(-q0 . q1) = 90 deg: tan 45 deg = 1. A point 1 m past z along q0 switches to the
+    # fillet, 1 m short of it does not (the altitude term (-h - z_d) q0_d is 19.6 m of the sum)
+    w = np.array([[0.0, 0.0, -100.0], [500.0, 0.0, -200.0], [500.0, 600.0, -200.0]])
+    R = 100.0
+    q0 = (w[1] - w[0]) / np.linalg.norm(w[1] - w[0])
+    z = w[1] - R * q0
+    pm = g.PathManager.fillets(w, R)
+    m = pm.follower_model()
+    upd = _update(m)
+    si, ai = m.state_names.index("segment"), m.state_names.index("armed")
+    for s_, want in ((1.0, 1.0), (-1.0, 0.0)):
+        p = z + s_ * q0
+        d = {"p_n": p[0], "p_e": p[1], "h": -p[2], "chi": 0.0}
+        x = [0.0, 0.0]
+        out = np.array(upd(x, [d[n] for n in m.input_names], m.param_values())).ravel()
+        assert out[si] == want, (s_, out)
+
+
+def test_path_manager_armed_flag_holds_on_the_last_segment():
+    # on the last segment there is nothing to switch to: a flag once set stays 1 whatever side
+    # of the (placeholder) half-plane the aircraft is on ([BM12] Algorithm 8: reset on a switch)
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
+    m = pm.follower_model()
+    upd = _update(m)
+    si, ai = m.state_names.index("segment"), m.state_names.index("armed")
+    x = [0.0, 0.0]
+    x[si], x[ai] = 2.0, 1.0
+    for pn, pe in ((500.0, 700.0), (500.0, 300.0), (0.0, 0.0)):
+        d = {"p_n": pn, "p_e": pe, "h": 100.0, "chi": 0.0}
+        out = np.array(upd(x, [d[n] for n in m.input_names], m.param_values())).ravel()
+        assert (out[si], out[ai]) == (2.0, 1.0)
