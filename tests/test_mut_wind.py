@@ -225,3 +225,14 @@ def test_mrg_step_wraps_a_remainder_of_minus_one():
     assert [float(v) for v in nxt] == [0.0, 5.0, float(p1), 2.0, 3.0, float(p2)]
     d = p1 - p2
     assert float(u) == (d if d > 0 else d + m1) / (m1 + 1)
+
+
+def test_mrg_step_output_when_both_components_agree():
+    """p1 = p2 (here both 0: s0 = s1 = 0 and s3 = s5 = 0, each component still not all zero):
+    L'Ecuyer's reference gives (p1 - p2 + m1) / (m1 + 1), not 0 (u stays inside (0, 1))."""
+    from gnc_sym.wind import _mrg_step
+
+    m1 = 4294967087
+    nxt, u = _mrg_step([ca.DM(float(v)) for v in (0, 0, 7, 0, 9, 0)])
+    assert [float(v) for v in nxt] == [0.0, 7.0, 0.0, 9.0, 0.0, 0.0]
+    assert float(u) == m1 / (m1 + 1)
