@@ -348,3 +348,27 @@ def test_path_manager_armed_flag_holds_on_the_last_segment():
         d = {"p_n": pn, "p_e": pe, "h": 100.0, "chi": 0.0}
         out = np.array(upd(x, [d[n] for n in m.input_names], m.param_values())).ravel()
         assert (out[si], out[ai]) == (2.0, 1.0)
+
+
+def test_fillets_every_line_starts_where_the_fillet_before_it_ends():
+    # five waypoints, three right-angle fillets of R = 100 (tangent length R / tan 45 deg = R):
+    # line k + 1 starts on leg k + 1, R past its first waypoint along it
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600], [1100, 600], [1100, 1200]], 100.0)
+    kinds = [s["kind"] for s in pm.segments]
+    assert kinds == ["line", "orbit"] * 3 + ["line"]
+    for k, r in ((2, [500.0, 100.0, 0.0]), (4, [600.0, 600.0, 0.0]), (6, [1100.0, 700.0, 0.0])):
+        assert pm.segments[k]["r"] == pytest.approx(r, abs=1e-9), k
+
+
+def test_path_manager_default_line_gain_by_hand():
+    # on the first line (north through the origin), 50 m to its right (east): e_py = 50 m and
+    # chi_c = chi_q - chi_inf (2/pi) atan(k_path e_py) = 0 - 60 deg (2/pi) atan(0.02 * 50)
+    #       = -(pi/3)(2/pi)(pi/4) = -pi/6 with the defaults chi_inf = 60 deg, k_path = 0.02
+    pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
+    m = pm.follower_model()
+    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
+    d = {"p_n": 100.0, "p_e": 50.0, "h": 0.0, "chi": 0.0}
+    out = dict(zip(m.output_names, np.array(y([0.0, 0.0], [d[n] for n in m.input_names],
+                                                m.param_values())).ravel()))
+    assert out["chi_c"] == pytest.approx(-math.pi / 6, abs=1e-12)
+    assert out["e_path"] == pytest.approx(50.0)
