@@ -222,15 +222,20 @@ def test_fillet_of_a_60_degree_turn_is_tangent_to_both_legs():
     assert last["r"][:2] == pytest.approx(w1 + t * qb)
 
 
+def _outputs(m, x, d):
+    """The guidance Model ``m``'s outputs by name at state ``x`` and inputs ``d`` (by name), at
+    its default parameters."""
+    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
+    return dict(zip(m.output_names, np.array(y(x, [d[n] for n in m.input_names],
+                                                 m.param_values())).ravel()))
+
+
 def test_path_manager_outputs_are_finite_at_the_table_placeholders():
     # on the first line, exactly at its start (0, 0), which is also the placeholder centre of
     # the line rows: the command is the line's course, not NaN from the orbit branch
     pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
     m = pm.follower_model()
-    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
-    d = {"p_n": 0.0, "p_e": 0.0, "h": 0.0, "chi": 0.0}
-    out = dict(zip(m.output_names, np.array(y([0.0, 0.0], [d[n] for n in m.input_names],
-                                                m.param_values())).ravel()))
+    out = _outputs(m, [0.0, 0.0], {"p_n": 0.0, "p_e": 0.0, "h": 0.0, "chi": 0.0})
     assert out["chi_c"] == 0.0 and out["e_path"] == 0.0 and out["h_c"] == 0.0
 
 
@@ -306,10 +311,7 @@ def test_path_manager_default_orbit_gain_is_two():
     orbit = pm.segments[1]
     assert orbit["kind"] == "orbit" and orbit["rho"] == 100.0 and orbit["lam"] == 1.0
     c = orbit["c"]
-    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
-    d = {"p_n": c[0] + 150.0, "p_e": c[1], "h": 0.0, "chi": 0.0}
-    out = dict(zip(m.output_names, np.array(y([1.0, 0.0], [d[n] for n in m.input_names],
-                                                m.param_values())).ravel()))
+    out = _outputs(m, [1.0, 0.0], {"p_n": c[0] + 150.0, "p_e": c[1], "h": 0.0, "chi": 0.0})
     assert out["chi_c"] == pytest.approx(math.pi / 2 + math.atan(1.0), abs=1e-12)
     assert out["e_path"] == pytest.approx(50.0)
 
@@ -366,9 +368,6 @@ def test_path_manager_default_line_gain_by_hand():
     #       = -(pi/3)(2/pi)(pi/4) = -pi/6 with the defaults chi_inf = 60 deg, k_path = 0.02
     pm = g.PathManager.fillets([[0, 0], [500, 0], [500, 600]], 100.0)
     m = pm.follower_model()
-    y = ca.Function("y", [m.x, m.u, m.p], [m.y])
-    d = {"p_n": 100.0, "p_e": 50.0, "h": 0.0, "chi": 0.0}
-    out = dict(zip(m.output_names, np.array(y([0.0, 0.0], [d[n] for n in m.input_names],
-                                                m.param_values())).ravel()))
+    out = _outputs(m, [0.0, 0.0], {"p_n": 100.0, "p_e": 50.0, "h": 0.0, "chi": 0.0})
     assert out["chi_c"] == pytest.approx(-math.pi / 6, abs=1e-12)
     assert out["e_path"] == pytest.approx(50.0)
