@@ -178,3 +178,21 @@ def test_saturate_derivative_at_the_closed_limits_is_the_linear_branch():
     a = ca.SX.sym("a")
     jac = ca.Function("j", [a], [ca.jacobian(saturate(a, -1.0, 1.5), a)])
     assert [float(jac(u)) for u in (-1.0, 1.5, 0.2, -1.2, 1.7)] == [1.0, 1.0, 1.0, 0.0, 0.0]
+
+
+def test_state_feedback_acts_on_the_error_from_the_setpoint_by_hand():
+    # u = -K (x - x_ref): K = [2, 3] on (psi, r), psi_ref = 0.3, at psi = 0.1, r = 0.05:
+    # delta = -(2 (0.1 - 0.3) + 3 * 0.05) = -(-0.4 + 0.15) = 0.25
+    from gnc_sym.control import state_feedback
+    from gnc_sym.linear import StateSpace
+
+    sys = StateSpace(np.array([[0.0, 1.0], [0.0, -1.0]]), np.array([[0.0], [1.0]]),
+                     state_names=["psi", "r"], input_names=["delta"])
+    c = state_feedback(sys, [[2.0, 3.0]], setpoints={"psi": "psi_ref"})
+    p = dict(zip(c.param_names, c.param_values()))
+    assert p["psi_ref"] == 0.0
+    p["psi_ref"] = 0.3
+    y = ca.Function("y", [c.x, c.u, c.p], [c.y])
+    u = {"psi": 0.1, "r": 0.05}
+    got = float(y(ca.DM(0, 1), [u[n] for n in c.input_names], [p[n] for n in c.param_names]))
+    assert got == pytest.approx(0.25, abs=1e-15)
