@@ -23,13 +23,12 @@ def add_arguments(p):
 def run(args):
     """Check everything, build the target's system, write the FMU; prints its path (or JSON)."""
     from gnc_sym.errors import ParameterError
-    from gnc_sym.fmu import KINDS, check_output_path, export_fmu
+    from gnc_sym.fmu import check_kind, check_output_path, export_fmu
     from gnc_sym.derivations.fmu_targets import TARGETS, build
 
     if args.target not in TARGETS:
         raise ParameterError("target", f"must be one of {', '.join(sorted(TARGETS))}", args.target)
-    if args.kind not in KINDS:
-        raise ParameterError("kind", "must be 'cs' or 'me'", args.kind)
+    check_kind(args.kind)
     check_output_path(args.out, args.force)
     sets = parse_sets(args.set)
     system = build(args.target, sets)      # names, domains and rules checked here

@@ -56,16 +56,25 @@ from gnc_sym.io import file_mode
 from gnc_sym.model import check_value
 from gnc_sym.simulate import rk4
 
-__all__ = ["Signal", "Parameter", "Rule", "FmuSystem", "export_fmu", "check_output_path", "fmu_sources", "model_description", "KINDS", "FMU_CFLAGS"]
+__all__ = ["Signal", "Parameter", "Rule", "FmuSystem", "export_fmu", "check_output_path", "fmu_sources", "model_description", "KINDS", "check_kind", "FMU_CFLAGS"]
 
 #: FMU kinds: ``cs`` (Co-Simulation), ``me`` (Model Exchange).
 KINDS = ("cs", "me")
+
 #: Flags the FMU's shared library is built with (the sources build warning-free with them).
 FMU_CFLAGS = ("-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic", "-fPIC", "-shared",
               "-fvisibility=hidden")
 _DOMAIN_CODE = {"real": 0, "positive": 1, "nonnegative": 2, "nonzero": 3}
 _TEMPLATES = Path(__file__).with_name("templates")
 _HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+
+def check_kind(kind):
+    """``kind`` if it is an FMI 2.0 interface type of this exporter, ``cs`` (Co-Simulation) or
+    ``me`` (Model Exchange); a :class:`ParameterError` naming ``kind`` otherwise."""
+    if kind not in KINDS:
+        raise ParameterError("kind", "must be 'cs' or 'me'", kind)
+    return kind
 
 
 @dataclasses.dataclass
@@ -357,8 +366,7 @@ def fmu_sources(sys_, kind="cs", guid="{00000000-0000-0000-0000-000000000000}"):
     ``Makefile`` building ``<id>.so``. A ``kind`` other than ``cs`` or ``me`` is refused
     (:class:`ParameterError`) before anything is generated.
     """
-    if kind not in KINDS:
-        raise ParameterError("kind", "must be 'cs' or 'me'", kind)
+    check_kind(kind)
     F = list(sys_.functions().values())
     n = sys_.name
     csrc, chdr = cexport.casadi_sources(F, f"{n}_casadi")
@@ -434,8 +442,7 @@ def model_description(sys_, kind, guid, stop_time=None):
     """The ``modelDescription.xml`` text (FMI 2.0) of ``sys_`` for ``kind`` (``cs`` or ``me``)."""
     from gnc_sym import __version__ as ver
 
-    if kind not in KINDS:
-        raise ParameterError("kind", "must be 'cs' or 'me'", kind)
+    check_kind(kind)
 
     nx = len(sys_.xc)
     var = sys_.variables
@@ -569,8 +576,7 @@ def export_fmu(system, path, kind="cs", force=False, params=None, stop_time=None
     -------
     dict with ``path``, ``kind``, ``guid``, ``model_identifier``, ``variables`` (names by role).
     """
-    if kind not in KINDS:
-        raise ParameterError("kind", "must be 'cs' or 'me'", kind)
+    check_kind(kind)
     path = check_output_path(path, force)
     system = system.with_params(params) if params else system
     system.check_rules()
