@@ -130,13 +130,21 @@ class StateSpace:
                 "outputs": self.output_names}
 
 
-def _pair(A, B):
-    """A (square) and B (n rows; a 1 x n row taken as the column) checked, refused by name."""
+def _square(A):
+    """A as a square 2-D array, or a :class:`ParameterError` naming A."""
     from .errors import ParameterError
 
     A = _2d(A)
     if A.shape[0] != A.shape[1]:
         raise ParameterError("A", f"must be square (n x n), got shape {A.shape}")
+    return A
+
+
+def _pair(A, B):
+    """A (square) and B (n rows; a 1 x n row taken as the column) checked, refused by name."""
+    from .errors import ParameterError
+
+    A = _square(A)
     B2 = _2d(B, rows=A.shape[0])
     if B2.shape[0] != A.shape[0]:
         raise ParameterError("B", f"must have {A.shape[0]} rows (one per state of A), got shape "
@@ -148,9 +156,7 @@ def _dual_pair(A, C):
     """A (square) and C (n columns) checked, refused by name; returns Aᵀ and Cᵀ (the dual pair)."""
     from .errors import ParameterError
 
-    A = _2d(A)
-    if A.shape[0] != A.shape[1]:
-        raise ParameterError("A", f"must be square (n x n), got shape {A.shape}")
+    A = _square(A)
     Ct = _2d(_2d(C).T, rows=A.shape[0])
     if Ct.shape[0] != A.shape[0]:
         raise ParameterError("C", f"must have {A.shape[0]} columns (one per state of A), got "
