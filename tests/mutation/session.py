@@ -184,8 +184,6 @@ def fast_config(cfg_path: Path, cfg: dict, tree: Path, cover: Path, base: Path) 
     return out
 
 
-
-
 def survivors_pending(db: Path, subset_only: bool = False) -> int:
     """Delete the survivors' results (so that ``exec`` runs them again); return how many. With
     ``subset_only``, only those whose tests were a subset (the others already had the whole
@@ -265,9 +263,10 @@ def main(argv=None) -> int:
         ap.error(f"name: no session file {cfg.relative_to(ROOT)}")
     if a.sample is not None and a.sample < 1:
         ap.error("--sample: must be a positive number of mutants")
+    spec = tomllib.loads(cfg.read_text())["cosmic-ray"]
+    module = spec["module-path"]          # the module under test, relative to the checkout
     if a.only:
-        defined = functions((ROOT / tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"])
-                            .read_text())
+        defined = functions((ROOT / module).read_text())
         missing = set(a.only.split(",")) - {n for f in defined for n in _names(f)}
         if missing:
             ap.error(f"--only: the module defines no function {', '.join(sorted(missing))}")
@@ -276,14 +275,13 @@ def main(argv=None) -> int:
     env = dict(os.environ, PYTHONPATH=str(tree) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     pristine = base / "pristine.py"
     if (a.rerun_survivors or a.resume) and pristine.is_file():
-        module = tree / tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
-        if module.is_file() and module.read_bytes() != pristine.read_bytes():
-            shutil.copyfile(pristine, module)   # a stopped exec left its mutant in place
-            print(f"{module.name}: restored from {pristine} (a stopped run left a mutant in it)")
+        mutated = tree / module
+        if mutated.is_file() and mutated.read_bytes() != pristine.read_bytes():
+            shutil.copyfile(pristine, mutated)   # a stopped exec left its mutant in place
+            print(f"{mutated.name}: restored from {pristine} (a stopped run left a mutant in it)")
     if a.rerun_survivors:
         if not db.is_file():
             ap.error(f"--rerun-survivors: no session of {a.name} under {base}")
-        module = tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
         if (ROOT / module).read_bytes() != (tree / module).read_bytes():
             ap.error(f"--rerun-survivors: {module} changed since the session began; start anew")
         shutil.rmtree(tree / "tests")
@@ -306,7 +304,6 @@ def main(argv=None) -> int:
         con.close()
         note_population(db, "filter")
         if a.only:
-            module = tomllib.loads(cfg.read_text())["cosmic-ray"]["module-path"]
             only(db, (tree / module).read_text(), a.only.split(","))
             note_population(db, "only")
         if a.sample is not None:
@@ -323,7 +320,6 @@ def main(argv=None) -> int:
             execute(session)   # the survivors again: the whole selection, as the confirmation
         else:
             if not (a.resume and fast.is_file()):
-                spec = tomllib.loads(cfg.read_text())["cosmic-ray"]
                 fast = fast_config(cfg, spec, tree, covermap(tree, spec, base, env), base)
             execute(str(fast))
             if survivors_pending(db, subset_only=True):   # confirm with the whole selection
